@@ -1,0 +1,1 @@
+"""mesher: meshes a BREP + manifest (never the dictionary) and exports the mesh."""

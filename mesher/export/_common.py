@@ -1,0 +1,297 @@
+"""Helpers shared by the writers: atomic output, fixed number formatting, checks,
+element numbering, group collection and beam orientation.
+
+Numbering used by every writer (1-based, in the order of the arrays):
+nodes ``1..N``; elements: quads ``1..Q``, trias ``Q+1..Q+T``, beams
+``Q+T+1..Q+T+B``, then (only where a format writes them) imprint-line edges
+and response-point elements.
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+import tempfile
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator, TextIO
+
+import numpy as np
+
+from ..mesh import Group, ShellMesh
+
+TOOL = "shipcad mesher.export"
+
+# Default material (steel, N-mm-t-s units).
+STEEL_E = 206000.0
+"""Young's modulus, N/mm2."""
+STEEL_NU = 0.3
+STEEL_RHO = 7.85e-9
+"""Density, t/mm3."""
+
+# Default beam section for rods: a flat bar, `height` along the section's first
+# axis (Nastran element y = orientation vector v, Abaqus n1), `width` across it.
+BAR_HEIGHT = 100.0
+BAR_WIDTH = 10.0
+
+KIND_DIM = {"plate": 2, "rod": 1, "line": 1, "point": 0}
+
+
+def _read_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _read_umask()
+
+
+# --------------------------------------------------------------------------- files
+@contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[str]:
+    """Yield a temporary file name in the folder of `path`; on normal exit the
+    temporary file is renamed to `path` (atomically, via ``os.replace``); on an
+    exception it is removed and nothing appears under `path`."""
+    final = Path(path)
+    directory = final.parent
+    fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".tmp", dir=directory)
+    os.close(fd)
+    try:
+        yield tmp
+        with open(tmp, "rb+") as fh:  # flush the data to disk before the rename
+            os.fsync(fh.fileno())
+        os.chmod(tmp, 0o666 & ~_UMASK)
+        os.replace(tmp, final)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+@contextmanager
+def atomic_open(path: str | os.PathLike) -> Iterator[TextIO]:
+    """Text (ASCII, ``\\n`` line ends) version of `atomic_path`."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", encoding="ascii", newline="\n") as fh:
+            yield fh
+
+
+# ------------------------------------------------------------------------- numbers
+_EXP = re.compile(r"^([^eE]*)(?:[eE]([+-]?)0*(\d+))?$")
+
+
+def _normalise(s: str) -> str:
+    """'1e-05' -> '1.0E-5', '3' -> '3.0', '2.5e+20' -> '2.5E+20', '1.2300e-04' ->
+    '1.23E-4'. A mantissa always has a digit after its point: numpy's text reader
+    (used by meshio) rejects '1.E-5'."""
+    m = _EXP.match(s)
+    mant, sign, exp = m.group(1), m.group(2), m.group(3)
+    if "." in mant and exp is not None:
+        mant = mant.rstrip("0")
+    if "." not in mant:
+        mant += "."
+    if mant.endswith("."):
+        mant += "0"
+    if exp is None:
+        return mant
+    return f"{mant}E{sign or '+'}{exp}"
+
+
+def real(x: float, width: int | None = None) -> str:
+    """Deterministic text for a real number, always with a decimal point.
+
+    Without `width`: the shortest text that reads back to the same float64
+    (Python's repr). With `width`: the most precise text of at most `width`
+    characters (fixed or exponent form; '12345678.' without the trailing zero
+    when only that fits)."""
+    x = float(x)
+    if not math.isfinite(x):
+        raise ValueError(f"cannot write a non-finite number: {x!r}")
+    if x == 0.0:
+        x = 0.0  # no '-0.0'
+    s = _normalise(repr(x))
+    if width is None or len(s) <= width:
+        return s
+    for p in range(17, 0, -1):
+        cands = [_normalise(f"{x:.{p}g}"), _normalise(f"{x:.{max(p - 1, 0)}e}")]
+        cands += [c[:-1] for c in cands if c.endswith(".0")]
+        fits = [c for c in cands if len(c) <= width]
+        if fits:
+            return min(fits, key=len)
+    raise ValueError(f"{x!r} does not fit in {width} characters")
+
+
+# -------------------------------------------------------------------------- checks
+def check(mesh: ShellMesh) -> None:
+    """Raise ValueError if the mesh is not consistent enough to be written."""
+    nodes = np.asarray(mesh.nodes)
+    if nodes.ndim != 2 or nodes.shape[1] != 3:
+        raise ValueError(f"nodes must be (N, 3), got {nodes.shape}")
+    if not np.all(np.isfinite(nodes)):
+        raise ValueError("nodes contain non-finite coordinates")
+    n = len(nodes)
+    ng = len(mesh.groups)
+    for name, conn, width, grp in (
+        ("quads", mesh.quads, 4, mesh.quad_group),
+        ("trias", mesh.trias, 3, mesh.tria_group),
+        ("beams", mesh.beams, 2, mesh.beam_group),
+    ):
+        conn = np.asarray(conn)
+        grp = np.asarray(grp)
+        if conn.ndim != 2 or conn.shape[1] != width:
+            raise ValueError(f"{name} must be (M, {width}), got {conn.shape}")
+        if grp.shape != (len(conn),):
+            raise ValueError(f"{name[:-1]}_group must have shape ({len(conn)},), got {grp.shape}")
+        if conn.size and (conn.min() < 0 or conn.max() >= n):
+            raise ValueError(f"{name} reference nodes outside 0..{n - 1}")
+        if grp.size and (grp.min() < 0 or grp.max() >= ng):
+            raise ValueError(f"{name[:-1]}_group references groups outside 0..{ng - 1}")
+    for pid, node in mesh.point_nodes.items():
+        if not 0 <= int(node) < n:
+            raise ValueError(f"point:{pid} references node {node} outside 0..{n - 1}")
+    for lid, edges in mesh.line_edges.items():
+        edges = np.asarray(edges).reshape(-1, 2) if np.size(edges) else np.zeros((0, 2), int)
+        if edges.size and (edges.min() < 0 or edges.max() >= n):
+            raise ValueError(f"line:{lid} references nodes outside 0..{n - 1}")
+    for g in mesh.groups:
+        if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", g.kind):
+            raise ValueError(f"group kind {g.kind!r} is not a plain identifier")
+
+
+def int_array(a, width: int) -> np.ndarray:
+    a = np.asarray(a, dtype=np.int64)
+    return a.reshape(-1, width) if a.size else np.zeros((0, width), dtype=np.int64)
+
+
+def line_edge_arrays(mesh: ShellMesh) -> list[tuple[int, np.ndarray]]:
+    """Imprint lines as (line id, (L, 2) int64 node pairs), sorted by id; empty ones
+    left out."""
+    out = []
+    for lid in sorted(mesh.line_edges):
+        e = int_array(mesh.line_edges[lid], 2)
+        if len(e):
+            out.append((int(lid), e))
+    return out
+
+
+# -------------------------------------------------------------------------- groups
+@dataclass
+class Collected:
+    """One named set of the output (a `Group`, an imprint line or a response point)
+    with the 0-based indices of its members."""
+
+    kind: str
+    id: int
+    quads: list[int] = field(default_factory=list)
+    trias: list[int] = field(default_factory=list)
+    beams: list[int] = field(default_factory=list)
+    line_edges: list[np.ndarray] = field(default_factory=list)
+    """(L, 2) node pair arrays of imprint-line edges (line groups only)."""
+    line_edge_offset: list[int] = field(default_factory=list)
+    """Index of each array's first edge among all written line edges."""
+    point_node: int | None = None
+
+    @property
+    def name(self) -> str:
+        return f"{self.kind}:{self.id}"
+
+    def empty(self) -> bool:
+        return not (self.quads or self.trias or self.beams or self.line_edges) and self.point_node is None
+
+
+def collect(mesh: ShellMesh) -> list[Collected]:
+    """The output's named sets, in a fixed order: the mesh's groups in list order
+    (groups of the same kind and id merged), then imprint lines and response
+    points that have no `Group` of their own (by ascending id). Empty ones are
+    left out."""
+    by_key: dict[tuple[str, int], Collected] = {}
+
+    def get(kind: str, gid: int) -> Collected:
+        key = (kind, int(gid))
+        if key not in by_key:
+            by_key[key] = Collected(kind, int(gid))
+        return by_key[key]
+
+    sets = [get(g.kind, g.id) for g in mesh.groups]
+    for attr, gattr in (("quads", "quad_group"), ("trias", "tria_group"), ("beams", "beam_group")):
+        for i, gi in enumerate(np.asarray(getattr(mesh, gattr), dtype=np.int64).tolist()):
+            getattr(sets[gi], attr).append(i)
+    offset = 0
+    for lid, edges in line_edge_arrays(mesh):
+        c = get("line", lid)
+        c.line_edges.append(edges)
+        c.line_edge_offset.append(offset)
+        offset += len(edges)
+    for pid in sorted(mesh.point_nodes):
+        get("point", pid).point_node = int(mesh.point_nodes[pid])
+    return [c for c in by_key.values() if not c.empty()]
+
+
+def set_name(kind: str, gid: int) -> str:
+    """A valid Abaqus/CalculiX set name: 'plate', 17 -> 'PLATE_17' (a negative id
+    gives 'PLATE_M17')."""
+    name = f"{kind.upper()}_{'M' if gid < 0 else ''}{abs(int(gid))}"
+    if len(name) > 80:
+        raise ValueError(f"set name too long: {name}")
+    return name
+
+
+def shell_thickness(mesh: ShellMesh) -> np.ndarray:
+    """(Q + T,) thickness of every shell element (quads first), from its group."""
+    thick = []
+    for gattr in ("quad_group", "tria_group"):
+        for gi in np.asarray(getattr(mesh, gattr), dtype=np.int64).tolist():
+            g: Group = mesh.groups[gi]
+            if g.thickness is None or not math.isfinite(g.thickness) or g.thickness <= 0:
+                raise ValueError(f"shell group {g.name} has no positive thickness: {g.thickness!r}")
+            thick.append(float(g.thickness))
+    return np.asarray(thick, dtype=np.float64)
+
+
+# ------------------------------------------------------------------------ geometry
+_AXES = np.eye(3)
+_PREFERENCE = (2, 1, 0)
+"""Global axis tried first for the beam orientation: z, then y, then x."""
+
+
+def beam_orientations(mesh: ShellMesh) -> np.ndarray:
+    """(B, 3) unit vectors, each exactly perpendicular to its beam: the global axis
+    least aligned with the beam (ties go to z, then y, then x), with its
+    component along the beam removed. This is the Nastran CBAR orientation vector
+    v (element y axis) and the Abaqus first section axis n1."""
+    beams = int_array(mesh.beams, 2)
+    nodes = np.asarray(mesh.nodes, dtype=np.float64)
+    out = np.zeros((len(beams), 3))
+    for i, (a, b) in enumerate(beams.tolist()):
+        d = nodes[b] - nodes[a]
+        length = float(np.linalg.norm(d))
+        if length == 0.0 or a == b:
+            raise ValueError(f"beam {i} has zero length")
+        d = d / length
+        comp = np.abs(d)
+        best = min(comp)
+        k = next(k for k in _PREFERENCE if comp[k] <= best + 1e-9)
+        v = _AXES[k] - d[k] * d
+        out[i] = v / np.linalg.norm(v)
+    return out
+
+
+def bar_properties(height: float, width: float) -> dict[str, float]:
+    """Solid rectangle `height` (along the section's y / n1 axis) x `width`:
+    area, I1 = width*height^3/12 (about the section's z axis), I2 =
+    height*width^3/12, torsion constant J = a*b^3/3 * (1 - 0.63 b/a + 0.052 (b/a)^5)
+    with a = max, b = min side (Roark)."""
+    h, w = float(height), float(width)
+    if not (h > 0 and w > 0):
+        raise ValueError(f"beam section must have positive sizes, got {h} x {w}")
+    a, b = max(h, w), min(h, w)
+    r = b / a
+    return {
+        "A": h * w,
+        "I1": w * h**3 / 12.0,
+        "I2": h * w**3 / 12.0,
+        "J": a * b**3 / 3.0 * (1.0 - 0.63 * r + 0.052 * r**5),
+    }

@@ -1,0 +1,120 @@
+"""VTK unstructured grid (.vtu) writer, through meshio.
+
+Cells, in element-number order: quads (``quad``), trias (``triangle``), beams
+(``line``) and, if there are any, imprint-line edges (``line``, geometric
+markers only).
+
+Cell data:
+- ``element_id`` (int): the element number used by the other writers
+  (quads 1..Q, trias Q+1..Q+T, beams Q+T+1..Q+T+B, then imprint-line edges).
+- ``source_id`` (int): the id of the source entity (the group's id, e.g. 17 for
+  ``plate:17``; the line id for imprint-line edges).
+- ``kind`` (int): 0 plate, 1 rod, 2 line (an imprint line, or a group of kind
+  ``line``), 3 any other group kind.
+- ``eta`` (float): the quad quality
+  ``eta = max(1 - (2/pi) * max_i |pi/2 - a_i|, 0)`` over the four corner angles
+  a_i, 0 for folded (non-convex, self-intersecting or degenerate) quads; -1 for
+  trias, beams and line edges.
+- ``thickness`` (float): the shell thickness; 0 for beams and line edges.
+
+Point data: ``point_id`` (int), the response point id of a node, -1 elsewhere
+(the smallest id if several points share a node).
+"""
+from __future__ import annotations
+
+import os
+
+import meshio
+import numpy as np
+
+from ..mesh import ShellMesh
+from ._common import atomic_path, check, int_array, line_edge_arrays, shell_thickness
+
+SUFFIXES = (".vtu",)
+
+KIND_CODE = {"plate": 0, "rod": 1, "line": 2}
+OTHER_KIND = 3
+
+
+def quad_eta(nodes: np.ndarray, quads: np.ndarray) -> np.ndarray:
+    """(Q,) quality eta of each quad (see the module doc); 0 for folded quads.
+
+    A quad is folded when a corner's normal (next edge x previous edge) does not
+    point the same way as the quad's normal (cross product of the diagonals), or
+    when an edge or a diagonal has zero length."""
+    nodes = np.asarray(nodes, dtype=np.float64)
+    quads = int_array(quads, 4)
+    if len(quads) == 0:
+        return np.zeros(0)
+    p = nodes[quads]  # (Q, 4, 3)
+    nxt = np.roll(p, -1, axis=1) - p  # edge i -> i+1
+    prv = np.roll(p, 1, axis=1) - p  # edge i -> i-1
+    ln, lp = np.linalg.norm(nxt, axis=2), np.linalg.norm(prv, axis=2)
+    normal = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
+    nn = np.linalg.norm(normal, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cosang = np.einsum("qij,qij->qi", nxt, prv) / (ln * lp)
+        angles = np.arccos(np.clip(cosang, -1.0, 1.0))
+        corner = np.cross(nxt, prv)  # (Q, 4, 3)
+        side = np.einsum("qij,qj->qi", corner, normal)
+        scale = np.linalg.norm(corner, axis=2) * nn[:, None]
+        folded = (
+            np.any(ln == 0, axis=1)
+            | np.any(lp == 0, axis=1)
+            | (nn == 0)
+            | np.any(side <= 1e-12 * scale, axis=1)
+        )
+        eta = 1.0 - (2.0 / np.pi) * np.max(np.abs(np.pi / 2 - angles), axis=1)
+    eta = np.maximum(np.nan_to_num(eta, nan=0.0), 0.0)
+    eta[folded] = 0.0
+    return eta
+
+
+def to_meshio(mesh: ShellMesh) -> meshio.Mesh:
+    """The meshio.Mesh that `write` writes."""
+    check(mesh)
+    nodes = np.asarray(mesh.nodes, dtype=np.float64)
+    quads, trias, beams = int_array(mesh.quads, 4), int_array(mesh.trias, 3), int_array(mesh.beams, 2)
+    nq, nt, nb = len(quads), len(trias), len(beams)
+    gid = np.array([g.id for g in mesh.groups], dtype=np.int64)
+    gkind = np.array([KIND_CODE.get(g.kind, OTHER_KIND) for g in mesh.groups], dtype=np.int64)
+    thick = shell_thickness(mesh)
+
+    cells, data = [], {k: [] for k in ("element_id", "source_id", "kind", "eta", "thickness")}
+
+    def block(ctype, conn, first, sid, kind, eta, t):
+        m = len(conn)
+        if m == 0:
+            return
+        cells.append(meshio.CellBlock(ctype, conn))
+        data["element_id"].append(first + np.arange(m, dtype=np.int64))
+        data["source_id"].append(np.asarray(sid, dtype=np.int64))
+        data["kind"].append(np.asarray(kind, dtype=np.int64))
+        data["eta"].append(np.asarray(eta, dtype=np.float64))
+        data["thickness"].append(np.asarray(t, dtype=np.float64))
+
+    qg = np.asarray(mesh.quad_group, dtype=np.int64)
+    tg = np.asarray(mesh.tria_group, dtype=np.int64)
+    bg = np.asarray(mesh.beam_group, dtype=np.int64)
+    block("quad", quads, 1, gid[qg] if nq else [], gkind[qg] if nq else [], quad_eta(nodes, quads), thick[:nq])
+    block("triangle", trias, nq + 1, gid[tg] if nt else [], gkind[tg] if nt else [], np.full(nt, -1.0), thick[nq:])
+    block("line", beams, nq + nt + 1, gid[bg] if nb else [], gkind[bg] if nb else [], np.full(nb, -1.0), np.zeros(nb))
+    lines = line_edge_arrays(mesh)
+    if lines:
+        conn = np.concatenate([e for _, e in lines])
+        sid = np.concatenate([np.full(len(e), lid, dtype=np.int64) for lid, e in lines])
+        m = len(conn)
+        block("line", conn, nq + nt + nb + 1, sid, np.full(m, KIND_CODE["line"]), np.full(m, -1.0), np.zeros(m))
+
+    point_id = np.full(len(nodes), -1, dtype=np.int64)
+    for pid in sorted(mesh.point_nodes, reverse=True):
+        point_id[int(mesh.point_nodes[pid])] = pid
+    return meshio.Mesh(nodes, cells, point_data={"point_id": point_id}, cell_data=data if cells else {})
+
+
+def write(mesh: ShellMesh, path: str | os.PathLike, binary: bool = True, compression: str | None = "zlib") -> None:
+    """Write `mesh` to `path` as VTU (meshio's writer; `binary` and `compression`
+    are passed to it)."""
+    m = to_meshio(mesh)
+    with atomic_path(path) as tmp:
+        meshio.write(tmp, m, file_format="vtu", binary=binary, compression=compression)

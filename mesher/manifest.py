@@ -1,0 +1,210 @@
+"""The manifest: the contract between the geometry stage and any mesher.
+
+It is defined here, on the mesher's side, because it says what a mesher needs.
+`shipcad` writes it next to `geometry.brep`; a mesher needs nothing else.
+
+Numbering: faces, edges and vertices are listed in the order OpenCASCADE's
+`TopExp::MapShapes` numbers them on the BREP's root shape (1-based), which is the
+order FreeCAD (Face1, Edge1, ...) and gmsh's OCC importer use. Each entity also
+carries a centre point and a size so that a reader can check the match.
+
+Roles:
+- face roles: "regular", "warped", "flange", "web_strip" (then `web` says which
+  web, which strip k of n).
+- edge roles (an edge may have several): "plate_boundary", "rod", "imprint_line",
+  "virtual_stiffener", "opening", "web_strip_boundary" (a long edge between two
+  strips of a web), "web_height" (an edge across one web strip: meshed with
+  exactly `divisions` elements).
+- vertex roles: "corner", "response_point", "rod_end".
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+FORMAT = "shipcad-manifest"
+VERSION = 1
+
+FACE_ROLES = ("regular", "warped", "flange", "web_strip")
+EDGE_ROLES = (
+    "plate_boundary",
+    "rod",
+    "imprint_line",
+    "virtual_stiffener",
+    "opening",
+    "web_strip_boundary",
+    "web_height",
+)
+VERTEX_ROLES = ("corner", "response_point", "rod_end")
+SOURCE_KINDS = ("plate", "rod", "line", "point", "response_point", "web_split")
+
+
+class ManifestError(ValueError):
+    """The manifest is missing, unreadable or does not describe its BREP."""
+
+
+@dataclass(frozen=True)
+class Source:
+    kind: str
+    id: int
+
+
+@dataclass(frozen=True)
+class WebStrip:
+    web: int
+    strip: int
+    of: int
+
+
+@dataclass
+class FaceEntry:
+    index: int
+    sources: list[Source]
+    role: str
+    thickness: float
+    target_size: float
+    order: int
+    """Meshing order: faces are meshed by ascending `order`."""
+    area: float
+    centroid: list[float]
+    web: WebStrip | None = None
+    eta: float | None = None
+    """The paper's quad quality of the face's own outline (None for non-quads)."""
+    embedded_edges: list[int] = field(default_factory=list)
+    """Edges lying inside the face (INTERNAL in the BREP): the mesh must follow them."""
+    embedded_vertices: list[int] = field(default_factory=list)
+    """Vertices inside the face on their own (response points): they must be nodes."""
+
+
+@dataclass
+class EdgeEntry:
+    index: int
+    sources: list[Source]
+    roles: list[str]
+    length: float
+    midpoint: list[float]
+    divisions: int | None = None
+    """Exact number of elements along this edge, where the rules fix it."""
+    rod: int | None = None
+    """The rod this edge is a piece of: it becomes beam elements."""
+
+
+@dataclass
+class VertexEntry:
+    index: int
+    xyz: list[float]
+    sources: list[Source] = field(default_factory=list)
+    roles: list[str] = field(default_factory=list)
+
+
+@dataclass
+class MeshSizes:
+    target_size: float
+    min_size: float
+    max_size: float
+    elements_across_web: int = 4
+
+
+@dataclass
+class Manifest:
+    units: str
+    tolerance: float
+    sizes: MeshSizes
+    faces: list[FaceEntry]
+    edges: list[EdgeEntry]
+    vertices: list[VertexEntry]
+    geometry: str = "geometry.brep"
+    model: str = "model"
+    format: str = FORMAT
+    version: int = VERSION
+
+    def face(self, index: int) -> FaceEntry:
+        return self.faces[index - 1]
+
+    def edge(self, index: int) -> EdgeEntry:
+        return self.edges[index - 1]
+
+    def vertex(self, index: int) -> VertexEntry:
+        return self.vertices[index - 1]
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def dumps(self) -> str:
+        return json.dumps(self.to_dict(), indent=1, sort_keys=False) + "\n"
+
+
+def _sources(items) -> list[Source]:
+    return [Source(kind=s["kind"], id=int(s["id"])) for s in items]
+
+
+def from_dict(data: dict) -> Manifest:
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise ManifestError(f"not a {FORMAT} file")
+    if data.get("version") != VERSION:
+        raise ManifestError(f"manifest version {data.get('version')!r} is not supported (expected {VERSION})")
+    try:
+        faces = [
+            FaceEntry(
+                index=f["index"],
+                sources=_sources(f["sources"]),
+                role=f["role"],
+                thickness=f["thickness"],
+                target_size=f["target_size"],
+                order=f["order"],
+                area=f["area"],
+                centroid=f["centroid"],
+                web=WebStrip(**f["web"]) if f.get("web") else None,
+                eta=f.get("eta"),
+                embedded_edges=list(f.get("embedded_edges", [])),
+                embedded_vertices=list(f.get("embedded_vertices", [])),
+            )
+            for f in data["faces"]
+        ]
+        edges = [
+            EdgeEntry(
+                index=e["index"],
+                sources=_sources(e["sources"]),
+                roles=list(e["roles"]),
+                length=e["length"],
+                midpoint=e["midpoint"],
+                divisions=e.get("divisions"),
+                rod=e.get("rod"),
+            )
+            for e in data["edges"]
+        ]
+        vertices = [
+            VertexEntry(
+                index=v["index"], xyz=v["xyz"], sources=_sources(v.get("sources", [])), roles=list(v.get("roles", []))
+            )
+            for v in data["vertices"]
+        ]
+        manifest = Manifest(
+            units=data["units"],
+            tolerance=data["tolerance"],
+            sizes=MeshSizes(**data["sizes"]),
+            faces=faces,
+            edges=edges,
+            vertices=vertices,
+            geometry=data.get("geometry", "geometry.brep"),
+            model=data.get("model", "model"),
+        )
+    except (KeyError, TypeError) as exc:
+        raise ManifestError(f"manifest entry is malformed: {exc}") from None
+    for kind, items in (("face", faces), ("edge", edges), ("vertex", vertices)):
+        for position, item in enumerate(items, start=1):
+            if item.index != position:
+                raise ManifestError(f"{kind} {item.index} is listed at position {position}")
+    return manifest
+
+
+def read(path: str | Path) -> Manifest:
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ManifestError(f"{path}: no such manifest") from None
+    except (OSError, ValueError) as exc:
+        raise ManifestError(f"{path}: cannot read manifest: {exc}") from None
+    return from_dict(data)

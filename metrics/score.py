@@ -1,0 +1,252 @@
+"""Score any meshio mesh / mesh file: quality + conformity + per-group breakdown."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import os
+
+import meshio
+import numpy as np
+
+from .breakdown import per_group
+from .conformity import check_conformity
+from .quality import quality_summary
+
+__all__ = ["MeshReadError", "score_mesh", "score_file", "format_summary", "to_jsonable"]
+
+# meshio cell type -> (kind, number of corner nodes kept)
+_SHELL_QUAD = {"quad": 4, "quad8": 4, "quad9": 4}
+_SHELL_TRIA = {"triangle": 3, "triangle6": 3, "triangle7": 3}
+_BEAM = {"line": 2, "line3": 2}
+_IGNORED_SILENTLY = {"vertex"}
+
+DEFAULT_GROUP_KEYS = ("gmsh:physical", "gmsh:geometrical")
+
+
+class MeshReadError(ValueError):
+    """A mesh file cannot be read, or holds no shell elements."""
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _block_labels(mesh: meshio.Mesh, key: str, i: int, n: int):
+    data = mesh.cell_data[key][i]
+    arr = np.asarray(data)
+    if arr.size == 0 and n == 0:
+        return np.zeros(0, dtype=np.int64)
+    arr = arr.reshape(n, -1)[:, 0]
+    return arr
+
+
+def score_mesh(mesh: meshio.Mesh, group_key: str | None = None) -> dict:
+    """Score a meshio mesh.
+
+    Shell cells: ``quad``/``quad8``/``quad9`` (corner nodes kept) and
+    ``triangle``/``triangle6``/``triangle7``; ``line``/``line3`` cells are
+    beams; ``vertex`` and any other cell types are ignored (counted in
+    ``ignored_cells``).  Higher-order mid nodes are not reported as unused.
+
+    The per-group breakdown uses cell data ``group_key`` when given, else
+    ``gmsh:physical``, else ``gmsh:geometrical``, when present.
+
+    Returns a dict:
+
+    * ``quality``: :func:`metrics.quality.quality_summary`
+    * ``conformity``: :func:`metrics.conformity.check_conformity`
+    * ``groups``: ``{label: quality summary}`` or None; ``group_key`` used
+    * ``n_nodes``, ``n_beams``, ``cell_counts`` ({meshio type: count}),
+      ``reduced_cells`` (higher-order types reduced to corners),
+      ``ignored_cells``, ``warnings`` (list of str)
+    """
+    points = np.asarray(mesh.points, dtype=float)
+    warnings: list[str] = []
+
+    if group_key is not None:
+        key = group_key if group_key in mesh.cell_data else None
+        if key is None:
+            warnings.append(
+                f"cell data {group_key!r} not found (available: {sorted(mesh.cell_data)})"
+            )
+    else:
+        key = next((k for k in DEFAULT_GROUP_KEYS if k in mesh.cell_data), None)
+
+    quads, trias, beams = [], [], []
+    qgrp, tgrp = [], []
+    other_used = []
+    cell_counts: dict[str, int] = {}
+    reduced: dict[str, int] = {}
+    ignored: dict[str, int] = {}
+    for i, block in enumerate(mesh.cells):
+        ctype = block.type
+        data = np.asarray(block.data, dtype=np.int64)
+        n = len(data)
+        cell_counts[ctype] = cell_counts.get(ctype, 0) + n
+        if ctype in _SHELL_QUAD or ctype in _SHELL_TRIA:
+            k = _SHELL_QUAD.get(ctype) or _SHELL_TRIA[ctype]
+            corners = data.reshape(n, -1)[:, :k]
+            if data.reshape(n, -1).shape[1] > k:
+                reduced[ctype] = reduced.get(ctype, 0) + n
+                other_used.append(data.reshape(n, -1)[:, k:].ravel())
+            (quads if k == 4 else trias).append(corners)
+            if key is not None:
+                (qgrp if k == 4 else tgrp).append(_block_labels(mesh, key, i, n))
+        elif ctype in _BEAM:
+            beams.append(data.reshape(n, -1)[:, :2])
+            if data.reshape(n, -1).shape[1] > 2:
+                reduced[ctype] = reduced.get(ctype, 0) + n
+                other_used.append(data.reshape(n, -1)[:, 2:].ravel())
+        else:
+            if ctype not in _IGNORED_SILENTLY:
+                ignored[ctype] = ignored.get(ctype, 0) + n
+            other_used.append(data.ravel())
+
+    def cat(parts, k):
+        return np.concatenate(parts) if parts else np.zeros((0, k), dtype=np.int64)
+
+    q = cat(quads, 4)
+    t = cat(trias, 3)
+    b = cat(beams, 2)
+    ou = np.concatenate(other_used) if other_used else None
+
+    quality = quality_summary(points, q, t)
+    conformity = check_conformity(points, q, t, beams=b if len(b) else None, other_used=ou)
+
+    groups = None
+    if key is not None:
+        qg = np.concatenate(qgrp) if qgrp else np.zeros(0)
+        tg = np.concatenate(tgrp) if tgrp else np.zeros(0)
+        groups = per_group(points, q, t, qg, tg)
+
+    return {
+        "n_nodes": int(len(points)),
+        "n_beams": int(len(b)),
+        "cell_counts": cell_counts,
+        "reduced_cells": reduced,
+        "ignored_cells": ignored,
+        "quality": quality,
+        "conformity": conformity,
+        "group_key": key,
+        "groups": groups,
+        "warnings": warnings,
+    }
+
+
+def _read_quietly(path_s: str) -> meshio.Mesh:
+    """meshio.read, turning every failure into MeshReadError.  meshio prints
+    reader errors and may even call sys.exit(1) when no reader succeeds, so
+    its output is captured and SystemExit is caught too."""
+    out = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
+            return meshio.read(path_s)
+    except (Exception, SystemExit) as exc:  # ReadError, KeyError, ..., SystemExit
+        if isinstance(exc, SystemExit):
+            lines = [ln.strip() for ln in out.getvalue().splitlines() if ln.strip()]
+            detail = "; ".join(lines) if lines else "no meshio reader succeeded"
+        else:
+            detail = f"{type(exc).__name__}: {exc}"
+        raise MeshReadError(_one_line(f"cannot read mesh file {path_s}: {detail}")) from None
+
+
+def score_file(path, group_key: str | None = None) -> dict:
+    """Read ``path`` with meshio and :func:`score_mesh` it (adds ``file``).
+
+    Raises :class:`MeshReadError` (a ValueError) with a one-line message
+    naming the file when meshio cannot read it or it has no shell elements.
+    """
+    path_s = os.fspath(path)
+    mesh = _read_quietly(path_s)
+    n_shell = sum(
+        len(c.data) for c in mesh.cells if c.type in _SHELL_QUAD or c.type in _SHELL_TRIA
+    )
+    if n_shell == 0:
+        types = sorted({c.type for c in mesh.cells}) or ["none"]
+        raise MeshReadError(
+            _one_line(f"no shell elements (quad/triangle) in mesh file {path_s}; "
+                      f"cell types: {', '.join(types)}")
+        )
+    try:
+        result = score_mesh(mesh, group_key=group_key)
+    except (ValueError, IndexError) as exc:
+        raise MeshReadError(
+            _one_line(f"invalid mesh in file {path_s}: {exc}")
+        ) from exc
+    result["file"] = path_s
+    return result
+
+
+# --------------------------------------------------------------------------
+# presentation / serialisation
+# --------------------------------------------------------------------------
+def _fmt(v, digits: int = 1) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        if math.isinf(v):
+            return "inf"
+        return f"{v:.{digits}f}"
+    return str(v)
+
+
+def format_summary(score: dict) -> str:
+    """Short human-readable table of a :func:`score_mesh` result (a bare
+    :func:`quality_summary` dict is accepted too)."""
+    q = score.get("quality", score)
+    c = score.get("conformity", {})
+    rows = []
+    if "file" in score:
+        rows.append(("file", score["file"]))
+    rows += [
+        ("eta_bar  (mean quad shape, %)", _fmt(q.get("eta_bar"))),
+        ("xi       (quads 80-100 deg, %)", _fmt(q.get("xi"))),
+        ("tau      (quad share, %)", _fmt(q.get("tau"))),
+        ("delta    (irregular, %)", _fmt(q.get("delta"))),
+        ("|T|      (quads + trias)",
+         f"{q.get('n_elements', 0)} ({q.get('n_quads', 0)} + {q.get('n_trias', 0)})"),
+    ]
+    if "n_beams" in score:
+        rows.append(("beams", str(score["n_beams"])))
+    if c:
+        rows += [
+            ("hanging nodes", _fmt(c.get("hanging_nodes"))),
+            ("duplicate nodes (pairs)", _fmt(c.get("duplicate_nodes"))),
+            ("free / non-manifold edges",
+             f"{_fmt(c.get('free_edges'))} / {_fmt(c.get('non_manifold_edges'))}"),
+        ]
+        if c.get("beams_off_shell_nodes") is not None:
+            rows.append(("beam nodes off shell", _fmt(c.get("beams_off_shell_nodes"))))
+    rows += [
+        ("rule: quad angle outside 45-135", _fmt(q.get("quads_angle_out_of_45_135"))),
+        ("rule: quad aspect > 3", _fmt(q.get("quads_aspect_over_3"))),
+        ("rule: tria aspect > 5", _fmt(q.get("trias_aspect_over_5"))),
+        ("rule: quad warp > 10 deg", _fmt(q.get("quads_warp_over_10"))),
+        ("rule violations (elements)",
+         f"{_fmt(q.get('n_rule_violations'))} ({_fmt(q.get('pct_rule_violations'))} %)"),
+        ("angle range (deg)",
+         f"{_fmt(q.get('min_angle_deg'))} .. {_fmt(q.get('max_angle_deg'))}"),
+        ("max warp (deg)", _fmt(q.get("max_warp_deg"))),
+    ]
+    if score.get("groups"):
+        rows.append(("groups", f"{len(score['groups'])} ({score.get('group_key')})"))
+    width = max(len(r[0]) for r in rows)
+    return "\n".join(f"{name:<{width}}  {val}" for name, val in rows)
+
+
+def to_jsonable(obj):
+    """Convert a score dict (numpy arrays / scalars, int group keys) into
+    plain JSON-serialisable Python (arrays -> lists, keys -> str, inf -> None)."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return to_jsonable(obj.item())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj

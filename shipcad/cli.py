@@ -1,0 +1,120 @@
+"""The `shipcad` command: one subcommand per stage.
+
+Exit codes: 0 done, 2 bad input, 3 quality flag raised, 1 internal failure.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .errors import InputError, ShipcadError
+
+
+def _progress(args):
+    if getattr(args, "quiet", False):
+        return None
+    return lambda message: print(f"  {message}", file=sys.stderr, flush=True)
+
+
+def cmd_validate(args) -> int:
+    from .api import load
+
+    model, warnings = load(args.input, args.tolerance)
+    print(f"{args.input}: valid ({len(model.plates)} plates, {len(model.rods)} rods, "
+          f"{len(model.lines)} lines, {len(model.response_points)} response points)")
+    for w in warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    return 0
+
+
+def cmd_convert(args) -> int:
+    from .outputs import write_json
+    from .readers import native, read
+
+    model = read(args.input)
+    out = Path(args.output)
+    if out.is_dir():
+        raise InputError("is a folder; give a file name", f"output {out}")
+    write_json(out, native.to_dict(model))
+    print(f"wrote {out} ({len(model.plates)} plates)")
+    return 0
+
+
+def cmd_repair(args) -> int:
+    from .api import repair_file
+
+    repaired = repair_file(args.input, args.output, args.tolerance, args.force, progress=_progress(args))
+    _print_repair_summary(repaired.report, args.output)
+    return 0
+
+
+def _print_repair_summary(report: dict, folder) -> None:
+    out = report["counts"]["output"]
+    print(f"{report['model']}: {out['faces']} faces, {out['edges']} edges, {out['vertices']} vertices; "
+          f"area error {100 * report['area']['relative_error']:+.3f}%; {len(report['fixes'])} fixes, "
+          f"{len(report['warnings'])} warnings; {report['timings_s']['total']:.2f} s -> {folder}")
+    for w in report["warnings"][:10]:
+        print(f"warning: {w}", file=sys.stderr)
+    if len(report["warnings"]) > 10:
+        print(f"... {len(report['warnings']) - 10} more warnings in repair-report.json", file=sys.stderr)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="shipcad", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def common(p):
+        p.add_argument("-q", "--quiet", action="store_true", help="no progress messages")
+
+    p = sub.add_parser("validate", help="check an input dictionary")
+    p.add_argument("input")
+    p.add_argument("--tolerance", type=float, default=None, help="modelling tolerance in mm (default 2)")
+    common(p)
+    p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("convert", help="write an input (legacy or native) in the native schema")
+    p.add_argument("input")
+    p.add_argument("-o", "--output", required=True)
+    common(p)
+    p.set_defaults(func=cmd_convert)
+
+    p = sub.add_parser("repair", help="dictionary -> clean BREP, STEP, manifest and report")
+    p.add_argument("input")
+    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.add_argument("--tolerance", type=float, default=None, help="modelling tolerance in mm (default 2)")
+    p.add_argument("--force", action="store_true", help="replace earlier results in the output folder")
+    common(p)
+    p.set_defaults(func=cmd_repair)
+
+    try:
+        from .cli_mesh import add_mesh_commands
+    except ImportError:  # pragma: no cover - the mesh stage is optional at import time
+        pass
+    else:
+        add_mesh_commands(sub, common)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except ShipcadError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # an internal failure: say what, not a traceback
+        print(f"internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,140 @@
+"""The geometry model: plain data, no geometry kernel.
+
+Every reader produces a `Model`; every later stage takes one. Ids are integers and
+each kind of entity has its own id space (a rod and a plate may share an id).
+Lengths are in the model's units (millimetres by default).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+PlateKind = Literal["regular", "web", "flange"]
+OpeningShape = Literal["circle", "slot", "rounded_rectangle", "rectangle"]
+RodKind = Literal["stiffener", "pillar"]
+
+PLATE_KINDS: tuple[str, ...] = ("regular", "web", "flange")
+OPENING_SHAPES: tuple[str, ...] = ("circle", "slot", "rounded_rectangle", "rectangle")
+ROD_KINDS: tuple[str, ...] = ("stiffener", "pillar")
+
+DEFAULT_TOLERANCE = 2.0
+"""Modelling tolerance (mm): gaps and overlaps below it are closed by the repair."""
+
+DEFAULT_THICKNESS = 10.0
+"""Shell thickness (mm) given to plates whose input carries none (legacy `Surfaces`)."""
+
+DEFAULT_ELEMENTS_ACROSS_WEB = 4
+
+
+@dataclass(frozen=True)
+class Point:
+    id: int
+    xyz: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Opening:
+    """An opening in a plate, in the plate's local frame.
+
+    Origin at corner 0, u along corner0->corner1, v along corner0->last corner.
+    (x, y) is the centre along u and v, phi the rotation in degrees. a and b are
+    the straight side lengths and r the corner radius (see `shape_of`).
+    """
+
+    x: float
+    y: float
+    phi: float
+    a: float
+    b: float
+    r: float
+
+    @property
+    def shape(self) -> OpeningShape:
+        return shape_of(self.a, self.b, self.r)
+
+    @property
+    def extent(self) -> tuple[float, float]:
+        """Overall length and width before rotation."""
+        return (self.a + 2 * self.r, self.b + 2 * self.r)
+
+
+def shape_of(a: float, b: float, r: float) -> OpeningShape:
+    if r == 0:
+        return "rectangle"
+    if a == 0 and b == 0:
+        return "circle"
+    if b == 0:
+        return "slot"
+    return "rounded_rectangle"
+
+
+@dataclass(frozen=True)
+class Plate:
+    """A plate: a 3- or 4-corner loop of point ids.
+
+    A 4-corner loop whose fourth corner lies off the plane of the first three is a
+    warped plate. A web is split by the repair into `elements_across_web` strips
+    along its short side. `legacy_strips` names the input strips a web was
+    reassembled from (legacy input only).
+    """
+
+    id: int
+    corners: tuple[int, ...]
+    kind: PlateKind = "regular"
+    thickness: float | None = None
+    openings: tuple[Opening, ...] = ()
+    legacy_strips: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True)
+class Rod:
+    """A stiffener or pillar: becomes beam elements sharing nodes with the shells."""
+
+    id: int
+    points: tuple[int, int]
+    kind: RodKind = "stiffener"
+
+
+@dataclass(frozen=True)
+class ImprintLine:
+    """A line the mesh must follow (no beam elements)."""
+
+    id: int
+    points: tuple[int, int]
+
+
+@dataclass(frozen=True)
+class ResponsePoint:
+    """A load or measurement point that must become a mesh node."""
+
+    id: int
+    xyz: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class MeshHints:
+    target_size: float | None = None
+    min_size: float | None = None
+    max_size: float | None = None
+    elements_across_web: int = DEFAULT_ELEMENTS_ACROSS_WEB
+
+
+@dataclass(frozen=True)
+class Model:
+    points: dict[int, Point]
+    plates: dict[int, Plate]
+    rods: dict[int, Rod] = field(default_factory=dict)
+    lines: dict[int, ImprintLine] = field(default_factory=dict)
+    response_points: dict[int, ResponsePoint] = field(default_factory=dict)
+    hints: MeshHints = MeshHints()
+    units: str = "mm"
+    tolerance: float = DEFAULT_TOLERANCE
+    name: str = "model"
+    notes: tuple[str, ...] = ()
+    """What the reader did to the input (for the report), e.g. webs reassembled."""
+
+    def with_tolerance(self, tolerance: float) -> "Model":
+        return replace(self, tolerance=tolerance)
+
+    def xyz(self, point_id: int) -> tuple[float, float, float]:
+        return self.points[point_id].xyz

@@ -1,0 +1,167 @@
+"""Plates to kernel shapes: planar and warped faces, openings, web strips, virtual stiffeners.
+
+Every shape built here is recorded as a `Piece` saying which entity it came from
+and what it is for; the general fuse's history then carries that to the output.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from OCP.BRepBuilderAPI import (
+    BRepBuilderAPI_MakeEdge,
+    BRepBuilderAPI_MakeFace,
+    BRepBuilderAPI_MakePolygon,
+    BRepBuilderAPI_MakeVertex,
+    BRepBuilderAPI_MakeWire,
+)
+from OCP.GC import GC_MakeArcOfCircle
+from OCP.Geom import Geom_BezierSurface
+from OCP.gp import gp_Pnt
+from OCP.ShapeFix import ShapeFix_Face
+from OCP.TColgp import TColgp_Array2OfPnt
+from OCP.TopoDS import TopoDS, TopoDS_Shape
+
+from ..errors import GeometryError
+from ..geom import is_warped, local_frame, opening_outline_2d, to_local
+from ..model import Model, Opening, Plate
+
+
+@dataclass
+class Piece:
+    """One argument of the general fuse and where it came from."""
+
+    shape: TopoDS_Shape
+    kind: str
+    """"face", "rod", "line", "web_split", "virtual_stiffener", "response_point"."""
+    entity: tuple[str, int]
+    """("plate", 17), ("rod", 3), ... the source entity."""
+    role: str = ""
+    """For faces: regular | warped | flange | web_strip | web_band."""
+    strips: tuple[int, ...] = ()
+    """Web strips (1-based) this face covers: one strip, or the two middle ones of a band."""
+    thickness: float | None = None
+    web: int | None = None
+    strip_heights: tuple[float, ...] = ()
+    split_height: float = 0.0
+    """For a web band: signed distance of the band's own split line from the web's bottom."""
+    frame: tuple | None = None
+    opening_wires: list = field(default_factory=list)
+    short_edges: list = field(default_factory=list)
+    """Edges across the web height (one strip each): meshed with exactly one element."""
+    source_plates: tuple[int, ...] = ()
+
+
+def pnt(p) -> gp_Pnt:
+    return gp_Pnt(float(p[0]), float(p[1]), float(p[2]))
+
+
+def edge(a, b):
+    return BRepBuilderAPI_MakeEdge(pnt(a), pnt(b)).Edge()
+
+
+def vertex(p):
+    return BRepBuilderAPI_MakeVertex(pnt(p)).Vertex()
+
+
+def polygon_face(corners: np.ndarray, holes=()):
+    poly = BRepBuilderAPI_MakePolygon()
+    for c in corners:
+        poly.Add(pnt(c))
+    poly.Close()
+    maker = BRepBuilderAPI_MakeFace(poly.Wire(), True)
+    if not maker.IsDone():
+        raise GeometryError("cannot make a planar face")
+    face = maker.Face()
+    if holes:
+        maker = BRepBuilderAPI_MakeFace(face)
+        for wire in holes:
+            maker.Add(TopoDS.Wire_s(wire))
+        fixer = ShapeFix_Face(maker.Face())
+        fixer.FixOrientation()
+        fixer.Perform()
+        face = fixer.Face()
+    return face
+
+
+def bilinear_face(corners: np.ndarray):
+    """One exact bilinear patch (a degree-1 x 1 Bezier surface) through 4 corners."""
+    poles = TColgp_Array2OfPnt(1, 2, 1, 2)
+    poles.SetValue(1, 1, pnt(corners[0]))
+    poles.SetValue(2, 1, pnt(corners[1]))
+    poles.SetValue(2, 2, pnt(corners[2]))
+    poles.SetValue(1, 2, pnt(corners[3]))
+    surface = Geom_BezierSurface(poles)
+    maker = BRepBuilderAPI_MakeFace(surface, 1e-7)
+    if not maker.IsDone():
+        raise GeometryError("cannot make a bilinear face")
+    return maker.Face()
+
+
+def opening_wire(opening: Opening, frame):
+    """The opening's outline as a closed wire of lines and circular arcs, in 3D."""
+    origin, u, v, _ = frame
+    c, s = math.cos(math.radians(opening.phi)), math.sin(math.radians(opening.phi))
+
+    def to3d(x, y):
+        xr, yr = c * x - s * y + opening.x, s * x + c * y + opening.y
+        return origin + xr * u + yr * v
+
+    a, b, r = opening.a, opening.b, opening.r
+    wire = BRepBuilderAPI_MakeWire()
+    if r == 0:
+        pts = [to3d(-a / 2, -b / 2), to3d(a / 2, -b / 2), to3d(a / 2, b / 2), to3d(-a / 2, b / 2)]
+        for i in range(4):
+            wire.Add(edge(pts[i], pts[(i + 1) % 4]))
+        return wire.Wire()
+    if a == 0 and b == 0:
+        p = [to3d(r * math.cos(t), r * math.sin(t)) for t in (0, math.pi / 2, math.pi, 3 * math.pi / 2)]
+        for i in range(4):
+            mid_angle = (i + 0.5) * math.pi / 2
+            m = to3d(r * math.cos(mid_angle), r * math.sin(mid_angle))
+            wire.Add(BRepBuilderAPI_MakeEdge(GC_MakeArcOfCircle(pnt(p[i]), pnt(m), pnt(p[(i + 1) % 4])).Value()).Edge())
+        return wire.Wire()
+    # rounded rectangle or slot: straight sides between quarter (slot: half) arcs
+    centres = [(a / 2, -b / 2), (a / 2, b / 2), (-a / 2, b / 2), (-a / 2, -b / 2)]
+    start_angles = [-math.pi / 2, 0.0, math.pi / 2, math.pi]
+    prev_end = None
+    first_start = None
+    for (cx, cy), t0 in zip(centres, start_angles):
+        t1 = t0 + math.pi / 2
+        p0 = to3d(cx + r * math.cos(t0), cy + r * math.sin(t0))
+        pm = to3d(cx + r * math.cos((t0 + t1) / 2), cy + r * math.sin((t0 + t1) / 2))
+        p1 = to3d(cx + r * math.cos(t1), cy + r * math.sin(t1))
+        if prev_end is not None and np.linalg.norm(prev_end - p0) > 1e-9:
+            wire.Add(edge(prev_end, p0))
+        if first_start is None:
+            first_start = p0
+        wire.Add(BRepBuilderAPI_MakeEdge(GC_MakeArcOfCircle(pnt(p0), pnt(pm), pnt(p1)).Value()).Edge())
+        prev_end = p1
+    if np.linalg.norm(prev_end - first_start) > 1e-9:
+        wire.Add(edge(prev_end, first_start))
+    if not wire.IsDone():
+        raise GeometryError("cannot close the outline of an opening")
+    return wire.Wire()
+
+
+def plate_role(plate: Plate, corners: np.ndarray) -> str:
+    if plate.kind == "flange":
+        return "flange"
+    if len(corners) == 4 and is_warped(corners):
+        return "warped"
+    return "regular"
+
+
+def plate_pieces(model: Model, plate: Plate, thickness: float) -> list[Piece]:
+    corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
+    entity = ("plate", plate.id)
+    role = plate_role(plate, corners)
+    if role == "warped":
+        return [Piece(bilinear_face(corners), "face", entity, role, thickness=thickness, source_plates=(plate.id,))]
+    frame = local_frame(corners)
+    wires = [opening_wire(o, frame) for o in plate.openings]
+    # a hole's wire is added reversed (inner loop); ShapeFix_Face sorts orientation out
+    face = polygon_face(corners, [w.Reversed() for w in wires])
+    return [Piece(face, "face", entity, role, thickness=thickness, frame=frame, opening_wires=wires,
+                  source_plates=(plate.id,))]

@@ -1,0 +1,131 @@
+"""The one tolerant general fuse, and what came out of it from what went in.
+
+All plates, rods, imprint lines, web split lines, virtual stiffeners and response
+points go into ONE `BOPAlgo_Builder` with a fuzzy value equal to the modelling
+tolerance. Provenance is read from the operation's own history (`Modified`,
+`IsDeleted`) for the arguments and for their sub-shapes, never guessed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from OCP.BOPAlgo import BOPAlgo_Builder
+from OCP.BRep import BRep_Builder
+from OCP.BRepTools import BRepTools
+from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_INTERNAL, TopAbs_VERTEX
+from OCP.TopExp import TopExp, TopExp_Explorer
+from OCP.TopoDS import TopoDS, TopoDS_Compound, TopoDS_Shape
+from OCP.TopTools import TopTools_IndexedDataMapOfShapeListOfShape, TopTools_IndexedMapOfShape
+
+from ..errors import GeometryError
+from .faces import Piece
+
+
+@dataclass
+class FuseOutput:
+    builder: BOPAlgo_Builder
+    result: TopoDS_Shape
+    warnings: list[str] = field(default_factory=list)
+
+    def images(self, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
+        """What `shape` (an argument or any of its sub-shapes) became in the result."""
+        if self.builder.IsDeleted(shape):
+            return []
+        modified = self.builder.Modified(shape)
+        if modified.Size() == 0:
+            return [shape]
+        return list(modified)
+
+
+def general_fuse(pieces: list[Piece], fuzzy: float, parallel: bool = True) -> FuseOutput:
+    builder = BOPAlgo_Builder()
+    for piece in pieces:
+        builder.AddArgument(piece.shape)
+    builder.SetFuzzyValue(fuzzy)
+    builder.SetNonDestructive(True)
+    builder.SetRunParallel(parallel)
+    builder.SetUseOBB(True)
+    builder.SetToFillHistory(True)
+    builder.Perform()
+    if builder.HasErrors():
+        raise GeometryError(f"the general fuse of {len(pieces)} shapes failed: {_report_text(builder, errors=True)}")
+    warnings = []
+    if builder.HasWarnings():
+        warnings.append(f"general fuse: {_report_text(builder, errors=False)}")
+    return FuseOutput(builder, builder.Shape(), warnings)
+
+
+def _report_text(builder, errors: bool) -> str:
+    from OCP.Message import Message_Gravity
+
+    report = builder.GetReport()
+    gravity = Message_Gravity.Message_Fail if errors else Message_Gravity.Message_Warning
+    names = []
+    for alert in report.GetAlerts(gravity):
+        names.append(alert.GetMessageKey())
+    return ", ".join(sorted(set(names))) or "no detail"
+
+
+def shape_map(shape: TopoDS_Shape, kind) -> TopTools_IndexedMapOfShape:
+    m = TopTools_IndexedMapOfShape()
+    TopExp.MapShapes_s(shape, kind, m)
+    return m
+
+
+def ancestors(shape: TopoDS_Shape, sub, parent) -> TopTools_IndexedDataMapOfShapeListOfShape:
+    m = TopTools_IndexedDataMapOfShapeListOfShape()
+    TopExp.MapShapesAndAncestors_s(shape, sub, parent, m)
+    return m
+
+
+def compound(shapes) -> TopoDS_Compound:
+    builder = BRep_Builder()
+    comp = TopoDS_Compound()
+    builder.MakeCompound(comp)
+    for s in shapes:
+        builder.Add(comp, s)
+    return comp
+
+
+def sub_shapes(shape: TopoDS_Shape, kind) -> list[TopoDS_Shape]:
+    out = []
+    explorer = TopExp_Explorer(shape, kind)
+    while explorer.More():
+        out.append(explorer.Current())
+        explorer.Next()
+    return out
+
+
+def internal_edges(face: TopoDS_Shape) -> list[TopoDS_Shape]:
+    return [e for e in sub_shapes(face, TopAbs_EDGE) if e.Orientation() == TopAbs_INTERNAL]
+
+
+def internal_vertices(face: TopoDS_Shape) -> list[TopoDS_Shape]:
+    """Vertices embedded in a face on their own (not ends of its edges)."""
+    on_edges = TopTools_IndexedMapOfShape()
+    for e in sub_shapes(face, TopAbs_EDGE):
+        TopExp.MapShapes_s(e, TopAbs_VERTEX, on_edges)
+    out = []
+    explorer = TopExp_Explorer(face, TopAbs_VERTEX, TopAbs_EDGE)
+    while explorer.More():
+        v = explorer.Current()
+        if not on_edges.Contains(v):
+            out.append(v)
+        explorer.Next()
+    return out
+
+
+def outer_and_inner_edges(face: TopoDS_Shape) -> tuple[list, list]:
+    outer = BRepTools.OuterWire_s(TopoDS.Face_s(face))
+    outer_edges = sub_shapes(outer, TopAbs_EDGE)
+    outer_map = TopTools_IndexedMapOfShape()
+    for e in outer_edges:
+        outer_map.Add(e)
+    inner = [e for e in sub_shapes(face, TopAbs_EDGE) if not outer_map.Contains(e)]
+    return outer_edges, inner
+
+
+__all__ = [
+    "FuseOutput", "general_fuse", "shape_map", "ancestors", "compound", "sub_shapes", "internal_edges",
+    "internal_vertices", "outer_and_inner_edges", "TopAbs_EDGE", "TopAbs_FACE", "TopAbs_VERTEX",
+]

@@ -1,0 +1,172 @@
+"""Snapping of the model's points before any geometry is built.
+
+Points closer than the tolerance are one point (the lowest id keeps its place);
+points that lie within the tolerance of a planar plate they do not belong to are
+projected onto it, so that a stiffener floating 1 mm off its panel or a plate
+stopping 1 mm short of another lands exactly on it. The fuzzy general fuse then
+only has to deal with what is left.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..geom import is_warped, local_frame, points_in_polygon, to_local
+from ..model import ImprintLine, Model, Plate, Point, Rod
+
+
+@dataclass(frozen=True)
+class Fix:
+    kind: str
+    """"merged_point", "snapped_to_plate", "duplicate_plate"."""
+    entities: tuple[str, ...]
+    distance: float
+    detail: str = ""
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "entities": list(self.entities), "distance": round(self.distance, 6),
+                "detail": self.detail}
+
+
+def merge_close_points(model: Model) -> tuple[Model, list[Fix]]:
+    ids = np.array(sorted(model.points), dtype=np.int64)
+    if len(ids) == 0:
+        return model, []
+    xyz = np.array([model.points[i].xyz for i in ids])
+    tol = model.tolerance
+    parent = {int(i): int(i) for i in ids}
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, j, _ in _close_pairs(xyz, tol):
+        a, b = find(int(ids[i])), find(int(ids[j]))
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    fixes = []
+    mapping = {}
+    for k, i in enumerate(ids):
+        root = find(int(i))
+        mapping[int(i)] = root
+        if root != i:
+            d = float(np.linalg.norm(xyz[k] - np.array(model.points[root].xyz)))
+            if d > 0:
+                fixes.append(Fix("merged_point", (f"point {int(i)}", f"point {root}"), d))
+    if all(k == v for k, v in mapping.items()):
+        return model, fixes
+    return _remap(model, mapping), fixes
+
+
+def _close_pairs(xyz: np.ndarray, tol: float):
+    """Index pairs (i < j) closer than tol, by hashing points to a grid of cell tol."""
+    cells = np.floor(xyz / tol).astype(np.int64)
+    buckets: dict[tuple, list[int]] = {}
+    for k, c in enumerate(map(tuple, cells)):
+        buckets.setdefault(c, []).append(k)
+    offsets = [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)]
+    for cell, members in buckets.items():
+        for off in offsets:
+            other = buckets.get((cell[0] + off[0], cell[1] + off[1], cell[2] + off[2]))
+            if not other:
+                continue
+            for i in members:
+                for j in other:
+                    if i < j:
+                        d = float(np.linalg.norm(xyz[i] - xyz[j]))
+                        if d <= tol:
+                            yield i, j, d
+
+
+def _remap(model: Model, mapping: dict[int, int]) -> Model:
+    plates = {}
+    for ident, p in model.plates.items():
+        corners = tuple(mapping[c] for c in p.corners)
+        plates[ident] = replace(p, corners=corners)
+    rods = {i: Rod(r.id, (mapping[r.points[0]], mapping[r.points[1]]), r.kind) for i, r in model.rods.items()}
+    lines = {i: ImprintLine(l.id, (mapping[l.points[0]], mapping[l.points[1]])) for i, l in model.lines.items()}
+    points = {i: p for i, p in model.points.items() if mapping[i] == i}
+    return replace(model, points=points, plates=plates, rods=rods, lines=lines)
+
+
+def snap_points_to_plates(model: Model) -> tuple[Model, list[Fix]]:
+    """Project points lying within the tolerance of a planar plate onto its plane."""
+    tol = model.tolerance
+    ids = sorted(model.points)
+    if not ids:
+        return model, []
+    xyz = np.array([model.points[i].xyz for i in ids])
+    index = {pid: k for k, pid in enumerate(ids)}
+    moved = np.zeros(len(ids), dtype=bool)
+    fixes = []
+    for ident in sorted(model.plates):
+        plate = model.plates[ident]
+        corners = np.array([xyz[index[c]] for c in plate.corners])
+        if len(corners) == 4 and is_warped(corners):
+            continue
+        lo, hi = corners.min(axis=0) - tol, corners.max(axis=0) + tol
+        candidates = np.nonzero(np.all((xyz >= lo) & (xyz <= hi), axis=1))[0]
+        if len(candidates) == 0:
+            continue
+        frame = local_frame(corners)
+        origin, _, _, normal = frame
+        height = (xyz[candidates] - origin) @ normal
+        near = (np.abs(height) <= tol) & (np.abs(height) > 1e-9)
+        own = {index[c] for c in plate.corners}
+        near &= np.array([k not in own for k in candidates])
+        if not near.any():
+            continue
+        uv = to_local(xyz[candidates[near]], frame)
+        outline = to_local(corners, frame)
+        inside = points_in_polygon(uv, outline) | _near_outline(uv, outline, tol)
+        for k, h in zip(candidates[near][inside], height[near][inside]):
+            xyz[k] = xyz[k] - h * normal
+            moved[k] = True
+            fixes.append(Fix("snapped_to_plate", (f"point {ids[k]}", f"plate {ident}"), abs(float(h))))
+    if not moved.any():
+        return model, fixes
+    points = dict(model.points)
+    for k in np.nonzero(moved)[0]:
+        pid = ids[k]
+        points[pid] = Point(pid, tuple(float(v) for v in xyz[k]))
+    return replace(model, points=points), fixes
+
+
+def _near_outline(uv: np.ndarray, outline: np.ndarray, tol: float) -> np.ndarray:
+    best = np.full(len(uv), np.inf)
+    for i in range(len(outline)):
+        a, b = outline[i], outline[(i + 1) % len(outline)]
+        ab = b - a
+        t = np.clip(((uv - a) @ ab) / (ab @ ab), 0, 1)
+        best = np.minimum(best, np.linalg.norm(uv - (a + t[:, None] * ab), axis=1))
+    return best <= tol
+
+
+def drop_duplicate_plates(model: Model) -> tuple[Model, list[Fix]]:
+    """A plate with the same corners as a lower-id plate is the same plate."""
+    seen: dict[frozenset, int] = {}
+    plates = {}
+    fixes = []
+    for ident in sorted(model.plates):
+        plate = model.plates[ident]
+        key = frozenset(plate.corners)
+        if key in seen and not plate.openings and model.plates[seen[key]].kind == plate.kind:
+            fixes.append(Fix("duplicate_plate", (f"plate {ident}", f"plate {seen[key]}"), 0.0,
+                             "same corners: kept the lower id"))
+            continue
+        seen.setdefault(key, ident)
+        plates[ident] = plate
+    if len(plates) == len(model.plates):
+        return model, fixes
+    return replace(model, plates=plates), fixes
+
+
+def snap(model: Model) -> tuple[Model, list[Fix]]:
+    model, merged = merge_close_points(model)
+    model, snapped = snap_points_to_plates(model)
+    model, merged_again = merge_close_points(model)
+    model, duplicates = drop_duplicate_plates(model)
+    return model, merged + snapped + merged_again + duplicates

@@ -1,0 +1,202 @@
+"""Webs: strips along the short side, re-split around openings, virtual stiffeners.
+
+A web's corners c0..c3 run c0->c1 along its length and c0->c3 across its height. A
+point of the web is (s, t): s along the length, t the fraction of the local height
+(p = (1-t)(c0 + s(c1-c0)) + t(c3 + s(c2-c3)), exact for tapering webs too). Strip
+boundaries are lines t = f_k; the openings must lie inside the two middle strips.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geom import opening_outline_2d
+from ..model import Plate
+from .faces import Piece, edge, opening_wire, polygon_face
+
+
+@dataclass(frozen=True)
+class WebLayout:
+    fractions: tuple[float, ...]
+    """Strip boundaries f_1 < ... < f_{n-1} as fractions of the height."""
+    stiffeners: tuple[float, ...]
+    """Positions s of the virtual stiffeners along the length (0..1)."""
+    resplit: bool
+    height: float
+    problems: tuple[str, ...] = ()
+
+    @property
+    def ratios(self) -> tuple[float, ...]:
+        f = (0.0,) + self.fractions + (1.0,)
+        return tuple(round(f[i + 1] - f[i], 6) for i in range(len(f) - 1))
+
+
+def oriented_corners(corners: np.ndarray) -> tuple[np.ndarray, bool]:
+    """The corners with c0->c1 along the longer pair of sides; True if rotated."""
+    side01 = np.linalg.norm(corners[1] - corners[0]) + np.linalg.norm(corners[2] - corners[3])
+    side03 = np.linalg.norm(corners[3] - corners[0]) + np.linalg.norm(corners[2] - corners[1])
+    if side01 >= side03:
+        return corners, False
+    return corners[[0, 3, 2, 1]], True
+
+
+def web_point(c: np.ndarray, s, t) -> np.ndarray:
+    s = np.asarray(s, dtype=float)[..., None]
+    t = np.asarray(t, dtype=float)[..., None]
+    bottom = c[0] + s * (c[1] - c[0])
+    top = c[3] + s * (c[2] - c[3])
+    return (1 - t) * bottom + t * top
+
+
+def web_parameters(c: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(s, t) of points of a planar web, by Newton's method on the bilinear map."""
+    u = c[1] - c[0]
+    w = c[3] - c[0]
+    normal = np.cross(u, w)
+    normal /= np.linalg.norm(normal)
+    e1 = u / np.linalg.norm(u)
+    e2 = np.cross(normal, e1)
+    P = np.stack([(points - c[0]) @ e1, (points - c[0]) @ e2], axis=1)
+    C = np.stack([(c - c[0]) @ e1, (c - c[0]) @ e2], axis=1)
+    st = np.full((len(points), 2), 0.5)
+    for _ in range(30):
+        s, t = st[:, 0:1], st[:, 1:2]
+        f = (1 - s) * (1 - t) * C[0] + s * (1 - t) * C[1] + s * t * C[2] + (1 - s) * t * C[3] - P
+        ds = (1 - t) * (C[1] - C[0]) + t * (C[2] - C[3])
+        dt = (1 - s) * (C[3] - C[0]) + s * (C[2] - C[1])
+        det = ds[:, 0] * dt[:, 1] - ds[:, 1] * dt[:, 0]
+        step_s = (f[:, 0] * dt[:, 1] - f[:, 1] * dt[:, 0]) / det
+        step_t = (ds[:, 0] * f[:, 1] - ds[:, 1] * f[:, 0]) / det
+        st -= np.stack([step_s, step_t], axis=1)
+        if np.max(np.abs(f)) < 1e-9:
+            break
+    return st
+
+
+def opening_points_3d(plate_corners: np.ndarray, frame, plate: Plate) -> list[np.ndarray]:
+    origin, u, v, _ = frame
+    out = []
+    for opening in plate.openings:
+        uv = opening_outline_2d(opening, samples_per_arc=24)
+        out.append(origin + uv[:, 0:1] * u + uv[:, 1:2] * v)
+    return out
+
+
+def layout(c: np.ndarray, openings_3d: list[np.ndarray], n: int, tolerance: float, plate_id: int) -> WebLayout:
+    heights = (np.linalg.norm(c[3] - c[0]), np.linalg.norm(c[2] - c[1]))
+    height = float(min(heights))
+    length = float(min(np.linalg.norm(c[1] - c[0]), np.linalg.norm(c[2] - c[3])))
+    uniform = tuple(k / n for k in range(1, n))
+    if not openings_3d:
+        return WebLayout(uniform, (), False, height)
+    m = n // 2  # the openings go into strips m and m+1 (1-based): between f_{m-1} and f_{m+1}
+    strip = height / n
+    gap = max(strip / 3, 2 * tolerance) / height  # thinnest strip part next to an opening
+    st = [web_parameters(c, pts) for pts in openings_3d]
+    t_min = min(float(p[:, 1].min()) for p in st)
+    t_max = max(float(p[:, 1].max()) for p in st)
+    low_uniform = (m - 1) / n
+    high_uniform = (m + 1) / n
+    low = min(low_uniform, t_min - gap)
+    high = max(high_uniform, t_max + gap)
+    problems = []
+    floor_low = gap * (m - 1) if m > 1 else 0.0
+    ceil_high = 1 - gap * (n - m - 1) if n - m - 1 > 0 else 1.0
+    if low < floor_low or high > ceil_high:
+        problems.append(
+            f"plate {plate_id}: its openings span {t_min * height:.1f}..{t_max * height:.1f} mm of its "
+            f"{height:.1f} mm height; they cannot lie in the middle strips with {gap * height:.1f} mm to spare"
+        )
+        low = max(low, floor_low)
+        high = min(high, ceil_high)
+    fractions = []
+    for k in range(1, m - 1 + 1):  # f_1..f_{m-1}: share [0, low] evenly
+        fractions.append(low * k / (m - 1) if m > 1 else 0.0)
+    if m > 1:
+        fractions[-1] = low
+    fractions.append((low + high) / 2)  # f_m between the middle strips
+    upper = n - m - 1
+    for k in range(1, upper + 1):  # f_{m+1}..f_{n-1}: share [high, 1]
+        fractions.append(high + (1 - high) * (k - 1) / upper)
+    fractions = tuple(float(f) for f in fractions)
+    stiffeners = _virtual_stiffeners(st, strip / length, gap * height / length)
+    return WebLayout(fractions, stiffeners, True, height, tuple(problems))
+
+
+def _virtual_stiffeners(st: list[np.ndarray], margin: float, min_gap: float) -> tuple[float, ...]:
+    spans = sorted((float(p[:, 0].min()), float(p[:, 0].max())) for p in st)
+    # merge openings that overlap along the length
+    merged: list[list[float]] = []
+    for lo, hi in spans:
+        if merged and lo <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], hi)
+        else:
+            merged.append([lo, hi])
+    positions: list[float] = []
+    for i, (lo, hi) in enumerate(merged):
+        left = lo - margin
+        if i > 0:
+            prev_hi = merged[i - 1][1]
+            if left <= prev_hi + margin:  # too close to the previous opening's stiffener
+                left = (prev_hi + lo) / 2
+                if positions and abs(positions[-1] - left) < 1e-9:
+                    left = None
+                elif positions and positions[-1] > prev_hi:
+                    positions.pop()  # replace the previous right stiffener by the shared one
+        if left is not None and left > min_gap and (lo - left) >= min_gap:
+            positions.append(left)
+        right = hi + margin
+        if i + 1 < len(merged) and right >= merged[i + 1][0] - margin:
+            continue  # the next opening places the shared stiffener
+        if right < 1 - min_gap:
+            positions.append(right)
+    return tuple(sorted(set(round(p, 9) for p in positions)))
+
+
+def web_pieces(plate: Plate, corners: np.ndarray, thickness: float, n: int, tolerance: float) -> tuple[list[Piece], WebLayout]:
+    """The strips (and middle band with openings) of a web, its split line and virtual stiffeners."""
+    from ..geom import local_frame
+
+    frame = local_frame(corners)  # the openings' frame follows the input corner order
+    c, _ = oriented_corners(corners)
+    holes_3d = opening_points_3d(corners, frame, plate)
+    lay = layout(c, holes_3d, n, tolerance, plate.id)
+    f = (0.0,) + lay.fractions + (1.0,)
+    entity = ("plate", plate.id)
+    pieces: list[Piece] = []
+    legacy = plate.legacy_strips if (len(plate.legacy_strips) == n and not lay.resplit) else ()
+    heights = tuple(r * lay.height for r in lay.ratios)
+
+    def quad(t0, t1):
+        return np.array([web_point(c, 0, t0), web_point(c, 1, t0), web_point(c, 1, t1), web_point(c, 0, t1)])
+
+    def strip_piece(k0, k1, face, wires=(), split=0.0):
+        q = quad(f[k0], f[k1])
+        source = (legacy[k0],) if legacy and k1 == k0 + 1 else (plate.id,)
+        return Piece(
+            face, "face", entity, "web_strip", strips=tuple(range(k0 + 1, k1 + 1)), thickness=thickness,
+            web=plate.id, strip_heights=heights, split_height=split, frame=frame, opening_wires=list(wires),
+            short_edges=[(q[1], q[2]), (q[3], q[0])], source_plates=source,
+        )
+
+    if not lay.resplit:
+        for k in range(n):
+            pieces.append(strip_piece(k, k + 1, polygon_face(quad(f[k], f[k + 1]))))
+        return pieces, lay
+    m = n // 2
+    wires = [opening_wire(o, frame) for o in plate.openings]
+    for k in range(n):
+        if k == m - 1:
+            band = polygon_face(quad(f[m - 1], f[m + 1]), [w.Reversed() for w in wires])
+            pieces.append(strip_piece(m - 1, m + 1, band, wires))
+            split = (web_point(c, 0, f[m]), web_point(c, 1, f[m]))
+            pieces.append(Piece(edge(*split), "web_split", entity, web=plate.id, source_plates=(plate.id,)))
+        elif k == m:
+            continue
+        else:
+            pieces.append(strip_piece(k, k + 1, polygon_face(quad(f[k], f[k + 1]))))
+    for s in lay.stiffeners:
+        a, b = web_point(c, s, 0.0), web_point(c, s, 1.0)
+        pieces.append(Piece(edge(a, b), "virtual_stiffener", entity, web=plate.id, source_plates=(plate.id,)))
+    return pieces, lay

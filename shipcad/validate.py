@@ -1,0 +1,200 @@
+"""Validation of a Model before any geometry work.
+
+`validate` raises InputError on the first error (entities in id order, so the same
+input always gives the same message) and returns the warnings: suspicious but valid
+input the repair can live with.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import InputError
+from .geom import (
+    corners_array,
+    distance_point_to_polygon,
+    is_warped,
+    local_frame,
+    opening_outline_2d,
+    point_in_polygon,
+    points_in_polygon,
+    polygon_area,
+    segments_cross,
+    to_local,
+)
+from .model import OPENING_SHAPES, PLATE_KINDS, ROD_KINDS, Model, Plate
+
+
+def validate(model: Model) -> list[str]:
+    warnings: list[str] = []
+    _check_settings(model)
+    for ident in sorted(model.plates):
+        warnings += _check_plate(model, model.plates[ident])
+    for kind, items in (("rod", model.rods), ("line", model.lines)):
+        for ident in sorted(items):
+            _check_segment(model, kind, items[ident])
+    if model.response_points:
+        plates = _plate_arrays(model)
+        for ident in sorted(model.response_points):
+            _check_response_point(model, model.response_points[ident], plates)
+    _check_tolerance_against_features(model)
+    return warnings
+
+
+def _check_settings(model: Model) -> None:
+    if model.units != "mm":
+        raise InputError(f"units '{model.units}' are not supported (only mm)", "top level")
+    if not (model.tolerance > 0 and math.isfinite(model.tolerance)):
+        raise InputError(f"tolerance {model.tolerance!r} must be a positive number", "top level")
+    h = model.hints
+    for name in ("target_size", "min_size", "max_size"):
+        value = getattr(h, name)
+        if value is not None and not (value > 0 and math.isfinite(value)):
+            raise InputError(f"{name} {value!r} must be a positive number", "mesh")
+    if h.min_size is not None and h.max_size is not None and h.min_size > h.max_size:
+        raise InputError(f"min_size {h.min_size:g} is larger than max_size {h.max_size:g}", "mesh")
+    if not isinstance(h.elements_across_web, int) or h.elements_across_web < 1:
+        raise InputError(f"elements_across_web {h.elements_across_web!r} must be a positive integer", "mesh")
+    if h.elements_across_web != 4:
+        # the re-split of webs around openings needs the two middle strips
+        if h.elements_across_web < 2:
+            raise InputError("elements_across_web must be at least 2", "mesh")
+
+
+def _check_plate(model: Model, plate: Plate) -> list[str]:
+    entity = f"plate {plate.id}"
+    warnings = []
+    if plate.kind not in PLATE_KINDS:
+        raise InputError(f"kind '{plate.kind}' is not one of {', '.join(PLATE_KINDS)}", entity)
+    n = len(plate.corners)
+    if n < 3 or n > 4:
+        raise InputError(f"has {n} corners; a plate needs 3 or 4", entity)
+    for c in plate.corners:
+        if c not in model.points:
+            raise InputError(f"corner point {c} does not exist", entity)
+    if len(set(plate.corners)) != n:
+        repeated = sorted({c for c in plate.corners if plate.corners.count(c) > 1})
+        raise InputError(f"corner point {repeated[0]} is repeated", entity)
+    if plate.thickness is not None and not plate.thickness > 0:
+        raise InputError(f"thickness {plate.thickness:g} must be positive", entity)
+    corners = corners_array(model, plate)
+    lengths = [np.linalg.norm(corners[(i + 1) % n] - corners[i]) for i in range(n)]
+    shortest = min(lengths)
+    if shortest <= model.tolerance:
+        raise InputError(f"edge {_edge_name(plate, lengths.index(shortest))} is {shortest:.3g} mm long, "
+                         f"not longer than the tolerance {model.tolerance:g} mm", entity)
+    area = polygon_area(corners)
+    perimeter = sum(lengths)
+    if area <= 1e-4 * perimeter * perimeter / 16:
+        raise InputError(f"corners are collinear (area {area:.3g} mm2)", entity)
+    warped = n == 4 and is_warped(corners)
+    frame = local_frame(corners)
+    if n == 4 and not warped:
+        uv = to_local(corners, frame)
+        if segments_cross(uv[0], uv[1], uv[2], uv[3]) or segments_cross(uv[1], uv[2], uv[3], uv[0]):
+            raise InputError("outline crosses itself (corners out of order)", entity)
+        if _is_concave(uv):
+            raise InputError("outline is not convex", entity)
+    if plate.kind == "web":
+        if n != 4:
+            raise InputError("a web needs 4 corners", entity)
+        if warped:
+            raise InputError("a web must be planar", entity)
+    if plate.openings and warped:
+        raise InputError("openings in warped plates are not supported", entity)
+    if plate.openings:
+        outline = to_local(corners, frame)
+        for k, opening in enumerate(plate.openings, start=1):
+            if opening.shape not in OPENING_SHAPES:  # pragma: no cover - shape_of is total
+                raise InputError(f"opening {k}: unknown shape", entity)
+            hole = opening_outline_2d(opening)
+            inside = points_in_polygon(hole, outline)
+            if not inside.any():
+                raise InputError(
+                    f"opening {k} (centre {opening.x:g}, {opening.y:g}) lies outside the plate", entity
+                )
+            if not inside.all():
+                warnings.append(f"{entity}: opening {k} crosses the plate edge; it is cut where it overlaps")
+        for i in range(len(plate.openings)):
+            for j in range(i + 1, len(plate.openings)):
+                if _openings_overlap(plate.openings[i], plate.openings[j]):
+                    raise InputError(f"openings {i + 1} and {j + 1} overlap", entity)
+    return warnings
+
+
+def _edge_name(plate: Plate, i: int) -> str:
+    n = len(plate.corners)
+    return f"{plate.corners[i]}-{plate.corners[(i + 1) % n]}"
+
+
+def _is_concave(uv: np.ndarray) -> bool:
+    signs = []
+    for i in range(len(uv)):
+        a, b, c = uv[i - 1], uv[i], uv[(i + 1) % len(uv)]
+        cross = (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0])
+        signs.append(np.sign(cross))
+    return len({s for s in signs if s != 0}) > 1
+
+
+def _openings_overlap(o1, o2) -> bool:
+    p1, p2 = opening_outline_2d(o1), opening_outline_2d(o2)
+    return bool(points_in_polygon(p1, p2).any() or points_in_polygon(p2, p1).any())
+
+
+def _check_segment(model: Model, kind: str, item) -> None:
+    entity = f"{kind} {item.id}"
+    if kind == "rod" and item.kind not in ROD_KINDS:
+        raise InputError(f"kind '{item.kind}' is not one of {', '.join(ROD_KINDS)}", entity)
+    a, b = item.points
+    for p in (a, b):
+        if p not in model.points:
+            raise InputError(f"end point {p} does not exist", entity)
+    length = float(np.linalg.norm(np.subtract(model.xyz(a), model.xyz(b))))
+    if length <= model.tolerance:
+        raise InputError(f"is {length:.3g} mm long, not longer than the tolerance {model.tolerance:g} mm", entity)
+
+
+def _plate_arrays(model: Model):
+    out = []
+    for ident in sorted(model.plates):
+        corners = corners_array(model, model.plates[ident])
+        out.append((ident, corners, corners.min(axis=0), corners.max(axis=0)))
+    return out
+
+
+def _check_response_point(model: Model, point, plates) -> None:
+    xyz = np.array(point.xyz)
+    tol = model.tolerance
+    best = math.inf
+    for _, corners, lo, hi in plates:
+        if np.all(xyz >= lo - tol) and np.all(xyz <= hi + tol):
+            best = min(best, distance_point_to_polygon(xyz, corners))
+            if best <= tol:
+                return
+    where = f"{best:.3g} mm" if math.isfinite(best) else "far"
+    raise InputError(f"lies {where} off the structure (tolerance {tol:g} mm)", f"response point {point.id}")
+
+
+def _check_tolerance_against_features(model: Model) -> None:
+    tol = model.tolerance
+    n_strips = model.hints.elements_across_web
+    for ident in sorted(model.plates):
+        plate = model.plates[ident]
+        for k, o in enumerate(plate.openings, start=1):
+            smallest = o.r if o.r > 0 else min(o.a, o.b)
+            if smallest <= tol:
+                raise InputError(
+                    f"the tolerance {tol:g} mm is not smaller than opening {k}'s smallest size {smallest:g} mm; "
+                    "lower it with --tolerance",
+                    f"plate {ident}",
+                )
+        if plate.kind == "web" and len(plate.corners) == 4:
+            c = corners_array(model, plate)
+            height = min(np.linalg.norm(c[3] - c[0]), np.linalg.norm(c[2] - c[1]))
+            if height / n_strips <= tol:
+                raise InputError(
+                    f"the tolerance {tol:g} mm is not smaller than its strip height {height / n_strips:.3g} mm; "
+                    "lower it with --tolerance",
+                    f"plate {ident}",
+                )
