@@ -70,6 +70,7 @@ def write_step(path: Path, shape, names: list[str] | None = None) -> None:
 
     Interface_Static.SetCVal_s("write.step.schema", "AP214IS")
     Interface_Static.SetIVal_s("write.stepcaf.subshapes.name", 1)
+    shape = _faces_in_one_shell(shape)
     doc = TDocStd_Document(TCollection_ExtendedString("XmlXCAF"))
     shapes = XCAFDoc_DocumentTool.ShapeTool_s(doc.Main())
     label = shapes.AddShape(shape, False)
@@ -89,6 +90,33 @@ def write_step(path: Path, shape, names: list[str] | None = None) -> None:
         if writer.Write(str(tmp)) != IFSelect_ReturnStatus.IFSelect_RetDone:
             raise GeometryError(f"cannot write {path}")
         _strip_timestamp(tmp)
+
+
+def _faces_in_one_shell(shape):
+    """STEP keeps edges shared only between faces of one shell: put the faces in one
+    (open, possibly non-manifold) shell; free rod edges and vertices stay beside it."""
+    from OCP.BRep import BRep_Builder
+    from OCP.TopAbs import TopAbs_FACE
+    from OCP.TopoDS import TopoDS_Compound, TopoDS_Iterator, TopoDS_Shell
+
+    builder = BRep_Builder()
+    shell = TopoDS_Shell()
+    builder.MakeShell(shell)
+    others = []
+    children = TopoDS_Iterator(shape)
+    while children.More():
+        child = children.Value()
+        if child.ShapeType() == TopAbs_FACE:
+            builder.Add(shell, child)
+        else:
+            others.append(child)
+        children.Next()
+    out = TopoDS_Compound()
+    builder.MakeCompound(out)
+    builder.Add(out, shell)
+    for child in others:
+        builder.Add(out, child)
+    return out
 
 
 def _strip_timestamp(path: Path) -> None:

@@ -84,18 +84,27 @@ def _check_plate(model: Model, plate: Plate) -> list[str]:
     if shortest <= model.tolerance:
         raise InputError(f"edge {_edge_name(plate, lengths.index(shortest))} is {shortest:.3g} mm long, "
                          f"not longer than the tolerance {model.tolerance:g} mm", entity)
+    warped = n == 4 and is_warped(corners)
+    if n == 4 and not warped:
+        candidates = [np.cross(corners[2] - corners[0], corners[3] - corners[1]),
+                      np.cross(corners[1] - corners[0], corners[3] - corners[0]),
+                      np.cross(corners[1] - corners[0], corners[2] - corners[0])]
+        normal = max(candidates, key=lambda v: float(np.linalg.norm(v)))
+        if np.linalg.norm(normal) > 0:
+            normal = normal / np.linalg.norm(normal)
+            e1 = corners[1] - corners[0] - np.dot(corners[1] - corners[0], normal) * normal
+            e1 /= np.linalg.norm(e1) or 1.0
+            e2 = np.cross(normal, e1)
+            uv = np.stack([(corners - corners[0]) @ e1, (corners - corners[0]) @ e2], axis=1)
+            if segments_cross(uv[0], uv[1], uv[2], uv[3]) or segments_cross(uv[1], uv[2], uv[3], uv[0]):
+                raise InputError("outline crosses itself (corners out of order)", entity)
     area = polygon_area(corners)
     perimeter = sum(lengths)
     if area <= 1e-4 * perimeter * perimeter / 16:
         raise InputError(f"corners are collinear (area {area:.3g} mm2)", entity)
-    warped = n == 4 and is_warped(corners)
     frame = local_frame(corners)
-    if n == 4 and not warped:
-        uv = to_local(corners, frame)
-        if segments_cross(uv[0], uv[1], uv[2], uv[3]) or segments_cross(uv[1], uv[2], uv[3], uv[0]):
-            raise InputError("outline crosses itself (corners out of order)", entity)
-        if _is_concave(uv):
-            raise InputError("outline is not convex", entity)
+    if n == 4 and not warped and _is_concave(to_local(corners, frame)):
+        raise InputError("outline is not convex", entity)
     if plate.kind == "web":
         if n != 4:
             raise InputError("a web needs 4 corners", entity)

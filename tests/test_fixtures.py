@@ -369,3 +369,17 @@ def test_clean_points_far_apart():
     """No two distinct clean points closer than 10 mm: the repair cannot merge them."""
     for make in CLEAN.values():
         assert not [p for p in geo.sanity_problems(make()) if "apart" in p]
+
+
+# --------------------------------------------------------------------------- docs
+def test_schema_doc_example(validator):
+    """The complete example in docs/schema.md validates, is sound and has the area it states."""
+    import re
+
+    text = (ROOT / "docs" / "schema.md").read_text(encoding="utf-8")
+    blocks = [json.loads(b) for b in re.findall(r"```json\n(.*?)```", text, re.S) if '"format"' in b]
+    assert len(blocks) == 1
+    example = blocks[0]
+    assert _errors(validator, example) == []
+    assert geo.sanity_problems(example) == []
+    assert f"{geo.area_m2(example):.3f} m2" in text

@@ -37,6 +37,8 @@ def load_document(path: str | Path) -> object:
             raise InputError(f"not valid YAML{where}", str(path)) from None
     try:
         return json.loads(text, parse_constant=_reject_constant)
+    except InputError as exc:
+        raise InputError(exc.detail, str(path)) from None
     except json.JSONDecodeError as exc:
         raise InputError(f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", str(path)) from None
 

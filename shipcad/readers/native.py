@@ -35,18 +35,27 @@ def json_schema() -> dict:
     return json.loads(text)
 
 
-def _schema_error_message(error) -> str:
-    where = "/".join(str(p) for p in error.absolute_path)
+SECTION_NAMES = {"points": "point", "plates": "plate", "rods": "rod", "lines": "line",
+                 "response_points": "response point"}
+
+# checks the reader and `validate` make themselves, with messages that name the point or size
+SEMANTIC_VALIDATORS = {"uniqueItems", "anyOf", "allOf", "oneOf", "if", "then", "const"}
+
+
+def _schema_error_message(error, data: dict) -> str:
     path = list(error.absolute_path)
-    section_names = {"points": "point", "plates": "plate", "rods": "rod", "lines": "line",
-                     "response_points": "response point"}
-    entity = where or "top level"
-    if len(path) >= 2 and path[0] in section_names and isinstance(path[1], int):
-        entity = f"{section_names[path[0]]} #{path[1] + 1}"
-        rest = "/".join(str(p) for p in path[2:])
-        if rest:
-            entity += f" field {rest}"
-    return f"{entity}: {error.message}"
+    entity = "top level"
+    rest = path
+    if len(path) >= 2 and path[0] in SECTION_NAMES and isinstance(path[1], int):
+        item = data[path[0]][path[1]]
+        ident = item.get("id") if isinstance(item, dict) else None
+        entity = f"{SECTION_NAMES[path[0]]} {ident}" if isinstance(ident, int) else f"{SECTION_NAMES[path[0]]} #{path[1] + 1}"
+        rest = path[2:]
+    elif path:
+        entity, rest = str(path[0]), path[1:]
+    field = "/".join(str(p) for p in rest)
+    message = error.message if len(error.message) <= 120 else error.message[:117] + "..."
+    return f"{entity}: {field + ': ' if field else ''}{message}"
 
 
 def _validate_schema(data: dict) -> None:
@@ -54,8 +63,9 @@ def _validate_schema(data: dict) -> None:
 
     validator = jsonschema.Draft202012Validator(json_schema())
     errors = sorted(validator.iter_errors(data), key=lambda e: (list(map(str, e.absolute_path)), e.message))
+    errors = [e for e in errors if e.validator not in SEMANTIC_VALIDATORS]
     if errors:
-        raise InputError(_schema_error_message(errors[0]))
+        raise InputError(_schema_error_message(errors[0], data))
 
 
 def _unique(section: list, kind: str) -> dict[int, dict]:

@@ -23,12 +23,14 @@ from .faces import Piece
 
 @dataclass
 class FuseOutput:
-    builder: BOPAlgo_Builder
+    builder: BOPAlgo_Builder | None
     result: TopoDS_Shape
     warnings: list[str] = field(default_factory=list)
 
     def images(self, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
         """What `shape` (an argument or any of its sub-shapes) became in the result."""
+        if self.builder is None:  # a single argument: nothing to fuse it with
+            return [shape]
         if self.builder.IsDeleted(shape):
             return []
         modified = self.builder.Modified(shape)
@@ -38,6 +40,8 @@ class FuseOutput:
 
 
 def general_fuse(pieces: list[Piece], fuzzy: float, parallel: bool = True) -> FuseOutput:
+    if len(pieces) < 2:
+        return FuseOutput(None, compound([p.shape for p in pieces]))
     builder = BOPAlgo_Builder()
     for piece in pieces:
         builder.AddArgument(piece.shape)

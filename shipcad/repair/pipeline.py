@@ -105,7 +105,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
         raise GeometryError(f"{model.name}: the repaired shape is not valid (BRepCheck_Analyzer)")
     timings["total"] = time.perf_counter() - t0
 
-    area_in = input_area(snapped)
+    area_in = input_area(model)
     area_out = sum(f.area for f in manifest.faces)
     report = {
         "model": model.name,

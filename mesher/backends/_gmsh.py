@@ -1,0 +1,676 @@
+"""What the gmsh backends share: import, entity matching, constraints, extraction.
+
+The steps:
+
+1. `import_brep`: ``gmsh.model.occ.importShapes(path, highestDimOnly=False)`` with
+   every OCC healing option off, so that gmsh's entities are the BREP's own.
+2. `match_entities`: gmsh numbers entities like the manifest (TopExp::MapShapes);
+   this is verified entity by entity (faces: centre of mass, edges: the point at
+   mid-parameter, vertices: coordinates) and, where the order differs, the
+   entities are matched by nearest point (unique, within a tolerance) or
+   `EntityMatchError` is raised.
+3. `apply_constraints`: embedded edges / vertices, sizes, exact divisions, and
+   web strips as transfinite n x 1 quad strips (the long sides of each strip get
+   equal node counts).
+4. `generate`: the 2D mesh with the given options; an option that fails (e.g.
+   full-quad recombination on odd boundaries) falls back to simple recombination.
+5. `extract`: gmsh's mesh -> `ShellMesh` (compact deterministic numbering,
+   consistent orientation per face, groups, beams, response points, imprint lines).
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..manifest import Manifest
+from ..mesh import Group, ShellMesh
+from . import EntityMatchError, MeshingError, MeshOptions, MeshResult
+
+HEALING_OFF = (
+    "Geometry.OCCFixDegenerated",
+    "Geometry.OCCFixSmallEdges",
+    "Geometry.OCCFixSmallFaces",
+    "Geometry.OCCSewFaces",
+    "Geometry.OCCMakeSolids",
+)
+
+
+# ----------------------------------------------------------------------------- session
+class Session:
+    """gmsh initialised for one meshing run (finalised on exit if we started it)."""
+
+    def __init__(self, threads: int = 1):
+        self.threads = max(1, int(threads))
+        self.started = False
+
+    def __enter__(self):
+        import gmsh
+
+        self.gmsh = gmsh
+        if not gmsh.isInitialized():
+            gmsh.initialize([], readConfigFiles=False, run=False, interruptible=False)
+            self.started = True
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.option.setNumber("General.Verbosity", 2)
+        gmsh.logger.start()
+        gmsh.model.add("mesher")
+        gmsh.option.setNumber("General.NumThreads", 1)
+        gmsh.option.setNumber("Mesh.MaxNumThreads1D", 1)
+        gmsh.option.setNumber("Mesh.MaxNumThreads2D", self.threads)
+        gmsh.option.setNumber("Mesh.RandomSeed", 1)
+        for name in HEALING_OFF:
+            gmsh.option.setNumber(name, 0)
+        return self
+
+    def log(self) -> list[str]:
+        return list(self.gmsh.logger.get())
+
+    def __exit__(self, *exc):
+        gmsh = self.gmsh
+        try:
+            gmsh.logger.stop()
+            gmsh.model.remove()
+        finally:
+            if self.started:
+                gmsh.finalize()
+        return False
+
+
+# ----------------------------------------------------------------------------- import + matching
+def import_brep(brep_path: str | Path) -> None:
+    import gmsh
+
+    path = Path(brep_path)
+    if not path.is_file():
+        raise MeshingError(f"{path}: no such BREP file")
+    try:
+        gmsh.model.occ.importShapes(str(path), highestDimOnly=False)
+        gmsh.model.occ.synchronize()
+    except Exception as exc:  # gmsh raises plain Exception
+        raise MeshingError(f"{path}: gmsh cannot import the BREP: {_one_line(exc)}") from None
+
+
+def _one_line(text) -> str:
+    return " ".join(str(text).split())
+
+
+def _nearest(a: np.ndarray, b: np.ndarray, chunk: int = 2048) -> tuple[np.ndarray, np.ndarray]:
+    """For each row of a: index of the nearest row of b and its distance (chunked)."""
+    idx = np.empty(len(a), dtype=np.int64)
+    dist = np.empty(len(a))
+    bb = np.einsum("ij,ij->i", b, b)
+    for s in range(0, len(a), chunk):
+        x = a[s : s + chunk]
+        d2 = np.einsum("ij,ij->i", x, x)[:, None] + bb[None, :] - 2.0 * x @ b.T
+        k = np.argmin(d2, axis=1)
+        idx[s : s + chunk] = k
+        dist[s : s + chunk] = np.linalg.norm(x - b[k], axis=1)
+    return idx, dist
+
+
+def match_points(kind: str, tags: list[int], got: np.ndarray, want: np.ndarray, tol: float) -> tuple[dict[int, int], int]:
+    """gmsh tag -> manifest index (1-based); also the number of entities out of order."""
+    if len(got) != len(want):
+        raise EntityMatchError(
+            f"the BREP has {len(got)} {kind}s, the manifest lists {len(want)}: the manifest does not describe this BREP"
+        )
+    if len(got) == 0:
+        return {}, 0
+    order = np.array(tags, dtype=np.int64) - 1
+    if order.min() >= 0 and order.max() < len(want) and len(np.unique(order)) == len(order):
+        dev = np.linalg.norm(got - want[order], axis=1)
+        if np.all(dev <= tol):
+            return {int(t): int(t) for t in tags}, 0
+    idx, dist = _nearest(got, want)
+    bad = np.nonzero(dist > tol)[0]
+    if len(bad):
+        i = int(bad[0])
+        raise EntityMatchError(
+            f"gmsh {kind} {tags[i]} at {np.round(got[i], 3).tolist()} matches no manifest {kind} "
+            f"(nearest: {kind} {int(idx[i]) + 1} at {dist[i]:.3g} > {tol:.3g}); {len(bad)} unmatched"
+        )
+    if len(np.unique(idx)) != len(idx):
+        vals, counts = np.unique(idx, return_counts=True)
+        k = int(vals[counts > 1][0])
+        raise EntityMatchError(f"several gmsh {kind}s match manifest {kind} {k + 1}: the match is ambiguous")
+    mapping = {int(t): int(k) + 1 for t, k in zip(tags, idx)}
+    moved = sum(1 for t, k in mapping.items() if t != k)
+    return mapping, moved
+
+
+@dataclass
+class Model:
+    """The gmsh model's entities in manifest terms."""
+
+    manifest: Manifest
+    face_tag: dict[int, int] = field(default_factory=dict)  # manifest index -> gmsh tag
+    edge_tag: dict[int, int] = field(default_factory=dict)
+    vertex_tag: dict[int, int] = field(default_factory=dict)
+    tag_face: dict[int, int] = field(default_factory=dict)  # gmsh tag -> manifest index
+    tag_edge: dict[int, int] = field(default_factory=dict)
+    tag_vertex: dict[int, int] = field(default_factory=dict)
+    curve_ends: dict[int, tuple[int, ...]] = field(default_factory=dict)
+    face_curves: dict[int, list[int]] = field(default_factory=dict)  # gmsh face tag -> boundary curve tags
+    curve_faces: dict[int, list[int]] = field(default_factory=dict)
+
+
+def match_entities(manifest: Manifest, messages: list[str]) -> Model:
+    import gmsh
+
+    pts = np.array([v.xyz for v in manifest.vertices], dtype=float).reshape(-1, 3)
+    diag = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0))) if len(pts) else 1.0
+    tol = max(1e-6 * diag, 1e-4, 0.05 * float(manifest.tolerance or 0.0))
+    model = Model(manifest)
+
+    faces = [t for _, t in gmsh.model.getEntities(2)]
+    got = np.array([gmsh.model.occ.getCenterOfMass(2, t) for t in faces], dtype=float).reshape(-1, 3)
+    want = np.array([f.centroid for f in manifest.faces], dtype=float).reshape(-1, 3)
+    model.tag_face, moved_f = match_points("face", faces, got, want, tol)
+
+    edges = [t for _, t in gmsh.model.getEntities(1)]
+    mids = []
+    for t in edges:
+        lo, hi = gmsh.model.getParametrizationBounds(1, t)
+        mids.append(gmsh.model.getValue(1, t, [0.5 * (lo[0] + hi[0])]))
+    got = np.array(mids, dtype=float).reshape(-1, 3)
+    want = np.array([e.midpoint for e in manifest.edges], dtype=float).reshape(-1, 3)
+    model.tag_edge, moved_e = match_points("edge", edges, got, want, tol)
+
+    verts = [t for _, t in gmsh.model.getEntities(0)]
+    got = np.array([gmsh.model.getValue(0, t, []) for t in verts], dtype=float).reshape(-1, 3)
+    model.tag_vertex, moved_v = match_points("vertex", verts, got, pts, tol)
+
+    for what, n in (("faces", moved_f), ("edges", moved_e), ("vertices", moved_v)):
+        if n:
+            messages.append(f"{n} {what} of the BREP are not in manifest order in gmsh; matched by position")
+    model.face_tag = {i: t for t, i in model.tag_face.items()}
+    model.edge_tag = {i: t for t, i in model.tag_edge.items()}
+    model.vertex_tag = {i: t for t, i in model.tag_vertex.items()}
+
+    for t in edges:
+        _, down = gmsh.model.getAdjacencies(1, t)
+        model.curve_ends[t] = tuple(int(v) for v in down)
+    for t in faces:
+        _, down = gmsh.model.getAdjacencies(2, t)
+        model.face_curves[t] = [int(c) for c in down]
+        for c in down:
+            model.curve_faces.setdefault(int(c), []).append(t)
+    return model
+
+
+# ----------------------------------------------------------------------------- sizes
+def size_rule(manifest: Manifest, options: MeshOptions) -> tuple[float, str]:
+    """The global target element size and where it comes from."""
+    if options.size:
+        return float(options.size), "option"
+    rule = options.extra.get("size_rule", "manifest")
+    if isinstance(rule, (int, float)) and not isinstance(rule, bool):
+        return float(manifest.sizes.target_size) * float(rule), f"manifest x {rule}"
+    return float(manifest.sizes.target_size), "manifest"
+
+
+def face_sizes(model: Model, h: float) -> dict[int, float]:
+    """gmsh face tag -> target size: web strips min(h, strip height), other faces
+    scaled with the manifest's own per-face target."""
+    man = model.manifest
+    scale = h / float(man.sizes.target_size) if man.sizes.target_size else 1.0
+    out = {}
+    for tag, fi in model.tag_face.items():
+        f = man.face(fi)
+        if f.role == "web_strip":
+            heights = [
+                man.edge(model.tag_edge[c]).length
+                for c in model.face_curves[tag]
+                if "web_height" in man.edge(model.tag_edge[c]).roles
+            ]
+            strip = float(np.mean(heights)) if heights else f.target_size
+            out[tag] = min(h, strip)
+        else:
+            out[tag] = f.target_size * scale
+    return out
+
+
+# ----------------------------------------------------------------------------- constraints
+def _cycle(curves: list[int], ends: dict[int, tuple[int, ...]]):
+    """Order a single closed loop of curves; returns [(curve, start_vertex, end_vertex)] or None."""
+    if len(curves) < 3 or any(len(ends[c]) != 2 or ends[c][0] == ends[c][1] for c in curves):
+        return None
+    at = defaultdict(list)
+    for c in curves:
+        for v in ends[c]:
+            at[v].append(c)
+    if any(len(cs) != 2 for cs in at.values()):
+        return None
+    first = curves[0]
+    v0, v = ends[first]
+    out = [(first, v0, v)]
+    used = {first}
+    while v != v0:
+        nxt = [c for c in at[v] if c not in used]
+        if not nxt:
+            return None
+        c = nxt[0]
+        a, b = ends[c]
+        w = b if a == v else a
+        out.append((c, v, w))
+        used.add(c)
+        v = w
+    return out if len(out) == len(curves) else None
+
+
+@dataclass
+class Strip:
+    face: int  # gmsh tag
+    corners: list[int]
+    long_sides: tuple[list[int], list[int]]
+    height_sides: tuple[list[int], list[int]]
+
+
+def strip_layout(model: Model, tag: int, embedded: set) -> Strip | None:
+    """A web strip face as 4 sides: height, long, height, long (None when it is not one)."""
+    man = model.manifest
+    if embedded:
+        return None
+    cyc = _cycle(model.face_curves[tag], model.curve_ends)
+    if cyc is None:
+        return None
+    is_h = [("web_height" in man.edge(model.tag_edge[c]).roles) for c, _, _ in cyc]
+    n = len(cyc)
+    # rotate to the start of a run
+    starts = [i for i in range(n) if is_h[i] != is_h[i - 1]]
+    if len(starts) != 4:
+        return None
+    s = starts[0]
+    cyc = cyc[s:] + cyc[:s]
+    is_h = is_h[s:] + is_h[:s]
+    runs, cur = [], [0]
+    for i in range(1, n):
+        if is_h[i] == is_h[i - 1]:
+            cur.append(i)
+        else:
+            runs.append(cur)
+            cur = [i]
+    runs.append(cur)
+    if len(runs) != 4:
+        return None
+    corners = [cyc[r[0]][1] for r in runs]
+    sides = [[cyc[i][0] for i in r] for r in runs]
+    if is_h[runs[0][0]]:
+        hs, ls = (sides[0], sides[2]), (sides[1], sides[3])
+    else:
+        ls, hs = (sides[0], sides[2]), (sides[1], sides[3])
+    return Strip(tag, corners, ls, hs)
+
+
+def apply_constraints(model: Model, h: float, options: MeshOptions, messages: list[str], stats: dict) -> None:
+    import gmsh
+
+    man = model.manifest
+    extra = options.extra
+    # embedded sub-shapes
+    n_emb_e = n_emb_v = 0
+    embedded_in: dict[int, set] = {}
+    for f in man.faces:
+        ft = model.face_tag[f.index]
+        bnd = set(model.face_curves[ft])
+        ce = [model.edge_tag[e] for e in f.embedded_edges if model.edge_tag[e] not in bnd]
+        skipped = len(f.embedded_edges) - len(ce)
+        if skipped:
+            messages.append(f"face {f.index}: {skipped} embedded edge(s) are already on its boundary; not embedded again")
+        if ce:
+            gmsh.model.mesh.embed(1, ce, 2, ft)
+            n_emb_e += len(ce)
+        cv = [model.vertex_tag[v] for v in f.embedded_vertices]
+        if cv:
+            gmsh.model.mesh.embed(0, cv, 2, ft)
+            n_emb_v += len(cv)
+        if ce or cv:
+            embedded_in[ft] = set(ce) | {("v", v) for v in cv}
+    stats["embedded_edges"] = n_emb_e
+    stats["embedded_vertices"] = n_emb_v
+
+    fsize = face_sizes(model, h)
+    stats["face_size_min"] = float(min(fsize.values())) if fsize else None
+    # point sizes: the smallest target of the faces around (edges on their own: h)
+    vsize: dict[int, float] = {}
+    for ft, curves in model.face_curves.items():
+        for c in curves:
+            for v in model.curve_ends[c]:
+                vsize[v] = min(vsize.get(v, math.inf), fsize[ft])
+    for ft, items in embedded_in.items():
+        for it in items:
+            if isinstance(it, tuple):
+                vsize[it[1]] = min(vsize.get(it[1], math.inf), fsize[ft])
+            else:
+                for v in model.curve_ends[it]:
+                    vsize[v] = min(vsize.get(v, math.inf), fsize[ft])
+    for _, v in gmsh.model.getEntities(0):
+        gmsh.model.mesh.setSize([(0, v)], float(vsize.get(v, h)))
+
+    # exact divisions
+    count: dict[int, int] = {}
+    fixed: set[int] = set()
+    for e in man.edges:
+        if e.divisions:
+            c = model.edge_tag[e.index]
+            count[c] = int(e.divisions)
+            fixed.add(c)
+
+    # web strips: transfinite n x 1 strips with balanced long sides
+    strips: list[Strip] = []
+    if extra.get("transfinite_strips", True):
+        for f in man.faces:
+            if f.role != "web_strip":
+                continue
+            ft = model.face_tag[f.index]
+            s = strip_layout(model, ft, embedded_in.get(ft, set()))
+            if s is None:
+                continue
+            hsum = [sum(count.get(c, 0) for c in side) for side in s.height_sides]
+            if any(c not in fixed for side in s.height_sides for c in side) or hsum[0] != hsum[1]:
+                continue
+            strips.append(s)
+        length = {c: man.edge(model.tag_edge[c]).length for s in strips for side in s.long_sides for c in side}
+        csize: dict[int, float] = {}
+        for s in strips:
+            for side in s.long_sides:
+                for c in side:
+                    csize[c] = min(csize.get(c, math.inf), fsize[s.face])
+        for c, L in length.items():
+            if c not in fixed:
+                count[c] = max(1, int(round(L / csize[c])))
+        ok = _balance(strips, count, fixed, length)
+        structured = [s for s, good in zip(strips, ok) if good]
+        for s in structured:
+            for side in s.long_sides:
+                for c in side:
+                    fixed.add(c)
+        for c in sorted(fixed):
+            gmsh.model.mesh.setTransfiniteCurve(c, count[c] + 1)
+        for s in structured:
+            gmsh.model.mesh.setTransfiniteSurface(s.face, "Left", s.corners)
+        n_strip = sum(1 for f in man.faces if f.role == "web_strip")
+        stats["web_strips"] = n_strip
+        stats["web_strips_structured"] = len(structured)
+        unstructured = sorted(model.tag_face[s.face] for s, good in zip(strips, ok) if not good)
+        if unstructured:
+            messages.append(f"web strip faces whose long sides could not be balanced: {unstructured}")
+    else:
+        for c in sorted(fixed):
+            gmsh.model.mesh.setTransfiniteCurve(c, count[c] + 1)
+    stats["structured_faces"] = [model.tag_face[s.face] for s in strips]
+
+
+def _balance(strips: list[Strip], count: dict[int, int], fixed: set[int], length: dict[int, float]) -> list[bool]:
+    """Raise node counts until both long sides of every strip have the same number
+    of segments (counts only grow, so this ends); curves with fixed counts are not changed."""
+    for _ in range(200):
+        changed = False
+        for s in strips:
+            a, b = s.long_sides
+            na, nb = sum(count[c] for c in a), sum(count[c] for c in b)
+            if na == nb:
+                continue
+            short = a if na < nb else b
+            free = [c for c in short if c not in fixed]
+            if not free:
+                continue
+            for _ in range(abs(na - nb)):
+                c = max(free, key=lambda c: (length[c] / count[c], -c))
+                count[c] += 1
+            changed = True
+        if not changed:
+            break
+    return [sum(count[c] for c in s.long_sides[0]) == sum(count[c] for c in s.long_sides[1]) for s in strips]
+
+
+# ----------------------------------------------------------------------------- generation
+DEFAULTS_PP = {
+    "Mesh.Algorithm": 9,
+    "Mesh.RecombineAll": 1,
+    "Mesh.RecombinationAlgorithm": 0,
+    "Mesh.MeshSizeFromCurvature": 0,
+    "Mesh.MeshSizeExtendFromBoundary": 1,
+    "Mesh.MeshSizeFromPoints": 1,
+    "Mesh.Smoothing": 1,
+    "Mesh.Optimize": 0,
+    "Mesh.RecombineOptimizeTopology": 5,
+}
+
+
+def set_options(opts: dict) -> None:
+    import gmsh
+
+    for k, v in opts.items():
+        if isinstance(v, str):
+            gmsh.option.setString(k, v)
+        else:
+            gmsh.option.setNumber(k, float(v))
+
+
+def generate(opts: dict, h: float, messages: list[str], stats: dict, progress=None) -> None:
+    import gmsh
+
+    opts = dict(opts)
+    opts.setdefault("Mesh.MeshSizeMax", h)
+    set_options({k: v for k, v in opts.items() if "." in k})
+    t0 = time.perf_counter()
+    algo_1d = opts.pop("algorithm_1d", None)
+    if algo_1d is not None:
+        gmsh.option.setNumber("Mesh.Algorithm", algo_1d)
+    gmsh.model.mesh.generate(1)
+    if algo_1d is not None:
+        gmsh.option.setNumber("Mesh.Algorithm", opts["Mesh.Algorithm"])
+    stats["time_1d"] = time.perf_counter() - t0
+    if progress:
+        progress("mesh 2D", 0.4)
+    t0 = time.perf_counter()
+    try:
+        gmsh.model.mesh.generate(2)
+    except Exception as exc:
+        err = _one_line(exc)
+        rec = opts.get("Mesh.RecombinationAlgorithm", 0)
+        if rec not in (0, 1):
+            messages.append(f"full-quad recombination (RecombinationAlgorithm {rec}) failed: {err}; fell back to simple recombination")
+        else:
+            messages.append(f"2D meshing with {opts.get('Mesh.Algorithm')} failed: {err}; fell back to Packing of Parallelograms")
+            gmsh.option.setNumber("Mesh.Algorithm", 9)
+        gmsh.option.setNumber("Mesh.RecombinationAlgorithm", 0)
+        gmsh.model.mesh.clear()
+        gmsh.model.mesh.generate(1)
+        try:
+            gmsh.model.mesh.generate(2)
+        except Exception as exc2:
+            raise MeshingError(f"2D meshing failed: {_one_line(exc2)}") from None
+    stats["time_2d"] = time.perf_counter() - t0
+
+
+# ----------------------------------------------------------------------------- extraction
+def _plate_source(face) -> int | None:
+    for s in face.sources:
+        if s.kind == "plate":
+            return s.id
+    return face.sources[0].id if face.sources else None
+
+
+def extract(model: Model, stats: dict, messages: list[str]) -> ShellMesh:
+    import gmsh
+
+    man = model.manifest
+    ntags, coords, _ = gmsh.model.mesh.getNodes()
+    ntags = np.asarray(ntags, dtype=np.int64)
+    coords = np.asarray(coords, dtype=float).reshape(-1, 3)
+    # elements per face, in manifest face order
+    quads, trias, qface, tface = [], [], [], []
+    sicn = []
+    for f in man.faces:
+        ft = model.face_tag[f.index]
+        types, etags, enodes = gmsh.model.mesh.getElements(2, ft)
+        for typ, et, en in zip(types, etags, enodes):
+            en = np.asarray(en, dtype=np.int64)
+            if typ == 3:
+                quads.append(en.reshape(-1, 4))
+                qface.append(np.full(len(et), f.index, dtype=np.int64))
+            elif typ == 2:
+                trias.append(en.reshape(-1, 3))
+                tface.append(np.full(len(et), f.index, dtype=np.int64))
+            else:
+                raise MeshingError(f"face {f.index}: unexpected gmsh element type {typ}")
+            if len(et):
+                sicn.append(np.asarray(gmsh.model.mesh.getElementQualities(list(et), "minSICN")))
+    beams, bedge = [], []
+    rod_edges = sorted(e.index for e in man.edges if e.rod is not None)
+    for ei in rod_edges:
+        ct = model.edge_tag[ei]
+        types, etags, enodes = gmsh.model.mesh.getElements(1, ct)
+        for typ, et, en in zip(types, etags, enodes):
+            if typ == 1:
+                beams.append(np.asarray(en, dtype=np.int64).reshape(-1, 2))
+                bedge.append(np.full(len(et), ei, dtype=np.int64))
+    lines: dict[int, list[np.ndarray]] = defaultdict(list)
+    for e in man.edges:
+        if "imprint_line" not in e.roles:
+            continue
+        ids = [s.id for s in e.sources if s.kind == "line"]
+        if not ids:
+            continue
+        _, _, enodes = gmsh.model.mesh.getElements(1, model.edge_tag[e.index])
+        pairs = np.asarray(enodes[0], dtype=np.int64).reshape(-1, 2) if len(enodes) else np.zeros((0, 2), np.int64)
+        for lid in ids:
+            lines[lid].append(pairs)
+    points: dict[int, int] = {}
+    for v in man.vertices:
+        ids = [s.id for s in v.sources if s.kind == "response_point"]
+        if not ids:
+            continue
+        tags, _, _ = gmsh.model.mesh.getNodes(0, model.vertex_tag[v.index])
+        if len(tags) != 1:
+            raise MeshingError(f"vertex {v.index} (response point {ids[0]}) has no mesh node")
+        for pid in ids:
+            points[pid] = int(tags[0])
+
+    cat = lambda parts, k: np.concatenate(parts) if parts else np.zeros((0, k), dtype=np.int64)  # noqa: E731
+    q, t, b = cat(quads, 4), cat(trias, 3), cat(beams, 2)
+    qf, tf, be = cat(qface, 1).ravel(), cat(tface, 1).ravel(), cat(bedge, 1).ravel()
+
+    # compact numbering in gmsh node-tag order, used nodes only
+    used = np.unique(np.concatenate([q.ravel(), t.ravel(), b.ravel(), np.array(list(points.values()), dtype=np.int64)]))
+    order = np.argsort(ntags)
+    pos = np.searchsorted(ntags[order], used)
+    nodes = coords[order[pos]]
+    remap = lambda a: np.searchsorted(used, a).astype(np.int64)  # noqa: E731
+    q, t, b = remap(q), remap(t), remap(b)
+    points = {pid: int(np.searchsorted(used, tag)) for pid, tag in sorted(points.items())}
+    line_edges = {lid: remap(np.concatenate(parts)) for lid, parts in sorted(lines.items())}
+
+    _orient(model, nodes, q, qf, t, tf)
+
+    groups: list[Group] = []
+    gindex: dict[tuple, int] = {}
+
+    def group(kind, gid, thickness=None):
+        key = (kind, gid)
+        if key not in gindex:
+            gindex[key] = len(groups)
+            groups.append(Group(kind, gid, thickness))
+        return gindex[key]
+
+    face_group = {}
+    for f in sorted(man.faces, key=lambda f: (_plate_source(f) or 0, f.index)):
+        face_group[f.index] = group("plate", _plate_source(f), f.thickness)
+    edge_group = {ei: group("rod", man.edge(ei).rod) for ei in sorted(rod_edges, key=lambda i: (man.edge(i).rod, i))}
+    qg = np.array([face_group[i] for i in qf], dtype=np.int64)
+    tg = np.array([face_group[i] for i in tf], dtype=np.int64)
+    bg = np.array([edge_group[i] for i in be], dtype=np.int64)
+
+    if sicn:
+        s = np.concatenate(sicn)
+        stats["sicn_min"] = float(s.min())
+        stats["sicn_mean"] = float(s.mean())
+        stats["sicn_below_0.3"] = int(np.count_nonzero(s < 0.3))
+    stats.update(n_nodes=len(nodes), n_quads=len(q), n_trias=len(t), n_beams=len(b))
+    return ShellMesh(
+        nodes=nodes,
+        quads=q,
+        trias=t,
+        beams=b,
+        groups=groups,
+        quad_group=qg,
+        tria_group=tg,
+        beam_group=bg,
+        point_nodes=points,
+        quad_face=qf,
+        tria_face=tf,
+        beam_edge=be,
+        line_edges=line_edges,
+    )
+
+
+def _orient(model: Model, nodes, q, qf, t, tf) -> None:
+    """Flip elements so that each is counter-clockwise about its BREP face's normal."""
+    import gmsh
+
+    for conn, fidx in ((q, qf), (t, tf)):
+        if not len(conn):
+            continue
+        p = nodes[conn]
+        cen = p.mean(axis=1)
+        if conn.shape[1] == 4:
+            n_el = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
+        else:
+            n_el = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        ref = np.empty_like(n_el)
+        for fi in np.unique(fidx):
+            sel = np.nonzero(fidx == fi)[0]
+            ft = model.face_tag[int(fi)]
+            uv = gmsh.model.getParametrization(2, ft, cen[sel].ravel().tolist())
+            ref[sel] = np.asarray(gmsh.model.getNormal(ft, uv), dtype=float).reshape(-1, 3)
+        flip = np.einsum("ij,ij->i", n_el, ref) < 0
+        if np.any(flip):
+            conn[flip] = conn[flip][:, ::-1]
+
+
+# ----------------------------------------------------------------------------- the run
+def run(brep_path, manifest: Manifest, options: MeshOptions | None, defaults: dict, backend: str) -> MeshResult:
+    options = options or MeshOptions()
+    progress = options.progress
+    messages: list[str] = []
+    stats: dict = {"backend": backend}
+    t_all = time.perf_counter()
+    with Session(options.threads) as session:
+        if progress:
+            progress("import", 0.0)
+        t0 = time.perf_counter()
+        import_brep(brep_path)
+        model = match_entities(manifest, messages)
+        stats["time_import"] = time.perf_counter() - t0
+        h, source = size_rule(manifest, options)
+        stats["size"] = h
+        stats["size_source"] = source
+        if progress:
+            progress("constraints", 0.1)
+        t0 = time.perf_counter()
+        apply_constraints(model, h, options, messages, stats)
+        stats["time_constraints"] = time.perf_counter() - t0
+        opts = dict(defaults)
+        opts.update({k: v for k, v in options.extra.items() if "." in k or k == "algorithm_1d"})
+        stats["gmsh_options"] = dict(sorted(opts.items()))
+        if progress:
+            progress("mesh 1D", 0.2)
+        generate(opts, h, messages, stats, progress)
+        if progress:
+            progress("extract", 0.9)
+        t0 = time.perf_counter()
+        mesh = extract(model, stats, messages)
+        stats["time_extract"] = time.perf_counter() - t0
+        errors = [m for m in session.log() if m.startswith("Error")]
+        messages.extend(_one_line(m) for m in errors[:5])
+    stats["time_total"] = time.perf_counter() - t_all
+    if progress:
+        progress("done", 1.0)
+    return MeshResult(mesh=mesh, stats=stats, messages=messages, backend=backend)

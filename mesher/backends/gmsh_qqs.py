@@ -1,0 +1,13 @@
+"""gmsh-qqs: gmsh's quasi-structured quad algorithm (Mesh.Algorithm 11), with the
+same import and constraints as gmsh-pp (for comparison: all quads, but finer)."""
+from __future__ import annotations
+
+from . import MeshOptions, MeshResult
+from ._gmsh import DEFAULTS_PP, run
+
+DEFAULTS = dict(DEFAULTS_PP)
+DEFAULTS.update({"Mesh.Algorithm": 11, "Mesh.RecombineAll": 1})
+
+
+def mesh(brep_path, manifest, options: MeshOptions | None = None) -> MeshResult:
+    return run(brep_path, manifest, options, DEFAULTS, "gmsh-qqs")
