@@ -204,17 +204,21 @@ def match_entities(manifest: Manifest, messages: list[str]) -> Model:
 
 
 # ----------------------------------------------------------------------------- sizes
+SIZE_FACTOR = 1.25
+"""Global size = manifest target x this (the manifest's target is the legacy
+DistancesForMeshSize max; structured faces and strips keep elements near it)."""
+
 def size_rule(manifest: Manifest, options: MeshOptions) -> tuple[float, str]:
     """The global target element size and where it comes from."""
     if options.size:
         return float(options.size), "option"
-    rule = options.extra.get("size_rule", "manifest")
+    rule = options.extra.get("size_rule", SIZE_FACTOR)
     if isinstance(rule, (int, float)) and not isinstance(rule, bool):
-        return float(manifest.sizes.target_size) * float(rule), f"manifest x {rule}"
-    return float(manifest.sizes.target_size), "manifest"
+        return float(manifest.sizes.target_size) * float(rule), f"manifest target x {rule}"
+    return float(manifest.sizes.target_size), "manifest target"
 
 
-def face_sizes(model: Model, h: float) -> dict[int, float]:
+def face_sizes(model: Model, h: float, strip_aspect: float = 1.0) -> dict[int, float]:
     """gmsh face tag -> target size: web strips min(h, strip height), other faces
     scaled with the manifest's own per-face target."""
     man = model.manifest
@@ -229,7 +233,7 @@ def face_sizes(model: Model, h: float) -> dict[int, float]:
                 if "web_height" in man.edge(model.tag_edge[c]).roles
             ]
             strip = float(np.mean(heights)) if heights else f.target_size
-            out[tag] = min(h, strip)
+            out[tag] = min(h, strip_aspect * strip)
         else:
             out[tag] = f.target_size * scale
     return out
@@ -265,45 +269,63 @@ def _cycle(curves: list[int], ends: dict[int, tuple[int, ...]]):
 
 @dataclass
 class Strip:
+    """A face meshed as a transfinite (structured) quad patch."""
+
     face: int  # gmsh tag
     corners: list[int]
     long_sides: tuple[list[int], list[int]]
     height_sides: tuple[list[int], list[int]]
 
 
-def strip_layout(model: Model, tag: int, embedded: set) -> Strip | None:
-    """A web strip face as 4 sides: height, long, height, long (None when it is not one)."""
+def _tangents(c: int, ends: tuple[int, ...]):
+    """Unit tangents of curve c at its first and last vertex (pointing along the curve)."""
+    import gmsh
+
+    lo, hi = gmsh.model.getParametrizationBounds(1, c)
+    d = np.asarray(gmsh.model.getDerivative(1, c, [lo[0], hi[0]]), dtype=float).reshape(2, 3)
+    n = np.linalg.norm(d, axis=1)
+    if np.any(n == 0):
+        return None
+    return d[0] / n[0], d[1] / n[1]
+
+
+def face_layout(model: Model, tag: int, embedded: set, corner_angle: float = 30.0) -> Strip | None:
+    """A single-loop face with exactly 4 corners (turning angle > corner_angle degrees),
+    as 4 sides; for web strips the sides alternate height, long."""
     man = model.manifest
     if embedded:
         return None
     cyc = _cycle(model.face_curves[tag], model.curve_ends)
     if cyc is None:
         return None
-    is_h = [("web_height" in man.edge(model.tag_edge[c]).roles) for c, _, _ in cyc]
+    tang = []
+    for c, a, b in cyc:
+        t = _tangents(c, model.curve_ends[c])
+        if t is None:
+            return None
+        t0, t1 = t
+        if model.curve_ends[c][0] != a:  # walked backwards
+            t0, t1 = -t1, -t0
+        tang.append((t0, t1))
     n = len(cyc)
-    # rotate to the start of a run
-    starts = [i for i in range(n) if is_h[i] != is_h[i - 1]]
+    cos_lim = math.cos(math.radians(corner_angle))
+    # vertex between cyc[i-1] and cyc[i] is a corner when the direction turns enough
+    is_corner = [float(np.dot(tang[i - 1][1], tang[i][0])) < cos_lim for i in range(n)]
+    starts = [i for i in range(n) if is_corner[i]]
     if len(starts) != 4:
         return None
-    s = starts[0]
-    cyc = cyc[s:] + cyc[:s]
-    is_h = is_h[s:] + is_h[:s]
-    runs, cur = [], [0]
-    for i in range(1, n):
-        if is_h[i] == is_h[i - 1]:
-            cur.append(i)
-        else:
-            runs.append(cur)
-            cur = [i]
-    runs.append(cur)
-    if len(runs) != 4:
-        return None
-    corners = [cyc[r[0]][1] for r in runs]
-    sides = [[cyc[i][0] for i in r] for r in runs]
-    if is_h[runs[0][0]]:
-        hs, ls = (sides[0], sides[2]), (sides[1], sides[3])
-    else:
+    sides = []
+    for k in range(4):
+        i, j = starts[k], starts[(k + 1) % 4]
+        idx = list(range(i, j)) if j > i else list(range(i, n)) + list(range(0, j))
+        sides.append([cyc[m][0] for m in idx])
+    corners = [cyc[i][1] for i in starts]
+    def height(side):
+        return all("web_height" in man.edge(model.tag_edge[c]).roles for c in side)
+    if height(sides[1]) and height(sides[3]) and not (height(sides[0]) and height(sides[2])):
         ls, hs = (sides[0], sides[2]), (sides[1], sides[3])
+    else:
+        hs, ls = (sides[0], sides[2]), (sides[1], sides[3])
     return Strip(tag, corners, ls, hs)
 
 
@@ -334,7 +356,7 @@ def apply_constraints(model: Model, h: float, options: MeshOptions, messages: li
     stats["embedded_edges"] = n_emb_e
     stats["embedded_vertices"] = n_emb_v
 
-    fsize = face_sizes(model, h)
+    fsize = face_sizes(model, h, float(extra.get("strip_aspect", STRIP_ASPECT)))
     stats["face_size_min"] = float(min(fsize.values())) if fsize else None
     # point sizes: the smallest target of the faces around (edges on their own: h)
     vsize: dict[int, float] = {}
@@ -361,76 +383,174 @@ def apply_constraints(model: Model, h: float, options: MeshOptions, messages: li
             count[c] = int(e.divisions)
             fixed.add(c)
 
-    # web strips: transfinite n x 1 strips with balanced long sides
-    strips: list[Strip] = []
-    if extra.get("transfinite_strips", True):
+    # structured faces: web strips (n x 1 quads) and, optionally, every other 4-cornered face
+    mode = extra.get("transfinite", "all")  # "none" | "strips" | "all"
+    angle = float(extra.get("corner_angle", 30.0))
+    patches: list[Strip] = []
+    if mode != "none":
         for f in man.faces:
-            if f.role != "web_strip":
+            if f.role != "web_strip" and mode != "all":
                 continue
             ft = model.face_tag[f.index]
-            s = strip_layout(model, ft, embedded_in.get(ft, set()))
+            s = face_layout(model, ft, embedded_in.get(ft, set()), angle)
             if s is None:
                 continue
-            hsum = [sum(count.get(c, 0) for c in side) for side in s.height_sides]
-            if any(c not in fixed for side in s.height_sides for c in side) or hsum[0] != hsum[1]:
-                continue
-            strips.append(s)
-        length = {c: man.edge(model.tag_edge[c]).length for s in strips for side in s.long_sides for c in side}
-        csize: dict[int, float] = {}
-        for s in strips:
-            for side in s.long_sides:
-                for c in side:
-                    csize[c] = min(csize.get(c, math.inf), fsize[s.face])
-        for c, L in length.items():
-            if c not in fixed:
-                count[c] = max(1, int(round(L / csize[c])))
-        ok = _balance(strips, count, fixed, length)
-        structured = [s for s, good in zip(strips, ok) if good]
-        for s in structured:
-            for side in s.long_sides:
-                for c in side:
-                    fixed.add(c)
-        for c in sorted(fixed):
-            gmsh.model.mesh.setTransfiniteCurve(c, count[c] + 1)
-        for s in structured:
-            gmsh.model.mesh.setTransfiniteSurface(s.face, "Left", s.corners)
-        n_strip = sum(1 for f in man.faces if f.role == "web_strip")
-        stats["web_strips"] = n_strip
-        stats["web_strips_structured"] = len(structured)
-        unstructured = sorted(model.tag_face[s.face] for s, good in zip(strips, ok) if not good)
-        if unstructured:
-            messages.append(f"web strip faces whose long sides could not be balanced: {unstructured}")
-    else:
-        for c in sorted(fixed):
-            gmsh.model.mesh.setTransfiniteCurve(c, count[c] + 1)
-    stats["structured_faces"] = [model.tag_face[s.face] for s in strips]
+            patches.append(s)
+    length: dict[int, float] = {}
+    for s in patches:
+        for side in s.long_sides + s.height_sides:
+            for c in side:
+                length[c] = man.edge(model.tag_edge[c]).length
+    natural: dict[int, float] = {}
+    for c, L in length.items():
+        csize = min(fsize[ft] for ft in model.curve_faces.get(c, [])) if model.curve_faces.get(c) else h
+        natural[c] = L / csize
+    limit = float(extra.get("inflation_limit", 1.5))
+    skew = float(extra.get("skew_limit", 20.0))
+    dropped: list[int] = []
+    for _ in range(50):
+        ok, culprits = _solve_counts(patches, count, fixed, natural, limit, length, skew)
+        if not culprits:
+            break
+        nonstrip = [s for s in culprits if man.face(model.tag_face[s.face]).role != "web_strip"]
+        drop = nonstrip or culprits
+        dropped.extend(model.tag_face[s.face] for s in drop)
+        ids = {id(s) for s in drop}
+        patches = [s for s in patches if id(s) not in ids]
+    stats["structured_dropped"] = sorted(dropped)
+    structured = [s for s, good in zip(patches, ok) if good]
+    for s in structured:
+        for side in s.long_sides + s.height_sides:
+            fixed.update(side)
+    for c in sorted(fixed):
+        gmsh.model.mesh.setTransfiniteCurve(c, count[c] + 1)
+    for s in structured:
+        gmsh.model.mesh.setTransfiniteSurface(s.face, "Left", s.corners)
+        gmsh.model.mesh.setRecombine(2, s.face)
+    strips = [f.index for f in man.faces if f.role == "web_strip"]
+    done = {model.tag_face[s.face] for s in structured}
+    stats["web_strips"] = len(strips)
+    stats["web_strips_structured"] = sum(1 for i in strips if i in done)
+    stats["faces_structured"] = len(done)
+    failed = sorted(model.tag_face[s.face] for s, good in zip(patches, ok) if not good)
+    if failed:
+        messages.append(f"faces whose opposite sides could not be given equal node counts: {failed}")
 
 
-def _balance(strips: list[Strip], count: dict[int, int], fixed: set[int], length: dict[int, float]) -> list[bool]:
-    """Raise node counts until both long sides of every strip have the same number
-    of segments (counts only grow, so this ends); curves with fixed counts are not changed."""
+def _solve_counts(patches: list[Strip], count: dict[int, int], fixed: set[int], natural: dict[int, float],
+                 limit: float, length: dict[int, float] | None = None, skew_deg: float = 20.0):
+    """Node counts (segments per curve, written into `count`) such that opposite sides of
+    every patch have the same number of segments.
+
+    Opposite sides made of one curve each tie those curves into one class (same count);
+    sides of several curves give sum constraints, met by raising the counts of the
+    shorter side's classes. Returns (ok per patch, patches to drop because they
+    inflate a class beyond `limit` x its natural count)."""
+    parent: dict[int, int] = {}
+
+    def find(c):
+        parent.setdefault(c, c)
+        while parent[c] != c:
+            parent[c] = parent[parent[c]]
+            c = parent[c]
+        return c
+
+    def pairs(s):
+        return (s.long_sides, s.height_sides)
+
+    for s in patches:
+        for side in s.long_sides + s.height_sides:
+            for c in side:
+                find(c)
+        for a, b in pairs(s):
+            if len(a) == 1 and len(b) == 1:
+                ra, rb = find(a[0]), find(b[0])
+                if ra != rb:
+                    parent[max(ra, rb)] = min(ra, rb)
+    members: dict[int, list[int]] = defaultdict(list)
+    for c in sorted(parent):
+        members[find(c)].append(c)
+    ccount: dict[int, int] = {}
+    cnat: dict[int, float] = {}
+    cfixed: set[int] = set()
+    conflict: set[int] = set()
+    for r, cs in members.items():
+        fx = {count[c] for c in cs if c in fixed}
+        if len(fx) > 1:
+            conflict.add(r)
+        if fx:
+            ccount[r] = max(fx)
+            cfixed.add(r)
+        else:
+            ccount[r] = max(1, int(round(max(natural.get(c, 1.0) for c in cs))))
+        cnat[r] = max(1.0, max(natural.get(c, 1.0) for c in cs))
+    multi = [(s, a, b) for s in patches for a, b in pairs(s) if not (len(a) == 1 and len(b) == 1)]
     for _ in range(200):
         changed = False
-        for s in strips:
-            a, b = s.long_sides
-            na, nb = sum(count[c] for c in a), sum(count[c] for c in b)
+        for s, a, b in multi:
+            na = sum(ccount[find(c)] for c in a)
+            nb = sum(ccount[find(c)] for c in b)
             if na == nb:
                 continue
             short = a if na < nb else b
-            free = [c for c in short if c not in fixed]
+            free = sorted({find(c) for c in short} - cfixed)
             if not free:
                 continue
             for _ in range(abs(na - nb)):
-                c = max(free, key=lambda c: (length[c] / count[c], -c))
-                count[c] += 1
+                r = max(free, key=lambda r: (cnat[r] / ccount[r], -r))
+                ccount[r] += 1
             changed = True
         if not changed:
             break
-    return [sum(count[c] for c in s.long_sides[0]) == sum(count[c] for c in s.long_sides[1]) for s in strips]
+    inflated = {r for r in ccount if r not in cfixed and ccount[r] > limit * cnat[r] + 1}
+    culprits = [s for s, a, b in multi if any(find(c) in inflated for c in a + b)]
+    seen = set()
+    culprits = [s for s in culprits if not (id(s) in seen or seen.add(id(s)))]
+    for c in parent:
+        count[c] = ccount[find(c)]
+    ok = []
+    tan_lim = math.tan(math.radians(skew_deg))
+    for s in patches:
+        good = all(sum(count[c] for c in a) == sum(count[c] for c in b) for a, b in pairs(s))
+        good = good and not any(find(c) in conflict for side in s.long_sides + s.height_sides for c in side)
+        ok.append(good)
+        if good and length is not None and id(s) not in seen:
+            for (a, b), (p, q) in ((s.long_sides, s.height_sides), (s.height_sides, s.long_sides)):
+                width = 0.5 * (sum(length[c] for c in p) + sum(length[c] for c in q))
+                dev = _side_offset(a, b, count, length)
+                if dev > tan_lim * width + 1e-9:
+                    culprits.append(s)
+                    seen.add(id(s))
+                    break
+    return ok, culprits
+
+
+def _side_offset(a: list[int], b: list[int], count: dict[int, int], length: dict[int, float]) -> float:
+    """Largest offset (length units) between the i-th nodes of two opposite sides when
+    both are laid along their mean length (b runs the other way round the loop)."""
+    def positions(side):
+        pos = [0.0]
+        for c in side:
+            step = length[c] / count[c]
+            base = pos[-1]
+            pos.extend([base + step * (k + 1) for k in range(count[c])])
+        arr = np.array(pos)
+        return arr / arr[-1] if arr[-1] > 0 else arr
+    fa = positions(a)
+    fb = positions(b)[::-1]
+    fb = 1.0 - fb
+    if len(fa) != len(fb):
+        return math.inf
+    mean = 0.5 * (sum(length[c] for c in a) + sum(length[c] for c in b))
+    return float(np.max(np.abs(fa - fb))) * mean
 
 
 # ----------------------------------------------------------------------------- generation
+STRIP_ASPECT = 2.5
+"""Web strip elements are up to this many strip heights long (aspect ratio <= 3 is the rule)."""
+
 DEFAULTS_PP = {
+    "algorithm_1d": 6,
     "Mesh.Algorithm": 9,
     "Mesh.RecombineAll": 1,
     "Mesh.RecombinationAlgorithm": 0,

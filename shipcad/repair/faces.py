@@ -44,13 +44,42 @@ class Piece:
     thickness: float | None = None
     web: int | None = None
     strip_heights: tuple[float, ...] = ()
-    split_height: float = 0.0
-    """For a web band: signed distance of the band's own split line from the web's bottom."""
+    legacy_strips: tuple[int, ...] = ()
+    """Legacy input: the ids of the strips, bottom to top, that a web not re-split keeps."""
     frame: tuple | None = None
     opening_wires: list = field(default_factory=list)
     short_edges: list = field(default_factory=list)
     """Edges across the web height (one strip each): meshed with exactly one element."""
     source_plates: tuple[int, ...] = ()
+    original: TopoDS_Shape | None = None
+    """For a web: its whole face before the local split into strips."""
+    local: object | None = None
+    """For a web: the local split's history (a FuseOutput)."""
+    faces: list = field(default_factory=list)
+    """For a web: its strip faces (what `shape` holds)."""
+    split_edges: list = field(default_factory=list)
+    stiffener_edges: list = field(default_factory=list)
+
+    @property
+    def own_faces(self) -> list:
+        return self.faces if self.faces else [self.shape]
+
+    @property
+    def built_face(self):
+        """The face as built, before any split (edges of it are traced through history)."""
+        return self.original if self.original is not None else self.shape
+
+
+def compound_of(shapes):
+    from OCP.BRep import BRep_Builder
+    from OCP.TopoDS import TopoDS_Compound
+
+    builder = BRep_Builder()
+    comp = TopoDS_Compound()
+    builder.MakeCompound(comp)
+    for s in shapes:
+        builder.Add(comp, s)
+    return comp
 
 
 def pnt(p) -> gp_Pnt:

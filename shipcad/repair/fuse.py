@@ -15,7 +15,11 @@ from OCP.BRepTools import BRepTools
 from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_INTERNAL, TopAbs_VERTEX
 from OCP.TopExp import TopExp, TopExp_Explorer
 from OCP.TopoDS import TopoDS, TopoDS_Compound, TopoDS_Shape
-from OCP.TopTools import TopTools_IndexedDataMapOfShapeListOfShape, TopTools_IndexedMapOfShape
+from OCP.TopTools import (
+    TopTools_IndexedDataMapOfShapeListOfShape,
+    TopTools_IndexedMapOfShape,
+    TopTools_ListOfShape,
+)
 
 from ..errors import GeometryError
 from .faces import Piece
@@ -27,6 +31,12 @@ class FuseOutput:
     result: TopoDS_Shape
     warnings: list[str] = field(default_factory=list)
 
+    def images_through(self, local: "FuseOutput | None", shape: TopoDS_Shape) -> list[TopoDS_Shape]:
+        """Images of `shape` through a local operation first (if any), then this one."""
+        if local is None:
+            return self.images(shape)
+        return [image for mid in local.images(shape) for image in self.images(mid)]
+
     def images(self, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
         """What `shape` (an argument or any of its sub-shapes) became in the result."""
         if self.builder is None:  # a single argument: nothing to fuse it with
@@ -36,15 +46,19 @@ class FuseOutput:
         modified = self.builder.Modified(shape)
         if modified.Size() == 0:
             return [shape]
-        return list(modified)
+        return to_list(modified)
 
 
 def general_fuse(pieces: list[Piece], fuzzy: float, parallel: bool = True) -> FuseOutput:
-    if len(pieces) < 2:
-        return FuseOutput(None, compound([p.shape for p in pieces]))
+    return general_fuse_shapes([p.shape for p in pieces], fuzzy, parallel)
+
+
+def general_fuse_shapes(shapes: list[TopoDS_Shape], fuzzy: float, parallel: bool = True) -> FuseOutput:
+    if len(shapes) < 2:
+        return FuseOutput(None, compound(shapes))
     builder = BOPAlgo_Builder()
-    for piece in pieces:
-        builder.AddArgument(piece.shape)
+    for shape in shapes:
+        builder.AddArgument(shape)
     builder.SetFuzzyValue(fuzzy)
     builder.SetNonDestructive(True)
     builder.SetRunParallel(parallel)
@@ -52,7 +66,7 @@ def general_fuse(pieces: list[Piece], fuzzy: float, parallel: bool = True) -> Fu
     builder.SetToFillHistory(True)
     builder.Perform()
     if builder.HasErrors():
-        raise GeometryError(f"the general fuse of {len(pieces)} shapes failed: {_report_text(builder, errors=True)}")
+        raise GeometryError(f"the general fuse of {len(shapes)} shapes failed: {_report_text(builder, errors=True)}")
     warnings = []
     if builder.HasWarnings():
         warnings.append(f"general fuse: {_report_text(builder, errors=False)}")
@@ -68,6 +82,16 @@ def _report_text(builder, errors: bool) -> str:
     for alert in report.GetAlerts(gravity):
         names.append(alert.GetMessageKey())
     return ", ".join(sorted(set(names))) or "no detail"
+
+
+def to_list(shapes: TopTools_ListOfShape) -> list[TopoDS_Shape]:
+    """A TopTools list as a Python list (pybind's own iteration of it is very slow)."""
+    copy = TopTools_ListOfShape(shapes)
+    out = []
+    while not copy.IsEmpty():
+        out.append(copy.First())
+        copy.RemoveFirst()
+    return out
 
 
 def shape_map(shape: TopoDS_Shape, kind) -> TopTools_IndexedMapOfShape:
@@ -131,5 +155,5 @@ def outer_and_inner_edges(face: TopoDS_Shape) -> tuple[list, list]:
 
 __all__ = [
     "FuseOutput", "general_fuse", "shape_map", "ancestors", "compound", "sub_shapes", "internal_edges",
-    "internal_vertices", "outer_and_inner_edges", "TopAbs_EDGE", "TopAbs_FACE", "TopAbs_VERTEX",
+    "internal_vertices", "outer_and_inner_edges", "to_list", "TopAbs_EDGE", "TopAbs_FACE", "TopAbs_VERTEX",
 ]

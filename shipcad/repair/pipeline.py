@@ -48,6 +48,7 @@ from .fuse import (
     outer_and_inner_edges,
     shape_map,
     sub_shapes,
+    to_list,
 )
 from .snap import Fix, snap
 from .webs import web_parameters, web_pieces, oriented_corners
@@ -275,7 +276,7 @@ def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts):
     for piece in pieces:
         if piece.kind != "face":
             continue
-        images = fused.images(piece.shape)
+        images = [image for own in piece.own_faces for image in fused.images(own)]
         if not images:
             warnings.append(f"{piece.entity[0]} {piece.entity[1]}: lost in the fuse (cut away entirely)")
         for image in images:
@@ -290,16 +291,11 @@ def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts):
                           "distance": 0.0, "detail": "overlapping plates became one shared face"})
         first = f.pieces[0]
         if first.role == "web_strip":
-            if len(first.strips) == 1:
-                f.strip = first.strips[0]
-            else:
-                corners = np.array([model.points[c].xyz for c in model.plates[first.web].corners], dtype=float)
-                c, _ = oriented_corners(corners)
-                _, centroid = _props(f.shape, True)
-                t = web_parameters(c, np.array([centroid]))[0, 1]
-                fractions = layouts[first.web].fractions
-                split = fractions[first.strips[0] - 1]
-                f.strip = first.strips[0] if t < split else first.strips[1]
+            corners = np.array([model.points[c].xyz for c in model.plates[first.web].corners], dtype=float)
+            c, _ = oriented_corners(corners)
+            _, centroid = _props(f.shape, True)
+            t = web_parameters(c, np.array([centroid]))[0, 1]
+            f.strip = 1 + int(np.searchsorted(np.array(layouts[first.web].fractions), t))
 
     # the faces' meshing order: web strips, then regular faces by descending eta, warped last
     entries = []
@@ -363,8 +359,8 @@ def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts):
     edge_divisions: dict[int, int] = {}
     edge_rod: dict[int, int] = {}
 
-    def mark(shape, role, source=None, divisions=None, rod=None):
-        for image in fused.images(shape):
+    def mark(shape, role, source=None, divisions=None, rod=None, local=None):
+        for image in fused.images_through(local, shape):
             i = emap.FindIndex(image)
             if i == 0:
                 continue
@@ -379,23 +375,23 @@ def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts):
     for piece in pieces:
         kind, ident = piece.entity
         if piece.kind == "face":
-            outer, inner = outer_and_inner_edges(piece.shape)
+            outer, inner = outer_and_inner_edges(piece.built_face)
             for e in outer:
-                mark(e, "plate_boundary", Source("plate", ident))
+                mark(e, "plate_boundary", Source("plate", ident), local=piece.local)
             for e in inner:
-                mark(e, "opening", Source("plate", ident))
+                mark(e, "opening", Source("plate", ident), local=piece.local)
             if piece.role == "web_strip":
-                for e in _edges_matching(piece.shape, piece.short_edges):
-                    mark(e, "web_height", Source("plate", ident), divisions=1)
+                for e in _edges_matching(piece.built_face, piece.short_edges):
+                    mark(e, "web_height", Source("plate", ident), divisions=1, local=piece.local)
+                for e in piece.split_edges:
+                    mark(e, "web_strip_boundary", Source("plate", ident), local=piece.local)
+                for e in piece.stiffener_edges:
+                    mark(e, "virtual_stiffener", Source("plate", ident), divisions=1, local=piece.local)
+                    mark(e, "web_height", local=piece.local)
         elif piece.kind == "rod":
             mark(piece.shape, "rod", Source("rod", ident), rod=ident)
         elif piece.kind == "line":
             mark(piece.shape, "imprint_line", Source("line", ident))
-        elif piece.kind == "web_split":
-            mark(piece.shape, "web_strip_boundary", Source("plate", ident))
-        elif piece.kind == "virtual_stiffener":
-            mark(piece.shape, "virtual_stiffener", Source("plate", ident), divisions=1)
-            mark(piece.shape, "web_height")
 
     # long edges shared by two strips of the same web
     edge_faces = ancestors(final, TopAbs_EDGE, TopAbs_FACE)
@@ -409,7 +405,7 @@ def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts):
         key = emap.FindKey(i)
         if not edge_faces.Contains(key):
             continue
-        webs = [strip_of_face.get(fmap.FindIndex(face)) for face in edge_faces.FindFromKey(key)]
+        webs = [strip_of_face.get(fmap.FindIndex(face)) for face in to_list(edge_faces.FindFromKey(key))]
         webs = [w for w in webs if w is not None]
         if len({w[0] for w in webs}) == 1 and len({w[1] for w in webs}) == 2:
             edge_roles.setdefault(i, set()).add("web_strip_boundary")
@@ -421,7 +417,11 @@ def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts):
         index = fmap.FindIndex(f.shape)
         first = f.pieces[0]
         sources = []
+        if first.role == "web_strip" and first.legacy_strips:
+            sources.append(Source("plate", first.legacy_strips[f.strip - 1]))
         for piece in f.pieces:
+            if piece.legacy_strips:
+                continue  # the strip's own legacy id stands for this web
             for p in piece.source_plates:
                 if Source("plate", p) not in sources:
                     sources.append(Source("plate", p))
@@ -500,7 +500,7 @@ def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts):
         key = emap.FindKey(i)
         if not edge_faces.Contains(key):
             continue
-        adjacent = [fmap.FindIndex(face) for face in edge_faces.FindFromKey(key)]
+        adjacent = [fmap.FindIndex(face) for face in to_list(edge_faces.FindFromKey(key))]
         unique = sorted(set(adjacent))
         if len(unique) == 1:
             free_edges += 1 if "opening" not in edge_roles.get(i, ()) else 0

@@ -155,48 +155,34 @@ def _virtual_stiffeners(st: list[np.ndarray], margin: float, min_gap: float) -> 
 
 
 def web_pieces(plate: Plate, corners: np.ndarray, thickness: float, n: int, tolerance: float) -> tuple[list[Piece], WebLayout]:
-    """The strips (and middle band with openings) of a web, its split line and virtual stiffeners."""
+    """A web as one argument of the general fuse: its face (with openings) already split
+    into strips by its n-1 split lines and its virtual stiffeners.
+
+    The split is a small exact fuse of the web's own shapes (our construction, no
+    tolerance); the strips then enter the one general fuse as one compound sharing
+    their edges, so the big fuse never compares a web's strips with each other.
+    """
     from ..geom import local_frame
+    from .faces import compound_of
+    from .fuse import general_fuse_shapes
 
     frame = local_frame(corners)  # the openings' frame follows the input corner order
     c, _ = oriented_corners(corners)
     holes_3d = opening_points_3d(corners, frame, plate)
     lay = layout(c, holes_3d, n, tolerance, plate.id)
-    f = (0.0,) + lay.fractions + (1.0,)
-    entity = ("plate", plate.id)
-    pieces: list[Piece] = []
     legacy = plate.legacy_strips if (len(plate.legacy_strips) == n and not lay.resplit) else ()
-    heights = tuple(r * lay.height for r in lay.ratios)
-
-    def quad(t0, t1):
-        return np.array([web_point(c, 0, t0), web_point(c, 1, t0), web_point(c, 1, t1), web_point(c, 0, t1)])
-
-    def strip_piece(k0, k1, face, wires=(), split=0.0):
-        q = quad(f[k0], f[k1])
-        source = (legacy[k0],) if legacy and k1 == k0 + 1 else (plate.id,)
-        return Piece(
-            face, "face", entity, "web_strip", strips=tuple(range(k0 + 1, k1 + 1)), thickness=thickness,
-            web=plate.id, strip_heights=heights, split_height=split, frame=frame, opening_wires=list(wires),
-            short_edges=[(q[1], q[2]), (q[3], q[0])], source_plates=source,
-        )
-
-    if not lay.resplit:
-        for k in range(n):
-            pieces.append(strip_piece(k, k + 1, polygon_face(quad(f[k], f[k + 1]))))
-        return pieces, lay
-    m = n // 2
     wires = [opening_wire(o, frame) for o in plate.openings]
-    for k in range(n):
-        if k == m - 1:
-            band = polygon_face(quad(f[m - 1], f[m + 1]), [w.Reversed() for w in wires])
-            pieces.append(strip_piece(m - 1, m + 1, band, wires))
-            split = (web_point(c, 0, f[m]), web_point(c, 1, f[m]))
-            pieces.append(Piece(edge(*split), "web_split", entity, web=plate.id, source_plates=(plate.id,)))
-        elif k == m:
-            continue
-        else:
-            pieces.append(strip_piece(k, k + 1, polygon_face(quad(f[k], f[k + 1]))))
-    for s in lay.stiffeners:
-        a, b = web_point(c, s, 0.0), web_point(c, s, 1.0)
-        pieces.append(Piece(edge(a, b), "virtual_stiffener", entity, web=plate.id, source_plates=(plate.id,)))
-    return pieces, lay
+    outline = np.array([web_point(c, 0, 0), web_point(c, 1, 0), web_point(c, 1, 1), web_point(c, 0, 1)])
+    face = polygon_face(outline, [w.Reversed() for w in wires])
+    splits = [edge(web_point(c, 0, f), web_point(c, 1, f)) for f in lay.fractions]
+    stiffeners = [edge(web_point(c, s, 0.0), web_point(c, s, 1.0)) for s in lay.stiffeners]
+    local = general_fuse_shapes([face] + splits + stiffeners, 0.0, parallel=False)
+    strips = local.images(face)
+    piece = Piece(
+        compound_of(strips), "face", ("plate", plate.id), "web_strip", strips=tuple(range(1, n + 1)),
+        thickness=thickness, web=plate.id, strip_heights=tuple(r * lay.height for r in lay.ratios), frame=frame,
+        opening_wires=wires, short_edges=[(outline[1], outline[2]), (outline[3], outline[0])],
+        source_plates=(plate.id,), legacy_strips=legacy, original=face, local=local, faces=strips,
+        split_edges=splits, stiffener_edges=stiffeners,
+    )
+    return [piece], lay
