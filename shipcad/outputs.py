@@ -53,6 +53,15 @@ def write_brep(path: Path, shape) -> None:
             raise GeometryError(f"cannot write {path}")
 
 
+def _quiet_kernel_messages() -> None:
+    """OCCT's STEP writer prints transfer statistics on stdout; results go there."""
+    from OCP.Message import Message, Message_Gravity
+
+    printers = Message.DefaultMessenger_s().Printers()
+    for i in range(1, printers.Size() + 1):
+        printers.Value(i).SetTraceLevel(Message_Gravity.Message_Fail)
+
+
 def write_step(path: Path, shape, names: list[str] | None = None) -> None:
     """STEP AP214 of the same shape, written through an XCAF document so that every
     face carries its name (source entity and role)."""
@@ -68,6 +77,7 @@ def write_step(path: Path, shape, names: list[str] | None = None) -> None:
     from OCP.TopTools import TopTools_IndexedMapOfShape
     from OCP.XCAFDoc import XCAFDoc_DocumentTool
 
+    _quiet_kernel_messages()
     Interface_Static.SetCVal_s("write.step.schema", "AP214IS")
     Interface_Static.SetIVal_s("write.stepcaf.subshapes.name", 1)
     shape = _faces_in_one_shell(shape)
