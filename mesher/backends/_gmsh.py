@@ -429,6 +429,16 @@ def apply_constraints(model: Model, h: float, options: MeshOptions, messages: li
         gmsh.model.mesh.setRecombine(2, s.face)
     strips = [f.index for f in man.faces if f.role == "web_strip"]
     done = {model.tag_face[s.face] for s in structured}
+    # per-face 2D algorithm for the faces left unstructured
+    algo_free = extra.get("algorithm_free")
+    algo_web = extra.get("algorithm_web")
+    for f in man.faces:
+        ft = model.face_tag[f.index]
+        if ft in done:
+            continue
+        a = algo_web if f.role == "web_strip" else algo_free
+        if a is not None:
+            gmsh.model.mesh.setAlgorithm(2, ft, int(a))
     stats["web_strips"] = len(strips)
     stats["web_strips_structured"] = sum(1 for i in strips if i in done)
     stats["faces_structured"] = len(done)

@@ -51,7 +51,8 @@ from .fuse import (
     to_list,
 )
 from .snap import Fix, snap
-from .webs import web_parameters, web_pieces, oriented_corners
+from .alignment import align
+from .webs import oriented_corners, web_layout, web_parameters, web_pieces
 
 
 @dataclass
@@ -167,6 +168,13 @@ def build_pieces(model: Model):
     notes: list[str] = []
     n = model.hints.elements_across_web
     defaulted = []
+    webs = {}
+    for ident in sorted(model.plates):
+        plate = model.plates[ident]
+        if plate.kind == "web":
+            corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
+            webs[ident] = (oriented_corners(corners)[0], web_layout(plate, corners, n, model.tolerance))
+    aligned = align(webs, model.tolerance, n)
     for ident in sorted(model.plates):
         plate = model.plates[ident]
         if plate.thickness is None:
@@ -175,7 +183,7 @@ def build_pieces(model: Model):
         try:
             if plate.kind == "web":
                 corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
-                web, lay = web_pieces(plate, corners, thickness, n, model.tolerance)
+                web, lay = web_pieces(plate, corners, thickness, n, model.tolerance, aligned[ident])
                 pieces += web
                 layouts[ident] = lay
                 warnings += list(lay.problems)
@@ -294,8 +302,8 @@ def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts):
             corners = np.array([model.points[c].xyz for c in model.plates[first.web].corners], dtype=float)
             c, _ = oriented_corners(corners)
             _, centroid = _props(f.shape, True)
-            t = web_parameters(c, np.array([centroid]))[0, 1]
-            f.strip = 1 + int(np.searchsorted(np.array(layouts[first.web].fractions), t))
+            s_c, t = web_parameters(c, np.array([centroid]))[0]
+            f.strip = 1 + int(np.searchsorted(layouts[first.web].fractions_at(float(np.clip(s_c, 0, 1))), t))
 
     # the faces' meshing order: web strips, then regular faces by descending eta, warped last
     entries = []
@@ -513,7 +521,8 @@ def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts):
         if not plate_neighbours[p] and len(model.plates) > 1:
             warnings.append(f"plate {p}: connected to no other plate")
     webs = {
-        ident: {"ratios": list(lay.ratios), "resplit": lay.resplit, "virtual_stiffeners": len(lay.stiffeners),
+        ident: {"ratios": list(lay.ratios), "ratios_at_end": list(lay.ratios_end), "resplit": lay.resplit,
+                "aligned_with": list(lay.aligned_with), "virtual_stiffeners": len(lay.stiffeners),
                 "replaces_strips": list(model.plates[ident].legacy_strips) if lay.resplit else []}
         for ident, lay in layouts.items()
     }

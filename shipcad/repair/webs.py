@@ -19,17 +19,55 @@ from .faces import Piece, edge, opening_wire, polygon_face
 @dataclass(frozen=True)
 class WebLayout:
     fractions: tuple[float, ...]
-    """Strip boundaries f_1 < ... < f_{n-1} as fractions of the height."""
+    """Strip boundaries f_1 < ... < f_{n-1} as fractions of the height at the web's start (s = 0)."""
     stiffeners: tuple[float, ...]
     """Positions s of the virtual stiffeners along the length (0..1)."""
     resplit: bool
     height: float
     problems: tuple[str, ...] = ()
+    end_fractions: tuple[float, ...] | None = None
+    """The boundaries at the web's end (s = 1) where they differ from the start: a split
+    line runs straight from f_k at s = 0 to its end value, so that strips line up with
+    those of the webs the web meets at either end."""
+    hole_spans: tuple[tuple[float, float, float, float], ...] = ()
+    """(s_min, s_max, t_min, t_max) of every opening: the middle strips must hold them."""
+    gap: float = 0.0
+    """Least fraction of the height kept between an opening and a strip boundary."""
+    aligned_with: tuple[int, ...] = ()
+
+    @property
+    def end(self) -> tuple[float, ...]:
+        return self.end_fractions if self.end_fractions is not None else self.fractions
+
+    def fractions_at(self, s: float) -> np.ndarray:
+        return (1 - s) * np.array(self.fractions) + s * np.array(self.end)
 
     @property
     def ratios(self) -> tuple[float, ...]:
         f = (0.0,) + self.fractions + (1.0,)
         return tuple(round(f[i + 1] - f[i], 6) for i in range(len(f) - 1))
+
+    @property
+    def ratios_end(self) -> tuple[float, ...]:
+        f = (0.0,) + self.end + (1.0,)
+        return tuple(round(f[i + 1] - f[i], 6) for i in range(len(f) - 1))
+
+    def admits(self, start: tuple[float, ...], end: tuple[float, ...], n: int, min_step: float) -> bool:
+        """Whether split lines from `start` (s = 0) to `end` (s = 1) keep every strip at
+        least `min_step` high and every opening inside the middle strips."""
+        for f in (start, end):
+            steps = np.diff(np.concatenate([[0.0], f, [1.0]]))
+            if len(f) != n - 1 or np.any(steps < min_step):
+                return False
+        m = n // 2
+        for s_lo, s_hi, t_lo, t_hi in self.hole_spans:
+            for s in (s_lo, s_hi):
+                f = (1 - s) * np.array(start) + s * np.array(end)
+                if m > 1 and f[m - 2] > t_lo - self.gap + 1e-9:
+                    return False
+                if f[m] < t_hi + self.gap - 1e-9:
+                    return False
+        return True
 
 
 def oriented_corners(corners: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -121,7 +159,9 @@ def layout(c: np.ndarray, openings_3d: list[np.ndarray], n: int, tolerance: floa
         fractions.append(high + (1 - high) * (k - 1) / upper)
     fractions = tuple(float(f) for f in fractions)
     stiffeners = _virtual_stiffeners(st, strip / length, gap * height / length)
-    return WebLayout(fractions, stiffeners, True, height, tuple(problems))
+    spans = tuple((float(p[:, 0].min()), float(p[:, 0].max()), float(p[:, 1].min()), float(p[:, 1].max()))
+                  for p in st)
+    return WebLayout(fractions, stiffeners, True, height, tuple(problems), hole_spans=spans, gap=gap)
 
 
 def _virtual_stiffeners(st: list[np.ndarray], margin: float, min_gap: float) -> tuple[float, ...]:
@@ -154,7 +194,16 @@ def _virtual_stiffeners(st: list[np.ndarray], margin: float, min_gap: float) -> 
     return tuple(sorted(set(round(p, 9) for p in positions)))
 
 
-def web_pieces(plate: Plate, corners: np.ndarray, thickness: float, n: int, tolerance: float) -> tuple[list[Piece], WebLayout]:
+def web_layout(plate: Plate, corners: np.ndarray, n: int, tolerance: float) -> WebLayout:
+    from ..geom import local_frame
+
+    frame = local_frame(corners)
+    c, _ = oriented_corners(corners)
+    return layout(c, opening_points_3d(corners, frame, plate), n, tolerance, plate.id)
+
+
+def web_pieces(plate: Plate, corners: np.ndarray, thickness: float, n: int, tolerance: float,
+               lay: WebLayout | None = None) -> tuple[list[Piece], WebLayout]:
     """A web as one argument of the general fuse: its face (with openings) already split
     into strips by its n-1 split lines and its virtual stiffeners.
 
@@ -168,19 +217,24 @@ def web_pieces(plate: Plate, corners: np.ndarray, thickness: float, n: int, tole
 
     frame = local_frame(corners)  # the openings' frame follows the input corner order
     c, _ = oriented_corners(corners)
-    holes_3d = opening_points_3d(corners, frame, plate)
-    lay = layout(c, holes_3d, n, tolerance, plate.id)
-    legacy = plate.legacy_strips if (len(plate.legacy_strips) == n and not lay.resplit) else ()
+    if lay is None:
+        lay = layout(c, opening_points_3d(corners, frame, plate), n, tolerance, plate.id)
+    kept = not lay.resplit and lay.end_fractions is None
+    legacy = plate.legacy_strips if (len(plate.legacy_strips) == n and kept) else ()
     wires = [opening_wire(o, frame) for o in plate.openings]
     outline = np.array([web_point(c, 0, 0), web_point(c, 1, 0), web_point(c, 1, 1), web_point(c, 0, 1)])
     face = polygon_face(outline, [w.Reversed() for w in wires])
-    splits = [edge(web_point(c, 0, f), web_point(c, 1, f)) for f in lay.fractions]
+    splits = [edge(web_point(c, 0, f0), web_point(c, 1, f1)) for f0, f1 in zip(lay.fractions, lay.end)]
     stiffeners = [edge(web_point(c, s, 0.0), web_point(c, s, 1.0)) for s in lay.stiffeners]
+    if lay.end_fractions is not None:
+        heights = tuple(0.5 * (a + b) * lay.height for a, b in zip(lay.ratios, lay.ratios_end))
+    else:
+        heights = tuple(r * lay.height for r in lay.ratios)
     local = general_fuse_shapes([face] + splits + stiffeners, 0.0, parallel=False)
     strips = local.images(face)
     piece = Piece(
         compound_of(strips), "face", ("plate", plate.id), "web_strip", strips=tuple(range(1, n + 1)),
-        thickness=thickness, web=plate.id, strip_heights=tuple(r * lay.height for r in lay.ratios), frame=frame,
+        thickness=thickness, web=plate.id, strip_heights=heights, frame=frame,
         opening_wires=wires, short_edges=[(outline[1], outline[2]), (outline[3], outline[0])],
         source_plates=(plate.id,), legacy_strips=legacy, original=face, local=local, faces=strips,
         split_edges=splits, stiffener_edges=stiffeners,
