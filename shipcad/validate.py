@@ -39,6 +39,7 @@ def validate(model: Model) -> list[str]:
         for ident in sorted(model.response_points):
             _check_response_point(model, model.response_points[ident], plates)
     _check_tolerance_against_features(model)
+    warnings += _gap_warnings(model)
     return warnings
 
 
@@ -119,6 +120,8 @@ def _check_plate(model: Model, plate: Plate) -> list[str]:
                 raise InputError(f"opening {k}: unknown shape", entity)
             hole = opening_outline_2d(opening)
             inside = points_in_polygon(hole, outline)
+            if points_in_polygon(outline, hole).all():
+                raise InputError(f"opening {k} covers the whole plate: nothing is left of it", entity)
             if not inside.any():
                 raise InputError(
                     f"opening {k} (centre {opening.x:g}, {opening.y:g}) lies outside the plate", entity
@@ -207,3 +210,166 @@ def _check_tolerance_against_features(model: Model) -> None:
                     "lower it with --tolerance",
                     f"plate {ident}",
                 )
+
+
+# --- gaps larger than the tolerance: warnings naming both entities and the gap ---------------
+
+GAP_SEARCH = 100.0
+"""How far (mm, or 50 tolerances if more) to look for the plate nearest to a loose entity."""
+
+
+def _gap_warnings(model: Model) -> list[str]:
+    """Rods, lines and plates that touch no plate within the tolerance, with the nearest
+    plate and the gap: the repair cannot close a gap larger than the tolerance."""
+    if not model.plates:
+        return []
+    tol = model.tolerance
+    reach = max(GAP_SEARCH, 50 * tol)
+    plates = _plate_arrays(model)
+    shapes = [_PlateGeometry(p[1]) for p in plates]
+    ids = np.array([p[0] for p in plates])
+    lo = np.array([p[2] for p in plates])
+    hi = np.array([p[3] for p in plates])
+    corner_owner: dict[int, set[int]] = {}
+    for ident in sorted(model.plates):
+        for c in model.plates[ident].corners:
+            corner_owner.setdefault(c, set()).add(ident)
+    warnings = []
+
+    def nearest(segments, own_lo, own_hi, skip=()):
+        box = np.maximum(0.0, np.maximum(lo - own_hi, own_lo - hi))
+        box = np.linalg.norm(box, axis=1)
+        best, best_id = math.inf, None
+        for k in np.argsort(box, kind="stable"):
+            if box[k] > reach or box[k] > best:
+                break
+            if ids[k] in skip:
+                continue
+            d = min(shapes[k].segment_distance(a, b) for a, b in segments)
+            if d < best:
+                best, best_id = d, int(ids[k])
+            if best <= tol:
+                break
+        return best, best_id
+
+    for kind, items, what in (("rod", model.rods, "it is meshed as beams on its own"),
+                              ("line", model.lines, "it is not imprinted")):
+        for ident in sorted(items):
+            a_id, b_id = items[ident].points
+            if a_id in corner_owner or b_id in corner_owner:
+                continue
+            a, b = np.array(model.xyz(a_id)), np.array(model.xyz(b_id))
+            best, plate = nearest([(a, b)], np.minimum(a, b), np.maximum(a, b))
+            if best > tol:
+                warnings.append(_gap_text(f"{kind} {ident}", best, plate, tol, reach, what))
+    index = {int(p[0]): k for k, p in enumerate(plates)}
+    for ident, corners, plo, phi in plates:
+        plate = model.plates[ident]
+        if any(len(corner_owner[c]) > 1 for c in plate.corners) or len(plates) < 2:
+            continue
+        n = len(corners)
+        edges = [(corners[i], corners[(i + 1) % n]) for i in range(n)]
+        best, other = nearest(edges, plo, phi, skip={ident})
+        if other is not None and best > tol:
+            # the other plate's edges against this plate, for the exact distance between the two
+            oc = plates[index[other]][1]
+            own = shapes[index[ident]]
+            back = min(own.segment_distance(oc[i], oc[(i + 1) % len(oc)]) for i in range(len(oc)))
+            best = min(best, back)
+        if best > tol and other is not None:
+            warnings.append(_gap_text(f"plate {ident}", best, other, tol, reach, "they are not joined"))
+    return warnings
+
+
+def _gap_text(entity: str, gap: float, plate: int | None, tol: float, reach: float, what: str) -> str:
+    if plate is None:
+        return f"{entity}: no plate within {reach:g} mm; {what}"
+    return (f"{entity}: gap of {gap:.3g} mm to plate {plate} (the nearest), larger than the tolerance "
+            f"{tol:g} mm; {what}")
+
+
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _segment_segment_distance(p1, q1, p2, q2) -> float:
+    """Distance between two 3D segments (tuples of floats; plain Python is faster here)."""
+    d1, d2, r = _sub(q1, p1), _sub(q2, p2), _sub(p1, p2)
+    a, e, f = _dot(d1, d1), _dot(d2, d2), _dot(d2, r)
+    if a <= 1e-12 and e <= 1e-12:
+        return math.sqrt(_dot(r, r))
+    if a <= 1e-12:
+        s, t = 0.0, min(max(f / e, 0.0), 1.0)
+    else:
+        c = _dot(d1, r)
+        if e <= 1e-12:
+            s, t = min(max(-c / a, 0.0), 1.0), 0.0
+        else:
+            b = _dot(d1, d2)
+            denom = a * e - b * b
+            s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > 1e-12 * a * e else 0.0
+            t = (b * s + f) / e
+            if t < 0:
+                s, t = min(max(-c / a, 0.0), 1.0), 0.0
+            elif t > 1:
+                s, t = min(max((b - c) / a, 0.0), 1.0), 1.0
+    w = tuple(p1[i] + d1[i] * s - p2[i] - d2[i] * t for i in range(3))
+    return math.sqrt(_dot(w, w))
+
+
+class _PlateGeometry:
+    """A plate's corners, frame and outline in its plane, for repeated distance queries."""
+
+    def __init__(self, corners: np.ndarray):
+        self.array = corners
+        self.corners = [tuple(map(float, c)) for c in corners]
+        self.warped = len(corners) == 4 and is_warped(corners)
+        if not self.warped:
+            origin, u, v, normal = local_frame(corners)
+            self.origin = tuple(map(float, origin))
+            self.u, self.v, self.normal = (tuple(map(float, w)) for w in (u, v, normal))
+            self.poly = [self._uv(c) for c in self.corners]
+
+    def _uv(self, p):
+        r = _sub(p, self.origin)
+        return (_dot(r, self.u), _dot(r, self.v))
+
+    def _inside(self, uv) -> bool:
+        x, y = uv
+        inside = False
+        n = len(self.poly)
+        for i in range(n):
+            (x1, y1), (x2, y2) = self.poly[i], self.poly[(i + 1) % n]
+            if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
+                inside = not inside
+        return inside
+
+    def point_distance(self, p) -> float:
+        h = abs(_dot(_sub(p, self.origin), self.normal))
+        if self._inside(self._uv(p)):
+            return h
+        n = len(self.corners)
+        return min(_segment_segment_distance(p, p, self.corners[i], self.corners[(i + 1) % n]) for i in range(n))
+
+    def segment_distance(self, a, b) -> float:
+        """Distance between a 3D segment and the plate (exact when planar; sampled when warped)."""
+        a, b = tuple(map(float, a)), tuple(map(float, b))
+        if self.warped:
+            pa, pb = np.array(a), np.array(b)
+            return min(distance_point_to_polygon(pa + t * (pb - pa), self.array) for t in np.linspace(0, 1, 17))
+        ha, hb = _dot(_sub(a, self.origin), self.normal), _dot(_sub(b, self.origin), self.normal)
+        if ha * hb <= 0 and ha != hb:
+            s = ha / (ha - hb)
+            if self._inside(self._uv(tuple(a[i] + (b[i] - a[i]) * s for i in range(3)))):
+                return 0.0
+        best = min(self.point_distance(a), self.point_distance(b))
+        n = len(self.corners)
+        for i in range(n):
+            if best == 0.0:
+                break
+            best = min(best, _segment_segment_distance(a, b, self.corners[i], self.corners[(i + 1) % n]))
+        return best

@@ -386,6 +386,7 @@ def apply_constraints(model: Model, h: float, options: MeshOptions, messages: li
     # structured faces: web strips (n x 1 quads) and, optionally, every other 4-cornered face
     mode = extra.get("transfinite", "all")  # "none" | "strips" | "all"
     angle = float(extra.get("corner_angle", 30.0))
+    min_eta = float(extra.get("structured_min_eta", 0.0))
     patches: list[Strip] = []
     if mode != "none":
         for f in man.faces:
@@ -394,6 +395,8 @@ def apply_constraints(model: Model, h: float, options: MeshOptions, messages: li
             ft = model.face_tag[f.index]
             s = face_layout(model, ft, embedded_in.get(ft, set()), angle)
             if s is None:
+                continue
+            if f.role != "web_strip" and f.eta is not None and f.eta < min_eta:
                 continue
             patches.append(s)
     length: dict[int, float] = {}
@@ -405,16 +408,37 @@ def apply_constraints(model: Model, h: float, options: MeshOptions, messages: li
     for c, L in length.items():
         csize = min(fsize[ft] for ft in model.curve_faces.get(c, [])) if model.curve_faces.get(c) else h
         natural[c] = L / csize
+    # narrow structured faces (width below the element size): keep their elements
+    # no longer than narrow_aspect x the width along the long sides
+    narrow_aspect = float(extra.get("narrow_aspect", NARROW_ASPECT))
+    if narrow_aspect > 0:
+        for s in patches:
+            if man.face(model.tag_face[s.face]).role == "web_strip":
+                continue
+            for this, other in ((s.long_sides, s.height_sides), (s.height_sides, s.long_sides)):
+                width = 0.5 * sum(length[c] for side in other for c in side) 
+                if width <= 0:
+                    continue
+                for side in this:
+                    for c in side:
+                        if c in fixed:
+                            continue
+                        csize = min(fsize[ft] for ft in model.curve_faces.get(c, [])) if model.curve_faces.get(c) else h
+                        if width < csize:
+                            natural[c] = max(natural[c], length[c] / (narrow_aspect * width))
     limit = float(extra.get("inflation_limit", 1.5))
     skew = float(extra.get("skew_limit", 20.0))
+    aspect_lim = float(extra.get("aspect_limit", ASPECT_LIMIT))
     dropped: list[int] = []
     for _ in range(50):
-        ok, culprits = _solve_counts(patches, count, fixed, natural, limit, length, skew)
+        aspect_check = {id(s) for s in patches if man.face(model.tag_face[s.face]).role != "web_strip"}
+        ok, culprits = _solve_counts(patches, count, fixed, natural, limit, length, skew, aspect_check, aspect_lim)
         if not culprits:
             break
         nonstrip = [s for s in culprits if man.face(model.tag_face[s.face]).role != "web_strip"]
         drop = nonstrip or culprits
         dropped.extend(model.tag_face[s.face] for s in drop)
+        stats.setdefault("structured_dropped_why", {}).update({model.tag_face[s.face]: getattr(s, "why", "") for s in drop})
         ids = {id(s) for s in drop}
         patches = [s for s in patches if id(s) not in ids]
     stats["structured_dropped"] = sorted(dropped)
@@ -448,7 +472,8 @@ def apply_constraints(model: Model, h: float, options: MeshOptions, messages: li
 
 
 def _solve_counts(patches: list[Strip], count: dict[int, int], fixed: set[int], natural: dict[int, float],
-                 limit: float, length: dict[int, float] | None = None, skew_deg: float = 20.0):
+                 limit: float, length: dict[int, float] | None = None, skew_deg: float = 20.0,
+                 aspect_check: set | None = None, aspect_limit: float = 0.0):
     """Node counts (segments per curve, written into `count`) such that opposite sides of
     every patch have the same number of segments.
 
@@ -516,6 +541,8 @@ def _solve_counts(patches: list[Strip], count: dict[int, int], fixed: set[int], 
     culprits = [s for s, a, b in multi if any(find(c) in inflated for c in a + b)]
     seen = set()
     culprits = [s for s in culprits if not (id(s) in seen or seen.add(id(s)))]
+    for s in culprits:
+        s.why = "inflation"
     for c in parent:
         count[c] = ccount[find(c)]
     ok = []
@@ -529,10 +556,31 @@ def _solve_counts(patches: list[Strip], count: dict[int, int], fixed: set[int], 
                 width = 0.5 * (sum(length[c] for c in p) + sum(length[c] for c in q))
                 dev = _side_offset(a, b, count, length)
                 if dev > tan_lim * width + 1e-9:
+                    s.why = f"skew {dev:.0f}/{width:.0f}"
                     culprits.append(s)
                     seen.add(id(s))
                     break
+        if good and length is not None and id(s) not in seen and aspect_limit > 0 and aspect_check and id(s) in aspect_check:
+            if _corner_aspect(s, count, length) > aspect_limit:
+                s.why = "aspect"
+                culprits.append(s)
+                seen.add(id(s))
     return ok, culprits
+
+
+def _corner_aspect(s: Strip, count: dict[int, int], length: dict[int, float]) -> float:
+    """Largest aspect ratio of the corner elements of a structured patch (element edge
+    along each side taken as the side's first / last curve length over its count)."""
+    worst = 1.0
+    for a in (s.long_sides[0], s.long_sides[1]):
+        for b in (s.height_sides[0], s.height_sides[1]):
+            for ca in (a[0], a[-1]):
+                for cb in (b[0], b[-1]):
+                    ea = length[ca] / max(count[ca], 1)
+                    eb = length[cb] / max(count[cb], 1)
+                    if min(ea, eb) > 0:
+                        worst = max(worst, max(ea, eb) / min(ea, eb))
+    return worst
 
 
 def _side_offset(a: list[int], b: list[int], count: dict[int, int], length: dict[int, float]) -> float:
@@ -558,6 +606,13 @@ def _side_offset(a: list[int], b: list[int], count: dict[int, int], length: dict
 # ----------------------------------------------------------------------------- generation
 STRIP_ASPECT = 2.5
 """Web strip elements are up to this many strip heights long (aspect ratio <= 3 is the rule)."""
+
+NARROW_ASPECT = 2.5
+"""Structured faces narrower than the element size: elements up to this many widths long."""
+
+ASPECT_LIMIT = 3.0
+"""Structured (non-web) faces whose corner elements would be longer than this many
+times their width are left to the unstructured algorithm."""
 
 DEFAULTS_PP = {
     "algorithm_1d": 6,

@@ -36,15 +36,10 @@ def load_document(path: str | Path) -> object:
             where = f" at line {mark.line + 1}" if mark else ""
             raise InputError(f"not valid YAML{where}", str(path)) from None
     try:
-        return json.loads(text, parse_constant=_reject_constant)
-    except InputError as exc:
-        raise InputError(exc.detail, str(path)) from None
+        # NaN and Infinity literals are read as floats: the readers refuse them naming entity and field
+        return json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", str(path)) from None
-
-
-def _reject_constant(name: str):
-    raise InputError(f"{name} is not a number this tool accepts")
 
 
 def detect(data: object) -> str:

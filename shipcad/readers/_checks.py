@@ -31,7 +31,8 @@ def as_number(value: Any, entity: str, field: str, *, positive: bool = False, no
         raise InputError(f"{field} {value!r} is not a number", entity)
     x = float(value)
     if not math.isfinite(x):
-        raise InputError(f"{field} is {value!r}, not a finite number", entity)
+        name = "NaN" if math.isnan(x) else ("Infinity" if x > 0 else "-Infinity")
+        raise InputError(f"{field}: {name} is not a number this tool accepts (not finite)", entity)
     if abs(x) > ABSURD:
         raise InputError(f"{field} {x:g} is absurdly large", entity)
     if positive and x <= 0:

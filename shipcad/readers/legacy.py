@@ -94,6 +94,8 @@ def from_dict(data: dict, name: str = "model") -> Model:
         thickness = entry.get("thickness")
         if thickness is not None:
             thickness = as_number(thickness, entity, "thickness", positive=True)
+        if entry.get("noneWebFlange") not in (None, "", "Web", "Flange"):
+            raise InputError(f"noneWebFlange {entry['noneWebFlange']!r} is not one of null, 'Web', 'Flange'", entity)
         with_holes[ident] = {
             "corners": as_id_list(entry["nodesId"], entity, "nodesId"),
             "kind": {"Web": "web", "Flange": "flange"}.get(entry.get("noneWebFlange") or "", "regular"),

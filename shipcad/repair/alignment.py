@@ -97,13 +97,20 @@ def _crossings(ci: np.ndarray, side: int, cj: np.ndarray, lay_j: WebLayout, tole
         return []
     ds, dt = sb - sa, tb - ta
     out = []
-    for f0, f1 in zip(lay_j.fractions, lay_j.end):
-        denominator = dt - (f1 - f0) * ds
-        if abs(denominator) < 1e-12:
+    knots = lay_j.knots
+    for (s0, f0), (s1, f1) in zip(knots, knots[1:]):
+        if s1 - s0 <= 1e-12:
             continue
-        u = (f0 + (f1 - f0) * sa - ta) / denominator
-        if 1e-6 < u < 1 - 1e-6:
-            out.append(float(u))
+        for k in range(len(f0)):
+            # line k on [s0, s1]: t = f0 + (f1 - f0) (s - s0) / (s1 - s0); our edge: (sa + u ds, ta + u dt)
+            slope = (f1[k] - f0[k]) / (s1 - s0)
+            denominator = dt - slope * ds
+            if abs(denominator) < 1e-12:
+                continue
+            u = (f0[k] + slope * (sa - s0) - ta) / denominator
+            s_at = sa + u * ds
+            if 1e-6 < u < 1 - 1e-6 and s0 - eps_s <= s_at <= s1 + eps_s:
+                out.append(float(u))
     return out
 
 

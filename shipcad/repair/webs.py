@@ -34,13 +34,27 @@ class WebLayout:
     gap: float = 0.0
     """Least fraction of the height kept between an opening and a strip boundary."""
     aligned_with: tuple[int, ...] = ()
+    inner_knots: tuple[tuple[float, tuple[float, ...]], ...] = ()
+    """(s, boundaries) the split lines pass through between the ends: for a web with
+    openings, its hole-driven boundaries over the span of its openings, so that the
+    ends can line up with the webs they meet while the openings stay in the middle."""
+    length: float = 1.0
 
     @property
     def end(self) -> tuple[float, ...]:
         return self.end_fractions if self.end_fractions is not None else self.fractions
 
+    @property
+    def knots(self) -> tuple[tuple[float, tuple[float, ...]], ...]:
+        return ((0.0, self.fractions),) + self.inner_knots + ((1.0, self.end),)
+
     def fractions_at(self, s: float) -> np.ndarray:
-        return (1 - s) * np.array(self.fractions) + s * np.array(self.end)
+        knots = self.knots
+        for (s0, f0), (s1, f1) in zip(knots, knots[1:]):
+            if s <= s1 or s1 >= 1.0:
+                w = 0.0 if s1 <= s0 else min(max((s - s0) / (s1 - s0), 0.0), 1.0)
+                return (1 - w) * np.array(f0) + w * np.array(f1)
+        return np.array(self.end)
 
     @property
     def ratios(self) -> tuple[float, ...]:
@@ -54,11 +68,19 @@ class WebLayout:
 
     def admits(self, start: tuple[float, ...], end: tuple[float, ...], n: int, min_step: float) -> bool:
         """Whether split lines from `start` (s = 0) to `end` (s = 1) keep every strip at
-        least `min_step` high and every opening inside the middle strips."""
+        least `min_step` high, every opening inside the middle strips and every bend
+        of a split line gentle."""
         for f in (start, end):
             steps = np.diff(np.concatenate([[0.0], f, [1.0]]))
             if len(f) != n - 1 or np.any(steps < min_step):
                 return False
+        if self.inner_knots:
+            (s_a, g), (s_b, _) = self.inner_knots[0], self.inner_knots[-1]
+            for f, run in ((start, s_a), (end, 1.0 - s_b)):
+                rise = np.max(np.abs(np.array(f) - np.array(g))) * self.height
+                if rise > 1e-9 and rise > 0.5 * run * self.length:
+                    return False
+            return True
         m = n // 2
         for s_lo, s_hi, t_lo, t_hi in self.hole_spans:
             for s in (s_lo, s_hi):
@@ -127,7 +149,7 @@ def layout(c: np.ndarray, openings_3d: list[np.ndarray], n: int, tolerance: floa
     length = float(min(np.linalg.norm(c[1] - c[0]), np.linalg.norm(c[2] - c[3])))
     uniform = tuple(k / n for k in range(1, n))
     if not openings_3d:
-        return WebLayout(uniform, (), False, height)
+        return WebLayout(uniform, (), False, height, length=length)
     m = n // 2  # the openings go into strips m and m+1 (1-based): between f_{m-1} and f_{m+1}
     strip = height / n
     gap = max(strip / 3, 2 * tolerance) / height  # thinnest strip part next to an opening
@@ -161,7 +183,11 @@ def layout(c: np.ndarray, openings_3d: list[np.ndarray], n: int, tolerance: floa
     stiffeners = _virtual_stiffeners(st, strip / length, gap * height / length)
     spans = tuple((float(p[:, 0].min()), float(p[:, 0].max()), float(p[:, 1].min()), float(p[:, 1].max()))
                   for p in st)
-    return WebLayout(fractions, stiffeners, True, height, tuple(problems), hole_spans=spans, gap=gap)
+    s_a = min([sp[0] for sp in spans] + list(stiffeners))
+    s_b = max([sp[1] for sp in spans] + list(stiffeners))
+    inner = ((s_a, fractions), (s_b, fractions)) if 0 < s_a < s_b < 1 else ()
+    return WebLayout(fractions, stiffeners, True, height, tuple(problems), hole_spans=spans, gap=gap,
+                     inner_knots=inner, length=length)
 
 
 def _virtual_stiffeners(st: list[np.ndarray], margin: float, min_gap: float) -> tuple[float, ...]:
@@ -224,7 +250,11 @@ def web_pieces(plate: Plate, corners: np.ndarray, thickness: float, n: int, tole
     wires = [opening_wire(o, frame) for o in plate.openings]
     outline = np.array([web_point(c, 0, 0), web_point(c, 1, 0), web_point(c, 1, 1), web_point(c, 0, 1)])
     face = polygon_face(outline, [w.Reversed() for w in wires])
-    splits = [edge(web_point(c, 0, f0), web_point(c, 1, f1)) for f0, f1 in zip(lay.fractions, lay.end)]
+    splits = []
+    for k in range(n - 1):
+        knots = [(s_k, f[k]) for s_k, f in lay.knots]
+        for (s0, f0), (s1, f1) in zip(knots, knots[1:]):
+            splits.append(edge(web_point(c, s0, f0), web_point(c, s1, f1)))
     stiffeners = [edge(web_point(c, s, 0.0), web_point(c, s, 1.0)) for s in lay.stiffeners]
     if lay.end_fractions is not None:
         heights = tuple(0.5 * (a + b) * lay.height for a, b in zip(lay.ratios, lay.ratios_end))
