@@ -4,9 +4,11 @@ It is defined here, on the mesher's side, because it says what a mesher needs.
 `shipcad` writes it next to `geometry.brep`; a mesher needs nothing else.
 
 Numbering: faces, edges and vertices are listed in the order OpenCASCADE's
-`TopExp::MapShapes` numbers them on the BREP's root shape (1-based), which is the
-order FreeCAD (Face1, Edge1, ...) and gmsh's OCC importer use. Each entity also
-carries a centre point and a size so that a reader can check the match.
+`TopExp::MapShapes` numbers them on the BREP's root shape (1-based): FreeCAD's
+Face1, Edge1, Vertex1, ... Faces come in meshing order. gmsh's OCC importer numbers
+faces and edges the same way but its vertices in another order, so every entity
+also carries a centre point (face centroid, edge midpoint, vertex position) and a
+size, and a reader matches by position where the numbers disagree.
 
 Roles:
 - face roles: "regular", "warped", "flange", "web_strip" (then `web` says which

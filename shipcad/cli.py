@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from .errors import InputError, ShipcadError
@@ -94,13 +96,35 @@ def build_parser() -> argparse.ArgumentParser:
         pass
     else:
         add_mesh_commands(sub, common)
+    from .cli_batch import add_batch_command
+    add_batch_command(sub, common)
     return parser
 
 
+class Terminated(BaseException):
+    """Raised by the SIGTERM handler, so that `finally` blocks (temporary files) run."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
+def _signal_behind(exc: BaseException):
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, (Terminated, KeyboardInterrupt)):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
+        args = build_parser().parse_args(argv)
         return args.func(args)
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -111,9 +135,19 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print("terminated", file=sys.stderr)
+        return 143
     except Exception as exc:  # an internal failure: say what, not a traceback
+        cause = _signal_behind(exc)
+        if cause is not None:  # a signal arrived inside an extension module (e.g. while importing it)
+            print("terminated" if isinstance(cause, Terminated) else "interrupted", file=sys.stderr)
+            return 143 if isinstance(cause, Terminated) else 130
         print(f"internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -248,3 +248,32 @@ def test_reference_geometry_repairs_with_the_documented_area(name):
     assert {e.rod for e in r.manifest.edges if e.rod is not None} == set(model.rods)
     response = [v for v in r.manifest.vertices if "response_point" in v.roles]
     assert len(response) == len(model.response_points)
+
+
+def test_web_ending_on_a_shallower_web_lines_up_its_strips_with_it():
+    doc = {
+        "format": "shipcad", "version": 1,
+        "points": [
+            {"id": 1, "xyz": [0, 0, 0]}, {"id": 2, "xyz": [2000, 0, 0]}, {"id": 3, "xyz": [2000, 2000, 0]},
+            {"id": 4, "xyz": [0, 2000, 0]},
+            {"id": 11, "xyz": [0, 1000, -400]}, {"id": 12, "xyz": [2000, 1000, -400]},
+            {"id": 13, "xyz": [2000, 1000, 0]}, {"id": 14, "xyz": [0, 1000, 0]},
+            {"id": 21, "xyz": [1000, 0, -450]}, {"id": 22, "xyz": [1000, 1000, -450]},
+            {"id": 23, "xyz": [1000, 1000, 0]}, {"id": 24, "xyz": [1000, 0, 0]},
+        ],
+        "plates": [
+            {"id": 1, "corners": [1, 2, 3, 4]},
+            {"id": 2, "corners": [11, 12, 13, 14], "kind": "web"},
+            {"id": 3, "corners": [21, 22, 23, 24], "kind": "web"},
+        ],
+    }
+    r = repaired_model(doc)
+    webs = r.report["webs"]
+    assert webs["3"]["aligned_with"] == [2]
+    assert webs["3"]["ratios"] == pytest.approx([0.25] * 4)
+    # the deeper web's end takes the shallower web's boundaries (100, 200, 300 mm below the deck)
+    assert webs["3"]["ratios_at_end"] == pytest.approx([150 / 450, 100 / 450, 100 / 450, 100 / 450], abs=1e-6)
+    assert webs["2"]["aligned_with"] == []
+    # so no strip end of the shallower web is cut twice by the deeper one's boundaries
+    heights = [e for e in r.manifest.edges if "web_height" in e.roles]
+    assert all(e.length > 40 for e in heights)

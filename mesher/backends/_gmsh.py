@@ -371,8 +371,6 @@ def apply_constraints(model: Model, h: float, options: MeshOptions, messages: li
             else:
                 for v in model.curve_ends[it]:
                     vsize[v] = min(vsize.get(v, math.inf), fsize[ft])
-    for _, v in gmsh.model.getEntities(0):
-        gmsh.model.mesh.setSize([(0, v)], float(vsize.get(v, h)))
 
     # exact divisions
     count: dict[int, int] = {}
@@ -399,6 +397,7 @@ def apply_constraints(model: Model, h: float, options: MeshOptions, messages: li
             if f.role != "web_strip" and f.eta is not None and f.eta < min_eta:
                 continue
             patches.append(s)
+    candidates = list(patches)
     length: dict[int, float] = {}
     for s in patches:
         for side in s.long_sides + s.height_sides:
@@ -443,6 +442,23 @@ def apply_constraints(model: Model, h: float, options: MeshOptions, messages: li
         patches = [s for s in patches if id(s) not in ids]
     stats["structured_dropped"] = sorted(dropped)
     structured = [s for s, good in zip(patches, ok) if good]
+    # narrow 4-sided faces left unstructured: element size down to their width
+    done_tags = {s.face for s in structured}
+    n_narrow = 0
+    narrow_size = bool(extra.get("narrow_size", False))
+    for s in candidates:
+        if s.face in done_tags or man.face(model.tag_face[s.face]).role == "web_strip":
+            continue
+        pair = [0.5 * sum(length[c] for side in sides for c in side) for sides in (s.long_sides, s.height_sides)]
+        width = min(pair)
+        if narrow_size and 0 < width < fsize[s.face]:
+            n_narrow += 1
+            for c in model.face_curves[s.face]:
+                for v in model.curve_ends[c]:
+                    vsize[v] = min(vsize.get(v, math.inf), max(width, 1e-3))
+    stats["narrow_unstructured"] = n_narrow
+    for _, v in gmsh.model.getEntities(0):
+        gmsh.model.mesh.setSize([(0, v)], float(vsize.get(v, h)))
     for s in structured:
         for side in s.long_sides + s.height_sides:
             fixed.update(side)

@@ -1,0 +1,78 @@
+"""Repair stage figures: faces, area error, fixes, repair time and fuse time.
+
+    python bench/repair_speed.py [--runs 3] [--grid 30x30] [--json out.json]
+
+Runs on the reference geometries in ../shared/reference/ (skipped when absent), our
+fixtures and one large generated grid structure; prints medians of --runs runs.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from fixtures.generators import grid_structure  # noqa: E402
+from shipcad.api import load  # noqa: E402
+from shipcad.repair import repair  # noqa: E402
+
+REFERENCE = ROOT.parent / "shared" / "reference"
+
+
+def cases(grid: str):
+    for name in ("G1", "G2", "W1"):
+        path = REFERENCE / f"{name}.json"
+        if path.exists():
+            yield name, path
+    for name in ("deck_panel", "double_bottom", "warped_patch", "grid_4x4"):
+        yield name, ROOT / "fixtures" / f"{name}.json"
+    bays, frames = (int(x) for x in grid.split("x"))
+    tmp = Path(tempfile.mkdtemp()) / f"grid_{grid}.json"
+    tmp.write_text(json.dumps(grid_structure(bays, frames)))
+    yield f"grid_{grid}", tmp
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--grid", default="30x30")
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args()
+    rows = []
+    header = f"{'model':<16}{'plates':>7}{'faces':>8}{'area err %':>12}{'fixes':>7}{'warn':>6}" \
+             f"{'repair s':>10}{'fuse s':>9}{'fuse share':>11}"
+    print(header)
+    print("-" * len(header))
+    for name, path in cases(args.grid):
+        model, _ = load(path)
+        runs = []
+        for _ in range(args.runs if not name.startswith("grid_") else 1):
+            t = time.perf_counter()
+            r = repair(model)
+            wall = time.perf_counter() - t
+            runs.append((wall, r.report["timings_s"]["fuse"], r))
+        wall = statistics.median(x[0] for x in runs)
+        fuse = statistics.median(x[1] for x in runs)
+        report = runs[-1][2].report
+        row = {
+            "model": name, "plates": len(model.plates), "faces": report["counts"]["output"]["faces"],
+            "area_error_pct": 100 * report["area"]["relative_error"], "fixes": len(report["fixes"]),
+            "warnings": len(report["warnings"]), "repair_s": wall, "fuse_s": fuse,
+            "timings_s": report["timings_s"],
+        }
+        rows.append(row)
+        print(f"{name:<16}{row['plates']:>7}{row['faces']:>8}{row['area_error_pct']:>12.4f}{row['fixes']:>7}"
+              f"{row['warnings']:>6}{wall:>10.2f}{fuse:>9.2f}{fuse / wall:>11.0%}", flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
