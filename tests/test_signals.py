@@ -29,8 +29,11 @@ def big_input(tmp_path_factory) -> Path:
 
 
 def _start(path: Path, out: Path) -> subprocess.Popen:
+    # a shell running the tests in the background may ignore SIGINT, and children inherit that:
+    # give the child the default disposition, as an interactive shell would
     return subprocess.Popen([sys.executable, "-m", "shipcad", "repair", str(path), "-o", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def _check_folder(out: Path) -> list[str]:

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 import time
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -204,21 +204,59 @@ def match_entities(manifest: Manifest, messages: list[str]) -> Model:
 
 
 # ----------------------------------------------------------------------------- sizes
-SIZE_FACTOR = 1.25
+SIZE_FACTOR = 1.2
 """Global size = manifest target x this (the manifest's target is the legacy
-DistancesForMeshSize max; structured faces and strips keep elements near it)."""
+DistancesForMeshSize max; structured faces and strips keep elements near it) ..."""
 
-def size_rule(manifest: Manifest, options: MeshOptions) -> tuple[float, str]:
+WIDTH_FRACTION = 0.3
+"""... but at most this fraction of the typical plate width (the area-weighted 25th
+percentile of 2 x area / perimeter over the non-web faces): models made of small or
+narrow plates need several elements across them for the interior to recover from
+skewed corners."""
+
+
+def typical_width(model: "Model", quantile: float = 0.25) -> float | None:
+    """Area-weighted `quantile` of 2 area / perimeter over the non-web faces."""
+    man = model.manifest
+    w, a = [], []
+    for f in man.faces:
+        if f.role == "web_strip" or f.area <= 0:
+            continue
+        ft = model.face_tag[f.index]
+        per = sum(man.edge(model.tag_edge[c]).length for c in model.face_curves.get(ft, []))
+        if per <= 0:
+            continue
+        w.append(2.0 * f.area / per)
+        a.append(f.area)
+    if not w:
+        return None
+    w, a = np.asarray(w), np.asarray(a)
+    o = np.argsort(w, kind="stable")
+    cum = np.cumsum(a[o]) / a.sum()
+    return float(w[o][min(int(np.searchsorted(cum, quantile)), len(w) - 1)])
+
+
+def size_rule(manifest: Manifest, options: MeshOptions, model: "Model | None" = None) -> tuple[float, str]:
     """The global target element size and where it comes from."""
     if options.size:
         return float(options.size), "option"
     rule = options.extra.get("size_rule", SIZE_FACTOR)
     if isinstance(rule, (int, float)) and not isinstance(rule, bool):
-        return float(manifest.sizes.target_size) * float(rule), f"manifest target x {rule}"
-    return float(manifest.sizes.target_size), "manifest target"
+        h = float(manifest.sizes.target_size) * float(rule)
+        source = f"manifest target x {rule}"
+    else:
+        h, source = float(manifest.sizes.target_size), "manifest target"
+    frac = float(options.extra.get("width_fraction", WIDTH_FRACTION))
+    if model is not None and frac > 0:
+        w = typical_width(model)
+        if w is not None and frac * w < h:
+            h = max(frac * w, float(manifest.sizes.min_size or 0.0))
+            source += f", capped at {frac} x typical plate width {w:.0f}"
+    return h, source
 
 
-def face_sizes(model: Model, h: float, strip_aspect: float = 1.0) -> dict[int, float]:
+def face_sizes(model: Model, h: float, strip_aspect: float = 1.0, skewed_factor: float = 1.0,
+               skewed_eta: float = 0.8) -> dict[int, float]:
     """gmsh face tag -> target size: web strips min(h, strip height), other faces
     scaled with the manifest's own per-face target."""
     man = model.manifest
@@ -236,6 +274,8 @@ def face_sizes(model: Model, h: float, strip_aspect: float = 1.0) -> dict[int, f
             out[tag] = min(h, strip_aspect * strip)
         else:
             out[tag] = f.target_size * scale
+            if f.eta is None or f.eta < skewed_eta:
+                out[tag] *= skewed_factor
     return out
 
 
@@ -356,7 +396,8 @@ def apply_constraints(model: Model, h: float, options: MeshOptions, messages: li
     stats["embedded_edges"] = n_emb_e
     stats["embedded_vertices"] = n_emb_v
 
-    fsize = face_sizes(model, h, float(extra.get("strip_aspect", STRIP_ASPECT)))
+    fsize = face_sizes(model, h, float(extra.get("strip_aspect", STRIP_ASPECT)),
+                       float(extra.get("skewed_size", SKEWED_SIZE)), float(extra.get("skewed_eta", SKEWED_ETA)))
     stats["face_size_min"] = float(min(fsize.values())) if fsize else None
     # point sizes: the smallest target of the faces around (edges on their own: h)
     vsize: dict[int, float] = {}
@@ -477,7 +518,7 @@ def apply_constraints(model: Model, h: float, options: MeshOptions, messages: li
         if ft in done:
             continue
         a = algo_web if f.role == "web_strip" else algo_free
-        if a is not None:
+        if a is not None and int(a) != 9:  # PP per face needs the global cross field: leave it global
             gmsh.model.mesh.setAlgorithm(2, ft, int(a))
     stats["web_strips"] = len(strips)
     stats["web_strips_structured"] = sum(1 for i in strips if i in done)
@@ -623,6 +664,11 @@ def _side_offset(a: list[int], b: list[int], count: dict[int, int], length: dict
 STRIP_ASPECT = 2.5
 """Web strip elements are up to this many strip heights long (aspect ratio <= 3 is the rule)."""
 
+SKEWED_SIZE = 1.0
+"""Element size factor on faces whose outline is not a good quad (eta < SKEWED_ETA, or
+not four-cornered): finer elements there let the interior recover from the corners."""
+SKEWED_ETA = 0.8
+
 NARROW_ASPECT = 2.5
 """Structured faces narrower than the element size: elements up to this many widths long."""
 
@@ -632,6 +678,8 @@ times their width are left to the unstructured algorithm."""
 
 DEFAULTS_PP = {
     "algorithm_1d": 6,
+    "algorithm_free": 8,  # faces left unstructured: Frontal-Delaunay for quads (recombined)
+    "structured_min_eta": 0.8,  # structure non-web faces only when their outline is a good quad
     "Mesh.Algorithm": 9,
     "Mesh.RecombineAll": 1,
     "Mesh.RecombinationAlgorithm": 0,
@@ -682,9 +730,12 @@ def generate(opts: dict, h: float, messages: list[str], stats: dict, progress=No
             messages.append(f"2D meshing with {opts.get('Mesh.Algorithm')} failed: {err}; fell back to Packing of Parallelograms")
             gmsh.option.setNumber("Mesh.Algorithm", 9)
         gmsh.option.setNumber("Mesh.RecombinationAlgorithm", 0)
-        gmsh.model.mesh.clear()
-        gmsh.model.mesh.generate(1)
         try:
+            gmsh.model.mesh.clear()
+            if algo_1d is not None:
+                gmsh.option.setNumber("Mesh.Algorithm", algo_1d)
+            gmsh.model.mesh.generate(1)
+            gmsh.option.setNumber("Mesh.Algorithm", 9 if rec in (0, 1) else opts["Mesh.Algorithm"])
             gmsh.model.mesh.generate(2)
         except Exception as exc2:
             raise MeshingError(f"2D meshing failed: {_one_line(exc2)}") from None
@@ -839,6 +890,10 @@ def _orient(model: Model, nodes, q, qf, t, tf) -> None:
 # ----------------------------------------------------------------------------- the run
 def run(brep_path, manifest: Manifest, options: MeshOptions | None, defaults: dict, backend: str) -> MeshResult:
     options = options or MeshOptions()
+    # the backend's own knob defaults (names without a dot) under the caller's extras
+    knobs = {k: v for k, v in defaults.items() if "." not in k and k != "algorithm_1d"}
+    if knobs:
+        options = replace(options, extra={**knobs, **options.extra})
     progress = options.progress
     messages: list[str] = []
     stats: dict = {"backend": backend}
@@ -850,7 +905,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, defaults: di
         import_brep(brep_path)
         model = match_entities(manifest, messages)
         stats["time_import"] = time.perf_counter() - t0
-        h, source = size_rule(manifest, options)
+        h, source = size_rule(manifest, options, model)
         stats["size"] = h
         stats["size_source"] = source
         if progress:

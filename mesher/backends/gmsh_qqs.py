@@ -7,6 +7,7 @@ from ._gmsh import DEFAULTS_PP, run
 
 DEFAULTS = dict(DEFAULTS_PP)
 DEFAULTS.update({"Mesh.Algorithm": 11, "Mesh.RecombineAll": 1})
+DEFAULTS.pop("algorithm_free", None)  # every unstructured face quasi-structured
 
 
 def mesh(brep_path, manifest, options: MeshOptions | None = None) -> MeshResult:

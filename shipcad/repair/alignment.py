@@ -28,7 +28,9 @@ def align(webs: dict[int, tuple[np.ndarray, WebLayout]], tolerance: float, n: in
     corners = {i: webs[i][0] for i in ids}
     current = {i: webs[i][1] for i in ids}
     original = dict(current)
-    partners = {i: (_partners(i, 0, corners, tolerance), _partners(i, 1, corners, tolerance)) for i in ids}
+    index = _WebIndex(corners)
+    partners = {i: (_partners(i, 0, corners, tolerance, index), _partners(i, 1, corners, tolerance, index))
+                for i in ids}
     for _ in range(SWEEPS):
         changed = False
         for i in ids:
@@ -71,20 +73,29 @@ def _end_segment(c: np.ndarray, side: int) -> tuple[np.ndarray, np.ndarray]:
     return (c[0], c[3]) if side == 0 else (c[1], c[2])
 
 
-def _partners(i: int, side: int, corners: dict, tolerance: float) -> list[int]:
+class _WebIndex:
+    """Bounding boxes and planes of all webs, for vectorised partner look-up."""
+
+    def __init__(self, corners: dict[int, np.ndarray]):
+        self.ids = np.array(sorted(corners))
+        stack = np.array([corners[i] for i in self.ids])
+        self.lo, self.hi = stack.min(axis=1), stack.max(axis=1)
+        normals = np.cross(stack[:, 1] - stack[:, 0], stack[:, 3] - stack[:, 0])
+        self.normals = normals / np.linalg.norm(normals, axis=1)[:, None]
+        self.origins = stack[:, 0]
+
+    def partners(self, i: int, a: np.ndarray, b: np.ndarray, tolerance: float) -> list[int]:
+        lo, hi = np.minimum(a, b) - tolerance, np.maximum(a, b) + tolerance
+        overlap = np.all(self.hi >= lo, axis=1) & np.all(self.lo <= hi, axis=1) & (self.ids != i)
+        da = np.abs(np.einsum("ij,ij->i", a - self.origins, self.normals))
+        db = np.abs(np.einsum("ij,ij->i", b - self.origins, self.normals))
+        return [int(j) for j in self.ids[overlap & (da <= tolerance) & (db <= tolerance)]]
+
+
+def _partners(i: int, side: int, corners: dict, tolerance: float, index: _WebIndex | None = None) -> list[int]:
+    index = index or _WebIndex(corners)
     a, b = _end_segment(corners[i], side)
-    lo, hi = np.minimum(a, b) - tolerance, np.maximum(a, b) + tolerance
-    out = []
-    for j, c in corners.items():
-        if j == i:
-            continue
-        if np.any(c.max(axis=0) < lo) or np.any(c.min(axis=0) > hi):
-            continue
-        normal = np.cross(c[1] - c[0], c[3] - c[0])
-        normal /= np.linalg.norm(normal)
-        if abs(np.dot(a - c[0], normal)) <= tolerance and abs(np.dot(b - c[0], normal)) <= tolerance:
-            out.append(j)
-    return out
+    return index.partners(i, a, b, tolerance)
 
 
 def _crossings(ci: np.ndarray, side: int, cj: np.ndarray, lay_j: WebLayout, tolerance: float) -> list[float]:

@@ -30,6 +30,8 @@ class FuseOutput:
     builder: BOPAlgo_Builder | None
     result: TopoDS_Shape
     warnings: list[str] = field(default_factory=list)
+    valid: bool | None = None
+    """BRepCheck_Analyzer's verdict on `result`, once checked."""
 
     def images_through(self, local: "FuseOutput | None", shape: TopoDS_Shape) -> list[TopoDS_Shape]:
         """Images of `shape` through a local operation first (if any), then this one."""

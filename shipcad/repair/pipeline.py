@@ -101,7 +101,8 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
     fixes_out = [f.to_dict() for f in fixes] + extra["fixes"]
 
     t = time.perf_counter()
-    valid = BRepCheck_Analyzer(shape).IsValid()
+    # the result keeps a subset of the fuse's (checked) faces and edges: valid if it was
+    valid = fused.valid
     timings["check"] = time.perf_counter() - t
     if not valid:
         raise GeometryError(f"{model.name}: the repaired shape is not valid (BRepCheck_Analyzer)")
@@ -142,7 +143,8 @@ def fuse_until_valid(pieces, tolerance: float, parallel: bool, warnings: list[st
     fuzzy = tolerance
     while True:
         fused = general_fuse(pieces, fuzzy, parallel=parallel)
-        if BRepCheck_Analyzer(fused.result).IsValid() or fuzzy < 1e-4:
+        fused.valid = BRepCheck_Analyzer(fused.result).IsValid()
+        if fused.valid or fuzzy < 1e-4:
             return fused, fuzzy
         warnings.append(f"the fuse with fuzzy value {fuzzy:g} mm gave an invalid face; repeated with {fuzzy / 10:g} mm")
         fuzzy /= 10
@@ -292,23 +294,28 @@ def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts):
             if k == 0:
                 continue
             faces.setdefault(k, _Face(result_faces.FindKey(k))).pieces.append(piece)
+    props = {k: _props(f.shape, True) for k, f in faces.items()}
+    by_web: dict[int, list[int]] = {}
     for k, f in sorted(faces.items()):
         plates = sorted({p for piece in f.pieces for p in piece.source_plates})
         if len(plates) > 1:
             fixes.append({"kind": "merged_overlap", "entities": [f"plate {p}" for p in plates],
                           "distance": 0.0, "detail": "overlapping plates became one shared face"})
-        first = f.pieces[0]
-        if first.role == "web_strip":
-            corners = np.array([model.points[c].xyz for c in model.plates[first.web].corners], dtype=float)
-            c, _ = oriented_corners(corners)
-            _, centroid = _props(f.shape, True)
-            s_c, t = web_parameters(c, np.array([centroid]))[0]
-            f.strip = 1 + int(np.searchsorted(layouts[first.web].fractions_at(float(np.clip(s_c, 0, 1))), t))
+        if f.pieces[0].role == "web_strip":
+            by_web.setdefault(f.pieces[0].web, []).append(k)
+    # which strip each web face is: its centroid's place between the web's split lines
+    for web_id, keys in by_web.items():
+        corners = np.array([model.points[c].xyz for c in model.plates[web_id].corners], dtype=float)
+        c, _ = oriented_corners(corners)
+        st = web_parameters(c, np.array([props[k][1] for k in keys]))
+        lay = layouts[web_id]
+        for k, (s_c, t) in zip(keys, st):
+            faces[k].strip = 1 + int(np.searchsorted(lay.fractions_at(float(np.clip(s_c, 0, 1))), t))
 
     # the faces' meshing order: web strips, then regular faces by descending eta, warped last
     entries = []
     for k, f in faces.items():
-        area, centroid = _props(f.shape, True)
+        area, centroid = props[k]
         role = f.pieces[0].role
         eta = _face_outline_eta(f.shape)
         group = 0 if role == "web_strip" else (2 if role == "warped" else 1)
