@@ -1,6 +1,6 @@
 """Large-profile fuzzing of the pipeline on random stiffened structures.
 
-    python bench/fuzz.py [--examples 500] [--seed 0] [--out fuzz-failures] [--shuffle-every 10]
+    python bench/fuzz.py [--examples 500] [--seed 0] [--out fuzz-failures] [--shuffle-every 10] [--reorient]
 
 Draws structures with hypothesis (fixtures/random_structures.py: random girders,
 openings, flanges, stiffeners, response points and slips below the tolerance), runs
@@ -45,11 +45,14 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="hypothesis seed (reproducible runs)")
     ap.add_argument("--out", default="fuzz-failures", help="folder for the minimal failing examples")
     ap.add_argument("--shuffle-every", type=int, default=10, help="check shuffle invariance every N-th example")
+    ap.add_argument("--reorient", action="store_true",
+                    help="with each shuffle check, also swap rod ends and rotate/reverse corner loops "
+                         "(counted apart, not as failures)")
     ap.add_argument("--no-shrink", action="store_true", help="report failures as found, without shrinking")
     args = ap.parse_args(argv)
 
     out = Path(args.out)
-    stats = {"tried": 0, "failed": 0, "violations": Counter(), "time": 0.0}
+    stats = {"tried": 0, "failed": 0, "violations": Counter(), "time": 0.0, "rotations": 0, "rotation_differs": 0}
     failures: dict[str, tuple] = {}  # kind -> (params, seed, doc, violations): the last (smallest) seen
     t0 = time.perf_counter()
 
@@ -67,6 +70,11 @@ def main(argv=None) -> int:
                     diff = [k for k in a if a[k] != b[k]]
                     if diff:
                         violations.append(f"shuffled input gives another mesh: {', '.join(diff)} differ")
+                    if args.reorient:  # not an invariant the pipeline promises: counted apart
+                        rot = check_invariants(shuffled(doc, order, reorient=True), info, f"{tmp}/c")
+                        stats["rotations"] += 1
+                        if rot.mesh is None or mesh_signature(rot.mesh) != a:
+                            stats["rotation_differs"] += 1
         return doc, info, violations
 
     phases = [Phase.explicit, Phase.reuse, Phase.generate, Phase.target]
@@ -76,10 +84,10 @@ def main(argv=None) -> int:
     @settings(max_examples=args.examples, deadline=None, database=None, phases=phases,
               suppress_health_check=list(HealthCheck), report_multiple_bugs=True, print_blob=False)
     @given(params=params_strategy(), seed=st.integers(0, 2**16), order=st.integers(0, 2**16),
-           count=st.integers(0, 10**9))
-    def explore(params, seed, order, count):
+           pick=st.integers(0, max(args.shuffle_every, 1) - 1))
+    def explore(params, seed, order, pick):
         stats["tried"] += 1
-        shuffle = args.shuffle_every > 0 and stats["tried"] % args.shuffle_every == 0
+        shuffle = args.shuffle_every > 0 and pick == 0  # drawn, so that a shrunk example repeats it
         try:
             doc, info, violations = one(params, seed, order, shuffle)
         except Exception as exc:  # an exception is a finding too
@@ -89,7 +97,7 @@ def main(argv=None) -> int:
             for v in violations:
                 stats["violations"][kind_of(v)] += 1
             kind = kind_of(violations[0])
-            failures[kind] = (params, seed, doc, violations, info.slips if info else None)
+            failures[kind] = (params, seed, order if shuffle else None, doc, violations, info.slips if info else None)
             print(f"  #{stats['tried']}: {violations[0][:160]}", flush=True)
             raise AssertionError(kind)  # lets hypothesis shrink it
         if stats["tried"] % 10 == 0:
@@ -107,18 +115,23 @@ def main(argv=None) -> int:
 
     if failures:
         out.mkdir(parents=True, exist_ok=True)
-    for n, (kind, (params, seed, doc, violations, slips)) in enumerate(sorted(failures.items()), start=1):
+    for n, (kind, (params, seed, order, doc, violations, slips)) in enumerate(sorted(failures.items()), start=1):
         from dataclasses import asdict
 
         path = out / f"{n}-{re.sub(r'[^a-z0-9]+', '-', kind.lower()).strip('-')[:40]}.json"
-        path.write_text(json.dumps({"kind": kind, "params": asdict(params), "seed": seed, "slips": slips,
+        path.write_text(json.dumps({"kind": kind, "params": asdict(params), "seed": seed, "shuffle_order": order,
+                                    "slips": slips,
                                     "violations": violations, "input": doc}, indent=1))
         print(f"minimal example of '{kind}': {path}")
+        print(f"    random_structure({params!r}, {seed}); shuffled(doc, {order})  -> {violations[0][:200]}")
     print(f"examples tried: {stats['tried']}  (hypothesis calls, shrinking included)")
     print(f"failing examples: {stats['failed']}; distinct failures: {len(failures)}")
     print("invariant violations:" + ("" if stats["violations"] else " none"))
     for kind, n in stats["violations"].most_common():
         print(f"  {n:5d}  {kind}")
+    if stats["rotations"]:
+        print(f"reoriented (rod ends swapped, corner loops rotated): {stats['rotation_differs']} of "
+              f"{stats['rotations']} gave another mesh (not counted as failures)")
     print(f"time: {stats['time']:.0f} s")
     return 1 if failures else 0
 

@@ -142,15 +142,16 @@ def main(argv=None) -> int:
                 }
                 report[name][label] = entry
                 rows.append((name, label, entry))
-    hdr = f"{'model':<14}{'backend':<18}{'eta':>6}{'xi':>6}{'tau':>7}{'delta':>7}{'|T|':>8}{'hang':>5}{'strips 1x':>11}{'pts':>5}{'mesh s':>8}{'rep s':>7}  floor/stretch"
+    hdr = f"{'model':<14}{'backend':<18}{'eta':>6}{'xi':>6}{'tau':>7}{'delta':>7}{'|T|':>8}{'hang':>5}{'strips 1x':>11}{'web tri':>8}{'pts':>5}{'mesh s':>8}{'rep s':>7}  floor/stretch"
     print(hdr)
     print("-" * len(hdr))
     for name, label, e in rows:
         w = e["webs"]
         ws = f"{w['strips_one_across']}/{w['strips_one_across'] + w['strips_not']}" if w else "-"
+        wt = str(w["web_trias"]) if w else "-"
         fs = "-" if e["floor"] is None else f"{'ok' if e['floor'] else 'NO'}/{'ok' if e['stretch'] else 'no'}"
         print(f"{name:<14}{label:<18}{e['eta_bar']:>6.1f}{e['xi']:>6.1f}{e['tau']:>7.1f}{e['delta']:>7.2f}"
-              f"{e['n_elements']:>8}{e['hanging_nodes']:>5}{ws:>11}{'ok' if e['points_ok'] else 'NO':>5}"
+              f"{e['n_elements']:>8}{e['hanging_nodes']:>5}{ws:>11}{wt:>8}{'ok' if e['points_ok'] else 'NO':>5}"
               f"{e['mesh_s']:>8.1f}{e['repair_s']:>7.1f}  {fs}")
     print()
     print("published figures (eta_bar, xi, tau, delta, |T|):")

@@ -225,3 +225,33 @@ def test_match_points_reorders():
     assert mapping == {1: 3, 2: 1, 3: 2} and moved == 3
     with pytest.raises(EntityMatchError):
         _gmsh.match_points("vertex", [1, 2, 3], pts + 5.0, pts, 1e-6)
+
+
+def test_size_rule_caps_at_typical_plate_width(repaired):
+    """The global size is the manifest target x SIZE_FACTOR, capped at WIDTH_FRACTION x
+    the typical plate width; the cap can be switched off."""
+    folder = repaired("double_bottom")
+    man = manifest_mod.read(folder / "manifest.json")
+    capped = mesh_folder(folder)
+    assert "capped" in capped.stats["size_source"]
+    assert capped.stats["size"] < _gmsh.SIZE_FACTOR * man.sizes.target_size
+    free = mesh_folder(folder, extra={"width_fraction": 0})
+    assert free.stats["size"] == pytest.approx(_gmsh.SIZE_FACTOR * man.sizes.target_size)
+    assert mesh_folder(folder, size=200.0).stats["size"] == 200.0
+
+
+def test_corner_aspect_of_a_structured_patch():
+    s = _gmsh.Strip(face=1, corners=[1, 2, 3, 4], long_sides=([1], [3]), height_sides=([2], [4]))
+    length = {1: 1000.0, 2: 100.0, 3: 1000.0, 4: 100.0}
+    assert _gmsh._corner_aspect(s, {1: 10, 2: 1, 3: 10, 4: 1}, length) == pytest.approx(1.0)
+    assert _gmsh._corner_aspect(s, {1: 2, 2: 1, 3: 2, 4: 1}, length) == pytest.approx(5.0)
+
+
+def test_unstructured_faces_have_no_stretched_elements(repaired):
+    """Faces left unstructured on the warped fixture: every quad within the rules' limits."""
+    folder = repaired("warped_patch")
+    m = mesh_folder(folder).mesh
+    q = metrics.quality_summary(m.nodes, m.quads, m.trias)
+    assert q["n_folded"] == 0
+    c = metrics.check_conformity(m.nodes, m.quads, m.trias)
+    assert c["hanging_nodes"] == 0

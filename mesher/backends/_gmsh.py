@@ -204,7 +204,7 @@ def match_entities(manifest: Manifest, messages: list[str]) -> Model:
 
 
 # ----------------------------------------------------------------------------- sizes
-SIZE_FACTOR = 1.2
+SIZE_FACTOR = 1.15
 """Global size = manifest target x this (the manifest's target is the legacy
 DistancesForMeshSize max; structured faces and strips keep elements near it) ..."""
 
@@ -256,7 +256,7 @@ def size_rule(manifest: Manifest, options: MeshOptions, model: "Model | None" = 
 
 
 def face_sizes(model: Model, h: float, strip_aspect: float = 1.0, skewed_factor: float = 1.0,
-               skewed_eta: float = 0.8) -> dict[int, float]:
+               skewed_eta: float = 0.8, notched: float = 0.0) -> dict[int, float]:
     """gmsh face tag -> target size: web strips min(h, strip height), other faces
     scaled with the manifest's own per-face target."""
     man = model.manifest
@@ -272,6 +272,12 @@ def face_sizes(model: Model, h: float, strip_aspect: float = 1.0, skewed_factor:
             ]
             strip = float(np.mean(heights)) if heights else f.target_size
             out[tag] = min(h, strip_aspect * strip)
+            curves = model.face_curves[tag]
+            if notched > 0 and any("opening" in man.edge(model.tag_edge[c]).roles for c in curves):
+                # a strip notched by an opening: its ligaments are narrow
+                per = sum(man.edge(model.tag_edge[c]).length for c in curves)
+                if per > 0:
+                    out[tag] = min(out[tag], notched * 2.0 * f.area / per)
         else:
             out[tag] = f.target_size * scale
             if f.eta is None or f.eta < skewed_eta:
@@ -397,7 +403,8 @@ def apply_constraints(model: Model, h: float, options: MeshOptions, messages: li
     stats["embedded_vertices"] = n_emb_v
 
     fsize = face_sizes(model, h, float(extra.get("strip_aspect", STRIP_ASPECT)),
-                       float(extra.get("skewed_size", SKEWED_SIZE)), float(extra.get("skewed_eta", SKEWED_ETA)))
+                       float(extra.get("skewed_size", SKEWED_SIZE)), float(extra.get("skewed_eta", SKEWED_ETA)),
+                       float(extra.get("notched_size", NOTCHED_SIZE)))
     stats["face_size_min"] = float(min(fsize.values())) if fsize else None
     # point sizes: the smallest target of the faces around (edges on their own: h)
     vsize: dict[int, float] = {}
@@ -518,6 +525,8 @@ def apply_constraints(model: Model, h: float, options: MeshOptions, messages: li
         if ft in done:
             continue
         a = algo_web if f.role == "web_strip" else algo_free
+        if f.role != "web_strip" and (f.eta is None or f.eta < min_eta):
+            a = extra.get("algorithm_skewed", a)
         if a is not None and int(a) != 9:  # PP per face needs the global cross field: leave it global
             gmsh.model.mesh.setAlgorithm(2, ft, int(a))
     stats["web_strips"] = len(strips)
@@ -669,6 +678,9 @@ SKEWED_SIZE = 1.0
 not four-cornered): finer elements there let the interior recover from the corners."""
 SKEWED_ETA = 0.8
 
+NOTCHED_SIZE = 0.0
+"""Web strips cut by an opening: element size at most this x 2 area / perimeter (0: off)."""
+
 NARROW_ASPECT = 2.5
 """Structured faces narrower than the element size: elements up to this many widths long."""
 
@@ -739,6 +751,8 @@ def generate(opts: dict, h: float, messages: list[str], stats: dict, progress=No
             gmsh.model.mesh.generate(2)
         except Exception as exc2:
             raise MeshingError(f"2D meshing failed: {_one_line(exc2)}") from None
+    for method in opts.get("optimize") or ():
+        gmsh.model.mesh.optimize(str(method), niter=int(opts.get("optimize_iter", 1)))
     stats["time_2d"] = time.perf_counter() - t0
 
 
@@ -914,7 +928,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, defaults: di
         apply_constraints(model, h, options, messages, stats)
         stats["time_constraints"] = time.perf_counter() - t0
         opts = dict(defaults)
-        opts.update({k: v for k, v in options.extra.items() if "." in k or k == "algorithm_1d"})
+        opts.update({k: v for k, v in options.extra.items() if "." in k or k in ("algorithm_1d", "optimize", "optimize_iter")})
         stats["gmsh_options"] = dict(sorted(opts.items()))
         if progress:
             progress("mesh 1D", 0.2)

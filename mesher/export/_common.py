@@ -8,6 +8,7 @@ and response-point elements.
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 import re
@@ -100,7 +101,17 @@ def _normalise(s: str) -> str:
     return f"{mant}E{sign or '+'}{exp}"
 
 
+@functools.lru_cache(maxsize=1 << 16)
+def _real_cached(x: float, width: int | None) -> str:
+    return _real(x, width)
+
+
 def real(x: float, width: int | None = None) -> str:
+    """See `_real`; memoised, since ship structures repeat coordinates a lot."""
+    return _real_cached(float(x), width)
+
+
+def _real(x: float, width: int | None = None) -> str:
     """Deterministic text for a real number, always with a decimal point.
 
     Without `width`: the shortest text that reads back to the same float64
