@@ -171,11 +171,12 @@ def build_pieces(model: Model):
     n = model.hints.elements_across_web
     defaulted = []
     webs = {}
+    all_points = np.array([model.points[i].xyz for i in sorted(model.points)], dtype=float)
     for ident in sorted(model.plates):
         plate = model.plates[ident]
         if plate.kind == "web":
             corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
-            webs[ident] = (oriented_corners(corners)[0], web_layout(plate, corners, n, model.tolerance))
+            webs[ident] = (oriented_corners(corners)[0], web_layout(plate, corners, n, model.tolerance, all_points))
     aligned = align(webs, model.tolerance, n)
     for ident in sorted(model.plates):
         plate = model.plates[ident]

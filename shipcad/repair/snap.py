@@ -164,7 +164,28 @@ def drop_duplicate_plates(model: Model) -> tuple[Model, list[Fix]]:
     return replace(model, plates=plates), fixes
 
 
+def canonical_order(model: Model) -> Model:
+    """The same structure however it was written: rods and lines run from their
+    lexicographically smaller end; a plate without openings starts its corner loop at
+    its smallest corner (the loop's direction, hence the normal, is kept; with openings
+    corner 0 is their frame's origin and stays)."""
+    def key(pid):
+        return (model.points[pid].xyz, pid)
+
+    rods = {i: replace(r, points=tuple(sorted(r.points, key=key))) for i, r in model.rods.items()}
+    lines = {i: replace(l, points=tuple(sorted(l.points, key=key))) for i, l in model.lines.items()}
+    plates = {}
+    for i, p in model.plates.items():
+        if p.openings:
+            plates[i] = p
+            continue
+        first = min(range(len(p.corners)), key=lambda k: key(p.corners[k]))
+        plates[i] = replace(p, corners=p.corners[first:] + p.corners[:first])
+    return replace(model, rods=rods, lines=lines, plates=plates)
+
+
 def snap(model: Model) -> tuple[Model, list[Fix]]:
+    model = canonical_order(model)
     model, merged = merge_close_points(model)
     model, snapped = snap_points_to_plates(model)
     model, merged_again = merge_close_points(model)

@@ -143,7 +143,11 @@ def opening_points_3d(plate_corners: np.ndarray, frame, plate: Plate) -> list[np
     return out
 
 
-def layout(c: np.ndarray, openings_3d: list[np.ndarray], n: int, tolerance: float, plate_id: int) -> WebLayout:
+def layout(c: np.ndarray, openings_3d: list[np.ndarray], n: int, tolerance: float, plate_id: int,
+           features: tuple[float, ...] = ()) -> WebLayout:
+    """`features`: positions s of other plates' corners on the web's long edges; a
+    virtual stiffener that would fall within a few tolerances of one moves onto it
+    (the fuse would otherwise merge the two ends and bend the stiffener)."""
     heights = (np.linalg.norm(c[3] - c[0]), np.linalg.norm(c[2] - c[1]))
     height = float(min(heights))
     length = float(min(np.linalg.norm(c[1] - c[0]), np.linalg.norm(c[2] - c[3])))
@@ -181,6 +185,7 @@ def layout(c: np.ndarray, openings_3d: list[np.ndarray], n: int, tolerance: floa
         fractions.append(high + (1 - high) * (k - 1) / upper)
     fractions = tuple(float(f) for f in fractions)
     stiffeners = _virtual_stiffeners(st, strip / length, gap * height / length)
+    stiffeners = _snap_to_features(stiffeners, features, 3 * tolerance / length, st)
     spans = tuple((float(p[:, 0].min()), float(p[:, 0].max()), float(p[:, 1].min()), float(p[:, 1].max()))
                   for p in st)
     s_a = min([sp[0] for sp in spans] + list(stiffeners))
@@ -188,6 +193,19 @@ def layout(c: np.ndarray, openings_3d: list[np.ndarray], n: int, tolerance: floa
     inner = ((s_a, fractions), (s_b, fractions)) if 0 < s_a < s_b < 1 else ()
     return WebLayout(fractions, stiffeners, True, height, tuple(problems), hole_spans=spans, gap=gap,
                      inner_knots=inner, length=length)
+
+
+def _snap_to_features(positions, features, reach: float, st) -> tuple[float, ...]:
+    if not features:
+        return positions
+    spans = [(float(p[:, 0].min()), float(p[:, 0].max())) for p in st]
+    out = []
+    for s in positions:
+        near = min(features, key=lambda f: abs(f - s))
+        if abs(near - s) <= reach and not any(lo <= near <= hi for lo, hi in spans):
+            s = near
+        out.append(s)
+    return tuple(sorted(set(out)))
 
 
 def _virtual_stiffeners(st: list[np.ndarray], margin: float, min_gap: float) -> tuple[float, ...]:
@@ -220,12 +238,32 @@ def _virtual_stiffeners(st: list[np.ndarray], margin: float, min_gap: float) -> 
     return tuple(sorted(set(round(p, 9) for p in positions)))
 
 
-def web_layout(plate: Plate, corners: np.ndarray, n: int, tolerance: float) -> WebLayout:
+def web_layout(plate: Plate, corners: np.ndarray, n: int, tolerance: float,
+               points: np.ndarray | None = None) -> WebLayout:
+    """`points`: all model points, so that virtual stiffeners can meet the corners of
+    plates that end on the web's long edges."""
     from ..geom import local_frame
 
     frame = local_frame(corners)
     c, _ = oriented_corners(corners)
-    return layout(c, opening_points_3d(corners, frame, plate), n, tolerance, plate.id)
+    openings = opening_points_3d(corners, frame, plate)
+    features = long_edge_features(c, points, tolerance) if (points is not None and openings) else ()
+    return layout(c, openings, n, tolerance, plate.id, features)
+
+
+def long_edge_features(c: np.ndarray, points: np.ndarray, tolerance: float) -> tuple[float, ...]:
+    """Positions s (0..1) of the points lying on the web's bottom or top edge."""
+    out = []
+    for a, b in ((c[0], c[1]), (c[3], c[2])):
+        ab = b - a
+        lo, hi = np.minimum(a, b) - tolerance, np.maximum(a, b) + tolerance
+        near = points[np.all((points >= lo) & (points <= hi), axis=1)]
+        if len(near) == 0:
+            continue
+        t = np.clip(((near - a) @ ab) / (ab @ ab), 0, 1)
+        d = np.linalg.norm(near - (a + t[:, None] * ab), axis=1)
+        out += [float(x) for x in t[(d <= tolerance) & (t > 1e-6) & (t < 1 - 1e-6)]]
+    return tuple(sorted(set(round(x, 12) for x in out)))
 
 
 def web_pieces(plate: Plate, corners: np.ndarray, thickness: float, n: int, tolerance: float,
