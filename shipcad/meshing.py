@@ -20,6 +20,7 @@ from mesher.backends import DEFAULT_BACKEND, MeshingError
 from mesher.fullquad import full_quad
 from mesher.mesh import ShellMesh
 from mesher.run import mesh_folder
+from metrics import to_jsonable
 
 from .errors import GeometryError, InputError
 from .outputs import prepare_folder, write_json
@@ -63,12 +64,12 @@ def score(mesh: ShellMesh, manifest) -> dict:
                 if node is None or np.linalg.norm(mesh.nodes[node] - np.array(v.xyz)) > 1e-3:
                     missing.append(s.id)
     return {
-        "quality": _plain(quality),
-        "conformity": {k: _plain(v) for k, v in conformity.items() if not k.endswith(("_array", "_ids", "_pairs"))},
+        "quality": to_jsonable(quality),
+        "conformity": {k: to_jsonable(v) for k, v in conformity.items() if not k.endswith(("_array", "_ids", "_pairs"))},
         "webs": web_rule(mesh, manifest),
         "triangles_on_webs": web_trias,
         "response_points": {"total": len(points), "not_nodes": sorted(missing)},
-        "per_group": {k: _plain(v) for k, v in per_plate.items()},
+        "per_group": {k: to_jsonable(v) for k, v in per_plate.items()},
     }
 
 
@@ -101,21 +102,6 @@ def web_rule(mesh: ShellMesh, manifest) -> dict:
     webs = sorted({f.web.web for f in strip_faces})
     return {"webs": len(webs), "checked_edges": len(fixed), "violations": len(violations),
             "violating_edges": violations[:20]}
-
-
-def _plain(value):
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, (np.floating, float)):
-        v = float(value)
-        return None if not np.isfinite(v) else round(v, 6)
-    return value
 
 
 def write_mesh(mesh: ShellMesh, folder: Path, stem: str) -> list[str]:
@@ -179,7 +165,7 @@ def mesh_stage(repaired_folder, out_folder, backend: str = DEFAULT_BACKEND, size
         "scores": scores,
         "quality_flag": {"raised": flagged, "tau": tau, "tau_min": tau_min},
         "fullquad": fullquad_scores,
-        "backend_stats": _plain(result.stats),
+        "backend_stats": to_jsonable(result.stats),
         "messages": list(result.messages),
         "timings_s": {k: round(v, 4) for k, v in timings.items()},
         "outputs": written + ["report.json"],

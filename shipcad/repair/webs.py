@@ -276,8 +276,7 @@ def web_pieces(plate: Plate, corners: np.ndarray, thickness: float, n: int, tole
     their edges, so the big fuse never compares a web's strips with each other.
     """
     from ..geom import local_frame
-    from .faces import compound_of
-    from .fuse import general_fuse_shapes
+    from .fuse import compound, general_fuse_shapes
 
     frame = local_frame(corners)  # the openings' frame follows the input corner order
     c, _ = oriented_corners(corners)
@@ -301,7 +300,7 @@ def web_pieces(plate: Plate, corners: np.ndarray, thickness: float, n: int, tole
     local = general_fuse_shapes([face] + splits + stiffeners, 0.0, parallel=False)
     strips = local.images(face)
     piece = Piece(
-        compound_of(strips), "face", ("plate", plate.id), "web_strip", strips=tuple(range(1, n + 1)),
+        compound(strips), "face", ("plate", plate.id), "web_strip", strips=tuple(range(1, n + 1)),
         thickness=thickness, web=plate.id, strip_heights=heights, frame=frame,
         opening_wires=wires, short_edges=[(outline[1], outline[2]), (outline[3], outline[0])],
         source_plates=(plate.id,), legacy_strips=legacy, original=face, local=local, faces=strips,
