@@ -39,15 +39,11 @@ class Piece:
     """("plate", 17), ("rod", 3), ... the source entity."""
     role: str = ""
     """For faces: regular | warped | flange | web_strip | web_band."""
-    strips: tuple[int, ...] = ()
-    """Web strips (1-based) this face covers: one strip, or the two middle ones of a band."""
     thickness: float | None = None
     web: int | None = None
     strip_heights: tuple[float, ...] = ()
     legacy_strips: tuple[int, ...] = ()
     """Legacy input: the ids of the strips, bottom to top, that a web not re-split keeps."""
-    frame: tuple | None = None
-    opening_wires: list = field(default_factory=list)
     short_edges: list = field(default_factory=list)
     """Edges across the web height (one strip each): meshed with exactly one element."""
     source_plates: tuple[int, ...] = ()
@@ -180,5 +176,5 @@ def plate_pieces(model: Model, plate: Plate, thickness: float) -> list[Piece]:
     wires = [opening_wire(o, frame) for o in plate.openings]
     # a hole's wire is added reversed (inner loop); ShapeFix_Face sorts orientation out
     face = polygon_face(corners, [w.Reversed() for w in wires])
-    return [Piece(face, "face", entity, role, thickness=thickness, frame=frame, opening_wires=wires,
+    return [Piece(face, "face", entity, role, thickness=thickness,
                   source_plates=(plate.id,))]

@@ -485,8 +485,6 @@ def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts):
                     i = vmap.FindIndex(image)
                     if i:
                         vertex_roles.setdefault(i, set()).add("rod_end")
-    for p in model.points.values():
-        pass  # corners are recognised below by position of plate corners
     corner_xyz = {}
     for ident in sorted(model.plates):
         for c in model.plates[ident].corners:

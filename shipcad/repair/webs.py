@@ -300,9 +300,8 @@ def web_pieces(plate: Plate, corners: np.ndarray, thickness: float, n: int, tole
     local = general_fuse_shapes([face] + splits + stiffeners, 0.0, parallel=False)
     strips = local.images(face)
     piece = Piece(
-        compound(strips), "face", ("plate", plate.id), "web_strip", strips=tuple(range(1, n + 1)),
-        thickness=thickness, web=plate.id, strip_heights=heights, frame=frame,
-        opening_wires=wires, short_edges=[(outline[1], outline[2]), (outline[3], outline[0])],
+        compound(strips), "face", ("plate", plate.id), "web_strip",
+        thickness=thickness, web=plate.id, strip_heights=heights, short_edges=[(outline[1], outline[2]), (outline[3], outline[0])],
         source_plates=(plate.id,), legacy_strips=legacy, original=face, local=local, faces=strips,
         split_edges=splits, stiffener_edges=stiffeners,
     )
