@@ -14,6 +14,19 @@ from pathlib import Path
 from .errors import InputError, ShipcadError
 
 
+def print_warnings(args, warnings, where: str) -> None:
+    """Diagnostics go to stderr: the first ten (with or without -q), all with -v."""
+    shown = warnings if getattr(args, "verbose", False) else warnings[:10]
+    for w in shown:
+        print(f"warning: {w}", file=sys.stderr)
+    if len(warnings) > len(shown):
+        print(f"... {len(warnings) - len(shown)} more warnings in {where} (-v shows all)", file=sys.stderr)
+
+
+def print_json(data) -> None:
+    print(json.dumps(data, indent=1))
+
+
 def _progress(args):
     if getattr(args, "quiet", False):
         return None
@@ -24,10 +37,14 @@ def cmd_validate(args) -> int:
     from .api import load
 
     model, warnings = load(args.input, args.tolerance)
-    print(f"{args.input}: valid ({len(model.plates)} plates, {len(model.rods)} rods, "
-          f"{len(model.lines)} lines, {len(model.response_points)} response points)")
-    for w in warnings:
-        print(f"warning: {w}", file=sys.stderr)
+    counts = {"plates": len(model.plates), "rods": len(model.rods), "lines": len(model.lines),
+              "response_points": len(model.response_points)}
+    if args.json:
+        print_json({"input": str(args.input), "valid": True, "counts": counts, "warnings": warnings})
+        return 0
+    print(f"{args.input}: valid ({counts['plates']} plates, {counts['rods']} rods, "
+          f"{counts['lines']} lines, {counts['response_points']} response points)")
+    print_warnings(args, warnings, "the report")
     return 0
 
 
@@ -48,19 +65,19 @@ def cmd_repair(args) -> int:
     from .api import repair_file
 
     repaired = repair_file(args.input, args.output, args.tolerance, args.force, progress=_progress(args))
-    _print_repair_summary(repaired.report, args.output)
+    if args.json:
+        print_json(repaired.report)
+        return 0
+    print(repair_summary(repaired.report, args.output))
+    print_warnings(args, repaired.report["warnings"], "repair-report.json")
     return 0
 
 
-def _print_repair_summary(report: dict, folder) -> None:
+def repair_summary(report: dict, folder) -> str:
     out = report["counts"]["output"]
-    print(f"{report['model']}: {out['faces']} faces, {out['edges']} edges, {out['vertices']} vertices; "
-          f"area error {100 * report['area']['relative_error']:+.3f}%; {len(report['fixes'])} fixes, "
-          f"{len(report['warnings'])} warnings; {report['timings_s']['total']:.2f} s -> {folder}")
-    for w in report["warnings"][:10]:
-        print(f"warning: {w}", file=sys.stderr)
-    if len(report["warnings"]) > 10:
-        print(f"... {len(report['warnings']) - 10} more warnings in repair-report.json", file=sys.stderr)
+    return (f"{report['model']}: {out['faces']} faces, {out['edges']} edges, {out['vertices']} vertices; "
+            f"area error {100 * report['area']['relative_error']:+.3f}%; {len(report['fixes'])} fixes, "
+            f"{len(report['warnings'])} warnings; {report['timings_s']['total']:.2f} s -> {folder}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -68,7 +85,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     def common(p):
-        p.add_argument("-q", "--quiet", action="store_true", help="no progress messages")
+        loud = p.add_mutually_exclusive_group()
+        loud.add_argument("-q", "--quiet", action="store_true", help="no progress messages (warnings still go to stderr)")
+        loud.add_argument("-v", "--verbose", action="store_true", help="every warning, not just the first ten")
+        p.add_argument("--json", action="store_true", help="results on stdout as JSON")
 
     p = sub.add_parser("validate", help="check an input dictionary")
     p.add_argument("input")

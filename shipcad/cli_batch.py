@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 EXIT_SOME_FAILED = 1
 
 
 def cmd_batch(args) -> int:
-    from .batch import GOOD, run_batch, summary_table
+    from .batch import GOOD, SUMMARY_NAME, run_batch, summary_table
 
     run_args: list[str] = []
     if args.force:
@@ -23,7 +24,10 @@ def cmd_batch(args) -> int:
     progress = None if args.quiet else (lambda m: print(f"  {m}", file=sys.stderr, flush=True))
     results = run_batch(args.inputs, args.output, jobs=args.jobs, timeout=args.timeout,
                         run_args=tuple(run_args), progress=progress)
-    print(summary_table(results))
+    if args.json:
+        print((Path(args.output) / SUMMARY_NAME).read_text().rstrip())
+    else:
+        print(summary_table(results))
     return 0 if all(r.status in GOOD for r in results) else EXIT_SOME_FAILED
 
 

@@ -21,10 +21,16 @@ def _progress(args):
 def cmd_mesh(args) -> int:
     from .meshing import mesh_stage, summary_lines
 
+    from .cli import print_json, print_warnings
+
     stage = mesh_stage(args.input, args.output, backend=args.backend, size=args.size, tau_min=args.tau_min,
                        force=args.force, progress=_progress(args))
-    for line in summary_lines(stage.report):
-        print(line)
+    if args.json:
+        print_json(stage.report)
+    else:
+        for line in summary_lines(stage.report):
+            print(line)
+        print_warnings(args, stage.report["messages"], "report.json")
     return EXIT_QUALITY_FLAG if stage.flagged else 0
 
 
@@ -47,12 +53,15 @@ def cmd_run(args) -> int:
         progress("meshing")
     stage = mesh_stage(out, out, backend=args.backend, size=args.size, tau_min=args.tau_min,
                        progress=progress, repair_report=repaired.report, check_folder=False)
-    r = repaired.report
-    print(f"{r['model']}: repaired {r['counts']['output']['faces']} faces in {r['timings_s']['total']:.2f} s, "
-          f"area error {100 * r['area']['relative_error']:+.3f}%, {len(r['fixes'])} fixes, "
-          f"{len(r['warnings'])} warnings")
-    for line in summary_lines(stage.report):
-        print(line)
+    from .cli import print_json, print_warnings, repair_summary
+
+    if args.json:
+        print_json(stage.report)
+    else:
+        print(repair_summary(repaired.report, out))
+        for line in summary_lines(stage.report):
+            print(line)
+        print_warnings(args, repaired.report["warnings"] + stage.report["messages"], "the reports")
     return EXIT_QUALITY_FLAG if stage.flagged else 0
 
 
@@ -100,7 +109,6 @@ def add_mesh_commands(sub, common) -> None:
 
     p = sub.add_parser("score", help="score any mesh meshio reads")
     p.add_argument("mesh")
-    p.add_argument("--json", action="store_true", help="machine-readable output")
     p.add_argument("--groups", action="store_true", help="with --json: include the per-group breakdown")
     p.add_argument("--group-key", default=None, help="cell data naming the source entity of each element")
     common(p)
