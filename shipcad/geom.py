@@ -174,3 +174,37 @@ def distance_point_to_segment(point, a, b) -> float:
     denom = float(np.dot(ab, ab))
     t = 0.0 if denom == 0 else float(np.clip(np.dot(point - a, ab) / denom, 0, 1))
     return float(np.linalg.norm(point - (a + t * ab)))
+
+
+def clip_convex(polygon: np.ndarray, convex: np.ndarray) -> np.ndarray:
+    """The part of a 2D polygon inside a convex one (Sutherland-Hodgman)."""
+    out = polygon
+    orientation = np.sign(_signed_area(convex)) or 1.0
+    for i in range(len(convex)):
+        a, b = convex[i], convex[(i + 1) % len(convex)]
+        if len(out) == 0:
+            break
+        side = orientation * ((b[0] - a[0]) * (out[:, 1] - a[1]) - (b[1] - a[1]) * (out[:, 0] - a[0]))
+        kept = []
+        for j in range(len(out)):
+            p, q = out[j], out[(j + 1) % len(out)]
+            sp, sq = side[j], side[(j + 1) % len(out)]
+            if sp >= 0:
+                kept.append(p)
+            if (sp >= 0) != (sq >= 0):
+                kept.append(p + (q - p) * (sp / (sp - sq)))
+        out = np.array(kept) if kept else np.zeros((0, 2))
+    return out
+
+
+def _signed_area(poly: np.ndarray) -> float:
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def opening_area_in(opening: Opening, outline_2d: np.ndarray) -> float:
+    """Area of an opening that lies inside its plate's (convex, local 2D) outline."""
+    hole = opening_outline_2d(opening, samples_per_arc=64)
+    if points_in_polygon(hole, outline_2d).all():
+        return opening_area(opening)
+    return abs(_signed_area(clip_convex(hole, outline_2d)))

@@ -277,3 +277,17 @@ def test_web_ending_on_a_shallower_web_lines_up_its_strips_with_it():
     # so no strip end of the shallower web is cut twice by the deeper one's boundaries
     heights = [e for e in r.manifest.edges if "web_height" in e.roles]
     assert all(e.length > 40 for e in heights)
+
+
+def test_opening_across_a_plate_edge_is_cut_where_it_overlaps():
+    doc = square_panel()
+    doc["plates"][0]["openings"] = [{"x": 0, "y": 800, "r": 100}]  # half of it hangs off the deck
+    model = from_data(doc)
+    assert any("crosses the plate edge" in w for w in validate(model))
+    r = repair(model)
+    assert BRepCheck_Analyzer(r.shape).IsValid()
+    half_circle = math.pi * 100 ** 2 / 2
+    deck = 2000 * 1000 - half_circle
+    web = 2000 * 400 - (200 * 120 + math.pi * 60 ** 2)
+    assert r.report["area"]["output_mm2"] == pytest.approx(deck + web, rel=1e-4)
+    assert abs(r.report["area"]["relative_error"]) < 1e-4

@@ -24,7 +24,7 @@ from OCP.TColgp import TColgp_Array2OfPnt
 from OCP.TopoDS import TopoDS, TopoDS_Shape
 
 from ..errors import GeometryError
-from ..geom import is_warped, local_frame, opening_outline_2d, to_local
+from ..geom import is_warped, local_frame, opening_outline_2d, points_in_polygon, to_local
 from ..model import Model, Opening, Plate
 
 
@@ -172,9 +172,49 @@ def plate_pieces(model: Model, plate: Plate, thickness: float) -> list[Piece]:
     role = plate_role(plate, corners)
     if role == "warped":
         return [Piece(bilinear_face(corners), "face", entity, role, thickness=thickness, source_plates=(plate.id,))]
-    frame = local_frame(corners)
-    wires = [opening_wire(o, frame) for o in plate.openings]
+    face = face_with_openings(corners, corners, local_frame(corners), plate.openings)
+    return [Piece(face, "face", entity, role, thickness=thickness, source_plates=(plate.id,))]
+
+
+def face_with_openings(outline: np.ndarray, corners: np.ndarray, frame, openings) -> TopoDS_Shape:
+    """A planar face with its openings: inner loops where they lie inside the plate,
+    cut away where they cross its edge. `corners` are the plate's input corners, whose
+    frame places the openings; `outline` the face's own loop (the same corners, maybe
+    in another order)."""
+    outline_2d = to_local(corners, frame)
+    inside, crossing = [], []
+    for opening in openings:
+        hole = points_in_polygon(opening_outline_2d(opening), outline_2d)
+        (inside if hole.all() else crossing).append(opening_wire(opening, frame))
     # a hole's wire is added reversed (inner loop); ShapeFix_Face sorts orientation out
-    face = polygon_face(corners, [w.Reversed() for w in wires])
-    return [Piece(face, "face", entity, role, thickness=thickness,
-                  source_plates=(plate.id,))]
+    face = polygon_face(outline, [w.Reversed() for w in inside])
+    return _cut_openings(face, crossing) if crossing else face
+
+
+def _cut_openings(face, wires):
+    """Openings that cross the plate's edge: cut where they overlap it (the validation
+    has warned); the plate's outline then runs along part of the opening."""
+    from OCP.BRepAlgoAPI import BRepAlgoAPI_Cut
+    from OCP.TopAbs import TopAbs_FACE
+    from OCP.TopExp import TopExp_Explorer
+    from OCP.TopTools import TopTools_ListOfShape
+
+    tools = TopTools_ListOfShape()
+    for wire in wires:
+        tools.Append(BRepBuilderAPI_MakeFace(TopoDS.Wire_s(wire), True).Face())
+    arguments = TopTools_ListOfShape()
+    arguments.Append(face)
+    cut = BRepAlgoAPI_Cut()
+    cut.SetArguments(arguments)
+    cut.SetTools(tools)
+    cut.Build()
+    if not cut.IsDone():
+        raise GeometryError("cannot cut an opening that crosses the plate's edge")
+    explorer = TopExp_Explorer(cut.Shape(), TopAbs_FACE)
+    if not explorer.More():
+        raise GeometryError("its openings cut it away entirely")
+    result = explorer.Current()
+    explorer.Next()
+    if explorer.More():
+        raise GeometryError("its openings cut it in pieces")
+    return result

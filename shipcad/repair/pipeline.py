@@ -84,12 +84,18 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
     _progress(progress, f"snapped: {len(fixes)} fix(es)")
 
     t = time.perf_counter()
-    pieces, layouts, warnings, notes = build_pieces(snapped)
+    try:
+        pieces, layouts, warnings, notes = build_pieces(snapped)
+    except GeometryError as exc:
+        raise GeometryError(f"{model.name}: repair stage, building the plates: {exc}") from None
     timings["build"] = time.perf_counter() - t
     _progress(progress, f"built {len(pieces)} shapes; fusing with fuzzy value {snapped.tolerance:g} mm")
 
     t = time.perf_counter()
-    fused, fuzzy = fuse_until_valid(pieces, snapped.tolerance, parallel, warnings)
+    try:
+        fused, fuzzy = fuse_until_valid(pieces, snapped.tolerance, parallel, warnings)
+    except GeometryError as exc:
+        raise GeometryError(f"{model.name}: repair stage, general fuse: {exc}") from None
     timings["fuse"] = time.perf_counter() - t
     warnings += fused.warnings
     _progress(progress, f"fused in {timings['fuse']:.2f} s")
@@ -155,12 +161,17 @@ def plate_thickness(model: Model, plate) -> float:
 
 
 def input_area(model: Model) -> float:
-    from ..geom import corners_array, opening_area, polygon_area
+    """Plates (warped ones as bilinear patches) minus the part of every opening inside them."""
+    from ..geom import corners_array, local_frame, opening_area_in, polygon_area, to_local
 
-    return sum(
-        polygon_area(corners_array(model, p)) - sum(opening_area(o) for o in p.openings)
-        for p in model.plates.values()
-    )
+    total = 0.0
+    for p in model.plates.values():
+        corners = corners_array(model, p)
+        total += polygon_area(corners)
+        if p.openings:
+            outline = to_local(corners, local_frame(corners))
+            total -= sum(opening_area_in(o, outline) for o in p.openings)
+    return total
 
 
 def build_pieces(model: Model):

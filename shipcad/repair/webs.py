@@ -13,7 +13,7 @@ import numpy as np
 
 from ..geom import opening_outline_2d
 from ..model import Plate
-from .faces import Piece, edge, opening_wire, polygon_face
+from .faces import Piece, edge, face_with_openings
 
 
 @dataclass(frozen=True)
@@ -284,9 +284,8 @@ def web_pieces(plate: Plate, corners: np.ndarray, thickness: float, n: int, tole
         lay = layout(c, opening_points_3d(corners, frame, plate), n, tolerance, plate.id)
     kept = not lay.resplit and lay.end_fractions is None
     legacy = plate.legacy_strips if (len(plate.legacy_strips) == n and kept) else ()
-    wires = [opening_wire(o, frame) for o in plate.openings]
     outline = np.array([web_point(c, 0, 0), web_point(c, 1, 0), web_point(c, 1, 1), web_point(c, 0, 1)])
-    face = polygon_face(outline, [w.Reversed() for w in wires])
+    face = face_with_openings(outline, corners, frame, plate.openings)
     splits = []
     for k in range(n - 1):
         knots = [(s_k, f[k]) for s_k, f in lay.knots]
