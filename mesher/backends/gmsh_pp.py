@@ -8,9 +8,9 @@ faces are meshed with Frontal-Delaunay for quads (per face), PP for the rest.
 
 `MeshOptions.extra` knobs: any gmsh option by name ("Mesh.Smoothing": 5, ...) and
 - "transfinite": "all" (default) | "strips" | "none": which 4-cornered faces are structured;
-- "size_rule": factor on the manifest target (default `_gmsh.SIZE_FACTOR`);
+- "size_rule": factor on the manifest target (default `_sizes.SIZE_FACTOR`);
 - "width_fraction": the size is at most this x the typical plate width (default
-  `_gmsh.WIDTH_FRACTION`; 0 turns the cap off);
+  `_sizes.WIDTH_FRACTION`; 0 turns the cap off);
 - "algorithm_free" (default 8), "algorithm_skewed", "algorithm_web": gmsh 2D algorithm
   for unstructured non-web faces / those with a poor outline / web strips (9 = global PP);
 - "structured_min_eta" (default 0.8): non-web faces with a poorer outline are not structured;
@@ -24,7 +24,8 @@ faces are meshed with Frontal-Delaunay for quads (per face), PP for the rest.
 from __future__ import annotations
 
 from . import MeshOptions, MeshResult
-from ._gmsh import DEFAULTS_PP, run
+from ._generate import DEFAULTS_PP
+from ._run import run
 
 DEFAULTS = dict(DEFAULTS_PP)
 

@@ -3,7 +3,8 @@ same import and constraints as gmsh-pp (for comparison: all quads, but finer).""
 from __future__ import annotations
 
 from . import MeshOptions, MeshResult
-from ._gmsh import DEFAULTS_PP, run
+from ._generate import DEFAULTS_PP
+from ._run import run
 
 DEFAULTS = dict(DEFAULTS_PP)
 DEFAULTS.update({"Mesh.Algorithm": 11, "Mesh.RecombineAll": 1})
