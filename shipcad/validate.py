@@ -17,7 +17,6 @@ from .geom import (
     is_warped,
     local_frame,
     opening_outline_2d,
-    point_in_polygon,
     points_in_polygon,
     polygon_area,
     segments_cross,

@@ -19,7 +19,6 @@ from ..model import (
     ImprintLine,
     MeshHints,
     Model,
-    Opening,
     Plate,
     Point,
     ResponsePoint,

@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..geom import is_warped, local_frame, points_in_polygon, to_local
-from ..model import ImprintLine, Model, Plate, Point, Rod
+from ..model import ImprintLine, Model, Point, Rod
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,436 @@
+"""Describing the fused result for a mesher: the BREP to keep and its manifest.
+
+Every output face, edge and vertex is traced back to the pieces it came from through
+the fuse's history (and, for webs, the history of their local split first), then
+the faces are put in meshing order and numbered, and the manifest is written from
+that numbering. The steps, in order:
+
+1. `collect_faces`: output faces and the pieces (plates) each came from;
+2. `classify_strips`: which strip of its web each web face is;
+3. `meshing_order`: web strips, then regular faces by descending eta, warped last;
+4. `kept_besides_faces`: rod pieces off the plates and response points off everything;
+5. `edge_provenance`: roles, sources, divisions and rods of every edge;
+6. `face_entries`, `edge_entries`, `vertex_entries`: the manifest;
+7. `topology_counts`: shared and free edges, plates connected to nothing.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from OCP.BRep import BRep_Tool
+from OCP.BRepGProp import BRepGProp
+from OCP.GProp import GProp_GProps
+from OCP.TopoDS import TopoDS, TopoDS_Shape
+from OCP.TopTools import TopTools_IndexedMapOfShape
+
+from mesher.manifest import EdgeEntry, FaceEntry, Manifest, MeshSizes, Source, VertexEntry, WebStrip
+
+from ..errors import GeometryError
+from ..geom import outline_eta
+from ..model import Model
+from .faces import Piece
+from .fuse import (
+    TopAbs_EDGE,
+    TopAbs_FACE,
+    TopAbs_VERTEX,
+    FuseOutput,
+    ancestors,
+    compound,
+    internal_edges,
+    internal_vertices,
+    outer_and_inner_edges,
+    shape_map,
+    sub_shapes,
+    to_list,
+)
+from .webs import oriented_corners, web_parameters
+
+
+@dataclass
+class OutputFace:
+    shape: TopoDS_Shape
+    pieces: list[Piece] = field(default_factory=list)
+    strip: int | None = None
+    area: float = 0.0
+    centroid: list[float] = field(default_factory=list)
+    eta: float | None = None
+
+
+@dataclass
+class EdgeProvenance:
+    sources: dict[int, list[Source]] = field(default_factory=dict)
+    roles: dict[int, set[str]] = field(default_factory=dict)
+    divisions: dict[int, int] = field(default_factory=dict)
+    rod: dict[int, int] = field(default_factory=dict)
+
+
+class Numbering:
+    """The kept shape and the 1-based numbering of its faces, edges and vertices."""
+
+    def __init__(self, shape: TopoDS_Shape):
+        self.shape = shape
+        self.faces = shape_map(shape, TopAbs_FACE)
+        self.edges = shape_map(shape, TopAbs_EDGE)
+        self.vertices = shape_map(shape, TopAbs_VERTEX)
+        self.edge_faces = ancestors(shape, TopAbs_EDGE, TopAbs_FACE)
+
+    def faces_of_edge(self, i: int) -> list[int]:
+        key = self.edges.FindKey(i)
+        if not self.edge_faces.Contains(key):
+            return []
+        return [self.faces.FindIndex(face) for face in to_list(self.edge_faces.FindFromKey(key))]
+
+
+def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts, sizes: MeshSizes):
+    warnings: list[str] = []
+    fixes: list[dict] = []
+    faces = collect_faces(pieces, fused, warnings, fixes)
+    classify_strips(model, faces, layouts)
+    ordered = meshing_order(faces)
+    face_shapes = [f.shape for f in ordered]
+    free_edges, free_vertices = kept_besides_faces(pieces, fused, face_shapes, warnings)
+    numbering = Numbering(compound(face_shapes + free_edges + free_vertices))
+
+    provenance = edge_provenance(pieces, fused, numbering)
+    mark_strip_boundaries(ordered, numbering, provenance)
+    manifest = Manifest(
+        units=model.units, tolerance=model.tolerance, sizes=sizes,
+        faces=face_entries(model, ordered, numbering, sizes), edges=edge_entries(numbering, provenance),
+        vertices=vertex_entries(model, pieces, fused, numbering), model=model.name,
+    )
+    counts = topology_counts(model, numbering, provenance, manifest.faces, warnings)
+    counts["free_rod_edges"] = len(free_edges)
+    counts["embedded_edges"] = sum(len(f.embedded_edges) for f in manifest.faces)
+    return numbering.shape, manifest, {"warnings": warnings, "fixes": fixes, "webs": web_summary(model, layouts),
+                                       "counts": counts}
+
+
+# --- faces -------------------------------------------------------------------------------
+
+def collect_faces(pieces, fused: FuseOutput, warnings, fixes) -> dict[int, OutputFace]:
+    """Output faces (by their index in the fuse result) and the pieces they came from."""
+    result_faces = shape_map(fused.result, TopAbs_FACE)
+    faces: dict[int, OutputFace] = {}
+    for piece in pieces:
+        if piece.kind != "face":
+            continue
+        images = [image for own in piece.own_faces for image in fused.images(own)]
+        if not images:
+            warnings.append(f"{piece.entity[0]} {piece.entity[1]}: lost in the fuse (cut away entirely)")
+        for image in images:
+            k = result_faces.FindIndex(image)
+            if k:
+                faces.setdefault(k, OutputFace(result_faces.FindKey(k))).pieces.append(piece)
+    for k, f in sorted(faces.items()):
+        f.area, f.centroid = _props(f.shape, True)
+        plates = sorted({p for piece in f.pieces for p in piece.source_plates})
+        if len(plates) > 1:
+            fixes.append({"kind": "merged_overlap", "entities": [f"plate {p}" for p in plates],
+                          "distance": 0.0, "detail": "overlapping plates became one shared face"})
+    return faces
+
+
+def classify_strips(model: Model, faces: dict[int, OutputFace], layouts) -> None:
+    """Which strip each web face is: its centroid's place between the web's split lines."""
+    by_web: dict[int, list[int]] = {}
+    for k, f in sorted(faces.items()):
+        if f.pieces[0].role == "web_strip":
+            by_web.setdefault(f.pieces[0].web, []).append(k)
+    for web_id, keys in by_web.items():
+        corners = np.array([model.points[c].xyz for c in model.plates[web_id].corners], dtype=float)
+        c, _ = oriented_corners(corners)
+        st = web_parameters(c, np.array([faces[k].centroid for k in keys]))
+        lay = layouts[web_id]
+        for k, (s_c, t) in zip(keys, st):
+            faces[k].strip = 1 + int(np.searchsorted(lay.fractions_at(float(np.clip(s_c, 0, 1))), t))
+
+
+def meshing_order(faces: dict[int, OutputFace]) -> list[OutputFace]:
+    """Web strips, then regular faces by descending eta, warped last; ties by place."""
+    keyed = []
+    for f in faces.values():
+        role = f.pieces[0].role
+        f.eta = _face_outline_eta(f.shape)
+        group = 0 if role == "web_strip" else (2 if role == "warped" else 1)
+        key = (group, -(round(f.eta, 6) if f.eta is not None else -1.0), tuple(_rounded(f.centroid, 3)),
+               round(f.area, 3))
+        keyed.append((key, f))
+    keyed.sort(key=lambda item: item[0])
+    return [f for _, f in keyed]
+
+
+def kept_besides_faces(pieces, fused: FuseOutput, face_shapes, warnings) -> tuple[list, list]:
+    """Rod pieces off the plates (beams on their own) and response points off everything."""
+    in_faces = compound(face_shapes)
+    face_edges = shape_map(in_faces, TopAbs_EDGE)
+    face_vertices = shape_map(in_faces, TopAbs_VERTEX)
+    free_map = TopTools_IndexedMapOfShape()
+    free_edges = []
+    for piece in pieces:
+        if piece.kind not in ("rod", "line"):
+            continue
+        images = fused.images(piece.shape)
+        on_plates = [e for e in images if face_edges.Contains(e)]
+        kind, ident = piece.entity
+        if piece.kind == "line":
+            if not on_plates:
+                warnings.append(f"line {ident}: lies on no plate; it is dropped")
+            elif len(on_plates) < len(images):
+                warnings.append(f"line {ident}: partly off the plates; the part off them is dropped")
+            continue
+        if not on_plates:
+            warnings.append(f"rod {ident}: touches no plate; it is meshed as beams on its own")
+        for e in images:
+            if not face_edges.Contains(e) and not free_map.Contains(e):
+                free_map.Add(e)
+                free_edges.append(e)
+    rod_vertices = shape_map(compound(free_edges), TopAbs_VERTEX)
+    free_vertices = []
+    for piece in pieces:
+        if piece.kind != "response_point":
+            continue
+        for v in fused.images(piece.shape):
+            if not face_vertices.Contains(v) and not rod_vertices.Contains(v):
+                warnings.append(f"response point {piece.entity[1]}: lies on no plate or rod")
+                free_vertices.append(v)
+    return free_edges, free_vertices
+
+
+# --- edges -------------------------------------------------------------------------------
+
+def edge_provenance(pieces, fused: FuseOutput, numbering: Numbering) -> EdgeProvenance:
+    """Roles and sources of every edge, from the history of the pieces' own edges."""
+    out = EdgeProvenance()
+
+    def mark(shape, role, source=None, divisions=None, rod=None, local=None):
+        for image in fused.images_through(local, shape):
+            i = numbering.edges.FindIndex(image)
+            if i == 0:
+                continue
+            out.roles.setdefault(i, set()).add(role)
+            if source is not None and source not in out.sources.setdefault(i, []):
+                out.sources[i].append(source)
+            if divisions is not None:
+                out.divisions[i] = divisions
+            if rod is not None:
+                out.rod.setdefault(i, rod)
+
+    for piece in pieces:
+        kind, ident = piece.entity
+        if piece.kind == "face":
+            source = Source("plate", ident)
+            outer, inner = outer_and_inner_edges(piece.built_face)
+            for e in outer:
+                mark(e, "plate_boundary", source, local=piece.local)
+            for e in inner:
+                mark(e, "opening", source, local=piece.local)
+            if piece.role == "web_strip":
+                for e in _edges_matching(piece.built_face, piece.short_edges):
+                    mark(e, "web_height", source, divisions=1, local=piece.local)
+                for e in piece.split_edges:
+                    mark(e, "web_strip_boundary", source, local=piece.local)
+                for e in piece.stiffener_edges:
+                    mark(e, "virtual_stiffener", source, divisions=1, local=piece.local)
+                    mark(e, "web_height", local=piece.local)
+        elif piece.kind == "rod":
+            mark(piece.shape, "rod", Source("rod", ident), rod=ident)
+        elif piece.kind == "line":
+            mark(piece.shape, "imprint_line", Source("line", ident))
+    return out
+
+
+def mark_strip_boundaries(ordered: list[OutputFace], numbering: Numbering, provenance: EdgeProvenance) -> None:
+    """Long edges shared by two strips of the same web."""
+    strip_of_face = {numbering.faces.FindIndex(f.shape): (f.pieces[0].web, f.strip)
+                     for f in ordered if f.strip is not None}
+    for i in range(1, numbering.edges.Extent() + 1):
+        webs = [strip_of_face.get(k) for k in numbering.faces_of_edge(i)]
+        webs = [w for w in webs if w is not None]
+        if len({w[0] for w in webs}) == 1 and len({w[1] for w in webs}) == 2:
+            provenance.roles.setdefault(i, set()).add("web_strip_boundary")
+
+
+def _edges_matching(face, segments, tol: float = 1e-6):
+    """The face's edges whose end points are the given segments' (built by us, exact)."""
+    out = []
+    for e in sub_shapes(face, TopAbs_EDGE):
+        vs = sub_shapes(e, TopAbs_VERTEX)
+        if len(vs) < 2:
+            continue
+        pts = [_point(v) for v in vs[:2]]
+        for a, b in segments:
+            if (np.linalg.norm(pts[0] - a) < tol and np.linalg.norm(pts[1] - b) < tol) or (
+                np.linalg.norm(pts[0] - b) < tol and np.linalg.norm(pts[1] - a) < tol
+            ):
+                out.append(e)
+                break
+    return out
+
+
+# --- the manifest ------------------------------------------------------------------------
+
+def face_entries(model: Model, ordered: list[OutputFace], numbering: Numbering, sizes: MeshSizes) -> list[FaceEntry]:
+    entries = []
+    for order, f in enumerate(ordered):
+        first = f.pieces[0]
+        sources = []
+        if first.role == "web_strip" and first.legacy_strips:
+            sources.append(Source("plate", first.legacy_strips[f.strip - 1]))
+        for piece in f.pieces:
+            if piece.legacy_strips:
+                continue  # the strip's own legacy id stands for this web
+            for p in piece.source_plates:
+                if Source("plate", p) not in sources:
+                    sources.append(Source("plate", p))
+        web = None
+        target = sizes.target_size
+        if first.role == "web_strip":
+            web = WebStrip(first.web, f.strip, model.hints.elements_across_web)
+            target = min(target, max(first.strip_heights[f.strip - 1], sizes.min_size))
+        entries.append(FaceEntry(
+            index=numbering.faces.FindIndex(f.shape), sources=sources, role=first.role, thickness=first.thickness,
+            target_size=round(target, 6), order=order, area=round(f.area, 6), centroid=_rounded(f.centroid),
+            web=web, eta=None if f.eta is None else round(f.eta, 6),
+            embedded_edges=sorted(numbering.edges.FindIndex(e) for e in internal_edges(f.shape)),
+            embedded_vertices=sorted(numbering.vertices.FindIndex(v) for v in internal_vertices(f.shape)),
+        ))
+    if [f.index for f in entries] != list(range(1, len(entries) + 1)):
+        raise GeometryError("internal: face numbering does not follow the meshing order")
+    return entries
+
+
+def edge_entries(numbering: Numbering, provenance: EdgeProvenance) -> list[EdgeEntry]:
+    entries = []
+    for i in range(1, numbering.edges.Extent() + 1):
+        e = numbering.edges.FindKey(i)
+        length, _ = _props(e, False)
+        entries.append(EdgeEntry(
+            index=i, sources=provenance.sources.get(i, []), roles=sorted(provenance.roles.get(i, {"plate_boundary"})),
+            length=round(length, 6), midpoint=_rounded(_edge_midpoint(e)), divisions=provenance.divisions.get(i),
+            rod=provenance.rod.get(i),
+        ))
+    return entries
+
+
+def vertex_entries(model: Model, pieces, fused: FuseOutput, numbering: Numbering) -> list[VertexEntry]:
+    sources: dict[int, list[Source]] = {}
+    roles: dict[int, set[str]] = {}
+    for piece in pieces:
+        kind, ident = piece.entity
+        if piece.kind == "response_point":
+            for image in fused.images(piece.shape):
+                i = numbering.vertices.FindIndex(image)
+                if i:
+                    sources.setdefault(i, []).append(Source("response_point", ident))
+                    roles.setdefault(i, set()).add("response_point")
+        elif piece.kind == "rod":
+            for v in sub_shapes(piece.shape, TopAbs_VERTEX):
+                for image in fused.images(v):
+                    i = numbering.vertices.FindIndex(image)
+                    if i:
+                        roles.setdefault(i, set()).add("rod_end")
+    corner_at = {}
+    for ident in sorted(model.plates):
+        for c in model.plates[ident].corners:
+            corner_at[tuple(np.round(model.points[c].xyz, 6))] = c
+    entries = []
+    for i in range(1, numbering.vertices.Extent() + 1):
+        xyz = _point(numbering.vertices.FindKey(i))
+        here_sources = sources.get(i, [])
+        here_roles = roles.get(i, set())
+        pid = corner_at.get(tuple(np.round(xyz, 6)))
+        if pid is not None:
+            here_sources = [Source("point", pid)] + here_sources
+            here_roles = here_roles | {"corner"}
+        entries.append(VertexEntry(index=i, xyz=_rounded(xyz), sources=here_sources, roles=sorted(here_roles)))
+    return entries
+
+
+# --- counts and summaries ------------------------------------------------------------------
+
+def topology_counts(model: Model, numbering: Numbering, provenance: EdgeProvenance, faces: list[FaceEntry],
+                    warnings: list[str]) -> dict:
+    """Shared and free edges (opening edges are not free edges), plates connected to nothing."""
+    free_edges = shared_edges = 0
+    neighbours: dict[int, set[int]] = {}
+    for i in range(1, numbering.edges.Extent() + 1):
+        adjacent = sorted(set(numbering.faces_of_edge(i)))
+        if not adjacent:
+            continue
+        if len(adjacent) == 1:
+            free_edges += 1 if "opening" not in provenance.roles.get(i, ()) else 0
+        else:
+            shared_edges += 1
+        plates_here = {s.id for f in adjacent for s in faces[f - 1].sources}
+        for p in plates_here:
+            neighbours.setdefault(p, set()).update(plates_here - {p})
+    for p in sorted(neighbours):
+        if not neighbours[p] and len(model.plates) > 1:
+            warnings.append(f"plate {p}: connected to no other plate")
+    return {"shared_edges": shared_edges, "free_edges": free_edges}
+
+
+def web_summary(model: Model, layouts) -> dict:
+    return {
+        ident: {"ratios": list(lay.ratios), "ratios_at_end": list(lay.ratios_end), "resplit": lay.resplit,
+                "aligned_with": list(lay.aligned_with), "virtual_stiffeners": len(lay.stiffeners),
+                "replaces_strips": list(model.plates[ident].legacy_strips) if lay.resplit else []}
+        for ident, lay in layouts.items()
+    }
+
+
+# --- small kernel helpers ------------------------------------------------------------------
+
+def _props(shape, surface: bool):
+    props = GProp_GProps()
+    if surface:
+        BRepGProp.SurfaceProperties_s(shape, props)
+    else:
+        BRepGProp.LinearProperties_s(shape, props)
+    c = props.CentreOfMass()
+    return props.Mass(), [c.X(), c.Y(), c.Z()]
+
+
+def _point(vertex) -> np.ndarray:
+    p = BRep_Tool.Pnt_s(TopoDS.Vertex_s(vertex))
+    return np.array([p.X(), p.Y(), p.Z()])
+
+
+def _edge_midpoint(e) -> list[float]:
+    from OCP.BRepAdaptor import BRepAdaptor_Curve
+
+    curve = BRepAdaptor_Curve(TopoDS.Edge_s(e))
+    p = curve.Value((curve.FirstParameter() + curve.LastParameter()) / 2)
+    return [p.X(), p.Y(), p.Z()]
+
+
+def _rounded(values, digits=6):
+    return [round(float(v), digits) for v in values]
+
+
+def _face_outline_eta(face) -> float | None:
+    """eta of the face's outer outline reduced to its corners (straight runs merged)."""
+    from OCP.BRepTools import BRepTools, BRepTools_WireExplorer
+
+    wire = BRepTools.OuterWire_s(TopoDS.Face_s(face))
+    explorer = BRepTools_WireExplorer(wire)
+    pts = []
+    while explorer.More():
+        pts.append(_point(explorer.CurrentVertex()))
+        explorer.Next()
+    if len(pts) < 3:
+        return None
+    corners = []
+    for i in range(len(pts)):
+        a, b, c = pts[i - 1], pts[i], pts[(i + 1) % len(pts)]
+        d1, d2 = b - a, c - b
+        n1, n2 = np.linalg.norm(d1), np.linalg.norm(d2)
+        if n1 == 0 or n2 == 0:
+            continue
+        if np.dot(d1, d2) / (n1 * n2) < math.cos(math.radians(5)):
+            corners.append(b)
+    if len(corners) != 4:
+        return None
+    return outline_eta(np.array(corners))
