@@ -73,6 +73,7 @@ class Model:
     curve_ends: dict[int, tuple[int, ...]] = field(default_factory=dict)
     face_curves: dict[int, list[int]] = field(default_factory=dict)  # gmsh face tag -> boundary curve tags
     curve_faces: dict[int, list[int]] = field(default_factory=dict)
+    vertices_matched_by_position: int = 0
 
 
 def match_entities(manifest: Manifest, messages: list[str]) -> Model:
@@ -101,9 +102,13 @@ def match_entities(manifest: Manifest, messages: list[str]) -> Model:
     got = np.array([gmsh.model.getValue(0, t, []) for t in verts], dtype=float).reshape(-1, 3)
     model.tag_vertex, moved_v = match_points("vertex", verts, got, pts, tol)
 
-    for what, n in (("faces", moved_f), ("edges", moved_e), ("vertices", moved_v)):
+    # gmsh numbers vertices in another order than TopExp::MapShapes (the manifest's,
+    # documented there), so vertices matched by position are expected, not news;
+    # faces or edges out of order would be
+    for what, n in (("faces", moved_f), ("edges", moved_e)):
         if n:
             messages.append(f"{n} {what} of the BREP are not in manifest order in gmsh; matched by position")
+    model.vertices_matched_by_position = moved_v
     model.face_tag = {i: t for t, i in model.tag_face.items()}
     model.edge_tag = {i: t for t, i in model.tag_edge.items()}
     model.vertex_tag = {i: t for t, i in model.tag_vertex.items()}

@@ -42,6 +42,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, defaults: di
         import_brep(brep_path)
         model = match_entities(manifest, messages)
         stats["time_import"] = time.perf_counter() - t0
+        stats["vertices_matched_by_position"] = model.vertices_matched_by_position
         h, source = size_rule(manifest, options, model)
         stats["size"] = h
         stats["size_source"] = source
