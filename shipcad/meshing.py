@@ -74,32 +74,35 @@ def score(mesh: ShellMesh, manifest) -> dict:
 
 
 def web_rule(mesh: ShellMesh, manifest) -> dict:
-    """Elements across every web: count mesh edges along each edge the manifest fixes."""
+    """Elements across every web: each BREP edge whose element count the manifest fixes
+    (1 across a web strip) must be exactly that many mesh edges: with divisions 1, one
+    mesh edge joining the BREP edge's two ends (same midpoint, same length)."""
     fixed = [e for e in manifest.edges if e.divisions]
-    if not fixed or mesh.quad_face is None:
+    if not fixed:
         return {"checked_edges": 0, "violations": 0}
-    # every mesh edge of the shells, as node pairs
     cells = [mesh.quads[:, [i, (i + 1) % 4]] for i in range(4)] + [mesh.trias[:, [i, (i + 1) % 3]] for i in range(3)]
-    pairs = np.sort(np.concatenate(cells), axis=1) if cells else np.zeros((0, 2), int)
-    pairs = np.unique(pairs, axis=0)
+    pairs = np.unique(np.sort(np.concatenate(cells), axis=1), axis=0)
     p0, p1 = mesh.nodes[pairs[:, 0]], mesh.nodes[pairs[:, 1]]
+    mids = (p0 + p1) / 2
+    lengths = np.linalg.norm(p1 - p0, axis=1)
+    cell = 1.0  # mm: mesh edges bucketed by midpoint; a match is looked for in the 27 cells around
+    buckets: dict[tuple, list[int]] = {}
+    for k, key in enumerate(map(tuple, np.floor(mids / cell).astype(np.int64))):
+        buckets.setdefault(key, []).append(k)
+    offsets = [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)]
     violations = []
     for e in fixed:
         mid = np.array(e.midpoint)
-        # mesh edges whose midpoint lies within the edge's reach and on the segment through its midpoint
-        m = (p0 + p1) / 2
-        near = np.linalg.norm(m - mid, axis=1) <= e.length / 2 + 1e-6
-        candidates = np.nonzero(near)[0]
+        base = np.floor(mid / cell).astype(np.int64)
         count = 0
-        for k in candidates:
-            a, b = p0[k], p1[k]
-            length = np.linalg.norm(b - a)
-            if abs(length - e.length) <= max(1e-3, 1e-4 * e.length) and np.linalg.norm(m[k] - mid) <= 1e-3 * e.length + 1e-6:
-                count += 1
-        if count != 1:
+        for off in offsets:
+            for k in buckets.get((base[0] + off[0], base[1] + off[1], base[2] + off[2]), ()):
+                if abs(lengths[k] - e.length) <= max(1e-3, 1e-4 * e.length) and \
+                        np.linalg.norm(mids[k] - mid) <= 1e-3 * e.length + 1e-6:
+                    count += 1
+        if count != e.divisions:
             violations.append(e.index)
-    strip_faces = [f for f in manifest.faces if f.role == "web_strip"]
-    webs = sorted({f.web.web for f in strip_faces})
+    webs = sorted({f.web.web for f in manifest.faces if f.role == "web_strip"})
     return {"webs": len(webs), "checked_edges": len(fixed), "violations": len(violations),
             "violating_edges": violations[:20]}
 

@@ -25,6 +25,12 @@ from ._session import Session, import_brep, one_line
 from ._sizes import size_rule
 
 
+PP_FACE_LIMIT = 2000
+"""Above this many faces Packing of Parallelograms is not used: its global cross field
+took 8 GB on a 7,500-face model (grid 15 x 15) and more than 24 GB on 29,000 faces,
+where Frontal-Delaunay for quads meshes the same model in 0.3 GB."""
+
+
 def run(brep_path, manifest: Manifest, options: MeshOptions | None, defaults: dict, backend: str) -> MeshResult:
     options = options or MeshOptions()
     # the backend's own knob defaults (names without a dot) under the caller's extras
@@ -52,6 +58,11 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, defaults: di
         apply_constraints(model, h, options, messages, stats)
         stats["time_constraints"] = time.perf_counter() - t0
         opts = dict(defaults)
+        if opts.get("Mesh.Algorithm") == 9 and len(manifest.faces) > PP_FACE_LIMIT \
+                and "Mesh.Algorithm" not in options.extra:
+            opts["Mesh.Algorithm"] = 8
+            messages.append(f"{len(manifest.faces)} faces: Frontal-Delaunay for quads instead of Packing of "
+                            f"Parallelograms, whose global cross field needs many GB on models this large")
         opts.update({k: v for k, v in options.extra.items() if "." in k or k in ("algorithm_1d", "optimize", "optimize_iter")})
         stats["gmsh_options"] = dict(sorted(opts.items()))
         if progress:
