@@ -2,24 +2,20 @@
 from __future__ import annotations
 
 import json
-import os
 from contextlib import contextmanager
 from pathlib import Path
+
+from mesher.export import atomic_path as mesher_atomic_path
 
 from .errors import GeometryError, InputError
 
 
 @contextmanager
 def atomic_path(path: Path):
-    """Yield a temporary path next to `path`; rename it into place only on success."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    """Yield a temporary path next to `path`; rename it into place only on success
+    (the exporters' own mechanism, `mesher.export.atomic_path`, as a Path)."""
+    with mesher_atomic_path(path) as tmp:
+        yield Path(tmp)
 
 
 def write_text(path: Path, text: str) -> None:

@@ -30,6 +30,7 @@ from typing import Callable
 
 from ..mesh import ShellMesh
 from . import bdf, inp, msh, vtu
+from ._common import atomic_path
 
 Writer = Callable[..., None]
 
@@ -72,4 +73,4 @@ def write(mesh: ShellMesh, path: str | os.PathLike, fmt: str | None = None, **op
     return Path(path)
 
 
-__all__ = ["WRITERS", "SUFFIXES", "format_for", "write"]
+__all__ = ["WRITERS", "SUFFIXES", "atomic_path", "format_for", "write"]
