@@ -1,15 +1,21 @@
 """The Python API: the same functions the CLI calls, one per stage.
 
-    model = load("deck.json")                 # dictionary -> validated model
+    model, warnings = load("deck.json")       # dictionary -> validated model
     repaired = repair(model)                  # model -> clean BREP + manifest + report
     write_repair(repaired, "out/")            # geometry.brep, geometry.step, manifest.json, repair-report.json
+    repaired, stage = run_file("deck.json", "out/", settings=MeshSettings(size=100))   # both stages
+
+Every function that writes a folder checks all its arguments before any work, holds
+the folder's lock, builds its files aside and swaps them in whole (`OutputFolder`):
+an error or an interruption leaves the earlier results as they were.
 """
 from __future__ import annotations
 
 from pathlib import Path
 
+from .errors import InputError
 from .model import Model
-from .outputs import prepare_folder, write_brep, write_json, write_step, write_text
+from .outputs import OutputFolder, write_brep, write_json, write_step, write_text, writing
 from .readers import read
 from .repair import Repaired, repair
 from .validate import validate
@@ -17,35 +23,95 @@ from .validate import validate
 REPAIR_OUTPUTS = ("geometry.brep", "geometry.step", "manifest.json", "repair-report.json")
 
 
-def load(path: str | Path, tolerance: float | None = None) -> tuple[Model, list[str]]:
-    """Read and validate an input file; returns the model and the validation warnings."""
+def load(path: str | Path, tolerance: float | None = None, max_elements: int | None = None) -> tuple[Model, list[str]]:
+    """Read and validate an input file; returns the model and the validation warnings.
+    With `max_elements`, a mesh target size that would make more elements is refused."""
     model = read(path)
     if tolerance is not None:
         model = model.with_tolerance(tolerance)
     warnings = validate(model)
+    if max_elements is not None and model.hints.target_size is not None:
+        check_model_budget(model, model.hints.target_size, max_elements, "mesh.target_size")
     return model, warnings
 
 
+def model_area(model: Model) -> float:
+    """Plate area of the dictionary, mm2 (openings not taken off: the estimate errs high)."""
+    from .geom import corners_array, polygon_area
+
+    return float(sum(polygon_area(corners_array(model, p)) for p in model.plates.values()))
+
+
+def check_model_budget(model: Model, size: float, max_elements: int | None, what: str) -> None:
+    from mesher.budget import elements_for_area, over_budget
+
+    estimate = elements_for_area(model_area(model), size)
+    if over_budget(estimate, max_elements):
+        raise InputError(f"{what} {size:g} mm would make about {estimate:,} elements, more than "
+                         f"--max-elements {max_elements:,}; use a larger size (or raise --max-elements)",
+                         model.name)
+
+
 def write_repair(repaired: Repaired, folder: str | Path, force: bool = False, extra_warnings=()) -> Path:
-    folder = Path(folder)
-    prepare_folder(folder, REPAIR_OUTPUTS, force)
-    write_brep(folder / "geometry.brep", repaired.shape)
+    """The repair's four files into `folder` (results of an earlier mesh there are
+    stale once the geometry changes: they are replaced too, so need `force`)."""
+    from .meshing import mesh_outputs
+
+    with OutputFolder(folder, REPAIR_OUTPUTS, force, replaces=mesh_outputs()) as out:
+        write_repair_files(repaired, out.path, extra_warnings)
+    return Path(folder)
+
+
+def write_repair_files(repaired: Repaired, folder: Path, extra_warnings=()) -> None:
+    """The four files straight into `folder` (a staging folder the caller owns)."""
+    with writing("geometry.brep"):
+        write_brep(folder / "geometry.brep", repaired.shape)
     names = [
         f"{f.role}:" + "+".join(f"{s.kind}{s.id}" for s in f.sources) + (f":strip{f.web.strip}" if f.web else "")
         for f in repaired.manifest.faces
     ]
-    write_step(folder / "geometry.step", repaired.shape, names)
-    write_text(folder / "manifest.json", repaired.manifest.dumps())
+    with writing("geometry.step"):
+        write_step(folder / "geometry.step", repaired.shape, names)
+    with writing("manifest.json"):
+        write_text(folder / "manifest.json", repaired.manifest.dumps())
     report = dict(repaired.report)
     report["warnings"] = list(extra_warnings) + report["warnings"]
-    write_json(folder / "repair-report.json", report)
-    return folder
+    with writing("repair-report.json"):
+        write_json(folder / "repair-report.json", report)
 
 
 def repair_file(path: str | Path, folder: str | Path, tolerance: float | None = None, force: bool = False,
                 progress=None) -> Repaired:
+    """Input file -> repaired folder. The input is read and checked, and the folder
+    locked and checked, before the repair starts."""
+    from .meshing import mesh_outputs
+
     model, warnings = load(path, tolerance)
-    repaired = repair(model, progress=progress)
-    repaired.report["warnings"] = warnings + repaired.report["warnings"]
-    write_repair(repaired, folder, force)
+    with OutputFolder(folder, REPAIR_OUTPUTS, force, replaces=mesh_outputs()) as out:
+        repaired = repair(model, progress=progress)
+        repaired.report["warnings"] = warnings + repaired.report["warnings"]
+        write_repair_files(repaired, out.path)
     return repaired
+
+
+def run_file(path: str | Path, folder: str | Path, tolerance: float | None = None, settings=None,
+             force: bool = False, progress=None):
+    """Input file -> repaired and meshed folder; returns (Repaired, MeshStage).
+    `settings` is a `shipcad.meshing.MeshSettings` (default: its defaults)."""
+    from .meshing import MeshSettings, mesh_outputs, mesh_stage
+
+    settings = (settings or MeshSettings()).check()
+    model, warnings = load(path, tolerance, max_elements=settings.max_elements)
+    if settings.size is not None:
+        check_model_budget(model, settings.size, settings.max_elements, "--size")
+    with OutputFolder(folder, REPAIR_OUTPUTS + mesh_outputs(), force) as out:
+        if progress:
+            progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
+        repaired = repair(model, progress=progress)
+        repaired.report["warnings"] = warnings + repaired.report["warnings"]
+        write_repair_files(repaired, out.path)
+        if progress:
+            progress("meshing")
+        stage = mesh_stage(out.path, out.path, settings, progress=progress, repair_report=repaired.report,
+                           check_folder=False)
+    return repaired, stage

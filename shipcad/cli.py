@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import threading
@@ -36,7 +37,7 @@ def _progress(args):
 def cmd_validate(args) -> int:
     from .api import load
 
-    model, warnings = load(args.input, args.tolerance)
+    model, warnings = load(args.input, args.tolerance, max_elements=args.max_elements)
     counts = {"plates": len(model.plates), "rods": len(model.rods), "lines": len(model.lines),
               "response_points": len(model.response_points)}
     if args.json:
@@ -48,16 +49,39 @@ def cmd_validate(args) -> int:
     return 0
 
 
+CONVERT_FORMATS = {".json": "json", ".yaml": "yaml", ".yml": "yaml"}
+
+
 def cmd_convert(args) -> int:
-    from .outputs import write_json
+    from .outputs import write_json, write_text, writing
     from .readers import native, read
 
-    model = read(args.input)
     out = Path(args.output)
+    fmt = CONVERT_FORMATS.get(out.suffix.lower())
+    if fmt is None:
+        raise InputError(f"cannot tell the format from the suffix '{out.suffix}'; use .json, .yaml or .yml",
+                         f"output {out}")
     if out.is_dir():
         raise InputError("is a folder; give a file name", f"output {out}")
-    write_json(out, native.to_dict(model))
-    print(f"wrote {out} ({len(model.plates)} plates)")
+    if out.exists() and Path(args.input).exists() and out.resolve() == Path(args.input).resolve():
+        raise InputError("is the input file itself; give another name", f"output {out}")
+    if out.exists() and not args.force:
+        raise InputError("already exists; use --force to replace it", f"output {out}")
+    if not out.parent.is_dir():
+        raise InputError(f"folder {out.parent} does not exist", f"output {out}")
+    model = read(args.input)
+    data = native.to_dict(model)
+    with writing(out.name, out.parent):
+        if fmt == "yaml":
+            import yaml
+
+            write_text(out, yaml.safe_dump(data, sort_keys=False, allow_unicode=True))
+        else:
+            write_json(out, data)
+    if args.json:
+        print_json({"input": str(args.input), "output": str(out), "format": fmt, "plates": len(model.plates)})
+    else:
+        print(f"wrote {out} ({fmt}, {len(model.plates)} plates)")
     return 0
 
 
@@ -80,9 +104,64 @@ def repair_summary(report: dict, folder) -> str:
             f"{len(report['warnings'])} warnings; {report['timings_s']['total']:.2f} s -> {folder}")
 
 
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse, but a usage error is bad input like any other: one line, exit 2."""
+
+    def error(self, message):
+        raise InputError(message, self.prog)
+
+
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text} is not a finite number")
+    return value
+
+
+def positive_mm(text: str) -> float:
+    value = _number(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"{text} must be a positive number of mm")
+    return value
+
+
+def percentage(text: str) -> float:
+    value = _number(text)
+    if not 0 <= value <= 100:
+        raise argparse.ArgumentTypeError(f"{text} must be between 0 and 100 (a share of quads in %)")
+    return value
+
+
+def positive_seconds(text: str) -> float:
+    value = _number(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"{text} must be a positive number of seconds")
+    return value
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text.replace("_", "").replace(",", ""))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text} must be at least 1")
+    return value
+
+
+def add_max_elements(p) -> None:
+    from mesher.budget import DEFAULT_MAX_ELEMENTS
+
+    p.add_argument("--max-elements", type=positive_int, default=DEFAULT_MAX_ELEMENTS,
+                   help=f"refuse a size that would make more elements than this (default {DEFAULT_MAX_ELEMENTS:,})")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="shipcad", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = ArgumentParser(prog="shipcad", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=ArgumentParser)
 
     def common(p):
         loud = p.add_mutually_exclusive_group()
@@ -93,12 +172,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("validate", help="check an input dictionary")
     p.add_argument("input")
     p.add_argument("--tolerance", type=float, default=None, help="modelling tolerance in mm (default 2)")
+    add_max_elements(p)
     common(p)
     p.set_defaults(func=cmd_validate)
 
     p = sub.add_parser("convert", help="write an input (legacy or native) in the native schema")
     p.add_argument("input")
-    p.add_argument("-o", "--output", required=True)
+    p.add_argument("-o", "--output", required=True, help="OUT.json, OUT.yaml or OUT.yml (format from the suffix)")
+    p.add_argument("--force", action="store_true", help="replace an existing output file")
     common(p)
     p.set_defaults(func=cmd_convert)
 

@@ -16,13 +16,18 @@ def _progress(args):
     return lambda message: print(f"  {message}", file=sys.stderr, flush=True)
 
 
+def _settings(args):
+    from .meshing import MeshSettings
+
+    return MeshSettings(backend=args.backend, size=args.size, tau_min=args.tau_min,
+                        max_elements=args.max_elements).check()
+
+
 def cmd_mesh(args) -> int:
+    from .cli import print_json, print_warnings
     from .meshing import mesh_stage, summary_lines
 
-    from .cli import print_json, print_warnings
-
-    stage = mesh_stage(args.input, args.output, backend=args.backend, size=args.size, tau_min=args.tau_min,
-                       force=args.force, progress=_progress(args))
+    stage = mesh_stage(args.input, args.output, _settings(args), force=args.force, progress=_progress(args))
     if args.json:
         print_json(stage.report)
     else:
@@ -33,26 +38,13 @@ def cmd_mesh(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from .api import REPAIR_OUTPUTS, load, write_repair
-    from .meshing import mesh_outputs, mesh_stage, summary_lines
-    from .outputs import prepare_folder
-    from .repair import repair
-
-    progress = _progress(args)
-    model, warnings = load(args.input, args.tolerance)
-    out = Path(args.output)
-    prepare_folder(out, REPAIR_OUTPUTS + mesh_outputs(), args.force)
-    if progress:
-        progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
-    repaired = repair(model, progress=progress)
-    repaired.report["warnings"] = warnings + repaired.report["warnings"]
-    write_repair(repaired, out, force=True)
-    if progress:
-        progress("meshing")
-    stage = mesh_stage(out, out, backend=args.backend, size=args.size, tau_min=args.tau_min,
-                       progress=progress, repair_report=repaired.report, check_folder=False)
+    from .api import run_file
     from .cli import print_json, print_warnings, repair_summary
+    from .meshing import summary_lines
 
+    out = Path(args.output)
+    repaired, stage = run_file(args.input, out, args.tolerance, _settings(args), force=args.force,
+                               progress=_progress(args))
     if args.json:
         print_json(stage.report)
     else:
@@ -81,13 +73,15 @@ def cmd_score(args) -> int:
 def add_mesh_commands(sub, common) -> None:
     from mesher.backends import BACKENDS, DEFAULT_BACKEND
 
+    from .cli import add_max_elements, percentage, positive_mm
     from .meshing import DEFAULT_TAU_MIN
 
     def mesh_options(p):
         p.add_argument("--backend", choices=sorted(BACKENDS), default=DEFAULT_BACKEND)
-        p.add_argument("--size", type=float, default=None, help="global target element size in mm")
-        p.add_argument("--tau-min", type=float, default=DEFAULT_TAU_MIN,
+        p.add_argument("--size", type=positive_mm, default=None, help="global target element size in mm")
+        p.add_argument("--tau-min", type=percentage, default=DEFAULT_TAU_MIN,
                        help="below this share of quads (%%) the full-quad mesh is written too (exit 3)")
+        add_max_elements(p)
         p.add_argument("--force", action="store_true", help="replace earlier results in the output folder")
 
     p = sub.add_parser("mesh", help="repaired folder -> shell mesh (msh, vtu, bdf, inp) and report")

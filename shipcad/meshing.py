@@ -8,6 +8,7 @@ as well and written beside the first as mesh-fullquad.*; the caller exits with 3
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,17 +17,50 @@ import numpy as np
 
 from mesher import export
 from mesher import manifest as manifest_io
-from mesher.backends import DEFAULT_BACKEND, MeshingError
+from mesher.backends import BACKENDS, DEFAULT_BACKEND, MeshingError
+from mesher.budget import DEFAULT_MAX_ELEMENTS, estimate_elements, over_budget
 from mesher.fullquad import full_quad
 from mesher.mesh import ShellMesh
 from mesher.run import mesh_folder
 from metrics import to_jsonable
 
 from .errors import GeometryError, InputError
-from .outputs import prepare_folder, write_json
+from .outputs import OutputFolder, write_json, writing
 
 MESH_FORMATS = ("msh", "vtu", "bdf", "inp")
 DEFAULT_TAU_MIN = 95.0
+
+
+@dataclass(frozen=True)
+class MeshSettings:
+    """What the mesh stage is asked for; `check()` refuses nonsense before any work."""
+
+    backend: str = DEFAULT_BACKEND
+    size: float | None = None
+    """Global target element size, mm (None: the manifest's target and the size rule)."""
+    tau_min: float = DEFAULT_TAU_MIN
+    """Share of quads (%) below which the quality flag is raised."""
+    max_elements: int | None = DEFAULT_MAX_ELEMENTS
+    """Refuse to mesh when the estimated element count is above this (None: no limit)."""
+
+    def check(self) -> "MeshSettings":
+        if self.backend not in BACKENDS:
+            raise InputError(f"--backend {self.backend!r} is not one of {', '.join(sorted(BACKENDS))}", "mesh")
+        if self.size is not None and not (isinstance(self.size, (int, float)) and math.isfinite(self.size)
+                                          and self.size > 0):
+            raise InputError(f"--size {self.size!r} must be a positive number of mm", "mesh")
+        if not (isinstance(self.tau_min, (int, float)) and 0 <= self.tau_min <= 100):
+            raise InputError(f"--tau-min {self.tau_min!r} must be a share of quads between 0 and 100", "mesh")
+        if self.max_elements is not None and not (isinstance(self.max_elements, int) and self.max_elements > 0):
+            raise InputError(f"--max-elements {self.max_elements!r} must be a positive whole number", "mesh")
+        return self
+
+    def check_budget(self, estimate: int, what: str) -> None:
+        """Refuse (exit 2) a mesh whose estimated element count is above the limit."""
+        if over_budget(estimate, self.max_elements):
+            size = f"--size {self.size:g} mm" if self.size else "the target size"
+            raise InputError(f"{size} would make about {estimate:,} elements, more than --max-elements "
+                             f"{self.max_elements:,}; use a larger size (or raise --max-elements)", what)
 
 
 @dataclass
@@ -110,32 +144,47 @@ def web_rule(mesh: ShellMesh, manifest) -> dict:
 def write_mesh(mesh: ShellMesh, folder: Path, stem: str) -> list[str]:
     written = []
     for ext in MESH_FORMATS:
-        export.write(mesh, folder / f"{stem}.{ext}")
+        with writing(f"{stem}.{ext}"):
+            export.write(mesh, folder / f"{stem}.{ext}")
         written.append(f"{stem}.{ext}")
     return written
 
 
-def mesh_stage(repaired_folder, out_folder, backend: str = DEFAULT_BACKEND, size: float | None = None,
-               tau_min: float = DEFAULT_TAU_MIN, force: bool = False, progress=None,
-               repair_report: dict | None = None, check_folder: bool = True) -> MeshStage:
+def mesh_stage(repaired_folder, out_folder, settings: MeshSettings | None = None, force: bool = False,
+               progress=None, repair_report: dict | None = None, check_folder: bool = True) -> MeshStage:
+    """Mesh a repaired folder into `out_folder` (mesh.*, report.json; mesh-fullquad.* too
+    when the quality flag is raised). With `check_folder` the outputs are built aside
+    and swapped in whole (`OutputFolder`); without, they are written straight into
+    `out_folder` (a staging folder the caller owns)."""
+    settings = (settings or MeshSettings()).check()
     repaired_folder = Path(repaired_folder)
-    out_folder = Path(out_folder)
-    if not repaired_folder.is_dir():
-        raise InputError("is not a repaired folder (run `shipcad repair` first)", str(repaired_folder))
-    if not (repaired_folder / "manifest.json").exists():
-        raise InputError("holds no manifest.json (run `shipcad repair` first)", str(repaired_folder))
-    if size is not None and not size > 0:
-        raise InputError(f"--size {size:g} must be positive", "mesh")
+    manifest = read_repaired(repaired_folder)
+    settings.check_budget(estimate_elements(manifest, settings.size), str(repaired_folder))
+    if not check_folder:
+        return _mesh_into(repaired_folder, manifest, Path(out_folder), settings, progress, repair_report)
+    with OutputFolder(out_folder, mesh_outputs(), force) as out:
+        return _mesh_into(repaired_folder, manifest, out.path, settings, progress, repair_report)
+
+
+def read_repaired(folder: Path):
+    """The manifest of a folder written by `shipcad repair`; bad input names the file."""
+    if not folder.is_dir():
+        raise InputError("is not a repaired folder (run `shipcad repair` first)", str(folder))
+    if not (folder / "manifest.json").exists():
+        raise InputError("holds no manifest.json (run `shipcad repair` first)", str(folder))
     try:
-        manifest = manifest_io.read(repaired_folder / "manifest.json")
+        return manifest_io.read(folder / "manifest.json")
     except manifest_io.ManifestError as exc:
-        raise InputError(str(exc), str(repaired_folder / "manifest.json")) from None
-    if check_folder:
-        prepare_folder(out_folder, mesh_outputs(), force)
+        raise InputError(str(exc), str(folder / "manifest.json")) from None
+
+
+def _mesh_into(repaired_folder: Path, manifest, out_folder: Path, settings: MeshSettings, progress,
+               repair_report: dict | None) -> MeshStage:
+    backend, tau_min = settings.backend, settings.tau_min
     timings = {}
     t = time.perf_counter()
     try:
-        result = mesh_folder(repaired_folder, backend=backend, size=size,
+        result = mesh_folder(repaired_folder, backend=backend, size=settings.size,
                              progress=(lambda stage, frac: progress(f"{stage} {100 * frac:.0f}%")) if progress else None)
     except MeshingError as exc:
         raise GeometryError(f"{manifest.model}: meshing failed ({backend}): {exc}") from None
@@ -176,7 +225,8 @@ def mesh_stage(repaired_folder, out_folder, backend: str = DEFAULT_BACKEND, size
     }
     if repair_report is not None:
         report["repair"] = repair_report
-    write_json(out_folder / "report.json", report)
+    with writing("report.json"):
+        write_json(out_folder / "report.json", report)
     return MeshStage(report, mesh, flagged)
 
 

@@ -2,12 +2,17 @@
 from __future__ import annotations
 
 import json
+import os
+import shutil
+import signal
+import tempfile
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 
 from mesher.export import atomic_path as mesher_atomic_path
 
-from .errors import GeometryError, InputError
+from .errors import GeometryError, InputError, ShipcadError
 
 
 @contextmanager
@@ -27,18 +32,215 @@ def write_json(path: Path, data) -> None:
     write_text(path, json.dumps(data, indent=1, sort_keys=False) + "\n")
 
 
-def prepare_folder(folder: Path, owned: tuple[str, ...], force: bool) -> None:
-    """Refuse to mix new results with old ones in a folder that already holds some."""
-    folder = Path(folder)
-    if folder.exists() and not folder.is_dir():
-        raise InputError("exists and is not a folder", f"output {folder}")
-    folder.mkdir(parents=True, exist_ok=True)
-    present = sorted(name for name in owned if (folder / name).exists())
-    if present and not force:
-        raise InputError(f"already holds {present[0]} from an earlier run; use --force to replace it",
-                         f"output {folder}")
-    for name in present:
-        (folder / name).unlink()
+STAGING_PREFIX = ".shipcad-staging-"
+LOCK_NAME = ".shipcad.lock"
+
+
+class OutputError(ShipcadError):
+    """An output could not be written (disk full, no permission): names the file; exit 1."""
+
+
+class OutputFolder:
+    """The outputs of one command, built beside the earlier ones and swapped in whole.
+
+        with OutputFolder(out, owned=("mesh.msh", ...), force=True) as staging:
+            write_everything(staging.path)       # a fresh hidden folder inside `out`
+        # here `out` holds the new set; on any exception it still holds the old one
+
+    - Locked: `out/.shipcad.lock` is held (flock) from the start to the end; a second
+      command on the same folder is refused at once (exit 2) instead of mixing files.
+    - Checked before any work: a folder holding earlier results (`owned` or
+      `replaces`) is refused unless `force`.
+    - Swapped only when complete: the new files are renamed over the old ones with
+      SIGINT/SIGTERM held back, then the `replaces` files the new set lacks (results
+      of an earlier run that the new one makes stale) are removed.
+    - Clean: staging folders and temporary files left by a killed run are removed
+      (the lock says nobody is writing them); a folder this command created is
+      removed again when the command fails.
+    """
+
+    def __init__(self, folder, owned: tuple[str, ...], force: bool = False, replaces: tuple[str, ...] = ()):
+        self.folder = Path(folder)
+        self.owned = tuple(owned)
+        self.replaces = tuple(dict.fromkeys(self.owned + tuple(replaces)))
+        self.force = force
+        self.path: Path | None = None
+        self._lock = None
+        self._created: Path | None = None
+
+    # -- entering: check, lock, clean, stage
+    def __enter__(self) -> "OutputFolder":
+        folder = self.folder
+        if folder.exists() and not folder.is_dir():
+            raise InputError("exists and is not a folder", f"output {folder}")
+        self._created = _first_missing(folder)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            self._take_lock()
+            present = [name for name in self.replaces if (folder / name).exists()]
+            if present and not self.force:
+                raise InputError(f"already holds {present[0]} from an earlier run; use --force to replace it",
+                                 f"output {folder}")
+            remove_leftovers(folder)
+            self.path = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=folder))
+        except OSError as exc:
+            self._undo()
+            raise OutputError(f"cannot prepare: {exc.strerror or exc}", f"output {folder}") from None
+        except BaseException:
+            self._undo()
+            raise
+        return self
+
+    def _take_lock(self) -> None:
+        import fcntl
+
+        path = self.folder / LOCK_NAME
+        for _ in range(10):
+            try:
+                fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as exc:
+                raise OutputError(f"cannot write {LOCK_NAME}: {exc.strerror}", f"output {self.folder}") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.read(fd, 64).decode("ascii", "replace").strip()
+                os.close(fd)
+                who = f" (pid {holder})" if holder.isdigit() else ""
+                raise InputError(f"another shipcad command{who} is writing here; wait for it or use another folder",
+                                 f"output {self.folder}") from None
+            try:
+                same = os.fstat(fd).st_ino == os.stat(path).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:  # not a lock file its last holder removed while we opened it
+                os.ftruncate(fd, 0)
+                os.write(fd, str(os.getpid()).encode())
+                self._lock = fd
+                return
+            os.close(fd)
+        raise OutputError(f"cannot take {LOCK_NAME}: it keeps being replaced", f"output {self.folder}")
+
+    # -- leaving: swap in on success, throw away on failure
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        try:
+            if exc_type is None:
+                self._swap_in()
+        except BaseException:
+            self._undo()
+            raise
+        if exc_type is not None:
+            self._undo()
+            if issubclass(exc_type, OSError):
+                raise _named(exc, self.folder) from None
+            return False
+        self._release()
+        return False
+
+    def _swap_in(self) -> None:
+        new = sorted(os.listdir(self.path))
+        with signals_held():
+            for name in new:
+                os.replace(self.path / name, self.folder / name)
+            for name in self.replaces:
+                if name not in new:
+                    try:
+                        (self.folder / name).unlink()
+                    except FileNotFoundError:
+                        pass
+            os.rmdir(self.path)
+            self.path = None
+            _sync_folder(self.folder)
+
+    def _undo(self) -> None:
+        if self.path is not None:
+            shutil.rmtree(self.path, ignore_errors=True)
+            self.path = None
+        if self._created is not None and self._lock is not None:
+            # the folder is ours alone (we made it and hold its lock): leave nothing behind
+            shutil.rmtree(self._created, ignore_errors=True)
+        self._created = None
+        self._release()
+
+    def _release(self) -> None:
+        if self._lock is not None:
+            try:  # removed while still held: a newcomer's open then finds the new file or none
+                (self.folder / LOCK_NAME).unlink()
+            except FileNotFoundError:
+                pass
+            os.close(self._lock)  # closing drops the flock
+            self._lock = None
+
+
+def _first_missing(folder: Path) -> Path | None:
+    """The outermost folder on the way to `folder` that does not exist yet."""
+    missing = None
+    for p in (folder, *folder.parents):
+        if p.exists():
+            break
+        missing = p
+    return missing
+
+
+def remove_leftovers(folder: Path) -> list[str]:
+    """Staging folders and temporary files that a killed run left in `folder`."""
+    removed = []
+    for entry in sorted(os.listdir(folder)):
+        path = folder / entry
+        if entry.startswith(STAGING_PREFIX) and path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
+        elif entry.startswith(".") and entry.endswith(".tmp") and path.is_file():
+            path.unlink()
+        else:
+            continue
+        removed.append(entry)
+    return removed
+
+
+@contextmanager
+def signals_held():
+    """SIGINT and SIGTERM wait until the block is done (a swap is not left half-way)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held = {signal.SIGINT, signal.SIGTERM}
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+def _sync_folder(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+@contextmanager
+def writing(name: str, folder: Path | None = None):
+    """Name the file in an OS error raised while writing it (disk full, ...)."""
+    try:
+        yield
+    except OutputError:
+        raise
+    except OSError as exc:
+        where = f"output {folder}" if folder is not None else None
+        raise OutputError(f"cannot write {name}: {exc.strerror or exc}", where) from None
+
+
+def _named(exc: OSError, folder: Path) -> OutputError:
+    name = Path(exc.filename).name if getattr(exc, "filename", None) else None
+    if name and name.startswith(".") and name.endswith(".tmp"):  # an atomic writer's temporary name
+        name = name[1:].rsplit(".", 2)[0]
+    what = f"cannot write {name}" if name else "cannot write the outputs"
+    return OutputError(f"{what}: {exc.strerror or exc}", f"output {folder}")
 
 
 def write_brep(path: Path, shape) -> None:

@@ -50,7 +50,7 @@ def test_mesh_from_a_repaired_folder_and_exit_codes(tmp_path):
     low = shipcad("mesh", repaired, "-o", out, "--tau-min", "0", "-q")
     assert low.returncode == 0, low.stderr
     assert not (out / "mesh-fullquad.msh").exists()
-    high = shipcad("mesh", repaired, "-o", tmp_path / "mesh2", "--tau-min", "100.1", "-q")
+    high = shipcad("mesh", repaired, "-o", tmp_path / "mesh2", "--tau-min", "100", "-q")
     assert high.returncode == 3, high.stderr
     report = json.loads((tmp_path / "mesh2" / "report.json").read_text())
     assert report["fullquad"]["quality"]["n_trias"] == 0
