@@ -39,6 +39,11 @@ LOCK_NAME = ".shipcad.lock"
 class OutputError(ShipcadError):
     """An output could not be written (disk full, no permission): names the file; exit 1."""
 
+    def __init__(self, message: str, entity: str | None = None):
+        self.entity = entity
+        self.detail = message
+        super().__init__(f"{entity}: {message}" if entity else message)
+
 
 class OutputFolder:
     """The outputs of one command, built beside the earlier ones and swapped in whole.
@@ -132,6 +137,8 @@ class OutputFolder:
             self._undo()
             if issubclass(exc_type, OSError):
                 raise _named(exc, self.folder) from None
+            if issubclass(exc_type, OutputError) and exc.entity is None:
+                raise OutputError(exc.detail, f"output {self.folder}") from None
             return False
         self._release()
         return False
