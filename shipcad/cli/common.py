@@ -1,0 +1,137 @@
+"""What every subcommand shares: the parser class, argument types, exit codes,
+progress, JSON and warnings on the right streams. Imports nothing of the stages."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+from ..errors import InputError
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+"""An internal failure, or an output that cannot be written (the file is named)."""
+EXIT_BAD_INPUT = 2
+EXIT_QUALITY_FLAG = 3
+"""tau below --tau-min: the full-quad mesh is written beside the quad-dominant one."""
+EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse, but a usage error is bad input like any other: one line, exit 2."""
+
+    def error(self, message):
+        raise InputError(message, self.prog)
+
+
+def add_common(p) -> None:
+    loud = p.add_mutually_exclusive_group()
+    loud.add_argument("-q", "--quiet", action="store_true", help="no progress messages (warnings still go to stderr)")
+    loud.add_argument("-v", "--verbose", action="store_true", help="every warning, not just the first ten")
+    p.add_argument("--json", action="store_true", help="results on stdout as JSON")
+
+
+# ---------------------------------------------------------------- argument types
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text} is not a finite number")
+    return value
+
+
+def positive_mm(text: str) -> float:
+    value = _number(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"{text} must be a positive number of mm")
+    return value
+
+
+def percentage(text: str) -> float:
+    value = _number(text)
+    if not 0 <= value <= 100:
+        raise argparse.ArgumentTypeError(f"{text} must be between 0 and 100 (a share of quads in %)")
+    return value
+
+
+def positive_seconds(text: str) -> float:
+    value = _number(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"{text} must be a positive number of seconds")
+    return value
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text.replace("_", "").replace(",", ""))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text} must be at least 1")
+    return value
+
+
+def add_tolerance(p, help_text: str = "modelling tolerance in mm (default 2)") -> None:
+    # a plain float: the validation names a bad value (tolerance 0, nan) with the model's other settings
+    p.add_argument("--tolerance", type=float, default=None, help=help_text)
+
+
+def add_max_elements(p) -> None:
+    from mesher.budget import DEFAULT_MAX_ELEMENTS
+
+    p.add_argument("--max-elements", type=positive_int, default=DEFAULT_MAX_ELEMENTS,
+                   help=f"refuse a size that would make more elements than this (default {DEFAULT_MAX_ELEMENTS:,})")
+
+
+def add_mesh_options(p, *, force: bool = True) -> None:
+    from mesher.backends import BACKENDS, DEFAULT_BACKEND
+
+    from ..meshing import DEFAULT_TAU_MIN
+
+    p.add_argument("--backend", choices=sorted(BACKENDS), default=DEFAULT_BACKEND)
+    p.add_argument("--size", type=positive_mm, default=None, help="global target element size in mm")
+    p.add_argument("--tau-min", type=percentage, default=DEFAULT_TAU_MIN,
+                   help="below this share of quads (%%) the full-quad mesh is written too (exit 3)")
+    add_max_elements(p)
+    if force:
+        p.add_argument("--force", action="store_true", help="replace earlier results in the output folder")
+
+
+def mesh_settings(args):
+    """The typed mesh settings of parsed arguments (checked)."""
+    from ..meshing import MeshSettings
+
+    return MeshSettings(backend=args.backend, size=args.size, tau_min=args.tau_min,
+                        max_elements=args.max_elements).check()
+
+
+# ---------------------------------------------------------------- output streams
+def progress_printer(args):
+    """Progress lines on stderr, or None with -q."""
+    if getattr(args, "quiet", False):
+        return None
+    return lambda message: print(f"  {message}", file=sys.stderr, flush=True)
+
+
+def print_warnings(args, warnings, where: str) -> None:
+    """Diagnostics go to stderr: the first ten (with or without -q), all with -v."""
+    shown = warnings if getattr(args, "verbose", False) else warnings[:10]
+    for w in shown:
+        print(f"warning: {w}", file=sys.stderr)
+    if len(warnings) > len(shown):
+        print(f"... {len(warnings) - len(shown)} more warnings in {where} (-v shows all)", file=sys.stderr)
+
+
+def print_json(data) -> None:
+    print(json.dumps(data, indent=1))
+
+
+def repair_summary(report: dict, folder) -> str:
+    out = report["counts"]["output"]
+    return (f"{report['model']}: {out['faces']} faces, {out['edges']} edges, {out['vertices']} vertices; "
+            f"area error {100 * report['area']['relative_error']:+.3f}%; {len(report['fixes'])} fixes, "
+            f"{len(report['warnings'])} warnings; {report['timings_s']['total']:.2f} s -> {folder}")

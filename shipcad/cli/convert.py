@@ -1,0 +1,52 @@
+"""`shipcad convert INPUT -o OUT.json|OUT.yaml`: any input in the native schema."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import InputError
+from .common import add_common, print_json
+
+FORMATS = {".json": "json", ".yaml": "yaml", ".yml": "yaml"}
+"""Output suffix -> format."""
+
+
+def add(sub) -> None:
+    p = sub.add_parser("convert", help="write an input (legacy or native) in the native schema")
+    p.add_argument("input")
+    p.add_argument("-o", "--output", required=True, help="OUT.json, OUT.yaml or OUT.yml (format from the suffix)")
+    p.add_argument("--force", action="store_true", help="replace an existing output file")
+    add_common(p)
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..outputs import write_json, write_text, writing
+    from ..readers import native, read
+
+    out = Path(args.output)
+    fmt = FORMATS.get(out.suffix.lower())
+    if fmt is None:
+        raise InputError(f"cannot tell the format from the suffix '{out.suffix}'; use .json, .yaml or .yml",
+                         f"output {out}")
+    if out.is_dir():
+        raise InputError("is a folder; give a file name", f"output {out}")
+    if out.exists() and Path(args.input).exists() and out.resolve() == Path(args.input).resolve():
+        raise InputError("is the input file itself; give another name", f"output {out}")
+    if out.exists() and not args.force:
+        raise InputError("already exists; use --force to replace it", f"output {out}")
+    if not out.parent.is_dir():
+        raise InputError(f"folder {out.parent} does not exist", f"output {out}")
+    model = read(args.input)
+    data = native.to_dict(model)
+    with writing(out.name, out.parent):
+        if fmt == "yaml":
+            import yaml
+
+            write_text(out, yaml.safe_dump(data, sort_keys=False, allow_unicode=True))
+        else:
+            write_json(out, data)
+    if args.json:
+        print_json({"input": str(args.input), "output": str(out), "format": fmt, "plates": len(model.plates)})
+    else:
+        print(f"wrote {out} ({fmt}, {len(model.plates)} plates)")
+    return 0

@@ -1,0 +1,65 @@
+"""`shipcad mesh DIR -o DIR` (a repaired folder -> mesh.*, report.json) and
+`shipcad run INPUT -o DIR` (repair + mesh into one folder)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .common import (
+    EXIT_QUALITY_FLAG,
+    add_common,
+    add_mesh_options,
+    add_tolerance,
+    mesh_settings,
+    print_json,
+    print_warnings,
+    progress_printer,
+    repair_summary,
+)
+
+
+def add(sub) -> None:
+    p = sub.add_parser("mesh", help="repaired folder -> shell mesh (msh, vtu, bdf, inp) and report")
+    p.add_argument("input", help="a folder written by `shipcad repair`")
+    p.add_argument("-o", "--output", required=True)
+    add_mesh_options(p)
+    add_common(p)
+    p.set_defaults(func=run_mesh)
+
+    p = sub.add_parser("run", help="repair + mesh: all outputs of both stages in one folder")
+    p.add_argument("input")
+    p.add_argument("-o", "--output", required=True)
+    add_tolerance(p)
+    add_mesh_options(p)
+    add_common(p)
+    p.set_defaults(func=run_run)
+
+
+def run_mesh(args) -> int:
+    from ..meshing import mesh_stage, summary_lines
+
+    stage = mesh_stage(args.input, args.output, mesh_settings(args), force=args.force,
+                       progress=progress_printer(args))
+    if args.json:
+        print_json(stage.report)
+    else:
+        for line in summary_lines(stage.report):
+            print(line)
+        print_warnings(args, stage.report["messages"], "report.json")
+    return EXIT_QUALITY_FLAG if stage.flagged else 0
+
+
+def run_run(args) -> int:
+    from ..api import run_file
+    from ..meshing import summary_lines
+
+    out = Path(args.output)
+    repaired, stage = run_file(args.input, out, args.tolerance, mesh_settings(args), force=args.force,
+                               progress=progress_printer(args))
+    if args.json:
+        print_json(stage.report)
+    else:
+        print(repair_summary(repaired.report, out))
+        for line in summary_lines(stage.report):
+            print(line)
+        print_warnings(args, repaired.report["warnings"] + stage.report["messages"], "the reports")
+    return EXIT_QUALITY_FLAG if stage.flagged else 0
