@@ -14,13 +14,13 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 import metrics  # noqa: E402
+from mesher import checks  # noqa: E402
 from mesher import manifest as manifest_mod  # noqa: E402
 from mesher.backends import BACKENDS  # noqa: E402
 from mesher.fullquad import full_quad  # noqa: E402
@@ -61,32 +61,11 @@ def meets(q, goal) -> bool | None:
 
 
 def webs_check(mesh, man) -> dict:
-    """Web strip faces (without embedded entities) with no interior node: one element across."""
-    ok = bad = tri = 0
-    bad_faces = []
-    for f in man.faces:
-        if f.role != "web_strip" or f.embedded_edges or f.embedded_vertices:
-            continue
-        els = [e for e in (mesh.quads[mesh.quad_face == f.index], mesh.trias[mesh.tria_face == f.index]) if len(e)]
-        tri += int(np.count_nonzero(mesh.tria_face == f.index))
-        pairs = np.sort(np.concatenate([np.stack([e, np.roll(e, -1, axis=1)], 2).reshape(-1, 2) for e in els]), axis=1)
-        u, c = np.unique(pairs, axis=0, return_counts=True)
-        inner = np.setdiff1d(np.unique(np.concatenate([e.ravel() for e in els])), u[c == 1].ravel())
-        if len(inner):
-            bad += 1
-            bad_faces.append(f.index)
-        else:
-            ok += 1
-    return {"strips_one_across": ok, "strips_not": bad, "bad_faces": bad_faces, "web_trias": tri}
-
-
-def points_check(mesh, man) -> bool:
-    for v in man.vertices:
-        for s in v.sources:
-            if s.kind == "response_point":
-                if s.id not in mesh.point_nodes or not np.allclose(mesh.nodes[mesh.point_nodes[s.id]], v.xyz, atol=1e-6):
-                    return False
-    return True
+    """The manifest's web rules (`mesher.checks`): strips one element across, triangles on
+    webs, and what a surveyor counts, elements across along lines across each web."""
+    strips = checks.strips_one_across(mesh, man)
+    return {"strips": strips, "web_trias": checks.triangles_on_webs(mesh, man),
+            "cross_sections": checks.web_cross_sections(mesh, man)}
 
 
 def score(mesh):
@@ -135,23 +114,26 @@ def main(argv=None) -> int:
                 entry = {
                     "eta_bar": q["eta_bar"], "xi": q["xi"], "tau": q["tau"], "delta": q["delta"],
                     "n_elements": q["n_elements"], "hanging_nodes": c["hanging_nodes"],
-                    "duplicate_nodes": c["duplicate_nodes"], "webs": w, "points_ok": points_check(mesh, man),
+                    "duplicate_nodes": c["duplicate_nodes"], "webs": w,
+                    "points_ok": not checks.response_points(mesh, man)["not_nodes"],
                     "mesh_s": t, "repair_s": t_repair, "size": res.stats.get("size"),
                     "floor": meets(q, floor(name)), "stretch": meets(q, stretch(name)),
                     "messages": res.messages, "stats": {k: v for k, v in res.stats.items() if k != "gmsh_options"},
                 }
                 report[name][label] = entry
                 rows.append((name, label, entry))
-    hdr = f"{'model':<14}{'backend':<18}{'eta':>6}{'xi':>6}{'tau':>7}{'delta':>7}{'|T|':>8}{'hang':>5}{'strips 1x':>11}{'web tri':>8}{'pts':>5}{'mesh s':>8}{'rep s':>7}  floor/stretch"
+    hdr = f"{'model':<14}{'backend':<18}{'eta':>6}{'xi':>6}{'tau':>7}{'delta':>7}{'|T|':>8}{'hang':>5}{'strips 1x':>11}{'4 across':>10}{'web tri':>8}{'pts':>5}{'mesh s':>8}{'rep s':>7}  floor/stretch"
     print(hdr)
     print("-" * len(hdr))
     for name, label, e in rows:
         w = e["webs"]
-        ws = f"{w['strips_one_across']}/{w['strips_one_across'] + w['strips_not']}" if w else "-"
+        ws = f"{w['strips']['one_across']}/{w['strips']['strips']}" if w else "-"
+        cs = w["cross_sections"] if w else None
+        wc = f"{cs['exact']}/{cs['cross_sections']}" if cs and cs["cross_sections"] else "-"
         wt = str(w["web_trias"]) if w else "-"
         fs = "-" if e["floor"] is None else f"{'ok' if e['floor'] else 'NO'}/{'ok' if e['stretch'] else 'no'}"
         print(f"{name:<14}{label:<18}{e['eta_bar']:>6.1f}{e['xi']:>6.1f}{e['tau']:>7.1f}{e['delta']:>7.2f}"
-              f"{e['n_elements']:>8}{e['hanging_nodes']:>5}{ws:>11}{wt:>8}{'ok' if e['points_ok'] else 'NO':>5}"
+              f"{e['n_elements']:>8}{e['hanging_nodes']:>5}{ws:>11}{wc:>10}{wt:>8}{'ok' if e['points_ok'] else 'NO':>5}"
               f"{e['mesh_s']:>8.1f}{e['repair_s']:>7.1f}  {fs}")
     print()
     print("published figures (eta_bar, xi, tau, delta, |T|):")

@@ -1,66 +1,43 @@
-"""The mesh stage as the CLI runs it: mesh a repaired folder, score it, export it.
+"""The mesh stage as the CLI runs it: `mesher.stage` inside an `OutputFolder`, its
+errors turned into shipcad's (bad input exits 2, a failed meshing 1).
 
-    repaired folder -> mesher backend -> ShellMesh -> metrics -> mesh.* + report.json
-
-When tau falls below `tau_min` (the paper's quality flag) the full-quad mesh is built
-as well and written beside the first as mesh-fullquad.*; the caller exits with 3.
+    repaired folder -> mesher.stage.run_stage -> mesh.* + report.json (swapped in whole)
 """
 from __future__ import annotations
 
 import json
-import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
-from mesher import export
 from mesher import manifest as manifest_io
-from mesher.backends import BACKENDS, DEFAULT_BACKEND, MeshingError
-from mesher.budget import DEFAULT_MAX_ELEMENTS, estimate_elements, over_budget
-from mesher.fullquad import full_quad
+from mesher.backends import MeshingError
 from mesher.mesh import ShellMesh
-from mesher.run import mesh_folder
-from metrics import to_jsonable
+from mesher.stage import (
+    DEFAULT_TAU_MIN,
+    MESH_FORMATS,
+    SettingsError,
+    read_manifest,
+    run_stage,
+    summary_lines,
+    write_stage,
+)
+from mesher.stage import MeshSettings as _StageSettings
 
 from .errors import GeometryError, InputError
-from .outputs import OutputFolder, write_json, writing
+from .outputs import OutputFolder, writing
 
-MESH_FORMATS = ("msh", "vtu", "bdf", "inp")
-DEFAULT_TAU_MIN = 95.0
+__all__ = ["DEFAULT_TAU_MIN", "MESH_FORMATS", "MeshSettings", "MeshStage", "load_report", "mesh_outputs",
+           "mesh_stage", "summary_lines"]
 
 
-@dataclass(frozen=True)
-class MeshSettings:
-    """What the mesh stage is asked for; `check()` refuses nonsense before any work."""
-
-    backend: str = DEFAULT_BACKEND
-    size: float | None = None
-    """Global target element size, mm (None: the manifest's target and the size rule)."""
-    tau_min: float = DEFAULT_TAU_MIN
-    """Share of quads (%) below which the quality flag is raised."""
-    max_elements: int | None = DEFAULT_MAX_ELEMENTS
-    """Refuse to mesh when the estimated element count is above this (None: no limit)."""
+class MeshSettings(_StageSettings):
+    """`mesher.stage.MeshSettings` whose refusals are shipcad's bad input (exit 2)."""
 
     def check(self) -> "MeshSettings":
-        if self.backend not in BACKENDS:
-            raise InputError(f"--backend {self.backend!r} is not one of {', '.join(sorted(BACKENDS))}", "mesh")
-        if self.size is not None and not (isinstance(self.size, (int, float)) and math.isfinite(self.size)
-                                          and self.size > 0):
-            raise InputError(f"--size {self.size!r} must be a positive number of mm", "mesh")
-        if not (isinstance(self.tau_min, (int, float)) and 0 <= self.tau_min <= 100):
-            raise InputError(f"--tau-min {self.tau_min!r} must be a share of quads between 0 and 100", "mesh")
-        if self.max_elements is not None and not (isinstance(self.max_elements, int) and self.max_elements > 0):
-            raise InputError(f"--max-elements {self.max_elements!r} must be a positive whole number", "mesh")
-        return self
-
-    def check_budget(self, estimate: int, what: str) -> None:
-        """Refuse (exit 2) a mesh whose estimated element count is above the limit."""
-        if over_budget(estimate, self.max_elements):
-            size = f"--size {self.size:g} mm" if self.size else "the target size"
-            raise InputError(f"{size} would make about {estimate:,} elements, more than --max-elements "
-                             f"{self.max_elements:,}; use a larger size (or raise --max-elements)", what)
+        try:
+            return super().check()
+        except SettingsError as exc:
+            raise InputError(str(exc), "mesh") from None
 
 
 @dataclass
@@ -70,200 +47,50 @@ class MeshStage:
     flagged: bool
 
 
-def mesh_outputs(flagged: bool = True) -> tuple[str, ...]:
-    names = tuple(f"mesh.{ext}" for ext in MESH_FORMATS) + ("report.json",)
-    return names + tuple(f"mesh-fullquad.{ext}" for ext in MESH_FORMATS)
+def mesh_outputs() -> tuple[str, ...]:
+    from mesher.stage import output_names
 
-
-def score(mesh: ShellMesh, manifest) -> dict:
-    """Quality, class rules, conformity, web rule and response points of one mesh."""
-    from metrics import check_conformity, per_group, quality_summary
-
-    quality = quality_summary(mesh.nodes, mesh.quads, mesh.trias)
-    conformity = check_conformity(mesh.nodes, mesh.quads, mesh.trias, mesh.beams)
-    names = [g.name for g in mesh.groups]
-    per_plate = per_group(mesh.nodes, mesh.quads, mesh.trias,
-                          np.array([names[g] for g in mesh.quad_group], dtype=object),
-                          np.array([names[g] for g in mesh.tria_group], dtype=object))
-    web_trias = 0
-    if mesh.tria_face is not None and len(mesh.tria_face):
-        web_faces = {f.index for f in manifest.faces if f.role == "web_strip"}
-        web_trias = int(sum(1 for f in mesh.tria_face if int(f) in web_faces))
-    points = [v for v in manifest.vertices if "response_point" in v.roles]
-    missing = []
-    for v in points:
-        for s in v.sources:
-            if s.kind == "response_point":
-                node = mesh.point_nodes.get(s.id)
-                if node is None or np.linalg.norm(mesh.nodes[node] - np.array(v.xyz)) > 1e-3:
-                    missing.append(s.id)
-    return {
-        "quality": to_jsonable(quality),
-        "conformity": {k: to_jsonable(v) for k, v in conformity.items() if not k.endswith(("_array", "_ids", "_pairs"))},
-        "webs": web_rule(mesh, manifest),
-        "triangles_on_webs": web_trias,
-        "response_points": {"total": len(points), "not_nodes": sorted(missing)},
-        "per_group": {k: to_jsonable(v) for k, v in per_plate.items()},
-    }
-
-
-def web_rule(mesh: ShellMesh, manifest) -> dict:
-    """Elements across every web: each BREP edge whose element count the manifest fixes
-    (1 across a web strip) must be exactly that many mesh edges: with divisions 1, one
-    mesh edge joining the BREP edge's two ends (same midpoint, same length)."""
-    fixed = [e for e in manifest.edges if e.divisions]
-    if not fixed:
-        return {"checked_edges": 0, "violations": 0}
-    cells = [mesh.quads[:, [i, (i + 1) % 4]] for i in range(4)] + [mesh.trias[:, [i, (i + 1) % 3]] for i in range(3)]
-    pairs = np.unique(np.sort(np.concatenate(cells), axis=1), axis=0)
-    p0, p1 = mesh.nodes[pairs[:, 0]], mesh.nodes[pairs[:, 1]]
-    mids = (p0 + p1) / 2
-    lengths = np.linalg.norm(p1 - p0, axis=1)
-    cell = 1.0  # mm: mesh edges bucketed by midpoint; a match is looked for in the 27 cells around
-    buckets: dict[tuple, list[int]] = {}
-    for k, key in enumerate(map(tuple, np.floor(mids / cell).astype(np.int64))):
-        buckets.setdefault(key, []).append(k)
-    offsets = [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)]
-    violations = []
-    for e in fixed:
-        mid = np.array(e.midpoint)
-        base = np.floor(mid / cell).astype(np.int64)
-        count = 0
-        for off in offsets:
-            for k in buckets.get((base[0] + off[0], base[1] + off[1], base[2] + off[2]), ()):
-                if abs(lengths[k] - e.length) <= max(1e-3, 1e-4 * e.length) and \
-                        np.linalg.norm(mids[k] - mid) <= 1e-3 * e.length + 1e-6:
-                    count += 1
-        if count != e.divisions:
-            violations.append(e.index)
-    webs = sorted({f.web.web for f in manifest.faces if f.role == "web_strip"})
-    return {"webs": len(webs), "checked_edges": len(fixed), "violations": len(violations),
-            "violating_edges": violations[:20]}
-
-
-def write_mesh(mesh: ShellMesh, folder: Path, stem: str) -> list[str]:
-    written = []
-    for ext in MESH_FORMATS:
-        with writing(f"{stem}.{ext}"):
-            export.write(mesh, folder / f"{stem}.{ext}")
-        written.append(f"{stem}.{ext}")
-    return written
+    return output_names()
 
 
 def mesh_stage(repaired_folder, out_folder, settings: MeshSettings | None = None, force: bool = False,
                progress=None, repair_report: dict | None = None, check_folder: bool = True) -> MeshStage:
-    """Mesh a repaired folder into `out_folder` (mesh.*, report.json; mesh-fullquad.* too
-    when the quality flag is raised). With `check_folder` the outputs are built aside
-    and swapped in whole (`OutputFolder`); without, they are written straight into
-    `out_folder` (a staging folder the caller owns)."""
+    """Mesh a repaired folder into `out_folder`. With `check_folder` the outputs are
+    built aside and swapped in whole (`OutputFolder`); without, they are written
+    straight into `out_folder` (a staging folder the caller owns)."""
     settings = (settings or MeshSettings()).check()
     repaired_folder = Path(repaired_folder)
-    manifest = read_repaired(repaired_folder)
-    settings.check_budget(estimate_elements(manifest, settings.size), str(repaired_folder))
+    try:
+        manifest = read_manifest(repaired_folder)
+    except manifest_io.ManifestError as exc:
+        raise InputError(str(exc), str(repaired_folder / "manifest.json")) from None
+    try:  # the budget, before the output folder is touched
+        settings.check_budget(_estimate(manifest, settings))
+    except SettingsError as exc:
+        raise InputError(str(exc), str(repaired_folder)) from None
     if not check_folder:
         return _mesh_into(repaired_folder, manifest, Path(out_folder), settings, progress, repair_report)
     with OutputFolder(out_folder, mesh_outputs(), force) as out:
         return _mesh_into(repaired_folder, manifest, out.path, settings, progress, repair_report)
 
 
-def read_repaired(folder: Path):
-    """The manifest of a folder written by `shipcad repair`; bad input names the file."""
-    if not folder.is_dir():
-        raise InputError("is not a repaired folder (run `shipcad repair` first)", str(folder))
-    if not (folder / "manifest.json").exists():
-        raise InputError("holds no manifest.json (run `shipcad repair` first)", str(folder))
-    try:
-        return manifest_io.read(folder / "manifest.json")
-    except manifest_io.ManifestError as exc:
-        raise InputError(str(exc), str(folder / "manifest.json")) from None
+def _estimate(manifest, settings) -> int:
+    from mesher.budget import estimate_elements
+
+    return estimate_elements(manifest, settings.size)
 
 
-def _mesh_into(repaired_folder: Path, manifest, out_folder: Path, settings: MeshSettings, progress,
+def _mesh_into(repaired_folder: Path, manifest, out_folder: Path, settings, progress,
                repair_report: dict | None) -> MeshStage:
-    backend, tau_min = settings.backend, settings.tau_min
-    timings = {}
-    t = time.perf_counter()
     try:
-        result = mesh_folder(repaired_folder, backend=backend, size=settings.size,
-                             progress=(lambda stage, frac: progress(f"{stage} {100 * frac:.0f}%")) if progress else None)
+        result = run_stage(repaired_folder, settings, progress=progress, manifest=manifest)
+    except SettingsError as exc:
+        raise InputError(str(exc), str(repaired_folder)) from None
     except MeshingError as exc:
-        raise GeometryError(f"{manifest.model}: meshing failed ({backend}): {exc}") from None
-    timings["mesh"] = time.perf_counter() - t
-    mesh = result.mesh
-
-    t = time.perf_counter()
-    scores = score(mesh, manifest)
-    timings["score"] = time.perf_counter() - t
-    tau = scores["quality"].get("tau") or 0.0
-    flagged = tau < tau_min
-
-    t = time.perf_counter()
-    written = write_mesh(mesh, out_folder, "mesh")
-    fullquad_scores = None
-    if flagged:
-        if progress:
-            progress(f"tau {tau:.1f} < {tau_min:g}: building the full-quad mesh too")
-        fq = full_quad(mesh)
-        fullquad_scores = score(fq, manifest)
-        written += write_mesh(fq, out_folder, "mesh-fullquad")
-    timings["export"] = time.perf_counter() - t
-
-    report = {
-        "model": manifest.model,
-        "backend": backend,
-        "sizes": result.stats.get("size_rule") or result.stats.get("sizes"),
-        "counts": {"nodes": int(len(mesh.nodes)), "quads": int(len(mesh.quads)), "trias": int(len(mesh.trias)),
-                   "beams": int(len(mesh.beams))},
-        "scores": scores,
-        "quality_flag": {"raised": flagged, "tau": tau, "tau_min": tau_min},
-        "fullquad": fullquad_scores,
-        "backend_stats": to_jsonable(result.stats),
-        "messages": list(result.messages),
-        "timings_s": {k: round(v, 4) for k, v in timings.items()},
-        "outputs": written + ["report.json"],
-        "versions": versions(),
-    }
-    if repair_report is not None:
-        report["repair"] = repair_report
-    with writing("report.json"):
-        write_json(out_folder / "report.json", report)
-    return MeshStage(report, mesh, flagged)
-
-
-def versions() -> dict:
-    import importlib.metadata as md
-
-    out = {}
-    for name in ("shipcad", "gmsh", "cadquery-ocp", "meshio", "numpy"):
-        try:
-            out[name] = md.version(name)
-        except md.PackageNotFoundError:
-            out[name] = None
-    return out
-
-
-def summary_lines(report: dict) -> list[str]:
-    q = report["scores"]["quality"]
-    c = report["scores"]["conformity"]
-    w = report["scores"]["webs"]
-    lines = [
-        f"{report['model']} [{report['backend']}]: |T| {q.get('n_elements')} "
-        f"({q.get('n_quads')} quads, {q.get('n_trias')} trias), {report['counts']['beams']} beams",
-        f"  eta_bar {_fmt(q.get('eta_bar'))}  xi {_fmt(q.get('xi'))}  tau {_fmt(q.get('tau'))}  "
-        f"delta {_fmt(q.get('delta'), 2)}",
-        f"  hanging nodes {c.get('hanging_nodes')}, duplicate nodes {c.get('duplicate_nodes')}, "
-        f"web edges off the 1-element rule {w.get('violations')}, triangles on webs "
-        f"{report['scores']['triangles_on_webs']}, response points not nodes "
-        f"{len(report['scores']['response_points']['not_nodes'])}",
-    ]
-    if report["quality_flag"]["raised"]:
-        lines.append(f"  quality flag: tau {q.get('tau'):.1f} < {report['quality_flag']['tau_min']:g}; "
-                     "mesh-fullquad.* written too")
-    return lines
-
-
-def _fmt(value, digits=1):
-    return "-" if value is None else f"{value:.{digits}f}"
+        raise GeometryError(f"{manifest.model}: meshing failed ({settings.backend}): {exc}") from None
+    extra = {"repair": repair_report} if repair_report is not None else None
+    report = write_stage(result, out_folder, extra=extra, wrap=writing)
+    return MeshStage(report, result.mesh, result.flagged)
 
 
 def load_report(folder) -> dict:

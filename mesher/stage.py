@@ -1,0 +1,247 @@
+"""The mesh stage: a repaired folder (BREP + manifest) -> mesh, scores, report.
+
+    result = run_stage(folder, MeshSettings(size=100))     # mesh, score, full-quad fallback
+    write_stage(result, out_folder)                        # mesh.*, mesh-fullquad.*, report.json
+
+When tau falls below `tau_min` (the paper's quality flag) the full-quad mesh is built
+as well and written beside the first as mesh-fullquad.*; the caller exits with 3.
+The files written are those of the exporters' registry (`mesher.export.WRITERS`).
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import checks, export
+from . import manifest as manifest_io
+from .backends import BACKENDS, DEFAULT_BACKEND, MeshingError
+from .budget import DEFAULT_MAX_ELEMENTS, estimate_elements, over_budget
+from .fullquad import full_quad
+from .mesh import ShellMesh
+from .run import mesh_folder
+
+DEFAULT_TAU_MIN = 95.0
+MESH_FORMATS = tuple(export.WRITERS)
+REPORT_NAME = "report.json"
+
+
+class SettingsError(ValueError):
+    """A setting of the mesh stage is out of range; the message names it (bad input)."""
+
+
+class BudgetError(SettingsError):
+    """The estimated element count is above the limit (bad input: a size too small)."""
+
+
+@dataclass(frozen=True)
+class MeshSettings:
+    """What the mesh stage is asked for; `check()` refuses nonsense before any work."""
+
+    backend: str = DEFAULT_BACKEND
+    size: float | None = None
+    """Global target element size, mm (None: the manifest's target and the size rule)."""
+    tau_min: float = DEFAULT_TAU_MIN
+    """Share of quads (%) below which the quality flag is raised."""
+    max_elements: int | None = DEFAULT_MAX_ELEMENTS
+    """Refuse to mesh when the estimated element count is above this (None: no limit)."""
+
+    def check(self) -> "MeshSettings":
+        if self.backend not in BACKENDS:
+            raise SettingsError(f"--backend {self.backend!r} is not one of {', '.join(sorted(BACKENDS))}")
+        if self.size is not None and not (isinstance(self.size, (int, float)) and math.isfinite(self.size)
+                                          and self.size > 0):
+            raise SettingsError(f"--size {self.size!r} must be a positive number of mm")
+        if not (isinstance(self.tau_min, (int, float)) and 0 <= self.tau_min <= 100):
+            raise SettingsError(f"--tau-min {self.tau_min!r} must be a share of quads between 0 and 100")
+        if self.max_elements is not None and not (isinstance(self.max_elements, int) and self.max_elements > 0):
+            raise SettingsError(f"--max-elements {self.max_elements!r} must be a positive whole number")
+        return self
+
+    def check_budget(self, estimate: int) -> None:
+        if over_budget(estimate, self.max_elements):
+            size = f"--size {self.size:g} mm" if self.size else "the target size"
+            raise BudgetError(f"{size} would make about {estimate:,} elements, more than --max-elements "
+                              f"{self.max_elements:,}; use a larger size (or raise --max-elements)")
+
+
+@dataclass
+class StageResult:
+    mesh: ShellMesh
+    report: dict
+    flagged: bool
+    fullquad: ShellMesh | None = None
+    timings: dict = field(default_factory=dict)
+
+
+def output_names() -> tuple[str, ...]:
+    """Every file the stage may write (the full-quad set only when flagged)."""
+    return (tuple(f"mesh.{ext}" for ext in MESH_FORMATS) + (REPORT_NAME,)
+            + tuple(f"mesh-fullquad.{ext}" for ext in MESH_FORMATS))
+
+
+def read_manifest(folder: Path) -> manifest_io.Manifest:
+    """The manifest of a repaired folder (`ManifestError` names what is wrong)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise manifest_io.ManifestError(f"{folder}: is not a repaired folder (run `shipcad repair` first)")
+    if not (folder / "manifest.json").exists():
+        raise manifest_io.ManifestError(f"{folder}: holds no manifest.json (run `shipcad repair` first)")
+    return manifest_io.read(folder / "manifest.json")
+
+
+def score(mesh: ShellMesh, manifest: manifest_io.Manifest) -> dict:
+    """Quality, class rules, conformity and the manifest's rules (`checks`) of one mesh."""
+    from metrics import check_conformity, per_group, quality_summary, to_jsonable
+
+    quality = quality_summary(mesh.nodes, mesh.quads, mesh.trias)
+    conformity = check_conformity(mesh.nodes, mesh.quads, mesh.trias, mesh.beams)
+    names = [g.name for g in mesh.groups]
+    per_plate = per_group(mesh.nodes, mesh.quads, mesh.trias,
+                          np.array([names[g] for g in mesh.quad_group], dtype=object),
+                          np.array([names[g] for g in mesh.tria_group], dtype=object))
+    divisions = checks.divisions(mesh, manifest)
+    webs = sorted({f.web.web for f in manifest.faces if f.role == "web_strip" and f.web is not None})
+    return {
+        "quality": to_jsonable(quality),
+        "conformity": {k: to_jsonable(v) for k, v in conformity.items() if not k.endswith(("_array", "_ids", "_pairs"))},
+        "webs": {"webs": len(webs), **divisions},
+        "web_cross_sections": checks.web_cross_sections(mesh, manifest),
+        "triangles_on_webs": checks.triangles_on_webs(mesh, manifest),
+        "response_points": checks.response_points(mesh, manifest),
+        "per_group": {k: to_jsonable(v) for k, v in per_plate.items()},
+    }
+
+
+def run_stage(folder, settings: MeshSettings | None = None, progress=None,
+              manifest: manifest_io.Manifest | None = None) -> StageResult:
+    """Mesh `folder`, score the mesh and, when flagged, build the full-quad mesh too.
+    Raises `SettingsError` (bad settings, over budget), `ManifestError`, `MeshingError`."""
+    from metrics import to_jsonable
+
+    settings = (settings or MeshSettings()).check()
+    folder = Path(folder)
+    manifest = manifest or read_manifest(folder)
+    settings.check_budget(estimate_elements(manifest, settings.size))
+    timings = {}
+    t = time.perf_counter()
+    result = mesh_folder(folder, backend=settings.backend, size=settings.size,
+                         progress=(lambda stage, frac: progress(f"{stage} {100 * frac:.0f}%")) if progress else None)
+    timings["mesh"] = time.perf_counter() - t
+    mesh = result.mesh
+
+    t = time.perf_counter()
+    scores = score(mesh, manifest)
+    timings["score"] = time.perf_counter() - t
+    tau = scores["quality"].get("tau") or 0.0
+    flagged = tau < settings.tau_min
+    fq, fullquad_scores = None, None
+    if flagged:
+        if progress:
+            progress(f"tau {tau:.1f} < {settings.tau_min:g}: building the full-quad mesh too")
+        t = time.perf_counter()
+        fq = full_quad(mesh)
+        fullquad_scores = score(fq, manifest)
+        timings["fullquad"] = time.perf_counter() - t
+    report = {
+        "model": manifest.model,
+        "backend": settings.backend,
+        "sizes": result.stats.get("size_rule") or result.stats.get("sizes"),
+        "counts": {"nodes": int(len(mesh.nodes)), "quads": int(len(mesh.quads)), "trias": int(len(mesh.trias)),
+                   "beams": int(len(mesh.beams))},
+        "scores": scores,
+        "quality_flag": {"raised": flagged, "tau": tau, "tau_min": settings.tau_min},
+        "fullquad": fullquad_scores,
+        "backend_stats": to_jsonable(result.stats),
+        "messages": list(result.messages),
+        "timings_s": {},
+        "outputs": [],
+        "versions": versions(),
+    }
+    return StageResult(mesh, report, flagged, fq, timings)
+
+
+def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=None) -> dict:
+    """mesh.* (and mesh-fullquad.* when flagged) and report.json into `folder`; returns
+    the report as written. `extra` goes into the report (e.g. the repair's report);
+    `wrap(name)` is a context manager around each file's writing (to name the file in
+    an OS error)."""
+    from contextlib import nullcontext
+
+    from .export._common import atomic_open
+
+    wrap = wrap or (lambda name: nullcontext())
+    folder = Path(folder)
+    t = time.perf_counter()
+    written = []
+    for stem, mesh in (("mesh", result.mesh), ("mesh-fullquad", result.fullquad)):
+        if mesh is None:
+            continue
+        for ext in MESH_FORMATS:
+            name = f"{stem}.{ext}"
+            with wrap(name):
+                export.write(mesh, folder / name)
+            written.append(name)
+    timings = {**result.timings, "export": time.perf_counter() - t}
+    report = dict(result.report)
+    report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
+    report["outputs"] = written + [REPORT_NAME]
+    report.update(extra or {})
+    with wrap(REPORT_NAME):
+        with atomic_open(folder / REPORT_NAME) as fh:
+            fh.write(json.dumps(report, indent=1, ensure_ascii=True) + "\n")
+    result.report = report
+    return report
+
+
+def versions() -> dict:
+    import importlib.metadata as md
+
+    out = {}
+    for name in ("shipcad", "gmsh", "cadquery-ocp", "meshio", "numpy"):
+        try:
+            out[name] = md.version(name)
+        except md.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def summary_lines(report: dict) -> list[str]:
+    """A few lines a person reads: the paper's measures, then the class rules."""
+    q = report["scores"]["quality"]
+    c = report["scores"]["conformity"]
+    w = report["scores"]["webs"]
+    cs = report["scores"].get("web_cross_sections") or {}
+    lines = [
+        f"{report['model']} [{report['backend']}]: |T| {q.get('n_elements')} "
+        f"({q.get('n_quads')} quads, {q.get('n_trias')} trias), {report['counts']['beams']} beams",
+        f"  eta_bar {_fmt(q.get('eta_bar'))}  xi {_fmt(q.get('xi'))}  tau {_fmt(q.get('tau'))}  "
+        f"delta {_fmt(q.get('delta'), 2)}",
+        f"  hanging nodes {c.get('hanging_nodes')}, duplicate nodes {c.get('duplicate_nodes')}, "
+        f"web edges off the 1-element rule {w.get('violations')}, triangles on webs "
+        f"{report['scores']['triangles_on_webs']}, response points not nodes "
+        f"{len(report['scores']['response_points']['not_nodes'])}",
+    ]
+    if cs.get("cross_sections"):
+        lines.append(f"  web cross-sections {cs['rule']} elements across: {cs['exact']} of {cs['cross_sections']} "
+                     f"({100 * cs['share_exact']:.0f}%), webs {cs['rule']} across everywhere: "
+                     f"{cs['webs_exact_everywhere']} of {cs['webs']}, most across {cs['max_across']}")
+    if report["quality_flag"]["raised"]:
+        lines.append(f"  quality flag: tau {q.get('tau'):.1f} < {report['quality_flag']['tau_min']:g}; "
+                     "mesh-fullquad.* written too")
+    return lines
+
+
+def _fmt(value, digits=1):
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+__all__ = [
+    "BudgetError", "DEFAULT_TAU_MIN", "MESH_FORMATS", "MeshSettings", "MeshingError", "REPORT_NAME",
+    "SettingsError", "StageResult", "output_names", "read_manifest", "run_stage", "score", "summary_lines",
+    "write_stage",
+]
