@@ -211,7 +211,9 @@ def versions() -> dict:
 
 
 def summary_lines(report: dict) -> list[str]:
-    """A few lines a person reads: the paper's measures, then the class rules."""
+    """A few lines a person reads: the paper's measures, the worst elements, the class rules."""
+    from metrics.measures import PAPER, WORST
+
     q = report["scores"]["quality"]
     c = report["scores"]["conformity"]
     w = report["scores"]["webs"]
@@ -219,8 +221,8 @@ def summary_lines(report: dict) -> list[str]:
     lines = [
         f"{report['model']} [{report['backend']}]: |T| {q.get('n_elements')} "
         f"({q.get('n_quads')} quads, {q.get('n_trias')} trias), {report['counts']['beams']} beams",
-        f"  eta_bar {_fmt(q.get('eta_bar'))}  xi {_fmt(q.get('xi'))}  tau {_fmt(q.get('tau'))}  "
-        f"delta {_fmt(q.get('delta'), 2)}",
+        "  " + "  ".join(f"{m.label} {m.format(q.get(m.key))}" for m in PAPER if m.key != "n_elements"),
+        "  worst: " + ", ".join(f"{m.label} {m.format(q.get(m.key))}" for m in WORST),
         f"  hanging nodes {c.get('hanging_nodes')}, duplicate nodes {c.get('duplicate_nodes')}, "
         f"web edges off the 1-element rule {w.get('violations')}, triangles on webs "
         f"{report['scores']['triangles_on_webs']}, response points not nodes "
@@ -234,10 +236,6 @@ def summary_lines(report: dict) -> list[str]:
         lines.append(f"  quality flag: tau {q.get('tau'):.1f} < {report['quality_flag']['tau_min']:g}; "
                      "mesh-fullquad.* written too")
     return lines
-
-
-def _fmt(value, digits=1):
-    return "-" if value is None else f"{value:.{digits}f}"
 
 
 __all__ = [
