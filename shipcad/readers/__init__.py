@@ -1,13 +1,13 @@
 """Readers: a registry of input formats, detected from the content."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Callable
 
 from ..errors import InputError
 from ..model import Model
 from . import legacy, native
+from ._document import parse_json, parse_yaml
 
 READERS: dict[str, tuple[Callable[[object], bool], Callable[..., Model]]] = {
     "shipcad": (native.looks_native, native.from_dict),
@@ -26,20 +26,12 @@ def load_document(path: str | Path) -> object:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read: {exc}", str(path)) from None
-    if path.suffix.lower() in (".yaml", ".yml"):
-        import yaml
-
-        try:
-            return yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            where = f" at line {mark.line + 1}" if mark else ""
-            raise InputError(f"not valid YAML{where}", str(path)) from None
     try:
-        # NaN and Infinity literals are read as floats: the readers refuse them naming entity and field
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", str(path)) from None
+        if path.suffix.lower() in (".yaml", ".yml"):
+            return parse_yaml(text)
+        return parse_json(text)
+    except InputError as exc:
+        raise InputError(str(exc), str(path)) from None
 
 
 def detect(data: object) -> str:

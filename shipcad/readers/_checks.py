@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 from ..errors import InputError
@@ -10,19 +11,29 @@ ABSURD = 1e9
 """Coordinates beyond this (mm: a million kilometres... of a ship) are refused."""
 
 
+MAX_ID = 99_999_999
+"""Largest id accepted: 8 digits, what every export can write (a Nastran small-field
+card holds 8 characters; Abaqus and gmsh ids are 32-bit)."""
+
+_DECIMAL = re.compile(r"\s*-?[0-9]{1,100}\s*")
+
+
 def as_int_id(value: Any, entity: str) -> int:
     if isinstance(value, bool):
         raise InputError(f"id {value!r} is not an integer", entity)
     if isinstance(value, int):
         result = value
-    elif isinstance(value, str) and value.strip().lstrip("-").isdigit():
+    elif isinstance(value, str) and _DECIMAL.fullmatch(value):
         result = int(value)
     elif isinstance(value, float) and value.is_integer():
         result = int(value)
     else:
-        raise InputError(f"id {value!r} is not an integer", entity)
+        raise InputError(f"id {_short(value)} is not an integer", entity)
     if result < 0:
         raise InputError(f"id {result} is negative", entity)
+    if result > MAX_ID:
+        raise InputError(f"id {_short(result)} is too large: ids are 0 .. {MAX_ID} (8 digits, as every export writes them)",
+                         entity)
     return result
 
 
