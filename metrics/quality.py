@@ -23,6 +23,8 @@ triangle aspect <= 5, quad warping <= 10 deg.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
@@ -287,7 +289,9 @@ def summarize(em: dict, quad_mask=None, tria_mask=None) -> dict:
         "n_quads": nq,
         "n_trias": nt,
         # seed-paper indicators (percent); None when undefined (empty set)
-        "eta_bar": 100.0 * float(np.mean(em["quad_eta"])) if nq else None,
+        # fsum: the exactly rounded sum, so that the element order of a file format
+        # does not change the last digit
+        "eta_bar": 100.0 * math.fsum(em["quad_eta"].tolist()) / nq if nq else None,
         "xi": _pct(n_xi, n),
         "tau": 100.0 * (1.0 - nt / n) if n else None,
         "delta": _pct(n_irr_q + n_irr_t, n),

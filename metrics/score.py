@@ -24,6 +24,22 @@ _IGNORED_SILENTLY = {"vertex"}
 
 DEFAULT_GROUP_KEYS = ("gmsh:physical", "gmsh:geometrical")
 
+# How shipcad's exporters mark imprint-line edges, which are geometric markers
+# along a line (edges of shell elements), not beams: in msh a 1-D physical group
+# named "line:<id>", in vtu cell data ``kind`` 2 beside ``source_id``. Nastran
+# writes them as PLOTEL and Abaqus as node sets, which meshio does not read as
+# cells, so leaving them out of the beams gives the same count on every format.
+MARKER_GROUP_PREFIX = "line:"
+MARKER_KIND = 2
+
+SIGNIFICANT_DIGITS = 10
+"""Figures of a score are rounded to this: a Nastran deck's 16-character coordinates
+carry about 15 digits, and the same mesh must score the same in every format."""
+
+
+def _rounded(summary: dict) -> dict:
+    return {k: float(f"{v:.{SIGNIFICANT_DIGITS}g}") if isinstance(v, float) else v for k, v in summary.items()}
+
 
 class MeshReadError(ValueError):
     """A mesh file cannot be read, or holds no shell elements."""
@@ -42,13 +58,35 @@ def _block_labels(mesh: meshio.Mesh, key: str, i: int, n: int):
     return arr
 
 
+def _marker_lines(mesh: meshio.Mesh) -> list:
+    """Per cell block: a boolean mask of its line cells that are imprint-line
+    markers, or None (no markers known in this block)."""
+    masks: list = [None] * len(mesh.cells)
+    physical = mesh.cell_data.get("gmsh:physical")
+    marker_tags = [
+        int(tag_dim[0]) for name, tag_dim in (mesh.field_data or {}).items()
+        if str(name).startswith(MARKER_GROUP_PREFIX) and len(tag_dim) >= 2 and int(tag_dim[1]) == 1
+    ]
+    kind = mesh.cell_data.get("kind") if "source_id" in mesh.cell_data else None
+    for i, block in enumerate(mesh.cells):
+        if block.type not in _BEAM:
+            continue
+        if physical is not None and marker_tags:
+            masks[i] = np.isin(np.asarray(physical[i]).reshape(len(block.data), -1)[:, 0], marker_tags)
+        elif kind is not None:
+            masks[i] = np.asarray(kind[i]).reshape(len(block.data), -1)[:, 0] == MARKER_KIND
+    return masks
+
+
 def score_mesh(mesh: meshio.Mesh, group_key: str | None = None) -> dict:
     """Score a meshio mesh.
 
     Shell cells: ``quad``/``quad8``/``quad9`` (corner nodes kept) and
     ``triangle``/``triangle6``/``triangle7``; ``line``/``line3`` cells are
-    beams; ``vertex`` and any other cell types are ignored (counted in
-    ``ignored_cells``).  Higher-order mid nodes are not reported as unused.
+    beams, except imprint-line markers as shipcad writes them (msh physical group
+    ``line:<id>``, vtu ``kind`` 2; counted in ``n_marker_edges``); ``vertex`` and
+    any other cell types are ignored (counted in ``ignored_cells``).
+    Higher-order mid nodes are not reported as unused.
 
     The per-group breakdown uses cell data ``group_key`` when given, else
     ``gmsh:physical``, else ``gmsh:geometrical``, when present.
@@ -58,7 +96,8 @@ def score_mesh(mesh: meshio.Mesh, group_key: str | None = None) -> dict:
     * ``quality``: :func:`metrics.quality.quality_summary`
     * ``conformity``: :func:`metrics.conformity.check_conformity`
     * ``groups``: ``{label: quality summary}`` or None; ``group_key`` used
-    * ``n_nodes``, ``n_beams``, ``cell_counts`` ({meshio type: count}),
+    * ``n_nodes``, ``n_beams``, ``n_marker_edges``, ``cell_counts`` ({meshio
+      type: count}),
       ``reduced_cells`` (higher-order types reduced to corners),
       ``ignored_cells``, ``warnings`` (list of str)
     """
@@ -80,6 +119,8 @@ def score_mesh(mesh: meshio.Mesh, group_key: str | None = None) -> dict:
     cell_counts: dict[str, int] = {}
     reduced: dict[str, int] = {}
     ignored: dict[str, int] = {}
+    n_markers = 0
+    markers = _marker_lines(mesh)
     for i, block in enumerate(mesh.cells):
         ctype = block.type
         data = np.asarray(block.data, dtype=np.int64)
@@ -95,10 +136,15 @@ def score_mesh(mesh: meshio.Mesh, group_key: str | None = None) -> dict:
             if key is not None:
                 (qgrp if k == 4 else tgrp).append(_block_labels(mesh, key, i, n))
         elif ctype in _BEAM:
-            beams.append(data.reshape(n, -1)[:, :2])
-            if data.reshape(n, -1).shape[1] > 2:
-                reduced[ctype] = reduced.get(ctype, 0) + n
-                other_used.append(data.reshape(n, -1)[:, 2:].ravel())
+            rows = data.reshape(n, -1)
+            if markers[i] is not None and markers[i].any():
+                n_markers += int(np.count_nonzero(markers[i]))
+                other_used.append(rows[markers[i]].ravel())
+                rows = rows[~markers[i]]
+            beams.append(rows[:, :2])
+            if rows.shape[1] > 2:
+                reduced[ctype] = reduced.get(ctype, 0) + len(rows)
+                other_used.append(rows[:, 2:].ravel())
         else:
             if ctype not in _IGNORED_SILENTLY:
                 ignored[ctype] = ignored.get(ctype, 0) + n
@@ -112,18 +158,19 @@ def score_mesh(mesh: meshio.Mesh, group_key: str | None = None) -> dict:
     b = cat(beams, 2)
     ou = np.concatenate(other_used) if other_used else None
 
-    quality = quality_summary(points, q, t)
+    quality = _rounded(quality_summary(points, q, t))
     conformity = check_conformity(points, q, t, beams=b if len(b) else None, other_used=ou)
 
     groups = None
     if key is not None:
         qg = np.concatenate(qgrp) if qgrp else np.zeros(0)
         tg = np.concatenate(tgrp) if tgrp else np.zeros(0)
-        groups = per_group(points, q, t, qg, tg)
+        groups = {label: _rounded(summary) for label, summary in per_group(points, q, t, qg, tg).items()}
 
     return {
         "n_nodes": int(len(points)),
         "n_beams": int(len(b)),
+        "n_marker_edges": n_markers,
         "cell_counts": cell_counts,
         "reduced_cells": reduced,
         "ignored_cells": ignored,
