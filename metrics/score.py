@@ -13,6 +13,7 @@ import numpy as np
 from .breakdown import per_group
 from .conformity import check_conformity
 from .quality import quality_summary
+from .vtu_guard import MAX_INFLATED_BYTES, VtuBombError, check_vtu_inflation
 
 __all__ = ["MeshReadError", "score_mesh", "score_file", "format_summary", "to_jsonable"]
 
@@ -102,6 +103,25 @@ def score_mesh(mesh: meshio.Mesh, group_key: str | None = None) -> dict:
       ``ignored_cells``, ``warnings`` (list of str)
     """
     points = np.asarray(mesh.points, dtype=float)
+    _check_finite(points)
+    # degenerate elements (zero-length edges, overflowing coordinates) give NaN or
+    # inf metrics, which the summary handles; numpy need not print warnings about them
+    with np.errstate(all="ignore"):
+        return _score_points(mesh, points, group_key)
+
+
+def _check_finite(points: np.ndarray) -> None:
+    bad = ~np.isfinite(points)
+    if bad.any():
+        i, axis = (int(k) for k in np.argwhere(bad)[0])
+        n_bad = int(bad.any(axis=1).sum())
+        raise ValueError(
+            f"node #{i + 1} (in file order) has a non-finite coordinate {'xyz'[axis] if axis < 3 else axis} = "
+            f"{float(points[i, axis])!r} ({n_bad} of {len(points)} nodes are not finite)"
+        )
+
+
+def _score_points(mesh: meshio.Mesh, points: np.ndarray, group_key: str | None) -> dict:
     warnings: list[str] = []
 
     if group_key is not None:
@@ -199,13 +219,23 @@ def _read_quietly(path_s: str) -> meshio.Mesh:
         raise MeshReadError(_one_line(f"cannot read mesh file {path_s}: {detail}")) from None
 
 
-def score_file(path, group_key: str | None = None) -> dict:
+def score_file(path, group_key: str | None = None, max_inflated_bytes: int = MAX_INFLATED_BYTES) -> dict:
     """Read ``path`` with meshio and :func:`score_mesh` it (adds ``file``).
+
+    A compressed VTU whose data would inflate to more than ``max_inflated_bytes``
+    (see :mod:`metrics.vtu_guard`) is refused before meshio inflates anything.
 
     Raises :class:`MeshReadError` (a ValueError) with a one-line message
     naming the file when meshio cannot read it or it has no shell elements.
     """
     path_s = os.fspath(path)
+    if path_s.lower().endswith(".vtu"):
+        try:
+            check_vtu_inflation(path_s, max_inflated_bytes)
+        except VtuBombError as exc:
+            raise MeshReadError(_one_line(f"refusing to read mesh file {path_s}: {exc}")) from None
+        except OSError as exc:
+            raise MeshReadError(_one_line(f"cannot read mesh file {path_s}: {exc}")) from None
     mesh = _read_quietly(path_s)
     n_shell = sum(
         len(c.data) for c in mesh.cells if c.type in _SHELL_QUAD or c.type in _SHELL_TRIA
