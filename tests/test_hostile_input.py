@@ -48,17 +48,19 @@ def _native_text(**changes) -> str:
 @pytest.mark.parametrize("suffix,text", [
     (".json", '{"format": "shipcad", "version": 1,\n"name": ' + "[" * 1200 + "]" * 1200 + "}"),
     (".json", '{"format": "shipcad", "version": 1,\n"name": ' + '{"a": ' * 1200 + "1" + "}" * 1201),
+    (".json", '{"format": "shipcad", "units": "\\"]]]",\n"name": ' + "[" * 1200 + "]" * 1200 + "}"),
     (".yaml", "format: shipcad\nversion: 1\nname: " + "[" * 1200 + "]" * 1200 + "\n"),
     (".yaml", "format: shipcad\nversion: 1\n" + "".join(" " * k + "a:\n" for k in range(1200)) + " " * 1200 + "b: 1\n"),
-], ids=["json-lists", "json-objects", "yaml-flow", "yaml-block"])
+], ids=["json-lists", "json-objects", "json-escaped-quotes", "yaml-flow", "yaml-block"])
 def test_nesting_beyond_the_limit_is_refused_naming_depth_and_line(tmp_path, capsys, suffix, text):
     path = _write(tmp_path, text, "deep" + suffix)
     code, err = _run_in_process(capsys, path, tmp_path / "out")
     _assert_one_line_refusal(code, err, tmp_path / "out", [str(path), f"nested more than {MAX_DEPTH} deep", "line "])
 
 
-def test_brackets_inside_strings_do_not_count_as_nesting(tmp_path, capsys):
-    name = "[" * 200 + '\\"{' * 100
+@pytest.mark.parametrize("name", ["[" * 200 + "{" * 100, "[" * 200 + '\\"{' * 100, "1" * 150],
+                         ids=["brackets", "brackets-and-escaped-quotes", "digits"])
+def test_brackets_and_digits_inside_strings_are_just_text(tmp_path, capsys, name):
     path = _write(tmp_path, _native_text(name="@").replace('"@"', '"' + name + '"'))
     assert main(["validate", str(path), "-q"]) == 0, capsys.readouterr().err
 
@@ -223,7 +225,7 @@ def test_hostile_files_through_a_subprocess(tmp_path, name, text, expected):
     assert result.stdout == ""
 
 
-@pytest.mark.parametrize("name", ["ship\nname", "ship\x1b[31m", "nul\x00"], ids=["newline", "escape", "nul"])
+@pytest.mark.parametrize("name", ["ship\nname", "ship\x1b[31m", "nul\x00", "del\x7f"], ids=["newline", "escape", "nul", "del"])
 def test_control_characters_in_text_are_refused(tmp_path, capsys, name):
     path = _write(tmp_path, _native_text(name=name))
     code, err = _run_in_process(capsys, path, tmp_path / "out")

@@ -48,15 +48,18 @@ class _RepeatedKey(dict):
     __slots__ = ("repeated",)
 
 
-def _json_object(pairs: list[tuple[str, Any]]) -> dict:
-    obj = dict(pairs)
-    if len(obj) == len(pairs):
-        return obj
-    seen: set[str] = set()
-    repeated = next(k for k, _ in pairs if k in seen or seen.add(k))
-    marked = _RepeatedKey(obj)
-    marked.repeated = repeated
-    return marked
+def _json_object_hook(repeats: list):
+    def make_object(pairs: list[tuple[str, Any]]) -> dict:
+        obj = dict(pairs)
+        if len(obj) == len(pairs):
+            return obj
+        seen: set[str] = set()
+        marked = _RepeatedKey(obj)
+        marked.repeated = next(k for k, _ in pairs if k in seen or seen.add(k))
+        repeats.append(marked)
+        return marked
+
+    return make_object
 
 
 def _json_int(text: str) -> int | _AbsurdNumber:
@@ -67,33 +70,74 @@ def _json_float(text: str) -> float | _AbsurdNumber:
     return _AbsurdNumber(text) if len(text) > MAX_NUMBER_CHARS else float(text)
 
 
-def _check_json_depth(text: str) -> None:
-    # Strings are blanked first so that brackets inside them do not count; JSON
-    # strings hold no raw line breaks, so line numbers survive the blanking.
-    skeleton = _JSON_STRING.sub('""', text).encode("utf-8")
-    chars = np.frombuffer(skeleton, dtype=np.uint8)
-    step = np.isin(chars, (ord("["), ord("{"))).astype(np.int32) - np.isin(chars, (ord("]"), ord("}")))
-    if not len(step):
+def _table(chars: str, value: int = 1) -> np.ndarray:
+    table = np.zeros(256, dtype=np.int8)
+    table[[ord(c) for c in chars]] = value
+    return table
+
+
+_BRACKET_STEP = _table("[{") - _table("]}")
+_NUMBER_CHAR = _table("0123456789+-.eE").astype(bool)
+# escapes that make a lone surrogate or a control character (raw ones are invalid JSON)
+_SUSPICIOUS_ESCAPE = re.compile(r"\\u[dD][89a-fA-F]|\\[bfnrt]|\\u00[01]|\\u007[fF]|\x7f")
+
+
+def _check_json_depth(raw: bytes) -> None:
+    chars = np.frombuffer(raw, dtype=np.uint8)
+    brackets = np.flatnonzero(_BRACKET_STEP[chars])
+    if not len(brackets):
         return
-    depth = np.cumsum(step)
-    if int(depth.max()) <= MAX_DEPTH:
-        return
-    where = int(np.argmax(depth > MAX_DEPTH))
-    line = skeleton.count(b"\n", 0, where) + 1
+    if b'\\"' in raw:  # escaped quotes: find the strings the slow way
+        skeleton = _JSON_STRING.sub('""', raw.decode("utf-8")).encode("utf-8")
+        return _check_depth_of_skeleton(skeleton)
+    # a bracket is inside a string when an odd number of quotes precede it
+    quotes = np.flatnonzero(chars == ord('"'))
+    outside = np.searchsorted(quotes, brackets) % 2 == 0
+    brackets = brackets[outside]
+    depth = np.cumsum(_BRACKET_STEP[chars[brackets]], dtype=np.int64)
+    if len(depth) and int(depth.max()) > MAX_DEPTH:
+        where = int(brackets[int(np.argmax(depth > MAX_DEPTH))])
+        _too_deep(raw.count(b"\n", 0, where) + 1)
+
+
+def _check_depth_of_skeleton(skeleton: bytes) -> None:
+    # JSON strings hold no raw line breaks, so line numbers survive blanking them
+    depth = np.cumsum(_BRACKET_STEP[np.frombuffer(skeleton, dtype=np.uint8)], dtype=np.int64)
+    if len(depth) and int(depth.max()) > MAX_DEPTH:
+        _too_deep(skeleton.count(b"\n", 0, int(np.argmax(depth > MAX_DEPTH))) + 1)
+
+
+def _too_deep(line: int):
     raise InputError(f"objects and lists nested more than {MAX_DEPTH} deep (at line {line})")
 
 
+def _longest_number_like_run(raw: bytes) -> int:
+    mask = np.concatenate(([False], _NUMBER_CHAR[np.frombuffer(raw, dtype=np.uint8)], [False]))
+    edges = np.flatnonzero(mask[1:] != mask[:-1])
+    return int((edges[1::2] - edges[0::2]).max()) if len(edges) else 0
+
+
 def parse_json(text: str) -> Any:
-    """The document in `text`; raises InputError (without the file name)."""
-    _check_json_depth(text)
+    """The document in `text`; raises InputError (without the file name).
+
+    The checks cost little on large files: nesting is measured with numpy on the
+    bytes, and the document is walked (naming the place of a problem) only when
+    the parser met a repeated key or the text holds a suspicious escape or a long
+    run of number characters."""
+    raw = text.encode("utf-8")
+    _check_json_depth(raw)
+    long_numbers = _longest_number_like_run(raw) > MAX_NUMBER_CHARS
+    numbers = {"parse_int": _json_int, "parse_float": _json_float} if long_numbers else {}
+    repeats: list = []
     try:
         # NaN and Infinity literals are read as floats: the readers refuse them naming entity and field
-        data = json.loads(text, object_pairs_hook=_json_object, parse_int=_json_int, parse_float=_json_float)
+        data = json.loads(text, object_pairs_hook=_json_object_hook(repeats), **numbers)
     except json.JSONDecodeError as exc:
         raise InputError(f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
     except RecursionError:  # cannot happen below MAX_DEPTH; kept as a last guard
         raise InputError(f"objects and lists nested more than {MAX_DEPTH} deep") from None
-    check_document(data)
+    if repeats or long_numbers or _SUSPICIOUS_ESCAPE.search(text):
+        check_document(data)
     return data
 
 
