@@ -194,12 +194,12 @@ def _make_yaml_loader():
         def construct_mapping(self, node, deep=False):
             mapping = super().construct_mapping(node, deep=deep)
             if len(mapping) < len(node.value):
-                seen = []
+                seen = set()  # the keys are hashable: the mapping was built from them
                 for key_node, _ in node.value:
                     key = self.construct_object(key_node, deep=True)
                     if key in seen:
                         raise InputError(f"line {key_node.start_mark.line + 1}: key {_quoted(key)} is given twice")
-                    seen.append(key)
+                    seen.add(key)
             return mapping
 
         def construct_bounded_number(self, node):
