@@ -112,6 +112,21 @@ class ResponsePoint:
 
 
 @dataclass(frozen=True)
+class Duplicate:
+    """An entity given twice: `dropped` is merged into `kept` (the smaller id survives)."""
+
+    dropped: str
+    kept: str
+    detail: str
+    """How they match, e.g. "same corners at the same coordinates"."""
+    area: float = 0.0
+    """The area (mm2) the dropped entity added to the input (negative for an opening)."""
+
+    def text(self) -> str:
+        return f"{self.dropped} duplicates {self.kept} ({self.detail}): merged into {self.kept}"
+
+
+@dataclass(frozen=True)
 class MeshHints:
     target_size: float | None = None
     min_size: float | None = None
@@ -132,9 +147,25 @@ class Model:
     name: str = "model"
     notes: tuple[str, ...] = ()
     """What the reader did to the input (for the report), e.g. webs reassembled."""
+    duplicates: tuple[Duplicate, ...] = ()
+    """Duplicates the reader had to merge already (legacy web strips given twice)."""
+    sections: dict[str, str] = field(default_factory=dict)
+    """How the input file names a kind of entity where that is not the kind ("plate" ->
+    "Surfaces" in a legacy file)."""
+    labels: dict[tuple[str, int], str] = field(default_factory=dict)
+    """Single entities named otherwise still (a legacy web: after its SurfacesWithHoles frame)."""
+    field_labels: dict[str, str] = field(default_factory=dict)
+    """How the input file names a setting where that is not the native name (legacy keys)."""
 
     def with_tolerance(self, tolerance: float) -> "Model":
         return replace(self, tolerance=tolerance)
+
+    def label(self, kind: str, ident: int) -> str:
+        """The entity as the user's file names it: "plate 17", or "Surfaces 17" in a legacy file."""
+        return self.labels.get((kind, ident)) or f"{self.sections.get(kind, kind)} {ident}"
+
+    def field_label(self, name: str) -> str:
+        return self.field_labels.get(name, name)
 
     def xyz(self, point_id: int) -> tuple[float, float, float]:
         return self.points[point_id].xyz

@@ -146,7 +146,10 @@ def test_duplicated_plate_is_merged():
     r = repaired_model(doc)
     clean = repaired_model(square_panel())
     assert len(r.manifest.faces) == len(clean.manifest.faces)
-    assert any(f["kind"] == "duplicate_plate" for f in r.report["fixes"])
+    merged = [f for f in r.report["fixes"] if f["kind"] == "merged_duplicate"]
+    assert [f["entities"] for f in merged] == [["plate 9", "plate 1"]], r.report["fixes"]
+    assert r.report["area"]["relative_error"] == pytest.approx(clean.report["area"]["relative_error"], abs=1e-9)
+    assert r.report["area"]["duplicates_mm2"] == pytest.approx(2000 * 1000)
 
 
 def test_same_input_gives_same_brep_bytes_and_order_does_not_matter(tmp_path, write_doc):

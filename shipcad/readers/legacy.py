@@ -16,6 +16,7 @@ from ..errors import InputError
 from ..geom import local_frame, polygon_area, to_local
 from ..model import (
     DEFAULT_TOLERANCE,
+    Duplicate,
     ImprintLine,
     MeshHints,
     Model,
@@ -28,6 +29,9 @@ from ._checks import as_id_list, as_int_id, as_mapping, as_number, as_xyz
 from .native import _opening
 
 LEGACY_KEYS = ("Points", "Surfaces")
+SECTIONS = {"point": "Points", "plate": "Surfaces", "rod": "Stiffeners", "line": "Edges",
+            "response point": "PointsForResponse"}
+"""The legacy section of each kind of entity: messages name entities as the file does."""
 KNOWN_KEYS = {
     "Points", "Surfaces", "WebSurfaces", "SurfacesWithHoles", "Stiffeners", "Edges",
     "PointsForResponse", "MeshMinSize", "MeshMaxSize", "DistancesForMeshSize",
@@ -58,19 +62,19 @@ def from_dict(data: dict, name: str = "model") -> Model:
     points: dict[int, Point] = {}
     for key, xyz in _section(data, "Points", required=True).items():
         ident = as_int_id(key, "Points")
-        points[ident] = Point(ident, as_xyz(xyz, f"point {ident}"))
+        points[ident] = Point(ident, as_xyz(xyz, f"Points {ident}"))
 
     surfaces = {}
     for key, corners in _section(data, "Surfaces", required=True).items():
         ident = as_int_id(key, "Surfaces")
-        surfaces[ident] = as_id_list(corners, f"plate {ident}", "corners")
+        surfaces[ident] = as_id_list(corners, f"Surfaces {ident}", "corners")
 
     web_strips = {}
     for key, corners in _section(data, "WebSurfaces").items():
         ident = as_int_id(key, "WebSurfaces")
         if ident not in surfaces:
             raise InputError(f"web strip {ident} is not a plate in 'Surfaces'", f"WebSurfaces {ident}")
-        web_strips[ident] = as_id_list(corners, f"web strip {ident}", "corners")
+        web_strips[ident] = as_id_list(corners, f"WebSurfaces {ident}", "corners")
 
     with_holes = {}
     for key, entry in _section(data, "SurfacesWithHoles").items():
@@ -102,10 +106,11 @@ def from_dict(data: dict, name: str = "model") -> Model:
             "openings": tuple(opening_list),
         }
 
-    for ident, corners in list(surfaces.items()) + list(web_strips.items()):
-        for c in corners:
-            if c not in points:
-                raise InputError(f"corner point {c} does not exist", f"plate {ident}")
+    for section, entries in (("Surfaces", surfaces), ("WebSurfaces", web_strips)):
+        for ident, corners in entries.items():
+            for c in corners:
+                if c not in points:
+                    raise InputError(f"corner point {c} does not exist", f"{section} {ident}")
     for ident, entry in with_holes.items():
         for c in entry["corners"]:
             if c not in points:
@@ -113,7 +118,9 @@ def from_dict(data: dict, name: str = "model") -> Model:
 
     notes: list[str] = []
     plates: dict[int, Plate] = {}
-    strip_owner = _reassemble_webs(points, web_strips, with_holes, plates, notes)
+    labels: dict[tuple[str, int], str] = {}
+    duplicates: list[Duplicate] = []
+    strip_owner = _reassemble_webs(points, web_strips, with_holes, plates, notes, labels, duplicates)
     for ident, corners in sorted(surfaces.items()):
         if ident in strip_owner:
             continue
@@ -122,44 +129,50 @@ def from_dict(data: dict, name: str = "model") -> Model:
             plates[ident] = Plate(ident, corners, extra["kind"], extra["thickness"], extra["openings"])
         else:
             if ident in plates:
-                raise InputError(f"id {ident} is used by a web and by a plate", f"plate {ident}")
+                raise InputError(f"id {ident} is used by a web and by a plate", f"Surfaces {ident}")
             plates[ident] = Plate(ident, corners)
 
-    rods = {ident: Rod(ident, pair) for ident, pair in _pairs(data, "Stiffeners", "rod", points).items()}
-    lines = {ident: ImprintLine(ident, pair) for ident, pair in _pairs(data, "Edges", "line", points).items()}
+    rods = {ident: Rod(ident, pair) for ident, pair in _pairs(data, "Stiffeners", points).items()}
+    lines = {ident: ImprintLine(ident, pair) for ident, pair in _pairs(data, "Edges", points).items()}
     response_points = {}
     for key, xyz in _section(data, "PointsForResponse").items():
         ident = as_int_id(key, "PointsForResponse")
-        response_points[ident] = ResponsePoint(ident, as_xyz(xyz, f"response point {ident}"))
+        response_points[ident] = ResponsePoint(ident, as_xyz(xyz, f"PointsForResponse {ident}"))
 
+    hints, field_labels = _hints(data)
     return Model(
         points=points,
         plates=plates,
         rods=rods,
         lines=lines,
         response_points=response_points,
-        hints=_hints(data),
+        hints=hints,
         tolerance=DEFAULT_TOLERANCE,
         name=name,
         notes=tuple(notes),
+        duplicates=tuple(duplicates),
+        sections=dict(SECTIONS),
+        labels=labels,
+        field_labels=field_labels,
     )
 
 
-def _pairs(data: dict, key: str, kind: str, points: dict) -> dict[int, tuple[int, int]]:
+def _pairs(data: dict, key: str, points: dict) -> dict[int, tuple[int, int]]:
     out = {}
     for raw_id, pair in _section(data, key).items():
         ident = as_int_id(raw_id, key)
-        ids = as_id_list(pair, f"{kind} {ident}", "points")
+        ids = as_id_list(pair, f"{key} {ident}", "points")
         if len(ids) != 2:
-            raise InputError(f"points must name exactly 2 point ids, got {len(ids)}", f"{kind} {ident}")
+            raise InputError(f"points must name exactly 2 point ids, got {len(ids)}", f"{key} {ident}")
         for p in ids:
             if p not in points:
-                raise InputError(f"end point {p} does not exist", f"{kind} {ident}")
+                raise InputError(f"end point {p} does not exist", f"{key} {ident}")
         out[ident] = (ids[0], ids[1])
     return out
 
 
-def _hints(data: dict) -> MeshHints:
+def _hints(data: dict) -> tuple[MeshHints, dict[str, str]]:
+    """The sizing hints, and the legacy key each of them was read from."""
     min_size = data.get("MeshMinSize")
     max_size = data.get("MeshMaxSize")
     min_size = None if min_size is None else as_number(min_size, "top level", "MeshMinSize", positive=True)
@@ -169,15 +182,23 @@ def _hints(data: dict) -> MeshHints:
         raise InputError("DistancesForMeshSize must be a list of lengths", "top level")
     lengths = [as_number(d, "top level", "DistancesForMeshSize", positive=True) for d in distances]
     target = max(lengths) if lengths else max_size
-    return MeshHints(target_size=target, min_size=min_size, max_size=max_size)
+    field_labels = {"mesh": "top level", "min_size": "MeshMinSize", "max_size": "MeshMaxSize",
+                    "target_size": "DistancesForMeshSize (its largest length)" if lengths else "MeshMaxSize"}
+    return MeshHints(target_size=target, min_size=min_size, max_size=max_size), field_labels
 
 
 # --- webs ------------------------------------------------------------------------------
 
-def _reassemble_webs(points, web_strips, with_holes, plates, notes) -> dict[int, int]:
-    """Group strips into webs; returns strip id -> web id and fills `plates`."""
+def _reassemble_webs(points, web_strips, with_holes, plates, notes, labels, duplicates) -> dict[int, int]:
+    """Group strips into webs; returns strip id -> web id and fills `plates`, `labels`
+    (how the file names each web) and `duplicates` (strips given twice, dropped)."""
     xyz = {i: np.array(p.xyz) for i, p in points.items()}
     canon = _canonical_points(xyz)
+    twins = _duplicate_strips(web_strips, canon)
+    for dropped, kept in sorted(twins.items()):
+        duplicates.append(Duplicate(f"WebSurfaces {dropped}", f"WebSurfaces {kept}", _strip_match(
+            web_strips[kept], web_strips[dropped], canon), polygon_area(np.array([xyz[c] for c in web_strips[dropped]]))))
+    web_strips = {sid: corners for sid, corners in web_strips.items() if sid not in twins}
 
     def key(a, b):
         a, b = canon[a], canon[b]
@@ -230,6 +251,7 @@ def _reassemble_webs(points, web_strips, with_holes, plates, notes) -> dict[int,
             frame = frames[frame_id]
             web_id = frame_id
             plates[web_id] = Plate(web_id, frame["corners"], "web", frame["thickness"], frame["openings"], tuple(chain))
+            labels[("plate", web_id)] = f"SurfacesWithHoles {web_id}"
             notes.append(
                 f"web {web_id}: reassembled from strips {', '.join(map(str, chain))} and re-split around "
                 f"its {len(frame['openings'])} opening(s)"
@@ -237,17 +259,44 @@ def _reassemble_webs(points, web_strips, with_holes, plates, notes) -> dict[int,
         else:
             web_id = chain[0]
             plates[web_id] = Plate(web_id, outline, "web", None, (), tuple(chain))
+            labels[("plate", web_id)] = f"WebSurfaces {', '.join(map(str, chain))}"
             if len(chain) != 4:
                 notes.append(f"web {web_id}: made of {len(chain)} strip(s) ({', '.join(map(str, chain))}), split into 4")
         for s in chain:
             owner[s] = web_id
+    for dropped, kept in twins.items():
+        owner[dropped] = owner[kept]
     for frame_id in sorted(set(frames) - used_frames):
         frame = frames[frame_id]
         if frame_id in plates:
             raise InputError("web id is also the id of another web", f"SurfacesWithHoles {frame_id}")
         plates[frame_id] = Plate(frame_id, frame["corners"], "web", frame["thickness"], frame["openings"])
+        labels[("plate", frame_id)] = f"SurfacesWithHoles {frame_id}"
         notes.append(f"web {frame_id}: no strips cover its frame; meshed from its frame alone")
     return owner
+
+
+def _duplicate_strips(web_strips, canon) -> dict[int, int]:
+    """Strips given twice (the same corners, maybe on renumbered points at the same
+    coordinates): dropped strip id -> the kept one, the smallest id of its twins.
+    Without this the twins share every long edge and no web can be chained."""
+    first: dict[frozenset, int] = {}
+    twins = {}
+    for sid in sorted(web_strips):
+        key = frozenset(canon[c] for c in web_strips[sid])
+        if key in first:
+            twins[sid] = first[key]
+        else:
+            first[key] = sid
+    return twins
+
+
+def _strip_match(kept, dropped, canon) -> str:
+    where = "same corners" if set(kept) == set(dropped) else "same corners at the same coordinates"
+    a, b = [canon[c] for c in kept], [canon[c] for c in dropped]
+    if b not in [a[k:] + a[:k] for k in range(len(a))]:
+        where += ", in reverse order"
+    return where
 
 
 def _canonical_points(xyz: dict[int, np.ndarray], eps: float = 1e-6) -> dict[int, int]:

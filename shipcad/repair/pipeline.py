@@ -1,6 +1,7 @@
 """The repair stage: Model -> one clean BREP + manifest + report.
 
-1. snap points (merge close points, land near-miss points on plates, drop duplicates);
+1. merge entities given twice (duplicates.py), then snap points (merge close points,
+   land near-miss points on plates);
 2. build every plate as a face (webs as strips), rods/lines as edges, response points
    as vertices;
 3. ONE tolerant general fuse of all of them;
@@ -11,7 +12,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from OCP.BRepCheck import BRepCheck_Analyzer
@@ -29,6 +30,7 @@ from .fuse import (
     general_fuse,
 )
 from .describe import describe
+from .duplicates import merge_duplicates, plate_area
 from .snap import snap
 from .alignment import align
 from .webs import oriented_corners, web_layout, web_pieces
@@ -51,7 +53,11 @@ def _progress(callback, message):
 def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    snapped, fixes = snap(model)
+    deduplicated, duplicates = merge_duplicates(model)
+    snapped, fixes = snap(deduplicated)
+    # snapping can bring a plate onto another one only now: merge those too
+    snapped, late_duplicates = merge_duplicates(replace(snapped, duplicates=()))
+    duplicates += late_duplicates
     timings["snap"] = time.perf_counter() - t0
     _progress(progress, f"snapped: {len(fixes)} fix(es)")
 
@@ -76,7 +82,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
     shape, manifest, extra = describe(snapped, pieces, fused, layouts, mesh_sizes(snapped, layouts))
     timings["describe"] = time.perf_counter() - t
     warnings += extra["warnings"]
-    fixes_out = [f.to_dict() for f in fixes] + extra["fixes"]
+    fixes_out = [duplicate_fix(d) for d in duplicates] + [f.to_dict() for f in fixes] + extra["fixes"]
 
     t = time.perf_counter()
     # the result keeps a subset of the fuse's (checked) faces and edges: valid if it was
@@ -86,7 +92,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
         raise GeometryError(f"{model.name}: the repaired shape is not valid (BRepCheck_Analyzer)")
     timings["total"] = time.perf_counter() - t0
 
-    area_in = input_area(model)
+    area_in = input_area(deduplicated) - sum(d.area for d in late_duplicates)
     area_out = sum(f.area for f in manifest.faces)
     report = {
         "model": model.name,
@@ -99,12 +105,12 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
                 "lines": len(model.lines), "response_points": len(model.response_points),
                 "webs": sum(1 for p in model.plates.values() if p.kind == "web"),
                 "openings": sum(len(p.openings) for p in model.plates.values()),
+                "duplicates_merged": len(duplicates),
             },
             "output": {"faces": len(manifest.faces), "edges": len(manifest.edges),
                        "vertices": len(manifest.vertices), **extra["counts"]},
         },
-        "area": {"input_mm2": area_in, "output_mm2": area_out,
-                 "relative_error": (area_out - area_in) / area_in if area_in else 0.0},
+        "area": area_section(area_in, area_out, duplicates),
         "fixes": fixes_out,
         "warnings": warnings,
         "notes": list(model.notes) + notes,
@@ -112,6 +118,26 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
         "timings_s": {k: round(v, 4) for k, v in timings.items()},
     }
     return Repaired(shape, manifest, report, snapped)
+
+
+def duplicate_fix(duplicate) -> dict:
+    return {"kind": "merged_duplicate", "entities": [duplicate.dropped, duplicate.kept], "distance": 0.0,
+            "detail": duplicate.text()}
+
+
+def area_section(area_in: float, area_out: float, duplicates) -> dict:
+    """The input area is the deduplicated one (what a correct repair keeps): the error is
+    measured against it, and the area the duplicates added is listed apart."""
+    section = {"input_mm2": area_in, "output_mm2": area_out,
+               "relative_error": (area_out - area_in) / area_in if area_in else 0.0}
+    if duplicates:
+        extra = sum(d.area for d in duplicates)
+        section["input_with_duplicates_mm2"] = area_in + extra
+        section["duplicates_mm2"] = extra
+        section["relative_error_with_duplicates"] = (area_out - area_in - extra) / (area_in + extra) if area_in + extra else 0.0
+        section["duplicates"] = [{"entity": d.dropped, "merged_into": d.kept, "area_mm2": d.area}
+                                 for d in duplicates if d.area]
+    return section
 
 
 def fuse_until_valid(pieces, tolerance: float, parallel: bool, warnings: list[str]):

@@ -19,7 +19,7 @@ from ..model import ImprintLine, Model, Point, Rod
 @dataclass(frozen=True)
 class Fix:
     kind: str
-    """"merged_point", "snapped_to_plate", "duplicate_plate"."""
+    """"merged_point", "snapped_to_plate", "merged_duplicate"."""
     entities: tuple[str, ...]
     distance: float
     detail: str = ""
@@ -29,12 +29,12 @@ class Fix:
                 "detail": self.detail}
 
 
-def merge_close_points(model: Model) -> tuple[Model, list[Fix]]:
+def point_classes(model: Model) -> dict[int, int]:
+    """Each point id -> the smallest id of the points within the tolerance of it (transitively)."""
     ids = np.array(sorted(model.points), dtype=np.int64)
     if len(ids) == 0:
-        return model, []
+        return {}
     xyz = np.array([model.points[i].xyz for i in ids])
-    tol = model.tolerance
     parent = {int(i): int(i) for i in ids}
 
     def find(i):
@@ -43,25 +43,28 @@ def merge_close_points(model: Model) -> tuple[Model, list[Fix]]:
             i = parent[i]
         return i
 
-    for i, j, _ in _close_pairs(xyz, tol):
+    for i, j, _ in close_pairs(xyz, model.tolerance):
         a, b = find(int(ids[i])), find(int(ids[j]))
         if a != b:
             parent[max(a, b)] = min(a, b)
+    return {int(i): find(int(i)) for i in ids}
+
+
+def merge_close_points(model: Model) -> tuple[Model, list[Fix]]:
+    mapping = point_classes(model)
     fixes = []
-    mapping = {}
-    for k, i in enumerate(ids):
-        root = find(int(i))
-        mapping[int(i)] = root
+    for i in sorted(mapping):
+        root = mapping[i]
         if root != i:
-            d = float(np.linalg.norm(xyz[k] - np.array(model.points[root].xyz)))
+            d = float(np.linalg.norm(np.subtract(model.points[i].xyz, model.points[root].xyz)))
             if d > 0:
-                fixes.append(Fix("merged_point", (f"point {int(i)}", f"point {root}"), d))
+                fixes.append(Fix("merged_point", (f"point {i}", f"point {root}"), d))
     if all(k == v for k, v in mapping.items()):
         return model, fixes
     return _remap(model, mapping), fixes
 
 
-def _close_pairs(xyz: np.ndarray, tol: float):
+def close_pairs(xyz: np.ndarray, tol: float):
     """Index pairs (i < j) closer than tol, by hashing points to a grid of cell tol."""
     cells = np.floor(xyz / tol).astype(np.int64)
     buckets: dict[tuple, list[int]] = {}
@@ -145,25 +148,6 @@ def _near_outline(uv: np.ndarray, outline: np.ndarray, tol: float) -> np.ndarray
     return best <= tol
 
 
-def drop_duplicate_plates(model: Model) -> tuple[Model, list[Fix]]:
-    """A plate with the same corners as a lower-id plate is the same plate."""
-    seen: dict[frozenset, int] = {}
-    plates = {}
-    fixes = []
-    for ident in sorted(model.plates):
-        plate = model.plates[ident]
-        key = frozenset(plate.corners)
-        if key in seen and not plate.openings and model.plates[seen[key]].kind == plate.kind:
-            fixes.append(Fix("duplicate_plate", (f"plate {ident}", f"plate {seen[key]}"), 0.0,
-                             "same corners: kept the lower id"))
-            continue
-        seen.setdefault(key, ident)
-        plates[ident] = plate
-    if len(plates) == len(model.plates):
-        return model, fixes
-    return replace(model, plates=plates), fixes
-
-
 def canonical_order(model: Model) -> Model:
     """The same structure however it was written: rods and lines run from their
     lexicographically smaller end; a plate without openings starts its corner loop at
@@ -189,5 +173,4 @@ def snap(model: Model) -> tuple[Model, list[Fix]]:
     model, merged = merge_close_points(model)
     model, snapped = snap_points_to_plates(model)
     model, merged_again = merge_close_points(model)
-    model, duplicates = drop_duplicate_plates(model)
-    return model, merged + snapped + merged_again + duplicates
+    return model, merged + snapped + merged_again
