@@ -12,6 +12,7 @@ import numpy as np
 
 from .errors import InputError
 from .geom import (
+    clip_convex,
     corners_array,
     distance_point_to_polygon,
     is_warped,
@@ -23,6 +24,17 @@ from .geom import (
     to_local,
 )
 from .model import OPENING_SHAPES, PLATE_KINDS, ROD_KINDS, Model, Plate
+from .repair.duplicates import find_duplicates, same_opening
+from .repair.snap import merge_close_points, snap_points_to_plates
+
+REPAIR_WILL = "; the repair will "
+"""Marks a warning that predicts a fix of the repair (`is_predicted_fix`)."""
+
+
+def is_predicted_fix(warning: str) -> bool:
+    """A warning saying what the repair will fix (a duplicate to merge, a point to snap),
+    not a problem it leaves."""
+    return REPAIR_WILL in warning
 
 
 def validate(model: Model) -> list[str]:
@@ -39,6 +51,7 @@ def validate(model: Model) -> list[str]:
             _check_response_point(model, model.response_points[ident], plates)
     _check_tolerance_against_features(model)
     warnings += _gap_warnings(model)
+    warnings += predicted_fixes(model)
     return warnings
 
 
@@ -48,22 +61,24 @@ def _check_settings(model: Model) -> None:
     if not (model.tolerance > 0 and math.isfinite(model.tolerance)):
         raise InputError(f"tolerance {model.tolerance!r} must be a positive number", "top level")
     h = model.hints
+    mesh = model.field_label("mesh")
     for name in ("target_size", "min_size", "max_size"):
         value = getattr(h, name)
         if value is not None and not (value > 0 and math.isfinite(value)):
-            raise InputError(f"{name} {value!r} must be a positive number", "mesh")
+            raise InputError(f"{model.field_label(name)} {value!r} must be a positive number", mesh)
     if h.min_size is not None and h.max_size is not None and h.min_size > h.max_size:
-        raise InputError(f"min_size {h.min_size:g} is larger than max_size {h.max_size:g}", "mesh")
+        raise InputError(f"{model.field_label('min_size')} {h.min_size:g} is larger than "
+                         f"{model.field_label('max_size')} {h.max_size:g}", mesh)
     if not isinstance(h.elements_across_web, int) or h.elements_across_web < 1:
-        raise InputError(f"elements_across_web {h.elements_across_web!r} must be a positive integer", "mesh")
+        raise InputError(f"elements_across_web {h.elements_across_web!r} must be a positive integer", mesh)
     if h.elements_across_web != 4:
         # the re-split of webs around openings needs the two middle strips
         if h.elements_across_web < 2:
-            raise InputError("elements_across_web must be at least 2", "mesh")
+            raise InputError("elements_across_web must be at least 2", mesh)
 
 
 def _check_plate(model: Model, plate: Plate) -> list[str]:
-    entity = f"plate {plate.id}"
+    entity = model.label("plate", plate.id)
     warnings = []
     if plate.kind not in PLATE_KINDS:
         raise InputError(f"kind '{plate.kind}' is not one of {', '.join(PLATE_KINDS)}", entity)
@@ -129,6 +144,8 @@ def _check_plate(model: Model, plate: Plate) -> list[str]:
                 warnings.append(f"{entity}: opening {k} crosses the plate edge; it is cut where it overlaps")
         for i in range(len(plate.openings)):
             for j in range(i + 1, len(plate.openings)):
+                if same_opening(plate.openings[i], plate.openings[j], model.tolerance):
+                    continue  # the same opening twice: the repair merges it (a warning says so)
                 if _openings_overlap(plate.openings[i], plate.openings[j]):
                     raise InputError(f"openings {i + 1} and {j + 1} overlap", entity)
     return warnings
@@ -154,7 +171,7 @@ def _openings_overlap(o1, o2) -> bool:
 
 
 def _check_segment(model: Model, kind: str, item) -> None:
-    entity = f"{kind} {item.id}"
+    entity = model.label(kind, item.id)
     if kind == "rod" and item.kind not in ROD_KINDS:
         raise InputError(f"kind '{item.kind}' is not one of {', '.join(ROD_KINDS)}", entity)
     a, b = item.points
@@ -184,7 +201,7 @@ def _check_response_point(model: Model, point, plates) -> None:
             if best <= tol:
                 return
     where = f"{best:.3g} mm" if math.isfinite(best) else "far"
-    raise InputError(f"lies {where} off the structure (tolerance {tol:g} mm)", f"response point {point.id}")
+    raise InputError(f"lies {where} off the structure (tolerance {tol:g} mm)", model.label("response point", point.id))
 
 
 def _check_tolerance_against_features(model: Model) -> None:
@@ -198,7 +215,7 @@ def _check_tolerance_against_features(model: Model) -> None:
                 raise InputError(
                     f"the tolerance {tol:g} mm is not smaller than opening {k}'s smallest size {smallest:g} mm; "
                     "lower it with --tolerance",
-                    f"plate {ident}",
+                    model.label("plate", ident),
                 )
         if plate.kind == "web" and len(plate.corners) == 4:
             c = corners_array(model, plate)
@@ -207,7 +224,7 @@ def _check_tolerance_against_features(model: Model) -> None:
                 raise InputError(
                     f"the tolerance {tol:g} mm is not smaller than its strip height {height / n_strips:.3g} mm; "
                     "lower it with --tolerance",
-                    f"plate {ident}",
+                    model.label("plate", ident),
                 )
 
 
@@ -260,7 +277,7 @@ def _gap_warnings(model: Model) -> list[str]:
             a, b = np.array(model.xyz(a_id)), np.array(model.xyz(b_id))
             best, plate = nearest([(a, b)], np.minimum(a, b), np.maximum(a, b))
             if best > tol:
-                warnings.append(_gap_text(f"{kind} {ident}", best, plate, tol, reach, what))
+                warnings.append(_gap_text(model, model.label(kind, ident), best, plate, tol, reach, what))
     index = {int(p[0]): k for k, p in enumerate(plates)}
     for ident, corners, plo, phi in plates:
         plate = model.plates[ident]
@@ -276,15 +293,17 @@ def _gap_warnings(model: Model) -> list[str]:
             back = min(own.segment_distance(oc[i], oc[(i + 1) % len(oc)]) for i in range(len(oc)))
             best = min(best, back)
         if best > tol and other is not None:
-            warnings.append(_gap_text(f"plate {ident}", best, other, tol, reach, "they are not joined"))
+            warnings.append(_gap_text(model, model.label("plate", ident), best, other, tol, reach,
+                                      "they are not joined"))
     return warnings
 
 
-def _gap_text(entity: str, gap: float, plate: int | None, tol: float, reach: float, what: str) -> str:
+def _gap_text(model: Model, entity: str, gap: float, plate: int | None, tol: float, reach: float,
+              what: str) -> str:
     if plate is None:
         return f"{entity}: no plate within {reach:g} mm; {what}"
-    return (f"{entity}: gap of {gap:.3g} mm to plate {plate} (the nearest), larger than the tolerance "
-            f"{tol:g} mm; {what}")
+    return (f"{entity}: gap of {gap:.3g} mm to {model.label('plate', plate)} (the nearest), larger than the "
+            f"tolerance {tol:g} mm; {what}")
 
 
 def _sub(a, b):
@@ -372,3 +391,61 @@ class _PlateGeometry:
                 break
             best = min(best, _segment_segment_distance(a, b, self.corners[i], self.corners[(i + 1) % n]))
         return best
+
+
+# --- what the repair will fix: predicted from the model alone, as warnings ---------------------
+
+def predicted_fixes(model: Model) -> list[str]:
+    """Duplicates to merge, points to merge or snap onto plates, and overlapping coplanar
+    plates, as the repair will find them (its own kernel-free steps; no fuse)."""
+    out = [_merge_text(d) for d in model.duplicates]
+    out += [_merge_text(f.duplicate) for f in find_duplicates(model)]
+    merged, point_merges = merge_close_points(model)
+    for fix in point_merges:
+        point, into = fix.entities
+        out.append(f"{point}: {fix.distance:.3g} mm from {into}{REPAIR_WILL}merge it into {into}")
+    for fix in snap_points_to_plates(merged)[1]:
+        point, plate = fix.entities
+        out.append(f"{point}: {fix.distance:.3g} mm off the plane of {plate}{REPAIR_WILL}snap it onto that plate")
+    out += _overlap_warnings(merged)
+    return out
+
+
+def _merge_text(duplicate) -> str:
+    return f"{duplicate.dropped}: duplicates {duplicate.kept} ({duplicate.detail}){REPAIR_WILL}merge it into {duplicate.kept}"
+
+
+def _overlap_warnings(model: Model) -> list[str]:
+    """Planar plates in one plane (within the tolerance) whose outlines overlap by more than
+    a sliver of the tolerance's width: the fuse makes the overlap one shared face."""
+    tol = model.tolerance
+    plates = [(i, c, lo, hi) for i, c, lo, hi in _plate_arrays(model) if not (len(c) == 4 and is_warped(c))]
+    if len(plates) < 2:
+        return []
+    lo = np.array([p[2] for p in plates]) - tol
+    hi = np.array([p[3] for p in plates]) + tol
+    frames = [local_frame(p[1]) for p in plates]
+    warnings = []
+    for a in range(len(plates)):
+        boxes = np.all((lo[a + 1:] <= hi[a]) & (hi[a + 1:] >= lo[a]), axis=1)
+        for b in a + 1 + np.nonzero(boxes)[0]:
+            area = _coplanar_overlap(plates[a][1], plates[b][1], frames[a], frames[b], tol)
+            if area is not None:
+                first, second = model.label("plate", plates[a][0]), model.label("plate", plates[b][0])
+                warnings.append(f"{first}: overlaps {second} by {area / 1e6:.3g} m2 in one plane"
+                                f"{REPAIR_WILL}make the overlap one shared face")
+    return warnings
+
+
+def _coplanar_overlap(c1, c2, f1, f2, tol: float) -> float | None:
+    """The overlap area of two coplanar convex plates, or None (not coplanar, or touching only)."""
+    origin, _, _, normal = f1
+    if abs(abs(float(np.dot(normal, f2[3]))) - 1) > 1e-6 or np.abs((c2 - origin) @ normal).max() > tol:
+        return None
+    inside = clip_convex(to_local(c2, f1), to_local(c1, f1))
+    if len(inside) < 3:
+        return None
+    x, y = inside[:, 0], inside[:, 1]
+    area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+    diameter = max(float(np.linalg.norm(p - q)) for p in inside for q in inside)
+    return area if area > tol * diameter else None

@@ -256,29 +256,29 @@ LEGACY = [
     ("legacy negative point id", _set(["Points", "-3"], [0, 0, 0]), ["Points", "id -3", "negative"]),
     ("legacy surface id not an integer", _set(["Surfaces", "deck"], [0, 1, 2, 3]), ["Surfaces", "id 'deck'"]),
     ("legacy stiffener id not an integer", _set(["Stiffeners", "s1"], [14, 15]), ["Stiffeners", "id 's1'"]),
-    ("legacy corner id not an integer", _set(["Surfaces", "0"], [0, 1, 2, "three"]), ["plate 0", "corners", "'three'"]),
-    ("legacy xyz not a list", _set(["Points", "0"], "origin"), ["point 0", "xyz"]),
-    ("legacy xyz non-numeric", _set(["Points", "0"], [0, "y", 0]), ["point 0", "xyz[1]"]),
-    ("legacy xyz two numbers", _set(["Points", "0"], [0, 0]), ["point 0", "xyz"]),
-    ("legacy NaN coordinate", _set(["Points", "2"], [2000, float("nan"), 0]), ["point 2", "xyz[1]", "NaN"]),
-    ("legacy infinite coordinate", _set(["Points", "2"], [float("inf"), 1000, 0]), ["point 2", "xyz[0]", "Infinity"]),
+    ("legacy corner id not an integer", _set(["Surfaces", "0"], [0, 1, 2, "three"]), ["Surfaces 0", "corners", "'three'"]),
+    ("legacy xyz not a list", _set(["Points", "0"], "origin"), ["Points 0", "xyz"]),
+    ("legacy xyz non-numeric", _set(["Points", "0"], [0, "y", 0]), ["Points 0", "xyz[1]"]),
+    ("legacy xyz two numbers", _set(["Points", "0"], [0, 0]), ["Points 0", "xyz"]),
+    ("legacy NaN coordinate", _set(["Points", "2"], [2000, float("nan"), 0]), ["Points 2", "xyz[1]", "NaN"]),
+    ("legacy infinite coordinate", _set(["Points", "2"], [float("inf"), 1000, 0]), ["Points 2", "xyz[0]", "Infinity"]),
     ("legacy absurdly large coordinate", _set(["Points", "2"], [2000, 1000, -5e9]),
-     ["point 2", "xyz[2]", "absurdly large"]),
-    ("legacy surface corner missing", _set(["Surfaces", "0"], [0, 1, 2, 204]), ["plate 0", "corner point 204"]),
-    ("legacy stiffener end missing", _set(["Stiffeners", "0"], [14, 99]), ["rod 0", "end point 99"]),
-    ("legacy edge end missing", _set(["Edges", "0"], [16, 98]), ["line 0", "end point 98"]),
+     ["Points 2", "xyz[2]", "absurdly large"]),
+    ("legacy surface corner missing", _set(["Surfaces", "0"], [0, 1, 2, 204]), ["Surfaces 0", "corner point 204"]),
+    ("legacy stiffener end missing", _set(["Stiffeners", "0"], [14, 99]), ["Stiffeners 0", "end point 99"]),
+    ("legacy edge end missing", _set(["Edges", "0"], [16, 98]), ["Edges 0", "end point 98"]),
     ("legacy nodesId point missing", _set(["SurfacesWithHoles", "5", "nodesId"], [4, 9, 13, 80]),
      ["SurfacesWithHoles 5", "corner point 80"]),
     ("legacy web strip corner missing", _do(_set(["Surfaces", "1"], [4, 9, 10, 55]), _set(["WebSurfaces", "1"], [4, 9, 10, 55])),
-     ["plate 1", "corner point 55"]),
-    ("legacy stiffener with 3 points", _set(["Stiffeners", "0"], [14, 15, 0]), ["rod 0", "points", "2"]),
-    ("legacy surface with 2 corners", _set(["Surfaces", "0"], [0, 1]), ["plate 0", "2 corners"]),
-    ("legacy surface with 5 corners", _set(["Surfaces", "0"], [0, 1, 2, 3, 16]), ["plate 0", "5 corners"]),
-    ("legacy repeated corner", _set(["Surfaces", "0"], [0, 1, 1, 3]), ["plate 0", "corner point 1 is repeated"]),
-    ("legacy collinear corners", _set(["Surfaces", "0"], [0, 16, 1]), ["plate 0", "collinear"]),
-    ("legacy self-intersecting outline", _set(["Surfaces", "0"], [0, 2, 1, 3]), ["plate 0", "crosses itself"]),
-    ("legacy non-convex outline", _set(["Points", "2"], [1000, 300, 0]), ["plate 0", "not convex"]),
-    ("legacy zero-length stiffener", _set(["Stiffeners", "0"], [14, 14]), ["rod 0", "long"]),
+     ["Surfaces 1", "corner point 55"]),
+    ("legacy stiffener with 3 points", _set(["Stiffeners", "0"], [14, 15, 0]), ["Stiffeners 0", "points", "2"]),
+    ("legacy surface with 2 corners", _set(["Surfaces", "0"], [0, 1]), ["Surfaces 0", "2 corners"]),
+    ("legacy surface with 5 corners", _set(["Surfaces", "0"], [0, 1, 2, 3, 16]), ["Surfaces 0", "5 corners"]),
+    ("legacy repeated corner", _set(["Surfaces", "0"], [0, 1, 1, 3]), ["Surfaces 0", "corner point 1 is repeated"]),
+    ("legacy collinear corners", _set(["Surfaces", "0"], [0, 16, 1]), ["Surfaces 0", "collinear"]),
+    ("legacy self-intersecting outline", _set(["Surfaces", "0"], [0, 2, 1, 3]), ["Surfaces 0", "crosses itself"]),
+    ("legacy non-convex outline", _set(["Points", "2"], [1000, 300, 0]), ["Surfaces 0", "not convex"]),
+    ("legacy zero-length stiffener", _set(["Stiffeners", "0"], [14, 14]), ["Stiffeners 0", "long"]),
     ("legacy web id not a plate", _set(["WebSurfaces", "7"], [4, 9, 10, 5]), ["WebSurfaces 7", "not a plate"]),
     ("legacy web strip with 3 corners", _do(_set(["Surfaces", "1"], [4, 9, 10]), _set(["WebSurfaces", "1"], [4, 9, 10])),
      ["WebSurfaces 1", "4 corners"]),
@@ -291,7 +291,7 @@ LEGACY = [
         _set(["Points", "3"], [0, 1000, 80]),
         _set(["SurfacesWithHoles", "0"], {"id": 0, "thickness": 10, "noneWebFlange": None, "nodesId": [0, 1, 2, 3],
                                           "holes": [{"x": 1000, "y": 500, "phi": 0, "a": 0, "b": 0, "r": 100}]})),
-     ["plate 0", "openings", "warped"]),
+     ["Surfaces 0", "openings", "warped"]),
     ("legacy SurfacesWithHoles entry not an object", _set(["SurfacesWithHoles", "5"], [4, 9, 13, 8]),
      ["SurfacesWithHoles 5", "object"]),
     ("legacy missing nodesId", _delete(["SurfacesWithHoles", "5", "nodesId"]), ["SurfacesWithHoles 5", "'nodesId'"]),
@@ -306,7 +306,7 @@ LEGACY = [
                                        _set(["SurfacesWithHoles", "5", "holes", 0, "r"], 0)),
      ["SurfacesWithHoles 5 hole 1", "all sizes"]),
     ("legacy hole outside its plate", _set(["SurfacesWithHoles", "5", "holes", 0, "x"], -900),
-     ["plate 5", "opening 1", "outside"]),
+     ["SurfacesWithHoles 5", "opening 1", "outside"]),
     ("legacy hole x not a number", _set(["SurfacesWithHoles", "5", "holes", 0, "x"], "mid"),
      ["SurfacesWithHoles 5 hole 1", "x 'mid'"]),
     ("legacy zero thickness", _set(["SurfacesWithHoles", "5", "thickness"], 0), ["SurfacesWithHoles 5", "thickness"]),
@@ -315,17 +315,17 @@ LEGACY = [
     ("legacy zero MeshMinSize", _set(["MeshMinSize"], 0), ["top level", "MeshMinSize"]),
     ("legacy negative MeshMaxSize", _set(["MeshMaxSize"], -200), ["top level", "MeshMaxSize"]),
     ("legacy MeshMaxSize a string", _set(["MeshMaxSize"], "big"), ["top level", "MeshMaxSize"]),
-    ("legacy MeshMinSize above MeshMaxSize", _set(["MeshMinSize"], 500), ["mesh", "min_size 500", "max_size 200"]),
+    ("legacy MeshMinSize above MeshMaxSize", _set(["MeshMinSize"], 500), ["top level", "MeshMinSize 500", "MeshMaxSize 200"]),
     ("legacy DistancesForMeshSize not a list", _set(["DistancesForMeshSize"], 100), ["DistancesForMeshSize"]),
     ("legacy DistancesForMeshSize negative", _set(["DistancesForMeshSize"], [100, -5]), ["DistancesForMeshSize"]),
     ("legacy response point off the structure", _set(["PointsForResponse", "0"], [500, 800, -250]),
-     ["response point 0", "off the structure"]),
+     ["PointsForResponse 0", "off the structure"]),
     ("legacy response point id not an integer", _set(["PointsForResponse", "p"], [500, 800, 0]),
      ["PointsForResponse", "id 'p'"]),
 ]
 
 LEGACY_OPTIONS = [
-    ("legacy --tolerance above a hole radius", ["--tolerance", "61"], ["plate 5", "opening 1", "tolerance 61"]),
+    ("legacy --tolerance above a hole radius", ["--tolerance", "61"], ["SurfacesWithHoles 5", "opening 1", "tolerance 61"]),
     ("legacy --tolerance above a web strip height", ["--tolerance", "100"], ["tolerance 100"]),
     ("legacy --tolerance 0", ["--tolerance", "0"], ["top level", "tolerance 0"]),
 ]
@@ -547,7 +547,9 @@ def test_a_gap_below_the_tolerance_is_no_warning():
         _point(doc, ident)["xyz"][2] = 1.5
     for ident in (5, 6, 7, 8):  # the web 1 mm below the deck
         _point(doc, ident)["xyz"][2] -= 1.0
-    assert validate(from_data(doc)) == []
+    from shipcad.validate import is_predicted_fix  # what the repair will snap is said, not a gap
+
+    assert [w for w in validate(from_data(doc)) if not is_predicted_fix(w)] == []
 
 
 def test_a_plate_apart_from_the_others_is_a_warning_naming_both():

@@ -104,11 +104,90 @@ def test_unreadable_and_missing_files(tmp_path):
 
 def test_legacy_errors_name_the_entity():
     doc = {"Points": {"1": [0, 0, 0], "2": [1000, 0, 0], "3": [0, 1000, 0]}, "Surfaces": {"17": [1, 2, 204]}}
-    with pytest.raises(InputError, match="plate 17: corner point 204 does not exist"):
+    with pytest.raises(InputError, match="^Surfaces 17: corner point 204 does not exist$"):
         from_data(doc)
     doc = {"Points": {"1": [0, 0, 0]}, "Surfaces": {}, "WebSurfaces": {"5": [1, 1, 1, 1]}}
     with pytest.raises(InputError, match="web strip 5 is not a plate"):
         from_data(doc)
+
+
+def _legacy_panel() -> dict:
+    """A legacy deck (Surfaces 0), a web in strips 1-4, its holed frame SurfacesWithHoles 5,
+    a stiffener, an edge and a response point."""
+    pts = {"0": [0, 0, 0], "1": [2000, 0, 0], "2": [2000, 1000, 0], "3": [0, 1000, 0]}
+    for k in range(5):
+        pts[str(4 + k)] = [0, 500, -100 * k]
+        pts[str(9 + k)] = [2000, 500, -100 * k]
+    pts.update({"14": [0, 250, 0], "15": [2000, 250, 0], "16": [1500, 0, 0], "17": [1500, 1000, 0]})
+    strips = {str(1 + k): [4 + k, 9 + k, 10 + k, 5 + k] for k in range(4)}
+    return {"Points": pts, "Surfaces": {"0": [0, 1, 2, 3], **{k: list(v) for k, v in strips.items()}},
+            "WebSurfaces": strips, "Stiffeners": {"0": [14, 15]}, "Edges": {"0": [16, 17]},
+            "SurfacesWithHoles": {"5": {"id": 5, "thickness": 8.0, "noneWebFlange": "Web", "nodesId": [4, 9, 13, 8],
+                                        "holes": [{"x": 1000.0, "y": 200.0, "phi": 0.0, "a": 200.0, "b": 0.0,
+                                                   "r": 60.0}]}},
+            "PointsForResponse": {"0": [500, 800, 0]}, "MeshMinSize": 20, "MeshMaxSize": 200}
+
+
+def _legacy_message(mutate) -> str:
+    from shipcad.validate import validate
+
+    doc = _legacy_panel()
+    mutate(doc)
+    with pytest.raises(InputError) as caught:
+        validate(from_data(doc))
+    return str(caught.value)
+
+
+LEGACY_NAMES = [
+    ("MeshMinSize above MeshMaxSize", lambda d: d.update(MeshMinSize=500),
+     "top level: MeshMinSize 500 is larger than MeshMaxSize 200"),
+    ("a collinear surface", lambda d: d["Surfaces"].update({"0": [0, 16, 1]}), "Surfaces 0: corners are collinear"),
+    ("a zero-length stiffener", lambda d: d["Stiffeners"].update({"0": [14, 14]}), "Stiffeners 0: is 0 mm long"),
+    ("a zero-length edge", lambda d: d["Edges"].update({"0": [16, 16]}), "Edges 0: is 0 mm long"),
+    ("a response point off the structure", lambda d: d["PointsForResponse"].update({"0": [500, 800, -250]}),
+     "PointsForResponse 0: lies far off the structure"),
+    ("a hole outside its web", lambda d: d["SurfacesWithHoles"]["5"]["holes"][0].update(x=-900),
+     "SurfacesWithHoles 5: opening 1 (centre -900, 200) lies outside the plate"),
+    ("a warped web of strips", lambda d: (d.pop("SurfacesWithHoles"), d["Points"].update({"8": [0, 560, -400]})),
+     "WebSurfaces 4: a web must be planar"),
+]
+
+
+@pytest.mark.parametrize("label,mutate,expected", LEGACY_NAMES, ids=[c[0] for c in LEGACY_NAMES])
+def test_legacy_validation_messages_use_the_legacy_names(label, mutate, expected):
+    assert _legacy_message(mutate).startswith(expected)
+
+
+def test_a_legacy_web_of_strips_is_named_by_its_strips():
+    from shipcad.validate import validate
+
+    doc = _legacy_panel()
+    del doc["SurfacesWithHoles"]
+    with pytest.raises(InputError, match=r"^WebSurfaces \d, \d, \d, \d: the tolerance 100 mm is not smaller than"):
+        validate(from_data(doc).with_tolerance(100))
+
+
+def test_legacy_reader_messages_use_the_legacy_names():
+    for mutate, expected in (
+        (lambda d: d["Points"].update({"2": [0, "y", 0]}), "Points 2: xyz[1]"),
+        (lambda d: d["Stiffeners"].update({"0": [14, 99]}), "Stiffeners 0: end point 99 does not exist"),
+        (lambda d: d["Edges"].update({"0": [16, 17, 1]}), "Edges 0: points must name exactly 2 point ids"),
+        (lambda d: d["PointsForResponse"].update({"0": [1, 2]}), "PointsForResponse 0: xyz must be"),
+        (lambda d: d.update(MeshMaxSize=-1), "top level: MeshMaxSize -1 must be positive"),
+    ):
+        doc = _legacy_panel()
+        mutate(doc)
+        with pytest.raises(InputError) as caught:
+            from_data(doc)
+        assert str(caught.value).startswith(expected), (str(caught.value), expected)
+
+
+def test_native_messages_keep_the_native_names():
+    from shipcad.validate import validate
+
+    doc = square_panel(mesh={"min_size": 500, "max_size": 200})
+    with pytest.raises(InputError, match="^mesh: min_size 500 is larger than max_size 200$"):
+        validate(from_data(doc))
 
 
 def test_repair_cli_writes_all_outputs_and_refuses_to_mix(tmp_path, write_doc):

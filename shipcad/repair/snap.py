@@ -58,7 +58,7 @@ def merge_close_points(model: Model) -> tuple[Model, list[Fix]]:
         if root != i:
             d = float(np.linalg.norm(np.subtract(model.points[i].xyz, model.points[root].xyz)))
             if d > 0:
-                fixes.append(Fix("merged_point", (f"point {i}", f"point {root}"), d))
+                fixes.append(Fix("merged_point", (model.label("point", i), model.label("point", root)), d))
     if all(k == v for k, v in mapping.items()):
         return model, fixes
     return _remap(model, mapping), fixes
@@ -128,7 +128,8 @@ def snap_points_to_plates(model: Model) -> tuple[Model, list[Fix]]:
         for k, h in zip(candidates[near][inside], height[near][inside]):
             xyz[k] = xyz[k] - h * normal
             moved[k] = True
-            fixes.append(Fix("snapped_to_plate", (f"point {ids[k]}", f"plate {ident}"), abs(float(h))))
+            fixes.append(Fix("snapped_to_plate", (model.label("point", ids[k]), model.label("plate", ident)),
+                             abs(float(h))))
     if not moved.any():
         return model, fixes
     points = dict(model.points)
