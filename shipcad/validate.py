@@ -24,7 +24,7 @@ from .geom import (
     to_local,
 )
 from .model import OPENING_SHAPES, PLATE_KINDS, ROD_KINDS, Model, Plate
-from .repair.duplicates import find_duplicates, same_opening
+from .repair.duplicates import merge_duplicates, same_opening
 from .repair.snap import merge_close_points, snap_points_to_plates
 
 REPAIR_WILL = "; the repair will "
@@ -398,9 +398,9 @@ class _PlateGeometry:
 def predicted_fixes(model: Model) -> list[str]:
     """Duplicates to merge, points to merge or snap onto plates, and overlapping coplanar
     plates, as the repair will find them (its own kernel-free steps; no fuse)."""
-    out = [_merge_text(d) for d in model.duplicates]
-    out += [_merge_text(f.duplicate) for f in find_duplicates(model)]
-    merged, point_merges = merge_close_points(model)
+    deduplicated, duplicates = merge_duplicates(model)
+    out = [_merge_text(d) for d in duplicates]
+    merged, point_merges = merge_close_points(deduplicated)
     for fix in point_merges:
         point, into = fix.entities
         out.append(f"{point}: {fix.distance:.3g} mm from {into}{REPAIR_WILL}merge it into {into}")

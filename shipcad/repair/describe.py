@@ -86,7 +86,7 @@ class Numbering:
 def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts, sizes: MeshSizes):
     warnings: list[str] = []
     fixes: list[dict] = []
-    faces = collect_faces(pieces, fused, warnings, fixes)
+    faces = collect_faces(pieces, fused, warnings, fixes, model.label)
     classify_strips(model, faces, layouts)
     ordered = meshing_order(faces)
     face_shapes = [f.shape for f in ordered]
@@ -109,8 +109,9 @@ def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts, size
 
 # --- faces -------------------------------------------------------------------------------
 
-def collect_faces(pieces, fused: FuseOutput, warnings, fixes) -> dict[int, OutputFace]:
-    """Output faces (by their index in the fuse result) and the pieces they came from."""
+def collect_faces(pieces, fused: FuseOutput, warnings, fixes, label) -> dict[int, OutputFace]:
+    """Output faces (by their index in the fuse result) and the pieces they came from;
+    `label(kind, id)` names an entity as the input file does."""
     result_faces = shape_map(fused.result, TopAbs_FACE)
     faces: dict[int, OutputFace] = {}
     for piece in pieces:
@@ -118,7 +119,7 @@ def collect_faces(pieces, fused: FuseOutput, warnings, fixes) -> dict[int, Outpu
             continue
         images = [image for own in piece.own_faces for image in fused.images(own)]
         if not images:
-            warnings.append(f"{piece.entity[0]} {piece.entity[1]}: lost in the fuse (cut away entirely)")
+            warnings.append(f"{label(*piece.entity)}: lost in the fuse (cut away entirely)")
         for image in images:
             k = result_faces.FindIndex(image)
             if k:
@@ -127,7 +128,7 @@ def collect_faces(pieces, fused: FuseOutput, warnings, fixes) -> dict[int, Outpu
         f.area, f.centroid = _props(f.shape, True)
         plates = sorted({p for piece in f.pieces for p in piece.source_plates})
         if len(plates) > 1:
-            fixes.append({"kind": "merged_overlap", "entities": [f"plate {p}" for p in plates],
+            fixes.append({"kind": "merged_overlap", "entities": [label("plate", p) for p in plates],
                           "distance": 0.0, "detail": "overlapping plates became one shared face"})
     return faces
 
