@@ -102,6 +102,24 @@ def test_a_legacy_web_given_twice_in_reverse_corner_order_is_merged():
     assert model.plates == from_data(legacy_panel()).plates
 
 
+def test_a_legacy_web_with_holes_and_a_plate_given_twice_are_merged():
+    doc = with_web_twice(legacy_panel())
+    doc["SurfacesWithHoles"] = {"5": {"id": 5, "thickness": 8.0, "noneWebFlange": "Web", "nodesId": [4, 9, 13, 8],
+                                      "holes": [{"x": 1000.0, "y": 200.0, "phi": 0.0, "a": 200.0, "b": 0.0, "r": 60.0}]}}
+    clean_doc = copy.deepcopy(legacy_panel())
+    clean_doc["SurfacesWithHoles"] = copy.deepcopy(doc["SurfacesWithHoles"])
+    doc["SurfacesWithHoles"]["15"] = dict(copy.deepcopy(doc["SurfacesWithHoles"]["5"]), id=15, nodesId=[104, 109, 113, 108])
+    doc["Surfaces"]["20"] = [2, 3, 0, 1]
+    model = from_data(doc)
+    assert not any("no strips cover" in note for note in model.notes), model.notes
+    r = repair(model)
+    assert merged(r.report) == [[f"WebSurfaces {10 + k}", f"WebSurfaces {k}"] for k in range(1, 5)] + [
+        ["Surfaces 20", "Surfaces 0"], ["SurfacesWithHoles 15", "SurfacesWithHoles 5"]]
+    clean = repair(from_data(clean_doc))
+    assert counts(r.report) == counts(clean.report)
+    assert r.report["area"]["output_mm2"] == pytest.approx(clean.report["area"]["output_mm2"], rel=1e-9)
+
+
 def test_reference_G1_with_one_web_given_twice_repairs_like_G1(tmp_path):
     data = json.loads(reference_file("G1").read_text())
     strips = sorted(map(int, data["WebSurfaces"]))[:4]

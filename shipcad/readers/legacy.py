@@ -266,13 +266,15 @@ def _reassemble_webs(points, web_strips, with_holes, plates, notes, labels, dupl
             owner[s] = web_id
     for dropped, kept in twins.items():
         owner[dropped] = owner[kept]
+    used_outlines = {frozenset(canon[c] for c in frames[f]["corners"]) for f in used_frames}
     for frame_id in sorted(set(frames) - used_frames):
         frame = frames[frame_id]
         if frame_id in plates:
             raise InputError("web id is also the id of another web", f"SurfacesWithHoles {frame_id}")
         plates[frame_id] = Plate(frame_id, frame["corners"], "web", frame["thickness"], frame["openings"])
         labels[("plate", frame_id)] = f"SurfacesWithHoles {frame_id}"
-        notes.append(f"web {frame_id}: no strips cover its frame; meshed from its frame alone")
+        if frozenset(canon[c] for c in frame["corners"]) not in used_outlines:  # else a copy the repair merges
+            notes.append(f"web {frame_id}: no strips cover its frame; meshed from its frame alone")
     return owner
 
 
