@@ -4,7 +4,13 @@ What the legacy exporter pre-split we put back together: the strips of every web
 (`WebSurfaces`) are reassembled into one web plate, so that the repair can split
 every web the same way, re-splitting around openings where the web has any. A web
 with holes appears in `SurfacesWithHoles` only as the frame of its holes; it takes
-that entry's id, corners, thickness and holes.
+that entry's id, corners, thickness and holes. A strip given twice (the same corners,
+maybe on renumbered points at the same coordinates) is dropped before the reassembly
+and recorded in `Model.duplicates`; the repair reports it with its own merges.
+
+Messages name entities by their legacy section ("Surfaces 17", not "plate 17") and
+the model keeps those names (`Model.sections`, `labels`, `field_labels`) for the
+validation and the repair.
 """
 from __future__ import annotations
 

@@ -160,16 +160,7 @@ def plate_thickness(model: Model, plate) -> float:
 
 def input_area(model: Model) -> float:
     """Plates (warped ones as bilinear patches) minus the part of every opening inside them."""
-    from ..geom import corners_array, local_frame, opening_area_in, polygon_area, to_local
-
-    total = 0.0
-    for p in model.plates.values():
-        corners = corners_array(model, p)
-        total += polygon_area(corners)
-        if p.openings:
-            outline = to_local(corners, local_frame(corners))
-            total -= sum(opening_area_in(o, outline) for o in p.openings)
-    return total
+    return sum(plate_area(model, p) for p in model.plates.values())
 
 
 def build_pieces(model: Model):
