@@ -1,4 +1,4 @@
-"""Meshing backends: BREP + manifest -> `ShellMesh`.
+"""Meshing backends by name: BREP + manifest -> `ShellMesh`.
 
 A backend is a function ``mesh(brep_path, manifest, options) -> MeshResult``.
 The registry `BACKENDS` maps its name to it:
@@ -7,68 +7,35 @@ The registry `BACKENDS` maps its name to it:
   with simple recombination during meshing, web strips as transfinite
   n x 1 quad strips;
 - ``gmsh-qqs``: gmsh's quasi-structured quad algorithm (Mesh.Algorithm 11),
-  the same import and constraints, for comparison.
+  the same import and plan, for comparison.
 
-Backends never import `shipcad` (they read only the BREP and its manifest).
+Each backend is an engine (`mesher.engines`) with a preset of its settings; the
+engine applies the engine-independent `mesher.plan.MeshPlan`. Backends never
+import `shipcad` (they read only the BREP and its manifest).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any, Callable, Protocol
-
-from ..manifest import Manifest
-from ..mesh import ShellMesh
-
-Progress = Callable[[str, float], None]
-"""progress(stage, fraction in [0, 1])."""
-
-
-class MeshingError(RuntimeError):
-    """Meshing failed; the message is one line."""
-
-
-class EntityMatchError(MeshingError):
-    """The BREP's entities cannot be matched to the manifest's."""
-
-
-@dataclass
-class MeshOptions:
-    size: float | None = None
-    """Global target element size (overrides the size rule / manifest target)."""
-    threads: int = 1
-    """Threads for the 2D meshing (1 = deterministic)."""
-    progress: Progress | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
-    """Backend specific settings (gmsh option overrides "Mesh.X": value, and
-    the backend's own knobs, see the backend's docstring)."""
-
-
-@dataclass
-class MeshResult:
-    mesh: ShellMesh
-    stats: dict[str, Any] = field(default_factory=dict)
-    """Timings (s), element counts, gmsh quality statistics, sizes used."""
-    messages: list[str] = field(default_factory=list)
-    """Warnings and notes (fallbacks taken, faces that could not be structured)."""
-    backend: str = ""
-
-
-class Backend(Protocol):
-    def __call__(self, brep_path: str | Path, manifest: Manifest, options: MeshOptions | None = None) -> MeshResult:
-        ...
+from ..engines.base import (
+    Backend,
+    EntityMatchError,
+    MeshingError,
+    MeshOptions,
+    MeshResult,
+    Progress,
+    SettingsError,
+)
 
 
 def _gmsh_pp(brep_path, manifest, options=None):
-    from .gmsh_pp import mesh
+    from ..engines.gmsh import mesh_pp
 
-    return mesh(brep_path, manifest, options)
+    return mesh_pp(brep_path, manifest, options)
 
 
 def _gmsh_qqs(brep_path, manifest, options=None):
-    from .gmsh_qqs import mesh
+    from ..engines.gmsh import mesh_qqs
 
-    return mesh(brep_path, manifest, options)
+    return mesh_qqs(brep_path, manifest, options)
 
 
 BACKENDS: dict[str, Backend] = {"gmsh-pp": _gmsh_pp, "gmsh-qqs": _gmsh_qqs}
@@ -91,5 +58,6 @@ __all__ = [
     "MeshResult",
     "MeshingError",
     "Progress",
+    "SettingsError",
     "get_backend",
 ]

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from . import MeshingError
+from ..base import MeshingError
 
 HEALING_OFF = (
     "Geometry.OCCFixDegenerated",

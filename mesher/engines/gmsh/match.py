@@ -1,4 +1,5 @@
-"""gmsh's entities matched to the manifest's (`match_entities` -> `Model`).
+"""gmsh's entities matched to the manifest's (`match_entities` -> `GmshEntities`), and
+the BREP's topology read from gmsh in manifest terms (`read_topology`).
 
 gmsh numbers entities like the manifest (TopExp::MapShapes); this is verified entity
 by entity (faces: centre of mass, edges: the point at mid-parameter, vertices:
@@ -11,8 +12,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..manifest import Manifest
-from . import EntityMatchError
+from ...manifest import Manifest
+from ...plan import Topology
+from ..base import EntityMatchError
 
 
 def _nearest(a: np.ndarray, b: np.ndarray, chunk: int = 2048) -> tuple[np.ndarray, np.ndarray]:
@@ -60,34 +62,32 @@ def match_points(kind: str, tags: list[int], got: np.ndarray, want: np.ndarray, 
 
 
 @dataclass
-class Model:
-    """The gmsh model's entities in manifest terms."""
+class GmshEntities:
+    """gmsh tags <-> manifest indices, per dimension."""
 
-    manifest: Manifest
     face_tag: dict[int, int] = field(default_factory=dict)  # manifest index -> gmsh tag
     edge_tag: dict[int, int] = field(default_factory=dict)
     vertex_tag: dict[int, int] = field(default_factory=dict)
     tag_face: dict[int, int] = field(default_factory=dict)  # gmsh tag -> manifest index
     tag_edge: dict[int, int] = field(default_factory=dict)
     tag_vertex: dict[int, int] = field(default_factory=dict)
-    curve_ends: dict[int, tuple[int, ...]] = field(default_factory=dict)
-    face_curves: dict[int, list[int]] = field(default_factory=dict)  # gmsh face tag -> boundary curve tags
-    curve_faces: dict[int, list[int]] = field(default_factory=dict)
     vertices_matched_by_position: int = 0
+    notes: list[str] = field(default_factory=list)
 
 
-def match_entities(manifest: Manifest, messages: list[str]) -> Model:
+def match_entities(manifest: Manifest) -> GmshEntities:
+    """Match the gmsh model's entities (the BREP imported) to the manifest's."""
     import gmsh
 
     pts = np.array([v.xyz for v in manifest.vertices], dtype=float).reshape(-1, 3)
     diag = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0))) if len(pts) else 1.0
     tol = max(1e-6 * diag, 1e-4, 0.05 * float(manifest.tolerance or 0.0))
-    model = Model(manifest)
+    ents = GmshEntities()
 
     faces = [t for _, t in gmsh.model.getEntities(2)]
     got = np.array([gmsh.model.occ.getCenterOfMass(2, t) for t in faces], dtype=float).reshape(-1, 3)
     want = np.array([f.centroid for f in manifest.faces], dtype=float).reshape(-1, 3)
-    model.tag_face, moved_f = match_points("face", faces, got, want, tol)
+    ents.tag_face, moved_f = match_points("face", faces, got, want, tol)
 
     edges = [t for _, t in gmsh.model.getEntities(1)]
     mids = []
@@ -96,29 +96,50 @@ def match_entities(manifest: Manifest, messages: list[str]) -> Model:
         mids.append(gmsh.model.getValue(1, t, [0.5 * (lo[0] + hi[0])]))
     got = np.array(mids, dtype=float).reshape(-1, 3)
     want = np.array([e.midpoint for e in manifest.edges], dtype=float).reshape(-1, 3)
-    model.tag_edge, moved_e = match_points("edge", edges, got, want, tol)
+    ents.tag_edge, moved_e = match_points("edge", edges, got, want, tol)
 
     verts = [t for _, t in gmsh.model.getEntities(0)]
     got = np.array([gmsh.model.getValue(0, t, []) for t in verts], dtype=float).reshape(-1, 3)
-    model.tag_vertex, moved_v = match_points("vertex", verts, got, pts, tol)
+    ents.tag_vertex, moved_v = match_points("vertex", verts, got, pts, tol)
 
     # gmsh numbers vertices in another order than TopExp::MapShapes (the manifest's,
     # documented there), so vertices matched by position are expected, not news;
     # faces or edges out of order would be
     for what, n in (("faces", moved_f), ("edges", moved_e)):
         if n:
-            messages.append(f"{n} {what} of the BREP are not in manifest order in gmsh; matched by position")
-    model.vertices_matched_by_position = moved_v
-    model.face_tag = {i: t for t, i in model.tag_face.items()}
-    model.edge_tag = {i: t for t, i in model.tag_edge.items()}
-    model.vertex_tag = {i: t for t, i in model.tag_vertex.items()}
+            ents.notes.append(f"{n} {what} of the BREP are not in manifest order in gmsh; matched by position")
+    ents.vertices_matched_by_position = moved_v
+    ents.face_tag = {i: t for t, i in ents.tag_face.items()}
+    ents.edge_tag = {i: t for t, i in ents.tag_edge.items()}
+    ents.vertex_tag = {i: t for t, i in ents.tag_vertex.items()}
+    return ents
 
-    for t in edges:
+
+def read_topology(ents: GmshEntities) -> Topology:
+    """Boundary edges per face, end vertices and end tangents per edge, from gmsh, in
+    manifest indices (faces and edges in gmsh's order, which is the manifest's)."""
+    import gmsh
+
+    edge_vertices, edge_tangents = {}, {}
+    for _, t in gmsh.model.getEntities(1):
         _, down = gmsh.model.getAdjacencies(1, t)
-        model.curve_ends[t] = tuple(int(v) for v in down)
-    for t in faces:
+        edge = ents.tag_edge[t]
+        edge_vertices[edge] = tuple(ents.tag_vertex[int(v)] for v in down)
+        edge_tangents[edge] = _tangents(t)
+    face_edges = {}
+    for _, t in gmsh.model.getEntities(2):
         _, down = gmsh.model.getAdjacencies(2, t)
-        model.face_curves[t] = [int(c) for c in down]
-        for c in down:
-            model.curve_faces.setdefault(int(c), []).append(t)
-    return model
+        face_edges[ents.tag_face[t]] = [ents.tag_edge[int(c)] for c in down]
+    return Topology(face_edges=face_edges, edge_vertices=edge_vertices, edge_tangents=edge_tangents)
+
+
+def _tangents(curve: int):
+    """Unit tangents of a gmsh curve at its first and last vertex (pointing along it)."""
+    import gmsh
+
+    lo, hi = gmsh.model.getParametrizationBounds(1, curve)
+    d = np.asarray(gmsh.model.getDerivative(1, curve, [lo[0], hi[0]]), dtype=float).reshape(2, 3)
+    n = np.linalg.norm(d, axis=1)
+    if np.any(n == 0):
+        return None
+    return d[0] / n[0], d[1] / n[1]

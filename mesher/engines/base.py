@@ -1,0 +1,54 @@
+"""What every engine shares: the options it is called with, the result it returns,
+and its errors (all with one-line messages)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Protocol
+
+from ..manifest import Manifest
+from ..mesh import ShellMesh
+
+Progress = Callable[[str, float], None]
+"""progress(stage, fraction in [0, 1])."""
+
+
+class MeshingError(RuntimeError):
+    """Meshing failed; the message is one line."""
+
+
+class EntityMatchError(MeshingError):
+    """The BREP's entities cannot be matched to the manifest's."""
+
+
+class SettingsError(MeshingError):
+    """A meshing setting is unknown or has a value of the wrong kind."""
+
+
+@dataclass
+class MeshOptions:
+    size: float | None = None
+    """Global target element size (overrides the size rule / manifest target)."""
+    threads: int = 1
+    """Threads for the 2D meshing (1 = deterministic)."""
+    progress: Progress | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+    """Settings by name, parsed into the engine's typed settings (for gmsh
+    `mesher.engines.gmsh.settings.GmshSettings`); unknown names are refused."""
+    settings: Any = None
+    """The engine's typed settings themselves (then `extra` must be empty)."""
+
+
+@dataclass
+class MeshResult:
+    mesh: ShellMesh
+    stats: dict[str, Any] = field(default_factory=dict)
+    """Timings (s), element counts, engine quality statistics, sizes used."""
+    messages: list[str] = field(default_factory=list)
+    """Warnings and notes (fallbacks taken, faces that could not be structured)."""
+    backend: str = ""
+
+
+class Backend(Protocol):
+    def __call__(self, brep_path: str | Path, manifest: Manifest, options: MeshOptions | None = None) -> MeshResult:
+        ...

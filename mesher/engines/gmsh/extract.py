@@ -1,0 +1,78 @@
+"""gmsh's mesh -> `RawMesh` (`read_mesh`) and the face normals the builder orients by;
+`extract` hands both to the shared builder `mesher.build.build_mesh`."""
+from __future__ import annotations
+
+import numpy as np
+
+from ...build import RawMesh, build_mesh
+from ...manifest import Manifest
+from ...mesh import ShellMesh
+from ..base import MeshingError
+from .match import GmshEntities
+
+GMSH_TRIANGLE, GMSH_QUAD, GMSH_LINE = 2, 3, 1
+
+
+def extract(manifest: Manifest, ents: GmshEntities) -> tuple[ShellMesh, dict]:
+    """The `ShellMesh` of the gmsh model's mesh, and gmsh's element quality statistics."""
+    raw, sicn = read_mesh(manifest, ents)
+    mesh = build_mesh(manifest, raw, lambda face, points: face_normals(ents.face_tag[face], points))
+    stats = {}
+    if sicn:
+        s = np.concatenate(sicn)
+        stats["sicn_min"] = float(s.min())
+        stats["sicn_mean"] = float(s.mean())
+        stats["sicn_below_0.3"] = int(np.count_nonzero(s < 0.3))
+    return mesh, stats
+
+
+def read_mesh(manifest: Manifest, ents: GmshEntities) -> tuple[RawMesh, list[np.ndarray]]:
+    """gmsh's nodes and elements in manifest terms (gmsh node tags), and per-face minSICN."""
+    import gmsh
+
+    ntags, coords, _ = gmsh.model.mesh.getNodes()
+    raw = RawMesh(node_ids=np.asarray(ntags, dtype=np.int64), coords=np.asarray(coords, dtype=float).reshape(-1, 3))
+    sicn = []
+    for f in manifest.faces:
+        types, etags, enodes = gmsh.model.mesh.getElements(2, ents.face_tag[f.index])
+        for typ, et, en in zip(types, etags, enodes):
+            if typ == GMSH_QUAD:
+                raw.quads.append((f.index, np.asarray(en, dtype=np.int64).reshape(-1, 4)))
+            elif typ == GMSH_TRIANGLE:
+                raw.trias.append((f.index, np.asarray(en, dtype=np.int64).reshape(-1, 3)))
+            else:
+                raise MeshingError(f"face {f.index}: unexpected gmsh element type {typ}")
+            if len(et):
+                sicn.append(np.asarray(gmsh.model.mesh.getElementQualities(list(et), "minSICN")))
+    for e in manifest.edges:
+        if e.rod is None:
+            continue
+        types, _, enodes = gmsh.model.mesh.getElements(1, ents.edge_tag[e.index])
+        for typ, en in zip(types, enodes):
+            if typ == GMSH_LINE:
+                raw.beams.append((e.index, np.asarray(en, dtype=np.int64).reshape(-1, 2)))
+    for e in manifest.edges:
+        line_ids = [s.id for s in e.sources if s.kind == "line"] if "imprint_line" in e.roles else []
+        if not line_ids:
+            continue
+        _, _, enodes = gmsh.model.mesh.getElements(1, ents.edge_tag[e.index])
+        pairs = np.asarray(enodes[0], dtype=np.int64).reshape(-1, 2) if len(enodes) else np.zeros((0, 2), np.int64)
+        raw.lines.extend((lid, pairs) for lid in line_ids)
+    for v in manifest.vertices:
+        point_ids = [s.id for s in v.sources if s.kind == "response_point"]
+        if not point_ids:
+            continue
+        tags, _, _ = gmsh.model.mesh.getNodes(0, ents.vertex_tag[v.index])
+        if len(tags) != 1:
+            raise MeshingError(f"vertex {v.index} (response point {point_ids[0]}) has no mesh node")
+        for pid in point_ids:
+            raw.points[pid] = int(tags[0])
+    return raw, sicn
+
+
+def face_normals(face_tag: int, points: np.ndarray) -> np.ndarray:
+    """The BREP face's normals at points on it (gmsh's parametrisation of the face)."""
+    import gmsh
+
+    uv = gmsh.model.getParametrization(2, face_tag, np.asarray(points).ravel().tolist())
+    return np.asarray(gmsh.model.getNormal(face_tag, uv), dtype=float).reshape(-1, 3)

@@ -1,0 +1,80 @@
+"""gmsh options and mesh generation (`generate`), with the fallbacks taken when an
+option fails (e.g. full-quad recombination on odd boundaries -> simple recombination)."""
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from ..base import MeshingError
+from .session import one_line
+from .settings import GmshSettings
+
+
+def set_options(opts: dict) -> None:
+    import gmsh
+
+    for k, v in opts.items():
+        if isinstance(v, str):
+            gmsh.option.setString(k, v)
+        else:
+            gmsh.option.setNumber(k, float(v))
+
+
+def generate(opts: dict[str, Any], settings: GmshSettings, h: float, progress=None) -> tuple[list[str], dict]:
+    """Mesh curves then faces with gmsh options `opts`; returns the notes and timings."""
+    import gmsh
+
+    notes: list[str] = []
+    stats: dict = {}
+    opts = dict(opts)
+    opts.setdefault("Mesh.MeshSizeMax", h)
+    set_options(opts)
+    t0 = time.perf_counter()
+    _generate_1d(settings, opts)
+    stats["time_1d"] = time.perf_counter() - t0
+    if progress:
+        progress("mesh 2D", 0.4)
+    t0 = time.perf_counter()
+    try:
+        gmsh.model.mesh.generate(2)
+    except Exception as exc:  # gmsh raises plain Exception
+        notes.append(_fall_back(opts, one_line(exc)))
+        try:
+            gmsh.model.mesh.clear()
+            _generate_1d(settings, opts)
+            gmsh.model.mesh.generate(2)
+        except Exception as exc2:
+            raise MeshingError(f"2D meshing failed: {one_line(exc2)}") from None
+    for method in settings.optimize:
+        gmsh.model.mesh.optimize(method, niter=settings.optimize_iter)
+    stats["time_2d"] = time.perf_counter() - t0
+    return notes, stats
+
+
+def _generate_1d(settings: GmshSettings, opts: dict) -> None:
+    """The curves' mesh, with the 1D algorithm in Mesh.Algorithm for the time it takes."""
+    import gmsh
+
+    if settings.algorithm_1d is not None:
+        gmsh.option.setNumber("Mesh.Algorithm", settings.algorithm_1d)
+    gmsh.model.mesh.generate(1)
+    if settings.algorithm_1d is not None:
+        gmsh.option.setNumber("Mesh.Algorithm", opts["Mesh.Algorithm"])
+
+
+def _fall_back(opts: dict, err: str) -> str:
+    """Options for the second try after a failed 2D meshing (set, and put in `opts`),
+    and the note that says so: full-quad recombination -> simple; otherwise -> PP."""
+    import gmsh
+
+    rec = opts.get("Mesh.RecombinationAlgorithm", 0)
+    if rec not in (0, 1):
+        note = (f"full-quad recombination (RecombinationAlgorithm {rec}) failed: {err}; "
+                f"fell back to simple recombination")
+    else:
+        note = f"2D meshing with {opts.get('Mesh.Algorithm')} failed: {err}; fell back to Packing of Parallelograms"
+        opts["Mesh.Algorithm"] = 9
+    opts["Mesh.RecombinationAlgorithm"] = 0
+    gmsh.option.setNumber("Mesh.Algorithm", opts["Mesh.Algorithm"])
+    gmsh.option.setNumber("Mesh.RecombinationAlgorithm", 0)
+    return note

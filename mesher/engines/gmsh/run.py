@@ -1,0 +1,83 @@
+"""One gmsh meshing run (`run`), shared by the gmsh backends.
+
+1. `session.import_brep`: the BREP into gmsh, healing off.
+2. `match.match_entities`, `match.read_topology`: gmsh's entities in manifest terms.
+3. `mesher.plan.make_plan`: sizes, embedded entities, divisions, structured faces.
+4. `apply.apply_plan`: the plan set on the gmsh model.
+5. `generate.generate`: the mesh with the given options, with fallbacks.
+6. `extract.extract`: gmsh's mesh -> `ShellMesh` through `mesher.build`.
+"""
+from __future__ import annotations
+
+import time
+
+from ...manifest import Manifest
+from ...plan import make_plan
+from ..base import MeshOptions, MeshResult, SettingsError
+from .apply import apply_plan
+from .extract import extract
+from .generate import generate
+from .match import match_entities, read_topology
+from .session import Session, import_brep, one_line
+from .settings import GmshSettings
+
+
+def settings_of(options: MeshOptions, preset: GmshSettings) -> GmshSettings:
+    """The run's settings: `options.settings` as given, or the preset with `options.extra` put in."""
+    if options.settings is not None:
+        if not isinstance(options.settings, GmshSettings):
+            raise SettingsError(f"a gmsh backend takes GmshSettings, not {type(options.settings).__name__}")
+        if options.extra:
+            raise SettingsError("give the gmsh settings either as MeshOptions.settings or as extra, not both")
+        return options.settings
+    return preset.with_extra(options.extra)
+
+
+def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: GmshSettings,
+        backend: str) -> MeshResult:
+    options = options or MeshOptions()
+    settings = settings_of(options, preset)
+    progress = options.progress
+    messages: list[str] = []
+    stats: dict = {"backend": backend}
+    t_all = time.perf_counter()
+    with Session(options.threads) as session:
+        if progress:
+            progress("import", 0.0)
+        t0 = time.perf_counter()
+        import_brep(brep_path)
+        ents = match_entities(manifest)
+        topology = read_topology(ents)
+        messages += ents.notes
+        stats["time_import"] = time.perf_counter() - t0
+        stats["vertices_matched_by_position"] = ents.vertices_matched_by_position
+        if progress:
+            progress("constraints", 0.1)
+        t0 = time.perf_counter()
+        plan = make_plan(manifest, topology, settings.plan, options.size)
+        apply_plan(plan, ents, settings)
+        stats.update(plan.stats)
+        messages += plan.notes
+        stats["time_constraints"] = time.perf_counter() - t0
+        opts, notes = settings.gmsh_options(len(manifest.faces))
+        messages += notes
+        stats["gmsh_options"] = settings.reported(opts)
+        if progress:
+            progress("mesh 1D", 0.2)
+        notes, times = generate(opts, settings, plan.size, progress)
+        messages += notes
+        stats.update(times)
+        if progress:
+            progress("extract", 0.9)
+        t0 = time.perf_counter()
+        mesh, quality = extract(manifest, ents)
+        stats.update(quality)
+        stats.update(n_nodes=len(mesh.nodes), n_quads=len(mesh.quads), n_trias=len(mesh.trias),
+                     n_beams=len(mesh.beams))
+        stats["time_extract"] = time.perf_counter() - t0
+        errors = [m for m in session.log() if m.startswith("Error")]
+        messages.extend(one_line(m) for m in errors[:5])
+    stats["time_total"] = time.perf_counter() - t_all
+    if progress:
+        progress("done", 1.0)
+    return MeshResult(mesh=mesh, stats=stats, messages=messages, backend=backend)

@@ -1,0 +1,193 @@
+"""Segment counts for structured patches: opposite sides get equal numbers (`solve_counts`).
+
+Opposite sides made of one edge each tie those edges into one class (same count);
+sides of several edges give sum constraints, met by raising the counts of the
+shorter side's classes. A patch is given up ("culprit") when it inflates a class
+beyond `inflation_limit` x its natural count, when its opposite sides' nodes are
+skewed beyond `skew_limit`, or when its corner elements are too stretched.
+"""
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .structured import Patch
+
+
+@dataclass(frozen=True)
+class CountProblem:
+    patches: list[Patch]
+    fixed: dict[int, int]
+    """Edge -> its exact segment count (the manifest's divisions, and earlier results)."""
+    natural: dict[int, float]
+    """Edge -> length / target size: the count it would get on its own."""
+    length: dict[int, float]
+    """Edge -> its length, for every edge of the patches."""
+    inflation_limit: float = 1.5
+    skew_limit: float = 20.0
+    """Degrees."""
+    aspect_limit: float = 3.0
+    aspect_faces: frozenset[int] = frozenset()
+    """Faces whose corner-element aspect is checked (the non-web ones)."""
+
+
+@dataclass
+class CountSolution:
+    counts: dict[int, int]
+    """Edge -> segment count, for every edge of the patches."""
+    ok: dict[int, bool]
+    """Face -> whether its opposite sides got equal counts."""
+    culprits: list[tuple[int, str]] = field(default_factory=list)
+    """(face, why) for the patches to drop, in the order found."""
+
+
+class _Classes:
+    """Union-find over edges; the smaller index is a class's root."""
+
+    def __init__(self):
+        self.parent: dict[int, int] = {}
+
+    def find(self, e: int) -> int:
+        parent = self.parent
+        parent.setdefault(e, e)
+        while parent[e] != e:
+            parent[e] = parent[parent[e]]
+            e = parent[e]
+        return e
+
+    def join(self, a: int, b: int) -> None:
+        ra, rb = self.find(a), self.find(b)
+        if ra != rb:
+            self.parent[max(ra, rb)] = min(ra, rb)
+
+
+def solve_counts(problem: CountProblem) -> CountSolution:
+    """Counts with equal segments on opposite sides of every patch, and the patches to drop."""
+    classes = _Classes()
+    for s in problem.patches:
+        for side in s.sides:
+            for e in side:
+                classes.find(e)
+        for a, b in s.opposite_pairs():
+            if len(a) == 1 and len(b) == 1:
+                classes.join(a[0], b[0])
+    find = classes.find
+    ccount, cnat, cfixed, conflict = _class_counts(classes, problem)
+    multi = [(s, a, b) for s in problem.patches for a, b in s.opposite_pairs() if not (len(a) == 1 and len(b) == 1)]
+    _balance_sums(multi, ccount, cnat, cfixed, find)
+
+    inflated = {r for r in ccount if r not in cfixed and ccount[r] > problem.inflation_limit * cnat[r] + 1}
+    culprits: list[tuple[int, str]] = []
+    seen: set[int] = set()
+    for s, a, b in multi:
+        if s.face not in seen and any(find(e) in inflated for e in a + b):
+            culprits.append((s.face, "inflation"))
+            seen.add(s.face)
+    counts = {e: ccount[find(e)] for e in classes.parent}
+    ok = {}
+    tan_lim = math.tan(math.radians(problem.skew_limit))
+    for s in problem.patches:
+        good = all(sum(counts[e] for e in a) == sum(counts[e] for e in b) for a, b in s.opposite_pairs())
+        good = good and not any(find(e) in conflict for side in s.sides for e in side)
+        ok[s.face] = good
+        if not good or s.face in seen:
+            continue
+        why = _skew(s, counts, problem.length, tan_lim)
+        if why is None and problem.aspect_limit > 0 and s.face in problem.aspect_faces \
+                and corner_aspect(s, counts, problem.length) > problem.aspect_limit:
+            why = "aspect"
+        if why is not None:
+            culprits.append((s.face, why))
+            seen.add(s.face)
+    return CountSolution(counts, ok, culprits)
+
+
+def _class_counts(classes: _Classes, problem: CountProblem):
+    """Per class: its starting count (the fixed one, else the natural one), its natural
+    count, which classes are fixed, and which have contradicting fixed counts."""
+    members: dict[int, list[int]] = defaultdict(list)
+    for e in sorted(classes.parent):
+        members[classes.find(e)].append(e)
+    ccount: dict[int, int] = {}
+    cnat: dict[int, float] = {}
+    cfixed: set[int] = set()
+    conflict: set[int] = set()
+    for r, es in members.items():
+        fx = {problem.fixed[e] for e in es if e in problem.fixed}
+        if len(fx) > 1:
+            conflict.add(r)
+        natural = max(problem.natural.get(e, 1.0) for e in es)
+        if fx:
+            ccount[r] = max(fx)
+            cfixed.add(r)
+        else:
+            ccount[r] = max(1, int(round(natural)))
+        cnat[r] = max(1.0, natural)
+    return ccount, cnat, cfixed, conflict
+
+
+def _balance_sums(multi, ccount, cnat, cfixed, find, rounds: int = 200) -> None:
+    """Raise the free classes of the shorter side of each multi-edge pair until the sums meet."""
+    for _ in range(rounds):
+        changed = False
+        for _s, a, b in multi:
+            na = sum(ccount[find(e)] for e in a)
+            nb = sum(ccount[find(e)] for e in b)
+            if na == nb:
+                continue
+            short = a if na < nb else b
+            free = sorted({find(e) for e in short} - cfixed)
+            if not free:
+                continue
+            for _ in range(abs(na - nb)):
+                r = max(free, key=lambda r: (cnat[r] / ccount[r], -r))
+                ccount[r] += 1
+            changed = True
+        if not changed:
+            break
+
+
+def _skew(s: Patch, counts, length, tan_lim: float) -> str | None:
+    for (a, b), (p, q) in ((s.long_sides, s.height_sides), (s.height_sides, s.long_sides)):
+        width = 0.5 * (sum(length[e] for e in p) + sum(length[e] for e in q))
+        dev = side_offset(a, b, counts, length)
+        if dev > tan_lim * width + 1e-9:
+            return f"skew {dev:.0f}/{width:.0f}"
+    return None
+
+
+def corner_aspect(s: Patch, counts: dict[int, int], length: dict[int, float]) -> float:
+    """Largest aspect ratio of the corner elements of a structured patch (element edge
+    along each side taken as the side's first / last edge length over its count)."""
+    worst = 1.0
+    for a in s.long_sides:
+        for b in s.height_sides:
+            for ea_edge in (a[0], a[-1]):
+                for eb_edge in (b[0], b[-1]):
+                    ea = length[ea_edge] / max(counts[ea_edge], 1)
+                    eb = length[eb_edge] / max(counts[eb_edge], 1)
+                    if min(ea, eb) > 0:
+                        worst = max(worst, max(ea, eb) / min(ea, eb))
+    return worst
+
+
+def side_offset(a, b, counts: dict[int, int], length: dict[int, float]) -> float:
+    """Largest offset (length units) between the i-th nodes of two opposite sides when
+    both are laid along their mean length (b runs the other way round the loop)."""
+    def positions(side):
+        pos = [0.0]
+        for e in side:
+            step = length[e] / counts[e]
+            base = pos[-1]
+            pos.extend([base + step * (k + 1) for k in range(counts[e])])
+        arr = np.array(pos)
+        return arr / arr[-1] if arr[-1] > 0 else arr
+    fa = positions(a)
+    fb = 1.0 - positions(b)[::-1]
+    if len(fa) != len(fb):
+        return math.inf
+    mean = 0.5 * (sum(length[e] for e in a) + sum(length[e] for e in b))
+    return float(np.max(np.abs(fa - fb))) * mean

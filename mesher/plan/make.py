@@ -1,0 +1,279 @@
+"""`make_plan`: the manifest and the BREP's topology -> `MeshPlan`, keyed by manifest indices.
+
+The steps, each a small function returning what it found:
+
+1. `embedded_entities`: the edges and vertices each face must follow.
+2. `sizes.size_rule`, `sizes.face_sizes`: the global and per-face target sizes.
+3. `structured_candidates`: four-cornered faces (web strips, and with
+   transfinite="all" the others whose outline is good enough).
+4. `natural_counts`: the count each candidate edge would get on its own.
+5. `settle_counts`: `counts.solve_counts` until no patch has to be dropped.
+6. `vertex_sizes`: the point sizes (the smallest target of the faces around).
+7. `algorithm_classes`: per face "structured", "web", "skewed" or "free".
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from ..manifest import Manifest
+from .counts import CountProblem, solve_counts
+from .settings import PlanSettings
+from .sizes import face_sizes, size_rule
+from .structured import Patch, face_layout
+from .topology import Topology
+
+MAX_DROP_ROUNDS = 50
+
+ALGORITHM_CLASSES = ("structured", "free", "skewed", "web")
+
+
+@dataclass
+class MeshPlan:
+    size: float
+    """The global target element size."""
+    size_source: str
+    face_sizes: dict[int, float]
+    """Face -> target element size."""
+    vertex_sizes: dict[int, float]
+    """Vertex -> mesh size at it (every manifest vertex)."""
+    embedded_edges: dict[int, list[int]]
+    """Face -> edges inside it that the mesh must follow (faces with none left out)."""
+    embedded_vertices: dict[int, list[int]]
+    divisions: dict[int, int]
+    """Edge -> exact number of segments (the manifest's rule and the structured faces' counts)."""
+    structured: list[Patch]
+    """The faces meshed structured, in face order, with their corners."""
+    algorithm: dict[int, str]
+    """Face -> one of `ALGORITHM_CLASSES`."""
+    order: list[int]
+    """Faces in meshing order (the manifest's `order`, then index)."""
+    notes: list[str] = field(default_factory=list)
+    stats: dict = field(default_factory=dict)
+
+
+@dataclass
+class Embedded:
+    edges: dict[int, list[int]]
+    vertices: dict[int, list[int]]
+    notes: list[str]
+
+
+def make_plan(manifest: Manifest, topology: Topology, settings: PlanSettings | None = None,
+              size: float | None = None) -> MeshPlan:
+    """The plan for meshing `manifest`'s BREP (`size`: the caller's global size, if any)."""
+    settings = settings or PlanSettings()
+    embedded = embedded_entities(manifest, topology)
+    h, source = size_rule(manifest, settings, size, topology)
+    fsize = face_sizes(manifest, topology, h, settings)
+    divisions = {e.index: int(e.divisions) for e in manifest.edges if e.divisions}
+    candidates = structured_candidates(manifest, topology, embedded, settings)
+    length = {e: manifest.edge(e).length for s in candidates for side in s.sides for e in side}
+    natural = natural_counts(manifest, topology, candidates, length, fsize, h, divisions, settings)
+    settled = settle_counts(manifest, candidates, divisions, natural, length, settings)
+    structured = settled.structured
+    vsize, n_narrow = vertex_sizes(manifest, topology, embedded, fsize, h, candidates, structured, length, settings)
+    for s in structured:
+        for side in s.sides:
+            for e in side:
+                settled.divisions[e] = settled.counts[e]
+    algorithm = algorithm_classes(manifest, {s.face for s in structured}, settings)
+
+    strips = [f.index for f in manifest.faces if f.role == "web_strip"]
+    stats = {
+        "size": h,
+        "size_source": source,
+        "embedded_edges": sum(len(v) for v in embedded.edges.values()),
+        "embedded_vertices": sum(len(v) for v in embedded.vertices.values()),
+        "face_size_min": float(min(fsize.values())) if fsize else None,
+    }
+    if settled.dropped_why:
+        stats["structured_dropped_why"] = settled.dropped_why
+    stats["structured_dropped"] = sorted(settled.dropped)
+    stats["narrow_unstructured"] = n_narrow
+    stats["web_strips"] = len(strips)
+    stats["web_strips_structured"] = sum(1 for i in strips if algorithm[i] == "structured")
+    stats["faces_structured"] = len(structured)
+    notes = list(embedded.notes)
+    if settled.failed:
+        notes.append(f"faces whose opposite sides could not be given equal node counts: {settled.failed}")
+    return MeshPlan(
+        size=h,
+        size_source=source,
+        face_sizes=fsize,
+        vertex_sizes=vsize,
+        embedded_edges=embedded.edges,
+        embedded_vertices=embedded.vertices,
+        divisions=dict(sorted(settled.divisions.items())),
+        structured=structured,
+        algorithm=algorithm,
+        order=[f.index for f in sorted(manifest.faces, key=lambda f: (f.order, f.index))],
+        notes=notes,
+        stats=stats,
+    )
+
+
+def embedded_entities(manifest: Manifest, topology: Topology) -> Embedded:
+    """Per face the manifest's embedded edges (less those on its own boundary) and vertices."""
+    out = Embedded({}, {}, [])
+    for f in manifest.faces:
+        boundary = set(topology.face_edges.get(f.index, []))
+        inside = [e for e in f.embedded_edges if e not in boundary]
+        skipped = len(f.embedded_edges) - len(inside)
+        if skipped:
+            out.notes.append(f"face {f.index}: {skipped} embedded edge(s) are already on its boundary; "
+                             f"not embedded again")
+        if inside:
+            out.edges[f.index] = inside
+        if f.embedded_vertices:
+            out.vertices[f.index] = list(f.embedded_vertices)
+    return out
+
+
+def structured_candidates(manifest: Manifest, topology: Topology, embedded: Embedded,
+                          settings: PlanSettings) -> list[Patch]:
+    """Four-cornered faces with nothing embedded: web strips, and with transfinite="all"
+    the other faces whose outline eta is at least `structured_min_eta`."""
+    if settings.transfinite == "none":
+        return []
+    out = []
+    for f in manifest.faces:
+        if f.role != "web_strip" and settings.transfinite != "all":
+            continue
+        if f.index in embedded.edges or f.index in embedded.vertices:
+            continue
+        patch = face_layout(manifest, topology, f.index, settings.corner_angle)
+        if patch is None:
+            continue
+        if f.role != "web_strip" and f.eta is not None and f.eta < settings.structured_min_eta:
+            continue
+        out.append(patch)
+    return out
+
+
+def _edge_size(topology: Topology, fsize: dict[int, float], edge: int, h: float) -> float:
+    """The smallest target size of the faces around an edge (h for an edge on its own)."""
+    faces = topology.edge_faces.get(edge)
+    return min(fsize[f] for f in faces) if faces else h
+
+
+def natural_counts(manifest: Manifest, topology: Topology, candidates: list[Patch], length: dict[int, float],
+                   fsize: dict[int, float], h: float, divisions: dict[int, int],
+                   settings: PlanSettings) -> dict[int, float]:
+    """Edge -> length / size; on narrow structured faces (width below the element size)
+    raised so that elements are at most `narrow_aspect` x the width long."""
+    natural = {e: L / _edge_size(topology, fsize, e, h) for e, L in length.items()}
+    if settings.narrow_aspect <= 0:
+        return natural
+    for s in candidates:
+        if manifest.face(s.face).role == "web_strip":
+            continue
+        for this, other in ((s.long_sides, s.height_sides), (s.height_sides, s.long_sides)):
+            width = 0.5 * sum(length[e] for side in other for e in side)
+            if width <= 0:
+                continue
+            for side in this:
+                for e in side:
+                    if e in divisions:
+                        continue
+                    if width < _edge_size(topology, fsize, e, h):
+                        natural[e] = max(natural[e], length[e] / (settings.narrow_aspect * width))
+    return natural
+
+
+@dataclass
+class Settled:
+    structured: list[Patch]
+    counts: dict[int, int]
+    divisions: dict[int, int]
+    """The manifest's divisions, as the solver left them (contradicting fixed counts
+    on one class take the largest)."""
+    dropped: list[int]
+    dropped_why: dict[int, str]
+    failed: list[int]
+    """Faces kept whose opposite sides still differ (left unstructured)."""
+
+
+def settle_counts(manifest: Manifest, candidates: list[Patch], divisions: dict[int, int],
+                  natural: dict[int, float], length: dict[int, float], settings: PlanSettings) -> Settled:
+    """Solve the counts, drop the culprits (non-web faces first), solve again, until none."""
+    patches = list(candidates)
+    fixed = dict(divisions)
+    dropped: list[int] = []
+    why: dict[int, str] = {}
+    solution = None
+    for _ in range(MAX_DROP_ROUNDS):
+        problem = CountProblem(
+            patches=patches, fixed=fixed, natural=natural, length=length,
+            inflation_limit=settings.inflation_limit, skew_limit=settings.skew_limit,
+            aspect_limit=settings.aspect_limit,
+            aspect_faces=frozenset(s.face for s in patches if manifest.face(s.face).role != "web_strip"),
+        )
+        solution = solve_counts(problem)
+        fixed.update({e: n for e, n in solution.counts.items() if e in fixed})
+        solved = patches
+        if not solution.culprits:
+            break
+        nonstrip = [c for c in solution.culprits if manifest.face(c[0]).role != "web_strip"]
+        drop = nonstrip or solution.culprits
+        dropped.extend(face for face, _ in drop)
+        why.update(dict(drop))
+        gone = {face for face, _ in drop}
+        patches = [s for s in patches if s.face not in gone]
+    ok = solution.ok if solution else {}
+    structured = [s for s in solved if ok[s.face]] if solution else []
+    failed = sorted(s.face for s in solved if not ok[s.face]) if solution else []
+    counts = solution.counts if solution else {}
+    return Settled(structured, counts, fixed, dropped, why, failed)
+
+
+def vertex_sizes(manifest: Manifest, topology: Topology, embedded: Embedded, fsize: dict[int, float], h: float,
+                 candidates: list[Patch], structured: list[Patch], length: dict[int, float],
+                 settings: PlanSettings) -> tuple[dict[int, float], int]:
+    """Vertex -> size: the smallest target of the faces it bounds or lies in (h where
+    none); with `narrow_size`, narrow 4-sided faces left unstructured down to their
+    width. Also how many such narrow faces there were."""
+    vsize: dict[int, float] = {}
+
+    def lower(v: int, size: float) -> None:
+        vsize[v] = min(vsize.get(v, math.inf), size)
+
+    for face, edges in topology.face_edges.items():
+        for e in edges:
+            for v in topology.edge_vertices[e]:
+                lower(v, fsize[face])
+    for face, edges in embedded.edges.items():
+        for e in edges:
+            for v in topology.edge_vertices[e]:
+                lower(v, fsize[face])
+    for face, verts in embedded.vertices.items():
+        for v in verts:
+            lower(v, fsize[face])
+    n_narrow = 0
+    done = {s.face for s in structured}
+    for s in candidates:
+        if s.face in done or manifest.face(s.face).role == "web_strip":
+            continue
+        width = min(0.5 * sum(length[e] for side in sides for e in side) for sides in (s.long_sides, s.height_sides))
+        if settings.narrow_size and 0 < width < fsize[s.face]:
+            n_narrow += 1
+            for e in topology.face_edges[s.face]:
+                for v in topology.edge_vertices[e]:
+                    lower(v, max(width, 1e-3))
+    return {v.index: float(vsize.get(v.index, h)) for v in manifest.vertices}, n_narrow
+
+
+def algorithm_classes(manifest: Manifest, structured: set[int], settings: PlanSettings) -> dict[int, str]:
+    """Face -> "structured", else "web" for web strips, "skewed" for faces whose outline
+    is poor (eta below `structured_min_eta`, or not a quad), "free" for the rest."""
+    out = {}
+    for f in manifest.faces:
+        if f.index in structured:
+            out[f.index] = "structured"
+        elif f.role == "web_strip":
+            out[f.index] = "web"
+        elif f.eta is None or f.eta < settings.structured_min_eta:
+            out[f.index] = "skewed"
+        else:
+            out[f.index] = "free"
+    return out

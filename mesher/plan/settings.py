@@ -1,0 +1,79 @@
+"""The plan's settings: how sizes are chosen and which faces are structured.
+
+Each default is defined here once; `PlanSettings.replace_from` takes overrides
+by name and refuses unknown names or values of the wrong kind.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+from ..engines.base import SettingsError
+
+TRANSFINITE_MODES = ("none", "strips", "all")
+
+
+@dataclass(frozen=True)
+class PlanSettings:
+    transfinite: str = "all"
+    """Which 4-cornered faces are structured: "all", "strips" (web strips only) or "none"."""
+    size_rule: float | None = 1.15
+    """Global size = manifest target x this (None: the manifest target itself). The
+    manifest's target is the legacy DistancesForMeshSize max; structured faces and
+    strips keep elements near it."""
+    width_fraction: float = 0.3
+    """The global size is at most this fraction of the typical plate width (the
+    area-weighted 25th percentile of 2 x area / perimeter over the non-web faces):
+    models of small or narrow plates need several elements across them for the
+    interior to recover from skewed corners. 0 turns the cap off."""
+    strip_aspect: float = 2.5
+    """Web strip elements are up to this many strip heights long (aspect ratio <= 3 is the rule)."""
+    skewed_size: float = 1.0
+    """Size factor on faces whose outline is not a good quad (eta < skewed_eta, or not
+    four-cornered): finer elements let the interior recover from the corners."""
+    skewed_eta: float = 0.8
+    notched_size: float = 0.0
+    """Web strips cut by an opening: size at most this x 2 area / perimeter (0: off)."""
+    corner_angle: float = 30.0
+    """A boundary vertex is a corner where the direction turns by more than this (deg)."""
+    structured_min_eta: float = 0.8
+    """Non-web faces whose outline eta is below this are not structured (and count
+    as "skewed" for the algorithm choice)."""
+    narrow_aspect: float = 2.5
+    """Structured faces narrower than the element size: elements up to this many widths long."""
+    inflation_limit: float = 1.5
+    """A count class raised above this x its natural count drops the faces that raised it."""
+    skew_limit: float = 20.0
+    """Structured faces whose opposite sides' nodes are offset by more than tan(this) x
+    the width are left unstructured (deg)."""
+    aspect_limit: float = 3.0
+    """Structured (non-web) faces whose corner elements would be longer than this
+    many times their width are left unstructured (0: off)."""
+    narrow_size: bool = False
+    """Narrow 4-sided faces left unstructured: point sizes down to their width."""
+
+    def replace_from(self, values: dict[str, Any]) -> "PlanSettings":
+        """These settings with `values` (name -> value) put in; unknown names refused."""
+        known = {f.name: f for f in fields(self)}
+        changes = {}
+        for name, value in values.items():
+            if name not in known:
+                raise SettingsError(f"unknown plan setting {name!r} (known: {', '.join(sorted(known))})")
+            changes[name] = _checked(name, value, getattr(self, name))
+        return replace(self, **changes)
+
+
+def _checked(name: str, value: Any, default: Any) -> Any:
+    if name == "transfinite":
+        if value not in TRANSFINITE_MODES:
+            raise SettingsError(f"setting transfinite={value!r} is not one of {', '.join(TRANSFINITE_MODES)}")
+        return value
+    if name == "narrow_size":
+        return bool(value)
+    if name == "size_rule" and value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SettingsError(f"setting {name}={value!r} must be a number")
+    if name == "size_rule":
+        return value  # kept as given: the report's size source quotes it
+    return float(value)

@@ -1,0 +1,80 @@
+"""Element sizes: the global target (`size_rule`) and the per-face targets (`face_sizes`)."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..manifest import Manifest
+from .settings import PlanSettings
+from .topology import Topology
+
+
+def perimeter(manifest: Manifest, topology: Topology, face: int) -> float:
+    return sum(manifest.edge(e).length for e in topology.face_edges.get(face, []))
+
+
+def typical_width(manifest: Manifest, topology: Topology, quantile: float = 0.25) -> float | None:
+    """Area-weighted `quantile` of 2 area / perimeter over the non-web faces."""
+    w, a = [], []
+    for f in manifest.faces:
+        if f.role == "web_strip" or f.area <= 0:
+            continue
+        per = perimeter(manifest, topology, f.index)
+        if per <= 0:
+            continue
+        w.append(2.0 * f.area / per)
+        a.append(f.area)
+    if not w:
+        return None
+    w, a = np.asarray(w), np.asarray(a)
+    o = np.argsort(w, kind="stable")
+    cum = np.cumsum(a[o]) / a.sum()
+    return float(w[o][min(int(np.searchsorted(cum, quantile)), len(w) - 1)])
+
+
+def size_rule(manifest: Manifest, settings: PlanSettings, size: float | None = None,
+              topology: Topology | None = None) -> tuple[float, str]:
+    """The global target element size and where it comes from (`size`: the caller's own)."""
+    if size:
+        return float(size), "option"
+    rule = settings.size_rule
+    if rule is not None:
+        h = float(manifest.sizes.target_size) * float(rule)
+        source = f"manifest target x {rule}"
+    else:
+        h, source = float(manifest.sizes.target_size), "manifest target"
+    frac = settings.width_fraction
+    if topology is not None and frac > 0:
+        w = typical_width(manifest, topology)
+        if w is not None and frac * w < h:
+            h = max(frac * w, float(manifest.sizes.min_size or 0.0))
+            source += f", capped at {frac} x typical plate width {w:.0f}"
+    return h, source
+
+
+def face_sizes(manifest: Manifest, topology: Topology, h: float, settings: PlanSettings) -> dict[int, float]:
+    """Face -> target size: web strips min(h, strip_aspect x strip height), other faces
+    scaled with the manifest's own per-face target."""
+    scale = h / float(manifest.sizes.target_size) if manifest.sizes.target_size else 1.0
+    return {f.index: (_strip_size(manifest, topology, f, h, settings) if f.role == "web_strip"
+                      else _plate_size(f, scale, settings))
+            for f in manifest.faces}
+
+
+def _strip_size(manifest: Manifest, topology: Topology, face, h: float, settings: PlanSettings) -> float:
+    edges = [manifest.edge(e) for e in topology.face_edges[face.index]]
+    heights = [e.length for e in edges if "web_height" in e.roles]
+    strip = float(np.mean(heights)) if heights else face.target_size
+    size = min(h, settings.strip_aspect * strip)
+    if settings.notched_size > 0 and any("opening" in e.roles for e in edges):
+        # a strip notched by an opening: its ligaments are narrow
+        per = sum(e.length for e in edges)
+        if per > 0:
+            size = min(size, settings.notched_size * 2.0 * face.area / per)
+    return size
+
+
+def _plate_size(face, scale: float, settings: PlanSettings) -> float:
+    size = face.target_size * scale
+    if face.eta is None or face.eta < settings.skewed_eta:
+        size *= settings.skewed_size
+    return size

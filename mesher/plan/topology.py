@@ -1,0 +1,30 @@
+"""The BREP's topology in manifest terms, as the plan needs it: which edges bound
+each face, which vertices end each edge, and the edge's tangents at its ends.
+
+An engine fills it from its own view of the BREP (`mesher.engines.gmsh.match`);
+everything is keyed by manifest indices, so the plan never sees an engine's tags.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Topology:
+    face_edges: dict[int, list[int]]
+    """Face -> its boundary edges, in the order the engine walks them."""
+    edge_vertices: dict[int, tuple[int, ...]]
+    """Edge -> its end vertices (start, end); one vertex for a closed edge."""
+    edge_tangents: dict[int, tuple[np.ndarray, np.ndarray] | None]
+    """Edge -> unit tangents at its start and end, pointing along the edge
+    (None where the edge has no tangent at an end)."""
+    edge_faces: dict[int, list[int]] = field(default_factory=dict)
+    """Edge -> the faces it bounds (derived from `face_edges` when not given)."""
+
+    def __post_init__(self):
+        if not self.edge_faces:
+            for face, edges in self.face_edges.items():
+                for edge in edges:
+                    self.edge_faces.setdefault(edge, []).append(face)
