@@ -15,7 +15,9 @@ if str(ROOT) not in sys.path:
 import metrics  # noqa: E402
 from mesher import manifest as manifest_mod  # noqa: E402
 from mesher.backends import BACKENDS, EntityMatchError, MeshingError, MeshOptions  # noqa: E402
-from mesher.backends import _match, _sizes, _structured  # noqa: E402
+from mesher.engines.gmsh import match as gmsh_match  # noqa: E402
+from mesher.plan import Patch, PlanSettings  # noqa: E402
+from mesher.plan.counts import corner_aspect  # noqa: E402
 from mesher.fullquad import full_quad  # noqa: E402
 from mesher.run import mesh_folder  # noqa: E402
 
@@ -221,30 +223,31 @@ def test_entity_matching_detects_foreign_manifest(repaired):
 
 def test_match_points_reorders():
     pts = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0]])
-    mapping, moved = _match.match_points("vertex", [1, 2, 3], pts[[2, 0, 1]], pts, 1e-6)
+    mapping, moved = gmsh_match.match_points("vertex", [1, 2, 3], pts[[2, 0, 1]], pts, 1e-6)
     assert mapping == {1: 3, 2: 1, 3: 2} and moved == 3
     with pytest.raises(EntityMatchError):
-        _match.match_points("vertex", [1, 2, 3], pts + 5.0, pts, 1e-6)
+        gmsh_match.match_points("vertex", [1, 2, 3], pts + 5.0, pts, 1e-6)
 
 
 def test_size_rule_caps_at_typical_plate_width(repaired):
-    """The global size is the manifest target x SIZE_FACTOR, capped at WIDTH_FRACTION x
+    """The global size is the manifest target x size_rule, capped at width_fraction x
     the typical plate width; the cap can be switched off."""
+    factor = PlanSettings().size_rule
     folder = repaired("double_bottom")
     man = manifest_mod.read(folder / "manifest.json")
     capped = mesh_folder(folder)
     assert "capped" in capped.stats["size_source"]
-    assert capped.stats["size"] < _sizes.SIZE_FACTOR * man.sizes.target_size
+    assert capped.stats["size"] < factor * man.sizes.target_size
     free = mesh_folder(folder, extra={"width_fraction": 0})
-    assert free.stats["size"] == pytest.approx(_sizes.SIZE_FACTOR * man.sizes.target_size)
+    assert free.stats["size"] == pytest.approx(factor * man.sizes.target_size)
     assert mesh_folder(folder, size=200.0).stats["size"] == 200.0
 
 
 def test_corner_aspect_of_a_structured_patch():
-    s = _structured.Strip(face=1, corners=[1, 2, 3, 4], long_sides=([1], [3]), height_sides=([2], [4]))
+    s = Patch(face=1, corners=(1, 2, 3, 4), long_sides=((1,), (3,)), height_sides=((2,), (4,)))
     length = {1: 1000.0, 2: 100.0, 3: 1000.0, 4: 100.0}
-    assert _structured._corner_aspect(s, {1: 10, 2: 1, 3: 10, 4: 1}, length) == pytest.approx(1.0)
-    assert _structured._corner_aspect(s, {1: 2, 2: 1, 3: 2, 4: 1}, length) == pytest.approx(5.0)
+    assert corner_aspect(s, {1: 10, 2: 1, 3: 10, 4: 1}, length) == pytest.approx(1.0)
+    assert corner_aspect(s, {1: 2, 2: 1, 3: 2, 4: 1}, length) == pytest.approx(5.0)
 
 
 def test_unstructured_faces_have_no_stretched_elements(repaired):
