@@ -73,27 +73,8 @@ def make_plan(manifest: Manifest, topology: Topology, settings: PlanSettings | N
     settled = settle_counts(manifest, candidates, divisions, natural, length, settings)
     structured = settled.structured
     vsize, n_narrow = vertex_sizes(manifest, topology, embedded, fsize, h, candidates, structured, length, settings)
-    for s in structured:
-        for side in s.sides:
-            for e in side:
-                settled.divisions[e] = settled.counts[e]
     algorithm = algorithm_classes(manifest, {s.face for s in structured}, settings)
 
-    strips = [f.index for f in manifest.faces if f.role == "web_strip"]
-    stats = {
-        "size": h,
-        "size_source": source,
-        "embedded_edges": sum(len(v) for v in embedded.edges.values()),
-        "embedded_vertices": sum(len(v) for v in embedded.vertices.values()),
-        "face_size_min": float(min(fsize.values())) if fsize else None,
-    }
-    if settled.dropped_why:
-        stats["structured_dropped_why"] = settled.dropped_why
-    stats["structured_dropped"] = sorted(settled.dropped)
-    stats["narrow_unstructured"] = n_narrow
-    stats["web_strips"] = len(strips)
-    stats["web_strips_structured"] = sum(1 for i in strips if algorithm[i] == "structured")
-    stats["faces_structured"] = len(structured)
     notes = list(embedded.notes)
     if settled.failed:
         notes.append(f"faces whose opposite sides could not be given equal node counts: {settled.failed}")
@@ -109,8 +90,29 @@ def make_plan(manifest: Manifest, topology: Topology, settings: PlanSettings | N
         algorithm=algorithm,
         order=[f.index for f in sorted(manifest.faces, key=lambda f: (f.order, f.index))],
         notes=notes,
-        stats=stats,
+        stats=plan_stats(manifest, h, source, embedded, fsize, settled, n_narrow, algorithm),
     )
+
+
+def plan_stats(manifest: Manifest, h: float, source: str, embedded: "Embedded", fsize: dict[int, float],
+               settled: "Settled", n_narrow: int, algorithm: dict[int, str]) -> dict:
+    """The plan's figures for the report (keys in the order the report has always had)."""
+    strips = [f.index for f in manifest.faces if f.role == "web_strip"]
+    stats = {
+        "size": h,
+        "size_source": source,
+        "embedded_edges": sum(len(v) for v in embedded.edges.values()),
+        "embedded_vertices": sum(len(v) for v in embedded.vertices.values()),
+        "face_size_min": float(min(fsize.values())) if fsize else None,
+    }
+    if settled.dropped_why:
+        stats["structured_dropped_why"] = settled.dropped_why
+    stats["structured_dropped"] = sorted(settled.dropped)
+    stats["narrow_unstructured"] = n_narrow
+    stats["web_strips"] = len(strips)
+    stats["web_strips_structured"] = sum(1 for i in strips if algorithm[i] == "structured")
+    stats["faces_structured"] = sum(1 for a in algorithm.values() if a == "structured")
+    return stats
 
 
 def embedded_entities(manifest: Manifest, topology: Topology) -> Embedded:
@@ -186,8 +188,8 @@ class Settled:
     structured: list[Patch]
     counts: dict[int, int]
     divisions: dict[int, int]
-    """The manifest's divisions, as the solver left them (contradicting fixed counts
-    on one class take the largest)."""
+    """The exact divisions: the manifest's, as the solver left them (contradicting
+    fixed counts on one class take the largest), and the structured faces' sides."""
     dropped: list[int]
     dropped_why: dict[int, str]
     failed: list[int]
@@ -201,7 +203,6 @@ def settle_counts(manifest: Manifest, candidates: list[Patch], divisions: dict[i
     fixed = dict(divisions)
     dropped: list[int] = []
     why: dict[int, str] = {}
-    solution = None
     for _ in range(MAX_DROP_ROUNDS):
         problem = CountProblem(
             patches=patches, fixed=fixed, natural=natural, length=length,
@@ -210,6 +211,7 @@ def settle_counts(manifest: Manifest, candidates: list[Patch], divisions: dict[i
             aspect_faces=frozenset(s.face for s in patches if manifest.face(s.face).role != "web_strip"),
         )
         solution = solve_counts(problem)
+        # a class with contradicting fixed counts took the largest: the next round starts from it
         fixed.update({e: n for e, n in solution.counts.items() if e in fixed})
         solved = patches
         if not solution.culprits:
@@ -220,11 +222,13 @@ def settle_counts(manifest: Manifest, candidates: list[Patch], divisions: dict[i
         why.update(dict(drop))
         gone = {face for face, _ in drop}
         patches = [s for s in patches if s.face not in gone]
-    ok = solution.ok if solution else {}
-    structured = [s for s in solved if ok[s.face]] if solution else []
-    failed = sorted(s.face for s in solved if not ok[s.face]) if solution else []
-    counts = solution.counts if solution else {}
-    return Settled(structured, counts, fixed, dropped, why, failed)
+    ok, counts = solution.ok, solution.counts
+    given_up = {face for face, _ in solution.culprits}  # only when the rounds ran out
+    structured = [s for s in solved if ok[s.face] and s.face not in given_up]
+    failed = sorted(s.face for s in solved if not ok[s.face])
+    divisions_out = dict(fixed)
+    divisions_out.update({e: counts[e] for s in structured for side in s.sides for e in side})
+    return Settled(structured, counts, divisions_out, dropped, why, failed)
 
 
 def vertex_sizes(manifest: Manifest, topology: Topology, embedded: Embedded, fsize: dict[int, float], h: float,
