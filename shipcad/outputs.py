@@ -233,10 +233,15 @@ def _sync_folder(folder: Path) -> None:
 @contextmanager
 def writing(name: str, folder: Path | None = None):
     """Name the file in an OS error raised while writing it (disk full, ...)."""
+    from mesher.export import WriteError
+
     try:
         yield
     except OutputError:
         raise
+    except WriteError as exc:
+        where = f"output {folder}" if folder is not None else None
+        raise OutputError(f"cannot write {name} ({exc.format}): {exc.reason}", where) from None
     except OSError as exc:
         where = f"output {folder}" if folder is not None else None
         raise OutputError(f"cannot write {name}: {exc.strerror or exc}", where) from None

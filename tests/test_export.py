@@ -592,3 +592,19 @@ def test_inp_solved_by_calculix(tmp_path, mesh):
     assert set(disp) == set(fixed) | {load}
     assert all(max(map(abs, v)) < 1e-12 for n, v in disp.items() if n != load)  # clamped
     assert disp[load][2] < -1e-3  # pushed down, by a visible amount
+
+
+def test_an_os_error_names_the_file_and_format(tmp_path, mesh):
+    from mesher.export import WriteError
+
+    with pytest.raises(WriteError) as info:
+        write(mesh, tmp_path / "no-such-folder" / "deck.bdf")
+    assert info.value.format == "bdf" and "deck.bdf" in str(info.value) and "cannot write bdf" in str(info.value)
+
+
+def test_every_writer_module_registers_itself():
+    from mesher import export
+
+    for mod in export._MODULES:
+        assert export.WRITERS[mod.FORMAT] is mod.write
+        assert all(export.SUFFIXES[s] == mod.FORMAT for s in mod.SUFFIXES)

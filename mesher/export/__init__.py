@@ -11,6 +11,10 @@ Formats (`WRITERS` key: module):
 - ``bdf``: Nastran bulk data deck (`bdf`);
 - ``inp``: Abaqus/CalculiX model definition without a step (`inp`).
 
+A writer module declares `FORMAT`, `SUFFIXES` and `write(mesh, path, ...)`; listing
+it in `_MODULES` registers it, and the mesh stage writes every registered format.
+An OS error while writing (disk full) is a `WriteError` naming the file and format.
+
 Common to all writers:
 - atomic: the file is written under a temporary name in the target's folder and
   renamed into place at the end; on an error nothing is left under the final
@@ -34,16 +38,22 @@ from ._common import atomic_path
 
 Writer = Callable[..., None]
 
-WRITERS: dict[str, Writer] = {
-    "msh": msh.write,
-    "vtu": vtu.write,
-    "bdf": bdf.write,
-    "inp": inp.write,
-}
 
-SUFFIXES: dict[str, str] = {
-    suffix: fmt for fmt, mod in (("msh", msh), ("vtu", vtu), ("bdf", bdf), ("inp", inp)) for suffix in mod.SUFFIXES
-}
+class WriteError(RuntimeError):
+    """A mesh file could not be written; the message names the file and the format."""
+
+    def __init__(self, path, fmt: str, reason: str):
+        self.path, self.format, self.reason = Path(path), fmt, reason
+        super().__init__(f"{Path(path).name}: cannot write {fmt}: {reason}")
+
+
+_MODULES = (msh, vtu, bdf, inp)
+"""The writers; each module declares its FORMAT, SUFFIXES and write()."""
+
+WRITERS: dict[str, Writer] = {mod.FORMAT: mod.write for mod in _MODULES}
+"""Format name -> writer, in the order the mesh stage writes them."""
+
+SUFFIXES: dict[str, str] = {suffix: mod.FORMAT for mod in _MODULES for suffix in mod.SUFFIXES}
 """File suffix -> format name (``.nas`` is also Nastran)."""
 
 
@@ -69,8 +79,11 @@ def write(mesh: ShellMesh, path: str | os.PathLike, fmt: str | None = None, **op
     return the path. `options` go to the writer (e.g. ``beam_section`` for bdf and
     inp, ``binary``/``compression`` for vtu, ``skeleton`` for bdf)."""
     key = format_for(path, fmt)
-    WRITERS[key](mesh, path, **options)
+    try:
+        WRITERS[key](mesh, path, **options)
+    except OSError as exc:  # disk full, no permission: name the file and the format
+        raise WriteError(path, key, exc.strerror or str(exc)) from exc
     return Path(path)
 
 
-__all__ = ["WRITERS", "SUFFIXES", "atomic_path", "format_for", "write"]
+__all__ = ["SUFFIXES", "WRITERS", "WriteError", "atomic_path", "format_for", "write"]

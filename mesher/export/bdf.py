@@ -49,6 +49,7 @@ from ._common import (
     shell_thickness,
 )
 
+FORMAT = "bdf"
 SUFFIXES = (".bdf", ".nas")
 
 MAX_ID = 99_999_999

@@ -47,6 +47,7 @@ from ._common import (
     shell_thickness,
 )
 
+FORMAT = "inp"
 SUFFIXES = (".inp",)
 
 PER_LINE = 16

@@ -33,6 +33,7 @@ import numpy as np
 from ..mesh import ShellMesh
 from ._common import KIND_DIM, atomic_open, check, collect, int_array, real
 
+FORMAT = "msh"
 SUFFIXES = (".msh",)
 
 QUAD, TRIA, LINE, POINT = 3, 2, 1, 15

@@ -30,6 +30,7 @@ import numpy as np
 from ..mesh import ShellMesh
 from ._common import atomic_path, check, int_array, line_edge_arrays, shell_thickness
 
+FORMAT = "vtu"
 SUFFIXES = (".vtu",)
 
 KIND_CODE = {"plate": 0, "rod": 1, "line": 2}
