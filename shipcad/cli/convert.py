@@ -6,10 +6,6 @@ from pathlib import Path
 from ..errors import InputError
 from .common import add_common, print_json
 
-FORMATS = {".json": "json", ".yaml": "yaml", ".yml": "yaml"}
-"""Output suffix -> format."""
-
-
 def add(sub) -> None:
     p = sub.add_parser("convert", help="write an input (legacy or native) in the native schema")
     p.add_argument("input")
@@ -20,14 +16,15 @@ def add(sub) -> None:
 
 
 def run(args) -> int:
-    from ..outputs import write_json, write_text, writing
-    from ..readers import native, read
+    from ..outputs import write_text, writing
+    from ..readers import DUMPERS, native, read
 
     out = Path(args.output)
-    fmt = FORMATS.get(out.suffix.lower())
-    if fmt is None:
-        raise InputError(f"cannot tell the format from the suffix '{out.suffix}'; use .json, .yaml or .yml",
+    dump = DUMPERS.get(out.suffix.lower())
+    if dump is None:
+        raise InputError(f"cannot tell the format from the suffix '{out.suffix}'; use {', '.join(DUMPERS)}",
                          f"output {out}")
+    fmt = out.suffix.lower().lstrip(".").replace("yml", "yaml")
     if out.is_dir():
         raise InputError("is a folder; give a file name", f"output {out}")
     if out.exists() and Path(args.input).exists() and out.resolve() == Path(args.input).resolve():
@@ -39,12 +36,7 @@ def run(args) -> int:
     model = read(args.input)
     data = native.to_dict(model)
     with writing(out.name, out.parent):
-        if fmt == "yaml":
-            import yaml
-
-            write_text(out, yaml.safe_dump(data, sort_keys=False, allow_unicode=True))
-        else:
-            write_json(out, data)
+        write_text(out, dump(data))
     if args.json:
         print_json({"input": str(args.input), "output": str(out), "format": fmt, "plates": len(model.plates)})
     else:

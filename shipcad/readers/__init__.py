@@ -1,4 +1,12 @@
-"""Readers: a registry of input formats, detected from the content."""
+"""Readers: a registry of input formats, detected from the content, and of the
+document syntaxes they come in, chosen by the file's suffix.
+
+- `PARSERS`: suffix -> parser of the text (JSON, YAML); `SUFFIXES` what a folder of
+  models is searched for. Any other suffix is read as JSON.
+- `READERS`: format name -> (looks like it?, reader): our own schema, the legacy
+  pyREMAKEmsh dictionary.
+- `DUMPERS`: suffix -> writer of a document in that syntax (`convert`).
+"""
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,6 +16,24 @@ from ..errors import InputError
 from ..model import Model
 from . import legacy, native
 from ._document import parse_json, parse_yaml
+
+PARSERS: dict[str, Callable[[str], object]] = {".json": parse_json, ".yaml": parse_yaml, ".yml": parse_yaml}
+SUFFIXES = tuple(PARSERS)
+
+
+def _dump_json(data) -> str:
+    import json
+
+    return json.dumps(data, indent=1, sort_keys=False) + "\n"
+
+
+def _dump_yaml(data) -> str:
+    import yaml
+
+    return yaml.safe_dump(data, sort_keys=False, allow_unicode=True)
+
+
+DUMPERS: dict[str, Callable[[object], str]] = {".json": _dump_json, ".yaml": _dump_yaml, ".yml": _dump_yaml}
 
 READERS: dict[str, tuple[Callable[[object], bool], Callable[..., Model]]] = {
     "shipcad": (native.looks_native, native.from_dict),
@@ -26,10 +52,9 @@ def load_document(path: str | Path) -> object:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read: {exc}", str(path)) from None
+    parse = PARSERS.get(path.suffix.lower(), parse_json)
     try:
-        if path.suffix.lower() in (".yaml", ".yml"):
-            return parse_yaml(text)
-        return parse_json(text)
+        return parse(text)
     except InputError as exc:
         raise InputError(str(exc), str(path)) from None
 
