@@ -22,6 +22,7 @@ Roles:
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -192,13 +193,89 @@ def from_dict(data: dict) -> Manifest:
             geometry=data.get("geometry", "geometry.brep"),
             model=data.get("model", "model"),
         )
-    except (KeyError, TypeError) as exc:
+    except (KeyError, TypeError, ValueError, OverflowError) as exc:
         raise ManifestError(f"manifest entry is malformed: {exc}") from None
     for kind, items in (("face", faces), ("edge", edges), ("vertex", vertices)):
         for position, item in enumerate(items, start=1):
             if item.index != position:
                 raise ManifestError(f"{kind} {item.index} is listed at position {position}")
+    check_values(manifest)
     return manifest
+
+
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _point(value) -> bool:
+    return isinstance(value, (list, tuple)) and len(value) == 3 and all(_number(v) for v in value)
+
+
+def _count(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+
+
+def check_geometry_name(name) -> None:
+    """The geometry is the folder's own file: a plain file name, nothing that leads elsewhere."""
+    if not isinstance(name, str) or not name or name in (".", "..") or "/" in name or "\\" in name \
+            or "\0" in name or name != name.strip():
+        raise ManifestError(f"geometry {name!r} is not a plain file name in the manifest's folder")
+
+
+def check_values(manifest: Manifest) -> None:
+    """Every value a mesher relies on is of its kind and in range; the first that is not is named."""
+    check_geometry_name(manifest.geometry)
+    if not _number(manifest.tolerance) or manifest.tolerance < 0:
+        raise ManifestError(f"tolerance {manifest.tolerance!r} must be a finite number >= 0")
+    sizes = manifest.sizes
+    for name in ("target_size", "min_size", "max_size"):
+        value = getattr(sizes, name)
+        if not _number(value) or value <= 0:
+            raise ManifestError(f"sizes: {name} {value!r} must be a positive finite number")
+    if not _count(sizes.elements_across_web):
+        raise ManifestError(f"sizes: elements_across_web {sizes.elements_across_web!r} must be a whole number >= 1")
+    n_edges, n_vertices = len(manifest.edges), len(manifest.vertices)
+    for f in manifest.faces:
+        for name in ("thickness", "target_size"):
+            value = getattr(f, name)
+            if not _number(value) or value <= 0:
+                raise ManifestError(f"face {f.index}: {name} {value!r} must be a positive finite number")
+        if not _number(f.area) or f.area < 0:
+            raise ManifestError(f"face {f.index}: area {f.area!r} must be a finite number >= 0")
+        if not _point(f.centroid):
+            raise ManifestError(f"face {f.index}: centroid {f.centroid!r} must be 3 finite numbers")
+        if f.role not in FACE_ROLES:
+            raise ManifestError(f"face {f.index}: role {f.role!r} is not one of {', '.join(FACE_ROLES)}")
+        _check_sources(f"face {f.index}", f.sources)
+        for name, refs, limit in (("embedded_edges", f.embedded_edges, n_edges),
+                                  ("embedded_vertices", f.embedded_vertices, n_vertices)):
+            for ref in refs:
+                if not _count(ref) or ref > limit:
+                    raise ManifestError(f"face {f.index}: {name} names {ref!r}, which is not an index 1..{limit}")
+    for e in manifest.edges:
+        if not _number(e.length) or e.length < 0:
+            raise ManifestError(f"edge {e.index}: length {e.length!r} must be a finite number >= 0")
+        if not _point(e.midpoint):
+            raise ManifestError(f"edge {e.index}: midpoint {e.midpoint!r} must be 3 finite numbers")
+        if e.divisions is not None and not _count(e.divisions):
+            raise ManifestError(f"edge {e.index}: divisions {e.divisions!r} must be a whole number >= 1")
+        for role in e.roles:
+            if role not in EDGE_ROLES:
+                raise ManifestError(f"edge {e.index}: role {role!r} is not one of {', '.join(EDGE_ROLES)}")
+        _check_sources(f"edge {e.index}", e.sources)
+    for v in manifest.vertices:
+        if not _point(v.xyz):
+            raise ManifestError(f"vertex {v.index}: xyz {v.xyz!r} must be 3 finite numbers")
+        for role in v.roles:
+            if role not in VERTEX_ROLES:
+                raise ManifestError(f"vertex {v.index}: role {role!r} is not one of {', '.join(VERTEX_ROLES)}")
+        _check_sources(f"vertex {v.index}", v.sources)
+
+
+def _check_sources(where: str, sources: list[Source]) -> None:
+    for s in sources:
+        if s.kind not in SOURCE_KINDS:
+            raise ManifestError(f"{where}: source kind {s.kind!r} is not one of {', '.join(SOURCE_KINDS)}")
 
 
 def read(path: str | Path) -> Manifest:

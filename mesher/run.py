@@ -4,7 +4,21 @@ from __future__ import annotations
 from pathlib import Path
 
 from . import manifest as _manifest
-from .backends import DEFAULT_BACKEND, MeshingError, MeshOptions, MeshResult, Progress, get_backend
+from .backends import DEFAULT_BACKEND, BrepError, MeshingError, MeshOptions, MeshResult, Progress
+from .isolated import DEFAULT_MEMORY_LIMIT_MB, check_backend_name, mesh_checked, mesh_isolated
+
+
+def folder_geometry(folder: Path, man: _manifest.Manifest) -> Path:
+    """The folder's own BREP file the manifest names (never a file elsewhere)."""
+    _manifest.check_geometry_name(man.geometry)
+    brep = folder / man.geometry
+    try:
+        inside = brep.resolve().parent == folder.resolve()
+    except (OSError, RuntimeError):  # a symlink loop
+        inside = False
+    if not inside:
+        raise _manifest.ManifestError(f"geometry {man.geometry!r} leads outside the folder {folder}")
+    return brep
 
 
 def mesh_folder(
@@ -15,20 +29,36 @@ def mesh_folder(
     progress: Progress | None = None,
     threads: int = 1,
     extra: dict | None = None,
+    *,
+    isolated: bool = True,
+    timeout: float | None = None,
+    memory_limit_mb: int | None = DEFAULT_MEMORY_LIMIT_MB,
 ) -> MeshResult:
     """Mesh ``folder/geometry.brep`` described by ``folder/manifest.json``
-    (or a BREP path and its manifest). Raises `ManifestError` / `MeshingError`
-    with a one-line message."""
+    (or a BREP path and its manifest). The BREP is checked first: complete, valid, and
+    the one the manifest describes.
+
+    ``isolated`` (default): the check and the meshing run in a child process
+    (`mesher.isolated`), stopped after ``timeout`` seconds (None: no limit) and capped
+    at ``memory_limit_mb`` of address space (None or 0: no cap); otherwise in this
+    process, without either limit.
+
+    Raises `ManifestError` (the manifest), `BadInputError` (the BREP, or the BREP and
+    manifest disagree) or another `MeshingError` (the meshing failed, crashed, ran out
+    of time or memory), all with a one-line message."""
     p = Path(folder_or_brep)
     if p.is_dir():
         man_path = Path(manifest_path) if manifest_path else p / "manifest.json"
         man = _manifest.read(man_path)
-        brep = p / man.geometry
+        brep = folder_geometry(p, man)
     else:
         man_path = Path(manifest_path) if manifest_path else p.parent / "manifest.json"
         man = _manifest.read(man_path)
         brep = p
     if not brep.is_file():
-        raise MeshingError(f"{brep}: no such BREP file")
-    fn = get_backend(backend)
-    return fn(brep, man, MeshOptions(size=size, threads=threads, progress=progress, extra=dict(extra or {})))
+        raise BrepError(f"{brep}: no such BREP file")
+    check_backend_name(backend)
+    options = MeshOptions(size=size, threads=threads, progress=progress, extra=dict(extra or {}))
+    if not isolated:
+        return mesh_checked(brep, man, backend, options)
+    return mesh_isolated(brep, man, backend, options, timeout=timeout, memory_limit_mb=memory_limit_mb)

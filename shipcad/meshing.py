@@ -16,7 +16,7 @@ import numpy as np
 
 from mesher import export
 from mesher import manifest as manifest_io
-from mesher.backends import DEFAULT_BACKEND, MeshingError
+from mesher.backends import DEFAULT_BACKEND, BadInputError, MeshingError
 from mesher.fullquad import full_quad
 from mesher.mesh import ShellMesh
 from mesher.run import mesh_folder
@@ -137,6 +137,8 @@ def mesh_stage(repaired_folder, out_folder, backend: str = DEFAULT_BACKEND, size
     try:
         result = mesh_folder(repaired_folder, backend=backend, size=size,
                              progress=(lambda stage, frac: progress(f"{stage} {100 * frac:.0f}%")) if progress else None)
+    except (BadInputError, manifest_io.ManifestError) as exc:  # the folder's files, not the mesher, are at fault
+        raise InputError(str(exc), str(repaired_folder)) from None
     except MeshingError as exc:
         raise GeometryError(f"{manifest.model}: meshing failed ({backend}): {exc}") from None
     timings["mesh"] = time.perf_counter() - t

@@ -32,6 +32,32 @@ class EntityMatchError(MeshingError):
     """The BREP's entities cannot be matched to the manifest's."""
 
 
+class BadInputError(MeshingError):
+    """The files given to the mesher are not valid input (the caller's fault, not the
+    mesher's): a BREP that is unreadable, truncated or invalid, or that its manifest
+    does not describe."""
+
+
+class BrepError(BadInputError):
+    """The BREP is unreadable, truncated or not a valid shape."""
+
+
+class GeometryMismatchError(BadInputError):
+    """The manifest does not describe the BREP (counts, positions, areas, sources)."""
+
+
+class MeshTimeoutError(MeshingError):
+    """The meshing took longer than its time limit and was stopped."""
+
+
+class MeshMemoryError(MeshingError):
+    """The meshing ran out of memory (its cap, or the machine's) and was stopped."""
+
+
+class MesherCrashError(MeshingError):
+    """The mesher's process died (a signal in the native library)."""
+
+
 @dataclass
 class MeshOptions:
     size: float | None = None
@@ -86,7 +112,13 @@ __all__ = [
     "BACKENDS",
     "DEFAULT_BACKEND",
     "Backend",
+    "BadInputError",
+    "BrepError",
     "EntityMatchError",
+    "GeometryMismatchError",
+    "MeshMemoryError",
+    "MeshTimeoutError",
+    "MesherCrashError",
     "MeshOptions",
     "MeshResult",
     "MeshingError",

@@ -1,0 +1,195 @@
+"""Meshing in a child process, so that the native libraries cannot take the caller down.
+
+gmsh and OpenCASCADE run native code that may crash (a segmentation fault), loop
+forever (some truncated BREP files), exhaust the memory, or keep the process from
+running Python's signal handlers (once gmsh is initialised a SIGTERM kills the
+process by the signal itself). `mesh_isolated` therefore runs the BREP check and the
+backend in a fresh interpreter (`python -m mesher.worker`: never a fork of a process
+that has OCP or gmsh loaded, and nothing of the caller's main script re-run) and waits
+for it in a loop that signal handlers can interrupt:
+
+- the child checks the BREP against the manifest (`geometry_check`), meshes, and
+  sends the `MeshResult` back through a pipe (pickled: the same arrays, byte for byte);
+  its progress reaches the caller's `progress` callback;
+- the job (BREP path, manifest, options) goes to the child's stdin, pickled;
+- the child's stdout (fd 1) goes to /dev/null: OpenCASCADE and gmsh print there, and
+  stdout is the caller's, for results;
+- a watchdog stops the child after `timeout` seconds (and after `CHECK_TIMEOUT` s of
+  reading a BREP, which should take a second), and `memory_limit_mb` caps its address
+  space (RLIMIT_AS);
+- a child that dies by a signal, runs out of memory or out of time gives a
+  `MesherCrashError` / `MeshMemoryError` / `MeshTimeoutError` with a one-line message;
+- whatever ends the wait (an exception in the child or the caller, KeyboardInterrupt,
+  a SIGTERM handler's exception) the child is killed and reaped before it propagates.
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import time
+from multiprocessing.connection import Connection
+from pathlib import Path
+
+from .backends import (
+    BACKENDS,
+    MesherCrashError,
+    MeshingError,
+    MeshMemoryError,
+    MeshOptions,
+    MeshResult,
+    MeshTimeoutError,
+)
+from .manifest import Manifest
+from .worker import EXIT_OUT_OF_MEMORY
+
+DEFAULT_MEMORY_LIMIT_MB = 20_000
+"""The child's address-space cap: what a 24 GB machine can give one mesher and live."""
+CHECK_TIMEOUT = 300.0
+"""Seconds the child may spend reading and checking the BREP (a 2 MB BREP takes 2 s)."""
+POLL = 0.1
+
+
+def resolve_backend(name: str):
+    """A registered backend, or "package.module:function" (imported in the child)."""
+    if name in BACKENDS:
+        return BACKENDS[name]
+    module, _, function = name.partition(":")
+    if module and function:
+        try:
+            return getattr(importlib.import_module(module), function)
+        except (ImportError, AttributeError) as exc:
+            raise MeshingError(f"backend {name!r} cannot be loaded: {exc}") from None
+    raise MeshingError(f"unknown backend {name!r} (known: {', '.join(sorted(BACKENDS))})")
+
+
+def check_backend_name(name: str) -> None:
+    """Refuse an unknown backend before starting a process for it."""
+    module, _, function = name.partition(":")
+    if name not in BACKENDS and not (module and function):
+        raise MeshingError(f"unknown backend {name!r} (known: {', '.join(sorted(BACKENDS))})")
+
+
+def mesh_checked(brep: Path, manifest: Manifest, backend: str, options: MeshOptions) -> MeshResult:
+    """Check the BREP against its manifest, then mesh it (in whichever process calls this)."""
+    from .geometry_check import check_brep
+
+    check_brep(brep, manifest)
+    return resolve_backend(backend)(brep, manifest, options)
+
+
+# --- the parent --------------------------------------------------------------------------
+
+def _vm_peak_kb(pid: int) -> int:
+    try:
+        with open(f"/proc/{pid}/status", "rb") as status:
+            for line in status:
+                if line.startswith(b"VmPeak:"):
+                    return int(line.split()[1])
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0
+
+
+def _signal_name(number: int) -> str:
+    try:
+        return signal.Signals(number).name
+    except ValueError:
+        return f"signal {number}"
+
+
+def mesh_isolated(brep: Path, manifest: Manifest, backend: str, options: MeshOptions,
+                  timeout: float | None = None, memory_limit_mb: int | None = DEFAULT_MEMORY_LIMIT_MB) -> MeshResult:
+    """`mesh_checked` in a child process under a watchdog (see the module's docstring)."""
+    check_backend_name(backend)
+    if timeout is not None and not timeout > 0:
+        raise ValueError(f"timeout {timeout!r} must be positive (or None)")
+    job = {
+        "brep": str(brep), "manifest": manifest, "backend": backend, "memory_limit_mb": memory_limit_mb,
+        "options": MeshOptions(size=options.size, threads=options.threads, extra=dict(options.extra)),
+        "progress": options.progress is not None, "sys_path": list(sys.path),
+    }
+    payload = pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL)
+    read_fd, write_fd = os.pipe()
+    receiver = Connection(read_fd, writable=False)
+    process = None
+    outcome, code, peak_kb = None, None, 0
+    try:
+        try:
+            process = subprocess.Popen([sys.executable, "-m", "mesher.worker", str(write_fd)],
+                                       stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, pass_fds=(write_fd,),
+                                       env=_child_environment(), close_fds=True)
+        finally:
+            os.close(write_fd)
+        try:
+            process.stdin.write(payload)
+            process.stdin.close()
+        except BrokenPipeError:  # the child died at once: its exit code says why
+            pass
+        outcome, peak_kb = _wait(process, receiver, brep, options, timeout)
+        code = process.wait()
+    finally:
+        if process is not None and process.poll() is None:
+            process.kill()
+            process.wait()
+        receiver.close()
+    if outcome is not None:
+        if outcome[0] == "error":
+            raise outcome[1]
+        return outcome[1]
+    raise _death(code, backend, brep, memory_limit_mb, peak_kb)
+
+
+def _child_environment() -> dict:
+    """This process's environment, with this very `mesher` package first on the path."""
+    env = dict(os.environ)
+    here = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = os.pathsep.join([here] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    return env
+
+
+def _wait(process, receiver: Connection, brep: Path, options: MeshOptions, timeout):
+    """The child's messages until its result or error, or its end; the watchdog meanwhile."""
+    started = time.monotonic()
+    phase, phase_started, peak_kb = "start", started, 0
+    while True:
+        if receiver.poll(POLL):
+            try:
+                message = receiver.recv()
+            except EOFError:  # the child is gone without a word
+                return None, peak_kb
+            kind = message[0]
+            if kind == "progress" and options.progress is not None:
+                options.progress(message[1], message[2])
+            elif kind == "phase":
+                phase, phase_started = message[1], time.monotonic()
+            elif kind in ("result", "error"):
+                return message, peak_kb
+        elif process.poll() is not None:
+            return None, peak_kb
+        now = time.monotonic()
+        if timeout is not None and now - started > timeout:
+            raise MeshTimeoutError(f"meshing exceeded {timeout:g} s and was stopped")
+        if phase == "check" and now - phase_started > CHECK_TIMEOUT:
+            raise MeshTimeoutError(f"reading {brep.name} took more than {CHECK_TIMEOUT:g} s and was stopped "
+                                   f"(a damaged BREP?)")
+        peak_kb = max(peak_kb, _vm_peak_kb(process.pid))
+
+
+def _death(code: int | None, backend: str, brep: Path, memory_limit_mb, peak_kb: int) -> MeshingError:
+    """Why a child ended without a result, in one line."""
+    near_cap = bool(memory_limit_mb) and peak_kb >= 0.9 * int(memory_limit_mb) * 1024
+    if code == EXIT_OUT_OF_MEMORY or (code is not None and code < 0 and near_cap):
+        cap = f" (limit {int(memory_limit_mb)} MB)" if memory_limit_mb else ""
+        return MeshMemoryError(f"{backend}: meshing ran out of memory{cap} on {brep.name} and was stopped")
+    if code is not None and code < 0:
+        name = _signal_name(-code)
+        if -code == signal.SIGKILL:
+            return MesherCrashError(f"{backend}: the mesher was killed (SIGKILL) on {brep.name}, "
+                                    f"perhaps by the system running out of memory")
+        return MesherCrashError(f"{backend}: the mesher crashed ({name}) on {brep.name}")
+    return MesherCrashError(f"{backend}: the mesher process ended (exit code {code}) without a result "
+                            f"on {brep.name}")

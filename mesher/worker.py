@@ -1,0 +1,106 @@
+"""The meshing child process: ``python -m mesher.worker FD`` (started by `mesher.isolated`).
+
+Reads its job (pickled) from stdin, checks the BREP against the manifest, meshes, and
+sends ``("progress", stage, fraction)``, ``("phase", name)`` and finally
+``("result", MeshResult)`` or ``("error", exception)`` through the pipe FD. Its stdout
+is /dev/null (the parent's doing): OpenCASCADE and gmsh print there.
+"""
+from __future__ import annotations
+
+import os
+import pickle
+import signal
+import sys
+from multiprocessing.connection import Connection
+from pathlib import Path
+
+EXIT_OUT_OF_MEMORY = 86
+"""The exit code when an allocation failed (sending a message might fail too)."""
+
+
+def _die_with_parent() -> None:
+    """Linux: the kernel kills this process when its parent dies, however it dies."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def _cap_memory(limit_mb) -> None:
+    if not limit_mb:
+        return
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - not POSIX
+        return
+    limit = int(limit_mb) * 1024 * 1024
+    _, hard = resource.getrlimit(resource.RLIMIT_AS)
+    if hard != resource.RLIM_INFINITY:
+        limit = min(limit, hard)
+    resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
+
+
+def _out_of_memory(exc: BaseException) -> bool:
+    if isinstance(exc, MemoryError):
+        return True
+    text = f"{type(exc).__name__} {exc}"
+    return any(word in text for word in ("bad_alloc", "OutOfMemory", "out of memory", "Cannot allocate memory"))
+
+
+def _portable(exc: BaseException) -> BaseException:
+    """The exception as the parent should see it: ours as they are, anything else
+    (gmsh's plain Exception, OCCT's Standard_Failure) as a one-line MeshingError."""
+    from .backends import MeshingError
+    from .manifest import ManifestError
+
+    if isinstance(exc, (MeshingError, ManifestError)):
+        return exc
+    return MeshingError(f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+
+
+def run(conn: Connection, job: dict) -> None:
+    from .isolated import resolve_backend
+
+    import gmsh  # noqa: F401  (mapped before the cap: loading the libraries is not meshing)
+    import OCP.BRepTools  # noqa: F401
+
+    from .geometry_check import check_brep
+
+    _cap_memory(job["memory_limit_mb"])
+    options = job["options"]
+    if job["progress"]:
+        options.progress = lambda stage, fraction: conn.send(("progress", stage, fraction))
+    brep = Path(job["brep"])
+    conn.send(("phase", "check"))
+    check_brep(brep, job["manifest"])
+    conn.send(("phase", "mesh"))
+    result = resolve_backend(job["backend"])(brep, job["manifest"], options)
+    conn.send(("result", result))
+
+
+def main(argv: list[str]) -> int:
+    _die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides, and kills this process
+    conn = Connection(int(argv[0]), readable=False)
+    try:
+        job = pickle.loads(sys.stdin.buffer.read())
+        sys.path[:] = job["sys_path"]
+        run(conn, job)
+    except BaseException as exc:  # noqa: BLE001 - everything goes to the parent
+        if _out_of_memory(exc):
+            os._exit(EXIT_OUT_OF_MEMORY)
+        try:
+            conn.send(("error", _portable(exc)))
+        except BaseException:  # noqa: BLE001
+            os._exit(1)
+    finally:
+        conn.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
