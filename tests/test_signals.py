@@ -102,3 +102,53 @@ def test_a_signal_while_writing_leaves_only_complete_files(tmp_path, sig):
     assert code == EXIT[sig], (code, err)
     assert "Traceback" not in err, err
     _check_folder(out)
+
+
+# --- while meshing: the mesher runs in a child process, so the CLI's handler still runs --------
+
+@pytest.fixture(scope="module")
+def repaired_grid(tmp_path_factory) -> Path:
+    """A repaired 4 x 4 grid (635 faces): meshing takes several seconds."""
+    from shipcad.api import repair_file
+
+    folder = tmp_path_factory.mktemp("grid-repaired")
+    repair_file(ROOT / "fixtures" / "grid_4x4.json", folder, force=True)
+    return folder
+
+
+def _children_of(pid: int) -> list[int]:
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                fields = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if fields[1] == str(pid):
+                out.append(int(entry))
+    return out
+
+
+@pytest.mark.parametrize("command", ["mesh", "run"])
+def test_sigterm_while_meshing_exits_143_and_leaves_nothing(tmp_path, repaired_grid, command):
+    out = tmp_path / "out"
+    source = repaired_grid if command == "mesh" else ROOT / "fixtures" / "grid_4x4.json"
+    proc = subprocess.Popen([sys.executable, "-m", "shipcad", command, str(source), "-o", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    seen = []
+    for line in proc.stderr:  # progress lines: wait until the 2D meshing runs in the child
+        seen.append(line)
+        if "mesh 2D" in line:
+            break
+    assert proc.poll() is None, "".join(seen)
+    time.sleep(0.5)
+    mesher = _children_of(proc.pid)
+    assert mesher, "the meshing runs in no child process"
+    code, _, err = _interrupt(proc, signal.SIGTERM, timeout=60)
+    assert code == 143, (code, err)
+    assert err.strip().splitlines()[-1] == "terminated", err
+    assert "Traceback" not in err, err
+    assert not [p for p in mesher if Path(f"/proc/{p}").exists()], "the mesher outlived the command"
+    left = sorted(p.name for p in out.iterdir()) if out.exists() else []
+    assert not [n for n in left if n.startswith(".") or n.endswith(".tmp")], left
+    assert not [n for n in left if n.startswith("mesh")], left
