@@ -14,8 +14,8 @@ for it in a loop that signal handlers can interrupt:
 - the job (BREP path, manifest, options) goes to the child's stdin, pickled;
 - the child's stdout (fd 1) goes to /dev/null: OpenCASCADE and gmsh print there, and
   stdout is the caller's, for results;
-- a watchdog stops the child after `timeout` seconds (and after `CHECK_TIMEOUT` s of
-  reading a BREP, which should take a second), and `memory_limit_mb` caps its address
+- a watchdog stops the child after `timeout` seconds (and after `check_time_limit` s
+  of reading a BREP, which should take a second or two), and `memory_limit_mb` caps its address
   space (RLIMIT_AS);
 - a child that dies by a signal, runs out of memory or out of time gives a
   `MesherCrashError` / `MeshMemoryError` / `MeshTimeoutError` with a one-line message;
@@ -48,9 +48,19 @@ from .worker import EXIT_OUT_OF_MEMORY
 
 DEFAULT_MEMORY_LIMIT_MB = 20_000
 """The child's address-space cap: what a 24 GB machine can give one mesher and live."""
-CHECK_TIMEOUT = 300.0
-"""Seconds the child may spend reading and checking the BREP (a 2 MB BREP takes 2 s)."""
 POLL = 0.1
+EXIT_WAIT = 10.0
+"""Seconds a child that has sent its last message may take to end before it is killed."""
+
+
+def check_time_limit(brep: Path) -> float:
+    """Seconds the child may spend reading and checking the BREP: a 2 MB BREP takes 2 s,
+    so this is generous; a damaged BREP that makes OpenCASCADE loop stops here."""
+    try:
+        megabytes = brep.stat().st_size / 1e6
+    except OSError:
+        megabytes = 0.0
+    return 120.0 + 60.0 * megabytes
 
 
 def resolve_backend(name: str):
@@ -129,8 +139,11 @@ def mesh_isolated(brep: Path, manifest: Manifest, backend: str, options: MeshOpt
             process.stdin.close()
         except BrokenPipeError:  # the child died at once: its exit code says why
             pass
-        outcome, peak_kb = _wait(process, receiver, brep, options, timeout)
-        code = process.wait()
+        outcome, peak_kb = _wait(process, receiver, brep, options, timeout, check_time_limit(brep))
+        try:
+            code = process.wait(timeout=EXIT_WAIT)
+        except subprocess.TimeoutExpired:  # stuck on its way out: killed below
+            pass
     finally:
         if process is not None and process.poll() is None:
             process.kill()
@@ -151,7 +164,7 @@ def _child_environment() -> dict:
     return env
 
 
-def _wait(process, receiver: Connection, brep: Path, options: MeshOptions, timeout):
+def _wait(process, receiver: Connection, brep: Path, options: MeshOptions, timeout, check_limit: float):
     """The child's messages until its result or error, or its end; the watchdog meanwhile."""
     started = time.monotonic()
     phase, phase_started, peak_kb = "start", started, 0
@@ -173,8 +186,8 @@ def _wait(process, receiver: Connection, brep: Path, options: MeshOptions, timeo
         now = time.monotonic()
         if timeout is not None and now - started > timeout:
             raise MeshTimeoutError(f"meshing exceeded {timeout:g} s and was stopped")
-        if phase == "check" and now - phase_started > CHECK_TIMEOUT:
-            raise MeshTimeoutError(f"reading {brep.name} took more than {CHECK_TIMEOUT:g} s and was stopped "
+        if phase == "check" and now - phase_started > check_limit:
+            raise MeshTimeoutError(f"reading {brep.name} took more than {check_limit:.0f} s and was stopped "
                                    f"(a damaged BREP?)")
         peak_kb = max(peak_kb, _vm_peak_kb(process.pid))
 
