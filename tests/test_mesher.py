@@ -22,6 +22,12 @@ from mesher.run import mesh_folder  # noqa: E402
 FIXTURES = ROOT / "fixtures"
 
 
+def mesh_here(*args, **kwargs):
+    """`mesh_folder` in this process: these tests are about the mesh, and isolated meshing gives
+    the same bytes (tests/test_mesh_isolation.py) at the cost of a process start per call."""
+    return mesh_folder(*args, isolated=False, **kwargs)
+
+
 @pytest.fixture(scope="module")
 def repaired(tmp_path_factory):
     """fixture name -> repaired folder (geometry.brep + manifest.json)."""
@@ -42,7 +48,7 @@ def repaired(tmp_path_factory):
 @pytest.fixture(scope="module")
 def deck(repaired):
     folder = repaired("deck_panel")
-    return folder, manifest_mod.read(folder / "manifest.json"), mesh_folder(folder)
+    return folder, manifest_mod.read(folder / "manifest.json"), mesh_here(folder)
 
 
 def _face_boundary_nodes(mesh, face: int) -> tuple[np.ndarray, np.ndarray]:
@@ -188,7 +194,7 @@ def test_full_quad_is_all_quads_and_conforming(deck):
 
 def test_qqs_backend_runs(repaired):
     folder = repaired("warped_patch")
-    result = mesh_folder(folder, backend="gmsh-qqs")
+    result = mesh_here(folder, backend="gmsh-qqs")
     m = result.mesh
     assert result.backend == "gmsh-qqs" and len(m.quads) > 0
     c = metrics.check_conformity(m.nodes, m.quads, m.trias)
@@ -197,7 +203,7 @@ def test_qqs_backend_runs(repaired):
 
 def test_full_quad_recombination_falls_back(repaired):
     folder = repaired("warped_patch")
-    result = mesh_folder(folder, extra={"Mesh.RecombinationAlgorithm": 3, "transfinite": "none"})
+    result = mesh_here(folder, extra={"Mesh.RecombinationAlgorithm": 3, "transfinite": "none"})
     assert len(result.mesh.quads) > 0
     assert isinstance(result.messages, list)
 
@@ -232,12 +238,12 @@ def test_size_rule_caps_at_typical_plate_width(repaired):
     the typical plate width; the cap can be switched off."""
     folder = repaired("double_bottom")
     man = manifest_mod.read(folder / "manifest.json")
-    capped = mesh_folder(folder)
+    capped = mesh_here(folder)
     assert "capped" in capped.stats["size_source"]
     assert capped.stats["size"] < _sizes.SIZE_FACTOR * man.sizes.target_size
-    free = mesh_folder(folder, extra={"width_fraction": 0})
+    free = mesh_here(folder, extra={"width_fraction": 0})
     assert free.stats["size"] == pytest.approx(_sizes.SIZE_FACTOR * man.sizes.target_size)
-    assert mesh_folder(folder, size=200.0).stats["size"] == 200.0
+    assert mesh_here(folder, size=200.0).stats["size"] == 200.0
 
 
 def test_corner_aspect_of_a_structured_patch():
@@ -250,7 +256,7 @@ def test_corner_aspect_of_a_structured_patch():
 def test_unstructured_faces_have_no_stretched_elements(repaired):
     """Faces left unstructured on the warped fixture: every quad within the rules' limits."""
     folder = repaired("warped_patch")
-    m = mesh_folder(folder).mesh
+    m = mesh_here(folder).mesh
     q = metrics.quality_summary(m.nodes, m.quads, m.trias)
     assert q["n_folded"] == 0
     c = metrics.check_conformity(m.nodes, m.quads, m.trias)

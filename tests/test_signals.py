@@ -152,3 +152,30 @@ def test_sigterm_while_meshing_exits_143_and_leaves_nothing(tmp_path, repaired_g
     left = sorted(p.name for p in out.iterdir()) if out.exists() else []
     assert not [n for n in left if n.startswith(".") or n.endswith(".tmp")], left
     assert not [n for n in left if n.startswith("mesh")], left
+
+
+def test_sigterm_while_writing_the_mesh_leaves_only_complete_files(tmp_path, repaired_grid):
+    """Before, gmsh in the CLI's own process kept the handler from running: SIGTERM during the
+    export killed it outright (-15) and left .mesh-*.tmp files."""
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "shipcad", "mesh", str(repaired_grid), "-o", str(out),
+                             "--tau-min", "100"],  # the full-quad mesh too: more files to write
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and proc.poll() is None:
+        if out.exists() and any(out.iterdir()):
+            break
+        time.sleep(0.002)
+    if proc.poll() is not None:
+        pytest.skip("the mesh stage finished before the signal could be sent")
+    code, _, err = _interrupt(proc, signal.SIGTERM, timeout=60)
+    names = sorted(p.name for p in out.iterdir())
+    assert not [n for n in names if n.startswith(".") or n.endswith(".tmp")], names
+    final = {f"{stem}.{ext}" for stem in ("mesh", "mesh-fullquad") for ext in ("msh", "vtu", "bdf", "inp")}
+    assert set(names) <= final | {"report.json"}, names
+    if code in (0, 3):  # the last file was in place before the signal: a complete result
+        assert "report.json" in names
+        return
+    assert code == 143, (code, err)
+    assert err.strip().splitlines()[-1] == "terminated", err
+    assert "Traceback" not in err, err
