@@ -44,7 +44,7 @@ from .backends import (
     MeshTimeoutError,
 )
 from .manifest import Manifest
-from .worker import EXIT_OUT_OF_MEMORY
+from .worker import EXIT_OUT_OF_MEMORY, near_cap, vm_peak_kb
 
 DEFAULT_MEMORY_LIMIT_MB = 20_000
 """The child's address-space cap: what a 24 GB machine can give one mesher and live."""
@@ -92,17 +92,6 @@ def mesh_checked(brep: Path, manifest: Manifest, backend: str, options: MeshOpti
 
 
 # --- the parent --------------------------------------------------------------------------
-
-def _vm_peak_kb(pid: int) -> int:
-    try:
-        with open(f"/proc/{pid}/status", "rb") as status:
-            for line in status:
-                if line.startswith(b"VmPeak:"):
-                    return int(line.split()[1])
-    except (OSError, ValueError, IndexError):
-        pass
-    return 0
-
 
 def _signal_name(number: int) -> str:
     try:
@@ -189,17 +178,18 @@ def _wait(process, receiver: Connection, brep: Path, options: MeshOptions, timeo
         if phase == "check" and now - phase_started > check_limit:
             raise MeshTimeoutError(f"reading {brep.name} took more than {check_limit:.0f} s and was stopped "
                                    f"(a damaged BREP?)")
-        peak_kb = max(peak_kb, _vm_peak_kb(process.pid))
+        peak_kb = max(peak_kb, vm_peak_kb(process.pid))
 
 
 def _death(code: int | None, backend: str, brep: Path, memory_limit_mb, peak_kb: int) -> MeshingError:
     """Why a child ended without a result, in one line."""
-    near_cap = bool(memory_limit_mb) and peak_kb >= 0.9 * int(memory_limit_mb) * 1024
-    if code == EXIT_OUT_OF_MEMORY or (code is not None and code < 0 and near_cap):
+    if code == EXIT_OUT_OF_MEMORY or (code is not None and code < 0 and near_cap(peak_kb, memory_limit_mb)):
         cap = f" (limit {int(memory_limit_mb)} MB)" if memory_limit_mb else ""
         return MeshMemoryError(f"{backend}: meshing ran out of memory{cap} on {brep.name} and was stopped")
     if code is not None and code < 0:
         name = _signal_name(-code)
+        if -code in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+            return MesherCrashError(f"{backend}: the mesher was stopped from outside ({name}) on {brep.name}")
         if -code == signal.SIGKILL:
             return MesherCrashError(f"{backend}: the mesher was killed (SIGKILL) on {brep.name}, "
                                     f"perhaps by the system running out of memory")

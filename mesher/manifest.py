@@ -244,6 +244,10 @@ def check_values(manifest: Manifest) -> None:
             raise ManifestError(f"face {f.index}: area {f.area!r} must be a finite number >= 0")
         if not _point(f.centroid):
             raise ManifestError(f"face {f.index}: centroid {f.centroid!r} must be 3 finite numbers")
+        if not isinstance(f.order, int) or isinstance(f.order, bool):
+            raise ManifestError(f"face {f.index}: order {f.order!r} must be a whole number")
+        if f.web is not None and not (isinstance(f.web.web, int) and _count(f.web.strip) and _count(f.web.of)):
+            raise ManifestError(f"face {f.index}: web {f.web!r} must name a web and a strip k of n (k, n >= 1)")
         if f.role not in FACE_ROLES:
             raise ManifestError(f"face {f.index}: role {f.role!r} is not one of {', '.join(FACE_ROLES)}")
         _check_sources(f"face {f.index}", f.sources)
@@ -257,6 +261,8 @@ def check_values(manifest: Manifest) -> None:
             raise ManifestError(f"edge {e.index}: length {e.length!r} must be a finite number >= 0")
         if not _point(e.midpoint):
             raise ManifestError(f"edge {e.index}: midpoint {e.midpoint!r} must be 3 finite numbers")
+        if e.rod is not None and (not isinstance(e.rod, int) or isinstance(e.rod, bool)):
+            raise ManifestError(f"edge {e.index}: rod {e.rod!r} must be a rod id (a whole number) or null")
         if e.divisions is not None and not _count(e.divisions):
             raise ManifestError(f"edge {e.index}: divisions {e.divisions!r} must be a whole number >= 1")
         for role in e.roles:
@@ -286,4 +292,6 @@ def read(path: str | Path) -> Manifest:
         raise ManifestError(f"{path}: no such manifest") from None
     except (OSError, ValueError) as exc:
         raise ManifestError(f"{path}: cannot read manifest: {exc}") from None
+    except RecursionError:
+        raise ManifestError(f"{path}: cannot read manifest: nested too deeply") from None
     return from_dict(data)

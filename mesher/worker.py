@@ -44,11 +44,31 @@ def _cap_memory(limit_mb) -> None:
     resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
 
 
-def _out_of_memory(exc: BaseException) -> bool:
+def vm_peak_kb(pid="self") -> int:
+    """The process's peak address space (Linux; 0 where unknown)."""
+    try:
+        with open(f"/proc/{pid}/status", "rb") as status:
+            for line in status:
+                if line.startswith(b"VmPeak:"):
+                    return int(line.split()[1])
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0
+
+
+def near_cap(peak_kb: int, limit_mb) -> bool:
+    return bool(limit_mb) and peak_kb >= 0.9 * int(limit_mb) * 1024
+
+
+def _out_of_memory(exc: BaseException, limit_mb) -> bool:
+    """An allocation failed: Python's MemoryError, OCCT's or C++'s by name, or any exception
+    at the cap (gmsh turns a failed allocation into a plain Exception with an empty message)."""
     if isinstance(exc, MemoryError):
         return True
     text = f"{type(exc).__name__} {exc}"
-    return any(word in text for word in ("bad_alloc", "OutOfMemory", "out of memory", "Cannot allocate memory"))
+    if any(word in text for word in ("bad_alloc", "OutOfMemory", "out of memory", "Cannot allocate memory")):
+        return True
+    return near_cap(vm_peak_kb(), limit_mb)
 
 
 def _portable(exc: BaseException) -> BaseException:
@@ -86,12 +106,13 @@ def main(argv: list[str]) -> int:
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides, and kills this process
     conn = Connection(int(argv[0]), readable=False)
+    job = {}
     try:
         job = pickle.loads(sys.stdin.buffer.read())
         sys.path[:] = job["sys_path"]
         run(conn, job)
     except BaseException as exc:  # noqa: BLE001 - everything goes to the parent
-        if _out_of_memory(exc):
+        if _out_of_memory(exc, job.get("memory_limit_mb")):
             os._exit(EXIT_OUT_OF_MEMORY)
         try:
             conn.send(("error", _portable(exc)))

@@ -35,3 +35,28 @@ def noisy(brep_path, manifest, options=None):
     from mesher.backends import MeshingError
 
     raise MeshingError("noisy backend: nothing to mesh")
+
+
+def hog_then_fail(brep_path, manifest, options=None):
+    """Takes address space until the cap refuses more, then fails as gmsh does: a plain
+    Exception with an empty message."""
+    blocks = []
+    try:
+        for _ in range(256):
+            blocks.append(mmap.mmap(-1, 256 * 1024 * 1024))
+    except OSError:
+        raise Exception("") from None
+    raise RuntimeError("no memory cap")
+
+
+def hog_then_crash(brep_path, manifest, options=None):
+    """Takes address space until the cap refuses more, holds it a moment, then dies by a
+    signal, as native code that cannot allocate may."""
+    blocks = []
+    try:
+        for _ in range(256):
+            blocks.append(mmap.mmap(-1, 256 * 1024 * 1024))
+    except OSError:
+        time.sleep(0.5)
+        ctypes.string_at(0)
+    raise RuntimeError("no memory cap")

@@ -199,12 +199,20 @@ def test_a_manifest_that_does_not_describe_its_brep_is_refused(copy_of, edit, wo
     ("target_size", math.inf, "face 4: target_size inf"),
     ("centroid", [1.0, 2.0], "face 4: centroid"),
     ("embedded_edges", [100000], "face 4: embedded_edges"),
-], ids=["negative", "zero", "nan", "text", "inf-size", "centroid", "embedded-edge"])
+    ("order", "first", "face 4: order"),
+], ids=["negative", "zero", "nan", "text", "inf-size", "centroid", "embedded-edge", "order"])
 def test_nonsense_manifest_values_are_refused_when_read(copy_of, field, value, words):
     folder = copy_of(lambda m: m["faces"][3].update({field: value}))
     with pytest.raises(manifest_mod.ManifestError) as exc:
         manifest_mod.read(folder / "manifest.json")
     assert words in str(exc.value)
+
+
+def test_a_deeply_nested_manifest_is_refused(tmp_path):
+    path = tmp_path / "manifest.json"
+    path.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(manifest_mod.ManifestError, match="manifest"):
+        manifest_mod.read(path)
 
 
 def test_the_cli_refuses_untrusted_files_with_exit_2(copy_of):
@@ -246,6 +254,12 @@ def test_runaway_memory_is_stopped_by_the_cap(deck):
     with pytest.raises(MeshMemoryError, match=r"ran out of memory \(limit 4000 MB\)"):
         mesh_folder(deck, backend="isolation_backends:hog_memory", memory_limit_mb=4000)
     assert not _children()
+
+
+@pytest.mark.parametrize("backend", ["hog_then_fail", "hog_then_crash"])
+def test_a_failure_at_the_memory_cap_is_reported_as_memory(deck, backend):
+    with pytest.raises(MeshMemoryError, match=r"ran out of memory \(limit 4000 MB\)"):
+        mesh_folder(deck, backend=f"isolation_backends:{backend}", memory_limit_mb=4000)
 
 
 def test_the_childs_stdout_never_reaches_ours(deck, capfd):
