@@ -105,7 +105,9 @@ def mesh_isolated(brep: Path, manifest: Manifest, backend: str, options: MeshOpt
     """`mesh_checked` in a child process under a watchdog (see the module's docstring)."""
     check_backend_name(backend)
     if timeout is not None and not timeout > 0:
-        raise ValueError(f"timeout {timeout!r} must be positive (or None)")
+        raise ValueError(f"timeout {timeout!r} must be positive (or None: no limit)")
+    if memory_limit_mb is not None and not memory_limit_mb >= 0:
+        raise ValueError(f"memory_limit_mb {memory_limit_mb!r} must be >= 0 (0 or None: no cap)")
     job = {
         "brep": str(brep), "manifest": manifest, "backend": backend, "memory_limit_mb": memory_limit_mb,
         "options": MeshOptions(size=options.size, threads=options.threads, extra=dict(options.extra)),
@@ -134,9 +136,14 @@ def mesh_isolated(brep: Path, manifest: Manifest, backend: str, options: MeshOpt
         except subprocess.TimeoutExpired:  # stuck on its way out: killed below
             pass
     finally:
-        if process is not None and process.poll() is None:
-            process.kill()
-            process.wait()
+        if process is not None:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+            try:
+                process.stdin.close()
+            except OSError:  # the child never read it all
+                pass
         receiver.close()
     if outcome is not None:
         if outcome[0] == "error":

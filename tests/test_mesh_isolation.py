@@ -291,3 +291,11 @@ def test_bad_input_errors_are_meshing_errors():
         assert issubclass(cls, MeshingError)
     assert issubclass(BrepError, BadInputError) and issubclass(GeometryMismatchError, BadInputError)
     assert not issubclass(MesherCrashError, BadInputError)
+
+
+@pytest.mark.parametrize("keyword, value", [("timeout", 0), ("timeout", -1), ("memory_limit_mb", -5),
+                                            ("timeout", math.nan)])
+def test_watchdog_settings_are_checked(deck, keyword, value):
+    with pytest.raises(ValueError, match=keyword):
+        mesh_folder(deck, **{keyword: value})
+    assert not _children()
