@@ -19,7 +19,7 @@ import numpy as np
 
 from . import checks, export
 from . import manifest as manifest_io
-from .backends import BACKENDS, DEFAULT_BACKEND, MeshingError
+from .backends import BACKENDS, DEFAULT_BACKEND, MeshingError, SettingsError
 from .budget import DEFAULT_MAX_ELEMENTS, estimate_elements, over_budget
 from .fullquad import full_quad
 from .mesh import ShellMesh
@@ -28,10 +28,6 @@ from .run import mesh_folder
 DEFAULT_TAU_MIN = 95.0
 MESH_FORMATS = tuple(export.WRITERS)
 REPORT_NAME = "report.json"
-
-
-class SettingsError(ValueError):
-    """A setting of the mesh stage is out of range; the message names it (bad input)."""
 
 
 class BudgetError(SettingsError):

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mesher import manifest as manifest_io
-from mesher.backends import MeshingError
+from mesher.backends import BadInputError, MeshingError
 from mesher.mesh import ShellMesh
 from mesher.stage import (
     DEFAULT_TAU_MIN,
@@ -84,7 +84,7 @@ def _mesh_into(repaired_folder: Path, manifest, out_folder: Path, settings, prog
                repair_report: dict | None) -> MeshStage:
     try:
         result = run_stage(repaired_folder, settings, progress=progress, manifest=manifest)
-    except SettingsError as exc:
+    except (BadInputError, manifest_io.ManifestError) as exc:  # the folder's files, not the mesher, are at fault
         raise InputError(str(exc), str(repaired_folder)) from None
     except MeshingError as exc:
         raise GeometryError(f"{manifest.model}: meshing failed ({settings.backend}): {exc}") from None

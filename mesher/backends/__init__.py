@@ -16,11 +16,17 @@ import `shipcad` (they read only the BREP and its manifest).
 from __future__ import annotations
 
 from ..engines.base import (
+    BadInputError,
     Backend,
+    BrepError,
     EntityMatchError,
+    GeometryMismatchError,
+    MesherCrashError,
     MeshingError,
+    MeshMemoryError,
     MeshOptions,
     MeshResult,
+    MeshTimeoutError,
     Progress,
     SettingsError,
 )
@@ -53,7 +59,13 @@ __all__ = [
     "BACKENDS",
     "DEFAULT_BACKEND",
     "Backend",
+    "BadInputError",
+    "BrepError",
     "EntityMatchError",
+    "GeometryMismatchError",
+    "MeshMemoryError",
+    "MeshTimeoutError",
+    "MesherCrashError",
     "MeshOptions",
     "MeshResult",
     "MeshingError",

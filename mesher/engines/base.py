@@ -21,8 +21,34 @@ class EntityMatchError(MeshingError):
     """The BREP's entities cannot be matched to the manifest's."""
 
 
-class SettingsError(MeshingError):
-    """A meshing setting is unknown or has a value of the wrong kind."""
+class BadInputError(MeshingError):
+    """What the mesher was given is not valid input (the caller's fault, not the
+    mesher's): a BREP that is unreadable, truncated or invalid, or that its manifest
+    does not describe; a setting that is unknown or out of range."""
+
+
+class SettingsError(BadInputError):
+    """A meshing setting is unknown, of the wrong kind or out of range."""
+
+
+class BrepError(BadInputError):
+    """The BREP is unreadable, truncated or not a valid shape."""
+
+
+class GeometryMismatchError(BadInputError):
+    """The manifest does not describe the BREP (counts, positions, areas, sources)."""
+
+
+class MeshTimeoutError(MeshingError):
+    """The meshing took longer than its time limit and was stopped."""
+
+
+class MeshMemoryError(MeshingError):
+    """The meshing ran out of memory (its cap, or the machine's) and was stopped."""
+
+
+class MesherCrashError(MeshingError):
+    """The mesher's process died (a signal in the native library)."""
 
 
 @dataclass
