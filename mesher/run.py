@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from . import manifest as _manifest
-from .backends import DEFAULT_BACKEND, BrepError, MeshOptions, MeshResult, Progress
+from .backends import DEFAULT_BACKEND, BrepError, MeshOptions, MeshResult, Progress, check_options
 from .isolated import DEFAULT_MEMORY_LIMIT_MB, check_backend_name, mesh_checked, mesh_isolated
 
 
@@ -55,10 +55,11 @@ def mesh_folder(
         man_path = Path(manifest_path) if manifest_path else p.parent / "manifest.json"
         man = _manifest.read(man_path)
         brep = p
-    if not brep.is_file():
-        raise BrepError(f"{brep}: no such BREP file")
     check_backend_name(backend)
     options = MeshOptions(size=size, threads=threads, progress=progress, extra=dict(extra or {}))
+    check_options(backend, options)
+    if not brep.is_file():
+        raise BrepError(f"{brep}: no such BREP file")
     if not isolated:
         return mesh_checked(brep, man, backend, options)
     return mesh_isolated(brep, man, backend, options, timeout=timeout, memory_limit_mb=memory_limit_mb)

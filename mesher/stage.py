@@ -39,6 +39,7 @@ class MeshSettings:
     """What the mesh stage is asked for; `check()` refuses nonsense before any work."""
 
     backend: str = DEFAULT_BACKEND
+    """A name in `mesher.backends.BACKENDS`, or "module:function" for a backend of one's own."""
     size: float | None = None
     """Global target element size, mm (None: the manifest's target and the size rule)."""
     tau_min: float = DEFAULT_TAU_MIN
@@ -47,7 +48,8 @@ class MeshSettings:
     """Refuse to mesh when the estimated element count is above this (None: no limit)."""
 
     def check(self) -> "MeshSettings":
-        if self.backend not in BACKENDS:
+        module, _, function = str(self.backend).partition(":")
+        if self.backend not in BACKENDS and not (module and function):  # a registered name, or module:function
             raise SettingsError(f"--backend {self.backend!r} is not one of {', '.join(sorted(BACKENDS))}")
         if self.size is not None and not (isinstance(self.size, (int, float)) and math.isfinite(self.size)
                                           and self.size > 0):

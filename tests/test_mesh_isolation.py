@@ -230,14 +230,14 @@ def test_the_cli_refuses_untrusted_files_with_exit_2(copy_of):
 
 def test_a_crash_in_the_mesher_is_named_and_is_an_internal_failure(deck, tmp_path):
     from shipcad.errors import GeometryError
-    from shipcad.meshing import mesh_stage
+    from shipcad.meshing import MeshSettings, mesh_stage
 
     stages = []
     with pytest.raises(MesherCrashError, match=r"crashed \(SIGSEGV\) on geometry.brep"):
         mesh_folder(deck, backend="isolation_backends:segfault", progress=lambda s, f: stages.append(s))
     assert stages == ["about to crash"]
     with pytest.raises(GeometryError) as exc:
-        mesh_stage(deck, tmp_path / "out", backend="isolation_backends:segfault")
+        mesh_stage(deck, tmp_path / "out", MeshSettings(backend="isolation_backends:segfault"))
     assert exc.value.exit_code == 1 and "SIGSEGV" in str(exc.value)
     assert not _children()
 

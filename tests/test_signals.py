@@ -162,14 +162,15 @@ def test_sigterm_while_writing_the_mesh_leaves_only_complete_files(tmp_path, rep
                              "--tau-min", "100"],  # the full-quad mesh too: more files to write
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and proc.poll() is None:
-        if out.exists() and any(out.iterdir()):
+    while time.monotonic() < deadline and proc.poll() is None:  # the first mesh file being written
+        staging = list(out.glob(".shipcad-staging-*")) if out.exists() else []
+        if any(any(s.iterdir()) for s in staging if s.is_dir()):
             break
         time.sleep(0.002)
     if proc.poll() is not None:
         pytest.skip("the mesh stage finished before the signal could be sent")
     code, _, err = _interrupt(proc, signal.SIGTERM, timeout=60)
-    names = sorted(p.name for p in out.iterdir())
+    names = sorted(p.name for p in out.iterdir()) if out.exists() else []
     assert not [n for n in names if n.startswith(".") or n.endswith(".tmp")], names
     final = {f"{stem}.{ext}" for stem in ("mesh", "mesh-fullquad") for ext in ("msh", "vtu", "bdf", "inp")}
     assert set(names) <= final | {"report.json"}, names

@@ -15,6 +15,8 @@ import `shipcad` (they read only the BREP and its manifest).
 """
 from __future__ import annotations
 
+from typing import Callable
+
 from ..engines.base import (
     BadInputError,
     Backend,
@@ -48,6 +50,30 @@ BACKENDS: dict[str, Backend] = {"gmsh-pp": _gmsh_pp, "gmsh-qqs": _gmsh_qqs}
 DEFAULT_BACKEND = "gmsh-pp"
 
 
+def _gmsh_settings_check(preset: str):
+    def check(options: MeshOptions) -> None:
+        from ..engines.gmsh import settings
+        from ..engines.gmsh.run import settings_of
+
+        settings_of(options, getattr(settings, preset))
+
+    return check
+
+
+OPTION_CHECKS: dict[str, Callable[[MeshOptions], None]] = {
+    "gmsh-pp": _gmsh_settings_check("PP"),
+    "gmsh-qqs": _gmsh_settings_check("QQS"),
+}
+"""Backend name -> a check of its options that raises `SettingsError` before any work
+(the caller's process, not the engine's: an unknown setting is refused at once)."""
+
+
+def check_options(name: str, options: MeshOptions) -> None:
+    check = OPTION_CHECKS.get(name)
+    if check is not None:
+        check(options)
+
+
 def get_backend(name: str) -> Backend:
     try:
         return BACKENDS[name]
@@ -69,7 +95,9 @@ __all__ = [
     "MeshOptions",
     "MeshResult",
     "MeshingError",
+    "OPTION_CHECKS",
     "Progress",
     "SettingsError",
+    "check_options",
     "get_backend",
 ]
