@@ -186,6 +186,11 @@ def output_names(paths: list[Path]) -> list[tuple[str, str]]:
     return names
 
 
+def _json_text(path: str) -> str:
+    """A path as text any JSON reader takes: bytes of a name that are not UTF-8 as \\xNN."""
+    return path.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+
+
 def _shown(text: str) -> str:
     """Printable on any terminal: undecodable bytes and control characters escaped."""
     return "".join(ch if ch.isprintable() else ch.encode("unicode_escape", "backslashreplace").decode("ascii")
@@ -467,7 +472,7 @@ def write_summary(results: list[ModelResult], folder: Path, jobs: int, timeout, 
                   stopped_by: int | None = None) -> Path:
     counts = {s: sum(1 for r in results if r.status == s) for s in STATUSES}
     data = {
-        "models": [{k: v for k, v in asdict(r).items() if k != "extra"} for r in results],
+        "models": [_summary_entry(r) for r in results],
         "counts": counts,
         "all_ok": all(r.status in GOOD for r in results),
         "jobs": jobs,
@@ -479,6 +484,12 @@ def write_summary(results: list[ModelResult], folder: Path, jobs: int, timeout, 
     path = Path(folder) / SUMMARY_NAME
     write_json(path, data)
     return path
+
+
+def _summary_entry(r: ModelResult) -> dict:
+    entry = {k: v for k, v in asdict(r).items() if k != "extra"}
+    entry["input"], entry["output"] = _json_text(r.input), _json_text(r.output)
+    return entry
 
 
 def summary_table(results: list[ModelResult]) -> str:

@@ -16,8 +16,6 @@ from .errors import InputError
 def check_run_options(args) -> list[str]:
     """The options passed on to every `shipcad run`, checked once here so that a bad one
     is refused before any worker starts; returns them as arguments of `run`."""
-    from mesher.backends import BACKENDS
-
     run_args: list[str] = []
     if args.force:
         run_args.append("--force")
@@ -26,6 +24,8 @@ def check_run_options(args) -> list[str]:
             raise InputError(f"--tolerance {args.tolerance:g} must be a positive number of millimetres", "batch")
         run_args += ["--tolerance", repr(args.tolerance)]
     if args.backend is not None:
+        from mesher.backends import BACKENDS
+
         if args.backend not in BACKENDS:
             raise InputError(f"--backend {args.backend} is not one of {', '.join(sorted(BACKENDS))}", "batch")
         run_args += ["--backend", args.backend]

@@ -174,7 +174,8 @@ def test_inputs_named_dot_dot_stay_inside_the_output_folder(tmp_path, no_hooks):
     inputs = tmp_path / "in"
     inputs.mkdir()
     shutil.copy(FIXTURES / "deck_panel.json", inputs / "...json")  # stem ".."
-    hostile = ["..json", "-rf.json", "Deck.json", "deck.json", "L\u00e4ngs.json", "y" * 240 + ".json"]
+    hostile = ["..json", "-rf.json", "Deck.json", "deck.json", "L\u00e4ngs.json", "y" * 240 + ".json",
+               "a\\..\\b.json", "tab\tbell\x07.json", os.fsdecode(b"\xff\xfe.json")]
     for name in hostile:
         _bad_model(inputs / name)
     work = tmp_path / "work"
@@ -190,6 +191,7 @@ def test_inputs_named_dot_dot_stay_inside_the_output_folder(tmp_path, no_hooks):
     assert sorted(p.name for p in work.iterdir()) == ["out", "report.json"]
     models = json.loads((out / SUMMARY_NAME).read_text())["models"]
     by_input = {Path(m["input"]).name: m for m in models}
+    by_input[os.fsdecode(b"\xff\xfe.json")] = by_input.pop("\\xff\\xfe.json")  # as UTF-8 text in the JSON
     deck = by_input["...json"]
     assert deck["status"] == "ok" and deck["model"] == "model" and "'..'" in deck["folder_note"]
     assert Path(deck["output"]) == out / "model" and (out / "model" / "report.json").exists()
