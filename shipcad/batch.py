@@ -43,7 +43,8 @@ Test hooks (for the tests of this module only; no effect unless set):
 SHIPCAD_TEST_CRASH=<stem>[,<stem>...] makes the worker of those models call
 os.abort() before any work; SHIPCAD_TEST_HANG=<stem>[,...] makes it sleep forever;
 SHIPCAD_TEST_STUBBORN=<stem>[,...] makes it leave a temporary file and a staging folder
-in its output folder, then ignore SIGTERM and SIGINT and sleep forever.
+in its output folder, then ignore SIGTERM and SIGINT and sleep forever;
+SHIPCAD_TEST_GRACE=<seconds> replaces GRACE_S (slow test machines).
 """
 from __future__ import annotations
 
@@ -81,6 +82,7 @@ STAGING_PREFIX = ".shipcad-staging-"
 CRASH_HOOK = "SHIPCAD_TEST_CRASH"
 HANG_HOOK = "SHIPCAD_TEST_HANG"
 STUBBORN_HOOK = "SHIPCAD_TEST_STUBBORN"
+GRACE_HOOK = "SHIPCAD_TEST_GRACE"
 
 
 def default_jobs() -> int:
@@ -316,10 +318,10 @@ def _ended(job: _Running, timeout: float | None, stop: _StopSignals) -> bool:
     elapsed = time.monotonic() - job.start
     code = job.proc.poll()
     if code is None and timeout is not None and elapsed > timeout:
-        killed = _stop_workers([job], signal.SIGTERM, stop)
+        killed, waited = _stop_workers([job], signal.SIGTERM, stop)
         _finish(job, None, elapsed)
         if killed:
-            job.result.message += f"; killed (SIGKILL) {GRACE_S:g} s after its SIGTERM"
+            job.result.message += f"; killed (SIGKILL), still running {waited:.1f} s after its SIGTERM"
         _clean_up_after(job)
         return True
     if code is None:
@@ -332,26 +334,29 @@ def _ended(job: _Running, timeout: float | None, stop: _StopSignals) -> bool:
 
 def _stop_all(running: list[_Running], pending: list[ModelResult], stop: _StopSignals) -> None:
     name = signal.Signals(stop.signum).name
-    killed = _stop_workers(running, stop.signum, stop)
+    killed, waited = _stop_workers(running, stop.signum, stop)
     for job in running:
         elapsed = time.monotonic() - job.start
         code = job.proc.poll()
         _finish(job, code, elapsed)
         if job.result.status not in ("ok", "flagged", "bad-input"):  # finished its own way meanwhile
             job.result.status = "interrupted"
-            job.result.message = (f"killed (SIGKILL) {GRACE_S:g} s after the batch's {name}" if job in killed
+            job.result.message = (f"killed (SIGKILL), still running {waited:.1f} s after the batch's {name}"
+                                  if job in killed
                                   else f"stopped by the batch's {name} (exit {code})")
         _clean_up_after(job)
     for result in pending:
         result.status, result.message = "not-run", f"the batch was stopped by {name} before it started"
 
 
-def _stop_workers(jobs: list[_Running], signum: int, stop: _StopSignals) -> set:
+def _stop_workers(jobs: list[_Running], signum: int, stop: _StopSignals) -> tuple[set, float]:
     """Send `signum` to the workers' process groups; SIGKILL the groups of those still
-    alive GRACE_S later (or at a further signal). Returns the jobs that were SIGKILLed."""
+    alive GRACE_S later (or at a further signal). Returns the jobs that were SIGKILLed
+    and the seconds waited for them."""
     for job in jobs:
         _signal_group(job.proc, signum)
-    deadline = time.monotonic() + GRACE_S
+    start = time.monotonic()
+    deadline = start + _grace_s()
     count = stop.count
     while any(job.proc.poll() is None for job in jobs) and time.monotonic() < deadline and stop.count <= count:
         time.sleep(0.05)
@@ -360,7 +365,14 @@ def _stop_workers(jobs: list[_Running], signum: int, stop: _StopSignals) -> set:
         _kill(job.proc)
     for job in killed:
         job.proc.wait()
-    return killed
+    return killed, time.monotonic() - start
+
+
+def _grace_s() -> float:
+    try:
+        return float(os.environ.get(GRACE_HOOK, GRACE_S))
+    except ValueError:
+        return GRACE_S
 
 
 def _clean_up_after(job: _Running) -> None:

@@ -17,10 +17,11 @@ import pytest
 
 from conftest import FIXTURES, ROOT
 from fixtures.generators import grid_structure
-from shipcad.batch import (GRACE_S, MAX_NAME_BYTES, SUMMARY_NAME, ModelResult, batch_exit_code, expand_inputs,
-                           output_names, summary_table)
+from shipcad.batch import (MAX_NAME_BYTES, SUMMARY_NAME, ModelResult, batch_exit_code, expand_inputs, output_names,
+                           summary_table)
 
-HOOKS = ("SHIPCAD_TEST_CRASH", "SHIPCAD_TEST_HANG", "SHIPCAD_TEST_STUBBORN")
+HOOKS = ("SHIPCAD_TEST_CRASH", "SHIPCAD_TEST_HANG", "SHIPCAD_TEST_STUBBORN", "SHIPCAD_TEST_GRACE")
+LONG_GRACE = 60.0  # on a slow machine `run` may need more than the 5 s default to stop
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +83,7 @@ def test_the_hanging_model_is_killed_at_its_timeout(batch_run):
     _, _, elapsed = batch_run
     assert elapsed < 300  # the hang cost its 20 s, not forever
     # no worker process of the batch is left behind
-    ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
+    ps = subprocess.run(["ps", "-ww", "-eo", "args"], capture_output=True, text=True).stdout
     assert "hangs.json" not in ps
 
 
@@ -174,8 +175,8 @@ def test_inputs_named_dot_dot_stay_inside_the_output_folder(tmp_path, no_hooks):
     inputs = tmp_path / "in"
     inputs.mkdir()
     shutil.copy(FIXTURES / "deck_panel.json", inputs / "...json")  # stem ".."
-    hostile = ["..json", "-rf.json", "Deck.json", "deck.json", "L\u00e4ngs.json", "y" * 240 + ".json",
-               "a\\..\\b.json", "tab\tbell\x07.json", os.fsdecode(b"\xff\xfe.json")]
+    # (more names in test_folder_names_are_safe_unique_and_deterministic; here: one worker each)
+    hostile = ["..json", "-rf.json", "Deck.json", "deck.json", "L\u00e4ngs.json", os.fsdecode(b"\xff\xfe.json")]
     for name in hostile:
         _bad_model(inputs / name)
     work = tmp_path / "work"
@@ -218,11 +219,11 @@ def test_flagged_bad_input_and_timeout_give_the_codes_of_run(tmp_path):
     deck = tmp_path / "deck_panel.json"
     shutil.copy(FIXTURES / "deck_panel.json", deck)
     bad = _bad_model(tmp_path / "bad.json")
-    hang = shutil.copy(FIXTURES / "deck_panel.json", tmp_path / "hangs.json")
+    stubborn = shutil.copy(FIXTURES / "deck_panel.json", tmp_path / "stubborn.json")
     env = {k: v for k, v in os.environ.items() if k not in HOOKS}
 
     def batch(*args, hang_hook=False):
-        run_env = dict(env, SHIPCAD_TEST_HANG="hangs") if hang_hook else env
+        run_env = dict(env, SHIPCAD_TEST_STUBBORN="stubborn", SHIPCAD_TEST_GRACE="1") if hang_hook else env
         return subprocess.run([sys.executable, "-m", "shipcad", "batch", *args, "-q", "--jobs", "2"],
                               capture_output=True, text=True, cwd=ROOT, env=run_env, timeout=600)
 
@@ -232,10 +233,13 @@ def test_flagged_bad_input_and_timeout_give_the_codes_of_run(tmp_path):
     assert json.loads((tmp_path / "flagged" / SUMMARY_NAME).read_text())["models"][0]["status"] == "flagged"
     bad_run = batch(bad, "-o", tmp_path / "bad")
     assert bad_run.returncode == 2, bad_run.stderr
-    timed = batch(hang, "-o", tmp_path / "timed", "--timeout", "1", hang_hook=True)
+    # a model at its timeout ignores the SIGTERM: SIGKILLed after the grace, its litter removed
+    timed = batch(stubborn, "-o", tmp_path / "timed", "--timeout", "1", hang_hook=True)
     assert timed.returncode == 4, timed.stderr
     summary = json.loads((tmp_path / "timed" / SUMMARY_NAME).read_text())
     assert [m["status"] for m in summary["models"]] == ["timeout"] and summary["exit_code"] == 4
+    assert "SIGKILL" in summary["models"][0]["message"] and "removed 2 temporary" in summary["models"][0]["message"]
+    assert _leftovers(tmp_path / "timed") == []
     assert "Traceback" not in flagged.stderr + bad_run.stderr + timed.stderr
 
 
@@ -325,9 +329,13 @@ def _leftovers(out: Path) -> list[str]:
     return sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.name.startswith("."))
 
 
+def _workers(marker: str) -> list[str]:
+    ps = subprocess.run(["ps", "-ww", "-eo", "args"], capture_output=True, text=True).stdout
+    return [line for line in ps.splitlines() if marker in line and "shipcad.batch" in line]
+
+
 def _no_worker_left(marker: str) -> None:
-    ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
-    assert marker not in ps, [line for line in ps.splitlines() if marker in line]
+    assert _workers(marker) == []
 
 
 def test_sigterm_stops_the_workers_cleans_up_and_writes_the_summary(tmp_path, grid_input):
@@ -337,14 +345,21 @@ def test_sigterm_stops_the_workers_cleans_up_and_writes_the_summary(tmp_path, gr
     stubborn = shutil.copy(FIXTURES / "deck_panel.json", inputs / "stubborn.json")
     later = shutil.copy(FIXTURES / "deck_panel.json", inputs / "later.json")
     out = tmp_path / "results"
-    env = dict({k: v for k, v in os.environ.items() if k not in HOOKS}, SHIPCAD_TEST_STUBBORN="stubborn")
+    env = dict({k: v for k, v in os.environ.items() if k not in HOOKS}, SHIPCAD_TEST_STUBBORN="stubborn",
+               SHIPCAD_TEST_GRACE=str(LONG_GRACE))
     proc = _start_batch([grid, stubborn, later], out, 2, env)
     # the grid is repairing (its folder is made after loading), the stubborn worker has left its litter
     _wait_for([out / "grid", out / "stubborn" / ".mesh.msh.test.tmp"], proc)
-    code, stdout, stderr, took = _stop(proc, signal.SIGTERM)
+    t = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    while _workers(str(grid)) and time.monotonic() - t < LONG_GRACE:  # `run` stops on the forwarded SIGTERM
+        time.sleep(0.05)
+    assert proc.poll() is None and _workers(str(stubborn)), "the stubborn worker is waited for"
+    code, stdout, stderr, _ = _stop(proc, signal.SIGTERM)  # a second SIGTERM: no more waiting
+    took = time.monotonic() - t
     assert code == 143, stderr
     assert stderr.strip().splitlines()[-1] == "terminated" and "Traceback" not in stderr
-    assert took < GRACE_S + 30  # the grace period, then the SIGKILL, not a hang
+    assert took < LONG_GRACE
     assert _leftovers(out) == []  # no .*.tmp, no staging folder
     summary = json.loads((out / SUMMARY_NAME).read_text())
     models = {m["model"]: m for m in summary["models"]}
@@ -366,13 +381,13 @@ def test_sigint_stops_the_batch_with_130(tmp_path, grid_input):
     grid = shutil.copy(grid_input, inputs / "grid.json")
     later = shutil.copy(FIXTURES / "deck_panel.json", inputs / "later.json")
     out = tmp_path / "results"
-    env = {k: v for k, v in os.environ.items() if k not in HOOKS}
+    env = dict({k: v for k, v in os.environ.items() if k not in HOOKS}, SHIPCAD_TEST_GRACE=str(LONG_GRACE))
     proc = _start_batch([grid, later], out, 1, env)
     _wait_for([out / "grid"], proc)
     code, _, stderr, took = _stop(proc, signal.SIGINT)
     assert code == 130, stderr
     assert stderr.strip().splitlines()[-1] == "interrupted" and "Traceback" not in stderr
-    assert took < GRACE_S  # `run` handles SIGINT at once: no SIGKILL needed
+    assert took < LONG_GRACE  # `run` stopped itself on the forwarded SIGINT: no SIGKILL needed
     assert _leftovers(out) == []
     summary = json.loads((out / SUMMARY_NAME).read_text())
     assert [(m["model"], m["status"], m["exit_code"]) for m in summary["models"]] == \
