@@ -354,7 +354,8 @@ def test_sigterm_stops_the_workers_cleans_up_and_writes_the_summary(tmp_path, gr
     proc.send_signal(signal.SIGTERM)
     while _workers(str(grid)) and time.monotonic() - t < LONG_GRACE:  # `run` stops on the forwarded SIGTERM
         time.sleep(0.05)
-    assert proc.poll() is None and _workers(str(stubborn)), "the stubborn worker is waited for"
+    assert proc.poll() is None and _workers(str(stubborn)), ("the stubborn worker is waited for",
+                                                            _workers("shipcad"), time.monotonic() - t)
     code, stdout, stderr, _ = _stop(proc, signal.SIGTERM)  # a second SIGTERM: no more waiting
     took = time.monotonic() - t
     assert code == 143, stderr
