@@ -73,9 +73,9 @@ GRACE_S = 5.0  # from the forwarded SIGTERM to the SIGKILL
 GOOD = ("ok", "flagged")
 STATUSES = ("ok", "flagged", "bad-input", "failed", "crashed", "timeout", "interrupted", "not-run")
 # most severe first: the batch exits with the code of the first status any model has
-EXIT_BY_SEVERITY = (("failed", 1), ("crashed", 1), ("interrupted", 1), ("not-run", 1), ("timeout", 4),
-                    ("bad-input", 2), ("flagged", 3), ("ok", 0))
 EXIT_TIMEOUT = 4
+EXIT_BY_SEVERITY = (("failed", 1), ("crashed", 1), ("interrupted", 1), ("not-run", 1), ("timeout", EXIT_TIMEOUT),
+                    ("bad-input", 2), ("flagged", 3), ("ok", 0))
 METRICS = ("n_elements", "eta_bar", "xi", "tau", "delta")
 STAGING_PREFIX = ".shipcad-staging-"
 
@@ -234,10 +234,10 @@ def batch_exit_code(results: list[ModelResult]) -> int:
 
 
 class _Running:
-    def __init__(self, result: ModelResult, proc: subprocess.Popen, out, err):
+    def __init__(self, result: ModelResult, proc: subprocess.Popen, out, err, folder_existed: bool):
         self.result, self.proc, self.out, self.err = result, proc, out, err
         self.start = time.monotonic()
-        self.folder_existed = True
+        self.folder_existed = folder_existed
 
 
 class _StopSignals:
@@ -412,9 +412,7 @@ def _launch(result: ModelResult, run_args) -> _Running:
     err = tempfile.TemporaryFile(mode="w+", encoding="utf-8", errors="replace")
     cmd = [sys.executable, "-m", "shipcad.batch", result.input, result.output, *run_args]
     proc = subprocess.Popen(cmd, stdout=out, stderr=err, stdin=subprocess.DEVNULL, start_new_session=True)
-    job = _Running(result, proc, out, err)
-    job.folder_existed = existed
-    return job
+    return _Running(result, proc, out, err, existed)
 
 
 def _signal_group(proc: subprocess.Popen, signum: int) -> None:

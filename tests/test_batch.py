@@ -3,7 +3,6 @@ does not stop the others."""
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
 import signal
@@ -126,7 +125,8 @@ def test_folder_inputs_and_unique_names(tmp_path):
     (tmp_path / "a" / "notes.txt").write_text("")
     paths = expand_inputs([tmp_path / "a", tmp_path / "b"])
     assert [p.name for p in paths] == ["m.json", "m.json"]
-    assert output_names(paths) == [("m", ""), ("m-2", "an earlier model of the batch has the folder 'm' (ignoring case)")]
+    assert output_names(paths) == [("m", ""),
+                                   ("m-2", "an earlier model of the batch has the folder 'm' (ignoring case)")]
     table = summary_table([ModelResult("m", "m.json", "o/m", status="timeout", time_s=20.0, message="killed")])
     assert "timeout" in table and "m: timeout: killed" in table
 
