@@ -79,11 +79,9 @@ def test_batch_summary_carries_scores_and_messages(batch_run):
 
 
 def test_the_hanging_model_is_killed_at_its_timeout(batch_run):
-    _, _, elapsed = batch_run
+    _, out, elapsed = batch_run
     assert elapsed < 300  # the hang cost its 20 s, not forever
-    # no worker process of the batch is left behind
-    ps = subprocess.run(["ps", "-ww", "-eo", "args"], capture_output=True, text=True).stdout
-    assert "hangs.json" not in ps
+    _no_worker_left(str(out))  # (this run's own folder: other test sessions may run batches too)
 
 
 @pytest.fixture
