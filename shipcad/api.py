@@ -11,6 +11,8 @@ an error or an interruption leaves the earlier results as they were.
 """
 from __future__ import annotations
 
+import json
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from .errors import InputError
@@ -18,6 +20,7 @@ from .model import Model
 from .outputs import OutputFolder, write_brep, write_json, write_step, write_text, writing
 from .readers import read
 from .repair import Repaired, repair
+from .meshing import MeshSettings
 from .validate import validate
 
 REPAIR_OUTPUTS = ("geometry.brep", "geometry.step", "manifest.json", "repair-report.json")
@@ -94,11 +97,43 @@ def repair_file(path: str | Path, folder: str | Path, tolerance: float | None = 
     return repaired
 
 
+@dataclass(frozen=True)
+class RunOptions:
+    """What `run` is asked for beside the input and the folder: the same typed options
+    for `shipcad run` and every model of a batch (which hands them to its workers as JSON)."""
+
+    tolerance: float | None = None
+    mesh: MeshSettings = field(default_factory=MeshSettings)
+    force: bool = False
+
+    def check(self) -> "RunOptions":
+        import math
+
+        if self.tolerance is not None and not (math.isfinite(self.tolerance) and self.tolerance > 0):
+            raise InputError(f"--tolerance {self.tolerance!r} must be a positive number of mm", "run")
+        self.mesh.check()
+        return self
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), sort_keys=True)
+
+    @staticmethod
+    def from_json(text: str) -> "RunOptions":
+        data = json.loads(text)
+        return RunOptions(tolerance=data["tolerance"], mesh=MeshSettings(**data["mesh"]), force=data["force"])
+
+
+def run_model(path: str | Path, folder: str | Path, options: RunOptions | None = None, progress=None):
+    """`run_file` with `RunOptions`: what `shipcad run` and the batch worker call."""
+    options = (options or RunOptions()).check()
+    return run_file(path, folder, options.tolerance, options.mesh, options.force, progress)
+
+
 def run_file(path: str | Path, folder: str | Path, tolerance: float | None = None, settings=None,
              force: bool = False, progress=None):
     """Input file -> repaired and meshed folder; returns (Repaired, MeshStage).
     `settings` is a `shipcad.meshing.MeshSettings` (default: its defaults)."""
-    from .meshing import MeshSettings, mesh_outputs, mesh_stage
+    from .meshing import mesh_outputs, mesh_stage
 
     settings = (settings or MeshSettings()).check()
     model, warnings = load(path, tolerance, max_elements=settings.max_elements)

@@ -63,6 +63,8 @@ import unicodedata
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from metrics.measures import PAPER
+
 from .errors import InputError
 from .outputs import write_json
 
@@ -76,7 +78,8 @@ STATUSES = ("ok", "flagged", "bad-input", "failed", "crashed", "timeout", "inter
 EXIT_TIMEOUT = 4
 EXIT_BY_SEVERITY = (("failed", 1), ("crashed", 1), ("interrupted", 1), ("not-run", 1), ("timeout", EXIT_TIMEOUT),
                     ("bad-input", 2), ("flagged", 3), ("ok", 0))
-METRICS = ("n_elements", "eta_bar", "xi", "tau", "delta")
+METRICS = tuple(m.key for m in PAPER)
+"""The measures read from each model's report (the paper's, declared in metrics.measures)."""
 STAGING_PREFIX = ".shipcad-staging-"
 
 CRASH_HOOK = "SHIPCAD_TEST_CRASH"
@@ -97,11 +100,8 @@ class ModelResult:
     status: str = "failed"
     exit_code: int | None = None
     time_s: float = 0.0
-    n_elements: int | None = None
-    eta_bar: float | None = None
-    xi: float | None = None
-    tau: float | None = None
-    delta: float | None = None
+    measures: dict = field(default_factory=dict)
+    """Measure key (METRICS) -> value from the model's report.json."""
     message: str = ""
     folder_note: str = ""  # why the folder is not named after the input's stem
     extra: dict = field(default_factory=dict)
@@ -270,9 +270,13 @@ class _StopSignals:
 
 
 def run_batch(inputs, folder, jobs: int | None = None, timeout: float | None = DEFAULT_TIMEOUT,
-              run_args: tuple[str, ...] = (), progress=None, force: bool = False) -> list[ModelResult]:
+              options=None, progress=None, force: bool = False) -> list[ModelResult]:
     """Run every model; returns the results in input order and writes batch-summary.json.
+    `options` (`shipcad.api.RunOptions`) go to every model's `run`.
     Raises BatchStopped (after writing the summary) when stopped by SIGTERM or SIGINT."""
+    from .api import RunOptions
+
+    options = (options or RunOptions()).check()
     jobs = default_jobs() if jobs is None else jobs
     paths = check_batch(inputs, folder, jobs, timeout, force)
     folder = Path(folder)
@@ -289,7 +293,7 @@ def run_batch(inputs, folder, jobs: int | None = None, timeout: float | None = D
         try:
             while (pending or running) and stop.signum is None:
                 while pending and len(running) < jobs:
-                    running.append(_launch(pending.pop(0), run_args))
+                    running.append(_launch(pending.pop(0), options))
                 time.sleep(0.05)
                 for job in list(running):
                     if not _ended(job, timeout, stop):
@@ -406,11 +410,11 @@ def remove_litter(folder: Path) -> list[str]:
     return removed
 
 
-def _launch(result: ModelResult, run_args) -> _Running:
+def _launch(result: ModelResult, options) -> _Running:
     existed = Path(result.output).exists()
     out = tempfile.TemporaryFile(mode="w+", encoding="utf-8", errors="replace")
     err = tempfile.TemporaryFile(mode="w+", encoding="utf-8", errors="replace")
-    cmd = [sys.executable, "-m", "shipcad.batch", result.input, result.output, *run_args]
+    cmd = [sys.executable, "-m", "shipcad.batch", result.input, result.output, options.to_json()]
     proc = subprocess.Popen(cmd, stdout=out, stderr=err, stdin=subprocess.DEVNULL, start_new_session=True)
     return _Running(result, proc, out, err, existed)
 
@@ -474,8 +478,7 @@ def _read_scores(r: ModelResult) -> None:
     except (OSError, ValueError, KeyError, TypeError):
         r.message = r.message or "no readable report.json"
         return
-    for key in METRICS:
-        setattr(r, key, quality.get(key))
+    r.measures = {key: quality.get(key) for key in METRICS}
 
 
 def write_summary(results: list[ModelResult], folder: Path, jobs: int, timeout, total: float,
@@ -497,17 +500,19 @@ def write_summary(results: list[ModelResult], folder: Path, jobs: int, timeout, 
 
 
 def _summary_entry(r: ModelResult) -> dict:
-    entry = {k: v for k, v in asdict(r).items() if k != "extra"}
+    entry = {k: v for k, v in asdict(r).items() if k not in ("extra", "measures")}
     entry["input"], entry["output"] = _json_text(r.input), _json_text(r.output)
-    return entry
+    at = list(entry).index("time_s") + 1  # the measures flat, after the time, as the table shows them
+    items = list(entry.items())
+    return dict(items[:at] + [(key, r.measures.get(key)) for key in METRICS] + items[at:])
 
 
 def summary_table(results: list[ModelResult]) -> str:
-    head = ("model", "status", "time s", "|T|", "eta_bar", "xi", "tau", "delta")
+    shown = PAPER
+    head = ("model", "status", "time s", *(m.label for m in shown))
     rows = [head]
     for r in results:
-        rows.append((r.model, r.status, f"{r.time_s:.1f}", _fmt(r.n_elements, 0), _fmt(r.eta_bar, 1),
-                     _fmt(r.xi, 1), _fmt(r.tau, 1), _fmt(r.delta, 2)))
+        rows.append((r.model, r.status, f"{r.time_s:.1f}", *(m.format(r.measures.get(m.key)) for m in shown)))
     widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
     lines = ["  ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(row, widths)))
              for row in rows]
@@ -523,21 +528,16 @@ def summary_table(results: list[ModelResult]) -> str:
     return "\n".join(lines)
 
 
-def _fmt(value, digits: int) -> str:
-    if value is None:
-        return "-"
-    return f"{value:.{digits}f}"
-
-
 # --------------------------------------------------------------------------- the worker
 def _hooked(name: str, stem: str) -> bool:
     return stem in {s.strip() for s in os.environ.get(name, "").split(",") if s.strip()}
 
 
 def worker(argv: list[str]) -> int:
-    """One model: `python -m shipcad.batch INPUT OUTPUT [run options...]`."""
+    """One model: `python -m shipcad.batch INPUT OUTPUT [RUN_OPTIONS_JSON]`, what `shipcad run`
+    does (`api.run_model`), with the options the batch checked once (`api.RunOptions`)."""
     if len(argv) < 2:
-        print("usage: python -m shipcad.batch INPUT OUTPUT [shipcad run options]", file=sys.stderr)
+        print("usage: python -m shipcad.batch INPUT OUTPUT [RUN_OPTIONS_JSON]", file=sys.stderr)
         return 2
     stem = Path(argv[0]).stem
     if _hooked(CRASH_HOOK, stem):  # test hook: a crash as the geometry kernel would cause
@@ -551,9 +551,15 @@ def worker(argv: list[str]) -> int:
         _leave_litter(Path(argv[1]))
         while True:
             time.sleep(3600)
-    from .cli import main
+    from .api import RunOptions, run_model
+    from .exits import OK, QUALITY_FLAG, guarded
 
-    return main(["run", _not_an_option(argv[0]), "-o", _not_an_option(argv[1]), "-q", *argv[2:]])
+    def run_one() -> int:
+        options = RunOptions.from_json(argv[2]) if len(argv) > 2 else RunOptions()
+        _, stage = run_model(argv[0], argv[1], options)
+        return QUALITY_FLAG if stage.flagged else OK
+
+    return guarded(run_one)
 
 
 def _leave_litter(folder: Path) -> None:
@@ -561,10 +567,6 @@ def _leave_litter(folder: Path) -> None:
     staging.mkdir(parents=True, exist_ok=True)
     (staging / "geometry.brep").write_text("partial")
     (folder / ".mesh.msh.test.tmp").write_text("partial")
-
-
-def _not_an_option(path: str) -> str:
-    return os.path.join(".", path) if path.startswith("-") else path
 
 
 if __name__ == "__main__":

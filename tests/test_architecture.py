@@ -16,7 +16,7 @@ def test_import_contracts_hold():
     result = subprocess.run([lint, "--config", str(ROOT / "pyproject.toml")], cwd=ROOT,
                             capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
-    assert "2 kept, 0 broken" in result.stdout
+    assert "3 kept, 0 broken" in result.stdout
 
 
 def test_mesher_runs_without_shipcad_importable():

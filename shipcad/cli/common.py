@@ -5,25 +5,31 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 
 from ..errors import InputError
 
-EXIT_OK = 0
-EXIT_FAILURE = 1
-"""An internal failure, or an output that cannot be written (the file is named)."""
-EXIT_BAD_INPUT = 2
-EXIT_QUALITY_FLAG = 3
-"""tau below --tau-min: the full-quad mesh is written beside the quad-dominant one."""
-EXIT_INTERRUPTED = 130
-EXIT_TERMINATED = 143
-
 
 class ArgumentParser(argparse.ArgumentParser):
-    """argparse, but a usage error is bad input like any other: one line, exit 2."""
+    """argparse, but a usage error is bad input like any other: one line, exit 2, naming
+    the option with its value ("--size 0 must be a positive number of mm")."""
 
     def error(self, message):
-        raise InputError(message, self.prog)
+        raise InputError(_option_first(message), self.prog)
+
+
+def _option_first(message: str) -> str:
+    """argparse's "argument --size: 0 must be..." -> "--size 0 must be..."."""
+    match = re.match(r"argument (-[^:/\s]+)(?:/\S+)?: (.*)$", message)
+    if not match:
+        return message
+    option, detail = match.groups()
+    choice = re.match(r"invalid choice: '?([^' ]*)'? \(choose from (.*)\)$", detail)
+    if choice:
+        value, known = choice.groups()
+        return f"{option} {value} is not one of {known.replace(chr(39), '')}"
+    return f"{option} {detail}"
 
 
 def add_common(p) -> None:

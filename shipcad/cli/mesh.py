@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..exits import QUALITY_FLAG
 from .common import (
-    EXIT_QUALITY_FLAG,
     add_common,
     add_mesh_options,
     add_tolerance,
@@ -45,16 +45,16 @@ def run_mesh(args) -> int:
         for line in summary_lines(stage.report):
             print(line)
         print_warnings(args, stage.report["messages"], "report.json")
-    return EXIT_QUALITY_FLAG if stage.flagged else 0
+    return QUALITY_FLAG if stage.flagged else 0
 
 
 def run_run(args) -> int:
-    from ..api import run_file
+    from ..api import RunOptions, run_model
     from ..meshing import summary_lines
 
     out = Path(args.output)
-    repaired, stage = run_file(args.input, out, args.tolerance, mesh_settings(args), force=args.force,
-                               progress=progress_printer(args))
+    options = RunOptions(tolerance=args.tolerance, mesh=mesh_settings(args), force=args.force)
+    repaired, stage = run_model(args.input, out, options, progress=progress_printer(args))
     if args.json:
         print_json(stage.report)
     else:
@@ -62,4 +62,4 @@ def run_run(args) -> int:
         for line in summary_lines(stage.report):
             print(line)
         print_warnings(args, repaired.report["warnings"] + stage.report["messages"], "the reports")
-    return EXIT_QUALITY_FLAG if stage.flagged else 0
+    return QUALITY_FLAG if stage.flagged else 0
