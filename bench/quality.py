@@ -20,6 +20,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 import metrics  # noqa: E402
+from metrics.measures import PAPER  # noqa: E402
 from mesher import checks  # noqa: E402
 from mesher import manifest as manifest_mod  # noqa: E402
 from mesher.backends import BACKENDS  # noqa: E402
@@ -51,6 +52,10 @@ def stretch(name):
     if not t:
         return None
     return {"eta_bar": 94, "xi": 80, "tau": 97, "delta": 1.0, "n_elements": 1.3 * t[4]}
+
+
+def _width(measure) -> int:
+    return max(len(measure.label) + 2, 8 if measure.key == "n_elements" else 7)
 
 
 def meets(q, goal) -> bool | None:
@@ -122,7 +127,8 @@ def main(argv=None) -> int:
                 }
                 report[name][label] = entry
                 rows.append((name, label, entry))
-    hdr = f"{'model':<14}{'backend':<18}{'eta':>6}{'xi':>6}{'tau':>7}{'delta':>7}{'|T|':>8}{'hang':>5}{'strips 1x':>11}{'4 across':>10}{'web tri':>8}{'pts':>5}{'mesh s':>8}{'rep s':>7}  floor/stretch"
+    paper = "".join(f"{m.label:>{_width(m)}}" for m in PAPER)  # the measures as declared in metrics.measures
+    hdr = f"{'model':<14}{'backend':<18}{paper}{'hang':>5}{'strips 1x':>11}{'4 across':>10}{'web tri':>8}{'pts':>5}{'mesh s':>8}{'rep s':>7}  floor/stretch"
     print(hdr)
     print("-" * len(hdr))
     for name, label, e in rows:
@@ -132,8 +138,8 @@ def main(argv=None) -> int:
         wc = f"{cs['exact']}/{cs['cross_sections']}" if cs and cs["cross_sections"] else "-"
         wt = str(w["web_trias"]) if w else "-"
         fs = "-" if e["floor"] is None else f"{'ok' if e['floor'] else 'NO'}/{'ok' if e['stretch'] else 'no'}"
-        print(f"{name:<14}{label:<18}{e['eta_bar']:>6.1f}{e['xi']:>6.1f}{e['tau']:>7.1f}{e['delta']:>7.2f}"
-              f"{e['n_elements']:>8}{e['hanging_nodes']:>5}{ws:>11}{wc:>10}{wt:>8}{'ok' if e['points_ok'] else 'NO':>5}"
+        values = "".join(f"{m.format(e[m.key]):>{_width(m)}}" for m in PAPER)
+        print(f"{name:<14}{label:<18}{values}{e['hanging_nodes']:>5}{ws:>11}{wc:>10}{wt:>8}{'ok' if e['points_ok'] else 'NO':>5}"
               f"{e['mesh_s']:>8.1f}{e['repair_s']:>7.1f}  {fs}")
     print()
     print("published figures (eta_bar, xi, tau, delta, |T|):")

@@ -19,6 +19,8 @@ class Measure:
     digits: int
     higher_is_better: bool
     unit: str = ""
+    short: str = ""
+    """A few words for a summary row ("mean quad shape")."""
 
     def format(self, value) -> str:
         if value is None:
@@ -32,12 +34,13 @@ class Measure:
 
 PAPER = (
     Measure("eta_bar", "eta_bar", "mean quad shape quality: 100 x mean of eta = 1 - (2/pi) max|pi/2 - angle|",
-            1, True, "%"),
-    Measure("xi", "xi", "share of elements that are quads with every angle in 80-100 deg", 1, True, "%"),
-    Measure("tau", "tau", "share of quads among the shell elements", 1, True, "%"),
+            1, True, "%", "mean quad shape"),
+    Measure("xi", "xi", "share of elements that are quads with every angle in 80-100 deg", 1, True, "%",
+            "quads 80-100 deg"),
+    Measure("tau", "tau", "share of quads among the shell elements", 1, True, "%", "quad share"),
     Measure("delta", "delta", "share of irregular elements (quad aspect > 3, tria aspect >= 5, an angle "
-            "below 10 or above 170 deg, folded)", 2, False, "%"),
-    Measure("n_elements", "|T|", "shell elements (quads + triangles)", 0, False),
+            "below 10 or above 170 deg, folded)", 2, False, "%", "irregular"),
+    Measure("n_elements", "|T|", "shell elements (quads + triangles)", 0, False, "", "quads + trias"),
 )
 """The seed paper's measures (Grubisic et al. 2022, Table 1), in its order."""
 

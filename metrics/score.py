@@ -12,6 +12,7 @@ import numpy as np
 
 from .breakdown import per_group
 from .conformity import check_conformity
+from .measures import PAPER
 from .quality import quality_summary
 from .vtu_guard import MAX_INFLATED_BYTES, VtuBombError, check_vtu_inflation
 
@@ -277,14 +278,12 @@ def format_summary(score: dict) -> str:
     rows = []
     if "file" in score:
         rows.append(("file", score["file"]))
-    rows += [
-        ("eta_bar  (mean quad shape, %)", _fmt(q.get("eta_bar"))),
-        ("xi       (quads 80-100 deg, %)", _fmt(q.get("xi"))),
-        ("tau      (quad share, %)", _fmt(q.get("tau"))),
-        ("delta    (irregular, %)", _fmt(q.get("delta"))),
-        ("|T|      (quads + trias)",
-         f"{q.get('n_elements', 0)} ({q.get('n_quads', 0)} + {q.get('n_trias', 0)})"),
-    ]
+    for m in PAPER:  # the paper's measures, as declared once in metrics.measures
+        label = f"{m.label:<8} ({m.short}{', ' + m.unit if m.unit else ''})"
+        if m.key == "n_elements":
+            rows.append((label, f"{q.get('n_elements', 0)} ({q.get('n_quads', 0)} + {q.get('n_trias', 0)})"))
+        else:
+            rows.append((label, _fmt(q.get(m.key), m.digits)))
     if "n_beams" in score:
         rows.append(("beams", str(score["n_beams"])))
     if c:

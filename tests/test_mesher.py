@@ -13,6 +13,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 import metrics  # noqa: E402
+from mesher import checks  # noqa: E402
 from mesher import manifest as manifest_mod  # noqa: E402
 from mesher.backends import BACKENDS, EntityMatchError, MeshingError, MeshOptions  # noqa: E402
 from mesher.engines.gmsh import match as gmsh_match  # noqa: E402
@@ -53,35 +54,13 @@ def deck(repaired):
     return folder, manifest_mod.read(folder / "manifest.json"), mesh_here(folder)
 
 
-def _face_boundary_nodes(mesh, face: int) -> tuple[np.ndarray, np.ndarray]:
-    """(nodes of the face's elements, nodes on the face's mesh boundary)."""
-    els = [mesh.quads[mesh.quad_face == face], mesh.trias[mesh.tria_face == face]]
-    pairs = np.concatenate([np.stack([e, np.roll(e, -1, axis=1)], axis=2).reshape(-1, 2) for e in els if len(e)])
-    key = np.sort(pairs, axis=1)
-    uniq, counts = np.unique(key, axis=0, return_counts=True)
-    boundary = np.unique(uniq[counts == 1].ravel())
-    return np.unique(np.concatenate([e.ravel() for e in els if len(e)])), boundary
-
-
-def _strips_one_across(mesh, man) -> tuple[int, list[int]]:
-    n, bad = 0, []
-    for f in man.faces:
-        if f.role != "web_strip" or f.embedded_edges or f.embedded_vertices:
-            continue
-        nodes, boundary = _face_boundary_nodes(mesh, f.index)
-        n += 1
-        if len(np.setdiff1d(nodes, boundary)):
-            bad.append(f.index)
-    return n, bad
-
-
 def test_web_strips_are_one_element_across(deck):
     _, man, result = deck
     mesh = result.mesh
-    n, bad = _strips_one_across(mesh, man)
-    assert n > 0
+    strips = checks.strips_one_across(mesh, man)
+    assert strips["strips"] > 0
     # one element across: no node of a strip lies inside the strip
-    assert not bad, f"web strips with interior nodes: {bad}"
+    assert not strips["not_one_across"], f"web strips with interior nodes: {strips['not_one_across']}"
     # and the structured strips have no triangles
     assert result.stats["web_strips_structured"] > 0
 

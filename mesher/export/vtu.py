@@ -11,7 +11,7 @@ Cell data:
   ``plate:17``; the line id for imprint-line edges).
 - ``kind`` (int): 0 plate, 1 rod, 2 line (an imprint line, or a group of kind
   ``line``), 3 any other group kind.
-- ``eta`` (float): the quad quality
+- ``eta`` (float): the quad quality as `metrics` scores it,
   ``eta = max(1 - (2/pi) * max_i |pi/2 - a_i|, 0)`` over the four corner angles
   a_i, 0 for folded (non-convex, self-intersecting or degenerate) quads; -1 for
   trias, beams and line edges.
@@ -38,37 +38,14 @@ OTHER_KIND = 3
 
 
 def quad_eta(nodes: np.ndarray, quads: np.ndarray) -> np.ndarray:
-    """(Q,) quality eta of each quad (see the module doc); 0 for folded quads.
+    """(Q,) quality eta of each quad: the scorer's own (`metrics.quad_eta`), so that the
+    field a viewer colours by is the figure the report averages."""
+    from metrics import quad_eta as scored_eta
 
-    A quad is folded when a corner's normal (next edge x previous edge) does not
-    point the same way as the quad's normal (cross product of the diagonals), or
-    when an edge or a diagonal has zero length."""
-    nodes = np.asarray(nodes, dtype=np.float64)
     quads = int_array(quads, 4)
     if len(quads) == 0:
         return np.zeros(0)
-    p = nodes[quads]  # (Q, 4, 3)
-    nxt = np.roll(p, -1, axis=1) - p  # edge i -> i+1
-    prv = np.roll(p, 1, axis=1) - p  # edge i -> i-1
-    ln, lp = np.linalg.norm(nxt, axis=2), np.linalg.norm(prv, axis=2)
-    normal = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
-    nn = np.linalg.norm(normal, axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cosang = np.einsum("qij,qij->qi", nxt, prv) / (ln * lp)
-        angles = np.arccos(np.clip(cosang, -1.0, 1.0))
-        corner = np.cross(nxt, prv)  # (Q, 4, 3)
-        side = np.einsum("qij,qj->qi", corner, normal)
-        scale = np.linalg.norm(corner, axis=2) * nn[:, None]
-        folded = (
-            np.any(ln == 0, axis=1)
-            | np.any(lp == 0, axis=1)
-            | (nn == 0)
-            | np.any(side <= 1e-12 * scale, axis=1)
-        )
-        eta = 1.0 - (2.0 / np.pi) * np.max(np.abs(np.pi / 2 - angles), axis=1)
-    eta = np.maximum(np.nan_to_num(eta, nan=0.0), 0.0)
-    eta[folded] = 0.0
-    return eta
+    return scored_eta(np.asarray(nodes, dtype=np.float64), quads)
 
 
 def to_meshio(mesh: ShellMesh) -> meshio.Mesh:
