@@ -22,6 +22,7 @@ from . import manifest as manifest_io
 from .backends import BACKENDS, DEFAULT_BACKEND, MeshingError, SettingsError
 from .budget import DEFAULT_MAX_ELEMENTS, estimate_elements, over_budget
 from .fullquad import full_quad
+from .isolated import DEFAULT_MEMORY_LIMIT_MB
 from .mesh import ShellMesh
 from .run import mesh_folder
 
@@ -46,6 +47,10 @@ class MeshSettings:
     """Share of quads (%) below which the quality flag is raised."""
     max_elements: int | None = DEFAULT_MAX_ELEMENTS
     """Refuse to mesh when the estimated element count is above this (None: no limit)."""
+    timeout: float | None = None
+    """Seconds the meshing may take before its process is stopped (None: no limit)."""
+    memory_limit_mb: int | None = DEFAULT_MEMORY_LIMIT_MB
+    """Address space the meshing process may take (None: no cap)."""
 
     def check(self) -> "MeshSettings":
         module, _, function = str(self.backend).partition(":")
@@ -58,6 +63,12 @@ class MeshSettings:
             raise SettingsError(f"--tau-min {self.tau_min!r} must be a share of quads between 0 and 100")
         if self.max_elements is not None and not (isinstance(self.max_elements, int) and self.max_elements > 0):
             raise SettingsError(f"--max-elements {self.max_elements!r} must be a positive whole number")
+        if self.timeout is not None and not (isinstance(self.timeout, (int, float)) and math.isfinite(self.timeout)
+                                             and self.timeout > 0):
+            raise SettingsError(f"--mesh-timeout {self.timeout!r} must be a positive number of seconds")
+        if self.memory_limit_mb is not None and not (isinstance(self.memory_limit_mb, int)
+                                                     and self.memory_limit_mb > 0):
+            raise SettingsError(f"--memory-limit {self.memory_limit_mb!r} must be a positive whole number of MB")
         return self
 
     def check_budget(self, estimate: int) -> None:
@@ -128,7 +139,8 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
     timings = {}
     t = time.perf_counter()
     result = mesh_folder(folder, backend=settings.backend, size=settings.size,
-                         progress=(lambda stage, frac: progress(f"{stage} {100 * frac:.0f}%")) if progress else None)
+                         progress=(lambda stage, frac: progress(f"{stage} {100 * frac:.0f}%")) if progress else None,
+                         timeout=settings.timeout, memory_limit_mb=settings.memory_limit_mb)
     timings["mesh"] = time.perf_counter() - t
     mesh = result.mesh
 

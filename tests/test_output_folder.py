@@ -290,3 +290,13 @@ def test_usage_errors_are_one_line(tmp_path):
     result = shipcad("run", DECK)
     assert result.returncode == 2
     assert result.stderr.strip().count("\n") == 0 and "-o/--output" in result.stderr, result.stderr
+
+
+def test_the_meshing_watchdog_is_set_from_the_command_line(tmp_path):
+    out = tmp_path / "out"
+    result = shipcad("run", DECK, "-o", out, "--mesh-timeout", "0.05")
+    assert result.returncode == 1, result.stderr
+    line = result.stderr.strip().splitlines()[-1]
+    assert line.startswith("error: ") and "exceeded 0.05 s" in line, line
+    assert not out.exists()
+    assert shipcad("run", DECK, "-o", out, "--memory-limit", "0").returncode == 2

@@ -103,6 +103,12 @@ def add_mesh_options(p, *, force: bool = True) -> None:
     p.add_argument("--tau-min", type=percentage, default=DEFAULT_TAU_MIN,
                    help="below this share of quads (%%) the full-quad mesh is written too (exit 3)")
     add_max_elements(p)
+    from mesher.isolated import DEFAULT_MEMORY_LIMIT_MB
+
+    p.add_argument("--mesh-timeout", type=positive_seconds, default=None,
+                   help="seconds the meshing may take before it is stopped (default: no limit)")
+    p.add_argument("--memory-limit", type=positive_int, default=DEFAULT_MEMORY_LIMIT_MB, metavar="MB",
+                   help=f"address space of the meshing process (default {DEFAULT_MEMORY_LIMIT_MB:,} MB)")
     if force:
         p.add_argument("--force", action="store_true", help="replace earlier results in the output folder")
 
@@ -112,7 +118,8 @@ def mesh_settings(args):
     from ..meshing import MeshSettings
 
     return MeshSettings(backend=args.backend, size=args.size, tau_min=args.tau_min,
-                        max_elements=args.max_elements).check()
+                        max_elements=args.max_elements, timeout=args.mesh_timeout,
+                        memory_limit_mb=args.memory_limit).check()
 
 
 # ---------------------------------------------------------------- output streams
