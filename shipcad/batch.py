@@ -52,7 +52,6 @@ import hashlib
 import json
 import math
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -66,7 +65,7 @@ from pathlib import Path
 from metrics.measures import PAPER
 
 from .errors import InputError
-from .outputs import write_json
+from .outputs import LOCK_NAME, STAGING_PREFIX, remove_leftovers, write_json
 
 INPUT_SUFFIXES = (".json", ".yaml", ".yml")
 SUMMARY_NAME = "batch-summary.json"
@@ -80,7 +79,6 @@ EXIT_BY_SEVERITY = (("failed", 1), ("crashed", 1), ("interrupted", 1), ("not-run
                     ("bad-input", 2), ("flagged", 3), ("ok", 0))
 METRICS = tuple(m.key for m in PAPER)
 """The measures read from each model's report (the paper's, declared in metrics.measures)."""
-STAGING_PREFIX = ".shipcad-staging-"
 
 CRASH_HOOK = "SHIPCAD_TEST_CRASH"
 HANG_HOOK = "SHIPCAD_TEST_HANG"
@@ -388,26 +386,14 @@ def _clean_up_after(job: _Running) -> None:
         folder.rmdir()
     if removed:
         job.result.extra["removed"] = removed
-        note = f"removed {len(removed)} temporary file(s) it left"
+        note = f"removed {len(removed)} temporary file(s) it left ({', '.join(removed)})"
         job.result.message = f"{job.result.message}; {note}" if job.result.message else note
 
 
 def remove_litter(folder: Path) -> list[str]:
-    """What a killed `shipcad run` may leave in its output folder: temporary files
-    (`.NAME.tmp`) and staging folders (`.shipcad-staging-*`). Returns their names."""
-    if not folder.is_dir() or folder.is_symlink():
-        return []
-    removed = []
-    for entry in sorted(folder.iterdir()):
-        name = entry.name
-        if name.startswith(STAGING_PREFIX) and entry.is_dir() and not entry.is_symlink():
-            shutil.rmtree(entry, ignore_errors=True)
-        elif name.startswith(".") and name.endswith(".tmp") and not entry.is_dir():
-            entry.unlink(missing_ok=True)
-        else:
-            continue
-        removed.append(name)
-    return removed
+    """What a killed `shipcad run` may leave in its output folder (`outputs.remove_leftovers`,
+    its lock file too: the worker is gone)."""
+    return remove_leftovers(folder, stale_lock=True)
 
 
 def _launch(result: ModelResult, options) -> _Running:
@@ -567,6 +553,7 @@ def _leave_litter(folder: Path) -> None:
     staging.mkdir(parents=True, exist_ok=True)
     (staging / "geometry.brep").write_text("partial")
     (folder / ".mesh.msh.test.tmp").write_text("partial")
+    (folder / LOCK_NAME).write_text(str(os.getpid()))  # as a SIGKILLed run leaves it: nobody holds it
 
 
 if __name__ == "__main__":

@@ -188,19 +188,43 @@ def _first_missing(folder: Path) -> Path | None:
     return missing
 
 
-def remove_leftovers(folder: Path) -> list[str]:
-    """Staging folders and temporary files that a killed run left in `folder`."""
+def remove_leftovers(folder: Path, stale_lock: bool = False) -> list[str]:
+    """What a killed command left in `folder`: staging folders (`.shipcad-staging-*`) and
+    temporary files (`.NAME.tmp`); with `stale_lock`, a lock file no process holds.
+    Returns their names. Call it only where no other command can be writing (holding
+    the folder's lock, or after the command's process has ended)."""
+    folder = Path(folder)
+    if not folder.is_dir() or folder.is_symlink():
+        return []
     removed = []
-    for entry in sorted(os.listdir(folder)):
-        path = folder / entry
-        if entry.startswith(STAGING_PREFIX) and path.is_dir():
-            shutil.rmtree(path, ignore_errors=True)
-        elif entry.startswith(".") and entry.endswith(".tmp") and path.is_file():
-            path.unlink()
+    for entry in sorted(folder.iterdir()):
+        name = entry.name
+        if name.startswith(STAGING_PREFIX) and entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry, ignore_errors=True)
+        elif name.startswith(".") and name.endswith(".tmp") and not entry.is_dir():
+            entry.unlink(missing_ok=True)
+        elif stale_lock and name == LOCK_NAME and _nobody_holds(entry):
+            entry.unlink(missing_ok=True)
         else:
             continue
-        removed.append(entry)
+        removed.append(name)
     return removed
+
+
+def _nobody_holds(lock: Path) -> bool:
+    import fcntl
+
+    try:
+        fd = os.open(lock, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return True
+    except BlockingIOError:
+        return False
+    finally:
+        os.close(fd)
 
 
 @contextmanager

@@ -236,7 +236,7 @@ def test_flagged_bad_input_and_timeout_give_the_codes_of_run(tmp_path):
     assert timed.returncode == 4, timed.stderr
     summary = json.loads((tmp_path / "timed" / SUMMARY_NAME).read_text())
     assert [m["status"] for m in summary["models"]] == ["timeout"] and summary["exit_code"] == 4
-    assert "SIGKILL" in summary["models"][0]["message"] and "removed 2 temporary" in summary["models"][0]["message"]
+    assert "SIGKILL" in summary["models"][0]["message"] and "removed 3 temporary" in summary["models"][0]["message"]
     assert _leftovers(tmp_path / "timed") == []
     assert "Traceback" not in flagged.stderr + bad_run.stderr + timed.stderr
 
@@ -366,7 +366,7 @@ def test_sigterm_stops_the_workers_cleans_up_and_writes_the_summary(tmp_path, gr
         {"grid": "interrupted", "stubborn": "interrupted", "later": "not-run"}
     assert models["grid"]["exit_code"] == 143  # the forwarded SIGTERM: `run` cleaned up and stopped itself
     assert models["stubborn"]["exit_code"] == -signal.SIGKILL and "SIGKILL" in models["stubborn"]["message"]
-    assert "removed 2 temporary" in models["stubborn"]["message"]
+    assert "removed 3 temporary" in models["stubborn"]["message"]
     assert summary["stopped_by"] == "SIGTERM" and summary["exit_code"] == 143
     assert summary["counts"]["interrupted"] == 2 and summary["counts"]["not-run"] == 1
     assert not (out / "later").exists()

@@ -75,7 +75,7 @@ def _unique(section: list, kind: str) -> dict[int, dict]:
     for position, item in enumerate(section, start=1):
         item = as_mapping(item, f"{kind} #{position}")
         if "id" not in item:
-            raise InputError(f"missing field 'id'", f"{kind} #{position}")
+            raise InputError("missing field 'id'", f"{kind} #{position}")
         ident = as_int_id(item["id"], f"{kind} #{position}")
         if ident in out:
             raise InputError(f"duplicate id {ident}", f"{kind} {ident}")
