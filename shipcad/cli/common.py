@@ -50,24 +50,24 @@ def _number(text: str) -> float:
     return value
 
 
-def positive_mm(text: str) -> float:
-    value = _number(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"{text} must be a positive number of mm")
-    return value
+def _positive(unit: str):
+    def parse(text: str) -> float:
+        value = _number(text)
+        if value <= 0:
+            raise argparse.ArgumentTypeError(f"{text} must be a positive number of {unit}")
+        return value
+
+    return parse
+
+
+positive_mm = _positive("mm")
+positive_seconds = _positive("seconds")
 
 
 def percentage(text: str) -> float:
     value = _number(text)
     if not 0 <= value <= 100:
         raise argparse.ArgumentTypeError(f"{text} must be between 0 and 100 (a share of quads in %)")
-    return value
-
-
-def positive_seconds(text: str) -> float:
-    value = _number(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"{text} must be a positive number of seconds")
     return value
 
 
