@@ -14,16 +14,28 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .errors import InputError
 from .model import Model
 from .outputs import OutputFolder, write_brep, write_json, write_step, write_text, writing
 from .readers import read
-from .repair import Repaired, repair
+
+if TYPE_CHECKING:
+    from .repair import Repaired
 from .meshing import MeshSettings
 from .validate import validate
 
 REPAIR_OUTPUTS = ("geometry.brep", "geometry.step", "manifest.json", "repair-report.json")
+
+
+def repair(model: Model, progress=None) -> "Repaired":
+    """Model -> clean BREP + manifest + report (`shipcad.repair.repair`). The geometry
+    kernel is imported here, on first use, so that a command refused before any work
+    (bad input, an absurd size) answers at once without loading it."""
+    from .repair import repair as repair_model
+
+    return repair_model(model, progress=progress)
 
 
 def load(path: str | Path, tolerance: float | None = None, max_elements: int | None = None) -> tuple[Model, list[str]]:
