@@ -41,6 +41,35 @@ def square_panel(**overrides) -> dict:
     return doc
 
 
+def legacy_panel(frame: bool = True, distances: list | None = None) -> dict:
+    """`square_panel` as a legacy pyREMAKEmsh dictionary: deck plate Surfaces 0, a web at
+    y = 500 in 4 strips (Surfaces/WebSurfaces 1-4 on points 4-13) with, if `frame`, its
+    holed frame SurfacesWithHoles 5; stiffener 0, imprint edge 0, response point 0."""
+    pts = {"0": [0, 0, 0], "1": [2000, 0, 0], "2": [2000, 1000, 0], "3": [0, 1000, 0]}
+    for k in range(5):
+        pts[str(4 + k)] = [0, 500, -100 * k]
+        pts[str(9 + k)] = [2000, 500, -100 * k]
+    pts.update({"14": [0, 250, 0], "15": [2000, 250, 0], "16": [1500, 0, 0], "17": [1500, 1000, 0]})
+    strips = {str(1 + k): [4 + k, 9 + k, 10 + k, 5 + k] for k in range(4)}
+    doc = {
+        "Points": pts,
+        "Surfaces": {"0": [0, 1, 2, 3], **{k: list(v) for k, v in strips.items()}},
+        "WebSurfaces": strips,
+        "Stiffeners": {"0": [14, 15]},
+        "Edges": {"0": [16, 17]},
+        "PointsForResponse": {"0": [500, 800, 0]},
+        "MeshMinSize": 20,
+        "MeshMaxSize": 200,
+    }
+    if frame:
+        doc["SurfacesWithHoles"] = {"5": {"id": 5, "thickness": 8.0, "noneWebFlange": "Web", "nodesId": [4, 9, 13, 8],
+                                          "holes": [{"x": 1000.0, "y": 200.0, "phi": 0.0, "a": 200.0, "b": 0.0,
+                                                     "r": 60.0}]}}
+    if distances is not None:
+        doc["DistancesForMeshSize"] = distances
+    return doc
+
+
 @pytest.fixture
 def write_doc(tmp_path):
     def write(doc, name="input.json"):

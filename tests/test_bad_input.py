@@ -7,7 +7,6 @@ output files.
 """
 from __future__ import annotations
 
-import copy
 import json
 import os
 import subprocess
@@ -15,7 +14,7 @@ import sys
 
 import pytest
 
-from conftest import square_panel
+from conftest import legacy_panel, square_panel
 from shipcad.cli import main
 
 
@@ -29,28 +28,8 @@ def native_base() -> dict:
 
 
 def legacy_base() -> dict:
-    """The same panel as a legacy pyREMAKEmsh dictionary: deck plate 0, a web at y = 500
-    in 4 strips (Surfaces/WebSurfaces 1-4) with its holed frame SurfacesWithHoles 5,
-    stiffener 0, imprint edge 0, response point 0."""
-    pts = {"0": [0, 0, 0], "1": [2000, 0, 0], "2": [2000, 1000, 0], "3": [0, 1000, 0]}
-    for k in range(5):
-        pts[str(4 + k)] = [0, 500, -100 * k]
-        pts[str(9 + k)] = [2000, 500, -100 * k]
-    pts.update({"14": [0, 250, 0], "15": [2000, 250, 0], "16": [1500, 0, 0], "17": [1500, 1000, 0]})
-    strips = {str(1 + k): [4 + k, 9 + k, 10 + k, 5 + k] for k in range(4)}
-    return {
-        "Points": pts,
-        "Surfaces": {"0": [0, 1, 2, 3], **copy.deepcopy(strips)},
-        "WebSurfaces": strips,
-        "SurfacesWithHoles": {"5": {"id": 5, "thickness": 8.0, "noneWebFlange": "Web", "nodesId": [4, 9, 13, 8],
-                                    "holes": [{"x": 1000.0, "y": 200.0, "phi": 0.0, "a": 200.0, "b": 0.0,
-                                               "r": 60.0}]}},
-        "Stiffeners": {"0": [14, 15]},
-        "Edges": {"0": [16, 17]},
-        "PointsForResponse": {"0": [500, 800, 0]},
-        "MeshMinSize": 20,
-        "MeshMaxSize": 200,
-    }
+    """The same panel as a legacy pyREMAKEmsh dictionary (conftest.legacy_panel)."""
+    return legacy_panel()
 
 
 def _point(doc, ident):

@@ -8,6 +8,7 @@ import json
 
 import pytest
 
+from conftest import legacy_panel as conftest_legacy_panel
 from conftest import reference_file, square_panel
 from shipcad.cli import main
 from shipcad.readers import from_data, read
@@ -42,17 +43,8 @@ def renumbered_copy(doc, point_ids, first_new_id=100) -> dict[int, int]:
 
 
 def legacy_panel() -> dict:
-    """A 2000 x 1000 legacy deck (Surfaces 0) with a 400 mm web at y = 500 in 4 strips
-    (Surfaces/WebSurfaces 1-4 on points 4-13), a stiffener, an edge, a response point."""
-    pts = {"0": [0, 0, 0], "1": [2000, 0, 0], "2": [2000, 1000, 0], "3": [0, 1000, 0]}
-    for k in range(5):
-        pts[str(4 + k)] = [0, 500, -100 * k]
-        pts[str(9 + k)] = [2000, 500, -100 * k]
-    pts.update({"14": [0, 250, 0], "15": [2000, 250, 0], "16": [1500, 0, 0], "17": [1500, 1000, 0]})
-    strips = {str(1 + k): [4 + k, 9 + k, 10 + k, 5 + k] for k in range(4)}
-    return {"Points": pts, "Surfaces": {"0": [0, 1, 2, 3], **copy.deepcopy(strips)}, "WebSurfaces": strips,
-            "Stiffeners": {"0": [14, 15]}, "Edges": {"0": [16, 17]}, "PointsForResponse": {"0": [500, 800, 0]},
-            "MeshMinSize": 20, "MeshMaxSize": 200, "DistancesForMeshSize": [100]}
+    """A 2000 x 1000 legacy deck with a 400 mm web in 4 strips, no frame (conftest)."""
+    return conftest_legacy_panel(frame=False, distances=[100])
 
 
 def with_web_twice(doc: dict, reverse: bool = False) -> dict:

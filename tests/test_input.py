@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from conftest import FIXTURES, reference_file, square_panel
+from conftest import FIXTURES, legacy_panel, reference_file, square_panel
 from shipcad.cli import main
 from shipcad.errors import InputError
 from shipcad.readers import from_data, native, read
@@ -112,20 +112,7 @@ def test_legacy_errors_name_the_entity():
 
 
 def _legacy_panel() -> dict:
-    """A legacy deck (Surfaces 0), a web in strips 1-4, its holed frame SurfacesWithHoles 5,
-    a stiffener, an edge and a response point."""
-    pts = {"0": [0, 0, 0], "1": [2000, 0, 0], "2": [2000, 1000, 0], "3": [0, 1000, 0]}
-    for k in range(5):
-        pts[str(4 + k)] = [0, 500, -100 * k]
-        pts[str(9 + k)] = [2000, 500, -100 * k]
-    pts.update({"14": [0, 250, 0], "15": [2000, 250, 0], "16": [1500, 0, 0], "17": [1500, 1000, 0]})
-    strips = {str(1 + k): [4 + k, 9 + k, 10 + k, 5 + k] for k in range(4)}
-    return {"Points": pts, "Surfaces": {"0": [0, 1, 2, 3], **{k: list(v) for k, v in strips.items()}},
-            "WebSurfaces": strips, "Stiffeners": {"0": [14, 15]}, "Edges": {"0": [16, 17]},
-            "SurfacesWithHoles": {"5": {"id": 5, "thickness": 8.0, "noneWebFlange": "Web", "nodesId": [4, 9, 13, 8],
-                                        "holes": [{"x": 1000.0, "y": 200.0, "phi": 0.0, "a": 200.0, "b": 0.0,
-                                                   "r": 60.0}]}},
-            "PointsForResponse": {"0": [500, 800, 0]}, "MeshMinSize": 20, "MeshMaxSize": 200}
+    return legacy_panel()
 
 
 def _legacy_message(mutate) -> str:
