@@ -7,7 +7,9 @@ The registry `BACKENDS` maps its name to it:
   with simple recombination during meshing, web strips as transfinite
   n x 1 quad strips;
 - ``gmsh-qqs``: gmsh's quasi-structured quad algorithm (Mesh.Algorithm 11),
-  the same import and plan, for comparison.
+  the same import and plan, for comparison;
+- ``netgen``: netgen's quad-dominated surface mesher (the `netgen` extra), the same
+  plan, in a worker process of its own (netgen brings its own OpenCASCADE).
 
 Each backend is an engine (`mesher.engines`) with a preset of its settings; the
 engine applies the engine-independent `mesher.plan.MeshPlan`. Backends never
@@ -38,7 +40,13 @@ def _gmsh_qqs(brep_path, manifest, options=None):
     return mesh_qqs(brep_path, manifest, options)
 
 
-BACKENDS: dict[str, Backend] = {"gmsh-pp": _gmsh_pp, "gmsh-qqs": _gmsh_qqs}
+def _netgen(brep_path, manifest, options=None):
+    from ..engines.netgen import mesh_netgen
+
+    return mesh_netgen(brep_path, manifest, options)
+
+
+BACKENDS: dict[str, Backend] = {"gmsh-pp": _gmsh_pp, "gmsh-qqs": _gmsh_qqs, "netgen": _netgen}
 DEFAULT_BACKEND = "gmsh-pp"
 
 
