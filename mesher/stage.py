@@ -3,7 +3,8 @@
     result = run_stage(folder, MeshSettings(size=100))     # mesh, score, full-quad fallback
     write_stage(result, out_folder)                        # mesh.*, mesh-fullquad.*, report.json
 
-When tau falls below `tau_min` (the paper's quality flag) the full-quad mesh is built
+When tau falls below `tau_min` (the paper's quality flag), or an edge the web rule
+fixes is not its number of elements (whichever engine meshed), the full-quad mesh is built
 as well and written beside the first as mesh-fullquad.*; the caller exits with 3.
 The files written are those of the exporters' registry (`mesher.export.WRITERS`).
 """
@@ -138,7 +139,8 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
     scores = score(mesh, manifest)
     timings["score"] = time.perf_counter() - t
     tau = scores["quality"].get("tau") or 0.0
-    flagged = tau < settings.tau_min
+    web_violations = scores["webs"].get("violations") or 0
+    flagged = tau < settings.tau_min or web_violations > 0  # the web rule too, whichever engine broke it
     fq, fullquad_scores = None, None
     if flagged:
         if progress:
@@ -154,7 +156,8 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
         "counts": {"nodes": int(len(mesh.nodes)), "quads": int(len(mesh.quads)), "trias": int(len(mesh.trias)),
                    "beams": int(len(mesh.beams))},
         "scores": scores,
-        "quality_flag": {"raised": flagged, "tau": tau, "tau_min": settings.tau_min},
+        "quality_flag": {"raised": flagged, "tau": tau, "tau_min": settings.tau_min,
+                         **({"web_rule_violations": web_violations} if web_violations else {})},
         "fullquad": fullquad_scores,
         "backend_stats": to_jsonable(result.stats),
         "messages": list(result.messages),
@@ -232,8 +235,12 @@ def summary_lines(report: dict) -> list[str]:
         lines.append(f"  web cross-sections {cs['rule']} elements across: {cs['exact']} of {cs['cross_sections']} "
                      f"({100 * cs['share_exact']:.0f}%), webs {cs['rule']} across everywhere: "
                      f"{cs['webs_exact_everywhere']} of {cs['webs']}, most across {cs['max_across']}")
-    if report["quality_flag"]["raised"]:
-        lines.append(f"  quality flag: tau {q.get('tau'):.1f} < {report['quality_flag']['tau_min']:g}; "
+    flag = report["quality_flag"]
+    if flag["raised"] and flag.get("web_rule_violations") and q.get("tau", 0) >= flag["tau_min"]:
+        lines.append(f"  quality flag: {flag['web_rule_violations']} web edges off the 1-element rule; "
+                     "mesh-fullquad.* written too")
+    elif flag["raised"]:
+        lines.append(f"  quality flag: tau {q.get('tau'):.1f} < {flag['tau_min']:g}; "
                      "mesh-fullquad.* written too")
     return lines
 

@@ -42,6 +42,7 @@ class NetgenEntities:
     face: list[int] = field(default_factory=list)
     edge: list[int] = field(default_factory=list)
     vertex: list[int] = field(default_factory=list)
+    vertices_matched_by_position: int = 0
     notes: list[str] = field(default_factory=list)
 
     def netgen_edge(self) -> dict[int, int]:
@@ -103,7 +104,10 @@ def match_entities(manifest: Manifest, view: ShapeView) -> NetgenEntities:
                                     np.array([e.midpoint for e in manifest.edges], dtype=float).reshape(-1, 3), tol)
     ents.vertex, moved_v = match_kind("vertex", view.vertex_points,
                                       np.array([v.xyz for v in manifest.vertices], dtype=float).reshape(-1, 3), tol)
-    for what, n in (("faces", moved_f), ("edges", moved_e), ("vertices", moved_v)):
+    # netgen, like gmsh, numbers vertices in another order than the manifest (TopExp::MapShapes):
+    # counted, not news; faces or edges out of order would be
+    ents.vertices_matched_by_position = moved_v
+    for what, n in (("faces", moved_f), ("edges", moved_e)):
         if n:
             ents.notes.append(f"{n} {what} of the BREP are not in manifest order in netgen; matched by position")
     return ents

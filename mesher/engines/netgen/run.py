@@ -20,6 +20,7 @@ import numpy as np
 
 from ...build import RawMesh, build_mesh
 from ...checks import divisions as division_check
+from ...checks import strips_one_across
 from ...manifest import Manifest
 from ...mesh import ShellMesh
 from ..base import EntityMatchError, MeshingError, MeshOptions, MeshResult, SettingsError
@@ -160,4 +161,10 @@ def rule_notes(mesh: ShellMesh, manifest: Manifest, info: dict) -> tuple[list[st
         notes.append(f"web rule not kept: {webs['violations']} of {webs['checked_edges']} edges with fixed "
                      f"divisions (1 element across each web strip) are not that many elements "
                      f"(edges {webs['violating_edges'][:10]})")
+    strips = strips_one_across(mesh, manifest)
+    stats["web_strips_not_one_across"] = strips["strips"] - strips["one_across"]
+    if strips["not_one_across"]:
+        notes.append(f"web strips not one element across: {strips['strips'] - strips['one_across']} of "
+                     f"{strips['strips']} have nodes inside (faces {strips['not_one_across'][:10]}); see "
+                     f"scores.web_cross_sections for the elements across each web")
     return notes, stats

@@ -20,9 +20,17 @@ class NetgenSettings:
     """netgen's mesh grading: how fast the local size may change (0..1)."""
     optsteps2d: int = 3
     """netgen's 2D optimisation steps."""
+    segments_per_edge: float = 0.2
+    """netgen's segmentsperedge: the local size near an edge is at most its length / this."""
+    curvature_safety: float = 0.5
+    """netgen's curvaturesafety: segments per curvature radius on curved edges."""
     close_edge_factor: float | None = None
     """netgen's closeedgefac (refine where edges come close); None: off, since it would
     put more than one element across web strips, whose heights the plan fixes."""
+    divide_all_edges: bool = False
+    """Every edge the plan leaves free divided for the plan's sizes at its ends (as gmsh's
+    1D mesh does). Off by default: netgen then divides those edges from its own local
+    size, which on W1 gave no hanging nodes where this gave 3 (slivers at 0.03 mm edges)."""
     timeout: float = 1800.0
     """Seconds the worker process may take before it is killed (bad for a model: a
     `MeshingError` names the limit)."""
@@ -55,6 +63,10 @@ PRESET = NetgenSettings()
 
 
 def _knob(name: str, value: Any) -> Any:
+    if name == "divide_all_edges":
+        if not isinstance(value, bool):
+            raise SettingsError(f"netgen setting divide_all_edges={value!r} must be true or false")
+        return value
     if name == "close_edge_factor" and value is None:
         return None
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -65,6 +77,6 @@ def _knob(name: str, value: Any) -> Any:
         return int(value)
     if name == "grading" and not 0 < value <= 1:
         raise SettingsError(f"netgen setting grading={value!r} must be in (0, 1]")
-    if name in ("timeout", "close_edge_factor") and not value > 0:
+    if name in ("timeout", "close_edge_factor", "segments_per_edge", "curvature_safety") and not value > 0:
         raise SettingsError(f"netgen setting {name}={value!r} must be positive")
     return float(value)

@@ -17,6 +17,7 @@ quad-dominated, and the mesh read back in manifest terms (`read_mesh`).
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -90,7 +91,25 @@ def _tangents(edge):
     return d[0] / n[0], d[1] / n[1]
 
 
-def apply_plan(geo, plan: MeshPlan, ents: NetgenEntities, settings: NetgenSettings):
+def size_counts(manifest: manifest_io.Manifest, topology, plan: MeshPlan) -> dict[int, int]:
+    """Edge -> segments for the plan's sizes at its ends, varying linearly along it
+    (the integral of 1 / h over the length, rounded; at least 1)."""
+    out = {}
+    for e in manifest.edges:
+        ends = topology.edge_vertices.get(e.index, ())
+        if not ends:
+            continue
+        h0, h1 = (plan.vertex_sizes[ends[0]], plan.vertex_sizes[ends[-1]])
+        if abs(h1 - h0) <= 1e-9 * max(h0, h1):
+            n = e.length / h0
+        else:
+            n = e.length * math.log(h1 / h0) / (h1 - h0)
+        out[e.index] = max(1, int(round(n)))
+    return out
+
+
+def apply_plan(geo, plan: MeshPlan, ents: NetgenEntities, settings: NetgenSettings,
+               manifest: manifest_io.Manifest, topology):
     """Per-face maxh, each planned division as a fixed partition of its edge, and the
     meshing parameters (global size, local h at every vertex, quad-dominated).
 
@@ -103,10 +122,14 @@ def apply_plan(geo, plan: MeshPlan, ents: NetgenEntities, settings: NetgenSettin
     for i, face in enumerate(faces):
         face.maxh = float(plan.face_sizes[ents.face[i]])
     edge_of = ents.netgen_edge()
-    for edge, n in plan.divisions.items():
+    counts = dict(plan.divisions)
+    if settings.divide_all_edges:
+        counts = {**size_counts(manifest, topology, plan), **counts}
+    for edge, n in sorted(counts.items()):
         edges[edge_of[edge]].partition = equal_arc_partition(edges[edge_of[edge]], n)
     mp = MeshingParameters(maxh=float(plan.size), grading=settings.grading, quad_dominated=True,
-                           optsteps2d=settings.optsteps2d, closeedgefac=settings.close_edge_factor)
+                           optsteps2d=settings.optsteps2d, closeedgefac=settings.close_edge_factor,
+                           segmentsperedge=settings.segments_per_edge, curvaturesafety=settings.curvature_safety)
     vertex_points = _points([v.p for v in geo.vertices])
     for i, p in enumerate(vertex_points):
         mp.RestrictH(float(p[0]), float(p[1]), float(p[2]), float(plan.vertex_sizes[ents.vertex[i]]))
@@ -138,16 +161,17 @@ def generate(geo, mp):
 def read_mesh(manifest: manifest_io.Manifest, geo, mesh, ents: NetgenEntities) -> dict[str, np.ndarray]:
     """netgen's mesh in manifest terms: nodes (netgen point numbers), shells per face,
     segments per edge, the node of each response point, reference normals per shell."""
-    coords = np.asarray(mesh.Coordinates(), dtype=float).reshape(-1, 3)
+    # copies: netgen's arrays are views into the mesh, freed with it
+    coords = np.array(mesh.Coordinates(), dtype=float).reshape(-1, 3)
     els = mesh.Elements2D().NumPy()
-    conn = np.asarray(els["nodes"], dtype=np.int64)
+    conn = np.array(els["nodes"], dtype=np.int64)
     face = np.array([ents.face[int(i) - 1] for i in els["index"]], dtype=np.int64)
     sides = np.count_nonzero(conn, axis=1)
     if np.any((sides != 3) & (sides != 4)):
         raise MeshingError("netgen made surface elements that are neither triangles nor quads")
     normals = reference_normals(geo, mesh, coords, conn, sides, face, ents)
     segs = mesh.Elements1D().NumPy()
-    seg_nodes = np.asarray(segs["nodes"], dtype=np.int64)[:, :2]
+    seg_nodes = np.array(segs["nodes"][:, :2], dtype=np.int64)
     seg_edge = np.array([ents.edge[int(i) - 1] for i in segs["index"]], dtype=np.int64)
     out = {"node_ids": np.arange(1, len(coords) + 1, dtype=np.int64), "coords": coords}
     for name, k in (("quads", 4), ("trias", 3)):
@@ -228,11 +252,12 @@ def mesh_request(request: dict) -> tuple[dict[str, np.ndarray], dict]:
     geo, view = read_shape(request["brep"])
     ents = match_entities(manifest, view)
     topology = read_topology(manifest, view, ents)
+    stats["vertices_matched_by_position"] = ents.vertices_matched_by_position
     stats["time_import"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     plan = make_plan(manifest, topology, settings.plan, request.get("size"))
     stats.update(plan.stats)
-    geo, mp = apply_plan(geo, plan, ents, settings)
+    geo, mp = apply_plan(geo, plan, ents, settings, manifest, topology)
     stats["time_constraints"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     mesh = generate(geo, mp)
