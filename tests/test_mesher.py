@@ -205,7 +205,7 @@ def test_full_quad_recombination_falls_back(repaired):
 
 
 def test_registry_and_errors(repaired, tmp_path):
-    assert set(BACKENDS) == {"gmsh-pp", "gmsh-qqs"}
+    assert set(BACKENDS) == {"gmsh-pp", "gmsh-qqs", "netgen"}
     with pytest.raises(MeshingError):
         mesh_folder(repaired("deck_panel"), backend="nope")
     with pytest.raises(manifest_mod.ManifestError):

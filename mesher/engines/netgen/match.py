@@ -71,10 +71,13 @@ def nearest(a: np.ndarray, b: np.ndarray, chunk: int = 2048) -> tuple[np.ndarray
     return idx, dist
 
 
+PLURAL = {"face": "faces", "edge": "edges", "vertex": "vertices"}
+
+
 def match_kind(kind: str, got: np.ndarray, want: np.ndarray, tol: float) -> tuple[list[int], int]:
     """Per netgen entity its manifest index (1-based), and how many are out of order."""
     if len(got) != len(want):
-        raise EntityMatchError(f"netgen reads {len(got)} {kind}s in the BREP, the manifest lists {len(want)}: "
+        raise EntityMatchError(f"netgen reads {len(got)} {PLURAL[kind]} in the BREP, the manifest lists {len(want)}: "
                                f"the manifest does not describe this BREP")
     if len(got) == 0:
         return [], 0
