@@ -1,6 +1,6 @@
 """Mesh quality benchmark: repair (once) and mesh G1, G2, W1 (from ../shared/reference/,
 skipped when absent) and the project's fixtures with every backend (and the full-quad
-alternative), score with `metrics`, print a table beside the published figures and
+alternative; netgen only where netgen-mesher is installed), score with `metrics`, print a table beside the published figures and
 write a JSON report.
 
     python bench/quality.py [--out bench/quality.json] [--only G1,deck_panel] [--size S]
@@ -23,6 +23,7 @@ import metrics  # noqa: E402
 from mesher import checks  # noqa: E402
 from mesher import manifest as manifest_mod  # noqa: E402
 from mesher.backends import BACKENDS  # noqa: E402
+from mesher.engines.netgen import available as netgen_available  # noqa: E402
 from mesher.fullquad import full_quad  # noqa: E402
 from mesher.run import mesh_folder  # noqa: E402
 
@@ -100,6 +101,9 @@ def main(argv=None) -> int:
         man = manifest_mod.read(folder / "manifest.json")
         report[name] = {"repair_s": t_repair}
         for backend in BACKENDS:
+            if backend == "netgen" and not netgen_available():
+                print(f"skip {name} with netgen: netgen-mesher is not installed (pip install '.[netgen]')")
+                continue
             t0 = time.perf_counter()
             res = mesh_folder(folder, backend=backend, size=args.size)
             t_mesh = time.perf_counter() - t0
