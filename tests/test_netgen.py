@@ -136,6 +136,25 @@ def test_netgen_applies_the_plan_gmsh_applies(meshed, name):
 
 
 @needs_netgen
+@pytest.mark.parametrize("name", NAMES)
+def test_shells_turn_about_each_face_as_gmsh_turns_them(meshed, name):
+    """The builder orients by the worker's face normals: every face's shells turn the
+    way gmsh's do (both follow the BREP face's orientation)."""
+    _, _, _, result, gmsh = meshed(name)
+
+    def face_normals(mesh) -> dict[int, np.ndarray]:
+        p = mesh.nodes[mesh.quads]
+        n = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
+        n /= np.linalg.norm(n, axis=1)[:, None]
+        return {int(f): n[mesh.quad_face == f] for f in np.unique(mesh.quad_face)}
+
+    ours, theirs = face_normals(result.mesh), face_normals(gmsh.mesh)
+    assert set(ours) == set(theirs)
+    for face, normals in ours.items():
+        assert np.all(normals @ theirs[face].mean(axis=0) > 0), face
+
+
+@needs_netgen
 def test_netgen_is_deterministic(meshed):
     folder, _, _, first, _ = meshed("deck_panel")
     again = mesh_folder(folder, backend="netgen").mesh

@@ -162,6 +162,8 @@ def rule_notes(mesh: ShellMesh, manifest: Manifest, info: dict) -> tuple[list[st
                      f"divisions (1 element across each web strip) are not that many elements "
                      f"(edges {webs['violating_edges'][:10]})")
     strips = strips_one_across(mesh, manifest)
+    stats["web_strips_checked"] = strips["strips"]
+    stats["web_strips_one_across"] = strips["one_across"]
     stats["web_strips_not_one_across"] = strips["strips"] - strips["one_across"]
     if strips["not_one_across"]:
         notes.append(f"web strips not one element across: {strips['strips'] - strips['one_across']} of "
