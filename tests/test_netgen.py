@@ -25,6 +25,8 @@ from mesher import manifest as manifest_mod  # noqa: E402
 from mesher.backends import BACKENDS, EntityMatchError, MeshingError, MeshOptions, SettingsError  # noqa: E402
 from mesher.engines.netgen import NetgenSettings, available  # noqa: E402
 from mesher.engines.netgen.match import match_kind  # noqa: E402
+from mesher.engines.netgen.structured import structure_faces  # noqa: E402
+from mesher.plan import MeshPlan, Patch  # noqa: E402
 from mesher.run import mesh_folder  # noqa: E402
 
 FIXTURES = ROOT / "fixtures"
@@ -130,9 +132,12 @@ def test_netgen_applies_the_plan_gmsh_applies(meshed, name):
     _, _, _, result, gmsh = meshed(name)
     assert {k: result.stats[k] for k in PLAN_KEYS} == {k: gmsh.stats[k] for k in PLAN_KEYS}
     assert result.stats["structured_planned"] == gmsh.stats["faces_structured"] > 0
-    # what netgen cannot do is said, and counted
-    assert result.stats["faces_structured"] == 0
-    assert any("meshes no face structured" in msg for msg in result.messages)
+    # the adapter meshes the plan's structured faces as grids where netgen's side nodes
+    # allow it; strips then have no node inside, as gmsh's transfinite strips have none
+    assert 0.8 * gmsh.stats["faces_structured"] <= result.stats["faces_structured"] <= gmsh.stats["faces_structured"]
+    left = result.stats["structured_planned"] - result.stats["faces_structured"]
+    assert (left > 0) == any("meshed free by netgen" in msg for msg in result.messages)
+    assert result.stats["web_strips_one_across"] >= gmsh.stats["web_strips_structured"]
 
 
 @needs_netgen
@@ -205,3 +210,41 @@ def test_stage_raises_the_flag_when_the_web_rule_is_broken(repaired, monkeypatch
     assert broken.flagged and broken.fullquad is not None
     assert broken.report["quality_flag"]["web_rule_violations"] == 2
     assert any("2 web edges off the 1-element rule" in line for line in stage.summary_lines(broken.report))
+
+
+def square_face(lift: float = 0.0) -> tuple[MeshPlan, dict]:
+    """A 3 x 2 face (face 1) whose sides netgen divided 3, 2, 3, 2, meshed by "netgen"
+    as two triangles; the plan structures it. `lift` moves a side node off the plane."""
+    corners = [(0, 0), (3, 0), (3, 2), (0, 2)]
+    coords = [(x, y, 0.0) for x, y in corners] + [(1, 0, 0), (2, 0, 0), (3, 1, 0), (2, 2, 0), (1, 2, 0), (0, 1, lift)]
+    sides = {1: [1, 5, 6, 2], 2: [2, 7, 3], 3: [3, 8, 9, 4], 4: [4, 10, 1]}
+    seg_nodes = [(a, b) for edge in sides.values() for a, b in zip(edge[:-1], edge[1:])]
+    seg_edge = [e for e, edge in sides.items() for _ in edge[1:]]
+    patch = Patch(face=1, corners=(1, 2, 3, 4), long_sides=((1,), (3,)), height_sides=((2,), (4,)))
+    plan = MeshPlan(size=1.0, size_source="test", face_sizes={1: 1.0}, vertex_sizes={}, embedded_edges={},
+                    embedded_vertices={}, divisions={1: 3, 2: 2, 3: 3, 4: 2}, structured=[patch],
+                    algorithm={1: "structured"}, order=[1])
+    arrays = {"coords": np.array(coords, dtype=float), "seg_nodes": np.array(seg_nodes), "seg_edge": np.array(seg_edge),
+              "quads": np.zeros((0, 4), dtype=np.int64), "quad_face": np.zeros(0, dtype=np.int64),
+              "quad_normal": np.zeros((0, 3)), "trias": np.array([[1, 2, 3], [1, 3, 4]]),
+              "tria_face": np.array([1, 1]), "tria_normal": np.array([[0, 0, 1.0], [0, 0, 1.0]])}
+    return plan, arrays
+
+
+def test_a_structured_face_becomes_the_grid_on_its_side_nodes():
+    plan, arrays = square_face()
+    st = structure_faces(plan, None, arrays)
+    assert st.faces == [1] and not st.skipped
+    assert len(st.trias) == 0 and len(st.quads) == 6 and np.all(st.quad_face == 1)
+    assert st.coords[10:].tolist() == [[1.0, 1.0, 0.0], [2.0, 1.0, 0.0]]  # the two inner nodes
+    m = metrics.check_conformity(st.coords, st.quads - 1, np.zeros((0, 3), dtype=np.int64))
+    assert m["hanging_nodes"] == 0 and m["free_edges"] == 10  # the 3 + 2 + 3 + 2 side segments
+    q = metrics.quality_summary(st.coords, st.quads - 1, np.zeros((0, 3), dtype=np.int64))
+    assert q["xi"] == 100.0
+
+
+def test_a_curved_face_with_inner_nodes_is_left_to_netgen():
+    plan, arrays = square_face(lift=0.2)
+    st = structure_faces(plan, None, arrays)
+    assert st.faces == [] and st.skipped == {1: "curved, with nodes inside"}
+    assert len(st.trias) == 2 and len(st.coords) == 10

@@ -148,12 +148,15 @@ def face_normals(a):
 def rule_notes(mesh: ShellMesh, manifest: Manifest, info: dict) -> tuple[list[str], dict]:
     """What netgen could not keep of the plan and the class rules, said plainly, with its figures."""
     notes, stats = [], {}
-    planned = info.get("structured_planned", [])
+    planned, done = info["structured_planned"], info["structured_done"]
+    skipped = {int(k): v for k, v in info["structured_skipped"].items()}
     stats["structured_planned"] = len(planned)
-    stats["faces_structured"] = 0
-    if planned:
-        notes.append(f"netgen meshes no face structured (no transfinite meshing): the {len(planned)} faces the "
-                     f"plan structures are meshed free, with the plan's divisions on their edges")
+    stats["faces_structured"] = len(done)
+    left = len(planned) - len(done)
+    if left:
+        why = f" ({', '.join(f'face {f}: {w}' for f, w in sorted(skipped.items())[:5])})" if skipped else ""
+        notes.append(f"netgen has no structured (transfinite) meshing: {left} of the {len(planned)} faces the "
+                     f"plan structures are meshed free by netgen, with the plan's divisions on their edges{why}")
     webs = division_check(mesh, manifest)
     stats["web_rule_checked_edges"] = webs["checked_edges"]
     stats["web_rule_violations"] = webs["violations"]

@@ -27,6 +27,9 @@ class NetgenSettings:
     close_edge_factor: float | None = None
     """netgen's closeedgefac (refine where edges come close); None: off, since it would
     put more than one element across web strips, whose heights the plan fixes."""
+    structured: bool = True
+    """The plan's structured faces meshed as grids on netgen's side nodes by the adapter
+    (netgen has no transfinite meshing); False: netgen meshes them free."""
     divide_all_edges: bool = False
     """Every edge the plan leaves free divided for the plan's sizes at its ends (as gmsh's
     1D mesh does). Off by default: netgen then divides those edges from its own local
@@ -63,9 +66,9 @@ PRESET = NetgenSettings()
 
 
 def _knob(name: str, value: Any) -> Any:
-    if name == "divide_all_edges":
+    if name in ("divide_all_edges", "structured"):
         if not isinstance(value, bool):
-            raise SettingsError(f"netgen setting divide_all_edges={value!r} must be true or false")
+            raise SettingsError(f"netgen setting {name}={value!r} must be true or false")
         return value
     if name == "close_edge_factor" and value is None:
         return None

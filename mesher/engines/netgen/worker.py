@@ -29,6 +29,7 @@ from ...plan import MeshPlan, make_plan
 from ..base import MeshingError
 from .match import NetgenEntities, ShapeView, match_entities, read_topology
 from .settings import NetgenSettings
+from .structured import structure_faces
 
 ARC_SAMPLES = 256
 """Samples along a curve to place its divisions at equal arc length."""
@@ -239,6 +240,15 @@ def _point_nodes(manifest: manifest_io.Manifest, coords: np.ndarray):
     return np.array(ids, dtype=np.int64), np.array(nodes, dtype=np.int64)
 
 
+def structured_in(arrays: dict, plan: MeshPlan, manifest: manifest_io.Manifest, aspect_limit: float):
+    """The plan's structured faces meshed as grids on netgen's side nodes, in `arrays`."""
+    st = structure_faces(plan, manifest, arrays, aspect_limit)
+    arrays.update(coords=st.coords, node_ids=np.arange(1, len(st.coords) + 1, dtype=np.int64),
+                  quads=st.quads, quad_face=st.quad_face, quad_normal=st.quad_normal,
+                  trias=st.trias, tria_face=st.tria_face, tria_normal=st.tria_normal)
+    return st.faces, st.skipped
+
+
 def unmeshed_faces(manifest: manifest_io.Manifest, faces: np.ndarray) -> list[int]:
     have = set(int(f) for f in np.unique(faces))
     return [f.index for f in manifest.faces if f.index not in have]
@@ -267,9 +277,13 @@ def mesh_request(request: dict) -> tuple[dict[str, np.ndarray], dict]:
     missing = unmeshed_faces(manifest, np.concatenate([arrays["quad_face"], arrays["tria_face"]]))
     if missing:
         raise MeshingError(f"netgen could not mesh face(s) {missing[:10]} ({len(missing)} in all)")
+    done, skipped = [], {}
+    if settings.structured:
+        done, skipped = structured_in(arrays, plan, manifest, settings.plan.aspect_limit)
     stats["time_extract"] = time.perf_counter() - t0
     info = {"notes": ents.notes + plan.notes, "stats": stats,
             "structured_planned": [p.face for p in plan.structured],
+            "structured_done": done, "structured_skipped": {str(k): v for k, v in skipped.items()},
             "divisions": {str(k): v for k, v in plan.divisions.items()}}
     return arrays, info
 
