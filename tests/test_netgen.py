@@ -25,7 +25,7 @@ from mesher import manifest as manifest_mod  # noqa: E402
 from mesher.backends import BACKENDS, EntityMatchError, MeshingError, MeshOptions, SettingsError  # noqa: E402
 from mesher.engines.netgen import NetgenSettings, available  # noqa: E402
 from mesher.engines.netgen.match import match_kind  # noqa: E402
-from mesher.engines.netgen.structured import structure_faces  # noqa: E402
+from mesher.engines.netgen.structured import FaceSurface, structure_faces  # noqa: E402
 from mesher.plan import MeshPlan, Patch  # noqa: E402
 from mesher.run import mesh_folder  # noqa: E402
 
@@ -212,11 +212,15 @@ def test_stage_raises_the_flag_when_the_web_rule_is_broken(repaired, monkeypatch
     assert any("2 web edges off the 1-element rule" in line for line in stage.summary_lines(broken.report))
 
 
-def square_face(lift: float = 0.0) -> tuple[MeshPlan, dict]:
-    """A 3 x 2 face (face 1) whose sides netgen divided 3, 2, 3, 2, meshed by "netgen"
-    as two triangles; the plan structures it. `lift` moves a side node off the plane."""
-    corners = [(0, 0), (3, 0), (3, 2), (0, 2)]
-    coords = [(x, y, 0.0) for x, y in corners] + [(1, 0, 0), (2, 0, 0), (3, 1, 0), (2, 2, 0), (1, 2, 0), (0, 1, lift)]
+def bent(x, y):
+    return 0.1 * x * x
+
+
+def square_face(height=lambda x, y: 0.0) -> tuple[MeshPlan, dict]:
+    """A 3 x 2 face (face 1) at z = height(x, y) whose sides netgen divided 3, 2, 3, 2,
+    meshed by "netgen" as two triangles; the plan structures it."""
+    xy = [(0, 0), (3, 0), (3, 2), (0, 2), (1, 0), (2, 0), (3, 1), (2, 2), (1, 2), (0, 1)]
+    coords = [(x, y, height(x, y)) for x, y in xy]
     sides = {1: [1, 5, 6, 2], 2: [2, 7, 3], 3: [3, 8, 9, 4], 4: [4, 10, 1]}
     seg_nodes = [(a, b) for edge in sides.values() for a, b in zip(edge[:-1], edge[1:])]
     seg_edge = [e for e, edge in sides.items() for _ in edge[1:]]
@@ -243,8 +247,26 @@ def test_a_structured_face_becomes_the_grid_on_its_side_nodes():
     assert q["xi"] == 100.0
 
 
-def test_a_curved_face_with_inner_nodes_is_left_to_netgen():
-    plan, arrays = square_face(lift=0.2)
+class Bent(FaceSurface):
+    """z = bent(u, v): the (u, v) of a node are its x and y."""
+
+    def uv(self, face, nodes):
+        return self.xy[np.asarray(nodes) - 1]
+
+    def points(self, face, uv):
+        return np.array([(u, v, bent(u, v)) for u, v in uv])
+
+
+def test_a_curved_face_gets_its_inner_nodes_on_the_surface():
+    plan, arrays = square_face(bent)
     st = structure_faces(plan, None, arrays)
-    assert st.faces == [] and st.skipped == {1: "curved, with nodes inside"}
+    assert st.faces == [] and st.skipped == {1: "curved, with nodes inside"}  # no surface: left to netgen
     assert len(st.trias) == 2 and len(st.coords) == 10
+    surface = Bent()
+    surface.xy = arrays["coords"][:, :2]
+    st = structure_faces(plan, None, arrays, surface=surface)
+    assert st.faces == [1] and len(st.quads) == 6
+    assert np.allclose(st.coords[10:], [[1.0, 1.0, 0.1], [2.0, 1.0, 0.4]])
+    surface.xy = arrays["coords"][:, :2] + 0.5  # (u, v) that do not give the nodes back
+    st = structure_faces(plan, None, arrays, surface=surface)
+    assert st.faces == [] and "do not give its side nodes back" in st.skipped[1]

@@ -5,8 +5,9 @@ by the nodes netgen put on its four sides (`structure_faces`).
 The sides' nodes are netgen's own (the plan's divisions as fixed partitions), so the
 grid is conforming with the neighbours. A face one element across (a web strip)
 gets no inner nodes: its quads join the two long sides' nodes pairwise. Inner nodes
-(transfinite interpolation of the sides) are made only on plane faces, where they
-lie on the face; curved faces keep netgen's elements. Numpy only.
+(transfinite interpolation of the sides) are made on plane faces in space and on
+curved faces in their (u, v), mapped onto the surface (`FaceSurface`, given by the
+worker); without it curved faces keep netgen's elements. Numpy only.
 """
 from __future__ import annotations
 
@@ -20,6 +21,8 @@ from ...plan import MeshPlan, Patch
 
 PLANE_TOLERANCE = 1e-6
 """A face is plane when its side nodes lie within this x its size of their mean plane."""
+UV_TOLERANCE = 1e-5
+"""A curved face's (u, v) are used when they give its side nodes back within this x its size."""
 
 
 @dataclass
@@ -35,6 +38,18 @@ class Structured:
     """The faces meshed structured."""
     skipped: dict[int, str] = field(default_factory=dict)
     """Planned structured faces left to netgen, and why."""
+
+
+class FaceSurface:
+    """A curved face's parametrisation as the worker knows it (the interface only)."""
+
+    def uv(self, face: int, nodes: np.ndarray) -> np.ndarray | None:
+        """(k, 2) (u, v) of the face's nodes, or None where they are not known one to one."""
+        raise NotImplementedError
+
+    def points(self, face: int, uv: np.ndarray) -> np.ndarray:
+        """(k, 3) the face's surface at (u, v)."""
+        raise NotImplementedError
 
 
 def edge_chains(seg_nodes: np.ndarray, seg_edge: np.ndarray) -> dict[int, list[int]]:
@@ -102,9 +117,11 @@ def patch_loop(patch: Patch, chains: dict[int, list[int]]):
     return l0, right, top, left
 
 
-def grid(coords: np.ndarray, loop, next_id: int):
-    """The node ids (n + 1, m + 1) of the grid on a loop and the coordinates of its new
-    inner nodes (transfinite interpolation), numbered from `next_id`."""
+def grid(coords: np.ndarray, loop, next_id: int, values=None):
+    """The node ids (n + 1, m + 1) of the grid on a loop and the interpolated values of
+    its new inner nodes (transfinite interpolation, at the sides' arc-length fractions),
+    numbered from `next_id`. `values(node ids)` gives what is interpolated (default:
+    the coordinates; for a curved face its (u, v))."""
     bottom, right, top, left = loop
     n, m = len(bottom) - 1, len(right) - 1
     if len(top) - 1 != n or len(left) - 1 != m:
@@ -117,9 +134,10 @@ def grid(coords: np.ndarray, loop, next_id: int):
     if n < 2 or m < 2:
         return ids, np.zeros((0, 3))
     p = lambda k: coords[np.asarray(k) - 1]  # noqa: E731  (netgen point numbers are 1-based)
-    b, t, lft, r = p(ids[:, 0]), p(ids[:, m]), p(ids[0, :]), p(ids[n, :])
-    s = _fractions(b, t)
-    u = _fractions(lft, r)
+    s = _fractions(p(ids[:, 0]), p(ids[:, m]))
+    u = _fractions(p(ids[0, :]), p(ids[n, :]))
+    v = values or p
+    b, t, lft, r = v(ids[:, 0]), v(ids[:, m]), v(ids[0, :]), v(ids[n, :])
     new = []
     for i in range(1, n):
         for j in range(1, m):
@@ -128,7 +146,7 @@ def grid(coords: np.ndarray, loop, next_id: int):
                      - ((1 - si) * (1 - uj) * b[0] + si * (1 - uj) * b[n] + (1 - si) * uj * t[0] + si * uj * t[n]))
             ids[i, j] = next_id + len(new)
             new.append(point)
-    return ids, np.array(new)
+    return ids, np.array(new).reshape(len(new), b.shape[1])
 
 
 def _fractions(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -146,12 +164,14 @@ def is_plane(points: np.ndarray) -> bool:
     return bool(sv[-1] / np.sqrt(len(points)) <= PLANE_TOLERANCE * size)
 
 
-def structure_faces(plan: MeshPlan, manifest: Manifest, arrays: dict, aspect_limit: float = 3.0) -> Structured:
+def structure_faces(plan: MeshPlan, manifest: Manifest, arrays: dict, aspect_limit: float = 3.0,
+                    surface: "FaceSurface | None" = None) -> Structured:
     """`arrays` (the worker's, netgen point numbers) with each structured face of the plan
     meshed as its grid; the faces that could not be are left to netgen, with the reason.
     A grid with inner nodes and elements longer than `aspect_limit` x their width is not
     made (a strip one element across is made whatever its elements' aspect: the web
-    rule comes first)."""
+    rule comes first). A curved face gets its inner nodes through `surface` (its nodes'
+    (u, v) and the surface's points there), or is left to netgen without it."""
     coords = arrays["coords"]
     chains = edge_chains(arrays["seg_nodes"], arrays["seg_edge"])
     quads, qface, qnormal = arrays["quads"], arrays["quad_face"], arrays["quad_normal"]
@@ -166,10 +186,19 @@ def structure_faces(plan: MeshPlan, manifest: Manifest, arrays: dict, aspect_lim
             skipped[patch.face] = "netgen's side nodes do not pair up"
             continue
         ids, inner = made
-        side_nodes = coords[np.unique(np.concatenate([ids[:, 0], ids[:, -1], ids[0, :], ids[-1, :]])) - 1]
-        if len(inner) and not is_plane(side_nodes):
-            skipped[patch.face] = "curved, with nodes inside"
-            continue
+        side = np.unique(np.concatenate([ids[:, 0], ids[:, -1], ids[0, :], ids[-1, :]]))
+        if len(inner) and not is_plane(coords[side - 1]):
+            uv = surface.uv(patch.face, side) if surface is not None else None
+            if uv is None:
+                skipped[patch.face] = "curved, with nodes inside"
+                continue
+            size = float(np.linalg.norm(np.ptp(coords[side - 1], axis=0)))
+            if np.max(np.linalg.norm(surface.points(patch.face, uv) - coords[side - 1], axis=1)) > UV_TOLERANCE * size:
+                skipped[patch.face] = "curved, and its (u, v) do not give its side nodes back"
+                continue
+            lookup = dict(zip(side.tolist(), uv))
+            _, inner_uv = grid(coords, loop, next_id, lambda k: np.array([lookup[int(i)] for i in np.ravel(k)]))
+            inner = surface.points(patch.face, inner_uv)
         cells = np.stack([ids[:-1, :-1], ids[1:, :-1], ids[1:, 1:], ids[:-1, 1:]], axis=-1).reshape(-1, 4)
         if len(inner) and aspect_limit > 0 and _worst_aspect(np.concatenate([coords] + new_coords + [inner]),
                                                              cells) > aspect_limit:

@@ -29,7 +29,7 @@ from ...plan import MeshPlan, make_plan
 from ..base import MeshingError
 from .match import NetgenEntities, ShapeView, match_entities, read_topology
 from .settings import NetgenSettings
-from .structured import structure_faces
+from .structured import FaceSurface, structure_faces
 
 ARC_SAMPLES = 256
 """Samples along a curve to place its divisions at equal arc length."""
@@ -240,9 +240,37 @@ def _point_nodes(manifest: manifest_io.Manifest, coords: np.ndarray):
     return np.array(ids, dtype=np.int64), np.array(nodes, dtype=np.int64)
 
 
-def structured_in(arrays: dict, plan: MeshPlan, manifest: manifest_io.Manifest, aspect_limit: float):
+class NetgenSurface(FaceSurface):
+    """The (u, v) netgen's elements give their nodes, per face, and netgen's surfaces."""
+
+    def __init__(self, geo, mesh, ents: NetgenEntities):
+        self.surfs = {ents.face[i]: f.surf for i, f in enumerate(geo.faces)}
+        self.node_uv: dict[int, dict[int, tuple]] = {}
+        self.ambiguous: set[int] = set()
+        for el in mesh.Elements2D():
+            face = ents.face[int(el.index) - 1]
+            known = self.node_uv.setdefault(face, {})
+            for node, uv in zip(el.vertices, el.uv):
+                uv = (float(uv[0]), float(uv[1]))
+                old = known.setdefault(int(node.nr), uv)
+                if abs(old[0] - uv[0]) + abs(old[1] - uv[1]) > 1e-9 * (1 + abs(uv[0]) + abs(uv[1])):
+                    self.ambiguous.add(face)  # a seam: two (u, v) for one node
+
+    def uv(self, face: int, nodes: np.ndarray) -> np.ndarray | None:
+        known = self.node_uv.get(face, {})
+        if face in self.ambiguous or any(int(n) not in known for n in nodes):
+            return None
+        return np.array([known[int(n)] for n in nodes])
+
+    def points(self, face: int, uv: np.ndarray) -> np.ndarray:
+        surf = self.surfs[face]
+        return _points([surf.Value(float(u), float(v)) for u, v in uv])
+
+
+def structured_in(arrays: dict, plan: MeshPlan, manifest: manifest_io.Manifest, aspect_limit: float,
+                  surface: FaceSurface):
     """The plan's structured faces meshed as grids on netgen's side nodes, in `arrays`."""
-    st = structure_faces(plan, manifest, arrays, aspect_limit)
+    st = structure_faces(plan, manifest, arrays, aspect_limit, surface)
     arrays.update(coords=st.coords, node_ids=np.arange(1, len(st.coords) + 1, dtype=np.int64),
                   quads=st.quads, quad_face=st.quad_face, quad_normal=st.quad_normal,
                   trias=st.trias, tria_face=st.tria_face, tria_normal=st.tria_normal)
@@ -279,7 +307,8 @@ def mesh_request(request: dict) -> tuple[dict[str, np.ndarray], dict]:
         raise MeshingError(f"netgen could not mesh face(s) {missing[:10]} ({len(missing)} in all)")
     done, skipped = [], {}
     if settings.structured:
-        done, skipped = structured_in(arrays, plan, manifest, settings.plan.aspect_limit)
+        surface = NetgenSurface(geo, mesh, ents)
+        done, skipped = structured_in(arrays, plan, manifest, settings.plan.aspect_limit, surface)
     stats["time_extract"] = time.perf_counter() - t0
     info = {"notes": ents.notes + plan.notes, "stats": stats,
             "structured_planned": [p.face for p in plan.structured],
