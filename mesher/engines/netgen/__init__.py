@@ -8,14 +8,17 @@ OCP loaded, so every run meshes in a worker process of its own:
   the worker's arrays through the shared builder `mesher.build`;
 - `worker`: the child side: the BREP read by netgen, matched, planned, meshed;
 - `match`: netgen's entities <-> manifest indices and the `Topology` (numpy only);
+- `structured`: the plan's structured faces as grids on netgen's side nodes (numpy only);
 - `settings`: `NetgenSettings` (one typed dataclass).
 
 What netgen takes of the plan: the global size, per-face maxh, the local size at
 every vertex, every planned division (the web rule, the structured faces' counts) as
 a fixed partition of its edge, and the embedded edges and vertices (netgen meshes a
-face's INTERNAL edges and vertices). What it cannot: structured (transfinite) faces,
-per-face algorithms. The result's messages say so and its stats record the web rule
-(`web_rule_violations`).
+face's INTERNAL edges and vertices). netgen has no transfinite meshing, so the
+adapter grids the plan's structured faces itself on netgen's side nodes
+(`structured`); per-face algorithm classes it cannot take. The result's messages say
+what was not kept and its stats record it (`faces_structured`, `web_rule_violations`,
+`web_strips_one_across`).
 """
 from __future__ import annotations
 
