@@ -270,3 +270,21 @@ def test_a_curved_face_gets_its_inner_nodes_on_the_surface():
     surface.xy = arrays["coords"][:, :2] + 0.5  # (u, v) that do not give the nodes back
     st = structure_faces(plan, None, arrays, surface=surface)
     assert st.faces == [] and "do not give its side nodes back" in st.skipped[1]
+
+
+def test_worker_without_netgen_says_how_to_install_it(repaired, tmp_path):
+    """The worker's errors come back as one line in error.json, even an absent netgen."""
+    from mesher.engines.netgen.settings import NetgenSettings as Settings
+
+    folder = repaired("deck_panel")
+    request = tmp_path / "request.json"
+    request.write_text(json.dumps({"brep": str(folder / "geometry.brep"), "manifest": str(folder / "manifest.json"),
+                                   "settings": Settings().to_json(), "size": None}))
+    code = ("import sys; sys.modules['netgen'] = None; sys.modules['netgen.occ'] = None\n"
+            "from mesher.engines.netgen.worker import main\n"
+            f"sys.exit(main([{str(request)!r}, {str(tmp_path)!r}]))\n")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 1, proc.stderr
+    error = json.loads((tmp_path / "error.json").read_text())
+    assert error["kind"] == "MeshingError" and "pip install 'shipcad[netgen]'" in error["message"]
+    assert "\n" not in error["message"] and not (tmp_path / "mesh.npz").exists()

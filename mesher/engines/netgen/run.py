@@ -24,6 +24,7 @@ from ...checks import strips_one_across
 from ...manifest import Manifest
 from ...mesh import ShellMesh
 from ..base import EntityMatchError, MeshingError, MeshOptions, MeshResult, SettingsError
+from .match import nearest
 from .settings import PRESET, NetgenSettings
 
 WORKER = "mesher.engines.netgen.worker"
@@ -124,9 +125,12 @@ def read_raw(manifest: Manifest, a) -> tuple[RawMesh, callable]:
 
 
 def face_normals(a):
-    """normals(face, points): the worker's normal of the element centred at each point."""
+    """normals(face, points): the worker's normal of the element centred at each point.
+
+    The builder asks per face for its quads' centres, then its triangles', in the order
+    `read_raw` handed them over; anything else is matched by nearest centre."""
     coords = a["coords"]
-    by_face: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    by_face: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
     for name in ("quad", "tria"):
         conn, face, normal = a[name + "s"], a[name + "_face"], a[name + "_normal"]
         if not len(conn):
@@ -134,13 +138,17 @@ def face_normals(a):
         centres = coords[np.searchsorted(a["node_ids"], conn)].mean(axis=1)
         for f in np.unique(face):
             sel = face == f
-            c, n = by_face.get(int(f), (np.zeros((0, 3)), np.zeros((0, 3))))
-            by_face[int(f)] = (np.concatenate([c, centres[sel]]), np.concatenate([n, normal[sel]]))
+            by_face.setdefault(int(f), []).append((centres[sel], normal[sel]))
 
     def normals(face: int, points: np.ndarray) -> np.ndarray:
-        centres, normal = by_face[face]
-        d = np.linalg.norm(np.asarray(points)[:, None, :] - centres[None, :, :], axis=2)
-        return normal[np.argmin(d, axis=1)]
+        points = np.asarray(points, dtype=float)
+        for centres, normal in by_face[face]:
+            if len(centres) == len(points) and np.allclose(centres, points, rtol=0, atol=1e-9):
+                return normal
+        centres = np.concatenate([c for c, _ in by_face[face]])
+        normal = np.concatenate([n for _, n in by_face[face]])
+        idx, _ = nearest(points, centres, chunk=max(1, 2 ** 22 // max(len(centres), 1)))
+        return normal[idx]
 
     return normals
 

@@ -336,6 +336,10 @@ def main(argv: list[str] | None = None) -> int:
     except manifest_io.ManifestError as exc:
         _write_error(out, "ManifestError", str(exc))
         return 1
+    except ImportError as exc:
+        _write_error(out, "MeshingError", f"netgen-mesher is not installed (pip install 'shipcad[netgen]'): "
+                                          f"{one_line(exc)}")
+        return 1
     except Exception as exc:  # anything else is still reported on one line
         _write_error(out, "MeshingError", f"netgen worker: {type(exc).__name__}: {one_line(exc)}")
         return 1
