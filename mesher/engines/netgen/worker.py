@@ -76,9 +76,9 @@ def _edge_ends(edge, vertex_index) -> tuple[int, ...]:
     ends = list(dict.fromkeys(vertex_index[v] for v in edge.vertices))
     if len(ends) < 2:
         return tuple(ends)
-    start = np.array(list(_points([_value(edge, 0.0)])[0]))
-    first = [v for v in edge.vertices if vertex_index[v] == ends[0]][0]
-    if np.linalg.norm(_points([first.p])[0] - start) > np.linalg.norm(_points([_value(edge, 1.0)])[0] - start):
+    start, end = _points([_value(edge, 0.0), _value(edge, 1.0)])
+    first = _points([next(v for v in edge.vertices if vertex_index[v] == ends[0]).p])[0]
+    if np.linalg.norm(first - start) > np.linalg.norm(first - end):
         ends.reverse()
     return tuple(ends)
 
