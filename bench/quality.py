@@ -123,6 +123,8 @@ def main(argv=None) -> int:
                 entry = {
                     "eta_bar": q["eta_bar"], "xi": q["xi"], "tau": q["tau"], "delta": q["delta"],
                     "n_elements": q["n_elements"], "hanging_nodes": c["hanging_nodes"],
+                    "min_angle_deg": q["min_angle_deg"],
+                    "max_aspect": max(q["max_quad_aspect"] or 0.0, q["max_tria_aspect"] or 0.0),
                     "duplicate_nodes": c["duplicate_nodes"], "webs": w,
                     "points_ok": not checks.response_points(mesh, man)["not_nodes"],
                     "mesh_s": t, "repair_s": t_repair, "size": res.stats.get("size"),
@@ -132,7 +134,7 @@ def main(argv=None) -> int:
                 report[name][label] = entry
                 rows.append((name, label, entry))
     paper = "".join(f"{m.label:>{_width(m)}}" for m in PAPER)  # the measures as declared in metrics.measures
-    hdr = f"{'model':<14}{'backend':<18}{paper}{'hang':>5}{'strips 1x':>11}{'4 across':>10}{'web tri':>8}{'pts':>5}{'mesh s':>8}{'rep s':>7}  floor/stretch"
+    hdr = f"{'model':<14}{'backend':<18}{paper}{'hang':>5}{'strips 1x':>11}{'4 across':>10}{'min ang':>8}{'max AR':>8}{'web tri':>8}{'pts':>5}{'mesh s':>8}{'rep s':>7}  floor/stretch"
     print(hdr)
     print("-" * len(hdr))
     for name, label, e in rows:
@@ -143,7 +145,7 @@ def main(argv=None) -> int:
         wt = str(w["web_trias"]) if w else "-"
         fs = "-" if e["floor"] is None else f"{'ok' if e['floor'] else 'NO'}/{'ok' if e['stretch'] else 'no'}"
         values = "".join(f"{m.format(e[m.key]):>{_width(m)}}" for m in PAPER)
-        print(f"{name:<14}{label:<18}{values}{e['hanging_nodes']:>5}{ws:>11}{wc:>10}{wt:>8}{'ok' if e['points_ok'] else 'NO':>5}"
+        print(f"{name:<14}{label:<18}{values}{e['hanging_nodes']:>5}{ws:>11}{wc:>10}{e['min_angle_deg']:>8.1f}{e['max_aspect']:>8.1f}{wt:>8}{'ok' if e['points_ok'] else 'NO':>5}"
               f"{e['mesh_s']:>8.1f}{e['repair_s']:>7.1f}  {fs}")
     print()
     print("published figures (eta_bar, xi, tau, delta, |T|):")

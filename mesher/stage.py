@@ -123,8 +123,35 @@ def score(mesh: ShellMesh, manifest: manifest_io.Manifest) -> dict:
         "web_cross_sections": checks.web_cross_sections(mesh, manifest),
         "triangles_on_webs": checks.triangles_on_webs(mesh, manifest),
         "response_points": checks.response_points(mesh, manifest),
+        "worst_elements": _worst_elements(mesh),
         "per_group": {k: to_jsonable(v) for k, v in per_plate.items()},
     }
+
+
+def _worst_elements(mesh: ShellMesh, n: int = 10) -> dict:
+    """`metrics.worst_elements` with what an analyst needs to find them: the element
+    number of the exports (quads 1..Q, trias Q+1..), the plate, the BREP face."""
+    from metrics import worst_elements
+
+    worst = worst_elements(mesh.nodes, mesh.quads, mesh.trias, n)
+    n_quads = len(mesh.quads)
+    names = [g.name for g in mesh.groups]
+    out = {}
+    for ranking, items in worst.items():
+        out[ranking] = []
+        for e in items:
+            i = e["index"]
+            local = i if i < n_quads else i - n_quads
+            group = mesh.quad_group if i < n_quads else mesh.tria_group
+            faces = mesh.quad_face if i < n_quads else mesh.tria_face
+            out[ranking].append({
+                "element": i + 1, "kind": e["kind"], "group": names[int(group[local])],
+                "face": int(faces[local]) if faces is not None else None,
+                "centroid": [round(c, 3) for c in e["centroid"]],
+                "min_angle_deg": round(e["min_angle_deg"], 3), "max_angle_deg": round(e["max_angle_deg"], 3),
+                "aspect_ratio": round(e["aspect_ratio"], 3),
+            })
+    return out
 
 
 def run_stage(folder, settings: MeshSettings | None = None, progress=None,
@@ -241,6 +268,12 @@ def summary_lines(report: dict) -> list[str]:
         f"{report['scores']['triangles_on_webs']}, response points not nodes "
         f"{len(report['scores']['response_points']['not_nodes'])}",
     ]
+    worst = report["scores"].get("worst_elements") or {}
+    if worst.get("by_angle"):
+        a, r = worst["by_angle"][0], worst["by_aspect"][0]
+        lines.append(f"  worst element by angle: {a['kind']} {a['element']} on {a['group']} at "
+                     f"{_xyz(a['centroid'])}, {a['min_angle_deg']:.1f} deg; by aspect: {r['kind']} {r['element']} "
+                     f"on {r['group']} at {_xyz(r['centroid'])}, {r['aspect_ratio']:.1f}")
     if cs.get("cross_sections"):
         lines.append(f"  web cross-sections {cs['rule']} elements across: {cs['exact']} of {cs['cross_sections']} "
                      f"({100 * cs['share_exact']:.0f}%), webs {cs['rule']} across everywhere: "
@@ -253,6 +286,10 @@ def summary_lines(report: dict) -> list[str]:
         lines.append(f"  quality flag: tau {q.get('tau'):.1f} < {flag['tau_min']:g}; "
                      "mesh-fullquad.* written too")
     return lines
+
+
+def _xyz(c) -> str:
+    return "(" + ", ".join(f"{v:.0f}" for v in c) + ")"
 
 
 __all__ = [

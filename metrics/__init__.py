@@ -10,6 +10,7 @@ from .quality import (
     quality_summary,
     tria_angles,
     warping,
+    worst_elements,
 )
 from .score import MeshReadError, format_summary, score_file, score_mesh, to_jsonable
 
@@ -28,4 +29,5 @@ __all__ = [
     "to_jsonable",
     "tria_angles",
     "warping",
+    "worst_elements",
 ]

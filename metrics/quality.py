@@ -37,6 +37,7 @@ __all__ = [
     "element_metrics",
     "summarize",
     "quality_summary",
+    "worst_elements",
 ]
 
 # Thresholds (degrees / ratios).
@@ -344,3 +345,29 @@ def quality_summary(nodes, quads, trias) -> dict:
       ``max_quad_aspect``, ``max_tria_aspect``, ``max_warp_deg`` (None if empty)
     """
     return summarize(element_metrics(nodes, quads, trias))
+
+
+def worst_elements(nodes, quads, trias, n: int = 10) -> dict:
+    """The `n` shell elements with the smallest interior angle and the `n` with the
+    largest aspect ratio: index (quads 0..Q-1, then trias Q..Q+T-1), kind, smallest and
+    largest angle (deg), aspect ratio, centroid. What a surveyor looks at first."""
+    pts = as_nodes(nodes)
+    q = as_conn(quads, 4, "quads")
+    t = as_conn(trias, 3, "trias")
+    angles = [np.degrees(quad_angles(pts, q)), np.degrees(tria_angles(pts, t))]
+    lo = np.concatenate([a.min(axis=1) if len(a) else np.zeros(0) for a in angles])
+    hi = np.concatenate([a.max(axis=1) if len(a) else np.zeros(0) for a in angles])
+    aspect = np.concatenate([aspect_ratio(pts, q), aspect_ratio(pts, t)])
+    centroids = np.concatenate([pts[q].mean(axis=1) if len(q) else np.zeros((0, 3)),
+                                pts[t].mean(axis=1) if len(t) else np.zeros((0, 3))])
+    n_quads = len(q)
+
+    def entry(i: int) -> dict:
+        return {"index": int(i), "kind": "quad" if i < n_quads else "tria",
+                "min_angle_deg": float(lo[i]), "max_angle_deg": float(hi[i]),
+                "aspect_ratio": float(aspect[i]), "centroid": [float(c) for c in centroids[i]]}
+
+    index = np.arange(len(lo))
+    by_angle = np.lexsort((index, -aspect, lo))[:n]  # smallest angle first; ties: larger aspect, then order
+    by_aspect = np.lexsort((index, lo, -aspect))[:n]
+    return {"by_angle": [entry(i) for i in by_angle], "by_aspect": [entry(i) for i in by_aspect]}

@@ -83,3 +83,23 @@ def test_response_points_must_be_nodes_at_their_place():
     assert checks.response_points(mesh, man)["not_nodes"] == [3]
     del mesh.point_nodes[3]
     assert checks.response_points(mesh, man)["not_nodes"] == [3]
+
+
+def test_the_worst_elements_are_found_and_located():
+    from mesher.stage import _worst_elements
+    from metrics import worst_elements
+
+    mesh, _ = _web()
+    # a needle triangle beside the web: an angle of 0.06 deg, aspect ratio 1000
+    k = len(mesh.nodes)
+    mesh.nodes = np.vstack([mesh.nodes, [[0.0, 10.0, 0.0], [1000.0, 10.0, 0.0], [1000.0, 10.0, 1.0]]])
+    mesh.trias = np.array([[k, k + 1, k + 2]], dtype=np.int64)
+    mesh.tria_group = np.zeros(1, np.int64)
+    mesh.tria_face = np.array([4], np.int64)
+    worst = worst_elements(mesh.nodes, mesh.quads, mesh.trias, n=3)
+    assert worst["by_angle"][0]["index"] == len(mesh.quads) and worst["by_angle"][0]["kind"] == "tria"
+    assert worst["by_angle"][0]["min_angle_deg"] < 0.1 and worst["by_aspect"][0]["aspect_ratio"] > 500
+    assert worst["by_angle"][1]["min_angle_deg"] == 90.0 or abs(worst["by_angle"][1]["min_angle_deg"] - 90) < 1e-9
+    located = _worst_elements(mesh, n=2)["by_angle"][0]
+    assert located["element"] == len(mesh.quads) + 1 and located["group"] == "plate:7" and located["face"] == 4
+    assert located["centroid"] == [666.667, 10.0, 0.333]
