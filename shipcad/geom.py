@@ -83,17 +83,13 @@ def to_local(points: np.ndarray, frame) -> np.ndarray:
 
 
 def outline_eta(corners: np.ndarray) -> float | None:
-    """The paper's quad quality of a 4-corner outline (None for triangles)."""
+    """The paper's quad quality of a 4-corner outline (None for triangles), as `metrics`
+    scores a quad element: the meshing order ranks faces by the measure the mesh is judged by."""
     if len(corners) != 4:
         return None
-    worst = 0.0
-    for i in range(4):
-        a = corners[i - 1] - corners[i]
-        b = corners[(i + 1) % 4] - corners[i]
-        cos = np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b))
-        angle = math.acos(max(-1.0, min(1.0, cos)))
-        worst = max(worst, abs(math.pi / 2 - angle))
-    return max(1 - 2 / math.pi * worst, 0.0)
+    from metrics import quad_eta
+
+    return float(quad_eta(np.asarray(corners, dtype=float), np.array([[0, 1, 2, 3]]))[0])
 
 
 def opening_outline_2d(opening: Opening, samples_per_arc: int = 16) -> np.ndarray:

@@ -103,3 +103,16 @@ def test_the_worst_elements_are_found_and_located():
     located = _worst_elements(mesh, n=2)["by_angle"][0]
     assert located["element"] == len(mesh.quads) + 1 and located["group"] == "plate:7" and located["face"] == 4
     assert located["centroid"] == [666.667, 10.0, 0.333]
+
+
+def test_one_eta_for_face_outlines_and_elements():
+    """The repair ranks faces by the eta the mesh is scored with (a concave outline is 0)."""
+    from metrics import quad_eta
+    from shipcad.geom import outline_eta
+
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        corners = np.array([[0, 0, 0], [1000, 0, 0], [1000, 600, 0], [0, 600, 0]], float)
+        corners[:, :2] += rng.normal(0, 80, (4, 2))
+        assert outline_eta(corners) == quad_eta(corners, np.array([[0, 1, 2, 3]]))[0]
+    assert outline_eta(np.array([[0, 0, 0], [2, 0, 0], [1, 0.2, 0], [0, 1, 0]], float)) == 0.0
