@@ -116,3 +116,20 @@ def test_one_eta_for_face_outlines_and_elements():
         corners[:, :2] += rng.normal(0, 80, (4, 2))
         assert outline_eta(corners) == quad_eta(corners, np.array([[0, 1, 2, 3]]))[0]
     assert outline_eta(np.array([[0, 0, 0], [2, 0, 0], [1, 0.2, 0], [0, 1, 0]], float)) == 0.0
+
+
+def test_edges_below_the_tolerance_are_reported_with_place_and_plate():
+    from mesher.manifest import EdgeEntry
+    from shipcad.repair.short_edges import short_edge_warnings, short_edges
+
+    _, man = _web()
+    man.edges = [EdgeEntry(index=1, sources=[Source("plate", 36)], roles=["plate_boundary"], length=0.03,
+                           midpoint=[6500.0, 2999.1, 8249.9]),
+                 EdgeEntry(index=2, sources=[Source("plate", 7)], roles=["web_height"], length=100.0,
+                           midpoint=[0.0, 0.0, 50.0], divisions=1),
+                 EdgeEntry(index=3, sources=[Source("plate", 39)], roles=["opening"], length=1.5,
+                           midpoint=[1.0, 2.0, 3.0])]
+    found = short_edges(man, tolerance=2.0)
+    assert [e["edge"] for e in found] == [1, 3]  # shortest first
+    text = short_edge_warnings(found, 2.0)
+    assert text[0].startswith("edge 1 (plate 36): 0.03 mm long, below the 2 mm tolerance, at (6500, 2999, 8250)")

@@ -31,6 +31,7 @@ from .fuse import (
 )
 from .describe import describe
 from .duplicates import merge_duplicates, plate_area
+from .short_edges import short_edge_warnings, short_edges
 from .snap import snap
 from .alignment import align
 from .webs import oriented_corners, web_layout, web_pieces
@@ -82,6 +83,8 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
     shape, manifest, extra = describe(snapped, pieces, fused, layouts, mesh_sizes(snapped, layouts))
     timings["describe"] = time.perf_counter() - t
     warnings += extra["warnings"]
+    short = short_edges(manifest, snapped.tolerance)
+    warnings += short_edge_warnings(short, snapped.tolerance)
     fixes_out = [duplicate_fix(d) for d in duplicates] + [f.to_dict() for f in fixes] + extra["fixes"]
 
     t = time.perf_counter()
@@ -115,6 +118,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
         "warnings": warnings,
         "notes": list(model.notes) + notes,
         "webs": {str(k): v for k, v in sorted(extra["webs"].items())},
+        "short_edges": {"tolerance": snapped.tolerance, "count": len(short), "edges": short},
         "timings_s": {k: round(v, 4) for k, v in timings.items()},
     }
     return Repaired(shape, manifest, report, snapped)
