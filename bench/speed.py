@@ -1,0 +1,504 @@
+"""Speed and memory of the whole pipeline, run the way a user runs it (issue 10).
+
+    python bench/speed.py [--only G1,deck_panel,grid_15x15] [--grids 15,30|none]
+                          [--repeat N] [--jobs 1,2] [--dirty] [--timeout S]
+                          [--json bench/speed.json] [-- EXTRA shipcad run OPTIONS]
+
+Each model goes through `python -m shipcad run IN -o OUT --force -q` in a subprocess:
+G1, G2, W1 from ../shared/reference/ (skipped when absent), fixtures/*.json (the
+*_dirty twins with --dirty) and generated grids `grid_structure(n, n)`. Per run:
+
+- wall time, around the subprocess;
+- CPU time: user + sys of the subprocess and every descendant it reaped (the mesher
+  worker `python -m mesher.worker` included), from `os.wait4` on the child;
+- peak memory: the largest sum of RSS over the live process tree (sampled every
+  20 ms from /proc; shared pages count once per process, as `ps` shows them), and the
+  largest single process's max RSS (`ru_maxrss` from `os.wait4`: max over the child
+  and its reaped descendants, not a sum); the peak RSS of each process kind too;
+- stage times from the outputs: repair-report.json `timings_s` (repair, fuse, ...),
+  report.json `timings_s` (mesh, score, fullquad, export) and its `backend_stats`
+  time_* keys; plates, faces and elements (|T| = quads + trias).
+
+Also the import cost: `python -c "import shipcad.cli"` and `python -m shipcad --help`.
+Medians over --repeat runs. Prints a table and the scaling ratios of the grids
+(time, CPU and memory of the larger grid over the smaller, beside the plate ratio:
+the goal is <= 4.5x for a 4x model), and writes --json (bench/*.json is gitignored).
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from fixtures.generators import grid_structure  # noqa: E402
+
+REFERENCE = ROOT.parent / "shared" / "reference"
+REFERENCE_MODELS = ("G1", "G2", "W1")
+DEFAULT_GRIDS = "15,30"
+SAMPLE_INTERVAL_S = 0.02
+PAGE_BYTES = os.sysconf("SC_PAGE_SIZE")
+MB = 1024 * 1024
+OK_EXIT_CODES = (0, 3)  # 3: quality flag raised, every output still written
+
+
+class BenchError(Exception):
+    """A bad option or an unusable environment: one line, exit code 2."""
+
+
+# --------------------------------------------------------------------------- cases
+def reference_cases():
+    for name in REFERENCE_MODELS:
+        path = REFERENCE / f"{name}.json"
+        if path.exists():
+            yield name, path
+
+
+def fixture_cases(dirty: bool):
+    for path in sorted((ROOT / "fixtures").glob("*.json")):
+        if path.stem.endswith("_dirty") and not dirty:
+            continue
+        yield path.stem, path
+
+
+def parse_grids(text: str) -> list[int]:
+    if text.strip().lower() in ("", "none", "0"):
+        return []
+    try:
+        sizes = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise BenchError(f"--grids {text!r}: expected sizes like 15,30 or 'none'") from None
+    if any(n < 1 for n in sizes):
+        raise BenchError(f"--grids {text!r}: sizes must be >= 1")
+    return sorted(set(sizes))
+
+
+def grid_cases(sizes: list[int], folder: Path):
+    for n in sizes:
+        path = folder / f"grid_{n}x{n}.json"
+        path.write_text(json.dumps(grid_structure(n, n)))
+        yield f"grid_{n}x{n}", path
+
+
+def select(cases, only: set[str] | None):
+    chosen = [(name, path) for name, path in cases if only is None or name in only]
+    if only is not None:
+        missing = only - {name for name, _ in chosen}
+        if missing:
+            raise BenchError(f"--only: no model named {', '.join(sorted(missing))} "
+                             f"(reference models need ../shared/reference/; grids need --grids)")
+    return chosen
+
+
+# --------------------------------------------------------------------------- measuring
+def process_table() -> dict[int, tuple[int, int, str]]:
+    """pid -> (parent pid, RSS bytes, short command) for every process /proc shows."""
+    table = {}
+    for entry in os.scandir("/proc"):
+        if not entry.name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry.name}/stat", "rb") as fh:
+                stat = fh.read().decode(errors="replace")
+            # the command may hold spaces and parentheses: the fields follow the last ')'
+            fields = stat[stat.rindex(")") + 2:].split()
+            table[int(entry.name)] = (int(fields[1]), int(fields[21]) * PAGE_BYTES, "")
+        except (OSError, ValueError, IndexError):
+            continue  # the process ended while we looked
+    return table
+
+
+def command_kind(pid: int) -> str:
+    """'shipcad', 'mesher.worker', ...: the module a python process runs, else its name."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as fh:
+            argv = [a.decode(errors="replace") for a in fh.read().split(b"\0") if a]
+    except OSError:
+        return "?"
+    if "-m" in argv[:-1]:
+        return argv[argv.index("-m") + 1]
+    if "-c" in argv[:-1]:
+        return "python -c"
+    return Path(argv[0]).name if argv else "?"
+
+
+class TreeSampler(threading.Thread):
+    """Samples the RSS of `root` and all its descendants until stopped."""
+
+    def __init__(self, root: int):
+        super().__init__(daemon=True)
+        self.root = root
+        self.peak_tree_bytes = 0
+        self.peak_by_pid: dict[int, int] = {}
+        self.kind_by_pid: dict[int, str] = {}
+        self.samples = 0
+        self._stop_event = threading.Event()
+
+    def run(self) -> None:
+        while not self._stop_event.is_set():
+            self.sample()
+            self._stop_event.wait(SAMPLE_INTERVAL_S)
+
+    def sample(self) -> None:
+        table = process_table()
+        children: dict[int, list[int]] = {}
+        for pid, (ppid, _, _) in table.items():
+            children.setdefault(ppid, []).append(pid)
+        tree, todo = [], [self.root]
+        while todo:
+            pid = todo.pop()
+            if pid in table:
+                tree.append(pid)
+                todo.extend(children.get(pid, ()))
+        total = 0
+        for pid in tree:
+            rss = table[pid][1]
+            total += rss
+            if pid not in self.kind_by_pid:
+                self.kind_by_pid[pid] = command_kind(pid)
+            self.peak_by_pid[pid] = max(self.peak_by_pid.get(pid, 0), rss)
+        self.peak_tree_bytes = max(self.peak_tree_bytes, total)
+        self.samples += 1
+
+    def stop(self) -> None:
+        self._stop_event.set()
+        self.join()
+
+    def peak_by_kind_mb(self) -> dict[str, float]:
+        peaks: dict[str, float] = {}
+        for pid, rss in self.peak_by_pid.items():
+            kind = self.kind_by_pid.get(pid, "?")
+            peaks[kind] = max(peaks.get(kind, 0.0), round(rss / MB, 1))
+        return dict(sorted(peaks.items()))
+
+
+def kill_tree(pid: int) -> None:
+    try:
+        os.killpg(pid, 9)
+    except ProcessLookupError:
+        pass  # it ended just in time
+
+
+def measure(argv: list[str], log: Path, timeout: float | None = None) -> dict:
+    """Run `argv` (stdout and stderr to `log`); wall, CPU and memory of its process tree."""
+    with open(log, "wb") as out:
+        t0 = time.perf_counter()
+        # its own session, so a timeout can end the whole tree (the mesher worker too)
+        proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, cwd=ROOT, start_new_session=True)
+        sampler = TreeSampler(proc.pid)
+        sampler.start()
+        timer = threading.Timer(timeout, kill_tree, (proc.pid,)) if timeout else None
+        if timer:
+            timer.start()
+        try:
+            # wait4, not Popen.wait: it gives this child's rusage (its reaped descendants
+            # included), where RUSAGE_CHILDREN's ru_maxrss is the max over every child so far
+            _, status, usage = os.wait4(proc.pid, 0)
+        finally:
+            if timer:
+                timer.cancel()
+        wall = time.perf_counter() - t0
+        sampler.stop()
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    return {
+        "exit_code": proc.returncode,
+        "wall_s": round(wall, 3),
+        "cpu_s": round(usage.ru_utime + usage.ru_stime, 3),
+        "user_s": round(usage.ru_utime, 3),
+        "sys_s": round(usage.ru_stime, 3),
+        "peak_tree_mb": round(sampler.peak_tree_bytes / MB, 1),
+        "max_process_rss_mb": round(usage.ru_maxrss * 1024 / MB, 1),  # ru_maxrss is in KiB on Linux
+        "peak_by_process_mb": sampler.peak_by_kind_mb(),
+        "memory_samples": sampler.samples,
+        "timed_out": bool(timeout) and proc.returncode == -9,
+    }
+
+
+def last_line(log: Path) -> str:
+    lines = [line for line in log.read_text(errors="replace").splitlines() if line.strip()]
+    return lines[-1] if lines else ""
+
+
+def read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def outputs_figures(folder: Path) -> dict:
+    """Counts and stage times from repair-report.json and report.json in `folder`."""
+    repair = read_json(folder / "repair-report.json")
+    mesh = read_json(folder / "report.json")
+    counts = mesh.get("counts", {})
+    backend_times = {k: v for k, v in (mesh.get("backend_stats") or {}).items()
+                     if k.startswith("time_") and isinstance(v, (int, float))}
+    return {
+        "plates": repair.get("counts", {}).get("input", {}).get("plates"),
+        "faces": repair.get("counts", {}).get("output", {}).get("faces"),
+        "elements": counts["quads"] + counts["trias"] if counts else None,
+        "quads": counts.get("quads"), "trias": counts.get("trias"), "beams": counts.get("beams"),
+        "nodes": counts.get("nodes"),
+        "backend": mesh.get("backend"),
+        "quality_flag": (mesh.get("quality_flag") or {}).get("raised"),
+        "repair_timings_s": repair.get("timings_s", {}),
+        "mesh_timings_s": mesh.get("timings_s", {}),
+        "backend_times_s": backend_times,
+    }
+
+
+def run_once(name: str, path: Path, jobs: int | None, extra: list[str], work: Path,
+             timeout: float | None) -> dict:
+    out = work / f"{name}-out"
+    argv = [sys.executable, "-m", "shipcad", "run", str(path), "-o", str(out), "--force", "-q", *extra]
+    if jobs is not None:
+        argv += ["--jobs", str(jobs)]
+    log = work / f"{name}.log"
+    run = measure(argv, log, timeout)
+    run.update(outputs_figures(out) if run["exit_code"] in OK_EXIT_CODES else {})
+    if run["exit_code"] not in OK_EXIT_CODES:
+        run["error"] = "timed out" if run["timed_out"] else last_line(log)
+    return run
+
+
+def import_cost(repeat: int, work: Path) -> dict:
+    probes = {
+        "import shipcad.cli": [sys.executable, "-c", "import shipcad.cli"],
+        "shipcad --help": [sys.executable, "-m", "shipcad", "--help"],
+    }
+    return {label: median_of([measure(argv, work / "import.log") for _ in range(repeat)])
+            for label, argv in probes.items()}
+
+
+# --------------------------------------------------------------------------- summarising
+def median_of(runs: list[dict]) -> dict:
+    """Medians of every number (nested dicts too) over runs; other values from the last run."""
+    if len(runs) == 1:
+        return dict(runs[0], runs=1)
+    merged: dict = {}
+    for key in runs[-1]:
+        values = [r[key] for r in runs if key in r]
+        if isinstance(values[-1], bool) or not values:
+            merged[key] = values[-1]
+        elif isinstance(values[-1], (int, float)) and all(isinstance(v, (int, float)) for v in values):
+            merged[key] = round(statistics.median(values), 4)
+        elif isinstance(values[-1], dict):
+            merged[key] = median_of([v for v in values if isinstance(v, dict)])
+            merged[key].pop("runs", None)
+        else:
+            merged[key] = values[-1]
+    merged["runs"] = len(runs)
+    return merged
+
+
+COLUMNS = (  # header, width, value
+    ("model", 16, lambda r: r["model"]),
+    ("jobs", 5, lambda r: "-" if r["jobs"] is None else r["jobs"]),
+    ("plates", 7, lambda r: r.get("plates")),
+    ("faces", 7, lambda r: r.get("faces")),
+    ("|T|", 8, lambda r: r.get("elements")),
+    ("wall s", 8, lambda r: r.get("wall_s")),
+    ("CPU s", 8, lambda r: r.get("cpu_s")),
+    ("peak MB", 8, lambda r: r.get("peak_tree_mb")),
+    ("repair s", 9, lambda r: r.get("repair_timings_s", {}).get("total")),
+    ("fuse s", 7, lambda r: r.get("repair_timings_s", {}).get("fuse")),
+    ("mesh s", 7, lambda r: r.get("mesh_timings_s", {}).get("mesh")),
+    ("score s", 8, lambda r: r.get("mesh_timings_s", {}).get("score")),
+    ("export s", 9, lambda r: r.get("mesh_timings_s", {}).get("export")),
+)
+
+
+def cell(value, width: int) -> str:
+    if value is None:
+        text = "-"
+    elif isinstance(value, float):
+        text = f"{value:.2f}" if value < 100 else f"{value:.0f}"
+    else:
+        text = str(value)
+    return text.rjust(width) if width != COLUMNS[0][1] else text.ljust(width)
+
+
+def header() -> str:
+    return "".join(cell(title, width) for title, width, _ in COLUMNS)
+
+
+def row_line(row: dict) -> str:
+    line = "".join(cell(value(row), width) for _, width, value in COLUMNS)
+    if row.get("error"):
+        line += f"   exit {row['exit_code']}: {row['error'][:120]}"
+    elif row.get("quality_flag"):
+        line += "   (quality flag)"
+    return line
+
+
+def ratio(big, small):
+    if not isinstance(big, (int, float)) or not isinstance(small, (int, float)) or small <= 0:
+        return None
+    return round(big / small, 2)
+
+
+def stage_times(row: dict) -> dict[str, float]:
+    times = {f"repair.{k}": v for k, v in row.get("repair_timings_s", {}).items()}
+    times.update({f"mesh.{k}": v for k, v in row.get("mesh_timings_s", {}).items()})
+    times.update({f"backend.{k}": v for k, v in row.get("backend_times_s", {}).items()})
+    return times
+
+
+def scaling(rows: list[dict]) -> list[dict]:
+    """Each larger grid against the smallest one, per jobs value."""
+    results = []
+    for jobs in sorted({r["jobs"] for r in rows}, key=lambda j: -1 if j is None else j):
+        grids = [r for r in rows if r["jobs"] == jobs and r.get("grid") and not r.get("error")]
+        grids.sort(key=lambda r: r["grid"])
+        for big in grids[1:]:
+            small = grids[0]
+            small_stages = stage_times(small)
+            results.append({
+                "big": big["model"], "small": small["model"], "jobs": jobs,
+                "plates": ratio(big.get("plates"), small.get("plates")),
+                "elements": ratio(big.get("elements"), small.get("elements")),
+                "wall": ratio(big["wall_s"], small["wall_s"]),
+                "cpu": ratio(big["cpu_s"], small["cpu_s"]),
+                "peak_memory": ratio(big["peak_tree_mb"], small["peak_tree_mb"]),
+                "stages": {k: ratio(v, small_stages.get(k)) for k, v in stage_times(big).items()
+                           if ratio(v, small_stages.get(k)) is not None},
+            })
+    return results
+
+
+def scaling_lines(result: dict) -> list[str]:
+    jobs = "" if result["jobs"] is None else f" (--jobs {result['jobs']})"
+    lines = [f"scaling {result['big']} / {result['small']}{jobs}: plates x{result['plates']}, "
+             f"elements x{result['elements']} -> wall x{result['wall']}, CPU x{result['cpu']}, "
+             f"peak memory x{result['peak_memory']} (goal: <= 4.5x for a 4x model)"]
+    worst = sorted(result["stages"].items(), key=lambda kv: -kv[1])[:6]
+    if worst:
+        lines.append("  fastest-growing stages: " + ", ".join(f"{k} x{v}" for k, v in worst))
+    return lines
+
+
+# --------------------------------------------------------------------------- main
+def run_accepts_jobs() -> bool:
+    help_text = subprocess.run([sys.executable, "-m", "shipcad", "run", "--help"], cwd=ROOT,
+                               capture_output=True, text=True).stdout
+    return "--jobs" in help_text
+
+
+def parse_jobs(text: str | None) -> list[int | None]:
+    if text is None:
+        return [None]
+    try:
+        values = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise BenchError(f"--jobs {text!r}: expected numbers like 1,2") from None
+    if not values or any(v < 1 for v in values):
+        raise BenchError(f"--jobs {text!r}: expected numbers >= 1 like 1,2")
+    if not run_accepts_jobs():
+        raise BenchError("--jobs: `shipcad run` has no --jobs option yet (parallel meshing, "
+                         "issue 10 item 1); run without --jobs")
+    return values
+
+
+def environment() -> dict:
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True)
+    return {
+        "date_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "commit": commit.stdout.strip() or None,
+        "python": platform.python_version(),
+        "cpus": os.cpu_count(),
+        "load_average_start": [round(x, 2) for x in os.getloadavg()],
+        "memory_method": "peak_tree_mb: max over 20 ms samples of the summed RSS (/proc/PID/stat) of the "
+                         "shipcad process and its descendants; max_process_rss_mb: ru_maxrss from os.wait4",
+        "cpu_method": "user + sys from os.wait4 on the shipcad process (its reaped descendants included)",
+    }
+
+
+def write_json(path: Path, document: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(document, indent=1) + "\n")
+    tmp.replace(path)
+
+
+def parse_args(argv):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                     epilog="options after `--` go to every `shipcad run`")
+    parser.add_argument("--only", default=None, help="comma-separated model names (G1, deck_panel, grid_15x15)")
+    parser.add_argument("--grids", default=DEFAULT_GRIDS, help="grid sizes n for n x n grids, or 'none'")
+    parser.add_argument("--repeat", type=int, default=1, help="runs per model; medians are reported")
+    parser.add_argument("--jobs", default=None, help="comma-separated --jobs values for `shipcad run`")
+    parser.add_argument("--dirty", action="store_true", help="the fixtures' *_dirty twins too")
+    parser.add_argument("--timeout", type=float, default=None, help="seconds per run before it is killed")
+    parser.add_argument("--no-imports", action="store_true", help="skip the import-cost probes")
+    parser.add_argument("--json", default=str(ROOT / "bench" / "speed.json"), help="where to write the results")
+    if "--" in argv:
+        cut = argv.index("--")
+        args, extra = parser.parse_args(argv[:cut]), argv[cut + 1:]
+    else:
+        args, extra = parser.parse_args(argv), []
+    if args.repeat < 1:
+        parser.error("--repeat must be >= 1")
+    return args, extra
+
+
+def main(argv=None) -> int:
+    args, extra = parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        jobs_values = parse_jobs(args.jobs)
+        grids = parse_grids(args.grids)
+        only = {name.strip() for name in args.only.split(",") if name.strip()} if args.only else None
+    except BenchError as exc:
+        print(f"bench/speed.py: {exc}", file=sys.stderr)
+        return 2
+    document = {"environment": environment(), "shipcad_run_extra": extra}
+    with tempfile.TemporaryDirectory(prefix="shipcad-speed-") as tmp:
+        work = Path(tmp)
+        try:
+            cases = select([*reference_cases(), *fixture_cases(args.dirty), *grid_cases(grids, work)], only)
+        except BenchError as exc:
+            print(f"bench/speed.py: {exc}", file=sys.stderr)
+            return 2
+        if not args.no_imports:
+            document["imports"] = import_cost(args.repeat, work)
+            for label, figures in document["imports"].items():
+                print(f"{label:<20} wall {figures['wall_s']:.2f} s, CPU {figures['cpu_s']:.2f} s, "
+                      f"peak {figures['peak_tree_mb']:.0f} MB", flush=True)
+        print(header())
+        print("-" * len(header()), flush=True)
+        rows = []
+        for name, path in cases:
+            for jobs in jobs_values:
+                runs = [run_once(name, path, jobs, extra, work, args.timeout) for _ in range(args.repeat)]
+                good = [r for r in runs if r["exit_code"] in OK_EXIT_CODES]
+                row = {"model": name, "jobs": jobs, "input": str(path), **median_of(good or runs[-1:])}
+                if name.startswith("grid_"):
+                    row["grid"] = int(name.split("_")[1].split("x")[0])
+                rows.append(row)
+                print(row_line(row), flush=True)
+                document["models"] = rows
+                write_json(Path(args.json), document)  # partial results survive an interrupted run
+    document["scaling"] = scaling(rows)
+    for result in document["scaling"]:
+        for line in scaling_lines(result):
+            print(line)
+    document["environment"]["load_average_end"] = [round(x, 2) for x in os.getloadavg()]
+    document["models"] = rows
+    write_json(Path(args.json), document)
+    print(f"-> {args.json}")
+    return 1 if any(r.get("error") for r in rows) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
