@@ -12,9 +12,11 @@ G1, G2, W1 from ../shared/reference/ (skipped when absent), fixtures/*.json (the
 - CPU time: user + sys of the subprocess and every descendant it reaped (the mesher
   worker `python -m mesher.worker` included), from `os.wait4` on the child;
 - peak memory: the largest sum of RSS over the live process tree (sampled every
-  20 ms from /proc; shared pages count once per process, as `ps` shows them), and the
-  largest single process's max RSS (`ru_maxrss` from `os.wait4`: max over the child
-  and its reaped descendants, not a sum); the peak RSS of each process kind too;
+  50 ms from /proc; shared pages count once per process, as `ps` shows them; the
+  table's "peak MB"), the same sum with PSS (shared pages split; every 200 ms), and
+  the largest single process's max RSS (`ru_maxrss` from `os.wait4`: max over the
+  child and its reaped descendants, not a sum, as /usr/bin/time -v reports it; the
+  table's "proc MB"); the peak RSS of each process kind too (shipcad, mesher.worker);
 - stage times from the outputs: repair-report.json `timings_s` (repair, fuse, ...),
   report.json `timings_s` (mesh, score, fullquad, export) and its `backend_stats`
   time_* keys; plates, faces and elements (|T| = quads + trias).
@@ -48,7 +50,8 @@ from fixtures.generators import grid_structure  # noqa: E402
 REFERENCE = ROOT.parent / "shared" / "reference"
 REFERENCE_MODELS = ("G1", "G2", "W1")
 DEFAULT_GRIDS = "15,30"
-SAMPLE_INTERVAL_S = 0.02
+SAMPLE_INTERVAL_S = 0.05  # the sampler costs ~3% of a core at this rate
+PSS_EVERY = 4  # smaps_rollup costs ~15 ms per GB mapped: every 200 ms only
 PAGE_BYTES = os.sysconf("SC_PAGE_SIZE")
 MB = 1024 * 1024
 OK_EXIT_CODES = (0, 3)  # 3: quality flag raised, every output still written
@@ -134,6 +137,18 @@ def command_kind(pid: int) -> str:
     return Path(argv[0]).name if argv else "?"
 
 
+def pss_bytes(pid: int) -> int:
+    """Proportional set size: shared pages split between the processes that map them."""
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as fh:
+            for line in fh:
+                if line.startswith("Pss:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError):
+        pass
+    return 0
+
+
 class TreeSampler(threading.Thread):
     """Samples the RSS of `root` and all its descendants until stopped."""
 
@@ -141,6 +156,7 @@ class TreeSampler(threading.Thread):
         super().__init__(daemon=True)
         self.root = root
         self.peak_tree_bytes = 0
+        self.peak_tree_pss_bytes = 0
         self.peak_by_pid: dict[int, int] = {}
         self.kind_by_pid: dict[int, str] = {}
         self.samples = 0
@@ -170,6 +186,8 @@ class TreeSampler(threading.Thread):
                 self.kind_by_pid[pid] = command_kind(pid)
             self.peak_by_pid[pid] = max(self.peak_by_pid.get(pid, 0), rss)
         self.peak_tree_bytes = max(self.peak_tree_bytes, total)
+        if self.samples % PSS_EVERY == 0:
+            self.peak_tree_pss_bytes = max(self.peak_tree_pss_bytes, sum(pss_bytes(pid) for pid in tree))
         self.samples += 1
 
     def stop(self) -> None:
@@ -219,6 +237,7 @@ def measure(argv: list[str], log: Path, timeout: float | None = None) -> dict:
         "user_s": round(usage.ru_utime, 3),
         "sys_s": round(usage.ru_stime, 3),
         "peak_tree_mb": round(sampler.peak_tree_bytes / MB, 1),
+        "peak_tree_pss_mb": round(sampler.peak_tree_pss_bytes / MB, 1),
         "max_process_rss_mb": round(usage.ru_maxrss * 1024 / MB, 1),  # ru_maxrss is in KiB on Linux
         "peak_by_process_mb": sampler.peak_by_kind_mb(),
         "memory_samples": sampler.samples,
@@ -312,6 +331,7 @@ COLUMNS = (  # header, width, value
     ("wall s", 8, lambda r: r.get("wall_s")),
     ("CPU s", 8, lambda r: r.get("cpu_s")),
     ("peak MB", 8, lambda r: r.get("peak_tree_mb")),
+    ("proc MB", 8, lambda r: r.get("max_process_rss_mb")),
     ("repair s", 9, lambda r: r.get("repair_timings_s", {}).get("total")),
     ("fuse s", 7, lambda r: r.get("repair_timings_s", {}).get("fuse")),
     ("mesh s", 7, lambda r: r.get("mesh_timings_s", {}).get("mesh")),
@@ -419,8 +439,10 @@ def environment() -> dict:
         "python": platform.python_version(),
         "cpus": os.cpu_count(),
         "load_average_start": [round(x, 2) for x in os.getloadavg()],
-        "memory_method": "peak_tree_mb: max over 20 ms samples of the summed RSS (/proc/PID/stat) of the "
-                         "shipcad process and its descendants; max_process_rss_mb: ru_maxrss from os.wait4",
+        "memory_method": "peak_tree_mb ('peak MB'): max over 50 ms samples of the summed RSS (/proc/PID/stat) "
+                         "of the shipcad process and its descendants; peak_tree_pss_mb: the same with PSS "
+                         "(/proc/PID/smaps_rollup, every 200 ms); max_process_rss_mb ('proc MB'): ru_maxrss "
+                         "from os.wait4, the largest single process (what /usr/bin/time -v reports)",
         "cpu_method": "user + sys from os.wait4 on the shipcad process (its reaped descendants included)",
     }
 
@@ -465,6 +487,8 @@ def main(argv=None) -> int:
     document = {"environment": environment(), "shipcad_run_extra": extra}
     with tempfile.TemporaryDirectory(prefix="shipcad-speed-") as tmp:
         work = Path(tmp)
+        if only is not None:  # generate only the grids asked for
+            grids = [n for n in grids if f"grid_{n}x{n}" in only]
         try:
             cases = select([*reference_cases(), *fixture_cases(args.dirty), *grid_cases(grids, work)], only)
         except BenchError as exc:

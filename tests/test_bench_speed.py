@@ -1,0 +1,94 @@
+"""bench/speed.py: it runs a model through `shipcad run`, measures the whole process tree
+and writes its JSON."""
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "bench" / "speed.py"
+
+
+def load_speed():
+    spec = importlib.util.spec_from_file_location("bench_speed", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_one_fixture_gives_times_memory_counts_and_json(tmp_path):
+    out = tmp_path / "speed.json"
+    done = subprocess.run([sys.executable, str(SCRIPT), "--only", "deck_panel", "--grids", "none",
+                           "--json", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "deck_panel" in done.stdout and "peak MB" in done.stdout
+    document = json.loads(out.read_text())
+    [row] = document["models"]
+    assert row["model"] == "deck_panel" and row["exit_code"] == 0
+    assert row["wall_s"] > 0 and row["cpu_s"] > 0
+    assert row["plates"] == len(json.loads((ROOT / "fixtures" / "deck_panel.json").read_text())["plates"])
+    assert row["faces"] > 0 and row["elements"] == row["quads"] + row["trias"] > 0
+    # the mesher runs in its own process: the tree's peak counts it beside shipcad
+    assert {"shipcad", "mesher.worker"} <= set(row["peak_by_process_mb"])
+    assert row["peak_tree_mb"] >= max(row["peak_by_process_mb"].values())
+    assert {"fuse", "total"} <= set(row["repair_timings_s"])
+    assert {"mesh", "score", "export"} <= set(row["mesh_timings_s"])
+    assert set(document["imports"]) == {"import shipcad.cli", "shipcad --help"}
+
+
+def test_peak_memory_sums_the_process_tree(tmp_path):
+    speed = load_speed()
+    # a parent holding ~100 MB that starts a child holding ~150 MB, both alive together
+    child = "b = bytearray(150 * 2**20); import time; time.sleep(0.5)"
+    parent = (f"import subprocess, sys; a = bytearray(100 * 2**20); "
+              f"subprocess.run([sys.executable, '-c', {child!r}], check=True)")
+    run = speed.measure([sys.executable, "-c", parent], tmp_path / "log")
+    assert run["exit_code"] == 0
+    assert run["peak_tree_mb"] >= 250
+    assert 150 <= run["max_process_rss_mb"] < 250  # wait4's max RSS is per process, not summed
+    assert run["cpu_s"] > 0
+    assert 0 < run["peak_tree_pss_mb"] <= run["peak_tree_mb"] + 1
+
+
+def test_scaling_compares_larger_grids_with_the_smallest():
+    speed = load_speed()
+    rows = [
+        {"model": "grid_30x30", "grid": 30, "jobs": None, "plates": 400, "elements": 8000, "wall_s": 90.0,
+         "cpu_s": 100.0, "peak_tree_mb": 900.0, "repair_timings_s": {"fuse": 30.0}, "mesh_timings_s": {}},
+        {"model": "grid_15x15", "grid": 15, "jobs": None, "plates": 100, "elements": 2000, "wall_s": 20.0,
+         "cpu_s": 25.0, "peak_tree_mb": 300.0, "repair_timings_s": {"fuse": 5.0}, "mesh_timings_s": {}},
+    ]
+    [result] = speed.scaling(rows)
+    assert (result["big"], result["small"]) == ("grid_30x30", "grid_15x15")
+    assert (result["plates"], result["wall"], result["cpu"], result["peak_memory"]) == (4.0, 4.5, 4.0, 3.0)
+    assert result["stages"] == {"repair.fuse": 6.0}
+
+
+def test_medians_over_repeats_reach_nested_stage_times():
+    speed = load_speed()
+    runs = [{"wall_s": w, "exit_code": 0, "repair_timings_s": {"fuse": f}} for w, f in ((3.0, 1.0), (1.0, 9.0), (2.0, 2.0))]
+    merged = speed.median_of(runs)
+    assert merged["wall_s"] == 2.0 and merged["repair_timings_s"] == {"fuse": 2.0} and merged["runs"] == 3
+
+
+def test_bad_options_are_refused_in_one_line(tmp_path):
+    for options, words in ((["--grids", "15,x"], "--grids"), (["--only", "no_such_model"], "no_such_model"),
+                           (["--jobs", "0"], "--jobs")):
+        done = subprocess.run([sys.executable, str(SCRIPT), *options, "--no-imports",
+                               "--json", str(tmp_path / "x.json")], cwd=ROOT, capture_output=True, text=True,
+                              timeout=60)
+        assert done.returncode == 2, options
+        assert words in done.stderr and len(done.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "x.json").exists()
+
+
+def test_jobs_is_refused_while_shipcad_run_has_no_jobs_option(tmp_path):
+    speed = load_speed()
+    if speed.run_accepts_jobs():
+        pytest.skip("`shipcad run` accepts --jobs now")
+    done = subprocess.run([sys.executable, str(SCRIPT), "--jobs", "1,2", "--json", str(tmp_path / "x.json")],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "no --jobs option" in done.stderr
