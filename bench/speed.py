@@ -309,7 +309,9 @@ def median_of(runs: list[dict]) -> dict:
     merged: dict = {}
     for key in runs[-1]:
         values = [r[key] for r in runs if key in r]
-        if isinstance(values[-1], bool) or not values:
+        if key == "exit_code":
+            merged[key] = max(values)  # 3 (quality flag) if any run raised it
+        elif isinstance(values[-1], bool):
             merged[key] = values[-1]
         elif isinstance(values[-1], (int, float)) and all(isinstance(v, (int, float)) for v in values):
             merged[key] = round(statistics.median(values), 4)
@@ -394,6 +396,7 @@ def scaling(rows: list[dict]) -> list[dict]:
                 "peak_memory": ratio(big["peak_tree_mb"], small["peak_tree_mb"]),
                 "stages": {k: ratio(v, small_stages.get(k)) for k, v in stage_times(big).items()
                            if ratio(v, small_stages.get(k)) is not None},
+                "stages_over_half_a_second": sorted(k for k, v in stage_times(big).items() if v >= 0.5),
             })
     return results
 
@@ -403,7 +406,8 @@ def scaling_lines(result: dict) -> list[str]:
     lines = [f"scaling {result['big']} / {result['small']}{jobs}: plates x{result['plates']}, "
              f"elements x{result['elements']} -> wall x{result['wall']}, CPU x{result['cpu']}, "
              f"peak memory x{result['peak_memory']} (goal: <= 4.5x for a 4x model)"]
-    worst = sorted(result["stages"].items(), key=lambda kv: -kv[1])[:6]
+    worst = sorted(((k, v) for k, v in result["stages"].items() if k in result["stages_over_half_a_second"]),
+                   key=lambda kv: -kv[1])[:6]
     if worst:
         lines.append("  fastest-growing stages: " + ", ".join(f"{k} x{v}" for k, v in worst))
     return lines

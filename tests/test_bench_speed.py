@@ -65,13 +65,16 @@ def test_scaling_compares_larger_grids_with_the_smallest():
     assert (result["big"], result["small"]) == ("grid_30x30", "grid_15x15")
     assert (result["plates"], result["wall"], result["cpu"], result["peak_memory"]) == (4.0, 4.5, 4.0, 3.0)
     assert result["stages"] == {"repair.fuse": 6.0}
+    assert any("repair.fuse x6.0" in line for line in speed.scaling_lines(result))
 
 
 def test_medians_over_repeats_reach_nested_stage_times():
     speed = load_speed()
-    runs = [{"wall_s": w, "exit_code": 0, "repair_timings_s": {"fuse": f}} for w, f in ((3.0, 1.0), (1.0, 9.0), (2.0, 2.0))]
+    runs = [{"wall_s": w, "exit_code": c, "repair_timings_s": {"fuse": f}}
+            for w, f, c in ((3.0, 1.0, 0), (1.0, 9.0, 3), (2.0, 2.0, 0))]
     merged = speed.median_of(runs)
     assert merged["wall_s"] == 2.0 and merged["repair_timings_s"] == {"fuse": 2.0} and merged["runs"] == 3
+    assert merged["exit_code"] == 3  # a quality flag in any run is kept
 
 
 def test_bad_options_are_refused_in_one_line(tmp_path):
