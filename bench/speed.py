@@ -493,6 +493,7 @@ def main(argv=None) -> int:
         work = Path(tmp)
         if only is not None:  # generate only the grids asked for
             grids = [n for n in grids if f"grid_{n}x{n}" in only]
+        generated = {f"grid_{n}x{n}": n for n in grids}
         try:
             cases = select([*reference_cases(), *fixture_cases(args.dirty), *grid_cases(grids, work)], only)
         except BenchError as exc:
@@ -511,8 +512,8 @@ def main(argv=None) -> int:
                 runs = [run_once(name, path, jobs, extra, work, args.timeout) for _ in range(args.repeat)]
                 good = [r for r in runs if r["exit_code"] in OK_EXIT_CODES]
                 row = {"model": name, "jobs": jobs, "input": str(path), **median_of(good or runs[-1:])}
-                if name.startswith("grid_"):
-                    row["grid"] = int(name.split("_")[1].split("x")[0])
+                if name in generated:  # not the grid_4x4 fixture: scaling compares generated grids only
+                    row["grid"] = generated[name]
                 rows.append(row)
                 print(row_line(row), flush=True)
                 document["models"] = rows
