@@ -16,7 +16,9 @@ G1, G2, W1 from ../shared/reference/ (skipped when absent), fixtures/*.json (the
   table's "peak MB"), the same sum with PSS (shared pages split; every 200 ms), and
   the largest single process's max RSS (`ru_maxrss` from `os.wait4`: max over the
   child and its reaped descendants, not a sum, as /usr/bin/time -v reports it; the
-  table's "proc MB"); the peak RSS of each process kind too (shipcad, mesher.worker);
+  table's "proc MB"; Linux counts in it the RSS of the forking parent at fork time, a
+  few tens of MB for this script); the sampled peak RSS of each process kind too
+  (shipcad, mesher.worker);
 - stage times from the outputs: repair-report.json `timings_s` (repair, fuse, ...),
   report.json `timings_s` (mesh, score, fullquad, export) and its `backend_stats`
   time_* keys; plates, faces and elements (|T| = quads + trias).

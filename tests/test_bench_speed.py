@@ -48,7 +48,10 @@ def test_peak_memory_sums_the_process_tree(tmp_path):
     run = speed.measure([sys.executable, "-c", parent], tmp_path / "log")
     assert run["exit_code"] == 0
     assert run["peak_tree_mb"] >= 250
-    assert 150 <= run["max_process_rss_mb"] < 250  # wait4's max RSS is per process, not summed
+    assert 150 <= max(run["peak_by_process_mb"].values()) < 250  # per process, not summed
+    # wait4's max RSS is per process too, but Linux counts in it the RSS this (large) pytest
+    # process had when it forked the child, so only its lower bound is sure
+    assert run["max_process_rss_mb"] >= 150
     assert run["cpu_s"] > 0
     assert 0 < run["peak_tree_pss_mb"] <= run["peak_tree_mb"] + 1
 
