@@ -184,8 +184,10 @@ class TreeSampler(threading.Thread):
         for pid in tree:
             rss = table[pid][1]
             total += rss
-            if pid not in self.kind_by_pid:
-                self.kind_by_pid[pid] = command_kind(pid)
+            # read every time: a child seen between fork and exec still shows its parent's command
+            kind = command_kind(pid)
+            if kind != "?" or pid not in self.kind_by_pid:
+                self.kind_by_pid[pid] = kind
             self.peak_by_pid[pid] = max(self.peak_by_pid.get(pid, 0), rss)
         self.peak_tree_bytes = max(self.peak_tree_bytes, total)
         if self.samples % PSS_EVERY == 0:
