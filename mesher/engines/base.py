@@ -78,3 +78,16 @@ class MeshResult:
 class Backend(Protocol):
     def __call__(self, brep_path: str | Path, manifest: Manifest, options: MeshOptions | None = None) -> MeshResult:
         ...
+
+
+def engine_settings(options: MeshOptions, preset, engine: str):
+    """An engine's typed settings for a run: `options.settings` as given (of the preset's
+    type), or the preset with `options.extra` put in by name (unknown names refused)."""
+    kind = type(preset)
+    if options.settings is not None:
+        if not isinstance(options.settings, kind):
+            raise SettingsError(f"the {engine} engine takes {kind.__name__}, not {type(options.settings).__name__}")
+        if options.extra:
+            raise SettingsError(f"give the {engine} settings either as MeshOptions.settings or as extra, not both")
+        return options.settings
+    return preset.with_extra(options.extra)

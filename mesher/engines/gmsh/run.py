@@ -13,7 +13,7 @@ import time
 
 from ...manifest import Manifest
 from ...plan import make_plan
-from ..base import MeshOptions, MeshResult, SettingsError
+from ..base import MeshOptions, MeshResult, engine_settings
 from .apply import apply_plan
 from .extract import extract
 from .generate import generate
@@ -23,14 +23,8 @@ from .settings import GmshSettings
 
 
 def settings_of(options: MeshOptions, preset: GmshSettings) -> GmshSettings:
-    """The run's settings: `options.settings` as given, or the preset with `options.extra` put in."""
-    if options.settings is not None:
-        if not isinstance(options.settings, GmshSettings):
-            raise SettingsError(f"a gmsh backend takes GmshSettings, not {type(options.settings).__name__}")
-        if options.extra:
-            raise SettingsError("give the gmsh settings either as MeshOptions.settings or as extra, not both")
-        return options.settings
-    return preset.with_extra(options.extra)
+    """The run's settings (`engines.base.engine_settings`)."""
+    return engine_settings(options, preset, "gmsh")
 
 
 def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: GmshSettings,

@@ -23,7 +23,7 @@ from ...checks import divisions as division_check
 from ...checks import strips_one_across
 from ...manifest import Manifest
 from ...mesh import ShellMesh
-from ..base import EntityMatchError, MeshingError, MeshOptions, MeshResult, SettingsError
+from ..base import EntityMatchError, MeshingError, MeshOptions, MeshResult, SettingsError, engine_settings
 from .match import nearest
 from .settings import PRESET, NetgenSettings
 
@@ -33,14 +33,8 @@ ERRORS = {"EntityMatchError": EntityMatchError, "SettingsError": SettingsError}
 
 
 def settings_of(options: MeshOptions, preset: NetgenSettings = PRESET) -> NetgenSettings:
-    """The run's settings: `options.settings` as given, or the preset with `options.extra` put in."""
-    if options.settings is not None:
-        if not isinstance(options.settings, NetgenSettings):
-            raise SettingsError(f"the netgen backend takes NetgenSettings, not {type(options.settings).__name__}")
-        if options.extra:
-            raise SettingsError("give the netgen settings either as MeshOptions.settings or as extra, not both")
-        return options.settings
-    return preset.with_extra(options.extra)
+    """The run's settings (`engines.base.engine_settings`)."""
+    return engine_settings(options, preset, "netgen")
 
 
 def run(brep_path, manifest: Manifest, options: MeshOptions | None = None) -> MeshResult:
