@@ -1,4 +1,5 @@
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -78,3 +79,34 @@ def write_doc(tmp_path):
         return path
 
     return write
+
+
+@pytest.fixture(scope="module")
+def repaired(tmp_path_factory):
+    """fixture name -> its repaired folder (geometry.brep + manifest.json), made once per module."""
+    from shipcad.api import repair_file
+
+    cache = {}
+
+    def get(name: str) -> Path:
+        if name not in cache:
+            folder = tmp_path_factory.mktemp(name)
+            repair_file(FIXTURES / f"{name}.json", folder, force=True)
+            cache[name] = folder
+        return cache[name]
+
+    return get
+
+
+def child_pids(pid: int, living_only: bool = False) -> list[int]:
+    """The processes whose parent is `pid` (from /proc); with `living_only`, not zombies."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                fields = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if fields[1] == str(pid) and not (living_only and fields[0] == "Z"):
+                out.append(int(entry))
+    return out

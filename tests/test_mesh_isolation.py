@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import child_pids
+
 from mesher import export
 from mesher import manifest as manifest_mod
 from mesher.backends import (
@@ -59,17 +61,7 @@ def copy_of(tmp_path, deck):
 
 
 def _children() -> set[int]:
-    me = str(os.getpid())
-    out = set()
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                fields = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if fields[1] == me and fields[0] != "Z":
-                out.add(int(entry))
-    return out
+    return set(child_pids(os.getpid(), living_only=True))
 
 
 def _cli(*args) -> subprocess.CompletedProcess:

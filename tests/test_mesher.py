@@ -22,30 +22,12 @@ from mesher.plan.counts import corner_aspect  # noqa: E402
 from mesher.fullquad import full_quad  # noqa: E402
 from mesher.run import mesh_folder  # noqa: E402
 
-FIXTURES = ROOT / "fixtures"
 
 
 def mesh_here(*args, **kwargs):
     """`mesh_folder` in this process: these tests are about the mesh, and isolated meshing gives
     the same bytes (tests/test_mesh_isolation.py) at the cost of a process start per call."""
     return mesh_folder(*args, isolated=False, **kwargs)
-
-
-@pytest.fixture(scope="module")
-def repaired(tmp_path_factory):
-    """fixture name -> repaired folder (geometry.brep + manifest.json)."""
-    from shipcad.api import repair_file
-
-    cache = {}
-
-    def get(name: str) -> Path:
-        if name not in cache:
-            folder = tmp_path_factory.mktemp(name)
-            repair_file(FIXTURES / f"{name}.json", folder, force=True)
-            cache[name] = folder
-        return cache[name]
-
-    return get
 
 
 @pytest.fixture(scope="module")

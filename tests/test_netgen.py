@@ -29,28 +29,11 @@ from mesher.engines.netgen.structured import FaceSurface, structure_faces  # noq
 from mesher.plan import MeshPlan, Patch  # noqa: E402
 from mesher.run import mesh_folder  # noqa: E402
 
-FIXTURES = ROOT / "fixtures"
 NAMES = ("deck_panel", "warped_patch")
 PLAN_KEYS = ("size", "size_source", "embedded_edges", "embedded_vertices", "structured_dropped",
              "narrow_unstructured", "web_strips", "web_strips_structured")
 
 needs_netgen = pytest.mark.skipif(not available(), reason="netgen-mesher is not installed (pip install '.[netgen]')")
-
-
-@pytest.fixture(scope="module")
-def repaired(tmp_path_factory):
-    from shipcad.api import repair_file
-
-    cache = {}
-
-    def get(name: str) -> Path:
-        if name not in cache:
-            folder = tmp_path_factory.mktemp(name)
-            repair_file(FIXTURES / f"{name}.json", folder, force=True)
-            cache[name] = folder
-        return cache[name]
-
-    return get
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,6 @@ temporary file under the output folder."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -11,6 +10,8 @@ import time
 from pathlib import Path
 
 import pytest
+
+from conftest import child_pids
 
 from fixtures.generators import grid_structure
 
@@ -116,19 +117,6 @@ def repaired_grid(tmp_path_factory) -> Path:
     return folder
 
 
-def _children_of(pid: int) -> list[int]:
-    out = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                fields = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if fields[1] == str(pid):
-                out.append(int(entry))
-    return out
-
-
 @pytest.mark.parametrize("command", ["mesh", "run"])
 def test_sigterm_while_meshing_exits_143_and_leaves_nothing(tmp_path, repaired_grid, command):
     out = tmp_path / "out"
@@ -142,7 +130,7 @@ def test_sigterm_while_meshing_exits_143_and_leaves_nothing(tmp_path, repaired_g
             break
     assert proc.poll() is None, "".join(seen)
     time.sleep(0.5)
-    mesher = _children_of(proc.pid)
+    mesher = child_pids(proc.pid)
     assert mesher, "the meshing runs in no child process"
     code, _, err = _interrupt(proc, signal.SIGTERM, timeout=60)
     assert code == 143, (code, err)
