@@ -110,7 +110,8 @@ def mesh_isolated(brep: Path, manifest: Manifest, backend: str, options: MeshOpt
         raise ValueError(f"memory_limit_mb {memory_limit_mb!r} must be >= 0 (0 or None: no cap)")
     job = {
         "brep": str(brep), "manifest": manifest, "backend": backend, "memory_limit_mb": memory_limit_mb,
-        "options": MeshOptions(size=options.size, threads=options.threads, extra=dict(options.extra)),
+        "options": MeshOptions(size=options.size, threads=options.threads, jobs=options.jobs,
+                               extra=dict(options.extra)),
         "progress": options.progress is not None, "sys_path": list(sys.path),
     }
     payload = pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL)

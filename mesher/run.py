@@ -33,6 +33,7 @@ def mesh_folder(
     isolated: bool = True,
     timeout: float | None = None,
     memory_limit_mb: int | None = DEFAULT_MEMORY_LIMIT_MB,
+    jobs: int | None = None,
 ) -> MeshResult:
     """Mesh ``folder/geometry.brep`` described by ``folder/manifest.json``
     (or a BREP path and its manifest). The BREP is checked first: complete, valid, and
@@ -45,7 +46,10 @@ def mesh_folder(
 
     Raises `ManifestError` (the manifest), `BadInputError` (the BREP, or the BREP and
     manifest disagree) or another `MeshingError` (the meshing failed, crashed, ran out
-    of time or memory), all with a one-line message."""
+    of time or memory), all with a one-line message.
+
+    ``jobs``: processes meshing face groups at once (None: the cores available); the
+    mesh does not depend on it."""
     p = Path(folder_or_brep)
     if p.is_dir():
         man_path = Path(manifest_path) if manifest_path else p / "manifest.json"
@@ -56,7 +60,7 @@ def mesh_folder(
         man = _manifest.read(man_path)
         brep = p
     check_backend_name(backend)
-    options = MeshOptions(size=size, threads=threads, progress=progress, extra=dict(extra or {}))
+    options = MeshOptions(size=size, threads=threads, jobs=jobs, progress=progress, extra=dict(extra or {}))
     check_options(backend, options)
     if not brep.is_file():
         raise BrepError(f"{brep}: no such BREP file")

@@ -52,6 +52,9 @@ class MeshSettings:
     """Seconds the meshing may take before its process is stopped (None: no limit)."""
     memory_limit_mb: int | None = DEFAULT_MEMORY_LIMIT_MB
     """Address space the meshing process may take (None: no cap)."""
+    jobs: int | None = None
+    """Processes meshing face groups at once (None: the cores available); the mesh
+    is the same whatever it is."""
 
     def check(self) -> "MeshSettings":
         module, _, function = str(self.backend).partition(":")
@@ -70,6 +73,9 @@ class MeshSettings:
         if self.memory_limit_mb is not None and not (isinstance(self.memory_limit_mb, int)
                                                      and self.memory_limit_mb > 0):
             raise SettingsError(f"--memory-limit {self.memory_limit_mb!r} must be a positive whole number of MB")
+        if self.jobs is not None and not (isinstance(self.jobs, int) and not isinstance(self.jobs, bool)
+                                          and self.jobs > 0):
+            raise SettingsError(f"--jobs {self.jobs!r} must be a positive whole number")
         return self
 
     def check_budget(self, estimate: int) -> None:
@@ -168,7 +174,7 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
     t = time.perf_counter()
     result = mesh_folder(folder, backend=settings.backend, size=settings.size,
                          progress=(lambda stage, frac: progress(f"{stage} {100 * frac:.0f}%")) if progress else None,
-                         timeout=settings.timeout, memory_limit_mb=settings.memory_limit_mb)
+                         timeout=settings.timeout, memory_limit_mb=settings.memory_limit_mb, jobs=settings.jobs)
     timings["mesh"] = time.perf_counter() - t
     mesh = result.mesh
 

@@ -57,6 +57,9 @@ class MeshOptions:
     """Global target element size (overrides the size rule / manifest target)."""
     threads: int = 1
     """Threads for the 2D meshing (1 = deterministic)."""
+    jobs: int | None = None
+    """Processes meshing face groups at once (None: the cores available); the mesh
+    does not depend on it."""
     progress: Progress | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     """Settings by name, parsed into the engine's typed settings (for gmsh

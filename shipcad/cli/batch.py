@@ -6,7 +6,9 @@ work; 143 (130) when the batch itself is stopped by SIGTERM (SIGINT).
 """
 from __future__ import annotations
 
+import os
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from .common import add_common, add_mesh_options, mesh_settings, positive_int, positive_mm, positive_seconds
@@ -25,18 +27,27 @@ def add(sub) -> None:
     p.add_argument("--timeout", type=positive_seconds, default=DEFAULT_TIMEOUT,
                    help=f"seconds per model before it is stopped (default {DEFAULT_TIMEOUT:g})")
     p.add_argument("--tolerance", type=positive_mm, default=None, help="modelling tolerance in mm for every model")
-    add_mesh_options(p, force=False)
+    add_mesh_options(p, force=False, jobs=False)
     p.add_argument("--force", action="store_true",
                    help="replace an earlier batch-summary.json and earlier results in the model folders")
     add_common(p)
     p.set_defaults(func=run)
 
 
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
 def run(args) -> int:
     from ..api import RunOptions
     from ..batch import SUMMARY_NAME, BatchStopped, batch_exit_code, run_batch, summary_table
 
-    options = RunOptions(tolerance=args.tolerance, mesh=mesh_settings(args), force=args.force).check()
+    # the cores are shared between the models running at once (the meshes do not depend on it)
+    mesh = replace(mesh_settings(args), jobs=max(1, _cores() // args.jobs))
+    options = RunOptions(tolerance=args.tolerance, mesh=mesh, force=args.force).check()
     progress = None if args.quiet else (lambda m: print(f"  {m}", file=sys.stderr, flush=True))
     try:
         results = run_batch(args.inputs, args.output, jobs=args.jobs, timeout=args.timeout, options=options,

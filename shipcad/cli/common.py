@@ -93,7 +93,7 @@ def add_max_elements(p) -> None:
                    help=f"refuse a size that would make more elements than this (default {DEFAULT_MAX_ELEMENTS:,})")
 
 
-def add_mesh_options(p, *, force: bool = True) -> None:
+def add_mesh_options(p, *, force: bool = True, jobs: bool = True) -> None:
     from mesher.backends import BACKENDS, DEFAULT_BACKEND
 
     from ..meshing import DEFAULT_TAU_MIN
@@ -109,6 +109,10 @@ def add_mesh_options(p, *, force: bool = True) -> None:
                    help="seconds the meshing may take before it is stopped (default: no limit)")
     p.add_argument("--memory-limit", type=positive_int, default=DEFAULT_MEMORY_LIMIT_MB, metavar="MB",
                    help=f"address space of the meshing process (default {DEFAULT_MEMORY_LIMIT_MB:,} MB)")
+    if jobs:
+        p.add_argument("--jobs", dest="mesh_jobs", type=positive_int, default=None, metavar="N",
+                       help="processes meshing face groups at once (default: the cores available; "
+                            "the mesh is the same whatever N is)")
     if force:
         p.add_argument("--force", action="store_true", help="replace earlier results in the output folder")
 
@@ -119,7 +123,7 @@ def mesh_settings(args):
 
     return MeshSettings(backend=args.backend, size=args.size, tau_min=args.tau_min,
                         max_elements=args.max_elements, timeout=args.mesh_timeout,
-                        memory_limit_mb=args.memory_limit).check()
+                        memory_limit_mb=args.memory_limit, jobs=getattr(args, "mesh_jobs", None)).check()
 
 
 # ---------------------------------------------------------------- output streams

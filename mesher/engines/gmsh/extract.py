@@ -17,13 +17,31 @@ def extract(manifest: Manifest, ents: GmshEntities) -> tuple[ShellMesh, dict]:
     """The `ShellMesh` of the gmsh model's mesh, and gmsh's element quality statistics."""
     raw, sicn = read_mesh(manifest, ents)
     mesh = build_mesh(manifest, raw, lambda face, points: face_normals(ents.face_tag[face], points))
-    stats = {}
-    if sicn:
-        s = np.concatenate(sicn)
-        stats["sicn_min"] = float(s.min())
-        stats["sicn_mean"] = float(s.mean())
-        stats["sicn_below_0.3"] = int(np.count_nonzero(s < 0.3))
-    return mesh, stats
+    return mesh, sicn_stats(sicn)
+
+
+def extract_groups(manifest: Manifest, ents: GmshEntities, group_meshes) -> tuple[ShellMesh, dict, list[str]]:
+    """The `ShellMesh` of the curves' mesh (this process) and the faces' meshes made in
+    groups (`groups.mesh_in_groups`), gmsh's quality statistics and error messages."""
+    import gmsh
+
+    from .groups import assemble
+
+    ntags, coords, _ = gmsh.model.mesh.getNodes()
+    raw = RawMesh(node_ids=np.zeros(0, dtype=np.int64), coords=np.zeros((0, 3)))
+    sicn: list[np.ndarray] = []
+    errors = assemble(group_meshes, np.asarray(ntags, dtype=np.int64), np.asarray(coords, dtype=float).reshape(-1, 3),
+                      raw, sicn)
+    read_curves_and_points(manifest, ents, raw)
+    mesh = build_mesh(manifest, raw, lambda face, points: face_normals(ents.face_tag[face], points))
+    return mesh, sicn_stats(sicn), errors
+
+
+def sicn_stats(sicn: list[np.ndarray]) -> dict:
+    if not sicn:
+        return {}
+    s = np.concatenate(sicn)
+    return {"sicn_min": float(s.min()), "sicn_mean": float(s.mean()), "sicn_below_0.3": int(np.count_nonzero(s < 0.3))}
 
 
 def read_mesh(manifest: Manifest, ents: GmshEntities) -> tuple[RawMesh, list[np.ndarray]]:
@@ -44,6 +62,15 @@ def read_mesh(manifest: Manifest, ents: GmshEntities) -> tuple[RawMesh, list[np.
                 raise MeshingError(f"face {f.index}: unexpected gmsh element type {typ}")
             if len(et):
                 sicn.append(np.asarray(gmsh.model.mesh.getElementQualities(list(et), "minSICN")))
+    read_curves_and_points(manifest, ents, raw)
+    return raw, sicn
+
+
+def read_curves_and_points(manifest: Manifest, ents: GmshEntities, raw: RawMesh) -> None:
+    """The beams along rod edges, the segments along imprint lines and the node of each
+    response point, into `raw`."""
+    import gmsh
+
     for e in manifest.edges:
         if e.rod is None:
             continue
@@ -67,7 +94,6 @@ def read_mesh(manifest: Manifest, ents: GmshEntities) -> tuple[RawMesh, list[np.
             raise MeshingError(f"vertex {v.index} (response point {point_ids[0]}) has no mesh node")
         for pid in point_ids:
             raw.points[pid] = int(tags[0])
-    return raw, sicn
 
 
 def face_normals(face_tag: int, points: np.ndarray) -> np.ndarray:

@@ -51,6 +51,40 @@ def generate(opts: dict[str, Any], settings: GmshSettings, h: float, progress=No
     return notes, stats
 
 
+def generate_1d(opts: dict[str, Any], settings: GmshSettings, h: float) -> dict:
+    """Set the options and mesh the curves (before the faces are meshed in groups)."""
+    opts = dict(opts)
+    opts.setdefault("Mesh.MeshSizeMax", h)
+    set_options(opts)
+    t0 = time.perf_counter()
+    _generate_1d(settings, opts)
+    return {"time_1d": time.perf_counter() - t0}
+
+
+def generate_visible_2d(opts: dict[str, Any], settings: GmshSettings, fallback: bool) -> str | None:
+    """Mesh the visible faces (in a group's child process, the curves meshed); with
+    `fallback`, with the fallback options. Returns the fallback's note or None."""
+    import gmsh
+
+    note = None
+    if fallback:
+        opts = dict(opts)
+        note = _fall_back(opts, "the first try failed")
+    gmsh.model.mesh.generate(2)
+    for method in settings.optimize:
+        gmsh.model.mesh.optimize(method, niter=settings.optimize_iter)
+    return note
+
+
+def groups_allowed(opts: dict[str, Any]) -> bool:
+    """Whether faces can be meshed in groups with these options: not when meshing the
+    faces changes the curves' mesh (full-quad recombination or subdivision split every
+    segment) or needs the whole model (quasi-structured quads' global cross field)."""
+    return (int(opts.get("Mesh.Algorithm", 9)) != 11
+            and int(opts.get("Mesh.RecombinationAlgorithm", 0)) in (0, 1)
+            and int(opts.get("Mesh.SubdivisionAlgorithm", 0)) == 0)
+
+
 def _generate_1d(settings: GmshSettings, opts: dict) -> None:
     """The curves' mesh, with the 1D algorithm in Mesh.Algorithm for the time it takes."""
     import gmsh

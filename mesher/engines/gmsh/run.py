@@ -4,8 +4,12 @@
 2. `match.match_entities`, `match.read_topology`: gmsh's entities in manifest terms.
 3. `mesher.plan.make_plan`: sizes, embedded entities, divisions, structured faces.
 4. `apply.apply_plan`: the plan set on the gmsh model.
-5. `generate.generate`: the mesh with the given options, with fallbacks.
-6. `extract.extract`: gmsh's mesh -> `ShellMesh` through `mesher.build`.
+5. `generate.generate_1d`: the curves' mesh; then `groups.mesh_in_groups`: the faces
+   in groups, each in a forked child (`generate.generate_visible_2d`), at most
+   `MeshOptions.jobs` at a time (where the options allow it, `generate.groups_allowed`;
+   otherwise `generate.generate`: everything in this process).
+6. `extract.extract_groups` (or `extract.extract`): the mesh -> `ShellMesh` through
+   `mesher.build`.
 """
 from __future__ import annotations
 
@@ -15,8 +19,9 @@ from ...manifest import Manifest
 from ...plan import make_plan
 from ..base import MeshOptions, MeshResult, engine_settings
 from .apply import apply_plan
-from .extract import extract
-from .generate import generate
+from .extract import extract, extract_groups
+from .generate import generate, generate_1d, generate_visible_2d, groups_allowed
+from .groups import can_fork, default_jobs, face_groups, mesh_in_groups
 from .match import match_entities, read_topology
 from .session import Session, import_brep, one_line
 from .settings import GmshSettings
@@ -53,18 +58,38 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
         stats.update(plan.stats)
         messages += plan.notes
         stats["time_constraints"] = time.perf_counter() - t0
-        opts, notes = settings.gmsh_options(len(manifest.faces))
+        opts, notes = settings.gmsh_options(len(manifest.faces), in_groups=True)
+        in_groups = bool(settings.grouped) and groups_allowed(opts) and can_fork()
+        if not in_groups:
+            opts, notes = settings.gmsh_options(len(manifest.faces))
         messages += notes
         stats["gmsh_options"] = settings.reported(opts)
         if progress:
             progress("mesh 1D", 0.2)
-        notes, times = generate(opts, settings, plan.size, progress)
-        messages += notes
-        stats.update(times)
-        if progress:
-            progress("extract", 0.9)
-        t0 = time.perf_counter()
-        mesh, quality = extract(manifest, ents)
+        if in_groups:
+            stats.update(generate_1d(opts, settings, plan.size))
+            if progress:
+                progress("mesh 2D", 0.4)
+            t0 = time.perf_counter()
+            jobs = options.jobs or default_jobs()
+            grouped = mesh_in_groups(manifest, ents, face_groups(manifest), jobs,
+                                     lambda tags, fallback: generate_visible_2d(opts, settings, fallback), progress)
+            messages += grouped.notes
+            stats.update(grouped.stats)
+            stats["time_2d"] = time.perf_counter() - t0
+            if progress:
+                progress("extract", 0.9)
+            t0 = time.perf_counter()
+            mesh, quality, group_errors = extract_groups(manifest, ents, grouped.meshes)
+            messages.extend(group_errors[:5])
+        else:
+            notes, times = generate(opts, settings, plan.size, progress)
+            messages += notes
+            stats.update(times)
+            if progress:
+                progress("extract", 0.9)
+            t0 = time.perf_counter()
+            mesh, quality = extract(manifest, ents)
         stats.update(quality)
         stats.update(n_nodes=len(mesh.nodes), n_quads=len(mesh.quads), n_trias=len(mesh.trias),
                      n_beams=len(mesh.beams))

@@ -28,11 +28,11 @@ PP_OPTIONS = {
 GMSH_OPTION_PREFIXES = ("Mesh.", "General.", "Geometry.")
 
 PP_FACE_LIMIT = 2000
-"""Above this many faces Packing of Parallelograms is not used: its global cross field
+"""Above this many faces meshed all at once, Packing of Parallelograms is not used: its cross fields
 took 8 GB on a 7,500-face model (grid 15 x 15) and more than 24 GB on 29,000 faces,
 where Frontal-Delaunay for quads meshes the same model in 0.3 GB."""
 
-_KNOBS = ("algorithm_1d", "algorithm_free", "algorithm_web", "algorithm_skewed", "optimize", "optimize_iter")
+_KNOBS = ("grouped", "algorithm_1d", "algorithm_free", "algorithm_web", "algorithm_skewed", "optimize", "optimize_iter")
 
 
 @dataclass(frozen=True)
@@ -43,6 +43,10 @@ class GmshSettings:
     overrides: dict[str, Any] = field(default_factory=dict)
     """The caller's gmsh options (over `options`; "Mesh.Algorithm" here also turns
     off the switch away from PP on large models)."""
+    grouped: int = 1
+    """1: the faces are meshed in groups in child processes after the curves
+    (`groups`), 0: all at once in this process; options that need the whole model
+    (`generate.groups_allowed`) mesh all at once anyway."""
     algorithm_1d: int | None = 6
     """gmsh 1D algorithm (Mesh.Algorithm while meshing curves; None: the 2D one)."""
     algorithm_free: int | None = 8
@@ -76,11 +80,14 @@ class GmshSettings:
                                     f"or a gmsh option such as 'Mesh.Smoothing')")
         return replace(self, plan=self.plan.replace_from(plan_values), overrides=overrides, **knobs)
 
-    def gmsh_options(self, n_faces: int) -> tuple[dict[str, Any], list[str]]:
-        """The gmsh options to set for a model of `n_faces` faces, and a note when PP was swapped out."""
+    def gmsh_options(self, n_faces: int, in_groups: bool = False) -> tuple[dict[str, Any], list[str]]:
+        """The gmsh options to set for a model of `n_faces` faces, and a note when PP was
+        swapped out (only when the faces are meshed all at once: in groups each child
+        holds only its own faces' cross fields)."""
         opts = dict(self.options)
         notes = []
-        if opts.get("Mesh.Algorithm") == 9 and n_faces > PP_FACE_LIMIT and "Mesh.Algorithm" not in self.overrides:
+        if (opts.get("Mesh.Algorithm") == 9 and n_faces > PP_FACE_LIMIT and not in_groups
+                and "Mesh.Algorithm" not in self.overrides):
             opts["Mesh.Algorithm"] = 8
             notes.append(f"{n_faces} faces: Frontal-Delaunay for quads instead of Packing of "
                          f"Parallelograms, whose global cross field needs many GB on models this large")
@@ -91,7 +98,7 @@ class GmshSettings:
         """What the report lists as the gmsh options: the options set and the knobs
         (with structured_min_eta, which the report has always listed there)."""
         out = dict(opts)
-        for name in ("algorithm_1d", "algorithm_free", "algorithm_web", "algorithm_skewed"):
+        for name in ("grouped", "algorithm_1d", "algorithm_free", "algorithm_web", "algorithm_skewed"):
             if getattr(self, name) is not None:
                 out[name] = getattr(self, name)
         if self.optimize:

@@ -1,0 +1,314 @@
+"""The faces meshed in groups, each group in a process of its own (`mesh_in_groups`).
+
+The curves are meshed once, in this process. Then every group of faces is meshed in a
+child forked from this process: it inherits the whole gmsh model with the curves'
+mesh, hides every face but its own (``Mesh.MeshOnlyVisible``), meshes them and sends
+back their elements and interior nodes. A face's boundary mesh is the curves' mesh,
+fixed before any child starts, so the groups' meshes meet node for node.
+
+What a child computes depends only on this process's state and on its group, never
+on the other children, on how many run at once or on which finishes first; the
+groups are a function of the manifest alone (`face_groups`) and are put together in
+group order (`assemble`). So the mesh is the same, byte for byte, whatever ``jobs``
+is. Each child also holds only its own group's 2D working memory (Packing of
+Parallelograms needs about 1 MB per face), which bounds memory on large models.
+
+A group whose meshing fails is meshed again in a fresh child with the fallback
+options (`generate.fall_back_options`); the note says which group.
+"""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from multiprocessing import Pipe
+from multiprocessing.connection import wait
+
+import numpy as np
+
+from ...build import RawMesh
+from ...manifest import Manifest
+from ..base import MesherCrashError, MeshingError, MeshMemoryError
+from .match import GmshEntities
+from .session import one_line
+
+MIN_FACES_PER_GROUP = 96
+MAX_GROUPS = 64
+"""Groups hold at least 96 faces (a child's start costs a few ms and scans the model
+once), and there are at most 64 of them (so that large models get large groups rather
+than many scans of the whole model)."""
+
+GMSH_TRIANGLE, GMSH_QUAD = 2, 3
+
+
+def can_fork() -> bool:
+    return hasattr(os, "fork") and sys.platform.startswith("linux")
+
+
+def default_jobs() -> int:
+    """The cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def face_groups(manifest: Manifest) -> list[list[int]]:
+    """Manifest face indices in consecutive runs of about equal size (manifest order)."""
+    indices = [f.index for f in manifest.faces]
+    if not indices:
+        return []
+    per_group = max(MIN_FACES_PER_GROUP, math.ceil(len(indices) / MAX_GROUPS))
+    n_groups = math.ceil(len(indices) / per_group)
+    size = math.ceil(len(indices) / n_groups)
+    return [indices[s : s + size] for s in range(0, len(indices), size)]
+
+
+@dataclass
+class GroupMesh:
+    """What one child sends back: the shell elements of its faces (gmsh node tags)
+    and the nodes inside them."""
+
+    faces: list[tuple[int, np.ndarray, np.ndarray]] = field(default_factory=list)
+    """(face index, (q, 4) quads, (t, 3) triangles)."""
+    node_tags: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    coords: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    sicn: list[np.ndarray] = field(default_factory=list)
+    errors: list[str] = field(default_factory=list)
+    """gmsh's error messages while meshing the group."""
+    seconds: float = 0.0
+    peak_rss_mb: float = 0.0
+
+
+@dataclass
+class GroupRun:
+    meshes: list[GroupMesh]
+    notes: list[str]
+    stats: dict
+
+
+def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int]], jobs: int,
+                   mesh_group, progress=None) -> GroupRun:
+    """Mesh every group in a forked child, at most `jobs` at a time. `mesh_group(tags,
+    fallback)` runs in the child after the other faces are hidden; it meshes the visible
+    faces and returns the fallback note or None. Returns the groups' meshes in group order."""
+    jobs = max(1, int(jobs))
+    results: list[GroupMesh | None] = [None] * len(groups)
+    notes: list[str] = []
+    pending = [(g, False) for g in range(len(groups))]
+    running: dict = {}  # reader -> (group, fallback, pid)
+    t0 = time.perf_counter()
+    done = 0
+    try:
+        while pending or running:
+            while pending and len(running) < jobs:
+                g, fallback = pending.pop(0)
+                reader, pid = _start_child(manifest, ents, groups[g], fallback, mesh_group)
+                running[reader] = (g, fallback, pid)
+            for reader in wait(list(running)):
+                g, fallback, pid = running.pop(reader)
+                status, payload = _receive(reader, pid, g)
+                if status == "failed" and not fallback:
+                    pending.insert(0, (g, True))
+                    continue
+                if status == "failed":
+                    raise MeshingError(f"2D meshing of face group {g + 1} failed: {payload}")
+                note, mesh = payload
+                if note:
+                    notes.append(f"face group {g + 1} (faces {groups[g][0]}-{groups[g][-1]}): {note}")
+                results[g] = mesh
+                done += 1
+                if progress:
+                    progress("mesh 2D", 0.4 + 0.5 * done / len(groups))
+    finally:
+        for reader, (_, _, pid) in running.items():
+            _kill(pid)
+            reader.close()
+    stats = {
+        "face_groups": len(groups),
+        "jobs": jobs,
+        "time_2d_groups": time.perf_counter() - t0,
+        "group_seconds_max": max((m.seconds for m in results), default=0.0),
+        "group_peak_rss_mb_max": max((m.peak_rss_mb for m in results), default=0.0),
+    }
+    return GroupRun(meshes=list(results), notes=notes, stats=stats)
+
+
+def _start_child(manifest: Manifest, ents: GmshEntities, group: list[int], fallback: bool, mesh_group):
+    reader, writer = Pipe(duplex=False)
+    pid = os.fork()
+    if pid == 0:  # the child: never returns
+        code = 0
+        try:
+            reader.close()
+            _die_with_parent()
+            writer.send(_child(manifest, ents, group, fallback, mesh_group))
+        except BaseException as exc:  # noqa: BLE001 - everything goes to the parent
+            try:
+                writer.send(("error", f"{type(exc).__name__}: {one_line(exc)}"))
+            except BaseException:  # noqa: BLE001
+                code = 1
+        finally:
+            os._exit(code)
+    writer.close()
+    return reader, pid
+
+
+def _child(manifest: Manifest, ents: GmshEntities, group: list[int], fallback: bool, mesh_group):
+    import gmsh
+
+    t0 = time.perf_counter()
+    tags = [ents.face_tag[f] for f in group]
+    gmsh.logger.stop()
+    gmsh.logger.start()
+    gmsh.option.setNumber("Mesh.MeshOnlyVisible", 1)
+    gmsh.model.setVisibility(gmsh.model.getEntities(2), 0)
+    gmsh.model.setVisibility([(2, t) for t in tags], 1)
+    try:
+        note = mesh_group(tags, fallback)
+    except Exception as exc:  # gmsh raises plain Exception
+        return ("failed", one_line(exc))
+    mesh = read_group(group, ents)
+    mesh.errors = [one_line(m) for m in gmsh.logger.get() if m.startswith("Error")][:5]
+    mesh.seconds = time.perf_counter() - t0
+    mesh.peak_rss_mb = _peak_rss_mb()
+    return ("ok", (note, mesh))
+
+
+def read_group(group: list[int], ents: GmshEntities) -> GroupMesh:
+    """The shell elements and interior nodes of the group's faces (in the child)."""
+    import gmsh
+
+    out = GroupMesh()
+    tags, coords = [], []
+    for f in group:
+        face = ents.face_tag[f]
+        quads = np.zeros((0, 4), dtype=np.int64)
+        trias = np.zeros((0, 3), dtype=np.int64)
+        types, etags, enodes = gmsh.model.mesh.getElements(2, face)
+        for typ, et, en in zip(types, etags, enodes):
+            if typ == GMSH_QUAD:
+                quads = np.asarray(en, dtype=np.int64).reshape(-1, 4)
+            elif typ == GMSH_TRIANGLE:
+                trias = np.asarray(en, dtype=np.int64).reshape(-1, 3)
+            else:
+                raise MeshingError(f"face {f}: unexpected gmsh element type {typ}")
+            if len(et):
+                out.sicn.append(np.asarray(gmsh.model.mesh.getElementQualities(list(et), "minSICN")))
+        out.faces.append((f, quads, trias))
+        ntags, xyz, _ = gmsh.model.mesh.getNodes(2, face, includeBoundary=False, returnParametricCoord=False)
+        tags.append(np.asarray(ntags, dtype=np.int64))
+        coords.append(np.asarray(xyz, dtype=float).reshape(-1, 3))
+    if tags:
+        out.node_tags = np.concatenate(tags)
+        out.coords = np.concatenate(coords)
+    return out
+
+
+def _receive(reader, pid: int, g: int):
+    try:
+        message = reader.recv()
+    except (EOFError, OSError):
+        message = None
+    finally:
+        reader.close()
+    _, status = os.waitpid(pid, 0)
+    if message is None:
+        if os.WIFSIGNALED(status):
+            sig = os.WTERMSIG(status)
+            name = signal.Signals(sig).name if sig in signal.Signals.__members__.values() else str(sig)
+            if sig == signal.SIGKILL:
+                raise MeshMemoryError(f"the meshing of face group {g + 1} was killed (SIGKILL; out of memory?)")
+            raise MesherCrashError(f"the meshing of face group {g + 1} crashed ({name})")
+        raise MesherCrashError(f"the meshing of face group {g + 1} ended without a result "
+                               f"(exit {os.WEXITSTATUS(status)})")
+    kind, payload = message
+    if kind == "error":
+        if "MemoryError" in payload or "bad_alloc" in payload:
+            raise MeshMemoryError(f"the meshing of face group {g + 1} ran out of memory: {payload}")
+        raise MeshingError(f"the meshing of face group {g + 1} failed: {payload}")
+    return kind, payload
+
+
+def assemble(group_meshes: list[GroupMesh], curve_tags: np.ndarray, curve_coords: np.ndarray,
+             raw: RawMesh, sicn: list[np.ndarray]) -> list[str]:
+    """The groups' elements and nodes added to `raw` (which holds the curves' and
+    points' mesh from this process): nodes inside the faces renumbered after the curve
+    nodes, group by group; every element checked to use only the curves' nodes and its
+    own group's. Returns gmsh's error messages."""
+    top = int(curve_tags.max()) if len(curve_tags) else 0
+    known = np.sort(curve_tags)
+    ids, xyz = [curve_tags], [curve_coords]
+    by_face: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    errors: list[str] = []
+    next_id = top + 1
+    for g, mesh in enumerate(group_meshes):
+        local = np.sort(mesh.node_tags)
+        order = np.argsort(mesh.node_tags)
+        if len(local) and local[0] <= top:
+            raise MeshingError(f"face group {g + 1}: gmsh made a node on a curve while meshing faces "
+                               f"(node {int(local[0])}); the curves' mesh must stay fixed")
+        new_ids = next_id + np.arange(len(local), dtype=np.int64)
+        next_id += len(local)
+        ids.append(new_ids)
+        xyz.append(mesh.coords[order])
+
+        def remap(conn: np.ndarray, g=g, local=local, new_ids=new_ids) -> np.ndarray:
+            conn = np.asarray(conn, dtype=np.int64)
+            out = conn.copy()
+            inner = conn > top
+            pos = np.searchsorted(local, conn[inner])
+            if len(local) == 0 or np.any(pos >= len(local)) or np.any(local[np.minimum(pos, len(local) - 1)] != conn[inner]):
+                raise MeshingError(f"face group {g + 1}: an element uses a node of another group")
+            out[inner] = new_ids[pos]
+            on_curves = conn[~inner]
+            if len(on_curves):
+                k = np.searchsorted(known, on_curves)
+                if np.any(k >= len(known)) or np.any(known[np.minimum(k, len(known) - 1)] != on_curves):
+                    raise MeshingError(f"face group {g + 1}: an element uses a node of no curve")
+            return out
+
+        for face, quads, trias in mesh.faces:
+            by_face[face] = (remap(quads), remap(trias))
+        sicn.extend(mesh.sicn)
+        errors.extend(mesh.errors)
+    for face in sorted(by_face):
+        quads, trias = by_face[face]
+        if len(quads):
+            raw.quads.append((face, quads))
+        if len(trias):
+            raw.trias.append((face, trias))
+    raw.node_ids = np.concatenate(ids)
+    raw.coords = np.concatenate(xyz)
+    return errors
+
+
+def _die_with_parent() -> None:
+    """Linux: this child is killed when the process that forked it dies (a fork does
+    not inherit the parent's own death signal)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def _kill(pid: int) -> None:
+    try:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+    except (ProcessLookupError, ChildProcessError):
+        pass
+
+
+def _peak_rss_mb() -> float:
+    try:
+        import resource
+
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    except ImportError:  # pragma: no cover - not POSIX
+        return 0.0
