@@ -106,11 +106,12 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
         while pending or running:
             while pending and len(running) < jobs:
                 g, fallback = pending.pop(0)
-                reader, pid = _start_child(manifest, ents, groups[g], fallback, mesh_group)
+                reader, pid = _start_child(lambda g=g, fallback=fallback: _child(manifest, ents, groups[g], fallback,
+                                                                                  mesh_group))
                 running[reader] = (g, fallback, pid)
             for reader in wait(list(running)):
                 g, fallback, pid = running.pop(reader)
-                status, payload = _receive(reader, pid, g)
+                status, payload = _receive(reader, pid, f"face group {g + 1}")
                 if status == "failed" and not fallback:
                     pending.insert(0, (g, True))
                     continue
@@ -137,7 +138,16 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
     return GroupRun(meshes=list(results), notes=notes, stats=stats)
 
 
-def _start_child(manifest: Manifest, ents: GmshEntities, group: list[int], fallback: bool, mesh_group):
+def in_child(work, what: str):
+    """`work()` run in a child forked from this process, and what it returned (it must
+    pickle). The meshing itself always runs in a child: a process that has meshed faces
+    keeps OpenMP worker threads, and a child forked from it would wait for them forever."""
+    reader, pid = _start_child(lambda: ("ok", work()))
+    return _receive(reader, pid, what)[1]
+
+
+def _start_child(work):
+    """Fork a child that sends `work()` (a (status, payload) pair) through a pipe and exits."""
     reader, writer = Pipe(duplex=False)
     pid = os.fork()
     if pid == 0:  # the child: never returns
@@ -145,7 +155,7 @@ def _start_child(manifest: Manifest, ents: GmshEntities, group: list[int], fallb
         try:
             reader.close()
             _die_with_parent()
-            writer.send(_child(manifest, ents, group, fallback, mesh_group))
+            writer.send(work())
         except BaseException as exc:  # noqa: BLE001 - everything goes to the parent
             try:
                 writer.send(("error", f"{type(exc).__name__}: {one_line(exc)}"))
@@ -208,7 +218,7 @@ def read_group(group: list[int], ents: GmshEntities) -> GroupMesh:
     return out
 
 
-def _receive(reader, pid: int, g: int):
+def _receive(reader, pid: int, what: str):
     try:
         message = reader.recv()
     except (EOFError, OSError):
@@ -221,15 +231,15 @@ def _receive(reader, pid: int, g: int):
             sig = os.WTERMSIG(status)
             name = signal.Signals(sig).name if sig in signal.Signals.__members__.values() else str(sig)
             if sig == signal.SIGKILL:
-                raise MeshMemoryError(f"the meshing of face group {g + 1} was killed (SIGKILL; out of memory?)")
-            raise MesherCrashError(f"the meshing of face group {g + 1} crashed ({name})")
-        raise MesherCrashError(f"the meshing of face group {g + 1} ended without a result "
+                raise MeshMemoryError(f"the meshing of {what} was killed (SIGKILL; out of memory?)")
+            raise MesherCrashError(f"the meshing of {what} crashed ({name})")
+        raise MesherCrashError(f"the meshing of {what} ended without a result "
                                f"(exit {os.WEXITSTATUS(status)})")
     kind, payload = message
     if kind == "error":
         if "MemoryError" in payload or "bad_alloc" in payload:
-            raise MeshMemoryError(f"the meshing of face group {g + 1} ran out of memory: {payload}")
-        raise MeshingError(f"the meshing of face group {g + 1} failed: {payload}")
+            raise MeshMemoryError(f"the meshing of {what} ran out of memory: {payload}")
+        raise MeshingError(f"the meshing of {what} failed: {payload}")
     return kind, payload
 
 
@@ -260,10 +270,12 @@ def assemble(group_meshes: list[GroupMesh], curve_tags: np.ndarray, curve_coords
             conn = np.asarray(conn, dtype=np.int64)
             out = conn.copy()
             inner = conn > top
-            pos = np.searchsorted(local, conn[inner])
-            if len(local) == 0 or np.any(pos >= len(local)) or np.any(local[np.minimum(pos, len(local) - 1)] != conn[inner]):
-                raise MeshingError(f"face group {g + 1}: an element uses a node of another group")
-            out[inner] = new_ids[pos]
+            if np.any(inner):
+                pos = np.searchsorted(local, conn[inner])
+                if (len(local) == 0 or np.any(pos >= len(local))
+                        or np.any(local[np.minimum(pos, len(local) - 1)] != conn[inner])):
+                    raise MeshingError(f"face group {g + 1}: an element uses a node of another group")
+                out[inner] = new_ids[pos]
             on_curves = conn[~inner]
             if len(on_curves):
                 k = np.searchsorted(known, on_curves)

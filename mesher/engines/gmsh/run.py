@@ -19,9 +19,10 @@ from ...manifest import Manifest
 from ...plan import make_plan
 from ..base import MeshOptions, MeshResult, engine_settings
 from .apply import apply_plan
-from .extract import extract, extract_groups
+from ...build import build_mesh
+from .extract import extract, extract_groups, face_normals, read_mesh, sicn_stats
 from .generate import generate, generate_1d, generate_visible_2d, groups_allowed
-from .groups import can_fork, default_jobs, face_groups, mesh_in_groups
+from .groups import can_fork, default_jobs, face_groups, in_child, mesh_in_groups
 from .match import match_entities, read_topology
 from .session import Session, import_brep, one_line
 from .settings import GmshSettings
@@ -82,6 +83,23 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             t0 = time.perf_counter()
             mesh, quality, group_errors = extract_groups(manifest, ents, grouped.meshes)
             messages.extend(group_errors[:5])
+        elif can_fork():  # all faces at once, but in a child all the same (see groups.in_child)
+            def whole_model():
+                session.gmsh.logger.stop()
+                session.gmsh.logger.start()
+                notes, times = generate(opts, settings, plan.size)
+                raw, sicn = read_mesh(manifest, ents)
+                return notes, times, raw, sicn, session.log()
+
+            notes, times, raw, sicn, log = in_child(whole_model, "the model")
+            messages += notes
+            stats.update(times)
+            if progress:
+                progress("extract", 0.9)
+            t0 = time.perf_counter()
+            mesh = build_mesh(manifest, raw, lambda face, points: face_normals(ents.face_tag[face], points))
+            quality = sicn_stats(sicn)
+            messages.extend(one_line(m) for m in log if m.startswith("Error"))
         else:
             notes, times = generate(opts, settings, plan.size, progress)
             messages += notes

@@ -1,0 +1,161 @@
+"""Faces meshed in groups in forked children (mesher.engines.gmsh.groups): the curves
+once, the groups at most --jobs at a time; the bytes do not depend on --jobs, the groups
+meet node for node, a failing group falls back, a crashing one is named."""
+from __future__ import annotations
+
+import importlib
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+import metrics  # noqa: E402
+from mesher import checks  # noqa: E402
+from mesher import manifest as manifest_mod  # noqa: E402
+from mesher.backends import MesherCrashError  # noqa: E402
+from mesher.engines.gmsh import groups  # noqa: E402
+from mesher.engines.gmsh.settings import PP, PP_FACE_LIMIT  # noqa: E402
+from mesher.run import mesh_folder  # noqa: E402
+
+gmsh_run = importlib.import_module("mesher.engines.gmsh.run")  # the module (the package exports its function)
+
+pytestmark = pytest.mark.skipif(not groups.can_fork(), reason="face groups need fork (Linux)")
+
+
+def mesh_here(folder, **kwargs):
+    return mesh_folder(folder, isolated=False, **kwargs)
+
+
+@pytest.fixture
+def small_groups(monkeypatch):
+    """Groups of 6 faces, so that even a fixture has many."""
+    monkeypatch.setattr(groups, "MIN_FACES_PER_GROUP", 6)
+
+
+def same_mesh(a, b) -> None:
+    for name in ("nodes", "quads", "trias", "beams", "quad_group", "tria_group", "beam_group", "quad_face"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert x.shape == y.shape and x.tobytes() == y.tobytes(), name
+    assert a.point_nodes == b.point_nodes
+    assert {k: v.tobytes() for k, v in a.line_edges.items()} == {k: v.tobytes() for k, v in b.line_edges.items()}
+
+
+def test_face_groups_depend_on_the_model_only(repaired):
+    man = manifest_mod.read(repaired("double_bottom") / "manifest.json")
+    g = groups.face_groups(man)
+    assert [f for grp in g for f in grp] == [f.index for f in man.faces]
+    assert max(map(len, g)) - min(map(len, g)) <= 1
+    assert len(g) <= groups.MAX_GROUPS
+
+
+def test_mesh_is_the_same_for_any_number_of_jobs(repaired, small_groups):
+    folder = repaired("double_bottom")
+    one = mesh_here(folder, jobs=1)
+    three = mesh_here(folder, jobs=3)
+    assert one.stats["face_groups"] > 5 and one.stats["jobs"] == 1 and three.stats["jobs"] == 3
+    same_mesh(one.mesh, three.mesh)
+
+
+def test_groups_meet_node_for_node(repaired, small_groups):
+    folder = repaired("deck_panel")
+    man = manifest_mod.read(folder / "manifest.json")
+    result = mesh_here(folder, jobs=2)
+    m = result.mesh
+    assert result.stats["face_groups"] > 3
+    c = metrics.check_conformity(m.nodes, m.quads, m.trias, beams=m.beams)
+    assert c["hanging_nodes"] == 0 and c["duplicate_nodes"] == 0 and c["beams_off_shell_nodes"] == 0
+    assert checks.divisions(m, man)["violations"] == 0
+    meshed = set(np.unique(np.concatenate([m.quad_face, m.tria_face]))) if len(m.tria_face) else set(m.quad_face)
+    assert meshed == {f.index for f in man.faces}
+    # the same faces meshed all at once in this process: the same curves, about the same mesh
+    whole = mesh_here(folder, extra={"grouped": 0}).mesh
+    assert "face_groups" not in mesh_here(folder, extra={"grouped": 0}).stats
+    assert abs(m.n_shells - whole.n_shells) <= 0.05 * whole.n_shells
+    area = metrics.quality_summary(m.nodes, m.quads, m.trias)
+    assert area["tau"] >= 95
+
+
+def test_a_failing_group_is_meshed_again_with_the_fallback(repaired, small_groups, monkeypatch):
+    real = gmsh_run.generate_visible_2d
+    man = manifest_mod.read(repaired("deck_panel") / "manifest.json")
+    first_group = set(groups.face_groups(man)[0])
+
+    def mesh_group(opts, settings, fallback):  # runs in the group's child
+        import gmsh
+
+        visible = {t for _, t in gmsh.model.getEntities(2) if gmsh.model.getVisibility(2, t)}
+        if not fallback and visible & first_tags:
+            raise Exception("simulated gmsh failure")
+        return real(opts, settings, fallback)
+
+    from mesher.engines.gmsh import match
+
+    real_match = match.match_entities
+    first_tags: set[int] = set()
+
+    def remember_tags(manifest):
+        ents = real_match(manifest)
+        first_tags.update(ents.face_tag[f] for f in first_group)
+        return ents
+
+    monkeypatch.setattr(gmsh_run, "match_entities", remember_tags)
+    monkeypatch.setattr(gmsh_run, "generate_visible_2d", mesh_group)
+    result = mesh_here(repaired("deck_panel"), jobs=2)
+    notes = [m for m in result.messages if m.startswith("face group 1 ")]
+    assert len(notes) == 1 and "fell back" in notes[0], result.messages
+    assert not any(m.startswith("face group 2 ") for m in result.messages)
+    assert len(result.mesh.quads) > 0
+
+
+def test_a_crashing_group_is_named(repaired, small_groups, monkeypatch):
+    def crash(opts, settings, fallback):
+        os.abort()
+
+    monkeypatch.setattr(gmsh_run, "generate_visible_2d", crash)
+    with pytest.raises(MesherCrashError, match=r"face group \d+ crashed \(SIGABRT\)"):
+        mesh_here(repaired("deck_panel"), jobs=2)
+    assert not [p for p in os.listdir("/proc") if p.isdigit() and _is_zombie_child(int(p))]
+
+
+def _is_zombie_child(pid: int) -> bool:
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    fields = dict(line.split(":", 1) for line in status.splitlines() if ":" in line)
+    return fields.get("PPid", "").strip() == str(os.getpid()) and fields.get("State", "").strip().startswith("Z")
+
+
+def test_packing_of_parallelograms_stays_on_large_models_in_groups():
+    opts, notes = PP.gmsh_options(PP_FACE_LIMIT + 1, in_groups=True)
+    assert opts["Mesh.Algorithm"] == 9 and not notes
+    opts, notes = PP.gmsh_options(PP_FACE_LIMIT + 1)
+    assert opts["Mesh.Algorithm"] == 8 and notes
+
+
+def test_cli_jobs_gives_the_same_files(repaired, tmp_path):
+    folder = repaired("warped_patch")
+    outs = []
+    for jobs in ("1", "2"):
+        out = tmp_path / f"jobs{jobs}"
+        proc = subprocess.run([sys.executable, "-m", "shipcad", "mesh", str(folder), "-o", str(out), "-q",
+                               "--jobs", jobs], capture_output=True, text=True, cwd=ROOT)
+        assert proc.returncode in (0, 3), proc.stderr
+        outs.append(out)
+    for name in ("mesh.msh", "mesh.bdf", "mesh.inp", "mesh.vtu"):
+        assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes(), name
+
+
+def test_cli_refuses_jobs_zero(repaired, tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "shipcad", "mesh", str(repaired("deck_panel")), "-o",
+                           str(tmp_path / "o"), "--jobs", "0"], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "--jobs" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "o").exists()
