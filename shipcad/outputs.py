@@ -81,7 +81,8 @@ class OutputFolder:
         self._created = _first_missing(folder)
         try:
             folder.mkdir(parents=True, exist_ok=True)
-            self._take_lock()
+            with signals_held():  # a signal between creating the lock file and holding it would leave it behind
+                self._take_lock()
             present = [name for name in self.replaces if (folder / name).exists()]
             if present and not self.force:
                 raise InputError(f"already holds {present[0]} from an earlier run; use --force to replace it",

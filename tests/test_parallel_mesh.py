@@ -115,7 +115,10 @@ def test_a_failing_group_is_meshed_again_with_the_fallback(repaired, small_group
 
 
 def test_a_crashing_group_is_named(repaired, small_groups, monkeypatch):
-    def crash(opts, settings, fallback):
+    def crash(opts, settings, fallback):  # runs in the group's child
+        import faulthandler
+
+        faulthandler.disable()  # no Python traceback dump on the test's stderr
         os.abort()
 
     monkeypatch.setattr(gmsh_run, "generate_visible_2d", crash)

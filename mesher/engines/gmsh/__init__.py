@@ -5,14 +5,16 @@
 - `settings`: `GmshSettings` (one typed dataclass, presets `PP` and `QQS`);
 - `apply`: the plan set on the gmsh model;
 - `generate`: 1D then 2D meshing, with fallbacks;
+- `groups`: the faces meshed in groups in forked children after the curves, at most
+  `MeshOptions.jobs` at a time, and put together (docs/engines.md);
 - `extract`: gmsh's mesh handed to the shared builder `mesher.build`.
 
 Backends (see `mesher.backends`):
 
 - ``gmsh-pp``: Packing of Parallelograms (Mesh.Algorithm 9) with simple
   recombination during meshing; faces left unstructured use Frontal-Delaunay for
-  quads per face (`GmshSettings.algorithm_free` 8); above `settings.PP_FACE_LIMIT`
-  faces Frontal-Delaunay for quads globally.
+  quads per face (`GmshSettings.algorithm_free` 8); when the faces cannot be meshed
+  in groups, above `settings.PP_FACE_LIMIT` faces Frontal-Delaunay for quads globally.
 - ``gmsh-qqs``: gmsh's quasi-structured quads (Mesh.Algorithm 11) for every
   unstructured face, the same plan, for comparison (all quads, but finer).
 

@@ -35,9 +35,9 @@ from ..base import MesherCrashError, MeshingError, MeshMemoryError
 from .match import GmshEntities
 from .session import one_line
 
-MIN_FACES_PER_GROUP = 96
+MIN_FACES_PER_GROUP = 48
 MAX_GROUPS = 64
-"""Groups hold at least 96 faces (a child's start costs a few ms and scans the model
+"""Groups hold at least 48 faces (a child's start costs a few ms and scans the model
 once), and there are at most 64 of them (so that large models get large groups rather
 than many scans of the whole model)."""
 

@@ -17,18 +17,13 @@ from ...plan import Topology
 from ..base import EntityMatchError
 
 
-def _nearest(a: np.ndarray, b: np.ndarray, chunk: int = 2048) -> tuple[np.ndarray, np.ndarray]:
-    """For each row of a: index of the nearest row of b and its distance (chunked)."""
-    idx = np.empty(len(a), dtype=np.int64)
-    dist = np.empty(len(a))
-    bb = np.einsum("ij,ij->i", b, b)
-    for s in range(0, len(a), chunk):
-        x = a[s : s + chunk]
-        d2 = np.einsum("ij,ij->i", x, x)[:, None] + bb[None, :] - 2.0 * x @ b.T
-        k = np.argmin(d2, axis=1)
-        idx[s : s + chunk] = k
-        dist[s : s + chunk] = np.linalg.norm(x - b[k], axis=1)
-    return idx, dist
+def _nearest(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each row of a: index of the nearest row of b and its distance (a k-d tree:
+    n log n, where comparing every pair grew with the square of the model)."""
+    from scipy.spatial import cKDTree
+
+    dist, idx = cKDTree(b).query(a, k=1)
+    return np.asarray(idx, dtype=np.int64), np.asarray(dist, dtype=float)
 
 
 def match_points(kind: str, tags: list[int], got: np.ndarray, want: np.ndarray, tol: float) -> tuple[dict[int, int], int]:
