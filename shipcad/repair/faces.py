@@ -129,33 +129,49 @@ def opening_wire(opening: Opening, frame):
             wire.Add(edge(pts[i], pts[(i + 1) % 4]))
         return wire.Wire()
     if a == 0 and b == 0:
-        p = [to3d(r * math.cos(t), r * math.sin(t)) for t in (0, math.pi / 2, math.pi, 3 * math.pi / 2)]
-        for i in range(4):
-            mid_angle = (i + 0.5) * math.pi / 2
-            m = to3d(r * math.cos(mid_angle), r * math.sin(mid_angle))
-            wire.Add(BRepBuilderAPI_MakeEdge(GC_MakeArcOfCircle(pnt(p[i]), pnt(m), pnt(p[(i + 1) % 4])).Value()).Edge())
+        # vertices on the diagonals: a web's middle split line crosses a hole through
+        # its centre, nearly parallel to u, and would leave a sliver edge next to a
+        # vertex on the u axis
+        for k in range(4):
+            t0, t1 = (k + 0.5) * math.pi / 2, (k + 1.5) * math.pi / 2
+            wire.Add(_arc(to3d, 0.0, 0.0, r, t0, t1))
         return wire.Wire()
-    # rounded rectangle or slot: straight sides between quarter (slot: half) arcs
-    centres = [(a / 2, -b / 2), (a / 2, b / 2), (-a / 2, b / 2), (-a / 2, -b / 2)]
-    start_angles = [-math.pi / 2, 0.0, math.pi / 2, math.pi]
+    # rounded rectangle or slot: straight sides between quarter arcs; a slot's two
+    # quarter arcs about one centre are one half arc, so that no vertex sits at its
+    # tip, where the middle split line of a web crosses it
+    corners = [((a / 2, -b / 2), -math.pi / 2), ((a / 2, b / 2), 0.0), ((-a / 2, b / 2), math.pi / 2),
+               ((-a / 2, -b / 2), math.pi)]
+    arcs: list[list] = []
+    for centre, t0 in corners:
+        if arcs and arcs[-1][0] == centre:
+            arcs[-1][2] += math.pi / 2
+        else:
+            arcs.append([centre, t0, t0 + math.pi / 2])
+    if len(arcs) > 1 and arcs[-1][0] == arcs[0][0]:
+        first = arcs.pop(0)
+        arcs[-1][2] = first[2] + 2 * math.pi
     prev_end = None
     first_start = None
-    for (cx, cy), t0 in zip(centres, start_angles):
-        t1 = t0 + math.pi / 2
+    for (cx, cy), t0, t1 in arcs:
         p0 = to3d(cx + r * math.cos(t0), cy + r * math.sin(t0))
-        pm = to3d(cx + r * math.cos((t0 + t1) / 2), cy + r * math.sin((t0 + t1) / 2))
         p1 = to3d(cx + r * math.cos(t1), cy + r * math.sin(t1))
         if prev_end is not None and np.linalg.norm(prev_end - p0) > 1e-9:
             wire.Add(edge(prev_end, p0))
         if first_start is None:
             first_start = p0
-        wire.Add(BRepBuilderAPI_MakeEdge(GC_MakeArcOfCircle(pnt(p0), pnt(pm), pnt(p1)).Value()).Edge())
+        wire.Add(_arc(to3d, cx, cy, r, t0, t1))
         prev_end = p1
     if np.linalg.norm(prev_end - first_start) > 1e-9:
         wire.Add(edge(prev_end, first_start))
     if not wire.IsDone():
         raise GeometryError("cannot close the outline of an opening")
     return wire.Wire()
+
+
+def _arc(to3d, cx: float, cy: float, r: float, t0: float, t1: float):
+    """The circular arc about (cx, cy) from angle t0 to t1 (radians, t1 > t0), in 3D."""
+    p0, pm, p1 = (to3d(cx + r * math.cos(t), cy + r * math.sin(t)) for t in (t0, (t0 + t1) / 2, t1))
+    return BRepBuilderAPI_MakeEdge(GC_MakeArcOfCircle(pnt(p0), pnt(pm), pnt(p1)).Value()).Edge()
 
 
 def plate_role(plate: Plate, corners: np.ndarray) -> str:
@@ -166,14 +182,26 @@ def plate_role(plate: Plate, corners: np.ndarray) -> str:
     return "regular"
 
 
-def plate_pieces(model: Model, plate: Plate, thickness: float) -> list[Piece]:
+def plate_pieces(model: Model, plate: Plate, thickness: float, edge_vertices=()) -> list[Piece]:
+    """`edge_vertices`: `snap.EdgeVertex`es to add to a planar plate's outline."""
     corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
     entity = ("plate", plate.id)
     role = plate_role(plate, corners)
     if role == "warped":
         return [Piece(bilinear_face(corners), "face", entity, role, thickness=thickness, source_plates=(plate.id,))]
-    face = face_with_openings(corners, corners, local_frame(corners), plate.openings)
+    face = face_with_openings(with_edge_vertices(corners, edge_vertices), corners, local_frame(corners), plate.openings)
     return [Piece(face, "face", entity, role, thickness=thickness, source_plates=(plate.id,))]
+
+
+def with_edge_vertices(corners: np.ndarray, edge_vertices) -> np.ndarray:
+    """The corner loop with the added vertices in place (each after its edge's first corner)."""
+    if not edge_vertices:
+        return corners
+    out = []
+    for i, corner in enumerate(corners):
+        out.append(corner)
+        out += [np.array(v.xyz) for v in sorted(edge_vertices, key=lambda v: v.along) if v.edge == i]
+    return np.array(out)
 
 
 def face_with_openings(outline: np.ndarray, corners: np.ndarray, frame, openings) -> TopoDS_Shape:

@@ -75,6 +75,52 @@ def general_fuse_shapes(shapes: list[TopoDS_Shape], fuzzy: float, parallel: bool
     return FuseOutput(builder, builder.Shape(), warnings)
 
 
+def raise_edge_tolerances(result: TopoDS_Shape, fuzzy: float) -> list[dict] | None:
+    """Make the faces BRepCheck finds invalid valid again, where the only fault is an
+    edge whose curve strays from a face it bounds by more than its tolerance but not
+    by more than the fuzzy value: the fuse took the edge as lying on the face and set
+    its tolerance a little short of the true distance (a plate edge passing 0.6 mm
+    under a flange strip's corner, say). Raising the tolerance to that distance is
+    what the fuse meant; topology and history are kept. Returns the edges raised
+    (midpoint, old and new tolerance), or None when a face stays invalid."""
+    from OCP.BRep import BRep_Tool
+    from OCP.BRepCheck import BRepCheck_Analyzer
+
+    raised = []
+    builder = BRep_Builder()
+    for face in map(TopoDS.Face_s, sub_shapes(result, TopAbs_FACE)):
+        if BRepCheck_Analyzer(face).IsValid():
+            continue
+        for e in map(TopoDS.Edge_s, sub_shapes(face, TopAbs_EDGE)):
+            tolerance = BRep_Tool.Tolerance_s(e)
+            distance = _curve_on_face_distance(e, face)
+            if tolerance < distance <= fuzzy:
+                builder.UpdateEdge(e, distance * 1.05)
+                mid = _midpoint(e)
+                raised.append({"midpoint": [round(c, 3) for c in mid], "tolerance_mm": round(tolerance, 6),
+                               "raised_to_mm": round(distance * 1.05, 6)})
+        if not BRepCheck_Analyzer(face).IsValid():
+            return None
+    return raised
+
+
+def _curve_on_face_distance(e, face, samples: int = 50) -> float:
+    """Largest distance between an edge's 3D curve and its curve on the face."""
+    from OCP.BRepAdaptor import BRepAdaptor_Curve
+
+    curve, on_face = BRepAdaptor_Curve(e), BRepAdaptor_Curve(e, face)
+    a, b = curve.FirstParameter(), curve.LastParameter()
+    return max(curve.Value(t).Distance(on_face.Value(t)) for t in (a + (b - a) * k / samples for k in range(samples + 1)))
+
+
+def _midpoint(e) -> tuple[float, float, float]:
+    from OCP.BRepAdaptor import BRepAdaptor_Curve
+
+    curve = BRepAdaptor_Curve(e)
+    p = curve.Value(0.5 * (curve.FirstParameter() + curve.LastParameter()))
+    return p.X(), p.Y(), p.Z()
+
+
 def _report_text(builder, errors: bool) -> str:
     from OCP.Message import Message_Gravity
 

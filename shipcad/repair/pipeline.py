@@ -26,13 +26,11 @@ from mesher.manifest import (
 from ..errors import GeometryError
 from ..model import DEFAULT_THICKNESS, Model
 from .faces import Piece, edge, plate_pieces, vertex
-from .fuse import (
-    general_fuse,
-)
+from .fuse import general_fuse, raise_edge_tolerances
 from .describe import describe
 from .duplicates import merge_duplicates, plate_area
 from .short_edges import short_edge_warnings, short_edges
-from .snap import snap
+from .snap import edge_crossings, snap
 from .alignment import align
 from .webs import oriented_corners, web_layout, web_pieces
 
@@ -59,12 +57,14 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
     # snapping can bring a plate onto another one only now: merge those too
     snapped, late_duplicates = merge_duplicates(replace(snapped, duplicates=()))
     duplicates += late_duplicates
+    edge_vertices, crossing_fixes = edge_crossings(snapped)
+    fixes += crossing_fixes
     timings["snap"] = time.perf_counter() - t0
     _progress(progress, f"snapped: {len(fixes)} fix(es)")
 
     t = time.perf_counter()
     try:
-        pieces, layouts, warnings, notes = build_pieces(snapped)
+        pieces, layouts, warnings, notes = build_pieces(snapped, edge_vertices)
     except GeometryError as exc:
         raise GeometryError(f"{model.name}: repair stage, building the plates: {exc}") from None
     timings["build"] = time.perf_counter() - t
@@ -72,7 +72,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
 
     t = time.perf_counter()
     try:
-        fused, fuzzy = fuse_until_valid(pieces, snapped.tolerance, parallel, warnings)
+        fused, fuzzy, fuse_info = fuse_until_valid(pieces, snapped.tolerance, parallel, warnings)
     except GeometryError as exc:
         raise GeometryError(f"{model.name}: repair stage, general fuse: {exc}") from None
     timings["fuse"] = time.perf_counter() - t
@@ -101,6 +101,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
         "model": model.name,
         "tolerance": model.tolerance,
         "fuzzy_value": fuzzy,
+        "fuse": fuse_info,
         "valid": valid,
         "counts": {
             "input": {
@@ -145,15 +146,24 @@ def area_section(area_in: float, area_out: float, duplicates) -> dict:
 
 
 def fuse_until_valid(pieces, tolerance: float, parallel: bool, warnings: list[str]):
-    """The general fuse with fuzzy value = tolerance; where OCCT's fuzzy intersection
-    leaves an invalid face, the fuse is repeated with a tenth of the fuzzy value (the
-    snapping before it has already closed the gaps at the points)."""
+    """The general fuse with fuzzy value = tolerance, once. The snapping before it has
+    put the vertices where plates cross near an edge; where OCCT still sets an edge's
+    tolerance short of the distance it took as coincident, the tolerance is raised
+    (`raise_edge_tolerances`). Only a face that stays invalid makes the fuse repeat,
+    with a tenth of the fuzzy value. Returns the fuse, its fuzzy value and what was
+    done (`runs`, `raised_edges`)."""
     fuzzy = tolerance
+    runs = 0
     while True:
         fused = general_fuse(pieces, fuzzy, parallel=parallel)
+        runs += 1
         fused.valid = BRepCheck_Analyzer(fused.result).IsValid()
+        raised: list[dict] = []
+        if not fused.valid:
+            raised = raise_edge_tolerances(fused.result, fuzzy)
+            fused.valid = raised is not None and BRepCheck_Analyzer(fused.result).IsValid()
         if fused.valid or fuzzy < 1e-4:
-            return fused, fuzzy
+            return fused, fuzzy, {"runs": runs, "raised_edges": raised or []}
         warnings.append(f"the fuse with fuzzy value {fuzzy:g} mm gave an invalid face; repeated with {fuzzy / 10:g} mm")
         fuzzy /= 10
 
@@ -167,7 +177,8 @@ def input_area(model: Model) -> float:
     return sum(plate_area(model, p) for p in model.plates.values())
 
 
-def build_pieces(model: Model):
+def build_pieces(model: Model, edge_vertices: dict | None = None):
+    """`edge_vertices`: plate id -> vertices to add to its outline (`snap.edge_crossings`)."""
     pieces: list[Piece] = []
     layouts = {}
     warnings: list[str] = []
@@ -195,7 +206,7 @@ def build_pieces(model: Model):
                 layouts[ident] = lay
                 warnings += list(lay.problems)
             else:
-                pieces += plate_pieces(model, plate, thickness)
+                pieces += plate_pieces(model, plate, thickness, (edge_vertices or {}).get(ident, ()))
         except GeometryError as exc:
             raise GeometryError(f"plate {ident}: {exc}") from None
     if defaulted:

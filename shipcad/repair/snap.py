@@ -175,3 +175,94 @@ def snap(model: Model) -> tuple[Model, list[Fix]]:
     model, snapped = snap_points_to_plates(model)
     model, merged_again = merge_close_points(model)
     return model, merged + snapped + merged_again
+
+
+@dataclass(frozen=True)
+class EdgeVertex:
+    """A vertex added to a plate's outline edge: where another plate's edge crosses the
+    plate's plane within the tolerance of that edge."""
+
+    plate: int
+    edge: int
+    """The outline edge from corner `edge` to corner `edge + 1`."""
+    along: float
+    """Where along that edge (0..1) the vertex falls."""
+    xyz: tuple[float, float, float]
+    crossing: int
+    """The plate whose edge crosses there."""
+    distance: float
+
+
+def edge_crossings(model: Model) -> tuple[dict[int, list[EdgeVertex]], list[Fix]]:
+    """Vertices to add to the outlines of planar plates (not webs, whose outlines the web
+    layout owns) where another plate's edge passes through the plate's plane within the
+    tolerance of its edge but not on it.
+
+    A slanted plate whose bottom edge runs 0.3 mm under a flange strip near the strip's
+    end is the case: the fuzzy fuse would take the edge as lying on the flange, cut the
+    flange where the edge leaves it and leave a vertex there that neither plate holds,
+    an edge whose curve is off the flange by more than its tolerance (an invalid face)
+    and edges of hundredths of a millimetre. With the vertex put where the flange's edge
+    crosses the plate's plane, both plates hold it exactly and the piece of edge across
+    the flange lies in the flange's plane."""
+    tol = model.tolerance
+    ids = sorted(model.plates)
+    outlines = {i: np.array([model.points[c].xyz for c in model.plates[i].corners], dtype=float) for i in ids}
+    if len(ids) < 2:
+        return {}, []
+    lo = np.array([outlines[i].min(axis=0) for i in ids]) - tol
+    hi = np.array([outlines[i].max(axis=0) for i in ids]) + tol
+    found: dict[int, list[EdgeVertex]] = {}
+    fixes = []
+    for k, ident in enumerate(ids):
+        plate = model.plates[ident]
+        corners = outlines[ident]
+        if plate.kind == "web" or (len(corners) == 4 and is_warped(corners)):
+            continue
+        origin, _, _, normal = local_frame(corners)
+        near = np.nonzero(np.all(hi >= corners.min(axis=0), axis=1) & np.all(lo <= corners.max(axis=0), axis=1))[0]
+        added: list[EdgeVertex] = []
+        for j in near:
+            other = ids[j]
+            if other == ident:
+                continue
+            for point in _plane_crossings(outlines[other], origin, normal, tol):
+                vertex = _on_outline_edge(ident, corners, point, tol, other)
+                if vertex is not None and all(np.linalg.norm(np.subtract(vertex.xyz, v.xyz)) > tol for v in added):
+                    added.append(vertex)
+        if added:
+            added.sort(key=lambda v: (v.edge, v.along))
+            found[ident] = added
+            fixes += [Fix("vertex_on_crossing", (model.label("plate", v.plate), model.label("plate", v.crossing)),
+                          v.distance, f"at ({', '.join(f'{c:.1f}' for c in v.xyz)})") for v in added]
+    return found, fixes
+
+
+def _plane_crossings(outline: np.ndarray, origin: np.ndarray, normal: np.ndarray, tol: float):
+    """Points where the outline's edges pass through the plane, away from their corners."""
+    height = (outline - origin) @ normal
+    for i in range(len(outline)):
+        a, b = outline[i], outline[(i + 1) % len(outline)]
+        ha, hb = height[i], height[(i + 1) % len(outline)]
+        if abs(ha) <= 1e-9 or abs(hb) <= 1e-9 or (ha > 0) == (hb > 0):
+            continue
+        point = a + (ha / (ha - hb)) * (b - a)
+        if np.linalg.norm(point - a) > tol and np.linalg.norm(point - b) > tol:
+            yield point
+
+
+def _on_outline_edge(ident: int, corners: np.ndarray, point: np.ndarray, tol: float, other: int) -> EdgeVertex | None:
+    """The vertex `point` makes on the nearest outline edge, if it is within the
+    tolerance of it, off it, and not within the tolerance of its ends."""
+    best = None
+    for i in range(len(corners)):
+        a, b = corners[i], corners[(i + 1) % len(corners)]
+        ab = b - a
+        length = float(np.linalg.norm(ab))
+        along = float((point - a) @ ab) / (length * length)
+        d = float(np.linalg.norm(point - (a + along * ab)))
+        if d > tol or d <= 1e-7 or along * length <= tol or (1 - along) * length <= tol:
+            continue
+        if best is None or d < best.distance:
+            best = EdgeVertex(ident, i, along, tuple(float(c) for c in point), other, d)
+    return best
