@@ -112,8 +112,10 @@ def bilinear_face(corners: np.ndarray):
     return maker.Face()
 
 
-def opening_wire(opening: Opening, frame):
-    """The opening's outline as a closed wire of lines and circular arcs, in 3D."""
+def opening_wire(opening: Opening, frame, along: float = 0.0):
+    """The opening's outline as a closed wire of lines and circular arcs, in 3D.
+    `along`: the angle (radians, in the frame's u, v) of the plate's length, that a
+    web's split lines follow."""
     origin, u, v, _ = frame
     c, s = math.cos(math.radians(opening.phi)), math.sin(math.radians(opening.phi))
 
@@ -129,12 +131,12 @@ def opening_wire(opening: Opening, frame):
             wire.Add(edge(pts[i], pts[(i + 1) % 4]))
         return wire.Wire()
     if a == 0 and b == 0:
-        # vertices on the diagonals: a web's middle split line crosses a hole through
-        # its centre, nearly parallel to u, and would leave a sliver edge next to a
-        # vertex on the u axis
-        for k in range(4):
-            t0, t1 = (k + 0.5) * math.pi / 2, (k + 1.5) * math.pi / 2
-            wire.Add(_arc(to3d, 0.0, 0.0, r, t0, t1))
+        # two half arcs whose vertices lie across `along`: a web's middle split line
+        # runs along it through the hole's centre, nearly but not quite through
+        # vertices on that axis, and would leave edges of hundredths of a mm there
+        seam = along + math.pi / 2 - math.radians(opening.phi)
+        for k in range(2):
+            wire.Add(_arc(to3d, 0.0, 0.0, r, seam + k * math.pi, seam + (k + 1) * math.pi))
         return wire.Wire()
     # rounded rectangle or slot: straight sides between quarter arcs; a slot's two
     # quarter arcs about one centre are one half arc, so that no vertex sits at its
@@ -210,10 +212,12 @@ def face_with_openings(outline: np.ndarray, corners: np.ndarray, frame, openings
     frame places the openings; `outline` the face's own loop (the same corners, maybe
     in another order)."""
     outline_2d = to_local(corners, frame)
+    first_side = to_local(outline[:2], frame)
+    along = math.atan2(*(first_side[1] - first_side[0])[::-1])
     inside, crossing = [], []
     for opening in openings:
         hole = points_in_polygon(opening_outline_2d(opening), outline_2d)
-        (inside if hole.all() else crossing).append(opening_wire(opening, frame))
+        (inside if hole.all() else crossing).append(opening_wire(opening, frame, along))
     # a hole's wire is added reversed (inner loop); ShapeFix_Face sorts orientation out
     face = polygon_face(outline, [w.Reversed() for w in inside])
     return _cut_openings(face, crossing) if crossing else face

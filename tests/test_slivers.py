@@ -1,0 +1,126 @@
+"""No sliver edges from the repair, and one fuse: the near misses that made them are
+built here in small structures (after W1's), repaired, and the BREP checked."""
+import pytest
+from OCP.BRepCheck import BRepCheck_Analyzer
+
+from conftest import reference_file
+from shipcad.api import load
+from shipcad.readers import from_data
+from shipcad.repair import repair
+from shipcad.repair.fuse import general_fuse
+from shipcad.repair.pipeline import build_pieces
+from shipcad.repair.snap import edge_crossings
+from shipcad.validate import validate
+
+
+def _doc(points: dict, plates: list, name: str) -> dict:
+    return {"format": "shipcad", "version": 1, "name": name,
+            "points": [{"id": i, "xyz": list(xyz)} for i, xyz in points.items()],
+            "plates": plates, "mesh": {"target_size": 100}, "tolerance": 2.0}
+
+
+def flange_end_under_slanted_plate(warped: bool = False) -> dict:
+    """W1 around x = 4000: a web whose bottom rises 28 mm over its length, with a 75 mm
+    flange strip, and a plate running diagonally from another web's end to this web's
+    end, its bottom edge passing 0.3 mm under the flange's end corner region. With
+    `warped`, the diagonal plate is warped (W1's plate 15 at x = 3000: 0.6 mm)."""
+    points = {
+        1: (4000, 2160, 8400), 2: (4000, 3926, 8400), 3: (4000, 3926, 8113), 4: (4000, 2160, 8085),
+        5: (3925, 2160, 8085), 6: (3925, 3926, 8113),
+        7: (3000, 3472, 8400), 8: (3000, 3472, 8102),
+    }
+    plates = [
+        {"id": 1, "corners": [1, 2, 3, 4], "kind": "web", "thickness": 8},
+        {"id": 2, "corners": [5, 6, 3, 4], "kind": "flange", "thickness": 10},
+        {"id": 3, "corners": [2, 7, 8, 3], "thickness": 8},
+    ]
+    if warped:
+        points = {
+            1: (3000, 2160, 8400), 2: (3000, 3472, 8400), 3: (3000, 3472, 8102), 4: (3000, 2160, 8085),
+            5: (2925, 2160, 8085), 6: (2925, 3472, 8102),
+            7: (2234, 2510, 8400), 8: (1695, 2510, 8100),
+        }
+        plates[2] = {"id": 3, "corners": [2, 7, 8, 3], "thickness": 8}
+    return _doc(points, plates, "flange_end")
+
+
+def tapered_web_with_hole() -> dict:
+    """W1's webs: the bottom drops from 8139 to 8085 mm along the web, a 100 mm hole
+    150 mm below the deck; the web's middle split line crosses the hole through its
+    centre, 0.03 mm from where a vertex on the hole's horizontal axis would be."""
+    points = {1: (6500, 2160, 8400), 2: (6500, 4889, 8400), 3: (6500, 4889, 8139), 4: (6500, 2160, 8085),
+              5: (5500, 2160, 8400), 6: (5500, 4889, 8400)}
+    plates = [
+        {"id": 1, "corners": [1, 2, 3, 4], "kind": "web", "thickness": 8,
+         "openings": [{"x": 900, "y": 150, "r": 50}]},
+        {"id": 2, "corners": [5, 6, 2, 1], "thickness": 10},
+    ]
+    return _doc(points, plates, "tapered_web")
+
+
+def repaired(doc):
+    model = from_data(doc)
+    validate(model)
+    return repair(model)
+
+
+def test_hole_in_a_tapered_web_leaves_no_edge_below_the_tolerance():
+    r = repaired(tapered_web_with_hole())
+    assert r.report["short_edges"]["count"] == 0, r.report["short_edges"]["edges"]
+    opening_edges = [e for e in r.manifest.edges if "opening" in e.roles]
+    assert min(e.length for e in opening_edges) > 10 * r.report["tolerance"]
+    strips = {f.web.strip for f in r.manifest.faces if f.role == "web_strip"}
+    assert strips == {1, 2, 3, 4}
+
+
+def test_a_plate_edge_passing_under_a_flange_end_gets_the_crossing_as_a_vertex_and_one_fuse():
+    doc = flange_end_under_slanted_plate()
+    model = from_data(doc)
+    vertices, fixes = edge_crossings(model)
+    assert [(v.plate, v.crossing) for v in vertices[3]] == [(3, 2)]
+    assert 0.2 < vertices[3][0].distance < 0.4
+    # the case is real: without the vertex the 2 mm fuse gives an invalid face
+    pieces, *_ = build_pieces(model)
+    assert not BRepCheck_Analyzer(general_fuse(pieces, model.tolerance).result).IsValid()
+
+    r = repaired(doc)
+    assert r.report["fuse"] == {"runs": 1, "raised_edges": []}
+    assert r.report["fuzzy_value"] == 2.0 and r.report["valid"]
+    assert BRepCheck_Analyzer(r.shape).IsValid()
+    assert r.report["short_edges"]["count"] == 0
+    assert any(f["kind"] == "vertex_on_crossing" for f in r.report["fixes"])
+    # the flange is cut where the plate's edge crosses it: a triangle at its end
+    flange_faces = sorted(f.area for f in r.manifest.faces if any(s.id == 2 for s in f.sources))
+    assert len(flange_faces) == 2 and flange_faces[0] == pytest.approx(0.5 * 75 * 34.05, rel=0.01)
+
+
+def test_a_warped_plate_over_a_flange_end_is_fused_once_with_the_edge_tolerance_raised():
+    doc = flange_end_under_slanted_plate(warped=True)
+    model = from_data(doc)
+    pieces, *_ = build_pieces(model)
+    assert not BRepCheck_Analyzer(general_fuse(pieces, model.tolerance).result).IsValid()
+
+    r = repaired(doc)
+    assert r.report["fuse"]["runs"] == 1 and r.report["fuzzy_value"] == 2.0
+    raised = r.report["fuse"]["raised_edges"]
+    assert len(raised) == 1 and 0.5 < raised[0]["raised_to_mm"] <= 2.0
+    assert BRepCheck_Analyzer(r.shape).IsValid()
+    assert r.report["short_edges"]["count"] == 0
+    assert not any("gave an invalid face" in w for w in r.report["warnings"])
+
+
+def test_crossing_vertices_do_not_depend_on_the_order_of_the_plates():
+    doc = flange_end_under_slanted_plate()
+    backwards = dict(doc, plates=list(reversed(doc["plates"])), points=list(reversed(doc["points"])))
+    a, b = repaired(doc), repaired(backwards)
+    assert a.report["fixes"] == b.report["fixes"]
+    assert [(f.area, f.centroid) for f in a.manifest.faces] == [(f.area, f.centroid) for f in b.manifest.faces]
+
+
+def test_W1_is_fused_once_at_the_tolerance_with_no_edge_below_it():
+    model, _ = load(reference_file("W1"))
+    r = repair(model)
+    assert r.report["fuse"]["runs"] == 1
+    assert r.report["fuzzy_value"] == model.tolerance
+    assert r.report["short_edges"]["count"] == 0, r.report["short_edges"]["edges"][:3]
+    assert abs(r.report["area"]["relative_error"]) < 1e-3
