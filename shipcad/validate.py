@@ -25,7 +25,7 @@ from .geom import (
 )
 from .model import OPENING_SHAPES, PLATE_KINDS, ROD_KINDS, Model, Plate
 from .repair.duplicates import merge_duplicates, same_opening
-from .repair.snap import merge_close_points, snap_points_to_plates
+from .repair.snap import edge_crossings, merge_close_points, snap_points_to_plates
 
 REPAIR_WILL = "; the repair will "
 """Marks a warning that predicts a fix of the repair (`is_predicted_fix`)."""
@@ -404,9 +404,14 @@ def predicted_fixes(model: Model) -> list[str]:
     for fix in point_merges:
         point, into = fix.entities
         out.append(f"{point}: {fix.distance:.3g} mm from {into}{REPAIR_WILL}merge it into {into}")
-    for fix in snap_points_to_plates(merged)[1]:
+    snapped, snaps = snap_points_to_plates(merged)
+    for fix in snaps:
         point, plate = fix.entities
         out.append(f"{point}: {fix.distance:.3g} mm off the plane of {plate}{REPAIR_WILL}snap it onto that plate")
+    for fix in edge_crossings(snapped)[1]:
+        plate, other = fix.entities
+        out.append(f"{plate}: an edge of {other} crosses its plane {fix.distance:.3g} mm from its edge {fix.detail}"
+                   f"{REPAIR_WILL}put a vertex of its outline there")
     out += _overlap_warnings(merged)
     return out
 

@@ -124,3 +124,14 @@ def test_W1_is_fused_once_at_the_tolerance_with_no_edge_below_it():
     assert r.report["fuzzy_value"] == model.tolerance
     assert r.report["short_edges"]["count"] == 0, r.report["short_edges"]["edges"][:3]
     assert abs(r.report["area"]["relative_error"]) < 1e-3
+
+
+def test_validate_predicts_the_crossing_vertices_on_W1():
+    from shipcad.validate import is_predicted_fix
+
+    model, warnings = load(reference_file("W1"))
+    report = repair(model).report
+    crossings = sorted(f["entities"][0] for f in report["fixes"] if f["kind"] == "vertex_on_crossing")
+    assert crossings == ["Surfaces 4", "Surfaces 6", "Surfaces 8"]
+    predicted = sorted(w.split(":")[0] for w in warnings if is_predicted_fix(w) and "crosses its plane" in w)
+    assert predicted == crossings
