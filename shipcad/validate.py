@@ -25,7 +25,7 @@ from .geom import (
 )
 from .model import OPENING_SHAPES, PLATE_KINDS, ROD_KINDS, Model, Plate
 from .repair.duplicates import merge_duplicates, same_opening
-from .repair.snap import edge_crossings, merge_close_points, snap_points_to_plates
+from .repair.snap import edge_crossings, merge_close_points, overshoot_reach, snap_points_to_plates, trim_overshoots
 
 REPAIR_WILL = "; the repair will "
 """Marks a warning that predicts a fix of the repair (`is_predicted_fix`)."""
@@ -408,6 +408,11 @@ def predicted_fixes(model: Model) -> list[str]:
     for fix in snaps:
         point, plate = fix.entities
         out.append(f"{point}: {fix.distance:.3g} mm off the plane of {plate}{REPAIR_WILL}snap it onto that plate")
+    snapped, trims = trim_overshoots(snapped, overshoot_reach(snapped))
+    for fix in trims:
+        point, plate = fix.entities
+        out.append(f"{point}: {fix.distance:.3g} mm through {plate} ({fix.detail.split(' poked')[0]}){REPAIR_WILL}"
+                   f"move it along its plate's edge onto {plate}")
     for fix in edge_crossings(snapped)[1]:
         plate, other = fix.entities
         out.append(f"{plate}: an edge of {other} crosses its plane {fix.distance:.3g} mm from its edge {fix.detail}"

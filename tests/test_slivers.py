@@ -135,3 +135,46 @@ def test_validate_predicts_the_crossing_vertices_on_W1():
     assert crossings == ["Surfaces 4", "Surfaces 6", "Surfaces 8"]
     predicted = sorted(w.split(":")[0] for w in warnings if is_predicted_fix(w) and "crosses its plane" in w)
     assert predicted == crossings
+
+
+def flange_through_sloping_roof(shared_corner: bool = False) -> dict:
+    """W1 at x = 5500: a 30 mm strip standing under a roof that rises 0.32 mm per mm;
+    its top edge meets the roof at x = 5500 and stands 9.6 mm above it at x = 5470.
+    With `shared_corner`, a second strip uses the overshooting corner."""
+    points = {1: (4500, 3500, 8730), 2: (5500, 3500, 9050), 3: (5500, 3900, 9050), 4: (4500, 3900, 8730),
+              5: (5470, 3713, 9050), 6: (5470, 3713, 8400), 7: (5500, 3713, 8400), 8: (5500, 3713, 9050),
+              9: (5470, 3813, 9050), 10: (5470, 3813, 8400)}
+    plates = [{"id": 1, "corners": [1, 2, 3, 4], "thickness": 10},
+              {"id": 2, "corners": [5, 6, 7, 8], "kind": "flange", "thickness": 10}]
+    if shared_corner:
+        plates.append({"id": 3, "corners": [5, 9, 10, 6], "thickness": 10})
+    return _doc(points, plates, "overshoot")
+
+
+def test_a_strip_poking_through_a_plate_is_trimmed_onto_it_and_leaves_no_flap():
+    before = from_data(flange_through_sloping_roof())
+    r = repaired(flange_through_sloping_roof())
+    trims = [f for f in r.report["fixes"] if f["kind"] == "trimmed_overshoot"]
+    assert [(f["entities"], f["distance"]) for f in trims] == [(["point 5", "plate 1"], pytest.approx(9.6))]
+    assert r.model.points[5].xyz == pytest.approx((5470, 3713, 9040.4))
+    strip_faces = [f for f in r.manifest.faces if any(s.id == 2 for s in f.sources)]
+    assert len(strip_faces) == 1  # no 30 x 9.6 mm triangle above the roof
+    assert strip_faces[0].area == pytest.approx(30 * 650 - 0.5 * 30 * 9.6, rel=1e-6)
+    assert r.report["short_edges"]["count"] == 0 and r.report["fuse"]["runs"] == 1
+    assert before.points[5].xyz == (5470, 3713, 9050)
+
+
+def test_a_corner_another_plate_uses_is_not_trimmed():
+    r = repaired(flange_through_sloping_roof(shared_corner=True))
+    assert not [f for f in r.report["fixes"] if f["kind"] == "trimmed_overshoot"]
+    assert r.model.points[5].xyz == (5470, 3713, 9050)
+
+
+def test_validate_predicts_the_trimmed_corner_on_W1():
+    from shipcad.validate import is_predicted_fix
+
+    model, warnings = load(reference_file("W1"))
+    report = repair(model).report
+    trims = [f["entities"] for f in report["fixes"] if f["kind"] == "trimmed_overshoot"]
+    assert trims == [["Points 90", "Surfaces 29"]]
+    assert [w.split(":")[0] for w in warnings if is_predicted_fix(w) and "through" in w] == ["Points 90"]

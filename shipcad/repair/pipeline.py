@@ -30,7 +30,7 @@ from .fuse import general_fuse, raise_edge_tolerances
 from .describe import describe
 from .duplicates import merge_duplicates, plate_area
 from .short_edges import short_edge_warnings, short_edges
-from .snap import edge_crossings, snap
+from .snap import edge_crossings, overshoot_reach, snap, trim_overshoots
 from .alignment import align
 from .webs import oriented_corners, web_layout, web_pieces
 
@@ -57,8 +57,9 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
     # snapping can bring a plate onto another one only now: merge those too
     snapped, late_duplicates = merge_duplicates(replace(snapped, duplicates=()))
     duplicates += late_duplicates
+    snapped, trims = trim_overshoots(snapped, overshoot_reach(snapped))
     edge_vertices, crossing_fixes = edge_crossings(snapped)
-    fixes += crossing_fixes
+    fixes += trims + crossing_fixes
     timings["snap"] = time.perf_counter() - t0
     _progress(progress, f"snapped: {len(fixes)} fix(es)")
 

@@ -266,3 +266,92 @@ def _on_outline_edge(ident: int, corners: np.ndarray, point: np.ndarray, tol: fl
         if best is None or d < best.distance:
             best = EdgeVertex(ident, i, along, tuple(float(c) for c in point), other, d)
     return best
+
+
+OVERSHOOT_REACH = 0.15
+"""A corner pokes through a plate by at most this fraction of the element size to be
+trimmed back onto it (`trim_overshoots`)."""
+
+
+def overshoot_reach(model: Model) -> float:
+    """`OVERSHOOT_REACH` x the element size the mesh will take without web strips (the
+    repair's `mesh_sizes` before the layouts: the hint, else a median plate span / 8)."""
+    target = model.hints.target_size
+    if target is None:
+        spans = [float(np.ptp(np.array([model.points[c].xyz for c in p.corners]), axis=0).max())
+                 for p in model.plates.values()]
+        target = float(np.median(spans)) / 8 if spans else 100.0
+    return OVERSHOOT_REACH * target
+
+
+def trim_overshoots(model: Model, reach: float) -> tuple[Model, list[Fix]]:
+    """Move a corner that pokes through a planar plate by more than the tolerance but
+    less than `reach` back along its plate's edge onto that plate.
+
+    W1's flange strip 55 stands 9.6 mm above the sloping roof plate 29 at one corner:
+    the fuse cuts off a 30 x 9.6 mm triangle, one free flap, and any element on it is a
+    sliver. Only a corner no other entity uses is moved, only where one of its plate's
+    edges crosses the other plate's plane inside that plate and its other neighbour
+    lies on that plane or beyond it, so the plate stays planar and keeps its shape
+    below the cut."""
+    tol = model.tolerance
+    used: dict[int, int] = {}
+    for plate in model.plates.values():
+        for c in plate.corners:
+            used[c] = used.get(c, 0) + 1
+    for ends in [r.points for r in model.rods.values()] + [l.points for l in model.lines.values()]:
+        for c in ends:
+            used[c] = used.get(c, 0) + 2
+    planar = []
+    for ident in sorted(model.plates):
+        corners = np.array([model.points[c].xyz for c in model.plates[ident].corners], dtype=float)
+        if not (len(corners) == 4 and is_warped(corners)):
+            planar.append((ident, corners, local_frame(corners)))
+    moved: dict[int, np.ndarray] = {}
+    fixes = []
+    for ident in sorted(model.plates):
+        plate = model.plates[ident]
+        if plate.kind == "web":
+            continue
+        loop = plate.corners
+        for k, pid in enumerate(loop):
+            if used[pid] != 1 or pid in moved:
+                continue
+            xyz = np.array(model.points[pid].xyz, dtype=float)
+            neighbours = [np.array(model.points[loop[k - 1]].xyz), np.array(model.points[loop[(k + 1) % len(loop)]].xyz)]
+            for other, corners, frame in planar:
+                if other == ident:
+                    continue
+                target = _trimmed_corner(xyz, neighbours, corners, frame, tol, reach)
+                if target is not None:
+                    moved[pid] = target
+                    fixes.append(Fix("trimmed_overshoot", (model.label("point", pid), model.label("plate", other)),
+                                     float(np.linalg.norm(target - xyz)),
+                                     f"{model.label('plate', ident)} poked through it; its corner moved along its edge onto it"))
+                    break
+    if not moved:
+        return model, fixes
+    points = dict(model.points)
+    for pid, xyz in moved.items():
+        points[pid] = Point(pid, tuple(float(v) for v in xyz))
+    return replace(model, points=points), fixes
+
+
+def _trimmed_corner(xyz, neighbours, corners, frame, tol: float, reach: float) -> np.ndarray | None:
+    origin, _, _, normal = frame
+    h = float((xyz - origin) @ normal)
+    if not (tol < abs(h) <= reach):
+        return None
+    heights = [float((n - origin) @ normal) for n in neighbours]
+    crossing = [i for i, hn in enumerate(heights) if hn * h < 0 and abs(hn) > tol]
+    on_plane_or_beyond = all(abs(hn) <= tol or hn * h < 0 for hn in heights)
+    if len(crossing) != 1 or not on_plane_or_beyond:
+        return None
+    n = neighbours[crossing[0]]
+    hn = heights[crossing[0]]
+    target = xyz + (h / (h - hn)) * (n - xyz)
+    outline = to_local(corners, frame)
+    uv = to_local(target[None, :], frame)
+    if not (points_in_polygon(uv, outline)[0] or _near_outline(uv, outline, tol)[0]):
+        return None
+    return target
