@@ -178,3 +178,27 @@ def test_validate_predicts_the_trimmed_corner_on_W1():
     trims = [f["entities"] for f in report["fixes"] if f["kind"] == "trimmed_overshoot"]
     assert trims == [["Points 90", "Surfaces 29"]]
     assert [w.split(":")[0] for w in warnings if is_predicted_fix(w) and "through" in w] == ["Points 90"]
+
+
+def test_edges_meeting_at_a_few_degrees_on_one_face_are_reported_as_a_sharp_corner():
+    """W1's roof triangle 28, whose edge runs 6.45 degrees off the top edge of the flange
+    strip 54 it lies on: a real feature, listed with its plates and place."""
+    points = {1: (5500, 3713, 9050), 2: (6500, 3600, 9056), 3: (5500, 3913, 9050),
+              4: (5500, 3713, 8400), 5: (5530, 3713, 8400), 6: (5530, 3713, 9050)}
+    plates = [{"id": 28, "corners": [1, 2, 3], "thickness": 10},
+              {"id": 54, "corners": [1, 4, 5, 6], "kind": "flange", "thickness": 10}]
+    r = repaired(_doc(points, plates, "sharp"))
+    corners = r.report["sharp_corners"]["corners"]
+    assert r.report["sharp_corners"]["count"] == len(corners) >= 1
+    sharpest = corners[0]
+    assert sharpest["angle_deg"] == pytest.approx(6.45, abs=0.05)
+    assert sharpest["xyz"] == pytest.approx([5500, 3713, 9050])
+    assert sharpest["face_sources"] == ["plate 28"] and "plate 54" in sharpest["edge_sources"]
+    assert any("sharp corner" in w for w in r.report["warnings"])
+
+
+def test_a_plain_panel_has_no_sharp_corner():
+    from conftest import square_panel
+
+    r = repaired(square_panel())
+    assert r.report["sharp_corners"] == {"limit_deg": 10.0, "count": 0, "corners": []}

@@ -29,7 +29,7 @@ from .faces import Piece, edge, plate_pieces, vertex
 from .fuse import general_fuse, raise_edge_tolerances
 from .describe import describe
 from .duplicates import merge_duplicates, plate_area
-from .short_edges import short_edge_warnings, short_edges
+from .short_edges import SHARP_DEG, sharp_corner_warnings, sharp_corners, short_edge_warnings, short_edges
 from .snap import edge_crossings, overshoot_reach, snap, trim_overshoots
 from .alignment import align
 from .webs import oriented_corners, web_layout, web_pieces
@@ -86,6 +86,8 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
     warnings += extra["warnings"]
     short = short_edges(manifest, snapped.tolerance)
     warnings += short_edge_warnings(short, snapped.tolerance)
+    sharp = sharp_corners(shape, manifest)
+    warnings += sharp_corner_warnings(sharp)
     fixes_out = [duplicate_fix(d) for d in duplicates] + [f.to_dict() for f in fixes] + extra["fixes"]
 
     t = time.perf_counter()
@@ -121,6 +123,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
         "notes": list(model.notes) + notes,
         "webs": {str(k): v for k, v in sorted(extra["webs"].items())},
         "short_edges": {"tolerance": snapped.tolerance, "count": len(short), "edges": short},
+        "sharp_corners": {"limit_deg": SHARP_DEG, "count": len(sharp), "corners": sharp},
         "timings_s": {k: round(v, 4) for k, v in timings.items()},
     }
     return Repaired(shape, manifest, report, snapped)

@@ -8,6 +8,8 @@ found, until the repair removes them.
 """
 from __future__ import annotations
 
+import numpy as np
+
 from mesher.manifest import Manifest
 
 SHOWN = 10
@@ -31,4 +33,81 @@ def short_edge_warnings(edges: list[dict], tolerance: float, label=lambda entity
                    f"at ({where}): an element there will be a sliver")
     if len(edges) > SHOWN:
         out.append(f"... {len(edges) - SHOWN} more edges below the tolerance (repair-report.json short_edges)")
+    return out
+
+
+SHARP_DEG = 10.0
+"""Two edges of one face meeting at less than this angle force an element angle below it."""
+
+
+def sharp_corners(shape, manifest: Manifest, limit_deg: float = SHARP_DEG) -> list[dict]:
+    """Every vertex where two edges of one face (boundary or embedded) leave at less than
+    `limit_deg` to each other, sharpest first: a real feature of the geometry (a roof
+    edge crossing a flange at 6 degrees) that no mesh can give good elements at. Each
+    with the face, the edges, their sources and the place."""
+    from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_VERTEX
+
+    from .fuse import shape_map, sub_shapes
+
+    edges = shape_map(shape, TopAbs_EDGE)
+    vertices = shape_map(shape, TopAbs_VERTEX)
+    faces = shape_map(shape, TopAbs_FACE)
+    ends: dict[int, list[tuple[int, np.ndarray]]] = {}
+    found = []
+    for k in range(1, faces.Extent() + 1):
+        at: dict[int, list[tuple[int, np.ndarray]]] = {}
+        for e in {edges.FindIndex(e) for e in sub_shapes(faces.FindKey(k), TopAbs_EDGE)}:
+            if e not in ends:
+                ends[e] = _edge_ends(edges.FindKey(e), vertices)
+            for vertex, direction in ends[e]:
+                at.setdefault(vertex, []).append((e, direction))
+        for vertex, leaving in at.items():
+            for i in range(len(leaving)):
+                for j in range(i + 1, len(leaving)):
+                    (ea, da), (eb, db) = leaving[i], leaving[j]
+                    if ea == eb:
+                        continue
+                    angle = float(np.degrees(np.arccos(np.clip(da @ db, -1.0, 1.0))))
+                    if angle < limit_deg:
+                        found.append((angle, k, vertex, ea, eb))
+    found.sort()
+    out = []
+    for angle, face, vertex, ea, eb in found:
+        out.append({"angle_deg": round(angle, 3), "vertex": vertex, "xyz": list(manifest.vertices[vertex - 1].xyz),
+                    "face": face, "face_sources": [f"{s.kind} {s.id}" for s in manifest.face(face).sources],
+                    "edges": [ea, eb],
+                    "edge_sources": sorted({f"{s.kind} {s.id}" for e in (ea, eb) for s in manifest.edge(e).sources})})
+    return out
+
+
+def _edge_ends(edge, vertices) -> list[tuple[int, np.ndarray]]:
+    """(vertex index, unit tangent leaving the vertex along the edge) at both ends."""
+    from OCP.BRepAdaptor import BRepAdaptor_Curve
+    from OCP.gp import gp_Pnt, gp_Vec
+    from OCP.TopExp import TopExp
+    from OCP.TopoDS import TopoDS
+
+    e = TopoDS.Edge_s(edge)
+    curve = BRepAdaptor_Curve(e)
+    out = []
+    for t, vertex, sign in ((curve.FirstParameter(), TopExp.FirstVertex_s(e), 1.0),
+                            (curve.LastParameter(), TopExp.LastVertex_s(e), -1.0)):
+        p, v = gp_Pnt(), gp_Vec()
+        curve.D1(t, p, v)
+        d = sign * np.array([v.X(), v.Y(), v.Z()])
+        n = np.linalg.norm(d)
+        if n > 0 and not vertex.IsNull():
+            out.append((vertices.FindIndex(vertex), d / n))
+    return out
+
+
+def sharp_corner_warnings(corners: list[dict]) -> list[str]:
+    out = []
+    for c in corners[:SHOWN]:
+        where = ", ".join(f"{v:.0f}" for v in c["xyz"])
+        out.append(f"vertex {c['vertex']} at ({where}): edges of {', '.join(c['edge_sources'])} meet at "
+                   f"{c['angle_deg']:.3g} deg on a face of {', '.join(c['face_sources'])}: a real sharp corner, "
+                   f"elements there cannot have angles above it")
+    if len(corners) > SHOWN:
+        out.append(f"... {len(corners) - SHOWN} more sharp corners (repair-report.json sharp_corners)")
     return out
