@@ -86,7 +86,9 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
     warnings += extra["warnings"]
     short = short_edges(manifest, snapped.tolerance)
     warnings += short_edge_warnings(short, snapped.tolerance)
+    t = time.perf_counter()
     sharp = sharp_corners(shape, manifest)
+    timings["sharp_corners"] = time.perf_counter() - t
     warnings += sharp_corner_warnings(sharp)
     fixes_out = [duplicate_fix(d) for d in duplicates] + [f.to_dict() for f in fixes] + extra["fixes"]
 
