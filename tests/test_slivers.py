@@ -202,3 +202,21 @@ def test_a_plain_panel_has_no_sharp_corner():
 
     r = repaired(square_panel())
     assert r.report["sharp_corners"] == {"limit_deg": 10.0, "count": 0, "corners": []}
+
+
+@pytest.mark.parametrize("name", ["warped_patch", "warped_patch_dirty"])
+def test_the_warped_patch_meshes_with_no_element_below_10_degrees_or_above_aspect_10(repaired, name):
+    """Its webs' holes left edges of 0.03 mm beside the middle split line, and a triangle
+    of 0.5 degrees and aspect ratio 107 (before the holes' vertices moved off that line)."""
+    import json
+
+    from metrics import worst_elements
+    from mesher.run import mesh_folder
+
+    folder = repaired(name)
+    report = json.loads((folder / "repair-report.json").read_text())
+    assert report["short_edges"]["count"] == 0 and report["fuse"]["runs"] == 1
+    mesh = mesh_folder(folder).mesh
+    worst = worst_elements(mesh.nodes, mesh.quads, mesh.trias, 1)
+    assert worst["by_angle"][0]["min_angle_deg"] >= 10
+    assert worst["by_aspect"][0]["aspect_ratio"] <= 10
