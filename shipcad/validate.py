@@ -25,7 +25,14 @@ from .geom import (
 )
 from .model import OPENING_SHAPES, PLATE_KINDS, ROD_KINDS, Model, Plate
 from .repair.duplicates import merge_duplicates, same_opening
-from .repair.snap import edge_crossings, merge_close_points, overshoot_reach, snap_points_to_plates, trim_overshoots
+from .repair.snap import (
+    edge_crossings,
+    merge_close_points,
+    overshoot_reach,
+    sharp_corner_vertices,
+    snap_points_to_plates,
+    trim_overshoots,
+)
 
 REPAIR_WILL = "; the repair will "
 """Marks a warning that predicts a fix of the repair (`is_predicted_fix`)."""
@@ -417,6 +424,10 @@ def predicted_fixes(model: Model) -> list[str]:
         plate, other = fix.entities
         out.append(f"{plate}: an edge of {other} crosses its plane {fix.distance:.3g} mm from its edge {fix.detail}"
                    f"{REPAIR_WILL}put a vertex of its outline there")
+    for fix in sharp_corner_vertices(snapped, overshoot_reach(snapped))[1]:
+        plate, point = fix.entities
+        out.append(f"{plate}: {fix.detail.replace('its corner', 'a corner of it')}, ending {fix.distance:.3g} mm from it"
+                   f"{REPAIR_WILL}put {point} in its outline")
     out += _overlap_warnings(merged)
     return out
 

@@ -1,5 +1,6 @@
 """No sliver edges from the repair, and one fuse: the near misses that made them are
 built here in small structures (after W1's), repaired, and the BREP checked."""
+import numpy as np
 import pytest
 from OCP.BRepCheck import BRepCheck_Analyzer
 
@@ -187,7 +188,9 @@ def test_edges_meeting_at_a_few_degrees_on_one_face_are_reported_as_a_sharp_corn
               4: (5500, 3713, 8400), 5: (5530, 3713, 8400), 6: (5530, 3713, 9050)}
     plates = [{"id": 28, "corners": [1, 2, 3], "thickness": 10},
               {"id": 54, "corners": [1, 4, 5, 6], "kind": "flange", "thickness": 10}]
-    r = repaired(_doc(points, plates, "sharp"))
+    doc = _doc(points, plates, "sharp")
+    doc["mesh"] = {"target_size": 20}  # 3.4 mm is beyond 0.15 x 20: the repair leaves it
+    r = repaired(doc)
     corners = r.report["sharp_corners"]["corners"]
     assert r.report["sharp_corners"]["count"] == len(corners) >= 1
     sharpest = corners[0]
@@ -220,3 +223,32 @@ def test_the_warped_patch_meshes_with_no_element_below_10_degrees_or_above_aspec
     worst = worst_elements(mesh.nodes, mesh.quads, mesh.trias, 1)
     assert worst["by_angle"][0]["min_angle_deg"] >= 10
     assert worst["by_aspect"][0]["aspect_ratio"] <= 10
+
+
+def test_a_plate_edge_leaving_a_corner_at_a_few_degrees_goes_into_the_outline():
+    """The same roof and flange: the flange's far top corner, 3.4 mm inside the roof,
+    becomes a vertex of the roof's outline, and no corner below 10 degrees is left."""
+    points = {1: (5500, 3713, 9050), 2: (6500, 3600, 9056), 3: (5500, 3913, 9050),
+              4: (5500, 3713, 8400), 5: (5530, 3713, 8400), 6: (5530, 3713, 9050)}
+    plates = [{"id": 28, "corners": [1, 2, 3], "thickness": 10},
+              {"id": 54, "corners": [1, 4, 5, 6], "kind": "flange", "thickness": 10}]
+    r = repaired(_doc(points, plates, "sharp"))
+    fixes = [f for f in r.report["fixes"] if f["kind"] == "vertex_at_sharp_corner"]
+    assert [(f["entities"], round(f["distance"], 1)) for f in fixes] == [(["plate 28", "point 6"], 3.4)]
+    assert r.report["sharp_corners"]["count"] == 0
+    assert r.report["fuse"]["runs"] == 1 and r.report["short_edges"]["count"] == 0
+    roof = [f for f in r.manifest.faces if any(s.id == 28 for s in f.sources)]
+    triangle = 0.5 * abs(np.cross(np.subtract(points[2], points[1]), np.subtract(points[3], points[1]))[2])
+    # the roof's edge now runs from the flange's corner straight to its far corner
+    assert sum(f.area for f in roof) == pytest.approx(triangle - 0.5 * 30 * 113, rel=1e-4)
+
+
+def test_validate_predicts_every_fix_the_repair_makes_on_W1():
+    from shipcad.validate import is_predicted_fix
+
+    model, warnings = load(reference_file("W1"))
+    report = repair(model).report
+    kinds = {f["kind"] for f in report["fixes"]}
+    assert {"trimmed_overshoot", "vertex_on_crossing", "vertex_at_sharp_corner"} <= kinds
+    assert sorted(w.split(":")[0] for w in warnings if is_predicted_fix(w)) == \
+        sorted(f["entities"][0] for f in report["fixes"])

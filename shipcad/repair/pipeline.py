@@ -32,7 +32,7 @@ from .fuse import general_fuse, raise_edge_tolerances
 from .describe import describe
 from .duplicates import merge_duplicates, plate_area
 from .short_edges import SHARP_DEG, sharp_corner_warnings, sharp_corners, short_edge_warnings, short_edges
-from .snap import edge_crossings, overshoot_reach, snap, trim_overshoots
+from .snap import edge_crossings, overshoot_reach, sharp_corner_vertices, snap, trim_overshoots
 from .alignment import align
 from .webs import oriented_corners, web_layout, web_pieces
 
@@ -61,7 +61,10 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
     duplicates += late_duplicates
     snapped, trims = trim_overshoots(snapped, overshoot_reach(snapped))
     edge_vertices, crossing_fixes = edge_crossings(snapped)
-    fixes += trims + crossing_fixes
+    at_sharp_corners, sharp_fixes = sharp_corner_vertices(snapped, overshoot_reach(snapped))
+    for ident, extra in at_sharp_corners.items():
+        edge_vertices[ident] = sorted(edge_vertices.get(ident, []) + extra, key=lambda v: (v.edge, v.along))
+    fixes += trims + crossing_fixes + sharp_fixes
     timings["snap"] = time.perf_counter() - t0
     _progress(progress, f"snapped: {len(fixes)} fix(es)")
 

@@ -355,3 +355,74 @@ def _trimmed_corner(xyz, neighbours, corners, frame, tol: float, reach: float) -
     if not (points_in_polygon(uv, outline)[0] or _near_outline(uv, outline, tol)[0]):
         return None
     return target
+
+
+SHARP_DEG = 10.0
+"""Edges meeting at less than this angle make a sliver (`sharp_corner_vertices`)."""
+
+
+def sharp_corner_vertices(model: Model, reach: float) -> tuple[dict[int, list[EdgeVertex]], list[Fix]]:
+    """Vertices to add to the outlines of planar plates (not webs) where another plate's
+    edge leaves one of the plate's corners at less than `SHARP_DEG` to the plate's own
+    edge and ends within `reach` of it, on its plane: the other plate's corner goes
+    into this plate's outline, and the sliver between the two edges is gone.
+
+    W1's roof triangle 28 is the case: the top edge of flange strip 54 runs from the
+    roof's corner 6.4 degrees off its edge and ends 3.4 mm from it, a sliver no mesh
+    can avoid; with the flange's corner in the roof's outline, the roof's edge follows
+    the flange's for those 30 mm and then runs straight to its next corner (the roof
+    loses a 1,700 mm2 wedge, 3.4 mm at its widest). An edge another plate holds too is
+    left alone."""
+    tol = model.tolerance
+    ids = sorted(model.plates)
+    segments: dict[int, set[int]] = {}
+    shared: dict[frozenset, int] = {}
+    for ident in ids:
+        loop = model.plates[ident].corners
+        for k, a in enumerate(loop):
+            b = loop[(k + 1) % len(loop)]
+            segments.setdefault(a, set()).add(b)
+            segments.setdefault(b, set()).add(a)
+            shared[frozenset((a, b))] = shared.get(frozenset((a, b)), 0) + 1
+    found: dict[int, list[EdgeVertex]] = {}
+    fixes = []
+    limit = np.cos(np.radians(SHARP_DEG))
+    for ident in ids:
+        plate = model.plates[ident]
+        corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
+        if plate.kind == "web" or (len(corners) == 4 and is_warped(corners)):
+            continue
+        origin, _, _, normal = local_frame(corners)
+        loop = plate.corners
+        added: list[EdgeVertex] = []
+        for k in range(len(loop)):
+            if shared[frozenset((loop[k], loop[(k + 1) % len(loop)]))] > 1:
+                continue  # another plate holds this edge: moving it would open a gap
+            for start, end, flip in ((k, (k + 1) % len(loop), False), ((k + 1) % len(loop), k, True)):
+                a, b = corners[start], corners[end]
+                ab = b - a
+                length = float(np.linalg.norm(ab))
+                for q_id in sorted(segments.get(loop[start], ())):
+                    if q_id in loop:
+                        continue
+                    q = np.array(model.points[q_id].xyz, dtype=float)
+                    q = q - ((q - origin) @ normal) * normal if abs((q - origin) @ normal) <= tol else None
+                    if q is None:
+                        continue
+                    aq = q - a
+                    along = float(aq @ ab) / (length * length)
+                    d = float(np.linalg.norm(aq - along * ab))
+                    cos = float(aq @ ab) / (np.linalg.norm(aq) * length)
+                    if cos < limit or not (tol < d <= reach) or not (tol < along * length < length - tol):
+                        continue
+                    vertex = EdgeVertex(ident, k, (1 - along) if flip else along, tuple(float(c) for c in q), -1, d)
+                    if all(np.linalg.norm(np.subtract(vertex.xyz, v.xyz)) > tol for v in added):
+                        added.append(vertex)
+                        others = sorted(i for i in ids if i != ident and q_id in model.plates[i].corners)
+                        fixes.append(Fix("vertex_at_sharp_corner", (model.label("plate", ident), model.label("point", q_id)),
+                                         d, f"{', '.join(model.label('plate', i) for i in others)} left its corner at "
+                                            f"{np.degrees(np.arccos(min(cos, 1.0))):.1f} deg to its edge"))
+        if added:
+            added.sort(key=lambda v: (v.edge, v.along))
+            found[ident] = added
+    return found, fixes
