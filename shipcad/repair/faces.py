@@ -138,23 +138,14 @@ def opening_wire(opening: Opening, frame, along: float = 0.0):
         for k in range(2):
             wire.Add(_arc(to3d, 0.0, 0.0, r, seam + k * math.pi, seam + (k + 1) * math.pi))
         return wire.Wire()
-    # rounded rectangle or slot: straight sides between quarter arcs; a slot's two
-    # quarter arcs about one centre are one half arc, so that no vertex sits at its
-    # tip, where the middle split line of a web crosses it
-    corners = [((a / 2, -b / 2), -math.pi / 2), ((a / 2, b / 2), 0.0), ((-a / 2, b / 2), math.pi / 2),
-               ((-a / 2, -b / 2), math.pi)]
-    arcs: list[list] = []
-    for centre, t0 in corners:
-        if arcs and arcs[-1][0] == centre:
-            arcs[-1][2] += math.pi / 2
-        else:
-            arcs.append([centre, t0, t0 + math.pi / 2])
-    if len(arcs) > 1 and arcs[-1][0] == arcs[0][0]:
-        first = arcs.pop(0)
-        arcs[-1][2] = first[2] + 2 * math.pi
+    # rounded rectangle or slot: straight sides between quarter arcs (a slot's tip is
+    # a vertex: the middle split line of an untapered web runs through it exactly)
+    centres = [(a / 2, -b / 2), (a / 2, b / 2), (-a / 2, b / 2), (-a / 2, -b / 2)]
+    start_angles = [-math.pi / 2, 0.0, math.pi / 2, math.pi]
     prev_end = None
     first_start = None
-    for (cx, cy), t0, t1 in arcs:
+    for (cx, cy), t0 in zip(centres, start_angles):
+        t1 = t0 + math.pi / 2
         p0 = to3d(cx + r * math.cos(t0), cy + r * math.sin(t0))
         p1 = to3d(cx + r * math.cos(t1), cy + r * math.sin(t1))
         if prev_end is not None and np.linalg.norm(prev_end - p0) > 1e-9:
