@@ -112,8 +112,10 @@ def bilinear_face(corners: np.ndarray):
     return maker.Face()
 
 
-def opening_wire(opening: Opening, frame):
-    """The opening's outline as a closed wire of lines and circular arcs, in 3D."""
+def opening_wire(opening: Opening, frame, along: float = 0.0):
+    """The opening's outline as a closed wire of lines and circular arcs, in 3D.
+    `along`: the angle (radians, in the frame's u, v) of the plate's length, that a
+    web's split lines follow."""
     origin, u, v, _ = frame
     c, s = math.cos(math.radians(opening.phi)), math.sin(math.radians(opening.phi))
 
@@ -129,13 +131,15 @@ def opening_wire(opening: Opening, frame):
             wire.Add(edge(pts[i], pts[(i + 1) % 4]))
         return wire.Wire()
     if a == 0 and b == 0:
-        p = [to3d(r * math.cos(t), r * math.sin(t)) for t in (0, math.pi / 2, math.pi, 3 * math.pi / 2)]
-        for i in range(4):
-            mid_angle = (i + 0.5) * math.pi / 2
-            m = to3d(r * math.cos(mid_angle), r * math.sin(mid_angle))
-            wire.Add(BRepBuilderAPI_MakeEdge(GC_MakeArcOfCircle(pnt(p[i]), pnt(m), pnt(p[(i + 1) % 4])).Value()).Edge())
+        # two half arcs whose vertices lie across `along`: a web's middle split line
+        # runs along it through the hole's centre, nearly but not quite through
+        # vertices on that axis, and would leave edges of hundredths of a mm there
+        seam = along + math.pi / 2 - math.radians(opening.phi)
+        for k in range(2):
+            wire.Add(_arc(to3d, 0.0, 0.0, r, seam + k * math.pi, seam + (k + 1) * math.pi))
         return wire.Wire()
-    # rounded rectangle or slot: straight sides between quarter (slot: half) arcs
+    # rounded rectangle or slot: straight sides between quarter arcs (a slot's tip is
+    # a vertex: the middle split line of an untapered web runs through it exactly)
     centres = [(a / 2, -b / 2), (a / 2, b / 2), (-a / 2, b / 2), (-a / 2, -b / 2)]
     start_angles = [-math.pi / 2, 0.0, math.pi / 2, math.pi]
     prev_end = None
@@ -143,19 +147,24 @@ def opening_wire(opening: Opening, frame):
     for (cx, cy), t0 in zip(centres, start_angles):
         t1 = t0 + math.pi / 2
         p0 = to3d(cx + r * math.cos(t0), cy + r * math.sin(t0))
-        pm = to3d(cx + r * math.cos((t0 + t1) / 2), cy + r * math.sin((t0 + t1) / 2))
         p1 = to3d(cx + r * math.cos(t1), cy + r * math.sin(t1))
         if prev_end is not None and np.linalg.norm(prev_end - p0) > 1e-9:
             wire.Add(edge(prev_end, p0))
         if first_start is None:
             first_start = p0
-        wire.Add(BRepBuilderAPI_MakeEdge(GC_MakeArcOfCircle(pnt(p0), pnt(pm), pnt(p1)).Value()).Edge())
+        wire.Add(_arc(to3d, cx, cy, r, t0, t1))
         prev_end = p1
     if np.linalg.norm(prev_end - first_start) > 1e-9:
         wire.Add(edge(prev_end, first_start))
     if not wire.IsDone():
         raise GeometryError("cannot close the outline of an opening")
     return wire.Wire()
+
+
+def _arc(to3d, cx: float, cy: float, r: float, t0: float, t1: float):
+    """The circular arc about (cx, cy) from angle t0 to t1 (radians, t1 > t0), in 3D."""
+    p0, pm, p1 = (to3d(cx + r * math.cos(t), cy + r * math.sin(t)) for t in (t0, (t0 + t1) / 2, t1))
+    return BRepBuilderAPI_MakeEdge(GC_MakeArcOfCircle(pnt(p0), pnt(pm), pnt(p1)).Value()).Edge()
 
 
 def plate_role(plate: Plate, corners: np.ndarray) -> str:
@@ -166,14 +175,26 @@ def plate_role(plate: Plate, corners: np.ndarray) -> str:
     return "regular"
 
 
-def plate_pieces(model: Model, plate: Plate, thickness: float) -> list[Piece]:
+def plate_pieces(model: Model, plate: Plate, thickness: float, edge_vertices=()) -> list[Piece]:
+    """`edge_vertices`: `snap.EdgeVertex`es to add to a planar plate's outline."""
     corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
     entity = ("plate", plate.id)
     role = plate_role(plate, corners)
     if role == "warped":
         return [Piece(bilinear_face(corners), "face", entity, role, thickness=thickness, source_plates=(plate.id,))]
-    face = face_with_openings(corners, corners, local_frame(corners), plate.openings)
+    face = face_with_openings(with_edge_vertices(corners, edge_vertices), corners, local_frame(corners), plate.openings)
     return [Piece(face, "face", entity, role, thickness=thickness, source_plates=(plate.id,))]
+
+
+def with_edge_vertices(corners: np.ndarray, edge_vertices) -> np.ndarray:
+    """The corner loop with the added vertices in place (each after its edge's first corner)."""
+    if not edge_vertices:
+        return corners
+    out = []
+    for i, corner in enumerate(corners):
+        out.append(corner)
+        out += [np.array(v.xyz) for v in sorted(edge_vertices, key=lambda v: v.along) if v.edge == i]
+    return np.array(out)
 
 
 def face_with_openings(outline: np.ndarray, corners: np.ndarray, frame, openings) -> TopoDS_Shape:
@@ -182,10 +203,12 @@ def face_with_openings(outline: np.ndarray, corners: np.ndarray, frame, openings
     frame places the openings; `outline` the face's own loop (the same corners, maybe
     in another order)."""
     outline_2d = to_local(corners, frame)
+    first_side = to_local(outline[:2], frame)
+    along = math.atan2(*(first_side[1] - first_side[0])[::-1])
     inside, crossing = [], []
     for opening in openings:
         hole = points_in_polygon(opening_outline_2d(opening), outline_2d)
-        (inside if hole.all() else crossing).append(opening_wire(opening, frame))
+        (inside if hole.all() else crossing).append(opening_wire(opening, frame, along))
     # a hole's wire is added reversed (inner loop); ShapeFix_Face sorts orientation out
     face = polygon_face(outline, [w.Reversed() for w in inside])
     return _cut_openings(face, crossing) if crossing else face

@@ -1,10 +1,12 @@
 """The repair stage: Model -> one clean BREP + manifest + report.
 
 1. merge entities given twice (duplicates.py), then snap points (merge close points,
-   land near-miss points on plates);
-2. build every plate as a face (webs as strips), rods/lines as edges, response points
-   as vertices;
-3. ONE tolerant general fuse of all of them;
+   land near-miss points on plates, trim corners poking through a plate back onto it)
+   and find where another plate's edge crosses a plate's plane near its edge (snap.py);
+2. build every plate as a face (webs as strips; those crossings as outline vertices),
+   rods/lines as edges, response points as vertices;
+3. ONE tolerant general fuse of all of them (fuse.py; an edge tolerance OCCT sets
+   short of what it took as coincident is raised rather than the fuse repeated);
 4. keep what belongs to the structure, order the faces for meshing, and describe
    every face, edge and vertex of the result from the fuse's history.
 """
@@ -26,13 +28,11 @@ from mesher.manifest import (
 from ..errors import GeometryError
 from ..model import DEFAULT_THICKNESS, Model
 from .faces import Piece, edge, plate_pieces, vertex
-from .fuse import (
-    general_fuse,
-)
+from .fuse import general_fuse, raise_edge_tolerances
 from .describe import describe
 from .duplicates import merge_duplicates, plate_area
-from .short_edges import short_edge_warnings, short_edges
-from .snap import snap
+from .short_edges import SHARP_DEG, sharp_corner_warnings, sharp_corners, short_edge_warnings, short_edges
+from .snap import edge_crossings, overshoot_reach, sharp_corner_vertices, snap, trim_overshoots
 from .alignment import align
 from .webs import oriented_corners, web_layout, web_pieces
 
@@ -59,12 +59,18 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
     # snapping can bring a plate onto another one only now: merge those too
     snapped, late_duplicates = merge_duplicates(replace(snapped, duplicates=()))
     duplicates += late_duplicates
+    snapped, trims = trim_overshoots(snapped, overshoot_reach(snapped))
+    edge_vertices, crossing_fixes = edge_crossings(snapped)
+    at_sharp_corners, sharp_fixes = sharp_corner_vertices(snapped, overshoot_reach(snapped))
+    for ident, extra in at_sharp_corners.items():
+        edge_vertices[ident] = sorted(edge_vertices.get(ident, []) + extra, key=lambda v: (v.edge, v.along))
+    fixes += trims + crossing_fixes + sharp_fixes
     timings["snap"] = time.perf_counter() - t0
     _progress(progress, f"snapped: {len(fixes)} fix(es)")
 
     t = time.perf_counter()
     try:
-        pieces, layouts, warnings, notes = build_pieces(snapped)
+        pieces, layouts, warnings, notes = build_pieces(snapped, edge_vertices)
     except GeometryError as exc:
         raise GeometryError(f"{model.name}: repair stage, building the plates: {exc}") from None
     timings["build"] = time.perf_counter() - t
@@ -72,7 +78,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
 
     t = time.perf_counter()
     try:
-        fused, fuzzy = fuse_until_valid(pieces, snapped.tolerance, parallel, warnings)
+        fused, fuzzy, fuse_info = fuse_until_valid(pieces, snapped.tolerance, parallel, warnings)
     except GeometryError as exc:
         raise GeometryError(f"{model.name}: repair stage, general fuse: {exc}") from None
     timings["fuse"] = time.perf_counter() - t
@@ -85,6 +91,10 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
     warnings += extra["warnings"]
     short = short_edges(manifest, snapped.tolerance)
     warnings += short_edge_warnings(short, snapped.tolerance)
+    t = time.perf_counter()
+    sharp = sharp_corners(shape, manifest)
+    timings["sharp_corners"] = time.perf_counter() - t
+    warnings += sharp_corner_warnings(sharp)
     fixes_out = [duplicate_fix(d) for d in duplicates] + [f.to_dict() for f in fixes] + extra["fixes"]
 
     t = time.perf_counter()
@@ -101,6 +111,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
         "model": model.name,
         "tolerance": model.tolerance,
         "fuzzy_value": fuzzy,
+        "fuse": fuse_info,
         "valid": valid,
         "counts": {
             "input": {
@@ -119,6 +130,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
         "notes": list(model.notes) + notes,
         "webs": {str(k): v for k, v in sorted(extra["webs"].items())},
         "short_edges": {"tolerance": snapped.tolerance, "count": len(short), "edges": short},
+        "sharp_corners": {"limit_deg": SHARP_DEG, "count": len(sharp), "corners": sharp},
         "timings_s": {k: round(v, 4) for k, v in timings.items()},
     }
     return Repaired(shape, manifest, report, snapped)
@@ -145,15 +157,24 @@ def area_section(area_in: float, area_out: float, duplicates) -> dict:
 
 
 def fuse_until_valid(pieces, tolerance: float, parallel: bool, warnings: list[str]):
-    """The general fuse with fuzzy value = tolerance; where OCCT's fuzzy intersection
-    leaves an invalid face, the fuse is repeated with a tenth of the fuzzy value (the
-    snapping before it has already closed the gaps at the points)."""
+    """The general fuse with fuzzy value = tolerance, once. The snapping before it has
+    put the vertices where plates cross near an edge; where OCCT still sets an edge's
+    tolerance short of the distance it took as coincident, the tolerance is raised
+    (`raise_edge_tolerances`). Only a face that stays invalid makes the fuse repeat,
+    with a tenth of the fuzzy value. Returns the fuse, its fuzzy value and what was
+    done (`runs`, `raised_edges`)."""
     fuzzy = tolerance
+    runs = 0
     while True:
         fused = general_fuse(pieces, fuzzy, parallel=parallel)
+        runs += 1
         fused.valid = BRepCheck_Analyzer(fused.result).IsValid()
+        raised: list[dict] = []
+        if not fused.valid:
+            raised = raise_edge_tolerances(fused.result, fuzzy)
+            fused.valid = raised is not None and BRepCheck_Analyzer(fused.result).IsValid()
         if fused.valid or fuzzy < 1e-4:
-            return fused, fuzzy
+            return fused, fuzzy, {"runs": runs, "raised_edges": raised or []}
         warnings.append(f"the fuse with fuzzy value {fuzzy:g} mm gave an invalid face; repeated with {fuzzy / 10:g} mm")
         fuzzy /= 10
 
@@ -167,7 +188,8 @@ def input_area(model: Model) -> float:
     return sum(plate_area(model, p) for p in model.plates.values())
 
 
-def build_pieces(model: Model):
+def build_pieces(model: Model, edge_vertices: dict | None = None):
+    """`edge_vertices`: plate id -> vertices to add to its outline (`snap.edge_crossings`)."""
     pieces: list[Piece] = []
     layouts = {}
     warnings: list[str] = []
@@ -195,7 +217,7 @@ def build_pieces(model: Model):
                 layouts[ident] = lay
                 warnings += list(lay.problems)
             else:
-                pieces += plate_pieces(model, plate, thickness)
+                pieces += plate_pieces(model, plate, thickness, (edge_vertices or {}).get(ident, ()))
         except GeometryError as exc:
             raise GeometryError(f"plate {ident}: {exc}") from None
     if defaulted:

@@ -175,3 +175,254 @@ def snap(model: Model) -> tuple[Model, list[Fix]]:
     model, snapped = snap_points_to_plates(model)
     model, merged_again = merge_close_points(model)
     return model, merged + snapped + merged_again
+
+
+@dataclass(frozen=True)
+class EdgeVertex:
+    """A vertex added to a plate's outline edge: where another plate's edge crosses the
+    plate's plane within the tolerance of that edge."""
+
+    plate: int
+    edge: int
+    """The outline edge from corner `edge` to corner `edge + 1`."""
+    along: float
+    """Where along that edge (0..1) the vertex falls."""
+    xyz: tuple[float, float, float]
+    crossing: int
+    """The plate whose edge crosses there."""
+    distance: float
+
+
+def edge_crossings(model: Model) -> tuple[dict[int, list[EdgeVertex]], list[Fix]]:
+    """Vertices to add to the outlines of planar plates (not webs, whose outlines the web
+    layout owns) where another plate's edge passes through the plate's plane within the
+    tolerance of its edge but not on it.
+
+    A slanted plate whose bottom edge runs 0.3 mm under a flange strip near the strip's
+    end is the case: the fuzzy fuse would take the edge as lying on the flange, cut the
+    flange where the edge leaves it and leave a vertex there that neither plate holds,
+    an edge whose curve is off the flange by more than its tolerance (an invalid face)
+    and edges of hundredths of a millimetre. With the vertex put where the flange's edge
+    crosses the plate's plane, both plates hold it exactly and the piece of edge across
+    the flange lies in the flange's plane."""
+    tol = model.tolerance
+    ids = sorted(model.plates)
+    outlines = {i: np.array([model.points[c].xyz for c in model.plates[i].corners], dtype=float) for i in ids}
+    if len(ids) < 2:
+        return {}, []
+    lo = np.array([outlines[i].min(axis=0) for i in ids]) - tol
+    hi = np.array([outlines[i].max(axis=0) for i in ids]) + tol
+    found: dict[int, list[EdgeVertex]] = {}
+    fixes = []
+    for k, ident in enumerate(ids):
+        plate = model.plates[ident]
+        corners = outlines[ident]
+        if plate.kind == "web" or (len(corners) == 4 and is_warped(corners)):
+            continue
+        origin, _, _, normal = local_frame(corners)
+        near = np.nonzero(np.all(hi >= corners.min(axis=0), axis=1) & np.all(lo <= corners.max(axis=0), axis=1))[0]
+        added: list[EdgeVertex] = []
+        for j in near:
+            other = ids[j]
+            if other == ident:
+                continue
+            for point in _plane_crossings(outlines[other], origin, normal, tol):
+                vertex = _on_outline_edge(ident, corners, point, tol, other)
+                if vertex is not None and all(np.linalg.norm(np.subtract(vertex.xyz, v.xyz)) > tol for v in added):
+                    added.append(vertex)
+        if added:
+            added.sort(key=lambda v: (v.edge, v.along))
+            found[ident] = added
+            fixes += [Fix("vertex_on_crossing", (model.label("plate", v.plate), model.label("plate", v.crossing)),
+                          v.distance, f"at ({', '.join(f'{c:.1f}' for c in v.xyz)})") for v in added]
+    return found, fixes
+
+
+def _plane_crossings(outline: np.ndarray, origin: np.ndarray, normal: np.ndarray, tol: float):
+    """Points where the outline's edges pass through the plane, away from their corners."""
+    height = (outline - origin) @ normal
+    for i in range(len(outline)):
+        a, b = outline[i], outline[(i + 1) % len(outline)]
+        ha, hb = height[i], height[(i + 1) % len(outline)]
+        if abs(ha) <= 1e-9 or abs(hb) <= 1e-9 or (ha > 0) == (hb > 0):
+            continue
+        point = a + (ha / (ha - hb)) * (b - a)
+        if np.linalg.norm(point - a) > tol and np.linalg.norm(point - b) > tol:
+            yield point
+
+
+def _on_outline_edge(ident: int, corners: np.ndarray, point: np.ndarray, tol: float, other: int) -> EdgeVertex | None:
+    """The vertex `point` makes on the nearest outline edge, if it is within the
+    tolerance of it, off it, and not within the tolerance of its ends."""
+    best = None
+    for i in range(len(corners)):
+        a, b = corners[i], corners[(i + 1) % len(corners)]
+        ab = b - a
+        length = float(np.linalg.norm(ab))
+        along = float((point - a) @ ab) / (length * length)
+        d = float(np.linalg.norm(point - (a + along * ab)))
+        if d > tol or d <= 1e-7 or along * length <= tol or (1 - along) * length <= tol:
+            continue
+        if best is None or d < best.distance:
+            best = EdgeVertex(ident, i, along, tuple(float(c) for c in point), other, d)
+    return best
+
+
+OVERSHOOT_REACH = 0.15
+"""A corner pokes through a plate by at most this fraction of the element size to be
+trimmed back onto it (`trim_overshoots`)."""
+
+
+def overshoot_reach(model: Model) -> float:
+    """`OVERSHOOT_REACH` x the element size the mesh will take without web strips (the
+    repair's `mesh_sizes` before the layouts: the hint, else a median plate span / 8)."""
+    target = model.hints.target_size
+    if target is None:
+        spans = [float(np.ptp(np.array([model.points[c].xyz for c in p.corners]), axis=0).max())
+                 for p in model.plates.values()]
+        target = float(np.median(spans)) / 8 if spans else 100.0
+    return OVERSHOOT_REACH * target
+
+
+def trim_overshoots(model: Model, reach: float) -> tuple[Model, list[Fix]]:
+    """Move a corner that pokes through a planar plate by more than the tolerance but
+    less than `reach` back along its plate's edge onto that plate.
+
+    W1's flange strip 55 stands 9.6 mm above the sloping roof plate 29 at one corner:
+    the fuse cuts off a 30 x 9.6 mm triangle, one free flap, and any element on it is a
+    sliver. Only a corner no other entity uses is moved, only where one of its plate's
+    edges crosses the other plate's plane inside that plate and its other neighbour
+    lies on that plane or beyond it, so the plate stays planar and keeps its shape
+    below the cut."""
+    tol = model.tolerance
+    used: dict[int, int] = {}
+    for plate in model.plates.values():
+        for c in plate.corners:
+            used[c] = used.get(c, 0) + 1
+    for ends in [r.points for r in model.rods.values()] + [l.points for l in model.lines.values()]:
+        for c in ends:
+            used[c] = used.get(c, 0) + 2
+    planar = []
+    for ident in sorted(model.plates):
+        corners = np.array([model.points[c].xyz for c in model.plates[ident].corners], dtype=float)
+        if not (len(corners) == 4 and is_warped(corners)):
+            planar.append((ident, corners, local_frame(corners)))
+    moved: dict[int, np.ndarray] = {}
+    fixes = []
+    for ident in sorted(model.plates):
+        plate = model.plates[ident]
+        if plate.kind == "web":
+            continue
+        loop = plate.corners
+        for k, pid in enumerate(loop):
+            if used[pid] != 1 or pid in moved:
+                continue
+            xyz = np.array(model.points[pid].xyz, dtype=float)
+            neighbours = [np.array(model.points[loop[k - 1]].xyz), np.array(model.points[loop[(k + 1) % len(loop)]].xyz)]
+            for other, corners, frame in planar:
+                if other == ident:
+                    continue
+                target = _trimmed_corner(xyz, neighbours, corners, frame, tol, reach)
+                if target is not None:
+                    moved[pid] = target
+                    fixes.append(Fix("trimmed_overshoot", (model.label("point", pid), model.label("plate", other)),
+                                     float(np.linalg.norm(target - xyz)),
+                                     f"{model.label('plate', ident)} poked through it; its corner moved along its edge onto it"))
+                    break
+    if not moved:
+        return model, fixes
+    points = dict(model.points)
+    for pid, xyz in moved.items():
+        points[pid] = Point(pid, tuple(float(v) for v in xyz))
+    return replace(model, points=points), fixes
+
+
+def _trimmed_corner(xyz, neighbours, corners, frame, tol: float, reach: float) -> np.ndarray | None:
+    origin, _, _, normal = frame
+    h = float((xyz - origin) @ normal)
+    if not (tol < abs(h) <= reach):
+        return None
+    heights = [float((n - origin) @ normal) for n in neighbours]
+    crossing = [i for i, hn in enumerate(heights) if hn * h < 0 and abs(hn) > tol]
+    on_plane_or_beyond = all(abs(hn) <= tol or hn * h < 0 for hn in heights)
+    if len(crossing) != 1 or not on_plane_or_beyond:
+        return None
+    n = neighbours[crossing[0]]
+    hn = heights[crossing[0]]
+    target = xyz + (h / (h - hn)) * (n - xyz)
+    outline = to_local(corners, frame)
+    uv = to_local(target[None, :], frame)
+    if not (points_in_polygon(uv, outline)[0] or _near_outline(uv, outline, tol)[0]):
+        return None
+    return target
+
+
+SHARP_DEG = 10.0
+"""Edges meeting at less than this angle make a sliver (`sharp_corner_vertices`)."""
+
+
+def sharp_corner_vertices(model: Model, reach: float) -> tuple[dict[int, list[EdgeVertex]], list[Fix]]:
+    """Vertices to add to the outlines of planar plates (not webs) where another plate's
+    edge leaves one of the plate's corners at less than `SHARP_DEG` to the plate's own
+    edge and ends within `reach` of it, on its plane: the other plate's corner goes
+    into this plate's outline, and the sliver between the two edges is gone.
+
+    W1's roof triangle 28 is the case: the top edge of flange strip 54 runs from the
+    roof's corner 6.4 degrees off its edge and ends 3.4 mm from it, a sliver no mesh
+    can avoid; with the flange's corner in the roof's outline, the roof's edge follows
+    the flange's for those 30 mm and then runs straight to its next corner (the roof
+    loses a 1,700 mm2 wedge, 3.4 mm at its widest). An edge another plate holds too is
+    left alone."""
+    tol = model.tolerance
+    ids = sorted(model.plates)
+    segments: dict[int, set[int]] = {}
+    shared: dict[frozenset, int] = {}
+    for ident in ids:
+        loop = model.plates[ident].corners
+        for k, a in enumerate(loop):
+            b = loop[(k + 1) % len(loop)]
+            segments.setdefault(a, set()).add(b)
+            segments.setdefault(b, set()).add(a)
+            shared[frozenset((a, b))] = shared.get(frozenset((a, b)), 0) + 1
+    found: dict[int, list[EdgeVertex]] = {}
+    fixes = []
+    limit = np.cos(np.radians(SHARP_DEG))
+    for ident in ids:
+        plate = model.plates[ident]
+        corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
+        if plate.kind == "web" or (len(corners) == 4 and is_warped(corners)):
+            continue
+        origin, _, _, normal = local_frame(corners)
+        loop = plate.corners
+        added: list[EdgeVertex] = []
+        for k in range(len(loop)):
+            if shared[frozenset((loop[k], loop[(k + 1) % len(loop)]))] > 1:
+                continue  # another plate holds this edge: moving it would open a gap
+            for start, end, flip in ((k, (k + 1) % len(loop), False), ((k + 1) % len(loop), k, True)):
+                a, b = corners[start], corners[end]
+                ab = b - a
+                length = float(np.linalg.norm(ab))
+                for q_id in sorted(segments.get(loop[start], ())):
+                    if q_id in loop:
+                        continue
+                    q = np.array(model.points[q_id].xyz, dtype=float)
+                    q = q - ((q - origin) @ normal) * normal if abs((q - origin) @ normal) <= tol else None
+                    if q is None:
+                        continue
+                    aq = q - a
+                    along = float(aq @ ab) / (length * length)
+                    d = float(np.linalg.norm(aq - along * ab))
+                    cos = float(aq @ ab) / (np.linalg.norm(aq) * length)
+                    if cos < limit or not (tol < d <= reach) or not (tol < along * length < length - tol):
+                        continue
+                    vertex = EdgeVertex(ident, k, (1 - along) if flip else along, tuple(float(c) for c in q), -1, d)
+                    if all(np.linalg.norm(np.subtract(vertex.xyz, v.xyz)) > tol for v in added):
+                        added.append(vertex)
+                        others = sorted(i for i in ids if i != ident and q_id in model.plates[i].corners)
+                        fixes.append(Fix("vertex_at_sharp_corner", (model.label("plate", ident), model.label("point", q_id)),
+                                         d, f"{', '.join(model.label('plate', i) for i in others)} left its corner at "
+                                            f"{np.degrees(np.arccos(min(cos, 1.0))):.1f} deg to its edge"))
+        if added:
+            added.sort(key=lambda v: (v.edge, v.along))
+            found[ident] = added
+    return found, fixes
