@@ -7,6 +7,10 @@ end is cut twice and the strip there can no longer be one element across. So eac
 web end adopts the crossing points of the webs it meets, as far as its openings and
 a least strip height allow; the split lines then run straight from the boundaries
 at one end to those at the other. A few sweeps settle chains of junctions.
+
+Last, each web gets its cuts across the height (`webs.junction_cuts`) next to every
+place where another web meets or crosses it, so that what a junction cannot line up
+stays in the short cells beside it.
 """
 from __future__ import annotations
 
@@ -15,7 +19,7 @@ from itertools import combinations
 
 import numpy as np
 
-from .webs import WebLayout, web_parameters
+from .webs import WebLayout, junction_cuts, web_parameters
 
 SWEEPS = 4
 
@@ -24,13 +28,14 @@ def align(webs: dict[int, tuple[np.ndarray, WebLayout]], tolerance: float, n: in
     """`webs`: web id -> (oriented corners c0..c3, layout). Returns the aligned layouts."""
     ids = sorted(webs)
     if len(ids) < 2:
-        return {i: webs[i][1] for i in ids}
+        return _with_cuts({i: webs[i][1] for i in ids}, {i: webs[i][0] for i in ids}, tolerance)
     corners = {i: webs[i][0] for i in ids}
     current = {i: webs[i][1] for i in ids}
     original = dict(current)
     index = _WebIndex(corners)
     partners = {i: (_partners(i, 0, corners, tolerance, index), _partners(i, 1, corners, tolerance, index))
                 for i in ids}
+    crossings = crossing_pairs(corners, current, tolerance)
     for _ in range(SWEEPS):
         changed = False
         for i in ids:
@@ -51,13 +56,174 @@ def align(webs: dict[int, tuple[np.ndarray, WebLayout]], tolerance: float, n: in
             if not lay.admits(start, end, n, min_step):
                 start, end = _fall_back(original[i], ends, n, min_step)
             new_end = None if np.allclose(start, end, atol=1e-9) else end
-            if np.allclose(start, lay.fractions, atol=1e-9) and np.allclose(end, lay.end, atol=1e-9):
+            knots = original[i].inner_knots
+            for j, a, b in crossings.get(i, ()):
+                knot = _crossing_knot(corners[i], current[j], corners[j], a, b, tolerance, n, min_step)
+                if knot is not None:
+                    knots = _insert_knot(knots, knot, original[i])
+                    touched.add(j)
+            if np.allclose(start, lay.fractions, atol=1e-9) and np.allclose(end, lay.end, atol=1e-9) \
+                    and _same_knots(knots, lay.inner_knots):
                 continue
-            current[i] = replace(lay, fractions=start, end_fractions=new_end, aligned_with=tuple(sorted(touched)))
+            current[i] = replace(lay, fractions=start, end_fractions=new_end, inner_knots=knots,
+                                 aligned_with=tuple(sorted(touched)))
             changed = True
         if not changed:
             break
-    return current
+    return _with_cuts(current, corners, tolerance)
+
+
+def _leads(a: int, b: int, layouts: dict[int, WebLayout]) -> bool:
+    """Whether web a keeps its split lines where it crosses web b (b bends to meet
+    them): a web with openings over one without, then the longer, then the lower id."""
+    key = {w: (bool(layouts[w].hole_spans), layouts[w].length, -w) for w in (a, b)}
+    return key[a] > key[b]
+
+
+def crossing_pairs(corners: dict[int, np.ndarray], layouts: dict[int, WebLayout],
+                   tolerance: float) -> dict[int, list[tuple[int, np.ndarray, np.ndarray]]]:
+    """Follower web -> [(leading web, a, b)]: webs crossing each other through their
+    whole heights away from their ends, the segment a (bottom) - b (top) where they do."""
+    out: dict[int, list] = {}
+    ids = sorted(corners)
+    if len(ids) < 2:
+        return out
+    index = _WebIndex(corners)
+    for pos, i in enumerate(index.ids):
+        i = int(i)
+        lo, hi = index.lo[pos] - tolerance, index.hi[pos] + tolerance
+        near = np.all(index.hi >= lo, axis=1) & np.all(index.lo <= hi, axis=1) & (index.ids != i)
+        for j in index.ids[near]:
+            j = int(j)
+            if not _leads(j, i, layouts):
+                continue
+            segment = _crossing_segment(corners[i], corners[j], tolerance)
+            if segment is not None:
+                out.setdefault(i, []).append((j, *segment))
+    return out
+
+
+def _crossing_segment(ci: np.ndarray, cj: np.ndarray, tolerance: float):
+    """(a, b): where web j crosses web i through both their heights, strictly between
+    both webs' ends (a at i's bottom); None otherwise."""
+    ni = np.cross(ci[1] - ci[0], ci[3] - ci[0])
+    ni /= np.linalg.norm(ni)
+    nj = np.cross(cj[1] - cj[0], cj[3] - cj[0])
+    nj /= np.linalg.norm(nj)
+    if abs(float(ni @ nj)) > 0.99:
+        return None
+    points = _plane_contact(cj, ci[0], ni, tolerance)
+    if len(points) != 2:
+        return None
+    st_i = web_parameters(ci, np.array(points))
+    st_j = web_parameters(cj, np.array(points))
+    for c, st in ((ci, st_i), (cj, st_j)):
+        length = min(np.linalg.norm(c[1] - c[0]), np.linalg.norm(c[2] - c[3]))
+        height = min(np.linalg.norm(c[3] - c[0]), np.linalg.norm(c[2] - c[1]))
+        eps_t = tolerance / height
+        margin = 2 * height / length
+        if not (margin < st[0, 0] < 1 - margin and margin < st[1, 0] < 1 - margin):
+            return None
+        if not (min(st[:, 1]) <= eps_t and max(st[:, 1]) >= 1 - eps_t):
+            return None
+    a, b = (points[0], points[1]) if st_i[0, 1] < st_i[1, 1] else (points[1], points[0])
+    return a, b
+
+
+def _crossing_knot(ci, lay_j: WebLayout, cj, a, b, tolerance: float, n: int, min_step: float):
+    """(s, fractions) of web i where it crosses web j along a-b, its split lines passing
+    through j's; None where j's lines do not give n-1 points a strip apart."""
+    us = _dedupe(segment_crossings(a, b, cj, lay_j, tolerance), 1e-9)
+    if len(us) != n - 1:
+        return None
+    st = web_parameters(ci, np.array([a + u * (b - a) for u in us]))
+    f = np.sort(np.clip(st[:, 1], 0.0, 1.0))
+    if np.any(np.diff(np.concatenate([[0.0], f, [1.0]])) < min_step):
+        return None
+    return float(np.mean(st[:, 0])), tuple(float(x) for x in f)
+
+
+def _insert_knot(knots, knot, lay: WebLayout):
+    """The inner knots with `knot` put in order of s; unchanged where it falls within
+    the span of the web's opening knots or too near another knot."""
+    s = knot[0]
+    near = lay.strip_height / max(lay.length, 1e-9)
+    if lay.inner_knots:
+        s_a, s_b = lay.inner_knots[0][0], lay.inner_knots[-1][0]
+        if s_a - near <= s <= s_b + near:
+            return knots
+    if any(abs(s - k[0]) < near for k in knots):
+        return knots
+    return tuple(sorted(knots + (knot,), key=lambda k: k[0]))
+
+
+def _same_knots(a, b) -> bool:
+    return len(a) == len(b) and all(abs(x[0] - y[0]) < 1e-12 and np.allclose(x[1], y[1], atol=1e-9)
+                                    for x, y in zip(a, b))
+
+
+def _with_cuts(layouts: dict[int, WebLayout], corners: dict[int, np.ndarray], tolerance: float) -> dict[int, WebLayout]:
+    meets = junctions(corners, layouts, tolerance)
+    return {i: replace(lay, cuts=junction_cuts(lay, lay.contacts, meets[i], tolerance)) for i, lay in layouts.items()}
+
+
+def junctions(corners: dict[int, np.ndarray], layouts: dict[int, WebLayout], tolerance: float) -> dict[int, list[float]]:
+    """Web -> positions s along it where another web meets or crosses it and the two do
+    not line up: the other web's outline meets this web's plane along a segment that
+    does not span this web's whole height, or the two webs' split lines cross that
+    segment at different points (a single touching point counts when inside the height)."""
+    ids = sorted(corners)
+    out: dict[int, list[float]] = {i: [] for i in ids}
+    if len(ids) < 2:
+        return out
+    index = _WebIndex(corners)
+    for pos, j in enumerate(index.ids):
+        j = int(j)
+        cj = corners[j]
+        lo, hi = index.lo[pos] - tolerance, index.hi[pos] + tolerance
+        near = np.all(index.hi >= lo, axis=1) & np.all(index.lo <= hi, axis=1) & (index.ids != j)
+        normal, origin = index.normals[pos], index.origins[pos]
+        height = min(np.linalg.norm(cj[3] - cj[0]), np.linalg.norm(cj[2] - cj[1]))
+        length = min(np.linalg.norm(cj[1] - cj[0]), np.linalg.norm(cj[2] - cj[3]))
+        eps_s, eps_t = tolerance / length, tolerance / height
+        found = set()
+        for i in index.ids[near]:
+            i = int(i)
+            points = _plane_contact(corners[i], origin, normal, tolerance)
+            if not points:
+                continue
+            st = web_parameters(cj, np.array(points))
+            inside = (st[:, 0] >= -eps_s) & (st[:, 0] <= 1 + eps_s) & (st[:, 1] >= -eps_t) & (st[:, 1] <= 1 + eps_t)
+            if not inside.any():
+                continue
+            pts, st = [p for p, k in zip(points, inside) if k], st[inside]
+            a, b = pts[int(np.argmin(st[:, 1]))], pts[int(np.argmax(st[:, 1]))]
+            t_lo, t_hi = float(st[:, 1].min()), float(st[:, 1].max())
+            full = t_lo <= eps_t and t_hi >= 1 - eps_t
+            clean = full and _same(segment_crossings(a, b, cj, layouts[j], tolerance),
+                                   segment_crossings(a, b, corners[i], layouts[i], tolerance),
+                                   tolerance / max(np.linalg.norm(b - a), 1e-9))
+            if not clean:
+                found.update(round(float(x), 9) for x in np.clip(st[:, 0], 0.0, 1.0))
+        out[j] = sorted(found)
+    return out
+
+
+def _plane_contact(ci: np.ndarray, origin: np.ndarray, normal: np.ndarray, tolerance: float) -> list[np.ndarray]:
+    """Points where a web's outline meets a plane: corners on it and edges crossing it."""
+    points = []
+    for a, b in zip(ci, np.roll(ci, -1, axis=0)):
+        da, db = float((a - origin) @ normal), float((b - origin) @ normal)
+        if abs(da) <= tolerance:
+            points.append(a)
+        if da * db < 0 and abs(da) > tolerance and abs(db) > tolerance:
+            points.append(a + da / (da - db) * (b - a))
+    return points
+
+
+def _same(a: list[float], b: list[float], eps: float) -> bool:
+    a, b = _dedupe(a, eps), _dedupe(b, eps)
+    return len(a) == len(b) and all(abs(x - y) <= eps for x, y in zip(a, b))
 
 
 def _fall_back(lay: WebLayout, ends, n, min_step):
@@ -101,6 +267,12 @@ def _partners(i: int, side: int, corners: dict, tolerance: float, index: _WebInd
 def _crossings(ci: np.ndarray, side: int, cj: np.ndarray, lay_j: WebLayout, tolerance: float) -> list[float]:
     """Where web j's split lines cross web i's end edge, as fractions along that edge."""
     a, b = _end_segment(ci, side)
+    return segment_crossings(a, b, cj, lay_j, tolerance)
+
+
+def segment_crossings(a: np.ndarray, b: np.ndarray, cj: np.ndarray, lay_j: WebLayout, tolerance: float) -> list[float]:
+    """Where web j's split lines cross the segment a-b lying in j's plane, as fractions
+    along the segment (none where the segment is not on web j)."""
     (sa, ta), (sb, tb) = web_parameters(cj, np.array([a, b]))
     length_j = np.linalg.norm(cj[1] - cj[0])
     eps_s = tolerance / max(length_j, 1e-9)

@@ -239,6 +239,8 @@ def edge_provenance(pieces, fused: FuseOutput, numbering: Numbering) -> EdgeProv
             mark(piece.shape, "rod", Source("rod", ident), rod=ident)
         elif piece.kind == "line":
             mark(piece.shape, "imprint_line", Source("line", ident))
+        elif piece.kind == "web_cut":  # a web's cut carried across its flange
+            mark(piece.shape, "virtual_stiffener", Source("plate", ident))
     return out
 
 

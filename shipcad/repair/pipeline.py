@@ -34,7 +34,7 @@ from .duplicates import merge_duplicates, plate_area
 from .short_edges import short_edge_warnings, short_edges
 from .snap import snap
 from .alignment import align
-from .webs import oriented_corners, web_layout, web_pieces
+from .webs import flange_cuts, oriented_corners, web_layout, web_pieces
 
 
 @dataclass
@@ -198,6 +198,7 @@ def build_pieces(model: Model):
                 pieces += plate_pieces(model, plate, thickness)
         except GeometryError as exc:
             raise GeometryError(f"plate {ident}: {exc}") from None
+    pieces += flange_cuts(model, aligned)
     if defaulted:
         notes.append(f"{len(defaulted)} plate(s) carry no thickness and take the default {DEFAULT_THICKNESS:g} mm")
     for ident in sorted(model.rods):

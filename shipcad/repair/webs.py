@@ -7,7 +7,7 @@ boundaries are lines t = f_k; the openings must lie inside the two middle strips
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -39,6 +39,20 @@ class WebLayout:
     openings, its hole-driven boundaries over the span of its openings, so that the
     ends can line up with the webs they meet while the openings stay in the middle."""
     length: float = 1.0
+    contacts: tuple[tuple[float, float], ...] = ()
+    """(s, t) of the other entities' points lying in the web (its own corners left out):
+    where other plates, rods and lines meet it. `junction_cuts` places the cuts from them."""
+    cuts: tuple[float, ...] = ()
+    """Positions s of straight cuts across the whole height (like virtual stiffeners):
+    through every point where other structure meets a long edge, and a strip height
+    either side of where other webs meet or cross the web without lining up. Whatever those junctions
+    put on the strips (extra vertices, an embedded flange end) then stays inside the
+    short cells next to them; every other cell is a clean four-sided strip piece."""
+
+    @property
+    def strip_height(self) -> float:
+        """The lowest strip height at either end (mm)."""
+        return self.height * min(self.ratios + self.ratios_end)
 
     @property
     def end(self) -> tuple[float, ...]:
@@ -248,7 +262,78 @@ def web_layout(plate: Plate, corners: np.ndarray, n: int, tolerance: float,
     c, _ = oriented_corners(corners)
     openings = opening_points_3d(corners, frame, plate)
     features = long_edge_features(c, points, tolerance) if (points is not None and openings) else ()
-    return layout(c, openings, n, tolerance, plate.id, features)
+    lay = layout(c, openings, n, tolerance, plate.id, features)
+    if points is not None:
+        lay = replace(lay, contacts=contact_points(c, points, tolerance))
+    return lay
+
+
+def contact_points(c: np.ndarray, points: np.ndarray, tolerance: float) -> tuple[tuple[float, float], ...]:
+    """(s, t) of the points within `tolerance` of the web's plane and inside its outline,
+    those on its end edges left out, sorted."""
+    if len(points) == 0:
+        return ()
+    lo, hi = c.min(axis=0) - tolerance, c.max(axis=0) + tolerance
+    near = points[np.all((points >= lo) & (points <= hi), axis=1)]
+    normal = np.cross(c[1] - c[0], c[3] - c[0])
+    normal /= np.linalg.norm(normal)
+    near = near[np.abs((near - c[0]) @ normal) <= tolerance]
+    if len(near) == 0:
+        return ()
+    st = web_parameters(c, near)
+    length = min(np.linalg.norm(c[1] - c[0]), np.linalg.norm(c[2] - c[3]))
+    height = min(np.linalg.norm(c[3] - c[0]), np.linalg.norm(c[2] - c[1]))
+    eps_s, eps_t = tolerance / length, tolerance / height
+    inside = (st[:, 0] >= -eps_s) & (st[:, 0] <= 1 + eps_s) & (st[:, 1] >= -eps_t) & (st[:, 1] <= 1 + eps_t)
+    at_end = (st[:, 0] <= eps_s) | (st[:, 0] >= 1 - eps_s)
+    keep = inside & ~at_end  # the end edges are the web's own boundary
+    return tuple(sorted({(round(float(s), 9), round(float(t), 9)) for s, t in np.clip(st[keep], 0.0, 1.0)}))
+
+
+def junction_cuts(lay: WebLayout, contacts, junctions, tolerance: float) -> tuple[float, ...]:
+    """Where to cut the web across its height (`WebLayout.cuts`).
+
+    `contacts`: (s, t) of points of other structure in the web; those on a long edge get
+    a cut through them (the strip there then has single edges on both long sides). Each
+    cluster of `junctions` (s of where other webs meet or cross this one) and of contacts
+    inside the height gets a cut a strip height before and after it. A cut closer than
+    a strip height to an end, another cut or a virtual stiffener, or within reach
+    of an opening, is left out.
+    """
+    length = max(lay.length, 1e-9)
+    strip = lay.strip_height
+    margin = strip / length
+    min_gap = strip / length
+    eps_t = max(tolerance / max(lay.height, 1e-9), 1e-6)
+    keep_out = [(lo - lay.gap * lay.height / length - min_gap, hi + lay.gap * lay.height / length + min_gap)
+                for lo, hi, _, _ in lay.hole_spans]
+    taken = [0.0, 1.0] + list(lay.stiffeners)
+    out: list[float] = []
+
+    def accept(s: float) -> None:
+        if not min_gap <= s <= 1 - min_gap or any(lo <= s <= hi for lo, hi in keep_out):
+            return
+        if all(abs(s - x) >= min_gap for x in taken):
+            taken.append(s)
+            out.append(round(float(s), 9))
+
+    for s, t in sorted(contacts):
+        if t <= eps_t or t >= 1 - eps_t:
+            accept(s)
+    inner = sorted([s for s, t in contacts if eps_t < t < 1 - eps_t] + list(junctions))
+    clusters: list[list[float]] = []
+    for s in inner:
+        if clusters and s - clusters[-1][1] <= 2 * margin:
+            clusters[-1][1] = s
+        else:
+            clusters.append([s, s])
+    for lo, hi in clusters:
+        # a cut already within two strip heights bounds the cell as well
+        if not any(lo - 2 * margin <= x <= lo - min_gap for x in taken):
+            accept(lo - margin)
+        if not any(hi + min_gap <= x <= hi + 2 * margin for x in taken):
+            accept(hi + margin)
+    return tuple(sorted(out))
 
 
 def long_edge_features(c: np.ndarray, points: np.ndarray, tolerance: float) -> tuple[float, ...]:
@@ -291,7 +376,7 @@ def web_pieces(plate: Plate, corners: np.ndarray, thickness: float, n: int, tole
         knots = [(s_k, f[k]) for s_k, f in lay.knots]
         for (s0, f0), (s1, f1) in zip(knots, knots[1:]):
             splits.append(edge(web_point(c, s0, f0), web_point(c, s1, f1)))
-    stiffeners = [edge(web_point(c, s, 0.0), web_point(c, s, 1.0)) for s in lay.stiffeners]
+    stiffeners = [edge(web_point(c, s, 0.0), web_point(c, s, 1.0)) for s in lay.stiffeners + lay.cuts]
     if lay.end_fractions is not None:
         heights = tuple(0.5 * (a + b) * lay.height for a, b in zip(lay.ratios, lay.ratios_end))
     else:
@@ -305,3 +390,85 @@ def web_pieces(plate: Plate, corners: np.ndarray, thickness: float, n: int, tole
         split_edges=splits, stiffener_edges=stiffeners,
     )
     return [piece], lay
+
+
+NARROW_PLATE_STRIPS = 3.0
+"""A plate along a web's long edge counts as narrow (a flange) up to this many of the
+web's strip heights wide; the web's cuts are carried across it."""
+
+
+def flange_cuts(model, layouts: dict[int, WebLayout]) -> list[Piece]:
+    """Edges carrying each web cut (`WebLayout.cuts`) on across the narrow plates along
+    the web's long edges (flanges): a cut ends on a long edge at a node the flange has
+    to have too, and a flange is a strip one or two elements wide whose sides must
+    match; with the cut across it, both of its sides get the node. Pieces of kind
+    "web_cut", one per flange crossed, in plate order."""
+    from ..geom import corners_array, is_warped
+
+    plates = []
+    for ident in sorted(model.plates):
+        plate = model.plates[ident]
+        corners = corners_array(model, plate)
+        if plate.kind == "web" or plate.openings or len(corners) != 4 or is_warped(corners):
+            continue
+        plates.append((ident, corners))
+    if not plates:
+        return []
+    lo = np.array([c.min(axis=0) for _, c in plates])
+    hi = np.array([c.max(axis=0) for _, c in plates])
+    tol = model.tolerance
+    out = []
+    for web_id in sorted(layouts):
+        lay = layouts[web_id]
+        if not lay.cuts:
+            continue
+        web = model.plates[web_id]
+        c, _ = oriented_corners(corners_array(model, web))
+        web_normal = np.cross(c[1] - c[0], c[3] - c[0])
+        web_normal /= np.linalg.norm(web_normal)
+        reach = NARROW_PLATE_STRIPS * lay.strip_height
+        for s in lay.cuts:
+            for t in (0.0, 1.0):
+                p = web_point(c, s, t)
+                near = np.nonzero(np.all(lo - tol <= p, axis=1) & np.all(p <= hi + tol, axis=1))[0]
+                for k in near:
+                    ident, corners = plates[k]
+                    q = _across(corners, p, web_normal, reach, tol)
+                    if q is not None:
+                        out.append(Piece(edge(p, q), "web_cut", ("plate", web_id)))
+    return out
+
+
+def _across(corners: np.ndarray, p: np.ndarray, web_normal: np.ndarray, reach: float, tol: float):
+    """The point across a narrow four-cornered plate from `p` on one of its sides,
+    perpendicular to that side in the plate's plane; None where `p` is on no side but
+    strictly inside it, the plate lies in the web's plane, or it is wider than `reach`."""
+    normal = np.cross(corners[1] - corners[0], corners[3] - corners[0])
+    normal /= np.linalg.norm(normal)
+    if abs(float(normal @ web_normal)) > 0.999 or abs(float((p - corners[0]) @ normal)) > tol:
+        return None
+    for k in range(4):
+        a, b = corners[k], corners[(k + 1) % 4]
+        ab = b - a
+        u = float((p - a) @ ab / (ab @ ab))
+        if not (0.0 < u < 1.0) or np.linalg.norm(a + u * ab - p) > tol:
+            continue
+        if min(u, 1 - u) * np.linalg.norm(ab) <= tol:
+            return None  # at a corner: nothing to carry across
+        inward = np.cross(normal, ab)
+        inward /= np.linalg.norm(inward)
+        centre = corners.mean(axis=0)
+        if (centre - p) @ inward < 0:
+            inward = -inward
+        d, e = corners[(k + 2) % 4], corners[(k + 3) % 4]  # the opposite side, d -> e
+        de = e - d
+        denominator = float(np.cross(inward, de) @ normal)
+        if abs(denominator) < 1e-12:
+            return None
+        w = float(np.cross(d - p, de) @ normal) / denominator
+        if not (tol < w <= reach):
+            return None
+        q = p + w * inward
+        v = float((q - d) @ de / (de @ de))
+        return q if -1e-9 <= v <= 1 + 1e-9 else None
+    return None
