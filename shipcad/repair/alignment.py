@@ -44,7 +44,10 @@ def align(webs: dict[int, tuple[np.ndarray, WebLayout]], tolerance: float, n: in
             touched: set[int] = set()
             for side in (0, 1):
                 forced = []
-                for j in partners[i][side]:
+                # a web the end meets across (its plane not ours) sets the points; a web
+                # continuing ours in the same plane meets the same web and follows it too
+                across = [j for j in partners[i][side] if not _coplanar(corners[i], corners[j])]
+                for j in across or partners[i][side]:
                     found = _crossings(corners[i], side, corners[j], current[j], tolerance)
                     if found:
                         touched.add(j)
@@ -71,6 +74,12 @@ def align(webs: dict[int, tuple[np.ndarray, WebLayout]], tolerance: float, n: in
         if not changed:
             break
     return _with_cuts(current, corners, tolerance)
+
+
+def _coplanar(ci: np.ndarray, cj: np.ndarray) -> bool:
+    ni = np.cross(ci[1] - ci[0], ci[3] - ci[0])
+    nj = np.cross(cj[1] - cj[0], cj[3] - cj[0])
+    return abs(float(ni @ nj)) > 0.999 * np.linalg.norm(ni) * np.linalg.norm(nj)
 
 
 def _leads(a: int, b: int, layouts: dict[int, WebLayout]) -> bool:
