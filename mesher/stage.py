@@ -3,9 +3,17 @@
     result = run_stage(folder, MeshSettings(size=100))     # mesh, score, full-quad fallback
     write_stage(result, out_folder)                        # mesh.*, mesh-fullquad.*, report.json
 
-When tau falls below `tau_min` (the paper's quality flag), or an edge the web rule
-fixes is not its number of elements (whichever engine meshed), the full-quad mesh is built
-as well and written beside the first as mesh-fullquad.*; the caller exits with 3.
+When tau falls below `tau_min` (the paper's quality flag), or the web rule is broken
+(whichever engine meshed), the full-quad mesh is built as well and written beside the
+first as mesh-fullquad.*; the caller exits with 3. The web rule is what a surveyor
+counts: `elements_across_web` elements along every sampled line across a web's height
+(`checks.web_cross_sections`; lines through an opening are left out), and every edge
+whose divisions the manifest fixes meshed with that many elements. Any sampled line off
+the rule raises the flag, also where the geometry forces it (a line through the short
+cells beside a junction that cannot line up): the report and the summary name each such
+web with its counts, for the surveyor to judge. Lines through the elements around an
+opening (`opening_band`, the immediate band of an opening) are left out of the flag's
+count, as lines through the opening itself are left out of the check's.
 The files written are those of the exporters' registry (`mesher.export.WRITERS`).
 """
 from __future__ import annotations
@@ -30,6 +38,8 @@ from .run import mesh_folder
 DEFAULT_TAU_MIN = 95.0
 MESH_FORMATS = tuple(export.WRITERS)
 REPORT_NAME = "report.json"
+WEBS_LISTED = 10
+"""Webs off the rule the summary names one by one (report.json has them all, up to the check's cap)."""
 
 
 class BudgetError(SettingsError):
@@ -115,17 +125,85 @@ def score(mesh: ShellMesh, manifest: manifest_io.Manifest) -> dict:
                           np.array([names[g] for g in mesh.quad_group], dtype=object),
                           np.array([names[g] for g in mesh.tria_group], dtype=object))
     divisions = checks.divisions(mesh, manifest)
+    outside = checks.web_cross_sections(without_opening_bands(mesh, manifest), manifest)
     webs = sorted({f.web.web for f in manifest.faces if f.role == "web_strip" and f.web is not None})
     return {
         "quality": to_jsonable(quality),
         "conformity": {k: to_jsonable(v) for k, v in conformity.items() if not k.endswith(("_array", "_ids", "_pairs"))},
         "webs": {"webs": len(webs), **divisions},
         "web_cross_sections": checks.web_cross_sections(mesh, manifest),
+        "web_cross_sections_outside_openings": outside,
         "triangles_on_webs": checks.triangles_on_webs(mesh, manifest),
         "response_points": checks.response_points(mesh, manifest),
         "worst_elements": _worst_elements(mesh),
         "per_group": {k: to_jsonable(v) for k, v in per_plate.items()},
     }
+
+
+def opening_band(mesh: ShellMesh, manifest: manifest_io.Manifest) -> tuple[np.ndarray, np.ndarray]:
+    """(quads, trias) masks of the web elements with a node on an opening of their web:
+    the edges of a web's elements that only one of them has form loops, the outline
+    (the loop of the largest extent) and one loop round each opening."""
+    quad_mask = np.zeros(len(mesh.quads), dtype=bool)
+    tria_mask = np.zeros(len(mesh.trias), dtype=bool)
+    if mesh.quad_face is None or mesh.tria_face is None:
+        return quad_mask, tria_mask
+    webs: dict[int, list[int]] = {}
+    for f in manifest.faces:
+        if f.role == "web_strip" and f.web is not None:
+            webs.setdefault(f.web.web, []).append(f.index)
+    for faces in webs.values():
+        in_quads = np.isin(mesh.quad_face, faces)
+        in_trias = np.isin(mesh.tria_face, faces)
+        cells = [mesh.quads[in_quads], mesh.trias[in_trias]]
+        pairs = np.concatenate([np.sort(np.stack([c, np.roll(c, -1, axis=1)], 2).reshape(-1, 2), axis=1)
+                                for c in cells if len(c)] or [np.zeros((0, 2), dtype=np.int64)])
+        edges, uses = np.unique(pairs, axis=0, return_counts=True)
+        loops = _loops(edges[uses == 1])
+        if len(loops) < 2:
+            continue
+        extent = [float(np.linalg.norm(np.ptp(mesh.nodes[nodes], axis=0))) for nodes in loops]
+        outline = int(np.argmax(extent))
+        on_openings = np.concatenate([nodes for k, nodes in enumerate(loops) if k != outline])
+        quad_mask[np.nonzero(in_quads)[0][np.isin(cells[0], on_openings).any(axis=1)]] = True
+        if len(cells[1]):
+            tria_mask[np.nonzero(in_trias)[0][np.isin(cells[1], on_openings).any(axis=1)]] = True
+    return quad_mask, tria_mask
+
+
+def _loops(edges: np.ndarray) -> list[np.ndarray]:
+    """The node sets of the connected pieces of a set of edges (node pairs)."""
+    parent: dict[int, int] = {}
+
+    def find(a: int) -> int:
+        parent.setdefault(a, a)
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for a, b in edges.tolist():
+        ra, rb = find(a), find(b)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    pieces: dict[int, list[int]] = {}
+    for a in sorted(parent):
+        pieces.setdefault(find(a), []).append(a)
+    return [np.array(nodes, dtype=np.int64) for _, nodes in sorted(pieces.items())]
+
+
+def without_opening_bands(mesh: ShellMesh, manifest: manifest_io.Manifest) -> ShellMesh:
+    """The mesh less the web elements around openings (`opening_band`): the web check
+    on it leaves out the lines through those elements, as it does lines through an opening."""
+    from dataclasses import replace
+
+    quad_mask, tria_mask = opening_band(mesh, manifest)
+    if not quad_mask.any() and not tria_mask.any():
+        return mesh
+    keep_q, keep_t = ~quad_mask, ~tria_mask
+    return replace(mesh, quads=mesh.quads[keep_q], trias=mesh.trias[keep_t],
+                   quad_group=mesh.quad_group[keep_q], tria_group=mesh.tria_group[keep_t],
+                   quad_face=mesh.quad_face[keep_q], tria_face=mesh.tria_face[keep_t])
 
 
 def _worst_elements(mesh: ShellMesh, n: int = 10) -> dict:
@@ -177,7 +255,11 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
     timings["score"] = time.perf_counter() - t
     tau = scores["quality"].get("tau") or 0.0
     web_violations = scores["webs"].get("violations") or 0
-    flagged = tau < settings.tau_min or web_violations > 0  # the web rule too, whichever engine broke it
+    sections = scores["web_cross_sections_outside_openings"]
+    sections_off = (sections.get("cross_sections") or 0) - (sections.get("exact") or 0)
+    reasons = [why for why, broken in (("tau", tau < settings.tau_min), ("web_cross_sections", sections_off > 0),
+                                       ("web_divisions", web_violations > 0)) if broken]
+    flagged = bool(reasons)  # the web rule too, whichever engine broke it
     fq, fullquad_scores = None, None
     if flagged:
         if progress:
@@ -193,7 +275,10 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
         "counts": {"nodes": int(len(mesh.nodes)), "quads": int(len(mesh.quads)), "trias": int(len(mesh.trias)),
                    "beams": int(len(mesh.beams))},
         "scores": scores,
-        "quality_flag": {"raised": flagged, "tau": tau, "tau_min": settings.tau_min,
+        "quality_flag": {"raised": flagged, "reasons": reasons, "tau": tau, "tau_min": settings.tau_min,
+                         **({"web_cross_sections_off_rule": sections_off,
+                             "webs_off_rule": [w["web"] for w in sections.get("webs_off_rule") or []]}
+                            if sections_off else {}),
                          **({"web_rule_violations": web_violations} if web_violations else {})},
         "fullquad": fullquad_scores,
         "backend_stats": to_jsonable(result.stats),
@@ -258,6 +343,7 @@ def summary_lines(report: dict) -> list[str]:
     c = report["scores"]["conformity"]
     w = report["scores"]["webs"]
     cs = report["scores"].get("web_cross_sections") or {}
+    rule_cs = report["scores"].get("web_cross_sections_outside_openings") or cs
     lines = [
         f"{report['model']} [{report['backend']}]: |T| {q.get('n_elements')} "
         f"({q.get('n_quads')} quads, {q.get('n_trias')} trias), {report['counts']['beams']} beams",
@@ -277,14 +363,27 @@ def summary_lines(report: dict) -> list[str]:
     if cs.get("cross_sections"):
         lines.append(f"  web cross-sections {cs['rule']} elements across: {cs['exact']} of {cs['cross_sections']} "
                      f"({100 * cs['share_exact']:.0f}%), webs {cs['rule']} across everywhere: "
-                     f"{cs['webs_exact_everywhere']} of {cs['webs']}, most across {cs['max_across']}")
+                     f"{cs['webs_exact_everywhere']} of {cs['webs']}, most across {cs['max_across']}; "
+                     f"outside the openings' bands {rule_cs.get('exact')} of {rule_cs.get('cross_sections')}")
     flag = report["quality_flag"]
-    if flag["raised"] and flag.get("web_rule_violations") and q.get("tau", 0) >= flag["tau_min"]:
-        lines.append(f"  quality flag: {flag['web_rule_violations']} web edges off the 1-element rule; "
-                     "mesh-fullquad.* written too")
-    elif flag["raised"]:
-        lines.append(f"  quality flag: tau {q.get('tau'):.1f} < {flag['tau_min']:g}; "
-                     "mesh-fullquad.* written too")
+    if flag["raised"]:
+        causes = []
+        if q.get("tau", 0) < flag["tau_min"]:
+            causes.append(f"tau {q.get('tau'):.1f} < {flag['tau_min']:g}")
+        if flag.get("web_cross_sections_off_rule"):
+            causes.append(f"{flag['web_cross_sections_off_rule']} web cross-sections outside the openings' "
+                          f"bands not {cs.get('rule')} elements across")
+        if flag.get("web_rule_violations"):
+            causes.append(f"{flag['web_rule_violations']} web edges off the 1-element rule")
+        lines.append(f"  quality flag: {'; '.join(causes)}; mesh-fullquad.* written too")
+        off = rule_cs.get("webs_off_rule") or [] if flag.get("web_cross_sections_off_rule") else []
+        for w in off[:WEBS_LISTED]:
+            lines.append(f"    web {w['web']}: {' '.join(str(c) for c in w['counts'])} elements across "
+                         f"(rule {rule_cs.get('rule')})")
+        more = (rule_cs.get("webs", 0) - rule_cs.get("webs_exact_everywhere", 0)) - min(len(off), WEBS_LISTED)
+        more = more if off else 0
+        if more > 0:
+            lines.append(f"    ... and {more} more webs off the rule (report.json)")
     return lines
 
 
@@ -294,6 +393,6 @@ def _xyz(c) -> str:
 
 __all__ = [
     "BudgetError", "DEFAULT_TAU_MIN", "MESH_FORMATS", "MeshSettings", "MeshingError", "REPORT_NAME",
-    "SettingsError", "StageResult", "output_names", "read_manifest", "run_stage", "score", "summary_lines",
-    "write_stage",
+    "SettingsError", "StageResult", "opening_band", "output_names", "read_manifest", "run_stage", "score",
+    "summary_lines", "without_opening_bands", "write_stage",
 ]
