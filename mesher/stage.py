@@ -232,6 +232,25 @@ def _worst_elements(mesh: ShellMesh, n: int = 10) -> dict:
     return out
 
 
+def quality_flag(scores: dict, tau_min: float) -> dict:
+    """The quality flag of a mesh's scores (`score`): raised by tau below `tau_min`, by a
+    web cross-section off the rule outside the openings' bands, or by an edge whose
+    fixed divisions were not kept; `reasons` says which."""
+    tau = scores["quality"].get("tau") or 0.0
+    web_violations = scores["webs"].get("violations") or 0
+    sections = scores["web_cross_sections_outside_openings"]
+    sections_off = (sections.get("cross_sections") or 0) - (sections.get("exact") or 0)
+    reasons = [why for why, broken in (("tau", tau < tau_min), ("web_cross_sections", sections_off > 0),
+                                       ("web_divisions", web_violations > 0)) if broken]
+    flag = {"raised": bool(reasons), "reasons": reasons, "tau": tau, "tau_min": tau_min}
+    if sections_off:
+        flag["web_cross_sections_off_rule"] = sections_off
+        flag["webs_off_rule"] = [w["web"] for w in sections.get("webs_off_rule") or []]
+    if web_violations:
+        flag["web_rule_violations"] = web_violations
+    return flag
+
+
 def run_stage(folder, settings: MeshSettings | None = None, progress=None,
               manifest: manifest_io.Manifest | None = None) -> StageResult:
     """Mesh `folder`, score the mesh and, when flagged, build the full-quad mesh too.
@@ -253,13 +272,8 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
     t = time.perf_counter()
     scores = score(mesh, manifest)
     timings["score"] = time.perf_counter() - t
-    tau = scores["quality"].get("tau") or 0.0
-    web_violations = scores["webs"].get("violations") or 0
-    sections = scores["web_cross_sections_outside_openings"]
-    sections_off = (sections.get("cross_sections") or 0) - (sections.get("exact") or 0)
-    reasons = [why for why, broken in (("tau", tau < settings.tau_min), ("web_cross_sections", sections_off > 0),
-                                       ("web_divisions", web_violations > 0)) if broken]
-    flagged = bool(reasons)  # the web rule too, whichever engine broke it
+    flag = quality_flag(scores, settings.tau_min)
+    flagged, tau = flag["raised"], flag["tau"]
     fq, fullquad_scores = None, None
     if flagged:
         if progress:
@@ -275,11 +289,7 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
         "counts": {"nodes": int(len(mesh.nodes)), "quads": int(len(mesh.quads)), "trias": int(len(mesh.trias)),
                    "beams": int(len(mesh.beams))},
         "scores": scores,
-        "quality_flag": {"raised": flagged, "reasons": reasons, "tau": tau, "tau_min": settings.tau_min,
-                         **({"web_cross_sections_off_rule": sections_off,
-                             "webs_off_rule": [w["web"] for w in sections.get("webs_off_rule") or []]}
-                            if sections_off else {}),
-                         **({"web_rule_violations": web_violations} if web_violations else {})},
+        "quality_flag": flag,
         "fullquad": fullquad_scores,
         "backend_stats": to_jsonable(result.stats),
         "messages": list(result.messages),
@@ -393,6 +403,6 @@ def _xyz(c) -> str:
 
 __all__ = [
     "BudgetError", "DEFAULT_TAU_MIN", "MESH_FORMATS", "MeshSettings", "MeshingError", "REPORT_NAME",
-    "SettingsError", "StageResult", "opening_band", "output_names", "read_manifest", "run_stage", "score",
+    "SettingsError", "StageResult", "opening_band", "output_names", "quality_flag", "read_manifest", "run_stage", "score",
     "summary_lines", "without_opening_bands", "write_stage",
 ]

@@ -313,7 +313,7 @@ def junction_cuts(lay: WebLayout, contacts, junctions, tolerance: float) -> tupl
     def accept(s: float) -> None:
         if not min_gap <= s <= 1 - min_gap or any(lo <= s <= hi for lo, hi in keep_out):
             return
-        if all(abs(s - x) >= min_gap for x in taken):
+        if all(abs(s - x) >= min_gap - 1e-9 for x in taken):
             taken.append(s)
             out.append(round(float(s), 9))
 
