@@ -172,19 +172,23 @@ def _same_knots(a, b) -> bool:
 
 
 def _with_cuts(layouts: dict[int, WebLayout], corners: dict[int, np.ndarray], tolerance: float) -> dict[int, WebLayout]:
-    meets = junctions(corners, layouts, tolerance)
-    return {i: replace(lay, cuts=junction_cuts(lay, lay.contacts, meets[i], tolerance)) for i, lay in layouts.items()}
+    unaligned, meets = junctions(corners, layouts, tolerance)
+    return {i: replace(lay, cuts=junction_cuts(lay, lay.contacts, unaligned[i], tolerance), meets=tuple(meets[i]))
+            for i, lay in layouts.items()}
 
 
-def junctions(corners: dict[int, np.ndarray], layouts: dict[int, WebLayout], tolerance: float) -> dict[int, list[float]]:
+def junctions(corners: dict[int, np.ndarray], layouts: dict[int, WebLayout],
+              tolerance: float) -> tuple[dict[int, list[float]], dict[int, list[float]]]:
     """Web -> positions s along it where another web meets or crosses it and the two do
     not line up: the other web's outline meets this web's plane along a segment that
     does not span this web's whole height, or the two webs' split lines cross that
-    segment at different points (a single touching point counts when inside the height)."""
+    segment at different points (a single touching point counts when inside the height);
+    and web -> every position where another web meets it."""
     ids = sorted(corners)
     out: dict[int, list[float]] = {i: [] for i in ids}
+    every: dict[int, list[float]] = {i: [] for i in ids}
     if len(ids) < 2:
-        return out
+        return out, every
     index = _WebIndex(corners)
     for pos, j in enumerate(index.ids):
         j = int(j)
@@ -195,7 +199,7 @@ def junctions(corners: dict[int, np.ndarray], layouts: dict[int, WebLayout], tol
         height = min(np.linalg.norm(cj[3] - cj[0]), np.linalg.norm(cj[2] - cj[1]))
         length = min(np.linalg.norm(cj[1] - cj[0]), np.linalg.norm(cj[2] - cj[3]))
         eps_s, eps_t = tolerance / length, tolerance / height
-        found = set()
+        found, met = set(), set()
         for i in index.ids[near]:
             i = int(i)
             points = _plane_contact(corners[i], origin, normal, tolerance)
@@ -212,10 +216,12 @@ def junctions(corners: dict[int, np.ndarray], layouts: dict[int, WebLayout], tol
             clean = full and _same(segment_crossings(a, b, cj, layouts[j], tolerance),
                                    segment_crossings(a, b, corners[i], layouts[i], tolerance),
                                    tolerance / max(np.linalg.norm(b - a), 1e-9))
+            where = {round(float(x), 9) for x in np.clip(st[:, 0], 0.0, 1.0)}
+            met.update(where)
             if not clean:
-                found.update(round(float(x), 9) for x in np.clip(st[:, 0], 0.0, 1.0))
-        out[j] = sorted(found)
-    return out
+                found.update(where)
+        out[j], every[j] = sorted(found), sorted(met)
+    return out, every
 
 
 def _plane_contact(ci: np.ndarray, origin: np.ndarray, normal: np.ndarray, tolerance: float) -> list[np.ndarray]:

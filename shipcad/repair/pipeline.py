@@ -34,7 +34,7 @@ from .duplicates import merge_duplicates, plate_area
 from .short_edges import short_edge_warnings, short_edges
 from .snap import snap
 from .alignment import align
-from .webs import flange_cuts, oriented_corners, web_layout, web_pieces
+from .webs import flange_cuts, oriented_corners, plate_sides, web_layout, web_pieces
 
 
 @dataclass
@@ -176,11 +176,12 @@ def build_pieces(model: Model):
     defaulted = []
     webs = {}
     all_points = np.array([model.points[i].xyz for i in sorted(model.points)], dtype=float)
+    sides = plate_sides(model)
     for ident in sorted(model.plates):
         plate = model.plates[ident]
         if plate.kind == "web":
             corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
-            webs[ident] = (oriented_corners(corners)[0], web_layout(plate, corners, n, model.tolerance, all_points))
+            webs[ident] = (oriented_corners(corners)[0], web_layout(plate, corners, n, model.tolerance, all_points, sides))
     aligned = align(webs, model.tolerance, n)
     for ident in sorted(model.plates):
         plate = model.plates[ident]

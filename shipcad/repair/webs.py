@@ -48,6 +48,8 @@ class WebLayout:
     either side of where other webs meet or cross the web without lining up. Whatever those junctions
     put on the strips (extra vertices, an embedded flange end) then stays inside the
     short cells next to them; every other cell is a clean four-sided strip piece."""
+    meets: tuple[float, ...] = ()
+    """Positions s where other webs meet or cross the web (lined up or not)."""
 
     @property
     def strip_height(self) -> float:
@@ -253,9 +255,10 @@ def _virtual_stiffeners(st: list[np.ndarray], margin: float, min_gap: float) -> 
 
 
 def web_layout(plate: Plate, corners: np.ndarray, n: int, tolerance: float,
-               points: np.ndarray | None = None) -> WebLayout:
+               points: np.ndarray | None = None, segments: np.ndarray | None = None) -> WebLayout:
     """`points`: all model points, so that virtual stiffeners can meet the corners of
-    plates that end on the web's long edges."""
+    plates that end on the web's long edges; `segments` (k, 2, 3): the plates' sides,
+    whose crossings with the long edges are contacts too (`plate_sides`)."""
     from ..geom import local_frame
 
     frame = local_frame(corners)
@@ -264,8 +267,46 @@ def web_layout(plate: Plate, corners: np.ndarray, n: int, tolerance: float,
     features = long_edge_features(c, points, tolerance) if (points is not None and openings) else ()
     lay = layout(c, openings, n, tolerance, plate.id, features)
     if points is not None:
-        lay = replace(lay, contacts=contact_points(c, points, tolerance))
+        contacts = contact_points(c, points, tolerance)
+        if segments is not None:
+            contacts = tuple(sorted(set(contacts) | set(side_crossings(c, segments, tolerance))))
+        lay = replace(lay, contacts=contacts)
     return lay
+
+
+def plate_sides(model) -> np.ndarray:
+    """(k, 2, 3): every side of every plate's corner loop."""
+    out = []
+    for ident in sorted(model.plates):
+        loop = [model.points[p].xyz for p in model.plates[ident].corners]
+        out += [(a, b) for a, b in zip(loop, loop[1:] + loop[:1])]
+    return np.array(out, dtype=float).reshape(-1, 2, 3)
+
+
+def side_crossings(c: np.ndarray, segments: np.ndarray, tolerance: float) -> list[tuple[float, float]]:
+    """(s, t) where plate sides cross the web's long edges (t = 0 or 1) away from its
+    ends: where the fuse will put a vertex on them though no input point is there
+    (an overlapping flange's side, say)."""
+    out = []
+    length = min(np.linalg.norm(c[1] - c[0]), np.linalg.norm(c[2] - c[3]))
+    eps = tolerance / max(length, 1e-9)
+    for t, (a, b) in ((0.0, (c[0], c[1])), (1.0, (c[3], c[2]))):
+        lo, hi = np.minimum(a, b) - tolerance, np.maximum(a, b) + tolerance
+        near = segments[np.all(segments.max(axis=1) >= lo, axis=1) & np.all(segments.min(axis=1) <= hi, axis=1)]
+        d1 = b - a
+        for p, q in near:
+            d2 = q - p
+            cross = np.cross(d1, d2)
+            denominator = float(cross @ cross)
+            if denominator <= 1e-12 * float(d1 @ d1) * float(d2 @ d2):
+                continue  # parallel: along the edge, not across it
+            r = p - a
+            u = float(np.cross(r, d2) @ cross) / denominator
+            v = float(np.cross(r, d1) @ cross) / denominator
+            gap = np.linalg.norm((a + u * d1) - (p + v * d2))
+            if gap <= tolerance and eps < u < 1 - eps and -eps <= v <= 1 + eps:
+                out.append((round(u, 9), t))
+    return out
 
 
 def contact_points(c: np.ndarray, points: np.ndarray, tolerance: float) -> tuple[tuple[float, float], ...]:
@@ -295,8 +336,9 @@ def junction_cuts(lay: WebLayout, contacts, junctions, tolerance: float) -> tupl
 
     `contacts`: (s, t) of points of other structure in the web; those on a long edge get
     a cut through them (the strip there then has single edges on both long sides). Each
-    cluster of `junctions` (s of where other webs meet or cross this one) and of contacts
-    inside the height gets a cut a strip height before and after it. A cut closer than
+    cluster of `junctions` (s of where other webs meet or cross this one), of contacts
+    inside the height and of long-edge contacts too near another cut for their own, gets
+    a cut a strip height before and after it. A cut closer than
     a strip height to an end, another cut or a virtual stiffener, or within reach
     of an opening, is left out.
     """
@@ -310,17 +352,23 @@ def junction_cuts(lay: WebLayout, contacts, junctions, tolerance: float) -> tupl
     taken = [0.0, 1.0] + list(lay.stiffeners)
     out: list[float] = []
 
-    def accept(s: float) -> None:
+    def accept(s: float) -> bool:
+        """Whether the cut at s is kept, or one there already; False when it is too near."""
         if not min_gap <= s <= 1 - min_gap or any(lo <= s <= hi for lo, hi in keep_out):
-            return
+            return True
+        if any(abs(s - x) <= 1e-9 for x in taken):
+            return True
         if all(abs(s - x) >= min_gap - 1e-9 for x in taken):
             taken.append(s)
             out.append(round(float(s), 9))
+            return True
+        return False
 
+    crowded = []  # points on a long edge too near a cut for one of their own
     for s, t in sorted(contacts):
-        if t <= eps_t or t >= 1 - eps_t:
-            accept(s)
-    inner = sorted([s for s, t in contacts if eps_t < t < 1 - eps_t] + list(junctions))
+        if (t <= eps_t or t >= 1 - eps_t) and not accept(s):
+            crowded.append(s)
+    inner = sorted([s for s, t in contacts if eps_t < t < 1 - eps_t] + list(junctions) + crowded)
     clusters: list[list[float]] = []
     for s in inner:
         if clusters and s - clusters[-1][1] <= 2 * margin:
@@ -427,7 +475,10 @@ def flange_cuts(model, layouts: dict[int, WebLayout]) -> list[Piece]:
         web_normal = np.cross(c[1] - c[0], c[3] - c[0])
         web_normal /= np.linalg.norm(web_normal)
         reach = NARROW_PLATE_STRIPS * lay.strip_height
+        near_meet = tol / max(lay.length, 1e-9)
         for s in lay.cuts:
+            if any(abs(s - m) <= near_meet for m in lay.meets):
+                continue  # where another web meets it: that web's own edges run across there
             for t in (0.0, 1.0):
                 p = web_point(c, s, t)
                 near = np.nonzero(np.all(lo - tol <= p, axis=1) & np.all(p <= hi + tol, axis=1))[0]
