@@ -167,3 +167,16 @@ def test_gmsh_qqs_ignores_the_strips_and_raises_the_flag(staged):
     assert any("web cross-sections outside the openings' bands not 4 elements across" in line for line in lines)
     assert any(line.strip().startswith("web 5:") or line.strip().startswith("web 6:") for line in lines)
     assert result.fullquad is not None  # flagged: the full-quad mesh is built too
+
+
+def test_input_order_does_not_change_the_cuts_or_the_bends(tmp_path):
+    from shipcad.api import repair_file
+
+    doc = crossing()
+    flipped = dict(doc, points=doc["points"][::-1], plates=doc["plates"][::-1])
+    out = []
+    for name, d in (("a", doc), ("b", flipped)):
+        (tmp_path / f"{name}.json").write_text(json.dumps(d))
+        repair_file(tmp_path / f"{name}.json", tmp_path / name, force=True)
+        out.append((tmp_path / name / "manifest.json").read_bytes())
+    assert out[0] == out[1]
