@@ -331,6 +331,14 @@ def contact_points(c: np.ndarray, points: np.ndarray, tolerance: float) -> tuple
     return tuple(sorted({(round(float(s), 9), round(float(t), 9)) for s, t in np.clip(st[keep], 0.0, 1.0)}))
 
 
+CUT_MARGIN = 1.5
+"""Cuts beside a junction lie this many strip heights from it, and no cut nearer than
+that to another. Measured on G1, G2, W1 (cross-sections exact; eta_bar, xi): 1.0 gave
+111/132, 110/184, 68/70 but G2's |T| above 1.3 x the paper's Table 1; 2.0 gave 122/132,
+96/184, 66/70 and W1's eta_bar and xi below what they were; 1.5 gave 122/132, 102/184,
+68/70 with no eta_bar, xi or tau lower."""
+
+
 def junction_cuts(lay: WebLayout, contacts, junctions, tolerance: float) -> tuple[float, ...]:
     """Where to cut the web across its height (`WebLayout.cuts`).
 
@@ -338,14 +346,14 @@ def junction_cuts(lay: WebLayout, contacts, junctions, tolerance: float) -> tupl
     a cut through them (the strip there then has single edges on both long sides). Each
     cluster of `junctions` (s of where other webs meet or cross this one), of contacts
     inside the height and of long-edge contacts too near another cut for their own, gets
-    a cut a strip height before and after it. A cut closer than
-    a strip height to an end, another cut or a virtual stiffener, or within reach
+    a cut `CUT_MARGIN` strip heights before and after it. A cut closer than that to an
+    end, another cut or a virtual stiffener, or within reach
     of an opening, is left out.
     """
     length = max(lay.length, 1e-9)
     strip = lay.strip_height
-    margin = strip / length
-    min_gap = strip / length
+    margin = CUT_MARGIN * strip / length
+    min_gap = CUT_MARGIN * strip / length
     eps_t = max(tolerance / max(lay.height, 1e-9), 1e-6)
     keep_out = [(lo - lay.gap * lay.height / length - min_gap, hi + lay.gap * lay.height / length + min_gap)
                 for lo, hi, _, _ in lay.hole_spans]
