@@ -94,15 +94,16 @@ def test_a_web_ending_on_a_deeper_web_is_four_across_everywhere(staged):
     # bottom corner made its strip 1 a free face along its whole length
     assert cs["exact"] == cs["cross_sections"], cs["webs_off_rule"]
     assert not result.flagged
-    # the deep web is cut across its height a strip height (150) either side of the junction
+    # the deep web is cut across its height at the junction and 1.5 strip heights (225)
+    # either side of it, in four pieces each (one per strip)
     cuts = sorted(round(e.midpoint[0]) for e in man.edges
                   if "virtual_stiffener" in e.roles and abs(e.midpoint[1] - 1500) < 1e-6)
-    assert 2050 in cuts and 2350 in cuts and 2200 in cuts
+    assert set(cuts) == {1975, 2200, 2425} and cuts.count(1975) == 4 == cuts.count(2425)
     # triangles on webs only in the cells beside the junction, where its 5 segments
     # (4 strips of the shallow web, then the rest) must become 4
     _, trias = _web_elements(result.mesh, man, 3)
     xs = result.mesh.nodes[trias].mean(axis=1)[:, 0]
-    assert np.all(np.abs(xs - 2200) <= 150 + 1e-6), xs
+    assert np.all(np.abs(xs - 2200) <= 225 + 1e-6), xs
 
 
 def test_crossing_webs_bend_to_meet_and_are_four_across(staged):

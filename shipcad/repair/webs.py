@@ -44,7 +44,7 @@ class WebLayout:
     where other plates, rods and lines meet it. `junction_cuts` places the cuts from them."""
     cuts: tuple[float, ...] = ()
     """Positions s of straight cuts across the whole height (like virtual stiffeners):
-    through every point where other structure meets a long edge, and a strip height
+    through every point where other structure meets a long edge, and `CUT_MARGIN` strip heights
     either side of where other webs meet or cross the web without lining up. Whatever those junctions
     put on the strips (extra vertices, an embedded flange end) then stays inside the
     short cells next to them; every other cell is a clean four-sided strip piece."""
