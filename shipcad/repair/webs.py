@@ -360,21 +360,21 @@ def junction_cuts(lay: WebLayout, contacts, junctions, tolerance: float) -> tupl
     taken = [0.0, 1.0] + list(lay.stiffeners)
     out: list[float] = []
 
-    def accept(s: float) -> bool:
+    def accept(s: float, end_gap: float = min_gap) -> bool:
         """Whether the cut at s is kept, or one there already; False when it is too near."""
-        if not min_gap <= s <= 1 - min_gap or any(lo <= s <= hi for lo, hi in keep_out):
+        if not end_gap <= s <= 1 - end_gap or any(lo <= s <= hi for lo, hi in keep_out):
             return True
         if any(abs(s - x) <= 1e-9 for x in taken):
             return True
-        if all(abs(s - x) >= min_gap - 1e-9 for x in taken):
+        if all(abs(s - x) >= min_gap - 1e-9 for x in taken[2:]) and min(s, 1 - s) >= end_gap - 1e-9:
             taken.append(s)
             out.append(round(float(s), 9))
             return True
         return False
 
     crowded = []  # points on a long edge too near a cut for one of their own
-    for s, t in sorted(contacts):
-        if (t <= eps_t or t >= 1 - eps_t) and not accept(s):
+    for s, t in sorted(contacts):  # a point on a long edge near an end: the end cell may be short
+        if (t <= eps_t or t >= 1 - eps_t) and not accept(s, 0.5 * strip / length):
             crowded.append(s)
     inner = sorted([s for s, t in contacts if eps_t < t < 1 - eps_t] + list(junctions) + crowded)
     clusters: list[list[float]] = []
