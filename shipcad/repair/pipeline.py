@@ -34,7 +34,7 @@ from .duplicates import merge_duplicates, plate_area
 from .short_edges import SHARP_DEG, sharp_corner_warnings, sharp_corners, short_edge_warnings, short_edges
 from .snap import edge_crossings, overshoot_reach, sharp_corner_vertices, snap, trim_overshoots
 from .alignment import align
-from .webs import oriented_corners, web_layout, web_pieces
+from .webs import flange_cuts, oriented_corners, plate_sides, web_layout, web_pieces
 
 
 @dataclass
@@ -198,11 +198,12 @@ def build_pieces(model: Model, edge_vertices: dict | None = None):
     defaulted = []
     webs = {}
     all_points = np.array([model.points[i].xyz for i in sorted(model.points)], dtype=float)
+    sides = plate_sides(model)
     for ident in sorted(model.plates):
         plate = model.plates[ident]
         if plate.kind == "web":
             corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
-            webs[ident] = (oriented_corners(corners)[0], web_layout(plate, corners, n, model.tolerance, all_points))
+            webs[ident] = (oriented_corners(corners)[0], web_layout(plate, corners, n, model.tolerance, all_points, sides))
     aligned = align(webs, model.tolerance, n)
     for ident in sorted(model.plates):
         plate = model.plates[ident]
@@ -220,6 +221,7 @@ def build_pieces(model: Model, edge_vertices: dict | None = None):
                 pieces += plate_pieces(model, plate, thickness, (edge_vertices or {}).get(ident, ()))
         except GeometryError as exc:
             raise GeometryError(f"plate {ident}: {exc}") from None
+    pieces += flange_cuts(model, aligned)
     if defaulted:
         notes.append(f"{len(defaulted)} plate(s) carry no thickness and take the default {DEFAULT_THICKNESS:g} mm")
     for ident in sorted(model.rods):
