@@ -61,6 +61,27 @@ def generate_1d(opts: dict[str, Any], settings: GmshSettings, h: float) -> dict:
     return {"time_1d": time.perf_counter() - t0}
 
 
+def curve_counts(ents) -> dict[int, int]:
+    """Manifest edge -> the number of segments gmsh put on it."""
+    import gmsh
+
+    counts = {}
+    for edge, tag in ents.edge_tag.items():
+        _, etags, _ = gmsh.model.mesh.getElements(1, tag)
+        counts[edge] = int(sum(len(t) for t in etags))
+    return counts
+
+
+def remesh_curves(bumped: dict[int, int], ents, settings: GmshSettings, opts: dict[str, Any]) -> None:
+    """The curves' mesh again, with `bumped` (manifest edge -> segments) fixed."""
+    import gmsh
+
+    gmsh.model.mesh.clear()
+    for edge in sorted(bumped):
+        gmsh.model.mesh.setTransfiniteCurve(ents.edge_tag[edge], bumped[edge] + 1)
+    _generate_1d(settings, opts)
+
+
 def generate_visible_2d(opts: dict[str, Any], settings: GmshSettings, fallback: bool) -> str | None:
     """Mesh the visible faces (in a group's child process, the curves meshed); with
     `fallback`, with the fallback options. Returns the fallback's note or None."""

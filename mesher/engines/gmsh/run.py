@@ -17,11 +17,12 @@ import time
 
 from ...manifest import Manifest
 from ...plan import make_plan
+from ...plan.parity import even_boundaries, odd_faces
 from ..base import MeshOptions, MeshResult, engine_settings
 from .apply import apply_plan
 from ...build import build_mesh
 from .extract import extract, extract_groups, face_normals, read_mesh, sicn_stats
-from .generate import generate, generate_1d, generate_visible_2d, groups_allowed
+from .generate import curve_counts, generate, generate_1d, generate_visible_2d, groups_allowed, remesh_curves
 from .groups import can_fork, default_jobs, face_groups, in_child, mesh_in_groups
 from .match import match_entities, read_topology
 from .session import Session, import_brep, one_line
@@ -69,6 +70,16 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             progress("mesh 1D", 0.2)
         if in_groups:
             stats.update(generate_1d(opts, settings, plan.size))
+            t0 = time.perf_counter()
+            counts = curve_counts(ents)
+            unstructured = [f for f, kind in plan.algorithm.items() if kind != "structured"]
+            bumped = even_boundaries(topology, counts, unstructured, set(plan.divisions),
+                                     {e.index: e.length for e in manifest.edges})
+            if bumped:
+                remesh_curves(bumped, ents, settings, opts)
+            stats["faces_odd_boundary"] = len(odd_faces(topology, counts, unstructured))
+            stats["edges_given_a_segment_for_even_faces"] = len(bumped)
+            stats["time_1d"] += time.perf_counter() - t0
             if progress:
                 progress("mesh 2D", 0.4)
             t0 = time.perf_counter()
