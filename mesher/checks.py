@@ -13,8 +13,6 @@ The mesh stage (`mesher.stage`), the bench and the tests all call these.
 """
 from __future__ import annotations
 
-from collections import Counter
-
 import numpy as np
 
 from .manifest import Manifest
@@ -113,117 +111,46 @@ def response_points(mesh: ShellMesh, manifest: Manifest, tolerance: float = POIN
 
 
 # ----------------------------------------------------------------- web cross-sections
-def _web_axes(mesh: ShellMesh, faces, nodes: np.ndarray):
-    """The web's plane (origin, normal) and its in-plane length and height directions:
-    height from the centroid of its first strip towards that of its last."""
-    centre = nodes.mean(axis=0)
-    _, _, vt = np.linalg.svd(nodes - centre, full_matrices=False)
-    normal = vt[2]
-    first = [f for f in faces if f.web.strip == 1]
-    last = [f for f in faces if f.web.strip == f.web.of]
-    if not first or not last or first[0].web.of < 2:
-        return None
-    height = np.mean([f.centroid for f in last], axis=0) - np.mean([f.centroid for f in first], axis=0)
-    height -= np.dot(height, normal) * normal
-    if np.linalg.norm(height) == 0:
-        return None
-    height /= np.linalg.norm(height)
-    length = np.cross(normal, height)
-    return centre, length, height
-
-
-def _crossings(p: np.ndarray, u: np.ndarray, at: float, height_axis: np.ndarray):
-    """For elements (E, k, 3) with node coordinates `u` along the web (E, k): the
-    elements the line u = at crosses (strictly inside their u-range), with the interval
-    of the height coordinate the line covers in each."""
-    lo, hi = u.min(axis=1), u.max(axis=1)
-    hit = np.nonzero((lo < at) & (hi > at))[0]
-    intervals = []
-    k = p.shape[1]
-    for e in hit:
-        vs = []
-        for i in range(k):
-            a, b = i, (i + 1) % k
-            ua, ub = u[e, a], u[e, b]
-            if (ua - at) * (ub - at) < 0:
-                t = (at - ua) / (ub - ua)
-                q = p[e, a] + t * (p[e, b] - p[e, a])
-                vs.append(float(np.dot(q, height_axis)))
-            elif ua == at:
-                vs.append(float(np.dot(p[e, a], height_axis)))
-        if len(vs) >= 2:
-            intervals.append((min(vs), max(vs)))
-    return intervals
-
-
 def web_cross_sections(mesh: ShellMesh, manifest: Manifest, per_web: int = CROSS_SECTIONS_PER_WEB) -> dict:
     """Elements across each web along lines across its height, at `per_web` evenly
     spaced positions along it (a line through an opening, where the elements it
-    crosses leave a gap, is left out)."""
+    crosses leave a gap, is left out). A web is the elements of its strip faces; its
+    length and height directions come from those elements (`metrics.webs.web_axes`),
+    and the counting is `metrics.webs.cross_section_counts`: what `shipcad score`
+    counts on a mesh alone."""
+    from metrics.webs import cross_section_counts, summarize_counts, web_axes
+
     rule = int(manifest.sizes.elements_across_web or 4)
     webs: dict[int, list] = {}
     for f in manifest.faces:
         if f.role == "web_strip" and f.web is not None:
             webs.setdefault(f.web.web, []).append(f)
-    counts: Counter = Counter()
-    webs_exact, off_rule = 0, []
-    checked_webs = 0
+    quads_of, trias_of = _elements_by_web(mesh, webs)
+    per_web_counts = {}
     for web_id in sorted(webs):
-        faces = webs[web_id]
-        els = [e for f in faces for e in _face_elements(mesh, f.index)]
-        quads = [e for e in els if e.shape[1] == 4]
-        trias = [e for e in els if e.shape[1] == 3]
-        if not els:
-            continue
-        node_ids = np.unique(np.concatenate([e.ravel() for e in els]))
-        axes = _web_axes(mesh, faces, mesh.nodes[node_ids])
-        if axes is None:
-            continue
-        centre, length_axis, height_axis = axes
-        groups = [np.concatenate(g) for g in (quads, trias) if g]
-        span = np.dot(mesh.nodes[node_ids] - centre, length_axis)
-        u0, u1 = float(span.min()), float(span.max())
-        if u1 - u0 <= 0:
-            continue
-        checked_webs += 1
-        local = []
-        for conn in groups:
-            p = mesh.nodes[conn] - centre
-            local.append((p, np.einsum("ekj,j->ek", p, length_axis)))
-        web_counts = []
-        for k in range(1, per_web + 1):
-            at = u0 + (u1 - u0) * k / (per_web + 1) + 1e-7 * (u1 - u0)  # off the node lines of a regular mesh
-            intervals = []
-            for p, u in local:
-                intervals += _crossings(p, u, at, height_axis)
-            if not intervals:
-                continue
-            intervals.sort()
-            gap = max(1e-3, 1e-6 * (u1 - u0))
-            reach = intervals[0][1]
-            through_opening = False
-            for a, b in intervals[1:]:
-                if a > reach + gap:
-                    through_opening = True
-                    break
-                reach = max(reach, b)
-            if through_opening:
-                continue
-            web_counts.append(len(intervals))
-        counts.update(web_counts)
-        if web_counts and all(c == rule for c in web_counts):
-            webs_exact += 1
-        elif web_counts:
-            off_rule.append({"web": web_id, "counts": web_counts})
-    total = sum(counts.values())
-    return {
-        "rule": rule,
-        "webs": checked_webs,
-        "webs_exact_everywhere": webs_exact,
-        "cross_sections": total,
-        "exact": counts.get(rule, 0),
-        "share_exact": (counts.get(rule, 0) / total) if total else None,
-        "histogram": {str(c): n for c, n in sorted(counts.items())},
-        "max_across": max(counts) if counts else None,
-        "webs_off_rule": off_rule[:20],
-    }
+        blocks = [b for b in (mesh.quads[quads_of[web_id]], mesh.trias[trias_of[web_id]]) if len(b)]
+        axes = web_axes(mesh.nodes, blocks)
+        if axes is not None:
+            per_web_counts[web_id] = cross_section_counts(mesh.nodes, blocks, *axes, per_web=per_web)
+    return summarize_counts(per_web_counts, rule)
+
+
+def _elements_by_web(mesh: ShellMesh, webs: dict) -> tuple[dict, dict]:
+    """{web: quad indices}, {web: tria indices} of the elements on the web's strip faces."""
+    from metrics.webs import group_elements
+
+    n_faces = max([f.index for faces in webs.values() for f in faces] + [0]) + 1
+    none = min(list(webs) + [0]) - 1  # a label that is no web
+    web_of_face = np.full(n_faces, none, dtype=np.int64)
+    for web_id, faces in webs.items():
+        web_of_face[[f.index for f in faces]] = web_id
+    out = []
+    for face_of, n in ((mesh.quad_face, len(mesh.quads)), (mesh.tria_face, len(mesh.trias))):
+        if face_of is None or not len(face_of):
+            labels = np.full(n, none, dtype=np.int64)
+        else:
+            face_of = np.asarray(face_of, dtype=np.int64)
+            inside = (face_of >= 0) & (face_of < n_faces)
+            labels = np.where(inside, web_of_face[np.clip(face_of, 0, n_faces - 1)], none)
+        out.append(group_elements(labels, webs))
+    return out[0], out[1]

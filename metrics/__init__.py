@@ -13,9 +13,12 @@ from .quality import (
     worst_elements,
 )
 from .score import MeshReadError, format_summary, score_file, score_mesh, to_jsonable
+from .web_groups import WebSelection
+from .webs import web_cross_sections
 
 __all__ = [
     "MeshReadError",
+    "WebSelection",
     "aspect_ratio",
     "check_conformity",
     "format_summary",
@@ -29,5 +32,6 @@ __all__ = [
     "to_jsonable",
     "tria_angles",
     "warping",
+    "web_cross_sections",
     "worst_elements",
 ]

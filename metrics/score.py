@@ -15,8 +15,10 @@ from .conformity import check_conformity
 from .measures import PAPER
 from .quality import quality_summary
 from .vtu_guard import MAX_INFLATED_BYTES, VtuBombError, check_vtu_inflation
+from .web_groups import BlockGroups, WebSelection, web_numbers
+from .webs import web_cross_sections
 
-__all__ = ["MeshReadError", "score_mesh", "score_file", "format_summary", "to_jsonable"]
+__all__ = ["MeshReadError", "WebSelection", "score_mesh", "score_file", "format_summary", "to_jsonable"]
 
 # meshio cell type -> (kind, number of corner nodes kept)
 _SHELL_QUAD = {"quad": 4, "quad8": 4, "quad9": 4}
@@ -80,7 +82,7 @@ def _marker_lines(mesh: meshio.Mesh) -> list:
     return masks
 
 
-def score_mesh(mesh: meshio.Mesh, group_key: str | None = None) -> dict:
+def score_mesh(mesh: meshio.Mesh, group_key: str | None = None, webs: WebSelection | None = None) -> dict:
     """Score a meshio mesh.
 
     Shell cells: ``quad``/``quad8``/``quad9`` (corner nodes kept) and
@@ -96,6 +98,9 @@ def score_mesh(mesh: meshio.Mesh, group_key: str | None = None) -> dict:
     Returns a dict:
 
     * ``quality``: :func:`metrics.quality.quality_summary`
+    * ``web_cross_sections``: :func:`metrics.webs.web_cross_sections` on the webs
+      `webs` names (:mod:`metrics.web_groups`), with ``source``: where the web
+      information came from
     * ``conformity``: :func:`metrics.conformity.check_conformity`
     * ``groups``: ``{label: quality summary}`` or None; ``group_key`` used
     * ``n_nodes``, ``n_beams``, ``n_marker_edges``, ``cell_counts`` ({meshio
@@ -108,7 +113,7 @@ def score_mesh(mesh: meshio.Mesh, group_key: str | None = None) -> dict:
     # degenerate elements (zero-length edges, overflowing coordinates) give NaN or
     # inf metrics, which the summary handles; numpy need not print warnings about them
     with np.errstate(all="ignore"):
-        return _score_points(mesh, points, group_key)
+        return _score_points(mesh, points, group_key, webs)
 
 
 def _check_finite(points: np.ndarray) -> None:
@@ -122,7 +127,8 @@ def _check_finite(points: np.ndarray) -> None:
         )
 
 
-def _score_points(mesh: meshio.Mesh, points: np.ndarray, group_key: str | None) -> dict:
+def _score_points(mesh: meshio.Mesh, points: np.ndarray, group_key: str | None,
+                  webs: WebSelection | None) -> dict:
     warnings: list[str] = []
 
     if group_key is not None:
@@ -136,6 +142,8 @@ def _score_points(mesh: meshio.Mesh, points: np.ndarray, group_key: str | None) 
 
     quads, trias, beams = [], [], []
     qgrp, tgrp = [], []
+    qnum, tnum = [], []  # group numbers, for the webs
+    block_groups = BlockGroups(mesh, group_key)
     other_used = []
     cell_counts: dict[str, int] = {}
     reduced: dict[str, int] = {}
@@ -154,6 +162,8 @@ def _score_points(mesh: meshio.Mesh, points: np.ndarray, group_key: str | None) 
                 reduced[ctype] = reduced.get(ctype, 0) + n
                 other_used.append(data.reshape(n, -1)[:, k:].ravel())
             (quads if k == 4 else trias).append(corners)
+            numbers = block_groups.of(i, n)
+            (qnum if k == 4 else tnum).append(numbers if numbers is not None else np.full(n, -1, np.int64))
             if key is not None:
                 (qgrp if k == 4 else tgrp).append(_block_labels(mesh, key, i, n))
         elif ctype in _BEAM:
@@ -182,6 +192,15 @@ def _score_points(mesh: meshio.Mesh, points: np.ndarray, group_key: str | None) 
     quality = _rounded(quality_summary(points, q, t))
     conformity = check_conformity(points, q, t, beams=b if len(b) else None, other_used=ou)
 
+    lookup, web_names, source, web_warnings = web_numbers(block_groups.table, webs)
+    warnings += web_warnings
+    def numbers(parts):
+        return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+
+    cross_sections = web_cross_sections(points, q, t, lookup[numbers(qnum)], lookup[numbers(tnum)],
+                                        names=web_names, rule=(webs or WebSelection()).rule)
+    cross_sections["source"] = source
+
     groups = None
     if key is not None:
         qg = np.concatenate(qgrp) if qgrp else np.zeros(0)
@@ -197,6 +216,7 @@ def _score_points(mesh: meshio.Mesh, points: np.ndarray, group_key: str | None) 
         "ignored_cells": ignored,
         "quality": quality,
         "conformity": conformity,
+        "web_cross_sections": cross_sections,
         "group_key": key,
         "groups": groups,
         "warnings": warnings,
@@ -220,7 +240,8 @@ def _read_quietly(path_s: str) -> meshio.Mesh:
         raise MeshReadError(_one_line(f"cannot read mesh file {path_s}: {detail}")) from None
 
 
-def score_file(path, group_key: str | None = None, max_inflated_bytes: int = MAX_INFLATED_BYTES) -> dict:
+def score_file(path, group_key: str | None = None, max_inflated_bytes: int = MAX_INFLATED_BYTES,
+               webs: WebSelection | None = None) -> dict:
     """Read ``path`` with meshio and :func:`score_mesh` it (adds ``file``).
 
     A compressed VTU whose data would inflate to more than ``max_inflated_bytes``
@@ -248,7 +269,7 @@ def score_file(path, group_key: str | None = None, max_inflated_bytes: int = MAX
                       f"cell types: {', '.join(types)}")
         )
     try:
-        result = score_mesh(mesh, group_key=group_key)
+        result = score_mesh(mesh, group_key=group_key, webs=webs)
     except (ValueError, IndexError) as exc:
         raise MeshReadError(
             _one_line(f"invalid mesh in file {path_s}: {exc}")

@@ -1,0 +1,221 @@
+"""What a class surveyor counts on a web: the elements a line across the web's height
+crosses, at evenly spaced positions along the web (positions through an opening left
+out), from the mesh alone.
+
+A web is a set of shell elements. Its plane is the best fit of its nodes (PCA); its
+length direction is that of its longest straight boundary: boundary edges of the web
+are grouped by direction (parallel edges together, so a tapered web's two parallel
+sides count as one), and the direction with the most boundary length wins. The height
+direction is across it, in the plane. For a rectangular web that is the long side; for
+a trapezoid bracket, its parallel sides.
+
+`cross_section_counts` is the counting rule itself; `mesher.checks` calls it too, with
+the axes it takes from the manifest's strips, so the product and `shipcad score` count
+alike.
+"""
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+
+CROSS_SECTIONS_PER_WEB = 9
+DEFAULT_ELEMENTS_ACROSS = 4
+
+PARALLEL_TOLERANCE_RAD = 1e-3
+"""Boundary edges whose directions differ by less than this are one side's direction
+(mesh edges on one straight BREP edge agree to round-off)."""
+
+POSITION_OFFSET = 1e-7
+"""Each position is moved this share of the web's length, off the node lines of a
+regular mesh."""
+
+
+def cross_section_counts(points: np.ndarray, blocks, centre, length_axis, height_axis,
+                         per_web: int = CROSS_SECTIONS_PER_WEB) -> list[int]:
+    """Elements crossed by the line across the height at each of `per_web` evenly spaced
+    positions along the length axis; a position whose crossed elements leave a gap in
+    the height (an opening) is left out. `blocks`: connectivity arrays (E, k) of the
+    web's elements (quads, trias)."""
+    blocks = [np.asarray(b, dtype=np.int64) for b in blocks if len(b)]
+    if not blocks:
+        return []
+    centre = np.asarray(centre, dtype=float)
+    local = []
+    for conn in blocks:
+        p = points[conn] - centre
+        local.append((np.einsum("ekj,j->ek", p, length_axis), np.einsum("ekj,j->ek", p, height_axis)))
+    u0 = min(float(u.min()) for u, _ in local)
+    u1 = max(float(u.max()) for u, _ in local)
+    if u1 - u0 <= 0:
+        return []
+    at = u0 + (u1 - u0) * np.arange(1, per_web + 1) / (per_web + 1) + POSITION_OFFSET * (u1 - u0)
+    positions, lows, highs = [], [], []
+    for u, v in local:
+        pos, lo, hi = _crossed_intervals(u, v, at)
+        positions.append(pos)
+        lows.append(lo)
+        highs.append(hi)
+    pos, lo, hi = np.concatenate(positions), np.concatenate(lows), np.concatenate(highs)
+    gap = max(1e-3, 1e-6 * (u1 - u0))
+    order = np.lexsort((hi, lo, pos))
+    pos, lo, hi = pos[order], lo[order], hi[order]
+    counts = []
+    starts = np.searchsorted(pos, np.arange(per_web + 1))
+    for k in range(per_web):
+        a, b = lo[starts[k]:starts[k + 1]], hi[starts[k]:starts[k + 1]]
+        if not len(a):
+            continue
+        reach = np.maximum.accumulate(b)
+        if np.any(a[1:] > reach[:-1] + gap):
+            continue  # through an opening
+        counts.append(int(len(a)))
+    return counts
+
+
+def _crossed_intervals(u: np.ndarray, v: np.ndarray, at: np.ndarray):
+    """For elements with node coordinates u (along) and v (across the height), (E, k),
+    and positions `at`: per element a position strictly inside its u-range crosses,
+    the position's index and the height interval the line covers in the element
+    (where its edges cross the line, or a node lies on it)."""
+    lo_u, hi_u = u.min(axis=1), u.max(axis=1)
+    elem, p = np.nonzero((lo_u[:, None] < at) & (hi_u[:, None] > at))
+    if not len(elem):
+        return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
+    x = at[p][:, None]
+    ua, va = u[elem], v[elem]
+    ub, vb = np.roll(ua, -1, axis=1), np.roll(va, -1, axis=1)
+    strict = (ua - x) * (ub - x) < 0
+    on_node = ua == x
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (x - ua) / (ub - ua)
+    value = np.where(strict, va + t * (vb - va), va)
+    taken = strict | on_node
+    keep = taken.sum(axis=1) >= 2
+    lo = np.where(taken, value, np.inf).min(axis=1)
+    hi = np.where(taken, value, -np.inf).max(axis=1)
+    return p[keep], lo[keep], hi[keep]
+
+
+def web_axes(points: np.ndarray, blocks):
+    """(centre, length axis, height axis) of a web from its elements alone, or None
+    when they span no plane. The sign of the length axis is fixed (its largest
+    component positive) so that element and node order do not change it."""
+    blocks = [np.asarray(b, dtype=np.int64) for b in blocks if len(b)]
+    if not blocks:
+        return None
+    nodes = points[np.unique(np.concatenate([b.ravel() for b in blocks]))]
+    centre = nodes.mean(axis=0)
+    _, s, vt = np.linalg.svd(nodes - centre, full_matrices=False)
+    if len(s) < 2 or s[1] <= 1e-12 * max(s[0], 1e-300):
+        return None
+    normal = np.cross(vt[0], vt[1])
+    normal /= np.linalg.norm(normal)
+    length = _longest_side_direction(points, blocks, vt[0], np.cross(normal, vt[0]))
+    length = length - np.dot(length, normal) * normal
+    length /= np.linalg.norm(length)
+    if length[np.argmax(np.abs(length))] < 0:
+        length = -length
+    height = np.cross(normal, length)
+    return centre, length, height
+
+
+def _boundary_edges(blocks) -> np.ndarray:
+    """Edges (sorted node pairs) used by exactly one of the elements."""
+    pairs = np.concatenate([np.stack([b, np.roll(b, -1, axis=1)], axis=2).reshape(-1, 2) for b in blocks])
+    pairs = np.sort(pairs, axis=1)
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    uniq, counts = np.unique(pairs, axis=0, return_counts=True)
+    return uniq[counts == 1]
+
+
+def _longest_side_direction(points, blocks, e1, e2) -> np.ndarray:
+    """The in-plane direction (e1, e2 span the plane) carrying the most boundary length,
+    boundary edges within PARALLEL_TOLERANCE_RAD of each other taken together."""
+    edges = _boundary_edges(blocks)
+    if not len(edges):
+        return e1
+    d = points[edges[:, 1]] - points[edges[:, 0]]
+    weight = np.linalg.norm(d, axis=1)
+    angle = np.mod(np.arctan2(d @ e2, d @ e1), np.pi)  # a direction, not a sense: [0, pi)
+    order = np.argsort(angle, kind="stable")
+    angle, weight = angle[order], weight[order]
+    starts = np.concatenate([[0], np.nonzero(np.diff(angle) > PARALLEL_TOLERANCE_RAD)[0] + 1])
+    cluster = np.cumsum(np.isin(np.arange(len(angle)), starts)) - 1
+    n = len(starts)
+    if n > 1 and angle[0] + np.pi - angle[-1] <= PARALLEL_TOLERANCE_RAD:
+        cluster[cluster == n - 1] = 0  # 179.99 deg is 0 deg
+    totals = np.bincount(cluster, weights=weight)
+    # near-ties (a square web) go to the smallest angle, whatever the element order
+    best = int(np.nonzero(totals >= totals.max() * (1 - 1e-9))[0][0])
+    members = cluster == best
+    a = angle[members]
+    a = np.where(a - a[0] > np.pi / 2, a - np.pi, a)  # unwrap around 0 / pi
+    mean = float(np.average(a, weights=weight[members]))
+    return np.cos(mean) * e1 + np.sin(mean) * e2
+
+
+def summarize_counts(per_web_counts: dict, rule: int, checked_webs: int | None = None) -> dict:
+    """The cross-section summary (the product's `scores.web_cross_sections` keys) of
+    `{web: [count per position]}` for the webs checked, in web order."""
+    counts: Counter = Counter()
+    exact_everywhere, off_rule = 0, []
+    for web, web_counts in per_web_counts.items():
+        counts.update(web_counts)
+        if web_counts and all(c == rule for c in web_counts):
+            exact_everywhere += 1
+        elif web_counts:
+            off_rule.append({"web": web, "counts": list(web_counts)})
+    total = sum(counts.values())
+    return {
+        "rule": rule,
+        "webs": len(per_web_counts) if checked_webs is None else checked_webs,
+        "webs_exact_everywhere": exact_everywhere,
+        "cross_sections": total,
+        "exact": counts.get(rule, 0),
+        "share_exact": (counts.get(rule, 0) / total) if total else None,
+        "histogram": {str(c): n for c, n in sorted(counts.items())},
+        "max_across": max(counts) if counts else None,
+        "webs_off_rule": off_rule[:20],
+    }
+
+
+def group_elements(labels: np.ndarray, wanted) -> dict:
+    """{label: element indices (ascending)} for each label in `wanted`, in one sort."""
+    labels = np.asarray(labels)
+    wanted = sorted(set(wanted))
+    if not len(labels) or not wanted:
+        return {w: np.zeros(0, np.int64) for w in wanted}
+    order = np.argsort(labels, kind="stable")
+    ordered = labels[order]
+    lo = np.searchsorted(ordered, wanted, side="left")
+    hi = np.searchsorted(ordered, wanted, side="right")
+    return {w: order[a:b] for w, a, b in zip(wanted, lo, hi)}
+
+
+def web_cross_sections(points, quads, trias, quad_web, tria_web, names=None,
+                       rule: int = DEFAULT_ELEMENTS_ACROSS, per_web: int = CROSS_SECTIONS_PER_WEB) -> dict:
+    """Elements across each web, from the mesh alone. `quad_web` (Q,) / `tria_web` (T,):
+    each element's web number (-1: on no web); `names[number]` is how a web is named
+    in the result (default: its number). Returns `summarize_counts`' figures plus
+    `per_web` ({web: counts per position}) and `not_checked` (webs spanning no plane)."""
+    points = np.asarray(points, dtype=float)
+    quads = np.asarray(quads, dtype=np.int64).reshape(-1, 4)
+    trias = np.asarray(trias, dtype=np.int64).reshape(-1, 3)
+    quad_web = np.asarray(quad_web, dtype=np.int64).reshape(-1)
+    tria_web = np.asarray(tria_web, dtype=np.int64).reshape(-1)
+    numbers = set(np.unique(np.concatenate([quad_web, tria_web])).tolist()) - {-1}
+    q_of, t_of = group_elements(quad_web, numbers), group_elements(tria_web, numbers)
+    found, not_checked = {}, []
+    for web in sorted(numbers):
+        name = names[web] if names is not None else web
+        blocks = [b for b in (quads[q_of[web]], trias[t_of[web]]) if len(b)]
+        axes = web_axes(points, blocks)
+        if axes is None:
+            not_checked.append(name)
+            continue
+        found[name] = cross_section_counts(points, blocks, *axes, per_web=per_web)
+    summary = summarize_counts(found, rule)
+    summary["per_web"] = found
+    summary["not_checked"] = not_checked
+    return summary
