@@ -327,10 +327,37 @@ def format_summary(score: dict) -> str:
          f"{_fmt(q.get('min_angle_deg'))} .. {_fmt(q.get('max_angle_deg'))}"),
         ("max warp (deg)", _fmt(q.get("max_warp_deg"))),
     ]
+    rows += _web_rows(score.get("web_cross_sections"))
     if score.get("groups"):
         rows.append(("groups", f"{len(score['groups'])} ({score.get('group_key')})"))
     width = max(len(r[0]) for r in rows)
     return "\n".join(f"{name:<{width}}  {val}" for name, val in rows)
+
+
+WEBS_LISTED = 10
+"""Webs off the rule listed one per line in the summary (all are in --json)."""
+
+
+def _web_rows(cs: dict | None) -> list[tuple[str, str]]:
+    if not cs:
+        return []
+    rule = cs["rule"]
+    rows = [("webs from", cs.get("source", "-"))]
+    if not cs["webs"]:
+        return rows
+    rows.append((f"webs {rule} across everywhere", f"{cs['webs_exact_everywhere']} of {cs['webs']}"))
+    if cs["cross_sections"]:
+        histogram = ", ".join(f"{n} x {c}" for c, n in cs["histogram"].items())
+        rows.append((f"web cross-sections {rule} across",
+                     f"{cs['exact']} of {cs['cross_sections']} ({100 * cs['share_exact']:.0f} %), "
+                     f"most across {cs['max_across']} (counts: {histogram})"))
+    off = [(web, counts) for web, counts in (cs.get("per_web") or {}).items()
+           if counts and any(c != rule for c in counts)]
+    for web, counts in off[:WEBS_LISTED]:
+        rows.append((f"  web {web}", " ".join(str(c) for c in counts)))
+    if len(off) > WEBS_LISTED:
+        rows.append(("  ...", f"{len(off) - WEBS_LISTED} more webs off the rule (--json lists all)"))
+    return rows
 
 
 def to_jsonable(obj):

@@ -135,7 +135,7 @@ def web_numbers(table: GroupTable, selection: WebSelection | None):
     selection = selection or WebSelection()
     names = table.names
     warnings: list[str] = []
-    if selection.groups:
+    if selection.groups is not None:
         web_of_group = [selection.groups.get(name) for name in names]
         source = selection.source or "the given groups"
         missing = sorted({str(w) for w in selection.groups.values()} - {str(w) for w in web_of_group if w is not None})
