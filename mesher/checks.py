@@ -26,8 +26,19 @@ CROSS_SECTIONS_PER_WEB = 9
 
 
 def _edge_pairs(mesh: ShellMesh) -> np.ndarray:
+    """The mesh's distinct shell edges, each (smaller node, larger node), in order."""
     cells = [mesh.quads[:, [i, (i + 1) % 4]] for i in range(4)] + [mesh.trias[:, [i, (i + 1) % 3]] for i in range(3)]
-    return np.unique(np.sort(np.concatenate(cells), axis=1), axis=0)
+    pairs = np.sort(np.concatenate(cells), axis=1)
+    n = max(len(mesh.nodes), 1)
+    keys = np.unique(pairs[:, 0] * n + pairs[:, 1])
+    return np.column_stack([keys // n, keys % n])
+
+
+MATCH_CELL = 1.0
+"""mm: mesh edges are bucketed by midpoint in cells this size; a BREP edge's matches are
+looked for in the 27 cells around its midpoint."""
+
+_NEIGHBOURS = np.array([(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)], dtype=np.int64)
 
 
 def divisions(mesh: ShellMesh, manifest: Manifest) -> dict:
@@ -38,55 +49,80 @@ def divisions(mesh: ShellMesh, manifest: Manifest) -> dict:
         return {"checked_edges": 0, "violations": 0, "violating_edges": []}
     pairs = _edge_pairs(mesh)
     p0, p1 = mesh.nodes[pairs[:, 0]], mesh.nodes[pairs[:, 1]]
-    mids = (p0 + p1) / 2
-    lengths = np.linalg.norm(p1 - p0, axis=1)
-    cell = 1.0  # mm: mesh edges bucketed by midpoint; a match is looked for in the 27 cells around
-    buckets: dict[tuple, list[int]] = {}
-    for k, key in enumerate(map(tuple, np.floor(mids / cell).astype(np.int64))):
-        buckets.setdefault(key, []).append(k)
-    offsets = [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)]
-    violations = []
-    for e in fixed:
-        mid = np.array(e.midpoint)
-        base = np.floor(mid / cell).astype(np.int64)
-        count = 0
-        for off in offsets:
-            for k in buckets.get((base[0] + off[0], base[1] + off[1], base[2] + off[2]), ()):
-                if abs(lengths[k] - e.length) <= max(1e-3, 1e-4 * e.length) and \
-                        np.linalg.norm(mids[k] - mid) <= 1e-3 * e.length + 1e-6:
-                    count += 1
-        if count != e.divisions:
-            violations.append(e.index)
+    found = _matching_edges((p0 + p1) / 2, np.linalg.norm(p1 - p0, axis=1),
+                            np.array([e.midpoint for e in fixed], dtype=float),
+                            np.array([e.length for e in fixed], dtype=float))
+    violations = [e.index for e, n in zip(fixed, found.tolist()) if n != e.divisions]
     return {"checked_edges": len(fixed), "violations": len(violations), "violating_edges": violations[:20]}
 
 
-def _face_elements(mesh: ShellMesh, face: int) -> list[np.ndarray]:
-    els = []
-    if mesh.quad_face is not None:
-        els.append(mesh.quads[mesh.quad_face == face])
-    if mesh.tria_face is not None:
-        els.append(mesh.trias[mesh.tria_face == face])
-    return [e for e in els if len(e)]
+def _matching_edges(mids: np.ndarray, lengths: np.ndarray, want_mid: np.ndarray, want_length: np.ndarray) -> np.ndarray:
+    """For each wanted edge (midpoint, length), how many mesh edges have its length (to
+    1e-4 of it, at least 1e-3 mm) and its midpoint (to 1e-3 of its length + 1e-6 mm),
+    among the mesh edges in the cells around its midpoint."""
+    counts = np.zeros(len(want_mid), dtype=np.int64)
+    if not len(mids):
+        return counts
+    cell = max(MATCH_CELL, float(np.ptp(np.vstack([mids, want_mid]), axis=0).max()) / 2**20)  # keys fit int64
+    mesh_cells = np.floor(mids / cell).astype(np.int64)
+    want_cells = np.floor(want_mid / cell).astype(np.int64)
+    origin = np.minimum(mesh_cells.min(axis=0), want_cells.min(axis=0)) - 1
+    mesh_cells -= origin
+    want_cells -= origin
+    m = int(max(mesh_cells.max(), want_cells.max())) + 2
+
+    def key(c):
+        return (c[:, 0] * m + c[:, 1]) * m + c[:, 2]
+
+    order = np.argsort(key(mesh_cells), kind="stable")
+    sorted_keys = key(mesh_cells)[order]
+    length_tol = np.maximum(1e-3, 1e-4 * want_length)
+    mid_tol = 1e-3 * want_length + 1e-6
+    for offset in _NEIGHBOURS:
+        query = key(want_cells + offset)
+        left = np.searchsorted(sorted_keys, query, side="left")
+        n = np.searchsorted(sorted_keys, query, side="right") - left
+        wanted = np.repeat(np.arange(len(query)), n)
+        k = order[np.repeat(left - (np.cumsum(n) - n), n) + np.arange(int(n.sum()))]
+        ok = (np.abs(lengths[k] - want_length[wanted]) <= length_tol[wanted]) & \
+            (np.linalg.norm(mids[k] - want_mid[wanted], axis=1) <= mid_tol[wanted])
+        counts += np.bincount(wanted[ok], minlength=len(query))
+    return counts
 
 
 def strips_one_across(mesh: ShellMesh, manifest: Manifest) -> dict:
     """Web strip faces with nothing embedded whose elements have no interior node."""
-    ok, bad = 0, []
-    for f in manifest.faces:
-        if f.role != "web_strip" or f.embedded_edges or f.embedded_vertices:
+    strips = [f.index for f in manifest.faces
+              if f.role == "web_strip" and not f.embedded_edges and not f.embedded_vertices]
+    if not strips:
+        return {"strips": 0, "one_across": 0, "not_one_across": []}
+    face_ids = np.array(sorted(set(strips)), dtype=np.int64)
+    n = max(len(mesh.nodes), 1)
+    edge_keys, edge_strip, node_keys = [], [], []
+    for conn, face_of in ((mesh.quads, mesh.quad_face), (mesh.trias, mesh.tria_face)):
+        if face_of is None or not len(conn):
             continue
-        els = _face_elements(mesh, f.index)
-        if not els:
-            bad.append(f.index)
-            continue
-        pairs = np.sort(np.concatenate([np.stack([e, np.roll(e, -1, axis=1)], 2).reshape(-1, 2) for e in els]), axis=1)
-        uniq, counts = np.unique(pairs, axis=0, return_counts=True)
-        inner = np.setdiff1d(np.unique(np.concatenate([e.ravel() for e in els])), uniq[counts == 1].ravel())
-        if len(inner):
-            bad.append(f.index)
-        else:
-            ok += 1
-    return {"strips": ok + len(bad), "one_across": ok, "not_one_across": bad[:20]}
+        on = np.isin(face_of, face_ids)
+        conn, strip = conn[on], np.searchsorted(face_ids, np.asarray(face_of)[on])
+        k = conn.shape[1]
+        ends = np.sort(np.stack([conn, np.roll(conn, -1, axis=1)], axis=2).reshape(-1, 2), axis=1)
+        edge_keys.append(ends[:, 0] * n + ends[:, 1])
+        edge_strip.append(np.repeat(strip, k))
+        node_keys.append(np.repeat(strip, k) * n + conn.ravel())
+    meshed, inner = set(), set()
+    if edge_keys:
+        edge_ids, edge_of = np.unique(np.concatenate(edge_keys), return_inverse=True)
+        strip_of_edge = np.concatenate(edge_strip)
+        per_strip, uses = np.unique(strip_of_edge * len(edge_ids) + edge_of.reshape(-1), return_counts=True)
+        boundary = edge_ids[per_strip[uses == 1] % len(edge_ids)]
+        boundary_strip = per_strip[uses == 1] // len(edge_ids)
+        on_boundary = np.concatenate([boundary_strip * n + boundary // n, boundary_strip * n + boundary % n])
+        nodes = np.unique(np.concatenate(node_keys))
+        meshed = set(face_ids[np.unique(nodes // n)].tolist())
+        interior = np.setdiff1d(nodes, on_boundary, assume_unique=False)
+        inner = set(face_ids[np.unique(interior // n)].tolist())
+    bad = [f for f in strips if f not in meshed or f in inner]
+    return {"strips": len(strips), "one_across": len(strips) - len(bad), "not_one_across": bad[:20]}
 
 
 def triangles_on_webs(mesh: ShellMesh, manifest: Manifest) -> int:
