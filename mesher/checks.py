@@ -151,9 +151,10 @@ def web_cross_sections(mesh: ShellMesh, manifest: Manifest, per_web: int = CROSS
     """Elements across each web along lines across its height, at `per_web` evenly
     spaced positions along it (a line through an opening, where the elements it
     crosses leave a gap, is left out). A web is the elements of its strip faces; its
-    length and height directions come from those elements (`metrics.webs.web_axes`),
-    and the counting is `metrics.webs.cross_section_counts`: what `shipcad score`
-    counts on a mesh alone."""
+    length and height directions come from those elements (`metrics.webs.web_axes`,
+    along its longest straight sides: a notch in a strip does not tilt them) and the
+    counting is `metrics.webs.cross_section_counts`: what `shipcad score` counts on a
+    mesh alone."""
     from metrics.webs import cross_section_counts, summarize_counts, web_axes
 
     rule = int(manifest.sizes.elements_across_web or 4)
@@ -165,6 +166,8 @@ def web_cross_sections(mesh: ShellMesh, manifest: Manifest, per_web: int = CROSS
     per_web_counts = {}
     for web_id in sorted(webs):
         blocks = [b for b in (mesh.quads[quads_of[web_id]], mesh.trias[trias_of[web_id]]) if len(b)]
+        if not blocks:
+            continue
         axes = web_axes(mesh.nodes, blocks)
         if axes is not None:
             per_web_counts[web_id] = cross_section_counts(mesh.nodes, blocks, *axes, per_web=per_web)

@@ -98,9 +98,11 @@ def _crossed_intervals(u: np.ndarray, v: np.ndarray, at: np.ndarray):
 
 
 def web_axes(points: np.ndarray, blocks):
-    """(centre, length axis, height axis) of a web from its elements alone, or None
-    when they span no plane. The sign of the length axis is fixed (its largest
-    component positive) so that element and node order do not change it."""
+    """(centre, length axis, height axis) of a web from its elements, or None when they
+    span no plane. The length axis runs along the web's longest pair of opposite
+    straight sides (`_length_angle`); the height axis is across it, in the plane. The
+    length axis's sign is fixed (largest component positive) so that element and node
+    order do not change it."""
     blocks = [np.asarray(b, dtype=np.int64) for b in blocks if len(b)]
     if not blocks:
         return None
@@ -109,15 +111,26 @@ def web_axes(points: np.ndarray, blocks):
     _, s, vt = np.linalg.svd(nodes - centre, full_matrices=False)
     if len(s) < 2 or s[1] <= 1e-12 * max(s[0], 1e-300):
         return None
+    e1 = vt[0]
     normal = np.cross(vt[0], vt[1])
     normal /= np.linalg.norm(normal)
-    length = _longest_side_direction(points, blocks, vt[0], np.cross(normal, vt[0]))
-    length = length - np.dot(length, normal) * normal
+    e2 = np.cross(normal, e1)
+    edges = _boundary_edges(blocks)
+    if len(edges):
+        a, b = points[edges[:, 0]] - centre, points[edges[:, 1]] - centre
+        plane = np.column_stack([e1, e2])
+        angle = _length_angle(a @ plane, b @ plane)
+    else:
+        angle = 0.0
+    length = np.cos(angle) * e1 + np.sin(angle) * e2
     length /= np.linalg.norm(length)
     if length[np.argmax(np.abs(length))] < 0:
         length = -length
-    height = np.cross(normal, length)
-    return centre, length, height
+    return centre, length, np.cross(normal, length)
+
+
+TAPER_RAD = np.radians(3.0)
+"""Sides closer to parallel than this are one family (a tapered web's two long sides)."""
 
 
 def _boundary_edges(blocks) -> np.ndarray:
@@ -125,34 +138,52 @@ def _boundary_edges(blocks) -> np.ndarray:
     pairs = np.concatenate([np.stack([b, np.roll(b, -1, axis=1)], axis=2).reshape(-1, 2) for b in blocks])
     pairs = np.sort(pairs, axis=1)
     pairs = pairs[pairs[:, 0] != pairs[:, 1]]
-    uniq, counts = np.unique(pairs, axis=0, return_counts=True)
-    return uniq[counts == 1]
+    n = int(pairs.max()) + 1 if len(pairs) else 1
+    keys, counts = np.unique(pairs[:, 0] * n + pairs[:, 1], return_counts=True)
+    once = keys[counts == 1]
+    return np.column_stack([once // n, once % n])
 
 
-def _longest_side_direction(points, blocks, e1, e2) -> np.ndarray:
-    """The in-plane direction (e1, e2 span the plane) carrying the most boundary length,
-    boundary edges within PARALLEL_TOLERANCE_RAD of each other taken together."""
-    edges = _boundary_edges(blocks)
-    if not len(edges):
-        return e1
-    d = points[edges[:, 1]] - points[edges[:, 0]]
+def _angle_between(a, b):
+    d = np.abs(np.mod(a - b, np.pi))
+    return np.minimum(d, np.pi - d)
+
+
+def _length_angle(a: np.ndarray, b: np.ndarray) -> float:
+    """The length direction (angle in the plane) of a web whose boundary edges run from
+    `a` to `b` (2-D, centred on the web): boundary edges are grouped by direction
+    (within PARALLEL_TOLERANCE_RAD), directions within TAPER_RAD of each other form a
+    family, and the family with the most boundary length on the lesser of its two sides
+    of the centre wins (a web's two long sides, a bracket's two parallel sides, rather
+    than one long slanted edge), then the one with the most in all, then the smallest
+    angle; the answer is its length-weighted mean direction."""
+    d = b - a
     weight = np.linalg.norm(d, axis=1)
-    angle = np.mod(np.arctan2(d @ e2, d @ e1), np.pi)  # a direction, not a sense: [0, pi)
+    angle = np.mod(np.arctan2(d[:, 1], d[:, 0]), np.pi)  # a direction, not a sense
+    mid = (a + b) / 2
     order = np.argsort(angle, kind="stable")
-    angle, weight = angle[order], weight[order]
-    starts = np.concatenate([[0], np.nonzero(np.diff(angle) > PARALLEL_TOLERANCE_RAD)[0] + 1])
-    cluster = np.cumsum(np.isin(np.arange(len(angle)), starts)) - 1
-    n = len(starts)
+    angle, weight, mid = angle[order], weight[order], mid[order]
+    cluster = np.concatenate([[0], np.cumsum(np.diff(angle) > PARALLEL_TOLERANCE_RAD)])
+    n = int(cluster[-1]) + 1
     if n > 1 and angle[0] + np.pi - angle[-1] <= PARALLEL_TOLERANCE_RAD:
         cluster[cluster == n - 1] = 0  # 179.99 deg is 0 deg
-    totals = np.bincount(cluster, weights=weight)
-    # near-ties (a square web) go to the smallest angle, whatever the element order
-    best = int(np.nonzero(totals >= totals.max() * (1 - 1e-9))[0][0])
-    members = cluster == best
-    a = angle[members]
-    a = np.where(a - a[0] > np.pi / 2, a - np.pi, a)  # unwrap around 0 / pi
-    mean = float(np.average(a, weights=weight[members]))
-    return np.cos(mean) * e1 + np.sin(mean) * e2
+        n -= 1
+    totals = np.bincount(cluster, weights=weight, minlength=n)
+    doubled = 2 * angle  # directions: average doubled angles, halve the mean
+    means = 0.5 * np.arctan2(np.bincount(cluster, weight * np.sin(doubled), n),
+                             np.bincount(cluster, weight * np.cos(doubled), n))
+    best, best_key = 0.0, None
+    for c in range(n):
+        family = _angle_between(means, means[c]) <= TAPER_RAD
+        members = family[cluster]
+        w = weight[members]
+        mean = 0.5 * np.arctan2(w @ np.sin(doubled[members]), w @ np.cos(doubled[members]))
+        offset = mid[members] @ np.array([-np.sin(mean), np.cos(mean)])
+        lesser = min(w[offset > 0].sum(), w[offset < 0].sum())
+        key = (round(lesser, 6), round(float(totals[family].sum()), 6), -float(np.mod(mean, np.pi)))
+        if best_key is None or key > best_key:
+            best, best_key = float(mean), key
+    return best
 
 
 def summarize_counts(per_web_counts: dict, rule: int, checked_webs: int | None = None) -> dict:
