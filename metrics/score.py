@@ -13,7 +13,7 @@ import numpy as np
 from .breakdown import per_group
 from .conformity import check_conformity
 from .measures import PAPER
-from .quality import quality_summary
+from .quality import element_metrics, summarize
 from .vtu_guard import MAX_INFLATED_BYTES, VtuBombError, check_vtu_inflation
 from .web_groups import BlockGroups, WebSelection, web_numbers
 from .webs import web_cross_sections
@@ -189,7 +189,8 @@ def _score_points(mesh: meshio.Mesh, points: np.ndarray, group_key: str | None,
     b = cat(beams, 2)
     ou = np.concatenate(other_used) if other_used else None
 
-    quality = _rounded(quality_summary(points, q, t))
+    em = element_metrics(points, q, t)
+    quality = _rounded(summarize(em))
     conformity = check_conformity(points, q, t, beams=b if len(b) else None, other_used=ou)
 
     lookup, web_names, source, web_warnings = web_numbers(block_groups.table, webs)
@@ -205,7 +206,7 @@ def _score_points(mesh: meshio.Mesh, points: np.ndarray, group_key: str | None,
     if key is not None:
         qg = np.concatenate(qgrp) if qgrp else np.zeros(0)
         tg = np.concatenate(tgrp) if tgrp else np.zeros(0)
-        groups = {label: _rounded(summary) for label, summary in per_group(points, q, t, qg, tg).items()}
+        groups = {label: _rounded(summary) for label, summary in per_group(points, q, t, qg, tg, em=em).items()}
 
     return {
         "n_nodes": int(len(points)),

@@ -2,7 +2,10 @@
 so that the right answer is known: what a surveyor counts across a web's height."""
 from __future__ import annotations
 
+from collections import Counter
+
 import numpy as np
+import pytest
 
 from mesher import checks
 from mesher.manifest import FaceEntry, Manifest, MeshSizes, Source, VertexEntry, WebStrip
@@ -133,3 +136,100 @@ def test_edges_below_the_tolerance_are_reported_with_place_and_plate():
     assert [e["edge"] for e in found] == [1, 3]  # shortest first
     text = short_edge_warnings(found, 2.0)
     assert text[0].startswith("edge 1 (plate 36): 0.03 mm long, below the 2 mm tolerance, at (6500, 2999, 8250)")
+
+
+# ------------------------------------------------- the vectorised checks against plain references
+@pytest.fixture(scope="module")
+def deck_mesh(repaired):
+    """The deck panel fixture meshed in-process: (ShellMesh, Manifest)."""
+    from mesher.run import mesh_folder
+    from mesher.stage import read_manifest
+
+    folder = repaired("deck_panel")
+    return mesh_folder(folder).mesh, read_manifest(folder)
+
+
+def _reference_divisions(mesh, manifest):
+    """Each fixed BREP edge against every mesh edge, one at a time."""
+    pairs = {tuple(sorted(p)) for e in (mesh.quads, mesh.trias) for i in range(e.shape[1])
+             for p in e[:, [i, (i + 1) % e.shape[1]]].tolist()}
+    pairs = np.array(sorted(pairs))
+    mids = (mesh.nodes[pairs[:, 0]] + mesh.nodes[pairs[:, 1]]) / 2
+    lengths = np.linalg.norm(mesh.nodes[pairs[:, 1]] - mesh.nodes[pairs[:, 0]], axis=1)
+    bad = []
+    fixed = [e for e in manifest.edges if e.divisions]
+    for e in fixed:
+        same = (np.abs(lengths - e.length) <= max(1e-3, 1e-4 * e.length)) & \
+            (np.linalg.norm(mids - np.array(e.midpoint), axis=1) <= 1e-3 * e.length + 1e-6)
+        near = np.all(np.abs(np.floor(mids) - np.floor(np.array(e.midpoint))) <= 1, axis=1)  # the 27 cells
+        if int(np.count_nonzero(same & near)) != e.divisions:
+            bad.append(e.index)
+    return {"checked_edges": len(fixed), "violations": len(bad), "violating_edges": bad[:20]}
+
+
+def _reference_strips(mesh, manifest):
+    """Face by face: a strip is one element across if all its nodes are on its boundary."""
+    ok, bad = 0, []
+    for f in manifest.faces:
+        if f.role != "web_strip" or f.embedded_edges or f.embedded_vertices:
+            continue
+        els = [e[faces == f.index] for e, faces in ((mesh.quads, mesh.quad_face), (mesh.trias, mesh.tria_face))]
+        els = [e for e in els if len(e)]
+        if not els:
+            bad.append(f.index)
+            continue
+        edges = Counter(tuple(sorted((a, b))) for e in els for row in e.tolist()
+                        for a, b in zip(row, row[1:] + row[:1]))
+        boundary = {n for edge, uses in edges.items() if uses == 1 for n in edge}
+        if {n for e in els for n in e.ravel().tolist()} - boundary:
+            bad.append(f.index)
+        else:
+            ok += 1
+    return {"strips": ok + len(bad), "one_across": ok, "not_one_across": bad[:20]}
+
+
+def test_vectorised_divisions_and_strip_checks_equal_the_references(deck_mesh):
+    mesh, manifest = deck_mesh
+    assert checks.divisions(mesh, manifest) == _reference_divisions(mesh, manifest)
+    assert checks.divisions(mesh, manifest)["checked_edges"] > 0
+    assert checks.strips_one_across(mesh, manifest) == _reference_strips(mesh, manifest)
+    # a strip face split in two rows is seen by both
+    strip = next(f.index for f in manifest.faces if f.role == "web_strip" and not f.embedded_edges)
+    broken = _with_interior_node(mesh, strip)
+    assert strip in checks.strips_one_across(broken, manifest)["not_one_across"]
+    assert checks.strips_one_across(broken, manifest) == _reference_strips(broken, manifest)
+
+
+def _with_interior_node(mesh, face):
+    """`mesh` with the first quad of `face` cut into four around a new centre node."""
+    import copy
+
+    out = copy.deepcopy(mesh)
+    k = int(np.nonzero(out.quad_face == face)[0][0])
+    a, b, c, d = out.quads[k]
+    p = out.nodes[[a, b, c, d]]
+    mids = [(p[i] + p[(i + 1) % 4]) / 2 for i in range(4)]
+    n0 = len(out.nodes)
+    out.nodes = np.vstack([out.nodes, mids, p.mean(axis=0)])
+    ab, bc, cd, da, m = range(n0, n0 + 5)
+    new = np.array([[a, ab, m, da], [ab, b, bc, m], [m, bc, c, cd], [da, m, cd, d]])
+    out.quads = np.vstack([np.delete(out.quads, k, axis=0), new])
+    for name in ("quad_face", "quad_group"):
+        arr = getattr(out, name)
+        setattr(out, name, np.concatenate([np.delete(arr, k), np.repeat(arr[k], 4)]))
+    return out
+
+
+def test_the_product_counts_a_fixture_as_shipcad_score_counts_it_in_any_element_order(deck_mesh):
+    from metrics import web_cross_sections as mesh_only
+
+    mesh, manifest = deck_mesh
+    product = checks.web_cross_sections(mesh, manifest)
+    assert product["cross_sections"] > 0
+    web_of_plate = {s.id: f.web.web for f in manifest.faces if f.role == "web_strip" for s in f.sources}
+    webs = sorted(set(web_of_plate.values()))
+    number = np.array([webs.index(web_of_plate[g.id]) if g.id in web_of_plate else -1 for g in mesh.groups])
+    order = np.random.default_rng(1).permutation(len(mesh.quads))
+    found = mesh_only(mesh.nodes, mesh.quads[order], mesh.trias, number[mesh.quad_group][order],
+                      number[mesh.tria_group], names=webs, rule=4)
+    assert {k: v for k, v in found.items() if k not in ("per_web", "not_checked")} == product
