@@ -445,3 +445,24 @@ def test_metrics_is_pure():
             "assert not bad, bad")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT, env=env)
+
+
+def test_per_group_equals_the_summary_of_each_group_alone_for_names_numbers_and_mixed_labels():
+    rng = np.random.default_rng(4)
+    pts, quads = grid(6, 5)
+    pts = pts + np.column_stack([rng.normal(0, 0.1, (len(pts), 2)), np.zeros(len(pts))])
+    trias = np.concatenate([quads[:6, [0, 1, 2]], quads[:6, [0, 2, 3]]])
+    quads = quads[6:]
+    names = np.array(["plate:2", "plate:10", "web:3"], dtype=object)
+    for qg, tg in (
+        (names[rng.integers(0, 3, len(quads))], names[rng.integers(0, 3, len(trias))]),
+        (rng.integers(0, 4, len(quads)), rng.integers(0, 4, len(trias))),
+        (np.array([None, 1] * (len(quads) // 2) + [None] * (len(quads) % 2), dtype=object),
+         np.array([1] * len(trias), dtype=object)),
+    ):
+        groups = per_group(pts, quads, trias, qg, tg)
+        for label, summary in groups.items():
+            alone = quality_summary(pts, quads[[v == label for v in qg]], trias[[v == label for v in tg]])
+            assert summary == alone, label
+        assert list(groups) == sorted(groups, key=lambda v: (v is not None, str(type(v)), str(v))) \
+            or list(groups) == sorted(groups)
