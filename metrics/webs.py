@@ -172,18 +172,14 @@ def _length_angle(a: np.ndarray, b: np.ndarray) -> float:
     doubled = 2 * angle  # directions: average doubled angles, halve the mean
     means = 0.5 * np.arctan2(np.bincount(cluster, weight * np.sin(doubled), n),
                              np.bincount(cluster, weight * np.cos(doubled), n))
-    best, best_key = 0.0, None
-    for c in range(n):
-        family = _angle_between(means, means[c]) <= TAPER_RAD
-        members = family[cluster]
-        w = weight[members]
-        mean = 0.5 * np.arctan2(w @ np.sin(doubled[members]), w @ np.cos(doubled[members]))
-        offset = mid[members] @ np.array([-np.sin(mean), np.cos(mean)])
-        lesser = min(w[offset > 0].sum(), w[offset < 0].sum())
-        key = (round(lesser, 6), round(float(totals[family].sum()), 6), -float(np.mod(mean, np.pi)))
-        if best_key is None or key > best_key:
-            best, best_key = float(mean), key
-    return best
+    family = _angle_between(means[:, None], means[None, :]) <= TAPER_RAD  # (candidate, cluster)
+    members = family[:, cluster]  # (candidate, edge)
+    w = members * weight
+    mean = 0.5 * np.arctan2(w @ np.sin(doubled), w @ np.cos(doubled))
+    offset = np.outer(-np.sin(mean), mid[:, 0]) + np.outer(np.cos(mean), mid[:, 1])
+    lesser = np.minimum(np.where(offset > 0, w, 0).sum(axis=1), np.where(offset < 0, w, 0).sum(axis=1))
+    best = np.lexsort((np.mod(mean, np.pi), -np.round(family @ totals, 6), -np.round(lesser, 6)))[0]
+    return float(mean[best])
 
 
 def summarize_counts(per_web_counts: dict, rule: int, checked_webs: int | None = None) -> dict:
