@@ -2,16 +2,17 @@
 crosses, at evenly spaced positions along the web (positions through an opening left
 out), from the mesh alone.
 
-A web is a set of shell elements. Its plane is the best fit of its nodes (PCA); its
-length direction is that of its longest straight boundary: boundary edges of the web
-are grouped by direction (parallel edges together, so a tapered web's two parallel
-sides count as one), and the direction with the most boundary length wins. The height
-direction is across it, in the plane. For a rectangular web that is the long side; for
-a trapezoid bracket, its parallel sides.
+A web is a set of shell elements. Its plane is the best fit of its nodes (PCA). Its
+length direction runs along its longest pair of opposite straight sides: boundary
+edges are grouped by direction, near-parallel directions (a tapered web) into one
+family, and the family with the most boundary length on the lesser of its two sides of
+the web's centre wins. For a rectangular web that is its long sides; for a trapezoid
+bracket its two parallel sides, even where the slanted side is longer; a notch in a
+strip does not tilt it. The height direction is across, in the plane.
 
-`cross_section_counts` is the counting rule itself; `mesher.checks` calls it too, with
-the axes it takes from the manifest's strips, so the product and `shipcad score` count
-alike.
+`cross_section_counts` is the counting rule and `web_axes` the directions; the mesh
+stage (`mesher.checks.web_cross_sections`) calls both on the elements of each web's
+strip faces, so the product's report and `shipcad score` count alike.
 """
 from __future__ import annotations
 
