@@ -194,18 +194,32 @@ def warping(nodes, quads) -> np.ndarray:
 # --------------------------------------------------------------------------
 # mesh-level summary
 # --------------------------------------------------------------------------
+CHUNK = 16384
+"""Elements measured at a time: the temporaries of a chunk stay in the processor's
+cache, so the time grows linearly with the mesh (on the 30 x 30 grid, whole arrays
+took 1.7x the CPU time per element that the 15 x 15 grid took)."""
+
+
 def element_metrics(nodes, quads, trias) -> dict:
     """All per-element quantities used by :func:`summarize`, as arrays.
 
     Keys: quad_angles_deg (Q,4), quad_eta, quad_folded, quad_aspect,
     quad_warp_deg, quad_xi, quad_irregular, quad_rule_angle, quad_rule_aspect,
     quad_rule_warp, tria_angles_deg (T,3), tria_aspect, tria_irregular,
-    tria_rule_aspect.
+    tria_rule_aspect. Measured CHUNK elements at a time (each element alone).
     """
     pts = as_nodes(nodes)
     q = as_conn(quads, 4, "quads")
     t = as_conn(trias, 3, "trias")
+    n_chunks = max(-(-len(q) // CHUNK), -(-len(t) // CHUNK), 1)
+    if n_chunks == 1:
+        return _element_metrics(pts, q, t)
+    parts = [_element_metrics(pts, q[i * CHUNK:(i + 1) * CHUNK], t[i * CHUNK:(i + 1) * CHUNK])
+             for i in range(n_chunks)]
+    return {key: np.concatenate([part[key] for part in parts]) for key in parts[0]}
 
+
+def _element_metrics(pts: np.ndarray, q: np.ndarray, t: np.ndarray) -> dict:
     qa = quad_angles(pts, q)
     folded = is_folded(pts, q)
     eta = quad_eta(pts, q, angles=qa, folded=folded)
@@ -347,25 +361,26 @@ def quality_summary(nodes, quads, trias) -> dict:
     return summarize(element_metrics(nodes, quads, trias))
 
 
-def worst_elements(nodes, quads, trias, n: int = 10) -> dict:
+def worst_elements(nodes, quads, trias, n: int = 10, em: dict | None = None) -> dict:
     """The `n` shell elements with the smallest interior angle and the `n` with the
     largest aspect ratio: index (quads 0..Q-1, then trias Q..Q+T-1), kind, smallest and
-    largest angle (deg), aspect ratio, centroid. What a surveyor looks at first."""
+    largest angle (deg), aspect ratio, centroid. What a surveyor looks at first.
+    `em`: :func:`element_metrics` of the same elements, when already computed."""
     pts = as_nodes(nodes)
     q = as_conn(quads, 4, "quads")
     t = as_conn(trias, 3, "trias")
-    angles = [np.degrees(quad_angles(pts, q)), np.degrees(tria_angles(pts, t))]
+    em = element_metrics(pts, q, t) if em is None else em
+    angles = [em["quad_angles_deg"], em["tria_angles_deg"]]
     lo = np.concatenate([a.min(axis=1) if len(a) else np.zeros(0) for a in angles])
     hi = np.concatenate([a.max(axis=1) if len(a) else np.zeros(0) for a in angles])
-    aspect = np.concatenate([aspect_ratio(pts, q), aspect_ratio(pts, t)])
-    centroids = np.concatenate([pts[q].mean(axis=1) if len(q) else np.zeros((0, 3)),
-                                pts[t].mean(axis=1) if len(t) else np.zeros((0, 3))])
+    aspect = np.concatenate([em["quad_aspect"], em["tria_aspect"]])
     n_quads = len(q)
 
     def entry(i: int) -> dict:
+        corners = pts[q[i]] if i < n_quads else pts[t[i - n_quads]]
         return {"index": int(i), "kind": "quad" if i < n_quads else "tria",
                 "min_angle_deg": float(lo[i]), "max_angle_deg": float(hi[i]),
-                "aspect_ratio": float(aspect[i]), "centroid": [float(c) for c in centroids[i]]}
+                "aspect_ratio": float(aspect[i]), "centroid": [float(c) for c in corners.mean(axis=0)]}
 
     index = np.arange(len(lo))
     by_angle = np.lexsort((index, -aspect, lo))[:n]  # smallest angle first; ties: larger aspect, then order

@@ -12,6 +12,7 @@ import numpy as np
 
 from .breakdown import per_group
 from .conformity import check_conformity
+from . import msh_reader
 from .measures import PAPER
 from .quality import element_metrics, summarize
 from .vtu_guard import MAX_INFLATED_BYTES, VtuBombError, check_vtu_inflation
@@ -259,7 +260,7 @@ def score_file(path, group_key: str | None = None, max_inflated_bytes: int = MAX
             raise MeshReadError(_one_line(f"refusing to read mesh file {path_s}: {exc}")) from None
         except OSError as exc:
             raise MeshReadError(_one_line(f"cannot read mesh file {path_s}: {exc}")) from None
-    mesh = _read_quietly(path_s)
+    mesh = (msh_reader.read(path_s) if path_s.lower().endswith(".msh") else None) or _read_quietly(path_s)
     n_shell = sum(
         len(c.data) for c in mesh.cells if c.type in _SHELL_QUAD or c.type in _SHELL_TRIA
     )

@@ -466,3 +466,16 @@ def test_per_group_equals_the_summary_of_each_group_alone_for_names_numbers_and_
             assert summary == alone, label
         assert list(groups) == sorted(groups, key=lambda v: (v is not None, str(type(v)), str(v))) \
             or list(groups) == sorted(groups)
+
+
+def test_measuring_in_chunks_changes_no_figure(monkeypatch):
+    from metrics import quality
+
+    rng = np.random.default_rng(11)
+    pts, quads = grid(20, 15)
+    pts = pts + np.column_stack([rng.normal(0, 0.2, (len(pts), 2)), rng.normal(0, 0.05, len(pts))])
+    trias = np.concatenate([quads[:40, [0, 1, 2]], quads[:40, [0, 2, 3]]])
+    quads = quads[40:]
+    whole = quality_summary(pts, quads, trias), quality.worst_elements(pts, quads, trias, n=5)
+    monkeypatch.setattr(quality, "CHUNK", 7)
+    assert (quality_summary(pts, quads, trias), quality.worst_elements(pts, quads, trias, n=5)) == whole

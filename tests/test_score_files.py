@@ -167,3 +167,23 @@ def test_compressed_vtu_within_the_limit_scores_and_the_limit_is_a_parameter(dec
     assert score_file(path)["quality"] == score_file(deck_run / "mesh.vtu")["quality"]
     with pytest.raises(MeshReadError, match="more than the limit of 1,000"):
         score_file(path, max_inflated_bytes=1000)
+
+
+def test_our_msh_reader_reads_what_meshio_reads_and_scores_the_same(deck_run, tmp_path):
+    from metrics import msh_reader, score_mesh
+
+    path = deck_run / "mesh.msh"
+    ours, theirs = msh_reader.read(path), meshio.read(path)
+    assert ours is not None and np.array_equal(ours.points, theirs.points)
+    assert [(c.type, c.data.tolist()) for c in ours.cells] == [(c.type, c.data.tolist()) for c in theirs.cells]
+    for key in ("gmsh:physical", "gmsh:geometrical"):
+        assert [a.tolist() for a in ours.cell_data[key]] == [a.tolist() for a in theirs.cell_data[key]]
+    assert {k: v.tolist() for k, v in ours.field_data.items()} == {k: v.tolist() for k, v in theirs.field_data.items()}
+    assert score_file(path)["quality"] == score_mesh(theirs)["quality"]
+    # what it does not read goes to meshio: another version, binary, a truncated file
+    meshio.write(tmp_path / "v22.msh", theirs, file_format="gmsh22")
+    assert msh_reader.read(tmp_path / "v22.msh") is None
+    assert score_file(tmp_path / "v22.msh")["quality"]["n_elements"] == score_file(path)["quality"]["n_elements"]
+    text = path.read_text()
+    (tmp_path / "cut.msh").write_text(text[: len(text) // 2])
+    assert msh_reader.read(tmp_path / "cut.msh") is None
