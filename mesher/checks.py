@@ -27,10 +27,12 @@ CROSS_SECTIONS_PER_WEB = 9
 
 def _edge_pairs(mesh: ShellMesh) -> np.ndarray:
     """The mesh's distinct shell edges, each (smaller node, larger node), in order."""
+    from metrics.arrays import distinct
+
     cells = [mesh.quads[:, [i, (i + 1) % 4]] for i in range(4)] + [mesh.trias[:, [i, (i + 1) % 3]] for i in range(3)]
     pairs = np.sort(np.concatenate(cells), axis=1)
     n = max(len(mesh.nodes), 1)
-    keys = np.unique(pairs[:, 0] * n + pairs[:, 1])
+    keys = distinct(pairs[:, 0] * n + pairs[:, 1])
     return np.column_stack([keys // n, keys % n])
 
 
@@ -92,6 +94,8 @@ def _matching_edges(mids: np.ndarray, lengths: np.ndarray, want_mid: np.ndarray,
 
 def strips_one_across(mesh: ShellMesh, manifest: Manifest) -> dict:
     """Web strip faces with nothing embedded whose elements have no interior node."""
+    from metrics.arrays import distinct
+
     strips = [f.index for f in manifest.faces
               if f.role == "web_strip" and not f.embedded_edges and not f.embedded_vertices]
     if not strips:
@@ -117,10 +121,10 @@ def strips_one_across(mesh: ShellMesh, manifest: Manifest) -> dict:
         boundary = edge_ids[per_strip[uses == 1] % len(edge_ids)]
         boundary_strip = per_strip[uses == 1] // len(edge_ids)
         on_boundary = np.concatenate([boundary_strip * n + boundary // n, boundary_strip * n + boundary % n])
-        nodes = np.unique(np.concatenate(node_keys))
-        meshed = set(face_ids[np.unique(nodes // n)].tolist())
-        interior = np.setdiff1d(nodes, on_boundary, assume_unique=False)
-        inner = set(face_ids[np.unique(interior // n)].tolist())
+        nodes = distinct(np.concatenate(node_keys))
+        meshed = set(face_ids[distinct(nodes // n)].tolist())
+        interior = np.setdiff1d(nodes, distinct(on_boundary), assume_unique=True)
+        inner = set(face_ids[distinct(interior // n)].tolist())
     bad = [f for f in strips if f not in meshed or f in inner]
     return {"strips": len(strips), "one_across": len(strips) - len(bad), "not_one_across": bad[:20]}
 

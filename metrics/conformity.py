@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .arrays import distinct
 from .quality import as_conn, as_nodes
 
 __all__ = ["check_conformity", "shell_edges", "duplicate_node_pairs", "hanging_nodes"]
@@ -274,7 +275,7 @@ def hanging_nodes(nodes, edges, candidates, tol: float, max_chunk: int = 2_000_0
     if not found:
         return empty
     # a (node, edge) pair may be found through several cells: dedupe
-    key = np.unique(np.concatenate(found))
+    key = distinct(np.concatenate(found))
     return key // len(edges), key % len(edges)
 
 
@@ -321,8 +322,8 @@ def check_conformity(nodes, quads, trias, beams=None, tol=None, other_used=None)
         tol = default_tol(pts)
     tol = float(tol)
 
-    shell_nodes = np.unique(np.concatenate([q.ravel(), t.ravel()]))
-    beam_nodes = np.unique(bm.ravel()) if bm is not None else np.zeros(0, dtype=np.int64)
+    shell_nodes = distinct(np.concatenate([q.ravel(), t.ravel()]))
+    beam_nodes = distinct(bm.ravel()) if bm is not None else np.zeros(0, dtype=np.int64)
     used = np.zeros(n, dtype=bool)
     used[shell_nodes] = True
     used[beam_nodes] = True
@@ -342,7 +343,7 @@ def check_conformity(nodes, quads, trias, beams=None, tol=None, other_used=None)
 
     # hanging nodes
     h_nodes, h_edges = hanging_nodes(pts, edges, shell_nodes, tol)
-    h_ids = np.unique(h_nodes)
+    h_ids = distinct(h_nodes)
     examples = []
     if len(h_nodes):
         first = np.unique(h_nodes, return_index=True)[1][:MAX_EXAMPLES]

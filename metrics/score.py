@@ -10,9 +10,9 @@ import os
 import meshio
 import numpy as np
 
+from . import msh_reader
 from .breakdown import per_group
 from .conformity import check_conformity
-from . import msh_reader
 from .measures import PAPER
 from .quality import element_metrics, summarize
 from .vtu_guard import MAX_INFLATED_BYTES, VtuBombError, check_vtu_inflation
@@ -196,10 +196,7 @@ def _score_points(mesh: meshio.Mesh, points: np.ndarray, group_key: str | None,
 
     lookup, web_names, source, web_warnings = web_numbers(block_groups.table, webs)
     warnings += web_warnings
-    def numbers(parts):
-        return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
-
-    cross_sections = web_cross_sections(points, q, t, lookup[numbers(qnum)], lookup[numbers(tnum)],
+    cross_sections = web_cross_sections(points, q, t, lookup[_joined(qnum)], lookup[_joined(tnum)],
                                         names=web_names, rule=(webs or WebSelection()).rule)
     cross_sections["source"] = source
 
@@ -223,6 +220,10 @@ def _score_points(mesh: meshio.Mesh, points: np.ndarray, group_key: str | None,
         "groups": groups,
         "warnings": warnings,
     }
+
+
+def _joined(parts: list) -> np.ndarray:
+    return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
 
 
 def _read_quietly(path_s: str) -> meshio.Mesh:

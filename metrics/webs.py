@@ -20,6 +20,8 @@ from collections import Counter
 
 import numpy as np
 
+from .arrays import distinct
+
 CROSS_SECTIONS_PER_WEB = 9
 DEFAULT_ELEMENTS_ACROSS = 4
 
@@ -107,7 +109,7 @@ def web_axes(points: np.ndarray, blocks):
     blocks = [np.asarray(b, dtype=np.int64) for b in blocks if len(b)]
     if not blocks:
         return None
-    nodes = points[np.unique(np.concatenate([b.ravel() for b in blocks]))]
+    nodes = points[distinct(np.concatenate([b.ravel() for b in blocks]))]
     centre = nodes.mean(axis=0)
     _, s, vt = np.linalg.svd(nodes - centre, full_matrices=False)
     if len(s) < 2 or s[1] <= 1e-12 * max(s[0], 1e-300):
@@ -232,7 +234,7 @@ def web_cross_sections(points, quads, trias, quad_web, tria_web, names=None,
     trias = np.asarray(trias, dtype=np.int64).reshape(-1, 3)
     quad_web = np.asarray(quad_web, dtype=np.int64).reshape(-1)
     tria_web = np.asarray(tria_web, dtype=np.int64).reshape(-1)
-    numbers = set(np.unique(np.concatenate([quad_web, tria_web])).tolist()) - {-1}
+    numbers = set(distinct(np.concatenate([quad_web, tria_web])).tolist()) - {-1}
     q_of, t_of = group_elements(quad_web, numbers), group_elements(tria_web, numbers)
     found, not_checked = {}, []
     for web in sorted(numbers):
