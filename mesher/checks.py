@@ -13,8 +13,6 @@ The mesh stage (`mesher.stage`), the bench and the tests all call these.
 """
 from __future__ import annotations
 
-from collections import Counter
-
 import numpy as np
 
 from .manifest import Manifest
@@ -28,8 +26,21 @@ CROSS_SECTIONS_PER_WEB = 9
 
 
 def _edge_pairs(mesh: ShellMesh) -> np.ndarray:
+    """The mesh's distinct shell edges, each (smaller node, larger node), in order."""
+    from metrics.arrays import distinct
+
     cells = [mesh.quads[:, [i, (i + 1) % 4]] for i in range(4)] + [mesh.trias[:, [i, (i + 1) % 3]] for i in range(3)]
-    return np.unique(np.sort(np.concatenate(cells), axis=1), axis=0)
+    pairs = np.sort(np.concatenate(cells), axis=1)
+    n = max(len(mesh.nodes), 1)
+    keys = distinct(pairs[:, 0] * n + pairs[:, 1])
+    return np.column_stack([keys // n, keys % n])
+
+
+MATCH_CELL = 1.0
+"""mm: mesh edges are bucketed by midpoint in cells this size; a BREP edge's matches are
+looked for in the 27 cells around its midpoint."""
+
+_NEIGHBOURS = np.array([(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)], dtype=np.int64)
 
 
 def divisions(mesh: ShellMesh, manifest: Manifest) -> dict:
@@ -40,55 +51,82 @@ def divisions(mesh: ShellMesh, manifest: Manifest) -> dict:
         return {"checked_edges": 0, "violations": 0, "violating_edges": []}
     pairs = _edge_pairs(mesh)
     p0, p1 = mesh.nodes[pairs[:, 0]], mesh.nodes[pairs[:, 1]]
-    mids = (p0 + p1) / 2
-    lengths = np.linalg.norm(p1 - p0, axis=1)
-    cell = 1.0  # mm: mesh edges bucketed by midpoint; a match is looked for in the 27 cells around
-    buckets: dict[tuple, list[int]] = {}
-    for k, key in enumerate(map(tuple, np.floor(mids / cell).astype(np.int64))):
-        buckets.setdefault(key, []).append(k)
-    offsets = [(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)]
-    violations = []
-    for e in fixed:
-        mid = np.array(e.midpoint)
-        base = np.floor(mid / cell).astype(np.int64)
-        count = 0
-        for off in offsets:
-            for k in buckets.get((base[0] + off[0], base[1] + off[1], base[2] + off[2]), ()):
-                if abs(lengths[k] - e.length) <= max(1e-3, 1e-4 * e.length) and \
-                        np.linalg.norm(mids[k] - mid) <= 1e-3 * e.length + 1e-6:
-                    count += 1
-        if count != e.divisions:
-            violations.append(e.index)
+    found = _matching_edges((p0 + p1) / 2, np.linalg.norm(p1 - p0, axis=1),
+                            np.array([e.midpoint for e in fixed], dtype=float),
+                            np.array([e.length for e in fixed], dtype=float))
+    violations = [e.index for e, n in zip(fixed, found.tolist()) if n != e.divisions]
     return {"checked_edges": len(fixed), "violations": len(violations), "violating_edges": violations[:20]}
 
 
-def _face_elements(mesh: ShellMesh, face: int) -> list[np.ndarray]:
-    els = []
-    if mesh.quad_face is not None:
-        els.append(mesh.quads[mesh.quad_face == face])
-    if mesh.tria_face is not None:
-        els.append(mesh.trias[mesh.tria_face == face])
-    return [e for e in els if len(e)]
+def _matching_edges(mids: np.ndarray, lengths: np.ndarray, want_mid: np.ndarray, want_length: np.ndarray) -> np.ndarray:
+    """For each wanted edge (midpoint, length), how many mesh edges have its length (to
+    1e-4 of it, at least 1e-3 mm) and its midpoint (to 1e-3 of its length + 1e-6 mm),
+    among the mesh edges in the cells around its midpoint."""
+    counts = np.zeros(len(want_mid), dtype=np.int64)
+    if not len(mids):
+        return counts
+    cell = max(MATCH_CELL, float(np.ptp(np.vstack([mids, want_mid]), axis=0).max()) / 2**20)  # keys fit int64
+    mesh_cells = np.floor(mids / cell).astype(np.int64)
+    want_cells = np.floor(want_mid / cell).astype(np.int64)
+    origin = np.minimum(mesh_cells.min(axis=0), want_cells.min(axis=0)) - 1
+    mesh_cells -= origin
+    want_cells -= origin
+    m = int(max(mesh_cells.max(), want_cells.max())) + 2
+
+    def key(c):
+        return (c[:, 0] * m + c[:, 1]) * m + c[:, 2]
+
+    order = np.argsort(key(mesh_cells), kind="stable")
+    sorted_keys = key(mesh_cells)[order]
+    length_tol = np.maximum(1e-3, 1e-4 * want_length)
+    mid_tol = 1e-3 * want_length + 1e-6
+    for offset in _NEIGHBOURS:
+        query = key(want_cells + offset)
+        left = np.searchsorted(sorted_keys, query, side="left")
+        n = np.searchsorted(sorted_keys, query, side="right") - left
+        wanted = np.repeat(np.arange(len(query)), n)
+        k = order[np.repeat(left - (np.cumsum(n) - n), n) + np.arange(int(n.sum()))]
+        ok = (np.abs(lengths[k] - want_length[wanted]) <= length_tol[wanted]) & \
+            (np.linalg.norm(mids[k] - want_mid[wanted], axis=1) <= mid_tol[wanted])
+        counts += np.bincount(wanted[ok], minlength=len(query))
+    return counts
 
 
 def strips_one_across(mesh: ShellMesh, manifest: Manifest) -> dict:
     """Web strip faces with nothing embedded whose elements have no interior node."""
-    ok, bad = 0, []
-    for f in manifest.faces:
-        if f.role != "web_strip" or f.embedded_edges or f.embedded_vertices:
+    from metrics.arrays import distinct
+
+    strips = [f.index for f in manifest.faces
+              if f.role == "web_strip" and not f.embedded_edges and not f.embedded_vertices]
+    if not strips:
+        return {"strips": 0, "one_across": 0, "not_one_across": []}
+    face_ids = np.array(sorted(set(strips)), dtype=np.int64)
+    n = max(len(mesh.nodes), 1)
+    edge_keys, edge_strip, node_keys = [], [], []
+    for conn, face_of in ((mesh.quads, mesh.quad_face), (mesh.trias, mesh.tria_face)):
+        if face_of is None or not len(conn):
             continue
-        els = _face_elements(mesh, f.index)
-        if not els:
-            bad.append(f.index)
-            continue
-        pairs = np.sort(np.concatenate([np.stack([e, np.roll(e, -1, axis=1)], 2).reshape(-1, 2) for e in els]), axis=1)
-        uniq, counts = np.unique(pairs, axis=0, return_counts=True)
-        inner = np.setdiff1d(np.unique(np.concatenate([e.ravel() for e in els])), uniq[counts == 1].ravel())
-        if len(inner):
-            bad.append(f.index)
-        else:
-            ok += 1
-    return {"strips": ok + len(bad), "one_across": ok, "not_one_across": bad[:20]}
+        on = np.isin(face_of, face_ids)
+        conn, strip = conn[on], np.searchsorted(face_ids, np.asarray(face_of)[on])
+        k = conn.shape[1]
+        ends = np.sort(np.stack([conn, np.roll(conn, -1, axis=1)], axis=2).reshape(-1, 2), axis=1)
+        edge_keys.append(ends[:, 0] * n + ends[:, 1])
+        edge_strip.append(np.repeat(strip, k))
+        node_keys.append(np.repeat(strip, k) * n + conn.ravel())
+    meshed, inner = set(), set()
+    if edge_keys:
+        edge_ids, edge_of = np.unique(np.concatenate(edge_keys), return_inverse=True)
+        strip_of_edge = np.concatenate(edge_strip)
+        per_strip, uses = np.unique(strip_of_edge * len(edge_ids) + edge_of.reshape(-1), return_counts=True)
+        boundary = edge_ids[per_strip[uses == 1] % len(edge_ids)]
+        boundary_strip = per_strip[uses == 1] // len(edge_ids)
+        on_boundary = np.concatenate([boundary_strip * n + boundary // n, boundary_strip * n + boundary % n])
+        nodes = distinct(np.concatenate(node_keys))
+        meshed = set(face_ids[distinct(nodes // n)].tolist())
+        interior = np.setdiff1d(nodes, distinct(on_boundary), assume_unique=True)
+        inner = set(face_ids[distinct(interior // n)].tolist())
+    bad = [f for f in strips if f not in meshed or f in inner]
+    return {"strips": len(strips), "one_across": len(strips) - len(bad), "not_one_across": bad[:20]}
 
 
 def triangles_on_webs(mesh: ShellMesh, manifest: Manifest) -> int:
@@ -113,117 +151,49 @@ def response_points(mesh: ShellMesh, manifest: Manifest, tolerance: float = POIN
 
 
 # ----------------------------------------------------------------- web cross-sections
-def _web_axes(mesh: ShellMesh, faces, nodes: np.ndarray):
-    """The web's plane (origin, normal) and its in-plane length and height directions:
-    height from the centroid of its first strip towards that of its last."""
-    centre = nodes.mean(axis=0)
-    _, _, vt = np.linalg.svd(nodes - centre, full_matrices=False)
-    normal = vt[2]
-    first = [f for f in faces if f.web.strip == 1]
-    last = [f for f in faces if f.web.strip == f.web.of]
-    if not first or not last or first[0].web.of < 2:
-        return None
-    height = np.mean([f.centroid for f in last], axis=0) - np.mean([f.centroid for f in first], axis=0)
-    height -= np.dot(height, normal) * normal
-    if np.linalg.norm(height) == 0:
-        return None
-    height /= np.linalg.norm(height)
-    length = np.cross(normal, height)
-    return centre, length, height
-
-
-def _crossings(p: np.ndarray, u: np.ndarray, at: float, height_axis: np.ndarray):
-    """For elements (E, k, 3) with node coordinates `u` along the web (E, k): the
-    elements the line u = at crosses (strictly inside their u-range), with the interval
-    of the height coordinate the line covers in each."""
-    lo, hi = u.min(axis=1), u.max(axis=1)
-    hit = np.nonzero((lo < at) & (hi > at))[0]
-    intervals = []
-    k = p.shape[1]
-    for e in hit:
-        vs = []
-        for i in range(k):
-            a, b = i, (i + 1) % k
-            ua, ub = u[e, a], u[e, b]
-            if (ua - at) * (ub - at) < 0:
-                t = (at - ua) / (ub - ua)
-                q = p[e, a] + t * (p[e, b] - p[e, a])
-                vs.append(float(np.dot(q, height_axis)))
-            elif ua == at:
-                vs.append(float(np.dot(p[e, a], height_axis)))
-        if len(vs) >= 2:
-            intervals.append((min(vs), max(vs)))
-    return intervals
-
-
 def web_cross_sections(mesh: ShellMesh, manifest: Manifest, per_web: int = CROSS_SECTIONS_PER_WEB) -> dict:
     """Elements across each web along lines across its height, at `per_web` evenly
     spaced positions along it (a line through an opening, where the elements it
-    crosses leave a gap, is left out)."""
+    crosses leave a gap, is left out). A web is the elements of its strip faces; its
+    length and height directions come from those elements (`metrics.webs.web_axes`,
+    along its longest straight sides: a notch in a strip does not tilt them) and the
+    counting is `metrics.webs.cross_section_counts`: what `shipcad score` counts on a
+    mesh alone."""
+    from metrics.webs import cross_section_counts, summarize_counts, web_axes
+
     rule = int(manifest.sizes.elements_across_web or 4)
     webs: dict[int, list] = {}
     for f in manifest.faces:
         if f.role == "web_strip" and f.web is not None:
             webs.setdefault(f.web.web, []).append(f)
-    counts: Counter = Counter()
-    webs_exact, off_rule = 0, []
-    checked_webs = 0
+    quads_of, trias_of = _elements_by_web(mesh, webs)
+    per_web_counts = {}
     for web_id in sorted(webs):
-        faces = webs[web_id]
-        els = [e for f in faces for e in _face_elements(mesh, f.index)]
-        quads = [e for e in els if e.shape[1] == 4]
-        trias = [e for e in els if e.shape[1] == 3]
-        if not els:
+        blocks = [b for b in (mesh.quads[quads_of[web_id]], mesh.trias[trias_of[web_id]]) if len(b)]
+        if not blocks:
             continue
-        node_ids = np.unique(np.concatenate([e.ravel() for e in els]))
-        axes = _web_axes(mesh, faces, mesh.nodes[node_ids])
-        if axes is None:
-            continue
-        centre, length_axis, height_axis = axes
-        groups = [np.concatenate(g) for g in (quads, trias) if g]
-        span = np.dot(mesh.nodes[node_ids] - centre, length_axis)
-        u0, u1 = float(span.min()), float(span.max())
-        if u1 - u0 <= 0:
-            continue
-        checked_webs += 1
-        local = []
-        for conn in groups:
-            p = mesh.nodes[conn] - centre
-            local.append((p, np.einsum("ekj,j->ek", p, length_axis)))
-        web_counts = []
-        for k in range(1, per_web + 1):
-            at = u0 + (u1 - u0) * k / (per_web + 1) + 1e-7 * (u1 - u0)  # off the node lines of a regular mesh
-            intervals = []
-            for p, u in local:
-                intervals += _crossings(p, u, at, height_axis)
-            if not intervals:
-                continue
-            intervals.sort()
-            gap = max(1e-3, 1e-6 * (u1 - u0))
-            reach = intervals[0][1]
-            through_opening = False
-            for a, b in intervals[1:]:
-                if a > reach + gap:
-                    through_opening = True
-                    break
-                reach = max(reach, b)
-            if through_opening:
-                continue
-            web_counts.append(len(intervals))
-        counts.update(web_counts)
-        if web_counts and all(c == rule for c in web_counts):
-            webs_exact += 1
-        elif web_counts:
-            off_rule.append({"web": web_id, "counts": web_counts})
-    total = sum(counts.values())
-    return {
-        "rule": rule,
-        "webs": checked_webs,
-        "webs_exact_everywhere": webs_exact,
-        "cross_sections": total,
-        "exact": counts.get(rule, 0),
-        "share_exact": (counts.get(rule, 0) / total) if total else None,
-        "histogram": {str(c): n for c, n in sorted(counts.items())},
-        "max_across": max(counts) if counts else None,
-        "webs_off_rule": off_rule[:20],
-    }
+        axes = web_axes(mesh.nodes, blocks)
+        if axes is not None:
+            per_web_counts[web_id] = cross_section_counts(mesh.nodes, blocks, *axes, per_web=per_web)
+    return summarize_counts(per_web_counts, rule)
+
+
+def _elements_by_web(mesh: ShellMesh, webs: dict) -> tuple[dict, dict]:
+    """{web: quad indices}, {web: tria indices} of the elements on the web's strip faces."""
+    from metrics.webs import group_elements
+
+    n_faces = max([f.index for faces in webs.values() for f in faces] + [0]) + 1
+    none = min(list(webs) + [0]) - 1  # a label that is no web
+    web_of_face = np.full(n_faces, none, dtype=np.int64)
+    for web_id, faces in webs.items():
+        web_of_face[[f.index for f in faces]] = web_id
+    out = []
+    for face_of, n in ((mesh.quad_face, len(mesh.quads)), (mesh.tria_face, len(mesh.trias))):
+        if face_of is None or not len(face_of):
+            labels = np.full(n, none, dtype=np.int64)
+        else:
+            face_of = np.asarray(face_of, dtype=np.int64)
+            inside = (face_of >= 0) & (face_of < n_faces)
+            labels = np.where(inside, web_of_face[np.clip(face_of, 0, n_faces - 1)], none)
+        out.append(group_elements(labels, webs))
+    return out[0], out[1]
