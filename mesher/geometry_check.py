@@ -2,65 +2,61 @@
 
 A mesher is handed two files it did not write. OpenCASCADE's reader loops forever on
 some truncated BREP files (and gmsh's importer is the same reader), so the text is
-first checked for completeness (`check_brep_text`), in Python; then it is read
-(`read_brep`), checked by `BRepCheck_Analyzer`, and compared with the manifest
-(`check_against_manifest`): the counts of faces, edges and vertices, every face's
-area and centroid, every edge's length and midpoint, every vertex's position, all in
-the manifest's numbering (`TopExp::MapShapes`), and the plates each face claims
-against those its edges name. Every refusal is a `BrepError` or a
-`GeometryMismatchError` with a one-line message: bad input, not a meshing failure.
+first checked for completeness (`brep_text.read_text`), in Python. Then:
+
+- valid: `BRepCheck_Analyzer`, through OCP (`read_brep`), unless the manifest records
+  that its writer checked exactly this file valid (`valid_brep_sha256`, the SHA-256 of
+  the file's bytes, matches): loading OCP costs more than a second and 300 MB, and a
+  folder from `shipcad repair` was checked when it was written;
+- described by the manifest (`GeometryMismatchError`): the counts of faces, edges and
+  vertices, every face's area and centroid, every edge's length and midpoint, every
+  vertex's position, all in the manifest's numbering (`TopExp::MapShapes`), and the
+  plates each face claims against those its edges name. Without OCP loaded this is
+  done with gmsh (`check_with_gmsh`: areas, centroids, lengths, midpoints, in gmsh's
+  numbering of faces and edges, which is MapShapes'), and the BREP text itself
+  (`brep_text.read_numbering`: the vertices' positions and the faces' edges, in
+  MapShapes' numbering, which gmsh does not keep for vertices); with OCP, from its shape.
+
+Every refusal is a `BrepError` or a `GeometryMismatchError` with a one-line message:
+bad input, not a meshing failure.
 """
 from __future__ import annotations
 
-import re
+import hashlib
 from pathlib import Path
 
 import numpy as np
 
 from .backends import BrepError, GeometryMismatchError
+from .brep_text import SECTIONS, BrepText, read_numbering, read_text
 from .manifest import Manifest
-
-_HEADER = re.compile(rb"^CASCADE Topology V\d+", re.MULTILINE)
-_ROOT = re.compile(rb"^[+-]\d+ \d+$")
-_RECORD_END = re.compile(rb"(?<!\S)\*(?!\S)")
-SECTIONS = (b"Locations", b"Curve2ds", b"Curves", b"Polygon3D", b"PolygonOnTriangulations", b"Surfaces",
-            b"Triangulations", b"TShapes")
-"""The sections of an OpenCASCADE BREP text file, in the order the writer puts them."""
 
 AREA_RTOL = 1e-5
 
 
-def check_brep_text(path: Path) -> None:
-    """The file is a complete OpenCASCADE BREP text: its header, every section in order,
-    as many shape records as the TShapes section announces, and the root shape after them."""
-    name = path.name
+def check_brep_text(path: Path) -> BrepText:
+    """The file is a complete OpenCASCADE BREP text (see `brep_text.read_text`)."""
+    return read_text(path)
+
+
+def sha256_of(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def checked_valid_by_writer(text: BrepText, manifest: Manifest) -> bool:
+    """The manifest records that its writer found exactly these bytes valid."""
+    return bool(manifest.valid_brep_sha256) and manifest.valid_brep_sha256 == sha256_of(text.data)
+
+
+def needs_occ(path: Path, manifest: Manifest) -> bool:
+    """Whether checking this BREP takes OCP (no writer's record of its validity, or
+    located shapes the text walk does not follow). A damaged file needs nothing: its
+    check fails on the text."""
     try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise BrepError(f"{name}: cannot read the BREP: {exc.strerror or exc}") from None
-    if not data.strip():
-        raise BrepError(f"{name}: the BREP file is empty")
-    header = _HEADER.search(data, 0, 4096)
-    if header is None:
-        raise BrepError(f"{name}: not an OpenCASCADE BREP text file (no 'CASCADE Topology' header)")
-    position = header.end()
-    for section in SECTIONS:
-        found = re.compile(rb"^" + section + rb" (\d+)\s*$", re.MULTILINE).search(data, position)
-        if found is None:
-            raise BrepError(f"{name}: the BREP is truncated or damaged: its {section.decode()} section is missing")
-        position = found.end()
-        announced = int(found.group(1))
-    complete = 0
-    for end in _RECORD_END.finditer(data, position):  # each shape record ends with a lone "*"
-        complete += 1
-        position = end.end()
-        if complete == announced:
-            break
-    if complete < announced:
-        raise BrepError(f"{name}: the BREP is truncated: {announced} shapes announced, {complete} complete")
-    root = b" ".join(data[position:].split())
-    if not _ROOT.match(root):
-        raise BrepError(f"{name}: the BREP is truncated or damaged: no root shape after its {announced} shapes")
+        text = read_text(path)
+    except BrepError:
+        return False
+    return not checked_valid_by_writer(text, manifest) or text.counts[b"Locations"] > 0
 
 
 def read_brep(path: Path):
@@ -83,46 +79,6 @@ def read_brep(path: Path):
     return shape
 
 
-def _indexed_map(shape, kind):
-    from OCP.TopExp import TopExp
-    from OCP.TopTools import TopTools_IndexedMapOfShape
-
-    shapes = TopTools_IndexedMapOfShape()
-    TopExp.MapShapes_s(shape, kind, shapes)
-    return shapes
-
-
-def _face_properties(face) -> tuple[float, np.ndarray]:
-    from OCP.BRepGProp import BRepGProp
-    from OCP.GProp import GProp_GProps
-
-    props = GProp_GProps()
-    BRepGProp.SurfaceProperties_s(face, props)
-    c = props.CentreOfMass()
-    return props.Mass(), np.array([c.X(), c.Y(), c.Z()])
-
-
-def _edge_properties(edge) -> tuple[float, np.ndarray]:
-    from OCP.BRepAdaptor import BRepAdaptor_Curve
-    from OCP.BRepGProp import BRepGProp
-    from OCP.GProp import GProp_GProps
-    from OCP.TopoDS import TopoDS
-
-    props = GProp_GProps()
-    BRepGProp.LinearProperties_s(edge, props)
-    curve = BRepAdaptor_Curve(TopoDS.Edge_s(edge))
-    p = curve.Value((curve.FirstParameter() + curve.LastParameter()) / 2)
-    return props.Mass(), np.array([p.X(), p.Y(), p.Z()])
-
-
-def _vertex_point(vertex) -> np.ndarray:
-    from OCP.BRep import BRep_Tool
-    from OCP.TopoDS import TopoDS
-
-    p = BRep_Tool.Pnt_s(TopoDS.Vertex_s(vertex))
-    return np.array([p.X(), p.Y(), p.Z()])
-
-
 def position_tolerance(manifest: Manifest) -> float:
     """How far a recorded position may be from the BREP's (the manifest rounds to 1e-6 mm)."""
     pts = np.array([v.xyz for v in manifest.vertices], dtype=float).reshape(-1, 3)
@@ -130,60 +86,46 @@ def position_tolerance(manifest: Manifest) -> float:
     return max(1e-6 * diag, 1e-4, 0.05 * float(manifest.tolerance or 0.0))
 
 
-def _far(got: np.ndarray, want, tol: float) -> bool:
-    return not float(np.linalg.norm(got - np.asarray(want, dtype=float))) <= tol
-
-
 def _fmt(p) -> str:
     return "[" + ", ".join(f"{float(v):.6g}" for v in p) + "]"
 
 
-def check_against_manifest(shape, manifest: Manifest, name: str = "geometry.brep") -> None:
-    """The manifest describes this BREP, entity by entity, in its own numbering."""
-    from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_VERTEX
+def _mismatch(text: str) -> GeometryMismatchError:
+    return GeometryMismatchError(f"{text}: the manifest does not describe this BREP")
 
-    maps = {kind: _indexed_map(shape, code)
-            for kind, code in (("face", TopAbs_FACE), ("edge", TopAbs_EDGE), ("vertex", TopAbs_VERTEX))}
+
+def check_counts(counts: dict[str, int], manifest: Manifest, name: str) -> None:
     listed = {"face": manifest.faces, "edge": manifest.edges, "vertex": manifest.vertices}
-    for kind, shapes in maps.items():
-        if shapes.Extent() != len(listed[kind]):
-            raise GeometryMismatchError(
-                f"{name} has {shapes.Extent()} {kind}s, the manifest lists {len(listed[kind])}: "
-                f"the manifest does not describe this BREP")
+    for kind, n in counts.items():
+        if n != len(listed[kind]):
+            raise _mismatch(f"{name} has {n} {kind}s, the manifest lists {len(listed[kind])}")
+
+
+def check_properties(faces: np.ndarray, edges: np.ndarray, vertices: np.ndarray, manifest: Manifest,
+                     name: str) -> None:
+    """Entity by entity in the manifest's numbering: faces (n, 4) area + centroid, edges
+    (m, 4) length + midpoint, vertices (k, 3) positions; the first that disagrees is named."""
     tol = position_tolerance(manifest)
-    for entry in manifest.faces:
-        area, centroid = _face_properties(maps["face"].FindKey(entry.index))
-        if not abs(area - entry.area) <= AREA_RTOL * max(abs(area), abs(entry.area)) + tol * tol:
-            raise GeometryMismatchError(f"face {entry.index}: area {area:.6g} mm2 in {name}, the manifest says "
-                                        f"{entry.area:.6g}: the manifest does not describe this BREP")
-        if _far(centroid, entry.centroid, tol):
-            raise GeometryMismatchError(f"face {entry.index}: centroid {_fmt(centroid)} in {name}, the manifest "
-                                        f"says {_fmt(entry.centroid)}: the manifest does not describe this BREP")
-    for entry in manifest.edges:
-        length, midpoint = _edge_properties(maps["edge"].FindKey(entry.index))
-        if not abs(length - entry.length) <= AREA_RTOL * max(length, abs(entry.length)) + tol:
-            raise GeometryMismatchError(f"edge {entry.index}: length {length:.6g} mm in {name}, the manifest says "
-                                        f"{entry.length:.6g}: the manifest does not describe this BREP")
-        if _far(midpoint, entry.midpoint, tol):
-            raise GeometryMismatchError(f"edge {entry.index}: midpoint {_fmt(midpoint)} in {name}, the manifest "
-                                        f"says {_fmt(entry.midpoint)}: the manifest does not describe this BREP")
-    for entry in manifest.vertices:
-        xyz = _vertex_point(maps["vertex"].FindKey(entry.index))
-        if _far(xyz, entry.xyz, tol):
-            raise GeometryMismatchError(f"vertex {entry.index}: at {_fmt(xyz)} in {name}, the manifest says "
-                                        f"{_fmt(entry.xyz)}: the manifest does not describe this BREP")
-    check_face_sources(manifest, face_edges(maps["face"], maps["edge"]))
-
-
-def face_edges(faces, edges) -> dict[int, list[int]]:
-    """Manifest face index -> the manifest indices of its edges (boundary and embedded)."""
-    from OCP.TopAbs import TopAbs_EDGE
-
-    out = {}
-    for i in range(1, faces.Extent() + 1):
-        own = _indexed_map(faces.FindKey(i), TopAbs_EDGE)
-        out[i] = sorted(edges.FindIndex(own.FindKey(k)) for k in range(1, own.Extent() + 1))
-    return out
+    for kind, got, want_size, want_point, size_word, size_unit, point_word, rtol_extra in (
+        ("face", faces, [f.area for f in manifest.faces], [f.centroid for f in manifest.faces],
+         "area", "mm2", "centroid", tol * tol),
+        ("edge", edges, [e.length for e in manifest.edges], [e.midpoint for e in manifest.edges],
+         "length", "mm", "midpoint", tol),
+    ):
+        want_size = np.asarray(want_size, dtype=float)
+        want_point = np.asarray(want_point, dtype=float).reshape(-1, 3)
+        size, point = got[:, 0], got[:, 1:4]
+        bad_size = ~(np.abs(size - want_size) <= AREA_RTOL * np.maximum(np.abs(size), np.abs(want_size)) + rtol_extra)
+        bad_point = ~(np.linalg.norm(point - want_point, axis=1) <= tol)
+        for i in np.flatnonzero(bad_size | bad_point)[:1]:
+            if bad_size[i]:
+                raise _mismatch(f"{kind} {i + 1}: {size_word} {size[i]:.6g} {size_unit} in {name}, the manifest "
+                                f"says {want_size[i]:.6g}")
+            raise _mismatch(f"{kind} {i + 1}: {point_word} {_fmt(point[i])} in {name}, the manifest says "
+                            f"{_fmt(want_point[i])}")
+    want = np.array([v.xyz for v in manifest.vertices], dtype=float).reshape(-1, 3)
+    for i in np.flatnonzero(~(np.linalg.norm(vertices - want, axis=1) <= tol))[:1]:
+        raise _mismatch(f"vertex {i + 1}: at {_fmt(vertices[i])} in {name}, the manifest says {_fmt(want[i])}")
 
 
 def check_face_sources(manifest: Manifest, edges_of_face: dict[int, list[int]]) -> None:
@@ -199,20 +141,156 @@ def check_face_sources(manifest: Manifest, edges_of_face: dict[int, list[int]]) 
         known = claimed | ({f.web.web} if f.web is not None else set())
         if not known & named:
             plates = ", ".join(str(p) for p in sorted(claimed))
-            raise GeometryMismatchError(f"face {f.index}: the manifest says plate {plates}, which no edge "
-                                        f"names: the manifest does not describe this BREP")
-    embedded = [(f.index, e) for f in manifest.faces for e in f.embedded_edges
-                if e not in edges_of_face.get(f.index, ())]
-    if embedded:
-        face, edge = embedded[0]
-        raise GeometryMismatchError(f"face {face}: embedded edge {edge} is not an edge of that face in the BREP")
+            raise _mismatch(f"face {f.index}: the manifest says plate {plates}, which no edge names")
+    for f in manifest.faces:
+        own = set(edges_of_face.get(f.index, ()))
+        for e in f.embedded_edges:
+            if e not in own:
+                raise GeometryMismatchError(f"face {f.index}: embedded edge {e} is not an edge of that face "
+                                            f"in the BREP")
 
 
-def check_brep(path: Path, manifest: Manifest) -> None:
-    """All the checks, in order: complete text, a valid shape, the manifest's shape."""
-    check_brep_text(path)
+# --- with gmsh and the text (no OCP) ---------------------------------------------------------
+
+def gmsh_properties(path: Path) -> tuple[np.ndarray, np.ndarray, int]:
+    """Faces (area, centroid) and edges (length, midpoint) in gmsh's numbering, and the
+    number of vertices, read by gmsh (its OCC importer, healing off) in a model of its own."""
+    import gmsh
+
+    from .engines.gmsh.session import HEALING_OFF
+
+    started = not gmsh.isInitialized()
+    if started:
+        gmsh.initialize([], readConfigFiles=False, run=False, interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add("geometry-check")
+        for option in HEALING_OFF:
+            gmsh.option.setNumber(option, 0)
+        try:
+            gmsh.model.occ.importShapes(str(path), highestDimOnly=False)
+            gmsh.model.occ.synchronize()
+        except Exception as exc:  # gmsh raises plain Exception
+            raise BrepError(f"{path.name}: gmsh cannot read the BREP: {' '.join(str(exc).split())}") from None
+        faces = _in_tag_order(2, path.name)
+        face_props = np.array([[gmsh.model.occ.getMass(2, t), *gmsh.model.occ.getCenterOfMass(2, t)]
+                               for t in faces], dtype=float).reshape(-1, 4)
+        edges = _in_tag_order(1, path.name)
+        edge_props = np.empty((len(edges), 4))
+        for i, t in enumerate(edges):
+            lo, hi = gmsh.model.getParametrizationBounds(1, t)
+            edge_props[i, 0] = gmsh.model.occ.getMass(1, t)
+            edge_props[i, 1:] = gmsh.model.getValue(1, t, [0.5 * (lo[0] + hi[0])])
+        n_vertices = len(gmsh.model.getEntities(0))
+    finally:
+        try:
+            gmsh.model.remove()
+        finally:
+            if started:
+                gmsh.finalize()
+    return face_props, edge_props, n_vertices
+
+
+def _in_tag_order(dim: int, name: str) -> list[int]:
+    import gmsh
+
+    tags = sorted(t for _, t in gmsh.model.getEntities(dim))
+    if tags != list(range(1, len(tags) + 1)):
+        raise BrepError(f"{name}: gmsh numbers its entities of dimension {dim} with gaps")
+    return tags
+
+
+def check_with_gmsh(text: BrepText, path: Path, manifest: Manifest) -> None:
+    """The manifest describes this BREP (the module's docstring), without OCP."""
+    numbering = read_numbering(text, path.name)
+    faces, edges, n_vertices = gmsh_properties(path)
+    if (len(faces), len(edges)) != (len(numbering.faces), len(numbering.edges)) or n_vertices != len(numbering.vertices):
+        raise BrepError(f"{path.name}: gmsh reads {len(faces)} faces, {len(edges)} edges, {n_vertices} vertices, "
+                        f"the file holds {len(numbering.faces)}, {len(numbering.edges)}, {len(numbering.vertices)}")
+    check_counts({"face": len(faces), "edge": len(edges), "vertex": len(numbering.vertices)}, manifest, path.name)
+    check_properties(faces, edges, numbering.vertex_xyz, manifest, path.name)
+    check_face_sources(manifest, numbering.face_edges)
+
+
+# --- with OCP --------------------------------------------------------------------------------
+
+def _indexed_map(shape, kind):
+    from OCP.TopExp import TopExp
+    from OCP.TopTools import TopTools_IndexedMapOfShape
+
+    shapes = TopTools_IndexedMapOfShape()
+    TopExp.MapShapes_s(shape, kind, shapes)
+    return shapes
+
+
+def _face_properties(face) -> list[float]:
+    from OCP.BRepGProp import BRepGProp
+    from OCP.GProp import GProp_GProps
+
+    props = GProp_GProps()
+    BRepGProp.SurfaceProperties_s(face, props)
+    c = props.CentreOfMass()
+    return [props.Mass(), c.X(), c.Y(), c.Z()]
+
+
+def _edge_properties(edge) -> list[float]:
+    from OCP.BRepAdaptor import BRepAdaptor_Curve
+    from OCP.BRepGProp import BRepGProp
+    from OCP.GProp import GProp_GProps
+    from OCP.TopoDS import TopoDS
+
+    props = GProp_GProps()
+    BRepGProp.LinearProperties_s(edge, props)
+    curve = BRepAdaptor_Curve(TopoDS.Edge_s(edge))
+    p = curve.Value((curve.FirstParameter() + curve.LastParameter()) / 2)
+    return [props.Mass(), p.X(), p.Y(), p.Z()]
+
+
+def _vertex_point(vertex) -> list[float]:
+    from OCP.BRep import BRep_Tool
+    from OCP.TopoDS import TopoDS
+
+    p = BRep_Tool.Pnt_s(TopoDS.Vertex_s(vertex))
+    return [p.X(), p.Y(), p.Z()]
+
+
+def check_against_manifest(shape, manifest: Manifest, name: str = "geometry.brep") -> None:
+    """The manifest describes this OCP shape, entity by entity, in its own numbering."""
+    from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_VERTEX
+
+    faces, edges, vertices = (_indexed_map(shape, code) for code in (TopAbs_FACE, TopAbs_EDGE, TopAbs_VERTEX))
+    check_counts({"face": faces.Extent(), "edge": edges.Extent(), "vertex": vertices.Extent()}, manifest, name)
+    check_properties(
+        np.array([_face_properties(faces.FindKey(i)) for i in range(1, faces.Extent() + 1)]).reshape(-1, 4),
+        np.array([_edge_properties(edges.FindKey(i)) for i in range(1, edges.Extent() + 1)]).reshape(-1, 4),
+        np.array([_vertex_point(vertices.FindKey(i)) for i in range(1, vertices.Extent() + 1)]).reshape(-1, 3),
+        manifest, name)
+    check_face_sources(manifest, face_edges(faces, edges))
+
+
+def face_edges(faces, edges) -> dict[int, list[int]]:
+    """Manifest face index -> the manifest indices of its edges (boundary and embedded)."""
+    from OCP.TopAbs import TopAbs_EDGE
+
+    out = {}
+    for i in range(1, faces.Extent() + 1):
+        own = _indexed_map(faces.FindKey(i), TopAbs_EDGE)
+        out[i] = sorted(edges.FindIndex(own.FindKey(k)) for k in range(1, own.Extent() + 1))
+    return out
+
+
+def check_brep(path: Path, manifest: Manifest) -> str:
+    """All the checks, in order: complete text, a valid shape, the manifest's shape.
+    Returns how validity was established: "BRepCheck_Analyzer" (OCP loaded) or
+    "writer" (the manifest's digest matched; gmsh and the text did the rest)."""
+    text = read_text(path)
+    if checked_valid_by_writer(text, manifest) and text.counts[b"Locations"] == 0:
+        check_with_gmsh(text, path, manifest)
+        return "writer"
     shape = read_brep(path)
     check_against_manifest(shape, manifest, path.name)
+    return "BRepCheck_Analyzer"
 
 
-__all__ = ["check_brep", "check_brep_text", "read_brep", "check_against_manifest"]
+__all__ = ["SECTIONS", "check_against_manifest", "check_brep", "check_brep_text", "check_with_gmsh", "needs_occ",
+           "read_brep", "sha256_of"]

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -119,6 +120,9 @@ class Manifest:
     vertices: list[VertexEntry]
     geometry: str = "geometry.brep"
     model: str = "model"
+    valid_brep_sha256: str | None = None
+    """SHA-256 of the geometry file's bytes, where its writer checked it valid
+    (BRepCheck_Analyzer): a mesher may skip that check when the digest matches."""
     format: str = FORMAT
     version: int = VERSION
 
@@ -192,6 +196,7 @@ def from_dict(data: dict) -> Manifest:
             vertices=vertices,
             geometry=data.get("geometry", "geometry.brep"),
             model=data.get("model", "model"),
+            valid_brep_sha256=data.get("valid_brep_sha256"),
         )
     except (KeyError, TypeError, ValueError, OverflowError) as exc:
         raise ManifestError(f"manifest entry is malformed: {exc}") from None
@@ -225,6 +230,9 @@ def check_geometry_name(name) -> None:
 def check_values(manifest: Manifest) -> None:
     """Every value a mesher relies on is of its kind and in range; the first that is not is named."""
     check_geometry_name(manifest.geometry)
+    digest = manifest.valid_brep_sha256
+    if digest is not None and not (isinstance(digest, str) and re.fullmatch(r"[0-9a-f]{64}", digest)):
+        raise ManifestError(f"valid_brep_sha256 {digest!r} must be 64 lowercase hex digits (or absent)")
     if not _number(manifest.tolerance) or manifest.tolerance < 0:
         raise ManifestError(f"tolerance {manifest.tolerance!r} must be a finite number >= 0")
     sizes = manifest.sizes

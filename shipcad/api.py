@@ -11,6 +11,7 @@ an error or an interruption leaves the earlier results as they were.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -81,6 +82,8 @@ def write_repair_files(repaired: Repaired, folder: Path, extra_warnings=()) -> N
     """The four files straight into `folder` (a staging folder the caller owns)."""
     with writing("geometry.brep"):
         write_brep(folder / "geometry.brep", repaired.shape)
+        if repaired.report.get("valid"):  # the repair checked the shape (BRepCheck_Analyzer): the mesher need not
+            repaired.manifest.valid_brep_sha256 = hashlib.sha256((folder / "geometry.brep").read_bytes()).hexdigest()
     names = [
         f"{f.role}:" + "+".join(f"{s.kind}{s.id}" for s in f.sources) + (f":strip{f.web.strip}" if f.web else "")
         for f in repaired.manifest.faces
