@@ -23,8 +23,8 @@ from .outputs import OutputFolder, write_brep, write_json, write_step, write_tex
 from .readers import read
 
 if TYPE_CHECKING:
+    from .meshing import MeshSettings
     from .repair import Repaired
-from .meshing import MeshSettings
 from .validate import validate
 
 REPAIR_OUTPUTS = ("geometry.brep", "geometry.step", "manifest.json", "repair-report.json")
@@ -118,7 +118,7 @@ class RunOptions:
     for `shipcad run` and every model of a batch (which hands them to its workers as JSON)."""
 
     tolerance: float | None = None
-    mesh: MeshSettings = field(default_factory=MeshSettings)
+    mesh: MeshSettings = field(default_factory=lambda: _mesh_settings())
     force: bool = False
 
     def check(self) -> "RunOptions":
@@ -135,7 +135,14 @@ class RunOptions:
     @staticmethod
     def from_json(text: str) -> "RunOptions":
         data = json.loads(text)
-        return RunOptions(tolerance=data["tolerance"], mesh=MeshSettings(**data["mesh"]), force=data["force"])
+        return RunOptions(tolerance=data["tolerance"], mesh=_mesh_settings(**data["mesh"]), force=data["force"])
+
+
+def _mesh_settings(**values) -> "MeshSettings":
+    """`shipcad.meshing.MeshSettings` (the mesher's modules load with it, not with this one)."""
+    from .meshing import MeshSettings
+
+    return MeshSettings(**values)
 
 
 def run_model(path: str | Path, folder: str | Path, options: RunOptions | None = None, progress=None):
@@ -150,7 +157,7 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
     `settings` is a `shipcad.meshing.MeshSettings` (default: its defaults)."""
     from .meshing import mesh_outputs, mesh_stage
 
-    settings = (settings or MeshSettings()).check()
+    settings = (settings or _mesh_settings()).check()
     model, warnings = load(path, tolerance, max_elements=settings.max_elements)
     if settings.size is not None:
         check_model_budget(model, settings.size, settings.max_elements, "--size")

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import os
 
-import meshio
 import numpy as np
 
 from ..mesh import ShellMesh
@@ -48,8 +47,10 @@ def quad_eta(nodes: np.ndarray, quads: np.ndarray) -> np.ndarray:
     return scored_eta(np.asarray(nodes, dtype=np.float64), quads)
 
 
-def to_meshio(mesh: ShellMesh) -> meshio.Mesh:
-    """The meshio.Mesh that `write` writes."""
+def to_meshio(mesh: ShellMesh) -> "meshio.Mesh":
+    """The meshio.Mesh that `write` writes (meshio is loaded here, by the one writer that needs it)."""
+    import meshio
+
     check(mesh)
     nodes = np.asarray(mesh.nodes, dtype=np.float64)
     quads, trias, beams = int_array(mesh.quads, 4), int_array(mesh.trias, 3), int_array(mesh.beams, 2)
@@ -93,6 +94,8 @@ def to_meshio(mesh: ShellMesh) -> meshio.Mesh:
 def write(mesh: ShellMesh, path: str | os.PathLike, binary: bool = True, compression: str | None = "zlib") -> None:
     """Write `mesh` to `path` as VTU (meshio's writer; `binary` and `compression`
     are passed to it)."""
+    import meshio
+
     m = to_meshio(mesh)
     with atomic_path(path) as tmp:
         meshio.write(tmp, m, file_format="vtu", binary=binary, compression=compression)

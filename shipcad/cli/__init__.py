@@ -13,6 +13,8 @@ anything that imports this package back.
 """
 from __future__ import annotations
 
+import sys
+
 from ..exits import Terminated, guarded
 from . import batch, convert, mesh, repair, score, validate
 from .common import ArgumentParser
@@ -20,17 +22,34 @@ from .common import ArgumentParser
 SUBCOMMANDS = (validate, convert, repair, mesh, score, batch)
 
 
-def build_parser() -> ArgumentParser:
+def build_parser(command: str | None = None) -> ArgumentParser:
+    """The parser; with `command`, only that subcommand gets its arguments (the others
+    are listed with their help line: what `shipcad --help` shows), so that building it
+    imports nothing the command does not use. An unknown or empty `command` lists all."""
     parser = ArgumentParser(prog="shipcad", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=ArgumentParser)
     for module in SUBCOMMANDS:
-        module.add(sub)
+        names = getattr(module, "COMMANDS", None)
+        if command is None or names is None or command in names:
+            module.add(sub)
+        else:
+            for name, help_line in names.items():
+                sub.add_parser(name, help=help_line)
     return parser
+
+
+def requested_command(argv: list[str]) -> str:
+    """The subcommand named on the command line ("" when none is: `shipcad --help`)."""
+    for arg in argv:
+        if not arg.startswith("-"):
+            return arg
+    return ""
 
 
 def main(argv: list[str] | None = None) -> int:
     def dispatch() -> int:
-        args = build_parser().parse_args(argv)
+        words = sys.argv[1:] if argv is None else list(argv)
+        args = build_parser(requested_command(words)).parse_args(words)
         return args.func(args)
 
     return guarded(dispatch)

@@ -12,10 +12,16 @@ from pathlib import Path
 from .common import add_common, add_mesh_options, mesh_settings, positive_int, positive_mm, positive_seconds
 
 
+COMMANDS = {
+    "batch": "run many models (repair + mesh), each in its own process; summary table",
+}
+"""Command name -> its one-line help (what `shipcad --help` lists without building the rest)."""
+
+
 def add(sub) -> None:
     from ..batch import DEFAULT_TIMEOUT, GRACE_S, default_jobs
 
-    p = sub.add_parser("batch", help="run many models (repair + mesh), each in its own process; summary table",
+    p = sub.add_parser("batch", help=COMMANDS["batch"],
                        description="Exit code: the most severe model's (1 failed, crashed or interrupted; "
                                    "4 timed out; 2 bad input; 3 flagged; 0 all ok); 2 for a bad argument; "
                                    f"143/130 on SIGTERM/SIGINT (workers get {GRACE_S:g} s to clean up).")

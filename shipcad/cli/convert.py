@@ -6,8 +6,14 @@ from pathlib import Path
 from ..errors import InputError
 from .common import add_common, print_json
 
+COMMANDS = {
+    "convert": "write an input (legacy or native) in the native schema",
+}
+"""Command name -> its one-line help (what `shipcad --help` lists without building the rest)."""
+
+
 def add(sub) -> None:
-    p = sub.add_parser("convert", help="write an input (legacy or native) in the native schema")
+    p = sub.add_parser("convert", help=COMMANDS["convert"])
     p.add_argument("input")
     p.add_argument("-o", "--output", required=True, help="OUT.json, OUT.yaml or OUT.yml (format from the suffix)")
     p.add_argument("--force", action="store_true", help="replace an existing output file")

@@ -17,15 +17,22 @@ from .common import (
 )
 
 
+COMMANDS = {
+    "mesh": "repaired folder -> shell mesh (msh, vtu, bdf, inp) and report",
+    "run": "repair + mesh: all outputs of both stages in one folder",
+}
+"""Command name -> its one-line help (what `shipcad --help` lists without building the rest)."""
+
+
 def add(sub) -> None:
-    p = sub.add_parser("mesh", help="repaired folder -> shell mesh (msh, vtu, bdf, inp) and report")
+    p = sub.add_parser("mesh", help=COMMANDS["mesh"])
     p.add_argument("input", help="a folder written by `shipcad repair`")
     p.add_argument("-o", "--output", required=True)
     add_mesh_options(p)
     add_common(p)
     p.set_defaults(func=run_mesh)
 
-    p = sub.add_parser("run", help="repair + mesh: all outputs of both stages in one folder")
+    p = sub.add_parser("run", help=COMMANDS["run"])
     p.add_argument("input")
     p.add_argument("-o", "--output", required=True)
     add_tolerance(p)

@@ -4,8 +4,14 @@ from __future__ import annotations
 from .common import add_common, add_tolerance, print_json, print_warnings, progress_printer, repair_summary
 
 
+COMMANDS = {
+    "repair": "dictionary -> clean BREP, STEP, manifest and report",
+}
+"""Command name -> its one-line help (what `shipcad --help` lists without building the rest)."""
+
+
 def add(sub) -> None:
-    p = sub.add_parser("repair", help="dictionary -> clean BREP, STEP, manifest and report")
+    p = sub.add_parser("repair", help=COMMANDS["repair"])
     p.add_argument("input")
     p.add_argument("-o", "--output", required=True, help="output folder")
     add_tolerance(p)

@@ -4,8 +4,14 @@ from __future__ import annotations
 from .common import add_common, add_max_elements, add_tolerance, print_json, print_warnings
 
 
+COMMANDS = {
+    "validate": "check an input dictionary",
+}
+"""Command name -> its one-line help (what `shipcad --help` lists without building the rest)."""
+
+
 def add(sub) -> None:
-    p = sub.add_parser("validate", help="check an input dictionary")
+    p = sub.add_parser("validate", help=COMMANDS["validate"])
     p.add_argument("input")
     add_tolerance(p)
     add_max_elements(p)
