@@ -23,7 +23,12 @@ G1, G2, W1 from ../shared/reference/ (skipped when absent), fixtures/*.json (the
   report.json `timings_s` (mesh, score, fullquad, export) and its `backend_stats`
   time_* keys; plates, faces and elements (|T| = quads + trias).
 
-Also the import cost: `python -c "import shipcad.cli"` and `python -m shipcad --help`.
+- the cost of each stage in the process that ran it, from the reports' `resources`
+  (seconds and peak RSS: loading OCP for the repair, the repair, writing its files, the
+  mesher worker's loading, BREP check and meshing, scoring, exports): a second table.
+
+Also the import cost: `python -c "import shipcad.cli"`, `python -m shipcad --help` and
+`shipcad validate` on deck_panel.
 Medians over --repeat runs. Prints a table and the scaling ratios of the grids
 (time, CPU and memory of the larger grid over the smaller, beside the plate ratio:
 the goal is <= 4.5x for a 4x model), and writes --json (bench/*.json is gitignored).
@@ -279,6 +284,7 @@ def outputs_figures(folder: Path) -> dict:
         "repair_timings_s": repair.get("timings_s", {}),
         "mesh_timings_s": mesh.get("timings_s", {}),
         "backend_times_s": backend_times,
+        "resources": {**repair.get("resources", {}), **mesh.get("resources", {})},
     }
 
 
@@ -300,6 +306,8 @@ def import_cost(repeat: int, work: Path) -> dict:
     probes = {
         "import shipcad.cli": [sys.executable, "-c", "import shipcad.cli"],
         "shipcad --help": [sys.executable, "-m", "shipcad", "--help"],
+        "shipcad validate": [sys.executable, "-m", "shipcad", "validate", str(ROOT / "fixtures" / "deck_panel.json"),
+                             "-q"],
     }
     return {label: median_of([measure(argv, work / "import.log") for _ in range(repeat)])
             for label, argv in probes.items()}
@@ -367,6 +375,45 @@ def row_line(row: dict) -> str:
     elif row.get("quality_flag"):
         line += "   (quality flag)"
     return line
+
+
+RESOURCE_STAGES = (  # header, the reports' `resources` keys summed
+    ("load OCP", ("repair.load",)),
+    ("repair", ("repair",)),
+    ("write", ("write.geometry.brep", "write.geometry.step", "write.manifest.json")),
+    ("mesher load", ("mesh.load",)),
+    ("check", ("mesh.check",)),
+    ("mesh", ("mesh.mesh",)),
+    ("score", ("score",)),
+    ("export", ("export.mesh.msh", "export.mesh.vtu", "export.mesh.bdf", "export.mesh.inp")),
+)
+"""The stages of the cost table: seconds, and the peak RSS (MB) of the process that ran
+the stage when it ended (shipcad, or the mesher worker for its load, check and mesh)."""
+
+
+def stage_costs(row: dict) -> dict[str, tuple[float, float] | None]:
+    costs = row.get("resources") or {}
+    out = {}
+    for title, keys in RESOURCE_STAGES:
+        found = [costs[k] for k in keys if isinstance(costs.get(k), dict)]
+        out[title] = (sum(c.get("seconds", 0.0) for c in found), max(c.get("peak_rss_mb", 0.0) for c in found)) \
+            if found else None
+    return out
+
+
+def resources_lines(rows: list[dict]) -> list[str]:
+    """Per model and stage: seconds / peak RSS MB of the process running it."""
+    width = 15
+    lines = ["stage costs: seconds / peak RSS MB of the process running the stage",
+             "".join(cell(t, w) for t, w in (("model", 16), ("jobs", 5))) + "".join(
+                 title.rjust(width) for title, _ in RESOURCE_STAGES)]
+    for row in rows:
+        line = cell(row["model"], 16) + cell("-" if row["jobs"] is None else row["jobs"], 5)
+        for title, _ in RESOURCE_STAGES:
+            value = stage_costs(row)[title]
+            line += ("-" if value is None else f"{value[0]:.2f}/{value[1]:.0f}").rjust(width)
+        lines.append(line)
+    return lines
 
 
 def ratio(big, small):
@@ -522,6 +569,8 @@ def main(argv=None) -> int:
                 print(row_line(row), flush=True)
                 document["models"] = rows
                 write_json(Path(args.json), document)  # partial results survive an interrupted run
+    for line in resources_lines(rows):
+        print(line)
     document["scaling"] = scaling(rows)
     for result in document["scaling"]:
         for line in scaling_lines(result):

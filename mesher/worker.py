@@ -11,7 +11,6 @@ import os
 import pickle
 import signal
 import sys
-import time
 from multiprocessing.connection import Connection
 from pathlib import Path
 
@@ -83,47 +82,33 @@ def _portable(exc: BaseException) -> BaseException:
     return MeshingError(f"{type(exc).__name__}: {' '.join(str(exc).split())}")
 
 
-def peak_rss_mb(pid="self") -> float:
-    """The process's peak resident memory so far, MB (Linux VmHWM; 0 where unknown)."""
-    try:
-        with open(f"/proc/{pid}/status", "rb") as status:
-            for line in status:
-                if line.startswith(b"VmHWM:"):
-                    return int(line.split()[1]) / 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    return 0.0
-
-
 def run(conn: Connection, job: dict) -> None:
+    """Check, mesh, and send the result with what each step cost this process
+    (`result.stats["worker"]`: seconds and memory of loading, checking, meshing)."""
     from .isolated import resolve_backend
+    from .resources import measured
 
-    started = time.perf_counter()
-    import gmsh  # noqa: F401  (mapped before the cap: loading the libraries is not meshing)
-
-    from .geometry_check import check_brep, needs_occ
-
+    costs: dict = {}
     brep = Path(job["brep"])
-    occ = needs_occ(brep, job["manifest"])
-    if occ:  # a BREP its writer did not check: BRepCheck_Analyzer, through OCP
-        import OCP.BRepTools  # noqa: F401
-    process = {"import_s": time.perf_counter() - started, "occ_loaded": occ}
+    with measured("load", costs):
+        import gmsh  # noqa: F401  (mapped before the cap: loading the libraries is not meshing)
+
+        from .geometry_check import check_brep, needs_occ
+
+        occ = needs_occ(brep, job["manifest"])
+        if occ:  # a BREP its writer did not check: BRepCheck_Analyzer, through OCP
+            import OCP.BRepTools  # noqa: F401
     _cap_memory(job["memory_limit_mb"])
     options = job["options"]
     if job["progress"]:
         options.progress = lambda stage, fraction: conn.send(("progress", stage, fraction))
     conn.send(("phase", "check"))
-    t = time.perf_counter()
-    process["validity"] = check_brep(brep, job["manifest"])
-    process["check_s"] = time.perf_counter() - t
-    process["check_peak_rss_mb"] = peak_rss_mb()
+    with measured("check", costs):
+        validity = check_brep(brep, job["manifest"])
     conn.send(("phase", "mesh"))
-    t = time.perf_counter()
-    result = resolve_backend(job["backend"])(brep, job["manifest"], options)
-    process["mesh_s"] = time.perf_counter() - t
-    process["peak_rss_mb"] = peak_rss_mb()
-    process["modules"] = len(sys.modules)
-    result.stats["worker"] = {k: round(v, 4) if isinstance(v, float) else v for k, v in process.items()}
+    with measured("mesh", costs):
+        result = resolve_backend(job["backend"])(brep, job["manifest"], options)
+    result.stats["worker"] = {**costs, "occ_loaded": occ, "validity": validity, "modules": len(sys.modules)}
     conn.send(("result", result))
 
 

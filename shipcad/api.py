@@ -34,9 +34,15 @@ def repair(model: Model, progress=None) -> "Repaired":
     """Model -> clean BREP + manifest + report (`shipcad.repair.repair`). The geometry
     kernel is imported here, on first use, so that a command refused before any work
     (bad input, an absurd size) answers at once without loading it."""
-    from .repair import repair as repair_model
+    from mesher.resources import measured
 
-    return repair_model(model, progress=progress)
+    costs: dict = {}
+    with measured("repair.load", costs):
+        from .repair import repair as repair_model
+    with measured("repair", costs):
+        repaired = repair_model(model, progress=progress)
+    repaired.report["resources"] = {name: {**value, "process": "shipcad"} for name, value in costs.items()}
+    return repaired
 
 
 def load(path: str | Path, tolerance: float | None = None, max_elements: int | None = None) -> tuple[Model, list[str]]:
@@ -79,8 +85,12 @@ def write_repair(repaired: Repaired, folder: str | Path, force: bool = False, ex
 
 
 def write_repair_files(repaired: Repaired, folder: Path, extra_warnings=()) -> None:
-    """The four files straight into `folder` (a staging folder the caller owns)."""
-    with writing("geometry.brep"):
+    """The four files straight into `folder` (a staging folder the caller owns); the
+    report, written last, holds what writing each of the others cost (`resources`)."""
+    from mesher.resources import measured
+
+    costs = repaired.report.setdefault("resources", {})
+    with writing("geometry.brep"), measured("write.geometry.brep", costs):
         write_brep(folder / "geometry.brep", repaired.shape)
         if repaired.report.get("valid"):  # the repair checked the shape (BRepCheck_Analyzer): the mesher need not
             repaired.manifest.valid_brep_sha256 = hashlib.sha256((folder / "geometry.brep").read_bytes()).hexdigest()
@@ -88,10 +98,12 @@ def write_repair_files(repaired: Repaired, folder: Path, extra_warnings=()) -> N
         f"{f.role}:" + "+".join(f"{s.kind}{s.id}" for s in f.sources) + (f":strip{f.web.strip}" if f.web else "")
         for f in repaired.manifest.faces
     ]
-    with writing("geometry.step"):
+    with writing("geometry.step"), measured("write.geometry.step", costs):
         write_step(folder / "geometry.step", repaired.shape, names)
-    with writing("manifest.json"):
+    with writing("manifest.json"), measured("write.manifest.json", costs):
         write_text(folder / "manifest.json", repaired.manifest.dumps())
+    for name in ("write.geometry.brep", "write.geometry.step", "write.manifest.json"):
+        costs[name]["process"] = "shipcad"
     report = dict(repaired.report)
     report["warnings"] = list(extra_warnings) + report["warnings"]
     with writing("repair-report.json"):

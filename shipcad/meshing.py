@@ -6,6 +6,7 @@ errors turned into shipcad's (bad input exits 2, a failed meshing 1).
 from __future__ import annotations
 
 import json
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -88,9 +89,43 @@ def _mesh_into(repaired_folder: Path, manifest, out_folder: Path, settings, prog
         raise InputError(str(exc), str(repaired_folder)) from None
     except MeshingError as exc:
         raise GeometryError(f"{manifest.model}: meshing failed ({settings.backend}): {exc}") from None
-    extra = {"repair": repair_report} if repair_report is not None else None
-    report = write_stage(result, out_folder, extra=extra, wrap=writing)
+    resources = stage_resources(result)
+    extra = {"resources": resources}
+    if repair_report is not None:
+        extra["repair"] = repair_report
+    report = write_stage(result, out_folder, extra=extra, wrap=lambda name: _measured_writing(name, resources))
     return MeshStage(report, result.mesh, result.flagged)
+
+
+def stage_resources(result) -> dict:
+    """Seconds and memory per stage so far: the meshing child's loading, check and
+    meshing (`mesher.worker`), then scoring in this process (its peak so far)."""
+    from mesher.resources import snapshot
+
+    worker = result.report.get("backend_stats", {}).get("worker") or {}
+    out = {f"mesh.{step}": {**worker[step], "process": "mesher.worker"}
+           for step in ("load", "check", "mesh") if step in worker}
+    if worker:
+        out["mesh.check"]["validity"] = worker.get("validity")
+    for stage in ("score", "fullquad"):
+        if stage in result.timings:
+            out[stage] = {**snapshot(result.timings[stage]), "process": "shipcad"}
+    return out
+
+
+@contextmanager
+def _measured_writing(name: str, resources: dict):
+    """`writing(name)` that also records each mesh file's cost in `resources`; the
+    report is written last, so it holds every mesh file's entry."""
+    from mesher.resources import measured
+
+    with writing(name):
+        if name.startswith("mesh"):
+            with measured(f"export.{name}", resources):
+                yield
+            resources[f"export.{name}"]["process"] = "shipcad"
+        else:
+            yield
 
 
 def load_report(folder) -> dict:

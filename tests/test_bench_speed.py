@@ -36,7 +36,13 @@ def test_one_fixture_gives_times_memory_counts_and_json(tmp_path):
     assert row["peak_tree_mb"] >= max(row["peak_by_process_mb"].values())
     assert {"fuse", "total"} <= set(row["repair_timings_s"])
     assert {"mesh", "score", "export"} <= set(row["mesh_timings_s"])
-    assert set(document["imports"]) == {"import shipcad.cli", "shipcad --help"}
+    assert set(document["imports"]) == {"import shipcad.cli", "shipcad --help", "shipcad validate"}
+    # each stage's cost in the process that ran it: the mesher worker checks and meshes without OCP
+    costs = row["resources"]
+    assert {"repair", "mesh.check", "mesh.mesh", "score", "export.mesh.msh"} <= set(costs)
+    assert costs["mesh.check"]["process"] == "mesher.worker" and costs["mesh.check"]["validity"] == "writer"
+    assert 0 < costs["mesh.mesh"]["peak_rss_mb"] <= row["peak_by_process_mb"]["mesher.worker"] + 20
+    assert "stage costs" in done.stdout
 
 
 def test_peak_memory_sums_the_process_tree(tmp_path):

@@ -1,0 +1,54 @@
+"""What a stage costs its process: seconds, resident memory now and at its peak (Linux /proc).
+
+    costs = {}
+    with measured("score", costs):
+        ...
+    costs  # {"score": {"seconds": 1.2, "rss_mb": 310.0, "peak_rss_mb": 402.5}}
+
+`peak_rss_mb` is the process's high-water mark when the stage ended (VmHWM): the
+largest resident memory of the process so far, so a stage that did not raise it
+shows the peak of an earlier one. (Resetting the mark per stage would also reset
+what `wait4` reports for the process, which bench/speed.py reads.)
+"""
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+
+
+def _status_mb(field: bytes, pid="self") -> float:
+    try:
+        with open(f"/proc/{pid}/status", "rb") as status:
+            for line in status:
+                if line.startswith(field):
+                    return int(line.split()[1]) / 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0.0
+
+
+def rss_mb(pid="self") -> float:
+    """Resident memory now, MB (0 where unknown)."""
+    return _status_mb(b"VmRSS:", pid)
+
+
+def peak_rss_mb(pid="self") -> float:
+    """Peak resident memory so far, MB (0 where unknown)."""
+    return _status_mb(b"VmHWM:", pid)
+
+
+def snapshot(seconds: float) -> dict:
+    return {"seconds": round(seconds, 4), "rss_mb": round(rss_mb(), 1), "peak_rss_mb": round(peak_rss_mb(), 1)}
+
+
+@contextmanager
+def measured(name: str, into: dict):
+    """Time the block and record `snapshot` under `into[name]` (also when it raises)."""
+    started = time.perf_counter()
+    try:
+        yield
+    finally:
+        into[name] = snapshot(time.perf_counter() - started)
+
+
+__all__ = ["measured", "peak_rss_mb", "rss_mb", "snapshot"]
