@@ -60,3 +60,13 @@ def hog_then_crash(brep_path, manifest, options=None):
         time.sleep(0.5)
         ctypes.string_at(0)
     raise RuntimeError("no memory cap")
+
+
+def kernels_loaded(brep_path, manifest, options=None):
+    """Refuses with the geometry kernels this meshing process has loaded, by module name."""
+    import sys
+
+    from mesher.backends import MeshingError
+
+    loaded = sorted(name for name in ("OCP", "gmsh", "cadquery", "netgen") if name in sys.modules)
+    raise MeshingError(f"kernels loaded: {', '.join(loaded) or 'none'}")
