@@ -12,10 +12,11 @@ first checked for completeness (`brep_text.read_text`), in Python. Then:
   vertices, every face's area and centroid, every edge's length and midpoint, every
   vertex's position, all in the manifest's numbering (`TopExp::MapShapes`), and the
   plates each face claims against those its edges name. Without OCP loaded this is
-  done with gmsh (`check_with_gmsh`: areas, centroids, lengths, midpoints, in gmsh's
-  numbering of faces and edges, which is MapShapes'), and the BREP text itself
-  (`brep_text.read_numbering`: the vertices' positions and the faces' edges, in
-  MapShapes' numbering, which gmsh does not keep for vertices); with OCP, from its shape.
+  done with the BREP text itself (`brep_text`: the MapShapes numbering, which gmsh does
+  not keep for vertices, the vertices' positions, the faces' edges, and the length and
+  midpoint of every edge on a line or a circle) and gmsh (`check_with_gmsh`: faces' areas
+  and centroids, other edges, in gmsh's numbering of faces and edges, which is
+  MapShapes'); with OCP, from its shape.
 
 Every refusal is a `BrepError` or a `GeometryMismatchError` with a one-line message:
 bad input, not a meshing failure.
@@ -28,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from .backends import BrepError, GeometryMismatchError
-from .brep_text import SECTIONS, BrepText, read_numbering, read_text
+from .brep_text import SECTIONS, BrepText, edge_lengths_and_midpoints, read_numbering, read_text
 from .manifest import Manifest
 
 AREA_RTOL = 1e-5
@@ -152,9 +153,10 @@ def check_face_sources(manifest: Manifest, edges_of_face: dict[int, list[int]]) 
 
 # --- with gmsh and the text (no OCP) ---------------------------------------------------------
 
-def gmsh_properties(path: Path) -> tuple[np.ndarray, np.ndarray, int]:
-    """Faces (area, centroid) and edges (length, midpoint) in gmsh's numbering, and the
-    number of vertices, read by gmsh (its OCC importer, healing off) in a model of its own."""
+def gmsh_properties(path: Path, edges_wanted) -> tuple[np.ndarray, dict[int, list[float]], tuple[int, int, int]]:
+    """Faces (area, centroid) in gmsh's numbering, the edges asked for (length, midpoint),
+    and gmsh's counts of faces, edges and vertices, read by gmsh (its OCC importer,
+    healing off) in a model of its own."""
     import gmsh
 
     from .engines.gmsh.session import HEALING_OFF
@@ -173,22 +175,23 @@ def gmsh_properties(path: Path) -> tuple[np.ndarray, np.ndarray, int]:
         except Exception as exc:  # gmsh raises plain Exception
             raise BrepError(f"{path.name}: gmsh cannot read the BREP: {' '.join(str(exc).split())}") from None
         faces = _in_tag_order(2, path.name)
+        n_edges = len(_in_tag_order(1, path.name))
         face_props = np.array([[gmsh.model.occ.getMass(2, t), *gmsh.model.occ.getCenterOfMass(2, t)]
                                for t in faces], dtype=float).reshape(-1, 4)
-        edges = _in_tag_order(1, path.name)
-        edge_props = np.empty((len(edges), 4))
-        for i, t in enumerate(edges):
+        edge_props = {}
+        for t in edges_wanted:
+            if t > n_edges:
+                continue
             lo, hi = gmsh.model.getParametrizationBounds(1, t)
-            edge_props[i, 0] = gmsh.model.occ.getMass(1, t)
-            edge_props[i, 1:] = gmsh.model.getValue(1, t, [0.5 * (lo[0] + hi[0])])
-        n_vertices = len(gmsh.model.getEntities(0))
+            edge_props[t] = [gmsh.model.occ.getMass(1, t), *gmsh.model.getValue(1, t, [0.5 * (lo[0] + hi[0])])]
+        counts = (len(faces), n_edges, len(gmsh.model.getEntities(0)))
     finally:
         try:
             gmsh.model.remove()
         finally:
             if started:
                 gmsh.finalize()
-    return face_props, edge_props, n_vertices
+    return face_props, edge_props, counts
 
 
 def _in_tag_order(dim: int, name: str) -> list[int]:
@@ -201,13 +204,19 @@ def _in_tag_order(dim: int, name: str) -> list[int]:
 
 
 def check_with_gmsh(text: BrepText, path: Path, manifest: Manifest) -> None:
-    """The manifest describes this BREP (the module's docstring), without OCP."""
+    """The manifest describes this BREP (the module's docstring), without OCP: edges on
+    lines and circles from the text, faces and other edges from gmsh."""
     numbering = read_numbering(text, path.name)
-    faces, edges, n_vertices = gmsh_properties(path)
-    if (len(faces), len(edges)) != (len(numbering.faces), len(numbering.edges)) or n_vertices != len(numbering.vertices):
-        raise BrepError(f"{path.name}: gmsh reads {len(faces)} faces, {len(edges)} edges, {n_vertices} vertices, "
-                        f"the file holds {len(numbering.faces)}, {len(numbering.edges)}, {len(numbering.vertices)}")
-    check_counts({"face": len(faces), "edge": len(edges), "vertex": len(numbering.vertices)}, manifest, path.name)
+    edges = edge_lengths_and_midpoints(text, numbering)
+    missing = np.flatnonzero(np.isnan(edges[:, 0])) + 1
+    faces, gmsh_edges, gmsh_counts = gmsh_properties(path, missing.tolist())
+    for t, values in gmsh_edges.items():
+        edges[t - 1] = values
+    text_counts = (len(numbering.faces), len(numbering.edges), len(numbering.vertices))
+    if gmsh_counts != text_counts:
+        raise BrepError(f"{path.name}: gmsh reads %d faces, %d edges, %d vertices, the file holds %d, %d, %d"
+                        % (gmsh_counts + text_counts))
+    check_counts({"face": text_counts[0], "edge": text_counts[1], "vertex": text_counts[2]}, manifest, path.name)
     check_properties(faces, edges, numbering.vertex_xyz, manifest, path.name)
     check_face_sources(manifest, numbering.face_edges)
 
