@@ -33,6 +33,7 @@ def mesh_folder(
     isolated: bool = True,
     timeout: float | None = None,
     memory_limit_mb: int | None = DEFAULT_MEMORY_LIMIT_MB,
+    manifest: _manifest.Manifest | None = None,
 ) -> MeshResult:
     """Mesh ``folder/geometry.brep`` described by ``folder/manifest.json``
     (or a BREP path and its manifest). The BREP is checked first: complete, valid, and
@@ -45,15 +46,15 @@ def mesh_folder(
 
     Raises `ManifestError` (the manifest), `BadInputError` (the BREP, or the BREP and
     manifest disagree) or another `MeshingError` (the meshing failed, crashed, ran out
-    of time or memory), all with a one-line message."""
+    of time or memory), all with a one-line message.
+
+    ``manifest``: the folder's manifest already read (reading a large one takes seconds)."""
     p = Path(folder_or_brep)
     if p.is_dir():
-        man_path = Path(manifest_path) if manifest_path else p / "manifest.json"
-        man = _manifest.read(man_path)
+        man = manifest or _manifest.read(Path(manifest_path) if manifest_path else p / "manifest.json")
         brep = folder_geometry(p, man)
     else:
-        man_path = Path(manifest_path) if manifest_path else p.parent / "manifest.json"
-        man = _manifest.read(man_path)
+        man = manifest or _manifest.read(Path(manifest_path) if manifest_path else p.parent / "manifest.json")
         brep = p
     check_backend_name(backend)
     options = MeshOptions(size=size, threads=threads, progress=progress, extra=dict(extra or {}))

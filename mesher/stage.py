@@ -168,7 +168,7 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
     t = time.perf_counter()
     result = mesh_folder(folder, backend=settings.backend, size=settings.size,
                          progress=(lambda stage, frac: progress(f"{stage} {100 * frac:.0f}%")) if progress else None,
-                         timeout=settings.timeout, memory_limit_mb=settings.memory_limit_mb)
+                         timeout=settings.timeout, memory_limit_mb=settings.memory_limit_mb, manifest=manifest)
     timings["mesh"] = time.perf_counter() - t
     mesh = result.mesh
 

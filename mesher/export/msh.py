@@ -101,6 +101,15 @@ def _entities(mesh: ShellMesh) -> list[_Entity]:
     return ents
 
 
+def _nodes_by_owner(owner: np.ndarray, n_entities: int) -> list[tuple[int, np.ndarray]]:
+    """(entity, its nodes in ascending order) for every entity: one sort of all nodes
+    by owner, not a scan of all nodes per entity (which grows with entities x nodes)."""
+    order = np.argsort(owner, kind="stable")
+    counts = np.bincount(owner[owner >= 0], minlength=n_entities)
+    ends = np.cumsum(counts) + int(np.count_nonzero(owner < 0))
+    return [(k, order[end - count:end]) for k, (count, end) in enumerate(zip(counts.tolist(), ends.tolist()))]
+
+
 def _bbox(nodes: np.ndarray, ids: np.ndarray) -> str:
     pts = nodes[np.unique(ids)]
     lo, hi = pts.min(axis=0), pts.max(axis=0)
@@ -147,8 +156,8 @@ def write(mesh: ShellMesh, path: str | os.PathLike) -> None:
                     w(f"{e.tag} {_bbox(nodes, ids)} {phys} 0\n")
         w("$EndEntities\n")
 
-        blocks = [(k, np.flatnonzero(owner == k)) for k in range(len(ents))]
-        blocks = [(k, ids) for k, ids in sorted(blocks, key=lambda b: (-ents[b[0]].dim, b[0])) if len(ids)]
+        blocks = [(k, ids) for k, ids in sorted(_nodes_by_owner(owner, len(ents)), key=lambda b: (-ents[b[0]].dim, b[0]))
+                  if len(ids)]
         w("$Nodes\n")
         w(f"{len(blocks)} {n} {1 if n else 0} {n}\n")
         for k, ids in blocks:

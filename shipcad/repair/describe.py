@@ -28,7 +28,6 @@ from OCP.TopTools import TopTools_IndexedMapOfShape
 from mesher.manifest import EdgeEntry, FaceEntry, Manifest, MeshSizes, Source, VertexEntry, WebStrip
 
 from ..errors import GeometryError
-from ..geom import outline_eta
 from ..model import Model
 from .faces import Piece
 from .fuse import (
@@ -75,12 +74,17 @@ class Numbering:
         self.edges = shape_map(shape, TopAbs_EDGE)
         self.vertices = shape_map(shape, TopAbs_VERTEX)
         self.edge_faces = ancestors(shape, TopAbs_EDGE, TopAbs_FACE)
+        self._faces_of_edge: dict[int, list[int]] = {}
 
     def faces_of_edge(self, i: int) -> list[int]:
-        key = self.edges.FindKey(i)
-        if not self.edge_faces.Contains(key):
-            return []
-        return [self.faces.FindIndex(face) for face in to_list(self.edge_faces.FindFromKey(key))]
+        """The faces an edge bounds (asked once per edge by each of two steps: kept)."""
+        found = self._faces_of_edge.get(i)
+        if found is None:
+            key = self.edges.FindKey(i)
+            found = [] if not self.edge_faces.Contains(key) else \
+                [self.faces.FindIndex(face) for face in to_list(self.edge_faces.FindFromKey(key))]
+            self._faces_of_edge[i] = found
+        return found
 
 
 def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts, sizes: MeshSizes):
@@ -151,9 +155,10 @@ def classify_strips(model: Model, faces: dict[int, OutputFace], layouts) -> None
 def meshing_order(faces: dict[int, OutputFace]) -> list[OutputFace]:
     """Web strips, then regular faces by descending eta, warped last; ties by place."""
     keyed = []
+    for f, eta in zip(faces.values(), outline_etas([f.shape for f in faces.values()])):
+        f.eta = eta
     for f in faces.values():
         role = f.pieces[0].role
-        f.eta = _face_outline_eta(f.shape)
         group = 0 if role == "web_strip" else (2 if role == "warped" else 1)
         key = (group, -(round(f.eta, 6) if f.eta is not None else -1.0), tuple(_rounded(f.centroid, 3)),
                round(f.area, 3))
@@ -411,27 +416,37 @@ def _rounded(values, digits=6):
     return [round(float(v), digits) for v in values]
 
 
-def _face_outline_eta(face) -> float | None:
-    """eta of the face's outer outline reduced to its corners (straight runs merged)."""
+def outline_etas(faces) -> list[float | None]:
+    """eta of each face's outer outline reduced to its corners (straight runs merged),
+    None where the outline has not 4 corners; the quads' eta computed in one call."""
+    from metrics import quad_eta
+
+    corners = [_outline_corners(face) for face in faces]
+    quads = [i for i, c in enumerate(corners) if c is not None and len(c) == 4]
+    out: list[float | None] = [None] * len(faces)
+    if quads:
+        points = np.concatenate([corners[i] for i in quads])
+        etas = quad_eta(points, np.arange(len(points)).reshape(-1, 4))
+        for i, eta in zip(quads, etas):
+            out[i] = float(eta)
+    return out
+
+
+def _outline_corners(face) -> np.ndarray | None:
+    """The corners of the face's outer wire: vertices where it turns by more than 5 degrees."""
     from OCP.BRepTools import BRepTools, BRepTools_WireExplorer
 
-    wire = BRepTools.OuterWire_s(TopoDS.Face_s(face))
-    explorer = BRepTools_WireExplorer(wire)
+    explorer = BRepTools_WireExplorer(BRepTools.OuterWire_s(TopoDS.Face_s(face)))
     pts = []
     while explorer.More():
         pts.append(_point(explorer.CurrentVertex()))
         explorer.Next()
     if len(pts) < 3:
         return None
-    corners = []
-    for i in range(len(pts)):
-        a, b, c = pts[i - 1], pts[i], pts[(i + 1) % len(pts)]
-        d1, d2 = b - a, c - b
-        n1, n2 = np.linalg.norm(d1), np.linalg.norm(d2)
-        if n1 == 0 or n2 == 0:
-            continue
-        if np.dot(d1, d2) / (n1 * n2) < math.cos(math.radians(5)):
-            corners.append(b)
-    if len(corners) != 4:
-        return None
-    return outline_eta(np.array(corners))
+    p = np.array(pts)
+    d_in, d_out = p - np.roll(p, 1, axis=0), np.roll(p, -1, axis=0) - p
+    n_in, n_out = np.linalg.norm(d_in, axis=1), np.linalg.norm(d_out, axis=1)
+    ok = (n_in > 0) & (n_out > 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cosine = np.einsum("ij,ij->i", d_in, d_out) / (n_in * n_out)
+    return p[ok & (cosine < math.cos(math.radians(5)))]

@@ -1,0 +1,136 @@
+"""Stage-by-stage times and cProfile of the pipeline on generated grids (issue 10 item 4).
+
+    python bench/profile_stages.py 15 30 [--out DIR] [--no-mesh] [--profile]
+
+Runs in this process, one stage after the other, on `grid_structure(n, n)`: reading,
+the repair (its own sub-stages from `timings_s`), writing the BREP, STEP and manifest,
+the BREP check the mesher does first, meshing (in this process, with the engine's own
+time_* stages), scoring and each export. With --profile each stage of ours runs under
+cProfile and its 25 costliest functions (cumulative) go to DIR/grid_N/<stage>.txt, to
+find what grows faster than the model. Prints a table of the times and, for two grids,
+the ratio of the larger over the smaller beside the ratio of their plates.
+"""
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import json
+import pstats
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+
+class Stages:
+    """Times (and, with `profile`, cProfile reports) of named stages."""
+
+    def __init__(self, folder: Path | None):
+        self.folder = folder
+        self.times: dict[str, float] = {}
+
+    def run(self, name: str, function, *args, **kwargs):
+        profiler = cProfile.Profile() if self.folder else None
+        t = time.perf_counter()
+        if profiler:
+            profiler.enable()
+        try:
+            return function(*args, **kwargs)
+        finally:
+            if profiler:
+                profiler.disable()
+            self.times[name] = self.times.get(name, 0.0) + time.perf_counter() - t
+            if profiler:
+                text = io.StringIO()
+                pstats.Stats(profiler, stream=text).sort_stats("cumulative").print_stats(25)
+                (self.folder / f"{name}.txt").write_text(text.getvalue())
+                profiler.dump_stats(str(self.folder / f"{name}.prof"))
+
+
+def profile_grid(n: int, out: Path, mesh: bool, profile: bool) -> dict:
+    from fixtures.generators import grid_structure
+    from mesher import export
+    from mesher.backends import BACKENDS, MeshOptions
+    from mesher.geometry_check import check_brep
+    from mesher.stage import score
+    from shipcad.api import load, write_repair_files
+    from shipcad.repair import repair
+
+    folder = out / f"grid_{n}"
+    folder.mkdir(parents=True, exist_ok=True)
+    stages = Stages(folder if profile else None)
+    source = folder / "input.json"
+    source.write_text(json.dumps(grid_structure(n, n)))
+    model, _ = stages.run("load", load, source)
+    repaired = stages.run("repair", repair, model)
+    sub = {f"repair.{k}": v for k, v in repaired.report["timings_s"].items() if k != "total"}
+    stages.run("write_repair", write_repair_files, repaired, folder)
+    from mesher import manifest as manifest_io
+
+    manifest = manifest_io.read(folder / "manifest.json")
+    brep = folder / "geometry.brep"
+    stages.run("mesh.check", check_brep, brep, manifest)
+    engine = {}
+    if mesh:
+        result = stages.run("mesh.engine", BACKENDS["gmsh-pp"], brep, manifest, MeshOptions())
+        engine = {f"mesh.{k[5:]}": v for k, v in result.stats.items() if k.startswith("time_")
+                  and isinstance(v, (int, float))}
+        stages.run("score", score, result.mesh, manifest)
+        for ext in export.WRITERS:
+            stages.run(f"export.{ext}", export.write, result.mesh, folder / f"mesh.{ext}")
+    return {"grid": n, "plates": len(model.plates), "faces": len(manifest.faces),
+            "elements": None if not mesh else int(len(result.mesh.quads) + len(result.mesh.trias)),
+            "times": {**stages.times, **sub, **engine}}
+
+
+def table(rows: list[dict]) -> str:
+    names = []
+    for row in rows:
+        names += [k for k in row["times"] if k not in names]
+    head = f"{'stage':<22}" + "".join(f"{'grid ' + str(r['grid']):>12}" for r in rows)
+    if len(rows) == 2:
+        head += f"{'ratio':>8}"
+    lines = [head]
+    for name in names:
+        values = [r["times"].get(name) for r in rows]
+        line = f"{name:<22}" + "".join(f"{v:>12.2f}" if v is not None else f"{'-':>12}" for v in values)
+        if len(rows) == 2 and values[0] and values[1] is not None and values[0] >= 0.05:
+            line += f"{values[1] / values[0]:>8.2f}"
+        lines.append(line)
+    counts = ("plates", "faces", "elements")
+    for key in counts:
+        values = [r.get(key) for r in rows]
+        line = f"{key:<22}" + "".join(f"{v:>12}" if v is not None else f"{'-':>12}" for v in values)
+        if len(rows) == 2 and values[0] and values[1]:
+            line += f"{values[1] / values[0]:>8.2f}"
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("grids", nargs="+", type=int)
+    parser.add_argument("--out", type=Path, default=None, help="where the folders and profiles go")
+    parser.add_argument("--no-mesh", action="store_true", help="stop after the BREP check")
+    parser.add_argument("--profile", action="store_true", help="cProfile each stage")
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args(argv)
+    out = args.out or Path(tempfile.mkdtemp(prefix="profile-stages-"))
+    rows = []
+    for n in args.grids:
+        rows.append(profile_grid(n, out, not args.no_mesh, args.profile))
+        print(f"grid {n} done: {sum(v for k, v in rows[-1]['times'].items() if '.' not in k or k.startswith(('mesh.check', 'mesh.engine', 'export.'))):.1f} s",
+              file=sys.stderr, flush=True)
+    print(table(rows))
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
