@@ -55,16 +55,41 @@ class Numbering:
     """(n, 3), in the vertices' order."""
     face_edges: dict[int, list[int]]
     """Face index -> the indices of every edge below it (boundary and INTERNAL), 1-based."""
-    edge_curves: list[tuple[int, float, float] | None]
-    """Per edge: its 3D curve (1-based index in the Curves section) and parameter range."""
+    edge_curves: list[tuple[int, float, float, bool] | None]
+    """Per edge: its 3D curve (1-based index in the Curves section), parameter range, and
+    whether it is tight (`TIGHT`)."""
+    records: "Records"
 
 
-def _edge_curve(body: bytes) -> tuple[int, float, float] | None:
-    """An edge record's 3D curve representation ("1 curve location first last")."""
+@dataclass(frozen=True)
+class Records:
+    """The shape records in file order: type, geometry lines (from the type line to the
+    flags line), sub-shapes (file positions) and their orientations (+, -, i, e)."""
+
+    kinds: list[bytes]
+    bodies: list[bytes]
+    children: list[list[int]]
+    orientations: list[bytes]
+
+
+TIGHT = 1e-6
+"""An edge this close to its curve (its tolerance, mm) is bounded by its curve's ends;
+a looser one (a fuzzy fuse's) may leave gaps its vertices cover, and OpenCASCADE then
+measures its face on the curves in the face's plane (pcurves): a kernel's matter."""
+
+
+def _edge_curve(body: bytes) -> tuple[int, float, float, bool] | None:
+    """An edge record's 3D curve representation ("1 curve location first last"), and
+    whether the edge is tight (its tolerance at most `TIGHT`, not degenerate)."""
     found = _CURVE_3D.search(body)
     if found is None or found.group(2) != b"0":
         return None
-    return int(found.group(1)), float(found.group(3)), float(found.group(4))
+    head = body.strip().split(b"\n")[1].split()
+    try:
+        tight = float(head[0]) <= TIGHT and head[3] == b"0"
+    except (IndexError, ValueError):
+        tight = False
+    return int(found.group(1)), float(found.group(3)), float(found.group(4)), tight
 
 
 def edge_lengths_and_midpoints(text: BrepText, numbering: Numbering) -> np.ndarray:
@@ -90,6 +115,125 @@ def edge_lengths_and_midpoints(text: BrepText, numbering: Numbering) -> np.ndarr
             out[i, 0] = abs(last - first) * radius
             out[i, 1:] = centre + radius * (np.cos(middle) * x_dir + np.sin(middle) * y_dir)
     return out
+
+
+def face_areas_and_centroids(text: BrepText, numbering: Numbering) -> np.ndarray:
+    """(n, 4): area and centroid of every planar face bounded by tight lines and circles
+    (`TIGHT`), from the text (the boundary integrals of Green's theorem in the face's
+    plane: exact for segments, 16-point Gauss-Legendre per quarter turn of an arc); NaN
+    rows for the others (a caller asks a kernel). Edges inside the face (INTERNAL) bound
+    nothing."""
+    out = np.full((len(numbering.faces), 4), np.nan)
+    curves, planes = _simple_curves(text), _planes(text)
+    if curves is None or planes is None:
+        return out
+    records = numbering.records
+    edge_index = {at: i for i, at in enumerate(numbering.edges)}
+    plane_of = np.full(len(numbering.faces), -1)
+    segments: list[tuple[int, int, bool]] = []  # face, edge, forward
+    arcs: list[tuple[int, int, bool]] = []
+    for i, at in enumerate(numbering.faces):
+        head = records.bodies[at].strip().split(b"\n")[1].split()
+        if len(head) < 4 or head[3] != b"0" or not 1 <= int(head[2]) <= len(planes):
+            continue
+        boundary = _boundary_edges(at, records, edge_index, numbering.edge_curves, len(curves))
+        if not boundary:
+            continue
+        plane_of[i] = int(head[2]) - 1
+        for edge, forward in boundary:
+            (segments if curves[numbering.edge_curves[edge][0] - 1][0] == 1 else arcs).append((i, edge, forward))
+    moments = np.zeros((len(numbering.faces), 3))  # 2 x area, 3 x the first moments in the plane's (x, y)
+    frames = np.array([np.concatenate(plane) for plane in planes]).reshape(-1, 9)
+    if segments:
+        face, edge, forward = (np.array(column) for column in zip(*segments))
+        reps = [numbering.edge_curves[e] for e in edge.tolist()]
+        line = np.array([curves[r[0] - 1][1:7] for r in reps])
+        ends = np.array([(r[1], r[2]) for r in reps])
+        start = line[:, :3] + np.where(forward, ends[:, 0], ends[:, 1])[:, None] * line[:, 3:]
+        stop = line[:, :3] + np.where(forward, ends[:, 1], ends[:, 0])[:, None] * line[:, 3:]
+        frame = frames[plane_of[face]]
+        x0, y0 = _in_plane(start, frame)
+        x1, y1 = _in_plane(stop, frame)
+        cross = x0 * y1 - x1 * y0
+        np.add.at(moments, face, np.column_stack([cross, cross * (x0 + x1) / 2, cross * (y0 + y1) / 2]))
+    for i, edge, forward in arcs:
+        rep = numbering.edge_curves[edge]
+        origin, x_dir, y_dir = planes[plane_of[i]]
+        moments[i] += _arc_moments(curves[rep[0] - 1], rep[1], rep[2], forward, origin, x_dir, y_dir)
+    done = (plane_of >= 0) & (moments[:, 0] != 0)
+    area2 = moments[done, 0]
+    frame = frames[plane_of[done]]
+    cx, cy = 2 * moments[done, 1] / (3 * area2), 2 * moments[done, 2] / (3 * area2)
+    out[done, 0] = np.abs(area2) / 2
+    out[done, 1:] = frame[:, 0:3] + cx[:, None] * frame[:, 3:6] + cy[:, None] * frame[:, 6:9]
+    return out
+
+
+def _in_plane(points: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    relative = points - frame[:, 0:3]
+    return np.einsum("ij,ij->i", relative, frame[:, 3:6]), np.einsum("ij,ij->i", relative, frame[:, 6:9])
+
+
+def _boundary_edges(face: int, records: "Records", edge_index, edge_curves, n_curves) -> list[tuple[int, bool]]:
+    """(edge index, traversed along its curve) of the face's boundary, oriented as the
+    face's wires run; [] where an edge is not a tight curve of the Curves section."""
+    out = []
+    for wire, wire_way in zip(records.children[face], records.orientations[face]):
+        if wire_way not in b"+-":
+            continue  # an INTERNAL wire or vertex (stiffener ends, response points): bounds nothing
+        if records.kinds[wire] != b"Wi":
+            return []
+        for edge, edge_way in zip(records.children[wire], records.orientations[wire]):
+            if edge_way not in b"+-":
+                continue  # INTERNAL or EXTERNAL: not a boundary
+            index = edge_index.get(edge)
+            rep = edge_curves[index] if index is not None else None
+            if rep is None or not rep[3] or not 1 <= rep[0] <= n_curves:
+                return []
+            out.append((index, (wire_way == 43) == (edge_way == 43)))  # 43: "+"
+    return out
+
+
+_GAUSS_T, _GAUSS_W = np.polynomial.legendre.leggauss(16)
+
+
+def _arc_moments(curve: np.ndarray, first: float, last: float, forward: bool, origin, x_dir, y_dir) -> np.ndarray:
+    """For one boundary arc in the plane (origin, x_dir, y_dir): the integrals of
+    (x dy - y dx), (x dy - y dx) x and (x dy - y dx) y along it; the first sums to twice
+    the area, the others to three times the area times the centroid (Green's theorem;
+    for a segment they are exact: cross, cross (x0 + x1) / 2, cross (y0 + y1) / 2)."""
+    centre, cx_dir, cy_dir, radius = curve[1:4], curve[7:10], curve[10:13], curve[13]
+    pieces = max(1, int(np.ceil(abs(last - first) / (np.pi / 2))))
+    bounds = np.linspace(first, last, pieces + 1)
+    total = np.zeros(3)
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        t = 0.5 * (a + b) + 0.5 * (b - a) * _GAUSS_T
+        weights = 0.5 * (b - a) * _GAUSS_W
+        points = centre + radius * (np.cos(t)[:, None] * cx_dir + np.sin(t)[:, None] * cy_dir)
+        tangents = radius * (-np.sin(t)[:, None] * cx_dir + np.cos(t)[:, None] * cy_dir)
+        x, y = (points - origin) @ x_dir, (points - origin) @ y_dir
+        dx, dy = tangents @ x_dir, tangents @ y_dir
+        density = x * dy - y * dx
+        total += [weights @ density, weights @ (density * x), weights @ (density * y)]
+    return total if forward else -total
+
+
+def _planes(text: BrepText) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None:
+    """The Surfaces section's planes (origin, x and y directions), when every surface is
+    a plane written on one line; None otherwise."""
+    count = text.counts[b"Surfaces"]
+    end = text.data.find(b"\nTriangulations ", text.starts[b"Surfaces"])
+    lines = [line for line in text.data[text.starts[b"Surfaces"]:end].split(b"\n") if line.strip()]
+    if len(lines) != count:
+        return None
+    planes = []
+    for line in lines:
+        values = line.split()
+        if values[0] != b"1" or len(values) != 13:
+            return None
+        v = np.array([float(x) for x in values[1:]])
+        planes.append((v[0:3], v[6:9], v[9:12]))
+    return planes
 
 
 def _simple_curves(text: BrepText) -> list[np.ndarray] | None:
@@ -151,7 +295,8 @@ def read_numbering(text: BrepText, name: str = "geometry.brep") -> Numbering:
     Shapes with a location are not handled here (a caller reads such a file with
     OpenCASCADE): `BrepError` if one is met."""
     total = text.counts[b"TShapes"]
-    kinds, bodies, children = _records(text, name)
+    records = _records(text, name)
+    kinds, bodies, children = records.kinds, records.bodies, records.children
     if not 1 <= text.root <= total:
         raise BrepError(f"{name}: the BREP is damaged: its root shape {text.root} is not one of its {total} shapes")
     order = {b"Fa": [], b"Ed": [], b"Ve": []}
@@ -170,15 +315,15 @@ def read_numbering(text: BrepText, name: str = "geometry.brep") -> Numbering:
     face_edges = {i: _edges_below(at, kinds, children, edge_index) for i, at in enumerate(order[b"Fa"], start=1)}
     xyz = np.array([_vertex_point(bodies[at], name) for at in order[b"Ve"]], dtype=float).reshape(-1, 3)
     edge_curves = [_edge_curve(bodies[at]) for at in order[b"Ed"]]
-    return Numbering(order[b"Fa"], order[b"Ed"], order[b"Ve"], xyz, face_edges, edge_curves)
+    return Numbering(order[b"Fa"], order[b"Ed"], order[b"Ve"], xyz, face_edges, edge_curves, records)
 
 
-def _records(text: BrepText, name: str) -> tuple[list[bytes], list[bytes], list[list[int]]]:
+def _records(text: BrepText, name: str) -> "Records":
     """Each shape record's type, its geometry lines and its sub-shapes (file positions),
     in file order. Records end with a lone "*"; the sub-shapes follow its flags line."""
     total = text.counts[b"TShapes"]
     chunks = text.data[text.records_start:].split(b"*", total)[:total]
-    kinds, bodies, children = [], [], []
+    kinds, bodies, children, orientations = [], [], [], []
     for position, chunk in enumerate(chunks):
         flags = _FLAGS.search(chunk)
         head = chunk.lstrip()[:2]
@@ -189,11 +334,12 @@ def _records(text: BrepText, name: str) -> tuple[list[bytes], list[bytes], list[
             raise BrepError(f"{name}: shape record {total - position} has located sub-shapes")
         try:
             children.append([total - int(ref[1:]) for ref in tokens[0::2]])
+            orientations.append(b"".join(ref[:1] for ref in tokens[0::2]))
         except ValueError:
             raise BrepError(f"{name}: the BREP is damaged: shape record {total - position} is unreadable") from None
         kinds.append(head)
         bodies.append(chunk[:flags.start()])
-    return kinds, bodies, children
+    return Records(kinds, bodies, children, orientations)
 
 
 def _edges_below(face: int, kinds, children, edge_index) -> list[int]:

@@ -11,12 +11,13 @@ first checked for completeness (`brep_text.read_text`), in Python. Then:
 - described by the manifest (`GeometryMismatchError`): the counts of faces, edges and
   vertices, every face's area and centroid, every edge's length and midpoint, every
   vertex's position, all in the manifest's numbering (`TopExp::MapShapes`), and the
-  plates each face claims against those its edges name. Without OCP loaded this is
-  done with the BREP text itself (`brep_text`: the MapShapes numbering, which gmsh does
-  not keep for vertices, the vertices' positions, the faces' edges, and the length and
-  midpoint of every edge on a line or a circle) and gmsh (`check_with_gmsh`: faces' areas
-  and centroids, other edges, in gmsh's numbering of faces and edges, which is
-  MapShapes'); with OCP, from its shape.
+  plates each face claims against those its edges name. Without OCP loaded
+  (`check_without_occ`) the BREP text gives the MapShapes numbering (which gmsh does
+  not keep for vertices), the vertices' positions, the faces' edges, and the sizes and
+  centres of what it describes exactly: edges on lines and circles, planar faces
+  bounded by them (`brep_text`); gmsh reads the file for the rest (warped faces,
+  faces with loose edges, other curves), in its numbering of faces and edges, which
+  is MapShapes'. With OCP, everything from its shape.
 
 Every refusal is a `BrepError` or a `GeometryMismatchError` with a one-line message:
 bad input, not a meshing failure.
@@ -29,7 +30,14 @@ from pathlib import Path
 import numpy as np
 
 from .backends import BrepError, GeometryMismatchError
-from .brep_text import SECTIONS, BrepText, edge_lengths_and_midpoints, read_numbering, read_text
+from .brep_text import (
+    SECTIONS,
+    BrepText,
+    edge_lengths_and_midpoints,
+    face_areas_and_centroids,
+    read_numbering,
+    read_text,
+)
 from .manifest import Manifest
 
 AREA_RTOL = 1e-5
@@ -153,10 +161,10 @@ def check_face_sources(manifest: Manifest, edges_of_face: dict[int, list[int]]) 
 
 # --- with gmsh and the text (no OCP) ---------------------------------------------------------
 
-def gmsh_properties(path: Path, edges_wanted) -> tuple[np.ndarray, dict[int, list[float]], tuple[int, int, int]]:
-    """Faces (area, centroid) in gmsh's numbering, the edges asked for (length, midpoint),
-    and gmsh's counts of faces, edges and vertices, read by gmsh (its OCC importer,
-    healing off) in a model of its own."""
+def gmsh_properties(path: Path, faces_wanted, edges_wanted) -> tuple[dict, dict, tuple[int, int, int]]:
+    """The faces asked for (area, centroid) and the edges asked for (length, midpoint)
+    by gmsh tag, and gmsh's counts of faces, edges and vertices, read by gmsh (its OCC
+    importer, healing off) in a model of its own."""
     import gmsh
 
     from .engines.gmsh.session import HEALING_OFF
@@ -174,17 +182,15 @@ def gmsh_properties(path: Path, edges_wanted) -> tuple[np.ndarray, dict[int, lis
             gmsh.model.occ.synchronize()
         except Exception as exc:  # gmsh raises plain Exception
             raise BrepError(f"{path.name}: gmsh cannot read the BREP: {' '.join(str(exc).split())}") from None
-        faces = _in_tag_order(2, path.name)
-        n_edges = len(_in_tag_order(1, path.name))
-        face_props = np.array([[gmsh.model.occ.getMass(2, t), *gmsh.model.occ.getCenterOfMass(2, t)]
-                               for t in faces], dtype=float).reshape(-1, 4)
+        counts = tuple(len(_in_tag_order(dim, path.name)) for dim in (2, 1, 0))
+        face_props = {t: [gmsh.model.occ.getMass(2, t), *gmsh.model.occ.getCenterOfMass(2, t)]
+                      for t in faces_wanted if t <= counts[0]}
         edge_props = {}
         for t in edges_wanted:
-            if t > n_edges:
+            if t > counts[1]:
                 continue
             lo, hi = gmsh.model.getParametrizationBounds(1, t)
             edge_props[t] = [gmsh.model.occ.getMass(1, t), *gmsh.model.getValue(1, t, [0.5 * (lo[0] + hi[0])])]
-        counts = (len(faces), n_edges, len(gmsh.model.getEntities(0)))
     finally:
         try:
             gmsh.model.remove()
@@ -203,22 +209,37 @@ def _in_tag_order(dim: int, name: str) -> list[int]:
     return tags
 
 
-def check_with_gmsh(text: BrepText, path: Path, manifest: Manifest) -> None:
-    """The manifest describes this BREP (the module's docstring), without OCP: edges on
-    lines and circles from the text, faces and other edges from gmsh."""
+def measure_without_occ(text: BrepText, path: Path):
+    """Faces (n, 4: area, centroid), edges (m, 4: length, midpoint), vertices (k, 3),
+    each face's edges, in MapShapes' numbering, and whether gmsh was needed: what the
+    text gives exactly (planar faces bounded by tight lines and arcs, edges on lines and
+    circles) from the text, the rest from gmsh."""
     numbering = read_numbering(text, path.name)
+    faces = face_areas_and_centroids(text, numbering)
     edges = edge_lengths_and_midpoints(text, numbering)
-    missing = np.flatnonzero(np.isnan(edges[:, 0])) + 1
-    faces, gmsh_edges, gmsh_counts = gmsh_properties(path, missing.tolist())
-    for t, values in gmsh_edges.items():
-        edges[t - 1] = values
-    text_counts = (len(numbering.faces), len(numbering.edges), len(numbering.vertices))
-    if gmsh_counts != text_counts:
-        raise BrepError(f"{path.name}: gmsh reads %d faces, %d edges, %d vertices, the file holds %d, %d, %d"
-                        % (gmsh_counts + text_counts))
-    check_counts({"face": text_counts[0], "edge": text_counts[1], "vertex": text_counts[2]}, manifest, path.name)
-    check_properties(faces, edges, numbering.vertex_xyz, manifest, path.name)
-    check_face_sources(manifest, numbering.face_edges)
+    faces_left = (np.flatnonzero(np.isnan(faces[:, 0])) + 1).tolist()
+    edges_left = (np.flatnonzero(np.isnan(edges[:, 0])) + 1).tolist()
+    if faces_left or edges_left:
+        gmsh_faces, gmsh_edges, gmsh_counts = gmsh_properties(path, faces_left, edges_left)
+        text_counts = (len(numbering.faces), len(numbering.edges), len(numbering.vertices))
+        if gmsh_counts != text_counts:
+            raise BrepError(f"{path.name}: gmsh reads %d faces, %d edges, %d vertices, the file holds %d, %d, %d"
+                            % (gmsh_counts + text_counts))
+        for t, values in gmsh_faces.items():
+            faces[t - 1] = values
+        for t, values in gmsh_edges.items():
+            edges[t - 1] = values
+    return faces, edges, numbering.vertex_xyz, numbering.face_edges, bool(faces_left or edges_left)
+
+
+def check_without_occ(text: BrepText, path: Path, manifest: Manifest) -> bool:
+    """The manifest describes this BREP (the module's docstring), without OCP; returns
+    whether gmsh was needed (`measure_without_occ`)."""
+    faces, edges, vertices, edges_of_face, gmsh_needed = measure_without_occ(text, path)
+    check_counts({"face": len(faces), "edge": len(edges), "vertex": len(vertices)}, manifest, path.name)
+    check_properties(faces, edges, vertices, manifest, path.name)
+    check_face_sources(manifest, edges_of_face)
+    return gmsh_needed
 
 
 # --- with OCP --------------------------------------------------------------------------------
@@ -263,18 +284,24 @@ def _vertex_point(vertex) -> list[float]:
     return [p.X(), p.Y(), p.Z()]
 
 
-def check_against_manifest(shape, manifest: Manifest, name: str = "geometry.brep") -> None:
-    """The manifest describes this OCP shape, entity by entity, in its own numbering."""
+def measure_with_occ(shape):
+    """Faces (n, 4), edges (m, 4), vertices (k, 3) and each face's edges of an OCP shape,
+    in MapShapes' numbering (as `measure_without_occ`)."""
     from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_VERTEX
 
     faces, edges, vertices = (_indexed_map(shape, code) for code in (TopAbs_FACE, TopAbs_EDGE, TopAbs_VERTEX))
-    check_counts({"face": faces.Extent(), "edge": edges.Extent(), "vertex": vertices.Extent()}, manifest, name)
-    check_properties(
-        np.array([_face_properties(faces.FindKey(i)) for i in range(1, faces.Extent() + 1)]).reshape(-1, 4),
-        np.array([_edge_properties(edges.FindKey(i)) for i in range(1, edges.Extent() + 1)]).reshape(-1, 4),
-        np.array([_vertex_point(vertices.FindKey(i)) for i in range(1, vertices.Extent() + 1)]).reshape(-1, 3),
-        manifest, name)
-    check_face_sources(manifest, face_edges(faces, edges))
+    return (np.array([_face_properties(faces.FindKey(i)) for i in range(1, faces.Extent() + 1)]).reshape(-1, 4),
+            np.array([_edge_properties(edges.FindKey(i)) for i in range(1, edges.Extent() + 1)]).reshape(-1, 4),
+            np.array([_vertex_point(vertices.FindKey(i)) for i in range(1, vertices.Extent() + 1)]).reshape(-1, 3),
+            face_edges(faces, edges))
+
+
+def check_against_manifest(shape, manifest: Manifest, name: str = "geometry.brep") -> None:
+    """The manifest describes this OCP shape, entity by entity, in its own numbering."""
+    faces, edges, vertices, edges_of_face = measure_with_occ(shape)
+    check_counts({"face": len(faces), "edge": len(edges), "vertex": len(vertices)}, manifest, name)
+    check_properties(faces, edges, vertices, manifest, name)
+    check_face_sources(manifest, edges_of_face)
 
 
 def face_edges(faces, edges) -> dict[int, list[int]]:
@@ -294,12 +321,12 @@ def check_brep(path: Path, manifest: Manifest) -> str:
     "writer" (the manifest's digest matched; gmsh and the text did the rest)."""
     text = read_text(path)
     if checked_valid_by_writer(text, manifest) and text.counts[b"Locations"] == 0:
-        check_with_gmsh(text, path, manifest)
+        check_without_occ(text, path, manifest)
         return "writer"
     shape = read_brep(path)
     check_against_manifest(shape, manifest, path.name)
     return "BRepCheck_Analyzer"
 
 
-__all__ = ["SECTIONS", "check_against_manifest", "check_brep", "check_brep_text", "check_with_gmsh", "needs_occ",
-           "read_brep", "sha256_of"]
+__all__ = ["SECTIONS", "check_against_manifest", "check_brep", "check_brep_text", "check_without_occ",
+           "measure_with_occ", "measure_without_occ", "needs_occ", "read_brep", "sha256_of"]

@@ -178,3 +178,47 @@ def test_the_reports_say_what_each_stage_cost(tmp_path):
     assert mesh["mesh.check"]["validity"] == "writer"
     # the repair holds OCP (hundreds of MB); the mesher worker does not load it
     assert mesh["mesh.mesh"]["peak_rss_mb"] < repair["repair"]["peak_rss_mb"]
+
+
+@pytest.mark.parametrize("fixture, gmsh_needed", [("deck_panel", False), ("warped_patch", True)])
+def test_what_the_text_cannot_measure_gmsh_does_and_both_agree_with_occ(repaired, tmp_path, fixture, gmsh_needed):
+    """Planar faces bounded by lines and arcs are measured from the BREP text; warped
+    faces by gmsh; either way an edited area is refused as OCP refuses it."""
+    from mesher.geometry_check import check_without_occ
+
+    folder = repaired(fixture)
+    manifest = manifest_mod.read(folder / "manifest.json")
+    assert check_without_occ(read_text(folder / "geometry.brep"), folder / "geometry.brep", manifest) is gmsh_needed
+    edit = EDITS["area"]
+    messages = {}
+    for digest in (True, False):
+        copy = _copy(folder, tmp_path / str(digest), edit, digest=digest)
+        with pytest.raises(GeometryMismatchError) as exc:
+            check_brep(copy / "geometry.brep", manifest_mod.read(copy / "manifest.json"))
+        messages[digest] = str(exc.value)
+    assert messages[True] == messages[False] and "face 21: area" in messages[True]
+
+
+@pytest.mark.parametrize("model", ["deck_panel", "double_bottom", "warped_patch", "G1", "W1"])
+def test_every_entity_measures_as_opencascade_measures_it(repaired, tmp_path, model):
+    """The text (and gmsh where it must) against OCCT's own BRepGProp, entity by entity."""
+    from mesher.geometry_check import measure_with_occ, measure_without_occ, read_brep
+
+    if model in ("G1", "W1"):
+        from conftest import reference_file
+        from shipcad.api import repair_file
+
+        source = reference_file(model)  # skips when ../shared/reference/ is absent
+        folder = tmp_path / model
+        repair_file(source, folder)
+    else:
+        folder = repaired(model)
+    brep = folder / "geometry.brep"
+    faces, edges, vertices, edges_of_face, _ = measure_without_occ(read_text(brep), brep)
+    occ_faces, occ_edges, occ_vertices, occ_edges_of_face = measure_with_occ(read_brep(brep))
+    assert np.allclose(faces[:, 0], occ_faces[:, 0], rtol=1e-8, atol=1e-6)
+    assert np.abs(faces[:, 1:] - occ_faces[:, 1:]).max() < 1e-5
+    assert np.allclose(edges[:, 0], occ_edges[:, 0], rtol=1e-9, atol=1e-7)
+    assert np.abs(edges[:, 1:] - occ_edges[:, 1:]).max() < 1e-6
+    assert np.abs(vertices - occ_vertices).max() < 1e-9
+    assert edges_of_face == occ_edges_of_face
