@@ -51,4 +51,16 @@ def measured(name: str, into: dict):
         into[name] = snapshot(time.perf_counter() - started)
 
 
-__all__ = ["measured", "peak_rss_mb", "rss_mb", "snapshot"]
+def freeze_long_lived() -> None:
+    """For a process that ends after its stages (a command, a batch worker): the objects
+    alive now (a repaired model, a manifest: millions on a large model) are kept out of
+    the garbage collector's later full scans, which otherwise rescan them whenever a
+    stage's temporaries pile up (an export of a 30 x 30 grid took up to twice as long).
+    They are never collected: not for a long-running caller."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+
+
+__all__ = ["freeze_long_lived", "measured", "peak_rss_mb", "rss_mb", "snapshot"]

@@ -157,16 +157,19 @@ def _mesh_settings(**values) -> "MeshSettings":
     return MeshSettings(**values)
 
 
-def run_model(path: str | Path, folder: str | Path, options: RunOptions | None = None, progress=None):
+def run_model(path: str | Path, folder: str | Path, options: RunOptions | None = None, progress=None,
+              freeze_heap: bool = False):
     """`run_file` with `RunOptions`: what `shipcad run` and the batch worker call."""
     options = (options or RunOptions()).check()
-    return run_file(path, folder, options.tolerance, options.mesh, options.force, progress)
+    return run_file(path, folder, options.tolerance, options.mesh, options.force, progress, freeze_heap)
 
 
 def run_file(path: str | Path, folder: str | Path, tolerance: float | None = None, settings=None,
-             force: bool = False, progress=None):
+             force: bool = False, progress=None, freeze_heap: bool = False):
     """Input file -> repaired and meshed folder; returns (Repaired, MeshStage).
-    `settings` is a `shipcad.meshing.MeshSettings` (default: its defaults)."""
+    `settings` is a `shipcad.meshing.MeshSettings` (default: its defaults). `freeze_heap`:
+    a process that ends after this call keeps the repaired model out of the garbage
+    collector's scans while it meshes, scores and exports (`mesher.resources.freeze_long_lived`)."""
     from .meshing import mesh_outputs, mesh_stage
 
     settings = (settings or _mesh_settings()).check()
@@ -182,5 +185,5 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
         if progress:
             progress("meshing")
         stage = mesh_stage(out.path, out.path, settings, progress=progress, repair_report=repaired.report,
-                           check_folder=False)
+                           check_folder=False, freeze_heap=freeze_heap)
     return repaired, stage

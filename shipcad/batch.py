@@ -62,8 +62,6 @@ import unicodedata
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from metrics.measures import PAPER
-
 from .errors import InputError
 from .outputs import LOCK_NAME, STAGING_PREFIX, remove_leftovers, write_json
 
@@ -77,7 +75,12 @@ STATUSES = ("ok", "flagged", "bad-input", "failed", "crashed", "timeout", "inter
 EXIT_TIMEOUT = 4
 EXIT_BY_SEVERITY = (("failed", 1), ("crashed", 1), ("interrupted", 1), ("not-run", 1), ("timeout", EXIT_TIMEOUT),
                     ("bad-input", 2), ("flagged", 3), ("ok", 0))
-METRICS = tuple(m.key for m in PAPER)
+def paper_measures():
+    """The paper's measures (metrics.measures.PAPER), loaded when a summary is made, not
+    with the batch (its workers start with this module)."""
+    from metrics.measures import PAPER
+
+    return PAPER
 """The measures read from each model's report (the paper's, declared in metrics.measures)."""
 
 CRASH_HOOK = "SHIPCAD_TEST_CRASH"
@@ -99,7 +102,7 @@ class ModelResult:
     exit_code: int | None = None
     time_s: float = 0.0
     measures: dict = field(default_factory=dict)
-    """Measure key (METRICS) -> value from the model's report.json."""
+    """Measure key (`paper_measures`) -> value from the model's report.json."""
     message: str = ""
     folder_note: str = ""  # why the folder is not named after the input's stem
     extra: dict = field(default_factory=dict)
@@ -464,7 +467,7 @@ def _read_scores(r: ModelResult) -> None:
     except (OSError, ValueError, KeyError, TypeError):
         r.message = r.message or "no readable report.json"
         return
-    r.measures = {key: quality.get(key) for key in METRICS}
+    r.measures = {m.key: quality.get(m.key) for m in paper_measures()}
 
 
 def write_summary(results: list[ModelResult], folder: Path, jobs: int, timeout, total: float,
@@ -490,11 +493,11 @@ def _summary_entry(r: ModelResult) -> dict:
     entry["input"], entry["output"] = _json_text(r.input), _json_text(r.output)
     at = list(entry).index("time_s") + 1  # the measures flat, after the time, as the table shows them
     items = list(entry.items())
-    return dict(items[:at] + [(key, r.measures.get(key)) for key in METRICS] + items[at:])
+    return dict(items[:at] + [(m.key, r.measures.get(m.key)) for m in paper_measures()] + items[at:])
 
 
 def summary_table(results: list[ModelResult]) -> str:
-    shown = PAPER
+    shown = paper_measures()
     head = ("model", "status", "time s", *(m.label for m in shown))
     rows = [head]
     for r in results:
@@ -542,7 +545,7 @@ def worker(argv: list[str]) -> int:
 
     def run_one() -> int:
         options = RunOptions.from_json(argv[2]) if len(argv) > 2 else RunOptions()
-        _, stage = run_model(argv[0], argv[1], options)
+        _, stage = run_model(argv[0], argv[1], options, freeze_heap=True)
         return QUALITY_FLAG if stage.flagged else OK
 
     return guarded(run_one)

@@ -55,10 +55,13 @@ def mesh_outputs() -> tuple[str, ...]:
 
 
 def mesh_stage(repaired_folder, out_folder, settings: MeshSettings | None = None, force: bool = False,
-               progress=None, repair_report: dict | None = None, check_folder: bool = True) -> MeshStage:
+               progress=None, repair_report: dict | None = None, check_folder: bool = True,
+               freeze_heap: bool = False) -> MeshStage:
     """Mesh a repaired folder into `out_folder`. With `check_folder` the outputs are
     built aside and swapped in whole (`OutputFolder`); without, they are written
-    straight into `out_folder` (a staging folder the caller owns)."""
+    straight into `out_folder` (a staging folder the caller owns). `freeze_heap`: a
+    process that ends after this call keeps what is alive once the manifest is read out
+    of the garbage collector's scans (`mesher.resources.freeze_long_lived`)."""
     settings = (settings or MeshSettings()).check()
     repaired_folder = Path(repaired_folder)
     try:
@@ -69,6 +72,10 @@ def mesh_stage(repaired_folder, out_folder, settings: MeshSettings | None = None
         settings.check_budget(_estimate(manifest, settings))
     except SettingsError as exc:
         raise InputError(str(exc), str(repaired_folder)) from None
+    if freeze_heap:
+        from mesher.resources import freeze_long_lived
+
+        freeze_long_lived()
     if not check_folder:
         return _mesh_into(repaired_folder, manifest, Path(out_folder), settings, progress, repair_report)
     with OutputFolder(out_folder, mesh_outputs(), force) as out:

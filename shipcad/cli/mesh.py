@@ -45,7 +45,7 @@ def run_mesh(args) -> int:
     from ..meshing import mesh_stage, summary_lines
 
     stage = mesh_stage(args.input, args.output, mesh_settings(args), force=args.force,
-                       progress=progress_printer(args))
+                       progress=progress_printer(args), freeze_heap=True)
     if args.json:
         print_json(stage.report)
     else:
@@ -61,7 +61,7 @@ def run_run(args) -> int:
 
     out = Path(args.output)
     options = RunOptions(tolerance=args.tolerance, mesh=mesh_settings(args), force=args.force)
-    repaired, stage = run_model(args.input, out, options, progress=progress_printer(args))
+    repaired, stage = run_model(args.input, out, options, progress=progress_printer(args), freeze_heap=True)
     if args.json:
         print_json(stage.report)
     else:
