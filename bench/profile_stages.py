@@ -52,7 +52,7 @@ class Stages:
                 profiler.dump_stats(str(self.folder / f"{name}.prof"))
 
 
-def profile_grid(n: int, out: Path, mesh: bool, profile: bool) -> dict:
+def profile_grid(n: int, out: Path, mesh: bool, profile: bool, freeze: bool = True) -> dict:
     from fixtures.generators import grid_structure
     from mesher import export
     from mesher.backends import BACKENDS, MeshOptions
@@ -73,6 +73,10 @@ def profile_grid(n: int, out: Path, mesh: bool, profile: bool) -> dict:
     from mesher import manifest as manifest_io
 
     manifest = manifest_io.read(folder / "manifest.json")
+    if freeze:  # as `shipcad run` does once the manifest is read (mesher.resources.freeze_long_lived)
+        from mesher.resources import freeze_long_lived
+
+        freeze_long_lived()
     brep = folder / "geometry.brep"
     stages.run("mesh.check", check_brep, brep, manifest)
     engine = {}
@@ -118,12 +122,13 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="where the folders and profiles go")
     parser.add_argument("--no-mesh", action="store_true", help="stop after the BREP check")
     parser.add_argument("--profile", action="store_true", help="cProfile each stage")
+    parser.add_argument("--no-freeze", action="store_true", help="leave the garbage collector as a library caller has it")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
     out = args.out or Path(tempfile.mkdtemp(prefix="profile-stages-"))
     rows = []
     for n in args.grids:
-        rows.append(profile_grid(n, out, not args.no_mesh, args.profile))
+        rows.append(profile_grid(n, out, not args.no_mesh, args.profile, not args.no_freeze))
         print(f"grid {n} done: {sum(v for k, v in rows[-1]['times'].items() if '.' not in k or k.startswith(('mesh.check', 'mesh.engine', 'export.'))):.1f} s",
               file=sys.stderr, flush=True)
     print(table(rows))

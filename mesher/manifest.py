@@ -24,7 +24,7 @@ from __future__ import annotations
 import json
 import math
 import re
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 
 FORMAT = "shipcad-manifest"
@@ -136,10 +136,42 @@ class Manifest:
         return self.vertices[index - 1]
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """What `dataclasses.asdict` gives, without its deep copy of every number (a 30 x 30
+        grid's manifest took 10 s that way)."""
+        return _plain(self)
 
     def dumps(self) -> str:
         return json.dumps(self.to_dict(), indent=1, sort_keys=False) + "\n"
+
+
+_FIELDS: dict[type, tuple[str, ...]] = {}
+
+
+def _plain(value):
+    """Dataclasses as dicts, lists and tuples as new lists / tuples, all else as it is
+    (the manifest's leaves are numbers, strings and None)."""
+    kind = type(value)
+    if kind in (int, float, str, bool) or value is None:
+        return value
+    if kind is list:
+        return [_plain(v) for v in value]
+    names = _FIELDS.get(kind)
+    if names is None:
+        if not is_dataclass(value):
+            return _other(value)
+        names = _FIELDS[kind] = tuple(f.name for f in fields(value))
+    return {name: _plain(getattr(value, name)) for name in names}
+
+
+def _other(value):
+    """A value of another kind, as `dataclasses.asdict` would copy it."""
+    if isinstance(value, tuple):
+        return type(value)(_plain(v) for v in value)
+    if isinstance(value, dict):
+        return {_plain(k): _plain(v) for k, v in value.items()}
+    import copy
+
+    return copy.deepcopy(value)
 
 
 def _sources(items) -> list[Source]:
