@@ -1,6 +1,6 @@
 """Stage-by-stage times and cProfile of the pipeline on generated grids (issue 10 item 4).
 
-    python bench/profile_stages.py 15 30 [--out DIR] [--no-mesh] [--profile]
+    python bench/profile_stages.py 15 30 [--out DIR] [--no-mesh] [--profile] [--unprofiled mesh.engine]
 
 Runs in this process, one stage after the other, on `grid_structure(n, n)`: reading,
 the repair (its own sub-stages from `timings_s`), writing the BREP, STEP and manifest,
@@ -30,12 +30,13 @@ if str(ROOT) not in sys.path:
 class Stages:
     """Times (and, with `profile`, cProfile reports) of named stages."""
 
-    def __init__(self, folder: Path | None):
+    def __init__(self, folder: Path | None, unprofiled=()):
         self.folder = folder
+        self.unprofiled = set(unprofiled)
         self.times: dict[str, float] = {}
 
     def run(self, name: str, function, *args, **kwargs):
-        profiler = cProfile.Profile() if self.folder else None
+        profiler = cProfile.Profile() if self.folder and name not in self.unprofiled else None
         t = time.perf_counter()
         if profiler:
             profiler.enable()
@@ -52,7 +53,7 @@ class Stages:
                 profiler.dump_stats(str(self.folder / f"{name}.prof"))
 
 
-def profile_grid(n: int, out: Path, mesh: bool, profile: bool, freeze: bool = True) -> dict:
+def profile_grid(n: int, out: Path, mesh: bool, profile: bool, freeze: bool = True, unprofiled=()) -> dict:
     from fixtures.generators import grid_structure
     from mesher import export
     from mesher.backends import BACKENDS, MeshOptions
@@ -63,7 +64,7 @@ def profile_grid(n: int, out: Path, mesh: bool, profile: bool, freeze: bool = Tr
 
     folder = out / f"grid_{n}"
     folder.mkdir(parents=True, exist_ok=True)
-    stages = Stages(folder if profile else None)
+    stages = Stages(folder if profile else None, unprofiled)
     source = folder / "input.json"
     source.write_text(json.dumps(grid_structure(n, n)))
     model, _ = stages.run("load", load, source)
@@ -122,13 +123,15 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="where the folders and profiles go")
     parser.add_argument("--no-mesh", action="store_true", help="stop after the BREP check")
     parser.add_argument("--profile", action="store_true", help="cProfile each stage")
+    parser.add_argument("--unprofiled", default="", help="stages timed but not profiled (e.g. mesh.engine)")
     parser.add_argument("--no-freeze", action="store_true", help="leave the garbage collector as a library caller has it")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
     out = args.out or Path(tempfile.mkdtemp(prefix="profile-stages-"))
     rows = []
     for n in args.grids:
-        rows.append(profile_grid(n, out, not args.no_mesh, args.profile, not args.no_freeze))
+        rows.append(profile_grid(n, out, not args.no_mesh, args.profile, not args.no_freeze,
+                                 [name for name in args.unprofiled.split(",") if name]))
         print(f"grid {n} done: {sum(v for k, v in rows[-1]['times'].items() if '.' not in k or k.startswith(('mesh.check', 'mesh.engine', 'export.'))):.1f} s",
               file=sys.stderr, flush=True)
     print(table(rows))
