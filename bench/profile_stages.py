@@ -75,9 +75,10 @@ def profile_grid(n: int, out: Path, mesh: bool, profile: bool, freeze: bool = Tr
 
     manifest = manifest_io.read(folder / "manifest.json")
     if freeze:  # as `shipcad run` does once the manifest is read (mesher.resources.freeze_long_lived)
-        from mesher.resources import freeze_long_lived
+        from mesher.resources import freeze_long_lived, return_free_memory
 
         freeze_long_lived()
+        return_free_memory()
     brep = folder / "geometry.brep"
     stages.run("mesh.check", check_brep, brep, manifest)
     engine = {}

@@ -63,4 +63,17 @@ def freeze_long_lived() -> None:
     gc.freeze()
 
 
-__all__ = ["freeze_long_lived", "measured", "peak_rss_mb", "rss_mb", "snapshot"]
+def return_free_memory() -> None:
+    """Hand the memory freed so far back to the system (glibc's malloc_trim; nothing
+    elsewhere). glibc keeps what the repair's fuse freed for reuse: 260 of a 15 x 15
+    grid's 700 MB, resident while the meshing child, started next, takes its own."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
+__all__ = ["freeze_long_lived", "measured", "peak_rss_mb", "return_free_memory", "rss_mb", "snapshot"]

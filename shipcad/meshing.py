@@ -61,7 +61,8 @@ def mesh_stage(repaired_folder, out_folder, settings: MeshSettings | None = None
     built aside and swapped in whole (`OutputFolder`); without, they are written
     straight into `out_folder` (a staging folder the caller owns). `freeze_heap`: a
     process that ends after this call keeps what is alive once the manifest is read out
-    of the garbage collector's scans (`mesher.resources.freeze_long_lived`)."""
+    of the garbage collector's scans (`mesher.resources.freeze_long_lived`) and gives
+    the memory freed so far (the repair's) back to the system before the mesher starts."""
     settings = (settings or MeshSettings()).check()
     repaired_folder = Path(repaired_folder)
     try:
@@ -73,9 +74,10 @@ def mesh_stage(repaired_folder, out_folder, settings: MeshSettings | None = None
     except SettingsError as exc:
         raise InputError(str(exc), str(repaired_folder)) from None
     if freeze_heap:
-        from mesher.resources import freeze_long_lived
+        from mesher.resources import freeze_long_lived, return_free_memory
 
         freeze_long_lived()
+        return_free_memory()
     if not check_folder:
         return _mesh_into(repaired_folder, manifest, Path(out_folder), settings, progress, repair_report)
     with OutputFolder(out_folder, mesh_outputs(), force) as out:
