@@ -7,8 +7,8 @@ the repair (its own sub-stages from `timings_s`), writing the BREP, STEP and man
 the BREP check the mesher does first, meshing (in this process, with the engine's own
 time_* stages), scoring and each export. With --profile each stage of ours runs under
 cProfile and its 25 costliest functions (cumulative) go to DIR/grid_N/<stage>.txt, to
-find what grows faster than the model. Prints a table of the times and, for two grids,
-the ratio of the larger over the smaller beside the ratio of their plates.
+find what grows faster than the model. Prints tables of the wall and CPU times and, for
+two grids, the ratio of the larger over the smaller beside the ratio of their plates.
 """
 from __future__ import annotations
 
@@ -34,10 +34,13 @@ class Stages:
         self.folder = folder
         self.unprofiled = set(unprofiled)
         self.times: dict[str, float] = {}
+        self.cpu: dict[str, float] = {}
 
     def run(self, name: str, function, *args, **kwargs):
-        profiler = cProfile.Profile() if self.folder and name not in self.unprofiled else None
-        t = time.perf_counter()
+        # CPU time, for the profile too: on a machine shared with other work, wall time
+        # grows with the others' load, not only with the model
+        profiler = cProfile.Profile(time.process_time) if self.folder and name not in self.unprofiled else None
+        t, cpu = time.perf_counter(), time.process_time()
         if profiler:
             profiler.enable()
         try:
@@ -46,6 +49,7 @@ class Stages:
             if profiler:
                 profiler.disable()
             self.times[name] = self.times.get(name, 0.0) + time.perf_counter() - t
+            self.cpu[name] = self.cpu.get(name, 0.0) + time.process_time() - cpu
             if profiler:
                 text = io.StringIO()
                 pstats.Stats(profiler, stream=text).sort_stats("cumulative").print_stats(25)
@@ -91,19 +95,20 @@ def profile_grid(n: int, out: Path, mesh: bool, profile: bool, freeze: bool = Tr
             stages.run(f"export.{ext}", export.write, result.mesh, folder / f"mesh.{ext}")
     return {"grid": n, "plates": len(model.plates), "faces": len(manifest.faces),
             "elements": None if not mesh else int(len(result.mesh.quads) + len(result.mesh.trias)),
-            "times": {**stages.times, **sub, **engine}}
+            "times": {**stages.times, **sub, **engine}, "cpu": stages.cpu,
+            "load_average": [round(x, 2) for x in __import__("os").getloadavg()]}
 
 
-def table(rows: list[dict]) -> str:
+def table(rows: list[dict], key: str = "times") -> str:
     names = []
     for row in rows:
-        names += [k for k in row["times"] if k not in names]
+        names += [k for k in row[key] if k not in names]
     head = f"{'stage':<22}" + "".join(f"{'grid ' + str(r['grid']):>12}" for r in rows)
     if len(rows) == 2:
         head += f"{'ratio':>8}"
     lines = [head]
     for name in names:
-        values = [r["times"].get(name) for r in rows]
+        values = [r[key].get(name) for r in rows]
         line = f"{name:<22}" + "".join(f"{v:>12.2f}" if v is not None else f"{'-':>12}" for v in values)
         if len(rows) == 2 and values[0] and values[1] is not None and values[0] >= 0.05:
             line += f"{values[1] / values[0]:>8.2f}"
@@ -135,7 +140,10 @@ def main(argv=None) -> int:
                                  [name for name in args.unprofiled.split(",") if name]))
         print(f"grid {n} done: {sum(v for k, v in rows[-1]['times'].items() if '.' not in k or k.startswith(('mesh.check', 'mesh.engine', 'export.'))):.1f} s",
               file=sys.stderr, flush=True)
+    print("wall seconds")
     print(table(rows))
+    print("CPU seconds of this process (the meshing engine's included: it runs here)")
+    print(table(rows, "cpu"))
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1) + "\n")
     return 0
