@@ -142,13 +142,26 @@ def _check_plate(model: Model, plate: Plate) -> list[str]:
                 )
             if not inside.all():
                 warnings.append(f"{entity}: opening {k} crosses the plate edge; it is cut where it overlaps")
-        for i in range(len(plate.openings)):
-            for j in range(i + 1, len(plate.openings)):
-                if same_opening(plate.openings[i], plate.openings[j], model.tolerance):
-                    continue  # the same opening twice: the repair merges it (a warning says so)
-                if _openings_overlap(plate.openings[i], plate.openings[j]):
-                    raise InputError(f"openings {i + 1} and {j + 1} overlap", entity)
+        outlines = [opening_outline_2d(o) for o in plate.openings]
+        for i, j in _pairs_whose_boxes_meet(outlines):
+            if same_opening(plate.openings[i], plate.openings[j], model.tolerance):
+                continue  # the same opening twice: the repair merges it (a warning says so)
+            if _outlines_overlap(outlines[i], outlines[j]):
+                raise InputError(f"openings {i + 1} and {j + 1} overlap", entity)
     return warnings
+
+
+def _pairs_whose_boxes_meet(outlines: list[np.ndarray]) -> list[tuple[int, int]]:
+    """(i, j), i < j, in that order, of the outlines whose bounding boxes touch: only
+    those can overlap (a long girder's 30 lightening holes are 435 pairs, nearly all apart;
+    each outline is built once, not once per pair)."""
+    if len(outlines) < 2:
+        return []
+    lo = np.array([o.min(axis=0) for o in outlines])
+    hi = np.array([o.max(axis=0) for o in outlines])
+    meet = np.all((lo[:, None, :] <= hi[None, :, :]) & (lo[None, :, :] <= hi[:, None, :]), axis=2)
+    i, j = np.nonzero(np.triu(meet, k=1))
+    return list(zip(i.tolist(), j.tolist()))
 
 
 def _edge_name(plate: Plate, i: int) -> str:
@@ -165,8 +178,7 @@ def _is_concave(uv: np.ndarray) -> bool:
     return len({s for s in signs if s != 0}) > 1
 
 
-def _openings_overlap(o1, o2) -> bool:
-    p1, p2 = opening_outline_2d(o1), opening_outline_2d(o2)
+def _outlines_overlap(p1: np.ndarray, p2: np.ndarray) -> bool:
     return bool(points_in_polygon(p1, p2).any() or points_in_polygon(p2, p1).any())
 
 
