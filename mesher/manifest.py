@@ -23,7 +23,8 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field
+import re
+from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 
 FORMAT = "shipcad-manifest"
@@ -119,6 +120,9 @@ class Manifest:
     vertices: list[VertexEntry]
     geometry: str = "geometry.brep"
     model: str = "model"
+    valid_brep_sha256: str | None = None
+    """SHA-256 of the geometry file's bytes, where its writer checked it valid
+    (BRepCheck_Analyzer): a mesher may skip that check when the digest matches."""
     format: str = FORMAT
     version: int = VERSION
 
@@ -132,10 +136,42 @@ class Manifest:
         return self.vertices[index - 1]
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """What `dataclasses.asdict` gives, without its deep copy of every number (a 30 x 30
+        grid's manifest took 10 s that way)."""
+        return _plain(self)
 
     def dumps(self) -> str:
         return json.dumps(self.to_dict(), indent=1, sort_keys=False) + "\n"
+
+
+_FIELDS: dict[type, tuple[str, ...]] = {}
+
+
+def _plain(value):
+    """Dataclasses as dicts, lists and tuples as new lists / tuples, all else as it is
+    (the manifest's leaves are numbers, strings and None)."""
+    kind = type(value)
+    if kind in (int, float, str, bool) or value is None:
+        return value
+    if kind is list:
+        return [_plain(v) for v in value]
+    names = _FIELDS.get(kind)
+    if names is None:
+        if not is_dataclass(value):
+            return _other(value)
+        names = _FIELDS[kind] = tuple(f.name for f in fields(value))
+    return {name: _plain(getattr(value, name)) for name in names}
+
+
+def _other(value):
+    """A value of another kind, as `dataclasses.asdict` would copy it."""
+    if isinstance(value, tuple):
+        return type(value)(_plain(v) for v in value)
+    if isinstance(value, dict):
+        return {_plain(k): _plain(v) for k, v in value.items()}
+    import copy
+
+    return copy.deepcopy(value)
 
 
 def _sources(items) -> list[Source]:
@@ -192,6 +228,7 @@ def from_dict(data: dict) -> Manifest:
             vertices=vertices,
             geometry=data.get("geometry", "geometry.brep"),
             model=data.get("model", "model"),
+            valid_brep_sha256=data.get("valid_brep_sha256"),
         )
     except (KeyError, TypeError, ValueError, OverflowError) as exc:
         raise ManifestError(f"manifest entry is malformed: {exc}") from None
@@ -225,6 +262,9 @@ def check_geometry_name(name) -> None:
 def check_values(manifest: Manifest) -> None:
     """Every value a mesher relies on is of its kind and in range; the first that is not is named."""
     check_geometry_name(manifest.geometry)
+    digest = manifest.valid_brep_sha256
+    if digest is not None and not (isinstance(digest, str) and re.fullmatch(r"[0-9a-f]{64}", digest)):
+        raise ManifestError(f"valid_brep_sha256 {digest!r} must be 64 lowercase hex digits (or absent)")
     if not _number(manifest.tolerance) or manifest.tolerance < 0:
         raise ManifestError(f"tolerance {manifest.tolerance!r} must be a finite number >= 0")
     sizes = manifest.sizes

@@ -34,6 +34,7 @@ def mesh_folder(
     timeout: float | None = None,
     memory_limit_mb: int | None = DEFAULT_MEMORY_LIMIT_MB,
     jobs: int | None = None,
+    manifest: _manifest.Manifest | None = None,
 ) -> MeshResult:
     """Mesh ``folder/geometry.brep`` described by ``folder/manifest.json``
     (or a BREP path and its manifest). The BREP is checked first: complete, valid, and
@@ -49,15 +50,15 @@ def mesh_folder(
     of time or memory), all with a one-line message.
 
     ``jobs``: processes meshing face groups at once (None: the cores available); the
-    mesh does not depend on it."""
+    mesh does not depend on it.
+
+    ``manifest``: the folder's manifest already read (reading a large one takes seconds)."""
     p = Path(folder_or_brep)
     if p.is_dir():
-        man_path = Path(manifest_path) if manifest_path else p / "manifest.json"
-        man = _manifest.read(man_path)
+        man = manifest or _manifest.read(Path(manifest_path) if manifest_path else p / "manifest.json")
         brep = folder_geometry(p, man)
     else:
-        man_path = Path(manifest_path) if manifest_path else p.parent / "manifest.json"
-        man = _manifest.read(man_path)
+        man = manifest or _manifest.read(Path(manifest_path) if manifest_path else p.parent / "manifest.json")
         brep = p
     check_backend_name(backend)
     options = MeshOptions(size=size, threads=threads, jobs=jobs, progress=progress, extra=dict(extra or {}))

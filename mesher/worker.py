@@ -83,22 +83,32 @@ def _portable(exc: BaseException) -> BaseException:
 
 
 def run(conn: Connection, job: dict) -> None:
+    """Check, mesh, and send the result with what each step cost this process
+    (`result.stats["worker"]`: seconds and memory of loading, checking, meshing)."""
     from .isolated import resolve_backend
+    from .resources import measured
 
-    import gmsh  # noqa: F401  (mapped before the cap: loading the libraries is not meshing)
-    import OCP.BRepTools  # noqa: F401
+    costs: dict = {}
+    brep = Path(job["brep"])
+    with measured("load", costs):
+        import gmsh  # noqa: F401  (mapped before the cap: loading the libraries is not meshing)
 
-    from .geometry_check import check_brep
+        from .geometry_check import check_brep, needs_occ
 
+        occ = needs_occ(brep, job["manifest"])
+        if occ:  # a BREP its writer did not check: BRepCheck_Analyzer, through OCP
+            import OCP.BRepTools  # noqa: F401
     _cap_memory(job["memory_limit_mb"])
     options = job["options"]
     if job["progress"]:
         options.progress = lambda stage, fraction: conn.send(("progress", stage, fraction))
-    brep = Path(job["brep"])
     conn.send(("phase", "check"))
-    check_brep(brep, job["manifest"])
+    with measured("check", costs):
+        validity = check_brep(brep, job["manifest"])
     conn.send(("phase", "mesh"))
-    result = resolve_backend(job["backend"])(brep, job["manifest"], options)
+    with measured("mesh", costs):
+        result = resolve_backend(job["backend"])(brep, job["manifest"], options)
+    result.stats["worker"] = {**costs, "occ_loaded": occ, "validity": validity, "modules": len(sys.modules)}
     conn.send(("result", result))
 
 

@@ -11,6 +11,7 @@ an error or an interruption leaves the earlier results as they were.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -22,8 +23,8 @@ from .outputs import OutputFolder, write_brep, write_json, write_step, write_tex
 from .readers import read
 
 if TYPE_CHECKING:
+    from .meshing import MeshSettings
     from .repair import Repaired
-from .meshing import MeshSettings
 from .validate import validate
 
 REPAIR_OUTPUTS = ("geometry.brep", "geometry.step", "manifest.json", "repair-report.json")
@@ -33,9 +34,15 @@ def repair(model: Model, progress=None) -> "Repaired":
     """Model -> clean BREP + manifest + report (`shipcad.repair.repair`). The geometry
     kernel is imported here, on first use, so that a command refused before any work
     (bad input, an absurd size) answers at once without loading it."""
-    from .repair import repair as repair_model
+    from mesher.resources import measured
 
-    return repair_model(model, progress=progress)
+    costs: dict = {}
+    with measured("repair.load", costs):
+        from .repair import repair as repair_model
+    with measured("repair", costs):
+        repaired = repair_model(model, progress=progress)
+    repaired.report["resources"] = {name: {**value, "process": "shipcad"} for name, value in costs.items()}
+    return repaired
 
 
 def load(path: str | Path, tolerance: float | None = None, max_elements: int | None = None) -> tuple[Model, list[str]]:
@@ -78,17 +85,25 @@ def write_repair(repaired: Repaired, folder: str | Path, force: bool = False, ex
 
 
 def write_repair_files(repaired: Repaired, folder: Path, extra_warnings=()) -> None:
-    """The four files straight into `folder` (a staging folder the caller owns)."""
-    with writing("geometry.brep"):
+    """The four files straight into `folder` (a staging folder the caller owns); the
+    report, written last, holds what writing each of the others cost (`resources`)."""
+    from mesher.resources import measured
+
+    costs = repaired.report.setdefault("resources", {})
+    with writing("geometry.brep"), measured("write.geometry.brep", costs):
         write_brep(folder / "geometry.brep", repaired.shape)
+        if repaired.report.get("valid"):  # the repair checked the shape (BRepCheck_Analyzer): the mesher need not
+            repaired.manifest.valid_brep_sha256 = hashlib.sha256((folder / "geometry.brep").read_bytes()).hexdigest()
     names = [
         f"{f.role}:" + "+".join(f"{s.kind}{s.id}" for s in f.sources) + (f":strip{f.web.strip}" if f.web else "")
         for f in repaired.manifest.faces
     ]
-    with writing("geometry.step"):
+    with writing("geometry.step"), measured("write.geometry.step", costs):
         write_step(folder / "geometry.step", repaired.shape, names)
-    with writing("manifest.json"):
+    with writing("manifest.json"), measured("write.manifest.json", costs):
         write_text(folder / "manifest.json", repaired.manifest.dumps())
+    for name in ("write.geometry.brep", "write.geometry.step", "write.manifest.json"):
+        costs[name]["process"] = "shipcad"
     report = dict(repaired.report)
     report["warnings"] = list(extra_warnings) + report["warnings"]
     with writing("repair-report.json"):
@@ -115,7 +130,7 @@ class RunOptions:
     for `shipcad run` and every model of a batch (which hands them to its workers as JSON)."""
 
     tolerance: float | None = None
-    mesh: MeshSettings = field(default_factory=MeshSettings)
+    mesh: MeshSettings = field(default_factory=lambda: _mesh_settings())
     force: bool = False
 
     def check(self) -> "RunOptions":
@@ -132,22 +147,32 @@ class RunOptions:
     @staticmethod
     def from_json(text: str) -> "RunOptions":
         data = json.loads(text)
-        return RunOptions(tolerance=data["tolerance"], mesh=MeshSettings(**data["mesh"]), force=data["force"])
+        return RunOptions(tolerance=data["tolerance"], mesh=_mesh_settings(**data["mesh"]), force=data["force"])
 
 
-def run_model(path: str | Path, folder: str | Path, options: RunOptions | None = None, progress=None):
+def _mesh_settings(**values) -> "MeshSettings":
+    """`shipcad.meshing.MeshSettings` (the mesher's modules load with it, not with this one)."""
+    from .meshing import MeshSettings
+
+    return MeshSettings(**values)
+
+
+def run_model(path: str | Path, folder: str | Path, options: RunOptions | None = None, progress=None,
+              freeze_heap: bool = False):
     """`run_file` with `RunOptions`: what `shipcad run` and the batch worker call."""
     options = (options or RunOptions()).check()
-    return run_file(path, folder, options.tolerance, options.mesh, options.force, progress)
+    return run_file(path, folder, options.tolerance, options.mesh, options.force, progress, freeze_heap)
 
 
 def run_file(path: str | Path, folder: str | Path, tolerance: float | None = None, settings=None,
-             force: bool = False, progress=None):
+             force: bool = False, progress=None, freeze_heap: bool = False):
     """Input file -> repaired and meshed folder; returns (Repaired, MeshStage).
-    `settings` is a `shipcad.meshing.MeshSettings` (default: its defaults)."""
+    `settings` is a `shipcad.meshing.MeshSettings` (default: its defaults). `freeze_heap`:
+    a process that ends after this call keeps the repaired model out of the garbage
+    collector's scans while it meshes, scores and exports (`mesher.resources.freeze_long_lived`)."""
     from .meshing import mesh_outputs, mesh_stage
 
-    settings = (settings or MeshSettings()).check()
+    settings = (settings or _mesh_settings()).check()
     model, warnings = load(path, tolerance, max_elements=settings.max_elements)
     if settings.size is not None:
         check_model_budget(model, settings.size, settings.max_elements, "--size")
@@ -160,5 +185,5 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
         if progress:
             progress("meshing")
         stage = mesh_stage(out.path, out.path, settings, progress=progress, repair_report=repaired.report,
-                           check_folder=False)
+                           check_folder=False, freeze_heap=freeze_heap)
     return repaired, stage

@@ -6,6 +6,7 @@ errors turned into shipcad's (bad input exits 2, a failed meshing 1).
 from __future__ import annotations
 
 import json
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,10 +55,14 @@ def mesh_outputs() -> tuple[str, ...]:
 
 
 def mesh_stage(repaired_folder, out_folder, settings: MeshSettings | None = None, force: bool = False,
-               progress=None, repair_report: dict | None = None, check_folder: bool = True) -> MeshStage:
+               progress=None, repair_report: dict | None = None, check_folder: bool = True,
+               freeze_heap: bool = False) -> MeshStage:
     """Mesh a repaired folder into `out_folder`. With `check_folder` the outputs are
     built aside and swapped in whole (`OutputFolder`); without, they are written
-    straight into `out_folder` (a staging folder the caller owns)."""
+    straight into `out_folder` (a staging folder the caller owns). `freeze_heap`: a
+    process that ends after this call keeps what is alive once the manifest is read out
+    of the garbage collector's scans (`mesher.resources.freeze_long_lived`) and gives
+    the memory freed so far (the repair's) back to the system before the mesher starts."""
     settings = (settings or MeshSettings()).check()
     repaired_folder = Path(repaired_folder)
     try:
@@ -68,6 +73,11 @@ def mesh_stage(repaired_folder, out_folder, settings: MeshSettings | None = None
         settings.check_budget(_estimate(manifest, settings))
     except SettingsError as exc:
         raise InputError(str(exc), str(repaired_folder)) from None
+    if freeze_heap:
+        from mesher.resources import freeze_long_lived, return_free_memory
+
+        freeze_long_lived()
+        return_free_memory()
     if not check_folder:
         return _mesh_into(repaired_folder, manifest, Path(out_folder), settings, progress, repair_report)
     with OutputFolder(out_folder, mesh_outputs(), force) as out:
@@ -88,9 +98,43 @@ def _mesh_into(repaired_folder: Path, manifest, out_folder: Path, settings, prog
         raise InputError(str(exc), str(repaired_folder)) from None
     except MeshingError as exc:
         raise GeometryError(f"{manifest.model}: meshing failed ({settings.backend}): {exc}") from None
-    extra = {"repair": repair_report} if repair_report is not None else None
-    report = write_stage(result, out_folder, extra=extra, wrap=writing)
+    resources = stage_resources(result)
+    extra = {"resources": resources}
+    if repair_report is not None:
+        extra["repair"] = repair_report
+    report = write_stage(result, out_folder, extra=extra, wrap=lambda name: _measured_writing(name, resources))
     return MeshStage(report, result.mesh, result.flagged)
+
+
+def stage_resources(result) -> dict:
+    """Seconds and memory per stage so far: the meshing child's loading, check and
+    meshing (`mesher.worker`), then scoring in this process (its peak so far)."""
+    from mesher.resources import snapshot
+
+    worker = result.report.get("backend_stats", {}).get("worker") or {}
+    out = {f"mesh.{step}": {**worker[step], "process": "mesher.worker"}
+           for step in ("load", "check", "mesh") if step in worker}
+    if worker:
+        out["mesh.check"]["validity"] = worker.get("validity")
+    for stage in ("score", "fullquad"):
+        if stage in result.timings:
+            out[stage] = {**snapshot(result.timings[stage]), "process": "shipcad"}
+    return out
+
+
+@contextmanager
+def _measured_writing(name: str, resources: dict):
+    """`writing(name)` that also records each mesh file's cost in `resources`; the
+    report is written last, so it holds every mesh file's entry."""
+    from mesher.resources import measured
+
+    with writing(name):
+        if name.startswith("mesh"):
+            with measured(f"export.{name}", resources):
+                yield
+            resources[f"export.{name}"]["process"] = "shipcad"
+        else:
+            yield
 
 
 def load_report(folder) -> dict:

@@ -1,0 +1,369 @@
+"""What an OpenCASCADE BREP text file says, read without OpenCASCADE.
+
+The text's TShapes section holds one record per shape (its type, its geometry, a line
+of seven flags, its sub-shapes as ``<orientation><number> <location>`` pairs, a lone
+``*``); the writer puts sub-shapes first and numbers records from the end (number 1
+is the last), and the root shape follows the records. `read_text` checks that the
+file is complete (OpenCASCADE's reader, gmsh's too, loops forever on some truncated
+files) and `read_numbering` walks the records from the root as `TopExp::MapShapes`
+does (depth first, sub-shapes in their stored order, each shape numbered where it is
+first met), which is the manifest's numbering: faces, edges and vertices, the
+position of every vertex and the edges of every face.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .backends import BrepError
+
+_HEADER = re.compile(rb"^CASCADE Topology V\d+", re.MULTILINE)
+_ROOT = re.compile(rb"^([+\-ie])(\d+) (\d+)$")
+_RECORD_END = re.compile(rb"(?<!\S)\*(?!\S)")
+_FLAGS = re.compile(rb"^[01]{7}[ \t]*\r?$", re.MULTILINE)
+_KINDS = (b"Ve", b"Ed", b"Wi", b"Fa", b"Sh", b"So", b"CS", b"Co")
+_CURVE_3D = re.compile(rb"^1 +(\d+) +(\d+) +(\S+) +(\S+)[ \t]*\r?$", re.MULTILINE)
+SECTIONS = (b"Locations", b"Curve2ds", b"Curves", b"Polygon3D", b"PolygonOnTriangulations", b"Surfaces",
+            b"Triangulations", b"TShapes")
+"""The sections of an OpenCASCADE BREP text file, in the order the writer puts them."""
+
+
+@dataclass(frozen=True)
+class BrepText:
+    data: bytes
+    counts: dict[bytes, int]
+    """Each section's announced count (b"Locations", ..., b"TShapes")."""
+    starts: dict[bytes, int]
+    """Offset of each section's first entry (just after its header line)."""
+    records_start: int
+    """Offset of the first shape record."""
+    root: int
+    """The root shape's record number."""
+
+
+@dataclass(frozen=True)
+class Numbering:
+    """Record numbers of the faces, edges and vertices in `TopExp::MapShapes` order."""
+
+    faces: list[int]
+    edges: list[int]
+    vertices: list[int]
+    vertex_xyz: np.ndarray
+    """(n, 3), in the vertices' order."""
+    face_edges: dict[int, list[int]]
+    """Face index -> the indices of every edge below it (boundary and INTERNAL), 1-based."""
+    edge_curves: list[tuple[int, float, float, bool] | None]
+    """Per edge: its 3D curve (1-based index in the Curves section), parameter range, and
+    whether it is tight (`TIGHT`)."""
+    records: "Records"
+
+
+@dataclass(frozen=True)
+class Records:
+    """The shape records in file order: type, geometry lines (from the type line to the
+    flags line), sub-shapes (file positions) and their orientations (+, -, i, e)."""
+
+    kinds: list[bytes]
+    bodies: list[bytes]
+    children: list[list[int]]
+    orientations: list[bytes]
+
+
+TIGHT = 1e-6
+"""An edge this close to its curve (its tolerance, mm) is bounded by its curve's ends;
+a looser one (a fuzzy fuse's) may leave gaps its vertices cover, and OpenCASCADE then
+measures its face on the curves in the face's plane (pcurves): a kernel's matter."""
+
+
+def _edge_curve(body: bytes) -> tuple[int, float, float, bool] | None:
+    """An edge record's 3D curve representation ("1 curve location first last"), and
+    whether the edge is tight (its tolerance at most `TIGHT`, not degenerate)."""
+    found = _CURVE_3D.search(body)
+    if found is None or found.group(2) != b"0":
+        return None
+    head = body.strip().split(b"\n")[1].split()
+    try:
+        tight = float(head[0]) <= TIGHT and head[3] == b"0"
+    except (IndexError, ValueError):
+        tight = False
+    return int(found.group(1)), float(found.group(3)), float(found.group(4)), tight
+
+
+def edge_lengths_and_midpoints(text: BrepText, numbering: Numbering) -> np.ndarray:
+    """(m, 4): length and midpoint (the point at mid-parameter) of every edge whose 3D
+    curve is a line or a circle, from the text; NaN rows for the others (a caller asks a
+    kernel). The Curves section is read only when all its curves are lines or circles,
+    one line each."""
+    out = np.full((len(numbering.edges), 4), np.nan)
+    curves = _simple_curves(text)
+    if curves is None:
+        return out
+    for i, rep in enumerate(numbering.edge_curves):
+        if rep is None or not 1 <= rep[0] <= len(curves):
+            continue
+        curve, first, last = curves[rep[0] - 1], rep[1], rep[2]
+        middle = 0.5 * (first + last)
+        if curve[0] == 1:  # line: origin, unit direction
+            origin, direction = curve[1:4], curve[4:7]
+            out[i, 0] = abs(last - first) * np.linalg.norm(direction)
+            out[i, 1:] = origin + middle * direction
+        elif curve[0] == 2:  # circle: centre, axis, x and y directions, radius
+            centre, x_dir, y_dir, radius = curve[1:4], curve[7:10], curve[10:13], curve[13]
+            out[i, 0] = abs(last - first) * radius
+            out[i, 1:] = centre + radius * (np.cos(middle) * x_dir + np.sin(middle) * y_dir)
+    return out
+
+
+def face_areas_and_centroids(text: BrepText, numbering: Numbering) -> np.ndarray:
+    """(n, 4): area and centroid of every planar face bounded by tight lines and circles
+    (`TIGHT`), from the text (the boundary integrals of Green's theorem in the face's
+    plane: exact for segments, 16-point Gauss-Legendre per quarter turn of an arc); NaN
+    rows for the others (a caller asks a kernel). Edges inside the face (INTERNAL) bound
+    nothing."""
+    out = np.full((len(numbering.faces), 4), np.nan)
+    curves, planes = _simple_curves(text), _planes(text)
+    if curves is None or planes is None:
+        return out
+    records = numbering.records
+    edge_index = {at: i for i, at in enumerate(numbering.edges)}
+    plane_of = np.full(len(numbering.faces), -1)
+    segments: list[tuple[int, int, bool]] = []  # face, edge, forward
+    arcs: list[tuple[int, int, bool]] = []
+    for i, at in enumerate(numbering.faces):
+        head = records.bodies[at].strip().split(b"\n")[1].split()
+        if len(head) < 4 or head[3] != b"0" or not 1 <= int(head[2]) <= len(planes):
+            continue
+        boundary = _boundary_edges(at, records, edge_index, numbering.edge_curves, len(curves))
+        if not boundary:
+            continue
+        plane_of[i] = int(head[2]) - 1
+        for edge, forward in boundary:
+            (segments if curves[numbering.edge_curves[edge][0] - 1][0] == 1 else arcs).append((i, edge, forward))
+    moments = np.zeros((len(numbering.faces), 3))  # 2 x area, 3 x the first moments in the plane's (x, y)
+    frames = np.array([np.concatenate(plane) for plane in planes]).reshape(-1, 9)
+    if segments:
+        face, edge, forward = (np.array(column) for column in zip(*segments))
+        reps = [numbering.edge_curves[e] for e in edge.tolist()]
+        line = np.array([curves[r[0] - 1][1:7] for r in reps])
+        ends = np.array([(r[1], r[2]) for r in reps])
+        start = line[:, :3] + np.where(forward, ends[:, 0], ends[:, 1])[:, None] * line[:, 3:]
+        stop = line[:, :3] + np.where(forward, ends[:, 1], ends[:, 0])[:, None] * line[:, 3:]
+        frame = frames[plane_of[face]]
+        x0, y0 = _in_plane(start, frame)
+        x1, y1 = _in_plane(stop, frame)
+        cross = x0 * y1 - x1 * y0
+        np.add.at(moments, face, np.column_stack([cross, cross * (x0 + x1) / 2, cross * (y0 + y1) / 2]))
+    for i, edge, forward in arcs:
+        rep = numbering.edge_curves[edge]
+        origin, x_dir, y_dir = planes[plane_of[i]]
+        moments[i] += _arc_moments(curves[rep[0] - 1], rep[1], rep[2], forward, origin, x_dir, y_dir)
+    done = (plane_of >= 0) & (moments[:, 0] != 0)
+    area2 = moments[done, 0]
+    frame = frames[plane_of[done]]
+    cx, cy = 2 * moments[done, 1] / (3 * area2), 2 * moments[done, 2] / (3 * area2)
+    out[done, 0] = np.abs(area2) / 2
+    out[done, 1:] = frame[:, 0:3] + cx[:, None] * frame[:, 3:6] + cy[:, None] * frame[:, 6:9]
+    return out
+
+
+def _in_plane(points: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    relative = points - frame[:, 0:3]
+    return np.einsum("ij,ij->i", relative, frame[:, 3:6]), np.einsum("ij,ij->i", relative, frame[:, 6:9])
+
+
+def _boundary_edges(face: int, records: "Records", edge_index, edge_curves, n_curves) -> list[tuple[int, bool]]:
+    """(edge index, traversed along its curve) of the face's boundary, oriented as the
+    face's wires run; [] where an edge is not a tight curve of the Curves section."""
+    out = []
+    for wire, wire_way in zip(records.children[face], records.orientations[face]):
+        if wire_way not in b"+-":
+            continue  # an INTERNAL wire or vertex (stiffener ends, response points): bounds nothing
+        if records.kinds[wire] != b"Wi":
+            return []
+        for edge, edge_way in zip(records.children[wire], records.orientations[wire]):
+            if edge_way not in b"+-":
+                continue  # INTERNAL or EXTERNAL: not a boundary
+            index = edge_index.get(edge)
+            rep = edge_curves[index] if index is not None else None
+            if rep is None or not rep[3] or not 1 <= rep[0] <= n_curves:
+                return []
+            out.append((index, (wire_way == 43) == (edge_way == 43)))  # 43: "+"
+    return out
+
+
+_GAUSS_T, _GAUSS_W = np.polynomial.legendre.leggauss(16)
+
+
+def _arc_moments(curve: np.ndarray, first: float, last: float, forward: bool, origin, x_dir, y_dir) -> np.ndarray:
+    """For one boundary arc in the plane (origin, x_dir, y_dir): the integrals of
+    (x dy - y dx), (x dy - y dx) x and (x dy - y dx) y along it; the first sums to twice
+    the area, the others to three times the area times the centroid (Green's theorem;
+    for a segment they are exact: cross, cross (x0 + x1) / 2, cross (y0 + y1) / 2)."""
+    centre, cx_dir, cy_dir, radius = curve[1:4], curve[7:10], curve[10:13], curve[13]
+    pieces = max(1, int(np.ceil(abs(last - first) / (np.pi / 2))))
+    bounds = np.linspace(first, last, pieces + 1)
+    total = np.zeros(3)
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        t = 0.5 * (a + b) + 0.5 * (b - a) * _GAUSS_T
+        weights = 0.5 * (b - a) * _GAUSS_W
+        points = centre + radius * (np.cos(t)[:, None] * cx_dir + np.sin(t)[:, None] * cy_dir)
+        tangents = radius * (-np.sin(t)[:, None] * cx_dir + np.cos(t)[:, None] * cy_dir)
+        x, y = (points - origin) @ x_dir, (points - origin) @ y_dir
+        dx, dy = tangents @ x_dir, tangents @ y_dir
+        density = x * dy - y * dx
+        total += [weights @ density, weights @ (density * x), weights @ (density * y)]
+    return total if forward else -total
+
+
+def _planes(text: BrepText) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None:
+    """The Surfaces section's planes (origin, x and y directions), when every surface is
+    a plane written on one line; None otherwise."""
+    count = text.counts[b"Surfaces"]
+    end = text.data.find(b"\nTriangulations ", text.starts[b"Surfaces"])
+    lines = [line for line in text.data[text.starts[b"Surfaces"]:end].split(b"\n") if line.strip()]
+    if len(lines) != count:
+        return None
+    planes = []
+    for line in lines:
+        values = line.split()
+        if values[0] != b"1" or len(values) != 13:
+            return None
+        v = np.array([float(x) for x in values[1:]])
+        planes.append((v[0:3], v[6:9], v[9:12]))
+    return planes
+
+
+def _simple_curves(text: BrepText) -> list[np.ndarray] | None:
+    count = text.counts[b"Curves"]
+    end = text.data.find(b"\nPolygon3D ", text.starts[b"Curves"])
+    lines = text.data[text.starts[b"Curves"]:end].split(b"\n")
+    lines = [line for line in lines if line.strip()]
+    if len(lines) != count:
+        return None
+    curves = []
+    for line in lines:
+        values = line.split()
+        if (values[0], len(values)) not in ((b"1", 7), (b"2", 14)):
+            return None
+        curves.append(np.array([float(v) for v in values]))
+    return curves
+
+
+def read_text(path: Path) -> BrepText:
+    """The file, checked complete: its header, every section in order, as many shape
+    records as the TShapes section announces, and the root shape after them."""
+    name = path.name
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise BrepError(f"{name}: cannot read the BREP: {exc.strerror or exc}") from None
+    if not data.strip():
+        raise BrepError(f"{name}: the BREP file is empty")
+    header = _HEADER.search(data, 0, 4096)
+    if header is None:
+        raise BrepError(f"{name}: not an OpenCASCADE BREP text file (no 'CASCADE Topology' header)")
+    position = header.end()
+    counts, starts = {}, {}
+    for section in SECTIONS:
+        found = re.compile(rb"^" + section + rb" (\d+)\s*$", re.MULTILINE).search(data, position)
+        if found is None:
+            raise BrepError(f"{name}: the BREP is truncated or damaged: its {section.decode()} section is missing")
+        position = found.end()
+        counts[section] = int(found.group(1))
+        starts[section] = position
+    announced = counts[b"TShapes"]
+    start = position
+    complete = 0
+    for end in _RECORD_END.finditer(data, position):  # each shape record ends with a lone "*"
+        complete += 1
+        position = end.end()
+        if complete == announced:
+            break
+    if complete < announced:
+        raise BrepError(f"{name}: the BREP is truncated: {announced} shapes announced, {complete} complete")
+    root = _ROOT.match(b" ".join(data[position:].split()))
+    if not root:
+        raise BrepError(f"{name}: the BREP is truncated or damaged: no root shape after its {announced} shapes")
+    return BrepText(data, counts, starts, start, int(root.group(2)))
+
+
+def read_numbering(text: BrepText, name: str = "geometry.brep") -> Numbering:
+    """The manifest's numbering of the shapes below the root (`TopExp::MapShapes`).
+    Shapes with a location are not handled here (a caller reads such a file with
+    OpenCASCADE): `BrepError` if one is met."""
+    total = text.counts[b"TShapes"]
+    records = _records(text, name)
+    kinds, bodies, children = records.kinds, records.bodies, records.children
+    if not 1 <= text.root <= total:
+        raise BrepError(f"{name}: the BREP is damaged: its root shape {text.root} is not one of its {total} shapes")
+    order = {b"Fa": [], b"Ed": [], b"Ve": []}
+    seen = bytearray(total)
+    stack = [total - text.root]
+    while stack:  # depth first, children in their stored order, each shape once
+        at = stack.pop()
+        if seen[at]:
+            continue
+        seen[at] = 1
+        found = order.get(kinds[at])
+        if found is not None:
+            found.append(at)
+        stack.extend(reversed(children[at]))
+    edge_index = {at: i for i, at in enumerate(order[b"Ed"], start=1)}
+    face_edges = {i: _edges_below(at, kinds, children, edge_index) for i, at in enumerate(order[b"Fa"], start=1)}
+    xyz = np.array([_vertex_point(bodies[at], name) for at in order[b"Ve"]], dtype=float).reshape(-1, 3)
+    edge_curves = [_edge_curve(bodies[at]) for at in order[b"Ed"]]
+    return Numbering(order[b"Fa"], order[b"Ed"], order[b"Ve"], xyz, face_edges, edge_curves, records)
+
+
+def _records(text: BrepText, name: str) -> "Records":
+    """Each shape record's type, its geometry lines and its sub-shapes (file positions),
+    in file order. Records end with a lone "*"; the sub-shapes follow its flags line."""
+    total = text.counts[b"TShapes"]
+    chunks = text.data[text.records_start:].split(b"*", total)[:total]
+    kinds, bodies, children, orientations = [], [], [], []
+    for position, chunk in enumerate(chunks):
+        flags = _FLAGS.search(chunk)
+        head = chunk.lstrip()[:2]
+        if flags is None or head not in _KINDS:
+            raise BrepError(f"{name}: the BREP is damaged: shape record {total - position} is unreadable")
+        tokens = chunk[flags.end():].split()
+        if any(location != b"0" for location in tokens[1::2]):
+            raise BrepError(f"{name}: shape record {total - position} has located sub-shapes")
+        try:
+            children.append([total - int(ref[1:]) for ref in tokens[0::2]])
+            orientations.append(b"".join(ref[:1] for ref in tokens[0::2]))
+        except ValueError:
+            raise BrepError(f"{name}: the BREP is damaged: shape record {total - position} is unreadable") from None
+        kinds.append(head)
+        bodies.append(chunk[:flags.start()])
+    return Records(kinds, bodies, children, orientations)
+
+
+def _edges_below(face: int, kinds, children, edge_index) -> list[int]:
+    edges, stack, seen = set(), [face], set()
+    while stack:
+        at = stack.pop()
+        if at in seen:
+            continue
+        seen.add(at)
+        if kinds[at] == b"Ed":
+            edges.add(edge_index[at])
+        else:
+            stack.extend(children[at])
+    return sorted(edges)
+
+
+def _vertex_point(body: bytes, name: str) -> tuple[float, float, float]:
+    """A vertex record's body: its type line, its tolerance line, then its point."""
+    lines = body.strip().split(b"\n")
+    try:
+        x, y, z = (float(v) for v in lines[2].split())
+    except (IndexError, ValueError):
+        raise BrepError(f"{name}: the BREP is damaged: a vertex record has no point") from None
+    return x, y, z
+
+
+__all__ = ["BrepText", "Numbering", "SECTIONS", "read_numbering", "read_text"]
