@@ -7,8 +7,11 @@ length direction runs along its longest pair of opposite straight sides: boundar
 edges are grouped by direction, near-parallel directions (a tapered web) into one
 family, and the family with the most boundary length on the lesser of its two sides of
 the web's centre wins. For a rectangular web that is its long sides; for a trapezoid
-bracket its two parallel sides, even where the slanted side is longer; a notch in a
-strip does not tilt it. The height direction is across, in the plane.
+bracket its two parallel sides, even where the slanted side is longer. When that pair
+is shorter than the distance between them, they are the web's ends (a tapered
+bracket's wall and toe) and the length runs from one to the other, as the repair lays
+the strips (along the longer extent). A notch in a strip does not tilt it. The height
+direction is across, in the plane.
 
 `cross_section_counts` is the counting rule and `web_axes` the directions; the mesh
 stage (`mesher.checks.web_cross_sections`) calls both on the elements of each web's
@@ -182,6 +185,13 @@ def _length_angle(a: np.ndarray, b: np.ndarray) -> float:
     offset = np.outer(-np.sin(mean), mid[:, 0]) + np.outer(np.cos(mean), mid[:, 1])
     lesser = np.minimum(np.where(offset > 0, w, 0).sum(axis=1), np.where(offset < 0, w, 0).sum(axis=1))
     best = np.lexsort((np.mod(mean, np.pi), -np.round(family @ totals, 6), -np.round(lesser, 6)))[0]
+    on_family = members[best]
+    separation = float(offset[best, on_family].max() - offset[best, on_family].min()) if on_family.any() else 0.0
+    if lesser[best] < separation:
+        # the pair is shorter than the distance between them: they are the web's ends (a
+        # tapered bracket's wall and toe), and the strips run from one to the other, as
+        # the repair lays them (along the longer extent)
+        return float(mean[best] + np.pi / 2)
     return float(mean[best])
 
 

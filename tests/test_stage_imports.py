@@ -216,8 +216,12 @@ def test_every_entity_measures_as_opencascade_measures_it(repaired, tmp_path, mo
     brep = folder / "geometry.brep"
     faces, edges, vertices, edges_of_face, _ = measure_without_occ(read_text(brep), brep)
     occ_faces, occ_edges, occ_vertices, occ_edges_of_face = measure_with_occ(read_brep(brep))
-    assert np.allclose(faces[:, 0], occ_faces[:, 0], rtol=1e-8, atol=1e-6)
-    assert np.abs(faces[:, 1:] - occ_faces[:, 1:]).max() < 1e-5
+    # BRepGProp's default integration of a face bounded by arcs is good to about 1e-6
+    # (G1's webs with half-arc holes: 6.4e-7 of the area, 4.5e-4 mm at the centroid), the
+    # text's Gauss-Legendre per quarter turn to rounding; the check compares areas to 1e-5
+    # (AREA_RTOL) and positions to 0.1 mm
+    assert np.allclose(faces[:, 0], occ_faces[:, 0], rtol=2e-6, atol=1e-6)
+    assert np.abs(faces[:, 1:] - occ_faces[:, 1:]).max() < 2e-3
     assert np.allclose(edges[:, 0], occ_edges[:, 0], rtol=1e-9, atol=1e-7)
     assert np.abs(edges[:, 1:] - occ_edges[:, 1:]).max() < 1e-6
     assert np.abs(vertices - occ_vertices).max() < 1e-9

@@ -63,16 +63,21 @@ def test_two_rows_in_one_strip_make_five_and_a_web_taller_than_long_is_still_mea
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_a_tapered_bracket_is_measured_across_its_parallel_sides(seed):
-    """A 230 -> 120 wide, 350 high trapezoid bracket in 4 rows parallel to its base: its
-    slanted side (367) is its longest, but the base and top are the pair of opposite
-    sides; the height is across them, whatever the bracket's place and element order."""
-    nodes, quads = _sheet([(0, 0, 0), (230, 0, 0), (120, 0, 350), (0, 0, 350)], 4, 4)
+def test_a_tapered_bracket_is_measured_from_its_wall_to_its_toe(seed):
+    """A trapezoid bracket 350 long, 230 high at its wall and 120 at its toe: its slanted
+    side (367) is its longest, the wall and toe are its pair of opposite sides, and
+    since they are shorter than the 350 between them they are its ends: the length runs
+    from wall to toe (as the repair lays a bracket's strips) and the height is along
+    the wall, whatever the bracket's place and element order."""
+    nodes, quads = _sheet([(0, 0, 0), (0, 0, 230), (350, 0, 120), (350, 0, 0)], 4, 4)
     rotation = _rotation(seed)
     moved = nodes @ rotation.T + [500, 200, -100]
     order = np.random.default_rng(seed).permutation(len(quads))
     _, length, height = web_axes(moved, [quads[order]])
     assert abs(abs(length @ rotation[:, 0]) - 1) < 1e-9 and abs(abs(height @ rotation[:, 2]) - 1) < 1e-9
+    # a pair longer than their distance apart is the web's length (a web with slanted ends)
+    wide, wquads = _sheet([(0, 0, 0), (900, 0, 0), (700, 0, 350), (200, 0, 350)], 4, 4)
+    assert abs(abs(web_axes(wide, [wquads])[1][0]) - 1) < 1e-9  # base and top, 350 apart: along x
     # lines across the height pass slanted mesh columns and the slanted side: more and fewer than 4
     axes = web_axes(moved, [quads[order]])
     assert cross_section_counts(moved, [quads[order]], *axes) == _reference_counts(moved, list(quads), axes)

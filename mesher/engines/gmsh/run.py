@@ -74,7 +74,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             counts = curve_counts(ents)
             unstructured = [f for f, kind in plan.algorithm.items() if kind != "structured"]
             bumped = even_boundaries(topology, counts, unstructured, set(plan.divisions),
-                                     {e.index: e.length for e in manifest.edges})
+                                     {e.index: e.length for e in manifest.edges}) if settings.even_boundaries else {}
             if bumped:
                 remesh_curves(bumped, ents, settings, opts)
             stats["faces_odd_boundary"] = len(odd_faces(topology, counts, unstructured))

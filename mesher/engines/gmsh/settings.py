@@ -32,7 +32,7 @@ PP_FACE_LIMIT = 2000
 took 8 GB on a 7,500-face model (grid 15 x 15) and more than 24 GB on 29,000 faces,
 where Frontal-Delaunay for quads meshes the same model in 0.3 GB."""
 
-_KNOBS = ("grouped", "algorithm_1d", "algorithm_free", "algorithm_web", "algorithm_skewed", "optimize", "optimize_iter")
+_KNOBS = ("grouped", "even_boundaries", "algorithm_1d", "algorithm_free", "algorithm_web", "algorithm_skewed", "optimize", "optimize_iter")
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,9 @@ class GmshSettings:
     """1: the faces are meshed in groups in child processes after the curves
     (`groups`), 0: all at once in this process; options that need the whole model
     (`generate.groups_allowed`) mesh all at once anyway."""
+    even_boundaries: int = 1
+    """1: faces meshed in groups whose boundary segment count is odd get one more
+    segment on a free edge (`mesher.plan.parity`), 0: the counts as gmsh made them."""
     algorithm_1d: int | None = 6
     """gmsh 1D algorithm (Mesh.Algorithm while meshing curves; None: the 2D one)."""
     algorithm_free: int | None = 8
@@ -98,7 +101,7 @@ class GmshSettings:
         """What the report lists as the gmsh options: the options set and the knobs
         (with structured_min_eta, which the report has always listed there)."""
         out = dict(opts)
-        for name in ("grouped", "algorithm_1d", "algorithm_free", "algorithm_web", "algorithm_skewed"):
+        for name in ("grouped", "even_boundaries", "algorithm_1d", "algorithm_free", "algorithm_web", "algorithm_skewed"):
             if getattr(self, name) is not None:
                 out[name] = getattr(self, name)
         if self.optimize:
