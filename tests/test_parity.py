@@ -66,7 +66,7 @@ def boundary_segments(conn_list) -> int:
 def test_meshed_faces_have_the_even_boundaries_the_plan_gave(repaired):
     folder = repaired("warped_patch")
     man = manifest_mod.read(folder / "manifest.json")
-    result = mesh_folder(folder, isolated=False, jobs=2)
+    result = mesh_folder(folder, isolated=False, jobs=2, extra={"even_boundaries": 1})
     m = result.mesh
     assert "faces_odd_boundary" in result.stats
     odd_after = 0

@@ -9,6 +9,9 @@ parity flip: an edge between two odd faces mends both, an edge of one face only 
 edge, or the foot of a web embedded in the plate below it) mends that face. Edges whose
 count a rule fixes (web heights, structured sides, manifest divisions) are never
 touched, and no change may make more faces odd than it mends.
+
+The gmsh engine applies it when asked (`even_boundaries: 1`); it is off by default,
+because on G2 it gave more triangles, not fewer (see `GmshSettings.even_boundaries`).
 """
 from __future__ import annotations
 

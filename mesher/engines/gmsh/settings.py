@@ -47,9 +47,13 @@ class GmshSettings:
     """1: the faces are meshed in groups in child processes after the curves
     (`groups`), 0: all at once in this process; options that need the whole model
     (`generate.groups_allowed`) mesh all at once anyway."""
-    even_boundaries: int = 1
+    even_boundaries: int = 0
     """1: faces meshed in groups whose boundary segment count is odd get one more
-    segment on a free edge (`mesher.plan.parity`), 0: the counts as gmsh made them."""
+    segment on a free edge (`mesher.plan.parity`); 0 (default): the counts as gmsh made
+    them. Measured on G2 it made things worse (tau 97.95 -> 96.72, 172 -> 280 triangles,
+    delta 0.54 -> 1.07): gmsh's recombination leaves triangles for other reasons, and
+    the edge given a segment loses its size grading. On W1 it removed 36 triangles but
+    cost 1.6 points of eta_bar. So it is off unless asked for."""
     algorithm_1d: int | None = 6
     """gmsh 1D algorithm (Mesh.Algorithm while meshing curves; None: the 2D one)."""
     algorithm_free: int | None = 8
