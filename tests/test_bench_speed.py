@@ -97,10 +97,10 @@ def test_bad_options_are_refused_in_one_line(tmp_path):
         assert not (tmp_path / "x.json").exists()
 
 
-def test_jobs_is_refused_while_shipcad_run_has_no_jobs_option(tmp_path):
+def test_jobs_values_reach_shipcad_run():
     speed = load_speed()
-    if speed.run_accepts_jobs():
-        pytest.skip("`shipcad run` accepts --jobs now")
-    done = subprocess.run([sys.executable, str(SCRIPT), "--jobs", "1,2", "--json", str(tmp_path / "x.json")],
-                          cwd=ROOT, capture_output=True, text=True, timeout=60)
-    assert done.returncode == 2 and "no --jobs option" in done.stderr
+    assert speed.run_accepts_jobs()  # shipcad run --help lists --jobs
+    assert speed.parse_jobs("1,2") == [1, 2] and speed.parse_jobs(None) == [None]
+    for bad in ("0", "two", ""):
+        with pytest.raises(speed.BenchError, match="--jobs"):
+            speed.parse_jobs(bad)
