@@ -76,6 +76,11 @@ class GroupMesh:
     """(face index, (q, 4) quads, (t, 3) triangles)."""
     node_tags: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     coords: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    boundary_tags: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    """The other nodes its elements use (on curves and vertices), with where the child
+    has them: gmsh's Packing of Parallelograms meshes the curves again in the child,
+    and `assemble` checks that it put every node where this process has it."""
+    boundary_coords: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     sicn: list[np.ndarray] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
     """gmsh's error messages while meshing the group."""
@@ -215,6 +220,16 @@ def read_group(group: list[int], ents: GmshEntities) -> GroupMesh:
     if tags:
         out.node_tags = np.concatenate(tags)
         out.coords = np.concatenate(coords)
+    used = [conn.ravel() for _, q, t in out.faces for conn in (q, t)]
+    used = np.unique(np.concatenate(used)) if used else np.zeros(0, dtype=np.int64)
+    boundary = np.setdiff1d(used, out.node_tags)
+    if len(boundary):
+        all_tags, all_xyz, _ = gmsh.model.mesh.getNodes()
+        all_tags = np.asarray(all_tags, dtype=np.int64)
+        order = np.argsort(all_tags)
+        at = order[np.searchsorted(all_tags[order], boundary)]
+        out.boundary_tags = boundary
+        out.boundary_coords = np.asarray(all_xyz, dtype=float).reshape(-1, 3)[at]
     return out
 
 
@@ -243,14 +258,30 @@ def _receive(reader, pid: int, what: str):
     return kind, payload
 
 
+MOVE_LIMIT = 0.05
+"""How far (a share of the element size) a child may have put a curve node away from
+this process's node of the same number before the groups are refused."""
+
+
 def assemble(group_meshes: list[GroupMesh], curve_tags: np.ndarray, curve_coords: np.ndarray,
-             raw: RawMesh, sicn: list[np.ndarray]) -> list[str]:
+             raw: RawMesh, sicn: list[np.ndarray], size: float, moves: dict) -> list[str]:
     """The groups' elements and nodes added to `raw` (which holds the curves' and
     points' mesh from this process): nodes inside the faces renumbered after the curve
     nodes, group by group; every element checked to use only the curves' nodes and its
-    own group's. Returns gmsh's error messages."""
+    own group's. Packing of Parallelograms meshes the curves again inside each child
+    (after its background mesh); the same numbers of nodes come out, a few of them
+    slightly elsewhere (G1: 1 node by 0.29 mm, W1: 44 nodes by up to 1.2 mm, with 115 mm
+    elements). Every group takes this process's curve nodes, so the groups meet node for
+    node; a node moved by more than MOVE_LIMIT x `size` refuses the mesh. `moves` gets
+    how many nodes moved and the largest move. Returns gmsh's error messages."""
+    move_limit = MOVE_LIMIT * size
+    moves.update(curve_nodes_moved_in_groups=0, curve_node_move_max_mm=0.0)
     top = int(curve_tags.max()) if len(curve_tags) else 0
-    known = np.sort(curve_tags)
+    order_known = np.argsort(curve_tags)
+    known = curve_tags[order_known]
+    known_xyz = curve_coords[order_known]
+    extent = float(np.ptp(curve_coords, axis=0).max()) if len(curve_coords) else 1.0
+    same_place = max(1e-9 * extent, 1e-9)
     ids, xyz = [curve_tags], [curve_coords]
     by_face: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     errors: list[str] = []
@@ -261,6 +292,17 @@ def assemble(group_meshes: list[GroupMesh], curve_tags: np.ndarray, curve_coords
         if len(local) and local[0] <= top:
             raise MeshingError(f"face group {g + 1}: gmsh made a node on a curve while meshing faces "
                                f"(node {int(local[0])}); the curves' mesh must stay fixed")
+        if len(mesh.boundary_tags):
+            k = np.searchsorted(known, mesh.boundary_tags)
+            if np.any(k >= len(known)) or np.any(known[np.minimum(k, len(known) - 1)] != mesh.boundary_tags):
+                raise MeshingError(f"face group {g + 1}: an element uses a node of no curve")
+            moved = np.linalg.norm(known_xyz[k] - mesh.boundary_coords, axis=1)
+            if moved.max() > move_limit:
+                i = int(np.argmax(moved))
+                raise MeshingError(f"face group {g + 1}: gmsh moved curve node {int(mesh.boundary_tags[i])} by "
+                                   f"{moved[i]:.3g} mm while meshing its faces (more than {move_limit:.3g} mm)")
+            moves["curve_nodes_moved_in_groups"] += int(np.count_nonzero(moved > same_place))
+            moves["curve_node_move_max_mm"] = max(moves["curve_node_move_max_mm"], float(moved.max()))
         new_ids = next_id + np.arange(len(local), dtype=np.int64)
         next_id += len(local)
         ids.append(new_ids)

@@ -92,7 +92,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             if progress:
                 progress("extract", 0.9)
             t0 = time.perf_counter()
-            mesh, quality, group_errors = extract_groups(manifest, ents, grouped.meshes)
+            mesh, quality, group_errors = extract_groups(manifest, ents, grouped.meshes, plan.size)
             messages.extend(group_errors[:5])
         elif can_fork():  # all faces at once, but in a child all the same (see groups.in_child)
             def whole_model():
