@@ -20,7 +20,7 @@ def extract(manifest: Manifest, ents: GmshEntities) -> tuple[ShellMesh, dict]:
     return mesh, sicn_stats(sicn)
 
 
-def extract_groups(manifest: Manifest, ents: GmshEntities, group_meshes, size: float) -> tuple[ShellMesh, dict, list[str]]:
+def extract_groups(manifest: Manifest, ents: GmshEntities, group_meshes) -> tuple[ShellMesh, dict, list[str]]:
     """The `ShellMesh` of the curves' mesh (this process) and the faces' meshes made in
     groups (`groups.mesh_in_groups`), gmsh's quality statistics and error messages."""
     import gmsh
@@ -30,12 +30,11 @@ def extract_groups(manifest: Manifest, ents: GmshEntities, group_meshes, size: f
     ntags, coords, _ = gmsh.model.mesh.getNodes()
     raw = RawMesh(node_ids=np.zeros(0, dtype=np.int64), coords=np.zeros((0, 3)))
     sicn: list[np.ndarray] = []
-    moves: dict = {}
     errors = assemble(group_meshes, np.asarray(ntags, dtype=np.int64), np.asarray(coords, dtype=float).reshape(-1, 3),
-                      raw, sicn, size, moves)
+                      raw, sicn)
     read_curves_and_points(manifest, ents, raw)
     mesh = build_mesh(manifest, raw, lambda face, points: face_normals(ents.face_tag[face], points))
-    return mesh, {**sicn_stats(sicn), **moves}, errors
+    return mesh, sicn_stats(sicn), errors
 
 
 def sicn_stats(sicn: list[np.ndarray]) -> dict:

@@ -41,6 +41,10 @@ MAX_GROUPS = 64
 once), and there are at most 64 of them (so that large models get large groups rather
 than many scans of the whole model)."""
 
+MOVE_LIMIT = 0.05
+"""How far (a share of the element size) a child may put a curve node away from this
+process's node at the same place along the same curve before the mesh is refused."""
+
 GMSH_TRIANGLE, GMSH_QUAD = 2, 3
 
 
@@ -76,11 +80,11 @@ class GroupMesh:
     """(face index, (q, 4) quads, (t, 3) triangles)."""
     node_tags: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     coords: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    boundary_tags: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    """The other nodes its elements use (on curves and vertices), with where the child
-    has them: gmsh's Packing of Parallelograms meshes the curves again in the child,
-    and `assemble` checks that it put every node where this process has it."""
-    boundary_coords: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    boundary_moved: int = 0
+    """Curve nodes the child put elsewhere than this process (Packing of Parallelograms
+    meshes the curves again after its background mesh; the same nodes, a few slightly
+    moved: G1 1 node by 0.29 mm, W1 44 nodes by up to 1.2 mm, with 115 mm elements)."""
+    boundary_move_max: float = 0.0
     sicn: list[np.ndarray] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
     """gmsh's error messages while meshing the group."""
@@ -96,11 +100,15 @@ class GroupRun:
 
 
 def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int]], jobs: int,
-                   mesh_group, progress=None) -> GroupRun:
+                   mesh_group, size: float, progress=None) -> GroupRun:
     """Mesh every group in a forked child, at most `jobs` at a time. `mesh_group(tags,
-    fallback)` runs in the child after the other faces are hidden; it meshes the visible
-    faces and returns the fallback note or None. Returns the groups' meshes in group order."""
+    fallback)` runs in the child after every entity its faces do not need is removed; it
+    meshes them and returns the fallback note or None. A curve node a child puts more than
+    MOVE_LIMIT x `size` away from ours refuses the mesh. Returns the groups' meshes in
+    group order."""
     jobs = max(1, int(jobs))
+    nodes = curve_nodes()
+    move_limit = MOVE_LIMIT * size
     results: list[GroupMesh | None] = [None] * len(groups)
     notes: list[str] = []
     pending = [(g, False) for g in range(len(groups))]
@@ -111,8 +119,8 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
         while pending or running:
             while pending and len(running) < jobs:
                 g, fallback = pending.pop(0)
-                reader, pid = _start_child(lambda g=g, fallback=fallback: _child(manifest, ents, groups[g], fallback,
-                                                                                  mesh_group))
+                reader, pid = _start_child(lambda g=g, fallback=fallback: _child(
+                    manifest, ents, groups[g], fallback, mesh_group, nodes, move_limit))
                 running[reader] = (g, fallback, pid)
             for reader in wait(list(running)):
                 g, fallback, pid = running.pop(reader)
@@ -139,6 +147,8 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
         "time_2d_groups": time.perf_counter() - t0,
         "group_seconds_max": max((m.seconds for m in results), default=0.0),
         "group_peak_rss_mb_max": max((m.peak_rss_mb for m in results), default=0.0),
+        "curve_nodes_moved_in_groups": sum(m.boundary_moved for m in results),
+        "curve_node_move_max_mm": max((m.boundary_move_max for m in results), default=0.0),
     }
     return GroupRun(meshes=list(results), notes=notes, stats=stats)
 
@@ -172,33 +182,105 @@ def _start_child(work):
     return reader, pid
 
 
-def _child(manifest: Manifest, ents: GmshEntities, group: list[int], fallback: bool, mesh_group):
+def curve_nodes() -> "CurveNodes":
+    """This process's curve and vertex nodes (after the curves are meshed): per curve its
+    node numbers in order along it, per vertex its node; the children map theirs onto
+    these."""
+    import gmsh
+
+    along: dict[int, np.ndarray] = {}
+    for _, c in gmsh.model.getEntities(1):
+        tags, _, params = gmsh.model.mesh.getNodes(1, c, includeBoundary=False, returnParametricCoord=True)
+        tags = np.asarray(tags, dtype=np.int64)
+        along[c] = tags[np.argsort(np.asarray(params, dtype=float), kind="stable")]
+    at_vertex = {}
+    for _, v in gmsh.model.getEntities(0):
+        tags, _, _ = gmsh.model.mesh.getNodes(0, v)
+        if len(tags):
+            at_vertex[v] = int(tags[0])
+    tags, xyz, _ = gmsh.model.mesh.getNodes()
+    return CurveNodes(along, at_vertex, np.asarray(tags, dtype=np.int64), np.asarray(xyz, dtype=float).reshape(-1, 3))
+
+
+@dataclass
+class CurveNodes:
+    along: dict[int, np.ndarray]
+    at_vertex: dict[int, int]
+    tags: np.ndarray
+    coords: np.ndarray
+
+
+def _keep_only(tags: list[int]) -> tuple[set[int], set[int]]:
+    """Remove from the child's model every entity the group's faces do not need (so that
+    what gmsh does per model, e.g. Packing of Parallelograms meshing the curves again
+    after its background mesh, is done for the group only); returns the curves and
+    vertices kept."""
+    import gmsh
+
+    keep1: set[int] = set()
+    keep0: set[int] = set()
+    for t in tags:
+        for _, c in gmsh.model.getBoundary([(2, t)], oriented=False):
+            keep1.add(abs(c))
+        for d, e in gmsh.model.mesh.getEmbedded(2, t):
+            (keep1 if d == 1 else keep0).add(e)
+    for c in keep1:
+        for _, v in gmsh.model.getBoundary([(1, c)], oriented=False):
+            keep0.add(abs(v))
+    keep2 = set(tags)
+    gmsh.model.removeEntities([(2, t) for _, t in gmsh.model.getEntities(2) if t not in keep2])
+    gmsh.model.removeEntities([(1, t) for _, t in gmsh.model.getEntities(1) if t not in keep1])
+    gmsh.model.removeEntities([(0, t) for _, t in gmsh.model.getEntities(0) if t not in keep0])
+    return keep1, keep0
+
+
+def _child(manifest: Manifest, ents: GmshEntities, group: list[int], fallback: bool, mesh_group,
+           nodes: CurveNodes, move_limit: float):
     import gmsh
 
     t0 = time.perf_counter()
     tags = [ents.face_tag[f] for f in group]
     gmsh.logger.stop()
     gmsh.logger.start()
-    gmsh.option.setNumber("Mesh.MeshOnlyVisible", 1)
-    gmsh.model.setVisibility(gmsh.model.getEntities(2), 0)
-    gmsh.model.setVisibility([(2, t) for t in tags], 1)
+    curves, vertices = _keep_only(tags)
     try:
         note = mesh_group(tags, fallback)
     except Exception as exc:  # gmsh raises plain Exception
         return ("failed", one_line(exc))
-    mesh = read_group(group, ents)
+    mesh = read_group(group, ents, curves, vertices, nodes, move_limit)
     mesh.errors = [one_line(m) for m in gmsh.logger.get() if m.startswith("Error")][:5]
     mesh.seconds = time.perf_counter() - t0
     mesh.peak_rss_mb = _peak_rss_mb()
     return ("ok", (note, mesh))
 
 
-def read_group(group: list[int], ents: GmshEntities) -> GroupMesh:
-    """The shell elements and interior nodes of the group's faces (in the child)."""
+def read_group(group: list[int], ents: GmshEntities, curves: set[int], vertices: set[int], nodes: CurveNodes,
+               move_limit: float) -> GroupMesh:
+    """The shell elements of the group's faces (in the child): a node on a curve or
+    vertex as this process's number for it (the same place along the same curve), a node
+    inside a face as -(1 + its index in `node_tags`/`coords`)."""
     import gmsh
 
     out = GroupMesh()
-    tags, coords = [], []
+    child, parent = [], []
+    for c in sorted(curves):
+        tags, _, params = gmsh.model.mesh.getNodes(1, c, includeBoundary=False, returnParametricCoord=True)
+        mine = np.asarray(tags, dtype=np.int64)[np.argsort(np.asarray(params, dtype=float), kind="stable")]
+        theirs = nodes.along.get(c, np.zeros(0, dtype=np.int64))
+        if len(mine) != len(theirs):
+            raise MeshingError(f"curve {c} got {len(mine)} inner nodes while its faces were meshed, "
+                               f"{len(theirs)} in the curves' mesh")
+        child.append(mine)
+        parent.append(theirs)
+    for v in sorted(vertices):
+        tags, _, _ = gmsh.model.mesh.getNodes(0, v)
+        if len(tags) and v in nodes.at_vertex:
+            child.append(np.asarray(tags[:1], dtype=np.int64))
+            parent.append(np.array([nodes.at_vertex[v]], dtype=np.int64))
+    child_b = np.concatenate(child) if child else np.zeros(0, dtype=np.int64)
+    parent_b = np.concatenate(parent) if parent else np.zeros(0, dtype=np.int64)
+    interior, interior_xyz = [], []
+    faces = []
     for f in group:
         face = ents.face_tag[f]
         quads = np.zeros((0, 4), dtype=np.int64)
@@ -213,23 +295,40 @@ def read_group(group: list[int], ents: GmshEntities) -> GroupMesh:
                 raise MeshingError(f"face {f}: unexpected gmsh element type {typ}")
             if len(et):
                 out.sicn.append(np.asarray(gmsh.model.mesh.getElementQualities(list(et), "minSICN")))
-        out.faces.append((f, quads, trias))
+        faces.append((f, quads, trias))
         ntags, xyz, _ = gmsh.model.mesh.getNodes(2, face, includeBoundary=False, returnParametricCoord=False)
-        tags.append(np.asarray(ntags, dtype=np.int64))
-        coords.append(np.asarray(xyz, dtype=float).reshape(-1, 3))
-    if tags:
-        out.node_tags = np.concatenate(tags)
-        out.coords = np.concatenate(coords)
-    used = [conn.ravel() for _, q, t in out.faces for conn in (q, t)]
-    used = np.unique(np.concatenate(used)) if used else np.zeros(0, dtype=np.int64)
-    boundary = np.setdiff1d(used, out.node_tags)
-    if len(boundary):
+        interior.append(np.asarray(ntags, dtype=np.int64))
+        interior_xyz.append(np.asarray(xyz, dtype=float).reshape(-1, 3))
+    inner = np.concatenate(interior) if interior else np.zeros(0, dtype=np.int64)
+    out.node_tags = np.arange(len(inner), dtype=np.int64)
+    out.coords = np.concatenate(interior_xyz) if interior_xyz else np.zeros((0, 3))
+    # child numbers -> ours: interior -(1 + i), boundary -> this process's number
+    keys = np.concatenate([inner, child_b])
+    values = np.concatenate([-(1 + np.arange(len(inner), dtype=np.int64)), parent_b])
+    order = np.argsort(keys, kind="stable")
+    keys, values = keys[order], values[order]
+
+    def ours(conn: np.ndarray) -> np.ndarray:
+        k = np.searchsorted(keys, conn)
+        if len(keys) == 0 or np.any(k >= len(keys)) or np.any(keys[np.minimum(k, len(keys) - 1)] != conn):
+            raise MeshingError("an element of the group uses a node on no face, curve or vertex of it")
+        return values[k]
+
+    out.faces = [(f, ours(q), ours(t)) for f, q, t in faces]
+    if len(child_b):  # where the child put the boundary nodes, against ours
         all_tags, all_xyz, _ = gmsh.model.mesh.getNodes()
         all_tags = np.asarray(all_tags, dtype=np.int64)
-        order = np.argsort(all_tags)
-        at = order[np.searchsorted(all_tags[order], boundary)]
-        out.boundary_tags = boundary
-        out.boundary_coords = np.asarray(all_xyz, dtype=float).reshape(-1, 3)[at]
+        pos = np.argsort(all_tags)
+        mine_xyz = np.asarray(all_xyz, dtype=float).reshape(-1, 3)[pos[np.searchsorted(all_tags[pos], child_b)]]
+        kpos = np.argsort(nodes.tags)
+        theirs_xyz = nodes.coords[kpos[np.searchsorted(nodes.tags[kpos], parent_b)]]
+        moved = np.linalg.norm(mine_xyz - theirs_xyz, axis=1)
+        if moved.max() > move_limit:
+            i = int(np.argmax(moved))
+            raise MeshingError(f"gmsh moved curve node {int(parent_b[i])} by {moved[i]:.3g} mm while meshing "
+                               f"the group's faces (more than {move_limit:.3g} mm)")
+        out.boundary_moved = int(np.count_nonzero(moved > 1e-9 * max(1.0, float(np.ptp(nodes.coords, axis=0).max()))))
+        out.boundary_move_max = float(moved.max())
     return out
 
 
@@ -258,66 +357,33 @@ def _receive(reader, pid: int, what: str):
     return kind, payload
 
 
-MOVE_LIMIT = 0.05
-"""How far (a share of the element size) a child may have put a curve node away from
-this process's node of the same number before the groups are refused."""
-
-
 def assemble(group_meshes: list[GroupMesh], curve_tags: np.ndarray, curve_coords: np.ndarray,
-             raw: RawMesh, sicn: list[np.ndarray], size: float, moves: dict) -> list[str]:
+             raw: RawMesh, sicn: list[np.ndarray]) -> list[str]:
     """The groups' elements and nodes added to `raw` (which holds the curves' and
-    points' mesh from this process): nodes inside the faces renumbered after the curve
-    nodes, group by group; every element checked to use only the curves' nodes and its
-    own group's. Packing of Parallelograms meshes the curves again inside each child
-    (after its background mesh); the same numbers of nodes come out, a few of them
-    slightly elsewhere (G1: 1 node by 0.29 mm, W1: 44 nodes by up to 1.2 mm, with 115 mm
-    elements). Every group takes this process's curve nodes, so the groups meet node for
-    node; a node moved by more than MOVE_LIMIT x `size` refuses the mesh. `moves` gets
-    how many nodes moved and the largest move. Returns gmsh's error messages."""
-    move_limit = MOVE_LIMIT * size
-    moves.update(curve_nodes_moved_in_groups=0, curve_node_move_max_mm=0.0)
-    top = int(curve_tags.max()) if len(curve_tags) else 0
-    order_known = np.argsort(curve_tags)
-    known = curve_tags[order_known]
-    known_xyz = curve_coords[order_known]
-    extent = float(np.ptp(curve_coords, axis=0).max()) if len(curve_coords) else 1.0
-    same_place = max(1e-9 * extent, 1e-9)
+    points' mesh from this process): the nodes inside each group's faces numbered after
+    the curve nodes, group by group; every element checked to use only curve nodes of
+    this process and its own group's. Returns gmsh's error messages."""
+    known = np.sort(curve_tags)
+    next_id = (int(known[-1]) if len(known) else 0) + 1
     ids, xyz = [curve_tags], [curve_coords]
     by_face: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     errors: list[str] = []
-    next_id = top + 1
     for g, mesh in enumerate(group_meshes):
-        local = np.sort(mesh.node_tags)
-        order = np.argsort(mesh.node_tags)
-        if len(local) and local[0] <= top:
-            raise MeshingError(f"face group {g + 1}: gmsh made a node on a curve while meshing faces "
-                               f"(node {int(local[0])}); the curves' mesh must stay fixed")
-        if len(mesh.boundary_tags):
-            k = np.searchsorted(known, mesh.boundary_tags)
-            if np.any(k >= len(known)) or np.any(known[np.minimum(k, len(known) - 1)] != mesh.boundary_tags):
-                raise MeshingError(f"face group {g + 1}: an element uses a node of no curve")
-            moved = np.linalg.norm(known_xyz[k] - mesh.boundary_coords, axis=1)
-            if moved.max() > move_limit:
-                i = int(np.argmax(moved))
-                raise MeshingError(f"face group {g + 1}: gmsh moved curve node {int(mesh.boundary_tags[i])} by "
-                                   f"{moved[i]:.3g} mm while meshing its faces (more than {move_limit:.3g} mm)")
-            moves["curve_nodes_moved_in_groups"] += int(np.count_nonzero(moved > same_place))
-            moves["curve_node_move_max_mm"] = max(moves["curve_node_move_max_mm"], float(moved.max()))
-        new_ids = next_id + np.arange(len(local), dtype=np.int64)
-        next_id += len(local)
+        n_inner = len(mesh.coords)
+        new_ids = next_id + np.arange(n_inner, dtype=np.int64)
+        next_id += n_inner
         ids.append(new_ids)
-        xyz.append(mesh.coords[order])
+        xyz.append(mesh.coords)
 
-        def remap(conn: np.ndarray, g=g, local=local, new_ids=new_ids) -> np.ndarray:
+        def ours(conn: np.ndarray, g=g, new_ids=new_ids) -> np.ndarray:
             conn = np.asarray(conn, dtype=np.int64)
             out = conn.copy()
-            inner = conn > top
+            inner = conn < 0
             if np.any(inner):
-                pos = np.searchsorted(local, conn[inner])
-                if (len(local) == 0 or np.any(pos >= len(local))
-                        or np.any(local[np.minimum(pos, len(local) - 1)] != conn[inner])):
-                    raise MeshingError(f"face group {g + 1}: an element uses a node of another group")
-                out[inner] = new_ids[pos]
+                local = -conn[inner] - 1
+                if np.any(local >= len(new_ids)):
+                    raise MeshingError(f"face group {g + 1}: an element uses a node the group did not send")
+                out[inner] = new_ids[local]
             on_curves = conn[~inner]
             if len(on_curves):
                 k = np.searchsorted(known, on_curves)
@@ -326,7 +392,7 @@ def assemble(group_meshes: list[GroupMesh], curve_tags: np.ndarray, curve_coords
             return out
 
         for face, quads, trias in mesh.faces:
-            by_face[face] = (remap(quads), remap(trias))
+            by_face[face] = (ours(quads), ours(trias))
         sicn.extend(mesh.sicn)
         errors.extend(mesh.errors)
     for face in sorted(by_face):

@@ -85,14 +85,15 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             t0 = time.perf_counter()
             jobs = options.jobs or default_jobs()
             grouped = mesh_in_groups(manifest, ents, face_groups(manifest), jobs,
-                                     lambda tags, fallback: generate_visible_2d(opts, settings, fallback), progress)
+                                     lambda tags, fallback: generate_visible_2d(opts, settings, fallback),
+                                     plan.size, progress)
             messages += grouped.notes
             stats.update(grouped.stats)
             stats["time_2d"] = time.perf_counter() - t0
             if progress:
                 progress("extract", 0.9)
             t0 = time.perf_counter()
-            mesh, quality, group_errors = extract_groups(manifest, ents, grouped.meshes, plan.size)
+            mesh, quality, group_errors = extract_groups(manifest, ents, grouped.meshes)
             messages.extend(group_errors[:5])
         elif can_fork():  # all faces at once, but in a child all the same (see groups.in_child)
             def whole_model():
