@@ -83,7 +83,7 @@ def test_groups_meet_node_for_node(repaired, small_groups):
 
 
 def test_a_failing_group_is_meshed_again_with_the_fallback(repaired, small_groups, monkeypatch):
-    real = gmsh_run.generate_visible_2d
+    real = gmsh_run.generate_group_2d
     man = manifest_mod.read(repaired("deck_panel") / "manifest.json")
     first_group = set(groups.face_groups(man)[0])
 
@@ -106,7 +106,7 @@ def test_a_failing_group_is_meshed_again_with_the_fallback(repaired, small_group
         return ents
 
     monkeypatch.setattr(gmsh_run, "match_entities", remember_tags)
-    monkeypatch.setattr(gmsh_run, "generate_visible_2d", mesh_group)
+    monkeypatch.setattr(gmsh_run, "generate_group_2d", mesh_group)
     result = mesh_here(repaired("deck_panel"), jobs=2)
     notes = [m for m in result.messages if m.startswith("face group 1 ")]
     assert len(notes) == 1 and "fell back" in notes[0], result.messages
@@ -121,7 +121,7 @@ def test_a_crashing_group_is_named(repaired, small_groups, monkeypatch):
         faulthandler.disable()  # no Python traceback dump on the test's stderr
         os.abort()
 
-    monkeypatch.setattr(gmsh_run, "generate_visible_2d", crash)
+    monkeypatch.setattr(gmsh_run, "generate_group_2d", crash)
     with pytest.raises(MesherCrashError, match=r"face group \d+ crashed \(SIGABRT\)"):
         mesh_here(repaired("deck_panel"), jobs=2)
     assert not [p for p in os.listdir("/proc") if p.isdigit() and _is_zombie_child(int(p))]

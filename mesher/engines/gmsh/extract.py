@@ -52,18 +52,35 @@ def read_mesh(manifest: Manifest, ents: GmshEntities) -> tuple[RawMesh, list[np.
     raw = RawMesh(node_ids=np.asarray(ntags, dtype=np.int64), coords=np.asarray(coords, dtype=float).reshape(-1, 3))
     sicn = []
     for f in manifest.faces:
-        types, etags, enodes = gmsh.model.mesh.getElements(2, ents.face_tag[f.index])
-        for typ, et, en in zip(types, etags, enodes):
-            if typ == GMSH_QUAD:
-                raw.quads.append((f.index, np.asarray(en, dtype=np.int64).reshape(-1, 4)))
-            elif typ == GMSH_TRIANGLE:
-                raw.trias.append((f.index, np.asarray(en, dtype=np.int64).reshape(-1, 3)))
-            else:
-                raise MeshingError(f"face {f.index}: unexpected gmsh element type {typ}")
-            if len(et):
-                sicn.append(np.asarray(gmsh.model.mesh.getElementQualities(list(et), "minSICN")))
+        quads, trias, face_sicn = face_elements(f.index, ents.face_tag[f.index])
+        if len(quads):
+            raw.quads.append((f.index, quads))
+        if len(trias):
+            raw.trias.append((f.index, trias))
+        sicn.extend(face_sicn)
     read_curves_and_points(manifest, ents, raw)
     return raw, sicn
+
+
+def face_elements(face: int, tag: int) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """The quads and triangles (gmsh node tags) of manifest face `face` (gmsh tag `tag`)
+    and their minSICN."""
+    import gmsh
+
+    quads = np.zeros((0, 4), dtype=np.int64)
+    trias = np.zeros((0, 3), dtype=np.int64)
+    sicn = []
+    types, etags, enodes = gmsh.model.mesh.getElements(2, tag)
+    for typ, et, en in zip(types, etags, enodes):
+        if typ == GMSH_QUAD:
+            quads = np.asarray(en, dtype=np.int64).reshape(-1, 4)
+        elif typ == GMSH_TRIANGLE:
+            trias = np.asarray(en, dtype=np.int64).reshape(-1, 3)
+        else:
+            raise MeshingError(f"face {face}: unexpected gmsh element type {typ}")
+        if len(et):
+            sicn.append(np.asarray(gmsh.model.mesh.getElementQualities(list(et), "minSICN")))
+    return quads, trias, sicn
 
 
 def read_curves_and_points(manifest: Manifest, ents: GmshEntities, raw: RawMesh) -> None:

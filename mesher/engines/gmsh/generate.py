@@ -82,8 +82,8 @@ def remesh_curves(bumped: dict[int, int], ents, settings: GmshSettings, opts: di
     _generate_1d(settings, opts)
 
 
-def generate_visible_2d(opts: dict[str, Any], settings: GmshSettings, fallback: bool) -> str | None:
-    """Mesh the visible faces (in a group's child process, the curves meshed); with
+def generate_group_2d(opts: dict[str, Any], settings: GmshSettings, fallback: bool) -> str | None:
+    """Mesh the faces left in the model (in a group's child, the curves meshed); with
     `fallback`, with the fallback options. Returns the fallback's note or None."""
     import gmsh
 

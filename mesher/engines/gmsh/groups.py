@@ -2,9 +2,9 @@
 
 The curves are meshed once, in this process. Then every group of faces is meshed in a
 child forked from this process: it inherits the whole gmsh model with the curves'
-mesh, hides every face but its own (``Mesh.MeshOnlyVisible``), meshes them and sends
-back their elements and interior nodes. A face's boundary mesh is the curves' mesh,
-fixed before any child starts, so the groups' meshes meet node for node.
+mesh, removes every entity its faces do not need, meshes them and sends back their
+elements and interior nodes, its curve nodes mapped onto ours by their place along
+the same curve (`read_group`). So the groups' meshes meet node for node.
 
 What a child computes depends only on this process's state and on its group, never
 on the other children, on how many run at once or on which finishes first; the
@@ -14,7 +14,7 @@ is. Each child also holds only its own group's 2D working memory (Packing of
 Parallelograms needs about 1 MB per face), which bounds memory on large models.
 
 A group whose meshing fails is meshed again in a fresh child with the fallback
-options (`generate.fall_back_options`); the note says which group.
+options (`generate.generate_group_2d`); the note says which group.
 """
 from __future__ import annotations
 
@@ -32,6 +32,7 @@ import numpy as np
 from ...build import RawMesh
 from ...manifest import Manifest
 from ..base import MesherCrashError, MeshingError, MeshMemoryError
+from .extract import face_elements
 from .match import GmshEntities
 from .session import one_line
 
@@ -45,7 +46,6 @@ MOVE_LIMIT = 0.05
 """How far (a share of the element size) a child may put a curve node away from this
 process's node at the same place along the same curve before the mesh is refused."""
 
-GMSH_TRIANGLE, GMSH_QUAD = 2, 3
 
 
 def can_fork() -> bool:
@@ -73,12 +73,12 @@ def face_groups(manifest: Manifest) -> list[list[int]]:
 
 @dataclass
 class GroupMesh:
-    """What one child sends back: the shell elements of its faces (gmsh node tags)
-    and the nodes inside them."""
+    """What one child sends back: the shell elements of its faces (a curve node as our
+    number for it, a node inside a face as -(1 + its row in `coords`)) and where the
+    nodes inside the faces are."""
 
     faces: list[tuple[int, np.ndarray, np.ndarray]] = field(default_factory=list)
     """(face index, (q, 4) quads, (t, 3) triangles)."""
-    node_tags: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     coords: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     boundary_moved: int = 0
     """Curve nodes the child put elsewhere than this process (Packing of Parallelograms
@@ -258,7 +258,7 @@ def read_group(group: list[int], ents: GmshEntities, curves: set[int], vertices:
                move_limit: float) -> GroupMesh:
     """The shell elements of the group's faces (in the child): a node on a curve or
     vertex as this process's number for it (the same place along the same curve), a node
-    inside a face as -(1 + its index in `node_tags`/`coords`)."""
+    inside a face as -(1 + its row in `coords`)."""
     import gmsh
 
     out = GroupMesh()
@@ -283,24 +283,13 @@ def read_group(group: list[int], ents: GmshEntities, curves: set[int], vertices:
     faces = []
     for f in group:
         face = ents.face_tag[f]
-        quads = np.zeros((0, 4), dtype=np.int64)
-        trias = np.zeros((0, 3), dtype=np.int64)
-        types, etags, enodes = gmsh.model.mesh.getElements(2, face)
-        for typ, et, en in zip(types, etags, enodes):
-            if typ == GMSH_QUAD:
-                quads = np.asarray(en, dtype=np.int64).reshape(-1, 4)
-            elif typ == GMSH_TRIANGLE:
-                trias = np.asarray(en, dtype=np.int64).reshape(-1, 3)
-            else:
-                raise MeshingError(f"face {f}: unexpected gmsh element type {typ}")
-            if len(et):
-                out.sicn.append(np.asarray(gmsh.model.mesh.getElementQualities(list(et), "minSICN")))
+        quads, trias, sicn = face_elements(f, face)
+        out.sicn.extend(sicn)
         faces.append((f, quads, trias))
         ntags, xyz, _ = gmsh.model.mesh.getNodes(2, face, includeBoundary=False, returnParametricCoord=False)
         interior.append(np.asarray(ntags, dtype=np.int64))
         interior_xyz.append(np.asarray(xyz, dtype=float).reshape(-1, 3))
     inner = np.concatenate(interior) if interior else np.zeros(0, dtype=np.int64)
-    out.node_tags = np.arange(len(inner), dtype=np.int64)
     out.coords = np.concatenate(interior_xyz) if interior_xyz else np.zeros((0, 3))
     # child numbers -> ours: interior -(1 + i), boundary -> this process's number
     keys = np.concatenate([inner, child_b])

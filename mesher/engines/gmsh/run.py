@@ -5,7 +5,7 @@
 3. `mesher.plan.make_plan`: sizes, embedded entities, divisions, structured faces.
 4. `apply.apply_plan`: the plan set on the gmsh model.
 5. `generate.generate_1d`: the curves' mesh; then `groups.mesh_in_groups`: the faces
-   in groups, each in a forked child (`generate.generate_visible_2d`), at most
+   in groups, each in a forked child (`generate.generate_group_2d`), at most
    `MeshOptions.jobs` at a time (where the options allow it, `generate.groups_allowed`;
    otherwise `generate.generate`: everything in this process).
 6. `extract.extract_groups` (or `extract.extract`): the mesh -> `ShellMesh` through
@@ -22,7 +22,7 @@ from ..base import MeshOptions, MeshResult, engine_settings
 from .apply import apply_plan
 from ...build import build_mesh
 from .extract import extract, extract_groups, face_normals, read_mesh, sicn_stats
-from .generate import curve_counts, generate, generate_1d, generate_visible_2d, groups_allowed, remesh_curves
+from .generate import curve_counts, generate, generate_1d, generate_group_2d, groups_allowed, remesh_curves
 from .groups import can_fork, default_jobs, face_groups, in_child, mesh_in_groups
 from .match import match_entities, read_topology
 from .session import Session, import_brep, one_line
@@ -85,7 +85,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             t0 = time.perf_counter()
             jobs = options.jobs or default_jobs()
             grouped = mesh_in_groups(manifest, ents, face_groups(manifest), jobs,
-                                     lambda tags, fallback: generate_visible_2d(opts, settings, fallback),
+                                     lambda tags, fallback: generate_group_2d(opts, settings, fallback),
                                      plan.size, progress)
             messages += grouped.notes
             stats.update(grouped.stats)
