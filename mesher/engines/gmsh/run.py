@@ -70,16 +70,17 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             progress("mesh 1D", 0.2)
         if in_groups:
             stats.update(generate_1d(opts, settings, plan.size))
-            t0 = time.perf_counter()
-            counts = curve_counts(ents)
-            unstructured = [f for f, kind in plan.algorithm.items() if kind != "structured"]
-            bumped = even_boundaries(topology, counts, unstructured, set(plan.divisions),
-                                     {e.index: e.length for e in manifest.edges}) if settings.even_boundaries else {}
-            if bumped:
-                remesh_curves(bumped, ents, settings, opts)
-            stats["faces_odd_boundary"] = len(odd_faces(topology, counts, unstructured))
-            stats["edges_given_a_segment_for_even_faces"] = len(bumped)
-            stats["time_1d"] += time.perf_counter() - t0
+            if settings.even_boundaries:
+                t0 = time.perf_counter()
+                counts = curve_counts(ents)
+                unstructured = [f for f, kind in plan.algorithm.items() if kind != "structured"]
+                bumped = even_boundaries(topology, counts, unstructured, set(plan.divisions),
+                                         {e.index: e.length for e in manifest.edges})
+                if bumped:
+                    remesh_curves(bumped, ents, settings, opts)
+                stats["faces_odd_boundary"] = len(odd_faces(topology, counts, unstructured))
+                stats["edges_given_a_segment_for_even_faces"] = len(bumped)
+                stats["time_1d"] += time.perf_counter() - t0
             if progress:
                 progress("mesh 2D", 0.4)
             t0 = time.perf_counter()
