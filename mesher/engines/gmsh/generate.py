@@ -25,13 +25,9 @@ def generate(opts: dict[str, Any], settings: GmshSettings, h: float, progress=No
     import gmsh
 
     notes: list[str] = []
-    stats: dict = {}
     opts = dict(opts)
-    opts.setdefault("Mesh.MeshSizeMax", h)
-    set_options(opts)
-    t0 = time.perf_counter()
-    _generate_1d(settings, opts)
-    stats["time_1d"] = time.perf_counter() - t0
+    opts.setdefault("Mesh.MeshSizeMax", h)  # kept here too: a fallback below sets opts again
+    stats = generate_1d(opts, settings, h)
     if progress:
         progress("mesh 2D", 0.4)
     t0 = time.perf_counter()
