@@ -151,10 +151,12 @@ def response_points(mesh: ShellMesh, manifest: Manifest, tolerance: float = POIN
 
 
 # ----------------------------------------------------------------- web cross-sections
-def web_cross_sections(mesh: ShellMesh, manifest: Manifest, per_web: int = CROSS_SECTIONS_PER_WEB) -> dict:
+def web_cross_sections(mesh: ShellMesh, manifest: Manifest, per_web: int = CROSS_SECTIONS_PER_WEB,
+                       band: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
     """Elements across each web along lines across its height, at `per_web` evenly
     spaced positions along it (a line through an opening, where the elements it
-    crosses leave a gap, is left out). A web is the elements of its strip faces; its
+    crosses leave a gap, is left out; with `band`, (quads, trias) masks of the
+    openings' immediate bands, so is a line crossing one of those elements). A web is the elements of its strip faces; its
     length and height directions come from those elements (`metrics.webs.web_axes`,
     along its longest straight sides: a notch in a strip does not tilt them) and the
     counting is `metrics.webs.cross_section_counts`: what `shipcad score` counts on a
@@ -169,12 +171,13 @@ def web_cross_sections(mesh: ShellMesh, manifest: Manifest, per_web: int = CROSS
     quads_of, trias_of = _elements_by_web(mesh, webs)
     per_web_counts = {}
     for web_id in sorted(webs):
-        blocks = [b for b in (mesh.quads[quads_of[web_id]], mesh.trias[trias_of[web_id]]) if len(b)]
-        if not blocks:
+        blocks = [mesh.quads[quads_of[web_id]], mesh.trias[trias_of[web_id]]]
+        if not any(len(b) for b in blocks):
             continue
-        axes = web_axes(mesh.nodes, blocks)
+        excluded = None if band is None else [band[0][quads_of[web_id]], band[1][trias_of[web_id]]]
+        axes = web_axes(mesh.nodes, [b for b in blocks if len(b)])
         if axes is not None:
-            per_web_counts[web_id] = cross_section_counts(mesh.nodes, blocks, *axes, per_web=per_web)
+            per_web_counts[web_id] = cross_section_counts(mesh.nodes, blocks, *axes, per_web=per_web, excluded=excluded)
     return summarize_counts(per_web_counts, rule)
 
 

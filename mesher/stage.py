@@ -131,7 +131,7 @@ def score(mesh: ShellMesh, manifest: manifest_io.Manifest) -> dict:
                           np.array([names[g] for g in mesh.quad_group], dtype=object),
                           np.array([names[g] for g in mesh.tria_group], dtype=object))
     divisions = checks.divisions(mesh, manifest)
-    outside = checks.web_cross_sections(without_opening_bands(mesh, manifest), manifest)
+    outside = checks.web_cross_sections(mesh, manifest, band=opening_band(mesh, manifest))
     webs = sorted({f.web.web for f in manifest.faces if f.role == "web_strip" and f.web is not None})
     return {
         "quality": to_jsonable(quality),
@@ -196,20 +196,6 @@ def _loops(edges: np.ndarray) -> list[np.ndarray]:
     for a in sorted(parent):
         pieces.setdefault(find(a), []).append(a)
     return [np.array(nodes, dtype=np.int64) for _, nodes in sorted(pieces.items())]
-
-
-def without_opening_bands(mesh: ShellMesh, manifest: manifest_io.Manifest) -> ShellMesh:
-    """The mesh less the web elements around openings (`opening_band`): the web check
-    on it leaves out the lines through those elements, as it does lines through an opening."""
-    from dataclasses import replace
-
-    quad_mask, tria_mask = opening_band(mesh, manifest)
-    if not quad_mask.any() and not tria_mask.any():
-        return mesh
-    keep_q, keep_t = ~quad_mask, ~tria_mask
-    return replace(mesh, quads=mesh.quads[keep_q], trias=mesh.trias[keep_t],
-                   quad_group=mesh.quad_group[keep_q], tria_group=mesh.tria_group[keep_t],
-                   quad_face=mesh.quad_face[keep_q], tria_face=mesh.tria_face[keep_t])
 
 
 def _worst_elements(mesh: ShellMesh, n: int = 10) -> dict:
@@ -411,5 +397,5 @@ def _xyz(c) -> str:
 __all__ = [
     "BudgetError", "DEFAULT_TAU_MIN", "MESH_FORMATS", "MeshSettings", "MeshingError", "REPORT_NAME",
     "SettingsError", "StageResult", "opening_band", "output_names", "quality_flag", "read_manifest", "run_stage", "score",
-    "summary_lines", "without_opening_bands", "write_stage",
+    "summary_lines", "write_stage",
 ]

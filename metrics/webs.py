@@ -38,12 +38,16 @@ regular mesh."""
 
 
 def cross_section_counts(points: np.ndarray, blocks, centre, length_axis, height_axis,
-                         per_web: int = CROSS_SECTIONS_PER_WEB) -> list[int]:
+                         per_web: int = CROSS_SECTIONS_PER_WEB, excluded=None) -> list[int]:
     """Elements crossed by the line across the height at each of `per_web` evenly spaced
     positions along the length axis; a position whose crossed elements leave a gap in
     the height (an opening) is left out. `blocks`: connectivity arrays (E, k) of the
-    web's elements (quads, trias)."""
-    blocks = [np.asarray(b, dtype=np.int64) for b in blocks if len(b)]
+    web's elements (quads, trias); `excluded`: per block, a mask of elements (an
+    opening's immediate band) whose crossing leaves the position out too."""
+    if excluded is None:
+        excluded = [np.zeros(len(b), dtype=bool) for b in blocks]
+    pairs = [(np.asarray(b, dtype=np.int64), np.asarray(x, dtype=bool)) for b, x in zip(blocks, excluded) if len(b)]
+    blocks = [b for b, _ in pairs]
     if not blocks:
         return []
     centre = np.asarray(centre, dtype=float)
@@ -57,8 +61,10 @@ def cross_section_counts(points: np.ndarray, blocks, centre, length_axis, height
         return []
     at = u0 + (u1 - u0) * np.arange(1, per_web + 1) / (per_web + 1) + POSITION_OFFSET * (u1 - u0)
     positions, lows, highs = [], [], []
-    for u, v in local:
-        pos, lo, hi = _crossed_intervals(u, v, at)
+    banded = np.zeros(per_web, dtype=bool)
+    for (u, v), (_, out) in zip(local, pairs):
+        pos, lo, hi, elem = _crossed_intervals(u, v, at)
+        banded[pos[out[elem]]] = True
         positions.append(pos)
         lows.append(lo)
         highs.append(hi)
@@ -70,7 +76,7 @@ def cross_section_counts(points: np.ndarray, blocks, centre, length_axis, height
     starts = np.searchsorted(pos, np.arange(per_web + 1))
     for k in range(per_web):
         a, b = lo[starts[k]:starts[k + 1]], hi[starts[k]:starts[k + 1]]
-        if not len(a):
+        if not len(a) or banded[k]:
             continue
         reach = np.maximum.accumulate(b)
         if np.any(a[1:] > reach[:-1] + gap):
@@ -83,11 +89,11 @@ def _crossed_intervals(u: np.ndarray, v: np.ndarray, at: np.ndarray):
     """For elements with node coordinates u (along) and v (across the height), (E, k),
     and positions `at`: per element a position strictly inside its u-range crosses,
     the position's index and the height interval the line covers in the element
-    (where its edges cross the line, or a node lies on it)."""
+    (where its edges cross the line, or a node lies on it), and the element."""
     lo_u, hi_u = u.min(axis=1), u.max(axis=1)
     elem, p = np.nonzero((lo_u[:, None] < at) & (hi_u[:, None] > at))
     if not len(elem):
-        return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
+        return np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros(0, np.int64)
     x = at[p][:, None]
     ua, va = u[elem], v[elem]
     ub, vb = np.roll(ua, -1, axis=1), np.roll(va, -1, axis=1)
@@ -100,7 +106,7 @@ def _crossed_intervals(u: np.ndarray, v: np.ndarray, at: np.ndarray):
     keep = taken.sum(axis=1) >= 2
     lo = np.where(taken, value, np.inf).min(axis=1)
     hi = np.where(taken, value, -np.inf).max(axis=1)
-    return p[keep], lo[keep], hi[keep]
+    return p[keep], lo[keep], hi[keep], elem[keep]
 
 
 def web_axes(points: np.ndarray, blocks):

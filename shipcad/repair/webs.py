@@ -108,11 +108,40 @@ class WebLayout:
         return True
 
 
+PARALLEL_SIDES_RAD = np.radians(3.0)
+"""Opposite sides closer to parallel than this are a parallel pair (a tapered web's)."""
+
+
 def oriented_corners(corners: np.ndarray) -> tuple[np.ndarray, bool]:
-    """The corners with c0->c1 along the longer pair of sides; True if rotated."""
-    side01 = np.linalg.norm(corners[1] - corners[0]) + np.linalg.norm(corners[2] - corners[3])
-    side03 = np.linalg.norm(corners[3] - corners[0]) + np.linalg.norm(corners[2] - corners[1])
-    if side01 >= side03:
+    """The corners with c0->c1 along the web's length; True if rotated.
+
+    The length runs along a pair of parallel opposite sides (the one with the longer
+    shorter side when both are), unless that pair is shorter than the distance between
+    them: then they are the web's ends (a tapered bracket's wall and toe) and the
+    length runs from one to the other. With no parallel pair, along the longer pair.
+    This is the rule by which `metrics.webs` finds a web's length in a mesh, so the
+    strips are laid the way a surveyor's lines cross them."""
+    c = np.asarray(corners, dtype=float)
+    pairs = ((c[1] - c[0], c[2] - c[3]), (c[3] - c[0], c[2] - c[1]))
+    lengths = [(float(np.linalg.norm(a)), float(np.linalg.norm(b))) for a, b in pairs]
+    parallel = []
+    for k, (a, b) in enumerate(pairs):
+        la, lb = lengths[k]
+        if la > 0 and lb > 0 and abs(float(a @ b)) / (la * lb) >= np.cos(PARALLEL_SIDES_RAD):
+            parallel.append(k)
+    if parallel:
+        best = max(parallel, key=lambda k: (round(min(lengths[k]), 6), round(sum(lengths[k]), 6), -k))
+        a, b = pairs[best]
+        direction = a / lengths[best][0] + (b / lengths[best][1]) * np.sign(float(a @ b))
+        direction /= np.linalg.norm(direction)
+        start_a, start_b = (c[0], c[3]) if best == 0 else (c[0], c[1])
+        mid_a, mid_b = start_a + a / 2, start_b + b / 2
+        gap = mid_b - mid_a
+        separation = float(np.linalg.norm(gap - (gap @ direction) * direction))
+        along = best if min(lengths[best]) >= separation else 1 - best
+    else:
+        along = 0 if sum(lengths[0]) >= sum(lengths[1]) else 1
+    if along == 0:
         return corners, False
     return corners[[0, 3, 2, 1]], True
 
@@ -258,7 +287,7 @@ def web_layout(plate: Plate, corners: np.ndarray, n: int, tolerance: float,
                points: np.ndarray | None = None, segments: np.ndarray | None = None) -> WebLayout:
     """`points`: all model points, so that virtual stiffeners can meet the corners of
     plates that end on the web's long edges; `segments` (k, 2, 3): the plates' sides,
-    whose crossings with the long edges are contacts too (`plate_sides`)."""
+    rods and lines, whose crossings with the long edges are contacts too (`plate_sides`)."""
     from ..geom import local_frame
 
     frame = local_frame(corners)
@@ -275,18 +304,21 @@ def web_layout(plate: Plate, corners: np.ndarray, n: int, tolerance: float,
 
 
 def plate_sides(model) -> np.ndarray:
-    """(k, 2, 3): every side of every plate's corner loop."""
+    """(k, 2, 3): every side of every plate's corner loop, every rod and every imprint
+    line: the segments whose crossings with a web's long edges become vertices there."""
     out = []
     for ident in sorted(model.plates):
         loop = [model.points[p].xyz for p in model.plates[ident].corners]
         out += [(a, b) for a, b in zip(loop, loop[1:] + loop[:1])]
+    for items in (model.rods, model.lines):
+        out += [(model.points[items[i].points[0]].xyz, model.points[items[i].points[1]].xyz) for i in sorted(items)]
     return np.array(out, dtype=float).reshape(-1, 2, 3)
 
 
 def side_crossings(c: np.ndarray, segments: np.ndarray, tolerance: float) -> list[tuple[float, float]]:
-    """(s, t) where plate sides cross the web's long edges (t = 0 or 1) away from its
-    ends: where the fuse will put a vertex on them though no input point is there
-    (an overlapping flange's side, say)."""
+    """(s, t) where plate sides, rods or lines cross the web's long edges (t = 0 or 1)
+    away from its ends: where the fuse will put a vertex on them though no input point
+    is there (an overlapping flange's side, a stiffener running across the web's foot)."""
     out = []
     length = min(np.linalg.norm(c[1] - c[0]), np.linalg.norm(c[2] - c[3]))
     eps = tolerance / max(length, 1e-9)
