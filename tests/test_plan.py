@@ -259,11 +259,13 @@ def test_unknown_setting_refused_before_meshing(tmp_path):
         mesh_folder(tmp_path, extra={"bogus": 1})
 
 
-# --- the gmsh adapter's output is the one made before the plan ------------------------------
+# --- the gmsh adapter's output is pinned ------------------------------------------------
 
-DECK_PANEL_MSH_SHA256 = "3393053cf9a275e543c9a112d5bc1630fb72a35cb9dc01b49d62de9d31e37975"
-"""sha256 of fixtures/deck_panel.json's mesh.msh (gmsh-pp, gmsh 4.15) made with the code
-before the meshing plan (commit 8c871d7): the refactor changed no byte of it."""
+DECK_PANEL_MSH_SHA256 = "3bb5c234f6383b3377d8b16c89eb74a6485bab5bf12190e6177cb427b852a6c6"
+"""sha256 of fixtures/deck_panel.json's mesh.msh (gmsh-pp, gmsh 4.15, all faces at once,
+no ligament rule). Made before the meshing plan (commit 8c871d7) it was 3393053c...; the
+plan changed no byte of it. The repair's cuts where rods cross a web's foot (2026-12-14)
+changed the bytes, not the counts, and the digest was taken again then."""
 
 
 def test_gmsh_pp_mesh_is_the_pre_plan_mesh(tmp_path):
@@ -273,7 +275,8 @@ def test_gmsh_pp_mesh_is_the_pre_plan_mesh(tmp_path):
     from mesher.run import mesh_folder
 
     repair_file(ROOT / "fixtures" / "deck_panel.json", tmp_path / "repaired", force=True)
-    result = mesh_folder(tmp_path / "repaired", extra={"grouped": 0})  # all faces at once, as then
+    # all faces at once, and no ligament rule (mesher.plan.settings.ligament_aspect), as then
+    result = mesh_folder(tmp_path / "repaired", extra={"grouped": 0, "ligament_aspect": 0})
     write(result.mesh, tmp_path / "mesh.msh")
     digest = hashlib.sha256((tmp_path / "mesh.msh").read_bytes()).hexdigest()
     # the pre-plan counts first, so that a failure says how far off it is

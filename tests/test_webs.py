@@ -5,6 +5,7 @@ bracket, a web with openings; and the quality flag that this count raises."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +15,8 @@ from mesher import checks
 from mesher import manifest as manifest_io
 from mesher.fullquad import full_quad
 from mesher.stage import MeshSettings, opening_band, quality_flag, run_stage, score, summary_lines
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def t_on_deeper() -> dict:
@@ -181,3 +184,31 @@ def test_input_order_does_not_change_the_cuts_or_the_bends(tmp_path):
         repair_file(tmp_path / f"{name}.json", tmp_path / name, force=True)
         out.append((tmp_path / name / "manifest.json").read_bytes())
     assert out[0] == out[1]
+
+
+# --- a strip notched by an opening: its ligament sets the element length ---------------------
+
+def _strip_quad_aspects(mesh, man):
+    strips = [f.index for f in man.faces if f.role == "web_strip"]
+    quads = mesh.quads[np.isin(mesh.quad_face, strips)]
+    p = mesh.nodes[quads]
+    sides = np.linalg.norm(np.roll(p, -1, axis=1) - p, axis=2)
+    return sides.max(axis=1) / sides.min(axis=1)
+
+
+def test_notched_strips_keep_quads_under_aspect_3(tmp_path):
+    """deck_panel's lightening holes leave 33 mm ligaments in the middle strips, whose far
+    edges are 600 mm long: at the strips' element size (115 mm) the quads along them
+    are 3.6 long for 1 high. The ligament rule raises those edges' counts."""
+    from shipcad.api import repair_file
+
+    from mesher.run import mesh_folder
+
+    repair_file(ROOT / "fixtures" / "deck_panel.json", tmp_path / "repaired", force=True)
+    man = manifest_io.read(tmp_path / "repaired" / "manifest.json")
+    with_rule = _strip_quad_aspects(mesh_folder(tmp_path / "repaired").mesh, man)
+    without = _strip_quad_aspects(mesh_folder(tmp_path / "repaired", extra={"ligament_aspect": 0}).mesh, man)
+    print("strip quads above aspect 3:", int((without > 3).sum()), "->", int((with_rule > 3).sum()))
+    assert (without > 3).sum() >= 30  # the notched strips as they were: 40
+    assert (with_rule > 3).sum() <= 4  # where the opening's rounded ends meet the strip line
+    assert with_rule.max() < 3.3

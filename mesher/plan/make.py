@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from ..manifest import Manifest
 from .counts import CountProblem, solve_counts
 from .settings import PlanSettings
-from .sizes import face_sizes, size_rule
+from .sizes import face_sizes, ligament_heights, size_rule
 from .structured import Patch, face_layout
 from .topology import Topology
 
@@ -165,6 +165,13 @@ def natural_counts(manifest: Manifest, topology: Topology, candidates: list[Patc
     """Edge -> length / size; on narrow structured faces (width below the element size)
     raised so that elements are at most `narrow_aspect` x the width long."""
     natural = {e: L / _edge_size(topology, fsize, e, h) for e, L in length.items()}
+    if settings.ligament_aspect > 0:
+        for f in manifest.faces:
+            if f.role != "web_strip":
+                continue
+            for e, ligament in ligament_heights(manifest, topology, f.index).items():
+                if e in natural and e not in divisions and ligament > 0:
+                    natural[e] = max(natural[e], length[e] / (settings.ligament_aspect * ligament))
     if settings.narrow_aspect <= 0:
         return natural
     for s in candidates:

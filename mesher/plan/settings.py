@@ -34,6 +34,10 @@ class PlanSettings:
     skewed_eta: float = 0.8
     notched_size: float = 0.0
     """Web strips cut by an opening: size at most this x 2 area / perimeter (0: off)."""
+    ligament_aspect: float = 2.5
+    """Web strips notched by an opening: elements at most this many times the narrowest
+    ligament (between the opening and the strip's far edge) long, so that the quads along
+    the ligament keep an aspect ratio under 3 (0: off)."""
     corner_angle: float = 30.0
     """A boundary vertex is a corner where the direction turns by more than this (deg)."""
     structured_min_eta: float = 0.8

@@ -73,6 +73,33 @@ def _strip_size(manifest: Manifest, topology: Topology, face, h: float, settings
     return size
 
 
+def ligament_heights(manifest: Manifest, topology: Topology, face: int) -> dict[int, float]:
+    """How narrow a web strip notched by an opening gets: for each of the strip's
+    straight edges that do not touch the opening (its far long edge), the least distance
+    from the opening's edges (their ends and midpoints) to it. Empty for a strip no
+    opening cuts. The elements along the ligament run the length of that edge, so their
+    count follows it."""
+    edges = [manifest.edge(e) for e in topology.face_edges.get(face, [])]
+    opening = [e for e in edges if "opening" in e.roles]
+    if not opening:
+        return {}
+    on_opening = {v for e in opening for v in topology.edge_vertices.get(e.index, ())}
+    points = [manifest.vertex(v).xyz for v in sorted(on_opening)] + [e.midpoint for e in opening]
+    points = np.asarray(points, dtype=float)
+    out = {}
+    for e in edges:
+        ends = topology.edge_vertices.get(e.index, ())
+        if "opening" in e.roles or "web_height" in e.roles or len(ends) != 2 or on_opening & set(ends):
+            continue
+        a, b = (np.asarray(manifest.vertex(v).xyz, dtype=float) for v in ends)
+        ab = b - a
+        if float(ab @ ab) <= 0 or abs(np.linalg.norm(ab) - e.length) > 1e-3 * e.length:
+            continue  # not a straight edge
+        t = np.clip((points - a) @ ab / float(ab @ ab), 0.0, 1.0)
+        out[e.index] = float(np.min(np.linalg.norm(points - (a + t[:, None] * ab), axis=1)))
+    return out
+
+
 def _plate_size(face, scale: float, settings: PlanSettings) -> float:
     size = face.target_size * scale
     if face.eta is None or face.eta < settings.skewed_eta:
