@@ -1,6 +1,11 @@
 """What a class surveyor counts on a web: the elements a line across the web's height
 crosses, at evenly spaced positions along the web (positions through an opening left
-out), from the mesh alone.
+out), from the mesh alone. Elements are counted as rows across the height: where the
+line passes from an element to its neighbour along the web, through an edge that runs
+across the height (a transverse edge a little slanted, as in a skewed web whose ends
+are not square to its length, or where the nodes of two split lines are a few mm
+apart), both are one row. A row ends where the line crosses an edge running along the
+web.
 
 A web is a set of shell elements. Its plane is the best fit of its nodes (PCA). Its
 length direction runs along its longest pair of opposite straight sides: boundary
@@ -60,18 +65,20 @@ def cross_section_counts(points: np.ndarray, blocks, centre, length_axis, height
     if u1 - u0 <= 0:
         return []
     at = u0 + (u1 - u0) * np.arange(1, per_web + 1) / (per_web + 1) + POSITION_OFFSET * (u1 - u0)
-    positions, lows, highs = [], [], []
+    positions, lows, highs, steeps = [], [], [], []
     banded = np.zeros(per_web, dtype=bool)
     for (u, v), (_, out) in zip(local, pairs):
-        pos, lo, hi, elem = _crossed_intervals(u, v, at)
+        pos, lo, hi, elem, steep = _crossed_intervals(u, v, at)
         banded[pos[out[elem]]] = True
         positions.append(pos)
         lows.append(lo)
         highs.append(hi)
+        steeps.append(steep)
     pos, lo, hi = np.concatenate(positions), np.concatenate(lows), np.concatenate(highs)
+    steep = np.concatenate(steeps)
     gap = max(1e-3, 1e-6 * (u1 - u0))
     order = np.lexsort((hi, lo, pos))
-    pos, lo, hi = pos[order], lo[order], hi[order]
+    pos, lo, hi, steep = pos[order], lo[order], hi[order], steep[order]
     counts = []
     starts = np.searchsorted(pos, np.arange(per_web + 1))
     for k in range(per_web):
@@ -81,7 +88,8 @@ def cross_section_counts(points: np.ndarray, blocks, centre, length_axis, height
         reach = np.maximum.accumulate(b)
         if np.any(a[1:] > reach[:-1] + gap):
             continue  # through an opening
-        counts.append(int(len(a)))
+        # each transverse edge crossed inside the web joins the two elements sharing it into one row
+        counts.append(int(len(a) - int(steep[starts[k]:starts[k + 1]].sum()) // 2))
     return counts
 
 
@@ -89,11 +97,13 @@ def _crossed_intervals(u: np.ndarray, v: np.ndarray, at: np.ndarray):
     """For elements with node coordinates u (along) and v (across the height), (E, k),
     and positions `at`: per element a position strictly inside its u-range crosses,
     the position's index and the height interval the line covers in the element
-    (where its edges cross the line, or a node lies on it), and the element."""
+    (where its edges cross the line, or a node lies on it), the element, and how many
+    of the element's edges the line crosses that run across the height (closer to the
+    height direction than to the length)."""
     lo_u, hi_u = u.min(axis=1), u.max(axis=1)
     elem, p = np.nonzero((lo_u[:, None] < at) & (hi_u[:, None] > at))
     if not len(elem):
-        return np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros(0, np.int64)
+        return np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros(0, np.int64), np.zeros(0, np.int64)
     x = at[p][:, None]
     ua, va = u[elem], v[elem]
     ub, vb = np.roll(ua, -1, axis=1), np.roll(va, -1, axis=1)
@@ -106,7 +116,8 @@ def _crossed_intervals(u: np.ndarray, v: np.ndarray, at: np.ndarray):
     keep = taken.sum(axis=1) >= 2
     lo = np.where(taken, value, np.inf).min(axis=1)
     hi = np.where(taken, value, -np.inf).max(axis=1)
-    return p[keep], lo[keep], hi[keep], elem[keep]
+    steep = (strict & (np.abs(vb - va) > np.abs(ub - ua))).sum(axis=1)
+    return p[keep], lo[keep], hi[keep], elem[keep], steep[keep]
 
 
 def web_axes(points: np.ndarray, blocks):

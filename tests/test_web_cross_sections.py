@@ -51,6 +51,27 @@ def test_a_rectangular_web_four_across_in_any_position_and_element_order():
     assert cs["histogram"] == {"4": 9} and cs["webs_exact_everywhere"] == 1 and cs["per_web"] == {0: [4] * 9}
 
 
+def test_a_skewed_web_counts_its_rows_and_six_rows_stay_six():
+    """A parallelogram web whose ends lean 20 degrees: a line square to its length crosses
+    the slanted transverse edges, passing from an element to its neighbour in the same
+    row; the rows are still 4 (counting elements crossed gives 5 or 6).
+    Rows stacked across the height are counted however the edges lean."""
+    lean = 400 * np.tan(np.radians(20))
+    skewed = [(0, 0, 0), (2400, 0, 0), (2400 + lean, 0, 400), (lean, 0, 400)]
+    nodes, quads = _sheet(skewed, 4, 24)
+    crossed = []
+    centre, length, height = web_axes(nodes, [quads])
+    for k in range(1, 10):  # elements crossed, as first counted
+        at = (nodes - centre) @ length
+        u = at[quads]
+        x = u.min() + (u.max() - u.min()) * k / 10
+        crossed.append(int(np.count_nonzero((u.min(axis=1) < x) & (u.max(axis=1) > x))))
+    assert min(crossed) >= 5
+    assert _count(nodes, quads)["histogram"] == {"4": 9}
+    nodes, quads = _sheet(skewed, 6, 24)
+    assert _count(nodes, quads)["histogram"] == {"6": 9}
+
+
 def test_two_rows_in_one_strip_make_five_and_a_web_taller_than_long_is_still_measured_across_its_height():
     nodes, quads = _sheet(RECTANGLE, 5, 24)
     assert _count(nodes, quads)["histogram"] == {"5": 9}
@@ -108,35 +129,40 @@ def test_triangles_count_as_elements_crossed():
 
 
 def _reference_counts(nodes, elements, axes, per_web=9):
-    """The count as first written in mesher.checks: element by element, edge by edge."""
+    """The count as first written in mesher.checks, element by element, edge by edge, with
+    rows: a transverse edge crossed (closer to the height than to the length) joins the
+    two elements that share it into one row."""
     centre, length, height = axes
     u_all = [(nodes[e] - centre) @ length for e in elements]
     u0, u1 = min(u.min() for u in u_all), max(u.max() for u in u_all)
     counts = []
     for k in range(1, per_web + 1):
         at = u0 + (u1 - u0) * k / (per_web + 1) + 1e-7 * (u1 - u0)
-        intervals = []
+        intervals, steep = [], 0
         for e, u in zip(elements, u_all):
             if not (u.min() < at < u.max()):
                 continue
             p = nodes[e] - centre
-            vs = []
+            vs, crossed_steep = [], 0
             for i in range(len(e)):
                 a, b = i, (i + 1) % len(e)
                 if (u[a] - at) * (u[b] - at) < 0:
                     q = p[a] + (at - u[a]) / (u[b] - u[a]) * (p[b] - p[a])
                     vs.append(float(q @ height))
+                    if abs(float((p[b] - p[a]) @ height)) > abs(u[b] - u[a]):
+                        crossed_steep += 1
                 elif u[a] == at:
                     vs.append(float(p[a] @ height))
             if len(vs) >= 2:
                 intervals.append((min(vs), max(vs)))
+                steep += crossed_steep
         if not intervals:
             continue
         intervals.sort()
         reach, gap = intervals[0][1], max(1e-3, 1e-6 * (u1 - u0))
         if any(a > reach + gap or (reach := max(reach, b)) is None for a, b in intervals[1:]):
             continue
-        counts.append(len(intervals))
+        counts.append(len(intervals) - steep // 2)
     return counts
 
 
