@@ -7,7 +7,8 @@
   height, at nine positions along the web, how many elements the line crosses
   (positions through an opening left out). The rule is `elements_across_web` (4).
 - `response_points`: every response point is a mesh node at its own position.
-- `triangles_on_webs`: triangles on web strip faces.
+- `triangles_on_webs`: triangles on web strip faces; `web_triangles`: each face with
+  triangles and why (`WEB_TRIANGLE_REASONS`).
 
 The mesh stage (`mesher.stage`), the bench and the tests all call these.
 """
@@ -134,6 +135,66 @@ def triangles_on_webs(mesh: ShellMesh, manifest: Manifest) -> int:
         return 0
     web_faces = np.array(sorted(f.index for f in manifest.faces if f.role == "web_strip"), dtype=np.int64)
     return int(np.count_nonzero(np.isin(mesh.tria_face, web_faces)))
+
+
+WEB_TRIANGLE_REASONS = {
+    "opening": "the strip is cut by an opening (its elements touch it)",
+    "odd_boundary": "an odd number of mesh segments round the face: quads alone cannot close it",
+    "embedded": "an edge or point of other structure lies inside the face",
+    "recombination": "gmsh's recombination left it (none of the above)",
+}
+
+
+def web_triangles(mesh: ShellMesh, manifest: Manifest, band: tuple[np.ndarray, np.ndarray]) -> dict:
+    """Every web strip face with triangles, how many, and why (the first of
+    `WEB_TRIANGLE_REASONS` that holds). `band`: the (quads, trias) masks of the
+    openings' immediate bands (`mesher.stage.opening_band`)."""
+    from metrics.arrays import distinct
+
+    faces = {f.index: f for f in manifest.faces if f.role == "web_strip"}
+    out = {"total": 0, "by_reason": {k: 0 for k in WEB_TRIANGLE_REASONS}, "faces": []}
+    if mesh.tria_face is None or mesh.quad_face is None or not len(mesh.tria_face):
+        return out
+    tria_face = np.asarray(mesh.tria_face, dtype=np.int64)
+    quad_face = np.asarray(mesh.quad_face, dtype=np.int64)
+    on_web = np.isin(tria_face, np.array(sorted(faces), dtype=np.int64))
+    if not on_web.any():
+        return out
+    touched = set(distinct(np.concatenate([quad_face[band[0]], tria_face[band[1]]])).tolist())
+    with_trias, n_trias = np.unique(tria_face[on_web], return_counts=True)
+    segments = _boundary_segments(mesh, with_trias)
+    for face, n, around in zip(with_trias.tolist(), n_trias.tolist(), segments.tolist()):
+        entry = faces[face]
+        if face in touched:
+            reason = "opening"
+        elif around % 2:
+            reason = "odd_boundary"
+        elif entry.embedded_edges or entry.embedded_vertices:
+            reason = "embedded"
+        else:
+            reason = "recombination"
+        out["total"] += n
+        out["by_reason"][reason] += n
+        out["faces"].append({"face": face, "web": entry.web.web if entry.web else None,
+                             "triangles": n, "reason": reason})
+    return out
+
+
+def _boundary_segments(mesh: ShellMesh, faces: np.ndarray) -> np.ndarray:
+    """Per face of `faces` (sorted), the mesh edges used by one of its elements only."""
+    keys, labels = [], []
+    n = len(mesh.nodes)
+    for cells, face_of in ((mesh.quads, mesh.quad_face), (mesh.trias, mesh.tria_face)):
+        mine = np.isin(face_of, faces)
+        if not mine.any():
+            continue
+        c = cells[mine]
+        pairs = np.sort(np.stack([c, np.roll(c, -1, axis=1)], 2).reshape(-1, 2), axis=1)
+        keys.append(pairs[:, 0] * n + pairs[:, 1])
+        labels.append(np.repeat(np.searchsorted(faces, face_of[mine]), c.shape[1]))
+    key, label = np.concatenate(keys), np.concatenate(labels)
+    _, first, uses = np.unique(label * (n * n) + key, return_index=True, return_counts=True)
+    return np.bincount(label[first][uses == 1], minlength=len(faces))
 
 
 def response_points(mesh: ShellMesh, manifest: Manifest, tolerance: float = POINT_TOLERANCE) -> dict:

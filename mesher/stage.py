@@ -131,7 +131,8 @@ def score(mesh: ShellMesh, manifest: manifest_io.Manifest) -> dict:
                           np.array([names[g] for g in mesh.quad_group], dtype=object),
                           np.array([names[g] for g in mesh.tria_group], dtype=object))
     divisions = checks.divisions(mesh, manifest)
-    outside = checks.web_cross_sections(mesh, manifest, band=opening_band(mesh, manifest))
+    band = opening_band(mesh, manifest)
+    outside = checks.web_cross_sections(mesh, manifest, band=band)
     webs = sorted({f.web.web for f in manifest.faces if f.role == "web_strip" and f.web is not None})
     return {
         "quality": to_jsonable(quality),
@@ -140,6 +141,7 @@ def score(mesh: ShellMesh, manifest: manifest_io.Manifest) -> dict:
         "web_cross_sections": checks.web_cross_sections(mesh, manifest),
         "web_cross_sections_outside_openings": outside,
         "triangles_on_webs": checks.triangles_on_webs(mesh, manifest),
+        "web_triangles": checks.web_triangles(mesh, manifest, band),
         "response_points": checks.response_points(mesh, manifest),
         "worst_elements": _worst_elements(mesh),
         "per_group": {k: to_jsonable(v) for k, v in per_plate.items()},
@@ -347,6 +349,8 @@ def summary_lines(report: dict) -> list[str]:
     w = report["scores"]["webs"]
     cs = report["scores"].get("web_cross_sections") or {}
     rule_cs = report["scores"].get("web_cross_sections_outside_openings") or cs
+    why = (report["scores"].get("web_triangles") or {}).get("by_reason") or {}
+    why = ", ".join(f"{k.replace('_', ' ')} {n}" for k, n in why.items() if n)
     lines = [
         f"{report['model']} [{report['backend']}]: |T| {q.get('n_elements')} "
         f"({q.get('n_quads')} quads, {q.get('n_trias')} trias), {report['counts']['beams']} beams",
@@ -354,7 +358,7 @@ def summary_lines(report: dict) -> list[str]:
         "  worst: " + ", ".join(f"{m.label} {m.format(q.get(m.key))}" for m in WORST),
         f"  hanging nodes {c.get('hanging_nodes')}, duplicate nodes {c.get('duplicate_nodes')}, "
         f"web edges off the 1-element rule {w.get('violations')}, triangles on webs "
-        f"{report['scores']['triangles_on_webs']}, response points not nodes "
+        f"{report['scores']['triangles_on_webs']}{f' ({why})' if why else ''}, response points not nodes "
         f"{len(report['scores']['response_points']['not_nodes'])}",
     ]
     worst = report["scores"].get("worst_elements") or {}

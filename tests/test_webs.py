@@ -151,6 +151,29 @@ def test_a_web_with_openings_is_four_across_outside_their_bands(staged):
     assert not result.flagged
 
 
+def test_every_triangle_on_a_web_is_listed_with_its_reason(staged):
+    for name in ("with_openings", "t_on_deeper"):
+        _, man, result = staged(name)
+        scores = result.report["scores"]
+        listed = scores["web_triangles"]
+        assert listed["total"] == scores["triangles_on_webs"] == sum(f["triangles"] for f in listed["faces"])
+        assert listed["total"] == sum(listed["by_reason"].values())
+        strips = {f.index: f for f in man.faces if f.role == "web_strip"}
+        mesh = result.mesh
+        for entry in listed["faces"]:
+            assert entry["triangles"] == int(np.count_nonzero(mesh.tria_face == entry["face"]))
+            assert entry["web"] == strips[entry["face"]].web.web
+            if entry["reason"] == "odd_boundary":  # a face whose segments round it are odd
+                cells = [mesh.quads[mesh.quad_face == entry["face"]], mesh.trias[mesh.tria_face == entry["face"]]]
+                edges = np.concatenate([np.sort(np.stack([c, np.roll(c, -1, 1)], 2).reshape(-1, 2), 1) for c in cells if len(c)])
+                _, uses = np.unique(edges, axis=0, return_counts=True)
+                assert np.count_nonzero(uses == 1) % 2 == 1
+    # the holes' strips carry their triangles
+    _, _, result = staged("with_openings")
+    if result.report["scores"]["triangles_on_webs"]:
+        assert result.report["scores"]["web_triangles"]["by_reason"]["opening"] > 0
+
+
 def test_cross_sections_off_the_rule_raise_the_flag(staged):
     _, man, result = staged("crossing")
     good = quality_flag(result.report["scores"], 95.0)
