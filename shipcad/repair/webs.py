@@ -486,8 +486,8 @@ web's strip heights wide; the web's cuts are carried across it."""
 
 
 def flange_cuts(model, layouts: dict[int, WebLayout]) -> list[Piece]:
-    """Edges carrying each web cut (`WebLayout.cuts`) on across the narrow plates along
-    the web's long edges (flanges): a cut ends on a long edge at a node the flange has
+    """Edges carrying each web cut (`WebLayout.cuts`) and virtual stiffener (beside an
+    opening) on across the narrow plates along the web's long edges (flanges): a cut ends on a long edge at a node the flange has
     to have too, and a flange is a strip one or two elements wide whose sides must
     match; with the cut across it, both of its sides get the node. Pieces of kind
     "web_cut", one per flange crossed, in plate order."""
@@ -508,7 +508,8 @@ def flange_cuts(model, layouts: dict[int, WebLayout]) -> list[Piece]:
     out = []
     for web_id in sorted(layouts):
         lay = layouts[web_id]
-        if not lay.cuts:
+        across = tuple(sorted(set(lay.cuts) | set(lay.stiffeners)))
+        if not across:
             continue
         web = model.plates[web_id]
         c, _ = oriented_corners(corners_array(model, web))
@@ -516,7 +517,7 @@ def flange_cuts(model, layouts: dict[int, WebLayout]) -> list[Piece]:
         web_normal /= np.linalg.norm(web_normal)
         reach = NARROW_PLATE_STRIPS * lay.strip_height
         near_meet = tol / max(lay.length, 1e-9)
-        for s in lay.cuts:
+        for s in across:
             if any(abs(s - m) <= near_meet for m in lay.meets):
                 continue  # where another web meets it: that web's own edges run across there
             for t in (0.0, 1.0):
@@ -524,20 +525,56 @@ def flange_cuts(model, layouts: dict[int, WebLayout]) -> list[Piece]:
                 near = np.nonzero(np.all(lo - tol <= p, axis=1) & np.all(p <= hi + tol, axis=1))[0]
                 for k in near:
                     ident, corners = plates[k]
-                    q = _across(corners, p, web_normal, reach, tol)
-                    if q is not None:
-                        out.append(Piece(edge(p, q), "web_cut", ("plate", web_id)))
+                    ends = _across(corners, p, web_normal, reach, tol)
+                    if ends is not None:
+                        out.append(Piece(edge(*ends), "web_cut", ("plate", web_id)))
     return out
 
 
 def _across(corners: np.ndarray, p: np.ndarray, web_normal: np.ndarray, reach: float, tol: float):
-    """The point across a narrow four-cornered plate from `p` on one of its sides,
-    perpendicular to that side in the plate's plane; None where `p` is on no side but
-    strictly inside it, the plate lies in the web's plane, or it is wider than `reach`."""
+    """The ends of the cut across a narrow four-cornered plate at `p`: from `p` on one of
+    its sides to the point across, perpendicular to that side in the plate's plane; or,
+    where `p` lies inside the plate (a flange centred on the web's foot), from side to
+    side through `p`, square to the web. None where the plate lies in the web's plane,
+    `p` is at a corner, or the plate is wider than `reach` on either side of `p`."""
     normal = np.cross(corners[1] - corners[0], corners[3] - corners[0])
     normal /= np.linalg.norm(normal)
     if abs(float(normal @ web_normal)) > 0.999 or abs(float((p - corners[0]) @ normal)) > tol:
         return None
+    on_side = _from_side(corners, normal, p, reach, tol)
+    if on_side is not False:
+        return None if on_side is None else (p, on_side)
+    return _through(corners, normal, p, web_normal, reach, tol)
+
+
+def _through(corners: np.ndarray, normal: np.ndarray, p: np.ndarray, web_normal: np.ndarray,
+             reach: float, tol: float):
+    """Both ends of the line through `p` (inside the plate) square to the web, in the plate's plane."""
+    direction = web_normal - float(web_normal @ normal) * normal
+    if np.linalg.norm(direction) < 1e-9:
+        return None
+    direction = direction / np.linalg.norm(direction)
+    hits = []
+    for k in range(4):
+        a, b = corners[k], corners[(k + 1) % 4]
+        ab = b - a
+        denominator = float(np.cross(direction, ab) @ normal)
+        if abs(denominator) < 1e-12:
+            continue
+        w = float(np.cross(a - p, ab) @ normal) / denominator
+        u = float(np.cross(a - p, direction) @ normal) / denominator
+        if -1e-9 <= u <= 1 + 1e-9:
+            hits.append(w)
+    below = [w for w in hits if w < -tol]
+    above = [w for w in hits if w > tol]
+    if not below or not above or -max(below) > reach or min(above) > reach:
+        return None
+    return p + max(below) * direction, p + min(above) * direction
+
+
+def _from_side(corners: np.ndarray, normal: np.ndarray, p: np.ndarray, reach: float, tol: float):
+    """The point across the plate from `p` on one of its sides; None when there is none
+    (at a corner, too wide); False when `p` is on no side."""
     for k in range(4):
         a, b = corners[k], corners[(k + 1) % 4]
         ab = b - a
@@ -562,4 +599,4 @@ def _across(corners: np.ndarray, p: np.ndarray, web_normal: np.ndarray, reach: f
         q = p + w * inward
         v = float((q - d) @ de / (de @ de))
         return q if -1e-9 <= v <= 1 + 1e-9 else None
-    return None
+    return False
