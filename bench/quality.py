@@ -68,10 +68,14 @@ def meets(q, goal) -> bool | None:
 
 def webs_check(mesh, man) -> dict:
     """The manifest's web rules (`mesher.checks`): strips one element across, triangles on
-    webs, and what a surveyor counts, elements across along lines across each web."""
+    webs, and what a surveyor counts, elements across along lines across each web (all
+    lines, and the lines the quality flag reads: those crossing no opening's band)."""
+    from mesher.stage import opening_band
+
     strips = checks.strips_one_across(mesh, man)
     return {"strips": strips, "web_trias": checks.triangles_on_webs(mesh, man),
-            "cross_sections": checks.web_cross_sections(mesh, man)}
+            "cross_sections": checks.web_cross_sections(mesh, man),
+            "cross_sections_outside": checks.web_cross_sections(mesh, man, band=opening_band(mesh, man))}
 
 
 def score(mesh):
@@ -134,7 +138,7 @@ def main(argv=None) -> int:
                 report[name][label] = entry
                 rows.append((name, label, entry))
     paper = "".join(f"{m.label:>{_width(m)}}" for m in PAPER)  # the measures as declared in metrics.measures
-    hdr = f"{'model':<14}{'backend':<18}{paper}{'hang':>5}{'strips 1x':>11}{'4 across':>10}{'min ang':>8}{'max AR':>8}{'web tri':>8}{'pts':>5}{'mesh s':>8}{'rep s':>7}  floor/stretch"
+    hdr = f"{'model':<14}{'backend':<18}{paper}{'hang':>5}{'strips 1x':>11}{'4 across':>10}{'outside':>9}{'min ang':>8}{'max AR':>8}{'web tri':>8}{'pts':>5}{'mesh s':>8}{'rep s':>7}  floor/stretch"
     print(hdr)
     print("-" * len(hdr))
     for name, label, e in rows:
@@ -142,10 +146,12 @@ def main(argv=None) -> int:
         ws = f"{w['strips']['one_across']}/{w['strips']['strips']}" if w else "-"
         cs = w["cross_sections"] if w else None
         wc = f"{cs['exact']}/{cs['cross_sections']}" if cs and cs["cross_sections"] else "-"
+        co = w.get("cross_sections_outside") if w else None
+        wo = f"{co['exact']}/{co['cross_sections']}" if co and co["cross_sections"] else "-"
         wt = str(w["web_trias"]) if w else "-"
         fs = "-" if e["floor"] is None else f"{'ok' if e['floor'] else 'NO'}/{'ok' if e['stretch'] else 'no'}"
         values = "".join(f"{m.format(e[m.key]):>{_width(m)}}" for m in PAPER)
-        print(f"{name:<14}{label:<18}{values}{e['hanging_nodes']:>5}{ws:>11}{wc:>10}{e['min_angle_deg']:>8.1f}{e['max_aspect']:>8.1f}{wt:>8}{'ok' if e['points_ok'] else 'NO':>5}"
+        print(f"{name:<14}{label:<18}{values}{e['hanging_nodes']:>5}{ws:>11}{wc:>10}{wo:>9}{e['min_angle_deg']:>8.1f}{e['max_aspect']:>8.1f}{wt:>8}{'ok' if e['points_ok'] else 'NO':>5}"
               f"{e['mesh_s']:>8.1f}{e['repair_s']:>7.1f}  {fs}")
     print()
     print("published figures (eta_bar, xi, tau, delta, |T|):")
