@@ -6,6 +6,15 @@ of each response-point vertex) and a way to get the face normal at points of a
 face; `build_mesh` numbers the used nodes compactly in the engine's node-id order,
 turns every element counter-clockwise about its face's normal and builds the
 groups (plates by plate id, rods by rod id).
+
+Then the decks' frame, so every export shares it (the rules: docs/decks.md):
+`consistent_normals` turns whole faces so that the shells of each smooth sheet of
+faces (faces meeting at an edge at less than `SHEET_ANGLE`, coplanar plates above
+all) point the same way, to the side a plate's `normal` asks for or else along the
+sheet's dominant global axis (+z for a deck, +y for a longitudinal bulkhead);
+`beam_frames` stands each rod's web along its plate's normal, on the side its
+`side` asks for (by default against the normal), and `plate_side_nodes` finds
+the nodes on each side of each input plate.
 """
 from __future__ import annotations
 
@@ -17,6 +26,12 @@ import numpy as np
 
 from .manifest import Manifest
 from .mesh import Group, ShellMesh
+from .sections import STEEL
+
+SHEET_ANGLE = 30.0
+"""Faces meeting at an edge at less than this (degrees, either sense) are one sheet."""
+AXIS_PREFERENCE = (2, 1, 0)
+"""Where a direction is as much along two global axes, z wins, then y, then x."""
 
 FaceNormals = Callable[[int, np.ndarray], np.ndarray]
 """normals(face index, (k, 3) points on it) -> (k, 3) normals of the BREP face there."""
@@ -76,10 +91,213 @@ def build_mesh(manifest: Manifest, raw: RawMesh, normals: FaceNormals) -> ShellM
     line_edges = {lid: remap(np.concatenate(parts)) for lid, parts in sorted(by_line.items())}
     orient(nodes, q, qf, normals)
     orient(nodes, t, tf, normals)
+    shells = _Shells(nodes, q, qf, t, tf)
+    turn = consistent_normals(manifest, shells)
+    if turn:
+        for conn, faces in ((q, qf), (t, tf)):
+            sel = np.isin(faces, sorted(turn))
+            conn[sel] = conn[sel][:, ::-1]
+        shells = _Shells(nodes, q, qf, t, tf)
     groups, qg, tg, bg = _groups(manifest, qf, tf, be)
+    web, flange, offset = beam_frames(manifest, shells, b, be)
+    materials = {STEEL.name: STEEL} | {m.name: m for m in manifest.materials}
     return ShellMesh(nodes=nodes, quads=q, trias=t, beams=b, groups=groups, quad_group=qg, tria_group=tg,
                      beam_group=bg, point_nodes=points, quad_face=qf, tria_face=tf, beam_edge=be,
-                     line_edges=line_edges)
+                     line_edges=line_edges, materials=materials, beam_web=web, beam_flange=flange,
+                     beam_plate_offset=offset, plate_sides=plate_side_nodes(manifest, shells))
+
+
+class _Shells:
+    """Every shell element's nodes, face and unit normal (quads first), and its sides."""
+
+    def __init__(self, nodes, q, qf, t, tf):
+        self.nodes = nodes
+        self.conn = [row for row in q.tolist()] + [row for row in t.tolist()]
+        self.face = np.concatenate([qf, tf]).astype(np.int64)
+        self.normal = np.concatenate([_element_normals(nodes, q), _element_normals(nodes, t)])
+        sides, owner = [], []
+        for conn, first in ((q, 0), (t, len(q))):
+            if len(conn):
+                k = conn.shape[1]
+                sides.append(np.stack([conn, np.roll(conn, -1, axis=1)], axis=2).reshape(-1, 2))
+                owner.append(np.repeat(np.arange(first, first + len(conn)), k))
+        self.sides = np.sort(np.concatenate(sides), axis=1) if sides else np.zeros((0, 2), np.int64)
+        self.owner = np.concatenate(owner) if owner else np.zeros(0, np.int64)
+
+    def elements_at(self, pairs: np.ndarray) -> dict[tuple[int, int], list[int]]:
+        """Node pair (sorted) -> the elements having it as a side, for the given pairs only."""
+        if not len(pairs) or not len(self.sides):
+            return {}
+        n = int(max(self.sides.max(), pairs.max())) + 1
+        keys = self.sides[:, 0] * n + self.sides[:, 1]
+        wanted = np.sort(pairs, axis=1)
+        hit = np.isin(keys, wanted[:, 0] * n + wanted[:, 1])
+        out: dict[tuple[int, int], list[int]] = defaultdict(list)
+        for (a, b_), e in zip(self.sides[hit].tolist(), self.owner[hit].tolist()):
+            out[(a, b_)].append(e)
+        return out
+
+
+def _element_normals(nodes: np.ndarray, conn: np.ndarray) -> np.ndarray:
+    if not len(conn):
+        return np.zeros((0, 3))
+    p = nodes[conn]
+    if conn.shape[1] == 4:
+        n = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
+    else:
+        n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    length = np.linalg.norm(n, axis=1)
+    return n / np.where(length > 0, length, 1.0)[:, None]
+
+
+def dominant_axis(v: np.ndarray) -> int:
+    """The global axis a direction is most along (ties: z, then y, then x)."""
+    a = np.abs(np.asarray(v, dtype=float))
+    top = a.max()
+    return next(k for k in AXIS_PREFERENCE if a[k] >= top * (1 - 1e-9))
+
+
+def consistent_normals(manifest: Manifest, shells: _Shells) -> set[int]:
+    """The faces to turn so that normals agree across each sheet and follow the rule."""
+    faces = sorted(set(shells.face.tolist()))
+    if not faces:
+        return set()
+    parent = {f: f for f in faces}
+    relation: dict[int, list[tuple[int, int]]] = defaultdict(list)
+    cos_limit = np.cos(np.radians(SHEET_ANGLE))
+    n = int(shells.sides.max()) + 1 if len(shells.sides) else 1
+    keys = shells.sides[:, 0] * n + shells.sides[:, 1]
+    order = np.argsort(keys, kind="stable")
+    keys, owners = keys[order], shells.owner[order]
+    starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
+    ends = np.r_[starts[1:], len(keys)]
+    for s0, s1 in zip(starts[ends - starts > 1].tolist(), ends[ends - starts > 1].tolist()):
+        elements = owners[s0:s1].tolist()
+        for i, e1 in enumerate(elements):
+            for e2 in elements[i + 1:]:
+                f1, f2 = int(shells.face[e1]), int(shells.face[e2])
+                if f1 == f2:
+                    continue
+                c = float(shells.normal[e1] @ shells.normal[e2])
+                if abs(c) >= cos_limit:
+                    relation[f1].append((f2, 1 if c > 0 else -1))
+                    relation[f2].append((f1, 1 if c > 0 else -1))
+    face_normal = {f: np.zeros(3) for f in faces}
+    for e, f in enumerate(shells.face.tolist()):
+        face_normal[f] += shells.normal[e]
+    sign: dict[int, int] = {}
+    sheets: list[list[int]] = []
+    for seed in faces:
+        if seed in sign:
+            continue
+        sign[seed], sheet, todo = 1, [seed], [seed]
+        while todo:
+            f = todo.pop()
+            for g, s in sorted(relation[f]):
+                if g not in sign:
+                    sign[g] = sign[f] * s
+                    sheet.append(g)
+                    todo.append(g)
+        sheets.append(sorted(sheet))
+    plates = {p.id: p for p in manifest.plates}
+    plate_of = {f.index: plate_source(f) for f in manifest.faces}
+    turn = set()
+    for sheet in sheets:
+        total = sum(sign[f] * face_normal[f] for f in sheet)
+        asked = sorted({plate_of.get(f) for f in sheet if plates.get(plate_of.get(f)) is not None
+                        and plates[plate_of.get(f)].normal is not None})
+        if asked:
+            mine = sum(sign[f] * face_normal[f] for f in sheet if plate_of.get(f) == asked[0])
+            flip = float(mine @ np.asarray(plates[asked[0]].normal, float)) < 0
+        else:
+            flip = total[dominant_axis(total)] < 0
+        for f in sheet:
+            if (sign[f] < 0) != flip:
+                turn.add(f)
+    for f in faces:  # a plate's own `normal` turns it even against its sheet
+        entry = plates.get(plate_of.get(f))
+        if entry is not None and entry.normal is not None:
+            n_now = face_normal[f] * (-1 if f in turn else 1)
+            if float(n_now @ np.asarray(entry.normal, float)) < 0:
+                turn ^= {f}
+    return turn
+
+
+def axis_rule_web(direction: np.ndarray) -> np.ndarray:
+    """A beam on no plate: the global axis least aligned with it (ties z, y, x), made
+    perpendicular to it."""
+    d = direction / np.linalg.norm(direction)
+    comp = np.abs(d)
+    k = next(k for k in AXIS_PREFERENCE if comp[k] <= comp.min() + 1e-9)
+    v = np.eye(3)[k] - d[k] * d
+    return v / np.linalg.norm(v)
+
+
+_ROLE_PREFERENCE = {"regular": 0, "warped": 0, "flange": 1, "web_strip": 2}
+
+
+def beam_frames(manifest: Manifest, shells: _Shells, beams: np.ndarray, beam_edge: np.ndarray):
+    """(web, flange, plate offset) of every beam; see `ShellMesh.beam_web`."""
+    nb = len(beams)
+    web, flange, offset = np.zeros((nb, 3)), np.zeros((nb, 3)), np.zeros(nb)
+    if not nb:
+        return web, flange, offset
+    rods = {r.id: r for r in manifest.rods}
+    at = shells.elements_at(beams)
+    nodes = shells.nodes
+    for i, (a, b) in enumerate(beams.tolist()):
+        d = nodes[b] - nodes[a]
+        d = d / np.linalg.norm(d)
+        rod_id = manifest.edge(int(beam_edge[i])).rod
+        rod = rods.get(rod_id)
+        on = at.get((min(a, b), max(a, b)), [])
+        if on and (rod is None or rod.kind != "pillar"):
+            def rank(e):
+                face = manifest.face(int(shells.face[e]))
+                return (_ROLE_PREFERENCE.get(face.role, 3), plate_source(face) or 0, face.index, e)
+            e = min(on, key=rank)
+            n = shells.normal[e] - (shells.normal[e] @ d) * d
+            n /= np.linalg.norm(n)
+            wanted = None if rod is None or rod.side is None else np.asarray(rod.side, float)
+            w = n if wanted is not None and float(n @ wanted) > 0 else -n
+            offset[i] = manifest.face(int(shells.face[e])).thickness / 2.0
+        else:
+            w = axis_rule_web(d)
+        across = np.cross(d, w)
+        if rod is not None and rod.flange is not None:
+            toward = np.asarray(rod.flange, float)
+        elif rod is not None and len(rod.points) == 2:
+            toward = np.cross(np.subtract(rod.points[1], rod.points[0]), w)
+        else:
+            toward = across
+        web[i] = w
+        flange[i] = across if float(across @ toward) >= 0 else -across
+    return web, flange, offset
+
+
+def plate_side_nodes(manifest: Manifest, shells: _Shells) -> dict[tuple[int, int], np.ndarray]:
+    """(plate id, side k) -> the plate's nodes within the tolerance of its side k."""
+    plate_of = {f.index: plate_source(f) for f in manifest.faces}
+    nodes_of: dict[int, set[int]] = defaultdict(set)
+    for conn, f in zip(shells.conn, shells.face.tolist()):
+        nodes_of[plate_of.get(f)].update(conn)
+    tol = max(float(manifest.tolerance), 1e-3) + 1e-6
+    out = {}
+    for entry in sorted(manifest.plates, key=lambda p: p.id):
+        ids = np.array(sorted(nodes_of.get(entry.id, ())), dtype=np.int64)
+        if not len(ids) or len(entry.corners) < 3:
+            continue
+        xyz = shells.nodes[ids]
+        corners = np.asarray(entry.corners, float)
+        for k in range(len(corners)):
+            p0, p1 = corners[k], corners[(k + 1) % len(corners)]
+            seg = p1 - p0
+            s = np.clip((xyz - p0) @ seg / max(float(seg @ seg), 1e-300), 0.0, 1.0)
+            dist = np.linalg.norm(xyz - (p0 + s[:, None] * seg), axis=1)
+            hit = ids[dist <= tol]
+            if len(hit):
+                out[(entry.id, k + 1)] = hit
+    return out
 
 
 def orient(nodes: np.ndarray, conn: np.ndarray, faces: np.ndarray, normals: FaceNormals) -> None:
@@ -106,11 +324,17 @@ def _groups(manifest: Manifest, qf, tf, be):
     groups: list[Group] = []
     index: dict[tuple, int] = {}
 
+    plates = {p.id: p for p in manifest.plates}
+    rods = {r.id: r for r in manifest.rods}
+
     def group(kind, gid, thickness=None):
         key = (kind, gid)
         if key not in index:
             index[key] = len(groups)
-            groups.append(Group(kind, gid, thickness))
+            entry = (plates if kind == "plate" else rods).get(gid)
+            material = entry.material if entry is not None else STEEL.name
+            profile = entry.profile if kind == "rod" and entry is not None else None
+            groups.append(Group(kind, gid, thickness, material, profile))
         return index[key]
 
     face_group = {}

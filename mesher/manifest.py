@@ -27,6 +27,8 @@ import re
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 
+from .sections import DEFAULT_PROFILE, STEEL, Material, Profile, profile_problem
+
 FORMAT = "shipcad-manifest"
 VERSION = 1
 
@@ -111,6 +113,36 @@ class MeshSizes:
 
 
 @dataclass
+class PlateEntry:
+    """What the decks need of an input plate beyond its faces."""
+
+    id: int
+    material: str = STEEL.name
+    normal: list[float] | None = None
+    """The side the plate's shell normal must point to (its dot product with the normal > 0);
+    None: the mesher's rule (docs/decks.md)."""
+    corners: list[list[float]] = field(default_factory=list)
+    """The corner loop (xyz, input order): side k runs from corner k to corner k+1."""
+
+
+@dataclass
+class RodEntry:
+    """What the decks need of an input rod: its profile, material and how it stands."""
+
+    id: int
+    kind: str = "stiffener"
+    material: str = STEEL.name
+    profile: Profile = DEFAULT_PROFILE
+    side: list[float] | None = None
+    """The side of its plate the web stands on (dot product with the web > 0); None: the
+    side opposite the plate's normal."""
+    flange: list[float] | None = None
+    """Where an angle's or bulb's flange points; None: along t x web (t: first to second point)."""
+    points: list[list[float]] = field(default_factory=list)
+    """Its two ends (xyz, input order)."""
+
+
+@dataclass
 class Manifest:
     units: str
     tolerance: float
@@ -123,6 +155,10 @@ class Manifest:
     valid_brep_sha256: str | None = None
     """SHA-256 of the geometry file's bytes, where its writer checked it valid
     (BRepCheck_Analyzer): a mesher may skip that check when the digest matches."""
+    materials: list[Material] = field(default_factory=list)
+    """Named materials; absent in older manifests: everything is steel (`sections.STEEL`)."""
+    plates: list[PlateEntry] = field(default_factory=list)
+    rods: list[RodEntry] = field(default_factory=list)
     format: str = FORMAT
     version: int = VERSION
 
@@ -134,6 +170,14 @@ class Manifest:
 
     def vertex(self, index: int) -> VertexEntry:
         return self.vertices[index - 1]
+
+    def material(self, name: str) -> Material:
+        for m in self.materials:
+            if m.name == name:
+                return m
+        if name == STEEL.name:
+            return STEEL
+        raise KeyError(name)
 
     def to_dict(self) -> dict:
         """What `dataclasses.asdict` gives, without its deep copy of every number (a 30 x 30
@@ -229,6 +273,14 @@ def from_dict(data: dict) -> Manifest:
             geometry=data.get("geometry", "geometry.brep"),
             model=data.get("model", "model"),
             valid_brep_sha256=data.get("valid_brep_sha256"),
+            materials=[Material(name=m["name"], E=m["E"], nu=m["nu"], rho=m["rho"],
+                                yield_stress=m.get("yield_stress")) for m in data.get("materials", [])],
+            plates=[PlateEntry(id=p["id"], material=p.get("material", STEEL.name), normal=p.get("normal"),
+                               corners=list(p.get("corners", []))) for p in data.get("plates", [])],
+            rods=[RodEntry(id=r["id"], kind=r.get("kind", "stiffener"), material=r.get("material", STEEL.name),
+                           profile=Profile(**r["profile"]) if r.get("profile") else DEFAULT_PROFILE,
+                           side=r.get("side"), flange=r.get("flange"), points=list(r.get("points", [])))
+                      for r in data.get("rods", [])],
         )
     except (KeyError, TypeError, ValueError, OverflowError) as exc:
         raise ManifestError(f"manifest entry is malformed: {exc}") from None
@@ -316,6 +368,43 @@ def check_values(manifest: Manifest) -> None:
             if role not in VERTEX_ROLES:
                 raise ManifestError(f"vertex {v.index}: role {role!r} is not one of {', '.join(VERTEX_ROLES)}")
         _check_sources(f"vertex {v.index}", v.sources)
+    check_deck_values(manifest)
+
+
+def check_deck_values(manifest: Manifest) -> None:
+    """The materials, plates and rods the decks read (all optional)."""
+    names = {STEEL.name}
+    for m in manifest.materials:
+        where = f"material {m.name!r}"
+        if not isinstance(m.name, str) or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_.-]{0,63}", m.name):
+            raise ManifestError(f"{where}: name must start with a letter (letters, digits, _ . -, at most 64)")
+        for name in ("E", "rho"):
+            value = getattr(m, name)
+            if not _number(value) or value <= 0:
+                raise ManifestError(f"{where}: {name} {value!r} must be a positive finite number")
+        if not _number(m.nu) or not -1.0 < m.nu < 0.5:
+            raise ManifestError(f"{where}: nu {m.nu!r} must be a number in (-1, 0.5)")
+        if m.yield_stress is not None and (not _number(m.yield_stress) or m.yield_stress <= 0):
+            raise ManifestError(f"{where}: yield_stress {m.yield_stress!r} must be a positive finite number")
+        names.add(m.name)
+    for kind, items in (("plate", manifest.plates), ("rod", manifest.rods)):
+        for e in items:
+            where = f"{kind} {e.id}"
+            if not isinstance(e.id, int) or isinstance(e.id, bool):
+                raise ManifestError(f"{where}: id must be a whole number")
+            if e.material not in names:
+                raise ManifestError(f"{where}: material {e.material!r} is not one of the manifest's materials")
+            for name in ("normal",) if kind == "plate" else ("side", "flange"):
+                value = getattr(e, name)
+                if value is not None and (not _point(value) or not any(value)):
+                    raise ManifestError(f"{where}: {name} {value!r} must be 3 finite numbers, not all 0, or null")
+            for name in ("corners",) if kind == "plate" else ("points",):
+                if not all(_point(p) for p in getattr(e, name)):
+                    raise ManifestError(f"{where}: {name} must be a list of 3 finite numbers each")
+            if kind == "rod":
+                problem = profile_problem(e.profile)
+                if problem:
+                    raise ManifestError(f"{where}: profile {problem}")
 
 
 def _check_sources(where: str, sources: list[Source]) -> None:

@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .sections import STEEL, Material, Profile
+
 
 @dataclass(frozen=True)
 class Group:
@@ -19,6 +21,9 @@ class Group:
     id: int
     thickness: float | None = None
     """Shell thickness for plates; None otherwise."""
+    material: str = STEEL.name
+    profile: Profile | None = None
+    """The section of a rod group (None: `sections.DEFAULT_PROFILE`)."""
 
     @property
     def name(self) -> str:
@@ -48,6 +53,20 @@ class ShellMesh:
     beam_edge: np.ndarray | None = None
     line_edges: dict[int, np.ndarray] = field(default_factory=dict)
     """Imprint line id -> (L, 2) node index pairs of the mesh edges along it."""
+    materials: dict[str, Material] = field(default_factory=lambda: {STEEL.name: STEEL})
+    """Every material a group names, by name."""
+    beam_web: np.ndarray | None = None
+    """(B, 3) unit vectors across each beam: the way its web stands (the section's first axis).
+    None (a mesh built by hand): the decks take the global axis least aligned with the beam."""
+    beam_flange: np.ndarray | None = None
+    """(B, 3) unit vectors perpendicular to the beam and its web: where a flange points."""
+    beam_plate_offset: np.ndarray | None = None
+    """(B,) distance (mm) from the beam's nodes (the plate's mid-plane) to the plate face its
+    web stands on: half the attached plate's thickness; 0 for a beam on no plate (a pillar),
+    whose section is centred on its nodes."""
+    plate_sides: dict[tuple[int, int], np.ndarray] = field(default_factory=dict)
+    """(plate id, side k) -> sorted node indices on side k of the plate (from its corner k to
+    corner k + 1, 1-based, as the input lists them)."""
 
     @property
     def n_shells(self) -> int:

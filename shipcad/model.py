@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
+from mesher.sections import DEFAULT_PROFILE, PROFILE_SHAPES, STEEL, Material, Profile  # noqa: F401 (re-exported)
+
 PlateKind = Literal["regular", "web", "flange"]
 OpeningShape = Literal["circle", "slot", "rounded_rectangle", "rectangle"]
 RodKind = Literal["stiffener", "pillar"]
@@ -84,6 +86,9 @@ class Plate:
     thickness: float | None = None
     openings: tuple[Opening, ...] = ()
     legacy_strips: tuple[int, ...] = ()
+    material: str = STEEL.name
+    normal: tuple[float, float, float] | None = None
+    """The side the shell normal must point to; None: the mesher's rule (docs/decks.md)."""
 
 
 @dataclass(frozen=True)
@@ -93,6 +98,12 @@ class Rod:
     id: int
     points: tuple[int, int]
     kind: RodKind = "stiffener"
+    profile: Profile = DEFAULT_PROFILE
+    material: str = STEEL.name
+    side: tuple[float, float, float] | None = None
+    """The side of its plate the web stands on; None: against the plate's normal."""
+    flange: tuple[float, float, float] | None = None
+    """Where an angle's or bulb's flange points; None: along (second - first point) x web."""
 
 
 @dataclass(frozen=True)
@@ -142,6 +153,8 @@ class Model:
     lines: dict[int, ImprintLine] = field(default_factory=dict)
     response_points: dict[int, ResponsePoint] = field(default_factory=dict)
     hints: MeshHints = MeshHints()
+    materials: dict[str, Material] = field(default_factory=lambda: {STEEL.name: STEEL})
+    """Named materials plates and rods refer to; steel is always there (and may be redefined)."""
     units: str = "mm"
     tolerance: float = DEFAULT_TOLERANCE
     name: str = "model"

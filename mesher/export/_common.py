@@ -20,21 +20,23 @@ from typing import Iterator, TextIO
 
 import numpy as np
 
+from ..build import axis_rule_web
 from ..mesh import Group, ShellMesh
+from ..sections import DEFAULT_PROFILE, STEEL, Material, Profile
 
 TOOL = "shipcad mesher.export"
 
-# Default material (steel, N-mm-t-s units).
-STEEL_E = 206000.0
+# Default material (steel, N-mm-t-s units): `sections.STEEL`.
+STEEL_E = STEEL.E
 """Young's modulus, N/mm2."""
-STEEL_NU = 0.3
-STEEL_RHO = 7.85e-9
+STEEL_NU = STEEL.nu
+STEEL_RHO = STEEL.rho
 """Density, t/mm3."""
 
-# Default beam section for rods: a flat bar, `height` along the section's first
-# axis (Nastran element y = orientation vector v, Abaqus n1), `width` across it.
-BAR_HEIGHT = 100.0
-BAR_WIDTH = 10.0
+# Default beam section for rods: `sections.DEFAULT_PROFILE`, a flat bar, `height`
+# along the section's first axis (Nastran element y = orientation vector v, Abaqus n1).
+BAR_HEIGHT = DEFAULT_PROFILE.h
+BAR_WIDTH = DEFAULT_PROFILE.tw
 
 KIND_DIM = {"plate": 2, "rod": 1, "line": 1, "point": 0}
 
@@ -263,30 +265,92 @@ def shell_thickness(mesh: ShellMesh) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------ geometry
-_AXES = np.eye(3)
-_PREFERENCE = (2, 1, 0)
-"""Global axis tried first for the beam orientation: z, then y, then x."""
+def _beam_directions(mesh: ShellMesh) -> np.ndarray:
+    beams = int_array(mesh.beams, 2)
+    nodes = np.asarray(mesh.nodes, dtype=np.float64)
+    d = nodes[beams[:, 1]] - nodes[beams[:, 0]] if len(beams) else np.zeros((0, 3))
+    length = np.linalg.norm(d, axis=1)
+    for i in np.flatnonzero((length == 0.0) | (beams[:, 0] == beams[:, 1])).tolist():
+        raise ValueError(f"beam {i} has zero length")
+    return d / np.where(length > 0, length, 1.0)[:, None]
 
 
 def beam_orientations(mesh: ShellMesh) -> np.ndarray:
-    """(B, 3) unit vectors, each exactly perpendicular to its beam: the global axis
-    least aligned with the beam (ties go to z, then y, then x), with its
-    component along the beam removed. This is the Nastran CBAR orientation vector
-    v (element y axis) and the Abaqus first section axis n1."""
-    beams = int_array(mesh.beams, 2)
-    nodes = np.asarray(mesh.nodes, dtype=np.float64)
-    out = np.zeros((len(beams), 3))
-    for i, (a, b) in enumerate(beams.tolist()):
-        d = nodes[b] - nodes[a]
-        length = float(np.linalg.norm(d))
-        if length == 0.0 or a == b:
-            raise ValueError(f"beam {i} has zero length")
-        d = d / length
-        comp = np.abs(d)
-        best = min(comp)
-        k = next(k for k in _PREFERENCE if comp[k] <= best + 1e-9)
-        v = _AXES[k] - d[k] * d
-        out[i] = v / np.linalg.norm(v)
+    """(B, 3) unit vectors, each exactly perpendicular to its beam: the way its web
+    stands (`ShellMesh.beam_web`, along its plate's normal), or for a mesh without
+    them the global axis least aligned with the beam (ties go to z, then y, then x)
+    made perpendicular. This is the Nastran CBAR/CBEAM orientation vector v (element
+    y axis) and the Abaqus first section axis n1."""
+    d = _beam_directions(mesh)
+    if mesh.beam_web is not None and len(mesh.beam_web) == len(d):
+        web = np.asarray(mesh.beam_web, dtype=np.float64)
+        web = web - np.einsum("ij,ij->i", web, d)[:, None] * d
+        return web / np.linalg.norm(web, axis=1)[:, None]
+    return np.array([axis_rule_web(v) for v in d]).reshape(-1, 3)
+
+
+def beam_flanges(mesh: ShellMesh, web: np.ndarray) -> np.ndarray:
+    """(B, 3) where each beam's flange points (`ShellMesh.beam_flange`; else beam x web)."""
+    across = np.cross(_beam_directions(mesh), web)
+    if mesh.beam_flange is not None and len(mesh.beam_flange) == len(across):
+        sign = np.where(np.einsum("ij,ij->i", across, np.asarray(mesh.beam_flange, float)) < 0, -1.0, 1.0)
+        across = across * sign[:, None]
+    return across
+
+
+def beam_plate_offsets(mesh: ShellMesh) -> np.ndarray:
+    """(B,) distance from each beam's nodes to the plate face its web stands on (0: none)."""
+    if mesh.beam_plate_offset is not None and len(mesh.beam_plate_offset) == len(mesh.beams):
+        return np.asarray(mesh.beam_plate_offset, dtype=np.float64)
+    return np.zeros(len(mesh.beams))
+
+
+def group_profile(group: Group) -> Profile:
+    return group.profile or DEFAULT_PROFILE
+
+
+def material_of(mesh: ShellMesh, group: Group) -> Material:
+    try:
+        return mesh.materials[group.material]
+    except KeyError:
+        raise ValueError(f"group {group.name} names material {group.material!r}, which the mesh does not define") \
+            from None
+
+
+def used_materials(mesh: ShellMesh) -> list[Material]:
+    """The materials the elements use, by name."""
+    names = set()
+    for gattr in ("quad_group", "tria_group", "beam_group"):
+        for gi in np.unique(np.asarray(getattr(mesh, gattr), dtype=np.int64)).tolist():
+            names.add(mesh.groups[gi].material)
+    return [material_of(mesh, Group("plate", 0, None, name)) for name in sorted(names)]
+
+
+def material_set_name(name: str) -> str:
+    return "MAT_" + re.sub(r"[^A-Za-z0-9_]", "_", name).upper()
+
+
+def element_materials(mesh: ShellMesh) -> list[str]:
+    """(Q + T + B) material name of every element, in element-id order."""
+    out = []
+    for gattr in ("quad_group", "tria_group", "beam_group"):
+        out += [mesh.groups[gi].material for gi in np.asarray(getattr(mesh, gattr), dtype=np.int64).tolist()]
+    return out
+
+
+def plate_side_sets(mesh: ShellMesh) -> list[tuple[str, list[int]]]:
+    """Node sets (0-based nodes) of each plate's sides and whole boundary, by plate id:
+    PLATE_17_SIDE_1 .. PLATE_17_SIDE_4 (side k from corner k to corner k + 1, in the
+    input's corner order), PLATE_17_BOUNDARY (all its sides)."""
+    by_plate: dict[int, list[tuple[int, np.ndarray]]] = {}
+    for (pid, k), nodes in sorted(mesh.plate_sides.items()):
+        by_plate.setdefault(int(pid), []).append((int(k), np.asarray(nodes, dtype=np.int64)))
+    out = []
+    for pid, sides in sorted(by_plate.items()):
+        base = set_name("plate", pid)
+        for k, nodes in sides:
+            out.append((f"{base}_SIDE_{k}", sorted(set(nodes.tolist()))))
+        out.append((f"{base}_BOUNDARY", sorted(set(np.concatenate([n for _, n in sides]).tolist()))))
     return out
 
 

@@ -1,24 +1,31 @@
 """Abaqus / CalculiX input (.inp) writer: the model definition, no step.
 
-The analyst appends a ``*STEP`` ... ``*END STEP``. Contents (units N, mm, t, s):
+The analyst appends a ``*STEP`` ... ``*END STEP``. Contents (units N, mm, t, s); the
+sets are listed in the deck's header comments too, and in docs/decks.md:
 - ``*HEADING``;
 - ``*NODE, NSET=NALL``: node id = index + 1;
 - ``*ELEMENT, TYPE=S4`` (quads, ids 1..Q), ``TYPE=S3`` (trias, Q+1..Q+T),
   ``TYPE=B31`` (beams, Q+T+1..Q+T+B);
-- ``*ELSET`` per group with elements: ``PLATE_17``, ``ROD_3``, ``LINE_5``
-  (kind upper-cased, ``_``, id; a negative id is written ``M<id>``);
-- ``*ELSET`` per shell thickness: ``SHELL_T10``, ``SHELL_T12P5`` (the thickness'
-  shortest text, ``.`` -> ``P``), in ascending thickness;
-- ``*NSET`` per response point (``POINT_126``) and per imprint line
-  (``LINE_5``: the nodes along the line; the line itself is only a marker);
-- ``*MATERIAL, NAME=STEEL``: ``*ELASTIC`` 206000, 0.3 and ``*DENSITY`` 7.85e-9;
-- ``*SHELL SECTION`` per thickness elset;
-- ``*BEAM SECTION, SECTION=RECT`` with the default rod section ``beam_section``
-  = (100, 10): 100 mm along the first section axis n1, 10 mm along n2. The
-  direction line (n1) is perpendicular to the beam (`_common.beam_orientations`);
-  a rod group whose beams all get the same n1 has one section on its elset
-  (``ROD_3``), otherwise it is split into elsets ``ROD_3_N1``, ``ROD_3_N2``, ...
-  of equal n1, each with its own section.
+- element sets: per group ``PLATE_17``, ``ROD_3`` (kind upper-cased, ``_``, id; a
+  negative id is written ``M<id>``); per shell thickness ``SHELL_T10``,
+  ``SHELL_T12P5`` (the thickness' shortest text, ``.`` -> ``P``), in ascending
+  thickness; per material ``MAT_STEEL``;
+- node sets: ``PLATE_17_SIDE_k`` (the nodes on side k of plate 17, from its corner
+  k to corner k + 1 in the input's order), ``PLATE_17_BOUNDARY`` (all its sides),
+  ``ROD_3_NODES``, ``LINE_5`` (the nodes along imprint line 5), ``POINT_126``
+  (response point 126);
+- surfaces ``SURF_PLATE_17``: the positive (normal) side of plate 17's shells
+  (``*DSLOAD`` with ``P`` > 0 pushes against the normal);
+- one ``*MATERIAL`` per material used (``*ELASTIC``, ``*DENSITY``);
+- ``*SHELL SECTION`` per thickness elset (per thickness and material, ``SHELL_T10_STEEL``,
+  where one thickness has several materials);
+- ``*BEAM SECTION, SECTION=RECT`` per rod (split by direction and offset where
+  they vary along it: ``ROD_3_N1``, ``ROD_3_N2``...), with n1 = the web's direction
+  (along the attached plate's normal, to the side the web stands on) and ``OFFSET1``
+  placing the section's centroid its height above the plate's face. A flat bar is
+  its own rectangle; an angle, tee or bulb is written as the rectangle with the
+  profile's area and inertia about its centroid in the web's plane (CalculiX's B31
+  knows no other shape with offsets), the profile's full properties in a comment.
 
 Data lines hold at most 16 entries and are far shorter than 256 characters;
 numbers have at most 20 characters (CalculiX reads 20-character fields).
@@ -30,28 +37,41 @@ import os
 import numpy as np
 
 from ..mesh import ShellMesh
+from ..sections import equivalent_rectangle, section_properties
 from ._common import (
     BAR_HEIGHT,
     BAR_WIDTH,
-    STEEL_E,
-    STEEL_NU,
-    STEEL_RHO,
     TOOL,
     atomic_open,
     beam_orientations,
+    beam_plate_offsets,
     check,
     collect,
+    element_materials,
+    group_profile,
     int_array,
+    material_set_name,
+    plate_side_sets,
     real,
     set_name,
     shell_thickness,
+    used_materials,
 )
 
 FORMAT = "inp"
 SUFFIXES = (".inp",)
 
 PER_LINE = 16
-MATERIAL = "STEEL"
+
+SETS_HELP = """\
+** Sets (names from the dictionary's ids; docs/decks.md):
+**   elements  PLATE_<id>, ROD_<id>, SHELL_T<thickness>, MAT_<material>
+**   nodes     PLATE_<id>_SIDE_<k> (side k: corner k to corner k+1 as the input lists them),
+**             PLATE_<id>_BOUNDARY, ROD_<id>_NODES, LINE_<id>, POINT_<id>
+**   surfaces  SURF_PLATE_<id>: the shells' normal side (*DSLOAD P > 0 pushes against the normal)
+** Normals agree across every sheet of coplanar plates; beams stand on their plate's face
+** (n1 = web direction, OFFSET1 = centroid above the plate's face).
+"""
 
 
 def _r(x: float) -> str:
@@ -75,59 +95,90 @@ def thickness_set_name(t: float) -> str:
 def write(
     mesh: ShellMesh,
     path: str | os.PathLike,
-    beam_section: tuple[float, float] = (BAR_HEIGHT, BAR_WIDTH),
+    beam_section: tuple[float, float] | None = None,
     heading: str | None = None,
 ) -> None:
-    """Write `mesh` to `path` as an Abaqus/CalculiX model (see the module doc)."""
+    """Write `mesh` to `path` as an Abaqus/CalculiX model (see the module doc).
+    `beam_section` = (height, width) overrides every rod's profile with that flat bar."""
     check(mesh)
     nodes = np.asarray(mesh.nodes, dtype=np.float64)
     quads, trias, beams = int_array(mesh.quads, 4), int_array(mesh.trias, 3), int_array(mesh.beams, 2)
     nq, nt, nb = len(quads), len(trias), len(beams)
     thick = shell_thickness(mesh)
     orient = beam_orientations(mesh)
-    h, b = (float(v) for v in beam_section)
-    if not (h > 0 and b > 0):
-        raise ValueError(f"beam section must have positive sizes, got {beam_section}")
+    plate_offset = beam_plate_offsets(mesh)
+    if beam_section is not None:
+        h, b = (float(v) for v in beam_section)
+        if not (h > 0 and b > 0):
+            raise ValueError(f"beam section must have positive sizes, got {beam_section}")
     sets = collect(mesh)
+    materials = used_materials(mesh)
+    el_material = element_materials(mesh)
 
     elsets: list[tuple[str, list[int]]] = []
     nsets: list[tuple[str, list[int]]] = []
-    beam_sections: list[tuple[str, np.ndarray]] = []
+    surfaces: list[str] = []
+    beam_sections: list[tuple[str, str, tuple[float, float], np.ndarray, float, str]] = []
     for c in sets:
         name = set_name(c.kind, c.id)
         members = [i + 1 for i in c.quads] + [nq + i + 1 for i in c.trias] + [nq + nt + i + 1 for i in c.beams]
         if members:
             elsets.append((name, sorted(members)))
+        if c.kind == "plate" and (c.quads or c.trias):
+            surfaces.append(name)
         if c.beams:
+            group = mesh.groups[int(np.asarray(mesh.beam_group)[c.beams[0]])]
+            profile = group_profile(group)
+            if beam_section is not None:
+                rect, centroid, note = (h, b), h / 2.0, f"flat bar {_r(h)} x {_r(b)} (writer option)"
+            else:
+                props = section_properties(profile)
+                rect = equivalent_rectangle(profile) if profile.shape != "flat_bar" else (profile.h, profile.tw)
+                centroid = props.y_c
+                note = (f"{profile.label()}: A {props.A:.7g}, Iyy {props.Iyy:.7g}, Izz {props.Izz:.7g}, "
+                        f"Iyz {props.Iyz:.7g}, J {props.J:.7g}, centroid {props.y_c:.7g} above the plate")
+                if profile.shape != "flat_bar":
+                    note += f"; as the rectangle {rect[0]:.7g} x {rect[1]:.7g} of the same A and Iyy"
             classes: dict[tuple, list[int]] = {}
             for i in c.beams:
-                key = tuple((np.round(orient[i], 6) + 0.0).tolist())
+                key = tuple((np.round(orient[i], 6) + 0.0).tolist()) + (round(float(plate_offset[i]), 6),)
                 classes.setdefault(key, []).append(i)
-            if len(classes) == 1:
-                (idx,) = classes.values()
-                beam_sections.append((name, orient[idx[0]]))
-            else:
-                for k, idx in enumerate(classes.values(), start=1):
-                    sub = f"{name}_N{k}"
+            material = material_set_name(group.material)
+            nsets.append((f"{name}_NODES", sorted({int(n) + 1 for n in beams[c.beams].ravel().tolist()})))
+            for k, idx in enumerate(classes.values(), start=1):
+                sub = name if len(classes) == 1 else f"{name}_N{k}"
+                if len(classes) > 1:
                     elsets.append((sub, [nq + nt + i + 1 for i in idx]))
-                    beam_sections.append((sub, orient[idx[0]]))
+                lift = float(plate_offset[idx[0]]) + centroid if float(plate_offset[idx[0]]) > 0 else 0.0
+                beam_sections.append((sub, material, rect, orient[idx[0]], lift, note))
         if c.point_node is not None:
             nsets.append((name, [c.point_node + 1]))
         if c.line_edges:
             line_nodes = np.unique(np.concatenate([e.ravel() for e in c.line_edges])) + 1
             nsets.append((name, line_nodes.tolist()))
+    nsets += [(name, [n + 1 for n in ids]) for name, ids in plate_side_sets(mesh)]
 
-    thicknesses = sorted(set(thick.tolist()))
     shell_sets = []
-    for t in thicknesses:
-        name = thickness_set_name(t)
-        shell_sets.append((name, t, (np.flatnonzero(thick == t) + 1).tolist()))
+    shell_material = el_material[: nq + nt]
+    for t in sorted(set(thick.tolist())):
+        members = np.flatnonzero(thick == t)
+        names = sorted({shell_material[i] for i in members.tolist()})
+        for m in names:
+            ids = [i + 1 for i in members.tolist() if shell_material[i] == m]
+            label = thickness_set_name(t) if len(names) == 1 else f"{thickness_set_name(t)}_{material_set_name(m)[4:]}"
+            shell_sets.append((label, t, material_set_name(m), ids))
+        if len(names) > 1:
+            elsets.append((thickness_set_name(t), (members + 1).tolist()))
+    for m in materials:
+        ids = [i + 1 for i, name in enumerate(el_material) if name == m.name]
+        elsets.append((material_set_name(m.name), ids))
 
     with atomic_open(path) as f:
         w = f.write
         w("*HEADING\n")
         w((heading or f"{TOOL}: {len(nodes)} nodes, {nq} S4, {nt} S3, {nb} B31").replace("\n", " ")[:200] + "\n")
         w(f"** written by {TOOL}; units N, mm, t, s; no *STEP: append one\n")
+        w(SETS_HELP)
         if len(nodes):
             w("*NODE, NSET=NALL\n")
             w("".join(f"{i + 1}, {_r(x)}, {_r(y)}, {_r(z)}\n" for i, (x, y, z) in enumerate(nodes.tolist())))
@@ -139,20 +190,29 @@ def write(
         for name, ids in elsets:
             w(f"*ELSET, ELSET={name}\n")
             w(_id_lines(ids))
-        for name, _, ids in shell_sets:
-            w(f"*ELSET, ELSET={name}\n")
-            w(_id_lines(ids))
+        for name, _, _, ids in shell_sets:
+            if not any(e == name for e, _ in elsets):
+                w(f"*ELSET, ELSET={name}\n")
+                w(_id_lines(ids))
         for name, ids in nsets:
             w(f"*NSET, NSET={name}\n")
             w(_id_lines(ids))
-        w(f"*MATERIAL, NAME={MATERIAL}\n")
-        w(f"*ELASTIC\n{_r(STEEL_E)}, {_r(STEEL_NU)}\n")
-        w(f"*DENSITY\n{_r(STEEL_RHO)}\n")
-        for name, t, _ in shell_sets:
-            w(f"*SHELL SECTION, ELSET={name}, MATERIAL={MATERIAL}\n{_r(t)}\n")
-        if beam_sections:
-            w(f"** default rod section: solid rectangle {_r(h)} (along n1) x {_r(b)} (along n2)\n")
-        for name, n1 in beam_sections:
-            w(f"*BEAM SECTION, ELSET={name}, MATERIAL={MATERIAL}, SECTION=RECT\n")
-            w(f"{_r(h)}, {_r(b)}\n")
+        for name in surfaces:
+            w(f"*SURFACE, NAME=SURF_{name}, TYPE=ELEMENT\n{name}, SPOS\n")
+        for m in materials:
+            w(f"*MATERIAL, NAME={material_set_name(m.name)[4:]}\n")
+            if m.yield_stress is not None:
+                w(f"** yield stress {_r(m.yield_stress)}\n")
+            w(f"*ELASTIC\n{_r(m.E)}, {_r(m.nu)}\n")
+            w(f"*DENSITY\n{_r(m.rho)}\n")
+        for name, t, material, _ in shell_sets:
+            w(f"*SHELL SECTION, ELSET={name}, MATERIAL={material[4:]}\n{_r(t)}\n")
+        for name, material, (depth, width), n1, lift, note in beam_sections:
+            w(f"** {name}: {note}\n")
+            offset = f", OFFSET1={_r(-lift / depth)}" if lift else ""
+            w(f"*BEAM SECTION, ELSET={name}, MATERIAL={material[4:]}, SECTION=RECT{offset}\n")
+            w(f"{_r(depth)}, {_r(width)}\n")
             w(", ".join(_r(v) for v in n1) + "\n")
+
+
+__all__ = ["write", "thickness_set_name", "BAR_HEIGHT", "BAR_WIDTH"]

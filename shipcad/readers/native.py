@@ -8,7 +8,11 @@ from typing import Any
 
 from ..errors import InputError
 from ..model import (
+    DEFAULT_PROFILE,
     DEFAULT_TOLERANCE,
+    STEEL,
+    Material,
+    Profile,
     ImprintLine,
     MeshHints,
     Model,
@@ -19,6 +23,7 @@ from ..model import (
     Rod,
     shape_of,
 )
+from mesher.sections import profile_problem
 from ._checks import as_id_list, as_int_id, as_mapping, as_number, as_xyz
 
 FORMAT = "shipcad"
@@ -36,7 +41,7 @@ def json_schema() -> dict:
 
 
 SECTION_NAMES = {"points": "point", "plates": "plate", "rods": "rod", "lines": "line",
-                 "response_points": "response point"}
+                 "response_points": "response point", "materials": "material"}
 
 # checks the reader and `validate` make themselves, with messages that name the point or size
 SEMANTIC_VALIDATORS = {"uniqueItems", "anyOf", "allOf", "oneOf", "if", "then", "const"}
@@ -48,8 +53,9 @@ def _schema_error_message(error, data: dict) -> str:
     rest = path
     if len(path) >= 2 and path[0] in SECTION_NAMES and isinstance(path[1], int):
         item = data[path[0]][path[1]]
-        ident = item.get("id") if isinstance(item, dict) else None
-        entity = f"{SECTION_NAMES[path[0]]} {ident}" if isinstance(ident, int) else f"{SECTION_NAMES[path[0]]} #{path[1] + 1}"
+        ident = item.get("name" if path[0] == "materials" else "id") if isinstance(item, dict) else None
+        entity = f"{SECTION_NAMES[path[0]]} {ident}" if isinstance(ident, (int, str)) and not isinstance(ident, bool) \
+            else f"{SECTION_NAMES[path[0]]} #{path[1] + 1}"
         rest = path[2:]
     elif path:
         entity, rest = str(path[0]), path[1:]
@@ -115,6 +121,7 @@ def from_dict(data: dict, name: str = "model") -> Model:
         ident: Point(ident, as_xyz(item.get("xyz"), f"point {ident}"))
         for ident, item in _unique(data["points"], "point").items()
     }
+    materials = _materials(data.get("materials", []))
     plates = {}
     for ident, item in _unique(data["plates"], "plate").items():
         entity = f"plate {ident}"
@@ -130,11 +137,15 @@ def from_dict(data: dict, name: str = "model") -> Model:
             kind=item.get("kind", "regular"),
             thickness=thickness,
             openings=openings,
+            material=_material_name(item, entity, materials),
+            normal=_direction(item, entity, "normal"),
         )
-    rods = {
-        ident: Rod(ident, _pair(item, f"rod {ident}"), item.get("kind", "stiffener"))
-        for ident, item in _unique(data.get("rods", []), "rod").items()
-    }
+    rods = {}
+    for ident, item in _unique(data.get("rods", []), "rod").items():
+        entity = f"rod {ident}"
+        rods[ident] = Rod(ident, _pair(item, entity), item.get("kind", "stiffener"),
+                          profile=_profile(item, entity), material=_material_name(item, entity, materials),
+                          side=_direction(item, entity, "side"), flange=_direction(item, entity, "flange"))
     lines = {
         ident: ImprintLine(ident, _pair(item, f"line {ident}"))
         for ident, item in _unique(data.get("lines", []), "line").items()
@@ -161,7 +172,71 @@ def from_dict(data: dict, name: str = "model") -> Model:
         units=data.get("units", "mm"),
         tolerance=tolerance,
         name=str(data.get("name", name)),
+        materials=materials,
     )
+
+
+def _materials(section: Any) -> dict[str, Material]:
+    out = {STEEL.name: STEEL}
+    if not isinstance(section, list):
+        raise InputError("section 'materials' must be a list", "top level")
+    given: set[str] = set()
+    for position, raw in enumerate(section, start=1):
+        raw = as_mapping(raw, f"material #{position}")
+        name = raw.get("name")
+        if not isinstance(name, str) or not name:
+            raise InputError("missing field 'name'", f"material #{position}")
+        entity = f"material {name}"
+        if name in given:
+            raise InputError(f"name {name!r} is defined twice", entity)
+        given.add(name)
+        values = {key: as_number(raw.get(key), entity, key) for key in ("E", "nu", "rho")}
+        if values["E"] <= 0 or values["rho"] <= 0:
+            bad = "E" if values["E"] <= 0 else "rho"
+            raise InputError(f"{bad} {values[bad]:g} must be positive", entity)
+        if not -1.0 < values["nu"] < 0.5:
+            raise InputError(f"nu {values['nu']:g} must lie between -1 and 0.5", entity)
+        yield_stress = raw.get("yield_stress")
+        if yield_stress is not None:
+            yield_stress = as_number(yield_stress, entity, "yield_stress", positive=True)
+        out[name] = Material(name, values["E"], values["nu"], values["rho"], yield_stress)
+    return out
+
+
+def _material_name(item: dict, entity: str, materials: dict[str, Material]) -> str:
+    name = item.get("material", STEEL.name)
+    if name not in materials:
+        raise InputError(f"material: {name!r} is not defined (defined: {', '.join(sorted(materials))})", entity)
+    return name
+
+
+def _direction(item: dict, entity: str, field: str) -> tuple[float, float, float] | None:
+    if item.get(field) is None:
+        return None
+    xyz = as_xyz(item[field], entity, field)
+    if not any(xyz):
+        raise InputError(f"{field}: [0, 0, 0] gives no direction", entity)
+    return xyz
+
+
+def _profile(item: dict, entity: str) -> Profile:
+    raw = item.get("profile")
+    if raw is None:
+        return DEFAULT_PROFILE
+    raw = as_mapping(raw, entity)
+    shape = raw.get("shape")
+    flanged = shape in ("tee", "angle")
+    for key in ("bf", "tf"):
+        if not flanged and key in raw:
+            raise InputError(f"profile/{key}: a {shape} profile has no flange dimension {key}", entity)
+        if flanged and key not in raw:
+            raise InputError(f"profile/{key}: a {shape} profile needs its flange dimension {key}", entity)
+    sizes = {key: as_number(raw.get(key, 0.0), entity, f"profile/{key}") for key in ("h", "tw", "bf", "tf")}
+    profile = Profile(str(shape), **sizes)
+    problem = profile_problem(profile)
+    if problem:
+        raise InputError(f"profile/{problem}", entity)
+    return profile
 
 
 def _pair(item: dict, entity: str) -> tuple[int, int]:
@@ -187,9 +262,33 @@ def to_dict(model: Model) -> dict:
         out: dict[str, Any] = {"id": p.id, "corners": list(p.corners), "kind": p.kind}
         if p.thickness is not None:
             out["thickness"] = p.thickness
+        if p.material != STEEL.name:
+            out["material"] = p.material
+        if p.normal is not None:
+            out["normal"] = list(p.normal)
         if p.openings:
             out["openings"] = [opening(o) for o in p.openings]
         return out
+
+    def rod(r: Rod) -> dict:
+        out: dict[str, Any] = {"id": r.id, "points": list(r.points), "kind": r.kind}
+        if r.profile != DEFAULT_PROFILE:
+            p = r.profile
+            out["profile"] = {"shape": p.shape, "h": p.h, "tw": p.tw}
+            if p.shape in ("tee", "angle"):
+                out["profile"].update(bf=p.bf, tf=p.tf)
+        if r.material != STEEL.name:
+            out["material"] = r.material
+        for key in ("side", "flange"):
+            if getattr(r, key) is not None:
+                out[key] = list(getattr(r, key))
+        return out
+
+    materials = [
+        {"name": m.name, "E": m.E, "nu": m.nu, "rho": m.rho}
+        | ({} if m.yield_stress is None else {"yield_stress": m.yield_stress})
+        for name, m in sorted(model.materials.items()) if m != STEEL
+    ]
 
     hints = {
         key: value
@@ -208,9 +307,10 @@ def to_dict(model: Model) -> dict:
         "units": model.units,
         "tolerance": model.tolerance,
         "mesh": hints,
+        **({"materials": materials} if materials else {}),
         "points": [{"id": p.id, "xyz": list(p.xyz)} for _, p in sorted(model.points.items())],
         "plates": [plate(p) for _, p in sorted(model.plates.items())],
-        "rods": [{"id": r.id, "points": list(r.points), "kind": r.kind} for _, r in sorted(model.rods.items())],
+        "rods": [rod(r) for _, r in sorted(model.rods.items())],
         "lines": [{"id": l.id, "points": list(l.points)} for _, l in sorted(model.lines.items())],
         "response_points": [{"id": r.id, "xyz": list(r.xyz)} for _, r in sorted(model.response_points.items())],
     }

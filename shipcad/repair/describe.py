@@ -25,7 +25,17 @@ from OCP.GProp import GProp_GProps
 from OCP.TopoDS import TopoDS, TopoDS_Shape
 from OCP.TopTools import TopTools_IndexedMapOfShape
 
-from mesher.manifest import EdgeEntry, FaceEntry, Manifest, MeshSizes, Source, VertexEntry, WebStrip
+from mesher.manifest import (
+    EdgeEntry,
+    FaceEntry,
+    Manifest,
+    MeshSizes,
+    PlateEntry,
+    RodEntry,
+    Source,
+    VertexEntry,
+    WebStrip,
+)
 
 from ..errors import GeometryError
 from ..model import Model
@@ -103,6 +113,7 @@ def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts, size
         units=model.units, tolerance=model.tolerance, sizes=sizes,
         faces=face_entries(model, ordered, numbering, sizes), edges=edge_entries(numbering, provenance),
         vertices=vertex_entries(model, pieces, fused, numbering), model=model.name,
+        **deck_entries(model),
     )
     counts = topology_counts(model, numbering, provenance, manifest.faces, warnings)
     counts["free_rod_edges"] = len(free_edges)
@@ -354,6 +365,24 @@ def vertex_entries(model: Model, pieces, fused: FuseOutput, numbering: Numbering
             here_roles = here_roles | {"corner"}
         entries.append(VertexEntry(index=i, xyz=_rounded(xyz), sources=here_sources, roles=sorted(here_roles)))
     return entries
+
+
+def deck_entries(model: Model) -> dict:
+    """The materials, plates and rods as the decks need them (manifest fields)."""
+    def xyz(point_id):
+        return _rounded(model.xyz(point_id))
+
+    def direction(v):
+        return None if v is None else [float(c) for c in v]
+
+    return {
+        "materials": [model.materials[name] for name in sorted(model.materials)],
+        "plates": [PlateEntry(id=p.id, material=p.material, normal=direction(p.normal),
+                              corners=[xyz(c) for c in p.corners]) for _, p in sorted(model.plates.items())],
+        "rods": [RodEntry(id=r.id, kind=r.kind, material=r.material, profile=r.profile, side=direction(r.side),
+                          flange=direction(r.flange), points=[xyz(c) for c in r.points])
+                 for _, r in sorted(model.rods.items())],
+    }
 
 
 # --- counts and summaries ------------------------------------------------------------------

@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..geom import is_warped, local_frame, points_in_polygon, to_local
-from ..model import ImprintLine, Model, Point, Rod
+from ..model import ImprintLine, Model, Point
 
 
 @dataclass(frozen=True)
@@ -89,7 +89,7 @@ def _remap(model: Model, mapping: dict[int, int]) -> Model:
     for ident, p in model.plates.items():
         corners = tuple(mapping[c] for c in p.corners)
         plates[ident] = replace(p, corners=corners)
-    rods = {i: Rod(r.id, (mapping[r.points[0]], mapping[r.points[1]]), r.kind) for i, r in model.rods.items()}
+    rods = {i: replace(r, points=(mapping[r.points[0]], mapping[r.points[1]])) for i, r in model.rods.items()}
     lines = {i: ImprintLine(l.id, (mapping[l.points[0]], mapping[l.points[1]])) for i, l in model.lines.items()}
     points = {i: p for i, p in model.points.items() if mapping[i] == i}
     return replace(model, points=points, plates=plates, rods=rods, lines=lines)
