@@ -389,17 +389,19 @@ def test_bdf_deck(tmp_path, mesh):
     assert len(cards["CQUAD4"]) == N_QUADS and len(cards["CTRIA3"]) == N_TRIAS
     assert len(cards["CBAR"]) == N_BEAMS
     assert len(cards["PLOTEL"]) == N_LINE_EDGES
-    assert len(cards["MAT1"]) == 1 and len(cards["PBAR"]) == 1
+    assert len(cards["MAT1"]) == 1 and len(cards["PBARL"]) == 1
     pshell = {int(_fields(c)[1]): float(_fields(c)[3]) for c in cards["PSHELL"]}
     assert pshell == {1: WALL_T, 2: DECK_T}  # ascending thickness
     assert all(_fields(c)[2] == "1" and _fields(c)[4] == "1" for c in cards["PSHELL"])
     mat = _fields(cards["MAT1"][0])
     assert float(mat[2]) == 206000.0 and float(mat[4]) == 0.3 and float(mat[5].replace("E", "e")) == 7.85e-9
-    pbar = _fields(cards["PBAR"][0])
-    assert pbar[1] == "3" and float(pbar[3]) == 1000.0
-    assert float(pbar[4]) == pytest.approx(10 * 100**3 / 12, rel=1e-6)
-    assert float(pbar[5]) == pytest.approx(100 * 10**3 / 12, rel=1e-6)
-    assert float(pbar[6]) == pytest.approx(31233.35, rel=1e-5)
+    # the default rod section: a 100 x 10 flat bar (DIM1 = thickness along z, DIM2 = height along y)
+    lines = text.splitlines()
+    at = next(k for k, line in enumerate(lines) if line.startswith("PBARL"))
+    pbarl = _fields(lines[at])
+    assert pbarl[1:3] == ["3", "1"] and pbarl[4] == "BAR"
+    assert [float(x) for x in _fields(lines[at + 1])[1:4]] == [10.0, 100.0, 0.0]
+    assert "A 1000, I1 833333.3, I2 8333.333, I12 0, J 31233.35" in lines[at - 1]
     # element ids unique and in the documented order
     eids = [int(_fields(c)[1]) for k in ("CQUAD4", "CTRIA3", "CBAR", "PLOTEL") for c in cards[k]]
     assert eids == list(range(1, len(eids) + 1))
@@ -407,7 +409,8 @@ def test_bdf_deck(tmp_path, mesh):
     quad0 = _fields(cards["CQUAD4"][0])
     assert quad0[2] == "2" and [int(g) - 1 for g in quad0[3:7]] == mesh.quads[0].tolist()
     assert _fields(cards["CQUAD4"][-1])[2] == "1"
-    # CBAR orientation vectors are unit and perpendicular to the bars
+    # CBAR orientation vectors are unit and perpendicular to the bars (a hand-made mesh
+    # without plate frames: no offsets, so no continuation lines)
     for line, (a, b) in zip(cards["CBAR"], mesh.beams.tolist()):
         f = _fields(line)
         assert f[2] == "3" and (int(f[3]), int(f[4])) == (a + 1, b + 1)
@@ -482,13 +485,17 @@ def test_inp_model(tmp_path, mesh):
         return [int(x) for line in data for x in line.split(",")]
 
     elsets = {k.split("=")[1]: ids(d) for k, d in blocks if k.startswith("*ELSET")}
-    assert set(elsets) == {"PLATE_17", "PLATE_18", "ROD_3", "SHELL_T8", "SHELL_T10"}
+    assert set(elsets) == {"PLATE_17", "PLATE_18", "ROD_3", "SHELL_T8", "SHELL_T10", "MAT_STEEL"}
+    assert elsets["MAT_STEEL"] == list(range(1, 30))
     assert elsets["PLATE_17"] == list(range(1, 16)) + [24, 25]
     assert elsets["PLATE_18"] == list(range(16, 24))
     assert elsets["ROD_3"] == [26, 27, 28, 29]
     assert sorted(elsets["SHELL_T8"] + elsets["SHELL_T10"]) == list(range(1, 26))
     nsets = {k.split("=")[1]: ids(d) for k, d in blocks if k.startswith("*NSET")}
-    assert nsets == {"POINT_126": [35], "LINE_5": [11, 12, 13, 14, 15]}
+    assert nsets == {"POINT_126": [35], "LINE_5": [11, 12, 13, 14, 15], "ROD_3_NODES": [31, 32, 33, 34, 35]}
+    surfaces = {k: d for k, d in blocks if k.startswith("*SURFACE")}
+    assert surfaces == {"*SURFACE, NAME=SURF_PLATE_17, TYPE=ELEMENT": ["PLATE_17, SPOS"],
+                        "*SURFACE, NAME=SURF_PLATE_18, TYPE=ELEMENT": ["PLATE_18, SPOS"]}
     shell = {k: d for k, d in blocks if k.startswith("*SHELL SECTION")}
     assert shell == {
         "*SHELL SECTION, ELSET=SHELL_T8, MATERIAL=STEEL": ["8.0"],

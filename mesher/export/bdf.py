@@ -148,10 +148,12 @@ def write(
         w(f"$ Nastran bulk data written by {TOOL}\n")
         w(f"$ {len(nodes)} GRID, {nq} CQUAD4, {nt} CTRIA3, {nb} CBAR/CBEAM, {n_plotel} PLOTEL\n")
         w("$ units: N, mm, t, s\n")
-        w("$ sets (SET1, named in the comment before each; docs/decks.md): elements PLATE_<id>,\n")
-        w("$ ROD_<id>, SHELL_T<t>, MAT_<material>; nodes PLATE_<id>_SIDE_<k> (corner k to k+1),\n")
-        w("$ PLATE_<id>_BOUNDARY, ROD_<id>_NODES, LINE_<id>, POINT_<id>. Shell normals agree\n")
-        w("$ across each sheet of coplanar plates; beams stand on their plate's face (WA/WB).\n")
+        w("$ sets (SET1, named in the comment before each; docs/decks.md):\n")
+        w("$   elements PLATE_<id>, ROD_<id>, SHELL_T<t>, MAT_<material>\n")
+        w("$   nodes PLATE_<id>_SIDE_<k> (corner k to k+1), PLATE_<id>_BOUNDARY,\n")
+        w("$         ROD_<id>_NODES, LINE_<id>, POINT_<id>\n")
+        w("$ shell normals agree across each sheet of coplanar plates;\n")
+        w("$ beams stand on their plate's face (offsets WA = WB)\n")
         if skeleton:
             w("SOL 101\nCEND\n")
             w(f"TITLE = {TOOL}\n")
@@ -172,8 +174,8 @@ def write(
             profiles[gi] = profile
             card, kind, dims, _ = nastran_section(profile)
             s = section_properties(profile)
-            w(f"$ {group.name}: {profile.label()}, A {s.A:.7g}, I1 {s.Iyy:.7g}, I2 {s.Izz:.7g}, I12 {s.Iyz:.7g}, "
-              f"J {s.J:.7g}\n")
+            w(f"$ {group.name}: {profile.label()}\n")
+            w(f"$   A {s.A:.7g}, I1 {s.Iyy:.7g}, I2 {s.Izz:.7g}, I12 {s.Iyz:.7g}, J {s.J:.7g}\n")
             name = "PBARL" if card == "CBAR" else "PBEAML"
             w(_small(name, rod_pid[gi], mid_of[group.material], None, kind, None, None, None, None, *dims, 0.0))
         if len(nodes):

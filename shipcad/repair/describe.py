@@ -97,7 +97,10 @@ class Numbering:
         return found
 
 
-def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts, sizes: MeshSizes):
+def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts, sizes: MeshSizes,
+             input_model: Model | None = None):
+    """`input_model`: the model as read, whose corner and end order the decks' side
+    numbering and flange default follow (the repair works on a canonical order)."""
     warnings: list[str] = []
     fixes: list[dict] = []
     faces = collect_faces(pieces, fused, warnings, fixes, model.label)
@@ -113,7 +116,7 @@ def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts, size
         units=model.units, tolerance=model.tolerance, sizes=sizes,
         faces=face_entries(model, ordered, numbering, sizes), edges=edge_entries(numbering, provenance),
         vertices=vertex_entries(model, pieces, fused, numbering), model=model.name,
-        **deck_entries(model),
+        **deck_entries(model, input_model or model),
     )
     counts = topology_counts(model, numbering, provenance, manifest.faces, warnings)
     counts["free_rod_edges"] = len(free_edges)
@@ -367,20 +370,40 @@ def vertex_entries(model: Model, pieces, fused: FuseOutput, numbering: Numbering
     return entries
 
 
-def deck_entries(model: Model) -> dict:
-    """The materials, plates and rods as the decks need them (manifest fields)."""
-    def xyz(point_id):
-        return _rounded(model.xyz(point_id))
-
+def deck_entries(model: Model, input_model: Model) -> dict:
+    """The materials, plates and rods as the decks need them (manifest fields): the
+    repaired positions, in the order the input lists corners and ends."""
     def direction(v):
         return None if v is None else [float(c) for c in v]
 
+    def as_written(ids, written):
+        """The repaired points `ids` turned (never reversed) to start where the input's loop does."""
+        here = np.array([model.xyz(i) for i in ids])
+        if written is None or len(written) != len(ids):
+            return [_rounded(p) for p in here]
+        there = np.array([input_model.xyz(i) for i in written])
+        shift = min(range(len(ids)), key=lambda k: (float(np.linalg.norm(np.roll(here, -k, axis=0) - there)), k))
+        return [_rounded(p) for p in np.roll(here, -shift, axis=0)]
+
+    def ends_as_written(rod):
+        written = input_model.rods.get(rod.id)
+        here = [model.xyz(i) for i in rod.points]
+        if written is not None:
+            first = np.array(input_model.xyz(written.points[0]))
+            if np.linalg.norm(np.subtract(here[1], first)) < np.linalg.norm(np.subtract(here[0], first)):
+                here = here[::-1]
+        return [_rounded(p) for p in here]
+
+    plates = []
+    for _, p in sorted(model.plates.items()):
+        written = input_model.plates.get(p.id)
+        corners = as_written(p.corners, written.corners if written is not None else None)
+        plates.append(PlateEntry(id=p.id, material=p.material, normal=direction(p.normal), corners=corners))
     return {
         "materials": [model.materials[name] for name in sorted(model.materials)],
-        "plates": [PlateEntry(id=p.id, material=p.material, normal=direction(p.normal),
-                              corners=[xyz(c) for c in p.corners]) for _, p in sorted(model.plates.items())],
+        "plates": plates,
         "rods": [RodEntry(id=r.id, kind=r.kind, material=r.material, profile=r.profile, side=direction(r.side),
-                          flange=direction(r.flange), points=[xyz(c) for c in r.points])
+                          flange=direction(r.flange), points=ends_as_written(r))
                  for _, r in sorted(model.rods.items())],
     }
 

@@ -86,7 +86,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
     _progress(progress, f"fused in {timings['fuse']:.2f} s")
 
     t = time.perf_counter()
-    shape, manifest, extra = describe(snapped, pieces, fused, layouts, mesh_sizes(snapped, layouts))
+    shape, manifest, extra = describe(snapped, pieces, fused, layouts, mesh_sizes(snapped, layouts), input_model=model)
     timings["describe"] = time.perf_counter() - t
     warnings += extra["warnings"]
     short = short_edges(manifest, snapped.tolerance)
