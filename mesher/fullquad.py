@@ -89,8 +89,30 @@ def split(mesh: ShellMesh) -> tuple[ShellMesh, np.ndarray]:
         tria_face=np.zeros(0, dtype=np.int64) if face is not None else None,
         beam_edge=None if mesh.beam_edge is None else np.repeat(mesh.beam_edge, 2).astype(np.int64),
         line_edges=line_edges,
+        materials=dict(mesh.materials),
+        beam_web=_halves(mesh.beam_web),
+        beam_flange=_halves(mesh.beam_flange),
+        beam_plate_offset=_halves(mesh.beam_plate_offset),
+        plate_sides=_sides_with_midpoints(mesh.plate_sides, edges, mid, n),
     )
     return out, _movable(out)
+
+
+def _halves(per_beam):
+    """A per-beam array for the beams split in two (each beam's halves side by side)."""
+    return None if per_beam is None else np.repeat(np.asarray(per_beam), 2, axis=0)
+
+
+def _sides_with_midpoints(sides, edges, mid, n):
+    """Each plate side's nodes and the midpoints of the edges between two of them (a
+    straight side: those edges run along it)."""
+    out = {}
+    for key, ids in sides.items():
+        on = np.zeros(n, dtype=bool)
+        on[np.asarray(ids, dtype=np.int64)] = True
+        both = on[edges[:, 0]] & on[edges[:, 1]]
+        out[key] = np.sort(np.concatenate([np.asarray(ids, dtype=np.int64), mid[both]]))
+    return out
 
 
 def _movable(mesh: ShellMesh) -> np.ndarray:

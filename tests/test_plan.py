@@ -261,9 +261,12 @@ def test_unknown_setting_refused_before_meshing(tmp_path):
 
 # --- the gmsh adapter's output is the one made before the plan ------------------------------
 
-DECK_PANEL_MSH_SHA256 = "3393053cf9a275e543c9a112d5bc1630fb72a35cb9dc01b49d62de9d31e37975"
+DECK_PANEL_MSH_SHA256 = "72102296ddaf853d27fa088997500dcc70140724865153355a92a88a922a8663"
 """sha256 of fixtures/deck_panel.json's mesh.msh (gmsh-pp, gmsh 4.15) made with the code
-before the meshing plan (commit 8c871d7): the refactor changed no byte of it."""
+before the meshing plan (commit 8c871d7): the refactor changed no byte of it. Since the
+consistent normals (issue 11) the two half-flanges whose corner loops ran the other way
+(faces 56 and 58: 103 quads, 3 trias) have their node order reversed; the same nodes
+and elements otherwise (was 3393053cf9a275e543c9a112d5bc1630fb72a35cb9dc01b49d62de9d31e37975)."""
 
 
 def test_gmsh_pp_mesh_is_the_pre_plan_mesh(tmp_path):

@@ -53,8 +53,9 @@ def _schema_error_message(error, data: dict) -> str:
     rest = path
     if len(path) >= 2 and path[0] in SECTION_NAMES and isinstance(path[1], int):
         item = data[path[0]][path[1]]
-        ident = item.get("name" if path[0] == "materials" else "id") if isinstance(item, dict) else None
-        entity = f"{SECTION_NAMES[path[0]]} {ident}" if isinstance(ident, (int, str)) and not isinstance(ident, bool) \
+        key, kind = ("name", str) if path[0] == "materials" else ("id", int)
+        ident = item.get(key) if isinstance(item, dict) else None
+        entity = f"{SECTION_NAMES[path[0]]} {ident}" if isinstance(ident, kind) and not isinstance(ident, bool) \
             else f"{SECTION_NAMES[path[0]]} #{path[1] + 1}"
         rest = path[2:]
     elif path:
