@@ -454,3 +454,23 @@ def test_unknown_plate_material_names_the_plate(tmp_path):
                          cwd=ROOT)
     assert res.returncode == 2
     assert res.stderr.strip() == "error: plate 7: material: 'alu' is not defined (defined: steel)"
+
+
+# ------------------------------------------------------------ what target_size means
+def test_target_size_is_the_base_the_mesher_scales_by_its_size_rule(tmp_path):
+    """The schema's promise (docs/schema.md): plating elements about 1.15 x target_size,
+    a whole number of them along each side of a structured face."""
+    from mesher.plan.settings import PlanSettings
+
+    data = dictionary([(0, 0, 0), (2000, 0, 0), (2000, 1000, 0), (0, 1000, 0)],
+                      [{"id": 1, "corners": [1, 2, 3, 4]}], mesh={"target_size": 100})
+    out = mesh_dictionary(tmp_path, data)
+    nodes, shells = inp_mesh((out / "mesh.inp").read_text())
+    edges = []
+    for conn in shells.values():
+        p = np.array([nodes[n] for n in conn])
+        edges += np.linalg.norm(np.roll(p, -1, axis=0) - p, axis=1).tolist()
+    size = 100 * PlanSettings().size_rule
+    assert len(shells) == math.ceil(2000 / size - 0.5) * math.ceil(1000 / size - 0.5) == 17 * 9
+    assert sorted({round(e, 1) for e in edges}) == [111.1, 117.6]
+    assert np.median(edges) / size == pytest.approx(1.0, abs=0.05)
