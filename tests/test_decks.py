@@ -175,26 +175,36 @@ def test_stiffened_plate_deflects_the_same_in_any_plane(tmp_path):
 
 
 # ---------------------------------------------------------- composite cantilever strip
-def composite_tip_deflection(length, width, t, bar_h, bar_t, load) -> float:
-    """P L^3 / (3 E I) of the plate strip with its flat bar standing on one face: the
-    neutral axis and I of the composite section, the plate's mid-plane at z = 0 and the
-    bar from its face (z = -t/2) to z = -t/2 - bar_h."""
-    a_plate, a_bar = width * t, bar_h * bar_t
-    z_bar = -(t / 2 + bar_h / 2)
-    z_na = a_bar * z_bar / (a_plate + a_bar)
-    inertia = (width * t**3 / 12 + a_plate * z_na**2 + bar_t * bar_h**3 / 12 + a_bar * (z_bar - z_na) ** 2)
+def composite_tip_deflection(length, width, t, rectangles, load) -> float:
+    """P L^3 / (3 E I) of the plate strip with its stiffener standing on one face: the
+    neutral axis and I of the composite section, the plate's mid-plane at z = 0, the
+    stiffener's rectangles (width, depth, height of the rectangle's foot above the plate's
+    face) hanging below it."""
+    parts = [(width, t, 0.0)] + [(b, d, -(t / 2 + foot + d / 2)) for b, d, foot in rectangles]
+    area = sum(b * d for b, d, _ in parts)
+    z_na = sum(b * d * z for b, d, z in parts) / area
+    inertia = sum(b * d**3 / 12 + b * d * (z - z_na) ** 2 for b, d, z in parts)
     return load * length**3 / (3 * E * inertia)
 
 
+CANTILEVERS = {
+    "flat bar 100 x 10": ({"shape": "flat_bar", "h": 100, "tw": 10}, [(10, 100, 0)], 13.97),
+    "tee 200 x 10 + 100 x 15": ({"shape": "tee", "h": 200, "tw": 10, "bf": 100, "tf": 15},
+                                [(10, 185, 0), (100, 15, 185)], 0.957),
+}
+
+
 @needs_ccx
-def test_cantilever_strip_with_flat_bar_matches_composite_beam_theory(tmp_path):
+@pytest.mark.parametrize("name", sorted(CANTILEVERS))
+def test_cantilever_strip_with_a_stiffener_matches_composite_beam_theory(tmp_path, name):
+    profile, rectangles, expected = CANTILEVERS[name]
     length, width, t = 3000.0, 300.0, 10.0
     data = dictionary([(0, 0, 0), (length, 0, 0), (length, width, 0), (0, width, 0), (0, width / 2, 0),
                        (length, width / 2, 0)],
                       [{"id": 1, "corners": [1, 2, 3, 4], "thickness": t}],
-                      rods=[{"id": 1, "points": [5, 6], "profile": {"shape": "flat_bar", "h": 100, "tw": 10}}])
+                      rods=[{"id": 1, "points": [5, 6], "profile": profile}])
     # CalculiX ties each beam node to its shell node's expansion with a rigid knot, which
-    # stiffens the strip a little: -3.2 % at 25 mm, -3.8 % at the default size, -4.3 % at 50 mm
+    # stiffens the flat-bar strip a little: -3.2 % at 25 mm, -3.8 % at the default size, -4.3 % at 50 mm
     out = mesh_dictionary(tmp_path, data, size=25)
     sets = inp_sets((out / "mesh.inp").read_text())
     tip = sets["N:PLATE_1_SIDE_2"]
@@ -204,9 +214,9 @@ def test_cantilever_strip_with_flat_bar_matches_composite_beam_theory(tmp_path):
     log, dat = solve(out, step)
     assert "WARNING" not in log.upper()
     w = np.mean([u[2] for u in printed_displacements(dat)["PLATE_1_SIDE_2"].values()])
-    theory = composite_tip_deflection(length, width, t, 100.0, 10.0, 1000.0)
-    assert theory == pytest.approx(13.97, abs=0.01)
-    assert abs(w) / theory == pytest.approx(1.0, abs=0.04), (w, theory)
+    theory = composite_tip_deflection(length, width, t, rectangles, 1000.0)
+    assert theory == pytest.approx(expected, rel=1e-3)
+    assert w < 0 and abs(w) / theory == pytest.approx(1.0, abs=0.04), (w, theory)
 
 
 # --------------------------------------------------------------- the deck fixture
@@ -362,41 +372,73 @@ def test_deck_mass_is_plates_and_rods_of_their_materials(tmp_path):
     assert "70000.0, 0.33" in text and "2.7E-9" in text
 
 
-def _beam_sections(text: str) -> dict[str, tuple[str, list[float], list[float]]]:
+def _beam_sections(text: str) -> dict[str, tuple[dict, list[float], np.ndarray]]:
+    """elset -> (its options, (depth, width), n1) of every *BEAM SECTION."""
     out = {}
     lines = text.splitlines()
     for k, line in enumerate(lines):
         if line.startswith("*BEAM SECTION"):
-            name = re.search(r"ELSET=(\w+)", line).group(1)
-            out[name] = (line, [float(v) for v in lines[k + 1].split(",")], [float(v) for v in lines[k + 2].split(",")])
+            options = dict(part.strip().split("=") for part in line.split(",")[1:])
+            out[options["ELSET"]] = (options, [float(v) for v in lines[k + 1].split(",")],
+                                     np.array([float(v) for v in lines[k + 2].split(",")]))
     return out
 
 
-def test_profiles_stand_on_their_side_with_their_offsets(tmp_path):
-    from mesher.sections import Profile, equivalent_rectangle, section_properties
+def _beam_elements(text: str) -> dict[int, tuple[int, int]]:
+    out = {}
+    for block in re.findall(r"\*ELEMENT, TYPE=B31\n((?:[^*].*\n)+)", text):
+        for line in block.splitlines():
+            eid, a, b = (int(v) for v in line.split(","))
+            out[eid] = (a, b)
+    return out
 
+
+def test_profiles_stand_on_their_side_as_web_and_flange(tmp_path):
+    """Each rectangle of each profile where it belongs: CalculiX puts a section's centre at
+    node - OFFSET1 depth n1 - OFFSET2 width n2, n2 = t x n1 (t from the beam's first node)."""
     data = profiled_deck()
-    data["rods"][1]["side"] = [0, 0, 1]  # rod 2 on top of the deck
-    data["rods"][3]["flange"] = [0, -1, 0]
+    data["rods"][1]["side"] = [0, 0, 1]  # rod 2 (a tee) on top of the deck
+    data["rods"][3]["flange"] = [0, -1, 0]  # rod 4's angle flange towards -y
     out = mesh_dictionary(tmp_path, data, name="sides")
-    sections = _beam_sections((out / "mesh.inp").read_text())
+    text = (out / "mesh.inp").read_text()
+    sections, elements, sets = _beam_sections(text), _beam_elements(text), inp_sets(text)
+    nodes, _ = inp_mesh(text)
     for rod in data["rods"]:
-        line, (depth, width), n1 = sections[f"ROD_{rod['id']}"]
-        up = rod.get("side") == [0, 0, 1]
-        assert n1 == [0.0, 0.0, 1.0 if up else -1.0]  # the web along the deck's normal, below by default
-        p = rod.get("profile")
-        profile = Profile(**p) if p else Profile("flat_bar", 100, 10)
-        props = section_properties(profile)
-        assert depth * width == pytest.approx(props.A, rel=1e-9)
-        assert depth == pytest.approx(equivalent_rectangle(profile)[0] if p and p["shape"] != "flat_bar" else 100)
-        offset = float(re.search(r"OFFSET1=([-0-9.E]+)", line).group(1))
-        # CalculiX puts the section's centre at node - OFFSET1 x depth x n1: the centroid 5 mm
-        # (half the deck) plus its own height above the deck's face
-        assert -offset * depth == pytest.approx(5.0 + props.y_c, rel=1e-9)
+        p = rod.get("profile") or {"shape": "flat_bar", "h": 100, "tw": 10}
+        if p["shape"] == "bulb":  # its equivalent angle
+            alpha = 1.1 + (120 - p["h"]) ** 2 / 3000 if p["h"] <= 120 else 1.0
+            p = {"shape": "angle", "h": p["h"], "tw": p["tw"], "tf": p["h"] / 9.2 - 2,
+                 "bf": alpha * (p["tw"] + p["h"] / 6.7 - 2)}
+        web_up = 1.0 if rod.get("side") == [0, 0, 1] else -1.0
+        # the flange: where `flange` says, else t x web (t = +x, the rod as written)
+        flange_y = rod["flange"][1] if "flange" in rod else np.cross([1, 0, 0], [0, 0, web_up])[1]
+        if p["shape"] == "flat_bar":
+            wanted = {"": (p["h"], p["tw"], p["h"] / 2, 0.0)}
+        else:
+            reach = 0.0 if p["shape"] == "tee" else (p["bf"] - p["tw"]) / 2
+            wanted = {"_WEB": (p["h"] - p["tf"], p["tw"], (p["h"] - p["tf"]) / 2, 0.0),
+                      "_FLANGE": (p["tf"], p["bf"], p["h"] - p["tf"] / 2, reach)}
+        area = 0.0
+        for suffix, (depth, width, height, aside) in wanted.items():
+            options, (d, b), n1 = sections[f"ROD_{rod['id']}{suffix}"]
+            assert (d, b) == pytest.approx((depth, width), rel=1e-9)
+            assert n1.tolist() == [0.0, 0.0, web_up]  # along the deck's normal, below it by default
+            area += d * b
+            for eid in sets[f"E:ROD_{rod['id']}{suffix}"]:
+                a, c = elements[eid]
+                t = nodes[c] - nodes[a]
+                n2 = np.cross(t / np.linalg.norm(t), n1)
+                centre = -float(options.get("OFFSET1", 0)) * d * n1 - float(options.get("OFFSET2", 0)) * b * n2
+                # above the deck's face (half its 10 mm) by the rectangle's own height
+                assert centre @ n1 == pytest.approx(5.0 + height, rel=1e-9)
+                assert centre[1] == pytest.approx(flange_y * aside, abs=1e-9)
+        assert area == pytest.approx(profile_area(rod.get("profile")), rel=1e-9)
+        if len(wanted) > 1:
+            assert sets[f"E:ROD_{rod['id']}"] == sorted(sets[f"E:ROD_{rod['id']}_WEB"]
+                                                         + sets[f"E:ROD_{rod['id']}_FLANGE"])
     bdf = (out / "mesh.bdf").read_text()
     assert bdf.count("PBARL") == 1 and bdf.count("PBEAML") == 3
-    cbeam = [line for line in bdf.splitlines() if line.startswith("CBEAM")]
-    assert cbeam and all(len(line) <= 80 for line in bdf.splitlines())
+    assert all(len(line) <= 80 for line in bdf.splitlines())
 
 
 def test_plate_normal_field_turns_its_sheet_and_its_stiffeners(tmp_path):
@@ -412,7 +454,7 @@ def test_plate_normal_field_turns_its_sheet_and_its_stiffeners(tmp_path):
             n = np.cross(p[2] - p[0], p[-1] - p[1]) if len(p) == 4 else np.cross(p[1] - p[0], p[2] - p[0])
             assert n[2] < 0
     for name, (_, _, n1) in _beam_sections(text).items():
-        assert n1 == [0.0, 0.0, 1.0], name  # against the normal: now on top
+        assert n1.tolist() == [0.0, 0.0, 1.0], name  # against the normal: now on top
 
 
 # ---------------------------------------------------------------------- bad input

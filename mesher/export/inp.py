@@ -37,12 +37,13 @@ import os
 import numpy as np
 
 from ..mesh import ShellMesh
-from ..sections import equivalent_rectangle, section_properties
+from ..sections import Profile, rectangles, section_properties
 from ._common import (
     BAR_HEIGHT,
     BAR_WIDTH,
     TOOL,
     atomic_open,
+    beam_flanges,
     beam_orientations,
     beam_plate_offsets,
     check,
@@ -114,43 +115,55 @@ def write(
     sets = collect(mesh)
     materials = used_materials(mesh)
     el_material = element_materials(mesh)
+    flange_dir = beam_flanges(mesh, orient)
+    directions = _directions(nodes, beams)
 
     elsets: list[tuple[str, list[int]]] = []
     nsets: list[tuple[str, list[int]]] = []
     surfaces: list[str] = []
-    beam_sections: list[tuple[str, str, tuple[float, float], np.ndarray, float, str]] = []
+    beam_sections: list[tuple[str, str, float, float, np.ndarray, float, float, str]] = []
+    """(elset, material, depth, width, n1, OFFSET1, OFFSET2, comment)."""
+    extra_beams: list[tuple[int, int]] = []
+    """Node pairs (0-based) of the flange beams, numbered after every rod's own beams."""
+    first_extra = nq + nt + nb + 1
     for c in sets:
         name = set_name(c.kind, c.id)
         members = [i + 1 for i in c.quads] + [nq + i + 1 for i in c.trias] + [nq + nt + i + 1 for i in c.beams]
-        if members:
-            elsets.append((name, sorted(members)))
         if c.kind == "plate" and (c.quads or c.trias):
             surfaces.append(name)
         if c.beams:
             group = mesh.groups[int(np.asarray(mesh.beam_group)[c.beams[0]])]
-            profile = group_profile(group)
-            if beam_section is not None:
-                rect, centroid, note = (h, b), h / 2.0, f"flat bar {_r(h)} x {_r(b)} (writer option)"
-            else:
-                props = section_properties(profile)
-                rect = equivalent_rectangle(profile) if profile.shape != "flat_bar" else (profile.h, profile.tw)
-                centroid = props.y_c
-                note = (f"{profile.label()}: A {props.A:.7g}, Iyy {props.Iyy:.7g}, Izz {props.Izz:.7g}, "
-                        f"Iyz {props.Iyz:.7g}, J {props.J:.7g}, centroid {props.y_c:.7g} above the plate")
-                if profile.shape != "flat_bar":
-                    note += f"; as the rectangle {rect[0]:.7g} x {rect[1]:.7g} of the same A and Iyy"
+            parts, note, (y_c, z_c) = _parts(group_profile(group), beam_section)
             classes: dict[tuple, list[int]] = {}
             for i in c.beams:
-                key = tuple((np.round(orient[i], 6) + 0.0).tolist()) + (round(float(plate_offset[i]), 6),)
+                n2 = np.cross(directions[i], orient[i])
+                key = tuple((np.round(orient[i], 6) + 0.0).tolist()) + (
+                    round(float(plate_offset[i]), 6), 1 if float(flange_dir[i] @ n2) >= 0 else -1)
                 classes.setdefault(key, []).append(i)
             material = material_set_name(group.material)
+            for k, (key, idx) in enumerate(classes.items(), start=1):
+                base = name if len(classes) == 1 else f"{name}_N{k}"
+                lifted = key[-2] > 0
+                for p, (label, depth, width, y_mid, z_mid) in enumerate(parts):
+                    if p == 0:
+                        ids = [nq + nt + i + 1 for i in idx]
+                    else:
+                        ids = list(range(first_extra + len(extra_beams), first_extra + len(extra_beams) + len(idx)))
+                        extra_beams += [tuple(beams[i]) for i in idx]
+                        members += ids
+                        el_material += [group.material] * len(ids)
+                    section_set = base if len(parts) == 1 else f"{base}_{label}"
+                    if section_set != name:
+                        elsets.append((section_set, ids))
+                    # CalculiX puts a section's centre at node - OFFSET1 depth n1 - OFFSET2 width n2
+                    # (a pillar, on no plate: its centroid on the nodes)
+                    lift = float(plate_offset[idx[0]]) + y_mid if lifted else y_mid - y_c
+                    aside = z_mid if lifted else z_mid - z_c
+                    beam_sections.append((section_set, material, depth, width, orient[idx[0]], -lift / depth,
+                                          -key[-1] * aside / width, note))
             nsets.append((f"{name}_NODES", sorted({int(n) + 1 for n in beams[c.beams].ravel().tolist()})))
-            for k, idx in enumerate(classes.values(), start=1):
-                sub = name if len(classes) == 1 else f"{name}_N{k}"
-                if len(classes) > 1:
-                    elsets.append((sub, [nq + nt + i + 1 for i in idx]))
-                lift = float(plate_offset[idx[0]]) + centroid if float(plate_offset[idx[0]]) > 0 else 0.0
-                beam_sections.append((sub, material, rect, orient[idx[0]], lift, note))
+        if members:
+            elsets.append((name, sorted(members)))
         if c.point_node is not None:
             nsets.append((name, [c.point_node + 1]))
         if c.line_edges:
@@ -176,7 +189,8 @@ def write(
     with atomic_open(path) as f:
         w = f.write
         w("*HEADING\n")
-        w((heading or f"{TOOL}: {len(nodes)} nodes, {nq} S4, {nt} S3, {nb} B31").replace("\n", " ")[:200] + "\n")
+        n_b31 = nb + len(extra_beams)
+        w((heading or f"{TOOL}: {len(nodes)} nodes, {nq} S4, {nt} S3, {n_b31} B31").replace("\n", " ")[:200] + "\n")
         w(f"** written by {TOOL}; units N, mm, t, s; no *STEP: append one\n")
         w(SETS_HELP)
         if len(nodes):
@@ -187,6 +201,10 @@ def write(
                 continue
             w(f"*ELEMENT, TYPE={etype}\n")
             w("".join(", ".join(map(str, [first + k, *(g + 1 for g in row)])) + "\n" for k, row in enumerate(conn.tolist())))
+        if extra_beams:
+            w("** the flanges of the rods' angles, tees and bulbs: beams on the same nodes\n")
+            w("*ELEMENT, TYPE=B31\n")
+            w("".join(f"{first_extra + k}, {a + 1}, {b + 1}\n" for k, (a, b) in enumerate(extra_beams)))
         for name, ids in elsets:
             w(f"*ELSET, ELSET={name}\n")
             w(_id_lines(ids))
@@ -207,12 +225,36 @@ def write(
             w(f"*DENSITY\n{_r(m.rho)}\n")
         for name, t, material, _ in shell_sets:
             w(f"*SHELL SECTION, ELSET={name}, MATERIAL={material[4:]}\n{_r(t)}\n")
-        for name, material, (depth, width), n1, lift, note in beam_sections:
+        for name, material, depth, width, n1, offset1, offset2, note in beam_sections:
             w(f"** {name}: {note}\n")
-            offset = f", OFFSET1={_r(-lift / depth)}" if lift else ""
-            w(f"*BEAM SECTION, ELSET={name}, MATERIAL={material[4:]}, SECTION=RECT{offset}\n")
+            offsets = (f", OFFSET1={_r(offset1)}" if offset1 else "") + (f", OFFSET2={_r(offset2)}" if offset2 else "")
+            w(f"*BEAM SECTION, ELSET={name}, MATERIAL={material[4:]}, SECTION=RECT{offsets}\n")
             w(f"{_r(depth)}, {_r(width)}\n")
             w(", ".join(_r(v) for v in n1) + "\n")
+
+
+def _directions(nodes: np.ndarray, beams: np.ndarray) -> np.ndarray:
+    d = nodes[beams[:, 1]] - nodes[beams[:, 0]] if len(beams) else np.zeros((0, 3))
+    return d / np.maximum(np.linalg.norm(d, axis=1), 1e-300)[:, None]
+
+
+def _parts(profile: Profile, beam_section):
+    """The rectangles a rod is written as: (label, depth along n1, width, centre's height above
+    the plate's face, centre's offset towards the flange); the comment naming the profile; its
+    centroid (height, offset towards the flange)."""
+    if beam_section is not None:
+        h, b = (float(v) for v in beam_section)
+        return [("WEB", h, b, h / 2.0, 0.0)], f"flat bar {_r(h)} x {_r(b)} (writer option)", (h / 2.0, 0.0)
+    props = section_properties(profile)
+    rects = rectangles(profile)
+    labels = ["WEB", "FLANGE"]
+    parts = [(labels[k], y1 - y0, z1 - z0, (y0 + y1) / 2.0, (z0 + z1) / 2.0)
+             for k, (z0, z1, y0, y1) in enumerate(rects)]
+    note = (f"{profile.label()}: A {props.A:.7g}, Iyy {props.Iyy:.7g}, Izz {props.Izz:.7g}, Iyz {props.Iyz:.7g}, "
+            f"J {props.J:.7g}, centroid {props.y_c:.7g} above the plate, {props.z_c:.7g} towards the flange")
+    if len(parts) > 1:
+        note += "; as its web and flange, two beams on the same nodes"
+    return parts, note, (props.y_c, props.z_c)
 
 
 __all__ = ["write", "thickness_set_name", "BAR_HEIGHT", "BAR_WIDTH"]
