@@ -143,11 +143,3 @@ def _rectangle_torsion(b: float, d: float) -> float:
     long, short = max(b, d), min(b, d)
     r = short / long
     return long * short**3 / 3.0 * (1.0 - 0.63 * r + 0.052 * r**5)
-
-
-def equivalent_rectangle(p: Profile) -> tuple[float, float]:
-    """(depth along the web, width) of the solid rectangle with the profile's area and its
-    inertia Iyy about its own centroid (a solver that only knows rectangles: CalculiX's B31)."""
-    s = section_properties(p)
-    depth = math.sqrt(12.0 * s.Iyy / s.A)
-    return depth, s.A / depth

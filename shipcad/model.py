@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
-from mesher.sections import DEFAULT_PROFILE, PROFILE_SHAPES, STEEL, Material, Profile  # noqa: F401 (re-exported)
+from mesher.sections import DEFAULT_PROFILE, STEEL, Material, Profile
 
 PlateKind = Literal["regular", "web", "flange"]
 OpeningShape = Literal["circle", "slot", "rounded_rectangle", "rectangle"]

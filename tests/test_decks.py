@@ -516,3 +516,57 @@ def test_target_size_is_the_base_the_mesher_scales_by_its_size_rule(tmp_path):
     assert len(shells) == math.ceil(2000 / size - 0.5) * math.ceil(1000 / size - 0.5) == 17 * 9
     assert sorted({round(e, 1) for e in edges}) == [111.1, 117.6]
     assert np.median(edges) / size == pytest.approx(1.0, abs=0.05)
+
+
+# ------------------------------------------------------------ legacy input, old manifests
+REFERENCE = ROOT.parent / "shared" / "reference"
+
+
+@pytest.mark.skipif(not (REFERENCE / "G1.json").exists(), reason="../shared/reference is absent")
+def test_legacy_rods_get_the_default_flat_bar_and_steel():
+    from shipcad.api import load
+
+    model, _ = load(REFERENCE / "G1.json")
+    assert model.rods and all(r.profile.shape == "flat_bar" and (r.profile.h, r.profile.tw) == (100, 10)
+                              and r.material == "steel" and r.side is None for r in model.rods.values())
+    assert all(p.material == "steel" and p.normal is None for p in model.plates.values())
+    assert set(model.materials) == {"steel"}
+
+
+def test_a_manifest_without_the_deck_fields_meshes_as_steel_and_flat_bars(deck_folder, tmp_path):
+    from mesher.export import write
+    from mesher.run import mesh_folder
+
+    old = tmp_path / "old"
+    old.mkdir()
+    shutil.copy(deck_folder / "geometry.brep", old / "geometry.brep")
+    manifest = json.loads((deck_folder / "manifest.json").read_text())
+    for key in ("materials", "plates", "rods"):
+        del manifest[key]
+    (old / "manifest.json").write_text(json.dumps(manifest))
+    mesh = mesh_folder(old).mesh
+    assert set(mesh.materials) == {"steel"} and not mesh.plate_sides
+    write(mesh, tmp_path / "old.inp")
+    text = (tmp_path / "old.inp").read_text()
+    sections = _beam_sections(text)
+    assert len(sections) == 4
+    for options, (depth, width), n1 in sections.values():
+        assert (depth, width) == (100.0, 10.0) and n1.tolist() == [0.0, 0.0, -1.0]
+        assert float(options["OFFSET1"]) * depth == pytest.approx(-55.0)
+    assert (text.count("*MATERIAL, NAME=STEEL"), text.count("*MATERIAL")) == (1, 1)
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda m: m["materials"].append({"name": "alu", "E": 0, "nu": 0.3, "rho": 1e-9}), "material 'alu': E 0"),
+    (lambda m: m["plates"][0].update(material="alu"), "plate 1: material 'alu'"),
+    (lambda m: m["rods"][0]["profile"].update(h=-1), "rod 1: profile h: -1"),
+    (lambda m: m["rods"][0].update(side=[0, 0, 0]), "rod 1: side [0, 0, 0]"),
+])
+def test_bad_deck_fields_in_a_manifest_are_named(deck_folder, change, message):
+    from mesher.manifest import ManifestError, from_dict
+
+    manifest = json.loads((deck_folder / "manifest.json").read_text())
+    change(manifest)
+    with pytest.raises(ManifestError) as info:
+        from_dict(manifest)
+    assert message in str(info.value)

@@ -1,5 +1,6 @@
 """Helpers shared by the writers: atomic output, fixed number formatting, checks,
-element numbering, group collection and beam orientation.
+element numbering, group collection, materials, plate sides and the beams' frames
+(web direction, flange side, offset: computed by `mesher.build`, read here).
 
 Numbering used by every writer (1-based, in the order of the arrays):
 nodes ``1..N``; elements: quads ``1..Q``, trias ``Q+1..Q+T``, beams
@@ -22,21 +23,9 @@ import numpy as np
 
 from ..build import axis_rule_web
 from ..mesh import Group, ShellMesh
-from ..sections import DEFAULT_PROFILE, STEEL, Material, Profile
+from ..sections import DEFAULT_PROFILE, Material, Profile
 
 TOOL = "shipcad mesher.export"
-
-# Default material (steel, N-mm-t-s units): `sections.STEEL`.
-STEEL_E = STEEL.E
-"""Young's modulus, N/mm2."""
-STEEL_NU = STEEL.nu
-STEEL_RHO = STEEL.rho
-"""Density, t/mm3."""
-
-# Default beam section for rods: `sections.DEFAULT_PROFILE`, a flat bar, `height`
-# along the section's first axis (Nastran element y = orientation vector v, Abaqus n1).
-BAR_HEIGHT = DEFAULT_PROFILE.h
-BAR_WIDTH = DEFAULT_PROFILE.tw
 
 KIND_DIM = {"plate": 2, "rod": 1, "line": 1, "point": 0}
 

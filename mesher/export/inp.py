@@ -5,7 +5,7 @@ sets are listed in the deck's header comments too, and in docs/decks.md:
 - ``*HEADING``;
 - ``*NODE, NSET=NALL``: node id = index + 1;
 - ``*ELEMENT, TYPE=S4`` (quads, ids 1..Q), ``TYPE=S3`` (trias, Q+1..Q+T),
-  ``TYPE=B31`` (beams, Q+T+1..Q+T+B);
+  ``TYPE=B31`` (beams, Q+T+1..Q+T+B; then the flange beams of the angles, tees and bulbs);
 - element sets: per group ``PLATE_17``, ``ROD_3`` (kind upper-cased, ``_``, id; a
   negative id is written ``M<id>``); per shell thickness ``SHELL_T10``,
   ``SHELL_T12P5`` (the thickness' shortest text, ``.`` -> ``P``), in ascending
@@ -19,13 +19,14 @@ sets are listed in the deck's header comments too, and in docs/decks.md:
 - one ``*MATERIAL`` per material used (``*ELASTIC``, ``*DENSITY``);
 - ``*SHELL SECTION`` per thickness elset (per thickness and material, ``SHELL_T10_STEEL``,
   where one thickness has several materials);
-- ``*BEAM SECTION, SECTION=RECT`` per rod (split by direction and offset where
-  they vary along it: ``ROD_3_N1``, ``ROD_3_N2``...), with n1 = the web's direction
-  (along the attached plate's normal, to the side the web stands on) and ``OFFSET1``
-  placing the section's centroid its height above the plate's face. A flat bar is
-  its own rectangle; an angle, tee or bulb is written as the rectangle with the
-  profile's area and inertia about its centroid in the web's plane (CalculiX's B31
-  knows no other shape with offsets), the profile's full properties in a comment.
+- ``*BEAM SECTION, SECTION=RECT`` per rod (split by direction, offset and flange side
+  where they vary along it: ``ROD_3_N1``, ``ROD_3_N2``...), with n1 = the web's direction
+  (along the attached plate's normal, to the side the web stands on) and ``OFFSET1`` /
+  ``OFFSET2`` placing each rectangle where it stands above the plate's face. A flat bar
+  is one rectangle; an angle, tee or bulb is its web (``ROD_3_WEB``, the rod's own B31
+  elements) and its flange (``ROD_3_FLANGE``: a second B31 element on the same nodes
+  per beam, numbered after every rod's own beams), so CalculiX gets the profile's
+  area, inertias and torsion (CalculiX's B31 knows no other shape with offsets).
 
 Data lines hold at most 16 entries and are far shorter than 256 characters;
 numbers have at most 20 characters (CalculiX reads 20-character fields).
@@ -39,8 +40,6 @@ import numpy as np
 from ..mesh import ShellMesh
 from ..sections import Profile, rectangles, section_properties
 from ._common import (
-    BAR_HEIGHT,
-    BAR_WIDTH,
     TOOL,
     atomic_open,
     beam_flanges,
@@ -256,5 +255,3 @@ def _parts(profile: Profile, beam_section):
         note += "; as its web and flange, two beams on the same nodes"
     return parts, note, (props.y_c, props.z_c)
 
-
-__all__ = ["write", "thickness_set_name", "BAR_HEIGHT", "BAR_WIDTH"]
