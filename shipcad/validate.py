@@ -52,6 +52,8 @@ def validate(model: Model) -> list[str]:
     for kind, items in (("rod", model.rods), ("line", model.lines)):
         for ident in sorted(items):
             _check_segment(model, kind, items[ident])
+    for ident in sorted(model.rods):
+        _check_rod_directions(model, model.rods[ident])
     if model.response_points:
         plates = _plate_arrays(model)
         for ident in sorted(model.response_points):
@@ -187,6 +189,40 @@ def _is_concave(uv: np.ndarray) -> bool:
 
 def _outlines_overlap(p1: np.ndarray, p2: np.ndarray) -> bool:
     return bool(points_in_polygon(p1, p2).any() or points_in_polygon(p2, p1).any())
+
+
+_STAND_ON = {"regular": 0, "flange": 1, "web": 2}
+"""The plate a rod stands on, where it lies in several: plating, then a flange, then a web
+(then the lowest id), as the mesher picks it (`mesher.build.beam_frames`)."""
+
+
+def _check_rod_directions(model: Model, rod) -> None:
+    """A rod's `side` must pick a side of the planar plate it stands on, and its `flange` a
+    side of its web: a direction in the plate's plane (or in the web's) picks none."""
+    if rod.side is None and rod.flange is None:
+        return
+    entity = model.label("rod", rod.id)
+    a, b = (np.array(model.xyz(p), dtype=float) for p in rod.points)
+    along = (b - a) / max(float(np.linalg.norm(b - a)), 1e-300)
+    on = []
+    for ident in sorted(model.plates):
+        plate = model.plates[ident]
+        corners = corners_array(model, plate)
+        if len(corners) == 4 and is_warped(corners):
+            continue
+        if max(distance_point_to_polygon(a, corners), distance_point_to_polygon(b, corners)) <= model.tolerance:
+            on.append((_STAND_ON.get(plate.kind, 3), ident, corners))
+    if not on:
+        return
+    _, ident, corners = min(on, key=lambda c: c[:2])
+    normal = local_frame(corners)[3]
+    if rod.side is not None and abs(float(normal @ np.asarray(rod.side))) <= 1e-9 * np.linalg.norm(rod.side):
+        raise InputError(f"side {list(rod.side)} lies in the plane of {model.label('plate', ident)}, "
+                         "so it picks no side of it", entity)
+    across = np.cross(along, normal)
+    if rod.flange is not None and abs(float(across @ np.asarray(rod.flange))) <= 1e-9 * np.linalg.norm(rod.flange):
+        raise InputError(f"flange {list(rod.flange)} lies in the plane of its web (along the rod and "
+                         f"{model.label('plate', ident)}'s normal), so it picks no side", entity)
 
 
 def _check_segment(model: Model, kind: str, item) -> None:

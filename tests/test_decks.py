@@ -467,6 +467,9 @@ BAD = [
     ({"material": "titanium"}, None, "rod 1", "material"),
     ({}, {"name": "alu", "E": 70000, "nu": 0.6, "rho": 2.7e-9}, "material alu", "nu"),
     ({}, {"name": "alu", "E": -1, "nu": 0.3, "rho": 2.7e-9}, "material alu", "E"),
+    ({"side": [1, 0, 0]}, None, "rod 1", "side"),
+    ({"flange": [0, 0, 1]}, None, "rod 1", "flange"),
+    ({"side": [0, 0, 0]}, None, "rod 1", "side"),
 ]
 
 
