@@ -573,3 +573,33 @@ def test_bad_deck_fields_in_a_manifest_are_named(deck_folder, change, message):
     with pytest.raises(ManifestError) as info:
         from_dict(manifest)
     assert message in str(info.value)
+
+
+# ------------------------------------------------------------- order and round trip
+def test_entity_order_does_not_change_the_decks(tmp_path):
+    data = profiled_deck()
+    data["rods"][1]["side"] = [0, 0, 1]
+    shuffled = json.loads(json.dumps(data))
+    for key in ("points", "plates", "rods", "response_points", "lines", "materials"):
+        shuffled[key] = shuffled[key][::-1]
+    first = mesh_dictionary(tmp_path, data, name="first")
+    second = mesh_dictionary(tmp_path, shuffled, name="second")
+    for name in ("mesh.inp", "mesh.bdf", "manifest.json"):
+        assert (first / name).read_bytes() == (second / name).read_bytes(), name
+
+
+def test_convert_keeps_profiles_materials_sides_and_normals(tmp_path):
+    from shipcad.api import load
+    from shipcad.readers.native import from_dict, to_dict
+
+    data = profiled_deck()
+    data["rods"][1]["side"] = [0, 0, 1]
+    data["rods"][3]["flange"] = [0, -1, 0]
+    data["plates"][1]["normal"] = [0, 0, -1]
+    src = tmp_path / "in.json"
+    src.write_text(json.dumps(data))
+    model, _ = load(src)
+    again = from_dict(json.loads(json.dumps(to_dict(model))))
+    assert again.rods == model.rods and again.plates == model.plates and again.materials == model.materials
+    assert model.rods[2].profile.shape == "tee" and model.rods[2].side == (0.0, 0.0, 1.0)
+    assert model.plates[2].normal == (0.0, 0.0, -1.0) and model.plates[5].material == "aluminium"
