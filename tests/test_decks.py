@@ -603,3 +603,18 @@ def test_convert_keeps_profiles_materials_sides_and_normals(tmp_path):
     assert again.rods == model.rods and again.plates == model.plates and again.materials == model.materials
     assert model.rods[2].profile.shape == "tee" and model.rods[2].side == (0.0, 0.0, 1.0)
     assert model.plates[2].normal == (0.0, 0.0, -1.0) and model.plates[5].material == "aluminium"
+
+
+def test_the_full_quad_mesh_keeps_the_frames_and_the_sides(deck_folder):
+    from mesher.fullquad import split
+    from mesher.run import mesh_folder
+
+    mesh = mesh_folder(deck_folder).mesh
+    full, _ = split(mesh)
+    assert len(full.beams) == 2 * len(mesh.beams)
+    np.testing.assert_array_equal(full.beam_web, np.repeat(mesh.beam_web, 2, axis=0))
+    np.testing.assert_array_equal(full.beam_plate_offset, np.repeat(mesh.beam_plate_offset, 2))
+    for key, nodes in mesh.plate_sides.items():
+        new = full.plate_sides[key]
+        assert set(nodes.tolist()) < set(new.tolist())
+        assert len(new) == 2 * len(nodes) - 1  # a midpoint between each two neighbours along the side
