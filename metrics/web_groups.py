@@ -91,9 +91,11 @@ class BlockGroups:
 
 
 def _from_cell_sets(mesh: meshio.Mesh, block: int, n: int, table: GroupTable) -> np.ndarray:
-    """Each cell's first element set (by name) holding it; -1 for none."""
+    """Each cell's first element set holding it, the sets naming one entity (`PLATE_17`) before
+    the others (`MAT_STEEL`, `SHELL_T10`: every cell is in one of those too), each kind by name;
+    -1 for none."""
     out = np.full(n, -1, dtype=np.int64)
-    for name in sorted(mesh.cell_sets):
+    for name in sorted(mesh.cell_sets, key=lambda name: (SET_NAME.match(name) is None, name)):
         members = mesh.cell_sets[name]
         if block >= len(members) or members[block] is None or not len(members[block]):
             continue
