@@ -467,6 +467,8 @@ BAD = [
     ({"material": "titanium"}, None, "rod 1", "material"),
     ({}, {"name": "alu", "E": 70000, "nu": 0.6, "rho": 2.7e-9}, "material alu", "nu"),
     ({}, {"name": "alu", "E": -1, "nu": 0.3, "rho": 2.7e-9}, "material alu", "E"),
+    ({}, [{"name": "alu", "E": 7e4, "nu": 0.3, "rho": 2.7e-9}, {"name": "ALU", "E": 7e4, "nu": 0.3, "rho": 2.7e-9}],
+     "material ALU", "name"),
     ({"side": [1, 0, 0]}, None, "rod 1", "side"),
     ({"flange": [0, 0, 1]}, None, "rod 1", "flange"),
     ({"side": [0, 0, 0]}, None, "rod 1", "side"),
@@ -478,7 +480,7 @@ def test_bad_profile_or_material_is_one_line_naming_entity_and_field(tmp_path, r
     data = dictionary([(0, 0, 0), (1000, 0, 0), (1000, 1000, 0), (0, 1000, 0), (0, 500, 0), (1000, 500, 0)],
                       [{"id": 1, "corners": [1, 2, 3, 4]}], rods=[{"id": 1, "points": [5, 6], **rod_extra}])
     if material:
-        data["materials"] = [material]
+        data["materials"] = material if isinstance(material, list) else [material]
     src = tmp_path / "bad.json"
     src.write_text(json.dumps(data))
     res = subprocess.run([sys.executable, "-m", "shipcad", "run", str(src), "-o", str(tmp_path / "out")],

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 from functools import lru_cache
 from importlib import resources
 from typing import Any
@@ -190,6 +191,10 @@ def _materials(section: Any) -> dict[str, Material]:
         entity = f"material {name}"
         if name in given:
             raise InputError(f"name {name!r} is defined twice", entity)
+        deck_name = re.sub(r"[^A-Za-z0-9_]", "_", name).upper()
+        twin = next((other for other in given if re.sub(r"[^A-Za-z0-9_]", "_", other).upper() == deck_name), None)
+        if twin is not None:
+            raise InputError(f"name {name!r} is written {deck_name} in the decks, as {twin!r} is", entity)
         given.add(name)
         values = {key: as_number(raw.get(key), entity, key) for key in ("E", "nu", "rho")}
         if values["E"] <= 0 or values["rho"] <= 0:
