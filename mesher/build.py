@@ -160,67 +160,79 @@ def dominant_axis(v: np.ndarray) -> int:
 def consistent_normals(manifest: Manifest, shells: _Shells) -> set[int]:
     """The faces to turn so that normals agree across each sheet and follow the rule."""
     faces = sorted(set(shells.face.tolist()))
-    if not faces:
-        return set()
-    parent = {f: f for f in faces}
-    relation: dict[int, list[tuple[int, int]]] = defaultdict(list)
+    face_normal = {f: np.zeros(3) for f in faces}
+    for e, f in enumerate(shells.face.tolist()):
+        face_normal[f] += shells.normal[e]
+    plates = {p.id: p for p in manifest.plates}
+    plate_of = {f.index: plate_source(f) for f in manifest.faces}
+
+    def asked(f):
+        entry = plates.get(plate_of.get(f))
+        return None if entry is None or entry.normal is None else np.asarray(entry.normal, float)
+
+    turn = set()
+    for sheet, sign in _sheets(faces, _sheet_neighbours(shells)):
+        with_field = sorted((plate_of.get(f), f) for f in sheet if asked(f) is not None)
+        if with_field:  # the lowest-id plate asking for a side decides
+            first = with_field[0][0]
+            mine = sum(sign[f] * face_normal[f] for f in sheet if plate_of.get(f) == first)
+            flip = float(mine @ asked(with_field[0][1])) < 0
+        else:
+            total = sum(sign[f] * face_normal[f] for f in sheet)
+            flip = total[dominant_axis(total)] < 0
+        turn |= {f for f in sheet if (sign[f] < 0) != flip}
+    for f in faces:  # a plate's own `normal` turns it even against its sheet
+        wanted = asked(f)
+        if wanted is not None and float(face_normal[f] @ wanted) * (-1 if f in turn else 1) < 0:
+            turn ^= {f}
+    return turn
+
+
+def _sheet_neighbours(shells: _Shells) -> dict[int, list[tuple[int, int]]]:
+    """Face -> (neighbour face, +1 / -1: whether their normals agree) for every two faces
+    meeting at a mesh edge at less than `SHEET_ANGLE`."""
+    neighbours: dict[int, list[tuple[int, int]]] = defaultdict(list)
+    if not len(shells.sides):
+        return neighbours
     cos_limit = np.cos(np.radians(SHEET_ANGLE))
-    n = int(shells.sides.max()) + 1 if len(shells.sides) else 1
+    n = int(shells.sides.max()) + 1
     keys = shells.sides[:, 0] * n + shells.sides[:, 1]
     order = np.argsort(keys, kind="stable")
     keys, owners = keys[order], shells.owner[order]
     starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
     ends = np.r_[starts[1:], len(keys)]
-    for s0, s1 in zip(starts[ends - starts > 1].tolist(), ends[ends - starts > 1].tolist()):
+    shared = ends - starts > 1
+    for s0, s1 in zip(starts[shared].tolist(), ends[shared].tolist()):
         elements = owners[s0:s1].tolist()
         for i, e1 in enumerate(elements):
             for e2 in elements[i + 1:]:
                 f1, f2 = int(shells.face[e1]), int(shells.face[e2])
-                if f1 == f2:
-                    continue
                 c = float(shells.normal[e1] @ shells.normal[e2])
-                if abs(c) >= cos_limit:
-                    relation[f1].append((f2, 1 if c > 0 else -1))
-                    relation[f2].append((f1, 1 if c > 0 else -1))
-    face_normal = {f: np.zeros(3) for f in faces}
-    for e, f in enumerate(shells.face.tolist()):
-        face_normal[f] += shells.normal[e]
+                if f1 != f2 and abs(c) >= cos_limit:
+                    agree = 1 if c > 0 else -1
+                    neighbours[f1].append((f2, agree))
+                    neighbours[f2].append((f1, agree))
+    return neighbours
+
+
+def _sheets(faces: list[int], neighbours) -> list[tuple[list[int], dict[int, int]]]:
+    """The connected sheets (faces by index) and each face's sign relative to its sheet's
+    lowest face, walked in index order so that the result depends on the manifest alone."""
     sign: dict[int, int] = {}
-    sheets: list[list[int]] = []
+    out = []
     for seed in faces:
         if seed in sign:
             continue
         sign[seed], sheet, todo = 1, [seed], [seed]
         while todo:
             f = todo.pop()
-            for g, s in sorted(relation[f]):
+            for g, agree in sorted(neighbours[f]):
                 if g not in sign:
-                    sign[g] = sign[f] * s
+                    sign[g] = sign[f] * agree
                     sheet.append(g)
                     todo.append(g)
-        sheets.append(sorted(sheet))
-    plates = {p.id: p for p in manifest.plates}
-    plate_of = {f.index: plate_source(f) for f in manifest.faces}
-    turn = set()
-    for sheet in sheets:
-        total = sum(sign[f] * face_normal[f] for f in sheet)
-        asked = sorted({plate_of.get(f) for f in sheet if plates.get(plate_of.get(f)) is not None
-                        and plates[plate_of.get(f)].normal is not None})
-        if asked:
-            mine = sum(sign[f] * face_normal[f] for f in sheet if plate_of.get(f) == asked[0])
-            flip = float(mine @ np.asarray(plates[asked[0]].normal, float)) < 0
-        else:
-            flip = total[dominant_axis(total)] < 0
-        for f in sheet:
-            if (sign[f] < 0) != flip:
-                turn.add(f)
-    for f in faces:  # a plate's own `normal` turns it even against its sheet
-        entry = plates.get(plate_of.get(f))
-        if entry is not None and entry.normal is not None:
-            n_now = face_normal[f] * (-1 if f in turn else 1)
-            if float(n_now @ np.asarray(entry.normal, float)) < 0:
-                turn ^= {f}
-    return turn
+        out.append((sorted(sheet), sign))
+    return out
 
 
 def axis_rule_web(direction: np.ndarray) -> np.ndarray:
@@ -234,6 +246,13 @@ def axis_rule_web(direction: np.ndarray) -> np.ndarray:
 
 
 _ROLE_PREFERENCE = {"regular": 0, "warped": 0, "flange": 1, "web_strip": 2}
+
+
+def _standing_rank(manifest: Manifest, shells: _Shells, element: int) -> tuple:
+    """Which of the shells a beam is an edge of it stands on: plating, then a flange, then a
+    web strip, then the lowest plate id and face."""
+    face = manifest.face(int(shells.face[element]))
+    return (_ROLE_PREFERENCE.get(face.role, 3), plate_source(face) or 0, face.index, element)
 
 
 def beam_frames(manifest: Manifest, shells: _Shells, beams: np.ndarray, beam_edge: np.ndarray):
@@ -252,10 +271,7 @@ def beam_frames(manifest: Manifest, shells: _Shells, beams: np.ndarray, beam_edg
         rod = rods.get(rod_id)
         on = at.get((min(a, b), max(a, b)), [])
         if on and (rod is None or rod.kind != "pillar"):
-            def rank(e):
-                face = manifest.face(int(shells.face[e]))
-                return (_ROLE_PREFERENCE.get(face.role, 3), plate_source(face) or 0, face.index, e)
-            e = min(on, key=rank)
+            e = min(on, key=lambda e: _standing_rank(manifest, shells, e))
             n = shells.normal[e] - (shells.normal[e] @ d) * d
             n /= np.linalg.norm(n)
             wanted = None if rod is None or rod.side is None else np.asarray(rod.side, float)
