@@ -14,7 +14,8 @@ Roles:
 - face roles: "regular", "warped", "flange", "web_strip" (then `web` says which
   web, which strip k of n).
 - edge roles (an edge may have several): "plate_boundary", "rod", "imprint_line",
-  "virtual_stiffener", "opening", "web_strip_boundary" (a long edge between two
+  "virtual_stiffener", "triangle_split" (from a triangular plate's incentre to a side:
+  three quads instead of a triangle), "opening", "web_strip_boundary" (a long edge between two
   strips of a web), "web_height" (an edge across one web strip: meshed with
   exactly `divisions` elements).
 - vertex roles: "corner", "response_point", "rod_end".
@@ -38,6 +39,7 @@ EDGE_ROLES = (
     "rod",
     "imprint_line",
     "virtual_stiffener",
+    "triangle_split",
     "opening",
     "web_strip_boundary",
     "web_height",

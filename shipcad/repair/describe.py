@@ -260,6 +260,8 @@ def edge_provenance(pieces, fused: FuseOutput, numbering: Numbering) -> EdgeProv
             mark(piece.shape, "imprint_line", Source("line", ident))
         elif piece.kind == "web_cut":  # a web's cut carried across its flange
             mark(piece.shape, "virtual_stiffener", Source("plate", ident))
+        elif piece.kind == "triangle_split":  # a triangular plate cut into three quads
+            mark(piece.shape, "triangle_split", Source("plate", ident))
     return out
 
 

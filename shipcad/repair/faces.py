@@ -34,7 +34,8 @@ class Piece:
 
     shape: TopoDS_Shape
     kind: str
-    """"face", "rod", "line", "web_split", "virtual_stiffener", "response_point"."""
+    """"face", "rod", "line", "web_split", "virtual_stiffener", "web_cut", "triangle_split",
+    "response_point"."""
     entity: tuple[str, int]
     """("plate", 17), ("rod", 3), ... the source entity."""
     role: str = ""

@@ -34,6 +34,7 @@ from .duplicates import merge_duplicates, plate_area
 from .short_edges import SHARP_DEG, sharp_corner_warnings, sharp_corners, short_edge_warnings, short_edges
 from .snap import edge_crossings, overshoot_reach, sharp_corner_vertices, snap, trim_overshoots
 from .alignment import align
+from .triangles import triangle_splits
 from .webs import flange_cuts, oriented_corners, plate_sides, web_layout, web_pieces
 
 
@@ -222,6 +223,7 @@ def build_pieces(model: Model, edge_vertices: dict | None = None):
         except GeometryError as exc:
             raise GeometryError(f"plate {ident}: {exc}") from None
     pieces += flange_cuts(model, aligned)
+    pieces += triangle_splits(model)
     if defaulted:
         notes.append(f"{len(defaulted)} plate(s) carry no thickness and take the default {DEFAULT_THICKNESS:g} mm")
     for ident in sorted(model.rods):
