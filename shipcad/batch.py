@@ -67,6 +67,11 @@ from .outputs import LOCK_NAME, STAGING_PREFIX, remove_leftovers, write_json
 
 INPUT_SUFFIXES = (".json", ".yaml", ".yml")
 SUMMARY_NAME = "batch-summary.json"
+REPORT_NAME = "batch-report.html"
+RECORD_NAME = "batch-record.json"
+"""In each good model's folder: what its outputs were made from and their SHA-256 (`--resume` reads it)."""
+RECORD_FORMAT = "shipcad-batch-record"
+MODEL_REPORT_HTML = "report.html"
 DEFAULT_TIMEOUT = 3600.0
 GRACE_S = 5.0  # from the forwarded SIGTERM to the SIGKILL
 GOOD = ("ok", "flagged")
@@ -105,6 +110,19 @@ class ModelResult:
     """Measure key (`paper_measures`) -> value from the model's report.json."""
     message: str = ""
     folder_note: str = ""  # why the folder is not named after the input's stem
+    web_exact: int | None = None
+    """Lines across the webs (outside the openings' bands) crossing exactly elements_across_web elements."""
+    web_lines: int | None = None
+    quality_flag: bool | None = None
+    peak_rss_mb: float | None = None
+    """MB: the sum over the model's processes (the run, its mesher child) of the largest peak RSS
+    any of their stages reported (report.json `resources`)."""
+    source_sha256: str = ""
+    """`source_hash`: what the outputs were made from (input, options, shipcad version)."""
+    resumed: bool = False
+    """--resume found this model's outputs complete from an earlier batch and did not run it."""
+    worker: str = ""
+    """Where it ran: "local", or the Dask worker's address."""
     extra: dict = field(default_factory=dict)
 
 
@@ -200,7 +218,7 @@ def _shown(text: str) -> str:
                    for ch in text)
 
 
-def check_batch(inputs, folder, jobs: int, timeout: float | None, force: bool) -> list[Path]:
+def check_batch(inputs, folder, jobs: int, timeout: float | None, force: bool, resume: bool = False) -> list[Path]:
     """Every batch argument, before any worker starts; returns the model files."""
     if jobs < 1:
         raise InputError(f"--jobs {jobs} must be at least 1", "batch")
@@ -214,8 +232,9 @@ def check_batch(inputs, folder, jobs: int, timeout: float | None, force: bool) -
     summary = folder / SUMMARY_NAME
     if summary.is_dir():
         raise InputError(f"{SUMMARY_NAME} is a folder", where)
-    if (summary.exists() or summary.is_symlink()) and not force:
-        raise InputError(f"already holds {SUMMARY_NAME} from an earlier batch; use --force to replace it", where)
+    if (summary.exists() or summary.is_symlink()) and not (force or resume):
+        raise InputError(f"already holds {SUMMARY_NAME} from an earlier batch; use --force to replace it "
+                         "(or --resume to go on with it)", where)
     return paths
 
 
@@ -271,37 +290,34 @@ class _StopSignals:
 
 
 def run_batch(inputs, folder, jobs: int | None = None, timeout: float | None = DEFAULT_TIMEOUT,
-              options=None, progress=None, force: bool = False) -> list[ModelResult]:
-    """Run every model; returns the results in input order and writes batch-summary.json.
-    `options` (`shipcad.api.RunOptions`) go to every model's `run`.
+              options=None, progress=None, force: bool = False, resume: bool = False) -> list[ModelResult]:
+    """Run every model; returns the results in input order and writes batch-summary.json
+    and batch-report.html. `options` (`shipcad.api.RunOptions`) go to every model's `run`;
+    `progress` is a `shipcad.batch_progress.BatchProgress` (or None). With `resume`, models
+    whose outputs are complete from the same source (`source_hash`) are not run again.
     Raises BatchStopped (after writing the summary) when stopped by SIGTERM or SIGINT."""
-    from .api import RunOptions
-
-    options = (options or RunOptions()).check()
     jobs = default_jobs() if jobs is None else jobs
-    paths = check_batch(inputs, folder, jobs, timeout, force)
-    folder = Path(folder)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"cannot be created: {exc.strerror}", f"output {_shown(str(folder))}") from None
-    results = [ModelResult(model=name, input=str(p), output=str(folder / name), folder_note=note)
-               for p, (name, note) in zip(paths, output_names(paths))]
-    pending = list(results)
+    options, paths, folder, results = prepare_batch(inputs, folder, jobs, timeout, options, force, resume)
+    worker_options = replace_force(options, options.force or resume)
+    pending = [r for r in results if not r.resumed]
     running: list[_Running] = []
     t0 = time.monotonic()
+    tally = Tally(results, progress)
     with _StopSignals() as stop:
         try:
             while (pending or running) and stop.signum is None:
                 while pending and len(running) < jobs:
-                    running.append(_launch(pending.pop(0), options))
+                    running.append(_launch(pending.pop(0), worker_options))
                 time.sleep(0.05)
                 for job in list(running):
                     if not _ended(job, timeout, stop):
                         continue
                     running.remove(job)
-                    if progress:
-                        progress(f"{job.result.model}: {job.result.status} ({job.result.time_s:.1f} s)")
+                    job.result.worker = "local"
+                    if job.result.status in GOOD:
+                        write_record(Path(job.result.output), job.result, present_outputs(Path(job.result.output)))
+                    tally.ended(job.result)
+                tally.show(len(running))
             stopped_by = stop.signum  # a signal after this point only waits for the summary
             if stopped_by is not None:
                 _stop_all(running, pending, stop)
@@ -312,10 +328,147 @@ def run_batch(inputs, folder, jobs: int | None = None, timeout: float | None = D
                 job.proc.wait()
                 job.out.close()
                 job.err.close()
+            tally.close()
         write_summary(results, folder, jobs, timeout, time.monotonic() - t0, stopped_by)
     if stopped_by is not None:
         raise BatchStopped(stopped_by, results)
     return results
+
+
+def prepare_batch(inputs, folder, jobs: int, timeout, options, force: bool, resume: bool):
+    """What the local and the cluster batch share before any model runs: the arguments
+    checked, the output folder made, one result per model with its source hash, and
+    with `resume` the models already complete filled in from their records."""
+    from .api import RunOptions
+
+    options = (options or RunOptions()).check()
+    paths = check_batch(inputs, folder, jobs, timeout, force, resume)
+    folder = Path(folder)
+    sources = [source_hash(_input_bytes(p), options) for p in paths]
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot be created: {exc.strerror}", f"output {_shown(str(folder))}") from None
+    results = [ModelResult(model=name, input=str(p), output=str(folder / name), folder_note=note, source_sha256=h)
+               for p, (name, note), h in zip(paths, output_names(paths), sources)]
+    if resume:
+        for r in results:
+            resume_from_record(r)
+    return options, paths, folder, results
+
+
+def replace_force(options, force: bool):
+    from dataclasses import replace
+
+    return replace(options, force=force)
+
+
+class Tally:
+    """Counts of the models as they end, for the progress display."""
+
+    def __init__(self, results: list[ModelResult], progress):
+        self.total = len(results)
+        self.done = sum(1 for r in results if r.resumed)
+        self.failed = 0
+        self.progress = progress
+        if progress:
+            progress.start(self.total, self.done)
+
+    def ended(self, r: ModelResult) -> None:
+        self.done += 1
+        self.failed += r.status not in GOOD
+        if self.progress:
+            self.progress.model_ended(r)
+
+    def show(self, running: int) -> None:
+        if self.progress:
+            self.progress.update(self.done, min(running, self.total - self.done), self.failed)
+
+    def close(self) -> None:
+        if self.progress:
+            self.progress.close()
+
+
+def _input_bytes(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot be read: {exc.strerror}", f"input {_shown(str(path))}") from None
+
+
+# --------------------------------------------------------------------------- records and --resume
+def shipcad_version() -> str:
+    from . import __version__
+
+    return __version__
+
+
+def source_hash(input_bytes: bytes, options) -> str:
+    """SHA-256 of what a model's outputs are made from: the shipcad version, the options
+    that shape them (not --jobs, which changes no byte, nor --force) and the input's bytes."""
+    settings = json.loads(options.to_json())
+    settings.pop("force", None)
+    settings.get("mesh", {}).pop("jobs", None)
+    digest = hashlib.sha256()
+    digest.update(f"shipcad {shipcad_version()}\n".encode())
+    digest.update(json.dumps(settings, sort_keys=True).encode() + b"\n")
+    digest.update(input_bytes)
+    return digest.hexdigest()
+
+
+def run_output_names() -> tuple[str, ...]:
+    """Every file a model's `run` may write."""
+    from .api import REPAIR_OUTPUTS
+    from .meshing import mesh_outputs
+
+    return tuple(dict.fromkeys(REPAIR_OUTPUTS + mesh_outputs() + (MODEL_REPORT_HTML,)))
+
+
+def present_outputs(model_folder: Path) -> list[str]:
+    return [name for name in run_output_names() if (model_folder / name).is_file()]
+
+
+def file_sha256(path: Path) -> str | None:
+    digest = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                digest.update(block)
+    except OSError:
+        return None
+    return digest.hexdigest()
+
+
+def write_record(model_folder: Path, r: ModelResult, names) -> None:
+    """batch-record.json beside a good model's outputs: its source hash and each file's SHA-256."""
+    data = {"format": RECORD_FORMAT, "version": 1, "model": r.model, "source_sha256": r.source_sha256,
+            "shipcad": shipcad_version(), "status": r.status, "exit_code": r.exit_code, "time_s": r.time_s,
+            "files": {name: file_sha256(model_folder / name) for name in sorted(names)}}
+    write_json(model_folder / RECORD_NAME, data)
+
+
+def resume_from_record(r: ModelResult) -> bool:
+    """Fill `r` from its folder's record when the outputs there are complete and were made
+    from the same source; False (and `r` untouched) when the model must run."""
+    folder = Path(r.output)
+    try:
+        record = json.loads((folder / RECORD_NAME).read_text())
+    except (OSError, ValueError):
+        return False
+    if not isinstance(record, dict) or record.get("format") != RECORD_FORMAT:
+        return False
+    files = record.get("files")
+    if (record.get("source_sha256") != r.source_sha256 or record.get("status") not in GOOD
+            or not isinstance(files, dict) or "report.json" not in files):
+        return False
+    for name, digest in files.items():
+        if not isinstance(name, str) or "/" in name or name.startswith(".") or file_sha256(folder / name) != digest:
+            return False
+    r.status, r.exit_code, r.resumed = record["status"], record.get("exit_code"), True
+    r.time_s = float(record.get("time_s") or 0.0)
+    r.message = "resumed: its outputs are complete, from the same input, options and shipcad version"
+    _read_scores(r)
+    return True
 
 
 def _ended(job: _Running, timeout: float | None, stop: _StopSignals) -> bool:
@@ -399,13 +552,50 @@ def remove_litter(folder: Path) -> list[str]:
     return remove_leftovers(folder, stale_lock=True)
 
 
-def _launch(result: ModelResult, options) -> _Running:
+def _launch(result: ModelResult, options, die_with_parent: bool = False) -> _Running:
     existed = Path(result.output).exists()
     out = tempfile.TemporaryFile(mode="w+", encoding="utf-8", errors="replace")
     err = tempfile.TemporaryFile(mode="w+", encoding="utf-8", errors="replace")
     cmd = [sys.executable, "-m", "shipcad.batch", result.input, result.output, options.to_json()]
-    proc = subprocess.Popen(cmd, stdout=out, stderr=err, stdin=subprocess.DEVNULL, start_new_session=True)
+    proc = subprocess.Popen(cmd, stdout=out, stderr=err, stdin=subprocess.DEVNULL, start_new_session=True,
+                            preexec_fn=_death_signal() if die_with_parent else None)
     return _Running(result, proc, out, err, existed)
+
+
+def _death_signal():
+    """A function for the child to run before it starts: SIGKILL it when its parent dies
+    (Linux prctl PR_SET_PDEATHSIG), so that a killed Dask worker leaves no model running."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        prctl = libc.prctl
+    except (OSError, AttributeError):
+        return None
+    parent = os.getpid()
+
+    def arm() -> None:
+        prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+        if os.getppid() != parent:  # the parent died before the signal was armed
+            os._exit(137)
+
+    return arm
+
+
+class _NoStop:
+    """A stop that never comes: `_stop_workers` for one child outside the batch's loop."""
+
+    signum = None
+    count = 0
+
+
+def run_in_child(result: ModelResult, options, timeout: float | None, die_with_parent: bool = False) -> ModelResult:
+    """One model in its own process (`python -m shipcad.batch`), under `timeout`, as the
+    batch runs each of its models; returns `result` filled in (a Dask worker's task)."""
+    job = _launch(result, options, die_with_parent)
+    while not _ended(job, timeout, _NoStop()):
+        time.sleep(0.05)
+    return job.result
 
 
 def _signal_group(proc: subprocess.Popen, signum: int) -> None:
@@ -468,23 +658,53 @@ def _read_scores(r: ModelResult) -> None:
         r.message = r.message or "no readable report.json"
         return
     r.measures = {m.key: quality.get(m.key) for m in paper_measures()}
+    read_key_figures(r, report)
+
+
+def read_key_figures(r: ModelResult, report: dict) -> None:
+    """The web cross-sections the quality flag reads, the flag, and the peak RSS, from report.json."""
+    scores = report.get("scores") or {}
+    sections = scores.get("web_cross_sections_outside_openings") or scores.get("web_cross_sections") or {}
+    r.web_exact, r.web_lines = _int_or_none(sections.get("exact")), _int_or_none(sections.get("cross_sections"))
+    flag = report.get("quality_flag") or {}
+    r.quality_flag = bool(flag["raised"]) if isinstance(flag.get("raised"), bool) else None
+    # the run's process and its mesher child are alive at once: the sum of their peaks bounds the model's memory
+    by_process: dict = {}
+    for source in (report.get("resources") or {}, (report.get("repair") or {}).get("resources") or {}):
+        for value in source.values():
+            if isinstance(value, dict) and isinstance(value.get("peak_rss_mb"), (int, float)):
+                who = str(value.get("process"))
+                by_process[who] = max(by_process.get(who, 0.0), float(value["peak_rss_mb"]))
+    r.peak_rss_mb = round(sum(by_process.values()), 1) if by_process else None
+
+
+def _int_or_none(value):
+    return int(value) if isinstance(value, int) and not isinstance(value, bool) else None
 
 
 def write_summary(results: list[ModelResult], folder: Path, jobs: int, timeout, total: float,
-                  stopped_by: int | None = None) -> Path:
+                  stopped_by: int | None = None, engine: str = "local", error: str | None = None) -> Path:
+    """batch-summary.json and batch-report.html (the same form for the local and the cluster batch)."""
+    from .batch_report import write_batch_report
+
     counts = {s: sum(1 for r in results if r.status == s) for s in STATUSES}
     data = {
         "models": [_summary_entry(r) for r in results],
         "counts": counts,
+        "resumed": sum(1 for r in results if r.resumed),
         "all_ok": all(r.status in GOOD for r in results),
+        "engine": engine,
         "jobs": jobs,
         "timeout_s": timeout,
         "total_time_s": round(total, 2),
         "stopped_by": signal.Signals(stopped_by).name if stopped_by else None,
-        "exit_code": 128 + stopped_by if stopped_by else batch_exit_code(results),
+        "error": error,
+        "exit_code": 128 + stopped_by if stopped_by else (1 if error else batch_exit_code(results)),
+        "shipcad": shipcad_version(),
     }
     path = Path(folder) / SUMMARY_NAME
     write_json(path, data)
+    write_batch_report(data, Path(folder) / REPORT_NAME)
     return path
 
 
