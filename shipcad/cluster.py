@@ -254,9 +254,19 @@ def _earlier_outputs(r: ModelResult) -> str | None:
 
 # --------------------------------------------------------------------------- the client
 def _quiet_dask(verbose: bool) -> None:
-    """distributed logs to stderr; the batch reports its own failures in one line."""
-    if not verbose:
-        logging.getLogger("distributed").setLevel(logging.CRITICAL)
+    """distributed logs to stderr (tracebacks when a scheduler goes away); the batch reports
+    its own failures in one line, so in this process its logs go nowhere unless -v."""
+    if verbose:
+        return
+    import distributed  # noqa: F401  (configures its loggers first)
+
+    names = [n for n in logging.root.manager.loggerDict if n.split(".")[0] in ("distributed", "tornado", "asyncio")]
+    for name in {"distributed", "tornado", "asyncio", *names}:
+        logger = logging.getLogger(name)
+        for handler in list(logger.handlers):
+            logger.removeHandler(handler)
+        logger.addHandler(logging.NullHandler())
+        logger.propagate = False
 
 
 def start_local_cluster(workers: int, security):
@@ -270,9 +280,18 @@ def start_local_cluster(workers: int, security):
                         silence_logs=logging.CRITICAL, memory_limit=0)
 
 
-def connect(address: str, security, timeout: float = CONNECT_TIMEOUT_S):
+def connect_timeout() -> float:
+    """Seconds to reach the scheduler: the Dask configuration's distributed.comm.timeouts.connect."""
+    import dask
+    from dask.utils import parse_timedelta
+
+    return float(parse_timedelta(dask.config.get("distributed.comm.timeouts.connect", CONNECT_TIMEOUT_S), "s"))
+
+
+def connect(address: str, security, timeout: float | None = None):
     from distributed import Client
 
+    timeout = connect_timeout() if timeout is None else timeout
     try:
         return Client(address, security=security, timeout=timeout, deserializers=("msgpack",),
                       set_as_default=False)

@@ -285,7 +285,8 @@ def test_an_earlier_summary_is_refused_unless_force(tmp_path, capsys, no_hooks):
     assert main(["batch", str(bad), "-o", str(out), "-q", "--force"]) == 2  # the model's own bad input
     summary = json.loads((out / SUMMARY_NAME).read_text())
     assert summary["models"][0]["status"] == "bad-input"
-    assert sorted(p.name for p in out.iterdir()) == [SUMMARY_NAME]  # written in place, no temporary left
+    # written in place with its page, no temporary left
+    assert sorted(p.name for p in out.iterdir()) == ["batch-report.html", SUMMARY_NAME]
 
 
 # --------------------------------------------------------------------------- SIGTERM and SIGINT
