@@ -350,3 +350,90 @@ def test_a_record_other_than_the_batchs_own_is_refused(changes, words):
     with pytest.raises(RecordError, match=None) as caught:
         check_record(_record(**changes), "m", allowed)
     assert words in str(caught.value)
+
+
+# --------------------------------------------------------------------------- TLS, a shared path, stopping
+def _certificates(folder: Path) -> tuple[Path, Path, Path]:
+    """A CA and one certificate it signed for 127.0.0.1 (openssl, a tool we did not write)."""
+    ca_key, ca, key, csr, cert = (folder / n for n in ("ca.key", "ca.pem", "node.key", "node.csr", "node.pem"))
+    ext = folder / "ext.cnf"
+    ext.write_text("subjectAltName=IP:127.0.0.1,DNS:localhost\n")
+
+    def openssl(*args):
+        subprocess.run(["openssl", *map(str, args)], check=True, capture_output=True)
+
+    openssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", ca_key, "-out", ca, "-days", "2",
+            "-subj", "/CN=shipcad test CA")
+    openssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", key, "-out", csr, "-subj", "/CN=localhost")
+    openssl("x509", "-req", "-in", csr, "-CA", ca, "-CAkey", ca_key, "-CAcreateserial", "-out", cert, "-days", "2",
+            "-extfile", ext)
+    return ca, cert, key
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl command")
+def test_tls_with_certificates_and_a_shared_output_path(tmp_path):
+    ca, cert, key = _certificates(tmp_path)
+    out = tmp_path / "results"
+    result = _batch(FIXTURES / "deck_panel.json", "-o", out, "--cluster", "local:1", "--tls-ca", ca, "--tls-cert",
+                    cert, "--tls-key", key, "--shared-output", "-q")
+    assert result.returncode == 0, result.stderr
+    deck = _summary(out)["models"][0]
+    assert deck["status"] == "ok" and deck["worker"].startswith("tls://127.0.0.1:")
+    record = json.loads((out / "deck_panel" / RECORD_NAME).read_text())
+    assert set(record["files"]) >= set(SAME_BYTES) and deck["n_elements"] > 0
+    half = _batch(FIXTURES / "deck_panel.json", "-o", tmp_path / "o2", "--cluster", "local:1", "--tls-ca", ca, "-q")
+    assert half.returncode == 2 and "go together" in half.stderr
+    local = _batch(FIXTURES / "deck_panel.json", "-o", tmp_path / "o3", "--shared-output", "-q")
+    assert local.returncode == 2 and "--scheduler or --cluster" in local.stderr
+
+
+def test_sigterm_stops_a_cluster_batch_and_leaves_no_model_running(tmp_path):
+    inputs = tmp_path / "inputs"
+    inputs.mkdir()
+    shutil.copy(FIXTURES / "grid_4x4.json", inputs / "grid_4x4.json")
+    out = tmp_path / "results"
+    proc = subprocess.Popen([sys.executable, "-m", "shipcad", "batch", inputs, "-o", out, "--cluster", "local:1",
+                             "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=_env())
+    batch = psutil.Process(proc.pid)
+    end = time.monotonic() + 300
+    child = None
+    while child is None:
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < end, "the grid's child never started"
+        child = _child_running(batch, "grid_4x4.json")
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 143, stderr
+    assert stderr.strip().splitlines()[-1] == "terminated" and "Traceback" not in stderr
+    child.wait(timeout=30)  # gone with its worker
+    assert _statuses(out) == {"grid_4x4": "interrupted"} and _summary(out)["stopped_by"] == "SIGTERM"
+    assert not (out / "grid_4x4").exists()
+
+
+def test_progress_shows_done_running_failed_and_time_left():
+    import io
+
+    from shipcad.batch import ModelResult
+    from shipcad.batch_progress import BatchProgress, time_left
+
+    assert time_left(10, 4, 4, 40.0) == 60.0 and time_left(10, 0, 0, 5.0) is None
+    clock = iter([0.0, 0.0, 10.0, 10.0, 20.0, 20.0, 20.0])
+    plain = io.StringIO()
+    progress = BatchProgress(plain, live=False, clock=lambda: next(clock))
+    progress.start(4, 0)
+    progress.update(0, 2, 0)
+    progress.update(0, 2, 0)  # no change, no line
+    progress.model_ended(ModelResult("a", "a.json", "o/a", status="ok", time_s=9.5))
+    progress.update(1, 2, 0)
+    assert plain.getvalue().splitlines() == ["batch: 0/4 done, 2 running, 0 failed, time left -", "  a: ok (9.5 s)",
+                                             "batch: 1/4 done, 2 running, 0 failed, time left 1m00s"]  # 3 more at 20 s each
+    live = io.StringIO()
+    progress = BatchProgress(live, live=True, clock=lambda: 0.0)
+    progress.start(2, 0)
+    progress.update(0, 1, 0)
+    progress.model_ended(ModelResult("b", "b.json", "o/b", status="crashed", time_s=1.0))
+    progress.close()
+    text = live.getvalue()
+    assert "\r\x1b[2Kbatch: 0/2 done, 1 running, 0 failed" in text and "  b: crashed (1.0 s)\n" in text
+    assert text.endswith("\n")
