@@ -728,6 +728,9 @@ def summary_table(results: list[ModelResult]) -> str:
     lines.insert(1, "  ".join("-" * w for w in widths))
     counts = {s: sum(1 for r in results if r.status == s) for s in STATUSES}
     lines.append(", ".join(f"{n} {s}" for s, n in counts.items() if n) or "no models")
+    resumed = [r.model for r in results if r.resumed]
+    if resumed:
+        lines.append(f"resumed (outputs complete from an earlier batch, not run again): {', '.join(resumed)}")
     for r in results:
         if r.folder_note:
             lines.append(f"{_shown(r.input)} -> {r.model}/: {r.folder_note}")

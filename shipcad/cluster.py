@@ -96,6 +96,14 @@ def configured_address() -> str:
     return str(address)
 
 
+def check_address(address: str) -> str:
+    """An address given to --scheduler: PROTOCOL://HOST:PORT or HOST:PORT, not an input taken for one."""
+    if Path(address).exists() or not re.match(r"^([a-z][a-z0-9+.-]*://)?[^\s/]+:\d+/?$", address):
+        raise InputError(f"--scheduler {_shown(address)} is not a scheduler address (tcp://HOST:PORT); "
+                         "to take it from the Dask configuration, give the inputs before --scheduler", "batch")
+    return address
+
+
 def security_for(tls_ca: str | None, tls_cert: str | None, tls_key: str | None, local: bool = False):
     """A `distributed.security.Security`: from the three files when given (all three, or
     none), else from the Dask configuration (`distributed.comm.tls.*`)."""
@@ -293,8 +301,9 @@ def connect(address: str, security, timeout: float | None = None):
 
     timeout = connect_timeout() if timeout is None else timeout
     try:
+        # results through the scheduler: the client need not reach the workers
         return Client(address, security=security, timeout=timeout, deserializers=("msgpack",),
-                      set_as_default=False)
+                      direct_to_workers=False, set_as_default=False)
     except (OSError, TimeoutError) as exc:
         raise InputError(f"cannot connect: {_reason(exc)}", f"scheduler {address}") from None
     except ValueError as exc:  # an address distributed cannot parse, a TLS address without certificates
@@ -408,6 +417,8 @@ def _collect(client, futures: dict, tally: Tally, stop, replace_earlier: bool):
             if status == "finished":
                 try:
                     record = future.result(timeout=CONNECT_TIMEOUT_S)
+                except TypeError as exc:  # distributed refused data that is not plain msgpack
+                    record = RecordError(f"not plain data ({_reason(exc)})")
                 except Exception as exc:  # the scheduler went away between the two
                     return _lost(exc), list(waiting.values())
                 r = waiting.pop(future)
@@ -434,6 +445,8 @@ def _collect(client, futures: dict, tally: Tally, stop, replace_earlier: bool):
 
 def _take(r: ModelResult, record, allowed, replace_earlier: bool) -> None:
     try:
+        if isinstance(record, RecordError):
+            raise record
         record = check_record(record, r.model, allowed)
     except RecordError as exc:
         r.status, r.exit_code, r.message = "failed", None, f"refused the worker's result: {exc}"

@@ -104,13 +104,13 @@ def _on_dask(args, options, progress):
     import importlib.util
 
     from ..batch import SUMMARY_NAME, summary_table
-    from ..cluster import (CONFIG_ADDRESS, SchedulerLost, configured_address, dask_missing, parse_local,
-                           run_cluster_batch, security_for)
+    from ..cluster import (CONFIG_ADDRESS, SchedulerLost, check_address, configured_address, dask_missing,
+                           parse_local, run_cluster_batch, security_for)
 
     workers = parse_local(args.cluster) if args.cluster is not None else None
     if importlib.util.find_spec("distributed") is None:
         raise dask_missing()
-    address = configured_address() if args.scheduler == CONFIG_ADDRESS else args.scheduler
+    address = configured_address() if args.scheduler == CONFIG_ADDRESS else check_address(args.scheduler)
     security = security_for(args.tls_ca, args.tls_cert, args.tls_key, local=workers is not None)
     try:
         return run_cluster_batch(args.inputs, args.output, scheduler=address, local_workers=workers,
