@@ -281,6 +281,8 @@ def test_an_unreachable_scheduler_is_refused_at_once(tmp_path):
     assert not out.exists()  # nothing written
     none = _batch(FIXTURES / "deck_panel.json", "-o", out, "--scheduler", "-q")
     assert none.returncode == 2 and "DASK_SCHEDULER_ADDRESS" in none.stderr and not out.exists()
+    taken = _batch("--scheduler", FIXTURES / "deck_panel.json", FIXTURES / "warped_patch.json", "-o", out, "-q")
+    assert taken.returncode == 2 and "is not a scheduler address" in taken.stderr and not out.exists()
     bad = _batch(FIXTURES / "deck_panel.json", "-o", out, "--cluster", "local:0", "-q")
     assert bad.returncode == 2 and "--cluster local:0" in bad.stderr and not out.exists()
 
@@ -437,3 +439,19 @@ def test_progress_shows_done_running_failed_and_time_left():
     text = live.getvalue()
     assert "\r\x1b[2Kbatch: 0/2 done, 1 running, 0 failed" in text and "  b: crashed (1.0 s)\n" in text
     assert text.endswith("\n")
+
+
+def test_a_hanging_model_times_out_and_its_worker_goes_on(tmp_path):
+    inputs = tmp_path / "inputs"
+    inputs.mkdir()
+    shutil.copy(FIXTURES / "deck_panel.json", inputs / "a_hangs.json")
+    _bad_model(inputs / "b_bad.json")  # on the same (only) worker, after the hang
+    out = tmp_path / "results"
+    result = _batch(inputs, "-o", out, "--cluster", "local:1", "--timeout", "5", "-q",
+                    env=_env(SHIPCAD_TEST_HANG="a_hangs"))
+    assert result.returncode == 4, result.stderr  # a timeout, nothing worse
+    models = {m["model"]: m for m in _summary(out)["models"]}
+    assert models["a_hangs"]["status"] == "timeout" and models["a_hangs"]["time_s"] >= 5
+    assert models["b_bad"]["status"] == "bad-input"
+    assert models["a_hangs"]["worker"] == models["b_bad"]["worker"]  # the same worker, still up
+    assert not (out / "a_hangs").exists()

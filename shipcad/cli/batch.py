@@ -110,7 +110,10 @@ def _on_dask(args, options, progress):
     workers = parse_local(args.cluster) if args.cluster is not None else None
     if importlib.util.find_spec("distributed") is None:
         raise dask_missing()
-    address = configured_address() if args.scheduler == CONFIG_ADDRESS else check_address(args.scheduler)
+    if args.scheduler is None:
+        address = None
+    else:
+        address = configured_address() if args.scheduler == CONFIG_ADDRESS else check_address(args.scheduler)
     security = security_for(args.tls_ca, args.tls_cert, args.tls_key, local=workers is not None)
     try:
         return run_cluster_batch(args.inputs, args.output, scheduler=address, local_workers=workers,
