@@ -2,7 +2,8 @@
 
 One row per model (status, time, the paper's measures, the web cross-sections, the
 quality flag, peak memory) linking to the model's own `<model>/report.html`; a click on
-a column head sorts by it. Our own inline CSS and JavaScript, nothing fetched: it opens
+a column head sorts by it (and `batch-report.html#sort=tau`, `#sort=-tau` for descending,
+opens it sorted). Our own inline CSS and JavaScript, nothing fetched: it opens
 offline. The local and the cluster batch write it from the same summary.
 """
 from __future__ import annotations
@@ -49,6 +50,9 @@ function sortBy(i){var head=heads[i];var up=head.getAttribute('aria-sort')!=='as
  head.setAttribute('aria-sort',up?'ascending':'descending');
  rows.forEach(function(r){body.appendChild(r);});}
 for(var i=0;i<heads.length;i++){(function(i){heads[i].addEventListener('click',function(){sortBy(i);});})(i);}
+var m=/^#sort=(-?)(.+)$/.exec(location.hash);
+if(m){var want=decodeURIComponent(m[2]);for(var k=0;k<heads.length;k++){if(heads[k].textContent===want){
+ sortBy(k);if(m[1]==='-'){sortBy(k);}}}}
 })();
 """
 

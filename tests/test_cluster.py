@@ -455,3 +455,27 @@ def test_a_hanging_model_times_out_and_its_worker_goes_on(tmp_path):
     assert models["b_bad"]["status"] == "bad-input"
     assert models["a_hangs"]["worker"] == models["b_bad"]["worker"]  # the same worker, still up
     assert not (out / "a_hangs").exists()
+
+
+@pytest.mark.skipif(shutil.which("chromium") is None, reason="needs Debian's chromium")
+def test_the_batch_report_sorts_in_a_real_browser(on_local, tmp_path):
+    import re
+
+    _, out = on_local
+    page = out / REPORT_NAME
+
+    def rows_when_sorted(column: str) -> list[str]:
+        result = subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--enable-logging=stderr",
+                                 f"--user-data-dir={tmp_path / 'profile'}", "--dump-dom",
+                                 f"{page.as_uri()}#sort={column}"], capture_output=True, text=True, timeout=120)
+        assert result.returncode == 0, result.stderr[-2000:]
+        assert "Uncaught" not in result.stderr, result.stderr[-2000:]  # no script error in the console
+        body = result.stdout[result.stdout.index("<tbody>"):result.stdout.index("</tbody>")]
+        return re.findall(r'<tr class="[^"]*"><td class="text" data-v="([^"]*)"', body)
+
+    taus = {m["model"]: m["tau"] for m in _summary(out)["models"]}
+    by_tau = rows_when_sorted("-tau")
+    good = [name for name in by_tau if taus[name] is not None]
+    assert good == sorted(good, key=lambda n: -taus[n]) and len(by_tau) == 4
+    assert by_tau[-2:] and all(taus[n] is None for n in by_tau[len(good):])  # empty cells last
+    assert rows_when_sorted("model") == sorted(taus, key=str.lower)
