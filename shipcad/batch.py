@@ -589,11 +589,21 @@ class _NoStop:
     count = 0
 
 
-def run_in_child(result: ModelResult, options, timeout: float | None, die_with_parent: bool = False) -> ModelResult:
+def run_in_child(result: ModelResult, options, timeout: float | None, die_with_parent: bool = False,
+                 cancelled=None) -> ModelResult:
     """One model in its own process (`python -m shipcad.batch`), under `timeout`, as the
-    batch runs each of its models; returns `result` filled in (a Dask worker's task)."""
+    batch runs each of its models; returns `result` filled in (a Dask worker's task).
+    `cancelled()` true (its batch let it go) stops the child as a stopped batch does."""
     job = _launch(result, options, die_with_parent)
     while not _ended(job, timeout, _NoStop()):
+        if cancelled is not None and cancelled():
+            killed, waited = _stop_workers([job], signal.SIGTERM, _NoStop())
+            _finish(job, job.proc.poll(), time.monotonic() - job.start)
+            result.status = "interrupted"
+            result.message = "cancelled by its batch" + (f"; killed (SIGKILL) {waited:.1f} s after its SIGTERM"
+                                                         if killed else "")
+            _clean_up_after(job)
+            break
         time.sleep(0.05)
     return job.result
 

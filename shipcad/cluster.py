@@ -153,6 +153,24 @@ def _worker_name() -> str:
         return "?"
 
 
+def _cancellation():
+    """A function telling whether this task's batch has let it go (the client cancelled
+    it or went away: the worker then releases the task), or None outside a Dask task."""
+    try:
+        from distributed import get_worker
+        from distributed.worker import thread_state
+
+        worker, key = get_worker(), thread_state.key
+    except (ImportError, ValueError, AttributeError):
+        return None
+
+    def cancelled() -> bool:
+        task = worker.state.tasks.get(key)
+        return task is None or task.state in ("cancelled", "released", "forgotten")
+
+    return cancelled
+
+
 def _cores() -> int:
     try:
         return len(os.sched_getaffinity(0))
@@ -178,7 +196,7 @@ def model_task(payload: dict) -> dict:
         shared = payload.get("shared_output")
         out = Path(shared) if shared else work / "output" / payload["model"]
         r = ModelResult(model=payload["model"], input=str(input_path), output=str(out))
-        run_in_child(r, options, payload.get("timeout"), die_with_parent=True)
+        run_in_child(r, options, payload.get("timeout"), die_with_parent=True, cancelled=_cancellation())
         files = {}
         if r.status in GOOD and not shared:
             files = {name: (out / name).read_bytes() for name in present_outputs(out)}

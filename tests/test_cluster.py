@@ -479,3 +479,30 @@ def test_the_batch_report_sorts_in_a_real_browser(on_local, tmp_path):
     assert good == sorted(good, key=lambda n: -taus[n]) and len(by_tau) == 4
     assert by_tau[-2:] and all(taus[n] is None for n in by_tau[len(good):])  # empty cells last
     assert rows_when_sorted("model") == sorted(taus, key=str.lower)
+
+
+def test_a_stopped_batch_stops_its_models_on_a_remote_worker(scheduler_and_worker, tmp_path):
+    address, _ = scheduler_and_worker
+    inputs = tmp_path / "inputs"
+    inputs.mkdir()
+    shutil.copy(FIXTURES / "grid_4x4.json", inputs / "grid_4x4.json")
+    out = tmp_path / "results"
+    proc = subprocess.Popen([sys.executable, "-m", "shipcad", "batch", inputs, "-o", out, "--scheduler", address,
+                             "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=_env())
+    everything = psutil.Process(os.getpid())  # the hand-started worker is this test's child
+    end = time.monotonic() + 300
+    child = None
+    while child is None:
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < end, "the grid's child never started"
+        child = _child_running(everything, "grid_4x4.json")
+        time.sleep(0.05)
+    assert not any(p.pid == proc.pid for p in child.parents())  # it runs on the worker, not under the batch
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 143, stderr
+    try:
+        child.wait(timeout=30)  # the worker saw its task released and stopped the child
+    except psutil.TimeoutExpired:
+        pytest.fail("the model kept running on the worker after its batch was stopped")
+    assert _statuses(out) == {"grid_4x4": "interrupted"}
