@@ -361,6 +361,13 @@ def run_cluster_batch(inputs, folder, *, scheduler: str | None = None, local_wor
         else:
             todo.append((path, r))
     t0 = time.monotonic()
+    if not todo:  # every model resumed or refused: no cluster needed
+        tally = Tally(results, progress)
+        for r in refused:
+            tally.ended(r)
+        tally.close()
+        write_summary(results, folder, None, timeout, time.monotonic() - t0, engine=f"dask {scheduler or f'local:{local_workers}'} (not needed)")
+        return results
     cluster = start_local_cluster(local_workers, security) if local_workers else None
     address = cluster.scheduler_address if cluster else scheduler
     shown = f"local:{local_workers}" if cluster else address
@@ -409,13 +416,18 @@ def _threads(client) -> int | None:
 
 
 def _submit(client, todo, options, timeout, shared_output: bool) -> dict:
+    """One task per model; keys unique to this batch (two batches of the same models on one
+    scheduler must not share a task: their output folders differ)."""
+    import uuid
+
     futures = {}
     text = options.to_json()
+    batch = uuid.uuid4().hex[:8]
     for path, r in todo:
         payload = {"model": r.model, "input_name": path.name, "input": path.read_bytes(), "options": text,
                    "timeout": timeout,
                    "shared_output": str(Path(r.output).resolve()) if shared_output else None}
-        key = f"shipcad-batch-{r.model}-{r.source_sha256[:16]}"
+        key = f"shipcad-{batch}-{r.model}-{r.source_sha256[:12]}"
         futures[client.submit(model_task, payload, key=key, pure=False)] = r
     return futures
 

@@ -211,6 +211,10 @@ def test_resume_skips_complete_models_and_redoes_a_changed_or_damaged_one(on_clu
     assert models["deck_panel"]["resumed"] is False and models["deck_panel"]["worker"] == "local"
     assert models["warped_patch"]["resumed"] is True
     assert b"$ damaged" not in (out / "deck_panel" / "mesh.bdf").read_bytes()
+    # all complete: nothing to send, so not even a scheduler is needed
+    done = _batch(inputs, "-o", out, "--resume", "-q", "--scheduler", f"tcp://127.0.0.1:{_free_port()}")
+    assert done.returncode in (0, 3), done.stderr
+    assert _summary(out)["resumed"] == 2 and "(not needed)" in _summary(out)["engine"]
 
 
 # --------------------------------------------------------------------------- a scheduler by hand
