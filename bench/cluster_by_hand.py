@@ -52,6 +52,8 @@ def main() -> int:
     ap.add_argument("inputs", nargs="+")
     ap.add_argument("--kill", default=None, help="stem of the model whose worker is killed")
     ap.add_argument("--kill-after", type=float, default=5.0, help="seconds after its child starts")
+    ap.add_argument("--second-worker-env", default=None,
+                    help="a virtual environment (say, shipcad installed from its wheel) for the second worker")
     args = ap.parse_args()
     out = Path(args.out)
     shutil.rmtree(out, ignore_errors=True)
@@ -63,9 +65,10 @@ def main() -> int:
     logs = open(out / "dask.log", "w")
     scheduler = subprocess.Popen([BIN / "dask", "scheduler", "--host", "127.0.0.1", "--port", str(port),
                                   "--no-dashboard"], stdout=logs, stderr=logs, env=env, start_new_session=True)
-    workers = [subprocess.Popen([BIN / "dask", "worker", address, "--nthreads", "1", "--host", "127.0.0.1",
+    bins = [BIN, Path(args.second_worker_env) / "bin" if args.second_worker_env else BIN]
+    workers = [subprocess.Popen([b / "dask", "worker", address, "--nthreads", "1", "--host", "127.0.0.1",
                                  "--no-dashboard", "--memory-limit", "0"], stdout=logs, stderr=logs, env=env,
-                                start_new_session=True) for _ in range(2)]
+                                start_new_session=True, cwd=out) for b in bins]
     killed = None
     try:
         time.sleep(3)
@@ -75,6 +78,7 @@ def main() -> int:
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         roots = [psutil.Process(w.pid) for w in workers]
         seen = None
+        worker_rss: dict = {}
         while batch.poll() is None:
             if killed is None:
                 child = child_running(victim, roots)
@@ -84,6 +88,14 @@ def main() -> int:
                     worker = child.parent()
                     killed = (worker.pid, round(time.monotonic() - t, 1))
                     worker.send_signal(signal.SIGKILL)
+            for w in roots:  # the workers' own processes (nanny + worker), without the models' children
+                try:
+                    tree = [w, *w.children(recursive=True)]
+                    rss = sum(p.memory_info().rss for p in tree if "shipcad.batch" not in " ".join(p.cmdline())
+                              and "mesher.worker" not in " ".join(p.cmdline()))
+                    worker_rss[w.pid] = max(worker_rss.get(w.pid, 0), rss)
+                except psutil.Error:
+                    pass
             time.sleep(0.1)
         cluster_wall = time.monotonic() - t
         stdout, stderr = batch.communicate()
@@ -109,6 +121,8 @@ def main() -> int:
     cluster_models = {m["model"]: m for m in json.loads((out / "cluster" / "batch-summary.json").read_text())["models"]}
     local_models = {m["model"]: m for m in json.loads((out / "local" / "batch-summary.json").read_text())["models"]}
     print(f"worker killed: pid {killed[0]} at {killed[1]} s, running {victim}" if killed else "no worker killed")
+    print("dask worker + nanny RSS, MB (without the models' processes):",
+          {pid: round(v / 2**20) for pid, v in worker_rss.items()})
     print(f"| run | exit | wall s |\n|---|---|---|\n| dask, 2 workers by hand, one killed | {cluster_code} | "
           f"{cluster_wall:.1f} |\n| local batch --jobs 2 | {local.returncode} | {local_wall:.1f} |")
     print("\n| model | cluster | local | cluster s | local s | worker | same bytes |\n|---|---|---|---|---|---|---|")

@@ -9,6 +9,12 @@ its own run down. The batch ends with a summary table on stdout and
 results/batch-summary.json (written atomically; a folder that already holds one is
 refused unless --force is given). Every argument is checked before any worker starts.
 
+Beside the summary: results/batch-report.html (one offline page, a row per model, see
+`shipcad.batch_report`) and, in each good model's folder, batch-record.json (what its
+outputs were made from and each file's SHA-256) for `--resume`, which runs only the models
+whose outputs are not complete from the same input, options and shipcad version. The same
+models run on a Dask cluster with `shipcad.cluster` (`--scheduler`, `--cluster local:N`).
+
 Folder names: a model's folder is its input's stem when that is a safe folder name,
 else a safe name made from it (see `safe_name`: no separators, no leading dot or dash,
 never `.` or `..`, bounded length), unique among the batch ignoring case; the summary
@@ -440,11 +446,16 @@ def file_sha256(path: Path) -> str | None:
 
 
 def write_record(model_folder: Path, r: ModelResult, names) -> None:
-    """batch-record.json beside a good model's outputs: its source hash and each file's SHA-256."""
+    """batch-record.json beside a good model's outputs: its source hash and each file's SHA-256.
+    One that cannot be written is said in the model's message (--resume then runs it again)."""
     data = {"format": RECORD_FORMAT, "version": 1, "model": r.model, "source_sha256": r.source_sha256,
             "shipcad": shipcad_version(), "status": r.status, "exit_code": r.exit_code, "time_s": r.time_s,
             "files": {name: file_sha256(model_folder / name) for name in sorted(names)}}
-    write_json(model_folder / RECORD_NAME, data)
+    try:
+        write_json(model_folder / RECORD_NAME, data)
+    except OSError as exc:
+        note = f"cannot write {RECORD_NAME}: {exc.strerror or exc}"
+        r.message = f"{r.message}; {note}" if r.message else note
 
 
 def resume_from_record(r: ModelResult) -> bool:
