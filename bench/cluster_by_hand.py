@@ -79,6 +79,8 @@ def main() -> int:
         roots = [psutil.Process(w.pid) for w in workers]
         seen = None
         worker_rss: dict = {}
+        stems = [Path(i).stem for i in args.inputs]
+        ran_in: dict = {}
         while batch.poll() is None:
             if killed is None:
                 child = child_running(victim, roots)
@@ -88,6 +90,14 @@ def main() -> int:
                     worker = child.parent()
                     killed = (worker.pid, round(time.monotonic() - t, 1))
                     worker.send_signal(signal.SIGKILL)
+            for stem in stems:  # which environment's worker runs each model (the child's parent's python)
+                if stem not in ran_in:
+                    child = child_running(stem, roots)
+                    if child is not None:
+                        try:
+                            ran_in[stem] = str(Path(child.exe()).parent.parent)
+                        except psutil.Error:
+                            pass
             for w in roots:  # the workers' own processes (nanny + worker), without the models' children
                 try:
                     tree = [w, *w.children(recursive=True)]
@@ -125,13 +135,14 @@ def main() -> int:
           {pid: round(v / 2**20) for pid, v in worker_rss.items()})
     print(f"| run | exit | wall s |\n|---|---|---|\n| dask, 2 workers by hand, one killed | {cluster_code} | "
           f"{cluster_wall:.1f} |\n| local batch --jobs 2 | {local.returncode} | {local_wall:.1f} |")
-    print("\n| model | cluster | local | cluster s | local s | worker | same bytes |\n|---|---|---|---|---|---|---|")
+    print("\n| model | cluster | local | cluster s | local s | worker | its environment | same bytes |\n"
+          "|---|---|---|---|---|---|---|---|")
     for name, m in cluster_models.items():
         lm = local_models[name]
         same = all((out / "cluster" / name / f).read_bytes() == (out / "local" / name / f).read_bytes()
                    for f in SAME_BYTES) if m["status"] in ("ok", "flagged") else "-"
         print(f"| {name} | {m['status']} | {lm['status']} | {m['time_s']:.1f} | {lm['time_s']:.1f} | "
-              f"{m['worker']} | {same} |")
+              f"{m['worker']} | {ran_in.get(name, '?')} | {same} |")
     return 0
 
 
