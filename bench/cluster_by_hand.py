@@ -81,6 +81,7 @@ def main() -> int:
         worker_rss: dict = {}
         stems = [Path(i).stem for i in args.inputs]
         ran_in: dict = {}
+        seen_children: set = set()
         while batch.poll() is None:
             if killed is None:
                 child = child_running(victim, roots)
@@ -90,14 +91,14 @@ def main() -> int:
                     worker = child.parent()
                     killed = (worker.pid, round(time.monotonic() - t, 1))
                     worker.send_signal(signal.SIGKILL)
-            for stem in stems:  # which environment's worker runs each model (the child's parent's python)
-                if stem not in ran_in:
-                    child = child_running(stem, roots)
-                    if child is not None:
-                        try:
-                            ran_in[stem] = str(Path(child.exe()).parent.parent)
-                        except psutil.Error:
-                            pass
+            for stem in stems:  # which environment's worker runs each model (every attempt)
+                child = child_running(stem, roots)
+                if child is not None and child.pid not in seen_children:
+                    try:
+                        ran_in.setdefault(stem, []).append(str(Path(child.cmdline()[0]).parent.parent))
+                        seen_children.add(child.pid)
+                    except psutil.Error:
+                        pass
             for w in roots:  # the workers' own processes (nanny + worker), without the models' children
                 try:
                     tree = [w, *w.children(recursive=True)]
@@ -142,7 +143,7 @@ def main() -> int:
         same = all((out / "cluster" / name / f).read_bytes() == (out / "local" / name / f).read_bytes()
                    for f in SAME_BYTES) if m["status"] in ("ok", "flagged") else "-"
         print(f"| {name} | {m['status']} | {lm['status']} | {m['time_s']:.1f} | {lm['time_s']:.1f} | "
-              f"{m['worker']} | {ran_in.get(name, '?')} | {same} |")
+              f"{m['worker']} | {' then '.join(ran_in.get(name, ['?']))} | {same} |")
     return 0
 
 
