@@ -491,8 +491,10 @@ def test_a_stopped_batch_stops_its_models_on_a_remote_worker(scheduler_and_worke
     inputs.mkdir()
     shutil.copy(FIXTURES / "grid_4x4.json", inputs / "grid_4x4.json")
     out = tmp_path / "results"
-    proc = subprocess.Popen([sys.executable, "-m", "shipcad", "batch", inputs, "-o", out, "--scheduler", address,
-                             "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=_env())
+    # the address from the Dask configuration, here its environment variable
+    proc = subprocess.Popen([sys.executable, "-m", "shipcad", "batch", inputs, "-o", out, "-q", "--scheduler"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                            env=_env(DASK_SCHEDULER_ADDRESS=address))
     everything = psutil.Process(os.getpid())  # the hand-started worker is this test's child
     end = time.monotonic() + 300
     child = None
@@ -509,4 +511,4 @@ def test_a_stopped_batch_stops_its_models_on_a_remote_worker(scheduler_and_worke
         child.wait(timeout=30)  # the worker saw its task released and stopped the child
     except psutil.TimeoutExpired:
         pytest.fail("the model kept running on the worker after its batch was stopped")
-    assert _statuses(out) == {"grid_4x4": "interrupted"}
+    assert _statuses(out) == {"grid_4x4": "interrupted"} and _summary(out)["engine"] == f"dask {address}"

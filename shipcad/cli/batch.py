@@ -30,7 +30,8 @@ def add(sub) -> None:
                                    f"143/130 on SIGTERM/SIGINT (workers get {GRACE_S:g} s to clean up).")
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="model files, or folders of them")
     p.add_argument("-o", "--output", required=True, help="results folder: one sub-folder per model")
-    p.add_argument("--jobs", type=positive_int, default=default_jobs(), help="models at a time (default min(2, CPUs))")
+    p.add_argument("--jobs", type=positive_int, default=default_jobs(), help="models at a time in the local pool (default min(2, CPUs)); on Dask, "
+                                                         "the workers' threads decide")
     p.add_argument("--timeout", type=positive_seconds, default=DEFAULT_TIMEOUT,
                    help=f"seconds per model before it is stopped (default {DEFAULT_TIMEOUT:g})")
     p.add_argument("--tolerance", type=positive_mm, default=None, help="modelling tolerance in mm for every model")
