@@ -51,6 +51,8 @@ CONFIG_ADDRESS = "from-dask-config"
 """`--scheduler` given without an address: take it from the Dask configuration."""
 RESULT_FORMAT = "shipcad-batch-result"
 CONNECT_TIMEOUT_S = 20.0
+RESULT_TIMEOUT_S = 600.0
+"""To move one finished model's files from its worker (160 MB take 2.4 s on loopback)."""
 POLL_S = 0.2
 COUNTS_EVERY_S = 1.0
 MAX_NAME = 100
@@ -446,7 +448,7 @@ def _collect(client, futures: dict, tally: Tally, stop, replace_earlier: bool):
                 continue
             if status == "finished":
                 try:
-                    record = future.result(timeout=CONNECT_TIMEOUT_S)
+                    record = future.result(timeout=RESULT_TIMEOUT_S)
                 except TypeError as exc:  # distributed refused data that is not plain msgpack
                     record = RecordError(f"not plain data ({_reason(exc)})")
                 except Exception as exc:  # the scheduler went away between the two
