@@ -132,7 +132,7 @@ def test_the_batch_report_is_one_offline_page_with_a_row_and_link_per_model(on_c
         assert '<a href="deck_panel/report.html">deck_panel</a>' in body
         assert '<a href="bad/report.html">' not in body  # no folder, no link
         for head in ("eta_bar", "xi", "tau", "delta", "|T|", "web cross-sections", "quality flag"):
-            assert f">{head}</th>" in page.replace("&#x27;", "'").replace("|T|", "|T|")
+            assert f">{head}</th>" in page
         deck = next(row for row in body.splitlines() if "deck_panel/report.html" in row)
         summary = {m["model"]: m for m in _summary(out)["models"]}["deck_panel"]
         assert f">{summary['n_elements']}<" in deck and f">{summary['web_exact']}/{summary['web_lines']}<" in deck
