@@ -292,38 +292,47 @@ def test_an_unreachable_scheduler_is_refused_at_once(tmp_path):
 
 
 # --------------------------------------------------------------------------- what the client accepts
-class _NotPlainData:
+CLIENT_CHECK = """
+import sys
+import psutil
+from shipcad.cluster import connect, start_local_cluster
+
+class NotPlainData:
     pass
 
+def returns_an_object(_):
+    return NotPlainData()
 
-def _returns_an_object(_):
-    return _NotPlainData()
-
-
-def test_the_client_takes_only_plain_records_and_listens_on_loopback():
-    import cloudpickle
-
-    from shipcad.cluster import connect, start_local_cluster
-
-    cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the workers cannot import this test module
-
+if __name__ == "__main__":
     cluster = start_local_cluster(1, None)
+    client = connect(cluster.scheduler_address, None, timeout=30)
+    ours = {psutil.Process().pid} | {p.pid for p in psutil.Process().children(recursive=True)}
+    listening = sorted({c.laddr.ip for c in psutil.net_connections("inet")
+                        if c.status == psutil.CONN_LISTEN and c.pid in ours})
+    print("listening", listening)
     try:
-        client = connect(cluster.scheduler_address, None, timeout=30)
-        try:
-            ours = {psutil.Process().pid} | {p.pid for p in psutil.Process().children(recursive=True)}
-            listening = [c.laddr.ip for c in psutil.net_connections("inet")
-                         if c.status == psutil.CONN_LISTEN and c.pid in ours]
-            assert listening and set(listening) == {"127.0.0.1"}, listening
-            future = client.submit(_returns_an_object, 1, pure=False)
-            with pytest.raises(TypeError, match="only able to deserialize data with \\['msgpack'\\]"):
-                future.result(timeout=60)
-            plain = client.submit(dict, a=b"\x00", b=1.5, pure=False).result(timeout=60)
-            assert plain == {"a": b"\x00", "b": 1.5}
-        finally:
-            client.close()
-    finally:
-        cluster.close()
+        client.submit(returns_an_object, 1, pure=False).result(timeout=60)
+        print("object accepted")
+    except TypeError as exc:
+        print("object refused:", exc)
+    print("plain", client.submit(dict, a=b"\\x00", b=1.5, pure=False).result(timeout=60))
+    client.close()
+    cluster.close()
+"""
+
+
+def test_the_client_takes_only_plain_records_and_listens_on_loopback(tmp_path):
+    # in a process of its own: a LocalCluster leaves multiprocessing's helpers behind in its parent
+    script = tmp_path / "client_check.py"
+    script.write_text(CLIENT_CHECK)
+    result = subprocess.run([sys.executable, script], capture_output=True, text=True, cwd=tmp_path, env=_env(),
+                            timeout=300)
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert "listening ['127.0.0.1']" in lines, result.stdout  # every listening socket of its processes
+    assert any(line.startswith("object refused: Data serialized with") and "['msgpack']" in line
+               for line in lines), result.stdout
+    assert "plain {'a': b'\\x00', 'b': 1.5}" in lines, result.stdout
 
 
 def _record(**changes) -> dict:
