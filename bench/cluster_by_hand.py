@@ -62,12 +62,14 @@ def main() -> int:
     port = free_port()
     address = f"tcp://127.0.0.1:{port}"
     env = {k: v for k, v in os.environ.items() if not k.startswith(("SHIPCAD_TEST", "DASK_"))}
+    # two workers on one host: each model meshes with the cores split as the local batch splits them
+    worker_env = dict(env, SHIPCAD_MESH_JOBS=str(max(1, len(os.sched_getaffinity(0)) // 2)))
     logs = open(out / "dask.log", "w")
     scheduler = subprocess.Popen([BIN / "dask", "scheduler", "--host", "127.0.0.1", "--port", str(port),
                                   "--no-dashboard"], stdout=logs, stderr=logs, env=env, start_new_session=True)
     bins = [BIN, Path(args.second_worker_env) / "bin" if args.second_worker_env else BIN]
     workers = [subprocess.Popen([b / "dask", "worker", address, "--nthreads", "1", "--host", "127.0.0.1",
-                                 "--no-dashboard", "--memory-limit", "0"], stdout=logs, stderr=logs, env=env,
+                                 "--no-dashboard", "--memory-limit", "0"], stdout=logs, stderr=logs, env=worker_env,
                                 start_new_session=True, cwd=out) for b in bins]
     killed = None
     try:

@@ -180,6 +180,21 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
+MESH_JOBS_ENV = "SHIPCAD_MESH_JOBS"
+
+
+def mesh_jobs(given: int | None) -> int:
+    """Processes for one model's meshing on this worker (the meshes do not depend on it):
+    SHIPCAD_MESH_JOBS in the worker's environment (several workers on one host), else what
+    the client knows (its own LocalCluster), else the worker's cores shared among its threads."""
+    text = os.environ.get(MESH_JOBS_ENV, "")
+    if text.isdigit() and int(text) >= 1:
+        return int(text)
+    if isinstance(given, int) and given >= 1:
+        return given
+    return max(1, _cores() // _worker_threads())
+
+
 def model_task(payload: dict) -> dict:
     """One model on a Dask worker: the input's bytes in, a result record out (see
     `check_record`). Never raises for anything the model does: a failure is a status."""
@@ -187,8 +202,7 @@ def model_task(payload: dict) -> dict:
 
     start = time.monotonic()
     options = RunOptions.from_json(payload["options"])
-    # the worker's cores shared among its threads (the meshes do not depend on it)
-    options = replace(options, mesh=replace(options.mesh, jobs=max(1, _cores() // _worker_threads())))
+    options = replace(options, mesh=replace(options.mesh, jobs=mesh_jobs(payload.get("mesh_jobs"))))
     work = Path(tempfile.mkdtemp(prefix="shipcad-task-", dir=_scratch()))
     try:
         source = work / "input"
@@ -388,7 +402,9 @@ def run_cluster_batch(inputs, folder, *, scheduler: str | None = None, local_wor
     try:
         threads = _threads(client)
         with _StopSignals() as stop:
-            futures = _submit(client, todo, worker_options, timeout, shared_output)
+            # our own LocalCluster's workers share this machine's cores, as the local pool's do
+            shared_cores = max(1, _cores() // local_workers) if local_workers else None
+            futures = _submit(client, todo, worker_options, timeout, shared_output, shared_cores)
             try:
                 error, unfinished = _collect(client, futures, tally, stop, replace_earlier)
             finally:
@@ -417,7 +433,7 @@ def _threads(client) -> int | None:
         return None
 
 
-def _submit(client, todo, options, timeout, shared_output: bool) -> dict:
+def _submit(client, todo, options, timeout, shared_output: bool, mesh_jobs: int | None = None) -> dict:
     """One task per model; keys unique to this batch (two batches of the same models on one
     scheduler must not share a task: their output folders differ)."""
     import uuid
@@ -427,7 +443,7 @@ def _submit(client, todo, options, timeout, shared_output: bool) -> dict:
     batch = uuid.uuid4().hex[:8]
     for path, r in todo:
         payload = {"model": r.model, "input_name": path.name, "input": path.read_bytes(), "options": text,
-                   "timeout": timeout,
+                   "timeout": timeout, "mesh_jobs": mesh_jobs,
                    "shared_output": str(Path(r.output).resolve()) if shared_output else None}
         key = f"shipcad-{batch}-{r.model}-{r.source_sha256[:12]}"
         futures[client.submit(model_task, payload, key=key, pure=False)] = r
