@@ -136,7 +136,8 @@ def main() -> int:
     print(f"worker killed: pid {killed[0]} at {killed[1]} s, running {victim}" if killed else "no worker killed")
     print("dask worker + nanny RSS, MB (without the models' processes):",
           {pid: round(v / 2**20) for pid, v in worker_rss.items()})
-    print(f"| run | exit | wall s |\n|---|---|---|\n| dask, 2 workers by hand, one killed | {cluster_code} | "
+    label = "dask, 2 workers by hand" + (", one killed mid-run" if killed else "")
+    print(f"| run | exit | wall s |\n|---|---|---|\n| {label} | {cluster_code} | "
           f"{cluster_wall:.1f} |\n| local batch --jobs 2 | {local.returncode} | {local_wall:.1f} |")
     print("\n| model | cluster | local | cluster s | local s | worker | its environment | same bytes |\n"
           "|---|---|---|---|---|---|---|---|")
