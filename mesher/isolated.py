@@ -44,6 +44,7 @@ from .backends import (
     MeshTimeoutError,
 )
 from .manifest import Manifest
+from .progress import send
 from .worker import EXIT_OUT_OF_MEMORY, near_cap, vm_peak_kb
 
 DEFAULT_MEMORY_LIMIT_MB = 20_000
@@ -174,6 +175,8 @@ def _wait(process, receiver: Connection, brep: Path, options: MeshOptions, timeo
             kind = message[0]
             if kind == "progress" and options.progress is not None:
                 options.progress(message[1], message[2])
+            elif kind == "step" and options.progress is not None:
+                send(options.progress, message[1])
             elif kind == "phase":
                 phase, phase_started = message[1], time.monotonic()
             elif kind in ("result", "error"):

@@ -33,6 +33,8 @@ from .budget import DEFAULT_MAX_ELEMENTS, estimate_elements, over_budget
 from .fullquad import full_quad
 from .isolated import DEFAULT_MEMORY_LIMIT_MB
 from .mesh import ShellMesh
+from .progress import EngineProgress, Report, Step, counted
+from .progress import report as report_progress
 from .run import mesh_folder
 
 DEFAULT_TAU_MIN = 95.0
@@ -120,28 +122,49 @@ def read_manifest(folder: Path) -> manifest_io.Manifest:
     return manifest_io.read(folder / "manifest.json")
 
 
-def score(mesh: ShellMesh, manifest: manifest_io.Manifest) -> dict:
+SCORE_PARTS = ("quality", "conformity", "per plate", "web divisions", "web cross-sections",
+               "cross-sections outside openings", "triangles on webs", "response points", "worst elements")
+"""What `score` computes, in order: the parts its progress counts."""
+
+
+def score(mesh: ShellMesh, manifest: manifest_io.Manifest, progress: Report | None = None,
+          stage: str = "score") -> dict:
     """Quality, class rules, conformity and the manifest's rules (`checks`) of one mesh."""
     from metrics import check_conformity, per_group, quality_summary, to_jsonable
 
+    tick = counted(progress, stage, SCORE_PARTS)
+    tick(0)
     quality = quality_summary(mesh.nodes, mesh.quads, mesh.trias)
+    tick(1)
     conformity = check_conformity(mesh.nodes, mesh.quads, mesh.trias, mesh.beams)
+    tick(2)
     names = [g.name for g in mesh.groups]
     per_plate = per_group(mesh.nodes, mesh.quads, mesh.trias,
                           np.array([names[g] for g in mesh.quad_group], dtype=object),
                           np.array([names[g] for g in mesh.tria_group], dtype=object))
+    tick(3)
     divisions = checks.divisions(mesh, manifest)
+    tick(4)
+    sections = checks.web_cross_sections(mesh, manifest)
+    tick(5)
     outside = checks.web_cross_sections(without_opening_bands(mesh, manifest), manifest)
+    tick(6)
+    on_webs = checks.triangles_on_webs(mesh, manifest)
+    tick(7)
+    points = checks.response_points(mesh, manifest)
+    tick(8)
+    worst = _worst_elements(mesh)
+    tick(9)
     webs = sorted({f.web.web for f in manifest.faces if f.role == "web_strip" and f.web is not None})
     return {
         "quality": to_jsonable(quality),
         "conformity": {k: to_jsonable(v) for k, v in conformity.items() if not k.endswith(("_array", "_ids", "_pairs"))},
         "webs": {"webs": len(webs), **divisions},
-        "web_cross_sections": checks.web_cross_sections(mesh, manifest),
+        "web_cross_sections": sections,
         "web_cross_sections_outside_openings": outside,
-        "triangles_on_webs": checks.triangles_on_webs(mesh, manifest),
-        "response_points": checks.response_points(mesh, manifest),
-        "worst_elements": _worst_elements(mesh),
+        "triangles_on_webs": on_webs,
+        "response_points": points,
+        "worst_elements": worst,
         "per_group": {k: to_jsonable(v) for k, v in per_plate.items()},
     }
 
@@ -269,25 +292,27 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
     settings.check_budget(estimate_elements(manifest, settings.size))
     timings = {}
     t = time.perf_counter()
+    report_progress(progress, Step("mesher: load and check"))  # the worker's loading and BREP check, till its first step
     result = mesh_folder(folder, backend=settings.backend, size=settings.size,
-                         progress=(lambda stage, frac: progress(f"{stage} {100 * frac:.0f}%")) if progress else None,
+                         progress=EngineProgress(progress) if progress else None,
                          timeout=settings.timeout, memory_limit_mb=settings.memory_limit_mb, jobs=settings.jobs,
                          manifest=manifest)
     timings["mesh"] = time.perf_counter() - t
     mesh = result.mesh
 
     t = time.perf_counter()
-    scores = score(mesh, manifest)
+    scores = score(mesh, manifest, progress)
     timings["score"] = time.perf_counter() - t
     flag = quality_flag(scores, settings.tau_min)
     flagged, tau = flag["raised"], flag["tau"]
     fq, fullquad_scores = None, None
     if flagged:
-        if progress:
-            progress(f"tau {tau:.1f} < {settings.tau_min:g}: building the full-quad mesh too")
+        report_progress(progress, f"quality flag ({', '.join(flag['reasons'])}; tau {tau:.1f}, "
+                                  f"--tau-min {settings.tau_min:g}): building the full-quad mesh too")
         t = time.perf_counter()
+        report_progress(progress, Step("full-quad mesh"))
         fq = full_quad(mesh)
-        fullquad_scores = score(fq, manifest)
+        fullquad_scores = score(fq, manifest, progress, "score full-quad")
         timings["fullquad"] = time.perf_counter() - t
     report = {
         "model": manifest.model,
@@ -307,11 +332,12 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
     return StageResult(mesh, report, flagged, fq, timings)
 
 
-def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=None) -> dict:
+def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=None,
+                progress: Report | None = None) -> dict:
     """mesh.* (and mesh-fullquad.* when flagged) and report.json into `folder`; returns
     the report as written. `extra` goes into the report (e.g. the repair's report);
     `wrap(name)` is a context manager around each file's writing (to name the file in
-    an OS error)."""
+    an OS error); `progress` counts the files."""
     from contextlib import nullcontext
 
     from .export._common import atomic_open
@@ -320,14 +346,18 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
     folder = Path(folder)
     t = time.perf_counter()
     written = []
-    for stem, mesh in (("mesh", result.mesh), ("mesh-fullquad", result.fullquad)):
-        if mesh is None:
-            continue
+    meshes = [(stem, mesh) for stem, mesh in (("mesh", result.mesh), ("mesh-fullquad", result.fullquad))
+              if mesh is not None]
+    names = tuple(f"{stem}.{ext}" for stem, _ in meshes for ext in MESH_FORMATS)
+    tick = counted(progress, "export", names, "files")
+    for stem, mesh in meshes:
         for ext in MESH_FORMATS:
             name = f"{stem}.{ext}"
+            tick(len(written))
             with wrap(name):
                 export.write(mesh, folder / name)
             written.append(name)
+    tick(len(written))
     timings = {**result.timings, "export": time.perf_counter() - t}
     report = dict(result.report)
     report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}

@@ -1,7 +1,8 @@
 """The meshing child process: ``python -m mesher.worker FD`` (started by `mesher.isolated`).
 
 Reads its job (pickled) from stdin, checks the BREP against the manifest, meshes, and
-sends ``("progress", stage, fraction)``, ``("phase", name)`` and finally
+sends ``("progress", stage, fraction)``, ``("step", mesher.progress.Step)`` (a counted
+step, such as the face groups done), ``("phase", name)`` and finally
 ``("result", MeshResult)`` or ``("error", exception)`` through the pipe FD. Its stdout
 is /dev/null (the parent's doing): OpenCASCADE and gmsh print there.
 """
@@ -82,6 +83,20 @@ def _portable(exc: BaseException) -> BaseException:
     return MeshingError(f"{type(exc).__name__}: {' '.join(str(exc).split())}")
 
 
+class PipeProgress:
+    """The engine's progress callback in the worker: ``(stage, fraction)`` and whole
+    counted steps (`mesher.progress.Step`) go through the pipe to the parent."""
+
+    def __init__(self, conn: Connection):
+        self.conn = conn
+
+    def __call__(self, stage: str, fraction: float) -> None:
+        self.conn.send(("progress", stage, fraction))
+
+    def step(self, step) -> None:
+        self.conn.send(("step", step))
+
+
 def run(conn: Connection, job: dict) -> None:
     """Check, mesh, and send the result with what each step cost this process
     (`result.stats["worker"]`: seconds and memory of loading, checking, meshing)."""
@@ -101,7 +116,7 @@ def run(conn: Connection, job: dict) -> None:
     _cap_memory(job["memory_limit_mb"])
     options = job["options"]
     if job["progress"]:
-        options.progress = lambda stage, fraction: conn.send(("progress", stage, fraction))
+        options.progress = PipeProgress(conn)
     conn.send(("phase", "check"))
     with measured("check", costs):
         validity = check_brep(brep, job["manifest"])

@@ -102,7 +102,8 @@ def _mesh_into(repaired_folder: Path, manifest, out_folder: Path, settings, prog
     extra = {"resources": resources}
     if repair_report is not None:
         extra["repair"] = repair_report
-    report = write_stage(result, out_folder, extra=extra, wrap=lambda name: _measured_writing(name, resources))
+    report = write_stage(result, out_folder, extra=extra, wrap=lambda name: _measured_writing(name, resources),
+                         progress=progress)
     return MeshStage(report, result.mesh, result.flagged)
 
 

@@ -17,7 +17,7 @@ import sys
 
 from ..exits import Terminated, guarded
 from . import batch, convert, mesh, repair, score, validate
-from .common import ArgumentParser
+from .common import ArgumentParser, VersionAction
 
 SUBCOMMANDS = (validate, convert, repair, mesh, score, batch)
 
@@ -27,6 +27,7 @@ def build_parser(command: str | None = None) -> ArgumentParser:
     are listed with their help line: what `shipcad --help` shows), so that building it
     imports nothing the command does not use. An unknown or empty `command` lists all."""
     parser = ArgumentParser(prog="shipcad", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action=VersionAction, help="print the version of shipcad and exit")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=ArgumentParser)
     for module in SUBCOMMANDS:
         names = getattr(module, "COMMANDS", None)

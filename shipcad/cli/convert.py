@@ -14,7 +14,7 @@ COMMANDS = {
 
 def add(sub) -> None:
     p = sub.add_parser("convert", help=COMMANDS["convert"])
-    p.add_argument("input")
+    p.add_argument("input", help="a dictionary: our JSON/YAML schema or legacy pyREMAKEmsh JSON")
     p.add_argument("-o", "--output", required=True, help="OUT.json, OUT.yaml or OUT.yml (format from the suffix)")
     p.add_argument("--force", action="store_true", help="replace an existing output file")
     add_common(p)

@@ -12,7 +12,7 @@ from .common import (
     mesh_settings,
     print_json,
     print_warnings,
-    progress_printer,
+    progress_display,
     repair_summary,
 )
 
@@ -27,14 +27,14 @@ COMMANDS = {
 def add(sub) -> None:
     p = sub.add_parser("mesh", help=COMMANDS["mesh"])
     p.add_argument("input", help="a folder written by `shipcad repair`")
-    p.add_argument("-o", "--output", required=True)
+    p.add_argument("-o", "--output", required=True, help="output folder (it may be the input folder)")
     add_mesh_options(p)
     add_common(p)
     p.set_defaults(func=run_mesh)
 
     p = sub.add_parser("run", help=COMMANDS["run"])
-    p.add_argument("input")
-    p.add_argument("-o", "--output", required=True)
+    p.add_argument("input", help="a dictionary: our JSON/YAML schema or legacy pyREMAKEmsh JSON")
+    p.add_argument("-o", "--output", required=True, help="output folder: the repair's and the mesh's files")
     add_tolerance(p)
     add_mesh_options(p)
     add_common(p)
@@ -44,8 +44,9 @@ def add(sub) -> None:
 def run_mesh(args) -> int:
     from ..meshing import mesh_stage, summary_lines
 
-    stage = mesh_stage(args.input, args.output, mesh_settings(args), force=args.force,
-                       progress=progress_printer(args), freeze_heap=True)
+    settings = mesh_settings(args)
+    with progress_display(args) as progress:
+        stage = mesh_stage(args.input, args.output, settings, force=args.force, progress=progress, freeze_heap=True)
     if args.json:
         print_json(stage.report)
     else:
@@ -61,7 +62,8 @@ def run_run(args) -> int:
 
     out = Path(args.output)
     options = RunOptions(tolerance=args.tolerance, mesh=mesh_settings(args), force=args.force)
-    repaired, stage = run_model(args.input, out, options, progress=progress_printer(args), freeze_heap=True)
+    with progress_display(args) as progress:
+        repaired, stage = run_model(args.input, out, options, progress=progress, freeze_heap=True)
     if args.json:
         print_json(stage.report)
     else:

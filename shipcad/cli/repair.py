@@ -1,7 +1,7 @@
 """`shipcad repair INPUT -o DIR`: dictionary -> geometry.brep, geometry.step, manifest.json, repair-report.json."""
 from __future__ import annotations
 
-from .common import add_common, add_tolerance, print_json, print_warnings, progress_printer, repair_summary
+from .common import add_common, add_tolerance, print_json, print_warnings, progress_display, repair_summary
 
 
 COMMANDS = {
@@ -12,7 +12,7 @@ COMMANDS = {
 
 def add(sub) -> None:
     p = sub.add_parser("repair", help=COMMANDS["repair"])
-    p.add_argument("input")
+    p.add_argument("input", help="a dictionary: our JSON/YAML schema or legacy pyREMAKEmsh JSON")
     p.add_argument("-o", "--output", required=True, help="output folder")
     add_tolerance(p)
     p.add_argument("--force", action="store_true", help="replace earlier results in the output folder")
@@ -23,7 +23,8 @@ def add(sub) -> None:
 def run(args) -> int:
     from ..api import repair_file
 
-    repaired = repair_file(args.input, args.output, args.tolerance, args.force, progress=progress_printer(args))
+    with progress_display(args) as progress:
+        repaired = repair_file(args.input, args.output, args.tolerance, args.force, progress=progress)
     if args.json:
         print_json(repaired.report)
         return 0

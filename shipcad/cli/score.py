@@ -11,9 +11,10 @@ from .common import add_common, positive_int, print_warnings
 
 def add(sub) -> None:
     p = sub.add_parser("score", help="score any mesh meshio reads")
-    p.add_argument("mesh")
+    p.add_argument("mesh", help="a mesh file meshio reads (msh, vtu, bdf, inp...)")
     p.add_argument("--groups", action="store_true", help="with --json: include the per-group breakdown")
-    p.add_argument("--group-key", default=None, help="cell data naming the source entity of each element")
+    p.add_argument("--group-key", default=None, help="cell data naming the source entity of each element, for the per-group breakdown "
+                        "(default: gmsh:physical, else gmsh:geometrical)")
     p.add_argument("--manifest", default=None, metavar="MANIFEST.json",
                    help="the manifest the mesh was made from: its web strips name the webs (plate:<id> groups)")
     p.add_argument("--webs", default=None, metavar="ID,...",

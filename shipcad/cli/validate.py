@@ -12,7 +12,7 @@ COMMANDS = {
 
 def add(sub) -> None:
     p = sub.add_parser("validate", help=COMMANDS["validate"])
-    p.add_argument("input")
+    p.add_argument("input", help="a dictionary: our JSON/YAML schema or legacy pyREMAKEmsh JSON")
     add_tolerance(p)
     add_max_elements(p)
     add_common(p)

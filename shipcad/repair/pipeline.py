@@ -24,6 +24,8 @@ from mesher.manifest import (
     Manifest,
     MeshSizes,
 )
+from mesher.progress import Report, Step
+from mesher.progress import report as report_progress
 
 from ..errors import GeometryError
 from ..model import DEFAULT_THICKNESS, Model
@@ -46,14 +48,10 @@ class Repaired:
     """The snapped model the geometry was built from."""
 
 
-def _progress(callback, message):
-    if callback:
-        callback(message)
-
-
 def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
+    report_progress(progress, Step("snap"))
     deduplicated, duplicates = merge_duplicates(model)
     snapped, fixes = snap(deduplicated)
     # snapping can bring a plate onto another one only now: merge those too
@@ -66,29 +64,31 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
         edge_vertices[ident] = sorted(edge_vertices.get(ident, []) + extra, key=lambda v: (v.edge, v.along))
     fixes += trims + crossing_fixes + sharp_fixes
     timings["snap"] = time.perf_counter() - t0
-    _progress(progress, f"snapped: {len(fixes)} fix(es)")
+    report_progress(progress, f"snapped: {len(fixes)} fix(es)")
 
     t = time.perf_counter()
     try:
-        pieces, layouts, warnings, notes = build_pieces(snapped, edge_vertices)
+        pieces, layouts, warnings, notes = build_pieces(snapped, edge_vertices, progress)
     except GeometryError as exc:
         raise GeometryError(f"{model.name}: repair stage, building the plates: {exc}") from None
     timings["build"] = time.perf_counter() - t
-    _progress(progress, f"built {len(pieces)} shapes; fusing with fuzzy value {snapped.tolerance:g} mm")
+    report_progress(progress, f"built {len(pieces)} shapes; fusing with fuzzy value {snapped.tolerance:g} mm")
 
     t = time.perf_counter()
+    report_progress(progress, Step("fuse", detail=f"{len(pieces)} shapes"))  # one OCCT call: not counted
     try:
         fused, fuzzy, fuse_info = fuse_until_valid(pieces, snapped.tolerance, parallel, warnings)
     except GeometryError as exc:
         raise GeometryError(f"{model.name}: repair stage, general fuse: {exc}") from None
     timings["fuse"] = time.perf_counter() - t
     warnings += fused.warnings
-    _progress(progress, f"fused in {timings['fuse']:.2f} s")
+    report_progress(progress, f"fused in {timings['fuse']:.2f} s")
 
     t = time.perf_counter()
-    shape, manifest, extra = describe(snapped, pieces, fused, layouts, mesh_sizes(snapped, layouts))
+    shape, manifest, extra = describe(snapped, pieces, fused, layouts, mesh_sizes(snapped, layouts), progress)
     timings["describe"] = time.perf_counter() - t
     warnings += extra["warnings"]
+    report_progress(progress, Step("short edges and sharp corners"))
     short = short_edges(manifest, snapped.tolerance)
     warnings += short_edge_warnings(short, snapped.tolerance)
     t = time.perf_counter()
@@ -188,8 +188,9 @@ def input_area(model: Model) -> float:
     return sum(plate_area(model, p) for p in model.plates.values())
 
 
-def build_pieces(model: Model, edge_vertices: dict | None = None):
-    """`edge_vertices`: plate id -> vertices to add to its outline (`snap.edge_crossings`)."""
+def build_pieces(model: Model, edge_vertices: dict | None = None, progress: Report | None = None):
+    """`edge_vertices`: plate id -> vertices to add to its outline (`snap.edge_crossings`);
+    `progress` counts the plates built."""
     pieces: list[Piece] = []
     layouts = {}
     warnings: list[str] = []
@@ -205,7 +206,8 @@ def build_pieces(model: Model, edge_vertices: dict | None = None):
             corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
             webs[ident] = (oriented_corners(corners)[0], web_layout(plate, corners, n, model.tolerance, all_points, sides))
     aligned = align(webs, model.tolerance, n)
-    for ident in sorted(model.plates):
+    for built, ident in enumerate(sorted(model.plates)):
+        report_progress(progress, Step("build", done=built, total=len(model.plates), unit="plates"))
         plate = model.plates[ident]
         if plate.thickness is None:
             defaulted.append(ident)
@@ -221,6 +223,7 @@ def build_pieces(model: Model, edge_vertices: dict | None = None):
                 pieces += plate_pieces(model, plate, thickness, (edge_vertices or {}).get(ident, ()))
         except GeometryError as exc:
             raise GeometryError(f"plate {ident}: {exc}") from None
+    report_progress(progress, Step("build", done=len(model.plates), total=len(model.plates), unit="plates"))
     pieces += flange_cuts(model, aligned)
     if defaulted:
         notes.append(f"{len(defaulted)} plate(s) carry no thickness and take the default {DEFAULT_THICKNESS:g} mm")

@@ -31,6 +31,7 @@ import numpy as np
 
 from ...build import RawMesh
 from ...manifest import Manifest
+from ...progress import Step, send
 from ..base import MesherCrashError, MeshingError, MeshMemoryError
 from .extract import face_elements
 from .match import GmshEntities
@@ -115,6 +116,13 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
     running: dict = {}  # reader -> (group, fallback, pid)
     t0 = time.perf_counter()
     done = 0
+    faces_done, n_faces = 0, sum(len(g) for g in groups)
+
+    def tell() -> None:
+        send(progress, Step("mesh 2D", done=faces_done, total=n_faces, unit="faces",
+                            detail=f"{done}/{len(groups)} groups", fraction=0.4 + 0.5 * done / max(1, len(groups))))
+
+    tell()
     try:
         while pending or running:
             while pending and len(running) < jobs:
@@ -135,8 +143,8 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
                     notes.append(f"face group {g + 1} (faces {groups[g][0]}-{groups[g][-1]}): {note}")
                 results[g] = mesh
                 done += 1
-                if progress:
-                    progress("mesh 2D", 0.4 + 0.5 * done / len(groups))
+                faces_done += len(groups[g])
+                tell()
     finally:
         for reader, (_, _, pid) in running.items():
             _kill(pid)

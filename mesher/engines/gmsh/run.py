@@ -81,9 +81,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
                 stats["faces_odd_boundary"] = len(odd_faces(topology, counts, unstructured))
                 stats["edges_given_a_segment_for_even_faces"] = len(bumped)
                 stats["time_1d"] += time.perf_counter() - t0
-            if progress:
-                progress("mesh 2D", 0.4)
-            t0 = time.perf_counter()
+            t0 = time.perf_counter()  # mesh_in_groups reports the 2D step, counting the faces
             jobs = options.jobs or default_jobs()
             grouped = mesh_in_groups(manifest, ents, face_groups(manifest), jobs,
                                      lambda tags, fallback: generate_group_2d(opts, settings, fallback),
