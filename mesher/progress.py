@@ -32,6 +32,10 @@ class Step:
     """A few words beside the count ("3/14 groups", "mesh.bdf")."""
     fraction: float | None = None
     """The engine's share of its whole run, for callbacks that take (stage, fraction)."""
+    logged: bool = True
+    """False: a stage drawn as a bar (so that its time is not put on the stage before)
+    but not worth a plain line, such as the meshing process starting: a bad input it
+    finds is then the only line on stderr."""
 
 
 Report = Callable[[Union[Step, str]], None]

@@ -292,7 +292,7 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
     settings.check_budget(estimate_elements(manifest, settings.size))
     timings = {}
     t = time.perf_counter()
-    report_progress(progress, Step("mesher: load and check"))  # the worker's loading and BREP check, till its first step
+    report_progress(progress, Step("mesher: load and check", logged=False))  # till the worker's first step
     result = mesh_folder(folder, backend=settings.backend, size=settings.size,
                          progress=EngineProgress(progress) if progress else None,
                          timeout=settings.timeout, memory_limit_mb=settings.memory_limit_mb, jobs=settings.jobs,

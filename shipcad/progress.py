@@ -89,6 +89,8 @@ class PlainLines:
         if isinstance(what, str):
             self._print(what)
             return
+        if not what.logged:
+            return
         now = time.monotonic()
         first = what.stage != self.stage
         if first:
