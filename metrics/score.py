@@ -13,7 +13,7 @@ import numpy as np
 from . import msh_reader
 from .breakdown import per_group
 from .conformity import check_conformity
-from .measures import PAPER
+from .measures import PAPER, WORST
 from .quality import element_metrics, summarize
 from .vtu_guard import MAX_INFLATED_BYTES, VtuBombError, check_vtu_inflation
 from .web_groups import BlockGroups, WebSelection, web_numbers
@@ -324,12 +324,12 @@ def format_summary(score: dict) -> str:
         ("rule: quad aspect > 3", _fmt(q.get("quads_aspect_over_3"))),
         ("rule: tria aspect > 5", _fmt(q.get("trias_aspect_over_5"))),
         ("rule: quad warp > 10 deg", _fmt(q.get("quads_warp_over_10"))),
-        ("rule violations (elements)",
-         f"{_fmt(q.get('n_rule_violations'))} ({_fmt(q.get('pct_rule_violations'))} %)"),
-        ("angle range (deg)",
-         f"{_fmt(q.get('min_angle_deg'))} .. {_fmt(q.get('max_angle_deg'))}"),
-        ("max warp (deg)", _fmt(q.get("max_warp_deg"))),
     ]
+    for m in WORST:  # the worst-element measures, in the words of metrics.measures (as the reports)
+        value = _fmt(q.get(m.key), m.digits)
+        if m.key == "n_rule_violations":
+            value += f" ({_fmt(q.get('pct_rule_violations'))} %)"
+        rows.append((f"{m.label} ({m.unit})" if m.unit else m.label, value))
     rows += _web_rows(score.get("web_cross_sections"))
     if score.get("groups"):
         rows.append(("groups", f"{len(score['groups'])} ({score.get('group_key')})"))
