@@ -122,8 +122,8 @@ def read_manifest(folder: Path) -> manifest_io.Manifest:
     return manifest_io.read(folder / "manifest.json")
 
 
-SCORE_PARTS = ("quality", "conformity", "per plate", "web divisions", "web cross-sections",
-               "cross-sections outside openings", "triangles on webs", "response points", "worst elements")
+SCORE_PARTS = ("quality", "conformity", "per plate", "web rule", "web cross-sections", "triangles on webs",
+               "response points", "worst elements")
 """What `score` computes, in order: the parts its progress counts."""
 
 
@@ -144,18 +144,17 @@ def score(mesh: ShellMesh, manifest: manifest_io.Manifest, progress: Report | No
                           np.array([names[g] for g in mesh.tria_group], dtype=object))
     tick(3)
     divisions = checks.divisions(mesh, manifest)
+    outside = checks.web_cross_sections(without_opening_bands(mesh, manifest), manifest)
+    webs = sorted({f.web.web for f in manifest.faces if f.role == "web_strip" and f.web is not None})
     tick(4)
     sections = checks.web_cross_sections(mesh, manifest)
     tick(5)
-    outside = checks.web_cross_sections(without_opening_bands(mesh, manifest), manifest)
-    tick(6)
     on_webs = checks.triangles_on_webs(mesh, manifest)
-    tick(7)
+    tick(6)
     points = checks.response_points(mesh, manifest)
-    tick(8)
+    tick(7)
     worst = _worst_elements(mesh)
-    tick(9)
-    webs = sorted({f.web.web for f in manifest.faces if f.role == "web_strip" and f.web is not None})
+    tick(8)
     return {
         "quality": to_jsonable(quality),
         "conformity": {k: to_jsonable(v) for k, v in conformity.items() if not k.endswith(("_array", "_ids", "_pairs"))},
