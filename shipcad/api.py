@@ -84,12 +84,16 @@ def write_repair(repaired: Repaired, folder: str | Path, force: bool = False, ex
     return Path(folder)
 
 
-def write_repair_files(repaired: Repaired, folder: Path, extra_warnings=()) -> None:
+def write_repair_files(repaired: Repaired, folder: Path, extra_warnings=(), progress=None) -> None:
     """The four files straight into `folder` (a staging folder the caller owns); the
-    report, written last, holds what writing each of the others cost (`resources`)."""
+    report, written last, holds what writing each of the others cost (`resources`);
+    `progress` counts the files."""
+    from mesher.progress import counted
     from mesher.resources import measured
 
     costs = repaired.report.setdefault("resources", {})
+    tick = counted(progress, "write geometry", REPAIR_OUTPUTS, "files")
+    tick(0)
     with writing("geometry.brep"), measured("write.geometry.brep", costs):
         write_brep(folder / "geometry.brep", repaired.shape)
         if repaired.report.get("valid"):  # the repair checked the shape (BRepCheck_Analyzer): the mesher need not
@@ -98,16 +102,20 @@ def write_repair_files(repaired: Repaired, folder: Path, extra_warnings=()) -> N
         f"{f.role}:" + "+".join(f"{s.kind}{s.id}" for s in f.sources) + (f":strip{f.web.strip}" if f.web else "")
         for f in repaired.manifest.faces
     ]
+    tick(1)
     with writing("geometry.step"), measured("write.geometry.step", costs):
         write_step(folder / "geometry.step", repaired.shape, names)
+    tick(2)
     with writing("manifest.json"), measured("write.manifest.json", costs):
         write_text(folder / "manifest.json", repaired.manifest.dumps())
+    tick(3)
     for name in ("write.geometry.brep", "write.geometry.step", "write.manifest.json"):
         costs[name]["process"] = "shipcad"
     report = dict(repaired.report)
     report["warnings"] = list(extra_warnings) + report["warnings"]
     with writing("repair-report.json"):
         write_json(folder / "repair-report.json", report)
+    tick(4)
 
 
 def repair_file(path: str | Path, folder: str | Path, tolerance: float | None = None, force: bool = False,
@@ -120,7 +128,7 @@ def repair_file(path: str | Path, folder: str | Path, tolerance: float | None = 
     with OutputFolder(folder, REPAIR_OUTPUTS, force, replaces=mesh_outputs()) as out:
         repaired = repair(model, progress=progress)
         repaired.report["warnings"] = warnings + repaired.report["warnings"]
-        write_repair_files(repaired, out.path)
+        write_repair_files(repaired, out.path, progress=progress)
     return repaired
 
 
@@ -181,7 +189,7 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
             progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
         repaired = repair(model, progress=progress)
         repaired.report["warnings"] = warnings + repaired.report["warnings"]
-        write_repair_files(repaired, out.path)
+        write_repair_files(repaired, out.path, progress=progress)
         if progress:
             progress("meshing")
         stage = mesh_stage(out.path, out.path, settings, progress=progress, repair_report=repaired.report,

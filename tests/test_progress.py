@@ -111,6 +111,7 @@ def test_a_terminal_shows_a_bar_per_stage_with_its_count(runs):
     row("score", f"{len(SCORE_PARTS)}/{len(SCORE_PARTS)} steps")
     row("export", f"{len(MESH_FILES)}/{len(MESH_FILES)} files")
     row("fuse", "shapes")
+    row("write geometry", "4/4 files")
     assert any(line.startswith("repairing deck-panel") for line in lines), "the notes are shown above the bars"
     assert re.search(r"\d+:\d\d:\d\d", terminal), "the time each stage took"
 
