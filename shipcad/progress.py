@@ -121,7 +121,7 @@ class Bars:
         self.bars = Progress(
             SpinnerColumn("dots" if unicode else "line", finished_text="done" if not unicode else "\u2713"),
             TextColumn("{task.description}", markup=False), BarColumn(), count(), TimeElapsedColumn(), left(),
-            console=self.console, redirect_stdout=False, refresh_per_second=8,
+            console=self.console, redirect_stdout=False, refresh_per_second=4,
         )
         self.task = None
         self.stage: str | None = None
