@@ -152,6 +152,16 @@ def test_what_is_shown_does_not_change_the_mesh(runs):
         assert tty == (runs["base"] / "plain" / name).read_bytes() == (runs["base"] / "quiet" / name).read_bytes(), name
 
 
+def test_score_shows_a_bar_on_a_terminal_and_no_line_elsewhere(runs):
+    mesh = runs["base"] / "tty" / "mesh.msh"
+    code, terminal = _shipcad_on_pty(["score", str(mesh)], runs["base"] / "score.stdout")
+    assert code == 0, terminal
+    assert any(re.match(r"(\S )?read and score +\u2501+ mesh\.msh", line) for line in _lines(terminal)), terminal
+    assert (runs["base"] / "score.stdout").read_text().startswith("file ")
+    plain = _shipcad(["score", str(mesh)])
+    assert plain.returncode == 0 and plain.stderr == ""
+
+
 # --- the pieces ---------------------------------------------------------------------------
 
 def test_plain_line_words_a_step_with_its_count_and_the_time_left():

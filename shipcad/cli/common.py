@@ -24,9 +24,7 @@ class HelpFormatter(argparse.HelpFormatter):
 
 def shows_default(action) -> bool:
     """Whether an option has a default worth showing: set, and not a flag's off."""
-    if action.default in (None, argparse.SUPPRESS) or action.nargs == 0:
-        return False
-    return True
+    return action.default not in (None, argparse.SUPPRESS) and action.nargs != 0
 
 
 def shown_default(value) -> str:

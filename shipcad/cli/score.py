@@ -6,14 +6,15 @@ import json
 from pathlib import Path
 
 from ..errors import InputError
-from .common import add_common, positive_int, print_warnings
+from .common import add_common, positive_int, print_warnings, progress_display
 
 
 def add(sub) -> None:
     p = sub.add_parser("score", help="score any mesh meshio reads")
     p.add_argument("mesh", help="a mesh file meshio reads (msh, vtu, bdf, inp...)")
     p.add_argument("--groups", action="store_true", help="with --json: include the per-group breakdown")
-    p.add_argument("--group-key", default=None, help="cell data naming the source entity of each element, for the per-group breakdown "
+    p.add_argument("--group-key", default=None,
+                   help="cell data naming the source entity of each element, for the per-group breakdown "
                         "(default: gmsh:physical, else gmsh:geometrical)")
     p.add_argument("--manifest", default=None, metavar="MANIFEST.json",
                    help="the manifest the mesh was made from: its web strips name the webs (plate:<id> groups)")
@@ -28,11 +29,16 @@ def add(sub) -> None:
 def run(args) -> int:
     from metrics import MeshReadError, format_summary, score_file, to_jsonable
 
+    from mesher.progress import Step, report
+
     webs = web_selection(args)
-    try:
-        result = score_file(args.mesh, group_key=args.group_key, webs=webs)
-    except MeshReadError as exc:
-        raise InputError(str(exc)) from None
+    with progress_display(args) as progress:
+        # a bar on a terminal, no plain line: a bad mesh file stays the one line on stderr
+        report(progress, Step("read and score", detail=Path(args.mesh).name, logged=False))
+        try:
+            result = score_file(args.mesh, group_key=args.group_key, webs=webs)
+        except MeshReadError as exc:
+            raise InputError(str(exc)) from None
     print_warnings(args, result.get("warnings") or [], "the --json output")
     if args.json:
         if not args.groups:
