@@ -119,7 +119,7 @@ class Bars:
         unicode = (self.console.encoding or "").lower().startswith("utf")
         count, left = _columns()
         self.bars = Progress(
-            SpinnerColumn("dots" if unicode else "line", finished_text="done" if not unicode else "\u2713"),
+            SpinnerColumn("dots" if unicode else "line", finished_text="\u2713" if unicode else "done"),
             TextColumn("{task.description}", markup=False), BarColumn(), count(), TimeElapsedColumn(), left(),
             console=self.console, redirect_stdout=False, refresh_per_second=4,
         )
