@@ -3,9 +3,10 @@
     with open_progress(sys.stderr, quiet=args.quiet) as progress:   # None when quiet
         run_model(path, folder, options, progress=progress)
 
-On a terminal (the stream is a TTY and TERM is not "dumb") every stage gets a `rich`
-bar with its count, the time it has taken and the time left, the notes printed above
-the bars. Anywhere else the same steps are plain lines, as before there were bars
+On a terminal (the stream is a TTY and TERM is not "dumb") the running stage is a
+`rich` bar with its count, the time it has taken and the time left, redrawn in place;
+each stage, once finished, stays above it as a row of the same columns, among the
+notes. Anywhere else the same steps are plain lines, as before there were bars
 ("  mesh 2D 40%"): a stage where it starts, a counted one also where it ends and every
 few seconds between. Progress goes to the stream given (stderr), never to stdout, which holds the
 results (`--json`).
@@ -108,19 +109,29 @@ class PlainLines:
         pass
 
 
+STAGE_WIDTH = 30
+"""Columns of the stage's name: the rows line up, the running one and those printed."""
+
+
 class Bars:
-    """Steps as `rich` bars on a terminal: one row per stage, the notes above."""
+    """Steps as `rich` bars on a terminal: the running stage's bar redrawn in place, each
+    finished stage printed once above it as a row of the same columns, the notes too
+    (so a frame is one row, whatever the number of stages)."""
 
     def __init__(self, stream):
         from rich.console import Console
         from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+        from rich.table import Column
 
         self.console = Console(file=stream, highlight=False, markup=False)
         unicode = (self.console.encoding or "").lower().startswith("utf")
         count, left = _columns()
         self.bars = Progress(
             SpinnerColumn("dots" if unicode else "line", finished_text="\u2713" if unicode else "done"),
-            TextColumn("{task.description}", markup=False), BarColumn(), count(), TimeElapsedColumn(), left(),
+            TextColumn("{task.description}", markup=False,
+                       table_column=Column(width=STAGE_WIDTH, no_wrap=True, overflow="ellipsis")),
+            BarColumn(), TimeElapsedColumn(), left(table_column=Column(width=10, no_wrap=True)),
+            count(table_column=Column(no_wrap=True, overflow="ellipsis")),
             console=self.console, redirect_stdout=False, refresh_per_second=4,
         )
         self.task = None
@@ -140,18 +151,27 @@ class Bars:
         self.total = what.total
         self.bars.update(self.task, total=what.total, completed=what.done, counted=what.total is not None,
                          unit=what.unit, detail=what.detail)
+        if what.total is not None and what.done >= what.total:  # all counted: its row goes up now
+            self._finish()
+            self.stage = None
 
-    def _finish(self) -> None:
-        """The stage before the next one is done, whatever it last said."""
+    def _finish(self, done: bool = True) -> None:
+        """The running stage ends (`done`: complete, whatever it last said): printed
+        once as a row above the bar, and taken off the redrawn part."""
         if self.task is None:
             return
-        total = self.total or 1
-        self.bars.update(self.task, total=total, completed=total)
+        if done:
+            total = self.total or 1
+            self.bars.update(self.task, total=total, completed=total)
+        task = next(t for t in self.bars.tasks if t.id == self.task)
+        self.bars.remove_task(self.task)
+        self.bars.refresh()  # else the print below redraws the last frame, this stage unfinished, beneath it
+        self.bars.console.print(self.bars.make_tasks_table([task]))
+        self.task = None
 
     def close(self, finished: bool = True) -> None:
         """Take the bars down; the last stage is marked done only if the work `finished`."""
-        if finished:
-            self._finish()
+        self._finish(done=finished)
         self.bars.stop()
 
 

@@ -93,8 +93,8 @@ def test_a_terminal_shows_a_bar_per_stage_with_its_count(runs):
     assert "Traceback" not in terminal
     n = _expected_counts(runs["base"] / "tty")
     lines = _lines(terminal)
-    # redrawn in place (rich moves the cursor up over its rows), in colour
-    assert terminal.count("\x1b[1A") >= 10 and "\x1b[38;" in terminal
+    # the running stage's bar redrawn in place (back to the line's start, the line erased), in colour
+    assert terminal.count("\r\x1b[2K") >= 10 and "\x1b[38;" in terminal
     bar = "\u2501"  # rich's bar character
 
     def row(stage: str, count: str) -> str:
@@ -156,7 +156,7 @@ def test_score_shows_a_bar_on_a_terminal_and_no_line_elsewhere(runs):
     mesh = runs["base"] / "tty" / "mesh.msh"
     code, terminal = _shipcad_on_pty(["score", str(mesh)], runs["base"] / "score.stdout")
     assert code == 0, terminal
-    assert any(re.match(r"(\S )?read and score +\u2501+ mesh\.msh", line) for line in _lines(terminal)), terminal
+    assert any(re.match(r"(\S )?read and score +\u2501+ .*mesh\.msh$", line) for line in _lines(terminal)), terminal
     assert (runs["base"] / "score.stdout").read_text().startswith("file ")
     plain = _shipcad(["score", str(mesh)])
     assert plain.returncode == 0 and plain.stderr == ""
