@@ -122,9 +122,9 @@ def read_manifest(folder: Path) -> manifest_io.Manifest:
     return manifest_io.read(folder / "manifest.json")
 
 
-SCORE_PARTS = ("quality", "conformity", "per plate", "web rule", "web cross-sections", "triangles on webs",
-               "response points", "worst elements")
-"""What `score` computes, in order: the parts its progress counts."""
+SCORE_PARTS = ("quality", "conformity", "per plate", "web checks and worst elements")
+"""What `score` computes, in order: the parts its progress counts (the last one's end
+is reported by the caller, `score_counted`)."""
 
 
 def score(mesh: ShellMesh, manifest: manifest_io.Manifest, progress: Report | None = None,
@@ -146,26 +146,25 @@ def score(mesh: ShellMesh, manifest: manifest_io.Manifest, progress: Report | No
     divisions = checks.divisions(mesh, manifest)
     outside = checks.web_cross_sections(without_opening_bands(mesh, manifest), manifest)
     webs = sorted({f.web.web for f in manifest.faces if f.role == "web_strip" and f.web is not None})
-    tick(4)
-    sections = checks.web_cross_sections(mesh, manifest)
-    tick(5)
-    on_webs = checks.triangles_on_webs(mesh, manifest)
-    tick(6)
-    points = checks.response_points(mesh, manifest)
-    tick(7)
-    worst = _worst_elements(mesh)
-    tick(8)
     return {
         "quality": to_jsonable(quality),
         "conformity": {k: to_jsonable(v) for k, v in conformity.items() if not k.endswith(("_array", "_ids", "_pairs"))},
         "webs": {"webs": len(webs), **divisions},
-        "web_cross_sections": sections,
+        "web_cross_sections": checks.web_cross_sections(mesh, manifest),
         "web_cross_sections_outside_openings": outside,
-        "triangles_on_webs": on_webs,
-        "response_points": points,
-        "worst_elements": worst,
+        "triangles_on_webs": checks.triangles_on_webs(mesh, manifest),
+        "response_points": checks.response_points(mesh, manifest),
+        "worst_elements": _worst_elements(mesh),
         "per_group": {k: to_jsonable(v) for k, v in per_plate.items()},
     }
+
+
+def score_counted(mesh: ShellMesh, manifest: manifest_io.Manifest, progress: Report | None,
+                  stage: str = "score") -> dict:
+    """`score`, its progress reported to its end."""
+    scores = score(mesh, manifest, progress, stage)
+    counted(progress, stage, SCORE_PARTS)(len(SCORE_PARTS))
+    return scores
 
 
 def opening_band(mesh: ShellMesh, manifest: manifest_io.Manifest) -> tuple[np.ndarray, np.ndarray]:
@@ -300,7 +299,7 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
     mesh = result.mesh
 
     t = time.perf_counter()
-    scores = score(mesh, manifest, progress)
+    scores = score_counted(mesh, manifest, progress)
     timings["score"] = time.perf_counter() - t
     flag = quality_flag(scores, settings.tau_min)
     flagged, tau = flag["raised"], flag["tau"]
@@ -311,7 +310,7 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
         t = time.perf_counter()
         report_progress(progress, Step("full-quad mesh"))
         fq = full_quad(mesh)
-        fullquad_scores = score(fq, manifest, progress, "score full-quad")
+        fullquad_scores = score_counted(fq, manifest, progress, "score full-quad")
         timings["fullquad"] = time.perf_counter() - t
     report = {
         "model": manifest.model,
