@@ -105,9 +105,8 @@ def test_a_terminal_shows_a_bar_per_stage_with_its_count(runs):
     assert f"{n['groups']}/{n['groups']} groups" in row("mesh 2D", f"{n['faces']}/{n['faces']} faces")
     row("build", f"{n['plates']}/{n['plates']} plates")
     from mesher.stage import SCORE_PARTS
-    from shipcad.repair.describe import DESCRIBE_PARTS
 
-    row("describe", f"{len(DESCRIBE_PARTS)}/{len(DESCRIBE_PARTS)} steps")
+    row("describe", "")
     row("score", f"{len(SCORE_PARTS)}/{len(SCORE_PARTS)} steps")
     row("export", f"{len(MESH_FILES)}/{len(MESH_FILES)} files")
     row("fuse", "shapes")

@@ -26,7 +26,6 @@ from OCP.TopoDS import TopoDS, TopoDS_Shape
 from OCP.TopTools import TopTools_IndexedMapOfShape
 
 from mesher.manifest import EdgeEntry, FaceEntry, Manifest, MeshSizes, Source, VertexEntry, WebStrip
-from mesher.progress import Report, counted
 
 from ..errors import GeometryError
 from ..model import Model
@@ -88,42 +87,24 @@ class Numbering:
         return found
 
 
-DESCRIBE_PARTS = ("faces", "web strips", "meshing order", "rods and points", "numbering", "edge provenance",
-                  "strip boundaries", "face entries", "edge entries", "vertex entries", "counts")
-"""What `describe` does, in order: the parts its progress counts."""
-
-
-def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts, sizes: MeshSizes,
-             progress: Report | None = None):
+def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts, sizes: MeshSizes):
     warnings: list[str] = []
     fixes: list[dict] = []
-    tick = counted(progress, "describe", DESCRIBE_PARTS)
-    tick(0)
     faces = collect_faces(pieces, fused, warnings, fixes, model.label)
-    tick(1)
     classify_strips(model, faces, layouts)
-    tick(2)
     ordered = meshing_order(faces)
     face_shapes = [f.shape for f in ordered]
-    tick(3)
     free_edges, free_vertices = kept_besides_faces(pieces, fused, face_shapes, warnings)
-    tick(4)
     numbering = Numbering(compound(face_shapes + free_edges + free_vertices))
-    tick(5)
+
     provenance = edge_provenance(pieces, fused, numbering)
-    tick(6)
     mark_strip_boundaries(ordered, numbering, provenance)
-    tick(7)
-    face_list = face_entries(model, ordered, numbering, sizes)
-    tick(8)
-    edge_list = edge_entries(numbering, provenance)
-    tick(9)
-    vertex_list = vertex_entries(model, pieces, fused, numbering)
-    manifest = Manifest(units=model.units, tolerance=model.tolerance, sizes=sizes, faces=face_list,
-                        edges=edge_list, vertices=vertex_list, model=model.name)
-    tick(10)
+    manifest = Manifest(
+        units=model.units, tolerance=model.tolerance, sizes=sizes,
+        faces=face_entries(model, ordered, numbering, sizes), edges=edge_entries(numbering, provenance),
+        vertices=vertex_entries(model, pieces, fused, numbering), model=model.name,
+    )
     counts = topology_counts(model, numbering, provenance, manifest.faces, warnings)
-    tick(11)
     counts["free_rod_edges"] = len(free_edges)
     counts["embedded_edges"] = sum(len(f.embedded_edges) for f in manifest.faces)
     return numbering.shape, manifest, {"warnings": warnings, "fixes": fixes, "webs": web_summary(model, layouts),

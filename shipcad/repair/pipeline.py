@@ -83,9 +83,10 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
     timings["fuse"] = time.perf_counter() - t
     warnings += fused.warnings
     report_progress(progress, f"fused in {timings['fuse']:.2f} s")
+    report_progress(progress, Step("describe"))  # the manifest of the fuse's result: not counted
 
     t = time.perf_counter()
-    shape, manifest, extra = describe(snapped, pieces, fused, layouts, mesh_sizes(snapped, layouts), progress)
+    shape, manifest, extra = describe(snapped, pieces, fused, layouts, mesh_sizes(snapped, layouts))
     timings["describe"] = time.perf_counter() - t
     warnings += extra["warnings"]
     report_progress(progress, Step("short edges and sharp corners"))
