@@ -172,11 +172,13 @@ def _stretch_edge(m):
     (_all_plates_999, "plate 999"),
     (_move_centroid, "face 11: centroid"),
     (_scale_area, "face 21: area"),
-    (_drop_last_face, "66 faces, the manifest lists 65"),
+    (_drop_last_face, lambda n_faces: f"{n_faces} faces, the manifest lists {n_faces - 1}"),
     (_move_vertex, "vertex 8"),
     (_stretch_edge, "edge 31: length"),
 ], ids=["plate-999", "centroid", "area", "face-count", "vertex", "edge-length"])
-def test_a_manifest_that_does_not_describe_its_brep_is_refused(copy_of, edit, words):
+def test_a_manifest_that_does_not_describe_its_brep_is_refused(copy_of, deck, edit, words):
+    if callable(words):  # the BREP's face count, whatever the repair makes of the deck
+        words = words(len(json.loads((deck / "manifest.json").read_text())["faces"]))
     folder = copy_of(edit)
     with pytest.raises(GeometryMismatchError) as exc:
         mesh_folder(folder, isolated=False)
