@@ -38,6 +38,7 @@ from .run import mesh_folder
 DEFAULT_TAU_MIN = 95.0
 MESH_FORMATS = tuple(export.WRITERS)
 REPORT_NAME = "report.json"
+REPORT_HTML = "report.html"
 WEBS_LISTED = 10
 """Webs off the rule the summary names one by one (report.json has them all, up to the check's cap)."""
 
@@ -102,11 +103,13 @@ class StageResult:
     flagged: bool
     fullquad: ShellMesh | None = None
     timings: dict = field(default_factory=dict)
+    manifest: manifest_io.Manifest | None = None
+    """The manifest meshed (report.html places the plates and the repair's fixes by it)."""
 
 
 def output_names() -> tuple[str, ...]:
     """Every file the stage may write (the full-quad set only when flagged)."""
-    return (tuple(f"mesh.{ext}" for ext in MESH_FORMATS) + (REPORT_NAME,)
+    return (tuple(f"mesh.{ext}" for ext in MESH_FORMATS) + (REPORT_NAME, REPORT_HTML)
             + tuple(f"mesh-fullquad.{ext}" for ext in MESH_FORMATS))
 
 
@@ -304,7 +307,7 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
         "outputs": [],
         "versions": versions(),
     }
-    return StageResult(mesh, report, flagged, fq, timings)
+    return StageResult(mesh, report, flagged, fq, timings, manifest)
 
 
 def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=None) -> dict:
@@ -331,13 +334,29 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
     timings = {**result.timings, "export": time.perf_counter() - t}
     report = dict(result.report)
     report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
-    report["outputs"] = written + [REPORT_NAME]
+    report["outputs"] = written + [REPORT_NAME, REPORT_HTML]
     report.update(extra or {})
     with wrap(REPORT_NAME):
         with atomic_open(folder / REPORT_NAME) as fh:
             fh.write(json.dumps(report, indent=1, ensure_ascii=True) + "\n")
+    with wrap(REPORT_HTML):
+        write_report_html(result, folder, report)
     result.report = report
     return report
+
+
+def write_report_html(result: StageResult, folder: Path, report: dict) -> None:
+    """report.html beside report.json; the repair's report from `report["repair"]` (shipcad
+    run) or the folder's repair-report.json when there is one."""
+    from .report import write_report
+
+    repair = report.get("repair")
+    if repair is None and (folder / "repair-report.json").is_file():
+        try:
+            repair = json.loads((folder / "repair-report.json").read_text())
+        except (OSError, ValueError):
+            repair = None
+    write_report(result.mesh, report, folder / REPORT_HTML, manifest=result.manifest, repair=repair)
 
 
 def versions() -> dict:
