@@ -69,6 +69,7 @@ def test_wheel_holds_every_package_of_the_tree(wheel_env):
                if "__pycache__" not in p.parts}
     assert in_tree <= in_wheel, sorted(in_tree - in_wheel)
     assert "shipcad/schema/shipcad.schema.json" in names
+    assert {"mesher/report/viewer.js", "mesher/report/report.css"} <= set(names)
 
 
 def test_installed_wheel_imports_from_itself_not_the_tree(wheel_env, tmp_path):
@@ -91,6 +92,7 @@ def test_installed_wheel_runs_the_main_job_from_another_folder(wheel_env, tmp_pa
     result = _run(shipcad, ["run", "deck.json", "-o", "out", "-q"], cwd=work)
     assert result.returncode in (0, 3), result.stderr
     out = work / "out"
-    for name in ("geometry.brep", "geometry.step", "manifest.json", "mesh.msh", "mesh.inp", "report.json"):
+    for name in ("geometry.brep", "geometry.step", "manifest.json", "mesh.msh", "mesh.inp", "report.json",
+                 "report.html"):
         assert (out / name).stat().st_size > 0, name
     assert "Traceback" not in result.stderr

@@ -1,0 +1,293 @@
+"""report.html opened in a real browser: headless Chromium (Debian's `chromium`, which
+.ci/run installs) with the network cut off, driven over the DevTools protocol.
+
+The page must draw the mesh (the canvas is not blank), log no error, make no request
+beyond the file itself, list one row per plate of the dictionary (read here from the
+manifest), show the plate of a clicked table row in the view (the view changes), and
+pick the element under a real mouse click on the canvas by its id buffer.
+
+    python tests/test_report_html.py OUT/report.html SHOT.png [SHOT-row.png]
+writes the screenshots of docs/report-*.png for a report.
+"""
+from __future__ import annotations
+
+import base64
+import io
+import json
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+WINDOW = (1300, 1100)
+FLAGS = [
+    "--headless=new", "--no-sandbox", "--disable-gpu-sandbox", "--use-gl=angle", "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader", "--host-resolver-rules=MAP * ~NOTFOUND", "--proxy-server=127.0.0.1:9",
+    "--no-first-run", "--no-default-browser-check", "--disable-extensions", "--disable-background-networking",
+    "--remote-allow-origins=*", f"--window-size={WINDOW[0]},{WINDOW[1]}", "--remote-debugging-port=0",
+]
+LOCAL_SCHEMES = ("file:", "data:", "blob:", "about:", "chrome-error:")
+
+
+class Browser:
+    """One headless Chromium and one page, spoken to over the DevTools protocol."""
+
+    def __init__(self, profile: Path):
+        import websocket
+
+        self.process = subprocess.Popen([CHROMIUM, *FLAGS, f"--user-data-dir={profile}", "about:blank"],
+                                        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        port = self._port()
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=5) as r:
+                    pages = [t for t in json.load(r) if t.get("type") == "page"]
+                if pages:
+                    break
+            except OSError:
+                pass
+            if time.monotonic() > deadline:
+                raise RuntimeError("chromium opened no page")
+            time.sleep(0.2)
+        self.ws = websocket.create_connection(pages[0]["webSocketDebuggerUrl"], timeout=120, suppress_origin=True)
+        self.next_id = 0
+        self.events: list[dict] = []
+        for domain in ("Page", "Runtime", "Log", "Network"):
+            self.call(f"{domain}.enable")
+        self.call("Network.emulateNetworkConditions", offline=True, latency=0, downloadThroughput=-1,
+                  uploadThroughput=-1)
+
+    def _port(self) -> int:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            line = self.process.stderr.readline()
+            m = re.search(r"DevTools listening on ws://[^:]+:(\d+)/", line)
+            if m:
+                return int(m.group(1))
+            if not line and self.process.poll() is not None:
+                break
+        raise RuntimeError("chromium did not start its DevTools endpoint")
+
+    def call(self, method: str, **params) -> dict:
+        self.next_id += 1
+        self.ws.send(json.dumps({"id": self.next_id, "method": method, "params": params}))
+        while True:
+            message = json.loads(self.ws.recv())
+            if message.get("id") == self.next_id:
+                if "error" in message:
+                    raise RuntimeError(f"{method}: {message['error']}")
+                return message.get("result", {})
+            if "method" in message:
+                self.events.append(message)
+
+    def evaluate(self, expression: str):
+        result = self.call("Runtime.evaluate", expression=expression, returnByValue=True, awaitPromise=True)
+        if "exceptionDetails" in result:
+            raise RuntimeError(f"{expression}: {result['exceptionDetails']}")
+        return result["result"].get("value")
+
+    def wait_for(self, expression: str, timeout: float = 90.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            value = self.evaluate(expression)
+            if value:
+                return value
+            time.sleep(0.1)
+        raise AssertionError(f"timed out waiting for {expression}")
+
+    def open(self, path: Path) -> None:
+        self.call("Page.navigate", url=path.resolve().as_uri())
+        self.wait_for("document.readyState === 'complete'")
+
+    def click(self, x: float, y: float) -> None:
+        """A real left click at viewport point (x, y): press and release."""
+        for kind in ("mouseMoved", "mousePressed", "mouseReleased"):
+            self.call("Input.dispatchMouseEvent", type=kind, x=x, y=y, button="left" if kind != "mouseMoved" else "none",
+                      buttons=1 if kind == "mousePressed" else 0, clickCount=1)
+
+    def rect(self, selector: str) -> dict:
+        """The element's box in viewport coordinates, after scrolling it into view."""
+        return self.evaluate(f"(() => {{ const e = document.querySelector({json.dumps(selector)});"
+                             "e.scrollIntoView({block: 'center'}); const r = e.getBoundingClientRect();"
+                             "return {x: r.left, y: r.top, width: r.width, height: r.height,"
+                             " page_x: r.left + window.scrollX, page_y: r.top + window.scrollY}; })()")
+
+    def screenshot(self, clip: dict | None = None) -> bytes:
+        """A PNG of the page; `clip`: a `rect()` (or x, y in the page), that part only."""
+        params = {"format": "png"}
+        if clip:
+            params["clip"] = {"x": clip.get("page_x", clip["x"]), "y": clip.get("page_y", clip["y"]),
+                              "width": clip["width"], "height": clip["height"], "scale": 1}
+        return base64.b64decode(self.call("Page.captureScreenshot", **params)["data"])
+
+    def problems(self) -> list[str]:
+        """Console errors, uncaught exceptions and any request that left the machine."""
+        out = []
+        for event in self.events:
+            method, params = event["method"], event.get("params", {})
+            if method == "Runtime.consoleAPICalled" and params.get("type") in ("error", "assert"):
+                out.append(f"console.{params['type']}: {params.get('args')}")
+            elif method == "Runtime.exceptionThrown":
+                out.append(f"exception: {params.get('exceptionDetails')}")
+            elif method == "Log.entryAdded" and params.get("entry", {}).get("level") == "error":
+                out.append(f"log: {params['entry'].get('text')} {params['entry'].get('url', '')}")
+            elif method == "Network.requestWillBeSent":
+                url = params.get("request", {}).get("url", "")
+                if not url.startswith(LOCAL_SCHEMES):
+                    out.append(f"network request: {url}")
+        return out
+
+    def close(self) -> None:
+        try:
+            self.ws.close()
+        finally:
+            self.process.terminate()
+            try:
+                self.process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+
+
+def pixels(png: bytes) -> np.ndarray:
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.float64)
+
+
+def canvas_shot(browser: Browser) -> np.ndarray:
+    box = browser.rect("#view")
+    browser.evaluate("new Promise((ok) => requestAnimationFrame(() => requestAnimationFrame(ok)))")
+    return pixels(browser.screenshot(box))
+
+
+# ----------------------------------------------------------------------------- tests
+needs_browser = pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (.ci/run installs it)")
+
+
+@pytest.fixture(scope="module")
+def fixture_run(tmp_path_factory):
+    """`shipcad run` on the bundled deck panel: its folder."""
+    out = tmp_path_factory.mktemp("report") / "deck"
+    run = subprocess.run([sys.executable, "-m", "shipcad", "run", str(ROOT / "fixtures" / "deck_panel.json"),
+                          "-o", str(out), "-q"], capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert run.returncode in (0, 3), run.stderr
+    assert (out / "report.html").is_file()
+    return out
+
+
+@pytest.fixture(scope="module")
+def page(fixture_run, tmp_path_factory):
+    pytest.importorskip("websocket", reason="websocket-client is in the test extras")
+    if CHROMIUM is None:
+        pytest.skip("chromium is not installed (.ci/run installs it)")
+    browser = Browser(tmp_path_factory.mktemp("chromium-profile"))
+    try:
+        browser.open(fixture_run / "report.html")
+        browser.wait_for("window.shipcad && (window.shipcad.ready || window.shipcad.error)")
+        yield browser
+    finally:
+        browser.close()
+
+
+def dictionary_plates(folder: Path) -> set[int]:
+    """The plates of the dictionary as the manifest's faces name them."""
+    manifest = json.loads((folder / "manifest.json").read_text())
+    return {s["id"] for f in manifest["faces"] for s in f["sources"] if s["kind"] == "plate"}
+
+
+@needs_browser
+def test_the_view_is_drawn_without_errors_or_network(page):
+    assert page.evaluate("window.shipcad.error") is None
+    shot = canvas_shot(page)
+    assert shot.shape[0] > 300 and shot.shape[1] > 400
+    grey = shot.mean(axis=2)
+    assert grey.std() > 20, f"the canvas looks blank (pixel standard deviation {grey.std():.1f})"
+    assert (grey < 200).mean() > 0.05, "hardly anything drawn on the canvas"
+    assert page.problems() == []
+
+
+@needs_browser
+def test_the_table_has_a_row_per_plate_of_the_dictionary(page, fixture_run):
+    rows = page.evaluate("Array.from(document.querySelectorAll('table.plates tbody tr')).map(r => Number(r.dataset.plate))")
+    assert sorted(rows) == sorted(dictionary_plates(fixture_run))
+    report = json.loads((fixture_run / "report.json").read_text())
+    elements = page.evaluate("Array.from(document.querySelectorAll('table.plates tbody tr'))"
+                             ".reduce((s, r) => s + Number(r.cells[3].textContent.replace(/,/g, '')), 0)")
+    assert elements == report["counts"]["quads"] + report["counts"]["trias"]
+
+
+@needs_browser
+def test_clicking_a_row_shows_the_plate_in_the_view(page, fixture_run):
+    before = canvas_shot(page)
+    camera = page.evaluate("window.shipcad.camera()")
+    report = json.loads((fixture_run / "report.json").read_text())
+    smallest = min((v["n_elements"], k) for k, v in report["scores"]["per_group"].items() if k.startswith("plate:"))
+    plate = int(smallest[1].split(":")[1])
+    box = page.rect(f'table.plates tr[data-plate="{plate}"]')
+    page.click(box["x"] + 20, box["y"] + box["height"] / 2)
+    page.wait_for("window.shipcad.selected().groups !== null")
+    groups = page.evaluate("window.shipcad.selected().groups")
+    names = page.evaluate("window.shipcad.groups = JSON.parse(document.getElementById('shipcad-data').textContent)"
+                          ".groups.map(g => g.name)")
+    assert f"plate:{plate}" in [names[g] for g in groups]
+    assert page.evaluate("window.shipcad.camera()") != camera
+    after = canvas_shot(page)
+    changed = (np.abs(after - before).max(axis=2) > 30).mean()
+    assert changed > 0.05, f"the view hardly changed ({100 * changed:.1f}% of its pixels)"
+    assert "plate " + str(plate) in page.evaluate("document.getElementById('info').textContent")
+    assert page.problems() == []
+
+
+@needs_browser
+def test_a_click_on_the_canvas_picks_the_element_under_it(page):
+    page.evaluate("document.getElementById('reset-view').click()")
+    box = page.rect("#view")
+    page.wait_for("window.shipcad.selected().groups === null")
+    # the element under the centre of the canvas, from the id buffer, then a real click there
+    expected = page.evaluate(f"window.shipcad.pickAt({box['width'] / 2}, {box['height'] / 2})")
+    assert expected is not None, "nothing drawn at the centre of the canvas"
+    page.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    page.wait_for("window.shipcad.selected().element !== null")
+    assert page.evaluate("window.shipcad.selected().element") == expected
+    info = page.evaluate("document.getElementById('info').textContent")
+    assert info.startswith(f"element {expected + 1} ") and "plate " in info and "eta" in info
+    assert page.problems() == []
+
+
+def main(argv: list[str]) -> int:
+    """Screenshots of a report for the docs: the page's top, and after clicking a plate row."""
+    report, shot = Path(argv[0]), Path(argv[1])
+    with tempfile.TemporaryDirectory() as profile:
+        browser = Browser(Path(profile))
+        try:
+            browser.open(report)
+            browser.wait_for("window.shipcad && (window.shipcad.ready || window.shipcad.error)")
+            browser.evaluate("new Promise((ok) => setTimeout(ok, 300))")
+            shot.write_bytes(browser.screenshot({"x": 0, "y": 0, "width": WINDOW[0], "height": 820}))
+            if len(argv) > 2:
+                plate = argv[3] if len(argv) > 3 else browser.evaluate(
+                    "document.querySelector('table.plates tbody tr').dataset.plate")
+                box = browser.rect(f'table.plates tr[data-plate="{plate}"]')
+                browser.click(box["x"] + 20, box["y"] + box["height"] / 2)
+                view = browser.rect("#view-section")
+                browser.evaluate("new Promise((ok) => setTimeout(ok, 300))")
+                Path(argv[2]).write_bytes(browser.screenshot(view))
+            print(browser.problems() or "no console errors, no network requests")
+        finally:
+            browser.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
