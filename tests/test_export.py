@@ -326,7 +326,8 @@ def test_vtu_read_back(tmp_path, mesh):
     assert [len(b.data) for b in m.cells] == [N_QUADS, N_TRIAS, N_BEAMS + N_LINE_EDGES]
     np.testing.assert_array_equal(m.cells[0].data, mesh.quads)
     cd = {k: np.concatenate(v) for k, v in m.cell_data.items()}
-    assert set(cd) == {"element_id", "source_id", "kind", "eta", "thickness"}
+    assert set(cd) == {"element_id", "source_id", "kind", "eta", "thickness", "material", "aspect_ratio",
+                       "min_angle", "max_angle", "warp", "violations"}  # the quality fields: test_vtu_fields.py
     total = N_QUADS + N_TRIAS + N_BEAMS + N_LINE_EDGES
     np.testing.assert_array_equal(cd["element_id"], np.arange(1, total + 1))
     q, t, b = N_QUADS, N_QUADS + N_TRIAS, N_QUADS + N_TRIAS + N_BEAMS
