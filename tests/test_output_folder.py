@@ -43,12 +43,12 @@ def _digest(folder: Path) -> dict[str, str]:
 
 @pytest.fixture(scope="module")
 def earlier_run(tmp_path_factory) -> Path:
-    """A folder holding a complete `run` of the deck fixture (13 files, nothing hidden)."""
+    """A folder holding a complete `run` of the deck fixture (14 files, nothing hidden)."""
     out = tmp_path_factory.mktemp("earlier") / "out"
     result = shipcad("run", DECK, "-o", out, "-q", "--tau-min", "100")
     assert result.returncode == 3, result.stderr  # flagged: the full-quad set is written too
     names = sorted(p.name for p in out.iterdir())
-    assert len(names) == 13 and not any(n.startswith(".") for n in names), names
+    assert len(names) == 14 and not any(n.startswith(".") for n in names), names
     return out
 
 
@@ -147,7 +147,7 @@ def test_an_interrupted_force_run_keeps_the_earlier_results(tmp_path, earlier_ru
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == {signal.SIGINT: 130, signal.SIGTERM: 143}[sig], err
-    assert _digest(folder) == before  # all 13 earlier files, byte for byte; nothing added
+    assert _digest(folder) == before  # all 14 earlier files, byte for byte; nothing added
 
 
 def test_a_force_run_replaces_the_whole_set(tmp_path, earlier_run):

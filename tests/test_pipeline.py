@@ -10,7 +10,7 @@ import pytest
 from conftest import FIXTURES
 
 OUTPUTS = {"geometry.brep", "geometry.step", "manifest.json", "repair-report.json", "mesh.msh", "mesh.vtu",
-           "mesh.bdf", "mesh.inp", "report.json"}
+           "mesh.bdf", "mesh.inp", "report.json", "report.html"}
 
 
 def shipcad(*args):
