@@ -105,6 +105,8 @@ class StageResult:
     timings: dict = field(default_factory=dict)
     manifest: manifest_io.Manifest | None = None
     """The manifest meshed (report.html places the plates and the repair's fixes by it)."""
+    source: Path | None = None
+    """The repaired folder meshed (report.html reads its repair-report.json)."""
 
 
 def output_names() -> tuple[str, ...]:
@@ -307,7 +309,7 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
         "outputs": [],
         "versions": versions(),
     }
-    return StageResult(mesh, report, flagged, fq, timings, manifest)
+    return StageResult(mesh, report, flagged, fq, timings, manifest, folder)
 
 
 def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=None) -> dict:
@@ -347,15 +349,16 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
 
 def write_report_html(result: StageResult, folder: Path, report: dict) -> None:
     """report.html beside report.json; the repair's report from `report["repair"]` (shipcad
-    run) or the folder's repair-report.json when there is one."""
+    run), else the repair-report.json of the folder meshed, when there is one."""
     from .report import write_report
 
     repair = report.get("repair")
-    if repair is None and (folder / "repair-report.json").is_file():
-        try:
-            repair = json.loads((folder / "repair-report.json").read_text())
-        except (OSError, ValueError):
-            repair = None
+    for where in (result.source, folder):
+        if repair is None and where is not None and (Path(where) / "repair-report.json").is_file():
+            try:
+                repair = json.loads((Path(where) / "repair-report.json").read_text())
+            except (OSError, ValueError):  # a damaged repair report: the page goes without it
+                repair = None
     write_report(result.mesh, report, folder / REPORT_HTML, manifest=result.manifest, repair=repair)
 
 

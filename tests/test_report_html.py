@@ -265,6 +265,53 @@ def test_a_click_on_the_canvas_picks_the_element_under_it(page):
     assert page.problems() == []
 
 
+# ----------------------------------------------------------------------------- without a browser
+def shipcad(*args, cwd=ROOT):
+    return subprocess.run([sys.executable, "-m", "shipcad", *map(str, args)], capture_output=True, text=True,
+                          timeout=600, cwd=cwd)
+
+
+def test_the_page_is_the_same_byte_for_byte_run_after_run(fixture_run, tmp_path):
+    again = tmp_path / "again"
+    result = shipcad("run", ROOT / "fixtures" / "deck_panel.json", "-o", again, "-q")
+    assert result.returncode in (0, 3), result.stderr
+    assert (again / "report.html").read_bytes() == (fixture_run / "report.html").read_bytes()
+
+
+def test_the_page_loads_nothing_from_outside(fixture_run):
+    text = (fixture_run / "report.html").read_text()
+    assert not re.search(r"""(src|href)\s*=\s*["']?\s*(https?:|//|ftp:)""", text, re.I)
+    assert not re.search(r"<link\b|<script\s[^>]*src|@import|url\(\s*['\"]?(https?:|//)", text, re.I)
+    assert "Content-Security-Policy" in text and "default-src 'none'" in text
+    plates = {int(p) for p in re.findall(r'<tr data-plate="(\d+)"', text)}
+    assert plates == dictionary_plates(fixture_run)
+
+
+def test_mesh_reads_the_repaired_folders_repair_report(fixture_run, tmp_path):
+    out = tmp_path / "meshed"
+    result = shipcad("mesh", fixture_run, "-o", out, "-q")
+    assert result.returncode in (0, 3), result.stderr
+    text = (out / "report.html").read_text()
+    repair = json.loads((fixture_run / "repair-report.json").read_text())
+    assert f"{len(repair['fixes']) + len(repair['warnings'])} fixes and warnings" in text
+    assert (out / "report.html").read_bytes() != b""
+
+
+def test_a_damaged_repair_report_leaves_the_page_without_it(fixture_run, tmp_path):
+    folder = tmp_path / "repaired"
+    shutil.copytree(fixture_run, folder)
+    (folder / "repair-report.json").write_text('{"fixes": [1, {"entities": 7}], "warnings": "x", "short_edges": [')
+    out = tmp_path / "meshed"
+    result = shipcad("mesh", folder, "-o", out, "-q")
+    assert result.returncode in (0, 3), result.stderr
+    assert "Traceback" not in result.stderr
+    assert "no repair report in this folder" in (out / "report.html").read_text()
+    (folder / "repair-report.json").write_text('{"fixes": [1, {"entities": 7, "kind": "odd"}], "warnings": "x"}')
+    result = shipcad("mesh", folder, "-o", out, "-q", "--force")
+    assert result.returncode in (0, 3) and "Traceback" not in result.stderr, result.stderr
+    assert "1 fixes and warnings" in (out / "report.html").read_text()
+
+
 def main(argv: list[str]) -> int:
     """Screenshots of a report for the docs: the page's top, and after clicking a plate row."""
     report, shot = Path(argv[0]), Path(argv[1])

@@ -140,29 +140,45 @@ def response_points(mesh: ShellMesh, manifest: Manifest | None) -> list[dict]:
 
 def repair_items(repair: dict | None, manifest: Manifest | None) -> list[dict]:
     """The repair's fixes, warnings, short edges and sharp corners, each with the
-    entities it names and, where the manifest can place them, a position."""
-    if not repair:
+    entities it names and, where the manifest can place them, a position. The repair
+    report is read as found in the folder: entries not of the expected shape are skipped."""
+    if not isinstance(repair, dict):
         return []
     locate = _locator(manifest)
     items = []
-    for fix in repair.get("fixes") or []:
-        entities = [str(e) for e in fix.get("entities") or []]
+    for fix in _dicts(repair.get("fixes")):
+        entities = [str(e) for e in fix.get("entities") or [] if isinstance(e, (str, int))] \
+            if isinstance(fix.get("entities"), list) else []
         text = f"{fix.get('kind', 'fix')}: {', '.join(entities)}"
-        if fix.get("distance"):
+        if isinstance(fix.get("distance"), (int, float)) and fix["distance"]:
             text += f" ({fix['distance']:g} mm)"
         if fix.get("detail"):
             text += f"; {fix['detail']}"
         items.append({"type": "fix", "text": text, "xyz": locate(entities)})
-    for warning in repair.get("warnings") or []:
+    for warning in repair.get("warnings") or [] if isinstance(repair.get("warnings"), list) else []:
         items.append({"type": "warning", "text": str(warning), "xyz": locate([str(warning).split(":")[0]])})
-    for edge in (repair.get("short_edges") or {}).get("edges") or []:
+    short = repair.get("short_edges")
+    for edge in _dicts(short.get("edges") if isinstance(short, dict) else None):
+        sources = edge.get("sources") if isinstance(edge.get("sources"), list) else []
         items.append({"type": "short edge", "text": f"edge {edge.get('edge')}: {edge.get('length_mm')} mm, "
-                      f"{', '.join(edge.get('sources') or [])}", "xyz": _xyz(edge["midpoint"])
-                      if edge.get("midpoint") else None})
-    for corner in (repair.get("sharp_corners") or {}).get("corners") or []:
+                      f"{', '.join(map(str, sources))}", "xyz": _point(edge.get("midpoint"))})
+    sharp = repair.get("sharp_corners")
+    for corner in _dicts(sharp.get("corners") if isinstance(sharp, dict) else None):
         items.append({"type": "sharp corner", "text": f"vertex {corner.get('vertex')}: {corner.get('angle_deg')} deg",
-                      "xyz": _xyz(corner["xyz"]) if corner.get("xyz") else None})
+                      "xyz": _point(corner.get("xyz"))})
     return items
+
+
+def _dicts(entries) -> list[dict]:
+    return [e for e in entries if isinstance(e, dict)] if isinstance(entries, list) else []
+
+
+def _point(value) -> list[float] | None:
+    """Three finite numbers as a position, else None."""
+    if (isinstance(value, list) and len(value) == 3 and all(isinstance(v, (int, float)) for v in value)
+            and all(math.isfinite(v) for v in value)):
+        return _xyz(value)
+    return None
 
 
 def _locator(manifest: Manifest | None):

@@ -161,14 +161,17 @@ def _summary(report: dict) -> str:
     scores = report.get("scores") or {}
     q = scores.get("quality") or {}
     ref = reference_figures(report.get("model"))
-    head = ["measure", "value", "target"] + (["seed paper Table 1", "Table 2"] if ref else []) + ["what it is"]
+    fullquad = ((report.get("fullquad") or {}).get("quality")) or None
+    head = (["measure", "value"] + (["full-quad mesh"] if fullquad else []) + ["target"]
+            + (["seed paper Table 1", "Table 2"] if ref else []) + ["what it is"])
     rows = []
     for m in PAPER:
         target = TARGETS.get(m.key)
         target_text = f"{target[0]} {target[1]:g}" if target else "-"
         if m.key == "n_elements" and ref:
             target_text = f"<= {MAX_ELEMENTS_FACTOR * ref['table1']['n_elements']:,.0f}"
-        row = [escape(m.label), m.format(q.get(m.key)), escape(target_text)]
+        row = ([escape(m.label), m.format(q.get(m.key))] + ([m.format(fullquad.get(m.key))] if fullquad else [])
+               + [escape(target_text)])
         if ref:
             row += [_fmt(ref["table1"][m.key], 2 if m.key == "delta" else 0),
                     _fmt(ref["table2"][m.key], 2 if m.key == "delta" else 1 if m.key == "tau" else 0)]
