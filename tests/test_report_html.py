@@ -265,6 +265,59 @@ def test_a_click_on_the_canvas_picks_the_element_under_it(page):
     assert page.problems() == []
 
 
+@needs_browser
+def test_every_colour_mode_draws_with_its_legend(page):
+    page.evaluate("document.getElementById('reset-view').click()")
+    modes = page.evaluate("Array.from(document.querySelectorAll('#colour-by option')).map(o => o.value)")
+    assert {"source", "kind", "thickness", "material", "eta", "aspect", "deviation", "violations"} <= set(modes)
+    shots = {}
+    for mode in modes:
+        page.evaluate(f"(() => {{ const s = document.getElementById('colour-by'); s.value = {json.dumps(mode)};"
+                      "s.dispatchEvent(new Event('change')); })()")
+        shots[mode] = canvas_shot(page)
+        assert page.evaluate("document.getElementById('legend').textContent.length") > 0, mode
+    assert (np.abs(shots["eta"] - shots["source"]).max(axis=2) > 30).mean() > 0.02, "eta draws as source plate does"
+    assert page.problems() == []
+
+
+@needs_browser
+def test_show_moves_the_view_to_a_worst_element_and_a_repair_marker(page):
+    page.evaluate("document.getElementById('reset-view').click()")
+    camera = page.evaluate("window.shipcad.camera()")
+    box = page.rect("#worst button.show-element")
+    element = int(page.evaluate("document.querySelector('#worst button.show-element').dataset.element"))
+    page.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    page.wait_for(f"window.shipcad.selected().element === {element}")
+    moved = page.evaluate("window.shipcad.camera()")
+    assert moved["dist"] < camera["dist"] / 3 and moved["target"] != camera["target"]
+    assert page.evaluate("document.getElementById('info').textContent").startswith(f"element {element + 1} ")
+    if page.evaluate("document.querySelector('button.show-marker') !== null"):
+        box = page.rect("button.show-marker")
+        page.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+        page.wait_for("window.shipcad.selected().element === null")
+        assert page.evaluate("window.shipcad.camera()")["target"] != moved["target"]
+    assert page.problems() == []
+
+
+@needs_browser
+def test_drag_rotates_and_the_wheel_zooms(page):
+    page.evaluate("document.getElementById('reset-view').click()")
+    box = page.rect("#view")
+    x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    before = page.evaluate("window.shipcad.camera()")
+    page.call("Input.dispatchMouseEvent", type="mousePressed", x=x, y=y, button="left", buttons=1, clickCount=1)
+    for k in range(1, 6):
+        page.call("Input.dispatchMouseEvent", type="mouseMoved", x=x + 20 * k, y=y + 5 * k, button="left", buttons=1)
+    page.call("Input.dispatchMouseEvent", type="mouseReleased", x=x + 100, y=y + 25, button="left", buttons=0,
+              clickCount=1)
+    rotated = page.evaluate("window.shipcad.camera()")
+    assert rotated["yaw"] != before["yaw"] and rotated["pitch"] != before["pitch"]
+    assert page.evaluate("window.shipcad.selected().element") is None  # a drag is not a pick
+    page.call("Input.dispatchMouseEvent", type="mouseWheel", x=x, y=y, deltaX=0, deltaY=-500)
+    page.wait_for(f"window.shipcad.camera().dist < {rotated['dist'] * 0.9}")
+    assert page.problems() == []
+
+
 # ----------------------------------------------------------------------------- without a browser
 def shipcad(*args, cwd=ROOT):
     return subprocess.run([sys.executable, "-m", "shipcad", *map(str, args)], capture_output=True, text=True,

@@ -359,7 +359,7 @@
       if (move) {
         const nodes = elementNodes(mesh, e).map(P), c = centroid(e);
         const size = Math.max(...nodes.map((q) => Math.hypot(q[0] - c[0], q[1] - c[1], q[2] - c[2])));
-        cam.target = c; cam.dist = Math.max(size * 25, radius * 0.01);
+        cam.target = c; cam.dist = Math.max(size * 15, radius * 0.01);
         pickedPoint = c.map((v, k) => v + centre[k]);
       }
       recolour();
