@@ -165,9 +165,14 @@ def pixels(png: bytes) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.float64)
 
 
+def next_frames(browser: Browser) -> None:
+    """Wait for two animation frames: the view draws what changed on the next."""
+    browser.evaluate("new Promise((ok) => requestAnimationFrame(() => requestAnimationFrame(ok)))")
+
+
 def canvas_shot(browser: Browser) -> np.ndarray:
     box = browser.rect("#view")
-    browser.evaluate("new Promise((ok) => requestAnimationFrame(() => requestAnimationFrame(ok)))")
+    next_frames(browser)
     return pixels(browser.screenshot(box))
 
 
@@ -373,7 +378,7 @@ def main(argv: list[str]) -> int:
         try:
             browser.open(report)
             browser.wait_for("window.shipcad && (window.shipcad.ready || window.shipcad.error)")
-            browser.evaluate("new Promise((ok) => setTimeout(ok, 300))")
+            next_frames(browser)
             shot.write_bytes(browser.screenshot({"x": 0, "y": 0, "width": WINDOW[0], "height": 820}))
             if len(argv) > 2:
                 plate = argv[3] if len(argv) > 3 else browser.evaluate(
@@ -381,7 +386,7 @@ def main(argv: list[str]) -> int:
                 box = browser.rect(f'table.plates tr[data-plate="{plate}"]')
                 browser.click(box["x"] + 20, box["y"] + box["height"] / 2)
                 view = browser.rect("#view-section")
-                browser.evaluate("new Promise((ok) => setTimeout(ok, 300))")
+                next_frames(browser)
                 Path(argv[2]).write_bytes(browser.screenshot(view))
             print(browser.problems() or "no console errors, no network requests")
         finally:

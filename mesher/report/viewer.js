@@ -127,7 +127,8 @@
   const VS_MESH = "attribute vec3 aPos; attribute vec3 aNrm; attribute vec3 aCol; uniform mat4 uMvp; uniform vec3 uLight;" +
     "varying vec3 vCol; void main() { gl_Position = uMvp * vec4(aPos, 1.0);" +
     "float l = abs(dot(normalize(aNrm), uLight)); vCol = aCol * (0.45 + 0.55 * l); }";
-  const FS_COLOUR = "precision mediump float; varying vec3 vCol; void main() { gl_FragColor = vec4(vCol, 1.0); }";
+  const FS_COLOUR = "precision mediump float; uniform float uAlpha; varying vec3 vCol;" +
+    "void main() { gl_FragColor = vec4(vCol, uAlpha); }";
   const VS_PICK = "attribute vec3 aPos; attribute vec3 aCol; uniform mat4 uMvp; varying vec3 vCol;" +
     "void main() { gl_Position = uMvp * vec4(aPos, 1.0); vCol = aCol; }";
   const VS_LINE = "attribute vec3 aPos; uniform mat4 uMvp; void main() { gl_Position = uMvp * vec4(aPos, 1.0); }";
@@ -235,11 +236,11 @@
       for (let e = 0; e < mesh.ne; e++) {
         let c = m.colour(e);
         if (e === selectedElement) c = [255, 0, 255];
-        else if (selectedGroups && !selectedGroups.has(mesh.group[e])) c = [c[0] * 0.25 + 175, c[1] * 0.25 + 175, c[2] * 0.25 + 175];
         const v0 = firstVertex(e), nv = e < mesh.nq ? 6 : 3;
         for (let v = v0; v < v0 + nv; v++) { col[3 * v] = c[0]; col[3 * v + 1] = c[1]; col[3 * v + 2] = c[2]; }
       }
       gl.bindBuffer(gl.ARRAY_BUFFER, bufCol); gl.bufferData(gl.ARRAY_BUFFER, col, gl.DYNAMIC_DRAW);
+      buildSelection();
       legend.innerHTML = "";
       for (const [c, text] of m.legend) {
         const row = document.createElement("div");
@@ -259,36 +260,82 @@
       return { mvp: multiply(proj, view), light: dir, right: [view[0], view[4], view[8]], up: [view[1], view[5], view[9]] };
     }
 
-    function drawScene(pick) {
+    // a shown plate: the model is drawn as a faint ghost, the plate on top of it with its edges
+    let selection = null;
+    function buildSelection() {
+      if (selection) { for (const b of selection.buffers) gl.deleteBuffer(b); selection = null; }
+      if (!selectedGroups) return;
+      const members = [];
+      let nv = 0, ne = 0;
+      for (let e = 0; e < mesh.ne; e++) if (selectedGroups.has(mesh.group[e])) { members.push(e); nv += e < mesh.nq ? 6 : 3; ne += e < mesh.nq ? 8 : 6; }
+      const sp = new Float32Array(3 * nv), sn = new Float32Array(3 * nv), sc = new Uint8Array(3 * nv), si = new Uint8Array(3 * nv);
+      const se = new Float32Array(3 * ne);
+      let v = 0, k = 0;
+      for (const e of members) {
+        const v0 = firstVertex(e), n = e < mesh.nq ? 6 : 3;
+        sp.set(pos.subarray(3 * v0, 3 * (v0 + n)), 3 * v); sn.set(nrm.subarray(3 * v0, 3 * (v0 + n)), 3 * v);
+        sc.set(col.subarray(3 * v0, 3 * (v0 + n)), 3 * v); si.set(pid.subarray(3 * v0, 3 * (v0 + n)), 3 * v);
+        v += n;
+        const nodes = elementNodes(mesh, e);
+        for (let c = 0; c < nodes.length; c++) { se.set(P(nodes[c]), 3 * k++); se.set(P(nodes[(c + 1) % nodes.length]), 3 * k++); }
+      }
+      const buffers = [buffer(gl, sp), buffer(gl, sn), buffer(gl, sc), buffer(gl, si), buffer(gl, se)];
+      selection = { buffers: buffers, pos: buffers[0], nrm: buffers[1], col: buffers[2], pid: buffers[3], edges: buffers[4],
+        vertices: nv, edgeVertices: ne };
+    }
+
+    function drawTriangles(m, set, pick, alpha) {
+      const prog = pick ? progPick : progMesh;
+      gl.useProgram(prog.p);
+      gl.uniformMatrix4fv(prog.uni("uMvp"), false, m.mvp);
+      gl.uniform1f(prog.uni("uAlpha"), alpha);
+      if (!pick) gl.uniform3fv(prog.uni("uLight"), m.light);
+      bindAttr(gl, prog, "aPos", set.pos, 3, gl.FLOAT, false);
+      if (!pick) bindAttr(gl, prog, "aNrm", set.nrm, 3, gl.FLOAT, false);
+      bindAttr(gl, prog, "aCol", pick ? set.pid : set.col, 3, gl.UNSIGNED_BYTE, true);
+      gl.drawArrays(gl.TRIANGLES, 0, set.vertices);
+      for (let a = 0; a < 4; a++) gl.disableVertexAttribArray(a);
+    }
+    function drawLines(m, lines) {
+      gl.useProgram(progLine.p);
+      gl.uniformMatrix4fv(progLine.uni("uMvp"), false, m.mvp);
+      for (const [buf, count, colour] of lines) {
+        if (!count) continue;
+        gl.uniform3fv(progLine.uni("uColour"), colour);
+        bindAttr(gl, progLine, "aPos", buf, 3, gl.FLOAT, false);
+        gl.drawArrays(gl.LINES, 0, count);
+      }
+      for (let a = 0; a < 4; a++) gl.disableVertexAttribArray(a);
+    }
+    const whole = { pos: bufPos, nrm: bufNrm, col: bufCol, pid: bufPid, vertices: 3 * nTri };
+
+    function drawScene(pick, pickSet) {
       const m = matrices();
       gl.viewport(0, 0, canvas.width, canvas.height);
       gl.clearColor(pick ? 0 : 1, pick ? 0 : 1, pick ? 0 : 1, 1);
       gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
       gl.enable(gl.DEPTH_TEST); gl.depthFunc(gl.LEQUAL);
       gl.enable(gl.POLYGON_OFFSET_FILL); gl.polygonOffset(1, 1);
-      const prog = pick ? progPick : progMesh;
-      gl.useProgram(prog.p);
-      gl.uniformMatrix4fv(prog.uni("uMvp"), false, m.mvp);
-      if (!pick) gl.uniform3fv(prog.uni("uLight"), m.light);
-      bindAttr(gl, prog, "aPos", bufPos, 3, gl.FLOAT, false);
-      if (!pick) bindAttr(gl, prog, "aNrm", bufNrm, 3, gl.FLOAT, false);
-      bindAttr(gl, prog, "aCol", pick ? bufPid : bufCol, 3, gl.UNSIGNED_BYTE, true);
-      gl.drawArrays(gl.TRIANGLES, 0, 3 * nTri);
-      for (let a = 0; a < 4; a++) gl.disableVertexAttribArray(a);
-      if (pick) return;
-      gl.disable(gl.POLYGON_OFFSET_FILL);
-      gl.useProgram(progLine.p);
-      gl.uniformMatrix4fv(progLine.uni("uMvp"), false, m.mvp);
-      const lines = [[bufOutline, mesh.outline.length, [0.15, 0.15, 0.15]], [bufBeams, mesh.beams.length, [0.7, 0.05, 0.05]]];
-      if (edgesBox.checked) {
-        if (!bufEdges) { const e = allEdges(); nEdgeVerts = e.length / 3; bufEdges = buffer(gl, e); }
-        lines.unshift([bufEdges, nEdgeVerts, [0.35, 0.35, 0.35]]);
-      }
-      for (const [buf, count, colour] of lines) {
-        if (!count) continue;
-        gl.uniform3fv(progLine.uni("uColour"), colour);
-        bindAttr(gl, progLine, "aPos", buf, 3, gl.FLOAT, false);
-        gl.drawArrays(gl.LINES, 0, count);
+      if (pick) { drawTriangles(m, pickSet, true, 1); return; }
+      const beams = [bufBeams, mesh.beams.length, [0.7, 0.05, 0.05]];
+      if (selection) {
+        gl.enable(gl.BLEND); gl.blendFunc(gl.SRC_ALPHA, gl.ONE_MINUS_SRC_ALPHA); gl.depthMask(false);
+        drawTriangles(m, whole, false, 0.12);
+        gl.disable(gl.BLEND); gl.depthMask(true);
+        drawLines(m, [[bufOutline, mesh.outline.length, [0.78, 0.78, 0.78]], beams]);
+        gl.clear(gl.DEPTH_BUFFER_BIT);
+        drawTriangles(m, selection, false, 1);
+        gl.disable(gl.POLYGON_OFFSET_FILL);
+        drawLines(m, [[selection.edges, selection.edgeVertices, [0.2, 0.2, 0.2]]]);
+      } else {
+        drawTriangles(m, whole, false, 1);
+        gl.disable(gl.POLYGON_OFFSET_FILL);
+        const lines = [[bufOutline, mesh.outline.length, [0.15, 0.15, 0.15]], beams];
+        if (edgesBox.checked) {
+          if (!bufEdges) { const e = allEdges(); nEdgeVerts = e.length / 3; bufEdges = buffer(gl, e); }
+          lines.unshift([bufEdges, nEdgeVerts, [0.35, 0.35, 0.35]]);
+        }
+        drawLines(m, lines);
       }
       const shown = markers.filter((mk, k) => !mk.repair || markersBox.checked || k === selectedMarker);
       if (pickedPoint) shown.push({ xyz: pickedPoint, colour: [255, 0, 255] });
@@ -325,13 +372,17 @@
       }
       gl.bindFramebuffer(gl.FRAMEBUFFER, pickFb);
       gl.disable(gl.DITHER);
-      drawScene(true);
-      const px = new Uint8Array(4);
-      gl.readPixels(Math.round(x), Math.round(canvas.height - y), 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px);
+      let id = 0;
+      for (const set of selection ? [selection, whole] : [whole]) {  // the shown plate first: it is drawn on top
+        drawScene(true, set);
+        const px = new Uint8Array(4);
+        gl.readPixels(Math.round(x), Math.round(canvas.height - y), 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px);
+        id = (px[0] << 16) | (px[1] << 8) | px[2];
+        if (id) break;
+      }
       gl.bindFramebuffer(gl.FRAMEBUFFER, null);
       gl.enable(gl.DITHER);
       needsDraw = true;
-      const id = (px[0] << 16) | (px[1] << 8) | px[2];
       return id > 0 && id <= mesh.ne ? id - 1 : null;
     }
 
@@ -375,7 +426,7 @@
         }
         if (a[0] <= b[0]) {
           cam.target = [0, 1, 2].map((k) => (a[k] + b[k]) / 2);
-          cam.dist = Math.max(1.6 * Math.hypot(b[0] - a[0], b[1] - a[1], b[2] - a[2]), radius * 0.02);
+          cam.dist = Math.max(1.25 * Math.hypot(b[0] - a[0], b[1] - a[1], b[2] - a[2]), radius * 0.02);
         }
         info.textContent = label;
       }
