@@ -176,7 +176,7 @@ def _summary(report: dict) -> str:
             row += [_fmt(ref["table1"][m.key], 2 if m.key == "delta" else 0),
                     _fmt(ref["table2"][m.key], 2 if m.key == "delta" else 1 if m.key == "tau" else 0)]
         rows.append(row + [escape(m.description)])
-    paper = _table(head, rows, "summary", [f'data-measure="{m.key}"' for m in PAPER])
+    paper = _table(head, rows, "summary paper", [f'data-measure="{m.key}"' for m in PAPER])
 
     rule_rows = [
         ("quads with an angle outside 45-135 deg (folded included)", q.get("quads_angle_out_of_45_135"), "0"),
@@ -263,8 +263,8 @@ def _plots(quality: dict, n_quads: int, rows: list[dict]) -> str:
                         [(0.5, "0.5: an angle at 45 or 135")]),
         plots.histogram("aspect ratio", "longest / shortest edge", np.linspace(1, 10, 37),
                         [("quads", aspect[:n_quads]), ("triangles", aspect[n_quads:])],
-                        [(3, "3 quads"), (5, "5 triangles")], overflow=">10"),
-        plots.histogram("smallest and largest angle of each element", "deg", np.linspace(0, 180, 37),
+                        [(3, "3 quads"), (5, "5 triangles")], overflow="and above"),
+        plots.histogram("angles of each element", "deg", np.linspace(0, 180, 37),
                         [("smallest", quality["min_angle_deg"]), ("largest", quality["max_angle_deg"])],
                         [(10, "10"), (45, "45"), (135, "135"), (170, "170")]),
         plots.sorted_plates(rows, TARGETS["eta_bar"][1]),

@@ -2,6 +2,7 @@
 measures with the rule limits drawn across them, and the plates sorted by quality."""
 from __future__ import annotations
 
+import math
 from html import escape
 
 import numpy as np
@@ -24,7 +25,8 @@ def _frame(title: str, body: list[str], x_label: str) -> str:
 def histogram(title: str, x_label: str, edges: np.ndarray, series: list[tuple[str, np.ndarray]],
               limits: list[tuple[float, str]], overflow: str | None = None) -> str:
     """Bars of each series' counts over the bins `edges` (values above the last edge in
-    one more bin named `overflow`), side by side, and a vertical line per limit."""
+    one more bin named `overflow`), side by side, on a log scale (a handful of bad
+    elements beside thousands of good ones stays visible), and a vertical line per limit."""
     edges = np.asarray(edges, dtype=np.float64)
     counted = []
     for name, values in series:
@@ -44,15 +46,25 @@ def histogram(title: str, x_label: str, edges: np.ndarray, series: list[tuple[st
     def x_of(value: float) -> float:
         return LEFT + (value - edges[0]) / span * (plot_w - (bin_w if overflow is not None else 0))
 
+    scale = math.log10(top + 1)
+
+    def height(count: int) -> float:
+        return math.log10(count + 1) / scale * plot_h
+
     body = [f'<line x1="{LEFT}" y1="{TOP + plot_h}" x2="{WIDTH - RIGHT}" y2="{TOP + plot_h}" class="axis"/>',
-            f'<text x="{LEFT - 4}" y="{TOP + 4}" text-anchor="end" class="plot-tick">{top:,}</text>',
             f'<text x="{LEFT - 4}" y="{TOP + plot_h}" text-anchor="end" class="plot-tick">0</text>']
+    decade = 10 if top >= 10 else 1
+    while decade <= top:
+        y = TOP + plot_h - height(decade)
+        body.append(f'<line x1="{LEFT - 2}" y1="{y:.1f}" x2="{WIDTH - RIGHT}" y2="{y:.1f}" class="grid"/>'
+                    f'<text x="{LEFT - 4}" y="{y + 3:.1f}" text-anchor="end" class="plot-tick">{decade:,}</text>')
+        decade *= 10
     width = bin_w / len(counted)
     for k, (name, counts) in enumerate(counted):
         for b, count in enumerate(counts.tolist()):
             if not count:
                 continue
-            h = max(count / top * plot_h, 1.0)
+            h = max(height(count), 1.0)
             lo = edges[b] if b < len(edges) - 1 else edges[-1]
             hi = edges[b + 1] if b < len(edges) - 1 else None
             where = f"{lo:g}-{hi:g}" if hi is not None else f"above {lo:g}"
@@ -65,18 +77,18 @@ def histogram(title: str, x_label: str, edges: np.ndarray, series: list[tuple[st
                     f'stroke-dasharray="3,2"/><text x="{x + 2:.1f}" y="{TOP + 9}" class="plot-limit">'
                     f'{escape(label)}</text>')
     ticks = np.linspace(edges[0], edges[-1], 5)
-    for t in ticks.tolist():
+    for t in ticks.tolist()[:-1] if overflow is not None else ticks.tolist():
         body.append(f'<text x="{x_of(t):.1f}" y="{TOP + plot_h + 12}" text-anchor="middle" '
                     f'class="plot-tick">{t:g}</text>')
     if overflow is not None:
-        body.append(f'<text x="{WIDTH - RIGHT - bin_w / 2:.1f}" y="{TOP + plot_h + 12}" text-anchor="middle" '
-                    f'class="plot-tick">{escape(overflow)}</text>')
+        body.append(f'<text x="{WIDTH - RIGHT}" y="{TOP + plot_h + 12}" text-anchor="end" '
+                    f'class="plot-tick">{edges[-1]:g} {escape(overflow)}</text>')
     if len(counted) > 1:
         for k, (name, _) in enumerate(counted):
             x = WIDTH - RIGHT - 150 + k * 75
             body.append(f'<rect x="{x}" y="6" width="9" height="9" fill="{SERIES_COLOURS[k % 2]}"/>'
                         f'<text x="{x + 12}" y="14" class="plot-tick">{escape(name)}</text>')
-    return _frame(title, body, x_label)
+    return _frame(title, body, x_label + " (counts on a log scale)")
 
 
 def sorted_plates(rows: list[dict], limit: float | None = None) -> str:
