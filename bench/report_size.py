@@ -60,13 +60,29 @@ def mesh_from_vtu(path: Path):
                      point_nodes={int(p): int(i) for i, p in enumerate(point_id) if p >= 0})
 
 
+INTERACTIONS = """(() => {
+  const time = (f) => { const t = performance.now(); f(); return performance.now() - t; };
+  const select = document.getElementById("colour-by");
+  const recolour = time(() => { select.value = "eta"; select.dispatchEvent(new Event("change")); });
+  const canvas = document.getElementById("view");
+  window.shipcad.pickAt(canvas.width / 3, canvas.height / 3);  // the first also makes the id buffer and its shaders
+  const pick = time(() => window.shipcad.pickAt(canvas.width / 2, canvas.height / 2));
+  const row = document.querySelector("table.plates tbody tr");
+  const show = time(() => row.click());
+  return [recolour, pick, show];
+})()"""
+"""Milliseconds of a colour change (every element recoloured), a pick after the first (the id
+buffer drawn under the pointer and read) and a plate shown from its table row (its elements gathered and drawn apart)."""
+
+
 def main(argv: list[str]) -> int:
     from mesher import manifest as manifest_io
     from mesher.report import write_report
 
     browser = "--browser" in argv
     folders = [Path(a) for a in argv if a != "--browser"]
-    print(f"{'model':14} {'elements':>9} {'write s':>8} {'size MB':>8} {'load s':>7}")
+    print(f"{'model':14} {'elements':>9} {'write s':>8} {'size MB':>8} {'load s':>7} {'recolour s':>10} "
+          f"{'pick s':>7} {'show plate s':>12}")
     for folder in folders:
         mesh = mesh_from_vtu(folder / "mesh.vtu")
         report = json.loads((folder / "report.json").read_text())
@@ -78,7 +94,7 @@ def main(argv: list[str]) -> int:
             write_report(mesh, report, page, manifest=manifest, repair=repair)
             seconds = time.perf_counter() - t
             size = page.stat().st_size / 1e6
-            load = "-"
+            load = recolour = pick = show = "-"
             if browser:
                 from test_report_html import Browser
 
@@ -90,12 +106,14 @@ def main(argv: list[str]) -> int:
                     load = f"{time.perf_counter() - t:.1f}"
                     if b.evaluate("window.shipcad.error"):
                         load += " (" + b.evaluate("window.shipcad.error") + ")"
+                    recolour, pick, show = (f"{v / 1000:.2f}" for v in b.evaluate(INTERACTIONS))
                     problems = b.problems()
                 finally:
                     b.close()
                 if problems:
                     print("  problems:", problems[:3])
-        print(f"{report.get('model', folder.name)[:14]:14} {mesh.n_shells:>9,} {seconds:>8.1f} {size:>8.1f} {load:>7}")
+        print(f"{report.get('model', folder.name)[:14]:14} {mesh.n_shells:>9,} {seconds:>8.1f} {size:>8.1f} {load:>7} "
+              f"{recolour:>10} {pick:>7} {show:>12}")
     return 0
 
 

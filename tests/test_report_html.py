@@ -323,6 +323,28 @@ def test_drag_rotates_and_the_wheel_zooms(page):
     assert page.problems() == []
 
 
+@needs_browser
+def test_the_plate_table_sorts_and_filters(page):
+    column = "Array.from(document.querySelectorAll('table.plates tbody tr')).filter(r => r.style.display !== 'none')" \
+             ".map(r => Number(r.cells[3].textContent.replace(/,/g, '')))"
+    heading = page.rect("table.plates th:nth-child(4)")  # elements
+    page.click(heading["x"] + 5, heading["y"] + heading["height"] / 2)
+    ascending = page.evaluate(column)
+    assert ascending == sorted(ascending) and len(set(ascending)) > 1
+    page.click(heading["x"] + 5, heading["y"] + heading["height"] / 2)
+    assert page.evaluate(column) == sorted(ascending, reverse=True)
+    box = page.rect("#plate-filter")
+    page.click(box["x"] + 5, box["y"] + box["height"] / 2)
+    page.call("Input.insertText", text="elements>100")
+    shown = page.evaluate(column)
+    assert shown and all(n > 100 for n in shown) and len(shown) == sum(n > 100 for n in ascending)
+    assert page.evaluate("document.getElementById('plate-count').textContent").startswith(f"{len(shown)} of ")
+    page.evaluate("(() => { const f = document.getElementById('plate-filter'); f.value = '';"
+                  "f.dispatchEvent(new Event('input')); })()")
+    assert len(page.evaluate(column)) == len(ascending)
+    assert page.problems() == []
+
+
 # ----------------------------------------------------------------------------- without a browser
 def shipcad(*args, cwd=ROOT):
     return subprocess.run([sys.executable, "-m", "shipcad", *map(str, args)], capture_output=True, text=True,
@@ -368,6 +390,23 @@ def test_a_damaged_repair_report_leaves_the_page_without_it(fixture_run, tmp_pat
     result = shipcad("mesh", folder, "-o", out, "-q", "--force")
     assert result.returncode in (0, 3) and "Traceback" not in result.stderr, result.stderr
     assert "1 fixes and warnings" in (out / "report.html").read_text()
+
+
+def test_text_from_the_folder_cannot_break_out_of_the_page():
+    from mesher.mesh import Group, ShellMesh
+    from mesher.report import report_html
+
+    nodes = np.array([(0, 0, 0), (1, 0, 0), (2, 0, 0), (0, 1, 0), (1, 1, 0), (2, 1, 0)], dtype=float)
+    mesh = ShellMesh(nodes=nodes, quads=np.array([(0, 1, 4, 3)]), trias=np.array([(1, 2, 5)]),
+                     beams=np.zeros((0, 2), dtype=np.int64), groups=[Group("plate", 3, 10.0)],
+                     quad_group=np.array([0]), tria_group=np.array([0]), beam_group=np.zeros(0, dtype=np.int64))
+    hostile = "</script><script>alert(1)</script><b>"
+    report = {"model": hostile, "backend": hostile, "counts": {}, "scores": {"quality": {}}, "quality_flag": {}}
+    repair = {"fixes": [{"kind": hostile, "entities": [hostile]}], "warnings": [hostile]}
+    page = report_html(mesh, report, repair=repair)
+    assert "<script>alert" not in page and "<b>" not in page
+    assert page.count("<script") == 2  # the data and the viewer, nothing else
+    assert '<tr data-plate="3"' in page and "2 fixes and warnings" in page
 
 
 def main(argv: list[str]) -> int:

@@ -87,7 +87,9 @@ def report_html(mesh: ShellMesh, report: dict, manifest: Manifest | None = None,
         _worst_tables(worst),
         _repair_table(repair_items, repair),
     ]
-    payload = json.dumps(data, separators=(",", ":"), ensure_ascii=True, allow_nan=False).replace("</", "<\\/")
+    # no "<", ">" or "&" inside the script element: text from the folder cannot end it or open another
+    payload = (json.dumps(data, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
+               .replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026"))
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             "<meta http-equiv=\"Content-Security-Policy\" content=\"default-src 'none'; script-src 'unsafe-inline'; "
             "style-src 'unsafe-inline'; img-src data:; connect-src data:\">"

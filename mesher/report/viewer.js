@@ -373,6 +373,8 @@
       gl.bindFramebuffer(gl.FRAMEBUFFER, pickFb);
       gl.disable(gl.DITHER);
       let id = 0;
+      gl.enable(gl.SCISSOR_TEST);  // only the pixel under the pointer is drawn
+      gl.scissor(Math.round(x), Math.round(canvas.height - y), 1, 1);
       for (const set of selection ? [selection, whole] : [whole]) {  // the shown plate first: it is drawn on top
         drawScene(true, set);
         const px = new Uint8Array(4);
@@ -380,6 +382,7 @@
         id = (px[0] << 16) | (px[1] << 8) | px[2];
         if (id) break;
       }
+      gl.disable(gl.SCISSOR_TEST);
       gl.bindFramebuffer(gl.FRAMEBUFFER, null);
       gl.enable(gl.DITHER);
       needsDraw = true;
