@@ -160,3 +160,41 @@ def test_every_bit_is_one_power_of_two_documented():
     for name in ("eta", "aspect_ratio", "min_angle", "max_angle", "warp", "violations", "source_id", "kind",
                  "thickness", "material", "element_id", "point_id"):
         assert f"`{name}`" in docs, name
+
+
+# ------------------------------------------------------------------ what ParaView reads
+def test_vtk_reads_the_fields_and_its_own_quality_filter_agrees(deck):
+    """VTK's own XML reader (ParaView's) finds every field, and VTK's mesh-quality filter
+    (Verdict) gives the same smallest and largest angles and edge ratios."""
+    vtk = pytest.importorskip("vtk")
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    reader = vtk.vtkXMLUnstructuredGridReader()
+    reader.SetFileName(str(deck / "mesh.vtu"))
+    reader.Update()
+    grid = reader.GetOutput()
+    cell_data = grid.GetCellData()
+    ours = {cell_data.GetArrayName(k): vtk_to_numpy(cell_data.GetArray(k)) for k in range(cell_data.GetNumberOfArrays())}
+    assert {"eta", "aspect_ratio", "min_angle", "max_angle", "warp", "violations", "source_id", "kind", "thickness",
+            "material", "element_id"} <= set(ours)
+    types = np.array([grid.GetCellType(k) for k in range(grid.GetNumberOfCells())])
+    shells = np.isin(types, (vtk.VTK_QUAD, vtk.VTK_TRIANGLE))
+    assert shells.sum() > 1000
+
+    def verdict(set_measures) -> np.ndarray:
+        quality = vtk.vtkMeshQuality()
+        quality.SetInputData(grid)
+        set_measures(quality)
+        quality.Update()
+        return vtk_to_numpy(quality.GetOutput().GetCellData().GetArray("Quality"))
+
+    for ours_key, quad, tria in (
+            ("min_angle", "SetQuadQualityMeasureToMinAngle", "SetTriangleQualityMeasureToMinAngle"),
+            ("max_angle", "SetQuadQualityMeasureToMaxAngle", "SetTriangleQualityMeasureToMaxAngle"),
+            ("aspect_ratio", "SetQuadQualityMeasureToEdgeRatio", "SetTriangleQualityMeasureToEdgeRatio")):
+        theirs = verdict(lambda q: (getattr(q, quad)(), getattr(q, tria)()))
+        np.testing.assert_allclose(ours[ours_key][shells], theirs[shells], rtol=1e-6, atol=1e-6, err_msg=ours_key)
+    quads = types == vtk.VTK_QUAD
+    lo = verdict(lambda q: q.SetQuadQualityMeasureToMinAngle())[quads]
+    hi = verdict(lambda q: q.SetQuadQualityMeasureToMaxAngle())[quads]
+    np.testing.assert_allclose(ours["eta"][quads], np.maximum(1 - np.maximum(90 - lo, hi - 90) / 90, 0), atol=1e-6)
