@@ -410,24 +410,40 @@
       if (e === null) { info.textContent = "click an element"; recolour(); return; }
       info.textContent = describe(e);
       markRow(DATA.groups[mesh.group[e]].id);
-      if (move) {
+      if (move) {  // its plate on top of the ghost (a web element under a deck stays visible), seen face on
         const nodes = elementNodes(mesh, e).map(P), c = centroid(e);
         const size = Math.max(...nodes.map((q) => Math.hypot(q[0] - c[0], q[1] - c[1], q[2] - c[2])));
+        selectedGroups = new Set([mesh.group[e]]);
+        const v = 3 * firstVertex(e);
+        faceCamera([nrm[v], nrm[v + 1], nrm[v + 2]]);
         cam.target = c; cam.dist = Math.max(size * 15, radius * 0.01);
         pickedPoint = c.map((v, k) => v + centre[k]);
       }
       recolour();
     }
+    function faceCamera(normal) {
+      // turn the view most of the way to look along `normal`, from the side it is seen from now
+      if (Math.hypot(normal[0], normal[1], normal[2]) < 1e-12) return;
+      const cp = Math.cos(cam.pitch), now = [cp * Math.cos(cam.yaw), cp * Math.sin(cam.yaw), Math.sin(cam.pitch)];
+      let n = unit(normal);
+      if (dot(n, now) < 0) n = n.map((x) => -x);
+      const d = unit(n.map((x, k) => 0.75 * x + 0.25 * now[k]));
+      cam.pitch = Math.max(-1.55, Math.min(1.55, Math.asin(d[2])));
+      if (Math.hypot(d[0], d[1]) > 1e-6) cam.yaw = Math.atan2(d[1], d[0]);
+    }
     function showGroups(groupSet, label) {
       selectedGroups = groupSet && groupSet.size ? groupSet : null;
       selectedElement = null; pickedPoint = null;
       if (selectedGroups) {
-        const a = [Infinity, Infinity, Infinity], b = [-Infinity, -Infinity, -Infinity];
+        const a = [Infinity, Infinity, Infinity], b = [-Infinity, -Infinity, -Infinity], normal = [0, 0, 0];
         for (let e = 0; e < mesh.ne; e++) {
           if (!selectedGroups.has(mesh.group[e])) continue;
           for (const i of elementNodes(mesh, e)) { const q = P(i); for (let k = 0; k < 3; k++) { a[k] = Math.min(a[k], q[k]); b[k] = Math.max(b[k], q[k]); } }
+          const v = 3 * firstVertex(e);
+          for (let k = 0; k < 3; k++) normal[k] += nrm[v + k];
         }
         if (a[0] <= b[0]) {
+          faceCamera(normal);
           cam.target = [0, 1, 2].map((k) => (a[k] + b[k]) / 2);
           cam.dist = Math.max(1.25 * Math.hypot(b[0] - a[0], b[1] - a[1], b[2] - a[2]), radius * 0.02);
         }
