@@ -46,11 +46,12 @@ RULE_BITS = (
     (16, "folded", "folded (non-convex or degenerate) quad"),
     (32, "angle_below_10", f"an angle below {HARD_MIN_ANGLE_DEG:g} deg (any shell element)"),
     (64, "aspect_above_10", f"aspect ratio above {HARD_MAX_ASPECT:g} (any shell element)"),
-    (128, "tria_on_web", "a triangle on a web (only when the caller says which elements are on webs)"),
+    (128, "tria_on_web", "a triangle on a web strip"),
 )
 """(bit value, key, what it means). Bits 1, 2, 4 and 8 are the class rules the summary
 counts in `n_rule_violations`; 16 is the paper's folded quad; 32 and 64 the hard limits
-on worst elements; 128 the rule of no triangles on webs."""
+on worst elements; 128 the rule of no triangles on webs, set only where the caller says
+which triangles are on webs (`tria_on_web`: the mesh alone does not know its webs)."""
 
 BIT = {key: value for value, key, _ in RULE_BITS}
 

@@ -6,8 +6,8 @@ beyond the file itself, list one row per plate of the dictionary (read here from
 manifest), show the plate of a clicked table row in the view (the view changes), and
 pick the element under a real mouse click on the canvas by its id buffer.
 
-    python tests/test_report_html.py OUT/report.html SHOT.png [SHOT-row.png]
-writes the screenshots of docs/report-*.png for a report.
+    python tests/test_report_html.py OUT/report.html docs/report-NAME [PLATE]
+writes the screenshots of docs/report-*.png for a report (`main`).
 """
 from __future__ import annotations
 
@@ -410,23 +410,31 @@ def test_text_from_the_folder_cannot_break_out_of_the_page():
 
 
 def main(argv: list[str]) -> int:
-    """Screenshots of a report for the docs: the page's top, and after clicking a plate row."""
-    report, shot = Path(argv[0]), Path(argv[1])
+    """Screenshots of a report for the docs: PREFIX.png (the page's top), PREFIX-plate.png
+    (a plate shown from its table row: PLATE, else the first row), PREFIX-worst.png (the
+    worst element by angle shown, coloured by eta)."""
+    report, prefix = Path(argv[0]), argv[1]
     with tempfile.TemporaryDirectory() as profile:
         browser = Browser(Path(profile))
         try:
             browser.open(report)
-            browser.wait_for("window.shipcad && (window.shipcad.ready || window.shipcad.error)")
+            browser.wait_for("window.shipcad && (window.shipcad.ready || window.shipcad.error)", timeout=600)
             next_frames(browser)
-            shot.write_bytes(browser.screenshot({"x": 0, "y": 0, "width": WINDOW[0], "height": 820}))
-            if len(argv) > 2:
-                plate = argv[3] if len(argv) > 3 else browser.evaluate(
-                    "document.querySelector('table.plates tbody tr').dataset.plate")
-                box = browser.rect(f'table.plates tr[data-plate="{plate}"]')
-                browser.click(box["x"] + 20, box["y"] + box["height"] / 2)
-                view = browser.rect("#view-section")
-                next_frames(browser)
-                Path(argv[2]).write_bytes(browser.screenshot(view))
+            Path(f"{prefix}.png").write_bytes(browser.screenshot({"x": 0, "y": 0, "width": WINDOW[0], "height": 820}))
+            plate = argv[2] if len(argv) > 2 else browser.evaluate(
+                "document.querySelector('table.plates tbody tr').dataset.plate")
+            box = browser.rect(f'table.plates tr[data-plate="{plate}"]')
+            browser.click(box["x"] + 20, box["y"] + box["height"] / 2)
+            view = browser.rect("#view-section")
+            next_frames(browser)
+            Path(f"{prefix}-plate.png").write_bytes(browser.screenshot(view))
+            browser.evaluate("(() => { const s = document.getElementById('colour-by'); s.value = 'eta';"
+                             "s.dispatchEvent(new Event('change')); })()")
+            box = browser.rect("#worst button.show-element")
+            browser.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+            view = browser.rect("#view-section")
+            next_frames(browser)
+            Path(f"{prefix}-worst.png").write_bytes(browser.screenshot(view))
             print(browser.problems() or "no console errors, no network requests")
         finally:
             browser.close()
