@@ -12,6 +12,7 @@ writes the screenshots of docs/report-*.png for a report (`main`).
 from __future__ import annotations
 
 import base64
+import importlib.util
 import io
 import json
 import re
@@ -407,6 +408,50 @@ def test_text_from_the_folder_cannot_break_out_of_the_page():
     assert "<script>alert" not in page and "<b>" not in page
     assert page.count("<script") == 2  # the data and the viewer, nothing else
     assert '<tr data-plate="3"' in page and "2 fixes and warnings" in page
+
+
+def test_a_hanging_node_is_listed_and_placed(tmp_path):
+    from metrics import check_conformity, to_jsonable
+
+    from mesher.mesh import Group, ShellMesh
+    from mesher.report import report_html
+
+    # two small quads beside one tall one: the node between the small ones hangs on the tall one's edge
+    nodes = np.array([(0, 0, 0), (1, 0, 0), (1, 0.5, 0), (0, 0.5, 0), (1, 1, 0), (0, 1, 0), (2, 0, 0), (2, 1, 0),
+                      (3, 0, 0), (3, 1, 0)], dtype=float)
+    quads = np.array([(0, 1, 2, 3), (3, 2, 4, 5), (1, 6, 7, 4), (6, 8, 9, 7)])
+    mesh = ShellMesh(nodes=nodes, quads=quads, trias=np.zeros((0, 3), dtype=np.int64),
+                     beams=np.zeros((0, 2), dtype=np.int64), groups=[Group("plate", 1, 8.0)],
+                     quad_group=np.zeros(4, dtype=np.int64), tria_group=np.zeros(0, dtype=np.int64),
+                     beam_group=np.zeros(0, dtype=np.int64))
+    conformity = check_conformity(nodes, quads, None, None)
+    assert conformity["hanging_nodes"] == 1
+    report = {"model": "hanging", "counts": {}, "quality_flag": {},
+              "scores": {"quality": {}, "conformity": {k: to_jsonable(v) for k, v in conformity.items()
+                                                       if not k.endswith(("_array", "_ids", "_pairs"))}}}
+    page = report_html(mesh, report)
+    assert "hanging node 3 on the edge of nodes 2, 5" in page
+    assert 'class="show-problem" data-problem="0"' in page
+    data = json.loads(re.search(r'id="shipcad-data">(.*?)</script>', page, re.S).group(1))
+    assert data["problems"] == [{"type": "hanging node", "text": "hanging node 3 on the edge of nodes 2, 5",
+                                 "xyz": [1.0, 0.5, 0.0]}]
+    if CHROMIUM is None or importlib.util.find_spec("websocket") is None:
+        return
+    (tmp_path / "report.html").write_text(page)
+    browser = Browser(tmp_path / "profile")
+    try:
+        browser.open(tmp_path / "report.html")
+        browser.wait_for("window.shipcad && (window.shipcad.ready || window.shipcad.error)")
+        assert browser.evaluate("window.shipcad.camera().target") == [0, 0, 0]
+        box = browser.rect("button.show-problem")
+        browser.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+        # the view centres on the node: (1, 0.5, 0) less the model's centre (1.5, 0.5, 0)
+        browser.wait_for("(([x, y, z]) => Math.abs(x + 0.5) < 1e-9 && Math.abs(y) < 1e-9 && Math.abs(z) < 1e-9)"
+                         "(window.shipcad.camera().target)")
+        assert browser.evaluate("document.getElementById('info').textContent") == data["problems"][0]["text"]
+        assert browser.problems() == []
+    finally:
+        browser.close()
 
 
 def main(argv: list[str]) -> int:

@@ -138,6 +138,25 @@ def response_points(mesh: ShellMesh, manifest: Manifest | None) -> list[dict]:
     return [out[k] for k in sorted(out)]
 
 
+def mesh_problems(report: dict, points: list[dict]) -> list[dict]:
+    """What the checks found wrong in the mesh, placed: the hanging nodes report.json names
+    (its first examples) and the response points that are not mesh nodes."""
+    conformity = ((report.get("scores") or {}).get("conformity") or {})
+    items = []
+    for example in _dicts(conformity.get("hanging_node_examples")):
+        xyz = _point(example.get("xyz"))
+        if xyz is not None:
+            edge = example.get("edge") or []
+            on = f" on the edge of nodes {', '.join(str(int(n) + 1) for n in edge)}" if len(edge) == 2 else ""
+            items.append({"type": "hanging node", "text": f"hanging node {int(example.get('node', -1)) + 1}{on}",
+                          "xyz": xyz})
+    for point in points:
+        if point["node"] is None:
+            items.append({"type": "response point", "text": f"response point {point['id']} is not a mesh node",
+                          "xyz": point["xyz"]})
+    return items
+
+
 def repair_items(repair: dict | None, manifest: Manifest | None) -> list[dict]:
     """The repair's fixes, warnings, short edges and sharp corners, each with the
     entities it names and, where the manifest can place them, a position. The repair

@@ -57,6 +57,7 @@ def report_html(mesh: ShellMesh, report: dict, manifest: Manifest | None = None,
     worst = content.worst_elements(mesh, quality)
     repair_items = content.repair_items(repair, manifest)
     points = content.response_points(mesh, manifest)
+    problems = content.mesh_problems(report, points)
     materials, material_names = material_codes(mesh.groups)
     role_of_plate = {r["plate"]: r["kind"] for r in rows}
     groups = [{"name": g.name, "kind": g.kind, "id": g.id, "thickness": g.thickness,
@@ -70,6 +71,7 @@ def report_html(mesh: ShellMesh, report: dict, manifest: Manifest | None = None,
         "plates": rows,
         "worst": worst,
         "repair": repair_items,
+        "problems": problems,
         "points": points,
         "rules": content.rule_descriptions(),
         "edges_by_default": n_shells <= EDGE_LIMIT,
@@ -81,7 +83,7 @@ def report_html(mesh: ShellMesh, report: dict, manifest: Manifest | None = None,
     sections = [
         _header(report, len(mesh.nodes)),
         _viewer(),
-        _summary(report),
+        _summary(report, problems),
         _plates_table(rows),
         _plots(quality, len(mesh.quads), rows),
         _worst_tables(worst),
@@ -159,7 +161,7 @@ def _viewer() -> str:
             '<p id="view-status">loading the mesh...</p></section>')
 
 
-def _summary(report: dict) -> str:
+def _summary(report: dict, problems: list[dict]) -> str:
     scores = report.get("scores") or {}
     q = scores.get("quality") or {}
     ref = reference_figures(report.get("model"))
@@ -225,11 +227,17 @@ def _summary(report: dict) -> str:
                         for w in off[:50]) if off else "<li>none</li>")
     points = scores.get("response_points") or {}
     not_nodes = points.get("not_nodes") or []
+    problem_rows = [[f'<button type="button" class="show-problem" data-problem="{k}">show</button>',
+                     escape(item["text"]), escape(", ".join(f"{c:.0f}" for c in item["xyz"]))]
+                    for k, item in enumerate(problems)]
+    problem_table = (_table(["", "found in the mesh", "where (mm)"], problem_rows, "problems") if problems
+                     else "<p>no hanging node, every response point a mesh node.</p>")
     return ('<section id="summary"><h2>Summary</h2><div class="cols"><div>' + paper + rules + '</div><div>'
             + webs_table + f'<h3>webs off the rule outside the openings\' bands</h3><ul class="short">{off_text}</ul>'
             f'<p>response points: {_fmt(points.get("total"))}, not mesh nodes: {_fmt(len(not_nodes))}'
-            + (f" ({escape(', '.join(str(p) for p in not_nodes[:20]))})" if not_nodes else "") + "</p></div></div>"
-            "</section>")
+            + (f" ({escape(', '.join(str(p) for p in not_nodes[:20]))})" if not_nodes else "") + "</p>"
+            + f"<h3>hanging nodes and response points off the mesh (markers in the view)</h3>{problem_table}"
+            "</div></div></section>")
 
 
 PLATE_COLUMNS = ["plate", "kind", "thickness", "elements", "quads", "trias", "eta_bar", "worst element",

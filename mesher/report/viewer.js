@@ -221,6 +221,8 @@
     DATA.repair.forEach((item) => { if (item.xyz) markers.push({ xyz: item.xyz, colour: [255, 140, 0], what: item.text, repair: true }); });
     const markerOfItem = {};
     { let k = repairStart; DATA.repair.forEach((item, i) => { if (item.xyz) markerOfItem[i] = k++; }); }
+    const markerOfProblem = {};
+    DATA.problems.forEach((item, i) => { markerOfProblem[i] = markers.length; markers.push({ xyz: item.xyz, colour: [230, 0, 0], what: item.text }); });
     let selectedMarker = null, pickedPoint = null;
 
     // ------------------------------------------------------------ state
@@ -520,6 +522,9 @@
     }));
     document.querySelectorAll("button.show-marker").forEach((b) => b.addEventListener("click", () => {
       showMarker(markerOfItem[Number(b.dataset.marker)]);
+    }));
+    document.querySelectorAll("button.show-problem").forEach((b) => b.addEventListener("click", () => {
+      showMarker(markerOfProblem[Number(b.dataset.problem)]);
     }));
 
     api.showPlate = (plate) => { const tr = rowsByPlate.get(plate); if (tr) tr.click(); };
