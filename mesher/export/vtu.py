@@ -48,8 +48,8 @@ def quad_eta(nodes: np.ndarray, quads: np.ndarray) -> np.ndarray:
 def material_codes(groups) -> tuple[np.ndarray, list[str]]:
     """(codes per group, names): 0 for a group without a material (the default steel of
     every writer), else 1.. by the material's name in sorted order (`names[code - 1]`).
-    The mesh carries a material when its groups have a `material` attribute (a name or a
-    number); today's groups have none, so every element is 0."""
+    Every group made by `mesher.build` names its material (the default "steel" unless
+    the dictionary names another); 0 is for groups that carry none."""
     def name_of(g):
         material = getattr(g, "material", None)
         return None if material is None else str(material)
