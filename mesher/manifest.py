@@ -111,6 +111,24 @@ class MeshSizes:
 
 
 @dataclass
+class StepFace:
+    name: str
+    """The face's name in the STEP file: `<plates>/face:<index>`, `.<piece>` added where
+    the BREP face was split to put its inner edges and vertices on boundaries."""
+    face: int
+    """The BREP face (manifest index) this STEP face is, or is a piece of."""
+
+
+@dataclass
+class StepFaces:
+    """How to find each face of `file` (the STEP): by its name; `faces` lists them in
+    the order the file holds them (OCCT's reader keeps that order, others need not)."""
+    file: str
+    faces: list[StepFace]
+    lookup: str = "name"
+
+
+@dataclass
 class Manifest:
     units: str
     tolerance: float
@@ -123,6 +141,8 @@ class Manifest:
     valid_brep_sha256: str | None = None
     """SHA-256 of the geometry file's bytes, where its writer checked it valid
     (BRepCheck_Analyzer): a mesher may skip that check when the digest matches."""
+    step: StepFaces | None = None
+    """The STEP file's faces and the BREP faces they are (pieces of); absent without a STEP."""
     format: str = FORMAT
     version: int = VERSION
 
@@ -229,6 +249,7 @@ def from_dict(data: dict) -> Manifest:
             geometry=data.get("geometry", "geometry.brep"),
             model=data.get("model", "model"),
             valid_brep_sha256=data.get("valid_brep_sha256"),
+            step=_step_faces(data.get("step")),
         )
     except (KeyError, TypeError, ValueError, OverflowError) as exc:
         raise ManifestError(f"manifest entry is malformed: {exc}") from None
@@ -238,6 +259,13 @@ def from_dict(data: dict) -> Manifest:
                 raise ManifestError(f"{kind} {item.index} is listed at position {position}")
     check_values(manifest)
     return manifest
+
+
+def _step_faces(data) -> StepFaces | None:
+    if data is None:
+        return None
+    return StepFaces(file=data["file"], lookup=data.get("lookup", "name"),
+                     faces=[StepFace(name=str(f["name"]), face=int(f["face"])) for f in data["faces"]])
 
 
 def _number(value) -> bool:
@@ -296,6 +324,12 @@ def check_values(manifest: Manifest) -> None:
             for ref in refs:
                 if not _count(ref) or ref > limit:
                     raise ManifestError(f"face {f.index}: {name} names {ref!r}, which is not an index 1..{limit}")
+    if manifest.step is not None:
+        check_geometry_name(manifest.step.file)
+        for position, f in enumerate(manifest.step.faces, start=1):
+            if not 1 <= f.face <= len(manifest.faces):
+                raise ManifestError(f"step face {position} ({f.name!r}): face {f.face} is not an index "
+                                    f"1..{len(manifest.faces)}")
     for e in manifest.edges:
         if not _number(e.length) or e.length < 0:
             raise ManifestError(f"edge {e.index}: length {e.length!r} must be a finite number >= 0")

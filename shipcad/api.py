@@ -94,12 +94,9 @@ def write_repair_files(repaired: Repaired, folder: Path, extra_warnings=()) -> N
         write_brep(folder / "geometry.brep", repaired.shape)
         if repaired.report.get("valid"):  # the repair checked the shape (BRepCheck_Analyzer): the mesher need not
             repaired.manifest.valid_brep_sha256 = hashlib.sha256((folder / "geometry.brep").read_bytes()).hexdigest()
-    names = [
-        f"{f.role}:" + "+".join(f"{s.kind}{s.id}" for s in f.sources) + (f":strip{f.web.strip}" if f.web else "")
-        for f in repaired.manifest.faces
-    ]
     with writing("geometry.step"), measured("write.geometry.step", costs):
-        write_step(folder / "geometry.step", repaired.shape, names)
+        repaired.manifest.step = write_step(folder / "geometry.step", repaired.shape, repaired.manifest,
+                                            repaired.manifest.tolerance)
     with writing("manifest.json"), measured("write.manifest.json", costs):
         write_text(folder / "manifest.json", repaired.manifest.dumps())
     for name in ("write.geometry.brep", "write.geometry.step", "write.manifest.json"):

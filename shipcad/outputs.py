@@ -297,71 +297,37 @@ def _quiet_kernel_messages() -> None:
         printers.Value(i).SetTraceLevel(Message_Gravity.Message_Fail)
 
 
-def write_step(path: Path, shape, names: list[str] | None = None) -> None:
-    """STEP AP214 of the same shape, written through an XCAF document so that every
-    face carries its name (source entity and role)."""
+def write_step(path: Path, shape, manifest, tolerance: float):
+    """STEP AP214 of the shape split for exchange (`cad_export.split_for_exchange`: every
+    inner edge and vertex on a face boundary), written through an XCAF document so that
+    every face carries its name (`plate:17/face:12`) and the colour of its kind
+    (plating, web, flange). The faces go in one open shell per connected patch of
+    faces. Returns the `StepFaces` the manifest lists (the file's faces in its order)."""
     from OCP.IFSelect import IFSelect_ReturnStatus
     from OCP.Interface import Interface_Static
-    from OCP.STEPCAFControl import STEPCAFControl_Writer
+    from OCP.STEPCAFControl import STEPCAFControl_Controller, STEPCAFControl_Writer
     from OCP.STEPControl import STEPControl_AsIs
-    from OCP.TCollection import TCollection_ExtendedString
-    from OCP.TDataStd import TDataStd_Name
-    from OCP.TDocStd import TDocStd_Document
-    from OCP.TopAbs import TopAbs_FACE
-    from OCP.TopExp import TopExp
-    from OCP.TopTools import TopTools_IndexedMapOfShape
-    from OCP.XCAFDoc import XCAFDoc_DocumentTool
+
+    from mesher.manifest import StepFaces
+
+    from .cad_export import exchange_document
 
     _quiet_kernel_messages()
-    Interface_Static.SetCVal_s("write.step.schema", "AP214IS")
-    Interface_Static.SetIVal_s("write.stepcaf.subshapes.name", 1)
-    shape = _faces_in_one_shell(shape)
-    doc = TDocStd_Document(TCollection_ExtendedString("XmlXCAF"))
-    shapes = XCAFDoc_DocumentTool.ShapeTool_s(doc.Main())
-    label = shapes.AddShape(shape, False)
-    TDataStd_Name.Set_s(label, TCollection_ExtendedString("shipcad"))
-    if names:
-        faces = TopTools_IndexedMapOfShape()
-        TopExp.MapShapes_s(shape, TopAbs_FACE, faces)
-        for i in range(1, faces.Extent() + 1):
-            sub = shapes.AddSubShape(label, faces.FindKey(i))
-            if not sub.IsNull():
-                TDataStd_Name.Set_s(sub, TCollection_ExtendedString(names[i - 1]))
+    STEPCAFControl_Controller.Init_s()  # the parameters below exist only once it has run (else the first
+    Interface_Static.SetCVal_s("write.step.schema", "AP214IS")  # file a process writes has no face names)
+    if not Interface_Static.SetIVal_s("write.stepcaf.subshapes.name", 1):
+        raise GeometryError("OCCT's STEP writer has no write.stepcaf.subshapes.name: the faces would have no names")
+    doc, faces = exchange_document(shape, manifest, tolerance)
     writer = STEPCAFControl_Writer()
     writer.SetNameMode(True)
+    writer.SetColorMode(True)
     if not writer.Transfer(doc, STEPControl_AsIs):
         raise GeometryError(f"cannot write {path}")
     with atomic_path(path) as tmp:
         if writer.Write(str(tmp)) != IFSelect_ReturnStatus.IFSelect_RetDone:
             raise GeometryError(f"cannot write {path}")
         _strip_timestamp(tmp)
-
-
-def _faces_in_one_shell(shape):
-    """STEP keeps edges shared only between faces of one shell: put the faces in one
-    (open, possibly non-manifold) shell; free rod edges and vertices stay beside it."""
-    from OCP.BRep import BRep_Builder
-    from OCP.TopAbs import TopAbs_FACE
-    from OCP.TopoDS import TopoDS_Compound, TopoDS_Iterator, TopoDS_Shell
-
-    builder = BRep_Builder()
-    shell = TopoDS_Shell()
-    builder.MakeShell(shell)
-    others = []
-    children = TopoDS_Iterator(shape)
-    while children.More():
-        child = children.Value()
-        if child.ShapeType() == TopAbs_FACE:
-            builder.Add(shell, child)
-        else:
-            others.append(child)
-        children.Next()
-    out = TopoDS_Compound()
-    builder.MakeCompound(out)
-    builder.Add(out, shell)
-    for child in others:
-        builder.Add(out, child)
-    return out
+    return StepFaces(file=Path(path).name, faces=faces)
 
 
 def _strip_timestamp(path: Path) -> None:
