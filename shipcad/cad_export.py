@@ -174,6 +174,7 @@ def _face_cuts(face, inner_edges, inner_vertices, tolerance: float) -> list:
                         for v in _unique(sub_shapes(face, TopAbs_VERTEX))])
     reach = _uv_reach(face)
     cuts = []
+    made: set = set()
     degree: dict = {}
     for e in edges:
         for v in (TopExp.FirstVertex_s(e), TopExp.LastVertex_s(e)):
@@ -188,7 +189,11 @@ def _face_cuts(face, inner_edges, inner_vertices, tolerance: float) -> list:
             start, direction = _point_and_tangent(adaptor, t, outward)
             hit = _first_hit(start, direction, curves, e, reach)
             if hit is not None:
-                cuts.append(_cut(surface, start, _snapped(hit, corners, face, surface, tolerance)))
+                end = _snapped(hit, corners, face, surface, tolerance)
+                key = frozenset(tuple(np.round(_xyz(surface, p), 6)) for p in (start, end))
+                if key not in made:  # two dangling ends facing each other: one cut between them
+                    made.add(key)
+                    cuts.append(_cut(surface, start, end))
     for v in map(TopoDS.Vertex_s, inner_vertices):
         start = _uv_of(surface, BRep_Tool.Pnt_s(v))
         chord = _best_chord(start, face, curves, corners, surface, reach, tolerance)
@@ -264,8 +269,19 @@ def _first_hit(start, direction, curves, own_edge, reach: float):
         if own_edge is not None and edge.IsSame(own_edge):
             continue
         found = Geom2dAPI_InterCurveCurve(ray, curve, 1e-7)
-        for i in range(1, found.NbPoints() + 1):
-            q = found.Point(i)
+        points = [found.Point(i) for i in range(1, found.NbPoints() + 1)]
+        intersector = found.Intersector()
+        for i in range(1, (intersector.NbSegments() if intersector.IsDone() else 0) + 1):  # the ray runs along the edge: its near end
+            segment = intersector.Segment(i)
+            points += [ends.Value() for has, ends in ((segment.HasFirstPoint(), segment.FirstPoint),
+                                                      (segment.HasLastPoint(), segment.LastPoint)) if has
+                       for ends in [ends()]]
+        for t in (curve.FirstParameter(), curve.LastParameter()):  # an end on the ray: an edge along it
+            q = curve.Value(t)
+            offset = np.array([q.X(), q.Y()]) - start
+            if abs(offset[0] * direction[1] - offset[1] * direction[0]) < 1e-7 * (1 + np.abs(offset).max()):
+                points.append(q)
+        for q in points:
             q = np.array([q.X(), q.Y()])
             t = float(np.dot(q - start, direction))
             if t > 1e-6 and (best is None or t < best[0]):

@@ -31,7 +31,8 @@ from .faces import Piece, edge, plate_pieces, vertex
 from .fuse import general_fuse, raise_edge_tolerances
 from .describe import describe
 from .duplicates import merge_duplicates, plate_area
-from .short_edges import SHARP_DEG, sharp_corner_warnings, sharp_corners, short_edge_warnings, short_edges
+from .short_edges import (SHARP_DEG, extreme_warnings, extremes, sharp_corner_warnings, sharp_corners,
+                          short_edge_warnings, short_edges)
 from .snap import edge_crossings, overshoot_reach, sharp_corner_vertices, snap, trim_overshoots
 from .alignment import align
 from .webs import flange_cuts, oriented_corners, plate_sides, web_layout, web_pieces
@@ -95,6 +96,8 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
     sharp = sharp_corners(shape, manifest)
     timings["sharp_corners"] = time.perf_counter() - t
     warnings += sharp_corner_warnings(sharp)
+    sizes = extremes(shape, manifest, snapped.tolerance)
+    warnings += extreme_warnings(sizes, snapped.tolerance)
     fixes_out = [duplicate_fix(d) for d in duplicates] + [f.to_dict() for f in fixes] + extra["fixes"]
 
     t = time.perf_counter()
@@ -131,6 +134,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
         "webs": {str(k): v for k, v in sorted(extra["webs"].items())},
         "short_edges": {"tolerance": snapped.tolerance, "count": len(short), "edges": short},
         "sharp_corners": {"limit_deg": SHARP_DEG, "count": len(sharp), "corners": sharp},
+        "extremes": sizes,
         "timings_s": {k: round(v, 4) for k, v in timings.items()},
     }
     return Repaired(shape, manifest, report, snapped)

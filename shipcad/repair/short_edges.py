@@ -36,6 +36,78 @@ def short_edge_warnings(edges: list[dict], tolerance: float, label=lambda entity
     return out
 
 
+def extremes(shape, manifest: Manifest, tolerance: float) -> dict:
+    """The smallest edge and face and the loosest vertex and edge of the repaired shape,
+    each with its index, size and sources; `thin_faces`: faces narrower than the
+    tolerance (width = 2 x area / perimeter, a strip's width), real features to list,
+    as `short_edges` are; `over_tolerance`: vertices and edges whose OCCT tolerance is
+    above the modelling tolerance (none should be)."""
+    from OCP.BRep import BRep_Tool
+    from OCP.TopAbs import TopAbs_EDGE, TopAbs_EXTERNAL, TopAbs_FACE, TopAbs_INTERNAL, TopAbs_VERTEX
+    from OCP.TopoDS import TopoDS
+
+    from .fuse import shape_map, sub_shapes
+
+    out: dict = {}
+    if manifest.edges:
+        e = min(manifest.edges, key=lambda e: (e.length, e.index))
+        out["smallest_edge"] = {"edge": e.index, "length_mm": round(e.length, 6), "midpoint": _rounded(e.midpoint),
+                                "sources": _names(e.sources)}
+    edges, faces, vertices = shape_map(shape, TopAbs_EDGE), shape_map(shape, TopAbs_FACE), shape_map(shape, TopAbs_VERTEX)
+    widths = []
+    for k in range(1, faces.Extent() + 1):
+        boundary = {edges.FindIndex(e) for e in sub_shapes(faces.FindKey(k), TopAbs_EDGE)
+                    if e.Orientation() not in (TopAbs_INTERNAL, TopAbs_EXTERNAL)}
+        perimeter = sum(manifest.edge(i).length for i in boundary)
+        area = manifest.face(k).area
+        widths.append((2 * area / perimeter if perimeter > 0 else 0.0, k))
+    if manifest.faces:
+        f = min(manifest.faces, key=lambda f: (f.area, f.index))
+        out["smallest_face"] = {"face": f.index, "area_mm2": round(f.area, 3), "centroid": _rounded(f.centroid),
+                                "sources": _names(f.sources)}
+        width, k = min(widths)
+        out["narrowest_face"] = {"face": k, "width_mm": round(width, 6), "centroid": _rounded(manifest.face(k).centroid),
+                                 "sources": _names(manifest.face(k).sources)}
+    out["thin_faces"] = [{"face": k, "width_mm": round(w, 6), "centroid": _rounded(manifest.face(k).centroid),
+                          "sources": _names(manifest.face(k).sources)} for w, k in sorted(widths) if w < tolerance]
+    loosest = {}
+    for kind, table, tolerance_of, key in (("vertex", vertices, lambda s: BRep_Tool.Tolerance_s(TopoDS.Vertex_s(s)), "vertex"),
+                                           ("edge", edges, lambda s: BRep_Tool.Tolerance_s(TopoDS.Edge_s(s)), "edge")):
+        values = [(tolerance_of(table.FindKey(i)), i) for i in range(1, table.Extent() + 1)]
+        if not values:
+            continue
+        value, i = max(values, key=lambda v: (v[0], -v[1]))
+        entry = manifest.vertex(i) if kind == "vertex" else manifest.edge(i)
+        where = entry.xyz if kind == "vertex" else entry.midpoint
+        loosest[kind] = {key: i, "tolerance_mm": round(value, 6), "xyz" if kind == "vertex" else "midpoint": _rounded(where),
+                         "sources": _names(entry.sources)}
+        loosest[kind + "_over"] = [i for v, i in values if v > tolerance]
+    out["largest_vertex_tolerance"] = loosest.get("vertex")
+    out["largest_edge_tolerance"] = loosest.get("edge")
+    out["over_tolerance"] = {"vertices": loosest.get("vertex_over", []), "edges": loosest.get("edge_over", [])}
+    return out
+
+
+def _rounded(xyz) -> list[float]:
+    return [round(c, 3) for c in xyz]
+
+
+def _names(sources) -> list[str]:
+    return [f"{s.kind} {s.id}" for s in sources]
+
+
+def extreme_warnings(found: dict, tolerance: float) -> list[str]:
+    out = []
+    for f in found.get("thin_faces", [])[:SHOWN]:
+        out.append(f"face {f['face']} ({', '.join(f['sources']) or 'no source'}): {f['width_mm']:.3g} mm wide, "
+                   f"below the {tolerance:g} mm tolerance: a real narrow feature or a sliver")
+    over = found.get("over_tolerance", {})
+    if over.get("vertices") or over.get("edges"):
+        out.append(f"{len(over.get('vertices', []))} vertex(es) and {len(over.get('edges', []))} edge(s) carry an OCCT "
+                   f"tolerance above the {tolerance:g} mm modelling tolerance (repair-report.json extremes)")
+    return out
+
+
 SHARP_DEG = 10.0
 """Two edges of one face meeting at less than this angle force an element angle below it."""
 
