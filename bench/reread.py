@@ -1,7 +1,7 @@
 """The repaired CAD files re-read by tools we did not write: model x reader x format.
 
 For each model (G1, W1 from ../shared/reference/ when there, and the fixtures) the
-repair is run once; then geometry.brep, geometry.step and geometry.iges are read by
+repair is run once; then geometry.brep, geometry.step, geometry.iges and geometry-shells.brep are read by
 OCP, FreeCAD, plain gmsh (no manifest) and netgen. gmsh and netgen mesh each file at
 the manifest's target size; the table gives the entities each reader saw, its
 validity verdict, the free mesh edges against the BREP's under the same reader and
@@ -28,7 +28,8 @@ from shipcad.reread import READERS, available, reread  # noqa: E402
 
 REFERENCE = ROOT.parent / "shared" / "reference"
 MODELS = ("G1", "W1", "deck_panel", "double_bottom", "warped_patch")
-FORMATS = ("brep", "step", "iges")
+FORMATS = ("brep", "step", "iges", "shells")
+FILES = {"brep": "geometry.brep", "step": "geometry.step", "iges": "geometry.iges", "shells": "geometry-shells.brep"}
 
 
 def source(name: str) -> Path | None:
@@ -46,7 +47,7 @@ def measure(folder: Path, readers, formats) -> dict:
     size = manifest.sizes.target_size
     rows = {}
     for fmt in formats:
-        path = folder / f"geometry.{fmt}"
+        path = folder / FILES[fmt]
         if not path.exists():
             continue
         for reader in readers:
@@ -102,9 +103,11 @@ def main() -> None:
                     print(f"{name}: input not found, skipped")
                     continue
                 from shipcad.api import repair_file
+                from shipcad.cad_export import write_extra_formats
 
                 folder = Path(tmp) / name
                 repair_file(src, folder, force=True)
+                write_extra_formats(folder)
             results[name] = measure(folder, readers, formats)
             print_table(name, results[name])
     if args.json:

@@ -469,3 +469,190 @@ def exchange_document(shape, manifest, tolerance: float):
         colours.SetColor(sub, Quantity_Color(*rgb, Quantity_TypeOfColor.Quantity_TOC_RGB),
                          XCAFDoc_ColorType.XCAFDoc_ColorSurf)
     return doc, [StepFace(name=n, face=k) for n, k in zip(names, origin)]
+
+
+def manifold_shells(shape):
+    """The faces of `shape` in shells, one per manifold patch: faces joined across every
+    edge that exactly two faces of the model share (an edge three or more plates meet
+    at, a junction, bounds the patches), each face turned so that its neighbours in the
+    patch run their shared edges the other way (an orientable patch: a proper open
+    shell). Loose edges and vertices (rods, points) stay beside the shells. The faces
+    are the same faces (the same TShapes, INTERNAL sub-shapes kept); only their
+    grouping and orientation change. Returns (shape, number of shells, faces left in
+    their own shell because they could not be turned to agree with a neighbour)."""
+    from OCP.BRep import BRep_Builder
+    from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_FORWARD, TopAbs_REVERSED
+    from OCP.TopoDS import TopoDS_Compound, TopoDS_Iterator, TopoDS_Shell
+
+    from .repair.fuse import ancestors, shape_map, sub_shapes, to_list
+
+    faces = shape_map(shape, TopAbs_FACE)
+    edge_faces = ancestors(shape, TopAbs_EDGE, TopAbs_FACE)
+    edges = shape_map(shape, TopAbs_EDGE)
+
+    def sense(face, edge_index):
+        """How `face` (as oriented) runs edge `edge_index`: +1, -1, or 0 (inside it / twice)."""
+        found = [e for e in sub_shapes(face, TopAbs_EDGE) if edges.FindIndex(e) == edge_index]
+        if len(found) != 1 or found[0].Orientation() not in (TopAbs_FORWARD, TopAbs_REVERSED):
+            return 0
+        return -1 if found[0].Orientation() == TopAbs_REVERSED else 1
+
+    neighbours: dict[int, list[tuple[int, int]]] = {k: [] for k in range(1, faces.Extent() + 1)}
+    for i in range(1, edge_faces.Extent() + 1):
+        around = sorted({faces.FindIndex(f) for f in to_list(edge_faces.FindFromIndex(i))})
+        if len(around) == 2:
+            e = edges.FindIndex(edge_faces.FindKey(i))
+            neighbours[around[0]].append((around[1], e))
+            neighbours[around[1]].append((around[0], e))
+    turned: dict[int, object] = {}
+    patches: list[list[int]] = []
+    conflicts = 0
+    for seed in range(1, faces.Extent() + 1):
+        if seed in turned:
+            continue
+        turned[seed] = faces.FindKey(seed)
+        patch, queue = [seed], [seed]
+        while queue:
+            k = queue.pop(0)
+            for other, e in sorted(neighbours[k]):
+                a = sense(turned[k], e)
+                if other in turned:
+                    if other in patch and a and a == sense(turned[other], e):
+                        conflicts += 1
+                    continue
+                face = faces.FindKey(other)
+                b = sense(face, e)
+                if a == 0 or b == 0:
+                    continue
+                turned[other] = face.Reversed() if a == b else face
+                patch.append(other)
+                queue.append(other)
+        patches.append(sorted(patch))
+    builder = BRep_Builder()
+    out = TopoDS_Compound()
+    builder.MakeCompound(out)
+    for patch in patches:
+        shell = TopoDS_Shell()
+        builder.MakeShell(shell)
+        for k in patch:
+            builder.Add(shell, turned[k])
+        builder.Add(out, shell)
+    children = TopoDS_Iterator(shape)
+    while children.More():
+        if children.Value().ShapeType() != TopAbs_FACE:
+            builder.Add(out, children.Value())
+        children.Next()
+    return out, len(patches), conflicts
+
+
+def write_iges(path: Path, shape, manifest, tolerance: float) -> list:
+    """IGES 5.3 of the split shape (as the STEP), faces as BRep entities (MSBO, type
+    186/514) with their names and colours; returns the `StepFace` list in file order."""
+    from OCP.IGESCAFControl import IGESCAFControl_Writer
+    from OCP.IGESControl import IGESControl_Controller
+    from OCP.Interface import Interface_Static
+
+    from .outputs import _quiet_kernel_messages
+
+    _quiet_kernel_messages()
+    IGESControl_Controller.Init_s()
+    Interface_Static.SetIVal_s("write.iges.brep.mode", 1)
+    Interface_Static.SetCVal_s("write.iges.unit", "MM")
+    doc, faces = exchange_document(shape, manifest, tolerance)
+    writer = IGESCAFControl_Writer()
+    writer.SetNameMode(True)
+    writer.SetColorMode(True)
+    if not writer.Transfer(doc):
+        raise RuntimeError(f"cannot write {path}")
+    _names_in_order(writer.Model())
+    from .outputs import atomic_path
+
+    with atomic_path(Path(path)) as tmp:
+        if not writer.Write(str(tmp)):
+            raise RuntimeError(f"cannot write {path}")
+        _fix_iges_date(tmp)
+    return faces
+
+
+def _names_in_order(model) -> None:
+    """OCCT's IGES writer adds the faces' name entities (type 406 form 15) in an order
+    that changes from run to run; put them in the order of their names."""
+    def names():
+        found = []
+        for i in range(1, model.NbEntities() + 1):
+            entity = model.Entity(i)
+            if entity.TypeNumber() == 406 and entity.FormNumber() == 15:
+                found.append((i, entity.Value().ToCString() if hasattr(entity, "Value") else ""))
+        return found
+
+    wanted = sorted(name for _, name in names())
+    for k, name in enumerate(wanted):
+        slots = names()
+        target = slots[k][0]
+        current = next(i for i, n in slots[k:] if n == name)
+        if current != target:
+            model.ChangeOrder(current, target)
+
+
+def _fix_iges_date(path: Path) -> None:
+    """IGES's global section carries the write time twice; fix it so the same input gives
+    the same bytes (the global section's lines are fixed-width, so the date keeps its length)."""
+    import re
+
+    lines = path.read_text(encoding="latin-1").split("\n")
+    for i, line in enumerate(lines):
+        if len(line) >= 73 and line[72] == "G":
+            lines[i] = re.sub(r"(\d{2})?\d{6}\.\d{6}", lambda m: "0" * len(m.group(0)[:-7]) + ".000000", line)
+    path.write_text("\n".join(lines), encoding="latin-1")
+
+
+EXTRA_FILES = ("geometry.iges", "geometry-shells.brep")
+
+
+def write_extra_formats(folder: str | Path) -> dict:
+    """Next to a repaired folder's geometry.brep and manifest.json: `geometry.iges` (the
+    STEP's split, named and coloured faces) and `geometry-shells.brep` (the BREP's faces
+    in manifold shells, `manifold_shells`). Returns what was written: file -> counts."""
+    from mesher import manifest as manifest_io
+
+    from .errors import InputError
+    from .outputs import write_brep
+
+    folder = Path(folder)
+    try:
+        manifest = manifest_io.read(folder / "manifest.json")
+    except manifest_io.ManifestError as exc:
+        raise InputError(str(exc).split(": ", 1)[-1], f"{folder}/manifest.json") from None
+    try:
+        shape, _ = read_cad_file(folder / manifest.geometry)
+    except (OSError, ValueError):
+        raise InputError("not readable as BREP", f"{folder}/{manifest.geometry}") from None
+    faces = write_iges(folder / "geometry.iges", shape, manifest, manifest.tolerance)
+    shelled, shells, conflicts = manifold_shells(shape)
+    write_brep(folder / "geometry-shells.brep", shelled)
+    return {"geometry.iges": {"faces": len(faces)},
+            "geometry-shells.brep": {"shells": shells, "orientation_conflicts": conflicts}}
+
+
+def main(argv=None) -> int:
+    """python -m shipcad.cad_export FOLDER...: IGES and the shells BREP for repaired folders."""
+    import sys
+
+    from .errors import InputError
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help"):
+        print("usage: python -m shipcad.cad_export REPAIRED_FOLDER... (writes geometry.iges, geometry-shells.brep)")
+        return 0 if args else 2
+    for folder in args:
+        try:
+            written = write_extra_formats(folder)
+        except InputError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        print(f"{folder}: " + ", ".join(f"{name} {info}" for name, info in written.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

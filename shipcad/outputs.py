@@ -315,6 +315,8 @@ def write_step(path: Path, shape, manifest, tolerance: float):
     _quiet_kernel_messages()
     STEPCAFControl_Controller.Init_s()  # the parameters below exist only once it has run (else the first
     Interface_Static.SetCVal_s("write.step.schema", "AP214IS")  # file a process writes has no face names)
+    Interface_Static.SetIVal_s("write.precision.mode", 2)  # the declared uncertainty: the loosest tolerance
+    Interface_Static.SetRVal_s("write.precision.val", _loosest_tolerance(shape))
     if not Interface_Static.SetIVal_s("write.stepcaf.subshapes.name", 1):
         raise GeometryError("OCCT's STEP writer has no write.stepcaf.subshapes.name: the faces would have no names")
     doc, faces = exchange_document(shape, manifest, tolerance)
@@ -328,6 +330,17 @@ def write_step(path: Path, shape, manifest, tolerance: float):
             raise GeometryError(f"cannot write {path}")
         _strip_timestamp(tmp)
     return StepFaces(file=Path(path).name, faces=faces)
+
+
+def _loosest_tolerance(shape) -> float:
+    """The largest OCCT tolerance of any vertex, edge or face, rounded up to 2 digits."""
+    import math
+
+    from OCP.ShapeAnalysis import ShapeAnalysis_ShapeTolerance
+
+    value = max(ShapeAnalysis_ShapeTolerance().Tolerance(shape, 1), 1e-7)
+    scale = 10 ** (math.floor(math.log10(value)) - 1)
+    return math.ceil(value / scale - 1e-9) * scale
 
 
 def _strip_timestamp(path: Path) -> None:
