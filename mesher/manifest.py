@@ -121,8 +121,9 @@ class StepFace:
 
 @dataclass
 class StepFaces:
-    """How to find each face of `file` (the STEP): by its name; `faces` lists them in
-    the order the file holds them (OCCT's reader keeps that order, others need not)."""
+    """How to find each face of `file` (the STEP): by its name, which is unique; `faces`
+    lists them in the order they were written, which readers do not keep (OCCT's
+    regroups the shells)."""
     file: str
     faces: list[StepFace]
     lookup: str = "name"

@@ -6,8 +6,8 @@ drop INTERNAL wires and vertices), so the shape these files get is split first
 (`split_for_exchange`): every face is cut along its inner edges, carried on straight
 to the next edge where they end inside it, and along a chord through each inner
 vertex, so that every junction and load point is on a face's boundary. The pieces of
-one BREP face carry its name (`plate:17`), and all pieces of the model are listed in
-the manifest's `step` section in the order the file holds them.
+one BREP face carry its plates' name (`plate:17/face:12.1`, `.2`, ...), and the
+manifest's `step` section says which BREP face each named STEP face is (a piece of).
 """
 from __future__ import annotations
 
