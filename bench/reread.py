@@ -4,7 +4,8 @@ For each model (G1, W1 from ../shared/reference/ when there, and the fixtures) t
 repair is run once; then geometry.brep, geometry.step, geometry.iges and geometry-shells.brep are read by
 OCP, FreeCAD, plain gmsh (no manifest) and netgen. gmsh and netgen mesh each file at
 the manifest's target size; the table gives the entities each reader saw, its
-validity verdict, the free mesh edges against the BREP's under the same reader and
+validity verdict, the free mesh edges against the BREP's under the same reader, the
+cracks (free mesh edges with a node off the BREP's free edges: a junction lost) and
 how many response points are not nodes.
 
     python bench/reread.py [--only G1,deck_panel] [--readers gmsh,ocp] [--folder DIR] [--json OUT]
@@ -51,7 +52,7 @@ def measure(folder: Path, readers, formats) -> dict:
         if not path.exists():
             continue
         for reader in readers:
-            rows[f"{reader}/{fmt}"] = reread(reader, path, size, points)
+            rows[f"{reader}/{fmt}"] = reread(reader, path, size, points, reference=folder / "geometry.brep")
     return {"manifest": {"faces": len(manifest.faces), "edges": len(manifest.edges),
                          "vertices": len(manifest.vertices), "response_points": len(points)},
             "rows": rows}
@@ -62,7 +63,7 @@ def print_table(name: str, result: dict) -> None:
     print(f"\n{name}: BREP {m['faces']} faces, {m['edges']} edges, {m['vertices']} vertices, "
           f"{m['response_points']} response points")
     print(f"{'reader/format':16} {'faces':>6} {'edges':>6} {'verts':>6} {'shells':>6} {'valid':>6} "
-          f"{'named':>6} {'free':>6} {'vs brep':>8} {'pts lost':>8}")
+          f"{'named':>6} {'free':>6} {'vs brep':>8} {'cracks':>6} {'pts lost':>8}")
     rows = result["rows"]
     for key, seen in rows.items():
         if "error" in seen:
@@ -75,7 +76,8 @@ def print_table(name: str, result: dict) -> None:
         cells = [seen.get(k, "") for k in ("faces", "edges", "vertices", "shells", "valid", "named_faces")]
         cells = ["yes" if c is True else "NO" if c is False else c for c in cells]
         print(f"{key:16} " + " ".join(f"{str(c):>6}" for c in cells)
-              + f" {str(free if free is not None else ''):>6} {diff:>8} {str(seen.get('points_missing', '')):>8}")
+              + f" {str(free if free is not None else ''):>6} {diff:>8} {str(seen.get('cracks', '')):>6}"
+              + f" {str(seen.get('points_missing', '')):>8}")
 
 
 def main() -> None:

@@ -35,15 +35,17 @@ def free_edges_and_points(elements, coords, points, tol):
         for i in range(k):
             pairs.append(np.sort(np.stack([conn[:, i], conn[:, (i + 1) % k]], axis=1), axis=1))
     pairs = np.concatenate(pairs) if pairs else np.zeros((0, 2), dtype=np.int64)
-    _, counts = np.unique(pairs, axis=0, return_counts=True)
+    unique, counts = np.unique(pairs, axis=0, return_counts=True)
     missing = 0
     for p in points:
         if len(coords) == 0 or np.min(np.linalg.norm(coords - np.asarray(p), axis=1)) > tol:
             missing += 1
-    return int(np.sum(counts == 1)), missing
+    free = unique[counts == 1]
+    seen["free_edge_nodes"] = np.round(coords[free], 6).tolist()
+    return int(len(free)), missing
 """
 
-_GMSH = _FREE_EDGES + r"""
+_GMSH = "seen = {}\n" + _FREE_EDGES + r"""
 import json, sys
 import numpy as np
 import gmsh
@@ -51,8 +53,8 @@ path, size, points, tol = sys.argv[1], float(sys.argv[2]), json.loads(sys.argv[3
 gmsh.initialize(["-noenv"], readConfigFiles=False)
 gmsh.option.setNumber("General.Terminal", 0)
 gmsh.open(path)
-seen = {"faces": len(gmsh.model.getEntities(2)), "edges": len(gmsh.model.getEntities(1)),
-        "vertices": len(gmsh.model.getEntities(0))}
+seen.update({"faces": len(gmsh.model.getEntities(2)), "edges": len(gmsh.model.getEntities(1)),
+        "vertices": len(gmsh.model.getEntities(0))})
 gmsh.option.setNumber("Mesh.MeshSizeMax", size)
 gmsh.option.setNumber("Mesh.MeshSizeMin", size / 20)
 gmsh.model.mesh.generate(2)
@@ -70,7 +72,7 @@ print("RESULT " + json.dumps(seen))
 gmsh.finalize()
 """
 
-_NETGEN = _FREE_EDGES + r"""
+_NETGEN = "seen = {}\n" + _FREE_EDGES + r"""
 import json, sys
 import numpy as np
 from netgen.occ import OCCGeometry
@@ -78,7 +80,7 @@ import netgen.meshing as ngm
 path, size, points, tol = sys.argv[1], float(sys.argv[2]), json.loads(sys.argv[3]), float(sys.argv[4])
 ngm.SetMessageImportance(0)
 geo = OCCGeometry(path)
-seen = {"faces": len(list(geo.faces)), "edges": len(list(geo.edges)), "vertices": len(list(geo.vertices))}
+seen.update({"faces": len(list(geo.faces)), "edges": len(list(geo.edges)), "vertices": len(list(geo.vertices))})
 mesh = geo.GenerateMesh(maxh=size, quad_dominated=True)
 coords = np.array(mesh.Coordinates(), dtype=float).reshape(-1, 3)
 conn = np.array(mesh.Elements2D().NumPy()["nodes"], dtype=np.int64)
@@ -144,9 +146,73 @@ def available(reader: str) -> bool:
     return True
 
 
-def reread(reader: str, path: str | Path, size: float, points=(), timeout: float = 600) -> dict:
+def reread(reader: str, path: str | Path, size: float, points=(), timeout: float = 600,
+           reference: str | Path | None = None) -> dict:
     """What `reader` sees in the file at `path`; gmsh and netgen mesh it at `size` (mm)
-    and say how many of `points` (xyz triples) are not nodes."""
+    and say how many of `points` (xyz triples) are not nodes, and, given the
+    `reference` BREP, how many free mesh edges are cracks (`cracks`: a node off every
+    edge that bounds only one face of the reference)."""
+    seen = _reread(reader, path, size, points, timeout)
+    nodes = seen.pop("free_edge_nodes", None)
+    if nodes is not None and reference is not None:
+        seen["cracks"] = cracks(reference, nodes)
+    return seen
+
+
+CRACK_DISTANCE = 0.01
+"""mm: a free mesh edge's node farther than this from the reference's free edges is on a crack."""
+
+
+def cracks(reference: str | Path, free_edge_nodes) -> int:
+    """How many free mesh edges (pairs of node positions) have a node off the free edges
+    (edges of one face) of the `reference` BREP: the mesh is open where the model is not."""
+    import numpy as np
+
+    segments = _free_edge_polylines(str(reference))
+    pairs = np.asarray(free_edge_nodes, dtype=float).reshape(-1, 2, 3)
+    if len(pairs) == 0:
+        return 0
+    if len(segments) == 0:
+        return len(pairs)
+    nodes, back = np.unique(pairs.reshape(-1, 3), axis=0, return_inverse=True)
+    a, b = segments[:, 0], segments[:, 1]
+    ab = b - a
+    length2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
+    off = np.empty(len(nodes), dtype=bool)
+    for start in range(0, len(nodes), 256):
+        p = nodes[start:start + 256, None, :]
+        t = np.clip(np.einsum("nij,ij->ni", p - a, ab) / length2, 0.0, 1.0)
+        d = np.linalg.norm(a + t[..., None] * ab - p, axis=2).min(axis=1)
+        off[start:start + 256] = d > CRACK_DISTANCE
+    return int(np.any(off[back.reshape(-1, 2)], axis=1).sum())
+
+
+def _free_edge_polylines(path: str):
+    """The reference BREP's edges that bound exactly one face, as straight segments
+    within 1e-4 mm of the curves (an (n, 2, 3) array)."""
+    import numpy as np
+    from OCP.BRepAdaptor import BRepAdaptor_Curve
+    from OCP.GCPnts import GCPnts_QuasiUniformDeflection
+    from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE
+    from OCP.TopoDS import TopoDS
+
+    from .cad_export import read_cad_file
+    from .repair.fuse import ancestors
+
+    shape, _ = read_cad_file(path)
+    edge_faces = ancestors(shape, TopAbs_EDGE, TopAbs_FACE)
+    out = []
+    for i in range(1, edge_faces.Extent() + 1):
+        if edge_faces.FindFromIndex(i).Size() != 1:
+            continue
+        curve = BRepAdaptor_Curve(TopoDS.Edge_s(edge_faces.FindKey(i)))
+        sampled = GCPnts_QuasiUniformDeflection(curve, 1e-4)
+        pts = np.array([sampled.Value(k).Coord() for k in range(1, sampled.NbPoints() + 1)])
+        out.append(np.stack([pts[:-1], pts[1:]], axis=1))
+    return np.concatenate(out) if out else np.zeros((0, 2, 3))
+
+
+def _reread(reader: str, path, size: float, points, timeout: float) -> dict:
     path = str(Path(path).resolve())
     points = json.dumps([list(map(float, p)) for p in points])
     if reader == "gmsh":

@@ -23,6 +23,8 @@ from shipcad.cad_export import read_cad_file, split_for_exchange, write_extra_fo
 
 MODELS = ("deck_panel", "double_bottom", "warped_patch", "G1", "W1")
 ROOT = Path(__file__).resolve().parents[1]
+MESH_SIZE = 2.0
+"""The re-read meshes are made at this many times the manifest's target size (fewer elements, same topology)."""
 
 
 def _source(name: str) -> Path:
@@ -59,7 +61,8 @@ def gmsh_seen(folder):
         if (name, file) not in cache:
             out = folder(name)
             manifest = manifest_io.read(out / "manifest.json")
-            cache[name, file] = rr.reread("gmsh", out / file, manifest.sizes.target_size, _points(manifest))
+            cache[name, file] = rr.reread("gmsh", out / file, MESH_SIZE * manifest.sizes.target_size,
+                                          _points(manifest), reference=out / "geometry.brep")
             assert "error" not in cache[name, file], cache[name, file]
         return cache[name, file]
 
@@ -79,6 +82,7 @@ def test_gmsh_meshes_the_step_with_the_brep_free_edges_and_every_point_a_node(gm
     manifest = manifest_io.read(folder(name) / "manifest.json")
     brep, step = gmsh_seen(name, "geometry.brep"), gmsh_seen(name, "geometry.step")
     assert step["free_mesh_edges"] == brep["free_mesh_edges"], (brep, step)
+    assert step["cracks"] == 0 and brep["cracks"] == 0
     assert step["points_missing"] == 0 and brep["points_missing"] == 0
     assert step["elements"] > 0
     # the split added faces exactly where the BREP had inner edges or vertices
@@ -90,7 +94,7 @@ def test_gmsh_meshes_the_step_with_the_brep_free_edges_and_every_point_a_node(gm
 def test_gmsh_meshes_the_iges_as_the_brep(gmsh_seen, name):
     iges = gmsh_seen(name, "geometry.iges")
     assert iges["free_mesh_edges"] == gmsh_seen(name, "geometry.brep")["free_mesh_edges"]
-    assert iges["points_missing"] == 0
+    assert iges["cracks"] == 0 and iges["points_missing"] == 0
     assert iges["faces"] == gmsh_seen(name, "geometry.step")["faces"]
 
 
@@ -176,15 +180,17 @@ def test_freecad_reads_the_step_valid(folder, name):
 
 @pytest.mark.skipif(not rr.available("netgen"), reason="netgen-mesher is not installed")
 @pytest.mark.parametrize("name", ("deck_panel", "warped_patch", "G1"))
-def test_netgen_meshes_the_step_with_the_brep_free_edges_and_every_point_a_node(folder, name):
+def test_netgen_meshes_the_step_without_cracks_and_every_point_a_node(folder, name):
     out = folder(name)
     manifest = manifest_io.read(out / "manifest.json")
-    size, points = manifest.sizes.target_size, _points(manifest)
-    brep = rr.reread("netgen", out / "geometry.brep", size, points)
-    step = rr.reread("netgen", out / "geometry.step", size, points)
+    size, points = MESH_SIZE * manifest.sizes.target_size, _points(manifest)
+    brep = rr.reread("netgen", out / "geometry.brep", size, points, reference=out / "geometry.brep")
+    step = rr.reread("netgen", out / "geometry.step", size, points, reference=out / "geometry.brep")
     assert "error" not in brep and "error" not in step, (brep, step)
-    assert step["free_mesh_edges"] == brep["free_mesh_edges"]
-    assert step["points_missing"] == 0
+    # netgen's mesh of the split faces differs along the free edges too, so the counts
+    # may differ by a few; a crack is a free mesh edge off the BREP's free edges
+    assert step["cracks"] == 0 and brep["cracks"] == 0, (brep, step)
+    assert step["points_missing"] == 0 and brep["points_missing"] == 0
 
 
 def test_a_stiffener_ending_inside_a_plate_becomes_a_shared_edge_in_the_step(tmp_path, write_doc):
@@ -208,9 +214,10 @@ def test_a_stiffener_ending_inside_a_plate_becomes_a_shared_edge_in_the_step(tmp
     shared = [i for i in range(1, edge_faces.Extent() + 1) if edge_faces.FindFromIndex(i).Size() == 2
               and _on_segment(edge_faces.FindKey(i), (500, 100, 0), (1200, 100, 0))]
     assert shared, f"the rod's edge (length {rod.length}) is not shared by two STEP faces"
-    gmsh_brep = rr.reread("gmsh", out / "geometry.brep", 100, _points(repaired.manifest))
-    gmsh_step = rr.reread("gmsh", out / "geometry.step", 100, _points(repaired.manifest))
+    gmsh_brep = rr.reread("gmsh", out / "geometry.brep", 100, _points(repaired.manifest), reference=out / "geometry.brep")
+    gmsh_step = rr.reread("gmsh", out / "geometry.step", 100, _points(repaired.manifest), reference=out / "geometry.brep")
     assert gmsh_step["free_mesh_edges"] == gmsh_brep["free_mesh_edges"] and gmsh_step["points_missing"] == 0
+    assert gmsh_step["cracks"] == 0
 
 
 def _on_segment(edge, a, b) -> bool:
