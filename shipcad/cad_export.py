@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .errors import GeometryError
+
 
 def read_cad_file(path: str | Path):
     """(shape, face names or None) of a `.brep`, `.step`/`.stp` or `.iges`/`.igs` file,
@@ -109,7 +111,7 @@ def split_for_exchange(shape, tolerance: float):
     builder.SetToFillHistory(True)
     builder.Perform()
     if builder.HasErrors():
-        raise RuntimeError("splitting the faces along their inner edges failed")
+        raise GeometryError("splitting the faces along their inner edges failed")
     result = _faces_and_loose(builder.Shape(), shape, builder)
     piece_of = {}
     for k in range(1, faces.Extent() + 1):
@@ -123,7 +125,7 @@ def split_for_exchange(shape, tolerance: float):
         piece = split_faces.FindKey(i)
         found = next((k for p, k in piece_of.items() if p.IsSame(piece)), None)
         if found is None:
-            raise RuntimeError(f"split face {i} comes from no face of the model")
+            raise GeometryError(f"split face {i} comes from no face of the model")
         origin.append(found)
     info["left_inside"] = _left_inside(result)
     return result, origin, info
@@ -450,7 +452,7 @@ def exchange_document(shape, manifest, tolerance: float):
 
     split, origin, info = split_for_exchange(shape, tolerance)
     if info["left_inside"]:
-        raise RuntimeError(f"{info['left_inside']} inner edge(s) or vertex(es) could not be put on a face boundary")
+        raise GeometryError(f"{info['left_inside']} inner edge(s) or vertex(es) could not be put on a face boundary")
     shelled = connected_shells(split)
     split_faces, shelled_faces = shape_map(split, TopAbs_FACE), shape_map(shelled, TopAbs_FACE)
     origin = [origin[split_faces.FindIndex(shelled_faces.FindKey(i)) - 1] for i in range(1, shelled_faces.Extent() + 1)]
@@ -463,7 +465,7 @@ def exchange_document(shape, manifest, tolerance: float):
     for i in range(1, shelled_faces.Extent() + 1):
         sub = shapes.AddSubShape(label, shelled_faces.FindKey(i))
         if sub.IsNull():
-            raise RuntimeError(f"face {i} of the exchange shape has no label")
+            raise GeometryError(f"face {i} of the exchange shape has no label")
         TDataStd_Name.Set_s(sub, TCollection_ExtendedString(names[i - 1]))
         rgb = KIND_COLOURS[face_kind(manifest.face(origin[i - 1]).role)]
         colours.SetColor(sub, Quantity_Color(*rgb, Quantity_TypeOfColor.Quantity_TOC_RGB),
@@ -563,13 +565,13 @@ def write_iges(path: Path, shape, manifest, tolerance: float) -> list:
     writer.SetNameMode(True)
     writer.SetColorMode(True)
     if not writer.Transfer(doc):
-        raise RuntimeError(f"cannot write {path}")
+        raise GeometryError(f"cannot write {path}")
     _names_in_order(writer.Model())
     from .outputs import atomic_path
 
     with atomic_path(Path(path)) as tmp:
         if not writer.Write(str(tmp)):
-            raise RuntimeError(f"cannot write {path}")
+            raise GeometryError(f"cannot write {path}")
         _fix_iges_date(tmp)
     return faces
 

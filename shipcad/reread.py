@@ -160,7 +160,9 @@ def reread(reader: str, path: str | Path, size: float, points=(), timeout: float
 
 
 CRACK_DISTANCE = 0.01
-"""mm: a free mesh edge's node farther than this from the reference's free edges is on a crack."""
+"""mm: a free mesh edge's node farther than this (or than the reference's loosest
+tolerance: a reader may put an edge anywhere within it) from the reference's free
+edges is on a crack."""
 
 
 def cracks(reference: str | Path, free_edge_nodes) -> int:
@@ -168,7 +170,8 @@ def cracks(reference: str | Path, free_edge_nodes) -> int:
     (edges of one face) of the `reference` BREP: the mesh is open where the model is not."""
     import numpy as np
 
-    segments = _free_edge_polylines(str(reference))
+    segments, loosest = _free_edge_polylines(str(reference))
+    limit = max(CRACK_DISTANCE, 1.01 * loosest)
     pairs = np.asarray(free_edge_nodes, dtype=float).reshape(-1, 2, 3)
     if len(pairs) == 0:
         return 0
@@ -183,16 +186,17 @@ def cracks(reference: str | Path, free_edge_nodes) -> int:
         p = nodes[start:start + 256, None, :]
         t = np.clip(np.einsum("nij,ij->ni", p - a, ab) / length2, 0.0, 1.0)
         d = np.linalg.norm(a + t[..., None] * ab - p, axis=2).min(axis=1)
-        off[start:start + 256] = d > CRACK_DISTANCE
+        off[start:start + 256] = d > limit
     return int(np.any(off[back.reshape(-1, 2)], axis=1).sum())
 
 
 def _free_edge_polylines(path: str):
     """The reference BREP's edges that bound exactly one face, as straight segments
-    within 1e-4 mm of the curves (an (n, 2, 3) array)."""
+    within 1e-4 mm of the curves (an (n, 2, 3) array), and the shape's loosest tolerance."""
     import numpy as np
     from OCP.BRepAdaptor import BRepAdaptor_Curve
     from OCP.GCPnts import GCPnts_QuasiUniformDeflection
+    from OCP.ShapeAnalysis import ShapeAnalysis_ShapeTolerance
     from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE
     from OCP.TopoDS import TopoDS
 
@@ -209,7 +213,8 @@ def _free_edge_polylines(path: str):
         sampled = GCPnts_QuasiUniformDeflection(curve, 1e-4)
         pts = np.array([sampled.Value(k).Coord() for k in range(1, sampled.NbPoints() + 1)])
         out.append(np.stack([pts[:-1], pts[1:]], axis=1))
-    return np.concatenate(out) if out else np.zeros((0, 2, 3))
+    loosest = ShapeAnalysis_ShapeTolerance().Tolerance(shape, 1)
+    return (np.concatenate(out) if out else np.zeros((0, 2, 3))), loosest
 
 
 def _reread(reader: str, path, size: float, points, timeout: float) -> dict:

@@ -164,8 +164,10 @@ def test_same_input_gives_same_brep_bytes_and_order_does_not_matter(tmp_path, wr
     assert (tmp_path / "a" / "geometry.step").read_bytes() == (tmp_path / "b" / "geometry.step").read_bytes()
 
 
-def test_step_rereads_with_the_same_faces(tmp_path, write_doc):
-    repair_file(write_doc(square_panel()), tmp_path / "out")
+def test_step_rereads_with_the_faces_the_manifest_lists(tmp_path, write_doc):
+    """The STEP's faces are the BREP's, split where a face held inner edges or vertices
+    (here the response point): as many as `manifest.step` lists, covering every BREP face."""
+    repaired = repair_file(write_doc(square_panel()), tmp_path / "out")
     from OCP.STEPControl import STEPControl_Reader
 
     reader = STEPControl_Reader()
@@ -173,8 +175,10 @@ def test_step_rereads_with_the_same_faces(tmp_path, write_doc):
     reader.TransferRoots()
     step = reader.OneShape()
     brep = read_brep(tmp_path / "out" / "geometry.brep")
-    assert shape_map(step, TopAbs_FACE).Extent() == shape_map(brep, TopAbs_FACE).Extent()
-    assert shape_map(step, TopAbs_EDGE).Extent() == shape_map(brep, TopAbs_EDGE).Extent()
+    listed = repaired.manifest.step.faces
+    assert shape_map(step, TopAbs_FACE).Extent() == len(listed) > shape_map(brep, TopAbs_FACE).Extent()
+    assert {f.face for f in listed} == set(range(1, shape_map(brep, TopAbs_FACE).Extent() + 1))
+    assert shape_map(step, TopAbs_EDGE).Extent() > shape_map(brep, TopAbs_EDGE).Extent()
 
 
 def _edge_face_indices(shape):
