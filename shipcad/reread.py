@@ -106,23 +106,28 @@ print("RESULT {\"faces\": %d, \"edges\": %d, \"vertices\": %d, \"shells\": %d, \
 
 _OCP = r"""
 import json, sys
-from OCP.BRepCheck import BRepCheck_Analyzer
-from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_SHELL, TopAbs_VERTEX
-from OCP.TopExp import TopExp
-from OCP.TopTools import TopTools_IndexedMapOfShape
 sys.path.insert(0, SHIPCAD_ROOT)
-from shipcad.cad_export import read_cad_file
-shape, names = read_cad_file(PATH)
-seen = {}
-for key, kind in (("faces", TopAbs_FACE), ("edges", TopAbs_EDGE), ("vertices", TopAbs_VERTEX), ("shells", TopAbs_SHELL)):
-    m = TopTools_IndexedMapOfShape()
-    TopExp.MapShapes_s(shape, kind, m)
-    seen[key] = m.Extent()
-seen["valid"] = bool(BRepCheck_Analyzer(shape).IsValid())
-if names is not None:
-    seen["named_faces"] = sum(1 for n in names if n)
-print("RESULT " + json.dumps(seen))
+from shipcad.reread import ocp_seen
+print("RESULT " + json.dumps(ocp_seen(PATH)))
 """
+
+
+def ocp_seen(path) -> dict:
+    """What OCCT's own readers and BRepCheck_Analyzer see in the file (in this process)."""
+    from OCP.BRepCheck import BRepCheck_Analyzer
+    from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_SHELL, TopAbs_VERTEX
+
+    from .cad_export import read_cad_file
+    from .repair.fuse import shape_map
+
+    shape, names = read_cad_file(path)
+    seen = {key: shape_map(shape, kind).Extent() for key, kind in (
+        ("faces", TopAbs_FACE), ("edges", TopAbs_EDGE), ("vertices", TopAbs_VERTEX), ("shells", TopAbs_SHELL))}
+    seen["valid"] = bool(BRepCheck_Analyzer(shape).IsValid())
+    if names is not None:
+        seen["named_faces"] = sum(1 for n in names if n)
+    return seen
+
 
 
 def _run(command: list[str], timeout: float, cwd: str | None = None) -> dict:

@@ -158,9 +158,9 @@ def test_manifest_keeps_the_brep_numbering_and_checks_the_step_field(folder, tmp
 def test_ocp_reads_the_step_iges_and_shells_valid(folder, name):
     out = folder(name)
     manifest = manifest_io.read(out / "manifest.json")
-    step = rr.reread("ocp", out / "geometry.step", 0)
-    iges = rr.reread("ocp", out / "geometry.iges", 0)
-    shells = rr.reread("ocp", out / "geometry-shells.brep", 0)
+    step = rr.ocp_seen(out / "geometry.step")
+    iges = rr.ocp_seen(out / "geometry.iges")
+    shells = rr.ocp_seen(out / "geometry-shells.brep")
     assert step["valid"] and iges["valid"] and shells["valid"], (step, iges, shells)
     assert (iges["faces"], iges["edges"], iges["vertices"]) == (step["faces"], step["edges"], step["vertices"])
     assert iges["named_faces"] == iges["faces"]
@@ -173,7 +173,7 @@ def test_ocp_reads_the_step_iges_and_shells_valid(folder, name):
 def test_freecad_reads_the_step_valid(folder, name):
     out = folder(name)
     seen = rr.reread("freecad", out / "geometry.step", 0)
-    ocp = rr.reread("ocp", out / "geometry.step", 0)
+    ocp = rr.ocp_seen(out / "geometry.step")
     assert seen.get("valid") is True, seen
     assert (seen["faces"], seen["edges"], seen["vertices"]) == (ocp["faces"], ocp["edges"], ocp["vertices"])
 
