@@ -554,12 +554,14 @@ def write_iges(path: Path, shape, manifest, tolerance: float) -> list:
     from OCP.IGESControl import IGESControl_Controller
     from OCP.Interface import Interface_Static
 
-    from .outputs import _quiet_kernel_messages
+    from .outputs import _loosest_tolerance, _quiet_kernel_messages
 
     _quiet_kernel_messages()
     IGESControl_Controller.Init_s()
     Interface_Static.SetIVal_s("write.iges.brep.mode", 1)
     Interface_Static.SetCVal_s("write.iges.unit", "MM")
+    Interface_Static.SetIVal_s("write.precision.mode", 2)  # the declared resolution: the loosest tolerance
+    Interface_Static.SetRVal_s("write.precision.val", _loosest_tolerance(shape))
     doc, faces = exchange_document(shape, manifest, tolerance)
     writer = IGESCAFControl_Writer()
     writer.SetNameMode(True)
