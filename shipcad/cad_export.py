@@ -113,20 +113,16 @@ def split_for_exchange(shape, tolerance: float):
     if builder.HasErrors():
         raise GeometryError("splitting the faces along their inner edges failed")
     result = _faces_and_loose(builder.Shape(), shape, builder)
-    piece_of = {}
+    split_faces = shape_map(result, TopAbs_FACE)
+    origin = [0] * split_faces.Extent()
     for k in range(1, faces.Extent() + 1):
         face = faces.FindKey(k)
-        modified = to_list(builder.Modified(face)) if builder.Modified(face).Size() else [face]
-        for piece in modified:
-            piece_of.setdefault(piece, k)
-    split_faces = shape_map(result, TopAbs_FACE)
-    origin = []
-    for i in range(1, split_faces.Extent() + 1):
-        piece = split_faces.FindKey(i)
-        found = next((k for p, k in piece_of.items() if p.IsSame(piece)), None)
-        if found is None:
-            raise GeometryError(f"split face {i} comes from no face of the model")
-        origin.append(found)
+        for piece in to_list(builder.Modified(face)) if builder.Modified(face).Size() else [face]:
+            i = split_faces.FindIndex(piece)
+            if i and not origin[i - 1]:
+                origin[i - 1] = k
+    if 0 in origin:
+        raise GeometryError(f"split face {origin.index(0) + 1} comes from no face of the model")
     info["left_inside"] = _left_inside(result)
     return result, origin, info
 
@@ -166,7 +162,7 @@ def _face_cuts(face, inner_edges, inner_vertices, tolerance: float) -> list:
     from OCP.TopExp import TopExp
     from OCP.TopoDS import TopoDS
 
-    from .repair.fuse import sub_shapes
+    from .repair.fuse import shape_map, sub_shapes
 
     face = TopoDS.Face_s(face)
     surface = BRep_Tool.Surface_s(face)
@@ -177,21 +173,21 @@ def _face_cuts(face, inner_edges, inner_vertices, tolerance: float) -> list:
     reach = _uv_reach(face)
     cuts = []
     made: set = set()
-    degree: dict = {}
+    vertex_index = shape_map(face, TopAbs_VERTEX)
+    degree: dict[int, int] = {}
     for e in edges:
         for v in (TopExp.FirstVertex_s(e), TopExp.LastVertex_s(e)):
-            key = _key(v, degree)
-            degree[key] = degree.get(key, 0) + 1
+            degree[vertex_index.FindIndex(v)] = degree.get(vertex_index.FindIndex(v), 0) + 1
     for e in map(TopoDS.Edge_s, inner_edges):
         adaptor = _adaptor2d(e, face)
         for t, v, outward in ((adaptor.LastParameter(), TopExp.LastVertex_s(e), 1.0),
                               (adaptor.FirstParameter(), TopExp.FirstVertex_s(e), -1.0)):
-            if degree.get(_key(v, degree), 0) != 1:
+            if degree.get(vertex_index.FindIndex(v), 0) != 1:
                 continue  # the end meets another edge of the face
             start, direction = _point_and_tangent(adaptor, t, outward)
             hit = _first_hit(start, direction, curves, e, reach)
             if hit is not None:
-                end = _snapped(hit, corners, face, surface, tolerance)
+                end = _snapped(hit, corners, surface, tolerance)
                 key = frozenset(tuple(np.round(_xyz(surface, p), 6)) for p in (start, end))
                 if key not in made:  # two dangling ends facing each other: one cut between them
                     made.add(key)
@@ -219,11 +215,6 @@ def _unique(shapes) -> list:
     for s in shapes:
         seen.Add(s)
     return [seen.FindKey(i) for i in range(1, seen.Extent() + 1)]
-
-
-def _key(vertex, table):
-    """A vertex as a dict key: its TShape (orientation aside)."""
-    return vertex.TShape()
 
 
 def _adaptor2d(edge, face):
@@ -291,7 +282,7 @@ def _first_hit(start, direction, curves, own_edge, reach: float):
     return None if best is None else best[1]
 
 
-def _snapped(point, corners, face, surface, tolerance: float):
+def _snapped(point, corners, surface, tolerance: float):
     """`point`, or the face's vertex nearer to it than `tolerance` (in 3D)."""
     import numpy as np
 
