@@ -127,6 +127,8 @@ class StepFaces:
     file: str
     faces: list[StepFace]
     lookup: str = "name"
+    left_inside: int = 0
+    """Inner edges and vertices the split could not put on a face boundary: the STEP lacks them."""
 
 
 @dataclass
@@ -265,7 +267,7 @@ def from_dict(data: dict) -> Manifest:
 def _step_faces(data) -> StepFaces | None:
     if data is None:
         return None
-    return StepFaces(file=data["file"], lookup=data.get("lookup", "name"),
+    return StepFaces(file=data["file"], lookup=data.get("lookup", "name"), left_inside=int(data.get("left_inside", 0)),
                      faces=[StepFace(name=str(f["name"]), face=int(f["face"])) for f in data["faces"]])
 
 

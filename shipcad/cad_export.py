@@ -429,7 +429,8 @@ def connected_shells(shape):
 
 def exchange_document(shape, manifest, tolerance: float):
     """The XCAF document the STEP and IGES writers take: the split shape in connected
-    shells, every face named and coloured; and the `StepFace` list in file order."""
+    shells, every face named and coloured; the `StepFace` list in file order; and how
+    many inner edges and vertices stayed inside a face (the file lacks them)."""
     from OCP.Quantity import Quantity_Color, Quantity_TypeOfColor
     from OCP.TCollection import TCollection_ExtendedString
     from OCP.TDataStd import TDataStd_Name
@@ -442,8 +443,6 @@ def exchange_document(shape, manifest, tolerance: float):
     from .repair.fuse import shape_map
 
     split, origin, info = split_for_exchange(shape, tolerance)
-    if info["left_inside"]:
-        raise GeometryError(f"{info['left_inside']} inner edge(s) or vertex(es) could not be put on a face boundary")
     shelled = connected_shells(split)
     split_faces, shelled_faces = shape_map(split, TopAbs_FACE), shape_map(shelled, TopAbs_FACE)
     origin = [origin[split_faces.FindIndex(shelled_faces.FindKey(i)) - 1] for i in range(1, shelled_faces.Extent() + 1)]
@@ -461,7 +460,7 @@ def exchange_document(shape, manifest, tolerance: float):
         rgb = KIND_COLOURS[face_kind(manifest.face(origin[i - 1]).role)]
         colours.SetColor(sub, Quantity_Color(*rgb, Quantity_TypeOfColor.Quantity_TOC_RGB),
                          XCAFDoc_ColorType.XCAFDoc_ColorSurf)
-    return doc, [StepFace(name=n, face=k) for n, k in zip(names, origin)]
+    return doc, [StepFace(name=n, face=k) for n, k in zip(names, origin)], info["left_inside"]
 
 
 def manifold_shells(shape):
@@ -553,7 +552,7 @@ def write_iges(path: Path, shape, manifest, tolerance: float) -> list:
     Interface_Static.SetCVal_s("write.iges.unit", "MM")
     Interface_Static.SetIVal_s("write.precision.mode", 2)  # the declared resolution: the loosest tolerance
     Interface_Static.SetRVal_s("write.precision.val", _loosest_tolerance(shape))
-    doc, faces = exchange_document(shape, manifest, tolerance)
+    doc, faces, _ = exchange_document(shape, manifest, tolerance)
     writer = IGESCAFControl_Writer()
     writer.SetNameMode(True)
     writer.SetColorMode(True)

@@ -301,8 +301,10 @@ def write_step(path: Path, shape, manifest, tolerance: float):
     """STEP AP214 of the shape split for exchange (`cad_export.split_for_exchange`: every
     inner edge and vertex on a face boundary), written through an XCAF document so that
     every face carries its name (`plate:17/face:12`) and the colour of its kind
-    (plating, web, flange). The faces go in one open shell per connected patch of
-    faces. Returns the `StepFaces` the manifest lists (the file's faces in its order)."""
+    (plating, web, flange). The faces go in one open shell per connected set of
+    faces. Returns the `StepFaces` the manifest lists: the file's faces in the order
+    written, and `left_inside`, the inner edges and vertices the split could not put
+    on a face boundary (the file lacks them; none on any model measured)."""
     from OCP.IFSelect import IFSelect_ReturnStatus
     from OCP.Interface import Interface_Static
     from OCP.STEPCAFControl import STEPCAFControl_Controller, STEPCAFControl_Writer
@@ -319,7 +321,7 @@ def write_step(path: Path, shape, manifest, tolerance: float):
     Interface_Static.SetRVal_s("write.precision.val", _loosest_tolerance(shape))
     if not Interface_Static.SetIVal_s("write.stepcaf.subshapes.name", 1):
         raise GeometryError("OCCT's STEP writer has no write.stepcaf.subshapes.name: the faces would have no names")
-    doc, faces = exchange_document(shape, manifest, tolerance)
+    doc, faces, left_inside = exchange_document(shape, manifest, tolerance)
     writer = STEPCAFControl_Writer()
     writer.SetNameMode(True)
     writer.SetColorMode(True)
@@ -329,7 +331,7 @@ def write_step(path: Path, shape, manifest, tolerance: float):
         if writer.Write(str(tmp)) != IFSelect_ReturnStatus.IFSelect_RetDone:
             raise GeometryError(f"cannot write {path}")
         _strip_timestamp(tmp)
-    return StepFaces(file=Path(path).name, faces=faces)
+    return StepFaces(file=Path(path).name, faces=faces, left_inside=left_inside)
 
 
 def _loosest_tolerance(shape) -> float:

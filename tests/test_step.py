@@ -111,6 +111,7 @@ def test_every_step_face_is_named_and_found_through_the_manifest(folder, name):
     out = folder(name)
     manifest = manifest_io.read(out / "manifest.json")
     assert manifest.step is not None and manifest.step.file == "geometry.step"
+    assert manifest.step.left_inside == 0
     listed = [f.name for f in manifest.step.faces]
     shape, names = read_cad_file(out / "geometry.step")
     assert all(names) and len(set(names)) == len(names)
