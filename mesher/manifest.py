@@ -145,6 +145,27 @@ class RodEntry:
 
 
 @dataclass
+class StepFace:
+    name: str
+    """The face's name in the STEP file: `<plates>/face:<index>`, `.<piece>` added where
+    the BREP face was split to put its inner edges and vertices on boundaries."""
+    face: int
+    """The BREP face (manifest index) this STEP face is, or is a piece of."""
+
+
+@dataclass
+class StepFaces:
+    """How to find each face of `file` (the STEP): by its name, which is unique; `faces`
+    lists them in the order they were written, which readers do not keep (OCCT's
+    regroups the shells)."""
+    file: str
+    faces: list[StepFace]
+    lookup: str = "name"
+    left_inside: int = 0
+    """Inner edges and vertices the split could not put on a face boundary: the STEP lacks them."""
+
+
+@dataclass
 class Manifest:
     units: str
     tolerance: float
@@ -161,6 +182,8 @@ class Manifest:
     """Named materials; absent in older manifests: everything is steel (`sections.STEEL`)."""
     plates: list[PlateEntry] = field(default_factory=list)
     rods: list[RodEntry] = field(default_factory=list)
+    step: StepFaces | None = None
+    """The STEP file's faces and the BREP faces they are (pieces of); absent without a STEP."""
     format: str = FORMAT
     version: int = VERSION
 
@@ -298,6 +321,7 @@ def from_dict(data: dict) -> Manifest:
                            profile=Profile(**r["profile"]) if r.get("profile") else DEFAULT_PROFILE,
                            side=r.get("side"), flange=r.get("flange"), points=list(r.get("points", [])))
                       for r in data.get("rods", [])],
+            step=_step_faces(data.get("step")),
         )
     except (KeyError, TypeError, ValueError, OverflowError) as exc:
         raise ManifestError(f"manifest entry is malformed: {exc}") from None
@@ -307,6 +331,13 @@ def from_dict(data: dict) -> Manifest:
                 raise ManifestError(f"{kind} {item.index} is listed at position {position}")
     check_values(manifest)
     return manifest
+
+
+def _step_faces(data) -> StepFaces | None:
+    if data is None:
+        return None
+    return StepFaces(file=data["file"], lookup=data.get("lookup", "name"), left_inside=int(data.get("left_inside", 0)),
+                     faces=[StepFace(name=str(f["name"]), face=int(f["face"])) for f in data["faces"]])
 
 
 def _number(value) -> bool:
@@ -365,6 +396,12 @@ def check_values(manifest: Manifest) -> None:
             for ref in refs:
                 if not _count(ref) or ref > limit:
                     raise ManifestError(f"face {f.index}: {name} names {ref!r}, which is not an index 1..{limit}")
+    if manifest.step is not None:
+        check_geometry_name(manifest.step.file)
+        for position, f in enumerate(manifest.step.faces, start=1):
+            if not 1 <= f.face <= len(manifest.faces):
+                raise ManifestError(f"step face {position} ({f.name!r}): face {f.face} is not an index "
+                                    f"1..{len(manifest.faces)}")
     for e in manifest.edges:
         if not _number(e.length) or e.length < 0:
             raise ManifestError(f"edge {e.index}: length {e.length!r} must be a finite number >= 0")

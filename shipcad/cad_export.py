@@ -1,0 +1,254 @@
+"""The repaired model for other CAD tools and meshers: STEP, IGES and a BREP in shells.
+
+The BREP keeps a stiffener ending inside a plate and a response point as INTERNAL
+sub-shapes of the plate's face. STEP and IGES have no place for them, so the shape
+these files get is split first (`exchange_split.split_for_exchange`) so that every
+junction and load point is on a face's boundary, and its faces go in shells
+(`exchange_shells`). The pieces of one BREP face carry its plates' name
+(`plate:17/face:12.1`, `.2`, ...), and the manifest's `step` section says which BREP
+face each named STEP face is (a piece of).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .errors import GeometryError
+from .exchange_shells import connected_shells, manifold_shells
+from .exchange_split import split_for_exchange
+
+
+def read_cad_file(path: str | Path):
+    """(shape, face names or None) of a `.brep`, `.step`/`.stp` or `.iges`/`.igs` file,
+    read with OCCT's own readers (names as the file gives them, in `TopExp::MapShapes`
+    face order)."""
+    from OCP.BRep import BRep_Builder
+    from OCP.BRepTools import BRepTools
+    from OCP.TopoDS import TopoDS_Shape
+
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".brep":
+        shape = TopoDS_Shape()
+        if not BRepTools.Read_s(shape, str(path), BRep_Builder()):
+            raise ValueError(f"{path}: not readable as BREP")
+        return shape, None
+    if suffix in (".step", ".stp", ".iges", ".igs"):
+        return _read_exchange(path, step=suffix in (".step", ".stp"))
+    raise ValueError(f"{path}: unknown CAD format {suffix!r}")
+
+
+def _read_exchange(path: Path, step: bool):
+    """The shape OCCT's STEP or IGES reader makes of the file, and each face's name as
+    the file gives it (the entity the face was made from, through the transfer)."""
+    from OCP.IFSelect import IFSelect_ReturnStatus
+    from OCP.IGESControl import IGESControl_Reader
+    from OCP.STEPControl import STEPControl_Reader
+    from OCP.TopAbs import TopAbs_FACE
+    from OCP.TopExp import TopExp
+    from OCP.TopTools import TopTools_IndexedMapOfShape
+
+    reader = STEPControl_Reader() if step else IGESControl_Reader()
+    if reader.ReadFile(str(path)) != IFSelect_ReturnStatus.IFSelect_RetDone:
+        raise ValueError(f"{path}: not readable")
+    reader.TransferRoots()
+    shape = reader.OneShape()
+    transfer = reader.WS().TransferReader()
+    faces = TopTools_IndexedMapOfShape()
+    TopExp.MapShapes_s(shape, TopAbs_FACE, faces)
+    names = []
+    for i in range(1, faces.Extent() + 1):
+        entity = transfer.EntityFromShapeResult(faces.FindKey(i), 1)
+        names.append(_entity_name(entity))
+    return shape, names
+
+
+def _entity_name(entity) -> str:
+    if entity is None:
+        return ""
+    if hasattr(entity, "NameValue"):  # IGES: the entity's name property
+        name = entity.NameValue()
+        return name.ToCString() if name is not None else ""
+    name = entity.Name() if hasattr(entity, "Name") else None
+    return name.ToCString() if name is not None else ""
+
+
+# -- names and colours
+
+KIND_COLOURS = {
+    "plating": (0.62, 0.68, 0.74),
+    "web": (0.85, 0.62, 0.35),
+    "flange": (0.45, 0.58, 0.75),
+}
+"""Colour (RGB 0..1) of each kind of face in the STEP and IGES files."""
+
+
+def face_kind(role: str) -> str:
+    return {"web_strip": "web", "flange": "flange"}.get(role, "plating")
+
+
+def face_names(manifest, origin: list[int]) -> list[str]:
+    """`<plates>/face:<index>` for each split face (its BREP face `origin[k]`), with
+    `.<piece>` where that BREP face was split (pieces numbered in split order)."""
+    pieces: dict[int, int] = {}
+    for k in origin:
+        pieces[k] = pieces.get(k, 0) + 1
+    seen: dict[int, int] = {}
+    names = []
+    for k in origin:
+        entry = manifest.face(k)
+        plates = sorted({s.id for s in entry.sources if s.kind == "plate"})
+        owner = "+".join(f"plate:{p}" for p in plates) or "+".join(f"{s.kind}:{s.id}" for s in entry.sources)
+        seen[k] = seen.get(k, 0) + 1
+        names.append(f"{owner}/face:{k}" + (f".{seen[k]}" if pieces[k] > 1 else ""))
+    return names
+
+
+def exchange_document(shape, manifest, tolerance: float):
+    """The XCAF document the STEP and IGES writers take: the split shape in connected
+    shells, every face named and coloured; the `StepFace` list in file order; and how
+    many inner edges and vertices stayed inside a face (the file lacks them)."""
+    from OCP.Quantity import Quantity_Color, Quantity_TypeOfColor
+    from OCP.TCollection import TCollection_ExtendedString
+    from OCP.TDataStd import TDataStd_Name
+    from OCP.TDocStd import TDocStd_Document
+    from OCP.TopAbs import TopAbs_FACE
+    from OCP.XCAFDoc import XCAFDoc_ColorType, XCAFDoc_DocumentTool
+
+    from mesher.manifest import StepFace
+
+    from .repair.fuse import shape_map
+
+    split, origin, info = split_for_exchange(shape, tolerance)
+    shelled = connected_shells(split)
+    split_faces, shelled_faces = shape_map(split, TopAbs_FACE), shape_map(shelled, TopAbs_FACE)
+    origin = [origin[split_faces.FindIndex(shelled_faces.FindKey(i)) - 1] for i in range(1, shelled_faces.Extent() + 1)]
+    names = face_names(manifest, origin)
+    doc = TDocStd_Document(TCollection_ExtendedString("XmlXCAF"))
+    shapes = XCAFDoc_DocumentTool.ShapeTool_s(doc.Main())
+    colours = XCAFDoc_DocumentTool.ColorTool_s(doc.Main())
+    label = shapes.AddShape(shelled, False)
+    TDataStd_Name.Set_s(label, TCollection_ExtendedString(manifest.model or "shipcad"))
+    for i in range(1, shelled_faces.Extent() + 1):
+        sub = shapes.AddSubShape(label, shelled_faces.FindKey(i))
+        if sub.IsNull():
+            raise GeometryError(f"face {i} of the exchange shape has no label")
+        TDataStd_Name.Set_s(sub, TCollection_ExtendedString(names[i - 1]))
+        rgb = KIND_COLOURS[face_kind(manifest.face(origin[i - 1]).role)]
+        colours.SetColor(sub, Quantity_Color(*rgb, Quantity_TypeOfColor.Quantity_TOC_RGB),
+                         XCAFDoc_ColorType.XCAFDoc_ColorSurf)
+    return doc, [StepFace(name=n, face=k) for n, k in zip(names, origin)], info["left_inside"]
+
+
+def write_iges(path: Path, shape, manifest, tolerance: float) -> list:
+    """IGES 5.3 of the split shape (as the STEP), faces as BRep entities (MSBO, type
+    186/514) with their names and colours; returns the `StepFace` list in file order."""
+    from OCP.IGESCAFControl import IGESCAFControl_Writer
+    from OCP.IGESControl import IGESControl_Controller
+    from OCP.Interface import Interface_Static
+
+    from .outputs import _loosest_tolerance, _quiet_kernel_messages
+
+    _quiet_kernel_messages()
+    IGESControl_Controller.Init_s()
+    Interface_Static.SetIVal_s("write.iges.brep.mode", 1)
+    Interface_Static.SetCVal_s("write.iges.unit", "MM")
+    Interface_Static.SetIVal_s("write.precision.mode", 2)  # the declared resolution: the loosest tolerance
+    Interface_Static.SetRVal_s("write.precision.val", _loosest_tolerance(shape))
+    doc, faces, _ = exchange_document(shape, manifest, tolerance)
+    writer = IGESCAFControl_Writer()
+    writer.SetNameMode(True)
+    writer.SetColorMode(True)
+    if not writer.Transfer(doc):
+        raise GeometryError(f"cannot write {path}")
+    _names_in_order(writer.Model())
+    from .outputs import atomic_path
+
+    with atomic_path(Path(path)) as tmp:
+        if not writer.Write(str(tmp)):
+            raise GeometryError(f"cannot write {path}")
+        _fix_iges_date(tmp)
+    return faces
+
+
+def _names_in_order(model) -> None:
+    """OCCT's IGES writer adds the faces' name entities (type 406 form 15) in an order
+    that changes from run to run; put them in the order of their names."""
+    def names():
+        found = []
+        for i in range(1, model.NbEntities() + 1):
+            entity = model.Entity(i)
+            if entity.TypeNumber() == 406 and entity.FormNumber() == 15:
+                found.append((i, entity.Value().ToCString() if hasattr(entity, "Value") else ""))
+        return found
+
+    wanted = sorted(name for _, name in names())
+    for k, name in enumerate(wanted):
+        slots = names()
+        target = slots[k][0]
+        current = next(i for i, n in slots[k:] if n == name)
+        if current != target:
+            model.ChangeOrder(current, target)
+
+
+def _fix_iges_date(path: Path) -> None:
+    """IGES's global section carries the write time twice; fix it so the same input gives
+    the same bytes (the global section's lines are fixed-width, so the date keeps its length)."""
+    import re
+
+    lines = path.read_text(encoding="latin-1").split("\n")
+    for i, line in enumerate(lines):
+        if len(line) >= 73 and line[72] == "G":
+            lines[i] = re.sub(r"(\d{2})?\d{6}\.\d{6}", lambda m: "0" * len(m.group(0)[:-7]) + ".000000", line)
+    path.write_text("\n".join(lines), encoding="latin-1")
+
+
+EXTRA_FILES = ("geometry.iges", "geometry-shells.brep")
+
+
+def write_extra_formats(folder: str | Path) -> dict:
+    """Next to a repaired folder's geometry.brep and manifest.json: `geometry.iges` (the
+    STEP's split, named and coloured faces) and `geometry-shells.brep` (the BREP's faces
+    in manifold shells, `manifold_shells`). Returns what was written: file -> counts."""
+    from mesher import manifest as manifest_io
+
+    from .errors import InputError
+    from .outputs import write_brep
+
+    folder = Path(folder)
+    try:
+        manifest = manifest_io.read(folder / "manifest.json")
+    except manifest_io.ManifestError as exc:
+        raise InputError(str(exc).split(": ", 1)[-1], f"{folder}/manifest.json") from None
+    try:
+        shape, _ = read_cad_file(folder / manifest.geometry)
+    except (OSError, ValueError):
+        raise InputError("not readable as BREP", f"{folder}/{manifest.geometry}") from None
+    faces = write_iges(folder / "geometry.iges", shape, manifest, manifest.tolerance)
+    shelled, shells, conflicts = manifold_shells(shape)
+    write_brep(folder / "geometry-shells.brep", shelled)
+    return {"geometry.iges": {"faces": len(faces)},
+            "geometry-shells.brep": {"shells": shells, "orientation_conflicts": conflicts}}
+
+
+def main(argv=None) -> int:
+    """python -m shipcad.cad_export FOLDER...: IGES and the shells BREP for repaired folders."""
+    import sys
+
+    from .errors import InputError
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help"):
+        print("usage: python -m shipcad.cad_export REPAIRED_FOLDER... (writes geometry.iges, geometry-shells.brep)")
+        return 0 if args else 2
+    for folder in args:
+        try:
+            written = write_extra_formats(folder)
+        except InputError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        print(f"{folder}: " + ", ".join(f"{name} {info}" for name, info in written.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
