@@ -157,7 +157,9 @@ def _scale_area(m):
 
 
 def _drop_last_face(m):
-    m["faces"].pop()
+    gone = m["faces"].pop()["index"]
+    if m.get("step"):  # the STEP faces that were it go too
+        m["step"]["faces"] = [f for f in m["step"]["faces"] if f["face"] != gone]
 
 
 def _move_vertex(m):

@@ -79,10 +79,17 @@ def _embed_a_foreign_edge(m):
     m["faces"][0]["embedded_edges"] = sorted(own | {far})
 
 
+def _drop_last_face(m):
+    """The manifest forgets its last face (and the STEP faces that were it)."""
+    gone = m["faces"].pop()["index"]
+    if m.get("step"):
+        m["step"]["faces"] = [f for f in m["step"]["faces"] if f["face"] != gone]
+
+
 EDITS = {
     "centroid": lambda m: m["faces"][10]["centroid"].__setitem__(2, m["faces"][10]["centroid"][2] + 50.0),
     "area": lambda m: m["faces"][20].update(area=m["faces"][20]["area"] * 1.5),
-    "face-count": lambda m: m["faces"].pop(),
+    "face-count": _drop_last_face,
     "vertex": lambda m: m["vertices"][7]["xyz"].__setitem__(0, m["vertices"][7]["xyz"][0] + 3.0),
     "vertex-numbering": _swap_vertices,
     "edge-length": lambda m: m["edges"][30].update(length=m["edges"][30]["length"] + 10.0),

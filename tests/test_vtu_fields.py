@@ -96,7 +96,8 @@ def test_every_quality_field_matches_measures_computed_apart(deck):
     for key in ("eta", "aspect_ratio", "min_angle", "max_angle", "warp"):
         assert (fields[key][k:] == -1).all(), key
     assert (fields["violations"][k:] == 0).all()
-    assert (fields["material"] == 0).all()  # no materials in the dictionary: every element the default steel
+    # no materials in the dictionary: every plate the default steel, the one material (1)
+    assert (fields["material"][:k] == 1).all()
 
 
 def test_the_fields_agree_with_the_report_and_the_groups(deck):
