@@ -260,10 +260,14 @@ def test_a_click_on_the_canvas_picks_the_element_under_it(page):
     page.evaluate("document.getElementById('reset-view').click()")
     box = page.rect("#view")
     page.wait_for("window.shipcad.selected().groups === null")
-    # the element under the centre of the canvas, from the id buffer, then a real click there
-    expected = page.evaluate(f"window.shipcad.pickAt({box['width'] / 2}, {box['height'] / 2})")
+    # a whole pixel near the centre (a click lands on whole pixels), the element the id
+    # buffer has there as the page's own handler maps a click, then a real click there
+    x, y = int(box["x"] + box["width"] / 2), int(box["y"] + box["height"] / 2)
+    expected = page.evaluate(
+        f"(() => {{ const c = document.getElementById('view'), r = c.getBoundingClientRect();"
+        f" return window.shipcad.pickAt(({x} - r.left) * c.width / r.width, ({y} - r.top) * c.height / r.height); }})()")
     assert expected is not None, "nothing drawn at the centre of the canvas"
-    page.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    page.click(x, y)
     page.wait_for("window.shipcad.selected().element !== null")
     assert page.evaluate("window.shipcad.selected().element") == expected
     info = page.evaluate("document.getElementById('info').textContent")
