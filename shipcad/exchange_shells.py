@@ -8,9 +8,7 @@ def connected_shells(shape):
     edges (a file's shell then holds every edge its faces share), beside the shape's
     loose edges and vertices; faces in `TopExp::MapShapes` order within each shell,
     shells by their first face."""
-    from OCP.BRep import BRep_Builder
     from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE
-    from OCP.TopoDS import TopoDS_Compound, TopoDS_Iterator, TopoDS_Shell
 
     from .repair.fuse import ancestors, shape_map
 
@@ -35,14 +33,24 @@ def connected_shells(shape):
     groups: dict[int, list[int]] = {}
     for k in range(1, faces.Extent() + 1):
         groups.setdefault(find(k), []).append(k)
+    return _shells_beside_the_rest(shape, [[faces.FindKey(k) for k in groups[root]] for root in sorted(groups)])
+
+
+def _shells_beside_the_rest(shape, shells: list[list]):
+    """A compound of one shell per list of faces in `shells`, and the loose (non-face)
+    children of `shape` beside them."""
+    from OCP.BRep import BRep_Builder
+    from OCP.TopAbs import TopAbs_FACE
+    from OCP.TopoDS import TopoDS_Compound, TopoDS_Iterator, TopoDS_Shell
+
     builder = BRep_Builder()
     out = TopoDS_Compound()
     builder.MakeCompound(out)
-    for root in sorted(groups):
+    for faces in shells:
         shell = TopoDS_Shell()
         builder.MakeShell(shell)
-        for k in groups[root]:
-            builder.Add(shell, faces.FindKey(k))
+        for face in faces:
+            builder.Add(shell, face)
         builder.Add(out, shell)
     children = TopoDS_Iterator(shape)
     while children.More():
@@ -61,9 +69,7 @@ def manifold_shells(shape):
     are the same faces (the same TShapes, INTERNAL sub-shapes kept); only their
     grouping and orientation change. Returns (shape, number of shells, faces left in
     their own shell because they could not be turned to agree with a neighbour)."""
-    from OCP.BRep import BRep_Builder
     from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_FORWARD, TopAbs_REVERSED
-    from OCP.TopoDS import TopoDS_Compound, TopoDS_Iterator, TopoDS_Shell
 
     from .repair.fuse import ancestors, shape_map, sub_shapes, to_list
 
@@ -109,18 +115,5 @@ def manifold_shells(shape):
                 patch.append(other)
                 queue.append(other)
         patches.append(sorted(patch))
-    builder = BRep_Builder()
-    out = TopoDS_Compound()
-    builder.MakeCompound(out)
-    for patch in patches:
-        shell = TopoDS_Shell()
-        builder.MakeShell(shell)
-        for k in patch:
-            builder.Add(shell, turned[k])
-        builder.Add(out, shell)
-    children = TopoDS_Iterator(shape)
-    while children.More():
-        if children.Value().ShapeType() != TopAbs_FACE:
-            builder.Add(out, children.Value())
-        children.Next()
+    out = _shells_beside_the_rest(shape, [[turned[k] for k in patch] for patch in patches])
     return out, len(patches), conflicts

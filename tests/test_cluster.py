@@ -151,14 +151,17 @@ def _child_running(root: psutil.Process, marker: str):
     return None
 
 
-def test_a_worker_killed_mid_task_has_its_model_rescheduled(tmp_path):
+def _cluster_batch_running_the_grid(tmp_path, names, workers: int):
+    """A `batch --cluster local:N` of fixtures `names` started in the background, once the
+    grid's model child runs: (the batch process, the grid's child, the output folder)."""
     inputs = tmp_path / "inputs"
     inputs.mkdir()
-    shutil.copy(FIXTURES / "grid_4x4.json", inputs / "grid_4x4.json")  # seconds of work: time to kill
-    shutil.copy(FIXTURES / "deck_panel.json", inputs / "deck_panel.json")
+    for name in names:
+        shutil.copy(FIXTURES / f"{name}.json", inputs / f"{name}.json")
     out = tmp_path / "results"
-    proc = subprocess.Popen([sys.executable, "-m", "shipcad", "batch", inputs, "-o", out, "--cluster", "local:2",
-                             "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=_env())
+    proc = subprocess.Popen([sys.executable, "-m", "shipcad", "batch", inputs, "-o", out, "--cluster",
+                             f"local:{workers}", "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=ROOT, env=_env())
     batch = psutil.Process(proc.pid)
     end = time.monotonic() + 300
     child = None
@@ -167,6 +170,12 @@ def test_a_worker_killed_mid_task_has_its_model_rescheduled(tmp_path):
         assert time.monotonic() < end, "the grid's child never started"
         child = _child_running(batch, "grid_4x4.json")
         time.sleep(0.05)
+    return proc, child, out
+
+
+def test_a_worker_killed_mid_task_has_its_model_rescheduled(tmp_path):
+    # the grid is seconds of work: time to kill its worker
+    proc, child, out = _cluster_batch_running_the_grid(tmp_path, ("grid_4x4", "deck_panel"), workers=2)
     worker = child.parent()  # the Dask worker process running the task
     worker.kill()
     try:
@@ -403,20 +412,7 @@ def test_tls_with_certificates_and_a_shared_output_path(tmp_path):
 
 
 def test_sigterm_stops_a_cluster_batch_and_leaves_no_model_running(tmp_path):
-    inputs = tmp_path / "inputs"
-    inputs.mkdir()
-    shutil.copy(FIXTURES / "grid_4x4.json", inputs / "grid_4x4.json")
-    out = tmp_path / "results"
-    proc = subprocess.Popen([sys.executable, "-m", "shipcad", "batch", inputs, "-o", out, "--cluster", "local:1",
-                             "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=_env())
-    batch = psutil.Process(proc.pid)
-    end = time.monotonic() + 300
-    child = None
-    while child is None:
-        assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() < end, "the grid's child never started"
-        child = _child_running(batch, "grid_4x4.json")
-        time.sleep(0.05)
+    proc, child, out = _cluster_batch_running_the_grid(tmp_path, ("grid_4x4",), workers=1)
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 143, stderr
