@@ -67,7 +67,7 @@ def report_html(mesh: ShellMesh, report: dict, manifest: Manifest | None = None,
     data = {
         "model": report.get("model"),
         "groups": groups,
-        "materials": ["steel (default)"] + material_names,
+        "materials": ["no material"] + material_names,  # code 0: a group that names none
         "plates": rows,
         "worst": worst,
         "repair": repair_items,
