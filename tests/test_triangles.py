@@ -59,6 +59,6 @@ def test_a_triangle_becomes_three_kites_and_meshes_nearer_square(tmp_path, monke
 
 
 def test_triangles_smaller_than_an_element_across_stay_whole(tmp_path):
-    data = _triangle("small", size=400.0)  # incircle radius 324 mm, under one element
+    data = _triangle("small", size=400.0)  # incircle radius 324 mm, under 1.5 elements
     man = manifest_io.read(_repair(tmp_path, data) / "manifest.json")
     assert len(man.faces) == 1 and not any("triangle_split" in e.roles for e in man.edges)

@@ -7,7 +7,7 @@ four-sided faces, each with two right-angled corners (at the touching points) an
 plate's own corner: the mesher then paves three kites. Measured with gmsh's
 Frontal-Delaunay for quads on W1's 1319 x 1115 x 1046 mm triangle (53 mm elements),
 quads within 10 degrees of square 32% -> 52%, median worst-angle deviation 16 -> 9
-degrees; on the whole of W1 xi 69.1 -> 71.5 and G1 89.3 -> 91.3.
+degrees; on the whole of W1 xi 69.1 -> 71.4 and G1 90.6 -> 91.0 (see `INRADIUS_SIZES`).
 """
 from __future__ import annotations
 
@@ -16,9 +16,11 @@ import numpy as np
 from ..model import Model
 from .faces import Piece, edge
 
-INRADIUS_SIZES = 1.0
+INRADIUS_SIZES = 1.5
 """A triangle is cut only when its incircle's radius is at least this many target
-element sizes (smaller ones would get kites narrower than an element)."""
+element sizes: G1's 400 x 400 mm brackets (radius 1.04 sizes) cut into kites about
+one element across came out with 11.3 degree triangles (min angle 18.4 -> 11.3);
+measured G1 / W1 eta_bar 96.93 / 91.84 at 1.0, 96.97 / 91.96 at 1.5, 96.97 / 91.74 at 2.0."""
 
 
 def incircle(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, float, list[np.ndarray]]:
@@ -36,7 +38,7 @@ def incircle(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, f
 
 def triangle_splits(model: Model) -> list[Piece]:
     """The three cuts of every plain triangular plate (no openings, not a web) whose
-    incircle is at least `INRADIUS_SIZES` target sizes (and ten tolerances) across, in
+    incircle's radius is at least `INRADIUS_SIZES` target sizes (and ten tolerances), in
     plate order; pieces of kind "triangle_split"."""
     size = model.hints.target_size or 0.0
     least = max(INRADIUS_SIZES * size, 10.0 * model.tolerance)
