@@ -7,7 +7,7 @@ four-sided faces, each with two right-angled corners (at the touching points) an
 plate's own corner: the mesher then paves three kites. Measured with gmsh's
 Frontal-Delaunay for quads on W1's 1319 x 1115 x 1046 mm triangle (53 mm elements),
 quads within 10 degrees of square 32% -> 52%, median worst-angle deviation 16 -> 9
-degrees; on the whole of W1 xi 69.1 -> 71.4 and G1 90.6 -> 91.0 (see `INRADIUS_SIZES`).
+degrees; on the whole of W1 xi 69.1 -> 71.4 (see `INRADIUS_SIZES` for G1).
 """
 from __future__ import annotations
 
