@@ -38,7 +38,7 @@ from .short_edges import (SHARP_DEG, extreme_warnings, extremes, sharp_corner_wa
 from .snap import edge_crossings, overshoot_reach, sharp_corner_vertices, snap, trim_overshoots
 from .alignment import align
 from .triangles import triangle_splits
-from .webs import flange_cuts, oriented_corners, plate_sides, web_layout, web_pieces
+from .webs import crossing_segments, flange_cuts, oriented_corners, web_layout, web_pieces
 
 
 @dataclass
@@ -205,7 +205,7 @@ def build_pieces(model: Model, edge_vertices: dict | None = None, progress: Repo
     defaulted = []
     webs = {}
     all_points = np.array([model.points[i].xyz for i in sorted(model.points)], dtype=float)
-    sides = plate_sides(model)
+    sides = crossing_segments(model)
     for ident in sorted(model.plates):
         plate = model.plates[ident]
         if plate.kind == "web":

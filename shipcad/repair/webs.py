@@ -287,7 +287,7 @@ def web_layout(plate: Plate, corners: np.ndarray, n: int, tolerance: float,
                points: np.ndarray | None = None, segments: np.ndarray | None = None) -> WebLayout:
     """`points`: all model points, so that virtual stiffeners can meet the corners of
     plates that end on the web's long edges; `segments` (k, 2, 3): the plates' sides,
-    rods and lines, whose crossings with the long edges are contacts too (`plate_sides`)."""
+    rods and lines, whose crossings with the long edges are contacts too (`crossing_segments`)."""
     from ..geom import local_frame
 
     frame = local_frame(corners)
@@ -303,7 +303,7 @@ def web_layout(plate: Plate, corners: np.ndarray, n: int, tolerance: float,
     return lay
 
 
-def plate_sides(model) -> np.ndarray:
+def crossing_segments(model) -> np.ndarray:
     """(k, 2, 3): every side of every plate's corner loop, every rod and every imprint
     line: the segments whose crossings with a web's long edges become vertices there."""
     out = []
