@@ -229,7 +229,7 @@ def web_cross_sections(mesh: ShellMesh, manifest: Manifest, per_web: int = CROSS
     for f in manifest.faces:
         if f.role == "web_strip" and f.web is not None:
             webs.setdefault(f.web.web, []).append(f)
-    quads_of, trias_of = _elements_by_web(mesh, webs)
+    quads_of, trias_of = elements_by_web(mesh, webs)
     per_web_counts = {}
     for web_id in sorted(webs):
         blocks = [mesh.quads[quads_of[web_id]], mesh.trias[trias_of[web_id]]]
@@ -242,7 +242,7 @@ def web_cross_sections(mesh: ShellMesh, manifest: Manifest, per_web: int = CROSS
     return summarize_counts(per_web_counts, rule)
 
 
-def _elements_by_web(mesh: ShellMesh, webs: dict) -> tuple[dict, dict]:
+def elements_by_web(mesh: ShellMesh, webs: dict) -> tuple[dict, dict]:
     """{web: quad indices}, {web: tria indices} of the elements on the web's strip faces."""
     from metrics.webs import group_elements
 

@@ -174,6 +174,9 @@ def score_counted(mesh: ShellMesh, manifest: manifest_io.Manifest, progress: Rep
     return scores
 
 
+_NONE = np.zeros(0, dtype=np.int64)
+
+
 def opening_band(mesh: ShellMesh, manifest: manifest_io.Manifest) -> tuple[np.ndarray, np.ndarray]:
     """(quads, trias) masks of the web elements with a node on an opening of their web:
     the edges of a web's elements that only one of them has form loops, the outline
@@ -182,14 +185,16 @@ def opening_band(mesh: ShellMesh, manifest: manifest_io.Manifest) -> tuple[np.nd
     tria_mask = np.zeros(len(mesh.trias), dtype=bool)
     if mesh.quad_face is None or mesh.tria_face is None:
         return quad_mask, tria_mask
-    webs: dict[int, list[int]] = {}
+    webs: dict[int, list] = {}
     for f in manifest.faces:
         if f.role == "web_strip" and f.web is not None:
-            webs.setdefault(f.web.web, []).append(f.index)
-    for faces in webs.values():
-        in_quads = np.isin(mesh.quad_face, faces)
-        in_trias = np.isin(mesh.tria_face, faces)
-        cells = [mesh.quads[in_quads], mesh.trias[in_trias]]
+            webs.setdefault(f.web.web, []).append(f)
+    # the elements of every web found in one pass (a search of the whole mesh per web
+    # grows with webs x elements)
+    quads_of, trias_of = checks.elements_by_web(mesh, webs)
+    for web_id in sorted(webs):
+        quad_ids, tria_ids = quads_of.get(web_id, _NONE), trias_of.get(web_id, _NONE)
+        cells = [mesh.quads[quad_ids], mesh.trias[tria_ids]]
         pairs = np.concatenate([np.sort(np.stack([c, np.roll(c, -1, axis=1)], 2).reshape(-1, 2), axis=1)
                                 for c in cells if len(c)] or [np.zeros((0, 2), dtype=np.int64)])
         edges, uses = np.unique(pairs, axis=0, return_counts=True)
@@ -199,9 +204,9 @@ def opening_band(mesh: ShellMesh, manifest: manifest_io.Manifest) -> tuple[np.nd
         extent = [float(np.linalg.norm(np.ptp(mesh.nodes[nodes], axis=0))) for nodes in loops]
         outline = int(np.argmax(extent))
         on_openings = np.concatenate([nodes for k, nodes in enumerate(loops) if k != outline])
-        quad_mask[np.nonzero(in_quads)[0][np.isin(cells[0], on_openings).any(axis=1)]] = True
+        quad_mask[quad_ids[np.isin(cells[0], on_openings).any(axis=1)]] = True
         if len(cells[1]):
-            tria_mask[np.nonzero(in_trias)[0][np.isin(cells[1], on_openings).any(axis=1)]] = True
+            tria_mask[tria_ids[np.isin(cells[1], on_openings).any(axis=1)]] = True
     return quad_mask, tria_mask
 
 
