@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from ..manifest import Manifest
 from .counts import CountProblem, solve_counts
 from .settings import PlanSettings
-from .sizes import face_sizes, ligament_heights, size_rule
+from .sizes import face_sizes, ligament_heights, notch_counts, size_rule
 from .structured import Patch, face_layout
 from .topology import Topology
 
@@ -144,7 +144,7 @@ def structured_candidates(manifest: Manifest, topology: Topology, embedded: Embe
             continue
         if f.index in embedded.edges or f.index in embedded.vertices:
             continue
-        patch = face_layout(manifest, topology, f.index, settings.corner_angle)
+        patch = face_layout(manifest, topology, f.index, settings.corner_angle, settings.notched_rows)
         if patch is None:
             continue
         if f.role != "web_strip" and f.eta is not None and f.eta < settings.structured_min_eta:
@@ -172,6 +172,9 @@ def natural_counts(manifest: Manifest, topology: Topology, candidates: list[Patc
             for e, ligament in ligament_heights(manifest, topology, f.index).items():
                 if e in natural and e not in divisions and ligament > 0:
                     natural[e] = max(natural[e], length[e] / (settings.ligament_aspect * ligament))
+    if settings.notched_rows:
+        for s in candidates:
+            natural.update({e: n for e, n in notch_counts(manifest, s, natural).items() if e not in divisions})
     if settings.narrow_aspect <= 0:
         return natural
     for s in candidates:

@@ -38,6 +38,11 @@ class PlanSettings:
     """Web strips notched by an opening: elements at most this many times the narrowest
     ligament (between the opening and the strip's far edge) long, so that the quads along
     the ligament keep an aspect ratio under 3 (0: off)."""
+    notched_rows: bool = False
+    """Web strips notched by an opening meshed as one structured row (`structured.notch_layout`)
+    instead of free. Off: measured, it removes the triangles there (double_bottom tau 96.1 ->
+    97.0, deck_panel 96.8 -> 97.3) but the elements at the opening's ends are kites (26.6 and
+    170.3 degrees on double_bottom, delta 1.12 -> 2.14) and G2 gets 10% more elements."""
     corner_angle: float = 30.0
     """A boundary vertex is a corner where the direction turns by more than this (deg)."""
     structured_min_eta: float = 0.8
@@ -72,7 +77,7 @@ def _checked(name: str, value: Any, default: Any) -> Any:
         if value not in TRANSFINITE_MODES:
             raise SettingsError(f"setting transfinite={value!r} is not one of {', '.join(TRANSFINITE_MODES)}")
         return value
-    if name == "narrow_size":
+    if name in ("narrow_size", "notched_rows"):
         return bool(value)
     if name == "size_rule" and value is None:
         return None

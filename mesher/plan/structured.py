@@ -58,12 +58,18 @@ def boundary_cycle(edges: list[int], ends: dict[int, tuple[int, ...]]):
     return out if len(out) == len(edges) else None
 
 
-def face_layout(manifest: Manifest, topology: Topology, face: int, corner_angle: float = 30.0) -> Patch | None:
+def face_layout(manifest: Manifest, topology: Topology, face: int, corner_angle: float = 30.0,
+                notched_rows: bool = False) -> Patch | None:
     """A single-loop face with exactly 4 corners (turning angle > corner_angle degrees),
-    as 4 sides; for web strips the sides alternate height, long. None otherwise."""
+    as 4 sides; for web strips the sides alternate height, long. With `notched_rows`, a
+    web strip notched by an opening as one row (`notch_layout`). None otherwise."""
     cyc = boundary_cycle(topology.face_edges[face], topology.edge_vertices)
     if cyc is None:
         return None
+    roles = [manifest.edge(e).roles for e, _, _ in cyc]
+    if notched_rows and manifest.face(face).role == "web_strip" and any("opening" in r for r in roles):
+        patch = notch_layout(face, cyc, roles)
+        return None if patch is None or steep_opening_edge(manifest, topology, patch) else patch
     tang = []
     for e, a, _ in cyc:
         t = topology.edge_tangents.get(e)
@@ -92,3 +98,62 @@ def face_layout(manifest: Manifest, topology: Topology, face: int, corner_angle:
     if height(sides[1]) and height(sides[3]) and not (height(sides[0]) and height(sides[2])):
         return Patch(face, corners, (sides[0], sides[2]), (sides[1], sides[3]))
     return Patch(face, corners, (sides[1], sides[3]), (sides[0], sides[2]))
+
+
+def notch_layout(face: int, cyc, roles) -> Patch | None:
+    """A web strip notched by one opening as one structured row: the loop is a height
+    edge, the split-line pieces up to the opening, the opening's edges, the pieces on
+    its other side, the other height edge and the strip's far long side. The corners are
+    the height edges' ends; the far side faces the split-line pieces and the opening's
+    edges together, so each element runs from the far side to the split line or the
+    opening, one across. None for any other loop (two openings in one piece, a height
+    edge missing)."""
+    n = len(cyc)
+    height = [i for i in range(n) if "web_height" in roles[i]]
+    if len(height) != 2:
+        return None
+    opening = {i for i in range(n) if "opening" in roles[i]}
+    for first, last in ((height[0], height[1]), (height[1], height[0])):
+        walk = [(first + 1 + k) % n for k in range(n)]
+        at = walk.index(last)
+        inner, outer = walk[:at], walk[at + 1:-1]
+        if not outer or opening & set(outer) or not opening & set(inner):
+            continue
+        marks = [i in opening for i in inner]
+        a, b = marks.index(True), len(marks) - marks[::-1].index(True)
+        if not all(marks[a:b]):
+            return None  # the opening's edges are not one run: two openings
+        edge = [c[0] for c in cyc]
+        start = [c[1] for c in cyc]
+        corners = (start[first], start[walk[0]], start[last], start[walk[at + 1]])
+        long_sides = (tuple(edge[i] for i in inner), tuple(edge[i] for i in outer))
+        return Patch(face, corners, long_sides, ((edge[first],), (edge[last],)))
+    return None
+
+
+STEEP_EDGE_COS = 0.5
+"""A straight opening edge closer than 60 degrees to the height direction (a rounded
+rectangle's side across the strip) would face a stretch of the far side in one row:
+the element between them folds to a sliver (measured on double_bottom: angles of 180)."""
+
+
+def steep_opening_edge(manifest: Manifest, topology: Topology, patch: Patch) -> bool:
+    """Whether a straight opening edge of a notched strip's row runs steeply across the
+    strip (against the direction of its far side)."""
+    inner, outer = patch.long_sides
+    ends = [np.asarray(manifest.vertex(v).xyz, dtype=float) for e in outer for v in topology.edge_vertices[e]]
+    along = ends[-1] - ends[0]
+    if float(np.linalg.norm(along)) <= 0:
+        return True
+    along = along / np.linalg.norm(along)
+    for e in inner:
+        entry = manifest.edge(e)
+        if "opening" not in entry.roles or len(topology.edge_vertices[e]) != 2:
+            continue
+        a, b = (np.asarray(manifest.vertex(v).xyz, dtype=float) for v in topology.edge_vertices[e])
+        chord = float(np.linalg.norm(b - a))
+        if chord <= 0 or abs(chord - entry.length) > 1e-3 * entry.length:
+            continue  # a curve turns towards the far side gradually
+        if abs(float((b - a) @ along)) / chord < STEEP_EDGE_COS:
+            return True
+    return False
