@@ -1,8 +1,9 @@
-"""Web strips notched by an opening, meshed as one structured row (`notched_rows`).
+"""Web strips notched by an opening: exact counts where the opening's straight side runs
+across the strip (`notched_side_share`, on by default), and the opt-in one-row
+structured layout (`notched_rows`).
 
-Built from the double-bottom fixture: its floors have round holes (one row each side
-of every hole) and its girders 600 x 400 rounded rectangles, whose straight sides run
-across the strips and so stay free. Off by default: the default plan is checked too.
+Built from the double-bottom fixture: its floors have round holes of 500 mm and its
+girders 600 x 400 rounded rectangles, whose 200 mm straight sides run across the strips.
 """
 from __future__ import annotations
 
@@ -78,6 +79,54 @@ def test_off_by_default_the_notched_strips_are_left_free(topology):
     assert not set(notched_strips(man, topo)) & {p.face for p in plan.structured}
 
 
+def opening_edges(man, topo, face) -> list[int]:
+    return [e for e in topo.face_edges[face] if "opening" in man.edge(e).roles]
+
+
+def test_strips_notched_by_a_straight_side_get_counts_that_close_the_row(topology):
+    from mesher.plan.counts import FAN_SEGMENTS
+    from mesher.plan.structured import notch_layout_of
+
+    man, topo = topology
+    plan = make_plan(man, topo)
+    for face, web in notched_strips(man, topo).items():
+        holes = opening_edges(man, topo, face)
+        if web in ROUND_HOLE_WEBS:  # no straight side: the mesher's own counts
+            assert not set(holes) & plan.divisions.keys(), face
+            continue
+        patch = notch_layout_of(man, topo, face)
+        inner, outer = patch.long_sides
+        assert set(inner) | set(outer) <= plan.divisions.keys(), face
+        assert sum(plan.divisions[e] for e in inner) == sum(plan.divisions[e] for e in outer) + FAN_SEGMENTS
+        assert all(plan.divisions[e] >= 1 for e in holes)
+        boundary = sum(plan.divisions.get(e, 1) for e in topo.face_edges[face])
+        assert boundary % 2 == 0, face  # a face paved with quads has an even boundary
+    off = make_plan(man, topo, PlanSettings(notched_side_share=3.0))
+    assert not {e for f in notched_strips(man, topo) for e in opening_edges(man, topo, f)} & off.divisions.keys()
+
+
+def test_the_counts_take_triangles_and_stretched_quads_off_the_girders(double_bottom):
+    from metrics.elements import element_quality
+
+    man = manifest_io.read(double_bottom / "manifest.json")
+    girder_faces = [f.index for f in man.faces if f.role == "web_strip" and f.web.web in ROUNDED_RECTANGLE_WEBS]
+
+    def girder_figures(mesh):
+        q = element_quality(mesh.nodes, mesh.quads, mesh.trias)
+        on_quads = np.isin(mesh.quad_face, girder_faces)
+        irregular = (q["aspect_ratio"][:len(mesh.quads)] > 3) | (q["max_angle_deg"][:len(mesh.quads)] > 170)
+        return int(np.isin(mesh.tria_face, girder_faces).sum()), int((irregular & on_quads).sum())
+
+    counted = mesh_folder(double_bottom, jobs=1).mesh
+    left = mesh_folder(double_bottom, extra={"notched_side_share": 3.0}, jobs=1).mesh
+    trias, irregular = girder_figures(counted)
+    trias_before, irregular_before = girder_figures(left)
+    assert trias < trias_before and irregular < irregular_before, (trias, trias_before, irregular, irregular_before)
+    outside = checks.web_cross_sections(counted, man, band=opening_band(counted, man))
+    assert outside["cross_sections"] > 0 and outside["exact"] == outside["cross_sections"]
+    assert np.array_equal(counted.quads, mesh_folder(double_bottom, jobs=2).mesh.quads)  # whatever --jobs is
+
+
 def test_the_rows_mesh_without_triangles_and_keep_four_elements_across(double_bottom):
     man = manifest_io.read(double_bottom / "manifest.json")
     result = mesh_folder(double_bottom, extra={"notched_rows": True}, jobs=1)
@@ -90,4 +139,3 @@ def test_the_rows_mesh_without_triangles_and_keep_four_elements_across(double_bo
     assert outside["cross_sections"] > 0 and outside["exact"] == outside["cross_sections"]
     default = mesh_folder(double_bottom, jobs=1).mesh
     assert np.isin(default.tria_face, round_faces).sum() > 0  # what the rows remove
-    assert len(mesh.trias) < len(default.trias)

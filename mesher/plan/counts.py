@@ -191,3 +191,48 @@ def side_offset(a, b, counts: dict[int, int], length: dict[int, float]) -> float
         return math.inf
     mean = 0.5 * (sum(length[e] for e in a) + sum(length[e] for e in b))
     return float(np.max(np.abs(fa - fb))) * mean
+
+
+FAN_SEGMENTS = 2
+"""How many more segments the inner side of a notched strip (split-line pieces and the
+opening's edges) gets than its far side. A row of quads one element across closes when
+the two differ by an even number, two for each element that fans out at one end of the
+opening. Measured on double_bottom's 600 x 400 holes (webs 25-27, triangles / irregular
+quads / mean eta): the mesher's own counts 30 / 12 / 0.614, 0: 24 / 0 / 0.491-0.534,
+2: 12 / 0-2 / 0.631-0.634, 4: 24 / 6-8 / 0.585-0.588."""
+
+
+def notched_divisions(notches: list[Patch], divisions: dict[int, int], natural: dict[int, float],
+                      length: dict[int, float], fan: int = FAN_SEGMENTS) -> dict[int, int]:
+    """Exact counts for the edges of web strips notched by an opening and meshed free:
+    the far side and the split-line pieces keep their counts (the solved ones, else
+    length / size), the opening's edges share the far side's count plus `fan` less the
+    pieces', in proportion to their lengths (largest remainders), so that the row from
+    the far side to the opening closes. `notches`: the strips as
+    `structured.notch_layout` lays them (inner side first), in any order; a strip whose
+    opening's short edges would take more than their share, or that another strip's
+    counts already fix, keeps the mesher's counts."""
+    out: dict[int, int] = {}
+    for patch in sorted(notches, key=lambda p: p.face):
+        inner, outer = list(patch.long_sides[0]), list(patch.long_sides[1])
+        known = {**divisions, **out}
+        hole = [e for e in inner if e not in known and e in natural and e not in outer]
+        if not hole:
+            continue
+        count = {e: known.get(e, max(1, int(round(natural.get(e, 1.0))))) for e in inner + outer}
+        pieces = [e for e in inner if e not in hole]
+        n_hole = sum(count[e] for e in outer) + fan - sum(count[e] for e in pieces)
+        if n_hole < len(hole):
+            continue
+        total = sum(length[e] for e in hole)
+        share = {e: n_hole * length[e] / total for e in hole}
+        base = {e: max(1, int(share[e])) for e in hole}
+        for e in sorted(hole, key=lambda e: (-(share[e] - base[e]), e)):  # largest remainders first
+            if sum(base.values()) >= n_hole:
+                break
+            base[e] += 1
+        if sum(base.values()) != n_hole:
+            continue  # the short edges would take more than their share: left to the mesher
+        out.update({e: count[e] for e in outer + pieces if e not in divisions})
+        out.update(base)
+    return out

@@ -8,8 +8,9 @@ The steps, each a small function returning what it found:
    transfinite="all" the others whose outline is good enough).
 4. `natural_counts`: the count each candidate edge would get on its own.
 5. `settle_counts`: `counts.solve_counts` until no patch has to be dropped.
-6. `vertex_sizes`: the point sizes (the smallest target of the faces around).
-7. `algorithm_classes`: per face "structured", "web", "skewed" or "free".
+6. `notched_counts`: exact counts on notched strips left free.
+7. `vertex_sizes`: the point sizes (the smallest target of the faces around).
+8. `algorithm_classes`: per face "structured", "web", "skewed" or "free".
 """
 from __future__ import annotations
 
@@ -17,10 +18,10 @@ import math
 from dataclasses import dataclass, field
 
 from ..manifest import Manifest
-from .counts import CountProblem, solve_counts
+from .counts import CountProblem, notched_divisions, solve_counts
 from .settings import PlanSettings
 from .sizes import face_sizes, ligament_heights, notch_counts, size_rule
-from .structured import Patch, face_layout
+from .structured import Patch, face_layout, notch_layout_of, steep_opening_edge
 from .topology import Topology
 
 MAX_DROP_ROUNDS = 50
@@ -72,6 +73,7 @@ def make_plan(manifest: Manifest, topology: Topology, settings: PlanSettings | N
     natural = natural_counts(manifest, topology, candidates, length, fsize, h, divisions, settings)
     settled = settle_counts(manifest, candidates, divisions, natural, length, settings)
     structured = settled.structured
+    settled.divisions.update(notched_counts(manifest, topology, structured, settled.divisions, fsize, h, settings))
     vsize, n_narrow = vertex_sizes(manifest, topology, embedded, fsize, h, candidates, structured, length, settings)
     algorithm = algorithm_classes(manifest, {s.face for s in structured}, settings)
 
@@ -151,6 +153,23 @@ def structured_candidates(manifest: Manifest, topology: Topology, embedded: Embe
             continue
         out.append(patch)
     return out
+
+
+def notched_counts(manifest: Manifest, topology: Topology, structured: list[Patch], divisions: dict[int, int],
+                   fsize: dict[int, float], h: float, settings: PlanSettings) -> dict[int, int]:
+    """Exact counts for the free web strips notched by an opening with a straight side
+    across the strip (`settings.notched_side_share`): `counts.notched_divisions`."""
+    done = {s.face for s in structured}
+    notches = []
+    for f in manifest.faces:
+        if f.role != "web_strip" or f.index in done:
+            continue
+        patch = notch_layout_of(manifest, topology, f.index)
+        if patch is not None and steep_opening_edge(manifest, topology, patch, settings.notched_side_share):
+            notches.append(patch)
+    length = {e: manifest.edge(e).length for p in notches for side in p.sides for e in side}
+    natural = {e: L / _edge_size(topology, fsize, e, h) for e, L in length.items()}
+    return notched_divisions(notches, divisions, natural, length)
 
 
 def _edge_size(topology: Topology, fsize: dict[int, float], edge: int, h: float) -> float:

@@ -137,10 +137,12 @@ rectangle's side across the strip) would face a stretch of the far side in one r
 the element between them folds to a sliver (measured on double_bottom: angles of 180)."""
 
 
-def steep_opening_edge(manifest: Manifest, topology: Topology, patch: Patch) -> bool:
+def steep_opening_edge(manifest: Manifest, topology: Topology, patch: Patch, min_share: float = 0.0) -> bool:
     """Whether a straight opening edge of a notched strip's row runs steeply across the
-    strip (against the direction of its far side)."""
+    strip (against the direction of its far side), at least `min_share` of the strip's
+    height long."""
     inner, outer = patch.long_sides
+    height = min(manifest.edge(side[0]).length for side in patch.height_sides)
     ends = [np.asarray(manifest.vertex(v).xyz, dtype=float) for e in outer for v in topology.edge_vertices[e]]
     along = ends[-1] - ends[0]
     if float(np.linalg.norm(along)) <= 0:
@@ -154,6 +156,17 @@ def steep_opening_edge(manifest: Manifest, topology: Topology, patch: Patch) -> 
         chord = float(np.linalg.norm(b - a))
         if chord <= 0 or abs(chord - entry.length) > 1e-3 * entry.length:
             continue  # a curve turns towards the far side gradually
-        if abs(float((b - a) @ along)) / chord < STEEP_EDGE_COS:
+        if abs(float((b - a) @ along)) / chord < STEEP_EDGE_COS and chord >= min_share * height:
             return True
     return False
+
+
+def notch_layout_of(manifest: Manifest, topology: Topology, face: int) -> Patch | None:
+    """`notch_layout` of a web strip face notched by an opening; None for any other face."""
+    cyc = boundary_cycle(topology.face_edges[face], topology.edge_vertices)
+    if cyc is None:
+        return None
+    roles = [manifest.edge(e).roles for e, _, _ in cyc]
+    if not any("opening" in r for r in roles):
+        return None
+    return notch_layout(face, cyc, roles)
