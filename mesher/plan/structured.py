@@ -141,10 +141,10 @@ def steep_opening_edge(manifest: Manifest, topology: Topology, patch: Patch, min
     """Whether a straight opening edge of a notched strip's row runs steeply across the
     strip (against the direction of its far side), at least `min_share` of the strip's
     height long."""
-    inner, outer = patch.long_sides
+    inner, _ = patch.long_sides
     height = min(manifest.edge(side[0]).length for side in patch.height_sides)
-    ends = [np.asarray(manifest.vertex(v).xyz, dtype=float) for e in outer for v in topology.edge_vertices[e]]
-    along = ends[-1] - ends[0]
+    # the far side runs between the height edges' far ends, the patch's last and first corners
+    along = np.asarray(manifest.vertex(patch.corners[0]).xyz, dtype=float) - manifest.vertex(patch.corners[3]).xyz
     if float(np.linalg.norm(along)) <= 0:
         return True
     along = along / np.linalg.norm(along)
