@@ -36,6 +36,7 @@ from .mesh import ShellMesh
 from .progress import EngineProgress, Report, Step, counted
 from .progress import report as report_progress
 from .run import mesh_folder
+from .timeline import Timeline
 
 DEFAULT_TAU_MIN = 95.0
 MESH_FORMATS = tuple(export.WRITERS)
@@ -109,6 +110,8 @@ class StageResult:
     """The manifest meshed (report.html places the plates and the repair's fixes by it)."""
     source: Path | None = None
     """The repaired folder meshed (report.html reads its repair-report.json)."""
+    timeline: Timeline = field(default_factory=Timeline)
+    """When each step ran, in every process (report.json's `timeline`)."""
 
 
 def output_names() -> tuple[str, ...]:
@@ -272,11 +275,13 @@ def quality_flag(scores: dict, tau_min: float) -> dict:
 
 
 def run_stage(folder, settings: MeshSettings | None = None, progress=None,
-              manifest: manifest_io.Manifest | None = None) -> StageResult:
+              manifest: manifest_io.Manifest | None = None, timeline: Timeline | None = None) -> StageResult:
     """Mesh `folder`, score the mesh and, when flagged, build the full-quad mesh too.
-    Raises `SettingsError` (bad settings, over budget), `ManifestError`, `MeshingError`."""
+    Raises `SettingsError` (bad settings, over budget), `ManifestError`, `MeshingError`.
+    `timeline`: where the steps' spans go (default: a new one, from now)."""
     from metrics import to_jsonable
 
+    timeline = timeline or Timeline()
     settings = (settings or MeshSettings()).check()
     folder = Path(folder)
     manifest = manifest or read_manifest(folder)
@@ -284,15 +289,18 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
     timings = {}
     t = time.perf_counter()
     report_progress(progress, Step("mesher: load and check", logged=False))  # till the worker's first step
-    result = mesh_folder(folder, backend=settings.backend, size=settings.size,
-                         progress=EngineProgress(progress) if progress else None,
-                         timeout=settings.timeout, memory_limit_mb=settings.memory_limit_mb, jobs=settings.jobs,
-                         manifest=manifest)
+    with timeline.span("mesh"):
+        result = mesh_folder(folder, backend=settings.backend, size=settings.size,
+                             progress=EngineProgress(progress) if progress else None,
+                             timeout=settings.timeout, memory_limit_mb=settings.memory_limit_mb, jobs=settings.jobs,
+                             manifest=manifest)
     timings["mesh"] = time.perf_counter() - t
+    timeline.extend(result.stats.pop("timeline", None))
     mesh = result.mesh
 
     t = time.perf_counter()
-    scores = score_counted(mesh, manifest, progress)
+    with timeline.span("score"):
+        scores = score_counted(mesh, manifest, progress)
     timings["score"] = time.perf_counter() - t
     flag = quality_flag(scores, settings.tau_min)
     flagged, tau = flag["raised"], flag["tau"]
@@ -302,8 +310,9 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
                                   f"--tau-min {settings.tau_min:g}): building the full-quad mesh too")
         t = time.perf_counter()
         report_progress(progress, Step("full-quad mesh"))
-        fq = full_quad(mesh)
-        fullquad_scores = score_counted(fq, manifest, progress, "score full-quad")
+        with timeline.span("fullquad"):
+            fq = full_quad(mesh)
+            fullquad_scores = score_counted(fq, manifest, progress, "score full-quad")
         timings["fullquad"] = time.perf_counter() - t
     report = {
         "model": manifest.model,
@@ -320,7 +329,7 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
         "outputs": [],
         "versions": versions(),
     }
-    return StageResult(mesh, report, flagged, fq, timings, manifest, folder)
+    return StageResult(mesh, report, flagged, fq, timings, manifest, folder, timeline)
 
 
 def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=None,
@@ -345,7 +354,7 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
         for ext in MESH_FORMATS:
             name = f"{stem}.{ext}"
             tick(len(written))
-            with wrap(name):
+            with wrap(name), result.timeline.span(f"export.{name}"):
                 export.write(mesh, folder / name)
             written.append(name)
     tick(len(written))
@@ -354,11 +363,12 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
     report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
     report["outputs"] = written + [REPORT_NAME, REPORT_HTML]
     report.update(extra or {})
+    with wrap(REPORT_HTML), result.timeline.span(f"write.{REPORT_HTML}"):  # first: report.json has its span
+        write_report_html(result, folder, report)
+    report["timeline"] = result.timeline.as_report()
     with wrap(REPORT_NAME):
         with atomic_open(folder / REPORT_NAME) as fh:
             fh.write(json.dumps(report, indent=1, ensure_ascii=True) + "\n")
-    with wrap(REPORT_HTML):
-        write_report_html(result, folder, report)
     result.report = report
     return report
 

@@ -15,6 +15,8 @@ import sys
 from multiprocessing.connection import Connection
 from pathlib import Path
 
+PROCESS = "mesher.worker"
+"""The process's name in the run's timeline (`mesher.timeline`)."""
 EXIT_OUT_OF_MEMORY = 86
 """The exit code when an allocation failed (sending a message might fail too)."""
 
@@ -97,15 +99,17 @@ class PipeProgress:
         self.conn.send(("step", step))
 
 
-def run(conn: Connection, job: dict) -> None:
+def run(conn: Connection, job: dict, spans: list | None = None) -> None:
     """Check, mesh, and send the result with what each step cost this process
     (`result.stats["worker"]`: seconds and memory of loading, checking, meshing)."""
     from .isolated import resolve_backend
     from .resources import measured
+    from .timeline import span
 
     costs: dict = {}
+    spans = list(spans or [])
     brep = Path(job["brep"])
-    with measured("load", costs):
+    with measured("load", costs), span("mesh.load", spans, PROCESS):
         import gmsh  # noqa: F401  (mapped before the cap: loading the libraries is not meshing)
 
         from .geometry_check import check_brep, needs_occ
@@ -118,24 +122,39 @@ def run(conn: Connection, job: dict) -> None:
     if job["progress"]:
         options.progress = PipeProgress(conn)
     conn.send(("phase", "check"))
-    with measured("check", costs):
+    with measured("check", costs), span("mesh.check", spans, PROCESS):
         validity = check_brep(brep, job["manifest"])
     conn.send(("phase", "mesh"))
-    with measured("mesh", costs):
+    with measured("mesh", costs), span("mesh.mesh", spans, PROCESS):
         result = resolve_backend(job["backend"])(brep, job["manifest"], options)
     result.stats["worker"] = {**costs, "occ_loaded": occ, "validity": validity, "modules": len(sys.modules)}
+    result.stats["timeline"] = spans + list(result.stats.get("timeline") or [])
     conn.send(("result", result))
 
 
+def started_spans(entered: float, entered_cpu: float, job_read: float, job_read_cpu: float) -> list:
+    """The worker's start (interpreter and imports, from the process's start to `main`)
+    and its wait for the job, as timeline spans."""
+    from .timeline import process_started
+
+    began = process_started()
+    spans = [("mesh.start", PROCESS, began, entered, entered_cpu)] if began is not None else []
+    return spans + [("mesh.wait_for_job", PROCESS, entered, job_read, job_read_cpu - entered_cpu)]
+
+
 def main(argv: list[str]) -> int:
+    from .timeline import clock, process_cpu
+
+    entered, entered_cpu = clock(), process_cpu()
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides, and kills this process
     conn = Connection(int(argv[0]), readable=False)
     job = {}
     try:
         job = pickle.loads(sys.stdin.buffer.read())
+        spans = started_spans(entered, entered_cpu, clock(), process_cpu())
         sys.path[:] = job["sys_path"]
-        run(conn, job)
+        run(conn, job, spans)
     except BaseException as exc:  # noqa: BLE001 - everything goes to the parent
         if _out_of_memory(exc, job.get("memory_limit_mb")):
             os._exit(EXIT_OUT_OF_MEMORY)

@@ -23,6 +23,8 @@ from .outputs import OutputFolder, write_brep, write_json, write_step, write_tex
 from .readers import read
 
 if TYPE_CHECKING:
+    from mesher.timeline import Timeline
+
     from .meshing import MeshSettings
     from .repair import Repaired
 from .validate import validate
@@ -30,17 +32,24 @@ from .validate import validate
 REPAIR_OUTPUTS = ("geometry.brep", "geometry.step", "manifest.json", "repair-report.json")
 
 
-def repair(model: Model, progress=None) -> "Repaired":
+def repair(model: Model, progress=None, timeline: "Timeline | None" = None) -> "Repaired":
     """Model -> clean BREP + manifest + report (`shipcad.repair.repair`). The geometry
     kernel is imported here, on first use, so that a command refused before any work
-    (bad input, an absurd size) answers at once without loading it."""
+    (bad input, an absurd size) answers at once without loading it. `timeline`: where
+    the spans of loading the kernel, the repair and its steps go."""
     from mesher.resources import measured
+    from mesher.timeline import StepRecorder, Timeline
 
+    timeline = timeline or Timeline()
     costs: dict = {}
-    with measured("repair.load", costs):
+    with measured("repair.load", costs), timeline.span("repair.load"):
         from .repair import repair as repair_model
-    with measured("repair", costs):
-        repaired = repair_model(model, progress=progress)
+    steps = StepRecorder(timeline, "repair", progress)  # the repair's own steps (snap, fuse, ...) as spans
+    with measured("repair", costs), timeline.span("repair"):
+        try:
+            repaired = repair_model(model, progress=steps)
+        finally:
+            steps.finish()
     repaired.report["resources"] = {name: {**value, "process": "shipcad"} for name, value in costs.items()}
     return repaired
 
@@ -84,33 +93,36 @@ def write_repair(repaired: Repaired, folder: str | Path, force: bool = False, ex
     return Path(folder)
 
 
-def write_repair_files(repaired: Repaired, folder: Path, extra_warnings=(), progress=None) -> None:
+def write_repair_files(repaired: Repaired, folder: Path, extra_warnings=(), progress=None,
+                       timeline: "Timeline | None" = None) -> None:
     """The four files straight into `folder` (a staging folder the caller owns); the
     report, written last, holds what writing each of the others cost (`resources`);
-    `progress` counts the files."""
+    `progress` counts the files; `timeline` gets a span per file."""
     from mesher.progress import counted
     from mesher.resources import measured
+    from mesher.timeline import Timeline
 
+    timeline = timeline or Timeline()
     costs = repaired.report.setdefault("resources", {})
     tick = counted(progress, "write geometry", REPAIR_OUTPUTS, "files")
     tick(0)
-    with writing("geometry.brep"), measured("write.geometry.brep", costs):
+    with writing("geometry.brep"), measured("write.geometry.brep", costs), timeline.span("write.geometry.brep"):
         write_brep(folder / "geometry.brep", repaired.shape)
         if repaired.report.get("valid"):  # the repair checked the shape (BRepCheck_Analyzer): the mesher need not
             repaired.manifest.valid_brep_sha256 = hashlib.sha256((folder / "geometry.brep").read_bytes()).hexdigest()
     tick(1)
-    with writing("geometry.step"), measured("write.geometry.step", costs):
+    with writing("geometry.step"), measured("write.geometry.step", costs), timeline.span("write.geometry.step"):
         repaired.manifest.step = write_step(folder / "geometry.step", repaired.shape, repaired.manifest,
                                             repaired.manifest.tolerance)
     tick(2)
-    with writing("manifest.json"), measured("write.manifest.json", costs):
+    with writing("manifest.json"), measured("write.manifest.json", costs), timeline.span("write.manifest.json"):
         write_text(folder / "manifest.json", repaired.manifest.dumps())
     tick(3)
     for name in ("write.geometry.brep", "write.geometry.step", "write.manifest.json"):
         costs[name]["process"] = "shipcad"
     report = dict(repaired.report)
     report["warnings"] = list(extra_warnings) + report["warnings"]
-    with writing("repair-report.json"):
+    with writing("repair-report.json"), timeline.span("write.repair-report.json"):
         write_json(folder / "repair-report.json", report)
     tick(4)
 
@@ -163,32 +175,37 @@ def _mesh_settings(**values) -> "MeshSettings":
 
 
 def run_model(path: str | Path, folder: str | Path, options: RunOptions | None = None, progress=None,
-              freeze_heap: bool = False):
+              freeze_heap: bool = False, timeline: "Timeline | None" = None):
     """`run_file` with `RunOptions`: what `shipcad run` and the batch worker call."""
     options = (options or RunOptions()).check()
-    return run_file(path, folder, options.tolerance, options.mesh, options.force, progress, freeze_heap)
+    return run_file(path, folder, options.tolerance, options.mesh, options.force, progress, freeze_heap, timeline)
 
 
 def run_file(path: str | Path, folder: str | Path, tolerance: float | None = None, settings=None,
-             force: bool = False, progress=None, freeze_heap: bool = False):
+             force: bool = False, progress=None, freeze_heap: bool = False, timeline: "Timeline | None" = None):
     """Input file -> repaired and meshed folder; returns (Repaired, MeshStage).
     `settings` is a `shipcad.meshing.MeshSettings` (default: its defaults). `freeze_heap`:
     a process that ends after this call keeps the repaired model out of the garbage
-    collector's scans while it meshes, scores and exports (`mesher.resources.freeze_long_lived`)."""
+    collector's scans while it meshes, scores and exports (`mesher.resources.freeze_long_lived`).
+    `timeline`: where every step's span goes (report.json's `timeline`; default: from now)."""
+    from mesher.timeline import Timeline
+
     from .meshing import mesh_outputs, mesh_stage
 
+    timeline = timeline or Timeline()
     settings = (settings or _mesh_settings()).check()
-    model, warnings = load(path, tolerance, max_elements=settings.max_elements)
+    with timeline.span("read"):
+        model, warnings = load(path, tolerance, max_elements=settings.max_elements)
     if settings.size is not None:
         check_model_budget(model, settings.size, settings.max_elements, "--size")
     with OutputFolder(folder, REPAIR_OUTPUTS + mesh_outputs(), force) as out:
         if progress:
             progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
-        repaired = repair(model, progress=progress)
+        repaired = repair(model, progress=progress, timeline=timeline)
         repaired.report["warnings"] = warnings + repaired.report["warnings"]
-        write_repair_files(repaired, out.path, progress=progress)
+        write_repair_files(repaired, out.path, progress=progress, timeline=timeline)
         if progress:
             progress("meshing")
         stage = mesh_stage(out.path, out.path, settings, progress=progress, repair_report=repaired.report,
-                           check_folder=False, freeze_heap=freeze_heap)
+                           check_folder=False, freeze_heap=freeze_heap, timeline=timeline)
     return repaired, stage

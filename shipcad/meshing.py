@@ -23,6 +23,7 @@ from mesher.stage import (
     write_stage,
 )
 from mesher.stage import MeshSettings as _StageSettings
+from mesher.timeline import Timeline
 
 from .errors import GeometryError, InputError
 from .outputs import OutputFolder, writing
@@ -56,17 +57,20 @@ def mesh_outputs() -> tuple[str, ...]:
 
 def mesh_stage(repaired_folder, out_folder, settings: MeshSettings | None = None, force: bool = False,
                progress=None, repair_report: dict | None = None, check_folder: bool = True,
-               freeze_heap: bool = False) -> MeshStage:
+               freeze_heap: bool = False, timeline: Timeline | None = None) -> MeshStage:
     """Mesh a repaired folder into `out_folder`. With `check_folder` the outputs are
     built aside and swapped in whole (`OutputFolder`); without, they are written
     straight into `out_folder` (a staging folder the caller owns). `freeze_heap`: a
     process that ends after this call keeps what is alive once the manifest is read out
     of the garbage collector's scans (`mesher.resources.freeze_long_lived`) and gives
-    the memory freed so far (the repair's) back to the system before the mesher starts."""
+    the memory freed so far (the repair's) back to the system before the mesher starts.
+    `timeline`: where the steps' spans go (report.json's `timeline`; default: from now)."""
     settings = (settings or MeshSettings()).check()
+    timeline = timeline or Timeline()
     repaired_folder = Path(repaired_folder)
     try:
-        manifest = read_manifest(repaired_folder)
+        with timeline.span("mesh.read_manifest"):
+            manifest = read_manifest(repaired_folder)
     except manifest_io.ManifestError as exc:
         raise InputError(str(exc), str(repaired_folder / "manifest.json")) from None
     try:  # the budget, before the output folder is touched
@@ -79,9 +83,9 @@ def mesh_stage(repaired_folder, out_folder, settings: MeshSettings | None = None
         freeze_long_lived()
         return_free_memory()
     if not check_folder:
-        return _mesh_into(repaired_folder, manifest, Path(out_folder), settings, progress, repair_report)
+        return _mesh_into(repaired_folder, manifest, Path(out_folder), settings, progress, repair_report, timeline)
     with OutputFolder(out_folder, mesh_outputs(), force) as out:
-        return _mesh_into(repaired_folder, manifest, out.path, settings, progress, repair_report)
+        return _mesh_into(repaired_folder, manifest, out.path, settings, progress, repair_report, timeline)
 
 
 def _estimate(manifest, settings) -> int:
@@ -91,9 +95,9 @@ def _estimate(manifest, settings) -> int:
 
 
 def _mesh_into(repaired_folder: Path, manifest, out_folder: Path, settings, progress,
-               repair_report: dict | None) -> MeshStage:
+               repair_report: dict | None, timeline: Timeline) -> MeshStage:
     try:
-        result = run_stage(repaired_folder, settings, progress=progress, manifest=manifest)
+        result = run_stage(repaired_folder, settings, progress=progress, manifest=manifest, timeline=timeline)
     except (BadInputError, manifest_io.ManifestError) as exc:  # the folder's files, not the mesher, are at fault
         raise InputError(str(exc), str(repaired_folder)) from None
     except MeshingError as exc:

@@ -46,7 +46,8 @@ def run_mesh(args) -> int:
 
     settings = mesh_settings(args)
     with progress_display(args) as progress:
-        stage = mesh_stage(args.input, args.output, settings, force=args.force, progress=progress, freeze_heap=True)
+        stage = mesh_stage(args.input, args.output, settings, force=args.force, progress=progress, freeze_heap=True,
+                           timeline=command_timeline(args))
     if args.json:
         print_json(stage.report)
     else:
@@ -63,7 +64,8 @@ def run_run(args) -> int:
     out = Path(args.output)
     options = RunOptions(tolerance=args.tolerance, mesh=mesh_settings(args), force=args.force)
     with progress_display(args) as progress:
-        repaired, stage = run_model(args.input, out, options, progress=progress, freeze_heap=True)
+        repaired, stage = run_model(args.input, out, options, progress=progress, freeze_heap=True,
+                                    timeline=command_timeline(args))
     if args.json:
         print_json(stage.report)
     else:
@@ -72,3 +74,16 @@ def run_run(args) -> int:
             print(line)
         print_warnings(args, repaired.report["warnings"] + stage.report["messages"], "the reports")
     return QUALITY_FLAG if stage.flagged else 0
+
+
+def command_timeline(args):
+    """The command's timeline (report.json's `timeline`): from this process's start, with
+    its start-up (the interpreter, the imports, reading the command line) as the first span."""
+    from mesher.timeline import Timeline, clock, process_cpu, process_started
+
+    began = process_started()
+    if began is None:
+        return Timeline()
+    timeline = Timeline(origin=began)
+    timeline.add("startup", began, clock(), process_cpu())
+    return timeline

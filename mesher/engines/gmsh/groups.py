@@ -32,6 +32,7 @@ import numpy as np
 from ...build import RawMesh
 from ...manifest import Manifest
 from ...progress import Step, send
+from ...timeline import clock, process_cpu
 from ..base import MesherCrashError, MeshingError, MeshMemoryError
 from .extract import face_elements
 from .match import GmshEntities
@@ -91,6 +92,11 @@ class GroupMesh:
     """gmsh's error messages while meshing the group."""
     seconds: float = 0.0
     peak_rss_mb: float = 0.0
+    started: float = 0.0
+    ended: float = 0.0
+    """When the child began and ended its work (`mesher.timeline.clock`)."""
+    cpu: float = 0.0
+    """The CPU time the child spent (user + system)."""
 
 
 @dataclass
@@ -100,19 +106,43 @@ class GroupRun:
     stats: dict
 
 
+def group_costs(manifest: Manifest, groups: list[list[int]], algorithm: dict[int, str],
+                face_sizes: dict[int, float], size: float) -> list[float]:
+    """An estimate of each group's meshing time, to start the longest first: the elements
+    of its faces (area / size squared), a structured face's at a tenth (a grid costs
+    next to nothing), and a fixed cost per group (the child's start, PP's background mesh)."""
+    area = {f.index: f.area for f in manifest.faces}
+    costs = []
+    for group in groups:
+        elements = 0.0
+        for f in group:
+            n = area[f] / max(face_sizes.get(f, size), 1e-9) ** 2
+            elements += 0.1 * n if algorithm.get(f) == "structured" else n
+        costs.append(GROUP_BASE_COST + elements)
+    return costs
+
+
+GROUP_BASE_COST = 200.0
+"""A group's fixed cost in the unit of `group_costs` (elements): measured on G1, a group of
+48 structured faces took as long as about 200 elements of free faces."""
+
+
 def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int]], jobs: int,
-                   mesh_group, size: float, progress=None) -> GroupRun:
-    """Mesh every group in a forked child, at most `jobs` at a time. `mesh_group(tags,
+                   mesh_group, size: float, progress=None, costs: list[float] | None = None) -> GroupRun:
+    """Mesh every group in a forked child, at most `jobs` at a time, the costliest first
+    (`costs`, an estimate per group: `group_costs`; default: in group order). `mesh_group(tags,
     fallback)` runs in the child after every entity its faces do not need is removed; it
     meshes them and returns the fallback note or None. A curve node a child puts more than
     MOVE_LIMIT x `size` away from ours refuses the mesh. Returns the groups' meshes in
-    group order."""
+    group order: what a child makes depends on its group alone, so neither the order the
+    groups start in nor `jobs` changes the mesh."""
     jobs = max(1, int(jobs))
     nodes = curve_nodes()
     move_limit = MOVE_LIMIT * size
     results: list[GroupMesh | None] = [None] * len(groups)
     notes: list[str] = []
-    pending = [(g, False) for g in range(len(groups))]
+    order = sorted(range(len(groups)), key=lambda g: (-costs[g], g)) if costs is not None else range(len(groups))
+    pending = [(g, False) for g in order]
     running: dict = {}  # reader -> (group, fallback, pid)
     t0 = time.perf_counter()
     done = 0
@@ -246,6 +276,7 @@ def _child(manifest: Manifest, ents: GmshEntities, group: list[int], fallback: b
            nodes: CurveNodes, move_limit: float):
     import gmsh
 
+    started = clock()
     t0 = time.perf_counter()
     tags = [ents.face_tag[f] for f in group]
     gmsh.logger.stop()
@@ -259,6 +290,7 @@ def _child(manifest: Manifest, ents: GmshEntities, group: list[int], fallback: b
     mesh.errors = [one_line(m) for m in gmsh.logger.get() if m.startswith("Error")][:5]
     mesh.seconds = time.perf_counter() - t0
     mesh.peak_rss_mb = _peak_rss_mb()
+    mesh.started, mesh.ended, mesh.cpu = started, clock(), process_cpu()  # a forked child's CPU starts at 0
     return ("ok", (note, mesh))
 
 

@@ -21,12 +21,17 @@ from ...plan.parity import even_boundaries, odd_faces
 from ..base import MeshOptions, MeshResult, engine_settings
 from .apply import apply_plan
 from ...build import build_mesh
+from ...timeline import clock, process_cpu
 from .extract import extract, extract_groups, face_normals, read_mesh, sicn_stats
 from .generate import curve_counts, generate, generate_1d, generate_group_2d, groups_allowed, remesh_curves
-from .groups import can_fork, default_jobs, face_groups, in_child, mesh_in_groups
+from .groups import can_fork, default_jobs, face_groups, group_costs, in_child, mesh_in_groups
 from .match import match_entities, read_topology
 from .session import Session, import_brep, one_line
 from .settings import GmshSettings
+
+PROCESS = "mesher.worker"
+"""The process the engine's spans are put down to in the run's timeline (`mesher.timeline`)."""
+GROUP_PROCESS = "mesher.group"
 
 
 def settings_of(options: MeshOptions, preset: GmshSettings) -> GmshSettings:
@@ -41,6 +46,8 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
     progress = options.progress
     messages: list[str] = []
     stats: dict = {"backend": backend}
+    spans: list = []
+    mark = Marks(spans)
     t_all = time.perf_counter()
     with Session(options.threads) as session:
         if progress:
@@ -51,6 +58,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
         topology = read_topology(ents)
         messages += ents.notes
         stats["time_import"] = time.perf_counter() - t0
+        mark("mesh.import")
         stats["vertices_matched_by_position"] = ents.vertices_matched_by_position
         if progress:
             progress("constraints", 0.1)
@@ -60,6 +68,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
         stats.update(plan.stats)
         messages += plan.notes
         stats["time_constraints"] = time.perf_counter() - t0
+        mark("mesh.constraints")
         opts, notes = settings.gmsh_options(len(manifest.faces), in_groups=True)
         in_groups = bool(settings.grouped) and groups_allowed(opts) and can_fork()
         if not in_groups:
@@ -81,14 +90,20 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
                 stats["faces_odd_boundary"] = len(odd_faces(topology, counts, unstructured))
                 stats["edges_given_a_segment_for_even_faces"] = len(bumped)
                 stats["time_1d"] += time.perf_counter() - t0
+            mark("mesh.1d")
             t0 = time.perf_counter()  # mesh_in_groups reports the 2D step, counting the faces
             jobs = options.jobs or default_jobs()
-            grouped = mesh_in_groups(manifest, ents, face_groups(manifest), jobs,
+            in_faces = face_groups(manifest)
+            costs = group_costs(manifest, in_faces, plan.algorithm, plan.face_sizes, plan.size)
+            grouped = mesh_in_groups(manifest, ents, in_faces, jobs,
                                      lambda tags, fallback: generate_group_2d(opts, settings, fallback),
-                                     plan.size, progress)
+                                     plan.size, progress, costs)
             messages += grouped.notes
             stats.update(grouped.stats)
             stats["time_2d"] = time.perf_counter() - t0
+            mark("mesh.2d")
+            spans.extend((f"mesh.2d.group {g + 1}", GROUP_PROCESS, m.started, m.ended, m.cpu)
+                         for g, m in enumerate(grouped.meshes))
             if progress:
                 progress("extract", 0.9)
             t0 = time.perf_counter()
@@ -105,6 +120,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             notes, times, raw, sicn, log = in_child(whole_model, "the model")
             messages += notes
             stats.update(times)
+            mark("mesh.1d_2d")
             if progress:
                 progress("extract", 0.9)
             t0 = time.perf_counter()
@@ -115,6 +131,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             notes, times = generate(opts, settings, plan.size, progress)
             messages += notes
             stats.update(times)
+            mark("mesh.1d_2d")
             if progress:
                 progress("extract", 0.9)
             t0 = time.perf_counter()
@@ -123,9 +140,25 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
         stats.update(n_nodes=len(mesh.nodes), n_quads=len(mesh.quads), n_trias=len(mesh.trias),
                      n_beams=len(mesh.beams))
         stats["time_extract"] = time.perf_counter() - t0
+        mark("mesh.extract")
         errors = [m for m in session.log() if m.startswith("Error")]
         messages.extend(one_line(m) for m in errors[:5])
     stats["time_total"] = time.perf_counter() - t_all
+    stats["timeline"] = spans
     if progress:
         progress("done", 1.0)
     return MeshResult(mesh=mesh, stats=stats, messages=messages, backend=backend)
+
+
+class Marks:
+    """Consecutive spans of this process: `mark(step)` ends the span of `step`, begun
+    where the last one ended (or at the start)."""
+
+    def __init__(self, spans: list):
+        self.spans = spans
+        self.last = (clock(), process_cpu())
+
+    def __call__(self, step: str) -> None:
+        now = (clock(), process_cpu())
+        self.spans.append((step, PROCESS, self.last[0], now[0], now[1] - self.last[1]))
+        self.last = now
