@@ -101,52 +101,87 @@ def _signal_name(number: int) -> str:
         return f"signal {number}"
 
 
+class Worker:
+    """A meshing process (`python -m mesher.worker`) started before its job is known
+    (`start_worker`), so that it loads its libraries while the caller still works; it
+    waits for its job on stdin. `close` kills it if it is still running."""
+
+    def __init__(self, process: subprocess.Popen, receiver: Connection, backend: str):
+        self.process, self.receiver, self.backend = process, receiver, backend
+
+    def close(self) -> None:
+        process = self.process
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+        try:
+            process.stdin.close()
+        except OSError:  # the child never read it all
+            pass
+        self.receiver.close()
+
+
+PRELOADED = {"gmsh-pp": "gmsh", "gmsh-qqs": "gmsh"}
+"""Backend -> what a worker started ahead of its job loads while it waits (`mesher.worker.preload`);
+other backends (netgen brings its own OpenCASCADE) load nothing ahead."""
+
+
+def start_worker(backend: str) -> Worker:
+    """A meshing process for `backend`, started now, its job sent later by `mesh_isolated`."""
+    check_backend_name(backend)
+    read_fd, write_fd = os.pipe()
+    receiver = Connection(read_fd, writable=False)
+    preload = [PRELOADED[backend]] if backend in PRELOADED else []
+    try:
+        process = subprocess.Popen([sys.executable, "-m", "mesher.worker", str(write_fd), *preload],
+                                   stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, pass_fds=(write_fd,),
+                                   env=_child_environment(), close_fds=True)
+    except BaseException:
+        receiver.close()
+        raise
+    finally:
+        os.close(write_fd)
+    return Worker(process, receiver, backend)
+
+
 def mesh_isolated(brep: Path, manifest: Manifest, backend: str, options: MeshOptions,
-                  timeout: float | None = None, memory_limit_mb: int | None = DEFAULT_MEMORY_LIMIT_MB) -> MeshResult:
-    """`mesh_checked` in a child process under a watchdog (see the module's docstring)."""
+                  timeout: float | None = None, memory_limit_mb: int | None = DEFAULT_MEMORY_LIMIT_MB,
+                  worker: Worker | None = None) -> MeshResult:
+    """`mesh_checked` in a child process under a watchdog (see the module's docstring):
+    `worker`, one started ahead (`start_worker`, for this backend), or a new one. The
+    child is ended and reaped however this returns."""
     check_backend_name(backend)
     if timeout is not None and not timeout > 0:
         raise ValueError(f"timeout {timeout!r} must be positive (or None: no limit)")
     if memory_limit_mb is not None and not memory_limit_mb >= 0:
         raise ValueError(f"memory_limit_mb {memory_limit_mb!r} must be >= 0 (0 or None: no cap)")
+    if worker is not None and worker.backend != backend:
+        worker.close()
+        raise ValueError(f"a worker started for {worker.backend!r} cannot mesh with {backend!r}")
     job = {
         "brep": str(brep), "manifest": manifest, "backend": backend, "memory_limit_mb": memory_limit_mb,
         "options": MeshOptions(size=options.size, threads=options.threads, jobs=options.jobs,
                                extra=dict(options.extra)),
         "progress": options.progress is not None, "sys_path": list(sys.path),
     }
-    payload = pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL)
-    read_fd, write_fd = os.pipe()
-    receiver = Connection(read_fd, writable=False)
-    process = None
     outcome, code, peak_kb = None, None, 0
     try:
-        try:
-            process = subprocess.Popen([sys.executable, "-m", "mesher.worker", str(write_fd)],
-                                       stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, pass_fds=(write_fd,),
-                                       env=_child_environment(), close_fds=True)
-        finally:
-            os.close(write_fd)
+        payload = pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL)
+        worker = worker or start_worker(backend)
+        process = worker.process
         try:
             process.stdin.write(payload)
             process.stdin.close()
         except BrokenPipeError:  # the child died at once: its exit code says why
             pass
-        outcome, peak_kb = _wait(process, receiver, brep, options, timeout, check_time_limit(brep))
+        outcome, peak_kb = _wait(process, worker.receiver, brep, options, timeout, check_time_limit(brep))
         try:
             code = process.wait(timeout=EXIT_WAIT)
         except subprocess.TimeoutExpired:  # stuck on its way out: killed below
             pass
     finally:
-        if process is not None:
-            if process.poll() is None:
-                process.kill()
-                process.wait()
-            try:
-                process.stdin.close()
-            except OSError:  # the child never read it all
-                pass
-        receiver.close()
+        if worker is not None:
+            worker.close()
     if outcome is not None:
         if outcome[0] == "error":
             raise outcome[1]

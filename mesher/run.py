@@ -5,7 +5,7 @@ from pathlib import Path
 
 from . import manifest as _manifest
 from .backends import DEFAULT_BACKEND, BrepError, MeshOptions, MeshResult, Progress, check_options
-from .isolated import DEFAULT_MEMORY_LIMIT_MB, check_backend_name, mesh_checked, mesh_isolated
+from .isolated import DEFAULT_MEMORY_LIMIT_MB, Worker, check_backend_name, mesh_checked, mesh_isolated
 
 
 def folder_geometry(folder: Path, man: _manifest.Manifest) -> Path:
@@ -35,6 +35,7 @@ def mesh_folder(
     memory_limit_mb: int | None = DEFAULT_MEMORY_LIMIT_MB,
     jobs: int | None = None,
     manifest: _manifest.Manifest | None = None,
+    worker: Worker | None = None,
 ) -> MeshResult:
     """Mesh ``folder/geometry.brep`` described by ``folder/manifest.json``
     (or a BREP path and its manifest). The BREP is checked first: complete, valid, and
@@ -52,7 +53,10 @@ def mesh_folder(
     ``jobs``: processes meshing face groups at once (None: the cores available); the
     mesh does not depend on it.
 
-    ``manifest``: the folder's manifest already read (reading a large one takes seconds)."""
+    ``manifest``: the folder's manifest already read (reading a large one takes seconds).
+
+    ``worker``: the meshing process to use when ``isolated``, started ahead
+    (`mesher.isolated.start_worker`; its starter closes it too, in case this fails first)."""
     p = Path(folder_or_brep)
     if p.is_dir():
         man = manifest or _manifest.read(Path(manifest_path) if manifest_path else p / "manifest.json")
@@ -67,4 +71,5 @@ def mesh_folder(
         raise BrepError(f"{brep}: no such BREP file")
     if not isolated:
         return mesh_checked(brep, man, backend, options)
-    return mesh_isolated(brep, man, backend, options, timeout=timeout, memory_limit_mb=memory_limit_mb)
+    return mesh_isolated(brep, man, backend, options, timeout=timeout, memory_limit_mb=memory_limit_mb,
+                         worker=worker)

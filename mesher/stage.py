@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,7 +32,7 @@ from . import manifest as manifest_io
 from .backends import BACKENDS, DEFAULT_BACKEND, MeshingError, SettingsError
 from .budget import DEFAULT_MAX_ELEMENTS, estimate_elements, over_budget
 from .fullquad import full_quad
-from .isolated import DEFAULT_MEMORY_LIMIT_MB
+from .isolated import DEFAULT_MEMORY_LIMIT_MB, Worker
 from .mesh import ShellMesh
 from .progress import EngineProgress, Report, Step, counted
 from .progress import report as report_progress
@@ -91,6 +92,15 @@ class MeshSettings:
                                           and self.jobs > 0):
             raise SettingsError(f"--jobs {self.jobs!r} must be a positive whole number")
         return self
+
+    def jobs_at_once(self) -> int:
+        """`jobs`, or the cores this process may run on."""
+        if self.jobs:
+            return self.jobs
+        try:
+            return max(1, len(os.sched_getaffinity(0)))
+        except (AttributeError, OSError):
+            return max(1, os.cpu_count() or 1)
 
     def check_budget(self, estimate: int) -> None:
         if over_budget(estimate, self.max_elements):
@@ -275,10 +285,12 @@ def quality_flag(scores: dict, tau_min: float) -> dict:
 
 
 def run_stage(folder, settings: MeshSettings | None = None, progress=None,
-              manifest: manifest_io.Manifest | None = None, timeline: Timeline | None = None) -> StageResult:
+              manifest: manifest_io.Manifest | None = None, timeline: Timeline | None = None,
+              worker: Worker | None = None) -> StageResult:
     """Mesh `folder`, score the mesh and, when flagged, build the full-quad mesh too.
     Raises `SettingsError` (bad settings, over budget), `ManifestError`, `MeshingError`.
-    `timeline`: where the steps' spans go (default: a new one, from now)."""
+    `timeline`: where the steps' spans go (default: a new one, from now); `worker`: the
+    meshing process, started ahead (`mesher.isolated.start_worker`; its starter closes it)."""
     from metrics import to_jsonable
 
     timeline = timeline or Timeline()
@@ -293,7 +305,7 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
         result = mesh_folder(folder, backend=settings.backend, size=settings.size,
                              progress=EngineProgress(progress) if progress else None,
                              timeout=settings.timeout, memory_limit_mb=settings.memory_limit_mb, jobs=settings.jobs,
-                             manifest=manifest)
+                             manifest=manifest, worker=worker)
     timings["mesh"] = time.perf_counter() - t
     timeline.extend(result.stats.pop("timeline", None))
     mesh = result.mesh

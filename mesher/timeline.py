@@ -46,13 +46,14 @@ def process_started() -> float | None:
 
 
 @contextmanager
-def span(step: str, into: list, process: str = "shipcad"):
-    """Record the block as a span in `into` (also when it raises)."""
-    start, cpu = clock(), process_cpu()
+def span(step: str, into: list, process: str = "shipcad", cpu_clock=process_cpu):
+    """Record the block as a span in `into` (also when it raises); `cpu_clock`: the
+    process's CPU time, or `time.thread_time` for a block run in a thread of its own."""
+    start, cpu = clock(), cpu_clock()
     try:
         yield
     finally:
-        into.append((step, process, start, clock(), process_cpu() - cpu))
+        into.append((step, process, start, clock(), cpu_clock() - cpu))
 
 
 @dataclass
@@ -64,6 +65,10 @@ class Timeline:
 
     def span(self, step: str):
         return span(step, self.spans, self.process)
+
+    def thread_span(self, step: str):
+        """`span` for a block that runs in a thread beside the main one: its CPU is the thread's."""
+        return span(step, self.spans, self.process, time.thread_time)
 
     def add(self, step: str, start: float, end: float, cpu: float, process: str | None = None) -> None:
         self.spans.append((step, process or self.process, start, end, cpu))

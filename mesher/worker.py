@@ -1,6 +1,7 @@
-"""The meshing child process: ``python -m mesher.worker FD`` (started by `mesher.isolated`).
+"""The meshing child process: ``python -m mesher.worker FD [gmsh]`` (started by `mesher.isolated`).
 
-Reads its job (pickled) from stdin, checks the BREP against the manifest, meshes, and
+Loads what it is told to ahead of its job (`preload`: a worker started while the caller
+still repairs), reads its job (pickled) from stdin, checks the BREP against the manifest, meshes, and
 sends ``("progress", stage, fraction)``, ``("step", mesher.progress.Step)`` (a counted
 step, such as the face groups done), ``("phase", name)`` and finally
 ``("result", MeshResult)`` or ``("error", exception)`` through the pipe FD. Its stdout
@@ -132,6 +133,16 @@ def run(conn: Connection, job: dict, spans: list | None = None) -> None:
     conn.send(("result", result))
 
 
+def preload(names: list[str]) -> None:
+    """Load what the job will need while it has not come yet (a worker started ahead of
+    its job, `mesher.isolated.start_worker`): "gmsh", the gmsh engines' libraries."""
+    if "gmsh" in names:
+        import gmsh  # noqa: F401
+
+        from . import geometry_check  # noqa: F401
+        from .engines import gmsh as gmsh_engines  # noqa: F401
+
+
 def started_spans(entered: float, entered_cpu: float, job_read: float, job_read_cpu: float) -> list:
     """The worker's start (interpreter and imports, from the process's start to `main`)
     and its wait for the job, as timeline spans."""
@@ -151,6 +162,7 @@ def main(argv: list[str]) -> int:
     conn = Connection(int(argv[0]), readable=False)
     job = {}
     try:
+        preload(argv[1:])
         job = pickle.loads(sys.stdin.buffer.read())
         spans = started_spans(entered, entered_cpu, clock(), process_cpu())
         sys.path[:] = job["sys_path"]

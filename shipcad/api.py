@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 from .errors import InputError
 from .model import Model
-from .outputs import OutputFolder, write_brep, write_json, write_step, write_text, writing
+from .outputs import InBackground, OutputFolder, write_brep, write_json, write_step, write_text, writing
 from .readers import read
 
 if TYPE_CHECKING:
@@ -99,32 +99,54 @@ def write_repair_files(repaired: Repaired, folder: Path, extra_warnings=(), prog
     report, written last, holds what writing each of the others cost (`resources`);
     `progress` counts the files; `timeline` gets a span per file."""
     from mesher.progress import counted
+
+    tick = counted(progress, "write geometry", REPAIR_OUTPUTS, "files")
+    tick(0)
+    write_brep_file(repaired, folder, timeline)
+    write_repair_rest(repaired, folder, extra_warnings, lambda i: tick(i + 1), timeline)
+
+
+def write_brep_file(repaired: Repaired, folder: Path, timeline: "Timeline | None" = None) -> None:
+    """geometry.brep, and its digest in the manifest when the repair found the shape
+    valid (so that the mesher need not check it again)."""
     from mesher.resources import measured
     from mesher.timeline import Timeline
 
     timeline = timeline or Timeline()
     costs = repaired.report.setdefault("resources", {})
-    tick = counted(progress, "write geometry", REPAIR_OUTPUTS, "files")
-    tick(0)
     with writing("geometry.brep"), measured("write.geometry.brep", costs), timeline.span("write.geometry.brep"):
         write_brep(folder / "geometry.brep", repaired.shape)
         if repaired.report.get("valid"):  # the repair checked the shape (BRepCheck_Analyzer): the mesher need not
             repaired.manifest.valid_brep_sha256 = hashlib.sha256((folder / "geometry.brep").read_bytes()).hexdigest()
-    tick(1)
-    with writing("geometry.step"), measured("write.geometry.step", costs), timeline.span("write.geometry.step"):
+    costs["write.geometry.brep"]["process"] = "shipcad"
+
+
+def write_repair_rest(repaired: Repaired, folder: Path, extra_warnings=(), tick=None,
+                      timeline: "Timeline | None" = None, in_thread: bool = False) -> None:
+    """geometry.step, manifest.json (which lists the STEP's faces) and repair-report.json,
+    after `write_brep_file`; `tick(i)` when file i of the three is done; `in_thread`: the
+    spans count this thread's CPU time, not the process's."""
+    from mesher.resources import measured
+    from mesher.timeline import Timeline
+
+    timeline = timeline or Timeline()
+    tick = tick or (lambda i: None)
+    costs = repaired.report.setdefault("resources", {})
+    span = timeline.thread_span if in_thread else timeline.span
+    with writing("geometry.step"), measured("write.geometry.step", costs), span("write.geometry.step"):
         repaired.manifest.step = write_step(folder / "geometry.step", repaired.shape, repaired.manifest,
                                             repaired.manifest.tolerance)
-    tick(2)
-    with writing("manifest.json"), measured("write.manifest.json", costs), timeline.span("write.manifest.json"):
+    tick(1)
+    with writing("manifest.json"), measured("write.manifest.json", costs), span("write.manifest.json"):
         write_text(folder / "manifest.json", repaired.manifest.dumps())
-    tick(3)
-    for name in ("write.geometry.brep", "write.geometry.step", "write.manifest.json"):
+    tick(2)
+    for name in ("write.geometry.step", "write.manifest.json"):
         costs[name]["process"] = "shipcad"
     report = dict(repaired.report)
     report["warnings"] = list(extra_warnings) + report["warnings"]
-    with writing("repair-report.json"), timeline.span("write.repair-report.json"):
+    with writing("repair-report.json"), span("write.repair-report.json"):
         write_json(folder / "repair-report.json", report)
-    tick(4)
+    tick(3)
 
 
 def repair_file(path: str | Path, folder: str | Path, tolerance: float | None = None, force: bool = False,
@@ -188,6 +210,7 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
     a process that ends after this call keeps the repaired model out of the garbage
     collector's scans while it meshes, scores and exports (`mesher.resources.freeze_long_lived`).
     `timeline`: where every step's span goes (report.json's `timeline`; default: from now)."""
+    from mesher.isolated import start_worker
     from mesher.timeline import Timeline
 
     from .meshing import mesh_outputs, mesh_stage
@@ -199,13 +222,47 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
     if settings.size is not None:
         check_model_budget(model, settings.size, settings.max_elements, "--size")
     with OutputFolder(folder, REPAIR_OUTPUTS + mesh_outputs(), force) as out:
-        if progress:
-            progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
-        repaired = repair(model, progress=progress, timeline=timeline)
-        repaired.report["warnings"] = warnings + repaired.report["warnings"]
-        write_repair_files(repaired, out.path, progress=progress, timeline=timeline)
-        if progress:
-            progress("meshing")
-        stage = mesh_stage(out.path, out.path, settings, progress=progress, repair_report=repaired.report,
-                           check_folder=False, freeze_heap=freeze_heap, timeline=timeline)
+        overlap = settings.jobs_at_once() > 1
+        worker = start_worker(settings.backend) if overlap else None  # loads gmsh while we repair
+        rest = None
+        try:
+            if progress:
+                progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
+            repaired = repair(model, progress=progress, timeline=timeline)
+            repaired.report["warnings"] = warnings + repaired.report["warnings"]
+            rest, for_mesher = write_repair_files_meshing_first(repaired, out.path, progress, timeline, overlap)
+            if progress:
+                progress("meshing")
+            stage = mesh_stage(out.path, out.path, settings, progress=progress, repair_report=repaired.report,
+                               check_folder=False, freeze_heap=freeze_heap, timeline=timeline,
+                               manifest=for_mesher, worker=worker, before_writing=rest.wait if rest else None)
+        finally:
+            if worker is not None:
+                worker.close()
+            if rest is not None:
+                rest.wait(quietly=True)  # never leave it writing into a staging folder being removed
     return repaired, stage
+
+
+def write_repair_files_meshing_first(repaired: Repaired, folder: Path, progress, timeline, overlap: bool):
+    """The repair's files for `run`: geometry.brep first, then the rest (STEP, manifest,
+    repair report) in a thread while the mesher works (`overlap`), or at once. Returns the
+    thread (`InBackground`, or None) and the manifest the mesher is given: manifest.json's
+    own content, read back, less the STEP's face list (written with the STEP, and of no
+    use to a mesher); None when not `overlap` (the mesh stage reads manifest.json)."""
+    from mesher import manifest as manifest_io
+    from mesher.progress import counted
+
+    if not overlap:  # the mesh stage reads manifest.json
+        write_repair_files(repaired, folder, progress=progress, timeline=timeline)
+        return None, None
+    tick = counted(progress, "write geometry", REPAIR_OUTPUTS, "files")
+    write_brep_file(repaired, folder, timeline)
+    with timeline.span("mesh.read_manifest"):
+        for_mesher = manifest_io.from_dict(json.loads(repaired.manifest.dumps()))
+
+    def rest() -> None:
+        write_repair_rest(repaired, folder, (), None, timeline, in_thread=True)
+        tick(len(REPAIR_OUTPUTS))  # the bar once all four are written (a thread does not draw)
+
+    return InBackground(rest, "write geometry.step"), for_mesher

@@ -57,20 +57,27 @@ def mesh_outputs() -> tuple[str, ...]:
 
 def mesh_stage(repaired_folder, out_folder, settings: MeshSettings | None = None, force: bool = False,
                progress=None, repair_report: dict | None = None, check_folder: bool = True,
-               freeze_heap: bool = False, timeline: Timeline | None = None) -> MeshStage:
+               freeze_heap: bool = False, timeline: Timeline | None = None, manifest=None, worker=None,
+               before_writing=None) -> MeshStage:
     """Mesh a repaired folder into `out_folder`. With `check_folder` the outputs are
     built aside and swapped in whole (`OutputFolder`); without, they are written
     straight into `out_folder` (a staging folder the caller owns). `freeze_heap`: a
     process that ends after this call keeps what is alive once the manifest is read out
     of the garbage collector's scans (`mesher.resources.freeze_long_lived`) and gives
     the memory freed so far (the repair's) back to the system before the mesher starts.
-    `timeline`: where the steps' spans go (report.json's `timeline`; default: from now)."""
+    `timeline`: where the steps' spans go (report.json's `timeline`; default: from now).
+    `manifest`: the folder's manifest, already read (`shipcad run` has it before its
+    manifest.json is written); `worker`: the meshing process, started ahead
+    (`mesher.isolated.start_worker`; the caller closes it); `before_writing()`: called
+    once the mesh is scored, before the stage's files are written (`shipcad run` waits
+    there for its repair files written meanwhile, whose report report.json holds)."""
     settings = (settings or MeshSettings()).check()
     timeline = timeline or Timeline()
     repaired_folder = Path(repaired_folder)
     try:
-        with timeline.span("mesh.read_manifest"):
-            manifest = read_manifest(repaired_folder)
+        if manifest is None:
+            with timeline.span("mesh.read_manifest"):
+                manifest = read_manifest(repaired_folder)
     except manifest_io.ManifestError as exc:
         raise InputError(str(exc), str(repaired_folder / "manifest.json")) from None
     try:  # the budget, before the output folder is touched
@@ -82,10 +89,23 @@ def mesh_stage(repaired_folder, out_folder, settings: MeshSettings | None = None
 
         freeze_long_lived()
         return_free_memory()
+    meshing = MeshingJob(settings, progress, timeline, worker, before_writing)
     if not check_folder:
-        return _mesh_into(repaired_folder, manifest, Path(out_folder), settings, progress, repair_report, timeline)
+        return _mesh_into(repaired_folder, manifest, Path(out_folder), meshing, repair_report)
     with OutputFolder(out_folder, mesh_outputs(), force) as out:
-        return _mesh_into(repaired_folder, manifest, out.path, settings, progress, repair_report, timeline)
+        return _mesh_into(repaired_folder, manifest, out.path, meshing, repair_report)
+
+
+@dataclass
+class MeshingJob:
+    """How `mesh_stage` meshes: its settings, progress, timeline, meshing process started
+    ahead (or None) and what to wait for before writing (or None)."""
+
+    settings: MeshSettings
+    progress: object
+    timeline: Timeline
+    worker: object = None
+    before_writing: object = None
 
 
 def _estimate(manifest, settings) -> int:
@@ -94,14 +114,18 @@ def _estimate(manifest, settings) -> int:
     return estimate_elements(manifest, settings.size)
 
 
-def _mesh_into(repaired_folder: Path, manifest, out_folder: Path, settings, progress,
-               repair_report: dict | None, timeline: Timeline) -> MeshStage:
+def _mesh_into(repaired_folder: Path, manifest, out_folder: Path, job: MeshingJob,
+               repair_report: dict | None) -> MeshStage:
+    settings, progress = job.settings, job.progress
     try:
-        result = run_stage(repaired_folder, settings, progress=progress, manifest=manifest, timeline=timeline)
+        result = run_stage(repaired_folder, settings, progress=progress, manifest=manifest, timeline=job.timeline,
+                           worker=job.worker)
     except (BadInputError, manifest_io.ManifestError) as exc:  # the folder's files, not the mesher, are at fault
         raise InputError(str(exc), str(repaired_folder)) from None
     except MeshingError as exc:
         raise GeometryError(f"{manifest.model}: meshing failed ({settings.backend}): {exc}") from None
+    if job.before_writing is not None:
+        job.before_writing()
     resources = stage_resources(result)
     extra = {"resources": resources}
     if repair_report is not None:

@@ -32,6 +32,28 @@ def write_json(path: Path, data) -> None:
     write_text(path, json.dumps(data, indent=1, sort_keys=False) + "\n")
 
 
+class InBackground:
+    """`work()` in a thread of its own, started at once; `wait()` joins it and raises what
+    it raised (`quietly`: joins only, for a caller already failing)."""
+
+    def __init__(self, work, name: str):
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, args=(work,), name=name, daemon=True)
+        self._thread.start()
+
+    def _run(self, work) -> None:
+        try:
+            work()
+        except BaseException as exc:  # noqa: BLE001 - handed to the waiting thread
+            self._error = exc
+
+    def wait(self, quietly: bool = False) -> None:
+        self._thread.join()
+        error, self._error = self._error, None
+        if error is not None and not quietly:
+            raise error
+
+
 STAGING_PREFIX = ".shipcad-staging-"
 LOCK_NAME = ".shipcad.lock"
 
