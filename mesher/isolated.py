@@ -109,6 +109,26 @@ class Worker:
     def __init__(self, process: subprocess.Popen, receiver: Connection, backend: str):
         self.process, self.receiver, self.backend = process, receiver, backend
 
+    def exported(self, file: str) -> dict:
+        """What the worker says of the files it writes after its result (the job's
+        "export", `mesher.worker.export_files`), once it has written them; a worker that
+        ends without saying gives an error naming `file`, the first of them."""
+        while True:
+            if self.receiver.poll(POLL):
+                try:
+                    message = self.receiver.recv()
+                except EOFError:
+                    break
+                if message[0] == "exported":
+                    self.close()
+                    return message[1]
+            elif self.process.poll() is not None and not self.receiver.poll(0):
+                break
+        code = self.process.wait()
+        self.close()
+        return {"costs": {}, "spans": [], "error": (file, file.rsplit(".", 1)[-1],
+                                                     f"the meshing process ended (exit code {code}) before writing it")}
+
     def close(self) -> None:
         process = self.process
         if process.poll() is None:
@@ -146,10 +166,14 @@ def start_worker(backend: str) -> Worker:
 
 def mesh_isolated(brep: Path, manifest: Manifest, backend: str, options: MeshOptions,
                   timeout: float | None = None, memory_limit_mb: int | None = DEFAULT_MEMORY_LIMIT_MB,
-                  worker: Worker | None = None) -> MeshResult:
+                  worker: Worker | None = None, export: tuple[str, tuple[str, ...]] | None = None) -> MeshResult:
     """`mesh_checked` in a child process under a watchdog (see the module's docstring):
     `worker`, one started ahead (`start_worker`, for this backend), or a new one. The
-    child is ended and reaped however this returns."""
+    child is ended and reaped however this returns, except that with `export` (a
+    folder and mesh formats, only with a `worker`) it goes on to write those files
+    after its result: the caller then waits for them (`Worker.exported`) and closes it."""
+    if export is not None and worker is None:
+        raise ValueError("export needs a worker started ahead (start_worker), which the caller closes")
     check_backend_name(backend)
     if timeout is not None and not timeout > 0:
         raise ValueError(f"timeout {timeout!r} must be positive (or None: no limit)")
@@ -163,8 +187,10 @@ def mesh_isolated(brep: Path, manifest: Manifest, backend: str, options: MeshOpt
         "options": MeshOptions(size=options.size, threads=options.threads, jobs=options.jobs,
                                extra=dict(options.extra)),
         "progress": options.progress is not None, "sys_path": list(sys.path),
+        "export": (str(export[0]), tuple(export[1])) if export else None,
     }
     outcome, code, peak_kb = None, None, 0
+    writes_on = False
     try:
         payload = pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL)
         worker = worker or start_worker(backend)
@@ -175,12 +201,14 @@ def mesh_isolated(brep: Path, manifest: Manifest, backend: str, options: MeshOpt
         except BrokenPipeError:  # the child died at once: its exit code says why
             pass
         outcome, peak_kb = _wait(process, worker.receiver, brep, options, timeout, check_time_limit(brep))
-        try:
-            code = process.wait(timeout=EXIT_WAIT)
-        except subprocess.TimeoutExpired:  # stuck on its way out: killed below
-            pass
+        writes_on = export is not None and outcome is not None and outcome[0] == "result"
+        if not writes_on:
+            try:
+                code = process.wait(timeout=EXIT_WAIT)
+            except subprocess.TimeoutExpired:  # stuck on its way out: killed below
+                pass
     finally:
-        if worker is not None:
+        if worker is not None and not writes_on:
             worker.close()
     if outcome is not None:
         if outcome[0] == "error":

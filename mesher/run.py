@@ -36,6 +36,7 @@ def mesh_folder(
     jobs: int | None = None,
     manifest: _manifest.Manifest | None = None,
     worker: Worker | None = None,
+    export: tuple[str, tuple[str, ...]] | None = None,
 ) -> MeshResult:
     """Mesh ``folder/geometry.brep`` described by ``folder/manifest.json``
     (or a BREP path and its manifest). The BREP is checked first: complete, valid, and
@@ -56,7 +57,9 @@ def mesh_folder(
     ``manifest``: the folder's manifest already read (reading a large one takes seconds).
 
     ``worker``: the meshing process to use when ``isolated``, started ahead
-    (`mesher.isolated.start_worker`; its starter closes it too, in case this fails first)."""
+    (`mesher.isolated.start_worker`; its starter closes it too, in case this fails first);
+    ``export``: (folder, formats) of mesh files the worker writes after its result, while
+    the caller goes on (`mesher.isolated.mesh_isolated`; only with a ``worker``)."""
     p = Path(folder_or_brep)
     if p.is_dir():
         man = manifest or _manifest.read(Path(manifest_path) if manifest_path else p / "manifest.json")
@@ -72,4 +75,4 @@ def mesh_folder(
     if not isolated:
         return mesh_checked(brep, man, backend, options)
     return mesh_isolated(brep, man, backend, options, timeout=timeout, memory_limit_mb=memory_limit_mb,
-                         worker=worker)
+                         worker=worker, export=export if worker is not None else None)

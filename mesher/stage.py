@@ -43,6 +43,10 @@ DEFAULT_TAU_MIN = 95.0
 MESH_FORMATS = tuple(export.WRITERS)
 REPORT_NAME = "report.json"
 REPORT_HTML = "report.html"
+WORKER_FORMATS = ("bdf", "inp")
+"""The mesh files the meshing process writes itself, after sending its mesh, while this
+process scores it (`run_stage(export_to=...)`, with a worker started ahead): the two
+slowest to write, about as long as scoring, mesh.msh, mesh.vtu and report.html together."""
 WEBS_LISTED = 10
 """Webs off the rule the summary names one by one (report.json has them all, up to the check's cap)."""
 
@@ -122,6 +126,10 @@ class StageResult:
     """The repaired folder meshed (report.html reads its repair-report.json)."""
     timeline: Timeline = field(default_factory=Timeline)
     """When each step ran, in every process (report.json's `timeline`)."""
+    written_by_worker: tuple = ()
+    """The mesh formats the meshing process is writing into the output folder (`WORKER_FORMATS`)."""
+    worker: Worker | None = None
+    """That process, to wait for (`Worker.exported`)."""
 
 
 def output_names() -> tuple[str, ...]:
@@ -286,11 +294,13 @@ def quality_flag(scores: dict, tau_min: float) -> dict:
 
 def run_stage(folder, settings: MeshSettings | None = None, progress=None,
               manifest: manifest_io.Manifest | None = None, timeline: Timeline | None = None,
-              worker: Worker | None = None) -> StageResult:
+              worker: Worker | None = None, export_to: Path | None = None) -> StageResult:
     """Mesh `folder`, score the mesh and, when flagged, build the full-quad mesh too.
     Raises `SettingsError` (bad settings, over budget), `ManifestError`, `MeshingError`.
     `timeline`: where the steps' spans go (default: a new one, from now); `worker`: the
-    meshing process, started ahead (`mesher.isolated.start_worker`; its starter closes it)."""
+    meshing process, started ahead (`mesher.isolated.start_worker`; its starter closes it);
+    with it, `export_to`: the output folder, where it writes the `WORKER_FORMATS` files
+    itself (`write_stage` waits for them)."""
     from metrics import to_jsonable
 
     timeline = timeline or Timeline()
@@ -305,7 +315,8 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
         result = mesh_folder(folder, backend=settings.backend, size=settings.size,
                              progress=EngineProgress(progress) if progress else None,
                              timeout=settings.timeout, memory_limit_mb=settings.memory_limit_mb, jobs=settings.jobs,
-                             manifest=manifest, worker=worker)
+                             manifest=manifest, worker=worker,
+                             export=(str(export_to), WORKER_FORMATS) if worker is not None and export_to else None)
     timings["mesh"] = time.perf_counter() - t
     timeline.extend(result.stats.pop("timeline", None))
     mesh = result.mesh
@@ -341,7 +352,9 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
         "outputs": [],
         "versions": versions(),
     }
-    return StageResult(mesh, report, flagged, fq, timings, manifest, folder, timeline)
+    by_worker = WORKER_FORMATS if worker is not None and export_to else ()
+    return StageResult(mesh, report, flagged, fq, timings, manifest, folder, timeline, by_worker,
+                       worker if by_worker else None)
 
 
 def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=None,
@@ -353,6 +366,7 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
     from contextlib import nullcontext
 
     from .export._common import atomic_open
+    from .report.html import shell_quality
 
     wrap = wrap or (lambda name: nullcontext())
     folder = Path(folder)
@@ -362,13 +376,30 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
               if mesh is not None]
     names = tuple(f"{stem}.{ext}" for stem, _ in meshes for ext in MESH_FORMATS)
     tick = counted(progress, "export", names, "files")
+    with result.timeline.span("quality"):  # per element, once: for mesh.vtu and report.html
+        quality = shell_quality(result.mesh, result.manifest)
     for stem, mesh in meshes:
         for ext in MESH_FORMATS:
             name = f"{stem}.{ext}"
+            if stem == "mesh" and ext in result.written_by_worker:
+                continue
             tick(len(written))
             with wrap(name), result.timeline.span(f"export.{name}"):
-                export.write(mesh, folder / name)
+                export.write(mesh, folder / name, **({"quality": quality} if (stem, ext) == ("mesh", "vtu") else {}))
             written.append(name)
+    if result.written_by_worker:
+        by_worker = [f"mesh.{ext}" for ext in result.written_by_worker]
+        with result.timeline.span("export.wait_for_worker"):
+            done = result.worker.exported(by_worker[0])
+        result.timeline.extend(done["spans"])
+        if extra is not None and "resources" in extra:
+            extra["resources"].update(done["costs"])
+        if done["error"] is not None:
+            name, fmt, reason = done["error"]
+            with wrap(name):
+                raise export.WriteError(folder / name, fmt, reason)
+        written += by_worker
+    written = [name for name in names if name in written]  # the registry's order, whoever wrote them
     tick(len(written))
     timings = {**result.timings, "export": time.perf_counter() - t}
     report = dict(result.report)
@@ -376,7 +407,7 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
     report["outputs"] = written + [REPORT_NAME, REPORT_HTML]
     report.update(extra or {})
     with wrap(REPORT_HTML), result.timeline.span(f"write.{REPORT_HTML}"):  # first: report.json has its span
-        write_report_html(result, folder, report)
+        write_report_html(result, folder, report, quality)
     report["timeline"] = result.timeline.as_report()
     with wrap(REPORT_NAME):
         with atomic_open(folder / REPORT_NAME) as fh:
@@ -385,9 +416,10 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
     return report
 
 
-def write_report_html(result: StageResult, folder: Path, report: dict) -> None:
+def write_report_html(result: StageResult, folder: Path, report: dict, quality: dict | None = None) -> None:
     """report.html beside report.json; the repair's report from `report["repair"]` (shipcad
-    run), else the repair-report.json of the folder meshed, when there is one."""
+    run), else the repair-report.json of the folder meshed, when there is one; `quality`:
+    `mesher.report.html.shell_quality` of the mesh, when computed already."""
     from .report import write_report
 
     repair = report.get("repair")
@@ -397,7 +429,7 @@ def write_report_html(result: StageResult, folder: Path, report: dict) -> None:
                 repair = json.loads((Path(where) / "repair-report.json").read_text())
             except (OSError, ValueError):  # a damaged repair report: the page goes without it
                 repair = None
-    write_report(result.mesh, report, folder / REPORT_HTML, manifest=result.manifest, repair=repair)
+    write_report(result.mesh, report, folder / REPORT_HTML, manifest=result.manifest, repair=repair, quality=quality)
 
 
 def versions() -> dict:

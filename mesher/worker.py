@@ -4,7 +4,9 @@ Loads what it is told to ahead of its job (`preload`: a worker started while the
 still repairs), reads its job (pickled) from stdin, checks the BREP against the manifest, meshes, and
 sends ``("progress", stage, fraction)``, ``("step", mesher.progress.Step)`` (a counted
 step, such as the face groups done), ``("phase", name)`` and finally
-``("result", MeshResult)`` or ``("error", exception)`` through the pipe FD. Its stdout
+``("result", MeshResult)`` or ``("error", exception)`` through the pipe FD; then, when
+the job names a folder and formats (``job["export"]``), it writes those mesh files
+there and sends ``("exported", {...})`` (`export_files`). Its stdout
 is /dev/null (the parent's doing): OpenCASCADE and gmsh print there.
 """
 from __future__ import annotations
@@ -131,6 +133,30 @@ def run(conn: Connection, job: dict, spans: list | None = None) -> None:
     result.stats["worker"] = {**costs, "occ_loaded": occ, "validity": validity, "modules": len(sys.modules)}
     result.stats["timeline"] = spans + list(result.stats.get("timeline") or [])
     conn.send(("result", result))
+    if job.get("export"):  # the files the caller left to this process, written while it scores
+        folder, formats = job["export"]
+        conn.send(("exported", export_files(result.mesh, Path(folder), formats)))
+
+
+def export_files(mesh, folder: Path, formats) -> dict:
+    """mesh.<format> for each format into `folder`: {"costs": name -> seconds and memory,
+    "spans": timeline spans, "error": None, or (file, format, reason) of the first file
+    that could not be written (the files after it are not tried)}."""
+    from . import export
+    from .resources import measured
+    from .timeline import span
+
+    costs: dict = {}
+    spans: list = []
+    for fmt in formats:
+        name = f"mesh.{fmt}"
+        try:
+            with measured(f"export.{name}", costs), span(f"export.{name}", spans, PROCESS):
+                export.write(mesh, folder / name, fmt=fmt)
+        except export.WriteError as exc:
+            return {"costs": costs, "spans": spans, "error": (name, exc.format, exc.reason)}
+        costs[f"export.{name}"]["process"] = PROCESS
+    return {"costs": costs, "spans": spans, "error": None}
 
 
 def preload(names: list[str]) -> None:

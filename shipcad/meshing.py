@@ -68,10 +68,22 @@ def mesh_stage(repaired_folder, out_folder, settings: MeshSettings | None = None
     `timeline`: where the steps' spans go (report.json's `timeline`; default: from now).
     `manifest`: the folder's manifest, already read (`shipcad run` has it before its
     manifest.json is written); `worker`: the meshing process, started ahead
-    (`mesher.isolated.start_worker`; the caller closes it); `before_writing()`: called
+    (`mesher.isolated.start_worker`; the caller closes it; without one, one is started here
+    when more than one process may work at once, `MeshSettings.jobs_at_once`, so that it
+    loads its libraries while this process reads the manifest); `before_writing()`: called
     once the mesh is scored, before the stage's files are written (`shipcad run` waits
-    there for its repair files written meanwhile, whose report report.json holds)."""
+    there for its repair files written meanwhile, whose report report.json holds). With
+    a worker, it writes mesh.bdf and mesh.inp itself while this process scores the mesh."""
     settings = (settings or MeshSettings()).check()
+    if worker is None and settings.jobs_at_once() > 1:
+        from mesher.isolated import start_worker
+
+        worker = start_worker(settings.backend)
+        try:
+            return mesh_stage(repaired_folder, out_folder, settings, force, progress, repair_report, check_folder,
+                              freeze_heap, timeline, manifest, worker, before_writing)
+        finally:
+            worker.close()
     timeline = timeline or Timeline()
     repaired_folder = Path(repaired_folder)
     try:
@@ -119,7 +131,7 @@ def _mesh_into(repaired_folder: Path, manifest, out_folder: Path, job: MeshingJo
     settings, progress = job.settings, job.progress
     try:
         result = run_stage(repaired_folder, settings, progress=progress, manifest=manifest, timeline=job.timeline,
-                           worker=job.worker)
+                           worker=job.worker, export_to=out_folder)
     except (BadInputError, manifest_io.ManifestError) as exc:  # the folder's files, not the mesher, are at fault
         raise InputError(str(exc), str(repaired_folder)) from None
     except MeshingError as exc:

@@ -67,9 +67,13 @@ def shell_quality(mesh: ShellMesh) -> dict[str, np.ndarray]:
                            int_array(mesh.trias, 3))
 
 
-def to_meshio(mesh: ShellMesh) -> "meshio.Mesh":
-    """The meshio.Mesh that `write` writes (meshio is loaded here, by the one writer that needs it)."""
+def to_meshio(mesh: ShellMesh, quality: dict | None = None) -> "meshio.Mesh":
+    """The meshio.Mesh that `write` writes (meshio is loaded here, by the one writer that
+    needs it); `quality`: `shell_quality(mesh)` or `element_quality` with the triangles
+    on webs marked (report.html's: its bit, which the VTU does not carry, is cleared),
+    when the caller has it already."""
     import meshio
+    from metrics.elements import BIT
 
     check(mesh)
     nodes = np.asarray(mesh.nodes, dtype=np.float64)
@@ -79,7 +83,10 @@ def to_meshio(mesh: ShellMesh) -> "meshio.Mesh":
     gkind = np.array([KIND_CODE.get(g.kind, OTHER_KIND) for g in mesh.groups], dtype=np.int64)
     gmaterial, _ = material_codes(mesh.groups)
     thick = shell_thickness(mesh)
-    quality = shell_quality(mesh)
+    if quality is None:
+        quality = shell_quality(mesh)
+    else:
+        quality = dict(quality, violations=np.asarray(quality["violations"]) & np.uint8(~BIT["tria_on_web"] & 0xFF))
 
     def measure(key: str) -> np.ndarray:
         values = np.asarray(quality[key], dtype=np.float64).copy()
@@ -130,11 +137,12 @@ def to_meshio(mesh: ShellMesh) -> "meshio.Mesh":
     return meshio.Mesh(nodes, cells, point_data={"point_id": point_id}, cell_data=data if cells else {})
 
 
-def write(mesh: ShellMesh, path: str | os.PathLike, binary: bool = True, compression: str | None = "zlib") -> None:
+def write(mesh: ShellMesh, path: str | os.PathLike, binary: bool = True, compression: str | None = "zlib",
+          quality: dict | None = None) -> None:
     """Write `mesh` to `path` as VTU (meshio's writer; `binary` and `compression`
-    are passed to it)."""
+    are passed to it; `quality` as `to_meshio` takes it)."""
     import meshio
 
-    m = to_meshio(mesh)
+    m = to_meshio(mesh, quality)
     with atomic_path(path) as tmp:
         meshio.write(tmp, m, file_format="vtu", binary=binary, compression=compression)

@@ -46,11 +46,13 @@ def shell_quality(mesh: ShellMesh, manifest: Manifest | None) -> dict:
     return element_quality(mesh.nodes, mesh.quads, mesh.trias, tria_on_web=on_web)
 
 
-def report_html(mesh: ShellMesh, report: dict, manifest: Manifest | None = None, repair: dict | None = None) -> str:
-    """The page as a string (deterministic: the same inputs give the same text)."""
+def report_html(mesh: ShellMesh, report: dict, manifest: Manifest | None = None, repair: dict | None = None,
+                quality: dict | None = None) -> str:
+    """The page as a string (deterministic: the same inputs give the same text);
+    `quality`: `shell_quality(mesh, manifest)`, when the caller has it already."""
     from ..export.vtu import material_codes
 
-    quality = shell_quality(mesh, manifest)
+    quality = quality if quality is not None else shell_quality(mesh, manifest)
     shell_group = np.concatenate([np.asarray(mesh.quad_group, dtype=np.int64),
                                   np.asarray(mesh.tria_group, dtype=np.int64)])
     rows = content.plate_rows(mesh, manifest, quality)
@@ -102,11 +104,11 @@ def report_html(mesh: ShellMesh, report: dict, manifest: Manifest | None = None,
 
 
 def write_report(mesh: ShellMesh, report: dict, path, manifest: Manifest | None = None,
-                 repair: dict | None = None) -> Path:
+                 repair: dict | None = None, quality: dict | None = None) -> Path:
     """Write report.html to `path` atomically (nothing under the name on an error)."""
     from ..export._common import atomic_path
 
-    text = report_html(mesh, report, manifest, repair)
+    text = report_html(mesh, report, manifest, repair, quality)
     with atomic_path(path) as tmp:
         Path(tmp).write_text(text, encoding="utf-8", newline="\n")
     return Path(path)
