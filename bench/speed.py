@@ -285,6 +285,7 @@ def outputs_figures(folder: Path) -> dict:
         "mesh_timings_s": mesh.get("timings_s", {}),
         "backend_times_s": backend_times,
         "resources": {**repair.get("resources", {}), **mesh.get("resources", {})},
+        "timeline": mesh.get("timeline") or [],
     }
 
 
@@ -297,6 +298,10 @@ def run_once(name: str, path: Path, jobs: int | None, extra: list[str], work: Pa
     log = work / f"{name}.log"
     run = measure(argv, log, timeout)
     run.update(outputs_figures(out) if run["exit_code"] in OK_EXIT_CODES else {})
+    if run.get("timeline"):  # numbers, so that --repeat gives their medians
+        run["timeline_split"] = {title: {"wall_s": round(v[0], 3), "cpu_s": round(v[1], 3)}
+                                 for title, v in timeline_split(run).items() if v is not None}
+        run["timeline_end_s"] = max(span["end_s"] for span in run["timeline"])
     if run["exit_code"] not in OK_EXIT_CODES:
         run["error"] = "timed out" if run["timed_out"] else last_line(log)
     return run
@@ -412,6 +417,62 @@ def resources_lines(rows: list[dict]) -> list[str]:
         for title, _ in RESOURCE_STAGES:
             value = stage_costs(row)[title]
             line += ("-" if value is None else f"{value[0]:.2f}/{value[1]:.0f}").rjust(width)
+        lines.append(line)
+    return lines
+
+
+TIMELINE_STEPS = (  # header, the timeline's steps summed (report.json `timeline`), in the order they run
+    ("startup", ("startup",)),
+    ("read", ("read",)),
+    ("OCP", ("repair.load",)),
+    ("repair", ("repair",)),
+    ("geometry", ("write.geometry.brep", "write.geometry.step", "write.manifest.json", "write.repair-report.json")),
+    ("w.start", ("mesh.start",)),
+    ("w.check", ("mesh.check",)),
+    ("w.import", ("mesh.import",)),
+    ("w.plan+1d", ("mesh.constraints", "mesh.1d")),
+    ("w.2d", ("mesh.2d", "mesh.1d_2d")),
+    ("w.extract", ("mesh.extract",)),
+    ("score", ("score", "quality")),
+    ("exports", ("export.mesh.msh", "export.mesh.vtu", "export.mesh.bdf", "export.mesh.inp")),
+    ("html", ("write.report.html",)),
+)
+"""The steps of the timeline table: wall seconds / CPU seconds of each (w.*: the meshing
+worker; "exports": whichever process wrote them); the CPU of the face groups (w.2d) is
+their children's, summed."""
+
+
+def timeline_split(row: dict) -> dict[str, tuple[float, float] | None]:
+    spans = row.get("timeline") or []
+    out = {}
+    for title, steps in TIMELINE_STEPS:
+        found = [s for s in spans if s["step"] in steps]
+        if not found:
+            out[title] = None
+            continue
+        cpu = sum(s["cpu_s"] for s in found)
+        if title == "w.2d":
+            cpu += sum(s["cpu_s"] for s in spans if s["step"].startswith("mesh.2d.group "))
+        out[title] = (sum(s["wall_s"] for s in found), cpu)
+    return out
+
+
+def timeline_lines(rows: list[dict]) -> list[str]:
+    """Per model and jobs: wall / CPU s of each step of the run's timeline, and when the
+    last one ended (the run's span as the timeline sees it; the rest of the wall time is
+    the interpreter's exit and the folder's swap); medians over the runs."""
+    width = 11
+    lines = ["timeline: wall / CPU s per step (report.json `timeline`; w.* the meshing worker, w.2d CPU with its "
+             "face groups' children)",
+             "".join(cell(t, w) for t, w in (("model", 16), ("jobs", 5))) + "".join(
+                 title.rjust(width) for title, _ in TIMELINE_STEPS) + "end s".rjust(8)]
+    for row in rows:
+        line = cell(row["model"], 16) + cell("-" if row["jobs"] is None else row["jobs"], 5)
+        split = row.get("timeline_split") or {}
+        for title, _ in TIMELINE_STEPS:
+            value = split.get(title)
+            line += ("-" if value is None else f"{value['wall_s']:.2f}/{value['cpu_s']:.2f}").rjust(width)
+        line += cell(row.get("timeline_end_s"), 8)
         lines.append(line)
     return lines
 
@@ -570,6 +631,8 @@ def main(argv=None) -> int:
                 document["models"] = rows
                 write_json(Path(args.json), document)  # partial results survive an interrupted run
     for line in resources_lines(rows):
+        print(line)
+    for line in timeline_lines(rows):
         print(line)
     document["scaling"] = scaling(rows)
     for result in document["scaling"]:

@@ -164,6 +164,7 @@ def preload(names: list[str]) -> None:
     its job, `mesher.isolated.start_worker`): "gmsh", the gmsh engines' libraries."""
     if "gmsh" in names:
         import gmsh  # noqa: F401
+        import scipy.spatial  # noqa: F401  (matching gmsh's entities to the manifest's: 0.25 s to load)
 
         from . import geometry_check  # noqa: F401
         from .engines import gmsh as gmsh_engines  # noqa: F401

@@ -230,15 +230,17 @@ def test_a_full_disk_names_the_file_and_keeps_the_earlier_set(tmp_path, monkeypa
         Path(path).with_name(f".{Path(path).name}.abc.tmp").write_text("partial")
         raise OSError(errno.ENOSPC, "No space left on device")
 
+    from shipcad.meshing import MeshSettings
+
     monkeypatch.setitem(export.WRITERS, "bdf", full_disk)
     folder = _copy_folder(earlier_run, tmp_path / "out")
     before = _digest(folder)
-    with pytest.raises(OutputError) as info:
-        api.run_file(DECK, folder, force=True)
+    with pytest.raises(OutputError) as info:  # --jobs 1: this process writes every file (with more, the mesher
+        api.run_file(DECK, folder, settings=MeshSettings(jobs=1), force=True)  # writes bdf: test_overlap.py)
     assert "mesh.bdf" in str(info.value) and "No space left" in str(info.value)
     assert _digest(folder) == before
     fresh = tmp_path / "fresh"
-    assert main(["run", str(DECK), "-o", str(fresh), "-q"]) == 1
+    assert main(["run", str(DECK), "-o", str(fresh), "-q", "--jobs", "1"]) == 1
     assert not fresh.exists()
 
 
