@@ -427,7 +427,7 @@ TIMELINE_STEPS = (  # header, the timeline's steps summed (report.json `timeline
     ("OCP", ("repair.load",)),
     ("repair", ("repair",)),
     ("geometry", ("write.geometry.brep", "write.geometry.step", "write.manifest.json", "write.repair-report.json")),
-    ("w.start", ("mesh.start",)),
+    ("w.start", ("mesh.start", "mesh.preload")),
     ("w.check", ("mesh.check",)),
     ("w.import", ("mesh.import",)),
     ("w.plan+1d", ("mesh.constraints", "mesh.1d")),

@@ -170,28 +170,32 @@ def preload(names: list[str]) -> None:
         from .engines import gmsh as gmsh_engines  # noqa: F401
 
 
-def started_spans(entered: float, entered_cpu: float, job_read: float, job_read_cpu: float) -> list:
-    """The worker's start (interpreter and imports, from the process's start to `main`)
-    and its wait for the job, as timeline spans."""
+def started_spans(*marks: tuple[float, float]) -> list:
+    """The worker's start (interpreter and imports, from the process's start to `main`),
+    its preloading and its wait for the job, as timeline spans: `marks` are (clock, CPU)
+    at `main`, after the preloading and once the job is read."""
     from .timeline import process_started
 
     began = process_started()
+    (entered, entered_cpu), (loaded, loaded_cpu), (job_read, job_read_cpu) = marks
     spans = [("mesh.start", PROCESS, began, entered, entered_cpu)] if began is not None else []
-    return spans + [("mesh.wait_for_job", PROCESS, entered, job_read, job_read_cpu - entered_cpu)]
+    return spans + [("mesh.preload", PROCESS, entered, loaded, loaded_cpu - entered_cpu),
+                    ("mesh.wait_for_job", PROCESS, loaded, job_read, job_read_cpu - loaded_cpu)]
 
 
 def main(argv: list[str]) -> int:
     from .timeline import clock, process_cpu
 
-    entered, entered_cpu = clock(), process_cpu()
+    entered = clock(), process_cpu()
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides, and kills this process
     conn = Connection(int(argv[0]), readable=False)
     job = {}
     try:
         preload(argv[1:])
+        loaded = clock(), process_cpu()
         job = pickle.loads(sys.stdin.buffer.read())
-        spans = started_spans(entered, entered_cpu, clock(), process_cpu())
+        spans = started_spans(entered, loaded, (clock(), process_cpu()))
         sys.path[:] = job["sys_path"]
         run(conn, job, spans)
     except BaseException as exc:  # noqa: BLE001 - everything goes to the parent

@@ -99,8 +99,9 @@ def mesh_stage(repaired_folder, out_folder, settings: MeshSettings | None = None
     if freeze_heap:
         from mesher.resources import freeze_long_lived, return_free_memory
 
-        freeze_long_lived()
-        return_free_memory()
+        with timeline.span("mesh.freeze_heap"):
+            freeze_long_lived()
+            return_free_memory()
     meshing = MeshingJob(settings, progress, timeline, worker, before_writing)
     if not check_folder:
         return _mesh_into(repaired_folder, manifest, Path(out_folder), meshing, repair_report)
