@@ -122,6 +122,9 @@ class Worker:
                 if message[0] == "exported":
                     self.close()
                     return message[1]
+                if message[0] == "error":  # the writing failed otherwise than on the disk
+                    self.close()
+                    return {"costs": {}, "spans": [], "error": (file, file.rsplit(".", 1)[-1], str(message[1]))}
             elif self.process.poll() is not None and not self.receiver.poll(0):
                 break
         code = self.process.wait()

@@ -155,6 +155,10 @@ def export_files(mesh, folder: Path, formats) -> dict:
                 export.write(mesh, folder / name, fmt=fmt)
         except export.WriteError as exc:
             return {"costs": costs, "spans": spans, "error": (name, exc.format, exc.reason)}
+        except MemoryError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - a writer's refusal (ids too large for Nastran), named
+            return {"costs": costs, "spans": spans, "error": (name, fmt, f"{type(exc).__name__}: {exc}")}
         costs[f"export.{name}"]["process"] = PROCESS
     return {"costs": costs, "spans": spans, "error": None}
 
@@ -164,7 +168,6 @@ def preload(names: list[str]) -> None:
     its job, `mesher.isolated.start_worker`): "gmsh", the gmsh engines' libraries."""
     if "gmsh" in names:
         import gmsh  # noqa: F401
-        import scipy.spatial  # noqa: F401  (matching gmsh's entities to the manifest's: 0.25 s to load)
 
         from . import geometry_check  # noqa: F401
         from .engines import gmsh as gmsh_engines  # noqa: F401

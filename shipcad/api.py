@@ -262,7 +262,10 @@ def write_repair_files_meshing_first(repaired: Repaired, folder: Path, progress,
         for_mesher = manifest_io.from_dict(json.loads(repaired.manifest.dumps()))
 
     def rest() -> None:
+        from mesher.resources import return_free_memory
+
         write_repair_rest(repaired, folder, (), None, timeline, in_thread=True)
         tick(len(REPAIR_OUTPUTS))  # the bar once all four are written (a thread does not draw)
+        return_free_memory()  # what writing the STEP took, back to the system while the mesher works
 
     return InBackground(rest, "write geometry.step"), for_mesher

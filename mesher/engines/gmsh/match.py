@@ -17,13 +17,44 @@ from ...plan import Topology
 from ..base import EntityMatchError
 
 
-def _nearest(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For each row of a: index of the nearest row of b and its distance (a k-d tree:
-    n log n, where comparing every pair grew with the square of the model)."""
-    from scipy.spatial import cKDTree
+NEIGHBOUR_CELLS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)], dtype=np.int64)
+_HASH = np.array([73856093, 19349663, 83492791], dtype=np.int64)
 
-    dist, idx = cKDTree(b).query(a, k=1)
-    return np.asarray(idx, dtype=np.int64), np.asarray(dist, dtype=float)
+
+def _cell_keys(cells: np.ndarray) -> np.ndarray:
+    """One int64 per grid cell (integer triples); two cells may share one, which only
+    adds candidates that their distance then rejects."""
+    return (cells * _HASH).sum(axis=1)
+
+
+def _nearest_within(a: np.ndarray, b: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """For each row of a: the nearest row of b within `tol` and its distance, or -1 and inf
+    where none is that near. The rows of b are put in a grid of cells `tol` wide, and
+    each row of a is compared with those of its cell and the 26 around it (every row
+    within `tol` is there): linear in the model, and no scipy to load (0.25 s and 28 MB
+    in the meshing process and in each of its face-group children)."""
+    cell = max(float(tol), 1e-12)
+    idx = np.full(len(a), -1, dtype=np.int64)
+    best = np.full(len(a), np.inf)
+    if len(a) == 0 or len(b) == 0:
+        return idx, best
+    b_cells = np.floor(b / cell).astype(np.int64)
+    keys = _cell_keys(b_cells)
+    order = np.argsort(keys, kind="stable")
+    sorted_keys = keys[order]
+    a_cells = np.floor(a / cell).astype(np.int64)
+    for offset in NEIGHBOUR_CELLS:
+        wanted = _cell_keys(a_cells + offset)
+        lo = np.searchsorted(sorted_keys, wanted, side="left")
+        hi = np.searchsorted(sorted_keys, wanted, side="right")
+        for r in range(int((hi - lo).max(initial=0))):
+            rows = np.nonzero(lo + r < hi)[0]
+            cand = order[lo[rows] + r]
+            d = np.linalg.norm(a[rows] - b[cand], axis=1)
+            closer = (d <= tol) & ((d < best[rows]) | ((d == best[rows]) & (cand < idx[rows])))
+            idx[rows[closer]] = cand[closer]
+            best[rows[closer]] = d[closer]
+    return idx, best
 
 
 def match_points(kind: str, tags: list[int], got: np.ndarray, want: np.ndarray, tol: float) -> tuple[dict[int, int], int]:
@@ -39,10 +70,12 @@ def match_points(kind: str, tags: list[int], got: np.ndarray, want: np.ndarray, 
         dev = np.linalg.norm(got - want[order], axis=1)
         if np.all(dev <= tol):
             return {int(t): int(t) for t in tags}, 0
-    idx, dist = _nearest(got, want)
-    bad = np.nonzero(dist > tol)[0]
+    idx, dist = _nearest_within(got, want, tol)
+    bad = np.nonzero(idx < 0)[0]
     if len(bad):
         i = int(bad[0])
+        far = np.linalg.norm(want - got[i], axis=1)  # the nearest, however far, for the message
+        idx[i], dist[i] = int(np.argmin(far)), float(far.min())
         raise EntityMatchError(
             f"gmsh {kind} {tags[i]} at {np.round(got[i], 3).tolist()} matches no manifest {kind} "
             f"(nearest: {kind} {int(idx[i]) + 1} at {dist[i]:.3g} > {tol:.3g}); {len(bad)} unmatched"

@@ -1,0 +1,50 @@
+"""gmsh's entities matched to the manifest's without scipy (`match._nearest_within`):
+the same nearest rows as comparing every pair, for clouds with near neighbours, ties,
+points out of reach and coordinates far from the origin."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mesher.backends import EntityMatchError
+from mesher.engines.gmsh import match
+
+
+def brute_force(a: np.ndarray, b: np.ndarray, tol: float):
+    d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)
+    idx = np.argmin(d, axis=1)
+    best = d[np.arange(len(a)), idx]
+    return np.where(best <= tol, idx, -1), np.where(best <= tol, best, np.inf)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_nearest_within_reach_is_the_one_every_pair_gives(seed):
+    rng = np.random.default_rng(seed)
+    scale = [1.0, 1e3, 1e5][seed % 3]
+    b = rng.uniform(-scale, scale, size=(400, 3))
+    tol = 0.05 * scale / 10
+    a = np.concatenate([b[rng.permutation(len(b))[:300]] + rng.normal(0, tol / 4, size=(300, 3)),  # near ones
+                        rng.uniform(-scale, scale, size=(50, 3)),  # mostly out of reach
+                        b[:5] + np.array([tol * 0.999, 0, 0])])  # at the edge of reach
+    idx, dist = match._nearest_within(a, b, tol)
+    want_idx, want_dist = brute_force(a, b, tol)
+    assert np.array_equal(idx, want_idx)
+    assert np.allclose(dist[idx >= 0], want_dist[idx >= 0], rtol=0, atol=1e-12 * scale)
+
+
+def test_a_tie_goes_to_the_first_row_and_an_empty_side_matches_nothing():
+    b = np.array([[1.0, 0, 0], [-1.0, 0, 0], [5.0, 5, 5]])
+    idx, dist = match._nearest_within(np.zeros((1, 3)), b, 1.5)
+    assert idx.tolist() == [0] and dist.tolist() == [1.0]
+    idx, dist = match._nearest_within(np.zeros((2, 3)), np.zeros((0, 3)), 1.0)
+    assert idx.tolist() == [-1, -1] and np.isinf(dist).all()
+
+
+def test_points_out_of_reach_are_named_with_their_nearest():
+    pts = np.array([[0.0, 0, 0], [10.0, 0, 0], [0, 10.0, 0]])
+    got = pts[[1, 0, 2]].copy()  # gmsh's order differs: matched by position
+    assert match.match_points("vertex", [1, 2, 3], got, pts, 0.01) == ({1: 2, 2: 1, 3: 3}, 2)
+    got[1] = [0.5, 0, 0]  # gmsh vertex 2 is 0.5 from manifest vertex 1, its nearest
+    with pytest.raises(EntityMatchError, match=r"gmsh vertex 2 at \[0\.5, 0\.0, 0\.0\] matches no manifest vertex "
+                                               r"\(nearest: vertex 1 at 0\.5 > 0\.01\); 1 unmatched"):
+        match.match_points("vertex", [1, 2, 3], got, pts, 0.01)
