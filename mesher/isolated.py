@@ -108,6 +108,8 @@ class Worker:
 
     def __init__(self, process: subprocess.Popen, receiver: Connection, backend: str):
         self.process, self.receiver, self.backend = process, receiver, backend
+        self.after_job = None
+        """Called (no arguments) once the job is sent: the caller's work that can run while it meshes."""
 
     def exported(self, file: str) -> dict:
         """What the worker says of the files it writes after its result (the job's
@@ -203,6 +205,8 @@ def mesh_isolated(brep: Path, manifest: Manifest, backend: str, options: MeshOpt
             process.stdin.close()
         except BrokenPipeError:  # the child died at once: its exit code says why
             pass
+        if worker.after_job is not None:
+            worker.after_job()
         outcome, peak_kb = _wait(process, worker.receiver, brep, options, timeout, check_time_limit(brep))
         writes_on = export is not None and outcome is not None and outcome[0] == "result"
         if not writes_on:

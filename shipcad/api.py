@@ -230,11 +230,14 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
                 progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
             repaired = repair(model, progress=progress, timeline=timeline)
             repaired.report["warnings"] = warnings + repaired.report["warnings"]
-            rest, for_mesher = write_repair_files_meshing_first(repaired, out.path, progress, timeline, overlap)
+            rest, for_mesher = write_repair_files_meshing_first(repaired, out.path, progress, timeline, overlap,
+                                                                freeze_heap)
             if progress:
                 progress("meshing")
+            if worker is not None:
+                worker.after_job = rest.start  # the rest is written while the worker meshes
             stage = mesh_stage(out.path, out.path, settings, progress=progress, repair_report=repaired.report,
-                               check_folder=False, freeze_heap=freeze_heap, timeline=timeline,
+                               check_folder=False, freeze_heap=freeze_heap and not overlap, timeline=timeline,
                                manifest=for_mesher, worker=worker, before_writing=rest.wait if rest else None)
         finally:
             if worker is not None:
@@ -244,12 +247,45 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
     return repaired, stage
 
 
-def write_repair_files_meshing_first(repaired: Repaired, folder: Path, progress, timeline, overlap: bool):
-    """The repair's files for `run`: geometry.brep first, then the rest (STEP, manifest,
-    repair report) in a thread while the mesher works (`overlap`), or at once. Returns the
-    thread (`InBackground`, or None) and the manifest the mesher is given: manifest.json's
-    own content, read back, less the STEP's face list (written with the STEP, and of no
-    use to a mesher); None when not `overlap` (the mesh stage reads manifest.json)."""
+class FilesAside:
+    """`work()` (the repair's files after geometry.brep) in a thread, started by `start`
+    once the meshing process has its job, so that it runs while the worker meshes; a
+    process that ends after the command (`freeze_heap`) first puts its heap aside for the
+    garbage collector there too (`mesher.resources.freeze_long_lived`), off the path
+    to the mesh. `wait()`: the files are written (at once, here, if `start` never ran);
+    `wait(quietly=True)`: for a caller already failing, only joins a running thread."""
+
+    def __init__(self, work, freeze_heap: bool, timeline):
+        self.work, self.freeze_heap, self.timeline = work, freeze_heap, timeline
+        self.thread: InBackground | None = None
+
+    def start(self) -> None:
+        if self.thread is not None:
+            return
+        if self.freeze_heap:
+            from mesher.resources import freeze_long_lived, return_free_memory
+
+            with self.timeline.span("mesh.freeze_heap"):
+                freeze_long_lived()
+                return_free_memory()
+        self.thread = InBackground(self.work, "write geometry.step")
+
+    def wait(self, quietly: bool = False) -> None:
+        if self.thread is None:
+            if quietly:
+                return
+            self.start()
+        self.thread.wait(quietly)
+
+
+def write_repair_files_meshing_first(repaired: Repaired, folder: Path, progress, timeline, overlap: bool,
+                                     freeze_heap: bool = False):
+    """The repair's files for `run`: geometry.brep first, then, with `overlap`, the rest
+    (STEP, manifest, repair report) aside (`FilesAside`: in a thread once the mesher has
+    its job), else all at once. Returns the `FilesAside` (or None) and the manifest the
+    mesher is given: manifest.json's own content, read back, less the STEP's face list
+    (written with the STEP, and of no use to a mesher); None when not `overlap` (the
+    mesh stage reads manifest.json)."""
     from mesher import manifest as manifest_io
     from mesher.progress import counted
 
@@ -268,4 +304,4 @@ def write_repair_files_meshing_first(repaired: Repaired, folder: Path, progress,
         tick(len(REPAIR_OUTPUTS))  # the bar once all four are written (a thread does not draw)
         return_free_memory()  # what writing the STEP took, back to the system while the mesher works
 
-    return InBackground(rest, "write geometry.step"), for_mesher
+    return FilesAside(rest, freeze_heap, timeline), for_mesher

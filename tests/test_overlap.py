@@ -61,8 +61,10 @@ def test_the_timeline_shows_what_ran_beside_what(deck_runs):
     # the worker started before the repair was done, and waited for its job meanwhile
     assert s["mesh.start"]["process"] == "mesher.worker"
     assert s["mesh.start"]["start_s"] < s["repair"]["end_s"] <= s["mesh.wait_for_job"]["end_s"] + 0.05
-    # the STEP was written while the mesher worked; the bdf and inp by the mesher, while this process scored
-    assert s["write.geometry.step"]["start_s"] < s["mesh.check"]["end_s"]
+    # the STEP was written once the mesher had its job, while it worked (the heap put aside first, off the
+    # path to the mesh); the bdf and inp by the mesher, while this process scored
+    assert s["mesh"]["start_s"] <= s["mesh.freeze_heap"]["start_s"] <= s["write.geometry.step"]["start_s"]
+    assert s["write.geometry.step"]["start_s"] < s["mesh.mesh"]["end_s"]
     assert s["write.geometry.step"]["end_s"] < s["mesh"]["end_s"]
     assert s["export.mesh.bdf"]["process"] == s["export.mesh.inp"]["process"] == "mesher.worker"
     assert s["export.mesh.bdf"]["start_s"] < s["score"]["end_s"]
