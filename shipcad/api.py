@@ -255,8 +255,8 @@ class FilesAside:
     to the mesh. `wait()`: the files are written (at once, here, if `start` never ran);
     `wait(quietly=True)`: for a caller already failing, only joins a running thread."""
 
-    def __init__(self, work, freeze_heap: bool, timeline):
-        self.work, self.freeze_heap, self.timeline = work, freeze_heap, timeline
+    def __init__(self, work, freeze_heap: bool, timeline, done=None):
+        self.work, self.freeze_heap, self.timeline, self.done = work, freeze_heap, timeline, done
         self.thread: InBackground | None = None
 
     def start(self) -> None:
@@ -271,11 +271,14 @@ class FilesAside:
         self.thread = InBackground(self.work, "write geometry.step")
 
     def wait(self, quietly: bool = False) -> None:
+        """`done()` (in this thread: the progress display's) once the files are written."""
         if self.thread is None:
             if quietly:
                 return
             self.start()
         self.thread.wait(quietly)
+        if not quietly and self.done is not None:
+            self.done()
 
 
 def write_repair_files_meshing_first(repaired: Repaired, folder: Path, progress, timeline, overlap: bool,
@@ -301,7 +304,7 @@ def write_repair_files_meshing_first(repaired: Repaired, folder: Path, progress,
         from mesher.resources import return_free_memory
 
         write_repair_rest(repaired, folder, (), None, timeline, in_thread=True)
-        tick(len(REPAIR_OUTPUTS))  # the bar once all four are written (a thread does not draw)
         return_free_memory()  # what writing the STEP took, back to the system while the mesher works
 
-    return FilesAside(rest, freeze_heap, timeline), for_mesher
+    # the bar once all four are written, drawn by the main thread
+    return FilesAside(rest, freeze_heap, timeline, done=lambda: tick(len(REPAIR_OUTPUTS))), for_mesher
