@@ -101,52 +101,122 @@ def _signal_name(number: int) -> str:
         return f"signal {number}"
 
 
+class Worker:
+    """A meshing process (`python -m mesher.worker`) started before its job is known
+    (`start_worker`), so that it loads its libraries while the caller still works; it
+    waits for its job on stdin. `close` kills it if it is still running."""
+
+    def __init__(self, process: subprocess.Popen, receiver: Connection, backend: str):
+        self.process, self.receiver, self.backend = process, receiver, backend
+        self.after_job = None
+        """Called (no arguments) once the job is sent: the caller's work that can run while it meshes."""
+
+    def exported(self, file: str) -> dict:
+        """What the worker says of the files it writes after its result (the job's
+        "export", `mesher.worker.export_files`), once it has written them; a worker that
+        ends without saying gives an error naming `file`, the first of them."""
+        while True:
+            if self.receiver.poll(POLL):
+                try:
+                    message = self.receiver.recv()
+                except EOFError:
+                    break
+                if message[0] == "exported":
+                    self.close()
+                    return message[1]
+                if message[0] == "error":  # the writing failed otherwise than on the disk
+                    self.close()
+                    return {"costs": {}, "spans": [], "error": (file, file.rsplit(".", 1)[-1], str(message[1]))}
+            elif self.process.poll() is not None and not self.receiver.poll(0):
+                break
+        code = self.process.wait()
+        self.close()
+        return {"costs": {}, "spans": [], "error": (file, file.rsplit(".", 1)[-1],
+                                                     f"the meshing process ended (exit code {code}) before writing it")}
+
+    def close(self) -> None:
+        process = self.process
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+        try:
+            process.stdin.close()
+        except OSError:  # the child never read it all
+            pass
+        self.receiver.close()
+
+
+PRELOADED = {"gmsh-pp": "gmsh", "gmsh-qqs": "gmsh"}
+"""Backend -> what a worker started ahead of its job loads while it waits (`mesher.worker.preload`);
+other backends (netgen brings its own OpenCASCADE) load nothing ahead."""
+
+
+def start_worker(backend: str) -> Worker:
+    """A meshing process for `backend`, started now, its job sent later by `mesh_isolated`."""
+    check_backend_name(backend)
+    read_fd, write_fd = os.pipe()
+    receiver = Connection(read_fd, writable=False)
+    preload = [PRELOADED[backend]] if backend in PRELOADED else []
+    try:
+        process = subprocess.Popen([sys.executable, "-m", "mesher.worker", str(write_fd), *preload],
+                                   stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, pass_fds=(write_fd,),
+                                   env=_child_environment(), close_fds=True)
+    except BaseException:
+        receiver.close()
+        raise
+    finally:
+        os.close(write_fd)
+    return Worker(process, receiver, backend)
+
+
 def mesh_isolated(brep: Path, manifest: Manifest, backend: str, options: MeshOptions,
-                  timeout: float | None = None, memory_limit_mb: int | None = DEFAULT_MEMORY_LIMIT_MB) -> MeshResult:
-    """`mesh_checked` in a child process under a watchdog (see the module's docstring)."""
+                  timeout: float | None = None, memory_limit_mb: int | None = DEFAULT_MEMORY_LIMIT_MB,
+                  worker: Worker | None = None, export: tuple[str, tuple[str, ...]] | None = None) -> MeshResult:
+    """`mesh_checked` in a child process under a watchdog (see the module's docstring):
+    `worker`, one started ahead (`start_worker`, for this backend), or a new one. The
+    child is ended and reaped however this returns, except that with `export` (a
+    folder and mesh formats, only with a `worker`) it goes on to write those files
+    after its result: the caller then waits for them (`Worker.exported`) and closes it."""
+    if export is not None and worker is None:
+        raise ValueError("export needs a worker started ahead (start_worker), which the caller closes")
     check_backend_name(backend)
     if timeout is not None and not timeout > 0:
         raise ValueError(f"timeout {timeout!r} must be positive (or None: no limit)")
     if memory_limit_mb is not None and not memory_limit_mb >= 0:
         raise ValueError(f"memory_limit_mb {memory_limit_mb!r} must be >= 0 (0 or None: no cap)")
+    if worker is not None and worker.backend != backend:
+        worker.close()
+        raise ValueError(f"a worker started for {worker.backend!r} cannot mesh with {backend!r}")
     job = {
         "brep": str(brep), "manifest": manifest, "backend": backend, "memory_limit_mb": memory_limit_mb,
         "options": MeshOptions(size=options.size, threads=options.threads, jobs=options.jobs,
                                extra=dict(options.extra)),
         "progress": options.progress is not None, "sys_path": list(sys.path),
+        "export": (str(export[0]), tuple(export[1])) if export else None,
     }
-    payload = pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL)
-    read_fd, write_fd = os.pipe()
-    receiver = Connection(read_fd, writable=False)
-    process = None
     outcome, code, peak_kb = None, None, 0
+    writes_on = False
     try:
-        try:
-            process = subprocess.Popen([sys.executable, "-m", "mesher.worker", str(write_fd)],
-                                       stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, pass_fds=(write_fd,),
-                                       env=_child_environment(), close_fds=True)
-        finally:
-            os.close(write_fd)
+        payload = pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL)
+        worker = worker or start_worker(backend)
+        process = worker.process
         try:
             process.stdin.write(payload)
             process.stdin.close()
         except BrokenPipeError:  # the child died at once: its exit code says why
             pass
-        outcome, peak_kb = _wait(process, receiver, brep, options, timeout, check_time_limit(brep))
-        try:
-            code = process.wait(timeout=EXIT_WAIT)
-        except subprocess.TimeoutExpired:  # stuck on its way out: killed below
-            pass
-    finally:
-        if process is not None:
-            if process.poll() is None:
-                process.kill()
-                process.wait()
+        if worker.after_job is not None:
+            worker.after_job()
+        outcome, peak_kb = _wait(process, worker.receiver, brep, options, timeout, check_time_limit(brep))
+        writes_on = export is not None and outcome is not None and outcome[0] == "result"
+        if not writes_on:
             try:
-                process.stdin.close()
-            except OSError:  # the child never read it all
+                code = process.wait(timeout=EXIT_WAIT)
+            except subprocess.TimeoutExpired:  # stuck on its way out: killed below
                 pass
-        receiver.close()
+    finally:
+        if worker is not None and not writes_on:
+            worker.close()
     if outcome is not None:
         if outcome[0] == "error":
             raise outcome[1]

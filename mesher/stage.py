@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,16 +32,21 @@ from . import manifest as manifest_io
 from .backends import BACKENDS, DEFAULT_BACKEND, MeshingError, SettingsError
 from .budget import DEFAULT_MAX_ELEMENTS, estimate_elements, over_budget
 from .fullquad import full_quad
-from .isolated import DEFAULT_MEMORY_LIMIT_MB
+from .isolated import DEFAULT_MEMORY_LIMIT_MB, Worker
 from .mesh import ShellMesh
 from .progress import EngineProgress, Report, Step, counted
 from .progress import report as report_progress
 from .run import mesh_folder
+from .timeline import Timeline
 
 DEFAULT_TAU_MIN = 95.0
 MESH_FORMATS = tuple(export.WRITERS)
 REPORT_NAME = "report.json"
 REPORT_HTML = "report.html"
+WORKER_FORMATS = ("bdf", "inp")
+"""The mesh files the meshing process writes itself, after sending its mesh, while this
+process scores it (`run_stage(export_to=...)`, with a worker started ahead): the two
+slowest to write, about as long as scoring, mesh.msh, mesh.vtu and report.html together."""
 WEBS_LISTED = 10
 """Webs off the rule the summary names one by one (report.json has them all, up to the check's cap)."""
 
@@ -91,6 +97,15 @@ class MeshSettings:
             raise SettingsError(f"--jobs {self.jobs!r} must be a positive whole number")
         return self
 
+    def jobs_at_once(self) -> int:
+        """`jobs`, or the cores this process may run on."""
+        if self.jobs:
+            return self.jobs
+        try:
+            return max(1, len(os.sched_getaffinity(0)))
+        except (AttributeError, OSError):
+            return max(1, os.cpu_count() or 1)
+
     def check_budget(self, estimate: int) -> None:
         if over_budget(estimate, self.max_elements):
             size = f"--size {self.size:g} mm" if self.size else "the target size"
@@ -109,6 +124,12 @@ class StageResult:
     """The manifest meshed (report.html places the plates and the repair's fixes by it)."""
     source: Path | None = None
     """The repaired folder meshed (report.html reads its repair-report.json)."""
+    timeline: Timeline = field(default_factory=Timeline)
+    """When each step ran, in every process (report.json's `timeline`)."""
+    written_by_worker: tuple = ()
+    """The mesh formats the meshing process is writing into the output folder (`WORKER_FORMATS`)."""
+    worker: Worker | None = None
+    """That process, to wait for (`Worker.exported`)."""
 
 
 def output_names() -> tuple[str, ...]:
@@ -277,11 +298,17 @@ def quality_flag(scores: dict, tau_min: float) -> dict:
 
 
 def run_stage(folder, settings: MeshSettings | None = None, progress=None,
-              manifest: manifest_io.Manifest | None = None) -> StageResult:
+              manifest: manifest_io.Manifest | None = None, timeline: Timeline | None = None,
+              worker: Worker | None = None, export_to: Path | None = None) -> StageResult:
     """Mesh `folder`, score the mesh and, when flagged, build the full-quad mesh too.
-    Raises `SettingsError` (bad settings, over budget), `ManifestError`, `MeshingError`."""
+    Raises `SettingsError` (bad settings, over budget), `ManifestError`, `MeshingError`.
+    `timeline`: where the steps' spans go (default: a new one, from now); `worker`: the
+    meshing process, started ahead (`mesher.isolated.start_worker`; its starter closes it);
+    with it, `export_to`: the output folder, where it writes the `WORKER_FORMATS` files
+    itself (`write_stage` waits for them)."""
     from metrics import to_jsonable
 
+    timeline = timeline or Timeline()
     settings = (settings or MeshSettings()).check()
     folder = Path(folder)
     manifest = manifest or read_manifest(folder)
@@ -289,15 +316,19 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
     timings = {}
     t = time.perf_counter()
     report_progress(progress, Step("mesher: load and check", logged=False))  # till the worker's first step
-    result = mesh_folder(folder, backend=settings.backend, size=settings.size,
-                         progress=EngineProgress(progress) if progress else None,
-                         timeout=settings.timeout, memory_limit_mb=settings.memory_limit_mb, jobs=settings.jobs,
-                         manifest=manifest)
+    with timeline.span("mesh"):
+        result = mesh_folder(folder, backend=settings.backend, size=settings.size,
+                             progress=EngineProgress(progress) if progress else None,
+                             timeout=settings.timeout, memory_limit_mb=settings.memory_limit_mb, jobs=settings.jobs,
+                             manifest=manifest, worker=worker,
+                             export=(str(export_to), WORKER_FORMATS) if worker is not None and export_to else None)
     timings["mesh"] = time.perf_counter() - t
+    timeline.extend(result.stats.pop("timeline", None))
     mesh = result.mesh
 
     t = time.perf_counter()
-    scores = score_counted(mesh, manifest, progress)
+    with timeline.span("score"):
+        scores = score_counted(mesh, manifest, progress)
     timings["score"] = time.perf_counter() - t
     flag = quality_flag(scores, settings.tau_min)
     flagged, tau = flag["raised"], flag["tau"]
@@ -307,8 +338,9 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
                                   f"--tau-min {settings.tau_min:g}): building the full-quad mesh too")
         t = time.perf_counter()
         report_progress(progress, Step("full-quad mesh"))
-        fq = full_quad(mesh)
-        fullquad_scores = score_counted(fq, manifest, progress, "score full-quad")
+        with timeline.span("fullquad"):
+            fq = full_quad(mesh)
+            fullquad_scores = score_counted(fq, manifest, progress, "score full-quad")
         timings["fullquad"] = time.perf_counter() - t
     report = {
         "model": manifest.model,
@@ -325,7 +357,9 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
         "outputs": [],
         "versions": versions(),
     }
-    return StageResult(mesh, report, flagged, fq, timings, manifest, folder)
+    by_worker = WORKER_FORMATS if worker is not None and export_to else ()
+    return StageResult(mesh, report, flagged, fq, timings, manifest, folder, timeline, by_worker,
+                       worker if by_worker else None)
 
 
 def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=None,
@@ -337,6 +371,7 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
     from contextlib import nullcontext
 
     from .export._common import atomic_open
+    from .report.html import shell_quality
 
     wrap = wrap or (lambda name: nullcontext())
     folder = Path(folder)
@@ -346,31 +381,50 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
               if mesh is not None]
     names = tuple(f"{stem}.{ext}" for stem, _ in meshes for ext in MESH_FORMATS)
     tick = counted(progress, "export", names, "files")
+    with result.timeline.span("quality"):  # per element, once: for mesh.vtu and report.html
+        quality = shell_quality(result.mesh, result.manifest)
     for stem, mesh in meshes:
         for ext in MESH_FORMATS:
             name = f"{stem}.{ext}"
+            if stem == "mesh" and ext in result.written_by_worker:
+                continue
             tick(len(written))
-            with wrap(name):
-                export.write(mesh, folder / name)
+            with wrap(name), result.timeline.span(f"export.{name}"):
+                export.write(mesh, folder / name, **({"quality": quality} if (stem, ext) == ("mesh", "vtu") else {}))
             written.append(name)
+    if result.written_by_worker:
+        by_worker = [f"mesh.{ext}" for ext in result.written_by_worker]
+        with result.timeline.span("export.wait_for_worker"):
+            done = result.worker.exported(by_worker[0])
+        result.timeline.extend(done["spans"])
+        if extra is not None and "resources" in extra:
+            extra["resources"].update(done["costs"])
+        if done["error"] is not None:
+            name, fmt, reason = done["error"]
+            with wrap(name):
+                raise export.WriteError(folder / name, fmt, reason)
+        written += by_worker
+    written = [name for name in names if name in written]  # the registry's order, whoever wrote them
     tick(len(written))
     timings = {**result.timings, "export": time.perf_counter() - t}
     report = dict(result.report)
     report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
     report["outputs"] = written + [REPORT_NAME, REPORT_HTML]
     report.update(extra or {})
+    with wrap(REPORT_HTML), result.timeline.span(f"write.{REPORT_HTML}"):  # first: report.json has its span
+        write_report_html(result, folder, report, quality)
+    report["timeline"] = result.timeline.as_report()
     with wrap(REPORT_NAME):
         with atomic_open(folder / REPORT_NAME) as fh:
             fh.write(json.dumps(report, indent=1, ensure_ascii=True) + "\n")
-    with wrap(REPORT_HTML):
-        write_report_html(result, folder, report)
     result.report = report
     return report
 
 
-def write_report_html(result: StageResult, folder: Path, report: dict) -> None:
+def write_report_html(result: StageResult, folder: Path, report: dict, quality: dict | None = None) -> None:
     """report.html beside report.json; the repair's report from `report["repair"]` (shipcad
-    run), else the repair-report.json of the folder meshed, when there is one."""
+    run), else the repair-report.json of the folder meshed, when there is one; `quality`:
+    `mesher.report.html.shell_quality` of the mesh, when computed already."""
     from .report import write_report
 
     repair = report.get("repair")
@@ -380,7 +434,7 @@ def write_report_html(result: StageResult, folder: Path, report: dict) -> None:
                 repair = json.loads((Path(where) / "repair-report.json").read_text())
             except (OSError, ValueError):  # a damaged repair report: the page goes without it
                 repair = None
-    write_report(result.mesh, report, folder / REPORT_HTML, manifest=result.manifest, repair=repair)
+    write_report(result.mesh, report, folder / REPORT_HTML, manifest=result.manifest, repair=repair, quality=quality)
 
 
 def versions() -> dict:

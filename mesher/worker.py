@@ -1,9 +1,12 @@
-"""The meshing child process: ``python -m mesher.worker FD`` (started by `mesher.isolated`).
+"""The meshing child process: ``python -m mesher.worker FD [gmsh]`` (started by `mesher.isolated`).
 
-Reads its job (pickled) from stdin, checks the BREP against the manifest, meshes, and
+Loads what it is told to ahead of its job (`preload`: a worker started while the caller
+still repairs), reads its job (pickled) from stdin, checks the BREP against the manifest, meshes, and
 sends ``("progress", stage, fraction)``, ``("step", mesher.progress.Step)`` (a counted
 step, such as the face groups done), ``("phase", name)`` and finally
-``("result", MeshResult)`` or ``("error", exception)`` through the pipe FD. Its stdout
+``("result", MeshResult)`` or ``("error", exception)`` through the pipe FD; then, when
+the job names a folder and formats (``job["export"]``), it writes those mesh files
+there and sends ``("exported", {...})`` (`export_files`). Its stdout
 is /dev/null (the parent's doing): OpenCASCADE and gmsh print there.
 """
 from __future__ import annotations
@@ -15,6 +18,8 @@ import sys
 from multiprocessing.connection import Connection
 from pathlib import Path
 
+PROCESS = "mesher.worker"
+"""The process's name in the run's timeline (`mesher.timeline`)."""
 EXIT_OUT_OF_MEMORY = 86
 """The exit code when an allocation failed (sending a message might fail too)."""
 
@@ -97,15 +102,17 @@ class PipeProgress:
         self.conn.send(("step", step))
 
 
-def run(conn: Connection, job: dict) -> None:
+def run(conn: Connection, job: dict, spans: list | None = None) -> None:
     """Check, mesh, and send the result with what each step cost this process
     (`result.stats["worker"]`: seconds and memory of loading, checking, meshing)."""
     from .isolated import resolve_backend
     from .resources import measured
+    from .timeline import span
 
     costs: dict = {}
+    spans = list(spans or [])
     brep = Path(job["brep"])
-    with measured("load", costs):
+    with measured("load", costs), span("mesh.load", spans, PROCESS):
         import gmsh  # noqa: F401  (mapped before the cap: loading the libraries is not meshing)
 
         from .geometry_check import check_brep, needs_occ
@@ -118,24 +125,82 @@ def run(conn: Connection, job: dict) -> None:
     if job["progress"]:
         options.progress = PipeProgress(conn)
     conn.send(("phase", "check"))
-    with measured("check", costs):
+    with measured("check", costs), span("mesh.check", spans, PROCESS):
         validity = check_brep(brep, job["manifest"])
     conn.send(("phase", "mesh"))
-    with measured("mesh", costs):
+    with measured("mesh", costs), span("mesh.mesh", spans, PROCESS):
         result = resolve_backend(job["backend"])(brep, job["manifest"], options)
     result.stats["worker"] = {**costs, "occ_loaded": occ, "validity": validity, "modules": len(sys.modules)}
+    result.stats["timeline"] = spans + list(result.stats.get("timeline") or [])
     conn.send(("result", result))
+    if job.get("export"):  # the files the caller left to this process, written while it scores
+        folder, formats = job["export"]
+        conn.send(("exported", export_files(result.mesh, Path(folder), formats)))
+
+
+def export_files(mesh, folder: Path, formats) -> dict:
+    """mesh.<format> for each format into `folder`: {"costs": name -> seconds and memory,
+    "spans": timeline spans, "error": None, or (file, format, reason) of the first file
+    that could not be written (the files after it are not tried)}."""
+    from . import export
+    from .resources import measured
+    from .timeline import span
+
+    costs: dict = {}
+    spans: list = []
+    for fmt in formats:
+        name = f"mesh.{fmt}"
+        try:
+            with measured(f"export.{name}", costs), span(f"export.{name}", spans, PROCESS):
+                export.write(mesh, folder / name, fmt=fmt)
+        except export.WriteError as exc:
+            return {"costs": costs, "spans": spans, "error": (name, exc.format, exc.reason)}
+        except MemoryError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - a writer's refusal (ids too large for Nastran), named
+            return {"costs": costs, "spans": spans, "error": (name, fmt, f"{type(exc).__name__}: {exc}")}
+        costs[f"export.{name}"]["process"] = PROCESS
+    return {"costs": costs, "spans": spans, "error": None}
+
+
+def preload(names: list[str]) -> None:
+    """Load what the job will need while it has not come yet (a worker started ahead of
+    its job, `mesher.isolated.start_worker`): "gmsh", the gmsh engines' libraries."""
+    if "gmsh" in names:
+        import gmsh  # noqa: F401
+
+        from . import geometry_check  # noqa: F401
+        from .engines import gmsh as gmsh_engines  # noqa: F401
+
+
+def started_spans(*marks: tuple[float, float]) -> list:
+    """The worker's start (interpreter and imports, from the process's start to `main`),
+    its preloading and its wait for the job, as timeline spans: `marks` are (clock, CPU)
+    at `main`, after the preloading and once the job is read."""
+    from .timeline import process_started
+
+    began = process_started()
+    (entered, entered_cpu), (loaded, loaded_cpu), (job_read, job_read_cpu) = marks
+    spans = [("mesh.start", PROCESS, began, entered, entered_cpu)] if began is not None else []
+    return spans + [("mesh.preload", PROCESS, entered, loaded, loaded_cpu - entered_cpu),
+                    ("mesh.wait_for_job", PROCESS, loaded, job_read, job_read_cpu - loaded_cpu)]
 
 
 def main(argv: list[str]) -> int:
+    from .timeline import clock, process_cpu
+
+    entered = clock(), process_cpu()
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides, and kills this process
     conn = Connection(int(argv[0]), readable=False)
     job = {}
     try:
+        preload(argv[1:])
+        loaded = clock(), process_cpu()
         job = pickle.loads(sys.stdin.buffer.read())
+        spans = started_spans(entered, loaded, (clock(), process_cpu()))
         sys.path[:] = job["sys_path"]
-        run(conn, job)
+        run(conn, job, spans)
     except BaseException as exc:  # noqa: BLE001 - everything goes to the parent
         if _out_of_memory(exc, job.get("memory_limit_mb")):
             os._exit(EXIT_OUT_OF_MEMORY)

@@ -19,10 +19,12 @@ from typing import TYPE_CHECKING
 
 from .errors import InputError
 from .model import Model
-from .outputs import OutputFolder, write_brep, write_json, write_step, write_text, writing
+from .outputs import InBackground, OutputFolder, write_brep, write_json, write_step, write_text, writing
 from .readers import read
 
 if TYPE_CHECKING:
+    from mesher.timeline import Timeline
+
     from .meshing import MeshSettings
     from .repair import Repaired
 from .validate import validate
@@ -30,17 +32,24 @@ from .validate import validate
 REPAIR_OUTPUTS = ("geometry.brep", "geometry.step", "manifest.json", "repair-report.json")
 
 
-def repair(model: Model, progress=None) -> "Repaired":
+def repair(model: Model, progress=None, timeline: "Timeline | None" = None) -> "Repaired":
     """Model -> clean BREP + manifest + report (`shipcad.repair.repair`). The geometry
     kernel is imported here, on first use, so that a command refused before any work
-    (bad input, an absurd size) answers at once without loading it."""
+    (bad input, an absurd size) answers at once without loading it. `timeline`: where
+    the spans of loading the kernel, the repair and its steps go."""
     from mesher.resources import measured
+    from mesher.timeline import StepRecorder, Timeline
 
+    timeline = timeline or Timeline()
     costs: dict = {}
-    with measured("repair.load", costs):
+    with measured("repair.load", costs), timeline.span("repair.load"):
         from .repair import repair as repair_model
-    with measured("repair", costs):
-        repaired = repair_model(model, progress=progress)
+    steps = StepRecorder(timeline, "repair", progress)  # the repair's own steps (snap, fuse, ...) as spans
+    with measured("repair", costs), timeline.span("repair"):
+        try:
+            repaired = repair_model(model, progress=steps)
+        finally:
+            steps.finish()
     repaired.report["resources"] = {name: {**value, "process": "shipcad"} for name, value in costs.items()}
     return repaired
 
@@ -84,35 +93,60 @@ def write_repair(repaired: Repaired, folder: str | Path, force: bool = False, ex
     return Path(folder)
 
 
-def write_repair_files(repaired: Repaired, folder: Path, extra_warnings=(), progress=None) -> None:
+def write_repair_files(repaired: Repaired, folder: Path, extra_warnings=(), progress=None,
+                       timeline: "Timeline | None" = None) -> None:
     """The four files straight into `folder` (a staging folder the caller owns); the
     report, written last, holds what writing each of the others cost (`resources`);
-    `progress` counts the files."""
+    `progress` counts the files; `timeline` gets a span per file."""
     from mesher.progress import counted
-    from mesher.resources import measured
 
-    costs = repaired.report.setdefault("resources", {})
     tick = counted(progress, "write geometry", REPAIR_OUTPUTS, "files")
     tick(0)
-    with writing("geometry.brep"), measured("write.geometry.brep", costs):
+    write_brep_file(repaired, folder, timeline)
+    write_repair_rest(repaired, folder, extra_warnings, lambda i: tick(i + 1), timeline)
+
+
+def write_brep_file(repaired: Repaired, folder: Path, timeline: "Timeline | None" = None) -> None:
+    """geometry.brep, and its digest in the manifest when the repair found the shape
+    valid (so that the mesher need not check it again)."""
+    from mesher.resources import measured
+    from mesher.timeline import Timeline
+
+    timeline = timeline or Timeline()
+    costs = repaired.report.setdefault("resources", {})
+    with writing("geometry.brep"), measured("write.geometry.brep", costs), timeline.span("write.geometry.brep"):
         write_brep(folder / "geometry.brep", repaired.shape)
         if repaired.report.get("valid"):  # the repair checked the shape (BRepCheck_Analyzer): the mesher need not
             repaired.manifest.valid_brep_sha256 = hashlib.sha256((folder / "geometry.brep").read_bytes()).hexdigest()
-    tick(1)
-    with writing("geometry.step"), measured("write.geometry.step", costs):
+    costs["write.geometry.brep"]["process"] = "shipcad"
+
+
+def write_repair_rest(repaired: Repaired, folder: Path, extra_warnings=(), tick=None,
+                      timeline: "Timeline | None" = None, in_thread: bool = False) -> None:
+    """geometry.step, manifest.json (which lists the STEP's faces) and repair-report.json,
+    after `write_brep_file`; `tick(i)` when file i of the three is done; `in_thread`: the
+    spans count this thread's CPU time, not the process's."""
+    from mesher.resources import measured
+    from mesher.timeline import Timeline
+
+    timeline = timeline or Timeline()
+    tick = tick or (lambda i: None)
+    costs = repaired.report.setdefault("resources", {})
+    span = timeline.thread_span if in_thread else timeline.span
+    with writing("geometry.step"), measured("write.geometry.step", costs), span("write.geometry.step"):
         repaired.manifest.step = write_step(folder / "geometry.step", repaired.shape, repaired.manifest,
                                             repaired.manifest.tolerance)
-    tick(2)
-    with writing("manifest.json"), measured("write.manifest.json", costs):
+    tick(1)
+    with writing("manifest.json"), measured("write.manifest.json", costs), span("write.manifest.json"):
         write_text(folder / "manifest.json", repaired.manifest.dumps())
-    tick(3)
-    for name in ("write.geometry.brep", "write.geometry.step", "write.manifest.json"):
+    tick(2)
+    for name in ("write.geometry.step", "write.manifest.json"):
         costs[name]["process"] = "shipcad"
     report = dict(repaired.report)
     report["warnings"] = list(extra_warnings) + report["warnings"]
-    with writing("repair-report.json"):
+    with writing("repair-report.json"), span("write.repair-report.json"):
         write_json(folder / "repair-report.json", report)
-    tick(4)
+    tick(3)
 
 
 def repair_file(path: str | Path, folder: str | Path, tolerance: float | None = None, force: bool = False,
@@ -163,32 +197,114 @@ def _mesh_settings(**values) -> "MeshSettings":
 
 
 def run_model(path: str | Path, folder: str | Path, options: RunOptions | None = None, progress=None,
-              freeze_heap: bool = False):
+              freeze_heap: bool = False, timeline: "Timeline | None" = None):
     """`run_file` with `RunOptions`: what `shipcad run` and the batch worker call."""
     options = (options or RunOptions()).check()
-    return run_file(path, folder, options.tolerance, options.mesh, options.force, progress, freeze_heap)
+    return run_file(path, folder, options.tolerance, options.mesh, options.force, progress, freeze_heap, timeline)
 
 
 def run_file(path: str | Path, folder: str | Path, tolerance: float | None = None, settings=None,
-             force: bool = False, progress=None, freeze_heap: bool = False):
+             force: bool = False, progress=None, freeze_heap: bool = False, timeline: "Timeline | None" = None):
     """Input file -> repaired and meshed folder; returns (Repaired, MeshStage).
     `settings` is a `shipcad.meshing.MeshSettings` (default: its defaults). `freeze_heap`:
     a process that ends after this call keeps the repaired model out of the garbage
-    collector's scans while it meshes, scores and exports (`mesher.resources.freeze_long_lived`)."""
+    collector's scans while it meshes, scores and exports (`mesher.resources.freeze_long_lived`).
+    `timeline`: where every step's span goes (report.json's `timeline`; default: from now)."""
+    from mesher.isolated import start_worker
+    from mesher.timeline import Timeline
+
     from .meshing import mesh_outputs, mesh_stage
 
+    timeline = timeline or Timeline()
     settings = (settings or _mesh_settings()).check()
-    model, warnings = load(path, tolerance, max_elements=settings.max_elements)
+    with timeline.span("read"):
+        model, warnings = load(path, tolerance, max_elements=settings.max_elements)
     if settings.size is not None:
         check_model_budget(model, settings.size, settings.max_elements, "--size")
     with OutputFolder(folder, REPAIR_OUTPUTS + mesh_outputs(), force) as out:
-        if progress:
-            progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
-        repaired = repair(model, progress=progress)
-        repaired.report["warnings"] = warnings + repaired.report["warnings"]
-        write_repair_files(repaired, out.path, progress=progress)
-        if progress:
-            progress("meshing")
-        stage = mesh_stage(out.path, out.path, settings, progress=progress, repair_report=repaired.report,
-                           check_folder=False, freeze_heap=freeze_heap)
+        overlap = settings.jobs_at_once() > 1
+        worker = start_worker(settings.backend) if overlap else None  # loads gmsh while we repair
+        rest = None
+        try:
+            if progress:
+                progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
+            repaired = repair(model, progress=progress, timeline=timeline)
+            repaired.report["warnings"] = warnings + repaired.report["warnings"]
+            rest, for_mesher = write_repair_files_meshing_first(repaired, out.path, progress, timeline, overlap,
+                                                                freeze_heap)
+            if progress:
+                progress("meshing")
+            if worker is not None:
+                worker.after_job = rest.start  # the rest is written while the worker meshes
+            stage = mesh_stage(out.path, out.path, settings, progress=progress, repair_report=repaired.report,
+                               check_folder=False, freeze_heap=freeze_heap and not overlap, timeline=timeline,
+                               manifest=for_mesher, worker=worker, before_writing=rest.wait if rest else None)
+        finally:
+            if worker is not None:
+                worker.close()
+            if rest is not None:
+                rest.wait(quietly=True)  # never leave it writing into a staging folder being removed
     return repaired, stage
+
+
+class FilesAside:
+    """`work()` (the repair's files after geometry.brep) in a thread, started by `start`
+    once the meshing process has its job, so that it runs while the worker meshes; a
+    process that ends after the command (`freeze_heap`) first puts its heap aside for the
+    garbage collector there too (`mesher.resources.freeze_long_lived`), off the path
+    to the mesh. `wait()`: the files are written (at once, here, if `start` never ran);
+    `wait(quietly=True)`: for a caller already failing, only joins a running thread."""
+
+    def __init__(self, work, freeze_heap: bool, timeline, done=None):
+        self.work, self.freeze_heap, self.timeline, self.done = work, freeze_heap, timeline, done
+        self.thread: InBackground | None = None
+
+    def start(self) -> None:
+        if self.thread is not None:
+            return
+        if self.freeze_heap:
+            from mesher.resources import freeze_long_lived, return_free_memory
+
+            with self.timeline.span("mesh.freeze_heap"):
+                freeze_long_lived()
+                return_free_memory()
+        self.thread = InBackground(self.work, "write geometry.step")
+
+    def wait(self, quietly: bool = False) -> None:
+        """`done()` (in this thread: the progress display's) once the files are written."""
+        if self.thread is None:
+            if quietly:
+                return
+            self.start()
+        self.thread.wait(quietly)
+        if not quietly and self.done is not None:
+            self.done()
+
+
+def write_repair_files_meshing_first(repaired: Repaired, folder: Path, progress, timeline, overlap: bool,
+                                     freeze_heap: bool = False):
+    """The repair's files for `run`: geometry.brep first, then, with `overlap`, the rest
+    (STEP, manifest, repair report) aside (`FilesAside`: in a thread once the mesher has
+    its job), else all at once. Returns the `FilesAside` (or None) and the manifest the
+    mesher is given: manifest.json's own content, read back, less the STEP's face list
+    (written with the STEP, and of no use to a mesher); None when not `overlap` (the
+    mesh stage reads manifest.json)."""
+    from mesher import manifest as manifest_io
+    from mesher.progress import counted
+
+    if not overlap:  # the mesh stage reads manifest.json
+        write_repair_files(repaired, folder, progress=progress, timeline=timeline)
+        return None, None
+    tick = counted(progress, "write geometry", REPAIR_OUTPUTS, "files")
+    write_brep_file(repaired, folder, timeline)
+    with timeline.span("mesh.read_manifest"):
+        for_mesher = manifest_io.from_dict(json.loads(repaired.manifest.dumps()))
+
+    def rest() -> None:
+        from mesher.resources import return_free_memory
+
+        write_repair_rest(repaired, folder, (), None, timeline, in_thread=True)
+        return_free_memory()  # what writing the STEP took, back to the system while the mesher works
+
+    # the bar once all four are written, drawn by the main thread
+    return FilesAside(rest, freeze_heap, timeline, done=lambda: tick(len(REPAIR_OUTPUTS))), for_mesher

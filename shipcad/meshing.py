@@ -23,6 +23,7 @@ from mesher.stage import (
     write_stage,
 )
 from mesher.stage import MeshSettings as _StageSettings
+from mesher.timeline import Timeline
 
 from .errors import GeometryError, InputError
 from .outputs import OutputFolder, writing
@@ -56,17 +57,39 @@ def mesh_outputs() -> tuple[str, ...]:
 
 def mesh_stage(repaired_folder, out_folder, settings: MeshSettings | None = None, force: bool = False,
                progress=None, repair_report: dict | None = None, check_folder: bool = True,
-               freeze_heap: bool = False) -> MeshStage:
+               freeze_heap: bool = False, timeline: Timeline | None = None, manifest=None, worker=None,
+               before_writing=None) -> MeshStage:
     """Mesh a repaired folder into `out_folder`. With `check_folder` the outputs are
     built aside and swapped in whole (`OutputFolder`); without, they are written
     straight into `out_folder` (a staging folder the caller owns). `freeze_heap`: a
     process that ends after this call keeps what is alive once the manifest is read out
     of the garbage collector's scans (`mesher.resources.freeze_long_lived`) and gives
-    the memory freed so far (the repair's) back to the system before the mesher starts."""
+    the memory freed so far (the repair's) back to the system before the mesher starts.
+    `timeline`: where the steps' spans go (report.json's `timeline`; default: from now).
+    `manifest`: the folder's manifest, already read (`shipcad run` has it before its
+    manifest.json is written); `worker`: the meshing process, started ahead
+    (`mesher.isolated.start_worker`; the caller closes it; without one, one is started here
+    when more than one process may work at once, `MeshSettings.jobs_at_once`, so that it
+    loads its libraries while this process reads the manifest); `before_writing()`: called
+    once the mesh is scored, before the stage's files are written (`shipcad run` waits
+    there for its repair files written meanwhile, whose report report.json holds). With
+    a worker, it writes mesh.bdf and mesh.inp itself while this process scores the mesh."""
     settings = (settings or MeshSettings()).check()
+    if worker is None and settings.jobs_at_once() > 1:
+        from mesher.isolated import start_worker
+
+        worker = start_worker(settings.backend)
+        try:
+            return mesh_stage(repaired_folder, out_folder, settings, force, progress, repair_report, check_folder,
+                              freeze_heap, timeline, manifest, worker, before_writing)
+        finally:
+            worker.close()
+    timeline = timeline or Timeline()
     repaired_folder = Path(repaired_folder)
     try:
-        manifest = read_manifest(repaired_folder)
+        if manifest is None:
+            with timeline.span("mesh.read_manifest"):
+                manifest = read_manifest(repaired_folder)
     except manifest_io.ManifestError as exc:
         raise InputError(str(exc), str(repaired_folder / "manifest.json")) from None
     try:  # the budget, before the output folder is touched
@@ -76,12 +99,26 @@ def mesh_stage(repaired_folder, out_folder, settings: MeshSettings | None = None
     if freeze_heap:
         from mesher.resources import freeze_long_lived, return_free_memory
 
-        freeze_long_lived()
-        return_free_memory()
+        with timeline.span("mesh.freeze_heap"):
+            freeze_long_lived()
+            return_free_memory()
+    meshing = MeshingJob(settings, progress, timeline, worker, before_writing)
     if not check_folder:
-        return _mesh_into(repaired_folder, manifest, Path(out_folder), settings, progress, repair_report)
+        return _mesh_into(repaired_folder, manifest, Path(out_folder), meshing, repair_report)
     with OutputFolder(out_folder, mesh_outputs(), force) as out:
-        return _mesh_into(repaired_folder, manifest, out.path, settings, progress, repair_report)
+        return _mesh_into(repaired_folder, manifest, out.path, meshing, repair_report)
+
+
+@dataclass
+class MeshingJob:
+    """How `mesh_stage` meshes: its settings, progress, timeline, meshing process started
+    ahead (or None) and what to wait for before writing (or None)."""
+
+    settings: MeshSettings
+    progress: object
+    timeline: Timeline
+    worker: object = None
+    before_writing: object = None
 
 
 def _estimate(manifest, settings) -> int:
@@ -90,14 +127,18 @@ def _estimate(manifest, settings) -> int:
     return estimate_elements(manifest, settings.size)
 
 
-def _mesh_into(repaired_folder: Path, manifest, out_folder: Path, settings, progress,
+def _mesh_into(repaired_folder: Path, manifest, out_folder: Path, job: MeshingJob,
                repair_report: dict | None) -> MeshStage:
+    settings, progress = job.settings, job.progress
     try:
-        result = run_stage(repaired_folder, settings, progress=progress, manifest=manifest)
+        result = run_stage(repaired_folder, settings, progress=progress, manifest=manifest, timeline=job.timeline,
+                           worker=job.worker, export_to=out_folder)
     except (BadInputError, manifest_io.ManifestError) as exc:  # the folder's files, not the mesher, are at fault
         raise InputError(str(exc), str(repaired_folder)) from None
     except MeshingError as exc:
         raise GeometryError(f"{manifest.model}: meshing failed ({settings.backend}): {exc}") from None
+    if job.before_writing is not None:
+        job.before_writing()
     resources = stage_resources(result)
     extra = {"resources": resources}
     if repair_report is not None:
