@@ -1,10 +1,12 @@
 """Snapping of the model's points before any geometry is built.
 
-Points closer than the tolerance are one point (the lowest id keeps its place);
+Points closer than the tolerance are one point (the lowest id keeps its place,
+unless another place keeps more of the flat plates at those points flat);
 points that lie within the tolerance of a planar plate they do not belong to are
 projected onto it, so that a stiffener floating 1 mm off its panel or a plate
-stopping 1 mm short of another lands exactly on it. The fuzzy general fuse then
-only has to deal with what is left.
+stopping 1 mm short of another lands exactly on it (moving along the planes of the
+flat plates the point is a corner of, so those stay flat). The fuzzy general fuse
+then only has to deal with what is left.
 """
 from __future__ import annotations
 
@@ -12,8 +14,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..geom import is_warped, local_frame, points_in_polygon, to_local
+from ..geom import PLANARITY_TOLERANCE, is_warped, local_frame, points_in_polygon, to_local
 from ..model import ImprintLine, Model, Point
+from .planes import ON_PLANES, Plane, flat_plate_planes, nearest_on_planes, plates_by_point, warp
 
 
 @dataclass(frozen=True)
@@ -52,16 +55,65 @@ def point_classes(model: Model) -> dict[int, int]:
 
 def merge_close_points(model: Model) -> tuple[Model, list[Fix]]:
     mapping = point_classes(model)
-    fixes = []
-    for i in sorted(mapping):
-        root = mapping[i]
-        if root != i:
-            d = float(np.linalg.norm(np.subtract(model.points[i].xyz, model.points[root].xyz)))
-            if d > 0:
-                fixes.append(Fix("merged_point", (model.label("point", i), model.label("point", root)), d))
     if all(k == v for k, v in mapping.items()):
-        return model, fixes
-    return _remap(model, mapping), fixes
+        return model, []
+    classes: dict[int, list[int]] = {}
+    for i in sorted(mapping):
+        classes.setdefault(mapping[i], []).append(i)
+    planes = flat_plate_planes(model)
+    corners_of = plates_by_point(model, planes)
+    places, fixes = {}, {}
+    for root, members in sorted(classes.items()):
+        if len(members) < 2:
+            continue
+        place, kept_flat = merged_place(model, members, planes, corners_of)
+        places[root] = place
+        root_xyz = np.array(model.points[root].xyz)
+        detail = ""
+        if not np.array_equal(place, root_xyz):
+            detail = (f"merged at ({', '.join(f'{c:.1f}' for c in place)}), {model.label('point', root)} moved "
+                      f"{float(np.linalg.norm(place - root_xyz)):.3f} mm, so that "
+                      f"{', '.join(model.label('plate', p) for p in kept_flat)} stay flat")
+        for i in members[1:]:
+            d = float(np.linalg.norm(np.array(model.points[i].xyz) - root_xyz))
+            if d > 0:
+                fixes[i] = Fix("merged_point", (model.label("point", i), model.label("point", root)), d, detail)
+    return _remap(model, mapping, places), [fixes[i] for i in sorted(fixes)]
+
+
+def merged_place(model: Model, members: list[int], planes: dict[int, Plane],
+                 corners_of: dict[int, list[int]]) -> tuple[np.ndarray, list[int]]:
+    """Where the points `members` (ids ascending) become one, and the flat plates at them
+    it keeps flat. The lowest id's place, unless another member's place or the point
+    nearest it on the planes of all those plates warps fewer of them (W1's flanges 40
+    and 41 end 1 mm below the corner of wall 3 they meet: at the wall's corner they
+    would warp by 1 mm; at theirs the wall, being vertical, stays flat too)."""
+    xyz = {m: np.array(model.points[m].xyz, dtype=float) for m in members}
+    root = xyz[members[0]]
+    touching = sorted({p for m in members for p in corners_of.get(m, ())})
+    reach = max(model.tolerance, max(float(np.linalg.norm(x - root)) for x in xyz.values()))
+    candidates = [xyz[m] for m in members]
+    on_planes = nearest_on_planes(root, [planes[p] for p in touching])
+    if on_planes is not None:
+        candidates.append(on_planes)
+
+    def warped(place: np.ndarray) -> list[float]:
+        out = []
+        for p in touching:
+            corners = np.array([place if c in xyz else model.points[c].xyz for c in model.plates[p].corners], dtype=float)
+            out.append(warp(corners))
+        return out
+
+    best, best_key, best_warps = None, None, None
+    for place in candidates:
+        if max(float(np.linalg.norm(place - x)) for x in xyz.values()) > reach + 1e-9:
+            continue
+        warps = warped(place)
+        worst = max(warps, default=0.0)
+        key = (sum(w > PLANARITY_TOLERANCE for w in warps), worst if worst > ON_PLANES else 0.0)
+        if best_key is None or key < best_key:
+            best, best_key, best_warps = place, key, warps
+    return best, [p for p, w in zip(touching, best_warps) if w <= PLANARITY_TOLERANCE]
 
 
 def close_pairs(xyz: np.ndarray, tol: float):
@@ -84,7 +136,7 @@ def close_pairs(xyz: np.ndarray, tol: float):
                             yield i, j, d
 
 
-def _remap(model: Model, mapping: dict[int, int]) -> Model:
+def _remap(model: Model, mapping: dict[int, int], places: dict[int, np.ndarray]) -> Model:
     plates = {}
     for ident, p in model.plates.items():
         corners = tuple(mapping[c] for c in p.corners)
@@ -92,6 +144,9 @@ def _remap(model: Model, mapping: dict[int, int]) -> Model:
     rods = {i: replace(r, points=(mapping[r.points[0]], mapping[r.points[1]])) for i, r in model.rods.items()}
     lines = {i: ImprintLine(l.id, (mapping[l.points[0]], mapping[l.points[1]])) for i, l in model.lines.items()}
     points = {i: p for i, p in model.points.items() if mapping[i] == i}
+    for i, place in places.items():
+        if not np.array_equal(place, model.points[i].xyz):
+            points[i] = Point(i, tuple(float(v) for v in place))
     return replace(model, points=points, plates=plates, rods=rods, lines=lines)
 
 
@@ -104,6 +159,9 @@ def snap_points_to_plates(model: Model) -> tuple[Model, list[Fix]]:
     xyz = np.array([model.points[i].xyz for i in ids])
     index = {pid: k for k, pid in enumerate(ids)}
     moved = np.zeros(len(ids), dtype=bool)
+    planes = flat_plate_planes(model)
+    corners_of = plates_by_point(model, planes)
+    landed_on: dict[int, list[Plane]] = {}
     fixes = []
     for ident in sorted(model.plates):
         plate = model.plates[ident]
@@ -125,8 +183,11 @@ def snap_points_to_plates(model: Model) -> tuple[Model, list[Fix]]:
         uv = to_local(xyz[candidates[near]], frame)
         outline = to_local(corners, frame)
         inside = points_in_polygon(uv, outline) | _near_outline(uv, outline, tol)
+        target = (normal, float(normal @ origin))
         for k, h in zip(candidates[near][inside], height[near][inside]):
-            xyz[k] = xyz[k] - h * normal
+            keep = landed_on.get(k, []) + [planes[p] for p in corners_of.get(ids[k], ()) if p != ident]
+            xyz[k] = _landed(xyz[k], h, target, keep, tol)
+            landed_on.setdefault(k, []).append(target)
             moved[k] = True
             fixes.append(Fix("snapped_to_plate", (model.label("point", ids[k]), model.label("plate", ident)),
                              abs(float(h))))
@@ -137,6 +198,22 @@ def snap_points_to_plates(model: Model) -> tuple[Model, list[Fix]]:
         pid = ids[k]
         points[pid] = Point(pid, tuple(float(v) for v in xyz[k]))
     return replace(model, points=points), fixes
+
+
+def _landed(x: np.ndarray, height: float, target: Plane, keep: list[Plane], tol: float) -> np.ndarray:
+    """`x` moved onto the plane `target` (`height` above it), straight across it unless
+    that would take it off a plane in `keep` (of the flat plates it is a corner of, and
+    of the plates it has already landed on): then the nearest point on all of them, if
+    that is within the tolerance. W1's flange 40 ends 1.9 mm short of wall 3; its far
+    corner moved straight onto the wall would warp it (the flange slopes), moved along
+    the flange's plane it does not."""
+    straight = x - height * target[0]
+    if all(abs(float(n @ straight) - d) <= ON_PLANES for n, d in keep):
+        return straight
+    along = nearest_on_planes(x, keep + [target])
+    if along is None or np.linalg.norm(along - x) > tol:
+        return straight
+    return along
 
 
 def _near_outline(uv: np.ndarray, outline: np.ndarray, tol: float) -> np.ndarray:
@@ -193,10 +270,10 @@ class EdgeVertex:
     distance: float
 
 
-def edge_crossings(model: Model) -> tuple[dict[int, list[EdgeVertex]], list[Fix]]:
+def edge_crossings(model: Model, reach: float | None = None) -> tuple[dict[int, list[EdgeVertex]], list[Fix]]:
     """Vertices to add to the outlines of planar plates (not webs, whose outlines the web
-    layout owns) where another plate's edge passes through the plate's plane within the
-    tolerance of its edge but not on it.
+    layout owns) where another plate's edge passes through the plate's plane within
+    `reach` (default `overshoot_reach`) of its edge but not on it.
 
     A slanted plate whose bottom edge runs 0.3 mm under a flange strip near the strip's
     end is the case: the fuzzy fuse would take the edge as lying on the flange, cut the
@@ -204,8 +281,12 @@ def edge_crossings(model: Model) -> tuple[dict[int, list[EdgeVertex]], list[Fix]
     an edge whose curve is off the flange by more than its tolerance (an invalid face)
     and edges of hundredths of a millimetre. With the vertex put where the flange's edge
     crosses the plate's plane, both plates hold it exactly and the piece of edge across
-    the flange lies in the flange's plane."""
+    the flange lies in the flange's plane. A little beyond the tolerance it is the same:
+    W1's wall 6 runs 2.1 mm under flange 44's edge, which the fuse joined with a vertex
+    of 4.2 mm tolerance that the STEP and IGES readers then read as one and two
+    vertices; further off, the wall would keep a sliver below the flange."""
     tol = model.tolerance
+    reach = max(tol, overshoot_reach(model) if reach is None else reach)
     ids = sorted(model.plates)
     outlines = {i: np.array([model.points[c].xyz for c in model.plates[i].corners], dtype=float) for i in ids}
     if len(ids) < 2:
@@ -227,7 +308,7 @@ def edge_crossings(model: Model) -> tuple[dict[int, list[EdgeVertex]], list[Fix]
             if other == ident:
                 continue
             for point in _plane_crossings(outlines[other], origin, normal, tol):
-                vertex = _on_outline_edge(ident, corners, point, tol, other)
+                vertex = _on_outline_edge(ident, corners, point, tol, reach, other)
                 if vertex is not None and all(np.linalg.norm(np.subtract(vertex.xyz, v.xyz)) > tol for v in added):
                     added.append(vertex)
         if added:
@@ -251,9 +332,10 @@ def _plane_crossings(outline: np.ndarray, origin: np.ndarray, normal: np.ndarray
             yield point
 
 
-def _on_outline_edge(ident: int, corners: np.ndarray, point: np.ndarray, tol: float, other: int) -> EdgeVertex | None:
-    """The vertex `point` makes on the nearest outline edge, if it is within the
-    tolerance of it, off it, and not within the tolerance of its ends."""
+def _on_outline_edge(ident: int, corners: np.ndarray, point: np.ndarray, tol: float, reach: float,
+                     other: int) -> EdgeVertex | None:
+    """The vertex `point` makes on the nearest outline edge, if it is within `reach` of
+    it, off it, and not within the tolerance of its ends."""
     best = None
     for i in range(len(corners)):
         a, b = corners[i], corners[(i + 1) % len(corners)]
@@ -261,7 +343,7 @@ def _on_outline_edge(ident: int, corners: np.ndarray, point: np.ndarray, tol: fl
         length = float(np.linalg.norm(ab))
         along = float((point - a) @ ab) / (length * length)
         d = float(np.linalg.norm(point - (a + along * ab)))
-        if d > tol or d <= 1e-7 or along * length <= tol or (1 - along) * length <= tol:
+        if d > reach or d <= 1e-7 or along * length <= tol or (1 - along) * length <= tol:
             continue
         if best is None or d < best.distance:
             best = EdgeVertex(ident, i, along, tuple(float(c) for c in point), other, d)
