@@ -291,8 +291,8 @@ def edge_crossings(model: Model, reach: float | None = None) -> tuple[dict[int, 
     outlines = {i: np.array([model.points[c].xyz for c in model.plates[i].corners], dtype=float) for i in ids}
     if len(ids) < 2:
         return {}, []
-    lo = np.array([outlines[i].min(axis=0) for i in ids]) - tol
-    hi = np.array([outlines[i].max(axis=0) for i in ids]) + tol
+    lo = np.array([outlines[i].min(axis=0) for i in ids]) - reach
+    hi = np.array([outlines[i].max(axis=0) for i in ids]) + reach
     found: dict[int, list[EdgeVertex]] = {}
     fixes = []
     for k, ident in enumerate(ids):
