@@ -41,7 +41,8 @@ def repair(model: Model, progress=None) -> "Repaired":
         from .repair import repair as repair_model
     with measured("repair", costs):
         repaired = repair_model(model, progress=progress)
-    repaired.report["resources"] = {name: {**value, "process": "shipcad"} for name, value in costs.items()}
+    repaired.report["resources"] = {**{name: {**value, "process": "shipcad"} for name, value in costs.items()},
+                                    **repaired.report.get("resources", {})}  # + the repair's own steps
     return repaired
 
 

@@ -135,7 +135,7 @@ def collect_faces(pieces, fused: FuseOutput, warnings, fixes, label) -> dict[int
     for piece in pieces:
         if piece.kind != "face":
             continue
-        images = [image for own in piece.own_faces for image in fused.images(own)]
+        images = [image for own in piece.own_faces for image in fused.images(own, piece)]
         if not images:
             warnings.append(f"{label(*piece.entity)}: lost in the fuse (cut away entirely)")
         for image in images:
@@ -191,7 +191,7 @@ def kept_besides_faces(pieces, fused: FuseOutput, face_shapes, warnings) -> tupl
     for piece in pieces:
         if piece.kind not in ("rod", "line"):
             continue
-        images = fused.images(piece.shape)
+        images = fused.images(piece.shape, piece)
         on_plates = [e for e in images if face_edges.Contains(e)]
         kind, ident = piece.entity
         if piece.kind == "line":
@@ -211,7 +211,7 @@ def kept_besides_faces(pieces, fused: FuseOutput, face_shapes, warnings) -> tupl
     for piece in pieces:
         if piece.kind != "response_point":
             continue
-        for v in fused.images(piece.shape):
+        for v in fused.images(piece.shape, piece):
             if not face_vertices.Contains(v) and not rod_vertices.Contains(v):
                 warnings.append(f"response point {piece.entity[1]}: lies on no plate or rod")
                 free_vertices.append(v)
@@ -225,7 +225,7 @@ def edge_provenance(pieces, fused: FuseOutput, numbering: Numbering) -> EdgeProv
     out = EdgeProvenance()
 
     def mark(shape, role, source=None, divisions=None, rod=None, local=None):
-        for image in fused.images_through(local, shape):
+        for image in fused.images_through(local, shape, piece):
             i = numbering.edges.FindIndex(image)
             if i == 0:
                 continue
@@ -344,32 +344,63 @@ def vertex_entries(model: Model, pieces, fused: FuseOutput, numbering: Numbering
     for piece in pieces:
         kind, ident = piece.entity
         if piece.kind == "response_point":
-            for image in fused.images(piece.shape):
+            for image in fused.images(piece.shape, piece):
                 i = numbering.vertices.FindIndex(image)
                 if i:
                     sources.setdefault(i, []).append(Source("response_point", ident))
                     roles.setdefault(i, set()).add("response_point")
         elif piece.kind == "rod":
             for v in sub_shapes(piece.shape, TopAbs_VERTEX):
-                for image in fused.images(v):
+                for image in fused.images(v, piece):
                     i = numbering.vertices.FindIndex(image)
                     if i:
                         roles.setdefault(i, set()).add("rod_end")
-    corner_at = {}
-    for ident in sorted(model.plates):
-        for c in model.plates[ident].corners:
-            corner_at[tuple(np.round(model.points[c].xyz, 6))] = c
+    corner_at = CornerLookup(model)
     entries = []
     for i in range(1, numbering.vertices.Extent() + 1):
         xyz = _point(numbering.vertices.FindKey(i))
         here_sources = sources.get(i, [])
         here_roles = roles.get(i, set())
-        pid = corner_at.get(tuple(np.round(xyz, 6)))
+        pid = corner_at.find(xyz)
         if pid is not None:
             here_sources = [Source("point", pid)] + here_sources
             here_roles = here_roles | {"corner"}
         entries.append(VertexEntry(index=i, xyz=_rounded(xyz), sources=here_sources, roles=sorted(here_roles)))
     return entries
+
+
+class CornerLookup:
+    """The input point a vertex of the result stands at. The fuse may leave a vertex a
+    few millionths of a mm off its point (where it merged coincident vertices of
+    several plates), so a vertex not at a point to 6 decimals takes the nearest point
+    within `CORNER_REACH`."""
+
+    CORNER_REACH = 1e-3
+
+    def __init__(self, model: Model):
+        self.exact: dict[tuple, int] = {}
+        self.near: dict[tuple, list[tuple[np.ndarray, int]]] = {}
+        for ident in sorted(model.plates):
+            for c in model.plates[ident].corners:
+                xyz = np.asarray(model.points[c].xyz, dtype=float)
+                self.exact[tuple(np.round(xyz, 6))] = c
+                self.near.setdefault(self._cell(xyz), []).append((xyz, c))
+
+    def _cell(self, xyz) -> tuple:
+        return tuple(int(v) for v in np.floor(np.asarray(xyz) / self.CORNER_REACH))
+
+    def find(self, xyz: np.ndarray) -> int | None:
+        found = self.exact.get(tuple(np.round(xyz, 6)))
+        if found is not None:
+            return found
+        cx, cy, cz = self._cell(xyz)
+        best = None
+        for key in ((cx + i, cy + j, cz + k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)):
+            for point, c in self.near.get(key, ()):
+                d = float(np.linalg.norm(point - xyz))
+                if d <= self.CORNER_REACH and (best is None or (d, c) < best):
+                    best = (d, c)
+        return None if best is None else best[1]
 
 
 def deck_entries(model: Model, input_model: Model) -> dict:

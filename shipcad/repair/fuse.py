@@ -1,9 +1,12 @@
 """The one tolerant general fuse, and what came out of it from what went in.
 
 All plates, rods, imprint lines, web split lines, virtual stiffeners and response
-points go into ONE `BOPAlgo_Builder` with a fuzzy value equal to the modelling
-tolerance. Provenance is read from the operation's own history (`Modified`,
-`IsDeleted`) for the arguments and for their sub-shapes, never guessed.
+points go into ONE general fuse (`BOPAlgo_Builder`) with a fuzzy value equal to the
+modelling tolerance; on a large model it runs by regions (`regions.py`), which gives
+the same result in a fraction of the memory. Provenance is read from the operation's
+own history (`Modified`, `IsDeleted`) for the arguments and for their sub-shapes, never
+guessed. Only the history is kept (`BRepTools_History`): the builder, whose data
+structures are several times the result's size, is dropped as soon as it is done.
 """
 from __future__ import annotations
 
@@ -11,7 +14,7 @@ from dataclasses import dataclass, field
 
 from OCP.BOPAlgo import BOPAlgo_Builder
 from OCP.BRep import BRep_Builder
-from OCP.BRepTools import BRepTools
+from OCP.BRepTools import BRepTools, BRepTools_History
 from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_INTERNAL, TopAbs_VERTEX
 from OCP.TopExp import TopExp, TopExp_Explorer
 from OCP.TopoDS import TopoDS, TopoDS_Compound, TopoDS_Shape
@@ -27,31 +30,48 @@ from .faces import Piece
 
 @dataclass
 class FuseOutput:
-    builder: BOPAlgo_Builder | None
+    history: BRepTools_History | None
+    """What became of every argument and sub-shape; None: a single argument, unchanged."""
     result: TopoDS_Shape
     warnings: list[str] = field(default_factory=list)
     valid: bool | None = None
     """BRepCheck_Analyzer's verdict on `result`, once checked."""
+    info: dict = field(default_factory=dict)
+    """How the fuse ran (`regions`, for a fuse by regions)."""
 
-    def images_through(self, local: "FuseOutput | None", shape: TopoDS_Shape) -> list[TopoDS_Shape]:
+    def images_through(self, local: "FuseOutput | None", shape: TopoDS_Shape, piece: Piece | None = None
+                       ) -> list[TopoDS_Shape]:
         """Images of `shape` through a local operation first (if any), then this one."""
         if local is None:
-            return self.images(shape)
-        return [image for mid in local.images(shape) for image in self.images(mid)]
+            return self.images(shape, piece)
+        return [image for mid in local.images(shape) for image in self.images(mid, piece)]
 
-    def images(self, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
-        """What `shape` (an argument or any of its sub-shapes) became in the result."""
-        if self.builder is None:  # a single argument: nothing to fuse it with
-            return [shape]
-        if self.builder.IsDeleted(shape):
-            return []
-        modified = self.builder.Modified(shape)
-        if modified.Size() == 0:
-            return [shape]
-        return to_list(modified)
+    def images(self, shape: TopoDS_Shape, piece: Piece | None = None) -> list[TopoDS_Shape]:
+        """What `shape` (an argument or any of its sub-shapes) became in the result
+        (`piece`, the argument it belongs to, matters only to a fuse by regions)."""
+        return history_images(self.history, shape)
 
 
-def general_fuse(pieces: list[Piece], fuzzy: float, parallel: bool = True) -> FuseOutput:
+def history_images(history: BRepTools_History | None, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
+    if history is None:
+        return [shape]
+    if history.IsRemoved(shape):
+        return []
+    modified = history.Modified(shape)
+    if modified.Size() == 0:
+        return [shape]
+    return to_list(modified)
+
+
+def general_fuse(pieces: list[Piece], fuzzy: float, parallel: bool = True, shapes_per_region: int | None = None):
+    """The fuse of all pieces: by regions on a large model (`regions.regions_for`), else
+    in one operation. Either answers `images(shape, piece)` and holds `result`."""
+    from .regions import SHAPES_PER_REGION, region_fuse, regions_for
+
+    per_region = shapes_per_region or SHAPES_PER_REGION
+    grid = regions_for(pieces, per_region, 2 * per_region)
+    if grid is not None:
+        return region_fuse(pieces, grid, fuzzy, parallel)
     return general_fuse_shapes([p.shape for p in pieces], fuzzy, parallel)
 
 
@@ -72,7 +92,7 @@ def general_fuse_shapes(shapes: list[TopoDS_Shape], fuzzy: float, parallel: bool
     warnings = []
     if builder.HasWarnings():
         warnings.append(f"general fuse: {_report_text(builder, errors=False)}")
-    return FuseOutput(builder, builder.Shape(), warnings)
+    return FuseOutput(builder.History(), builder.Shape(), warnings)
 
 
 def raise_edge_tolerances(result: TopoDS_Shape, fuzzy: float) -> list[dict] | None:
@@ -202,6 +222,6 @@ def outer_and_inner_edges(face: TopoDS_Shape) -> tuple[list, list]:
 
 
 __all__ = [
-    "FuseOutput", "general_fuse", "shape_map", "ancestors", "compound", "sub_shapes", "internal_edges",
+    "FuseOutput", "general_fuse", "general_fuse_shapes", "history_images", "shape_map", "ancestors", "compound", "sub_shapes", "internal_edges",
     "internal_vertices", "outer_and_inner_edges", "to_list", "TopAbs_EDGE", "TopAbs_FACE", "TopAbs_VERTEX",
 ]

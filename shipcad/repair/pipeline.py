@@ -35,6 +35,7 @@ from .describe import describe
 from .duplicates import merge_duplicates, plate_area
 from .short_edges import (SHARP_DEG, extreme_warnings, extremes, sharp_corner_warnings, sharp_corners,
                           short_edge_warnings, short_edges)
+from .stage_costs import StageCosts
 from .snap import edge_crossings, overshoot_reach, sharp_corner_vertices, snap, trim_overshoots
 from .alignment import align
 from .triangles import triangle_splits
@@ -50,65 +51,66 @@ class Repaired:
     """The snapped model the geometry was built from."""
 
 
-def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
-    timings: dict[str, float] = {}
-    t0 = time.perf_counter()
-    report_progress(progress, Step("snap"))
-    deduplicated, duplicates = merge_duplicates(model)
-    snapped, fixes = snap(deduplicated)
-    # snapping can bring a plate onto another one only now: merge those too
-    snapped, late_duplicates = merge_duplicates(replace(snapped, duplicates=()))
-    duplicates += late_duplicates
-    snapped, trims = trim_overshoots(snapped, overshoot_reach(snapped))
-    edge_vertices, crossing_fixes = edge_crossings(snapped)
-    at_sharp_corners, sharp_fixes = sharp_corner_vertices(snapped, overshoot_reach(snapped))
-    for ident, extra in at_sharp_corners.items():
-        edge_vertices[ident] = sorted(edge_vertices.get(ident, []) + extra, key=lambda v: (v.edge, v.along))
-    fixes += trims + crossing_fixes + sharp_fixes
-    timings["snap"] = time.perf_counter() - t0
-    report_progress(progress, f"snapped: {len(fixes)} fix(es)")
+def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_region: int | None = None) -> Repaired:
+    """`shapes_per_region`: the size of the fuse's regions (`regions.SHAPES_PER_REGION`;
+    a smaller one makes a small model fuse by regions too)."""
+    with StageCosts() as costs:
+        t0 = time.perf_counter()
+        with costs.stage("snap"):
+            report_progress(progress, Step("snap"))
+            deduplicated, duplicates = merge_duplicates(model)
+            snapped, fixes = snap(deduplicated)
+            # snapping can bring a plate onto another one only now: merge those too
+            snapped, late_duplicates = merge_duplicates(replace(snapped, duplicates=()))
+            duplicates += late_duplicates
+            snapped, trims = trim_overshoots(snapped, overshoot_reach(snapped))
+            edge_vertices, crossing_fixes = edge_crossings(snapped)
+            at_sharp_corners, sharp_fixes = sharp_corner_vertices(snapped, overshoot_reach(snapped))
+            for ident, extra in at_sharp_corners.items():
+                edge_vertices[ident] = sorted(edge_vertices.get(ident, []) + extra, key=lambda v: (v.edge, v.along))
+            fixes += trims + crossing_fixes + sharp_fixes
+        report_progress(progress, f"snapped: {len(fixes)} fix(es)")
 
-    t = time.perf_counter()
-    try:
-        pieces, layouts, warnings, notes = build_pieces(snapped, edge_vertices, progress)
-    except GeometryError as exc:
-        raise GeometryError(f"{model.name}: repair stage, building the plates: {exc}") from None
-    timings["build"] = time.perf_counter() - t
-    report_progress(progress, f"built {len(pieces)} shapes; fusing with fuzzy value {snapped.tolerance:g} mm")
+        with costs.stage("build"):
+            try:
+                pieces, layouts, warnings, notes = build_pieces(snapped, edge_vertices, progress)
+            except GeometryError as exc:
+                raise GeometryError(f"{model.name}: repair stage, building the plates: {exc}") from None
+        report_progress(progress, f"built {len(pieces)} shapes; fusing with fuzzy value {snapped.tolerance:g} mm")
 
-    t = time.perf_counter()
-    report_progress(progress, Step("fuse", detail=f"{len(pieces)} shapes"))  # one OCCT call: not counted
-    try:
-        fused, fuzzy, fuse_info = fuse_until_valid(pieces, snapped.tolerance, parallel, warnings)
-    except GeometryError as exc:
-        raise GeometryError(f"{model.name}: repair stage, general fuse: {exc}") from None
-    timings["fuse"] = time.perf_counter() - t
-    warnings += fused.warnings
-    report_progress(progress, f"fused in {timings['fuse']:.2f} s")
-    report_progress(progress, Step("describe"))  # the manifest of the fuse's result: not counted
+        with costs.stage("fuse"):
+            report_progress(progress, Step("fuse", detail=f"{len(pieces)} shapes"))  # one OCCT call: not counted
+            try:
+                fused, fuzzy, fuse_info = fuse_until_valid(pieces, snapped.tolerance, parallel, warnings,
+                                                           shapes_per_region)
+            except GeometryError as exc:
+                raise GeometryError(f"{model.name}: repair stage, general fuse: {exc}") from None
+        warnings += fused.warnings
+        report_progress(progress, f"fused in {costs.costs['repair.fuse']['seconds']:.2f} s")
+        report_progress(progress, Step("describe"))  # the manifest of the fuse's result: not counted
 
-    t = time.perf_counter()
-    shape, manifest, extra = describe(snapped, pieces, fused, layouts, mesh_sizes(snapped, layouts), input_model=model)
-    timings["describe"] = time.perf_counter() - t
-    warnings += extra["warnings"]
-    report_progress(progress, Step("short edges and sharp corners"))
-    short = short_edges(manifest, snapped.tolerance)
-    warnings += short_edge_warnings(short, snapped.tolerance)
-    t = time.perf_counter()
-    sharp = sharp_corners(shape, manifest)
-    timings["sharp_corners"] = time.perf_counter() - t
-    warnings += sharp_corner_warnings(sharp)
-    sizes = extremes(shape, manifest, snapped.tolerance)
-    warnings += extreme_warnings(sizes, snapped.tolerance)
-    fixes_out = [duplicate_fix(d) for d in duplicates] + [f.to_dict() for f in fixes] + extra["fixes"]
-
-    t = time.perf_counter()
-    # the result keeps a subset of the fuse's (checked) faces and edges: valid if it was
-    valid = fused.valid
-    timings["check"] = time.perf_counter() - t
-    if not valid:
-        raise GeometryError(f"{model.name}: the repaired shape is not valid (BRepCheck_Analyzer)")
-    timings["total"] = time.perf_counter() - t0
+        with costs.stage("describe"):
+            shape, manifest, extra = describe(snapped, pieces, fused, layouts, mesh_sizes(snapped, layouts),
+                                              input_model=model)
+            # the result keeps a subset of the fuse's (checked) faces and edges: valid if it was
+            valid = fused.valid
+            del fused, pieces  # the fuse's histories and the arguments: not needed past the description
+        warnings += extra["warnings"]
+        report_progress(progress, Step("short edges and sharp corners"))
+        with costs.stage("sharp_corners"):
+            short = short_edges(manifest, snapped.tolerance)
+            warnings += short_edge_warnings(short, snapped.tolerance)
+            sharp = sharp_corners(shape, manifest)
+            warnings += sharp_corner_warnings(sharp)
+            sizes = extremes(shape, manifest, snapped.tolerance)
+            warnings += extreme_warnings(sizes, snapped.tolerance)
+        fixes_out = [duplicate_fix(d) for d in duplicates] + [f.to_dict() for f in fixes] + extra["fixes"]
+        if not valid:
+            raise GeometryError(f"{model.name}: the repaired shape is not valid (BRepCheck_Analyzer)")
+        total = time.perf_counter() - t0
+    timings = {name.removeprefix("repair."): cost["seconds"] for name, cost in costs.costs.items()}
+    timings["check"] = 0.0
+    timings["total"] = total
 
     area_in = input_area(deduplicated) - sum(d.area for d in late_duplicates)
     area_out = sum(f.area for f in manifest.faces)
@@ -138,6 +140,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True) -> Repaired:
         "sharp_corners": {"limit_deg": SHARP_DEG, "count": len(sharp), "corners": sharp},
         "extremes": sizes,
         "timings_s": {k: round(v, 4) for k, v in timings.items()},
+        "resources": costs.costs,
     }
     return Repaired(shape, manifest, report, snapped)
 
@@ -162,7 +165,8 @@ def area_section(area_in: float, area_out: float, duplicates) -> dict:
     return section
 
 
-def fuse_until_valid(pieces, tolerance: float, parallel: bool, warnings: list[str]):
+def fuse_until_valid(pieces, tolerance: float, parallel: bool, warnings: list[str],
+                     shapes_per_region: int | None = None):
     """The general fuse with fuzzy value = tolerance, once. The snapping before it has
     put the vertices where plates cross near an edge; where OCCT still sets an edge's
     tolerance short of the distance it took as coincident, the tolerance is raised
@@ -172,7 +176,7 @@ def fuse_until_valid(pieces, tolerance: float, parallel: bool, warnings: list[st
     fuzzy = tolerance
     runs = 0
     while True:
-        fused = general_fuse(pieces, fuzzy, parallel=parallel)
+        fused = general_fuse(pieces, fuzzy, parallel=parallel, shapes_per_region=shapes_per_region)
         runs += 1
         fused.valid = BRepCheck_Analyzer(fused.result).IsValid()
         raised: list[dict] = []
@@ -180,7 +184,7 @@ def fuse_until_valid(pieces, tolerance: float, parallel: bool, warnings: list[st
             raised = raise_edge_tolerances(fused.result, fuzzy)
             fused.valid = raised is not None and BRepCheck_Analyzer(fused.result).IsValid()
         if fused.valid or fuzzy < 1e-4:
-            return fused, fuzzy, {"runs": runs, "raised_edges": raised or []}
+            return fused, fuzzy, {"runs": runs, "raised_edges": raised or [], **fused.info}
         warnings.append(f"the fuse with fuzzy value {fuzzy:g} mm gave an invalid face; repeated with {fuzzy / 10:g} mm")
         fuzzy /= 10
 

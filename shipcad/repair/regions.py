@@ -1,0 +1,188 @@
+"""The general fuse by regions: the same result as one fuse, in bounded memory.
+
+One `BOPAlgo_Builder` over a whole large model holds every interference and split of
+every face at once (a 15 x 15 grid: 450 MB over the shapes themselves). By regions:
+
+1. the model's bounding box is cut into a grid of cells over its two longest sides;
+   every face of a piece (a plate; each strip face of a web) and every rod, line and
+   point whose bounding box lies in one cell (give or take a tenth of a cell) goes to
+   that cell, anything longer stays for the last step;
+2. each cell's shapes are fused on their own, as the one fuse would (a web's faces in
+   a cell as one argument, never compared with each other), and only the result and
+   its history are kept;
+3. one last fuse takes each cell's result as one argument (a cell is never compared
+   with itself again) with the longer pieces: it does only the work where cells meet
+   and where the long pieces run, and makes the shapes on both sides of a cell's
+   border one.
+
+What a piece became is its images through its cell's history, then the last fuse's.
+A web whose faces went to several cells has a share in each; a sub-shape's images
+are taken through every share that holds it.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from OCP.Bnd import Bnd_Box
+from OCP.BRepBndLib import BRepBndLib
+from OCP.BRepTools import BRepTools_History
+from OCP.TopExp import TopExp
+from OCP.TopoDS import TopoDS_Shape
+from OCP.TopTools import TopTools_IndexedMapOfShape
+
+from .faces import Piece
+from .fuse import compound, general_fuse_shapes, history_images
+
+SHAPES_PER_REGION = 1500
+"""Cells are sized for about this many shapes (faces, rods, lines, points) each."""
+CELL_MARGIN = 0.1
+"""A shape belongs to a cell if its box lies inside the cell grown by this share of its side."""
+
+
+@dataclass(frozen=True)
+class RegionGrid:
+    origin: tuple[float, float]
+    side: tuple[float, float]
+    counts: tuple[int, int]
+    axes: tuple[int, int]
+    """The two coordinate axes (0 x, 1 y, 2 z) the cells divide."""
+
+    def cell_of(self, lo: np.ndarray, hi: np.ndarray) -> tuple[int, int] | None:
+        """The cell a box lies in, None when it reaches beyond one."""
+        cell = []
+        for k, axis in enumerate(self.axes):
+            side, count = self.side[k], self.counts[k]
+            centre = 0.5 * (lo[axis] + hi[axis]) - self.origin[k]
+            i = min(max(int(centre // side), 0), count - 1)
+            start = i * side - CELL_MARGIN * side
+            if lo[axis] - self.origin[k] < start or hi[axis] - self.origin[k] > start + side * (1 + 2 * CELL_MARGIN):
+                return None
+            cell.append(i)
+        return cell[0], cell[1]
+
+
+@dataclass
+class Share:
+    """One piece's part in one fuse of the first step (None: it went to the last step)."""
+
+    history: BRepTools_History | None
+    members: TopTools_IndexedMapOfShape | None
+    """The sub-shapes of this share, where the piece has several shares."""
+
+
+@dataclass
+class RegionFuse:
+    """The fuse's answer, as `fuse.FuseOutput` gives it: `result` and `images`."""
+
+    result: TopoDS_Shape
+    last: BRepTools_History | None
+    shares: dict[int, list[Share]]
+    """id(piece) -> its shares."""
+    warnings: list[str] = field(default_factory=list)
+    valid: bool | None = None
+    info: dict = field(default_factory=dict)
+
+    def images(self, shape: TopoDS_Shape, piece: Piece | None = None) -> list[TopoDS_Shape]:
+        if piece is None:
+            raise ValueError("internal: a fuse by regions needs the piece a shape belongs to")
+        found = TopTools_IndexedMapOfShape()  # in order, each once (a web's shared edge has two shares)
+        for share in self.shares[id(piece)]:
+            if share.members is not None and not share.members.Contains(shape):
+                continue
+            for mid in history_images(share.history, shape):
+                for image in history_images(self.last, mid):
+                    found.Add(image)
+        return [found.FindKey(i) for i in range(1, found.Extent() + 1)]
+
+    def images_through(self, local, shape: TopoDS_Shape, piece: Piece | None = None) -> list[TopoDS_Shape]:
+        if local is None:
+            return self.images(shape, piece)
+        return [image for mid in local.images(shape) for image in self.images(mid, piece)]
+
+
+def box(shape: TopoDS_Shape) -> tuple[np.ndarray, np.ndarray]:
+    found = Bnd_Box()
+    BRepBndLib.Add_s(shape, found, False)
+    x0, y0, z0, x1, y1, z1 = found.Get()
+    return np.array([x0, y0, z0]), np.array([x1, y1, z1])
+
+
+def piece_shapes(piece: Piece) -> list[TopoDS_Shape]:
+    """What of a piece may go to different cells: a web's faces, else the piece whole."""
+    return list(piece.faces) if piece.faces else [piece.shape]
+
+
+def regions_for(pieces: list[Piece], per_region: int = SHAPES_PER_REGION, regions_from: int = 2 * SHAPES_PER_REGION
+                ) -> RegionGrid | None:
+    """The grid of cells for these pieces; None for a model of fewer than `regions_from`
+    shapes, fused in one operation."""
+    count = sum(len(piece_shapes(p)) for p in pieces)
+    if count < regions_from:
+        return None
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for piece in pieces:
+        a, b = box(piece.shape)
+        lo, hi = np.minimum(lo, a), np.maximum(hi, b)
+    return grid_over(lo, hi, math.ceil(count / per_region))
+
+
+def grid_over(lo: np.ndarray, hi: np.ndarray, cells: int) -> RegionGrid | None:
+    """About `cells` square-ish cells over the two longest sides of the box lo..hi."""
+    extent = hi - lo
+    axes = tuple(int(a) for a in sorted(np.argsort(-extent, kind="stable")[:2]))
+    a, b = (max(float(extent[axis]), 1e-9) for axis in axes)
+    side = math.sqrt(a * b / max(cells, 1))
+    counts = (max(1, round(a / side)), max(1, round(b / side)))
+    if counts == (1, 1):
+        return None
+    return RegionGrid(origin=(float(lo[axes[0]]), float(lo[axes[1]])), side=(a / counts[0], b / counts[1]),
+                      counts=counts, axes=axes)
+
+
+def region_fuse(pieces: list[Piece], grid: RegionGrid, fuzzy: float, parallel: bool = True) -> RegionFuse:
+    cells: dict[tuple[int, int], list[tuple[int, list[TopoDS_Shape]]]] = {}
+    longer: list[tuple[int, list[TopoDS_Shape]]] = []
+    places: dict[int, int] = {}  # piece index -> how many shares
+    for i, piece in enumerate(pieces):
+        by_cell: dict[tuple[int, int] | None, list[TopoDS_Shape]] = {}
+        for shape in piece_shapes(piece):
+            by_cell.setdefault(grid.cell_of(*box(shape)), []).append(shape)
+        places[i] = len(by_cell)
+        for cell in sorted(by_cell, key=lambda c: (c is None, c or (0, 0))):
+            (longer if cell is None else cells.setdefault(cell, [])).append((i, by_cell[cell]))
+
+    shares: dict[int, list[Share]] = {}
+    warnings: list[str] = []
+
+    def share(i: int, history, shapes) -> None:
+        members = None
+        if places[i] > 1:
+            members = TopTools_IndexedMapOfShape()
+            for shape in shapes:
+                TopExp.MapShapes_s(shape, members)
+        shares.setdefault(id(pieces[i]), []).append(Share(history, members))
+
+    last_arguments = []
+    for cell in sorted(cells):
+        arguments = [argument(pieces[i], shapes) for i, shapes in cells[cell]]
+        fused = general_fuse_shapes(arguments, fuzzy, parallel)
+        warnings += fused.warnings
+        for i, shapes in cells[cell]:
+            share(i, fused.history, shapes)
+        last_arguments.append(fused.result)
+    for i, shapes in longer:
+        share(i, None, shapes)
+        last_arguments.append(argument(pieces[i], shapes))
+    fused = general_fuse_shapes(last_arguments, fuzzy, parallel)
+    info = {"regions": list(grid.counts), "cells_fused": len(cells), "longer_shapes": sum(len(s) for _, s in longer)}
+    return RegionFuse(fused.result, fused.history, shares, warnings + fused.warnings, info=info)
+
+
+def argument(piece: Piece, shapes: list[TopoDS_Shape]) -> TopoDS_Shape:
+    """A piece's shapes in one fuse as one argument (a web's faces are never compared
+    with each other, as in the one fuse)."""
+    if not piece.faces:
+        return shapes[0]
+    return compound(shapes)

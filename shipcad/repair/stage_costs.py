@@ -1,0 +1,61 @@
+"""What each step of the repair costs: wall and CPU seconds, and its highest memory.
+
+The process's high-water mark (VmHWM) says a step's peak exactly when the step
+raised it. A step that did not raise it peaked lower, somewhere between its start and
+its end: a thread samples the resident memory (VmRSS) every few milliseconds while
+the steps run, and the step's peak is the highest sample, its start or its end. (The
+mark is not reset per step, as /proc/self/clear_refs could: that would also reset
+the peak the parent reads from `wait4`.) The sampler waits while OCCT holds Python's
+lock in a long call, which is where the mark is exact.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from contextlib import contextmanager
+
+from mesher.resources import peak_rss_mb, rss_mb
+
+SAMPLE_INTERVAL_S = 0.005
+
+
+class StageCosts:
+    """`with StageCosts() as costs: with costs.stage("fuse"): ...`; then `costs.costs`:
+    name -> seconds, cpu_seconds, rss_mb (at the end), peak_rss_mb (the process's so
+    far), stage_peak_rss_mb (the highest during the step)."""
+
+    def __init__(self, prefix: str = "repair."):
+        self.prefix = prefix
+        self.costs: dict[str, dict] = {}
+        self._highest = 0.0
+        self._done = threading.Event()
+        self._sampler = threading.Thread(target=self._sample, name="stage-costs", daemon=True)
+
+    def __enter__(self) -> "StageCosts":
+        self._sampler.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._done.set()
+        self._sampler.join()
+
+    def _sample(self) -> None:
+        while not self._done.wait(SAMPLE_INTERVAL_S):
+            self._highest = max(self._highest, rss_mb())
+
+    @contextmanager
+    def stage(self, name: str):
+        mark_before, at_start = peak_rss_mb(), rss_mb()
+        self._highest = at_start
+        started, cpu = time.perf_counter(), time.process_time()
+        try:
+            yield
+        finally:
+            mark_after, at_end = peak_rss_mb(), rss_mb()
+            peak = mark_after if mark_after > mark_before else max(self._highest, at_start, at_end)
+            self.costs[self.prefix + name] = {
+                "seconds": round(time.perf_counter() - started, 4),
+                "cpu_seconds": round(time.process_time() - cpu, 4),
+                "rss_mb": round(at_end, 1), "peak_rss_mb": round(mark_after, 1),
+                "stage_peak_rss_mb": round(peak, 1), "process": "shipcad",
+            }
