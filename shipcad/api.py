@@ -185,9 +185,9 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
     with OutputFolder(folder, REPAIR_OUTPUTS + mesh_outputs(), force) as out:
         if progress:
             progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
-        repaired = repair(model, progress=progress)
-        repaired.report["warnings"] = warnings + repaired.report["warnings"]
-        write_repair_files(repaired, out.path, progress=progress)
+        from .repair_process import repair_and_write
+
+        repaired = repair_and_write(model, out.path, warnings, progress)  # in a child that ends here
         if progress:
             progress("meshing")
         stage = mesh_stage(out.path, out.path, settings, progress=progress, repair_report=repaired.report,

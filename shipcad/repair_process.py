@@ -1,0 +1,114 @@
+"""The repair and its files in a process of their own, that ends before meshing starts.
+
+The repair holds the geometry kernel (about 300 MB once loaded) and, at its peak, the
+fuse's working memory; a process gives back neither to the system while it lives. So
+`run` forks a child that repairs the model and writes the four files into the folder
+the caller owns, sends back the report and the snapped model, and exits: the command's
+own process never loads OCP and stays small while the mesher's process and the scoring
+after it run. Progress and errors come back through a pipe as they happen: an error is
+raised again here as the same exception (the same exit code and line), a child that
+dies without a word is named. Where fork is not available, or this process has
+loaded the kernel already (a library caller, a test), the work runs in this process.
+"""
+from __future__ import annotations
+
+import os
+import pickle
+import signal
+import sys
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from pathlib import Path
+
+from .errors import GeometryError
+from .model import Model
+
+
+@dataclass
+class RepairedApart:
+    """What this process keeps of a repair done in the child: its report and the snapped
+    model. The shape and the manifest are in the folder's files (`geometry.brep`,
+    `manifest.json`), read from there by the mesher."""
+
+    report: dict
+    model: Model
+    shape: None = None
+    manifest: None = None
+
+
+def repair_and_write(model, folder: Path, warnings: list[str], progress=None):
+    """`api.repair` then `api.write_repair_files` into `folder`; returns a `RepairedApart`
+    (a `Repaired` where there is no fork)."""
+    if not hasattr(os, "fork") or "OCP" in sys.modules:
+        # a process that has loaded the kernel may hold OCCT's worker threads, which a
+        # forked child would wait for forever; it keeps the kernel's memory anyway
+        return _in_this_process(model, folder, warnings, progress)
+    read_end, write_end = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: never returns
+        os.close(read_end)
+        _child(model, folder, warnings, Connection(write_end), progress is not None)
+    os.close(write_end)
+    channel = Connection(read_end)
+    answer = None
+    try:
+        while answer is None:
+            try:
+                kind, payload = channel.recv()
+            except EOFError:
+                break
+            if kind == "progress":
+                progress(payload)
+            else:
+                answer = (kind, payload)
+        _, status = os.waitpid(pid, 0)
+        pid = 0
+    finally:
+        channel.close()
+        if pid:  # interrupted here: the child goes too
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+    if answer is None:
+        raise GeometryError(f"{model.name}: the repair process ended without a result ({_how(status)})")
+    kind, payload = answer
+    if kind == "error":
+        raise payload
+    report, snapped = payload
+    return RepairedApart(report, snapped)
+
+
+def _in_this_process(model, folder: Path, warnings: list[str], progress):
+    from . import api
+
+    repaired = api.repair(model, progress=progress)
+    repaired.report["warnings"] = warnings + repaired.report["warnings"]
+    api.write_repair_files(repaired, folder, progress=progress)
+    return repaired
+
+
+def _child(model, folder: Path, warnings: list[str], channel: Connection, with_progress: bool) -> None:
+    code = 0
+    try:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the parent's handler raises for the parent's own cleanup
+        send = (lambda item: channel.send(("progress", item))) if with_progress else None
+        repaired = _in_this_process(model, folder, warnings, send)
+        channel.send(("done", (repaired.report, repaired.model)))
+    except BaseException as exc:  # noqa: BLE001 - every failure goes back to be raised there
+        code = 1
+        try:
+            pickle.loads(pickle.dumps(exc))  # the parent must be able to rebuild it
+        except Exception:  # noqa: BLE001
+            exc = GeometryError(f"{model.name}: repair: {type(exc).__name__}: {exc}")
+        try:
+            channel.send(("error", exc))
+        except OSError:
+            pass
+    finally:
+        os._exit(code)  # not the parent's exit handlers, buffers or locks
+
+
+def _how(status: int) -> str:
+    if os.WIFSIGNALED(status):
+        number = os.WTERMSIG(status)
+        return f"killed by {signal.Signals(number).name}" if number in signal.Signals._value2member_map_ else f"signal {number}"
+    return f"exit code {os.WEXITSTATUS(status)}"
