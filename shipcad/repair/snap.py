@@ -307,6 +307,10 @@ def trim_overshoots(model: Model, reach: float) -> tuple[Model, list[Fix]]:
         corners = np.array([model.points[c].xyz for c in model.plates[ident].corners], dtype=float)
         if not (len(corners) == 4 and is_warped(corners)):
             planar.append((ident, corners, local_frame(corners)))
+    # the corner lands on its edge inside the other plate: only plates whose box (grown by
+    # the tolerance) meets the box of the corner's two edges can take it (linear, not quadratic)
+    lows = np.array([c.min(axis=0) for _, c, _ in planar]).reshape(-1, 3) - tol
+    highs = np.array([c.max(axis=0) for _, c, _ in planar]).reshape(-1, 3) + tol
     moved: dict[int, np.ndarray] = {}
     fixes = []
     for ident in sorted(model.plates):
@@ -319,7 +323,9 @@ def trim_overshoots(model: Model, reach: float) -> tuple[Model, list[Fix]]:
                 continue
             xyz = np.array(model.points[pid].xyz, dtype=float)
             neighbours = [np.array(model.points[loop[k - 1]].xyz), np.array(model.points[loop[(k + 1) % len(loop)]].xyz)]
-            for other, corners, frame in planar:
+            span = np.array([xyz, *neighbours])
+            meets = np.all((lows <= span.max(axis=0)) & (highs >= span.min(axis=0)), axis=1)
+            for other, corners, frame in (planar[i] for i in np.flatnonzero(meets)):
                 if other == ident:
                     continue
                 target = _trimmed_corner(xyz, neighbours, corners, frame, tol, reach)
