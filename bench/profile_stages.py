@@ -7,8 +7,8 @@ the repair (its own sub-stages from `timings_s`), writing the BREP, STEP and man
 the BREP check the mesher does first, meshing (in this process, with the engine's own
 time_* stages), scoring and each export. With --profile each stage of ours runs under
 cProfile and its 25 costliest functions (cumulative) go to DIR/grid_N/<stage>.txt, to
-find what grows faster than the model. Prints tables of the wall and CPU times and, for
-two grids, the ratio of the larger over the smaller beside the ratio of their plates.
+find what grows faster than the model. Prints tables of the wall and CPU times, the
+peak memory of each repair step and, for two grids, the ratio of the larger over the smaller beside the ratio of their plates.
 """
 from __future__ import annotations
 
@@ -74,6 +74,9 @@ def profile_grid(n: int, out: Path, mesh: bool, profile: bool, freeze: bool = Tr
     model, _ = stages.run("load", load, source)
     repaired = stages.run("repair", repair, model)
     sub = {f"repair.{k}": v for k, v in repaired.report["timings_s"].items() if k != "total"}
+    steps = repaired.report.get("resources", {})  # the repair's own steps: CPU and peak memory
+    sub_cpu = {k: v["cpu_seconds"] for k, v in steps.items() if "cpu_seconds" in v}
+    peaks = {k: v["stage_peak_rss_mb"] for k, v in steps.items() if "stage_peak_rss_mb" in v}
     stages.run("write_repair", write_repair_files, repaired, folder)
     from mesher import manifest as manifest_io
 
@@ -95,7 +98,7 @@ def profile_grid(n: int, out: Path, mesh: bool, profile: bool, freeze: bool = Tr
             stages.run(f"export.{ext}", export.write, result.mesh, folder / f"mesh.{ext}")
     return {"grid": n, "plates": len(model.plates), "faces": len(manifest.faces),
             "elements": None if not mesh else int(len(result.mesh.quads) + len(result.mesh.trias)),
-            "times": {**stages.times, **sub, **engine}, "cpu": stages.cpu,
+            "times": {**stages.times, **sub, **engine}, "cpu": {**stages.cpu, **sub_cpu}, "peak_mb": peaks,
             "load_average": [round(x, 2) for x in __import__("os").getloadavg()]}
 
 
@@ -144,6 +147,8 @@ def main(argv=None) -> int:
     print(table(rows))
     print("CPU seconds of this process (the meshing engine's included: it runs here)")
     print(table(rows, "cpu"))
+    print("peak MB of this process during each step of the repair (repair-report.json resources)")
+    print(table(rows, "peak_mb"))
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1) + "\n")
     return 0
