@@ -1,9 +1,12 @@
-"""Repair stage figures: faces, area error, fixes, repair time and fuse time.
+"""Repair stage figures: faces, area error, fixes, repair and fuse time, peak memory.
 
     python bench/repair_speed.py [--runs 3] [--grid 30x30] [--json out.json]
 
 Runs on the reference geometries in ../shared/reference/ (skipped when absent), our
-fixtures and one large generated grid structure; prints medians of --runs runs.
+fixtures and one large generated grid structure; prints medians of --runs runs. The
+peak memory is this process's highest during the fuse and during the whole repair
+(`resources` of the repair report: the process runs the models one after the other,
+so a model's figure is at least the largest before it).
 """
 from __future__ import annotations
 
@@ -46,7 +49,7 @@ def main() -> int:
     args = parser.parse_args()
     rows = []
     header = f"{'model':<16}{'plates':>7}{'faces':>8}{'area err %':>12}{'fixes':>7}{'warn':>6}" \
-             f"{'repair s':>10}{'fuse s':>9}{'fuse share':>11}"
+             f"{'repair s':>10}{'fuse s':>9}{'fuse share':>11}{'fuse MB':>9}{'peak MB':>9}{'regions':>9}"
     print(header)
     print("-" * len(header))
     for name, path in cases(args.grid):
@@ -65,10 +68,14 @@ def main() -> int:
             "area_error_pct": 100 * report["area"]["relative_error"], "fixes": len(report["fixes"]),
             "warnings": len(report["warnings"]), "repair_s": wall, "fuse_s": fuse,
             "timings_s": report["timings_s"],
+            "fuse_peak_mb": report["resources"]["repair.fuse"]["stage_peak_rss_mb"],
+            "peak_mb": max(step["stage_peak_rss_mb"] for step in report["resources"].values()),
+            "regions": report["fuse"].get("regions"),
         }
         rows.append(row)
         print(f"{name:<16}{row['plates']:>7}{row['faces']:>8}{row['area_error_pct']:>12.4f}{row['fixes']:>7}"
-              f"{row['warnings']:>6}{wall:>10.2f}{fuse:>9.2f}{fuse / wall:>11.0%}", flush=True)
+              f"{row['warnings']:>6}{wall:>10.2f}{fuse:>9.2f}{fuse / wall:>11.0%}{row['fuse_peak_mb']:>9.0f}"
+              f"{row['peak_mb']:>9.0f}{'x'.join(map(str, row['regions'] or [1, 1])):>9}", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
     return 0
