@@ -346,9 +346,20 @@ def _loosest_tolerance(shape) -> float:
 
 
 def _strip_timestamp(path: Path) -> None:
-    """STEP headers carry the write time; fix it so the same input gives the same bytes."""
+    """STEP headers carry the write time; fix it so the same input gives the same bytes.
+    The stamp is overwritten in place where it has the fixed one's length (always, from
+    OCCT's writer): a large model's file is not read whole (30 x 30 grid: 180 MB, twice)."""
     import re
 
+    fixed = b"1970-01-01T00:00:00"
+    with open(path, "r+b") as file:
+        found = re.search(rb"FILE_NAME\('[^']*','([^']*)'", file.read(1 << 16))
+        if found is None:
+            return
+        if len(found.group(1)) == len(fixed):
+            file.seek(found.start(1))
+            file.write(fixed)
+            return
     text = path.read_text(encoding="latin-1")
     text = re.sub(r"(FILE_NAME\('[^']*',)'[^']*'", r"\1'1970-01-01T00:00:00'", text, count=1)
     path.write_text(text, encoding="latin-1")
