@@ -25,6 +25,7 @@ from mesher.manifest import (
     MeshSizes,
 )
 from mesher.progress import Report, Step
+from mesher.resources import return_free_memory
 from mesher.progress import report as report_progress
 
 from ..errors import GeometryError
@@ -86,6 +87,9 @@ def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_reg
             except GeometryError as exc:
                 raise GeometryError(f"{model.name}: repair stage, general fuse: {exc}") from None
         warnings += fused.warnings
+        # the fuse's threads freed their working memory into their own malloc arenas, which
+        # the description (on this thread) cannot reuse: give it back to the system
+        return_free_memory()
         report_progress(progress, f"fused in {costs.costs['repair.fuse']['seconds']:.2f} s")
         report_progress(progress, Step("describe"))  # the manifest of the fuse's result: not counted
 
@@ -105,6 +109,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_reg
             sizes = extremes(shape, manifest, snapped.tolerance)
             warnings += extreme_warnings(sizes, snapped.tolerance)
         fixes_out = [duplicate_fix(d) for d in duplicates] + [f.to_dict() for f in fixes] + extra["fixes"]
+        return_free_memory()  # the histories and arguments freed above: before the files are written
         if not valid:
             raise GeometryError(f"{model.name}: the repaired shape is not valid (BRepCheck_Analyzer)")
         total = time.perf_counter() - t0
