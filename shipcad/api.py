@@ -31,6 +31,13 @@ from .validate import validate
 
 REPAIR_OUTPUTS = ("geometry.brep", "geometry.step", "manifest.json", "repair-report.json")
 
+REPAIR_APART_PLATES = 1000
+"""`run` repairs in a child process that ends before meshing (`repair_process`: the
+command's process never holds the kernel, 1.5 GB on the 30 x 30 grid while it meshed)
+with one job, and on models of this many plates or more; a smaller model run with two
+jobs or more repairs in this process and writes the STEP while the mesher works, which
+on G1 is what shortens the run (the memory is a few hundred MB there)."""
+
 
 def repair(model: Model, progress=None, timeline: "Timeline | None" = None) -> "Repaired":
     """Model -> clean BREP + manifest + report (`shipcad.repair.repair`). The geometry
@@ -50,7 +57,8 @@ def repair(model: Model, progress=None, timeline: "Timeline | None" = None) -> "
             repaired = repair_model(model, progress=steps)
         finally:
             steps.finish()
-    repaired.report["resources"] = {name: {**value, "process": "shipcad"} for name, value in costs.items()}
+    repaired.report["resources"] = {**{name: {**value, "process": "shipcad"} for name, value in costs.items()},
+                                    **repaired.report.get("resources", {})}  # + the repair's own steps
     return repaired
 
 
@@ -223,25 +231,33 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
         check_model_budget(model, settings.size, settings.max_elements, "--size")
     with OutputFolder(folder, REPAIR_OUTPUTS + mesh_outputs(), force) as out:
         overlap = settings.jobs_at_once() > 1
-        worker = start_worker(settings.backend) if overlap else None  # loads gmsh while we repair
+        if not overlap or len(model.plates) >= REPAIR_APART_PLATES:
+            if progress:
+                progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
+            from .repair_process import repair_and_write
+
+            repaired = repair_and_write(model, out.path, warnings, progress)  # in a child that ends here
+            if progress:
+                progress("meshing")
+            stage = mesh_stage(out.path, out.path, settings, progress=progress, repair_report=repaired.report,
+                               check_folder=False, freeze_heap=freeze_heap, timeline=timeline)
+            return repaired, stage
+        worker = start_worker(settings.backend)  # loads gmsh while we repair
         rest = None
         try:
             if progress:
                 progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
             repaired = repair(model, progress=progress, timeline=timeline)
             repaired.report["warnings"] = warnings + repaired.report["warnings"]
-            rest, for_mesher = write_repair_files_meshing_first(repaired, out.path, progress, timeline, overlap,
-                                                                freeze_heap)
+            rest, for_mesher = write_repair_files_meshing_first(repaired, out.path, progress, timeline, freeze_heap)
             if progress:
                 progress("meshing")
-            if worker is not None:
-                worker.after_job = rest.start  # the rest is written while the worker meshes
+            worker.after_job = rest.start  # the rest is written while the worker meshes
             stage = mesh_stage(out.path, out.path, settings, progress=progress, repair_report=repaired.report,
-                               check_folder=False, freeze_heap=freeze_heap and not overlap, timeline=timeline,
-                               manifest=for_mesher, worker=worker, before_writing=rest.wait if rest else None)
+                               check_folder=False, freeze_heap=False, timeline=timeline,
+                               manifest=for_mesher, worker=worker, before_writing=rest.wait)
         finally:
-            if worker is not None:
-                worker.close()
+            worker.close()
             if rest is not None:
                 rest.wait(quietly=True)  # never leave it writing into a staging folder being removed
     return repaired, stage
@@ -281,20 +297,15 @@ class FilesAside:
             self.done()
 
 
-def write_repair_files_meshing_first(repaired: Repaired, folder: Path, progress, timeline, overlap: bool,
-                                     freeze_heap: bool = False):
-    """The repair's files for `run`: geometry.brep first, then, with `overlap`, the rest
+def write_repair_files_meshing_first(repaired: Repaired, folder: Path, progress, timeline, freeze_heap: bool = False):
+    """The repair's files for `run` with two jobs or more: geometry.brep first, then the rest
     (STEP, manifest, repair report) aside (`FilesAside`: in a thread once the mesher has
-    its job), else all at once. Returns the `FilesAside` (or None) and the manifest the
-    mesher is given: manifest.json's own content, read back, less the STEP's face list
-    (written with the STEP, and of no use to a mesher); None when not `overlap` (the
-    mesh stage reads manifest.json)."""
+    its job). Returns the `FilesAside` and the manifest the mesher is given:
+    manifest.json's own content, read back, less the STEP's face list (written with the
+    STEP, and of no use to a mesher)."""
     from mesher import manifest as manifest_io
     from mesher.progress import counted
 
-    if not overlap:  # the mesh stage reads manifest.json
-        write_repair_files(repaired, folder, progress=progress, timeline=timeline)
-        return None, None
     tick = counted(progress, "write geometry", REPAIR_OUTPUTS, "files")
     write_brep_file(repaired, folder, timeline)
     with timeline.span("mesh.read_manifest"):
