@@ -43,17 +43,17 @@ class PlanSettings:
     instead of free. Off: measured, it removes the triangles there (double_bottom tau 96.1 ->
     97.0, deck_panel 96.8 -> 97.3) but the elements at the opening's ends are kites (26.6 and
     170.3 degrees on double_bottom, delta 1.12 -> 2.14) and G2 gets 10% more elements."""
-    notched_side_share: float = 0.0
+    notched_side_share: float = 0.3
     """Web strips notched by an opening whose straight side runs across the strip for at
     least this share of the strip's height (a rounded rectangle's side; `structured.
     steep_opening_edge`) get exact counts on the opening's edges and the split-line
     pieces beside it (`counts.notched_divisions`); other notched strips keep the counts
     the mesher gives them. Measured (gmsh-pp; eta_bar, tau, delta): 0.3 gives
     double_bottom 94.11 -> 94.20, 96.07 -> 97.71, 1.12 -> 0.00 and G1 96.97 -> 97.00,
-    98.37 -> 98.41, 0.11 -> 0.06, every other model as it was; 0 (every straight side,
-    the default) also gives deck_panel tau 96.83 -> 97.14 (eta_bar 94.15 -> 94.06, xi
-    80.17 -> 80.36) and grid_4x4 tau 98.12 -> 98.53, xi 92.33 -> 92.64 (eta_bar 97.36 ->
-    97.25), so that every fixture is at tau >= 97. A value above 2 turns the step off."""
+    98.37 -> 98.41, 0.11 -> 0.06, every other model as it was; 0 (every such side) also
+    gives deck_panel tau 96.83 -> 97.14 but four quads of 167.7 degrees at its openings
+    (the class rule keeps quads within 45-135) and grid_4x4's 400 x 150 holes eta_bar
+    97.36 -> 97.25. A value above 2 turns the step off."""
     corner_angle: float = 30.0
     """A boundary vertex is a corner where the direction turns by more than this (deg)."""
     structured_min_eta: float = 0.8
