@@ -236,7 +236,7 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
                 progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
             from .repair_process import repair_and_write
 
-            repaired = repair_and_write(model, out.path, warnings, progress)  # in a child that ends here
+            repaired = repair_and_write(model, out.path, warnings, progress, timeline)  # in a child that ends here
             if progress:
                 progress("meshing")
             stage = mesh_stage(out.path, out.path, settings, progress=progress, repair_report=repaired.report,

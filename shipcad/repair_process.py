@@ -36,18 +36,20 @@ class RepairedApart:
     manifest: None = None
 
 
-def repair_and_write(model, folder: Path, warnings: list[str], progress=None):
+def repair_and_write(model, folder: Path, warnings: list[str], progress=None, timeline=None):
     """`api.repair` then `api.write_repair_files` into `folder`; returns a `RepairedApart`
-    (a `Repaired` where there is no fork)."""
+    (a `Repaired` where there is no fork). `timeline` (a `mesher.timeline.Timeline`) gets
+    the spans of the repair and its files, the child's under the process "shipcad.repair"."""
     if not hasattr(os, "fork") or "OCP" in sys.modules:
         # a process that has loaded the kernel may hold OCCT's worker threads, which a
         # forked child would wait for forever; it keeps the kernel's memory anyway
-        return _in_this_process(model, folder, warnings, progress)
+        return _in_this_process(model, folder, warnings, progress, timeline)
     read_end, write_end = os.pipe()
     pid = os.fork()
     if pid == 0:  # the child: never returns
         os.close(read_end)
-        _child(model, folder, warnings, Connection(write_end), progress is not None)
+        _child(model, folder, warnings, Connection(write_end), progress is not None,
+               timeline.origin if timeline is not None else None)
     os.close(write_end)
     channel = Connection(read_end)
     answer = None
@@ -73,26 +75,32 @@ def repair_and_write(model, folder: Path, warnings: list[str], progress=None):
     kind, payload = answer
     if kind == "error":
         raise payload
-    report, snapped = payload
+    report, snapped, spans = payload
+    if timeline is not None:
+        timeline.extend(spans)
     return RepairedApart(report, snapped)
 
 
-def _in_this_process(model, folder: Path, warnings: list[str], progress):
+def _in_this_process(model, folder: Path, warnings: list[str], progress, timeline=None):
     from . import api
 
-    repaired = api.repair(model, progress=progress)
+    repaired = api.repair(model, progress=progress, timeline=timeline)
     repaired.report["warnings"] = warnings + repaired.report["warnings"]
-    api.write_repair_files(repaired, folder, progress=progress)
+    api.write_repair_files(repaired, folder, progress=progress, timeline=timeline)
     return repaired
 
 
-def _child(model, folder: Path, warnings: list[str], channel: Connection, with_progress: bool) -> None:
+def _child(model, folder: Path, warnings: list[str], channel: Connection, with_progress: bool,
+           origin: float | None) -> None:
     code = 0
     try:
+        from mesher.timeline import Timeline
+
         signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the parent's handler raises for the parent's own cleanup
         send = (lambda item: channel.send(("progress", item))) if with_progress else None
-        repaired = _in_this_process(model, folder, warnings, send)
-        channel.send(("done", (repaired.report, repaired.model)))
+        timeline = Timeline(origin=origin, process="shipcad.repair") if origin is not None else None
+        repaired = _in_this_process(model, folder, warnings, send, timeline)
+        channel.send(("done", (repaired.report, repaired.model, timeline.spans if timeline is not None else [])))
     except BaseException as exc:  # noqa: BLE001 - every failure goes back to be raised there
         code = 1
         try:

@@ -40,7 +40,7 @@ from shipcad import api
 from shipcad.errors import GeometryError
 from shipcad.meshing import MeshSettings
 
-def failing(model, progress=None):
+def failing(model, progress=None, timeline=None):
     if sys.argv[2] == "kill":
         os.kill(os.getpid(), signal.SIGKILL)
     raise GeometryError(f"{model.name}: repair stage, general fuse: it broke")
