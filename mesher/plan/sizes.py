@@ -109,27 +109,6 @@ def _plate_size(face, scale: float, settings: PlanSettings) -> float:
 
 def notch_counts(manifest: Manifest, patch, natural: dict[int, float]) -> dict[int, float]:
     """Natural counts for the opening's edges of a notched strip meshed as one row
-    (`structured.notch_layout`, mode "strip"): each element faces one segment of the far
-    side, so the opening's edges share what the far side's count leaves after the
-    split-line pieces beside the opening, in proportion to their lengths (one at least
-    each). On their own they would take length / size, and the detour round the opening
-    is longer than the far side: the whole row would be refined to match."""
-    inner, outer = patch.long_sides
-    hole = [e for e in inner if "opening" in manifest.edge(e).roles]
-    if not hole:
-        return {}
-    pieces = [e for e in inner if e not in hole]
-    n_outer = sum(max(1, round(natural.get(e, 1.0))) for e in outer)
-    n_pieces = sum(max(1, round(natural.get(e, 1.0))) for e in pieces)
-    n_hole = max(len(hole), n_outer - n_pieces)
-    total = sum(manifest.edge(e).length for e in hole)
-    if total <= 0:
-        return {}
-    return {e: max(1.0, n_hole * manifest.edge(e).length / total) for e in hole}
-
-
-def notch_counts(manifest: Manifest, patch, natural: dict[int, float]) -> dict[int, float]:
-    """Natural counts for the opening's edges of a notched strip meshed as one row
     (`structured.notch_layout`): each element faces one segment of the far side, so the
     opening's edges share what the far side's count leaves after the split-line pieces
     beside the opening, in proportion to their lengths (one at least each). On their own
