@@ -341,6 +341,10 @@ def write_step(path: Path, shape, manifest, tolerance: float):
     Interface_Static.SetCVal_s("write.step.schema", "AP214IS")  # file a process writes has no face names)
     Interface_Static.SetIVal_s("write.precision.mode", 2)  # the declared uncertainty: the loosest tolerance
     Interface_Static.SetRVal_s("write.precision.val", _loosest_tolerance(shape))
+    # no p-curves (an edge's 2D curve on each of its faces: 230,172 PCURVE entities with their 2D
+    # lines, 40 % of the 30 x 30 grid's file): every reader rebuilds them from the 3D curve and the
+    # surface, and they cost half the writer's time and memory (15 x 15 grid: 7.4 -> 4.2 s, 425 -> 239 MB)
+    Interface_Static.SetIVal_s("write.surfacecurve.mode", 0)
     if not Interface_Static.SetIVal_s("write.stepcaf.subshapes.name", 1):
         raise GeometryError("OCCT's STEP writer has no write.stepcaf.subshapes.name: the faces would have no names")
     doc, faces, left_inside = exchange_document(shape, manifest, tolerance)

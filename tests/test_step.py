@@ -169,6 +169,18 @@ def test_ocp_reads_the_step_iges_and_shells_valid(folder, name):
         (len(manifest.faces), len(manifest.edges), len(manifest.vertices))
 
 
+@pytest.mark.parametrize("name", ("warped_patch", "G1"))
+def test_the_step_has_no_pcurves_and_the_reader_still_gets_every_face_on_its_surface(folder, name):
+    """The writer leaves out the 2D curves of edges on faces (half the file); OCCT's reader
+    rebuilds them, warped (B-spline) faces included, and the faces check valid."""
+    out = folder(name)
+    text = (out / "geometry.step").read_bytes()
+    assert b"PCURVE" not in text and b"DEFINITIONAL_REPRESENTATION" not in text
+    assert text.count(b"ADVANCED_FACE(") == len(manifest_io.read(out / "manifest.json").step.faces)
+    seen = rr.ocp_seen(out / "geometry.step")
+    assert seen["valid"] and seen["faces"] == text.count(b"ADVANCED_FACE(")
+
+
 @pytest.mark.skipif(not rr.available("freecad"), reason="freecadcmd is not installed")
 @pytest.mark.parametrize("name", ("deck_panel", "warped_patch", "G1", "W1"))
 def test_freecad_reads_the_step_valid(folder, name):
