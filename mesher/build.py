@@ -24,6 +24,7 @@ from typing import Callable
 
 import numpy as np
 
+from .grouping import rows_by_key
 from .manifest import Manifest
 from .mesh import Group, ShellMesh
 from .sections import STEEL
@@ -327,8 +328,7 @@ def orient(nodes: np.ndarray, conn: np.ndarray, faces: np.ndarray, normals: Face
     else:
         n_el = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     ref = np.empty_like(n_el)
-    for fi in np.unique(faces):
-        sel = np.nonzero(faces == fi)[0]
+    for fi, sel in rows_by_key(faces):
         ref[sel] = np.asarray(normals(int(fi), cen[sel]), dtype=float).reshape(-1, 3)
     flip = np.einsum("ij,ij->i", n_el, ref) < 0
     if np.any(flip):

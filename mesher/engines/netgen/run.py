@@ -21,6 +21,7 @@ import numpy as np
 from ...build import RawMesh, build_mesh
 from ...checks import divisions as division_check
 from ...checks import strips_one_across
+from ...grouping import rows_by_key
 from ...manifest import Manifest
 from ...mesh import ShellMesh
 from ..base import EntityMatchError, MeshingError, MeshOptions, MeshResult, SettingsError, engine_settings
@@ -105,11 +106,13 @@ def read_raw(manifest: Manifest, a) -> tuple[RawMesh, callable]:
     raw = RawMesh(node_ids=a["node_ids"], coords=a["coords"])
     for name, k in (("quad", 4), ("tria", 3)):
         conn, face = a[name + "s"], a[name + "_face"]
-        for f in np.unique(face):
-            getattr(raw, name + "s").append((int(f), conn[face == f].reshape(-1, k)))
+        for f, rows in rows_by_key(face):
+            getattr(raw, name + "s").append((int(f), conn[rows].reshape(-1, k)))
     seg_nodes, seg_edge = a["seg_nodes"], a["seg_edge"]
+    segments_of = {e: seg_nodes[rows] for e, rows in rows_by_key(seg_edge)}
+    no_segments = np.zeros((0, 2), dtype=seg_nodes.dtype)
     for e in manifest.edges:
-        pairs = seg_nodes[seg_edge == e.index]
+        pairs = segments_of.get(e.index, no_segments)
         if e.rod is not None and len(pairs):
             raw.beams.append((e.index, pairs))
         if "imprint_line" in e.roles:
@@ -130,8 +133,7 @@ def face_normals(a):
         if not len(conn):
             continue
         centres = coords[np.searchsorted(a["node_ids"], conn)].mean(axis=1)
-        for f in np.unique(face):
-            sel = face == f
+        for f, sel in rows_by_key(face):
             by_face.setdefault(int(f), []).append((centres[sel], normal[sel]))
 
     def normals(face: int, points: np.ndarray) -> np.ndarray:

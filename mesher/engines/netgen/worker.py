@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ... import manifest as manifest_io
+from ...grouping import rows_by_key
 from ...plan import MeshPlan, make_plan
 from ..base import MeshingError
 from .match import NetgenEntities, ShapeView, match_entities, read_topology
@@ -200,8 +201,7 @@ def reference_normals(geo, mesh, coords, conn, sides, face, ents) -> np.ndarray:
         out[k] = (n.x, n.y, n.z)
     own = _element_normals(coords, conn, sides)
     dots = np.einsum("ij,ij->i", own, out)
-    for f in np.unique(face):
-        sel = face == f
+    for _, sel in rows_by_key(face):
         if np.sum(dots[sel] < 0) > np.sum(dots[sel] > 0):
             out[sel] *= -1
     return out
