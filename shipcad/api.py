@@ -57,8 +57,8 @@ def repair(model: Model, progress=None, timeline: "Timeline | None" = None) -> "
             repaired = repair_model(model, progress=steps)
         finally:
             steps.finish()
-    repaired.report["resources"] = {**{name: {**value, "process": "shipcad"} for name, value in costs.items()},
-                                    **repaired.report.get("resources", {})}  # + the repair's own steps
+    resources = {**costs, **repaired.report.get("resources", {})}  # + the repair's own steps
+    repaired.report["resources"] = {name: {**value, "process": timeline.process} for name, value in resources.items()}
     return repaired
 
 
@@ -126,7 +126,7 @@ def write_brep_file(repaired: Repaired, folder: Path, timeline: "Timeline | None
         write_brep(folder / "geometry.brep", repaired.shape)
         if repaired.report.get("valid"):  # the repair checked the shape (BRepCheck_Analyzer): the mesher need not
             repaired.manifest.valid_brep_sha256 = hashlib.sha256((folder / "geometry.brep").read_bytes()).hexdigest()
-    costs["write.geometry.brep"]["process"] = "shipcad"
+    costs["write.geometry.brep"]["process"] = timeline.process
 
 
 def write_repair_rest(repaired: Repaired, folder: Path, extra_warnings=(), tick=None,
@@ -149,7 +149,7 @@ def write_repair_rest(repaired: Repaired, folder: Path, extra_warnings=(), tick=
         write_text(folder / "manifest.json", repaired.manifest.dumps())
     tick(2)
     for name in ("write.geometry.step", "write.manifest.json"):
-        costs[name]["process"] = "shipcad"
+        costs[name]["process"] = timeline.process
     report = dict(repaired.report)
     report["warnings"] = list(extra_warnings) + report["warnings"]
     with writing("repair-report.json"), span("write.repair-report.json"):

@@ -6,6 +6,7 @@ error with nothing written. Each case runs in a fresh interpreter, as a command 
 from __future__ import annotations
 
 import hashlib
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -32,6 +33,12 @@ def test_run_repairs_in_a_child_and_writes_what_repair_writes(tmp_path):
     for name in ("geometry.brep", "geometry.step", "manifest.json"):
         assert _digest(tmp_path / "run" / name) == _digest(tmp_path / "repair" / name), name
     assert (tmp_path / "run" / "mesh.msh").stat().st_size > 0
+    # the repair's costs name the process that paid them, as the timeline does
+    resources = json.loads((tmp_path / "run" / "repair-report.json").read_text())["resources"]
+    assert {r["process"] for r in resources.values()} == {"shipcad.repair"}, resources
+    assert {"repair.fuse", "write.geometry.brep", "write.geometry.step"} <= set(resources)
+    in_itself = json.loads((tmp_path / "repair" / "repair-report.json").read_text())["resources"]
+    assert {r["process"] for r in in_itself.values()} == {"shipcad"}
 
 
 FAILING = """
