@@ -203,7 +203,7 @@ quads / mean eta): the mesher's own counts 30 / 12 / 0.614, 0: 24 / 0 / 0.491-0.
 
 
 def notched_divisions(notches: list[Patch], divisions: dict[int, int], natural: dict[int, float],
-                      length: dict[int, float], fan: int = FAN_SEGMENTS) -> dict[int, int]:
+                      length: dict[int, float], fan: int | dict[int, int] = FAN_SEGMENTS) -> dict[int, int]:
     """Exact counts for the edges of web strips notched by an opening and meshed free:
     the far side and the split-line pieces keep their counts (the solved ones, else
     length / size), the opening's edges share the far side's count plus `fan` less the
@@ -221,18 +221,29 @@ def notched_divisions(notches: list[Patch], divisions: dict[int, int], natural: 
             continue
         count = {e: known.get(e, max(1, int(round(natural.get(e, 1.0))))) for e in inner + outer}
         pieces = [e for e in inner if e not in hole]
-        n_hole = sum(count[e] for e in outer) + fan - sum(count[e] for e in pieces)
+        fans = fan.get(patch.face, FAN_SEGMENTS) if isinstance(fan, dict) else fan
+        n_hole = sum(count[e] for e in outer) + fans - sum(count[e] for e in pieces)
         if n_hole < len(hole):
             continue
         total = sum(length[e] for e in hole)
         share = {e: n_hole * length[e] / total for e in hole}
-        base = {e: max(1, int(share[e])) for e in hole}
-        for e in sorted(hole, key=lambda e: (-(share[e] - base[e]), e)):  # largest remainders first
-            if sum(base.values()) >= n_hole:
-                break
-            base[e] += 1
-        if sum(base.values()) != n_hole:
+        base = apportion(n_hole, share)
+        if base is None:
             continue  # the short edges would take more than their share: left to the mesher
         out.update({e: count[e] for e in outer + pieces if e not in divisions})
         out.update(base)
     return out
+
+
+def apportion(total: int, share: dict[int, float]) -> dict[int, int] | None:
+    """`total` segments over the edges of `share` (edge -> its exact share), one at least
+    each, the largest remainders getting the segments left over. None where one at least
+    each already takes more than `total`: taking the difference off the long edges would
+    stretch their elements (deck_panel's 300 mm side in one segment along a 33 mm
+    ligament), so the mesher's own counts are the lesser evil."""
+    base = {e: max(1, int(share[e])) for e in share}
+    for e in sorted(share, key=lambda e: (-(share[e] - base[e]), e)):  # largest remainders first
+        if sum(base.values()) >= total:
+            break
+        base[e] += 1
+    return base if sum(base.values()) == total else None

@@ -18,9 +18,10 @@ import math
 from dataclasses import dataclass, field
 
 from ..manifest import Manifest
-from .counts import CountProblem, notched_divisions, solve_counts
+from .counts import FAN_SEGMENTS, CountProblem, notched_divisions, solve_counts
 from .settings import PlanSettings
-from .sizes import face_sizes, ligament_heights, notch_counts, size_rule
+from .sizes import (aligned_count, face_sizes, ligament_aligned, ligament_ends, ligament_heights, notch_counts,
+                    size_rule)
 from .structured import Patch, face_layout, notch_layout_of, steep_opening_edge
 from .topology import Topology
 
@@ -72,8 +73,14 @@ def make_plan(manifest: Manifest, topology: Topology, settings: PlanSettings | N
     length = {e: manifest.edge(e).length for s in candidates for side in s.sides for e in side}
     natural = natural_counts(manifest, topology, candidates, length, fsize, h, divisions, settings)
     settled = settle_counts(manifest, candidates, divisions, natural, length, settings)
+    if settings.align_ligaments:
+        aligned = aligned_far_sides(manifest, topology, settled, natural, length, settings)
+        if aligned:
+            natural = {**natural, **aligned}
+            settled = settle_counts(manifest, candidates, divisions, natural, length, settings)
     structured = settled.structured
-    settled.divisions.update(notched_counts(manifest, topology, structured, settled.divisions, fsize, h, settings))
+    settled.divisions.update(notched_counts(manifest, topology, structured, settled.divisions, natural, fsize, h,
+                                            settings))
     vsize, n_narrow = vertex_sizes(manifest, topology, embedded, fsize, h, candidates, structured, length, settings)
     algorithm = algorithm_classes(manifest, {s.face for s in structured}, settings)
 
@@ -156,20 +163,112 @@ def structured_candidates(manifest: Manifest, topology: Topology, embedded: Embe
 
 
 def notched_counts(manifest: Manifest, topology: Topology, structured: list[Patch], divisions: dict[int, int],
-                   fsize: dict[int, float], h: float, settings: PlanSettings) -> dict[int, int]:
+                   natural: dict[int, float], fsize: dict[int, float], h: float,
+                   settings: PlanSettings) -> dict[int, int]:
     """Exact counts for the free web strips notched by an opening with a straight side
-    across the strip (`settings.notched_side_share`): `counts.notched_divisions`."""
+    across the strip (`settings.notched_side_share`): `counts.notched_divisions`, from
+    the candidates' natural counts (`natural_counts`: the ligament's rules) where an edge
+    has one, else length / size."""
     done = {s.face for s in structured}
-    notches = []
+    notches, fans = [], {}
     for f in manifest.faces:
         if f.role != "web_strip" or f.index in done:
             continue
         patch = notch_layout_of(manifest, topology, f.index)
-        if patch is not None and steep_opening_edge(manifest, topology, patch, settings.notched_side_share):
+        fan = None if patch is None else gets_exact_counts(manifest, topology, patch, settings)
+        if fan is not None:
             notches.append(patch)
+            fans[f.index] = fan
     length = {e: manifest.edge(e).length for p in notches for side in p.sides for e in side}
-    natural = {e: L / _edge_size(topology, fsize, e, h) for e, L in length.items()}
-    return notched_divisions(notches, divisions, natural, length)
+    own = {e: natural.get(e, L / _edge_size(topology, fsize, e, h)) for e, L in length.items()}
+    if settings.aligned_notches_only:
+        notches = [p for p in notches if far_side_aligned(manifest, topology, p, divisions, own)]
+    return notched_divisions(notches, divisions, own, length, fans)
+
+
+def aligned_far_sides(manifest: Manifest, topology: Topology, settled: "Settled", natural: dict[int, float],
+                      length: dict[int, float], settings: PlanSettings) -> dict[int, float]:
+    """Far edge -> the count `sizes.aligned_count` gives it, for the straight ligaments
+    of the notched web strips `notched_counts` gives exact counts to (a far side raised
+    where the mesher then picks the counts round the opening measured worse: grid_4x4
+    eta_bar 97.36 -> 97.04) whose far edge, at its settled count, is not aligned, where
+    the count can change without touching a face meshed free: every face along the
+    edges whose counts follow it (through the structured faces' opposite sides) is
+    structured or a notched strip. Measured on deck_panel, where the far edges of its
+    400 x 150 holes run on into free flanges and a free deck face, raising them cost
+    eta_bar 0.5 and xi 3.2."""
+    structured = {s.face for s in settled.structured}
+    follows = _following_edges(settled.structured)
+    out: dict[int, float] = {}
+    for f in manifest.faces:
+        if f.role != "web_strip" or f.index in structured:
+            continue
+        patch = notch_layout_of(manifest, topology, f.index)
+        if patch is None or gets_exact_counts(manifest, topology, patch, settings) is None:
+            continue
+        for e, (height, ends) in ligament_ends(manifest, topology, f.index).items():
+            count = settled.divisions.get(e, max(1, int(round(natural.get(e, 1.0)))))
+            if e not in length or ligament_aligned(length[e], count, height, ends):
+                continue
+            better = aligned_count(length[e], count, height, ends)
+            if better == count:
+                continue
+            faces = {g for x in follows.get(e, {e}) for g in topology.edge_faces.get(x, [])}
+            if all(g in structured or notch_layout_of(manifest, topology, g) is not None for g in faces):
+                out[e] = max(out.get(e, 0.0), float(better))
+    return out
+
+
+def _following_edges(patches: list[Patch]) -> dict[int, set[int]]:
+    """Edge -> the edges whose counts a change of its count moves: those joined to it
+    through the opposite sides of structured patches."""
+    parent: dict[int, int] = {}
+
+    def find(e: int) -> int:
+        parent.setdefault(e, e)
+        while parent[e] != e:
+            parent[e] = parent[parent[e]]
+            e = parent[e]
+        return e
+
+    for s in patches:
+        for a, b in s.opposite_pairs():
+            edges = list(a) + list(b)
+            for e in edges[1:]:
+                ra, rb = find(edges[0]), find(e)
+                if ra != rb:
+                    parent[max(ra, rb)] = min(ra, rb)
+    groups: dict[int, set[int]] = {}
+    for e in list(parent):
+        groups.setdefault(find(e), set()).add(e)
+    return {e: groups[find(e)] for e in parent}
+
+
+def gets_exact_counts(manifest: Manifest, topology: Topology, patch: Patch, settings: PlanSettings) -> int | None:
+    """The fan (`counts.FAN_SEGMENTS`, or 0) a free notched strip's exact counts take, or
+    None where the mesher keeps its own: a straight side across the strip
+    (`notched_side_share`) takes the fan, no straight side across it (`smooth_notches`) none."""
+    if steep_opening_edge(manifest, topology, patch, settings.notched_side_share):
+        return FAN_SEGMENTS
+    if settings.smooth_notches and not steep_opening_edge(manifest, topology, patch):
+        return 0
+    return None
+
+
+def far_side_aligned(manifest: Manifest, topology: Topology, patch: Patch, divisions: dict[int, int],
+                     natural: dict[int, float]) -> bool:
+    """Whether the far side of a notched strip, at the count it has (or will get), puts a
+    node just outside each end of every straight ligament (`sizes.ligament_aligned`);
+    True where the strip has no straight ligament."""
+    ends = ligament_ends(manifest, topology, patch.face)
+    for e in patch.long_sides[1]:
+        if e not in ends:
+            continue
+        height, at = ends[e]
+        count = divisions.get(e, max(1, int(round(natural.get(e, 1.0)))))
+        if not ligament_aligned(manifest.edge(e).length, count, height, at):
+            return False
+    return True
 
 
 def _edge_size(topology: Topology, fsize: dict[int, float], edge: int, h: float) -> float:
