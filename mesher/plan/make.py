@@ -7,8 +7,10 @@ The steps, each a small function returning what it found:
 3. `structured_candidates`: four-cornered faces (web strips, and with
    transfinite="all" the others whose outline is good enough).
 4. `natural_counts`: the count each candidate edge would get on its own.
-5. `settle_counts`: `counts.solve_counts` until no patch has to be dropped.
-6. `notched_counts`: exact counts on notched strips left free.
+5. `settle_counts`: `counts.solve_counts` until no patch has to be dropped; then
+   `aligned_far_sides` raises the far sides of notched strips to counts with nodes at
+   their ligaments' ends, where no free face shares them, and the counts are settled again.
+6. `notched_counts`: exact counts on notched strips left free (where their far sides are aligned).
 7. `vertex_sizes`: the point sizes (the smallest target of the faces around).
 8. `algorithm_classes`: per face "structured", "web", "skewed" or "free".
 """
