@@ -139,6 +139,110 @@ def exchange_document(shape, manifest, tolerance: float):
     return doc, [StepFace(name=n, face=k) for n, k in zip(names, origin)], info["left_inside"]
 
 
+def step_shells_as_patches(model) -> int:
+    """Regroup the faces of every open shell of a transferred STEP model (`StepData_StepModel`,
+    after `Transfer`, before `Write`) into one open shell per manifold patch, all in the
+    shell-based surface model that held them. Returns the number of open shells made.
+
+    The writer puts one open shell per connected set of faces (`connected_shells`), so
+    that every edge its faces share is one entity. OCCT's STEP reader then splits each
+    shell at its junction edges (three or more faces) and glues the pieces back
+    (`ShapeFix_Shell::FixFaceOrientation`); up to OCCT 7.6 (FreeCAD 0.20) the glueing
+    keeps adding pieces to a shell once one piece was added, so a shell may get pieces
+    it does not touch, and FreeCAD reads it "Not connected" (deck_panel with its
+    half-flanges cut: web 7's two half-flanges, ten faces, in the deck's shell).
+    Shells the reader need not split leave it nothing to glue; since they stay in one
+    surface model, the reader still shares their edges (separate surface models, or
+    the writer's own shells, duplicate every edge: `BOPAlgo SelfIntersect`)."""
+    from OCP.StepShape import (StepShape_HArray1OfFace, StepShape_HArray1OfShell, StepShape_OpenShell,
+                               StepShape_Shell, StepShape_ShellBasedSurfaceModel)
+    from OCP.TCollection import TCollection_HAsciiString
+
+    models = [model.Value(i) for i in range(1, model.NbEntities() + 1)]
+    made = 0
+    for sbsm in (e for e in models if isinstance(e, StepShape_ShellBasedSurfaceModel)):
+        boundary = sbsm.SbsmBoundary()
+        shells = []
+        for k in range(1, boundary.Length() + 1):
+            shell = boundary.Value(k).OpenShell()
+            if shell is None:
+                shells.append((boundary.Value(k), None))
+                continue
+            faces = [shell.CfsFaces().Value(i) for i in range(1, shell.NbCfsFaces() + 1)]
+            for n, group in enumerate(manifold_patches([_step_face_edges(f) for f in faces])):
+                array = StepShape_HArray1OfFace(1, len(group))
+                for i, f in enumerate(group, start=1):
+                    array.SetValue(i, faces[f])
+                if n == 0:
+                    shell.SetCfsFaces(array)
+                    piece = shell
+                else:
+                    piece = StepShape_OpenShell()
+                    piece.Init(TCollection_HAsciiString(""), array)
+                    model.AddEntity(piece)
+                select = StepShape_Shell()
+                select.SetValue(piece)
+                shells.append((select, piece))
+                made += 1
+        array = StepShape_HArray1OfShell(1, len(shells))
+        for k, (select, _) in enumerate(shells, start=1):
+            array.SetValue(k, select)
+        sbsm.SetSbsmBoundary(array)
+    return made
+
+
+def _step_face_edges(face) -> list:
+    """The edge entities (`StepShape_Edge`) bounding a STEP face, in loop order."""
+    out = []
+    bounds = face.Bounds()
+    for b in range(1, bounds.Length() + 1):
+        loop = bounds.Value(b).Bound()
+        if hasattr(loop, "EdgeList"):
+            edges = loop.EdgeList()
+            out += [edges.Value(i).EdgeElement() for i in range(1, edges.Length() + 1)]
+    return out
+
+
+def manifold_patches(face_edges: list[list]) -> list[list[int]]:
+    """Faces (given by their edges, any hashable keys) grouped into manifold patches:
+    joined across every edge exactly two faces share, as long as no edge gets more than
+    two faces in one patch. Patches by their first face, faces in the given order."""
+    users: dict = {}
+    for f, edges in enumerate(face_edges):
+        for e in edges:
+            users.setdefault(e, [])
+            if f not in users[e]:
+                users[e].append(f)
+    parent = list(range(len(face_edges)))
+    uses = [{e: 1 for e in set(edges)} for edges in face_edges]
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for e, around in users.items():
+        if len(around) != 2:
+            continue
+        a, b = root(around[0]), root(around[1])
+        if a == b:
+            continue
+        keep, gone = min(a, b), max(a, b)
+        small, large = sorted((gone, keep), key=lambda r: len(uses[r]))
+        if any(n + uses[large].get(x, 0) > 2 for x, n in uses[small].items()):
+            continue  # an edge would have three faces in the patch: the reader would split it there
+        merged = uses[large]
+        for x, n in uses[small].items():
+            merged[x] = merged.get(x, 0) + n
+        uses[keep], uses[gone] = merged, {}
+        parent[gone] = keep
+    groups: dict[int, list[int]] = {}
+    for f in range(len(face_edges)):
+        groups.setdefault(root(f), []).append(f)
+    return sorted(groups.values(), key=lambda g: g[0])
+
+
 def write_iges(path: Path, shape, manifest, tolerance: float) -> list:
     """IGES 5.3 of the split shape (as the STEP), faces as BRep entities (MSBO, type
     186/514) with their names and colours; returns the `StepFace` list in file order."""

@@ -323,10 +323,11 @@ def write_step(path: Path, shape, manifest, tolerance: float):
     """STEP AP214 of the shape split for exchange (`cad_export.split_for_exchange`: every
     inner edge and vertex on a face boundary), written through an XCAF document so that
     every face carries its name (`plate:17/face:12`) and the colour of its kind
-    (plating, web, flange). The faces go in one open shell per connected set of
-    faces. Returns the `StepFaces` the manifest lists: the file's faces in the order
-    written, and `left_inside`, the inner edges and vertices the split could not put
-    on a face boundary (the file lacks them; none on any model measured)."""
+    (plating, web, flange). The faces go in one open shell per manifold patch, the
+    patches of a connected set of faces in one surface model (`step_shells_as_patches`).
+    Returns the `StepFaces` the manifest lists: the file's faces in the order written,
+    and `left_inside`, the inner edges and vertices the split could not put on a face
+    boundary (the file lacks them; none on any model measured)."""
     from OCP.IFSelect import IFSelect_ReturnStatus
     from OCP.Interface import Interface_Static
     from OCP.STEPCAFControl import STEPCAFControl_Controller, STEPCAFControl_Writer
@@ -334,7 +335,7 @@ def write_step(path: Path, shape, manifest, tolerance: float):
 
     from mesher.manifest import StepFaces
 
-    from .cad_export import exchange_document
+    from .cad_export import exchange_document, step_shells_as_patches
 
     _quiet_kernel_messages()
     STEPCAFControl_Controller.Init_s()  # the parameters below exist only once it has run (else the first
@@ -353,6 +354,7 @@ def write_step(path: Path, shape, manifest, tolerance: float):
     writer.SetColorMode(True)
     if not writer.Transfer(doc, STEPControl_AsIs):
         raise GeometryError(f"cannot write {path}")
+    step_shells_as_patches(writer.ChangeWriter().Model())
     with atomic_path(path) as tmp:
         if writer.Write(str(tmp)) != IFSelect_ReturnStatus.IFSelect_RetDone:
             raise GeometryError(f"cannot write {path}")
