@@ -486,14 +486,15 @@ web's strip heights wide; the web's cuts are carried across it."""
 
 
 def flange_cuts(model, layouts: dict[int, WebLayout]) -> list[Piece]:
-    """Edges carrying each web cut (`WebLayout.cuts`) on across the narrow plates along the
-    web's long edges (flanges), and each virtual stiffener (beside an opening) across a
-    flange centred on the web's foot. (Carried across the half-flanges either side of a
-    web too, as on deck_panel, they gave a STEP that FreeCAD 0.20's reader regroups into
-    a shell it finds "Not connected", though OCP reads it valid.) A cut ends on a long edge at a node the flange has
-    to have too, and a flange is a strip one or two elements wide whose sides must
-    match; with the cut across it, both of its sides get the node. Pieces of kind
-    "web_cut", one per flange crossed, in plate order."""
+    """Edges carrying each web cut (`WebLayout.cuts`) and each virtual stiffener (beside an
+    opening) on across the narrow plates along the web's long edges (flanges): from side
+    to side of a flange centred on the web's foot, from the web's edge to the far side of
+    a half-flange beside it. A cut ends on a long edge at a node the flange has to have
+    too, and a flange is a strip one or two elements wide whose sides must match; with
+    the cut across it, each piece of the flange is four-sided with one edge on the web
+    side, as long as the web's piece below it, so it can be meshed structured (uncut,
+    deck_panel's half-flanges were free-meshed round web sides split 120 / 86 / 100 mm).
+    Pieces of kind "web_cut", one per flange crossed, in plate order."""
     from ..geom import corners_array, is_warped
 
     plates = []
@@ -528,14 +529,13 @@ def flange_cuts(model, layouts: dict[int, WebLayout]) -> list[Piece]:
                 near = np.nonzero(np.all(lo - tol <= p, axis=1) & np.all(p <= hi + tol, axis=1))[0]
                 for k in near:
                     ident, corners = plates[k]
-                    ends = _across(corners, p, web_normal, reach, tol, through_only=s not in lay.cuts)
+                    ends = _across(corners, p, web_normal, reach, tol)
                     if ends is not None:
                         out.append(Piece(edge(*ends), "web_cut", ("plate", web_id)))
     return out
 
 
-def _across(corners: np.ndarray, p: np.ndarray, web_normal: np.ndarray, reach: float, tol: float,
-            through_only: bool = False):
+def _across(corners: np.ndarray, p: np.ndarray, web_normal: np.ndarray, reach: float, tol: float):
     """The ends of the cut across a narrow four-cornered plate at `p`: from `p` on one of
     its sides to the point across, perpendicular to that side in the plate's plane; or,
     where `p` lies inside the plate (a flange centred on the web's foot), from side to
@@ -547,7 +547,7 @@ def _across(corners: np.ndarray, p: np.ndarray, web_normal: np.ndarray, reach: f
         return None
     on_side = _from_side(corners, normal, p, reach, tol)
     if on_side is not False:
-        return None if on_side is None or through_only else (p, on_side)
+        return None if on_side is None else (p, on_side)
     return _through(corners, normal, p, web_normal, reach, tol)
 
 
