@@ -5,10 +5,12 @@ it (`align_ligaments`).
 
 deck_panel's 400 x 150 holes sit in strips of 108 mm, 33 mm from the far side, which has
 7 segments of 86 mm: the ends of the hole's 300 mm straight side are 21 mm past a node.
-Given exact counts there, the quad from the far side to the end took 167.7 degrees. Its
-far sides run on into free flanges, so they keep 7 and the strips keep the mesher's
-counts. grid_4x4 has the same holes, but its far sides can take 8 segments, which put
-nodes at the ends.
+Given exact counts there, the quad from the far side to the end took 167.7 degrees. With
+the far sides left as they are (`align_ligaments` off) they keep 7 and the strips keep the
+mesher's counts. Since the half-flanges are cut at the webs' virtual stiffeners (their
+pieces structured, no longer free), two of web 7's far sides are raised to 8; the third
+still runs on into a free face. grid_4x4 has the same holes, but its far sides can take
+8 segments, which put nodes at the ends.
 """
 from __future__ import annotations
 
@@ -90,18 +92,24 @@ def grid(tmp_path_factory):
 def test_strips_whose_far_side_misses_the_ligament_ends_keep_the_mesher_counts(deck_panel):
     man, topo = _topology(deck_panel)
     strips = _straight_ligament_strips(man, topo)
-    plan = make_plan(man, topo)
-    misses = {}
-    for face, ends in strips.items():
-        for e, (height, at) in ends.items():
-            count = plan.divisions.get(e)
-            if count is not None and not ligament_aligned(man.edge(e).length, count, height, at):
-                misses[face] = e
-    assert len(misses) >= 3, misses  # web 7's strips, whose far sides run on into free flanges
+
+    def misses_of(plan):
+        misses = {}
+        for face, ends in strips.items():
+            for e, (height, at) in ends.items():
+                count = plan.divisions.get(e)
+                if count is not None and not ligament_aligned(man.edge(e).length, count, height, at):
+                    misses[face] = e
+        return misses
+
+    assert len(misses_of(make_plan(man, topo))) == 1  # web 7's strip whose far side runs on into a free face
+    plan = make_plan(man, topo, PlanSettings(align_ligaments=False))
+    misses = misses_of(plan)
+    assert len(misses) >= 3, misses  # web 7's strips, their far sides left at 7
     for face in misses:
         opening = [e for e in topo.face_edges[face] if "opening" in man.edge(e).roles]
         assert not set(opening) & plan.divisions.keys(), face
-    unguarded = make_plan(man, topo, PlanSettings(aligned_notches_only=False))
+    unguarded = make_plan(man, topo, PlanSettings(aligned_notches_only=False, align_ligaments=False))
     assert any(set(e for e in topo.face_edges[f] if "opening" in man.edge(e).roles) & unguarded.divisions.keys()
                for f in misses)
 
@@ -109,12 +117,13 @@ def test_strips_whose_far_side_misses_the_ligament_ends_keep_the_mesher_counts(d
 def test_without_the_rule_those_strips_get_quads_of_nearly_170_degrees(deck_panel):
     man, topo = _topology(deck_panel)
     strips = _straight_ligament_strips(man, topo)
-    plan = make_plan(man, topo)
+    plan = make_plan(man, topo, PlanSettings(align_ligaments=False))  # far sides left at 7
     missed = [f for f, ends in strips.items()
               if any(plan.divisions.get(e) and not ligament_aligned(man.edge(e).length, plan.divisions[e], h, at)
                      for e, (h, at) in ends.items())]
-    _, worst_guarded = _worst_angles(mesh_folder(deck_panel, jobs=1).mesh, missed)
-    _, worst_unguarded = _worst_angles(mesh_folder(deck_panel, jobs=1, extra={"aligned_notches_only": False}).mesh,
+    kept = {"align_ligaments": False}
+    _, worst_guarded = _worst_angles(mesh_folder(deck_panel, jobs=1, extra=kept).mesh, missed)
+    _, worst_unguarded = _worst_angles(mesh_folder(deck_panel, jobs=1, extra={**kept, "aligned_notches_only": False}).mesh,
                                        missed)
     assert worst_unguarded > 160.0, worst_unguarded
     assert worst_guarded < 150.0, worst_guarded

@@ -261,13 +261,15 @@ def test_unknown_setting_refused_before_meshing(tmp_path):
 
 # --- the gmsh adapter's output is pinned ------------------------------------------------
 
-DECK_PANEL_MSH_SHA256 = "a7a63b2523e39640e824d102d39726aab4ab065510570c44f25e83b979c5180b"
+DECK_PANEL_MSH_SHA256 = "4fa62f250b3885951d2358e4420f40d27c4953306958f2590c66977a22b93aa1"
 """sha256 of fixtures/deck_panel.json's mesh.msh (gmsh-pp, gmsh 4.15, all faces at once,
 no ligament rule). Made before the meshing plan (commit 8c871d7) it was 3393053c...; the
 plan changed no byte of it. Taken again on 2026-12-14 after two intended changes: the
 consistent normals (issue 11) reversed the node order of the two half-flanges whose
 corner loops ran the other way, and the repair cuts a web where a rod crosses its foot
-(the same counts)."""
+(the same counts). Taken again when the half-flanges were cut at the virtual stiffeners
+beside the webs' openings (a7a63b25...: 2484 nodes, 2313 quads, 36 triangles): the six
+triangles on plates 5, 6, 8 and 9 are gone, every other face keeps its triangle count."""
 
 
 def test_gmsh_pp_mesh_is_the_pre_plan_mesh(tmp_path):
@@ -282,5 +284,5 @@ def test_gmsh_pp_mesh_is_the_pre_plan_mesh(tmp_path):
     write(result.mesh, tmp_path / "mesh.msh")
     digest = hashlib.sha256((tmp_path / "mesh.msh").read_bytes()).hexdigest()
     # the pre-plan counts first, so that a failure says how far off it is
-    assert (len(result.mesh.nodes), len(result.mesh.quads), len(result.mesh.trias)) == (2484, 2313, 36)
+    assert (len(result.mesh.nodes), len(result.mesh.quads), len(result.mesh.trias)) == (2478, 2313, 30)
     assert digest == DECK_PANEL_MSH_SHA256
