@@ -158,15 +158,20 @@ def step_shells_as_patches(model) -> int:
                                StepShape_Shell, StepShape_ShellBasedSurfaceModel)
     from OCP.TCollection import TCollection_HAsciiString
 
-    models = [model.Value(i) for i in range(1, model.NbEntities() + 1)]
+    found = model.Entities()
+    found.SelectType(StepShape_ShellBasedSurfaceModel.get_type_descriptor_s(), True)
+    surface_models = []
+    while found.More():
+        surface_models.append(found.Value())
+        found.Next()
     made = 0
-    for sbsm in (e for e in models if isinstance(e, StepShape_ShellBasedSurfaceModel)):
+    for sbsm in surface_models:
         boundary = sbsm.SbsmBoundary()
         shells = []
         for k in range(1, boundary.Length() + 1):
             shell = boundary.Value(k).OpenShell()
-            if shell is None:
-                shells.append((boundary.Value(k), None))
+            if shell is None:  # a closed shell: left as it is
+                shells.append(boundary.Value(k))
                 continue
             faces = [shell.CfsFaces().Value(i) for i in range(1, shell.NbCfsFaces() + 1)]
             for n, group in enumerate(manifold_patches([_step_face_edges(f) for f in faces])):
@@ -182,10 +187,10 @@ def step_shells_as_patches(model) -> int:
                     model.AddEntity(piece)
                 select = StepShape_Shell()
                 select.SetValue(piece)
-                shells.append((select, piece))
+                shells.append(select)
                 made += 1
         array = StepShape_HArray1OfShell(1, len(shells))
-        for k, (select, _) in enumerate(shells, start=1):
+        for k, select in enumerate(shells, start=1):
             array.SetValue(k, select)
         sbsm.SetSbsmBoundary(array)
     return made
