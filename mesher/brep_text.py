@@ -64,12 +64,14 @@ class Numbering:
 @dataclass(frozen=True)
 class Records:
     """The shape records in file order: type, geometry lines (from the type line to the
-    flags line), sub-shapes (file positions) and their orientations (+, -, i, e)."""
+    flags line), sub-shapes (file positions) and their orientations (+, -, i, e), and
+    the flags line."""
 
     kinds: list[bytes]
     bodies: list[bytes]
     children: list[list[int]]
     orientations: list[bytes]
+    flags: list[bytes]
 
 
 TIGHT = 1e-6
@@ -323,7 +325,7 @@ def _records(text: BrepText, name: str) -> "Records":
     in file order. Records end with a lone "*"; the sub-shapes follow its flags line."""
     total = text.counts[b"TShapes"]
     chunks = text.data[text.records_start:].split(b"*", total)[:total]
-    kinds, bodies, children, orientations = [], [], [], []
+    kinds, bodies, children, orientations, flag_lines = [], [], [], [], []
     for position, chunk in enumerate(chunks):
         flags = _FLAGS.search(chunk)
         head = chunk.lstrip()[:2]
@@ -339,7 +341,8 @@ def _records(text: BrepText, name: str) -> "Records":
             raise BrepError(f"{name}: the BREP is damaged: shape record {total - position} is unreadable") from None
         kinds.append(head)
         bodies.append(chunk[:flags.start()])
-    return Records(kinds, bodies, children, orientations)
+        flag_lines.append(flags.group().strip())
+    return Records(kinds, bodies, children, orientations, flag_lines)
 
 
 def _edges_below(face: int, kinds, children, edge_index) -> list[int]:

@@ -1,8 +1,11 @@
 """The faces meshed in groups, each group in a process of its own (`mesh_in_groups`).
 
 The curves are meshed once, in this process. Then every group of faces is meshed in a
-child forked from this process: it inherits the whole gmsh model with the curves'
-mesh, removes every entity its faces do not need, meshes them and sends back their
+child forked from this process: it makes a gmsh model of its faces alone, from a BREP
+of them, with the curves' mesh copied node for node (`group_model.load_group_model`;
+where the BREP cannot be cut without OpenCASCADE, it removes from the whole model it
+inherited every entity its faces do not need instead, `_keep_only`, which costs what is
+removed times what is left), meshes them and sends back their
 elements and interior nodes, its curve nodes mapped onto ours by their place along
 the same curve (`read_group`). So the groups' meshes meet node for node.
 
@@ -35,6 +38,7 @@ from ...progress import Step, send
 from ...timeline import clock, process_cpu
 from ..base import MesherCrashError, MeshingError, MeshMemoryError
 from .extract import face_elements
+from .group_model import GroupModels, load_group_model, needed_entities
 from .match import GmshEntities
 from .session import one_line
 
@@ -91,7 +95,14 @@ class GroupMesh:
     errors: list[str] = field(default_factory=list)
     """gmsh's error messages while meshing the group."""
     seconds: float = 0.0
+    setup_seconds: float = 0.0
+    """The part of `seconds` spent making the group's model (before meshing it)."""
     peak_rss_mb: float = 0.0
+    """The child's peak RSS, which counts the pages it shares with this process."""
+    uss_mb: float = 0.0
+    pss_mb: float = 0.0
+    """The child's own memory once its faces are meshed: unique (USS) and proportional
+    (PSS: its own plus its share of those it shares, `/proc/<pid>/smaps_rollup`)."""
     started: float = 0.0
     ended: float = 0.0
     """When the child began and ended its work (`mesher.timeline.clock`)."""
@@ -128,10 +139,12 @@ GROUP_BASE_COST = 200.0
 
 
 def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int]], jobs: int,
-                   mesh_group, size: float, progress=None, costs: list[float] | None = None) -> GroupRun:
+                   mesh_group, size: float, progress=None, costs: list[float] | None = None,
+                   models: GroupModels | None = None) -> GroupRun:
     """Mesh every group in a forked child, at most `jobs` at a time, the costliest first
     (`costs`, an estimate per group: `group_costs`; default: in group order). `mesh_group(tags,
-    fallback)` runs in the child after every entity its faces do not need is removed; it
+    fallback)` runs in the child once its model holds the group's faces alone (its own
+    model made from `models`, or, without, the whole model cut down); it
     meshes them and returns the fallback note or None. A curve node a child puts more than
     MOVE_LIMIT x `size` away from ours refuses the mesh. Returns the groups' meshes in
     group order: what a child makes depends on its group alone, so neither the order the
@@ -158,7 +171,7 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
             while pending and len(running) < jobs:
                 g, fallback = pending.pop(0)
                 reader, pid = _start_child(lambda g=g, fallback=fallback: _child(
-                    manifest, ents, groups[g], fallback, mesh_group, nodes, move_limit))
+                    ents, groups[g], fallback, mesh_group, nodes, move_limit, models, f"face group {g + 1}"))
                 running[reader] = (g, fallback, pid)
             for reader in wait(list(running)):
                 g, fallback, pid = running.pop(reader)
@@ -183,8 +196,12 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
         "face_groups": len(groups),
         "jobs": jobs,
         "time_2d_groups": time.perf_counter() - t0,
+        "group_model": "own" if models is not None else "cut",
         "group_seconds_max": max((m.seconds for m in results), default=0.0),
+        "group_setup_seconds_max": max((m.setup_seconds for m in results), default=0.0),
         "group_peak_rss_mb_max": max((m.peak_rss_mb for m in results), default=0.0),
+        "group_uss_mb_max": max((m.uss_mb for m in results), default=0.0),
+        "group_pss_mb_max": max((m.pss_mb for m in results), default=0.0),
         "curve_nodes_moved_in_groups": sum(m.boundary_moved for m in results),
         "curve_node_move_max_mm": max((m.boundary_move_max for m in results), default=0.0),
     }
@@ -255,16 +272,7 @@ def _keep_only(tags: list[int]) -> tuple[set[int], set[int]]:
     vertices kept."""
     import gmsh
 
-    keep1: set[int] = set()
-    keep0: set[int] = set()
-    for t in tags:
-        for _, c in gmsh.model.getBoundary([(2, t)], oriented=False):
-            keep1.add(abs(c))
-        for d, e in gmsh.model.mesh.getEmbedded(2, t):
-            (keep1 if d == 1 else keep0).add(e)
-    for c in keep1:
-        for _, v in gmsh.model.getBoundary([(1, c)], oriented=False):
-            keep0.add(abs(v))
+    keep1, keep0 = needed_entities(tags)
     keep2 = set(tags)
     gmsh.model.removeEntities([(2, t) for _, t in gmsh.model.getEntities(2) if t not in keep2])
     gmsh.model.removeEntities([(1, t) for _, t in gmsh.model.getEntities(1) if t not in keep1])
@@ -272,8 +280,8 @@ def _keep_only(tags: list[int]) -> tuple[set[int], set[int]]:
     return keep1, keep0
 
 
-def _child(manifest: Manifest, ents: GmshEntities, group: list[int], fallback: bool, mesh_group,
-           nodes: CurveNodes, move_limit: float):
+def _child(ents: GmshEntities, group: list[int], fallback: bool, mesh_group, nodes: CurveNodes,
+           move_limit: float, models: GroupModels | None, name: str):
     import gmsh
 
     started = clock()
@@ -281,7 +289,11 @@ def _child(manifest: Manifest, ents: GmshEntities, group: list[int], fallback: b
     tags = [ents.face_tag[f] for f in group]
     gmsh.logger.stop()
     gmsh.logger.start()
-    curves, vertices = _keep_only(tags)
+    if models is not None:
+        curves, vertices = load_group_model(models, tags, name)
+    else:
+        curves, vertices = _keep_only(tags)
+    setup_seconds = time.perf_counter() - t0
     try:
         note = mesh_group(tags, fallback)
     except Exception as exc:  # gmsh raises plain Exception
@@ -289,7 +301,9 @@ def _child(manifest: Manifest, ents: GmshEntities, group: list[int], fallback: b
     mesh = read_group(group, ents, curves, vertices, nodes, move_limit)
     mesh.errors = [one_line(m) for m in gmsh.logger.get() if m.startswith("Error")][:5]
     mesh.seconds = time.perf_counter() - t0
+    mesh.setup_seconds = setup_seconds
     mesh.peak_rss_mb = _peak_rss_mb()
+    mesh.uss_mb, mesh.pss_mb = own_memory_mb()
     mesh.started, mesh.ended, mesh.cpu = started, clock(), process_cpu()  # a forked child's CPU starts at 0
     return ("ok", (note, mesh))
 
@@ -452,6 +466,20 @@ def _kill(pid: int) -> None:
         os.waitpid(pid, 0)
     except (ProcessLookupError, ChildProcessError):
         pass
+
+
+def own_memory_mb(pid="self") -> tuple[float, float]:
+    """A process's unique and proportional set sizes (USS, PSS) in MB (Linux; 0 elsewhere)."""
+    fields = {}
+    try:
+        with open(f"/proc/{pid}/smaps_rollup", "rb") as rollup:
+            for line in rollup:
+                name, _, rest = line.partition(b":")
+                if name in (b"Pss", b"Private_Clean", b"Private_Dirty"):
+                    fields[name] = int(rest.split()[0]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        return 0.0, 0.0
+    return fields.get(b"Private_Clean", 0.0) + fields.get(b"Private_Dirty", 0.0), fields.get(b"Pss", 0.0)
 
 
 def _peak_rss_mb() -> float:

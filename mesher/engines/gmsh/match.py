@@ -103,13 +103,19 @@ class GmshEntities:
     notes: list[str] = field(default_factory=list)
 
 
+def match_tolerance(manifest: Manifest) -> float:
+    """How far a gmsh entity's point may be from its manifest entity's."""
+    pts = np.array([v.xyz for v in manifest.vertices], dtype=float).reshape(-1, 3)
+    diag = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0))) if len(pts) else 1.0
+    return max(1e-6 * diag, 1e-4, 0.05 * float(manifest.tolerance or 0.0))
+
+
 def match_entities(manifest: Manifest) -> GmshEntities:
     """Match the gmsh model's entities (the BREP imported) to the manifest's."""
     import gmsh
 
     pts = np.array([v.xyz for v in manifest.vertices], dtype=float).reshape(-1, 3)
-    diag = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0))) if len(pts) else 1.0
-    tol = max(1e-6 * diag, 1e-4, 0.05 * float(manifest.tolerance or 0.0))
+    tol = match_tolerance(manifest)
     ents = GmshEntities()
 
     faces = [t for _, t in gmsh.model.getEntities(2)]

@@ -7,7 +7,9 @@
 5. `generate.generate_1d`: the curves' mesh; then `groups.mesh_in_groups`: the faces
    in groups, each in a forked child (`generate.generate_group_2d`), at most
    `MeshOptions.jobs` at a time (where the options allow it, `generate.groups_allowed`;
-   otherwise `generate.generate`: everything in this process).
+   otherwise `generate.generate`: everything in this process). Each child makes a model
+   of its faces alone (`group_model`), with the plan's settings set on it again
+   (`group_settings`).
 6. `extract.extract_groups` (or `extract.extract`): the mesh -> `ShellMesh` through
    `mesher.build`.
 """
@@ -25,6 +27,7 @@ from ...timeline import clock, process_cpu
 from .extract import extract, extract_groups, face_normals, read_mesh, sicn_stats
 from .generate import curve_counts, generate, generate_1d, generate_group_2d, groups_allowed, remesh_curves
 from .groups import can_fork, default_jobs, face_groups, group_costs, in_child, mesh_in_groups
+from .group_model import group_models, group_settings
 from .match import match_entities, read_topology
 from .session import Session, import_brep, one_line
 from .settings import GmshSettings
@@ -79,6 +82,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             progress("mesh 1D", 0.2)
         if in_groups:
             stats.update(generate_1d(opts, settings, plan.size))
+            bumped: dict[int, int] = {}
             if settings.even_boundaries:
                 t0 = time.perf_counter()
                 counts = curve_counts(ents)
@@ -95,9 +99,11 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             jobs = options.jobs or default_jobs()
             in_faces = face_groups(manifest)
             costs = group_costs(manifest, in_faces, plan.algorithm, plan.face_sizes, plan.size)
+            models = group_models(brep_path, manifest, ents, lambda: group_settings(plan, ents, settings, opts, bumped),
+                                  messages)
             grouped = mesh_in_groups(manifest, ents, in_faces, jobs,
                                      lambda tags, fallback: generate_group_2d(opts, settings, fallback),
-                                     plan.size, progress, costs)
+                                     plan.size, progress, costs, models)
             messages += grouped.notes
             stats.update(grouped.stats)
             stats["time_2d"] = time.perf_counter() - t0

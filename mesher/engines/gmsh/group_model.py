@@ -1,0 +1,207 @@
+"""A face group's own gmsh model, made in its child (`load_group_model`).
+
+The child is forked from the process that holds the whole model with the curves'
+mesh. Instead of removing every entity its faces do not need (gmsh's removal costs
+what is removed times what is left: quadratic in the model, 6-15 s per child on the
+30 x 30 grid), it reads a BREP of its faces alone (`mesher.sub_brep`) into a new
+gmsh model and gives that model's entities the whole model's tags (matched by
+position, as `match.match_entities` does), so that they come in the same order and
+everything keyed by tag (the plan's settings, `groups.read_group`) works unchanged.
+Then the plan's per-entity settings are set on it (`GroupModels.configure`) and the
+curves' mesh is copied into it node for node, with the same node and element numbers
+(read from the whole model before the new one is made current).
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ...manifest import Manifest
+from ...sub_brep import BrepSource, read_source, sub_brep
+from ..base import BrepError, MeshingError
+from .apply import apply_plan
+from .generate import generate_1d, remesh_curves
+from .match import GmshEntities, match_points, match_tolerance
+from .session import import_brep
+from .settings import GmshSettings
+
+
+@dataclass
+class GroupModels:
+    """What a child needs to make its group's model: the BREP parsed, the manifest, the
+    whole model's entities, the tolerance they were matched with, and `configure()`,
+    which sets the plan's per-entity settings on the current model (whole-model tags;
+    entities the model does not hold are left out)."""
+
+    source: BrepSource
+    manifest: Manifest
+    ents: GmshEntities
+    tolerance: float
+    configure: Callable[[], None]
+
+
+def group_models(brep_path, manifest: Manifest, ents, configure, messages: list[str]) -> GroupModels | None:
+    """What the face groups' children make their own models from, or None where the BREP
+    cannot be cut without OpenCASCADE (they cut the whole model down then: slower)."""
+    try:
+        source = read_source(brep_path)
+    except BrepError as exc:
+        messages.append(f"face groups meshed in the whole model cut down: {exc}")
+        return None
+    return GroupModels(source, manifest, ents, match_tolerance(manifest), configure)
+
+
+def group_settings(plan, ents, settings: GmshSettings, opts: dict, bumped: dict[int, int]) -> None:
+    """The plan's per-entity settings on a face group's model, and its curves meshed,
+    as this process did on the whole model: `apply_plan`, the curves' mesh, the divisions
+    given for even faces and the curves' mesh again. The mesh is then replaced by this
+    process's (`add_curve_mesh`), but gmsh keeps what it learnt of each curve while
+    meshing it (its length, ...), and the faces' mesh depends on that."""
+    import gmsh
+
+    apply_plan(plan, ents, settings)
+    generate_1d(opts, settings, plan.size)
+    held = {t for _, t in gmsh.model.getEntities(1)}
+    present = {edge: n for edge, n in bumped.items() if ents.edge_tag[edge] in held}
+    if present:
+        remesh_curves(present, ents, settings, dict(opts, **{"Mesh.MeshSizeMax": opts.get("Mesh.MeshSizeMax", plan.size)}))
+
+
+def needed_entities(faces: list[int]) -> tuple[set[int], set[int]]:
+    """The curves and vertices (gmsh tags) the faces need, from the current model: their
+    boundary and embedded curves, those curves' vertices, the embedded vertices."""
+    import gmsh
+
+    curves: set[int] = set()
+    vertices: set[int] = set()
+    for t in faces:
+        for _, c in gmsh.model.getBoundary([(2, t)], oriented=False):
+            curves.add(abs(c))
+        for d, e in gmsh.model.mesh.getEmbedded(2, t):
+            (curves if d == 1 else vertices).add(e)
+    for c in curves:
+        for _, v in gmsh.model.getBoundary([(1, c)], oriented=False):
+            vertices.add(abs(v))
+    return curves, vertices
+
+
+@dataclass
+class CurveMesh:
+    """The mesh of some vertices and curves: per entity (dim, tag) its nodes (tags,
+    coordinates, parameters on a curve) and its elements (types, tags, node tags)."""
+
+    nodes: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]]
+    elements: dict[tuple[int, int], tuple[list[int], list[np.ndarray], list[np.ndarray]]]
+
+
+def read_curve_mesh(curves: set[int], vertices: set[int]) -> CurveMesh:
+    """The current model's mesh on these vertices and curves."""
+    import gmsh
+
+    nodes, elements = {}, {}
+    for dim, tags in ((0, vertices), (1, curves)):
+        for t in sorted(tags):
+            ntags, xyz, params = gmsh.model.mesh.getNodes(dim, t, includeBoundary=False,
+                                                          returnParametricCoord=dim == 1)
+            nodes[dim, t] = (np.asarray(ntags), np.asarray(xyz), np.asarray(params))
+            types, etags, enodes = gmsh.model.mesh.getElements(dim, t)
+            elements[dim, t] = (list(types), [np.asarray(e) for e in etags], [np.asarray(n) for n in enodes])
+    return CurveMesh(nodes, elements)
+
+
+def add_curve_mesh(mesh: CurveMesh) -> None:
+    """`mesh` put on the current model's entities of the same tags (nodes first: the
+    curves' elements use the vertices' nodes)."""
+    import gmsh
+
+    for (dim, t), (ntags, xyz, params) in mesh.nodes.items():
+        if len(ntags):
+            gmsh.model.mesh.addNodes(dim, t, ntags, xyz, params if dim == 1 else [])
+    for (dim, t), (types, etags, enodes) in mesh.elements.items():
+        for typ, et, en in zip(types, etags, enodes):
+            gmsh.model.mesh.addElementsByType(t, typ, et, en)
+
+
+def load_group_model(models: GroupModels, faces: list[int], name: str) -> tuple[set[int], set[int]]:
+    """Make the faces' own model the current one (`faces`: whole-model tags), with the
+    whole model's tags, the plan's settings and the curves' mesh; returns the curves
+    and vertices it holds. `name` (e.g. "face group 3") goes into the model's name."""
+    import gmsh
+
+    curves, vertices = needed_entities(faces)
+    curve_mesh = read_curve_mesh(curves, vertices)
+    numbers = int(gmsh.model.mesh.getMaxNodeTag()), int(gmsh.model.mesh.getMaxElementTag())
+    ents = models.ents
+    wanted = {2: sorted(faces), 1: sorted(curves), 0: sorted(vertices)}
+    text = sub_brep(models.source, [ents.tag_face[t] for t in wanted[2]], [ents.tag_edge[t] for t in wanted[1]],
+                    [ents.tag_vertex[t] for t in wanted[0]])
+    gmsh.model.add(name)
+    handle, path = tempfile.mkstemp(prefix="shipcad-group-", suffix=".brep")
+    try:
+        with os.fdopen(handle, "wb") as out:
+            out.write(text)
+        import_brep(path)
+    finally:
+        os.unlink(path)
+    _retag(models, wanted)
+    models.configure()
+    _number_from(*numbers, vertex=wanted[0][0] if wanted[0] else None)
+    add_curve_mesh(curve_mesh)
+    return curves, vertices
+
+
+def _number_from(node: int, element: int, vertex: int | None) -> None:
+    """New nodes and elements of the current model numbered after `node` and `element`,
+    as in the whole model (gmsh keeps the largest number it has given, even once the
+    mesh is cleared). The numbers matter, not only their order: gmsh keeps some of its
+    working sets hashed by node number, and Packing of Parallelograms meshes the curves
+    and faces anew from those sets, so a group's mesh changes with them."""
+    import gmsh
+
+    if vertex is None or node <= 0:
+        return
+    xyz = gmsh.model.getValue(0, vertex, [])
+    gmsh.model.mesh.addNodes(0, vertex, [node], xyz)
+    if element > 0:
+        gmsh.model.mesh.addElementsByType(vertex, 15, [element], [node])  # 15: a point
+    gmsh.model.mesh.clear()
+
+
+def _retag(models: GroupModels, wanted: dict[int, list[int]]) -> None:
+    """Give the current model's entities the whole model's tags `wanted` (per dimension,
+    in the order they were put in the sub-BREP), each matched by position."""
+    import gmsh
+
+    manifest, ents = models.manifest, models.ents
+    for dim, kind in ((2, "face"), (1, "edge"), (0, "vertex")):
+        mine = [t for _, t in gmsh.model.getEntities(dim)]
+        if dim == 2:
+            got = [gmsh.model.occ.getCenterOfMass(2, t) for t in mine]
+            want = [manifest.faces[ents.tag_face[t] - 1].centroid for t in wanted[2]]
+        elif dim == 1:
+            got = [_mid_point(t) for t in mine]
+            want = [manifest.edges[ents.tag_edge[t] - 1].midpoint for t in wanted[1]]
+        else:
+            got = [gmsh.model.getValue(0, t, []) for t in mine]
+            want = [manifest.vertices[ents.tag_vertex[t] - 1].xyz for t in wanted[0]]
+        mapping, _ = match_points(kind, mine, np.array(got, dtype=float).reshape(-1, 3),
+                                  np.array(want, dtype=float).reshape(-1, 3), models.tolerance)
+        target = {t: wanted[dim][k - 1] for t, k in mapping.items()}
+        if sorted(target.values()) != wanted[dim]:
+            raise MeshingError(f"the group's BREP does not hold the {kind}s it was cut for")
+        aside = 1 + max(max(mine, default=0), max(wanted[dim], default=0))
+        for t in mine:  # out of the way first: a new tag may be another entity's old one
+            gmsh.model.setTag(dim, t, aside + t)
+        for t in mine:
+            gmsh.model.setTag(dim, aside + t, target[t])
+
+
+def _mid_point(curve: int):
+    import gmsh
+
+    lo, hi = gmsh.model.getParametrizationBounds(1, curve)
+    return gmsh.model.getValue(1, curve, [0.5 * (lo[0] + hi[0])])
