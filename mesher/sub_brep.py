@@ -10,7 +10,8 @@ asked for, in their file order (sub-shapes first, as the writer put them), renum
 under one compound: first the vertices, then the edges, then the faces, in the order
 given, each with the orientation it has where the whole BREP's root first reaches it
 (`TopExp_Explorer`'s, which is what gmsh gives its entity), so that the sub-model's
-faces point the same way and its entities are numbered in the order given.
+faces point the same way. A reader that numbers edges as it first meets them below
+the faces (gmsh) can be made to number them in the order given: `edge_carrier`.
 """
 from __future__ import annotations
 
@@ -70,16 +71,20 @@ def _compose(parent: bytes, child: bytes) -> bytes:
     return parent  # below an INTERNAL or EXTERNAL shape everything is so
 
 
-def sub_brep(source: BrepSource, faces: list[int], edges: list[int], vertices: list[int]) -> bytes:
+def sub_brep(source: BrepSource, faces: list[int], edges: list[int], vertices: list[int],
+             edge_carrier: bool = False) -> bytes:
     """The BREP text of a compound of `vertices`, `edges` and `faces` (manifest indices,
     1-based, each list in the order its entities are to be numbered) and everything
-    below them."""
+    below them. With `edge_carrier`, the compound's first face carries `edges`, in
+    their order, in an INTERNAL wire (so that no reader asks it to be closed), on the
+    first face's surface; the caller removes that face once read."""
     numbering = source.numbering
     records = numbering.records
     roots = ([numbering.vertices[v - 1] for v in vertices] + [numbering.edges[e - 1] for e in edges]
              + [numbering.faces[f - 1] for f in faces])
     kept = _below(roots, records.children)
-    total = len(kept) + 1  # and the compound, the last record: number 1
+    carrier = 2 if edge_carrier else 0  # its wire (number 3) and itself (number 2)
+    total = len(kept) + carrier + 1  # and the compound, the last record: number 1
     number = {at: total - rank for rank, at in enumerate(kept)}
     out = [source.head, b"TShapes %d\n" % total]
     for at in kept:
@@ -87,6 +92,12 @@ def sub_brep(source: BrepSource, faces: list[int], edges: list[int], vertices: l
                 for i, child in enumerate(records.children[at])]
         out += [records.bodies[at].lstrip(b"\r\n"), records.flags[at], b"\n", _ref_lines(refs), b"\n"]
     refs = [source.orientation[at] + b"%d 0" % number[at] for at in roots]
+    if edge_carrier:
+        at_edges = [numbering.edges[e - 1] for e in edges]
+        wire = [source.orientation[at] + b"%d 0" % number[at] for at in at_edges]
+        face_head = records.bodies[numbering.faces[faces[0] - 1]].lstrip(b"\r\n")  # its surface, tolerance
+        out += [b"Wi\n\n0101100\n", _ref_lines(wire), b"\n", face_head, b"0101000\ni3 0 *\n"]
+        refs.insert(0, b"+2 0")
     out += [_COMPOUND, _ref_lines(refs), b"\n\n+1 0\n"]
     return b"".join(out)
 

@@ -4,12 +4,20 @@ The child is forked from the process that holds the whole model with the curves'
 mesh. Instead of removing every entity its faces do not need (gmsh's removal costs
 what is removed times what is left: quadratic in the model, 6-15 s per child on the
 30 x 30 grid), it reads a BREP of its faces alone (`mesher.sub_brep`) into a new
-gmsh model and gives that model's entities the whole model's tags (matched by
-position, as `match.match_entities` does), so that they come in the same order and
-everything keyed by tag (the plan's settings, `groups.read_group`) works unchanged.
-Then the plan's per-entity settings are set on it (`GroupModels.configure`) and the
-curves' mesh is copied into it node for node, with the same node and element numbers
-(read from the whole model before the new one is made current).
+gmsh model. The faces' mesh is the one the whole model cut down would give, byte for
+byte, because everything gmsh's meshing depends on is made the same:
+
+- the entities get the whole model's tags (matched by position, as
+  `match.match_entities` does), so they are in the same order;
+- gmsh numbers curves in the order it first meets them below the faces, and a
+  vertex lists its curves in that order; the sub-BREP's first face carries every
+  curve in the whole model's order (removed once read), so the lists are the same;
+- the plan's per-entity settings are set and the curves meshed as they were in the
+  whole model (`group_settings`): gmsh keeps what it learnt of a curve while meshing
+  it, and Packing of Parallelograms meshes the curves again from it;
+- that mesh is then replaced by the whole model's, node for node with the same node
+  and element numbers, and new ones are numbered after the whole model's largest
+  (`_number_from`): gmsh orders some of its working sets by node number.
 """
 from __future__ import annotations
 
@@ -126,10 +134,10 @@ def add_curve_mesh(mesh: CurveMesh) -> None:
             gmsh.model.mesh.addElementsByType(t, typ, et, en)
 
 
-def load_group_model(models: GroupModels, faces: list[int], name: str) -> tuple[set[int], set[int]]:
+def load_group_model(models: GroupModels, faces: list[int]) -> tuple[set[int], set[int]]:
     """Make the faces' own model the current one (`faces`: whole-model tags), with the
     whole model's tags, the plan's settings and the curves' mesh; returns the curves
-    and vertices it holds. `name` (e.g. "face group 3") goes into the model's name."""
+    and vertices it holds."""
     import gmsh
 
     curves, vertices = needed_entities(faces)
@@ -138,8 +146,8 @@ def load_group_model(models: GroupModels, faces: list[int], name: str) -> tuple[
     ents = models.ents
     wanted = {2: sorted(faces), 1: sorted(curves), 0: sorted(vertices)}
     text = sub_brep(models.source, [ents.tag_face[t] for t in wanted[2]], [ents.tag_edge[t] for t in wanted[1]],
-                    [ents.tag_vertex[t] for t in wanted[0]])
-    gmsh.model.add(name)
+                    [ents.tag_vertex[t] for t in wanted[0]], edge_carrier=bool(wanted[1]))
+    gmsh.model.add(gmsh.model.getCurrent())  # the same name: gmsh names some of its files after it
     handle, path = tempfile.mkstemp(prefix="shipcad-group-", suffix=".brep")
     try:
         with os.fdopen(handle, "wb") as out:
@@ -147,6 +155,8 @@ def load_group_model(models: GroupModels, faces: list[int], name: str) -> tuple[
         import_brep(path)
     finally:
         os.unlink(path)
+    if wanted[1]:
+        gmsh.model.removeEntities([(2, 1)])  # the edges' carrier, the first face read
     _retag(models, wanted)
     models.configure()
     _number_from(*numbers, vertex=wanted[0][0] if wanted[0] else None)
@@ -155,11 +165,8 @@ def load_group_model(models: GroupModels, faces: list[int], name: str) -> tuple[
 
 
 def _number_from(node: int, element: int, vertex: int | None) -> None:
-    """New nodes and elements of the current model numbered after `node` and `element`,
-    as in the whole model (gmsh keeps the largest number it has given, even once the
-    mesh is cleared). The numbers matter, not only their order: gmsh keeps some of its
-    working sets hashed by node number, and Packing of Parallelograms meshes the curves
-    and faces anew from those sets, so a group's mesh changes with them."""
+    """New nodes and elements of the current model numbered after `node` and `element`
+    (gmsh keeps the largest number it has given, even once the mesh is cleared)."""
     import gmsh
 
     if vertex is None or node <= 0:

@@ -171,7 +171,7 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
             while pending and len(running) < jobs:
                 g, fallback = pending.pop(0)
                 reader, pid = _start_child(lambda g=g, fallback=fallback: _child(
-                    ents, groups[g], fallback, mesh_group, nodes, move_limit, models, f"face group {g + 1}"))
+                    ents, groups[g], fallback, mesh_group, nodes, move_limit, models))
                 running[reader] = (g, fallback, pid)
             for reader in wait(list(running)):
                 g, fallback, pid = running.pop(reader)
@@ -281,7 +281,7 @@ def _keep_only(tags: list[int]) -> tuple[set[int], set[int]]:
 
 
 def _child(ents: GmshEntities, group: list[int], fallback: bool, mesh_group, nodes: CurveNodes,
-           move_limit: float, models: GroupModels | None, name: str):
+           move_limit: float, models: GroupModels | None):
     import gmsh
 
     started = clock()
@@ -290,7 +290,7 @@ def _child(ents: GmshEntities, group: list[int], fallback: bool, mesh_group, nod
     gmsh.logger.stop()
     gmsh.logger.start()
     if models is not None:
-        curves, vertices = load_group_model(models, tags, name)
+        curves, vertices = load_group_model(models, tags)
     else:
         curves, vertices = _keep_only(tags)
     setup_seconds = time.perf_counter() - t0
