@@ -19,7 +19,7 @@ if str(ROOT) not in sys.path:
 import metrics  # noqa: E402
 from mesher import checks  # noqa: E402
 from mesher import manifest as manifest_mod  # noqa: E402
-from mesher.backends import MesherCrashError  # noqa: E402
+from mesher.backends import MesherCrashError, MeshingError  # noqa: E402
 from mesher.engines.gmsh import groups  # noqa: E402
 from mesher.engines.gmsh.settings import PP, PP_FACE_LIMIT  # noqa: E402
 from mesher.run import mesh_folder  # noqa: E402
@@ -162,3 +162,27 @@ def test_cli_refuses_jobs_zero(repaired, tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "--jobs" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("name", ["deck_panel", "double_bottom"])
+def test_a_group_in_a_model_of_its_own_is_the_group_cut_from_the_whole(repaired, small_groups, monkeypatch, name):
+    """Each child reads a BREP of its faces alone into a model of its own
+    (group_model): the mesh is the one the whole model cut down to the group gives,
+    byte for byte (the same tags, curve order, curve history and node numbers)."""
+    folder = repaired(name)
+    own = mesh_here(folder, jobs=2)
+    assert own.stats["group_model"] == "own" and own.stats["face_groups"] > 3
+    assert own.stats["group_setup_seconds_max"] > 0 and own.stats["group_uss_mb_max"] > 0
+    monkeypatch.setattr(gmsh_run, "group_models", lambda *args: None)
+    cut = mesh_here(folder, jobs=2)
+    assert cut.stats["group_model"] == "cut"
+    same_mesh(own.mesh, cut.mesh)
+
+
+def test_a_group_whose_model_cannot_be_made_is_named(repaired, small_groups, monkeypatch):
+    def broken(models, faces):  # runs in the group's child
+        raise RuntimeError("no sub-BREP")
+
+    monkeypatch.setattr(groups, "load_group_model", broken)
+    with pytest.raises(MeshingError, match=r"^the meshing of face group \d+ failed: RuntimeError: no sub-BREP$"):
+        mesh_here(repaired("deck_panel"), jobs=2)

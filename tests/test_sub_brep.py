@@ -1,0 +1,157 @@
+"""A BREP of some faces of a larger one (mesher.sub_brep), cut without OpenCASCADE: read
+back by gmsh and by OpenCASCADE it holds those faces, their curves and vertices and
+nothing else, with the same geometry and the same face orientation."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from mesher import manifest as manifest_mod  # noqa: E402
+from mesher.engines.gmsh.session import HEALING_OFF  # noqa: E402
+from mesher.sub_brep import read_source, sub_brep  # noqa: E402
+
+gmsh = pytest.importorskip("gmsh")
+
+
+def vertices_of(source, edges):
+    """Vertex indices below the edges, from the records (independently of gmsh)."""
+    numbering = source.numbering
+    records = numbering.records
+    at_vertex = {at: i for i, at in enumerate(numbering.vertices, start=1)}
+    out = set()
+    for e in edges:
+        for child in records.children[numbering.edges[e - 1]]:
+            out.add(at_vertex[child])
+    return sorted(out)
+
+
+class Gmsh:
+    """gmsh with a model read from a BREP file, healing off (as the mesher reads it)."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def __enter__(self):
+        gmsh.initialize([], readConfigFiles=False)
+        gmsh.option.setNumber("General.Terminal", 0)
+        for name in HEALING_OFF:
+            gmsh.option.setNumber(name, 0)
+        gmsh.model.occ.importShapes(str(self.path), highestDimOnly=False)
+        gmsh.model.occ.synchronize()
+        return gmsh
+
+    def __exit__(self, *exc):
+        gmsh.finalize()
+        return False
+
+
+def face_centres_and_normals(g):
+    out = {}
+    for _, t in g.model.getEntities(2):
+        lo, hi = g.model.getParametrizationBounds(2, t)
+        middle = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])]
+        out[t] = (np.array(g.model.occ.getCenterOfMass(2, t)), g.model.occ.getMass(2, t),
+                  np.array(g.model.getNormal(t, middle)))
+    return out
+
+
+@pytest.mark.parametrize("name", ["deck_panel", "double_bottom"])
+def test_a_few_faces_read_back_with_their_curves_and_vertices_only(repaired, tmp_path, name):
+    folder = repaired(name)
+    man = manifest_mod.read(folder / "manifest.json")
+    source = read_source(folder / "geometry.brep")
+    faces = [3, 4, 5, len(man.faces)]  # a run and the last face, in manifest order
+    edges = sorted({e for f in faces for e in source.numbering.face_edges[f]})
+    vertices = vertices_of(source, edges)
+    part = tmp_path / "part.brep"
+    part.write_bytes(sub_brep(source, faces, edges, vertices))
+
+    with Gmsh(folder / "geometry.brep") as g:
+        whole = face_centres_and_normals(g)
+    with Gmsh(part) as g:
+        assert [len(g.model.getEntities(d)) for d in (0, 1, 2)] == [len(vertices), len(edges), len(faces)]
+        got = face_centres_and_normals(g)
+        # faces come in the order given; gmsh's tags of the whole BREP are the manifest's
+        for tag, f in zip(sorted(got), faces):
+            centre, area, normal = got[tag]
+            w_centre, w_area, w_normal = whole[f]
+            assert np.allclose(centre, man.faces[f - 1].centroid, atol=1e-6)
+            assert np.allclose(centre, w_centre, atol=1e-9) and area == pytest.approx(w_area, rel=1e-12)
+            assert np.allclose(normal, w_normal, atol=1e-12), f"face {f} turned over"
+        mids = []
+        for _, t in g.model.getEntities(1):
+            lo, hi = g.model.getParametrizationBounds(1, t)
+            mids.append(g.model.getValue(1, t, [0.5 * (lo[0] + hi[0])]))
+        want = np.array([man.edges[e - 1].midpoint for e in edges])
+        assert np.allclose(sorted_rows(np.array(mids)), sorted_rows(want), atol=1e-6)
+        points = np.array([g.model.getValue(0, t, []) for _, t in g.model.getEntities(0)])
+        wanted = np.array([man.vertices[v - 1].xyz for v in vertices])
+        assert np.allclose(sorted_rows(points), sorted_rows(wanted), atol=1e-6)
+
+
+def sorted_rows(a):
+    return a[np.lexsort(np.round(a, 4).T[::-1])]
+
+
+def test_opencascade_reads_it_valid_with_the_same_counts(repaired, tmp_path):
+    """Checked with a reader we did not write: OpenCASCADE's, and its validity check."""
+    BRepTools = pytest.importorskip("OCP.BRepTools")
+    from OCP.BRep import BRep_Builder
+    from OCP.BRepCheck import BRepCheck_Analyzer
+    from OCP.GProp import GProp_GProps
+    from OCP.BRepGProp import BRepGProp
+    from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_VERTEX
+    from OCP.TopExp import TopExp
+    from OCP.TopoDS import TopoDS_Shape
+    from OCP.TopTools import TopTools_IndexedMapOfShape
+
+    folder = repaired("deck_panel")
+    man = manifest_mod.read(folder / "manifest.json")
+    source = read_source(folder / "geometry.brep")
+    faces = list(range(10, 22))
+    edges = sorted({e for f in faces for e in source.numbering.face_edges[f]})
+    vertices = vertices_of(source, edges)
+    for carrier in (False, True):
+        part = tmp_path / f"part-{carrier}.brep"
+        part.write_bytes(sub_brep(source, faces, edges, vertices, edge_carrier=carrier))
+        shape = TopoDS_Shape()
+        assert BRepTools.BRepTools.Read_s(shape, str(part), BRep_Builder())
+        counts = []
+        for kind in (TopAbs_FACE, TopAbs_EDGE, TopAbs_VERTEX):
+            found = TopTools_IndexedMapOfShape()
+            TopExp.MapShapes_s(shape, kind, found)
+            counts.append(found.Extent())
+        assert counts == [len(faces) + carrier, len(edges), len(vertices)]
+        if not carrier:  # the carrier is no face to check; it is removed once read
+            assert BRepCheck_Analyzer(shape).IsValid()
+            props = GProp_GProps()
+            BRepGProp.SurfaceProperties_s(shape, props)
+            assert props.Mass() == pytest.approx(sum(man.faces[f - 1].area for f in faces), rel=1e-9)
+
+
+def test_the_carrier_makes_gmsh_number_the_curves_in_the_order_given(repaired, tmp_path):
+    """gmsh numbers curves as it first meets them below the faces; with the carrier face
+    first, in the order given (here reversed), whatever order the faces meet them in."""
+    folder = repaired("deck_panel")
+    man = manifest_mod.read(folder / "manifest.json")
+    source = read_source(folder / "geometry.brep")
+    faces = [7, 8, 9]
+    edges = sorted({e for f in faces for e in source.numbering.face_edges[f]}, reverse=True)
+    part = tmp_path / "part.brep"
+    part.write_bytes(sub_brep(source, faces, edges, vertices_of(source, edges), edge_carrier=True))
+    with Gmsh(part) as g:
+        assert len(g.model.getEntities(2)) == len(faces) + 1
+        g.model.removeEntities([(2, 1)])
+        assert [t for _, t in g.model.getEntities(2)] == [2, 3, 4]
+        mids = []
+        for _, t in g.model.getEntities(1):
+            lo, hi = g.model.getParametrizationBounds(1, t)
+            mids.append(g.model.getValue(1, t, [0.5 * (lo[0] + hi[0])]))
+        assert np.allclose(np.array(mids), np.array([man.edges[e - 1].midpoint for e in edges]), atol=1e-6)
