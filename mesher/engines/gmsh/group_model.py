@@ -159,23 +159,73 @@ def load_group_model(models: GroupModels, faces: list[int]) -> tuple[set[int], s
         gmsh.model.removeEntities([(2, 1)])  # the edges' carrier, the first face read
     _retag(models, wanted)
     models.configure()
-    _number_from(*numbers, vertex=wanted[0][0] if wanted[0] else None)
-    add_curve_mesh(curve_mesh)
+    if not renumber_like(curve_mesh):
+        gmsh.model.mesh.clear()
+        add_curve_mesh(curve_mesh)
+    _number_from(*numbers)
     return curves, vertices
 
 
-def _number_from(node: int, element: int, vertex: int | None) -> None:
-    """New nodes and elements of the current model numbered after `node` and `element`
-    (gmsh keeps the largest number it has given, even once the mesh is cleared)."""
+def renumber_like(mesh: CurveMesh) -> bool:
+    """Give the current model's nodes and elements on the vertices and curves of `mesh`
+    `mesh`'s numbers, where they are the same nodes (the same number along each curve,
+    at the same places) and the same elements; False (and nothing changed) where not.
+    One renumbering instead of adding the nodes and elements entity by entity: gmsh
+    rebuilds its node index after every entity's elements added (minutes on the
+    30 x 30 grid's groups)."""
     import gmsh
 
-    if vertex is None or node <= 0:
+    old_nodes, new_nodes = [], []
+    for (dim, t), (ntags, xyz, params) in mesh.nodes.items():
+        mine, my_xyz, my_params = gmsh.model.mesh.getNodes(dim, t, includeBoundary=False,
+                                                           returnParametricCoord=dim == 1)
+        if len(mine) != len(ntags):
+            return False
+        mine, my_xyz = np.asarray(mine), np.asarray(my_xyz).reshape(-1, 3)
+        theirs, their_xyz = np.asarray(ntags), np.asarray(xyz).reshape(-1, 3)
+        if dim == 1:
+            mine_order, their_order = np.argsort(my_params, kind="stable"), np.argsort(params, kind="stable")
+            mine, my_xyz = mine[mine_order], my_xyz[mine_order]
+            theirs, their_xyz = theirs[their_order], their_xyz[their_order]
+        if not np.array_equal(my_xyz, their_xyz):
+            return False
+        old_nodes.append(mine)
+        new_nodes.append(theirs)
+    old_elements, new_elements = [], []
+    renamed = dict(zip(np.concatenate(old_nodes).tolist(), np.concatenate(new_nodes).tolist())) if old_nodes else {}
+    for (dim, t), (types, etags, enodes) in mesh.elements.items():
+        my_types, my_tags, my_nodes = gmsh.model.mesh.getElements(dim, t)
+        if sorted(my_types) != sorted(types):
+            return False
+        for typ, et, en in zip(types, etags, enodes):
+            k = list(my_types).index(typ)
+            width = len(en) // max(1, len(et))
+            theirs = {tuple(row): int(e) for row, e in zip(np.asarray(en).reshape(-1, width).tolist(), et)}
+            mine = [tuple(renamed.get(n, -1) for n in row) for row in np.asarray(my_nodes[k]).reshape(-1, width).tolist()]
+            if len(mine) != len(theirs) or any(row not in theirs for row in mine):
+                return False
+            old_elements.extend(int(e) for e in my_tags[k])
+            new_elements.extend(theirs[row] for row in mine)
+    if old_nodes:
+        gmsh.model.mesh.renumberNodes(np.concatenate(old_nodes).tolist(), np.concatenate(new_nodes).tolist())
+    if old_elements:
+        gmsh.model.mesh.renumberElements(old_elements, new_elements)
+    return True
+
+
+def _number_from(node: int, element: int) -> None:
+    """New nodes and elements of the current model numbered after `node` and `element`:
+    a node and a point element of those numbers put on a vertex of its own and removed
+    again (gmsh keeps the largest number it has given)."""
+    import gmsh
+
+    if node <= 0 or element <= 0:
         return
-    xyz = gmsh.model.getValue(0, vertex, [])
-    gmsh.model.mesh.addNodes(0, vertex, [node], xyz)
-    if element > 0:
-        gmsh.model.mesh.addElementsByType(vertex, 15, [element], [node])  # 15: a point
-    gmsh.model.mesh.clear()
+    vertex = gmsh.model.addDiscreteEntity(0)
+    gmsh.model.mesh.addNodes(0, vertex, [node], [0.0, 0.0, 0.0])
+    gmsh.model.mesh.addElementsByType(vertex, 15, [element], [node])  # 15: a point
+    gmsh.model.mesh.clear([(0, vertex)])
+    gmsh.model.removeEntities([(0, vertex)])
 
 
 def _retag(models: GroupModels, wanted: dict[int, list[int]]) -> None:
