@@ -186,3 +186,15 @@ def test_a_group_whose_model_cannot_be_made_is_named(repaired, small_groups, mon
     monkeypatch.setattr(groups, "load_group_model", broken)
     with pytest.raises(MeshingError, match=r"^the meshing of face group \d+ failed: RuntimeError: no sub-BREP$"):
         mesh_here(repaired("deck_panel"), jobs=2)
+
+
+def test_a_group_whose_curves_are_copied_is_the_same(repaired, small_groups, monkeypatch):
+    """Where the child's own curve mesh differs from the whole model's, the whole model's
+    is copied into it node for node instead of renumbered: the same mesh."""
+    from mesher.engines.gmsh import group_model
+
+    folder = repaired("double_bottom")
+    renumbered = mesh_here(folder, jobs=2)
+    monkeypatch.setattr(group_model, "renumber_like", lambda mesh: False)
+    copied = mesh_here(folder, jobs=2)
+    same_mesh(renumbered.mesh, copied.mesh)

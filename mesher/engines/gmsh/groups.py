@@ -2,10 +2,10 @@
 
 The curves are meshed once, in this process. Then every group of faces is meshed in a
 child forked from this process: it makes a gmsh model of its faces alone, from a BREP
-of them, with the curves' mesh copied node for node (`group_model.load_group_model`;
-where the BREP cannot be cut without OpenCASCADE, it removes from the whole model it
-inherited every entity its faces do not need instead, `_keep_only`, which costs what is
-removed times what is left), meshes them and sends back their
+of them, with our curves' mesh, node for node and number for number
+(`group_model.load_group_model`; where the BREP cannot be cut without OpenCASCADE, it
+removes from the whole model it inherited every entity its faces do not need instead,
+`_keep_only`, which costs what is removed times what is left), meshes them and sends back their
 elements and interior nodes, its curve nodes mapped onto ours by their place along
 the same curve (`read_group`). So the groups' meshes meet node for node.
 
