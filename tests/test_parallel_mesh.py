@@ -39,6 +39,14 @@ def small_groups(monkeypatch):
     monkeypatch.setattr(groups, "MIN_FACES_PER_GROUP", 6)
 
 
+@pytest.fixture
+def own_models(monkeypatch):
+    """Each group in a model of its own, as on large models, even on a fixture."""
+    from mesher.engines.gmsh import group_model
+
+    monkeypatch.setattr(group_model, "OWN_MODEL_FACES", 0)
+
+
 def same_mesh(a, b) -> None:
     for name in ("nodes", "quads", "trias", "beams", "quad_group", "tria_group", "beam_group", "quad_face"):
         x, y = getattr(a, name), getattr(b, name)
@@ -165,7 +173,8 @@ def test_cli_refuses_jobs_zero(repaired, tmp_path):
 
 
 @pytest.mark.parametrize("name", ["deck_panel", "double_bottom"])
-def test_a_group_in_a_model_of_its_own_is_the_group_cut_from_the_whole(repaired, small_groups, monkeypatch, name):
+def test_a_group_in_a_model_of_its_own_is_the_group_cut_from_the_whole(repaired, small_groups, own_models,
+                                                                        monkeypatch, name):
     """Each child reads a BREP of its faces alone into a model of its own
     (group_model): the mesh is the one the whole model cut down to the group gives,
     byte for byte (the same tags, curve order, curve history and node numbers)."""
@@ -179,7 +188,7 @@ def test_a_group_in_a_model_of_its_own_is_the_group_cut_from_the_whole(repaired,
     same_mesh(own.mesh, cut.mesh)
 
 
-def test_a_group_whose_model_cannot_be_made_is_named(repaired, small_groups, monkeypatch):
+def test_a_group_whose_model_cannot_be_made_is_named(repaired, small_groups, own_models, monkeypatch):
     def broken(models, faces):  # runs in the group's child
         raise RuntimeError("no sub-BREP")
 
@@ -188,13 +197,20 @@ def test_a_group_whose_model_cannot_be_made_is_named(repaired, small_groups, mon
         mesh_here(repaired("deck_panel"), jobs=2)
 
 
-def test_a_group_whose_curves_are_copied_is_the_same(repaired, small_groups, monkeypatch):
+def test_a_group_whose_curves_are_copied_is_the_same(repaired, small_groups, own_models, monkeypatch):
     """Where the child's own curve mesh differs from the whole model's, the whole model's
     is copied into it node for node instead of renumbered: the same mesh."""
     from mesher.engines.gmsh import group_model
 
     folder = repaired("double_bottom")
     renumbered = mesh_here(folder, jobs=2)
+    assert renumbered.stats["group_model"] == "own"
     monkeypatch.setattr(group_model, "renumber_like", lambda mesh: False)
     copied = mesh_here(folder, jobs=2)
     same_mesh(renumbered.mesh, copied.mesh)
+
+
+def test_small_models_cut_the_whole_model_down(repaired, small_groups):
+    """Below `OWN_MODEL_FACES` faces cutting is the cheaper way (and gives the same mesh)."""
+    result = mesh_here(repaired("deck_panel"), jobs=2)
+    assert result.stats["group_model"] == "cut"

@@ -52,9 +52,21 @@ class GroupModels:
     configure: Callable[[], None]
 
 
+OWN_MODEL_FACES = 2000
+"""Models of more faces than this mesh each face group in a model of its own; smaller
+ones cut the whole model down in each child, which is cheaper there and gives the
+same mesh. Measured: a child of G1 (948 faces, groups of 48) cuts in 0.025 s and
+makes its own model in 0.06 s; the cut grows with the model times the group (30 x 30
+grid, 54,723 faces in groups of 856: 6-90 s, median 12.5 s), the own model with the
+group (0.7-6.7 s, median 2.2 s, on a loaded machine)."""
+
+
 def group_models(brep_path, manifest: Manifest, ents, configure, messages: list[str]) -> GroupModels | None:
-    """What the face groups' children make their own models from, or None where the BREP
-    cannot be cut without OpenCASCADE (they cut the whole model down then: slower)."""
+    """What the face groups' children make their own models from, or None: on models of
+    at most `OWN_MODEL_FACES` faces, and where the BREP cannot be cut without
+    OpenCASCADE (said in `messages`); the children cut the whole model down then."""
+    if len(manifest.faces) <= OWN_MODEL_FACES:
+        return None
     try:
         source = read_source(brep_path)
     except BrepError as exc:
