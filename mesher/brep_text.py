@@ -64,14 +64,12 @@ class Numbering:
 @dataclass(frozen=True)
 class Records:
     """The shape records in file order: type, geometry lines (from the type line to the
-    flags line), sub-shapes (file positions) and their orientations (+, -, i, e), and
-    the flags line."""
+    flags line), sub-shapes (file positions) and their orientations (+, -, i, e)."""
 
     kinds: list[bytes]
     bodies: list[bytes]
     children: list[list[int]]
     orientations: list[bytes]
-    flags: list[bytes]
 
 
 TIGHT = 1e-6
@@ -325,7 +323,7 @@ def _records(text: BrepText, name: str) -> "Records":
     in file order. Records end with a lone "*"; the sub-shapes follow its flags line."""
     total = text.counts[b"TShapes"]
     chunks = text.data[text.records_start:].split(b"*", total)[:total]
-    kinds, bodies, children, orientations, flag_lines = [], [], [], [], []
+    kinds, bodies, children, orientations = [], [], [], []
     for position, chunk in enumerate(chunks):
         flags = _FLAGS.search(chunk)
         head = chunk.lstrip()[:2]
@@ -341,8 +339,58 @@ def _records(text: BrepText, name: str) -> "Records":
             raise BrepError(f"{name}: the BREP is damaged: shape record {total - position} is unreadable") from None
         kinds.append(head)
         bodies.append(chunk[:flags.start()])
-        flag_lines.append(flags.group().strip())
-    return Records(kinds, bodies, children, orientations, flag_lines)
+    return Records(kinds, bodies, children, orientations)
+
+
+@dataclass(frozen=True)
+class RecordTable:
+    """The shape records in file order, in arrays (a few bytes a record, where `Records`
+    takes a few Python objects each): record `at`'s text, from its type line to its
+    flags, is ``data[text_start[at]:text_end[at]]``; its sub-shapes are
+    ``child_at[child_start[at]:child_start[at + 1]]`` (file positions), their
+    orientations the same slice of `child_way` (+, -, i, e); `kind` is the first letter
+    of its type (V, E, W, F, S, C...)."""
+
+    data: bytes
+    text_start: np.ndarray
+    text_end: np.ndarray
+    child_start: np.ndarray
+    child_at: np.ndarray
+    child_way: bytes
+    kind: bytes
+
+
+def read_record_table(text: BrepText, name: str = "geometry.brep") -> RecordTable:
+    """The shape records of `text` as a `RecordTable` (`BrepError` as `read_numbering`)."""
+    total = text.counts[b"TShapes"]
+    chunks = text.data[text.records_start:].split(b"*", total)[:total]
+    text_start = np.zeros(total, dtype=np.int64)
+    text_end = np.zeros(total, dtype=np.int64)
+    child_start = np.zeros(total + 1, dtype=np.int64)
+    child_at: list[int] = []
+    child_way = bytearray()
+    kind = bytearray(total)
+    at_char = text.records_start
+    for position, chunk in enumerate(chunks):
+        flags = _FLAGS.search(chunk)
+        head = chunk.lstrip()[:2]
+        if flags is None or head not in _KINDS:
+            raise BrepError(f"{name}: the BREP is damaged: shape record {total - position} is unreadable")
+        tokens = chunk[flags.end():].split()
+        if any(location != b"0" for location in tokens[1::2]):
+            raise BrepError(f"{name}: shape record {total - position} has located sub-shapes")
+        try:
+            child_at.extend(total - int(ref[1:]) for ref in tokens[0::2])
+        except ValueError:
+            raise BrepError(f"{name}: the BREP is damaged: shape record {total - position} is unreadable") from None
+        child_way.extend(ref[0] for ref in tokens[0::2])
+        child_start[position + 1] = len(child_at)
+        text_start[position] = at_char + len(chunk) - len(chunk.lstrip(b"\r\n"))
+        text_end[position] = at_char + flags.start() + 7  # the seven flags
+        kind[position] = head[0]
+        at_char += len(chunk) + 1  # and its "*"
+    return RecordTable(text.data, text_start, text_end, child_start, np.array(child_at, dtype=np.int32),
+                       bytes(child_way), bytes(kind))
 
 
 def _edges_below(face: int, kinds, children, edge_index) -> list[int]:
@@ -369,4 +417,4 @@ def _vertex_point(body: bytes, name: str) -> tuple[float, float, float]:
     return x, y, z
 
 
-__all__ = ["BrepText", "Numbering", "SECTIONS", "read_numbering", "read_text"]
+__all__ = ["BrepText", "Numbering", "RecordTable", "SECTIONS", "read_numbering", "read_record_table", "read_text"]

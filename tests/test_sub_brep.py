@@ -14,15 +14,20 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from mesher import manifest as manifest_mod  # noqa: E402
+from mesher.brep_text import read_numbering, read_text  # noqa: E402
 from mesher.engines.gmsh.session import HEALING_OFF  # noqa: E402
 from mesher.sub_brep import read_source, sub_brep  # noqa: E402
 
 gmsh = pytest.importorskip("gmsh")
 
 
-def vertices_of(source, edges):
+def numbering_of(folder):
+    """The manifest's numbering of the BREP's records, read on its own (brep_text)."""
+    return read_numbering(read_text(folder / "geometry.brep"))
+
+
+def vertices_of(numbering, edges):
     """Vertex indices below the edges, from the records (independently of gmsh)."""
-    numbering = source.numbering
     records = numbering.records
     at_vertex = {at: i for i, at in enumerate(numbering.vertices, start=1)}
     out = set()
@@ -66,10 +71,10 @@ def face_centres_and_normals(g):
 def test_a_few_faces_read_back_with_their_curves_and_vertices_only(repaired, tmp_path, name):
     folder = repaired(name)
     man = manifest_mod.read(folder / "manifest.json")
-    source = read_source(folder / "geometry.brep")
+    source, numbering = read_source(folder / "geometry.brep"), numbering_of(folder)
     faces = [3, 4, 5, len(man.faces)]  # a run and the last face, in manifest order
-    edges = sorted({e for f in faces for e in source.numbering.face_edges[f]})
-    vertices = vertices_of(source, edges)
+    edges = sorted({e for f in faces for e in numbering.face_edges[f]})
+    vertices = vertices_of(numbering, edges)
     part = tmp_path / "part.brep"
     part.write_bytes(sub_brep(source, faces, edges, vertices))
 
@@ -114,10 +119,10 @@ def test_opencascade_reads_it_valid_with_the_same_counts(repaired, tmp_path):
 
     folder = repaired("deck_panel")
     man = manifest_mod.read(folder / "manifest.json")
-    source = read_source(folder / "geometry.brep")
+    source, numbering = read_source(folder / "geometry.brep"), numbering_of(folder)
     faces = list(range(10, 22))
-    edges = sorted({e for f in faces for e in source.numbering.face_edges[f]})
-    vertices = vertices_of(source, edges)
+    edges = sorted({e for f in faces for e in numbering.face_edges[f]})
+    vertices = vertices_of(numbering, edges)
     for carrier in (False, True):
         part = tmp_path / f"part-{carrier}.brep"
         part.write_bytes(sub_brep(source, faces, edges, vertices, edge_carrier=carrier))
@@ -141,11 +146,11 @@ def test_the_carrier_makes_gmsh_number_the_curves_in_the_order_given(repaired, t
     first, in the order given (here reversed), whatever order the faces meet them in."""
     folder = repaired("deck_panel")
     man = manifest_mod.read(folder / "manifest.json")
-    source = read_source(folder / "geometry.brep")
+    source, numbering = read_source(folder / "geometry.brep"), numbering_of(folder)
     faces = [7, 8, 9]
-    edges = sorted({e for f in faces for e in source.numbering.face_edges[f]}, reverse=True)
+    edges = sorted({e for f in faces for e in numbering.face_edges[f]}, reverse=True)
     part = tmp_path / "part.brep"
-    part.write_bytes(sub_brep(source, faces, edges, vertices_of(source, edges), edge_carrier=True))
+    part.write_bytes(sub_brep(source, faces, edges, vertices_of(numbering, edges), edge_carrier=True))
     with Gmsh(part) as g:
         assert len(g.model.getEntities(2)) == len(faces) + 1
         g.model.removeEntities([(2, 1)])
@@ -155,3 +160,13 @@ def test_the_carrier_makes_gmsh_number_the_curves_in_the_order_given(repaired, t
             lo, hi = g.model.getParametrizationBounds(1, t)
             mids.append(g.model.getValue(1, t, [0.5 * (lo[0] + hi[0])]))
         assert np.allclose(np.array(mids), np.array([man.edges[e - 1].midpoint for e in edges]), atol=1e-6)
+
+
+def test_the_source_numbers_records_as_the_manifest(repaired):
+    """read_source's own walk of the records gives the manifest's numbering (that of
+    brep_text.read_numbering, `TopExp::MapShapes`)."""
+    folder = repaired("double_bottom")
+    source, numbering = read_source(folder / "geometry.brep"), numbering_of(folder)
+    assert source.faces.tolist() == numbering.faces
+    assert source.edges.tolist() == numbering.edges
+    assert source.vertices.tolist() == numbering.vertices
