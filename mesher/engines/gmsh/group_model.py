@@ -15,9 +15,13 @@ byte, because everything gmsh's meshing depends on is made the same:
 - the plan's per-entity settings are set and the curves meshed as they were in the
   whole model (`group_settings`): gmsh keeps what it learnt of a curve while meshing
   it, and Packing of Parallelograms meshes the curves again from it;
-- that mesh is then replaced by the whole model's, node for node with the same node
-  and element numbers, and new ones are numbered after the whole model's largest
+- that mesh, the same nodes as the whole model's, is given the whole model's node and
+  element numbers (`renumber_like`; where it is not the same, the whole model's is
+  copied in instead), and new ones are numbered after the whole model's largest
   (`_number_from`): gmsh orders some of its working sets by node number.
+
+Only models of more than `OWN_MODEL_FACES` faces are meshed so; on smaller ones cutting
+the whole model down is cheaper.
 """
 from __future__ import annotations
 
