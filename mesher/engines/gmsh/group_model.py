@@ -1,0 +1,280 @@
+"""A face group's own gmsh model, made in its child (`load_group_model`).
+
+The child is forked from the process that holds the whole model with the curves'
+mesh. Instead of removing every entity its faces do not need (gmsh's removal costs
+what is removed times what is left: quadratic in the model, 6-15 s per child on the
+30 x 30 grid), it reads a BREP of its faces alone (`mesher.sub_brep`) into a new
+gmsh model. The faces' mesh is the one the whole model cut down would give, byte for
+byte, because everything gmsh's meshing depends on is made the same:
+
+- the entities get the whole model's tags (matched by position, as
+  `match.match_entities` does), so they are in the same order;
+- gmsh numbers curves in the order it first meets them below the faces, and a
+  vertex lists its curves in that order; the sub-BREP's first face carries every
+  curve in the whole model's order (removed once read), so the lists are the same;
+- the plan's per-entity settings are set and the curves meshed as they were in the
+  whole model (`group_settings`): gmsh keeps what it learnt of a curve while meshing
+  it, and Packing of Parallelograms meshes the curves again from it;
+- that mesh, the same nodes as the whole model's, is given the whole model's node and
+  element numbers (`renumber_like`; where it is not the same, the whole model's is
+  copied in instead), and new ones are numbered after the whole model's largest
+  (`_number_from`): gmsh orders some of its working sets by node number.
+
+Only models of more than `OWN_MODEL_FACES` faces are meshed so; on smaller ones cutting
+the whole model down is cheaper.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ...manifest import Manifest
+from ...sub_brep import BrepSource, read_source, sub_brep
+from ..base import BrepError, MeshingError
+from .apply import apply_plan
+from .generate import generate_1d, remesh_curves
+from .match import GmshEntities, match_points, match_tolerance
+from .session import import_brep
+from .settings import GmshSettings
+
+
+@dataclass
+class GroupModels:
+    """What a child needs to make its group's model: the BREP parsed, the manifest, the
+    whole model's entities, the tolerance they were matched with, and `configure()`,
+    which sets the plan's per-entity settings on the current model (whole-model tags;
+    entities the model does not hold are left out)."""
+
+    source: BrepSource
+    manifest: Manifest
+    ents: GmshEntities
+    tolerance: float
+    configure: Callable[[], None]
+
+
+OWN_MODEL_FACES = 2000
+"""Models of more faces than this mesh each face group in a model of its own; smaller
+ones cut the whole model down in each child, which is cheaper there and gives the
+same mesh. Measured: a child of G1 (948 faces, groups of 48) cuts in 0.025 s and
+makes its own model in 0.06 s; the cut grows with the model times the group (30 x 30
+grid, 54,723 faces in groups of 856: 6-90 s, median 12.5 s), the own model with the
+group (0.7-6.7 s, median 2.2 s, on a loaded machine)."""
+
+
+def group_models(brep_path, manifest: Manifest, ents, configure, messages: list[str]) -> GroupModels | None:
+    """What the face groups' children make their own models from, or None: on models of
+    at most `OWN_MODEL_FACES` faces, and where the BREP cannot be cut without
+    OpenCASCADE (said in `messages`); the children cut the whole model down then."""
+    if len(manifest.faces) <= OWN_MODEL_FACES:
+        return None
+    try:
+        source = read_source(brep_path)
+    except BrepError as exc:
+        messages.append(f"face groups meshed in the whole model cut down: {exc}")
+        return None
+    return GroupModels(source, manifest, ents, match_tolerance(manifest), configure)
+
+
+def group_settings(plan, ents, settings: GmshSettings, opts: dict, bumped: dict[int, int]) -> None:
+    """The plan's per-entity settings on a face group's model, and its curves meshed,
+    as this process did on the whole model: `apply_plan`, the curves' mesh, the divisions
+    given for even faces and the curves' mesh again. The mesh is then replaced by this
+    process's (`add_curve_mesh`), but gmsh keeps what it learnt of each curve while
+    meshing it (its length, ...), and the faces' mesh depends on that."""
+    import gmsh
+
+    apply_plan(plan, ents, settings)
+    generate_1d(opts, settings, plan.size)
+    held = {t for _, t in gmsh.model.getEntities(1)}
+    present = {edge: n for edge, n in bumped.items() if ents.edge_tag[edge] in held}
+    if present:
+        remesh_curves(present, ents, settings, dict(opts, **{"Mesh.MeshSizeMax": opts.get("Mesh.MeshSizeMax", plan.size)}))
+
+
+def needed_entities(faces: list[int]) -> tuple[set[int], set[int]]:
+    """The curves and vertices (gmsh tags) the faces need, from the current model: their
+    boundary and embedded curves, those curves' vertices, the embedded vertices."""
+    import gmsh
+
+    curves: set[int] = set()
+    vertices: set[int] = set()
+    for t in faces:
+        for _, c in gmsh.model.getBoundary([(2, t)], oriented=False):
+            curves.add(abs(c))
+        for d, e in gmsh.model.mesh.getEmbedded(2, t):
+            (curves if d == 1 else vertices).add(e)
+    for c in curves:
+        for _, v in gmsh.model.getBoundary([(1, c)], oriented=False):
+            vertices.add(abs(v))
+    return curves, vertices
+
+
+@dataclass
+class CurveMesh:
+    """The mesh of some vertices and curves: per entity (dim, tag) its nodes (tags,
+    coordinates, parameters on a curve) and its elements (types, tags, node tags)."""
+
+    nodes: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]]
+    elements: dict[tuple[int, int], tuple[list[int], list[np.ndarray], list[np.ndarray]]]
+
+
+def read_curve_mesh(curves: set[int], vertices: set[int]) -> CurveMesh:
+    """The current model's mesh on these vertices and curves."""
+    import gmsh
+
+    nodes, elements = {}, {}
+    for dim, tags in ((0, vertices), (1, curves)):
+        for t in sorted(tags):
+            ntags, xyz, params = gmsh.model.mesh.getNodes(dim, t, includeBoundary=False,
+                                                          returnParametricCoord=dim == 1)
+            nodes[dim, t] = (np.asarray(ntags), np.asarray(xyz), np.asarray(params))
+            types, etags, enodes = gmsh.model.mesh.getElements(dim, t)
+            elements[dim, t] = (list(types), [np.asarray(e) for e in etags], [np.asarray(n) for n in enodes])
+    return CurveMesh(nodes, elements)
+
+
+def add_curve_mesh(mesh: CurveMesh) -> None:
+    """`mesh` put on the current model's entities of the same tags (nodes first: the
+    curves' elements use the vertices' nodes)."""
+    import gmsh
+
+    for (dim, t), (ntags, xyz, params) in mesh.nodes.items():
+        if len(ntags):
+            gmsh.model.mesh.addNodes(dim, t, ntags, xyz, params if dim == 1 else [])
+    for (dim, t), (types, etags, enodes) in mesh.elements.items():
+        for typ, et, en in zip(types, etags, enodes):
+            gmsh.model.mesh.addElementsByType(t, typ, et, en)
+
+
+def load_group_model(models: GroupModels, faces: list[int]) -> tuple[set[int], set[int]]:
+    """Make the faces' own model the current one (`faces`: whole-model tags), with the
+    whole model's tags, the plan's settings and the curves' mesh; returns the curves
+    and vertices it holds."""
+    import gmsh
+
+    curves, vertices = needed_entities(faces)
+    curve_mesh = read_curve_mesh(curves, vertices)
+    numbers = int(gmsh.model.mesh.getMaxNodeTag()), int(gmsh.model.mesh.getMaxElementTag())
+    ents = models.ents
+    wanted = {2: sorted(faces), 1: sorted(curves), 0: sorted(vertices)}
+    text = sub_brep(models.source, [ents.tag_face[t] for t in wanted[2]], [ents.tag_edge[t] for t in wanted[1]],
+                    [ents.tag_vertex[t] for t in wanted[0]], edge_carrier=bool(wanted[1]))
+    gmsh.model.add(gmsh.model.getCurrent())  # the same name: gmsh names some of its files after it
+    handle, path = tempfile.mkstemp(prefix="shipcad-group-", suffix=".brep")
+    try:
+        with os.fdopen(handle, "wb") as out:
+            out.write(text)
+        import_brep(path)
+    finally:
+        os.unlink(path)
+    if wanted[1]:
+        gmsh.model.removeEntities([(2, 1)])  # the edges' carrier, the first face read
+    _retag(models, wanted)
+    models.configure()
+    if not renumber_like(curve_mesh):
+        gmsh.model.mesh.clear()
+        add_curve_mesh(curve_mesh)
+    _number_from(*numbers)
+    return curves, vertices
+
+
+def renumber_like(mesh: CurveMesh) -> bool:
+    """Give the current model's nodes and elements on the vertices and curves of `mesh`
+    `mesh`'s numbers, where they are the same nodes (the same number along each curve,
+    at the same places) and the same elements; False (and nothing changed) where not.
+    One renumbering instead of adding the nodes and elements entity by entity: gmsh
+    rebuilds its node index after every entity's elements added (minutes on the
+    30 x 30 grid's groups)."""
+    import gmsh
+
+    old_nodes, new_nodes = [], []
+    for (dim, t), (ntags, xyz, params) in mesh.nodes.items():
+        mine, my_xyz, my_params = gmsh.model.mesh.getNodes(dim, t, includeBoundary=False,
+                                                           returnParametricCoord=dim == 1)
+        if len(mine) != len(ntags):
+            return False
+        mine, my_xyz = np.asarray(mine), np.asarray(my_xyz).reshape(-1, 3)
+        theirs, their_xyz = np.asarray(ntags), np.asarray(xyz).reshape(-1, 3)
+        if dim == 1:
+            mine_order, their_order = np.argsort(my_params, kind="stable"), np.argsort(params, kind="stable")
+            mine, my_xyz = mine[mine_order], my_xyz[mine_order]
+            theirs, their_xyz = theirs[their_order], their_xyz[their_order]
+        if not np.array_equal(my_xyz, their_xyz):
+            return False
+        old_nodes.append(mine)
+        new_nodes.append(theirs)
+    old_elements, new_elements = [], []
+    renamed = dict(zip(np.concatenate(old_nodes).tolist(), np.concatenate(new_nodes).tolist())) if old_nodes else {}
+    for (dim, t), (types, etags, enodes) in mesh.elements.items():
+        my_types, my_tags, my_nodes = gmsh.model.mesh.getElements(dim, t)
+        if sorted(my_types) != sorted(types):
+            return False
+        for typ, et, en in zip(types, etags, enodes):
+            k = list(my_types).index(typ)
+            width = len(en) // max(1, len(et))
+            theirs = {tuple(row): int(e) for row, e in zip(np.asarray(en).reshape(-1, width).tolist(), et)}
+            mine = [tuple(renamed.get(n, -1) for n in row) for row in np.asarray(my_nodes[k]).reshape(-1, width).tolist()]
+            if len(mine) != len(theirs) or any(row not in theirs for row in mine):
+                return False
+            old_elements.extend(int(e) for e in my_tags[k])
+            new_elements.extend(theirs[row] for row in mine)
+    if old_nodes:
+        gmsh.model.mesh.renumberNodes(np.concatenate(old_nodes).tolist(), np.concatenate(new_nodes).tolist())
+    if old_elements:
+        gmsh.model.mesh.renumberElements(old_elements, new_elements)
+    return True
+
+
+def _number_from(node: int, element: int) -> None:
+    """New nodes and elements of the current model numbered after `node` and `element`:
+    a node and a point element of those numbers put on a vertex of its own and removed
+    again (gmsh keeps the largest number it has given)."""
+    import gmsh
+
+    if node <= 0 or element <= 0:
+        return
+    vertex = gmsh.model.addDiscreteEntity(0)
+    gmsh.model.mesh.addNodes(0, vertex, [node], [0.0, 0.0, 0.0])
+    gmsh.model.mesh.addElementsByType(vertex, 15, [element], [node])  # 15: a point
+    gmsh.model.mesh.clear([(0, vertex)])
+    gmsh.model.removeEntities([(0, vertex)])
+
+
+def _retag(models: GroupModels, wanted: dict[int, list[int]]) -> None:
+    """Give the current model's entities the whole model's tags `wanted` (per dimension,
+    in the order they were put in the sub-BREP), each matched by position."""
+    import gmsh
+
+    manifest, ents = models.manifest, models.ents
+    for dim, kind in ((2, "face"), (1, "edge"), (0, "vertex")):
+        mine = [t for _, t in gmsh.model.getEntities(dim)]
+        if dim == 2:
+            got = [gmsh.model.occ.getCenterOfMass(2, t) for t in mine]
+            want = [manifest.faces[ents.tag_face[t] - 1].centroid for t in wanted[2]]
+        elif dim == 1:
+            got = [_mid_point(t) for t in mine]
+            want = [manifest.edges[ents.tag_edge[t] - 1].midpoint for t in wanted[1]]
+        else:
+            got = [gmsh.model.getValue(0, t, []) for t in mine]
+            want = [manifest.vertices[ents.tag_vertex[t] - 1].xyz for t in wanted[0]]
+        mapping, _ = match_points(kind, mine, np.array(got, dtype=float).reshape(-1, 3),
+                                  np.array(want, dtype=float).reshape(-1, 3), models.tolerance)
+        target = {t: wanted[dim][k - 1] for t, k in mapping.items()}
+        if sorted(target.values()) != wanted[dim]:
+            raise MeshingError(f"the group's BREP does not hold the {kind}s it was cut for")
+        aside = 1 + max(max(mine, default=0), max(wanted[dim], default=0))
+        for t in mine:  # out of the way first: a new tag may be another entity's old one
+            gmsh.model.setTag(dim, t, aside + t)
+        for t in mine:
+            gmsh.model.setTag(dim, aside + t, target[t])
+
+
+def _mid_point(curve: int):
+    import gmsh
+
+    lo, hi = gmsh.model.getParametrizationBounds(1, curve)
+    return gmsh.model.getValue(1, curve, [0.5 * (lo[0] + hi[0])])
