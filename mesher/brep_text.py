@@ -325,21 +325,30 @@ def _records(text: BrepText, name: str) -> "Records":
     chunks = text.data[text.records_start:].split(b"*", total)[:total]
     kinds, bodies, children, orientations = [], [], [], []
     for position, chunk in enumerate(chunks):
-        flags = _FLAGS.search(chunk)
-        head = chunk.lstrip()[:2]
-        if flags is None or head not in _KINDS:
-            raise BrepError(f"{name}: the BREP is damaged: shape record {total - position} is unreadable")
-        tokens = chunk[flags.end():].split()
-        if any(location != b"0" for location in tokens[1::2]):
-            raise BrepError(f"{name}: shape record {total - position} has located sub-shapes")
-        try:
-            children.append([total - int(ref[1:]) for ref in tokens[0::2]])
-            orientations.append(b"".join(ref[:1] for ref in tokens[0::2]))
-        except ValueError:
-            raise BrepError(f"{name}: the BREP is damaged: shape record {total - position} is unreadable") from None
+        head, flags, refs, below = _record_parts(chunk, total - position, total, name)
+        children.append(below)
+        orientations.append(b"".join(ref[:1] for ref in refs))
         kinds.append(head)
         bodies.append(chunk[:flags.start()])
     return Records(kinds, bodies, children, orientations)
+
+
+def _record_parts(chunk: bytes, number: int, total: int, name: str):
+    """One shape record's text (up to its closing "*"): its type (b"Fa", ...), its flags
+    line (a match), its sub-shape references (b"+12", ...) and their file positions;
+    `BrepError` names record `number` where it is unreadable or has located sub-shapes."""
+    flags = _FLAGS.search(chunk)
+    head = chunk.lstrip()[:2]
+    if flags is None or head not in _KINDS:
+        raise BrepError(f"{name}: the BREP is damaged: shape record {number} is unreadable")
+    tokens = chunk[flags.end():].split()
+    if any(location != b"0" for location in tokens[1::2]):
+        raise BrepError(f"{name}: shape record {number} has located sub-shapes")
+    refs = tokens[0::2]
+    try:
+        return head, flags, refs, [total - int(ref[1:]) for ref in refs]
+    except ValueError:
+        raise BrepError(f"{name}: the BREP is damaged: shape record {number} is unreadable") from None
 
 
 @dataclass(frozen=True)
@@ -372,18 +381,9 @@ def read_record_table(text: BrepText, name: str = "geometry.brep") -> RecordTabl
     kind = bytearray(total)
     at_char = text.records_start
     for position, chunk in enumerate(chunks):
-        flags = _FLAGS.search(chunk)
-        head = chunk.lstrip()[:2]
-        if flags is None or head not in _KINDS:
-            raise BrepError(f"{name}: the BREP is damaged: shape record {total - position} is unreadable")
-        tokens = chunk[flags.end():].split()
-        if any(location != b"0" for location in tokens[1::2]):
-            raise BrepError(f"{name}: shape record {total - position} has located sub-shapes")
-        try:
-            child_at.extend(total - int(ref[1:]) for ref in tokens[0::2])
-        except ValueError:
-            raise BrepError(f"{name}: the BREP is damaged: shape record {total - position} is unreadable") from None
-        child_way.extend(ref[0] for ref in tokens[0::2])
+        head, flags, refs, below = _record_parts(chunk, total - position, total, name)
+        child_at.extend(below)
+        child_way.extend(ref[0] for ref in refs)
         child_start[position + 1] = len(child_at)
         text_start[position] = at_char + len(chunk) - len(chunk.lstrip(b"\r\n"))
         text_end[position] = at_char + flags.start() + 7  # the seven flags
