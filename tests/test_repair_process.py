@@ -73,3 +73,66 @@ def test_a_child_that_dies_is_named_and_nothing_is_written(tmp_path):
     assert done.stdout.splitlines() == ["GeometryError: deck-panel: the repair process ended without a result "
                                         "(killed by SIGKILL)", "False"], (done.stdout, done.stderr)
     assert not (tmp_path / "out").exists()
+
+
+GEOMETRY_FIRST = """
+import json, sys
+from shipcad import api
+from shipcad.meshing import MeshSettings
+
+api.REPAIR_APART_PLATES = 1  # as a model of 1,000 plates or more
+api.run_file(sys.argv[1], sys.argv[2], settings=MeshSettings(jobs=2))
+print("OCP" in sys.modules)
+"""
+SAME_BYTES = ("geometry.brep", "geometry.step", "manifest.json", "repair-report.json", "mesh.msh", "mesh.bdf",
+              "mesh.inp")
+
+
+def test_two_jobs_on_a_large_model_mesh_while_the_child_writes_the_step(tmp_path):
+    """With two jobs, the child hands over geometry.brep first: the same files as one job
+    (repair apart, then mesh), the repair's report whole in report.json, and the STEP
+    written while the mesher works."""
+    done = _python(GEOMETRY_FIRST, str(DECK), str(tmp_path / "first"))
+    assert done.returncode == 0 and done.stdout.strip() == "False", (done.stdout, done.stderr)
+    sequential = _python("import sys\nfrom shipcad.cli import main\nsys.exit(main(sys.argv[1:]))",
+                         "run", str(DECK), "-o", str(tmp_path / "one"), "-q", "--jobs", "1")
+    assert sequential.returncode == 0, sequential.stderr
+    for name in SAME_BYTES:
+        if name == "repair-report.json":  # its resources hold times
+            a, b = (json.loads((tmp_path / d / name).read_text()) for d in ("first", "one"))
+            for report in (a, b):
+                report.pop("resources"), report.pop("timings_s")
+            assert a == b
+        else:
+            assert _digest(tmp_path / "first" / name) == _digest(tmp_path / "one" / name), name
+    report = json.loads((tmp_path / "first" / "report.json").read_text())
+    assert "write.geometry.step" in report["repair"]["resources"]
+    s = {span["step"]: span for span in report["timeline"]}
+    assert s["write.geometry.step"]["process"] == "shipcad.repair"
+    assert s["write.geometry.brep"]["end_s"] <= s["mesh.check"]["start_s"] + 0.05
+    assert s["write.geometry.step"]["start_s"] < s["mesh.mesh"]["end_s"]
+
+
+STEP_FAILS = """
+import sys
+from shipcad import api
+from shipcad.errors import GeometryError
+from shipcad.meshing import MeshSettings
+
+def failing(*args, **kwargs):
+    raise GeometryError("deck-panel: cannot write geometry.step")
+
+api.REPAIR_APART_PLATES = 1
+api.write_repair_rest = failing  # the fork inherits it: fails after geometry.brep, while the mesher works
+try:
+    api.run_file(sys.argv[1], sys.argv[2], settings=MeshSettings(jobs=2))
+except GeometryError as exc:
+    print(f"GeometryError: {exc}")
+"""
+
+
+def test_a_step_that_fails_while_the_mesher_works_is_named_and_nothing_is_left(tmp_path):
+    done = _python(STEP_FAILS, str(DECK), str(tmp_path / "out"))
+    assert done.stdout.splitlines() == ["GeometryError: deck-panel: cannot write geometry.step"], \
+        (done.stdout, done.stderr)
+    assert not (tmp_path / "out").exists() and list(tmp_path.iterdir()) == []
