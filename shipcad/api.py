@@ -32,10 +32,9 @@ from .validate import validate
 REPAIR_OUTPUTS = ("geometry.brep", "geometry.step", "manifest.json", "repair-report.json")
 
 REPAIR_APART_PLATES = 1000
-"""`run` repairs in a child process (`repair_process`: the command's process never holds
-the kernel, 1.5 GB on the 30 x 30 grid while it meshed) with one job, and on models of
-this many plates or more (with two jobs or more, the child hands over geometry.brep
-first and writes the STEP and the rest while the mesher works); a smaller model run with two
+"""`run` repairs in a child process that ends before meshing (`repair_process`: the
+command's process never holds the kernel, 1.5 GB on the 30 x 30 grid while it meshed)
+with one job, and on models of this many plates or more; a smaller model run with two
 jobs or more repairs in this process and writes the STEP while the mesher works, which
 on G1 is what shortens the run (the memory is a few hundred MB there)."""
 
@@ -232,10 +231,6 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
         check_model_budget(model, settings.size, settings.max_elements, "--size")
     with OutputFolder(folder, REPAIR_OUTPUTS + mesh_outputs(), force) as out:
         overlap = settings.jobs_at_once() > 1
-        from .repair_process import can_repair_apart
-
-        if overlap and len(model.plates) >= REPAIR_APART_PLATES and can_repair_apart():
-            return _run_apart_meshing_first(model, warnings, out.path, settings, progress, freeze_heap, timeline)
         if not overlap or len(model.plates) >= REPAIR_APART_PLATES:
             if progress:
                 progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
@@ -266,38 +261,6 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
             if rest is not None:
                 rest.wait(quietly=True)  # never leave it writing into a staging folder being removed
     return repaired, stage
-
-
-def _run_apart_meshing_first(model, warnings, folder: Path, settings, progress, freeze_heap, timeline):
-    """`run_file` with two jobs or more on a large model: the repair in a child (the
-    command never holds the kernel), the meshing process started meanwhile and given
-    its job as soon as the child has written geometry.brep, while the child writes the
-    STEP, manifest.json and the repair report (`repair_process.GeometryFirst`)."""
-    from mesher import manifest as manifest_io
-    from mesher.isolated import start_worker
-
-    from .meshing import mesh_stage
-    from .repair_process import start_geometry_first
-
-    if progress:
-        progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
-    job = start_geometry_first(model, folder, warnings, progress, timeline)
-    worker = None
-    try:
-        worker = start_worker(settings.backend)  # loads gmsh while the child repairs
-        text = job.geometry()
-        with timeline.span("mesh.read_manifest"):
-            for_mesher = manifest_io.from_dict(json.loads(text))
-        if progress:
-            progress("meshing")
-        stage = mesh_stage(folder, folder, settings, progress=progress, repair_report=job.report, check_folder=False,
-                           freeze_heap=freeze_heap, timeline=timeline, manifest=for_mesher, worker=worker,
-                           before_writing=job.finish)
-    finally:
-        if worker is not None:
-            worker.close()
-        job.close()  # never leave it writing into a staging folder being removed
-    return job.repaired(), stage
 
 
 class FilesAside:

@@ -90,111 +90,8 @@ def _in_this_process(model, folder: Path, warnings: list[str], progress, timelin
     return repaired
 
 
-def _geometry_first(model, folder: Path, warnings: list[str], send, timeline, channel: Connection):
-    """`_in_this_process`, but the mesher's manifest (manifest.json's content less the
-    STEP's face list) and the report so far go to the parent as soon as geometry.brep is
-    written, so that meshing starts while this process writes the STEP and the rest."""
-    from mesher.progress import counted
-
-    from . import api
-
-    repaired = api.repair(model, progress=send, timeline=timeline)
-    repaired.report["warnings"] = warnings + repaired.report["warnings"]
-    tick = counted(send, "write geometry", api.REPAIR_OUTPUTS, "files")
-    tick(0)
-    api.write_brep_file(repaired, folder, timeline)
-    channel.send(("geometry", (repaired.manifest.dumps(), repaired.report)))
-    api.write_repair_rest(repaired, folder, (), lambda i: tick(i + 1), timeline)
-    return repaired
-
-
-class GeometryFirst:
-    """A repair in a child that hands over the geometry before its other files
-    (`start_geometry_first`): `geometry()` waits for geometry.brep and returns the
-    mesher's manifest (as text); `finish()` waits for the STEP, manifest.json and the report,
-    puts the child's final report into `report` (the same dict) and its spans into the
-    timeline; `close()` ends a child still running (a failure elsewhere)."""
-
-    def __init__(self, model, channel: Connection, pid: int, progress, timeline):
-        self.model_name, self.channel, self.pid = model.name, channel, pid
-        self.progress, self.timeline = progress, timeline
-        self.report: dict = {}
-        self.snapped = model
-
-    def _next(self):
-        while True:
-            try:
-                kind, payload = self.channel.recv()
-            except EOFError:
-                _, status = os.waitpid(self.pid, 0)
-                self.pid = 0
-                raise GeometryError(f"{self.model_name}: the repair process ended without a result ({_how(status)})") \
-                    from None
-            if kind != "progress":
-                break
-            if self.progress is not None:
-                self.progress(payload)
-        if kind == "error":
-            self.close()
-            raise payload
-        return kind, payload
-
-    def geometry(self) -> str:
-        """manifest.json's text less the STEP's face list, once geometry.brep is written."""
-        kind, payload = self._next()
-        if kind != "geometry":
-            raise GeometryError(f"{self.model_name}: the repair process ended before writing geometry.brep")
-        text, report = payload
-        self.report.update(report)
-        return text
-
-    def finish(self) -> None:
-        kind, payload = self._next()
-        if kind != "done":
-            raise GeometryError(f"{self.model_name}: the repair process sent {kind!r} for its files")
-        report, self.snapped, spans = payload
-        self.report.clear()
-        self.report.update(report)
-        if self.timeline is not None:
-            self.timeline.extend(spans)
-        os.waitpid(self.pid, 0)
-        self.pid = 0
-
-    def close(self) -> None:
-        if self.pid:
-            try:
-                os.kill(self.pid, signal.SIGKILL)
-                os.waitpid(self.pid, 0)
-            except (ProcessLookupError, ChildProcessError):
-                pass
-            self.pid = 0
-        self.channel.close()
-
-    def repaired(self) -> RepairedApart:
-        return RepairedApart(self.report, self.snapped)
-
-
-def can_repair_apart() -> bool:
-    """A forked child may repair: fork exists and this process has not loaded the kernel
-    (whose worker threads a child would wait for)."""
-    return hasattr(os, "fork") and "OCP" not in sys.modules
-
-
-def start_geometry_first(model, folder: Path, warnings: list[str], progress=None, timeline=None) -> GeometryFirst:
-    """Fork the child that repairs `model` and writes the four files into `folder`,
-    geometry.brep first (`GeometryFirst`). Only where `can_repair_apart()`."""
-    read_end, write_end = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child: never returns
-        os.close(read_end)
-        _child(model, folder, warnings, Connection(write_end), progress is not None,
-               timeline.origin if timeline is not None else None, geometry_first=True)
-    os.close(write_end)
-    return GeometryFirst(model, Connection(read_end), pid, progress, timeline)
-
-
 def _child(model, folder: Path, warnings: list[str], channel: Connection, with_progress: bool,
-           origin: float | None, geometry_first: bool = False) -> None:
+           origin: float | None) -> None:
     code = 0
     try:
         from mesher.timeline import Timeline
@@ -202,10 +99,7 @@ def _child(model, folder: Path, warnings: list[str], channel: Connection, with_p
         signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the parent's handler raises for the parent's own cleanup
         send = (lambda item: channel.send(("progress", item))) if with_progress else None
         timeline = Timeline(origin=origin, process="shipcad.repair") if origin is not None else None
-        if geometry_first:
-            repaired = _geometry_first(model, folder, warnings, send, timeline, channel)
-        else:
-            repaired = _in_this_process(model, folder, warnings, send, timeline)
+        repaired = _in_this_process(model, folder, warnings, send, timeline)
         channel.send(("done", (repaired.report, repaired.model, timeline.spans if timeline is not None else [])))
     except BaseException as exc:  # noqa: BLE001 - every failure goes back to be raised there
         code = 1
