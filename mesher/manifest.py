@@ -52,20 +52,20 @@ class ManifestError(ValueError):
     """The manifest is missing, unreadable or does not describe its BREP."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Source:
     kind: str
     id: int
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class WebStrip:
     web: int
     strip: int
     of: int
 
 
-@dataclass
+@dataclass(slots=True)
 class FaceEntry:
     index: int
     sources: list[Source]
@@ -85,7 +85,7 @@ class FaceEntry:
     """Vertices inside the face on their own (response points): they must be nodes."""
 
 
-@dataclass
+@dataclass(slots=True)
 class EdgeEntry:
     index: int
     sources: list[Source]
@@ -98,7 +98,7 @@ class EdgeEntry:
     """The rod this edge is a piece of: it becomes beam elements."""
 
 
-@dataclass
+@dataclass(slots=True)
 class VertexEntry:
     index: int
     xyz: list[float]
@@ -258,8 +258,30 @@ def _other(value):
     return copy.deepcopy(value)
 
 
-def _sources(items) -> list[Source]:
-    return [Source(kind=s["kind"], id=int(s["id"])) for s in items]
+class _Shared:
+    """One object for each distinct source and role string of a manifest: a large model's
+    260,000 entities name a few thousand plates and a dozen roles, and a copy of each per
+    entity was a third of the manifest's memory (slots take most of the rest)."""
+
+    def __init__(self):
+        self.sources: dict[tuple, Source] = {}
+        self.strings: dict[str, str] = {}
+
+    def source_list(self, items) -> list[Source]:
+        out = []
+        for s in items:
+            key = (s["kind"], int(s["id"]))
+            known = self.sources.get(key)
+            if known is None:
+                known = self.sources[key] = Source(kind=self.string(key[0]), id=key[1])
+            out.append(known)
+        return out
+
+    def string_list(self, items) -> list[str]:
+        return [self.string(x) for x in items]
+
+    def string(self, text: str) -> str:
+        return self.strings.setdefault(text, text)
 
 
 def from_dict(data: dict) -> Manifest:
@@ -267,12 +289,13 @@ def from_dict(data: dict) -> Manifest:
         raise ManifestError(f"not a {FORMAT} file")
     if data.get("version") != VERSION:
         raise ManifestError(f"manifest version {data.get('version')!r} is not supported (expected {VERSION})")
+    shared = _Shared()
     try:
         faces = [
             FaceEntry(
                 index=f["index"],
-                sources=_sources(f["sources"]),
-                role=f["role"],
+                sources=shared.source_list(f["sources"]),
+                role=shared.string(f["role"]),
                 thickness=f["thickness"],
                 target_size=f["target_size"],
                 order=f["order"],
@@ -288,8 +311,8 @@ def from_dict(data: dict) -> Manifest:
         edges = [
             EdgeEntry(
                 index=e["index"],
-                sources=_sources(e["sources"]),
-                roles=list(e["roles"]),
+                sources=shared.source_list(e["sources"]),
+                roles=shared.string_list(e["roles"]),
                 length=e["length"],
                 midpoint=e["midpoint"],
                 divisions=e.get("divisions"),
@@ -299,7 +322,8 @@ def from_dict(data: dict) -> Manifest:
         ]
         vertices = [
             VertexEntry(
-                index=v["index"], xyz=v["xyz"], sources=_sources(v.get("sources", [])), roles=list(v.get("roles", []))
+                index=v["index"], xyz=v["xyz"], sources=shared.source_list(v.get("sources", [])),
+                roles=shared.string_list(v.get("roles", [])),
             )
             for v in data["vertices"]
         ]

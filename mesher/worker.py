@@ -106,7 +106,7 @@ def run(conn: Connection, job: dict, spans: list | None = None) -> None:
     """Check, mesh, and send the result with what each step cost this process
     (`result.stats["worker"]`: seconds and memory of loading, checking, meshing)."""
     from .isolated import resolve_backend
-    from .resources import measured
+    from .resources import measured, return_free_memory
     from .timeline import span
 
     costs: dict = {}
@@ -130,6 +130,7 @@ def run(conn: Connection, job: dict, spans: list | None = None) -> None:
     conn.send(("phase", "mesh"))
     with measured("mesh", costs), span("mesh.mesh", spans, PROCESS):
         result = resolve_backend(job["backend"])(brep, job["manifest"], options)
+    return_free_memory()  # the engine's model, freed: not resident while this process exports
     result.stats["worker"] = {**costs, "occ_loaded": occ, "validity": validity, "modules": len(sys.modules)}
     result.stats["timeline"] = spans + list(result.stats.get("timeline") or [])
     conn.send(("result", result))

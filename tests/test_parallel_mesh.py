@@ -63,6 +63,23 @@ def test_face_groups_depend_on_the_model_only(repaired):
     assert len(g) <= groups.MAX_GROUPS
 
 
+def test_groups_in_own_models_are_bounded_in_faces(repaired):
+    """A child's memory grows with its group's faces, so where every group has a model of
+    its own a large model gets more groups rather than larger ones; a model of up to
+    64 x 256 faces is grouped as before."""
+    from types import SimpleNamespace
+
+    large = SimpleNamespace(faces=[SimpleNamespace(index=i) for i in range(1, 54_724)])  # the 30 x 30 grid's faces
+    cut = groups.face_groups(large)
+    own = groups.face_groups(large, own_models=True)
+    assert len(cut) == groups.MAX_GROUPS and max(map(len, cut)) > groups.MAX_OWN_MODEL_GROUP
+    assert [f for grp in own for f in grp] == [f.index for f in large.faces]
+    assert max(map(len, own)) <= groups.MAX_OWN_MODEL_GROUP and min(map(len, own)) >= groups.MIN_FACES_PER_GROUP
+    assert len(own) == -(-len(large.faces) // groups.MAX_OWN_MODEL_GROUP)
+    man = manifest_mod.read(repaired("double_bottom") / "manifest.json")
+    assert groups.face_groups(man, own_models=True) == groups.face_groups(man)
+
+
 def test_mesh_is_the_same_for_any_number_of_jobs(repaired, small_groups):
     folder = repaired("double_bottom")
     one = mesh_here(folder, jobs=1)

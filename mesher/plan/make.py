@@ -55,6 +55,14 @@ class MeshPlan:
     notes: list[str] = field(default_factory=list)
     stats: dict = field(default_factory=dict)
 
+    def patch_of(self, face: int) -> Patch | None:
+        """The structured patch of `face`, or None (one dict, made on the first call)."""
+        if self._patches is None:
+            self._patches = {p.face: p for p in self.structured}
+        return self._patches.get(face)
+
+    _patches: dict[int, Patch] | None = field(default=None, repr=False, compare=False)
+
 
 @dataclass
 class Embedded:

@@ -48,6 +48,15 @@ MAX_GROUPS = 64
 once), and there are at most 64 of them (so that large models get large groups rather
 than many scans of the whole model)."""
 
+MAX_OWN_MODEL_GROUP = 128
+"""Where each group is meshed in a model of its own (`group_model`), it holds at most
+this many faces. A child's own memory grows with its group's faces, about 1.4 MB each
+with Packing of Parallelograms (15 x 15 grid: groups of 221 faces 361 MB USS, of 56
+faces 123 MB), so the 30 x 30 grid's 64 groups of 856 faces took 1.28 GB each. An own
+model's set-up costs in proportion to its faces, so more, smaller groups cost little
+time there (the cut-down whole model of smaller models costs per group). Models of at
+most 64 x 256 faces are grouped as before."""
+
 MOVE_LIMIT = 0.05
 """How far (a share of the element size) a child may put a curve node away from this
 process's node at the same place along the same curve before the mesh is refused."""
@@ -66,12 +75,16 @@ def default_jobs() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def face_groups(manifest: Manifest) -> list[list[int]]:
-    """Manifest face indices in consecutive runs of about equal size (manifest order)."""
+def face_groups(manifest: Manifest, own_models: bool = False) -> list[list[int]]:
+    """Manifest face indices in consecutive runs of about equal size (manifest order);
+    with `own_models` (each group meshed in a model of its own) of at most
+    `MAX_OWN_MODEL_GROUP` faces."""
     indices = [f.index for f in manifest.faces]
     if not indices:
         return []
     per_group = max(MIN_FACES_PER_GROUP, math.ceil(len(indices) / MAX_GROUPS))
+    if own_models:
+        per_group = max(MIN_FACES_PER_GROUP, min(per_group, MAX_OWN_MODEL_GROUP))
     n_groups = math.ceil(len(indices) / per_group)
     size = math.ceil(len(indices) / n_groups)
     return [indices[s : s + size] for s in range(0, len(indices), size)]

@@ -97,10 +97,10 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             mark("mesh.1d")
             t0 = time.perf_counter()  # mesh_in_groups reports the 2D step, counting the faces
             jobs = options.jobs or default_jobs()
-            in_faces = face_groups(manifest)
-            costs = group_costs(manifest, in_faces, plan.algorithm, plan.face_sizes, plan.size)
             models = group_models(brep_path, manifest, ents, lambda: group_settings(plan, ents, settings, opts, bumped),
                                   messages)
+            in_faces = face_groups(manifest, own_models=models is not None)
+            costs = group_costs(manifest, in_faces, plan.algorithm, plan.face_sizes, plan.size)
             grouped = mesh_in_groups(manifest, ents, in_faces, jobs,
                                      lambda tags, fallback: generate_group_2d(opts, settings, fallback),
                                      plan.size, progress, costs, models)
