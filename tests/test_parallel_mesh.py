@@ -66,7 +66,7 @@ def test_face_groups_depend_on_the_model_only(repaired):
 def test_groups_in_own_models_are_bounded_in_faces(repaired):
     """A child's memory grows with its group's faces, so where every group has a model of
     its own a large model gets more groups rather than larger ones; a model of up to
-    64 x 256 faces is grouped as before."""
+    64 x 128 faces is grouped as before."""
     from types import SimpleNamespace
 
     large = SimpleNamespace(faces=[SimpleNamespace(index=i) for i in range(1, 54_724)])  # the 30 x 30 grid's faces

@@ -55,7 +55,7 @@ with Packing of Parallelograms (15 x 15 grid: groups of 221 faces 361 MB USS, of
 faces 123 MB), so the 30 x 30 grid's 64 groups of 856 faces took 1.28 GB each. An own
 model's set-up costs in proportion to its faces, so more, smaller groups cost little
 time there (the cut-down whole model of smaller models costs per group). Models of at
-most 64 x 256 faces are grouped as before."""
+most 64 x 128 faces are grouped as before."""
 
 MOVE_LIMIT = 0.05
 """How far (a share of the element size) a child may put a curve node away from this
