@@ -71,7 +71,7 @@ def plate_source(face) -> int | None:
     return face.sources[0].id if face.sources else None
 
 
-def build_mesh(manifest: Manifest, raw: RawMesh, normals: FaceNormals) -> ShellMesh:
+def build_mesh(manifest: Manifest, raw: RawMesh, normals: FaceNormals | None) -> ShellMesh:
     q, qf = _stack(raw.quads, 4)
     t, tf = _stack(raw.trias, 3)
     b, be = _stack(raw.beams, 2)
@@ -90,8 +90,9 @@ def build_mesh(manifest: Manifest, raw: RawMesh, normals: FaceNormals) -> ShellM
     for lid, pairs in raw.lines:
         by_line[lid].append(np.asarray(pairs, dtype=np.int64).reshape(-1, 2))
     line_edges = {lid: remap(np.concatenate(parts)) for lid, parts in sorted(by_line.items())}
-    orient(nodes, q, qf, normals)
-    orient(nodes, t, tf, normals)
+    if normals is not None:  # None: the engine turned them already
+        orient(nodes, q, qf, normals)
+        orient(nodes, t, tf, normals)
     shells = _Shells(nodes, q, qf, t, tf)
     turn = consistent_normals(manifest, shells)
     if turn:
@@ -323,13 +324,24 @@ def orient(nodes: np.ndarray, conn: np.ndarray, faces: np.ndarray, normals: Face
         return
     p = nodes[conn]
     cen = p.mean(axis=1)
+    ref = np.empty((len(conn), 3))
+    for fi, sel in rows_by_key(faces):
+        ref[sel] = np.asarray(normals(int(fi), cen[sel]), dtype=float).reshape(-1, 3)
+    _flip_against(p, conn, ref)
+
+
+def orient_rows(points: np.ndarray, conn: np.ndarray, normal_at) -> None:
+    """`orient` for the elements `conn` of one face, whose nodes are at `points`
+    ((k, n, 3)); `normal_at(centroids)` gives the face's normals there."""
+    ref = np.asarray(normal_at(points.mean(axis=1)), dtype=float).reshape(-1, 3)
+    _flip_against(points, conn, ref)
+
+
+def _flip_against(p: np.ndarray, conn: np.ndarray, ref: np.ndarray) -> None:
     if conn.shape[1] == 4:
         n_el = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
     else:
         n_el = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    ref = np.empty_like(n_el)
-    for fi, sel in rows_by_key(faces):
-        ref[sel] = np.asarray(normals(int(fi), cen[sel]), dtype=float).reshape(-1, 3)
     flip = np.einsum("ij,ij->i", n_el, ref) < 0
     if np.any(flip):
         conn[flip] = conn[flip][:, ::-1]

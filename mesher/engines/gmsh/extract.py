@@ -20,20 +20,21 @@ def extract(manifest: Manifest, ents: GmshEntities) -> tuple[ShellMesh, dict]:
     return mesh, sicn_stats(sicn)
 
 
-def extract_groups(manifest: Manifest, ents: GmshEntities, group_meshes) -> tuple[ShellMesh, dict, list[str]]:
-    """The `ShellMesh` of the curves' mesh (this process) and the faces' meshes made in
-    groups (`groups.mesh_in_groups`), gmsh's quality statistics and error messages."""
-    import gmsh
-
+def extract_groups(manifest: Manifest, group_meshes, nodes, curves_and_points: RawMesh) -> tuple[ShellMesh, dict, list[str]]:
+    """The `ShellMesh` of the curves' mesh (this process's `nodes`, `groups.curve_nodes`,
+    and its beams, line segments and points, `read_curves_and_points`) and the faces'
+    meshes made in groups (`groups.mesh_in_groups`), which the children turned about their
+    faces' normals already; gmsh's quality statistics and error messages. Nothing is read
+    from gmsh: the whole model may be dropped by now."""
     from .groups import assemble
 
-    ntags, coords, _ = gmsh.model.mesh.getNodes()
     raw = RawMesh(node_ids=np.zeros(0, dtype=np.int64), coords=np.zeros((0, 3)))
     sicn: list[np.ndarray] = []
-    errors = assemble(group_meshes, np.asarray(ntags, dtype=np.int64), np.asarray(coords, dtype=float).reshape(-1, 3),
-                      raw, sicn)
-    read_curves_and_points(manifest, ents, raw)
-    mesh = build_mesh(manifest, raw, lambda face, points: face_normals(ents.face_tag[face], points))
+    errors = assemble(group_meshes, nodes.tags, nodes.coords, raw, sicn)
+    raw.beams.extend(curves_and_points.beams)
+    raw.lines.extend(curves_and_points.lines)
+    raw.points.update(curves_and_points.points)
+    mesh = build_mesh(manifest, raw, None)
     return mesh, sicn_stats(sicn), errors
 
 

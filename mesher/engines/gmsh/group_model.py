@@ -36,6 +36,7 @@ from ...manifest import Manifest
 from ...sub_brep import BrepSource, read_source, sub_brep
 from ..base import BrepError, MeshingError
 from .apply import apply_plan
+from .curve_table import CurveTable
 from .generate import generate_1d, remesh_curves
 from .match import GmshEntities, match_points, match_tolerance
 from .session import import_brep
@@ -54,6 +55,8 @@ class GroupModels:
     ents: GmshEntities
     tolerance: float
     configure: Callable[[], None]
+    whole: "WholeModel | None" = None
+    """What the children need of the whole model, once it is dropped (`drop_whole_model`)."""
 
 
 OWN_MODEL_FACES = 2000
@@ -122,6 +125,67 @@ class CurveMesh:
     elements: dict[tuple[int, int], tuple[list[int], list[np.ndarray], list[np.ndarray]]]
 
 
+@dataclass
+class WholeModel:
+    """What the groups' children need of the whole model once it is dropped
+    (`drop_whole_model`): its curve mesh, what `needed_entities` reads of its
+    boundaries, and its largest node and element numbers."""
+
+    curves: CurveTable
+    curve_ends: dict[int, tuple[int, ...]]
+    """Curve tag -> its vertices, as `needed_entities` takes them."""
+    face_needs: dict[int, tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...]]]
+    """Face tag -> its boundary curves, embedded curves and embedded vertices."""
+    numbers: tuple[int, int]
+
+    def needed(self, faces: list[int]) -> tuple[set[int], set[int]]:
+        """`needed_entities` of the whole model."""
+        curves: set[int] = set()
+        vertices: set[int] = set()
+        for t in faces:
+            bounding, inside, points = self.face_needs[t]
+            curves.update(bounding)
+            curves.update(inside)
+            vertices.update(points)
+        for c in curves:
+            vertices.update(self.curve_ends[c])
+        return curves, vertices
+
+    def curve_mesh(self, curves: set[int], vertices: set[int]) -> CurveMesh:
+        """`read_curve_mesh` of the whole model."""
+        nodes, elements = {}, {}
+        for dim, tags in ((0, vertices), (1, curves)):
+            for t in sorted(tags):
+                nodes[dim, t] = tuple(a.copy() for a in self.curves.entity_nodes(dim, t))
+                types, etags, enodes = self.curves.entity_elements(dim, t)
+                elements[dim, t] = (types, [a.copy() for a in etags], [a.copy() for a in enodes])
+        return CurveMesh(nodes, elements)
+
+
+def drop_whole_model(models: GroupModels, curves: CurveTable) -> None:
+    """Keep what the groups' children need of the whole model (`WholeModel`, with
+    `curves`, its curve mesh) and drop the model from gmsh, leaving an empty one of the
+    same name current: on the 30 x 30 grid it held 0.8 GB of the meshing process while
+    the children meshed and the mesh was put together."""
+    import gmsh
+
+    from ...resources import return_free_memory
+
+    curve_ends = {t: tuple(abs(v) for _, v in gmsh.model.getBoundary([(1, t)], oriented=False))
+                  for _, t in gmsh.model.getEntities(1)}
+    face_needs = {}
+    for _, t in gmsh.model.getEntities(2):
+        inside = gmsh.model.mesh.getEmbedded(2, t)
+        face_needs[t] = (tuple(abs(c) for _, c in gmsh.model.getBoundary([(2, t)], oriented=False)),
+                         tuple(e for d, e in inside if d == 1), tuple(e for d, e in inside if d != 1))
+    models.whole = WholeModel(curves, curve_ends, face_needs,
+                              (int(gmsh.model.mesh.getMaxNodeTag()), int(gmsh.model.mesh.getMaxElementTag())))
+    name = gmsh.model.getCurrent()
+    gmsh.model.remove()
+    gmsh.model.add(name)
+    return_free_memory()
+
+
 def read_curve_mesh(curves: set[int], vertices: set[int]) -> CurveMesh:
     """The current model's mesh on these vertices and curves."""
     import gmsh
@@ -156,9 +220,14 @@ def load_group_model(models: GroupModels, faces: list[int]) -> tuple[set[int], s
     and vertices it holds."""
     import gmsh
 
-    curves, vertices = needed_entities(faces)
-    curve_mesh = read_curve_mesh(curves, vertices)
-    numbers = int(gmsh.model.mesh.getMaxNodeTag()), int(gmsh.model.mesh.getMaxElementTag())
+    if models.whole is not None:
+        curves, vertices = models.whole.needed(faces)
+        curve_mesh = models.whole.curve_mesh(curves, vertices)
+        numbers = models.whole.numbers
+    else:
+        curves, vertices = needed_entities(faces)
+        curve_mesh = read_curve_mesh(curves, vertices)
+        numbers = int(gmsh.model.mesh.getMaxNodeTag()), int(gmsh.model.mesh.getMaxElementTag())
     ents = models.ents
     wanted = {2: sorted(faces), 1: sorted(curves), 0: sorted(vertices)}
     text = sub_brep(models.source, [ents.tag_face[t] for t in wanted[2]], [ents.tag_edge[t] for t in wanted[1]],

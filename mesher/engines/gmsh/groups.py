@@ -32,12 +32,14 @@ from multiprocessing.connection import wait
 
 import numpy as np
 
-from ...build import RawMesh
+from ...build import RawMesh, orient_rows
 from ...manifest import Manifest
 from ...progress import Step, send
 from ...timeline import clock, process_cpu
 from ..base import MesherCrashError, MeshingError, MeshMemoryError
-from .extract import face_elements
+from .curve_table import CurveTable
+from .curve_table import read as read_curve_table
+from .extract import face_elements, face_normals
 from .group_model import GroupModels, load_group_model, needed_entities
 from .match import GmshEntities
 from .session import one_line
@@ -153,7 +155,7 @@ GROUP_BASE_COST = 200.0
 
 def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int]], jobs: int,
                    mesh_group, size: float, progress=None, costs: list[float] | None = None,
-                   models: GroupModels | None = None) -> GroupRun:
+                   models: GroupModels | None = None, nodes: "CurveNodes | None" = None) -> GroupRun:
     """Mesh every group in a forked child, at most `jobs` at a time, the costliest first
     (`costs`, an estimate per group: `group_costs`; default: in group order). `mesh_group(tags,
     fallback)` runs in the child once its model holds the group's faces alone (its own
@@ -161,9 +163,10 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
     meshes them and returns the fallback note or None. A curve node a child puts more than
     MOVE_LIMIT x `size` away from ours refuses the mesh. Returns the groups' meshes in
     group order: what a child makes depends on its group alone, so neither the order the
-    groups start in nor `jobs` changes the mesh."""
+    groups start in nor `jobs` changes the mesh. `nodes`: this process's curve nodes
+    (`curve_nodes`), where it has read them already (before dropping the whole model)."""
     jobs = max(1, int(jobs))
-    nodes = curve_nodes()
+    nodes = nodes if nodes is not None else curve_nodes()
     move_limit = MOVE_LIMIT * size
     results: list[GroupMesh | None] = [None] * len(groups)
     notes: list[str] = []
@@ -250,20 +253,20 @@ def _start_child(work):
     return reader, pid
 
 
-def curve_nodes() -> "CurveNodes":
+def curve_nodes(table: CurveTable | None = None) -> "CurveNodes":
     """This process's curve and vertex nodes (after the curves are meshed): per curve its
     node numbers in order along it, per vertex its node; the children map theirs onto
-    these."""
+    these. From `table` (`curve_table.read`, the current model's) where given."""
     import gmsh
 
+    table = table if table is not None else read_curve_table()
     along: dict[int, np.ndarray] = {}
     for _, c in gmsh.model.getEntities(1):
-        tags, _, params = gmsh.model.mesh.getNodes(1, c, includeBoundary=False, returnParametricCoord=True)
-        tags = np.asarray(tags, dtype=np.int64)
-        along[c] = tags[np.argsort(np.asarray(params, dtype=float), kind="stable")]
+        tags, _, params = table.entity_nodes(1, c)
+        along[c] = tags.astype(np.int64)[np.argsort(params, kind="stable")]
     at_vertex = {}
     for _, v in gmsh.model.getEntities(0):
-        tags, _, _ = gmsh.model.mesh.getNodes(0, v)
+        tags, _, _ = table.entity_nodes(0, v)
         if len(tags):
             at_vertex[v] = int(tags[0])
     tags, xyz, _ = gmsh.model.mesh.getNodes()
@@ -371,6 +374,7 @@ def read_group(group: list[int], ents: GmshEntities, curves: set[int], vertices:
         return values[k]
 
     out.faces = [(f, ours(q), ours(t)) for f, q, t in faces]
+    _orient(out, ents, nodes)
     if len(child_b):  # where the child put the boundary nodes, against ours
         all_tags, all_xyz, _ = gmsh.model.mesh.getNodes()
         all_tags = np.asarray(all_tags, dtype=np.int64)
@@ -386,6 +390,31 @@ def read_group(group: list[int], ents: GmshEntities, curves: set[int], vertices:
         out.boundary_moved = int(np.count_nonzero(moved > 1e-9 * max(1.0, float(np.ptp(nodes.coords, axis=0).max()))))
         out.boundary_move_max = float(moved.max())
     return out
+
+
+def _orient(out: GroupMesh, ents: GmshEntities, nodes: "CurveNodes") -> None:
+    """Each element of the group turned (in place) counter-clockwise about its face's
+    normal, as `build.orient` does, here where the face is in the model: the meshing
+    process may have dropped the whole model. The centroids are taken from the nodes
+    the mesh will have (this process's curve nodes, the child's nodes inside faces), so
+    the elements turned are the ones `build.orient` would turn."""
+    kpos = np.argsort(nodes.tags)
+
+    def xyz(conn: np.ndarray) -> np.ndarray:
+        flat = conn.ravel()
+        inner = flat < 0
+        p = np.empty((len(flat), 3))
+        p[inner] = out.coords[-flat[inner] - 1]
+        p[~inner] = nodes.coords[kpos[np.searchsorted(nodes.tags[kpos], flat[~inner])]]
+        return p.reshape(conn.shape + (3,))
+
+    oriented = []
+    for f, quads, trias in out.faces:
+        for conn in (quads, trias):
+            if len(conn):
+                orient_rows(xyz(conn), conn, lambda points, f=f: face_normals(ents.face_tag[f], points))
+        oriented.append((f, quads, trias))
+    out.faces = oriented
 
 
 def _receive(reader, pid: int, what: str):

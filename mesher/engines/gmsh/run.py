@@ -17,17 +17,20 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+
 from ...manifest import Manifest
 from ...plan import make_plan
 from ...plan.parity import even_boundaries, odd_faces
 from ..base import MeshOptions, MeshResult, engine_settings
 from .apply import apply_plan
-from ...build import build_mesh
+from ...build import RawMesh, build_mesh
 from ...timeline import clock, process_cpu
-from .extract import extract, extract_groups, face_normals, read_mesh, sicn_stats
+from .extract import extract, extract_groups, face_normals, read_curves_and_points, read_mesh, sicn_stats
 from .generate import curve_counts, generate, generate_1d, generate_group_2d, groups_allowed, remesh_curves
-from .groups import can_fork, default_jobs, face_groups, group_costs, in_child, mesh_in_groups
-from .group_model import group_models, group_settings
+from .groups import can_fork, curve_nodes, default_jobs, face_groups, group_costs, in_child, mesh_in_groups
+from .curve_table import read as read_curve_table
+from .group_model import drop_whole_model, group_models, group_settings
 from .match import match_entities, read_topology
 from .session import Session, import_brep, one_line
 from .settings import GmshSettings
@@ -101,9 +104,16 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
                                   messages)
             in_faces = face_groups(manifest, own_models=models is not None)
             costs = group_costs(manifest, in_faces, plan.algorithm, plan.face_sizes, plan.size)
+            curve_mesh = read_curve_table()
+            nodes = curve_nodes(curve_mesh)
+            curves_and_points = RawMesh(node_ids=np.zeros(0, dtype=np.int64), coords=np.zeros((0, 3)))
+            read_curves_and_points(manifest, ents, curves_and_points)
+            if models is not None:  # the children make their own models: this one is not needed any more
+                drop_whole_model(models, curve_mesh)
+            del curve_mesh
             grouped = mesh_in_groups(manifest, ents, in_faces, jobs,
                                      lambda tags, fallback: generate_group_2d(opts, settings, fallback),
-                                     plan.size, progress, costs, models)
+                                     plan.size, progress, costs, models, nodes)
             messages += grouped.notes
             stats.update(grouped.stats)
             stats["time_2d"] = time.perf_counter() - t0
@@ -113,7 +123,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             if progress:
                 progress("extract", 0.9)
             t0 = time.perf_counter()
-            mesh, quality, group_errors = extract_groups(manifest, ents, grouped.meshes)
+            mesh, quality, group_errors = extract_groups(manifest, grouped.meshes, nodes, curves_and_points)
             messages.extend(group_errors[:5])
         elif can_fork():  # all faces at once, but in a child all the same (see groups.in_child)
             def whole_model():
