@@ -98,7 +98,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
                 stats["edges_given_a_segment_for_even_faces"] = len(bumped)
                 stats["time_1d"] += time.perf_counter() - t0
             mark("mesh.1d")
-            t0 = time.perf_counter()  # mesh_in_groups reports the 2D step, counting the faces
+            t0 = time.perf_counter()
             jobs = options.jobs or default_jobs()
             models = group_models(brep_path, manifest, ents, lambda: group_settings(plan, ents, settings, opts, bumped),
                                   messages)
@@ -111,6 +111,9 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             if models is not None:  # the children make their own models: this one is not needed any more
                 drop_whole_model(models, curve_mesh)
             del curve_mesh
+            stats["time_curve_table"] = time.perf_counter() - t0
+            mark("mesh.curve_table")
+            t0 = time.perf_counter()  # mesh_in_groups reports the 2D step, counting the faces
             grouped = mesh_in_groups(manifest, ents, in_faces, jobs,
                                      lambda tags, fallback: generate_group_2d(opts, settings, fallback),
                                      plan.size, progress, costs, models, nodes)
