@@ -127,6 +127,7 @@ def run(conn: Connection, job: dict, spans: list | None = None) -> None:
     conn.send(("phase", "check"))
     with measured("check", costs), span("mesh.check", spans, PROCESS):
         validity = check_brep(brep, job["manifest"])
+    return_free_memory()  # the check's parse of the BREP text: 0.65 GB on the 30 x 30 grid, before gmsh reads it
     conn.send(("phase", "mesh"))
     with measured("mesh", costs), span("mesh.mesh", spans, PROCESS):
         result = resolve_backend(job["backend"])(brep, job["manifest"], options)
