@@ -40,7 +40,8 @@ from .stage_costs import StageCosts
 from .snap import edge_crossings, overshoot_reach, sharp_corner_vertices, snap, trim_overshoots
 from .alignment import align
 from .triangles import triangle_splits
-from .webs import crossing_segments, flange_cuts, oriented_corners, web_layout, web_pieces
+from .webs import (crossing_segments, flange_cuts, oriented_corners, point_boxes, segment_boxes, web_layout,
+                   web_pieces)
 
 
 @dataclass
@@ -215,11 +216,13 @@ def build_pieces(model: Model, edge_vertices: dict | None = None, progress: Repo
     webs = {}
     all_points = np.array([model.points[i].xyz for i in sorted(model.points)], dtype=float)
     sides = crossing_segments(model)
+    near_points, near_sides = point_boxes(all_points), segment_boxes(sides)
     for ident in sorted(model.plates):
         plate = model.plates[ident]
         if plate.kind == "web":
             corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
-            webs[ident] = (oriented_corners(corners)[0], web_layout(plate, corners, n, model.tolerance, all_points, sides))
+            webs[ident] = (oriented_corners(corners)[0], web_layout(plate, corners, n, model.tolerance, all_points, sides,
+                                                                    near_points, near_sides))
     aligned = align(webs, model.tolerance, n)
     for built, ident in enumerate(sorted(model.plates)):
         report_progress(progress, Step("build", done=built, total=len(model.plates), unit="plates"))

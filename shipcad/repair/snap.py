@@ -16,6 +16,7 @@ import numpy as np
 
 from ..geom import PLANARITY_TOLERANCE, is_warped, local_frame, points_in_polygon, to_local
 from ..model import ImprintLine, Model, Point
+from .box_index import BoxIndex
 from .planes import ON_PLANES, Plane, flat_plate_planes, nearest_on_planes, plates_by_point, warp
 
 
@@ -163,13 +164,18 @@ def snap_points_to_plates(model: Model) -> tuple[Model, list[Fix]]:
     corners_of = plates_by_point(model, planes)
     landed_on: dict[int, list[Plane]] = {}
     fixes = []
+    # points move as they land: the index holds where they were, `drift` how far any has gone since
+    where_indexed = xyz.copy()
+    index_of_points = BoxIndex(where_indexed, where_indexed)
+    drift = 0.0
     for ident in sorted(model.plates):
         plate = model.plates[ident]
         corners = np.array([xyz[index[c]] for c in plate.corners])
         if len(corners) == 4 and is_warped(corners):
             continue
         lo, hi = corners.min(axis=0) - tol, corners.max(axis=0) + tol
-        candidates = np.nonzero(np.all((xyz >= lo) & (xyz <= hi), axis=1))[0]
+        candidates = index_of_points.near(lo - drift, hi + drift)
+        candidates = candidates[np.all((xyz[candidates] >= lo) & (xyz[candidates] <= hi), axis=1)]
         if len(candidates) == 0:
             continue
         frame = local_frame(corners)
@@ -187,6 +193,7 @@ def snap_points_to_plates(model: Model) -> tuple[Model, list[Fix]]:
         for k, h in zip(candidates[near][inside], height[near][inside]):
             keep = landed_on.get(k, []) + [planes[p] for p in corners_of.get(ids[k], ()) if p != ident]
             xyz[k] = _landed(xyz[k], h, target, keep, tol)
+            drift = max(drift, float(np.abs(xyz[k] - where_indexed[k]).max()))
             landed_on.setdefault(k, []).append(target)
             moved[k] = True
             fixes.append(Fix("snapped_to_plate", (model.label("point", ids[k]), model.label("plate", ident)),
@@ -293,6 +300,7 @@ def edge_crossings(model: Model, reach: float | None = None) -> tuple[dict[int, 
         return {}, []
     lo = np.array([outlines[i].min(axis=0) for i in ids]) - reach
     hi = np.array([outlines[i].max(axis=0) for i in ids]) + reach
+    boxes = BoxIndex(lo, hi)
     found: dict[int, list[EdgeVertex]] = {}
     fixes = []
     for k, ident in enumerate(ids):
@@ -301,7 +309,7 @@ def edge_crossings(model: Model, reach: float | None = None) -> tuple[dict[int, 
         if plate.kind == "web" or (len(corners) == 4 and is_warped(corners)):
             continue
         origin, _, _, normal = local_frame(corners)
-        near = np.nonzero(np.all(hi >= corners.min(axis=0), axis=1) & np.all(lo <= corners.max(axis=0), axis=1))[0]
+        near = boxes.near(corners.min(axis=0), corners.max(axis=0))
         added: list[EdgeVertex] = []
         for j in near:
             other = ids[j]
@@ -393,6 +401,7 @@ def trim_overshoots(model: Model, reach: float) -> tuple[Model, list[Fix]]:
     # the tolerance) meets the box of the corner's two edges can take it (linear, not quadratic)
     lows = np.array([c.min(axis=0) for _, c, _ in planar]).reshape(-1, 3) - tol
     highs = np.array([c.max(axis=0) for _, c, _ in planar]).reshape(-1, 3) + tol
+    boxes = BoxIndex(lows, highs)
     moved: dict[int, np.ndarray] = {}
     fixes = []
     for ident in sorted(model.plates):
@@ -406,8 +415,7 @@ def trim_overshoots(model: Model, reach: float) -> tuple[Model, list[Fix]]:
             xyz = np.array(model.points[pid].xyz, dtype=float)
             neighbours = [np.array(model.points[loop[k - 1]].xyz), np.array(model.points[loop[(k + 1) % len(loop)]].xyz)]
             span = np.array([xyz, *neighbours])
-            meets = np.all((lows <= span.max(axis=0)) & (highs >= span.min(axis=0)), axis=1)
-            for other, corners, frame in (planar[i] for i in np.flatnonzero(meets)):
+            for other, corners, frame in (planar[i] for i in boxes.near(span.min(axis=0), span.max(axis=0))):
                 if other == ident:
                     continue
                 target = _trimmed_corner(xyz, neighbours, corners, frame, tol, reach)

@@ -13,6 +13,7 @@ import numpy as np
 
 from ..geom import opening_outline_2d
 from ..model import Plate
+from .box_index import BoxIndex
 from .faces import Piece, edge, face_with_openings
 
 
@@ -284,23 +285,40 @@ def _virtual_stiffeners(st: list[np.ndarray], margin: float, min_gap: float) -> 
 
 
 def web_layout(plate: Plate, corners: np.ndarray, n: int, tolerance: float,
-               points: np.ndarray | None = None, segments: np.ndarray | None = None) -> WebLayout:
+               points: np.ndarray | None = None, segments: np.ndarray | None = None,
+               point_index: BoxIndex | None = None, segment_index: BoxIndex | None = None) -> WebLayout:
     """`points`: all model points, so that virtual stiffeners can meet the corners of
     plates that end on the web's long edges; `segments` (k, 2, 3): the plates' sides,
-    rods and lines, whose crossings with the long edges are contacts too (`crossing_segments`)."""
+    rods and lines, whose crossings with the long edges are contacts too (`crossing_segments`).
+    `point_index`, `segment_index`: their `BoxIndex`es (`point_boxes`, `segment_boxes`),
+    so that a web looks at what is near it only."""
     from ..geom import local_frame
 
     frame = local_frame(corners)
     c, _ = oriented_corners(corners)
     openings = opening_points_3d(corners, frame, plate)
-    features = long_edge_features(c, points, tolerance) if (points is not None and openings) else ()
+    features = long_edge_features(c, points, tolerance, point_index) if (points is not None and openings) else ()
     lay = layout(c, openings, n, tolerance, plate.id, features)
     if points is not None:
-        contacts = contact_points(c, points, tolerance)
+        contacts = contact_points(c, points, tolerance, point_index)
         if segments is not None:
-            contacts = tuple(sorted(set(contacts) | set(side_crossings(c, segments, tolerance))))
+            contacts = tuple(sorted(set(contacts) | set(side_crossings(c, segments, tolerance, segment_index))))
         lay = replace(lay, contacts=contacts)
     return lay
+
+
+def point_boxes(points: np.ndarray) -> BoxIndex:
+    return BoxIndex(points, points)
+
+
+def segment_boxes(segments: np.ndarray) -> BoxIndex:
+    return BoxIndex(segments.min(axis=1), segments.max(axis=1))
+
+
+def _points_within(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, index: BoxIndex | None) -> np.ndarray:
+    if index is None:
+        return points[np.all((points >= lo) & (points <= hi), axis=1)]
+    return points[index.near(lo, hi)]
 
 
 def crossing_segments(model) -> np.ndarray:
@@ -315,7 +333,8 @@ def crossing_segments(model) -> np.ndarray:
     return np.array(out, dtype=float).reshape(-1, 2, 3)
 
 
-def side_crossings(c: np.ndarray, segments: np.ndarray, tolerance: float) -> list[tuple[float, float]]:
+def side_crossings(c: np.ndarray, segments: np.ndarray, tolerance: float,
+                   index: BoxIndex | None = None) -> list[tuple[float, float]]:
     """(s, t) where plate sides, rods or lines cross the web's long edges (t = 0 or 1)
     away from its ends: where the fuse will put a vertex on them though no input point
     is there (an overlapping flange's side, a stiffener running across the web's foot)."""
@@ -324,7 +343,10 @@ def side_crossings(c: np.ndarray, segments: np.ndarray, tolerance: float) -> lis
     eps = tolerance / max(length, 1e-9)
     for t, (a, b) in ((0.0, (c[0], c[1])), (1.0, (c[3], c[2]))):
         lo, hi = np.minimum(a, b) - tolerance, np.maximum(a, b) + tolerance
-        near = segments[np.all(segments.max(axis=1) >= lo, axis=1) & np.all(segments.min(axis=1) <= hi, axis=1)]
+        if index is None:
+            near = segments[np.all(segments.max(axis=1) >= lo, axis=1) & np.all(segments.min(axis=1) <= hi, axis=1)]
+        else:
+            near = segments[index.near(lo, hi)]
         d1 = b - a
         for p, q in near:
             d2 = q - p
@@ -341,13 +363,13 @@ def side_crossings(c: np.ndarray, segments: np.ndarray, tolerance: float) -> lis
     return out
 
 
-def contact_points(c: np.ndarray, points: np.ndarray, tolerance: float) -> tuple[tuple[float, float], ...]:
+def contact_points(c: np.ndarray, points: np.ndarray, tolerance: float,
+                   index: BoxIndex | None = None) -> tuple[tuple[float, float], ...]:
     """(s, t) of the points within `tolerance` of the web's plane and inside its outline,
     those on its end edges left out, sorted."""
     if len(points) == 0:
         return ()
-    lo, hi = c.min(axis=0) - tolerance, c.max(axis=0) + tolerance
-    near = points[np.all((points >= lo) & (points <= hi), axis=1)]
+    near = _points_within(points, c.min(axis=0) - tolerance, c.max(axis=0) + tolerance, index)
     normal = np.cross(c[1] - c[0], c[3] - c[0])
     normal /= np.linalg.norm(normal)
     near = near[np.abs((near - c[0]) @ normal) <= tolerance]
@@ -424,13 +446,13 @@ def junction_cuts(lay: WebLayout, contacts, junctions, tolerance: float) -> tupl
     return tuple(sorted(out))
 
 
-def long_edge_features(c: np.ndarray, points: np.ndarray, tolerance: float) -> tuple[float, ...]:
+def long_edge_features(c: np.ndarray, points: np.ndarray, tolerance: float,
+                       index: BoxIndex | None = None) -> tuple[float, ...]:
     """Positions s (0..1) of the points lying on the web's bottom or top edge."""
     out = []
     for a, b in ((c[0], c[1]), (c[3], c[2])):
         ab = b - a
-        lo, hi = np.minimum(a, b) - tolerance, np.maximum(a, b) + tolerance
-        near = points[np.all((points >= lo) & (points <= hi), axis=1)]
+        near = _points_within(points, np.minimum(a, b) - tolerance, np.maximum(a, b) + tolerance, index)
         if len(near) == 0:
             continue
         t = np.clip(((near - a) @ ab) / (ab @ ab), 0, 1)
@@ -506,9 +528,8 @@ def flange_cuts(model, layouts: dict[int, WebLayout]) -> list[Piece]:
         plates.append((ident, corners))
     if not plates:
         return []
-    lo = np.array([c.min(axis=0) for _, c in plates])
-    hi = np.array([c.max(axis=0) for _, c in plates])
     tol = model.tolerance
+    boxes = BoxIndex(np.array([c.min(axis=0) for _, c in plates]) - tol, np.array([c.max(axis=0) for _, c in plates]) + tol)
     out = []
     for web_id in sorted(layouts):
         lay = layouts[web_id]
@@ -526,8 +547,7 @@ def flange_cuts(model, layouts: dict[int, WebLayout]) -> list[Piece]:
                 continue  # where another web meets it: that web's own edges run across there
             for t in (0.0, 1.0):
                 p = web_point(c, s, t)
-                near = np.nonzero(np.all(lo - tol <= p, axis=1) & np.all(p <= hi + tol, axis=1))[0]
-                for k in near:
+                for k in boxes.near(p, p):
                     ident, corners = plates[k]
                     ends = _across(corners, p, web_normal, reach, tol)
                     if ends is not None:
