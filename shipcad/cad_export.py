@@ -107,6 +107,12 @@ def exchange_document(shape, manifest, tolerance: float):
     """The XCAF document the STEP and IGES writers take: the split shape in connected
     shells, every face named and coloured; the `StepFace` list in file order; and how
     many inner edges and vertices stayed inside a face (the file lacks them)."""
+    doc, faces, left_inside, _ = exchange_parts(shape, manifest, tolerance)
+    return doc, faces, left_inside
+
+
+def exchange_parts(shape, manifest, tolerance: float):
+    """`exchange_document`'s three, and the shape in connected shells the document holds."""
     from OCP.Quantity import Quantity_Color, Quantity_TypeOfColor
     from OCP.TCollection import TCollection_ExtendedString
     from OCP.TDataStd import TDataStd_Name
@@ -136,7 +142,7 @@ def exchange_document(shape, manifest, tolerance: float):
         rgb = KIND_COLOURS[face_kind(manifest.face(origin[i - 1]).role)]
         colours.SetColor(sub, Quantity_Color(*rgb, Quantity_TypeOfColor.Quantity_TOC_RGB),
                          XCAFDoc_ColorType.XCAFDoc_ColorSurf)
-    return doc, [StepFace(name=n, face=k) for n, k in zip(names, origin)], info["left_inside"]
+    return doc, [StepFace(name=n, face=k) for n, k in zip(names, origin)], info["left_inside"], shelled
 
 
 def step_shells_as_patches(model) -> int:

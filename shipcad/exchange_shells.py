@@ -117,3 +117,43 @@ def manifold_shells(shape):
         patches.append(sorted(patch))
     out = _shells_beside_the_rest(shape, [[turned[k] for k in patch] for patch in patches])
     return out, len(patches), conflicts
+
+
+def shell_patches(shelled) -> list[list[list[int]]] | None:
+    """For each shell of `shelled` (`connected_shells`), in order: its manifold patches
+    (`cad_export.manifold_patches`) as face positions in the shell, found from the BREP's
+    edges as the STEP writer shares them within a shell (its faces' forward and reversed,
+    non-degenerate edges). None where a face holds an INTERNAL or EXTERNAL edge, which the
+    writer leaves out of the file."""
+    from OCP.BRep import BRep_Tool
+    from OCP.TopAbs import TopAbs_EDGE, TopAbs_FORWARD, TopAbs_REVERSED, TopAbs_SHELL
+    from OCP.TopExp import TopExp_Explorer
+    from OCP.TopoDS import TopoDS, TopoDS_Iterator
+
+    from .cad_export import manifold_patches
+    from .repair.fuse import shape_map
+
+    edges = shape_map(shelled, TopAbs_EDGE)
+    out = []
+    children = TopoDS_Iterator(shelled)
+    while children.More():
+        shell = children.Value()
+        children.Next()
+        if shell.ShapeType() != TopAbs_SHELL:
+            continue
+        face_edges = []
+        faces = TopoDS_Iterator(shell)
+        while faces.More():
+            found = []
+            explorer = TopExp_Explorer(faces.Value(), TopAbs_EDGE)
+            while explorer.More():
+                e = explorer.Current()
+                if e.Orientation() not in (TopAbs_FORWARD, TopAbs_REVERSED):
+                    return None
+                if not BRep_Tool.Degenerated_s(TopoDS.Edge_s(e)):
+                    found.append(edges.FindIndex(e))
+                explorer.Next()
+            face_edges.append(found)
+            faces.Next()
+        out.append(manifold_patches(face_edges))
+    return out

@@ -335,7 +335,9 @@ def write_step(path: Path, shape, manifest, tolerance: float):
 
     from mesher.manifest import StepFaces
 
-    from .cad_export import exchange_document, step_shells_as_patches
+    from .cad_export import exchange_parts, step_shells_as_patches
+    from .exchange_shells import shell_patches
+    from .exchange_step_text import regroup_shells
 
     _quiet_kernel_messages()
     STEPCAFControl_Controller.Init_s()  # the parameters below exist only once it has run (else the first
@@ -348,18 +350,49 @@ def write_step(path: Path, shape, manifest, tolerance: float):
     Interface_Static.SetIVal_s("write.surfacecurve.mode", 0)
     if not Interface_Static.SetIVal_s("write.stepcaf.subshapes.name", 1):
         raise GeometryError("OCCT's STEP writer has no write.stepcaf.subshapes.name: the faces would have no names")
-    doc, faces, left_inside = exchange_document(shape, manifest, tolerance)
+    doc, faces, left_inside, shelled = exchange_parts(shape, manifest, tolerance)
     writer = STEPCAFControl_Writer()
     writer.SetNameMode(True)
     writer.SetColorMode(True)
     if not writer.Transfer(doc, STEPControl_AsIs):
         raise GeometryError(f"cannot write {path}")
-    step_shells_as_patches(writer.ChangeWriter().Model())
-    with atomic_path(path) as tmp:
-        if writer.Write(str(tmp)) != IFSelect_ReturnStatus.IFSelect_RetDone:
+    patches = shell_patches(shelled)
+    names = _names_by_shell([f.name for f in faces], patches)
+
+    def write(target: Path) -> None:
+        if writer.Write(str(target)) != IFSelect_ReturnStatus.IFSelect_RetDone:
             raise GeometryError(f"cannot write {path}")
+
+    with atomic_path(path) as tmp:
+        # the writer's shells regrouped into manifold patches on the file's text; where the file is
+        # not laid out as expected, on the transferred model (the same bytes, 2 ms a shell slower)
+        staged = tmp.with_name(tmp.name.removesuffix(".tmp") + ".shells.tmp")  # a leftover the next command removes
+        try:
+            regrouped = False
+            if names is not None:
+                write(staged)
+                regrouped = regroup_shells(staged, tmp, patches, names)
+        finally:
+            staged.unlink(missing_ok=True)
+        if not regrouped:
+            step_shells_as_patches(writer.ChangeWriter().Model())
+            write(tmp)
         _strip_timestamp(tmp)
     return StepFaces(file=Path(path).name, faces=faces, left_inside=left_inside)
+
+
+def _names_by_shell(names: list[str], patches) -> list[list[str]] | None:
+    """The face names split shell by shell (the shells' faces follow each other in `names`)."""
+    if patches is None:
+        return None
+    sizes = [sum(len(p) for p in shell) for shell in patches]
+    if sum(sizes) != len(names):
+        return None
+    out, start = [], 0
+    for size in sizes:
+        out.append(names[start:start + size])
+        start += size
+    return out
 
 
 def _loosest_tolerance(shape) -> float:

@@ -1,0 +1,161 @@
+"""The repair's searches and the STEP's shell regrouping, made linear, give what the
+straightforward code gave (issue 10 items 2 and 4): the grid of boxes answers as
+testing every box does, the repair built with it is the one built testing every box,
+and the STEP regrouped on its text is the file regrouped on the transferred model."""
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import FIXTURES
+from shipcad.repair.box_index import BoxIndex
+
+
+def _every_box(lows, highs, lo, hi) -> list[int]:
+    return list(np.flatnonzero(np.all(highs >= lo, axis=1) & np.all(lows <= hi, axis=1)))
+
+
+def test_the_grid_of_boxes_answers_as_testing_every_box():
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        n = int(rng.integers(0, 80))
+        scale = float(rng.choice([1.0, 1000.0]))
+        lows = rng.normal(size=(n, 3)) * scale
+        highs = lows + np.abs(rng.normal(size=(n, 3))) * scale * float(rng.choice([0.0, 0.05, 3.0]))
+        if rng.random() < 0.3:  # all in one plane, as a deck's plates are
+            lows[:, 2] = highs[:, 2] = 0.0
+        index = BoxIndex(lows, highs)
+        for _ in range(25):
+            lo = rng.normal(size=3) * scale * 1.5
+            hi = lo + np.abs(rng.normal(size=3)) * scale * float(rng.choice([0.0, 0.5, 10.0]))
+            assert list(index.near(lo, hi)) == _every_box(lows, highs, lo, hi)
+
+
+def test_a_long_box_is_found_from_every_cell_it_crosses():
+    """A girder web along the whole model among many small plates."""
+    small = np.array([[x, y, 0.0] for x in range(0, 100, 5) for y in range(0, 100, 5)], dtype=float)
+    lows = np.vstack([small, [[0.0, 50.0, -10.0]]])
+    highs = np.vstack([small + [4.0, 4.0, 0.0], [[100.0, 50.0, 0.0]]])
+    index = BoxIndex(lows, highs)
+    for x in np.linspace(0.0, 100.0, 41):
+        found = index.near(np.array([x, 49.5, -5.0]), np.array([x, 50.5, -5.0]))
+        assert list(found) == [len(lows) - 1]
+
+
+class _TestingEveryBox(BoxIndex):
+    """The straightforward search the grid replaced."""
+
+    def near(self, lo, hi):
+        return np.array(_every_box(self.lows, self.highs, np.asarray(lo), np.asarray(hi)), dtype=np.int64)
+
+
+@pytest.mark.parametrize("name", ["deck_panel_dirty", "double_bottom_dirty", "grid_4x4"])
+def test_the_repair_with_the_grid_is_the_repair_testing_every_box(name, monkeypatch):
+    """Snap, trims, crossings, web layouts and flange cuts through the grid, against the
+    same steps with every search testing every box: the same fixes and the same layouts."""
+    from dataclasses import replace
+
+    from shipcad.api import load
+    from shipcad.repair import box_index, pipeline, snap, webs
+    from shipcad.repair.duplicates import merge_duplicates
+
+    def steps():
+        model, _ = load(FIXTURES / f"{name}.json")
+        model, _ = merge_duplicates(model)
+        model, fixes = snap.snap(model)
+        model, _ = merge_duplicates(replace(model, duplicates=()))
+        model, trims = snap.trim_overshoots(model, snap.overshoot_reach(model))
+        vertices, crossings = snap.edge_crossings(model)
+        pieces, layouts, _, _ = pipeline.build_pieces(model, vertices)
+        cuts = [(p.entity, p.kind) for p in pieces if p.kind == "web_cut"]
+        return [f.to_dict() for f in fixes + trims + crossings], layouts, cuts, model.points
+
+    with_grid = steps()
+    for module in (box_index, snap, webs):
+        monkeypatch.setattr(module, "BoxIndex", _TestingEveryBox)
+    every_box = steps()
+    assert with_grid[0] == every_box[0]
+    assert with_grid[1] == every_box[1]
+    assert with_grid[2] == every_box[2]
+    assert with_grid[3] == every_box[3]
+    assert with_grid[1], "the fixture has webs"
+
+
+@pytest.fixture(scope="module")
+def repaired_shape(tmp_path_factory):
+    from shipcad.api import load, repair
+
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            model, _ = load(FIXTURES / f"{name}.json")
+            cache[name] = repair(model)
+        return cache[name]
+
+    return get
+
+
+@pytest.mark.parametrize("name", ["deck_panel", "grid_4x4"])
+def test_shells_regrouped_on_the_text_are_the_model_routes_bytes(name, repaired_shape, tmp_path, monkeypatch):
+    from shipcad import exchange_step_text, outputs
+
+    repaired = repaired_shape(name)
+    taken = []
+    real = exchange_step_text.regroup_shells
+
+    def spy(*args):
+        taken.append(real(*args))
+        return taken[-1]
+
+    monkeypatch.setattr(exchange_step_text, "regroup_shells", spy)
+    on_text = tmp_path / "text.step"
+    outputs.write_step(on_text, repaired.shape, repaired.manifest, repaired.manifest.tolerance)
+    assert taken == [True]
+
+    monkeypatch.setattr(exchange_step_text, "regroup_shells", lambda *args: False)
+    on_model = tmp_path / "model.step"
+    outputs.write_step(on_model, repaired.shape, repaired.manifest, repaired.manifest.tolerance)
+    assert on_text.read_bytes() == on_model.read_bytes()
+    assert len(re.findall(rb"= OPEN_SHELL\(", on_model.read_bytes())) > 1, "the model has junctions to split at"
+    assert not list(tmp_path.glob(".*.tmp")), "no staging file is left behind"
+
+
+def test_records_are_laid_out_as_the_step_writer_lays_them(repaired_shape, tmp_path, monkeypatch):
+    """Every open shell and surface model the writer wrote (the model route), rewritten by
+    `_record` from its references alone, is the same text: long lists wrapped at column
+    72, a comma or the closing parentheses carried to the next line where they pass it."""
+    from shipcad import exchange_step_text, outputs
+    from shipcad.exchange_step_text import _record
+
+    repaired = repaired_shape("grid_4x4")
+    monkeypatch.setattr(exchange_step_text, "regroup_shells", lambda *args: False)
+    path = tmp_path / "model.step"
+    outputs.write_step(path, repaired.shape, repaired.manifest, repaired.manifest.tolerance)
+    text = path.read_bytes()
+    records = list(re.finditer(rb"^#(\d+) = (OPEN_SHELL|SHELL_BASED_SURFACE_MODEL)\('',\(([^)]*)\)\s*\);\n", text, re.M))
+    assert len(records) > 10
+    wrapped = 0
+    for found in records:
+        refs = [int(r) for r in re.findall(rb"#(\d+)", found.group(3))]
+        assert _record(int(found.group(1)), found.group(2).decode(), refs) == found.group(0)
+        wrapped += found.group(0).count(b"\n") > 1
+    assert wrapped, "some records run over several lines"
+
+
+def test_a_file_laid_out_otherwise_is_left_to_the_model_route(tmp_path):
+    from shipcad.exchange_step_text import regroup_shells
+
+    source = tmp_path / "in.step"
+    source.write_bytes(b"ISO-10303-21;\nHEADER;\nENDSEC;\nDATA;\n"
+                       b"#1 = SHELL_BASED_SURFACE_MODEL('',(#2,#3));\n"
+                       b"#2 = OPEN_SHELL('',(#4));\n#3 = OPEN_SHELL('',(#5));\n"
+                       b"#4 = ADVANCED_FACE('a',(#6),#7,.T.);\n#5 = ADVANCED_FACE('b',(#6),#7,.T.);\n"
+                       b"ENDSEC;\nEND-ISO-10303-21;\n")
+    out = tmp_path / "out.step"
+    assert regroup_shells(source, out, [[[0]]], [["a"]]) is False  # two shells in one surface model
+    assert not out.exists()
