@@ -21,8 +21,8 @@ def _every_box(lows, highs, lo, hi) -> list[int]:
 
 def test_the_grid_of_boxes_answers_as_testing_every_box():
     rng = np.random.default_rng(3)
-    for _ in range(300):
-        n = int(rng.integers(0, 80))
+    for trial in range(300):
+        n = int(rng.integers(0, 80)) if trial % 3 else 3000  # many boxes: small queries look at cells
         scale = float(rng.choice([1.0, 1000.0]))
         lows = rng.normal(size=(n, 3)) * scale
         highs = lows + np.abs(rng.normal(size=(n, 3))) * scale * float(rng.choice([0.0, 0.05, 3.0]))
@@ -159,3 +159,83 @@ def test_a_file_laid_out_otherwise_is_left_to_the_model_route(tmp_path):
     out = tmp_path / "out.step"
     assert regroup_shells(source, out, [[[0]]], [["a"]]) is False  # two shells in one surface model
     assert not out.exists()
+
+
+def test_opening_duplicates_by_cells_are_the_ones_found_comparing_every_pair():
+    """A web's openings, some given twice within the tolerance (near cell borders too):
+    the duplicates found comparing neighbouring cells only are those comparing all."""
+    from dataclasses import replace
+
+    from shipcad.api import load
+    from shipcad.model import Opening
+    from shipcad.repair.duplicates import _opening_duplicates, same_opening
+
+    model, _ = load(FIXTURES / "deck_panel.json")
+    web = next(p for p in model.plates.values() if p.kind == "web")
+    rng = np.random.default_rng(11)
+    tol = model.tolerance
+    for _ in range(40):
+        openings = []
+        for _ in range(int(rng.integers(1, 30))):
+            if openings and rng.random() < 0.4:
+                o = openings[int(rng.integers(len(openings)))]
+                shift = rng.uniform(-1.2, 1.2, size=2) * tol / np.sqrt(2)
+                openings.append(replace(o, x=o.x + float(shift[0]), y=o.y + float(shift[1])))
+            else:
+                x, y = (float(v) * tol for v in rng.integers(0, 400, size=2))  # on cell borders
+                openings.append(Opening(x=x, y=y, phi=0.0, a=float(rng.choice([0.0, 100.0])), b=0.0, r=30.0))
+        plate = replace(web, openings=tuple(openings))
+        kept, expected = [], []
+        for k, o in enumerate(openings):
+            first = next((j for j in kept if same_opening(openings[j], o, tol)), None)
+            (kept.append(k) if first is None else expected.append((k, first)))
+        got = _opening_duplicates(replace(model, plates={**model.plates, web.id: plate}), plate)
+        assert [(f.dropped, int(f.duplicate.kept.rsplit(" ", 1)[1]) - 1) for f in got] == expected
+
+
+def _side_crossings_one_by_one(c, segments, tolerance):
+    """`webs.side_crossings` as it was, one segment at a time."""
+    out = []
+    length = min(np.linalg.norm(c[1] - c[0]), np.linalg.norm(c[2] - c[3]))
+    eps = tolerance / max(length, 1e-9)
+    for t, (a, b) in ((0.0, (c[0], c[1])), (1.0, (c[3], c[2]))):
+        lo, hi = np.minimum(a, b) - tolerance, np.maximum(a, b) + tolerance
+        near = segments[np.all(segments.max(axis=1) >= lo, axis=1) & np.all(segments.min(axis=1) <= hi, axis=1)]
+        d1 = b - a
+        for p, q in near:
+            d2 = q - p
+            cross = np.cross(d1, d2)
+            denominator = float(cross @ cross)
+            if denominator <= 1e-12 * float(d1 @ d1) * float(d2 @ d2):
+                continue
+            r = p - a
+            u = float(np.cross(r, d2) @ cross) / denominator
+            v = float(np.cross(r, d1) @ cross) / denominator
+            gap = np.linalg.norm((a + u * d1) - (p + v * d2))
+            if gap <= tolerance and eps < u < 1 - eps and -eps <= v <= 1 + eps:
+                out.append((round(u, 9), t))
+    return out
+
+
+def test_side_crossings_of_all_segments_at_once_are_those_one_by_one():
+    """Bit for bit: the rounded positions decide where the fuse's vertices go."""
+    from shipcad.repair.webs import segment_boxes, side_crossings
+
+    rng = np.random.default_rng(5)
+    found = 0
+    for _ in range(1500):
+        c = np.array([[0, 0, 0], [3000, 0, 0], [3000, 0, 400], [0, 0, 400]], float)
+        c = c + rng.normal(size=(4, 3)) * float(rng.choice([0.0, 0.5]))
+        k = int(rng.integers(0, 40))
+        middle = rng.uniform([-100, -50, -20], [3100, 50, 420], size=(k, 3))
+        middle[:, 2] = rng.choice([0.0, 400.0], size=k) + rng.normal(size=k) * float(rng.choice([0.0, 1.0]))
+        half = rng.normal(size=(k, 3)) * 200
+        half[rng.random(k) < 0.3, 1] = 0.0  # lying in the web's plane
+        segments = np.stack([middle - half, middle + half], axis=1)
+        if rng.random() < 0.2:  # one along the web's foot
+            segments = np.vstack([segments, [[[0.0, 0.0, 0.0], [3000.0, 0.0, 0.0]]]])
+        expected = _side_crossings_one_by_one(c, segments, 2.0)
+        assert side_crossings(c, segments, 2.0) == expected
+        assert side_crossings(c, segments, 2.0, segment_boxes(segments)) == expected
+        found += len(expected)
+    assert found > 1000

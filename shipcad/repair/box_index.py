@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 MAX_CELLS_PER_AXIS = 256
+CELLS_PER_BOX_TEST = 16
+"""A cell looked up costs about what this many boxes tested together do."""
 
 
 class BoxIndex:
@@ -49,6 +51,9 @@ class BoxIndex:
         if not self._cells or np.any(hi < self.origin) or np.any(lo > self.origin + self.side * self.counts):
             return np.zeros(0, dtype=np.int64)
         (x0, y0, z0), (x1, y1, z1) = self._cell_range(lo, hi)
+        if (x1 - x0 + 1) * (y1 - y0 + 1) * (z1 - z0 + 1) * CELLS_PER_BOX_TEST > len(self.lows):
+            # a query over much of the model: testing every box (in numpy) is quicker than its cells
+            return np.flatnonzero(np.all(self.highs >= lo, axis=1) & np.all(self.lows <= hi, axis=1))
         found: set[int] = set()
         for x in range(x0, x1 + 1):
             for y in range(y0, y1 + 1):

@@ -13,6 +13,7 @@ merges as warnings.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -179,14 +180,22 @@ def same_opening(o1: Opening, o2: Opening, tol: float) -> bool:
 
 def _opening_duplicates(model: Model, plate) -> list[Found]:
     found = []
-    kept: list[int] = []
+    if not plate.openings:
+        return found
     corners = corners_array(model, plate)
-    outline = to_local(corners, local_frame(corners)) if plate.openings else None
+    outline = to_local(corners, local_frame(corners))
     name = model.label("plate", plate.id)
+    # the same opening has its centre within the tolerance: compare only openings in neighbouring
+    # cells of that size (a girder's 31 lightening holes are not compared 465 times)
+    tol = model.tolerance
+    cell = tol if tol > 0 else math.inf
+    kept_by_cell: dict[tuple[int, int], list[int]] = {}
     for k, opening in enumerate(plate.openings):
-        first = next((j for j in kept if same_opening(plate.openings[j], opening, model.tolerance)), None)
+        cx, cy = math.floor(opening.x / cell), math.floor(opening.y / cell)
+        near = sorted(j for dx in (-1, 0, 1) for dy in (-1, 0, 1) for j in kept_by_cell.get((cx + dx, cy + dy), ()))
+        first = next((j for j in near if same_opening(plate.openings[j], opening, tol)), None)
         if first is None:
-            kept.append(k)
+            kept_by_cell.setdefault((cx, cy), []).append(k)
             continue
         found.append(Found("opening", k, Duplicate(
             f"{name} opening {k + 1}", f"{name} opening {first + 1}", "same place and size",

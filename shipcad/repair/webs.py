@@ -347,20 +347,27 @@ def side_crossings(c: np.ndarray, segments: np.ndarray, tolerance: float,
             near = segments[np.all(segments.max(axis=1) >= lo, axis=1) & np.all(segments.min(axis=1) <= hi, axis=1)]
         else:
             near = segments[index.near(lo, hi)]
+        if len(near) == 0:
+            continue
         d1 = b - a
-        for p, q in near:
-            d2 = q - p
-            cross = np.cross(d1, d2)
-            denominator = float(cross @ cross)
-            if denominator <= 1e-12 * float(d1 @ d1) * float(d2 @ d2):
-                continue  # parallel: along the edge, not across it
-            r = p - a
-            u = float(np.cross(r, d2) @ cross) / denominator
-            v = float(np.cross(r, d1) @ cross) / denominator
-            gap = np.linalg.norm((a + u * d1) - (p + v * d2))
-            if gap <= tolerance and eps < u < 1 - eps and -eps <= v <= 1 + eps:
-                out.append((round(u, 9), t))
+        p, d2 = near[:, 0], near[:, 1] - near[:, 0]
+        cross = np.cross(d1, d2)
+        denominator = _row_dots(cross, cross)
+        across = denominator > 1e-12 * float(d1 @ d1) * _row_dots(d2, d2)  # else parallel: along the edge
+        p, d2, cross, denominator = p[across], d2[across], cross[across], denominator[across]
+        r = p - a
+        u = _row_dots(np.cross(r, d2), cross) / denominator
+        v = _row_dots(np.cross(r, d1), cross) / denominator
+        between = (a + u[:, None] * d1) - (p + v[:, None] * d2)
+        gap = np.sqrt(_row_dots(between, between))
+        for k in np.flatnonzero((gap <= tolerance) & (eps < u) & (u < 1 - eps) & (-eps <= v) & (v <= 1 + eps)):
+            out.append((round(float(u[k]), 9), t))
     return out
+
+
+def _row_dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row by row `a[i] @ b[i]`, rounded as that dot is (not as a sum of products would be)."""
+    return (a[:, None, :] @ b[:, :, None])[:, 0, 0]
 
 
 def contact_points(c: np.ndarray, points: np.ndarray, tolerance: float,
