@@ -1,6 +1,13 @@
 """Repair stage figures: faces, area error, fixes, repair and fuse time, peak memory.
 
     python bench/repair_speed.py [--runs 3] [--grid 30x30] [--json out.json]
+    python bench/repair_speed.py --steps 15x15,30x30 [--json out.json]
+
+With `--steps`, each grid is repaired by `shipcad repair` (the child process a user
+runs) and every step's wall and CPU seconds and highest memory are printed from its
+repair-report.json (the repair's steps, then writing geometry.brep, geometry.step and
+manifest.json), with each step's growth from one grid to the next beside the growth
+of the model (its plates): a step that grows faster than the model is not linear.
 
 Runs on the reference geometries in ../shared/reference/ (skipped when absent), our
 fixtures and one large generated grid structure; prints medians of --runs runs. The
@@ -41,12 +48,67 @@ def cases(grid: str):
     yield f"grid_{grid}", tmp
 
 
+STEPS = ("repair.snap", "repair.build", "repair.fuse", "repair.describe", "repair.sharp_corners", "repair",
+         "write.geometry.brep", "write.geometry.step", "write.manifest.json")
+
+
+def grid_file(grid: str, folder: Path) -> Path:
+    bays, frames = (int(x) for x in grid.split("x"))
+    path = folder / f"grid_{grid}.json"
+    path.write_text(json.dumps(grid_structure(bays, frames)))
+    return path
+
+
+def step_costs(grid: str) -> dict:
+    """`shipcad repair` of the grid in a fresh process: its plates and each step's
+    seconds, CPU seconds and peak memory (MB) from the repair report's `resources`."""
+    import subprocess
+
+    folder = Path(tempfile.mkdtemp())
+    source = grid_file(grid, folder)
+    subprocess.run([sys.executable, "-m", "shipcad", "repair", str(source), "-o", str(folder / "out"), "-q"],
+                   check=True, cwd=folder)
+    report = json.loads((folder / "out" / "repair-report.json").read_text())
+    costs = report["resources"]
+    steps = {name: {"seconds": costs[name]["seconds"], "cpu_seconds": costs[name].get("cpu_seconds"),
+                    "peak_mb": costs[name].get("stage_peak_rss_mb", costs[name]["peak_rss_mb"])}
+             for name in STEPS if name in costs}
+    return {"grid": grid, "plates": report["counts"]["input"]["plates"], "steps": steps}
+
+
+def print_steps(rows: list[dict]) -> None:
+    header = f"{'step':<22}" + "".join(f"{r['grid'] + ' s':>11}{'cpu s':>8}{'MB':>7}" for r in rows)
+    header += "".join(f"{'growth ' + a['grid'] + '->' + b['grid']:>24}" for a, b in zip(rows, rows[1:]))
+    print(header)
+    print("-" * len(header))
+    for name in STEPS:
+        line = f"{name:<22}"
+        for r in rows:
+            cost = r["steps"].get(name, {})
+            cpu = cost.get("cpu_seconds")
+            line += f"{cost.get('seconds', float('nan')):>11.2f}{'' if cpu is None else f'{cpu:.2f}':>8}" \
+                    f"{cost.get('peak_mb', float('nan')):>7.0f}"
+        for a, b in zip(rows, rows[1:]):
+            before, after = a["steps"].get(name, {}).get("seconds"), b["steps"].get(name, {}).get("seconds")
+            line += f"{after / before if before else float('nan'):>23.1f}x"
+        print(line)
+    for a, b in zip(rows, rows[1:]):
+        print(f"model growth {a['grid']} -> {b['grid']}: {b['plates'] / a['plates']:.2f}x the plates")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--grid", default="30x30")
+    parser.add_argument("--steps", default=None, help="grids, e.g. 15x15,30x30: each step's cost and growth")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
+    if args.steps:
+        rows = [step_costs(grid) for grid in args.steps.split(",")]
+        print_steps(rows)
+        if args.json:
+            Path(args.json).write_text(json.dumps(rows, indent=1))
+        return 0
     rows = []
     header = f"{'model':<16}{'plates':>7}{'faces':>8}{'area err %':>12}{'fixes':>7}{'warn':>6}" \
              f"{'repair s':>10}{'fuse s':>9}{'fuse share':>11}{'fuse MB':>9}{'peak MB':>9}{'regions':>9}"
