@@ -73,7 +73,7 @@ def step_costs(grid: str) -> dict:
     steps = {name: {"seconds": costs[name]["seconds"], "cpu_seconds": costs[name].get("cpu_seconds"),
                     "peak_mb": costs[name].get("stage_peak_rss_mb", costs[name]["peak_rss_mb"])}
              for name in STEPS if name in costs}
-    return {"grid": grid, "plates": report["counts"]["input"]["plates"], "steps": steps}
+    return {"grid": grid, "plates": report["counts"]["input"]["plates"], "steps": steps, "folder": str(folder / "out")}
 
 
 def print_steps(rows: list[dict]) -> None:
