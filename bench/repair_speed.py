@@ -49,7 +49,7 @@ def cases(grid: str):
 
 
 STEPS = ("repair.snap", "repair.build", "repair.fuse", "repair.describe", "repair.sharp_corners", "repair",
-         "write.geometry.brep", "write.geometry.step", "write.manifest.json")
+         "write.geometry.brep", "write.geometry.step", "write.manifest.json", "STEP again (cpu)")
 
 
 def grid_file(grid: str, folder: Path) -> Path:
@@ -73,7 +73,36 @@ def step_costs(grid: str) -> dict:
     steps = {name: {"seconds": costs[name]["seconds"], "cpu_seconds": costs[name].get("cpu_seconds"),
                     "peak_mb": costs[name].get("stage_peak_rss_mb", costs[name]["peak_rss_mb"])}
              for name in STEPS if name in costs}
+    steps["STEP again (cpu)"] = {**step_cpu(str(folder / "out")), "peak_mb": float("nan")}
     return {"grid": grid, "plates": report["counts"]["input"]["plates"], "steps": steps, "folder": str(folder / "out")}
+
+
+STEP_CPU = """
+import json, sys, time
+from pathlib import Path
+from OCP.BRep import BRep_Builder
+from OCP.BRepTools import BRepTools
+from OCP.TopoDS import TopoDS_Shape
+from mesher import manifest as manifest_io
+from shipcad.outputs import write_step
+folder = Path(sys.argv[1])
+manifest = manifest_io.read(folder / "manifest.json")
+shape = TopoDS_Shape()
+BRepTools.Read_s(shape, str(folder / "geometry.brep"), BRep_Builder())
+wall, cpu = time.perf_counter(), time.process_time()
+write_step(folder / "again.step", shape, manifest, manifest.tolerance)
+print(json.dumps({"seconds": time.perf_counter() - wall, "cpu_seconds": time.process_time() - cpu}))
+"""
+
+
+def step_cpu(folder: str) -> dict:
+    """The STEP written again from the folder's BREP in a fresh process, with its CPU time
+    (the report gives the write's wall time only, which a busy machine inflates)."""
+    import subprocess
+
+    done = subprocess.run([sys.executable, "-c", STEP_CPU, folder], check=True, capture_output=True, text=True,
+                          cwd=folder)
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def print_steps(rows: list[dict]) -> None:
@@ -88,9 +117,11 @@ def print_steps(rows: list[dict]) -> None:
             cpu = cost.get("cpu_seconds")
             line += f"{cost.get('seconds', float('nan')):>11.2f}{'' if cpu is None else f'{cpu:.2f}':>8}" \
                     f"{cost.get('peak_mb', float('nan')):>7.0f}"
-        for a, b in zip(rows, rows[1:]):
-            before, after = a["steps"].get(name, {}).get("seconds"), b["steps"].get(name, {}).get("seconds")
-            line += f"{after / before if before else float('nan'):>23.1f}x"
+        for a, b in zip(rows, rows[1:]):  # CPU where both have it: a busy machine inflates wall times
+            first, then = a["steps"].get(name, {}), b["steps"].get(name, {})
+            key = "cpu_seconds" if first.get("cpu_seconds") and then.get("cpu_seconds") else "seconds"
+            before, after = first.get(key), then.get(key)
+            line += f"{after / before if before and after else float('nan'):>23.1f}x"
         print(line)
     for a, b in zip(rows, rows[1:]):
         print(f"model growth {a['grid']} -> {b['grid']}: {b['plates'] / a['plates']:.2f}x the plates")
