@@ -206,6 +206,50 @@ def test_real_round_trips_without_width():
         assert float(real(x)) == x
 
 
+def _reference_real(x: float, width: int | None) -> str:
+    """`real` as first written: a regular expression to normalise, every precision from 17 down."""
+    def normalise(s: str) -> str:
+        mant, sign, exp = re.match(r"^([^eE]*)(?:[eE]([+-]?)0*(\d+))?$", s).groups()
+        if "." in mant and exp is not None:
+            mant = mant.rstrip("0")
+        if "." not in mant:
+            mant += "."
+        if mant.endswith("."):
+            mant += "0"
+        return mant if exp is None else f"{mant}E{sign or '+'}{exp}"
+
+    x = 0.0 if x == 0.0 else float(x)
+    s = normalise(repr(x))
+    if width is None or len(s) <= width:
+        return s
+    for p in range(17, 0, -1):
+        cands = [normalise(f"{x:.{p}g}"), normalise(f"{x:.{max(p - 1, 0)}e}")]
+        cands += [c[:-1] for c in cands if c.endswith(".0")]
+        fits = [c for c in cands if len(c) <= width]
+        if fits:
+            return min(fits, key=len)
+    raise ValueError(x)
+
+
+def test_real_skips_precisions_that_cannot_fit_without_changing_a_character():
+    rng = np.random.default_rng(7)
+    values = (rng.uniform(-1, 1, 1500) * 10.0 ** rng.uniform(-12, 22, 1500)).tolist()
+    values += (rng.integers(-10**9, 10**9, 1500) / 10.0 ** rng.integers(0, 18, 1500)).tolist()
+    values += [float(f"{m}e{k}") for m in ("9.99999999999999", "9.9999999999999995", "0.99999999999",
+                                          "99999.99999999999", "4999.99999999995", "9.5", "99999999.5")
+               for k in range(-22, 22)]
+    values += [10.0 ** k for k in range(-30, 30)] + [-(10.0 ** k) for k in range(-30, 30)] + [5e-324, 1.7e308]
+    def outcome(write, x, width):
+        try:
+            return write(x, width)
+        except ValueError:
+            return "does not fit"
+
+    for width in (6, 8, 12, 16, 20, None):
+        for x in values:
+            assert outcome(real, x, width) == outcome(_reference_real, x, width), (x, width)
+
+
 # ---------------------------------------------------------------------------- msh
 def test_msh_read_back_by_meshio(tmp_path, mesh):
     path = write(mesh, tmp_path / "m.msh")

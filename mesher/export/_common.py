@@ -72,24 +72,24 @@ def atomic_open(path: str | os.PathLike) -> Iterator[TextIO]:
 
 
 # ------------------------------------------------------------------------- numbers
-_EXP = re.compile(r"^([^eE]*)(?:[eE]([+-]?)0*(\d+))?$")
-
-
 def _normalise(s: str) -> str:
     """'1e-05' -> '1.0E-5', '3' -> '3.0', '2.5e+20' -> '2.5E+20', '1.2300e-04' ->
     '1.23E-4'. A mantissa always has a digit after its point: numpy's text reader
-    (used by meshio) rejects '1.E-5'."""
-    m = _EXP.match(s)
-    mant, sign, exp = m.group(1), m.group(2), m.group(3)
-    if "." in mant and exp is not None:
-        mant = mant.rstrip("0")
+    (used by meshio) rejects '1.E-5'. (String methods, not a regular expression: the
+    decks format every coordinate through here.)"""
+    mant, e, exp = s.partition("e")
+    if not e:
+        mant, e, exp = s.partition("E")
     if "." not in mant:
         mant += "."
-    if mant.endswith("."):
+    elif e:
+        mant = mant.rstrip("0")
+    if mant[-1] == ".":
         mant += "0"
-    if exp is None:
+    if not e:
         return mant
-    return f"{mant}E{sign or '+'}{exp}"
+    sign = exp[0] if exp[:1] in ("+", "-") else ""
+    return f"{mant}E{sign or '+'}{exp[len(sign):].lstrip('0') or '0'}"
 
 
 @functools.lru_cache(maxsize=1 << 16)
@@ -117,7 +117,11 @@ def _real(x: float, width: int | None = None) -> str:
     s = _normalise(repr(x))
     if width is None or len(s) <= width:
         return s
-    for p in range(17, 0, -1):
+    # Precisions above width - 1 - sign are not tried: a text that fits has at most that
+    # many significant digits, so rounding to more digits and rounding to that many give
+    # the same number, hence the same candidates (tests/test_export.py checks this
+    # against trying every precision from 17 down).
+    for p in range(max(1, min(17, width - 1 - (x < 0))), 0, -1):
         cands = [_normalise(f"{x:.{p}g}"), _normalise(f"{x:.{max(p - 1, 0)}e}")]
         cands += [c[:-1] for c in cands if c.endswith(".0")]
         fits = [c for c in cands if len(c) <= width]

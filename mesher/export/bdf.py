@@ -94,6 +94,17 @@ def _small(name: str, *fields) -> str:
     return "\n".join(line.rstrip() for line in "".join(out).split("\n")) + "\n"
 
 
+def _whole_numbers_card(name: str, ids: list[int]) -> str:
+    """`_small(name, *ids)` for whole numbers only (a SET1 lists thousands), as fast as
+    formatting allows."""
+    texts = [str(int(i)) for i in ids]
+    if any(len(t) > 8 for t in texts):
+        raise ValueError(f"{name}: integer {next(t for t in texts if len(t) > 8)} does not fit in 8 characters")
+    lines = [f"{name:<8}" + "".join(f"{t:>8}" for t in texts[:8])]
+    lines += [" " * 8 + "".join(f"{t:>8}" for t in texts[k : k + 8]) for k in range(8, len(texts), 8)]
+    return "\n".join(line.rstrip() for line in lines) + "\n"
+
+
 def _grid(nid: int, x: float, y: float, z: float) -> str:
     return (
         f"{'GRID*':<8}{nid:>16}{'':16}{real(x, 16):>16}{real(y, 16):>16}\n"
@@ -183,11 +194,12 @@ def write(
         w("".join(_grid(i + 1, x, y, z) for i, (x, y, z) in enumerate(nodes.tolist())))
         if nq + nt:
             w("$ shells\n")
-        for i, q in enumerate(quads.tolist()):
-            w(_small("CQUAD4", i + 1, pid_of[(thick[i], el_material[i])], *[g + 1 for g in q]))
-        for j, t3 in enumerate(trias.tolist()):
-            k = nq + j
-            w(_small("CTRIA3", k + 1, pid_of[(thick[k], el_material[k])], *[g + 1 for g in t3]))
+        pids = [pid_of[key] for key in zip(thick.tolist(), el_material)]
+        # every id fits 8 characters (MAX_ID): the cards as `_small` writes them, field by field
+        w("".join(f"CQUAD4  {i + 1:>8}{pids[i]:>8}{a + 1:>8}{b + 1:>8}{c + 1:>8}{d + 1:>8}\n"
+                  for i, (a, b, c, d) in enumerate(quads.tolist())))
+        w("".join(f"CTRIA3  {nq + j + 1:>8}{pids[nq + j]:>8}{a + 1:>8}{b + 1:>8}{c + 1:>8}\n"
+                  for j, (a, b, c) in enumerate(trias.tolist())))
         if nb:
             w("$ rods\n")
         for k, (a, b) in enumerate(beams.tolist()):
@@ -211,7 +223,7 @@ def write(
                 w(_small("PLOTEL", eid, a + 1, b + 1))
         for sid, (name, what, ids) in enumerate(set_cards, start=1):
             w(f"$ SET1 {sid} = {name} ({what})\n")
-            w(_small("SET1", sid, *ids))
+            w(_whole_numbers_card("SET1", [sid, *ids]))
         if mesh.point_nodes:
             w("$ response points\n")
         for pid in sorted(mesh.point_nodes):
