@@ -1,37 +1,44 @@
-"""metrics: pure-numpy scoring of shell meshes (imports neither shipcad nor mesher)."""
+"""metrics: pure-numpy scoring of shell meshes (imports neither shipcad nor mesher).
 
-from .breakdown import per_group
-from .conformity import check_conformity
-from .quality import (
-    aspect_ratio,
-    is_folded,
-    quad_angles,
-    quad_eta,
-    quality_summary,
-    tria_angles,
-    warping,
-    worst_elements,
-)
-from .score import MeshReadError, format_summary, score_file, score_mesh, to_jsonable
-from .web_groups import WebSelection
-from .webs import web_cross_sections
+The names below are loaded from their module on first use (PEP 562), so that a
+caller of one measure (the repair's `quad_eta`) does not load meshio, which only
+reading and scoring mesh files need.
+"""
+from __future__ import annotations
 
-__all__ = [
-    "MeshReadError",
-    "WebSelection",
-    "aspect_ratio",
-    "check_conformity",
-    "format_summary",
-    "is_folded",
-    "per_group",
-    "quad_angles",
-    "quad_eta",
-    "quality_summary",
-    "score_file",
-    "score_mesh",
-    "to_jsonable",
-    "tria_angles",
-    "warping",
-    "web_cross_sections",
-    "worst_elements",
-]
+import importlib
+
+_HOMES = {
+    "per_group": "breakdown",
+    "check_conformity": "conformity",
+    "aspect_ratio": "quality",
+    "is_folded": "quality",
+    "quad_angles": "quality",
+    "quad_eta": "quality",
+    "quality_summary": "quality",
+    "tria_angles": "quality",
+    "warping": "quality",
+    "worst_elements": "quality",
+    "MeshReadError": "score",
+    "format_summary": "score",
+    "score_file": "score",
+    "score_mesh": "score",
+    "to_jsonable": "score",
+    "WebSelection": "web_groups",
+    "web_cross_sections": "webs",
+}
+
+__all__ = sorted(_HOMES)
+
+
+def __getattr__(name: str):
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module 'metrics' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{home}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_HOMES))

@@ -506,9 +506,9 @@ def _rounded(values, digits=6):
 def outline_etas(faces) -> list[float | None]:
     """eta of each face's outer outline reduced to its corners (straight runs merged),
     None where the outline has not 4 corners; the quads' eta computed in one call."""
-    from metrics import quad_eta
+    from metrics.quality import quad_eta
 
-    corners = [_outline_corners(face) for face in faces]
+    corners = outline_corners(faces)
     quads = [i for i, c in enumerate(corners) if c is not None and len(c) == 4]
     out: list[float | None] = [None] * len(faces)
     if quads:
@@ -519,21 +519,39 @@ def outline_etas(faces) -> list[float | None]:
     return out
 
 
-def _outline_corners(face) -> np.ndarray | None:
-    """The corners of the face's outer wire: vertices where it turns by more than 5 degrees."""
+def outline_corners(faces) -> list[np.ndarray | None]:
+    """Per face, the corners of its outer wire: the vertices where it turns by more than 5
+    degrees (None for a wire of fewer than 3 vertices). The turns of all the faces are
+    measured in one pass: per vertex, the same arithmetic as face by face."""
     from OCP.BRepTools import BRepTools, BRepTools_WireExplorer
 
-    explorer = BRepTools_WireExplorer(BRepTools.OuterWire_s(TopoDS.Face_s(face)))
-    pts = []
-    while explorer.More():
-        pts.append(_point(explorer.CurrentVertex()))
-        explorer.Next()
-    if len(pts) < 3:
-        return None
-    p = np.array(pts)
-    d_in, d_out = p - np.roll(p, 1, axis=0), np.roll(p, -1, axis=0) - p
+    loops: list[list[tuple[float, float, float]]] = []
+    for face in faces:
+        explorer = BRepTools_WireExplorer(BRepTools.OuterWire_s(TopoDS.Face_s(face)))
+        pts = []
+        while explorer.More():
+            p = BRep_Tool.Pnt_s(TopoDS.Vertex_s(explorer.CurrentVertex()))
+            pts.append((p.X(), p.Y(), p.Z()))
+            explorer.Next()
+        loops.append(pts)
+    sizes = np.array([len(pts) for pts in loops], dtype=np.int64)
+    p = np.array([xyz for pts in loops for xyz in pts], dtype=float).reshape(-1, 3)
+    face_start = np.cumsum(sizes) - sizes
+    start = np.repeat(face_start, sizes)
+    size = np.repeat(sizes, sizes)
+    local = np.arange(len(p)) - start
+    before, after = start + (local - 1) % np.maximum(size, 1), start + (local + 1) % np.maximum(size, 1)
+    d_in, d_out = p - p[before], p[after] - p
     n_in, n_out = np.linalg.norm(d_in, axis=1), np.linalg.norm(d_out, axis=1)
     ok = (n_in > 0) & (n_out > 0)
     with np.errstate(invalid="ignore", divide="ignore"):
         cosine = np.einsum("ij,ij->i", d_in, d_out) / (n_in * n_out)
-    return p[ok & (cosine < math.cos(math.radians(5)))]
+    corner = ok & (cosine < math.cos(math.radians(5)))
+    out: list[np.ndarray | None] = []
+    for k, n in enumerate(sizes.tolist()):
+        if n < 3:
+            out.append(None)
+            continue
+        here = slice(int(face_start[k]), int(face_start[k]) + n)
+        out.append(p[here][corner[here]])
+    return out

@@ -8,6 +8,8 @@ found, until the repair removes them.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from mesher.manifest import Manifest
@@ -124,13 +126,17 @@ def sharp_corners(shape, manifest: Manifest, limit_deg: float = SHARP_DEG) -> li
     edges = shape_map(shape, TopAbs_EDGE)
     vertices = shape_map(shape, TopAbs_VERTEX)
     faces = shape_map(shape, TopAbs_FACE)
+    edge_ends = _edge_ends_reader(vertices)
     ends: dict[int, list[tuple[int, np.ndarray]]] = {}
+    # pairs whose cosine is below this are far from sharp: their angle is not computed
+    # (a degree of margin, so that the angle's own test decides every pair near the limit)
+    wide = math.cos(math.radians(min(180.0, limit_deg + 1.0)))
     found = []
     for k in range(1, faces.Extent() + 1):
         at: dict[int, list[tuple[int, np.ndarray]]] = {}
         for e in {edges.FindIndex(e) for e in sub_shapes(faces.FindKey(k), TopAbs_EDGE)}:
             if e not in ends:
-                ends[e] = _edge_ends(edges.FindKey(e), vertices)
+                ends[e] = edge_ends(edges.FindKey(e))
             for vertex, direction in ends[e]:
                 at.setdefault(vertex, []).append((e, direction))
         for vertex, leaving in at.items():
@@ -139,7 +145,10 @@ def sharp_corners(shape, manifest: Manifest, limit_deg: float = SHARP_DEG) -> li
                     (ea, da), (eb, db) = leaving[i], leaving[j]
                     if ea == eb:
                         continue
-                    angle = float(np.degrees(np.arccos(np.clip(da @ db, -1.0, 1.0))))
+                    cosine = da @ db
+                    if cosine < wide:
+                        continue
+                    angle = float(np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0))))
                     if angle < limit_deg:
                         found.append((angle, k, vertex, ea, eb))
     found.sort()
@@ -152,25 +161,28 @@ def sharp_corners(shape, manifest: Manifest, limit_deg: float = SHARP_DEG) -> li
     return out
 
 
-def _edge_ends(edge, vertices) -> list[tuple[int, np.ndarray]]:
-    """(vertex index, unit tangent leaving the vertex along the edge) at both ends."""
+def _edge_ends_reader(vertices):
+    """edge -> [(vertex index, unit tangent leaving the vertex along the edge)] at both ends."""
     from OCP.BRepAdaptor import BRepAdaptor_Curve
     from OCP.gp import gp_Pnt, gp_Vec
     from OCP.TopExp import TopExp
     from OCP.TopoDS import TopoDS
 
-    e = TopoDS.Edge_s(edge)
-    curve = BRepAdaptor_Curve(e)
-    out = []
-    for t, vertex, sign in ((curve.FirstParameter(), TopExp.FirstVertex_s(e), 1.0),
-                            (curve.LastParameter(), TopExp.LastVertex_s(e), -1.0)):
-        p, v = gp_Pnt(), gp_Vec()
-        curve.D1(t, p, v)
-        d = sign * np.array([v.X(), v.Y(), v.Z()])
-        n = np.linalg.norm(d)
-        if n > 0 and not vertex.IsNull():
-            out.append((vertices.FindIndex(vertex), d / n))
-    return out
+    def ends_of(edge) -> list[tuple[int, np.ndarray]]:
+        e = TopoDS.Edge_s(edge)
+        curve = BRepAdaptor_Curve(e)
+        out = []
+        for t, vertex, sign in ((curve.FirstParameter(), TopExp.FirstVertex_s(e), 1.0),
+                                (curve.LastParameter(), TopExp.LastVertex_s(e), -1.0)):
+            p, v = gp_Pnt(), gp_Vec()
+            curve.D1(t, p, v)
+            d = sign * np.array([v.X(), v.Y(), v.Z()])
+            n = math.sqrt(d.dot(d))  # numpy's norm of a vector, without its dispatch
+            if n > 0 and not vertex.IsNull():
+                out.append((vertices.FindIndex(vertex), d / n))
+        return out
+
+    return ends_of
 
 
 def sharp_corner_warnings(corners: list[dict]) -> list[str]:
