@@ -222,24 +222,39 @@ def web_cross_sections(mesh: ShellMesh, manifest: Manifest, per_web: int = CROSS
     along its longest straight sides: a notch in a strip does not tilt them) and the
     counting is `metrics.webs.cross_section_counts`: what `shipcad score` counts on a
     mesh alone."""
+    return web_cross_sections_for(mesh, manifest, [band], per_web)[0]
+
+
+def web_cross_sections_for(mesh: ShellMesh, manifest: Manifest, bands: list, per_web: int = CROSS_SECTIONS_PER_WEB,
+                           by_web: tuple[dict, dict] | None = None) -> list[dict]:
+    """`web_cross_sections` once per entry of `bands` (None: no band), the webs' elements
+    and axes found once for all; `by_web`: `elements_by_web` of the mesh, when known."""
     from metrics.webs import cross_section_counts, summarize_counts, web_axes
 
     rule = int(manifest.sizes.elements_across_web or 4)
-    webs: dict[int, list] = {}
-    for f in manifest.faces:
-        if f.role == "web_strip" and f.web is not None:
-            webs.setdefault(f.web.web, []).append(f)
-    quads_of, trias_of = elements_by_web(mesh, webs)
-    per_web_counts = {}
+    webs = web_strip_faces(manifest)
+    quads_of, trias_of = by_web if by_web is not None else elements_by_web(mesh, webs)
+    counts: list[dict] = [{} for _ in bands]
     for web_id in sorted(webs):
         blocks = [mesh.quads[quads_of[web_id]], mesh.trias[trias_of[web_id]]]
         if not any(len(b) for b in blocks):
             continue
-        excluded = None if band is None else [band[0][quads_of[web_id]], band[1][trias_of[web_id]]]
         axes = web_axes(mesh.nodes, [b for b in blocks if len(b)])
-        if axes is not None:
-            per_web_counts[web_id] = cross_section_counts(mesh.nodes, blocks, *axes, per_web=per_web, excluded=excluded)
-    return summarize_counts(per_web_counts, rule)
+        if axes is None:
+            continue
+        for k, band in enumerate(bands):
+            excluded = None if band is None else [band[0][quads_of[web_id]], band[1][trias_of[web_id]]]
+            counts[k][web_id] = cross_section_counts(mesh.nodes, blocks, *axes, per_web=per_web, excluded=excluded)
+    return [summarize_counts(per_web_counts, rule) for per_web_counts in counts]
+
+
+def web_strip_faces(manifest: Manifest) -> dict[int, list]:
+    """{web: its strip faces}, in the manifest's order."""
+    webs: dict[int, list] = {}
+    for f in manifest.faces:
+        if f.role == "web_strip" and f.web is not None:
+            webs.setdefault(f.web.web, []).append(f)
+    return webs
 
 
 def elements_by_web(mesh: ShellMesh, webs: dict) -> tuple[dict, dict]:

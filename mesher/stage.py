@@ -130,6 +130,9 @@ class StageResult:
     """The mesh formats the meshing process is writing into the output folder (`WORKER_FORMATS`)."""
     worker: Worker | None = None
     """That process, to wait for (`Worker.exported`)."""
+    quality: dict | None = None
+    """`mesher.report.html.shell_quality` of `mesh`, from the measures scoring computed
+    (for mesh.vtu and report.html; None: computed when they are written)."""
 
 
 def output_names() -> tuple[str, ...]:
@@ -154,43 +157,51 @@ is reported by the caller, `score_counted`)."""
 
 
 def score(mesh: ShellMesh, manifest: manifest_io.Manifest, progress: Report | None = None,
-          stage: str = "score") -> dict:
-    """Quality, class rules, conformity and the manifest's rules (`checks`) of one mesh."""
-    from metrics import check_conformity, per_group, quality_summary, to_jsonable
+          stage: str = "score", em: dict | None = None) -> dict:
+    """Quality, class rules, conformity and the manifest's rules (`checks`) of one mesh.
+    `em`: `metrics.quality.element_metrics` of its shells (computed here when None), the
+    per-element measures that the summary, the per-plate table and the worst elements share."""
+    from metrics import check_conformity, per_group, to_jsonable
+    from metrics.quality import element_metrics, summarize
 
     tick = counted(progress, stage, SCORE_PARTS)
     tick(0)
-    quality = quality_summary(mesh.nodes, mesh.quads, mesh.trias)
+    if em is None:
+        em = element_metrics(mesh.nodes, mesh.quads, mesh.trias)
+    quality = summarize(em)
     tick(1)
     conformity = check_conformity(mesh.nodes, mesh.quads, mesh.trias, mesh.beams)
     tick(2)
     names = [g.name for g in mesh.groups]
     per_plate = per_group(mesh.nodes, mesh.quads, mesh.trias,
                           np.array([names[g] for g in mesh.quad_group], dtype=object),
-                          np.array([names[g] for g in mesh.tria_group], dtype=object))
+                          np.array([names[g] for g in mesh.tria_group], dtype=object), em=em)
     tick(3)
     divisions = checks.divisions(mesh, manifest)
-    band = opening_band(mesh, manifest)
-    outside = checks.web_cross_sections(mesh, manifest, band=band)
+    by_web = None
+    if mesh.quad_face is not None and mesh.tria_face is not None:
+        by_web = checks.elements_by_web(mesh, checks.web_strip_faces(manifest))
+    band = opening_band(mesh, manifest, by_web)
+    every, outside = checks.web_cross_sections_for(mesh, manifest, [None, band], by_web=by_web)
     webs = sorted({f.web.web for f in manifest.faces if f.role == "web_strip" and f.web is not None})
     return {
         "quality": to_jsonable(quality),
         "conformity": {k: to_jsonable(v) for k, v in conformity.items() if not k.endswith(("_array", "_ids", "_pairs"))},
         "webs": {"webs": len(webs), **divisions},
-        "web_cross_sections": checks.web_cross_sections(mesh, manifest),
+        "web_cross_sections": every,
         "web_cross_sections_outside_openings": outside,
         "triangles_on_webs": checks.triangles_on_webs(mesh, manifest),
         "web_triangles": checks.web_triangles(mesh, manifest, band),
         "response_points": checks.response_points(mesh, manifest),
-        "worst_elements": _worst_elements(mesh),
+        "worst_elements": _worst_elements(mesh, em=em),
         "per_group": {k: to_jsonable(v) for k, v in per_plate.items()},
     }
 
 
 def score_counted(mesh: ShellMesh, manifest: manifest_io.Manifest, progress: Report | None,
-                  stage: str = "score") -> dict:
+                  stage: str = "score", em: dict | None = None) -> dict:
     """`score`, its progress reported to its end."""
-    scores = score(mesh, manifest, progress, stage)
+    scores = score(mesh, manifest, progress, stage, em)
     counted(progress, stage, SCORE_PARTS)(len(SCORE_PARTS))
     return scores
 
@@ -198,10 +209,12 @@ def score_counted(mesh: ShellMesh, manifest: manifest_io.Manifest, progress: Rep
 _NONE = np.zeros(0, dtype=np.int64)
 
 
-def opening_band(mesh: ShellMesh, manifest: manifest_io.Manifest) -> tuple[np.ndarray, np.ndarray]:
+def opening_band(mesh: ShellMesh, manifest: manifest_io.Manifest,
+                 by_web: tuple[dict, dict] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(quads, trias) masks of the web elements with a node on an opening of their web:
     the edges of a web's elements that only one of them has form loops, the outline
-    (the loop of the largest extent) and one loop round each opening."""
+    (the loop of the largest extent) and one loop round each opening. `by_web`:
+    `checks.elements_by_web` of the mesh, when known."""
     quad_mask = np.zeros(len(mesh.quads), dtype=bool)
     tria_mask = np.zeros(len(mesh.trias), dtype=bool)
     if mesh.quad_face is None or mesh.tria_face is None:
@@ -212,7 +225,7 @@ def opening_band(mesh: ShellMesh, manifest: manifest_io.Manifest) -> tuple[np.nd
             webs.setdefault(f.web.web, []).append(f)
     # the elements of every web found in one pass (a search of the whole mesh per web
     # grows with webs x elements)
-    quads_of, trias_of = checks.elements_by_web(mesh, webs)
+    quads_of, trias_of = by_web if by_web is not None else checks.elements_by_web(mesh, webs)
     for web_id in sorted(webs):
         quad_ids, tria_ids = quads_of.get(web_id, _NONE), trias_of.get(web_id, _NONE)
         cells = [mesh.quads[quad_ids], mesh.trias[tria_ids]]
@@ -252,12 +265,12 @@ def _loops(edges: np.ndarray) -> list[np.ndarray]:
     return [np.array(nodes, dtype=np.int64) for _, nodes in sorted(pieces.items())]
 
 
-def _worst_elements(mesh: ShellMesh, n: int = 10) -> dict:
+def _worst_elements(mesh: ShellMesh, n: int = 10, em: dict | None = None) -> dict:
     """`metrics.worst_elements` with what an analyst needs to find them: the element
     number of the exports (quads 1..Q, trias Q+1..), the plate, the BREP face."""
     from metrics import worst_elements
 
-    worst = worst_elements(mesh.nodes, mesh.quads, mesh.trias, n)
+    worst = worst_elements(mesh.nodes, mesh.quads, mesh.trias, n, em=em)
     n_quads = len(mesh.quads)
     names = [g.name for g in mesh.groups]
     out = {}
@@ -326,10 +339,18 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
     timeline.extend(result.stats.pop("timeline", None))
     mesh = result.mesh
 
+    from metrics.quality import element_metrics
+
+    from .report.html import shell_quality
+
     t = time.perf_counter()
     with timeline.span("score"):
-        scores = score_counted(mesh, manifest, progress)
+        em = element_metrics(mesh.nodes, mesh.quads, mesh.trias)  # once, for the scores and the files
+        scores = score_counted(mesh, manifest, progress, em=em)
     timings["score"] = time.perf_counter() - t
+    with timeline.span("quality"):  # per element: for mesh.vtu and report.html
+        quality = shell_quality(mesh, manifest, em=em)
+    del em
     flag = quality_flag(scores, settings.tau_min)
     flagged, tau = flag["raised"], flag["tau"]
     fq, fullquad_scores = None, None
@@ -359,7 +380,7 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
     }
     by_worker = WORKER_FORMATS if worker is not None and export_to else ()
     return StageResult(mesh, report, flagged, fq, timings, manifest, folder, timeline, by_worker,
-                       worker if by_worker else None)
+                       worker if by_worker else None, quality)
 
 
 def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=None,
@@ -381,8 +402,10 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
               if mesh is not None]
     names = tuple(f"{stem}.{ext}" for stem, _ in meshes for ext in MESH_FORMATS)
     tick = counted(progress, "export", names, "files")
-    with result.timeline.span("quality"):  # per element, once: for mesh.vtu and report.html
-        quality = shell_quality(result.mesh, result.manifest)
+    quality = result.quality
+    if quality is None:
+        with result.timeline.span("quality"):  # per element, once: for mesh.vtu and report.html
+            quality = shell_quality(result.mesh, result.manifest)
     for stem, mesh in meshes:
         for ext in MESH_FORMATS:
             name = f"{stem}.{ext}"

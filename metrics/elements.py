@@ -56,14 +56,14 @@ which triangles are on webs (`tria_on_web`: the mesh alone does not know its web
 BIT = {key: value for value, key, _ in RULE_BITS}
 
 
-def element_quality(nodes, quads, trias, tria_on_web=None) -> dict[str, np.ndarray]:
+def element_quality(nodes, quads, trias, tria_on_web=None, em: dict | None = None) -> dict[str, np.ndarray]:
     """Per shell element (quads 0..Q-1, then trias Q..Q+T-1): the measures listed in the
     module's docstring as float64 arrays, and ``violations`` as uint8. `tria_on_web`: an
-    optional (T,) bool mask of the triangles on webs (sets bit 128)."""
-    pts = as_nodes(nodes)
-    q = as_conn(quads, 4, "quads")
+    optional (T,) bool mask of the triangles on webs (sets bit 128). `em`:
+    `quality.element_metrics` of the same elements, when already computed."""
     t = as_conn(trias, 3, "trias")
-    em = element_metrics(pts, q, t)
+    if em is None:
+        em = element_metrics(as_nodes(nodes), as_conn(quads, 4, "quads"), t)
     qa, ta = em["quad_angles_deg"], em["tria_angles_deg"]
 
     def per_row(a, fn):

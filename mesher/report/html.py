@@ -35,15 +35,16 @@ def _asset(name: str) -> str:
     return resources.files(__package__).joinpath(name).read_text(encoding="utf-8")
 
 
-def shell_quality(mesh: ShellMesh, manifest: Manifest | None) -> dict:
-    """`metrics.elements.element_quality` of the shells, the triangles on web strips marked."""
+def shell_quality(mesh: ShellMesh, manifest: Manifest | None, em: dict | None = None) -> dict:
+    """`metrics.elements.element_quality` of the shells, the triangles on web strips marked;
+    `em`: `metrics.quality.element_metrics` of the shells, when computed already (scoring)."""
     from metrics.elements import element_quality
 
     on_web = None
     if manifest is not None and mesh.tria_face is not None:
         webs = [f.index for f in manifest.faces if f.role == "web_strip"]
         on_web = np.isin(np.asarray(mesh.tria_face, dtype=np.int64), webs)
-    return element_quality(mesh.nodes, mesh.quads, mesh.trias, tria_on_web=on_web)
+    return element_quality(mesh.nodes, mesh.quads, mesh.trias, tria_on_web=on_web, em=em)
 
 
 def report_html(mesh: ShellMesh, report: dict, manifest: Manifest | None = None, repair: dict | None = None,
