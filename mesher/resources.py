@@ -63,6 +63,24 @@ def freeze_long_lived() -> None:
     gc.freeze()
 
 
+COMMAND_GC_THRESHOLDS = (20_000, 20, 20)
+"""The garbage collector's thresholds in a command's own processes (`collect_rarely`):
+Python's (700, 10, 10) made `shipcad run` G1's main process spend 0.33 s of its 3.7 s
+CPU in five full scans of every object alive (the model, the repair's shapes, the
+manifest, the modules), none of which found much: the stages' objects hold no cycles
+to speak of, and what they free goes by reference counting."""
+
+
+def collect_rarely() -> None:
+    """For a command's process (the CLI, the meshing worker; children forked from them
+    inherit it): collect cyclic garbage after 20,000 net allocations rather than 700,
+    and scan the older generations rarely (`COMMAND_GC_THRESHOLDS`). Not for a library
+    caller: its process is its own."""
+    import gc
+
+    gc.set_threshold(*COMMAND_GC_THRESHOLDS)
+
+
 def return_free_memory() -> None:
     """Hand the memory freed so far back to the system (glibc's malloc_trim; nothing
     elsewhere). glibc keeps what the repair's fuse freed for reuse: 260 of a 15 x 15
@@ -76,4 +94,4 @@ def return_free_memory() -> None:
         pass
 
 
-__all__ = ["freeze_long_lived", "measured", "peak_rss_mb", "return_free_memory", "rss_mb", "snapshot"]
+__all__ = ["COMMAND_GC_THRESHOLDS", "collect_rarely", "freeze_long_lived", "measured", "peak_rss_mb", "return_free_memory", "rss_mb", "snapshot"]

@@ -784,8 +784,12 @@ def worker(argv: list[str]) -> int:
         _leave_litter(Path(argv[1]))
         while True:
             time.sleep(3600)
+    from mesher.resources import collect_rarely
+
     from .api import RunOptions, run_model
     from .exits import OK, QUALITY_FLAG, guarded
+
+    collect_rarely()  # a command's own process, as `shipcad run`'s
 
     def run_one() -> int:
         options = RunOptions.from_json(argv[2]) if len(argv) > 2 else RunOptions()

@@ -48,6 +48,10 @@ def requested_command(argv: list[str]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from mesher.resources import collect_rarely
+
+    collect_rarely()  # this process is the command's own
+
     def dispatch() -> int:
         words = sys.argv[1:] if argv is None else list(argv)
         args = build_parser(requested_command(words)).parse_args(words)
