@@ -72,10 +72,13 @@ to speak of, and what they free goes by reference counting."""
 
 
 def collect_rarely() -> None:
-    """For a command's process (the CLI, the meshing worker; children forked from them
-    inherit it): collect cyclic garbage after 20,000 net allocations rather than 700,
+    """For a command's process (the CLI, a batch worker; the repair child forked from it
+    inherits it): collect cyclic garbage after 20,000 net allocations rather than 700,
     and scan the older generations rarely (`COMMAND_GC_THRESHOLDS`). Not for a library
-    caller: its process is its own."""
+    caller: its process is its own. Nor for the meshing worker: its face-group children,
+    forked from it, would inherit up to 20,000 young objects each and, scanning them,
+    copy the pages they sit on (G2: 0.15 s more CPU in the children than the worker's
+    own 0.035 s saved)."""
     import gc
 
     gc.set_threshold(*COMMAND_GC_THRESHOLDS)

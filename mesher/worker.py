@@ -190,9 +190,6 @@ def main(argv: list[str]) -> int:
     from .timeline import clock, process_cpu
 
     entered = clock(), process_cpu()
-    from .resources import collect_rarely
-
-    collect_rarely()
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides, and kills this process
     conn = Connection(int(argv[0]), readable=False)
