@@ -116,3 +116,21 @@ def test_a_bad_option_value_is_still_one_line_naming_the_option():
     done = _shipcad("run", "fixtures/deck_panel.json", "-o", "unused", "--tau-min", "120")
     assert done.returncode == 2 and done.stdout == ""
     assert done.stderr.count("\n") == 1 and "--tau-min 120" in done.stderr
+
+
+def test_a_command_collects_cyclic_garbage_rarely_and_a_library_caller_keeps_its_own():
+    """The command's process raises the collector's thresholds (its full scans of the
+    repaired model cost G1 a tenth of its CPU); importing the API leaves them alone."""
+    code = ("import gc, sys\n"
+            "import shipcad.api\n"
+            "print('library', gc.get_threshold())\n"
+            "from shipcad.cli import main\n"
+            "code = main(['validate', sys.argv[1], '-q'])\n"
+            "print('command', gc.get_threshold(), code)\n")
+    result = subprocess.run([sys.executable, "-c", code, str(ROOT / "fixtures" / "deck_panel.json")], cwd=ROOT,
+                            capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    from mesher.resources import COMMAND_GC_THRESHOLDS
+
+    assert "library (700, 10, 10)" in result.stdout
+    assert f"command {COMMAND_GC_THRESHOLDS} 0" in result.stdout

@@ -479,3 +479,18 @@ def test_measuring_in_chunks_changes_no_figure(monkeypatch):
     whole = quality_summary(pts, quads, trias), quality.worst_elements(pts, quads, trias, n=5)
     monkeypatch.setattr(quality, "CHUNK", 7)
     assert (quality_summary(pts, quads, trias), quality.worst_elements(pts, quads, trias, n=5)) == whole
+
+
+def test_one_measure_loads_neither_meshio_nor_the_scoring_of_files():
+    """The repair asks metrics for quad_eta only: meshio (for reading mesh files) is
+    loaded with the names that need it, not with the package."""
+    code = ("import sys, metrics\n"
+            "from metrics import quad_eta\n"
+            "assert 'meshio' not in sys.modules and 'metrics.score' not in sys.modules, sorted(sys.modules)\n"
+            "from metrics import score_file\n"
+            "assert 'meshio' in sys.modules and callable(score_file)\n"
+            "assert 'web_cross_sections' in dir(metrics) and set(metrics.__all__) <= set(dir(metrics))\n"
+            "try:\n    metrics.no_such_measure\nexcept AttributeError as exc:\n    print('refused', exc)\n")
+    result = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert "refused module 'metrics' has no attribute 'no_such_measure'" in result.stdout

@@ -298,3 +298,35 @@ def test_opening_across_a_plate_edge_is_cut_where_it_overlaps():
     web = 2000 * 400 - (200 * 120 + math.pi * 60 ** 2)
     assert r.report["area"]["output_mm2"] == pytest.approx(deck + web, rel=1e-4)
     assert abs(r.report["area"]["relative_error"]) < 1e-4
+
+
+def test_the_outline_corners_of_all_faces_at_once_are_each_faces_own():
+    """`describe.outline_corners` measures every face's turns in one pass: the corners
+    (hence the etas and the meshing order) are those of one face at a time."""
+    from OCP.BRepTools import BRepTools_WireExplorer
+
+    from shipcad.repair.describe import outline_corners
+
+    model, _ = load(FIXTURES / "deck_panel.json")
+    shape = repair(model).shape
+    faces = shape_map(shape, TopAbs_FACE)
+    faces = [faces.FindKey(i) for i in range(1, faces.Extent() + 1)]
+    got = outline_corners(faces)
+    assert len(got) == len(faces)
+    four_cornered = 0
+    for face, corners in zip(faces, got):
+        explorer = BRepTools_WireExplorer(BRepTools.OuterWire_s(TopoDS.Face_s(face)))
+        pts = []
+        while explorer.More():
+            p = BRep_Tool.Pnt_s(TopoDS.Vertex_s(explorer.CurrentVertex()))
+            pts.append([p.X(), p.Y(), p.Z()])
+            explorer.Next()
+        p = np.array(pts)
+        d_in, d_out = p - np.roll(p, 1, axis=0), np.roll(p, -1, axis=0) - p
+        n_in, n_out = np.linalg.norm(d_in, axis=1), np.linalg.norm(d_out, axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cosine = np.einsum("ij,ij->i", d_in, d_out) / (n_in * n_out)
+        expected = p[(n_in > 0) & (n_out > 0) & (cosine < math.cos(math.radians(5)))]
+        assert corners is not None and np.array_equal(corners, expected)
+        four_cornered += len(corners) == 4
+    assert four_cornered > len(faces) / 2  # most faces of a deck panel are four-cornered
