@@ -31,7 +31,13 @@ _HOMES = {
 __all__ = sorted(_HOMES)
 
 
+_MODULES = ("arrays", "breakdown", "conformity", "elements", "measures", "msh_reader", "quality", "score",
+            "vtu_guard", "web_groups", "webs")
+
+
 def __getattr__(name: str):
+    if name in _MODULES:  # `metrics.conformity.shell_edges` after a plain `import metrics`
+        return importlib.import_module(f".{name}", __name__)
     home = _HOMES.get(name)
     if home is None:
         raise AttributeError(f"module 'metrics' has no attribute {name!r}")

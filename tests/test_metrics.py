@@ -490,6 +490,7 @@ def test_one_measure_loads_neither_meshio_nor_the_scoring_of_files():
             "from metrics import score_file\n"
             "assert 'meshio' in sys.modules and callable(score_file)\n"
             "assert 'web_cross_sections' in dir(metrics) and set(metrics.__all__) <= set(dir(metrics))\n"
+            "assert callable(metrics.conformity.shell_edges)\n"
             "try:\n    metrics.no_such_measure\nexcept AttributeError as exc:\n    print('refused', exc)\n")
     result = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert result.returncode == 0, result.stderr

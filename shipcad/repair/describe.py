@@ -555,3 +555,8 @@ def outline_corners(faces) -> list[np.ndarray | None]:
         here = slice(int(face_start[k]), int(face_start[k]) + n)
         out.append(p[here][corner[here]])
     return out
+
+
+def _outline_corners(face) -> np.ndarray | None:
+    """`outline_corners` of one face."""
+    return outline_corners([face])[0]
