@@ -43,6 +43,7 @@ from .backends import (
     MeshResult,
     MeshTimeoutError,
 )
+from . import handover
 from .manifest import Manifest
 from .progress import send
 from .worker import EXIT_OUT_OF_MEMORY, near_cap, vm_peak_kb
@@ -242,6 +243,8 @@ def _wait(process, receiver: Connection, brep: Path, options: MeshOptions, timeo
                 message = receiver.recv()
             except EOFError:  # the child is gone without a word
                 return None, peak_kb
+            if handover.is_announcement(message):
+                return handover.receive(receiver, message), peak_kb
             kind = message[0]
             if kind == "progress" and options.progress is not None:
                 options.progress(message[1], message[2])

@@ -4,7 +4,7 @@ Loads what it is told to ahead of its job (`preload`: a worker started while the
 still repairs), reads its job (pickled) from stdin, checks the BREP against the manifest, meshes, and
 sends ``("progress", stage, fraction)``, ``("step", mesher.progress.Step)`` (a counted
 step, such as the face groups done), ``("phase", name)`` and finally
-``("result", MeshResult)`` or ``("error", exception)`` through the pipe FD; then, when
+``("result", MeshResult)`` (its arrays apart, `handover`) or ``("error", exception)`` through the pipe FD; then, when
 the job names a folder and formats (``job["export"]``), it writes those mesh files
 there and sends ``("exported", {...})`` (`export_files`). Its stdout
 is /dev/null (the parent's doing): OpenCASCADE and gmsh print there.
@@ -105,6 +105,7 @@ class PipeProgress:
 def run(conn: Connection, job: dict, spans: list | None = None) -> None:
     """Check, mesh, and send the result with what each step cost this process
     (`result.stats["worker"]`: seconds and memory of loading, checking, meshing)."""
+    from . import handover
     from .isolated import resolve_backend
     from .resources import measured, return_free_memory
     from .timeline import span
@@ -134,7 +135,7 @@ def run(conn: Connection, job: dict, spans: list | None = None) -> None:
     return_free_memory()  # the engine's model, freed: not resident while this process exports
     result.stats["worker"] = {**costs, "occ_loaded": occ, "validity": validity, "modules": len(sys.modules)}
     result.stats["timeline"] = spans + list(result.stats.get("timeline") or [])
-    conn.send(("result", result))
+    handover.send(conn, "result", result)
     if job.get("export"):  # the files the caller left to this process, written while it scores
         folder, formats = job["export"]
         conn.send(("exported", export_files(result.mesh, Path(folder), formats)))
