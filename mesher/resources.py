@@ -84,6 +84,18 @@ def collect_rarely() -> None:
     gc.set_threshold(*COMMAND_GC_THRESHOLDS)
 
 
+TRIM_FROM_MB = 400.0
+"""`return_free_memory_if_large` trims only a process this large: below, handing the
+memory back costs more than it frees (the pages are faulted in again at once; G1's
+import after a trim of the check took 0.12 s longer)."""
+
+
+def return_free_memory_if_large() -> None:
+    """`return_free_memory` where this process holds more than `TRIM_FROM_MB`."""
+    if rss_mb() > TRIM_FROM_MB:
+        return_free_memory()
+
+
 def return_free_memory() -> None:
     """Hand the memory freed so far back to the system (glibc's malloc_trim; nothing
     elsewhere). glibc keeps what the repair's fuse freed for reuse: 260 of a 15 x 15
@@ -97,4 +109,5 @@ def return_free_memory() -> None:
         pass
 
 
-__all__ = ["COMMAND_GC_THRESHOLDS", "collect_rarely", "freeze_long_lived", "measured", "peak_rss_mb", "return_free_memory", "rss_mb", "snapshot"]
+__all__ = ["COMMAND_GC_THRESHOLDS", "collect_rarely", "freeze_long_lived", "measured", "peak_rss_mb", "return_free_memory",
+           "return_free_memory_if_large", "rss_mb", "snapshot"]

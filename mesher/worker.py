@@ -107,7 +107,7 @@ def run(conn: Connection, job: dict, spans: list | None = None) -> None:
     (`result.stats["worker"]`: seconds and memory of loading, checking, meshing)."""
     from . import handover
     from .isolated import resolve_backend
-    from .resources import measured, return_free_memory
+    from .resources import measured, return_free_memory_if_large
     from .timeline import span
 
     costs: dict = {}
@@ -128,11 +128,11 @@ def run(conn: Connection, job: dict, spans: list | None = None) -> None:
     conn.send(("phase", "check"))
     with measured("check", costs), span("mesh.check", spans, PROCESS):
         validity = check_brep(brep, job["manifest"])
-    return_free_memory()  # the check's parse of the BREP text: 0.65 GB on the 30 x 30 grid, before gmsh reads it
+    return_free_memory_if_large()  # the check's reading of the BREP: 0.9 GB on the 30 x 30 grid, before gmsh reads it
     conn.send(("phase", "mesh"))
     with measured("mesh", costs), span("mesh.mesh", spans, PROCESS):
         result = resolve_backend(job["backend"])(brep, job["manifest"], options)
-    return_free_memory()  # the engine's model, freed: not resident while this process exports
+    return_free_memory_if_large()  # the engine's model, freed: not resident while this process exports
     result.stats["worker"] = {**costs, "occ_loaded": occ, "validity": validity, "modules": len(sys.modules)}
     result.stats["timeline"] = spans + list(result.stats.get("timeline") or [])
     handover.send(conn, "result", result)
