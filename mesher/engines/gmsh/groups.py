@@ -279,6 +279,18 @@ class CurveNodes:
     at_vertex: dict[int, int]
     tags: np.ndarray
     coords: np.ndarray
+    order: np.ndarray = field(default=None)
+    """`tags` sorted (argsort), made once here rather than in every child (0.06 s each
+    for the 30 x 30 grid's 700,000 curve nodes)."""
+
+    def __post_init__(self):
+        if self.order is None:
+            self.order = np.argsort(self.tags, kind="stable")
+        self._sorted = self.tags[self.order]
+
+    def rows_of(self, tags: np.ndarray) -> np.ndarray:
+        """The rows of `tags` (each one of ours) in `self.tags` / `self.coords`."""
+        return self.order[np.searchsorted(self._sorted, tags)]
 
 
 def _keep_only(tags: list[int]) -> tuple[set[int], set[int]]:
@@ -380,8 +392,7 @@ def read_group(group: list[int], ents: GmshEntities, curves: set[int], vertices:
         all_tags = np.asarray(all_tags, dtype=np.int64)
         pos = np.argsort(all_tags)
         mine_xyz = np.asarray(all_xyz, dtype=float).reshape(-1, 3)[pos[np.searchsorted(all_tags[pos], child_b)]]
-        kpos = np.argsort(nodes.tags)
-        theirs_xyz = nodes.coords[kpos[np.searchsorted(nodes.tags[kpos], parent_b)]]
+        theirs_xyz = nodes.coords[nodes.rows_of(parent_b)]
         moved = np.linalg.norm(mine_xyz - theirs_xyz, axis=1)
         if moved.max() > move_limit:
             i = int(np.argmax(moved))
@@ -398,14 +409,12 @@ def _orient(out: GroupMesh, ents: GmshEntities, nodes: "CurveNodes") -> None:
     process may have dropped the whole model. The centroids are taken from the nodes
     the mesh will have (this process's curve nodes, the child's nodes inside faces), so
     the elements turned are the ones `build.orient` would turn."""
-    kpos = np.argsort(nodes.tags)
-
     def xyz(conn: np.ndarray) -> np.ndarray:
         flat = conn.ravel()
         inner = flat < 0
         p = np.empty((len(flat), 3))
         p[inner] = out.coords[-flat[inner] - 1]
-        p[~inner] = nodes.coords[kpos[np.searchsorted(nodes.tags[kpos], flat[~inner])]]
+        p[~inner] = nodes.coords[nodes.rows_of(flat[~inner])]
         return p.reshape(conn.shape + (3,))
 
     oriented = []
