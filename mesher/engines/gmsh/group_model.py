@@ -152,7 +152,7 @@ class WholeModel:
         return curves, vertices
 
     def curve_mesh(self, curves: set[int], vertices: set[int]) -> CurveMesh:
-        """`read_curve_mesh` of the whole model."""
+        """The whole model's mesh on these vertices and curves (per entity, as gmsh gives it)."""
         nodes, elements = {}, {}
         for dim, tags in ((0, vertices), (1, curves)):
             for t in sorted(tags):
@@ -186,21 +186,6 @@ def drop_whole_model(models: GroupModels, curves: CurveTable) -> None:
     return_free_memory()
 
 
-def read_curve_mesh(curves: set[int], vertices: set[int]) -> CurveMesh:
-    """The current model's mesh on these vertices and curves."""
-    import gmsh
-
-    nodes, elements = {}, {}
-    for dim, tags in ((0, vertices), (1, curves)):
-        for t in sorted(tags):
-            ntags, xyz, params = gmsh.model.mesh.getNodes(dim, t, includeBoundary=False,
-                                                          returnParametricCoord=dim == 1)
-            nodes[dim, t] = (np.asarray(ntags), np.asarray(xyz), np.asarray(params))
-            types, etags, enodes = gmsh.model.mesh.getElements(dim, t)
-            elements[dim, t] = (list(types), [np.asarray(e) for e in etags], [np.asarray(n) for n in enodes])
-    return CurveMesh(nodes, elements)
-
-
 def add_curve_mesh(mesh: CurveMesh) -> None:
     """`mesh` put on the current model's entities of the same tags (nodes first: the
     curves' elements use the vertices' nodes)."""
@@ -220,14 +205,11 @@ def load_group_model(models: GroupModels, faces: list[int]) -> tuple[set[int], s
     and vertices it holds."""
     import gmsh
 
-    if models.whole is not None:
-        curves, vertices = models.whole.needed(faces)
-        curve_mesh = models.whole.curve_mesh(curves, vertices)
-        numbers = models.whole.numbers
-    else:
-        curves, vertices = needed_entities(faces)
-        curve_mesh = read_curve_mesh(curves, vertices)
-        numbers = int(gmsh.model.mesh.getMaxNodeTag()), int(gmsh.model.mesh.getMaxElementTag())
+    if models.whole is None:
+        raise MeshingError("a face group's own model needs the whole model's curve table (drop_whole_model)")
+    curves, vertices = models.whole.needed(faces)
+    curve_mesh = models.whole.curve_mesh(curves, vertices)
+    numbers = models.whole.numbers
     ents = models.ents
     wanted = {2: sorted(faces), 1: sorted(curves), 0: sorted(vertices)}
     text = sub_brep(models.source, [ents.tag_face[t] for t in wanted[2]], [ents.tag_edge[t] for t in wanted[1]],
