@@ -109,38 +109,38 @@ def test_groups_meet_node_for_node(repaired, small_groups):
 
 def test_a_failing_group_is_meshed_again_with_the_fallback(repaired, small_groups, monkeypatch):
     real = gmsh_run.generate_group_2d
-    man = manifest_mod.read(repaired("deck_panel") / "manifest.json")
-    first_group = set(groups.face_groups(man)[0])
 
-    def mesh_group(opts, settings, fallback):  # runs in the group's child
+    def mesh_group(opts, settings, fallback, *rest):  # runs in the group's child
         import gmsh
 
         visible = {t for _, t in gmsh.model.getEntities(2) if gmsh.model.getVisibility(2, t)}
         if not fallback and visible & first_tags:
             raise Exception("simulated gmsh failure")
-        return real(opts, settings, fallback)
+        return real(opts, settings, fallback, *rest)
 
     from mesher.engines.gmsh import match
 
     real_match = match.match_entities
     first_tags: set[int] = set()
 
-    def remember_tags(manifest):
+    first_face: list[int] = []
+
+    def remember_tags(manifest):  # the group holding the manifest's first face fails once
         ents = real_match(manifest)
-        first_tags.update(ents.face_tag[f] for f in first_group)
+        first_face.append(min(ents.face_tag))
+        first_tags.add(ents.face_tag[first_face[0]])
         return ents
 
     monkeypatch.setattr(gmsh_run, "match_entities", remember_tags)
     monkeypatch.setattr(gmsh_run, "generate_group_2d", mesh_group)
     result = mesh_here(repaired("deck_panel"), jobs=2)
-    notes = [m for m in result.messages if m.startswith("face group 1 ")]
-    assert len(notes) == 1 and "fell back" in notes[0], result.messages
-    assert not any(m.startswith("face group 2 ") for m in result.messages)
+    notes = [m for m in result.messages if m.startswith("face group ")]
+    assert len(notes) == 1 and f"(faces {first_face[0]}-" in notes[0] and "fell back" in notes[0], result.messages
     assert len(result.mesh.quads) > 0
 
 
 def test_a_crashing_group_is_named(repaired, small_groups, monkeypatch):
-    def crash(opts, settings, fallback):  # runs in the group's child
+    def crash(opts, settings, fallback, *rest):  # runs in the group's child
         import faulthandler
 
         faulthandler.disable()  # no Python traceback dump on the test's stderr

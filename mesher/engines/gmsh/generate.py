@@ -78,19 +78,34 @@ def remesh_curves(bumped: dict[int, int], ents, settings: GmshSettings, opts: di
     _generate_1d(settings, opts)
 
 
-def generate_group_2d(opts: dict[str, Any], settings: GmshSettings, fallback: bool) -> str | None:
+def generate_group_2d(opts: dict[str, Any], settings: GmshSettings, fallback: bool,
+                      any_unstructured: bool = True) -> str | None:
     """Mesh the faces left in the model (in a group's child, the curves meshed); with
-    `fallback`, with the fallback options. Returns the fallback's note or None."""
+    `fallback`, with the fallback options. Returns the fallback's note or None.
+    `any_unstructured`: whether any of the faces is not structured (transfinite). A group
+    of structured faces alone is meshed with Frontal-Delaunay for quads as the global
+    algorithm, which a transfinite face does not use: Packing of Parallelograms would
+    build its background mesh and cross fields for nothing (G1: 0.1 s of a 48-face
+    structured group's 0.12 s). Where any face is free, the background's guiding field
+    stays: it sizes even the faces meshed with an algorithm of their own (without it, G1's
+    free faces got 20 more triangles)."""
     import gmsh
 
     note = None
     if fallback:
         opts = dict(opts)
         note = _fall_back(opts, "the first try failed")
+    elif not any_unstructured and int(opts.get("Mesh.Algorithm", 9)) in GUIDED_ALGORITHMS:
+        gmsh.option.setNumber("Mesh.Algorithm", 8)
     gmsh.model.mesh.generate(2)
     for method in settings.optimize:
         gmsh.model.mesh.optimize(method, niter=settings.optimize_iter)
     return note
+
+
+GUIDED_ALGORITHMS = (9, 11)
+"""gmsh's 2D algorithms that build a background mesh and guiding (cross) field of the
+whole model before meshing any face: Packing of Parallelograms and quasi-structured quads."""
 
 
 def groups_allowed(opts: dict[str, Any]) -> bool:

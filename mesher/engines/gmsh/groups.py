@@ -59,6 +59,11 @@ model's set-up costs in proportion to its faces, so more, smaller groups cost li
 time there (the cut-down whole model of smaller models costs per group). Models of at
 most 64 x 128 faces are grouped as before."""
 
+STRUCTURED_GROUP_FACTOR = 4
+"""How many times more faces a group of structured faces holds than one of other faces:
+it costs a fork and a few ms of transfinite meshing (G1: 48-face groups 0.04-0.07 s
+each, most of it the child's start), and a transfinite face needs no cross field."""
+
 MOVE_LIMIT = 0.05
 """How far (a share of the element size) a child may put a curve node away from this
 process's node at the same place along the same curve before the mesh is refused."""
@@ -77,16 +82,28 @@ def default_jobs() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def face_groups(manifest: Manifest, own_models: bool = False) -> list[list[int]]:
+def face_groups(manifest: Manifest, own_models: bool = False, structured: set[int] | None = None) -> list[list[int]]:
     """Manifest face indices in consecutive runs of about equal size (manifest order);
     with `own_models` (each group meshed in a model of its own) of at most
-    `MAX_OWN_MODEL_GROUP` faces."""
+    `MAX_OWN_MODEL_GROUP` faces. The `structured` faces (transfinite) are grouped
+    among themselves, after the others, in groups `STRUCTURED_GROUP_FACTOR` times as
+    large: a group of structured faces alone is meshed without Packing of
+    Parallelograms' background mesh (`generate.generate_group_2d`), and PP does not
+    remesh them with its patterns, which lose quality on them (G1 xi 91.6 -> 92.4,
+    G2 91.5 -> 93.1, double_bottom 83.6 -> 88.9, with the same elements counted)."""
     indices = [f.index for f in manifest.faces]
     if not indices:
         return []
     per_group = max(MIN_FACES_PER_GROUP, math.ceil(len(indices) / MAX_GROUPS))
     if own_models:
         per_group = max(MIN_FACES_PER_GROUP, min(per_group, MAX_OWN_MODEL_GROUP))
+    structured = structured or set()
+    kinds = [([f for f in indices if f not in structured], per_group),
+             ([f for f in indices if f in structured], per_group * STRUCTURED_GROUP_FACTOR)]
+    return [run for kind, size in kinds if kind for run in _runs(kind, size)]
+
+
+def _runs(indices: list[int], per_group: int) -> list[list[int]]:
     n_groups = math.ceil(len(indices) / per_group)
     size = math.ceil(len(indices) / n_groups)
     return [indices[s : s + size] for s in range(0, len(indices), size)]

@@ -102,7 +102,8 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             jobs = options.jobs or default_jobs()
             models = group_models(brep_path, manifest, ents, lambda: group_settings(plan, ents, settings, opts, bumped),
                                   messages)
-            in_faces = face_groups(manifest, own_models=models is not None)
+            structured = {f for f, kind in plan.algorithm.items() if kind == "structured"}
+            in_faces = face_groups(manifest, own_models=models is not None, structured=structured)
             costs = group_costs(manifest, in_faces, plan.algorithm, plan.face_sizes, plan.size)
             curve_mesh = read_curve_table()
             nodes = curve_nodes(curve_mesh)
@@ -114,8 +115,10 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             stats["time_curve_table"] = time.perf_counter() - t0
             mark("mesh.curve_table")
             t0 = time.perf_counter()  # mesh_in_groups reports the 2D step, counting the faces
+            unstructured = {ents.face_tag[f.index] for f in manifest.faces if f.index not in structured}
             grouped = mesh_in_groups(manifest, ents, in_faces, jobs,
-                                     lambda tags, fallback: generate_group_2d(opts, settings, fallback),
+                                     lambda tags, fallback: generate_group_2d(
+                                         opts, settings, fallback, any(t in unstructured for t in tags)),
                                      plan.size, progress, costs, models, nodes)
             messages += grouped.notes
             stats.update(grouped.stats)
