@@ -161,19 +161,25 @@ def check_face_sources(manifest: Manifest, edges_of_face: dict[int, list[int]]) 
 
 # --- with gmsh and the text (no OCP) ---------------------------------------------------------
 
-def gmsh_properties(path: Path, faces_wanted, edges_wanted) -> tuple[dict, dict, tuple[int, int, int]]:
+def gmsh_properties(path: Path, faces_wanted, edges_wanted,
+                    keep: bool = False) -> tuple[dict, dict, tuple[int, int, int]]:
     """The faces asked for (area, centroid) and the edges asked for (length, midpoint)
     by gmsh tag, and gmsh's counts of faces, edges and vertices, read by gmsh (its OCC
-    importer, healing off) in a model of its own."""
+    importer, healing off) in a model of its own. With `keep`, that model is left for the
+    gmsh engine's import of the same file (`engines.gmsh.session.keep_for_engine`), with
+    gmsh's logger started so that the engine's log holds what the reading said."""
     import gmsh
 
-    from .engines.gmsh.session import HEALING_OFF
+    from .engines.gmsh.session import HEALING_OFF, keep_for_engine
 
     started = not gmsh.isInitialized()
     if started:
         gmsh.initialize([], readConfigFiles=False, run=False, interruptible=False)
+    kept = False
     try:
         gmsh.option.setNumber("General.Terminal", 0)
+        if keep:
+            gmsh.logger.start()
         gmsh.model.add("geometry-check")
         for option in HEALING_OFF:
             gmsh.option.setNumber(option, 0)
@@ -191,12 +197,18 @@ def gmsh_properties(path: Path, faces_wanted, edges_wanted) -> tuple[dict, dict,
                 continue
             lo, hi = gmsh.model.getParametrizationBounds(1, t)
             edge_props[t] = [gmsh.model.occ.getMass(1, t), *gmsh.model.getValue(1, t, [0.5 * (lo[0] + hi[0])])]
+        if keep:
+            keep_for_engine(path, "geometry-check", started)
+            kept = True
     finally:
-        try:
-            gmsh.model.remove()
-        finally:
-            if started:
-                gmsh.finalize()
+        if not kept:
+            try:
+                if keep:
+                    gmsh.logger.stop()
+                gmsh.model.remove()
+            finally:
+                if started:
+                    gmsh.finalize()
     return face_props, edge_props, counts
 
 
@@ -209,7 +221,7 @@ def _in_tag_order(dim: int, name: str) -> list[int]:
     return tags
 
 
-def measure_without_occ(text: BrepText, path: Path):
+def measure_without_occ(text: BrepText, path: Path, keep_gmsh_model: bool = False):
     """Faces (n, 4: area, centroid), edges (m, 4: length, midpoint), vertices (k, 3),
     each face's edges, in MapShapes' numbering, and whether gmsh was needed: what the
     text gives exactly (planar faces bounded by tight lines and arcs, edges on lines and
@@ -220,7 +232,7 @@ def measure_without_occ(text: BrepText, path: Path):
     faces_left = (np.flatnonzero(np.isnan(faces[:, 0])) + 1).tolist()
     edges_left = (np.flatnonzero(np.isnan(edges[:, 0])) + 1).tolist()
     if faces_left or edges_left:
-        gmsh_faces, gmsh_edges, gmsh_counts = gmsh_properties(path, faces_left, edges_left)
+        gmsh_faces, gmsh_edges, gmsh_counts = gmsh_properties(path, faces_left, edges_left, keep=keep_gmsh_model)
         text_counts = (len(numbering.faces), len(numbering.edges), len(numbering.vertices))
         if gmsh_counts != text_counts:
             raise BrepError(f"{path.name}: gmsh reads %d faces, %d edges, %d vertices, the file holds %d, %d, %d"
@@ -232,13 +244,21 @@ def measure_without_occ(text: BrepText, path: Path):
     return faces, edges, numbering.vertex_xyz, numbering.face_edges, bool(faces_left or edges_left)
 
 
-def check_without_occ(text: BrepText, path: Path, manifest: Manifest) -> bool:
+def check_without_occ(text: BrepText, path: Path, manifest: Manifest, keep_gmsh_model: bool = False) -> bool:
     """The manifest describes this BREP (the module's docstring), without OCP; returns
-    whether gmsh was needed (`measure_without_occ`)."""
-    faces, edges, vertices, edges_of_face, gmsh_needed = measure_without_occ(text, path)
-    check_counts({"face": len(faces), "edge": len(edges), "vertex": len(vertices)}, manifest, path.name)
-    check_properties(faces, edges, vertices, manifest, path.name)
-    check_face_sources(manifest, edges_of_face)
+    whether gmsh was needed (`measure_without_occ`). `keep_gmsh_model`: a gmsh model
+    read for the check is left for the gmsh engine (`gmsh_properties`)."""
+    faces, edges, vertices, edges_of_face, gmsh_needed = measure_without_occ(text, path, keep_gmsh_model)
+    try:
+        check_counts({"face": len(faces), "edge": len(edges), "vertex": len(vertices)}, manifest, path.name)
+        check_properties(faces, edges, vertices, manifest, path.name)
+        check_face_sources(manifest, edges_of_face)
+    except BaseException:
+        if gmsh_needed and keep_gmsh_model:
+            from .engines.gmsh.session import discard_kept
+
+            discard_kept()
+        raise
     return gmsh_needed
 
 
@@ -315,13 +335,14 @@ def face_edges(faces, edges) -> dict[int, list[int]]:
     return out
 
 
-def check_brep(path: Path, manifest: Manifest) -> str:
+def check_brep(path: Path, manifest: Manifest, keep_gmsh_model: bool = False) -> str:
     """All the checks, in order: complete text, a valid shape, the manifest's shape.
     Returns how validity was established: "BRepCheck_Analyzer" (OCP loaded) or
-    "writer" (the manifest's digest matched; gmsh and the text did the rest)."""
+    "writer" (the manifest's digest matched; gmsh and the text did the rest).
+    `keep_gmsh_model`: the gmsh engine meshes next in this process (`check_without_occ`)."""
     text = read_text(path)
     if checked_valid_by_writer(text, manifest) and text.counts[b"Locations"] == 0:
-        check_without_occ(text, path, manifest)
+        check_without_occ(text, path, manifest, keep_gmsh_model)
         return "writer"
     shape = read_brep(path)
     check_against_manifest(shape, manifest, path.name)

@@ -65,6 +65,12 @@ def check_time_limit(brep: Path) -> float:
     return 120.0 + 60.0 * megabytes
 
 
+def meshes_with_gmsh(name: str) -> bool:
+    """Whether the backend is one of ours that meshes with gmsh in the calling process
+    (then the geometry check leaves it the gmsh model it read)."""
+    return name in BACKENDS and name.startswith("gmsh-")
+
+
 def resolve_backend(name: str):
     """A registered backend, or "package.module:function" (imported in the child)."""
     if name in BACKENDS:
@@ -89,7 +95,7 @@ def mesh_checked(brep: Path, manifest: Manifest, backend: str, options: MeshOpti
     """Check the BREP against its manifest, then mesh it (in whichever process calls this)."""
     from .geometry_check import check_brep
 
-    check_brep(brep, manifest)
+    check_brep(brep, manifest, keep_gmsh_model=meshes_with_gmsh(backend))
     return resolve_backend(backend)(brep, manifest, options)
 
 

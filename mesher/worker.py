@@ -106,7 +106,7 @@ def run(conn: Connection, job: dict, spans: list | None = None) -> None:
     """Check, mesh, and send the result with what each step cost this process
     (`result.stats["worker"]`: seconds and memory of loading, checking, meshing)."""
     from . import handover
-    from .isolated import resolve_backend
+    from .isolated import meshes_with_gmsh, resolve_backend
     from .resources import measured, return_free_memory_if_large
     from .timeline import span
 
@@ -127,7 +127,7 @@ def run(conn: Connection, job: dict, spans: list | None = None) -> None:
         options.progress = PipeProgress(conn)
     conn.send(("phase", "check"))
     with measured("check", costs), span("mesh.check", spans, PROCESS):
-        validity = check_brep(brep, job["manifest"])
+        validity = check_brep(brep, job["manifest"], keep_gmsh_model=meshes_with_gmsh(job["backend"]))
     return_free_memory_if_large()  # the check's reading of the BREP: 0.9 GB on the 30 x 30 grid, before gmsh reads it
     conn.send(("phase", "mesh"))
     with measured("mesh", costs), span("mesh.mesh", spans, PROCESS):

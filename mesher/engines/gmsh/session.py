@@ -1,7 +1,10 @@
 """A gmsh session for one meshing run, and the BREP import into it.
 
 `import_brep` reads the BREP with every OCC healing option off (`HEALING_OFF`), so
-that gmsh's entities are the BREP's own.
+that gmsh's entities are the BREP's own. Where the geometry check has just read the
+same file through gmsh in the same way (`mesher.geometry_check.gmsh_properties` with
+``keep``), it takes that model over (`keep_for_engine`, `take_kept`) instead of reading
+the file a second time (G1: 0.2 s; the two readings give the same entities and tags).
 """
 from __future__ import annotations
 
@@ -18,6 +21,67 @@ HEALING_OFF = (
 )
 
 
+_kept: dict | None = None
+"""The model the geometry check left for the engine: its name, the file's identity, and
+whether the check initialised gmsh (then the engine's session finalises it)."""
+
+
+def file_identity(path: str | Path) -> tuple:
+    resolved = Path(path).resolve()
+    status = resolved.stat()
+    return (str(resolved), status.st_size, status.st_mtime_ns)
+
+
+def keep_for_engine(path: str | Path, model: str, initialized: bool) -> None:
+    """Leave the current gmsh model, which holds `path` read with `HEALING_OFF`, to the
+    next `import_brep` of the same file."""
+    global _kept
+    _kept = {"model": model, "file": file_identity(path), "initialized": initialized}
+
+
+def kept_initialized() -> bool:
+    """Whether a model is left for the engine in a gmsh the check initialised."""
+    return bool(_kept and _kept["initialized"])
+
+
+def discard_kept() -> None:
+    """Remove the model left for the engine, if any (the check failed after reading it)."""
+    import gmsh
+
+    global _kept
+    kept, _kept = _kept, None
+    if kept is None or not gmsh.isInitialized():
+        return
+    gmsh.model.setCurrent(kept["model"])
+    gmsh.model.remove()
+    if kept["initialized"]:
+        gmsh.finalize()
+
+
+def take_kept(path: str | Path) -> bool:
+    """Make the model left by the check of `path` the current one, in place of the
+    current (empty) model; False (the left model removed) if none is left for this file."""
+    import gmsh
+
+    global _kept
+    kept, _kept = _kept, None
+    if kept is None:
+        return False
+    try:
+        same = kept["file"] == file_identity(path)
+    except OSError:
+        same = False
+    if not same or gmsh.model.getEntities():
+        current = gmsh.model.getCurrent()
+        gmsh.model.setCurrent(kept["model"])
+        gmsh.model.remove()
+        gmsh.model.setCurrent(current)
+        return False
+    gmsh.model.remove()
+    gmsh.model.setCurrent(kept["model"])
+    return True
+
+
 class Session:
     """gmsh initialised for one meshing run (finalised on exit if we started it)."""
 
@@ -31,6 +95,8 @@ class Session:
         self.gmsh = gmsh
         if not gmsh.isInitialized():
             gmsh.initialize([], readConfigFiles=False, run=False, interruptible=False)
+            self.started = True
+        elif kept_initialized():  # the check started gmsh and left its model: ours to finalise
             self.started = True
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.option.setNumber("General.Verbosity", 2)
@@ -64,6 +130,8 @@ def import_brep(brep_path: str | Path) -> None:
     path = Path(brep_path)
     if not path.is_file():
         raise MeshingError(f"{path}: no such BREP file")
+    if take_kept(path):
+        return
     try:
         gmsh.model.occ.importShapes(str(path), highestDimOnly=False)
         gmsh.model.occ.synchronize()
