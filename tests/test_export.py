@@ -660,3 +660,18 @@ def test_every_writer_module_registers_itself():
     for mod in export._MODULES:
         assert export.WRITERS[mod.FORMAT] is mod.write
         assert all(export.SUFFIXES[s] == mod.FORMAT for s in mod.SUFFIXES)
+
+
+@pytest.mark.parametrize("fmt", ["msh", "bdf", "inp"])
+def test_tables_written_in_blocks_give_the_same_text(tmp_path, mesh, monkeypatch, fmt):
+    """Large tables are formatted a block of rows at a time (`_common.write_rows`); with
+    blocks of 3 rows (a block boundary inside every table) the file is the same bytes."""
+    from mesher.export import _common
+
+    whole = tmp_path / f"whole.{fmt}"
+    write(mesh, whole)
+    monkeypatch.setattr(_common, "ROWS_PER_WRITE", 3)
+    blocks = tmp_path / f"blocks.{fmt}"
+    write(mesh, blocks)
+    assert len(mesh.nodes) > 3 and len(mesh.quads) > 3
+    assert blocks.read_bytes() == whole.read_bytes()

@@ -363,3 +363,18 @@ def bar_properties(height: float, width: float) -> dict[str, float]:
         "I2": h * w**3 / 12.0,
         "J": a * b**3 / 3.0 * (1.0 - 0.63 * r + 0.052 * r**5),
     }
+
+
+ROWS_PER_WRITE = 65_536
+"""Rows of a large table (nodes, elements) formatted and written at a time: the text of
+a whole table, and the Python rows it is made from, cost about 300 MB on the 30 x 30
+grid's 640,000 nodes and 630,000 shells, held while the caller scores the mesh."""
+
+
+def write_rows(write, rows: np.ndarray, line, first: int = 0) -> None:
+    """`write` the text of `rows` (a 2D array), `ROWS_PER_WRITE` at a time:
+    `line(number, row)` for each, numbered from `first`; the same text as one join."""
+    for lo in range(0, len(rows), ROWS_PER_WRITE):
+        block = rows[lo : lo + ROWS_PER_WRITE].tolist()
+        write("".join(line(first + lo + k, row) for k, row in enumerate(block)))
+

@@ -60,6 +60,7 @@ from ._common import (
     set_name,
     shell_thickness,
     used_materials,
+    write_rows,
 )
 from .inp import thickness_set_name
 
@@ -191,15 +192,15 @@ def write(
             w(_small(name, rod_pid[gi], mid_of[group.material], None, kind, None, None, None, None, *dims, 0.0))
         if len(nodes):
             w("$ nodes\n")
-        w("".join(_grid(i + 1, x, y, z) for i, (x, y, z) in enumerate(nodes.tolist())))
+        write_rows(w, nodes, lambda i, xyz: _grid(i + 1, *xyz))
         if nq + nt:
             w("$ shells\n")
         pids = [pid_of[key] for key in zip(thick.tolist(), el_material)]
         # every id fits 8 characters (MAX_ID): the cards as `_small` writes them, field by field
-        w("".join(f"CQUAD4  {i + 1:>8}{pids[i]:>8}{a + 1:>8}{b + 1:>8}{c + 1:>8}{d + 1:>8}\n"
-                  for i, (a, b, c, d) in enumerate(quads.tolist())))
-        w("".join(f"CTRIA3  {nq + j + 1:>8}{pids[nq + j]:>8}{a + 1:>8}{b + 1:>8}{c + 1:>8}\n"
-                  for j, (a, b, c) in enumerate(trias.tolist())))
+        write_rows(w, quads, lambda i, q: f"CQUAD4  {i + 1:>8}{pids[i]:>8}{q[0] + 1:>8}{q[1] + 1:>8}"
+                                          f"{q[2] + 1:>8}{q[3] + 1:>8}\n")
+        write_rows(w, trias, lambda i, t: f"CTRIA3  {i + 1:>8}{pids[i]:>8}{t[0] + 1:>8}{t[1] + 1:>8}{t[2] + 1:>8}\n",
+                   first=nq)
         if nb:
             w("$ rods\n")
         for k, (a, b) in enumerate(beams.tolist()):

@@ -56,6 +56,7 @@ from ._common import (
     set_name,
     shell_thickness,
     used_materials,
+    write_rows,
 )
 
 FORMAT = "inp"
@@ -194,12 +195,12 @@ def write(
         w(SETS_HELP)
         if len(nodes):
             w("*NODE, NSET=NALL\n")
-            w("".join(f"{i + 1}, {_r(x)}, {_r(y)}, {_r(z)}\n" for i, (x, y, z) in enumerate(nodes.tolist())))
+            write_rows(w, nodes, lambda i, xyz: f"{i + 1}, {_r(xyz[0])}, {_r(xyz[1])}, {_r(xyz[2])}\n")
         for etype, conn, first in (("S4", quads, 1), ("S3", trias, nq + 1), ("B31", beams, nq + nt + 1)):
             if len(conn) == 0:
                 continue
             w(f"*ELEMENT, TYPE={etype}\n")
-            w("".join(", ".join(map(str, [first + k, *(g + 1 for g in row)])) + "\n" for k, row in enumerate(conn.tolist())))
+            write_rows(w, conn, lambda k, row: ", ".join(map(str, [k, *(g + 1 for g in row)])) + "\n", first=first)
         if extra_beams:
             w("** the flanges of the rods' angles, tees and bulbs: beams on the same nodes\n")
             w("*ELEMENT, TYPE=B31\n")

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..mesh import ShellMesh
-from ._common import KIND_DIM, atomic_open, check, collect, int_array, real
+from ._common import KIND_DIM, atomic_open, check, collect, int_array, real, write_rows
 
 FORMAT = "msh"
 SUFFIXES = (".msh",)
@@ -164,7 +164,7 @@ def write(mesh: ShellMesh, path: str | os.PathLike) -> None:
             e = ents[k]
             w(f"{e.dim} {e.tag} 0 {len(ids)}\n")
             w("".join(f"{i + 1}\n" for i in ids.tolist()))
-            w("".join(f"{real(x)} {real(y)} {real(z)}\n" for x, y, z in nodes[ids].tolist()))
+            write_rows(w, nodes[ids], lambda _, xyz: f"{real(xyz[0])} {real(xyz[1])} {real(xyz[2])}\n")
         w("$EndNodes\n")
 
         # Element blocks in tag order: quads, trias, lines (beams, then imprint
@@ -178,6 +178,5 @@ def write(mesh: ShellMesh, path: str | os.PathLike) -> None:
         w(f"{len(eblocks)} {n_el} {lo} {hi}\n")
         for e, typ, tags, conn in eblocks:
             w(f"{e.dim} {e.tag} {typ} {len(tags)}\n")
-            rows = np.column_stack([tags, conn + 1]).tolist()
-            w("".join(" ".join(map(str, r)) + "\n" for r in rows))
+            write_rows(w, np.column_stack([tags, conn + 1]), lambda _, r: " ".join(map(str, r)) + "\n")
         w("$EndElements\n")
