@@ -209,11 +209,30 @@ def aligned_far_sides(manifest: Manifest, topology: Topology, settled: "Settled"
     eta_bar 0.5 and xi 3.2."""
     structured = {s.face for s in settled.structured}
     follows = _following_edges(settled.structured)
+    layouts: dict[int, object] = {}
+
+    def layout(face: int):  # each face laid out once (30 x 30 grid: 36,000 layouts -> 5,800)
+        if face not in layouts:
+            layouts[face] = notch_layout_of(manifest, topology, face)
+        return layouts[face]
+
+    answers: dict[tuple, bool] = {}
+
+    def free_of_others(edge: int) -> bool:
+        """Whether every face along the edges whose counts follow `edge`'s is structured or
+        a notched strip; once per chain of such edges (one can run across the model)."""
+        chain = follows.get(edge)
+        key = ("chain", id(chain)) if chain is not None else ("edge", edge)  # the chains live in `follows`
+        if key not in answers:
+            faces = {g for x in (chain or (edge,)) for g in topology.edge_faces.get(x, [])}
+            answers[key] = all(g in structured or layout(g) is not None for g in faces)
+        return answers[key]
+
     out: dict[int, float] = {}
     for f in manifest.faces:
         if f.role != "web_strip" or f.index in structured:
             continue
-        patch = notch_layout_of(manifest, topology, f.index)
+        patch = layout(f.index)
         if patch is None or gets_exact_counts(manifest, topology, patch, settings) is None:
             continue
         for e, (height, ends) in ligament_ends(manifest, topology, f.index).items():
@@ -223,8 +242,7 @@ def aligned_far_sides(manifest: Manifest, topology: Topology, settled: "Settled"
             better = aligned_count(length[e], count, height, ends)
             if better == count:
                 continue
-            faces = {g for x in follows.get(e, {e}) for g in topology.edge_faces.get(x, [])}
-            if all(g in structured or notch_layout_of(manifest, topology, g) is not None for g in faces):
+            if free_of_others(e):
                 out[e] = max(out.get(e, 0.0), float(better))
     return out
 
