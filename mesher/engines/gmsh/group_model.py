@@ -259,7 +259,7 @@ def renumber_like(mesh: CurveMesh) -> bool:
         old_nodes.append(mine)
         new_nodes.append(theirs)
     old_elements, new_elements = [], []
-    renamed = dict(zip(np.concatenate(old_nodes).tolist(), np.concatenate(new_nodes).tolist())) if old_nodes else {}
+    rename = _renaming(old_nodes, new_nodes)
     for (dim, t), (types, etags, enodes) in mesh.elements.items():
         my_types, my_tags, my_nodes = gmsh.model.mesh.getElements(dim, t)
         if sorted(my_types) != sorted(types):
@@ -267,17 +267,38 @@ def renumber_like(mesh: CurveMesh) -> bool:
         for typ, et, en in zip(types, etags, enodes):
             k = list(my_types).index(typ)
             width = len(en) // max(1, len(et))
+            mine = rename(np.asarray(my_nodes[k], dtype=np.int64)).reshape(-1, width)
+            if np.array_equal(mine, np.asarray(en, dtype=np.int64).reshape(-1, width)):  # the same rows in the same order
+                old_elements.extend(np.asarray(my_tags[k], dtype=np.int64).tolist())
+                new_elements.extend(np.asarray(et, dtype=np.int64).tolist())
+                continue
             theirs = {tuple(row): int(e) for row, e in zip(np.asarray(en).reshape(-1, width).tolist(), et)}
-            mine = [tuple(renamed.get(n, -1) for n in row) for row in np.asarray(my_nodes[k]).reshape(-1, width).tolist()]
-            if len(mine) != len(theirs) or any(row not in theirs for row in mine):
+            rows = [tuple(row) for row in mine.tolist()]
+            if len(rows) != len(theirs) or any(row not in theirs for row in rows):
                 return False
             old_elements.extend(int(e) for e in my_tags[k])
-            new_elements.extend(theirs[row] for row in mine)
+            new_elements.extend(theirs[row] for row in rows)
     if old_nodes:
         gmsh.model.mesh.renumberNodes(np.concatenate(old_nodes).tolist(), np.concatenate(new_nodes).tolist())
     if old_elements:
         gmsh.model.mesh.renumberElements(old_elements, new_elements)
     return True
+
+
+def _renaming(old: list[np.ndarray], new: list[np.ndarray]):
+    """A function mapping node numbers in `old` to those at the same places in `new`
+    (arrays in, arrays out; -1 for a number not in `old`), in numpy rather than row by row."""
+    if not old:
+        return lambda tags: np.full(len(tags), -1, dtype=np.int64)
+    olds, news = np.concatenate(old).astype(np.int64), np.concatenate(new).astype(np.int64)
+    order = np.argsort(olds, kind="stable")
+    olds, news = olds[order], news[order]
+
+    def rename(tags: np.ndarray) -> np.ndarray:
+        at = np.minimum(np.searchsorted(olds, tags), len(olds) - 1)
+        return np.where(olds[at] == tags, news[at], -1)
+
+    return rename
 
 
 def _number_from(node: int, element: int) -> None:
