@@ -1,0 +1,74 @@
+"""Structured (transfinite) faces are meshed in face groups of their own, where gmsh's
+Packing of Parallelograms is not the global algorithm: PP built its background mesh and
+cross fields for them and then moved their nodes with its quad patterns (G1: 400 nodes,
+up to 68 mm, the same elements), which lost quality (`groups.face_groups`,
+`generate.generate_group_2d`)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import metrics
+from mesher import manifest as manifest_mod
+from mesher.engines.gmsh import groups
+from mesher.engines.gmsh.match import match_entities, read_topology
+from mesher.engines.gmsh.session import Session, import_brep
+from mesher.engines.gmsh.settings import PP
+from mesher.plan import make_plan
+from mesher.run import mesh_folder
+
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
+
+
+@pytest.fixture(scope="module")
+def double_bottom(tmp_path_factory):
+    from shipcad.api import repair_file
+
+    folder = tmp_path_factory.mktemp("double_bottom")
+    repair_file(FIXTURES / "double_bottom.json", folder, force=True)
+    return folder
+
+
+def _plan(folder: Path):
+    manifest = manifest_mod.read(folder / "manifest.json")
+    with Session():
+        import_brep(folder / "geometry.brep")
+        ents = match_entities(manifest)
+        plan = make_plan(manifest, read_topology(ents), PP.plan, None)
+    return manifest, plan
+
+
+def test_structured_faces_are_grouped_apart_after_the_others(double_bottom):
+    manifest, plan = _plan(double_bottom)
+    structured = {f for f, kind in plan.algorithm.items() if kind == "structured"}
+    assert 0 < len(structured) < len(manifest.faces)
+    cut = groups.face_groups(manifest, structured=structured)
+    assert sorted(f for g in cut for f in g) == sorted(f.index for f in manifest.faces)
+    kinds = [{f in structured for f in g} for g in cut]
+    assert all(len(k) == 1 for k in kinds)  # no group mixes the two
+    first_structured = next(i for i, k in enumerate(kinds) if k == {True})
+    assert all(k == {True} for k in kinds[first_structured:])
+    largest = max(len(g) for g in cut if g[0] in structured)
+    assert largest <= groups.STRUCTURED_GROUP_FACTOR * max(
+        groups.MIN_FACES_PER_GROUP, -(-len(manifest.faces) // groups.MAX_GROUPS))
+    assert groups.face_groups(manifest, structured=structured) == cut
+
+
+def test_structured_faces_keep_their_grid_and_the_quality_it_gives(double_bottom):
+    result = mesh_folder(double_bottom, isolated=False, jobs=2)
+    mesh = result.mesh
+    _, plan = _plan(double_bottom)
+    structured = [f for f, kind in plan.algorithm.items() if kind == "structured"]
+    for face in structured:  # a transfinite grid: all quads, every inside node in four of them
+        quads = mesh.quads[mesh.quad_face == face]
+        assert not np.any(mesh.tria_face == face)
+        sides = np.sort(np.stack([quads, np.roll(quads, -1, axis=1)], axis=2).reshape(-1, 2), axis=1)
+        edges, times = np.unique(sides, axis=0, return_counts=True)
+        inside = np.setdiff1d(np.unique(quads), edges[times == 1].ravel())  # not on the face's outline
+        counts = np.bincount(quads.ravel(), minlength=len(mesh.nodes))[inside]
+        assert np.all(counts == 4), face
+    q = metrics.quality_summary(mesh.nodes, mesh.quads, mesh.trias)
+    # before the structured faces were grouped apart: 94.20 / 83.61 / 97.71
+    assert q["eta_bar"] >= 95.0 and q["xi"] >= 88.0 and q["tau"] >= 97.7, q
