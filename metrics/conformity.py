@@ -183,6 +183,47 @@ def _choose_cell_size(a, b, length, cp, origin, tol) -> float:
     return best_h if best_h is not None else max(h, extent)
 
 
+def _hits(pts, edges, a, b, length, cand, order, left, cnt, e_idx, tol: float, max_chunk: int):
+    """The (node * len(edges) + edge) keys of the hanging (node, edge) pairs among the
+    candidates of (edge, cell) pairs (`left`, `cnt`: each pair's range of nodes in
+    `order`), tested in chunks of at most `max_chunk` pairs."""
+    csum = np.cumsum(cnt)
+    tol2 = tol * tol
+    start = 0
+    while start < len(cnt):
+        base = csum[start - 1] if start else 0
+        stop = max(int(np.searchsorted(csum, base + max_chunk, side="right")), start + 1)
+        c = cnt[start:stop]
+        ei = np.repeat(e_idx[start:stop], c)
+        pos = np.repeat(left[start:stop] - (np.cumsum(c) - c), c) + np.arange(int(c.sum()))
+        ni = cand[order[pos]]
+        start = stop
+
+        keep = (ni != edges[ei, 0]) & (ni != edges[ei, 1])
+        ei, ni = ei[keep], ni[keep]
+        p = pts[ni]
+        pa = a[ei]
+        ab = b[ei] - pa
+        ap = p - pa
+        t = np.einsum("ij,ij->i", ap, ab) / (length[ei] ** 2)
+        inside = (t > 0.0) & (t < 1.0)
+        ei, ni, p, pa, ab, ap, t = ei[inside], ni[inside], p[inside], pa[inside], \
+            ab[inside], ap[inside], t[inside]
+        off = ap - t[:, None] * ab
+        d2 = np.einsum("ij,ij->i", off, off)
+        da2 = np.einsum("ij,ij->i", ap, ap)
+        pb = p - b[ei]
+        db2 = np.einsum("ij,ij->i", pb, pb)
+        hit = (d2 <= tol2) & (da2 > tol2) & (db2 > tol2)
+        if hit.any():
+            yield ni[hit] * len(edges) + ei[hit]
+
+
+EDGES_PER_PASS = 200_000
+"""Edges whose pieces and cells `hanging_nodes` holds at a time (the 30 x 30 grid's
+1.25 million edges held 0.8 GB at once)."""
+
+
 def hanging_nodes(nodes, edges, candidates, tol: float, max_chunk: int = 2_000_000):
     """Nodes lying on the open segment of a mesh edge they do not end.
 
@@ -213,65 +254,40 @@ def hanging_nodes(nodes, edges, candidates, tol: float, max_chunk: int = 2_000_0
     origin = np.minimum(np.minimum(a, b).min(axis=0), cp.min(axis=0)) - tol
     h = _choose_cell_size(a, b, length, cp, origin, tol)
 
-    # each piece of each edge -> the cells its tol-inflated box touches
-    s_edge, s0, s1 = _subsegments(a, b, length, h)
-    c_lo = np.floor((np.minimum(s0, s1) - tol - origin) / h).astype(np.int64)
-    c_lo = np.maximum(c_lo, 0)  # guard against round-off below the origin
-    c_hi = np.floor((np.maximum(s0, s1) + tol - origin) / h).astype(np.int64)
-    dims = np.maximum(c_hi - c_lo + 1, 1)
-    per_sub = dims.prod(axis=1)
-    total = int(per_sub.sum())
-    sub_idx = np.repeat(np.arange(len(s_edge)), per_sub)
-    local = np.arange(total) - np.repeat(np.cumsum(per_sub) - per_sub, per_sub)
-    dy = dims[sub_idx, 1]
-    dz = dims[sub_idx, 2]
-    e_cells = c_lo[sub_idx] + np.column_stack([local // (dy * dz), (local // dz) % dy, local % dz])
-    e_idx = s_edge[sub_idx]
-    del s0, s1, c_lo, c_hi, dims, sub_idx, local, dy, dz
-
     n_cells = np.floor((cp - origin) / h).astype(np.int64)
-    m = int(max(e_cells.max(), n_cells.max())) + 1
+    top = np.maximum(np.maximum(a, b).max(axis=0), cp.max(axis=0)) + tol
+    m = int(np.floor((top - origin) / h).max()) + 2  # above every cell index an edge or a node can have
     n_keys = _cell_keys(n_cells, m)
     order = np.argsort(n_keys, kind="stable")
     s_keys = n_keys[order]
-    q_keys = _cell_keys(e_cells, m)
-    del e_cells
-    # drop (edge, cell) pairs of empty cells, then chunk by candidate count
-    left = np.searchsorted(s_keys, q_keys, side="left")
-    cnt = np.searchsorted(s_keys, q_keys, side="right") - left
-    busy = cnt > 0
-    left, cnt, e_idx = left[busy], cnt[busy], e_idx[busy]
-    csum = np.cumsum(cnt)
-    tol2 = tol * tol
+    del n_cells, n_keys
     found = []
-    start = 0
-    while start < len(cnt):
-        base = csum[start - 1] if start else 0
-        stop = max(int(np.searchsorted(csum, base + max_chunk, side="right")), start + 1)
-        c = cnt[start:stop]
-        ei = np.repeat(e_idx[start:stop], c)
-        pos = np.repeat(left[start:stop] - (np.cumsum(c) - c), c) + np.arange(int(c.sum()))
-        ni = cand[order[pos]]
-        start = stop
-
-        keep = (ni != edges[ei, 0]) & (ni != edges[ei, 1])
-        ei, ni = ei[keep], ni[keep]
-        p = pts[ni]
-        pa = a[ei]
-        ab = b[ei] - pa
-        ap = p - pa
-        t = np.einsum("ij,ij->i", ap, ab) / (length[ei] ** 2)
-        inside = (t > 0.0) & (t < 1.0)
-        ei, ni, p, pa, ab, ap, t = ei[inside], ni[inside], p[inside], pa[inside], \
-            ab[inside], ap[inside], t[inside]
-        off = ap - t[:, None] * ab
-        d2 = np.einsum("ij,ij->i", off, off)
-        da2 = np.einsum("ij,ij->i", ap, ap)
-        pb = p - b[ei]
-        db2 = np.einsum("ij,ij->i", pb, pb)
-        hit = (d2 <= tol2) & (da2 > tol2) & (db2 > tol2)
-        if hit.any():
-            found.append(ni[hit] * len(edges) + ei[hit])
+    for first in range(0, len(edges), EDGES_PER_PASS):  # memory bounded by a pass's pieces and cells
+        passed = np.arange(first, min(first + EDGES_PER_PASS, len(edges)))
+        s_edge, s0, s1 = _subsegments(a[passed], b[passed], length[passed], h)
+        s_edge = passed[s_edge]
+        # each piece of each edge -> the cells its tol-inflated box touches
+        c_lo = np.floor((np.minimum(s0, s1) - tol - origin) / h).astype(np.int64)
+        c_lo = np.maximum(c_lo, 0)  # guard against round-off below the origin
+        c_hi = np.floor((np.maximum(s0, s1) + tol - origin) / h).astype(np.int64)
+        dims = np.maximum(c_hi - c_lo + 1, 1)
+        per_sub = dims.prod(axis=1)
+        total = int(per_sub.sum())
+        sub_idx = np.repeat(np.arange(len(s_edge)), per_sub)
+        local = np.arange(total) - np.repeat(np.cumsum(per_sub) - per_sub, per_sub)
+        dy = dims[sub_idx, 1]
+        dz = dims[sub_idx, 2]
+        e_cells = c_lo[sub_idx] + np.column_stack([local // (dy * dz), (local // dz) % dy, local % dz])
+        e_idx = s_edge[sub_idx]
+        del s0, s1, c_lo, c_hi, dims, sub_idx, local, dy, dz
+        q_keys = _cell_keys(e_cells, m)
+        del e_cells
+        # drop (edge, cell) pairs of empty cells, then chunk by candidate count
+        left = np.searchsorted(s_keys, q_keys, side="left")
+        cnt = np.searchsorted(s_keys, q_keys, side="right") - left
+        busy = cnt > 0
+        del q_keys
+        found.extend(_hits(pts, edges, a, b, length, cand, order, left[busy], cnt[busy], e_idx[busy], tol, max_chunk))
     if not found:
         return empty
     # a (node, edge) pair may be found through several cells: dedupe

@@ -294,6 +294,33 @@ def test_hanging_nodes_match_brute_force():
     assert set(c["hanging_node_ids"].tolist()) == expected
 
 
+def test_hanging_nodes_found_edge_pass_by_edge_pass_as_all_at_once(monkeypatch):
+    """`hanging_nodes` holds the pieces and cells of `EDGES_PER_PASS` edges at a time: with
+    passes of 7 edges it finds the same (node, edge) pairs as with every edge in one. The
+    mesh: a 4 x 4 grid of unit quads whose cell (1, 1) is split in four, so the four
+    mid-side nodes hang on its neighbours' edges."""
+    xy = [(i, j) for j in range(5) for i in range(5)]
+    at = {p: k for k, p in enumerate(xy)}
+    quads = [[at[i, j], at[i + 1, j], at[i + 1, j + 1], at[i, j + 1]]
+             for j in range(4) for i in range(4) if (i, j) != (1, 1)]
+    for p in ((1.5, 1), (2, 1.5), (1.5, 2), (1, 1.5), (1.5, 1.5)):
+        at[p] = len(xy)
+        xy.append(p)
+    for corner, a, c, b in (((1, 1), (1.5, 1), (1.5, 1.5), (1, 1.5)), ((2, 1), (2, 1.5), (1.5, 1.5), (1.5, 1)),
+                            ((2, 2), (1.5, 2), (1.5, 1.5), (2, 1.5)), ((1, 2), (1, 1.5), (1.5, 1.5), (1.5, 2))):
+        quads.append([at[corner], at[a], at[c], at[b]])
+    pts = np.array([(x, y, 0.0) for x, y in xy])
+    quads = np.array(quads)
+    edges, _ = metrics.conformity.shell_edges(quads, None)
+    cand = np.unique(quads)
+    whole = metrics.conformity.hanging_nodes(pts, edges, cand, 1e-6)
+    assert sorted(set(whole[0].tolist())) == sorted(at[p] for p in ((1.5, 1), (2, 1.5), (1.5, 2), (1, 1.5)))
+    monkeypatch.setattr(metrics.conformity, "EDGES_PER_PASS", 7)
+    assert len(edges) > 5 * 7
+    passes = metrics.conformity.hanging_nodes(pts, edges, cand, 1e-6)
+    assert np.array_equal(passes[0], whole[0]) and np.array_equal(passes[1], whole[1])
+
+
 def test_non_manifold_t_junction_and_free_edges():
     # three quads sharing the edge (0,1): a plate with a web standing on it
     pts = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],
