@@ -203,17 +203,35 @@ def _sheet_neighbours(shells: _Shells) -> dict[int, list[tuple[int, int]]]:
     keys, owners = keys[order], shells.owner[order]
     starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
     ends = np.r_[starts[1:], len(keys)]
-    shared = ends - starts > 1
-    for s0, s1 in zip(starts[shared].tolist(), ends[shared].tolist()):
+    found: set[tuple[int, int, int]] = set()
+
+    def meet(e1: int, e2: int) -> None:
+        f1, f2 = int(shells.face[e1]), int(shells.face[e2])
+        c = float(shells.normal[e1] @ shells.normal[e2])
+        if f1 != f2 and abs(c) >= cos_limit:
+            found.add((f1, f2, 1 if c > 0 else -1))
+
+    # an edge of two elements (nearly all): in numpy, the pairs of different faces only,
+    # each dot product near a limit taken again as the loop takes it
+    two = starts[ends - starts == 2]
+    e1, e2 = owners[two], owners[two + 1]
+    apart = shells.face[e1] != shells.face[e2]
+    e1, e2 = e1[apart], e2[apart]
+    c = np.einsum("ij,ij->i", shells.normal[e1], shells.normal[e2])
+    near = (np.abs(np.abs(c) - cos_limit) < 1e-9) | (np.abs(c) < 1e-9)
+    for a, b in zip(e1[near].tolist(), e2[near].tolist()):
+        meet(a, b)
+    sure = ~near & (np.abs(c) >= cos_limit)
+    rows = np.column_stack([shells.face[e1[sure]], shells.face[e2[sure]], np.where(c[sure] > 0, 1, -1)])
+    found.update(map(tuple, np.unique(rows, axis=0).tolist()))
+    for s0, s1 in zip(starts[ends - starts > 2].tolist(), ends[ends - starts > 2].tolist()):
         elements = owners[s0:s1].tolist()
-        for i, e1 in enumerate(elements):
-            for e2 in elements[i + 1:]:
-                f1, f2 = int(shells.face[e1]), int(shells.face[e2])
-                c = float(shells.normal[e1] @ shells.normal[e2])
-                if f1 != f2 and abs(c) >= cos_limit:
-                    agree = 1 if c > 0 else -1
-                    neighbours[f1].append((f2, agree))
-                    neighbours[f2].append((f1, agree))
+        for i, a in enumerate(elements):
+            for b in elements[i + 1:]:
+                meet(a, b)
+    for f1, f2, agree in sorted(found):  # the pairs as a set: `_sheets` reads each face's sorted
+        neighbours[f1].append((f2, agree))
+        neighbours[f2].append((f1, agree))
     return neighbours
 
 
