@@ -81,8 +81,8 @@ def test_groups_in_own_models_after_the_whole_model_is_dropped(repaired, monkeyp
     dropped = []
     real_drop = group_model.drop_whole_model
 
-    def drop(models, curves):
-        real_drop(models, curves)
+    def drop(models, curves, *rest):
+        real_drop(models, curves, *rest)
         dropped.append(len(gmsh.model.getEntities()))
 
     monkeypatch.setattr(group_model, "OWN_MODEL_FACES", 0)

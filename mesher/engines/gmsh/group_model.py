@@ -162,22 +162,27 @@ class WholeModel:
         return CurveMesh(nodes, elements)
 
 
-def drop_whole_model(models: GroupModels, curves: CurveTable) -> None:
+def drop_whole_model(models: GroupModels, curves: CurveTable, topology, embedded: tuple[dict, dict]) -> None:
     """Keep what the groups' children need of the whole model (`WholeModel`, with
     `curves`, its curve mesh) and drop the model from gmsh, leaving an empty one of the
     same name current: on the 30 x 30 grid it held 0.8 GB of the meshing process while
-    the children meshed and the mesh was put together."""
+    the children meshed and the mesh was put together. The curves' vertices and the
+    faces' boundary curves come from `topology` (`match.read_topology`, gmsh's
+    adjacencies in manifest indices) and the faces' embedded curves and vertices from
+    `embedded` (the plan's `embedded_edges`, `embedded_vertices`), which is what gmsh's
+    boundaries and embedded entities give, set for set (checked on G1, G2, W1, deck_panel
+    and the 15 x 15 grid), without 130,000 calls to gmsh on the 30 x 30 grid (~4 s)."""
     import gmsh
 
     from ...resources import return_free_memory
 
-    curve_ends = {t: tuple(abs(v) for _, v in gmsh.model.getBoundary([(1, t)], oriented=False))
-                  for _, t in gmsh.model.getEntities(1)}
-    face_needs = {}
-    for _, t in gmsh.model.getEntities(2):
-        inside = gmsh.model.mesh.getEmbedded(2, t)
-        face_needs[t] = (tuple(abs(c) for _, c in gmsh.model.getBoundary([(2, t)], oriented=False)),
-                         tuple(e for d, e in inside if d == 1), tuple(e for d, e in inside if d != 1))
+    ents = models.ents
+    edges_inside, points_inside = embedded
+    curve_ends = {ents.edge_tag[e]: tuple(ents.vertex_tag[v] for v in ends) for e, ends in topology.edge_vertices.items()}
+    face_needs = {ents.face_tag[f]: (tuple(ents.edge_tag[e] for e in bounding),
+                                     tuple(ents.edge_tag[e] for e in edges_inside.get(f, ())),
+                                     tuple(ents.vertex_tag[v] for v in points_inside.get(f, ())))
+                  for f, bounding in topology.face_edges.items()}
     models.whole = WholeModel(curves, curve_ends, face_needs,
                               (int(gmsh.model.mesh.getMaxNodeTag()), int(gmsh.model.mesh.getMaxElementTag())))
     name = gmsh.model.getCurrent()

@@ -110,7 +110,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             curves_and_points = RawMesh(node_ids=np.zeros(0, dtype=np.int64), coords=np.zeros((0, 3)))
             read_curves_and_points(manifest, ents, curves_and_points)
             if models is not None:  # the children make their own models: this one is not needed any more
-                drop_whole_model(models, curve_mesh)
+                drop_whole_model(models, curve_mesh, topology, (plan.embedded_edges, plan.embedded_vertices))
             del curve_mesh
             stats["time_curve_table"] = time.perf_counter() - t0
             mark("mesh.curve_table")
