@@ -48,3 +48,31 @@ def test_points_out_of_reach_are_named_with_their_nearest():
     with pytest.raises(EntityMatchError, match=r"gmsh vertex 2 at \[0\.5, 0\.0, 0\.0\] matches no manifest vertex "
                                                r"\(nearest: vertex 1 at 0\.5 > 0\.01\); 1 unmatched"):
         match.match_points("vertex", [1, 2, 3], got, pts, 0.01)
+
+
+def test_straight_edges_take_their_chord_as_tangent_and_curved_ones_gmsh_s(tmp_path):
+    """`read_topology(ents, manifest)`: a straight edge's end tangents are its chord's
+    direction, the same as gmsh's derivative there; an arc's (deck_panel's round holes)
+    are gmsh's own, the same as without the manifest."""
+    from pathlib import Path
+
+    from mesher import manifest as manifest_mod
+    from mesher.engines.gmsh.session import Session, import_brep
+    from shipcad.api import repair_file
+
+    repair_file(Path(__file__).resolve().parents[1] / "fixtures" / "deck_panel.json", tmp_path, force=True)
+    man = manifest_mod.read(tmp_path / "manifest.json")
+    with Session():
+        import_brep(tmp_path / "geometry.brep")
+        ents = match.match_entities(man)
+        plain, with_chords = match.read_topology(ents), match.read_topology(ents, man)
+    straight = [e for e in plain.edge_tangents if match._chord(man, e, plain.edge_vertices[e]) is not None]
+    curved = [e for e in plain.edge_tangents if e not in set(straight)]
+    assert straight and curved
+    for e in straight:
+        for mine, gmsh_s in zip(with_chords.edge_tangents[e], plain.edge_tangents[e]):
+            assert float(mine @ gmsh_s) > 1 - 1e-12
+    for e in curved:
+        a, b = plain.edge_tangents[e], with_chords.edge_tangents[e]
+        assert (a is None and b is None) or all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert with_chords.edge_vertices == plain.edge_vertices and with_chords.face_edges == plain.face_edges

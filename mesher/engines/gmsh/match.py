@@ -149,9 +149,11 @@ def match_entities(manifest: Manifest) -> GmshEntities:
     return ents
 
 
-def read_topology(ents: GmshEntities) -> Topology:
+def read_topology(ents: GmshEntities, manifest: Manifest | None = None) -> Topology:
     """Boundary edges per face, end vertices and end tangents per edge, from gmsh, in
-    manifest indices (faces and edges in gmsh's order, which is the manifest's)."""
+    manifest indices (faces and edges in gmsh's order, which is the manifest's). With
+    the `manifest`, a straight edge's tangents are its chord's direction (`_chord`)
+    rather than gmsh's derivative: two gmsh calls less per edge (15 x 15 grid: 1.8 s)."""
     import gmsh
 
     edge_vertices, edge_tangents = {}, {}
@@ -159,12 +161,35 @@ def read_topology(ents: GmshEntities) -> Topology:
         _, down = gmsh.model.getAdjacencies(1, t)
         edge = ents.tag_edge[t]
         edge_vertices[edge] = tuple(ents.tag_vertex[int(v)] for v in down)
-        edge_tangents[edge] = _tangents(t)
+        straight = None if manifest is None else _chord(manifest, edge, edge_vertices[edge])
+        edge_tangents[edge] = straight if straight is not None else _tangents(t)
     face_edges = {}
     for _, t in gmsh.model.getEntities(2):
         _, down = gmsh.model.getAdjacencies(2, t)
         face_edges[ents.tag_face[t]] = [ents.tag_edge[int(c)] for c in down]
     return Topology(face_edges=face_edges, edge_vertices=edge_vertices, edge_tangents=edge_tangents)
+
+
+STRAIGHT = 1e-9
+"""An edge whose length and midpoint are its chord's to this share of its length is
+straight (a curve as long as its chord is the chord)."""
+
+
+def _chord(manifest: Manifest, edge: int, ends: tuple[int, ...]):
+    """The unit direction from a straight edge's first vertex to its last, at both ends;
+    None where the edge is not straight (or closed)."""
+    if len(ends) != 2:
+        return None
+    entry = manifest.edge(edge)
+    a = np.asarray(manifest.vertex(ends[0]).xyz, dtype=float)
+    b = np.asarray(manifest.vertex(ends[1]).xyz, dtype=float)
+    chord = b - a
+    length = float(np.linalg.norm(chord))
+    if length <= 0 or abs(entry.length - length) > STRAIGHT * entry.length \
+            or float(np.linalg.norm(np.asarray(entry.midpoint, dtype=float) - 0.5 * (a + b))) > STRAIGHT * entry.length:
+        return None
+    d = chord / length
+    return d, d
 
 
 def _tangents(curve: int):

@@ -61,7 +61,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
         t0 = time.perf_counter()
         import_brep(brep_path)
         ents = match_entities(manifest)
-        topology = read_topology(ents)
+        topology = read_topology(ents, manifest)
         messages += ents.notes
         stats["time_import"] = time.perf_counter() - t0
         mark("mesh.import")
