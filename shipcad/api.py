@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 from .errors import InputError
 from .model import Model
-from .outputs import InBackground, OutputFolder, write_brep, write_json, write_step, write_text, writing
+from .outputs import InBackground, OutputFolder, write_brep, write_json, write_text, writing
 from .readers import read
 
 if TYPE_CHECKING:
@@ -102,16 +102,18 @@ def write_repair(repaired: Repaired, folder: str | Path, force: bool = False, ex
 
 
 def write_repair_files(repaired: Repaired, folder: Path, extra_warnings=(), progress=None,
-                       timeline: "Timeline | None" = None) -> None:
+                       timeline: "Timeline | None" = None, release: bool = False) -> None:
     """The four files straight into `folder` (a staging folder the caller owns); the
     report, written last, holds what writing each of the others cost (`resources`);
-    `progress` counts the files; `timeline` gets a span per file."""
+    `progress` counts the files; `timeline` gets a span per file; `release`: the shape
+    and the manifest are let go as soon as the files have what they need of them
+    (`write_repair_rest`)."""
     from mesher.progress import counted
 
     tick = counted(progress, "write geometry", REPAIR_OUTPUTS, "files")
     tick(0)
     write_brep_file(repaired, folder, timeline)
-    write_repair_rest(repaired, folder, extra_warnings, lambda i: tick(i + 1), timeline)
+    write_repair_rest(repaired, folder, extra_warnings, lambda i: tick(i + 1), timeline, release=release)
 
 
 def write_brep_file(repaired: Repaired, folder: Path, timeline: "Timeline | None" = None) -> None:
@@ -130,26 +132,40 @@ def write_brep_file(repaired: Repaired, folder: Path, timeline: "Timeline | None
 
 
 def write_repair_rest(repaired: Repaired, folder: Path, extra_warnings=(), tick=None,
-                      timeline: "Timeline | None" = None, in_thread: bool = False) -> None:
+                      timeline: "Timeline | None" = None, in_thread: bool = False, release: bool = False) -> None:
     """geometry.step, manifest.json (which lists the STEP's faces) and repair-report.json,
-    after `write_brep_file`; `tick(i)` when file i of the three is done; `in_thread`: the
-    spans count this thread's CPU time, not the process's."""
-    from mesher.resources import measured
+    after `write_brep_file`: the STEP's document first (`cad_export.prepare_step`, which
+    knows the file's faces), manifest.json, then the STEP file itself. `release`: the
+    shape and the manifest are let go (None in `repaired`) before the STEP's transfer,
+    which holds most memory (the repair child, which ends after this: the 30 x 30 grid's
+    manifest is 110 MB). `tick(i)` when file i of the three is done; `in_thread`: the
+    costs and spans count this thread's CPU time, not the process's."""
+    import time
+
     from mesher.timeline import Timeline
+
+    from .cad_export import prepare_step
+    from .repair.stage_costs import StageCosts
 
     timeline = timeline or Timeline()
     tick = tick or (lambda i: None)
-    costs = repaired.report.setdefault("resources", {})
     span = timeline.thread_span if in_thread else timeline.span
-    with writing("geometry.step"), measured("write.geometry.step", costs), span("write.geometry.step"):
-        repaired.manifest.step = write_step(folder / "geometry.step", repaired.shape, repaired.manifest,
-                                            repaired.manifest.tolerance)
-    tick(1)
-    with writing("manifest.json"), measured("write.manifest.json", costs), span("write.manifest.json"):
-        write_text(folder / "manifest.json", repaired.manifest.dumps())
-    tick(2)
-    for name in ("write.geometry.step", "write.manifest.json"):
-        costs[name]["process"] = timeline.process
+    with StageCosts(prefix="write.", clock=time.thread_time if in_thread else time.process_time) as steps:
+        with writing("geometry.step"), steps.stage("geometry.step"), span("write.geometry.step"):
+            step = prepare_step(repaired.shape, repaired.manifest, repaired.manifest.tolerance)
+        repaired.manifest.step = step.step_faces("geometry.step")
+        with writing("manifest.json"), steps.stage("manifest.json"), span("write.manifest.json"):
+            write_text(folder / "manifest.json", repaired.manifest.dumps())
+        tick(1)
+        if release:
+            repaired.shape = repaired.manifest = None
+        with writing("geometry.step"), steps.stage("geometry.step"), span("write.geometry.step"):
+            step.write(folder / "geometry.step")
+        del step
+        tick(2)
+    costs = repaired.report.setdefault("resources", {})
+    for name, cost in steps.costs.items():
+        costs[name] = {**cost, "process": timeline.process}
     report = dict(repaired.report)
     report["warnings"] = list(extra_warnings) + report["warnings"]
     with writing("repair-report.json"), span("write.repair-report.json"):

@@ -10,6 +10,7 @@ face each named STEP face is (a piece of).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import GeometryError
@@ -143,6 +144,120 @@ def exchange_parts(shape, manifest, tolerance: float):
         colours.SetColor(sub, Quantity_Color(*rgb, Quantity_TypeOfColor.Quantity_TOC_RGB),
                          XCAFDoc_ColorType.XCAFDoc_ColorSurf)
     return doc, [StepFace(name=n, face=k) for n, k in zip(names, origin)], info["left_inside"], shelled
+
+
+@dataclass
+class StepToWrite:
+    """A repaired shape's STEP file (AP214), made in two steps so that a caller can drop
+    the shape and the manifest in between: `prepare_step` builds what the file needs of
+    them, the exchange document (the split faces in connected shells, each named and
+    coloured), and knows the file's faces; `write` transfers the document to STEP
+    entities and writes them. The transfer holds the shape, the document and the map
+    from every sub-shape to its entities beside the entities; the file's text is built
+    in memory whole before it is written (30 x 30 grid: 520 and 210 MB), so the
+    document and that map are let go before the text is built."""
+
+    doc: object
+    faces: list
+    """`StepFace`s in file order."""
+    left_inside: int
+    patches: list | None
+    """`exchange_shells.shell_patches` of the document's shape."""
+
+    def step_faces(self, file: str):
+        """The manifest's `step` section for this file, written under the name `file`."""
+        from mesher.manifest import StepFaces
+
+        return StepFaces(file=file, faces=self.faces, left_inside=self.left_inside)
+
+    def write(self, path: Path):
+        """Transfer and write the file (atomically; the same input, the same bytes);
+        returns `step_faces`. Once only: the document is let go."""
+        from OCP.IFSelect import IFSelect_ReturnStatus
+        from OCP.STEPCAFControl import STEPCAFControl_Writer
+        from OCP.STEPControl import STEPControl_AsIs
+
+        from .exchange_step_text import regroup_shells
+        from .outputs import _strip_timestamp, atomic_path
+
+        if self.doc is None:
+            raise GeometryError(f"cannot write {path}: its document was written and let go")
+        writer = STEPCAFControl_Writer()
+        writer.SetNameMode(True)
+        writer.SetColorMode(True)
+        if not writer.Transfer(self.doc, STEPControl_AsIs):
+            raise GeometryError(f"cannot write {path}")
+        # the names and colours are in the entities now: the shapes and the map to them go
+        self.doc = None
+        writer.ChangeWriter().WS().TransferWriter().Clear(-1)
+        names = _names_by_shell([f.name for f in self.faces], self.patches)
+
+        def write(target: Path) -> None:
+            if writer.Write(str(target)) != IFSelect_ReturnStatus.IFSelect_RetDone:
+                raise GeometryError(f"cannot write {path}")
+
+        with atomic_path(path) as tmp:
+            # the writer's shells regrouped into manifold patches on the file's text; where the file
+            # is not laid out as expected, on the transferred model (the same bytes, 2 ms a shell slower)
+            staged = tmp.with_name(tmp.name.removesuffix(".tmp") + ".shells.tmp")  # a leftover the next command removes
+            try:
+                regrouped = False
+                if names is not None:
+                    write(staged)
+                    regrouped = regroup_shells(staged, tmp, self.patches, names)
+            finally:
+                staged.unlink(missing_ok=True)
+            if not regrouped:
+                step_shells_as_patches(writer.ChangeWriter().Model())
+                write(tmp)
+            _strip_timestamp(tmp)
+        return self.step_faces(Path(path).name)
+
+
+def prepare_step(shape, manifest, tolerance: float) -> StepToWrite:
+    """The STEP file of the shape split for exchange (`split_for_exchange`: every inner
+    edge and vertex on a face boundary), through an XCAF document so that every face
+    carries its name (`plate:17/face:12`) and the colour of its kind (plating, web,
+    flange). The faces go in one open shell per manifold patch, the patches of a
+    connected set of faces in one surface model (`step_shells_as_patches`). Its faces
+    (`StepToWrite.step_faces`) are the manifest's `step` section: the file's faces in the
+    order written, and `left_inside`, the inner edges and vertices the split could not
+    put on a face boundary (the file lacks them; none on any model measured). Sets the
+    kernel's STEP parameters, which `write` needs: nothing else may write a STEP or IGES
+    file in between."""
+    from OCP.Interface import Interface_Static
+    from OCP.STEPCAFControl import STEPCAFControl_Controller
+
+    from .exchange_shells import shell_patches
+    from .outputs import _loosest_tolerance, _quiet_kernel_messages
+
+    _quiet_kernel_messages()
+    STEPCAFControl_Controller.Init_s()  # the parameters below exist only once it has run (else the first
+    Interface_Static.SetCVal_s("write.step.schema", "AP214IS")  # file a process writes has no face names)
+    Interface_Static.SetIVal_s("write.precision.mode", 2)  # the declared uncertainty: the loosest tolerance
+    Interface_Static.SetRVal_s("write.precision.val", _loosest_tolerance(shape))
+    # no p-curves (an edge's 2D curve on each of its faces: 230,172 PCURVE entities with their 2D
+    # lines, 40 % of the 30 x 30 grid's file): every reader rebuilds them from the 3D curve and the
+    # surface, and they cost half the writer's time and memory (15 x 15 grid: 7.4 -> 4.2 s, 425 -> 239 MB)
+    Interface_Static.SetIVal_s("write.surfacecurve.mode", 0)
+    if not Interface_Static.SetIVal_s("write.stepcaf.subshapes.name", 1):
+        raise GeometryError("OCCT's STEP writer has no write.stepcaf.subshapes.name: the faces would have no names")
+    doc, faces, left_inside, shelled = exchange_parts(shape, manifest, tolerance)
+    return StepToWrite(doc, faces, left_inside, shell_patches(shelled))
+
+
+def _names_by_shell(names: list[str], patches) -> list[list[str]] | None:
+    """The face names split shell by shell (the shells' faces follow each other in `names`)."""
+    if patches is None:
+        return None
+    sizes = [sum(len(p) for p in shell) for shell in patches]
+    if sum(sizes) != len(names):
+        return None
+    out, start = [], 0
+    for size in sizes:
+        out.append(names[start:start + size])
+        start += size
+    return out
 
 
 def step_shells_as_patches(model) -> int:

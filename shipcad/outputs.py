@@ -320,79 +320,12 @@ def _quiet_kernel_messages() -> None:
 
 
 def write_step(path: Path, shape, manifest, tolerance: float):
-    """STEP AP214 of the shape split for exchange (`cad_export.split_for_exchange`: every
-    inner edge and vertex on a face boundary), written through an XCAF document so that
-    every face carries its name (`plate:17/face:12`) and the colour of its kind
-    (plating, web, flange). The faces go in one open shell per manifold patch, the
-    patches of a connected set of faces in one surface model (`step_shells_as_patches`).
-    Returns the `StepFaces` the manifest lists: the file's faces in the order written,
-    and `left_inside`, the inner edges and vertices the split could not put on a face
-    boundary (the file lacks them; none on any model measured)."""
-    from OCP.IFSelect import IFSelect_ReturnStatus
-    from OCP.Interface import Interface_Static
-    from OCP.STEPCAFControl import STEPCAFControl_Controller, STEPCAFControl_Writer
-    from OCP.STEPControl import STEPControl_AsIs
+    """STEP AP214 of the shape split for exchange, every face named and coloured
+    (`cad_export.prepare_step`, then `StepToWrite.write`); returns the `StepFaces` the
+    manifest lists."""
+    from .cad_export import prepare_step
 
-    from mesher.manifest import StepFaces
-
-    from .cad_export import exchange_parts, step_shells_as_patches
-    from .exchange_shells import shell_patches
-    from .exchange_step_text import regroup_shells
-
-    _quiet_kernel_messages()
-    STEPCAFControl_Controller.Init_s()  # the parameters below exist only once it has run (else the first
-    Interface_Static.SetCVal_s("write.step.schema", "AP214IS")  # file a process writes has no face names)
-    Interface_Static.SetIVal_s("write.precision.mode", 2)  # the declared uncertainty: the loosest tolerance
-    Interface_Static.SetRVal_s("write.precision.val", _loosest_tolerance(shape))
-    # no p-curves (an edge's 2D curve on each of its faces: 230,172 PCURVE entities with their 2D
-    # lines, 40 % of the 30 x 30 grid's file): every reader rebuilds them from the 3D curve and the
-    # surface, and they cost half the writer's time and memory (15 x 15 grid: 7.4 -> 4.2 s, 425 -> 239 MB)
-    Interface_Static.SetIVal_s("write.surfacecurve.mode", 0)
-    if not Interface_Static.SetIVal_s("write.stepcaf.subshapes.name", 1):
-        raise GeometryError("OCCT's STEP writer has no write.stepcaf.subshapes.name: the faces would have no names")
-    doc, faces, left_inside, shelled = exchange_parts(shape, manifest, tolerance)
-    writer = STEPCAFControl_Writer()
-    writer.SetNameMode(True)
-    writer.SetColorMode(True)
-    if not writer.Transfer(doc, STEPControl_AsIs):
-        raise GeometryError(f"cannot write {path}")
-    patches = shell_patches(shelled)
-    names = _names_by_shell([f.name for f in faces], patches)
-
-    def write(target: Path) -> None:
-        if writer.Write(str(target)) != IFSelect_ReturnStatus.IFSelect_RetDone:
-            raise GeometryError(f"cannot write {path}")
-
-    with atomic_path(path) as tmp:
-        # the writer's shells regrouped into manifold patches on the file's text; where the file is
-        # not laid out as expected, on the transferred model (the same bytes, 2 ms a shell slower)
-        staged = tmp.with_name(tmp.name.removesuffix(".tmp") + ".shells.tmp")  # a leftover the next command removes
-        try:
-            regrouped = False
-            if names is not None:
-                write(staged)
-                regrouped = regroup_shells(staged, tmp, patches, names)
-        finally:
-            staged.unlink(missing_ok=True)
-        if not regrouped:
-            step_shells_as_patches(writer.ChangeWriter().Model())
-            write(tmp)
-        _strip_timestamp(tmp)
-    return StepFaces(file=Path(path).name, faces=faces, left_inside=left_inside)
-
-
-def _names_by_shell(names: list[str], patches) -> list[list[str]] | None:
-    """The face names split shell by shell (the shells' faces follow each other in `names`)."""
-    if patches is None:
-        return None
-    sizes = [sum(len(p) for p in shell) for shell in patches]
-    if sum(sizes) != len(names):
-        return None
-    out, start = [], 0
-    for size in sizes:
-        out.append(names[start:start + size])
-        start += size
-    return out
+    return prepare_step(shape, manifest, tolerance).write(path)
 
 
 def _loosest_tolerance(shape) -> float:

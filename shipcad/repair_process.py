@@ -81,12 +81,14 @@ def repair_and_write(model, folder: Path, warnings: list[str], progress=None, ti
     return RepairedApart(report, snapped)
 
 
-def _in_this_process(model, folder: Path, warnings: list[str], progress, timeline=None):
+def _in_this_process(model, folder: Path, warnings: list[str], progress, timeline=None, release: bool = False):
+    """`release`: for the child, which keeps only the report and the model: the shape and
+    the manifest go as soon as the files have what they need of them."""
     from . import api
 
     repaired = api.repair(model, progress=progress, timeline=timeline)
     repaired.report["warnings"] = warnings + repaired.report["warnings"]
-    api.write_repair_files(repaired, folder, progress=progress, timeline=timeline)
+    api.write_repair_files(repaired, folder, progress=progress, timeline=timeline, release=release)
     return repaired
 
 
@@ -99,7 +101,7 @@ def _child(model, folder: Path, warnings: list[str], channel: Connection, with_p
         signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the parent's handler raises for the parent's own cleanup
         send = (lambda item: channel.send(("progress", item))) if with_progress else None
         timeline = Timeline(origin=origin, process="shipcad.repair") if origin is not None else None
-        repaired = _in_this_process(model, folder, warnings, send, timeline)
+        repaired = _in_this_process(model, folder, warnings, send, timeline, release=True)
         channel.send(("done", (repaired.report, repaired.model, timeline.spans if timeline is not None else [])))
     except BaseException as exc:  # noqa: BLE001 - every failure goes back to be raised there
         code = 1

@@ -22,10 +22,13 @@ SAMPLE_INTERVAL_S = 0.005
 class StageCosts:
     """`with StageCosts() as costs: with costs.stage("fuse"): ...`; then `costs.costs`:
     name -> seconds, cpu_seconds, rss_mb (at the end), peak_rss_mb (the process's so
-    far), stage_peak_rss_mb (the highest during the step)."""
+    far), stage_peak_rss_mb (the highest during the step). A step entered again (done
+    in parts, something else in between) adds its seconds to the earlier part's."""
 
-    def __init__(self, prefix: str = "repair."):
+    def __init__(self, prefix: str = "repair.", clock=time.process_time):
+        """`clock`: the CPU seconds counted (`time.thread_time` for steps run in a thread)."""
         self.prefix = prefix
+        self.clock = clock
         self.costs: dict[str, dict] = {}
         self._highest = 0.0
         self._done = threading.Event()
@@ -47,15 +50,20 @@ class StageCosts:
     def stage(self, name: str):
         mark_before, at_start = peak_rss_mb(), rss_mb()
         self._highest = at_start
-        started, cpu = time.perf_counter(), time.process_time()
+        started, cpu = time.perf_counter(), self.clock()
         try:
             yield
         finally:
             mark_after, at_end = peak_rss_mb(), rss_mb()
             peak = mark_after if mark_after > mark_before else max(self._highest, at_start, at_end)
+            seconds, cpu_seconds = time.perf_counter() - started, self.clock() - cpu
+            earlier = self.costs.get(self.prefix + name)
+            if earlier is not None:  # a step done in parts: its times add up, its peak is the highest
+                seconds += earlier["seconds"]
+                cpu_seconds += earlier["cpu_seconds"]
+                peak = max(peak, earlier["stage_peak_rss_mb"])
             self.costs[self.prefix + name] = {
-                "seconds": round(time.perf_counter() - started, 4),
-                "cpu_seconds": round(time.process_time() - cpu, 4),
+                "seconds": round(seconds, 4), "cpu_seconds": round(cpu_seconds, 4),
                 "rss_mb": round(at_end, 1), "peak_rss_mb": round(mark_after, 1),
                 "stage_peak_rss_mb": round(peak, 1), "process": "shipcad",
             }
