@@ -102,18 +102,19 @@ def write_repair(repaired: Repaired, folder: str | Path, force: bool = False, ex
 
 
 def write_repair_files(repaired: Repaired, folder: Path, extra_warnings=(), progress=None,
-                       timeline: "Timeline | None" = None, release: bool = False) -> None:
+                       timeline: "Timeline | None" = None, release: bool = False, on_manifest=None) -> None:
     """The four files straight into `folder` (a staging folder the caller owns); the
     report, written last, holds what writing each of the others cost (`resources`);
     `progress` counts the files; `timeline` gets a span per file; `release`: the shape
-    and the manifest are let go as soon as the files have what they need of them
-    (`write_repair_rest`)."""
+    and the manifest are let go as soon as the files have what they need of them, and
+    `on_manifest(manifest)` is called before (`write_repair_rest`)."""
     from mesher.progress import counted
 
     tick = counted(progress, "write geometry", REPAIR_OUTPUTS, "files")
     tick(0)
     write_brep_file(repaired, folder, timeline)
-    write_repair_rest(repaired, folder, extra_warnings, lambda i: tick(i + 1), timeline, release=release)
+    write_repair_rest(repaired, folder, extra_warnings, lambda i: tick(i + 1), timeline, release=release,
+                      on_manifest=on_manifest)
 
 
 def write_brep_file(repaired: Repaired, folder: Path, timeline: "Timeline | None" = None) -> None:
@@ -132,14 +133,17 @@ def write_brep_file(repaired: Repaired, folder: Path, timeline: "Timeline | None
 
 
 def write_repair_rest(repaired: Repaired, folder: Path, extra_warnings=(), tick=None,
-                      timeline: "Timeline | None" = None, in_thread: bool = False, release: bool = False) -> None:
+                      timeline: "Timeline | None" = None, in_thread: bool = False, release: bool = False,
+                      on_manifest=None) -> None:
     """geometry.step, manifest.json (which lists the STEP's faces) and repair-report.json,
     after `write_brep_file`: the STEP's document first (`cad_export.prepare_step`, which
     knows the file's faces), manifest.json, then the STEP file itself. `release`: the
     shape and the manifest are let go (None in `repaired`) before the STEP's transfer,
     which holds most memory (the repair child, which ends after this: the 30 x 30 grid's
-    manifest is 110 MB). `tick(i)` when file i of the three is done; `in_thread`: the
-    costs and spans count this thread's CPU time, not the process's."""
+    manifest is 110 MB). `on_manifest(manifest)`: called once manifest.json is written
+    with its manifest (the repair child sends it to `run`'s process, which meshes with it
+    rather than read the file). `tick(i)` when file i of the three is done; `in_thread`:
+    the costs and spans count this thread's CPU time, not the process's."""
     import time
 
     from mesher.timeline import Timeline
@@ -157,6 +161,8 @@ def write_repair_rest(repaired: Repaired, folder: Path, extra_warnings=(), tick=
         with writing("manifest.json"), steps.stage("manifest.json"), span("write.manifest.json"):
             write_text(folder / "manifest.json", repaired.manifest.dumps())
         tick(1)
+        if on_manifest is not None:
+            on_manifest(repaired.manifest)
         if release:
             repaired.shape = repaired.manifest = None
         with writing("geometry.step"), steps.stage("geometry.step"), span("write.geometry.step"):
@@ -256,7 +262,8 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
             if progress:
                 progress("meshing")
             stage = mesh_stage(out.path, out.path, settings, progress=progress, repair_report=repaired.report,
-                               check_folder=False, freeze_heap=freeze_heap, timeline=timeline)
+                               check_folder=False, freeze_heap=freeze_heap, timeline=timeline,
+                               manifest=repaired.manifest)
             return repaired, stage
         worker = start_worker(settings.backend)  # loads gmsh while we repair
         rest = None

@@ -3,7 +3,7 @@
 The repair holds the geometry kernel (about 300 MB once loaded) and, at its peak, the
 fuse's working memory; a process gives back neither to the system while it lives. So
 `run` forks a child that repairs the model and writes the four files into the folder
-the caller owns, sends back the report and the snapped model, and exits: the command's
+the caller owns, sends back the manifest, the report and the snapped model, and exits: the command's
 own process never loads OCP and stays small while the mesher's process and the scoring
 after it run. Progress and errors come back through a pipe as they happen: an error is
 raised again here as the same exception (the same exit code and line), a child that
@@ -26,14 +26,17 @@ from .model import Model
 
 @dataclass
 class RepairedApart:
-    """What this process keeps of a repair done in the child: its report and the snapped
-    model. The shape and the manifest are in the folder's files (`geometry.brep`,
-    `manifest.json`), read from there by the mesher."""
+    """What this process keeps of a repair done in the child: its report, the snapped
+    model and the manifest (`mesher.manifest.Manifest`, the one manifest.json holds; the
+    child sends it as soon as the file is written, while it writes the STEP, and this
+    process meshes with it: read from the file, a 30 x 30 grid's manifest holds 100 MB
+    more, the parse's garbage between its objects). The shape is in the folder's
+    geometry.brep, read from there by the mesher."""
 
     report: dict
     model: Model
+    manifest: object = None
     shape: None = None
-    manifest: None = None
 
 
 def repair_and_write(model, folder: Path, warnings: list[str], progress=None, timeline=None):
@@ -52,7 +55,7 @@ def repair_and_write(model, folder: Path, warnings: list[str], progress=None, ti
                timeline.origin if timeline is not None else None)
     os.close(write_end)
     channel = Connection(read_end)
-    answer = None
+    answer = manifest = None
     try:
         while answer is None:
             try:
@@ -61,6 +64,8 @@ def repair_and_write(model, folder: Path, warnings: list[str], progress=None, ti
                 break
             if kind == "progress":
                 progress(payload)
+            elif kind == "manifest":
+                manifest = payload
             else:
                 answer = (kind, payload)
         _, status = os.waitpid(pid, 0)
@@ -78,17 +83,20 @@ def repair_and_write(model, folder: Path, warnings: list[str], progress=None, ti
     report, snapped, spans = payload
     if timeline is not None:
         timeline.extend(spans)
-    return RepairedApart(report, snapped)
+    return RepairedApart(report, snapped, manifest)
 
 
-def _in_this_process(model, folder: Path, warnings: list[str], progress, timeline=None, release: bool = False):
+def _in_this_process(model, folder: Path, warnings: list[str], progress, timeline=None, release: bool = False,
+                     on_manifest=None):
     """`release`: for the child, which keeps only the report and the model: the shape and
-    the manifest go as soon as the files have what they need of them."""
+    the manifest go as soon as the files have what they need of them, the manifest to
+    `on_manifest` first (`api.write_repair_rest`)."""
     from . import api
 
     repaired = api.repair(model, progress=progress, timeline=timeline)
     repaired.report["warnings"] = warnings + repaired.report["warnings"]
-    api.write_repair_files(repaired, folder, progress=progress, timeline=timeline, release=release)
+    api.write_repair_files(repaired, folder, progress=progress, timeline=timeline, release=release,
+                           on_manifest=on_manifest)
     return repaired
 
 
@@ -101,7 +109,8 @@ def _child(model, folder: Path, warnings: list[str], channel: Connection, with_p
         signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the parent's handler raises for the parent's own cleanup
         send = (lambda item: channel.send(("progress", item))) if with_progress else None
         timeline = Timeline(origin=origin, process="shipcad.repair") if origin is not None else None
-        repaired = _in_this_process(model, folder, warnings, send, timeline, release=True)
+        repaired = _in_this_process(model, folder, warnings, send, timeline, release=True,
+                                    on_manifest=lambda manifest: channel.send(("manifest", manifest)))
         channel.send(("done", (repaired.report, repaired.model, timeline.spans if timeline is not None else [])))
     except BaseException as exc:  # noqa: BLE001 - every failure goes back to be raised there
         code = 1

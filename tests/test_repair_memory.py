@@ -105,3 +105,28 @@ def test_a_step_done_in_parts_adds_up_and_keeps_its_highest_peak():
     assert x["cpu_seconds"] >= first["cpu_seconds"]
     assert x["stage_peak_rss_mb"] == first["stage_peak_rss_mb"] >= first["rss_mb"] + 100
     assert costs.costs["write.y"]["stage_peak_rss_mb"] < first["stage_peak_rss_mb"] - 100
+
+
+HANDED_OVER = """
+import sys
+from pathlib import Path
+from mesher import manifest as manifest_io
+from shipcad import api
+from shipcad.repair_process import repair_and_write
+
+model, warnings = api.load(sys.argv[1])
+folder = Path(sys.argv[2])
+folder.mkdir()
+done = repair_and_write(model, folder, warnings)
+print(done.manifest == manifest_io.read(folder / "manifest.json"), done.manifest.step is not None,
+      done.shape is None, "OCP" in sys.modules)
+"""
+
+
+def test_the_child_hands_over_the_manifest_that_manifest_json_holds(tmp_path):
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", HANDED_OVER, str(FIXTURES / "grid_4x4.json"), str(tmp_path / "out")],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.stdout.split() == ["True", "True", "True", "False"], (done.stdout, done.stderr[-2000:])
