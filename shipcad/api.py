@@ -235,7 +235,9 @@ def run_model(path: str | Path, folder: str | Path, options: RunOptions | None =
 
 def run_file(path: str | Path, folder: str | Path, tolerance: float | None = None, settings=None,
              force: bool = False, progress=None, freeze_heap: bool = False, timeline: "Timeline | None" = None):
-    """Input file -> repaired and meshed folder; returns (Repaired, MeshStage).
+    """Input file -> repaired and meshed folder; returns (Repaired, MeshStage): of the
+    repair, its report and model (the shape and the manifest are let go once written,
+    none here where the repair ran in a child: they are in the folder's files).
     `settings` is a `shipcad.meshing.MeshSettings` (default: its defaults). `freeze_heap`:
     a process that ends after this call keeps the repaired model out of the garbage
     collector's scans while it meshes, scores and exports (`mesher.resources.freeze_long_lived`).
@@ -337,7 +339,8 @@ def write_repair_files_meshing_first(repaired: Repaired, folder: Path, progress,
     def rest() -> None:
         from mesher.resources import return_free_memory
 
-        write_repair_rest(repaired, folder, (), None, timeline, in_thread=True)
+        # the mesher has its own manifest (`for_mesher`): the repair's and its shape go before the STEP's transfer
+        write_repair_rest(repaired, folder, (), None, timeline, in_thread=True, release=True)
         return_free_memory()  # what writing the STEP took, back to the system while the mesher works
 
     # the bar once all four are written, drawn by the main thread
