@@ -139,7 +139,7 @@ def write_repair_rest(repaired: Repaired, folder: Path, extra_warnings=(), tick=
     after `write_brep_file`: the STEP's document first (`cad_export.prepare_step`, which
     knows the file's faces), manifest.json, then the STEP file itself. `release`: the
     shape and the manifest are let go (None in `repaired`) before the STEP's transfer,
-    which holds most memory (the repair child, which ends after this: the 30 x 30 grid's
+    which holds most memory (for a caller that is done with them: the 30 x 30 grid's
     manifest is 110 MB). `on_manifest(manifest)`: called once manifest.json is written
     with its manifest (the repair child sends it to `run`'s process, which meshes with it
     rather than read the file). `tick(i)` when file i of the three is done; `in_thread`:
@@ -235,9 +235,9 @@ def run_model(path: str | Path, folder: str | Path, options: RunOptions | None =
 
 def run_file(path: str | Path, folder: str | Path, tolerance: float | None = None, settings=None,
              force: bool = False, progress=None, freeze_heap: bool = False, timeline: "Timeline | None" = None):
-    """Input file -> repaired and meshed folder; returns (Repaired, MeshStage): of the
-    repair, its report and model (the shape and the manifest are let go once written,
-    none here where the repair ran in a child: they are in the folder's files).
+    """Input file -> repaired and meshed folder; returns (Repaired, MeshStage). Of the
+    repair only the report and the model are sure to be there: the shape and the
+    manifest may have been let go once written (they are in the folder's files).
     `settings` is a `shipcad.meshing.MeshSettings` (default: its defaults). `freeze_heap`:
     a process that ends after this call keeps the repaired model out of the garbage
     collector's scans while it meshes, scores and exports (`mesher.resources.freeze_long_lived`).

@@ -31,6 +31,8 @@ class StageCosts:
         self.clock = clock
         self.costs: dict[str, dict] = {}
         self._highest = 0.0
+        self._step = 0  # which step the samples are for: one read before a step began is not its
+        self._lock = threading.Lock()
         self._done = threading.Event()
         self._sampler = threading.Thread(target=self._sample, name="stage-costs", daemon=True)
 
@@ -44,12 +46,17 @@ class StageCosts:
 
     def _sample(self) -> None:
         while not self._done.wait(SAMPLE_INTERVAL_S):
-            self._highest = max(self._highest, rss_mb())
+            step, now = self._step, rss_mb()
+            with self._lock:
+                if step == self._step:
+                    self._highest = max(self._highest, now)
 
     @contextmanager
     def stage(self, name: str):
         mark_before, at_start = peak_rss_mb(), rss_mb()
-        self._highest = at_start
+        with self._lock:
+            self._step += 1
+            self._highest = at_start
         started, cpu = time.perf_counter(), self.clock()
         try:
             yield
