@@ -5,7 +5,6 @@ must not stay behind."""
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,17 +15,11 @@ from mesher.engines.gmsh import session
 from mesher.geometry_check import check_brep
 from mesher.run import mesh_folder
 
-FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
-
 
 @pytest.fixture(scope="module")
-def warped(tmp_path_factory):
+def warped(repaired):
     """A repaired warped_patch: its warped faces need gmsh in the check."""
-    from shipcad.api import repair_file
-
-    folder = tmp_path_factory.mktemp("warped")
-    repair_file(FIXTURES / "warped_patch.json", folder, force=True)
-    return folder
+    return repaired("warped_patch")
 
 
 def _gmsh_models() -> list[str]:

@@ -19,16 +19,10 @@ from mesher.engines.gmsh.settings import PP
 from mesher.plan import make_plan
 from mesher.run import mesh_folder
 
-FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
-
 
 @pytest.fixture(scope="module")
-def double_bottom(tmp_path_factory):
-    from shipcad.api import repair_file
-
-    folder = tmp_path_factory.mktemp("double_bottom")
-    repair_file(FIXTURES / "double_bottom.json", folder, force=True)
-    return folder
+def double_bottom(repaired):
+    return repaired("double_bottom")
 
 
 def _plan(folder: Path):
