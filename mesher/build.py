@@ -203,6 +203,7 @@ def _sheet_neighbours(shells: _Shells) -> dict[int, list[tuple[int, int]]]:
     keys, owners = keys[order], shells.owner[order]
     starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
     ends = np.r_[starts[1:], len(keys)]
+    sizes = ends - starts
     found: set[tuple[int, int, int]] = set()
 
     def meet(e1: int, e2: int) -> None:
@@ -213,7 +214,7 @@ def _sheet_neighbours(shells: _Shells) -> dict[int, list[tuple[int, int]]]:
 
     # an edge of two elements (nearly all): in numpy, the pairs of different faces only,
     # each dot product near a limit taken again as the loop takes it
-    two = starts[ends - starts == 2]
+    two = starts[sizes == 2]
     e1, e2 = owners[two], owners[two + 1]
     apart = shells.face[e1] != shells.face[e2]
     e1, e2 = e1[apart], e2[apart]
@@ -224,7 +225,7 @@ def _sheet_neighbours(shells: _Shells) -> dict[int, list[tuple[int, int]]]:
     sure = ~near & (np.abs(c) >= cos_limit)
     rows = np.column_stack([shells.face[e1[sure]], shells.face[e2[sure]], np.where(c[sure] > 0, 1, -1)])
     found.update(map(tuple, np.unique(rows, axis=0).tolist()))
-    for s0, s1 in zip(starts[ends - starts > 2].tolist(), ends[ends - starts > 2].tolist()):
+    for s0, s1 in zip(starts[sizes > 2].tolist(), ends[sizes > 2].tolist()):
         elements = owners[s0:s1].tolist()
         for i, a in enumerate(elements):
             for b in elements[i + 1:]:

@@ -248,13 +248,13 @@ def check_without_occ(text: BrepText, path: Path, manifest: Manifest, keep_gmsh_
     """The manifest describes this BREP (the module's docstring), without OCP; returns
     whether gmsh was needed (`measure_without_occ`). `keep_gmsh_model`: a gmsh model
     read for the check is left for the gmsh engine (`gmsh_properties`)."""
-    faces, edges, vertices, edges_of_face, gmsh_needed = measure_without_occ(text, path, keep_gmsh_model)
     try:
+        faces, edges, vertices, edges_of_face, gmsh_needed = measure_without_occ(text, path, keep_gmsh_model)
         check_counts({"face": len(faces), "edge": len(edges), "vertex": len(vertices)}, manifest, path.name)
         check_properties(faces, edges, vertices, manifest, path.name)
         check_face_sources(manifest, edges_of_face)
-    except BaseException:
-        if gmsh_needed and keep_gmsh_model:
+    except BaseException:  # e.g. gmsh's counts against the text's, after gmsh's model was left
+        if keep_gmsh_model:
             from .engines.gmsh.session import discard_kept
 
             discard_kept()
