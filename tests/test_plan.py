@@ -279,8 +279,9 @@ def test_gmsh_pp_mesh_is_the_pre_plan_mesh(tmp_path):
     from mesher.run import mesh_folder
 
     repair_file(ROOT / "fixtures" / "deck_panel.json", tmp_path / "repaired", force=True)
-    # all faces at once, and no ligament rule (mesher.plan.settings.ligament_aspect), as then
-    result = mesh_folder(tmp_path / "repaired", extra={"grouped": 0, "ligament_aspect": 0})
+    # all faces at once, no ligament rule (mesher.plan.settings.ligament_aspect) and no
+    # relocation of inner nodes (mesher.relocate), as then
+    result = mesh_folder(tmp_path / "repaired", extra={"grouped": 0, "ligament_aspect": 0, "relocate": "none"})
     write(result.mesh, tmp_path / "mesh.msh")
     digest = hashlib.sha256((tmp_path / "mesh.msh").read_bytes()).hexdigest()
     # the pre-plan counts first, so that a failure says how far off it is

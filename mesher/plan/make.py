@@ -52,6 +52,9 @@ class MeshPlan:
     """Face -> one of `ALGORITHM_CLASSES`."""
     order: list[int]
     """Faces in meshing order (the manifest's `order`, then index)."""
+    relocated: list[int] = field(default_factory=list)
+    """The faces whose inner nodes are moved after meshing, towards square corners
+    (`mesher.relocate`; the setting `relocate`)."""
     notes: list[str] = field(default_factory=list)
     stats: dict = field(default_factory=dict)
 
@@ -108,9 +111,38 @@ def make_plan(manifest: Manifest, topology: Topology, settings: PlanSettings | N
         structured=structured,
         algorithm=algorithm,
         order=[f.index for f in sorted(manifest.faces, key=lambda f: (f.order, f.index))],
+        relocated=relocated_faces(manifest, algorithm, structured, settings),
         notes=notes,
         stats=plan_stats(manifest, h, source, embedded, fsize, settled, n_narrow, algorithm),
     )
+
+
+RELOCATED_CLASSES = {"none": (), "free": ("free", "skewed"), "all": ("free", "skewed", "structured")}
+"""The algorithm classes whose faces each `relocate` setting moves (never web strips: their
+elements across the height are laid out by the plan)."""
+RECTANGULAR_OUTLINE = 0.98
+"""A structured face whose outline's eta is at least this is a rectangle, or nearly."""
+
+
+def relocated_faces(manifest: Manifest, algorithm: dict[int, str], structured: list[Patch],
+                    settings: PlanSettings) -> list[int]:
+    """The faces whose inner nodes are moved after meshing, in index order. Not a
+    structured rectangle whose four sides are one edge each: gmsh spaces a straight edge's
+    nodes evenly, so its grid is square already (on the grids' flanges, trying cost 6 s
+    of CPU on 15 x 15 for nothing). A rectangle with a side of several edges gets uneven
+    spacing, and gains: deck_panel's xi 87.9 -> 90.6."""
+    classes = RELOCATED_CLASSES[settings.relocate]
+    patches = {p.face: p for p in structured}
+
+    def moved(f) -> bool:
+        kind = algorithm[f.index]
+        if f.role == "web_strip" or kind not in classes:
+            return False
+        if kind != "structured" or f.eta is None or f.eta < RECTANGULAR_OUTLINE:
+            return True
+        return any(len(side) > 1 for side in patches[f.index].sides)
+
+    return [f.index for f in sorted(manifest.faces, key=lambda f: f.index) if moved(f)]
 
 
 def plan_stats(manifest: Manifest, h: float, source: str, embedded: "Embedded", fsize: dict[int, float],

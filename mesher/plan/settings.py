@@ -11,6 +11,7 @@ from typing import Any
 from ..engines.base import SettingsError
 
 TRANSFINITE_MODES = ("none", "strips", "all")
+RELOCATE_MODES = ("none", "free", "all")
 
 
 @dataclass(frozen=True)
@@ -93,6 +94,13 @@ class PlanSettings:
     many times their width are left unstructured (0: off)."""
     narrow_size: bool = False
     """Narrow 4-sided faces left unstructured: point sizes down to their width."""
+    relocate: str = "all"
+    """Which faces get their inner nodes moved after meshing so that their quads' corners
+    come near 90 degrees (`mesher.relocate`): "all" (every face but the web strips and
+    the structured rectangles), "free" (only the faces meshed unstructured), "none".
+    Measured (gmsh-pp, eta_bar / xi): W1 92.73 / 74.10 -> 94.05 / 83.70 ("free": 93.7 /
+    81.2), G1 97.36 / 92.38 -> 97.59 / 93.58, deck_panel 95.89 / 86.58 -> 96.08 / 90.59;
+    G2 and the other fixtures gain less, none loses."""
 
     def replace_from(self, values: dict[str, Any]) -> "PlanSettings":
         """These settings with `values` (name -> value) put in; unknown names refused."""
@@ -109,6 +117,10 @@ def _checked(name: str, value: Any, default: Any) -> Any:
     if name == "transfinite":
         if value not in TRANSFINITE_MODES:
             raise SettingsError(f"setting transfinite={value!r} is not one of {', '.join(TRANSFINITE_MODES)}")
+        return value
+    if name == "relocate":
+        if value not in RELOCATE_MODES:
+            raise SettingsError(f"setting relocate={value!r} is not one of {', '.join(RELOCATE_MODES)}")
         return value
     if name in ("narrow_size", "notched_rows", "align_ligaments", "aligned_notches_only", "smooth_notches"):
         return bool(value)

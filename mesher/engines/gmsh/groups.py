@@ -126,6 +126,9 @@ class GroupMesh:
     sicn: list[np.ndarray] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
     """gmsh's error messages while meshing the group."""
+    relocated: int = 0
+    """Faces whose inner nodes were moved towards square corners (`mesher.relocate`)."""
+    relocate_seconds: float = 0.0
     seconds: float = 0.0
     setup_seconds: float = 0.0
     """The part of `seconds` spent making the group's model (before meshing it)."""
@@ -172,7 +175,8 @@ GROUP_BASE_COST = 200.0
 
 def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int]], jobs: int,
                    mesh_group, size: float, progress=None, costs: list[float] | None = None,
-                   models: GroupModels | None = None, nodes: "CurveNodes | None" = None) -> GroupRun:
+                   models: GroupModels | None = None, nodes: "CurveNodes | None" = None,
+                   finish=None) -> GroupRun:
     """Mesh every group in a forked child, at most `jobs` at a time, the costliest first
     (`costs`, an estimate per group: `group_costs`; default: in group order). `mesh_group(tags,
     fallback)` runs in the child once its model holds the group's faces alone (its own
@@ -181,7 +185,9 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
     MOVE_LIMIT x `size` away from ours refuses the mesh. Returns the groups' meshes in
     group order: what a child makes depends on its group alone, so neither the order the
     groups start in nor `jobs` changes the mesh. `nodes`: this process's curve nodes
-    (`curve_nodes`), where it has read them already (before dropping the whole model)."""
+    (`curve_nodes`), where it has read them already (before dropping the whole model).
+    `finish(tags)`, if given, runs in the child after `mesh_group` and returns how many of
+    the faces it relocated (`relocate.relocate_in_model`)."""
     jobs = max(1, int(jobs))
     nodes = nodes if nodes is not None else curve_nodes()
     move_limit = MOVE_LIMIT * size
@@ -204,7 +210,7 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
             while pending and len(running) < jobs:
                 g, fallback = pending.pop(0)
                 reader, pid = _start_child(lambda g=g, fallback=fallback: _child(
-                    ents, groups[g], fallback, mesh_group, nodes, move_limit, models))
+                    ents, groups[g], fallback, mesh_group, nodes, move_limit, models, finish))
                 running[reader] = (g, fallback, pid)
             for reader in wait(list(running)):
                 g, fallback, pid = running.pop(reader)
@@ -236,6 +242,8 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
         "group_uss_mb_max": max((m.uss_mb for m in results), default=0.0),
         "group_pss_mb_max": max((m.pss_mb for m in results), default=0.0),
         "curve_nodes_moved_in_groups": sum(m.boundary_moved for m in results),
+        "faces_relocated": sum(m.relocated for m in results),
+        "time_relocate_cpu": sum(m.relocate_seconds for m in results),
         "curve_node_move_max_mm": max((m.boundary_move_max for m in results), default=0.0),
     }
     return GroupRun(meshes=list(results), notes=notes, stats=stats)
@@ -326,7 +334,7 @@ def _keep_only(tags: list[int]) -> tuple[set[int], set[int]]:
 
 
 def _child(ents: GmshEntities, group: list[int], fallback: bool, mesh_group, nodes: CurveNodes,
-           move_limit: float, models: GroupModels | None):
+           move_limit: float, models: GroupModels | None, finish=None):
     import gmsh
 
     started = clock()
@@ -343,7 +351,11 @@ def _child(ents: GmshEntities, group: list[int], fallback: bool, mesh_group, nod
         note = mesh_group(tags, fallback)
     except Exception as exc:  # gmsh raises plain Exception
         return ("failed", one_line(exc))
+    t_finish = time.perf_counter()
+    relocated = finish(tags) if finish is not None else 0
+    t_finish = time.perf_counter() - t_finish
     mesh = read_group(group, ents, curves, vertices, nodes, move_limit)
+    mesh.relocated, mesh.relocate_seconds = relocated, t_finish
     mesh.errors = [one_line(m) for m in gmsh.logger.get() if m.startswith("Error")][:5]
     mesh.seconds = time.perf_counter() - t0
     mesh.setup_seconds = setup_seconds

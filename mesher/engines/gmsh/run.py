@@ -9,7 +9,8 @@
    `MeshOptions.jobs` at a time (where the options allow it, `generate.groups_allowed`;
    otherwise `generate.generate`: everything in this process). Each child makes a model
    of its faces alone (`group_model`), with the plan's settings set on it again
-   (`group_settings`).
+   (`group_settings`), and, once its faces are meshed, moves the inner nodes of the
+   plan's `relocated` faces towards square corners (`relocate.relocate_in_model`).
 6. `extract.extract_groups` (or `extract.extract`): the mesh -> `ShellMesh` through
    `mesher.build`.
 """
@@ -27,6 +28,7 @@ from .apply import apply_plan
 from ...build import RawMesh, build_mesh
 from ...timeline import clock, process_cpu
 from .extract import extract, extract_groups, face_normals, read_curves_and_points, read_mesh, sicn_stats
+from .relocate import relocate_in_model
 from .generate import curve_counts, generate, generate_1d, generate_group_2d, groups_allowed, remesh_curves
 from .groups import can_fork, curve_nodes, default_jobs, face_groups, group_costs, in_child, mesh_in_groups
 from .curve_table import read as read_curve_table
@@ -71,6 +73,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
         t0 = time.perf_counter()
         plan = make_plan(manifest, topology, settings.plan, options.size)
         apply_plan(plan, ents, settings)
+        relocated = {ents.face_tag[f] for f in plan.relocated}
         stats.update(plan.stats)
         messages += plan.notes
         stats["time_constraints"] = time.perf_counter() - t0
@@ -119,7 +122,8 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             grouped = mesh_in_groups(manifest, ents, in_faces, jobs,
                                      lambda tags, fallback: generate_group_2d(
                                          opts, settings, fallback, any(t in unstructured for t in tags)),
-                                     plan.size, progress, costs, models, nodes)
+                                     plan.size, progress, costs, models, nodes,
+                                     finish=lambda tags: relocate_in_model([t for t in tags if t in relocated]))
             messages += grouped.notes
             stats.update(grouped.stats)
             stats["time_2d"] = time.perf_counter() - t0
@@ -136,6 +140,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
                 session.gmsh.logger.stop()
                 session.gmsh.logger.start()
                 notes, times = generate(opts, settings, plan.size)
+                times["faces_relocated"] = relocate_in_model(sorted(relocated))
                 raw, sicn = read_mesh(manifest, ents)
                 return notes, times, raw, sicn, session.log()
 
@@ -151,6 +156,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             messages.extend(one_line(m) for m in log if m.startswith("Error"))
         else:
             notes, times = generate(opts, settings, plan.size, progress)
+            times["faces_relocated"] = relocate_in_model(sorted(relocated))
             messages += notes
             stats.update(times)
             mark("mesh.1d_2d")

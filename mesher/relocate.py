@@ -1,0 +1,305 @@
+"""Moving a face's inner nodes so that its quads' corners come near 90 degrees.
+
+A free (unstructured) mesher spreads the skew of a face's outline over all its quads:
+on a trapezoid every quad leans a little, by 10-30 degrees, and none is within the
+80-100 degree band a surveyor asks for. The same elements, with the same connections,
+can keep most corners near square and gather the lean into a few elements along the
+outline. This module finds such positions for one face's inner nodes, engine-free: the
+face's nodes and elements in, new positions of the inner nodes out, or None where they
+would not be better. The face's boundary nodes (shared with its neighbours, the
+stiffeners' beams and the load points) never move, so the mesh stays conforming.
+
+The positions minimise, over the face's best-fit plane (a warped face's nodes are
+put back on its surface by the engine's `project`):
+- per quad corner, a robust penalty of its departure from 90 degrees (a Welsch term,
+  which stops paying for a corner once it is far off, so the lean gathers where it
+  must) plus a small square term (the worst corner still counts, as eta does), and a
+  steep one beyond 35 degrees (the rules' 45-135 band);
+- per triangle corner, a steep penalty outside 35-110 degrees;
+- per element, a steep penalty on an aspect ratio beyond ASPECT_LIMIT and a weak pull of
+  every edge towards the face's typical length;
+- a barrier against any corner closing below 5 degrees (no element can fold).
+The result is kept only if the face's own measures are better (`_better`)."""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from metrics.quality import aspect_ratio, is_folded, quad_angles, quad_eta, tria_angles
+
+WELSCH_SCALE_DEG = 12.0
+"""Corners further than this from 90 degrees weigh little more than a corner twice as far."""
+SQUARE_WEIGHT = 0.1
+STEEP_BEYOND_DEG = 35.0
+ASPECT_LIMIT = 2.5
+ASPECT_WEIGHT = 20.0
+LENGTH_WEIGHT = 0.05
+TRIANGLE_BAND_DEG = (35.0, 110.0)
+MAX_ITERATIONS = 200
+PLANAR = 1e-7
+"""A face whose nodes lie this close (relative to its size) to their best-fit plane is planar."""
+
+Project = Callable[[np.ndarray], np.ndarray]
+
+
+def relocate_face(xyz: np.ndarray, quads: np.ndarray, trias: np.ndarray, inner: np.ndarray,
+                  project: Project | None = None) -> np.ndarray | None:
+    """New positions for the nodes `inner` (a boolean mask over `xyz`'s rows) of a face
+    meshed with `quads` and `trias` (rows of `xyz`), or None where the face's mesh would
+    not be better. `project(points)`: the nearest points on the face's surface, called
+    for a face that is not planar (without it such a face is left alone)."""
+    quads = np.asarray(quads, dtype=np.int64).reshape(-1, 4)
+    trias = np.asarray(trias, dtype=np.int64).reshape(-1, 3)
+    movable = np.flatnonzero(inner)
+    if len(movable) == 0 or len(quads) == 0 or _nothing_to_gain(xyz, quads, trias):
+        return None
+    centre = xyz.mean(axis=0)
+    _, spread, axes = np.linalg.svd(xyz - centre, full_matrices=False)
+    planar = spread[2] <= PLANAR * spread[0]
+    if not planar and project is None:
+        return None
+    flat = (xyz - centre) @ axes[:2].T
+    quad_sign = _orientation(flat, quads)
+    tria_sign = _orientation(flat, trias)
+    if quad_sign is None or tria_sign is None:
+        return None  # the face folds over in its plane: too warped to move in it
+    edges = np.roll(flat[quads], -1, axis=1) - flat[quads]
+    typical = float(np.median(np.linalg.norm(edges, axis=2)))
+    problem = _Energy(flat, movable, quads, trias, quad_sign, tria_sign, typical)
+    moved_flat = _minimise(problem, flat[movable].ravel(), 0.1 * typical).reshape(-1, 2)
+    moved = centre + moved_flat @ axes[:2] + ((xyz[movable] - centre) @ axes[2])[:, None] * axes[2]
+    if not planar:
+        moved = np.asarray(project(moved), dtype=float).reshape(-1, 3)
+    if not np.all(np.isfinite(moved)):
+        return None
+    after = xyz.copy()
+    after[movable] = moved
+    after = _keep_rules(xyz, after, movable, quads, trias)
+    return after[movable] if _better(xyz, after, quads, trias) else None
+
+
+def _minimise(energy, x: np.ndarray, first_move: float, iterations: int = MAX_ITERATIONS,
+              memory: int = 8) -> np.ndarray:
+    """Limited-memory BFGS with a backtracking line search, in plain numpy (scipy's
+    Fortran L-BFGS-B spent most of its time in threaded BLAS calls on vectors of a few
+    hundred entries: 1.6 s against 0.24 s single-threaded on one W1 face). The first
+    step moves no node more than `first_move`. Stops when a step no longer lowers the
+    energy by a relative 1e-9, three times running."""
+    value, grad = energy(x)
+    history: list[tuple[np.ndarray, np.ndarray, float]] = []
+    stalled = 0
+    for _ in range(iterations):
+        direction = -_two_loop(grad, history)
+        slope = float(grad @ direction)
+        if slope >= 0.0:
+            history.clear()
+            direction, slope = -grad, -float(grad @ grad)
+        if slope == 0.0:
+            break
+        step = 1.0 if history else first_move / max(float(np.abs(direction).max()), 1e-300)
+        while True:
+            trial = x + step * direction
+            trial_value, trial_grad = energy(trial)
+            if np.isfinite(trial_value) and trial_value <= value + 1e-4 * step * slope:
+                break
+            step *= 0.5
+            if step * float(np.abs(direction).max()) < 1e-9 * first_move:
+                return x
+        s, y = trial - x, trial_grad - grad
+        sy = float(s @ y)
+        if sy > 1e-12 * float(np.sqrt((s @ s) * (y @ y))):
+            history.append((s, y, 1.0 / sy))
+            if len(history) > memory:
+                history.pop(0)
+        stalled = stalled + 1 if value - trial_value <= 1e-9 * max(abs(value), 1.0) else 0
+        x, value, grad = trial, trial_value, trial_grad
+        if stalled >= 3:
+            break
+    return x
+
+
+def _two_loop(grad: np.ndarray, history) -> np.ndarray:
+    """The inverse Hessian estimate of L-BFGS applied to `grad`."""
+    q = grad.copy()
+    alphas = []
+    for s, y, rho in reversed(history):
+        a = rho * float(s @ q)
+        q -= a * y
+        alphas.append(a)
+    if history:
+        s, y, _ = history[-1]
+        q *= float(s @ y) / float(y @ y)
+    for (s, y, rho), a in zip(history, reversed(alphas)):
+        b = rho * float(y @ q)
+        q += (a - b) * s
+    return q
+
+
+def _nothing_to_gain(xyz, quads, trias) -> bool:
+    """Every quad already within 80-100 degrees and no triangle."""
+    if len(trias):
+        return False
+    dev = np.abs(np.degrees(quad_angles(xyz, quads)) - 90.0)
+    return bool(np.all(dev <= 10.0))
+
+
+def _orientation(flat: np.ndarray, elems: np.ndarray) -> np.ndarray | None:
+    """+1 / -1 per element: its turn in the plane; None if any element has corners
+    turning both ways (folded in this plane)."""
+    if len(elems) == 0:
+        return np.zeros(0)
+    turn = _signed_angles(flat, elems)[0]
+    positive = np.all(turn > 0, axis=1)
+    negative = np.all(turn < 0, axis=1)
+    if not np.all(positive | negative):
+        return None
+    return np.where(positive, 1.0, -1.0)
+
+
+def _signed_angles(flat: np.ndarray, elems: np.ndarray):
+    """Each corner's angle between the edge to the next corner and the edge to the
+    previous one, signed by the turn, with the parts its gradient needs."""
+    corner = flat[elems]
+    to_next = np.roll(corner, -1, axis=1) - corner
+    to_prev = np.roll(corner, 1, axis=1) - corner
+    cross = to_next[..., 0] * to_prev[..., 1] - to_next[..., 1] * to_prev[..., 0]
+    dot = (to_next * to_prev).sum(axis=-1)
+    return np.arctan2(cross, dot), to_next, to_prev, cross, dot
+
+
+class _Energy:
+    """The function L-BFGS minimises, and its gradient, over the movable nodes' plane
+    coordinates."""
+
+    def __init__(self, flat, movable, quads, trias, quad_sign, tria_sign, typical):
+        self.flat, self.movable = flat, movable
+        self.parts = [(quads, quad_sign, True), (trias, tria_sign, False)]
+        self.typical = typical
+        self.n = len(flat)
+
+    def __call__(self, x: np.ndarray):
+        points = self.flat.copy()
+        points[self.movable] = x.reshape(-1, 2)
+        value = 0.0
+        grad = np.zeros_like(points)
+        for elems, sign, is_quad in self.parts:
+            if len(elems):
+                v, g = self._part(points, elems, sign, is_quad)
+                value += v
+                grad += g
+        return value, grad[self.movable].ravel()
+
+    def _part(self, points, elems, sign, is_quad):
+        angle, to_next, to_prev, cross, dot = _signed_angles(points, elems)
+        angle = angle * sign[:, None]
+        penalty, slope = _corner_penalty(angle, is_quad)
+        closing = np.minimum(angle - np.radians(5.0), 0.0)
+        penalty = penalty + 100.0 * closing ** 2
+        slope = slope + 200.0 * closing
+        value = float(penalty.sum())
+        # d angle = (dot d cross - cross d dot) / (cross^2 + dot^2)
+        norm2 = np.maximum(cross ** 2 + dot ** 2, 1e-300)
+        by_cross = slope * sign[:, None] * dot / norm2
+        by_dot = -slope * sign[:, None] * cross / norm2
+        d_next = np.stack([by_cross * to_prev[..., 1] + by_dot * to_prev[..., 0],
+                           -by_cross * to_prev[..., 0] + by_dot * to_prev[..., 1]], axis=-1)
+        d_prev = np.stack([-by_cross * to_next[..., 1] + by_dot * to_next[..., 0],
+                           by_cross * to_next[..., 0] + by_dot * to_next[..., 1]], axis=-1)
+        nxt = np.roll(elems, -1, axis=1)
+        prv = np.roll(elems, 1, axis=1)
+        grad = self._gather(nxt, d_next) + self._gather(prv, d_prev) - self._gather(elems, d_next + d_prev)
+        v, g = self._lengths(points, elems, nxt)
+        return value + v, grad + g
+
+    def _lengths(self, points, elems, nxt):
+        edge = points[nxt] - points[elems]
+        length = np.maximum(np.linalg.norm(edge, axis=-1), 1e-12 * self.typical)
+        pull = np.log(length / self.typical)
+        value = LENGTH_WEIGHT * float((pull ** 2).sum())
+        by_length = 2.0 * LENGTH_WEIGHT * pull / length
+        log_length = np.log(length)
+        ratio = log_length[:, :, None] - log_length[:, None, :]  # every pair of the element's edges
+        excess = np.sign(ratio) * np.maximum(np.abs(ratio) - np.log(ASPECT_LIMIT), 0.0)
+        value += 0.5 * ASPECT_WEIGHT * float((excess ** 2).sum())
+        by_length = by_length + 2.0 * ASPECT_WEIGHT * excess.sum(axis=2) / length
+        d_edge = (by_length / length)[..., None] * edge
+        return value, self._gather(nxt, d_edge) - self._gather(elems, d_edge)
+
+    def _gather(self, index: np.ndarray, values: np.ndarray) -> np.ndarray:
+        flat_index = index.ravel()
+        vals = values.reshape(-1, 2)
+        return np.column_stack([np.bincount(flat_index, weights=vals[:, 0], minlength=self.n),
+                                np.bincount(flat_index, weights=vals[:, 1], minlength=self.n)])
+
+
+def _corner_penalty(angle: np.ndarray, is_quad: bool):
+    """Penalty of each corner angle (radians) and its derivative."""
+    if is_quad:
+        dev = angle - np.pi / 2
+        scale2 = np.radians(WELSCH_SCALE_DEG) ** 2
+        penalty = dev ** 2 / (dev ** 2 + scale2) + SQUARE_WEIGHT * dev ** 2
+        slope = 2 * dev * scale2 / (dev ** 2 + scale2) ** 2 + 2 * SQUARE_WEIGHT * dev
+        steep = np.sign(dev) * np.maximum(np.abs(dev) - np.radians(STEEP_BEYOND_DEG), 0.0)
+        return penalty + 50.0 * steep ** 2, slope + 100.0 * steep
+    low, high = np.radians(TRIANGLE_BAND_DEG)
+    out = np.minimum(angle - low, 0.0) + np.maximum(angle - high, 0.0)
+    return 20.0 * out ** 2, 40.0 * out
+
+
+def element_flags(xyz: np.ndarray, quads: np.ndarray, trias: np.ndarray) -> dict[str, np.ndarray]:
+    """Per element, what `face_measures` counts: "in_band" (quads within 80-100 degrees),
+    "eta" (quads), "broken" (quads and then triangles: irregular in the seed paper's
+    delta, or a quad outside 45-135 degrees)."""
+    out = {"in_band": np.zeros(0, dtype=bool), "eta": np.zeros(0), "broken": []}
+    if len(quads):
+        radians = quad_angles(xyz, quads)
+        folded = is_folded(xyz, quads)
+        angles = np.degrees(radians)
+        dev = np.abs(angles - 90.0).max(axis=1)
+        out["eta"] = quad_eta(xyz, quads, radians, folded)
+        out["in_band"] = (dev <= 10.0) & ~folded
+        out["broken"].append(folded | (aspect_ratio(xyz, quads) > 3.0) | (dev > 45.0) | ~np.isfinite(dev))
+    if len(trias):
+        angles = np.degrees(tria_angles(xyz, trias))
+        out["broken"].append((aspect_ratio(xyz, trias) >= 5.0) | (angles.min(axis=1) < 10.0)
+                             | (angles.max(axis=1) > 170.0) | ~np.isfinite(angles).all(axis=1))
+    out["broken"] = np.concatenate(out["broken"]) if out["broken"] else np.zeros(0, dtype=bool)
+    return out
+
+
+def face_measures(xyz: np.ndarray, quads: np.ndarray, trias: np.ndarray) -> dict[str, float]:
+    """What `_better` compares: quads within 80-100 degrees ("xi"), the quads' summed
+    eta, and the elements breaking a rule ("broken": irregular in the seed paper's
+    delta, or a quad outside 45-135 degrees)."""
+    flags = element_flags(xyz, quads, trias)
+    return {"xi": float(np.count_nonzero(flags["in_band"])), "eta": float(np.sum(flags["eta"])),
+            "broken": float(np.count_nonzero(flags["broken"]))}
+
+
+def _keep_rules(before_xyz: np.ndarray, after_xyz: np.ndarray, movable: np.ndarray, quads, trias,
+                rounds: int = 3) -> np.ndarray:
+    """`after_xyz` with the movable nodes of every element it made break a rule put back
+    where they were, a few rounds (putting some back can break a neighbour)."""
+    was_broken = element_flags(before_xyz, quads, trias)["broken"]
+    elements = list(quads) + list(trias)
+    for _ in range(rounds):
+        newly = np.flatnonzero(element_flags(after_xyz, quads, trias)["broken"] & ~was_broken)
+        if len(newly) == 0:
+            break
+        back = np.intersect1d(np.unique(np.concatenate([elements[i] for i in newly])), movable)
+        after_xyz = after_xyz.copy()
+        after_xyz[back] = before_xyz[back]
+    return after_xyz
+
+
+def _better(before_xyz, after_xyz, quads, trias) -> bool:
+    """The moved face breaks no rule the first did not and gains in quads within 80-100
+    plus summed eta."""
+    before = face_measures(before_xyz, quads, trias)
+    after = face_measures(after_xyz, quads, trias)
+    if after["broken"] > before["broken"]:
+        return False
+    if np.any(element_flags(after_xyz, quads, trias)["broken"] & ~element_flags(before_xyz, quads, trias)["broken"]):
+        return False
+    return after["xi"] + after["eta"] > before["xi"] + before["eta"] + 1e-9
