@@ -50,12 +50,15 @@ def test_a_triangle_becomes_three_kites_and_meshes_nearer_square(tmp_path, monke
     sides = [e.length for e in man.edges if "plate_boundary" in e.roles and "triangle_split" not in e.roles]
     radius = 2 * area / sum(sides)
     assert all(abs(e.length - radius) < 1e-3 * radius for e in cuts)
-    with_cuts = mesh_folder(split).mesh
+    # the split's own gain, without the mesher's relocation of inner nodes (mesher.relocate)
+    with_cuts = mesh_folder(split, extra={"relocate": "none"}).mesh
     whole = _repair(tmp_path, _triangle("tri"), monkeypatch, split=False)
     assert len(manifest_io.read(whole / "manifest.json").faces) == 1
-    without = mesh_folder(whole).mesh
+    without = mesh_folder(whole, extra={"relocate": "none"}).mesh
     print("xi whole", _square_share(without), "cut", _square_share(with_cuts))
     assert _square_share(with_cuts) > _square_share(without) + 10
+    # with it, both gain (whole 70.9, cut 74.5) and the split still helps
+    assert _square_share(mesh_folder(split).mesh) > _square_share(mesh_folder(whole).mesh)
 
 
 def test_triangles_smaller_than_an_element_across_stay_whole(tmp_path):
