@@ -16,10 +16,14 @@ put back on its surface by the engine's `project`):
   must) plus a small square term (the worst corner still counts, as eta does), and a
   steep one beyond 35 degrees (the rules' 45-135 band);
 - per triangle corner, a steep penalty outside 35-110 degrees;
-- per element, a steep penalty on an aspect ratio beyond ASPECT_LIMIT and a weak pull of
-  every edge towards the face's typical length;
+- per element, a steep penalty on any two of its edges whose lengths differ by more
+  than ASPECT_LIMIT times, and a weak pull of every edge towards the face's typical
+  length;
 - a barrier against any corner closing below 5 degrees (no element can fold).
-The result is kept only if the face's own measures are better (`_better`)."""
+An element the new places would make break a rule it did not break (an irregular
+element of the seed paper's delta, a quad outside 45-135 degrees) gets its nodes back
+(`_keep_rules`), and the result is kept only if the face then breaks no new rule and
+gains in quads within 80-100 degrees plus summed eta (`_better`)."""
 from __future__ import annotations
 
 from typing import Callable
@@ -67,7 +71,7 @@ def relocate_face(xyz: np.ndarray, quads: np.ndarray, trias: np.ndarray, inner: 
     edges = np.roll(flat[quads], -1, axis=1) - flat[quads]
     typical = float(np.median(np.linalg.norm(edges, axis=2)))
     problem = _Energy(flat, movable, quads, trias, quad_sign, tria_sign, typical)
-    moved_flat = _minimise(problem, flat[movable].ravel(), 0.1 * typical).reshape(-1, 2)
+    moved_flat = _minimise(problem, flat[movable].ravel(), 0.1 * typical, MAX_ITERATIONS).reshape(-1, 2)
     moved = centre + moved_flat @ axes[:2] + ((xyz[movable] - centre) @ axes[2])[:, None] * axes[2]
     if not planar:
         moved = np.asarray(project(moved), dtype=float).reshape(-1, 3)
@@ -79,7 +83,7 @@ def relocate_face(xyz: np.ndarray, quads: np.ndarray, trias: np.ndarray, inner: 
     return after[movable] if _better(xyz, after, quads, trias) else None
 
 
-def _minimise(energy, x: np.ndarray, first_move: float, iterations: int = MAX_ITERATIONS,
+def _minimise(energy, x: np.ndarray, first_move: float, iterations: int,
               memory: int = 8) -> np.ndarray:
     """Limited-memory BFGS with a backtracking line search, in plain numpy (scipy's
     Fortran L-BFGS-B spent most of its time in threaded BLAS calls on vectors of a few
@@ -91,10 +95,10 @@ def _minimise(energy, x: np.ndarray, first_move: float, iterations: int = MAX_IT
     stalled = 0
     for _ in range(iterations):
         direction = -_two_loop(grad, history)
-        slope = float(grad @ direction)
+        slope = _dot(grad, direction)
         if slope >= 0.0:
             history.clear()
-            direction, slope = -grad, -float(grad @ grad)
+            direction, slope = -grad, -_dot(grad, grad)
         if slope == 0.0:
             break
         step = 1.0 if history else first_move / max(float(np.abs(direction).max()), 1e-300)
@@ -107,8 +111,8 @@ def _minimise(energy, x: np.ndarray, first_move: float, iterations: int = MAX_IT
             if step * float(np.abs(direction).max()) < 1e-9 * first_move:
                 return x
         s, y = trial - x, trial_grad - grad
-        sy = float(s @ y)
-        if sy > 1e-12 * float(np.sqrt((s @ s) * (y @ y))):
+        sy = _dot(s, y)
+        if sy > 1e-12 * float(np.sqrt(_dot(s, s) * _dot(y, y))):
             history.append((s, y, 1.0 / sy))
             if len(history) > memory:
                 history.pop(0)
@@ -124,16 +128,21 @@ def _two_loop(grad: np.ndarray, history) -> np.ndarray:
     q = grad.copy()
     alphas = []
     for s, y, rho in reversed(history):
-        a = rho * float(s @ q)
+        a = rho * _dot(s, q)
         q -= a * y
         alphas.append(a)
     if history:
         s, y, _ = history[-1]
-        q *= float(s @ y) / float(y @ y)
+        q *= _dot(s, y) / _dot(y, y)
     for (s, y, rho), a in zip(history, reversed(alphas)):
-        b = rho * float(y @ q)
+        b = rho * _dot(y, q)
         q += (a - b) * s
     return q
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    """a . b summed by numpy's pairwise sum: the same bits whatever BLAS and its threads."""
+    return float(np.sum(a * b))
 
 
 def _nothing_to_gain(xyz, quads, trias) -> bool:
@@ -170,67 +179,65 @@ def _signed_angles(flat: np.ndarray, elems: np.ndarray):
 
 class _Energy:
     """The function L-BFGS minimises, and its gradient, over the movable nodes' plane
-    coordinates."""
+    coordinates. Every corner of every element is one row: its node, the next and the
+    previous corner's nodes (the edge to the next corner is the element's edge), and the
+    element's turn; the quads' rows come first, four per quad, then the triangles'."""
 
     def __init__(self, flat, movable, quads, trias, quad_sign, tria_sign, typical):
-        self.flat, self.movable = flat, movable
-        self.parts = [(quads, quad_sign, True), (trias, tria_sign, False)]
-        self.typical = typical
+        self.flat, self.movable, self.typical = flat, movable, typical
+        self.n_quad_corners = 4 * len(quads)
+        self.n_quads, self.n_trias = len(quads), len(trias)
+        self.node = np.concatenate([quads.ravel(), trias.ravel()])
+        self.next = np.concatenate([np.roll(quads, -1, axis=1).ravel(), np.roll(trias, -1, axis=1).ravel()])
+        self.prev = np.concatenate([np.roll(quads, 1, axis=1).ravel(), np.roll(trias, 1, axis=1).ravel()])
+        self.sign = np.concatenate([np.repeat(quad_sign, 4), np.repeat(tria_sign, 3)])
+        self.scatter = np.concatenate([self.next, self.prev, self.node])
         self.n = len(flat)
 
     def __call__(self, x: np.ndarray):
         points = self.flat.copy()
         points[self.movable] = x.reshape(-1, 2)
-        value = 0.0
-        grad = np.zeros_like(points)
-        for elems, sign, is_quad in self.parts:
-            if len(elems):
-                v, g = self._part(points, elems, sign, is_quad)
-                value += v
-                grad += g
-        return value, grad[self.movable].ravel()
-
-    def _part(self, points, elems, sign, is_quad):
-        angle, to_next, to_prev, cross, dot = _signed_angles(points, elems)
-        angle = angle * sign[:, None]
-        penalty, slope = _corner_penalty(angle, is_quad)
+        to_next = points[self.next] - points[self.node]
+        to_prev = points[self.prev] - points[self.node]
+        cross = to_next[:, 0] * to_prev[:, 1] - to_next[:, 1] * to_prev[:, 0]
+        dot = to_next[:, 0] * to_prev[:, 0] + to_next[:, 1] * to_prev[:, 1]
+        angle = np.arctan2(cross, dot) * self.sign
+        q = self.n_quad_corners
+        penalty, slope = np.empty_like(angle), np.empty_like(angle)
+        penalty[:q], slope[:q] = _corner_penalty(angle[:q], True)
+        penalty[q:], slope[q:] = _corner_penalty(angle[q:], False)
         closing = np.minimum(angle - np.radians(5.0), 0.0)
-        penalty = penalty + 100.0 * closing ** 2
-        slope = slope + 200.0 * closing
-        value = float(penalty.sum())
+        value = float(np.sum(penalty + 100.0 * closing ** 2))
+        slope = (slope + 200.0 * closing) * self.sign
         # d angle = (dot d cross - cross d dot) / (cross^2 + dot^2)
         norm2 = np.maximum(cross ** 2 + dot ** 2, 1e-300)
-        by_cross = slope * sign[:, None] * dot / norm2
-        by_dot = -slope * sign[:, None] * cross / norm2
-        d_next = np.stack([by_cross * to_prev[..., 1] + by_dot * to_prev[..., 0],
-                           -by_cross * to_prev[..., 0] + by_dot * to_prev[..., 1]], axis=-1)
-        d_prev = np.stack([-by_cross * to_next[..., 1] + by_dot * to_next[..., 0],
-                           by_cross * to_next[..., 0] + by_dot * to_next[..., 1]], axis=-1)
-        nxt = np.roll(elems, -1, axis=1)
-        prv = np.roll(elems, 1, axis=1)
-        grad = self._gather(nxt, d_next) + self._gather(prv, d_prev) - self._gather(elems, d_next + d_prev)
-        v, g = self._lengths(points, elems, nxt)
-        return value + v, grad + g
+        by_cross, by_dot = slope * dot / norm2, -slope * cross / norm2
+        d_next = np.column_stack([by_cross * to_prev[:, 1] + by_dot * to_prev[:, 0],
+                                  -by_cross * to_prev[:, 0] + by_dot * to_prev[:, 1]])
+        d_prev = np.column_stack([-by_cross * to_next[:, 1] + by_dot * to_next[:, 0],
+                                  by_cross * to_next[:, 0] + by_dot * to_next[:, 1]])
+        length_value, d_edge = self._lengths(to_next)
+        d_next += d_edge
+        weights = np.concatenate([d_next, d_prev, -(d_next + d_prev)])
+        grad = np.column_stack([np.bincount(self.scatter, weights=weights[:, 0], minlength=self.n),
+                                np.bincount(self.scatter, weights=weights[:, 1], minlength=self.n)])
+        return value + length_value, grad[self.movable].ravel()
 
-    def _lengths(self, points, elems, nxt):
-        edge = points[nxt] - points[elems]
-        length = np.maximum(np.linalg.norm(edge, axis=-1), 1e-12 * self.typical)
-        pull = np.log(length / self.typical)
-        value = LENGTH_WEIGHT * float((pull ** 2).sum())
-        by_length = 2.0 * LENGTH_WEIGHT * pull / length
+    def _lengths(self, edge: np.ndarray):
+        """The edge-length terms and their gradient by each corner's edge to the next."""
+        length = np.maximum(np.sqrt(edge[:, 0] ** 2 + edge[:, 1] ** 2), 1e-12 * self.typical)
         log_length = np.log(length)
-        ratio = log_length[:, :, None] - log_length[:, None, :]  # every pair of the element's edges
-        excess = np.sign(ratio) * np.maximum(np.abs(ratio) - np.log(ASPECT_LIMIT), 0.0)
-        value += 0.5 * ASPECT_WEIGHT * float((excess ** 2).sum())
-        by_length = by_length + 2.0 * ASPECT_WEIGHT * excess.sum(axis=2) / length
-        d_edge = (by_length / length)[..., None] * edge
-        return value, self._gather(nxt, d_edge) - self._gather(elems, d_edge)
-
-    def _gather(self, index: np.ndarray, values: np.ndarray) -> np.ndarray:
-        flat_index = index.ravel()
-        vals = values.reshape(-1, 2)
-        return np.column_stack([np.bincount(flat_index, weights=vals[:, 0], minlength=self.n),
-                                np.bincount(flat_index, weights=vals[:, 1], minlength=self.n)])
+        pull = log_length - np.log(self.typical)
+        value = LENGTH_WEIGHT * float(np.sum(pull ** 2))
+        by_log = 2.0 * LENGTH_WEIGHT * pull
+        q = self.n_quad_corners
+        for part, k in ((slice(0, q), 4), (slice(q, None), 3)):
+            logs = log_length[part].reshape(-1, k)
+            ratio = logs[:, :, None] - logs[:, None, :]  # every pair of the element's edges
+            excess = np.sign(ratio) * np.maximum(np.abs(ratio) - np.log(ASPECT_LIMIT), 0.0)
+            value += 0.5 * ASPECT_WEIGHT * float(np.sum(excess ** 2))
+            by_log[part] += 2.0 * ASPECT_WEIGHT * excess.sum(axis=2).ravel()
+        return value, (by_log / length ** 2)[:, None] * edge
 
 
 def _corner_penalty(angle: np.ndarray, is_quad: bool):

@@ -140,6 +140,7 @@ def test_deck_panel_gains_and_stays_conforming_and_deterministic(repaired):
     shifted = np.linalg.norm(moved.nodes - kept.nodes, axis=1) > 1e-9
     assert shifted.any()
     assert not np.any(shifted[np.unique(moved.beams)])  # the stiffeners' nodes stay
+    assert not np.any(shifted[list(moved.point_nodes.values())])  # and the load points'
     q0 = metrics.quality_summary(kept.nodes, kept.quads, kept.trias)
     q1 = metrics.quality_summary(moved.nodes, moved.quads, moved.trias)
     assert q1["xi"] >= q0["xi"] + 2.0 and q1["eta_bar"] > q0["eta_bar"]
