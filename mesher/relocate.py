@@ -41,6 +41,10 @@ ASPECT_WEIGHT = 20.0
 LENGTH_WEIGHT = 0.05
 TRIANGLE_BAND_DEG = (35.0, 110.0)
 MAX_ITERATIONS = 200
+PLATEAU_ITERATIONS = 25
+PLATEAU_DROP = 0.0
+"""L-BFGS stops once the last PLATEAU_ITERATIONS steps lowered the energy by less than
+this share of it."""
 PLANAR = 1e-7
 """A face whose nodes lie this close (relative to its size) to their best-fit plane is planar."""
 
@@ -93,6 +97,7 @@ def _minimise(energy, x: np.ndarray, first_move: float, iterations: int,
     value, grad = energy(x)
     history: list[tuple[np.ndarray, np.ndarray, float]] = []
     stalled = 0
+    values = [value]
     for _ in range(iterations):
         direction = -_two_loop(grad, history)
         slope = _dot(grad, direction)
@@ -118,7 +123,9 @@ def _minimise(energy, x: np.ndarray, first_move: float, iterations: int,
                 history.pop(0)
         stalled = stalled + 1 if value - trial_value <= 1e-9 * max(abs(value), 1.0) else 0
         x, value, grad = trial, trial_value, trial_grad
-        if stalled >= 3:
+        values.append(value)
+        if stalled >= 3 or (len(values) > PLATEAU_ITERATIONS
+                            and values[-1 - PLATEAU_ITERATIONS] - value <= PLATEAU_DROP * abs(value)):
             break
     return x
 

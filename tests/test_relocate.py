@@ -121,7 +121,10 @@ def test_the_plan_relocates_no_web_strip_and_no_plain_rectangle(repaired):
         elif kind in ("free", "skewed"):
             assert face.index in relocated
         elif face.eta is not None and face.eta >= 0.98 and all(len(s) == 1 for s in patches[face.index].sides):
-            assert face.index not in relocated
+            assert face.index not in relocated  # a rectangle's even grid is square
+        if face.index in patches and any(sum(plan.divisions[e] for e in side) == 1
+                                         for side in patches[face.index].sides):
+            assert face.index not in relocated  # one element across: no node inside
     assert _plan(folder, relocate="none")[1].relocated == []
     free_only = set(_plan(folder, relocate="free")[1].relocated)
     assert free_only == {f for f in relocated if plan.algorithm[f] != "structured"}

@@ -19,6 +19,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from ..manifest import Manifest
 from .counts import FAN_SEGMENTS, CountProblem, notched_divisions, solve_counts
 from .settings import PlanSettings
@@ -111,7 +113,7 @@ def make_plan(manifest: Manifest, topology: Topology, settings: PlanSettings | N
         structured=structured,
         algorithm=algorithm,
         order=[f.index for f in sorted(manifest.faces, key=lambda f: (f.order, f.index))],
-        relocated=relocated_faces(manifest, algorithm, structured, settings),
+        relocated=relocated_faces(manifest, algorithm, structured, settled.divisions, settings),
         notes=notes,
         stats=plan_stats(manifest, h, source, embedded, fsize, settled, n_narrow, algorithm),
     )
@@ -125,12 +127,11 @@ RECTANGULAR_OUTLINE = 0.98
 
 
 def relocated_faces(manifest: Manifest, algorithm: dict[int, str], structured: list[Patch],
-                    settings: PlanSettings) -> list[int]:
+                    divisions: dict[int, int], settings: PlanSettings) -> list[int]:
     """The faces whose inner nodes are moved after meshing, in index order. Not a
-    structured rectangle whose four sides are one edge each: gmsh spaces a straight edge's
-    nodes evenly, so its grid is square already (on the grids' flanges, trying cost 6 s
-    of CPU on 15 x 15 for nothing). A rectangle with a side of several edges gets uneven
-    spacing, and gains: deck_panel's xi 87.9 -> 90.6."""
+    structured face one element across (no node inside), nor a structured rectangle
+    whose grid is square, or nearly (`square_grid`): reading the grids' flanges to find
+    nothing to move cost 13 s of CPU on 30 x 30."""
     classes = RELOCATED_CLASSES[settings.relocate]
     patches = {p.face: p for p in structured}
 
@@ -138,11 +139,50 @@ def relocated_faces(manifest: Manifest, algorithm: dict[int, str], structured: l
         kind = algorithm[f.index]
         if f.role == "web_strip" or kind not in classes:
             return False
-        if kind != "structured" or f.eta is None or f.eta < RECTANGULAR_OUTLINE:
+        if kind != "structured":
             return True
-        return any(len(side) > 1 for side in patches[f.index].sides)
+        patch = patches[f.index]
+        if any(sum(divisions.get(e, 2) for e in side) <= 1 for side in patch.sides):
+            return False  # one row of elements: no node inside to move
+        return f.eta is None or f.eta < RECTANGULAR_OUTLINE or not square_grid(manifest, patch, divisions)
 
     return [f.index for f in sorted(manifest.faces, key=lambda f: f.index) if moved(f)]
+
+
+def square_grid(manifest: Manifest, patch: Patch, divisions: dict[int, int], lean_limit: float = 10.0) -> bool:
+    """Whether the transfinite grid of a rectangular `patch` is square or nearly: no grid
+    line between opposite sides leans by more than `lean_limit` degrees, gmsh spacing
+    each straight edge's nodes evenly (a line from a node on one side to its partner on
+    the other leans by the offset between them over the distance across). Where one
+    leans more (a side split by a web where the opposite one is not, or at another
+    place), moving the nodes gains: deck_panel xi 87.9 -> 90.6."""
+    pairs = patch.opposite_pairs()
+    for (one, other), (across_a, across_b) in zip(pairs, pairs[::-1]):
+        a, b = _node_places(manifest, one, divisions), _node_places(manifest, other, divisions)
+        if a is None or b is None or len(a) != len(b):
+            return False
+        if not len(a):
+            continue
+        length = sum(manifest.edge(e).length for e in one)
+        across = 0.5 * sum(manifest.edge(e).length for e in across_a + across_b)
+        offset = np.abs(a - (1.0 - b[::-1])).max() * length
+        if math.degrees(math.atan2(offset, across)) > lean_limit:
+            return False
+    return True
+
+
+def _node_places(manifest: Manifest, side: tuple[int, ...], divisions: dict[int, int]):
+    """The side's nodes as shares of its length, walking along it; None where an edge
+    has no exact count."""
+    places, start = [], 0.0
+    lengths = [manifest.edge(e).length for e in side]
+    total = sum(lengths)
+    for e, length in zip(side, lengths):
+        if e not in divisions:
+            return None
+        places.extend(start + length * np.arange(divisions[e]) / divisions[e])
+        start += length
+    return np.array(places[1:]) / total
 
 
 def plan_stats(manifest: Manifest, h: float, source: str, embedded: "Embedded", fsize: dict[int, float],
