@@ -26,6 +26,7 @@ element of the seed paper's delta, a quad outside 45-135 degrees) gets its nodes
 gains in quads within 80-100 degrees plus summed eta (`_better`)."""
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -42,7 +43,7 @@ LENGTH_WEIGHT = 0.05
 TRIANGLE_BAND_DEG = (35.0, 110.0)
 MAX_ITERATIONS = 200
 PLATEAU_ITERATIONS = 25
-PLATEAU_DROP = 0.0
+PLATEAU_DROP = 1e-4
 """L-BFGS stops once the last PLATEAU_ITERATIONS steps lowered the energy by less than
 this share of it."""
 PLANAR = 1e-7
@@ -57,15 +58,65 @@ def relocate_face(xyz: np.ndarray, quads: np.ndarray, trias: np.ndarray, inner: 
     meshed with `quads` and `trias` (rows of `xyz`), or None where the face's mesh would
     not be better. `project(points)`: the nearest points on the face's surface, called
     for a face that is not planar (without it such a face is left alone)."""
-    quads = np.asarray(quads, dtype=np.int64).reshape(-1, 4)
-    trias = np.asarray(trias, dtype=np.int64).reshape(-1, 3)
-    movable = np.flatnonzero(inner)
+    return relocate_faces([FaceMesh(xyz, quads, trias, inner, project)])[0]
+
+
+@dataclass
+class FaceMesh:
+    """One face's mesh as `relocate_faces` takes it."""
+
+    xyz: np.ndarray
+    quads: np.ndarray
+    """(q, 4) rows of `xyz`."""
+    trias: np.ndarray
+    inner: np.ndarray
+    """Boolean mask over `xyz`: the nodes inside the face, free to move."""
+    project: Project | None = None
+    """The nearest points on the face's surface (needed where the face is not planar)."""
+
+
+def relocate_faces(faces: list[FaceMesh]) -> list[np.ndarray | None]:
+    """`relocate_face` for each of `faces`, each minimised on its own: a face's new places
+    depend on its mesh alone. (One minimisation over a group's faces together saved a
+    third of the time but, its steps shared, lost quality: G1 xi 94.48 -> 94.22.)"""
+    out = []
+    for face in faces:
+        p = _prepare(face)
+        if p is None:
+            out.append(None)
+            continue
+        problem = _Energy(p.flat, p.movable, p.quads, p.trias, p.quad_sign, p.tria_sign, p.typical)
+        solved = _minimise(problem, p.flat[p.movable].ravel(), 0.1 * p.typical, MAX_ITERATIONS)
+        out.append(_finish(face, p, solved.reshape(-1, 2)))
+    return out
+
+
+@dataclass
+class _Prepared:
+    quads: np.ndarray
+    trias: np.ndarray
+    movable: np.ndarray
+    centre: np.ndarray
+    axes: np.ndarray
+    planar: bool
+    flat: np.ndarray
+    quad_sign: np.ndarray
+    tria_sign: np.ndarray
+    typical: float
+
+
+def _prepare(face: FaceMesh) -> _Prepared | None:
+    """The face in its best-fit plane, or None where it is not to be moved."""
+    xyz = face.xyz
+    quads = np.asarray(face.quads, dtype=np.int64).reshape(-1, 4)
+    trias = np.asarray(face.trias, dtype=np.int64).reshape(-1, 3)
+    movable = np.flatnonzero(face.inner)
     if len(movable) == 0 or len(quads) == 0 or _nothing_to_gain(xyz, quads, trias):
         return None
     centre = xyz.mean(axis=0)
     _, spread, axes = np.linalg.svd(xyz - centre, full_matrices=False)
-    planar = spread[2] <= PLANAR * spread[0]
-    if not planar and project is None:
+    planar = bool(spread[2] <= PLANAR * spread[0])
+    if not planar and face.project is None:
         return None
     flat = (xyz - centre) @ axes[:2].T
     quad_sign = _orientation(flat, quads)
@@ -74,17 +125,22 @@ def relocate_face(xyz: np.ndarray, quads: np.ndarray, trias: np.ndarray, inner: 
         return None  # the face folds over in its plane: too warped to move in it
     edges = np.roll(flat[quads], -1, axis=1) - flat[quads]
     typical = float(np.median(np.linalg.norm(edges, axis=2)))
-    problem = _Energy(flat, movable, quads, trias, quad_sign, tria_sign, typical)
-    moved_flat = _minimise(problem, flat[movable].ravel(), 0.1 * typical, MAX_ITERATIONS).reshape(-1, 2)
-    moved = centre + moved_flat @ axes[:2] + ((xyz[movable] - centre) @ axes[2])[:, None] * axes[2]
-    if not planar:
-        moved = np.asarray(project(moved), dtype=float).reshape(-1, 3)
+    return _Prepared(quads, trias, movable, centre, axes, planar, flat, quad_sign, tria_sign, typical)
+
+
+def _finish(face: FaceMesh, p: _Prepared, moved_flat: np.ndarray) -> np.ndarray | None:
+    """The movable nodes' new places in space, checked (`_keep_rules`, `_better`)."""
+    xyz = face.xyz
+    normal_offset = ((xyz[p.movable] - p.centre) @ p.axes[2])[:, None] * p.axes[2]
+    moved = p.centre + moved_flat @ p.axes[:2] + normal_offset
+    if not p.planar:
+        moved = np.asarray(face.project(moved), dtype=float).reshape(-1, 3)
     if not np.all(np.isfinite(moved)):
         return None
     after = xyz.copy()
-    after[movable] = moved
-    after = _keep_rules(xyz, after, movable, quads, trias)
-    return after[movable] if _better(xyz, after, quads, trias) else None
+    after[p.movable] = moved
+    after = _keep_rules(xyz, after, p.movable, p.quads, p.trias)
+    return after[p.movable] if _better(xyz, after, p.quads, p.trias) else None
 
 
 def _minimise(energy, x: np.ndarray, first_move: float, iterations: int,
@@ -191,7 +247,10 @@ class _Energy:
     element's turn; the quads' rows come first, four per quad, then the triangles'."""
 
     def __init__(self, flat, movable, quads, trias, quad_sign, tria_sign, typical):
-        self.flat, self.movable, self.typical = flat, movable, typical
+        """`typical`: the typical edge length, one for all or one per corner."""
+        self.flat, self.movable = flat, movable
+        self.typical = np.broadcast_to(np.asarray(typical, dtype=float), (4 * len(quads) + 3 * len(trias),))
+        self.log_typical = np.log(self.typical)
         self.n_quad_corners = 4 * len(quads)
         self.n_quads, self.n_trias = len(quads), len(trias)
         self.node = np.concatenate([quads.ravel(), trias.ravel()])
@@ -234,7 +293,7 @@ class _Energy:
         """The edge-length terms and their gradient by each corner's edge to the next."""
         length = np.maximum(np.sqrt(edge[:, 0] ** 2 + edge[:, 1] ** 2), 1e-12 * self.typical)
         log_length = np.log(length)
-        pull = log_length - np.log(self.typical)
+        pull = log_length - self.log_typical
         value = LENGTH_WEIGHT * float(np.sum(pull ** 2))
         by_log = 2.0 * LENGTH_WEIGHT * pull
         q = self.n_quad_corners
