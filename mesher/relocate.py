@@ -376,3 +376,52 @@ def _better(before_xyz, after_xyz, quads, trias) -> bool:
     if np.any(element_flags(after_xyz, quads, trias)["broken"] & ~element_flags(before_xyz, quads, trias)["broken"]):
         return False
     return after["xi"] + after["eta"] > before["xi"] + before["eta"] + 1e-9
+
+
+def relocate_raw(raw, faces: list[int]) -> int:
+    """Move, in `raw` (a `mesher.build.RawMesh`), the inner nodes of those of `faces` that
+    are planar, for an engine that cannot put a node back on a warped surface (netgen's
+    meshes come back as arrays, its OpenCASCADE stays in its worker). A face's inner nodes
+    are those of its elements that no other face, beam, imprint line or load point uses
+    and that lie on no edge its elements use once (its boundary). Returns how many faces
+    moved."""
+    wanted = set(faces)
+    elements = {}  # face -> [(k, node ids)]
+    for part in (raw.quads, raw.trias):
+        for face, conn in part:
+            elements.setdefault(face, []).append(np.asarray(conn, dtype=np.int64))
+    users = np.concatenate([np.unique(np.concatenate([c.ravel() for c in parts])) for parts in elements.values()]) \
+        if elements else np.zeros(0, dtype=np.int64)
+    ids, count = np.unique(users, return_counts=True)
+    shared = set(ids[count > 1].tolist())
+    for part in (raw.beams, raw.lines):
+        for _, conn in part:
+            shared.update(np.asarray(conn, dtype=np.int64).ravel().tolist())
+    shared.update(raw.points.values())
+    row_of = np.argsort(raw.node_ids, kind="stable")
+    sorted_ids = raw.node_ids[row_of]
+    moved = 0
+    for face in sorted(wanted & set(elements)):
+        parts = elements[face]
+        quads = np.concatenate([c for c in parts if c.shape[1] == 4]) if any(c.shape[1] == 4 for c in parts) \
+            else np.zeros((0, 4), dtype=np.int64)
+        trias = np.concatenate([c for c in parts if c.shape[1] == 3]) if any(c.shape[1] == 3 for c in parts) \
+            else np.zeros((0, 3), dtype=np.int64)
+        nodes = np.unique(np.concatenate([quads.ravel(), trias.ravel()]))
+        boundary = _boundary_nodes(quads, trias)
+        inner = np.array([n not in shared for n in nodes.tolist()]) & ~np.isin(nodes, boundary)
+        rows = row_of[np.searchsorted(sorted_ids, nodes)]
+        face_mesh = FaceMesh(raw.coords[rows], np.searchsorted(nodes, quads), np.searchsorted(nodes, trias), inner)
+        new = relocate_faces([face_mesh])[0]
+        if new is not None:
+            raw.coords[rows[inner]] = new
+            moved += 1
+    return moved
+
+
+def _boundary_nodes(quads: np.ndarray, trias: np.ndarray) -> np.ndarray:
+    """The nodes on edges that only one of the elements uses."""
+    edges = [np.stack([el, np.roll(el, -1, axis=1)], axis=-1).reshape(-1, 2) for el in (quads, trias) if len(el)]
+    edges = np.sort(np.concatenate(edges), axis=1)
+    unique, count = np.unique(edges, axis=0, return_counts=True)
+    return np.unique(unique[count == 1])

@@ -12,7 +12,8 @@ from mesher.engines.gmsh.match import match_entities, read_topology
 from mesher.engines.gmsh.session import Session, import_brep
 from mesher.engines.gmsh.settings import PP
 from mesher.plan import make_plan
-from mesher.relocate import face_measures, relocate_face
+from mesher.engines.netgen import available as netgen_available
+from mesher.relocate import face_measures, relocate_face, relocate_raw
 from mesher.run import mesh_folder
 from metrics.conformity import check_conformity
 
@@ -166,3 +167,45 @@ def test_w1_meets_the_project_targets(tmp_path):
     sections = checks.web_cross_sections(mesh, manifest_mod.read(tmp_path / "W1" / "manifest.json"))
     assert sections["exact"] == sections["cross_sections"]
     assert check_conformity(mesh.nodes, mesh.quads, mesh.trias, mesh.beams)["hanging_nodes"] == 0
+
+
+def test_a_raw_mesh_moves_only_its_faces_inner_nodes():
+    """`relocate_raw` (netgen's meshes): two skewed faces side by side, one beam along
+    their shared edge's neighbour row: the shared edge, the outline and the beam's nodes
+    stay; the rest of each face moves and gains."""
+    from mesher.build import RawMesh
+
+    left, quads, inner = _grid(TRAPEZOID, 20, 10)
+    right = left.copy()
+    right[:, 1] = 1000.0 - right[:, 1]  # the mirror image across y = 500: shares the edge y = 500
+    shared_edge = np.flatnonzero(np.isclose(left[:, 1], 500.0))
+    ids_left = np.arange(len(left))
+    ids_right = np.arange(len(left), 2 * len(left))
+    ids_right[np.isin(np.arange(len(right)), shared_edge)] = shared_edge  # one node where they meet
+    coords = np.concatenate([left, right])
+    beam_row = np.flatnonzero(np.isclose(left[:, 1], 250.0) & inner)  # a stiffener inside the left face
+    raw = RawMesh(node_ids=np.arange(2 * len(left)), coords=coords.copy(),
+                  quads=[(0, ids_left[quads]), (1, ids_right[quads][:, ::-1])],
+                  beams=[(7, np.column_stack([beam_row[:-1], beam_row[1:]]))])
+    assert relocate_raw(raw, [0, 1]) == 2
+    moved = np.linalg.norm(raw.coords - coords, axis=1) > 1e-9
+    assert not moved[shared_edge].any() and not moved[beam_row].any()
+    assert not moved[~np.concatenate([inner, inner])].any()  # outlines stay
+    assert moved[np.flatnonzero(inner & ~np.isin(np.arange(len(left)), beam_row))].any()
+    assert moved[len(left) + np.flatnonzero(inner)].any()
+    no_trias = np.zeros((0, 3), dtype=np.int64)
+    assert face_measures(raw.coords, ids_left[quads], no_trias)["xi"] > face_measures(coords, ids_left[quads],
+                                                                                     no_trias)["xi"]
+    assert relocate_raw(raw, []) == 0
+
+
+@pytest.mark.skipif(not netgen_available(), reason="netgen-mesher is not installed")
+def test_netgen_meshes_gain_too(repaired):
+    folder = repaired("deck_panel")
+    kept = mesh_folder(folder, isolated=False, backend="netgen", extra={"relocate": "none"})
+    moved = mesh_folder(folder, isolated=False, backend="netgen")
+    assert moved.stats["faces_relocated"] > 0 and kept.stats["faces_relocated"] == 0
+    q0 = metrics.quality_summary(kept.mesh.nodes, kept.mesh.quads, kept.mesh.trias)
+    q1 = metrics.quality_summary(moved.mesh.nodes, moved.mesh.quads, moved.mesh.trias)
+    assert q1["xi"] >= q0["xi"] + 3.0 and q1["delta"] <= q0["delta"]  # measured 83.4 -> 90.2
+    assert check_conformity(moved.mesh.nodes, moved.mesh.quads, moved.mesh.trias)["hanging_nodes"] == 0

@@ -96,11 +96,12 @@ class PlanSettings:
     """Narrow 4-sided faces left unstructured: point sizes down to their width."""
     relocate: str = "all"
     """Which faces get their inner nodes moved after meshing so that their quads' corners
-    come near 90 degrees (`mesher.relocate`): "all" (every face but the web strips and
-    the structured rectangles), "free" (only the faces meshed unstructured), "none".
-    Measured (gmsh-pp, eta_bar / xi): W1 92.73 / 74.10 -> 94.05 / 83.70 ("free": 93.7 /
-    81.2), G1 97.36 / 92.38 -> 97.59 / 93.58, deck_panel 95.89 / 86.58 -> 96.08 / 90.59;
-    G2 and the other fixtures gain less, none loses."""
+    come near 90 degrees (`mesher.relocate`): "all" (every face but the web strips, the
+    structured faces one element across and the structured rectangles whose grid is
+    square: `make.relocated_faces`), "free" (only those meshed unstructured), "none".
+    Measured (gmsh-pp, eta_bar / xi): W1 92.73 / 74.10 -> 94.08 / 84.16 ("free": 93.85 /
+    82.52), G1 97.36 / 92.38 -> 97.67 / 94.48, deck_panel 95.89 / 86.58 -> 96.15 / 90.83;
+    G2 gains less, the other fixtures and the grids are unchanged, none loses."""
 
     def replace_from(self, values: dict[str, Any]) -> "PlanSettings":
         """These settings with `values` (name -> value) put in; unknown names refused."""

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ...build import RawMesh, build_mesh
+from ...relocate import relocate_raw
 from ...checks import divisions as division_check
 from ...checks import strips_one_across
 from ...grouping import rows_by_key
@@ -53,8 +54,9 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None = None) -> Me
     if progress:
         progress("extract", 0.9)
     t0 = time.perf_counter()
+    relocated = relocate_raw(raw, info.get("relocated", []))
     mesh = build_mesh(manifest, raw, normals)
-    stats = {"backend": BACKEND, **info["stats"]}
+    stats = {"backend": BACKEND, **info["stats"], "faces_relocated": relocated}
     messages = list(info["notes"])
     notes, rule_stats = rule_notes(mesh, manifest, info)
     messages += notes

@@ -312,6 +312,7 @@ def mesh_request(request: dict) -> tuple[dict[str, np.ndarray], dict]:
     stats["time_extract"] = time.perf_counter() - t0
     info = {"notes": ents.notes + plan.notes, "stats": stats,
             "structured_planned": [p.face for p in plan.structured],
+            "relocated": list(plan.relocated),
             "structured_done": done, "structured_skipped": {str(k): v for k, v in skipped.items()},
             "divisions": {str(k): v for k, v in plan.divisions.items()}}
     return arrays, info
