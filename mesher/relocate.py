@@ -15,7 +15,9 @@ put back on its surface by the engine's `project`):
   which stops paying for a corner once it is far off, so the lean gathers where it
   must) plus a small square term (the worst corner still counts, as eta does), and a
   steep one beyond 35 degrees (the rules' 45-135 band);
-- per triangle corner, a steep penalty outside 35-110 degrees;
+- per triangle corner, a steep penalty outside 35-110 degrees and a weak pull towards
+  60 (without it the triangles beside squarer quads turned half-square: W1's median
+  smallest triangle angle 41.0 -> 36.6 degrees; with it 38.2, the quads' gain the same);
 - per element, a steep penalty on any two of its edges whose lengths differ by more
   than ASPECT_LIMIT times, and a weak pull of every edge towards the face's typical
   length;
@@ -41,6 +43,8 @@ ASPECT_LIMIT = 2.5
 ASPECT_WEIGHT = 20.0
 LENGTH_WEIGHT = 0.05
 TRIANGLE_BAND_DEG = (35.0, 110.0)
+TRIANGLE_WEIGHT = 1.0
+"""A triangle corner's square pull towards 60 degrees."""
 MAX_ITERATIONS = 200
 PLATEAU_ITERATIONS = 25
 PLATEAU_DROP = 1e-4
@@ -317,7 +321,8 @@ def _corner_penalty(angle: np.ndarray, is_quad: bool):
         return penalty + 50.0 * steep ** 2, slope + 100.0 * steep
     low, high = np.radians(TRIANGLE_BAND_DEG)
     out = np.minimum(angle - low, 0.0) + np.maximum(angle - high, 0.0)
-    return 20.0 * out ** 2, 40.0 * out
+    off = angle - np.pi / 3
+    return 20.0 * out ** 2 + TRIANGLE_WEIGHT * off ** 2, 40.0 * out + 2.0 * TRIANGLE_WEIGHT * off
 
 
 def element_flags(xyz: np.ndarray, quads: np.ndarray, trias: np.ndarray) -> dict[str, np.ndarray]:
