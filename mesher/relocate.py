@@ -24,8 +24,10 @@ put back on its surface by the engine's `project`):
 - a barrier against any corner closing below 5 degrees (no element can fold).
 An element the new places would make break a rule it did not break (an irregular
 element of the seed paper's delta, a quad outside 45-135 degrees) gets its nodes back
-(`_keep_rules`), and the result is kept only if the face then breaks no new rule and
-gains in quads within 80-100 degrees plus summed eta (`_better`)."""
+(`_keep_rules`). Of the places as found and those with nodes put back, the better one
+is kept if the face then has no more irregular elements and no more elements breaking
+a rule than before, and gains in quads within 80-100 degrees plus summed eta
+(`_better_of`); else the face stays as it was."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -133,7 +135,7 @@ def _prepare(face: FaceMesh) -> _Prepared | None:
 
 
 def _finish(face: FaceMesh, p: _Prepared, moved_flat: np.ndarray) -> np.ndarray | None:
-    """The movable nodes' new places in space, checked (`_keep_rules`, `_better`)."""
+    """The movable nodes' new places in space, checked (`_keep_rules`, `_better_of`)."""
     xyz = face.xyz
     normal_offset = ((xyz[p.movable] - p.centre) @ p.axes[2])[:, None] * p.axes[2]
     moved = p.centre + moved_flat @ p.axes[:2] + normal_offset
@@ -143,8 +145,8 @@ def _finish(face: FaceMesh, p: _Prepared, moved_flat: np.ndarray) -> np.ndarray 
         return None
     after = xyz.copy()
     after[p.movable] = moved
-    after = _keep_rules(xyz, after, p.movable, p.quads, p.trias)
-    return after[p.movable] if _better(xyz, after, p.quads, p.trias) else None
+    chosen = _better_of(xyz, [after, _keep_rules(xyz, after, p.movable, p.quads, p.trias)], p.quads, p.trias)
+    return None if chosen is None else chosen[p.movable]
 
 
 def _minimise(energy, x: np.ndarray, first_move: float, iterations: int,
@@ -327,9 +329,12 @@ def _corner_penalty(angle: np.ndarray, is_quad: bool):
 
 def element_flags(xyz: np.ndarray, quads: np.ndarray, trias: np.ndarray) -> dict[str, np.ndarray]:
     """Per element, what `face_measures` counts: "in_band" (quads within 80-100 degrees),
-    "eta" (quads), "broken" (quads and then triangles: irregular in the seed paper's
-    delta, or a quad outside 45-135 degrees)."""
-    out = {"in_band": np.zeros(0, dtype=bool), "eta": np.zeros(0), "broken": []}
+    "eta" (quads), and over the quads then the triangles "irregular" (the seed paper's
+    delta: a quad folded, of aspect ratio above 3 or with an angle below 10 or above 170
+    degrees; a triangle of aspect ratio 5 or more, or with such an angle) and "broken"
+    (irregular, or a quad outside 45-135 degrees)."""
+    out = {"in_band": np.zeros(0, dtype=bool), "eta": np.zeros(0)}
+    irregular, broken = [], []
     if len(quads):
         radians = quad_angles(xyz, quads)
         folded = is_folded(xyz, quads)
@@ -337,21 +342,27 @@ def element_flags(xyz: np.ndarray, quads: np.ndarray, trias: np.ndarray) -> dict
         dev = np.abs(angles - 90.0).max(axis=1)
         out["eta"] = quad_eta(xyz, quads, radians, folded)
         out["in_band"] = (dev <= 10.0) & ~folded
-        out["broken"].append(folded | (aspect_ratio(xyz, quads) > 3.0) | (dev > 45.0) | ~np.isfinite(dev))
+        bad = folded | (aspect_ratio(xyz, quads) > 3.0) | (dev > 80.0) | ~np.isfinite(dev)
+        irregular.append(bad)
+        broken.append(bad | (dev > 45.0))
     if len(trias):
         angles = np.degrees(tria_angles(xyz, trias))
-        out["broken"].append((aspect_ratio(xyz, trias) >= 5.0) | (angles.min(axis=1) < 10.0)
-                             | (angles.max(axis=1) > 170.0) | ~np.isfinite(angles).all(axis=1))
-    out["broken"] = np.concatenate(out["broken"]) if out["broken"] else np.zeros(0, dtype=bool)
+        bad = ((aspect_ratio(xyz, trias) >= 5.0) | (angles.min(axis=1) < 10.0) | (angles.max(axis=1) > 170.0)
+               | ~np.isfinite(angles).all(axis=1))
+        irregular.append(bad)
+        broken.append(bad)
+    none = np.zeros(0, dtype=bool)
+    out["irregular"] = np.concatenate(irregular) if irregular else none
+    out["broken"] = np.concatenate(broken) if broken else none
     return out
 
 
 def face_measures(xyz: np.ndarray, quads: np.ndarray, trias: np.ndarray) -> dict[str, float]:
-    """What `_better` compares: quads within 80-100 degrees ("xi"), the quads' summed
-    eta, and the elements breaking a rule ("broken": irregular in the seed paper's
-    delta, or a quad outside 45-135 degrees)."""
+    """What `_better_of` compares: quads within 80-100 degrees ("xi"), the quads' summed
+    eta, the irregular elements and those breaking a rule (`element_flags`)."""
     flags = element_flags(xyz, quads, trias)
     return {"xi": float(np.count_nonzero(flags["in_band"])), "eta": float(np.sum(flags["eta"])),
+            "irregular": float(np.count_nonzero(flags["irregular"])),
             "broken": float(np.count_nonzero(flags["broken"]))}
 
 
@@ -371,16 +382,23 @@ def _keep_rules(before_xyz: np.ndarray, after_xyz: np.ndarray, movable: np.ndarr
     return after_xyz
 
 
-def _better(before_xyz, after_xyz, quads, trias) -> bool:
-    """The moved face breaks no rule the first did not and gains in quads within 80-100
-    plus summed eta."""
+def _better_of(before_xyz: np.ndarray, candidates: list[np.ndarray], quads, trias) -> np.ndarray | None:
+    """The best of `candidates` (the face's nodes moved) that has no more irregular
+    elements and no more elements breaking a rule than the face had (counting elements,
+    as delta does: one element set right pays for one newly broken) and gains in quads
+    within 80-100 plus summed eta; the fewest broken first, then the largest gain. None
+    if none does."""
     before = face_measures(before_xyz, quads, trias)
-    after = face_measures(after_xyz, quads, trias)
-    if after["broken"] > before["broken"]:
-        return False
-    if np.any(element_flags(after_xyz, quads, trias)["broken"] & ~element_flags(before_xyz, quads, trias)["broken"]):
-        return False
-    return after["xi"] + after["eta"] > before["xi"] + before["eta"] + 1e-9
+    best, best_key = None, None
+    for candidate in candidates:
+        after = face_measures(candidate, quads, trias)
+        if (after["irregular"] > before["irregular"] or after["broken"] > before["broken"]
+                or after["xi"] + after["eta"] <= before["xi"] + before["eta"] + 1e-9):
+            continue
+        key = (after["broken"], -(after["xi"] + after["eta"]))
+        if best_key is None or key < best_key:
+            best, best_key = candidate, key
+    return best
 
 
 def relocate_raw(raw, faces: list[int]) -> int:
