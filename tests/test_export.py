@@ -20,7 +20,7 @@ if _ROOT not in sys.path:
 
 from mesher.export import SUFFIXES, WRITERS, format_for, write
 from mesher.export import bdf as bdf_mod, inp as inp_mod, msh as msh_mod
-from mesher.export._common import beam_orientations, real
+from mesher.export._common import _real, beam_orientations, real, reals, write_real_rows, write_table
 from mesher.export.inp import thickness_set_name
 from mesher.export.vtu import quad_eta
 from mesher.mesh import Group, ShellMesh
@@ -141,7 +141,14 @@ def test_write_is_atomic_on_error(tmp_path, mesh, monkeypatch, fmt):
             raise RuntimeError("disk on fire")
         return real(x, width)
 
+    def failing_table(write_, columns, row_format):  # the tables are written a block at a time
+        if calls["n"] > 0:
+            raise RuntimeError("disk on fire")
+        calls["n"] += 21
+        write_table(write_, columns, row_format)
+
     monkeypatch.setattr(module, "real", failing_real)
+    monkeypatch.setattr(module, "write_table", failing_table)
     if fmt == "inp":
         monkeypatch.setattr(module, "_r", lambda x: failing_real(x, 20))
     with pytest.raises(RuntimeError):
@@ -675,3 +682,30 @@ def test_tables_written_in_blocks_give_the_same_text(tmp_path, mesh, monkeypatch
     write(mesh, blocks)
     assert len(mesh.nodes) > 3 and len(mesh.quads) > 3
     assert blocks.read_bytes() == whole.read_bytes()
+
+
+@pytest.mark.parametrize("width", [None, 8, 16, 20])
+def test_reals_print_every_number_as_real_does(width):
+    """The block formatter of the tables gives `_real`'s text for every number: random
+    sizes from 1e-8 to 1e18, whole numbers, rounded coordinates, and the edges of its
+    fast paths (1e-4, 1e-3, 1e16, -0.0, 15-digit whole numbers)."""
+    rng = np.random.default_rng(1)
+    values = np.concatenate([
+        rng.normal(0, 1, 20000) * 10.0 ** rng.integers(-8, 18, 20000),
+        rng.integers(-10**6, 10**6, 3000).astype(float), rng.integers(-10**17, 10**17, 1000).astype(float),
+        np.round(rng.normal(0, 1e4, 3000), 3),
+        [0.0, -0.0, 1e-4, -1e-4, 9.999e-5, 1e-3, 9.999e-4, 1e16, -1e16, 9999999999999998.0, 1e15,
+         123456789012345.0, -12345678901234.0, 0.1, 1 / 3, -1 / 3, 2e5 / 3, 1e-300, 5e-324],
+    ])
+    assert reals(values, width) == [_real(x, width) for x in values.tolist()]
+
+
+def test_tables_are_the_rows_as_lines():
+    rows = np.array([[1.5, -0.0, 1e-5], [123456.78901234567, 2.0, -3.25]])
+    text = []
+    write_real_rows(text.append, rows, "%d: %s %s %s\n", width=16, numbers=np.array([7, 8]))
+    assert "".join(text) == "".join(f"{n}: {real(a, 16)} {real(b, 16)} {real(c, 16)}\n"
+                                    for n, (a, b, c) in zip((7, 8), rows.tolist()))
+    text = []
+    write_table(text.append, [np.array([1, 2]), np.array([30, 40])], "%8d%8d\n")
+    assert "".join(text) == f"{1:>8}{30:>8}\n{2:>8}{40:>8}\n"

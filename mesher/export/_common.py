@@ -222,9 +222,19 @@ def collect(mesh: ShellMesh) -> list[Collected]:
         return by_key[key]
 
     sets = [get(g.kind, g.id) for g in mesh.groups]
+    distinct = list(by_key.values())
+    slot = {id(c): k for k, c in enumerate(distinct)}
+    set_of_group = np.array([slot[id(c)] for c in sets], dtype=np.int64)
     for attr, gattr in (("quads", "quad_group"), ("trias", "tria_group"), ("beams", "beam_group")):
-        for i, gi in enumerate(np.asarray(getattr(mesh, gattr), dtype=np.int64).tolist()):
-            getattr(sets[gi], attr).append(i)
+        groups = np.asarray(getattr(mesh, gattr), dtype=np.int64)
+        if not len(groups):
+            continue
+        owner = set_of_group[groups]
+        members = np.argsort(owner, kind="stable")  # each set's elements in ascending order
+        ends = np.cumsum(np.bincount(owner, minlength=len(distinct)))
+        starts = ends - np.bincount(owner, minlength=len(distinct))
+        for k in np.flatnonzero(ends > starts).tolist():
+            getattr(distinct[k], attr).extend(members[starts[k]:ends[k]].tolist())
     offset = 0
     for lid, edges in line_edge_arrays(mesh):
         c = get("line", lid)
@@ -247,14 +257,19 @@ def set_name(kind: str, gid: int) -> str:
 
 def shell_thickness(mesh: ShellMesh) -> np.ndarray:
     """(Q + T,) thickness of every shell element (quads first), from its group."""
-    thick = []
-    for gattr in ("quad_group", "tria_group"):
-        for gi in np.asarray(getattr(mesh, gattr), dtype=np.int64).tolist():
-            g: Group = mesh.groups[gi]
-            if g.thickness is None or not math.isfinite(g.thickness) or g.thickness <= 0:
-                raise ValueError(f"shell group {g.name} has no positive thickness: {g.thickness!r}")
-            thick.append(float(g.thickness))
-    return np.asarray(thick, dtype=np.float64)
+    of_group = np.full(len(mesh.groups), np.nan)
+    used = np.concatenate([np.asarray(mesh.quad_group, dtype=np.int64).ravel(),
+                           np.asarray(mesh.tria_group, dtype=np.int64).ravel()])
+    for gi in np.unique(used).tolist():  # each group once; the first element's group named when it has none
+        g: Group = mesh.groups[gi]
+        if g.thickness is not None and math.isfinite(g.thickness) and g.thickness > 0:
+            of_group[gi] = float(g.thickness)
+    thick = of_group[used]
+    bad = np.flatnonzero(np.isnan(thick))
+    if len(bad):
+        g = mesh.groups[int(used[bad[0]])]
+        raise ValueError(f"shell group {g.name} has no positive thickness: {g.thickness!r}")
+    return thick
 
 
 # ------------------------------------------------------------------------ geometry
@@ -325,9 +340,10 @@ def material_set_name(name: str) -> str:
 
 def element_materials(mesh: ShellMesh) -> list[str]:
     """(Q + T + B) material name of every element, in element-id order."""
+    names = [g.material for g in mesh.groups]
     out = []
     for gattr in ("quad_group", "tria_group", "beam_group"):
-        out += [mesh.groups[gi].material for gi in np.asarray(getattr(mesh, gattr), dtype=np.int64).tolist()]
+        out += [names[gi] for gi in np.asarray(getattr(mesh, gattr), dtype=np.int64).tolist()]
     return out
 
 
@@ -377,4 +393,60 @@ def write_rows(write, rows: np.ndarray, line, first: int = 0) -> None:
     for lo in range(0, len(rows), ROWS_PER_WRITE):
         block = rows[lo : lo + ROWS_PER_WRITE].tolist()
         write("".join(line(first + lo + k, row) for k, row in enumerate(block)))
+
+
+def write_table(write, columns: list, row_format: str) -> None:
+    """`write` one line per row of `columns` (equally long sequences: int arrays, or lists
+    of texts from `reals`), each `row_format` (printf style, one field per column) filled
+    with that row's values, `ROWS_PER_WRITE` rows at a time. One %-format of a block
+    instead of a Python call per row: the decks' tables of 640,000 nodes and 630,000
+    shells took most of their writing time in per-row f-strings."""
+    n = len(columns[0]) if columns else 0
+    width = len(columns)
+    for lo in range(0, n, ROWS_PER_WRITE):
+        hi = min(n, lo + ROWS_PER_WRITE)
+        values: list = [None] * ((hi - lo) * width)
+        for k, column in enumerate(columns):
+            part = column[lo:hi]
+            values[k::width] = part.tolist() if isinstance(part, np.ndarray) else part
+        write((row_format * (hi - lo)) % tuple(values))
+
+
+def reals(values, width: int | None = None) -> list[str]:
+    """`[real(x, width) for x in values]`, fast: a finite number from 1e-4 to 1e16 in
+    size (or +0.0) prints as Python's repr without an exponent, which is `real`'s text
+    when it fits `width`. One that does not fit but is at least 1e-3 in size is, where
+    `_real`'s first precision gives a fixed-point text with a decimal point that fits,
+    that text (an exponent form of as many digits is longer, or as long and second in
+    `_real`'s choice). Only the others go through `real`."""
+    flat = np.asarray(values, dtype=np.float64).ravel()
+    numbers = flat.tolist()
+    size = np.abs(flat)
+    plain = ((size >= 1e-4) & (size < 1e16)) | ((flat == 0.0) & ~np.signbit(flat))
+    texts = list(map(repr, numbers))
+    if width is not None:
+        plain &= np.fromiter(map(len, texts), dtype=np.int64, count=len(texts)) <= width
+    for i in np.flatnonzero(~plain).tolist():
+        x = numbers[i]
+        if width is not None and 1e-3 <= abs(x) < 1e16:
+            fixed = "%.*g" % (max(1, min(17, width - 1 - (x < 0))), x)
+            if len(fixed) <= width and "." in fixed and "e" not in fixed:
+                texts[i] = fixed
+                continue
+        texts[i] = real(x, width)
+    return texts
+
+
+def write_real_rows(write, rows: np.ndarray, row_format: str, width: int | None = None,
+                    numbers: np.ndarray | None = None) -> None:
+    """`write_table` of the real numbers of `rows` (a 2D array) as `reals` prints them,
+    each row after its entry of `numbers` (ints) when given."""
+    k = rows.shape[1] if rows.ndim == 2 else 0
+    for lo in range(0, len(rows), ROWS_PER_WRITE):
+        block = rows[lo : lo + ROWS_PER_WRITE]
+        texts = reals(block, width)
+        columns = [texts[j::k] for j in range(k)]
+        if numbers is not None:
+            columns.insert(0, numbers[lo : lo + len(block)])
+        write_table(write, columns, row_format)
 

@@ -60,7 +60,8 @@ from ._common import (
     set_name,
     shell_thickness,
     used_materials,
-    write_rows,
+    write_real_rows,
+    write_table,
 )
 from .inp import thickness_set_name
 
@@ -98,12 +99,15 @@ def _small(name: str, *fields) -> str:
 def _whole_numbers_card(name: str, ids: list[int]) -> str:
     """`_small(name, *ids)` for whole numbers only (a SET1 lists thousands), as fast as
     formatting allows."""
-    texts = [str(int(i)) for i in ids]
-    if any(len(t) > 8 for t in texts):
-        raise ValueError(f"{name}: integer {next(t for t in texts if len(t) > 8)} does not fit in 8 characters")
-    lines = [f"{name:<8}" + "".join(f"{t:>8}" for t in texts[:8])]
-    lines += [" " * 8 + "".join(f"{t:>8}" for t in texts[k : k + 8]) for k in range(8, len(texts), 8)]
-    return "\n".join(line.rstrip() for line in lines) + "\n"
+    ids = np.asarray(ids, dtype=np.int64).tolist()
+    too_wide = [i for i in ids if not -9_999_999 <= i <= 99_999_999]
+    if too_wide:
+        raise ValueError(f"{name}: integer {too_wide[0]} does not fit in 8 characters")
+    if not ids:
+        return f"{name}\n"
+    full, part = divmod(len(ids), 8)
+    fields = "\n        ".join(["%8d" * 8] * full + (["%8d" * part] if part else []))
+    return f"{name:<8}" + fields % tuple(ids) + "\n"
 
 
 def _grid(nid: int, x: float, y: float, z: float) -> str:
@@ -192,15 +196,15 @@ def write(
             w(_small(name, rod_pid[gi], mid_of[group.material], None, kind, None, None, None, None, *dims, 0.0))
         if len(nodes):
             w("$ nodes\n")
-        write_rows(w, nodes, lambda i, xyz: _grid(i + 1, *xyz))
+        # `_grid`'s cards, a block at a time
+        write_real_rows(w, nodes, "GRID*   %16d" + " " * 16 + "%16s%16s\n*       %16s\n", width=16,
+                        numbers=np.arange(1, len(nodes) + 1))
         if nq + nt:
             w("$ shells\n")
-        pids = [pid_of[key] for key in zip(thick.tolist(), el_material)]
+        pids = np.array([pid_of[key] for key in zip(thick.tolist(), el_material)], dtype=np.int64)
         # every id fits 8 characters (MAX_ID): the cards as `_small` writes them, field by field
-        write_rows(w, quads, lambda i, q: f"CQUAD4  {i + 1:>8}{pids[i]:>8}{q[0] + 1:>8}{q[1] + 1:>8}"
-                                          f"{q[2] + 1:>8}{q[3] + 1:>8}\n")
-        write_rows(w, trias, lambda i, t: f"CTRIA3  {i + 1:>8}{pids[i]:>8}{t[0] + 1:>8}{t[1] + 1:>8}{t[2] + 1:>8}\n",
-                   first=nq)
+        write_table(w, [np.arange(1, nq + 1), pids[:nq], *(quads + 1).T], "CQUAD4  " + "%8d" * 6 + "\n")
+        write_table(w, [np.arange(nq + 1, nq + nt + 1), pids[nq:], *(trias + 1).T], "CTRIA3  " + "%8d" * 5 + "\n")
         if nb:
             w("$ rods\n")
         for k, (a, b) in enumerate(beams.tolist()):

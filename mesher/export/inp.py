@@ -56,7 +56,8 @@ from ._common import (
     set_name,
     shell_thickness,
     used_materials,
-    write_rows,
+    write_real_rows,
+    write_table,
 )
 
 FORMAT = "inp"
@@ -80,8 +81,12 @@ def _r(x: float) -> str:
 
 
 def _id_lines(ids) -> str:
-    ids = [str(int(i)) for i in ids]
-    return "".join(", ".join(ids[k : k + PER_LINE]) + "\n" for k in range(0, len(ids), PER_LINE))
+    ids = np.asarray(ids, dtype=np.int64).tolist()
+    if not ids:
+        return ""
+    full, part = divmod(len(ids), PER_LINE)
+    lines = [", ".join(["%d"] * PER_LINE)] * full + ([", ".join(["%d"] * part)] if part else [])
+    return ("\n".join(lines) + "\n") % tuple(ids)
 
 
 def thickness_set_name(t: float) -> str:
@@ -135,10 +140,11 @@ def write(
             group = mesh.groups[int(np.asarray(mesh.beam_group)[c.beams[0]])]
             parts, note, (y_c, z_c) = _parts(group_profile(group), beam_section)
             classes: dict[tuple, list[int]] = {}
-            for i in c.beams:
-                n2 = np.cross(directions[i], orient[i])
-                key = tuple((np.round(orient[i], 6) + 0.0).tolist()) + (
-                    round(float(plate_offset[i]), 6), 1 if float(flange_dir[i] @ n2) >= 0 else -1)
+            across = np.cross(directions[c.beams], orient[c.beams])  # the same numbers as beam by beam
+            rounded = (np.round(orient[c.beams], 6) + 0.0).tolist()
+            for k, i in enumerate(c.beams):
+                key = tuple(rounded[k]) + (
+                    round(float(plate_offset[i]), 6), 1 if float(flange_dir[i] @ across[k]) >= 0 else -1)
                 classes.setdefault(key, []).append(i)
             material = material_set_name(group.material)
             for k, (key, idx) in enumerate(classes.items(), start=1):
@@ -195,12 +201,13 @@ def write(
         w(SETS_HELP)
         if len(nodes):
             w("*NODE, NSET=NALL\n")
-            write_rows(w, nodes, lambda i, xyz: f"{i + 1}, {_r(xyz[0])}, {_r(xyz[1])}, {_r(xyz[2])}\n")
+            write_real_rows(w, nodes, "%d, %s, %s, %s\n", width=20, numbers=np.arange(1, len(nodes) + 1))
         for etype, conn, first in (("S4", quads, 1), ("S3", trias, nq + 1), ("B31", beams, nq + nt + 1)):
             if len(conn) == 0:
                 continue
             w(f"*ELEMENT, TYPE={etype}\n")
-            write_rows(w, conn, lambda k, row: ", ".join(map(str, [k, *(g + 1 for g in row)])) + "\n", first=first)
+            write_table(w, [np.arange(first, first + len(conn)), *(conn + 1).T],
+                        ", ".join(["%d"] * (1 + conn.shape[1])) + "\n")
         if extra_beams:
             w("** the flanges of the rods' angles, tees and bulbs: beams on the same nodes\n")
             w("*ELEMENT, TYPE=B31\n")

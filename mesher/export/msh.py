@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..mesh import ShellMesh
-from ._common import KIND_DIM, atomic_open, check, collect, int_array, real, write_rows
+from ._common import KIND_DIM, atomic_open, check, collect, int_array, real, write_real_rows, write_table
 
 FORMAT = "msh"
 SUFFIXES = (".msh",)
@@ -163,8 +163,8 @@ def write(mesh: ShellMesh, path: str | os.PathLike) -> None:
         for k, ids in blocks:
             e = ents[k]
             w(f"{e.dim} {e.tag} 0 {len(ids)}\n")
-            w("".join(f"{i + 1}\n" for i in ids.tolist()))
-            write_rows(w, nodes[ids], lambda _, xyz: f"{real(xyz[0])} {real(xyz[1])} {real(xyz[2])}\n")
+            write_table(w, [ids + 1], "%d\n")
+            write_real_rows(w, nodes[ids], "%s %s %s\n")
         w("$EndNodes\n")
 
         # Element blocks in tag order: quads, trias, lines (beams, then imprint
@@ -178,5 +178,5 @@ def write(mesh: ShellMesh, path: str | os.PathLike) -> None:
         w(f"{len(eblocks)} {n_el} {lo} {hi}\n")
         for e, typ, tags, conn in eblocks:
             w(f"{e.dim} {e.tag} {typ} {len(tags)}\n")
-            write_rows(w, np.column_stack([tags, conn + 1]), lambda _, r: " ".join(map(str, r)) + "\n")
+            write_table(w, [tags, *(conn + 1).T], " ".join(["%d"] * (1 + conn.shape[1])) + "\n")
         w("$EndElements\n")
