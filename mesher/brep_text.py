@@ -55,9 +55,9 @@ class Numbering:
     """(n, 3), in the vertices' order."""
     face_edges: dict[int, list[int]]
     """Face index -> the indices of every edge below it (boundary and INTERNAL), 1-based."""
-    edge_curves: list[tuple[int, float, float, bool] | None]
+    edge_curves: list[tuple[int, float, float, float] | None]
     """Per edge: its 3D curve (1-based index in the Curves section), parameter range, and
-    whether it is tight (`TIGHT`)."""
+    its tolerance (mm; infinite for a degenerate edge)."""
     records: "Records"
 
 
@@ -75,21 +75,23 @@ class Records:
 TIGHT = 1e-6
 """An edge this close to its curve (its tolerance, mm) is bounded by its curve's ends;
 a looser one (a fuzzy fuse's) may leave gaps its vertices cover, and OpenCASCADE then
-measures its face on the curves in the face's plane (pcurves): a kernel's matter."""
+measures its face on the curves in the face's plane (pcurves), which lie within the
+edge's tolerance of its 3D curve: a face bounded by looser edges is measured from the
+text only where its caller allows (`face_areas_and_centroids(loose=...)`)."""
 
 
-def _edge_curve(body: bytes) -> tuple[int, float, float, bool] | None:
-    """An edge record's 3D curve representation ("1 curve location first last"), and
-    whether the edge is tight (its tolerance at most `TIGHT`, not degenerate)."""
+def _edge_curve(body: bytes) -> tuple[int, float, float, float] | None:
+    """An edge record's 3D curve representation ("1 curve location first last") and the
+    edge's tolerance (infinite where it is degenerate or unreadable)."""
     found = _CURVE_3D.search(body)
     if found is None or found.group(2) != b"0":
         return None
     head = body.strip().split(b"\n")[1].split()
     try:
-        tight = float(head[0]) <= TIGHT and head[3] == b"0"
+        tolerance = float(head[0]) if head[3] == b"0" else np.inf
     except (IndexError, ValueError):
-        tight = False
-    return int(found.group(1)), float(found.group(3)), float(found.group(4)), tight
+        tolerance = np.inf
+    return int(found.group(1)), float(found.group(3)), float(found.group(4)), tolerance
 
 
 def edge_lengths_and_midpoints(text: BrepText, numbering: Numbering) -> np.ndarray:
@@ -117,12 +119,17 @@ def edge_lengths_and_midpoints(text: BrepText, numbering: Numbering) -> np.ndarr
     return out
 
 
-def face_areas_and_centroids(text: BrepText, numbering: Numbering) -> np.ndarray:
-    """(n, 4): area and centroid of every planar face bounded by tight lines and circles
-    (`TIGHT`), from the text (the boundary integrals of Green's theorem in the face's
-    plane: exact for segments, 16-point Gauss-Legendre per quarter turn of an arc); NaN
-    rows for the others (a caller asks a kernel). Edges inside the face (INTERNAL) bound
-    nothing."""
+def face_areas_and_centroids(text: BrepText, numbering: Numbering, loose: float = TIGHT,
+                             slack_share: float = 0.0) -> np.ndarray:
+    """(n, 4): area and centroid of every planar face bounded by lines and circles whose
+    tolerances are at most `TIGHT`, from the text (the boundary integrals of Green's
+    theorem in the face's plane: exact for segments, 16-point Gauss-Legendre per quarter
+    turn of an arc); NaN rows for the others (a caller asks a kernel). Edges inside the
+    face (INTERNAL) bound nothing. With `loose` above `TIGHT`, a face whose boundary
+    edges are at most `loose` from their curves is measured from the text too where the
+    area between its curves and any boundary that close (its edges' lengths times their
+    tolerances) is at most `slack_share` of its area (OpenCASCADE's own measure of it
+    lies in that band)."""
     out = np.full((len(numbering.faces), 4), np.nan)
     curves, planes = _simple_curves(text), _planes(text)
     if curves is None or planes is None:
@@ -130,18 +137,23 @@ def face_areas_and_centroids(text: BrepText, numbering: Numbering) -> np.ndarray
     records = numbering.records
     edge_index = {at: i for i, at in enumerate(numbering.edges)}
     plane_of = np.full(len(numbering.faces), -1)
+    slack = np.zeros(len(numbering.faces))  # mm2 between the looser edges' curves and the boundary
     segments: list[tuple[int, int, bool]] = []  # face, edge, forward
     arcs: list[tuple[int, int, bool]] = []
     for i, at in enumerate(numbering.faces):
         head = records.bodies[at].strip().split(b"\n")[1].split()
         if len(head) < 4 or head[3] != b"0" or not 1 <= int(head[2]) <= len(planes):
             continue
-        boundary = _boundary_edges(at, records, edge_index, numbering.edge_curves, len(curves))
+        boundary = _boundary_edges(at, records, edge_index, numbering.edge_curves, len(curves), loose)
         if not boundary:
             continue
         plane_of[i] = int(head[2]) - 1
         for edge, forward in boundary:
-            (segments if curves[numbering.edge_curves[edge][0] - 1][0] == 1 else arcs).append((i, edge, forward))
+            rep = numbering.edge_curves[edge]
+            curve = curves[rep[0] - 1]
+            (segments if curve[0] == 1 else arcs).append((i, edge, forward))
+            if rep[3] > TIGHT:
+                slack[i] += rep[3] * abs(rep[2] - rep[1]) * (np.linalg.norm(curve[4:7]) if curve[0] == 1 else curve[13])
     moments = np.zeros((len(numbering.faces), 3))  # 2 x area, 3 x the first moments in the plane's (x, y)
     frames = np.array([np.concatenate(plane) for plane in planes]).reshape(-1, 9)
     if segments:
@@ -161,6 +173,7 @@ def face_areas_and_centroids(text: BrepText, numbering: Numbering) -> np.ndarray
         origin, x_dir, y_dir = planes[plane_of[i]]
         moments[i] += _arc_moments(curves[rep[0] - 1], rep[1], rep[2], forward, origin, x_dir, y_dir)
     done = (plane_of >= 0) & (moments[:, 0] != 0)
+    done &= slack <= slack_share * np.abs(moments[:, 0]) / 2
     area2 = moments[done, 0]
     frame = frames[plane_of[done]]
     cx, cy = 2 * moments[done, 1] / (3 * area2), 2 * moments[done, 2] / (3 * area2)
@@ -174,9 +187,11 @@ def _in_plane(points: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.nda
     return np.einsum("ij,ij->i", relative, frame[:, 3:6]), np.einsum("ij,ij->i", relative, frame[:, 6:9])
 
 
-def _boundary_edges(face: int, records: "Records", edge_index, edge_curves, n_curves) -> list[tuple[int, bool]]:
+def _boundary_edges(face: int, records: "Records", edge_index, edge_curves, n_curves,
+                    loose: float = TIGHT) -> list[tuple[int, bool]]:
     """(edge index, traversed along its curve) of the face's boundary, oriented as the
-    face's wires run; [] where an edge is not a tight curve of the Curves section."""
+    face's wires run; [] where an edge is not a curve of the Curves section within
+    `loose` of its boundary."""
     out = []
     for wire, wire_way in zip(records.children[face], records.orientations[face]):
         if wire_way not in b"+-":
@@ -188,7 +203,7 @@ def _boundary_edges(face: int, records: "Records", edge_index, edge_curves, n_cu
                 continue  # INTERNAL or EXTERNAL: not a boundary
             index = edge_index.get(edge)
             rep = edge_curves[index] if index is not None else None
-            if rep is None or not rep[3] or not 1 <= rep[0] <= n_curves:
+            if rep is None or not rep[3] <= loose or not 1 <= rep[0] <= n_curves:
                 return []
             out.append((index, (wire_way == 43) == (edge_way == 43)))  # 43: "+"
     return out

@@ -221,13 +221,28 @@ def _in_tag_order(dim: int, name: str) -> list[int]:
     return tags
 
 
-def measure_without_occ(text: BrepText, path: Path, keep_gmsh_model: bool = False):
+LOOSE_SHARE = 0.1
+"""A planar face bounded by edges looser than `brep_text.TIGHT` (a fuzzy fuse's, on a
+large model: 1.7e-6 to 2.4e-5 mm on the 30 x 30 grid, 14,400 of its faces) is measured
+from the text when its edges are within this share of the check's position tolerance of
+their curves and the band they leave is within this share of its area tolerance
+(`AREA_RTOL`): OpenCASCADE's measure then lies within a tenth of the check's tolerances
+of the text's, and gmsh need not read the file for the check (it did, for 14 s, on that grid)."""
+
+
+def measure_without_occ(text: BrepText, path: Path, keep_gmsh_model: bool = False,
+                        position_tol: float | None = None):
     """Faces (n, 4: area, centroid), edges (m, 4: length, midpoint), vertices (k, 3),
     each face's edges, in MapShapes' numbering, and whether gmsh was needed: what the
     text gives exactly (planar faces bounded by tight lines and arcs, edges on lines and
-    circles) from the text, the rest from gmsh."""
+    circles; with the check's `position_tol`, also faces bounded by looser edges,
+    `LOOSE_SHARE`) from the text, the rest from gmsh."""
     numbering = read_numbering(text, path.name)
-    faces = face_areas_and_centroids(text, numbering)
+    if position_tol is None:
+        faces = face_areas_and_centroids(text, numbering)
+    else:
+        faces = face_areas_and_centroids(text, numbering, loose=LOOSE_SHARE * position_tol,
+                                         slack_share=LOOSE_SHARE * AREA_RTOL)
     edges = edge_lengths_and_midpoints(text, numbering)
     faces_left = (np.flatnonzero(np.isnan(faces[:, 0])) + 1).tolist()
     edges_left = (np.flatnonzero(np.isnan(edges[:, 0])) + 1).tolist()
@@ -249,7 +264,8 @@ def check_without_occ(text: BrepText, path: Path, manifest: Manifest, keep_gmsh_
     whether gmsh was needed (`measure_without_occ`). `keep_gmsh_model`: a gmsh model
     read for the check is left for the gmsh engine (`gmsh_properties`)."""
     try:
-        faces, edges, vertices, edges_of_face, gmsh_needed = measure_without_occ(text, path, keep_gmsh_model)
+        faces, edges, vertices, edges_of_face, gmsh_needed = measure_without_occ(
+            text, path, keep_gmsh_model, position_tolerance(manifest))
         check_counts({"face": len(faces), "edge": len(edges), "vertex": len(vertices)}, manifest, path.name)
         check_properties(faces, edges, vertices, manifest, path.name)
         check_face_sources(manifest, edges_of_face)

@@ -76,3 +76,31 @@ def test_straight_edges_take_their_chord_as_tangent_and_curved_ones_gmsh_s(tmp_p
         a, b = plain.edge_tangents[e], with_chords.edge_tangents[e]
         assert (a is None and b is None) or all(np.array_equal(x, y) for x, y in zip(a, b))
     assert with_chords.edge_vertices == plain.edge_vertices and with_chords.face_edges == plain.face_edges
+
+
+def test_the_direct_queries_give_what_gmsh_s_module_gives(repaired):
+    """`curve_midpoints`, `point_positions`, `end_derivatives` and `downward` call gmsh's C
+    library as its Python module does: the same numbers, bit for bit, on a BREP with lines
+    and arcs."""
+    import gmsh
+
+    from mesher.engines.gmsh.session import Session, import_brep
+
+    folder = repaired("deck_panel")
+    with Session(1):
+        import_brep(folder / "geometry.brep")
+        curves = [t for _, t in gmsh.model.getEntities(1)]
+        points = [t for _, t in gmsh.model.getEntities(0)]
+        surfaces = [t for _, t in gmsh.model.getEntities(2)]
+        middles, ends = [], []
+        for t in curves:
+            lo, hi = gmsh.model.getParametrizationBounds(1, t)
+            middles.append(gmsh.model.getValue(1, t, [0.5 * (lo[0] + hi[0])]))
+            ends.append(np.asarray(gmsh.model.getDerivative(1, t, [lo[0], hi[0]])).reshape(2, 3))
+        assert np.array_equal(match.curve_midpoints(curves), np.array(middles))
+        assert np.array_equal(match.end_derivatives(curves), np.array(ends))
+        assert np.array_equal(match.point_positions(points), np.array([gmsh.model.getValue(0, t, []) for t in points]))
+        for dim, tags in ((1, curves), (2, surfaces)):
+            assert match.downward(dim, tags) == [[int(v) for v in gmsh.model.getAdjacencies(dim, t)[1]] for t in tags]
+        with pytest.raises(Exception):
+            match.curve_midpoints([max(curves) + 1000])

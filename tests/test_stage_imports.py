@@ -233,3 +233,35 @@ def test_every_entity_measures_as_opencascade_measures_it(repaired, tmp_path, mo
     assert np.abs(edges[:, 1:] - occ_edges[:, 1:]).max() < 1e-6
     assert np.abs(vertices - occ_vertices).max() < 1e-9
     assert edges_of_face == occ_edges_of_face
+
+
+@pytest.mark.parametrize("loosened, text_measures_it", [(2e-5, True), (0.5, False)])
+def test_faces_bounded_by_slightly_loose_edges_are_measured_from_the_text(repaired, tmp_path, loosened,
+                                                                           text_measures_it):
+    """A fuzzy fuse leaves edges a few 1e-5 mm from their curves (the 30 x 30 grid: 14,400
+    faces). Within a tenth of the check's tolerances the text measures their faces, as gmsh
+    does, and the check passes without gmsh; edges far looser still go to gmsh."""
+    import re
+
+    from mesher.brep_text import face_areas_and_centroids
+    from mesher.geometry_check import check_without_occ, gmsh_properties, measure_without_occ, position_tolerance
+
+    folder = repaired("deck_panel")
+    copy = tmp_path / "loose"
+    shutil.copytree(folder, copy)
+    brep = copy / "geometry.brep"
+    data = brep.read_bytes()
+    loose = re.sub(rb"(\nEd\n) *\S+( 1 1 0\n)", lambda m: m.group(1) + b" %r" % loosened + m.group(2), data)
+    assert loose.count(b" %r 1 1 0\n" % loosened) > 100
+    brep.write_bytes(loose)
+    text = read_text(brep)
+    tight = face_areas_and_centroids(text, read_numbering(text))
+    assert np.isnan(tight[:, 0]).all()  # no longer tight: the text alone measured none of them
+    manifest = manifest_mod.read(copy / "manifest.json")
+    faces, *_, gmsh_needed = measure_without_occ(text, brep, position_tol=position_tolerance(manifest))
+    assert gmsh_needed is not text_measures_it
+    assert check_without_occ(text, brep, manifest) is not text_measures_it
+    by_gmsh, _, _ = gmsh_properties(brep, list(range(1, len(faces) + 1)), [])
+    by_gmsh = np.array([by_gmsh[t] for t in range(1, len(faces) + 1)])
+    assert np.allclose(faces[:, 0], by_gmsh[:, 0], rtol=1e-6)
+    assert np.abs(faces[:, 1:] - by_gmsh[:, 1:]).max() < 1e-2

@@ -124,16 +124,12 @@ def match_entities(manifest: Manifest) -> GmshEntities:
     ents.tag_face, moved_f = match_points("face", faces, got, want, tol)
 
     edges = [t for _, t in gmsh.model.getEntities(1)]
-    mids = []
-    for t in edges:
-        lo, hi = gmsh.model.getParametrizationBounds(1, t)
-        mids.append(gmsh.model.getValue(1, t, [0.5 * (lo[0] + hi[0])]))
-    got = np.array(mids, dtype=float).reshape(-1, 3)
+    got = curve_midpoints(edges)
     want = np.array([e.midpoint for e in manifest.edges], dtype=float).reshape(-1, 3)
     ents.tag_edge, moved_e = match_points("edge", edges, got, want, tol)
 
     verts = [t for _, t in gmsh.model.getEntities(0)]
-    got = np.array([gmsh.model.getValue(0, t, []) for t in verts], dtype=float).reshape(-1, 3)
+    got = point_positions(verts)
     ents.tag_vertex, moved_v = match_points("vertex", verts, got, pts, tol)
 
     # gmsh numbers vertices in another order than TopExp::MapShapes (the manifest's,
@@ -157,17 +153,120 @@ def read_topology(ents: GmshEntities, manifest: Manifest | None = None) -> Topol
     import gmsh
 
     edge_vertices, edge_tangents = {}, {}
-    for _, t in gmsh.model.getEntities(1):
-        _, down = gmsh.model.getAdjacencies(1, t)
+    curves = [t for _, t in gmsh.model.getEntities(1)]
+    bent = []
+    for t, down in zip(curves, downward(1, curves)):
         edge = ents.tag_edge[t]
-        edge_vertices[edge] = tuple(ents.tag_vertex[int(v)] for v in down)
-        straight = None if manifest is None else _chord(manifest, edge, edge_vertices[edge])
-        edge_tangents[edge] = straight if straight is not None else _tangents(t)
+        edge_vertices[edge] = tuple(ents.tag_vertex[v] for v in down)
+        edge_tangents[edge] = None if manifest is None else _chord(manifest, edge, edge_vertices[edge])
+        if edge_tangents[edge] is None:
+            bent.append(t)
+    for t, ends in zip(bent, end_derivatives(bent)):
+        edge_tangents[ents.tag_edge[t]] = _unit_ends(ends)
     face_edges = {}
-    for _, t in gmsh.model.getEntities(2):
-        _, down = gmsh.model.getAdjacencies(2, t)
-        face_edges[ents.tag_face[t]] = [ents.tag_edge[int(c)] for c in down]
+    surfaces = [t for _, t in gmsh.model.getEntities(2)]
+    for t, down in zip(surfaces, downward(2, surfaces)):
+        face_edges[ents.tag_face[t]] = [ents.tag_edge[c] for c in down]
     return Topology(face_edges=face_edges, edge_vertices=edge_vertices, edge_tangents=edge_tangents)
+
+
+# gmsh's queries of one entity at a time, through its C library as its Python module makes
+# them, without the module's wrapping of every answer in a numpy array that frees it (a
+# third to a half of each call's time: on the 30 x 30 grid, 130,000 curves asked three
+# times each). The numbers are gmsh's own, the same doubles.
+
+def _lib():
+    import gmsh
+
+    return gmsh, gmsh.lib
+
+
+def _raise_if(ierr) -> None:
+    if ierr.value != 0:
+        import gmsh
+
+        raise Exception(gmsh.logger.getLastError())
+
+
+def curve_midpoints(tags: list[int]) -> np.ndarray:
+    """(n, 3): each curve's point at the middle of its parameter range (what
+    `gmsh.model.getValue(1, t, [(lo + hi) / 2])` gives after `getParametrizationBounds`)."""
+    from ctypes import POINTER, byref, c_double, c_int, c_size_t
+
+    _, lib = _lib()
+    lo, lo_n, hi, hi_n = POINTER(c_double)(), c_size_t(), POINTER(c_double)(), c_size_t()
+    xyz, xyz_n, ierr = POINTER(c_double)(), c_size_t(), c_int()
+    middle = (c_double * 1)()
+    out = np.empty((len(tags), 3))
+    for k, t in enumerate(tags):
+        lib.gmshModelGetParametrizationBounds(c_int(1), c_int(t), byref(lo), byref(lo_n), byref(hi), byref(hi_n),
+                                              byref(ierr))
+        _raise_if(ierr)
+        middle[0] = 0.5 * (lo[0] + hi[0])
+        lib.gmshFree(lo)
+        lib.gmshFree(hi)
+        lib.gmshModelGetValue(c_int(1), c_int(t), middle, c_size_t(1), byref(xyz), byref(xyz_n), byref(ierr))
+        _raise_if(ierr)
+        out[k] = xyz[0], xyz[1], xyz[2]
+        lib.gmshFree(xyz)
+    return out
+
+
+def end_derivatives(tags: list[int]) -> np.ndarray:
+    """(n, 2, 3): each curve's derivative at the two ends of its parameter range
+    (`gmsh.model.getDerivative(1, t, [lo, hi])` after `getParametrizationBounds`)."""
+    from ctypes import POINTER, byref, c_double, c_int, c_size_t
+
+    _, lib = _lib()
+    lo, lo_n, hi, hi_n = POINTER(c_double)(), c_size_t(), POINTER(c_double)(), c_size_t()
+    d, d_n, ierr = POINTER(c_double)(), c_size_t(), c_int()
+    ends = (c_double * 2)()
+    out = np.empty((len(tags), 2, 3))
+    for k, t in enumerate(tags):
+        lib.gmshModelGetParametrizationBounds(c_int(1), c_int(t), byref(lo), byref(lo_n), byref(hi), byref(hi_n),
+                                              byref(ierr))
+        _raise_if(ierr)
+        ends[0], ends[1] = lo[0], hi[0]
+        lib.gmshFree(lo)
+        lib.gmshFree(hi)
+        lib.gmshModelGetDerivative(c_int(1), c_int(t), ends, c_size_t(2), byref(d), byref(d_n), byref(ierr))
+        _raise_if(ierr)
+        out[k] = np.ctypeslib.as_array(d, (6,)).reshape(2, 3)  # copied into out before the free
+        lib.gmshFree(d)
+    return out
+
+
+def point_positions(tags: list[int]) -> np.ndarray:
+    """(n, 3): each point entity's position (`gmsh.model.getValue(0, t, [])`)."""
+    from ctypes import POINTER, byref, c_double, c_int, c_size_t
+
+    _, lib = _lib()
+    xyz, xyz_n, ierr = POINTER(c_double)(), c_size_t(), c_int()
+    none = (c_double * 1)()
+    out = np.empty((len(tags), 3))
+    for k, t in enumerate(tags):
+        lib.gmshModelGetValue(c_int(0), c_int(t), none, c_size_t(0), byref(xyz), byref(xyz_n), byref(ierr))
+        _raise_if(ierr)
+        out[k] = xyz[0], xyz[1], xyz[2]
+        lib.gmshFree(xyz)
+    return out
+
+
+def downward(dim: int, tags: list[int]) -> list[list[int]]:
+    """Each entity's downward adjacencies, in gmsh's order (`gmsh.model.getAdjacencies`)."""
+    from ctypes import POINTER, byref, c_int, c_size_t
+
+    _, lib = _lib()
+    up, up_n, down, down_n, ierr = POINTER(c_int)(), c_size_t(), POINTER(c_int)(), c_size_t(), c_int()
+    out = []
+    for t in tags:
+        lib.gmshModelGetAdjacencies(c_int(dim), c_int(t), byref(up), byref(up_n), byref(down), byref(down_n),
+                                    byref(ierr))
+        _raise_if(ierr)
+        out.append(down[:down_n.value])
+        lib.gmshFree(up)
+        lib.gmshFree(down)
+    return out
 
 
 STRAIGHT = 1e-9
@@ -194,10 +293,13 @@ def _chord(manifest: Manifest, edge: int, ends: tuple[int, ...]):
 
 def _tangents(curve: int):
     """Unit tangents of a gmsh curve at its first and last vertex (pointing along it)."""
-    import gmsh
+    return _unit_ends(end_derivatives([curve])[0])
 
-    lo, hi = gmsh.model.getParametrizationBounds(1, curve)
-    d = np.asarray(gmsh.model.getDerivative(1, curve, [lo[0], hi[0]]), dtype=float).reshape(2, 3)
+
+def _unit_ends(derivatives: np.ndarray):
+    """(first, last) unit tangents from a curve's (2, 3) derivatives at its ends; None
+    where one is zero."""
+    d = derivatives
     n = np.linalg.norm(d, axis=1)
     if np.any(n == 0):
         return None
