@@ -12,6 +12,15 @@ PLANARITY_TOLERANCE = 1e-3
 first three is warped and becomes one bilinear patch."""
 
 
+def cross3(a, b) -> np.ndarray:
+    """`np.cross` of two 3-vectors, the same numbers (a1 b2 - a2 b1, a2 b0 - a0 b2,
+    a0 b1 - a1 b0, each product rounded, then the difference) without its general
+    machinery, which took a third of validating the 30 x 30 grid's 2,881 plates."""
+    a0, a1, a2 = np.asarray(a).tolist()
+    b0, b1, b2 = np.asarray(b).tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def corners_array(model, plate) -> np.ndarray:
     return np.array([model.points[c].xyz for c in plate.corners], dtype=float)
 
@@ -20,7 +29,7 @@ def off_plane_distance(corners: np.ndarray) -> float:
     """Distance of the 4th corner from the plane of the first three (0 for triangles)."""
     if len(corners) < 4:
         return 0.0
-    normal = np.cross(corners[1] - corners[0], corners[2] - corners[0])
+    normal = cross3(corners[1] - corners[0], corners[2] - corners[0])
     norm = np.linalg.norm(normal)
     if norm == 0:
         return 0.0
@@ -37,7 +46,7 @@ def polygon_area(corners: np.ndarray) -> float:
         return bilinear_area(corners)
     total = np.zeros(3)
     for i in range(1, len(corners) - 1):
-        total += np.cross(corners[i] - corners[0], corners[i + 1] - corners[0])
+        total += cross3(corners[i] - corners[0], corners[i + 1] - corners[0])
     return float(np.linalg.norm(total) / 2)
 
 
@@ -70,9 +79,9 @@ def local_frame(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     u = corners[1] - origin
     u = u / np.linalg.norm(u)
     towards_last = corners[-1] - origin
-    normal = np.cross(u, towards_last)
+    normal = cross3(u, towards_last)
     normal = normal / np.linalg.norm(normal)
-    v = np.cross(normal, u)
+    v = cross3(normal, u)
     return origin, u, v, normal
 
 

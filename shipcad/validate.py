@@ -14,6 +14,7 @@ from .errors import InputError
 from .geom import (
     clip_convex,
     corners_array,
+    cross3,
     distance_point_to_polygon,
     is_warped,
     local_frame,
@@ -110,15 +111,15 @@ def _check_plate(model: Model, plate: Plate) -> list[str]:
                          f"not longer than the tolerance {model.tolerance:g} mm", entity)
     warped = n == 4 and is_warped(corners)
     if n == 4 and not warped:
-        candidates = [np.cross(corners[2] - corners[0], corners[3] - corners[1]),
-                      np.cross(corners[1] - corners[0], corners[3] - corners[0]),
-                      np.cross(corners[1] - corners[0], corners[2] - corners[0])]
+        candidates = [cross3(corners[2] - corners[0], corners[3] - corners[1]),
+                      cross3(corners[1] - corners[0], corners[3] - corners[0]),
+                      cross3(corners[1] - corners[0], corners[2] - corners[0])]
         normal = max(candidates, key=lambda v: float(np.linalg.norm(v)))
         if np.linalg.norm(normal) > 0:
             normal = normal / np.linalg.norm(normal)
             e1 = corners[1] - corners[0] - np.dot(corners[1] - corners[0], normal) * normal
             e1 /= np.linalg.norm(e1) or 1.0
-            e2 = np.cross(normal, e1)
+            e2 = cross3(normal, e1)
             uv = np.stack([(corners - corners[0]) @ e1, (corners - corners[0]) @ e2], axis=1)
             if segments_cross(uv[0], uv[1], uv[2], uv[3]) or segments_cross(uv[1], uv[2], uv[3], uv[0]):
                 raise InputError("outline crosses itself (corners out of order)", entity)
