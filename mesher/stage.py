@@ -43,10 +43,11 @@ DEFAULT_TAU_MIN = 95.0
 MESH_FORMATS = tuple(export.WRITERS)
 REPORT_NAME = "report.json"
 REPORT_HTML = "report.html"
-WORKER_FORMATS = ("bdf", "inp")
+WORKER_FORMATS = ("bdf", "inp", "msh")
 """The mesh files the meshing process writes itself, after sending its mesh, while this
-process scores it (`run_stage(export_to=...)`, with a worker started ahead): the two
-slowest to write, about as long as scoring, mesh.msh, mesh.vtu and report.html together."""
+process scores it (`run_stage(export_to=...)`, with a worker started ahead): those that
+need no scores; mesh.vtu (per-element quality) and report.html are written here. (30 x 30
+grid: the three 8 s of CPU, scoring, mesh.vtu and report.html 14 s.)"""
 WEBS_LISTED = 10
 """Webs off the rule the summary names one by one (report.json has them all, up to the check's cap)."""
 

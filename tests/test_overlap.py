@@ -62,13 +62,14 @@ def test_the_timeline_shows_what_ran_beside_what(deck_runs):
     assert s["mesh.start"]["process"] == "mesher.worker"
     assert s["mesh.start"]["start_s"] < s["repair"]["end_s"] <= s["mesh.wait_for_job"]["end_s"] + 0.05
     # the STEP was written once the mesher had its job, while it worked (the heap put aside first, off the
-    # path to the mesh); the bdf and inp by the mesher, while this process scored
+    # path to the mesh); the bdf, inp and msh by the mesher, while this process scored (and wrote the vtu)
     assert s["mesh"]["start_s"] <= s["mesh.freeze_heap"]["start_s"] <= s["write.geometry.step"]["start_s"]
     assert s["write.geometry.step"]["start_s"] < s["mesh.mesh"]["end_s"]
     assert s["write.geometry.step"]["end_s"] < s["mesh"]["end_s"]
     assert s["export.mesh.bdf"]["process"] == s["export.mesh.inp"]["process"] == "mesher.worker"
     assert s["export.mesh.bdf"]["start_s"] < s["score"]["end_s"]
-    assert s["export.mesh.msh"]["process"] == "shipcad"
+    assert s["export.mesh.msh"]["process"] == "mesher.worker"
+    assert s["export.mesh.vtu"]["process"] == "shipcad"
     assert report["resources"]["export.mesh.bdf"]["process"] == "mesher.worker"
     # every face group is there, in the worker's children
     groups = [k for k in s if k.startswith("mesh.2d.group ")]
