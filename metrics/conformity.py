@@ -295,6 +295,15 @@ def hanging_nodes(nodes, edges, candidates, tol: float, max_chunk: int = 2_000_0
     return key // len(edges), key % len(edges)
 
 
+def _repeated_rows(rows: np.ndarray) -> int:
+    """How many rows equal an earlier one: `len(rows) - len(np.unique(rows, axis=0))`, by one
+    lexsort of the columns and a comparison of neighbours (np.unique over rows sorts a
+    structured view: 0.39 s for the 30 x 30 grid's shells)."""
+    order = np.lexsort(rows.T[::-1])
+    ranked = rows[order]
+    return int(np.count_nonzero((ranked[1:] == ranked[:-1]).all(axis=1)))
+
+
 # --------------------------------------------------------------------------
 # main entry point
 # --------------------------------------------------------------------------
@@ -376,7 +385,7 @@ def check_conformity(nodes, quads, trias, beams=None, tol=None, other_used=None)
     dup_elems = 0
     for conn in (q, t):
         if len(conn) > 1:
-            dup_elems += len(conn) - len(np.unique(np.sort(conn, axis=1), axis=0))
+            dup_elems += _repeated_rows(np.sort(conn, axis=1))
 
     # beams
     if bm is not None:

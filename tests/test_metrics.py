@@ -522,3 +522,17 @@ def test_one_measure_loads_neither_meshio_nor_the_scoring_of_files():
     result = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     assert "refused module 'metrics' has no attribute 'no_such_measure'" in result.stdout
+
+
+def test_duplicate_elements_count_every_repeat_in_any_node_order():
+    """Shells on the same nodes, in any order and any number of times, as np.unique over
+    the sorted rows counts them."""
+    rng = np.random.default_rng(5)
+    nodes = rng.normal(size=(40, 3))
+    quads = rng.integers(0, 40, (300, 4))
+    repeats = quads[rng.integers(0, 300, 60)]
+    quads = np.concatenate([quads, np.array([rng.permutation(r) for r in repeats])])
+    trias = np.concatenate([rng.integers(0, 40, (200, 3)), [[1, 2, 3], [3, 1, 2], [2, 3, 1]]])
+    want = sum(len(c) - len(np.unique(np.sort(c, axis=1), axis=0)) for c in (quads, trias))
+    assert want >= 62
+    assert check_conformity(nodes, quads, trias)["duplicate_elements"] == want
