@@ -8,6 +8,7 @@ coordinates) and, where the order differs, the entities are matched by nearest p
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -283,9 +284,11 @@ def _chord(manifest: Manifest, edge: int, ends: tuple[int, ...]):
     a = np.asarray(manifest.vertex(ends[0]).xyz, dtype=float)
     b = np.asarray(manifest.vertex(ends[1]).xyz, dtype=float)
     chord = b - a
-    length = float(np.linalg.norm(chord))
-    if length <= 0 or abs(entry.length - length) > STRAIGHT * entry.length \
-            or float(np.linalg.norm(np.asarray(entry.midpoint, dtype=float) - 0.5 * (a + b))) > STRAIGHT * entry.length:
+    length = math.sqrt(chord.dot(chord))  # np.linalg.norm's own arithmetic for a vector, without its checks
+    if length <= 0 or abs(entry.length - length) > STRAIGHT * entry.length:
+        return None
+    off = np.asarray(entry.midpoint, dtype=float) - 0.5 * (a + b)
+    if math.sqrt(off.dot(off)) > STRAIGHT * entry.length:
         return None
     d = chord / length
     return d, d
