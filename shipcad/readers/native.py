@@ -66,10 +66,46 @@ def _schema_error_message(error, data: dict) -> str:
     return f"{entity}: {field + ': ' if field else ''}{message}"
 
 
+ANNOTATIONS = {"description", "default", "title", "examples", "$comment"}
+
+
+@lru_cache(maxsize=1)
+def inlined_schema() -> dict:
+    """`json_schema()` with every "#/$defs/NAME" reference replaced by its definition (a
+    reference beside annotations only merged into it, beside other keywords under an
+    allOf): the same errors from the same keywords at the same places, without the
+    validator's look-up of a reference for every point and plate (30 x 30 grid: 1.12 ->
+    0.77 s). The schema as written where it has any other kind of reference or a cycle."""
+    schema = json_schema()
+    definitions = schema.get("$defs", {})
+
+    def inline(node, seen: tuple):
+        if isinstance(node, list):
+            return [inline(item, seen) for item in node]
+        if not isinstance(node, dict):
+            return node
+        out = {key: inline(value, seen) for key, value in node.items() if key not in ("$ref", "$defs")}
+        ref = node.get("$ref")
+        if ref is None:
+            return out
+        name = ref[len("#/$defs/"):] if isinstance(ref, str) and ref.startswith("#/$defs/") else None
+        if name not in definitions or name in seen:
+            raise LookupError(ref)
+        target = inline(definitions[name], seen + (name,))
+        if set(out) <= ANNOTATIONS and isinstance(target, dict):
+            return {**target, **out}
+        return {**out, "allOf": out.get("allOf", []) + [target]}
+
+    try:
+        return {**inline(schema, ()), "$schema": schema.get("$schema")}
+    except LookupError:
+        return schema
+
+
 def _validate_schema(data: dict) -> None:
     import jsonschema
 
-    validator = jsonschema.Draft202012Validator(json_schema())
+    validator = jsonschema.Draft202012Validator(inlined_schema())
     errors = sorted(validator.iter_errors(data), key=lambda e: (list(map(str, e.absolute_path)), e.message))
     errors = [e for e in errors if e.validator not in SEMANTIC_VALIDATORS]
     if errors:
