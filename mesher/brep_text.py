@@ -103,19 +103,23 @@ def edge_lengths_and_midpoints(text: BrepText, numbering: Numbering) -> np.ndarr
     curves = _simple_curves(text)
     if curves is None:
         return out
-    for i, rep in enumerate(numbering.edge_curves):
-        if rep is None or not 1 <= rep[0] <= len(curves):
-            continue
-        curve, first, last = curves[rep[0] - 1], rep[1], rep[2]
-        middle = 0.5 * (first + last)
-        if curve[0] == 1:  # line: origin, unit direction
-            origin, direction = curve[1:4], curve[4:7]
-            out[i, 0] = abs(last - first) * np.linalg.norm(direction)
-            out[i, 1:] = origin + middle * direction
-        elif curve[0] == 2:  # circle: centre, axis, x and y directions, radius
-            centre, x_dir, y_dir, radius = curve[1:4], curve[7:10], curve[10:13], curve[13]
-            out[i, 0] = abs(last - first) * radius
-            out[i, 1:] = centre + radius * (np.cos(middle) * x_dir + np.sin(middle) * y_dir)
+    table = np.zeros((len(curves), 14))  # a line's 7 numbers or a circle's 14, one row per curve
+    for k, curve in enumerate(curves):
+        table[k, :len(curve)] = curve
+    known = [(i, rep) for i, rep in enumerate(numbering.edge_curves) if rep is not None and 1 <= rep[0] <= len(curves)]
+    if not known:
+        return out
+    at = np.array([i for i, _ in known])
+    curve = table[np.array([rep[0] - 1 for _, rep in known])]
+    first, last = np.array([rep[1] for _, rep in known]), np.array([rep[2] for _, rep in known])
+    middle, span = 0.5 * (first + last), np.abs(last - first)
+    line, circle = curve[:, 0] == 1, curve[:, 0] == 2
+    # line: origin, unit direction; circle: centre, axis, x and y directions, radius
+    out[at[line], 0] = span[line] * np.linalg.norm(curve[line, 4:7], axis=1)
+    out[at[line], 1:] = curve[line, 1:4] + middle[line, None] * curve[line, 4:7]
+    c, m = curve[circle], middle[circle, None]
+    out[at[circle], 0] = span[circle] * c[:, 13]
+    out[at[circle], 1:] = c[:, 1:4] + c[:, 13, None] * (np.cos(m) * c[:, 7:10] + np.sin(m) * c[:, 10:13])
     return out
 
 
@@ -168,10 +172,13 @@ def face_areas_and_centroids(text: BrepText, numbering: Numbering, loose: float 
         x1, y1 = _in_plane(stop, frame)
         cross = x0 * y1 - x1 * y0
         np.add.at(moments, face, np.column_stack([cross, cross * (x0 + x1) / 2, cross * (y0 + y1) / 2]))
-    for i, edge, forward in arcs:
-        rep = numbering.edge_curves[edge]
-        origin, x_dir, y_dir = planes[plane_of[i]]
-        moments[i] += _arc_moments(curves[rep[0] - 1], rep[1], rep[2], forward, origin, x_dir, y_dir)
+    if arcs:
+        face = np.array([i for i, _, _ in arcs])
+        reps = [numbering.edge_curves[e] for _, e, _ in arcs]
+        circle = np.array([curves[r[0] - 1] for r in reps])
+        ends = np.array([(r[1], r[2]) for r in reps])
+        way = np.array([1.0 if forward else -1.0 for _, _, forward in arcs])
+        np.add.at(moments, face, way[:, None] * _arcs_moments(circle, ends[:, 0], ends[:, 1], frames[plane_of[face]]))
     done = (plane_of >= 0) & (moments[:, 0] != 0)
     done &= slack <= slack_share * np.abs(moments[:, 0]) / 2
     area2 = moments[done, 0]
@@ -231,6 +238,33 @@ def _arc_moments(curve: np.ndarray, first: float, last: float, forward: bool, or
         density = x * dy - y * dx
         total += [weights @ density, weights @ (density * x), weights @ (density * y)]
     return total if forward else -total
+
+
+def _arcs_moments(circles: np.ndarray, first: np.ndarray, last: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """`_arc_moments` of many arcs at once (traversed along their curves): (n, 3). Each
+    arc is cut into the same quarter turns, each integrated by the same 16 points."""
+    pieces = np.maximum(1, np.ceil(np.abs(last - first) / (np.pi / 2)).astype(np.int64))
+    arc = np.repeat(np.arange(len(circles)), pieces)
+    k = np.arange(len(arc)) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+    step = (last - first)[arc] / pieces[arc]
+    a = first[arc] + k * step
+    b = np.where(k + 1 == pieces[arc], last[arc], first[arc] + (k + 1) * step)
+    t = 0.5 * (a + b)[:, None] + 0.5 * (b - a)[:, None] * _GAUSS_T  # (P, 16)
+    weights = 0.5 * (b - a)[:, None] * _GAUSS_W
+    c = circles[arc]
+    centre, cx_dir, cy_dir, radius = c[:, None, 1:4], c[:, None, 7:10], c[:, None, 10:13], c[:, 13, None, None]
+    cos, sin = np.cos(t)[..., None], np.sin(t)[..., None]
+    points = centre + radius * (cos * cx_dir + sin * cy_dir)  # (P, 16, 3)
+    tangents = radius * (-sin * cx_dir + cos * cy_dir)
+    frame = frames[arc]
+    origin, x_dir, y_dir = frame[:, None, 0:3], frame[:, None, 3:6], frame[:, None, 6:9]
+    x, y = ((points - origin) * x_dir).sum(-1), ((points - origin) * y_dir).sum(-1)
+    dx, dy = (tangents * x_dir).sum(-1), (tangents * y_dir).sum(-1)
+    density = x * dy - y * dx
+    per_piece = np.stack([(weights * density).sum(1), (weights * density * x).sum(1), (weights * density * y).sum(1)], 1)
+    out = np.zeros((len(circles), 3))
+    np.add.at(out, arc, per_piece)
+    return out
 
 
 def _planes(text: BrepText) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None:
@@ -357,7 +391,8 @@ def _record_parts(chunk: bytes, number: int, total: int, name: str):
     if flags is None or head not in _KINDS:
         raise BrepError(f"{name}: the BREP is damaged: shape record {number} is unreadable")
     tokens = chunk[flags.end():].split()
-    if any(location != b"0" for location in tokens[1::2]):
+    locations = tokens[1::2]
+    if locations.count(b"0") != len(locations):
         raise BrepError(f"{name}: shape record {number} has located sub-shapes")
     refs = tokens[0::2]
     try:
