@@ -25,6 +25,7 @@ from .geom import (
     to_local,
 )
 from .model import OPENING_SHAPES, PLATE_KINDS, ROD_KINDS, Model, Plate
+from .repair.box_index import BoxIndex
 from .repair.duplicates import merge_duplicates, same_opening
 from .repair.snap import (
     edge_crossings,
@@ -495,10 +496,11 @@ def _overlap_warnings(model: Model) -> list[str]:
     lo = np.array([p[2] for p in plates]) - tol
     hi = np.array([p[3] for p in plates]) + tol
     frames = [local_frame(p[1]) for p in plates]
+    boxes = BoxIndex(lo, hi)  # the all-pairs box test's answer, ascending, from the cells a box covers
     warnings = []
     for a in range(len(plates)):
-        boxes = np.all((lo[a + 1:] <= hi[a]) & (hi[a + 1:] >= lo[a]), axis=1)
-        for b in a + 1 + np.nonzero(boxes)[0]:
+        near = boxes.near(lo[a], hi[a])
+        for b in near[near > a].tolist():
             area = _coplanar_overlap(plates[a][1], plates[b][1], frames[a], frames[b], tol)
             if area is not None:
                 first, second = model.label("plate", plates[a][0]), model.label("plate", plates[b][0])
