@@ -55,9 +55,9 @@ class Numbering:
     """(n, 3), in the vertices' order."""
     face_edges: dict[int, list[int]]
     """Face index -> the indices of every edge below it (boundary and INTERNAL), 1-based."""
-    edge_curves: list[tuple[int, float, float, bool] | None]
+    edge_curves: list[tuple[int, float, float, float] | None]
     """Per edge: its 3D curve (1-based index in the Curves section), parameter range, and
-    whether it is tight (`TIGHT`)."""
+    its tolerance (mm; infinite for a degenerate edge)."""
     records: "Records"
 
 
@@ -75,21 +75,23 @@ class Records:
 TIGHT = 1e-6
 """An edge this close to its curve (its tolerance, mm) is bounded by its curve's ends;
 a looser one (a fuzzy fuse's) may leave gaps its vertices cover, and OpenCASCADE then
-measures its face on the curves in the face's plane (pcurves): a kernel's matter."""
+measures its face on the curves in the face's plane (pcurves), which lie within the
+edge's tolerance of its 3D curve: a face bounded by looser edges is measured from the
+text only where its caller allows (`face_areas_and_centroids(loose=...)`)."""
 
 
-def _edge_curve(body: bytes) -> tuple[int, float, float, bool] | None:
-    """An edge record's 3D curve representation ("1 curve location first last"), and
-    whether the edge is tight (its tolerance at most `TIGHT`, not degenerate)."""
+def _edge_curve(body: bytes) -> tuple[int, float, float, float] | None:
+    """An edge record's 3D curve representation ("1 curve location first last") and the
+    edge's tolerance (infinite where it is degenerate or unreadable)."""
     found = _CURVE_3D.search(body)
     if found is None or found.group(2) != b"0":
         return None
     head = body.strip().split(b"\n")[1].split()
     try:
-        tight = float(head[0]) <= TIGHT and head[3] == b"0"
+        tolerance = float(head[0]) if head[3] == b"0" else np.inf
     except (IndexError, ValueError):
-        tight = False
-    return int(found.group(1)), float(found.group(3)), float(found.group(4)), tight
+        tolerance = np.inf
+    return int(found.group(1)), float(found.group(3)), float(found.group(4)), tolerance
 
 
 def edge_lengths_and_midpoints(text: BrepText, numbering: Numbering) -> np.ndarray:
@@ -101,28 +103,37 @@ def edge_lengths_and_midpoints(text: BrepText, numbering: Numbering) -> np.ndarr
     curves = _simple_curves(text)
     if curves is None:
         return out
-    for i, rep in enumerate(numbering.edge_curves):
-        if rep is None or not 1 <= rep[0] <= len(curves):
-            continue
-        curve, first, last = curves[rep[0] - 1], rep[1], rep[2]
-        middle = 0.5 * (first + last)
-        if curve[0] == 1:  # line: origin, unit direction
-            origin, direction = curve[1:4], curve[4:7]
-            out[i, 0] = abs(last - first) * np.linalg.norm(direction)
-            out[i, 1:] = origin + middle * direction
-        elif curve[0] == 2:  # circle: centre, axis, x and y directions, radius
-            centre, x_dir, y_dir, radius = curve[1:4], curve[7:10], curve[10:13], curve[13]
-            out[i, 0] = abs(last - first) * radius
-            out[i, 1:] = centre + radius * (np.cos(middle) * x_dir + np.sin(middle) * y_dir)
+    table = np.zeros((len(curves), 14))  # a line's 7 numbers or a circle's 14, one row per curve
+    for k, curve in enumerate(curves):
+        table[k, :len(curve)] = curve
+    known = [(i, rep) for i, rep in enumerate(numbering.edge_curves) if rep is not None and 1 <= rep[0] <= len(curves)]
+    if not known:
+        return out
+    at = np.array([i for i, _ in known])
+    curve = table[np.array([rep[0] - 1 for _, rep in known])]
+    first, last = np.array([rep[1] for _, rep in known]), np.array([rep[2] for _, rep in known])
+    middle, span = 0.5 * (first + last), np.abs(last - first)
+    line, circle = curve[:, 0] == 1, curve[:, 0] == 2
+    # line: origin, unit direction; circle: centre, axis, x and y directions, radius
+    out[at[line], 0] = span[line] * np.linalg.norm(curve[line, 4:7], axis=1)
+    out[at[line], 1:] = curve[line, 1:4] + middle[line, None] * curve[line, 4:7]
+    c, m = curve[circle], middle[circle, None]
+    out[at[circle], 0] = span[circle] * c[:, 13]
+    out[at[circle], 1:] = c[:, 1:4] + c[:, 13, None] * (np.cos(m) * c[:, 7:10] + np.sin(m) * c[:, 10:13])
     return out
 
 
-def face_areas_and_centroids(text: BrepText, numbering: Numbering) -> np.ndarray:
-    """(n, 4): area and centroid of every planar face bounded by tight lines and circles
-    (`TIGHT`), from the text (the boundary integrals of Green's theorem in the face's
-    plane: exact for segments, 16-point Gauss-Legendre per quarter turn of an arc); NaN
-    rows for the others (a caller asks a kernel). Edges inside the face (INTERNAL) bound
-    nothing."""
+def face_areas_and_centroids(text: BrepText, numbering: Numbering, loose: float = TIGHT,
+                             slack_share: float = 0.0) -> np.ndarray:
+    """(n, 4): area and centroid of every planar face bounded by lines and circles whose
+    tolerances are at most `TIGHT`, from the text (the boundary integrals of Green's
+    theorem in the face's plane: exact for segments, 16-point Gauss-Legendre per quarter
+    turn of an arc); NaN rows for the others (a caller asks a kernel). Edges inside the
+    face (INTERNAL) bound nothing. With `loose` above `TIGHT`, a face whose boundary
+    edges are at most `loose` from their curves is measured from the text too where the
+    area between its curves and any boundary that close (its edges' lengths times their
+    tolerances) is at most `slack_share` of its area (OpenCASCADE's own measure of it
+    lies in that band)."""
     out = np.full((len(numbering.faces), 4), np.nan)
     curves, planes = _simple_curves(text), _planes(text)
     if curves is None or planes is None:
@@ -130,18 +141,23 @@ def face_areas_and_centroids(text: BrepText, numbering: Numbering) -> np.ndarray
     records = numbering.records
     edge_index = {at: i for i, at in enumerate(numbering.edges)}
     plane_of = np.full(len(numbering.faces), -1)
+    slack = np.zeros(len(numbering.faces))  # mm2 between the looser edges' curves and the boundary
     segments: list[tuple[int, int, bool]] = []  # face, edge, forward
     arcs: list[tuple[int, int, bool]] = []
     for i, at in enumerate(numbering.faces):
         head = records.bodies[at].strip().split(b"\n")[1].split()
         if len(head) < 4 or head[3] != b"0" or not 1 <= int(head[2]) <= len(planes):
             continue
-        boundary = _boundary_edges(at, records, edge_index, numbering.edge_curves, len(curves))
+        boundary = _boundary_edges(at, records, edge_index, numbering.edge_curves, len(curves), loose)
         if not boundary:
             continue
         plane_of[i] = int(head[2]) - 1
         for edge, forward in boundary:
-            (segments if curves[numbering.edge_curves[edge][0] - 1][0] == 1 else arcs).append((i, edge, forward))
+            rep = numbering.edge_curves[edge]
+            curve = curves[rep[0] - 1]
+            (segments if curve[0] == 1 else arcs).append((i, edge, forward))
+            if rep[3] > TIGHT:
+                slack[i] += rep[3] * abs(rep[2] - rep[1]) * (np.linalg.norm(curve[4:7]) if curve[0] == 1 else curve[13])
     moments = np.zeros((len(numbering.faces), 3))  # 2 x area, 3 x the first moments in the plane's (x, y)
     frames = np.array([np.concatenate(plane) for plane in planes]).reshape(-1, 9)
     if segments:
@@ -156,11 +172,15 @@ def face_areas_and_centroids(text: BrepText, numbering: Numbering) -> np.ndarray
         x1, y1 = _in_plane(stop, frame)
         cross = x0 * y1 - x1 * y0
         np.add.at(moments, face, np.column_stack([cross, cross * (x0 + x1) / 2, cross * (y0 + y1) / 2]))
-    for i, edge, forward in arcs:
-        rep = numbering.edge_curves[edge]
-        origin, x_dir, y_dir = planes[plane_of[i]]
-        moments[i] += _arc_moments(curves[rep[0] - 1], rep[1], rep[2], forward, origin, x_dir, y_dir)
+    if arcs:
+        face = np.array([i for i, _, _ in arcs])
+        reps = [numbering.edge_curves[e] for _, e, _ in arcs]
+        circle = np.array([curves[r[0] - 1] for r in reps])
+        ends = np.array([(r[1], r[2]) for r in reps])
+        way = np.array([1.0 if forward else -1.0 for _, _, forward in arcs])
+        np.add.at(moments, face, way[:, None] * _arcs_moments(circle, ends[:, 0], ends[:, 1], frames[plane_of[face]]))
     done = (plane_of >= 0) & (moments[:, 0] != 0)
+    done &= slack <= slack_share * np.abs(moments[:, 0]) / 2
     area2 = moments[done, 0]
     frame = frames[plane_of[done]]
     cx, cy = 2 * moments[done, 1] / (3 * area2), 2 * moments[done, 2] / (3 * area2)
@@ -174,9 +194,11 @@ def _in_plane(points: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.nda
     return np.einsum("ij,ij->i", relative, frame[:, 3:6]), np.einsum("ij,ij->i", relative, frame[:, 6:9])
 
 
-def _boundary_edges(face: int, records: "Records", edge_index, edge_curves, n_curves) -> list[tuple[int, bool]]:
+def _boundary_edges(face: int, records: "Records", edge_index, edge_curves, n_curves,
+                    loose: float = TIGHT) -> list[tuple[int, bool]]:
     """(edge index, traversed along its curve) of the face's boundary, oriented as the
-    face's wires run; [] where an edge is not a tight curve of the Curves section."""
+    face's wires run; [] where an edge is not a curve of the Curves section within
+    `loose` of its boundary."""
     out = []
     for wire, wire_way in zip(records.children[face], records.orientations[face]):
         if wire_way not in b"+-":
@@ -188,7 +210,7 @@ def _boundary_edges(face: int, records: "Records", edge_index, edge_curves, n_cu
                 continue  # INTERNAL or EXTERNAL: not a boundary
             index = edge_index.get(edge)
             rep = edge_curves[index] if index is not None else None
-            if rep is None or not rep[3] or not 1 <= rep[0] <= n_curves:
+            if rep is None or not rep[3] <= loose or not 1 <= rep[0] <= n_curves:
                 return []
             out.append((index, (wire_way == 43) == (edge_way == 43)))  # 43: "+"
     return out
@@ -216,6 +238,33 @@ def _arc_moments(curve: np.ndarray, first: float, last: float, forward: bool, or
         density = x * dy - y * dx
         total += [weights @ density, weights @ (density * x), weights @ (density * y)]
     return total if forward else -total
+
+
+def _arcs_moments(circles: np.ndarray, first: np.ndarray, last: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """`_arc_moments` of many arcs at once (traversed along their curves): (n, 3). Each
+    arc is cut into the same quarter turns, each integrated by the same 16 points."""
+    pieces = np.maximum(1, np.ceil(np.abs(last - first) / (np.pi / 2)).astype(np.int64))
+    arc = np.repeat(np.arange(len(circles)), pieces)
+    k = np.arange(len(arc)) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+    step = (last - first)[arc] / pieces[arc]
+    a = first[arc] + k * step
+    b = np.where(k + 1 == pieces[arc], last[arc], first[arc] + (k + 1) * step)
+    t = 0.5 * (a + b)[:, None] + 0.5 * (b - a)[:, None] * _GAUSS_T  # (P, 16)
+    weights = 0.5 * (b - a)[:, None] * _GAUSS_W
+    c = circles[arc]
+    centre, cx_dir, cy_dir, radius = c[:, None, 1:4], c[:, None, 7:10], c[:, None, 10:13], c[:, 13, None, None]
+    cos, sin = np.cos(t)[..., None], np.sin(t)[..., None]
+    points = centre + radius * (cos * cx_dir + sin * cy_dir)  # (P, 16, 3)
+    tangents = radius * (-sin * cx_dir + cos * cy_dir)
+    frame = frames[arc]
+    origin, x_dir, y_dir = frame[:, None, 0:3], frame[:, None, 3:6], frame[:, None, 6:9]
+    x, y = ((points - origin) * x_dir).sum(-1), ((points - origin) * y_dir).sum(-1)
+    dx, dy = (tangents * x_dir).sum(-1), (tangents * y_dir).sum(-1)
+    density = x * dy - y * dx
+    per_piece = np.stack([(weights * density).sum(1), (weights * density * x).sum(1), (weights * density * y).sum(1)], 1)
+    out = np.zeros((len(circles), 3))
+    np.add.at(out, arc, per_piece)
+    return out
 
 
 def _planes(text: BrepText) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None:
@@ -342,7 +391,8 @@ def _record_parts(chunk: bytes, number: int, total: int, name: str):
     if flags is None or head not in _KINDS:
         raise BrepError(f"{name}: the BREP is damaged: shape record {number} is unreadable")
     tokens = chunk[flags.end():].split()
-    if any(location != b"0" for location in tokens[1::2]):
+    locations = tokens[1::2]
+    if locations.count(b"0") != len(locations):
         raise BrepError(f"{name}: shape record {number} has located sub-shapes")
     refs = tokens[0::2]
     try:

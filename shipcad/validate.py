@@ -14,6 +14,7 @@ from .errors import InputError
 from .geom import (
     clip_convex,
     corners_array,
+    cross3,
     distance_point_to_polygon,
     is_warped,
     local_frame,
@@ -24,6 +25,7 @@ from .geom import (
     to_local,
 )
 from .model import OPENING_SHAPES, PLATE_KINDS, ROD_KINDS, Model, Plate
+from .repair.box_index import BoxIndex
 from .repair.duplicates import merge_duplicates, same_opening
 from .repair.snap import (
     edge_crossings,
@@ -110,15 +112,15 @@ def _check_plate(model: Model, plate: Plate) -> list[str]:
                          f"not longer than the tolerance {model.tolerance:g} mm", entity)
     warped = n == 4 and is_warped(corners)
     if n == 4 and not warped:
-        candidates = [np.cross(corners[2] - corners[0], corners[3] - corners[1]),
-                      np.cross(corners[1] - corners[0], corners[3] - corners[0]),
-                      np.cross(corners[1] - corners[0], corners[2] - corners[0])]
+        candidates = [cross3(corners[2] - corners[0], corners[3] - corners[1]),
+                      cross3(corners[1] - corners[0], corners[3] - corners[0]),
+                      cross3(corners[1] - corners[0], corners[2] - corners[0])]
         normal = max(candidates, key=lambda v: float(np.linalg.norm(v)))
         if np.linalg.norm(normal) > 0:
             normal = normal / np.linalg.norm(normal)
             e1 = corners[1] - corners[0] - np.dot(corners[1] - corners[0], normal) * normal
             e1 /= np.linalg.norm(e1) or 1.0
-            e2 = np.cross(normal, e1)
+            e2 = cross3(normal, e1)
             uv = np.stack([(corners - corners[0]) @ e1, (corners - corners[0]) @ e2], axis=1)
             if segments_cross(uv[0], uv[1], uv[2], uv[3]) or segments_cross(uv[1], uv[2], uv[3], uv[0]):
                 raise InputError("outline crosses itself (corners out of order)", entity)
@@ -494,10 +496,11 @@ def _overlap_warnings(model: Model) -> list[str]:
     lo = np.array([p[2] for p in plates]) - tol
     hi = np.array([p[3] for p in plates]) + tol
     frames = [local_frame(p[1]) for p in plates]
+    boxes = BoxIndex(lo, hi)  # the all-pairs box test's answer, ascending, from the cells a box covers
     warnings = []
     for a in range(len(plates)):
-        boxes = np.all((lo[a + 1:] <= hi[a]) & (hi[a + 1:] >= lo[a]), axis=1)
-        for b in a + 1 + np.nonzero(boxes)[0]:
+        near = boxes.near(lo[a], hi[a])
+        for b in near[near > a].tolist():
             area = _coplanar_overlap(plates[a][1], plates[b][1], frames[a], frames[b], tol)
             if area is not None:
                 first, second = model.label("plate", plates[a][0]), model.label("plate", plates[b][0])
