@@ -248,7 +248,9 @@ def test_the_face_groups_counted_in_the_worker_reach_the_caller(repaired_deck):
     seen = {}
     for isolated in (False, True):
         steps = []
-        mesh_folder(repaired_deck, isolated=isolated, jobs=2, progress=EngineProgress(steps.append))
+        # one group at a time: with two, which finishes first is a race (the free group's
+        # relocation made the two about as long)
+        mesh_folder(repaired_deck, isolated=isolated, jobs=1, progress=EngineProgress(steps.append))
         seen[isolated] = [s for s in steps if s.stage == "mesh 2D"]
     assert seen[True] == seen[False]
     faces = len(json.loads((repaired_deck / "manifest.json").read_text())["faces"])
