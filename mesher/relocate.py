@@ -155,7 +155,8 @@ def _minimise(energy, x: np.ndarray, first_move: float, iterations: int,
     Fortran L-BFGS-B spent most of its time in threaded BLAS calls on vectors of a few
     hundred entries: 1.6 s against 0.24 s single-threaded on one W1 face). The first
     step moves no node more than `first_move`. Stops when a step no longer lowers the
-    energy by a relative 1e-9, three times running."""
+    energy by a relative 1e-9, three times running, or when the last PLATEAU_ITERATIONS
+    steps together lowered it by less than PLATEAU_DROP of it."""
     value, grad = energy(x)
     history: list[tuple[np.ndarray, np.ndarray, float]] = []
     stalled = 0
@@ -227,7 +228,7 @@ def _orientation(flat: np.ndarray, elems: np.ndarray) -> np.ndarray | None:
     turning both ways (folded in this plane)."""
     if len(elems) == 0:
         return np.zeros(0)
-    turn = _signed_angles(flat, elems)[0]
+    turn = _signed_angles(flat, elems)
     positive = np.all(turn > 0, axis=1)
     negative = np.all(turn < 0, axis=1)
     if not np.all(positive | negative):
@@ -235,15 +236,15 @@ def _orientation(flat: np.ndarray, elems: np.ndarray) -> np.ndarray | None:
     return np.where(positive, 1.0, -1.0)
 
 
-def _signed_angles(flat: np.ndarray, elems: np.ndarray):
+def _signed_angles(flat: np.ndarray, elems: np.ndarray) -> np.ndarray:
     """Each corner's angle between the edge to the next corner and the edge to the
-    previous one, signed by the turn, with the parts its gradient needs."""
+    previous one, signed by the turn."""
     corner = flat[elems]
     to_next = np.roll(corner, -1, axis=1) - corner
     to_prev = np.roll(corner, 1, axis=1) - corner
     cross = to_next[..., 0] * to_prev[..., 1] - to_next[..., 1] * to_prev[..., 0]
     dot = (to_next * to_prev).sum(axis=-1)
-    return np.arctan2(cross, dot), to_next, to_prev, cross, dot
+    return np.arctan2(cross, dot)
 
 
 class _Energy:
@@ -252,11 +253,10 @@ class _Energy:
     previous corner's nodes (the edge to the next corner is the element's edge), and the
     element's turn; the quads' rows come first, four per quad, then the triangles'."""
 
-    def __init__(self, flat, movable, quads, trias, quad_sign, tria_sign, typical):
-        """`typical`: the typical edge length, one for all or one per corner."""
+    def __init__(self, flat, movable, quads, trias, quad_sign, tria_sign, typical: float):
+        """`typical`: the face's typical edge length."""
         self.flat, self.movable = flat, movable
-        self.typical = np.broadcast_to(np.asarray(typical, dtype=float), (4 * len(quads) + 3 * len(trias),))
-        self.log_typical = np.log(self.typical)
+        self.typical, self.log_typical = typical, float(np.log(typical))
         self.n_quad_corners = 4 * len(quads)
         self.n_quads, self.n_trias = len(quads), len(trias)
         self.node = np.concatenate([quads.ravel(), trias.ravel()])
@@ -409,30 +409,23 @@ def relocate_raw(raw, faces: list[int]) -> int:
     and that lie on no edge its elements use once (its boundary). Returns how many faces
     moved."""
     wanted = set(faces)
-    elements = {}  # face -> [(k, node ids)]
+    elements = {}  # face -> its (k, 4) and (k, 3) node id arrays
     for part in (raw.quads, raw.trias):
         for face, conn in part:
             elements.setdefault(face, []).append(np.asarray(conn, dtype=np.int64))
-    users = np.concatenate([np.unique(np.concatenate([c.ravel() for c in parts])) for parts in elements.values()]) \
-        if elements else np.zeros(0, dtype=np.int64)
-    ids, count = np.unique(users, return_counts=True)
-    shared = set(ids[count > 1].tolist())
-    for part in (raw.beams, raw.lines):
-        for _, conn in part:
-            shared.update(np.asarray(conn, dtype=np.int64).ravel().tolist())
-    shared.update(raw.points.values())
+    users = [np.unique(np.concatenate([c.ravel() for c in parts])) for parts in elements.values()]
+    ids, count = np.unique(np.concatenate(users) if users else np.zeros(0, dtype=np.int64), return_counts=True)
+    fixed = [ids[count > 1], np.array(list(raw.points.values()), dtype=np.int64)]
+    fixed += [np.asarray(conn, dtype=np.int64).ravel() for part in (raw.beams, raw.lines) for _, conn in part]
+    fixed = np.concatenate(fixed)
     row_of = np.argsort(raw.node_ids, kind="stable")
     sorted_ids = raw.node_ids[row_of]
     moved = 0
     for face in sorted(wanted & set(elements)):
-        parts = elements[face]
-        quads = np.concatenate([c for c in parts if c.shape[1] == 4]) if any(c.shape[1] == 4 for c in parts) \
-            else np.zeros((0, 4), dtype=np.int64)
-        trias = np.concatenate([c for c in parts if c.shape[1] == 3]) if any(c.shape[1] == 3 for c in parts) \
-            else np.zeros((0, 3), dtype=np.int64)
+        quads, trias = (np.concatenate([np.zeros((0, k), dtype=np.int64)]
+                                       + [c for c in elements[face] if c.shape[1] == k]) for k in (4, 3))
         nodes = np.unique(np.concatenate([quads.ravel(), trias.ravel()]))
-        boundary = _boundary_nodes(quads, trias)
-        inner = np.array([n not in shared for n in nodes.tolist()]) & ~np.isin(nodes, boundary)
+        inner = ~np.isin(nodes, fixed) & ~np.isin(nodes, _boundary_nodes(quads, trias))
         rows = row_of[np.searchsorted(sorted_ids, nodes)]
         face_mesh = FaceMesh(raw.coords[rows], np.searchsorted(nodes, quads), np.searchsorted(nodes, trias), inner)
         new = relocate_faces([face_mesh])[0]
