@@ -209,3 +209,20 @@ def test_netgen_meshes_gain_too(repaired):
     q1 = metrics.quality_summary(moved.mesh.nodes, moved.mesh.quads, moved.mesh.trias)
     assert q1["xi"] >= q0["xi"] + 3.0 and q1["delta"] <= q0["delta"]  # measured 83.4 -> 90.2
     assert check_conformity(moved.mesh.nodes, moved.mesh.quads, moved.mesh.trias)["hanging_nodes"] == 0
+
+
+def test_a_face_gmsh_cannot_answer_for_keeps_its_mesh(repaired, monkeypatch):
+    """A gmsh error while relocating a face leaves that face as meshed, and the meshing
+    goes on (here every face fails, in the groups' children, which fork with the patch)."""
+    import mesher.engines.gmsh.relocate as gmsh_relocate
+
+    folder = repaired("deck_panel")
+    kept = mesh_folder(folder, isolated=False, jobs=1, extra={"relocate": "none"}).mesh
+
+    def face_mesh(tag):
+        raise Exception("gmsh: unknown model entity")  # as gmsh raises
+
+    monkeypatch.setattr(gmsh_relocate, "_face_mesh", face_mesh)
+    result = mesh_folder(folder, isolated=False, jobs=1)
+    assert result.stats["faces_relocated"] == 0
+    assert result.mesh.nodes.tobytes() == kept.nodes.tobytes()

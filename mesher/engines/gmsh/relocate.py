@@ -10,14 +10,19 @@ from .extract import GMSH_QUAD, GMSH_TRIANGLE
 
 def relocate_in_model(tags: list[int]) -> int:
     """Move the inner nodes of the meshed gmsh faces `tags` where `relocate_faces` finds
-    better places for them; returns how many faces moved."""
-    tags = sorted(tags)
-    faces = [_face_mesh(tag) for tag in tags]
+    better places for them; returns how many faces moved. A face gmsh cannot answer for
+    (it raises plain Exception) keeps its mesh: the relocation only ever improves one."""
     moved = 0
-    for tag, (face, node_tags), new in zip(tags, faces, relocate_faces([f for f, _ in faces])):
-        if new is None:
+    for tag in sorted(tags):
+        try:
+            face, node_tags = _face_mesh(tag)
+            new = relocate_faces([face])[0]
+            if new is None:
+                continue
+            params = gmsh_model().getParametrization(2, tag, new.ravel().tolist())
+            params = np.asarray(params, dtype=float).reshape(-1, 2)
+        except Exception:  # noqa: BLE001 - gmsh's errors are plain Exceptions
             continue
-        params = np.asarray(gmsh_model().getParametrization(2, tag, new.ravel().tolist()), dtype=float).reshape(-1, 2)
         for node, xyz, uv in zip(node_tags[face.inner], new, params):
             gmsh_model().mesh.setNode(int(node), xyz.tolist(), uv.tolist())
         moved += 1
