@@ -12,6 +12,8 @@ def relocate_in_model(tags: list[int]) -> int:
     """Move the inner nodes of the meshed gmsh faces `tags` where `relocate_faces` finds
     better places for them; returns how many faces moved. A face gmsh cannot answer for
     (it raises plain Exception) keeps its mesh: the relocation only ever improves one."""
+    import gmsh
+
     moved = 0
     for tag in sorted(tags):
         try:
@@ -19,25 +21,21 @@ def relocate_in_model(tags: list[int]) -> int:
             new = relocate_faces([face])[0]
             if new is None:
                 continue
-            params = gmsh_model().getParametrization(2, tag, new.ravel().tolist())
+            params = gmsh.model.getParametrization(2, tag, new.ravel().tolist())
             params = np.asarray(params, dtype=float).reshape(-1, 2)
         except Exception:  # noqa: BLE001 - gmsh's errors are plain Exceptions
             continue
         for node, xyz, uv in zip(node_tags[face.inner], new, params):
-            gmsh_model().mesh.setNode(int(node), xyz.tolist(), uv.tolist())
+            gmsh.model.mesh.setNode(int(node), xyz.tolist(), uv.tolist())
         moved += 1
     return moved
 
 
-def gmsh_model():
-    import gmsh
-
-    return gmsh.model
-
-
 def _face_mesh(tag: int) -> tuple[FaceMesh, np.ndarray]:
     """Face `tag`'s nodes (its boundary's too), elements as rows of them, and its node tags."""
-    model = gmsh_model()
+    import gmsh
+
+    model = gmsh.model
     node_tags, coords, _ = model.mesh.getNodes(2, tag, includeBoundary=True, returnParametricCoord=False)
     node_tags, first = np.unique(np.asarray(node_tags, dtype=np.int64), return_index=True)
     coords = np.asarray(coords, dtype=float).reshape(-1, 3)[first]
