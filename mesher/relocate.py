@@ -211,8 +211,18 @@ def _two_loop(grad: np.ndarray, history) -> np.ndarray:
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> float:
-    """a . b summed by numpy's pairwise sum: the same bits whatever BLAS and its threads."""
-    return float(np.sum(a * b))
+    """a . b summed by numpy's pairwise sum: the same bits whatever BLAS and its threads.
+    `np.add.reduce` is what `np.sum` calls, without its Python wrapping (80,000 calls on
+    W1: a quarter of the relocation's time went to the wrapping)."""
+    return float(_sum(a * b))
+
+
+def _sum(a: np.ndarray) -> float:
+    """`np.sum(a)`, the same bits, without its Python wrapping."""
+    return _add_reduce(a, axis=None)
+
+
+_add_reduce = np.add.reduce
 
 
 def _nothing_to_gain(xyz, quads, trias) -> bool:
@@ -279,20 +289,24 @@ class _Energy:
         penalty[:q], slope[:q] = _corner_penalty(angle[:q], True)
         penalty[q:], slope[q:] = _corner_penalty(angle[q:], False)
         closing = np.minimum(angle - np.radians(5.0), 0.0)
-        value = float(np.sum(penalty + 100.0 * closing ** 2))
+        value = float(_sum(penalty + 100.0 * closing ** 2))
         slope = (slope + 200.0 * closing) * self.sign
         # d angle = (dot d cross - cross d dot) / (cross^2 + dot^2)
         norm2 = np.maximum(cross ** 2 + dot ** 2, 1e-300)
         by_cross, by_dot = slope * dot / norm2, -slope * cross / norm2
-        d_next = np.column_stack([by_cross * to_prev[:, 1] + by_dot * to_prev[:, 0],
-                                  -by_cross * to_prev[:, 0] + by_dot * to_prev[:, 1]])
-        d_prev = np.column_stack([-by_cross * to_next[:, 1] + by_dot * to_next[:, 0],
-                                  by_cross * to_next[:, 0] + by_dot * to_next[:, 1]])
+        m = len(angle)
+        weights = np.empty((3 * m, 2))  # by the next corner, the previous one, the corner itself
+        d_next, d_prev = weights[:m], weights[m:2 * m]
+        d_next[:, 0] = by_cross * to_prev[:, 1] + by_dot * to_prev[:, 0]
+        d_next[:, 1] = -by_cross * to_prev[:, 0] + by_dot * to_prev[:, 1]
+        d_prev[:, 0] = -by_cross * to_next[:, 1] + by_dot * to_next[:, 0]
+        d_prev[:, 1] = by_cross * to_next[:, 0] + by_dot * to_next[:, 1]
         length_value, d_edge = self._lengths(to_next)
         d_next += d_edge
-        weights = np.concatenate([d_next, d_prev, -(d_next + d_prev)])
-        grad = np.column_stack([np.bincount(self.scatter, weights=weights[:, 0], minlength=self.n),
-                                np.bincount(self.scatter, weights=weights[:, 1], minlength=self.n)])
+        np.negative(d_next + d_prev, out=weights[2 * m:])
+        grad = np.empty((self.n, 2))
+        grad[:, 0] = np.bincount(self.scatter, weights=weights[:, 0], minlength=self.n)
+        grad[:, 1] = np.bincount(self.scatter, weights=weights[:, 1], minlength=self.n)
         return value + length_value, grad[self.movable].ravel()
 
     def _lengths(self, edge: np.ndarray):
@@ -300,15 +314,15 @@ class _Energy:
         length = np.maximum(np.sqrt(edge[:, 0] ** 2 + edge[:, 1] ** 2), 1e-12 * self.typical)
         log_length = np.log(length)
         pull = log_length - self.log_typical
-        value = LENGTH_WEIGHT * float(np.sum(pull ** 2))
+        value = LENGTH_WEIGHT * float(_sum(pull ** 2))
         by_log = 2.0 * LENGTH_WEIGHT * pull
         q = self.n_quad_corners
         for part, k in ((slice(0, q), 4), (slice(q, None), 3)):
             logs = log_length[part].reshape(-1, k)
             ratio = logs[:, :, None] - logs[:, None, :]  # every pair of the element's edges
             excess = np.sign(ratio) * np.maximum(np.abs(ratio) - np.log(ASPECT_LIMIT), 0.0)
-            value += 0.5 * ASPECT_WEIGHT * float(np.sum(excess ** 2))
-            by_log[part] += 2.0 * ASPECT_WEIGHT * excess.sum(axis=2).ravel()
+            value += 0.5 * ASPECT_WEIGHT * float(_sum(excess ** 2))
+            by_log[part] += 2.0 * ASPECT_WEIGHT * _add_reduce(excess, axis=2).ravel()
         return value, (by_log / length ** 2)[:, None] * edge
 
 
