@@ -37,6 +37,18 @@ def peak_rss_mb(pid="self") -> float:
     return _status_mb(b"VmHWM:", pid)
 
 
+def available_mb() -> float | None:
+    """The memory the system can give without swapping (MemAvailable), MB; None where unknown."""
+    try:
+        with open("/proc/meminfo", "rb") as info:
+            for line in info:
+                if line.startswith(b"MemAvailable:"):
+                    return int(line.split()[1]) / 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
 def snapshot(seconds: float) -> dict:
     return {"seconds": round(seconds, 4), "rss_mb": round(rss_mb(), 1), "peak_rss_mb": round(peak_rss_mb(), 1)}
 
@@ -109,5 +121,5 @@ def return_free_memory() -> None:
         pass
 
 
-__all__ = ["COMMAND_GC_THRESHOLDS", "collect_rarely", "freeze_long_lived", "measured", "peak_rss_mb", "return_free_memory",
+__all__ = ["COMMAND_GC_THRESHOLDS", "available_mb", "collect_rarely", "freeze_long_lived", "measured", "peak_rss_mb", "return_free_memory",
            "return_free_memory_if_large", "rss_mb", "snapshot"]

@@ -32,11 +32,13 @@ from .validate import validate
 REPAIR_OUTPUTS = ("geometry.brep", "geometry.step", "manifest.json", "repair-report.json")
 
 REPAIR_APART_PLATES = 1000
-"""`run` repairs in a child process that ends before meshing (`repair_process`: the
-command's process never holds the kernel, 1.5 GB on the 30 x 30 grid while it meshed)
-with one job, and on models of this many plates or more; a smaller model run with two
-jobs or more repairs in this process and writes the STEP while the mesher works, which
-on G1 is what shortens the run (the memory is a few hundred MB there)."""
+"""`run` repairs in a child process (`repair_process`: the command's process never holds
+the kernel, 1.5 GB on the 30 x 30 grid while it meshed) with one job, where the child
+ends before meshing, and on models of this many plates or more, where with two jobs or
+more the child writes the STEP while the mesher works (`_repair_apart_meshing_meanwhile`);
+a smaller model run with two jobs or more repairs in this process and writes the STEP
+in a thread while the mesher works, which on G1 is what shortens the run (the memory
+is a few hundred MB there)."""
 
 
 def repair(model: Model, progress=None, timeline: "Timeline | None" = None) -> "Repaired":
@@ -255,11 +257,14 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
         check_model_budget(model, settings.size, settings.max_elements, "--size")
     with OutputFolder(folder, REPAIR_OUTPUTS + mesh_outputs(), force) as out:
         overlap = settings.jobs_at_once() > 1
-        if not overlap or len(model.plates) >= REPAIR_APART_PLATES:
+        from .repair_process import can_repair_apart, repair_and_write
+
+        if overlap and len(model.plates) >= REPAIR_APART_PLATES and can_repair_apart():
+            return _repair_apart_meshing_meanwhile(model, warnings, out.path, settings, progress, freeze_heap,
+                                                   timeline)
+        if not overlap:
             if progress:
                 progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
-            from .repair_process import repair_and_write
-
             repaired = repair_and_write(model, out.path, warnings, progress, timeline)  # in a child that ends here
             if progress:
                 progress("meshing")
@@ -286,6 +291,47 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
             if rest is not None:
                 rest.wait(quietly=True)  # never leave it writing into a staging folder being removed
     return repaired, stage
+
+
+def _repair_apart_meshing_meanwhile(model: Model, warnings: list[str], folder: Path, settings, progress,
+                                    freeze_heap: bool, timeline: "Timeline"):
+    """`run_file`'s way with a large model and two jobs or more: the repair in a child
+    (`repair_process.start_repair`) that hands the mesher its manifest once geometry.brep
+    is written, then writes the STEP, manifest.json and repair-report.json while the
+    meshing process, started before the repair, meshes (30 x 30 grid: the STEP's 33 s
+    off the path to the mesh); the mesh's files wait for the child's."""
+    from mesher.isolated import start_worker
+    from mesher.progress import counted
+
+    from .meshing import mesh_stage
+    from .repair_process import start_repair
+
+    worker = start_worker(settings.backend)  # loads gmsh while the child repairs
+    flight = None
+    try:
+        if progress:
+            progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
+        # the child must not hold the worker's stdin: the worker reads its job to the end
+        flight = start_repair(model, folder, warnings, progress, timeline, hand_over=True,
+                              close_in_child=(worker.process.stdin.fileno(), worker.receiver.fileno()))
+        if progress:
+            progress("meshing")
+        repair_report: dict = {}
+
+        def repair_files_written() -> None:
+            repair_report.update(flight.finish().report)
+            counted(progress, "write geometry", REPAIR_OUTPUTS, "files")(len(REPAIR_OUTPUTS))
+
+        stage = mesh_stage(folder, folder, settings, progress=progress, repair_report=repair_report,
+                           check_folder=False, freeze_heap=freeze_heap, timeline=timeline,
+                           manifest=flight.manifest, worker=worker, before_writing=repair_files_written)
+        return flight.finish(), stage
+    except BaseException:
+        if flight is not None:
+            flight.abandon()  # never leave it writing into a staging folder being removed
+        raise
+    finally:
+        worker.close()
 
 
 class FilesAside:

@@ -9,6 +9,12 @@ after it run. Progress and errors come back through a pipe as they happen: an er
 raised again here as the same exception (the same exit code and line), a child that
 dies without a word is named. Where fork is not available, or this process has
 loaded the kernel already (a library caller, a test), the work runs in this process.
+
+With two jobs or more, `run` meshes while the child writes the STEP (`start_repair`
+with `hand_over=True`): the child sends the mesher's manifest as soon as geometry.brep
+is written, and the STEP, manifest.json and repair-report.json follow while the
+meshing process works; a thread here takes the child's last words as they come, so
+the child ends as soon as it is done rather than when the mesh is.
 """
 from __future__ import annotations
 
@@ -16,6 +22,7 @@ import os
 import pickle
 import signal
 import sys
+import threading
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -43,47 +50,136 @@ def repair_and_write(model, folder: Path, warnings: list[str], progress=None, ti
     """`api.repair` then `api.write_repair_files` into `folder`; returns a `RepairedApart`
     (a `Repaired` where there is no fork). `timeline` (a `mesher.timeline.Timeline`) gets
     the spans of the repair and its files, the child's under the process "shipcad.repair"."""
-    if not hasattr(os, "fork") or "OCP" in sys.modules:
-        # a process that has loaded the kernel may hold OCCT's worker threads, which a
-        # forked child would wait for forever; it keeps the kernel's memory anyway
+    if not can_repair_apart():
         return _in_this_process(model, folder, warnings, progress, timeline)
+    return start_repair(model, folder, warnings, progress, timeline).finish()
+
+
+def can_repair_apart() -> bool:
+    """Whether the repair can run in a forked child: not without fork, nor in a process that
+    has loaded the kernel, which may hold OCCT's worker threads that a forked child would
+    wait for forever (and keeps the kernel's memory anyway)."""
+    return hasattr(os, "fork") and "OCP" not in sys.modules
+
+
+def start_repair(model, folder: Path, warnings: list[str], progress=None, timeline=None,
+                 hand_over: bool = False, close_in_child: tuple[int, ...] = ()) -> "RepairInFlight":
+    """The repair and its files started in a forked child (`can_repair_apart` must hold).
+    Returns once the child is done, or with `hand_over` (and the memory for it,
+    `room_to_overlap`) once it has sent the mesher's manifest, as soon as geometry.brep is
+    written (without the STEP's face list, which comes with the STEP and is of no use to
+    a mesher), the child going on with the other three files. An error or a death of the
+    child before then is raised here. `manifest`: the one the child sent (manifest.json's,
+    or the mesher's); `finish()` gives the `RepairedApart` once the child is done. `close_in_child`:
+    this process's file descriptors the child must not keep open (a pipe whose reader
+    waits for its end)."""
     read_end, write_end = os.pipe()
     pid = os.fork()
     if pid == 0:  # the child: never returns
         os.close(read_end)
+        for fd in close_in_child:
+            os.close(fd)
         _child(model, folder, warnings, Connection(write_end), progress is not None,
-               timeline.origin if timeline is not None else None)
+               timeline.origin if timeline is not None else None, hand_over)
     os.close(write_end)
-    channel = Connection(read_end)
-    answer = manifest = None
+    flight = RepairInFlight(model, Connection(read_end), pid, progress, timeline)
     try:
-        while answer is None:
-            try:
-                kind, payload = channel.recv()
-            except EOFError:
+        flight.read_until_manifest()
+    except BaseException:
+        flight.abandon()
+        raise
+    return flight
+
+
+class RepairInFlight:
+    """A repair child being waited for: `manifest` once it has sent one, `finish()` for the
+    rest, `abandon()` to end it (the caller failing)."""
+
+    def __init__(self, model, channel: Connection, pid: int, progress, timeline):
+        self.model, self.channel, self.pid = model, channel, pid
+        self.progress, self.timeline = progress, timeline
+        self.manifest = None
+        self.handed_over = False
+        """Whether the child sent the mesher's manifest before writing its other files."""
+        self.answer = None
+        self.status = 0
+        self.reader: threading.Thread | None = None
+        self.result: RepairedApart | None = None
+
+    def read_until_manifest(self) -> None:
+        """The child's progress relayed until it hands the manifest over early or answers;
+        then a thread takes whatever it sends after (its answer), so that it can end."""
+        while self.answer is None and not self.handed_over:
+            if not self._receive(relay=True):
                 break
-            if kind == "progress":
-                progress(payload)
-            elif kind == "manifest":
-                manifest = payload
-            else:
-                answer = (kind, payload)
-        _, status = os.waitpid(pid, 0)
-        pid = 0
-    finally:
-        channel.close()
-        if pid:  # interrupted here: the child goes too
-            os.kill(pid, signal.SIGKILL)
-            os.waitpid(pid, 0)
-    if answer is None:
-        raise GeometryError(f"{model.name}: the repair process ended without a result ({_how(status)})")
-    kind, payload = answer
-    if kind == "error":
-        raise payload
-    report, snapped, spans = payload
-    if timeline is not None:
-        timeline.extend(spans)
-    return RepairedApart(report, snapped, manifest)
+        if self.answer is None and not self.handed_over:
+            self._reap()
+            self._raise()
+        if self.answer is None:
+            self.reader = threading.Thread(target=self._read_rest, name="repair child", daemon=True)
+            self.reader.start()
+        else:
+            self._reap()
+            if self.answer[0] == "error":
+                self._raise()
+
+    def _receive(self, relay: bool) -> bool:
+        """One message from the child; False at its end."""
+        try:
+            kind, payload = self.channel.recv()
+        except (EOFError, OSError):
+            return False
+        if kind == "progress":
+            if relay and self.progress is not None:
+                self.progress(payload)
+        elif kind in ("manifest", "handed over"):
+            self.manifest = payload
+            self.handed_over = kind == "handed over"
+        else:
+            self.answer = (kind, payload)
+        return True
+
+    def _read_rest(self) -> None:
+        while self.answer is None and self._receive(relay=False):  # its progress now: the meshing's bar shows
+            pass
+        self._reap()
+
+    def _reap(self) -> None:
+        if self.pid:
+            _, self.status = os.waitpid(self.pid, 0)
+            self.pid = 0
+        self.channel.close()
+
+    def finish(self) -> RepairedApart:
+        """The child's answer, once it is done (its error raised here)."""
+        if self.result is not None:
+            return self.result
+        if self.reader is not None:
+            self.reader.join()
+        self._raise()
+        report, snapped, spans = self.answer[1]
+        if self.timeline is not None:
+            self.timeline.extend(spans)
+        self.result = RepairedApart(report, snapped, self.manifest)
+        return self.result
+
+    def _raise(self) -> None:
+        if self.answer is None:
+            raise GeometryError(f"{self.model.name}: the repair process ended without a result ({_how(self.status)})")
+        if self.answer[0] == "error":
+            raise self.answer[1]
+
+    def abandon(self) -> None:
+        """End the child if it still runs (a caller that is failing)."""
+        if self.pid:
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        if self.reader is not None:
+            self.reader.join()
+        else:
+            self._reap()
 
 
 def _in_this_process(model, folder: Path, warnings: list[str], progress, timeline=None, release: bool = False,
@@ -101,7 +197,7 @@ def _in_this_process(model, folder: Path, warnings: list[str], progress, timelin
 
 
 def _child(model, folder: Path, warnings: list[str], channel: Connection, with_progress: bool,
-           origin: float | None) -> None:
+           origin: float | None, hand_over: bool = False) -> None:
     code = 0
     try:
         from mesher.timeline import Timeline
@@ -109,8 +205,11 @@ def _child(model, folder: Path, warnings: list[str], channel: Connection, with_p
         signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the parent's handler raises for the parent's own cleanup
         send = (lambda item: channel.send(("progress", item))) if with_progress else None
         timeline = Timeline(origin=origin, process="shipcad.repair") if origin is not None else None
-        repaired = _in_this_process(model, folder, warnings, send, timeline, release=True,
-                                    on_manifest=lambda manifest: channel.send(("manifest", manifest)))
+        if hand_over:
+            repaired = _handing_over(model, folder, warnings, send, timeline, channel)
+        else:
+            repaired = _in_this_process(model, folder, warnings, send, timeline, release=True,
+                                        on_manifest=lambda manifest: channel.send(("manifest", manifest)))
         channel.send(("done", (repaired.report, repaired.model, timeline.spans if timeline is not None else [])))
     except BaseException as exc:  # noqa: BLE001 - every failure goes back to be raised there
         code = 1
@@ -124,6 +223,46 @@ def _child(model, folder: Path, warnings: list[str], channel: Connection, with_p
             pass
     finally:
         os._exit(code)  # not the parent's exit handlers, buffers or locks
+
+
+OVERLAP_ROOM = 2.0
+"""The child writes the STEP while the mesher works only where the system has at least
+this many times the child's peak memory available: the meshing process grows to about
+the repair's size meanwhile (30 x 30 grid: the worker 1.3 GB, the child writing the STEP
+1.3 GB, its peak 1.5 GB). With less, it writes all four files first, as without
+`hand_over`, and no more memory is held at once than then."""
+
+
+def room_to_overlap() -> bool:
+    from mesher.resources import available_mb, peak_rss_mb
+
+    available = available_mb()
+    return available is None or available >= OVERLAP_ROOM * peak_rss_mb()
+
+
+def _handing_over(model, folder: Path, warnings: list[str], send, timeline, channel: Connection):
+    """The repair, geometry.brep, the mesher's manifest sent, then the other three files
+    (`api.write_repair_rest`, the shape and manifest let go before the STEP's transfer);
+    where the memory is short (`room_to_overlap`), the four files first."""
+    from mesher.progress import counted
+    from mesher.resources import return_free_memory
+
+    from . import api
+
+    repaired = api.repair(model, progress=send, timeline=timeline)
+    repaired.report["warnings"] = warnings + repaired.report["warnings"]
+    if not room_to_overlap():
+        api.write_repair_files(repaired, folder, progress=send, timeline=timeline, release=True,
+                               on_manifest=lambda manifest: channel.send(("manifest", manifest)))
+        return repaired
+    tick = counted(send, "write geometry", api.REPAIR_OUTPUTS, "files")
+    tick(0)
+    api.write_brep_file(repaired, folder, timeline)
+    tick(1)
+    channel.send(("handed over", repaired.manifest))  # before the STEP's face list is set: the mesher's
+    return_free_memory()  # what the fuse freed, back to the system while the mesher works
+    api.write_repair_rest(repaired, folder, (), None, timeline, release=True)
+    return repaired
 
 
 def _how(status: int) -> str:

@@ -73,3 +73,109 @@ def test_a_child_that_dies_is_named_and_nothing_is_written(tmp_path):
     assert done.stdout.splitlines() == ["GeometryError: deck-panel: the repair process ended without a result "
                                         "(killed by SIGKILL)", "False"], (done.stdout, done.stderr)
     assert not (tmp_path / "out").exists()
+
+
+MESHING_MEANWHILE = """
+import hashlib, json, sys
+from pathlib import Path
+import time
+from shipcad import api, cad_export
+from shipcad.meshing import MeshSettings
+
+api.REPAIR_APART_PLATES = 1  # deck_panel's 9 plates count as a large model
+prepare_step = cad_export.prepare_step
+
+def slow_prepare_step(*args, **kwargs):  # a STEP as slow as a large model's: the mesh must not wait for it
+    time.sleep(float(sys.argv[3]))
+    return prepare_step(*args, **kwargs)
+
+cad_export.prepare_step = slow_prepare_step  # the fork inherits it
+repaired, stage = api.run_file(sys.argv[1], sys.argv[2], settings=MeshSettings(jobs=2))
+folder = Path(sys.argv[2])
+digests = {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in folder.iterdir()}
+spans = json.loads((folder / "report.json").read_text())["timeline"]
+print(json.dumps({"digests": digests, "spans": spans, "ocp": "OCP" in sys.modules,
+                  "repair_report": repaired.report == json.loads((folder / "repair-report.json").read_text())}))
+"""
+
+
+def test_a_large_model_is_meshed_while_the_child_writes_the_step(tmp_path):
+    """With two jobs, the repair child hands the mesher its manifest once geometry.brep is
+    written and writes the STEP while the mesh is made: the same files as the run that
+    repairs in its own process, the STEP's writing inside the meshing's span."""
+    done = _python(MESHING_MEANWHILE, str(DECK), str(tmp_path / "apart"), "4")
+    assert done.returncode == 0, done.stderr[-3000:]
+    apart = json.loads(done.stdout.strip().splitlines()[-1])
+    assert apart["ocp"] is False and apart["repair_report"] is True
+    here = _python("import sys\nfrom shipcad.cli import main\nsys.exit(main(sys.argv[1:]))",
+                   "run", str(DECK), "-o", str(tmp_path / "here"), "-q", "--jobs", "2")
+    assert here.returncode == 0, here.stderr[-3000:]
+    for name, digest in apart["digests"].items():
+        if name not in ("report.json", "repair-report.json", "report.html"):  # timings differ
+            assert digest == _digest(tmp_path / "here" / name), name
+    assert set(apart["digests"]) == {f.name for f in (tmp_path / "here").iterdir()}
+    spans = {(s["step"], s["process"]): s for s in apart["spans"]}
+    step = max((s for s in apart["spans"] if s["step"] == "write.geometry.step"), key=lambda s: s["start_s"])
+    assert step["process"] == "shipcad.repair"
+    meshing = spans["mesh.mesh", "mesher.worker"]
+    assert spans["write.geometry.brep", "shipcad.repair"]["end_s"] <= meshing["start_s"] < step["start_s"], spans
+    report = json.loads((tmp_path / "apart" / "report.json").read_text())
+    assert report["repair"]["resources"]["write.geometry.step"]["process"] == "shipcad.repair"
+
+
+FAILING_AFTER_HAND_OVER = """
+import os, signal, sys
+from shipcad import api
+from shipcad.errors import GeometryError
+from shipcad.meshing import MeshSettings
+
+def failing(*args, **kwargs):
+    if sys.argv[2] == "kill":
+        os.kill(os.getpid(), signal.SIGKILL)
+    raise GeometryError("deck-panel: geometry.step: the disk broke")
+
+api.REPAIR_APART_PLATES = 1
+api.write_repair_rest = failing  # after geometry.brep and the manifest's hand-over, in the child
+try:
+    api.run_file(sys.argv[1], sys.argv[3], settings=MeshSettings(jobs=2))
+except GeometryError as exc:
+    print(f"GeometryError: {exc}")
+print("OCP" in sys.modules)
+"""
+
+
+def test_a_child_failing_while_the_mesh_is_made_fails_the_run_and_nothing_is_written(tmp_path):
+    done = _python(FAILING_AFTER_HAND_OVER, str(DECK), "raise", str(tmp_path / "out"))
+    assert done.stdout.splitlines() == ["GeometryError: deck-panel: geometry.step: the disk broke", "False"], \
+        (done.stdout, done.stderr[-3000:])
+    assert not (tmp_path / "out").exists()
+    done = _python(FAILING_AFTER_HAND_OVER, str(DECK), "kill", str(tmp_path / "out"))
+    assert done.stdout.splitlines() == ["GeometryError: deck-panel: the repair process ended without a result "
+                                        "(killed by SIGKILL)", "False"], (done.stdout, done.stderr[-3000:])
+    assert not (tmp_path / "out").exists()
+
+
+SHORT_OF_MEMORY = """
+import sys
+from shipcad import api, repair_process
+from shipcad.meshing import MeshSettings
+
+api.REPAIR_APART_PLATES = 1
+repair_process.OVERLAP_ROOM = 1e9  # no machine has that much: the child writes its four files first
+repaired, stage = api.run_file(sys.argv[1], sys.argv[2], settings=MeshSettings(jobs=2))
+print(repaired.manifest.step is not None, "OCP" in sys.modules)
+"""
+
+
+def test_short_of_memory_the_child_writes_its_files_before_the_mesh_is_made(tmp_path):
+    done = _python(SHORT_OF_MEMORY, str(DECK), str(tmp_path / "out"))
+    assert done.stdout.split() == ["True", "False"], (done.stdout, done.stderr[-3000:])
+    spans = json.loads((tmp_path / "out" / "report.json").read_text())["timeline"]
+    last_file = max(s["end_s"] for s in spans if s["process"] == "shipcad.repair")
+    meshing = next(s for s in spans if s["step"] == "mesh.mesh")
+    assert last_file <= meshing["start_s"], spans
+    here = _python("import sys\nfrom shipcad.cli import main\nsys.exit(main(sys.argv[1:]))",
+                   "run", str(DECK), "-o", str(tmp_path / "here"), "-q", "--jobs", "2")
+    assert here.returncode == 0, here.stderr[-3000:]
+    for name in ("geometry.brep", "geometry.step", "manifest.json", "mesh.msh", "mesh.bdf", "mesh.inp", "mesh.vtu"):
+        assert _digest(tmp_path / "out" / name) == _digest(tmp_path / "here" / name), name
