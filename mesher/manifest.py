@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import math
+import operator
 import re
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
@@ -48,16 +49,32 @@ VERTEX_ROLES = ("corner", "response_point", "rod_end")
 SOURCE_KINDS = ("plate", "rod", "line", "point", "response_point", "web_split")
 
 
+def _pickled_by_fields(cls):
+    """`cls` pickled as a call of itself with its fields' values: what pickle does by
+    default for a class with slots (a dict of them per object, set back one by one) took
+    2.6 s to write and 3.6 s to read on the 30 x 30 grid's 260,000 entities, and a large
+    model's manifest crosses two pipes on the way to the mesher (1.2 s and 2.2 s so)."""
+    values = operator.attrgetter(*(f.name for f in fields(cls)))
+
+    def __reduce__(self):
+        return cls, values(self)
+
+    cls.__reduce__ = __reduce__
+    return cls
+
+
 class ManifestError(ValueError):
     """The manifest is missing, unreadable or does not describe its BREP."""
 
 
+@_pickled_by_fields
 @dataclass(frozen=True, slots=True)
 class Source:
     kind: str
     id: int
 
 
+@_pickled_by_fields
 @dataclass(frozen=True, slots=True)
 class WebStrip:
     web: int
@@ -65,6 +82,7 @@ class WebStrip:
     of: int
 
 
+@_pickled_by_fields
 @dataclass(slots=True)
 class FaceEntry:
     index: int
@@ -85,6 +103,7 @@ class FaceEntry:
     """Vertices inside the face on their own (response points): they must be nodes."""
 
 
+@_pickled_by_fields
 @dataclass(slots=True)
 class EdgeEntry:
     index: int
@@ -98,6 +117,7 @@ class EdgeEntry:
     """The rod this edge is a piece of: it becomes beam elements."""
 
 
+@_pickled_by_fields
 @dataclass(slots=True)
 class VertexEntry:
     index: int

@@ -1,0 +1,36 @@
+"""A manifest crosses processes by pickle (the repair child to `run`, `run` to the meshing
+process): each entity pickles as a call of its class with its fields' values
+(`manifest._pickled_by_fields`), which must give back the same manifest, its shared
+source objects shared still."""
+from __future__ import annotations
+
+import pickle
+from dataclasses import fields
+
+from mesher import manifest as manifest_io
+
+
+def test_a_repaired_manifest_comes_back_the_same_through_pickle(repaired):
+    manifest = manifest_io.read(repaired("double_bottom") / "manifest.json")
+    back = pickle.loads(pickle.dumps(manifest, protocol=pickle.HIGHEST_PROTOCOL))
+    assert back == manifest and back.dumps() == manifest.dumps()
+    webs = [f for f in back.faces if f.web is not None]
+    assert webs and all(isinstance(f.web, manifest_io.WebStrip) for f in webs)
+    # one object per distinct source, as `from_dict` shares them, and still after the trip
+    by_key = {}
+    for entity in back.faces + back.edges + back.vertices:
+        for s in entity.sources:
+            assert by_key.setdefault((s.kind, s.id), s) is s
+    assert len(by_key) < sum(len(e.sources) for e in back.faces + back.edges + back.vertices)
+
+
+def test_every_field_of_an_entity_is_carried():
+    for cls in (manifest_io.FaceEntry, manifest_io.EdgeEntry, manifest_io.VertexEntry):
+        names = [f.name for f in fields(cls)]
+        values = {}
+        for k, name in enumerate(names):  # a value of its own in every field, however many there are
+            values[name] = [k, k + 0.5] if name not in ("index",) else 7
+        entity = cls(**values)
+        back = pickle.loads(pickle.dumps(entity))
+        assert [getattr(back, n) for n in names] == [getattr(entity, n) for n in names], cls.__name__
+    assert pickle.loads(pickle.dumps(manifest_io.WebStrip(3, 2, 4))) == manifest_io.WebStrip(3, 2, 4)
