@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import GeometryError
-from .exchange_shells import connected_shells, manifold_shells
+from .exchange_shells import manifold_shells
 from .exchange_split import split_for_exchange
 
 
@@ -113,37 +113,40 @@ def exchange_document(shape, manifest, tolerance: float):
 
 
 def exchange_parts(shape, manifest, tolerance: float):
-    """`exchange_document`'s three, and the shape in connected shells the document holds."""
+    """`exchange_document`'s three, and the `exchange_shells.shell_patches` of the shape
+    in connected shells the document holds."""
     from OCP.Quantity import Quantity_Color, Quantity_TypeOfColor
     from OCP.TCollection import TCollection_ExtendedString
     from OCP.TDataStd import TDataStd_Name
     from OCP.TDocStd import TDocStd_Document
-    from OCP.TopAbs import TopAbs_FACE
     from OCP.XCAFDoc import XCAFDoc_ColorType, XCAFDoc_DocumentTool
 
     from mesher.manifest import StepFace
 
-    from .repair.fuse import shape_map
+    from .exchange_shells import shell_patches, shells_of_groups
+    from .exchange_split import split_and_walk
 
-    split, origin, info = split_for_exchange(shape, tolerance)
-    shelled = connected_shells(split)
-    split_faces, shelled_faces = shape_map(split, TopAbs_FACE), shape_map(shelled, TopAbs_FACE)
-    origin = [origin[split_faces.FindIndex(shelled_faces.FindKey(i)) - 1] for i in range(1, shelled_faces.Extent() + 1)]
+    split, origin, info, walk = split_and_walk(shape, tolerance)
+    groups = walk.connected_groups()
+    shelled = shells_of_groups(split, walk, groups)
+    in_file_order = [k for group in groups for k in group]  # the shells' faces, shell after shell
+    origin = [origin[k - 1] for k in in_file_order]
     names = face_names(manifest, origin)
     doc = TDocStd_Document(TCollection_ExtendedString("XmlXCAF"))
     shapes = XCAFDoc_DocumentTool.ShapeTool_s(doc.Main())
     colours = XCAFDoc_DocumentTool.ColorTool_s(doc.Main())
     label = shapes.AddShape(shelled, False)
     TDataStd_Name.Set_s(label, TCollection_ExtendedString(manifest.model or "shipcad"))
-    for i in range(1, shelled_faces.Extent() + 1):
-        sub = shapes.AddSubShape(label, shelled_faces.FindKey(i))
+    kind_colours = {kind: Quantity_Color(*rgb, Quantity_TypeOfColor.Quantity_TOC_RGB) for kind, rgb in KIND_COLOURS.items()}
+    surface = XCAFDoc_ColorType.XCAFDoc_ColorSurf
+    for i, k in enumerate(in_file_order):
+        sub = shapes.AddSubShape(label, walk.faces.FindKey(k))
         if sub.IsNull():
-            raise GeometryError(f"face {i} of the exchange shape has no label")
-        TDataStd_Name.Set_s(sub, TCollection_ExtendedString(names[i - 1]))
-        rgb = KIND_COLOURS[face_kind(manifest.face(origin[i - 1]).role)]
-        colours.SetColor(sub, Quantity_Color(*rgb, Quantity_TypeOfColor.Quantity_TOC_RGB),
-                         XCAFDoc_ColorType.XCAFDoc_ColorSurf)
-    return doc, [StepFace(name=n, face=k) for n, k in zip(names, origin)], info["left_inside"], shelled
+            raise GeometryError(f"face {i + 1} of the exchange shape has no label")
+        TDataStd_Name.Set_s(sub, TCollection_ExtendedString(names[i]))
+        colours.SetColor(sub, kind_colours[face_kind(manifest.face(origin[i]).role)], surface)
+    return doc, [StepFace(name=n, face=k) for n, k in zip(names, origin)], info["left_inside"], \
+        shell_patches(walk, groups)
 
 
 @dataclass
@@ -228,7 +231,6 @@ def prepare_step(shape, manifest, tolerance: float) -> StepToWrite:
     from OCP.Interface import Interface_Static
     from OCP.STEPCAFControl import STEPCAFControl_Controller
 
-    from .exchange_shells import shell_patches
     from .outputs import _loosest_tolerance, _quiet_kernel_messages
 
     _quiet_kernel_messages()
@@ -242,8 +244,8 @@ def prepare_step(shape, manifest, tolerance: float) -> StepToWrite:
     Interface_Static.SetIVal_s("write.surfacecurve.mode", 0)
     if not Interface_Static.SetIVal_s("write.stepcaf.subshapes.name", 1):
         raise GeometryError("OCCT's STEP writer has no write.stepcaf.subshapes.name: the faces would have no names")
-    doc, faces, left_inside, shelled = exchange_parts(shape, manifest, tolerance)
-    return StepToWrite(doc, faces, left_inside, shell_patches(shelled))
+    doc, faces, left_inside, patches = exchange_parts(shape, manifest, tolerance)
+    return StepToWrite(doc, faces, left_inside, patches)
 
 
 def _names_by_shell(names: list[str], patches) -> list[list[str]] | None:

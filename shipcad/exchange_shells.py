@@ -3,37 +3,21 @@ manifold, consistently oriented patches (for `geometry-shells.brep`)."""
 from __future__ import annotations
 
 
-def connected_shells(shape):
+def connected_shells(shape, walk=None):
     """The faces of `shape` as one open shell per set of faces connected through shared
     edges (a file's shell then holds every edge its faces share), beside the shape's
     loose edges and vertices; faces in `TopExp::MapShapes` order within each shell,
-    shells by their first face."""
-    from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE
+    shells by their first face. `walk`: the shape's `exchange_walk.FaceWalk`, if made."""
+    from .exchange_walk import walk_faces
 
-    from .repair.fuse import ancestors, shape_map
+    walk = walk or walk_faces(shape)
+    return shells_of_groups(shape, walk, walk.connected_groups())
 
-    faces = shape_map(shape, TopAbs_FACE)
-    edge_faces = ancestors(shape, TopAbs_EDGE, TopAbs_FACE)
-    parent = list(range(faces.Extent() + 1))
 
-    def find(i):
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    from .repair.fuse import to_list
-
-    for i in range(1, edge_faces.Extent() + 1):
-        around = [faces.FindIndex(f) for f in to_list(edge_faces.FindFromIndex(i))]
-        for other in around[1:]:
-            a, b = find(around[0]), find(other)
-            if a != b:
-                parent[max(a, b)] = min(a, b)
-    groups: dict[int, list[int]] = {}
-    for k in range(1, faces.Extent() + 1):
-        groups.setdefault(find(k), []).append(k)
-    return _shells_beside_the_rest(shape, [[faces.FindKey(k) for k in groups[root]] for root in sorted(groups)])
+def shells_of_groups(shape, walk, groups: list[list[int]]):
+    """`shape`'s faces in one shell per group of face indices (`FaceWalk.connected_groups`),
+    beside the shape's loose edges and vertices."""
+    return _shells_beside_the_rest(shape, [[walk.faces.FindKey(k) for k in group] for group in groups])
 
 
 def _shells_beside_the_rest(shape, shells: list[list]):
@@ -119,41 +103,14 @@ def manifold_shells(shape):
     return out, len(patches), conflicts
 
 
-def shell_patches(shelled) -> list[list[list[int]]] | None:
-    """For each shell of `shelled` (`connected_shells`), in order: its manifold patches
-    (`cad_export.manifold_patches`) as face positions in the shell, found from the BREP's
-    edges as the STEP writer shares them within a shell (its faces' forward and reversed,
-    non-degenerate edges). None where a face holds an INTERNAL or EXTERNAL edge, which the
-    writer leaves out of the file."""
-    from OCP.BRep import BRep_Tool
-    from OCP.TopAbs import TopAbs_EDGE, TopAbs_FORWARD, TopAbs_REVERSED, TopAbs_SHELL
-    from OCP.TopExp import TopExp_Explorer
-    from OCP.TopoDS import TopoDS, TopoDS_Iterator
-
+def shell_patches(walk, groups: list[list[int]]) -> list[list[list[int]]] | None:
+    """For each shell of `shells_of_groups(shape, walk, groups)`, in order: its manifold
+    patches (`cad_export.manifold_patches`) as face positions in the shell, found from the
+    BREP's edges as the STEP writer shares them within a shell (its faces' forward and
+    reversed, non-degenerate edges). None where a face holds an INTERNAL or EXTERNAL
+    edge, which the writer leaves out of the file."""
     from .cad_export import manifold_patches
-    from .repair.fuse import shape_map
 
-    edges = shape_map(shelled, TopAbs_EDGE)
-    out = []
-    children = TopoDS_Iterator(shelled)
-    while children.More():
-        shell = children.Value()
-        children.Next()
-        if shell.ShapeType() != TopAbs_SHELL:
-            continue
-        face_edges = []
-        faces = TopoDS_Iterator(shell)
-        while faces.More():
-            found = []
-            explorer = TopExp_Explorer(faces.Value(), TopAbs_EDGE)
-            while explorer.More():
-                e = explorer.Current()
-                if e.Orientation() not in (TopAbs_FORWARD, TopAbs_REVERSED):
-                    return None
-                if not BRep_Tool.Degenerated_s(TopoDS.Edge_s(e)):
-                    found.append(edges.FindIndex(e))
-                explorer.Next()
-            face_edges.append(found)
-            faces.Next()
-        out.append(manifold_patches(face_edges))
-    return out
+    if not walk.all_visible:
+        return None
+    return [manifold_patches([walk.visible[k - 1] for k in group]) for group in groups]

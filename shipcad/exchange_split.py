@@ -24,23 +24,29 @@ def split_for_exchange(shape, tolerance: float):
     chord whose ends keep `tolerance` from the face's vertices). A cut ending within
     `tolerance` of a vertex ends on it. One general fuse of the model with the cuts
     splits the faces and every edge a cut ends on, in all faces that share it."""
+    split, origin, info, _ = split_and_walk(shape, tolerance)
+    return split, origin, info
+
+
+def split_and_walk(shape, tolerance: float):
+    """`split_for_exchange`'s three, and the `exchange_walk.FaceWalk` of the split shape
+    (the shape's own where nothing was cut: it is walked once)."""
     from OCP.BOPAlgo import BOPAlgo_Builder
     from OCP.TopAbs import TopAbs_FACE
 
-    from .repair.fuse import internal_edges, internal_vertices, shape_map, to_list
+    from .exchange_walk import walk_faces
+    from .repair.fuse import shape_map, to_list
 
-    faces = shape_map(shape, TopAbs_FACE)
+    walk = walk_faces(shape)
+    faces = walk.faces
     cuts = []
-    for k in range(1, faces.Extent() + 1):
-        face = faces.FindKey(k)
-        inner_edges, inner_vertices = internal_edges(face), internal_vertices(face)
-        if inner_edges or inner_vertices:
-            cuts += _face_cuts(face, inner_edges, inner_vertices, tolerance)
+    for k in sorted(set(walk.inner_edges) | set(walk.inner_vertices)):
+        cuts += _face_cuts(faces.FindKey(k), walk.inner_edges.get(k, []), walk.inner_vertices.get(k, []), tolerance)
     info = {"cut_edges": len(cuts)}
     if not cuts:
         origin = list(range(1, faces.Extent() + 1))
-        info["left_inside"] = _left_inside(shape)
-        return shape, origin, info
+        info["left_inside"] = walk.inner_count
+        return shape, origin, info, walk
     builder = BOPAlgo_Builder()
     builder.AddArgument(shape)
     for cut in cuts:
@@ -62,8 +68,9 @@ def split_for_exchange(shape, tolerance: float):
                 origin[i - 1] = k
     if 0 in origin:
         raise GeometryError(f"split face {origin.index(0) + 1} comes from no face of the model")
-    info["left_inside"] = _left_inside(result)
-    return result, origin, info
+    walk = walk_faces(result)
+    info["left_inside"] = walk.inner_count
+    return result, origin, info, walk
 
 
 def _faces_and_loose(result, original, builder):
@@ -83,14 +90,6 @@ def _faces_and_loose(result, original, builder):
             kept += images
         children.Next()
     return compound(kept)
-
-
-def _left_inside(shape) -> int:
-    from OCP.TopAbs import TopAbs_FACE
-
-    from .repair.fuse import internal_edges, internal_vertices, sub_shapes
-
-    return sum(len(internal_edges(f)) + len(internal_vertices(f)) for f in sub_shapes(shape, TopAbs_FACE))
 
 
 def _face_cuts(face, inner_edges, inner_vertices, tolerance: float) -> list:
