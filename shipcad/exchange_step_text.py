@@ -23,8 +23,12 @@ from pathlib import Path
 LINE_LIMIT = 72
 """OCCT's STEP writer starts a new line before a token that would pass this column."""
 
-_FIRST_LINE = re.compile(rb"#(\d+) = (OPEN_SHELL|SHELL_BASED_SURFACE_MODEL|ADVANCED_FACE)\(")
-_FACE_NAME = re.compile(rb"#\d+ = ADVANCED_FACE\('((?:[^']|'')*)'")
+_KIND = re.compile(rb" = (OPEN_SHELL|SHELL_BASED_SURFACE_MODEL|ADVANCED_FACE)\(")
+"""A record's kind, found by what follows its number (a literal the search skips to fast;
+`^#\\d+ = ...` in multi-line mode tries every byte: 6 times slower); `_NUMBER` then
+checks that the line starts with the record's number."""
+_NUMBER = re.compile(rb"#(\d+)")
+_FACE_NAME = re.compile(rb"#\d+ = ADVANCED_FACE\('((?:[^'\n]|'')*)'")  # on the record's first line
 _REFS = re.compile(rb"#(\d+)")
 
 
@@ -61,49 +65,95 @@ def _step_string(text: str) -> bytes | None:
         return None
 
 
+BLOCK = 1 << 23
+"""Bytes read at a time: the file (30 x 30 grid: 70 MB) is never held whole."""
+
+
+def _blocks(path: Path):
+    """(offset, bytes) of the file in blocks that end at a line's end (the last one at the file's)."""
+    with open(path, "rb") as file:
+        offset, carry = 0, b""
+        while True:
+            block = file.read(BLOCK)
+            if not block:
+                if carry:
+                    yield offset, carry
+                return
+            block = carry + block
+            cut = block.rfind(b"\n") + 1
+            if cut == 0:
+                carry = block
+                continue
+            yield offset, block[:cut]
+            offset += cut
+            carry = block[cut:]
+
+
+def _line_start(block: bytes, line: bytes, position: int) -> int:
+    """Where the first line `line` (with its newline) at or after `position` starts, -1 if none."""
+    if block.startswith(line, position) and (position == 0 or block[position - 1:position] == b"\n"):
+        return position
+    found = block.find(b"\n" + line, position)
+    return found + 1 if found >= 0 else -1
+
+
 def _scan(path: Path):
-    """(surface models [(number, shell refs)], open shells {number: face refs},
-    face names {number: name}, last entity number) of a written STEP file."""
+    """(surface models [(number, shell refs)], open shells {number: face refs}, face names
+    {number: name}, last entity number, where each shell and surface model record lies
+    {number: (start, end) bytes}, where the data section's ENDSEC line starts) of a written
+    STEP file. Records are found with regular expressions a block at a time (what a
+    Python loop over every line cost: 30 x 30 grid, 1.5 s of the regrouping's 1.8 s)."""
     models: list[tuple[int, list[int]]] = []
     shells: dict[int, list[int]] = {}
     names: dict[int, bytes] = {}
-    last_line = b""
-
-    def keep(number: int, kind: bytes, text: bytes) -> None:
-        refs = [int(r) for r in _REFS.findall(text)]
-        if kind == b"OPEN_SHELL":
-            shells[number] = refs
-        else:
-            models.append((number, refs))
-
-    with open(path, "rb") as file:
-        pending: tuple[int, bytes, list[bytes]] | None = None
-        for line in file:
-            if pending is not None:
-                pending[2].append(line)
-                if line.endswith(b";\n"):
-                    keep(pending[0], pending[1], b"".join(pending[2]))
-                    pending = None
+    spans: dict[int, tuple[int, int]] = {}
+    last = 0
+    data_end = None
+    in_data = False
+    pending = b""  # a record running past its block, from its line's start on
+    pending_at = 0
+    for offset, block in _blocks(path):
+        if pending:
+            block, offset = pending + block, pending_at
+            pending = b""
+        position = 0
+        if not in_data:
+            found = _line_start(block, b"DATA;\n", 0)
+            if found < 0:
                 continue
-            if not line.startswith(b"#"):
-                continue
-            last_line = line
-            if b"_FACE(" not in line and b"SHELL" not in line:
-                continue
-            found = _FIRST_LINE.match(line)
-            if found is None:
-                continue
-            number, kind = int(found.group(1)), found.group(2)
+            in_data, position = True, found + len(b"DATA;\n")
+        for found in _KIND.finditer(block, position):
+            start = block.rfind(b"\n", 0, found.start()) + 1
+            head = _NUMBER.fullmatch(block, start, found.start())
+            if head is None:
+                continue  # not at a record's start
+            number, kind = int(head.group(1)), found.group(1)
             if kind == b"ADVANCED_FACE":
-                name = _FACE_NAME.match(line)
+                name = _FACE_NAME.match(block, start)
                 if name is not None:
                     names[number] = name.group(1)
-            elif line.endswith(b";\n"):
-                keep(number, kind, line[found.end():])
+                continue
+            end = block.find(b";\n", found.end())
+            if end < 0:
+                pending, pending_at = block[start:], offset + start
+                break
+            refs = [int(r) for r in _REFS.findall(block, found.end(), end)]
+            if kind == b"OPEN_SHELL":
+                shells[number] = refs
             else:
-                pending = (number, kind, [line[found.end():]])
-    last = int(last_line[1:last_line.index(b" ")]) if last_line else 0
-    return models, shells, names, last
+                models.append((number, refs))
+            spans[number] = (offset + start, offset + end + 2)
+        if pending:
+            block = block[:len(block) - len(pending)]
+        entity = block.rfind(b"\n#")
+        if entity >= 0 or block.startswith(b"#"):
+            start = entity + 1
+            last = int(block[start + 1:block.index(b" ", start)])
+        if data_end is None:
+            found = _line_start(block, b"ENDSEC;\n", position)
+            if found >= 0:
+                data_end = offset + found
+    return models, shells, names, last, spans, data_end
 
 
 def regroup_shells(path: Path, out: Path, patches: list[list[list[int]]], names: list[list[str]]) -> bool:
@@ -111,7 +161,9 @@ def regroup_shells(path: Path, out: Path, patches: list[list[list[int]]], names:
     patches: `patches[s]` the patches (face positions in the shell) of the s-th surface
     model's shell, `names[s]` the names of that shell's faces in order. False (and `out`
     untouched) when the file is not laid out as expected."""
-    models, shells, face_names, last = _scan(path)
+    models, shells, face_names, last, spans, data_end = _scan(path)
+    if data_end is None:
+        return False
     if len(models) != len(patches) or len(names) != len(patches):
         return False
     replace: dict[int, bytes] = {}
@@ -135,27 +187,33 @@ def regroup_shells(path: Path, out: Path, patches: list[list[list[int]]], names:
             appended.append(_record(number, "OPEN_SHELL", [faces[k] for k in patch]))
         replace[refs[0]] = _record(refs[0], "OPEN_SHELL", [faces[k] for k in shell_patches[0]])
         replace[model] = _record(model, "SHELL_BASED_SURFACE_MODEL", boundary)
-    _rewrite(path, out, replace, appended)
+    _rewrite(path, out, sorted((spans[n], text) for n, text in replace.items()), data_end, appended)
     return True
 
 
-def _rewrite(path: Path, out: Path, replace: dict[int, bytes], appended: list[bytes]) -> None:
+def _rewrite(path: Path, out: Path, replace: list[tuple[tuple[int, int], bytes]], data_end: int,
+             appended: list[bytes]) -> None:
+    """`path` to `out` with the byte ranges `replace` lists (in order) replaced by their
+    text and `appended` put before the data section's end (at byte `data_end`), the rest
+    copied a block at a time."""
+    cuts = replace + [((data_end, data_end), b"".join(appended))]
+    cuts.sort(key=lambda cut: cut[0])
     with open(path, "rb") as source, open(out, "wb") as target:
-        skipping = False
-        in_data = False
-        for line in source:
-            if skipping:
-                skipping = not line.endswith(b";\n")
-                continue
-            if line.startswith(b"#") and b"SHELL" in line:
-                found = _FIRST_LINE.match(line)
-                if found is not None and int(found.group(1)) in replace:
-                    target.write(replace[int(found.group(1))])
-                    skipping = not line.endswith(b";\n")
-                    continue
-            elif line == b"DATA;\n":
-                in_data = True
-            elif in_data and line == b"ENDSEC;\n":
-                target.writelines(appended)
-                in_data = False
-            target.write(line)
+        at = 0
+        for (start, end), text in cuts:
+            _copy(source, target, at, start)
+            target.write(text)
+            at = end
+        _copy(source, target, at, None)
+
+
+def _copy(source, target, start: int, end: int | None) -> None:
+    source.seek(start)
+    left = None if end is None else end - start
+    while left is None or left > 0:
+        block = source.read(BLOCK if left is None else min(BLOCK, left))
+        if not block:
+            return
+        target.write(block)
+        if left is not None:
+            left -= len(block)
