@@ -19,6 +19,7 @@ from itertools import combinations
 
 import numpy as np
 
+from ..geom import cross3
 from .webs import WebLayout, junction_cuts, web_parameters
 
 SWEEPS = 4
@@ -77,8 +78,8 @@ def align(webs: dict[int, tuple[np.ndarray, WebLayout]], tolerance: float, n: in
 
 
 def _coplanar(ci: np.ndarray, cj: np.ndarray) -> bool:
-    ni = np.cross(ci[1] - ci[0], ci[3] - ci[0])
-    nj = np.cross(cj[1] - cj[0], cj[3] - cj[0])
+    ni = cross3(ci[1] - ci[0], ci[3] - ci[0])
+    nj = cross3(cj[1] - cj[0], cj[3] - cj[0])
     return abs(float(ni @ nj)) > 0.999 * np.linalg.norm(ni) * np.linalg.norm(nj)
 
 
@@ -115,9 +116,9 @@ def crossing_pairs(corners: dict[int, np.ndarray], layouts: dict[int, WebLayout]
 def _crossing_segment(ci: np.ndarray, cj: np.ndarray, tolerance: float):
     """(a, b): where web j crosses web i through both their heights, strictly between
     both webs' ends (a at i's bottom); None otherwise."""
-    ni = np.cross(ci[1] - ci[0], ci[3] - ci[0])
+    ni = cross3(ci[1] - ci[0], ci[3] - ci[0])
     ni /= np.linalg.norm(ni)
-    nj = np.cross(cj[1] - cj[0], cj[3] - cj[0])
+    nj = cross3(cj[1] - cj[0], cj[3] - cj[0])
     nj /= np.linalg.norm(nj)
     if abs(float(ni @ nj)) > 0.99:
         return None

@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..geom import opening_outline_2d
+from ..geom import cross3, opening_outline_2d
 from ..model import Plate
 from .box_index import BoxIndex
 from .faces import Piece, edge, face_with_openings
@@ -159,10 +159,10 @@ def web_parameters(c: np.ndarray, points: np.ndarray) -> np.ndarray:
     """(s, t) of points of a planar web, by Newton's method on the bilinear map."""
     u = c[1] - c[0]
     w = c[3] - c[0]
-    normal = np.cross(u, w)
+    normal = cross3(u, w)
     normal /= np.linalg.norm(normal)
     e1 = u / np.linalg.norm(u)
-    e2 = np.cross(normal, e1)
+    e2 = cross3(normal, e1)
     P = np.stack([(points - c[0]) @ e1, (points - c[0]) @ e2], axis=1)
     C = np.stack([(c - c[0]) @ e1, (c - c[0]) @ e2], axis=1)
     st = np.full((len(points), 2), 0.5)
@@ -377,7 +377,7 @@ def contact_points(c: np.ndarray, points: np.ndarray, tolerance: float,
     if len(points) == 0:
         return ()
     near = _points_within(points, c.min(axis=0) - tolerance, c.max(axis=0) + tolerance, index)
-    normal = np.cross(c[1] - c[0], c[3] - c[0])
+    normal = cross3(c[1] - c[0], c[3] - c[0])
     normal /= np.linalg.norm(normal)
     near = near[np.abs((near - c[0]) @ normal) <= tolerance]
     if len(near) == 0:
@@ -545,7 +545,7 @@ def flange_cuts(model, layouts: dict[int, WebLayout]) -> list[Piece]:
             continue
         web = model.plates[web_id]
         c, _ = oriented_corners(corners_array(model, web))
-        web_normal = np.cross(c[1] - c[0], c[3] - c[0])
+        web_normal = cross3(c[1] - c[0], c[3] - c[0])
         web_normal /= np.linalg.norm(web_normal)
         reach = NARROW_PLATE_STRIPS * lay.strip_height
         near_meet = tol / max(lay.length, 1e-9)
@@ -568,7 +568,7 @@ def _across(corners: np.ndarray, p: np.ndarray, web_normal: np.ndarray, reach: f
     where `p` lies inside the plate (a flange centred on the web's foot), from side to
     side through `p`, square to the web. None where the plate lies in the web's plane,
     `p` is at a corner, or the plate is wider than `reach` on either side of `p`."""
-    normal = np.cross(corners[1] - corners[0], corners[3] - corners[0])
+    normal = cross3(corners[1] - corners[0], corners[3] - corners[0])
     normal /= np.linalg.norm(normal)
     if abs(float(normal @ web_normal)) > 0.999 or abs(float((p - corners[0]) @ normal)) > tol:
         return None
@@ -589,11 +589,11 @@ def _through(corners: np.ndarray, normal: np.ndarray, p: np.ndarray, web_normal:
     for k in range(4):
         a, b = corners[k], corners[(k + 1) % 4]
         ab = b - a
-        denominator = float(np.cross(direction, ab) @ normal)
+        denominator = float(cross3(direction, ab) @ normal)
         if abs(denominator) < 1e-12:
             continue
-        w = float(np.cross(a - p, ab) @ normal) / denominator
-        u = float(np.cross(a - p, direction) @ normal) / denominator
+        w = float(cross3(a - p, ab) @ normal) / denominator
+        u = float(cross3(a - p, direction) @ normal) / denominator
         if -1e-9 <= u <= 1 + 1e-9:
             hits.append(w)
     below = [w for w in hits if w < -tol]
@@ -614,17 +614,17 @@ def _from_side(corners: np.ndarray, normal: np.ndarray, p: np.ndarray, reach: fl
             continue
         if min(u, 1 - u) * np.linalg.norm(ab) <= tol:
             return None  # at a corner: nothing to carry across
-        inward = np.cross(normal, ab)
+        inward = cross3(normal, ab)
         inward /= np.linalg.norm(inward)
         centre = corners.mean(axis=0)
         if (centre - p) @ inward < 0:
             inward = -inward
         d, e = corners[(k + 2) % 4], corners[(k + 3) % 4]  # the opposite side, d -> e
         de = e - d
-        denominator = float(np.cross(inward, de) @ normal)
+        denominator = float(cross3(inward, de) @ normal)
         if abs(denominator) < 1e-12:
             return None
-        w = float(np.cross(d - p, de) @ normal) / denominator
+        w = float(cross3(d - p, de) @ normal) / denominator
         if not (tol < w <= reach):
             return None
         q = p + w * inward
