@@ -34,7 +34,7 @@ from .faces import Piece, edge, plate_pieces, vertex
 from .fuse import general_fuse, raise_edge_tolerances
 from .describe import describe
 from .duplicates import merge_duplicates, plate_area
-from .short_edges import (SHARP_DEG, extreme_warnings, extremes, sharp_corner_warnings, sharp_corners,
+from .short_edges import (SHARP_DEG, FaceEdges, extreme_warnings, extremes, sharp_corner_warnings, sharp_corners,
                           short_edge_warnings, short_edges)
 from .stage_costs import StageCosts
 from .snap import edge_crossings, overshoot_reach, sharp_corner_vertices, snap, trim_overshoots
@@ -105,9 +105,11 @@ def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_reg
         with costs.stage("sharp_corners"):
             short = short_edges(manifest, snapped.tolerance)
             warnings += short_edge_warnings(short, snapped.tolerance)
-            sharp = sharp_corners(shape, manifest)
+            walked = FaceEdges(shape)
+            sharp = sharp_corners(shape, manifest, walked=walked)
             warnings += sharp_corner_warnings(sharp)
-            sizes = extremes(shape, manifest, snapped.tolerance)
+            sizes = extremes(shape, manifest, snapped.tolerance, walked)
+            del walked
             warnings += extreme_warnings(sizes, snapped.tolerance)
         fixes_out = [duplicate_fix(d) for d in duplicates] + [f.to_dict() for f in fixes] + extra["fixes"]
         return_free_memory()  # the histories and arguments freed above: before the files are written

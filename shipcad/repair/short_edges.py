@@ -38,28 +38,62 @@ def short_edge_warnings(edges: list[dict], tolerance: float, label=lambda entity
     return out
 
 
-def extremes(shape, manifest: Manifest, tolerance: float) -> dict:
+class FaceEdges:
+    """The shape's faces, edges and vertices numbered as the manifest numbers them
+    (`TopExp::MapShapes`), and per face (position k - 1) the indices of its edges as the
+    explorer meets them, and which of those are INTERNAL or EXTERNAL (`off_boundary`:
+    face index -> positions in its list; few faces have any). One walk that `extremes`
+    and `sharp_corners` share."""
+
+    def __init__(self, shape):
+        from OCP.TopAbs import TopAbs_EDGE, TopAbs_EXTERNAL, TopAbs_FACE, TopAbs_INTERNAL, TopAbs_VERTEX
+        from OCP.TopExp import TopExp_Explorer
+
+        from .fuse import shape_map
+
+        self.faces = shape_map(shape, TopAbs_FACE)
+        self.edges = shape_map(shape, TopAbs_EDGE)
+        self.vertices = shape_map(shape, TopAbs_VERTEX)
+        self.of_face: list[list[int]] = []
+        self.off_boundary: dict[int, set[int]] = {}
+        inside = (TopAbs_INTERNAL, TopAbs_EXTERNAL)
+        explorer = TopExp_Explorer()
+        for k in range(1, self.faces.Extent() + 1):
+            found = []
+            explorer.Init(self.faces.FindKey(k), TopAbs_EDGE)
+            while explorer.More():
+                e = explorer.Current()
+                if e.Orientation() in inside:
+                    self.off_boundary.setdefault(k, set()).add(len(found))
+                found.append(self.edges.FindIndex(e))
+                explorer.Next()
+            self.of_face.append(found)
+
+    def boundary(self, k: int) -> set[int]:
+        """The indices of face k's boundary edges (neither INTERNAL nor EXTERNAL)."""
+        off = self.off_boundary.get(k, ())
+        return {i for position, i in enumerate(self.of_face[k - 1]) if position not in off}
+
+
+def extremes(shape, manifest: Manifest, tolerance: float, walked: FaceEdges | None = None) -> dict:
     """The smallest edge and face and the loosest vertex and edge of the repaired shape,
     each with its index, size and sources; `thin_faces`: faces narrower than the
     tolerance (width = 2 x area / perimeter, a strip's width), real features to list,
     as `short_edges` are; `over_tolerance`: vertices and edges whose OCCT tolerance is
     above the modelling tolerance (none should be)."""
     from OCP.BRep import BRep_Tool
-    from OCP.TopAbs import TopAbs_EDGE, TopAbs_EXTERNAL, TopAbs_FACE, TopAbs_INTERNAL, TopAbs_VERTEX
     from OCP.TopoDS import TopoDS
-
-    from .fuse import shape_map, sub_shapes
 
     out: dict = {}
     if manifest.edges:
         e = min(manifest.edges, key=lambda e: (e.length, e.index))
         out["smallest_edge"] = {"edge": e.index, "length_mm": round(e.length, 6), "midpoint": _rounded(e.midpoint),
                                 "sources": _names(e.sources)}
-    edges, faces, vertices = shape_map(shape, TopAbs_EDGE), shape_map(shape, TopAbs_FACE), shape_map(shape, TopAbs_VERTEX)
+    walked = walked or FaceEdges(shape)
+    edges, faces, vertices = walked.edges, walked.faces, walked.vertices
     widths = []
     for k in range(1, faces.Extent() + 1):
-        boundary = {edges.FindIndex(e) for e in sub_shapes(faces.FindKey(k), TopAbs_EDGE)
-                    if e.Orientation() not in (TopAbs_INTERNAL, TopAbs_EXTERNAL)}
+        boundary = walked.boundary(k)
         perimeter = sum(manifest.edge(i).length for i in boundary)
         area = manifest.face(k).area
         widths.append((2 * area / perimeter if perimeter > 0 else 0.0, k))
@@ -114,18 +148,13 @@ SHARP_DEG = 10.0
 """Two edges of one face meeting at less than this angle force an element angle below it."""
 
 
-def sharp_corners(shape, manifest: Manifest, limit_deg: float = SHARP_DEG) -> list[dict]:
+def sharp_corners(shape, manifest: Manifest, limit_deg: float = SHARP_DEG, walked: FaceEdges | None = None) -> list[dict]:
     """Every vertex where two edges of one face (boundary or embedded) leave at less than
     `limit_deg` to each other, sharpest first: a real feature of the geometry (a roof
     edge crossing a flange at 6 degrees) that no mesh can give good elements at. Each
     with the face, the edges, their sources and the place."""
-    from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_VERTEX
-
-    from .fuse import shape_map, sub_shapes
-
-    edges = shape_map(shape, TopAbs_EDGE)
-    vertices = shape_map(shape, TopAbs_VERTEX)
-    faces = shape_map(shape, TopAbs_FACE)
+    walked = walked or FaceEdges(shape)
+    edges, vertices, faces = walked.edges, walked.vertices, walked.faces
     edge_ends = _edge_ends_reader(vertices)
     ends: dict[int, list[tuple[int, np.ndarray]]] = {}
     # pairs whose cosine is below this are far from sharp: their angle is not computed
@@ -134,7 +163,7 @@ def sharp_corners(shape, manifest: Manifest, limit_deg: float = SHARP_DEG) -> li
     found = []
     for k in range(1, faces.Extent() + 1):
         at: dict[int, list[tuple[int, np.ndarray]]] = {}
-        for e in {edges.FindIndex(e) for e in sub_shapes(faces.FindKey(k), TopAbs_EDGE)}:
+        for e in set(walked.of_face[k - 1]):
             if e not in ends:
                 ends[e] = edge_ends(edges.FindKey(e))
             for vertex, direction in ends[e]:
