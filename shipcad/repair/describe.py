@@ -45,14 +45,12 @@ from .fuse import (
     TopAbs_FACE,
     TopAbs_VERTEX,
     FuseOutput,
-    ancestors,
     compound,
     internal_edges,
     internal_vertices,
     outer_and_inner_edges,
     shape_map,
     sub_shapes,
-    to_list,
 )
 from .webs import oriented_corners, web_parameters
 
@@ -83,18 +81,24 @@ class Numbering:
         self.faces = shape_map(shape, TopAbs_FACE)
         self.edges = shape_map(shape, TopAbs_EDGE)
         self.vertices = shape_map(shape, TopAbs_VERTEX)
-        self.edge_faces = ancestors(shape, TopAbs_EDGE, TopAbs_FACE)
-        self._faces_of_edge: dict[int, list[int]] = {}
+        self._faces_of_edge: dict[int, list[int]] | None = None
 
     def faces_of_edge(self, i: int) -> list[int]:
-        """The faces an edge bounds (asked once per edge by each of two steps: kept)."""
-        found = self._faces_of_edge.get(i)
-        if found is None:
-            key = self.edges.FindKey(i)
-            found = [] if not self.edge_faces.Contains(key) else \
-                [self.faces.FindIndex(face) for face in to_list(self.edge_faces.FindFromKey(key))]
-            self._faces_of_edge[i] = found
-        return found
+        """The faces an edge bounds, once per time the face holds it (as
+        `TopExp::MapShapesAndAncestors` lists them), found for every edge in one walk
+        over the faces' edges the first time one is asked for (two steps ask for all)."""
+        if self._faces_of_edge is None:
+            from OCP.TopExp import TopExp_Explorer
+
+            found: dict[int, list[int]] = {}
+            explorer = TopExp_Explorer()
+            for k in range(1, self.faces.Extent() + 1):
+                explorer.Init(self.faces.FindKey(k), TopAbs_EDGE)
+                while explorer.More():
+                    found.setdefault(self.edges.FindIndex(explorer.Current()), []).append(k)
+                    explorer.Next()
+            self._faces_of_edge = found
+        return self._faces_of_edge.get(i, [])
 
 
 def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts, sizes: MeshSizes,
@@ -318,7 +322,7 @@ def face_entries(model: Model, ordered: list[OutputFace], numbering: Numbering, 
             target_size=round(target, 6), order=order, area=round(f.area, 6), centroid=_rounded(f.centroid),
             web=web, eta=None if f.eta is None else round(f.eta, 6),
             embedded_edges=sorted(numbering.edges.FindIndex(e) for e in internal_edges(f.shape)),
-            embedded_vertices=sorted(numbering.vertices.FindIndex(v) for v in internal_vertices(f.shape)),
+            embedded_vertices=sorted(numbering.vertices.FindIndex(v) for v in _inner_vertices(f.shape)),
         ))
     if [f.index for f in entries] != list(range(1, len(entries) + 1)):
         raise GeometryError("internal: face numbering does not follow the meshing order")
@@ -497,6 +501,16 @@ def _edge_midpoint(e) -> list[float]:
     curve = BRepAdaptor_Curve(TopoDS.Edge_s(e))
     p = curve.Value((curve.FirstParameter() + curve.LastParameter()) / 2)
     return [p.X(), p.Y(), p.Z()]
+
+
+def _inner_vertices(face) -> list:
+    """`internal_vertices`, asked only of a face with a vertex outside its edges (nearly
+    none has one): it builds a map of the face's edge ends first."""
+    from OCP.TopExp import TopExp_Explorer
+
+    if not TopExp_Explorer(face, TopAbs_VERTEX, TopAbs_EDGE).More():
+        return []
+    return internal_vertices(face)
 
 
 def _rounded(values, digits=6):
