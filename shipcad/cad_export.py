@@ -232,6 +232,7 @@ def prepare_step(shape, manifest, tolerance: float) -> StepToWrite:
     from OCP.STEPCAFControl import STEPCAFControl_Controller
 
     from .outputs import _loosest_tolerance, _quiet_kernel_messages
+    from .repair.collector import collector_paused
 
     _quiet_kernel_messages()
     STEPCAFControl_Controller.Init_s()  # the parameters below exist only once it has run (else the first
@@ -244,7 +245,8 @@ def prepare_step(shape, manifest, tolerance: float) -> StepToWrite:
     Interface_Static.SetIVal_s("write.surfacecurve.mode", 0)
     if not Interface_Static.SetIVal_s("write.stepcaf.subshapes.name", 1):
         raise GeometryError("OCCT's STEP writer has no write.stepcaf.subshapes.name: the faces would have no names")
-    doc, faces, left_inside, patches = exchange_parts(shape, manifest, tolerance)
+    with collector_paused():  # the walk's lists and the faces' names: no cycles among them
+        doc, faces, left_inside, patches = exchange_parts(shape, manifest, tolerance)
     return StepToWrite(doc, faces, left_inside, patches)
 
 

@@ -32,6 +32,7 @@ from ..errors import GeometryError
 from ..model import DEFAULT_THICKNESS, Model
 from .faces import Piece, edge, plate_pieces, vertex
 from .fuse import general_fuse, raise_edge_tolerances
+from .collector import collector_paused
 from .describe import describe
 from .duplicates import merge_duplicates, plate_area
 from .short_edges import (SHARP_DEG, FaceEdges, extreme_warnings, extremes, sharp_corner_warnings, sharp_corners,
@@ -94,7 +95,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_reg
         report_progress(progress, f"fused in {costs.costs['repair.fuse']['seconds']:.2f} s")
         report_progress(progress, Step("describe"))  # the manifest of the fuse's result: not counted
 
-        with costs.stage("describe"):
+        with costs.stage("describe"), collector_paused():
             shape, manifest, extra = describe(snapped, pieces, fused, layouts, mesh_sizes(snapped, layouts),
                                               input_model=model)
             # the result keeps a subset of the fuse's (checked) faces and edges: valid if it was
@@ -102,7 +103,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_reg
             del fused, pieces  # the fuse's histories and the arguments: not needed past the description
         warnings += extra["warnings"]
         report_progress(progress, Step("short edges and sharp corners"))
-        with costs.stage("sharp_corners"):
+        with costs.stage("sharp_corners"), collector_paused():
             short = short_edges(manifest, snapped.tolerance)
             warnings += short_edge_warnings(short, snapped.tolerance)
             walked = FaceEdges(shape)
