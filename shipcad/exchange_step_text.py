@@ -65,8 +65,9 @@ def _step_string(text: str) -> bytes | None:
         return None
 
 
-BLOCK = 1 << 23
-"""Bytes read at a time: the file (30 x 30 grid: 70 MB) is never held whole."""
+BLOCK = 1 << 18
+"""Bytes read at a time: the file (30 x 30 grid: 70 MB) is never held whole (8 MB
+blocks added 30 MB to the step's peak and were no faster)."""
 
 
 def _blocks(path: Path):
