@@ -255,21 +255,40 @@ def build_pieces(model: Model, edge_vertices: dict | None = None, progress: Repo
     for ident in sorted(model.lines):
         a, b = model.lines[ident].points
         pieces.append(Piece(edge(model.xyz(a), model.xyz(b)), "line", ("line", ident)))
+    plates_near = _PlatesNear(model) if model.response_points else None
     for ident in sorted(model.response_points):
-        xyz = _land_on_structure(model, np.array(model.response_points[ident].xyz))
+        xyz = _land_on_structure(model, np.array(model.response_points[ident].xyz), plates_near)
         pieces.append(Piece(vertex(xyz), "response_point", ("response_point", ident)))
     return pieces, layouts, warnings, notes
 
 
-def _land_on_structure(model: Model, xyz: np.ndarray) -> np.ndarray:
-    """Project a response point within the tolerance of a planar plate onto it."""
-    from ..geom import corners_array, distance_point_to_polygon, is_warped, local_frame
+class _PlatesNear:
+    """The plates' corners, the boxes around them (grown by the tolerance) in a
+    `BoxIndex`, and whether each is warped: built once for all response points (each
+    point tested every plate, its corners and its warp again: points x plates)."""
 
+    def __init__(self, model: Model):
+        from ..geom import corners_array, is_warped
+        from .box_index import BoxIndex
+
+        self.ids = sorted(model.plates)
+        self.corners = [corners_array(model, model.plates[i]) for i in self.ids]
+        self.warped = [len(c) == 4 and is_warped(c) for c in self.corners]
+        self.lows = np.array([c.min(axis=0) for c in self.corners]).reshape(-1, 3) - model.tolerance
+        self.highs = np.array([c.max(axis=0) for c in self.corners]).reshape(-1, 3) + model.tolerance
+        self.index = BoxIndex(self.lows, self.highs)
+
+
+def _land_on_structure(model: Model, xyz: np.ndarray, near: _PlatesNear | None = None) -> np.ndarray:
+    """Project a response point within the tolerance of a planar plate onto it (the
+    nearest such plate; the first in id order of equally near ones)."""
+    from ..geom import distance_point_to_polygon, local_frame
+
+    near = near or _PlatesNear(model)
     best, best_point = math.inf, xyz
-    for ident in sorted(model.plates):
-        corners = corners_array(model, model.plates[ident])
-        lo, hi = corners.min(axis=0) - model.tolerance, corners.max(axis=0) + model.tolerance
-        if np.any(xyz < lo) or np.any(xyz > hi) or (len(corners) == 4 and is_warped(corners)):
+    for k in near.index.near(xyz, xyz):
+        corners, lo, hi = near.corners[k], near.lows[k], near.highs[k]
+        if np.any(xyz < lo) or np.any(xyz > hi) or near.warped[k]:
             continue
         d = distance_point_to_polygon(xyz, corners)
         if d < best:
