@@ -4,8 +4,8 @@ connected through shared edges (the file's shells) and the edges the STEP writer
 within a shell (its manifold patches, `exchange_shells`).
 
 Before, each of those walked every face's edges again through OCCT's explorers and
-maps (four walks and an edge-to-faces map on the 15 x 15 grid, 2.3 of the STEP's 8 s
-of CPU); one walk asks OCCT once per edge of a face.
+maps (four walks and an edge-to-faces map); one walk asks OCCT once per edge of a
+face (15 x 15 grid: the STEP's preparation 3.3 -> 0.8 s of CPU).
 """
 from __future__ import annotations
 
