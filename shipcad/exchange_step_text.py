@@ -102,8 +102,9 @@ def _scan(path: Path):
     """(surface models [(number, shell refs)], open shells {number: face refs}, face names
     {number: name}, last entity number, where each shell and surface model record lies
     {number: (start, end) bytes}, where the data section's ENDSEC line starts) of a written
-    STEP file. Records are found with regular expressions a block at a time (what a
-    Python loop over every line cost: 30 x 30 grid, 1.5 s of the regrouping's 1.8 s)."""
+    STEP file. Records are found with regular expressions a block at a time (a Python
+    loop over every line, here and in `_rewrite`, was nearly all of the regrouping's
+    0.55 s of CPU on the 15 x 15 grid; 0.14 s now)."""
     models: list[tuple[int, list[int]]] = []
     shells: dict[int, list[int]] = {}
     names: dict[int, bytes] = {}
