@@ -32,9 +32,10 @@ from ..errors import GeometryError
 from ..model import DEFAULT_THICKNESS, Model
 from .faces import Piece, edge, plate_pieces, vertex
 from .fuse import general_fuse, raise_edge_tolerances
+from .collector import collector_paused
 from .describe import describe
 from .duplicates import merge_duplicates, plate_area
-from .short_edges import (SHARP_DEG, extreme_warnings, extremes, sharp_corner_warnings, sharp_corners,
+from .short_edges import (SHARP_DEG, FaceEdges, extreme_warnings, extremes, sharp_corner_warnings, sharp_corners,
                           short_edge_warnings, short_edges)
 from .stage_costs import StageCosts
 from .snap import edge_crossings, overshoot_reach, sharp_corner_vertices, snap, trim_overshoots
@@ -94,7 +95,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_reg
         report_progress(progress, f"fused in {costs.costs['repair.fuse']['seconds']:.2f} s")
         report_progress(progress, Step("describe"))  # the manifest of the fuse's result: not counted
 
-        with costs.stage("describe"):
+        with costs.stage("describe"), collector_paused():
             shape, manifest, extra = describe(snapped, pieces, fused, layouts, mesh_sizes(snapped, layouts),
                                               input_model=model)
             # the result keeps a subset of the fuse's (checked) faces and edges: valid if it was
@@ -102,12 +103,14 @@ def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_reg
             del fused, pieces  # the fuse's histories and the arguments: not needed past the description
         warnings += extra["warnings"]
         report_progress(progress, Step("short edges and sharp corners"))
-        with costs.stage("sharp_corners"):
+        with costs.stage("sharp_corners"), collector_paused():
             short = short_edges(manifest, snapped.tolerance)
             warnings += short_edge_warnings(short, snapped.tolerance)
-            sharp = sharp_corners(shape, manifest)
+            walked = FaceEdges(shape)
+            sharp = sharp_corners(shape, manifest, walked=walked)
             warnings += sharp_corner_warnings(sharp)
-            sizes = extremes(shape, manifest, snapped.tolerance)
+            sizes = extremes(shape, manifest, snapped.tolerance, walked)
+            del walked
             warnings += extreme_warnings(sizes, snapped.tolerance)
         fixes_out = [duplicate_fix(d) for d in duplicates] + [f.to_dict() for f in fixes] + extra["fixes"]
         return_free_memory()  # the histories and arguments freed above: before the files are written
@@ -252,21 +255,40 @@ def build_pieces(model: Model, edge_vertices: dict | None = None, progress: Repo
     for ident in sorted(model.lines):
         a, b = model.lines[ident].points
         pieces.append(Piece(edge(model.xyz(a), model.xyz(b)), "line", ("line", ident)))
+    plates_near = _PlatesNear(model) if model.response_points else None
     for ident in sorted(model.response_points):
-        xyz = _land_on_structure(model, np.array(model.response_points[ident].xyz))
+        xyz = _land_on_structure(model, np.array(model.response_points[ident].xyz), plates_near)
         pieces.append(Piece(vertex(xyz), "response_point", ("response_point", ident)))
     return pieces, layouts, warnings, notes
 
 
-def _land_on_structure(model: Model, xyz: np.ndarray) -> np.ndarray:
-    """Project a response point within the tolerance of a planar plate onto it."""
-    from ..geom import corners_array, distance_point_to_polygon, is_warped, local_frame
+class _PlatesNear:
+    """The plates' corners, the boxes around them (grown by the tolerance) in a
+    `BoxIndex`, and whether each is warped: built once for all response points (each
+    point tested every plate, its corners and its warp again: points x plates)."""
 
+    def __init__(self, model: Model):
+        from ..geom import corners_array, is_warped
+        from .box_index import BoxIndex
+
+        self.ids = sorted(model.plates)
+        self.corners = [corners_array(model, model.plates[i]) for i in self.ids]
+        self.warped = [len(c) == 4 and is_warped(c) for c in self.corners]
+        self.lows = np.array([c.min(axis=0) for c in self.corners]).reshape(-1, 3) - model.tolerance
+        self.highs = np.array([c.max(axis=0) for c in self.corners]).reshape(-1, 3) + model.tolerance
+        self.index = BoxIndex(self.lows, self.highs)
+
+
+def _land_on_structure(model: Model, xyz: np.ndarray, near: _PlatesNear | None = None) -> np.ndarray:
+    """Project a response point within the tolerance of a planar plate onto it (the
+    nearest such plate; the first in id order of equally near ones)."""
+    from ..geom import distance_point_to_polygon, local_frame
+
+    near = near or _PlatesNear(model)
     best, best_point = math.inf, xyz
-    for ident in sorted(model.plates):
-        corners = corners_array(model, model.plates[ident])
-        lo, hi = corners.min(axis=0) - model.tolerance, corners.max(axis=0) + model.tolerance
-        if np.any(xyz < lo) or np.any(xyz > hi) or (len(corners) == 4 and is_warped(corners)):
+    for k in near.index.near(xyz, xyz):
+        corners, lo, hi = near.corners[k], near.lows[k], near.highs[k]
+        if np.any(xyz < lo) or np.any(xyz > hi) or near.warped[k]:
             continue
         d = distance_point_to_polygon(xyz, corners)
         if d < best:
