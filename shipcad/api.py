@@ -151,6 +151,7 @@ def write_repair_rest(repaired: Repaired, folder: Path, extra_warnings=(), tick=
     from mesher.timeline import Timeline
 
     from .cad_export import prepare_step
+    from .repair.collector import collector_paused
     from .repair.stage_costs import StageCosts
 
     timeline = timeline or Timeline()
@@ -160,8 +161,8 @@ def write_repair_rest(repaired: Repaired, folder: Path, extra_warnings=(), tick=
         with writing("geometry.step"), steps.stage("geometry.step"), span("write.geometry.step"):
             step = prepare_step(repaired.shape, repaired.manifest, repaired.manifest.tolerance)
         repaired.manifest.step = step.step_faces("geometry.step")
-        with writing("manifest.json"), steps.stage("manifest.json"), span("write.manifest.json"):
-            write_text(folder / "manifest.json", repaired.manifest.dumps())
+        with writing("manifest.json"), steps.stage("manifest.json"), span("write.manifest.json"), collector_paused():
+            write_text(folder / "manifest.json", repaired.manifest.dumps())  # dicts of what exists: no cycles
         tick(1)
         if on_manifest is not None:
             on_manifest(repaired.manifest)
