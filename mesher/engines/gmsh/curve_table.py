@@ -58,14 +58,17 @@ class CurveTable:
                 [self.element_nodes[n0:n1] for *_, n0, n1 in parts])
 
 
-def read() -> CurveTable:
-    """The current model's vertex and curve mesh (`read_bulk`, else `read_by_entity`)."""
-    table = read_bulk()
+def read(curve_ends: dict[int, tuple[int, ...]] | None = None) -> CurveTable:
+    """The current model's vertex and curve mesh (`read_bulk`, else `read_by_entity`).
+    `curve_ends`: curve tag -> its vertices' tags, where the caller knows them
+    (`match.read_topology`'s, which are gmsh's boundaries set for set), so that the
+    bulk reading asks gmsh for no curve's boundary (130,000 calls on the 30 x 30 grid)."""
+    table = read_bulk(curve_ends)
     return table if table is not None else read_by_entity()
 
 
-def read_bulk() -> CurveTable | None:
-    """The table from the bulk calls, or None where a check fails."""
+def read_bulk(curve_ends: dict[int, tuple[int, ...]] | None = None) -> CurveTable | None:
+    """The table from the bulk calls, or None where a check fails (`read`)."""
     import gmsh
 
     vertices = [t for _, t in gmsh.model.getEntities(0)]
@@ -90,8 +93,12 @@ def read_bulk() -> CurveTable | None:
     nodes: dict = {(0, v): (i, i + 1, 0, 0) for i, v in enumerate(vertices)}
     elements: dict = {(0, v): [(GMSH_POINT, i, i + 1, i, i + 1)] for i, v in enumerate(vertices)}
     run, first_inner, unmeshed = 0, 0, []
+    known = curve_ends or {}
     for c in curves:
-        ends = {vertex_node.get(abs(v)) for _, v in gmsh.model.getBoundary([(1, c)], combined=False, oriented=False)}
+        ends = known.get(c)
+        if ends is None:
+            ends = [abs(v) for _, v in gmsh.model.getBoundary([(1, c)], combined=False, oriented=False)]
+        ends = {vertex_node.get(v) for v in ends}
         start, stop = (runs[run], runs[run + 1]) if run + 1 < len(runs) else (0, 0)
         if stop > start and ends == set(pairs[start:stop][at_vertex[start:stop]].tolist()):
             inner = stop - start - 1

@@ -37,6 +37,7 @@ from ...sub_brep import BrepSource, read_source, sub_brep
 from ..base import BrepError, MeshingError
 from .apply import apply_plan
 from .curve_table import CurveTable
+from .curve_table import read as read_curve_table
 from .generate import generate_1d, remesh_curves
 from .match import GmshEntities, match_points, match_tolerance
 from .session import import_brep
@@ -162,6 +163,12 @@ class WholeModel:
         return CurveMesh(nodes, elements)
 
 
+def curve_ends_of(ents, topology) -> dict[int, tuple[int, ...]]:
+    """Curve tag -> its vertices' tags, from `topology` (`match.read_topology`: gmsh's
+    adjacencies, in manifest indices)."""
+    return {ents.edge_tag[e]: tuple(ents.vertex_tag[v] for v in ends) for e, ends in topology.edge_vertices.items()}
+
+
 def drop_whole_model(models: GroupModels, curves: CurveTable, topology, embedded: tuple[dict, dict]) -> None:
     """Keep what the groups' children need of the whole model (`WholeModel`, with
     `curves`, its curve mesh) and drop the model from gmsh, leaving an empty one of the
@@ -178,7 +185,7 @@ def drop_whole_model(models: GroupModels, curves: CurveTable, topology, embedded
 
     ents = models.ents
     edges_inside, points_inside = embedded
-    curve_ends = {ents.edge_tag[e]: tuple(ents.vertex_tag[v] for v in ends) for e, ends in topology.edge_vertices.items()}
+    curve_ends = curve_ends_of(ents, topology)
     face_needs = {ents.face_tag[f]: (tuple(ents.edge_tag[e] for e in bounding),
                                      tuple(ents.edge_tag[e] for e in edges_inside.get(f, ())),
                                      tuple(ents.vertex_tag[v] for v in points_inside.get(f, ())))
@@ -231,17 +238,19 @@ def load_group_model(models: GroupModels, faces: list[int]) -> tuple[set[int], s
         gmsh.model.removeEntities([(2, 1)])  # the edges' carrier, the first face read
     _retag(models, wanted)
     models.configure()
-    if not renumber_like(curve_mesh):
+    if not renumber_like(curve_mesh, read_curve_table(models.whole.curve_ends)):
         gmsh.model.mesh.clear()
         add_curve_mesh(curve_mesh)
     _number_from(*numbers)
     return curves, vertices
 
 
-def renumber_like(mesh: CurveMesh) -> bool:
+def renumber_like(mesh: CurveMesh, table: CurveTable) -> bool:
     """Give the current model's nodes and elements on the vertices and curves of `mesh`
     `mesh`'s numbers, where they are the same nodes (the same number along each curve,
     at the same places) and the same elements; False (and nothing changed) where not.
+    `table`: the current model's curve mesh (`curve_table.read`, a few bulk calls
+    rather than two per entity: 0.15 s of a 15 x 15 grid's group set-up of 0.43 s).
     One renumbering instead of adding the nodes and elements entity by entity: gmsh
     rebuilds its node index after every entity's elements added (minutes on the
     30 x 30 grid's groups)."""
@@ -249,8 +258,9 @@ def renumber_like(mesh: CurveMesh) -> bool:
 
     old_nodes, new_nodes = [], []
     for (dim, t), (ntags, xyz, params) in mesh.nodes.items():
-        mine, my_xyz, my_params = gmsh.model.mesh.getNodes(dim, t, includeBoundary=False,
-                                                           returnParametricCoord=dim == 1)
+        if (dim, t) not in table.nodes:
+            return False
+        mine, my_xyz, my_params = table.entity_nodes(dim, t)
         if len(mine) != len(ntags):
             return False
         mine, my_xyz = np.asarray(mine), np.asarray(my_xyz).reshape(-1, 3)
@@ -266,7 +276,7 @@ def renumber_like(mesh: CurveMesh) -> bool:
     old_elements, new_elements = [], []
     rename = _renaming(old_nodes, new_nodes)
     for (dim, t), (types, etags, enodes) in mesh.elements.items():
-        my_types, my_tags, my_nodes = gmsh.model.mesh.getElements(dim, t)
+        my_types, my_tags, my_nodes = table.entity_elements(dim, t)
         if sorted(my_types) != sorted(types):
             return False
         for typ, et, en in zip(types, etags, enodes):

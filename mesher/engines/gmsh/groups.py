@@ -354,7 +354,8 @@ def _child(ents: GmshEntities, group: list[int], fallback: bool, mesh_group, nod
     t_finish = time.perf_counter()
     relocated = finish(tags) if finish is not None else 0
     t_finish = time.perf_counter() - t_finish
-    mesh = read_group(group, ents, curves, vertices, nodes, move_limit)
+    mesh = read_group(group, ents, curves, vertices, nodes, move_limit,
+                      models.whole.curve_ends if models is not None and models.whole is not None else None)
     mesh.relocated, mesh.relocate_seconds = relocated, t_finish
     mesh.errors = [one_line(m) for m in gmsh.logger.get() if m.startswith("Error")][:5]
     mesh.seconds = time.perf_counter() - t0
@@ -366,16 +367,18 @@ def _child(ents: GmshEntities, group: list[int], fallback: bool, mesh_group, nod
 
 
 def read_group(group: list[int], ents: GmshEntities, curves: set[int], vertices: set[int], nodes: CurveNodes,
-               move_limit: float) -> GroupMesh:
+               move_limit: float, curve_ends: dict[int, tuple[int, ...]] | None = None) -> GroupMesh:
     """The shell elements of the group's faces (in the child): a node on a curve or
     vertex as this process's number for it (the same place along the same curve), a node
-    inside a face as -(1 + its row in `coords`)."""
+    inside a face as -(1 + its row in `coords`). The curves' nodes are read in bulk
+    (`curve_table.read`, with `curve_ends` where known)."""
     import gmsh
 
     out = GroupMesh()
     child, parent = [], []
+    table = read_curve_table(curve_ends)
     for c in sorted(curves):
-        tags, _, params = gmsh.model.mesh.getNodes(1, c, includeBoundary=False, returnParametricCoord=True)
+        tags, _, params = table.entity_nodes(1, c)
         mine = np.asarray(tags, dtype=np.int64)[np.argsort(np.asarray(params, dtype=float), kind="stable")]
         theirs = nodes.along.get(c, np.zeros(0, dtype=np.int64))
         if len(mine) != len(theirs):
@@ -384,7 +387,7 @@ def read_group(group: list[int], ents: GmshEntities, curves: set[int], vertices:
         child.append(mine)
         parent.append(theirs)
     for v in sorted(vertices):
-        tags, _, _ = gmsh.model.mesh.getNodes(0, v)
+        tags, _, _ = table.entity_nodes(0, v)
         if len(tags) and v in nodes.at_vertex:
             child.append(np.asarray(tags[:1], dtype=np.int64))
             parent.append(np.array([nodes.at_vertex[v]], dtype=np.int64))

@@ -32,7 +32,7 @@ from .relocate import relocate_in_model
 from .generate import curve_counts, generate, generate_1d, generate_group_2d, groups_allowed, remesh_curves
 from .groups import can_fork, curve_nodes, default_jobs, face_groups, group_costs, in_child, mesh_in_groups
 from .curve_table import read as read_curve_table
-from .group_model import drop_whole_model, group_models, group_settings
+from .group_model import curve_ends_of, drop_whole_model, group_models, group_settings
 from .match import match_entities, read_topology
 from .session import Session, import_brep, one_line
 from .settings import GmshSettings
@@ -108,7 +108,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             structured = {f for f, kind in plan.algorithm.items() if kind == "structured"}
             in_faces = face_groups(manifest, own_models=models is not None, structured=structured)
             costs = group_costs(manifest, in_faces, plan.algorithm, plan.face_sizes, plan.size)
-            curve_mesh = read_curve_table()
+            curve_mesh = read_curve_table(curve_ends_of(ents, topology))
             nodes = curve_nodes(curve_mesh)
             curves_and_points = RawMesh(node_ids=np.zeros(0, dtype=np.int64), coords=np.zeros((0, 3)))
             read_curves_and_points(manifest, ents, curves_and_points)
