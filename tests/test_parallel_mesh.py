@@ -222,7 +222,7 @@ def test_a_group_whose_curves_are_copied_is_the_same(repaired, small_groups, own
     folder = repaired("double_bottom")
     renumbered = mesh_here(folder, jobs=2)
     assert renumbered.stats["group_model"] == "own"
-    monkeypatch.setattr(group_model, "renumber_like", lambda mesh, table: False)
+    monkeypatch.setattr(group_model, "renumber_like", lambda *args: False)
     copied = mesh_here(folder, jobs=2)
     same_mesh(renumbered.mesh, copied.mesh)
 

@@ -173,3 +173,37 @@ def read_by_entity() -> CurveTable:
 
     return CurveTable(flat(node_tags, np.uint64), flat(node_xyz, float).reshape(-1, 3), flat(node_params, float),
                       nodes, flat(element_tags, np.uint64), flat(element_nodes, np.uint64), elements, by_entity=True)
+
+
+def ranges(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """The rows start..end - 1 of every (start, end) pair, one after the other."""
+    starts = np.asarray(starts, dtype=np.int64)
+    lengths = np.asarray(ends, dtype=np.int64) - starts
+    total = int(lengths.sum())
+    if total == 0:
+        return np.zeros(0, dtype=np.int64)
+    first = np.cumsum(lengths) - lengths  # where each run begins in the output
+    return np.repeat(starts - first, lengths) + np.arange(total, dtype=np.int64)
+
+
+def node_rows(table: CurveTable, keys: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray] | None:
+    """The rows of `table.node_tags` of the entities `keys` ((dim, tag), each in the
+    table), entity after entity, a curve's in order of their parameter along it (what a
+    stable argsort of each curve's parameters gives), and how many each entity has; None
+    where a curve's nodes and parameters do not pair up."""
+    if not keys:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    spans = np.array([table.nodes[k] for k in keys], dtype=np.int64).reshape(-1, 4)
+    counts = spans[:, 1] - spans[:, 0]
+    rows = ranges(spans[:, 0], spans[:, 1])
+    curve = np.array([dim == 1 for dim, _ in keys])
+    if not curve.any():
+        return rows, counts
+    if not np.array_equal(counts[curve], spans[curve, 3] - spans[curve, 2]):
+        return None
+    owner = np.repeat(np.arange(len(keys), dtype=np.int64), counts)
+    along = np.zeros(len(rows))
+    along[np.repeat(curve, counts)] = table.node_params[ranges(spans[curve, 2], spans[curve, 3])]
+    order = np.argsort(along, kind="stable")
+    order = order[np.argsort(owner[order], kind="stable")]  # by entity, by parameter within one
+    return rows[order], counts

@@ -37,9 +37,10 @@ from ...sub_brep import BrepSource, read_source, sub_brep
 from ..base import BrepError, MeshingError
 from .apply import apply_plan
 from .curve_table import CurveTable
+from .curve_table import node_rows, ranges
 from .curve_table import read as read_curve_table
 from .generate import generate_1d, remesh_curves
-from .match import GmshEntities, match_points, match_tolerance
+from .match import GmshEntities, curve_midpoints, match_points, match_tolerance, point_positions
 from .session import import_brep
 from .settings import GmshSettings
 
@@ -220,7 +221,6 @@ def load_group_model(models: GroupModels, faces: list[int]) -> tuple[set[int], s
     if models.whole is None:
         raise MeshingError("a face group's own model needs the whole model's curve table (drop_whole_model)")
     curves, vertices = models.whole.needed(faces)
-    curve_mesh = models.whole.curve_mesh(curves, vertices)
     numbers = models.whole.numbers
     ents = models.ents
     wanted = {2: sorted(faces), 1: sorted(curves), 0: sorted(vertices)}
@@ -238,47 +238,66 @@ def load_group_model(models: GroupModels, faces: list[int]) -> tuple[set[int], s
         gmsh.model.removeEntities([(2, 1)])  # the edges' carrier, the first face read
     _retag(models, wanted)
     models.configure()
-    if not renumber_like(curve_mesh, read_curve_table(models.whole.curve_ends)):
+    if not renumber_like(models.whole.curves, read_curve_table(models.whole.curve_ends), wanted[0], wanted[1]):
         gmsh.model.mesh.clear()
-        add_curve_mesh(curve_mesh)
+        add_curve_mesh(models.whole.curve_mesh(curves, vertices))
     _number_from(*numbers)
     return curves, vertices
 
 
-def renumber_like(mesh: CurveMesh, table: CurveTable) -> bool:
-    """Give the current model's nodes and elements on the vertices and curves of `mesh`
-    `mesh`'s numbers, where they are the same nodes (the same number along each curve,
-    at the same places) and the same elements; False (and nothing changed) where not.
-    `table`: the current model's curve mesh (`curve_table.read`, a few bulk calls
-    rather than two per entity: 0.15 s of a 15 x 15 grid's group set-up of 0.43 s).
-    One renumbering instead of adding the nodes and elements entity by entity: gmsh
-    rebuilds its node index after every entity's elements added (minutes on the
+def renumber_like(whole: CurveTable, table: CurveTable, vertices: list[int], curves: list[int]) -> bool:
+    """Give the current model's nodes and elements on `vertices` and `curves` (tags,
+    sorted) the whole model's numbers (`whole`: its curve mesh), where they are the same
+    nodes (the same number along each curve, at the same places) and the same elements;
+    False (and nothing changed) where not. `table`: the current model's curve mesh
+    (`curve_table.read`: a few bulk calls rather than two per entity, 0.15 s of a 15 x 15
+    grid's group set-up of 0.43 s), compared with the whole model's in arrays, not entity
+    by entity. One renumbering instead of adding the nodes and elements entity by entity:
+    gmsh rebuilds its node index after every entity's elements added (minutes on the
     30 x 30 grid's groups)."""
     import gmsh
 
-    old_nodes, new_nodes = [], []
-    for (dim, t), (ntags, xyz, params) in mesh.nodes.items():
-        if (dim, t) not in table.nodes:
-            return False
-        mine, my_xyz, my_params = table.entity_nodes(dim, t)
-        if len(mine) != len(ntags):
-            return False
-        mine, my_xyz = np.asarray(mine), np.asarray(my_xyz).reshape(-1, 3)
-        theirs, their_xyz = np.asarray(ntags), np.asarray(xyz).reshape(-1, 3)
-        if dim == 1:
-            mine_order, their_order = np.argsort(my_params, kind="stable"), np.argsort(params, kind="stable")
-            mine, my_xyz = mine[mine_order], my_xyz[mine_order]
-            theirs, their_xyz = theirs[their_order], their_xyz[their_order]
-        if not np.array_equal(my_xyz, their_xyz):
-            return False
-        old_nodes.append(mine)
-        new_nodes.append(theirs)
+    keys = [(0, v) for v in vertices] + [(1, c) for c in curves]
+    if any(k not in table.nodes for k in keys):
+        return False
+    mine, theirs = node_rows(table, keys), node_rows(whole, keys)
+    if mine is None or theirs is None or not np.array_equal(mine[1], theirs[1]):
+        return False
+    if not np.array_equal(table.node_xyz[mine[0]], whole.node_xyz[theirs[0]]):
+        return False
+    old_nodes, new_nodes = table.node_tags[mine[0]], whole.node_tags[theirs[0]]
+    rename = _renaming([old_nodes], [new_nodes]) if keys else _renaming([], [])
+    elements = _same_elements(whole, table, keys, rename)
+    if elements is None:
+        return False
+    if keys:
+        gmsh.model.mesh.renumberNodes(old_nodes.tolist(), new_nodes.tolist())
+    if len(elements[0]):
+        gmsh.model.mesh.renumberElements(elements[0], elements[1])
+    return True
+
+
+def _same_elements(whole: CurveTable, table: CurveTable, keys, rename) -> tuple[list[int], list[int]] | None:
+    """The current model's element numbers on the entities `keys` and the whole model's
+    for the same elements (their nodes renamed by `rename`), or None where they are not
+    the same elements. In arrays where every entity has one element type in both and the
+    rows are in the same order (nearly always), else entity by entity."""
+    parts_mine = [table.elements[k] for k in keys]
+    parts_theirs = [whole.elements[k] for k in keys]
+    if all(len(a) == 1 and len(b) == 1 and a[0][0] == b[0][0] for a, b in zip(parts_mine, parts_theirs)):
+        a = np.array([p[0][1:] for p in parts_mine], dtype=np.int64).reshape(-1, 4)
+        b = np.array([p[0][1:] for p in parts_theirs], dtype=np.int64).reshape(-1, 4)
+        if np.array_equal(a[:, 1] - a[:, 0], b[:, 1] - b[:, 0]) and np.array_equal(a[:, 3] - a[:, 2], b[:, 3] - b[:, 2]):
+            mine_nodes = rename(table.element_nodes[ranges(a[:, 2], a[:, 3])].astype(np.int64))
+            if np.array_equal(mine_nodes, whole.element_nodes[ranges(b[:, 2], b[:, 3])].astype(np.int64)):
+                return (table.element_tags[ranges(a[:, 0], a[:, 1])].astype(np.int64).tolist(),
+                        whole.element_tags[ranges(b[:, 0], b[:, 1])].astype(np.int64).tolist())
     old_elements, new_elements = [], []
-    rename = _renaming(old_nodes, new_nodes)
-    for (dim, t), (types, etags, enodes) in mesh.elements.items():
-        my_types, my_tags, my_nodes = table.entity_elements(dim, t)
+    for key in keys:
+        types, etags, enodes = whole.entity_elements(*key)
+        my_types, my_tags, my_nodes = table.entity_elements(*key)
         if sorted(my_types) != sorted(types):
-            return False
+            return None
         for typ, et, en in zip(types, etags, enodes):
             k = list(my_types).index(typ)
             width = len(en) // max(1, len(et))
@@ -290,14 +309,10 @@ def renumber_like(mesh: CurveMesh, table: CurveTable) -> bool:
             theirs = {tuple(row): int(e) for row, e in zip(np.asarray(en).reshape(-1, width).tolist(), et)}
             rows = [tuple(row) for row in mine.tolist()]
             if len(rows) != len(theirs) or any(row not in theirs for row in rows):
-                return False
+                return None
             old_elements.extend(int(e) for e in my_tags[k])
             new_elements.extend(theirs[row] for row in rows)
-    if old_nodes:
-        gmsh.model.mesh.renumberNodes(np.concatenate(old_nodes).tolist(), np.concatenate(new_nodes).tolist())
-    if old_elements:
-        gmsh.model.mesh.renumberElements(old_elements, new_elements)
-    return True
+    return old_elements, new_elements
 
 
 def _renaming(old: list[np.ndarray], new: list[np.ndarray]):
@@ -343,10 +358,10 @@ def _retag(models: GroupModels, wanted: dict[int, list[int]]) -> None:
             got = [gmsh.model.occ.getCenterOfMass(2, t) for t in mine]
             want = [manifest.faces[ents.tag_face[t] - 1].centroid for t in wanted[2]]
         elif dim == 1:
-            got = [_mid_point(t) for t in mine]
+            got = curve_midpoints(mine)
             want = [manifest.edges[ents.tag_edge[t] - 1].midpoint for t in wanted[1]]
         else:
-            got = [gmsh.model.getValue(0, t, []) for t in mine]
+            got = point_positions(mine)
             want = [manifest.vertices[ents.tag_vertex[t] - 1].xyz for t in wanted[0]]
         mapping, _ = match_points(kind, mine, np.array(got, dtype=float).reshape(-1, 3),
                                   np.array(want, dtype=float).reshape(-1, 3), models.tolerance)
@@ -359,9 +374,3 @@ def _retag(models: GroupModels, wanted: dict[int, list[int]]) -> None:
         for t in mine:
             gmsh.model.setTag(dim, aside + t, target[t])
 
-
-def _mid_point(curve: int):
-    import gmsh
-
-    lo, hi = gmsh.model.getParametrizationBounds(1, curve)
-    return gmsh.model.getValue(1, curve, [0.5 * (lo[0] + hi[0])])

@@ -37,7 +37,7 @@ from ...manifest import Manifest
 from ...progress import Step, send
 from ...timeline import clock, process_cpu
 from ..base import MesherCrashError, MeshingError, MeshMemoryError
-from .curve_table import CurveTable
+from .curve_table import CurveTable, node_rows
 from .curve_table import read as read_curve_table
 from .extract import face_elements, face_normals
 from .group_model import GroupModels, load_group_model, needed_entities
@@ -285,10 +285,12 @@ def curve_nodes(table: CurveTable | None = None) -> "CurveNodes":
     import gmsh
 
     table = table if table is not None else read_curve_table()
-    along: dict[int, np.ndarray] = {}
-    for _, c in gmsh.model.getEntities(1):
-        tags, _, params = table.entity_nodes(1, c)
-        along[c] = tags.astype(np.int64)[np.argsort(params, kind="stable")]
+    curves = [c for _, c in gmsh.model.getEntities(1)]
+    rows = node_rows(table, [(1, c) for c in curves])
+    if rows is None:
+        raise MeshingError("the curves' nodes and their parameters do not pair up")
+    ordered = table.node_tags[rows[0]].astype(np.int64)
+    along = dict(zip(curves, np.split(ordered, np.cumsum(rows[1])[:-1]))) if curves else {}
     at_vertex = {}
     for _, v in gmsh.model.getEntities(0):
         tags, _, _ = table.entity_nodes(0, v)
@@ -377,15 +379,19 @@ def read_group(group: list[int], ents: GmshEntities, curves: set[int], vertices:
     out = GroupMesh()
     child, parent = [], []
     table = read_curve_table(curve_ends)
-    for c in sorted(curves):
-        tags, _, params = table.entity_nodes(1, c)
-        mine = np.asarray(tags, dtype=np.int64)[np.argsort(np.asarray(params, dtype=float), kind="stable")]
-        theirs = nodes.along.get(c, np.zeros(0, dtype=np.int64))
-        if len(mine) != len(theirs):
-            raise MeshingError(f"curve {c} got {len(mine)} inner nodes while its faces were meshed, "
-                               f"{len(theirs)} in the curves' mesh")
-        child.append(mine)
-        parent.append(theirs)
+    along = sorted(curves)
+    rows = node_rows(table, [(1, c) for c in along])
+    if rows is None:
+        raise MeshingError("the group's curve nodes and their parameters do not pair up")
+    theirs = [nodes.along.get(c, np.zeros(0, dtype=np.int64)) for c in along]
+    wrong = np.flatnonzero(rows[1] != np.array([len(t) for t in theirs], dtype=np.int64))
+    if len(wrong):
+        c = along[int(wrong[0])]
+        raise MeshingError(f"curve {c} got {int(rows[1][wrong[0]])} inner nodes while its faces were meshed, "
+                           f"{len(theirs[int(wrong[0])])} in the curves' mesh")
+    if along:
+        child.append(table.node_tags[rows[0]].astype(np.int64))
+        parent.append(np.concatenate(theirs).astype(np.int64))
     for v in sorted(vertices):
         tags, _, _ = table.entity_nodes(0, v)
         if len(tags) and v in nodes.at_vertex:
