@@ -20,6 +20,9 @@ from pathlib import Path
 
 PROCESS = "mesher.worker"
 """The process's name in the run's timeline (`mesher.timeline`)."""
+ends_after_job = False
+"""True in the meshing process itself (set by `main`): its heap may be kept out of the
+garbage collector's scans for good (`read_job`, `engines.gmsh.run.keep_out_of_collections`)."""
 EXIT_OUT_OF_MEMORY = 86
 """The exit code when an allocation failed (sending a message might fail too)."""
 
@@ -189,10 +192,28 @@ def started_spans(*marks: tuple[float, float]) -> list:
                     ("mesh.wait_for_job", PROCESS, loaded, job_read, job_read_cpu - loaded_cpu)]
 
 
+def read_job(stream) -> dict:
+    """The pickled job, unpickled with the garbage collector off and its objects kept
+    out of later full scans (gc.freeze): a large manifest is millions of objects, and
+    each quarter more of them made a full scan of all (15 x 15 grid: 0.36 -> 0.12 s
+    CPU to unpickle its manifest). This process ends after its job."""
+    import gc
+
+    data = stream.read()
+    gc.disable()
+    try:
+        return pickle.loads(data)
+    finally:
+        gc.freeze()
+        gc.enable()
+
+
 def main(argv: list[str]) -> int:
     from .timeline import clock, process_cpu
 
+    global ends_after_job
     entered = clock(), process_cpu()
+    ends_after_job = True
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides, and kills this process
     conn = Connection(int(argv[0]), readable=False)
@@ -200,7 +221,7 @@ def main(argv: list[str]) -> int:
     try:
         preload(argv[1:])
         loaded = clock(), process_cpu()
-        job = pickle.loads(sys.stdin.buffer.read())
+        job = read_job(sys.stdin.buffer)
         spans = started_spans(entered, loaded, (clock(), process_cpu()))
         sys.path[:] = job["sys_path"]
         run(conn, job, spans)

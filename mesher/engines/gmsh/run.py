@@ -77,6 +77,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
         stats.update(plan.stats)
         messages += plan.notes
         stats["time_constraints"] = time.perf_counter() - t0
+        keep_out_of_collections()
         mark("mesh.constraints")
         opts, notes = settings.gmsh_options(len(manifest.faces), in_groups=True)
         in_groups = bool(settings.grouped) and groups_allowed(opts) and can_fork()
@@ -116,6 +117,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
                 drop_whole_model(models, curve_mesh, topology, (plan.embedded_edges, plan.embedded_vertices))
             del curve_mesh
             stats["time_curve_table"] = time.perf_counter() - t0
+            keep_out_of_collections()
             mark("mesh.curve_table")
             t0 = time.perf_counter()  # mesh_in_groups reports the 2D step, counting the faces
             unstructured = {ents.face_tag[f.index] for f in manifest.faces if f.index not in structured}
@@ -176,6 +178,22 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
     if progress:
         progress("done", 1.0)
     return MeshResult(mesh=mesh, stats=stats, messages=messages, backend=backend)
+
+
+def keep_out_of_collections() -> None:
+    """The objects alive now (the entity maps, the topology, the plan, the curve nodes:
+    millions on a large model) kept out of the garbage collector's full scans, which
+    rescan every object each time a quarter more has piled up (15 x 15 grid: 12 full
+    scans, 1.4 s of the meshing process's CPU) and, in a face group's child, write
+    to every page they sit on. Never collected as cycles; freed by reference counting
+    as before (nothing here holds cycles that matter). Only in the meshing process
+    (`mesher.worker`), which ends after its job: not in a library caller's own."""
+    import gc
+
+    from ... import worker
+
+    if worker.ends_after_job:
+        gc.freeze()
 
 
 class Marks:
