@@ -99,7 +99,7 @@ def build_mesh(manifest: Manifest, raw: RawMesh, normals: FaceNormals | None) ->
         for conn, faces in ((q, qf), (t, tf)):
             sel = np.isin(faces, sorted(turn))
             conn[sel] = conn[sel][:, ::-1]
-        shells = _Shells(nodes, q, qf, t, tf)
+        shells = shells.turned(q, t)
     groups, qg, tg, bg = _groups(manifest, qf, tf, be)
     web, flange, offset = beam_frames(manifest, shells, b, be)
     materials = {STEEL.name: STEEL} | {m.name: m for m in manifest.materials}
@@ -114,7 +114,7 @@ class _Shells:
 
     def __init__(self, nodes, q, qf, t, tf):
         self.nodes = nodes
-        self.conn = [row for row in q.tolist()] + [row for row in t.tolist()]
+        self.quads, self.trias = q, t
         self.face = np.concatenate([qf, tf]).astype(np.int64)
         self.normal = np.concatenate([_element_normals(nodes, q), _element_normals(nodes, t)])
         sides, owner = [], []
@@ -125,6 +125,16 @@ class _Shells:
                 owner.append(np.repeat(np.arange(first, first + len(conn)), k))
         self.sides = np.sort(np.concatenate(sides), axis=1) if sides else np.zeros((0, 2), np.int64)
         self.owner = np.concatenate(owner) if owner else np.zeros(0, np.int64)
+
+    def turned(self, q, t) -> "_Shells":
+        """These shells with some elements turned (`q`, `t`: the same elements, some rows
+        reversed): new normals; the same sides, faces and `elements_at` (a side's
+        elements are listed in element order, whichever way each runs)."""
+        other = object.__new__(_Shells)
+        other.nodes, other.quads, other.trias, other.face = self.nodes, q, t, self.face
+        other.normal = np.concatenate([_element_normals(self.nodes, q), _element_normals(self.nodes, t)])
+        other.sides, other.owner = self.sides, self.owner
+        return other
 
     def elements_at(self, pairs: np.ndarray) -> dict[tuple[int, int], list[int]]:
         """Node pair (sorted) -> the elements having it as a side, for the given pairs only."""
@@ -161,10 +171,10 @@ def dominant_axis(v: np.ndarray) -> int:
 
 def consistent_normals(manifest: Manifest, shells: _Shells) -> set[int]:
     """The faces to turn so that normals agree across each sheet and follow the rule."""
-    faces = sorted(set(shells.face.tolist()))
-    face_normal = {f: np.zeros(3) for f in faces}
-    for e, f in enumerate(shells.face.tolist()):
-        face_normal[f] += shells.normal[e]
+    faces = np.unique(shells.face).tolist()
+    summed = np.zeros((max(faces, default=-1) + 1, 3))
+    np.add.at(summed, shells.face, shells.normal)  # element after element, as a loop adds them
+    face_normal = {f: summed[f] for f in faces}
     plates = {p.id: p for p in manifest.plates}
     plate_of = {f.index: plate_source(f) for f in manifest.faces}
 
@@ -314,14 +324,11 @@ def beam_frames(manifest: Manifest, shells: _Shells, beams: np.ndarray, beam_edg
 
 def plate_side_nodes(manifest: Manifest, shells: _Shells) -> dict[tuple[int, int], np.ndarray]:
     """(plate id, side k) -> the plate's nodes within the tolerance of its side k."""
-    plate_of = {f.index: plate_source(f) for f in manifest.faces}
-    nodes_of: dict[int, set[int]] = defaultdict(set)
-    for conn, f in zip(shells.conn, shells.face.tolist()):
-        nodes_of[plate_of.get(f)].update(conn)
+    nodes_of = _plate_nodes(manifest, shells)
     tol = max(float(manifest.tolerance), 1e-3) + 1e-6
     out = {}
     for entry in sorted(manifest.plates, key=lambda p: p.id):
-        ids = np.array(sorted(nodes_of.get(entry.id, ())), dtype=np.int64)
+        ids = nodes_of.get(entry.id, np.zeros(0, dtype=np.int64))
         if not len(ids) or len(entry.corners) < 3:
             continue
         xyz = shells.nodes[ids]
@@ -335,6 +342,27 @@ def plate_side_nodes(manifest: Manifest, shells: _Shells) -> dict[tuple[int, int
             if len(hit):
                 out[(entry.id, k + 1)] = hit
     return out
+
+
+def _plate_nodes(manifest: Manifest, shells: _Shells) -> dict[int, np.ndarray]:
+    """Plate id -> the nodes of its faces' elements, ascending (one sort of (plate, node)
+    keys, not a set per plate filled element by element)."""
+    plates = sorted({p.id for p in manifest.plates})
+    rank = {pid: k for k, pid in enumerate(plates)}
+    face_rank = np.full(max((f.index for f in manifest.faces), default=-1) + 1, -1, dtype=np.int64)
+    for f in manifest.faces:
+        face_rank[f.index] = rank.get(plate_source(f), -1)
+    n_nodes = max(len(shells.nodes), 1)
+    keys = []
+    for conn, first in ((shells.quads, 0), (shells.trias, len(shells.quads))):
+        if len(conn):
+            owner = face_rank[shells.face[first:first + len(conn)]]
+            keys.append((np.repeat(owner, conn.shape[1]) * n_nodes + conn.ravel())[np.repeat(owner, conn.shape[1]) >= 0])
+    if not keys:
+        return {}
+    keys = np.unique(np.concatenate(keys))
+    owner, node = np.divmod(keys, n_nodes)
+    return {plates[int(k)]: node[rows] for k, rows in rows_by_key(owner)}
 
 
 def orient(nodes: np.ndarray, conn: np.ndarray, faces: np.ndarray, normals: FaceNormals) -> None:
@@ -390,7 +418,8 @@ def _groups(manifest: Manifest, qf, tf, be):
     rod_edges = sorted(e.index for e in manifest.edges if e.rod is not None)
     edge_group = {ei: group("rod", manifest.edge(ei).rod)
                   for ei in sorted(rod_edges, key=lambda i: (manifest.edge(i).rod, i))}
-    qg = np.array([face_group[i] for i in qf], dtype=np.int64)
-    tg = np.array([face_group[i] for i in tf], dtype=np.int64)
+    by_face = np.zeros(max(face_group, default=-1) + 1, dtype=np.int64)
+    by_face[list(face_group)] = list(face_group.values())
+    qg, tg = by_face[np.asarray(qf, dtype=np.int64)], by_face[np.asarray(tf, dtype=np.int64)]
     bg = np.array([edge_group[i] for i in be], dtype=np.int64)
     return groups, qg, tg, bg
