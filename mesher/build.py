@@ -374,17 +374,11 @@ def orient(nodes: np.ndarray, conn: np.ndarray, faces: np.ndarray, normals: Face
     ref = np.empty((len(conn), 3))
     for fi, sel in rows_by_key(faces):
         ref[sel] = np.asarray(normals(int(fi), cen[sel]), dtype=float).reshape(-1, 3)
-    _flip_against(p, conn, ref)
+    flip_against(p, conn, ref)
 
 
-def orient_rows(points: np.ndarray, conn: np.ndarray, normal_at) -> None:
-    """`orient` for the elements `conn` of one face, whose nodes are at `points`
-    ((k, n, 3)); `normal_at(centroids)` gives the face's normals there."""
-    ref = np.asarray(normal_at(points.mean(axis=1)), dtype=float).reshape(-1, 3)
-    _flip_against(points, conn, ref)
-
-
-def _flip_against(p: np.ndarray, conn: np.ndarray, ref: np.ndarray) -> None:
+def flip_against(p: np.ndarray, conn: np.ndarray, ref: np.ndarray) -> None:
+    """Reverse (in place) the rows of `conn` (nodes at `p`, (k, n, 3)) that turn against `ref` ((k, 3) normals)."""
     if conn.shape[1] == 4:
         n_el = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
     else:

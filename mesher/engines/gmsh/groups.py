@@ -32,7 +32,7 @@ from multiprocessing.connection import wait
 
 import numpy as np
 
-from ...build import RawMesh, orient_rows
+from ...build import RawMesh, flip_against
 from ...manifest import Manifest
 from ...progress import Step, send
 from ...timeline import clock, process_cpu
@@ -446,7 +446,9 @@ def _orient(out: GroupMesh, ents: GmshEntities, nodes: "CurveNodes") -> None:
     normal, as `build.orient` does, here where the face is in the model: the meshing
     process may have dropped the whole model. The centroids are taken from the nodes
     the mesh will have (this process's curve nodes, the child's nodes inside faces), so
-    the elements turned are the ones `build.orient` would turn."""
+    the elements turned are the ones `build.orient` would turn. The arithmetic is done
+    for all the group's quads (and triangles) at once, row by row as for one face; gmsh
+    is asked for each face's normals at its elements' centroids."""
     def xyz(conn: np.ndarray) -> np.ndarray:
         flat = conn.ravel()
         inner = flat < 0
@@ -455,13 +457,24 @@ def _orient(out: GroupMesh, ents: GmshEntities, nodes: "CurveNodes") -> None:
         p[~inner] = nodes.coords[nodes.rows_of(flat[~inner])]
         return p.reshape(conn.shape + (3,))
 
-    oriented = []
-    for f, quads, trias in out.faces:
-        for conn in (quads, trias):
-            if len(conn):
-                orient_rows(xyz(conn), conn, lambda points, f=f: face_normals(ents.face_tag[f], points))
-        oriented.append((f, quads, trias))
-    out.faces = oriented
+    for kind in (1, 2):  # quads, triangles
+        parts = [(f, q if kind == 1 else t) for f, q, t in out.faces if len(q if kind == 1 else t)]
+        if not parts:
+            continue
+        conn = np.concatenate([c for _, c in parts])
+        points = xyz(conn)
+        centroids = points.mean(axis=1)
+        ref = np.empty((len(conn), 3))
+        start = 0
+        for f, c in parts:
+            ref[start:start + len(c)] = np.asarray(face_normals(ents.face_tag[f], centroids[start:start + len(c)]),
+                                                   dtype=float).reshape(-1, 3)
+            start += len(c)
+        flip_against(points, conn, ref)
+        start = 0
+        for f, c in parts:
+            c[...] = conn[start:start + len(c)]
+            start += len(c)
 
 
 def _receive(reader, pid: int, what: str):
