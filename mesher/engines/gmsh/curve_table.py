@@ -94,7 +94,13 @@ def read_bulk(curve_ends: dict[int, tuple[int, ...]] | None = None) -> CurveTabl
     elements: dict = {(0, v): [(GMSH_POINT, i, i + 1, i, i + 1)] for i, v in enumerate(vertices)}
     run, first_inner, unmeshed = 0, 0, []
     known = curve_ends or {}
-    for c in curves:
+    in_order = _each_curve_its_run(curves, known, vertex_node, pairs, at_vertex, runs, c_tags)
+    for c, (first, inner, start, stop) in (in_order or {}).items():
+        nodes[1, c] = (n_v + first, n_v + first + inner, first, first + inner)
+        elements[1, c] = [(GMSH_LINE, n_v + start, n_v + stop, n_v + 2 * start, n_v + 2 * stop)]
+    if in_order is not None:
+        run, first_inner = len(curves), len(c_tags)
+    for c in curves if in_order is None else ():
         ends = known.get(c)
         if ends is None:
             ends = [abs(v) for _, v in gmsh.model.getBoundary([(1, c)], combined=False, oriented=False)]
@@ -128,6 +134,43 @@ def read_bulk(curve_ends: dict[int, tuple[int, ...]] | None = None) -> CurveTabl
         element_nodes=np.concatenate([v_tags, pairs.ravel()]),
         elements=elements,
     )
+
+
+def _each_curve_its_run(curves: list[int], known: dict, vertex_node: dict, pairs: np.ndarray, at_vertex: np.ndarray,
+                        runs: list[int], c_tags: np.ndarray) -> dict | None:
+    """What `read_bulk`'s walk gives where every curve has elements (nearly always): run k
+    of elements is curve k's, checked in arrays for all curves at once (its vertex nodes
+    are the curve's ends, its inner nodes the next ones in the node list); per curve, its
+    first inner node (counted from the curves' own rows), how many, and its first and
+    last + 1 element rows. None where that
+    is not so (the walk decides then: a curve without elements, a check failing)."""
+    if not curves or len(runs) - 1 != len(curves):
+        return None
+    ends = [known.get(c) for c in curves]
+    if any(e is None for e in ends):
+        return None
+    end_rows = [(k, vertex_node.get(v)) for k, vs in enumerate(ends) for v in vs]
+    if any(node is None for _, node in end_rows):
+        return None
+    starts, stops = np.array(runs[:-1], dtype=np.int64), np.array(runs[1:], dtype=np.int64)
+    lengths = stops - starts
+    run_of = np.repeat(np.repeat(np.arange(len(curves), dtype=np.int64), lengths), 2)  # per entry of pairs.ravel()
+    flat, on_vertex = pairs.ravel().astype(np.int64), at_vertex.ravel()
+    at_ends = np.unique(np.column_stack([run_of[on_vertex], flat[on_vertex]]), axis=0)
+    if not np.array_equal(at_ends, np.unique(np.array(end_rows, dtype=np.int64).reshape(-1, 2), axis=0)):
+        return None
+    inner = lengths - 1
+    if int(inner.sum()) != len(c_tags):
+        return None
+    owner = np.repeat(np.arange(len(curves), dtype=np.int64), inner)
+    tags = c_tags.astype(np.int64)
+    order = np.lexsort((tags, owner))
+    listed = np.column_stack([owner[order], tags[order]])
+    used = np.unique(np.column_stack([run_of[~on_vertex], flat[~on_vertex]]), axis=0)
+    if not np.array_equal(listed, used.reshape(-1, 2)):
+        return None
+    first = (np.cumsum(inner) - inner).tolist()
+    return {c: spans for c, *spans in zip(curves, first, inner.tolist(), starts.tolist(), stops.tolist())}
 
 
 def _runs(pairs: np.ndarray, at_vertex: np.ndarray) -> list[int]:
