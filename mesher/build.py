@@ -295,6 +295,8 @@ def beam_frames(manifest: Manifest, shells: _Shells, beams: np.ndarray, beam_edg
     rods = {r.id: r for r in manifest.rods}
     at = shells.elements_at(beams)
     nodes = shells.nodes
+    along = np.zeros((nb, 3))
+    rod_of = []
     for i, (a, b) in enumerate(beams.tolist()):
         d = nodes[b] - nodes[a]
         d = d / np.linalg.norm(d)
@@ -310,15 +312,23 @@ def beam_frames(manifest: Manifest, shells: _Shells, beams: np.ndarray, beam_edg
             offset[i] = manifest.face(int(shells.face[e])).thickness / 2.0
         else:
             w = axis_rule_web(d)
-        across = np.cross(d, w)
+        along[i] = d
+        web[i] = w
+        rod_of.append(rod)
+    # the cross products of all beams at once (numpy's cross is the same arithmetic row by row)
+    across = np.cross(along, web)
+    by_points = [i for i, rod in enumerate(rod_of) if rod is not None and rod.flange is None and len(rod.points) == 2]
+    toward_points = np.cross(np.array([np.subtract(rod_of[i].points[1], rod_of[i].points[0]) for i in by_points],
+                                      dtype=float).reshape(-1, 3), web[by_points])
+    toward_row = dict(zip(by_points, range(len(by_points))))
+    for i, rod in enumerate(rod_of):
         if rod is not None and rod.flange is not None:
             toward = np.asarray(rod.flange, float)
-        elif rod is not None and len(rod.points) == 2:
-            toward = np.cross(np.subtract(rod.points[1], rod.points[0]), w)
+        elif i in toward_row:
+            toward = toward_points[toward_row[i]]
         else:
-            toward = across
-        web[i] = w
-        flange[i] = across if float(across @ toward) >= 0 else -across
+            toward = across[i]
+        flange[i] = across[i] if float(across[i] @ toward) >= 0 else -across[i]
     return web, flange, offset
 
 

@@ -170,7 +170,8 @@ def curve_ends_of(ents, topology) -> dict[int, tuple[int, ...]]:
     return {ents.edge_tag[e]: tuple(ents.vertex_tag[v] for v in ends) for e, ends in topology.edge_vertices.items()}
 
 
-def drop_whole_model(models: GroupModels, curves: CurveTable, topology, embedded: tuple[dict, dict]) -> None:
+def drop_whole_model(models: GroupModels, curves: CurveTable, topology, embedded: tuple[dict, dict],
+                     curve_ends: dict[int, tuple[int, ...]] | None = None) -> None:
     """Keep what the groups' children need of the whole model (`WholeModel`, with
     `curves`, its curve mesh) and drop the model from gmsh, leaving an empty one of the
     same name current: on the 30 x 30 grid it held 0.8 GB of the meshing process while
@@ -186,7 +187,7 @@ def drop_whole_model(models: GroupModels, curves: CurveTable, topology, embedded
 
     ents = models.ents
     edges_inside, points_inside = embedded
-    curve_ends = curve_ends_of(ents, topology)
+    curve_ends = curve_ends if curve_ends is not None else curve_ends_of(ents, topology)
     face_needs = {ents.face_tag[f]: (tuple(ents.edge_tag[e] for e in bounding),
                                      tuple(ents.edge_tag[e] for e in edges_inside.get(f, ())),
                                      tuple(ents.vertex_tag[v] for v in points_inside.get(f, ())))

@@ -176,7 +176,7 @@ GROUP_BASE_COST = 200.0
 def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int]], jobs: int,
                    mesh_group, size: float, progress=None, costs: list[float] | None = None,
                    models: GroupModels | None = None, nodes: "CurveNodes | None" = None,
-                   finish=None) -> GroupRun:
+                   finish=None, curve_ends: dict[int, tuple[int, ...]] | None = None) -> GroupRun:
     """Mesh every group in a forked child, at most `jobs` at a time, the costliest first
     (`costs`, an estimate per group: `group_costs`; default: in group order). `mesh_group(tags,
     fallback)` runs in the child once its model holds the group's faces alone (its own
@@ -187,7 +187,9 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
     groups start in nor `jobs` changes the mesh. `nodes`: this process's curve nodes
     (`curve_nodes`), where it has read them already (before dropping the whole model).
     `finish(tags)`, if given, runs in the child after `mesh_group` and returns how many of
-    the faces it relocated (`relocate.relocate_in_model`)."""
+    the faces it relocated (`relocate.relocate_in_model`). `curve_ends`: curve tag -> its
+    vertices' tags (`group_model.curve_ends_of`), so that a child reads its curves' mesh
+    without asking gmsh for their boundaries."""
     jobs = max(1, int(jobs))
     nodes = nodes if nodes is not None else curve_nodes()
     move_limit = MOVE_LIMIT * size
@@ -210,7 +212,7 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
             while pending and len(running) < jobs:
                 g, fallback = pending.pop(0)
                 reader, pid = _start_child(lambda g=g, fallback=fallback: _child(
-                    ents, groups[g], fallback, mesh_group, nodes, move_limit, models, finish))
+                    ents, groups[g], fallback, mesh_group, nodes, move_limit, models, finish, curve_ends))
                 running[reader] = (g, fallback, pid)
             for reader in wait(list(running)):
                 g, fallback, pid = running.pop(reader)
@@ -336,7 +338,7 @@ def _keep_only(tags: list[int]) -> tuple[set[int], set[int]]:
 
 
 def _child(ents: GmshEntities, group: list[int], fallback: bool, mesh_group, nodes: CurveNodes,
-           move_limit: float, models: GroupModels | None, finish=None):
+           move_limit: float, models: GroupModels | None, finish=None, curve_ends: dict | None = None):
     import gmsh
 
     started = clock()
@@ -356,8 +358,9 @@ def _child(ents: GmshEntities, group: list[int], fallback: bool, mesh_group, nod
     t_finish = time.perf_counter()
     relocated = finish(tags) if finish is not None else 0
     t_finish = time.perf_counter() - t_finish
-    mesh = read_group(group, ents, curves, vertices, nodes, move_limit,
-                      models.whole.curve_ends if models is not None and models.whole is not None else None)
+    if models is not None and models.whole is not None:
+        curve_ends = models.whole.curve_ends
+    mesh = read_group(group, ents, curves, vertices, nodes, move_limit, curve_ends)
     mesh.relocated, mesh.relocate_seconds = relocated, t_finish
     mesh.errors = [one_line(m) for m in gmsh.logger.get() if m.startswith("Error")][:5]
     mesh.seconds = time.perf_counter() - t0
@@ -536,8 +539,15 @@ def assemble(group_meshes: list[GroupMesh], curve_tags: np.ndarray, curve_coords
                     raise MeshingError(f"face group {g + 1}: an element uses a node of no curve")
             return out
 
-        for face, quads, trias in mesh.faces:
-            by_face[face] = (ours(quads), ours(trias))
+        if mesh.faces:  # all the group's quads, then triangles, renumbered at once
+            for kind, width in ((1, 4), (2, 3)):
+                parts = [np.asarray(face[kind], dtype=np.int64).reshape(-1, width) for face in mesh.faces]
+                renumbered = ours(np.concatenate(parts))
+                start = 0
+                for (face, *_), part in zip(mesh.faces, parts):
+                    mine = renumbered[start:start + len(part)]
+                    start += len(part)
+                    by_face[face] = (mine,) if kind == 1 else (by_face[face][0], mine)
         sicn.extend(mesh.sicn)
         errors.extend(mesh.errors)
     for face in sorted(by_face):

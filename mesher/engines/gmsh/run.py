@@ -109,12 +109,13 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             structured = {f for f, kind in plan.algorithm.items() if kind == "structured"}
             in_faces = face_groups(manifest, own_models=models is not None, structured=structured)
             costs = group_costs(manifest, in_faces, plan.algorithm, plan.face_sizes, plan.size)
-            curve_mesh = read_curve_table(curve_ends_of(ents, topology))
+            ends = curve_ends_of(ents, topology)
+            curve_mesh = read_curve_table(ends)
             nodes = curve_nodes(curve_mesh)
             curves_and_points = RawMesh(node_ids=np.zeros(0, dtype=np.int64), coords=np.zeros((0, 3)))
             read_curves_and_points(manifest, ents, curves_and_points)
             if models is not None:  # the children make their own models: this one is not needed any more
-                drop_whole_model(models, curve_mesh, topology, (plan.embedded_edges, plan.embedded_vertices))
+                drop_whole_model(models, curve_mesh, topology, (plan.embedded_edges, plan.embedded_vertices), ends)
             del curve_mesh
             stats["time_curve_table"] = time.perf_counter() - t0
             keep_out_of_collections()
@@ -125,7 +126,8 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
                                      lambda tags, fallback: generate_group_2d(
                                          opts, settings, fallback, any(t in unstructured for t in tags)),
                                      plan.size, progress, costs, models, nodes,
-                                     finish=lambda tags: relocate_in_model([t for t in tags if t in relocated]))
+                                     finish=lambda tags: relocate_in_model([t for t in tags if t in relocated]),
+                                     curve_ends=ends)
             messages += grouped.notes
             stats.update(grouped.stats)
             stats["time_2d"] = time.perf_counter() - t0
