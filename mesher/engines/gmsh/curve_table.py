@@ -58,14 +58,17 @@ class CurveTable:
                 [self.element_nodes[n0:n1] for *_, n0, n1 in parts])
 
 
-def read() -> CurveTable:
-    """The current model's vertex and curve mesh (`read_bulk`, else `read_by_entity`)."""
-    table = read_bulk()
+def read(curve_ends: dict[int, tuple[int, ...]] | None = None) -> CurveTable:
+    """The current model's vertex and curve mesh (`read_bulk`, else `read_by_entity`).
+    `curve_ends`: curve tag -> its vertices' tags, where the caller knows them
+    (`match.read_topology`'s, which are gmsh's boundaries set for set), so that the
+    bulk reading asks gmsh for no curve's boundary (130,000 calls on the 30 x 30 grid)."""
+    table = read_bulk(curve_ends)
     return table if table is not None else read_by_entity()
 
 
-def read_bulk() -> CurveTable | None:
-    """The table from the bulk calls, or None where a check fails."""
+def read_bulk(curve_ends: dict[int, tuple[int, ...]] | None = None) -> CurveTable | None:
+    """The table from the bulk calls, or None where a check fails (`read`)."""
     import gmsh
 
     vertices = [t for _, t in gmsh.model.getEntities(0)]
@@ -90,8 +93,18 @@ def read_bulk() -> CurveTable | None:
     nodes: dict = {(0, v): (i, i + 1, 0, 0) for i, v in enumerate(vertices)}
     elements: dict = {(0, v): [(GMSH_POINT, i, i + 1, i, i + 1)] for i, v in enumerate(vertices)}
     run, first_inner, unmeshed = 0, 0, []
-    for c in curves:
-        ends = {vertex_node.get(abs(v)) for _, v in gmsh.model.getBoundary([(1, c)], combined=False, oriented=False)}
+    known = curve_ends or {}
+    in_order = _each_curve_its_run(curves, known, vertex_node, pairs, at_vertex, runs, c_tags)
+    for c, (first, inner, start, stop) in (in_order or {}).items():
+        nodes[1, c] = (n_v + first, n_v + first + inner, first, first + inner)
+        elements[1, c] = [(GMSH_LINE, n_v + start, n_v + stop, n_v + 2 * start, n_v + 2 * stop)]
+    if in_order is not None:
+        run, first_inner = len(curves), len(c_tags)
+    for c in curves if in_order is None else ():
+        ends = known.get(c)
+        if ends is None:
+            ends = [abs(v) for _, v in gmsh.model.getBoundary([(1, c)], combined=False, oriented=False)]
+        ends = {vertex_node.get(v) for v in ends}
         start, stop = (runs[run], runs[run + 1]) if run + 1 < len(runs) else (0, 0)
         if stop > start and ends == set(pairs[start:stop][at_vertex[start:stop]].tolist()):
             inner = stop - start - 1
@@ -121,6 +134,43 @@ def read_bulk() -> CurveTable | None:
         element_nodes=np.concatenate([v_tags, pairs.ravel()]),
         elements=elements,
     )
+
+
+def _each_curve_its_run(curves: list[int], known: dict, vertex_node: dict, pairs: np.ndarray, at_vertex: np.ndarray,
+                        runs: list[int], c_tags: np.ndarray) -> dict | None:
+    """What `read_bulk`'s walk gives where every curve has elements (nearly always): run k
+    of elements is curve k's, checked in arrays for all curves at once (its vertex nodes
+    are the curve's ends, its inner nodes the next ones in the node list); per curve, its
+    first inner node (counted from the curves' own rows), how many, and its first and
+    last + 1 element rows. None where that
+    is not so (the walk decides then: a curve without elements, a check failing)."""
+    if not curves or len(runs) - 1 != len(curves):
+        return None
+    ends = [known.get(c) for c in curves]
+    if any(e is None for e in ends):
+        return None
+    end_rows = [(k, vertex_node.get(v)) for k, vs in enumerate(ends) for v in vs]
+    if any(node is None for _, node in end_rows):
+        return None
+    starts, stops = np.array(runs[:-1], dtype=np.int64), np.array(runs[1:], dtype=np.int64)
+    lengths = stops - starts
+    run_of = np.repeat(np.repeat(np.arange(len(curves), dtype=np.int64), lengths), 2)  # per entry of pairs.ravel()
+    flat, on_vertex = pairs.ravel().astype(np.int64), at_vertex.ravel()
+    at_ends = np.unique(np.column_stack([run_of[on_vertex], flat[on_vertex]]), axis=0)
+    if not np.array_equal(at_ends, np.unique(np.array(end_rows, dtype=np.int64).reshape(-1, 2), axis=0)):
+        return None
+    inner = lengths - 1
+    if int(inner.sum()) != len(c_tags):
+        return None
+    owner = np.repeat(np.arange(len(curves), dtype=np.int64), inner)
+    tags = c_tags.astype(np.int64)
+    order = np.lexsort((tags, owner))
+    listed = np.column_stack([owner[order], tags[order]])
+    used = np.unique(np.column_stack([run_of[~on_vertex], flat[~on_vertex]]), axis=0)
+    if not np.array_equal(listed, used.reshape(-1, 2)):
+        return None
+    first = (np.cumsum(inner) - inner).tolist()
+    return {c: spans for c, *spans in zip(curves, first, inner.tolist(), starts.tolist(), stops.tolist())}
 
 
 def _runs(pairs: np.ndarray, at_vertex: np.ndarray) -> list[int]:
@@ -166,3 +216,37 @@ def read_by_entity() -> CurveTable:
 
     return CurveTable(flat(node_tags, np.uint64), flat(node_xyz, float).reshape(-1, 3), flat(node_params, float),
                       nodes, flat(element_tags, np.uint64), flat(element_nodes, np.uint64), elements, by_entity=True)
+
+
+def ranges(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """The rows start..end - 1 of every (start, end) pair, one after the other."""
+    starts = np.asarray(starts, dtype=np.int64)
+    lengths = np.asarray(ends, dtype=np.int64) - starts
+    total = int(lengths.sum())
+    if total == 0:
+        return np.zeros(0, dtype=np.int64)
+    first = np.cumsum(lengths) - lengths  # where each run begins in the output
+    return np.repeat(starts - first, lengths) + np.arange(total, dtype=np.int64)
+
+
+def node_rows(table: CurveTable, keys: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray] | None:
+    """The rows of `table.node_tags` of the entities `keys` ((dim, tag), each in the
+    table), entity after entity, a curve's in order of their parameter along it (what a
+    stable argsort of each curve's parameters gives), and how many each entity has; None
+    where a curve's nodes and parameters do not pair up."""
+    if not keys:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    spans = np.array([table.nodes[k] for k in keys], dtype=np.int64).reshape(-1, 4)
+    counts = spans[:, 1] - spans[:, 0]
+    rows = ranges(spans[:, 0], spans[:, 1])
+    curve = np.array([dim == 1 for dim, _ in keys])
+    if not curve.any():
+        return rows, counts
+    if not np.array_equal(counts[curve], spans[curve, 3] - spans[curve, 2]):
+        return None
+    owner = np.repeat(np.arange(len(keys), dtype=np.int64), counts)
+    along = np.zeros(len(rows))
+    along[np.repeat(curve, counts)] = table.node_params[ranges(spans[curve, 2], spans[curve, 3])]
+    order = np.argsort(along, kind="stable")
+    order = order[np.argsort(owner[order], kind="stable")]  # by entity, by parameter within one
+    return rows[order], counts

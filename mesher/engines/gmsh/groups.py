@@ -32,12 +32,12 @@ from multiprocessing.connection import wait
 
 import numpy as np
 
-from ...build import RawMesh, orient_rows
+from ...build import RawMesh, flip_against
 from ...manifest import Manifest
 from ...progress import Step, send
 from ...timeline import clock, process_cpu
 from ..base import MesherCrashError, MeshingError, MeshMemoryError
-from .curve_table import CurveTable
+from .curve_table import CurveTable, node_rows
 from .curve_table import read as read_curve_table
 from .extract import face_elements, face_normals
 from .group_model import GroupModels, load_group_model, needed_entities
@@ -176,7 +176,7 @@ GROUP_BASE_COST = 200.0
 def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int]], jobs: int,
                    mesh_group, size: float, progress=None, costs: list[float] | None = None,
                    models: GroupModels | None = None, nodes: "CurveNodes | None" = None,
-                   finish=None) -> GroupRun:
+                   finish=None, curve_ends: dict[int, tuple[int, ...]] | None = None) -> GroupRun:
     """Mesh every group in a forked child, at most `jobs` at a time, the costliest first
     (`costs`, an estimate per group: `group_costs`; default: in group order). `mesh_group(tags,
     fallback)` runs in the child once its model holds the group's faces alone (its own
@@ -187,7 +187,9 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
     groups start in nor `jobs` changes the mesh. `nodes`: this process's curve nodes
     (`curve_nodes`), where it has read them already (before dropping the whole model).
     `finish(tags)`, if given, runs in the child after `mesh_group` and returns how many of
-    the faces it relocated (`relocate.relocate_in_model`)."""
+    the faces it relocated (`relocate.relocate_in_model`). `curve_ends`: curve tag -> its
+    vertices' tags (`group_model.curve_ends_of`), so that a child reads its curves' mesh
+    without asking gmsh for their boundaries."""
     jobs = max(1, int(jobs))
     nodes = nodes if nodes is not None else curve_nodes()
     move_limit = MOVE_LIMIT * size
@@ -210,7 +212,7 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
             while pending and len(running) < jobs:
                 g, fallback = pending.pop(0)
                 reader, pid = _start_child(lambda g=g, fallback=fallback: _child(
-                    ents, groups[g], fallback, mesh_group, nodes, move_limit, models, finish))
+                    ents, groups[g], fallback, mesh_group, nodes, move_limit, models, finish, curve_ends))
                 running[reader] = (g, fallback, pid)
             for reader in wait(list(running)):
                 g, fallback, pid = running.pop(reader)
@@ -285,10 +287,12 @@ def curve_nodes(table: CurveTable | None = None) -> "CurveNodes":
     import gmsh
 
     table = table if table is not None else read_curve_table()
-    along: dict[int, np.ndarray] = {}
-    for _, c in gmsh.model.getEntities(1):
-        tags, _, params = table.entity_nodes(1, c)
-        along[c] = tags.astype(np.int64)[np.argsort(params, kind="stable")]
+    curves = [c for _, c in gmsh.model.getEntities(1)]
+    rows = node_rows(table, [(1, c) for c in curves])
+    if rows is None:
+        raise MeshingError("the curves' nodes and their parameters do not pair up")
+    ordered = table.node_tags[rows[0]].astype(np.int64)
+    along = dict(zip(curves, np.split(ordered, np.cumsum(rows[1])[:-1]))) if curves else {}
     at_vertex = {}
     for _, v in gmsh.model.getEntities(0):
         tags, _, _ = table.entity_nodes(0, v)
@@ -334,7 +338,7 @@ def _keep_only(tags: list[int]) -> tuple[set[int], set[int]]:
 
 
 def _child(ents: GmshEntities, group: list[int], fallback: bool, mesh_group, nodes: CurveNodes,
-           move_limit: float, models: GroupModels | None, finish=None):
+           move_limit: float, models: GroupModels | None, finish=None, curve_ends: dict | None = None):
     import gmsh
 
     started = clock()
@@ -354,7 +358,9 @@ def _child(ents: GmshEntities, group: list[int], fallback: bool, mesh_group, nod
     t_finish = time.perf_counter()
     relocated = finish(tags) if finish is not None else 0
     t_finish = time.perf_counter() - t_finish
-    mesh = read_group(group, ents, curves, vertices, nodes, move_limit)
+    if models is not None and models.whole is not None:
+        curve_ends = models.whole.curve_ends
+    mesh = read_group(group, ents, curves, vertices, nodes, move_limit, curve_ends)
     mesh.relocated, mesh.relocate_seconds = relocated, t_finish
     mesh.errors = [one_line(m) for m in gmsh.logger.get() if m.startswith("Error")][:5]
     mesh.seconds = time.perf_counter() - t0
@@ -366,25 +372,31 @@ def _child(ents: GmshEntities, group: list[int], fallback: bool, mesh_group, nod
 
 
 def read_group(group: list[int], ents: GmshEntities, curves: set[int], vertices: set[int], nodes: CurveNodes,
-               move_limit: float) -> GroupMesh:
+               move_limit: float, curve_ends: dict[int, tuple[int, ...]] | None = None) -> GroupMesh:
     """The shell elements of the group's faces (in the child): a node on a curve or
     vertex as this process's number for it (the same place along the same curve), a node
-    inside a face as -(1 + its row in `coords`)."""
+    inside a face as -(1 + its row in `coords`). The curves' nodes are read in bulk
+    (`curve_table.read`, with `curve_ends` where known)."""
     import gmsh
 
     out = GroupMesh()
     child, parent = [], []
-    for c in sorted(curves):
-        tags, _, params = gmsh.model.mesh.getNodes(1, c, includeBoundary=False, returnParametricCoord=True)
-        mine = np.asarray(tags, dtype=np.int64)[np.argsort(np.asarray(params, dtype=float), kind="stable")]
-        theirs = nodes.along.get(c, np.zeros(0, dtype=np.int64))
-        if len(mine) != len(theirs):
-            raise MeshingError(f"curve {c} got {len(mine)} inner nodes while its faces were meshed, "
-                               f"{len(theirs)} in the curves' mesh")
-        child.append(mine)
-        parent.append(theirs)
+    table = read_curve_table(curve_ends)
+    along = sorted(curves)
+    rows = node_rows(table, [(1, c) for c in along])
+    if rows is None:
+        raise MeshingError("the group's curve nodes and their parameters do not pair up")
+    theirs = [nodes.along.get(c, np.zeros(0, dtype=np.int64)) for c in along]
+    wrong = np.flatnonzero(rows[1] != np.array([len(t) for t in theirs], dtype=np.int64))
+    if len(wrong):
+        c = along[int(wrong[0])]
+        raise MeshingError(f"curve {c} got {int(rows[1][wrong[0]])} inner nodes while its faces were meshed, "
+                           f"{len(theirs[int(wrong[0])])} in the curves' mesh")
+    if along:
+        child.append(table.node_tags[rows[0]].astype(np.int64))
+        parent.append(np.concatenate(theirs).astype(np.int64))
     for v in sorted(vertices):
-        tags, _, _ = gmsh.model.mesh.getNodes(0, v)
+        tags, _, _ = table.entity_nodes(0, v)
         if len(tags) and v in nodes.at_vertex:
             child.append(np.asarray(tags[:1], dtype=np.int64))
             parent.append(np.array([nodes.at_vertex[v]], dtype=np.int64))
@@ -437,7 +449,9 @@ def _orient(out: GroupMesh, ents: GmshEntities, nodes: "CurveNodes") -> None:
     normal, as `build.orient` does, here where the face is in the model: the meshing
     process may have dropped the whole model. The centroids are taken from the nodes
     the mesh will have (this process's curve nodes, the child's nodes inside faces), so
-    the elements turned are the ones `build.orient` would turn."""
+    the elements turned are the ones `build.orient` would turn. The arithmetic is done
+    for all the group's quads (and triangles) at once, row by row as for one face; gmsh
+    is asked for each face's normals at its elements' centroids."""
     def xyz(conn: np.ndarray) -> np.ndarray:
         flat = conn.ravel()
         inner = flat < 0
@@ -446,13 +460,24 @@ def _orient(out: GroupMesh, ents: GmshEntities, nodes: "CurveNodes") -> None:
         p[~inner] = nodes.coords[nodes.rows_of(flat[~inner])]
         return p.reshape(conn.shape + (3,))
 
-    oriented = []
-    for f, quads, trias in out.faces:
-        for conn in (quads, trias):
-            if len(conn):
-                orient_rows(xyz(conn), conn, lambda points, f=f: face_normals(ents.face_tag[f], points))
-        oriented.append((f, quads, trias))
-    out.faces = oriented
+    for kind in (1, 2):  # quads, triangles
+        parts = [(f, q if kind == 1 else t) for f, q, t in out.faces if len(q if kind == 1 else t)]
+        if not parts:
+            continue
+        conn = np.concatenate([c for _, c in parts])
+        points = xyz(conn)
+        centroids = points.mean(axis=1)
+        ref = np.empty((len(conn), 3))
+        start = 0
+        for f, c in parts:
+            ref[start:start + len(c)] = np.asarray(face_normals(ents.face_tag[f], centroids[start:start + len(c)]),
+                                                   dtype=float).reshape(-1, 3)
+            start += len(c)
+        flip_against(points, conn, ref)
+        start = 0
+        for f, c in parts:
+            c[...] = conn[start:start + len(c)]
+            start += len(c)
 
 
 def _receive(reader, pid: int, what: str):
@@ -514,8 +539,15 @@ def assemble(group_meshes: list[GroupMesh], curve_tags: np.ndarray, curve_coords
                     raise MeshingError(f"face group {g + 1}: an element uses a node of no curve")
             return out
 
-        for face, quads, trias in mesh.faces:
-            by_face[face] = (ours(quads), ours(trias))
+        if mesh.faces:  # all the group's quads, then triangles, renumbered at once
+            for kind, width in ((1, 4), (2, 3)):
+                parts = [np.asarray(face[kind], dtype=np.int64).reshape(-1, width) for face in mesh.faces]
+                renumbered = ours(np.concatenate(parts))
+                start = 0
+                for (face, *_), part in zip(mesh.faces, parts):
+                    mine = renumbered[start:start + len(part)]
+                    start += len(part)
+                    by_face[face] = (mine,) if kind == 1 else (by_face[face][0], mine)
         sicn.extend(mesh.sicn)
         errors.extend(mesh.errors)
     for face in sorted(by_face):

@@ -32,7 +32,7 @@ from .relocate import relocate_in_model
 from .generate import curve_counts, generate, generate_1d, generate_group_2d, groups_allowed, remesh_curves
 from .groups import can_fork, curve_nodes, default_jobs, face_groups, group_costs, in_child, mesh_in_groups
 from .curve_table import read as read_curve_table
-from .group_model import drop_whole_model, group_models, group_settings
+from .group_model import curve_ends_of, drop_whole_model, group_models, group_settings
 from .match import match_entities, read_topology
 from .session import Session, import_brep, one_line
 from .settings import GmshSettings
@@ -77,6 +77,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
         stats.update(plan.stats)
         messages += plan.notes
         stats["time_constraints"] = time.perf_counter() - t0
+        keep_out_of_collections()
         mark("mesh.constraints")
         opts, notes = settings.gmsh_options(len(manifest.faces), in_groups=True)
         in_groups = bool(settings.grouped) and groups_allowed(opts) and can_fork()
@@ -108,14 +109,16 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             structured = {f for f, kind in plan.algorithm.items() if kind == "structured"}
             in_faces = face_groups(manifest, own_models=models is not None, structured=structured)
             costs = group_costs(manifest, in_faces, plan.algorithm, plan.face_sizes, plan.size)
-            curve_mesh = read_curve_table()
+            ends = curve_ends_of(ents, topology)
+            curve_mesh = read_curve_table(ends)
             nodes = curve_nodes(curve_mesh)
             curves_and_points = RawMesh(node_ids=np.zeros(0, dtype=np.int64), coords=np.zeros((0, 3)))
             read_curves_and_points(manifest, ents, curves_and_points)
             if models is not None:  # the children make their own models: this one is not needed any more
-                drop_whole_model(models, curve_mesh, topology, (plan.embedded_edges, plan.embedded_vertices))
+                drop_whole_model(models, curve_mesh, topology, (plan.embedded_edges, plan.embedded_vertices), ends)
             del curve_mesh
             stats["time_curve_table"] = time.perf_counter() - t0
+            keep_out_of_collections()
             mark("mesh.curve_table")
             t0 = time.perf_counter()  # mesh_in_groups reports the 2D step, counting the faces
             unstructured = {ents.face_tag[f.index] for f in manifest.faces if f.index not in structured}
@@ -123,7 +126,8 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
                                      lambda tags, fallback: generate_group_2d(
                                          opts, settings, fallback, any(t in unstructured for t in tags)),
                                      plan.size, progress, costs, models, nodes,
-                                     finish=lambda tags: relocate_in_model([t for t in tags if t in relocated]))
+                                     finish=lambda tags: relocate_in_model([t for t in tags if t in relocated]),
+                                     curve_ends=ends)
             messages += grouped.notes
             stats.update(grouped.stats)
             stats["time_2d"] = time.perf_counter() - t0
@@ -176,6 +180,22 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
     if progress:
         progress("done", 1.0)
     return MeshResult(mesh=mesh, stats=stats, messages=messages, backend=backend)
+
+
+def keep_out_of_collections() -> None:
+    """The objects alive now (the entity maps, the topology, the plan, the curve nodes:
+    millions on a large model) kept out of the garbage collector's full scans, which
+    rescan every object each time a quarter more has piled up (15 x 15 grid: 12 full
+    scans, 1.4 s of the meshing process's CPU) and, in a face group's child, write
+    to every page they sit on. Never collected as cycles; freed by reference counting
+    as before (nothing here holds cycles that matter). Only in the meshing process
+    (`mesher.worker`), which ends after its job: not in a library caller's own."""
+    import gc
+
+    from ... import worker
+
+    if worker.ends_after_job:
+        gc.freeze()
 
 
 class Marks:
