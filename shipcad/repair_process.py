@@ -29,6 +29,7 @@ from pathlib import Path
 
 from .errors import GeometryError
 from .model import Model
+from .repair.collector import collector_paused
 
 
 @dataclass
@@ -126,9 +127,11 @@ class RepairInFlight:
     def _receive(self, relay: bool) -> bool:
         """One message from the child; False at its end."""
         try:
-            kind, payload = self.channel.recv()
+            data = self.channel.recv_bytes()
         except (EOFError, OSError):
             return False
+        with collector_paused():  # a large manifest is millions of objects, none in a cycle
+            kind, payload = pickle.loads(data)
         if kind == "progress":
             if relay and self.progress is not None:
                 self.progress(payload)
