@@ -22,10 +22,12 @@ Roles:
 """
 from __future__ import annotations
 
+import gc
 import json
 import math
 import operator
 import re
+from contextlib import contextmanager
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 
@@ -512,13 +514,28 @@ def _check_sources(where: str, sources: list[Source]) -> None:
 
 
 def read(path: str | Path) -> Manifest:
+    """manifest.json read, with the cycle collector held off: the file's dicts and the
+    entries made of them hold no cycles, and its passes over the millions of objects made
+    were half the time (30 x 30 grid: 2.9 -> 1.4 s CPU)."""
     path = Path(path)
+    with _collector_paused():
+        try:
+            data = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise ManifestError(f"{path}: no such manifest") from None
+        except (OSError, ValueError) as exc:
+            raise ManifestError(f"{path}: cannot read manifest: {exc}") from None
+        except RecursionError:
+            raise ManifestError(f"{path}: cannot read manifest: nested too deeply") from None
+        return from_dict(data)
+
+
+@contextmanager
+def _collector_paused():
+    enabled = gc.isenabled()
+    gc.disable()
     try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ManifestError(f"{path}: no such manifest") from None
-    except (OSError, ValueError) as exc:
-        raise ManifestError(f"{path}: cannot read manifest: {exc}") from None
-    except RecursionError:
-        raise ManifestError(f"{path}: cannot read manifest: nested too deeply") from None
-    return from_dict(data)
+        yield
+    finally:
+        if enabled:
+            gc.enable()

@@ -378,9 +378,11 @@ def write_repair_files_meshing_first(repaired: Repaired, folder: Path, progress,
     from mesher import manifest as manifest_io
     from mesher.progress import counted
 
+    from .repair.collector import collector_paused
+
     tick = counted(progress, "write geometry", REPAIR_OUTPUTS, "files")
     write_brep_file(repaired, folder, timeline)
-    with timeline.span("mesh.read_manifest"):
+    with timeline.span("mesh.read_manifest"), collector_paused():  # dicts and entries: no cycles
         for_mesher = manifest_io.from_dict(json.loads(repaired.manifest.dumps()))
 
     def rest() -> None:
