@@ -31,16 +31,6 @@ from .validate import validate
 
 REPAIR_OUTPUTS = ("geometry.brep", "geometry.step", "manifest.json", "repair-report.json")
 
-REPAIR_APART_PLATES = 1000
-"""`run` repairs in a child process (`repair_process`: the command's process never holds
-the kernel, 1.5 GB on the 30 x 30 grid while it meshed) with one job, where the child
-ends before meshing, and on models of this many plates or more, where with two jobs or
-more the child writes the STEP while the mesher works (`_repair_apart_meshing_meanwhile`);
-a smaller model run with two jobs or more repairs in this process and writes the STEP
-in a thread while the mesher works, which on G1 is what shortens the run (the memory
-is a few hundred MB there)."""
-
-
 def repair(model: Model, progress=None, timeline: "Timeline | None" = None) -> "Repaired":
     """Model -> clean BREP + manifest + report (`shipcad.repair.repair`). The geometry
     kernel is imported here, on first use, so that a command refused before any work
@@ -260,7 +250,7 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
         overlap = settings.jobs_at_once() > 1
         from .repair_process import can_repair_apart, repair_and_write
 
-        if overlap and len(model.plates) >= REPAIR_APART_PLATES and can_repair_apart():
+        if overlap and can_repair_apart():
             return _repair_apart_meshing_meanwhile(model, warnings, out.path, settings, progress, freeze_heap,
                                                    timeline)
         if not overlap:
@@ -296,11 +286,14 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
 
 def _repair_apart_meshing_meanwhile(model: Model, warnings: list[str], folder: Path, settings, progress,
                                     freeze_heap: bool, timeline: "Timeline"):
-    """`run_file`'s way with a large model and two jobs or more: the repair in a child
-    (`repair_process.start_repair`) that hands the mesher its manifest once geometry.brep
-    is written, then writes the STEP, manifest.json and repair-report.json while the
-    meshing process, started before the repair, meshes (30 x 30 grid: the STEP's 33 s
-    off the path to the mesh); the mesh's files wait for the child's."""
+    """`run_file`'s way with two jobs or more: the repair in a child
+    (`repair_process.start_repair`; the command's process never loads OCP, 300 MB, nor
+    holds the fuse's memory while it meshes) that hands the mesher its manifest once
+    geometry.brep is written, then writes the STEP, manifest.json and repair-report.json
+    while the meshing process, started before the repair, meshes (30 x 30 grid: the
+    STEP's 36 s off the path to the mesh); the mesh's files wait for the child's. Where
+    the child cannot be forked (`can_repair_apart`), `run_file` repairs in its own
+    process and writes the STEP in a thread meanwhile (`write_repair_files_meshing_first`)."""
     from mesher.isolated import start_worker
     from mesher.progress import counted
 

@@ -1,7 +1,7 @@
 """Independent work overlapped (issue 10, small models fast): with more than one job the
 meshing worker starts before the repair, the STEP and the manifest are written while it
-meshes, and it writes mesh.bdf and mesh.inp while the command scores; report.json's
-`timeline` shows it. The files are the same bytes as one thing at a time (--jobs 1), and
+meshes (by the repair child, `repair_process`), and it writes mesh.bdf and mesh.inp
+while the command scores; report.json's `timeline` shows it. The files are the same bytes as one thing at a time (--jobs 1), and
 a failure on either side still leaves no files and no process behind."""
 from __future__ import annotations
 
@@ -61,10 +61,12 @@ def test_the_timeline_shows_what_ran_beside_what(deck_runs):
     # the worker started before the repair was done, and waited for its job meanwhile
     assert s["mesh.start"]["process"] == "mesher.worker"
     assert s["mesh.start"]["start_s"] < s["repair"]["end_s"] <= s["mesh.wait_for_job"]["end_s"] + 0.05
-    # the STEP was written once the mesher had its job, while it worked (the heap put aside first, off the
-    # path to the mesh); the bdf, inp and msh by the mesher, while this process scored (and wrote the vtu)
-    assert s["mesh"]["start_s"] <= s["mesh.freeze_heap"]["start_s"] <= s["write.geometry.step"]["start_s"]
-    assert s["write.geometry.step"]["start_s"] < s["mesh.mesh"]["end_s"]
+    # the repair and its files in a child, which handed the mesher its manifest once geometry.brep was
+    # written and wrote the STEP meanwhile (that the mesh does not wait for the STEP: test_repair_process,
+    # with a STEP slow enough to tell); the bdf, inp and msh by the mesher, while this process scored (and
+    # wrote the vtu)
+    assert s["repair"]["process"] == s["write.geometry.step"]["process"] == "shipcad.repair"
+    assert s["write.geometry.brep"]["end_s"] <= s["mesh"]["start_s"]
     assert s["write.geometry.step"]["end_s"] < s["mesh"]["end_s"]
     assert s["export.mesh.bdf"]["process"] == s["export.mesh.inp"]["process"] == "mesher.worker"
     assert s["export.mesh.bdf"]["start_s"] < s["score"]["end_s"]

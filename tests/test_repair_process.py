@@ -82,7 +82,6 @@ import time
 from shipcad import api, cad_export
 from shipcad.meshing import MeshSettings
 
-api.REPAIR_APART_PLATES = 1  # deck_panel's 9 plates count as a large model
 prepare_step = cad_export.prepare_step
 
 def slow_prepare_step(*args, **kwargs):  # a STEP as slow as a large model's: the mesh must not wait for it
@@ -99,7 +98,15 @@ print(json.dumps({"digests": digests, "spans": spans, "ocp": "OCP" in sys.module
 """
 
 
-def test_a_large_model_is_meshed_while_the_child_writes_the_step(tmp_path):
+IN_THIS_PROCESS = """
+import sys
+import OCP  # a process that has loaded the kernel repairs in itself, the STEP in a thread
+from shipcad.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_with_two_jobs_the_mesh_is_made_while_the_child_writes_the_step(tmp_path):
     """With two jobs, the repair child hands the mesher its manifest once geometry.brep is
     written and writes the STEP while the mesh is made: the same files as the run that
     repairs in its own process, the STEP's writing inside the meshing's span."""
@@ -107,9 +114,9 @@ def test_a_large_model_is_meshed_while_the_child_writes_the_step(tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     apart = json.loads(done.stdout.strip().splitlines()[-1])
     assert apart["ocp"] is False and apart["repair_report"] is True
-    here = _python("import sys\nfrom shipcad.cli import main\nsys.exit(main(sys.argv[1:]))",
-                   "run", str(DECK), "-o", str(tmp_path / "here"), "-q", "--jobs", "2")
+    here = _python(IN_THIS_PROCESS, "run", str(DECK), "-o", str(tmp_path / "here"), "-q", "--jobs", "2")
     assert here.returncode == 0, here.stderr[-3000:]
+    assert "shipcad.repair" not in {s["process"] for s in json.loads((tmp_path / "here" / "report.json").read_text())["timeline"]}
     for name, digest in apart["digests"].items():
         if name not in ("report.json", "repair-report.json", "report.html"):  # timings differ
             assert digest == _digest(tmp_path / "here" / name), name
@@ -134,7 +141,6 @@ def failing(*args, **kwargs):
         os.kill(os.getpid(), signal.SIGKILL)
     raise GeometryError("deck-panel: geometry.step: the disk broke")
 
-api.REPAIR_APART_PLATES = 1
 api.write_repair_rest = failing  # after geometry.brep and the manifest's hand-over, in the child
 try:
     api.run_file(sys.argv[1], sys.argv[3], settings=MeshSettings(jobs=2))
@@ -160,7 +166,6 @@ import sys
 from shipcad import api, repair_process
 from shipcad.meshing import MeshSettings
 
-api.REPAIR_APART_PLATES = 1
 repair_process.OVERLAP_ROOM = 1e9  # no machine has that much: the child writes its four files first
 repaired, stage = api.run_file(sys.argv[1], sys.argv[2], settings=MeshSettings(jobs=2))
 print(repaired.manifest.step is not None, "OCP" in sys.modules)
@@ -174,8 +179,7 @@ def test_short_of_memory_the_child_writes_its_files_before_the_mesh_is_made(tmp_
     last_file = max(s["end_s"] for s in spans if s["process"] == "shipcad.repair")
     meshing = next(s for s in spans if s["step"] == "mesh.mesh")
     assert last_file <= meshing["start_s"], spans
-    here = _python("import sys\nfrom shipcad.cli import main\nsys.exit(main(sys.argv[1:]))",
-                   "run", str(DECK), "-o", str(tmp_path / "here"), "-q", "--jobs", "2")
+    here = _python(IN_THIS_PROCESS, "run", str(DECK), "-o", str(tmp_path / "here"), "-q", "--jobs", "2")
     assert here.returncode == 0, here.stderr[-3000:]
     for name in ("geometry.brep", "geometry.step", "manifest.json", "mesh.msh", "mesh.bdf", "mesh.inp", "mesh.vtu"):
         assert _digest(tmp_path / "out" / name) == _digest(tmp_path / "here" / name), name

@@ -181,7 +181,9 @@ def test_the_reports_say_what_each_stage_cost(tmp_path):
     assert {"mesh.load", "mesh.check", "mesh.mesh", "score", "export.mesh.msh", "export.mesh.vtu",
             "export.mesh.bdf", "export.mesh.inp"} <= set(mesh)
     for name, cost in {**repair, **mesh}.items():
-        assert cost["seconds"] >= 0 and cost["peak_rss_mb"] > 0 and cost["process"] in ("shipcad", "mesher.worker")
+        assert cost["seconds"] >= 0 and cost["peak_rss_mb"] > 0
+        assert cost["process"] in ("shipcad", "shipcad.repair", "mesher.worker"), (name, cost)
+    assert {cost["process"] for cost in repair.values()} == {"shipcad.repair"}  # the repair's child
     assert mesh["mesh.check"]["validity"] == "writer"
     # the repair holds OCP (hundreds of MB); the mesher worker does not load it
     assert mesh["mesh.mesh"]["peak_rss_mb"] < repair["repair"]["peak_rss_mb"]
