@@ -5,7 +5,7 @@ points go into ONE general fuse (`BOPAlgo_Builder`) with a fuzzy value equal to 
 modelling tolerance; on a large model it runs by regions (`regions.py`), which gives
 the same result in a fraction of the memory. Provenance is read from the operation's
 own history (`Modified`, `IsDeleted`) for the arguments and for their sub-shapes, never
-guessed. Only the history is kept (`BRepTools_History`): the builder, whose data
+guessed. Only the history is kept (`FuseHistory`): the builder, whose data
 structures are several times the result's size, is dropped as soon as it is done.
 """
 from __future__ import annotations
@@ -15,10 +15,13 @@ from dataclasses import dataclass, field
 from OCP.BOPAlgo import BOPAlgo_Builder
 from OCP.BRep import BRep_Builder
 from OCP.BRepTools import BRepTools, BRepTools_History
-from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_INTERNAL, TopAbs_VERTEX
+from OCP.BOPTools import BOPTools_AlgoTools
+from OCP.IntTools import IntTools_Context
+from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_INTERNAL, TopAbs_SOLID, TopAbs_VERTEX
 from OCP.TopExp import TopExp, TopExp_Explorer
 from OCP.TopoDS import TopoDS, TopoDS_Compound, TopoDS_Shape
 from OCP.TopTools import (
+    TopTools_DataMapOfShapeListOfShape,
     TopTools_IndexedDataMapOfShapeListOfShape,
     TopTools_IndexedMapOfShape,
     TopTools_ListOfShape,
@@ -28,9 +31,59 @@ from ..errors import GeometryError
 from .faces import Piece
 
 
+class FuseHistory:
+    """What became of every argument of one general fuse and of its sub-shapes, read from
+    the builder's images of what it split or merged: the answers OCCT's own history gives
+    (`BOPAlgo_Builder::History`, which `SetToFillHistory` builds), without what it costs.
+    OCCT's history also lists the shapes each one generated, and finding those compares
+    every shape touched with every edge/edge and edge/face interference: quadratic in the
+    size of one fuse (5 s of the 30 x 30 grid's last fuse; the repair never asks for them).
+
+    A shape is modified into its images that the result holds, removed when it has none
+    there and is not there itself, else kept. An image is turned as the shape is where
+    the fuse met it first (`BOPTools_AlgoTools::IsSplitToReverse`; a vertex takes its
+    orientation), whatever the orientation asked about; a shape kept is answered as
+    asked. That is OCCT's rule for an
+    argument and for a sub-shape met in one orientation only (a rod, a response point);
+    a sub-shape a face holds both ways (an edge two faces of a web share) may be answered
+    turned the other way, and is only ever looked up by identity (`IsSame`)."""
+
+    def __init__(self, builder: BOPAlgo_Builder, result: TopoDS_Shape, arguments: list[TopoDS_Shape]):
+        self._images = TopTools_DataMapOfShapeListOfShape(builder.Images())
+        self._in_result = TopTools_IndexedMapOfShape()
+        TopExp.MapShapes_s(result, self._in_result)
+        self._in_arguments = TopTools_IndexedMapOfShape()
+        for shape in arguments:
+            TopExp.MapShapes_s(shape, self._in_arguments)
+        self._context = IntTools_Context()
+
+    def images(self, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
+        index = self._in_arguments.FindIndex(shape) if shape.ShapeType() in _WITH_HISTORY else 0
+        if index == 0:
+            return [shape]
+        met = self._in_arguments.FindKey(index)
+        kept = []
+        if self._images.IsBound(met):
+            for split in to_list(self._images.Find(met)):
+                if not self._in_result.Contains(split):
+                    continue
+                if met.ShapeType() == TopAbs_VERTEX:
+                    split = split.Oriented(met.Orientation())
+                elif BOPTools_AlgoTools.IsSplitToReverse_s(split, met, self._context, 0):
+                    split = split.Reversed()
+                kept.append(split)
+        if kept or not self._in_result.Contains(shape):
+            return kept
+        return [shape]
+
+
+_WITH_HISTORY = (TopAbs_VERTEX, TopAbs_EDGE, TopAbs_FACE, TopAbs_SOLID)
+"""The kinds of shape OCCT keeps a history of (`BRepTools_History::IsSupportedType`)."""
+
+
 @dataclass
 class FuseOutput:
-    history: BRepTools_History | None
+    history: FuseHistory | None
     """What became of every argument and sub-shape; None: a single argument, unchanged."""
     result: TopoDS_Shape
     warnings: list[str] = field(default_factory=list)
@@ -52,9 +105,11 @@ class FuseOutput:
         return history_images(self.history, shape)
 
 
-def history_images(history: BRepTools_History | None, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
+def history_images(history: FuseHistory | BRepTools_History | None, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
     if history is None:
         return [shape]
+    if isinstance(history, FuseHistory):
+        return history.images(shape)
     if history.IsRemoved(shape):
         return []
     modified = history.Modified(shape)
@@ -85,14 +140,45 @@ def general_fuse_shapes(shapes: list[TopoDS_Shape], fuzzy: float, parallel: bool
     builder.SetNonDestructive(True)
     builder.SetRunParallel(parallel)
     builder.SetUseOBB(True)
-    builder.SetToFillHistory(True)
+    builder.SetToFillHistory(False)  # FuseHistory answers what the repair asks of it
     builder.Perform()
     if builder.HasErrors():
         raise GeometryError(f"the general fuse of {len(shapes)} shapes failed: {_report_text(builder, errors=True)}")
     warnings = []
     if builder.HasWarnings():
         warnings.append(f"general fuse: {_report_text(builder, errors=False)}")
-    return FuseOutput(builder.History(), builder.Shape(), warnings)
+    result = builder.Shape()
+    return FuseOutput(FuseHistory(builder, result, shapes), result, warnings)
+
+
+FACES_PER_CHECK = 2000
+"""`is_valid` checks this many faces at a time."""
+
+
+def is_valid(shape: TopoDS_Shape, parallel: bool = True, faces_per_check: int = FACES_PER_CHECK) -> bool:
+    """BRepCheck_Analyzer's verdict on a compound of faces, edges and vertices, reached a
+    batch of faces at a time (each with its wires, edges and vertices), then the edges
+    outside faces and the vertices outside edges. Each check concerns one shape or one
+    shape within a face that holds it, so the batches together make every check the
+    whole shape's analyzer makes; its results for every sub-shape at once took 640 MB
+    on the 30 x 30 grid, the repair's peak. `parallel`: OCCT's threads in each batch."""
+    from OCP.BRepCheck import BRepCheck_Analyzer
+
+    faces = shape_map(shape, TopAbs_FACE)
+    batches = [[faces.FindKey(i) for i in range(start, min(start + faces_per_check, faces.Extent() + 1))]
+               for start in range(1, faces.Extent() + 1, faces_per_check)]
+    batches.append(_outside(shape, TopAbs_EDGE, TopAbs_FACE) + _outside(shape, TopAbs_VERTEX, TopAbs_EDGE))
+    return all(BRepCheck_Analyzer(compound(batch), True, parallel).IsValid() for batch in batches if batch)
+
+
+def _outside(shape: TopoDS_Shape, kind, container) -> list[TopoDS_Shape]:
+    """The sub-shapes of `kind` that no sub-shape of kind `container` holds, each once."""
+    found = TopTools_IndexedMapOfShape()
+    explorer = TopExp_Explorer(shape, kind, container)
+    while explorer.More():
+        found.Add(explorer.Current())
+        explorer.Next()
+    return [found.FindKey(i) for i in range(1, found.Extent() + 1)]
 
 
 def raise_edge_tolerances(result: TopoDS_Shape, fuzzy: float) -> list[dict] | None:
@@ -222,6 +308,6 @@ def outer_and_inner_edges(face: TopoDS_Shape) -> tuple[list, list]:
 
 
 __all__ = [
-    "FuseOutput", "general_fuse", "general_fuse_shapes", "history_images", "shape_map", "ancestors", "compound", "sub_shapes", "internal_edges",
+    "FuseOutput", "FuseHistory", "general_fuse", "general_fuse_shapes", "history_images", "is_valid", "shape_map", "ancestors", "compound", "sub_shapes", "internal_edges",
     "internal_vertices", "outer_and_inner_edges", "to_list", "TopAbs_EDGE", "TopAbs_FACE", "TopAbs_VERTEX",
 ]

@@ -17,7 +17,6 @@ import time
 from dataclasses import dataclass, replace
 
 import numpy as np
-from OCP.BRepCheck import BRepCheck_Analyzer
 from OCP.TopoDS import TopoDS_Shape
 
 from mesher.manifest import (
@@ -31,7 +30,7 @@ from mesher.progress import report as report_progress
 from ..errors import GeometryError
 from ..model import DEFAULT_THICKNESS, Model
 from .faces import Piece, edge, plate_pieces, vertex
-from .fuse import general_fuse, raise_edge_tolerances
+from .fuse import general_fuse, is_valid, raise_edge_tolerances
 from .describe import describe
 from .duplicates import merge_duplicates, plate_area
 from .short_edges import (SHARP_DEG, extreme_warnings, extremes, sharp_corner_warnings, sharp_corners,
@@ -184,11 +183,11 @@ def fuse_until_valid(pieces, tolerance: float, parallel: bool, warnings: list[st
     while True:
         fused = general_fuse(pieces, fuzzy, parallel=parallel, shapes_per_region=shapes_per_region)
         runs += 1
-        fused.valid = BRepCheck_Analyzer(fused.result).IsValid()
+        fused.valid = is_valid(fused.result, parallel)
         raised: list[dict] = []
         if not fused.valid:
             raised = raise_edge_tolerances(fused.result, fuzzy)
-            fused.valid = raised is not None and BRepCheck_Analyzer(fused.result).IsValid()
+            fused.valid = raised is not None and is_valid(fused.result, parallel)
         if fused.valid or fuzzy < 1e-4:
             return fused, fuzzy, {"runs": runs, "raised_edges": raised or [], **fused.info}
         warnings.append(f"the fuse with fuzzy value {fuzzy:g} mm gave an invalid face; repeated with {fuzzy / 10:g} mm")
