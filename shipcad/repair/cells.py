@@ -124,17 +124,19 @@ def _map_of(arguments: list[TopoDS_Shape]) -> TopTools_IndexedMapOfShape:
     return found
 
 
-def fuse_cells(cells: list[list[TopoDS_Shape]], fuzzy: float, jobs: int = 1) -> list[FuseOutput]:
+def fuse_cells(cells: list[list[TopoDS_Shape]], fuzzy: float, jobs: int = 1) -> tuple[list[FuseOutput], float]:
     """Each cell's arguments fused on their own, in order; `jobs` children at once (one
-    job: here). The same results either way (see the module's note)."""
+    job: here). The same results either way (see the module's note). Also returns the
+    CPU seconds the children took (which this process's own clock does not count)."""
     if jobs <= 1 or len(cells) < 2 or not can_fork():
         return [decoded(arguments, encoded(arguments, general_fuse_shapes(arguments, fuzzy, parallel=False)))
-                for arguments in cells]
+                for arguments in cells], 0.0
     return _in_children(cells, fuzzy, jobs)
 
 
-def _in_children(cells: list[list[TopoDS_Shape]], fuzzy: float, jobs: int) -> list[FuseOutput]:
+def _in_children(cells: list[list[TopoDS_Shape]], fuzzy: float, jobs: int) -> tuple[list[FuseOutput], float]:
     results: list[FuseOutput | None] = [None] * len(cells)
+    cpu_seconds = 0.0
     running: dict[Connection, tuple[int, int]] = {}  # channel -> (cell, pid)
     waiting = list(range(len(cells)))
     try:
@@ -156,7 +158,8 @@ def _in_children(cells: list[list[TopoDS_Shape]], fuzzy: float, jobs: int) -> li
                     kind, payload = "error", None
                 finally:
                     channel.close()
-                _, status = os.waitpid(pid, 0)
+                _, status, usage = os.wait4(pid, 0)
+                cpu_seconds += usage.ru_utime + usage.ru_stime
                 if kind == "error":
                     raise GeometryError(payload or f"the fuse of region cell {k + 1} ended without a result "
                                                    f"(status {status})")
@@ -169,7 +172,7 @@ def _in_children(cells: list[list[TopoDS_Shape]], fuzzy: float, jobs: int) -> li
                 os.waitpid(pid, 0)
             except OSError:
                 pass
-    return results  # type: ignore[return-value]
+    return results, cpu_seconds  # type: ignore[return-value]
 
 
 def _child(arguments: list[TopoDS_Shape], fuzzy: float, channel: Connection) -> None:
