@@ -124,19 +124,17 @@ def _map_of(arguments: list[TopoDS_Shape]) -> TopTools_IndexedMapOfShape:
     return found
 
 
-def fuse_cells(cells: list[list[TopoDS_Shape]], fuzzy: float, jobs: int = 1) -> tuple[list[FuseOutput], float]:
+def fuse_cells(cells: list[list[TopoDS_Shape]], fuzzy: float, jobs: int = 1) -> list[FuseOutput]:
     """Each cell's arguments fused on their own, in order; `jobs` children at once (one
-    job: here). The same results either way (see the module's note). Also returns the
-    CPU seconds the children took (which this process's own clock does not count)."""
+    job: here). The same results either way (see the module's note)."""
     if jobs <= 1 or len(cells) < 2 or not can_fork():
         return [decoded(arguments, encoded(arguments, general_fuse_shapes(arguments, fuzzy, parallel=False)))
-                for arguments in cells], 0.0
+                for arguments in cells]
     return _in_children(cells, fuzzy, jobs)
 
 
-def _in_children(cells: list[list[TopoDS_Shape]], fuzzy: float, jobs: int) -> tuple[list[FuseOutput], float]:
+def _in_children(cells: list[list[TopoDS_Shape]], fuzzy: float, jobs: int) -> list[FuseOutput]:
     results: list[FuseOutput | None] = [None] * len(cells)
-    cpu_seconds = 0.0
     running: dict[Connection, tuple[int, int]] = {}  # channel -> (cell, pid)
     waiting = list(range(len(cells)))
     try:
@@ -158,8 +156,7 @@ def _in_children(cells: list[list[TopoDS_Shape]], fuzzy: float, jobs: int) -> tu
                     kind, payload = "error", None
                 finally:
                     channel.close()
-                _, status, usage = os.wait4(pid, 0)
-                cpu_seconds += usage.ru_utime + usage.ru_stime
+                _, status = os.waitpid(pid, 0)
                 if kind == "error":
                     raise GeometryError(payload or f"the fuse of region cell {k + 1} ended without a result "
                                                    f"(status {status})")
@@ -172,7 +169,7 @@ def _in_children(cells: list[list[TopoDS_Shape]], fuzzy: float, jobs: int) -> tu
                 os.waitpid(pid, 0)
             except OSError:
                 pass
-    return results, cpu_seconds  # type: ignore[return-value]
+    return results  # type: ignore[return-value]
 
 
 def _child(arguments: list[TopoDS_Shape], fuzzy: float, channel: Connection) -> None:

@@ -171,7 +171,7 @@ def region_fuse(pieces: list[Piece], grid: RegionGrid, fuzzy: float, parallel: b
     order = sorted(cells)
     if jobs is None:
         jobs = default_jobs() if parallel else 1
-    each_fused, cells_cpu = fuse_cells([[argument(pieces[i], shapes) for i, shapes in cells[cell]] for cell in order], fuzzy, jobs)
+    each_fused = fuse_cells([[argument(pieces[i], shapes) for i, shapes in cells[cell]] for cell in order], fuzzy, jobs)
     for cell, fused in zip(order, each_fused):
         warnings += fused.warnings
         for i, shapes in cells[cell]:
@@ -181,8 +181,7 @@ def region_fuse(pieces: list[Piece], grid: RegionGrid, fuzzy: float, parallel: b
         share(i, None, shapes)
         last_arguments.append(argument(pieces[i], shapes))
     fused = general_fuse_shapes(last_arguments, fuzzy, parallel)
-    info = {"regions": list(grid.counts), "cells_fused": len(cells), "longer_shapes": sum(len(s) for _, s in longer),
-            "cell_jobs": jobs, "cells_children_cpu_seconds": round(cells_cpu, 3)}
+    info = {"regions": list(grid.counts), "cells_fused": len(cells), "longer_shapes": sum(len(s) for _, s in longer)}
     return RegionFuse(fused.result, fused.history, shares, warnings + fused.warnings, info=info)
 
 
