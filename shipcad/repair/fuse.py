@@ -105,10 +105,10 @@ class FuseOutput:
         return history_images(self.history, shape)
 
 
-def history_images(history, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
+def history_images(history: FuseHistory | BRepTools_History | None, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
     if history is None:
         return [shape]
-    if not isinstance(history, BRepTools_History):  # FuseHistory, cells.CellHistory
+    if isinstance(history, FuseHistory):
         return history.images(shape)
     if history.IsRemoved(shape):
         return []
@@ -118,18 +118,15 @@ def history_images(history, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
     return to_list(modified)
 
 
-def general_fuse(pieces: list[Piece], fuzzy: float, parallel: bool = True, shapes_per_region: int | None = None,
-                 jobs: int | None = None):
+def general_fuse(pieces: list[Piece], fuzzy: float, parallel: bool = True, shapes_per_region: int | None = None):
     """The fuse of all pieces: by regions on a large model (`regions.regions_for`), else
-    in one operation. Either answers `images(shape, piece)` and holds `result`. `jobs`:
-    the cells fused at once (`cells.fuse_cells`; default: the cores, one without
-    `parallel`); the result is the same whatever it is."""
+    in one operation. Either answers `images(shape, piece)` and holds `result`."""
     from .regions import SHAPES_PER_REGION, region_fuse, regions_for
 
     per_region = shapes_per_region or SHAPES_PER_REGION
     grid = regions_for(pieces, per_region, 2 * per_region)
     if grid is not None:
-        return region_fuse(pieces, grid, fuzzy, parallel, jobs)
+        return region_fuse(pieces, grid, fuzzy, parallel)
     return general_fuse_shapes([p.shape for p in pieces], fuzzy, parallel)
 
 

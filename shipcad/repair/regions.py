@@ -8,8 +8,8 @@ every face at once (a 15 x 15 grid: 450 MB over the shapes themselves). By regio
    point whose bounding box lies in one cell (give or take a tenth of a cell) goes to
    that cell, anything longer stays for the last step;
 2. each cell's shapes are fused on their own, as the one fuse would (a web's faces in
-   a cell as one argument, never compared with each other), the cells `jobs` at a time
-   in child processes (`cells.py`), and only the result and its history are kept;
+   a cell as one argument, never compared with each other), and only the result and
+   its history are kept;
 3. one last fuse takes each cell's result as one argument (a cell is never compared
    with itself again) with the longer pieces: it does only the work where cells meet
    and where the long pieces run, and makes the shapes on both sides of a cell's
@@ -27,13 +27,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from OCP.Bnd import Bnd_Box
 from OCP.BRepBndLib import BRepBndLib
+from OCP.BRepTools import BRepTools_History
 from OCP.TopExp import TopExp
 from OCP.TopoDS import TopoDS_Shape
 from OCP.TopTools import TopTools_IndexedMapOfShape
 
 from .faces import Piece
-from .cells import CellHistory, default_jobs, fuse_cells
-from .fuse import FuseHistory, compound, general_fuse_shapes, history_images
+from .fuse import compound, general_fuse_shapes, history_images
 
 SHAPES_PER_REGION = 1500
 """Cells are sized for about this many shapes (faces, rods, lines, points) each."""
@@ -67,7 +67,7 @@ class RegionGrid:
 class Share:
     """One piece's part in one fuse of the first step (None: it went to the last step)."""
 
-    history: CellHistory | None
+    history: BRepTools_History | None
     members: TopTools_IndexedMapOfShape | None
     """The sub-shapes of this share, where the piece has several shares."""
 
@@ -77,7 +77,7 @@ class RegionFuse:
     """The fuse's answer, as `fuse.FuseOutput` gives it: `result` and `images`."""
 
     result: TopoDS_Shape
-    last: FuseHistory | None
+    last: BRepTools_History | None
     shares: dict[int, list[Share]]
     """id(piece) -> its shares."""
     warnings: list[str] = field(default_factory=list)
@@ -141,10 +141,7 @@ def grid_over(lo: np.ndarray, hi: np.ndarray, cells: int) -> RegionGrid | None:
                       counts=counts, axes=axes)
 
 
-def region_fuse(pieces: list[Piece], grid: RegionGrid, fuzzy: float, parallel: bool = True, jobs: int | None = None
-                ) -> RegionFuse:
-    """`jobs`: the cells fused at once in child processes (`cells.fuse_cells`; default:
-    the cores, one without `parallel`); the same result whatever it is."""
+def region_fuse(pieces: list[Piece], grid: RegionGrid, fuzzy: float, parallel: bool = True) -> RegionFuse:
     cells: dict[tuple[int, int], list[tuple[int, list[TopoDS_Shape]]]] = {}
     longer: list[tuple[int, list[TopoDS_Shape]]] = []
     places: dict[int, int] = {}  # piece index -> how many shares
@@ -168,11 +165,9 @@ def region_fuse(pieces: list[Piece], grid: RegionGrid, fuzzy: float, parallel: b
         shares.setdefault(id(pieces[i]), []).append(Share(history, members))
 
     last_arguments = []
-    order = sorted(cells)
-    if jobs is None:
-        jobs = default_jobs() if parallel else 1
-    each_fused = fuse_cells([[argument(pieces[i], shapes) for i, shapes in cells[cell]] for cell in order], fuzzy, jobs)
-    for cell, fused in zip(order, each_fused):
+    for cell in sorted(cells):
+        arguments = [argument(pieces[i], shapes) for i, shapes in cells[cell]]
+        fused = general_fuse_shapes(arguments, fuzzy, parallel)
         warnings += fused.warnings
         for i, shapes in cells[cell]:
             share(i, fused.history, shapes)
