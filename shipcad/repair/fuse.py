@@ -56,12 +56,21 @@ class FuseHistory:
         for shape in arguments:
             TopExp.MapShapes_s(shape, self._in_arguments)
         self._context = IntTools_Context()
+        self._splits: dict[int, list[TopoDS_Shape]] = {}  # argument index -> its images, once found
 
     def images(self, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
         index = self._in_arguments.FindIndex(shape) if shape.ShapeType() in _WITH_HISTORY else 0
         if index == 0:
             return [shape]
-        met = self._in_arguments.FindKey(index)
+        kept = self._splits.get(index)
+        if kept is None:
+            kept = self._splits[index] = self._find_splits(self._in_arguments.FindKey(index))
+        if kept or not self._in_result.Contains(shape):
+            return list(kept)
+        return [shape]
+
+    def _find_splits(self, met: TopoDS_Shape) -> list[TopoDS_Shape]:
+        """The images of an argument's sub-shape, as the fuse met it, that the result holds."""
         kept = []
         if self._images.IsBound(met):
             for split in to_list(self._images.Find(met)):
@@ -72,9 +81,7 @@ class FuseHistory:
                 elif BOPTools_AlgoTools.IsSplitToReverse_s(split, met, self._context, 0):
                     split = split.Reversed()
                 kept.append(split)
-        if kept or not self._in_result.Contains(shape):
-            return kept
-        return [shape]
+        return kept
 
 
 _WITH_HISTORY = (TopAbs_VERTEX, TopAbs_EDGE, TopAbs_FACE, TopAbs_SOLID)
