@@ -1,12 +1,14 @@
 """Where the general fuse by regions spends its time and memory (issue 10, items 2 and 4).
 
-    python bench/fuse_profile.py IN.json [--per-region N] [--jobs N] [--describe]
+    python bench/fuse_profile.py IN.json [--per-region N] [--describe] [--whole-check] [--json OUT]
 
 Builds the pieces once (the repair's snap and build steps), then runs the fuse as the
 repair does and prints, for every fuse it makes (each cell's, the last one) and for
 the validity check after it: wall and CPU seconds, the shapes it took, and the
 process's resident memory at its start, its highest during it and at its end (sampled
-every 5 ms). `--describe` also times the description, which reads the fuse's history.
+every 5 ms; a step's peak counts the steps inside it). `--describe` also times the
+description, which reads the fuse's history; `--whole-check` the analyzer on the whole
+result, beside `fuse.is_valid`'s batches (run it first: its memory stays with the process).
 """
 from __future__ import annotations
 
@@ -82,7 +84,6 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("input", type=Path)
     parser.add_argument("--per-region", type=int, default=None)
-    parser.add_argument("--jobs", type=int, default=None)
     parser.add_argument("--describe", action="store_true")
     parser.add_argument("--whole-check", action="store_true", help="also the analyzer on the whole result")
     parser.add_argument("--json", type=Path)
@@ -107,11 +108,10 @@ def main() -> None:
 
     regions.general_fuse_shapes = timed_fuse
     fuse_module.general_fuse_shapes = timed_fuse
-    kwargs = {"shapes_per_region": args.per_region}
-    if args.jobs is not None:
-        kwargs["jobs"] = args.jobs
     with measured("general_fuse (all)"):
-        fused = fuse_module.general_fuse(pieces, snapped.tolerance, **kwargs)
+        fused = fuse_module.general_fuse(pieces, snapped.tolerance, shapes_per_region=args.per_region)
+    inside = [r for r in ROWS if r["step"].startswith("fuse#")]
+    ROWS[-1]["rss_peak_mb"] = max([ROWS[-1]["rss_peak_mb"]] + [r["rss_peak_mb"] for r in inside])
     if args.whole_check:
         with measured("BRepCheck_Analyzer whole"):
             valid = BRepCheck_Analyzer(fused.result).IsValid()
