@@ -40,7 +40,8 @@ class FuseHistory:
     size of one fuse (5 s of the 30 x 30 grid's last fuse; the repair never asks for them).
 
     A shape is modified into its images that the result holds, removed when it has none
-    there and is not there itself, else kept. An image is turned as the shape is where
+    there and is not there itself, else kept; the answers are found once, for every
+    sub-shape of the arguments, and only they are kept (as OCCT's history keeps them). An image is turned as the shape is where
     the fuse met it first (`BOPTools_AlgoTools::IsSplitToReverse`; a vertex takes its
     orientation), whatever the orientation asked about; a shape kept is answered as
     asked. That is OCCT's rule for an
@@ -49,39 +50,41 @@ class FuseHistory:
     turned the other way, and is only ever looked up by identity (`IsSame`)."""
 
     def __init__(self, builder: BOPAlgo_Builder, result: TopoDS_Shape, arguments: list[TopoDS_Shape]):
-        self._images = TopTools_DataMapOfShapeListOfShape(builder.Images())
-        self._in_result = TopTools_IndexedMapOfShape()
-        TopExp.MapShapes_s(result, self._in_result)
-        self._in_arguments = TopTools_IndexedMapOfShape()
+        # found at once for every sub-shape, so that only the answers stay (as in OCCT's
+        # history), not maps of every argument's and the result's sub-shapes
+        images = builder.Images()
+        in_result = TopTools_IndexedMapOfShape()
+        TopExp.MapShapes_s(result, in_result)
+        in_arguments = TopTools_IndexedMapOfShape()
         for shape in arguments:
-            TopExp.MapShapes_s(shape, self._in_arguments)
-        self._context = IntTools_Context()
-        self._splits: dict[int, list[TopoDS_Shape]] = {}  # argument index -> its images, once found
+            TopExp.MapShapes_s(shape, in_arguments)
+        context = IntTools_Context()
+        self._modified = TopTools_DataMapOfShapeListOfShape()
+        self._removed = TopTools_IndexedMapOfShape()
+        for i in range(1, in_arguments.Extent() + 1):  # most shapes: three calls
+            met = in_arguments.FindKey(i)
+            if images.IsBound(met) and met.ShapeType() in _WITH_HISTORY:
+                kept = TopTools_ListOfShape()
+                for split in to_list(images.Find(met)):
+                    if not in_result.Contains(split):
+                        continue
+                    if met.ShapeType() == TopAbs_VERTEX:
+                        split = split.Oriented(met.Orientation())
+                    elif BOPTools_AlgoTools.IsSplitToReverse_s(split, met, context, 0):
+                        split = split.Reversed()
+                    kept.Append(split)
+                if kept.Size():
+                    self._modified.Bind(met, kept)
+                    continue
+            if not in_result.Contains(met) and met.ShapeType() in _WITH_HISTORY:
+                self._removed.Add(met)
 
     def images(self, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
-        index = self._in_arguments.FindIndex(shape) if shape.ShapeType() in _WITH_HISTORY else 0
-        if index == 0:
-            return [shape]
-        kept = self._splits.get(index)
-        if kept is None:
-            kept = self._splits[index] = self._find_splits(self._in_arguments.FindKey(index))
-        if kept or not self._in_result.Contains(shape):
-            return list(kept)
+        if self._modified.IsBound(shape):
+            return to_list(self._modified.Find(shape))
+        if self._removed.Contains(shape):
+            return []
         return [shape]
-
-    def _find_splits(self, met: TopoDS_Shape) -> list[TopoDS_Shape]:
-        """The images of an argument's sub-shape, as the fuse met it, that the result holds."""
-        kept = []
-        if self._images.IsBound(met):
-            for split in to_list(self._images.Find(met)):
-                if not self._in_result.Contains(split):
-                    continue
-                if met.ShapeType() == TopAbs_VERTEX:
-                    split = split.Oriented(met.Orientation())
-                elif BOPTools_AlgoTools.IsSplitToReverse_s(split, met, self._context, 0):
-                    split = split.Reversed()
-                kept.append(split)
-        return kept
 
 
 _WITH_HISTORY = (TopAbs_VERTEX, TopAbs_EDGE, TopAbs_FACE, TopAbs_SOLID)
