@@ -22,15 +22,14 @@ Roles:
 """
 from __future__ import annotations
 
-import gc
 import json
 import math
 import operator
 import re
-from contextlib import contextmanager
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 
+from .resources import collector_paused
 from .sections import DEFAULT_PROFILE, STEEL, Material, Profile, profile_problem
 
 FORMAT = "shipcad-manifest"
@@ -518,7 +517,7 @@ def read(path: str | Path) -> Manifest:
     entries made of them hold no cycles, and its passes over the millions of objects made
     were half the time (30 x 30 grid: 2.9 -> 1.4 s CPU)."""
     path = Path(path)
-    with _collector_paused():
+    with collector_paused():
         try:
             data = json.loads(path.read_text())
         except FileNotFoundError:
@@ -529,13 +528,3 @@ def read(path: str | Path) -> Manifest:
             raise ManifestError(f"{path}: cannot read manifest: nested too deeply") from None
         return from_dict(data)
 
-
-@contextmanager
-def _collector_paused():
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if enabled:
-            gc.enable()

@@ -75,6 +75,28 @@ def freeze_long_lived() -> None:
     gc.freeze()
 
 
+@contextmanager
+def collector_paused():
+    """Python's cycle collector held off while a step builds many objects and no cycles.
+    The collector runs a pass for every 700 containers made, and now and then a full pass
+    over every object alive: on the 30 x 30 grid the model, the pieces and the manifest,
+    millions of them, walked again and again while the repair's description makes its
+    entries (3.0 s of the repair's CPU; 0.5 s under this), while manifest.json is read
+    (2.9 -> 1.4 s) or a manifest unpickled (1.5-2.5 -> 0.23 s). Steps that make lists,
+    dicts and entries referring only to what exists already leave it nothing to find; it
+    resumes after them (and the objects made meanwhile are looked at once, in its next
+    pass)."""
+    import gc
+
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
 COMMAND_GC_THRESHOLDS = (20_000, 20, 20)
 """The garbage collector's thresholds in a command's own processes (`collect_rarely`):
 Python's (700, 10, 10) made `shipcad run` G1's main process spend 0.33 s of its 3.7 s
@@ -121,5 +143,5 @@ def return_free_memory() -> None:
         pass
 
 
-__all__ = ["COMMAND_GC_THRESHOLDS", "available_mb", "collect_rarely", "freeze_long_lived", "measured", "peak_rss_mb", "return_free_memory",
+__all__ = ["COMMAND_GC_THRESHOLDS", "available_mb", "collector_paused", "collect_rarely", "freeze_long_lived", "measured", "peak_rss_mb", "return_free_memory",
            "return_free_memory_if_large", "rss_mb", "snapshot"]

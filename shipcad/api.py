@@ -141,7 +141,7 @@ def write_repair_rest(repaired: Repaired, folder: Path, extra_warnings=(), tick=
     from mesher.timeline import Timeline
 
     from .cad_export import prepare_step
-    from .repair.collector import collector_paused
+    from mesher.resources import collector_paused
     from .repair.stage_costs import StageCosts
 
     timeline = timeline or Timeline()
@@ -371,7 +371,7 @@ def write_repair_files_meshing_first(repaired: Repaired, folder: Path, progress,
     from mesher import manifest as manifest_io
     from mesher.progress import counted
 
-    from .repair.collector import collector_paused
+    from mesher.resources import collector_paused
 
     tick = counted(progress, "write geometry", REPAIR_OUTPUTS, "files")
     write_brep_file(repaired, folder, timeline)

@@ -232,7 +232,7 @@ def prepare_step(shape, manifest, tolerance: float) -> StepToWrite:
     from OCP.STEPCAFControl import STEPCAFControl_Controller
 
     from .outputs import _loosest_tolerance, _quiet_kernel_messages
-    from .repair.collector import collector_paused
+    from mesher.resources import collector_paused
 
     _quiet_kernel_messages()
     STEPCAFControl_Controller.Init_s()  # the parameters below exist only once it has run (else the first

@@ -29,7 +29,7 @@ from pathlib import Path
 
 from .errors import GeometryError
 from .model import Model
-from .repair.collector import collector_paused
+from mesher.resources import collector_paused
 
 
 @dataclass

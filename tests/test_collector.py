@@ -1,5 +1,5 @@
 """The repair's description, its sharp-corner stage and the STEP's preparation run with
-Python's cycle collector held off (`repair.collector.collector_paused`, issue 10 item 4).
+Python's cycle collector held off (`mesher.resources.collector_paused`, issue 10 item 4).
 That is sound only while they make no cyclic garbage: with the collector off for a
 whole repair and STEP preparation, what it then finds unreachable stays a handful of
 objects, the same on a model twelve times larger (none per face or edge)."""
@@ -38,7 +38,7 @@ def test_the_steps_without_the_collector_make_no_cyclic_garbage_per_entity():
 
 
 def test_the_collector_is_back_on_after_a_paused_step_even_when_it_fails():
-    from shipcad.repair.collector import collector_paused
+    from mesher.resources import collector_paused
 
     assert gc.isenabled()
     with pytest.raises(ValueError):

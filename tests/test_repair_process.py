@@ -47,14 +47,19 @@ from shipcad import api
 from shipcad.errors import GeometryError
 from shipcad.meshing import MeshSettings
 
-def failing(model, progress=None, timeline=None):
+def failing(*args, **kwargs):
     if sys.argv[2] == "kill":
         os.kill(os.getpid(), signal.SIGKILL)
-    raise GeometryError(f"{model.name}: repair stage, general fuse: it broke")
+    raise GeometryError(FAILURES[sys.argv[4]])
 
-api.repair = failing  # the fork inherits it
+FAILURES = {"repair": "deck-panel: repair stage, general fuse: it broke",
+            "files": "deck-panel: geometry.step: the disk broke"}
+if sys.argv[4] == "repair":
+    api.repair = failing  # the fork inherits it
+else:
+    api.write_repair_rest = failing  # after geometry.brep and, with two jobs, the manifest's hand-over
 try:
-    api.run_file(sys.argv[1], sys.argv[3], settings=MeshSettings(jobs=1))
+    api.run_file(sys.argv[1], sys.argv[3], settings=MeshSettings(jobs=int(sys.argv[5])))
 except GeometryError as exc:
     print(f"GeometryError: {exc}")
 print("OCP" in sys.modules)
@@ -62,14 +67,14 @@ print("OCP" in sys.modules)
 
 
 def test_an_error_in_the_child_is_raised_here_and_nothing_is_written(tmp_path):
-    done = _python(FAILING, str(DECK), "raise", str(tmp_path / "out"))
+    done = _python(FAILING, str(DECK), "raise", str(tmp_path / "out"), "repair", "1")
     assert done.stdout.splitlines() == ["GeometryError: deck-panel: repair stage, general fuse: it broke",
                                         "False"], (done.stdout, done.stderr)
     assert not (tmp_path / "out").exists()
 
 
 def test_a_child_that_dies_is_named_and_nothing_is_written(tmp_path):
-    done = _python(FAILING, str(DECK), "kill", str(tmp_path / "out"))
+    done = _python(FAILING, str(DECK), "kill", str(tmp_path / "out"), "repair", "1")
     assert done.stdout.splitlines() == ["GeometryError: deck-panel: the repair process ended without a result "
                                         "(killed by SIGKILL)", "False"], (done.stdout, done.stderr)
     assert not (tmp_path / "out").exists()
@@ -130,32 +135,12 @@ def test_with_two_jobs_the_mesh_is_made_while_the_child_writes_the_step(tmp_path
     assert report["repair"]["resources"]["write.geometry.step"]["process"] == "shipcad.repair"
 
 
-FAILING_AFTER_HAND_OVER = """
-import os, signal, sys
-from shipcad import api
-from shipcad.errors import GeometryError
-from shipcad.meshing import MeshSettings
-
-def failing(*args, **kwargs):
-    if sys.argv[2] == "kill":
-        os.kill(os.getpid(), signal.SIGKILL)
-    raise GeometryError("deck-panel: geometry.step: the disk broke")
-
-api.write_repair_rest = failing  # after geometry.brep and the manifest's hand-over, in the child
-try:
-    api.run_file(sys.argv[1], sys.argv[3], settings=MeshSettings(jobs=2))
-except GeometryError as exc:
-    print(f"GeometryError: {exc}")
-print("OCP" in sys.modules)
-"""
-
-
 def test_a_child_failing_while_the_mesh_is_made_fails_the_run_and_nothing_is_written(tmp_path):
-    done = _python(FAILING_AFTER_HAND_OVER, str(DECK), "raise", str(tmp_path / "out"))
+    done = _python(FAILING, str(DECK), "raise", str(tmp_path / "out"), "files", "2")
     assert done.stdout.splitlines() == ["GeometryError: deck-panel: geometry.step: the disk broke", "False"], \
         (done.stdout, done.stderr[-3000:])
     assert not (tmp_path / "out").exists()
-    done = _python(FAILING_AFTER_HAND_OVER, str(DECK), "kill", str(tmp_path / "out"))
+    done = _python(FAILING, str(DECK), "kill", str(tmp_path / "out"), "files", "2")
     assert done.stdout.splitlines() == ["GeometryError: deck-panel: the repair process ended without a result "
                                         "(killed by SIGKILL)", "False"], (done.stdout, done.stderr[-3000:])
     assert not (tmp_path / "out").exists()

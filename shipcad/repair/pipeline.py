@@ -24,14 +24,13 @@ from mesher.manifest import (
     MeshSizes,
 )
 from mesher.progress import Report, Step
-from mesher.resources import return_free_memory
+from mesher.resources import collector_paused, return_free_memory
 from mesher.progress import report as report_progress
 
 from ..errors import GeometryError
 from ..model import DEFAULT_THICKNESS, Model
 from .faces import Piece, edge, plate_pieces, vertex
 from .fuse import general_fuse, is_valid, raise_edge_tolerances
-from .collector import collector_paused
 from .describe import describe
 from .duplicates import merge_duplicates, plate_area
 from .short_edges import (SHARP_DEG, FaceEdges, extreme_warnings, extremes, sharp_corner_warnings, sharp_corners,
