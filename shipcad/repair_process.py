@@ -1,4 +1,4 @@
-"""The repair and its files in a process of their own, that ends before meshing starts.
+"""The repair and its files in a process of their own.
 
 The repair holds the geometry kernel (about 300 MB once loaded) and, at its peak, the
 fuse's working memory; a process gives back neither to the system while it lives. So
@@ -27,16 +27,17 @@ from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
 
+from mesher.resources import collector_paused
+
 from .errors import GeometryError
 from .model import Model
-from mesher.resources import collector_paused
 
 
 @dataclass
 class RepairedApart:
     """What this process keeps of a repair done in the child: its report, the snapped
-    model and the manifest (`mesher.manifest.Manifest`, the one manifest.json holds; the
-    child sends it as soon as the file is written, while it writes the STEP, and this
+    model and the manifest (`mesher.manifest.Manifest`: the one manifest.json holds, or
+    the mesher's, handed over before the STEP's face list is set, `start_repair`; this
     process meshes with it: read from the file, a 30 x 30 grid's manifest holds 100 MB
     more, the parse's garbage between its objects). The shape is in the folder's
     geometry.brep, read from there by the mesher."""
@@ -110,19 +111,15 @@ class RepairInFlight:
     def read_until_manifest(self) -> None:
         """The child's progress relayed until it hands the manifest over early or answers;
         then a thread takes whatever it sends after (its answer), so that it can end."""
-        while self.answer is None and not self.handed_over:
-            if not self._receive(relay=True):
-                break
-        if self.answer is None and not self.handed_over:
-            self._reap()
-            self._raise()
-        if self.answer is None:
+        while self.answer is None and not self.handed_over and self._receive(relay=True):
+            pass
+        if self.answer is None and self.handed_over:
             self.reader = threading.Thread(target=self._read_rest, name="repair child", daemon=True)
             self.reader.start()
-        else:
-            self._reap()
-            if self.answer[0] == "error":
-                self._raise()
+            return
+        self._reap()
+        if self.answer is None or self.answer[0] == "error":
+            self._raise()
 
     def _receive(self, relay: bool) -> bool:
         """One message from the child; False at its end."""
@@ -192,10 +189,18 @@ def _in_this_process(model, folder: Path, warnings: list[str], progress, timelin
     `on_manifest` first (`api.write_repair_rest`)."""
     from . import api
 
-    repaired = api.repair(model, progress=progress, timeline=timeline)
-    repaired.report["warnings"] = warnings + repaired.report["warnings"]
+    repaired = _repaired(model, warnings, progress, timeline)
     api.write_repair_files(repaired, folder, progress=progress, timeline=timeline, release=release,
                            on_manifest=on_manifest)
+    return repaired
+
+
+def _repaired(model, warnings: list[str], progress, timeline):
+    """`api.repair`, the reader's warnings first in its report."""
+    from . import api
+
+    repaired = api.repair(model, progress=progress, timeline=timeline)
+    repaired.report["warnings"] = warnings + repaired.report["warnings"]
     return repaired
 
 
@@ -252,8 +257,7 @@ def _handing_over(model, folder: Path, warnings: list[str], send, timeline, chan
 
     from . import api
 
-    repaired = api.repair(model, progress=send, timeline=timeline)
-    repaired.report["warnings"] = warnings + repaired.report["warnings"]
+    repaired = _repaired(model, warnings, send, timeline)
     if not room_to_overlap():
         api.write_repair_files(repaired, folder, progress=send, timeline=timeline, release=True,
                                on_manifest=lambda manifest: channel.send(("manifest", manifest)))
