@@ -21,10 +21,18 @@ from OCP.TopTools import TopTools_IndexedMapOfShape
 
 from shipcad.api import load
 from shipcad.repair.faces import edge, vertex
-from shipcad.repair.fuse import compound, general_fuse_shapes, history_images, is_valid, shape_map
+from shipcad.repair.fuse import compound, general_fuse_shapes, is_valid, shape_map, to_list
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT.parent / "shared" / "reference"
+
+
+def occt_images(history, shape):
+    """What OCCT's own history (`BRepTools_History`) says `shape` became."""
+    if history.IsRemoved(shape):
+        return []
+    modified = history.Modified(shape)
+    return [shape] if modified.Size() == 0 else to_list(modified)
 
 
 def _pieces(path: Path):
@@ -84,7 +92,7 @@ def _answers_as_occt(shapes, fuzzy) -> int:
             turned = arguments.Contains(asked_as)
             mine = [(our_result.FindIndex(s), s.Orientation() if turned else None) for s in ours.images(asked_as)]
             theirs = [(occt_result.FindIndex(s), s.Orientation() if turned else None)
-                      for s in history_images(history, asked_as)]
+                      for s in occt_images(history, asked_as)]
             assert mine == theirs, (shape.ShapeType(), i)
             assert all(index > 0 for index, _ in mine)
             asked += 1

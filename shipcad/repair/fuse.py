@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 from OCP.BOPAlgo import BOPAlgo_Builder
 from OCP.BRep import BRep_Builder
-from OCP.BRepTools import BRepTools, BRepTools_History
+from OCP.BRepTools import BRepTools
 from OCP.BOPTools import BOPTools_AlgoTools
 from OCP.IntTools import IntTools_Context
 from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_INTERNAL, TopAbs_SOLID, TopAbs_VERTEX
@@ -41,13 +41,13 @@ class FuseHistory:
 
     A shape is modified into its images that the result holds, removed when it has none
     there and is not there itself, else kept; the answers are found once, for every
-    sub-shape of the arguments, and only they are kept (as OCCT's history keeps them). An image is turned as the shape is where
-    the fuse met it first (`BOPTools_AlgoTools::IsSplitToReverse`; a vertex takes its
-    orientation), whatever the orientation asked about; a shape kept is answered as
-    asked. That is OCCT's rule for an
-    argument and for a sub-shape met in one orientation only (a rod, a response point);
-    a sub-shape a face holds both ways (an edge two faces of a web share) may be answered
-    turned the other way, and is only ever looked up by identity (`IsSame`)."""
+    sub-shape of the arguments, and only they are kept (as OCCT's history keeps them).
+    An image is turned as the shape is where the fuse met it first
+    (`BOPTools_AlgoTools::IsSplitToReverse`; a vertex takes its orientation), whatever
+    the orientation asked about; a shape kept is answered as asked. That is OCCT's rule
+    for an argument and for a sub-shape met in one orientation only (a rod, a response
+    point); a sub-shape a face holds both ways (an edge two faces of a web share) may be
+    answered turned the other way, and is only ever looked up by identity (`IsSame`)."""
 
     def __init__(self, builder: BOPAlgo_Builder, result: TopoDS_Shape, arguments: list[TopoDS_Shape]):
         # found at once for every sub-shape, so that only the answers stay (as in OCCT's
@@ -115,17 +115,10 @@ class FuseOutput:
         return history_images(self.history, shape)
 
 
-def history_images(history: FuseHistory | BRepTools_History | None, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
+def history_images(history: FuseHistory | None, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
     if history is None:
         return [shape]
-    if isinstance(history, FuseHistory):
-        return history.images(shape)
-    if history.IsRemoved(shape):
-        return []
-    modified = history.Modified(shape)
-    if modified.Size() == 0:
-        return [shape]
-    return to_list(modified)
+    return history.images(shape)
 
 
 def general_fuse(pieces: list[Piece], fuzzy: float, parallel: bool = True, shapes_per_region: int | None = None):

@@ -27,13 +27,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from OCP.Bnd import Bnd_Box
 from OCP.BRepBndLib import BRepBndLib
-from OCP.BRepTools import BRepTools_History
 from OCP.TopExp import TopExp
 from OCP.TopoDS import TopoDS_Shape
 from OCP.TopTools import TopTools_IndexedMapOfShape
 
 from .faces import Piece
-from .fuse import compound, general_fuse_shapes, history_images
+from .fuse import FuseHistory, compound, general_fuse_shapes, history_images
 
 SHAPES_PER_REGION = 1500
 """Cells are sized for about this many shapes (faces, rods, lines, points) each."""
@@ -67,7 +66,7 @@ class RegionGrid:
 class Share:
     """One piece's part in one fuse of the first step (None: it went to the last step)."""
 
-    history: BRepTools_History | None
+    history: FuseHistory | None
     members: TopTools_IndexedMapOfShape | None
     """The sub-shapes of this share, where the piece has several shares."""
 
@@ -77,7 +76,7 @@ class RegionFuse:
     """The fuse's answer, as `fuse.FuseOutput` gives it: `result` and `images`."""
 
     result: TopoDS_Shape
-    last: BRepTools_History | None
+    last: FuseHistory | None
     shares: dict[int, list[Share]]
     """id(piece) -> its shares."""
     warnings: list[str] = field(default_factory=list)
