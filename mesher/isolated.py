@@ -44,8 +44,9 @@ from .backends import (
     MeshTimeoutError,
 )
 from . import handover
-from .manifest import Manifest
+from .manifest import Manifest, for_job
 from .progress import send
+from .resources import collector_paused
 from .worker import EXIT_OUT_OF_MEMORY, near_cap, vm_peak_kb
 
 DEFAULT_MEMORY_LIMIT_MB = 20_000
@@ -195,7 +196,7 @@ def mesh_isolated(brep: Path, manifest: Manifest, backend: str, options: MeshOpt
         worker.close()
         raise ValueError(f"a worker started for {worker.backend!r} cannot mesh with {backend!r}")
     job = {
-        "brep": str(brep), "manifest": manifest, "backend": backend, "memory_limit_mb": memory_limit_mb,
+        "brep": str(brep), "manifest": for_job(manifest), "backend": backend, "memory_limit_mb": memory_limit_mb,
         "options": MeshOptions(size=options.size, threads=options.threads, jobs=options.jobs,
                                extra=dict(options.extra)),
         "progress": options.progress is not None, "sys_path": list(sys.path),
@@ -204,7 +205,8 @@ def mesh_isolated(brep: Path, manifest: Manifest, backend: str, options: MeshOpt
     outcome, code, peak_kb = None, None, 0
     writes_on = False
     try:
-        payload = pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL)
+        with collector_paused():  # a tuple per manifest entity: the collector's passes were a third of it
+            payload = pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL)
         worker = worker or start_worker(backend)
         process = worker.process
         try:

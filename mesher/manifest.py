@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import math
 import operator
+import pickle
 import re
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
@@ -224,6 +225,10 @@ class Manifest:
         if name == STEEL.name:
             return STEEL
         raise KeyError(name)
+
+    def __getstate__(self):
+        """Its fields: never the bytes it was received as (`from_pickle`)."""
+        return {k: v for k, v in self.__dict__.items() if k != _RECEIVED_AS}
 
     def to_dict(self) -> dict:
         """What `dataclasses.asdict` gives, without its deep copy of every number (a 30 x 30
@@ -527,4 +532,50 @@ def read(path: str | Path) -> Manifest:
         except RecursionError:
             raise ManifestError(f"{path}: cannot read manifest: nested too deeply") from None
         return from_dict(data)
+
+
+_RECEIVED_AS = "_received_as"
+"""The attribute of a manifest made by `from_pickle(..., keep=True)`: the bytes it came as."""
+
+
+def to_pickle(manifest: Manifest) -> bytes:
+    """The manifest pickled, with the cycle collector held off: pickling makes a tuple per
+    entity, and the collector's passes over them were a third of the time (30 x 30 grid:
+    1.9-2.3 -> 1.2 s CPU)."""
+    with collector_paused():
+        return pickle.dumps(manifest, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def from_pickle(data: bytes, keep: bool = False) -> Manifest:
+    """The manifest `to_pickle` gave `data` for. With `keep`, it remembers `data`, so that
+    `for_job` can hand the same bytes on instead of pickling it again: for a manifest that
+    is only read from then on (the command's, between the repair child and the meshing
+    process)."""
+    with collector_paused():
+        manifest = pickle.loads(data)
+    if keep:
+        setattr(manifest, _RECEIVED_AS, data)
+    return manifest
+
+
+class PickledManifest:
+    """A manifest as the bytes it was received as, standing for it where it is pickled
+    again (the meshing process's job): what unpickles is the manifest itself."""
+
+    __slots__ = ("data",)
+
+    def __init__(self, data: bytes):
+        self.data = data
+
+    def __reduce__(self):
+        return from_pickle, (self.data,)
+
+
+def for_job(manifest: Manifest) -> "Manifest | PickledManifest":
+    """What a job for another process carries of `manifest`: the bytes it was received as
+    (once: they are let go here), else the manifest, pickled with the job. On the 30 x 30
+    grid the command pickled the repair child's manifest again for the meshing process:
+    1.2 s on its path to the mesh."""
+    data = manifest.__dict__.pop(_RECEIVED_AS, None)
+    return manifest if data is None else PickledManifest(data)
 

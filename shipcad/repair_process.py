@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
 
+from mesher import manifest as manifest_io
 from mesher.resources import collector_paused
 
 from .errors import GeometryError
@@ -133,7 +134,7 @@ class RepairInFlight:
             if relay and self.progress is not None:
                 self.progress(payload)
         elif kind in ("manifest", "handed over"):
-            self.manifest = payload
+            self.manifest = manifest_io.from_pickle(payload, keep=True)  # its bytes go on to the mesher as they came
             self.handed_over = kind == "handed over"
         else:
             self.answer = (kind, payload)
@@ -217,7 +218,7 @@ def _child(model, folder: Path, warnings: list[str], channel: Connection, with_p
             repaired = _handing_over(model, folder, warnings, send, timeline, channel)
         else:
             repaired = _in_this_process(model, folder, warnings, send, timeline, release=True,
-                                        on_manifest=lambda manifest: channel.send(("manifest", manifest)))
+                                        on_manifest=lambda manifest: channel.send(("manifest", manifest_io.to_pickle(manifest))))
         channel.send(("done", (repaired.report, repaired.model, timeline.spans if timeline is not None else [])))
     except BaseException as exc:  # noqa: BLE001 - every failure goes back to be raised there
         code = 1
@@ -260,13 +261,13 @@ def _handing_over(model, folder: Path, warnings: list[str], send, timeline, chan
     repaired = _repaired(model, warnings, send, timeline)
     if not room_to_overlap():
         api.write_repair_files(repaired, folder, progress=send, timeline=timeline, release=True,
-                               on_manifest=lambda manifest: channel.send(("manifest", manifest)))
+                               on_manifest=lambda manifest: channel.send(("manifest", manifest_io.to_pickle(manifest))))
         return repaired
     tick = counted(send, "write geometry", api.REPAIR_OUTPUTS, "files")
     tick(0)
     api.write_brep_file(repaired, folder, timeline)
     tick(1)
-    channel.send(("handed over", repaired.manifest))  # before the STEP's face list is set: the mesher's
+    channel.send(("handed over", manifest_io.to_pickle(repaired.manifest)))  # before the STEP's face list is set: the mesher's
     return_free_memory()  # what the fuse freed, back to the system while the mesher works
     api.write_repair_rest(repaired, folder, (), None, timeline, release=True)
     return repaired

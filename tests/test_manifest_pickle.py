@@ -34,3 +34,28 @@ def test_every_field_of_an_entity_is_carried():
         back = pickle.loads(pickle.dumps(entity))
         assert [getattr(back, n) for n in names] == [getattr(entity, n) for n in names], cls.__name__
     assert pickle.loads(pickle.dumps(manifest_io.WebStrip(3, 2, 4))) == manifest_io.WebStrip(3, 2, 4)
+
+
+def test_a_received_manifest_goes_on_as_the_bytes_it_came_as(repaired):
+    """`run`'s command hands the repair child's bytes to the meshing process (`for_job`)
+    instead of pickling the manifest again; what the meshing process unpickles is the same
+    manifest, and the bytes are handed on once, never pickled with the manifest itself."""
+    manifest = manifest_io.read(repaired("double_bottom") / "manifest.json")
+    data = manifest_io.to_pickle(manifest)
+    received = manifest_io.from_pickle(data, keep=True)
+    assert received == manifest
+    # pickled as itself (a library caller's own pickle), it never carries the bytes
+    plain = pickle.dumps(received, protocol=pickle.HIGHEST_PROTOCOL)
+    assert len(plain) < 1.5 * len(data)
+    assert not hasattr(pickle.loads(plain), "_received_as")
+    job = {"manifest": manifest_io.for_job(received), "brep": "geometry.brep"}
+    assert isinstance(job["manifest"], manifest_io.PickledManifest) and job["manifest"].data is data
+    payload = pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL)
+    assert data in payload  # the bytes as they came, not a second pickling
+    back = pickle.loads(payload)["manifest"]
+    assert isinstance(back, manifest_io.Manifest) and back == manifest
+    assert back.dumps() == manifest.dumps() and not hasattr(back, "_received_as")
+    # once handed on, the manifest pickles as itself again
+    assert manifest_io.for_job(received) is received
+    # a manifest read from its file goes as itself
+    assert manifest_io.for_job(manifest) is manifest
