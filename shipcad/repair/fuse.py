@@ -101,6 +101,8 @@ class FuseOutput:
     """BRepCheck_Analyzer's verdict on `result`, once checked."""
     info: dict = field(default_factory=dict)
     """How the fuse ran (`regions`, for a fuse by regions)."""
+    verdict: object = None
+    """The check of `result` begun beside its description (`validity.Verdict`), where asked for."""
 
     def images_through(self, local: "FuseOutput | None", shape: TopoDS_Shape, piece: Piece | None = None
                        ) -> list[TopoDS_Shape]:

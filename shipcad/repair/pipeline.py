@@ -31,6 +31,7 @@ from ..errors import GeometryError
 from ..model import DEFAULT_THICKNESS, Model
 from .faces import Piece, edge, plate_pieces, vertex
 from .fuse import general_fuse, is_valid, raise_edge_tolerances
+from .validity import check_meanwhile
 from .describe import describe
 from .duplicates import merge_duplicates, plate_area
 from .short_edges import (SHARP_DEG, FaceEdges, extreme_warnings, extremes, sharp_corner_warnings, sharp_corners,
@@ -79,26 +80,42 @@ def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_reg
                 raise GeometryError(f"{model.name}: repair stage, building the plates: {exc}") from None
         report_progress(progress, f"built {len(pieces)} shapes; fusing with fuzzy value {snapped.tolerance:g} mm")
 
-        with costs.stage("fuse"):
-            report_progress(progress, Step("fuse", detail=f"{len(pieces)} shapes"))  # one OCCT call: not counted
-            try:
-                fused, fuzzy, fuse_info = fuse_until_valid(pieces, snapped.tolerance, parallel, warnings,
-                                                           shapes_per_region)
-            except GeometryError as exc:
-                raise GeometryError(f"{model.name}: repair stage, general fuse: {exc}") from None
-        warnings += fused.warnings
-        # the fuse's threads freed their working memory into their own malloc arenas, which
-        # the description (on this thread) cannot reuse: give it back to the system
-        return_free_memory()
-        report_progress(progress, f"fused in {costs.costs['repair.fuse']['seconds']:.2f} s")
-        report_progress(progress, Step("describe"))  # the manifest of the fuse's result: not counted
+        def fuse(**more):
+            with costs.stage("fuse"):
+                try:
+                    return fuse_until_valid(pieces, snapped.tolerance, parallel, warnings, shapes_per_region, **more)
+                except GeometryError as exc:
+                    raise GeometryError(f"{model.name}: repair stage, general fuse: {exc}") from None
 
-        with costs.stage("describe"), collector_paused():
-            shape, manifest, extra = describe(snapped, pieces, fused, layouts, mesh_sizes(snapped, layouts),
-                                              input_model=model)
-            # the result keeps a subset of the fuse's (checked) faces and edges: valid if it was
-            valid = fused.valid
-            del fused, pieces  # the fuse's histories and the arguments: not needed past the description
+        def described(fused):
+            # the fuse's threads freed their working memory into their own malloc arenas, which
+            # the description (on this thread) cannot reuse: give it back to the system
+            return_free_memory()
+            report_progress(progress, f"fused in {costs.costs['repair.fuse']['seconds']:.2f} s")
+            report_progress(progress, Step("describe"))  # the manifest of the fuse's result: not counted
+            with costs.stage("describe"), collector_paused():
+                return describe(snapped, pieces, fused, layouts, mesh_sizes(snapped, layouts), input_model=model)
+
+        report_progress(progress, Step("fuse", detail=f"{len(pieces)} shapes"))  # one OCCT call: not counted
+        fused, fuzzy, fuse_info = fuse(checked_meanwhile=True)  # its check beside the description
+        try:
+            try:
+                description = described(fused)
+            except Exception:  # an invalid result may not be describable: then it is fused again below
+                if fused.verdict():
+                    raise
+            with costs.stage("fuse"):  # what is left of the check
+                fused.valid = fused.verdict()
+        finally:
+            fused.verdict.abandon()
+        if not fused.valid:  # as if checked at once: from that fuse on, the fuse's way, then described again
+            fused, fuzzy, fuse_info = fuse(first=fused)
+            description = described(fused)
+        shape, manifest, extra = description
+        warnings += fused.warnings
+        # the result keeps a subset of the fuse's (checked) faces and edges: valid if it was
+        valid = fused.valid
+        del fused, pieces  # the fuse's histories and the arguments: not needed past the description
         warnings += extra["warnings"]
         report_progress(progress, Step("short edges and sharp corners"))
         with costs.stage("sharp_corners"), collector_paused():
@@ -173,19 +190,32 @@ def area_section(area_in: float, area_out: float, duplicates) -> dict:
 
 
 def fuse_until_valid(pieces, tolerance: float, parallel: bool, warnings: list[str],
-                     shapes_per_region: int | None = None):
+                     shapes_per_region: int | None = None, checked_meanwhile: bool = False, first=None):
     """The general fuse with fuzzy value = tolerance, once. The snapping before it has
     put the vertices where plates cross near an edge; where OCCT still sets an edge's
     tolerance short of the distance it took as coincident, the tolerance is raised
     (`raise_edge_tolerances`). Only a face that stays invalid makes the fuse repeat,
     with a tenth of the fuzzy value. Returns the fuse, its fuzzy value and what was
-    done (`runs`, `raised_edges`)."""
+    done (`runs`, `raised_edges`).
+
+    `checked_meanwhile`: the first fuse is returned at once, its check begun
+    (`validity.check_meanwhile`: the fuse's `verdict()`, in a child on a large model) and
+    `valid` not set; the caller describes it meanwhile. Should the verdict be no, the
+    caller passes that fuse back as `first`, and this goes on from its check as it would
+    have (the same fuses, the same result)."""
     fuzzy = tolerance
     runs = 0
     while True:
-        fused = general_fuse(pieces, fuzzy, parallel=parallel, shapes_per_region=shapes_per_region)
+        if first is not None:
+            fused, first = first, None
+            fused.valid = False
+        else:
+            fused = general_fuse(pieces, fuzzy, parallel=parallel, shapes_per_region=shapes_per_region)
+            if checked_meanwhile and runs == 0:
+                fused.verdict = check_meanwhile(fused.result, parallel)
+                return fused, fuzzy, {"runs": 1, "raised_edges": [], **fused.info}
+            fused.valid = is_valid(fused.result, parallel)
         runs += 1
-        fused.valid = is_valid(fused.result, parallel)
         raised: list[dict] = []
         if not fused.valid:
             raised = raise_edge_tolerances(fused.result, fuzzy)

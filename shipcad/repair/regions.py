@@ -82,6 +82,8 @@ class RegionFuse:
     warnings: list[str] = field(default_factory=list)
     valid: bool | None = None
     info: dict = field(default_factory=dict)
+    verdict: object = None
+    """As `fuse.FuseOutput.verdict`."""
 
     def images(self, shape: TopoDS_Shape, piece: Piece | None = None) -> list[TopoDS_Shape]:
         if piece is None:

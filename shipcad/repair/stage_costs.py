@@ -71,6 +71,7 @@ class StageCosts:
                 peak = max(peak, earlier["stage_peak_rss_mb"])
             self.costs[self.prefix + name] = {
                 "seconds": round(seconds, 4), "cpu_seconds": round(cpu_seconds, 4),
-                "rss_mb": round(at_end, 1), "peak_rss_mb": round(mark_after, 1),
+                # the kernel's mark may lag a sample of the resident memory a little
+                "rss_mb": round(at_end, 1), "peak_rss_mb": round(max(mark_after, peak), 1),
                 "stage_peak_rss_mb": round(peak, 1), "process": "shipcad",
             }
