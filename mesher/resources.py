@@ -143,5 +143,32 @@ def return_free_memory() -> None:
         pass
 
 
-__all__ = ["COMMAND_GC_THRESHOLDS", "available_mb", "collector_paused", "collect_rarely", "freeze_long_lived", "measured", "peak_rss_mb", "return_free_memory",
+
+def die_with_parent() -> None:
+    """For a forked child: the kernel kills it when the process that forked it dies,
+    however that dies (Linux's PR_SET_PDEATHSIG; nothing elsewhere)."""
+    import signal
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def kill_child(pid: int) -> None:
+    """SIGKILL to a child of this process that may have ended already (reap it after)."""
+    import os
+    import signal
+
+    try:
+        os.kill(pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+
+__all__ = ["COMMAND_GC_THRESHOLDS", "available_mb", "collector_paused", "collect_rarely", "die_with_parent", "kill_child", "freeze_long_lived", "measured", "peak_rss_mb", "return_free_memory",
            "return_free_memory_if_large", "rss_mb", "snapshot"]

@@ -28,7 +28,7 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 
 from mesher import manifest as manifest_io
-from mesher.resources import collector_paused
+from mesher.resources import collector_paused, kill_child
 
 from .errors import GeometryError
 from .model import Model
@@ -173,10 +173,7 @@ class RepairInFlight:
     def abandon(self) -> None:
         """End the child if it still runs (a caller that is failing)."""
         if self.pid:
-            try:
-                os.kill(self.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
+            kill_child(self.pid)
         if self.reader is not None:
             self.reader.join()
         else:

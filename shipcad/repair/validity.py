@@ -18,11 +18,12 @@ process holds (the child may come to copy as much of it) or where fork is missin
 from __future__ import annotations
 
 import os
-import signal
 import sys
 
 from OCP.TopAbs import TopAbs_FACE
 from OCP.TopoDS import TopoDS_Shape
+
+from mesher.resources import die_with_parent, kill_child
 
 from .fuse import is_valid, shape_map
 
@@ -62,10 +63,7 @@ class Verdict:
 
     def abandon(self) -> None:
         if self.pid:
-            try:
-                os.kill(self.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
+            kill_child(self.pid)
         if self.reader >= 0:
             os.close(self.reader)
             self.reader = -1
@@ -89,7 +87,7 @@ def check_meanwhile(shape: TopoDS_Shape, parallel: bool = True) -> Verdict:
     if pid == 0:  # the child: never returns
         try:
             os.close(reader)
-            _die_with_parent()
+            die_with_parent()
             os.write(writer, b"1" if is_valid(shape, parallel=False) else b"0")
         finally:
             os._exit(0)  # not the parent's exit handlers, buffers or locks
@@ -106,16 +104,6 @@ def _worth_a_child(shape: TopoDS_Shape) -> bool:
         return False
     available = available_mb()
     return available is None or available >= rss_mb()
-
-
-def _die_with_parent() -> None:
-    """Linux: the kernel kills this child when the process that forked it dies."""
-    try:
-        import ctypes
-
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
 
 
 __all__ = ["APART_FROM_FACES", "Verdict", "check_meanwhile"]
