@@ -25,6 +25,7 @@ bad input, not a meshing failure.
 from __future__ import annotations
 
 import hashlib
+import time
 from pathlib import Path
 
 import numpy as np
@@ -57,15 +58,23 @@ def checked_valid_by_writer(text: BrepText, manifest: Manifest) -> bool:
     return bool(manifest.valid_brep_sha256) and manifest.valid_brep_sha256 == sha256_of(text.data)
 
 
-def needs_occ(path: Path, manifest: Manifest) -> bool:
+def needs_occ(path: Path, manifest: Manifest, text: BrepText | None = None) -> bool:
     """Whether checking this BREP takes OCP (no writer's record of its validity, or
     located shapes the text walk does not follow). A damaged file needs nothing: its
-    check fails on the text."""
-    try:
-        text = read_text(path)
-    except BrepError:
+    check fails on the text. `text`: the file's, read already."""
+    if text is None:
+        text = readable_text(path)
+    if text is None:
         return False
     return not checked_valid_by_writer(text, manifest) or text.counts[b"Locations"] > 0
+
+
+def readable_text(path: Path) -> BrepText | None:
+    """The file's text (`read_text`), or None where it is damaged (the check says why)."""
+    try:
+        return read_text(path)
+    except BrepError:
+        return None
 
 
 def read_brep(path: Path):
@@ -168,47 +177,88 @@ def gmsh_properties(path: Path, faces_wanted, edges_wanted,
     importer, healing off) in a model of its own. With `keep`, that model is left for the
     gmsh engine's import of the same file (`engines.gmsh.session.keep_for_engine`), with
     gmsh's logger started so that the engine's log holds what the reading said."""
+    started, error = open_reading(path, logged=keep)
+    kept = False
+    try:
+        if error is not None:
+            raise BrepError(f"{path.name}: gmsh cannot read the BREP: {error}")
+        face_props, edge_props, counts = measured_by_gmsh(faces_wanted, edges_wanted, path.name)
+        if keep:
+            from .engines.gmsh.session import keep_for_engine
+
+            keep_for_engine(path, READING_MODEL, started)
+            kept = True
+    finally:
+        if not kept:
+            close_reading(started, logged=keep)
+    return face_props, edge_props, counts
+
+
+READING_MODEL = "geometry-check"
+"""The gmsh model the check reads the BREP into."""
+
+
+def open_reading(path: Path, logged: bool) -> tuple[bool, str | None]:
+    """gmsh reads `path` (its OCC importer, healing off) into a model of its own, the
+    current one: whether this call initialised gmsh, and gmsh's one-line error where it
+    cannot read the file (None: read). `logged`: gmsh's logger started first, at the
+    engine's verbosity, so that the engine's log holds what the reading said."""
     import gmsh
 
-    from .engines.gmsh.session import HEALING_OFF, keep_for_engine
+    from .engines.gmsh.session import HEALING_OFF, one_line
 
     started = not gmsh.isInitialized()
     if started:
         gmsh.initialize([], readConfigFiles=False, run=False, interruptible=False)
-    kept = False
     try:
         gmsh.option.setNumber("General.Terminal", 0)
-        if keep:
+        if logged:
+            gmsh.option.setNumber("General.Verbosity", 2)
             gmsh.logger.start()
-        gmsh.model.add("geometry-check")
+        gmsh.model.add(READING_MODEL)
         for option in HEALING_OFF:
             gmsh.option.setNumber(option, 0)
-        try:
-            gmsh.model.occ.importShapes(str(path), highestDimOnly=False)
-            gmsh.model.occ.synchronize()
-        except Exception as exc:  # gmsh raises plain Exception
-            raise BrepError(f"{path.name}: gmsh cannot read the BREP: {' '.join(str(exc).split())}") from None
-        counts = tuple(len(_in_tag_order(dim, path.name)) for dim in (2, 1, 0))
-        face_props = {t: [gmsh.model.occ.getMass(2, t), *gmsh.model.occ.getCenterOfMass(2, t)]
-                      for t in faces_wanted if t <= counts[0]}
-        edge_props = {}
-        for t in edges_wanted:
-            if t > counts[1]:
-                continue
-            lo, hi = gmsh.model.getParametrizationBounds(1, t)
-            edge_props[t] = [gmsh.model.occ.getMass(1, t), *gmsh.model.getValue(1, t, [0.5 * (lo[0] + hi[0])])]
-        if keep:
-            keep_for_engine(path, "geometry-check", started)
-            kept = True
+    except BaseException:
+        if started:
+            gmsh.finalize()
+        raise
+    try:
+        gmsh.model.occ.importShapes(str(path), highestDimOnly=False)
+        gmsh.model.occ.synchronize()
+    except Exception as exc:  # gmsh raises plain Exception
+        return started, one_line(exc)
+    except BaseException:
+        close_reading(started, logged)
+        raise
+    return started, None
+
+
+def close_reading(started: bool, logged: bool) -> None:
+    """The reading's model removed (and gmsh finalised where `open_reading` started it)."""
+    import gmsh
+
+    try:
+        if logged:
+            gmsh.logger.stop()
+        gmsh.model.remove()
     finally:
-        if not kept:
-            try:
-                if keep:
-                    gmsh.logger.stop()
-                gmsh.model.remove()
-            finally:
-                if started:
-                    gmsh.finalize()
+        if started:
+            gmsh.finalize()
+
+
+def measured_by_gmsh(faces_wanted, edges_wanted, name: str) -> tuple[dict, dict, tuple[int, int, int]]:
+    """`gmsh_properties`' answer from the current gmsh model."""
+    import gmsh
+
+    counts = tuple(len(_in_tag_order(dim, name)) for dim in (2, 1, 0))
+    face_props = {t: [gmsh.model.occ.getMass(2, t), *gmsh.model.occ.getCenterOfMass(2, t)]
+                  for t in faces_wanted if t <= counts[0]}
+    edge_props = {}
+    for t in edges_wanted:
+        if t > counts[1]:
+            continue
+        lo, hi = gmsh.model.getParametrizationBounds(1, t)
+        edge_props[t] = [gmsh.model.occ.getMass(1, t), *gmsh.model.getValue(1, t, [0.5 * (lo[0] + hi[0])])]
     return face_props, edge_props, counts
 
 
@@ -237,44 +287,113 @@ def measure_without_occ(text: BrepText, path: Path, keep_gmsh_model: bool = Fals
     text gives exactly (planar faces bounded by tight lines and arcs, edges on lines and
     circles; with the check's `position_tol`, also faces bounded by looser edges,
     `LOOSE_SHARE`) from the text, the rest from gmsh."""
+    faces, edges, numbering = measured_by_text(text, path, position_tol)
+    faces_left, edges_left = left_to_gmsh(faces, edges)
+    if faces_left or edges_left:
+        fill_in(faces, edges, numbering, gmsh_properties(path, faces_left, edges_left, keep=keep_gmsh_model),
+                path.name)
+    return faces, edges, numbering.vertex_xyz, numbering.face_edges, bool(faces_left or edges_left)
+
+
+def measured_by_text(text: BrepText, path: Path, position_tol: float | None = None):
+    """Faces (n, 4) and edges (m, 4) as the text measures them (NaN rows where it cannot),
+    and the file's numbering (`brep_text.read_numbering`): Python alone, no gmsh."""
     numbering = read_numbering(text, path.name)
     if position_tol is None:
         faces = face_areas_and_centroids(text, numbering)
     else:
         faces = face_areas_and_centroids(text, numbering, loose=LOOSE_SHARE * position_tol,
                                          slack_share=LOOSE_SHARE * AREA_RTOL)
-    edges = edge_lengths_and_midpoints(text, numbering)
-    faces_left = (np.flatnonzero(np.isnan(faces[:, 0])) + 1).tolist()
-    edges_left = (np.flatnonzero(np.isnan(edges[:, 0])) + 1).tolist()
-    if faces_left or edges_left:
-        gmsh_faces, gmsh_edges, gmsh_counts = gmsh_properties(path, faces_left, edges_left, keep=keep_gmsh_model)
-        text_counts = (len(numbering.faces), len(numbering.edges), len(numbering.vertices))
-        if gmsh_counts != text_counts:
-            raise BrepError(f"{path.name}: gmsh reads %d faces, %d edges, %d vertices, the file holds %d, %d, %d"
-                            % (gmsh_counts + text_counts))
-        for t, values in gmsh_faces.items():
-            faces[t - 1] = values
-        for t, values in gmsh_edges.items():
-            edges[t - 1] = values
-    return faces, edges, numbering.vertex_xyz, numbering.face_edges, bool(faces_left or edges_left)
+    return faces, edge_lengths_and_midpoints(text, numbering), numbering
 
 
-def check_without_occ(text: BrepText, path: Path, manifest: Manifest, keep_gmsh_model: bool = False) -> bool:
+def left_to_gmsh(faces: np.ndarray, edges: np.ndarray) -> tuple[list[int], list[int]]:
+    """The faces and edges (1-based) the text could not measure."""
+    return ((np.flatnonzero(np.isnan(faces[:, 0])) + 1).tolist(),
+            (np.flatnonzero(np.isnan(edges[:, 0])) + 1).tolist())
+
+
+def fill_in(faces: np.ndarray, edges: np.ndarray, numbering, by_gmsh: tuple[dict, dict, tuple], name: str) -> None:
+    """gmsh's measures (`gmsh_properties`' answer) put in the text's rows, once gmsh's
+    counts are found to be the file's."""
+    gmsh_faces, gmsh_edges, gmsh_counts = by_gmsh
+    text_counts = (len(numbering.faces), len(numbering.edges), len(numbering.vertices))
+    if gmsh_counts != text_counts:
+        raise BrepError(f"{name}: gmsh reads %d faces, %d edges, %d vertices, the file holds %d, %d, %d"
+                        % (gmsh_counts + text_counts))
+    for t, values in gmsh_faces.items():
+        faces[t - 1] = values
+    for t, values in gmsh_edges.items():
+        edges[t - 1] = values
+
+
+def compare_with_manifest(faces, edges, vertices, edges_of_face, manifest: Manifest, name: str) -> None:
+    check_counts({"face": len(faces), "edge": len(edges), "vertex": len(vertices)}, manifest, name)
+    check_properties(faces, edges, vertices, manifest, name)
+    check_face_sources(manifest, edges_of_face)
+
+
+def check_without_occ(text: BrepText, path: Path, manifest: Manifest, keep_gmsh_model: bool = False,
+                      spans: list | None = None) -> bool:
     """The manifest describes this BREP (the module's docstring), without OCP; returns
-    whether gmsh was needed (`measure_without_occ`). `keep_gmsh_model`: a gmsh model
-    read for the check is left for the gmsh engine (`gmsh_properties`)."""
-    try:
-        faces, edges, vertices, edges_of_face, gmsh_needed = measure_without_occ(
-            text, path, keep_gmsh_model, position_tolerance(manifest))
-        check_counts({"face": len(faces), "edge": len(edges), "vertex": len(vertices)}, manifest, path.name)
-        check_properties(faces, edges, vertices, manifest, path.name)
-        check_face_sources(manifest, edges_of_face)
-    except BaseException:  # e.g. gmsh's counts against the text's, after gmsh's model was left
-        if keep_gmsh_model:
-            from .engines.gmsh.session import discard_kept
+    whether gmsh was needed (`measure_without_occ`). `keep_gmsh_model`: gmsh reads the
+    file for the gmsh engine while the text is walked (`check_beside_reading`), and its
+    model is left to the engine; `spans`: the timeline's, for that route."""
+    if keep_gmsh_model:
+        return check_beside_reading(text, path, manifest, [] if spans is None else spans)
+    faces, edges, vertices, edges_of_face, gmsh_needed = measure_without_occ(
+        text, path, False, position_tolerance(manifest))
+    compare_with_manifest(faces, edges, vertices, edges_of_face, manifest, path.name)
+    return gmsh_needed
 
-            discard_kept()
-        raise
+
+def walked_and_compared(text: BrepText, path: Path, manifest: Manifest):
+    """`measured_by_text` and, where it leaves nothing to gmsh, the comparison with the
+    manifest: pure Python and numpy, which can run while gmsh reads the same file."""
+    faces, edges, numbering = measured_by_text(text, path, position_tolerance(manifest))
+    left = left_to_gmsh(faces, edges)
+    if not (left[0] or left[1]):
+        compare_with_manifest(faces, edges, numbering.vertex_xyz, numbering.face_edges, manifest, path.name)
+    return faces, edges, numbering, left
+
+
+def check_beside_reading(text: BrepText, path: Path, manifest: Manifest, spans: list) -> bool:
+    """`check_without_occ` for the gmsh engine: gmsh reads the file (the engine's import,
+    `open_reading`) while a thread walks its text (`walked_and_compared`, `mesher.beside`:
+    gmsh's reading lets go of the GIL; OpenCASCADE's reader loops forever on some
+    truncated files, but `read_text` has found this one complete); then gmsh measures what
+    the text could not, and its model is left to the engine (`keep_for_engine`).
+    The refusals are the sequential check's, in its order: the text's and the
+    comparison's first, then gmsh's where the check needed gmsh; where it did not, a
+    file gmsh cannot read is left to the engine's import to refuse, as before."""
+    from .beside import Beside
+    from .engines.gmsh.session import keep_for_engine
+    from .timeline import span
+    from .worker import PROCESS
+
+    walk = Beside(lambda: walked_and_compared(text, path, manifest), "mesh.check", spans, PROCESS)
+    started = False
+    try:
+        with span("mesh.import", spans, PROCESS, time.thread_time):
+            started, error = open_reading(path, logged=True)
+    finally:
+        walk.wait()
+    kept = False
+    try:
+        with span("mesh.check", spans, PROCESS, time.thread_time):
+            faces, edges, numbering, (faces_left, edges_left) = walk.result()
+            gmsh_needed = bool(faces_left or edges_left)
+            if gmsh_needed:
+                if error is not None:
+                    raise BrepError(f"{path.name}: gmsh cannot read the BREP: {error}")
+                fill_in(faces, edges, numbering, measured_by_gmsh(faces_left, edges_left, path.name), path.name)
+                compare_with_manifest(faces, edges, numbering.vertex_xyz, numbering.face_edges, manifest, path.name)
+            if error is None:
+                keep_for_engine(path, READING_MODEL, started)
+                kept = True
+    finally:
+        if not kept:
+            close_reading(started, logged=True)
     return gmsh_needed
 
 
@@ -351,18 +470,38 @@ def face_edges(faces, edges) -> dict[int, list[int]]:
     return out
 
 
-def check_brep(path: Path, manifest: Manifest, keep_gmsh_model: bool = False) -> str:
+def check_brep(path: Path, manifest: Manifest, keep_gmsh_model: bool = False, spans: list | None = None,
+               text: BrepText | None = None) -> str:
     """All the checks, in order: complete text, a valid shape, the manifest's shape.
     Returns how validity was established: "BRepCheck_Analyzer" (OCP loaded) or
     "writer" (the manifest's digest matched; gmsh and the text did the rest).
-    `keep_gmsh_model`: the gmsh engine meshes next in this process (`check_without_occ`)."""
-    text = read_text(path)
-    if checked_valid_by_writer(text, manifest) and text.counts[b"Locations"] == 0:
-        check_without_occ(text, path, manifest, keep_gmsh_model)
-        return "writer"
-    shape = read_brep(path)
-    check_against_manifest(shape, manifest, path.name)
-    return "BRepCheck_Analyzer"
+    `keep_gmsh_model`: the gmsh engine meshes next in this process, and gmsh reads the
+    file for it during the check (`check_without_occ`). `spans`: the timeline's, given
+    the check's ("mesh.check") and gmsh's reading beside it ("mesh.import"). `text`: the
+    file's text, read already (`read_text`)."""
+    from .timeline import clock, process_cpu
+    from .worker import PROCESS
+
+    spans = [] if spans is None else spans
+    began: tuple | None = (clock(), process_cpu())
+
+    def check_span_ends() -> None:
+        spans.append(("mesh.check", PROCESS, began[0], clock(), process_cpu() - began[1]))
+
+    try:
+        text = read_text(path) if text is None else text
+        if checked_valid_by_writer(text, manifest) and text.counts[b"Locations"] == 0:
+            if keep_gmsh_model:  # from here on the check records its own spans, beside gmsh's reading
+                check_span_ends()
+                began = None
+            check_without_occ(text, path, manifest, keep_gmsh_model, spans)
+            return "writer"
+        shape = read_brep(path)
+        check_against_manifest(shape, manifest, path.name)
+        return "BRepCheck_Analyzer"
+    finally:
+        if began is not None:
+            check_span_ends()
 
 
 __all__ = ["SECTIONS", "check_against_manifest", "check_brep", "check_brep_text", "check_without_occ",

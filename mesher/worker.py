@@ -119,9 +119,10 @@ def run(conn: Connection, job: dict, spans: list | None = None) -> None:
     with measured("load", costs), span("mesh.load", spans, PROCESS):
         import gmsh  # noqa: F401  (mapped before the cap: loading the libraries is not meshing)
 
-        from .geometry_check import check_brep, needs_occ
+        from .geometry_check import check_brep, needs_occ, readable_text
 
-        occ = needs_occ(brep, job["manifest"])
+        text = readable_text(brep)  # read once, for this and for the check (None: the check says why)
+        occ = needs_occ(brep, job["manifest"], text)
         if occ:  # a BREP its writer did not check: BRepCheck_Analyzer, through OCP
             import OCP.BRepTools  # noqa: F401
     _cap_memory(job["memory_limit_mb"])
@@ -129,8 +130,10 @@ def run(conn: Connection, job: dict, spans: list | None = None) -> None:
     if job["progress"]:
         options.progress = PipeProgress(conn)
     conn.send(("phase", "check"))
-    with measured("check", costs), span("mesh.check", spans, PROCESS):
-        validity = check_brep(brep, job["manifest"], keep_gmsh_model=meshes_with_gmsh(job["backend"]))
+    with measured("check", costs):  # its spans: the check's, and gmsh's reading beside it for a gmsh engine
+        validity = check_brep(brep, job["manifest"], keep_gmsh_model=meshes_with_gmsh(job["backend"]),
+                              spans=spans, text=text)
+    del text
     return_free_memory_if_large()  # the check's reading of the BREP: 0.9 GB on the 30 x 30 grid, before gmsh reads it
     conn.send(("phase", "mesh"))
     with measured("mesh", costs), span("mesh.mesh", spans, PROCESS):

@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from ...beside import Beside
 from ...manifest import Manifest
 from ...plan import make_plan
 from ...plan.parity import even_boundaries, odd_faces
@@ -88,6 +89,10 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
         if progress:
             progress("mesh 1D", 0.2)
         if in_groups:
+            model_notes: list[str] = []  # the BREP parsed for the groups' own models, while gmsh meshes the curves
+            models_read = Beside(lambda: group_models(brep_path, manifest, ents, lambda: group_settings(
+                plan, ents, settings, opts, bumped), model_notes), "mesh.curve_table", spans, PROCESS)
+            mark.beside(models_read)
             stats.update(generate_1d(opts, settings, plan.size))
             bumped: dict[int, int] = {}
             if settings.even_boundaries:
@@ -104,8 +109,8 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             mark("mesh.1d")
             t0 = time.perf_counter()
             jobs = options.jobs or default_jobs()
-            models = group_models(brep_path, manifest, ents, lambda: group_settings(plan, ents, settings, opts, bumped),
-                                  messages)
+            models = models_read.result()
+            messages += model_notes
             structured = {f for f, kind in plan.algorithm.items() if kind == "structured"}
             in_faces = face_groups(manifest, own_models=models is not None, structured=structured)
             costs = group_costs(manifest, in_faces, plan.algorithm, plan.face_sizes, plan.size)
@@ -199,14 +204,22 @@ def keep_out_of_collections() -> None:
 
 
 class Marks:
-    """Consecutive spans of this process: `mark(step)` ends the span of `step`, begun
-    where the last one ended (or at the start)."""
+    """Consecutive spans of this process's main thread: `mark(step)` ends the span of
+    `step`, begun where the last one ended (or at the start). The CPU of the work run
+    beside it (`beside`: a `mesher.beside.Beside`, which records its own span) is left out."""
 
     def __init__(self, spans: list):
         self.spans = spans
-        self.last = (clock(), process_cpu())
+        self.others: list[Beside] = []
+        self.last = self._now()
+
+    def beside(self, other: Beside) -> None:
+        self.others.append(other)
+
+    def _now(self) -> tuple[float, float]:
+        return clock(), process_cpu() - sum(other.cpu() for other in self.others)
 
     def __call__(self, step: str) -> None:
-        now = (clock(), process_cpu())
+        now = self._now()
         self.spans.append((step, PROCESS, self.last[0], now[0], now[1] - self.last[1]))
         self.last = now
