@@ -295,10 +295,11 @@ def measure_without_occ(text: BrepText, path: Path, keep_gmsh_model: bool = Fals
     return faces, edges, numbering.vertex_xyz, numbering.face_edges, bool(faces_left or edges_left)
 
 
-def measured_by_text(text: BrepText, path: Path, position_tol: float | None = None):
+def measured_by_text(text: BrepText, path: Path, position_tol: float | None = None, numbering=None):
     """Faces (n, 4) and edges (m, 4) as the text measures them (NaN rows where it cannot),
-    and the file's numbering (`brep_text.read_numbering`): Python alone, no gmsh."""
-    numbering = read_numbering(text, path.name)
+    and the file's numbering (`brep_text.read_numbering`, unless given): Python alone, no gmsh."""
+    if numbering is None:
+        numbering = read_numbering(text, path.name)
     if position_tol is None:
         faces = face_areas_and_centroids(text, numbering)
     else:
@@ -347,10 +348,10 @@ def check_without_occ(text: BrepText, path: Path, manifest: Manifest, keep_gmsh_
     return gmsh_needed
 
 
-def walked_and_compared(text: BrepText, path: Path, manifest: Manifest):
+def walked_and_compared(text: BrepText, numbering, path: Path, manifest: Manifest):
     """`measured_by_text` and, where it leaves nothing to gmsh, the comparison with the
     manifest: pure Python and numpy, which can run while gmsh reads the same file."""
-    faces, edges, numbering = measured_by_text(text, path, position_tolerance(manifest))
+    faces, edges, numbering = measured_by_text(text, path, position_tolerance(manifest), numbering)
     left = left_to_gmsh(faces, edges)
     if not (left[0] or left[1]):
         compare_with_manifest(faces, edges, numbering.vertex_xyz, numbering.face_edges, manifest, path.name)
@@ -359,10 +360,13 @@ def walked_and_compared(text: BrepText, path: Path, manifest: Manifest):
 
 def check_beside_reading(text: BrepText, path: Path, manifest: Manifest, spans: list) -> bool:
     """`check_without_occ` for the gmsh engine: gmsh reads the file (the engine's import,
-    `open_reading`) while a thread walks its text (`walked_and_compared`, `mesher.beside`:
-    gmsh's reading lets go of the GIL; OpenCASCADE's reader loops forever on some
-    truncated files, but `read_text` has found this one complete); then gmsh measures what
-    the text could not, and its model is left to the engine (`keep_for_engine`).
+    `open_reading`) while a thread measures the text and compares it with the manifest
+    (`walked_and_compared`, `mesher.beside`: gmsh's reading lets go of the GIL); then gmsh
+    measures what the text could not, and its model is left to the engine (`keep_for_engine`).
+    OpenCASCADE's reader loops forever on some truncated files and crashes on some damaged
+    records (a vertex without its point, a sub-shape that is not there: SIGSEGV, in gmsh
+    too), so gmsh reads only a file whose text is complete (`read_text`) and whose records
+    are sound (`read_numbering`), both found so first.
     The refusals are the sequential check's, in its order: the text's and the
     comparison's first, then gmsh's where the check needed gmsh; where it did not, a
     file gmsh cannot read is left to the engine's import to refuse, as before."""
@@ -371,7 +375,9 @@ def check_beside_reading(text: BrepText, path: Path, manifest: Manifest, spans: 
     from .timeline import span
     from .worker import PROCESS
 
-    walk = Beside(lambda: walked_and_compared(text, path, manifest), "mesh.check", spans, PROCESS)
+    with span("mesh.check", spans, PROCESS):
+        numbering = read_numbering(text, path.name)
+    walk = Beside(lambda: walked_and_compared(text, numbering, path, manifest), "mesh.check", spans, PROCESS)
     started = False
     try:
         with span("mesh.import", spans, PROCESS, time.thread_time):
