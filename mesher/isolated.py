@@ -15,8 +15,9 @@ for it in a loop that signal handlers can interrupt:
 - the child's stdout (fd 1) goes to /dev/null: OpenCASCADE and gmsh print there, and
   stdout is the caller's, for results;
 - a watchdog stops the child after `timeout` seconds (and after `check_time_limit` s
-  of reading a BREP, which should take a second or two), and `memory_limit_mb` caps its address
-  space (RLIMIT_AS);
+  of reading a BREP, which should take a second or two: the check's phase, which with a
+  gmsh backend holds gmsh's reading of the file too, beside the check's text walk), and
+  `memory_limit_mb` caps its address space (RLIMIT_AS);
 - a child that dies by a signal, runs out of memory or out of time gives a
   `MesherCrashError` / `MeshMemoryError` / `MeshTimeoutError` with a one-line message;
 - whatever ends the wait (an exception in the child or the caller, KeyboardInterrupt,

@@ -1,10 +1,13 @@
 """One gmsh meshing run (`run`), shared by the gmsh backends.
 
-1. `session.import_brep`: the BREP into gmsh, healing off.
+1. `session.import_brep`: the BREP into gmsh, healing off (in the meshing process, the
+   geometry check has had gmsh read it beside its text walk: the engine takes that model).
 2. `match.match_entities`, `match.read_topology`: gmsh's entities in manifest terms.
 3. `mesher.plan.make_plan`: sizes, embedded entities, divisions, structured faces.
 4. `apply.apply_plan`: the plan set on the gmsh model.
-5. `generate.generate_1d`: the curves' mesh; then `groups.mesh_in_groups`: the faces
+5. `generate.generate_1d`: the curves' mesh (meanwhile, in a thread, the BREP parsed for
+   the face groups' own models, `group_model.group_models`: Python while gmsh is in C);
+   then `groups.mesh_in_groups`: the faces
    in groups, each in a forked child (`generate.generate_group_2d`), at most
    `MeshOptions.jobs` at a time (where the options allow it, `generate.groups_allowed`;
    otherwise `generate.generate`: everything in this process). Each child makes a model
