@@ -92,10 +92,18 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
         if progress:
             progress("mesh 1D", 0.2)
         if in_groups:
-            model_notes: list[str] = []  # the BREP parsed for the groups' own models, while gmsh meshes the curves
-            models_read = Beside(lambda: group_models(brep_path, manifest, ents, lambda: group_settings(
-                plan, ents, settings, opts, bumped), model_notes), "mesh.curve_table", spans, PROCESS)
-            mark.beside(models_read)
+            structured = {f for f, kind in plan.algorithm.items() if kind == "structured"}
+            model_notes: list[str] = []
+
+            def groups_ahead():  # Python alone, while gmsh meshes the curves: the BREP parsed for the groups' models
+                models = group_models(brep_path, manifest, ents,
+                                      lambda: group_settings(plan, ents, settings, opts, bumped), model_notes)
+                in_faces = face_groups(manifest, own_models=models is not None, structured=structured)
+                costs = group_costs(manifest, in_faces, plan.algorithm, plan.face_sizes, plan.size)
+                return models, in_faces, costs, curve_ends_of(ents, topology)
+
+            ahead = Beside(groups_ahead, "mesh.curve_table", spans, PROCESS)
+            mark.beside(ahead)
             stats.update(generate_1d(opts, settings, plan.size))
             bumped: dict[int, int] = {}
             if settings.even_boundaries:
@@ -112,12 +120,8 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             mark("mesh.1d")
             t0 = time.perf_counter()
             jobs = options.jobs or default_jobs()
-            models = models_read.result()
+            models, in_faces, costs, ends = ahead.result()
             messages += model_notes
-            structured = {f for f, kind in plan.algorithm.items() if kind == "structured"}
-            in_faces = face_groups(manifest, own_models=models is not None, structured=structured)
-            costs = group_costs(manifest, in_faces, plan.algorithm, plan.face_sizes, plan.size)
-            ends = curve_ends_of(ents, topology)
             curve_mesh = read_curve_table(ends)
             nodes = curve_nodes(curve_mesh)
             curves_and_points = RawMesh(node_ids=np.zeros(0, dtype=np.int64), coords=np.zeros((0, 3)))
