@@ -78,8 +78,10 @@ def test_the_text_is_walked_while_gmsh_reads_the_file(repaired, monkeypatch):
         steps = sorted(s[0] for s in spans)
         assert steps == ["mesh.check"] * 4 + ["mesh.import"]  # text, records, walk (thread), gmsh's part
         (imp,) = [s for s in spans if s[0] == "mesh.import"]
-        walked = max((s for s in spans if s[0] == "mesh.check"), key=lambda s: s[3] - s[2])
-        assert walked[2] < imp[3] and walked[3] > imp[2]  # the spans say they overlapped
+        text_read, records, walked, finished = sorted((s for s in spans if s[0] == "mesh.check"), key=lambda s: s[2])
+        assert text_read[3] <= records[2] and records[3] <= imp[2]  # these two before gmsh opens the file
+        assert walked[2] < imp[3] and walked[3] > imp[2]  # the walk's span and the reading's overlap
+        assert imp[3] <= finished[2] and walked[3] <= finished[2]
         with session.Session():
             session.import_brep(folder / "geometry.brep")  # takes the check's model over
             assert len(readings) == 1 and len(gmsh.model.getEntities(2)) == len(manifest.faces)
