@@ -134,7 +134,7 @@ def run(conn: Connection, job: dict, spans: list | None = None) -> None:
         validity = check_brep(brep, job["manifest"], keep_gmsh_model=meshes_with_gmsh(job["backend"]),
                               spans=spans, text=text)
     del text
-    return_free_memory_if_large()  # the check's reading of the BREP: 0.9 GB on the 30 x 30 grid, before gmsh reads it
+    return_free_memory_if_large()  # what the check's text walk held (0.9 GB on the 30 x 30 grid once), before meshing
     conn.send(("phase", "mesh"))
     with measured("mesh", costs), span("mesh.mesh", spans, PROCESS):
         result = resolve_backend(job["backend"])(brep, job["manifest"], options)
