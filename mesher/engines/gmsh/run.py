@@ -1,10 +1,13 @@
 """One gmsh meshing run (`run`), shared by the gmsh backends.
 
-1. `session.import_brep`: the BREP into gmsh, healing off.
+1. `session.import_brep`: the BREP into gmsh, healing off (in the meshing process, the
+   geometry check has had gmsh read it beside its text walk: the engine takes that model).
 2. `match.match_entities`, `match.read_topology`: gmsh's entities in manifest terms.
 3. `mesher.plan.make_plan`: sizes, embedded entities, divisions, structured faces.
 4. `apply.apply_plan`: the plan set on the gmsh model.
-5. `generate.generate_1d`: the curves' mesh; then `groups.mesh_in_groups`: the faces
+5. `generate.generate_1d`: the curves' mesh (meanwhile, in a thread, the BREP parsed for
+   the face groups' own models, `group_model.group_models`: Python while gmsh is in C);
+   then `groups.mesh_in_groups`: the faces
    in groups, each in a forked child (`generate.generate_group_2d`), at most
    `MeshOptions.jobs` at a time (where the options allow it, `generate.groups_allowed`;
    otherwise `generate.generate`: everything in this process). Each child makes a model
@@ -20,6 +23,7 @@ import time
 
 import numpy as np
 
+from ...beside import Beside
 from ...manifest import Manifest
 from ...plan import make_plan
 from ...plan.parity import even_boundaries, odd_faces
@@ -88,6 +92,18 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
         if progress:
             progress("mesh 1D", 0.2)
         if in_groups:
+            structured = {f for f, kind in plan.algorithm.items() if kind == "structured"}
+            model_notes: list[str] = []
+
+            def groups_ahead():  # Python alone, while gmsh meshes the curves: the BREP parsed for the groups' models
+                models = group_models(brep_path, manifest, ents,
+                                      lambda: group_settings(plan, ents, settings, opts, bumped), model_notes)
+                in_faces = face_groups(manifest, own_models=models is not None, structured=structured)
+                costs = group_costs(manifest, in_faces, plan.algorithm, plan.face_sizes, plan.size)
+                return models, in_faces, costs, curve_ends_of(ents, topology)
+
+            ahead = Beside(groups_ahead, "mesh.curve_table", spans, PROCESS)
+            mark.beside(ahead)
             stats.update(generate_1d(opts, settings, plan.size))
             bumped: dict[int, int] = {}
             if settings.even_boundaries:
@@ -104,12 +120,8 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             mark("mesh.1d")
             t0 = time.perf_counter()
             jobs = options.jobs or default_jobs()
-            models = group_models(brep_path, manifest, ents, lambda: group_settings(plan, ents, settings, opts, bumped),
-                                  messages)
-            structured = {f for f, kind in plan.algorithm.items() if kind == "structured"}
-            in_faces = face_groups(manifest, own_models=models is not None, structured=structured)
-            costs = group_costs(manifest, in_faces, plan.algorithm, plan.face_sizes, plan.size)
-            ends = curve_ends_of(ents, topology)
+            models, in_faces, costs, ends = ahead.result()
+            messages += model_notes
             curve_mesh = read_curve_table(ends)
             nodes = curve_nodes(curve_mesh)
             curves_and_points = RawMesh(node_ids=np.zeros(0, dtype=np.int64), coords=np.zeros((0, 3)))
@@ -199,14 +211,22 @@ def keep_out_of_collections() -> None:
 
 
 class Marks:
-    """Consecutive spans of this process: `mark(step)` ends the span of `step`, begun
-    where the last one ended (or at the start)."""
+    """Consecutive spans of this process's main thread: `mark(step)` ends the span of
+    `step`, begun where the last one ended (or at the start). The CPU of the work run
+    beside it (`beside`: a `mesher.beside.Beside`, which records its own span) is left out."""
 
     def __init__(self, spans: list):
         self.spans = spans
-        self.last = (clock(), process_cpu())
+        self.others: list[Beside] = []
+        self.last = self._now()
+
+    def beside(self, other: Beside) -> None:
+        self.others.append(other)
+
+    def _now(self) -> tuple[float, float]:
+        return clock(), process_cpu() - sum(other.cpu() for other in self.others)
 
     def __call__(self, step: str) -> None:
-        now = (clock(), process_cpu())
+        now = self._now()
         self.spans.append((step, PROCESS, self.last[0], now[0], now[1] - self.last[1]))
         self.last = now
