@@ -198,6 +198,7 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
     order = sorted(range(len(groups)), key=lambda g: (-costs[g], g)) if costs is not None else range(len(groups))
     pending = [(g, False) for g in order]
     running: dict = {}  # reader -> (group, fallback, pid)
+    exiting: list[int] = []  # children whose result is read, not yet reaped
     t0 = time.perf_counter()
     done = 0
     faces_done, n_faces = 0, sum(len(g) for g in groups)
@@ -206,17 +207,27 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
         send(progress, Step("mesh 2D", done=faces_done, total=n_faces, unit="faces",
                             detail=f"{done}/{len(groups)} groups", fraction=0.4 + 0.5 * done / max(1, len(groups))))
 
+    def start_children() -> None:
+        while pending and len(running) < jobs:
+            g, fallback = pending.pop(0)
+            reader, pid = _start_child(lambda g=g, fallback=fallback: _child(
+                ents, groups[g], fallback, mesh_group, nodes, move_limit, models, finish, curve_ends))
+            running[reader] = (g, fallback, pid)
+
     tell()
+    finished: list = []  # (reader, (group, fallback, pid)) of children that have done their work
     try:
         while pending or running:
-            while pending and len(running) < jobs:
-                g, fallback = pending.pop(0)
-                reader, pid = _start_child(lambda g=g, fallback=fallback: _child(
-                    ents, groups[g], fallback, mesh_group, nodes, move_limit, models, finish, curve_ends))
-                running[reader] = (g, fallback, pid)
-            for reader in wait(list(running)):
-                g, fallback, pid = running.pop(reader)
-                status, payload = _receive(reader, pid, f"face group {g + 1}")
+            start_children()
+            # a child that has something to say has done its work: the next ones start before
+            # its result is read (a fork from a large process takes a while), and it is
+            # reaped once it has exited, not waited for (its memory takes a while to free)
+            finished = [(reader, running.pop(reader)) for reader in wait(list(running))]
+            start_children()
+            while finished:
+                reader, (g, fallback, pid) = finished.pop(0)
+                exiting.append(pid)
+                status, payload = _receive(reader, pid, f"face group {g + 1}", reap=False)
                 if status == "failed" and not fallback:
                     pending.insert(0, (g, True))
                     continue
@@ -229,10 +240,13 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
                 done += 1
                 faces_done += len(groups[g])
                 tell()
+            exiting[:] = [pid for pid in exiting if not _reaped(pid)]
     finally:
-        for reader, (_, _, pid) in running.items():
+        for reader, (_, _, pid) in list(running.items()) + finished:
             _kill(pid)
             reader.close()
+        for pid in exiting:
+            _wait(pid)
     stats = {
         "face_groups": len(groups),
         "jobs": jobs,
@@ -480,14 +494,17 @@ def _orient(out: GroupMesh, ents: GmshEntities, nodes: "CurveNodes") -> None:
             start += len(c)
 
 
-def _receive(reader, pid: int, what: str):
+def _receive(reader, pid: int, what: str, reap: bool = True):
+    """A child's (status, payload), or the error it sent or died of. With `reap`, the
+    child is waited for; without, only where it sent nothing (to learn why)."""
     try:
         message = reader.recv()
     except (EOFError, OSError):
         message = None
     finally:
         reader.close()
-    _, status = os.waitpid(pid, 0)
+    if reap or message is None:
+        _, status = os.waitpid(pid, 0)
     if message is None:
         if os.WIFSIGNALED(status):
             sig = os.WTERMSIG(status)
@@ -569,6 +586,21 @@ def _die_with_parent() -> None:
 
         ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
+        pass
+
+
+def _reaped(pid: int) -> bool:
+    """Whether a child that has sent its result has exited (and is reaped now)."""
+    try:
+        return os.waitpid(pid, os.WNOHANG)[0] != 0
+    except ChildProcessError:
+        return True
+
+
+def _wait(pid: int) -> None:
+    try:
+        os.waitpid(pid, 0)
+    except ChildProcessError:
         pass
 
 
