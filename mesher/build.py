@@ -24,7 +24,7 @@ from typing import Callable
 
 import numpy as np
 
-from .grouping import rows_by_key
+from .grouping import rows_by_key, unique_rows, unique_values
 from .manifest import Manifest
 from .mesh import Group, ShellMesh
 from .sections import STEEL
@@ -76,7 +76,7 @@ def build_mesh(manifest: Manifest, raw: RawMesh, normals: FaceNormals | None) ->
     t, tf = _stack(raw.trias, 3)
     b, be = _stack(raw.beams, 2)
     point_ids = np.array(list(raw.points.values()), dtype=np.int64)
-    used = np.unique(np.concatenate([q.ravel(), t.ravel(), b.ravel(), point_ids]))
+    used = unique_values(np.concatenate([q.ravel(), t.ravel(), b.ravel(), point_ids]))
     ids = np.asarray(raw.node_ids, dtype=np.int64)
     order = np.argsort(ids)
     nodes = np.asarray(raw.coords, dtype=float).reshape(-1, 3)[order[np.searchsorted(ids[order], used)]]
@@ -171,7 +171,7 @@ def dominant_axis(v: np.ndarray) -> int:
 
 def consistent_normals(manifest: Manifest, shells: _Shells) -> set[int]:
     """The faces to turn so that normals agree across each sheet and follow the rule."""
-    faces = np.unique(shells.face).tolist()
+    faces = unique_values(shells.face).tolist()
     summed = np.zeros((max(faces, default=-1) + 1, 3))
     np.add.at(summed, shells.face, shells.normal)  # element after element, as a loop adds them
     face_normal = {f: summed[f] for f in faces}
@@ -234,7 +234,7 @@ def _sheet_neighbours(shells: _Shells) -> dict[int, list[tuple[int, int]]]:
         meet(a, b)
     sure = ~near & (np.abs(c) >= cos_limit)
     rows = np.column_stack([shells.face[e1[sure]], shells.face[e2[sure]], np.where(c[sure] > 0, 1, -1)])
-    found.update(map(tuple, np.unique(rows, axis=0).tolist()))
+    found.update(map(tuple, unique_rows(rows).tolist()))
     for s0, s1 in zip(starts[sizes > 2].tolist(), ends[sizes > 2].tolist()):
         elements = owners[s0:s1].tolist()
         for i, a in enumerate(elements):
@@ -370,7 +370,7 @@ def _plate_nodes(manifest: Manifest, shells: _Shells) -> dict[int, np.ndarray]:
             keys.append((np.repeat(owner, conn.shape[1]) * n_nodes + conn.ravel())[np.repeat(owner, conn.shape[1]) >= 0])
     if not keys:
         return {}
-    keys = np.unique(np.concatenate(keys))
+    keys = unique_values(np.concatenate(keys))
     owner, node = np.divmod(keys, n_nodes)
     return {plates[int(k)]: node[rows] for k, rows in rows_by_key(owner)}
 

@@ -19,3 +19,27 @@ def rows_by_key(keys) -> Iterator[tuple[int, np.ndarray]]:
     ends = np.r_[starts[1:], len(order)]
     for s0, s1 in zip(starts.tolist(), ends.tolist()):
         yield ordered[s0].item(), order[s0:s1]
+
+
+def unique_values(values) -> np.ndarray:
+    """What ``np.unique(values)`` gives (the distinct values, ascending, flattened), by
+    one sort. numpy 2.4's `np.unique` hashes integers, which costs 30 times a sort and
+    more per element the larger the array (2.6 million int64: 580 ns per element
+    against 17; 10 million: 1,100 against 18), so it grew faster than the model."""
+    ordered = np.sort(np.asarray(values).ravel())
+    if len(ordered) < 2:
+        return ordered
+    return ordered[np.r_[True, ordered[1:] != ordered[:-1]]]
+
+
+def unique_rows(rows) -> np.ndarray:
+    """What ``np.unique(rows, axis=0)`` gives for a 2-D array (the distinct rows in
+    lexicographic order), by one lexsort: numpy sorts the rows as records otherwise,
+    900 ns per row of two integers (2.6 million rows)."""
+    rows = np.asarray(rows)
+    if rows.ndim != 2:
+        raise ValueError("unique_rows takes a 2-D array")
+    if len(rows) < 2:
+        return rows.copy()
+    ordered = rows[np.lexsort(rows.T[::-1])]
+    return ordered[np.r_[True, np.any(ordered[1:] != ordered[:-1], axis=1)]]

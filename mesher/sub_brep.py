@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from .brep_text import SECTIONS, BrepText, RecordTable, read_record_table, read_text
+from .grouping import unique_values
 
 _COMPOUND = b"Co\n\n1100000\n"
 """A compound's record, up to its sub-shapes (what OpenCASCADE writes for a root)."""
@@ -245,7 +246,7 @@ def _geometry_cut(source: BrepSource, kept: np.ndarray) -> tuple[bytes, dict[int
     for name in cut.lines:
         rows = [k for k, ref in enumerate(refs) if ref[4] == name]
         numbers = np.array([refs[k][5] for k in rows], dtype=np.int64)
-        used[name] = np.unique(numbers)
+        used[name] = unique_values(numbers)
         if len(numbers) and used[name][-1] > len(cut.lines[name]) - 1:
             return source.head, {}
         for k, new in zip(rows, (np.searchsorted(used[name], numbers) + 1).tolist()):
@@ -322,10 +323,10 @@ def _below(roots: np.ndarray, table: RecordTable) -> np.ndarray:
     """The records `roots` and every record below them, in file order (one level of
     sub-shapes at a time)."""
     seen = np.zeros(len(table.kind), dtype=bool)
-    level = np.unique(roots)
+    level = unique_values(roots)
     while len(level):
         seen[level] = True
-        children = np.unique(table.child_at[ranges(table.child_start[level], table.child_start[level + 1])])
+        children = unique_values(table.child_at[ranges(table.child_start[level], table.child_start[level + 1])])
         level = children[~seen[children]]
     return np.flatnonzero(seen)
 

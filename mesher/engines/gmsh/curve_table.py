@@ -26,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...grouping import unique_rows, unique_values
+
 GMSH_LINE = 1
 GMSH_POINT = 15
 
@@ -109,7 +111,7 @@ def read_bulk(curve_ends: dict[int, tuple[int, ...]] | None = None) -> CurveTabl
         if stop > start and ends == set(pairs[start:stop][at_vertex[start:stop]].tolist()):
             inner = stop - start - 1
             if not np.array_equal(np.sort(c_tags[first_inner:first_inner + inner]),
-                                  np.unique(pairs[start:stop][~at_vertex[start:stop]])):
+                                  unique_values(pairs[start:stop][~at_vertex[start:stop]])):
                 return None
             nodes[1, c] = (n_v + first_inner, n_v + first_inner + inner, first_inner, first_inner + inner)
             elements[1, c] = [(GMSH_LINE, n_v + start, n_v + stop, n_v + 2 * start, n_v + 2 * stop)]
@@ -156,8 +158,8 @@ def _each_curve_its_run(curves: list[int], known: dict, vertex_node: dict, pairs
     lengths = stops - starts
     run_of = np.repeat(np.repeat(np.arange(len(curves), dtype=np.int64), lengths), 2)  # per entry of pairs.ravel()
     flat, on_vertex = pairs.ravel().astype(np.int64), at_vertex.ravel()
-    at_ends = np.unique(np.column_stack([run_of[on_vertex], flat[on_vertex]]), axis=0)
-    if not np.array_equal(at_ends, np.unique(np.array(end_rows, dtype=np.int64).reshape(-1, 2), axis=0)):
+    at_ends = unique_rows(np.column_stack([run_of[on_vertex], flat[on_vertex]]))
+    if not np.array_equal(at_ends, unique_rows(np.array(end_rows, dtype=np.int64).reshape(-1, 2))):
         return None
     inner = lengths - 1
     if int(inner.sum()) != len(c_tags):
@@ -166,7 +168,7 @@ def _each_curve_its_run(curves: list[int], known: dict, vertex_node: dict, pairs
     tags = c_tags.astype(np.int64)
     order = np.lexsort((tags, owner))
     listed = np.column_stack([owner[order], tags[order]])
-    used = np.unique(np.column_stack([run_of[~on_vertex], flat[~on_vertex]]), axis=0)
+    used = unique_rows(np.column_stack([run_of[~on_vertex], flat[~on_vertex]]))
     if not np.array_equal(listed, used.reshape(-1, 2)):
         return None
     first = (np.cumsum(inner) - inner).tolist()
