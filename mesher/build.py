@@ -96,10 +96,12 @@ def build_mesh(manifest: Manifest, raw: RawMesh, normals: FaceNormals | None) ->
     shells = _Shells(nodes, q, qf, t, tf)
     turn = consistent_normals(manifest, shells)
     if turn:
+        turned = []
         for conn, faces in ((q, qf), (t, tf)):
             sel = np.isin(faces, sorted(turn))
             conn[sel] = conn[sel][:, ::-1]
-        shells = shells.turned(q, t)
+            turned.append(sel)
+        shells = shells.turned(q, t, *turned)
     groups, qg, tg, bg = _groups(manifest, qf, tf, be)
     web, flange, offset = beam_frames(manifest, shells, b, be)
     materials = {STEEL.name: STEEL} | {m.name: m for m in manifest.materials}
@@ -126,13 +128,18 @@ class _Shells:
         self.sides = np.sort(np.concatenate(sides), axis=1) if sides else np.zeros((0, 2), np.int64)
         self.owner = np.concatenate(owner) if owner else np.zeros(0, np.int64)
 
-    def turned(self, q, t) -> "_Shells":
-        """These shells with some elements turned (`q`, `t`: the same elements, some rows
-        reversed): new normals; the same sides, faces and `elements_at` (a side's
-        elements are listed in element order, whichever way each runs)."""
+    def turned(self, q, t, q_turned: np.ndarray, t_turned: np.ndarray) -> "_Shells":
+        """These shells with some elements turned (`q`, `t`: the same elements, the rows
+        `q_turned`, `t_turned` reversed): new normals, computed for the turned rows only
+        (the same arithmetic row by row as for the whole mesh); the same sides, faces and
+        `elements_at` (a side's elements are listed in element order, whichever way
+        each runs)."""
         other = object.__new__(_Shells)
         other.nodes, other.quads, other.trias, other.face = self.nodes, q, t, self.face
-        other.normal = np.concatenate([_element_normals(self.nodes, q), _element_normals(self.nodes, t)])
+        normal = self.normal.copy()
+        for conn, first, rows in ((q, 0, np.flatnonzero(q_turned)), (t, len(q), np.flatnonzero(t_turned))):
+            normal[first + rows] = _element_normals(self.nodes, conn[rows])
+        other.normal = normal
         other.sides, other.owner = self.sides, self.owner
         return other
 
@@ -222,24 +229,26 @@ def _sheet_neighbours(shells: _Shells) -> dict[int, list[tuple[int, int]]]:
         if f1 != f2 and abs(c) >= cos_limit:
             found.add((f1, f2, 1 if c > 0 else -1))
 
-    # an edge of two elements (nearly all): in numpy, the pairs of different faces only,
-    # each dot product near a limit taken again as the loop takes it
-    two = starts[sizes == 2]
-    e1, e2 = owners[two], owners[two + 1]
+    # every two elements of an edge (nearly all edges have two, a junction three or more)
+    # in numpy: the pairs of different faces only, each dot product near the limit taken
+    # again as the loop took it (pairs at right angles, the junctions, are never sheets)
+    firsts, seconds = [], []
+    for size in np.unique(sizes[sizes >= 2]).tolist():
+        at = starts[sizes == size]
+        i, j = np.triu_indices(size, 1)  # the loop's pairs, in its order
+        firsts.append(owners[(at[:, None] + i).ravel()])
+        seconds.append(owners[(at[:, None] + j).ravel()])
+    e1 = np.concatenate(firsts) if firsts else np.zeros(0, dtype=np.int64)
+    e2 = np.concatenate(seconds) if seconds else np.zeros(0, dtype=np.int64)
     apart = shells.face[e1] != shells.face[e2]
     e1, e2 = e1[apart], e2[apart]
     c = np.einsum("ij,ij->i", shells.normal[e1], shells.normal[e2])
-    near = (np.abs(np.abs(c) - cos_limit) < 1e-9) | (np.abs(c) < 1e-9)
+    near = np.abs(np.abs(c) - cos_limit) < 1e-9
     for a, b in zip(e1[near].tolist(), e2[near].tolist()):
         meet(a, b)
     sure = ~near & (np.abs(c) >= cos_limit)
     rows = np.column_stack([shells.face[e1[sure]], shells.face[e2[sure]], np.where(c[sure] > 0, 1, -1)])
     found.update(map(tuple, unique_rows(rows).tolist()))
-    for s0, s1 in zip(starts[sizes > 2].tolist(), ends[sizes > 2].tolist()):
-        elements = owners[s0:s1].tolist()
-        for i, a in enumerate(elements):
-            for b in elements[i + 1:]:
-                meet(a, b)
     for f1, f2, agree in sorted(found):  # the pairs as a set: `_sheets` reads each face's sorted
         neighbours[f1].append((f2, agree))
         neighbours[f2].append((f1, agree))

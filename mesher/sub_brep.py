@@ -110,8 +110,11 @@ _EDGE_REPRESENTATIONS = {  # first field -> (fields, (field, section) numbers in
     b"1": (5, ((1, CURVES),)),  # 1 curve location first last
     b"2": (6, ((1, CURVES_2D), (2, SURFACES))),  # 2 pcurve surface location first last
     b"3": (8, ((1, CURVES_2D), (2, CURVES_2D), (4, SURFACES))),  # 3 pcurve pcurve continuity surface location first last
+    b"3+": (7, ((1, CURVES_2D), (2, CURVES_2D), (3, SURFACES))),  # the same, OpenCASCADE's: the second pcurve's
+    # number and the continuity written as one field ("4CN"); the number is its digits
     b"4": (6, ((2, SURFACES), (4, SURFACES))),  # 4 continuity surface location surface location
 }
+_GLUED = re.compile(rb"(\d+)(?:C[0-3N]|G[12])")
 _VERTEX_REPRESENTATIONS = {  # second field -> the same
     b"1": (4, ((2, CURVES),)),  # parameter 1 curve location
     b"2": (5, ((2, CURVES_2D), (3, SURFACES))),  # parameter 2 pcurve surface location
@@ -287,6 +290,12 @@ def _references(text: bytes, kind: bytes) -> list[tuple[int, int, bytes, int]] |
         while row < len(lines) - 1 and [text[a:b] for a, b in lines[row]] != end:
             fields = lines[row]
             shape = shapes.get(text[slice(*fields[at_kind])]) if len(fields) > at_kind else None
+            if kind == b"E" and shape is not None and len(fields) == 7 and text[slice(*fields[0])] == b"3":
+                glued = _GLUED.fullmatch(text, *fields[2])
+                if glued is None:
+                    return None
+                fields = fields[:2] + [glued.span(1)] + fields[3:]
+                shape = shapes[b"3+"]
             if shape is None or len(fields) != shape[0]:
                 return None
             wanted += [(fields[field], section) for field, section in shape[1]]

@@ -170,3 +170,146 @@ def test_the_source_numbers_records_as_the_manifest(repaired):
     assert source.faces.tolist() == numbering.faces
     assert source.edges.tolist() == numbering.edges
     assert source.vertices.tolist() == numbering.vertices
+
+
+def section_counts(text: bytes) -> dict[str, int]:
+    """The geometry sections' announced counts, from a BREP text's header lines."""
+    head = text[:text.index(b"\nTShapes ")]
+    return {line.split()[0].decode(): int(line.split()[1]) for line in head.split(b"\n")
+            if line.split()[:1] and line.split()[0] in (b"Curve2ds", b"Curves", b"Surfaces")}
+
+
+def occ_shape(path):
+    from OCP.BRep import BRep_Builder
+    from OCP.BRepTools import BRepTools
+    from OCP.TopoDS import TopoDS_Shape
+
+    shape = TopoDS_Shape()
+    assert BRepTools.Read_s(shape, str(path), BRep_Builder())
+    return shape
+
+
+def occ_geometry(shape) -> list:
+    """Per face (explorer order): its area and its surface's points at a few (u, v); per
+    edge: its curve's points at its ends and middle: what the geometry sections hold."""
+    from OCP.BRep import BRep_Tool
+    from OCP.BRepGProp import BRepGProp
+    from OCP.GProp import GProp_GProps
+    from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE
+    from OCP.TopExp import TopExp_Explorer
+    from OCP.TopoDS import TopoDS
+
+    out = []
+    faces = TopExp_Explorer(shape, TopAbs_FACE)
+    while faces.More():
+        face = TopoDS.Face_s(faces.Current())
+        props = GProp_GProps()
+        BRepGProp.SurfaceProperties_s(face, props)
+        surface = BRep_Tool.Surface_s(face)
+        points = [surface.Value(u, v) for u in (0.0, 0.5, 1.0) for v in (0.0, 0.25)]
+        out.append(("face", props.Mass(), [(p.X(), p.Y(), p.Z()) for p in points]))
+        faces.Next()
+    edges = TopExp_Explorer(shape, TopAbs_EDGE)
+    while edges.More():
+        edge = TopoDS.Edge_s(edges.Current())
+        curve, (first, last) = BRep_Tool.Curve_s(edge, 0.0, 0.0), BRep_Tool.Range_s(edge)
+        points = [curve.Value(t) for t in (first, 0.5 * (first + last), last)]
+        out.append(("edge", first, last, [(p.X(), p.Y(), p.Z()) for p in points]))
+        edges.Next()
+    return out
+
+
+def whole_sections(source):
+    import dataclasses
+
+    return dataclasses.replace(source, geometry=None)
+
+
+@pytest.mark.parametrize("name", ["deck_panel", "warped_patch"])
+def test_the_geometry_sections_hold_only_what_the_records_use(repaired, tmp_path, name):
+    """A sub-BREP carries only the curves and surfaces its records use, renumbered:
+    OpenCASCADE reads it valid, with the same geometry, bit for bit, as the sub-BREP with
+    the whole sections. Sections whose entries span lines (warped_patch's B-spline
+    surfaces and trimmed 2D curves) are kept whole, as OpenCASCADE wrote them."""
+    pytest.importorskip("OCP")
+    from OCP.BRepCheck import BRepCheck_Analyzer
+
+    folder = repaired(name)
+    source, numbering = read_source(folder / "geometry.brep"), numbering_of(folder)
+    whole_text = (folder / "geometry.brep").read_bytes()
+    faces = [2, 3, 5, 8]
+    edges = sorted({e for f in faces for e in numbering.face_edges[f]})
+    vertices = vertices_of(numbering, edges)
+    cut, whole = tmp_path / "cut.brep", tmp_path / "whole.brep"
+    cut.write_bytes(sub_brep(source, faces, edges, vertices))
+    whole.write_bytes(sub_brep(whole_sections(source), faces, edges, vertices))
+    counts, all_counts = section_counts(cut.read_bytes()), section_counts(whole_text)
+    assert section_counts(whole.read_bytes()) == all_counts
+    assert counts["Curves"] == len({numbering.edge_curves[e - 1][0] for e in edges}) < all_counts["Curves"]
+    multi_line = {n for n in ("Curve2ds", "Surfaces") if source.geometry is not None
+                  and n.encode() not in source.geometry.lines and all_counts[n]}
+    assert (multi_line == {"Curve2ds", "Surfaces"}) == (name == "warped_patch")
+    for section in multi_line:  # whole, byte for byte
+        assert counts[section] == all_counts[section]
+        start = whole_text.index(b"\n%s " % section.encode())
+        end = whole_text.index(b"\n", whole_text.index(b"\n", start + 1) + 1)
+        assert whole_text[start:end] in cut.read_bytes()
+    if "Surfaces" not in multi_line:  # a face record: type, then "restriction tolerance surface location"
+        surfaces = {numbering.records.bodies[numbering.faces[f - 1]].strip().split(b"\n")[1].split()[2] for f in faces}
+        assert counts["Surfaces"] == len(surfaces) < all_counts["Surfaces"]
+    a, b = occ_shape(cut), occ_shape(whole)
+    assert BRepCheck_Analyzer(a).IsValid()
+    assert occ_geometry(a) == occ_geometry(b)
+
+
+def test_curves_on_surfaces_are_renumbered_and_version_2_texts_kept_whole(tmp_path):
+    """Edges with curves on surfaces (2D curves, a seam's two of them on a closed surface,
+    its continuity glued to the second one's number: "3  3 4CN 1 0 0 20"): OpenCASCADE's
+    version 3 text is cut, its version 2 text, where a line of end points follows each
+    curve on a surface, is kept whole (a line the walk does not know)."""
+    pytest.importorskip("OCP")
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeCylinder
+    from OCP.BRepTools import BRepTools
+    from OCP.TopTools import TopTools_FormatVersion
+
+    cylinder = BRepPrimAPI_MakeCylinder(10.0, 20.0).Shape()
+    for version, cuts in (("VERSION_3", True), ("VERSION_2", False)):
+        path = tmp_path / f"cylinder-{version}.brep"
+        BRepTools.Write_s(cylinder, str(path), False, False, getattr(TopTools_FormatVersion, f"TopTools_FormatVersion_{version}"))
+        source, numbering = read_source(path), read_numbering(read_text(path))
+        assert source.geometry is not None  # each section's entries are one line
+        for face in range(1, len(numbering.faces) + 1):
+            edges = numbering.face_edges[face]
+            vertices = vertices_of(numbering, edges)
+            cut, whole = tmp_path / "cut.brep", tmp_path / "whole.brep"
+            cut.write_bytes(sub_brep(source, [face], edges, vertices))
+            whole.write_bytes(sub_brep(whole_sections(source), [face], edges, vertices))
+            assert occ_geometry(occ_shape(cut)) == occ_geometry(occ_shape(whole))
+            smaller = section_counts(cut.read_bytes()) != section_counts(whole.read_bytes())
+            assert smaller == (cuts and face > 1), (version, face)  # face 1, the side, uses every curve
+            if not cuts:
+                assert cut.read_bytes() == whole.read_bytes()
+
+
+def test_a_brep_with_triangulations_keeps_its_sections_whole(tmp_path):
+    """Polygons on triangulations share their lines' shapes with other representations,
+    so a BREP that carries a triangulation is never cut (read back by OpenCASCADE)."""
+    pytest.importorskip("OCP")
+    from OCP.BRepMesh import BRepMesh_IncrementalMesh
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeBox
+    from OCP.BRepTools import BRepTools
+    from OCP.TopTools import TopTools_FormatVersion
+
+    box = BRepPrimAPI_MakeBox(10.0, 20.0, 30.0).Shape()
+    BRepMesh_IncrementalMesh(box, 1.0)
+    path = tmp_path / "box.brep"
+    BRepTools.Write_s(box, str(path), True, False, TopTools_FormatVersion.TopTools_FormatVersion_VERSION_3)
+    assert read_text(path).counts[b"Triangulations"] > 0
+    source, numbering = read_source(path), read_numbering(read_text(path))
+    assert source.geometry is None
+    edges = numbering.face_edges[1]
+    text = sub_brep(source, [1], edges, vertices_of(numbering, edges))
+    assert text.startswith(source.head)
+    part = tmp_path / "part.brep"
+    part.write_bytes(text)
+    assert [kind for kind, *_ in occ_geometry(occ_shape(part))].count("face") == 1
