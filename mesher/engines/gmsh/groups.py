@@ -113,17 +113,25 @@ def _runs(indices: list[int], per_group: int) -> list[list[int]]:
 class GroupMesh:
     """What one child sends back: the shell elements of its faces (a curve node as our
     number for it, a node inside a face as -(1 + its row in `coords`)) and where the
-    nodes inside the faces are."""
+    nodes inside the faces are. The elements are in flat arrays, face after face: a few
+    arrays to pickle and unpickle, where three per face cost the meshing process 0.45 s
+    of the 30 x 30 grid's 2D step (its children 0.7 s more)."""
 
-    faces: list[tuple[int, np.ndarray, np.ndarray]] = field(default_factory=list)
-    """(face index, (q, 4) quads, (t, 3) triangles)."""
+    face_index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    """The group's faces (manifest indices), in the order their elements follow."""
+    quads: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), dtype=np.int64))
+    quad_counts: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    """How many of `quads` each face of `face_index` has."""
+    trias: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
+    tria_counts: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     coords: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     boundary_moved: int = 0
     """Curve nodes the child put elsewhere than this process (Packing of Parallelograms
     meshes the curves again after its background mesh; the same nodes, a few slightly
     moved: G1 1 node by 0.29 mm, W1 44 nodes by up to 1.2 mm, with 115 mm elements)."""
     boundary_move_max: float = 0.0
-    sicn: list[np.ndarray] = field(default_factory=list)
+    sicn: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """gmsh's minSICN of every element, face after face."""
     errors: list[str] = field(default_factory=list)
     """gmsh's error messages while meshing the group."""
     relocated: int = 0
@@ -417,17 +425,19 @@ def read_group(group: list[int], ents: GmshEntities, curves: set[int], vertices:
     child_b = np.concatenate(child) if child else np.zeros(0, dtype=np.int64)
     parent_b = np.concatenate(parent) if parent else np.zeros(0, dtype=np.int64)
     interior, interior_xyz = [], []
-    faces = []
+    quads, trias, sicn = [], [], []
     for f in group:
         face = ents.face_tag[f]
-        quads, trias, sicn = face_elements(f, face)
-        out.sicn.extend(sicn)
-        faces.append((f, quads, trias))
+        q, t, face_sicn = face_elements(f, face)
+        quads.append(q)
+        trias.append(t)
+        sicn.extend(face_sicn)
         ntags, xyz, _ = gmsh.model.mesh.getNodes(2, face, includeBoundary=False, returnParametricCoord=False)
         interior.append(np.asarray(ntags, dtype=np.int64))
         interior_xyz.append(np.asarray(xyz, dtype=float).reshape(-1, 3))
     inner = np.concatenate(interior) if interior else np.zeros(0, dtype=np.int64)
     out.coords = np.concatenate(interior_xyz) if interior_xyz else np.zeros((0, 3))
+    out.sicn = np.concatenate(sicn) if sicn else np.zeros(0)
     # child numbers -> ours: interior -(1 + i), boundary -> this process's number
     keys = np.concatenate([inner, child_b])
     values = np.concatenate([-(1 + np.arange(len(inner), dtype=np.int64)), parent_b])
@@ -440,7 +450,11 @@ def read_group(group: list[int], ents: GmshEntities, curves: set[int], vertices:
             raise MeshingError("an element of the group uses a node on no face, curve or vertex of it")
         return values[k]
 
-    out.faces = [(f, ours(q), ours(t)) for f, q, t in faces]
+    out.face_index = np.asarray(group, dtype=np.int64)
+    if group:
+        out.quads, out.trias = ours(np.concatenate(quads)), ours(np.concatenate(trias))
+        out.quad_counts = np.array([len(q) for q in quads], dtype=np.int64)
+        out.tria_counts = np.array([len(t) for t in trias], dtype=np.int64)
     _orient(out, ents, nodes)
     if len(child_b):  # where the child put the boundary nodes, against ours
         all_tags, all_xyz, _ = gmsh.model.mesh.getNodes()
@@ -474,24 +488,20 @@ def _orient(out: GroupMesh, ents: GmshEntities, nodes: "CurveNodes") -> None:
         p[~inner] = nodes.coords[nodes.rows_of(flat[~inner])]
         return p.reshape(conn.shape + (3,))
 
-    for kind in (1, 2):  # quads, triangles
-        parts = [(f, q if kind == 1 else t) for f, q, t in out.faces if len(q if kind == 1 else t)]
-        if not parts:
+    faces = out.face_index.tolist()
+    for conn, counts in ((out.quads, out.quad_counts), (out.trias, out.tria_counts)):
+        if not len(conn):
             continue
-        conn = np.concatenate([c for _, c in parts])
         points = xyz(conn)
         centroids = points.mean(axis=1)
         ref = np.empty((len(conn), 3))
         start = 0
-        for f, c in parts:
-            ref[start:start + len(c)] = np.asarray(face_normals(ents.face_tag[f], centroids[start:start + len(c)]),
-                                                   dtype=float).reshape(-1, 3)
-            start += len(c)
+        for f, n in zip(faces, counts.tolist()):
+            if n:
+                ref[start:start + n] = np.asarray(face_normals(ents.face_tag[f], centroids[start:start + n]),
+                                                  dtype=float).reshape(-1, 3)
+                start += n
         flip_against(points, conn, ref)
-        start = 0
-        for f, c in parts:
-            c[...] = conn[start:start + len(c)]
-            start += len(c)
 
 
 def _receive(reader, pid: int, what: str, reap: bool = True):
@@ -556,16 +566,15 @@ def assemble(group_meshes: list[GroupMesh], curve_tags: np.ndarray, curve_coords
                     raise MeshingError(f"face group {g + 1}: an element uses a node of no curve")
             return out
 
-        if mesh.faces:  # all the group's quads, then triangles, renumbered at once
-            for kind, width in ((1, 4), (2, 3)):
-                parts = [np.asarray(face[kind], dtype=np.int64).reshape(-1, width) for face in mesh.faces]
-                renumbered = ours(np.concatenate(parts))
-                start = 0
-                for (face, *_), part in zip(mesh.faces, parts):
-                    mine = renumbered[start:start + len(part)]
-                    start += len(part)
-                    by_face[face] = (mine,) if kind == 1 else (by_face[face][0], mine)
-        sicn.extend(mesh.sicn)
+        faces = mesh.face_index.tolist()
+        for kind, conn, counts in ((1, mesh.quads, mesh.quad_counts), (2, mesh.trias, mesh.tria_counts)):
+            if not faces:
+                break
+            parts = np.split(ours(conn), np.cumsum(counts)[:-1])  # all the group's at once, then per face
+            for face, mine in zip(faces, parts):
+                by_face[face] = (mine,) if kind == 1 else (by_face[face][0], mine)
+        if len(mesh.sicn):
+            sicn.append(mesh.sicn)
         errors.extend(mesh.errors)
     for face in sorted(by_face):
         quads, trias = by_face[face]
