@@ -27,6 +27,7 @@ import numpy as np
 from .grouping import rows_by_key, unique_rows, unique_values
 from .manifest import Manifest
 from .mesh import Group, ShellMesh
+from .resources import collector_paused
 from .sections import STEEL
 
 SHEET_ANGLE = 30.0
@@ -72,6 +73,16 @@ def plate_source(face) -> int | None:
 
 
 def build_mesh(manifest: Manifest, raw: RawMesh, normals: FaceNormals | None) -> ShellMesh:
+    """The `ShellMesh` of `raw` (see the module's docstring), with Python's cycle collector
+    held off: the sheets' pairs, the elements at the beams and the frames are hundreds of
+    thousands of tuples and lists, none in a cycle, and the collector's passes over them
+    grew faster than the model (30 x 30 grid, replayed: 0.7 of the build's 4.0 s CPU,
+    nothing on the 15 x 15 grid)."""
+    with collector_paused():
+        return _build_mesh(manifest, raw, normals)
+
+
+def _build_mesh(manifest: Manifest, raw: RawMesh, normals: FaceNormals | None) -> ShellMesh:
     q, qf = _stack(raw.quads, 4)
     t, tf = _stack(raw.trias, 3)
     b, be = _stack(raw.beams, 2)
@@ -123,9 +134,14 @@ class _Shells:
         for conn, first in ((q, 0), (t, len(q))):
             if len(conn):
                 k = conn.shape[1]
-                sides.append(np.stack([conn, np.roll(conn, -1, axis=1)], axis=2).reshape(-1, 2))
+                around = np.stack([np.arange(k), (np.arange(k) + 1) % k], axis=1).ravel()  # 0 1 1 2 .. k-1 0
+                sides.append(conn[:, around].reshape(-1, 2))
                 owner.append(np.repeat(np.arange(first, first + len(conn)), k))
-        self.sides = np.sort(np.concatenate(sides), axis=1) if sides else np.zeros((0, 2), np.int64)
+        if sides:  # each side's nodes ascending (what a sort of the pair gives)
+            pairs = np.concatenate(sides)
+            self.sides = np.column_stack([pairs.min(axis=1), pairs.max(axis=1)])
+        else:
+            self.sides = np.zeros((0, 2), np.int64)
         self.owner = np.concatenate(owner) if owner else np.zeros(0, np.int64)
 
     def turned(self, q, t, q_turned: np.ndarray, t_turned: np.ndarray) -> "_Shells":
