@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import os
 import signal
+import struct
 import sys
 import time
 from dataclasses import dataclass, field
@@ -215,12 +216,19 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
         send(progress, Step("mesh 2D", done=faces_done, total=n_faces, unit="faces",
                             detail=f"{done}/{len(groups)} groups", fraction=0.4 + 0.5 * done / max(1, len(groups))))
 
+    def work(g: int, fallback: bool):
+        return _child(ents, groups[g], fallback, mesh_group, nodes, move_limit, models, finish, curve_ends)
+
+    spare: list[Spare] = []  # a child forked ahead, waiting to be told its group
+
     def start_children() -> None:
         while pending and len(running) < jobs:
             g, fallback = pending.pop(0)
-            reader, pid = _start_child(lambda g=g, fallback=fallback: _child(
-                ents, groups[g], fallback, mesh_group, nodes, move_limit, models, finish, curve_ends))
-            running[reader] = (g, fallback, pid)
+            child = spare.pop() if spare else _start_spare(work)
+            child.start(g, fallback)
+            running[child.reader] = (g, fallback, child.pid)
+        if pending and not spare:  # the next one's fork while these work, not when a slot is free
+            spare.append(_start_spare(work))
 
     tell()
     finished: list = []  # (reader, (group, fallback, pid)) of children that have done their work
@@ -228,8 +236,8 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
         while pending or running:
             start_children()
             # a child that has something to say has done its work: the next ones start before
-            # its result is read (a fork from a large process takes a while), and it is
-            # reaped once it has exited, not waited for (its memory takes a while to free)
+            # its result is read, and it is reaped once it has exited, not waited for (its
+            # memory takes a while to free)
             finished = [(reader, running.pop(reader)) for reader in wait(list(running))]
             start_children()
             while finished:
@@ -250,6 +258,9 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
                 tell()
             exiting[:] = [pid for pid in exiting if not _reaped(pid)]
     finally:
+        for child in spare:
+            child.dismiss()
+            exiting.append(child.pid)
         for reader, (_, _, pid) in list(running.items()) + finished:
             _kill(pid)
             reader.close()
@@ -300,6 +311,56 @@ def _start_child(work):
             os._exit(code)
     writer.close()
     return reader, pid
+
+
+@dataclass
+class Spare:
+    """A child forked ahead of its group (`_start_spare`): it waits for `start(g,
+    fallback)`, then sends `work(g, fallback)` through `reader` and exits. What it does
+    depends only on the state it was forked with, which the face groups' step does not
+    change (the groups' inputs), so forking it early changes nothing it makes; it takes
+    the fork, which costs in proportion to this process's size (30 x 30 grid: about 60 ms
+    on a loaded machine), off the time a free core waits for its next group."""
+
+    reader: object
+    pid: int
+    orders: int
+    """The pipe's end its group is written to."""
+
+    def start(self, g: int, fallback: bool) -> None:
+        os.write(self.orders, struct.pack(_ORDER, g, int(fallback)))
+        os.close(self.orders)
+
+    def dismiss(self) -> None:
+        """Let it go without a group (it exits at once)."""
+        try:
+            os.close(self.orders)
+        except OSError:
+            pass
+        self.reader.close()
+
+
+_ORDER = "<qq"
+"""A spare's group and whether it is a fallback, as written to it."""
+
+
+def _start_spare(work) -> Spare:
+    """Fork a child that waits for its group (`Spare.start`), then sends `work(g,
+    fallback)` (a (status, payload) pair) through a pipe and exits; it exits at once
+    where its orders' pipe is closed without one."""
+    orders_in, orders = os.pipe()
+
+    def when_told():
+        os.close(orders)
+        told = os.read(orders_in, struct.calcsize(_ORDER))
+        if len(told) != struct.calcsize(_ORDER):
+            os._exit(0)  # dismissed
+        g, fallback = struct.unpack(_ORDER, told)
+        return work(g, bool(fallback))
+
+    reader, pid = _start_child(when_told)
+    os.close(orders_in)
+    return Spare(reader, pid, orders)
 
 
 def curve_nodes(table: CurveTable | None = None) -> "CurveNodes":
