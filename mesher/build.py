@@ -24,9 +24,10 @@ from typing import Callable
 
 import numpy as np
 
-from .grouping import rows_by_key
+from .grouping import rows_by_key, unique_rows, unique_values
 from .manifest import Manifest
 from .mesh import Group, ShellMesh
+from .resources import collector_paused
 from .sections import STEEL
 
 SHEET_ANGLE = 30.0
@@ -72,11 +73,21 @@ def plate_source(face) -> int | None:
 
 
 def build_mesh(manifest: Manifest, raw: RawMesh, normals: FaceNormals | None) -> ShellMesh:
+    """The `ShellMesh` of `raw` (see the module's docstring), with Python's cycle collector
+    held off: the sheets' pairs, the elements at the beams and the frames are hundreds of
+    thousands of tuples and lists, none in a cycle, and the collector's passes over them
+    grew faster than the model (30 x 30 grid, replayed: 0.7 of the build's 4.0 s CPU,
+    nothing on the 15 x 15 grid)."""
+    with collector_paused():
+        return _build_mesh(manifest, raw, normals)
+
+
+def _build_mesh(manifest: Manifest, raw: RawMesh, normals: FaceNormals | None) -> ShellMesh:
     q, qf = _stack(raw.quads, 4)
     t, tf = _stack(raw.trias, 3)
     b, be = _stack(raw.beams, 2)
     point_ids = np.array(list(raw.points.values()), dtype=np.int64)
-    used = np.unique(np.concatenate([q.ravel(), t.ravel(), b.ravel(), point_ids]))
+    used = unique_values(np.concatenate([q.ravel(), t.ravel(), b.ravel(), point_ids]))
     ids = np.asarray(raw.node_ids, dtype=np.int64)
     order = np.argsort(ids)
     nodes = np.asarray(raw.coords, dtype=float).reshape(-1, 3)[order[np.searchsorted(ids[order], used)]]
@@ -96,10 +107,12 @@ def build_mesh(manifest: Manifest, raw: RawMesh, normals: FaceNormals | None) ->
     shells = _Shells(nodes, q, qf, t, tf)
     turn = consistent_normals(manifest, shells)
     if turn:
+        turned = []
         for conn, faces in ((q, qf), (t, tf)):
             sel = np.isin(faces, sorted(turn))
             conn[sel] = conn[sel][:, ::-1]
-        shells = shells.turned(q, t)
+            turned.append(sel)
+        shells = shells.turned(q, t, *turned)
     groups, qg, tg, bg = _groups(manifest, qf, tf, be)
     web, flange, offset = beam_frames(manifest, shells, b, be)
     materials = {STEEL.name: STEEL} | {m.name: m for m in manifest.materials}
@@ -121,18 +134,28 @@ class _Shells:
         for conn, first in ((q, 0), (t, len(q))):
             if len(conn):
                 k = conn.shape[1]
-                sides.append(np.stack([conn, np.roll(conn, -1, axis=1)], axis=2).reshape(-1, 2))
+                around = np.stack([np.arange(k), (np.arange(k) + 1) % k], axis=1).ravel()  # 0 1 1 2 .. k-1 0
+                sides.append(conn[:, around].reshape(-1, 2))
                 owner.append(np.repeat(np.arange(first, first + len(conn)), k))
-        self.sides = np.sort(np.concatenate(sides), axis=1) if sides else np.zeros((0, 2), np.int64)
+        if sides:  # each side's nodes ascending (what a sort of the pair gives)
+            pairs = np.concatenate(sides)
+            self.sides = np.column_stack([pairs.min(axis=1), pairs.max(axis=1)])
+        else:
+            self.sides = np.zeros((0, 2), np.int64)
         self.owner = np.concatenate(owner) if owner else np.zeros(0, np.int64)
 
-    def turned(self, q, t) -> "_Shells":
-        """These shells with some elements turned (`q`, `t`: the same elements, some rows
-        reversed): new normals; the same sides, faces and `elements_at` (a side's
-        elements are listed in element order, whichever way each runs)."""
+    def turned(self, q, t, q_turned: np.ndarray, t_turned: np.ndarray) -> "_Shells":
+        """These shells with some elements turned (`q`, `t`: the same elements, the rows
+        `q_turned`, `t_turned` reversed): new normals, computed for the turned rows only
+        (the same arithmetic row by row as for the whole mesh); the same sides, faces and
+        `elements_at` (a side's elements are listed in element order, whichever way
+        each runs)."""
         other = object.__new__(_Shells)
         other.nodes, other.quads, other.trias, other.face = self.nodes, q, t, self.face
-        other.normal = np.concatenate([_element_normals(self.nodes, q), _element_normals(self.nodes, t)])
+        normal = self.normal.copy()
+        for conn, first, rows in ((q, 0, np.flatnonzero(q_turned)), (t, len(q), np.flatnonzero(t_turned))):
+            normal[first + rows] = _element_normals(self.nodes, conn[rows])
+        other.normal = normal
         other.sides, other.owner = self.sides, self.owner
         return other
 
@@ -171,7 +194,7 @@ def dominant_axis(v: np.ndarray) -> int:
 
 def consistent_normals(manifest: Manifest, shells: _Shells) -> set[int]:
     """The faces to turn so that normals agree across each sheet and follow the rule."""
-    faces = np.unique(shells.face).tolist()
+    faces = unique_values(shells.face).tolist()
     summed = np.zeros((max(faces, default=-1) + 1, 3))
     np.add.at(summed, shells.face, shells.normal)  # element after element, as a loop adds them
     face_normal = {f: summed[f] for f in faces}
@@ -222,24 +245,26 @@ def _sheet_neighbours(shells: _Shells) -> dict[int, list[tuple[int, int]]]:
         if f1 != f2 and abs(c) >= cos_limit:
             found.add((f1, f2, 1 if c > 0 else -1))
 
-    # an edge of two elements (nearly all): in numpy, the pairs of different faces only,
-    # each dot product near a limit taken again as the loop takes it
-    two = starts[sizes == 2]
-    e1, e2 = owners[two], owners[two + 1]
+    # every two elements of an edge (nearly all edges have two, a junction three or more)
+    # in numpy: the pairs of different faces only, each dot product near the limit taken
+    # again as the loop took it (pairs at right angles, the junctions, are never sheets)
+    firsts, seconds = [], []
+    for size in np.unique(sizes[sizes >= 2]).tolist():
+        at = starts[sizes == size]
+        i, j = np.triu_indices(size, 1)  # the loop's pairs, in its order
+        firsts.append(owners[(at[:, None] + i).ravel()])
+        seconds.append(owners[(at[:, None] + j).ravel()])
+    e1 = np.concatenate(firsts) if firsts else np.zeros(0, dtype=np.int64)
+    e2 = np.concatenate(seconds) if seconds else np.zeros(0, dtype=np.int64)
     apart = shells.face[e1] != shells.face[e2]
     e1, e2 = e1[apart], e2[apart]
     c = np.einsum("ij,ij->i", shells.normal[e1], shells.normal[e2])
-    near = (np.abs(np.abs(c) - cos_limit) < 1e-9) | (np.abs(c) < 1e-9)
+    near = np.abs(np.abs(c) - cos_limit) < 1e-9
     for a, b in zip(e1[near].tolist(), e2[near].tolist()):
         meet(a, b)
     sure = ~near & (np.abs(c) >= cos_limit)
     rows = np.column_stack([shells.face[e1[sure]], shells.face[e2[sure]], np.where(c[sure] > 0, 1, -1)])
-    found.update(map(tuple, np.unique(rows, axis=0).tolist()))
-    for s0, s1 in zip(starts[sizes > 2].tolist(), ends[sizes > 2].tolist()):
-        elements = owners[s0:s1].tolist()
-        for i, a in enumerate(elements):
-            for b in elements[i + 1:]:
-                meet(a, b)
+    found.update(map(tuple, unique_rows(rows).tolist()))
     for f1, f2, agree in sorted(found):  # the pairs as a set: `_sheets` reads each face's sorted
         neighbours[f1].append((f2, agree))
         neighbours[f2].append((f1, agree))
@@ -370,7 +395,7 @@ def _plate_nodes(manifest: Manifest, shells: _Shells) -> dict[int, np.ndarray]:
             keys.append((np.repeat(owner, conn.shape[1]) * n_nodes + conn.ravel())[np.repeat(owner, conn.shape[1]) >= 0])
     if not keys:
         return {}
-    keys = np.unique(np.concatenate(keys))
+    keys = unique_values(np.concatenate(keys))
     owner, node = np.divmod(keys, n_nodes)
     return {plates[int(k)]: node[rows] for k, rows in rows_by_key(owner)}
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import os
 import signal
+import struct
 import sys
 import time
 from dataclasses import dataclass, field
@@ -113,17 +114,25 @@ def _runs(indices: list[int], per_group: int) -> list[list[int]]:
 class GroupMesh:
     """What one child sends back: the shell elements of its faces (a curve node as our
     number for it, a node inside a face as -(1 + its row in `coords`)) and where the
-    nodes inside the faces are."""
+    nodes inside the faces are. The elements are in flat arrays, face after face: a few
+    arrays to pickle and unpickle, where three per face cost the meshing process 0.45 s
+    of the 30 x 30 grid's 2D step (its children 0.7 s more)."""
 
-    faces: list[tuple[int, np.ndarray, np.ndarray]] = field(default_factory=list)
-    """(face index, (q, 4) quads, (t, 3) triangles)."""
+    face_index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    """The group's faces (manifest indices), in the order their elements follow."""
+    quads: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), dtype=np.int64))
+    quad_counts: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    """How many of `quads` each face of `face_index` has."""
+    trias: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
+    tria_counts: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     coords: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     boundary_moved: int = 0
     """Curve nodes the child put elsewhere than this process (Packing of Parallelograms
     meshes the curves again after its background mesh; the same nodes, a few slightly
     moved: G1 1 node by 0.29 mm, W1 44 nodes by up to 1.2 mm, with 115 mm elements)."""
     boundary_move_max: float = 0.0
-    sicn: list[np.ndarray] = field(default_factory=list)
+    sicn: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """gmsh's minSICN of every element, face after face."""
     errors: list[str] = field(default_factory=list)
     """gmsh's error messages while meshing the group."""
     relocated: int = 0
@@ -198,6 +207,7 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
     order = sorted(range(len(groups)), key=lambda g: (-costs[g], g)) if costs is not None else range(len(groups))
     pending = [(g, False) for g in order]
     running: dict = {}  # reader -> (group, fallback, pid)
+    exiting: list[int] = []  # children whose result is read, not yet reaped
     t0 = time.perf_counter()
     done = 0
     faces_done, n_faces = 0, sum(len(g) for g in groups)
@@ -206,17 +216,34 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
         send(progress, Step("mesh 2D", done=faces_done, total=n_faces, unit="faces",
                             detail=f"{done}/{len(groups)} groups", fraction=0.4 + 0.5 * done / max(1, len(groups))))
 
+    def work(g: int, fallback: bool):
+        return _child(ents, groups[g], fallback, mesh_group, nodes, move_limit, models, finish, curve_ends)
+
+    spare: list[Spare] = []  # a child forked ahead, waiting to be told its group
+
+    def start_children() -> None:
+        while pending and len(running) < jobs:
+            g, fallback = pending.pop(0)
+            child = spare.pop() if spare else _start_spare(work)
+            child.start(g, fallback)
+            running[child.reader] = (g, fallback, child.pid)
+        if pending and not spare:  # the next one's fork while these work, not when a slot is free
+            spare.append(_start_spare(work))
+
     tell()
+    finished: list = []  # (reader, (group, fallback, pid)) of children that have done their work
     try:
         while pending or running:
-            while pending and len(running) < jobs:
-                g, fallback = pending.pop(0)
-                reader, pid = _start_child(lambda g=g, fallback=fallback: _child(
-                    ents, groups[g], fallback, mesh_group, nodes, move_limit, models, finish, curve_ends))
-                running[reader] = (g, fallback, pid)
-            for reader in wait(list(running)):
-                g, fallback, pid = running.pop(reader)
-                status, payload = _receive(reader, pid, f"face group {g + 1}")
+            start_children()
+            # a child that has something to say has done its work: the next ones start before
+            # its result is read, and it is reaped once it has exited, not waited for (its
+            # memory takes a while to free)
+            finished = [(reader, running.pop(reader)) for reader in wait(list(running))]
+            start_children()
+            while finished:
+                reader, (g, fallback, pid) = finished.pop(0)
+                exiting.append(pid)
+                status, payload = _receive(reader, pid, f"face group {g + 1}", reap=False)
                 if status == "failed" and not fallback:
                     pending.insert(0, (g, True))
                     continue
@@ -229,10 +256,16 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
                 done += 1
                 faces_done += len(groups[g])
                 tell()
+            exiting[:] = [pid for pid in exiting if not _reaped(pid)]
     finally:
-        for reader, (_, _, pid) in running.items():
+        for child in spare:
+            child.dismiss()
+            exiting.append(child.pid)
+        for reader, (_, _, pid) in list(running.items()) + finished:
             _kill(pid)
             reader.close()
+        for pid in exiting:
+            _wait(pid)
     stats = {
         "face_groups": len(groups),
         "jobs": jobs,
@@ -278,6 +311,56 @@ def _start_child(work):
             os._exit(code)
     writer.close()
     return reader, pid
+
+
+@dataclass
+class Spare:
+    """A child forked ahead of its group (`_start_spare`): it waits for `start(g,
+    fallback)`, then sends `work(g, fallback)` through `reader` and exits. What it does
+    depends only on the state it was forked with, which the face groups' step does not
+    change (the groups' inputs), so forking it early changes nothing it makes; it takes
+    the fork, which costs in proportion to this process's size (30 x 30 grid: about 60 ms
+    on a loaded machine), off the time a free core waits for its next group."""
+
+    reader: object
+    pid: int
+    orders: int
+    """The pipe's end its group is written to."""
+
+    def start(self, g: int, fallback: bool) -> None:
+        os.write(self.orders, struct.pack(_ORDER, g, int(fallback)))
+        os.close(self.orders)
+
+    def dismiss(self) -> None:
+        """Let it go without a group (it exits at once)."""
+        try:
+            os.close(self.orders)
+        except OSError:
+            pass
+        self.reader.close()
+
+
+_ORDER = "<qq"
+"""A spare's group and whether it is a fallback, as written to it."""
+
+
+def _start_spare(work) -> Spare:
+    """Fork a child that waits for its group (`Spare.start`), then sends `work(g,
+    fallback)` (a (status, payload) pair) through a pipe and exits; it exits at once
+    where its orders' pipe is closed without one."""
+    orders_in, orders = os.pipe()
+
+    def when_told():
+        os.close(orders)
+        told = os.read(orders_in, struct.calcsize(_ORDER))
+        if len(told) != struct.calcsize(_ORDER):
+            os._exit(0)  # dismissed
+        g, fallback = struct.unpack(_ORDER, told)
+        return work(g, bool(fallback))
+
+    reader, pid = _start_child(when_told)
+    os.close(orders_in)
+    return Spare(reader, pid, orders)
 
 
 def curve_nodes(table: CurveTable | None = None) -> "CurveNodes":
@@ -403,17 +486,19 @@ def read_group(group: list[int], ents: GmshEntities, curves: set[int], vertices:
     child_b = np.concatenate(child) if child else np.zeros(0, dtype=np.int64)
     parent_b = np.concatenate(parent) if parent else np.zeros(0, dtype=np.int64)
     interior, interior_xyz = [], []
-    faces = []
+    quads, trias, sicn = [], [], []
     for f in group:
         face = ents.face_tag[f]
-        quads, trias, sicn = face_elements(f, face)
-        out.sicn.extend(sicn)
-        faces.append((f, quads, trias))
+        q, t, face_sicn = face_elements(f, face)
+        quads.append(q)
+        trias.append(t)
+        sicn.extend(face_sicn)
         ntags, xyz, _ = gmsh.model.mesh.getNodes(2, face, includeBoundary=False, returnParametricCoord=False)
         interior.append(np.asarray(ntags, dtype=np.int64))
         interior_xyz.append(np.asarray(xyz, dtype=float).reshape(-1, 3))
     inner = np.concatenate(interior) if interior else np.zeros(0, dtype=np.int64)
     out.coords = np.concatenate(interior_xyz) if interior_xyz else np.zeros((0, 3))
+    out.sicn = np.concatenate(sicn) if sicn else np.zeros(0)
     # child numbers -> ours: interior -(1 + i), boundary -> this process's number
     keys = np.concatenate([inner, child_b])
     values = np.concatenate([-(1 + np.arange(len(inner), dtype=np.int64)), parent_b])
@@ -426,7 +511,11 @@ def read_group(group: list[int], ents: GmshEntities, curves: set[int], vertices:
             raise MeshingError("an element of the group uses a node on no face, curve or vertex of it")
         return values[k]
 
-    out.faces = [(f, ours(q), ours(t)) for f, q, t in faces]
+    out.face_index = np.asarray(group, dtype=np.int64)
+    if group:
+        out.quads, out.trias = ours(np.concatenate(quads)), ours(np.concatenate(trias))
+        out.quad_counts = np.array([len(q) for q in quads], dtype=np.int64)
+        out.tria_counts = np.array([len(t) for t in trias], dtype=np.int64)
     _orient(out, ents, nodes)
     if len(child_b):  # where the child put the boundary nodes, against ours
         all_tags, all_xyz, _ = gmsh.model.mesh.getNodes()
@@ -460,34 +549,33 @@ def _orient(out: GroupMesh, ents: GmshEntities, nodes: "CurveNodes") -> None:
         p[~inner] = nodes.coords[nodes.rows_of(flat[~inner])]
         return p.reshape(conn.shape + (3,))
 
-    for kind in (1, 2):  # quads, triangles
-        parts = [(f, q if kind == 1 else t) for f, q, t in out.faces if len(q if kind == 1 else t)]
-        if not parts:
+    faces = out.face_index.tolist()
+    for conn, counts in ((out.quads, out.quad_counts), (out.trias, out.tria_counts)):
+        if not len(conn):
             continue
-        conn = np.concatenate([c for _, c in parts])
         points = xyz(conn)
         centroids = points.mean(axis=1)
         ref = np.empty((len(conn), 3))
         start = 0
-        for f, c in parts:
-            ref[start:start + len(c)] = np.asarray(face_normals(ents.face_tag[f], centroids[start:start + len(c)]),
-                                                   dtype=float).reshape(-1, 3)
-            start += len(c)
+        for f, n in zip(faces, counts.tolist()):
+            if n:
+                ref[start:start + n] = np.asarray(face_normals(ents.face_tag[f], centroids[start:start + n]),
+                                                  dtype=float).reshape(-1, 3)
+                start += n
         flip_against(points, conn, ref)
-        start = 0
-        for f, c in parts:
-            c[...] = conn[start:start + len(c)]
-            start += len(c)
 
 
-def _receive(reader, pid: int, what: str):
+def _receive(reader, pid: int, what: str, reap: bool = True):
+    """A child's (status, payload), or the error it sent or died of. With `reap`, the
+    child is waited for; without, only where it sent nothing (to learn why)."""
     try:
         message = reader.recv()
     except (EOFError, OSError):
         message = None
     finally:
         reader.close()
-    _, status = os.waitpid(pid, 0)
+    if reap or message is None:
+        _, status = os.waitpid(pid, 0)
     if message is None:
         if os.WIFSIGNALED(status):
             sig = os.WTERMSIG(status)
@@ -539,16 +627,15 @@ def assemble(group_meshes: list[GroupMesh], curve_tags: np.ndarray, curve_coords
                     raise MeshingError(f"face group {g + 1}: an element uses a node of no curve")
             return out
 
-        if mesh.faces:  # all the group's quads, then triangles, renumbered at once
-            for kind, width in ((1, 4), (2, 3)):
-                parts = [np.asarray(face[kind], dtype=np.int64).reshape(-1, width) for face in mesh.faces]
-                renumbered = ours(np.concatenate(parts))
-                start = 0
-                for (face, *_), part in zip(mesh.faces, parts):
-                    mine = renumbered[start:start + len(part)]
-                    start += len(part)
-                    by_face[face] = (mine,) if kind == 1 else (by_face[face][0], mine)
-        sicn.extend(mesh.sicn)
+        faces = mesh.face_index.tolist()
+        for kind, conn, counts in ((1, mesh.quads, mesh.quad_counts), (2, mesh.trias, mesh.tria_counts)):
+            if not faces:
+                break
+            parts = np.split(ours(conn), np.cumsum(counts)[:-1])  # all the group's at once, then per face
+            for face, mine in zip(faces, parts):
+                by_face[face] = (mine,) if kind == 1 else (by_face[face][0], mine)
+        if len(mesh.sicn):
+            sicn.append(mesh.sicn)
         errors.extend(mesh.errors)
     for face in sorted(by_face):
         quads, trias = by_face[face]
@@ -569,6 +656,21 @@ def _die_with_parent() -> None:
 
         ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
+        pass
+
+
+def _reaped(pid: int) -> bool:
+    """Whether a child that has sent its result has exited (and is reaped now)."""
+    try:
+        return os.waitpid(pid, os.WNOHANG)[0] != 0
+    except ChildProcessError:
+        return True
+
+
+def _wait(pid: int) -> None:
+    try:
+        os.waitpid(pid, 0)
+    except ChildProcessError:
         pass
 
 
