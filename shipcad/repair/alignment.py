@@ -20,6 +20,7 @@ from itertools import combinations
 import numpy as np
 
 from ..geom import cross3
+from .box_index import BoxIndex
 from .webs import WebLayout, junction_cuts, web_parameters
 
 SWEEPS = 4
@@ -101,9 +102,7 @@ def crossing_pairs(corners: dict[int, np.ndarray], layouts: dict[int, WebLayout]
     index = _WebIndex(corners)
     for pos, i in enumerate(index.ids):
         i = int(i)
-        lo, hi = index.lo[pos] - tolerance, index.hi[pos] + tolerance
-        near = np.all(index.hi >= lo, axis=1) & np.all(index.lo <= hi, axis=1) & (index.ids != i)
-        for j in index.ids[near]:
+        for j in index.near(pos, tolerance):
             j = int(j)
             if not _leads(j, i, layouts):
                 continue
@@ -194,14 +193,12 @@ def junctions(corners: dict[int, np.ndarray], layouts: dict[int, WebLayout],
     for pos, j in enumerate(index.ids):
         j = int(j)
         cj = corners[j]
-        lo, hi = index.lo[pos] - tolerance, index.hi[pos] + tolerance
-        near = np.all(index.hi >= lo, axis=1) & np.all(index.lo <= hi, axis=1) & (index.ids != j)
         normal, origin = index.normals[pos], index.origins[pos]
         height = min(np.linalg.norm(cj[3] - cj[0]), np.linalg.norm(cj[2] - cj[1]))
         length = min(np.linalg.norm(cj[1] - cj[0]), np.linalg.norm(cj[2] - cj[3]))
         eps_s, eps_t = tolerance / length, tolerance / height
         found, met = set(), set()
-        for i in index.ids[near]:
+        for i in index.near(pos, tolerance):
             i = int(i)
             points = _plane_contact(corners[i], origin, normal, tolerance)
             if not points:
@@ -256,7 +253,9 @@ def _end_segment(c: np.ndarray, side: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 class _WebIndex:
-    """Bounding boxes and planes of all webs, for vectorised partner look-up."""
+    """Bounding boxes and planes of all webs, the boxes in a `BoxIndex`: each web looks
+    at the webs near it only (testing every web for each made the look-ups grow with
+    the square of the model)."""
 
     def __init__(self, corners: dict[int, np.ndarray]):
         self.ids = np.array(sorted(corners))
@@ -265,13 +264,20 @@ class _WebIndex:
         normals = np.cross(stack[:, 1] - stack[:, 0], stack[:, 3] - stack[:, 0])
         self.normals = normals / np.linalg.norm(normals, axis=1)[:, None]
         self.origins = stack[:, 0]
+        self.boxes = BoxIndex(self.lo, self.hi)
+
+    def near(self, pos: int, tolerance: float) -> np.ndarray:
+        """Ids, ascending, of the other webs whose boxes meet web `pos`'s grown by `tolerance`."""
+        found = self.boxes.near(self.lo[pos] - tolerance, self.hi[pos] + tolerance)
+        return self.ids[found[found != pos]]
 
     def partners(self, i: int, a: np.ndarray, b: np.ndarray, tolerance: float) -> list[int]:
         lo, hi = np.minimum(a, b) - tolerance, np.maximum(a, b) + tolerance
-        overlap = np.all(self.hi >= lo, axis=1) & np.all(self.lo <= hi, axis=1) & (self.ids != i)
-        da = np.abs(np.einsum("ij,ij->i", a - self.origins, self.normals))
-        db = np.abs(np.einsum("ij,ij->i", b - self.origins, self.normals))
-        return [int(j) for j in self.ids[overlap & (da <= tolerance) & (db <= tolerance)]]
+        found = self.boxes.near(lo, hi)
+        found = found[self.ids[found] != i]
+        da = np.abs(np.einsum("ij,ij->i", a - self.origins[found], self.normals[found]))
+        db = np.abs(np.einsum("ij,ij->i", b - self.origins[found], self.normals[found]))
+        return [int(j) for j in self.ids[found[(da <= tolerance) & (db <= tolerance)]]]
 
 
 def _partners(i: int, side: int, corners: dict, tolerance: float, index: _WebIndex | None = None) -> list[int]:

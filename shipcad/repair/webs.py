@@ -7,7 +7,10 @@ boundaries are lines t = f_k; the openings must lie inside the two middle strips
 """
 from __future__ import annotations
 
+import bisect
+import math
 from dataclasses import dataclass, replace
+from itertools import accumulate
 
 import numpy as np
 
@@ -416,19 +419,21 @@ def junction_cuts(lay: WebLayout, contacts, junctions, tolerance: float) -> tupl
     margin = CUT_MARGIN * strip / length
     min_gap = CUT_MARGIN * strip / length
     eps_t = max(tolerance / max(lay.height, 1e-9), 1e-6)
-    keep_out = [(lo - lay.gap * lay.height / length - min_gap, hi + lay.gap * lay.height / length + min_gap)
-                for lo, hi, _, _ in lay.hole_spans]
-    taken = [0.0, 1.0] + list(lay.stiffeners)
+    keep_out = _Spans([(lo - lay.gap * lay.height / length - min_gap, hi + lay.gap * lay.height / length + min_gap)
+                       for lo, hi, _, _ in lay.hole_spans])
+    taken = _Positions([0.0, 1.0] + list(lay.stiffeners))  # the ends, the stiffeners and the cuts
+    across = _Positions(lay.stiffeners)  # the stiffeners and the cuts
     out: list[float] = []
 
     def accept(s: float, end_gap: float = min_gap) -> bool:
         """Whether the cut at s is kept, or one there already; False when it is too near."""
-        if not end_gap <= s <= 1 - end_gap or any(lo <= s <= hi for lo, hi in keep_out):
+        if not end_gap <= s <= 1 - end_gap or keep_out.holds(s):
             return True
-        if any(abs(s - x) <= 1e-9 for x in taken):
+        if taken.distance(s) <= 1e-9:
             return True
-        if all(abs(s - x) >= min_gap - 1e-9 for x in taken[2:]) and min(s, 1 - s) >= end_gap - 1e-9:
-            taken.append(s)
+        if across.distance(s) >= min_gap - 1e-9 and min(s, 1 - s) >= end_gap - 1e-9:
+            taken.add(s)
+            across.add(s)
             out.append(round(float(s), 9))
             return True
         return False
@@ -446,11 +451,45 @@ def junction_cuts(lay: WebLayout, contacts, junctions, tolerance: float) -> tupl
             clusters.append([s, s])
     for lo, hi in clusters:
         # a cut already within two strip heights bounds the cell as well
-        if not any(lo - 2 * margin <= x <= lo - min_gap for x in taken):
+        if not taken.any_within(lo - 2 * margin, lo - min_gap):
             accept(lo - margin)
-        if not any(hi + min_gap <= x <= hi + 2 * margin for x in taken):
+        if not taken.any_within(hi + min_gap, hi + 2 * margin):
             accept(hi + margin)
     return tuple(sorted(out))
+
+
+class _Positions:
+    """Positions along a web, kept sorted, so that a long web's many cuts are not each
+    compared with all the others: the nearest on either side gives the least distance
+    (a float difference grows with the gap, so no farther one is nearer)."""
+
+    def __init__(self, values):
+        self.values = sorted(values)
+
+    def add(self, s: float) -> None:
+        bisect.insort(self.values, s)
+
+    def distance(self, s: float) -> float:
+        """min |s - x| over the positions x; infinite when there are none."""
+        k = bisect.bisect_left(self.values, s)
+        return min((abs(s - self.values[j]) for j in (k - 1, k) if 0 <= j < len(self.values)), default=math.inf)
+
+    def any_within(self, lo: float, hi: float) -> bool:
+        k = bisect.bisect_left(self.values, lo)
+        return k < len(self.values) and self.values[k] <= hi
+
+
+class _Spans:
+    """Intervals (lo, hi), answering whether any holds s without testing each."""
+
+    def __init__(self, spans):
+        spans = sorted(spans)
+        self.lows = [lo for lo, _ in spans]
+        self.reach = list(accumulate((hi for _, hi in spans), max))  # the farthest hi of those starting by lo
+
+    def holds(self, s: float) -> bool:
+        k = bisect.bisect_right(self.lows, s)
+        return k > 0 and self.reach[k - 1] >= s
 
 
 def long_edge_features(c: np.ndarray, points: np.ndarray, tolerance: float,

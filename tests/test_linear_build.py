@@ -1,0 +1,150 @@
+"""The build step's searches, made linear, give what the straightforward code gave
+(issue 10 item 4): the webs' alignment looking at the webs near each one is the
+alignment testing every web, and the cuts placed through sorted positions are the
+cuts placed comparing each with all the others."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from conftest import FIXTURES, REFERENCE
+from shipcad.repair.box_index import BoxIndex
+from shipcad.repair.webs import CUT_MARGIN, WebLayout, junction_cuts
+
+
+class _TestingEveryBox(BoxIndex):
+    def near(self, lo, hi):
+        lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+        return np.flatnonzero(np.all(self.highs >= lo, axis=1) & np.all(self.lows <= hi, axis=1))
+
+
+def _cuts_comparing_every_pair(lay: WebLayout, contacts, junctions, tolerance: float) -> tuple[float, ...]:
+    """`junction_cuts` as it was written first: every candidate against every cut."""
+    length = max(lay.length, 1e-9)
+    strip = lay.strip_height
+    margin = min_gap = CUT_MARGIN * strip / length
+    eps_t = max(tolerance / max(lay.height, 1e-9), 1e-6)
+    keep_out = [(lo - lay.gap * lay.height / length - min_gap, hi + lay.gap * lay.height / length + min_gap)
+                for lo, hi, _, _ in lay.hole_spans]
+    taken = [0.0, 1.0] + list(lay.stiffeners)
+    out = []
+
+    def accept(s, end_gap=min_gap):
+        if not end_gap <= s <= 1 - end_gap or any(lo <= s <= hi for lo, hi in keep_out):
+            return True
+        if any(abs(s - x) <= 1e-9 for x in taken):
+            return True
+        if all(abs(s - x) >= min_gap - 1e-9 for x in taken[2:]) and min(s, 1 - s) >= end_gap - 1e-9:
+            taken.append(s)
+            out.append(round(float(s), 9))
+            return True
+        return False
+
+    crowded = []
+    for s, t in sorted(contacts):
+        if (t <= eps_t or t >= 1 - eps_t) and not accept(s, 0.5 * strip / length):
+            crowded.append(s)
+    inner = sorted([s for s, t in contacts if eps_t < t < 1 - eps_t] + list(junctions) + crowded)
+    clusters = []
+    for s in inner:
+        if clusters and s - clusters[-1][1] <= 2 * margin:
+            clusters[-1][1] = s
+        else:
+            clusters.append([s, s])
+    for lo, hi in clusters:
+        if not any(lo - 2 * margin <= x <= lo - min_gap for x in taken):
+            accept(lo - margin)
+        if not any(hi + min_gap <= x <= hi + 2 * margin for x in taken):
+            accept(hi + margin)
+    return tuple(sorted(out))
+
+
+def test_cuts_through_sorted_positions_are_the_cuts_comparing_every_pair():
+    rng = np.random.default_rng(10)
+    kept = 0
+    for trial in range(400):
+        length = float(rng.choice([2000.0, 20000.0, 70000.0]))  # a frame web .. a girder along the model
+        lay = WebLayout((0.25, 0.5, 0.75), (), True, 400.0, length=length, gap=float(rng.choice([0.0, 0.03])))
+        holes = int(rng.integers(0, 30))
+        starts = np.sort(rng.random(holes))
+        spans = tuple((float(a), float(min(a + rng.random() * 0.02, 1.0)), 0.3, 0.7) for a in starts)
+        stiffeners = tuple(sorted({round(float(x), 9) for x in rng.random(int(rng.integers(0, 60)))}))
+        lay = replace(lay, hole_spans=spans, stiffeners=stiffeners)
+        # positions on a coarse lattice too, so that candidates land exactly on cuts and stiffeners
+        lattice = np.round(rng.integers(0, 200, size=int(rng.integers(0, 80))) / 200, 9)
+        ts = rng.choice([0.0, 1.0, 0.5, 1e-7, 0.2], size=len(lattice))
+        contacts = tuple(sorted((float(s), float(t)) for s, t in zip(lattice, ts)))
+        junctions = [float(x) for x in np.round(rng.random(int(rng.integers(0, 40))), 9)]
+        if trial % 4 == 0:
+            junctions += [float(s) for s in stiffeners[:5]]
+        expected = _cuts_comparing_every_pair(lay, contacts, junctions, 2.0)
+        assert junction_cuts(lay, contacts, junctions, 2.0) == expected
+        kept += len(expected)
+    assert kept > 1000, "the trials place cuts"
+
+
+def _model(name, folder):
+    import json
+
+    from fixtures.generators import grid_structure
+    from shipcad.api import load
+
+    if name == "grid_6x6":
+        path = folder / "grid_6x6.json"
+        path.write_text(json.dumps(grid_structure(6, 6)))
+    elif name == "W1":
+        path = REFERENCE / "W1.json"
+        if not path.exists():
+            pytest.skip("../shared/reference is absent")
+    else:
+        path = FIXTURES / f"{name}.json"
+    return load(path)[0]
+
+
+def _layouts(model):
+    from shipcad.repair import pipeline
+    from shipcad.repair.duplicates import merge_duplicates
+    from shipcad.repair.snap import edge_crossings, snap
+
+    model, _ = merge_duplicates(model)
+    model, _ = snap(model)
+    vertices, _ = edge_crossings(model)
+    pieces, layouts, _, _ = pipeline.build_pieces(model, vertices)
+    return layouts, [(p.entity, p.kind) for p in pieces if p.kind == "web_cut"]
+
+
+@pytest.mark.parametrize("name", ["grid_6x6", "deck_panel_dirty", "double_bottom", "grid_4x4", "W1"])
+def test_the_alignment_looking_near_each_web_is_the_one_testing_every_web(name, tmp_path, monkeypatch):
+    """Partners, crossings and junctions found through the webs' boxes, against the same
+    steps with every web tested: the same layouts (strips, bends, knots, cuts) and cuts
+    across the flanges."""
+    from shipcad.repair import alignment, webs
+
+    model = _model(name, tmp_path)
+    near, near_cuts = _layouts(model)
+    monkeypatch.setattr(alignment, "BoxIndex", _TestingEveryBox)
+    monkeypatch.setattr(webs, "_Positions", _ScanningPositions)
+    every, every_cuts = _layouts(model)
+    assert near == every
+    assert near_cuts == every_cuts
+    assert any(lay.cuts or lay.aligned_with for lay in near.values()), "the model's webs meet"
+    if name in ("deck_panel_dirty", "W1"):
+        assert any(lay.cuts for lay in near.values()), "the model's webs have cuts"
+
+
+class _ScanningPositions:
+    """`webs._Positions` answered by a scan of every position."""
+
+    def __init__(self, values):
+        self.values = list(values)
+
+    def add(self, s):
+        self.values.append(s)
+
+    def distance(self, s):
+        return min((abs(s - x) for x in self.values), default=float("inf"))
+
+    def any_within(self, lo, hi):
+        return any(lo <= x <= hi for x in self.values)
