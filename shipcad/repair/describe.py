@@ -359,13 +359,13 @@ def vertex_entries(model: Model, pieces, fused: FuseOutput, numbering: Numbering
                     i = numbering.vertices.FindIndex(image)
                     if i:
                         roles.setdefault(i, set()).add("rod_end")
-    corner_at = CornerLookup(model)
+    points = np.array([_point(numbering.vertices.FindKey(i)) for i in range(1, numbering.vertices.Extent() + 1)],
+                      dtype=float).reshape(-1, 3)
+    corners = CornerLookup(model).find_all(points)
     entries = []
-    for i in range(1, numbering.vertices.Extent() + 1):
-        xyz = _point(numbering.vertices.FindKey(i))
+    for i, (xyz, pid) in enumerate(zip(points, corners), start=1):
         here_sources = sources.get(i, [])
         here_roles = roles.get(i, set())
-        pid = corner_at.find(xyz)
         if pid is not None:
             here_sources = [Source("point", pid)] + here_sources
             here_roles = here_roles | {"corner"}
@@ -389,9 +389,25 @@ class CornerLookup:
                 xyz = np.asarray(model.points[c].xyz, dtype=float)
                 self.exact[tuple(np.round(xyz, 6))] = c
                 self.near.setdefault(self._cell(xyz), []).append((xyz, c))
+        # the cells with a point in them or beside them: most vertices of the result are
+        # at no point (where the fuse split an edge) and need no look at 27 cells
+        self.reached = {(x + i, y + j, z + k) for x, y, z in self.near
+                        for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)}
 
     def _cell(self, xyz) -> tuple:
         return tuple(int(v) for v in np.floor(np.asarray(xyz) / self.CORNER_REACH))
+
+    def find_all(self, points: np.ndarray) -> list[int | None]:
+        """`find` of each row of `points` ((n, 3)), the rounding and cells of all at once."""
+        keys = np.round(points, 6).tolist()
+        cells = np.floor(points / self.CORNER_REACH).astype(np.int64).tolist()
+        out: list[int | None] = []
+        for xyz, key, cell in zip(points, keys, cells):
+            found = self.exact.get(tuple(key))
+            if found is None and tuple(cell) in self.reached:
+                found = self.find(xyz)
+            out.append(found)
+        return out
 
     def find(self, xyz: np.ndarray) -> int | None:
         found = self.exact.get(tuple(np.round(xyz, 6)))

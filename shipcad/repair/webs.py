@@ -571,11 +571,13 @@ def flange_cuts(model, layouts: dict[int, WebLayout]) -> list[Piece]:
         corners = corners_array(model, plate)
         if plate.kind == "web" or plate.openings or len(corners) != 4 or is_warped(corners):
             continue
-        plates.append((ident, corners))
+        normal = cross3(corners[1] - corners[0], corners[3] - corners[0])
+        plates.append((ident, corners, normal / np.linalg.norm(normal)))  # once, not per cut that looks
     if not plates:
         return []
     tol = model.tolerance
-    boxes = BoxIndex(np.array([c.min(axis=0) for _, c in plates]) - tol, np.array([c.max(axis=0) for _, c in plates]) + tol)
+    boxes = BoxIndex(np.array([c.min(axis=0) for _, c, _ in plates]) - tol,
+                     np.array([c.max(axis=0) for _, c, _ in plates]) + tol)
     out = []
     for web_id in sorted(layouts):
         lay = layouts[web_id]
@@ -594,21 +596,20 @@ def flange_cuts(model, layouts: dict[int, WebLayout]) -> list[Piece]:
             for t in (0.0, 1.0):
                 p = web_point(c, s, t)
                 for k in boxes.near(p, p):
-                    ident, corners = plates[k]
-                    ends = _across(corners, p, web_normal, reach, tol)
+                    ident, corners, normal = plates[k]
+                    ends = _across(corners, normal, p, web_normal, reach, tol)
                     if ends is not None:
                         out.append(Piece(edge(*ends), "web_cut", ("plate", web_id)))
     return out
 
 
-def _across(corners: np.ndarray, p: np.ndarray, web_normal: np.ndarray, reach: float, tol: float):
+def _across(corners: np.ndarray, normal: np.ndarray, p: np.ndarray, web_normal: np.ndarray, reach: float, tol: float):
     """The ends of the cut across a narrow four-cornered plate at `p`: from `p` on one of
     its sides to the point across, perpendicular to that side in the plate's plane; or,
     where `p` lies inside the plate (a flange centred on the web's foot), from side to
     side through `p`, square to the web. None where the plate lies in the web's plane,
-    `p` is at a corner, or the plate is wider than `reach` on either side of `p`."""
-    normal = cross3(corners[1] - corners[0], corners[3] - corners[0])
-    normal /= np.linalg.norm(normal)
+    `p` is at a corner, or the plate is wider than `reach` on either side of `p`.
+    `normal`: the plate's unit normal."""
     if abs(float(normal @ web_normal)) > 0.999 or abs(float((p - corners[0]) @ normal)) > tol:
         return None
     on_side = _from_side(corners, normal, p, reach, tol)
