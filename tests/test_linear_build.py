@@ -161,8 +161,11 @@ def test_corners_found_all_at_once_are_those_found_one_by_one():
     corners = np.array([model.points[c].xyz for p in model.plates.values() for c in p.corners], dtype=float)
     rng = np.random.default_rng(4)
     offsets = rng.normal(size=(len(corners), 3)) * rng.choice([0.0, 3e-6, 4e-4, 9e-4, 2e-3, 50.0], size=(len(corners), 1))
-    points = np.vstack([corners, corners + offsets, rng.random((200, 3)) * 5000.0])
+    reach = CornerLookup.CORNER_REACH
+    at_reach = [corners + np.eye(3)[axis] * reach * f for axis in range(3) for f in (-1.0, 1 - 1e-12, 1.0, 1 + 1e-12)]
+    points = np.vstack([corners, corners + offsets, rng.random((200, 3)) * 5000.0] + at_reach)
     one_by_one = [lookup.find(p) for p in points]
     assert lookup.find_all(points) == one_by_one
+    assert lookup.find_all(points, chunk=7) == one_by_one
     assert sum(c is not None for c in one_by_one[len(corners):2 * len(corners)]) > len(corners) // 3
     assert any(c is None for c in one_by_one[len(corners):2 * len(corners)])

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from itertools import product
 
 import numpy as np
 from OCP.BRep import BRep_Tool
@@ -389,24 +390,44 @@ class CornerLookup:
                 xyz = np.asarray(model.points[c].xyz, dtype=float)
                 self.exact[tuple(np.round(xyz, 6))] = c
                 self.near.setdefault(self._cell(xyz), []).append((xyz, c))
-        # the cells with a point in them or beside them: most vertices of the result are
-        # at no point (where the fuse split an edge) and need no look at 27 cells
-        self.reached = {(x + i, y + j, z + k) for x, y, z in self.near
-                        for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)}
+        self.reached = self._reached(np.array([xyz for here in self.near.values() for xyz, _ in here]))
+
+    REACHED_CELL = 8 * CORNER_REACH
+
+    def _reached(self, points: np.ndarray) -> set[tuple]:
+        """The cells of side `REACHED_CELL` (centred on its multiples, as round coordinates
+        are) that hold a point within twice the reach of an input point: mostly the one
+        holding the point. A vertex in no such cell is beyond the reach of every point,
+        as most vertices of the result are (where the fuse split an edge): those need no
+        search of the 27 cells around them."""
+        reached: set[tuple] = set()
+        if len(points) == 0:
+            return reached
+        low = self._reach_cells(points - 2 * self.CORNER_REACH).tolist()
+        high = self._reach_cells(points + 2 * self.CORNER_REACH).tolist()
+        for (x0, y0, z0), (x1, y1, z1) in zip(low, high):
+            reached.update(product(range(x0, x1 + 1), range(y0, y1 + 1), range(z0, z1 + 1)))
+        return reached
+
+    def _reach_cells(self, points: np.ndarray) -> np.ndarray:
+        return np.floor(points / self.REACHED_CELL + 0.5).astype(np.int64)
 
     def _cell(self, xyz) -> tuple:
         return tuple(int(v) for v in np.floor(np.asarray(xyz) / self.CORNER_REACH))
 
-    def find_all(self, points: np.ndarray) -> list[int | None]:
-        """`find` of each row of `points` ((n, 3)), the rounding and cells of all at once."""
-        keys = np.round(points, 6).tolist()
-        cells = np.floor(points / self.CORNER_REACH).astype(np.int64).tolist()
+    def find_all(self, points: np.ndarray, chunk: int = 4096) -> list[int | None]:
+        """`find` of each row of `points` ((n, 3)), rounded and placed in cells `chunk`
+        rows at a time."""
         out: list[int | None] = []
-        for xyz, key, cell in zip(points, keys, cells):
-            found = self.exact.get(tuple(key))
-            if found is None and tuple(cell) in self.reached:
-                found = self.find(xyz)
-            out.append(found)
+        for start in range(0, len(points), chunk):
+            rows = points[start:start + chunk]
+            keys = np.round(rows, 6).tolist()
+            cells = self._reach_cells(rows).tolist()
+            for xyz, key, cell in zip(rows, keys, cells):
+                found = self.exact.get(tuple(key))
+                if found is None and tuple(cell) in self.reached:
+                    found = self.find(xyz)
+                out.append(found)
         return out
 
     def find(self, xyz: np.ndarray) -> int | None:
