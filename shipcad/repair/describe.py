@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from itertools import product
 
 import numpy as np
 from OCP.BRep import BRep_Tool
@@ -359,13 +360,13 @@ def vertex_entries(model: Model, pieces, fused: FuseOutput, numbering: Numbering
                     i = numbering.vertices.FindIndex(image)
                     if i:
                         roles.setdefault(i, set()).add("rod_end")
-    corner_at = CornerLookup(model)
+    points = np.array([_point(numbering.vertices.FindKey(i)) for i in range(1, numbering.vertices.Extent() + 1)],
+                      dtype=float).reshape(-1, 3)
+    corners = CornerLookup(model).find_all(points)
     entries = []
-    for i in range(1, numbering.vertices.Extent() + 1):
-        xyz = _point(numbering.vertices.FindKey(i))
+    for i, (xyz, pid) in enumerate(zip(points, corners), start=1):
         here_sources = sources.get(i, [])
         here_roles = roles.get(i, set())
-        pid = corner_at.find(xyz)
         if pid is not None:
             here_sources = [Source("point", pid)] + here_sources
             here_roles = here_roles | {"corner"}
@@ -389,9 +390,45 @@ class CornerLookup:
                 xyz = np.asarray(model.points[c].xyz, dtype=float)
                 self.exact[tuple(np.round(xyz, 6))] = c
                 self.near.setdefault(self._cell(xyz), []).append((xyz, c))
+        self.reached = self._reached(np.array([xyz for here in self.near.values() for xyz, _ in here]))
+
+    REACHED_CELL = 8 * CORNER_REACH
+
+    def _reached(self, points: np.ndarray) -> set[tuple]:
+        """The cells of side `REACHED_CELL` (centred on its multiples, as round coordinates
+        are) that hold a point within twice the reach of an input point: mostly the one
+        holding the point. A vertex in no such cell is beyond the reach of every point,
+        as most vertices of the result are (where the fuse split an edge): those need no
+        search of the 27 cells around them."""
+        reached: set[tuple] = set()
+        if len(points) == 0:
+            return reached
+        low = self._reach_cells(points - 2 * self.CORNER_REACH).tolist()
+        high = self._reach_cells(points + 2 * self.CORNER_REACH).tolist()
+        for (x0, y0, z0), (x1, y1, z1) in zip(low, high):
+            reached.update(product(range(x0, x1 + 1), range(y0, y1 + 1), range(z0, z1 + 1)))
+        return reached
+
+    def _reach_cells(self, points: np.ndarray) -> np.ndarray:
+        return np.floor(points / self.REACHED_CELL + 0.5).astype(np.int64)
 
     def _cell(self, xyz) -> tuple:
         return tuple(int(v) for v in np.floor(np.asarray(xyz) / self.CORNER_REACH))
+
+    def find_all(self, points: np.ndarray, chunk: int = 4096) -> list[int | None]:
+        """`find` of each row of `points` ((n, 3)), rounded and placed in cells `chunk`
+        rows at a time."""
+        out: list[int | None] = []
+        for start in range(0, len(points), chunk):
+            rows = points[start:start + chunk]
+            keys = np.round(rows, 6).tolist()
+            cells = self._reach_cells(rows).tolist()
+            for xyz, key, cell in zip(rows, keys, cells):
+                found = self.exact.get(tuple(key))
+                if found is None and tuple(cell) in self.reached:
+                    found = self.find(xyz)
+                out.append(found)
+        return out
 
     def find(self, xyz: np.ndarray) -> int | None:
         found = self.exact.get(tuple(np.round(xyz, 6)))
