@@ -43,3 +43,14 @@ def unique_rows(rows) -> np.ndarray:
         return rows.copy()
     ordered = rows[np.lexsort(rows.T[::-1])]
     return ordered[np.r_[True, np.any(ordered[1:] != ordered[:-1], axis=1)]]
+
+
+def ranges(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """The rows start..end - 1 of every (start, end) pair, one after the other."""
+    starts = np.asarray(starts, dtype=np.int64)
+    lengths = np.asarray(ends, dtype=np.int64) - starts
+    total = int(lengths.sum())
+    if total == 0:
+        return np.zeros(0, dtype=np.int64)
+    first = np.cumsum(lengths) - lengths  # where each run begins in the output
+    return np.repeat(starts - first, lengths) + np.arange(total, dtype=np.int64)

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from .brep_text import SECTIONS, BrepText, RecordTable, read_record_table, read_text
-from .grouping import unique_values
+from .grouping import ranges, unique_values
 
 _COMPOUND = b"Co\n\n1100000\n"
 """A compound's record, up to its sub-shapes (what OpenCASCADE writes for a root)."""
@@ -338,16 +338,6 @@ def _below(roots: np.ndarray, table: RecordTable) -> np.ndarray:
         children = unique_values(table.child_at[ranges(table.child_start[level], table.child_start[level + 1])])
         level = children[~seen[children]]
     return np.flatnonzero(seen)
-
-
-def ranges(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
-    """The positions start..end - 1 of every (start, end) pair, one after the other."""
-    starts = np.asarray(starts, dtype=np.int64)
-    lengths = np.asarray(ends, dtype=np.int64) - starts
-    total = int(lengths.sum())
-    if total == 0:
-        return np.zeros(0, dtype=np.int64)
-    return np.repeat(starts - (np.cumsum(lengths) - lengths), lengths) + np.arange(total, dtype=np.int64)
 
 
 def _ref_lines(refs: list[bytes]) -> bytes:

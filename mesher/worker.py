@@ -18,6 +18,8 @@ import sys
 from multiprocessing.connection import Connection
 from pathlib import Path
 
+from .resources import die_with_parent
+
 PROCESS = "mesher.worker"
 """The process's name in the run's timeline (`mesher.timeline`)."""
 ends_after_job = False
@@ -25,18 +27,6 @@ ends_after_job = False
 garbage collector's scans for good (`read_job`, `engines.gmsh.run.keep_out_of_collections`)."""
 EXIT_OUT_OF_MEMORY = 86
 """The exit code when an allocation failed (sending a message might fail too)."""
-
-
-def _die_with_parent() -> None:
-    """Linux: the kernel kills this process when its parent dies, however it dies."""
-    if not sys.platform.startswith("linux"):
-        return
-    try:
-        import ctypes
-
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
 
 
 def _cap_memory(limit_mb) -> None:
@@ -217,7 +207,7 @@ def main(argv: list[str]) -> int:
     global ends_after_job
     entered = clock(), process_cpu()
     ends_after_job = True
-    _die_with_parent()
+    die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides, and kills this process
     conn = Connection(int(argv[0]), readable=False)
     job = {}

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...grouping import unique_rows, unique_values
+from ...grouping import ranges, unique_rows, unique_values
 
 GMSH_LINE = 1
 GMSH_POINT = 15
@@ -218,17 +218,6 @@ def read_by_entity() -> CurveTable:
 
     return CurveTable(flat(node_tags, np.uint64), flat(node_xyz, float).reshape(-1, 3), flat(node_params, float),
                       nodes, flat(element_tags, np.uint64), flat(element_nodes, np.uint64), elements, by_entity=True)
-
-
-def ranges(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
-    """The rows start..end - 1 of every (start, end) pair, one after the other."""
-    starts = np.asarray(starts, dtype=np.int64)
-    lengths = np.asarray(ends, dtype=np.int64) - starts
-    total = int(lengths.sum())
-    if total == 0:
-        return np.zeros(0, dtype=np.int64)
-    first = np.cumsum(lengths) - lengths  # where each run begins in the output
-    return np.repeat(starts - first, lengths) + np.arange(total, dtype=np.int64)
 
 
 def node_rows(table: CurveTable, keys: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray] | None:

@@ -36,6 +36,7 @@ import numpy as np
 from ...build import RawMesh, flip_against
 from ...manifest import Manifest
 from ...progress import Step, send
+from ...resources import die_with_parent
 from ...timeline import clock, process_cpu
 from ..base import MesherCrashError, MeshingError, MeshMemoryError
 from .curve_table import CurveTable, node_rows
@@ -300,7 +301,7 @@ def _start_child(work):
         code = 0
         try:
             reader.close()
-            _die_with_parent()
+            die_with_parent()
             writer.send(work())
         except BaseException as exc:  # noqa: BLE001 - everything goes to the parent
             try:
@@ -646,17 +647,6 @@ def assemble(group_meshes: list[GroupMesh], curve_tags: np.ndarray, curve_coords
     raw.node_ids = np.concatenate(ids)
     raw.coords = np.concatenate(xyz)
     return errors
-
-
-def _die_with_parent() -> None:
-    """Linux: this child is killed when the process that forked it dies (a fork does
-    not inherit the parent's own death signal)."""
-    try:
-        import ctypes
-
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
 
 
 def _reaped(pid: int) -> bool:
