@@ -170,5 +170,15 @@ def kill_child(pid: int) -> None:
     except ProcessLookupError:
         pass
 
-__all__ = ["COMMAND_GC_THRESHOLDS", "available_mb", "collector_paused", "collect_rarely", "die_with_parent", "kill_child", "freeze_long_lived", "measured", "peak_rss_mb", "return_free_memory",
+
+def reap_child(pid: int) -> None:
+    """Wait for a child of this process to end (one reaped already is let be)."""
+    import os
+
+    try:
+        os.waitpid(pid, 0)
+    except ChildProcessError:
+        pass
+
+__all__ = ["COMMAND_GC_THRESHOLDS", "available_mb", "collector_paused", "collect_rarely", "die_with_parent", "kill_child", "reap_child", "freeze_long_lived", "measured", "peak_rss_mb", "return_free_memory",
            "return_free_memory_if_large", "rss_mb", "snapshot"]

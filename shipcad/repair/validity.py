@@ -23,7 +23,7 @@ import sys
 from OCP.TopAbs import TopAbs_FACE
 from OCP.TopoDS import TopoDS_Shape
 
-from mesher.resources import die_with_parent, kill_child
+from mesher.resources import die_with_parent, kill_child, reap_child
 
 from .fuse import is_valid, shape_map
 
@@ -71,10 +71,7 @@ class Verdict:
 
     def _reap(self) -> None:
         if self.pid:
-            try:
-                os.waitpid(self.pid, 0)
-            except ChildProcessError:
-                pass
+            reap_child(self.pid)
             self.pid = 0
 
 

@@ -36,7 +36,7 @@ import numpy as np
 from ...build import RawMesh, flip_against
 from ...manifest import Manifest
 from ...progress import Step, send
-from ...resources import die_with_parent
+from ...resources import die_with_parent, reap_child
 from ...timeline import clock, process_cpu
 from ..base import MesherCrashError, MeshingError, MeshMemoryError
 from .curve_table import CurveTable, node_rows
@@ -266,7 +266,7 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
             _kill(pid)
             reader.close()
         for pid in exiting:
-            _wait(pid)
+            reap_child(pid)
     stats = {
         "face_groups": len(groups),
         "jobs": jobs,
@@ -656,12 +656,6 @@ def _reaped(pid: int) -> bool:
     except ChildProcessError:
         return True
 
-
-def _wait(pid: int) -> None:
-    try:
-        os.waitpid(pid, 0)
-    except ChildProcessError:
-        pass
 
 
 def _kill(pid: int) -> None:
