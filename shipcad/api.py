@@ -31,11 +31,14 @@ from .validate import validate
 
 REPAIR_OUTPUTS = ("geometry.brep", "geometry.step", "manifest.json", "repair-report.json")
 
-def repair(model: Model, progress=None, timeline: "Timeline | None" = None) -> "Repaired":
+def repair(model: Model, progress=None, timeline: "Timeline | None" = None,
+           defer_shape_checks: bool = False) -> "Repaired":
     """Model -> clean BREP + manifest + report (`shipcad.repair.repair`). The geometry
     kernel is imported here, on first use, so that a command refused before any work
     (bad input, an absurd size) answers at once without loading it. `timeline`: where
-    the spans of loading the kernel, the repair and its steps go."""
+    the spans of loading the kernel, the repair and its steps go. `defer_shape_checks`:
+    the report's short edges, sharp corners and extremes are left to
+    `repair.complete_shape_checks` (the caller calls it before writing the report)."""
     from mesher.resources import measured
     from mesher.timeline import StepRecorder, Timeline
 
@@ -46,7 +49,7 @@ def repair(model: Model, progress=None, timeline: "Timeline | None" = None) -> "
     steps = StepRecorder(timeline, "repair", progress)  # the repair's own steps (snap, fuse, ...) as spans
     with measured("repair", costs), timeline.span("repair"):
         try:
-            repaired = repair_model(model, progress=steps)
+            repaired = repair_model(model, progress=steps, defer_shape_checks=defer_shape_checks)
         finally:
             steps.finish()
     resources = {**costs, **repaired.report.get("resources", {})}  # + the repair's own steps

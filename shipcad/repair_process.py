@@ -193,13 +193,23 @@ def _in_this_process(model, folder: Path, warnings: list[str], progress, timelin
     return repaired
 
 
-def _repaired(model, warnings: list[str], progress, timeline):
+def _repaired(model, warnings: list[str], progress, timeline, defer_shape_checks: bool = False):
     """`api.repair`, the reader's warnings first in its report."""
     from . import api
 
-    repaired = api.repair(model, progress=progress, timeline=timeline)
+    repaired = api.repair(model, progress=progress, timeline=timeline, defer_shape_checks=defer_shape_checks)
     repaired.report["warnings"] = warnings + repaired.report["warnings"]
     return repaired
+
+
+def _complete_shape_checks(repaired, timeline) -> None:
+    """The shape checks `_handing_over` left until the mesher had its manifest."""
+    from mesher.timeline import Timeline
+
+    from .repair.pipeline import complete_shape_checks
+
+    with (timeline or Timeline()).span("repair.short edges and sharp corners"):
+        complete_shape_checks(repaired)
 
 
 def _child(model, folder: Path, warnings: list[str], channel: Connection, with_progress: bool,
@@ -247,16 +257,19 @@ def room_to_overlap() -> bool:
 
 
 def _handing_over(model, folder: Path, warnings: list[str], send, timeline, channel: Connection):
-    """The repair, geometry.brep, the mesher's manifest sent, then the other three files
-    (`api.write_repair_rest`, the shape and manifest let go before the STEP's transfer);
-    where the memory is short (`room_to_overlap`), the four files first."""
+    """The repair, geometry.brep, the mesher's manifest sent, then the shape checks
+    (warnings and report sections the mesher does not need: `pipeline.complete_shape_checks`)
+    and the other three files (`api.write_repair_rest`, the shape and manifest let go
+    before the STEP's transfer); where the memory is short (`room_to_overlap`), the
+    checks and the four files first."""
     from mesher.progress import counted
     from mesher.resources import return_free_memory
 
     from . import api
 
-    repaired = _repaired(model, warnings, send, timeline)
+    repaired = _repaired(model, warnings, send, timeline, defer_shape_checks=True)
     if not room_to_overlap():
+        _complete_shape_checks(repaired, timeline)
         api.write_repair_files(repaired, folder, progress=send, timeline=timeline, release=True,
                                on_manifest=lambda manifest: channel.send(("manifest", manifest_io.to_pickle(manifest))))
         return repaired
@@ -266,6 +279,7 @@ def _handing_over(model, folder: Path, warnings: list[str], send, timeline, chan
     tick(1)
     channel.send(("handed over", manifest_io.to_pickle(repaired.manifest)))  # before the STEP's face list is set: the mesher's
     return_free_memory()  # what the fuse freed, back to the system while the mesher works
+    _complete_shape_checks(repaired, timeline)
     api.write_repair_rest(repaired, folder, (), None, timeline, release=True)
     return repaired
 

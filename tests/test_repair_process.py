@@ -168,3 +168,49 @@ def test_short_of_memory_the_child_writes_its_files_before_the_mesh_is_made(tmp_
     assert here.returncode == 0, here.stderr[-3000:]
     for name in ("geometry.brep", "geometry.step", "manifest.json", "mesh.msh", "mesh.bdf", "mesh.inp", "mesh.vtu"):
         assert _digest(tmp_path / "out" / name) == _digest(tmp_path / "here" / name), name
+
+
+def _sharp_corner_doc() -> dict:
+    """W1's roof triangle on its flange strip, 6.45 degrees apart (test_slivers): a sharp
+    corner, its warning and an extreme to report."""
+    points = {1: (5500, 3713, 9050), 2: (6500, 3600, 9056), 3: (5500, 3913, 9050),
+              4: (5500, 3713, 8400), 5: (5530, 3713, 8400), 6: (5530, 3713, 9050)}
+    return {"format": "shipcad", "version": 1, "name": "sharp", "tolerance": 2.0, "mesh": {"target_size": 20},
+            "points": [{"id": i, "xyz": list(xyz)} for i, xyz in points.items()],
+            "plates": [{"id": 28, "corners": [1, 2, 3], "thickness": 10},
+                       {"id": 54, "corners": [1, 4, 5, 6], "kind": "flange", "thickness": 10}]}
+
+
+def _without_costs(report: dict) -> dict:
+    return {k: v for k, v in report.items() if k not in ("timings_s", "resources")}
+
+
+def test_the_child_checks_the_shape_after_handing_over_and_reports_as_the_repair_does(tmp_path):
+    """With two jobs the child hands the mesher its manifest before it looks for short
+    edges, sharp corners and extreme sizes (report sections and warnings only): its
+    repair report is the one `shipcad repair` writes, in the same order, timings apart."""
+    doc = tmp_path / "sharp.json"
+    doc.write_text(json.dumps(_sharp_corner_doc()))
+    done = _python(MESHING_MEANWHILE, str(doc), str(tmp_path / "apart"), "0")
+    assert done.returncode == 0, done.stderr[-3000:]
+    here = _python(IN_THIS_PROCESS, "repair", str(doc), "-o", str(tmp_path / "here"), "-q")
+    assert here.returncode == 0, here.stderr[-3000:]
+    apart = json.loads((tmp_path / "apart" / "repair-report.json").read_text())
+    alone = json.loads((tmp_path / "here" / "repair-report.json").read_text())
+    assert apart["sharp_corners"]["count"] >= 1 and any("sharp corner" in w for w in apart["warnings"])
+    assert _without_costs(apart) == _without_costs(alone)
+    assert list(apart) == list(alone)
+    assert list(apart["timings_s"]) == list(alone["timings_s"])
+    assert list(apart["resources"]) == list(alone["resources"])
+    assert apart["timings_s"]["total"] >= apart["timings_s"]["sharp_corners"] > 0
+    spans = json.loads((tmp_path / "apart" / "report.json").read_text())["timeline"]
+    checks = next(s for s in spans if s["step"] == "repair.short edges and sharp corners")
+    brep = next(s for s in spans if s["step"] == "write.geometry.brep")
+    assert checks["process"] == "shipcad.repair" and checks["start_s"] >= brep["end_s"], spans
+    assert report_warnings_are_in_report_json(tmp_path / "apart")
+
+
+def report_warnings_are_in_report_json(folder: Path) -> bool:
+    """report.json's copy of the repair report has the checks' warnings too."""
+    report = json.loads((folder / "report.json").read_text())
+    return any("sharp corner" in w for w in report["repair"]["warnings"])

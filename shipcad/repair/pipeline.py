@@ -53,9 +53,13 @@ class Repaired:
     """The snapped model the geometry was built from."""
 
 
-def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_region: int | None = None) -> Repaired:
+def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_region: int | None = None,
+           defer_shape_checks: bool = False) -> Repaired:
     """`shapes_per_region`: the size of the fuse's regions (`regions.SHAPES_PER_REGION`;
-    a smaller one makes a small model fuse by regions too)."""
+    a smaller one makes a small model fuse by regions too). `defer_shape_checks`: the
+    short edges, sharp corners and extreme sizes of the result (warnings and report
+    sections only; 8 s of the 30 x 30 grid's repair) are left to `complete_shape_checks`,
+    which `shipcad run`'s repair child calls once the mesher has its manifest."""
     with StageCosts() as costs:
         t0 = time.perf_counter()
         with costs.stage("snap"):
@@ -117,16 +121,11 @@ def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_reg
         valid = fused.valid
         del fused, pieces  # the fuse's histories and the arguments: not needed past the description
         warnings += extra["warnings"]
-        report_progress(progress, Step("short edges and sharp corners"))
-        with costs.stage("sharp_corners"), collector_paused():
-            short = short_edges(manifest, snapped.tolerance)
-            warnings += short_edge_warnings(short, snapped.tolerance)
-            walked = FaceEdges(shape)
-            sharp = sharp_corners(shape, manifest, walked=walked)
-            warnings += sharp_corner_warnings(sharp)
-            sizes = extremes(shape, manifest, snapped.tolerance, walked)
-            del walked
-            warnings += extreme_warnings(sizes, snapped.tolerance)
+        checks = None
+        if not defer_shape_checks:
+            report_progress(progress, Step("short edges and sharp corners"))
+            with costs.stage("sharp_corners"):
+                checks = shape_checks(shape, manifest, snapped.tolerance)
         fixes_out = [duplicate_fix(d) for d in duplicates] + [f.to_dict() for f in fixes] + extra["fixes"]
         return_free_memory()  # the histories and arguments freed above: before the files are written
         if not valid:
@@ -160,13 +159,76 @@ def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_reg
         "warnings": warnings,
         "notes": list(model.notes) + notes,
         "webs": {str(k): v for k, v in sorted(extra["webs"].items())},
-        "short_edges": {"tolerance": snapped.tolerance, "count": len(short), "edges": short},
-        "sharp_corners": {"limit_deg": SHARP_DEG, "count": len(sharp), "corners": sharp},
-        "extremes": sizes,
+        **_SHAPE_CHECK_SECTIONS,  # their place in the report, filled now or by complete_shape_checks
         "timings_s": {k: round(v, 4) for k, v in timings.items()},
         "resources": costs.costs,
     }
-    return Repaired(shape, manifest, report, snapped)
+    repaired = Repaired(shape, manifest, report, snapped)
+    if checks is not None:
+        _report_shape_checks(repaired, checks)
+    return repaired
+
+
+_SHAPE_CHECK_SECTIONS = {"short_edges": None, "sharp_corners": None, "extremes": None}
+
+
+@dataclass
+class ShapeChecks:
+    short: list[dict]
+    sharp: list[dict]
+    sizes: dict
+    warnings: list[str]
+
+
+def shape_checks(shape: TopoDS_Shape, manifest: Manifest, tolerance: float) -> ShapeChecks:
+    """The result's edges shorter than the tolerance, its sharp corners and its extreme
+    sizes, with their warnings."""
+    with collector_paused():
+        short = short_edges(manifest, tolerance)
+        warnings = short_edge_warnings(short, tolerance)
+        walked = FaceEdges(shape)
+        sharp = sharp_corners(shape, manifest, walked=walked)
+        warnings += sharp_corner_warnings(sharp)
+        sizes = extremes(shape, manifest, tolerance, walked)
+        del walked
+        warnings += extreme_warnings(sizes, tolerance)
+    return ShapeChecks(short, sharp, sizes, warnings)
+
+
+def _report_shape_checks(repaired: Repaired, checks: ShapeChecks) -> None:
+    report, tolerance = repaired.report, repaired.model.tolerance
+    report["warnings"] += checks.warnings
+    report["short_edges"] = {"tolerance": tolerance, "count": len(checks.short), "edges": checks.short}
+    report["sharp_corners"] = {"limit_deg": SHARP_DEG, "count": len(checks.sharp), "corners": checks.sharp}
+    report["extremes"] = checks.sizes
+
+
+def complete_shape_checks(repaired: Repaired) -> None:
+    """What `repair(defer_shape_checks=True)` left: the shape checks, into the report
+    (their warnings after the others, their step's time and costs in `timings_s` and
+    `resources` in the order an undeferred repair gives them). Needs the shape and the
+    manifest; a report already complete is left as it is."""
+    report = repaired.report
+    if report.get("short_edges") is not None:
+        return
+    with StageCosts() as costs:
+        with costs.stage("sharp_corners"):
+            checks = shape_checks(repaired.shape, repaired.manifest, repaired.model.tolerance)
+    _report_shape_checks(repaired, checks)
+    cost = costs.costs["repair.sharp_corners"]
+    timings = report["timings_s"]
+    report["timings_s"] = {**{k: v for k, v in timings.items() if k not in ("check", "total")},
+                           "sharp_corners": cost["seconds"], "check": timings["check"],
+                           "total": round(timings["total"] + cost["seconds"], 4)}
+    resources = report.setdefault("resources", {})
+    entry = {**cost, "process": resources.get("repair", {}).get("process", cost["process"])}
+    ordered = {}
+    for name, value in resources.items():  # after the repair's own steps, before the files'
+        if name.startswith("write.") and "repair.sharp_corners" not in ordered:
+            ordered["repair.sharp_corners"] = entry
+        ordered[name] = value
+    ordered.setdefault("repair.sharp_corners", entry)
+    report["resources"] = ordered
 
 
 def duplicate_fix(duplicate) -> dict:
