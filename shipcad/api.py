@@ -32,20 +32,28 @@ from .validate import validate
 REPAIR_OUTPUTS = ("geometry.brep", "geometry.step", "manifest.json", "repair-report.json")
 
 def repair(model: Model, progress=None, timeline: "Timeline | None" = None,
-           defer_shape_checks: bool = False) -> "Repaired":
+           defer_shape_checks: bool = False, kernel_loaded=None) -> "Repaired":
     """Model -> clean BREP + manifest + report (`shipcad.repair.repair`). The geometry
     kernel is imported here, on first use, so that a command refused before any work
     (bad input, an absurd size) answers at once without loading it. `timeline`: where
     the spans of loading the kernel, the repair and its steps go. `defer_shape_checks`:
     the report's short edges, sharp corners and extremes are left to
-    `repair.complete_shape_checks` (the caller calls it before writing the report)."""
+    `repair.complete_shape_checks` (the caller calls it before writing the report).
+    `kernel_loaded`: a `repair_process.KernelLoad`, the kernel's loading done ahead by
+    this process (its span and cost are the report's `repair.load`)."""
     from mesher.resources import measured
     from mesher.timeline import StepRecorder, Timeline
 
     timeline = timeline or Timeline()
     costs: dict = {}
-    with measured("repair.load", costs), timeline.span("repair.load"):
+    if kernel_loaded is None:
+        with measured("repair.load", costs), timeline.span("repair.load"):
+            from .repair import repair as repair_model
+    else:
         from .repair import repair as repair_model
+
+        timeline.add("repair.load", kernel_loaded.start, kernel_loaded.end, kernel_loaded.cpu)
+        costs["repair.load"] = dict(kernel_loaded.cost)
     steps = StepRecorder(timeline, "repair", progress)  # the repair's own steps (snap, fuse, ...) as spans
     with measured("repair", costs), timeline.span("repair"):
         try:

@@ -11,6 +11,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 DECK = ROOT / "fixtures" / "deck_panel.json"
 
@@ -214,3 +216,77 @@ def report_warnings_are_in_report_json(folder: Path) -> bool:
     """report.json's copy of the repair report has the checks' warnings too."""
     report = json.loads((folder / "report.json").read_text())
     return any("sharp corner" in w for w in report["repair"]["warnings"])
+
+
+PREFORK = """
+import json, os, sys, time
+from shipcad import repair_process
+
+repair_process.prefork()  # as `shipcad run` does first
+child = repair_process._preforked.pid
+os.kill(child, 0)  # alive, loading the kernel or waiting for its job
+if sys.argv[1] == "drop":
+    repair_process.drop_prefork()
+    try:
+        os.waitpid(child, os.WNOHANG)
+        reaped = False
+    except ChildProcessError:
+        reaped = True
+    print(json.dumps({"reaped": reaped, "ocp": "OCP" in sys.modules}))
+else:
+    import signal
+    from shipcad import api
+    from shipcad.errors import GeometryError
+    from shipcad.meshing import MeshSettings
+    os.kill(child, signal.SIGKILL)
+    try:
+        api.run_file(sys.argv[2], sys.argv[3], settings=MeshSettings(jobs=int(sys.argv[4])))
+    except GeometryError as exc:
+        print(f"GeometryError: {exc}")
+"""
+
+
+def test_a_child_forked_ahead_and_never_given_a_job_is_ended_and_reaped():
+    done = _python(PREFORK, "drop")
+    assert json.loads(done.stdout.strip().splitlines()[-1]) == {"reaped": True, "ocp": False}, done.stderr[-3000:]
+
+
+def test_a_child_forked_ahead_that_dies_before_its_job_is_named_and_nothing_is_written(tmp_path):
+    for jobs in ("1", "2"):
+        done = _python(PREFORK, "kill", str(DECK), str(tmp_path / "out"), jobs)
+        assert done.stdout.splitlines() == ["GeometryError: deck-panel: the repair process ended without a result "
+                                            "(killed by SIGKILL)"], (jobs, done.stdout, done.stderr[-3000:])
+        assert not (tmp_path / "out").exists()
+
+
+def test_run_forks_its_repair_child_before_reading_and_writes_the_same_files(tmp_path):
+    """`shipcad run` forks the repair's child first, which loads the kernel while the
+    command reads the model (the child's `repair.load` begins before `read` ends): the
+    files are those of a repair child forked once the model is read."""
+    done = subprocess.run([sys.executable, "-m", "shipcad", "run", str(DECK), "-o", str(tmp_path / "cli"), "-q"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    later = _python(MESHING_MEANWHILE, str(DECK), str(tmp_path / "later"), "0")
+    assert later.returncode == 0, later.stderr[-3000:]
+    for name in ("geometry.brep", "geometry.step", "manifest.json", "mesh.msh", "mesh.bdf", "mesh.inp", "mesh.vtu"):
+        assert _digest(tmp_path / "cli" / name) == _digest(tmp_path / "later" / name), name
+    spans = json.loads((tmp_path / "cli" / "report.json").read_text())["timeline"]
+    load = next(s for s in spans if s["step"] == "repair.load")
+    read = next(s for s in spans if s["step"] == "read")
+    assert load["process"] == "shipcad.repair" and load["start_s"] < read["end_s"], spans
+    resources = json.loads((tmp_path / "cli" / "repair-report.json").read_text())["resources"]
+    assert resources["repair.load"]["seconds"] == pytest.approx(load["wall_s"], abs=0.002)
+    assert resources["repair.load"]["process"] == "shipcad.repair"
+
+
+def test_a_refused_run_leaves_no_child_behind(tmp_path):
+    """Bad input: exit 2 at once, one line, no files, and the child forked ahead ended with
+    the command (a reader of its output sees the end when the command ends)."""
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"format": "shipcad", "version": 1, "name": "bad", "tolerance": 2.0,
+                               "points": [{"id": 1, "xyz": [0, 0, 0]}],
+                               "plates": [{"id": 17, "corners": [1, 204, 1], "thickness": 10}]}))
+    done = subprocess.run([sys.executable, "-m", "shipcad", "run", str(bad), "-o", str(tmp_path / "out")],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "204" in done.stderr and "Traceback" not in done.stderr, done.stderr
+    assert not (tmp_path / "out").exists()

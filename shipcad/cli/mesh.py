@@ -58,6 +58,16 @@ def run_mesh(args) -> int:
 
 
 def run_run(args) -> int:
+    from ..repair_process import drop_prefork, prefork
+
+    prefork()  # the repair's child loads the kernel while this process loads the rest and reads the model
+    try:
+        return _run(args)
+    finally:
+        drop_prefork()
+
+
+def _run(args) -> int:
     from ..api import RunOptions, run_model
     from ..meshing import summary_lines
 
