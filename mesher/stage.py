@@ -311,6 +311,25 @@ def quality_flag(scores: dict, tau_min: float) -> dict:
     return flag
 
 
+def load_ahead(backend: str) -> None:
+    """Load what `run_stage` needs in this process before and after the meshing process
+    works (the backend's option check, the scores, the report), for a caller that has
+    time now: `shipcad run`, while its repair child repairs (G1: 0.2 s of imports that lay
+    between the manifest's arrival and the meshing process's job, or before the scores)."""
+    import metrics.breakdown  # noqa: F401
+    import metrics.conformity  # noqa: F401
+    import metrics.quality  # noqa: F401
+    import metrics.score  # noqa: F401
+    import metrics.vtu_guard  # noqa: F401
+    import metrics.web_groups  # noqa: F401
+    import metrics.webs  # noqa: F401
+
+    from .backends import load_option_check
+    from .report import html  # noqa: F401
+
+    load_option_check(backend)
+
+
 def run_stage(folder, settings: MeshSettings | None = None, progress=None,
               manifest: manifest_io.Manifest | None = None, timeline: Timeline | None = None,
               worker: Worker | None = None, export_to: Path | None = None) -> StageResult:

@@ -317,8 +317,11 @@ def _repair_apart_meshing_meanwhile(model: Model, warnings: list[str], folder: P
         if progress:
             progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
         # the child must not hold the worker's stdin: the worker reads its job to the end
+        from mesher.stage import load_ahead
+
         flight = start_repair(model, folder, warnings, progress, timeline, hand_over=True,
-                              close_in_child=(worker.process.stdin.fileno(), worker.receiver.fileno()))
+                              close_in_child=(worker.process.stdin.fileno(), worker.receiver.fileno()),
+                              meanwhile=lambda: load_ahead(settings.backend))
         if progress:
             progress("meshing")
         repair_report: dict = {}

@@ -170,7 +170,7 @@ def _load_kernel() -> KernelLoad | None:
 
 
 def start_repair(model, folder: Path, warnings: list[str], progress=None, timeline=None,
-                 hand_over: bool = False, close_in_child: tuple[int, ...] = ()) -> "RepairInFlight":
+                 hand_over: bool = False, close_in_child: tuple[int, ...] = (), meanwhile=None) -> "RepairInFlight":
     """The repair and its files started in a forked child (`can_repair_apart` must hold).
     Returns once the child is done, or with `hand_over` (and the memory for it,
     `room_to_overlap`) once it has sent the mesher's manifest, as soon as geometry.brep is
@@ -180,7 +180,9 @@ def start_repair(model, folder: Path, warnings: list[str], progress=None, timeli
     or the mesher's); `finish()` gives the `RepairedApart` once the child is done. `close_in_child`:
     this process's file descriptors the child must not keep open (a pipe whose reader
     waits for its end; a child forked ahead, `prefork`, has none of them). The child forked
-    ahead gets the job if there is one."""
+    ahead gets the job if there is one. `meanwhile()`: called once the child has its job,
+    before its answers are waited for (what this process will need after the repair,
+    loaded while it repairs)."""
     origin = timeline.origin if timeline is not None else None
     waiting = _take_prefork()
     if waiting is not None:
@@ -203,6 +205,8 @@ def start_repair(model, folder: Path, warnings: list[str], progress=None, timeli
         os.close(write_end)
         flight = RepairInFlight(model, Connection(read_end), pid, progress, timeline)
     try:
+        if meanwhile is not None:
+            meanwhile()
         flight.read_until_manifest()
     except BaseException:
         flight.abandon()

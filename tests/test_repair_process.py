@@ -290,3 +290,31 @@ def test_a_refused_run_leaves_no_child_behind(tmp_path):
                           cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "204" in done.stderr and "Traceback" not in done.stderr, done.stderr
     assert not (tmp_path / "out").exists()
+
+
+LATE_IMPORTS = """
+import json, sys
+from shipcad import repair_process
+
+received = repair_process.RepairInFlight.read_until_manifest
+loaded = {}
+
+def noting(self):
+    received(self)
+    loaded["at_hand_over"] = set(sys.modules)
+
+repair_process.RepairInFlight.read_until_manifest = noting
+from shipcad.cli import main
+code = main(sys.argv[1:])
+late = sorted(m for m in set(sys.modules) - loaded["at_hand_over"] if m.split(".")[0] in ("mesher", "metrics") or m == "meshio")
+print(json.dumps({"code": code, "late": late}))
+"""
+
+
+def test_run_loads_what_it_needs_to_mesh_and_score_while_the_child_repairs(tmp_path):
+    """The command's own modules for the meshing process's job, the scores and the report
+    are loaded while the repair runs (`mesher.stage.load_ahead`), not after the manifest
+    comes, when the mesh waits for them."""
+    done = _python(LATE_IMPORTS, "run", str(DECK), "-o", str(tmp_path / "out"), "-q", "--jobs", "2")
+    answer = json.loads(done.stdout.strip().splitlines()[-1])
+    assert answer == {"code": 0, "late": []}, (answer, done.stderr[-2000:])

@@ -76,6 +76,13 @@ OPTION_CHECKS: dict[str, Callable[[MeshOptions], None]] = {
 (the caller's process, not the engine's: an unknown setting is refused at once)."""
 
 
+def load_option_check(name: str) -> None:
+    """Load what `check_options(name, ...)` imports, for a process that waits for
+    something else meanwhile (gmsh's: the engines' settings, not gmsh itself)."""
+    if name in OPTION_CHECKS:
+        from ..engines.gmsh import run, settings  # noqa: F401
+
+
 def check_options(name: str, options: MeshOptions) -> None:
     check = OPTION_CHECKS.get(name)
     if check is not None:
