@@ -308,13 +308,18 @@ def _gap_warnings(model: Model) -> list[str]:
         for c in model.plates[ident].corners:
             corner_owner.setdefault(c, set()).add(ident)
     warnings = []
+    boxes = BoxIndex(lo, hi)
 
     def nearest(segments, own_lo, own_hi, skip=()):
-        box = np.maximum(0.0, np.maximum(lo - own_hi, own_lo - hi))
+        # the plates whose boxes come within `reach`, all of them among those meeting the box
+        # grown by `reach` (ascending: ties of the stable sort go as over every plate)
+        near = boxes.near(own_lo - reach, own_hi + reach)
+        box = np.maximum(0.0, np.maximum(lo[near] - own_hi, own_lo - hi[near]))
         box = np.linalg.norm(box, axis=1)
         best, best_id = math.inf, None
-        for k in np.argsort(box, kind="stable"):
-            if box[k] > reach or box[k] > best:
+        for j in np.argsort(box, kind="stable"):
+            k = near[j]
+            if box[j] > reach or box[j] > best:
                 break
             if ids[k] in skip:
                 continue

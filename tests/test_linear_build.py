@@ -169,3 +169,64 @@ def test_corners_found_all_at_once_are_those_found_one_by_one():
     assert lookup.find_all(points, chunk=7) == one_by_one
     assert sum(c is not None for c in one_by_one[len(corners):2 * len(corners)]) > len(corners) // 3
     assert any(c is None for c in one_by_one[len(corners):2 * len(corners)])
+
+
+class _EveryBox(BoxIndex):
+    """Every box, whatever the query: the scan over all plates the searches replace."""
+
+    def near(self, lo, hi):
+        return np.arange(len(self.lows))
+
+
+def _loose_entities(seed: int) -> dict:
+    """grid_4x4 with rods, lines and square plates set loose near its plates: gaps from
+    under the tolerance to beyond the search's reach, so that every branch of the gap
+    search is taken."""
+    import json
+
+    rng = np.random.default_rng(seed)
+    doc = json.loads((FIXTURES / "grid_4x4.json").read_text())
+    points = {p["id"]: np.array(p["xyz"], dtype=float) for p in doc["points"]}
+    next_point = max(points) + 1
+    next_plate = max(p["id"] for p in doc["plates"]) + 1
+    next_rod = max([r["id"] for r in doc["rods"]] + [0]) + 1
+
+    def point(xyz) -> int:
+        nonlocal next_point
+        doc["points"].append({"id": next_point, "xyz": [float(v) for v in xyz]})
+        next_point += 1
+        return next_point - 1
+
+    originals = [p for p in doc["plates"] if len(p["corners"]) == 4]
+    for k in range(40):
+        plate = originals[rng.integers(len(originals))]
+        corners = np.array([points[c] for c in plate["corners"]])
+        a = corners[0] + rng.uniform(0.1, 0.9) * (corners[1] - corners[0])
+        b = corners[3] + rng.uniform(0.1, 0.9) * (corners[2] - corners[3])
+        normal = np.cross(corners[1] - corners[0], corners[3] - corners[0])
+        offset = normal / np.linalg.norm(normal) * rng.choice([0.5, 3.0, 20.0, 80.0, 300.0])
+        ends = [point(a + offset), point(b + offset)]
+        if k % 3 == 2:
+            side = (b - a) * 0.2
+            doc["plates"].append({"id": next_plate, "corners": [ends[0], ends[1], point(b + offset + np.cross(normal, side) / np.linalg.norm(normal)),
+                                                                  point(a + offset + np.cross(normal, side) / np.linalg.norm(normal))],
+                                  "kind": "regular", "thickness": 8})
+            next_plate += 1
+        elif k % 3 == 1:
+            doc["lines"].append({"id": 1000 + k, "points": ends})
+        else:
+            doc["rods"].append({"id": next_rod, "points": ends, "kind": "stiffener"})
+            next_rod += 1
+    return doc
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_gap_search_through_a_box_index_is_the_search_over_every_plate(seed, monkeypatch):
+    from shipcad import validate
+    from shipcad.readers import from_data
+
+    model = from_data(_loose_entities(seed), f"loose-{seed}")
+    found = validate._gap_warnings(model)
+    assert len(found) >= 5 and any("not joined" in w for w in found) and any("beams on its own" in w for w in found)
+    monkeypatch.setattr(validate, "BoxIndex", _EveryBox)
+    assert validate._gap_warnings(model) == found
