@@ -27,7 +27,7 @@ if TYPE_CHECKING:
 
     from .meshing import MeshSettings
     from .repair import Repaired
-from .validate import validate
+from .validate import advice, check, validate
 
 REPAIR_OUTPUTS = ("geometry.brep", "geometry.step", "manifest.json", "repair-report.json")
 
@@ -68,10 +68,18 @@ def repair(model: Model, progress=None, timeline: "Timeline | None" = None,
 def load(path: str | Path, tolerance: float | None = None, max_elements: int | None = None) -> tuple[Model, list[str]]:
     """Read and validate an input file; returns the model and the validation warnings.
     With `max_elements`, a mesh target size that would make more elements is refused."""
+    model, warnings = load_checked(path, tolerance, max_elements)
+    return model, warnings + advice(model)
+
+
+def load_checked(path: str | Path, tolerance: float | None = None,
+                 max_elements: int | None = None) -> tuple[Model, list[str]]:
+    """`load` but for the advice (`validate.advice`, warnings only, the caller's to add):
+    every refusal, and the warnings met on the way (`validate.check`)."""
     model = read(path)
     if tolerance is not None:
         model = model.with_tolerance(tolerance)
-    warnings = validate(model)
+    warnings = check(model)
     if max_elements is not None and model.hints.target_size is not None:
         check_model_budget(model, model.hints.target_size, max_elements, "mesh.target_size")
     return model, warnings
@@ -254,7 +262,7 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
     timeline = timeline or Timeline()
     settings = (settings or _mesh_settings()).check()
     with timeline.span("read"):
-        model, warnings = load(path, tolerance, max_elements=settings.max_elements)
+        model, warnings = load_checked(path, tolerance, max_elements=settings.max_elements)
     if settings.size is not None:
         check_model_budget(model, settings.size, settings.max_elements, "--size")
     with OutputFolder(folder, REPAIR_OUTPUTS + mesh_outputs(), force) as out:
@@ -264,6 +272,8 @@ def run_file(path: str | Path, folder: str | Path, tolerance: float | None = Non
         if overlap and can_repair_apart():
             return _repair_apart_meshing_meanwhile(model, warnings, out.path, settings, progress, freeze_heap,
                                                    timeline)
+        with timeline.span("read.advice"):
+            warnings = warnings + advice(model)
         if not overlap:
             if progress:
                 progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
@@ -304,7 +314,9 @@ def _repair_apart_meshing_meanwhile(model: Model, warnings: list[str], folder: P
     while the meshing process, started before the repair, meshes (30 x 30 grid: the
     STEP's 36 s off the path to the mesh); the mesh's files wait for the child's. Where
     the child cannot be forked (`can_repair_apart`), `run_file` repairs in its own
-    process and writes the STEP in a thread meanwhile (`write_repair_files_meshing_first`)."""
+    process and writes the STEP in a thread meanwhile (`write_repair_files_meshing_first`).
+    `warnings`: the validation's (`load_checked`); its advice (`validate.advice`) is
+    worked out while the child repairs, which puts it after them in its report."""
     from mesher.isolated import start_worker
     from mesher.progress import counted
 
@@ -319,9 +331,13 @@ def _repair_apart_meshing_meanwhile(model: Model, warnings: list[str], folder: P
         # the child must not hold the worker's stdin: the worker reads its job to the end
         from mesher.stage import load_ahead
 
+        def advised() -> list[str]:
+            with timeline.span("read.advice"):
+                return advice(model)
+
         flight = start_repair(model, folder, warnings, progress, timeline, hand_over=True,
                               close_in_child=(worker.process.stdin.fileno(), worker.receiver.fileno()),
-                              meanwhile=lambda: load_ahead(settings.backend))
+                              meanwhile=lambda: load_ahead(settings.backend), more_warnings=advised)
         if progress:
             progress("meshing")
         repair_report: dict = {}

@@ -144,12 +144,13 @@ def _waiting_child(jobs: Connection, channel: Connection) -> None:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the parent's handler raises for the parent's own cleanup
         die_with_parent()
         loaded = _load_kernel()
-        data = jobs.recv_bytes()
-        jobs.close()
-        model, folder, warnings, with_progress, origin, hand_over = pickle.loads(data)
+        model, folder, warnings, with_progress, origin, hand_over, more = pickle.loads(jobs.recv_bytes())
+        if not more:
+            jobs.close()
     except BaseException:  # noqa: BLE001 - no job (the command ended without one), or interrupted
         os._exit(0)
-    _child(model, folder, warnings, channel, with_progress, origin, hand_over, loaded)
+    _child(model, folder, warnings, channel, with_progress, origin, hand_over, loaded,
+           more_warnings=jobs if more else None)
 
 
 def _load_kernel() -> KernelLoad | None:
@@ -170,7 +171,8 @@ def _load_kernel() -> KernelLoad | None:
 
 
 def start_repair(model, folder: Path, warnings: list[str], progress=None, timeline=None,
-                 hand_over: bool = False, close_in_child: tuple[int, ...] = (), meanwhile=None) -> "RepairInFlight":
+                 hand_over: bool = False, close_in_child: tuple[int, ...] = (), meanwhile=None,
+                 more_warnings=None) -> "RepairInFlight":
     """The repair and its files started in a forked child (`can_repair_apart` must hold).
     Returns once the child is done, or with `hand_over` (and the memory for it,
     `room_to_overlap`) once it has sent the mesher's manifest, as soon as geometry.brep is
@@ -182,19 +184,29 @@ def start_repair(model, folder: Path, warnings: list[str], progress=None, timeli
     waits for its end; a child forked ahead, `prefork`, has none of them). The child forked
     ahead gets the job if there is one. `meanwhile()`: called once the child has its job,
     before its answers are waited for (what this process will need after the repair,
-    loaded while it repairs)."""
+    loaded while it repairs). `more_warnings()`: warnings for the report after
+    `warnings`, worked out here while the child forked ahead repairs (sent after its
+    job; before the fork where there is no such child)."""
     origin = timeline.origin if timeline is not None else None
     waiting = _take_prefork()
     if waiting is not None:
         flight = RepairInFlight(model, waiting.answers, waiting.pid, progress, timeline)
         try:
-            waiting.jobs.send_bytes(pickle.dumps((model, folder, warnings, progress is not None, origin, hand_over),
-                                                 protocol=pickle.HIGHEST_PROTOCOL))
-        except OSError:
-            pass  # it died while loading: named below, as a child that ended without a result
-        finally:
-            waiting.jobs.close()
+            try:
+                job = (model, folder, warnings, progress is not None, origin, hand_over, more_warnings is not None)
+                waiting.jobs.send_bytes(pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL))
+                if more_warnings is not None:
+                    waiting.jobs.send_bytes(pickle.dumps(more_warnings(), protocol=pickle.HIGHEST_PROTOCOL))
+            except OSError:
+                pass  # it died while loading: named below, as a child that ended without a result
+            finally:
+                waiting.jobs.close()
+        except BaseException:
+            flight.abandon()
+            raise
     else:
+        if more_warnings is not None:
+            warnings = warnings + more_warnings()
         read_end, write_end = os.pipe()
         pid = os.fork()
         if pid == 0:  # the child: never returns
@@ -313,15 +325,45 @@ def _in_this_process(model, folder: Path, warnings: list[str], progress, timelin
     return repaired
 
 
-def _repaired(model, warnings: list[str], progress, timeline, defer_shape_checks: bool = False,
+def _repaired(model, warnings, progress, timeline, defer_shape_checks: bool = False,
               loaded: KernelLoad | None = None):
-    """`api.repair`, the reader's warnings first in its report."""
+    """`api.repair`, the reader's warnings first in its report (`warnings`: a list, or
+    `_Later`, those still to come from the command)."""
     from . import api
 
     repaired = api.repair(model, progress=progress, timeline=timeline, defer_shape_checks=defer_shape_checks,
                           kernel_loaded=loaded)
+    if isinstance(warnings, _Later):
+        warnings = warnings.all()
     repaired.report["warnings"] = warnings + repaired.report["warnings"]
     return repaired
+
+
+class _Later:
+    """Warnings known at the job's start, then more that the command sends while the
+    repair runs (`start_repair`), taken by a thread as soon as they come: the command,
+    which relays the repair's progress only once it has sent them, must never wait for
+    the repair to read them."""
+
+    def __init__(self, first: list[str], source: Connection):
+        self.first, self.source = first, source
+        self.more: list[str] | None = None
+        self.reader = threading.Thread(target=self._read, name="more warnings", daemon=True)
+        self.reader.start()
+
+    def _read(self) -> None:
+        try:
+            self.more = pickle.loads(self.source.recv_bytes())
+        except (EOFError, OSError):
+            pass
+        finally:
+            self.source.close()
+
+    def all(self) -> list[str]:
+        self.reader.join()
+        if self.more is None:
+            raise GeometryError("the command ended before it sent the rest of its warnings")
+        return list(self.first) + list(self.more)
 
 
 def _complete_shape_checks(repaired, timeline) -> None:
@@ -335,7 +377,12 @@ def _complete_shape_checks(repaired, timeline) -> None:
 
 
 def _child(model, folder: Path, warnings: list[str], channel: Connection, with_progress: bool,
-           origin: float | None, hand_over: bool = False, loaded: KernelLoad | None = None) -> None:
+           origin: float | None, hand_over: bool = False, loaded: KernelLoad | None = None,
+           more_warnings: Connection | None = None) -> None:
+    """`more_warnings`: where the warnings that follow `warnings` come from once the
+    repair is done (`start_repair(more_warnings=)`)."""
+    if more_warnings is not None:
+        warnings = _Later(warnings, more_warnings)
     code = 0
     try:
         from mesher.timeline import Timeline

@@ -2,7 +2,9 @@
 
 `validate` raises InputError on the first error (entities in id order, so the same
 input always gives the same message) and returns the warnings: suspicious but valid
-input the repair can live with.
+input the repair can live with. It is `check` (the errors, and the warnings found on
+the way) then `advice` (gaps the repair cannot close and the fixes it will make, which
+never refuse a model): `shipcad run` works out the advice while its repair child runs.
 """
 from __future__ import annotations
 
@@ -47,6 +49,11 @@ def is_predicted_fix(warning: str) -> bool:
 
 
 def validate(model: Model) -> list[str]:
+    return check(model) + advice(model)
+
+
+def check(model: Model) -> list[str]:
+    """The errors (the first raised as InputError) and the warnings met on the way."""
     warnings: list[str] = []
     _check_settings(model)
     for ident in sorted(model.plates):
@@ -61,9 +68,13 @@ def validate(model: Model) -> list[str]:
         for ident in sorted(model.response_points):
             _check_response_point(model, model.response_points[ident], plates)
     _check_tolerance_against_features(model)
-    warnings += _gap_warnings(model)
-    warnings += predicted_fixes(model)
     return warnings
+
+
+def advice(model: Model) -> list[str]:
+    """The warnings of a model `check` passed: rods, lines and plates loose by more than
+    the tolerance, then what the repair will fix (`predicted_fixes`)."""
+    return _gap_warnings(model) + predicted_fixes(model)
 
 
 def _check_settings(model: Model) -> None:

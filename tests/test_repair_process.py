@@ -318,3 +318,80 @@ def test_run_loads_what_it_needs_to_mesh_and_score_while_the_child_repairs(tmp_p
     done = _python(LATE_IMPORTS, "run", str(DECK), "-o", str(tmp_path / "out"), "-q", "--jobs", "2")
     answer = json.loads(done.stdout.strip().splitlines()[-1])
     assert answer == {"code": 0, "late": []}, (answer, done.stderr[-2000:])
+
+
+DIRTY = ROOT / "fixtures" / "deck_panel_dirty.json"
+
+
+def test_the_validation_advice_is_worked_out_while_the_child_repairs_and_reported_in_order(tmp_path):
+    """`run` checks the model (every refusal), starts the repair, and only then works out
+    the validation's advice (gaps, the fixes the repair will make: `validate.advice`):
+    the repair report's warnings are `shipcad repair`'s, in the same order."""
+    done = subprocess.run([sys.executable, "-m", "shipcad", "run", str(DIRTY), "-o", str(tmp_path / "run"), "-q"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    alone = _python(IN_THIS_PROCESS, "repair", str(DIRTY), "-o", str(tmp_path / "alone"), "-q")
+    assert alone.returncode == 0, alone.stderr[-3000:]
+    ran = json.loads((tmp_path / "run" / "repair-report.json").read_text())["warnings"]
+    assert ran == json.loads((tmp_path / "alone" / "repair-report.json").read_text())["warnings"]
+    assert sum("the repair will" in w for w in ran) >= 5, ran
+    spans = json.loads((tmp_path / "run" / "report.json").read_text())["timeline"]
+    advice = next(s for s in spans if s["step"] == "read.advice")
+    read = next(s for s in spans if s["step"] == "read")
+    load = next(s for s in spans if s["step"] == "repair.load")
+    assert advice["process"] == "shipcad" and advice["start_s"] >= read["end_s"] and load["start_s"] < advice["end_s"]
+
+
+ADVICE = """
+import json, sys
+from shipcad import api, repair_process
+from shipcad.errors import InputError
+from shipcad.meshing import MeshSettings
+
+def failing(model):
+    raise InputError("plate 3: the advice broke", "plates")
+
+def many(model):
+    return [f"warning {i}: " + "x" * 200 for i in range(5000)]  # 1 MB: many times a pipe's buffer
+
+api.advice = failing if sys.argv[3] == "fail" else many
+repair_process.prefork()
+child = repair_process._preforked.pid
+from mesher.timeline import Timeline, clock
+heard = []
+timeline = Timeline()
+try:
+    repaired, stage = api.run_file(sys.argv[1], sys.argv[2], settings=MeshSettings(jobs=2),
+                                   progress=lambda what: heard.append((getattr(what, "stage", None), clock())),
+                                   timeline=timeline)
+    warnings = repaired.report["warnings"]
+    numbers = [int(w.split(":")[0].split()[1]) for w in warnings if w.startswith("warning ")]
+    repair = next(s for s in timeline.spans if s[0] == "repair")
+    print(json.dumps({"in_order": numbers == list(range(5000)), "first": warnings.index("warning 0: " + "x" * 200),
+                      "heard_while_repairing": any(stage == "build" and t < repair[3] for stage, t in heard)}))
+except InputError as exc:
+    print(f"InputError: {exc}")
+import os
+try:
+    os.waitpid(child, os.WNOHANG)
+    print("child not reaped")
+except ChildProcessError:
+    print("child reaped")
+"""
+
+
+def test_a_failing_advice_ends_the_child_and_writes_nothing(tmp_path):
+    done = _python(ADVICE, str(DIRTY), str(tmp_path / "out"), "fail")
+    assert done.stdout.splitlines() == ["InputError: plates: plate 3: the advice broke", "child reaped"], \
+        (done.stdout, done.stderr[-3000:])
+    assert not (tmp_path / "out").exists()
+
+
+def test_advice_larger_than_a_pipe_reaches_the_child_while_it_reports_progress(tmp_path):
+    """(grid_4x4: a repair long enough for its progress to come while it runs.)"""
+    done = _python(ADVICE, str(ROOT / "fixtures" / "grid_4x4.json"), str(tmp_path / "out"), "many")
+    lines = done.stdout.splitlines()
+    assert done.returncode == 0 and lines[-1] == "child reaped", (done.stdout, done.stderr[-3000:])
+    # grid_4x4's check finds no warning; the repair's progress came while it ran (this
+    # process was not left waiting for the child to take the warnings, after its repair)
+    assert json.loads(lines[-2]) == {"in_order": True, "first": 0, "heard_while_repairing": True}
