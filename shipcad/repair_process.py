@@ -92,9 +92,10 @@ _preforked: _Preforked | None = None
 def prefork() -> None:
     """Fork the repair's child now, at a command's start, if `start_repair` may run later
     (`can_repair_apart`): it loads the geometry kernel while this process loads the
-    mesher's modules, starts the meshing process, reads and validates the model, then
+    mesher's modules, starts the meshing process, reads and checks the model, then
     waits for its job (the kernel's loading began once those were done: G1's repair now
-    starts about 0.2 s sooner, a 30 x 30 grid's some 1-2 s). `start_repair`
+    starts about 0.2 s sooner, the 30 x 30 grid's 0.8 s, and 3.0 s with the validation's
+    advice worked out meanwhile, `start_repair(more_warnings=)`). `start_repair`
     sends it one; `drop_prefork` ends it unused (a command refused or done without it)."""
     global _preforked
     if _preforked is not None or not can_repair_apart():
