@@ -58,13 +58,20 @@ BACKENDS: dict[str, Backend] = {"gmsh-pp": _gmsh_pp, "gmsh-qqs": _gmsh_qqs, "net
 DEFAULT_BACKEND = "gmsh-pp"
 
 
+def _gmsh_settings_modules():
+    """The modules the gmsh engines' option checks use (not gmsh itself)."""
+    from ..engines.gmsh import settings
+    from ..engines.gmsh.run import settings_of
+
+    return settings, settings_of
+
+
 def _gmsh_settings_check(preset: str):
     def check(options: MeshOptions) -> None:
-        from ..engines.gmsh import settings
-        from ..engines.gmsh.run import settings_of
-
+        settings, settings_of = _gmsh_settings_modules()
         settings_of(options, getattr(settings, preset))
 
+    check.load = _gmsh_settings_modules
     return check
 
 
@@ -77,10 +84,11 @@ OPTION_CHECKS: dict[str, Callable[[MeshOptions], None]] = {
 
 
 def load_option_check(name: str) -> None:
-    """Load what `check_options(name, ...)` imports, for a process that waits for
-    something else meanwhile (gmsh's: the engines' settings, not gmsh itself)."""
-    if name in OPTION_CHECKS:
-        from ..engines.gmsh import run, settings  # noqa: F401
+    """Load what `check_options(name, ...)` imports (each check's `load`), for a process
+    that waits for something else meanwhile."""
+    load = getattr(OPTION_CHECKS.get(name), "load", None)
+    if load is not None:
+        load()
 
 
 def check_options(name: str, options: MeshOptions) -> None:
