@@ -230,3 +230,87 @@ def test_the_gap_search_through_a_box_index_is_the_search_over_every_plate(seed,
     assert len(found) >= 5 and any("not joined" in w for w in found) and any("beams on its own" in w for w in found)
     monkeypatch.setattr(validate, "BoxIndex", _EveryBox)
     assert validate._gap_warnings(model) == found
+
+
+def _edge_key(edge) -> tuple:
+    from OCP.BRep import BRep_Tool
+    from OCP.BRepGProp import BRepGProp
+    from OCP.GProp import GProp_GProps
+    from OCP.TopAbs import TopAbs_VERTEX
+    from OCP.TopoDS import TopoDS
+
+    from shipcad.repair.fuse import sub_shapes
+
+    props = GProp_GProps()
+    BRepGProp.LinearProperties_s(edge, props)
+    ends = sorted(tuple(round(x, 6) for x in BRep_Tool.Pnt_s(TopoDS.Vertex_s(v)).Coord())
+                  for v in sub_shapes(edge, TopAbs_VERTEX))
+    return round(props.Mass(), 6), tuple(ends)
+
+
+def _face_key(face) -> tuple:
+    from OCP.BRepGProp import BRepGProp
+    from OCP.GProp import GProp_GProps
+    from OCP.TopAbs import TopAbs_EDGE
+
+    from shipcad.repair.fuse import sub_shapes
+
+    props = GProp_GProps()
+    BRepGProp.SurfaceProperties_s(face, props)
+    centre = props.CentreOfMass()
+    return (round(props.Mass(), 4), round(centre.X(), 6), round(centre.Y(), 6), round(centre.Z(), 6),
+            tuple(sorted(_edge_key(e) for e in sub_shapes(face, TopAbs_EDGE))))
+
+
+def _split_seen(piece) -> dict:
+    """A web's strips and what the local split made of each line and boundary edge."""
+    from shipcad.repair.fuse import outer_and_inner_edges
+
+    outer, inner = outer_and_inner_edges(piece.built_face)
+    traced = {}
+    for name, edges in (("outer", outer), ("inner", inner), ("split", piece.split_edges),
+                        ("line", piece.stiffener_edges)):
+        traced[name] = [sorted(_edge_key(image) for image in piece.local.images(e)) for e in edges]
+    return {"strips": sorted(_face_key(f) for f in piece.faces), "traced": traced}
+
+
+def test_a_girder_split_in_sections_is_the_girder_split_at_once(monkeypatch):
+    """A web with many openings (a girder of the 9 x 9 grid: 10 openings) is split in
+    sections of one opening each (`webs.split_in_sections`), which grows linearly with
+    its length: its strips, and the images of its lines and boundary edges through
+    the local split's history, are those of the split in one step."""
+    from fixtures.generators import grid_structure
+    from shipcad.readers import from_data
+    from shipcad.repair import alignment, pipeline, webs
+
+    model = from_data(grid_structure(9, 9), "grid_9x9")
+    model, _ = pipeline.snap(pipeline.merge_duplicates(model)[0])
+    n, tol = model.hints.elements_across_web, model.tolerance
+    points = np.array([model.points[i].xyz for i in sorted(model.points)], dtype=float)
+    sides = webs.crossing_segments(model)
+    near_points, near_sides = webs.point_boxes(points), webs.segment_boxes(sides)
+    girders = [i for i in sorted(model.plates) if model.plates[i].kind == "web"
+               and len(model.plates[i].openings) >= webs.SECTIONED_FROM_OPENINGS]
+    assert girders
+    laid = {}
+    for ident in sorted(model.plates):
+        plate = model.plates[ident]
+        if plate.kind == "web":
+            corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
+            laid[ident] = (webs.oriented_corners(corners)[0],
+                           webs.web_layout(plate, corners, n, tol, points, sides, near_points, near_sides))
+    aligned = alignment.align(laid, tol, n)
+    for ident in girders[:2]:
+        plate = model.plates[ident]
+        corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
+        lay = aligned[ident]
+        between = webs.section_lines(lay.stiffeners + lay.cuts, lay.hole_spans)
+        assert len(between) == len(plate.openings) - 1  # one opening per section
+        (sectioned,), _ = webs.web_pieces(plate, corners, 10.0, n, tol, lay)
+        assert sectioned.local.__class__.__name__ == "SplitInSteps"
+        with monkeypatch.context() as patch:
+            patch.setattr(webs, "SECTIONED_FROM_OPENINGS", 10 ** 6)
+            (at_once,), _ = webs.web_pieces(plate, corners, 10.0, n, tol, lay)
+        assert at_once.local.__class__.__name__ == "FuseOutput"
+        assert len(sectioned.faces) == len(at_once.faces) == n * (len(lay.stiffeners) + len(lay.cuts) + 1)
+        assert _split_seen(sectioned) == _split_seen(at_once)

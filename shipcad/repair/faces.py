@@ -51,7 +51,7 @@ class Piece:
     original: TopoDS_Shape | None = None
     """For a web: its whole face before the local split into strips."""
     local: object | None = None
-    """For a web: the local split's history (a FuseOutput)."""
+    """For a web: the local split's history (a FuseOutput; a SplitInSteps for a web split in sections)."""
     faces: list = field(default_factory=list)
     """For a web: its strip faces (what `shape` holds)."""
     split_edges: list = field(default_factory=list)

@@ -117,6 +117,25 @@ class FuseOutput:
         return history_images(self.history, shape)
 
 
+@dataclass
+class SplitInSteps:
+    """Two local splits one after the other (`webs.split_in_sections`), answered as one:
+    what the first made of a shape, each piece as the second split it."""
+    first: FuseOutput
+    second: FuseOutput
+
+    @property
+    def result(self) -> TopoDS_Shape:
+        return self.second.result
+
+    @property
+    def warnings(self) -> list[str]:
+        return self.first.warnings + self.second.warnings
+
+    def images(self, shape: TopoDS_Shape, piece: Piece | None = None) -> list[TopoDS_Shape]:
+        return [image for mid in self.first.images(shape) for image in self.second.images(mid)]
+
+
 def history_images(history: FuseHistory | None, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
     if history is None:
         return [shape]

@@ -537,7 +537,12 @@ def web_pieces(plate: Plate, corners: np.ndarray, thickness: float, n: int, tole
         heights = tuple(0.5 * (a + b) * lay.height for a, b in zip(lay.ratios, lay.ratios_end))
     else:
         heights = tuple(r * lay.height for r in lay.ratios)
-    local = general_fuse_shapes([face] + splits + stiffeners, 0.0, parallel=False)
+    lines = lay.stiffeners + lay.cuts
+    between = section_lines(lines, lay.hole_spans) if len(plate.openings) >= SECTIONED_FROM_OPENINGS else []
+    if between:
+        local = split_in_sections(face, splits, stiffeners, between)
+    else:
+        local = general_fuse_shapes([face] + splits + stiffeners, 0.0, parallel=False)
     strips = local.images(face)
     piece = Piece(
         compound(strips), "face", ("plate", plate.id), "web_strip",
@@ -546,6 +551,40 @@ def web_pieces(plate: Plate, corners: np.ndarray, thickness: float, n: int, tole
         split_edges=splits, stiffener_edges=stiffeners,
     )
     return [piece], lay
+
+
+SECTIONED_FROM_OPENINGS = 8
+"""A web with at least this many openings is split in sections (`split_in_sections`)."""
+
+
+def section_lines(lines: tuple[float, ...], hole_spans) -> list[int]:
+    """Which of the lines across the height (positions s) cut a web into sections of about
+    one opening each: in each gap between two openings along the web, the line nearest
+    the middle of the gap that touches neither opening."""
+    spans = sorted((lo, hi) for lo, hi, _, _ in hole_spans)
+    chosen = []
+    for (_, end), (start, _) in zip(spans, spans[1:]):
+        inside = [i for i, s in enumerate(lines) if end + 1e-9 < s < start - 1e-9]
+        if inside:
+            middle = 0.5 * (end + start)
+            chosen.append(min(inside, key=lambda i: (abs(lines[i] - middle), i)))
+    return sorted(set(chosen))
+
+
+def split_in_sections(face, splits: list, lines: list, between: list[int]) -> "SplitInSteps":
+    """A long web with many openings split in two steps: its face cut into sections by the
+    lines `between` (one opening each), then the sections, one argument sharing their
+    edges, split by the split lines and the other lines. The strips are those of the split
+    in one step, but OCCT's face builder, which in one step tests every hole of the face
+    against every piece it cuts (openings x lines: a girder's split grew as its length
+    squared), meets one opening at a time: 390 -> 128 ms for a girder of the 30 x 30
+    grid (31 openings, 92 lines), 96 -> 66 ms for one of the 15 x 15 grid's."""
+    from .fuse import SplitInSteps, compound, general_fuse_shapes
+
+    first = general_fuse_shapes([face] + [lines[i] for i in between], 0.0, parallel=False)
+    others = [line for i, line in enumerate(lines) if i not in set(between)]
+    second = general_fuse_shapes([compound(first.images(face))] + splits + others, 0.0, parallel=False)
+    return SplitInSteps(first, second)
 
 
 NARROW_PLATE_STRIPS = 3.0
