@@ -395,7 +395,7 @@ def check_beside_reading(text: BrepText, path: Path, manifest: Manifest, spans: 
                 fill_in(faces, edges, numbering, measured_by_gmsh(faces_left, edges_left, path.name), path.name)
                 compare_with_manifest(faces, edges, numbering.vertex_xyz, numbering.face_edges, manifest, path.name)
             if error is None:
-                keep_for_engine(path, READING_MODEL, started)
+                keep_for_engine(path, READING_MODEL, started, numbering.face_edges)
                 kept = True
     finally:
         if not kept:

@@ -104,3 +104,55 @@ def test_the_direct_queries_give_what_gmsh_s_module_gives(repaired):
             assert match.downward(dim, tags) == [[int(v) for v in gmsh.model.getAdjacencies(dim, t)[1]] for t in tags]
         with pytest.raises(Exception):
             match.curve_midpoints([max(curves) + 1000])
+
+
+@pytest.mark.parametrize("name", ["deck_panel", "double_bottom_dirty", "W1"])
+def test_faces_known_from_the_edges_read_in_the_text_are_those_the_centres_give(name, repaired, monkeypatch, tmp_path):
+    """With each face's edges as the geometry check read them in the BREP's text,
+    `match_entities` knows gmsh's faces without a centre of mass each: the same faces
+    and topology as the centres give. Where the text's edges disagree with gmsh's (two
+    faces' swapped) or cannot tell two faces apart, the centres decide, as before."""
+    import gmsh
+
+    from mesher import manifest as manifest_mod
+    from mesher.brep_text import read_numbering, read_text
+    from mesher.engines.gmsh.session import Session, import_brep
+
+    if name == "W1":  # a reference model: faces with edges inside them
+        from conftest import REFERENCE
+        from shipcad.api import repair_file
+
+        if not (REFERENCE / "W1.json").exists():
+            pytest.skip("../shared/reference is absent")
+        folder = tmp_path / "W1"
+        repair_file(REFERENCE / "W1.json", folder, force=True)
+    else:
+        folder = repaired(name)
+    brep = folder / "geometry.brep"
+    man = manifest_mod.read(folder / "manifest.json")
+    read = read_numbering(read_text(brep), brep.name).face_edges
+    centres = []
+    with Session(1):
+        import_brep(brep)
+        by_centres = match.match_entities(man)
+        real = gmsh.model.occ.getCenterOfMass
+        monkeypatch.setattr(gmsh.model.occ, "getCenterOfMass", lambda dim, tag: centres.append(tag) or real(dim, tag))
+        by_edges = match.match_entities(man, read)
+        assert centres == [] and by_edges.face_boundaries
+        assert by_edges.tag_face == by_centres.tag_face and by_edges.face_tag == by_centres.face_tag
+        mine, theirs = match.read_topology(by_edges, man), match.read_topology(by_centres, man)
+        assert mine.face_edges == theirs.face_edges and mine.edge_vertices == theirs.edge_vertices
+        faces = [t for _, t in gmsh.model.getEntities(2)]
+        boundaries = match.downward(2, faces)
+        swapped = dict(read)
+        swapped[1], swapped[2] = read[2], read[1]
+        twins = dict(read)
+        twins[2] = list(read[1])
+        for text in (swapped, twins):
+            assert not match.faces_in_text_order(faces, boundaries, text, by_centres.tag_edge, man)
+            centres.clear()
+            again = match.match_entities(man, text)
+            assert len(centres) == len(faces) and not again.face_boundaries
+            assert again.tag_face == by_centres.tag_face
+    if name == "W1":
+        assert any(f.embedded_edges for f in man.faces)  # the text's edges hold a face's inner ones too

@@ -2,8 +2,9 @@
 the BREP's topology read from gmsh in manifest terms (`read_topology`).
 
 gmsh numbers entities like the manifest (TopExp::MapShapes); this is verified entity
-by entity (faces: centre of mass, edges: the point at mid-parameter, vertices:
-coordinates) and, where the order differs, the entities are matched by nearest point
+by entity (faces: their edges against those the geometry check read in the BREP's text
+(`faces_in_text_order`), else their centres of mass; edges: the point at mid-parameter;
+vertices: coordinates) and, where the order differs, the entities are matched by nearest point
 (unique, within a tolerance) or `EntityMatchError` is raised.
 """
 from __future__ import annotations
@@ -102,6 +103,8 @@ class GmshEntities:
     tag_vertex: dict[int, int] = field(default_factory=dict)
     vertices_matched_by_position: int = 0
     notes: list[str] = field(default_factory=list)
+    face_boundaries: dict[int, list[int]] = field(default_factory=dict)
+    """gmsh face tag -> its boundary curves, where `match_entities` read them."""
 
 
 def match_tolerance(manifest: Manifest) -> float:
@@ -111,23 +114,30 @@ def match_tolerance(manifest: Manifest) -> float:
     return max(1e-6 * diag, 1e-4, 0.05 * float(manifest.tolerance or 0.0))
 
 
-def match_entities(manifest: Manifest) -> GmshEntities:
-    """Match the gmsh model's entities (the BREP imported) to the manifest's."""
+def match_entities(manifest: Manifest, read_face_edges: dict[int, list[int]] | None = None) -> GmshEntities:
+    """Match the gmsh model's entities (the BREP imported) to the manifest's.
+    `read_face_edges`: each face's edges as the geometry check read them in the BREP's
+    text, which it found to be the manifest's faces (`session.import_brep`)."""
     import gmsh
 
     pts = np.array([v.xyz for v in manifest.vertices], dtype=float).reshape(-1, 3)
     tol = match_tolerance(manifest)
     ents = GmshEntities()
 
-    faces = [t for _, t in gmsh.model.getEntities(2)]
-    got = np.array([gmsh.model.occ.getCenterOfMass(2, t) for t in faces], dtype=float).reshape(-1, 3)
-    want = np.array([f.centroid for f in manifest.faces], dtype=float).reshape(-1, 3)
-    ents.tag_face, moved_f = match_points("face", faces, got, want, tol)
-
     edges = [t for _, t in gmsh.model.getEntities(1)]
     got = curve_midpoints(edges)
     want = np.array([e.midpoint for e in manifest.edges], dtype=float).reshape(-1, 3)
     ents.tag_edge, moved_e = match_points("edge", edges, got, want, tol)
+
+    faces = [t for _, t in gmsh.model.getEntities(2)]
+    boundaries = downward(2, faces) if read_face_edges is not None else None
+    if boundaries is not None and faces_in_text_order(faces, boundaries, read_face_edges, ents.tag_edge, manifest):
+        ents.tag_face, moved_f = {t: t for t in faces}, 0
+        ents.face_boundaries = dict(zip(faces, boundaries))
+    else:
+        got = np.array([gmsh.model.occ.getCenterOfMass(2, t) for t in faces], dtype=float).reshape(-1, 3)
+        want = np.array([f.centroid for f in manifest.faces], dtype=float).reshape(-1, 3)
+        ents.tag_face, moved_f = match_points("face", faces, got, want, tol)
 
     verts = [t for _, t in gmsh.model.getEntities(0)]
     got = point_positions(verts)
@@ -144,6 +154,34 @@ def match_entities(manifest: Manifest) -> GmshEntities:
     ents.edge_tag = {i: t for t, i in ents.tag_edge.items()}
     ents.vertex_tag = {i: t for t, i in ents.tag_vertex.items()}
     return ents
+
+
+def faces_in_text_order(faces: list[int], boundaries: list[list[int]], read_face_edges: dict[int, list[int]],
+                        tag_edge: dict[int, int], manifest: Manifest) -> bool:
+    """Whether gmsh's faces are the manifest's, tag for tag, known from their edges rather
+    than from a centre of mass each (gmsh's, 1.8 s on the 30 x 30 grid): face t's boundary
+    curves, as manifest edges, with the manifest's edges inside it, are the edges the
+    check read under face t in the BREP's text, which it matched to the manifest's face
+    t; and no two faces there have the same edges (where two do, the edges cannot tell
+    them apart, and the centres decide)."""
+    if len(faces) != len(manifest.faces) or faces != list(range(1, len(faces) + 1)):
+        return False
+    if len(read_face_edges) != len(faces):
+        return False
+    seen = set()
+    for t, down in zip(faces, boundaries):
+        read = read_face_edges.get(t)
+        if read is None:
+            return False
+        edges = frozenset(read)
+        if edges in seen:
+            return False
+        seen.add(edges)
+        found = {tag_edge.get(c) for c in down}
+        found.update(manifest.face(t).embedded_edges)
+        if found != edges:
+            return False
+    return True
 
 
 def read_topology(ents: GmshEntities, manifest: Manifest | None = None) -> Topology:
@@ -166,7 +204,8 @@ def read_topology(ents: GmshEntities, manifest: Manifest | None = None) -> Topol
         edge_tangents[ents.tag_edge[t]] = _unit_ends(ends)
     face_edges = {}
     surfaces = [t for _, t in gmsh.model.getEntities(2)]
-    for t, down in zip(surfaces, downward(2, surfaces)):
+    known = ents.face_boundaries
+    for t, down in zip(surfaces, [known[t] for t in surfaces] if known else downward(2, surfaces)):
         face_edges[ents.tag_face[t]] = [ents.tag_edge[c] for c in down]
     return Topology(face_edges=face_edges, edge_vertices=edge_vertices, edge_tangents=edge_tangents)
 

@@ -65,8 +65,8 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
         if progress:
             progress("import", 0.0)
         t0 = time.perf_counter()
-        import_brep(brep_path)
-        ents = match_entities(manifest)
+        read_face_edges = import_brep(brep_path)
+        ents = match_entities(manifest, read_face_edges)
         topology = read_topology(ents, manifest)
         messages += ents.notes
         stats["time_import"] = time.perf_counter() - t0

@@ -32,11 +32,14 @@ def file_identity(path: str | Path) -> tuple:
     return (str(resolved), status.st_size, status.st_mtime_ns)
 
 
-def keep_for_engine(path: str | Path, model: str, initialized: bool) -> None:
+def keep_for_engine(path: str | Path, model: str, initialized: bool,
+                    face_edges: dict[int, list[int]] | None = None) -> None:
     """Leave the current gmsh model, which holds `path` read with `HEALING_OFF`, to the
-    next `import_brep` of the same file."""
+    next `import_brep` of the same file; `face_edges`: the edges of each face as the
+    check read them in the file's text (`brep_text.Numbering.face_edges`), checked
+    against the manifest, which `import_brep` hands on."""
     global _kept
-    _kept = {"model": model, "file": file_identity(path), "initialized": initialized}
+    _kept = {"model": model, "file": file_identity(path), "initialized": initialized, "face_edges": face_edges}
 
 
 def kept_initialized() -> bool:
@@ -58,15 +61,16 @@ def discard_kept() -> None:
         gmsh.finalize()
 
 
-def take_kept(path: str | Path) -> bool:
+def take_kept(path: str | Path) -> tuple[bool, dict[int, list[int]] | None]:
     """Make the model left by the check of `path` the current one, in place of the
-    current (empty) model; False (the left model removed) if none is left for this file."""
+    current (empty) model, and give the faces' edges the check read with it; (False,
+    None) (the left model removed) if none is left for this file."""
     import gmsh
 
     global _kept
     kept, _kept = _kept, None
     if kept is None:
-        return False
+        return False, None
     try:
         same = kept["file"] == file_identity(path)
     except OSError:
@@ -76,10 +80,10 @@ def take_kept(path: str | Path) -> bool:
         gmsh.model.setCurrent(kept["model"])
         gmsh.model.remove()
         gmsh.model.setCurrent(current)
-        return False
+        return False, None
     gmsh.model.remove()
     gmsh.model.setCurrent(kept["model"])
-    return True
+    return True, kept.get("face_edges")
 
 
 class Session:
@@ -124,19 +128,23 @@ class Session:
         return False
 
 
-def import_brep(brep_path: str | Path) -> None:
+def import_brep(brep_path: str | Path) -> dict[int, list[int]] | None:
+    """The BREP read into the current model (or the check's reading of it taken over);
+    returns the faces' edges the check read in its text, where it did (else None)."""
     import gmsh
 
     path = Path(brep_path)
     if not path.is_file():
         raise MeshingError(f"{path}: no such BREP file")
-    if take_kept(path):
-        return
+    taken, face_edges = take_kept(path)
+    if taken:
+        return face_edges
     try:
         gmsh.model.occ.importShapes(str(path), highestDimOnly=False)
         gmsh.model.occ.synchronize()
     except Exception as exc:  # gmsh raises plain Exception
         raise MeshingError(f"{path}: gmsh cannot import the BREP: {one_line(exc)}") from None
+    return None
 
 
 def one_line(text) -> str:
