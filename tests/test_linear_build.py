@@ -281,25 +281,15 @@ def test_a_girder_split_in_sections_is_the_girder_split_at_once(monkeypatch):
     the local split's history, are those of the split in one step."""
     from fixtures.generators import grid_structure
     from shipcad.readers import from_data
-    from shipcad.repair import alignment, pipeline, webs
+    from shipcad.repair import pipeline, webs
 
     model = from_data(grid_structure(9, 9), "grid_9x9")
     model, _ = pipeline.snap(pipeline.merge_duplicates(model)[0])
     n, tol = model.hints.elements_across_web, model.tolerance
-    points = np.array([model.points[i].xyz for i in sorted(model.points)], dtype=float)
-    sides = webs.crossing_segments(model)
-    near_points, near_sides = webs.point_boxes(points), webs.segment_boxes(sides)
     girders = [i for i in sorted(model.plates) if model.plates[i].kind == "web"
                and len(model.plates[i].openings) >= webs.SECTIONED_FROM_OPENINGS]
     assert girders
-    laid = {}
-    for ident in sorted(model.plates):
-        plate = model.plates[ident]
-        if plate.kind == "web":
-            corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
-            laid[ident] = (webs.oriented_corners(corners)[0],
-                           webs.web_layout(plate, corners, n, tol, points, sides, near_points, near_sides))
-    aligned = alignment.align(laid, tol, n)
+    aligned = pipeline.web_layouts(model)
     for ident in girders[:2]:
         plate = model.plates[ident]
         corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)

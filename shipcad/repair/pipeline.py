@@ -306,17 +306,7 @@ def build_pieces(model: Model, edge_vertices: dict | None = None, progress: Repo
     notes: list[str] = []
     n = model.hints.elements_across_web
     defaulted = []
-    webs = {}
-    all_points = np.array([model.points[i].xyz for i in sorted(model.points)], dtype=float)
-    sides = crossing_segments(model)
-    near_points, near_sides = point_boxes(all_points), segment_boxes(sides)
-    for ident in sorted(model.plates):
-        plate = model.plates[ident]
-        if plate.kind == "web":
-            corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
-            webs[ident] = (oriented_corners(corners)[0], web_layout(plate, corners, n, model.tolerance, all_points, sides,
-                                                                    near_points, near_sides))
-    aligned = align(webs, model.tolerance, n)
+    aligned = web_layouts(model)
     for built, ident in enumerate(sorted(model.plates)):
         report_progress(progress, Step("build", done=built, total=len(model.plates), unit="plates"))
         plate = model.plates[ident]
@@ -350,6 +340,22 @@ def build_pieces(model: Model, edge_vertices: dict | None = None, progress: Repo
         xyz = _land_on_structure(model, np.array(model.response_points[ident].xyz), plates_near)
         pieces.append(Piece(vertex(xyz), "response_point", ("response_point", ident)))
     return pieces, layouts, warnings, notes
+
+
+def web_layouts(model: Model) -> dict:
+    """Every web's layout (`webs.web_layout`), lined up with the webs it meets (`align`)."""
+    n = model.hints.elements_across_web
+    webs = {}
+    all_points = np.array([model.points[i].xyz for i in sorted(model.points)], dtype=float)
+    sides = crossing_segments(model)
+    near_points, near_sides = point_boxes(all_points), segment_boxes(sides)
+    for ident in sorted(model.plates):
+        plate = model.plates[ident]
+        if plate.kind == "web":
+            corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
+            webs[ident] = (oriented_corners(corners)[0], web_layout(plate, corners, n, model.tolerance, all_points, sides,
+                                                                    near_points, near_sides))
+    return align(webs, model.tolerance, n)
 
 
 class _PlatesNear:
