@@ -125,8 +125,8 @@ def test_a_failing_group_is_meshed_again_with_the_fallback(repaired, small_group
 
     first_face: list[int] = []
 
-    def remember_tags(manifest):  # the group holding the manifest's first face fails once
-        ents = real_match(manifest)
+    def remember_tags(manifest, *read):  # the group holding the manifest's first face fails once
+        ents = real_match(manifest, *read)
         first_face.append(min(ents.face_tag))
         first_tags.add(ents.face_tag[first_face[0]])
         return ents
