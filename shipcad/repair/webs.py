@@ -532,13 +532,13 @@ def web_pieces(plate: Plate, corners: np.ndarray, thickness: float, n: int, tole
         knots = [(s_k, f[k]) for s_k, f in lay.knots]
         for (s0, f0), (s1, f1) in zip(knots, knots[1:]):
             splits.append(edge(web_point(c, s0, f0), web_point(c, s1, f1)))
-    stiffeners = [edge(web_point(c, s, 0.0), web_point(c, s, 1.0)) for s in lay.stiffeners + lay.cuts]
+    across = lay.stiffeners + lay.cuts
+    stiffeners = [edge(web_point(c, s, 0.0), web_point(c, s, 1.0)) for s in across]
     if lay.end_fractions is not None:
         heights = tuple(0.5 * (a + b) * lay.height for a, b in zip(lay.ratios, lay.ratios_end))
     else:
         heights = tuple(r * lay.height for r in lay.ratios)
-    lines = lay.stiffeners + lay.cuts
-    between = section_lines(lines, lay.hole_spans) if len(plate.openings) >= SECTIONED_FROM_OPENINGS else []
+    between = section_lines(across, lay.hole_spans) if len(plate.openings) >= SECTIONED_FROM_OPENINGS else []
     if between:
         local = split_in_sections(face, splits, stiffeners, between)
     else:
@@ -582,7 +582,8 @@ def split_in_sections(face, splits: list, lines: list, between: list[int]) -> "S
     from .fuse import SplitInSteps, compound, general_fuse_shapes
 
     first = general_fuse_shapes([face] + [lines[i] for i in between], 0.0, parallel=False)
-    others = [line for i, line in enumerate(lines) if i not in set(between)]
+    cutting = set(between)
+    others = [line for i, line in enumerate(lines) if i not in cutting]
     second = general_fuse_shapes([compound(first.images(face))] + splits + others, 0.0, parallel=False)
     return SplitInSteps(first, second)
 
