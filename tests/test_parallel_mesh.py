@@ -231,3 +231,57 @@ def test_small_models_cut_the_whole_model_down(repaired, small_groups):
     """Below `OWN_MODEL_FACES` faces cutting is the cheaper way (and gives the same mesh)."""
     result = mesh_here(repaired("deck_panel"), jobs=2)
     assert result.stats["group_model"] == "cut"
+
+
+def test_a_group_model_takes_its_curves_and_faces_in_order(repaired, small_groups, own_models, monkeypatch,
+                                                          tmp_path):
+    """A group's own model numbers its curves and faces in the sub-BREP's order: its tags
+    are taken so, every curve checked by its vertices and every face by its curves, and
+    only the vertices are matched by position. Matching everything by position (the way
+    taken where a check fails) gives the same mesh."""
+    from mesher.engines.gmsh import group_model
+
+    folder = repaired("double_bottom")
+    calls = tmp_path / "by_position.txt"
+    real = group_model._by_position
+
+    def counted(models, dim, mine, wanted):  # runs in the groups' children: their calls are written down
+        with open(calls, "a") as out:
+            out.write(f"{dim}\n")
+        return real(models, dim, mine, wanted)
+
+    monkeypatch.setattr(group_model, "_by_position", counted)
+    in_order = mesh_here(folder, jobs=2)
+    by_position = calls.read_text().split()
+    assert in_order.stats["group_model"] == "own" and in_order.stats["face_groups"] > 3
+    assert by_position == ["0"] * in_order.stats["face_groups"]  # the vertices alone, once per group
+    monkeypatch.setattr(group_model, "_in_order", lambda *args, **kwargs: None)
+    matched = mesh_here(folder, jobs=2)
+    same_mesh(in_order.mesh, matched.mesh)
+
+
+@pytest.mark.parametrize("target", [
+    {1: 2, 2: 3, 3: 1, 4: 4},          # a cycle and an entity that stays
+    {1: 9, 2: 1, 3: 2, 4: 3},          # a chain out to a free tag
+    {1: 2, 2: 1, 3: 4, 4: 3},          # two cycles
+    {1: 7, 2: 8, 3: 5, 4: 6},          # all to tags not held
+])
+def test_entities_get_their_new_tags_whatever_the_cycles(target):
+    import gmsh
+
+    from mesher.engines.gmsh.group_model import _set_tags
+
+    gmsh.initialize([], readConfigFiles=False, run=False, interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add("tags")
+        for k in range(1, 5):
+            gmsh.model.occ.addPoint(float(k), 0.0, 0.0, tag=k)
+        gmsh.model.occ.synchronize()
+        _set_tags(0, target)
+        tags = sorted(t for _, t in gmsh.model.getEntities(0))
+        assert tags == sorted(target.values())
+        for old, new in target.items():  # point k sat at x = k
+            assert gmsh.model.getValue(0, new, []).tolist() == [float(old), 0.0, 0.0]
+    finally:
+        gmsh.finalize()

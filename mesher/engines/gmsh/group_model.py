@@ -7,8 +7,9 @@ what is removed times what is left: quadratic in the model, 6-15 s per child on 
 gmsh model. The faces' mesh is the one the whole model cut down would give, byte for
 byte, because everything gmsh's meshing depends on is made the same:
 
-- the entities get the whole model's tags (matched by position, as
-  `match.match_entities` does), so they are in the same order;
+- the entities get the whole model's tags (the vertices matched by position, the
+  curves and faces taken in the sub-BREP's order once their boundaries are found to be
+  the whole model's: `_retag`), so they are in the same order;
 - gmsh numbers curves in the order it first meets them below the faces, and a
   vertex lists its curves in that order; the sub-BREP's first face carries every
   curve in the whole model's order (removed once read), so the lists are the same;
@@ -40,7 +41,7 @@ from .curve_table import CurveTable
 from .curve_table import node_rows, ranges
 from .curve_table import read as read_curve_table
 from .generate import generate_1d, remesh_curves
-from .match import GmshEntities, curve_midpoints, match_points, match_tolerance, point_positions
+from .match import GmshEntities, curve_midpoints, downward, match_points, match_tolerance, point_positions
 from .session import import_brep
 from .settings import GmshSettings
 
@@ -349,29 +350,101 @@ def _number_from(node: int, element: int) -> None:
 
 def _retag(models: GroupModels, wanted: dict[int, list[int]]) -> None:
     """Give the current model's entities the whole model's tags `wanted` (per dimension,
-    in the order they were put in the sub-BREP), each matched by position."""
+    in the order they were put in the sub-BREP). The vertices are matched by position
+    (gmsh numbers them in an order of its own). The curves and faces are numbered by gmsh
+    in the sub-BREP's order (`sub_brep`'s edge carrier): that order is taken where every
+    one of them is bounded as in the whole model (`_in_order`: each curve by its vertices,
+    each face by its curves, one adjacency query each); else they are matched by position
+    too (`_by_position`: a face's centre of mass, two thirds of the set-up of its tags on
+    the 30 x 30 grid's groups)."""
+    import gmsh
+
+    whole = models.whole
+    mine = {dim: [t for _, t in gmsh.model.getEntities(dim)] for dim in (0, 1, 2)}
+    targets = {0: _by_position(models, 0, mine[0], wanted[0])}
+    ends = whole.curve_ends if whole is not None else None
+    targets[1] = None if ends is None else _in_order(
+        mine[1], wanted[1], downward(1, mine[1]), targets[0], lambda c: ends[c], same_order=True)
+    if targets[1] is None:
+        targets[1] = _by_position(models, 1, mine[1], wanted[1])
+    needs = whole.face_needs if whole is not None else None
+    targets[2] = None if needs is None else _in_order(
+        mine[2], wanted[2], downward(2, mine[2]), targets[1], lambda f: needs[f][0], same_order=False)
+    if targets[2] is None:
+        targets[2] = _by_position(models, 2, mine[2], wanted[2])
+    for dim in (2, 1, 0):
+        _set_tags(dim, targets[dim])
+
+
+def _in_order(mine: list[int], wanted: list[int], bounded_by: list[list[int]], lower: dict[int, int],
+              whole_bounds, same_order: bool) -> dict[int, int] | None:
+    """`mine[k]` -> `wanted[k]`, where every entity's boundary (`bounded_by`, this model's
+    tags, through `lower`: this model's tags of the dimension below -> the whole model's)
+    is `whole_bounds(wanted[k])` (in the same order, or as a set: `same_order`); else None."""
+    if len(mine) != len(wanted):
+        return None
+    for want, down in zip(wanted, bounded_by):
+        got = tuple(lower.get(t, 0) for t in down)
+        expected = tuple(whole_bounds(want))
+        if got != expected and (same_order or sorted(got) != sorted(expected)):
+            return None
+    return dict(zip(mine, wanted))
+
+
+def _by_position(models: GroupModels, dim: int, mine: list[int], wanted: list[int]) -> dict[int, int]:
+    """This model's tag -> the whole model's, each entity matched by position (a face by
+    its centre of mass, a curve by its midpoint, a vertex where it is) to the manifest's."""
     import gmsh
 
     manifest, ents = models.manifest, models.ents
-    for dim, kind in ((2, "face"), (1, "edge"), (0, "vertex")):
-        mine = [t for _, t in gmsh.model.getEntities(dim)]
-        if dim == 2:
-            got = [gmsh.model.occ.getCenterOfMass(2, t) for t in mine]
-            want = [manifest.faces[ents.tag_face[t] - 1].centroid for t in wanted[2]]
-        elif dim == 1:
-            got = curve_midpoints(mine)
-            want = [manifest.edges[ents.tag_edge[t] - 1].midpoint for t in wanted[1]]
-        else:
-            got = point_positions(mine)
-            want = [manifest.vertices[ents.tag_vertex[t] - 1].xyz for t in wanted[0]]
-        mapping, _ = match_points(kind, mine, np.array(got, dtype=float).reshape(-1, 3),
-                                  np.array(want, dtype=float).reshape(-1, 3), models.tolerance)
-        target = {t: wanted[dim][k - 1] for t, k in mapping.items()}
-        if sorted(target.values()) != wanted[dim]:
-            raise MeshingError(f"the group's BREP does not hold the {kind}s it was cut for")
-        aside = 1 + max(max(mine, default=0), max(wanted[dim], default=0))
-        for t in mine:  # out of the way first: a new tag may be another entity's old one
-            gmsh.model.setTag(dim, t, aside + t)
-        for t in mine:
-            gmsh.model.setTag(dim, aside + t, target[t])
+    kind = {2: "face", 1: "edge", 0: "vertex"}[dim]
+    if dim == 2:
+        got = [gmsh.model.occ.getCenterOfMass(2, t) for t in mine]
+        want = [manifest.faces[ents.tag_face[t] - 1].centroid for t in wanted]
+    elif dim == 1:
+        got = curve_midpoints(mine)
+        want = [manifest.edges[ents.tag_edge[t] - 1].midpoint for t in wanted]
+    else:
+        got = point_positions(mine)
+        want = [manifest.vertices[ents.tag_vertex[t] - 1].xyz for t in wanted]
+    mapping, _ = match_points(kind, mine, np.array(got, dtype=float).reshape(-1, 3),
+                              np.array(want, dtype=float).reshape(-1, 3), models.tolerance)
+    target = {t: wanted[k - 1] for t, k in mapping.items()}
+    if sorted(target.values()) != wanted:
+        raise MeshingError(f"the group's BREP does not hold the {kind}s it was cut for")
+    return target
 
+
+def _set_tags(dim: int, target: dict[int, int]) -> None:
+    """Every entity of `dim` (all of them keys of `target`, which maps them one to one)
+    given its tag `target[tag]`: each moved straight to its new tag once that is free,
+    and one entity of each cycle first out of the way (a new tag may be another one's
+    old tag): about one `setTag` per entity that moves, where moving all aside first
+    took two."""
+    import gmsh
+
+    moving = {t: w for t, w in target.items() if t != w}
+    if not moving:
+        return
+    at = {t: t for t in moving}  # entity (its first tag) -> its tag now
+    waiting = {w: t for t, w in moving.items() if w in target}  # a tag held now -> who waits for it
+    ready = sorted((t for t, w in moving.items() if w not in target), reverse=True)
+    aside = 1 + max(max(target), max(target.values()))
+
+    def freed(tag: int) -> None:
+        if tag in waiting:
+            ready.append(waiting.pop(tag))
+
+    while moving:
+        if not ready:  # only cycles are left: one of them aside
+            entity = min(moving)
+            old = at[entity]
+            gmsh.model.setTag(dim, old, aside)
+            at[entity] = aside
+            aside += 1
+            freed(old)
+            continue
+        entity = ready.pop()
+        old = at.pop(entity)
+        gmsh.model.setTag(dim, old, moving.pop(entity))
+        freed(old)
