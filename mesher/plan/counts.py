@@ -74,8 +74,11 @@ def solve_counts(problem: CountProblem) -> CountSolution:
         for a, b in s.opposite_pairs():
             if len(a) == 1 and len(b) == 1:
                 classes.join(a[0], b[0])
-    find = classes.find
-    ccount, cnat, cfixed, conflict = _class_counts(classes, problem)
+    # the classes are settled: every edge's root once, looked up from here on (2 million
+    # walks up the tree on the 30 x 30 grid otherwise)
+    root = {e: classes.find(e) for e in classes.parent}
+    find = root.__getitem__
+    ccount, cnat, cfixed, conflict = _class_counts(classes, problem, root)
     multi = [(s, a, b) for s in problem.patches for a, b in s.opposite_pairs() if not (len(a) == 1 and len(b) == 1)]
     _balance_sums(multi, ccount, cnat, cfixed, find)
 
@@ -86,7 +89,7 @@ def solve_counts(problem: CountProblem) -> CountSolution:
         if s.face not in seen and any(find(e) in inflated for e in a + b):
             culprits.append((s.face, "inflation"))
             seen.add(s.face)
-    counts = {e: ccount[find(e)] for e in classes.parent}
+    counts = {e: ccount[r] for e, r in root.items()}
     ok = {}
     tan_lim = math.tan(math.radians(problem.skew_limit))
     for s in problem.patches:
@@ -105,12 +108,14 @@ def solve_counts(problem: CountProblem) -> CountSolution:
     return CountSolution(counts, ok, culprits)
 
 
-def _class_counts(classes: _Classes, problem: CountProblem):
+def _class_counts(classes: _Classes, problem: CountProblem, root: dict[int, int] | None = None):
     """Per class: its starting count (the fixed one, else the natural one), its natural
-    count, which classes are fixed, and which have contradicting fixed counts."""
+    count, which classes are fixed, and which have contradicting fixed counts. `root`:
+    every edge's class, where already known."""
     members: dict[int, list[int]] = defaultdict(list)
+    find = root.__getitem__ if root is not None else classes.find
     for e in sorted(classes.parent):
-        members[classes.find(e)].append(e)
+        members[find(e)].append(e)
     ccount: dict[int, int] = {}
     cnat: dict[int, float] = {}
     cfixed: set[int] = set()
