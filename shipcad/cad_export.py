@@ -166,6 +166,9 @@ class StepToWrite:
     left_inside: int
     patches: list | None
     """`exchange_shells.shell_patches` of the document's shape."""
+    colours: dict | None = None
+    """Face name -> the sRGB colour of its kind, put on the written text
+    (`exchange_step_text.colour_records`) rather than by the writer."""
 
     def step_faces(self, file: str):
         """The manifest's `step` section for this file, written under the name `file`."""
@@ -180,14 +183,14 @@ class StepToWrite:
         from OCP.STEPCAFControl import STEPCAFControl_Writer
         from OCP.STEPControl import STEPControl_AsIs
 
-        from .exchange_step_text import regroup_shells
+        from .exchange_step_text import colour_faces, regroup_shells
         from .outputs import _strip_timestamp, atomic_path
 
         if self.doc is None:
             raise GeometryError(f"cannot write {path}: its document was written and let go")
         writer = STEPCAFControl_Writer()
         writer.SetNameMode(True)
-        writer.SetColorMode(True)
+        writer.SetColorMode(self.colours is None)  # else the faces are coloured on the text
         if not writer.Transfer(self.doc, STEPControl_AsIs):
             raise GeometryError(f"cannot write {path}")
         # the names and colours are in the entities now: the shapes and the map to them go
@@ -207,12 +210,17 @@ class StepToWrite:
                 regrouped = False
                 if names is not None:
                     write(staged)
-                    regrouped = regroup_shells(staged, tmp, self.patches, names)
+                    regrouped = regroup_shells(staged, tmp, self.patches, names, self.colours)
+                if not regrouped:
+                    step_shells_as_patches(writer.ChangeWriter().Model())
+                    if self.colours is None:
+                        write(tmp)
+                    else:
+                        write(staged)
+                        if not colour_faces(staged, tmp, self.colours):
+                            raise GeometryError(f"cannot write {path}: its faces are not where they were written")
             finally:
                 staged.unlink(missing_ok=True)
-            if not regrouped:
-                step_shells_as_patches(writer.ChangeWriter().Model())
-                write(tmp)
             _strip_timestamp(tmp)
         return self.step_faces(Path(path).name)
 
@@ -247,7 +255,18 @@ def prepare_step(shape, manifest, tolerance: float) -> StepToWrite:
         raise GeometryError("OCCT's STEP writer has no write.stepcaf.subshapes.name: the faces would have no names")
     with collector_paused():  # the walk's lists and the faces' names: no cycles among them
         doc, faces, left_inside, patches = exchange_parts(shape, manifest, tolerance)
-    return StepToWrite(doc, faces, left_inside, patches)
+        colours = face_colours(faces, manifest)
+    return StepToWrite(doc, faces, left_inside, patches, colours)
+
+
+def face_colours(faces, manifest) -> dict[str, tuple[float, float, float]]:
+    """STEP face name -> the colour of its kind (`KIND_COLOURS`), as the STEP writer puts
+    it in the file: sRGB, from OCCT's colour of those values (single precision)."""
+    from OCP.Quantity import Quantity_Color, Quantity_TypeOfColor
+
+    srgb = {kind: tuple(Quantity_Color(*rgb, Quantity_TypeOfColor.Quantity_TOC_RGB).Values(
+        Quantity_TypeOfColor.Quantity_TOC_sRGB)) for kind, rgb in KIND_COLOURS.items()}
+    return {f.name: srgb[face_kind(manifest.face(f.face).role)] for f in faces}
 
 
 def _names_by_shell(names: list[str], patches) -> list[list[str]] | None:

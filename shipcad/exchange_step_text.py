@@ -18,12 +18,14 @@ answers False and the caller takes the model route.
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
 LINE_LIMIT = 72
 """OCCT's STEP writer starts a new line before a token that would pass this column."""
 
-_KIND = re.compile(rb" = (OPEN_SHELL|SHELL_BASED_SURFACE_MODEL|ADVANCED_FACE)\(")
+_KIND = re.compile(rb" = (OPEN_SHELL|SHELL_BASED_SURFACE_MODEL|ADVANCED_FACE|SHAPE_REPRESENTATION"
+                   rb"|MANIFOLD_SURFACE_SHAPE_REPRESENTATION)\(")
 """A record's kind, found by what follows its number (a literal the search skips to fast;
 `^#\\d+ = ...` in multi-line mode tries every byte: 6 times slower); `_NUMBER` then
 checks that the line starts with the record's number."""
@@ -32,10 +34,11 @@ _FACE_NAME = re.compile(rb"#\d+ = ADVANCED_FACE\('((?:[^'\n]|'')*)'")  # on the 
 _REFS = re.compile(rb"#(\d+)")
 
 
-def _record(number: int, kind: str, refs: list[int]) -> bytes:
-    """`#N = KIND('',(#a,#b,...));` wrapped the way OCCT's StepData_StepWriter wraps it:
+def _record(number: int, kind: str, refs: list[int], after: str = "") -> bytes:
+    """`#N = KIND('',(#a,#b,...)AFTER);` wrapped the way OCCT's StepData_StepWriter wraps it:
     a token that would pass column 72 starts a new line, indented 4 inside the list and
-    2 for the record's closing `);`."""
+    2 for the record's closing `);`. `after`: the record's parameters after the list
+    (`,#ctx`), each a token of its own."""
     lines: list[str] = []
     line = f"#{number} = {kind}('',("
 
@@ -52,6 +55,8 @@ def _record(number: int, kind: str, refs: list[int]) -> bytes:
             add(",")
         add(f"#{ref}")
     add(")")
+    for token in re.findall(r",[^,]+", after):
+        add(token)
     add(");", "  ")
     lines.append(line)
     return ("\n".join(lines) + "\n").encode("ascii")
@@ -98,17 +103,36 @@ def _line_start(block: bytes, line: bytes, position: int) -> int:
     return found + 1 if found >= 0 else -1
 
 
-def _scan(path: Path):
-    """(surface models [(number, shell refs)], open shells {number: face refs}, face names
-    {number: name}, last entity number, where each shell and surface model record lies
-    {number: (start, end) bytes}, where the data section's ENDSEC line starts) of a written
-    STEP file. Records are found with regular expressions a block at a time (a Python
+@dataclass
+class _Scan:
+    """What `_scan` finds in a written STEP file."""
+
+    models: list[tuple[int, list[int]]]
+    """Surface models: (number, shell refs)."""
+    shells: dict[int, list[int]]
+    """Open shells: number -> face refs."""
+    names: dict[int, bytes]
+    """Faces: number -> name (as spelt in the file)."""
+    last: int
+    """The last entity's number."""
+    spans: dict[int, tuple[int, int]]
+    """Where each shell and surface model record lies (start, end bytes)."""
+    data_end: int | None
+    """Where the data section's ENDSEC line starts."""
+    contexts: list[int]
+    """Each shape representation's context (its last reference)."""
+
+
+def _scan(path: Path) -> _Scan:
+    """The surface models, open shells, face names, last entity number, shape
+    representations' contexts of a written STEP file, and where its records lie. Records are found with regular expressions a block at a time (a Python
     loop over every line, here and in `_rewrite`, was nearly all of the regrouping's
     0.55 s of CPU on the 15 x 15 grid; 0.14 s now)."""
     models: list[tuple[int, list[int]]] = []
     shells: dict[int, list[int]] = {}
     names: dict[int, bytes] = {}
     spans: dict[int, tuple[int, int]] = {}
+    contexts: list[int] = []
     last = 0
     data_end = None
     in_data = False
@@ -140,6 +164,9 @@ def _scan(path: Path):
                 pending, pending_at = block[start:], offset + start
                 break
             refs = [int(r) for r in _REFS.findall(block, found.end(), end)]
+            if kind.endswith(b"SHAPE_REPRESENTATION"):  # the shape's (one shell-based model: a manifold one)
+                contexts.append(refs[-1] if refs else 0)
+                continue
             if kind == b"OPEN_SHELL":
                 shells[number] = refs
             else:
@@ -155,15 +182,19 @@ def _scan(path: Path):
             found = _line_start(block, b"ENDSEC;\n", position)
             if found >= 0:
                 data_end = offset + found
-    return models, shells, names, last, spans, data_end
+    return _Scan(models, shells, names, last, spans, data_end, contexts)
 
 
-def regroup_shells(path: Path, out: Path, patches: list[list[list[int]]], names: list[list[str]]) -> bool:
+def regroup_shells(path: Path, out: Path, patches: list[list[list[int]]], names: list[list[str]],
+                   colours: dict[str, tuple[float, float, float]] | None = None) -> bool:
     """Write `path` to `out` with every surface model's open shell split into its manifold
     patches: `patches[s]` the patches (face positions in the shell) of the s-th surface
-    model's shell, `names[s]` the names of that shell's faces in order. False (and `out`
-    untouched) when the file is not laid out as expected."""
-    models, shells, face_names, last, spans, data_end = _scan(path)
+    model's shell, `names[s]` the names of that shell's faces in order; with `colours`
+    (face name -> colour), the faces coloured too (`colour_records`, after the new
+    shells). False (and `out` untouched) when the file is not laid out as expected."""
+    found = _scan(path)
+    models, shells, face_names, last, spans, data_end = (found.models, found.shells, found.names, found.last,
+                                                         found.spans, found.data_end)
     if data_end is None:
         return False
     if len(models) != len(patches) or len(names) != len(patches):
@@ -189,8 +220,79 @@ def regroup_shells(path: Path, out: Path, patches: list[list[list[int]]], names:
             appended.append(_record(number, "OPEN_SHELL", [faces[k] for k in patch]))
         replace[refs[0]] = _record(refs[0], "OPEN_SHELL", [faces[k] for k in shell_patches[0]])
         replace[model] = _record(model, "SHELL_BASED_SURFACE_MODEL", boundary)
+    if colours is not None:
+        styled = _styles_of(found, colours)
+        if styled is None:
+            return False
+        appended.append(colour_records(number + 1, *styled))
     _rewrite(path, out, sorted((spans[n], text) for n, text in replace.items()), data_end, appended)
     return True
+
+
+def colour_faces(path: Path, out: Path, colours: dict[str, tuple[float, float, float]]) -> bool:
+    """Write `path` to `out` with its faces coloured (`colours`: face name -> colour), the
+    records appended after the last entity (`colour_records`). False (and `out` untouched)
+    when the file is not laid out as expected: every face named in `colours`, one shape
+    representation."""
+    found = _scan(path)
+    styled = _styles_of(found, colours)
+    if found.data_end is None or styled is None:
+        return False
+    _rewrite(path, out, [], found.data_end, [colour_records(found.last + 1, *styled)])
+    return True
+
+
+def _styles_of(found: _Scan, colours: dict[str, tuple[float, float, float]]):
+    """(faces [numbers, in file order], their colours, the shape representation's context)
+    for `colour_records`, or None where a face of `colours` is not in the file, or the
+    file has other than one shape representation."""
+    if len(found.contexts) != 1 or not found.contexts[0]:
+        return None
+    wanted = {_step_string(name): colour for name, colour in colours.items()}
+    faces = sorted(number for number, name in found.names.items() if name in wanted)
+    if len(faces) != len(wanted):
+        return None
+    return faces, [wanted[found.names[f]] for f in faces], found.contexts[0]
+
+
+def _real(value: float) -> str:
+    """A STEP real as OCCT's writer spells it (12 significant digits, a point always)."""
+    text = f"{value:.12G}"
+    mantissa, e, exponent = text.partition("E")
+    if "." not in mantissa:
+        mantissa += "."
+    return mantissa + (e + exponent if e else "")
+
+
+def colour_records(first: int, faces: list[int], colours: list[tuple[float, float, float]], context: int) -> bytes:
+    """The records that colour `faces` (STEP numbers) with `colours` (sRGB, one per face):
+    per colour one style (`PRESENTATION_STYLE_ASSIGNMENT` of a surface fill, as OCCT's
+    writer builds it for each face), per face a `STYLED_ITEM` naming its colour's style,
+    and the presentation listing them in the shape representation's `context`; numbered
+    from `first`. OCCT's own colouring (`STEPCAFControl_Writer` with colours) writes the
+    seven records of a style for every face: 30 x 30 grid, 383,000 records and a third
+    of the transfer's time."""
+    lines: list[bytes] = []
+    number = first - 1
+    style_of: dict[tuple[float, float, float], int] = {}
+    for colour in dict.fromkeys(colours):  # each colour once, in the order first used
+        rgb = ",".join(_real(c) for c in colour)
+        number += 1
+        lines.append(f"#{number} = COLOUR_RGB('',{rgb});\n".encode("ascii"))
+        chain = [f"FILL_AREA_STYLE_COLOUR('',#{number})", "FILL_AREA_STYLE('',(#{}))", "SURFACE_STYLE_FILL_AREA(#{})",
+                 "SURFACE_SIDE_STYLE('',(#{}))", "SURFACE_STYLE_USAGE(.BOTH.,#{})", "PRESENTATION_STYLE_ASSIGNMENT((#{}))"]
+        for k, record in enumerate(chain):
+            number += 1
+            lines.append(f"#{number} = {record.format(number - 1) if k else record};\n".encode("ascii"))
+        style_of[colour] = number
+    items = []
+    for face, colour in zip(faces, colours):
+        number += 1
+        items.append(number)
+        lines.append(f"#{number} = STYLED_ITEM('color',(#{style_of[colour]}),#{face});\n".encode("ascii"))
+    number += 1
+    lines.append(_record(number, "MECHANICAL_DESIGN_GEOMETRIC_PRESENTATION_REPRESENTATION", items, f",#{context}"))
+    return b"".join(lines)
 
 
 def _rewrite(path: Path, out: Path, replace: list[tuple[tuple[int, int], bytes]], data_end: int,
