@@ -277,3 +277,96 @@ def test_repair_report_gives_the_smallest_entities_and_loosest_tolerances(folder
         assert found[key]["tolerance_mm"] <= manifest.tolerance
     assert found["over_tolerance"] == {"vertices": [], "edges": []}
     assert report["short_edges"]["count"] == 0 and found["thin_faces"] == []
+
+
+def _colours_read_back(path: Path) -> dict:
+    """Face name -> its surface colour (sRGB, 6 decimals) as OCCT's XCAF reader reads the file."""
+    from OCP.Quantity import Quantity_Color, Quantity_TypeOfColor
+    from OCP.STEPCAFControl import STEPCAFControl_Reader
+    from OCP.TCollection import TCollection_ExtendedString
+    from OCP.TDF import TDF_LabelSequence
+    from OCP.TDocStd import TDocStd_Document
+    from OCP.TopAbs import TopAbs_FACE
+    from OCP.TopExp import TopExp
+    from OCP.TopTools import TopTools_IndexedMapOfShape
+    from OCP.XCAFDoc import XCAFDoc_ColorType, XCAFDoc_DocumentTool
+
+    _, names = read_cad_file(path)
+    doc = TDocStd_Document(TCollection_ExtendedString("XmlXCAF"))
+    reader = STEPCAFControl_Reader()
+    reader.SetColorMode(True)
+    reader.ReadFile(str(path))
+    reader.Transfer(doc)
+    shapes = XCAFDoc_DocumentTool.ShapeTool_s(doc.Main())
+    colours = XCAFDoc_DocumentTool.ColorTool_s(doc.Main())
+    roots = TDF_LabelSequence()
+    shapes.GetFreeShapes(roots)
+    assert roots.Length() == 1
+    faces = TopTools_IndexedMapOfShape()
+    TopExp.MapShapes_s(shapes.GetShape_s(roots.Value(1)), TopAbs_FACE, faces)
+    out = {}
+    for i in range(1, faces.Extent() + 1):
+        colour = Quantity_Color()
+        found = colours.GetColor(faces.FindKey(i), XCAFDoc_ColorType.XCAFDoc_ColorSurf, colour)
+        out[names[i - 1]] = tuple(round(v, 6) for v in colour.Values(Quantity_TypeOfColor.Quantity_TOC_sRGB)) \
+            if found else None
+    return out
+
+
+@pytest.mark.parametrize("name", ["deck_panel", "warped_patch"])
+def test_faces_coloured_on_the_text_read_back_as_the_writers_colours(name, tmp_path):
+    """The colours put on the written text (one style per colour, a styled item per face)
+    are, face by face, the ones OCCT's writer gives when it colours the faces itself, as
+    OCCT's XCAF reader reads them back: the kind's colour on every face, on the text
+    route and on the model route of the shells' regrouping alike."""
+    import re
+
+    from shipcad import exchange_step_text
+    from shipcad.api import load, repair
+    from shipcad.cad_export import KIND_COLOURS, prepare_step
+
+    model, _ = load(FIXTURES / f"{name}.json")
+    repaired = repair(model)
+
+    names = []
+
+    def written(path: Path, by_writer: bool = False) -> Path:
+        step = prepare_step(repaired.shape, repaired.manifest, repaired.manifest.tolerance)
+        names[:] = [f.name for f in step.faces]
+        if by_writer:
+            step.colours = None
+        step.write(path)
+        return path
+
+    by_writer = _colours_read_back(written(tmp_path / "writer.step", by_writer=True))
+    on_text = written(tmp_path / "text.step")
+    assert _colours_read_back(on_text) == by_writer
+    assert set(by_writer) == set(names)
+    assert None not in by_writer.values() and len(set(by_writer.values())) >= 2
+    text = on_text.read_bytes()
+    assert text.count(b"= STYLED_ITEM(") == len(by_writer)
+    assert text.count(b"= COLOUR_RGB(") == len(set(by_writer.values())) <= len(KIND_COLOURS)
+    regrouped = exchange_step_text.regroup_shells
+    try:  # the model route: the same bytes
+        exchange_step_text.regroup_shells = lambda *args: False
+        assert written(tmp_path / "model.step").read_bytes() == text
+    finally:
+        exchange_step_text.regroup_shells = regrouped
+    assert re.search(rb"MECHANICAL_DESIGN_GEOMETRIC_PRESENTATION_REPRESENTATION\('',\(", text)
+
+
+def test_a_step_file_without_its_shape_representation_is_not_coloured(tmp_path):
+    from shipcad.exchange_step_text import colour_faces
+
+    source = tmp_path / "in.step"
+    source.write_bytes(b"ISO-10303-21;\nHEADER;\nENDSEC;\nDATA;\n"
+                       b"#1 = SHELL_BASED_SURFACE_MODEL('',(#2));\n#2 = OPEN_SHELL('',(#4));\n"
+                       b"#4 = ADVANCED_FACE('a',(#6),#7,.T.);\nENDSEC;\nEND-ISO-10303-21;\n")
+    out = tmp_path / "out.step"
+    assert colour_faces(source, out, {"a": (0.5, 0.5, 0.5)}) is False
+    assert not out.exists()
+    source.write_bytes(source.read_bytes().replace(b"#4 = ADVANCED", b"#3 = SHAPE_REPRESENTATION('',(#1),#9);\n#4 = ADVANCED"))
+    assert colour_faces(source, out, {"a": (0.5, 0.5, 0.5), "b": (1.0, 0.0, 0.0)}) is False  # face b is not there
+    assert colour_faces(source, out, {"a": (0.5, 0.5, 0.5)}) is True
+    assert b"= STYLED_ITEM('color',(#11),#4);" in out.read_bytes()
+    assert b"#13 = MECHANICAL_DESIGN_GEOMETRIC_PRESENTATION_REPRESENTATION('',(#12)\n    ,#9);\n" in out.read_bytes()
