@@ -252,3 +252,25 @@ def test_validate_predicts_every_fix_the_repair_makes_on_W1():
     assert {"trimmed_overshoot", "vertex_on_crossing", "vertex_at_sharp_corner"} <= kinds
     assert sorted(w.split(":")[0] for w in warnings if is_predicted_fix(w)) == \
         sorted(f["entities"][0] for f in report["fixes"])
+
+
+@pytest.mark.parametrize("name", ["deck_panel", "double_bottom_dirty", "warped_patch"])
+@pytest.mark.parametrize("limit", [45.0, 90.5, 120.0])
+def test_sharp_corners_found_through_the_chords_are_those_the_tangents_give(name, limit, monkeypatch):
+    """The chords of straight edges only tell which pairs are far from the limit; the
+    angles reported, and which pairs are, come from the curves' tangents: the same list
+    as with every direction taken from the tangents (limits through the fixtures' right
+    angles, so that pairs sit on both sides of them and on them)."""
+    from conftest import FIXTURES
+    from shipcad.repair import short_edges
+
+    model, _ = load(FIXTURES / f"{name}.json")
+    r = repair(model)
+    walked = short_edges.FaceEdges(r.shape)
+    through_chords = short_edges.sharp_corners(r.shape, r.manifest, limit, walked)
+    monkeypatch.setattr(short_edges, "_rough_ends",
+                        lambda edges, vertices, manifest, exact: {i: exact(edges.FindKey(i))
+                                                                  for i in range(1, edges.Extent() + 1)})
+    assert through_chords == short_edges.sharp_corners(r.shape, r.manifest, limit, walked)
+    if limit > 90:
+        assert through_chords, "right angles are below the limit"

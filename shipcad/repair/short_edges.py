@@ -152,23 +152,34 @@ def sharp_corners(shape, manifest: Manifest, limit_deg: float = SHARP_DEG, walke
     """Every vertex where two edges of one face (boundary or embedded) leave at less than
     `limit_deg` to each other, sharpest first: a real feature of the geometry (a roof
     edge crossing a flange at 6 degrees) that no mesh can give good elements at. Each
-    with the face, the edges, their sources and the place."""
+    with the face, the edges, their sources and the place.
+
+    The edges' directions at their ends are first taken from their chords where an edge
+    is straight (`_rough_ends`); only at a vertex where two of them are within a degree
+    more than the angles looked at are the curves' own tangents taken (BRepAdaptor: 3 of
+    the 30 x 30 grid's 5 s here, for 130,000 edges)."""
     walked = walked or FaceEdges(shape)
     edges, vertices, faces = walked.edges, walked.vertices, walked.faces
-    edge_ends = _edge_ends_reader(vertices)
-    ends: dict[int, list[tuple[int, np.ndarray]]] = {}
+    exact_ends = _edge_ends_reader(vertices)
+    rough = _rough_ends(edges, vertices, manifest, exact_ends)
+    exact: dict[int, list[tuple[int, np.ndarray]]] = {}
     # pairs whose cosine is below this are far from sharp: their angle is not computed
     # (a degree of margin, so that the angle's own test decides every pair near the limit)
     wide = math.cos(math.radians(min(180.0, limit_deg + 1.0)))
+    rough_wide = math.cos(math.radians(min(180.0, limit_deg + 2.0)))  # a chord is its line's direction to 1e-9
     found = []
     for k in range(1, faces.Extent() + 1):
         at: dict[int, list[tuple[int, np.ndarray]]] = {}
         for e in set(walked.of_face[k - 1]):
-            if e not in ends:
-                ends[e] = edge_ends(edges.FindKey(e))
-            for vertex, direction in ends[e]:
+            for vertex, direction in rough[e]:
                 at.setdefault(vertex, []).append((e, direction))
         for vertex, leaving in at.items():
+            if not _any_close(leaving, rough_wide):
+                continue
+            for e, _ in leaving:
+                if e not in exact:
+                    exact[e] = exact_ends(edges.FindKey(e))
+            leaving = [(e, d) for e in dict.fromkeys(e for e, _ in leaving) for v, d in exact[e] if v == vertex]
             for i in range(len(leaving)):
                 for j in range(i + 1, len(leaving)):
                     (ea, da), (eb, db) = leaving[i], leaving[j]
@@ -187,6 +198,61 @@ def sharp_corners(shape, manifest: Manifest, limit_deg: float = SHARP_DEG, walke
                     "face": face, "face_sources": [f"{s.kind} {s.id}" for s in manifest.face(face).sources],
                     "edges": [ea, eb],
                     "edge_sources": sorted({f"{s.kind} {s.id}" for e in (ea, eb) for s in manifest.edge(e).sources})})
+    return out
+
+
+def _any_close(leaving: list[tuple[int, np.ndarray]], wide: float) -> bool:
+    """Whether two of the (edge, direction) pairs, of different edges, have a cosine of at least `wide`."""
+    for i in range(len(leaving)):
+        ea, da = leaving[i]
+        for j in range(i + 1, len(leaving)):
+            eb, db = leaving[j]
+            if ea != eb and da @ db >= wide:
+                return True
+    return False
+
+
+STRAIGHT = 1e-6
+"""An edge as long as its vertices' chord, with its midpoint on it, to this share of its
+length (and `STRAIGHT_SLACK` mm, the manifest's rounding) is straight enough for the
+chord to stand for its direction: a bend or a vertex off the curve that small turns the
+ends by at most 4 x (STRAIGHT + STRAIGHT_SLACK / length) radians, under 0.05 degree for
+the `STRAIGHT_MIN` mm edges, where the test leaves a degree."""
+STRAIGHT_SLACK = 2e-6
+STRAIGHT_MIN = 0.01
+
+
+def _rough_ends(edges, vertices, manifest: Manifest, exact_ends) -> dict[int, list[tuple[int, np.ndarray]]]:
+    """edge -> [(vertex index, unit direction leaving it along the edge)] at both ends, as
+    `_edge_ends_reader` gives them, but for a straight edge (`STRAIGHT`) its chord's
+    direction, from the vertices' positions (the manifest's), in numpy: good enough to
+    tell the pairs far from sharp, not for the angles reported."""
+    from OCP.TopExp import TopExp
+    from OCP.TopoDS import TopoDS
+
+    n = edges.Extent()
+    ends = np.zeros((n, 2), dtype=np.int64)
+    for i in range(1, n + 1):
+        e = TopoDS.Edge_s(edges.FindKey(i))
+        first, last = TopExp.FirstVertex_s(e), TopExp.LastVertex_s(e)
+        ends[i - 1] = (0 if first.IsNull() else vertices.FindIndex(first), 0 if last.IsNull() else vertices.FindIndex(last))
+    xyz = np.array([[0.0, 0.0, 0.0]] + [v.xyz for v in manifest.vertices], dtype=float)
+    length = np.array([e.length for e in manifest.edges], dtype=float)
+    middle = np.array([e.midpoint for e in manifest.edges], dtype=float).reshape(-1, 3)
+    a, b = xyz[ends[:, 0]], xyz[ends[:, 1]]
+    chord = np.linalg.norm(b - a, axis=1)
+    off = np.linalg.norm(middle - 0.5 * (a + b), axis=1)
+    slack = STRAIGHT * length + STRAIGHT_SLACK
+    straight = ((ends > 0).all(axis=1) & (ends[:, 0] != ends[:, 1]) & (length >= STRAIGHT_MIN)
+                & (np.abs(length - chord) <= slack) & (off <= slack))
+    direction = (b - a) / np.where(chord > 0, chord, 1.0)[:, None]
+    out: dict[int, list[tuple[int, np.ndarray]]] = {}
+    for i in range(1, n + 1):
+        if straight[i - 1]:
+            d = direction[i - 1]
+            out[i] = [(int(ends[i - 1, 0]), d), (int(ends[i - 1, 1]), -d)]
+        else:
+            out[i] = exact_ends(edges.FindKey(i))
     return out
 
 
