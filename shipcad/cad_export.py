@@ -112,9 +112,10 @@ def exchange_document(shape, manifest, tolerance: float):
     return doc, faces, left_inside
 
 
-def exchange_parts(shape, manifest, tolerance: float):
+def exchange_parts(shape, manifest, tolerance: float, coloured: bool = True):
     """`exchange_document`'s three, and the `exchange_shells.shell_patches` of the shape
-    in connected shells the document holds."""
+    in connected shells the document holds. `coloured`: the faces' colours set in the
+    document (the STEP's are put on its text instead: `StepToWrite.colours`)."""
     from OCP.Quantity import Quantity_Color, Quantity_TypeOfColor
     from OCP.TCollection import TCollection_ExtendedString
     from OCP.TDataStd import TDataStd_Name
@@ -144,7 +145,8 @@ def exchange_parts(shape, manifest, tolerance: float):
         if sub.IsNull():
             raise GeometryError(f"face {i + 1} of the exchange shape has no label")
         TDataStd_Name.Set_s(sub, TCollection_ExtendedString(names[i]))
-        colours.SetColor(sub, kind_colours[face_kind(manifest.face(origin[i]).role)], surface)
+        if coloured:
+            colours.SetColor(sub, kind_colours[face_kind(manifest.face(origin[i]).role)], surface)
     return doc, [StepFace(name=n, face=k) for n, k in zip(names, origin)], info["left_inside"], \
         shell_patches(walk, groups)
 
@@ -225,7 +227,7 @@ class StepToWrite:
         return self.step_faces(Path(path).name)
 
 
-def prepare_step(shape, manifest, tolerance: float) -> StepToWrite:
+def prepare_step(shape, manifest, tolerance: float, colours_by_writer: bool = False) -> StepToWrite:
     """The STEP file of the shape split for exchange (`split_for_exchange`: every inner
     edge and vertex on a face boundary), through an XCAF document so that every face
     carries its name (`plate:17/face:12`) and the colour of its kind (plating, web,
@@ -235,7 +237,9 @@ def prepare_step(shape, manifest, tolerance: float) -> StepToWrite:
     order written, and `left_inside`, the inner edges and vertices the split could not
     put on a face boundary (the file lacks them; none on any model measured). Sets the
     kernel's STEP parameters, which `write` needs: nothing else may write a STEP or IGES
-    file in between."""
+    file in between. The faces' colours go on the written text (`StepToWrite.colours`);
+    `colours_by_writer`: OCCT's writer colours them itself, as it did before (slower;
+    the same colours, read back)."""
     from OCP.Interface import Interface_Static
     from OCP.STEPCAFControl import STEPCAFControl_Controller
 
@@ -254,8 +258,8 @@ def prepare_step(shape, manifest, tolerance: float) -> StepToWrite:
     if not Interface_Static.SetIVal_s("write.stepcaf.subshapes.name", 1):
         raise GeometryError("OCCT's STEP writer has no write.stepcaf.subshapes.name: the faces would have no names")
     with collector_paused():  # the walk's lists and the faces' names: no cycles among them
-        doc, faces, left_inside, patches = exchange_parts(shape, manifest, tolerance)
-        colours = face_colours(faces, manifest)
+        doc, faces, left_inside, patches = exchange_parts(shape, manifest, tolerance, coloured=colours_by_writer)
+        colours = None if colours_by_writer else face_colours(faces, manifest)
     return StepToWrite(doc, faces, left_inside, patches, colours)
 
 

@@ -331,10 +331,8 @@ def test_faces_coloured_on_the_text_read_back_as_the_writers_colours(name, tmp_p
     names = []
 
     def written(path: Path, by_writer: bool = False) -> Path:
-        step = prepare_step(repaired.shape, repaired.manifest, repaired.manifest.tolerance)
+        step = prepare_step(repaired.shape, repaired.manifest, repaired.manifest.tolerance, colours_by_writer=by_writer)
         names[:] = [f.name for f in step.faces]
-        if by_writer:
-            step.colours = None
         step.write(path)
         return path
 
