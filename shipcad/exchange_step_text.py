@@ -272,6 +272,8 @@ def colour_records(first: int, faces: list[int], colours: list[tuple[float, floa
     from `first`. OCCT's own colouring (`STEPCAFControl_Writer` with colours) writes the
     seven records of a style for every face: 30 x 30 grid, 383,000 records and a third
     of the transfer's time."""
+    if not faces:  # nothing to colour (a model of rods alone): no empty presentation either
+        return b""
     lines: list[bytes] = []
     number = first - 1
     style_of: dict[tuple[float, float, float], int] = {}

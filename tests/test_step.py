@@ -354,7 +354,9 @@ def test_faces_coloured_on_the_text_read_back_as_the_writers_colours(name, tmp_p
 
 
 def test_a_step_file_without_its_shape_representation_is_not_coloured(tmp_path):
-    from shipcad.exchange_step_text import colour_faces
+    from shipcad.exchange_step_text import colour_faces, colour_records
+
+    assert colour_records(5, [], [], 9) == b""  # no faces (rods alone): no empty presentation
 
     source = tmp_path / "in.step"
     source.write_bytes(b"ISO-10303-21;\nHEADER;\nENDSEC;\nDATA;\n"
