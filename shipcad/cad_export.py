@@ -155,8 +155,8 @@ def exchange_parts(shape, manifest, tolerance: float, coloured: bool = True):
 class StepToWrite:
     """A repaired shape's STEP file (AP214), made in two steps so that a caller can drop
     the shape and the manifest in between: `prepare_step` builds what the file needs of
-    them, the exchange document (the split faces in connected shells, each named and
-    coloured), and knows the file's faces; `write` transfers the document to STEP
+    them, the exchange document (the split faces in connected shells, each named), the
+    faces' colours, and knows the file's faces; `write` transfers the document to STEP
     entities and writes them. The transfer holds the shape, the document and the map
     from every sub-shape to its entities beside the entities; the file's text is built
     in memory whole before it is written (30 x 30 grid: 520 and 210 MB), so the
@@ -230,8 +230,8 @@ class StepToWrite:
 def prepare_step(shape, manifest, tolerance: float, colours_by_writer: bool = False) -> StepToWrite:
     """The STEP file of the shape split for exchange (`split_for_exchange`: every inner
     edge and vertex on a face boundary), through an XCAF document so that every face
-    carries its name (`plate:17/face:12`) and the colour of its kind (plating, web,
-    flange). The faces go in one open shell per manifold patch, the patches of a
+    carries its name (`plate:17/face:12`), then the colour of its kind (plating, web,
+    flange) on the written text. The faces go in one open shell per manifold patch, the patches of a
     connected set of faces in one surface model (`step_shells_as_patches`). Its faces
     (`StepToWrite.step_faces`) are the manifest's `step` section: the file's faces in the
     order written, and `left_inside`, the inner edges and vertices the split could not

@@ -1,4 +1,5 @@
-"""The STEP file's open shells regrouped into manifold patches, on the written text.
+"""The STEP file's open shells regrouped into manifold patches, and its faces coloured,
+on the written text.
 
 `cad_export.step_shells_as_patches` does the same on the transferred model, but every
 shell it adds costs two calls that hand a STEP entity to OCCT as a `Standard_Transient`,
@@ -9,6 +10,10 @@ patch, each shell keeps its first patch's faces, and the new shells are appended
 the last entity, numbered on from it, as `AddEntity` would have put them. Records are
 laid out as OCCT's writer lays them (`_record`), so the file is byte for byte the one
 the model route writes.
+
+The colours (`colour_records`) are appended in the same pass: one style per colour
+and a styled item per face, in the shape representation's context, where OCCT's writer
+puts the seven records of a style for every face.
 
 The patches come from the BREP side (`exchange_shells.shell_patches`); before touching
 the file, each surface model's shell is checked to hold exactly the faces expected, by
