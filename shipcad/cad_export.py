@@ -195,7 +195,7 @@ class StepToWrite:
         writer.SetColorMode(self.colours is None)  # else the faces are coloured on the text
         if not writer.Transfer(self.doc, STEPControl_AsIs):
             raise GeometryError(f"cannot write {path}")
-        # the names and colours are in the entities now: the shapes and the map to them go
+        # the names (and the writer's colours) are in the entities now: the shapes and the map to them go
         self.doc = None
         writer.ChangeWriter().WS().TransferWriter().Clear(-1)
         names = _names_by_shell([f.name for f in self.faces], self.patches)
@@ -231,8 +231,8 @@ def prepare_step(shape, manifest, tolerance: float, colours_by_writer: bool = Fa
     """The STEP file of the shape split for exchange (`split_for_exchange`: every inner
     edge and vertex on a face boundary), through an XCAF document so that every face
     carries its name (`plate:17/face:12`), then the colour of its kind (plating, web,
-    flange) on the written text. The faces go in one open shell per manifold patch, the patches of a
-    connected set of faces in one surface model (`step_shells_as_patches`). Its faces
+    flange) on the written text. The faces go in one open shell per manifold patch, the
+    patches of a connected set of faces in one surface model (`step_shells_as_patches`). Its faces
     (`StepToWrite.step_faces`) are the manifest's `step` section: the file's faces in the
     order written, and `left_inside`, the inner edges and vertices the split could not
     put on a face boundary (the file lacks them; none on any model measured). Sets the

@@ -430,6 +430,7 @@ def _set_tags(dim: int, target: dict[int, int]) -> None:
     waiting = {w: t for t, w in moving.items() if w in target}  # a tag held now -> who waits for it
     ready = sorted((t for t, w in moving.items() if w not in target), reverse=True)
     aside = 1 + max(max(target), max(target.values()))
+    first_of_cycle = iter(sorted(moving))  # where only cycles are left, the lowest still to move goes aside
 
     def freed(tag: int) -> None:
         if tag in waiting:
@@ -437,7 +438,7 @@ def _set_tags(dim: int, target: dict[int, int]) -> None:
 
     while moving:
         if not ready:  # only cycles are left: one of them aside
-            entity = min(moving)
+            entity = next(e for e in first_of_cycle if e in moving)
             old = at[entity]
             gmsh.model.setTag(dim, old, aside)
             at[entity] = aside
