@@ -269,6 +269,11 @@ def _real(value: float) -> str:
     return mantissa + (e + exponent if e else "")
 
 
+_STYLE_CHAIN = ("FILL_AREA_STYLE_COLOUR('',#{})", "FILL_AREA_STYLE('',(#{}))", "SURFACE_STYLE_FILL_AREA(#{})",
+                "SURFACE_SIDE_STYLE('',(#{}))", "SURFACE_STYLE_USAGE(.BOTH.,#{})", "PRESENTATION_STYLE_ASSIGNMENT((#{}))")
+"""A colour's style, from its `COLOUR_RGB` to the assignment a styled item names, as OCCT writes it."""
+
+
 def colour_records(first: int, faces: list[int], colours: list[tuple[float, float, float]], context: int) -> bytes:
     """The records that colour `faces` (STEP numbers) with `colours` (sRGB, one per face):
     per colour one style (`PRESENTATION_STYLE_ASSIGNMENT` of a surface fill, as OCCT's
@@ -286,11 +291,9 @@ def colour_records(first: int, faces: list[int], colours: list[tuple[float, floa
         rgb = ",".join(_real(c) for c in colour)
         number += 1
         lines.append(f"#{number} = COLOUR_RGB('',{rgb});\n".encode("ascii"))
-        chain = [f"FILL_AREA_STYLE_COLOUR('',#{number})", "FILL_AREA_STYLE('',(#{}))", "SURFACE_STYLE_FILL_AREA(#{})",
-                 "SURFACE_SIDE_STYLE('',(#{}))", "SURFACE_STYLE_USAGE(.BOTH.,#{})", "PRESENTATION_STYLE_ASSIGNMENT((#{}))"]
-        for k, record in enumerate(chain):
+        for record in _STYLE_CHAIN:  # each record names the one before it
             number += 1
-            lines.append(f"#{number} = {record.format(number - 1) if k else record};\n".encode("ascii"))
+            lines.append(f"#{number} = {record.format(number - 1)};\n".encode("ascii"))
         style_of[colour] = number
     items = []
     for face, colour in zip(faces, colours):
