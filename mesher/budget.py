@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from .manifest import Manifest
+from .manifest import Manifest, ReceivedManifest
 
 DEFAULT_MAX_ELEMENTS = 4_000_000
 """What a 24 GB machine meshes, scores and exports with room to spare (gmsh's 2D
@@ -26,17 +26,21 @@ def elements_for_area(area_mm2: float, size_mm: float) -> int:
     return max(1, math.ceil(area_mm2 / (size_mm * size_mm)))
 
 
-def estimate_elements(manifest: Manifest, size: float | None = None) -> int:
+def estimate_elements(manifest: "Manifest | ReceivedManifest", size: float | None = None) -> int:
     """Elements the mesh of `manifest` will have, with `size` (mm) as the global target
     (None: the manifest's own per-face targets)."""
-    target = float(manifest.sizes.target_size or 0.0)
+    if isinstance(manifest, ReceivedManifest):  # not read yet: what it says of its faces
+        target_size, faces = manifest.summary.target_size, manifest.summary.face_sizes
+    else:
+        target_size, faces = manifest.sizes.target_size, ((f.area, f.target_size) for f in manifest.faces)
+    target = float(target_size or 0.0)
     scale = size / target if size and target > 0 else 1.0
     total = 0
-    for face in manifest.faces:
-        base = face.target_size or target
+    for area, face_target in faces:
+        base = face_target or target
         face_size = base * scale if base else size
         if face_size:
-            total += elements_for_area(face.area, face_size)
+            total += elements_for_area(area, face_size)
     return total
 
 

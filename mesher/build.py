@@ -139,7 +139,9 @@ class _Shells:
                 owner.append(np.repeat(np.arange(first, first + len(conn)), k))
         if sides:  # each side's nodes ascending (what a sort of the pair gives)
             pairs = np.concatenate(sides)
-            self.sides = np.column_stack([pairs.min(axis=1), pairs.max(axis=1)])
+            self.sides = np.empty_like(pairs)  # column by column: a reduction along rows of two is slow
+            np.minimum(pairs[:, 0], pairs[:, 1], out=self.sides[:, 0])
+            np.maximum(pairs[:, 0], pairs[:, 1], out=self.sides[:, 1])
         else:
             self.sides = np.zeros((0, 2), np.int64)
         self.owner = np.concatenate(owner) if owner else np.zeros(0, np.int64)
@@ -176,11 +178,13 @@ class _Shells:
 def _element_normals(nodes: np.ndarray, conn: np.ndarray) -> np.ndarray:
     if not len(conn):
         return np.zeros((0, 3))
-    p = nodes[conn]
+    # corner by corner, not nodes[conn] whole: the same differences, without a (N, k, 3)
+    # array that the 30 x 30 grid's 620,000 quads paid for in fresh pages (0.3-0.9 s)
     if conn.shape[1] == 4:
-        n = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
+        n = np.cross(nodes[conn[:, 2]] - nodes[conn[:, 0]], nodes[conn[:, 3]] - nodes[conn[:, 1]])
     else:
-        n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        first = nodes[conn[:, 0]]
+        n = np.cross(nodes[conn[:, 1]] - first, nodes[conn[:, 2]] - first)
     length = np.linalg.norm(n, axis=1)
     return n / np.where(length > 0, length, 1.0)[:, None]
 

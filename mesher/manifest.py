@@ -571,11 +571,71 @@ class PickledManifest:
         return from_pickle, (self.data,)
 
 
-def for_job(manifest: Manifest) -> "Manifest | PickledManifest":
+@dataclass(frozen=True)
+class ManifestSummary:
+    """What a process that only passes a manifest on needs of it before reading it
+    whole: its names and what the element budget counts (`budget.estimate_elements`)."""
+
+    model: str
+    geometry: str
+    target_size: float | None
+    """`sizes.target_size`."""
+    face_sizes: tuple[tuple[float, float | None], ...]
+    """(area, target_size) of each face, in face order."""
+
+
+def summary(manifest: Manifest) -> ManifestSummary:
+    return ManifestSummary(manifest.model, manifest.geometry, manifest.sizes.target_size,
+                           tuple((f.area, f.target_size) for f in manifest.faces))
+
+
+class ReceivedManifest:
+    """A manifest received pickled from another process and left so until `load()`: the
+    command's, from the repair child, goes on as the same bytes to the meshing process
+    (`for_job`) and is read here only once the mesh has come back (the 30 x 30 grid's
+    is 220 MB of objects, which this process held through the mesher's peak). Until
+    then it answers `model`, `geometry` and the budget from its `summary`."""
+
+    def __init__(self, data: bytes, summary: ManifestSummary):
+        self._data: bytes | None = data
+        self._manifest: Manifest | None = None
+        self.summary = summary
+
+    @property
+    def model(self) -> str:
+        return self.summary.model
+
+    @property
+    def geometry(self) -> str:
+        return self.summary.geometry
+
+    def load(self) -> Manifest:
+        """The manifest itself, unpickled the first time (then the bytes are let go)."""
+        if self._manifest is None:
+            import gc
+
+            self._manifest = from_pickle(self._data)
+            self._data = None
+            if gc.get_freeze_count():  # a process that keeps its heap out of the collector's scans
+                gc.freeze()            # (`resources.freeze_long_lived`): the manifest with it
+        return self._manifest
+
+
+def loaded(manifest: "Manifest | ReceivedManifest") -> Manifest:
+    """The manifest itself, whether it came as one or as a `ReceivedManifest`."""
+    return manifest.load() if isinstance(manifest, ReceivedManifest) else manifest
+
+
+def for_job(manifest: "Manifest | ReceivedManifest") -> "Manifest | PickledManifest":
     """What a job for another process carries of `manifest`: the bytes it was received as
-    (once: they are let go here), else the manifest, pickled with the job. On the 30 x 30
-    grid the command pickled the repair child's manifest again for the meshing process:
-    1.2 s on its path to the mesh."""
+    (a `ReceivedManifest` not read yet, which keeps them for its own reading later; or
+    a manifest from `from_pickle(keep=True)`, whose bytes are let go here), else the
+    manifest, pickled with the job. On the 30 x 30 grid the command pickled the repair
+    child's manifest again for the meshing process: 1.2 s on its path to the mesh."""
+    if isinstance(manifest, ReceivedManifest):
+        if manifest._data is not None:
+            return PickledManifest(manifest._data)
+        manifest = manifest.load()
     data = manifest.__dict__.pop(_RECEIVED_AS, None)
     return manifest if data is None else PickledManifest(data)
 

@@ -358,6 +358,9 @@ def run_stage(folder, settings: MeshSettings | None = None, progress=None,
     timings["mesh"] = time.perf_counter() - t
     timeline.extend(result.stats.pop("timeline", None))
     mesh = result.mesh
+    if isinstance(manifest, manifest_io.ReceivedManifest):  # received pickled: read only now, the mesh back
+        with timeline.span("read.manifest_received"):
+            manifest = manifest.load()
 
     from metrics.quality import element_metrics
 

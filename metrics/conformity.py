@@ -154,7 +154,10 @@ def _choose_cell_size(a, b, length, cp, origin, tol) -> float:
     """
     n_edges = len(length)
     pos = length[length > 0]
-    extent = float(np.max(np.ptp(np.vstack([a, b, cp]), axis=0)))
+    # per array, not of one stacked copy (the 30 x 30 grid's 2.5 million ends: 0.4 s a copy)
+    lo = np.minimum(np.minimum(a.min(axis=0), b.min(axis=0)), cp.min(axis=0))
+    hi = np.maximum(np.maximum(a.max(axis=0), b.max(axis=0)), cp.max(axis=0))
+    extent = float(np.max(hi - lo))
     h = float(np.quantile(pos, 0.1))
     h = max(h, extent / 2**19, 4.0 * tol, 1e-300)
     # the estimate uses a fixed, evenly spread sample of the edges
@@ -251,11 +254,11 @@ def hanging_nodes(nodes, edges, candidates, tol: float, max_chunk: int = 2_000_0
         return empty
     tol = float(tol)
     cp = pts[cand]
-    origin = np.minimum(np.minimum(a, b).min(axis=0), cp.min(axis=0)) - tol
+    origin = np.minimum(np.minimum(a.min(axis=0), b.min(axis=0)), cp.min(axis=0)) - tol
     h = _choose_cell_size(a, b, length, cp, origin, tol)
 
     n_cells = np.floor((cp - origin) / h).astype(np.int64)
-    top = np.maximum(np.maximum(a, b).max(axis=0), cp.max(axis=0)) + tol
+    top = np.maximum(np.maximum(a.max(axis=0), b.max(axis=0)), cp.max(axis=0)) + tol
     m = int(np.floor((top - origin) / h).max()) + 2  # above every cell index an edge or a node can have
     n_keys = _cell_keys(n_cells, m)
     order = np.argsort(n_keys, kind="stable")

@@ -267,7 +267,8 @@ class RepairInFlight:
             if relay and self.progress is not None:
                 self.progress(payload)
         elif kind in ("manifest", "handed over"):
-            self.manifest = manifest_io.from_pickle(payload, keep=True)  # its bytes go on to the mesher as they came
+            # its bytes go on to the mesher as they came, and are read here once the mesh is back
+            self.manifest = manifest_io.ReceivedManifest(*payload)
             self.handed_over = kind == "handed over"
         else:
             self.answer = (kind, payload)
@@ -294,7 +295,7 @@ class RepairInFlight:
         report, snapped, spans = self.answer[1]
         if self.timeline is not None:
             self.timeline.extend(spans)
-        self.result = RepairedApart(report, snapped, self.manifest)
+        self.result = RepairedApart(report, snapped, manifest_io.loaded(self.manifest))
         return self.result
 
     def _raise(self) -> None:
@@ -395,7 +396,7 @@ def _child(model, folder: Path, warnings: list[str], channel: Connection, with_p
             repaired = _handing_over(model, folder, warnings, send, timeline, channel, loaded)
         else:
             repaired = _in_this_process(model, folder, warnings, send, timeline, release=True,
-                                        on_manifest=lambda manifest: channel.send(("manifest", manifest_io.to_pickle(manifest))),
+                                        on_manifest=lambda manifest: channel.send(("manifest", _manifest_payload(manifest))),
                                         loaded=loaded)
         channel.send(("done", (repaired.report, repaired.model, timeline.spans if timeline is not None else [])))
     except BaseException as exc:  # noqa: BLE001 - every failure goes back to be raised there
@@ -443,17 +444,23 @@ def _handing_over(model, folder: Path, warnings: list[str], send, timeline, chan
     if not room_to_overlap():
         _complete_shape_checks(repaired, timeline)
         api.write_repair_files(repaired, folder, progress=send, timeline=timeline, release=True,
-                               on_manifest=lambda manifest: channel.send(("manifest", manifest_io.to_pickle(manifest))))
+                               on_manifest=lambda manifest: channel.send(("manifest", _manifest_payload(manifest))))
         return repaired
     tick = counted(send, "write geometry", api.REPAIR_OUTPUTS, "files")
     tick(0)
     api.write_brep_file(repaired, folder, timeline)
     tick(1)
-    channel.send(("handed over", manifest_io.to_pickle(repaired.manifest)))  # before the STEP's face list is set: the mesher's
+    channel.send(("handed over", _manifest_payload(repaired.manifest)))  # before the STEP's face list is set: the mesher's
     return_free_memory()  # what the fuse freed, back to the system while the mesher works
     _complete_shape_checks(repaired, timeline)
     api.write_repair_rest(repaired, folder, (), None, timeline, release=True)
     return repaired
+
+
+def _manifest_payload(manifest) -> tuple:
+    """What the child sends of the manifest: its pickle, and the summary the command
+    needs before it reads it (`mesher.manifest.ReceivedManifest`)."""
+    return manifest_io.to_pickle(manifest), manifest_io.summary(manifest)
 
 
 def _how(status: int) -> str:

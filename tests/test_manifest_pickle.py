@@ -59,3 +59,28 @@ def test_a_received_manifest_goes_on_as_the_bytes_it_came_as(repaired):
     assert manifest_io.for_job(received) is received
     # a manifest read from its file goes as itself
     assert manifest_io.for_job(manifest) is manifest
+
+
+def test_a_manifest_received_pickled_is_read_only_when_asked(repaired):
+    """The command keeps the repair child's manifest as the bytes it came as
+    (`ReceivedManifest`) until the mesh is back: meanwhile it answers the model's name,
+    the BREP's name and the element budget from its summary, and hands the same bytes to
+    the meshing process; read, it is the manifest the child sent, and goes on as itself."""
+    from mesher.budget import estimate_elements
+
+    manifest = manifest_io.read(repaired("double_bottom") / "manifest.json")
+    data = manifest_io.to_pickle(manifest)
+    received = manifest_io.ReceivedManifest(data, manifest_io.summary(manifest))
+    received = pickle.loads(pickle.dumps(received))  # it crosses a pipe as it is sent
+    assert received.model == manifest.model and received.geometry == manifest.geometry
+    for size in (None, 37.0, 250.0):
+        assert estimate_elements(received, size) == estimate_elements(manifest, size) > 0
+    assert received._manifest is None  # nothing of the above read it
+    job = manifest_io.for_job(received)
+    assert isinstance(job, manifest_io.PickledManifest) and job.data == data
+    assert pickle.loads(pickle.dumps(job)) == manifest
+    back = manifest_io.loaded(received)
+    assert back == manifest and back.dumps() == manifest.dumps()
+    assert manifest_io.loaded(received) is back and received._data is None  # read once, its bytes let go
+    assert manifest_io.for_job(received) is back
+    assert manifest_io.loaded(manifest) is manifest

@@ -73,6 +73,11 @@ def test_the_timeline_shows_what_ran_beside_what(deck_runs):
     assert s["export.mesh.msh"]["process"] == "mesher.worker"
     assert s["export.mesh.vtu"]["process"] == "shipcad"
     assert report["resources"]["export.mesh.bdf"]["process"] == "mesher.worker"
+    # this process read the child's manifest only once the mesh was back (it holds no manifest
+    # through the mesher's peak); the worker had it as the bytes the child sent
+    assert s["read.manifest_received"]["process"] == "shipcad"
+    assert s["read.manifest_received"]["start_s"] >= s["mesh"]["end_s"] - 0.005
+    assert s["read.manifest_received"]["end_s"] <= s["score"]["start_s"] + 0.005
     # every face group is there, in the worker's children
     groups = [k for k in s if k.startswith("mesh.2d.group ")]
     assert len(groups) == report["backend_stats"]["face_groups"]
