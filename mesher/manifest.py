@@ -226,10 +226,6 @@ class Manifest:
             return STEEL
         raise KeyError(name)
 
-    def __getstate__(self):
-        """Its fields: never the bytes it was received as (`from_pickle`)."""
-        return {k: v for k, v in self.__dict__.items() if k != _RECEIVED_AS}
-
     def to_dict(self) -> dict:
         """What `dataclasses.asdict` gives, without its deep copy of every number (a 30 x 30
         grid's manifest took 10 s that way)."""
@@ -534,10 +530,6 @@ def read(path: str | Path) -> Manifest:
         return from_dict(data)
 
 
-_RECEIVED_AS = "_received_as"
-"""The attribute of a manifest made by `from_pickle(..., keep=True)`: the bytes it came as."""
-
-
 def to_pickle(manifest: Manifest) -> bytes:
     """The manifest pickled, with the cycle collector held off: pickling makes a tuple per
     entity, and the collector's passes over them were a third of the time (30 x 30 grid:
@@ -546,16 +538,10 @@ def to_pickle(manifest: Manifest) -> bytes:
         return pickle.dumps(manifest, protocol=pickle.HIGHEST_PROTOCOL)
 
 
-def from_pickle(data: bytes, keep: bool = False) -> Manifest:
-    """The manifest `to_pickle` gave `data` for. With `keep`, it remembers `data`, so that
-    `for_job` can hand the same bytes on instead of pickling it again: for a manifest that
-    is only read from then on (the command's, between the repair child and the meshing
-    process)."""
+def from_pickle(data: bytes) -> Manifest:
+    """The manifest `to_pickle` gave `data` for."""
     with collector_paused():
-        manifest = pickle.loads(data)
-    if keep:
-        setattr(manifest, _RECEIVED_AS, data)
-    return manifest
+        return pickle.loads(data)
 
 
 class PickledManifest:
@@ -627,15 +613,11 @@ def loaded(manifest: "Manifest | ReceivedManifest") -> Manifest:
 
 
 def for_job(manifest: "Manifest | ReceivedManifest") -> "Manifest | PickledManifest":
-    """What a job for another process carries of `manifest`: the bytes it was received as
-    (a `ReceivedManifest` not read yet, which keeps them for its own reading later; or
-    a manifest from `from_pickle(keep=True)`, whose bytes are let go here), else the
-    manifest, pickled with the job. On the 30 x 30 grid the command pickled the repair
-    child's manifest again for the meshing process: 1.2 s on its path to the mesh."""
+    """What a job for another process carries of `manifest`: the bytes it was received as,
+    where it is a `ReceivedManifest` not read yet (which keeps them for its own reading
+    later), else the manifest, pickled with the job. On the 30 x 30 grid the command
+    pickled the repair child's manifest again for the meshing process: 1.2 s on its
+    path to the mesh."""
     if isinstance(manifest, ReceivedManifest):
-        if manifest._data is not None:
-            return PickledManifest(manifest._data)
-        manifest = manifest.load()
-    data = manifest.__dict__.pop(_RECEIVED_AS, None)
-    return manifest if data is None else PickledManifest(data)
-
+        return manifest.load() if manifest._data is None else PickledManifest(manifest._data)
+    return manifest

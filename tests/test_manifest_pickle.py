@@ -36,31 +36,6 @@ def test_every_field_of_an_entity_is_carried():
     assert pickle.loads(pickle.dumps(manifest_io.WebStrip(3, 2, 4))) == manifest_io.WebStrip(3, 2, 4)
 
 
-def test_a_received_manifest_goes_on_as_the_bytes_it_came_as(repaired):
-    """`run`'s command hands the repair child's bytes to the meshing process (`for_job`)
-    instead of pickling the manifest again; what the meshing process unpickles is the same
-    manifest, and the bytes are handed on once, never pickled with the manifest itself."""
-    manifest = manifest_io.read(repaired("double_bottom") / "manifest.json")
-    data = manifest_io.to_pickle(manifest)
-    received = manifest_io.from_pickle(data, keep=True)
-    assert received == manifest
-    # pickled as itself (a library caller's own pickle), it never carries the bytes
-    plain = pickle.dumps(received, protocol=pickle.HIGHEST_PROTOCOL)
-    assert len(plain) < 1.5 * len(data)
-    assert not hasattr(pickle.loads(plain), "_received_as")
-    job = {"manifest": manifest_io.for_job(received), "brep": "geometry.brep"}
-    assert isinstance(job["manifest"], manifest_io.PickledManifest) and job["manifest"].data is data
-    payload = pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL)
-    assert data in payload  # the bytes as they came, not a second pickling
-    back = pickle.loads(payload)["manifest"]
-    assert isinstance(back, manifest_io.Manifest) and back == manifest
-    assert back.dumps() == manifest.dumps() and not hasattr(back, "_received_as")
-    # once handed on, the manifest pickles as itself again
-    assert manifest_io.for_job(received) is received
-    # a manifest read from its file goes as itself
-    assert manifest_io.for_job(manifest) is manifest
-
-
 def test_a_manifest_received_pickled_is_read_only_when_asked(repaired):
     """The command keeps the repair child's manifest as the bytes it came as
     (`ReceivedManifest`) until the mesh is back: meanwhile it answers the model's name,
@@ -76,11 +51,13 @@ def test_a_manifest_received_pickled_is_read_only_when_asked(repaired):
     for size in (None, 37.0, 250.0):
         assert estimate_elements(received, size) == estimate_elements(manifest, size) > 0
     assert received._manifest is None  # nothing of the above read it
-    job = manifest_io.for_job(received)
-    assert isinstance(job, manifest_io.PickledManifest) and job.data == data
-    assert pickle.loads(pickle.dumps(job)) == manifest
+    job = {"manifest": manifest_io.for_job(received), "brep": "geometry.brep"}
+    assert isinstance(job["manifest"], manifest_io.PickledManifest) and job["manifest"].data == data
+    payload = pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL)
+    assert data in payload  # the bytes as they came, not a second pickling
+    assert pickle.loads(payload)["manifest"] == manifest
     back = manifest_io.loaded(received)
     assert back == manifest and back.dumps() == manifest.dumps()
     assert manifest_io.loaded(received) is back and received._data is None  # read once, its bytes let go
-    assert manifest_io.for_job(received) is back
-    assert manifest_io.loaded(manifest) is manifest
+    assert manifest_io.for_job(received) is back  # read, it goes as itself
+    assert manifest_io.loaded(manifest) is manifest and manifest_io.for_job(manifest) is manifest
