@@ -179,7 +179,7 @@ def _element_normals(nodes: np.ndarray, conn: np.ndarray) -> np.ndarray:
     if not len(conn):
         return np.zeros((0, 3))
     # corner by corner, not nodes[conn] whole: the same differences, without a (N, k, 3)
-    # array that the 30 x 30 grid's 620,000 quads paid for in fresh pages (0.3-0.9 s)
+    # array paid for in fresh pages (620,000 quads in a fresh process: 0.3-1.2 s, now 0.1-0.5 s)
     if conn.shape[1] == 4:
         n = np.cross(nodes[conn[:, 2]] - nodes[conn[:, 0]], nodes[conn[:, 3]] - nodes[conn[:, 1]])
     else:

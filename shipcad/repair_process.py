@@ -180,7 +180,8 @@ def start_repair(model, folder: Path, warnings: list[str], progress=None, timeli
     written (without the STEP's face list, which comes with the STEP and is of no use to
     a mesher), the child going on with the other three files. An error or a death of the
     child before then is raised here. `manifest`: the one the child sent (manifest.json's,
-    or the mesher's); `finish()` gives the `RepairedApart` once the child is done. `close_in_child`:
+    or the mesher's), as a `mesher.manifest.ReceivedManifest` (read when first asked
+    for, once the mesh is back); `finish()` gives the `RepairedApart` once the child is done. `close_in_child`:
     this process's file descriptors the child must not keep open (a pipe whose reader
     waits for its end; a child forked ahead, `prefork`, has none of them). The child forked
     ahead gets the job if there is one. `meanwhile()`: called once the child has its job,
