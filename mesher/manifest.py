@@ -22,6 +22,7 @@ Roles:
 """
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import operator
@@ -62,6 +63,7 @@ def _pickled_by_fields(cls):
         return cls, values(self)
 
     cls.__reduce__ = __reduce__
+    cls._field_values = staticmethod(values)
     return cls
 
 
@@ -208,6 +210,15 @@ class Manifest:
     """The STEP file's faces and the BREP faces they are (pieces of); absent without a STEP."""
     format: str = FORMAT
     version: int = VERSION
+
+    def __reduce__(self):
+        """Pickled with its faces, edges and vertices as rows of field values, taken by
+        `map` without a call back into Python per entity (each entity's own `__reduce__`
+        was 0.88 s of the 30 x 30 grid's pickling, on the repair child's path to the
+        mesher); unpickled by calling each class on its rows, as that `__reduce__` is."""
+        state = dict(self.__dict__)
+        rows = {name: list(map(kind._field_values, state.pop(name))) for name, kind in _ENTITY_LISTS}
+        return _manifest_from_rows, (state, rows)
 
     def face(self, index: int) -> FaceEntry:
         return self.faces[index - 1]
@@ -528,6 +539,17 @@ def read(path: str | Path) -> Manifest:
         except RecursionError:
             raise ManifestError(f"{path}: cannot read manifest: nested too deeply") from None
         return from_dict(data)
+
+
+_ENTITY_LISTS = (("faces", FaceEntry), ("edges", EdgeEntry), ("vertices", VertexEntry))
+
+
+def _manifest_from_rows(state: dict, rows: dict) -> Manifest:
+    manifest = Manifest.__new__(Manifest)
+    manifest.__dict__.update(state)
+    for name, kind in _ENTITY_LISTS:
+        setattr(manifest, name, list(itertools.starmap(kind, rows[name])))
+    return manifest
 
 
 def to_pickle(manifest: Manifest) -> bytes:

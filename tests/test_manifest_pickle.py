@@ -4,6 +4,7 @@ process): each entity pickles as a call of its class with its fields' values
 source objects shared still."""
 from __future__ import annotations
 
+import copy
 import pickle
 from dataclasses import fields
 
@@ -22,6 +23,12 @@ def test_a_repaired_manifest_comes_back_the_same_through_pickle(repaired):
         for s in entity.sources:
             assert by_key.setdefault((s.kind, s.id), s) is s
     assert len(by_key) < sum(len(e.sources) for e in back.faces + back.edges + back.vertices)
+    # the entities travel as rows of field values (`Manifest.__reduce__`): each comes back as its class
+    assert [type(e) for e in back.faces + back.edges + back.vertices] == \
+        [type(e) for e in manifest.faces + manifest.edges + manifest.vertices]
+    assert copy.deepcopy(manifest) == manifest
+    empty = manifest_io.Manifest(manifest.units, manifest.tolerance, manifest.sizes, [], [], [])
+    assert pickle.loads(pickle.dumps(empty)) == empty
 
 
 def test_every_field_of_an_entity_is_carried():
