@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from .manifest import Manifest, ReceivedManifest
+from .manifest import Manifest, ReceivedManifest, summary
 
 DEFAULT_MAX_ELEMENTS = 4_000_000
 """What a 24 GB machine meshes, scores and exports with room to spare (gmsh's 2D
@@ -29,14 +29,11 @@ def elements_for_area(area_mm2: float, size_mm: float) -> int:
 def estimate_elements(manifest: "Manifest | ReceivedManifest", size: float | None = None) -> int:
     """Elements the mesh of `manifest` will have, with `size` (mm) as the global target
     (None: the manifest's own per-face targets)."""
-    if isinstance(manifest, ReceivedManifest):  # not read yet: what it says of its faces
-        target_size, faces = manifest.summary.target_size, manifest.summary.face_sizes
-    else:
-        target_size, faces = manifest.sizes.target_size, ((f.area, f.target_size) for f in manifest.faces)
-    target = float(target_size or 0.0)
+    counted = manifest.summary if isinstance(manifest, ReceivedManifest) else summary(manifest)  # not read yet: its summary
+    target = float(counted.target_size or 0.0)
     scale = size / target if size and target > 0 else 1.0
     total = 0
-    for area, face_target in faces:
+    for area, face_target in counted.face_sizes:
         base = face_target or target
         face_size = base * scale if base else size
         if face_size:

@@ -108,14 +108,13 @@ def solve_counts(problem: CountProblem) -> CountSolution:
     return CountSolution(counts, ok, culprits)
 
 
-def _class_counts(classes: _Classes, problem: CountProblem, root: dict[int, int] | None = None):
+def _class_counts(classes: _Classes, problem: CountProblem, root: dict[int, int]):
     """Per class: its starting count (the fixed one, else the natural one), its natural
     count, which classes are fixed, and which have contradicting fixed counts. `root`:
-    every edge's class, where already known."""
+    every edge's class."""
     members: dict[int, list[int]] = defaultdict(list)
-    find = root.__getitem__ if root is not None else classes.find
     for e in sorted(classes.parent):
-        members[find(e)].append(e)
+        members[root[e]].append(e)
     ccount: dict[int, int] = {}
     cnat: dict[int, float] = {}
     cfixed: set[int] = set()
