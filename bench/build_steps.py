@@ -2,9 +2,11 @@
 
     python bench/build_steps.py [--grids 15,30] [--runs 2]
 
-The build (`pipeline.build_pieces`) is timed whole and in its parts: web layouts, the
-webs' alignment, the local split of the girders (webs with several openings, as long as
-the model) and of the other webs, the other plates, the cuts across flanges. Each grid
+The build (`pipeline.build_pieces`) is timed whole on one core and in its parts: web
+layouts, the webs' alignment, the local split of the girders (webs with several openings,
+as long as the model) and of the other webs, the other plates, the cuts across flanges;
+then whole again as the repair runs it, the webs shared with a child (`build_apart`; in
+wall seconds, since the child's CPU is not this process's). Each grid
 is snapped once; the runs alternate between the grids, so that both see the same load,
 and the least CPU time of the runs is printed, with the larger grid's over the smaller's
 beside the growth of the model (its plates): a part growing faster is not linear.
@@ -75,8 +77,11 @@ def parts(model, vertices) -> dict[str, float]:
     timed("flange cuts", webs.flange_cuts, model, aligned)
     timed("triangle splits", triangles.triangle_splits, model)
     start = time.process_time()
-    pipeline.build_pieces(model, vertices)
+    pipeline.build_pieces(model, vertices, apart=False)
     spent["build (whole)"] = time.process_time() - start
+    start = time.perf_counter()  # wall time: the child's CPU is not this process's
+    pipeline.build_pieces(model, vertices)
+    spent["build, webs shared (wall)"] = time.perf_counter() - start
     return spent
 
 

@@ -38,6 +38,7 @@ from .short_edges import (SHARP_DEG, FaceEdges, extreme_warnings, extremes, shar
                           short_edge_warnings, short_edges)
 from .stage_costs import StageCosts
 from .snap import edge_crossings, overshoot_reach, sharp_corner_vertices, snap, trim_overshoots
+from . import build_apart
 from .alignment import align
 from .triangles import triangle_splits
 from .webs import (crossing_segments, flange_cuts, oriented_corners, point_boxes, segment_boxes, web_layout,
@@ -297,38 +298,69 @@ def input_area(model: Model) -> float:
     return sum(plate_area(model, p) for p in model.plates.values())
 
 
-def build_pieces(model: Model, edge_vertices: dict | None = None, progress: Report | None = None):
+def build_pieces(model: Model, edge_vertices: dict | None = None, progress: Report | None = None,
+                 apart: bool = True):
     """`edge_vertices`: plate id -> vertices to add to its outline (`snap.edge_crossings`);
-    `progress` counts the plates built."""
+    `progress` counts the plates built; `apart`: a large model's webs are split partly in
+    a child, on the second core (`build_apart`; the same pieces)."""
+    n = model.hints.elements_across_web
+    aligned = web_layouts(model)
+
+    def build_web(ident):
+        plate = model.plates[ident]
+        corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
+        return web_pieces(plate, corners, plate_thickness(model, plate), n, model.tolerance, aligned[ident])
+
+    webs = [ident for ident in sorted(model.plates) if model.plates[ident].kind == "web"]
+    others = [ident for ident in sorted(model.plates) if model.plates[ident].kind != "web"]
+    costs = [build_apart.split_seconds(len(model.plates[i].openings), len(aligned[i].stiffeners) + len(aligned[i].cuts))
+             for i in webs]
+
+    def meanwhile():
+        """The other plates and pieces, while a child splits webs."""
+        built, failed = {}, {}
+        for done, ident in enumerate(others):
+            report_progress(progress, Step("build", done=done, total=len(model.plates), unit="plates"))
+            plate = model.plates[ident]
+            try:
+                built[ident] = (plate_pieces(model, plate, plate_thickness(model, plate),
+                                             (edge_vertices or {}).get(ident, ())), None)
+            except GeometryError as exc:
+                failed[ident] = str(exc)
+                break  # the plates after it have larger ids
+        return built, failed, (other_pieces(model, aligned) if not failed else [])
+
+    def taken(count: int) -> None:
+        report_progress(progress, Step("build", done=len(others) + count, total=len(model.plates), unit="plates"))
+
+    webs_built, webs_failed, (built, failed, after) = build_apart.split_all(webs, costs, build_web, meanwhile, taken,
+                                                                            apart=apart)
+    built.update(webs_built)
+    failed.update(webs_failed)
+    if failed:
+        first = min(failed)  # the first in id order, whichever process met it
+        raise GeometryError(f"plate {first}: {failed[first]}")
+    report_progress(progress, Step("build", done=len(model.plates), total=len(model.plates), unit="plates"))
     pieces: list[Piece] = []
     layouts = {}
     warnings: list[str] = []
-    notes: list[str] = []
-    n = model.hints.elements_across_web
-    defaulted = []
-    aligned = web_layouts(model)
-    for built, ident in enumerate(sorted(model.plates)):
-        report_progress(progress, Step("build", done=built, total=len(model.plates), unit="plates"))
-        plate = model.plates[ident]
-        if plate.thickness is None:
-            defaulted.append(ident)
-        thickness = plate_thickness(model, plate)
-        try:
-            if plate.kind == "web":
-                corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
-                web, lay = web_pieces(plate, corners, thickness, n, model.tolerance, aligned[ident])
-                pieces += web
-                layouts[ident] = lay
-                warnings += list(lay.problems)
-            else:
-                pieces += plate_pieces(model, plate, thickness, (edge_vertices or {}).get(ident, ()))
-        except GeometryError as exc:
-            raise GeometryError(f"plate {ident}: {exc}") from None
-    report_progress(progress, Step("build", done=len(model.plates), total=len(model.plates), unit="plates"))
-    pieces += flange_cuts(model, aligned)
-    pieces += triangle_splits(model)
+    for ident in sorted(model.plates):
+        own, lay = built[ident]
+        pieces += own
+        if lay is not None:
+            layouts[ident] = lay
+            warnings += list(lay.problems)
+    notes = []
+    defaulted = sum(1 for plate in model.plates.values() if plate.thickness is None)
     if defaulted:
-        notes.append(f"{len(defaulted)} plate(s) carry no thickness and take the default {DEFAULT_THICKNESS:g} mm")
+        notes.append(f"{defaulted} plate(s) carry no thickness and take the default {DEFAULT_THICKNESS:g} mm")
+    return pieces + after, layouts, warnings, notes
+
+
+def other_pieces(model: Model, aligned: dict) -> list[Piece]:
+    """What goes into the fuse besides the plates: the cuts across flanges, the splits of
+    triangular plates, the rods, the imprint lines and the response points."""
+    pieces = flange_cuts(model, aligned) + triangle_splits(model)
     for ident in sorted(model.rods):
         a, b = model.rods[ident].points
         pieces.append(Piece(edge(model.xyz(a), model.xyz(b)), "rod", ("rod", ident)))
@@ -339,7 +371,7 @@ def build_pieces(model: Model, edge_vertices: dict | None = None, progress: Repo
     for ident in sorted(model.response_points):
         xyz = _land_on_structure(model, np.array(model.response_points[ident].xyz), plates_near)
         pieces.append(Piece(vertex(xyz), "response_point", ("response_point", ident)))
-    return pieces, layouts, warnings, notes
+    return pieces
 
 
 def web_layouts(model: Model) -> dict:
