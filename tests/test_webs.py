@@ -235,3 +235,31 @@ def test_notched_strips_keep_quads_under_aspect_3(tmp_path):
     assert (without > 3).sum() >= 30  # the notched strips as they were: 40
     assert (with_rule > 3).sum() <= 4  # where the opening's rounded ends meet the strip line
     assert with_rule.max() < 3.3
+
+
+def test_web_parameters_remembered_give_the_same_layouts(monkeypatch):
+    """The layouts' memo of `web_parameters` (`webs.parameters_remembered`) changes no bit
+    of any layout, answers read-only arrays, and ends with the layouts."""
+    import contextlib
+    import pickle
+
+    from shipcad import api
+    from shipcad.repair import pipeline, webs as web_module
+
+    from conftest import FIXTURES
+
+    model, _ = api.load(FIXTURES / "double_bottom.json")
+    remembered = pipeline.web_layouts(model)
+    assert web_module._REMEMBERED is None
+    monkeypatch.setattr(pipeline, "parameters_remembered", contextlib.nullcontext)
+    assert pickle.dumps(pipeline.web_layouts(model)) == pickle.dumps(remembered)
+
+    c = np.array([[0, 0, 0], [1000, 0, 0], [1000, 0, 400], [0, 0, 400]], dtype=float)
+    points = np.array([[250, 0, 100], [500, 0, 300]], dtype=float)
+    with web_module.parameters_remembered():
+        first = web_module.web_parameters(c, points)
+        again = web_module.web_parameters(c, points.copy())
+        assert again is first and not first.flags.writeable
+        np.testing.assert_array_equal(first, web_module.web_parameters(c, points[::-1])[::-1])
+    assert web_module.web_parameters(c, points).flags.writeable
+    np.testing.assert_allclose(first, [[0.25, 0.25], [0.5, 0.75]], atol=1e-12)

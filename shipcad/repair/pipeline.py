@@ -41,8 +41,8 @@ from .snap import edge_crossings, overshoot_reach, sharp_corner_vertices, snap, 
 from . import build_apart
 from .alignment import align
 from .triangles import triangle_splits
-from .webs import (crossing_segments, flange_cuts, oriented_corners, point_boxes, segment_boxes, web_layout,
-                   web_pieces)
+from .webs import (crossing_segments, flange_cuts, oriented_corners, parameters_remembered, point_boxes, segment_boxes,
+                   web_layout, web_pieces)
 
 
 @dataclass
@@ -381,13 +381,14 @@ def web_layouts(model: Model) -> dict:
     all_points = np.array([model.points[i].xyz for i in sorted(model.points)], dtype=float)
     sides = crossing_segments(model)
     near_points, near_sides = point_boxes(all_points), segment_boxes(sides)
-    for ident in sorted(model.plates):
-        plate = model.plates[ident]
-        if plate.kind == "web":
-            corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
-            webs[ident] = (oriented_corners(corners)[0], web_layout(plate, corners, n, model.tolerance, all_points, sides,
-                                                                    near_points, near_sides))
-    return align(webs, model.tolerance, n)
+    with parameters_remembered():
+        for ident in sorted(model.plates):
+            plate = model.plates[ident]
+            if plate.kind == "web":
+                corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
+                webs[ident] = (oriented_corners(corners)[0], web_layout(plate, corners, n, model.tolerance, all_points,
+                                                                        sides, near_points, near_sides))
+        return align(webs, model.tolerance, n)
 
 
 class _PlatesNear:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import bisect
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from itertools import accumulate
 
@@ -158,8 +159,41 @@ def web_point(c: np.ndarray, s, t) -> np.ndarray:
     return (1 - t) * bottom + t * top
 
 
+_REMEMBERED: dict | None = None
+"""(web corners, points) -> their `web_parameters`, while `parameters_remembered` holds."""
+
+
+@contextmanager
+def parameters_remembered():
+    """Within it, `web_parameters` works out each web's parameters of the same points once:
+    lining the webs up (`alignment.align`) asks the same of a web about three times (the
+    30 x 30 grid: 24,420 calls, 7,770 different; 3.1 s of the layouts' 5.8 s)."""
+    global _REMEMBERED
+    outer = _REMEMBERED
+    if outer is None:
+        _REMEMBERED = {}
+    try:
+        yield
+    finally:
+        _REMEMBERED = outer
+
+
 def web_parameters(c: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """(s, t) of points of a planar web, by Newton's method on the bilinear map."""
+    """(s, t) of points of a planar web, by Newton's method on the bilinear map (read-only
+    where remembered: `parameters_remembered`)."""
+    remembered = _REMEMBERED
+    if remembered is None:
+        return _web_parameters(c, points)
+    points = np.asarray(points, dtype=float)
+    key = (c.dtype.str, c.tobytes(), points.shape, points.tobytes())
+    found = remembered.get(key)
+    if found is None:
+        found = remembered[key] = _web_parameters(c, points)
+        found.setflags(write=False)
+    return found
+
+
+def _web_parameters(c: np.ndarray, points: np.ndarray) -> np.ndarray:
     u = c[1] - c[0]
     w = c[3] - c[0]
     normal = cross3(u, w)
