@@ -169,3 +169,27 @@ def test_the_queue_gives_each_web_once_from_both_ends():
     assert taken == [3, 21, 13, 5, 8] and queue.take_front() is None and queue.take_back() is None
     assert queue.taken() == 5
     assert webs.web_pieces is pipeline.web_pieces  # the tests above patch the one the build calls
+
+
+def test_a_plate_that_fails_comes_before_the_other_pieces_failing(monkeypatch):
+    """The cuts across flanges are built while the child splits webs, but as before a
+    plate's failure is the one reported; theirs only when every plate was built."""
+    model, _ = api.load(FIXTURES / "double_bottom.json")
+    web_ids = sorted(i for i, p in model.plates.items() if p.kind == "web")
+    split = pipeline.web_pieces
+
+    def cuts_fail(*args):
+        raise GeometryError("flange cut: no flange")
+
+    def failing(plate, *args, **kwargs):
+        if plate.id == web_ids[-1]:
+            raise GeometryError("the split lines miss the face")
+        return split(plate, *args, **kwargs)
+
+    monkeypatch.setattr(build_apart, "APART_FROM_SECONDS", 0.0)
+    monkeypatch.setattr(pipeline, "flange_cuts", cuts_fail)
+    with pytest.raises(GeometryError, match="flange cut: no flange$"):
+        pipeline.build_pieces(model)
+    monkeypatch.setattr(pipeline, "web_pieces", failing)
+    with pytest.raises(GeometryError, match=rf"^plate {web_ids[-1]}: the split lines miss the face$"):
+        pipeline.build_pieces(model)

@@ -182,6 +182,9 @@ class WebQueue:
     def taken(self) -> int:
         return self._ends[0] + len(self.idents) - 1 - self._ends[1]
 
+    def taken_from_back(self) -> list[int]:
+        return self.idents[self._ends[1] + 1:]
+
     def _take(self, end: int, step: int) -> int | None:
         if self._lock is None:
             return self._next(end, step)
@@ -230,7 +233,7 @@ class WebsApart:
 
     def taken_by_child(self) -> list[int]:
         """The webs at the queue's back end that the child took (once it has ended)."""
-        return self.queue.idents[self.queue._ends[1] + 1:]
+        return self.queue.taken_from_back()
 
     def abandon(self) -> None:
         kill_child(self.pid)

@@ -317,7 +317,8 @@ def build_pieces(model: Model, edge_vertices: dict | None = None, progress: Repo
              for i in webs]
 
     def meanwhile():
-        """The other plates and pieces, while a child splits webs."""
+        """The other plates and pieces, while a child splits webs; a failure is kept to be
+        raised once every plate is built (a plate's, then the other pieces')."""
         built, failed = {}, {}
         for done, ident in enumerate(others):
             report_progress(progress, Step("build", done=done, total=len(model.plates), unit="plates"))
@@ -327,8 +328,11 @@ def build_pieces(model: Model, edge_vertices: dict | None = None, progress: Repo
                                              (edge_vertices or {}).get(ident, ())), None)
             except GeometryError as exc:
                 failed[ident] = str(exc)
-                break  # the plates after it have larger ids
-        return built, failed, (other_pieces(model, aligned) if not failed else [])
+                return built, failed, None  # the plates after it have larger ids
+        try:
+            return built, failed, other_pieces(model, aligned)
+        except GeometryError as exc:
+            return built, failed, exc
 
     def taken(count: int) -> None:
         report_progress(progress, Step("build", done=len(others) + count, total=len(model.plates), unit="plates"))
@@ -340,6 +344,8 @@ def build_pieces(model: Model, edge_vertices: dict | None = None, progress: Repo
     if failed:
         first = min(failed)  # the first in id order, whichever process met it
         raise GeometryError(f"plate {first}: {failed[first]}")
+    if isinstance(after, GeometryError):
+        raise after
     report_progress(progress, Step("build", done=len(model.plates), total=len(model.plates), unit="plates"))
     pieces: list[Piece] = []
     layouts = {}
