@@ -193,3 +193,15 @@ def test_a_plate_that_fails_comes_before_the_other_pieces_failing(monkeypatch):
     monkeypatch.setattr(pipeline, "web_pieces", failing)
     with pytest.raises(GeometryError, match=rf"^plate {web_ids[-1]}: the split lines miss the face$"):
         pipeline.build_pieces(model)
+
+
+def test_one_core_splits_every_web_here_with_the_same_bytes(monkeypatch, tmp_path):
+    """A process allowed one core forks no child, and gives the bytes it gives with one."""
+    path = FIXTURES / "grid_4x4.json"
+    monkeypatch.setattr(build_apart, "APART_FROM_SECONDS", 0.0)
+    with_child = _repair(path, tmp_path)
+    forked = []
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0})
+    monkeypatch.setattr(build_apart.WebsApart, "__init__", lambda self, *a: forked.append(a))
+    assert not build_apart.can_fork()
+    assert _repair(path, tmp_path) == with_child and not forked

@@ -146,8 +146,12 @@ def sent_apart(costs: list[float]) -> bool:
 
 
 def can_fork() -> bool:
-    """Where a child can be forked and the system has room for it to copy this process."""
+    """Where a child can be forked, this process may run on two cores or more (a batch
+    job given one core gains nothing from it) and the system has room for the child to
+    copy this process."""
     if not (hasattr(os, "fork") and sys.platform.startswith("linux")):
+        return False
+    if len(os.sched_getaffinity(0)) < 2:
         return False
     from mesher.resources import available_mb, rss_mb
 
