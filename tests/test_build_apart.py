@@ -42,6 +42,7 @@ def _all_to_the_child(monkeypatch) -> list:
         return heard[-1]
 
     monkeypatch.setattr(build_apart, "APART_FROM_SECONDS", 0.0)
+    monkeypatch.setattr(build_apart, "can_fork", lambda: True)  # whatever this machine's cores and memory
     monkeypatch.setattr(build_apart.WebQueue, "take_front", lambda self: None)
     monkeypatch.setattr(build_apart.WebsApart, "results", spy)
     return heard
@@ -135,6 +136,7 @@ def test_a_child_that_dies_leaves_its_webs_here(monkeypatch, tmp_path):
         return pack(piece)
 
     monkeypatch.setattr(build_apart, "APART_FROM_SECONDS", 0.0)
+    monkeypatch.setattr(build_apart, "can_fork", lambda: True)
     monkeypatch.setattr(pipeline, "web_pieces", slow_here)
     monkeypatch.setattr(build_apart, "pack", die)
     monkeypatch.setattr(build_apart.WebsApart, "results", lambda self: heard.append(results(self)) or heard[-1])
@@ -198,8 +200,11 @@ def test_a_plate_that_fails_comes_before_the_other_pieces_failing(monkeypatch):
 def test_one_core_splits_every_web_here_with_the_same_bytes(monkeypatch, tmp_path):
     """A process allowed one core forks no child, and gives the bytes it gives with one."""
     path = FIXTURES / "grid_4x4.json"
-    monkeypatch.setattr(build_apart, "APART_FROM_SECONDS", 0.0)
+    heard = _all_to_the_child(monkeypatch)
     with_child = _repair(path, tmp_path)
+    assert len(heard) == 1
+    monkeypatch.undo()
+    monkeypatch.setattr(build_apart, "APART_FROM_SECONDS", 0.0)
     forked = []
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0})
     monkeypatch.setattr(build_apart.WebsApart, "__init__", lambda self, *a: forked.append(a))
