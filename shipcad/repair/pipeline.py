@@ -3,8 +3,9 @@
 1. merge entities given twice (duplicates.py), then snap points (merge close points,
    land near-miss points on plates, trim corners poking through a plate back onto it)
    and find where another plate's edge crosses a plate's plane near its edge (snap.py);
-2. build every plate as a face (webs as strips; those crossings as outline vertices),
-   rods/lines as edges, response points as vertices;
+2. build every plate as a face (webs as strips, split on both cores on a large model:
+   build_apart.py; those crossings as outline vertices), rods/lines as edges, response
+   points as vertices;
 3. ONE tolerant general fuse of all of them (fuse.py; an edge tolerance OCCT sets
    short of what it took as coincident is raised rather than the fuse repeated);
 4. keep what belongs to the structure, order the faces for meshing, and describe
