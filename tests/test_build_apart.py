@@ -165,6 +165,26 @@ def test_a_web_that_cannot_be_split_fails_the_build_first_in_id_order(child_take
         pipeline.repair(model)
 
 
+def test_no_shared_lock_no_child_the_same_bytes(monkeypatch, tmp_path):
+    """Where the system gives no shared semaphore, the webs are all split here."""
+    import multiprocessing.context
+
+    path = FIXTURES / "deck_panel_dirty.json"
+    with monkeypatch.context() as here:
+        _here_only(here)
+        expected = _repair(path, tmp_path)
+
+    def no_semaphore(self, *args, **kwargs):
+        raise OSError(38, "Function not implemented")
+
+    monkeypatch.setattr(build_apart, "APART_FROM_SECONDS", 0.0)
+    monkeypatch.setattr(build_apart, "can_fork", lambda: True)
+    monkeypatch.setattr(multiprocessing.context.BaseContext, "Lock", no_semaphore)
+    forked = []
+    monkeypatch.setattr(build_apart.WebsApart, "__init__", lambda self, *a: forked.append(a))
+    assert _repair(path, tmp_path) == expected and not forked
+
+
 def test_the_queue_gives_each_web_once_from_both_ends():
     queue = build_apart.WebQueue([3, 5, 8, 13, 21], shared=True)
     taken = [queue.take_front(), queue.take_back(), queue.take_back(), queue.take_front(), queue.take_front()]

@@ -255,7 +255,10 @@ def split_all(webs: list[int], costs: list[float], build, meanwhile, taken=None,
     progress). Returns id -> (pieces, layout), id -> message of each web that failed,
     and what `meanwhile()` returned. `apart`: False never packs nor forks."""
     packed = apart and sent_apart(costs)
-    queue = WebQueue(webs, shared=packed and can_fork())
+    try:
+        queue = WebQueue(webs, shared=packed and can_fork())
+    except OSError:  # no shared semaphore here (a system without /dev/shm): no child either
+        queue = WebQueue(webs, shared=False)
     child = WebsApart(queue, build) if queue.shared else None
     try:
         done_meanwhile = meanwhile()
