@@ -49,6 +49,18 @@ def available_mb() -> float | None:
     return None
 
 
+def room_to_fork() -> bool:
+    """Whether a child can be forked here (Linux) and the system has the memory for it
+    to come to copy all of this process (MemAvailable at least this process's RSS)."""
+    import os
+    import sys
+
+    if not (hasattr(os, "fork") and sys.platform.startswith("linux")):
+        return False
+    available = available_mb()
+    return available is None or available >= rss_mb()
+
+
 def snapshot(seconds: float) -> dict:
     return {"seconds": round(seconds, 4), "rss_mb": round(rss_mb(), 1), "peak_rss_mb": round(peak_rss_mb(), 1)}
 
@@ -180,5 +192,5 @@ def reap_child(pid: int) -> None:
     except ChildProcessError:
         pass
 
-__all__ = ["COMMAND_GC_THRESHOLDS", "available_mb", "collector_paused", "collect_rarely", "die_with_parent", "kill_child", "reap_child", "freeze_long_lived", "measured", "peak_rss_mb", "return_free_memory",
+__all__ = ["COMMAND_GC_THRESHOLDS", "available_mb", "room_to_fork", "collector_paused", "collect_rarely", "die_with_parent", "kill_child", "reap_child", "freeze_long_lived", "measured", "peak_rss_mb", "return_free_memory",
            "return_free_memory_if_large", "rss_mb", "snapshot"]

@@ -28,17 +28,16 @@ from __future__ import annotations
 import io
 import os
 import pickle
-import sys
 from dataclasses import dataclass, replace
 from functools import partial
 
 from OCP.BinTools import BinTools
-from OCP.TopAbs import TopAbs_EDGE
+from OCP.TopAbs import TopAbs_EDGE, TopAbs_Orientation
 from OCP.TopExp import TopExp
 from OCP.TopoDS import TopoDS_Iterator, TopoDS_Shape
 from OCP.TopTools import TopTools_DataMapOfShapeListOfShape, TopTools_IndexedMapOfShape, TopTools_ListOfShape
 
-from mesher.resources import die_with_parent, kill_child, reap_child
+from mesher.resources import die_with_parent, kill_child, reap_child, room_to_fork
 
 from ..errors import GeometryError
 from .faces import Piece
@@ -113,7 +112,7 @@ def unpack(packed: PackedWeb) -> Piece:
     for key, images in packed.images:
         found = TopTools_ListOfShape()
         for place, orientation in images:
-            found.Append(places.FindKey(place).Oriented(_ORIENTATIONS[orientation]))
+            found.Append(places.FindKey(place).Oriented(TopAbs_Orientation(orientation)))
         table.Bind(places.FindKey(key), found)
     return replace(packed.fields, shape=shape, original=original, local=KnownImages(table), faces=_children(shape),
                    split_edges=_children(splits), stiffener_edges=_children(across))
@@ -128,15 +127,6 @@ def _children(shape: TopoDS_Shape) -> list[TopoDS_Shape]:
     return out
 
 
-def _orientations():
-    from OCP.TopAbs import TopAbs_EXTERNAL, TopAbs_FORWARD, TopAbs_INTERNAL, TopAbs_REVERSED
-
-    return {int(o): o for o in (TopAbs_FORWARD, TopAbs_REVERSED, TopAbs_INTERNAL, TopAbs_EXTERNAL)}
-
-
-_ORIENTATIONS = _orientations()
-
-
 def sent_apart(costs: list[float]) -> bool:
     """Whether webs estimated at `costs` seconds (`split_seconds`) are split as large
     models' are: each one packed and unpacked (`pack`, `unpack`), by whichever process
@@ -146,17 +136,10 @@ def sent_apart(costs: list[float]) -> bool:
 
 
 def can_fork() -> bool:
-    """Where a child can be forked, this process may run on two cores or more (a batch
-    job given one core gains nothing from it) and the system has room for the child to
-    copy this process."""
-    if not (hasattr(os, "fork") and sys.platform.startswith("linux")):
-        return False
-    if len(os.sched_getaffinity(0)) < 2:
-        return False
-    from mesher.resources import available_mb, rss_mb
-
-    available = available_mb()
-    return available is None or available >= rss_mb()
+    """Where a child can be forked with room to copy this process (`room_to_fork`) and
+    this process may run on two cores or more (a batch job given one core gains nothing
+    from it)."""
+    return room_to_fork() and len(os.sched_getaffinity(0)) >= 2
 
 
 class WebQueue:

@@ -18,12 +18,11 @@ process holds (the child may come to copy as much of it) or where fork is missin
 from __future__ import annotations
 
 import os
-import sys
 
 from OCP.TopAbs import TopAbs_FACE
 from OCP.TopoDS import TopoDS_Shape
 
-from mesher.resources import die_with_parent, kill_child, reap_child
+from mesher.resources import die_with_parent, kill_child, reap_child, room_to_fork
 
 from .fuse import is_valid, shape_map
 
@@ -93,14 +92,7 @@ def check_meanwhile(shape: TopoDS_Shape, parallel: bool = True) -> Verdict:
 
 
 def _worth_a_child(shape: TopoDS_Shape) -> bool:
-    from mesher.resources import available_mb, rss_mb
-
-    if not (hasattr(os, "fork") and sys.platform.startswith("linux")):
-        return False
-    if shape_map(shape, TopAbs_FACE).Extent() < APART_FROM_FACES:
-        return False
-    available = available_mb()
-    return available is None or available >= rss_mb()
+    return shape_map(shape, TopAbs_FACE).Extent() >= APART_FROM_FACES and room_to_fork()
 
 
 __all__ = ["APART_FROM_FACES", "Verdict", "check_meanwhile"]
