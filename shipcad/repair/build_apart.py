@@ -170,6 +170,7 @@ class WebQueue:
         return self._ends[0] + len(self.idents) - 1 - self._ends[1]
 
     def taken_from_back(self) -> list[int]:
+        """The webs taken from the back (all of them once the child has ended)."""
         return self.idents[self._ends[1] + 1:]
 
     def _take(self, end: int, step: int) -> int | None:
@@ -190,7 +191,7 @@ class WebsApart:
     """A child forked now splits webs from the back of `queue` (`build(ident)` ->
     (pieces, layout)) until the queue is empty; `results()` -> (id -> (packed pieces,
     layout), id -> failure message) of the webs it took, or None where it ended unheard
-    (`taken_by_child` then says which webs it had taken)."""
+    (`WebQueue.taken_from_back` then says which webs it had taken)."""
 
     def __init__(self, queue: WebQueue, build):
         self.queue = queue
@@ -217,10 +218,6 @@ class WebsApart:
         finally:
             self._reader = -1
             reap_child(self.pid)
-
-    def taken_by_child(self) -> list[int]:
-        """The webs at the queue's back end that the child took (once it has ended)."""
-        return self.queue.taken_from_back()
 
     def abandon(self) -> None:
         kill_child(self.pid)
@@ -255,7 +252,7 @@ def split_all(webs: list[int], costs: list[float], build, meanwhile, taken=None,
         if child is not None:
             answer = child.results()
             if answer is None:  # the child ended unheard: the webs it took are split here
-                answer = split_webs(partial(next, iter(child.taken_by_child()), None), build, packed)
+                answer = split_webs(partial(next, iter(queue.taken_from_back()), None), build, packed)
             child = None
             built.update(answer[0])
             failed.update(answer[1])
