@@ -335,13 +335,13 @@ def compare_with_manifest(faces, edges, vertices, edges_of_face, manifest: Manif
 
 
 def check_without_occ(text: BrepText, path: Path, manifest: Manifest, keep_gmsh_model: bool = False,
-                      spans: list | None = None) -> bool:
+                      spans: list | None = None, ahead: ReadAhead | None = None) -> bool:
     """The manifest describes this BREP (the module's docstring), without OCP; returns
     whether gmsh was needed (`measure_without_occ`). `keep_gmsh_model`: gmsh reads the
     file for the gmsh engine while the text is walked (`check_beside_reading`), and its
     model is left to the engine; `spans`: the timeline's, for that route."""
     if keep_gmsh_model:
-        return check_beside_reading(text, path, manifest, [] if spans is None else spans)
+        return check_beside_reading(text, path, manifest, [] if spans is None else spans, ahead)
     faces, edges, vertices, edges_of_face, gmsh_needed = measure_without_occ(
         text, path, False, position_tolerance(manifest))
     compare_with_manifest(faces, edges, vertices, edges_of_face, manifest, path.name)
@@ -358,7 +358,65 @@ def walked_and_compared(text: BrepText, numbering, path: Path, manifest: Manifes
     return faces, edges, numbering, left
 
 
-def check_beside_reading(text: BrepText, path: Path, manifest: Manifest, spans: list) -> bool:
+class ReadAhead:
+    """A BREP read before its manifest came (`read_ahead`): its text, its records'
+    numbering and gmsh's reading of it (the current gmsh model, `READING_MODEL`), which
+    `check_beside_reading` takes in place of reading the file again once the manifest
+    shows that its writer checked exactly these bytes (`usable`); `discard` otherwise.
+    `shipcad run`'s repair writes geometry.brep as soon as the repaired shape is known,
+    and the meshing process reads it while the repair still describes it."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.text: BrepText | None = None
+        self.numbering = None
+        self.started = False
+        """Whether the reading initialised gmsh."""
+        self.error: str | None = None
+        """gmsh's one-line refusal of the file (None: read)."""
+        self.held = False
+        """Whether gmsh holds the reading's model (until taken or discarded)."""
+
+    def usable(self, path: Path, manifest: Manifest) -> bool:
+        """Read from `path`, and the very bytes the manifest's writer found valid, with
+        no located shapes: what `check_brep` would read with gmsh now."""
+        return (self.held and Path(path) == self.path and self.text is not None
+                and checked_valid_by_writer(self.text, manifest) and self.text.counts[b"Locations"] == 0)
+
+    def discard(self) -> None:
+        """gmsh's reading let go (a file written again since, or a manifest that does not vouch for it)."""
+        held, self.held = self.held, False
+        self.text = self.numbering = None
+        if held:
+            close_reading(self.started, logged=True)
+
+
+def read_ahead(path: Path, spans: list) -> ReadAhead:
+    """The text of `path` read, its records numbered, then the file read by gmsh, as
+    `check_beside_reading` does (the same guards first: gmsh reads only a complete text
+    whose records are sound); a file that fails them is left to the check, which reads
+    it again and refuses it in its order. `spans`: the timeline's, for the numbering
+    ("mesh.check") and gmsh's reading ("mesh.import")."""
+    from .timeline import span
+    from .worker import PROCESS
+
+    ahead = ReadAhead(path)
+    text = readable_text(ahead.path)
+    if text is None or text.counts[b"Locations"] > 0:
+        return ahead
+    try:
+        with span("mesh.check", spans, PROCESS):
+            numbering = read_numbering(text, ahead.path.name)
+    except BrepError:
+        return ahead
+    with span("mesh.import", spans, PROCESS, time.thread_time):
+        ahead.started, ahead.error = open_reading(ahead.path, logged=True)
+    ahead.text, ahead.numbering, ahead.held = text, numbering, True
+    return ahead
+
+
+def check_beside_reading(text: BrepText, path: Path, manifest: Manifest, spans: list,
+                         ahead: ReadAhead | None = None) -> bool:
     """`check_without_occ` for the gmsh engine: gmsh reads the file (the engine's import,
     `open_reading`) while a thread measures the text and compares it with the manifest
     (`walked_and_compared`, `mesher.beside`: gmsh's reading lets go of the GIL); then gmsh
@@ -369,19 +427,28 @@ def check_beside_reading(text: BrepText, path: Path, manifest: Manifest, spans: 
     are sound (`read_numbering`), both found so first.
     The refusals are the sequential check's, in its order: the text's and the
     comparison's first, then gmsh's where the check needed gmsh; where it did not, a
-    file gmsh cannot read is left to the engine's import to refuse, as before."""
+    file gmsh cannot read is left to the engine's import to refuse, as before.
+    `ahead`: this file's numbering and gmsh's reading, done before the manifest came
+    (`read_ahead`; `ReadAhead.usable`), taken instead of done again."""
     from .beside import Beside
     from .engines.gmsh.session import keep_for_engine
     from .timeline import span
     from .worker import PROCESS
 
-    with span("mesh.check", spans, PROCESS):
-        numbering = read_numbering(text, path.name)
+    if ahead is not None:
+        numbering = ahead.numbering
+    else:
+        with span("mesh.check", spans, PROCESS):
+            numbering = read_numbering(text, path.name)
     walk = Beside(lambda: walked_and_compared(text, numbering, path, manifest), "mesh.check", spans, PROCESS)
     started = False
     try:
-        with span("mesh.import", spans, PROCESS, time.thread_time):
-            started, error = open_reading(path, logged=True)
+        if ahead is not None:
+            started, error = ahead.started, ahead.error
+            ahead.held = False  # its model is this check's now
+        else:
+            with span("mesh.import", spans, PROCESS, time.thread_time):
+                started, error = open_reading(path, logged=True)
     finally:
         walk.wait()
     kept = False
@@ -477,14 +544,16 @@ def face_edges(faces, edges) -> dict[int, list[int]]:
 
 
 def check_brep(path: Path, manifest: Manifest, keep_gmsh_model: bool = False, spans: list | None = None,
-               text: BrepText | None = None) -> str:
+               text: BrepText | None = None, ahead: ReadAhead | None = None) -> str:
     """All the checks, in order: complete text, a valid shape, the manifest's shape.
     Returns how validity was established: "BRepCheck_Analyzer" (OCP loaded) or
     "writer" (the manifest's digest matched; gmsh and the text did the rest).
     `keep_gmsh_model`: the gmsh engine meshes next in this process, and gmsh reads the
     file for it during the check (`check_without_occ`). `spans`: the timeline's, given
     the check's ("mesh.check") and gmsh's reading beside it ("mesh.import"). `text`: the
-    file's text, read already (`read_text`)."""
+    file's text, read already (`read_text`). `ahead`: the file read before the manifest
+    came (`read_ahead`): taken where it is `usable` and gmsh is to keep its model, else
+    let go here."""
     from .timeline import clock, process_cpu
     from .worker import PROCESS
 
@@ -494,13 +563,18 @@ def check_brep(path: Path, manifest: Manifest, keep_gmsh_model: bool = False, sp
     def check_span_ends() -> None:
         spans.append(("mesh.check", PROCESS, began[0], clock(), process_cpu() - began[1]))
 
+    if ahead is not None and not (keep_gmsh_model and ahead.usable(path, manifest)):
+        ahead.discard()
+        ahead = None
+    if ahead is not None:
+        text = ahead.text
     try:
         text = read_text(path) if text is None else text
         if checked_valid_by_writer(text, manifest) and text.counts[b"Locations"] == 0:
             if keep_gmsh_model:  # from here on the check records its own spans, beside gmsh's reading
                 check_span_ends()
                 began = None
-            check_without_occ(text, path, manifest, keep_gmsh_model, spans)
+            check_without_occ(text, path, manifest, keep_gmsh_model, spans, ahead)
             return "writer"
         shape = read_brep(path)
         check_against_manifest(shape, manifest, path.name)
@@ -510,5 +584,6 @@ def check_brep(path: Path, manifest: Manifest, keep_gmsh_model: bool = False, sp
             check_span_ends()
 
 
-__all__ = ["SECTIONS", "check_against_manifest", "check_brep", "check_brep_text", "check_without_occ",
-           "measure_with_occ", "measure_without_occ", "needs_occ", "read_brep", "sha256_of"]
+__all__ = ["SECTIONS", "ReadAhead", "check_against_manifest", "check_brep", "check_brep_text", "check_without_occ",
+           "measure_with_occ", "measure_without_occ", "needs_occ", "read_ahead", "read_brep",
+           "sha256_of"]

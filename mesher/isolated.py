@@ -11,7 +11,9 @@ for it in a loop that signal handlers can interrupt:
 - the child checks the BREP against the manifest (`geometry_check`), meshes, and
   sends the `MeshResult` back through a pipe (pickled: the same arrays, byte for byte);
   its progress reaches the caller's `progress` callback;
-- the job (BREP path, manifest, options) goes to the child's stdin, pickled;
+- the job (BREP path, manifest, options) goes to the child's stdin, pickled; a worker
+  started ahead may first be asked to read the BREP before its manifest is known
+  (`Worker.read_ahead`), which its check then takes if the manifest vouches for it;
 - the child's stdout (fd 1) goes to /dev/null: OpenCASCADE and gmsh print there, and
   stdout is the caller's, for results;
 - a watchdog stops the child after `timeout` seconds (and after `check_time_limit` s
@@ -48,7 +50,7 @@ from . import handover
 from .manifest import Manifest, for_job
 from .progress import send
 from .resources import collector_paused
-from .worker import EXIT_OUT_OF_MEMORY, near_cap, vm_peak_kb
+from .worker import EXIT_OUT_OF_MEMORY, READ_AHEAD, near_cap, vm_peak_kb
 
 DEFAULT_MEMORY_LIMIT_MB = 20_000
 """The child's address-space cap: what a 24 GB machine can give one mesher and live."""
@@ -119,6 +121,26 @@ class Worker:
         self.process, self.receiver, self.backend = process, receiver, backend
         self.after_job = None
         """Called (no arguments) once the job is sent: the caller's work that can run while it meshes."""
+        self.asked_ahead = False
+
+    def read_ahead(self, brep: Path, memory_limit_mb: int | None = DEFAULT_MEMORY_LIMIT_MB) -> bool:
+        """Ask the worker to read `brep` now, before its job (and manifest) is known: its
+        text, its numbering and gmsh's reading (`geometry_check.read_ahead`), under
+        `memory_limit_mb`; the job's check takes that reading where the job's manifest
+        vouches for the very bytes read (`ReadAhead.usable`), and reads the file again
+        otherwise. Once per worker, for a gmsh engine only (the one that reads the file
+        this way); returns whether it was asked."""
+        if self.asked_ahead or PRELOADED.get(self.backend) != "gmsh" or self.process.poll() is not None:
+            return False
+        request = pickle.dumps({"brep": str(brep), "memory_limit_mb": memory_limit_mb},
+                               protocol=pickle.HIGHEST_PROTOCOL)
+        self.asked_ahead = True
+        try:
+            self.process.stdin.write(READ_AHEAD + len(request).to_bytes(8, "little") + request)
+            self.process.stdin.flush()
+        except OSError:  # it died: its job's sending and exit code say so
+            return False
+        return True
 
     def exported(self, file: str) -> dict:
         """What the worker says of the files it writes after its result (the job's

@@ -27,6 +27,11 @@ ends_after_job = False
 garbage collector's scans for good (`read_job`, `engines.gmsh.run.keep_out_of_collections`)."""
 EXIT_OUT_OF_MEMORY = 86
 """The exit code when an allocation failed (sending a message might fail too)."""
+READ_AHEAD = b"A"
+"""The first byte of a request on stdin to read the BREP before the job comes
+(`mesher.isolated.Worker.read_ahead`): then an 8-byte little-endian length and the
+request's pickle, {"brep": path, "memory_limit_mb": cap}, and the job after it. A job's
+own pickle starts otherwise (0x80, pickle's protocol 2 and later)."""
 
 
 def _cap_memory(limit_mb) -> None:
@@ -95,9 +100,13 @@ class PipeProgress:
         self.conn.send(("step", step))
 
 
-def run(conn: Connection, job: dict, spans: list | None = None) -> None:
+def run(conn: Connection, job: dict, spans: list | None = None, ahead=None, check_announced: bool = False) -> None:
     """Check, mesh, and send the result with what each step cost this process
-    (`result.stats["worker"]`: seconds and memory of loading, checking, meshing)."""
+    (`result.stats["worker"]`: seconds and memory of loading, checking, meshing, and
+    what became of a reading ahead, "read_ahead": "taken", "let go" or None).
+    `ahead`: the BREP read before the job came (`geometry_check.ReadAhead`), taken by
+    the check where the manifest vouches for the very file read, else let go;
+    `check_announced`: the parent was told already that the check's phase began."""
     from . import handover
     from .isolated import meshes_with_gmsh, resolve_backend
     from .resources import measured, return_free_memory_if_large
@@ -106,12 +115,17 @@ def run(conn: Connection, job: dict, spans: list | None = None) -> None:
     costs: dict = {}
     spans = list(spans or [])
     brep = Path(job["brep"])
+    read_ahead = None if ahead is None else "taken"
     with measured("load", costs), span("mesh.load", spans, PROCESS):
         import gmsh  # noqa: F401  (mapped before the cap: loading the libraries is not meshing)
 
         from .geometry_check import check_brep, needs_occ, readable_text
 
-        text = readable_text(brep)  # read once, for this and for the check (None: the check says why)
+        if ahead is not None and not (meshes_with_gmsh(job["backend"]) and ahead.usable(brep, job["manifest"])):
+            ahead.discard()  # written again since it was read, or not what its writer checked
+            ahead, read_ahead = None, "let go"
+        # read once, for this and for the check (None: the check says why)
+        text = ahead.text if ahead is not None else readable_text(brep)
         occ = needs_occ(brep, job["manifest"], text)
         if occ:  # a BREP its writer did not check: BRepCheck_Analyzer, through OCP
             import OCP.BRepTools  # noqa: F401
@@ -119,17 +133,20 @@ def run(conn: Connection, job: dict, spans: list | None = None) -> None:
     options = job["options"]
     if job["progress"]:
         options.progress = PipeProgress(conn)
-    conn.send(("phase", "check"))
+    if not check_announced:
+        conn.send(("phase", "check"))
     with measured("check", costs):  # its spans: the check's, and gmsh's reading beside it for a gmsh engine
         validity = check_brep(brep, job["manifest"], keep_gmsh_model=meshes_with_gmsh(job["backend"]),
-                              spans=spans, text=text)
+                              spans=spans, text=text, ahead=ahead)
+    del ahead
     del text
     return_free_memory_if_large()  # what the check's text walk held (0.9 GB on the 30 x 30 grid once), before meshing
     conn.send(("phase", "mesh"))
     with measured("mesh", costs), span("mesh.mesh", spans, PROCESS):
         result = resolve_backend(job["backend"])(brep, job["manifest"], options)
     return_free_memory_if_large()  # the engine's model, freed: not resident while this process exports
-    result.stats["worker"] = {**costs, "occ_loaded": occ, "validity": validity, "modules": len(sys.modules)}
+    result.stats["worker"] = {**costs, "occ_loaded": occ, "validity": validity, "read_ahead": read_ahead,
+                              "modules": len(sys.modules)}
     result.stats["timeline"] = spans + list(result.stats.get("timeline") or [])
     handover.send(conn, "result", result)
     if job.get("export"):  # the files the caller left to this process, written while it scores
@@ -172,33 +189,83 @@ def preload(names: list[str]) -> None:
         from .engines import gmsh as gmsh_engines  # noqa: F401
 
 
-def started_spans(*marks: tuple[float, float]) -> list:
+def started_spans(*marks: tuple[float, float], ahead: tuple | None = None) -> list:
     """The worker's start (interpreter and imports, from the process's start to `main`),
     its preloading and its wait for the job, as timeline spans: `marks` are (clock, CPU)
-    at `main`, after the preloading and once the job is read."""
+    at `main`, after the preloading and once the job is read. `ahead`: where the BREP was
+    read before the job came (`read_ahead_then_job`), (clock, CPU) when the request came
+    and when the reading ended, and the reading's own spans: the wait is then the time
+    before the request, and any after the reading until the job."""
     from .timeline import process_started
 
     began = process_started()
     (entered, entered_cpu), (loaded, loaded_cpu), (job_read, job_read_cpu) = marks
     spans = [("mesh.start", PROCESS, began, entered, entered_cpu)] if began is not None else []
-    return spans + [("mesh.preload", PROCESS, entered, loaded, loaded_cpu - entered_cpu),
-                    ("mesh.wait_for_job", PROCESS, loaded, job_read, job_read_cpu - loaded_cpu)]
+    spans.append(("mesh.preload", PROCESS, entered, loaded, loaded_cpu - entered_cpu))
+    if ahead is None:
+        return spans + [("mesh.wait_for_job", PROCESS, loaded, job_read, job_read_cpu - loaded_cpu)]
+    (asked, asked_cpu), (read, read_cpu), reading = ahead
+    spans.append(("mesh.wait_for_job", PROCESS, loaded, asked, asked_cpu - loaded_cpu))
+    spans += reading
+    if job_read > read:
+        spans.append(("mesh.wait_for_job", PROCESS, read, job_read, max(0.0, job_read_cpu - read_cpu)))
+    return spans
 
 
-def read_job(stream) -> dict:
+def read_job(stream, first: bytes = b"") -> dict:
     """The pickled job, unpickled with the garbage collector off and its objects kept
     out of later full scans (gc.freeze): a large manifest is millions of objects, and
     each quarter more of them made a full scan of all (15 x 15 grid: 0.36 -> 0.12 s
-    CPU to unpickle its manifest). This process ends after its job."""
+    CPU to unpickle its manifest). This process ends after its job. `first`: the
+    stream's first byte, read already."""
     import gc
 
-    data = stream.read()
+    data = first + stream.read()
     gc.disable()
     try:
         return pickle.loads(data)
     finally:
         gc.freeze()
         gc.enable()
+
+
+def read_ahead_then_job(stream, conn: Connection) -> tuple:
+    """After a read-ahead request (`READ_AHEAD`, its first byte read already): the BREP
+    read (`geometry_check.read_ahead`, under the request's memory cap) while a thread
+    reads the job as it comes, and tells the parent the check's phase has begun once it
+    has it, so that the parent's watchdog times a reading still going on. Returns the
+    job, the `ReadAhead`, and the marks and spans for `started_spans(ahead=)`."""
+    import threading
+
+    from .geometry_check import read_ahead
+    from .timeline import clock, process_cpu
+
+    asked = clock(), process_cpu()
+    size = int.from_bytes(stream.read(8), "little")
+    request = pickle.loads(stream.read(size))
+    _cap_memory(request.get("memory_limit_mb"))
+    got: dict = {}
+
+    def take_job() -> None:
+        try:
+            got["job"] = read_job(stream)
+            got["read"] = clock(), process_cpu()
+            conn.send(("phase", "check"))
+        except BaseException as exc:  # noqa: BLE001 - raised in the main thread
+            got["error"] = exc
+
+    reader = threading.Thread(target=take_job, name="job", daemon=True)
+    reader.start()
+    reading: list = []
+    try:
+        ahead = read_ahead(Path(request["brep"]), reading)
+        read = clock(), process_cpu()
+    finally:
+        reader.join()  # its message to the parent sent before this thread sends any
+    if "error" in got:
+        ahead.discard()
+        raise got["error"]
+    return got["job"], ahead, got["read"], (asked, read, reading)
 
 
 def main(argv: list[str]) -> int:
@@ -214,10 +281,16 @@ def main(argv: list[str]) -> int:
     try:
         preload(argv[1:])
         loaded = clock(), process_cpu()
-        job = read_job(sys.stdin.buffer)
-        spans = started_spans(entered, loaded, (clock(), process_cpu()))
+        stream = sys.stdin.buffer
+        first = stream.read(1)
+        if first == READ_AHEAD:
+            job, ahead, job_read, marks = read_ahead_then_job(stream, conn)
+            spans = started_spans(entered, loaded, job_read, ahead=marks)
+        else:
+            job, ahead = read_job(stream, first), None
+            spans = started_spans(entered, loaded, (clock(), process_cpu()))
         sys.path[:] = job["sys_path"]
-        run(conn, job, spans)
+        run(conn, job, spans, ahead, check_announced=ahead is not None)
     except BaseException as exc:  # noqa: BLE001 - everything goes to the parent
         if _out_of_memory(exc, job.get("memory_limit_mb")):
             os._exit(EXIT_OUT_OF_MEMORY)

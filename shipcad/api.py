@@ -32,7 +32,7 @@ from .validate import advice, check, validate
 REPAIR_OUTPUTS = ("geometry.brep", "geometry.step", "manifest.json", "repair-report.json")
 
 def repair(model: Model, progress=None, timeline: "Timeline | None" = None,
-           defer_shape_checks: bool = False, kernel_loaded=None) -> "Repaired":
+           defer_shape_checks: bool = False, kernel_loaded=None, on_shape=None) -> "Repaired":
     """Model -> clean BREP + manifest + report (`shipcad.repair.repair`). The geometry
     kernel is imported here, on first use, so that a command refused before any work
     (bad input, an absurd size) answers at once without loading it. `timeline`: where
@@ -40,7 +40,9 @@ def repair(model: Model, progress=None, timeline: "Timeline | None" = None,
     the report's short edges, sharp corners and extremes are left to
     `repair.complete_shape_checks` (the caller calls it before writing the report).
     `kernel_loaded`: a `repair_process.KernelLoad`, the kernel's loading done ahead by
-    this process (its span and cost are the report's `repair.load`)."""
+    this process (its span and cost are the report's `repair.load`). `on_shape(shape)`:
+    called with the repaired shape as soon as it is made, before its manifest
+    (`repair.pipeline.repair`)."""
     from mesher.resources import measured
     from mesher.timeline import StepRecorder, Timeline
 
@@ -57,7 +59,7 @@ def repair(model: Model, progress=None, timeline: "Timeline | None" = None,
     steps = StepRecorder(timeline, "repair", progress)  # the repair's own steps (snap, fuse, ...) as spans
     with measured("repair", costs), timeline.span("repair"):
         try:
-            repaired = repair_model(model, progress=steps, defer_shape_checks=defer_shape_checks)
+            repaired = repair_model(model, progress=steps, defer_shape_checks=defer_shape_checks, on_shape=on_shape)
         finally:
             steps.finish()
     resources = {**costs, **repaired.report.get("resources", {})}  # + the repair's own steps
@@ -113,34 +115,73 @@ def write_repair(repaired: Repaired, folder: str | Path, force: bool = False, ex
 
 
 def write_repair_files(repaired: Repaired, folder: Path, extra_warnings=(), progress=None,
-                       timeline: "Timeline | None" = None, release: bool = False, on_manifest=None) -> None:
+                       timeline: "Timeline | None" = None, release: bool = False, on_manifest=None,
+                       written=None) -> None:
     """The four files straight into `folder` (a staging folder the caller owns); the
     report, written last, holds what writing each of the others cost (`resources`);
     `progress` counts the files; `timeline` gets a span per file; `release`: the shape
     and the manifest are let go as soon as the files have what they need of them, and
-    `on_manifest(manifest)` is called before (`write_repair_rest`)."""
+    `on_manifest(manifest)` is called before (`write_repair_rest`); `written`: see
+    `write_brep_file`."""
     from mesher.progress import counted
 
     tick = counted(progress, "write geometry", REPAIR_OUTPUTS, "files")
     tick(0)
-    write_brep_file(repaired, folder, timeline)
+    write_brep_file(repaired, folder, timeline, written)
     write_repair_rest(repaired, folder, extra_warnings, lambda i: tick(i + 1), timeline, release=release,
                       on_manifest=on_manifest)
 
 
-def write_brep_file(repaired: Repaired, folder: Path, timeline: "Timeline | None" = None) -> None:
+def write_brep_file(repaired: Repaired, folder: Path, timeline: "Timeline | None" = None,
+                    written: "BrepWritten | None" = None) -> None:
     """geometry.brep, and its digest in the manifest when the repair found the shape
-    valid (so that the mesher need not check it again)."""
+    valid (so that the mesher need not check it again). `written`: where the file was
+    written already, during the repair (`BrepWritten`): not written again if it holds
+    this very shape, and what writing it cost goes in the report."""
     from mesher.resources import measured
     from mesher.timeline import Timeline
 
     timeline = timeline or Timeline()
     costs = repaired.report.setdefault("resources", {})
-    with writing("geometry.brep"), measured("write.geometry.brep", costs), timeline.span("write.geometry.brep"):
-        write_brep(folder / "geometry.brep", repaired.shape)
-        if repaired.report.get("valid"):  # the repair checked the shape (BRepCheck_Analyzer): the mesher need not
-            repaired.manifest.valid_brep_sha256 = hashlib.sha256((folder / "geometry.brep").read_bytes()).hexdigest()
+    path = folder / "geometry.brep"
+    if written is not None and written.holds(repaired.shape, path):
+        costs["write.geometry.brep"] = dict(written.cost)
+    else:
+        with writing("geometry.brep"), measured("write.geometry.brep", costs), timeline.span("write.geometry.brep"):
+            write_brep(path, repaired.shape)
+    if repaired.report.get("valid"):  # the repair checked the shape (BRepCheck_Analyzer): the mesher need not
+        with writing("geometry.brep"):
+            repaired.manifest.valid_brep_sha256 = hashlib.sha256(path.read_bytes()).hexdigest()
     costs["write.geometry.brep"]["process"] = timeline.process
+
+
+class BrepWritten:
+    """geometry.brep written as soon as the repaired shape is known (`repair(on_shape=)`,
+    inside the description, before the manifest is made), then `then()` (`shipcad run`'s
+    repair child tells the command, whose meshing process starts reading the file while
+    the repair describes it). A shape made anew (a fuse repeated) is written again, and
+    `then` is called once only. `write_brep_file(written=)` leaves the file as it is if
+    it holds the repaired shape."""
+
+    def __init__(self, folder: Path, timeline: "Timeline", then=None):
+        self.path, self.timeline, self.then = folder / "geometry.brep", timeline, then
+        self.shape = None
+        self.cost: dict = {}
+
+    def __call__(self, shape) -> None:
+        from mesher.resources import measured
+
+        costs: dict = {}
+        with writing("geometry.brep"), measured("write.geometry.brep", costs), \
+                self.timeline.span("write.geometry.brep"):
+            write_brep(self.path, shape)
+        self.shape, self.cost = shape, costs["write.geometry.brep"]
+        then, self.then = self.then, None
+        if then is not None:
+            then()
+
+    def holds(self, shape, path: Path) -> bool:
+        return self.shape is not None and self.shape is shape and Path(path) == self.path
 
 
 def write_repair_rest(repaired: Repaired, folder: Path, extra_warnings=(), tick=None,
@@ -337,7 +378,8 @@ def _repair_apart_meshing_meanwhile(model: Model, warnings: list[str], folder: P
 
         flight = start_repair(model, folder, warnings, progress, timeline, hand_over=True,
                               close_in_child=(worker.process.stdin.fileno(), worker.receiver.fileno()),
-                              meanwhile=lambda: load_ahead(settings.backend), more_warnings=advised)
+                              meanwhile=lambda: load_ahead(settings.backend), more_warnings=advised,
+                              on_brep=lambda: worker.read_ahead(folder / "geometry.brep", settings.memory_limit_mb))
         if progress:
             progress("meshing")
         repair_report: dict = {}

@@ -158,6 +158,7 @@ def stage_resources(result) -> dict:
            for step in ("load", "check", "mesh") if step in worker}
     if worker:
         out["mesh.check"]["validity"] = worker.get("validity")
+        out["mesh.check"]["read_ahead"] = worker.get("read_ahead")  # the BREP read before the manifest came
     for stage in ("score", "fullquad"):
         if stage in result.timings:
             out[stage] = {**snapshot(result.timings[stage]), "process": "shipcad"}

@@ -11,10 +11,13 @@ dies without a word is named. Where fork is not available, or this process has
 loaded the kernel already (a library caller, a test), the work runs in this process.
 
 With two jobs or more, `run` meshes while the child writes the STEP (`start_repair`
-with `hand_over=True`): the child sends the mesher's manifest as soon as geometry.brep
-is written, and the STEP, manifest.json and repair-report.json follow while the
-meshing process works; a thread here takes the child's last words as they come, so
-the child ends as soon as it is done rather than when the mesh is.
+with `hand_over=True`): the child writes geometry.brep as soon as the repaired shape is
+known, before its manifest is made, and says so ("brep written": the meshing process,
+started before the repair, reads the file meanwhile, `mesher.isolated.Worker.read_ahead`);
+it sends the mesher's manifest once made, and the STEP, manifest.json and
+repair-report.json follow while the meshing process works; a thread here takes the
+child's last words as they come, so the child ends as soon as it is done rather than
+when the mesh is.
 
 `shipcad run` forks the child first of all (`prefork`), so that it loads the kernel
 while the command starts; `start_repair` then sends it its job through a pipe.
@@ -173,7 +176,7 @@ def _load_kernel() -> KernelLoad | None:
 
 def start_repair(model, folder: Path, warnings: list[str], progress=None, timeline=None,
                  hand_over: bool = False, close_in_child: tuple[int, ...] = (), meanwhile=None,
-                 more_warnings=None) -> "RepairInFlight":
+                 more_warnings=None, on_brep=None) -> "RepairInFlight":
     """The repair and its files started in a forked child (`can_repair_apart` must hold).
     Returns once the child is done, or with `hand_over` (and the memory for it,
     `room_to_overlap`) once it has sent the mesher's manifest, as soon as geometry.brep is
@@ -188,11 +191,13 @@ def start_repair(model, folder: Path, warnings: list[str], progress=None, timeli
     before its answers are waited for (what this process will need after the repair,
     loaded while it repairs). `more_warnings()`: warnings for the report after
     `warnings`, worked out here while the child forked ahead repairs (sent after its
-    job; before the fork where there is no such child)."""
+    job; before the fork where there is no such child). `on_brep()`: called once the
+    child, handing over, has written geometry.brep, before its manifest is made (once at
+    most; the file may be written again if the fuse is repeated)."""
     origin = timeline.origin if timeline is not None else None
     waiting = _take_prefork()
     if waiting is not None:
-        flight = RepairInFlight(model, waiting.answers, waiting.pid, progress, timeline)
+        flight = RepairInFlight(model, waiting.answers, waiting.pid, progress, timeline, on_brep)
         try:
             try:
                 job = (model, folder, warnings, progress is not None, origin, hand_over, more_warnings is not None)
@@ -217,7 +222,7 @@ def start_repair(model, folder: Path, warnings: list[str], progress=None, timeli
                 os.close(fd)
             _child(model, folder, warnings, Connection(write_end), progress is not None, origin, hand_over)
         os.close(write_end)
-        flight = RepairInFlight(model, Connection(read_end), pid, progress, timeline)
+        flight = RepairInFlight(model, Connection(read_end), pid, progress, timeline, on_brep)
     try:
         if meanwhile is not None:
             meanwhile()
@@ -232,9 +237,9 @@ class RepairInFlight:
     """A repair child being waited for: `manifest` once it has sent one, `finish()` for the
     rest, `abandon()` to end it (the caller failing)."""
 
-    def __init__(self, model, channel: Connection, pid: int, progress, timeline):
+    def __init__(self, model, channel: Connection, pid: int, progress, timeline, on_brep=None):
         self.model, self.channel, self.pid = model, channel, pid
-        self.progress, self.timeline = progress, timeline
+        self.progress, self.timeline, self.on_brep = progress, timeline, on_brep
         self.manifest = None
         self.handed_over = False
         """Whether the child sent the mesher's manifest before writing its other files."""
@@ -267,6 +272,9 @@ class RepairInFlight:
         if kind == "progress":
             if relay and self.progress is not None:
                 self.progress(payload)
+        elif kind == "brep written":
+            if self.on_brep is not None:
+                self.on_brep()
         elif kind in ("manifest", "handed over"):
             # its bytes go on to the mesher as they came, and are read here once the mesh is back
             self.manifest = manifest_io.ReceivedManifest(*payload)
@@ -329,13 +337,13 @@ def _in_this_process(model, folder: Path, warnings: list[str], progress, timelin
 
 
 def _repaired(model, warnings, progress, timeline, defer_shape_checks: bool = False,
-              loaded: KernelLoad | None = None):
+              loaded: KernelLoad | None = None, on_shape=None):
     """`api.repair`, the reader's warnings first in its report (`warnings`: a list, or
     `_Later`, those still to come from the command)."""
     from . import api
 
     repaired = api.repair(model, progress=progress, timeline=timeline, defer_shape_checks=defer_shape_checks,
-                          kernel_loaded=loaded)
+                          kernel_loaded=loaded, on_shape=on_shape)
     if isinstance(warnings, _Later):
         warnings = warnings.all()
     repaired.report["warnings"] = warnings + repaired.report["warnings"]
@@ -435,21 +443,30 @@ def _handing_over(model, folder: Path, warnings: list[str], send, timeline, chan
     (warnings and report sections the mesher does not need: `pipeline.complete_shape_checks`)
     and the other three files (`api.write_repair_rest`, the shape and manifest let go
     before the STEP's transfer); where the memory is short (`room_to_overlap`), the
-    checks and the four files first."""
+    checks and the four files first. geometry.brep is written as soon as the shape is
+    known, in the description, where the memory allows the meshing process to read it
+    meanwhile (`api.BrepWritten`; "brep written" tells the command)."""
     from mesher.progress import counted
     from mesher.resources import return_free_memory
 
     from . import api
 
-    repaired = _repaired(model, warnings, send, timeline, defer_shape_checks=True, loaded=loaded)
+    written = api.BrepWritten(folder, timeline, then=lambda: channel.send(("brep written", None)))
+
+    def on_shape(shape) -> None:
+        if room_to_overlap():
+            written(shape)
+
+    repaired = _repaired(model, warnings, send, timeline, defer_shape_checks=True, loaded=loaded, on_shape=on_shape)
     if not room_to_overlap():
         _complete_shape_checks(repaired, timeline)
         api.write_repair_files(repaired, folder, progress=send, timeline=timeline, release=True,
-                               on_manifest=lambda manifest: channel.send(("manifest", _manifest_payload(manifest))))
+                               on_manifest=lambda manifest: channel.send(("manifest", _manifest_payload(manifest))),
+                               written=written)
         return repaired
     tick = counted(send, "write geometry", api.REPAIR_OUTPUTS, "files")
     tick(0)
-    api.write_brep_file(repaired, folder, timeline)
+    api.write_brep_file(repaired, folder, timeline, written)
     tick(1)
     channel.send(("handed over", _manifest_payload(repaired.manifest)))  # before the STEP's face list is set: the mesher's
     return_free_memory()  # what the fuse freed, back to the system while the mesher works

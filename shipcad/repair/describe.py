@@ -103,9 +103,12 @@ class Numbering:
 
 
 def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts, sizes: MeshSizes,
-             input_model: Model | None = None):
+             input_model: Model | None = None, on_shape=None):
     """`input_model`: the model as read, whose corner and end order the decks' side
-    numbering and flange default follow (the repair works on a canonical order)."""
+    numbering and flange default follow (the repair works on a canonical order).
+    `on_shape(shape)`: called with the result's shape as soon as it is made, before the
+    manifest is (`shipcad run`'s repair writes geometry.brep there, for the meshing
+    process to read while the rest is described)."""
     warnings: list[str] = []
     fixes: list[dict] = []
     faces = collect_faces(pieces, fused, warnings, fixes, model.label)
@@ -114,6 +117,8 @@ def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts, size
     face_shapes = [f.shape for f in ordered]
     free_edges, free_vertices = kept_besides_faces(pieces, fused, face_shapes, warnings)
     numbering = Numbering(compound(face_shapes + free_edges + free_vertices))
+    if on_shape is not None:
+        on_shape(numbering.shape)
 
     provenance = edge_provenance(pieces, fused, numbering)
     mark_strip_boundaries(ordered, numbering, provenance)

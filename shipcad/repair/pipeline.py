@@ -56,12 +56,15 @@ class Repaired:
 
 
 def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_region: int | None = None,
-           defer_shape_checks: bool = False) -> Repaired:
+           defer_shape_checks: bool = False, on_shape=None) -> Repaired:
     """`shapes_per_region`: the size of the fuse's regions (`regions.SHAPES_PER_REGION`;
     a smaller one makes a small model fuse by regions too). `defer_shape_checks`: the
     short edges, sharp corners and extreme sizes of the result (warnings and report
     sections only; 8 s of the 30 x 30 grid's repair) are left to `complete_shape_checks`,
-    which `shipcad run`'s repair child calls once the mesher has its manifest."""
+    which `shipcad run`'s repair child calls once the mesher has its manifest.
+    `on_shape(shape)`: called with the repaired shape as soon as the description has made
+    it (`describe.describe`), before its manifest; again if the shape is made anew (a fuse
+    repeated because its result was not valid)."""
     with StageCosts() as costs:
         t0 = time.perf_counter()
         with costs.stage("snap"):
@@ -100,7 +103,8 @@ def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_reg
             report_progress(progress, f"fused in {costs.costs['repair.fuse']['seconds']:.2f} s")
             report_progress(progress, Step("describe"))  # the manifest of the fuse's result: not counted
             with costs.stage("describe"), collector_paused():
-                return describe(snapped, pieces, fused, layouts, mesh_sizes(snapped, layouts), input_model=model)
+                return describe(snapped, pieces, fused, layouts, mesh_sizes(snapped, layouts), input_model=model,
+                                on_shape=on_shape)
 
         report_progress(progress, Step("fuse", detail=f"{len(pieces)} shapes"))  # one OCCT call: not counted
         fused, fuzzy, fuse_info = fuse(checked_meanwhile=True)  # its check beside the description

@@ -1,0 +1,187 @@
+"""geometry.brep read by the meshing process before its manifest comes (issue 10): `shipcad
+run`'s repair writes the file as soon as the repaired shape is known, inside the
+description, and the worker started before the repair reads it (its text, its numbering,
+gmsh's reading) while the repair still makes the manifest. The check takes that reading
+only where the job's manifest vouches for the very bytes read; the mesh is the same
+either way, and a file written again, named otherwise or damaged is read and refused as
+it was before."""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import FIXTURES
+from mesher import geometry_check
+from mesher import manifest as manifest_mod
+from mesher.backends import BrepError
+from mesher.engines.gmsh import session
+from mesher.isolated import start_worker
+from mesher.run import mesh_folder
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _same_mesh(a, b) -> None:
+    for name in ("nodes", "quads", "trias", "beams", "quad_group", "tria_group", "beam_group", "quad_face"):
+        x, y = getattr(a.mesh, name), getattr(b.mesh, name)
+        assert x.shape == y.shape and x.tobytes() == y.tobytes(), name
+
+
+def _spans(result, step: str) -> list[tuple]:
+    return [s for s in result.stats["timeline"] if s[0] == step]
+
+
+def _nothing_left_behind() -> bool:
+    import gmsh
+
+    models = set(gmsh.model.list()) if gmsh.isInitialized() else set()
+    return session._kept is None and not {"geometry-check", "mesher"} & models
+
+
+def test_a_worker_that_read_the_brep_ahead_meshes_the_same(repaired):
+    folder = repaired("double_bottom")
+    plain = mesh_folder(folder)
+    worker = start_worker("gmsh-pp")
+    assert worker.read_ahead(folder / "geometry.brep")
+    assert not worker.read_ahead(folder / "geometry.brep")  # once per worker
+    ahead = mesh_folder(folder, worker=worker)
+    _same_mesh(plain, ahead)
+    assert plain.stats["worker"]["read_ahead"] is None
+    assert ahead.stats["worker"]["read_ahead"] == "taken" and ahead.stats["worker"]["validity"] == "writer"
+    # gmsh read the file before the job ran, and once only
+    (reading,) = _spans(ahead, "mesh.import")[:1]
+    (load,) = _spans(ahead, "mesh.load")
+    assert reading[3] <= load[2]
+    assert len([s for s in _spans(ahead, "mesh.import") if s[1] == "mesher.worker"]) == 2  # the reading, the engine's
+    assert len(_spans(plain, "mesh.import")) == 2
+
+
+def test_a_reading_of_another_file_is_let_go(repaired):
+    deck, bottom = repaired("deck_panel"), repaired("double_bottom")
+    worker = start_worker("gmsh-pp")
+    worker.read_ahead(deck / "geometry.brep")
+    result = mesh_folder(bottom, worker=worker)
+    assert result.stats["worker"]["read_ahead"] == "let go"
+    _same_mesh(mesh_folder(bottom), result)
+
+
+def test_a_file_written_again_after_its_reading_is_read_again(repaired, tmp_path):
+    """The fuse repeated: the repair writes geometry.brep again after the worker read it;
+    the new manifest's digest is not the one of the bytes read."""
+    folder = tmp_path / "again"
+    shutil.copytree(repaired("deck_panel"), folder)
+    ahead = geometry_check.read_ahead(folder / "geometry.brep", [])
+    assert ahead.held and ahead.error is None
+    for name in ("geometry.brep", "manifest.json"):
+        shutil.copy(repaired("double_bottom") / name, folder / name)
+    manifest = manifest_mod.read(folder / "manifest.json")
+    assert not ahead.usable(folder / "geometry.brep", manifest)
+    try:
+        assert geometry_check.check_brep(folder / "geometry.brep", manifest, keep_gmsh_model=True,
+                                         ahead=ahead) == "writer"
+        assert not ahead.held and ahead.text is None
+        assert session._kept is not None  # the new file's reading, left to the engine
+        faces = manifest_mod.read(repaired("double_bottom") / "manifest.json").faces
+        assert len(session._kept["face_edges"]) == len(faces)
+    finally:
+        session.discard_kept()
+    assert _nothing_left_behind()
+
+
+def test_a_truncated_file_is_not_read_ahead_and_refused_as_before(repaired, tmp_path, monkeypatch):
+    import gmsh
+
+    folder = tmp_path / "cut"
+    shutil.copytree(repaired("deck_panel"), folder)
+    brep = folder / "geometry.brep"
+    brep.write_bytes(brep.read_bytes()[: brep.stat().st_size // 2])
+    readings = []
+    monkeypatch.setattr(gmsh.model.occ, "importShapes", lambda *a, **k: readings.append(a))
+    ahead = geometry_check.read_ahead(brep, [])
+    assert not ahead.held and readings == []
+    manifest = manifest_mod.read(folder / "manifest.json")
+    manifest.valid_brep_sha256 = hashlib.sha256(brep.read_bytes()).hexdigest()  # a digest that lies
+    with pytest.raises(BrepError, match="truncated"):
+        geometry_check.check_brep(brep, manifest, keep_gmsh_model=True, ahead=ahead)
+    assert readings == [] and _nothing_left_behind()
+
+
+def test_a_damaged_file_read_ahead_is_refused_by_the_worker_in_one_line(repaired, tmp_path):
+    """Complete, but a vertex record without its point (gmsh's reader would crash on it):
+    the reading ahead stops at the records, and the check refuses it as without it."""
+    folder = tmp_path / "damaged"
+    shutil.copytree(repaired("deck_panel"), folder)
+    brep = folder / "geometry.brep"
+    data = brep.read_bytes()
+    at = data.index(b"\nVe\n") + len(b"\nVe\n")
+    tolerance_end = data.index(b"\n", at) + 1
+    point_end = data.index(b"\n", tolerance_end) + 1
+    brep.write_bytes(data[:tolerance_end] + data[point_end:])
+    manifest = json.loads((folder / "manifest.json").read_text())
+    manifest["valid_brep_sha256"] = hashlib.sha256(brep.read_bytes()).hexdigest()
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    worker = start_worker("gmsh-pp")
+    worker.read_ahead(brep)
+    with pytest.raises(BrepError, match="a vertex record has no point"):
+        mesh_folder(folder, worker=worker)
+
+
+def test_brep_written_holds_the_last_shape_and_says_so_once(tmp_path):
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeBox
+
+    from mesher.timeline import Timeline
+    from shipcad.api import BrepWritten
+    from shipcad.outputs import write_brep
+
+    told = []
+    written = BrepWritten(tmp_path, Timeline(), then=lambda: told.append(1))
+    first, second = BRepPrimAPI_MakeBox(1.0, 2.0, 3.0).Shape(), BRepPrimAPI_MakeBox(4.0, 5.0, 6.0).Shape()
+    written(first)
+    written(second)
+    write_brep(tmp_path / "second.brep", second)
+    assert (tmp_path / "geometry.brep").read_bytes() == (tmp_path / "second.brep").read_bytes()
+    assert told == [1]
+    assert written.holds(second, tmp_path / "geometry.brep") and not written.holds(first, tmp_path / "geometry.brep")
+    assert written.cost["seconds"] >= 0
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="the check goes to a forked child")
+def test_a_shape_described_again_is_given_again(monkeypatch):
+    """The fuse's check says no: the repair fuses again and describes the new result,
+    whose shape `on_shape` gets too; the repaired shape is the last one given."""
+    from shipcad import api
+    from shipcad.repair import pipeline, validity
+
+    monkeypatch.setattr(validity, "APART_FROM_FACES", 1)
+    parent = os.getpid()
+    real = validity.is_valid
+    monkeypatch.setattr(validity, "is_valid", lambda shape, parallel=True: os.getpid() == parent and real(shape, parallel))
+    given = []
+    model, _ = api.load(FIXTURES / "double_bottom.json")
+    repaired = pipeline.repair(model, on_shape=given.append)
+    assert len(given) == 2 and repaired.shape is given[-1] and repaired.report["valid"] is True
+
+
+def test_shipcad_run_reads_the_brep_while_the_repair_describes_it(tmp_path):
+    out = tmp_path / "run"
+    done = subprocess.run([sys.executable, "-m", "shipcad", "run", str(FIXTURES / "double_bottom.json"), "-o",
+                           str(out), "-q", "--jobs", "2"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert done.returncode in (0, 3), done.stderr
+    report = json.loads((out / "report.json").read_text())
+    assert report["resources"]["mesh.check"]["read_ahead"] == "taken"
+    timeline = report["timeline"]
+    (describe,) = [s for s in timeline if s["step"] == "repair.describe"]
+    (written,) = [s for s in timeline if s["step"] == "write.geometry.brep"]
+    readings = [s for s in timeline if s["step"] == "mesh.import" and s["process"] == "mesher.worker"]
+    (load,) = [s for s in timeline if s["step"] == "mesh.load"]
+    # the file written within the description, and read by the worker before its job came
+    assert describe["start_s"] <= written["start_s"] and written["end_s"] <= describe["end_s"] + 0.005
+    assert written["end_s"] <= readings[0]["start_s"] + 0.005 and readings[0]["end_s"] <= load["start_s"] + 0.005
+    assert report["repair"]["resources"]["write.geometry.brep"]["process"] == "shipcad.repair"
