@@ -348,10 +348,14 @@ def check_without_occ(text: BrepText, path: Path, manifest: Manifest, keep_gmsh_
     return gmsh_needed
 
 
-def walked_and_compared(text: BrepText, numbering, path: Path, manifest: Manifest):
+def walked_and_compared(text: BrepText, numbering, path: Path, manifest: Manifest, measured=None):
     """`measured_by_text` and, where it leaves nothing to gmsh, the comparison with the
-    manifest: pure Python and numpy, which can run while gmsh reads the same file."""
-    faces, edges, numbering = measured_by_text(text, path, position_tolerance(manifest), numbering)
+    manifest: pure Python and numpy, which can run while gmsh reads the same file.
+    `measured`: the text's (faces, edges), measured already at the manifest's tolerance."""
+    if measured is not None:
+        faces, edges = measured
+    else:
+        faces, edges, numbering = measured_by_text(text, path, position_tolerance(manifest), numbering)
     left = left_to_gmsh(faces, edges)
     if not (left[0] or left[1]):
         compare_with_manifest(faces, edges, numbering.vertex_xyz, numbering.face_edges, manifest, path.name)
@@ -360,7 +364,8 @@ def walked_and_compared(text: BrepText, numbering, path: Path, manifest: Manifes
 
 class ReadAhead:
     """A BREP read before its manifest came (`read_ahead`): its text, its records'
-    numbering and gmsh's reading of it (the current gmsh model, `READING_MODEL`), which
+    numbering and gmsh's reading of it (the current gmsh model, `READING_MODEL`), with
+    gmsh's answers about that model (`ModelQueries`) and the text's measures, which
     `check_beside_reading` takes in place of reading the file again once the manifest
     shows that its writer checked exactly these bytes (`usable`); `discard` otherwise.
     `shipcad run`'s repair writes geometry.brep as soon as the repaired shape is known,
@@ -376,6 +381,20 @@ class ReadAhead:
         """gmsh's one-line refusal of the file (None: read)."""
         self.held = False
         """Whether gmsh holds the reading's model (until taken or discarded)."""
+        self.queries = None
+        """gmsh's answers about the model (`engines.gmsh.match.ModelQueries`), for the engine."""
+        self.position_tol: float | None = None
+        self.measured = None
+        """The text's measures of faces and edges (`measured_by_text`) at `position_tol`,
+        worked out from the model's tolerance and the text's vertices as
+        `position_tolerance` works it out from the manifest's: used where the two agree."""
+
+    def measures_for(self, manifest: Manifest):
+        """The text's (faces, edges) measured ahead, where measured at the manifest's
+        `position_tolerance`; else None (measured again)."""
+        if self.measured is None or self.position_tol != position_tolerance(manifest):
+            return None
+        return self.measured
 
     def usable(self, path: Path, manifest: Manifest) -> bool:
         """Read from `path`, and the very bytes the manifest's writer found valid, with
@@ -386,17 +405,21 @@ class ReadAhead:
     def discard(self) -> None:
         """gmsh's reading let go (a file written again since, or a manifest that does not vouch for it)."""
         held, self.held = self.held, False
-        self.text = self.numbering = None
+        self.text = self.numbering = self.queries = self.measured = None
         if held:
             close_reading(self.started, logged=True)
 
 
-def read_ahead(path: Path, spans: list) -> ReadAhead:
+def read_ahead(path: Path, spans: list, tolerance: float | None = None) -> ReadAhead:
     """The text of `path` read, its records numbered, then the file read by gmsh, as
     `check_beside_reading` does (the same guards first: gmsh reads only a complete text
     whose records are sound); a file that fails them is left to the check, which reads
-    it again and refuses it in its order. `spans`: the timeline's, for the numbering
-    ("mesh.check") and gmsh's reading ("mesh.import")."""
+    it again and refuses it in its order. Then gmsh is asked what the engine will ask
+    of the model (`ModelQueries`), and, given the model's `tolerance` (the manifest's to
+    be), the text measures its faces and edges (`measured_by_text`). `spans`: the
+    timeline's, for the numbering and the measures ("mesh.check") and gmsh's reading
+    and answers ("mesh.import")."""
+    from .engines.gmsh.match import ModelQueries
     from .timeline import span
     from .worker import PROCESS
 
@@ -411,8 +434,28 @@ def read_ahead(path: Path, spans: list) -> ReadAhead:
         return ahead
     with span("mesh.import", spans, PROCESS, time.thread_time):
         ahead.started, ahead.error = open_reading(ahead.path, logged=True)
-    ahead.text, ahead.numbering, ahead.held = text, numbering, True
+        ahead.text, ahead.numbering, ahead.held = text, numbering, True
+        if ahead.error is None:
+            ahead.queries = ModelQueries()
+    if tolerance is not None:
+        with span("mesh.check", spans, PROCESS):
+            ahead.position_tol = tolerance_of_points(numbering.vertex_xyz, tolerance)
+            faces, edges, _ = measured_by_text(text, ahead.path, ahead.position_tol, numbering)
+            ahead.measured = faces, edges
     return ahead
+
+
+def tolerance_of_points(xyz: np.ndarray, tolerance: float) -> float:
+    """`position_tolerance` of a manifest whose vertices are at `xyz` (rounded to 1e-6 mm
+    as the manifest's are: the extremes rounded are the rounded points' extremes) and
+    whose tolerance is `tolerance`."""
+    pts = np.asarray(xyz, dtype=float).reshape(-1, 3)
+    if not len(pts):
+        return max(1e-6, 1e-4, 0.05 * float(tolerance or 0.0))
+    low = np.array([round(float(v), 6) for v in pts.min(axis=0)], dtype=float)
+    high = np.array([round(float(v), 6) for v in pts.max(axis=0)], dtype=float)
+    diag = float(np.linalg.norm(high - low))
+    return max(1e-6 * diag, 1e-4, 0.05 * float(tolerance or 0.0))
 
 
 def check_beside_reading(text: BrepText, path: Path, manifest: Manifest, spans: list,
@@ -435,12 +478,14 @@ def check_beside_reading(text: BrepText, path: Path, manifest: Manifest, spans: 
     from .timeline import span
     from .worker import PROCESS
 
+    measured = None
     if ahead is not None:
-        numbering = ahead.numbering
+        numbering, measured = ahead.numbering, ahead.measures_for(manifest)
     else:
         with span("mesh.check", spans, PROCESS):
             numbering = read_numbering(text, path.name)
-    walk = Beside(lambda: walked_and_compared(text, numbering, path, manifest), "mesh.check", spans, PROCESS)
+    walk = Beside(lambda: walked_and_compared(text, numbering, path, manifest, measured), "mesh.check", spans,
+                  PROCESS)
     started = False
     try:
         if ahead is not None:
@@ -462,7 +507,8 @@ def check_beside_reading(text: BrepText, path: Path, manifest: Manifest, spans: 
                 fill_in(faces, edges, numbering, measured_by_gmsh(faces_left, edges_left, path.name), path.name)
                 compare_with_manifest(faces, edges, numbering.vertex_xyz, numbering.face_edges, manifest, path.name)
             if error is None:
-                keep_for_engine(path, READING_MODEL, started, numbering.face_edges)
+                keep_for_engine(path, READING_MODEL, started, numbering.face_edges,
+                                ahead.queries if ahead is not None else None)
                 kept = True
     finally:
         if not kept:

@@ -123,16 +123,18 @@ class Worker:
         """Called (no arguments) once the job is sent: the caller's work that can run while it meshes."""
         self.asked_ahead = False
 
-    def read_ahead(self, brep: Path, memory_limit_mb: int | None = DEFAULT_MEMORY_LIMIT_MB) -> bool:
+    def read_ahead(self, brep: Path, memory_limit_mb: int | None = DEFAULT_MEMORY_LIMIT_MB,
+                   tolerance: float | None = None) -> bool:
         """Ask the worker to read `brep` now, before its job (and manifest) is known: its
         text, its numbering and gmsh's reading (`geometry_check.read_ahead`), under
-        `memory_limit_mb`; the job's check takes that reading where the job's manifest
+        `memory_limit_mb`, and with the model's `tolerance` (the manifest's to be) the
+        text's measures too; the job's check takes that reading where the job's manifest
         vouches for the very bytes read (`ReadAhead.usable`), and reads the file again
         otherwise. Once per worker, for a gmsh engine only (the one that reads the file
         this way); returns whether it was asked."""
         if self.asked_ahead or PRELOADED.get(self.backend) != "gmsh" or self.process.poll() is not None:
             return False
-        request = pickle.dumps({"brep": str(brep), "memory_limit_mb": memory_limit_mb},
+        request = pickle.dumps({"brep": str(brep), "memory_limit_mb": memory_limit_mb, "tolerance": tolerance},
                                protocol=pickle.HIGHEST_PROTOCOL)
         self.asked_ahead = True
         try:

@@ -30,7 +30,8 @@ EXIT_OUT_OF_MEMORY = 86
 READ_AHEAD = b"A"
 """The first byte of a request on stdin to read the BREP before the job comes
 (`mesher.isolated.Worker.read_ahead`): then an 8-byte little-endian length and the
-request's pickle, {"brep": path, "memory_limit_mb": cap}, and the job after it. A job's
+request's pickle, {"brep": path, "memory_limit_mb": cap, "tolerance": the model's or
+None}, and the job after it. A job's
 own pickle starts otherwise (0x80, pickle's protocol 2 and later)."""
 
 
@@ -258,7 +259,7 @@ def read_ahead_then_job(stream, conn: Connection) -> tuple:
     reader.start()
     reading: list = []
     try:
-        ahead = read_ahead(Path(request["brep"]), reading)
+        ahead = read_ahead(Path(request["brep"]), reading, request.get("tolerance"))
         read = clock(), process_cpu()
     finally:
         reader.join()  # its message to the parent sent before this thread sends any

@@ -379,7 +379,8 @@ def _repair_apart_meshing_meanwhile(model: Model, warnings: list[str], folder: P
         flight = start_repair(model, folder, warnings, progress, timeline, hand_over=True,
                               close_in_child=(worker.process.stdin.fileno(), worker.receiver.fileno()),
                               meanwhile=lambda: load_ahead(settings.backend), more_warnings=advised,
-                              on_brep=lambda: worker.read_ahead(folder / "geometry.brep", settings.memory_limit_mb))
+                              on_brep=lambda said: worker.read_ahead(folder / "geometry.brep", settings.memory_limit_mb,
+                                                                     said.get("tolerance")))
         if progress:
             progress("meshing")
         repair_report: dict = {}

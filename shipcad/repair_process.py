@@ -191,9 +191,10 @@ def start_repair(model, folder: Path, warnings: list[str], progress=None, timeli
     before its answers are waited for (what this process will need after the repair,
     loaded while it repairs). `more_warnings()`: warnings for the report after
     `warnings`, worked out here while the child forked ahead repairs (sent after its
-    job; before the fork where there is no such child). `on_brep()`: called once the
+    job; before the fork where there is no such child). `on_brep(said)`: called once the
     child, handing over, has written geometry.brep, before its manifest is made (once at
-    most; the file may be written again if the fuse is repeated)."""
+    most; the file may be written again if the fuse is repeated), with what the child
+    says of it: {"tolerance": the model's, which the manifest will hold}."""
     origin = timeline.origin if timeline is not None else None
     waiting = _take_prefork()
     if waiting is not None:
@@ -274,7 +275,7 @@ class RepairInFlight:
                 self.progress(payload)
         elif kind == "brep written":
             if self.on_brep is not None:
-                self.on_brep()
+                self.on_brep(payload)
         elif kind in ("manifest", "handed over"):
             # its bytes go on to the mesher as they came, and are read here once the mesh is back
             self.manifest = manifest_io.ReceivedManifest(*payload)
@@ -451,7 +452,9 @@ def _handing_over(model, folder: Path, warnings: list[str], send, timeline, chan
 
     from . import api
 
-    written = api.BrepWritten(folder, timeline, then=lambda: channel.send(("brep written", None)))
+    # the model's tolerance, the manifest's to be: the meshing process measures the text with it meanwhile
+    written = api.BrepWritten(folder, timeline,
+                              then=lambda: channel.send(("brep written", {"tolerance": model.tolerance})))
 
     def on_shape(shape) -> None:
         if room_to_overlap():

@@ -15,6 +15,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from conftest import FIXTURES
@@ -185,3 +186,53 @@ def test_shipcad_run_reads_the_brep_while_the_repair_describes_it(tmp_path):
     assert describe["start_s"] <= written["start_s"] and written["end_s"] <= describe["end_s"] + 0.005
     assert written["end_s"] <= readings[0]["start_s"] + 0.005 and readings[0]["end_s"] <= load["start_s"] + 0.005
     assert report["repair"]["resources"]["write.geometry.brep"]["process"] == "shipcad.repair"
+
+
+def test_the_texts_measures_and_gmshs_answers_asked_ahead_are_those_asked_after(repaired):
+    """With the model's tolerance the reading ahead measures the text as the check would
+    at the manifest's tolerance, and asks gmsh what the engine asks of the model: the
+    check and the engine take both, and match the same entities with the same topology."""
+    from mesher.engines.gmsh import match
+
+    folder = repaired("double_bottom")
+    brep = folder / "geometry.brep"
+    manifest = manifest_mod.read(folder / "manifest.json")
+    ahead = geometry_check.read_ahead(brep, [], manifest.tolerance)
+    assert ahead.position_tol == geometry_check.position_tolerance(manifest)
+    faces, edges = ahead.measures_for(manifest)
+    want_faces, want_edges, _ = geometry_check.measured_by_text(
+        ahead.text, brep, geometry_check.position_tolerance(manifest), ahead.numbering)
+    assert faces.tobytes() == want_faces.tobytes() and edges.tobytes() == want_edges.tobytes()
+    queries = ahead.queries
+    try:
+        assert geometry_check.check_brep(brep, manifest, keep_gmsh_model=True, ahead=ahead) == "writer"
+        with session.Session():
+            face_edges = session.import_brep(brep)  # takes the check's model, and the answers asked with it
+            assert session.taken_queries() is queries
+            with_queries = match.match_entities(manifest, face_edges, queries)
+            asked_now = match.match_entities(manifest, face_edges)
+            for name in ("tag_face", "tag_edge", "tag_vertex", "face_boundaries"):
+                assert getattr(with_queries, name) == getattr(asked_now, name), name
+            a, b = match.read_topology(with_queries, manifest, queries), match.read_topology(asked_now, manifest)
+            assert a.face_edges == b.face_edges and a.edge_vertices == b.edge_vertices
+            assert all((x is None) == (y is None) and (x is None or all(np.array_equal(p, q) for p, q in zip(x, y)))
+                       for x, y in ((a.edge_tangents[e], b.edge_tangents[e]) for e in a.edge_tangents))
+        with session.Session():
+            session.import_brep(brep)  # nothing left by a check: read here, and no answers with it
+            assert session.taken_queries() is None
+    finally:
+        session.discard_kept()
+    assert _nothing_left_behind()
+
+
+def test_measures_at_another_tolerance_are_measured_again(repaired):
+    folder = repaired("deck_panel")
+    brep = folder / "geometry.brep"
+    manifest = manifest_mod.read(folder / "manifest.json")
+    ahead = geometry_check.read_ahead(brep, [], 10 * (manifest.tolerance or 1.0) + 1.0)
+    assert ahead.measured is not None and ahead.measures_for(manifest) is None
+    try:
+        assert geometry_check.check_brep(brep, manifest, keep_gmsh_model=True, ahead=ahead) == "writer"
+    finally:
+        session.discard_kept()
+    assert _nothing_left_behind()

@@ -107,6 +107,26 @@ class GmshEntities:
     """gmsh face tag -> its boundary curves, where `match_entities` read them."""
 
 
+class ModelQueries:
+    """gmsh's answers about the current model that need no manifest, asked at once: its
+    entities, its curves' mid-parameter points and end vertices, its surfaces' boundary
+    curves, its points' positions. The meshing process asks them while it reads the
+    BREP ahead of its manifest (`mesher.geometry_check.read_ahead`), and `match_entities`
+    and `read_topology` take them instead of asking again (the same calls, the same
+    numbers: 30 x 30 grid, 1.2 s)."""
+
+    def __init__(self):
+        import gmsh
+
+        self.curves = [t for _, t in gmsh.model.getEntities(1)]
+        self.surfaces = [t for _, t in gmsh.model.getEntities(2)]
+        self.points = [t for _, t in gmsh.model.getEntities(0)]
+        self.curve_midpoints = curve_midpoints(self.curves)
+        self.surface_curves = downward(2, self.surfaces)
+        self.point_positions = point_positions(self.points)
+        self.curve_points = downward(1, self.curves)
+
+
 def match_tolerance(manifest: Manifest) -> float:
     """How far a gmsh entity's point may be from its manifest entity's."""
     pts = np.array([v.xyz for v in manifest.vertices], dtype=float).reshape(-1, 3)
@@ -114,23 +134,28 @@ def match_tolerance(manifest: Manifest) -> float:
     return max(1e-6 * diag, 1e-4, 0.05 * float(manifest.tolerance or 0.0))
 
 
-def match_entities(manifest: Manifest, read_face_edges: dict[int, list[int]] | None = None) -> GmshEntities:
+def match_entities(manifest: Manifest, read_face_edges: dict[int, list[int]] | None = None,
+                   queries: ModelQueries | None = None) -> GmshEntities:
     """Match the gmsh model's entities (the BREP imported) to the manifest's.
     `read_face_edges`: each face's edges as the geometry check read them in the BREP's
-    text, which it found to be the manifest's faces (`session.import_brep`)."""
+    text, which it found to be the manifest's faces (`session.import_brep`); `queries`:
+    gmsh's answers about this model, asked already (`ModelQueries`)."""
     import gmsh
 
     pts = np.array([v.xyz for v in manifest.vertices], dtype=float).reshape(-1, 3)
     tol = match_tolerance(manifest)
     ents = GmshEntities()
 
-    edges = [t for _, t in gmsh.model.getEntities(1)]
-    got = curve_midpoints(edges)
+    edges = queries.curves if queries is not None else [t for _, t in gmsh.model.getEntities(1)]
+    got = queries.curve_midpoints if queries is not None else curve_midpoints(edges)
     want = np.array([e.midpoint for e in manifest.edges], dtype=float).reshape(-1, 3)
     ents.tag_edge, moved_e = match_points("edge", edges, got, want, tol)
 
-    faces = [t for _, t in gmsh.model.getEntities(2)]
-    boundaries = downward(2, faces) if read_face_edges is not None else None
+    faces = queries.surfaces if queries is not None else [t for _, t in gmsh.model.getEntities(2)]
+    if read_face_edges is None:
+        boundaries = None
+    else:
+        boundaries = queries.surface_curves if queries is not None else downward(2, faces)
     if boundaries is not None and faces_in_text_order(faces, boundaries, read_face_edges, ents.tag_edge, manifest):
         ents.tag_face, moved_f = {t: t for t in faces}, 0
         ents.face_boundaries = dict(zip(faces, boundaries))
@@ -139,8 +164,8 @@ def match_entities(manifest: Manifest, read_face_edges: dict[int, list[int]] | N
         want = np.array([f.centroid for f in manifest.faces], dtype=float).reshape(-1, 3)
         ents.tag_face, moved_f = match_points("face", faces, got, want, tol)
 
-    verts = [t for _, t in gmsh.model.getEntities(0)]
-    got = point_positions(verts)
+    verts = queries.points if queries is not None else [t for _, t in gmsh.model.getEntities(0)]
+    got = queries.point_positions if queries is not None else point_positions(verts)
     ents.tag_vertex, moved_v = match_points("vertex", verts, got, pts, tol)
 
     # gmsh numbers vertices in another order than TopExp::MapShapes (the manifest's,
@@ -184,17 +209,19 @@ def faces_in_text_order(faces: list[int], boundaries: list[list[int]], read_face
     return True
 
 
-def read_topology(ents: GmshEntities, manifest: Manifest | None = None) -> Topology:
+def read_topology(ents: GmshEntities, manifest: Manifest | None = None,
+                  queries: ModelQueries | None = None) -> Topology:
     """Boundary edges per face, end vertices and end tangents per edge, from gmsh, in
     manifest indices (faces and edges in gmsh's order, which is the manifest's). With
     the `manifest`, a straight edge's tangents are its chord's direction (`_chord`)
-    rather than gmsh's derivative: two gmsh calls less per edge (15 x 15 grid: 1.8 s)."""
+    rather than gmsh's derivative: two gmsh calls less per edge (15 x 15 grid: 1.8 s).
+    `queries`: gmsh's answers about this model, asked already (`ModelQueries`)."""
     import gmsh
 
     edge_vertices, edge_tangents = {}, {}
-    curves = [t for _, t in gmsh.model.getEntities(1)]
+    curves = queries.curves if queries is not None else [t for _, t in gmsh.model.getEntities(1)]
     bent = []
-    for t, down in zip(curves, downward(1, curves)):
+    for t, down in zip(curves, queries.curve_points if queries is not None else downward(1, curves)):
         edge = ents.tag_edge[t]
         edge_vertices[edge] = tuple(ents.tag_vertex[v] for v in down)
         edge_tangents[edge] = None if manifest is None else _chord(manifest, edge, edge_vertices[edge])
@@ -203,7 +230,7 @@ def read_topology(ents: GmshEntities, manifest: Manifest | None = None) -> Topol
     for t, ends in zip(bent, end_derivatives(bent)):
         edge_tangents[ents.tag_edge[t]] = _unit_ends(ends)
     face_edges = {}
-    surfaces = [t for _, t in gmsh.model.getEntities(2)]
+    surfaces = queries.surfaces if queries is not None else [t for _, t in gmsh.model.getEntities(2)]
     known = ents.face_boundaries
     for t, down in zip(surfaces, [known[t] for t in surfaces] if known else downward(2, surfaces)):
         face_edges[ents.tag_face[t]] = [ents.tag_edge[c] for c in down]

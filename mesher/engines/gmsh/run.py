@@ -38,7 +38,7 @@ from .groups import can_fork, curve_nodes, default_jobs, face_groups, group_cost
 from .curve_table import read as read_curve_table
 from .group_model import curve_ends_of, drop_whole_model, group_models, group_settings
 from .match import match_entities, read_topology
-from .session import Session, import_brep, one_line
+from .session import Session, import_brep, one_line, taken_queries
 from .settings import GmshSettings
 
 PROCESS = "mesher.worker"
@@ -66,8 +66,10 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             progress("import", 0.0)
         t0 = time.perf_counter()
         read_face_edges = import_brep(brep_path)
-        ents = match_entities(manifest, read_face_edges)
-        topology = read_topology(ents, manifest)
+        queries = taken_queries()  # asked while the BREP was read ahead of the manifest, or None
+        ents = match_entities(manifest, read_face_edges, queries)
+        topology = read_topology(ents, manifest, queries)
+        del queries
         messages += ents.notes
         stats["time_import"] = time.perf_counter() - t0
         mark("mesh.import")

@@ -24,6 +24,9 @@ HEALING_OFF = (
 _kept: dict | None = None
 """The model the geometry check left for the engine: its name, the file's identity, and
 whether the check initialised gmsh (then the engine's session finalises it)."""
+_taken_queries = None
+"""gmsh's answers about the model the last `import_brep` took over, asked when it was
+read (`match.ModelQueries`), or None."""
 
 
 def file_identity(path: str | Path) -> tuple:
@@ -33,13 +36,15 @@ def file_identity(path: str | Path) -> tuple:
 
 
 def keep_for_engine(path: str | Path, model: str, initialized: bool,
-                    face_edges: dict[int, list[int]] | None = None) -> None:
+                    face_edges: dict[int, list[int]] | None = None, queries=None) -> None:
     """Leave the current gmsh model, which holds `path` read with `HEALING_OFF`, to the
     next `import_brep` of the same file; `face_edges`: the edges of each face as the
     check read them in the file's text (`brep_text.Numbering.face_edges`), checked
-    against the manifest, which `import_brep` hands on."""
+    against the manifest, which `import_brep` hands on; `queries`: gmsh's answers about
+    the model, asked when it was read (`match.ModelQueries`; `taken_queries`)."""
     global _kept
-    _kept = {"model": model, "file": file_identity(path), "initialized": initialized, "face_edges": face_edges}
+    _kept = {"model": model, "file": file_identity(path), "initialized": initialized, "face_edges": face_edges,
+             "queries": queries}
 
 
 def kept_initialized() -> bool:
@@ -83,7 +88,16 @@ def take_kept(path: str | Path) -> tuple[bool, dict[int, list[int]] | None]:
         return False, None
     gmsh.model.remove()
     gmsh.model.setCurrent(kept["model"])
+    global _taken_queries
+    _taken_queries = kept.get("queries")
     return True, kept.get("face_edges")
+
+
+def taken_queries():
+    """gmsh's answers about the model the last `import_brep` took over from the check,
+    asked when the file was read (`match.ModelQueries`); None where it read the file
+    itself or none were asked."""
+    return _taken_queries
 
 
 class Session:
@@ -133,6 +147,8 @@ def import_brep(brep_path: str | Path) -> dict[int, list[int]] | None:
     returns the faces' edges the check read in its text, where it did (else None)."""
     import gmsh
 
+    global _taken_queries
+    _taken_queries = None
     path = Path(brep_path)
     if not path.is_file():
         raise MeshingError(f"{path}: no such BREP file")
