@@ -436,12 +436,18 @@ def read_ahead(path: Path, spans: list, tolerance: float | None = None) -> ReadA
         ahead.started, ahead.error = open_reading(ahead.path, logged=True)
         ahead.text, ahead.numbering, ahead.held = text, numbering, True
         if ahead.error is None:
-            ahead.queries = ModelQueries()
+            try:
+                ahead.queries = ModelQueries()
+            except Exception:  # noqa: BLE001 - gmsh's plain Exception: the engine asks again, and says why
+                ahead.queries = None
     if tolerance is not None:
         with span("mesh.check", spans, PROCESS):
-            ahead.position_tol = tolerance_of_points(numbering.vertex_xyz, tolerance)
-            faces, edges, _ = measured_by_text(text, ahead.path, ahead.position_tol, numbering)
-            ahead.measured = faces, edges
+            try:
+                ahead.position_tol = tolerance_of_points(numbering.vertex_xyz, tolerance)
+                faces, edges, _ = measured_by_text(text, ahead.path, ahead.position_tol, numbering)
+                ahead.measured = faces, edges
+            except BrepError:  # measured again by the check, which refuses the file in its order
+                ahead.measured = None
     return ahead
 
 
