@@ -122,6 +122,9 @@ class Worker:
         self.after_job = None
         """Called (no arguments) once the job is sent: the caller's work that can run while it meshes."""
         self.asked_ahead = False
+        self.busy_beside: int | None = None
+        """The pid of a process that works beside this one's job on the same cores
+        (`MeshOptions.busy_beside`), set by the caller before the job is sent."""
 
     def read_ahead(self, brep: Path, memory_limit_mb: int | None = DEFAULT_MEMORY_LIMIT_MB,
                    tolerance: float | None = None) -> bool:
@@ -223,6 +226,7 @@ def mesh_isolated(brep: Path, manifest: Manifest, backend: str, options: MeshOpt
     job = {
         "brep": str(brep), "manifest": for_job(manifest), "backend": backend, "memory_limit_mb": memory_limit_mb,
         "options": MeshOptions(size=options.size, threads=options.threads, jobs=options.jobs,
+                               busy_beside=worker.busy_beside if worker is not None else options.busy_beside,
                                extra=dict(options.extra)),
         "progress": options.progress is not None, "sys_path": list(sys.path),
         "export": (str(export[0]), tuple(export[1])) if export else None,

@@ -192,5 +192,42 @@ def reap_child(pid: int) -> None:
     except ChildProcessError:
         pass
 
-__all__ = ["COMMAND_GC_THRESHOLDS", "available_mb", "room_to_fork", "collector_paused", "collect_rarely", "die_with_parent", "kill_child", "reap_child", "freeze_long_lived", "measured", "peak_rss_mb", "return_free_memory",
+
+
+class BusyBeside:
+    """A process that works beside this one on the same cores while it lives (`shipcad
+    run`'s repair child writing the STEP while the mesher meshes), known by its pid and
+    its start time (so that a pid used again is not taken for it). Three CPU-bound
+    processes on two cores cost more than their share: on the 30 x 30 grid the face
+    groups' CPU went from 42-54 s to 58-75 s when two of them ran beside the STEP's
+    writer. `cores_left(jobs)` is what the caller should run at once."""
+
+    def __init__(self, pid: int | None):
+        self.pid = int(pid) if pid else None
+        self.started = _start_time(self.pid) if self.pid else None
+
+    def alive(self) -> bool:
+        if not self.pid or self.started is None:
+            return False
+        return _start_time(self.pid) == self.started
+
+    def cores_left(self, jobs: int) -> int:
+        """`jobs` less one while the process lives (at least one)."""
+        return max(1, jobs - 1) if jobs > 1 and self.alive() else jobs
+
+
+def _start_time(pid: int) -> int | None:
+    """The process's start time (Linux /proc, in clock ticks); None where it is gone, a
+    zombie, or unknown."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as status:
+            fields = status.read().rsplit(b")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    if fields[0] in (b"Z", b"X"):
+        return None
+    return int(fields[19])
+
+
+__all__ = ["COMMAND_GC_THRESHOLDS", "BusyBeside", "available_mb", "room_to_fork", "collector_paused", "collect_rarely", "die_with_parent", "kill_child", "reap_child", "freeze_long_lived", "measured", "peak_rss_mb", "return_free_memory",
            "return_free_memory_if_large", "rss_mb", "snapshot"]

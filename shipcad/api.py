@@ -383,6 +383,8 @@ def _repair_apart_meshing_meanwhile(model: Model, warnings: list[str], folder: P
                                                                      said.get("tolerance")))
         if progress:
             progress("meshing")
+        if flight.handed_over:  # it writes the STEP while the mesher meshes: one face group fewer at once meanwhile
+            worker.busy_beside = flight.pid or None
         repair_report: dict = {}
 
         def repair_files_written() -> None:

@@ -36,7 +36,7 @@ import numpy as np
 from ...build import RawMesh, flip_against
 from ...manifest import Manifest
 from ...progress import Step, send
-from ...resources import die_with_parent, reap_child
+from ...resources import BusyBeside, die_with_parent, reap_child
 from ...timeline import clock, process_cpu
 from ..base import MesherCrashError, MeshingError, MeshMemoryError
 from .curve_table import CurveTable, node_rows
@@ -186,7 +186,8 @@ GROUP_BASE_COST = 200.0
 def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int]], jobs: int,
                    mesh_group, size: float, progress=None, costs: list[float] | None = None,
                    models: GroupModels | None = None, nodes: "CurveNodes | None" = None,
-                   finish=None, curve_ends: dict[int, tuple[int, ...]] | None = None) -> GroupRun:
+                   finish=None, curve_ends: dict[int, tuple[int, ...]] | None = None,
+                   beside: BusyBeside | None = None) -> GroupRun:
     """Mesh every group in a forked child, at most `jobs` at a time, the costliest first
     (`costs`, an estimate per group: `group_costs`; default: in group order). `mesh_group(tags,
     fallback)` runs in the child once its model holds the group's faces alone (its own
@@ -199,8 +200,11 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
     `finish(tags)`, if given, runs in the child after `mesh_group` and returns how many of
     the faces it relocated (`relocate.relocate_in_model`). `curve_ends`: curve tag -> its
     vertices' tags (`group_model.curve_ends_of`), so that a child reads its curves' mesh
-    without asking gmsh for their boundaries."""
+    without asking gmsh for their boundaries. `beside`: a process working on the same
+    cores meanwhile; while it lives one child fewer meshes at once (`BusyBeside`)."""
     jobs = max(1, int(jobs))
+    beside = beside or BusyBeside(None)
+    at_once_max = 0
     nodes = nodes if nodes is not None else curve_nodes()
     move_limit = MOVE_LIMIT * size
     results: list[GroupMesh | None] = [None] * len(groups)
@@ -223,11 +227,13 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
     spare: list[Spare] = []  # a child forked ahead, waiting to be told its group
 
     def start_children() -> None:
-        while pending and len(running) < jobs:
+        nonlocal at_once_max
+        while pending and len(running) < beside.cores_left(jobs):
             g, fallback = pending.pop(0)
             child = spare.pop() if spare else _start_spare(work)
             child.start(g, fallback)
             running[child.reader] = (g, fallback, child.pid)
+        at_once_max = max(at_once_max, len(running))
         if pending and not spare:  # the next one's fork while these work, not when a slot is free
             spare.append(_start_spare(work))
 
@@ -270,6 +276,7 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
     stats = {
         "face_groups": len(groups),
         "jobs": jobs,
+        "groups_at_once_max": at_once_max,
         "time_2d_groups": time.perf_counter() - t0,
         "group_model": "own" if models is not None else "cut",
         "group_seconds_max": max((m.seconds for m in results), default=0.0),

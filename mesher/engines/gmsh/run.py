@@ -26,6 +26,7 @@ import numpy as np
 from ...beside import Beside
 from ...manifest import Manifest
 from ...plan import make_plan
+from ...resources import BusyBeside
 from ...plan.parity import even_boundaries, odd_faces
 from ..base import MeshOptions, MeshResult, engine_settings
 from .apply import apply_plan
@@ -141,7 +142,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
                                          opts, settings, fallback, any(t in unstructured for t in tags)),
                                      plan.size, progress, costs, models, nodes,
                                      finish=lambda tags: relocate_in_model([t for t in tags if t in relocated]),
-                                     curve_ends=ends)
+                                     curve_ends=ends, beside=BusyBeside(options.busy_beside))
             messages += grouped.notes
             stats.update(grouped.stats)
             stats["time_2d"] = time.perf_counter() - t0
