@@ -403,7 +403,9 @@ class ReadAhead:
                 and checked_valid_by_writer(self.text, manifest) and self.text.counts[b"Locations"] == 0)
 
     def discard(self) -> None:
-        """gmsh's reading let go (a file written again since, or a manifest that does not vouch for it)."""
+        """gmsh's reading let go (a file written again since, or a manifest that does not
+        vouch for it), and what was read with it: also once the check has taken it, so that
+        the text and its measures are not held while the process meshes."""
         held, self.held = self.held, False
         self.text = self.numbering = self.queries = self.measured = None
         if held:

@@ -122,9 +122,10 @@ class Worker:
         self.after_job = None
         """Called (no arguments) once the job is sent: the caller's work that can run while it meshes."""
         self.asked_ahead = False
-        self.busy_beside: int | None = None
-        """The pid of a process that works beside this one's job on the same cores
-        (`MeshOptions.busy_beside`), set by the caller before the job is sent."""
+        self.busy_beside = None
+        """A process that works beside this one's job on the same cores (a
+        `mesher.resources.BusyBeside`, `MeshOptions.busy_beside`), set by the caller
+        before the job is sent."""
 
     def read_ahead(self, brep: Path, memory_limit_mb: int | None = DEFAULT_MEMORY_LIMIT_MB,
                    tolerance: float | None = None) -> bool:

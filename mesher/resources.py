@@ -197,10 +197,11 @@ def reap_child(pid: int) -> None:
 class BusyBeside:
     """A process that works beside this one on the same cores while it lives (`shipcad
     run`'s repair child writing the STEP while the mesher meshes), known by its pid and
-    its start time (so that a pid used again is not taken for it). Three CPU-bound
-    processes on two cores cost more than their share: on the 30 x 30 grid the face
-    groups' CPU went from 42-54 s to 58-75 s when two of them ran beside the STEP's
-    writer. `cores_left(jobs)` is what the caller should run at once."""
+    its start time, read when it is given (by its parent, which has not reaped it yet),
+    so that a pid used again later is not taken for it; it pickles, for the meshing
+    process. Three CPU-bound processes on two cores cost more than their share: on the
+    30 x 30 grid the face groups' CPU went from 42-54 s to 58-75 s when two of them ran
+    beside the STEP's writer. `cores_left(jobs)` is what the caller should run at once."""
 
     def __init__(self, pid: int | None):
         self.pid = int(pid) if pid else None

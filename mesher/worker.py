@@ -139,6 +139,8 @@ def run(conn: Connection, job: dict, spans: list | None = None, ahead=None, chec
     with measured("check", costs):  # its spans: the check's, and gmsh's reading beside it for a gmsh engine
         validity = check_brep(brep, job["manifest"], keep_gmsh_model=meshes_with_gmsh(job["backend"]),
                               spans=spans, text=text, ahead=ahead)
+    if ahead is not None:
+        ahead.discard()  # its text, records and measures: held by the caller's frame too, let go as the text is
     del ahead
     del text
     return_free_memory_if_large()  # what the check's text walk held (0.9 GB on the 30 x 30 grid once), before meshing

@@ -384,7 +384,9 @@ def _repair_apart_meshing_meanwhile(model: Model, warnings: list[str], folder: P
         if progress:
             progress("meshing")
         if flight.handed_over:  # it writes the STEP while the mesher meshes: one face group fewer at once meanwhile
-            worker.busy_beside = flight.pid or None
+            from mesher.resources import BusyBeside
+
+            worker.busy_beside = BusyBeside(flight.pid or None)
         repair_report: dict = {}
 
         def repair_files_written() -> None:

@@ -51,7 +51,7 @@ def test_groups_mesh_one_at_a_time_beside_a_busy_process_and_give_the_same_mesh(
     sleeper = _sleeper()
     try:
         worker = start_worker("gmsh-pp")
-        worker.busy_beside = sleeper.pid
+        worker.busy_beside = BusyBeside(sleeper.pid)
         busy = mesh_folder(folder, jobs=2, worker=worker)
     finally:
         sleeper.kill()

@@ -208,7 +208,7 @@ def test_the_texts_measures_and_gmshs_answers_asked_ahead_are_those_asked_after(
         assert geometry_check.check_brep(brep, manifest, keep_gmsh_model=True, ahead=ahead) == "writer"
         with session.Session():
             face_edges = session.import_brep(brep)  # takes the check's model, and the answers asked with it
-            assert session.taken_queries() is queries
+            assert session.taken_queries() is queries and session.taken_queries() is None  # given once
             with_queries = match.match_entities(manifest, face_edges, queries)
             asked_now = match.match_entities(manifest, face_edges)
             for name in ("tag_face", "tag_edge", "tag_vertex", "face_boundaries"):

@@ -61,10 +61,10 @@ class MeshOptions:
     """Processes meshing face groups at once (None: the cores available); the mesh
     does not depend on it."""
     progress: Progress | None = None
-    busy_beside: int | None = None
-    """The pid of a process working beside the mesher on the same cores (`shipcad run`'s
-    repair child writing the STEP): while it lives, one process fewer meshes face groups
-    at once (`mesher.resources.BusyBeside`); the mesh does not depend on it."""
+    busy_beside: Any = None
+    """A process working beside the mesher on the same cores (`shipcad run`'s repair
+    child writing the STEP), as a `mesher.resources.BusyBeside`: while it lives, one
+    process fewer meshes face groups at once; the mesh does not depend on it."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Settings by name, parsed into the engine's typed settings (for gmsh
     `mesher.engines.gmsh.settings.GmshSettings`); unknown names are refused."""

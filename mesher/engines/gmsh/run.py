@@ -142,7 +142,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
                                          opts, settings, fallback, any(t in unstructured for t in tags)),
                                      plan.size, progress, costs, models, nodes,
                                      finish=lambda tags: relocate_in_model([t for t in tags if t in relocated]),
-                                     curve_ends=ends, beside=BusyBeside(options.busy_beside))
+                                     curve_ends=ends, beside=options.busy_beside or BusyBeside(None))
             messages += grouped.notes
             stats.update(grouped.stats)
             stats["time_2d"] = time.perf_counter() - t0

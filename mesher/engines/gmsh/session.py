@@ -96,8 +96,11 @@ def take_kept(path: str | Path) -> tuple[bool, dict[int, list[int]] | None]:
 def taken_queries():
     """gmsh's answers about the model the last `import_brep` took over from the check,
     asked when the file was read (`match.ModelQueries`); None where it read the file
-    itself or none were asked."""
-    return _taken_queries
+    itself or none were asked. Given once: not held here after (the face groups'
+    children are forked from this process)."""
+    global _taken_queries
+    queries, _taken_queries = _taken_queries, None
+    return queries
 
 
 class Session:
