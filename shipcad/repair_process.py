@@ -431,6 +431,14 @@ the repair's size meanwhile (30 x 30 grid: the worker 1.3 GB, the child writing 
 `hand_over`, and no more memory is held at once than then."""
 
 
+READ_AHEAD_FROM_PLATES = 2000
+"""The plates from which geometry.brep is written before the manifest is made, for the
+meshing process to read meanwhile (`_handing_over`). The reading then shares the two
+cores with the description and the check of the fuse's result beside it: the 30 x 30
+grid (2,881 plates) ran 2-11 s faster for it, in alternated pairs, but the 15 x 15 grid
+(766 plates), whose check runs through most of its 4 s description, 1-4 s slower."""
+
+
 def room_to_overlap() -> bool:
     from mesher.resources import available_mb, peak_rss_mb
 
@@ -457,7 +465,7 @@ def _handing_over(model, folder: Path, warnings: list[str], send, timeline, chan
                               then=lambda: channel.send(("brep written", {"tolerance": model.tolerance})))
 
     def on_shape(shape) -> None:
-        if room_to_overlap():
+        if len(model.plates) >= READ_AHEAD_FROM_PLATES and room_to_overlap():
             written(shape)
 
     repaired = _repaired(model, warnings, send, timeline, defer_shape_checks=True, loaded=loaded, on_shape=on_shape)

@@ -110,3 +110,23 @@ def child_pids(pid: int, living_only: bool = False) -> list[int]:
             if fields[1] == str(pid) and not (living_only and fields[0] == "Z"):
                 out.append(int(entry))
     return out
+
+
+def without_a_vertex_point(source: Path, folder: Path) -> Path:
+    """A copy of the repaired folder `source` in `folder` whose BREP is complete but has a
+    vertex record without its point (gmsh's reader crashes on it: SIGSEGV), under a
+    manifest digest that lies (it vouches for the damaged bytes). Returns the BREP."""
+    import hashlib
+    import shutil
+
+    shutil.copytree(source, folder)
+    brep = folder / "geometry.brep"
+    data = brep.read_bytes()
+    at = data.index(b"\nVe\n") + len(b"\nVe\n")
+    tolerance_end = data.index(b"\n", at) + 1
+    point_end = data.index(b"\n", tolerance_end) + 1
+    brep.write_bytes(data[:tolerance_end] + data[point_end:])
+    manifest = json.loads((folder / "manifest.json").read_text())
+    manifest["valid_brep_sha256"] = hashlib.sha256(brep.read_bytes()).hexdigest()
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    return brep

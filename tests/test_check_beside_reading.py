@@ -15,6 +15,7 @@ import time
 import numpy as np
 import pytest
 
+from conftest import without_a_vertex_point
 from mesher import geometry_check
 from mesher import manifest as manifest_mod
 from mesher.backends import BrepError, GeometryMismatchError
@@ -133,16 +134,7 @@ def test_a_damaged_record_is_refused_before_gmsh_reads_the_file(repaired, tmp_pa
     digest that lies: gmsh's reader crashes on it (SIGSEGV), so the records are read
     before gmsh opens the file, and the meshing process refuses it in one line."""
     folder = tmp_path / "damaged"
-    shutil.copytree(repaired("deck_panel"), folder)
-    brep = folder / "geometry.brep"
-    data = brep.read_bytes()
-    at = data.index(b"\nVe\n") + len(b"\nVe\n")
-    tolerance_end = data.index(b"\n", at) + 1
-    point_end = data.index(b"\n", tolerance_end) + 1
-    brep.write_bytes(data[:tolerance_end] + data[point_end:])
-    manifest = json.loads((folder / "manifest.json").read_text())
-    manifest["valid_brep_sha256"] = hashlib.sha256(brep.read_bytes()).hexdigest()
-    (folder / "manifest.json").write_text(json.dumps(manifest))
+    without_a_vertex_point(repaired("deck_panel"), folder)
     with pytest.raises(BrepError, match="a vertex record has no point"):
         mesh_folder(folder)  # the meshing process, with a gmsh engine: the check beside gmsh's reading
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import FIXTURES
+from conftest import FIXTURES, without_a_vertex_point
 from mesher import geometry_check
 from mesher import manifest as manifest_mod
 from mesher.backends import BrepError
@@ -118,16 +118,7 @@ def test_a_damaged_file_read_ahead_is_refused_by_the_worker_in_one_line(repaired
     """Complete, but a vertex record without its point (gmsh's reader would crash on it):
     the reading ahead stops at the records, and the check refuses it as without it."""
     folder = tmp_path / "damaged"
-    shutil.copytree(repaired("deck_panel"), folder)
-    brep = folder / "geometry.brep"
-    data = brep.read_bytes()
-    at = data.index(b"\nVe\n") + len(b"\nVe\n")
-    tolerance_end = data.index(b"\n", at) + 1
-    point_end = data.index(b"\n", tolerance_end) + 1
-    brep.write_bytes(data[:tolerance_end] + data[point_end:])
-    manifest = json.loads((folder / "manifest.json").read_text())
-    manifest["valid_brep_sha256"] = hashlib.sha256(brep.read_bytes()).hexdigest()
-    (folder / "manifest.json").write_text(json.dumps(manifest))
+    brep = without_a_vertex_point(repaired("deck_panel"), folder)
     worker = start_worker("gmsh-pp")
     worker.read_ahead(brep)
     with pytest.raises(BrepError, match="a vertex record has no point"):
@@ -170,12 +161,34 @@ def test_a_shape_described_again_is_given_again(monkeypatch):
     assert len(given) == 2 and repaired.shape is given[-1] and repaired.report["valid"] is True
 
 
-def test_shipcad_run_reads_the_brep_while_the_repair_describes_it(tmp_path):
-    out = tmp_path / "run"
-    done = subprocess.run([sys.executable, "-m", "shipcad", "run", str(FIXTURES / "double_bottom.json"), "-o",
-                           str(out), "-q", "--jobs", "2"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+RUN_READING_AHEAD = ("import sys; from shipcad import repair_process; repair_process.READ_AHEAD_FROM_PLATES = {};"
+                     " from shipcad.cli import main; sys.exit(main(sys.argv[1:]))")
+
+
+def _run(source: Path, out: Path, read_ahead_from: int | None) -> dict:
+    """`shipcad run --jobs 2`; `read_ahead_from`: the plates from which the BREP is read
+    ahead (`repair_process.READ_AHEAD_FROM_PLATES`; None: as it is)."""
+    command = ["-m", "shipcad"] if read_ahead_from is None else ["-c", RUN_READING_AHEAD.format(read_ahead_from)]
+    done = subprocess.run([sys.executable, *command, "run", str(source), "-o", str(out), "-q", "--jobs", "2"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert done.returncode in (0, 3), done.stderr
-    report = json.loads((out / "report.json").read_text())
+    return json.loads((out / "report.json").read_text())
+
+
+def test_a_brep_read_ahead_gives_the_same_files_and_a_small_model_is_not_read_ahead(tmp_path):
+    from shipcad.repair_process import READ_AHEAD_FROM_PLATES
+
+    assert len(json.loads((FIXTURES / "double_bottom.json").read_text())["plates"]) < READ_AHEAD_FROM_PLATES
+    ahead, plain = _run(FIXTURES / "double_bottom.json", tmp_path / "ahead", 0), \
+        _run(FIXTURES / "double_bottom.json", tmp_path / "plain", None)
+    assert ahead["resources"]["mesh.check"]["read_ahead"] == "taken"
+    assert plain["resources"]["mesh.check"]["read_ahead"] is None
+    for name in ("geometry.brep", "geometry.step", "manifest.json", "mesh.msh", "mesh.bdf", "mesh.inp", "mesh.vtu"):
+        assert (tmp_path / "ahead" / name).read_bytes() == (tmp_path / "plain" / name).read_bytes(), name
+
+
+def test_shipcad_run_reads_the_brep_while_the_repair_describes_it(tmp_path):
+    report = _run(FIXTURES / "double_bottom.json", tmp_path / "run", 0)
     assert report["resources"]["mesh.check"]["read_ahead"] == "taken"
     timeline = report["timeline"]
     (describe,) = [s for s in timeline if s["step"] == "repair.describe"]
