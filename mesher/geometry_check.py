@@ -100,8 +100,14 @@ def read_brep(path: Path):
 def position_tolerance(manifest: Manifest) -> float:
     """How far a recorded position may be from the BREP's (the manifest rounds to 1e-6 mm)."""
     pts = np.array([v.xyz for v in manifest.vertices], dtype=float).reshape(-1, 3)
-    diag = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0))) if len(pts) else 1.0
-    return max(1e-6 * diag, 1e-4, 0.05 * float(manifest.tolerance or 0.0))
+    return _tolerance_of_extremes(pts.min(axis=0) if len(pts) else None, pts.max(axis=0) if len(pts) else None,
+                                  manifest.tolerance)
+
+
+def _tolerance_of_extremes(low, high, tolerance) -> float:
+    """`position_tolerance` from the vertices' lowest and highest coordinates (None: no vertices)."""
+    diag = float(np.linalg.norm(high - low)) if low is not None else 1.0
+    return max(1e-6 * diag, 1e-4, 0.05 * float(tolerance or 0.0))
 
 
 def _fmt(p) -> str:
@@ -459,11 +465,10 @@ def tolerance_of_points(xyz: np.ndarray, tolerance: float) -> float:
     whose tolerance is `tolerance`."""
     pts = np.asarray(xyz, dtype=float).reshape(-1, 3)
     if not len(pts):
-        return max(1e-6, 1e-4, 0.05 * float(tolerance or 0.0))
+        return _tolerance_of_extremes(None, None, tolerance)
     low = np.array([round(float(v), 6) for v in pts.min(axis=0)], dtype=float)
     high = np.array([round(float(v), 6) for v in pts.max(axis=0)], dtype=float)
-    diag = float(np.linalg.norm(high - low))
-    return max(1e-6 * diag, 1e-4, 0.05 * float(tolerance or 0.0))
+    return _tolerance_of_extremes(low, high, tolerance)
 
 
 def check_beside_reading(text: BrepText, path: Path, manifest: Manifest, spans: list,
