@@ -175,20 +175,27 @@ def _run(source: Path, out: Path, read_ahead_from: int | None) -> dict:
     return json.loads((out / "report.json").read_text())
 
 
-def test_a_brep_read_ahead_gives_the_same_files_and_a_small_model_is_not_read_ahead(tmp_path):
+@pytest.fixture(scope="module")
+def run_reading_ahead(tmp_path_factory):
+    """double_bottom run with the BREP read ahead (the gate at 0 plates): its folder and report."""
+    out = tmp_path_factory.mktemp("read_ahead") / "ahead"
+    return out, _run(FIXTURES / "double_bottom.json", out, 0)
+
+
+def test_a_brep_read_ahead_gives_the_same_files_and_a_small_model_is_not_read_ahead(run_reading_ahead, tmp_path):
     from shipcad.repair_process import READ_AHEAD_FROM_PLATES
 
     assert len(json.loads((FIXTURES / "double_bottom.json").read_text())["plates"]) < READ_AHEAD_FROM_PLATES
-    ahead, plain = _run(FIXTURES / "double_bottom.json", tmp_path / "ahead", 0), \
-        _run(FIXTURES / "double_bottom.json", tmp_path / "plain", None)
+    folder, ahead = run_reading_ahead
+    plain = _run(FIXTURES / "double_bottom.json", tmp_path / "plain", None)
     assert ahead["resources"]["mesh.check"]["read_ahead"] == "taken"
     assert plain["resources"]["mesh.check"]["read_ahead"] is None
     for name in ("geometry.brep", "geometry.step", "manifest.json", "mesh.msh", "mesh.bdf", "mesh.inp", "mesh.vtu"):
-        assert (tmp_path / "ahead" / name).read_bytes() == (tmp_path / "plain" / name).read_bytes(), name
+        assert (folder / name).read_bytes() == (tmp_path / "plain" / name).read_bytes(), name
 
 
-def test_shipcad_run_reads_the_brep_while_the_repair_describes_it(tmp_path):
-    report = _run(FIXTURES / "double_bottom.json", tmp_path / "run", 0)
+def test_shipcad_run_reads_the_brep_while_the_repair_describes_it(run_reading_ahead):
+    _, report = run_reading_ahead
     assert report["resources"]["mesh.check"]["read_ahead"] == "taken"
     timeline = report["timeline"]
     (describe,) = [s for s in timeline if s["step"] == "repair.describe"]
