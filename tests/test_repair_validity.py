@@ -34,8 +34,8 @@ def _checked_apart(monkeypatch) -> list:
     made = []
     original = validity.check_meanwhile
 
-    def spy(shape, parallel=True):
-        made.append(original(shape, parallel))
+    def spy(shape, parallel=True, **more):
+        made.append(original(shape, parallel, **more))
         return made[-1]
 
     monkeypatch.setattr(validity, "APART_FROM_FACES", 1)
@@ -104,3 +104,164 @@ def test_a_failing_description_ends_the_child(monkeypatch, tmp_path):
     assert made[0].apart and made[0].pid == 0 and made[0].reader == -1
     with pytest.raises(ChildProcessError):
         os.waitpid(-1, os.WNOHANG)  # no child left behind
+
+
+# A fuse by regions: its cells' results checked in children while it goes on
+# (`validity.CellChecks`), the check after the fuse only of the faces they did not hold.
+
+REGIONS = 12
+"""Regions of a dozen shapes, so that the small fixture fuses by regions (several cells)."""
+
+
+def _repair_by_regions(name: str, tmp_path):
+    model, _ = api.load(FIXTURES / f"{name}.json")
+    repaired = pipeline.repair(model, shapes_per_region=REGIONS)
+    brep = tmp_path / f"{name}-{len(list(tmp_path.iterdir()))}.brep"
+    write_brep(brep, repaired.shape)
+    return brep.read_bytes(), repaired.manifest.dumps(), repaired.report, repaired.shape
+
+
+@pytest.fixture(scope="module")
+def by_regions_at_once(tmp_path_factory):
+    """The regions' repair with every check made at once, here (no cell checked apart)."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(validity, "room_to_fork", lambda: False)
+        return _repair_by_regions("double_bottom", tmp_path_factory.mktemp("by_regions"))
+
+
+def _cells_apart(monkeypatch) -> list:
+    """`_checked_apart`, a child for each cell's result (batches of one face)."""
+    monkeypatch.setattr(validity, "CELL_BATCH_FACES", 1)
+    return _checked_apart(monkeypatch)
+
+
+def _no_child_left() -> None:
+    with pytest.raises(ChildProcessError):
+        os.waitpid(-1, os.WNOHANG)
+
+
+def _faces(shape) -> list:
+    from OCP.TopAbs import TopAbs_FACE
+
+    from shipcad.repair.fuse import shape_map
+
+    faces = shape_map(shape, TopAbs_FACE)
+    return [faces.FindKey(i) for i in range(1, faces.Extent() + 1)]
+
+
+def test_cells_checked_during_the_fuse_give_the_same_files(monkeypatch, tmp_path, by_regions_at_once):
+    made = _cells_apart(monkeypatch)
+    cells = []
+    monkeypatch.setattr(pipeline, "CellChecks", lambda: cells.append(validity.CellChecks()) or cells[-1])
+    brep, manifest, report, shape = _repair_by_regions("double_bottom", tmp_path)
+    assert report["fuse"]["cells_fused"] >= 2 and report["fuse"]["runs"] == 1
+    assert (brep, manifest) == by_regions_at_once[:2]
+    assert report["valid"] is True and made[0].known is True
+    # the cells' checks held some of the result's faces, which the check after the fuse left out
+    checked = cells[0].checked
+    held = sum(checked.Contains(face) for face in _faces(shape))
+    assert 0 < held < len(_faces(shape))
+    assert made[0].skip is checked and made[0].pid == 0
+    _no_child_left()
+
+
+def _repair_cells_faked(monkeypatch, tmp_path, in_a_cell) -> tuple:
+    """The regions' repair, each cell's check in its child made by `in_a_cell(shape)`
+    instead; the verdicts made, and what the repair gave."""
+    made = _cells_apart(monkeypatch)
+    parent = os.getpid()
+    real_valid, real_settle = validity.is_valid, validity.CellChecks.settle
+    fused = []  # set in this process once the fuse is done: a child forked before it checks a cell
+
+    def faked(shape, parallel=True, **more):
+        if os.getpid() != parent and not fused:
+            return in_a_cell(shape)
+        return real_valid(shape, parallel, **more)
+
+    def settle(cells):
+        fused.append(1)
+        return real_settle(cells)
+
+    monkeypatch.setattr(validity, "is_valid", faked)
+    monkeypatch.setattr(validity.CellChecks, "settle", settle)
+    return made, _repair_by_regions("double_bottom", tmp_path)
+
+
+@pytest.mark.parametrize("in_a_cell", ["says no", "dies unheard", "does not end with the fuse"])
+def test_the_faces_of_a_cell_not_found_valid_are_checked_after_the_fuse(monkeypatch, tmp_path, by_regions_at_once,
+                                                                       in_a_cell):
+    import time
+
+    def check(shape):
+        if in_a_cell == "says no":
+            return False
+        if in_a_cell == "dies unheard":
+            os._exit(9)
+        time.sleep(60)
+        return True
+
+    started = time.perf_counter()
+    made, (brep, manifest, report, _) = _repair_cells_faked(monkeypatch, tmp_path, check)
+    assert time.perf_counter() - started < 50  # a child still at work is stopped, not waited for
+    assert [verdict.skip for verdict in made] == [None]  # no face left out: all checked after the fuse, and valid
+    assert made[0].known is True and report["valid"] is True and report["fuse"]["runs"] == 1
+    assert (brep, manifest) == by_regions_at_once[:2]
+    _no_child_left()
+
+
+def test_the_faces_after_the_cells_saying_no_is_no(monkeypatch, tmp_path, by_regions_at_once):
+    """The check of the faces the cells did not hold says no: the repair goes on from that
+    fuse as after any failed check (`test_a_verdict_of_no_goes_on_as_the_check_at_once_would`)."""
+    made = _cells_apart(monkeypatch)
+    parent = os.getpid()
+    real = validity.is_valid
+    monkeypatch.setattr(validity, "is_valid", lambda shape, parallel=True, **more:
+                        not ("skip" in more and os.getpid() != parent) and real(shape, parallel, **more))
+    brep, manifest, report, _ = _repair_by_regions("double_bottom", tmp_path)
+    assert made[0].known is False
+    assert (brep, manifest) == by_regions_at_once[:2] and report["valid"] is True
+    _no_child_left()
+
+
+def test_a_failing_last_fuse_leaves_no_cell_child(monkeypatch):
+    from shipcad.errors import GeometryError
+    from shipcad.repair import regions
+
+    _cells_apart(monkeypatch)
+    flushed = []
+    real_flush, real_fuse = validity.CellChecks.flush, regions.general_fuse_shapes
+    monkeypatch.setattr(validity.CellChecks, "flush", lambda self: (flushed.append(1), real_flush(self)))
+
+    def last_fails(shapes, fuzzy, parallel=True):
+        if flushed:
+            raise GeometryError("the last fuse failed")
+        return real_fuse(shapes, fuzzy, parallel)
+
+    monkeypatch.setattr(regions, "general_fuse_shapes", last_fails)
+    model, _ = api.load(FIXTURES / "double_bottom.json")
+    with pytest.raises(GeometryError, match="the last fuse failed"):
+        pipeline.repair(model, shapes_per_region=REGIONS)
+    assert flushed
+    _no_child_left()
+
+
+def test_faces_left_out_of_a_check_are_only_those_given():
+    """`is_valid(skip=)`: a face found valid already is left out; any other is checked."""
+    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeFace, BRepBuilderAPI_MakePolygon
+    from OCP.gp import gp_Pnt
+
+    from shipcad.repair.fuse import compound, is_valid
+
+    def face(corners):
+        polygon = BRepBuilderAPI_MakePolygon()
+        for x, y in corners:
+            polygon.Add(gp_Pnt(x, y, 0))
+        polygon.Close()
+        return BRepBuilderAPI_MakeFace(polygon.Wire(), True).Face()
+
+    crossed = face([(0, 0), (10, 10), (10, 0), (0, 10)])  # its outline crosses itself: invalid
+    square = face([(20, 0), (30, 0), (30, 10), (20, 10)])
+    both = compound([crossed, square])
+    assert is_valid(square) and not is_valid(crossed) and not is_valid(both)
+    assert not is_valid(both, skip=validity.shape_map(compound([square]), validity.TopAbs_FACE))
+    assert is_valid(both, skip=validity.shape_map(compound([crossed]), validity.TopAbs_FACE))

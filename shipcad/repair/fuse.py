@@ -142,15 +142,17 @@ def history_images(history: FuseHistory | None, shape: TopoDS_Shape) -> list[Top
     return history.images(shape)
 
 
-def general_fuse(pieces: list[Piece], fuzzy: float, parallel: bool = True, shapes_per_region: int | None = None):
+def general_fuse(pieces: list[Piece], fuzzy: float, parallel: bool = True, shapes_per_region: int | None = None,
+                 cell_checks=None):
     """The fuse of all pieces: by regions on a large model (`regions.regions_for`), else
-    in one operation. Either answers `images(shape, piece)` and holds `result`."""
+    in one operation. Either answers `images(shape, piece)` and holds `result`.
+    `cell_checks`: a `validity.CellChecks` that checks a fuse by regions' cells meanwhile."""
     from .regions import SHAPES_PER_REGION, region_fuse, regions_for
 
     per_region = shapes_per_region or SHAPES_PER_REGION
     grid = regions_for(pieces, per_region, 2 * per_region)
     if grid is not None:
-        return region_fuse(pieces, grid, fuzzy, parallel)
+        return region_fuse(pieces, grid, fuzzy, parallel, cell_checks)
     return general_fuse_shapes([p.shape for p in pieces], fuzzy, parallel)
 
 
@@ -179,18 +181,23 @@ FACES_PER_CHECK = 2000
 """`is_valid` checks this many faces at a time."""
 
 
-def is_valid(shape: TopoDS_Shape, parallel: bool = True, faces_per_check: int = FACES_PER_CHECK) -> bool:
+def is_valid(shape: TopoDS_Shape, parallel: bool = True, faces_per_check: int = FACES_PER_CHECK,
+             skip: TopTools_IndexedMapOfShape | None = None) -> bool:
     """BRepCheck_Analyzer's verdict on a compound of faces, edges and vertices, reached a
     batch of faces at a time (each with its wires, edges and vertices), then the edges
     outside faces and the vertices outside edges. Each check concerns one shape or one
     shape within a face that holds it, so the batches together make every check the
     whole shape's analyzer makes; its results for every sub-shape at once took 640 MB
-    on the 30 x 30 grid, the repair's peak. `parallel`: OCCT's threads in each batch."""
+    on the 30 x 30 grid, the repair's peak. `parallel`: OCCT's threads in each batch.
+    `skip`: faces found valid already (the same face, `IsSame`, holds the same wires,
+    edges and vertices, so its checks say the same): left out."""
     from OCP.BRepCheck import BRepCheck_Analyzer
 
     faces = shape_map(shape, TopAbs_FACE)
-    batches = [[faces.FindKey(i) for i in range(start, min(start + faces_per_check, faces.Extent() + 1))]
-               for start in range(1, faces.Extent() + 1, faces_per_check)]
+    keys = [faces.FindKey(i) for i in range(1, faces.Extent() + 1)]
+    if skip is not None and skip.Extent():
+        keys = [face for face in keys if not skip.Contains(face)]
+    batches = [keys[start:start + faces_per_check] for start in range(0, len(keys), faces_per_check)]
     batches.append(_outside(shape, TopAbs_EDGE, TopAbs_FACE) + _outside(shape, TopAbs_VERTEX, TopAbs_EDGE))
     return all(BRepCheck_Analyzer(compound(batch), True, parallel).IsValid() for batch in batches if batch)
 

@@ -32,7 +32,7 @@ from ..errors import GeometryError
 from ..model import DEFAULT_THICKNESS, Model
 from .faces import Piece, edge, plate_pieces, vertex
 from .fuse import general_fuse, is_valid, raise_edge_tolerances
-from .validity import check_meanwhile
+from .validity import CellChecks, check_meanwhile
 from .describe import describe
 from .duplicates import merge_duplicates, plate_area
 from .short_edges import (SHARP_DEG, FaceEdges, extreme_warnings, extremes, sharp_corner_warnings, sharp_corners,
@@ -277,11 +277,18 @@ def fuse_until_valid(pieces, tolerance: float, parallel: bool, warnings: list[st
         if first is not None:
             fused, first = first, None
             fused.valid = False
+        elif checked_meanwhile and runs == 0:
+            cells = CellChecks()  # a fuse by regions' cells checked while it goes on
+            try:
+                fused = general_fuse(pieces, fuzzy, parallel=parallel, shapes_per_region=shapes_per_region,
+                                     cell_checks=cells)
+                fused.verdict = check_meanwhile(fused.result, parallel, cells=cells)
+            except BaseException:
+                cells.abandon()
+                raise
+            return fused, fuzzy, {"runs": 1, "raised_edges": [], **fused.info}
         else:
             fused = general_fuse(pieces, fuzzy, parallel=parallel, shapes_per_region=shapes_per_region)
-            if checked_meanwhile and runs == 0:
-                fused.verdict = check_meanwhile(fused.result, parallel)
-                return fused, fuzzy, {"runs": 1, "raised_edges": [], **fused.info}
             fused.valid = is_valid(fused.result, parallel)
         runs += 1
         raised: list[dict] = []

@@ -142,7 +142,9 @@ def grid_over(lo: np.ndarray, hi: np.ndarray, cells: int) -> RegionGrid | None:
                       counts=counts, axes=axes)
 
 
-def region_fuse(pieces: list[Piece], grid: RegionGrid, fuzzy: float, parallel: bool = True) -> RegionFuse:
+def region_fuse(pieces: list[Piece], grid: RegionGrid, fuzzy: float, parallel: bool = True,
+                cell_checks=None) -> RegionFuse:
+    """`cell_checks`: a `validity.CellChecks` given each cell's result as it is made."""
     cells: dict[tuple[int, int], list[tuple[int, list[TopoDS_Shape]]]] = {}
     longer: list[tuple[int, list[TopoDS_Shape]]] = []
     places: dict[int, int] = {}  # piece index -> how many shares
@@ -173,6 +175,10 @@ def region_fuse(pieces: list[Piece], grid: RegionGrid, fuzzy: float, parallel: b
         for i, shapes in cells[cell]:
             share(i, fused.history, shapes)
         last_arguments.append(fused.result)
+        if cell_checks is not None:
+            cell_checks.add(fused.result)
+    if cell_checks is not None:
+        cell_checks.flush()
     for i, shapes in longer:
         share(i, None, shapes)
         last_arguments.append(argument(pieces[i], shapes))
