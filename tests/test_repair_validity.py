@@ -161,7 +161,27 @@ def test_cells_checked_during_the_fuse_give_the_same_files(monkeypatch, tmp_path
     checked = cells[0].checked
     held = sum(checked.Contains(face) for face in _faces(shape))
     assert 0 < held < len(_faces(shape))
+    assert report["fuse"]["faces_found_valid_in_cells"] == held
+    assert by_regions_at_once[2]["fuse"]["faces_found_valid_in_cells"] == 0
     assert made[0].skip is checked and made[0].pid == 0
+    _no_child_left()
+
+
+def test_a_small_shape_is_checked_at_once_without_the_faces_its_cells_found_valid(monkeypatch, tmp_path,
+                                                                                   by_regions_at_once):
+    monkeypatch.setattr(validity, "CELL_BATCH_FACES", 1)
+    left_out = []
+    real = validity.is_valid
+
+    def here(shape, parallel=True, **more):
+        if "skip" in more:
+            left_out.append(more["skip"].Extent())
+        return real(shape, parallel, **more)
+
+    monkeypatch.setattr(validity, "is_valid", here)
+    brep, manifest, report, shape = _repair_by_regions("double_bottom", tmp_path)
+    assert len(left_out) == 1 and 0 < left_out[0]  # at once, here (the shape is under APART_FROM_FACES)
+    assert (brep, manifest) == by_regions_at_once[:2] and report["valid"] is True
     _no_child_left()
 
 
@@ -205,6 +225,7 @@ def test_the_faces_of_a_cell_not_found_valid_are_checked_after_the_fuse(monkeypa
     assert time.perf_counter() - started < 50  # a child still at work is stopped, not waited for
     assert [verdict.skip for verdict in made] == [None]  # no face left out: all checked after the fuse, and valid
     assert made[0].known is True and report["valid"] is True and report["fuse"]["runs"] == 1
+    assert report["fuse"]["faces_found_valid_in_cells"] == 0
     assert (brep, manifest) == by_regions_at_once[:2]
     _no_child_left()
 

@@ -286,7 +286,10 @@ def fuse_until_valid(pieces, tolerance: float, parallel: bool, warnings: list[st
             except BaseException:
                 cells.abandon()
                 raise
-            return fused, fuzzy, {"runs": 1, "raised_edges": [], **fused.info}
+            info = {"runs": 1, "raised_edges": [], **fused.info}
+            if "cells_fused" in info:
+                info["faces_found_valid_in_cells"] = fused.verdict.found_valid_before()
+            return fused, fuzzy, info
         else:
             fused = general_fuse(pieces, fuzzy, parallel=parallel, shapes_per_region=shapes_per_region)
             fused.valid = is_valid(fused.result, parallel)

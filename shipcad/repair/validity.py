@@ -151,6 +151,13 @@ class Verdict:
         self.apart = pid != 0
         """Whether a child checks (or checked) the shape."""
 
+    def found_valid_before(self) -> int:
+        """How many of the shape's faces the check left out, found valid already."""
+        if self.skip is None:
+            return 0
+        faces = shape_map(self.shape, TopAbs_FACE)
+        return sum(1 for i in range(1, faces.Extent() + 1) if self.skip.Contains(faces.FindKey(i)))
+
     def __call__(self) -> bool:
         if self.known is None:
             answer = self._hear()
@@ -187,7 +194,7 @@ def check_meanwhile(shape: TopoDS_Shape, parallel: bool = True, cells: CellCheck
     skip = cells.settle() if cells is not None else None
     skip = skip if skip is not None and skip.Extent() else None
     if not _worth_a_child(shape):
-        return Verdict(shape, parallel, known=_is_valid(shape, parallel, skip))
+        return Verdict(shape, parallel, known=_is_valid(shape, parallel, skip), skip=skip)
     reader, writer = os.pipe()
     pid = os.fork()
     if pid == 0:  # the child: never returns
