@@ -112,7 +112,9 @@ class CellChecks:
         """The children that have ended, heard (without waiting)."""
         for child in list(self._running):
             pid, reader, shapes = child
-            if not select.select([reader], [], [], 0)[0]:
+            ended = select.poll()  # not select.select, which refuses descriptors past 1023
+            ended.register(reader, select.POLLIN | select.POLLHUP)
+            if not ended.poll(0):
                 continue
             self._running.remove(child)
             if _answer(reader, pid) is True:
