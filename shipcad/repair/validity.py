@@ -94,18 +94,7 @@ class CellChecks:
         shapes, self._waiting, self._waiting_faces = self._waiting, [], 0
         if not room_to_fork():  # these faces are left to the check after the fuse
             return
-        reader, writer = os.pipe()
-        pid = os.fork()
-        if pid == 0:  # the child: never returns
-            try:
-                os.close(reader)
-                die_with_parent()
-                os.nice(19)
-                valid = all(is_valid(shape, parallel=False) for shape in shapes)
-                os.write(writer, b"1" if valid else b"0")
-            finally:
-                os._exit(0)  # not the parent's exit handlers, buffers or locks
-        os.close(writer)
+        pid, reader = _checking_child(lambda: all(is_valid(shape, parallel=False) for shape in shapes), lowest=True)
         self._running.append((pid, reader, shapes))
 
     def _hear(self) -> None:
@@ -186,6 +175,7 @@ class Verdict:
 
 
 def _is_valid(shape: TopoDS_Shape, parallel: bool, skip: TopTools_IndexedMapOfShape | None) -> bool:
+    """`is_valid`, called without `skip` where no face is left out (as before it had one)."""
     return is_valid(shape, parallel) if skip is None else is_valid(shape, parallel, skip=skip)
 
 
@@ -197,17 +187,26 @@ def check_meanwhile(shape: TopoDS_Shape, parallel: bool = True, cells: CellCheck
     skip = skip if skip is not None and skip.Extent() else None
     if not _worth_a_child(shape):
         return Verdict(shape, parallel, known=_is_valid(shape, parallel, skip), skip=skip)
+    pid, reader = _checking_child(lambda: _is_valid(shape, False, skip))
+    return Verdict(shape, parallel, pid=pid, reader=reader, skip=skip)
+
+
+def _checking_child(check, lowest: bool = False) -> tuple[int, int]:
+    """A child forked to answer `check()` in one byte on a pipe (`_answer` reads it):
+    its pid and the pipe's end to read. `lowest`: at the lowest priority (nice 19)."""
     reader, writer = os.pipe()
     pid = os.fork()
     if pid == 0:  # the child: never returns
         try:
             os.close(reader)
             die_with_parent()
-            os.write(writer, b"1" if _is_valid(shape, False, skip) else b"0")
+            if lowest:
+                os.nice(19)
+            os.write(writer, b"1" if check() else b"0")
         finally:
             os._exit(0)  # not the parent's exit handlers, buffers or locks
     os.close(writer)
-    return Verdict(shape, parallel, pid=pid, reader=reader, skip=skip)
+    return pid, reader
 
 
 def _worth_a_child(shape: TopoDS_Shape) -> bool:
