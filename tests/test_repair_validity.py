@@ -11,7 +11,7 @@ from shipcad import api
 from shipcad.outputs import write_brep
 from shipcad.repair import pipeline, validity
 
-from conftest import FIXTURES
+from conftest import FIXTURES, REFERENCE
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "fork"), reason="the check goes to a forked child")
 
@@ -230,17 +230,46 @@ def test_the_faces_of_a_cell_not_found_valid_are_checked_after_the_fuse(monkeypa
     _no_child_left()
 
 
-def test_the_faces_after_the_cells_saying_no_is_no(monkeypatch, tmp_path, by_regions_at_once):
-    """The check of the faces the cells did not hold says no: the repair goes on from that
-    fuse as after any failed check (`test_a_verdict_of_no_goes_on_as_the_check_at_once_would`)."""
+def test_the_check_after_the_fuse_saying_no_goes_on_as_before(monkeypatch, tmp_path, by_regions_at_once):
+    """The check of the faces the cells did not find valid says no: the repair goes on from
+    that fuse as after any failed check (`test_a_verdict_of_no_goes_on_as_the_check_at_once_would`)."""
     made = _cells_apart(monkeypatch)
     parent = os.getpid()
     real = validity.is_valid
     monkeypatch.setattr(validity, "is_valid", lambda shape, parallel=True, **more:
                         not ("skip" in more and os.getpid() != parent) and real(shape, parallel, **more))
     brep, manifest, report, _ = _repair_by_regions("double_bottom", tmp_path)
-    assert made[0].known is False
+    assert made[0].known is False and made[0].skip is not None  # the check with the cells' faces left out said no
     assert (brep, manifest) == by_regions_at_once[:2] and report["valid"] is True
+    _no_child_left()
+
+
+def test_an_invalid_face_is_found_with_the_cells_faces_left_out(monkeypatch, tmp_path):
+    """W1 fused by regions of 40 shapes holds an invalid face at first (an edge's tolerance
+    a little short of what the fuse took as coincident), one the last fuse made. With the
+    faces its cells found valid left out, the check still finds it, and the repair raises
+    that edge's tolerance and gives the files it gives when every check is made at once.
+    (A face a cell's check found invalid is never left out:
+    `test_the_faces_of_a_cell_not_found_valid_are_checked_after_the_fuse`.)"""
+    path = REFERENCE / "W1.json"
+    if not path.exists():
+        pytest.skip("../shared/reference is absent")
+
+    def repaired():
+        model, _ = api.load(path)
+        result = pipeline.repair(model, shapes_per_region=40)
+        brep = tmp_path / f"W1-{len(list(tmp_path.iterdir()))}.brep"
+        write_brep(brep, result.shape)
+        return brep.read_bytes(), result.manifest.dumps(), result.report
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(validity, "room_to_fork", lambda: False)
+        at_once = repaired()
+    made = _cells_apart(monkeypatch)
+    apart = repaired()
+    assert made[0].known is False and made[0].skip is not None and made[0].skip.Extent() > 0
+    assert apart[2]["fuse"]["raised_edges"] and apart[2]["fuse"] == at_once[2]["fuse"]
+    assert apart[2]["valid"] is True and apart[:2] == at_once[:2]
     _no_child_left()
 
 
