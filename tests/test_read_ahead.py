@@ -154,7 +154,8 @@ def test_a_shape_described_again_is_given_again(monkeypatch):
     monkeypatch.setattr(validity, "APART_FROM_FACES", 1)
     parent = os.getpid()
     real = validity.is_valid
-    monkeypatch.setattr(validity, "is_valid", lambda shape, parallel=True: os.getpid() == parent and real(shape, parallel))
+    monkeypatch.setattr(validity, "is_valid", lambda shape, parallel=True, **more:
+                        os.getpid() == parent and real(shape, parallel, **more))
     given = []
     model, _ = api.load(FIXTURES / "double_bottom.json")
     repaired = pipeline.repair(model, on_shape=given.append)

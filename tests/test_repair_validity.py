@@ -66,7 +66,8 @@ def test_a_verdict_of_no_goes_on_as_the_check_at_once_would(monkeypatch, tmp_pat
     made = _checked_apart(monkeypatch)
     parent = os.getpid()
     real = validity.is_valid
-    monkeypatch.setattr(validity, "is_valid", lambda shape, parallel=True: os.getpid() == parent and real(shape, parallel))
+    monkeypatch.setattr(validity, "is_valid", lambda shape, parallel=True, **more:
+                        os.getpid() == parent and real(shape, parallel, **more))
     checked_here = []
     monkeypatch.setattr(pipeline, "is_valid", lambda shape, parallel=True: checked_here.append(1) or real(shape, parallel))
     brep, manifest, report = _repair("double_bottom", tmp_path)
@@ -81,10 +82,10 @@ def test_a_child_that_dies_unheard_leaves_the_check_to_this_process(monkeypatch,
     parent = os.getpid()
     real = validity.is_valid
 
-    def dies_in_the_child(shape, parallel=True):
+    def dies_in_the_child(shape, parallel=True, **more):
         if os.getpid() != parent:
             os._exit(9)
-        return real(shape, parallel)
+        return real(shape, parallel, **more)
 
     monkeypatch.setattr(validity, "is_valid", dies_in_the_child)
     brep, manifest, report = _repair("double_bottom", tmp_path)
@@ -174,7 +175,7 @@ def test_a_small_shape_is_checked_at_once_without_the_faces_its_cells_found_vali
     real = validity.is_valid
 
     def here(shape, parallel=True, **more):
-        if "skip" in more:
+        if more.get("skip") is not None:
             left_out.append(more["skip"].Extent())
         return real(shape, parallel, **more)
 
@@ -237,7 +238,7 @@ def test_the_check_after_the_fuse_saying_no_goes_on_as_before(monkeypatch, tmp_p
     parent = os.getpid()
     real = validity.is_valid
     monkeypatch.setattr(validity, "is_valid", lambda shape, parallel=True, **more:
-                        not ("skip" in more and os.getpid() != parent) and real(shape, parallel, **more))
+                        not (more.get("skip") is not None and os.getpid() != parent) and real(shape, parallel, **more))
     brep, manifest, report, _ = _repair_by_regions("double_bottom", tmp_path)
     assert made[0].known is False and made[0].skip is not None  # the check with the cells' faces left out said no
     assert (brep, manifest) == by_regions_at_once[:2] and report["valid"] is True

@@ -153,7 +153,7 @@ class Verdict:
         if self.known is None:
             answer = self._hear()
             # a child that died without a word (its memory, a signal): the check here, the same verdict
-            self.known = answer if answer is not None else _is_valid(self.shape, self.parallel, self.skip)
+            self.known = answer if answer is not None else is_valid(self.shape, self.parallel, skip=self.skip)
         return self.known
 
     def _hear(self) -> bool | None:
@@ -174,11 +174,6 @@ class Verdict:
             self.pid = 0
 
 
-def _is_valid(shape: TopoDS_Shape, parallel: bool, skip: TopTools_IndexedMapOfShape | None) -> bool:
-    """`is_valid`, called without `skip` where no face is left out (as before it had one)."""
-    return is_valid(shape, parallel) if skip is None else is_valid(shape, parallel, skip=skip)
-
-
 def check_meanwhile(shape: TopoDS_Shape, parallel: bool = True, cells: CellChecks | None = None) -> Verdict:
     """The shape's check started: in a child on a large shape (see the module), else done
     now. `cells`: the checks of the fuse's cells (`CellChecks`), settled here; the faces
@@ -186,8 +181,8 @@ def check_meanwhile(shape: TopoDS_Shape, parallel: bool = True, cells: CellCheck
     skip = cells.settle() if cells is not None else None
     skip = skip if skip is not None and skip.Extent() else None
     if not _worth_a_child(shape):
-        return Verdict(shape, parallel, known=_is_valid(shape, parallel, skip), skip=skip)
-    pid, reader = _checking_child(lambda: _is_valid(shape, False, skip))
+        return Verdict(shape, parallel, known=is_valid(shape, parallel, skip=skip), skip=skip)
+    pid, reader = _checking_child(lambda: is_valid(shape, False, skip=skip))
     return Verdict(shape, parallel, pid=pid, reader=reader, skip=skip)
 
 
