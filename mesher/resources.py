@@ -12,6 +12,7 @@ what `wait4` reports for the process, which bench/speed.py reads.)
 """
 from __future__ import annotations
 
+import os
 import time
 from contextlib import contextmanager
 
@@ -206,6 +207,10 @@ class BusyBeside:
     def __init__(self, pid: int | None):
         self.pid = int(pid) if pid else None
         self.started = _start_time(self.pid) if self.pid else None
+        self._end_signal: int | None = None
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_end_signal": None}  # a descriptor is this process's own
 
     def alive(self) -> bool:
         if not self.pid or self.started is None:
@@ -215,6 +220,29 @@ class BusyBeside:
     def cores_left(self, jobs: int) -> int:
         """`jobs` less one while the process lives (at least one)."""
         return max(1, jobs - 1) if jobs > 1 and self.alive() else jobs
+
+    def end_signal(self) -> int | None:
+        """A descriptor that becomes readable when the process ends (a Linux pidfd,
+        opened in this process on the first call), for a caller that waits on its own
+        children to wake up as soon as the core is free, not when a child is done (G1's
+        face groups waited 0.55 s on a free core, a third of the 2D). None where there is
+        none: the process is gone, or the system has no pidfd."""
+        if self._end_signal is None and self.alive() and hasattr(os, "pidfd_open"):
+            try:
+                signal = os.pidfd_open(self.pid)
+            except OSError:
+                return None
+            if not self.alive():  # ended, or the pid another process's, before it was opened
+                os.close(signal)
+                return None
+            self._end_signal = signal
+        return self._end_signal
+
+    def close(self) -> None:
+        """Close the descriptor of `end_signal`, if open."""
+        if self._end_signal is not None:
+            os.close(self._end_signal)
+            self._end_signal = None
 
 
 def _start_time(pid: int) -> int | None:

@@ -5,14 +5,18 @@ mesh does not depend on how many groups run at once."""
 from __future__ import annotations
 
 import os
+import pickle
 import subprocess
 import sys
+import time
+from multiprocessing.connection import wait
 
 import pytest
 
 from mesher.isolated import start_worker
 from mesher.resources import BusyBeside
 from mesher.run import mesh_folder
+from mesher.timeline import clock
 
 pytestmark = pytest.mark.skipif(not os.path.exists("/proc/self/stat"), reason="a process's start time is read in /proc")
 
@@ -60,3 +64,78 @@ def test_groups_mesh_one_at_a_time_beside_a_busy_process_and_give_the_same_mesh(
     for name in ("nodes", "quads", "trias", "beams", "quad_group", "tria_group", "beam_group", "quad_face"):
         x, y = getattr(free.mesh, name), getattr(busy.mesh, name)
         assert x.shape == y.shape and x.tobytes() == y.tobytes(), name
+
+
+def test_a_pidfd_says_when_the_process_ends():
+    sleeper = _sleeper()
+    beside = BusyBeside(sleeper.pid)
+    try:
+        signal = beside.end_signal()
+        assert signal is not None and beside.end_signal() == signal  # opened once
+        assert wait([signal], timeout=0.2) == []
+        sleeper.kill()
+        assert wait([signal], timeout=10) == [signal]
+        sleeper.wait()
+        assert not beside.alive()
+    finally:
+        sleeper.kill()
+        sleeper.wait()
+        beside.close()
+    assert BusyBeside(sleeper.pid).end_signal() is None  # gone: nothing to wait on
+    this_one = BusyBeside(os.getpid())
+    assert this_one.end_signal() is not None
+    copy = pickle.loads(pickle.dumps(this_one))  # as the meshing process gets it: opens its own
+    assert copy._end_signal is None and copy.alive() and copy.end_signal() not in (None, this_one.end_signal())
+    this_one.close()
+    copy.close()
+
+
+@pytest.mark.parametrize("pidfd", [True, False], ids=["pidfd", "polled"])
+def test_a_group_starts_as_soon_as_the_process_beside_ends(repaired, tmp_path, monkeypatch, pidfd):
+    """The first group's child waits 2 s before it meshes; the process beside ends 0.2 s
+    after that child has started. The second group starts then, not once the first is
+    done (as when the scheduler woke only for its children: G1 waited 0.55 s so); without
+    pidfds, the scheduler looks at the process every `BESIDE_POLL_SECONDS`."""
+    import importlib
+
+    from mesher.engines.gmsh import groups
+
+    run = importlib.import_module("mesher.engines.gmsh.run")  # the module, not the package's function
+
+    folder = repaired("double_bottom")
+    started, log, ended = tmp_path / "started", tmp_path / "children", tmp_path / "ended"
+    real_child = groups._child
+
+    def first_one_slow(*args, **kwargs):
+        try:
+            os.close(os.open(started, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+            slow = True
+        except FileExistsError:
+            slow = False
+        with open(log, "a") as out:
+            out.write(f"{clock()} {int(slow)}\n")
+        if slow:
+            time.sleep(2.0)
+        return real_child(*args, **kwargs)
+
+    sleeper = subprocess.Popen([sys.executable, "-c", (
+        "import os, sys, time\n"
+        "while not os.path.exists(sys.argv[1]): time.sleep(0.01)\n"
+        "time.sleep(0.2)\n"
+        "open(sys.argv[2], 'w').write(str(time.clock_gettime(time.CLOCK_BOOTTIME)))\n"), str(started), str(ended)])
+    beside = BusyBeside(sleeper.pid)
+    monkeypatch.setattr(groups, "_child", first_one_slow)
+    if not pidfd:
+        monkeypatch.delattr(os, "pidfd_open", raising=False)
+    monkeypatch.setattr(run, "BusyBeside", lambda pid: beside)
+    try:
+        result = mesh_folder(folder, jobs=2, isolated=False)
+    finally:
+        sleeper.kill()
+        sleeper.wait()
+    entries = sorted((float(t), slow == "1") for t, slow in (line.split() for line in log.read_text().splitlines()))
+    assert len(entries) == result.stats["face_groups"] >= 2 and entries[0][1]
+    beside_ended = float(ended.read_text())
+    assert entries[0][0] < beside_ended < entries[1][0] < entries[0][0] + 1.5
+    assert result.stats["groups_at_once_max"] == 2
+    assert beside._end_signal is None  # closed when the groups were done

@@ -245,7 +245,8 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
             # a child that has something to say has done its work: the next ones start before
             # its result is read, and it is reaped once it has exited, not waited for (its
             # memory takes a while to free)
-            finished = [(reader, running.pop(reader)) for reader in wait(list(running))]
+            finished = [(reader, running.pop(reader)) for reader in wait(*_waited_on(running, pending, beside, jobs))
+                        if reader in running]
             start_children()
             while finished:
                 reader, (g, fallback, pid) = finished.pop(0)
@@ -265,6 +266,7 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
                 tell()
             exiting[:] = [pid for pid in exiting if not _reaped(pid)]
     finally:
+        beside.close()
         for child in spare:
             child.dismiss()
             exiting.append(child.pid)
@@ -290,6 +292,21 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
         "curve_node_move_max_mm": max((m.boundary_move_max for m in results), default=0.0),
     }
     return GroupRun(meshes=list(results), notes=notes, stats=stats)
+
+
+BESIDE_POLL_SECONDS = 0.1
+"""How often a busy process beside is looked at where its end cannot be waited on."""
+
+
+def _waited_on(running: dict, pending: list, beside: BusyBeside, jobs: int) -> tuple[list, float | None]:
+    """What the scheduler waits on, and for how long: the running children's readers and,
+    while a process beside holds a core that a pending group could use, its end."""
+    if not pending or beside.cores_left(jobs) == jobs:
+        return list(running), None
+    signal = beside.end_signal()
+    if signal is None:
+        return list(running), BESIDE_POLL_SECONDS
+    return list(running) + [signal], None
 
 
 def in_child(work, what: str):
