@@ -66,6 +66,7 @@ def test_groups_mesh_one_at_a_time_beside_a_busy_process_and_give_the_same_mesh(
         assert x.shape == y.shape and x.tobytes() == y.tobytes(), name
 
 
+@pytest.mark.skipif(not hasattr(os, "pidfd_open"), reason="no pidfd on this system")
 def test_a_pidfd_says_when_the_process_ends():
     sleeper = _sleeper()
     beside = BusyBeside(sleeper.pid)
@@ -120,15 +121,16 @@ def test_a_group_starts_as_soon_as_the_process_beside_ends(repaired, tmp_path, m
 
     sleeper = subprocess.Popen([sys.executable, "-c", (
         "import os, sys, time\n"
-        "while not os.path.exists(sys.argv[1]): time.sleep(0.01)\n"
+        "give_up = time.monotonic() + 120\n"
+        "while not os.path.exists(sys.argv[1]) and time.monotonic() < give_up: time.sleep(0.01)\n"
         "time.sleep(0.2)\n"
         "open(sys.argv[2], 'w').write(str(time.clock_gettime(time.CLOCK_BOOTTIME)))\n"), str(started), str(ended)])
-    beside = BusyBeside(sleeper.pid)
-    monkeypatch.setattr(groups, "_child", first_one_slow)
-    if not pidfd:
-        monkeypatch.delattr(os, "pidfd_open", raising=False)
-    monkeypatch.setattr(run, "BusyBeside", lambda pid: beside)
     try:
+        beside = BusyBeside(sleeper.pid)
+        monkeypatch.setattr(groups, "_child", first_one_slow)
+        if not pidfd:
+            monkeypatch.delattr(os, "pidfd_open", raising=False)
+        monkeypatch.setattr(run, "BusyBeside", lambda pid: beside)
         result = mesh_folder(folder, jobs=2, isolated=False)
     finally:
         sleeper.kill()
