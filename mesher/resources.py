@@ -195,6 +195,30 @@ def reap_child(pid: int) -> None:
 
 
 
+NUMPY_HUGE_PAGES = "NUMPY_MADVISE_HUGEPAGE"
+"""numpy's switch for asking the kernel for transparent huge pages (`madvise`) for its
+arrays of 4 MB and more, on by default on Linux."""
+
+
+def small_numpy_pages() -> None:
+    """Have numpy's large arrays in small (4 kB) pages in this process and the processes it
+    starts, unless the user set `NUMPY_HUGE_PAGES` themselves. On the virtual machines
+    measured, the first touch of memory in huge pages costs about 9 ms per MB (a fresh
+    200 MB array: 1.9 s; in small pages 0.07 s), and a large model's steps keep making
+    fresh arrays: the 30 x 30 grid's extraction of the mesh took 4.9 s, 2.3 s in small
+    pages. Called by the processes that are ours alone (the command's, the meshing process,
+    the repair's child), not on import: a library's caller keeps numpy as they set it."""
+    if NUMPY_HUGE_PAGES in os.environ:
+        return
+    os.environ[NUMPY_HUGE_PAGES] = "0"  # read at numpy's import: here, if not yet loaded, and in processes started
+    import sys
+
+    numpy = sys.modules.get("numpy")  # not imported for this (a command's start stays light)
+    setter = getattr(getattr(getattr(numpy, "_core", None), "multiarray", None), "_set_madvise_hugepage", None)
+    if setter is not None:  # numpy is loaded already: its own switch, private but stable
+        setter(False)
+
+
 class BusyBeside:
     """A process that works beside this one on the same cores while it lives (`shipcad
     run`'s repair child writing the STEP while the mesher meshes), known by its pid and
@@ -258,5 +282,5 @@ def _start_time(pid: int) -> int | None:
     return int(fields[19])
 
 
-__all__ = ["COMMAND_GC_THRESHOLDS", "BusyBeside", "available_mb", "room_to_fork", "collector_paused", "collect_rarely", "die_with_parent", "kill_child", "reap_child", "freeze_long_lived", "measured", "peak_rss_mb", "return_free_memory",
-           "return_free_memory_if_large", "rss_mb", "snapshot"]
+__all__ = ["COMMAND_GC_THRESHOLDS", "NUMPY_HUGE_PAGES", "BusyBeside", "available_mb", "room_to_fork", "collector_paused", "collect_rarely", "die_with_parent", "kill_child", "reap_child", "freeze_long_lived", "measured", "peak_rss_mb", "return_free_memory",
+           "return_free_memory_if_large", "rss_mb", "small_numpy_pages", "snapshot"]

@@ -18,7 +18,7 @@ import sys
 from multiprocessing.connection import Connection
 from pathlib import Path
 
-from .resources import die_with_parent
+from .resources import die_with_parent, small_numpy_pages
 
 PROCESS = "mesher.worker"
 """The process's name in the run's timeline (`mesher.timeline`)."""
@@ -278,6 +278,7 @@ def main(argv: list[str]) -> int:
     entered = clock(), process_cpu()
     ends_after_job = True
     die_with_parent()
+    small_numpy_pages()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides, and kills this process
     conn = Connection(int(argv[0]), readable=False)
     job = {}

@@ -397,9 +397,11 @@ def _child(model, folder: Path, warnings: list[str], channel: Connection, with_p
         warnings = _Later(warnings, more_warnings)
     code = 0
     try:
+        from mesher.resources import small_numpy_pages
         from mesher.timeline import Timeline
 
         signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the parent's handler raises for the parent's own cleanup
+        small_numpy_pages()  # where a library caller's process forked it: this child is ours all the same
         send = (lambda item: channel.send(("progress", item))) if with_progress else None
         timeline = Timeline(origin=origin, process="shipcad.repair") if origin is not None else None
         if hand_over:

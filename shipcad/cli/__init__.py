@@ -48,9 +48,10 @@ def requested_command(argv: list[str]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from mesher.resources import collect_rarely
+    from mesher.resources import collect_rarely, small_numpy_pages
 
     collect_rarely()  # this process is the command's own
+    small_numpy_pages()
 
     def dispatch() -> int:
         words = sys.argv[1:] if argv is None else list(argv)
