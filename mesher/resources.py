@@ -201,8 +201,10 @@ arrays of 4 MB and more, on by default on Linux."""
 
 
 def small_numpy_pages() -> None:
-    """Have numpy's large arrays in small (4 kB) pages in this process and the processes it
-    starts, unless the user set `NUMPY_HUGE_PAGES` themselves. On the virtual machines
+    """Have numpy stop asking for transparent huge pages for its large arrays, in this
+    process and the processes it starts, unless the user set `NUMPY_HUGE_PAGES` themselves
+    (the kernel's "madvise" mode, the usual one, then keeps them in 4 kB pages; its
+    "always" mode gives large mappings huge pages anyway). On the virtual machines
     measured, the first touch of memory in huge pages costs about 9 ms per MB (a fresh
     200 MB array: 1.9 s; in small pages 0.07 s), and a large model's steps keep making
     fresh arrays: the 30 x 30 grid's extraction of the mesh took 4.9 s, 2.3 s in small

@@ -44,7 +44,9 @@ def _probe(before: str = "", after: str = "", env: dict | None = None) -> int:
 
 
 def _huge_pages_given() -> bool:
-    return THP.exists() and "[never]" not in THP.read_text() and _probe() > 0
+    """Whether numpy's advice decides here: the kernel gives huge pages where asked
+    (madvise mode; under "always" every large mapping gets them, asked or not)."""
+    return THP.exists() and "[madvise]" in THP.read_text() and _probe() > 0
 
 
 def test_small_numpy_pages_sets_the_switch_for_children_and_leaves_the_users_alone(monkeypatch):
@@ -58,7 +60,7 @@ def test_small_numpy_pages_sets_the_switch_for_children_and_leaves_the_users_alo
     assert os.environ[NUMPY_HUGE_PAGES] == "1"
 
 
-@pytest.mark.skipif(not _huge_pages_given(), reason="this machine gives numpy no transparent huge pages")
+@pytest.mark.skipif(not _huge_pages_given(), reason="transparent huge pages are not given on request here (madvise mode)")
 def test_numpy_arrays_are_in_small_pages_whether_numpy_was_loaded_before_or_after():
     assert _probe() > 0  # numpy's default here
     switch = "from mesher.resources import small_numpy_pages; small_numpy_pages()"
