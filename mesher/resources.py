@@ -255,13 +255,13 @@ class BusyBeside:
         none: the process is gone, or the system has no pidfd."""
         if self._end_signal is None and self.alive() and hasattr(os, "pidfd_open"):
             try:
-                signal = os.pidfd_open(self.pid)
+                pidfd = os.pidfd_open(self.pid)
             except OSError:
                 return None
             if not self.alive():  # ended, or the pid another process's, before it was opened
-                os.close(signal)
+                os.close(pidfd)
                 return None
-            self._end_signal = signal
+            self._end_signal = pidfd
         return self._end_signal
 
     def close(self) -> None:

@@ -303,10 +303,10 @@ def _waited_on(running: dict, pending: list, beside: BusyBeside, jobs: int) -> t
     while a process beside holds a core that a pending group could use, its end."""
     if not pending or beside.cores_left(jobs) == jobs:
         return list(running), None
-    signal = beside.end_signal()
-    if signal is None:
+    ended = beside.end_signal()
+    if ended is None:
         return list(running), BESIDE_POLL_SECONDS
-    return list(running) + [signal], None
+    return list(running) + [ended], None
 
 
 def in_child(work, what: str):
