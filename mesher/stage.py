@@ -36,6 +36,7 @@ from .isolated import DEFAULT_MEMORY_LIMIT_MB, Worker
 from .mesh import ShellMesh
 from .progress import EngineProgress, Report, Step, counted
 from .progress import report as report_progress
+from .beside import Beside
 from .run import mesh_folder
 from .timeline import Timeline
 
@@ -429,18 +430,58 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
     if quality is None:
         with result.timeline.span("quality"):  # per element, once: for mesh.vtu and report.html
             quality = shell_quality(result.mesh, result.manifest)
+    aside = None  # mesh.vtu, written in a thread beside the rest (`VTU_BESIDE`)
     for stem, mesh in meshes:
         for ext in MESH_FORMATS:
             name = f"{stem}.{ext}"
             if stem == "mesh" and ext in result.written_by_worker:
                 continue
             tick(len(written))
-            with wrap(name), result.timeline.span(f"export.{name}"):
-                export.write(mesh, folder / name, **({"quality": quality} if (stem, ext) == ("mesh", "vtu") else {}))
+            if (stem, ext) == ("mesh", "vtu") and VTU_BESIDE:
+                aside = Beside(lambda name=name, mesh=mesh: _write_mesh(mesh, folder / name, wrap(name), quality),
+                               f"export.{name}", result.timeline.spans, result.timeline.process)
+            else:
+                with result.timeline.span(f"export.{name}"):
+                    _write_mesh(mesh, folder / name, wrap(name), quality if (stem, ext) == ("mesh", "vtu") else None)
             written.append(name)
+    try:
+        report = _worker_files_and_page(result, folder, extra, wrap, written, names, tick, t, quality)
+    finally:
+        if aside is not None:
+            aside.wait()  # never left writing behind an error
+    if aside is not None:
+        try:
+            aside.result()
+        except BaseException:
+            (folder / REPORT_HTML).unlink(missing_ok=True)  # written meanwhile: as without the thread, none on its failure
+            raise
+        report["timings_s"]["export"] = round(time.perf_counter() - t, 4)
+    report["timeline"] = result.timeline.as_report()
+    with wrap(REPORT_NAME):
+        with atomic_open(folder / REPORT_NAME) as fh:
+            fh.write(json.dumps(report, indent=1, ensure_ascii=True) + "\n")
+    result.report = report
+    return report
+
+
+VTU_BESIDE = True
+"""mesh.vtu is written in a thread beside report.html (and the wait for the meshing
+process's files): its writer spends most of its time in zlib, which lets go of the GIL
+(30 x 30 grid: 1.37 of its 1.58 s), so both use a core each at the end of the run."""
+
+
+def _write_mesh(mesh: ShellMesh, path: Path, wrapping, quality: dict | None) -> None:
+    with wrapping:
+        export.write(mesh, path, **({"quality": quality} if quality is not None else {}))
+
+
+def _worker_files_and_page(result: StageResult, folder: Path, extra, wrap, written: list, names: tuple, tick,
+                           t: float, quality) -> dict:
+    """The meshing process's files waited for, then report.html; returns the report, but
+    its timeline (report.json is written last, with every span)."""
     if result.written_by_worker:
         by_worker = [f"mesh.{ext}" for ext in result.written_by_worker]
-        with result.timeline.span("export.wait_for_worker"):
+        with result.timeline.thread_span("export.wait_for_worker"):  # this thread's CPU: mesh.vtu may be written beside
             done = result.worker.exported(by_worker[0])
         result.timeline.extend(done["spans"])
         if extra is not None and "resources" in extra:
@@ -457,13 +498,8 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
     report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
     report["outputs"] = written + [REPORT_NAME, REPORT_HTML]
     report.update(extra or {})
-    with wrap(REPORT_HTML), result.timeline.span(f"write.{REPORT_HTML}"):  # first: report.json has its span
+    with wrap(REPORT_HTML), result.timeline.thread_span(f"write.{REPORT_HTML}"):  # first: report.json has its span
         write_report_html(result, folder, report, quality)
-    report["timeline"] = result.timeline.as_report()
-    with wrap(REPORT_NAME):
-        with atomic_open(folder / REPORT_NAME) as fh:
-            fh.write(json.dumps(report, indent=1, ensure_ascii=True) + "\n")
-    result.report = report
     return report
 
 
