@@ -431,24 +431,24 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
         with result.timeline.span("quality"):  # per element, once: for mesh.vtu and report.html
             quality = shell_quality(result.mesh, result.manifest)
     aside = None  # mesh.vtu, written in a thread beside the rest (`VTU_BESIDE`)
-    for stem, mesh in meshes:
-        for ext in MESH_FORMATS:
-            name = f"{stem}.{ext}"
-            if stem == "mesh" and ext in result.written_by_worker:
-                continue
-            tick(len(written))
-            if (stem, ext) == ("mesh", "vtu") and VTU_BESIDE:
-                aside = Beside(lambda name=name, mesh=mesh: _write_mesh(mesh, folder / name, wrap(name), quality),
-                               f"export.{name}", result.timeline.spans, result.timeline.process)
-            else:
-                with result.timeline.span(f"export.{name}"):
-                    _write_mesh(mesh, folder / name, wrap(name), quality if (stem, ext) == ("mesh", "vtu") else None)
-            written.append(name)
     try:
+        for stem, mesh in meshes:
+            for ext in MESH_FORMATS:
+                name = f"{stem}.{ext}"
+                if stem == "mesh" and ext in result.written_by_worker:
+                    continue
+                tick(len(written))
+                if (stem, ext) == ("mesh", "vtu") and VTU_BESIDE:
+                    aside = Beside(lambda name=name, mesh=mesh: _write_mesh(mesh, folder / name, wrap(name), quality),
+                                   f"export.{name}", result.timeline.spans, result.timeline.process)
+                else:
+                    with result.timeline.span(f"export.{name}"):
+                        _write_mesh(mesh, folder / name, wrap(name), quality if (stem, ext) == ("mesh", "vtu") else None)
+                written.append(name)
         report = _worker_files_and_page(result, folder, extra, wrap, written, names, tick, t, quality)
     finally:
         if aside is not None:
-            aside.wait()  # never left writing behind an error
+            aside.wait()  # never left writing behind an error (its folder may be taken away)
     if aside is not None:
         try:
             aside.result()
