@@ -412,7 +412,12 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
     """mesh.* (and mesh-fullquad.* when flagged) and report.json into `folder`; returns
     the report as written. `extra` goes into the report (e.g. the repair's report);
     `wrap(name)` is a context manager around each file's writing (to name the file in
-    an OS error); `progress` counts the files."""
+    an OS error); `progress` counts the files.
+
+    The end of a run on two cores: report.html is written while the meshing process
+    still writes the files it writes (`WORKER_FORMATS`), and mesh.vtu in a thread beside
+    both (`VTU_BESIDE`); report.json, last, once every file is written. Where a mesh file
+    fails, the page written meanwhile is taken back, as it would not have been written."""
     from contextlib import nullcontext
 
     from .export._common import atomic_open
@@ -421,7 +426,6 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
     wrap = wrap or (lambda name: nullcontext())
     folder = Path(folder)
     t = time.perf_counter()
-    written = []
     meshes = [(stem, mesh) for stem, mesh in (("mesh", result.mesh), ("mesh-fullquad", result.fullquad))
               if mesh is not None]
     names = tuple(f"{stem}.{ext}" for stem, _ in meshes for ext in MESH_FORMATS)
@@ -430,7 +434,9 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
     if quality is None:
         with result.timeline.span("quality"):  # per element, once: for mesh.vtu and report.html
             quality = shell_quality(result.mesh, result.manifest)
-    aside = None  # mesh.vtu, written in a thread beside the rest (`VTU_BESIDE`)
+    written: list[str] = []
+    aside = None  # mesh.vtu, written in a thread beside the rest
+    page_written = False
     try:
         for stem, mesh in meshes:
             for ext in MESH_FORMATS:
@@ -445,17 +451,26 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
                     with result.timeline.span(f"export.{name}"):
                         _write_mesh(mesh, folder / name, wrap(name), quality if (stem, ext) == ("mesh", "vtu") else None)
                 written.append(name)
-        report = _worker_files_and_page(result, folder, extra, wrap, written, names, tick, t, quality)
-    finally:
+        report = dict(result.report)
+        report["outputs"] = list(names) + [REPORT_NAME, REPORT_HTML]  # the page does not show it: every file, or an error
+        report.update(extra or {})
+        with wrap(REPORT_HTML), result.timeline.thread_span(f"write.{REPORT_HTML}"):  # first: report.json has its span
+            write_report_html(result, folder, report, quality)
+        page_written = True
+        if result.written_by_worker:
+            _wait_for_worker_files(result, folder, extra, wrap)
+            written += [f"mesh.{ext}" for ext in result.written_by_worker]
+        if aside is not None:
+            aside.result()
+    except BaseException:
         if aside is not None:
             aside.wait()  # never left writing behind an error (its folder may be taken away)
-    if aside is not None:
-        try:
-            aside.result()
-        except BaseException:
-            (folder / REPORT_HTML).unlink(missing_ok=True)  # written meanwhile: as without the thread, none on its failure
-            raise
-        report["timings_s"]["export"] = round(time.perf_counter() - t, 4)
+        if page_written:
+            (folder / REPORT_HTML).unlink(missing_ok=True)
+        raise
+    tick(len(written))
+    timings = {**result.timings, "export": time.perf_counter() - t}
+    report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
     report["timeline"] = result.timeline.as_report()
     with wrap(REPORT_NAME):
         with atomic_open(folder / REPORT_NAME) as fh:
@@ -465,9 +480,9 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
 
 
 VTU_BESIDE = True
-"""mesh.vtu is written in a thread beside report.html (and the wait for the meshing
-process's files): its writer spends most of its time in zlib, which lets go of the GIL
-(30 x 30 grid: 1.37 of its 1.58 s), so both use a core each at the end of the run."""
+"""mesh.vtu is written in a thread beside report.html and the wait for the meshing
+process's files: its writer spends most of its time in zlib, which lets go of the GIL
+(30 x 30 grid: 1.37 of its 1.58 s)."""
 
 
 def _write_mesh(mesh: ShellMesh, path: Path, wrapping, quality: dict | None) -> None:
@@ -475,32 +490,19 @@ def _write_mesh(mesh: ShellMesh, path: Path, wrapping, quality: dict | None) -> 
         export.write(mesh, path, **({"quality": quality} if quality is not None else {}))
 
 
-def _worker_files_and_page(result: StageResult, folder: Path, extra, wrap, written: list, names: tuple, tick,
-                           t: float, quality) -> dict:
-    """The meshing process's files waited for, then report.html; returns the report, but
-    its timeline (report.json is written last, with every span)."""
-    if result.written_by_worker:
-        by_worker = [f"mesh.{ext}" for ext in result.written_by_worker]
-        with result.timeline.thread_span("export.wait_for_worker"):  # this thread's CPU: mesh.vtu may be written beside
-            done = result.worker.exported(by_worker[0])
-        result.timeline.extend(done["spans"])
-        if extra is not None and "resources" in extra:
-            extra["resources"].update(done["costs"])
-        if done["error"] is not None:
-            name, fmt, reason = done["error"]
-            with wrap(name):
-                raise export.WriteError(folder / name, fmt, reason)
-        written += by_worker
-    written = [name for name in names if name in written]  # the registry's order, whoever wrote them
-    tick(len(written))
-    timings = {**result.timings, "export": time.perf_counter() - t}
-    report = dict(result.report)
-    report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
-    report["outputs"] = written + [REPORT_NAME, REPORT_HTML]
-    report.update(extra or {})
-    with wrap(REPORT_HTML), result.timeline.thread_span(f"write.{REPORT_HTML}"):  # first: report.json has its span
-        write_report_html(result, folder, report, quality)
-    return report
+def _wait_for_worker_files(result: StageResult, folder: Path, extra: dict | None, wrap) -> None:
+    """The meshing process's files (`WORKER_FORMATS`) waited for; its costs go into
+    ``extra["resources"]``, its spans into the timeline, its failure raised as the file's."""
+    first = f"mesh.{result.written_by_worker[0]}"
+    with result.timeline.thread_span("export.wait_for_worker"):  # this thread's CPU: mesh.vtu may be written beside
+        done = result.worker.exported(first)
+    result.timeline.extend(done["spans"])
+    if extra is not None and "resources" in extra:
+        extra["resources"].update(done["costs"])
+    if done["error"] is not None:
+        name, fmt, reason = done["error"]
+        with wrap(name):
+            raise export.WriteError(folder / name, fmt, reason)
 
 
 def write_report_html(result: StageResult, folder: Path, report: dict, quality: dict | None = None) -> None:

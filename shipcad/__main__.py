@@ -1,3 +1,5 @@
-from .cli import command
+import sys
 
-command()
+from .cli import main
+
+sys.exit(main())

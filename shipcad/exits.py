@@ -12,7 +12,7 @@ from __future__ import annotations
 import signal
 import sys
 import threading
-from typing import Callable, NoReturn
+from typing import Callable
 
 from .errors import InputError, ShipcadError
 
@@ -73,27 +73,3 @@ def guarded(call: Callable[[], int]) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
-
-
-def end_process(code: int) -> NoReturn:
-    """End the command's process with `code` once what Python does at exit that others can
-    see is done (non-daemon threads waited for, the `atexit` functions run, stdout and
-    stderr flushed), without taking its heap down object by object: a command holding a
-    large model's mesh, manifest and repaired model took 0.4-0.9 s to do that on the 30 x
-    30 grid, for nothing (the system takes the memory back at once). For the console
-    script only: a library caller's process is its own."""
-    import atexit
-    import os
-
-    if any(t.is_alive() and not t.daemon for t in threading.enumerate() if t is not threading.main_thread()):
-        sys.exit(code)  # the interpreter waits for them
-    run_exit_functions = getattr(atexit, "_run_exitfuncs", None)
-    if run_exit_functions is None:  # not CPython: its own way out
-        sys.exit(code)
-    run_exit_functions()
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):  # a closed pipe or stream: nothing more can reach it
-            pass
-    os._exit(code)

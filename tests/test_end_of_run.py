@@ -1,12 +1,9 @@
-"""The end of a run: mesh.vtu written beside report.html (`mesher.stage.VTU_BESIDE`), and
-the command's process ending without taking its heap down (`shipcad.exits.end_process`)."""
+"""The end of a run: report.html written while the meshing process still writes its mesh
+files, and mesh.vtu in a thread beside both (`mesher.stage.write_stage`)."""
 from __future__ import annotations
 
 import errno
 import json
-import subprocess
-import sys
-import textwrap
 import threading
 from pathlib import Path
 
@@ -60,6 +57,60 @@ def test_mesh_vtu_is_written_while_the_report_page_is(tmp_path, monkeypatch, job
     assert report["timings_s"]["export"] >= vtu["wall_s"] - 0.01
 
 
+def test_the_page_is_written_before_the_wait_for_the_meshing_process_files(tmp_path, monkeypatch):
+    """report.html is written while the meshing process still writes mesh.bdf, .inp and
+    .msh: the wait for them comes after it (30 x 30 grid: the page's 1.9 s beside the
+    worker's last 2 s)."""
+    from mesher import stage
+    from mesher.isolated import Worker
+
+    order: list[str] = []
+    real_page, real_exported = stage.write_report_html, Worker.exported
+
+    def page(*args, **kwargs):
+        order.append("page")
+        real_page(*args, **kwargs)
+
+    def exported(self, file):
+        order.append("wait")
+        return real_exported(self, file)
+
+    monkeypatch.setattr(stage, "write_report_html", page)
+    monkeypatch.setattr(Worker, "exported", exported)
+    out = tmp_path / "out"
+    api.run_file(DECK, out, settings=MeshSettings(jobs=2), force=True)
+    assert order == ["page", "wait"]
+    report = json.loads((out / "report.json").read_text())
+    assert {"export.mesh.bdf", "export.mesh.inp", "export.mesh.msh"} <= set(report["resources"])  # the worker's costs
+    assert report["outputs"][:4] == ["mesh.msh", "mesh.vtu", "mesh.bdf", "mesh.inp"]
+    assert all((out / name).is_file() for name in report["outputs"])
+
+
+def test_a_meshing_process_file_that_fails_takes_the_page_back(tmp_path, monkeypatch):
+    from mesher import export
+    from mesher.isolated import Worker
+    from mesher.stage import REPORT_HTML, REPORT_NAME, run_stage, write_stage
+
+    folder = tmp_path / "repaired"
+    api.repair_file(DECK, folder, force=True)
+    monkeypatch.setattr(Worker, "exported",
+                        lambda self, file: {"costs": {}, "spans": [], "error": ("mesh.inp", "inp", "disk on fire")})
+    from mesher.isolated import start_worker
+
+    out = tmp_path / "out"
+    out.mkdir()
+    worker = start_worker("gmsh-pp")
+    try:
+        result = run_stage(folder, worker=worker, export_to=out)
+        assert result.written_by_worker
+        with pytest.raises(export.WriteError) as info:
+            write_stage(result, out)
+    finally:
+        worker.close()
+    assert "mesh.inp" in str(info.value) and "disk on fire" in str(info.value)
+    assert not (out / REPORT_HTML).exists() and not (out / REPORT_NAME).exists()
+
+
 def test_a_vtu_that_cannot_be_written_fails_the_run_and_names_it(tmp_path, monkeypatch):
     from mesher import export
 
@@ -93,63 +144,3 @@ def test_the_page_is_taken_back_when_the_vtu_fails_after_it(tmp_path, monkeypatc
         write_stage(result, out)
     assert not (out / REPORT_HTML).exists() and not (out / REPORT_NAME).exists()
     assert (out / "mesh.msh").is_file()  # what was written before it stays, as before
-
-
-ENDING = textwrap.dedent("""
-    import atexit, sys, threading, time
-    from pathlib import Path
-    from shipcad.exits import end_process
-    out, how = Path(sys.argv[1]), sys.argv[2]
-
-    class TornDown:
-        def __del__(self):
-            (out / "torn down").write_text("x")
-
-    kept = TornDown()
-    atexit.register(lambda: (out / "atexit").write_text("x"))
-    if how == "thread":
-        def late():
-            time.sleep(0.3)
-            (out / "thread").write_text("x")
-        threading.Thread(target=late).start()
-    sys.stdout.write("still in the buffer")
-    sys.stderr.write("on stderr")
-    if how == "sys.exit":
-        sys.exit(3)
-    end_process(3)
-""")
-
-
-def _ending(tmp_path: Path, how: str) -> tuple[subprocess.CompletedProcess, set[str]]:
-    out = tmp_path / how
-    out.mkdir()
-    done = subprocess.run([sys.executable, "-c", ENDING, str(out), how], capture_output=True, text=True,
-                          cwd=ROOT, timeout=60)
-    return done, {p.name for p in out.iterdir()}
-
-
-def test_the_process_ends_with_its_code_output_and_exit_functions_but_no_tear_down(tmp_path):
-    done, left = _ending(tmp_path, "end_process")
-    assert done.returncode == 3
-    assert done.stdout == "still in the buffer" and done.stderr == "on stderr"
-    assert left == {"atexit"}  # the heap was not taken down object by object
-    normal, left = _ending(tmp_path, "sys.exit")  # the same script's ordinary way out does
-    assert normal.returncode == 3 and left == {"atexit", "torn down"}
-
-
-def test_a_thread_still_at_work_is_waited_for(tmp_path):
-    done, left = _ending(tmp_path, "thread")
-    assert done.returncode == 3 and done.stdout == "still in the buffer"
-    assert {"thread", "atexit"} <= left
-
-
-def test_the_console_script_and_module_end_through_end_process():
-    import tomllib
-
-    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
-    assert scripts["shipcad"] == "shipcad.cli:command"
-    assert "command()" in (ROOT / "shipcad" / "__main__.py").read_text()
-    done = subprocess.run([sys.executable, "-m", "shipcad", "validate", str(DECK)], capture_output=True, text=True,
-                          cwd=ROOT, timeout=120)
-    assert done.returncode == 0, done.stderr
-    assert done.stdout.strip()  # what it printed got out before the process ended

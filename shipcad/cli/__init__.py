@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import sys
 
-from ..exits import Terminated, end_process, guarded
+from ..exits import Terminated, guarded
 from . import batch, convert, mesh, repair, score, validate
 from .common import ArgumentParser, VersionAction
 
@@ -61,10 +61,4 @@ def main(argv: list[str] | None = None) -> int:
     return guarded(dispatch)
 
 
-def command() -> None:
-    """The `shipcad` program (console script, ``python -m shipcad``): `main`, then the
-    process ends at once (`exits.end_process`)."""
-    end_process(main())
-
-
-__all__ = ["SUBCOMMANDS", "Terminated", "build_parser", "command", "main"]
+__all__ = ["SUBCOMMANDS", "Terminated", "build_parser", "main"]
