@@ -246,7 +246,41 @@ class Manifest:
         """The manifest as JSON, one face, edge or vertex per line: as easy to read and
         diff as an indented file, and written by the json module's C encoder (an indent
         makes it fall back to Python: 2.6 s against 1.4 s on the 30 x 30 grid)."""
-        return entity_lines(self.to_dict())
+        return "".join(self.json_chunks())
+
+    def dump(self, stream) -> None:
+        """`dumps` written to the text stream a chunk at a time (`json_chunks`)."""
+        for chunk in self.json_chunks():
+            stream.write(chunk)
+
+    def json_chunks(self, per_chunk: int | None = None):
+        """The text of `dumps` in pieces, `per_chunk` entities at a time: each entity is
+        made a plain dict and encoded only when its chunk is, so the whole manifest is
+        never held a second time as dicts and as text (the 30 x 30 grid: 330 MB more in the
+        repair child while it wrote manifest.json, the run's peak)."""
+        per_chunk = per_chunk or ENTITIES_PER_CHUNK
+        yield "{\n"
+        for k, f in enumerate(fields(self)):
+            value = getattr(self, f.name)
+            head = ("" if k == 0 else ",\n") + f" {json.dumps(f.name)}: "
+            if not (type(value) is list and value and all(_plain_as_dict(v) for v in value)):
+                yield head + json.dumps(_plain(value))
+                continue
+            yield head + "[\n  "
+            for start in range(0, len(value), per_chunk):
+                text = ",\n  ".join(json.dumps(_plain(v)) for v in value[start:start + per_chunk])
+                yield text if start == 0 else ",\n  " + text
+            yield "\n ]"
+        yield "\n}\n"
+
+
+ENTITIES_PER_CHUNK = 4096
+"""Entities `Manifest.json_chunks` encodes at a time."""
+
+
+def _plain_as_dict(value) -> bool:
+    """Whether `_plain(value)` is a dict (what `entity_lines` puts one per line)."""
+    return isinstance(value, dict) or (is_dataclass(value) and not isinstance(value, type))
 
 
 def entity_lines(data: dict) -> str:

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 from .errors import InputError
 from .model import Model
-from .outputs import InBackground, OutputFolder, write_brep, write_json, write_text, writing
+from .outputs import InBackground, OutputFolder, write_brep, write_json, write_manifest, write_text, writing
 from .readers import read
 
 if TYPE_CHECKING:
@@ -212,7 +212,7 @@ def write_repair_rest(repaired: Repaired, folder: Path, extra_warnings=(), tick=
             step = prepare_step(repaired.shape, repaired.manifest, repaired.manifest.tolerance)
         repaired.manifest.step = step.step_faces("geometry.step")
         with writing("manifest.json"), steps.stage("manifest.json"), span("write.manifest.json"), collector_paused():
-            write_text(folder / "manifest.json", repaired.manifest.dumps())  # dicts of what exists: no cycles
+            write_manifest(folder / "manifest.json", repaired.manifest)  # dicts of what exists: no cycles
         tick(1)
         if on_manifest is not None:
             on_manifest(repaired.manifest)

@@ -28,6 +28,13 @@ def write_text(path: Path, text: str) -> None:
         tmp.write_text(text, encoding="utf-8")
 
 
+def write_manifest(path: Path, manifest) -> None:
+    """manifest.json, atomically, a chunk of entities at a time (`Manifest.dump`)."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", encoding="utf-8") as out:
+            manifest.dump(out)
+
+
 def write_json(path: Path, data) -> None:
     write_text(path, json.dumps(data, indent=1, sort_keys=False) + "\n")
 
