@@ -94,3 +94,33 @@ def test_groups_in_own_models_after_the_whole_model_is_dropped(repaired, monkeyp
     for name in ("nodes", "quads", "trias", "beams", "quad_face", "tria_face"):
         assert getattr(own.mesh, name).tobytes() == getattr(cut.mesh, name).tobytes(), name
     assert own.mesh.point_nodes == cut.mesh.point_nodes
+
+
+def test_entity_spans_answer_as_the_dicts_they_replace():
+    import numpy as np
+    import pytest
+
+    from mesher.engines.gmsh.curve_table import EntitySpans, spans_of
+
+    dims = np.array([0, 0, 1, 1, 1])
+    tags = np.array([7, 3, 12, 5, 9])
+    values = np.arange(20).reshape(5, 4)
+    nodes = EntitySpans(dims, tags, values)
+    as_dict = {(int(d), int(t)): tuple(v) for d, t, v in zip(dims, tags, values.tolist())}
+    assert dict(nodes) == as_dict and list(nodes) == list(as_dict)  # build order, as the dict's
+    assert all(nodes[k] == v for k, v in as_dict.items())
+    assert (1, 7) not in nodes and (0, 7) in nodes and "x" not in nodes
+    with pytest.raises(KeyError):
+        nodes[1, 3]
+    keys = [(1, 9), (0, 3), (1, 12)]
+    assert spans_of(nodes, keys).tolist() == [list(as_dict[k]) for k in keys]
+    assert spans_of(as_dict, keys).tolist() == [list(as_dict[k]) for k in keys]
+    assert nodes.holds_all(keys) and not nodes.holds_all(keys + [(0, 12)]) and nodes.holds_all([])
+    with pytest.raises(KeyError):
+        nodes.rows([(0, 12)])
+    listed = EntitySpans(dims, tags, np.arange(25).reshape(5, 5), present=[True, True, False, True, True], listed=True)
+    assert listed[1, 12] == [] and listed[0, 7] == [(0, 1, 2, 3, 4)]
+    values5, present = listed.rows([(1, 12), (1, 5)])
+    assert values5.tolist() == [[10, 11, 12, 13, 14], [15, 16, 17, 18, 19]] and present.tolist() == [False, True]
+    empty = EntitySpans(np.zeros(0), np.zeros(0), np.zeros((0, 4)))
+    assert len(empty) == 0 and (0, 1) not in empty and empty.holds_all([])

@@ -75,7 +75,7 @@ def test_known_curve_ends_give_the_per_entity_table_without_asking_gmsh(repaired
     finally:
         session.__exit__(None, None, None)
     assert bulk is not None and not bulk.by_entity
-    assert arrays_used and arrays_used[0] is not None and len(arrays_used[0]) == len(ends) > 50
+    assert arrays_used and arrays_used[0] is not None and len(arrays_used[0][0]) == len(ends) > 50  # a row per curve
     assert same_tables(bulk, one_by_one)
 
 

@@ -22,6 +22,7 @@ entity instead (`read_by_entity`), so the result is always the per-entity one.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +31,85 @@ from ...grouping import ranges, unique_rows, unique_values
 
 GMSH_LINE = 1
 GMSH_POINT = 15
+
+_DIM_SHIFT = 40
+"""An entity's (dim, tag) as one integer: dim << 40 | tag (gmsh's tags are far smaller)."""
+
+
+class EntitySpans(Mapping):
+    """(dim, tag) -> its rows, as the dicts `read_by_entity` makes give them (`nodes`: a
+    tuple (first, last + 1, first, last + 1); with `listed`, `elements`: a list of one
+    (type, first, last + 1, first, last + 1), or none where `present` is False), held in
+    arrays: as dicts of tuples, the 30 x 30 grid's 204,000 vertices and curves took 150 MB
+    of the meshing process at its peak, and kept the pages their reference counts sit on
+    for the face groups' children to copy. `rows(keys)` gives many at once."""
+
+    def __init__(self, dims: np.ndarray, tags: np.ndarray, values: np.ndarray, present: np.ndarray | None = None,
+                 listed: bool = False):
+        keys = (np.asarray(dims, dtype=np.int64) << _DIM_SHIFT) | np.asarray(tags, dtype=np.int64)
+        self._order = np.argsort(keys, kind="stable")
+        self._sorted = keys[self._order]
+        self._keys = keys
+        self._values = np.asarray(values, dtype=np.int64)
+        if self._values.ndim != 2:
+            self._values = self._values.reshape(len(keys), -1)
+        self._present = np.ones(len(keys), dtype=bool) if present is None else np.asarray(present, dtype=bool)
+        self._listed = listed
+
+    def _find(self, keys: np.ndarray) -> np.ndarray:
+        """Rows (in build order) of the combined keys; -1 where absent."""
+        at = np.minimum(np.searchsorted(self._sorted, keys), max(len(self._sorted) - 1, 0))
+        if not len(self._sorted):
+            return np.full(len(keys), -1, dtype=np.int64)
+        return np.where(self._sorted[at] == keys, self._order[at], -1)
+
+    @staticmethod
+    def _combined(keys) -> np.ndarray:
+        pairs = np.asarray(keys, dtype=np.int64).reshape(-1, 2)
+        return (pairs[:, 0] << _DIM_SHIFT) | pairs[:, 1]
+
+    def __getitem__(self, key):
+        dim, tag = key
+        row = int(self._find(np.array([(int(dim) << _DIM_SHIFT) | int(tag)], dtype=np.int64))[0])
+        if row < 0:
+            raise KeyError(key)
+        value = tuple(self._values[row].tolist())
+        if self._listed:
+            return [value] if self._present[row] else []
+        return value
+
+    def __contains__(self, key) -> bool:
+        try:
+            dim, tag = key
+        except (TypeError, ValueError):
+            return False
+        return bool(self._find(np.array([(int(dim) << _DIM_SHIFT) | int(tag)], dtype=np.int64))[0] >= 0)
+
+    def __iter__(self):
+        for key in self._keys.tolist():
+            yield (key >> _DIM_SHIFT, key & ((1 << _DIM_SHIFT) - 1))
+
+    def __len__(self) -> int:
+        return len(self._keys)
+
+    def holds_all(self, keys) -> bool:
+        return bool(np.all(self._find(self._combined(keys)) >= 0)) if len(keys) else True
+
+    def rows(self, keys) -> tuple[np.ndarray, np.ndarray]:
+        """The values of many keys at once ((n, width) ints) and whether each has one
+        (`present`); KeyError for a key not held."""
+        found = self._find(self._combined(keys)) if len(keys) else np.zeros(0, dtype=np.int64)
+        if np.any(found < 0):
+            raise KeyError(tuple(np.asarray(keys).reshape(-1, 2)[int(np.argmax(found < 0))]))
+        return self._values[found], self._present[found]
+
+
+def spans_of(mapping, keys) -> np.ndarray:
+    """`np.array([mapping[k] for k in keys])` of a `nodes` mapping, in arrays where it is
+    an `EntitySpans`."""
+    if isinstance(mapping, EntitySpans):
+        return mapping.rows(keys)[0]
+    return np.array([mapping[k] for k in keys], dtype=np.int64).reshape(-1, 4)
 
 
 @dataclass
@@ -43,10 +123,10 @@ class CurveTable:
     node_tags: np.ndarray
     node_xyz: np.ndarray
     node_params: np.ndarray
-    nodes: dict[tuple[int, int], tuple[int, int, int, int]]
+    nodes: Mapping[tuple[int, int], tuple[int, int, int, int]]
     element_tags: np.ndarray
     element_nodes: np.ndarray
-    elements: dict[tuple[int, int], list[tuple[int, int, int, int, int]]]
+    elements: Mapping[tuple[int, int], list[tuple[int, int, int, int, int]]]
     by_entity: bool = False
     """True where the bulk reading's checks failed and it was read entity by entity."""
 
@@ -92,17 +172,49 @@ def read_bulk(curve_ends: dict[int, tuple[int, ...]] | None = None) -> CurveTabl
     at_vertex = np.isin(pairs, v_tags)
     runs = _runs(pairs, at_vertex) + [len(pairs)]
     n_v = len(vertices)
-    nodes: dict = {(0, v): (i, i + 1, 0, 0) for i, v in enumerate(vertices)}
-    elements: dict = {(0, v): [(GMSH_POINT, i, i + 1, i, i + 1)] for i, v in enumerate(vertices)}
-    run, first_inner, unmeshed = 0, 0, []
     known = curve_ends or {}
-    in_order = _each_curve_its_run(curves, known, vertex_node, pairs, at_vertex, runs, c_tags)
-    for c, (first, inner, start, stop) in (in_order or {}).items():
-        nodes[1, c] = (n_v + first, n_v + first + inner, first, first + inner)
-        elements[1, c] = [(GMSH_LINE, n_v + start, n_v + stop, n_v + 2 * start, n_v + 2 * stop)]
-    if in_order is not None:
-        run, first_inner = len(curves), len(c_tags)
-    for c in curves if in_order is None else ():
+    # per curve, in `curves` order: its first inner node (in the curves' own rows), how many,
+    # its first and last + 1 element rows, and whether it has elements
+    spans = _each_curve_its_run(curves, known, vertex_node, pairs, at_vertex, runs, c_tags)
+    if spans is None:
+        spans = _curves_walked(curves, known, vertex_node, pairs, at_vertex, runs, c_tags)
+        if spans is None:
+            return None
+    first, inner, start, stop, meshed = spans
+    unmeshed = [c for c, has in zip(curves, meshed.tolist()) if not has]
+    for c in unmeshed:  # rare (a degenerate edge): make sure it has no mesh indeed
+        if len(gmsh.model.mesh.getElements(1, c)[0]) or len(gmsh.model.mesh.getNodes(1, c)[0]):
+            return None
+    v_elements = np.asarray(v_etags[0]) if len(v_types) else np.zeros(0, dtype=np.uint64)
+    dims = np.concatenate([np.zeros(n_v, dtype=np.int64), np.ones(len(curves), dtype=np.int64)])
+    tags = np.array(vertices + curves, dtype=np.int64)
+    v_rows = np.arange(n_v, dtype=np.int64)
+    zeros = np.zeros(n_v, dtype=np.int64)
+    node_spans = np.concatenate([np.column_stack([v_rows, v_rows + 1, zeros, zeros]),
+                                 np.column_stack([n_v + first, n_v + first + inner, first, first + inner])])
+    element_spans = np.concatenate([
+        np.column_stack([np.full(n_v, GMSH_POINT), v_rows, v_rows + 1, v_rows, v_rows + 1]),
+        np.column_stack([np.full(len(curves), GMSH_LINE), n_v + start, n_v + stop, n_v + 2 * start, n_v + 2 * stop])])
+    return CurveTable(
+        node_tags=np.concatenate([v_tags, c_tags]),
+        node_xyz=np.concatenate([np.asarray(v_xyz, dtype=float), np.asarray(c_xyz, dtype=float)]).reshape(-1, 3),
+        node_params=np.asarray(c_params, dtype=float),
+        nodes=EntitySpans(dims, tags, node_spans),
+        element_tags=np.concatenate([v_elements, etags]),
+        element_nodes=np.concatenate([v_tags, pairs.ravel()]),
+        elements=EntitySpans(dims, tags, element_spans, np.concatenate([np.ones(n_v, dtype=bool), meshed]), listed=True),
+    )
+
+
+def _curves_walked(curves: list[int], known: dict, vertex_node: dict, pairs: np.ndarray, at_vertex: np.ndarray,
+                   runs: list[int], c_tags: np.ndarray):
+    """`_each_curve_its_run`'s arrays by walking the curves one by one, a curve without
+    elements taking no run (`read_bulk`'s docstring); None where a check fails."""
+    import gmsh
+
+    run, first_inner = 0, 0
+    first, inner_of, start_of, stop_of, meshed = [], [], [], [], []
+    for c in curves:
         ends = known.get(c)
         if ends is None:
             ends = [abs(v) for _, v in gmsh.model.getBoundary([(1, c)], combined=False, oriented=False)]
@@ -113,29 +225,17 @@ def read_bulk(curve_ends: dict[int, tuple[int, ...]] | None = None) -> CurveTabl
             if not np.array_equal(np.sort(c_tags[first_inner:first_inner + inner]),
                                   unique_values(pairs[start:stop][~at_vertex[start:stop]])):
                 return None
-            nodes[1, c] = (n_v + first_inner, n_v + first_inner + inner, first_inner, first_inner + inner)
-            elements[1, c] = [(GMSH_LINE, n_v + start, n_v + stop, n_v + 2 * start, n_v + 2 * stop)]
+            first.append(first_inner), inner_of.append(inner), start_of.append(start), stop_of.append(stop)
+            meshed.append(True)
             first_inner += inner
             run += 1
-        else:
-            unmeshed.append(c)
-            nodes[1, c] = (n_v + first_inner, n_v + first_inner, first_inner, first_inner)
-            elements[1, c] = []
+        else:  # no elements: no nodes, an empty element span
+            first.append(first_inner), inner_of.append(0), start_of.append(0), stop_of.append(0)
+            meshed.append(False)
     if run + 1 != len(runs) or first_inner != len(c_tags):
         return None
-    for c in unmeshed:  # rare (a degenerate edge): make sure it has no mesh indeed
-        if len(gmsh.model.mesh.getElements(1, c)[0]) or len(gmsh.model.mesh.getNodes(1, c)[0]):
-            return None
-    v_elements = np.asarray(v_etags[0]) if len(v_types) else np.zeros(0, dtype=np.uint64)
-    return CurveTable(
-        node_tags=np.concatenate([v_tags, c_tags]),
-        node_xyz=np.concatenate([np.asarray(v_xyz, dtype=float), np.asarray(c_xyz, dtype=float)]).reshape(-1, 3),
-        node_params=np.asarray(c_params, dtype=float),
-        nodes=nodes,
-        element_tags=np.concatenate([v_elements, etags]),
-        element_nodes=np.concatenate([v_tags, pairs.ravel()]),
-        elements=elements,
-    )
+    return tuple(np.array(a, dtype=np.int64) for a in (first, inner_of, start_of, stop_of)) + \
+        (np.array(meshed, dtype=bool),)
 
 
 def _each_curve_its_run(curves: list[int], known: dict, vertex_node: dict, pairs: np.ndarray, at_vertex: np.ndarray,
@@ -145,7 +245,9 @@ def _each_curve_its_run(curves: list[int], known: dict, vertex_node: dict, pairs
     are the curve's ends, its inner nodes the next ones in the node list); per curve, its
     first inner node (counted from the curves' own rows), how many, and its first and
     last + 1 element rows. None where that
-    is not so (the walk decides then: a curve without elements, a check failing)."""
+    is not so (the walk decides then: a curve without elements, a check failing).
+    Arrays in `curves` order: first inner node, inner nodes, first and last + 1 element
+    rows, and that each has elements."""
     if not curves or len(runs) - 1 != len(curves):
         return None
     ends = [known.get(c) for c in curves]
@@ -171,8 +273,8 @@ def _each_curve_its_run(curves: list[int], known: dict, vertex_node: dict, pairs
     used = unique_rows(np.column_stack([run_of[~on_vertex], flat[~on_vertex]]))
     if not np.array_equal(listed, used.reshape(-1, 2)):
         return None
-    first = (np.cumsum(inner) - inner).tolist()
-    return {c: spans for c, *spans in zip(curves, first, inner.tolist(), starts.tolist(), stops.tolist())}
+    first = np.cumsum(inner) - inner
+    return first, inner, starts, stops, np.ones(len(curves), dtype=bool)
 
 
 def _runs(pairs: np.ndarray, at_vertex: np.ndarray) -> list[int]:
@@ -227,7 +329,7 @@ def node_rows(table: CurveTable, keys: list[tuple[int, int]]) -> tuple[np.ndarra
     where a curve's nodes and parameters do not pair up."""
     if not keys:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-    spans = np.array([table.nodes[k] for k in keys], dtype=np.int64).reshape(-1, 4)
+    spans = spans_of(table.nodes, keys)
     counts = spans[:, 1] - spans[:, 0]
     rows = ranges(spans[:, 0], spans[:, 1])
     curve = np.array([dim == 1 for dim, _ in keys])

@@ -37,7 +37,7 @@ from ...manifest import Manifest
 from ...sub_brep import BrepSource, read_source, sub_brep
 from ..base import BrepError, MeshingError
 from .apply import apply_plan
-from .curve_table import CurveTable
+from .curve_table import CurveTable, EntitySpans
 from .curve_table import node_rows, ranges
 from .curve_table import read as read_curve_table
 from .generate import generate_1d, remesh_curves
@@ -260,7 +260,7 @@ def renumber_like(whole: CurveTable, table: CurveTable, vertices: list[int], cur
     import gmsh
 
     keys = [(0, v) for v in vertices] + [(1, c) for c in curves]
-    if any(k not in table.nodes for k in keys):
+    if not _holds_all(table.nodes, keys):
         return False
     mine, theirs = node_rows(table, keys), node_rows(whole, keys)
     if mine is None or theirs is None or not np.array_equal(mine[1], theirs[1]):
@@ -284,11 +284,9 @@ def _same_elements(whole: CurveTable, table: CurveTable, keys, rename) -> tuple[
     for the same elements (their nodes renamed by `rename`), or None where they are not
     the same elements. In arrays where every entity has one element type in both and the
     rows are in the same order (nearly always), else entity by entity."""
-    parts_mine = [table.elements[k] for k in keys]
-    parts_theirs = [whole.elements[k] for k in keys]
-    if all(len(a) == 1 and len(b) == 1 and a[0][0] == b[0][0] for a, b in zip(parts_mine, parts_theirs)):
-        a = np.array([p[0][1:] for p in parts_mine], dtype=np.int64).reshape(-1, 4)
-        b = np.array([p[0][1:] for p in parts_theirs], dtype=np.int64).reshape(-1, 4)
+    single = _single_parts(table.elements, keys), _single_parts(whole.elements, keys)
+    if single[0] is not None and single[1] is not None and np.array_equal(single[0][:, 0], single[1][:, 0]):
+        a, b = single[0][:, 1:], single[1][:, 1:]
         if np.array_equal(a[:, 1] - a[:, 0], b[:, 1] - b[:, 0]) and np.array_equal(a[:, 3] - a[:, 2], b[:, 3] - b[:, 2]):
             mine_nodes = rename(table.element_nodes[ranges(a[:, 2], a[:, 3])].astype(np.int64))
             if np.array_equal(mine_nodes, whole.element_nodes[ranges(b[:, 2], b[:, 3])].astype(np.int64)):
@@ -315,6 +313,25 @@ def _same_elements(whole: CurveTable, table: CurveTable, keys, rename) -> tuple[
             old_elements.extend(int(e) for e in my_tags[k])
             new_elements.extend(theirs[row] for row in rows)
     return old_elements, new_elements
+
+
+def _holds_all(nodes, keys) -> bool:
+    """Whether a curve table's `nodes` hold every key."""
+    if isinstance(nodes, EntitySpans):
+        return nodes.holds_all(keys)
+    return all(k in nodes for k in keys)
+
+
+def _single_parts(elements, keys) -> np.ndarray | None:
+    """(n, 5) rows (type, element rows, node rows) of the entities `keys` where each has
+    elements of one type only (nearly always), else None."""
+    if isinstance(elements, EntitySpans):
+        values, present = elements.rows(keys)
+        return values if bool(np.all(present)) else None
+    parts = [elements[k] for k in keys]
+    if not all(len(p) == 1 for p in parts):
+        return None
+    return np.array([p[0] for p in parts], dtype=np.int64).reshape(-1, 5)
 
 
 def _renaming(old: list[np.ndarray], new: list[np.ndarray]):
