@@ -256,43 +256,42 @@ class Manifest:
     def json_chunks(self, per_chunk: int | None = None):
         """The text of `dumps` in pieces, `per_chunk` entities at a time: each entity is
         made a plain dict and encoded only when its chunk is, so the whole manifest is
-        never held a second time as dicts and as text (the 30 x 30 grid: 330 MB more in the
-        repair child while it wrote manifest.json, the run's peak)."""
-        per_chunk = per_chunk or ENTITIES_PER_CHUNK
-        yield "{\n"
-        for k, f in enumerate(fields(self)):
-            value = getattr(self, f.name)
-            head = ("" if k == 0 else ",\n") + f" {json.dumps(f.name)}: "
-            if not (type(value) is list and value and all(_plain_as_dict(v) for v in value)):
-                yield head + json.dumps(_plain(value))
-                continue
-            yield head + "[\n  "
-            for start in range(0, len(value), per_chunk):
-                text = ",\n  ".join(json.dumps(_plain(v)) for v in value[start:start + per_chunk])
-                yield text if start == 0 else ",\n  " + text
-            yield "\n ]"
-        yield "\n}\n"
+        never held a second time as dicts and as text (the 30 x 30 grid's repair child grew
+        by 330 MB while it wrote manifest.json so, the run's peak)."""
+        return entity_chunks(((f.name, getattr(self, f.name)) for f in fields(self)), per_chunk)
 
 
 ENTITIES_PER_CHUNK = 4096
-"""Entities `Manifest.json_chunks` encodes at a time."""
+"""Entities `entity_chunks` encodes at a time."""
+
+
+def entity_chunks(items, per_chunk: int | None = None):
+    """The JSON text of an object of `items` ((key, value) pairs; values plain or
+    dataclasses) in pieces, each item of a top-level list of objects on a line of its own,
+    `per_chunk` of them made plain and encoded at a time."""
+    per_chunk = per_chunk or ENTITIES_PER_CHUNK
+    yield "{\n"
+    for k, (key, value) in enumerate(items):
+        head = ("" if k == 0 else ",\n") + f" {json.dumps(key)}: "
+        if not (isinstance(value, list) and value and all(_plain_as_dict(v) for v in value)):
+            yield head + json.dumps(_plain(value))
+            continue
+        yield head + "[\n  "
+        for start in range(0, len(value), per_chunk):
+            text = ",\n  ".join(json.dumps(_plain(v)) for v in value[start:start + per_chunk])
+            yield text if start == 0 else ",\n  " + text
+        yield "\n ]"
+    yield "\n}\n"
 
 
 def _plain_as_dict(value) -> bool:
-    """Whether `_plain(value)` is a dict (what `entity_lines` puts one per line)."""
+    """Whether `_plain(value)` is a dict (what goes one per line)."""
     return isinstance(value, dict) or (is_dataclass(value) and not isinstance(value, type))
 
 
 def entity_lines(data: dict) -> str:
     """`data` as JSON with each item of its top-level lists of objects on a line of its own."""
-    parts = []
-    for key, value in data.items():
-        if isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
-            items = ",\n  ".join(json.dumps(v) for v in value)
-            parts.append(f" {json.dumps(key)}: [\n  {items}\n ]")
-        else:
-            parts.append(f" {json.dumps(key)}: {json.dumps(value)}")
-    return "{\n" + ",\n".join(parts) + "\n}\n"
+    return "".join(entity_chunks(data.items()))
 
 
 _FIELDS: dict[type, tuple[str, ...]] = {}
