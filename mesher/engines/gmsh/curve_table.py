@@ -40,9 +40,10 @@ class EntitySpans(Mapping):
     """(dim, tag) -> its rows, as the dicts `read_by_entity` makes give them (`nodes`: a
     tuple (first, last + 1, first, last + 1); with `listed`, `elements`: a list of one
     (type, first, last + 1, first, last + 1), or none where `present` is False), held in
-    arrays: as dicts of tuples, the 30 x 30 grid's 204,000 vertices and curves took 150 MB
-    of the meshing process at its peak, and kept the pages their reference counts sit on
-    for the face groups' children to copy. `rows(keys)` gives many at once."""
+    arrays: as dicts of tuples, the 30 x 30 grid's 204,000 vertices and curves took about
+    120 MB of the meshing process at its peak (tracemalloc), and kept the pages their
+    reference counts sit on for the face groups' children to copy. `rows(keys)` gives
+    many at once."""
 
     def __init__(self, dims: np.ndarray, tags: np.ndarray, values: np.ndarray, present: np.ndarray | None = None,
                  listed: bool = False):
@@ -58,9 +59,9 @@ class EntitySpans(Mapping):
 
     def _find(self, keys: np.ndarray) -> np.ndarray:
         """Rows (in build order) of the combined keys; -1 where absent."""
-        at = np.minimum(np.searchsorted(self._sorted, keys), max(len(self._sorted) - 1, 0))
         if not len(self._sorted):
             return np.full(len(keys), -1, dtype=np.int64)
+        at = np.minimum(np.searchsorted(self._sorted, keys), len(self._sorted) - 1)
         return np.where(self._sorted[at] == keys, self._order[at], -1)
 
     @staticmethod
@@ -68,9 +69,13 @@ class EntitySpans(Mapping):
         pairs = np.asarray(keys, dtype=np.int64).reshape(-1, 2)
         return (pairs[:, 0] << _DIM_SHIFT) | pairs[:, 1]
 
-    def __getitem__(self, key):
+    def _row(self, key) -> int:
+        """The row of one (dim, tag), -1 where absent."""
         dim, tag = key
-        row = int(self._find(np.array([(int(dim) << _DIM_SHIFT) | int(tag)], dtype=np.int64))[0])
+        return int(self._find(np.array([(int(dim) << _DIM_SHIFT) | int(tag)], dtype=np.int64))[0])
+
+    def __getitem__(self, key):
+        row = self._row(key)
         if row < 0:
             raise KeyError(key)
         value = tuple(self._values[row].tolist())
@@ -80,10 +85,9 @@ class EntitySpans(Mapping):
 
     def __contains__(self, key) -> bool:
         try:
-            dim, tag = key
-        except (TypeError, ValueError):
+            return self._row(key) >= 0
+        except (TypeError, ValueError):  # not a (dim, tag) pair
             return False
-        return bool(self._find(np.array([(int(dim) << _DIM_SHIFT) | int(tag)], dtype=np.int64))[0] >= 0)
 
     def __iter__(self):
         for key in self._keys.tolist():
