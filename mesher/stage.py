@@ -416,7 +416,8 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
 
     The end of a run on two cores: report.html is written while the meshing process
     still writes the files it writes (`WORKER_FORMATS`), and mesh.vtu in a thread beside
-    both (`VTU_BESIDE`); report.json, last, once every file is written. Where a mesh file
+    both (its writer spends most of its time in zlib, which lets go of the GIL: 30 x 30
+    grid, 1.37 of its 1.58 s); report.json, last, once every file is written. Where a mesh file
     fails, the page written meanwhile is taken back, as it would not have been written."""
     from contextlib import nullcontext
 
@@ -444,12 +445,12 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
                 if stem == "mesh" and ext in result.written_by_worker:
                     continue
                 tick(len(written))
-                if (stem, ext) == ("mesh", "vtu") and VTU_BESIDE:
+                if (stem, ext) == ("mesh", "vtu"):
                     aside = Beside(lambda name=name, mesh=mesh: _write_mesh(mesh, folder / name, wrap(name), quality),
                                    f"export.{name}", result.timeline.spans, result.timeline.process)
                 else:
                     with result.timeline.span(f"export.{name}"):
-                        _write_mesh(mesh, folder / name, wrap(name), quality if (stem, ext) == ("mesh", "vtu") else None)
+                        _write_mesh(mesh, folder / name, wrap(name), None)  # per-element quality: mesh.vtu's alone
                 written.append(name)
         report = dict(result.report)
         report["outputs"] = list(names) + [REPORT_NAME, REPORT_HTML]  # the page does not show it: every file, or an error
@@ -477,12 +478,6 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
             fh.write(json.dumps(report, indent=1, ensure_ascii=True) + "\n")
     result.report = report
     return report
-
-
-VTU_BESIDE = True
-"""mesh.vtu is written in a thread beside report.html and the wait for the meshing
-process's files: its writer spends most of its time in zlib, which lets go of the GIL
-(30 x 30 grid: 1.37 of its 1.58 s)."""
 
 
 def _write_mesh(mesh: ShellMesh, path: Path, wrapping, quality: dict | None) -> None:
