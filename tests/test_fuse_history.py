@@ -167,3 +167,18 @@ def test_the_check_by_batches_gives_the_whole_analyzers_verdict():
         assert not is_valid(shape, faces_per_check=4), place
     valid = compound(_squares(25) + free)
     assert BRepCheck_Analyzer(valid).IsValid() and is_valid(valid, faces_per_check=4)
+
+
+@pytest.mark.parametrize("size", [0, 1, 2, 3, 5])
+def test_to_list_keeps_every_shape_in_order(size):
+    """Lists of one or two shapes are read from both ends, longer ones walked: the same
+    shapes, in the list's order, as the walk gives."""
+    from OCP.TopTools import TopTools_ListOfShape
+
+    shapes = TopTools_ListOfShape()
+    made = [vertex((float(k), 0.0, 0.0)) for k in range(size)]
+    for v in made:
+        shapes.Append(v)
+    got = to_list(shapes)
+    assert len(got) == size and all(a.IsEqual(b) for a, b in zip(got, made))
+    assert shapes.Size() == size  # the list itself is left as it was
