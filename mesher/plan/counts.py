@@ -94,7 +94,7 @@ def solve_counts(problem: CountProblem) -> CountSolution:
     tan_lim = math.tan(math.radians(problem.skew_limit))
     for s in problem.patches:
         good = all(sum(counts[e] for e in a) == sum(counts[e] for e in b) for a, b in s.opposite_pairs())
-        good = good and not any(find(e) in conflict for side in s.sides for e in side)
+        good = good and not (conflict and any(find(e) in conflict for side in s.sides for e in side))
         ok[s.face] = good
         if not good or s.face in seen:
             continue
@@ -166,15 +166,15 @@ def _skew(s: Patch, counts, length, tan_lim: float) -> str | None:
 def corner_aspect(s: Patch, counts: dict[int, int], length: dict[int, float]) -> float:
     """Largest aspect ratio of the corner elements of a structured patch (element edge
     along each side taken as the side's first / last edge length over its count)."""
+    def steps(sides):  # the element edge at each end of each side
+        return [length[e] / max(counts[e], 1) for side in sides for e in (side[0], side[-1])]
+
     worst = 1.0
-    for a in s.long_sides:
-        for b in s.height_sides:
-            for ea_edge in (a[0], a[-1]):
-                for eb_edge in (b[0], b[-1]):
-                    ea = length[ea_edge] / max(counts[ea_edge], 1)
-                    eb = length[eb_edge] / max(counts[eb_edge], 1)
-                    if min(ea, eb) > 0:
-                        worst = max(worst, max(ea, eb) / min(ea, eb))
+    across = steps(s.height_sides)
+    for ea in steps(s.long_sides):
+        for eb in across:
+            if min(ea, eb) > 0:
+                worst = max(worst, max(ea, eb) / min(ea, eb))
     return worst
 
 

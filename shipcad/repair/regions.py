@@ -88,8 +88,15 @@ class RegionFuse:
     def images(self, shape: TopoDS_Shape, piece: Piece | None = None) -> list[TopoDS_Shape]:
         if piece is None:
             raise ValueError("internal: a fuse by regions needs the piece a shape belongs to")
+        shares = self.shares[id(piece)]
+        if len(shares) == 1:  # most pieces: one share; most shapes: one image at each step
+            mids = history_images(shares[0].history, shape)
+            if len(mids) == 1:
+                images = history_images(self.last, mids[0])
+                if len(images) <= 1:
+                    return images
         found = TopTools_IndexedMapOfShape()  # in order, each once (a web's shared edge has two shares)
-        for share in self.shares[id(piece)]:
+        for share in shares:
             if share.members is not None and not share.members.Contains(shape):
                 continue
             for mid in history_images(share.history, shape):
