@@ -53,6 +53,7 @@ from .fuse import (
     shape_map,
     sub_shapes,
 )
+from .short_edges import FaceEdges
 from .webs import oriented_corners, web_parameters
 
 
@@ -83,23 +84,30 @@ class Numbering:
         self.edges = shape_map(shape, TopAbs_EDGE)
         self.vertices = shape_map(shape, TopAbs_VERTEX)
         self._faces_of_edge: dict[int, list[int]] | None = None
+        self._walked: FaceEdges | None = None
 
     def faces_of_edge(self, i: int) -> list[int]:
         """The faces an edge bounds, once per time the face holds it (as
         `TopExp::MapShapesAndAncestors` lists them), found for every edge in one walk
         over the faces' edges the first time one is asked for (two steps ask for all)."""
         if self._faces_of_edge is None:
-            from OCP.TopExp import TopExp_Explorer
-
-            found: dict[int, list[int]] = {}
-            explorer = TopExp_Explorer()
-            for k in range(1, self.faces.Extent() + 1):
-                explorer.Init(self.faces.FindKey(k), TopAbs_EDGE)
-                while explorer.More():
-                    found.setdefault(self.edges.FindIndex(explorer.Current()), []).append(k)
-                    explorer.Next()
-            self._faces_of_edge = found
+            self._walk()
         return self._faces_of_edge.get(i, [])
+
+    def face_edges(self) -> FaceEdges:
+        """Every face's edges as the shape checks take them (`short_edges.FaceEdges`),
+        from the same walk as `faces_of_edge` (30 x 30 grid: 1.8 s when walked again)."""
+        if self._walked is None:
+            self._walk()
+        return self._walked
+
+    def _walk(self) -> None:
+        self._walked = FaceEdges(self.shape, maps=(self.faces, self.edges, self.vertices))
+        found: dict[int, list[int]] = {}
+        for k, edges in enumerate(self._walked.of_face, start=1):
+            for i in edges:
+                found.setdefault(i, []).append(k)
+        self._faces_of_edge = found
 
 
 def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts, sizes: MeshSizes,
@@ -132,7 +140,7 @@ def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts, size
     counts["free_rod_edges"] = len(free_edges)
     counts["embedded_edges"] = sum(len(f.embedded_edges) for f in manifest.faces)
     return numbering.shape, manifest, {"warnings": warnings, "fixes": fixes, "webs": web_summary(model, layouts),
-                                       "counts": counts}
+                                       "counts": counts, "face_edges": numbering.face_edges()}
 
 
 # --- faces -------------------------------------------------------------------------------

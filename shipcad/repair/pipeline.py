@@ -53,6 +53,9 @@ class Repaired:
     report: dict
     model: Model
     """The snapped model the geometry was built from."""
+    face_edges: FaceEdges | None = None
+    """The description's walk of the shape's faces, for the shape checks left to
+    `complete_shape_checks` (dropped once they are done)."""
 
 
 def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_region: int | None = None,
@@ -131,7 +134,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_reg
         if not defer_shape_checks:
             report_progress(progress, Step("short edges and sharp corners"))
             with costs.stage("sharp_corners"):
-                checks = shape_checks(shape, manifest, snapped.tolerance)
+                checks = shape_checks(shape, manifest, snapped.tolerance, extra["face_edges"])
         fixes_out = [duplicate_fix(d) for d in duplicates] + [f.to_dict() for f in fixes] + extra["fixes"]
         return_free_memory()  # the histories and arguments freed above: before the files are written
         if not valid:
@@ -169,7 +172,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_reg
         "timings_s": {k: round(v, 4) for k, v in timings.items()},
         "resources": costs.costs,
     }
-    repaired = Repaired(shape, manifest, report, snapped)
+    repaired = Repaired(shape, manifest, report, snapped, face_edges=extra["face_edges"] if checks is None else None)
     if checks is not None:
         _report_shape_checks(repaired, checks)
     return repaired
@@ -186,13 +189,14 @@ class ShapeChecks:
     warnings: list[str]
 
 
-def shape_checks(shape: TopoDS_Shape, manifest: Manifest, tolerance: float) -> ShapeChecks:
+def shape_checks(shape: TopoDS_Shape, manifest: Manifest, tolerance: float,
+                 walked: FaceEdges | None = None) -> ShapeChecks:
     """The result's edges shorter than the tolerance, its sharp corners and its extreme
-    sizes, with their warnings."""
+    sizes, with their warnings. `walked`: the shape's faces walked already (the description's)."""
     with collector_paused():
         short = short_edges(manifest, tolerance)
         warnings = short_edge_warnings(short, tolerance)
-        walked = FaceEdges(shape)
+        walked = walked or FaceEdges(shape)
         sharp = sharp_corners(shape, manifest, walked=walked)
         warnings += sharp_corner_warnings(sharp)
         sizes = extremes(shape, manifest, tolerance, walked)
@@ -219,7 +223,8 @@ def complete_shape_checks(repaired: Repaired) -> None:
         return
     with StageCosts() as costs:
         with costs.stage("sharp_corners"):
-            checks = shape_checks(repaired.shape, repaired.manifest, repaired.model.tolerance)
+            checks = shape_checks(repaired.shape, repaired.manifest, repaired.model.tolerance, repaired.face_edges)
+    repaired.face_edges = None
     _report_shape_checks(repaired, checks)
     cost = costs.costs["repair.sharp_corners"]
     timings = report["timings_s"]

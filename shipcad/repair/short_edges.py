@@ -45,15 +45,15 @@ class FaceEdges:
     face index -> positions in its list; few faces have any). One walk that `extremes`
     and `sharp_corners` share."""
 
-    def __init__(self, shape):
+    def __init__(self, shape, maps=None):
+        """`maps`: the shape's faces, edges and vertices mapped already (`describe.Numbering`)."""
         from OCP.TopAbs import TopAbs_EDGE, TopAbs_EXTERNAL, TopAbs_FACE, TopAbs_INTERNAL, TopAbs_VERTEX
         from OCP.TopExp import TopExp_Explorer
 
         from .fuse import shape_map
 
-        self.faces = shape_map(shape, TopAbs_FACE)
-        self.edges = shape_map(shape, TopAbs_EDGE)
-        self.vertices = shape_map(shape, TopAbs_VERTEX)
+        self.faces, self.edges, self.vertices = maps or (shape_map(shape, TopAbs_FACE), shape_map(shape, TopAbs_EDGE),
+                                                         shape_map(shape, TopAbs_VERTEX))
         self.of_face: list[list[int]] = []
         self.off_boundary: dict[int, set[int]] = {}
         inside = (TopAbs_INTERNAL, TopAbs_EXTERNAL)
