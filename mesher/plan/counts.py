@@ -156,8 +156,10 @@ def _balance_sums(multi, ccount, cnat, cfixed, find, rounds: int = 200) -> None:
 
 def _skew(s: Patch, counts, length, tan_lim: float) -> str | None:
     for (a, b), (p, q) in ((s.long_sides, s.height_sides), (s.height_sides, s.long_sides)):
-        width = 0.5 * (sum(length[e] for e in p) + sum(length[e] for e in q))
         dev = side_offset(a, b, counts, length)
+        if dev == 0.0:  # the nodes meet (most patches): no width is small enough to matter
+            continue
+        width = 0.5 * (sum(length[e] for e in p) + sum(length[e] for e in q))
         if dev > tan_lim * width + 1e-9:
             return f"skew {dev:.0f}/{width:.0f}"
     return None
