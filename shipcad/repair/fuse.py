@@ -64,7 +64,7 @@ class FuseHistory:
             TopExp.MapShapes_s(shape, in_arguments)
         context = IntTools_Context()
         self._modified = TopTools_DataMapOfShapeInteger()
-        """Shape -> its place in `_images`, the modified shapes' images as Python lists:
+        """Shape -> its place in `_images`, the modified shapes' images as Python tuples:
         a TopTools list costs six calls to read back, once per question."""
         self._images: list[tuple[TopoDS_Shape, ...]] = []
         self._removed = TopTools_MapOfShape()
@@ -287,8 +287,12 @@ def to_list(shapes: TopTools_ListOfShape) -> list[TopoDS_Shape]:
     """A TopTools list as a Python list (pybind's own iteration of it is very slow: 270 us
     for two shapes). Most lists a fuse gives hold one or two shapes: read from both ends."""
     size = shapes.Size()
-    if size <= 2:
-        return [] if size == 0 else [shapes.First()] if size == 1 else [shapes.First(), shapes.Last()]
+    if size == 0:
+        return []
+    if size == 1:
+        return [shapes.First()]
+    if size == 2:
+        return [shapes.First(), shapes.Last()]
     copy = TopTools_ListOfShape(shapes)
     out = []
     while not copy.IsEmpty():

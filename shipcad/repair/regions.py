@@ -88,20 +88,17 @@ class RegionFuse:
     def images(self, shape: TopoDS_Shape, piece: Piece | None = None) -> list[TopoDS_Shape]:
         if piece is None:
             raise ValueError("internal: a fuse by regions needs the piece a shape belongs to")
-        shares = self.shares[id(piece)]
-        if len(shares) == 1:  # most pieces: one share; most shapes: one image at each step
-            mids = history_images(shares[0].history, shape)
-            if len(mids) == 1:
-                images = history_images(self.last, mids[0])
-                if len(images) <= 1:
-                    return images
-        found = TopTools_IndexedMapOfShape()  # in order, each once (a web's shared edge has two shares)
-        for share in shares:
+        images = []
+        for share in self.shares[id(piece)]:
             if share.members is not None and not share.members.Contains(shape):
                 continue
             for mid in history_images(share.history, shape):
-                for image in history_images(self.last, mid):
-                    found.Add(image)
+                images += history_images(self.last, mid)
+        if len(images) <= 1:  # nearly every question (200,000 on the 30 x 30 grid)
+            return images
+        found = TopTools_IndexedMapOfShape()  # in order, each once (a web's shared edge has two shares)
+        for image in images:
+            found.Add(image)
         return [found.FindKey(i) for i in range(1, found.Extent() + 1)]
 
     def images_through(self, local, shape: TopoDS_Shape, piece: Piece | None = None) -> list[TopoDS_Shape]:
