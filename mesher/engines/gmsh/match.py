@@ -337,8 +337,13 @@ def downward(dim: int, tags: list[int]) -> list[list[int]]:
 
 
 STRAIGHT = 1e-9
-"""An edge whose length and midpoint are its chord's to this share of its length is
-straight (a curve as long as its chord is the chord)."""
+"""An edge whose length and midpoint are its chord's to this share of its length (and
+`STRAIGHT_SLACK`) is straight (a curve as long as its chord is the chord)."""
+STRAIGHT_SLACK = 2e-6
+"""mm: the manifest's rounding of lengths, midpoints and vertices (6 decimals), which
+alone put half the 30 x 30 grid's straight edges past `STRAIGHT` (54,690 of 109,486,
+each then asked of gmsh). Where it decides, chord and derivative differ by under 5e-6
+degree (G1, G2, W1, the 30 x 30 grid)."""
 
 
 def _chord(manifest: Manifest, edge: int, ends: tuple[int, ...]):
@@ -351,10 +356,11 @@ def _chord(manifest: Manifest, edge: int, ends: tuple[int, ...]):
     b = np.asarray(manifest.vertex(ends[1]).xyz, dtype=float)
     chord = b - a
     length = math.sqrt(chord.dot(chord))  # np.linalg.norm's own arithmetic for a vector, without its checks
-    if length <= 0 or abs(entry.length - length) > STRAIGHT * entry.length:
+    slack = STRAIGHT * entry.length + STRAIGHT_SLACK
+    if length <= 0 or abs(entry.length - length) > slack:
         return None
     off = np.asarray(entry.midpoint, dtype=float) - 0.5 * (a + b)
-    if math.sqrt(off.dot(off)) > STRAIGHT * entry.length:
+    if math.sqrt(off.dot(off)) > slack:
         return None
     d = chord / length
     return d, d
