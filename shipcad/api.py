@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 from .errors import InputError
 from .model import Model
-from .outputs import InBackground, OutputFolder, write_brep, write_json, write_manifest, write_text, writing
+from .outputs import InBackground, OutputFolder, write_repaired_brep, write_json, write_manifest, write_text, writing
 from .readers import read
 
 if TYPE_CHECKING:
@@ -148,7 +148,7 @@ def write_brep_file(repaired: Repaired, folder: Path, timeline: "Timeline | None
         costs["write.geometry.brep"] = dict(written.cost)
     else:
         with writing("geometry.brep"), measured("write.geometry.brep", costs), timeline.span("write.geometry.brep"):
-            write_brep(path, repaired.shape)
+            write_repaired_brep(path, repaired.shape)
     if repaired.report.get("valid"):  # the repair checked the shape (BRepCheck_Analyzer): the mesher need not
         with writing("geometry.brep"):
             repaired.manifest.valid_brep_sha256 = hashlib.sha256(path.read_bytes()).hexdigest()
@@ -174,7 +174,7 @@ class BrepWritten:
         costs: dict = {}
         with writing("geometry.brep"), measured("write.geometry.brep", costs), \
                 self.timeline.span("write.geometry.brep"):
-            write_brep(self.path, shape)
+            write_repaired_brep(self.path, shape)
         self.shape, self.cost = shape, costs["write.geometry.brep"]
         then, self.then = self.then, None
         if then is not None:

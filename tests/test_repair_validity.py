@@ -283,10 +283,10 @@ def test_a_failing_last_fuse_leaves_no_cell_child(monkeypatch):
     real_flush, real_fuse = validity.CellChecks.flush, regions.general_fuse_shapes
     monkeypatch.setattr(validity.CellChecks, "flush", lambda self: (flushed.append(1), real_flush(self)))
 
-    def last_fails(shapes, fuzzy, parallel=True):
+    def last_fails(shapes, fuzzy, parallel=True, **more):
         if flushed:
             raise GeometryError("the last fuse failed")
-        return real_fuse(shapes, fuzzy, parallel)
+        return real_fuse(shapes, fuzzy, parallel, **more)
 
     monkeypatch.setattr(regions, "general_fuse_shapes", last_fails)
     model, _ = api.load(FIXTURES / "double_bottom.json")

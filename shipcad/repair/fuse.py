@@ -30,6 +30,7 @@ from OCP.TopTools import (
 
 from ..errors import GeometryError
 from .faces import Piece
+from .pcurves import store_on_planes
 
 
 class FuseHistory:
@@ -160,19 +161,31 @@ def general_fuse(pieces: list[Piece], fuzzy: float, parallel: bool = True, shape
                  cell_checks=None):
     """The fuse of all pieces: by regions on a large model (`regions.regions_for`), else
     in one operation. Either answers `images(shape, piece)` and holds `result`.
-    `cell_checks`: a `validity.CellChecks` that checks a fuse by regions' cells meanwhile."""
+    `cell_checks`: a `validity.CellChecks` that checks a fuse by regions' cells meanwhile.
+
+    The pieces' edges are given their curves on their planes first, all at once
+    (`pcurves.store_on_planes`: before any cell's check is forked, which would make every
+    page they sit on be copied). The result's edges keep them, for its checks and its
+    description; the BREP is written without them (`outputs.write_repaired_brep`)."""
     from .regions import SHAPES_PER_REGION, region_fuse, regions_for
 
+    store_on_planes([p.shape for p in pieces])
     per_region = shapes_per_region or SHAPES_PER_REGION
     grid = regions_for(pieces, per_region, 2 * per_region)
     if grid is not None:
         return region_fuse(pieces, grid, fuzzy, parallel, cell_checks)
-    return general_fuse_shapes([p.shape for p in pieces], fuzzy, parallel)
+    return general_fuse_shapes([p.shape for p in pieces], fuzzy, parallel, store=False)
 
 
-def general_fuse_shapes(shapes: list[TopoDS_Shape], fuzzy: float, parallel: bool = True) -> FuseOutput:
+def general_fuse_shapes(shapes: list[TopoDS_Shape], fuzzy: float, parallel: bool = True,
+                        store: bool = True) -> FuseOutput:
+    """`store`: the shapes' edges given their curves on their planes first
+    (`pcurves.store_on_planes`; a non-destructive fuse would project them again at every
+    use); they stay on the result's edges."""
     if len(shapes) < 2:
         return FuseOutput(None, compound(shapes))
+    if store:
+        store_on_planes(shapes)
     builder = BOPAlgo_Builder()
     for shape in shapes:
         builder.AddArgument(shape)

@@ -174,7 +174,7 @@ def region_fuse(pieces: list[Piece], grid: RegionGrid, fuzzy: float, parallel: b
     last_arguments = []
     for cell in sorted(cells):
         arguments = [argument(pieces[i], shapes) for i, shapes in cells[cell]]
-        fused = general_fuse_shapes(arguments, fuzzy, parallel)
+        fused = general_fuse_shapes(arguments, fuzzy, parallel, store=False)
         warnings += fused.warnings
         for i, shapes in cells[cell]:
             share(i, fused.history, shapes)
@@ -186,7 +186,7 @@ def region_fuse(pieces: list[Piece], grid: RegionGrid, fuzzy: float, parallel: b
     for i, shapes in longer:
         share(i, None, shapes)
         last_arguments.append(argument(pieces[i], shapes))
-    fused = general_fuse_shapes(last_arguments, fuzzy, parallel)
+    fused = general_fuse_shapes(last_arguments, fuzzy, parallel, store=False)
     info = {"regions": list(grid.counts), "cells_fused": len(cells), "longer_shapes": sum(len(s) for _, s in longer)}
     return RegionFuse(fused.result, fused.history, shares, warnings + fused.warnings, info=info)
 

@@ -1,0 +1,75 @@
+"""Edges' curves on the planes of their faces (p-curves), stored for the general fuse
+and taken off its result.
+
+OpenCASCADE stores no p-curve for an edge of a planar face made from a wire: wherever
+one is asked for (`BRep_Tool::CurveOnSurface`), it projects the edge's 3D curve onto
+the plane again. The general fuse runs non-destructively (`fuse.general_fuse_shapes`),
+so it never stores them either, and asks for them at every interference, face split,
+wire split and point classification: on the 30 x 30 grid, under a profiler, 8 % of the
+repair's time went on projecting the same edges again.
+
+`store_on_planes` stores each edge's projection once, before a fuse: what OpenCASCADE
+would have computed each time, so the fuse gives the same result. The fuse's split
+edges carry copies of them, and the repaired shape keeps them for its checks, its
+description and the STEP (which is written without p-curves). `drop_on_planes` takes
+every p-curve on a plane off a shape's edges, for geometry.brep
+(`outputs.write_repaired_brep`): a reader computes them as exactly, and the file stays
+as it was (the 30 x 30 grid's edges would carry 260,000)."""
+from __future__ import annotations
+
+from OCP.BRepLib import BRepLib
+from OCP.Geom import Geom_Plane
+from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE
+from OCP.TopExp import TopExp, TopExp_Explorer
+from OCP.TopTools import TopTools_IndexedMapOfShape
+from OCP.TopoDS import TopoDS, TopoDS_Shape
+
+
+def store_on_planes(shapes: list[TopoDS_Shape]) -> None:
+    """Every edge of a planar face of `shapes` given its p-curve on that face's plane,
+    where it has none (`BRepLib::BuildPCurveForEdgeOnPlane`, which leaves other faces)."""
+    build, as_face, as_edge = BRepLib.BuildPCurveForEdgeOnPlane_s, TopoDS.Face_s, TopoDS.Edge_s
+    for shape in shapes:
+        faces = TopExp_Explorer(shape, TopAbs_FACE)
+        while faces.More():
+            face = as_face(faces.Current())
+            edges = TopExp_Explorer(face, TopAbs_EDGE)
+            while edges.More():
+                build(as_edge(edges.Current()), face)
+                edges.Next()
+            faces.Next()
+
+
+def drop_on_planes(shape: TopoDS_Shape) -> None:
+    """Every p-curve on a plane taken off the edges of `shape`, whichever face it was
+    stored for. Tolerances, 3D curves and p-curves on other surfaces are kept, in their
+    order. pybind gives no iterator over an OCCT list (and iterating one costs about
+    200 us): the stored curves, appended last, are taken from the front of the reversed
+    list, and only an edge that still holds more than one curve is gone through."""
+    edges = TopTools_IndexedMapOfShape()
+    TopExp.MapShapes_s(shape, TopAbs_EDGE, edges)
+    find, as_edge = edges.FindKey, TopoDS.Edge_s
+    for i in range(1, edges.Extent() + 1):
+        curves = as_edge(find(i)).TShape().ChangeCurves()
+        if curves.Size() < 2:
+            continue
+        curves.Reverse()
+        while curves.Size() > 1 and _on_plane(curves.First()):
+            curves.RemoveFirst()
+        curves.Reverse()
+        if curves.Size() > 1:
+            _drop_among_others(curves)
+
+
+def _on_plane(curve) -> bool:
+    return curve.IsCurveOnSurface() and isinstance(curve.Surface(), Geom_Plane)
+
+
+def _drop_among_others(curves) -> None:
+    """Those on planes that come before a curve kept (a warped face's p-curve): the
+    list rotated once, each curve kept put back at its end."""
+    for _ in range(curves.Size()):
+        curve = curves.First()
+        curves.RemoveFirst()
+        if not _on_plane(curve):
+            curves.Append(curve)
