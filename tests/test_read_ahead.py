@@ -130,14 +130,14 @@ def test_brep_written_holds_the_last_shape_and_says_so_once(tmp_path):
 
     from mesher.timeline import Timeline
     from shipcad.api import BrepWritten
-    from shipcad.outputs import write_brep
+    from shipcad.outputs import write_repaired_brep
 
     told = []
     written = BrepWritten(tmp_path, Timeline(), then=lambda: told.append(1))
     first, second = BRepPrimAPI_MakeBox(1.0, 2.0, 3.0).Shape(), BRepPrimAPI_MakeBox(4.0, 5.0, 6.0).Shape()
     written(first)
     written(second)
-    write_brep(tmp_path / "second.brep", second)
+    write_repaired_brep(tmp_path / "second.brep", second)  # as geometry.brep is written: no p-curves on planes
     assert (tmp_path / "geometry.brep").read_bytes() == (tmp_path / "second.brep").read_bytes()
     assert told == [1]
     assert written.holds(second, tmp_path / "geometry.brep") and not written.holds(first, tmp_path / "geometry.brep")
