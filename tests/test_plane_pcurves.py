@@ -1,6 +1,6 @@
-"""The edges' curves on their planes (p-curves) are stored for the fuse and dropped from
-the shape the repair keeps (issue 10, `shipcad.repair.pcurves`): the repair gives the
-same shape and manifest as without them, and its BREP holds none on a plane."""
+"""The edges' curves on their planes (p-curves) are stored for the fuse and kept on the
+repaired shape, but left out of geometry.brep (issue 10, `shipcad.repair.pcurves`):
+the repair writes the same files as without them, and its BREP holds none on a plane."""
 from __future__ import annotations
 
 import numpy as np

@@ -1,5 +1,5 @@
 """Edges' curves on the planes of their faces (p-curves), stored for the general fuse
-and taken off its result.
+and left out of geometry.brep.
 
 OpenCASCADE stores no p-curve for an edge of a planar face made from a wire: wherever
 one is asked for (`BRep_Tool::CurveOnSurface`), it projects the edge's 3D curve onto
