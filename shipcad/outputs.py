@@ -322,29 +322,27 @@ def write_repaired_brep(path: Path, shape) -> None:
     on its edges (`shipcad.repair.pcurves`), which the shape keeps for the steps after:
     a forked child takes them off its copy of the shape and writes it (where a process
     cannot fork, they are taken off the shape itself)."""
-    from OCP.BRepTools import BRepTools
-
     from .repair.pcurves import drop_on_planes
 
     if not hasattr(os, "fork"):
         drop_on_planes(shape)
         write_brep(path, shape)
         return
-    with atomic_path(path) as tmp:
-        pid = os.fork()
-        if pid == 0:  # the child: never returns
-            code = 1
-            try:
-                from mesher.resources import die_with_parent
+    pid = os.fork()
+    if pid == 0:  # the child: never returns
+        code = 1
+        try:
+            from mesher.resources import die_with_parent
 
-                die_with_parent()
-                drop_on_planes(shape)
-                code = 0 if BRepTools.Write_s(shape, str(tmp)) else 1
-            finally:
-                os._exit(code)
-        _, status = os.waitpid(pid, 0)
-        if os.waitstatus_to_exitcode(status) != 0 or not tmp.is_file():
-            raise GeometryError(f"cannot write {path}")
+            die_with_parent()
+            drop_on_planes(shape)
+            write_brep(path, shape)
+            code = 0
+        finally:
+            os._exit(code)
+    _, status = os.waitpid(pid, 0)
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise GeometryError(f"cannot write {path}")
 
 
 def _quiet_kernel_messages() -> None:
