@@ -43,33 +43,18 @@ def store_on_planes(shapes: list[TopoDS_Shape]) -> None:
 def drop_on_planes(shape: TopoDS_Shape) -> None:
     """Every p-curve on a plane taken off the edges of `shape`, whichever face it was
     stored for. Tolerances, 3D curves and p-curves on other surfaces are kept, in their
-    order. pybind gives no iterator over an OCCT list (and iterating one costs about
-    200 us): the stored curves, appended last, are taken from the front of the reversed
-    list, and only an edge that still holds more than one curve is gone through."""
+    order. pybind gives no iterator over an OCCT list (iterating one costs about 200 us):
+    each edge's list is rotated once, every curve kept put back at its end."""
     edges = TopTools_IndexedMapOfShape()
     TopExp.MapShapes_s(shape, TopAbs_EDGE, edges)
     find, as_edge = edges.FindKey, TopoDS.Edge_s
     for i in range(1, edges.Extent() + 1):
         curves = as_edge(find(i)).TShape().ChangeCurves()
-        if curves.Size() < 2:
+        count = curves.Size()
+        if count < 2:
             continue
-        curves.Reverse()
-        while curves.Size() > 1 and _on_plane(curves.First()):
+        for _ in range(count):
+            curve = curves.First()
             curves.RemoveFirst()
-        curves.Reverse()
-        if curves.Size() > 1:
-            _drop_among_others(curves)
-
-
-def _on_plane(curve) -> bool:
-    return curve.IsCurveOnSurface() and isinstance(curve.Surface(), Geom_Plane)
-
-
-def _drop_among_others(curves) -> None:
-    """Those on planes that come before a curve kept (a warped face's p-curve): the
-    list rotated once, each curve kept put back at its end."""
-    for _ in range(curves.Size()):
-        curve = curves.First()
-        curves.RemoveFirst()
-        if not _on_plane(curve):
-            curves.Append(curve)
+            if not (curve.IsCurveOnSurface() and isinstance(curve.Surface(), Geom_Plane)):
+                curves.Append(curve)
