@@ -211,7 +211,7 @@ def open_reading(path: Path, logged: bool) -> tuple[bool, str | None]:
     engine's verbosity, so that the engine's log holds what the reading said."""
     import gmsh
 
-    from .engines.gmsh.session import HEALING_OFF, one_line
+    from .engines.gmsh.session import HEALING_OFF, import_shapes, one_line
 
     started = not gmsh.isInitialized()
     if started:
@@ -229,7 +229,7 @@ def open_reading(path: Path, logged: bool) -> tuple[bool, str | None]:
             gmsh.finalize()
         raise
     try:
-        gmsh.model.occ.importShapes(str(path), highestDimOnly=False)
+        import_shapes(path)
         gmsh.model.occ.synchronize()
     except Exception as exc:  # gmsh raises plain Exception
         return started, one_line(exc)

@@ -55,7 +55,7 @@ def test_the_text_is_walked_while_gmsh_reads_the_file(repaired, monkeypatch):
     manifest = manifest_mod.read(folder / "manifest.json")
     walking, reading = threading.Event(), threading.Event()
     met = {}
-    walk, read = geometry_check.measured_by_text, gmsh.model.occ.importShapes
+    walk, read = geometry_check.measured_by_text, session.import_shapes
     readings = []
 
     def walk_waiting(*args, **kwargs):
@@ -70,7 +70,7 @@ def test_the_text_is_walked_while_gmsh_reads_the_file(repaired, monkeypatch):
         return read(*args, **kwargs)
 
     monkeypatch.setattr(geometry_check, "measured_by_text", walk_waiting)
-    monkeypatch.setattr(gmsh.model.occ, "importShapes", read_waiting)
+    monkeypatch.setattr(session, "import_shapes", read_waiting)
     spans = []
     try:
         assert check_brep(folder / "geometry.brep", manifest, keep_gmsh_model=True, spans=spans) == "writer"
@@ -114,7 +114,6 @@ def test_a_refusal_beside_gmsh_is_the_sequential_checks_and_leaves_no_model(repa
 
 
 def test_a_truncated_brep_is_refused_before_gmsh_opens_it(repaired, tmp_path, monkeypatch):
-    import gmsh
 
     folder = tmp_path / "cut"
     shutil.copytree(repaired("deck_panel"), folder)
@@ -123,7 +122,7 @@ def test_a_truncated_brep_is_refused_before_gmsh_opens_it(repaired, tmp_path, mo
     manifest = manifest_mod.read(folder / "manifest.json")
     manifest.valid_brep_sha256 = hashlib.sha256(brep.read_bytes()).hexdigest()  # a digest that lies
     readings = []
-    monkeypatch.setattr(gmsh.model.occ, "importShapes", lambda *a, **k: readings.append(a))
+    monkeypatch.setattr(session, "import_shapes", lambda *a, **k: readings.append(a))
     with pytest.raises(BrepError, match="truncated"):
         check_brep(brep, manifest, keep_gmsh_model=True)
     assert readings == [] and _nothing_left_behind()

@@ -30,15 +30,14 @@ def _gmsh_models() -> list[str]:
 
 def test_the_engine_takes_over_the_checks_model_and_meshes_as_from_a_fresh_reading(warped, monkeypatch):
     readings = []
-    import gmsh
 
-    real = gmsh.model.occ.importShapes
+    real = session.import_shapes
 
     def counted(*args, **kwargs):
         readings.append(args[0])
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(gmsh.model.occ, "importShapes", counted)
+    monkeypatch.setattr(session, "import_shapes", counted)
     kept = mesh_folder(warped, isolated=False)  # check (reads), then the engine (takes it over)
     assert len(readings) == 1
     assert session._kept is None and not {"geometry-check", "mesher"} & set(_gmsh_models())

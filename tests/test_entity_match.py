@@ -106,6 +106,42 @@ def test_the_direct_queries_give_what_gmsh_s_module_gives(repaired):
             match.curve_midpoints([max(curves) + 1000])
 
 
+def test_the_import_without_its_list_reads_what_gmsh_s_module_reads(repaired, tmp_path):
+    """`session.import_shapes` makes the C call `gmsh.model.occ.importShapes` makes and
+    drops the (dim, tag) list it returns: the same entities, tags and bounding boxes on
+    a BREP with lines, arcs and warped faces; a file gmsh refuses raises gmsh's error as
+    the module's call does."""
+    import gmsh
+
+    from mesher.engines.gmsh.session import HEALING_OFF, Session, import_shapes
+
+    def read(brep, ours: bool):
+        gmsh.model.add("read")
+        if ours:
+            import_shapes(brep)
+        else:
+            gmsh.model.occ.importShapes(str(brep), highestDimOnly=False)
+        gmsh.model.occ.synchronize()
+        entities = gmsh.model.getEntities()
+        boxes = [gmsh.model.getBoundingBox(d, t) for d, t in entities]
+        gmsh.model.remove()
+        return entities, boxes
+
+    with Session(1):
+        for name in HEALING_OFF:
+            gmsh.option.setNumber(name, 0)
+        for fixture in ("deck_panel", "warped_patch"):
+            brep = repaired(fixture) / "geometry.brep"
+            ours, theirs = read(brep, True), read(brep, False)
+            assert ours == theirs and len(ours[0]) > 10
+        bad = tmp_path / "missing.brep"  # what gmsh's reader refuses (an unreadable text reads as nothing)
+        with pytest.raises(Exception) as module_error:
+            gmsh.model.occ.importShapes(str(bad), highestDimOnly=False)
+        with pytest.raises(Exception) as our_error:
+            import_shapes(bad)
+        assert str(our_error.value) == str(module_error.value) != ""
+
+
 @pytest.mark.parametrize("name", ["deck_panel", "double_bottom_dirty", "W1"])
 def test_faces_known_from_the_edges_read_in_the_text_are_those_the_centres_give(name, repaired, monkeypatch, tmp_path):
     """With each face's edges as the geometry check read them in the BREP's text,

@@ -97,14 +97,13 @@ def test_a_file_written_again_after_its_reading_is_read_again(repaired, tmp_path
 
 
 def test_a_truncated_file_is_not_read_ahead_and_refused_as_before(repaired, tmp_path, monkeypatch):
-    import gmsh
 
     folder = tmp_path / "cut"
     shutil.copytree(repaired("deck_panel"), folder)
     brep = folder / "geometry.brep"
     brep.write_bytes(brep.read_bytes()[: brep.stat().st_size // 2])
     readings = []
-    monkeypatch.setattr(gmsh.model.occ, "importShapes", lambda *a, **k: readings.append(a))
+    monkeypatch.setattr(session, "import_shapes", lambda *a, **k: readings.append(a))
     ahead = geometry_check.read_ahead(brep, [])
     assert not ahead.held and readings == []
     manifest = manifest_mod.read(folder / "manifest.json")

@@ -159,11 +159,30 @@ def import_brep(brep_path: str | Path) -> dict[int, list[int]] | None:
     if taken:
         return face_edges
     try:
-        gmsh.model.occ.importShapes(str(path), highestDimOnly=False)
+        import_shapes(path)
         gmsh.model.occ.synchronize()
     except Exception as exc:  # gmsh raises plain Exception
         raise MeshingError(f"{path}: gmsh cannot import the BREP: {one_line(exc)}") from None
     return None
+
+
+def import_shapes(path) -> None:
+    """`gmsh.model.occ.importShapes(path, highestDimOnly=False)`, the same C call, without
+    the list of (dim, tag) pairs it returns made in Python and dropped (every caller asks
+    the model for its entities afterwards): a tuple per entity, a twentieth of a face
+    group's reading of its BREP (30 x 30 grid: 130 groups of 500 faces) and of the whole
+    model's 250,000 entities. Raises gmsh's plain Exception, as the call does."""
+    from ctypes import POINTER, byref, c_char_p, c_int, c_size_t
+
+    import gmsh
+
+    out, size, ierr = POINTER(c_int)(), c_size_t(), c_int()
+    gmsh.lib.gmshModelOccImportShapes(c_char_p(str(path).encode()), byref(out), byref(size), c_int(0),
+                                      c_char_p(b""), byref(ierr))
+    if out:
+        gmsh.lib.gmshFree(out)
+    if ierr.value != 0:
+        raise Exception(gmsh.logger.getLastError())
 
 
 def one_line(text) -> str:
