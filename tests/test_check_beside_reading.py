@@ -114,7 +114,6 @@ def test_a_refusal_beside_gmsh_is_the_sequential_checks_and_leaves_no_model(repa
 
 
 def test_a_truncated_brep_is_refused_before_gmsh_opens_it(repaired, tmp_path, monkeypatch):
-
     folder = tmp_path / "cut"
     shutil.copytree(repaired("deck_panel"), folder)
     brep = folder / "geometry.brep"

@@ -30,7 +30,6 @@ def _gmsh_models() -> list[str]:
 
 def test_the_engine_takes_over_the_checks_model_and_meshes_as_from_a_fresh_reading(warped, monkeypatch):
     readings = []
-
     real = session.import_shapes
 
     def counted(*args, **kwargs):

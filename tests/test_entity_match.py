@@ -113,7 +113,7 @@ def test_the_import_without_its_list_reads_what_gmsh_s_module_reads(repaired, tm
     the module's call does."""
     import gmsh
 
-    from mesher.engines.gmsh.session import HEALING_OFF, Session, import_shapes
+    from mesher.engines.gmsh.session import Session, import_shapes
 
     def read(brep, ours: bool):
         gmsh.model.add("read")
@@ -127,9 +127,7 @@ def test_the_import_without_its_list_reads_what_gmsh_s_module_reads(repaired, tm
         gmsh.model.remove()
         return entities, boxes
 
-    with Session(1):
-        for name in HEALING_OFF:
-            gmsh.option.setNumber(name, 0)
+    with Session(1):  # healing off, as every reading of ours
         for fixture in ("deck_panel", "warped_patch"):
             brep = repaired(fixture) / "geometry.brep"
             ours, theirs = read(brep, True), read(brep, False)

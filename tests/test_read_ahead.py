@@ -97,7 +97,6 @@ def test_a_file_written_again_after_its_reading_is_read_again(repaired, tmp_path
 
 
 def test_a_truncated_file_is_not_read_ahead_and_refused_as_before(repaired, tmp_path, monkeypatch):
-
     folder = tmp_path / "cut"
     shutil.copytree(repaired("deck_panel"), folder)
     brep = folder / "geometry.brep"
