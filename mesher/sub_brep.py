@@ -21,6 +21,11 @@ lines' shapes), each representation line of the record's kind with its exact num
 fields. Where that is not so (a section of multi-line entries such as trimmed or
 B-spline curves, or a record the walk does not know), the sections are kept whole,
 as OpenCASCADE wrote them.
+
+Where the sections are cut, each line edge of a plane face gets its curve in that plane
+written in (`_curves_on_planes`), the 2D line OpenCASCADE would otherwise compute again
+each time gmsh asks for it while it meshes the face: the same bits, so the same mesh,
+with less work (the 30 x 30 grid's face groups: 51-57 s of CPU against 42-45 s).
 """
 from __future__ import annotations
 
@@ -56,6 +61,9 @@ class BrepSource:
     geometry: "GeometrySections | None" = None
     """Where the geometry sections' entries lie, to carry only those a sub-BREP uses;
     None where no section can be cut (`geometry_sections`)."""
+    plane_lines: "PlaneLines | None" = None
+    """The lines and planes of the geometry sections, to give a sub-BREP's line edges
+    their curves in their faces' planes; None where they cannot be (`plane_lines`)."""
 
 
 def read_source(path: Path) -> BrepSource:
@@ -68,7 +76,9 @@ def read_source(path: Path) -> BrepSource:
     order, orientation = _walk(table, total - text.root)
     kinds = np.frombuffer(table.kind, dtype=np.uint8)[order]
     faces, edges, vertices = (order[kinds == ord(k)] for k in "FEV")
-    return BrepSource(text.data[:header], table, faces, edges, vertices, orientation, geometry_sections(text))
+    geometry = geometry_sections(text)
+    return BrepSource(text.data[:header], table, faces, edges, vertices, orientation, geometry,
+                      plane_lines(text.data, geometry))
 
 
 def _walk(table: RecordTable, root: int) -> tuple[np.ndarray, bytes]:
@@ -162,6 +172,38 @@ def geometry_sections(text: BrepText) -> GeometrySections | None:
     return GeometrySections(lines, headers) if lines else None
 
 
+@dataclass(frozen=True)
+class PlaneLines:
+    """The geometry sections' lines and planes by their numbers there (row 0 unused; NaN
+    rows for the other curves and surfaces), as written: `lines[k]` a line's point and
+    direction, `planes[k]` a plane's origin and main, x and y directions."""
+
+    lines: np.ndarray
+    planes: np.ndarray
+
+
+def plane_lines(data: bytes, cut: GeometrySections | None) -> PlaneLines | None:
+    """The lines of the Curves section and the planes of the Surfaces section, each
+    written on one line (``1 x y z dx dy dz``; ``1 x y z nx ny nz xx xy xz yx yy yz``);
+    None where the sections cannot be cut (a sub-BREP then carries them whole) or hold
+    no plane."""
+    if cut is None or any(name not in cut.lines for name in CUT_SECTIONS):
+        return None
+    tables = []
+    for name, fields in ((CURVES, 7), (SURFACES, 13)):
+        offsets = cut.lines[name].tolist()
+        table = np.full((len(offsets), fields - 1), np.nan)
+        for number, (start, end) in enumerate(zip(offsets[:-1], offsets[1:]), start=1):
+            values = data[start:end].split()
+            if len(values) == fields and values[0] == b"1":
+                table[number] = [float(v) for v in values[1:]]
+        tables.append(table)
+    lines, planes = tables
+    if np.isnan(planes[:, 0]).all():
+        return None
+    return PlaneLines(lines, planes)
+
+
 def sub_brep(source: BrepSource, faces: list[int], edges: list[int], vertices: list[int],
              edge_carrier: bool = False) -> bytes:
     """The BREP text of a compound of `vertices`, `edges` and `faces` (manifest indices,
@@ -212,8 +254,9 @@ _KIND = {ord(k): k.encode() for k in "VEF"}
 _VERTEX = ord("V")
 _PLAIN = {  # the records nearly every BREP is made of, matched whole: (pattern, section of group 1)
     b"V": (re.compile(rb"Ve\n[^\n]*\n[^\n]*\n0 0 *\n *\n[01]{7}"), None),  # no representations
-    b"E": (re.compile(rb"Ed\n[^\n]*\n1 +(\d+) +\d+ +[^ \n]+ +[^ \n]+ *\n0 *\n *\n[01]{7}"), CURVES),  # one 3D curve
-    b"F": (re.compile(rb"Fa\n *[^ \n]+ +[^ \n]+ +(\d+) +\d+ *\n *\n[01]{7}"), SURFACES),  # a surface
+    # one 3D curve: its number, location, first and last parameters, and what follows it
+    b"E": (re.compile(rb"Ed\n[^\n]*\n1 +(\d+) +(\d+) +([^ \n]+) +([^ \n]+) *\n(0 *\n *\n[01]{7})"), CURVES),
+    b"F": (re.compile(rb"Fa\n *[^ \n]+ +[^ \n]+ +(\d+) +(\d+) *\n *\n[01]{7}"), SURFACES),  # a surface, its location
 }
 
 
@@ -226,6 +269,8 @@ def _geometry_cut(source: BrepSource, kept: np.ndarray) -> tuple[bytes, dict[int
     if cut is None:
         return source.head, {}
     table, data = source.table, source.table.data
+    plane_edges: list[tuple[int, int, re.Match]] = []  # unlocated plain edges and faces, for their curves on planes
+    plane_faces: list[tuple[int, int]] = []
     kinds = np.frombuffer(table.kind, dtype=np.uint8)[kept]
     chosen = np.isin(kinds, np.frombuffer(b"VEF", dtype=np.uint8))
     kept, kinds = kept[chosen], kinds[chosen]
@@ -239,7 +284,16 @@ def _geometry_cut(source: BrepSource, kept: np.ndarray) -> tuple[bytes, dict[int
         pattern, section = _PLAIN[kind]
         plain = pattern.fullmatch(text)
         if plain is not None:
-            found = [] if section is None else [(plain.start(1), plain.end(1), section, int(plain.group(1)))]
+            if section is None:
+                found = []
+            else:
+                number = int(plain.group(1))
+                found = [(plain.start(1), plain.end(1), section, number)]
+                if plain.group(2) == b"0":
+                    if kind == b"E":
+                        plane_edges.append((at, number, plain))
+                    else:
+                        plane_faces.append((at, number))
         else:
             found = _references(text, kind)
             if found is None:
@@ -256,16 +310,116 @@ def _geometry_cut(source: BrepSource, kept: np.ndarray) -> tuple[bytes, dict[int
             renumbered[k] = new
     pieces: dict[int, tuple[bytes, list]] = {}
     for (at, text, first, last, _, _), new in zip(refs, renumbered):
-        pieces.setdefault(at, (text, []))[1].append((first, last, new))
+        pieces.setdefault(at, (text, []))[1].append((first, last, b"%d" % new))
+    added: dict[bytes, list[bytes]] = {}
+    if source.plane_lines is not None:
+        entries, lines = _curves_on_planes(source.plane_lines, table, plane_edges, plane_faces, used,
+                                           len(used[CURVES_2D]))
+        added[CURVES_2D] = entries
+        for at, (where, text) in lines.items():
+            pieces[at][1].append((where, where, text))
     texts = {}
-    for at, (text, numbers) in pieces.items():
+    for at, (text, changes) in pieces.items():
         out, cursor = [], 0
-        for first, last, new in sorted(numbers):
-            out += [text[cursor:first], b"%d" % new]
+        for first, last, new in sorted(changes):
+            out += [text[cursor:first], new]
             cursor = last
         out.append(text[cursor:])
         texts[at] = b"".join(out)
-    return _head(source, used), texts
+    return _head(source, used, added), texts
+
+
+def _curves_on_planes(plane_lines: PlaneLines, table: RecordTable, edges: list[tuple[int, int, re.Match]],
+                      faces: list[tuple[int, int]], used: dict[bytes, np.ndarray], first_number: int
+                      ) -> tuple[list[bytes], dict[int, tuple[int, bytes]]]:
+    """The curves in their faces' planes (2D lines) of a sub-BREP's line edges, which
+    OpenCASCADE computes again at every use where the BREP holds none (gmsh asks for
+    them at each point it places on a face: a face group's faces mesh 10-25 % faster
+    with them). Each is what OpenCASCADE's `BRep_Tool::CurveOnPlane` gives, bit for bit:
+    the line's point and direction in the plane's frame, the direction made unit, on the
+    edge's parameter range.
+
+    `edges`: the unlocated plain edge records (record, 3D curve, `_PLAIN` match);
+    `faces`: the unlocated plain face records (record, surface). Returns the Curve2ds
+    entries to add (numbered from `first_number` + 1) and, per edge record, where its
+    representation lines go in its text and what they are: one per surface (several
+    faces on one plane share the edge's curve on it)."""
+    lines, planes = plane_lines.lines, plane_lines.planes
+    if not edges or not faces:
+        return [], {}
+    at, surface = (np.array(column, dtype=np.int64) for column in zip(*faces))
+    chosen = ~np.isnan(planes[np.minimum(surface, len(planes) - 1), 0]) & (surface < len(planes))
+    at, surface = at[chosen], surface[chosen]
+    kinds = np.frombuffer(table.kind, dtype=np.uint8)
+    for kind in b"WE":  # the faces' wires, then their edges
+        lo, hi = table.child_start[at], table.child_start[at + 1]
+        surface = np.repeat(surface, hi - lo)
+        at = table.child_at[ranges(lo, hi)].astype(np.int64)
+        chosen = kinds[at] == kind
+        at, surface = at[chosen], surface[chosen]
+    edge_at, curve = (np.array(column, dtype=np.int64) for column in zip(*((a, c) for a, c, _ in edges)))
+    on_line = ~np.isnan(lines[np.minimum(curve, len(lines) - 1), 0]) & (curve < len(lines))
+    row_of = np.full(len(kinds), -1, dtype=np.int64)  # record -> its row in `edges`, if on a line
+    row_of[edge_at[on_line]] = np.flatnonzero(on_line)
+    chosen = row_of[at] >= 0
+    span = len(planes)
+    pairs = unique_values(at[chosen] * span + surface[chosen])
+    at, surface = pairs // span, pairs % span
+    rows = row_of[at]
+    x, y, dx, dy, chosen = _line_in_plane(lines[curve[rows]], planes[surface])
+    numbers = np.searchsorted(used[SURFACES], surface[chosen]) + 1
+    values = np.column_stack([x, y, dx, dy])[chosen].tolist()
+    entries = [b"1 %r %r %r %r\n" % tuple(v) for v in values]
+    out: dict[int, tuple[int, bytes]] = {}
+    for k, (row, number) in enumerate(zip(rows[chosen].tolist(), numbers.tolist()), start=first_number + 1):
+        record, _, plain = edges[row]
+        text = b"2  %d %d 0 %s %s\n" % (k, number, plain.group(3), plain.group(4))
+        held = out.get(record)
+        out[record] = (plain.start(5), text if held is None else held[1] + text)
+    return entries, out
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    """Rows made unit as `gp_Dir` makes them: each divided by sqrt(x*x + y*y + z*z)."""
+    return v / np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2])[:, None]
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])
+
+
+def _line_in_plane(line: np.ndarray, plane: np.ndarray):
+    """Lines (point, direction as written) in planes (origin, main, x and y directions
+    as written), each pair's 2D line in its plane's parameters (x, y, dx, dy) and whether
+    it is one, by the operations OpenCASCADE makes, in their order, so that the values are
+    its own bit for bit: its reader makes every direction unit and the plane's frame
+    from its main and x directions (`gp_Ax3(P, N, Vx)`: X = N ^ (Vx ^ N), Y = N ^ X, Y
+    turned where the written Y lies the other way); `BRep_Tool::CurveOnPlane` projects
+    the line along the plane's normal (`ProjLib_ProjectOnPlane`: a line only where the
+    projected direction keeps a unit length, within 1e-7; none is written otherwise,
+    and OpenCASCADE computes it where it is asked for, as before) and takes the
+    coordinates of its point and of its unit direction in the frame (`ProjLib_Plane`),
+    the latter as they are: OpenCASCADE 7.9 (OCP's) and gmsh 4.15's give the same bits,
+    which making them unit once more would change in one case out of 45."""
+    point, direction = line[:, 0:3], _unit(line[:, 3:6])
+    origin, normal = plane[:, 0:3], _unit(plane[:, 3:6])
+    x_written, y_written = _unit(plane[:, 6:9]), _unit(plane[:, 9:12])
+    x_dir = _unit(_cross(normal, _cross(x_written, normal)))
+    y_dir = _unit(_cross(normal, x_dir))
+    y_dir = np.where((_dot(y_written, _cross(normal, x_written)) < 0)[:, None], -y_dir, y_dir)
+    along = _dot(normal, normal)
+    projected = direction - (_dot(direction, normal) / along)[:, None] * normal
+    length = np.sqrt(_dot(projected, projected))
+    kept = np.abs(length - 1.0) < 1e-8  # OpenCASCADE's bound is 1e-7: far inside it
+    foot = point + (_dot(origin - point, normal) / along)[:, None] * normal
+    unit = projected / np.where(kept, length, 1.0)[:, None]
+    from_origin = foot - origin
+    return _dot(from_origin, x_dir), _dot(from_origin, y_dir), _dot(unit, x_dir), _dot(unit, y_dir), kept
 
 
 def _references(text: bytes, kind: bytes) -> list[tuple[int, int, bytes, int]] | None:
@@ -311,18 +465,20 @@ def _references(text: bytes, kind: bytes) -> list[tuple[int, int, bytes, int]] |
     return refs
 
 
-def _head(source: BrepSource, used: dict[bytes, np.ndarray]) -> bytes:
+def _head(source: BrepSource, used: dict[bytes, np.ndarray], added: dict[bytes, list[bytes]]) -> bytes:
     """The text before the shape records with each cut section holding only the entries
-    `used` (their numbers in the whole text), in their order."""
+    `used` (their numbers in the whole text), in their order, then those `added`."""
     cut, data = source.geometry, source.table.data
     out, cursor = [], 0
     for name in SECTIONS:
         if name not in cut.lines:
             continue
         lines = cut.lines[name]
-        out += [data[cursor:cut.header[name]], b"%s %d\n" % (name, len(used[name]))]
+        more = added.get(name, [])
+        out += [data[cursor:cut.header[name]], b"%s %d\n" % (name, len(used[name]) + len(more))]
         wanted = used[name]
         out += [data[a:b] for a, b in zip(lines[wanted - 1].tolist(), lines[wanted].tolist())]
+        out += more
         cursor = int(lines[-1])
     out.append(source.head[cursor:])
     return b"".join(out)

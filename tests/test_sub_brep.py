@@ -313,3 +313,198 @@ def test_a_brep_with_triangulations_keeps_its_sections_whole(tmp_path):
     part = tmp_path / "part.brep"
     part.write_bytes(text)
     assert [kind for kind, *_ in occ_geometry(occ_shape(part))].count("face") == 1
+
+
+def plane_surfaces_and_lines(text: bytes) -> tuple[set[int], set[int]]:
+    """The numbers of the planes in the Surfaces section and of the lines in the Curves
+    section of a BREP text, read line by line (each entry on one line here)."""
+    found = []
+    for name, fields in ((b"Surfaces", 13), (b"Curves", 7)):
+        start = text.index(b"\n%s " % name) + 1
+        count = int(text[start:text.index(b"\n", start)].split()[1])
+        lines = text[text.index(b"\n", start) + 1:].split(b"\n")[:count]
+        found.append({k for k, line in enumerate(lines, start=1)
+                      if line.split()[:1] == [b"1"] and len(line.split()) == fields})
+    return found[0], found[1]
+
+
+def stored_curves_on_surfaces(path) -> int:
+    """How many curves on surfaces OpenCASCADE holds for the edges of the BREP at `path`
+    (not those it computes on demand for a plane)."""
+    from OCP.TopAbs import TopAbs_EDGE
+    from OCP.TopExp import TopExp
+    from OCP.TopTools import TopTools_IndexedMapOfShape
+
+    edges = TopTools_IndexedMapOfShape()
+    TopExp.MapShapes_s(occ_shape(path), TopAbs_EDGE, edges)
+    return sum(1 for k in range(1, edges.Extent() + 1) for representation in edges.FindKey(k).TShape().Curves()
+               if representation.IsCurveOnSurface())
+
+
+def curves_on_faces(shape) -> list:
+    """Per face and edge below it (explorer order): the edge's curve on the face's
+    surface as OpenCASCADE gives it (stored, or computed for a plane), a 2D line's point,
+    direction and range bit for bit."""
+    from OCP.BRep import BRep_Tool
+    from OCP.BRepAdaptor import BRepAdaptor_Curve2d
+    from OCP.Geom2d import Geom2d_Line
+    from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE
+    from OCP.TopExp import TopExp_Explorer
+    from OCP.TopoDS import TopoDS
+
+    out = []
+    explorer = TopExp_Explorer(shape, TopAbs_FACE)
+    while explorer.More():
+        face = TopoDS.Face_s(explorer.Current())
+        edge_explorer = TopExp_Explorer(face, TopAbs_EDGE)
+        while edge_explorer.More():
+            edge = TopoDS.Edge_s(edge_explorer.Current())
+            curve = BRep_Tool.CurveOnSurface_s(edge, face, 0.0, 0.0)
+            ends = BRepAdaptor_Curve2d(edge, face)
+            if isinstance(curve, Geom2d_Line):
+                line = curve.Lin2d()
+                out.append((line.Location().X(), line.Location().Y(), line.Direction().X(),
+                            line.Direction().Y(), ends.FirstParameter(), ends.LastParameter()))
+            else:
+                out.append((type(curve).__name__, ends.FirstParameter(), ends.LastParameter()))
+            edge_explorer.Next()
+        explorer.Next()
+    return out
+
+
+@pytest.mark.parametrize("name", ["deck_panel", "double_bottom_dirty"])
+def test_line_edges_of_plane_faces_carry_the_curves_opencascade_computes_on_them(repaired, tmp_path, name):
+    """Each line edge of a plane face gets its curve in that plane (a 2D line), once per
+    plane, whatever the number of faces on it: OpenCASCADE reads them stored, valid, and
+    equal bit for bit to the curves it computes on demand where the BREP holds none
+    (those gmsh meshed with so far); the sub-BREP without them, read likewise, is the
+    reference."""
+    pytest.importorskip("OCP")
+    import dataclasses
+
+    from OCP.BRepCheck import BRepCheck_Analyzer
+
+    folder = repaired(name)
+    whole_text = (folder / "geometry.brep").read_bytes()
+    source, numbering = read_source(folder / "geometry.brep"), numbering_of(folder)
+    assert source.plane_lines is not None
+    faces = list(range(1, min(40, len(numbering.faces)) + 1))
+    edges = sorted({e for f in faces for e in numbering.face_edges[f]})
+    vertices = vertices_of(numbering, edges)
+    with_curves, without = tmp_path / "with.brep", tmp_path / "without.brep"
+    with_curves.write_bytes(sub_brep(source, faces, edges, vertices))
+    without.write_bytes(sub_brep(dataclasses.replace(source, plane_lines=None), faces, edges, vertices))
+
+    planes, lines = plane_surfaces_and_lines(whole_text)
+    bodies = numbering.records.bodies
+    expected = set()
+    for f in faces:
+        restriction, tolerance, surface, location = bodies[numbering.faces[f - 1]].strip().split(b"\n")[1].split()
+        if int(surface) in planes and location == b"0":
+            expected |= {(e, int(surface)) for e in numbering.face_edges[f] if numbering.edge_curves[e - 1]
+                         and numbering.edge_curves[e - 1][0] in lines}
+    assert len(expected) > len(faces)
+    assert section_counts(with_curves.read_bytes())["Curve2ds"] == len(expected)
+    assert section_counts(without.read_bytes())["Curve2ds"] == 0
+
+    shape, reference = occ_shape(with_curves), occ_shape(without)
+    assert BRepCheck_Analyzer(shape).IsValid()
+    got, want = curves_on_faces(shape), curves_on_faces(reference)
+    assert got == want
+    assert sum(isinstance(c[0], float) for c in got) >= len(expected)
+    assert occ_geometry(shape) == occ_geometry(reference)
+    assert stored_curves_on_surfaces(with_curves) == len(expected)
+    assert stored_curves_on_surfaces(without) == 0
+
+
+def slanted_breps(tmp_path, turns: int) -> list[tuple[Path, int]]:
+    """BREPs of a box and of a polygon face turned about skew axes (random, seeded), their
+    stored curves on planes taken off as the repair does: planes and lines in no axis'
+    direction. Each with the number of faces on each of its edges."""
+    import math
+    import random
+
+    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeFace, BRepBuilderAPI_MakePolygon, BRepBuilderAPI_Transform
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeBox
+    from OCP.BRepTools import BRepTools
+    from OCP.gp import gp_Ax1, gp_Dir, gp_Pnt, gp_Trsf
+    from OCP.TopTools import TopTools_FormatVersion
+
+    from shipcad.repair.pcurves import drop_on_planes
+
+    pick = random.Random(17)
+    out = []
+    for k in range(turns):
+        turn = gp_Trsf()
+        turn.SetRotation(gp_Ax1(gp_Pnt(*(pick.uniform(-1e4, 1e4) for _ in range(3))),
+                                gp_Dir(*(pick.uniform(-1.0, 1.0) for _ in range(3)))), pick.uniform(0.1, 6.2))
+        sides = pick.randint(3, 9)
+        polygon = BRepBuilderAPI_MakePolygon()
+        for j in range(sides):
+            radius, angle = pick.uniform(500.0, 3000.0), 2 * math.pi * j / sides
+            polygon.Add(gp_Pnt(1234.5 + radius * math.cos(angle), 777.7 + radius * math.sin(angle), 333.3))
+        polygon.Close()
+        box = BRepPrimAPI_MakeBox(*(pick.uniform(10.0, 3000.0) for _ in range(3))).Shape()
+        for name, solid, faces_per_edge in ((f"box{k}", box, 2), (f"polygon{k}", BRepBuilderAPI_MakeFace(polygon.Wire()).Face(), 1)):
+            shape = BRepBuilderAPI_Transform(solid, turn, True).Shape()
+            drop_on_planes(shape)
+            path = tmp_path / f"{name}.brep"
+            BRepTools.Write_s(shape, str(path), False, False, TopTools_FormatVersion.TopTools_FormatVersion_VERSION_3)
+            out.append((path, faces_per_edge))
+    return out
+
+
+def with_and_without_curves_on_planes(path: Path) -> tuple[bytes, bytes, int]:
+    """The sub-BREP of every face of the BREP at `path`, with the curves on planes and
+    without; and its number of edges."""
+    import dataclasses
+
+    source, numbering = read_source(path), read_numbering(read_text(path))
+    assert read_text(path).counts[b"Curve2ds"] == 0
+    faces = list(range(1, len(numbering.faces) + 1))
+    edges = sorted({e for f in faces for e in numbering.face_edges[f]})
+    vertices = vertices_of(numbering, edges)
+    return (sub_brep(source, faces, edges, vertices),
+            sub_brep(dataclasses.replace(source, plane_lines=None), faces, edges, vertices), len(edges))
+
+
+def test_slanted_lines_on_slanted_planes_get_the_curves_opencascade_computes(tmp_path):
+    """The same on planes and lines in no axis' direction: point, unit direction and
+    range are OpenCASCADE's, bit for bit."""
+    pytest.importorskip("OCP")
+    from OCP.BRepCheck import BRepCheck_Analyzer
+
+    slanted = 0
+    for path, faces_per_edge in slanted_breps(tmp_path, 12):
+        text, reference, edges = with_and_without_curves_on_planes(path)
+        with_curves, without = path.with_suffix(".with.brep"), path.with_suffix(".without.brep")
+        with_curves.write_bytes(text)
+        without.write_bytes(reference)
+        assert stored_curves_on_surfaces(with_curves) == faces_per_edge * edges
+        got, want = curves_on_faces(occ_shape(with_curves)), curves_on_faces(occ_shape(without))
+        assert got == want and all(isinstance(c[0], float) for c in got)
+        assert BRepCheck_Analyzer(occ_shape(with_curves)).IsValid()
+        slanted += sum(0.01 < abs(c[2]) < 0.99 for c in got)  # slanted in their planes
+    assert slanted >= 24
+
+
+def test_gmsh_places_points_on_faces_as_it_did_without_the_curves_on_planes(tmp_path):
+    """gmsh (its own OpenCASCADE, not OCP's) puts every curve's points on its faces at
+    the same (u, v), bit for bit, whether it reads the curves on the planes or computes
+    them: what its face meshing uses them for."""
+    pytest.importorskip("OCP")
+    for path, _ in slanted_breps(tmp_path, 12):
+        text, reference, _ = with_and_without_curves_on_planes(path)
+        points = []
+        for variant, data in (("with", text), ("without", reference)):
+            part = path.with_suffix(f".{variant}.brep")
+            part.write_bytes(data)
+            with Gmsh(part) as g:
+                here = []
+                for _, face in g.model.getEntities(2):
+                    for _, curve in g.model.getBoundary([(2, face)], oriented=False):
+                        lo, hi = g.model.getParametrizationBounds(1, abs(curve))
+                        ts = [lo[0] + (hi[0] - lo[0]) * k / 7 for k in range(8)]
+                        here.append(list(g.model.reparametrizeOnSurface(1, abs(curve), ts, face)))
+                points.append(here)
+        assert points[0] == points[1] and len(points[0]) >= 3
