@@ -51,37 +51,44 @@ def read_mesh(manifest: Manifest, ents: GmshEntities) -> tuple[RawMesh, list[np.
 
     ntags, coords, _ = gmsh.model.mesh.getNodes()
     raw = RawMesh(node_ids=np.asarray(ntags, dtype=np.int64), coords=np.asarray(coords, dtype=float).reshape(-1, 3))
-    sicn = []
-    for f in manifest.faces:
-        quads, trias, face_sicn = face_elements(f.index, ents.face_tag[f.index])
+    faces = [f.index for f in manifest.faces]
+    all_quads, all_trias, face_sicn = faces_elements(faces, [ents.face_tag[f] for f in faces])
+    for f, quads, trias in zip(faces, all_quads, all_trias):
         if len(quads):
-            raw.quads.append((f.index, quads))
+            raw.quads.append((f, quads))
         if len(trias):
-            raw.trias.append((f.index, trias))
-        sicn.extend(face_sicn)
+            raw.trias.append((f, trias))
+    sicn = [face_sicn] if len(face_sicn) else []
     read_curves_and_points(manifest, ents, raw)
     return raw, sicn
 
 
-def face_elements(face: int, tag: int) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
-    """The quads and triangles (gmsh node tags) of manifest face `face` (gmsh tag `tag`)
-    and their minSICN."""
+def faces_elements(faces: list[int], tags: list[int]) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray]:
+    """Per manifest face of `faces` (gmsh tags `tags`) its quads and triangles (gmsh node
+    tags), and the minSICN of all their elements, face after face, each face's in the
+    order gmsh lists its elements. gmsh is asked for the qualities once: asked face by
+    face, the calls cost more than the qualities (the 30 x 30 grid: 58,000 calls)."""
     import gmsh
 
-    quads = np.zeros((0, 4), dtype=np.int64)
-    trias = np.zeros((0, 3), dtype=np.int64)
-    sicn = []
-    types, etags, enodes = gmsh.model.mesh.getElements(2, tag)
-    for typ, et, en in zip(types, etags, enodes):
-        if typ == GMSH_QUAD:
-            quads = np.asarray(en, dtype=np.int64).reshape(-1, 4)
-        elif typ == GMSH_TRIANGLE:
-            trias = np.asarray(en, dtype=np.int64).reshape(-1, 3)
-        else:
-            raise MeshingError(f"face {face}: unexpected gmsh element type {typ}")
-        if len(et):
-            sicn.append(np.asarray(gmsh.model.mesh.getElementQualities(list(et), "minSICN")))
-    return quads, trias, sicn
+    all_quads, all_trias, element_tags = [], [], []
+    for face, tag in zip(faces, tags):
+        quads = np.zeros((0, 4), dtype=np.int64)
+        trias = np.zeros((0, 3), dtype=np.int64)
+        types, etags, enodes = gmsh.model.mesh.getElements(2, tag)
+        for typ, et, en in zip(types, etags, enodes):
+            if typ == GMSH_QUAD:
+                quads = np.asarray(en, dtype=np.int64).reshape(-1, 4)
+            elif typ == GMSH_TRIANGLE:
+                trias = np.asarray(en, dtype=np.int64).reshape(-1, 3)
+            else:
+                raise MeshingError(f"face {face}: unexpected gmsh element type {typ}")
+            element_tags.append(np.asarray(et, dtype=np.uint64))
+        all_quads.append(quads)
+        all_trias.append(trias)
+    wanted = np.concatenate(element_tags) if element_tags else np.zeros(0, dtype=np.uint64)
+    sicn = np.asarray(gmsh.model.mesh.getElementQualities(wanted, "minSICN"), dtype=float) if len(wanted) \
+        else np.zeros(0)
+    return all_quads, all_trias, sicn
 
 
 def read_curves_and_points(manifest: Manifest, ents: GmshEntities, raw: RawMesh) -> None:

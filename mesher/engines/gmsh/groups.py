@@ -41,7 +41,7 @@ from ...timeline import clock, process_cpu
 from ..base import MesherCrashError, MeshingError, MeshMemoryError
 from .curve_table import CurveTable, node_rows
 from .curve_table import read as read_curve_table
-from .extract import face_elements, face_normals
+from .extract import face_normals, faces_elements
 from .group_model import GroupModels, load_group_model, needed_entities
 from .match import GmshEntities
 from .session import one_line
@@ -419,11 +419,16 @@ class CurveNodes:
     order: np.ndarray = field(default=None)
     """`tags` sorted (argsort), made once here rather than in every child (0.06 s each
     for the 30 x 30 grid's 700,000 curve nodes)."""
+    span: float = field(default=None)
+    """The largest side of the nodes' bounding box, at least 1 (the scale of a node's
+    move), made once here too: each child took 8 ms for it on the 30 x 30 grid."""
 
     def __post_init__(self):
         if self.order is None:
             self.order = np.argsort(self.tags, kind="stable")
         self._sorted = self.tags[self.order]
+        if self.span is None:
+            self.span = max(1.0, float(np.ptp(self.coords, axis=0).max())) if len(self.coords) else 1.0
 
     def rows_of(self, tags: np.ndarray) -> np.ndarray:
         """The rows of `tags` (each one of ours) in `self.tags` / `self.coords`."""
@@ -511,19 +516,14 @@ def read_group(group: list[int], ents: GmshEntities, curves: set[int], vertices:
     child_b = np.concatenate(child) if child else np.zeros(0, dtype=np.int64)
     parent_b = np.concatenate(parent) if parent else np.zeros(0, dtype=np.int64)
     interior, interior_xyz = [], []
-    quads, trias, sicn = [], [], []
+    quads, trias, out.sicn = faces_elements(group, [ents.face_tag[f] for f in group])
     for f in group:
-        face = ents.face_tag[f]
-        q, t, face_sicn = face_elements(f, face)
-        quads.append(q)
-        trias.append(t)
-        sicn.extend(face_sicn)
-        ntags, xyz, _ = gmsh.model.mesh.getNodes(2, face, includeBoundary=False, returnParametricCoord=False)
+        ntags, xyz, _ = gmsh.model.mesh.getNodes(2, ents.face_tag[f], includeBoundary=False,
+                                                 returnParametricCoord=False)
         interior.append(np.asarray(ntags, dtype=np.int64))
         interior_xyz.append(np.asarray(xyz, dtype=float).reshape(-1, 3))
     inner = np.concatenate(interior) if interior else np.zeros(0, dtype=np.int64)
     out.coords = np.concatenate(interior_xyz) if interior_xyz else np.zeros((0, 3))
-    out.sicn = np.concatenate(sicn) if sicn else np.zeros(0)
     # child numbers -> ours: interior -(1 + i), boundary -> this process's number
     keys = np.concatenate([inner, child_b])
     values = np.concatenate([-(1 + np.arange(len(inner), dtype=np.int64)), parent_b])
@@ -553,7 +553,7 @@ def read_group(group: list[int], ents: GmshEntities, curves: set[int], vertices:
             i = int(np.argmax(moved))
             raise MeshingError(f"gmsh moved curve node {int(parent_b[i])} by {moved[i]:.3g} mm while meshing "
                                f"the group's faces (more than {move_limit:.3g} mm)")
-        out.boundary_moved = int(np.count_nonzero(moved > 1e-9 * max(1.0, float(np.ptp(nodes.coords, axis=0).max()))))
+        out.boundary_moved = int(np.count_nonzero(moved > 1e-9 * nodes.span))
         out.boundary_move_max = float(moved.max())
     return out
 
