@@ -334,10 +334,10 @@ def _curves_on_planes(plane_lines: PlaneLines, table: RecordTable, edges: list[t
                       ) -> tuple[list[bytes], dict[int, tuple[int, bytes]]]:
     """The curves in their faces' planes (2D lines) of a sub-BREP's line edges, which
     OpenCASCADE computes again at every use where the BREP holds none (gmsh asks for
-    them at each point it places on a face: a face group's faces mesh 10-25 % faster
-    with them). Each is what OpenCASCADE's `BRep_Tool::CurveOnPlane` gives, bit for bit:
-    the line's point and direction in the plane's frame, the direction made unit, on the
-    edge's parameter range.
+    them at each point it places on a face: gmsh's 2D meshing of a 420-face group of the
+    15 x 15 grid, 0.25 s without them, 0.16 s with). Each is what OpenCASCADE's
+    `BRep_Tool::CurveOnPlane` gives, bit for bit (`_line_in_plane`), on the edge's
+    parameter range.
 
     `edges`: the unlocated plain edge records (record, 3D curve, `_PLAIN` match);
     `faces`: the unlocated plain face records (record, surface). Returns the Curve2ds
