@@ -269,6 +269,7 @@ def _geometry_cut(source: BrepSource, kept: np.ndarray) -> tuple[bytes, dict[int
     if cut is None:
         return source.head, {}
     table, data = source.table, source.table.data
+    on_planes = source.plane_lines is not None
     plane_edges: list[tuple[int, int, re.Match]] = []  # unlocated plain edges and faces, for their curves on planes
     plane_faces: list[tuple[int, int]] = []
     kinds = np.frombuffer(table.kind, dtype=np.uint8)[kept]
@@ -289,7 +290,7 @@ def _geometry_cut(source: BrepSource, kept: np.ndarray) -> tuple[bytes, dict[int
             else:
                 number = int(plain.group(1))
                 found = [(plain.start(1), plain.end(1), section, number)]
-                if plain.group(2) == b"0":
+                if on_planes and plain.group(2) == b"0":
                     if kind == b"E":
                         plane_edges.append((at, number, plain))
                     else:
@@ -312,7 +313,7 @@ def _geometry_cut(source: BrepSource, kept: np.ndarray) -> tuple[bytes, dict[int
     for (at, text, first, last, _, _), new in zip(refs, renumbered):
         pieces.setdefault(at, (text, []))[1].append((first, last, b"%d" % new))
     added: dict[bytes, list[bytes]] = {}
-    if source.plane_lines is not None:
+    if on_planes:
         entries, lines = _curves_on_planes(source.plane_lines, table, plane_edges, plane_faces, used,
                                            len(used[CURVES_2D]))
         added[CURVES_2D] = entries

@@ -421,7 +421,7 @@ class CurveNodes:
     for the 30 x 30 grid's 700,000 curve nodes)."""
     span: float = field(default=None)
     """The largest side of the nodes' bounding box, at least 1 (the scale of a node's
-    move), made once here too: each child took 8 ms for it on the 30 x 30 grid."""
+    move), made once here too: each child took 30 ms for it on the 30 x 30 grid."""
 
     def __post_init__(self):
         if self.order is None:
