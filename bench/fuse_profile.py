@@ -4,7 +4,8 @@
 
 Builds the pieces once (the repair's snap and build steps), then runs the fuse as the
 repair does and prints, for every fuse it makes (each cell's, the last one) and for
-the validity check after it: wall and CPU seconds, the shapes it took, and the
+the validity check after it: wall and CPU seconds, the shapes it took, the seconds
+spent reading its history (`FuseHistory`), and the
 process's resident memory at its start, its highest during it and at its end (sampled
 every 5 ms; a step's peak counts the steps inside it). `--describe` also times the
 description, which reads the fuse's history; `--whole-check` the analyzer on the whole
@@ -101,12 +102,23 @@ def main() -> None:
     inner = fuse_module.general_fuse_shapes
     counter = {"n": 0}
 
-    def timed_fuse(shapes, fuzzy, parallel=True):
+    def timed_fuse(shapes, fuzzy, parallel=True, **options):
         counter["n"] += 1
+        counter["history_s"] = 0.0
         with measured(f"fuse#{counter['n']}", shapes=len(shapes)):
-            return inner(shapes, fuzzy, parallel)
+            fused = inner(shapes, fuzzy, parallel, **options)
+        ROWS[-1]["history_s"] = counter["history_s"]
+        return fused
+
+    history_init = fuse_module.FuseHistory.__init__
+
+    def timed_history(self, builder, result, arguments):
+        start = time.perf_counter()
+        history_init(self, builder, result, arguments)
+        counter["history_s"] += time.perf_counter() - start
 
     regions.general_fuse_shapes = timed_fuse
+    fuse_module.FuseHistory.__init__ = timed_history
     fuse_module.general_fuse_shapes = timed_fuse
     with measured("general_fuse (all)"):
         fused = fuse_module.general_fuse(pieces, snapped.tolerance, shapes_per_region=args.per_region)
@@ -128,15 +140,18 @@ def main() -> None:
     print(f"{args.input.name}: {len(pieces)} pieces, info {fused.info}, valid {valid}, "
           f"max rss {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
     cells = [r for r in ROWS if r["step"].startswith("fuse#")]
-    print(f"{'step':22s} {'shapes':>6s} {'wall s':>7s} {'cpu s':>7s} {'rss0':>6s} {'peak':>6s} {'end':>6s}")
+    print(f"{'step':22s} {'shapes':>6s} {'wall s':>7s} {'cpu s':>7s} {'hist s':>7s} {'rss0':>6s} {'peak':>6s} "
+          f"{'end':>6s}")
     for r in ROWS:
-        print(f"{r['step']:22s} {r.get('shapes', ''):>6} {r['wall_s']:7.2f} {r['cpu_s']:7.2f} "
+        history = f"{r['history_s']:7.2f}" if "history_s" in r else ""
+        print(f"{r['step']:22s} {r.get('shapes', ''):>6} {r['wall_s']:7.2f} {r['cpu_s']:7.2f} {history:>7s} "
               f"{r['rss_start_mb']:6.0f} {r['rss_peak_mb']:6.0f} {r['rss_end_mb']:6.0f}")
     if len(cells) > 1:
         first = cells[:-1]
         print(f"cells: {len(first)}, sum wall {sum(r['wall_s'] for r in first):.2f}, "
-              f"sum cpu {sum(r['cpu_s'] for r in first):.2f}; last fuse wall {cells[-1]['wall_s']:.2f} "
-              f"cpu {cells[-1]['cpu_s']:.2f}")
+              f"sum cpu {sum(r['cpu_s'] for r in first):.2f}, their histories {sum(r['history_s'] for r in first):.2f}; "
+              f"last fuse wall {cells[-1]['wall_s']:.2f} cpu {cells[-1]['cpu_s']:.2f}, "
+              f"its history {cells[-1]['history_s']:.2f}")
     if args.json:
         args.json.write_text(json.dumps({"info": fused.info, "rows": ROWS}, indent=1))
 
