@@ -16,7 +16,7 @@ GMSH_TRIANGLE, GMSH_QUAD, GMSH_LINE = 2, 3, 1
 def extract(manifest: Manifest, ents: GmshEntities) -> tuple[ShellMesh, dict]:
     """The `ShellMesh` of the gmsh model's mesh, and gmsh's element quality statistics."""
     raw, sicn = read_mesh(manifest, ents)
-    mesh = build_mesh(manifest, raw, lambda face, points: face_normals(ents.face_tag[face], points))
+    mesh = build_mesh(manifest, raw, lambda face, points: normals_at(ents.face_tag[face], points))
     return mesh, sicn_stats(sicn)
 
 
@@ -119,6 +119,21 @@ def read_curves_and_points(manifest: Manifest, ents: GmshEntities, raw: RawMesh)
             raise MeshingError(f"vertex {v.index} (response point {point_ids[0]}) has no mesh node")
         for pid in point_ids:
             raw.points[pid] = int(tags[0])
+
+
+def normals_at(face_tag: int, points: np.ndarray) -> np.ndarray:
+    """`face_normals`, asked once for a plane (`gmsh.model.getType` "Plane"): a plane's
+    derivatives are its axes, so its normal has the same bits wherever it is asked, and
+    it is asked at (u, v) = (0, 0) without finding the points' parameters first (the
+    same bits at every face of the 30 x 30 grid, whose groups took 2.7 s of CPU to ask
+    at every element's centroid, 1.5 s so)."""
+    import gmsh
+
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    if gmsh.model.getType(2, face_tag) != "Plane":
+        return face_normals(face_tag, points)
+    normal = np.asarray(gmsh.model.getNormal(face_tag, [0.0, 0.0]), dtype=float)
+    return np.broadcast_to(normal, points.shape)
 
 
 def face_normals(face_tag: int, points: np.ndarray) -> np.ndarray:

@@ -41,7 +41,7 @@ from ...timeline import clock, process_cpu
 from ..base import MesherCrashError, MeshingError, MeshMemoryError
 from .curve_table import CurveTable, node_rows
 from .curve_table import read as read_curve_table
-from .extract import face_normals, faces_elements
+from .extract import faces_elements, normals_at
 from .group_model import GroupModels, load_group_model, needed_entities
 from .match import GmshEntities
 from .session import one_line
@@ -565,7 +565,8 @@ def _orient(out: GroupMesh, ents: GmshEntities, nodes: "CurveNodes") -> None:
     the mesh will have (this process's curve nodes, the child's nodes inside faces), so
     the elements turned are the ones `build.orient` would turn. The arithmetic is done
     for all the group's quads (and triangles) at once, row by row as for one face; gmsh
-    is asked for each face's normals at its elements' centroids."""
+    is asked for each face's normals at its elements' centroids (once for a plane:
+    `extract.normals_at`)."""
     def xyz(conn: np.ndarray) -> np.ndarray:
         flat = conn.ravel()
         inner = flat < 0
@@ -584,8 +585,7 @@ def _orient(out: GroupMesh, ents: GmshEntities, nodes: "CurveNodes") -> None:
         start = 0
         for f, n in zip(faces, counts.tolist()):
             if n:
-                ref[start:start + n] = np.asarray(face_normals(ents.face_tag[f], centroids[start:start + n]),
-                                                  dtype=float).reshape(-1, 3)
+                ref[start:start + n] = normals_at(ents.face_tag[f], centroids[start:start + n])
                 start += n
         flip_against(points, conn, ref)
 

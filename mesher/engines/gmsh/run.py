@@ -32,7 +32,7 @@ from ..base import MeshOptions, MeshResult, engine_settings
 from .apply import apply_plan
 from ...build import RawMesh, build_mesh
 from ...timeline import clock, process_cpu
-from .extract import extract, extract_groups, face_normals, read_curves_and_points, read_mesh, sicn_stats
+from .extract import extract, extract_groups, normals_at, read_curves_and_points, read_mesh, sicn_stats
 from .relocate import relocate_in_model
 from .generate import curve_counts, generate, generate_1d, generate_group_2d, groups_allowed, remesh_curves
 from .groups import can_fork, curve_nodes, default_jobs, face_groups, group_costs, in_child, mesh_in_groups
@@ -170,7 +170,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             if progress:
                 progress("extract", 0.9)
             t0 = time.perf_counter()
-            mesh = build_mesh(manifest, raw, lambda face, points: face_normals(ents.face_tag[face], points))
+            mesh = build_mesh(manifest, raw, lambda face, points: normals_at(ents.face_tag[face], points))
             quality = sicn_stats(sicn)
             messages.extend(one_line(m) for m in log if m.startswith("Error"))
         else:
