@@ -395,3 +395,50 @@ def test_advice_larger_than_a_pipe_reaches_the_child_while_it_reports_progress(t
     # grid_4x4's check finds no warning; the repair's progress came while it ran (this
     # process was not left waiting for the child to take the warnings, after its repair)
     assert json.loads(lines[-2]) == {"in_order": True, "first": 0, "heard_while_repairing": True}
+
+
+PREFORK_FIRST = """
+import json, os, sys
+from shipcad import repair_process
+from shipcad.cli import main
+
+seen = []
+forking = repair_process.prefork
+
+def prefork():
+    seen.append({"numpy": "numpy" in sys.modules, "parser": "mesher.backends" in sys.modules})
+    forking()
+    if repair_process._preforked is not None:
+        seen[-1]["child"] = repair_process._preforked.pid
+
+repair_process.prefork = prefork
+try:
+    code = main(sys.argv[1:])
+except SystemExit as exc:
+    code = exc.code
+left = []
+for entry in os.listdir("/proc"):
+    if entry.isdigit():
+        try:
+            fields = open(f"/proc/{entry}/stat").read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[1] == str(os.getpid()):
+            left.append(int(entry))
+print(json.dumps({"code": code, "seen": seen, "left": left}))
+"""
+
+
+@pytest.mark.parametrize("words, code", [(["--help"], 0), (["--no-such-option"], 2), (["--size", "x"], 2)])
+def test_run_forks_its_repair_before_the_parser_and_ends_it_when_the_arguments_end_the_command(tmp_path, words,
+                                                                                               code):
+    """`shipcad run` forks the repair's child before building its parser, which loads the
+    mesher's modules and numpy (`cli._run_preforked`); where the arguments end the
+    command (help, a bad option), the child is killed and reaped: none is left."""
+    done = _python(PREFORK_FIRST, "run", str(DECK), "-o", str(tmp_path / "out"), *words)
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    assert result["code"] == code, done.stderr[-2000:]
+    first = result["seen"][0]
+    assert first == {"numpy": False, "parser": False, "child": first["child"]}, result
+    assert result["left"] == [], result
+    assert not (tmp_path / "out").exists()
