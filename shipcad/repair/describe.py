@@ -47,7 +47,6 @@ from .fuse import (
     TopAbs_VERTEX,
     FuseOutput,
     compound,
-    internal_edges,
     internal_vertices,
     outer_and_inner_edges,
     shape_map,
@@ -314,6 +313,11 @@ def _edges_matching(face, segments, tol: float = 1e-6):
 # --- the manifest ------------------------------------------------------------------------
 
 def face_entries(model: Model, ordered: list[OutputFace], numbering: Numbering, sizes: MeshSizes) -> list[FaceEntry]:
+    """The manifest's faces, in meshing order (face k of the numbering is the k-th); a
+    face's embedded edges are the INTERNAL ones the numbering's walk met in it
+    (`FaceEdges.internal`: walking the faces again for them took 1.1 s of the 30 x 30
+    grid's description)."""
+    embedded = numbering.face_edges().internal
     entries = []
     for order, f in enumerate(ordered):
         first = f.pieces[0]
@@ -331,11 +335,12 @@ def face_entries(model: Model, ordered: list[OutputFace], numbering: Numbering, 
         if first.role == "web_strip":
             web = WebStrip(first.web, f.strip, model.hints.elements_across_web)
             target = min(target, max(first.strip_heights[f.strip - 1], sizes.min_size))
+        index = numbering.faces.FindIndex(f.shape)
         entries.append(FaceEntry(
-            index=numbering.faces.FindIndex(f.shape), sources=sources, role=first.role, thickness=first.thickness,
+            index=index, sources=sources, role=first.role, thickness=first.thickness,
             target_size=round(target, 6), order=order, area=round(f.area, 6), centroid=_rounded(f.centroid),
             web=web, eta=None if f.eta is None else round(f.eta, 6),
-            embedded_edges=sorted(numbering.edges.FindIndex(e) for e in internal_edges(f.shape)),
+            embedded_edges=sorted(embedded.get(index, ())),
             embedded_vertices=sorted(numbering.vertices.FindIndex(v) for v in _inner_vertices(f.shape)),
         ))
     if [f.index for f in entries] != list(range(1, len(entries) + 1)):

@@ -42,8 +42,9 @@ class FaceEdges:
     """The shape's faces, edges and vertices numbered as the manifest numbers them
     (`TopExp::MapShapes`), and per face (position k - 1) the indices of its edges as the
     explorer meets them, and which of those are INTERNAL or EXTERNAL (`off_boundary`:
-    face index -> positions in its list; few faces have any). One walk that `extremes`
-    and `sharp_corners` share."""
+    face index -> positions in its list; few faces have any), the INTERNAL ones' indices
+    (`internal`, as the explorer meets them). One walk that `extremes`, `sharp_corners`
+    and the manifest's embedded edges (`describe.face_entries`) share."""
 
     def __init__(self, shape, maps=None):
         """`maps`: the shape's faces, edges and vertices mapped already (`describe.Numbering`)."""
@@ -56,6 +57,8 @@ class FaceEdges:
                                                          shape_map(shape, TopAbs_VERTEX))
         self.of_face: list[list[int]] = []
         self.off_boundary: dict[int, set[int]] = {}
+        self.internal: dict[int, list[int]] = {}
+        """Face index -> the indices of its INTERNAL edges (embedded in it), as met."""
         inside = (TopAbs_INTERNAL, TopAbs_EXTERNAL)
         explorer = TopExp_Explorer()
         for k in range(1, self.faces.Extent() + 1):
@@ -63,9 +66,13 @@ class FaceEdges:
             explorer.Init(self.faces.FindKey(k), TopAbs_EDGE)
             while explorer.More():
                 e = explorer.Current()
-                if e.Orientation() in inside:
+                orientation = e.Orientation()
+                i = self.edges.FindIndex(e)
+                if orientation in inside:
                     self.off_boundary.setdefault(k, set()).add(len(found))
-                found.append(self.edges.FindIndex(e))
+                    if orientation == TopAbs_INTERNAL:
+                        self.internal.setdefault(k, []).append(i)
+                found.append(i)
                 explorer.Next()
             self.of_face.append(found)
 
