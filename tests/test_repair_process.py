@@ -416,16 +416,9 @@ try:
     code = main(sys.argv[1:])
 except SystemExit as exc:
     code = exc.code
-left = []
-for entry in os.listdir("/proc"):
-    if entry.isdigit():
-        try:
-            fields = open(f"/proc/{entry}/stat").read().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if fields[1] == str(os.getpid()):
-            left.append(int(entry))
-print(json.dumps({"code": code, "seen": seen, "left": left}))
+sys.path.insert(0, "tests")
+from conftest import child_pids
+print(json.dumps({"code": code, "seen": seen, "left": child_pids(os.getpid())}))
 """
 
 
