@@ -55,28 +55,10 @@ def main(argv: list[str] | None = None) -> int:
 
     def dispatch() -> int:
         words = sys.argv[1:] if argv is None else list(argv)
-        command = requested_command(words)
-        if command == "run":
-            return _run_preforked(words)
-        args = build_parser(command).parse_args(words)
+        args = build_parser(requested_command(words)).parse_args(words)
         return args.func(args)
 
     return guarded(dispatch)
-
-
-def _run_preforked(words: list[str]) -> int:
-    """`shipcad run`, its repair's child forked before the parser is built: the parser
-    loads the mesher's modules and numpy (0.17 s), which the child, loading the kernel
-    meanwhile, has no use for before its job. `run_run` takes this child; one no job
-    took (bad arguments, `--help`) is ended here."""
-    from ..repair_process import drop_prefork, prefork
-
-    prefork()
-    try:
-        args = build_parser("run").parse_args(words)
-        return args.func(args)
-    finally:
-        drop_prefork()
 
 
 __all__ = ["SUBCOMMANDS", "Terminated", "build_parser", "main"]

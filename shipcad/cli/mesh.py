@@ -60,7 +60,7 @@ def run_mesh(args) -> int:
 def run_run(args) -> int:
     from ..repair_process import drop_prefork, prefork
 
-    prefork()  # done already where `cli.main` runs the command (`_run_preforked`): then nothing
+    prefork()  # the repair's child loads the kernel while this process loads the rest and reads the model
     try:
         return _run(args)
     finally:
