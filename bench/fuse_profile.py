@@ -4,10 +4,10 @@
 
 Builds the pieces once (the repair's snap and build steps), then runs the fuse as the
 repair does and prints, for every fuse it makes (each cell's, the last one) and for
-the validity check after it: wall and CPU seconds, the shapes it took, the seconds
-spent reading its history (`FuseHistory`), and the
-process's resident memory at its start, its highest during it and at its end (sampled
-every 5 ms; a step's peak counts the steps inside it). `--describe` also times the
+the validity check after it: wall and CPU seconds, the shapes it took, the seconds its
+history took to read (`FuseHistory`), and the process's resident memory at its start,
+its highest during it and at its end (sampled every 5 ms; a step's peak counts the
+steps inside it). `--describe` also times the
 description, which reads the fuse's history; `--whole-check` the analyzer on the whole
 result, beside `fuse.is_valid`'s batches (run it first: its memory stays with the process).
 """

@@ -124,9 +124,9 @@ def read_curves_and_points(manifest: Manifest, ents: GmshEntities, raw: RawMesh)
 def normals_at(face_tag: int, points: np.ndarray) -> np.ndarray:
     """`face_normals`, asked once for a plane (`gmsh.model.getType` "Plane"): a plane's
     derivatives are its axes, so its normal has the same bits wherever it is asked, and
-    it is asked at (u, v) = (0, 0) without finding the points' parameters first (the
-    same bits at every face of the 30 x 30 grid, whose groups took 2.7 s of CPU to ask
-    at every element's centroid, 1.5 s so)."""
+    it is asked at (u, v) = (0, 0) without finding the points' parameters first. On the
+    30 x 30 grid (the same bits at every face) its groups turned their elements in 2.7 s
+    of CPU asking at every centroid, in 1.5 s so."""
     import gmsh
 
     points = np.asarray(points, dtype=float).reshape(-1, 3)
