@@ -349,7 +349,7 @@ def _curves_on_planes(plane_lines: PlaneLines, table: RecordTable, edges: list[t
     if not edges or not faces:
         return [], {}
     at, surface = (np.array(column, dtype=np.int64) for column in zip(*faces))
-    chosen = ~np.isnan(planes[np.minimum(surface, len(planes) - 1), 0]) & (surface < len(planes))
+    chosen = _written(planes, surface)
     at, surface = at[chosen], surface[chosen]
     kinds = np.frombuffer(table.kind, dtype=np.uint8)
     for kind in b"WE":  # the faces' wires, then their edges
@@ -359,7 +359,7 @@ def _curves_on_planes(plane_lines: PlaneLines, table: RecordTable, edges: list[t
         chosen = kinds[at] == kind
         at, surface = at[chosen], surface[chosen]
     edge_at, curve = (np.array(column, dtype=np.int64) for column in zip(*((a, c) for a, c, _ in edges)))
-    on_line = ~np.isnan(lines[np.minimum(curve, len(lines) - 1), 0]) & (curve < len(lines))
+    on_line = _written(lines, curve)
     row_of = np.full(len(kinds), -1, dtype=np.int64)  # record -> its row in `edges`, if on a line
     row_of[edge_at[on_line]] = np.flatnonzero(on_line)
     chosen = row_of[at] >= 0
@@ -378,6 +378,12 @@ def _curves_on_planes(plane_lines: PlaneLines, table: RecordTable, edges: list[t
         held = out.get(record)
         out[record] = (plain.start(5), text if held is None else held[1] + text)
     return entries, out
+
+
+def _written(table: np.ndarray, numbers: np.ndarray) -> np.ndarray:
+    """Whether each of `numbers` is a row of `table` (`PlaneLines.lines` or `planes`) that
+    holds a line or a plane (not NaN, not past its end)."""
+    return ~np.isnan(table[np.minimum(numbers, len(table) - 1), 0]) & (numbers < len(table))
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
