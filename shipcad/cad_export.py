@@ -116,12 +116,27 @@ def exchange_parts(shape, manifest, tolerance: float, coloured: bool = True):
     """`exchange_document`'s three, and the `exchange_shells.shell_patches` of the shape
     in connected shells the document holds. `coloured`: the faces' colours set in the
     document (the STEP's are put on its text instead: `StepToWrite.colours`)."""
-    from OCP.Quantity import Quantity_Color, Quantity_TypeOfColor
-    from OCP.TCollection import TCollection_ExtendedString
-    from OCP.TDataStd import TDataStd_Name
-    from OCP.TDocStd import TDocStd_Document
-    from OCP.XCAFDoc import XCAFDoc_ColorType, XCAFDoc_DocumentTool
+    layout = exchange_layout(shape, manifest, tolerance)
+    doc = _document(layout, manifest.model, manifest if coloured else None)
+    return doc, layout.faces, layout.left_inside, layout.patches
 
+
+@dataclass
+class ExchangeLayout:
+    """The shape the exchange files get, and what is known of its faces."""
+
+    shelled: object
+    """The split shape in one shell per connected set of faces, beside its loose edges
+    and vertices (`exchange_shells.shells_of_groups`)."""
+    faces: list
+    """`StepFace`s in file order (shell after shell, each shell's faces in order)."""
+    left_inside: int
+    patches: list
+    """`exchange_shells.shell_patches` of `shelled`."""
+
+
+def exchange_layout(shape, manifest, tolerance: float) -> ExchangeLayout:
+    """`shape` split for exchange and put in shells, its faces named."""
     from mesher.manifest import StepFace
 
     from .exchange_shells import shell_patches, shells_of_groups
@@ -133,36 +148,66 @@ def exchange_parts(shape, manifest, tolerance: float, coloured: bool = True):
     in_file_order = [k for group in groups for k in group]  # the shells' faces, shell after shell
     origin = [origin[k - 1] for k in in_file_order]
     names = face_names(manifest, origin)
+    return ExchangeLayout(shelled, [StepFace(name=n, face=k) for n, k in zip(names, origin)], info["left_inside"],
+                          shell_patches(walk, groups))
+
+
+def _document(layout: ExchangeLayout, model: str | None, coloured_by=None):
+    """The XCAF document OCCT's STEP and IGES writers take: `layout.shelled`, every face
+    named; with `coloured_by` (the manifest), every face coloured by its kind."""
+    from OCP.Quantity import Quantity_Color, Quantity_TypeOfColor
+    from OCP.TCollection import TCollection_ExtendedString
+    from OCP.TDataStd import TDataStd_Name
+    from OCP.TDocStd import TDocStd_Document
+    from OCP.TopAbs import TopAbs_SHELL
+    from OCP.TopoDS import TopoDS_Iterator
+    from OCP.XCAFDoc import XCAFDoc_ColorType, XCAFDoc_DocumentTool
+
     doc = TDocStd_Document(TCollection_ExtendedString("XmlXCAF"))
     shapes = XCAFDoc_DocumentTool.ShapeTool_s(doc.Main())
     colours = XCAFDoc_DocumentTool.ColorTool_s(doc.Main())
-    label = shapes.AddShape(shelled, False)
-    TDataStd_Name.Set_s(label, TCollection_ExtendedString(manifest.model or "shipcad"))
+    label = shapes.AddShape(layout.shelled, False)
+    TDataStd_Name.Set_s(label, TCollection_ExtendedString(model or "shipcad"))
     kind_colours = {kind: Quantity_Color(*rgb, Quantity_TypeOfColor.Quantity_TOC_RGB) for kind, rgb in KIND_COLOURS.items()}
     surface = XCAFDoc_ColorType.XCAFDoc_ColorSurf
-    for i, k in enumerate(in_file_order):
-        sub = shapes.AddSubShape(label, walk.faces.FindKey(k))
-        if sub.IsNull():
-            raise GeometryError(f"face {i + 1} of the exchange shape has no label")
-        TDataStd_Name.Set_s(sub, TCollection_ExtendedString(names[i]))
-        if coloured:
-            colours.SetColor(sub, kind_colours[face_kind(manifest.face(origin[i]).role)], surface)
-    return doc, [StepFace(name=n, face=k) for n, k in zip(names, origin)], info["left_inside"], \
-        shell_patches(walk, groups)
+    faces = iter(layout.faces)
+    children = TopoDS_Iterator(layout.shelled)
+    i = 0
+    while children.More():
+        if children.Value().ShapeType() == TopAbs_SHELL:
+            shell_faces = TopoDS_Iterator(children.Value())
+            while shell_faces.More():
+                face = next(faces)
+                i += 1
+                sub = shapes.AddSubShape(label, shell_faces.Value())
+                if sub.IsNull():
+                    raise GeometryError(f"face {i} of the exchange shape has no label")
+                TDataStd_Name.Set_s(sub, TCollection_ExtendedString(face.name))
+                if coloured_by is not None:
+                    colours.SetColor(sub, kind_colours[face_kind(coloured_by.face(face.face).role)], surface)
+                shell_faces.Next()
+        children.Next()
+    return doc
 
 
 @dataclass
 class StepToWrite:
     """A repaired shape's STEP file (AP214), made in two steps so that a caller can drop
     the shape and the manifest in between: `prepare_step` builds what the file needs of
-    them, the exchange document (the split faces in connected shells, each named), the
-    faces' colours, and knows the file's faces; `write` transfers the document to STEP
-    entities and writes them. The transfer holds the shape, the document and the map
-    from every sub-shape to its entities beside the entities; the file's text is built
-    in memory whole before it is written (30 x 30 grid: 520 and 210 MB), so the
-    document and that map are let go before the text is built."""
+    them (the split faces in connected shells, each named, and their colours) and knows
+    the file's faces; `write` writes it.
+
+    Where `exchange_step_writer` writes every kind of geometry the shape holds (planes,
+    lines, circles: every model but those with warped plates), it writes the file's
+    text straight from the shape, face by face, the same bytes as OCCT's writer (30 x 30
+    grid: 9.6 s of CPU and 7 MB, against 15 s and 600 MB). Otherwise the shape goes
+    through an XCAF document to OCCT's writer, whose transfer holds the shape, the
+    document and the map from every sub-shape to its entities beside the entities,
+    and builds the file's text in memory whole before writing it; the document and
+    that map are let go before the text is built."""
 
     doc: object
+    """The XCAF document for OCCT's writer; None where the text is written from `layout`."""
     faces: list
     """`StepFace`s in file order."""
     left_inside: int
@@ -171,6 +216,11 @@ class StepToWrite:
     colours: dict | None = None
     """Face name -> the sRGB colour of its kind, put on the written text
     (`exchange_step_text.colour_records`) rather than by the writer."""
+    layout: ExchangeLayout | None = None
+    """The shape to write with `exchange_step_writer` (None once written)."""
+    model: str = "shipcad"
+    uncertainty: float = 0.0
+    """The file's declared uncertainty (the shape's loosest tolerance)."""
 
     def step_faces(self, file: str):
         """The manifest's `step` section for this file, written under the name `file`."""
@@ -179,17 +229,44 @@ class StepToWrite:
         return StepFaces(file=file, faces=self.faces, left_inside=self.left_inside)
 
     def write(self, path: Path):
-        """Transfer and write the file (atomically; the same input, the same bytes);
-        returns `step_faces`. Once only: the document is let go."""
+        """Write the file (atomically; the same input, the same bytes); returns
+        `step_faces`. Once only: what it was written from is let go."""
+        from .exchange_step_writer import Unsupported, write_step_text
+        from .exchange_step_text import regroup_shells
+        from .outputs import _strip_timestamp, atomic_path
+
+        if self.doc is None and self.layout is None:
+            raise GeometryError(f"cannot write {path}: its document was written and let go")
+        names = _names_by_shell([f.name for f in self.faces], self.patches)
+        with atomic_path(path) as tmp:
+            staged = tmp.with_name(tmp.name.removesuffix(".tmp") + ".shells.tmp")  # a leftover the next command removes
+            try:
+                if self.layout is not None:
+                    layout, self.layout = self.layout, None
+                    try:
+                        write_step_text(staged, layout.shelled, [f.name for f in self.faces], self.model,
+                                        self.uncertainty)
+                        written = names is not None and regroup_shells(staged, tmp, self.patches, names, self.colours)
+                    except Unsupported:
+                        written = False
+                    if not written:  # OCCT's writer, from the same shape
+                        self.doc = _document(layout, self.model)
+                    del layout
+                if self.doc is not None:
+                    self._write_with_occt(path, tmp, staged, names)
+            finally:
+                staged.unlink(missing_ok=True)
+            _strip_timestamp(tmp)
+        return self.step_faces(Path(path).name)
+
+    def _write_with_occt(self, path: Path, tmp: Path, staged: Path, names) -> None:
+        """Transfer the document to OCCT's STEP entities, let the document go, and write `tmp`."""
         from OCP.IFSelect import IFSelect_ReturnStatus
         from OCP.STEPCAFControl import STEPCAFControl_Writer
         from OCP.STEPControl import STEPControl_AsIs
 
         from .exchange_step_text import colour_faces, regroup_shells
-        from .outputs import _strip_timestamp, atomic_path
 
-        if self.doc is None:
-            raise GeometryError(f"cannot write {path}: its document was written and let go")
         writer = STEPCAFControl_Writer()
         writer.SetNameMode(True)
         writer.SetColorMode(self.colours is None)  # else the faces are coloured on the text
@@ -198,51 +275,46 @@ class StepToWrite:
         # the names (and the writer's colours) are in the entities now: the shapes and the map to them go
         self.doc = None
         writer.ChangeWriter().WS().TransferWriter().Clear(-1)
-        names = _names_by_shell([f.name for f in self.faces], self.patches)
 
         def write(target: Path) -> None:
             if writer.Write(str(target)) != IFSelect_ReturnStatus.IFSelect_RetDone:
                 raise GeometryError(f"cannot write {path}")
 
-        with atomic_path(path) as tmp:
-            # the writer's shells regrouped into manifold patches on the file's text; where the file
-            # is not laid out as expected, on the transferred model (the same bytes, 2 ms a shell slower)
-            staged = tmp.with_name(tmp.name.removesuffix(".tmp") + ".shells.tmp")  # a leftover the next command removes
-            try:
-                regrouped = False
-                if names is not None:
-                    write(staged)
-                    regrouped = regroup_shells(staged, tmp, self.patches, names, self.colours)
-                if not regrouped:
-                    step_shells_as_patches(writer.ChangeWriter().Model())
-                    if self.colours is None:
-                        write(tmp)
-                    else:
-                        write(staged)
-                        if not colour_faces(staged, tmp, self.colours):
-                            raise GeometryError(f"cannot write {path}: its faces are not where they were written")
-            finally:
-                staged.unlink(missing_ok=True)
-            _strip_timestamp(tmp)
-        return self.step_faces(Path(path).name)
+        # the writer's shells regrouped into manifold patches on the file's text; where the file
+        # is not laid out as expected, on the transferred model (the same bytes, 2 ms a shell slower)
+        regrouped = False
+        if names is not None:
+            write(staged)
+            regrouped = regroup_shells(staged, tmp, self.patches, names, self.colours)
+        if not regrouped:
+            step_shells_as_patches(writer.ChangeWriter().Model())
+            if self.colours is None:
+                write(tmp)
+            else:
+                write(staged)
+                if not colour_faces(staged, tmp, self.colours):
+                    raise GeometryError(f"cannot write {path}: its faces are not where they were written")
 
 
-def prepare_step(shape, manifest, tolerance: float, colours_by_writer: bool = False) -> StepToWrite:
+def prepare_step(shape, manifest, tolerance: float, colours_by_writer: bool = False,
+                 own_writer: bool = True) -> StepToWrite:
     """The STEP file of the shape split for exchange (`split_for_exchange`: every inner
-    edge and vertex on a face boundary), through an XCAF document so that every face
-    carries its name (`plate:17/face:12`), then the colour of its kind (plating, web,
-    flange) on the written text. The faces go in one open shell per manifold patch, the
-    patches of a connected set of faces in one surface model (`step_shells_as_patches`). Its faces
+    edge and vertex on a face boundary), every face carrying its name
+    (`plate:17/face:12`), then the colour of its kind (plating, web, flange) on the
+    written text. The faces go in one open shell per manifold patch, the patches of a
+    connected set of faces in one surface model (`step_shells_as_patches`). Its faces
     (`StepToWrite.step_faces`) are the manifest's `step` section: the file's faces in the
     order written, and `left_inside`, the inner edges and vertices the split could not
     put on a face boundary (the file lacks them; none on any model measured). Sets the
-    kernel's STEP parameters, which `write` needs: nothing else may write a STEP or IGES
-    file in between. The faces' colours go on the written text (`StepToWrite.colours`);
-    `colours_by_writer`: OCCT's writer colours them itself, as it did before (slower;
-    the same colours, read back)."""
+    kernel's STEP parameters, which OCCT's writer needs: nothing else may write a STEP
+    or IGES file in between. `colours_by_writer`: OCCT's writer colours the faces itself,
+    as it did before (slower; the same colours, read back); `own_writer`: False to go
+    through OCCT's writer where `exchange_step_writer` could write the file (the same
+    bytes; for the tests that compare them)."""
     from OCP.Interface import Interface_Static
     from OCP.STEPCAFControl import STEPCAFControl_Controller
 
+    from .exchange_step_writer import Unsupported, check_supported
     from .outputs import _loosest_tolerance, _quiet_kernel_messages
     from mesher.resources import collector_paused
 
@@ -250,17 +322,27 @@ def prepare_step(shape, manifest, tolerance: float, colours_by_writer: bool = Fa
     STEPCAFControl_Controller.Init_s()  # the parameters below exist only once it has run (else the first
     Interface_Static.SetCVal_s("write.step.schema", "AP214IS")  # file a process writes has no face names)
     Interface_Static.SetIVal_s("write.precision.mode", 2)  # the declared uncertainty: the loosest tolerance
-    Interface_Static.SetRVal_s("write.precision.val", _loosest_tolerance(shape))
+    uncertainty = _loosest_tolerance(shape)
+    Interface_Static.SetRVal_s("write.precision.val", uncertainty)
     # no p-curves (an edge's 2D curve on each of its faces: 230,172 PCURVE entities with their 2D
     # lines, 40 % of the 30 x 30 grid's file): every reader rebuilds them from the 3D curve and the
     # surface, and they cost half the writer's time and memory (15 x 15 grid: 7.4 -> 4.2 s, 425 -> 239 MB)
     Interface_Static.SetIVal_s("write.surfacecurve.mode", 0)
     if not Interface_Static.SetIVal_s("write.stepcaf.subshapes.name", 1):
         raise GeometryError("OCCT's STEP writer has no write.stepcaf.subshapes.name: the faces would have no names")
+    model = manifest.model or "shipcad"
     with collector_paused():  # the walk's lists and the faces' names: no cycles among them
-        doc, faces, left_inside, patches = exchange_parts(shape, manifest, tolerance, coloured=colours_by_writer)
-        colours = None if colours_by_writer else face_colours(faces, manifest)
-    return StepToWrite(doc, faces, left_inside, patches, colours)
+        layout = exchange_layout(shape, manifest, tolerance)
+        colours = None if colours_by_writer else face_colours(layout.faces, manifest)
+        step = StepToWrite(None, layout.faces, layout.left_inside, layout.patches, colours, layout, model, uncertainty)
+        try:
+            if colours_by_writer or not own_writer:
+                raise Unsupported("OCCT's writer asked for")
+            check_supported(layout.shelled)
+        except Unsupported:
+            step.layout = None
+            step.doc = _document(layout, model, manifest if colours_by_writer else None)
+    return step
 
 
 def face_colours(faces, manifest) -> dict[str, tuple[float, float, float]]:
