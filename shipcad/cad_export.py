@@ -198,9 +198,10 @@ class StepToWrite:
     the file's faces; `write` writes it.
 
     Where `exchange_step_writer` writes every kind of geometry the shape holds (planes,
-    lines, circles: every model but those with warped plates), it writes the file's
-    text straight from the shape, face by face, the same bytes as OCCT's writer (30 x 30
-    grid: 9.6 s of CPU and 7 MB, against 15 s and 600 MB). Otherwise the shape goes
+    the Bezier faces of warped plates, lines, circles, polynomial B-spline curves: every
+    repaired model so far), it writes the file's text straight from the shape, face by
+    face, the same bytes as OCCT's writer (30 x 30 grid: 9.6 s of CPU and 7 MB, against
+    15 s and 600 MB). Otherwise the shape goes
     through an XCAF document to OCCT's writer, whose transfer holds the shape, the
     document and the map from every sub-shape to its entities beside the entities,
     and builds the file's text in memory whole before writing it; the document and
@@ -335,11 +336,12 @@ def prepare_step(shape, manifest, tolerance: float, colours_by_writer: bool = Fa
         layout = exchange_layout(shape, manifest, tolerance)
         colours = None if colours_by_writer else face_colours(layout.faces, manifest)
         step = StepToWrite(None, layout.faces, layout.left_inside, layout.patches, colours, layout, model, uncertainty)
-        try:
-            if colours_by_writer or not own_writer:
-                raise Unsupported("OCCT's writer asked for")
-            check_supported(layout.shelled)
-        except Unsupported:
+        if own_writer and not colours_by_writer:
+            try:
+                check_supported(layout.shelled)
+            except Unsupported:
+                own_writer = False
+        if not own_writer or colours_by_writer:
             step.layout = None
             step.doc = _document(layout, model, manifest if colours_by_writer else None)
     return step

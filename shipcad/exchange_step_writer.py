@@ -11,10 +11,11 @@ left to `exchange_step_text`), numbered, spelt and wrapped as its `StepData_Step
 does, so that the file is the one OCCT's writer writes, byte for byte; the tests
 compare the two.
 
-What the repaired models are made of is written: shells of plane faces bounded by
-lines and circles, and loose straight or circular edges (rods). Anything else (a
-Bezier surface of a warped plate, a loose vertex) raises `Unsupported`, and the
-caller takes OCCT's writer; `path` is then left as it was."""
+What the repaired models are made of is written: shells of faces on planes and on
+polynomial Bezier or B-spline surfaces (warped plates), bounded by lines, circles and
+polynomial Bezier or B-spline curves, and loose straight or circular edges (rods).
+Anything else (a rational or closed B-spline, a loose vertex) raises `Unsupported`,
+and the caller takes OCCT's writer; `path` is then left as it was."""
 from __future__ import annotations
 
 import math
@@ -103,6 +104,14 @@ def _joined(params: list) -> str:
     return ",".join(parts)
 
 
+NEW_LINE = object()
+"""In a list of parameters: the writer starts a new line here (StepData_StepWriter::NewLine)."""
+JOIN_LAST = object()
+"""In a list of parameters: should a later token not fit, the line breaks here instead,
+after the token just sent, and what follows goes on the new line
+(StepData_StepWriter::JoinLast, Interface_LineBuffer::SetKeep)."""
+
+
 class _Lines:
     """A record's text as StepData_StepWriter lays it out: a token that would pass
     LINE_LIMIT starts a new line, indented two spaces per parenthesis open (`level`)."""
@@ -110,17 +119,36 @@ class _Lines:
     def __init__(self, head: str):
         self.lines: list[str] = []
         self.indent, self.text, self.level = 0, head, 0
+        self.keep: int | None = None
 
     def add(self, token: str, more: int = 0) -> None:
-        if self.text and self.indent + len(self.text) + len(token) + more > LINE_LIMIT:
-            self.lines.append(" " * self.indent + self.text)
-            self.indent, self.text = 2 * self.level, ""
+        need = len(token) + more
+        while self.text and self.indent + len(self.text) + need > LINE_LIMIT:
+            keep, self.keep = self.keep, None
+            if keep is not None and len(self.text) - keep - 1 + need < LINE_LIMIT:  # what follows it moves down
+                self.lines.append(" " * self.indent + self.text[:keep])
+                self.text = self.text[keep:]
+            else:
+                self.lines.append(" " * self.indent + self.text)
+                self.text = ""
+            self.indent = 2 * self.level
         self.text += token
+
+    def new_line(self) -> None:
+        if self.text:
+            self.lines.append(" " * self.indent + self.text)
+        self.indent, self.text, self.keep = 2 * self.level, "", None
 
     def send(self, items: list) -> None:
         """Parameters, comma-separated; lists and typed values opened and closed."""
         first = True
         for item in items:
+            if item is NEW_LINE:
+                self.new_line()
+                continue
+            if item is JOIN_LAST:
+                self.keep = len(self.text)
+                continue
             if not first:
                 self.add(",")
             first = False
@@ -172,6 +200,10 @@ def complex_record(number: int, parts: list[tuple[str, list]]) -> str:
 
 
 _TRUE, _FALSE = ".T.", ".F."
+_KNOT_SPEC = {"GeomAbs_NonUniform": ".UNSPECIFIED.", "GeomAbs_Uniform": ".UNIFORM_KNOTS.",
+              "GeomAbs_QuasiUniform": ".QUASI_UNIFORM_KNOTS.", "GeomAbs_PiecewiseBezier": ".PIECEWISE_BEZIER_KNOTS."}
+"""A B-spline's knot distribution as STEP's knot type (a surface's, where its two
+directions agree; else unspecified)."""
 _STARS = "'',*,*,"
 
 
@@ -263,7 +295,8 @@ class _Geometry:
 
     def curve(self, curve) -> int:
         """LINE or CIRCLE of a 3D curve (a trimmed curve by its basis)."""
-        from OCP.Geom import Geom_Circle, Geom_Line, Geom_TrimmedCurve
+        from OCP.Geom import Geom_BezierCurve, Geom_BSplineCurve, Geom_Circle, Geom_Line, Geom_TrimmedCurve
+        from OCP.GeomConvert import GeomConvert
 
         while isinstance(curve, Geom_TrimmedCurve):
             curve = curve.BasisCurve()
@@ -283,25 +316,58 @@ class _Geometry:
             position = curve.Position()
             a = self.placement(position, position.XDirection().Crossed(position.YDirection()))
             return self.r.put(n, "CIRCLE", ["''", f"#{a}", step_real(curve.Radius())])
+        if isinstance(curve, Geom_BezierCurve):
+            curve = GeomConvert.CurveToBSplineCurve_s(curve)  # as OCCT's writer writes a Bezier curve
+        if isinstance(curve, Geom_BSplineCurve) and not curve.IsRational() and not curve.IsPeriodic() \
+                and not curve.IsClosed():
+            n = self.r.reserve()
+            poles = [f"#{self.point(curve.Pole(i))}" for i in range(1, curve.NbPoles() + 1)]
+            knots = range(1, curve.NbKnots() + 1)
+            return self.r.put(n, "B_SPLINE_CURVE_WITH_KNOTS", [
+                "''", str(curve.Degree()), poles, _Enum(".UNSPECIFIED."), _FALSE, _FALSE,
+                [str(curve.Multiplicity(i)) for i in knots], [step_real(curve.Knot(i)) for i in knots],
+                _Enum(_KNOT_SPEC[curve.KnotDistribution().name])])
         raise Unsupported(f"a {type(curve).__name__} curve")
 
     def surface(self, surface) -> int:
-        from OCP.Geom import Geom_Plane
+        """PLANE, or B_SPLINE_SURFACE_WITH_KNOTS of a polynomial Bezier or B-spline surface."""
+        from OCP.Geom import Geom_BezierSurface, Geom_Plane
+        from OCP.GeomConvert import GeomConvert
 
         if isinstance(surface, Geom_Plane):
             n = self.r.reserve()
             a = self.placement(surface.Position())
             return self.r.put_joined(n, "PLANE", f"'',#{a}", ["''", f"#{a}"])
-        raise Unsupported(f"a {type(surface).__name__} surface")
+        if isinstance(surface, Geom_BezierSurface):
+            surface = GeomConvert.SurfaceToBSplineSurface_s(surface)  # as OCCT's writer writes a Bezier surface
+        if not _plain_bspline_surface(surface):
+            raise Unsupported(f"a {type(surface).__name__} surface")
+        n = self.r.reserve()
+        rows = []
+        for i in range(1, surface.NbUPoles() + 1):  # a line per row of poles, as OCCT writes them
+            rows.append(NEW_LINE)
+            row = []
+            for j in range(1, surface.NbVPoles() + 1):
+                row += [f"#{self.point(surface.Pole(i, j))}", JOIN_LAST]
+            rows.append(row)
+        u, v = range(1, surface.NbUKnots() + 1), range(1, surface.NbVKnots() + 1)
+        u_spec, v_spec = surface.UKnotDistribution().name, surface.VKnotDistribution().name
+        spec = _KNOT_SPEC[u_spec] if u_spec == v_spec else ".UNSPECIFIED."
+        self.r.done[n] = _wrapped(f"#{n}", ["B_SPLINE_SURFACE_WITH_KNOTS", [
+            "''", str(surface.UDegree()), str(surface.VDegree()), rows, _Enum(".UNSPECIFIED."), _FALSE, _FALSE,
+            _FALSE, [str(surface.UMultiplicity(i)) for i in u], [str(surface.VMultiplicity(i)) for i in v],
+            [step_real(surface.UKnot(i)) for i in u], [step_real(surface.VKnot(i)) for i in v],
+            _Enum(spec)]])  # its poles' line breaks: always laid out token by token
+        return n
 
 
 def check_supported(shape) -> None:
     """Raise `Unsupported` if `shape` (the exchange shape: a compound of shells and loose
-    edges) holds a loose vertex or a face on other than a plane. (A curve other than a
-    line or circle raises it as it is met: the only ones the repair makes are the edges
-    of warped plates' faces.)"""
+    edges) holds a loose vertex or a face on a surface it does not write. (A curve it
+    does not write raises it as it is met, the writing begun dropped.)"""
     from OCP.BRep import BRep_Tool
-    from OCP.Geom import Geom_Plane
+    from OCP.Geom import Geom_BezierSurface, Geom_Plane
+    from OCP.GeomConvert import GeomConvert
     from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_SHELL
     from OCP.TopExp import TopExp_Explorer
     from OCP.TopoDS import TopoDS, TopoDS_Iterator
@@ -315,9 +381,20 @@ def check_supported(shape) -> None:
     faces = TopExp_Explorer(shape, TopAbs_FACE)
     while faces.More():
         surface = BRep_Tool.Surface_s(TopoDS.Face_s(faces.Current()))
-        if not isinstance(surface, Geom_Plane):
+        if isinstance(surface, Geom_BezierSurface):
+            surface = GeomConvert.SurfaceToBSplineSurface_s(surface)
+        if not isinstance(surface, Geom_Plane) and not _plain_bspline_surface(surface):
             raise Unsupported(f"a {type(surface).__name__} surface")
         faces.Next()
+
+
+def _plain_bspline_surface(surface) -> bool:
+    """A polynomial (not rational), open, non-periodic B-spline surface."""
+    from OCP.Geom import Geom_BSplineSurface
+
+    return isinstance(surface, Geom_BSplineSurface) and not (
+        surface.IsURational() or surface.IsVRational() or surface.IsUPeriodic() or surface.IsVPeriodic()
+        or surface.IsUClosed() or surface.IsVClosed())
 
 
 _FRONT = """#1 = APPLICATION_PROTOCOL_DEFINITION('international standard',
@@ -380,7 +457,7 @@ def write_step_text(path: Path, shape, names: list[str], model: str, uncertainty
     check_supported(shape)
     FORWARD, REVERSED = TopAbs_FORWARD.value, TopAbs_REVERSED.value
     path = Path(path)
-    body_path = path.with_name(path.name + ".body")
+    body_path = path.with_name(path.name.removesuffix(".tmp") + ".body.tmp")  # an atomic writer's leftover name
     vertex_ids = TopTools_IndexedMapOfShape()
     vertex_numbers: list[int] = []
     edge_ids = TopTools_IndexedMapOfShape()

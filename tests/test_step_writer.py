@@ -1,8 +1,8 @@
 """geometry.step written straight from the shape (`exchange_step_writer`) is, byte for
-byte, the file OCCT's STEP writer writes from the same shape: on the fixtures, a model
-with a pillar standing free of the plating (loose edges), and the shared G1 and G2;
-warped plates still go through OCCT's writer. Its reals are spelt as OCCT's writer
-spells them, checked against a file OCCT wrote."""
+byte, the file OCCT's STEP writer writes from the same shape: on the fixtures (warped
+plates among them), a model with a pillar standing free of the plating (loose edges),
+and the shared G1, G2 and W1. Its reals are spelt as OCCT's writer spells them, checked
+against a file OCCT wrote."""
 from __future__ import annotations
 
 import math
@@ -45,11 +45,12 @@ def _both_ways(repaired, tmp_path):
             used_own)
 
 
-@pytest.mark.parametrize("name", ["deck_panel", "double_bottom_dirty", "grid_4x4", "free_pillar", "G1", "G2"])
+@pytest.mark.parametrize("name", ["deck_panel", "double_bottom_dirty", "grid_4x4", "warped_patch_dirty", "free_pillar",
+                                  "G1", "G2", "W1"])
 def test_the_shapes_own_text_is_occts_file_byte_for_byte(name, tmp_path):
     if name == "free_pillar":
         source = _with_a_free_pillar()
-    elif name in ("G1", "G2"):
+    elif name in ("G1", "G2", "W1"):
         source = REFERENCE / f"{name}.json"
         if not source.exists():
             pytest.skip(f"../shared/reference/{name}.json is not here")
@@ -62,16 +63,33 @@ def test_the_shapes_own_text_is_occts_file_byte_for_byte(name, tmp_path):
     assert text.count("= ADVANCED_FACE(") > 0
     if name in ("free_pillar", "G1"):  # rods off the plating: loose edges, as OCCT writes them
         assert "= GEOMETRIC_CURVE_SET(" in text and "= TRIMMED_CURVE(" in text
-    if name != "free_pillar":
+    if name not in ("free_pillar", "warped_patch_dirty"):
         assert "= CIRCLE(" in text  # the openings
+    if name in ("warped_patch_dirty", "W1"):  # the warped plates' Bezier faces
+        assert "= B_SPLINE_SURFACE_WITH_KNOTS(" in text and "= B_SPLINE_CURVE_WITH_KNOTS(" in text
 
 
-def test_a_warped_plate_goes_through_occts_writer(tmp_path):
-    repaired = _repaired(FIXTURES / "warped_patch.json")
-    step = prepare_step(repaired.shape, repaired.manifest, repaired.manifest.tolerance)
-    assert step.layout is None and step.doc is not None
-    step.write(tmp_path / "warped.step")
-    assert b"= B_SPLINE_SURFACE_WITH_KNOTS(" in (tmp_path / "warped.step").read_bytes()
+def test_a_rational_surface_is_left_to_occts_writer():
+    from OCP.BRep import BRep_Builder
+    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeFace
+    from OCP.Geom import Geom_BezierSurface
+    from OCP.gp import gp_Pnt
+    from OCP.TColgp import TColgp_Array2OfPnt
+    from OCP.TColStd import TColStd_Array2OfReal
+    from OCP.TopoDS import TopoDS_Compound
+
+    from shipcad.exchange_shells import connected_shells
+    from shipcad.exchange_step_writer import Unsupported, check_supported
+
+    poles, weights = TColgp_Array2OfPnt(1, 2, 1, 2), TColStd_Array2OfReal(1, 2, 1, 2)
+    for i, j, z, w in ((1, 1, 0, 1), (1, 2, 0, 2), (2, 1, 0, 1), (2, 2, 50, 1)):
+        poles.SetValue(i, j, gp_Pnt(1000 * (i - 1), 1000 * (j - 1), z))
+        weights.SetValue(i, j, w)
+    compound, builder = TopoDS_Compound(), BRep_Builder()
+    builder.MakeCompound(compound)
+    builder.Add(compound, BRepBuilderAPI_MakeFace(Geom_BezierSurface(poles, weights), 1e-6).Face())
+    with pytest.raises(Unsupported, match="Geom_BSplineSurface surface"):
+        check_supported(connected_shells(compound))
 
 
 def test_reals_are_spelt_as_occts_writer_spells_them(tmp_path):
@@ -108,3 +126,34 @@ def test_reals_are_spelt_as_occts_writer_spells_them(tmp_path):
     assert spelt[0] == ["0.", "0.", "0."]  # the representation's origin, then the points in order
     assert spelt[1:] == expected
     assert step_real(20040.000000375) == "2.004000000037E+04" and step_real(-0.0) == "-0." and step_real(2000.0) == "2.E+03"
+
+
+def test_a_curve_met_that_it_does_not_write_hands_the_file_to_occts_writer(tmp_path, monkeypatch):
+    """A curve other than a line or circle is found only as the faces are written; the
+    text begun is dropped and OCCT's writer writes the same file from the same shape,
+    leaving no temporary file behind."""
+    from shipcad import exchange_step_writer
+
+    repaired = _repaired(FIXTURES / "double_bottom_dirty.json")
+    expected = prepare_step(repaired.shape, repaired.manifest, repaired.manifest.tolerance, own_writer=False)
+    (tmp_path / "occt").mkdir()
+    expected.write(tmp_path / "occt" / "geometry.step")
+    real_curve = exchange_step_writer._Geometry.curve
+    met = []
+
+    def no_circles(geometry, curve):
+        from OCP.Geom import Geom_Circle
+
+        if isinstance(curve, Geom_Circle):
+            met.append(curve)
+            raise exchange_step_writer.Unsupported("a circle, for the test")
+        return real_curve(geometry, curve)
+
+    monkeypatch.setattr(exchange_step_writer._Geometry, "curve", no_circles)
+    step = prepare_step(repaired.shape, repaired.manifest, repaired.manifest.tolerance)
+    assert step.layout is not None  # the planes passed the check made before writing
+    (tmp_path / "own").mkdir()
+    step.write(tmp_path / "own" / "geometry.step")
+    assert met and step.layout is None and step.doc is None
+    assert (tmp_path / "own" / "geometry.step").read_bytes() == (tmp_path / "occt" / "geometry.step").read_bytes()
+    assert sorted(p.name for p in (tmp_path / "own").iterdir()) == ["geometry.step"]
