@@ -272,16 +272,20 @@ class _Geometry:
     writes them: nothing but topology is shared)."""
 
     def __init__(self, records: _Records):
+        from OCP import Geom
+        from OCP.GeomConvert import GeomConvert
+
         self.r = records
+        self.geom, self.convert = Geom, GeomConvert  # imported once: a function's import costs a lookup a call
 
     def point(self, p) -> int:
-        return self._triple("CARTESIAN_POINT", p.X(), p.Y(), p.Z())
+        return self._triple("CARTESIAN_POINT", p.Coord())
 
     def direction(self, d) -> int:
-        return self._triple("DIRECTION", d.X(), d.Y(), d.Z())
+        return self._triple("DIRECTION", d.Coord())
 
-    def _triple(self, kind: str, x: float, y: float, z: float) -> int:
-        xyz = [step_real(x), step_real(y), step_real(z)]
+    def _triple(self, kind: str, coords: tuple[float, float, float]) -> int:
+        xyz = [step_real(c) for c in coords]
         return self.r.put_joined(self.r.reserve(), kind, f"'',({xyz[0]},{xyz[1]},{xyz[2]})", ["''", xyz])
 
     def placement(self, ax, axis=None) -> int:
@@ -295,9 +299,9 @@ class _Geometry:
 
     def curve(self, curve) -> int:
         """LINE or CIRCLE of a 3D curve (a trimmed curve by its basis)."""
-        from OCP.Geom import Geom_BezierCurve, Geom_BSplineCurve, Geom_Circle, Geom_Line, Geom_TrimmedCurve
-        from OCP.GeomConvert import GeomConvert
-
+        Geom_BezierCurve, Geom_BSplineCurve = self.geom.Geom_BezierCurve, self.geom.Geom_BSplineCurve
+        Geom_Circle, Geom_Line, Geom_TrimmedCurve = self.geom.Geom_Circle, self.geom.Geom_Line, self.geom.Geom_TrimmedCurve
+        GeomConvert = self.convert
         while isinstance(curve, Geom_TrimmedCurve):
             curve = curve.BasisCurve()
         if isinstance(curve, Geom_Line):
@@ -331,9 +335,7 @@ class _Geometry:
 
     def surface(self, surface) -> int:
         """PLANE, or B_SPLINE_SURFACE_WITH_KNOTS of a polynomial Bezier or B-spline surface."""
-        from OCP.Geom import Geom_BezierSurface, Geom_Plane
-        from OCP.GeomConvert import GeomConvert
-
+        Geom_BezierSurface, Geom_Plane, GeomConvert = self.geom.Geom_BezierSurface, self.geom.Geom_Plane, self.convert
         if isinstance(surface, Geom_Plane):
             n = self.r.reserve()
             a = self.placement(surface.Position())
