@@ -200,8 +200,8 @@ class StepToWrite:
     Where `exchange_step_writer` writes every kind of geometry the shape holds (planes,
     the Bezier faces of warped plates, lines, circles, polynomial B-spline curves: every
     repaired model so far), it writes the file's text straight from the shape, face by
-    face, the same bytes as OCCT's writer (30 x 30 grid: 9.6 s of CPU and 7 MB, against
-    15 s and 600 MB). Otherwise the shape goes
+    face, the same bytes as OCCT's writer (30 x 30 grid: 7.9 s and 7 MB, against 14.5 s
+    and 600 MB). Otherwise the shape goes
     through an XCAF document to OCCT's writer, whose transfer holds the shape, the
     document and the map from every sub-shape to its entities beside the entities,
     and builds the file's text in memory whole before writing it; the document and
