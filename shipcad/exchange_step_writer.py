@@ -267,6 +267,27 @@ class _Records:
             self.offset += len(data)
 
 
+class _Written:
+    """The numbers of the records of shapes already written (vertices, edges), a shape
+    found whatever its orientation (`IsSame`)."""
+
+    def __init__(self):
+        from OCP.TopTools import TopTools_IndexedMapOfShape
+
+        self.shapes = TopTools_IndexedMapOfShape()
+        self.numbers: list[int] = []
+
+    def number(self, shape) -> int:
+        """Its record's number, 0 if not written."""
+        k = self.shapes.FindIndex(shape)
+        return self.numbers[k - 1] if k else 0
+
+    def add(self, shape, number: int) -> int:
+        self.shapes.Add(shape)
+        self.numbers.append(number)
+        return number
+
+
 class _Geometry:
     """The records of points, directions and placements (each its own record, as OCCT
     writes them: nothing but topology is shared)."""
@@ -454,16 +475,14 @@ def write_step_text(path: Path, shape, names: list[str], model: str, uncertainty
     from OCP.TopAbs import TopAbs_EDGE, TopAbs_FORWARD, TopAbs_REVERSED, TopAbs_SHELL
     from OCP.TopExp import TopExp
     from OCP.TopoDS import TopoDS, TopoDS_Iterator, TopoDS_Vertex
-    from OCP.TopTools import TopTools_IndexedMapOfShape
+
+    from .exchange_step_text import _copy
 
     check_supported(shape)
     FORWARD, REVERSED = TopAbs_FORWARD.value, TopAbs_REVERSED.value
     path = Path(path)
     body_path = path.with_name(path.name.removesuffix(".tmp") + ".body.tmp")  # an atomic writer's leftover name
-    vertex_ids = TopTools_IndexedMapOfShape()
-    vertex_numbers: list[int] = []
-    edge_ids = TopTools_IndexedMapOfShape()
-    edge_numbers: list[int] = []
+    vertices, edges_written = _Written(), _Written()
     face_names = iter(names)
     try:
         with open(body_path, "wb") as body:
@@ -471,30 +490,26 @@ def write_step_text(path: Path, shape, names: list[str], model: str, uncertainty
             geometry = _Geometry(records)
 
             def vertex(v) -> int:
-                k = vertex_ids.FindIndex(v)
-                if k:
-                    return vertex_numbers[k - 1]
-                vertex_ids.Add(v)
-                n = records.reserve()
+                n = vertices.number(v)
+                if n:
+                    return n
+                n = vertices.add(v, records.reserve())
                 p = geometry.point(BRep_Tool.Pnt_s(v))
-                vertex_numbers.append(records.put_joined(n, "VERTEX_POINT", f"'',#{p}", ["''", f"#{p}"]))
-                return vertex_numbers[-1]
+                return records.put_joined(n, "VERTEX_POINT", f"'',#{p}", ["''", f"#{p}"])
 
             def edge_curve(edge) -> int:
-                k = edge_ids.FindIndex(edge)
-                if k:
-                    return edge_numbers[k - 1]
-                edge_ids.Add(edge)
-                n = records.reserve()
+                n = edges_written.number(edge)
+                if n:
+                    return n
+                n = edges_written.add(edge, records.reserve())
                 forward = edge.Oriented(TopAbs_FORWARD)
                 first, last = TopoDS_Vertex(), TopoDS_Vertex()
                 TopExp.Vertices_s(TopoDS.Edge_s(forward), first, last)
                 v1 = vertex(first)
                 v2 = vertex(last)
                 c = geometry.curve(BRep_Tool.Curve_s(TopoDS.Edge_s(forward), 0.0, 0.0))
-                edge_numbers.append(records.put_joined(n, "EDGE_CURVE", f"'',#{v1},#{v2},#{c},.T.",
-                                                       ["''", f"#{v1}", f"#{v2}", f"#{c}", _TRUE]))
-                return edge_numbers[-1]
+                return records.put_joined(n, "EDGE_CURVE", f"'',#{v1},#{v2},#{c},.T.",
+                                          ["''", f"#{v1}", f"#{v2}", f"#{c}", _TRUE])
 
             def face(f) -> int:
                 n = records.reserve()
@@ -587,14 +602,3 @@ def write_step_text(path: Path, shape, names: list[str], model: str, uncertainty
         if body_path.exists():
             os.unlink(body_path)
 
-
-def _copy(source, target, start: int, end: int | None, block: int = 1 << 18) -> None:
-    source.seek(start)
-    left = None if end is None else end - start
-    while left is None or left > 0:
-        data = source.read(block if left is None else min(block, left))
-        if not data:
-            return
-        target.write(data)
-        if left is not None:
-            left -= len(data)
