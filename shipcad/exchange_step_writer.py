@@ -89,7 +89,7 @@ def record(number: int, kind: str, params: list) -> str:
     flat = f"#{number} = {kind}({_joined(params)});"
     if len(flat) <= LINE_LIMIT:
         return flat + "\n"
-    return _wrapped(f"#{number}", [kind, params])
+    return _wrapped(number, kind, params)
 
 
 def _joined(params: list) -> str:
@@ -176,10 +176,11 @@ class _Lines:
         return "\n".join(self.lines) + "\n"
 
 
-def _wrapped(head: str, params: list) -> str:
-    lines = _Lines(f"{head} = ")
-    lines.start_entity(params[0])
-    lines.send(params[1])
+def _wrapped(number: int, kind: str, params: list) -> str:
+    """`record`'s text laid out token by token."""
+    lines = _Lines(f"#{number} = ")
+    lines.start_entity(kind)
+    lines.send(params)
     lines.add(");")
     return lines.text_with_newline()
 
@@ -376,11 +377,11 @@ class _Geometry:
         u, v = range(1, surface.NbUKnots() + 1), range(1, surface.NbVKnots() + 1)
         u_spec, v_spec = surface.UKnotDistribution().name, surface.VKnotDistribution().name
         spec = _KNOT_SPEC[u_spec] if u_spec == v_spec else ".UNSPECIFIED."
-        self.r.done[n] = _wrapped(f"#{n}", ["B_SPLINE_SURFACE_WITH_KNOTS", [
+        self.r.done[n] = _wrapped(n, "B_SPLINE_SURFACE_WITH_KNOTS", [
             "''", str(surface.UDegree()), str(surface.VDegree()), rows, _Enum(".UNSPECIFIED."), _FALSE, _FALSE,
             _FALSE, [str(surface.UMultiplicity(i)) for i in u], [str(surface.VMultiplicity(i)) for i in v],
             [step_real(surface.UKnot(i)) for i in u], [step_real(surface.VKnot(i)) for i in v],
-            _Enum(spec)]])  # its poles' line breaks: always laid out token by token
+            _Enum(spec)])  # its poles' line breaks: always laid out token by token
         return n
 
 
