@@ -336,12 +336,13 @@ def prepare_step(shape, manifest, tolerance: float, colours_by_writer: bool = Fa
         layout = exchange_layout(shape, manifest, tolerance)
         colours = None if colours_by_writer else face_colours(layout.faces, manifest)
         step = StepToWrite(None, layout.faces, layout.left_inside, layout.patches, colours, layout, model, uncertainty)
-        if own_writer and not colours_by_writer:
+        use_own = own_writer and not colours_by_writer
+        if use_own:
             try:
                 check_supported(layout.shelled)
             except Unsupported:
-                own_writer = False
-        if not own_writer or colours_by_writer:
+                use_own = False
+        if not use_own:
             step.layout = None
             step.doc = _document(layout, model, manifest if colours_by_writer else None)
     return step

@@ -239,10 +239,6 @@ class _Records:
         self.done[number] = flat + "\n" if len(flat) <= LINE_LIMIT else record(number, kind, params)
         return number
 
-    def new(self, kind: str, params: list) -> int:
-        """A record whose references are all numbered already."""
-        return self.put(self.reserve(), kind, params)
-
     def later(self, number: int) -> None:
         """`number` is filled only once its references are made (`fill`)."""
         self.late[number] = -1
@@ -558,7 +554,7 @@ def write_step_text(path: Path, shape, names: list[str], model: str, uncertainty
                     [f"#{p2}", ("PARAMETER_VALUE", [step_real(last)])], _TRUE, _Enum(".PARAMETER.")])
                 return records.put(n, "GEOMETRIC_CURVE_SET", ["''", [f"#{trimmed}"]])
 
-            items = []
+            items, loose = [], False
             children = TopoDS_Iterator(shape)
             while children.More():
                 child = children.Value()
@@ -578,12 +574,12 @@ def write_step_text(path: Path, shape, names: list[str], model: str, uncertainty
                     items.append(model_number)
                 elif child.ShapeType() == TopAbs_EDGE:
                     items.append(loose_edge(child))
+                    loose = True
                     records.flush()
                 children.Next()
             records.flush()
             context = records.next
-            kind = "MANIFOLD_SURFACE_SHAPE_REPRESENTATION" if items and all(
-                i in records.late_text for i in items) else "SHAPE_REPRESENTATION"
+            kind = "MANIFOLD_SURFACE_SHAPE_REPRESENTATION" if items and not loose else "SHAPE_REPRESENTATION"
             representation = record(10, kind, ["''", ["#11"] + [f"#{i}" for i in items], f"#{context}"])
             tail = _context(context, uncertainty).encode("ascii")
         with open(body_path, "rb") as body, open(path, "wb") as out:
