@@ -315,7 +315,6 @@ def prepare_step(shape, manifest, tolerance: float, colours_by_writer: bool = Fa
     from OCP.Interface import Interface_Static
     from OCP.STEPCAFControl import STEPCAFControl_Controller
 
-    from .exchange_step_writer import Unsupported, check_supported
     from .outputs import _loosest_tolerance, _quiet_kernel_messages
     from mesher.resources import collector_paused
 
@@ -336,13 +335,7 @@ def prepare_step(shape, manifest, tolerance: float, colours_by_writer: bool = Fa
         layout = exchange_layout(shape, manifest, tolerance)
         colours = None if colours_by_writer else face_colours(layout.faces, manifest)
         step = StepToWrite(None, layout.faces, layout.left_inside, layout.patches, colours, layout, model, uncertainty)
-        use_own = own_writer and not colours_by_writer
-        if use_own:
-            try:
-                check_supported(layout.shelled)
-            except Unsupported:
-                use_own = False
-        if not use_own:
+        if colours_by_writer or not own_writer:  # else `write` takes OCCT's writer if ours meets what it does not write
             step.layout = None
             step.doc = _document(layout, model, manifest if colours_by_writer else None)
     return step

@@ -151,7 +151,7 @@ def test_a_curve_met_that_it_does_not_write_hands_the_file_to_occts_writer(tmp_p
 
     monkeypatch.setattr(exchange_step_writer._Geometry, "curve", no_circles)
     step = prepare_step(repaired.shape, repaired.manifest, repaired.manifest.tolerance)
-    assert step.layout is not None  # the planes passed the check made before writing
+    assert step.layout is not None
     (tmp_path / "own").mkdir()
     step.write(tmp_path / "own" / "geometry.step")
     assert met and step.layout is None and step.doc is None
