@@ -31,7 +31,10 @@ Also the import cost: `python -c "import shipcad.cli"`, `python -m shipcad --hel
 `shipcad validate` on deck_panel.
 Medians over --repeat runs. Prints a table and the scaling ratios of the grids
 (time, CPU and memory of the larger grid over the smaller, beside the plate ratio:
-the goal is <= 4.5x for a 4x model), and writes --json (bench/*.json is gitignored).
+the goal is <= 4.5x for a 4x model) with the fastest-growing stages, by their wall
+time and by the CPU of their steps in the timeline (a step's wall time counts the
+processes beside it on the two cores, and so grows with how much of the run overlaps
+it; its CPU is its own work), and writes --json (bench/*.json is gitignored).
 """
 from __future__ import annotations
 
@@ -490,6 +493,26 @@ def stage_times(row: dict) -> dict[str, float]:
     return times
 
 
+HOLDING_STEPS = {"repair", "mesh", "mesh.mesh", "mesh.wait_for_job"}
+"""Timeline steps that hold others of their process ("repair" holds "repair.fuse",
+"mesh.mesh" the meshing's steps) or wait on another process."""
+
+
+def stage_cpu(row: dict) -> dict[str, float]:
+    """CPU seconds of each step of the run's timeline, summed over its spans (the face
+    groups' spans as one step, "mesh.2d.groups"), the steps holding others left out
+    (`HOLDING_STEPS`). A step's wall time also counts the processes it shared the two
+    cores with, and so grows with how much of the run overlapped it; its CPU time is
+    its own work."""
+    out: dict[str, float] = {}
+    for span in row.get("timeline") or []:
+        if span["step"] in HOLDING_STEPS:
+            continue
+        name = "mesh.2d.groups" if span["step"].startswith("mesh.2d.group ") else span["step"]
+        out[name] = out.get(name, 0.0) + span["cpu_s"]
+    return out
+
+
 def scaling(rows: list[dict]) -> list[dict]:
     """Each larger grid against the smallest one, per jobs value."""
     results = []
@@ -509,6 +532,8 @@ def scaling(rows: list[dict]) -> list[dict]:
                 "stages": {k: ratio(v, small_stages.get(k)) for k, v in stage_times(big).items()
                            if ratio(v, small_stages.get(k)) is not None},
                 "stages_over_half_a_second": sorted(k for k, v in stage_times(big).items() if v >= 0.5),
+                "stages_cpu": {k: ratio(v, stage_cpu(small).get(k)) for k, v in stage_cpu(big).items()
+                               if v >= 0.5 and ratio(v, stage_cpu(small).get(k)) is not None},
             })
     return results
 
@@ -521,7 +546,11 @@ def scaling_lines(result: dict) -> list[str]:
     worst = sorted(((k, v) for k, v in result["stages"].items() if k in result["stages_over_half_a_second"]),
                    key=lambda kv: -kv[1])[:6]
     if worst:
-        lines.append("  fastest-growing stages: " + ", ".join(f"{k} x{v}" for k, v in worst))
+        lines.append("  fastest-growing stages (wall): " + ", ".join(f"{k} x{v}" for k, v in worst))
+    by_cpu = sorted(result.get("stages_cpu", {}).items(), key=lambda kv: (-kv[1], kv[0]))[:6]
+    if by_cpu:
+        lines.append("  fastest-growing steps by CPU (their own work; wall counts the processes beside them): "
+                     + ", ".join(f"{k} x{v}" for k, v in by_cpu))
     return lines
 
 

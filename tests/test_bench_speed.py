@@ -77,6 +77,28 @@ def test_scaling_compares_larger_grids_with_the_smallest():
     assert any("repair.fuse x6.0" in line for line in speed.scaling_lines(result))
 
 
+def test_scaling_by_cpu_takes_each_step_s_own_work_from_the_timeline():
+    speed = load_speed()
+
+    def span(step, cpu, process="shipcad.repair"):
+        return {"step": step, "process": process, "start_s": 0.0, "end_s": 1.0, "wall_s": 1.0, "cpu_s": cpu}
+
+    def row(model, grid, fuse_cpu, group_cpu):
+        return {"model": model, "grid": grid, "jobs": 2, "plates": grid * grid, "elements": grid * grid,
+                "wall_s": 1.0, "cpu_s": 1.0, "peak_tree_mb": 1.0,
+                "timeline": [span("repair", 100.0), span("repair.fuse", fuse_cpu), span("mesh.mesh", 50.0, "w"),
+                             span("mesh.2d.group 1", group_cpu, "g"), span("mesh.2d.group 2", group_cpu, "g"),
+                             span("mesh.extract", 0.1, "w")]}
+
+    [result] = speed.scaling([row("grid_30x30", 30, 12.0, 3.0), row("grid_15x15", 15, 2.0, 1.0)])
+    # the steps holding others ("repair", "mesh.mesh") and those under half a second are left out;
+    # the face groups' spans are one step
+    assert result["stages_cpu"] == {"repair.fuse": 6.0, "mesh.2d.groups": 3.0}
+    lines = speed.scaling_lines(result)
+    assert any("by CPU" in line and line.index("repair.fuse x6.0") < line.index("mesh.2d.groups x3.0")
+               for line in lines)
+
+
 def test_medians_over_repeats_reach_nested_stage_times():
     speed = load_speed()
     runs = [{"wall_s": w, "exit_code": c, "repair_timings_s": {"fuse": f}}
