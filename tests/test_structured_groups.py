@@ -66,3 +66,20 @@ def test_structured_faces_keep_their_grid_and_the_quality_it_gives(double_bottom
     q = metrics.quality_summary(mesh.nodes, mesh.quads, mesh.trias)
     # before the structured faces were grouped apart: 94.20 / 83.61 / 97.71
     assert q["eta_bar"] >= 95.0 and q["xi"] >= 88.0 and q["tau"] >= 97.7, q
+
+
+def test_structured_faces_mesh_the_same_whatever_their_groups(double_bottom, monkeypatch):
+    """A transfinite face's grid follows from its curves' nodes alone, so the size of the
+    structured faces' groups (`STRUCTURED_GROUP_FACTOR`, chosen for the forks it costs)
+    changes no node and no element."""
+    def meshed(factor):
+        monkeypatch.setattr(groups, "STRUCTURED_GROUP_FACTOR", factor)
+        result = mesh_folder(double_bottom, isolated=False, jobs=2)
+        return result.mesh, result.stats["face_groups"]
+
+    default, default_groups = meshed(groups.STRUCTURED_GROUP_FACTOR)
+    small, small_groups = meshed(1)
+    assert small_groups > default_groups
+    assert np.array_equal(small.nodes, default.nodes)
+    assert np.array_equal(small.quads, default.quads) and np.array_equal(small.trias, default.trias)
+    assert np.array_equal(small.quad_face, default.quad_face)

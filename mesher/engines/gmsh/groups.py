@@ -61,10 +61,16 @@ model's set-up costs in proportion to its faces, so more, smaller groups cost li
 time there (the cut-down whole model of smaller models costs per group). Models of at
 most 64 x 128 faces are grouped as before."""
 
-STRUCTURED_GROUP_FACTOR = 4
+STRUCTURED_GROUP_FACTOR = 16
 """How many times more faces a group of structured faces holds than one of other faces:
 it costs a fork and a few ms of transfinite meshing (G1: 48-face groups 0.04-0.07 s
-each, most of it the child's start), and a transfinite face needs no cross field."""
+each, most of it the child's start), and a transfinite face needs no cross field. Its
+grid follows from its curves' nodes alone, so the groups' size changes no byte of the
+mesh (G1, G2, W1, double_bottom, the 15 x 15 and 30 x 30 grids). A fork costs this
+process in proportion to its size, so the groups' forks grew with the model twice
+over: the 30 x 30 grid's 100 groups of 512 structured faces (with 4 here) took 1.4 s
+of this process's CPU in forks alone (11 ms each, 23 ms of wall time), its 25 groups
+of 2,048 half that, with children of 133 MB USS instead of 41 and the same PSS peak."""
 
 MOVE_LIMIT = 0.05
 """How far (a share of the element size) a child may put a curve node away from this
