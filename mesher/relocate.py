@@ -158,7 +158,7 @@ def _minimise(energy, x: np.ndarray, first_move: float, iterations: int,
     energy by a relative 1e-9, three times running, or when the last PLATEAU_ITERATIONS
     steps together lowered it by less than PLATEAU_DROP of it."""
     value, grad = energy(x)
-    history: list[tuple[np.ndarray, np.ndarray, float]] = []
+    history: list[tuple[np.ndarray, np.ndarray, float, float, float]] = []  # s, y, 1 / sy, sy, yy
     stalled = 0
     values = [value]
     for _ in range(iterations):
@@ -179,9 +179,9 @@ def _minimise(energy, x: np.ndarray, first_move: float, iterations: int,
             if step * float(np.abs(direction).max()) < 1e-9 * first_move:
                 return x
         s, y = trial - x, trial_grad - grad
-        sy = _dot(s, y)
-        if sy > 1e-12 * float(np.sqrt(_dot(s, s) * _dot(y, y))):
-            history.append((s, y, 1.0 / sy))
+        sy, yy = _dot(s, y), _dot(y, y)
+        if sy > 1e-12 * float(np.sqrt(_dot(s, s) * yy)):
+            history.append((s, y, 1.0 / sy, sy, yy))
             if len(history) > memory:
                 history.pop(0)
         stalled = stalled + 1 if value - trial_value <= 1e-9 * max(abs(value), 1.0) else 0
@@ -197,14 +197,14 @@ def _two_loop(grad: np.ndarray, history) -> np.ndarray:
     """The inverse Hessian estimate of L-BFGS applied to `grad`."""
     q = grad.copy()
     alphas = []
-    for s, y, rho in reversed(history):
+    for s, y, rho, _, _ in reversed(history):
         a = rho * _dot(s, q)
         q -= a * y
         alphas.append(a)
     if history:
-        s, y, _ = history[-1]
-        q *= _dot(s, y) / _dot(y, y)
-    for (s, y, rho), a in zip(history, reversed(alphas)):
+        _, _, _, sy, yy = history[-1]
+        q *= sy / yy
+    for (s, y, rho, _, _), a in zip(history, reversed(alphas)):
         b = rho * _dot(y, q)
         q += (a - b) * s
     return q
@@ -265,7 +265,10 @@ class _Energy:
 
     def __init__(self, flat, movable, quads, trias, quad_sign, tria_sign, typical: float):
         """`typical`: the face's typical edge length."""
-        self.flat, self.movable = flat, movable
+        self.movable = movable
+        # the plane coordinates one array each: the arithmetic below is the same, element
+        # for element, as on (n, 2) rows, without strided columns and their views
+        self.flat_x, self.flat_y = flat[:, 0].copy(), flat[:, 1].copy()
         self.typical, self.log_typical = typical, float(np.log(typical))
         self.n_quad_corners = 4 * len(quads)
         self.n_quads, self.n_trias = len(quads), len(trias)
@@ -277,41 +280,42 @@ class _Energy:
         self.n = len(flat)
 
     def __call__(self, x: np.ndarray):
-        points = self.flat.copy()
-        points[self.movable] = x.reshape(-1, 2)
-        to_next = points[self.next] - points[self.node]
-        to_prev = points[self.prev] - points[self.node]
-        cross = to_next[:, 0] * to_prev[:, 1] - to_next[:, 1] * to_prev[:, 0]
-        dot = to_next[:, 0] * to_prev[:, 0] + to_next[:, 1] * to_prev[:, 1]
+        px, py = self.flat_x.copy(), self.flat_y.copy()
+        px[self.movable], py[self.movable] = x[0::2], x[1::2]
+        cx, cy = px[self.node], py[self.node]
+        nx, ny = px[self.next] - cx, py[self.next] - cy  # the edge to the next corner
+        qx, qy = px[self.prev] - cx, py[self.prev] - cy  # the edge to the previous one
+        cross = nx * qy - ny * qx
+        dot = nx * qx + ny * qy
         angle = np.arctan2(cross, dot) * self.sign
         q = self.n_quad_corners
         penalty, slope = np.empty_like(angle), np.empty_like(angle)
         penalty[:q], slope[:q] = _corner_penalty(angle[:q], True)
         penalty[q:], slope[q:] = _corner_penalty(angle[q:], False)
-        closing = np.minimum(angle - np.radians(5.0), 0.0)
+        closing = np.minimum(angle - _FIVE_DEGREES, 0.0)
         value = float(_sum(penalty + 100.0 * closing ** 2))
         slope = (slope + 200.0 * closing) * self.sign
         # d angle = (dot d cross - cross d dot) / (cross^2 + dot^2)
         norm2 = np.maximum(cross ** 2 + dot ** 2, 1e-300)
         by_cross, by_dot = slope * dot / norm2, -slope * cross / norm2
-        m = len(angle)
-        weights = np.empty((3 * m, 2))  # by the next corner, the previous one, the corner itself
-        d_next, d_prev = weights[:m], weights[m:2 * m]
-        d_next[:, 0] = by_cross * to_prev[:, 1] + by_dot * to_prev[:, 0]
-        d_next[:, 1] = -by_cross * to_prev[:, 0] + by_dot * to_prev[:, 1]
-        d_prev[:, 0] = -by_cross * to_next[:, 1] + by_dot * to_next[:, 0]
-        d_prev[:, 1] = by_cross * to_next[:, 0] + by_dot * to_next[:, 1]
-        length_value, d_edge = self._lengths(to_next)
-        d_next += d_edge
-        np.negative(d_next + d_prev, out=weights[2 * m:])
-        grad = np.empty((self.n, 2))
-        grad[:, 0] = np.bincount(self.scatter, weights=weights[:, 0], minlength=self.n)
-        grad[:, 1] = np.bincount(self.scatter, weights=weights[:, 1], minlength=self.n)
-        return value + length_value, grad[self.movable].ravel()
+        length_value, edge_x, edge_y = self._lengths(nx, ny)
+        next_x = by_cross * qy + by_dot * qx  # by the next corner, the previous one, the corner itself
+        next_x += edge_x
+        next_y = -by_cross * qx + by_dot * qy
+        next_y += edge_y
+        prev_x = -by_cross * ny + by_dot * nx
+        prev_y = by_cross * nx + by_dot * ny
+        grad_x = np.bincount(self.scatter, weights=np.concatenate([next_x, prev_x, -(next_x + prev_x)]),
+                             minlength=self.n)
+        grad_y = np.bincount(self.scatter, weights=np.concatenate([next_y, prev_y, -(next_y + prev_y)]),
+                             minlength=self.n)
+        grad = np.empty(2 * len(self.movable))
+        grad[0::2], grad[1::2] = grad_x[self.movable], grad_y[self.movable]
+        return value + length_value, grad
 
-    def _lengths(self, edge: np.ndarray):
+    def _lengths(self, edge_x: np.ndarray, edge_y: np.ndarray):
         """The edge-length terms and their gradient by each corner's edge to the next."""
-        length = np.maximum(np.sqrt(edge[:, 0] ** 2 + edge[:, 1] ** 2), 1e-12 * self.typical)
+        length = np.maximum(np.sqrt(edge_x ** 2 + edge_y ** 2), 1e-12 * self.typical)
         log_length = np.log(length)
         pull = log_length - self.log_typical
         value = LENGTH_WEIGHT * float(_sum(pull ** 2))
@@ -323,22 +327,31 @@ class _Energy:
             excess = np.sign(ratio) * np.maximum(np.abs(ratio) - np.log(ASPECT_LIMIT), 0.0)
             value += 0.5 * ASPECT_WEIGHT * float(_sum(excess ** 2))
             by_log[part] += 2.0 * ASPECT_WEIGHT * _add_reduce(excess, axis=2).ravel()
-        return value, (by_log / length ** 2)[:, None] * edge
+        scale = by_log / length ** 2
+        return value, scale * edge_x, scale * edge_y
+
+
+_FIVE_DEGREES = np.radians(5.0)
 
 
 def _corner_penalty(angle: np.ndarray, is_quad: bool):
     """Penalty of each corner angle (radians) and its derivative."""
     if is_quad:
         dev = angle - np.pi / 2
-        scale2 = np.radians(WELSCH_SCALE_DEG) ** 2
-        penalty = dev ** 2 / (dev ** 2 + scale2) + SQUARE_WEIGHT * dev ** 2
-        slope = 2 * dev * scale2 / (dev ** 2 + scale2) ** 2 + 2 * SQUARE_WEIGHT * dev
-        steep = np.sign(dev) * np.maximum(np.abs(dev) - np.radians(STEEP_BEYOND_DEG), 0.0)
+        dev2 = dev ** 2
+        welsch = dev2 + _WELSCH_SCALE2
+        penalty = dev2 / welsch + SQUARE_WEIGHT * dev2
+        slope = 2 * dev * _WELSCH_SCALE2 / welsch ** 2 + 2 * SQUARE_WEIGHT * dev
+        steep = np.sign(dev) * np.maximum(np.abs(dev) - _STEEP_BEYOND, 0.0)
         return penalty + 50.0 * steep ** 2, slope + 100.0 * steep
-    low, high = np.radians(TRIANGLE_BAND_DEG)
-    out = np.minimum(angle - low, 0.0) + np.maximum(angle - high, 0.0)
+    out = np.minimum(angle - _TRIANGLE_LOW, 0.0) + np.maximum(angle - _TRIANGLE_HIGH, 0.0)
     off = angle - np.pi / 3
     return 20.0 * out ** 2 + TRIANGLE_WEIGHT * off ** 2, 40.0 * out + 2.0 * TRIANGLE_WEIGHT * off
+
+
+_WELSCH_SCALE2 = np.radians(WELSCH_SCALE_DEG) ** 2
+_STEEP_BEYOND = np.radians(STEEP_BEYOND_DEG)
+_TRIANGLE_LOW, _TRIANGLE_HIGH = np.radians(TRIANGLE_BAND_DEG)
 
 
 def element_flags(xyz: np.ndarray, quads: np.ndarray, trias: np.ndarray) -> dict[str, np.ndarray]:
