@@ -28,7 +28,8 @@ G1, G2, W1 from ../shared/reference/ (skipped when absent), fixtures/*.json (the
   mesher worker's loading, BREP check and meshing, scoring, exports): a second table.
 
 Also the import cost: `python -c "import shipcad.cli"`, `python -m shipcad --help` and
-`shipcad validate` on deck_panel.
+`shipcad validate` on deck_panel. Our modules are compiled to bytecode first, as an
+installed copy has them (`compile_bytecode`; --no-bytecode leaves them as they are).
 Medians over --repeat runs. Prints a table and the scaling ratios of the grids
 (time, CPU and memory of the larger grid over the smaller, beside the plate ratio:
 the goal is <= 4.5x for a 4x model) with the fastest-growing stages, by their wall
@@ -592,6 +593,23 @@ def environment() -> dict:
     }
 
 
+PACKAGES = ("shipcad", "mesher", "metrics")
+
+
+def compile_bytecode() -> str:
+    """Our packages' modules compiled to bytecode (their __pycache__, as pip compiles an
+    installed wheel and as Python caches an editable install on its first run), so that
+    the runs time what a user's installed copy does rather than compiling every module
+    in every process: where PYTHONDONTWRITEBYTECODE is set (this bench's machines), no
+    run writes it, and G1 took 0.3 s longer (4.15 s against 3.84 s, medians of six
+    alternated runs). Returns how the runs found them ("compiled", or "not compiled"
+    where a package's folder is not writable)."""
+    import compileall
+
+    done = all(compileall.compile_dir(str(ROOT / name), quiet=1) for name in PACKAGES)
+    return "compiled" if done else "not compiled"
+
+
 def write_json(path: Path, document: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
@@ -609,6 +627,9 @@ def parse_args(argv):
     parser.add_argument("--dirty", action="store_true", help="the fixtures' *_dirty twins too")
     parser.add_argument("--timeout", type=float, default=None, help="seconds per run before it is killed")
     parser.add_argument("--no-imports", action="store_true", help="skip the import-cost probes")
+    parser.add_argument("--no-bytecode", action="store_true",
+                        help="do not compile our modules first (where PYTHONDONTWRITEBYTECODE is set, every "
+                             "process then compiles them: not what an installed copy does)")
     parser.add_argument("--json", default=str(ROOT / "bench" / "speed.json"), help="where to write the results")
     if "--" in argv:
         cut = argv.index("--")
@@ -630,6 +651,8 @@ def main(argv=None) -> int:
         print(f"bench/speed.py: {exc}", file=sys.stderr)
         return 2
     document = {"environment": environment(), "shipcad_run_extra": extra}
+    document["environment"]["bytecode"] = "not compiled first" if args.no_bytecode else compile_bytecode()
+    print(f"our modules' bytecode: {document['environment']['bytecode']}", flush=True)
     with tempfile.TemporaryDirectory(prefix="shipcad-speed-") as tmp:
         work = Path(tmp)
         if only is not None:  # generate only the grids asked for

@@ -126,3 +126,14 @@ def test_jobs_values_reach_shipcad_run():
     for bad in ("0", "two", ""):
         with pytest.raises(speed.BenchError, match="--jobs"):
             speed.parse_jobs(bad)
+
+def test_our_modules_are_compiled_before_the_runs_even_where_python_writes_no_bytecode(tmp_path, monkeypatch):
+    speed = load_speed()
+    for name in speed.PACKAGES:
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "__init__.py").write_text("VALUE = 1\n")
+    monkeypatch.setattr(speed, "ROOT", tmp_path)
+    monkeypatch.setattr(sys, "dont_write_bytecode", True)  # as PYTHONDONTWRITEBYTECODE sets it
+    assert speed.compile_bytecode() == "compiled"
+    for name in speed.PACKAGES:
+        assert list((tmp_path / name / "__pycache__").glob("__init__.*.pyc")), name
