@@ -522,7 +522,7 @@ def scaling(rows: list[dict]) -> list[dict]:
         grids.sort(key=lambda r: r["grid"])
         for big in grids[1:]:
             small = grids[0]
-            small_stages = stage_times(small)
+            small_stages, small_cpu = stage_times(small), stage_cpu(small)
             results.append({
                 "big": big["model"], "small": small["model"], "jobs": jobs,
                 "plates": ratio(big.get("plates"), small.get("plates")),
@@ -533,8 +533,8 @@ def scaling(rows: list[dict]) -> list[dict]:
                 "stages": {k: ratio(v, small_stages.get(k)) for k, v in stage_times(big).items()
                            if ratio(v, small_stages.get(k)) is not None},
                 "stages_over_half_a_second": sorted(k for k, v in stage_times(big).items() if v >= 0.5),
-                "stages_cpu": {k: ratio(v, stage_cpu(small).get(k)) for k, v in stage_cpu(big).items()
-                               if v >= 0.5 and ratio(v, stage_cpu(small).get(k)) is not None},
+                "stages_cpu": {k: ratio(v, small_cpu.get(k)) for k, v in stage_cpu(big).items()
+                               if v >= 0.5 and ratio(v, small_cpu.get(k)) is not None},
             })
     return results
 
@@ -606,7 +606,10 @@ def compile_bytecode() -> str:
     where a package's folder is not writable)."""
     import compileall
 
-    done = all(compileall.compile_dir(str(ROOT / name), quiet=1) for name in PACKAGES)
+    try:
+        done = all(compileall.compile_dir(str(ROOT / name), quiet=1) for name in PACKAGES)
+    except OSError:  # a folder it cannot write to
+        done = False
     return "compiled" if done else "not compiled"
 
 

@@ -137,3 +137,14 @@ def test_our_modules_are_compiled_before_the_runs_even_where_python_writes_no_by
     assert speed.compile_bytecode() == "compiled"
     for name in speed.PACKAGES:
         assert list((tmp_path / name / "__pycache__").glob("__init__.*.pyc")), name
+
+
+def test_a_package_folder_it_cannot_write_to_leaves_the_modules_as_they_are(tmp_path, monkeypatch):
+    speed = load_speed()
+    import compileall
+
+    def refused(*args, **kwargs):
+        raise PermissionError("read-only")
+
+    monkeypatch.setattr(compileall, "compile_dir", refused)
+    assert speed.compile_bytecode() == "not compiled"
