@@ -52,6 +52,7 @@ def test_every_group_child_is_reaped_and_the_mesh_is_the_same(repaired, monkeypa
     from mesher.engines.gmsh import group_model
 
     monkeypatch.setattr(groups, "MIN_FACES_PER_GROUP", 6)
+    monkeypatch.setattr(groups, "STRUCTURED_GROUP_FACTOR", 1)  # the structured faces in groups as small
     monkeypatch.setattr(group_model, "OWN_MODEL_FACES", 0)
     folder = repaired("deck_panel")
     before = set(child_pids(os.getpid()))
