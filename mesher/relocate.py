@@ -271,7 +271,6 @@ class _Energy:
         self.flat_x, self.flat_y = flat[:, 0].copy(), flat[:, 1].copy()
         self.typical, self.log_typical = typical, float(np.log(typical))
         self.n_quad_corners = 4 * len(quads)
-        self.n_quads, self.n_trias = len(quads), len(trias)
         self.node = np.concatenate([quads.ravel(), trias.ravel()])
         self.next = np.concatenate([np.roll(quads, -1, axis=1).ravel(), np.roll(trias, -1, axis=1).ravel()])
         self.prev = np.concatenate([np.roll(quads, 1, axis=1).ravel(), np.roll(trias, 1, axis=1).ravel()])
