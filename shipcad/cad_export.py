@@ -238,15 +238,15 @@ class StepToWrite:
 
         if self.doc is None and self.layout is None:
             raise GeometryError(f"cannot write {path}: its document was written and let go")
-        names = _names_by_shell([f.name for f in self.faces], self.patches)
+        face_names = [f.name for f in self.faces]
+        names = _names_by_shell(face_names, self.patches)
         with atomic_path(path) as tmp:
             staged = tmp.with_name(tmp.name.removesuffix(".tmp") + ".shells.tmp")  # a leftover the next command removes
             try:
                 if self.layout is not None:
                     layout, self.layout = self.layout, None
                     try:
-                        write_step_text(staged, layout.shelled, [f.name for f in self.faces], self.model,
-                                        self.uncertainty)
+                        write_step_text(staged, layout.shelled, face_names, self.model, self.uncertainty)
                         written = names is not None and regroup_shells(staged, tmp, self.patches, names, self.colours)
                     except Unsupported:
                         written = False

@@ -316,7 +316,8 @@ class _Geometry:
         return self.r.put_joined(n, "AXIS2_PLACEMENT_3D", f"'',#{p},#{z},#{x}", ["''", f"#{p}", f"#{z}", f"#{x}"])
 
     def curve(self, curve) -> int:
-        """LINE or CIRCLE of a 3D curve (a trimmed curve by its basis)."""
+        """LINE, CIRCLE or B_SPLINE_CURVE_WITH_KNOTS of a 3D curve (a trimmed curve by its
+        basis, a Bezier curve as the B-spline it is)."""
         Geom_BezierCurve, Geom_BSplineCurve = self.geom.Geom_BezierCurve, self.geom.Geom_BSplineCurve
         Geom_Circle, Geom_Line, Geom_TrimmedCurve = self.geom.Geom_Circle, self.geom.Geom_Line, self.geom.Geom_TrimmedCurve
         GeomConvert = self.convert
