@@ -155,6 +155,81 @@ def test_face_layout_finds_corners_by_turning_angle():
     assert face_layout(man, topo, 1, corner_angle=5.0) is None  # now the kink is a fifth corner
 
 
+def test_boundary_cycle_walks_one_loop_and_refuses_the_rest():
+    from mesher.plan.structured import boundary_cycle
+
+    ends = {1: (1, 2), 2: (3, 2), 3: (3, 4), 4: (4, 1), 5: (2, 5), 6: (5, 1), 7: (6, 6)}
+    # edge 2 is walked backwards: (edge, from, to) follows the loop, not the edge
+    assert boundary_cycle([1, 2, 3, 4], ends) == [(1, 1, 2), (2, 2, 3), (3, 3, 4), (4, 4, 1)]
+    assert boundary_cycle([1, 2, 3, 4, 5, 6], ends) is None  # vertices 1 and 2 meet 3 edges
+    assert boundary_cycle([1, 5, 6, 3], ends) is None  # a loop (1, 5, 6) and a stray edge
+    assert boundary_cycle([1, 1, 5, 6], ends) is None  # an edge listed twice
+    assert boundary_cycle([1, 7, 5, 6], ends) is None  # a closed edge
+    assert boundary_cycle([1, 5], ends) is None
+
+
+def _corner_aspect_by_pairs(patch, counts, length):
+    """corner_aspect's definition, every pair of corner element edges (along, across)."""
+    def steps(sides):
+        return [length[e] / max(counts[e], 1) for side in sides for e in (side[0], side[-1])]
+
+    worst = 1.0
+    for ea in steps(patch.long_sides):
+        for eb in steps(patch.height_sides):
+            if min(ea, eb) > 0:
+                worst = max(worst, max(ea, eb) / min(ea, eb))
+    return worst
+
+
+def _side_offset_by_arrays(a, b, counts, length):
+    """side_offset's definition, on arrays of the nodes' places."""
+    def places(side):
+        pos = np.concatenate([[0.0]] + [sum(length[x] for x in side[:i]) + length[e] / counts[e]
+                                         * np.arange(1, counts[e] + 1) for i, e in enumerate(side)])
+        return pos / pos[-1]
+    fa, fb = places(a), 1.0 - places(b)[::-1]
+    if len(fa) != len(fb):
+        return np.inf
+    return float(np.max(np.abs(fa - fb))) * 0.5 * (sum(length[e] for e in a) + sum(length[e] for e in b))
+
+
+def test_corner_aspect_and_side_offset_match_their_definitions():
+    from mesher.plan.counts import corner_aspect, side_offset
+
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        sides = [tuple(int(x) for x in rng.choice(np.arange(1, 30), size=rng.integers(1, 4), replace=False))
+                 for _ in range(4)]
+        edges = {e for side in sides for e in side}
+        length = {e: float(rng.choice([0.0, 1.0, 37.5, 250.0, 1000.0])) if rng.random() < 0.1
+                  else float(rng.uniform(1, 2000)) for e in edges}
+        counts = {e: int(rng.integers(0, 9)) for e in edges}
+        patch = Patch(face=1, corners=(1, 2, 3, 4), long_sides=(sides[0], sides[2]), height_sides=(sides[1], sides[3]))
+        assert corner_aspect(patch, counts, length) == pytest.approx(_corner_aspect_by_pairs(patch, counts, length),
+                                                                     rel=1e-12)
+        for e in edges:
+            counts[e] = max(counts[e], 1)
+            length[e] = max(length[e], 1.0)
+        a, b = sides[0], sides[2]
+        assert side_offset(a, b, counts, length) == pytest.approx(_side_offset_by_arrays(a, b, counts, length),
+                                                                  rel=1e-9, abs=1e-9)
+
+
+def test_topology_works_out_each_thing_once():
+    points = [(0, 0, 0), (1000, 0, 0), (1000, 800, 0), (0, 800, 0)]
+    man, topo, _ = _manifest(points, [[1, 2, 3, 4]])
+    made = []
+    assert topo.once("thing", 1, lambda: made.append(1) or "first") == "first"
+    assert topo.once("thing", 1, lambda: made.append(2) or "second") == "first"
+    assert topo.once("thing", 2, lambda: made.append(3) or "other") == "other"
+    assert made == [1, 3]
+    tangents = topo.tangent_tuples()
+    assert all(isinstance(x, float) for t in tangents.values() for end in t for x in end)
+    assert tangents[1][0] == tuple(np.asarray(topo.edge_tangents[1][0], dtype=float).tolist())
+    assert topo == Topology(face_edges=topo.face_edges, edge_vertices=topo.edge_vertices,
+                            edge_tangents=topo.edge_tangents)  # what is worked out is no part of it
+
+
 def test_solve_counts_ties_opposite_sides_and_keeps_fixed_counts():
     patch = Patch(face=7, corners=(1, 2, 3, 4), long_sides=((1,), (3, 4)), height_sides=((2,), (5,)))
     problem = CountProblem(patches=[patch], fixed={2: 3}, natural={1: 10.0, 3: 4.4, 4: 4.4, 2: 1.0, 5: 1.0},

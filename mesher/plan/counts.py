@@ -67,10 +67,11 @@ class _Classes:
 def solve_counts(problem: CountProblem) -> CountSolution:
     """Counts with equal segments on opposite sides of every patch, and the patches to drop."""
     classes = _Classes()
+    known = classes.parent
     for s in problem.patches:
         for side in s.sides:
             for e in side:
-                classes.find(e)
+                known.setdefault(e, e)  # in the classes from here on (`find` would walk to its root too)
         for a, b in s.opposite_pairs():
             if len(a) == 1 and len(b) == 1:
                 classes.join(a[0], b[0])
@@ -92,13 +93,17 @@ def solve_counts(problem: CountProblem) -> CountSolution:
     counts = {e: ccount[r] for e, r in root.items()}
     ok = {}
     tan_lim = math.tan(math.radians(problem.skew_limit))
+    count_of = counts.__getitem__
     for s in problem.patches:
-        good = all(sum(counts[e] for e in a) == sum(counts[e] for e in b) for a, b in s.opposite_pairs())
+        good = all(count_of(a[0]) == count_of(b[0]) if len(a) == 1 and len(b) == 1
+                   else sum(map(count_of, a)) == sum(map(count_of, b)) for a, b in s.opposite_pairs())
         good = good and not (conflict and any(find(e) in conflict for side in s.sides for e in side))
         ok[s.face] = good
         if not good or s.face in seen:
             continue
-        why = _skew(s, counts, problem.length, tan_lim)
+        # four sides of one edge each, opposite counts equal: the nodes meet, no skew
+        single = all(len(side) == 1 for side in s.sides)
+        why = None if single else _skew(s, counts, problem.length, tan_lim)
         if why is None and problem.aspect_limit > 0 and s.face in problem.aspect_faces \
                 and corner_aspect(s, counts, problem.length) > problem.aspect_limit:
             why = "aspect"
@@ -168,16 +173,21 @@ def _skew(s: Patch, counts, length, tan_lim: float) -> str | None:
 def corner_aspect(s: Patch, counts: dict[int, int], length: dict[int, float]) -> float:
     """Largest aspect ratio of the corner elements of a structured patch (element edge
     along each side taken as the side's first / last edge length over its count)."""
-    def steps(sides):  # the element edge at each end of each side
-        return [length[e] / max(counts[e], 1) for side in sides for e in (side[0], side[-1])]
+    def steps(sides):  # the element edge at each end of each side, those of some length
+        out = []
+        for side in sides:
+            for e in (side[0], side[-1]):
+                step = length[e] / max(counts[e], 1)
+                if step > 0:
+                    out.append(step)
+        return out
 
-    worst = 1.0
-    across = steps(s.height_sides)
-    for ea in steps(s.long_sides):
-        for eb in across:
-            if min(ea, eb) > 0:
-                worst = max(worst, max(ea, eb) / min(ea, eb))
-    return worst
+    along, across = steps(s.long_sides), steps(s.height_sides)
+    if not along or not across:
+        return 1.0
+    # the worst pair of an element edge along and one across: the longest of one kind
+    # over the shortest of the other
+    return max(1.0, max(along) / min(across), max(across) / min(along))
 
 
 def side_offset(a, b, counts: dict[int, int], length: dict[int, float]) -> float:
@@ -185,21 +195,22 @@ def side_offset(a, b, counts: dict[int, int], length: dict[int, float]) -> float
     both are laid along their mean length (b runs the other way round the loop)."""
     if len(a) == 1 and len(b) == 1:  # both evenly divided: the nodes meet (most patches; 30 x 30: 3 s)
         return 0.0 if counts[a[0]] == counts[b[0]] else math.inf
+    if sum(counts[e] for e in a) != sum(counts[e] for e in b):
+        return math.inf
 
-    def positions(side):
+    def positions(side):  # the nodes as shares of the side's length, in floats (a few dozen: numpy's calls cost more)
         pos = [0.0]
         for e in side:
             step = length[e] / counts[e]
             base = pos[-1]
             pos.extend([base + step * (k + 1) for k in range(counts[e])])
-        arr = np.array(pos)
-        return arr / arr[-1] if arr[-1] > 0 else arr
+        last = pos[-1]
+        return [p / last for p in pos] if last > 0 else pos
     fa = positions(a)
-    fb = 1.0 - positions(b)[::-1]
-    if len(fa) != len(fb):
-        return math.inf
+    fb = positions(b)
     mean = 0.5 * (sum(length[e] for e in a) + sum(length[e] for e in b))
-    return float(np.max(np.abs(fa - fb))) * mean
+    n = len(fa)
+    return max(abs(x - (1.0 - fb[n - 1 - i])) for i, x in enumerate(fa)) * mean
 
 
 FAN_SEGMENTS = 2

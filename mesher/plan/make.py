@@ -165,24 +165,26 @@ def square_grid(manifest: Manifest, patch: Patch, divisions: dict[int, int], lea
             continue
         length = sum(manifest.edge(e).length for e in one)
         across = 0.5 * sum(manifest.edge(e).length for e in across_a + across_b)
-        offset = np.abs(a - (1.0 - b[::-1])).max() * length
+        n = len(a)
+        offset = max(abs(x - (1.0 - b[n - 1 - i])) for i, x in enumerate(a)) * length
         if math.degrees(math.atan2(offset, across)) > lean_limit:
             return False
     return True
 
 
-def _node_places(manifest: Manifest, side: tuple[int, ...], divisions: dict[int, int]):
-    """The side's nodes as shares of its length, walking along it; None where an edge
-    has no exact count."""
+def _node_places(manifest: Manifest, side: tuple[int, ...], divisions: dict[int, int]) -> list[float] | None:
+    """The side's nodes as shares of its length, walking along it (in floats: a few
+    dozen, where numpy's calls cost more); None where an edge has no exact count."""
     places, start = [], 0.0
     lengths = [manifest.edge(e).length for e in side]
     total = sum(lengths)
     for e, length in zip(side, lengths):
         if e not in divisions:
             return None
-        places.extend(start + length * np.arange(divisions[e]) / divisions[e])
+        n = divisions[e]
+        places.extend([start + length * k / n for k in range(n)])
         start += length
-    return np.array(places[1:]) / total
+    return [p / total for p in places[1:]]
 
 
 def plan_stats(manifest: Manifest, h: float, source: str, embedded: "Embedded", fsize: dict[int, float],
@@ -281,12 +283,8 @@ def aligned_far_sides(manifest: Manifest, topology: Topology, settled: "Settled"
     eta_bar 0.5 and xi 3.2."""
     structured = {s.face for s in settled.structured}
     follows = _following_edges(settled.structured)
-    layouts: dict[int, object] = {}
-
-    def layout(face: int):  # each face laid out once (30 x 30 grid: 36,000 layouts -> 5,800)
-        if face not in layouts:
-            layouts[face] = notch_layout_of(manifest, topology, face)
-        return layouts[face]
+    def layout(face: int):  # each face laid out once (`Topology.once`; 30 x 30 grid: 36,000 layouts -> 5,800)
+        return notch_layout_of(manifest, topology, face)
 
     answers: dict[tuple, bool] = {}
 
@@ -347,7 +345,13 @@ def _following_edges(patches: list[Patch]) -> dict[int, set[int]]:
 def gets_exact_counts(manifest: Manifest, topology: Topology, patch: Patch, settings: PlanSettings) -> int | None:
     """The fan (`counts.FAN_SEGMENTS`, or 0) a free notched strip's exact counts take, or
     None where the mesher keeps its own: a straight side across the strip
-    (`notched_side_share`) takes the fan, no straight side across it (`smooth_notches`) none."""
+    (`notched_side_share`) takes the fan, no straight side across it (`smooth_notches`) none.
+    Worked out once per patch and settings (`Topology.once`)."""
+    key = (patch, settings.notched_side_share, settings.smooth_notches)
+    return topology.once("exact counts", key, lambda: _exact_counts_fan(manifest, topology, patch, settings))
+
+
+def _exact_counts_fan(manifest: Manifest, topology: Topology, patch: Patch, settings: PlanSettings) -> int | None:
     if steep_opening_edge(manifest, topology, patch, settings.notched_side_share):
         return FAN_SEGMENTS
     if settings.smooth_notches and not steep_opening_edge(manifest, topology, patch):
@@ -470,14 +474,14 @@ def vertex_sizes(manifest: Manifest, topology: Topology, embedded: Embedded, fsi
     def lower(v: int, size: float) -> None:
         vsize[v] = min(vsize.get(v, math.inf), size)
 
-    for face, edges in topology.face_edges.items():
-        for e in edges:
-            for v in topology.edge_vertices[e]:
-                lower(v, fsize[face])
-    for face, edges in embedded.edges.items():
-        for e in edges:
-            for v in topology.edge_vertices[e]:
-                lower(v, fsize[face])
+    ends = topology.edge_vertices
+    for edges_of in (topology.face_edges, embedded.edges):
+        for face, edges in edges_of.items():
+            size = fsize[face]
+            for e in edges:
+                for v in ends[e]:
+                    if size < vsize.get(v, math.inf):  # `lower`, inline: 30 x 30 grid, 500,000 times
+                        vsize[v] = size
     for face, verts in embedded.vertices.items():
         for v in verts:
             lower(v, fsize[face])

@@ -65,7 +65,9 @@ def face_sizes(manifest: Manifest, topology: Topology, h: float, settings: PlanS
 def _strip_size(manifest: Manifest, topology: Topology, face, h: float, settings: PlanSettings) -> float:
     edges = [manifest.edge(e) for e in topology.face_edges[face.index]]
     heights = [e.length for e in edges if "web_height" in e.roles]
-    strip = float(np.mean(heights)) if heights else face.target_size
+    # a few heights (numpy's mean sums fewer than 8 in order too, and its call costs more)
+    strip = (sum(heights) / len(heights) if len(heights) < 8 else float(np.mean(heights))) if heights \
+        else face.target_size
     size = min(h, settings.strip_aspect * strip)
     if settings.notched_size > 0 and any("opening" in e.roles for e in edges):
         # a strip notched by an opening: its ligaments are narrow
@@ -108,7 +110,11 @@ def ligament_ends(manifest: Manifest, topology: Topology, face: int,
 def _far_edge_projections(manifest: Manifest, topology: Topology, face: int):
     """For each straight far edge of a notched web strip (not touching the opening, not a
     height edge): (distance to it, position along it, vertex or None) of the opening's
-    edge ends and midpoints."""
+    edge ends and midpoints. Worked out once per face (`Topology.once`)."""
+    return topology.once("far edge projections", face, lambda: _project_on_far_edges(manifest, topology, face))
+
+
+def _project_on_far_edges(manifest: Manifest, topology: Topology, face: int):
     edges = [manifest.edge(e) for e in topology.face_edges.get(face, [])]
     opening = [e for e in edges if "opening" in e.roles]
     if not opening:

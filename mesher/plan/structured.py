@@ -33,27 +33,38 @@ class Patch:
 
 def boundary_cycle(edges: list[int], ends: dict[int, tuple[int, ...]]):
     """Order a single closed loop of edges; [(edge, start vertex, end vertex)] or None."""
-    if len(edges) < 3 or any(len(ends[e]) != 2 or ends[e][0] == ends[e][1] for e in edges):
+    if len(edges) < 3:
         return None
-    at = defaultdict(list)
+    at: dict[int, list[int]] = {}  # vertex -> its edges, in the order of `edges`
     for e in edges:
-        for v in ends[e]:
-            at[v].append(e)
-    if any(len(es) != 2 for es in at.values()):
-        return None
+        pair = ends[e]
+        if len(pair) != 2 or pair[0] == pair[1]:
+            return None
+        for v in pair:
+            here = at.get(v)
+            if here is None:
+                at[v] = [e]
+            else:
+                here.append(e)
+    for here in at.values():
+        if len(here) != 2:
+            return None
+    # every vertex has two edges: from each, the walk goes on along the other one
     first = edges[0]
     v0, v = ends[first]
     out = [(first, v0, v)]
-    used = {first}
+    came = first
     while v != v0:
-        nxt = [e for e in at[v] if e not in used]
-        if not nxt:
+        one, other = at[v]
+        e = other if one == came else one
+        if e == came:  # an edge listed twice
             return None
-        e = nxt[0]
         a, b = ends[e]
         w = b if a == v else a
         out.append((e, v, w))
-        used.add(e)
+        if len(out) > len(edges):
+            return None
+        came = e
         v = w
     return out if len(out) == len(edges) else None
 
@@ -70,19 +81,24 @@ def face_layout(manifest: Manifest, topology: Topology, face: int, corner_angle:
     if notched_rows and manifest.face(face).role == "web_strip" and any("opening" in r for r in roles):
         patch = notch_layout(face, cyc, roles)
         return None if patch is None or steep_opening_edge(manifest, topology, patch) else patch
-    tang = []
+    tangents = topology.tangent_tuples()
+    tang = []  # (start, end) unit tangents of each edge, walking the loop
     for e, a, _ in cyc:
-        t = topology.edge_tangents.get(e)
+        t = tangents.get(e)
         if t is None:
             return None
         t0, t1 = t
         if topology.edge_vertices[e][0] != a:  # walked backwards
-            t0, t1 = -t1, -t0
+            t0, t1 = (-t1[0], -t1[1], -t1[2]), (-t0[0], -t0[1], -t0[2])
         tang.append((t0, t1))
     n = len(cyc)
     cos_lim = math.cos(math.radians(corner_angle))
     # the vertex between cyc[i-1] and cyc[i] is a corner when the direction turns enough
-    starts = [i for i in range(n) if float(np.dot(tang[i - 1][1], tang[i][0])) < cos_lim]
+    starts = []
+    for i in range(n):
+        (x, y, z), (u, v, w) = tang[i - 1][1], tang[i][0]
+        if x * u + y * v + z * w < cos_lim:
+            starts.append(i)
     if len(starts) != 4:
         return None
     sides = []
@@ -162,7 +178,12 @@ def steep_opening_edge(manifest: Manifest, topology: Topology, patch: Patch, min
 
 
 def notch_layout_of(manifest: Manifest, topology: Topology, face: int) -> Patch | None:
-    """`notch_layout` of a web strip face notched by an opening; None for any other face."""
+    """`notch_layout` of a web strip face notched by an opening; None for any other face.
+    Laid out once per face (`Topology.once`)."""
+    return topology.once("notch layout", face, lambda: _notch_layout_of(manifest, topology, face))
+
+
+def _notch_layout_of(manifest: Manifest, topology: Topology, face: int) -> Patch | None:
     cyc = boundary_cycle(topology.face_edges[face], topology.edge_vertices)
     if cyc is None:
         return None

@@ -23,6 +23,27 @@ class Topology:
     edge_faces: dict[int, list[int]] = field(default_factory=dict)
     """Edge -> the faces it bounds (derived from `face_edges` when not given)."""
 
+    _worked_out: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def once(self, kind: str, key, make):
+        """What `make()` gives, made the first time (`kind`, `key`) is asked for: what the
+        plan works out from this topology and its manifest that several of its steps
+        need (30 x 30 grid: the far edges of each notched strip, three times)."""
+        done = self._worked_out.setdefault(kind, {})
+        if key not in done:
+            done[key] = make()
+        return done[key]
+
+    def tangent_tuples(self) -> dict[int, tuple[tuple[float, float, float], tuple[float, float, float]] | None]:
+        """`edge_tangents` as tuples of floats: the plan takes dot products of them by the
+        thousand, which numpy's call overhead dominates."""
+        def floats(v) -> tuple[float, ...]:
+            return tuple(v.tolist() if isinstance(v, np.ndarray) and v.dtype == np.float64 else map(float, v))
+
+        def make():
+            return {e: None if t is None else (floats(t[0]), floats(t[1])) for e, t in self.edge_tangents.items()}
+        return self.once("tangent tuples", None, make)
+
     def __post_init__(self):
         if not self.edge_faces:
             for face, edges in self.face_edges.items():
