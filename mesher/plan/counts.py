@@ -12,8 +12,6 @@ import math
 from collections import ChainMap, defaultdict
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from .structured import Patch
 
 

@@ -19,8 +19,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from ..manifest import Manifest
 from .counts import FAN_SEGMENTS, CountProblem, notched_divisions, solve_counts
 from .settings import PlanSettings
