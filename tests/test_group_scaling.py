@@ -54,11 +54,12 @@ def test_every_group_child_is_reaped_and_the_mesh_is_the_same(repaired, monkeypa
     monkeypatch.setattr(groups, "MIN_FACES_PER_GROUP", 6)
     monkeypatch.setattr(groups, "STRUCTURED_GROUP_FACTOR", 1)  # the structured faces in groups as small
     monkeypatch.setattr(group_model, "OWN_MODEL_FACES", 0)
+    in_groups = {"transfinite_here": 0}  # the structured faces on planes in groups too, not meshed in this process
     folder = repaired("deck_panel")
     before = set(child_pids(os.getpid()))
-    result = mesh_folder(folder, isolated=False, jobs=jobs)
+    result = mesh_folder(folder, isolated=False, jobs=jobs, extra=in_groups)
     assert result.stats["face_groups"] >= 6 and result.stats["jobs"] == jobs
     assert set(child_pids(os.getpid())) <= before
-    reference = mesh_folder(folder, isolated=False, jobs=1) if jobs > 1 else result
+    reference = mesh_folder(folder, isolated=False, jobs=1, extra=in_groups) if jobs > 1 else result
     for name in ("nodes", "quads", "trias", "beams", "quad_face"):
         assert getattr(result.mesh, name).tobytes() == getattr(reference.mesh, name).tobytes(), name

@@ -133,7 +133,8 @@ def test_a_failing_group_is_meshed_again_with_the_fallback(repaired, small_group
 
     monkeypatch.setattr(gmsh_run, "match_entities", remember_tags)
     monkeypatch.setattr(gmsh_run, "generate_group_2d", mesh_group)
-    result = mesh_here(repaired("deck_panel"), jobs=2)
+    # the structured faces on planes in groups too (the first face is one): not meshed in this process
+    result = mesh_here(repaired("deck_panel"), jobs=2, extra={"transfinite_here": 0})
     notes = [m for m in result.messages if m.startswith("face group ")]
     assert len(notes) == 1 and f"(faces {first_face[0]}-" in notes[0] and "fell back" in notes[0], result.messages
     assert len(result.mesh.quads) > 0

@@ -217,12 +217,15 @@ def test_a_face_gmsh_cannot_answer_for_keeps_its_mesh(repaired, monkeypatch):
     import mesher.engines.gmsh.relocate as gmsh_relocate
 
     folder = repaired("deck_panel")
-    kept = mesh_folder(folder, isolated=False, jobs=1, extra={"relocate": "none"}).mesh
+    # every structured face meshed by gmsh: with relocate none those it would move are
+    # meshed in this process (`direct`), with nodes the same but for the last bits
+    by_gmsh = {"transfinite_here": 0}
+    kept = mesh_folder(folder, isolated=False, jobs=1, extra={"relocate": "none", **by_gmsh}).mesh
 
     def face_mesh(tag):
         raise Exception("gmsh: unknown model entity")  # as gmsh raises
 
     monkeypatch.setattr(gmsh_relocate, "_face_mesh", face_mesh)
-    result = mesh_folder(folder, isolated=False, jobs=1)
+    result = mesh_folder(folder, isolated=False, jobs=1, extra=by_gmsh)
     assert result.stats["faces_relocated"] == 0
     assert result.mesh.nodes.tobytes() == kept.nodes.tobytes()

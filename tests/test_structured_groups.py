@@ -71,10 +71,11 @@ def test_structured_faces_keep_their_grid_and_the_quality_it_gives(double_bottom
 def test_structured_faces_mesh_the_same_whatever_their_groups(double_bottom, monkeypatch):
     """A transfinite face's grid follows from its curves' nodes alone, so the size of the
     structured faces' groups (`STRUCTURED_GROUP_FACTOR`, chosen for the forks it costs)
-    changes no node and no element."""
+    changes no node and no element. (The structured faces on planes are meshed in the
+    meshing process unless `transfinite_here` is 0: gmsh meshes them in groups here.)"""
     def meshed(factor):
         monkeypatch.setattr(groups, "STRUCTURED_GROUP_FACTOR", factor)
-        result = mesh_folder(double_bottom, isolated=False, jobs=2)
+        result = mesh_folder(double_bottom, isolated=False, jobs=2, extra={"transfinite_here": 0})
         return result.mesh, result.stats["face_groups"]
 
     default, default_groups = meshed(groups.STRUCTURED_GROUP_FACTOR)
@@ -83,3 +84,49 @@ def test_structured_faces_mesh_the_same_whatever_their_groups(double_bottom, mon
     assert np.array_equal(small.nodes, default.nodes)
     assert np.array_equal(small.quads, default.quads) and np.array_equal(small.trias, default.trias)
     assert np.array_equal(small.quad_face, default.quad_face)
+
+
+def _same_mesh_up_to_numbering(one, other, tolerance):
+    """Two meshes with the same nodes (to `tolerance` mm) and the same elements on the
+    same faces, whatever their nodes' numbers."""
+    from scipy.spatial import cKDTree
+
+    assert one.nodes.shape == other.nodes.shape
+    distance, partner = cKDTree(other.nodes).query(one.nodes)
+    assert distance.max() <= tolerance, distance.max()
+    assert len(np.unique(partner)) == len(partner)  # one node for one node
+    for mine, theirs, mine_face, their_face in ((one.quads, other.quads, one.quad_face, other.quad_face),
+                                                (one.trias, other.trias, one.tria_face, other.tria_face)):
+        assert np.array_equal(mine_face, their_face)
+        assert np.array_equal(partner[mine], theirs)  # the same corners in the same order
+
+
+@pytest.mark.parametrize("fixture", ["double_bottom", "deck_panel_dirty"])
+def test_structured_faces_meshed_here_are_gmsh_s_grids(repaired, fixture):
+    """The structured faces on planes meshed in the meshing process (`direct`) get the
+    nodes and elements gmsh's transfinite mesher gives them in face groups, and the
+    other faces what they got before."""
+    folder = repaired(fixture)
+    here = mesh_folder(folder, isolated=False, jobs=2)
+    by_gmsh = mesh_folder(folder, isolated=False, jobs=2, extra={"transfinite_here": 0})
+    assert here.stats["faces_transfinite_here"] > 0 and "faces_transfinite_here" not in by_gmsh.stats
+    assert here.stats["face_groups"] <= by_gmsh.stats["face_groups"]
+    _same_mesh_up_to_numbering(here.mesh, by_gmsh.mesh, 1e-6)
+    assert here.stats["sicn_min"] == pytest.approx(by_gmsh.stats["sicn_min"], abs=1e-9)
+    assert here.stats["sicn_mean"] == pytest.approx(by_gmsh.stats["sicn_mean"], abs=1e-9)
+    assert here.stats["sicn_below_0.3"] == by_gmsh.stats["sicn_below_0.3"]
+
+
+def test_options_that_change_grids_leave_them_to_gmsh(double_bottom):
+    """Smoothing above 1 smooths gmsh's transfinite grids and an optimisation pass moves
+    nodes: the faces are then meshed by gmsh, in groups."""
+    from mesher.engines.gmsh.direct import meshed_here_allowed
+
+    opts, _ = PP.gmsh_options(100, in_groups=True)
+    assert meshed_here_allowed(PP, opts)
+    for extra in ({"Mesh.Smoothing": 5}, {"optimize": "Laplace2D"}, {"transfinite_here": 0},
+                  {"Mesh.ElementOrder": 2}):
+        settings = PP.with_extra(extra)
+        assert not meshed_here_allowed(settings, settings.gmsh_options(100, in_groups=True)[0]), extra
+    smoothed = mesh_folder(double_bottom, isolated=False, jobs=2, extra={"Mesh.Smoothing": 5})
+    assert "faces_transfinite_here" not in smoothed.stats

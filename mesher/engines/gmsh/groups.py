@@ -90,7 +90,8 @@ def default_jobs() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def face_groups(manifest: Manifest, own_models: bool = False, structured: set[int] | None = None) -> list[list[int]]:
+def face_groups(manifest: Manifest, own_models: bool = False, structured: set[int] | None = None,
+                apart: set[int] | frozenset = frozenset()) -> list[list[int]]:
     """Manifest face indices in consecutive runs of about equal size (manifest order);
     with `own_models` (each group meshed in a model of its own) of at most
     `MAX_OWN_MODEL_GROUP` faces. The `structured` faces (transfinite) are grouped
@@ -98,11 +99,13 @@ def face_groups(manifest: Manifest, own_models: bool = False, structured: set[in
     large: a group of structured faces alone is meshed without Packing of
     Parallelograms' background mesh (`generate.generate_group_2d`), and PP does not
     remesh them with its patterns, which lose quality on them (G1 xi 91.6 -> 92.4,
-    G2 91.5 -> 93.1, double_bottom 83.6 -> 88.9, with the same elements counted)."""
-    indices = [f.index for f in manifest.faces]
+    G2 91.5 -> 93.1, double_bottom 83.6 -> 88.9, with the same elements counted). The
+    faces `apart` (meshed elsewhere, `direct`) are in no group; the groups' size is the
+    same without them, so that the other faces are grouped as they would be with them."""
+    indices = [f.index for f in manifest.faces if f.index not in apart]
     if not indices:
         return []
-    per_group = max(MIN_FACES_PER_GROUP, math.ceil(len(indices) / MAX_GROUPS))
+    per_group = max(MIN_FACES_PER_GROUP, math.ceil(len(manifest.faces) / MAX_GROUPS))
     if own_models:
         per_group = max(MIN_FACES_PER_GROUP, min(per_group, MAX_OWN_MODEL_GROUP))
     structured = structured or set()
@@ -627,18 +630,18 @@ def _receive(reader, pid: int, what: str, reap: bool = True):
 def assemble(group_meshes: list[GroupMesh], curve_tags: np.ndarray, curve_coords: np.ndarray,
              raw: RawMesh, sicn: list[np.ndarray]) -> list[str]:
     """The groups' elements and nodes added to `raw` (which holds the curves' and
-    points' mesh from this process): the nodes inside each group's faces numbered after
-    the curve nodes, group by group; every element checked to use only curve nodes of
-    this process and its own group's. Returns gmsh's error messages."""
+    points' mesh from this process): the nodes inside the faces numbered after the curve
+    nodes, face by face in face order (`inner_node_ids`), whichever group meshed a face;
+    every element checked to use only curve nodes of this process and its own group's.
+    Returns gmsh's error messages."""
     known = np.sort(curve_tags)
     next_id = (int(known[-1]) if len(known) else 0) + 1
     ids, xyz = [curve_tags], [curve_coords]
     by_face: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     errors: list[str] = []
+    numbers = inner_node_ids(group_meshes, next_id)
     for g, mesh in enumerate(group_meshes):
-        n_inner = len(mesh.coords)
-        new_ids = next_id + np.arange(n_inner, dtype=np.int64)
-        next_id += n_inner
+        new_ids = numbers[g]
         ids.append(new_ids)
         xyz.append(mesh.coords)
 
@@ -677,6 +680,35 @@ def assemble(group_meshes: list[GroupMesh], curve_tags: np.ndarray, curve_coords
     raw.node_ids = np.concatenate(ids)
     raw.coords = np.concatenate(xyz)
     return errors
+
+
+def inner_node_ids(group_meshes: list[GroupMesh], first: int) -> list[np.ndarray]:
+    """Per group, the numbers (from `first` up) of the nodes inside its faces: face by
+    face in face order, each face's in the order its group listed them (a node no element
+    uses, last). So the numbers do not depend on how the faces were grouped, nor on which
+    were meshed in the meshing process (`direct`) and which in groups."""
+    unused = np.iinfo(np.int64).max
+    owners = []
+    for mesh in group_meshes:
+        owner = np.full(len(mesh.coords), unused, dtype=np.int64)
+        for conn, counts in ((mesh.quads, mesh.quad_counts), (mesh.trias, mesh.tria_counts)):
+            conn = np.asarray(conn, dtype=np.int64)
+            if not conn.size:
+                continue
+            face_of = np.broadcast_to(np.repeat(mesh.face_index, counts)[:, None], conn.shape)
+            inner = conn < 0
+            rows = -conn[inner] - 1
+            known = rows < len(owner)  # the others are refused where the elements are numbered
+            owner[rows[known]] = face_of[inner][known]  # a face's inner nodes are its own
+        owners.append(owner)
+    if not owners:
+        return []
+    owner = np.concatenate(owners)
+    group = np.concatenate([np.full(len(o), g, dtype=np.int64) for g, o in enumerate(owners)])
+    row = np.concatenate([np.arange(len(o), dtype=np.int64) for o in owners])
+    rank = np.empty(len(owner), dtype=np.int64)
+    rank[np.lexsort((row, group, owner))] = np.arange(len(owner), dtype=np.int64)
+    return np.split(first + rank, np.cumsum([len(o) for o in owners])[:-1])
 
 
 def _reaped(pid: int) -> bool:

@@ -34,6 +34,7 @@ from ...build import RawMesh, build_mesh
 from ...timeline import clock, process_cpu
 from .extract import extract, extract_groups, normals_at, read_curves_and_points, read_mesh, sicn_stats
 from .relocate import relocate_in_model
+from .direct import faces_meshed_here, mesh_here, meshed_here_allowed
 from .generate import curve_counts, generate, generate_1d, generate_group_2d, groups_allowed, remesh_curves
 from .groups import can_fork, curve_nodes, default_jobs, face_groups, group_costs, in_child, mesh_in_groups
 from .curve_table import read as read_curve_table
@@ -96,12 +97,14 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             progress("mesh 1D", 0.2)
         if in_groups:
             structured = {f for f, kind in plan.algorithm.items() if kind == "structured"}
+            here = faces_meshed_here(plan, ents) if meshed_here_allowed(settings, opts) else {}
             model_notes: list[str] = []
 
             def groups_ahead():  # Python alone, while gmsh meshes the curves: the BREP parsed for the groups' models
                 models = group_models(brep_path, manifest, ents,
                                       lambda: group_settings(plan, ents, settings, opts, bumped), model_notes)
-                in_faces = face_groups(manifest, own_models=models is not None, structured=structured)
+                in_faces = face_groups(manifest, own_models=models is not None, structured=structured - set(here),
+                                       apart=set(here))
                 costs = group_costs(manifest, in_faces, plan.algorithm, plan.face_sizes, plan.size)
                 return models, in_faces, costs, curve_ends_of(ents, topology)
 
@@ -135,6 +138,12 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             stats["time_curve_table"] = time.perf_counter() - t0
             keep_out_of_collections()
             mark("mesh.curve_table")
+            if here:  # the structured faces on planes, from the curves' nodes alone (`direct`)
+                t0 = time.perf_counter()
+                meshed_here = mesh_here(here, plan, topology, ents, nodes)
+                stats["faces_transfinite_here"] = len(here)
+                stats["time_transfinite_here"] = time.perf_counter() - t0
+                mark("mesh.transfinite_here")
             t0 = time.perf_counter()  # mesh_in_groups reports the 2D step, counting the faces
             unstructured = {ents.face_tag[f.index] for f in manifest.faces if f.index not in structured}
             grouped = mesh_in_groups(manifest, ents, in_faces, jobs,
@@ -152,7 +161,8 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             if progress:
                 progress("extract", 0.9)
             t0 = time.perf_counter()
-            mesh, quality, group_errors = extract_groups(manifest, grouped.meshes, nodes, curves_and_points)
+            meshes = grouped.meshes + ([meshed_here] if here else [])
+            mesh, quality, group_errors = extract_groups(manifest, meshes, nodes, curves_and_points)
             messages.extend(group_errors[:5])
         elif can_fork():  # all faces at once, but in a child all the same (see groups.in_child)
             def whole_model():

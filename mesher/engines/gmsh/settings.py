@@ -32,7 +32,7 @@ PP_FACE_LIMIT = 2000
 took 8 GB on a 7,500-face model (grid 15 x 15) and more than 24 GB on 29,000 faces,
 where Frontal-Delaunay for quads meshes the same model in 0.3 GB."""
 
-_KNOBS = ("grouped", "even_boundaries", "algorithm_1d", "algorithm_free", "algorithm_web", "algorithm_skewed", "optimize", "optimize_iter")
+_KNOBS = ("grouped", "transfinite_here", "even_boundaries", "algorithm_1d", "algorithm_free", "algorithm_web", "algorithm_skewed", "optimize", "optimize_iter")
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,11 @@ class GmshSettings:
     """1: the faces are meshed in groups in child processes after the curves
     (`groups`), 0: all at once in this process; options that need the whole model
     (`generate.groups_allowed`) mesh all at once anyway."""
+    transfinite_here: int = 1
+    """1: the structured faces on planes, where the faces are meshed in groups, are meshed
+    in the meshing process from the curves' nodes by the same transfinite interpolation
+    as gmsh's (`direct`: the same grids, without a gmsh model of their own); 0: by gmsh,
+    in face groups of their own."""
     even_boundaries: int = 0
     """1: faces meshed in groups whose boundary segment count is odd get one more
     segment on a free edge (`mesher.plan.parity`); 0 (default): the counts as gmsh made
@@ -105,7 +110,7 @@ class GmshSettings:
         """What the report lists as the gmsh options: the options set and the knobs
         (with structured_min_eta, which the report has always listed there)."""
         out = dict(opts)
-        for name in ("grouped", "even_boundaries", "algorithm_1d", "algorithm_free", "algorithm_web", "algorithm_skewed"):
+        for name in ("grouped", "transfinite_here", "even_boundaries", "algorithm_1d", "algorithm_free", "algorithm_web", "algorithm_skewed"):
             if getattr(self, name) is not None:
                 out[name] = getattr(self, name)
         if self.optimize:
