@@ -50,13 +50,14 @@ def test_a_pid_given_again_is_not_the_process_it_was():
 
 def test_groups_mesh_one_at_a_time_beside_a_busy_process_and_give_the_same_mesh(repaired):
     folder = repaired("double_bottom")
-    free = mesh_folder(folder, jobs=2)
+    in_groups = {"transfinite_here": 0}  # the structured faces on planes in groups too, not meshed in the worker
+    free = mesh_folder(folder, jobs=2, extra=in_groups)
     assert free.stats["face_groups"] >= 2 and free.stats["groups_at_once_max"] == 2
     sleeper = _sleeper()
     try:
         worker = start_worker("gmsh-pp")
         worker.busy_beside = BusyBeside(sleeper.pid)
-        busy = mesh_folder(folder, jobs=2, worker=worker)
+        busy = mesh_folder(folder, jobs=2, worker=worker, extra=in_groups)
     finally:
         sleeper.kill()
         sleeper.wait()
@@ -131,7 +132,8 @@ def test_a_group_starts_as_soon_as_the_process_beside_ends(repaired, tmp_path, m
         if not pidfd:
             monkeypatch.delattr(os, "pidfd_open", raising=False)
         monkeypatch.setattr(run, "BusyBeside", lambda pid: beside)
-        result = mesh_folder(folder, jobs=2, isolated=False)
+        # the structured faces on planes in groups too, not meshed in the worker: two groups at least
+        result = mesh_folder(folder, jobs=2, isolated=False, extra={"transfinite_here": 0})
     finally:
         sleeper.kill()
         sleeper.wait()

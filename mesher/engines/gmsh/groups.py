@@ -196,7 +196,7 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
                    mesh_group, size: float, progress=None, costs: list[float] | None = None,
                    models: GroupModels | None = None, nodes: "CurveNodes | None" = None,
                    finish=None, curve_ends: dict[int, tuple[int, ...]] | None = None,
-                   beside: BusyBeside | None = None) -> GroupRun:
+                   beside: BusyBeside | None = None, meanwhile=None, faces_meanwhile: int = 0) -> GroupRun:
     """Mesh every group in a forked child, at most `jobs` at a time, the costliest first
     (`costs`, an estimate per group: `group_costs`; default: in group order). `mesh_group(tags,
     fallback)` runs in the child once its model holds the group's faces alone (its own
@@ -210,7 +210,10 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
     the faces it relocated (`relocate.relocate_in_model`). `curve_ends`: curve tag -> its
     vertices' tags (`group_model.curve_ends_of`), so that a child reads its curves' mesh
     without asking gmsh for their boundaries. `beside`: a process working on the same
-    cores meanwhile; while it lives one child fewer meshes at once (`BusyBeside`)."""
+    cores meanwhile; while it lives one child fewer meshes at once (`BusyBeside`).
+    `meanwhile()`: work of this process's own once the first children have started (the
+    faces meshed here, `direct`), `faces_meanwhile` faces, which the progress counts
+    with the groups'."""
     jobs = max(1, int(jobs))
     beside = beside or BusyBeside(None)
     at_once_max = 0
@@ -224,7 +227,7 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
     exiting: list[int] = []  # children whose result is read, not yet reaped
     t0 = time.perf_counter()
     done = 0
-    faces_done, n_faces = 0, sum(len(g) for g in groups)
+    faces_done, n_faces = 0, sum(len(g) for g in groups) + faces_meanwhile
 
     def tell() -> None:
         send(progress, Step("mesh 2D", done=faces_done, total=n_faces, unit="faces",
@@ -249,6 +252,12 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
     tell()
     finished: list = []  # (reader, (group, fallback, pid)) of children that have done their work
     try:
+        if meanwhile is not None:
+            start_children()
+            meanwhile()
+            faces_done += faces_meanwhile
+            if not groups:
+                tell()
         while pending or running:
             start_children()
             # a child that has something to say has done its work: the next ones start before

@@ -36,7 +36,7 @@ from .extract import extract, extract_groups, normals_at, read_curves_and_points
 from .relocate import relocate_in_model
 from .direct import faces_meshed_here, mesh_here, meshed_here_allowed
 from .generate import curve_counts, generate, generate_1d, generate_group_2d, groups_allowed, remesh_curves
-from .groups import can_fork, curve_nodes, default_jobs, face_groups, group_costs, in_child, mesh_in_groups
+from .groups import GroupMesh, can_fork, curve_nodes, default_jobs, face_groups, group_costs, in_child, mesh_in_groups
 from .curve_table import read as read_curve_table
 from .group_model import curve_ends_of, drop_whole_model, group_models, group_settings
 from .match import match_entities, read_topology
@@ -138,12 +138,15 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             stats["time_curve_table"] = time.perf_counter() - t0
             keep_out_of_collections()
             mark("mesh.curve_table")
-            if here:  # the structured faces on planes, from the curves' nodes alone (`direct`)
-                t0 = time.perf_counter()
-                meshed_here = mesh_here(here, plan, topology, ents, nodes)
+            meshed_here: list[GroupMesh] = []
+
+            def mesh_faces_here():  # the structured faces on planes, from the curves' nodes alone, beside the groups
+                began, cpu = clock(), process_cpu()
+                meshed_here.append(mesh_here(here, plan, topology, ents, nodes))
+                spans.append(("mesh.transfinite_here", PROCESS, began, clock(), process_cpu() - cpu))
                 stats["faces_transfinite_here"] = len(here)
-                stats["time_transfinite_here"] = time.perf_counter() - t0
-                mark("mesh.transfinite_here")
+                stats["time_transfinite_here"] = clock() - began
+
             t0 = time.perf_counter()  # mesh_in_groups reports the 2D step, counting the faces
             unstructured = {ents.face_tag[f.index] for f in manifest.faces if f.index not in structured}
             grouped = mesh_in_groups(manifest, ents, in_faces, jobs,
@@ -151,7 +154,8 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
                                          opts, settings, fallback, any(t in unstructured for t in tags)),
                                      plan.size, progress, costs, models, nodes,
                                      finish=lambda tags: relocate_in_model([t for t in tags if t in relocated]),
-                                     curve_ends=ends, beside=options.busy_beside or BusyBeside(None))
+                                     curve_ends=ends, beside=options.busy_beside or BusyBeside(None),
+                                     meanwhile=mesh_faces_here if here else None, faces_meanwhile=len(here))
             messages += grouped.notes
             stats.update(grouped.stats)
             stats["time_2d"] = time.perf_counter() - t0
@@ -161,7 +165,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             if progress:
                 progress("extract", 0.9)
             t0 = time.perf_counter()
-            meshes = grouped.meshes + ([meshed_here] if here else [])
+            meshes = grouped.meshes + meshed_here
             mesh, quality, group_errors = extract_groups(manifest, meshes, nodes, curves_and_points)
             messages.extend(group_errors[:5])
         elif can_fork():  # all faces at once, but in a child all the same (see groups.in_child)
