@@ -223,6 +223,8 @@ def test_topology_works_out_each_thing_once():
     assert topo.once("thing", 1, lambda: made.append(2) or "second") == "first"
     assert topo.once("thing", 2, lambda: made.append(3) or "other") == "other"
     assert made == [1, 3]
+    topo.forget_worked_out()
+    assert topo.once("thing", 1, lambda: made.append(4) or "again") == "again" and made == [1, 3, 4]
     tangents = topo.tangent_tuples()
     assert all(isinstance(x, float) for t in tangents.values() for end in t for x in end)
     assert tangents[1][0] == tuple(np.asarray(topo.edge_tangents[1][0], dtype=float).tolist())

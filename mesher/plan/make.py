@@ -97,6 +97,7 @@ def make_plan(manifest: Manifest, topology: Topology, settings: PlanSettings | N
     vsize, n_narrow = vertex_sizes(manifest, topology, embedded, fsize, h, candidates, structured, length, settings)
     algorithm = algorithm_classes(manifest, {s.face for s in structured}, settings)
 
+    topology.forget_worked_out()  # kept for this plan's steps only: the meshing process holds the topology on
     notes = list(embedded.notes)
     if settled.failed:
         notes.append(f"faces whose opposite sides could not be given equal node counts: {settled.failed}")

@@ -34,6 +34,10 @@ class Topology:
             done[key] = make()
         return done[key]
 
+    def forget_worked_out(self) -> None:
+        """Drop what `once` kept: it serves one plan's steps."""
+        self._worked_out.clear()
+
     def tangent_tuples(self) -> dict[int, tuple[tuple[float, float, float], tuple[float, float, float]] | None]:
         """`edge_tangents` as tuples of floats: the plan takes dot products of them by the
         thousand, which numpy's call overhead dominates."""

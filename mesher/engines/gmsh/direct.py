@@ -54,7 +54,8 @@ def faces_meshed_here(plan, ents) -> dict[int, np.ndarray]:
         tag = ents.face_tag[patch.face]
         if patch.face in moved or gmsh.model.getType(2, tag) != "Plane":
             continue
-        out[patch.face] = np.asarray(gmsh.model.getNormal(tag, [0.0, 0.0]), dtype=float)
+        # a copy: gmsh's array holds its C buffer and a finaliser (30 x 30 grid: 80 MB for 51,000 faces)
+        out[patch.face] = np.array(gmsh.model.getNormal(tag, [0.0, 0.0]), dtype=float)
     return out
 
 
