@@ -70,10 +70,10 @@ def grid(loop: np.ndarray, corner_rows: tuple[int, int, int, int]) -> tuple[np.n
     one = loop.ndim == 2
     loops = loop[None] if one else loop
     n = loops.shape[1]
+    if not sides_match(n, corner_rows):
+        return None
     n1, n2, n3, n4 = corner_rows
     L, H = n2 - n1, n3 - n2
-    if n1 != 0 or L < 1 or H < 1 or n4 - n3 != L or n - n4 != H:
-        return None
     i, j = np.arange(1, L), np.arange(1, H)
     columns = np.arange(L + 1)  # the first side's nodes and, facing them, the third's
     first_side, third_side = loops[:, columns], loops[:, (2 * L + H - columns) % n]
@@ -88,6 +88,14 @@ def grid(loop: np.ndarray, corner_rows: tuple[int, int, int, int]) -> tuple[np.n
              - ((1.0 - u) * (1.0 - v) * s1 + u * (1.0 - v) * s2 + u * v * s3 + (1.0 - u) * v * s4))
     inner = inner.reshape(len(loops), -1, 3)
     return (inner[0] if one else inner), grid_quads(n, L, H)
+
+
+def sides_match(n: int, corner_rows: tuple[int, int, int, int]) -> bool:
+    """Whether a loop of `n` nodes with its corners at `corner_rows` (the first at 0) has
+    as many segments on each side as on the one facing it, at least one each."""
+    n1, n2, n3, n4 = corner_rows
+    L, H = n2 - n1, n3 - n2
+    return n1 == 0 and L >= 1 and H >= 1 and n4 - n3 == L and n - n4 == H
 
 
 def grid_quads(n: int, L: int, H: int) -> np.ndarray:

@@ -282,9 +282,6 @@ def aligned_far_sides(manifest: Manifest, topology: Topology, settled: "Settled"
     eta_bar 0.5 and xi 3.2."""
     structured = {s.face for s in settled.structured}
     follows = _following_edges(settled.structured)
-    def layout(face: int):  # each face laid out once (`Topology.once`; 30 x 30 grid: 36,000 layouts -> 5,800)
-        return notch_layout_of(manifest, topology, face)
-
     answers: dict[tuple, bool] = {}
 
     def free_of_others(edge: int) -> bool:
@@ -294,14 +291,14 @@ def aligned_far_sides(manifest: Manifest, topology: Topology, settled: "Settled"
         key = ("chain", id(chain)) if chain is not None else ("edge", edge)  # the chains live in `follows`
         if key not in answers:
             faces = {g for x in (chain or (edge,)) for g in topology.edge_faces.get(x, [])}
-            answers[key] = all(g in structured or layout(g) is not None for g in faces)
+            answers[key] = all(g in structured or notch_layout_of(manifest, topology, g) is not None for g in faces)
         return answers[key]
 
     out: dict[int, float] = {}
     for f in manifest.faces:
         if f.role != "web_strip" or f.index in structured:
             continue
-        patch = layout(f.index)
+        patch = notch_layout_of(manifest, topology, f.index)  # each face laid out once (`Topology.once`)
         if patch is None or gets_exact_counts(manifest, topology, patch, settings) is None:
             continue
         for e, (height, ends) in ligament_ends(manifest, topology, f.index).items():

@@ -61,8 +61,6 @@ def boundary_cycle(edges: list[int], ends: dict[int, tuple[int, ...]]):
         a, b = ends[e]
         w = b if a == v else a
         out.append((e, v, w))
-        if len(out) > len(edges):
-            return None
         came = e
         v = w
     return out if len(out) == len(edges) else None

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from ...plan.structured import boundary_cycle
-from ...transfinite import corner_sicn, face_loop, grid
+from ...transfinite import corner_sicn, face_loop, grid, sides_match
 from ..base import MeshingError
 from .groups import CurveNodes, GroupMesh
 from .settings import PP_OPTIONS, GmshSettings
@@ -79,11 +79,10 @@ def mesh_here(faces: dict[int, np.ndarray], plan, topology, ents, nodes: CurveNo
         patch = plan.patch_of(face)
         cycle = boundary_cycle(topology.face_edges[face], topology.edge_vertices)
         loop = None if cycle is None else face_loop(cycle, patch.corners, edge_nodes, vertex_node)
-        rows = None if loop is None else loop.corner_rows
-        if rows is None or rows[3] - rows[2] != rows[1] or len(loop.nodes) - rows[3] != rows[2] - rows[1]:
+        if loop is None or not sides_match(len(loop.nodes), loop.corner_rows):
             raise MeshingError(f"face {face}: its curves' nodes do not make a structured grid "
                                f"between corners {list(patch.corners)}")
-        by_shape.setdefault((len(loop.nodes),) + rows, []).append((face, loop.nodes))
+        by_shape.setdefault((len(loop.nodes),) + loop.corner_rows, []).append((face, loop.nodes))
     out = GroupMesh()
     order, quads, counts, coords, sicn = [], [], [], [], []
     inner_so_far = 0
