@@ -143,3 +143,15 @@ def test_a_group_starts_as_soon_as_the_process_beside_ends(repaired, tmp_path, m
     assert entries[0][0] < beside_ended < entries[1][0] < entries[0][0] + 1.5
     assert result.stats["groups_at_once_max"] == 2
     assert beside._end_signal is None  # closed when the groups were done
+
+
+def test_the_scheduler_does_not_wait_while_a_pending_group_has_a_core():
+    """The process beside may end between the children's start and the wait: with a core
+    free and a group pending, the scheduler goes round again at once rather than waiting
+    on its children alone (the next group then waited for the first to end)."""
+    from mesher.engines.gmsh.groups import _waited_on
+
+    gone = BusyBeside(None)  # no process beside: every core is free
+    assert _waited_on({"a": 1}, ["next"], gone, 2) == (["a"], 0.0)
+    assert _waited_on({"a": 1, "b": 2}, ["next"], gone, 2) == (["a", "b"], None)  # no core: wait on the children
+    assert _waited_on({"a": 1}, [], gone, 2) == (["a"], None)  # nothing pending

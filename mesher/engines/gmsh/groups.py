@@ -318,7 +318,12 @@ BESIDE_POLL_SECONDS = 0.1
 
 def _waited_on(running: dict, pending: list, beside: BusyBeside, jobs: int) -> tuple[list, float | None]:
     """What the scheduler waits on, and for how long: the running children's readers and,
-    while a process beside holds a core that a pending group could use, its end."""
+    while a process beside holds a core that a pending group could use, its end. Not at
+    all where a pending group has a core now: the process beside may have ended since
+    the children were started (waiting on the children alone, the next group waited for
+    the first to end: 2.2 s in CI run 80)."""
+    if pending and len(running) < beside.cores_left(jobs):
+        return list(running), 0.0
     if not pending or beside.cores_left(jobs) == jobs:
         return list(running), None
     ended = beside.end_signal()
