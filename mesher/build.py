@@ -416,15 +416,18 @@ def orient(nodes: np.ndarray, conn: np.ndarray, faces: np.ndarray, normals: Face
     flip_against(p, conn, ref)
 
 
-def flip_against(p: np.ndarray, conn: np.ndarray, ref: np.ndarray) -> None:
-    """Reverse (in place) the rows of `conn` (nodes at `p`, (k, n, 3)) that turn against `ref` ((k, 3) normals)."""
+def flip_against(p: np.ndarray, conn: np.ndarray, ref: np.ndarray, turned=None) -> np.ndarray:
+    """Reverse (in place) the rows of `conn` (nodes at `p`, (k, n, 3)) that turn against
+    `ref` ((k, 3) normals); `turned`: the corners' order of a reversed row (default: all
+    of them backwards). Returns which rows were reversed."""
     if conn.shape[1] == 4:
         n_el = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
     else:
         n_el = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     flip = np.einsum("ij,ij->i", n_el, ref) < 0
     if np.any(flip):
-        conn[flip] = conn[flip][:, ::-1]
+        conn[flip] = conn[flip][:, slice(None, None, -1) if turned is None else turned]
+    return flip
 
 
 def _groups(manifest: Manifest, qf, tf, be):

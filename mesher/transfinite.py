@@ -124,21 +124,18 @@ def _shares(one: np.ndarray, other: np.ndarray) -> np.ndarray:
     return so_far / so_far[:, -1:]
 
 
-def corner_sicn(points: np.ndarray, normal: np.ndarray | None = None, normals: np.ndarray | None = None) -> np.ndarray:
+def corner_sicn(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """The signed inverse condition number of each quad ((k, 4, 3) corner positions),
     the least of its corners': 2 (a x b).normal / (|a|^2 + |b|^2) with a, b the edges
     from the corner to the next and to the previous one. It is the engines' minSICN for
     a flat quad (gmsh's, checked on rectangles, trapezoids and kites): 1 for a square,
-    0.8 for a 2:1 rectangle, negative for a corner turned against `normal` (one for
-    all the quads) or its quad's row of `normals` ((k, 3))."""
+    0.8 for a 2:1 rectangle, negative for a corner turned against `normals` (one (3,)
+    for all the quads, or a row per quad, (k, 3))."""
     points = np.asarray(points, dtype=float)
     ahead = np.roll(points, -1, axis=1) - points
     behind = np.roll(points, 1, axis=1) - points
-    crossed = np.cross(ahead, behind)
-    if normals is None:
-        turn = np.einsum("kij,j->ki", crossed, np.asarray(normal, dtype=float))
-    else:
-        turn = np.einsum("kij,kj->ki", crossed, np.asarray(normals, dtype=float))
+    normals = np.broadcast_to(np.asarray(normals, dtype=float), (len(points), 3))
+    turn = np.einsum("kij,kj->ki", np.cross(ahead, behind), normals)
     scale = np.einsum("kij,kij->ki", ahead, ahead) + np.einsum("kij,kij->ki", behind, behind)
     with np.errstate(divide="ignore", invalid="ignore"):
         sicn = np.where(scale > 0, 2.0 * turn / scale, -1.0)

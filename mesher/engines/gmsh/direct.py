@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...build import flip_against
 from ...plan.structured import boundary_cycle
 from ...transfinite import corner_sicn, face_loop, grid, sides_match
 from ..base import MeshingError
@@ -91,20 +92,19 @@ def mesh_here(faces: dict[int, np.ndarray], plan, topology, ents, nodes: CurveNo
         boundary = nodes.coords[nodes.rows_of(tags.ravel())].reshape(len(members), n, 3)
         inner, local = grid(boundary, tuple(rows))
         k, m = len(members), inner.shape[1]
-        points = np.concatenate([boundary, inner], axis=1)[:, local]  # (k, q, 4, 3)
-        normal = np.stack([faces[face] for face, _ in members])
-        turned = np.cross(points[:, :, 2] - points[:, :, 0], points[:, :, 3] - points[:, :, 1])
-        flip = np.einsum("kqj,kj->kq", turned, normal) < 0
-        conn = np.broadcast_to(local, (k,) + local.shape).copy()
-        conn[flip] = conn[flip][:, TURNED]
+        points = np.concatenate([boundary, inner], axis=1)[:, local].reshape(-1, 4, 3)  # (k q, 4, 3)
+        normals = np.repeat(np.stack([faces[face] for face, _ in members]), len(local), axis=0)
+        conn = np.broadcast_to(local, (k,) + local.shape).reshape(-1, 4).copy()
+        flip = flip_against(points, conn, normals, turned=TURNED)
         points[flip] = points[flip][:, TURNED]
+        conn = conn.reshape(k, -1, 4)
         inner_rows = inner_so_far + np.arange(k)[:, None] * m - n  # (k, 1): local row r >= n is inner node r - n
         numbered = np.where(conn < n, np.take_along_axis(tags, np.minimum(conn, n - 1).reshape(k, -1), axis=1)
                             .reshape(conn.shape), -(1 + inner_rows[:, :, None] + conn))
         quads.append(numbered.reshape(-1, 4))
         counts.extend([local.shape[0]] * k)
         coords.append(inner.reshape(-1, 3))
-        sicn.append(corner_sicn(points.reshape(-1, 4, 3), normal=None, normals=np.repeat(normal, local.shape[0], axis=0)))
+        sicn.append(corner_sicn(points, normals))
         order.extend(face for face, _ in members)
         inner_so_far += k * m
     out.face_index = np.asarray(order, dtype=np.int64)
