@@ -36,6 +36,7 @@ from typing import Callable
 import numpy as np
 
 from metrics.quality import aspect_ratio, is_folded, quad_angles, quad_eta, tria_angles
+from . import lbfgs
 
 WELSCH_SCALE_DEG = 12.0
 """Corners further than this from 90 degrees weigh little more than a corner twice as far."""
@@ -47,11 +48,9 @@ LENGTH_WEIGHT = 0.05
 TRIANGLE_BAND_DEG = (35.0, 110.0)
 TRIANGLE_WEIGHT = 1.0
 """A triangle corner's square pull towards 60 degrees."""
-MAX_ITERATIONS = 200
-PLATEAU_ITERATIONS = 25
-PLATEAU_DROP = 1e-4
-"""L-BFGS stops once the last PLATEAU_ITERATIONS steps lowered the energy by less than
-this share of it."""
+STOPPING = lbfgs.Stopping(iterations=200, plateau_iterations=25, plateau_drop=1e-4)
+"""L-BFGS stops after 200 steps, or once the last 25 steps lowered the energy by less
+than 1e-4 of it."""
 PLANAR = 1e-7
 """A face whose nodes lie this close (relative to its size) to their best-fit plane is planar."""
 
@@ -82,18 +81,21 @@ class FaceMesh:
 
 
 def relocate_faces(faces: list[FaceMesh]) -> list[np.ndarray | None]:
-    """`relocate_face` for each of `faces`, each minimised on its own: a face's new places
-    depend on its mesh alone. (One minimisation over a group's faces together saved a
-    third of the time but, its steps shared, lost quality: G1 xi 94.48 -> 94.22.)"""
-    out = []
-    for face in faces:
-        p = _prepare(face)
-        if p is None:
-            out.append(None)
-            continue
-        problem = _Energy(p.flat, p.movable, p.quads, p.trias, p.quad_sign, p.tria_sign, p.typical)
-        solved = _minimise(problem, p.flat[p.movable].ravel(), 0.1 * p.typical, MAX_ITERATIONS)
-        out.append(_finish(face, p, solved.reshape(-1, 2)))
+    """`relocate_face` for each of `faces`, each minimised on its own (`lbfgs.minimise`
+    takes every face's steps through the same numpy calls): a face's new places depend
+    on its mesh alone, the same bits whichever faces are relocated with it. (One
+    minimisation over a group's faces together, their steps shared, lost quality: G1
+    xi 94.48 -> 94.22.)"""
+    prepared = [_prepare(face) for face in faces]
+    todo = [i for i, p in enumerate(prepared) if p is not None]
+    out: list[np.ndarray | None] = [None] * len(faces)
+    if not todo:
+        return out
+    energy = _Energy([prepared[i] for i in todo])
+    solved = lbfgs.minimise(energy, [prepared[i].flat[prepared[i].movable].ravel() for i in todo],
+                            np.array([0.1 * prepared[i].typical for i in todo]), STOPPING)
+    for i, x in zip(todo, solved):
+        out[i] = _finish(faces[i], prepared[i], x.reshape(-1, 2))
     return out
 
 
@@ -149,82 +151,6 @@ def _finish(face: FaceMesh, p: _Prepared, moved_flat: np.ndarray) -> np.ndarray 
     return None if chosen is None else chosen[p.movable]
 
 
-def _minimise(energy, x: np.ndarray, first_move: float, iterations: int,
-              memory: int = 8) -> np.ndarray:
-    """Limited-memory BFGS with a backtracking line search, in plain numpy (scipy's
-    Fortran L-BFGS-B spent most of its time in threaded BLAS calls on vectors of a few
-    hundred entries: 1.6 s against 0.24 s single-threaded on one W1 face). The first
-    step moves no node more than `first_move`. Stops when a step no longer lowers the
-    energy by a relative 1e-9, three times running, or when the last PLATEAU_ITERATIONS
-    steps together lowered it by less than PLATEAU_DROP of it."""
-    value, grad = energy(x)
-    history: list[tuple[np.ndarray, np.ndarray, float, float, float]] = []  # s, y, 1 / sy, sy, yy
-    stalled = 0
-    values = [value]
-    for _ in range(iterations):
-        direction = -_two_loop(grad, history)
-        slope = _dot(grad, direction)
-        if slope >= 0.0:
-            history.clear()
-            direction, slope = -grad, -_dot(grad, grad)
-        if slope == 0.0:
-            break
-        step = 1.0 if history else first_move / max(float(np.abs(direction).max()), 1e-300)
-        while True:
-            trial = x + step * direction
-            trial_value, trial_grad = energy(trial)
-            if np.isfinite(trial_value) and trial_value <= value + 1e-4 * step * slope:
-                break
-            step *= 0.5
-            if step * float(np.abs(direction).max()) < 1e-9 * first_move:
-                return x
-        s, y = trial - x, trial_grad - grad
-        sy, yy = _dot(s, y), _dot(y, y)
-        if sy > 1e-12 * float(np.sqrt(_dot(s, s) * yy)):
-            history.append((s, y, 1.0 / sy, sy, yy))
-            if len(history) > memory:
-                history.pop(0)
-        stalled = stalled + 1 if value - trial_value <= 1e-9 * max(abs(value), 1.0) else 0
-        x, value, grad = trial, trial_value, trial_grad
-        values.append(value)
-        if stalled >= 3 or (len(values) > PLATEAU_ITERATIONS
-                            and values[-1 - PLATEAU_ITERATIONS] - value <= PLATEAU_DROP * abs(value)):
-            break
-    return x
-
-
-def _two_loop(grad: np.ndarray, history) -> np.ndarray:
-    """The inverse Hessian estimate of L-BFGS applied to `grad`."""
-    q = grad.copy()
-    alphas = []
-    for s, y, rho, _, _ in reversed(history):
-        a = rho * _dot(s, q)
-        q -= a * y
-        alphas.append(a)
-    if history:
-        _, _, _, sy, yy = history[-1]
-        q *= sy / yy
-    for (s, y, rho, _, _), a in zip(history, reversed(alphas)):
-        b = rho * _dot(y, q)
-        q += (a - b) * s
-    return q
-
-
-def _dot(a: np.ndarray, b: np.ndarray) -> float:
-    """a . b summed by numpy's pairwise sum: the same bits whatever BLAS and its threads.
-    `np.add.reduce` is what `np.sum` calls, without its Python wrapping (80,000 calls on
-    W1: a quarter of the relocation's time went to the wrapping)."""
-    return float(_sum(a * b))
-
-
-def _sum(a: np.ndarray) -> float:
-    """`np.sum(a)`, the same bits, without its Python wrapping."""
-    return _add_reduce(a, axis=None)
-
-
-_add_reduce = np.add.reduce
-
-
 def _nothing_to_gain(xyz, quads, trias) -> bool:
     """Every quad already within 80-100 degrees and no triangle."""
     if len(trias):
@@ -258,32 +184,58 @@ def _signed_angles(flat: np.ndarray, elems: np.ndarray) -> np.ndarray:
 
 
 class _Energy:
-    """The function L-BFGS minimises, and its gradient, over the movable nodes' plane
-    coordinates. Every corner of every element is one row: its node, the next and the
-    previous corner's nodes (the edge to the next corner is the element's edge), and the
-    element's turn; the quads' rows come first, four per quad, then the triangles'."""
+    """The function L-BFGS minimises over the movable nodes' plane coordinates, for any
+    of the prepared faces (`lbfgs.Energy`): each face's value and the gradient."""
 
-    def __init__(self, flat, movable, quads, trias, quad_sign, tria_sign, typical: float):
-        """`typical`: the face's typical edge length."""
-        self.movable = movable
+    def __init__(self, faces: list[_Prepared]):
+        self.faces = faces
+        self._batch: tuple[tuple[int, ...], _Batch] | None = None
+
+    def __call__(self, x: np.ndarray, problems: np.ndarray):
+        key = tuple(int(k) for k in problems)
+        if self._batch is None or self._batch[0] != key:
+            self._batch = (key, _Batch([self.faces[k] for k in key]))
+        return self._batch[1](x)
+
+
+class _Batch:
+    """Faces' energies, laid end to end. Every corner of every element is one row: its
+    node, the next and the previous corner's nodes (the edge to the next corner is the
+    element's edge), and the element's turn; the quads' rows come first, four per quad,
+    face after face, then the triangles'. Each face's value is summed over its own rows
+    in their order, and each node's gradient over the rows that use it, so a face's
+    figures are the same bits whichever faces are beside it."""
+
+    def __init__(self, faces: list[_Prepared]):
+        offset = np.concatenate([[0], np.cumsum([len(f.flat) for f in faces])[:-1]]).astype(np.int64)
+        ids = np.arange(len(faces))
+        quads = np.concatenate([np.zeros((0, 4), dtype=np.int64)] + [f.quads + o for f, o in zip(faces, offset)])
+        trias = np.concatenate([np.zeros((0, 3), dtype=np.int64)] + [f.trias + o for f, o in zip(faces, offset)])
+        self.quad_face = np.repeat(ids, [len(f.quads) for f in faces])
+        self.tria_face = np.repeat(ids, [len(f.trias) for f in faces])
+        self.corner_face = np.concatenate([np.repeat(self.quad_face, 4), np.repeat(self.tria_face, 3)])
+        self.movable = np.concatenate([f.movable + o for f, o in zip(faces, offset)])
         # the plane coordinates one array each: the arithmetic below is the same, element
         # for element, as on (n, 2) rows, without strided columns and their views
-        self.flat_x, self.flat_y = flat[:, 0].copy(), flat[:, 1].copy()
-        self.typical, self.log_typical = typical, float(np.log(typical))
+        self.flat_x = np.concatenate([f.flat[:, 0] for f in faces])
+        self.flat_y = np.concatenate([f.flat[:, 1] for f in faces])
+        typical = np.array([f.typical for f in faces])
+        self.shortest2 = ((1e-12 * typical) ** 2)[self.corner_face]
+        self.log_typical = np.log(typical)[self.corner_face]
         self.n_quad_corners = 4 * len(quads)
         self.node = np.concatenate([quads.ravel(), trias.ravel()])
-        self.next = np.concatenate([np.roll(quads, -1, axis=1).ravel(), np.roll(trias, -1, axis=1).ravel()])
-        self.prev = np.concatenate([np.roll(quads, 1, axis=1).ravel(), np.roll(trias, 1, axis=1).ravel()])
-        self.sign = np.concatenate([np.repeat(quad_sign, 4), np.repeat(tria_sign, 3)])
-        self.scatter = np.concatenate([self.next, self.prev, self.node])
-        self.n = len(flat)
+        # the rows of each corner's next and previous corner in its element
+        self.next_corner = np.concatenate([_turned(len(quads), 4, 1), 4 * len(quads) + _turned(len(trias), 3, 1)])
+        self.prev_corner = np.concatenate([_turned(len(quads), 4, -1), 4 * len(quads) + _turned(len(trias), 3, -1)])
+        self.sign = np.concatenate([np.repeat(f.quad_sign, 4) for f in faces] + [np.repeat(f.tria_sign, 3) for f in faces])
+        self.n, self.n_faces = len(self.flat_x), len(faces)
 
     def __call__(self, x: np.ndarray):
         px, py = self.flat_x.copy(), self.flat_y.copy()
         px[self.movable], py[self.movable] = x[0::2], x[1::2]
         cx, cy = px[self.node], py[self.node]
-        nx, ny = px[self.next] - cx, py[self.next] - cy  # the edge to the next corner
-        qx, qy = px[self.prev] - cx, py[self.prev] - cy  # the edge to the previous one
+        nx, ny = cx[self.next_corner] - cx, cy[self.next_corner] - cy  # the edge to the next corner
+        qx, qy = -nx[self.prev_corner], -ny[self.prev_corner]  # the edge to the previous one
         cross = nx * qy - ny * qx
         dot = nx * qx + ny * qy
         angle = np.arctan2(cross, dot) * self.sign
@@ -292,42 +244,64 @@ class _Energy:
         penalty[:q], slope[:q] = _corner_penalty(angle[:q], True)
         penalty[q:], slope[q:] = _corner_penalty(angle[q:], False)
         closing = np.minimum(angle - _FIVE_DEGREES, 0.0)
-        value = float(_sum(penalty + 100.0 * closing ** 2))
+        penalty += 100.0 * closing ** 2
         slope = (slope + 200.0 * closing) * self.sign
         # d angle = (dot d cross - cross d dot) / (cross^2 + dot^2)
         norm2 = np.maximum(cross ** 2 + dot ** 2, 1e-300)
         by_cross, by_dot = slope * dot / norm2, -slope * cross / norm2
-        length_value, edge_x, edge_y = self._lengths(nx, ny)
-        next_x = by_cross * qy + by_dot * qx  # by the next corner, the previous one, the corner itself
+        edge_x, edge_y = self._lengths(nx, ny, penalty)
+        value = np.bincount(self.corner_face, weights=penalty, minlength=self.n_faces)
+        next_x = by_cross * qy + by_dot * qx  # by the next corner's node, then by the previous one's
         next_x += edge_x
         next_y = -by_cross * qx + by_dot * qy
         next_y += edge_y
         prev_x = -by_cross * ny + by_dot * nx
         prev_y = by_cross * nx + by_dot * ny
-        grad_x = np.bincount(self.scatter, weights=np.concatenate([next_x, prev_x, -(next_x + prev_x)]),
-                             minlength=self.n)
-        grad_y = np.bincount(self.scatter, weights=np.concatenate([next_y, prev_y, -(next_y + prev_y)]),
-                             minlength=self.n)
+        # a corner's node is its previous corner's next and its next corner's previous
+        own_x = next_x[self.prev_corner] + prev_x[self.next_corner] - (next_x + prev_x)
+        own_y = next_y[self.prev_corner] + prev_y[self.next_corner] - (next_y + prev_y)
+        grad_x = np.bincount(self.node, weights=own_x, minlength=self.n)
+        grad_y = np.bincount(self.node, weights=own_y, minlength=self.n)
         grad = np.empty(2 * len(self.movable))
         grad[0::2], grad[1::2] = grad_x[self.movable], grad_y[self.movable]
-        return value + length_value, grad
+        return value, grad
 
-    def _lengths(self, edge_x: np.ndarray, edge_y: np.ndarray):
-        """The edge-length terms and their gradient by each corner's edge to the next."""
-        length = np.maximum(np.sqrt(edge_x ** 2 + edge_y ** 2), 1e-12 * self.typical)
-        log_length = np.log(length)
+    def _lengths(self, edge_x: np.ndarray, edge_y: np.ndarray, value: np.ndarray):
+        """The edge-length terms, added to each corner's `value` (a corner's term is
+        that of its edge to the next corner; an element's pairs of edges are counted at
+        its first corner), and their gradient by each corner's edge to the next."""
+        length2 = np.maximum(edge_x ** 2 + edge_y ** 2, self.shortest2)
+        log_length = 0.5 * np.log(length2)
         pull = log_length - self.log_typical
-        value = LENGTH_WEIGHT * float(_sum(pull ** 2))
+        value += LENGTH_WEIGHT * pull ** 2
         by_log = 2.0 * LENGTH_WEIGHT * pull
         q = self.n_quad_corners
         for part, k in ((slice(0, q), 4), (slice(q, None), 3)):
-            logs = log_length[part].reshape(-1, k)
-            ratio = logs[:, :, None] - logs[:, None, :]  # every pair of the element's edges
-            excess = np.sign(ratio) * np.maximum(np.abs(ratio) - np.log(ASPECT_LIMIT), 0.0)
-            value += 0.5 * ASPECT_WEIGHT * float(_sum(excess ** 2))
-            by_log[part] += 2.0 * ASPECT_WEIGHT * _add_reduce(excess, axis=2).ravel()
-        scale = by_log / length ** 2
-        return value, scale * edge_x, scale * edge_y
+            logs = [log_length[part][i::k] for i in range(k)]  # every element's edge i
+            pull_by = [np.zeros(len(logs[0])) for _ in range(k)]
+            total = np.zeros(len(logs[0]))
+            for i, j in _PAIRS[k]:  # each pair of the element's edges once
+                ratio = logs[i] - logs[j]
+                excess = np.maximum(ratio - _LOG_ASPECT, 0.0) + np.minimum(ratio + _LOG_ASPECT, 0.0)
+                total += excess ** 2
+                pull_by[i] += excess
+                pull_by[j] -= excess
+            value[part][0::k] += ASPECT_WEIGHT * total  # an element's pairs counted at its first corner
+            for i in range(k):
+                by_log[part][i::k] += 2.0 * ASPECT_WEIGHT * pull_by[i]
+        scale = by_log / length2
+        return scale * edge_x, scale * edge_y
+
+
+def _turned(n_elements: int, k: int, by: int) -> np.ndarray:
+    """For the corners of `n_elements` elements of `k` corners, row after row, the row of
+    the corner `by` places further round the same element."""
+    corners = np.arange(n_elements * k).reshape(-1, k)
+    return np.roll(corners, -by, axis=1).ravel()
+
+
+_PAIRS = {k: [(i, j) for i in range(k) for j in range(i + 1, k)] for k in (3, 4)}
+_LOG_ASPECT = float(np.log(ASPECT_LIMIT))
 
 
 _FIVE_DEGREES = np.radians(5.0)
@@ -446,17 +420,19 @@ def relocate_raw(raw, faces: list[int]) -> int:
     fixed = np.concatenate(fixed)
     row_of = np.argsort(raw.node_ids, kind="stable")
     sorted_ids = raw.node_ids[row_of]
-    moved = 0
+    meshes, places = [], []
     for face in sorted(wanted & set(elements)):
         quads, trias = (np.concatenate([np.zeros((0, k), dtype=np.int64)]
                                        + [c for c in elements[face] if c.shape[1] == k]) for k in (4, 3))
         nodes = np.unique(np.concatenate([quads.ravel(), trias.ravel()]))
         inner = ~np.isin(nodes, fixed) & ~np.isin(nodes, _boundary_nodes(quads, trias))
         rows = row_of[np.searchsorted(sorted_ids, nodes)]
-        face_mesh = FaceMesh(raw.coords[rows], np.searchsorted(nodes, quads), np.searchsorted(nodes, trias), inner)
-        new = relocate_faces([face_mesh])[0]
+        meshes.append(FaceMesh(raw.coords[rows], np.searchsorted(nodes, quads), np.searchsorted(nodes, trias), inner))
+        places.append(rows[inner])
+    moved = 0
+    for rows, new in zip(places, relocate_faces(meshes)):
         if new is not None:
-            raw.coords[rows[inner]] = new
+            raw.coords[rows] = new
             moved += 1
     return moved
 

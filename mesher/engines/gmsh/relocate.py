@@ -10,20 +10,25 @@ from .extract import GMSH_QUAD, GMSH_TRIANGLE
 
 def relocate_in_model(tags: list[int]) -> int:
     """Move the inner nodes of the meshed gmsh faces `tags` where `relocate_faces` finds
-    better places for them; returns how many faces moved. A face gmsh cannot answer for
-    (it raises plain Exception) keeps its mesh: the relocation only ever improves one."""
+    better places for them (all the faces in one call: their minimisations share numpy's
+    calls); returns how many faces moved. A face gmsh cannot answer for (it raises plain
+    Exception) keeps its mesh: the relocation only ever improves one."""
     import gmsh
 
-    moved = 0
+    read = []
     for tag in sorted(tags):
         try:
-            face, node_tags = _face_mesh(tag)
-            new = relocate_faces([face])[0]
-            if new is None:
-                continue
+            read.append((tag, *_face_mesh(tag)))
+        except Exception:  # noqa: BLE001 - gmsh's errors are plain Exceptions
+            continue
+    moved = 0
+    for (tag, face, node_tags), new in zip(read, relocate_faces([face for _, face, _ in read])):
+        if new is None:
+            continue
+        try:
             params = gmsh.model.getParametrization(2, tag, new.ravel().tolist())
             params = np.asarray(params, dtype=float).reshape(-1, 2)
-        except Exception:  # noqa: BLE001 - gmsh's errors are plain Exceptions
+        except Exception:  # noqa: BLE001
             continue
         for node, xyz, uv in zip(node_tags[face.inner], new, params):
             gmsh.model.mesh.setNode(int(node), xyz.tolist(), uv.tolist())
@@ -50,7 +55,12 @@ def _face_mesh(tag: int) -> tuple[FaceMesh, np.ndarray]:
             trias = rows.reshape(-1, 3)
 
     def on_surface(points: np.ndarray) -> np.ndarray:
-        closest, _ = model.getClosestPoint(2, tag, points.ravel().tolist())
+        """The nearest points on the face; where gmsh cannot tell, not-a-number (the
+        relocation then leaves the face as it was)."""
+        try:
+            closest, _ = model.getClosestPoint(2, tag, points.ravel().tolist())
+        except Exception:  # noqa: BLE001
+            return np.full_like(points, np.nan)
         return np.asarray(closest, dtype=float).reshape(-1, 3)
 
     return FaceMesh(coords, quads, trias, inner, on_surface), node_tags
