@@ -107,3 +107,20 @@ def test_faces_relocated_together_move_as_each_would_alone():
     # and in another order
     again = relocate_faces(faces[::-1])[::-1]
     assert all((a is None and b is None) or a.tobytes() == b.tobytes() for a, b in zip(again, together))
+
+
+def test_a_face_whose_surface_cannot_be_found_keeps_its_mesh_and_the_others_move():
+    """gmsh's side answers not-a-number where it cannot put a warped face's nodes back
+    on its surface (`engines.gmsh.relocate`): that face is left as meshed, and the faces
+    relocated with it move as they would alone."""
+    def lift(x, y):
+        return 2e-4 * x * y
+
+    warped_xyz, warped_quads, warped_inner = _grid(TRAPEZOID, 20, 10, lift)
+    warped = FaceMesh(warped_xyz, warped_quads, np.zeros((0, 3), dtype=np.int64), warped_inner,
+                      lambda points: np.full_like(points, np.nan))
+    xyz, quads, inner = _grid(TRAPEZOID, 20, 10)
+    flat = FaceMesh(xyz, quads, np.zeros((0, 3), dtype=np.int64), inner)
+    moved = relocate_faces([warped, flat])
+    assert moved[0] is None
+    assert moved[1] is not None and moved[1].tobytes() == relocate_faces([flat])[0].tobytes()
