@@ -38,25 +38,26 @@ def face_loop(cycle, corners, edge_nodes, vertex_node) -> FaceLoop | None:
     vertex's node. The walk starts at the first corner and goes the way that meets the
     second corner before the fourth, as an engine's transfinite mesher orders it. None
     where the corners are not on the loop in that order."""
-    nodes: list[int] = []
+    nodes: list[int] = []  # plain ints: a face's few nodes cost numpy more in calls than in work
     at_vertex: dict[int, int] = {}
     for edge, start, _end in cycle:
         at_vertex.setdefault(start, len(nodes))
-        nodes.append(vertex_node(start))
-        nodes.extend(edge_nodes(edge, start))
+        nodes.append(int(vertex_node(start)))
+        nodes.extend(np.asarray(edge_nodes(edge, start)).tolist())
     if any(c not in at_vertex for c in corners) or len(set(corners)) != 4:
         return None
     n = len(nodes)
     first = at_vertex[corners[0]]
     ahead = {c: (at_vertex[c] - first) % n for c in corners[1:]}
-    order = np.arange(first, first + n) % n
     if ahead[corners[1]] > ahead[corners[3]]:  # the second corner comes last this way round: walk the other way
-        order = (first - np.arange(n)) % n
+        walked = nodes[first::-1] + nodes[:first:-1]
         ahead = {c: (n - r) % n for c, r in ahead.items()}
+    else:
+        walked = nodes[first:] + nodes[:first]
     rows = (0, ahead[corners[1]], ahead[corners[2]], ahead[corners[3]])
     if not rows[0] < rows[1] < rows[2] < rows[3]:
         return None
-    return FaceLoop(np.asarray(nodes, dtype=np.int64)[order], rows)
+    return FaceLoop(np.array(walked, dtype=np.int64), rows)
 
 
 def grid(loop: np.ndarray, corner_rows: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray] | None:
