@@ -25,7 +25,8 @@ STALL_DROP = 1e-9
 
 Energy = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 """energy(x, problems) -> (each listed problem's value, the gradient over x): x holds the
-listed problems' coordinates end to end, in the order of `problems`."""
+listed problems' coordinates end to end, in the order of `problems` (any subset of the
+problems, in increasing order)."""
 
 
 @dataclass
@@ -78,7 +79,14 @@ def minimise(energy: Energy, starts: list[np.ndarray], first_moves: np.ndarray, 
         searching, accepted = run.active.copy(), np.zeros_like(run.active)
         while searching.any():
             trial = run.x + step[run.owner] * direction
-            trial_value, trial_grad = energy(trial, run.problems)
+            # only the problems still searching are worked out (a backtracking step is
+            # usually one or two problems'); each one's figures do not depend on the others
+            coords = searching[run.owner]
+            some_value, some_grad = energy(trial[coords], run.problems[searching])
+            trial_value = np.full(len(searching), np.nan)
+            trial_value[searching] = some_value
+            trial_grad = np.zeros(len(trial))
+            trial_grad[coords] = some_grad
             with np.errstate(invalid="ignore"):
                 ok = searching & np.isfinite(trial_value) & (trial_value <= run.value + ARMIJO * step * slope)
             took = ok[run.owner]

@@ -187,15 +187,21 @@ class _Energy:
     """The function L-BFGS minimises over the movable nodes' plane coordinates, for any
     of the prepared faces (`lbfgs.Energy`): each face's value and the gradient."""
 
+    KEPT = 3
+    """Batches kept, the latest used: the faces still being minimised (asked at every
+    step) and the few of a line search's backtracking."""
+
     def __init__(self, faces: list[_Prepared]):
         self.faces = faces
-        self._batch: tuple[tuple[int, ...], _Batch] | None = None
+        self._batches: dict[tuple[int, ...], _Batch] = {}
 
     def __call__(self, x: np.ndarray, problems: np.ndarray):
-        key = tuple(int(k) for k in problems)
-        if self._batch is None or self._batch[0] != key:
-            self._batch = (key, _Batch([self.faces[k] for k in key]))
-        return self._batch[1](x)
+        key = tuple(problems.tolist())
+        batch = self._batches.pop(key, None) or _Batch([self.faces[k] for k in key])
+        self._batches[key] = batch
+        while len(self._batches) > self.KEPT:
+            del self._batches[next(iter(self._batches))]
+        return batch(x)
 
 
 class _Batch:
