@@ -217,9 +217,9 @@ class _Batch:
         ids = np.arange(len(faces))
         quads = np.concatenate([np.zeros((0, 4), dtype=np.int64)] + [f.quads + o for f, o in zip(faces, offset)])
         trias = np.concatenate([np.zeros((0, 3), dtype=np.int64)] + [f.trias + o for f, o in zip(faces, offset)])
-        self.quad_face = np.repeat(ids, [len(f.quads) for f in faces])
-        self.tria_face = np.repeat(ids, [len(f.trias) for f in faces])
-        self.corner_face = np.concatenate([np.repeat(self.quad_face, 4), np.repeat(self.tria_face, 3)])
+        quad_face = np.repeat(ids, [len(f.quads) for f in faces])
+        tria_face = np.repeat(ids, [len(f.trias) for f in faces])
+        self.corner_face = np.concatenate([np.repeat(quad_face, 4), np.repeat(tria_face, 3)])
         self.movable = np.concatenate([f.movable + o for f, o in zip(faces, offset)])
         # the plane coordinates one array each: the arithmetic below is the same, element
         # for element, as on (n, 2) rows, without strided columns and their views
@@ -233,7 +233,8 @@ class _Batch:
         # the rows of each corner's next and previous corner in its element
         self.next_corner = np.concatenate([_turned(len(quads), 4, 1), 4 * len(quads) + _turned(len(trias), 3, 1)])
         self.prev_corner = np.concatenate([_turned(len(quads), 4, -1), 4 * len(quads) + _turned(len(trias), 3, -1)])
-        self.sign = np.concatenate([np.repeat(f.quad_sign, 4) for f in faces] + [np.repeat(f.tria_sign, 3) for f in faces])
+        self.sign = np.concatenate([np.repeat(f.quad_sign, 4) for f in faces]
+                                   + [np.repeat(f.tria_sign, 3) for f in faces])
         self.n, self.n_faces = len(self.flat_x), len(faces)
 
     def __call__(self, x: np.ndarray):
