@@ -308,15 +308,18 @@ def axis_rule_web(direction: np.ndarray) -> np.ndarray:
 _ROLE_PREFERENCE = {"regular": 0, "warped": 0, "flange": 1, "web_strip": 2}
 
 
-def _standing_rank(manifest: Manifest, shells: _Shells, element: int) -> tuple:
+def _standing_rank(manifest: Manifest, face_index: int) -> tuple:
     """Which of the shells a beam is an edge of it stands on: plating, then a flange, then a
-    web strip, then the lowest plate id and face."""
-    face = manifest.face(int(shells.face[element]))
-    return (_ROLE_PREFERENCE.get(face.role, 3), plate_source(face) or 0, face.index, element)
+    web strip, then the lowest plate id and face (then the lowest element, the caller's)."""
+    face = manifest.face(face_index)
+    return (_ROLE_PREFERENCE.get(face.role, 3), plate_source(face) or 0, face.index)
 
 
 def beam_frames(manifest: Manifest, shells: _Shells, beams: np.ndarray, beam_edge: np.ndarray):
-    """(web, flange, plate offset) of every beam; see `ShellMesh.beam_web`."""
+    """(web, flange, plate offset) of every beam; see `ShellMesh.beam_web`. Worked out for
+    all beams at once, with the arithmetic of one beam at a time: a row's dot product
+    summed along the row and `np.linalg.norm` by rows give the bits of the same on one
+    beam's vectors (30 x 30 grid: 34,000 beams, 0.86 s one by one)."""
     nb = len(beams)
     web, flange, offset = np.zeros((nb, 3)), np.zeros((nb, 3)), np.zeros(nb)
     if not nb:
@@ -324,40 +327,41 @@ def beam_frames(manifest: Manifest, shells: _Shells, beams: np.ndarray, beam_edg
     rods = {r.id: r for r in manifest.rods}
     at = shells.elements_at(beams)
     nodes = shells.nodes
-    along = np.zeros((nb, 3))
-    rod_of = []
+    along = nodes[beams[:, 1]] - nodes[beams[:, 0]]
+    along = along / np.linalg.norm(along, axis=1)[:, None]
+    rod_of = [rods.get(manifest.edge(e).rod) for e in beam_edge.tolist()]
+    face_rank: dict[int, tuple] = {}  # face -> `_standing_rank`, each found once
+    standing = np.full(nb, -1, dtype=np.int64)  # the element a beam stands on, -1 for none
     for i, (a, b) in enumerate(beams.tolist()):
-        d = nodes[b] - nodes[a]
-        d = d / np.linalg.norm(d)
-        rod_id = manifest.edge(int(beam_edge[i])).rod
-        rod = rods.get(rod_id)
+        rod = rod_of[i]
         on = at.get((min(a, b), max(a, b)), [])
         if on and (rod is None or rod.kind != "pillar"):
-            e = min(on, key=lambda e: _standing_rank(manifest, shells, e))
-            n = shells.normal[e] - (shells.normal[e] @ d) * d
-            n /= np.linalg.norm(n)
-            wanted = None if rod is None or rod.side is None else np.asarray(rod.side, float)
-            w = n if wanted is not None and float(n @ wanted) > 0 else -n
-            offset[i] = manifest.face(int(shells.face[e])).thickness / 2.0
-        else:
-            w = axis_rule_web(d)
-        along[i] = d
-        web[i] = w
-        rod_of.append(rod)
+            for e in on:
+                f = int(shells.face[e])
+                if f not in face_rank:
+                    face_rank[f] = _standing_rank(manifest, f)
+            standing[i] = min(on, key=lambda e: (*face_rank[int(shells.face[e])], e))
+    rows = np.flatnonzero(standing >= 0)
+    elements = standing[rows]
+    d, normal = along[rows], shells.normal[elements]
+    n = normal - (normal * d).sum(axis=1)[:, None] * d
+    n = n / np.linalg.norm(n, axis=1)[:, None]
+    wanted = np.array([(0.0, 0.0, 0.0) if rod_of[i] is None or rod_of[i].side is None else rod_of[i].side
+                       for i in rows.tolist()], dtype=float).reshape(-1, 3)  # none asked: -n, as (0, 0, 0) gives
+    web[rows] = np.where(((n * wanted).sum(axis=1) > 0)[:, None], n, -n)
+    offset[rows] = [manifest.face(int(shells.face[e])).thickness / 2.0 for e in elements.tolist()]
+    for i in np.flatnonzero(standing < 0).tolist():
+        web[i] = axis_rule_web(along[i])
     # the cross products of all beams at once (numpy's cross is the same arithmetic row by row)
     across = np.cross(along, web)
+    toward = across.copy()
     by_points = [i for i, rod in enumerate(rod_of) if rod is not None and rod.flange is None and len(rod.points) == 2]
-    toward_points = np.cross(np.array([np.subtract(rod_of[i].points[1], rod_of[i].points[0]) for i in by_points],
-                                      dtype=float).reshape(-1, 3), web[by_points])
-    toward_row = dict(zip(by_points, range(len(by_points))))
+    toward[by_points] = np.cross(np.array([np.subtract(rod_of[i].points[1], rod_of[i].points[0]) for i in by_points],
+                                          dtype=float).reshape(-1, 3), web[by_points])
     for i, rod in enumerate(rod_of):
         if rod is not None and rod.flange is not None:
-            toward = np.asarray(rod.flange, float)
-        elif i in toward_row:
-            toward = toward_points[toward_row[i]]
-        else:
-            toward = across[i]
-        flange[i] = across[i] if float(across[i] @ toward) >= 0 else -across[i]
+            toward[i] = np.asarray(rod.flange, float)
+    flange[:] = np.where(((across * toward).sum(axis=1) >= 0)[:, None], across, -across)
     return web, flange, offset
 
 
