@@ -375,13 +375,16 @@ def plate_side_nodes(manifest: Manifest, shells: _Shells) -> dict[tuple[int, int
         if not len(ids) or len(entry.corners) < 3:
             continue
         xyz = shells.nodes[ids]
-        corners = np.asarray(entry.corners, float)
-        for k in range(len(corners)):
-            p0, p1 = corners[k], corners[(k + 1) % len(corners)]
-            seg = p1 - p0
-            s = np.clip((xyz - p0) @ seg / max(float(seg @ seg), 1e-300), 0.0, 1.0)
-            dist = np.linalg.norm(xyz - (p0 + s[:, None] * seg), axis=1)
-            hit = ids[dist <= tol]
+        # every side at once, side k as one side alone would be worked out: the stacked
+        # products are numpy's matrix-vector product of each side, the sums along rows
+        p0 = np.asarray(entry.corners, float)
+        seg = np.roll(p0, -1, axis=0) - p0
+        from_start = xyz[None] - p0[:, None]
+        along = np.matmul(from_start, seg[:, :, None])[..., 0] / np.maximum((seg * seg).sum(axis=1), 1e-300)[:, None]
+        s = np.clip(along, 0.0, 1.0)
+        dist = np.linalg.norm(xyz[None] - (p0[:, None] + s[..., None] * seg[:, None]), axis=2)
+        for k in range(len(p0)):
+            hit = ids[dist[k] <= tol]
             if len(hit):
                 out[(entry.id, k + 1)] = hit
     return out
