@@ -49,20 +49,18 @@ def minimise(energy: Energy, starts: list[np.ndarray], first_moves: np.ndarray, 
         raise ValueError("every problem needs at least one coordinate")
     first_moves = np.asarray(first_moves, dtype=float)
     result: list[np.ndarray | None] = [None] * len(starts)
-    run = _Run(np.arange(len(starts)), sizes, np.concatenate(starts), first_moves)
-    run.value, run.grad = energy(run.x, run.problems)
+    run = _Run(sizes, np.concatenate(starts), first_moves)
+    run.value, run.grad = energy(run.x, np.arange(len(starts)))
     values = [run.value.copy()]
 
     def finish(done: np.ndarray) -> None:
         for k in np.flatnonzero(done):
-            result[run.problems[k]] = run.x[run.start[k] : run.start[k] + run.size[k]].copy()
+            result[k] = run.x[run.start[k] : run.start[k] + run.size[k]].copy()
         run.active &= ~done
 
     for _ in range(stop.iterations):
         if not run.active.any():
             break
-        if run.active.sum() * 2 <= len(run.active):
-            values = run.keep_active(values)
         direction = -run.two_loop(run.grad)
         direction[~run.active[run.owner]] = 0.0
         slope = run.segment_sum(run.grad * direction)
@@ -79,10 +77,11 @@ def minimise(energy: Energy, starts: list[np.ndarray], first_moves: np.ndarray, 
         searching, accepted = run.active.copy(), np.zeros_like(run.active)
         while searching.any():
             trial = run.x + step[run.owner] * direction
-            # only the problems still searching are worked out (a backtracking step is
-            # usually one or two problems'); each one's figures do not depend on the others
+            # only the problems still searching are worked out (never the finished ones;
+            # a backtracking step is usually one or two problems'): each one's figures do
+            # not depend on the others
             coords = searching[run.owner]
-            some_value, some_grad = energy(trial[coords], run.problems[searching])
+            some_value, some_grad = energy(trial[coords], np.flatnonzero(searching))
             trial_value = np.full(len(searching), np.nan)
             trial_value[searching] = some_value
             trial_grad = np.zeros(len(trial))
@@ -114,12 +113,12 @@ def minimise(energy: Energy, starts: list[np.ndarray], first_moves: np.ndarray, 
 
 
 class _Run:
-    """The problems still being minimised, their coordinates end to end, and each one's
+    """The problems being minimised, their coordinates end to end, and each one's
     state: its correction history (the newest `count[k]` of the MEMORY rows of S, Y, ...,
     the newest last), line-search start, stall count."""
 
-    def __init__(self, problems: np.ndarray, size: np.ndarray, x: np.ndarray, first_moves: np.ndarray):
-        self.problems, self.size, self.x = problems, size, x
+    def __init__(self, size: np.ndarray, x: np.ndarray, first_moves: np.ndarray):
+        self.size, self.x = size, x
         self.start = np.concatenate([[0], np.cumsum(size)[:-1]]).astype(np.int64)
         self.owner = np.repeat(np.arange(len(size)), size)
         self.first_moves = first_moves
@@ -178,19 +177,3 @@ class _Run:
                 shifted = [np.where(mask, rows[j + 1], rows[j]) for j in range(MEMORY - 1)]
                 rows[:] = shifted + [np.where(mask, new, rows[-1])]
         self.count = np.where(which, np.minimum(self.count + 1, MEMORY), self.count)
-
-    def keep_active(self, values: list[np.ndarray]) -> list[np.ndarray]:
-        """Drop the finished problems (their results are kept), so that the energy is no
-        longer worked out for them; returns `values` for the problems kept."""
-        keep = self.active
-        coords = keep[self.owner]
-        self.problems, self.size = self.problems[keep], self.size[keep]
-        self.start = np.concatenate([[0], np.cumsum(self.size)[:-1]]).astype(np.int64)
-        self.owner = np.repeat(np.arange(len(self.size)), self.size)
-        self.x, self.grad = self.x[coords], self.grad[coords]
-        self.s, self.y = [row[coords] for row in self.s], [row[coords] for row in self.y]
-        self.rho, self.sy, self.yy = ([row[keep] for row in rows] for rows in (self.rho, self.sy, self.yy))
-        self.first_moves, self.count, self.stalled = self.first_moves[keep], self.count[keep], self.stalled[keep]
-        self.value = self.value[keep]
-        self.active = self.active[keep]
-        return [v[keep] for v in values]

@@ -53,8 +53,8 @@ def test_each_problem_reaches_its_own_minimum():
 
 
 def test_a_problem_gives_the_same_bits_alone_and_beside_others():
-    """The easy problems finish early and are dropped from the run (`keep_active`), so the
-    hard one is worked on alone for most of its steps: its bits must not move."""
+    """The easy problems finish early, so the hard one is worked on alone for most of its
+    steps (the finished ones are no longer worked out): its bits must not move."""
     kinds = [("bowl", 3), ("rosenbrock", 4), ("bowl", 2), ("bowl", 7)]
     starts = [np.array([4.0, -2.0, 0.5]), np.array([-1.0, 0.8, 1.5, -0.3]), np.array([0.0, 0.0]), np.ones(7)]
     moves = np.array([0.3, 0.2, 1.0, 0.7])
