@@ -26,8 +26,6 @@ would have, the first in the plates' id order.
 from __future__ import annotations
 
 import io
-import os
-import pickle
 from dataclasses import dataclass, replace
 from functools import partial
 
@@ -37,11 +35,10 @@ from OCP.TopExp import TopExp
 from OCP.TopoDS import TopoDS_Iterator, TopoDS_Shape
 from OCP.TopTools import TopTools_DataMapOfShapeListOfShape, TopTools_IndexedMapOfShape, TopTools_ListOfShape
 
-from mesher.resources import die_with_parent, kill_child, reap_child, room_to_fork
-
 from ..errors import GeometryError
 from .faces import Piece
 from .fuse import compound, sub_shapes, to_list
+from .two_processes import ForkedWork, TwoEndQueue, can_fork
 
 APART_FROM_SECONDS = 1.0
 """The webs are split as a large model's (`sent_apart`) when their splits are estimated
@@ -135,59 +132,11 @@ def sent_apart(costs: list[float]) -> bool:
     return sum(costs) >= APART_FROM_SECONDS
 
 
-def can_fork() -> bool:
-    """Where a child can be forked with room to copy this process (`room_to_fork`) and
-    this process may run on two cores or more (a batch job given one core gains nothing
-    from it)."""
-    return room_to_fork() and len(os.sched_getaffinity(0)) >= 2
+class WebQueue(TwoEndQueue):
+    """The webs to split, in id order (`TwoEndQueue`)."""
 
 
-class WebQueue:
-    """The webs to split, in id order: this process takes them from the front
-    (`take_front`), the child from the back (`take_back`), until they meet, so that
-    neither waits for the other beyond one web (`shared`: the two ends live in memory
-    both processes see, else only this process takes)."""
-
-    def __init__(self, idents: list[int], shared: bool):
-        self.idents = list(idents)
-        self.shared = shared
-        if shared:
-            import multiprocessing
-
-            context = multiprocessing.get_context("fork")
-            self._lock = context.Lock()
-            self._ends = context.RawArray("q", [0, len(self.idents) - 1])
-        else:
-            self._lock, self._ends = None, [0, len(self.idents) - 1]
-
-    def take_front(self) -> int | None:
-        return self._take(0, 1)
-
-    def take_back(self) -> int | None:
-        return self._take(1, -1)
-
-    def taken(self) -> int:
-        return self._ends[0] + len(self.idents) - 1 - self._ends[1]
-
-    def taken_from_back(self) -> list[int]:
-        """The webs taken from the back (all of them once the child has ended)."""
-        return self.idents[self._ends[1] + 1:]
-
-    def _take(self, end: int, step: int) -> int | None:
-        if self._lock is None:
-            return self._next(end, step)
-        with self._lock:
-            return self._next(end, step)
-
-    def _next(self, end: int, step: int) -> int | None:
-        if self._ends[0] > self._ends[1]:
-            return None
-        place = self._ends[end]
-        self._ends[end] = place + step
-        return self.idents[place]
-
-
-class WebsApart:
+class WebsApart(ForkedWork):
     """A child forked now splits webs from the back of `queue` (`build(ident)` ->
     (pieces, layout)) until the queue is empty; `results()` -> (id -> (packed pieces,
     layout), id -> failure message) of the webs it took, or None where it ended unheard
@@ -195,36 +144,7 @@ class WebsApart:
 
     def __init__(self, queue: WebQueue, build):
         self.queue = queue
-        reader, writer = os.pipe()
-        self.pid = os.fork()
-        if self.pid == 0:  # the child: never returns
-            try:
-                os.close(reader)
-                die_with_parent()
-                answer = split_webs(queue.take_back, build, packed=True)
-                with os.fdopen(writer, "wb") as out:  # once all are split: a full pipe must not hold up the taking
-                    pickle.dump(answer, out, protocol=pickle.HIGHEST_PROTOCOL)
-            finally:
-                os._exit(0)  # not the parent's exit handlers, buffers or locks
-        os.close(writer)
-        self._reader = reader
-
-    def results(self):
-        try:
-            with os.fdopen(self._reader, "rb") as source:
-                return pickle.load(source)
-        except (EOFError, OSError, pickle.UnpicklingError):
-            return None
-        finally:
-            self._reader = -1
-            reap_child(self.pid)
-
-    def abandon(self) -> None:
-        kill_child(self.pid)
-        if self._reader >= 0:
-            os.close(self._reader)
-            self._reader = -1
-        reap_child(self.pid)
+        super().__init__(partial(split_webs, queue.take_back, build, True))
 
 
 def split_all(webs: list[int], costs: list[float], build, meanwhile, taken=None, apart: bool = True):

@@ -75,7 +75,7 @@ class FuseHistory:
             met = key(i)
             if bound(met):
                 kind = met.ShapeType()
-                if kind not in _WITH_HISTORY:
+                if kind not in WITH_HISTORY:
                     continue
                 kept = []
                 for split in to_list(find(met)):
@@ -91,7 +91,7 @@ class FuseHistory:
                     self._images.append(tuple(kept))
                 elif not held(met):
                     self._removed.Add(met)
-            elif not held(met) and met.ShapeType() in _WITH_HISTORY:
+            elif not held(met) and met.ShapeType() in WITH_HISTORY:
                 self._removed.Add(met)
 
     def images(self, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
@@ -101,8 +101,17 @@ class FuseHistory:
             return []
         return [shape]
 
+    def modified(self, shape: TopoDS_Shape) -> tuple[TopoDS_Shape, ...] | None:
+        """The images of a shape the fuse modified; None for one it kept or removed."""
+        if self._modified.IsBound(shape):
+            return self._images[self._modified.Find(shape)]
+        return None
 
-_WITH_HISTORY = (TopAbs_VERTEX, TopAbs_EDGE, TopAbs_FACE, TopAbs_SOLID)
+    def removed(self, shape: TopoDS_Shape) -> bool:
+        return self._removed.Contains(shape)
+
+
+WITH_HISTORY = (TopAbs_VERTEX, TopAbs_EDGE, TopAbs_FACE, TopAbs_SOLID)
 """The kinds of shape OCCT keeps a history of (`BRepTools_History::IsSupportedType`)."""
 
 

@@ -7,7 +7,9 @@
    build_apart.py; those crossings as outline vertices), rods/lines as edges, response
    points as vertices;
 3. ONE tolerant general fuse of all of them (fuse.py; an edge tolerance OCCT sets
-   short of what it took as coincident is raised rather than the fuse repeated);
+   short of what it took as coincident is raised rather than the fuse repeated; by
+   regions on a large model, regions.py, its cells fused on both cores:
+   regions_apart.py);
 4. keep what belongs to the structure, order the faces for meshing, and describe
    every face, edge and vertex of the result from the fuse's history.
 """

@@ -9,7 +9,8 @@ every face at once (a 15 x 15 grid: 450 MB over the shapes themselves). By regio
    that cell, anything longer stays for the last step;
 2. each cell's shapes are fused on their own, as the one fuse would (a web's faces in
    a cell as one argument, never compared with each other), and only the result and
-   its history are kept;
+   its history are kept: on both cores where a child can be forked, each result
+   packed and unpacked by whichever process fused it (`regions_apart.py`);
 3. one last fuse takes each cell's result as one argument (a cell is never compared
    with itself again) with the longer pieces: it does only the work where cells meet
    and where the long pieces run, and makes the shapes on both sides of a cell's
@@ -33,6 +34,7 @@ from OCP.TopTools import TopTools_IndexedMapOfShape
 
 from .faces import Piece
 from .fuse import FuseHistory, compound, general_fuse_shapes, history_images
+from .regions_apart import CellHistory, fuse_cells
 
 SHAPES_PER_REGION = 1500
 """Cells are sized for about this many shapes (faces, rods, lines, points) each."""
@@ -66,7 +68,7 @@ class RegionGrid:
 class Share:
     """One piece's part in one fuse of the first step (None: it went to the last step)."""
 
-    history: FuseHistory | None
+    history: CellHistory | None
     members: TopTools_IndexedMapOfShape | None
     """The sub-shapes of this share, where the piece has several shares."""
 
@@ -172,15 +174,15 @@ def region_fuse(pieces: list[Piece], grid: RegionGrid, fuzzy: float, parallel: b
         shares.setdefault(id(pieces[i]), []).append(Share(history, members))
 
     last_arguments = []
-    for cell in sorted(cells):
-        arguments = [argument(pieces[i], shapes) for i, shapes in cells[cell]]
-        fused = general_fuse_shapes(arguments, fuzzy, parallel, store=False)
-        warnings += fused.warnings
+    order = sorted(cells)
+    fused_cells = fuse_cells([[argument(pieces[i], shapes) for i, shapes in cells[cell]] for cell in order], fuzzy)
+    for cell, (result, history, cell_warnings) in zip(order, fused_cells):
+        warnings += cell_warnings
         for i, shapes in cells[cell]:
-            share(i, fused.history, shapes)
-        last_arguments.append(fused.result)
+            share(i, history, shapes)
+        last_arguments.append(result)
         if cell_checks is not None:
-            cell_checks.add(fused.result)
+            cell_checks.add(result)
     if cell_checks is not None:
         cell_checks.flush()
     for i, shapes in longer:

@@ -15,10 +15,11 @@ here at once (a fork and a second core are worth it only beyond `APART_FROM_FACE
 faces), and so is any shape when the system has less memory available than this
 process holds (the child may come to copy as much of it) or where fork is missing.
 
-A fuse by regions (`regions.region_fuse`) leaves the second core mostly idle while it
-fuses its cells and then all of them at once (the 30 x 30 grid: 1.25 of two cores
-for 30 s). Its cells' results are checked there (`CellChecks`), in children forked
-between the cells' fuses, one batch of results at a time, at the lowest priority; a
+A fuse by regions (`regions.region_fuse`) leaves the second core partly idle while it
+fuses all its cells' results at once (the 30 x 30 grid: 1.2 of two cores for 15 s;
+the cells themselves are fused on both cores, `regions_apart`). Its cells' results are
+checked there (`CellChecks`), in children forked once the cells are fused, one batch
+of results at a time, at the lowest priority; a
 face that comes out of the last fuse as it came out of its cell (`IsSame`: the same
 wires, edges and vertices, so the same checks) and that a child found valid is not
 checked again after the fuse: on the 30 x 30 grid 30,700 of its 54,700 faces, the

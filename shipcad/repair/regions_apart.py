@@ -1,0 +1,179 @@
+"""The cells of a fuse by regions shared with a forked child, on the second core.
+
+A fuse by regions (`regions.region_fuse`) fuses its cells one after the other, each on
+its own, before the last fuse joins them: on the 30 x 30 grid 35 cells, 23 s on one
+core while the other waited. Where a child can be forked (`two_processes.can_fork`),
+it fuses cells from the back of the list while this process fuses them from the front
+(`CellQueue`), and every cell comes back as bytes (`PackedCell`):
+
+- the result as OCCT's binary format writes it (`BinTools`: every coordinate,
+  tolerance and curve, the shapes it shares still shared);
+- its history as index tables: every sub-shape of the cell's arguments that the
+  repair may ask about (vertices, edges, faces) by its place in the arguments' map of
+  sub-shapes, kept (its place in the result's map), modified (its images' places and
+  orientations) or removed. The arguments are this process's own shapes (the child
+  holds them as they were at the fork), so that their places are the same here.
+
+Reading a shape back can move the last bit of a direction, so every cell is packed and
+unpacked, by whichever process fused it and whether or not a child could be forked:
+the repair's bytes never depend on which process fused a cell
+(`tests/test_regions_apart.py`). Both fuse on one thread: a forked child has none of
+OCCT's thread pool (`validity`), and a cell fused on threads must not come out other
+than one fused on one. A child that dies unheard leaves the cells it took to this
+process; a cell whose fuse fails fails the repair as it did, the first in the cells'
+order.
+"""
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+from functools import partial
+
+from OCP.BinTools import BinTools
+from OCP.TopAbs import TopAbs_Orientation
+from OCP.TopExp import TopExp
+from OCP.TopoDS import TopoDS_Shape
+from OCP.TopTools import TopTools_DataMapOfShapeInteger, TopTools_IndexedMapOfShape
+
+from ..errors import GeometryError
+from .fuse import WITH_HISTORY, general_fuse_shapes
+from .two_processes import ForkedWork, TwoEndQueue, can_fork
+
+
+@dataclass(frozen=True)
+class PackedCell:
+    """One cell's fuse as bytes and index tables (places are 1-based, as OCCT's maps')."""
+
+    result: bytes
+    kept: tuple[list[int], list[int]]
+    """The places of the arguments' sub-shapes the fuse kept, and theirs in the result."""
+    modified: list[tuple[int, tuple[tuple[int, int], ...]]]
+    """(an argument's sub-shape, its images as (place in the result, orientation))."""
+    removed: list[int]
+    warnings: list[str]
+    failure: str | None = None
+    """The message of a fuse that failed (then nothing else is set)."""
+
+
+class CellHistory:
+    """What became of a cell's arguments and their sub-shapes in its unpacked result,
+    answered as `fuse.FuseHistory` answers it: a shape kept is answered as asked, a
+    modified shape by its images as they were turned, a shape the cell never met as
+    itself."""
+
+    def __init__(self, packed: PackedCell, arguments: list[TopoDS_Shape], result: TopoDS_Shape):
+        met = _places(arguments)
+        self._places = _places([result])
+        self._fates = TopTools_DataMapOfShapeInteger()
+        """Shape -> its place in the result (kept), 0 (removed) or -1 - its row of `_images`."""
+        self._images: list[tuple[TopoDS_Shape, ...]] = []
+        key, bind, find_key = met.FindKey, self._fates.Bind, self._places.FindKey
+        for place, image in zip(*packed.kept):
+            bind(key(place), image)
+        for place in packed.removed:
+            bind(key(place), 0)
+        for place, images in packed.modified:
+            bind(key(place), -1 - len(self._images))
+            self._images.append(tuple(find_key(p).Oriented(TopAbs_Orientation(o)) for p, o in images))
+
+    def images(self, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
+        if not self._fates.IsBound(shape):
+            return [shape]
+        fate = self._fates.Find(shape)
+        if fate > 0:
+            return [self._places.FindKey(fate).Oriented(shape.Orientation())]
+        if fate == 0:
+            return []
+        return list(self._images[-1 - fate])
+
+
+def pack(arguments: list[TopoDS_Shape], fuzzy: float) -> PackedCell:
+    """The fuse of one cell's arguments, packed."""
+    try:
+        fused = general_fuse_shapes(arguments, fuzzy, parallel=False, store=False)
+    except GeometryError as exc:
+        return PackedCell(b"", ([], []), [], [], [], failure=str(exc))
+    met, places, history = _places(arguments), _places([fused.result]), fused.history
+    kept_met, kept_places, modified, removed = [], [], [], []
+    for place in range(1, met.Extent() + 1):
+        shape = met.FindKey(place)
+        if shape.ShapeType() not in WITH_HISTORY:
+            continue
+        images = None if history is None else history.modified(shape)
+        if images is not None:
+            modified.append((place, tuple((places.FindIndex(i), int(i.Orientation())) for i in images)))
+        elif history is not None and history.removed(shape):
+            removed.append(place)
+        else:  # kept: the result holds it
+            kept_met.append(place)
+            kept_places.append(places.FindIndex(shape))
+    data = io.BytesIO()
+    BinTools.Write_s(fused.result, data)
+    return PackedCell(data.getvalue(), (kept_met, kept_places), modified, removed, list(fused.warnings))
+
+
+def unpack(packed: PackedCell, arguments: list[TopoDS_Shape]) -> tuple[TopoDS_Shape, CellHistory]:
+    result = TopoDS_Shape()
+    BinTools.Read_s(result, io.BytesIO(packed.result))
+    return result, CellHistory(packed, arguments, result)
+
+
+def _places(shapes: list[TopoDS_Shape]) -> TopTools_IndexedMapOfShape:
+    found = TopTools_IndexedMapOfShape()
+    for shape in shapes:
+        TopExp.MapShapes_s(shape, found)
+    return found
+
+
+class CellQueue(TwoEndQueue):
+    """The cells to fuse, by their place in the cells' order (`TwoEndQueue`)."""
+
+
+class CellsApart(ForkedWork):
+    """A child forked now fuses cells from the back of `queue` until it is empty;
+    `results()` -> place -> `PackedCell` of the cells it took, or None where it ended
+    unheard (`CellQueue.taken_from_back` then says which cells it had taken)."""
+
+    def __init__(self, queue: CellQueue, cells: list[list[TopoDS_Shape]], fuzzy: float):
+        self.queue = queue
+        super().__init__(partial(fuse_taken, queue.take_back, cells, fuzzy))
+
+
+def fuse_taken(take, cells: list[list[TopoDS_Shape]], fuzzy: float) -> dict[int, PackedCell]:
+    """The cells fused and packed as `take()` gives their places, until it gives None."""
+    packed = {}
+    while (place := take()) is not None:
+        packed[place] = pack(cells[place], fuzzy)
+    return packed
+
+
+def fuse_cells(cells: list[list[TopoDS_Shape]], fuzzy: float) -> list[tuple[TopoDS_Shape, CellHistory, list[str]]]:
+    """Each cell's arguments fused (with a child where one can be forked), packed and
+    unpacked: (result, history, warnings) in the cells' order."""
+    try:
+        queue = CellQueue(list(range(len(cells))), shared=len(cells) >= 2 and can_fork())
+    except OSError:  # no shared semaphore here (a system without /dev/shm): no child either
+        queue = CellQueue(list(range(len(cells))), shared=False)
+    child = CellsApart(queue, cells, fuzzy) if queue.shared else None
+    try:
+        packed = fuse_taken(queue.take_front, cells, fuzzy)
+        if child is not None:
+            answer = child.results()
+            if answer is None:  # the child ended unheard: the cells it took are fused here
+                answer = fuse_taken(partial(next, iter(queue.taken_from_back()), None), cells, fuzzy)
+            child = None
+            packed.update(answer)
+    finally:
+        if child is not None:
+            child.abandon()
+    out = []
+    for place, arguments in enumerate(cells):
+        cell = packed[place]
+        if cell.failure is not None:
+            raise GeometryError(cell.failure)
+        result, history = unpack(cell, arguments)
+        out.append((result, history, cell.warnings))
+    return out
+
+
+__all__ = ["CellHistory", "CellQueue", "CellsApart", "PackedCell", "fuse_cells", "fuse_taken", "pack", "unpack"]
