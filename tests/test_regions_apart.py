@@ -35,6 +35,12 @@ def _here_only(monkeypatch):
     monkeypatch.setattr(regions_apart, "can_fork", lambda: False)
 
 
+def _bytes_with_every_cell_here(path, monkeypatch, tmp_path):
+    with monkeypatch.context() as here:
+        _here_only(here)
+        return _repair(path, tmp_path)
+
+
 def _spy_on_the_child(monkeypatch, takes_all: bool) -> list:
     """The answers the parent heard from the child (which takes every cell if `takes_all`)."""
     heard = []
@@ -54,9 +60,7 @@ def _spy_on_the_child(monkeypatch, takes_all: bool) -> list:
 @pytest.mark.parametrize("name", ["double_bottom_dirty", "grid_4x4", "warped_patch_dirty"])
 @pytest.mark.parametrize("takes_all", [True, False])
 def test_cells_fused_by_the_child_give_the_same_bytes(name, takes_all, monkeypatch, tmp_path):
-    with monkeypatch.context() as here:
-        _here_only(here)
-        expected = _repair(FIXTURES / f"{name}.json", tmp_path)
+    expected = _bytes_with_every_cell_here(FIXTURES / f"{name}.json", monkeypatch, tmp_path)
     heard = _spy_on_the_child(monkeypatch, takes_all)
     assert _repair(FIXTURES / f"{name}.json", tmp_path) == expected
     assert len(heard) == 1 and heard[0], heard
@@ -128,9 +132,7 @@ def test_a_shape_removed_by_a_cell_has_no_image():
 
 def test_a_child_that_dies_leaves_its_cells_here(monkeypatch, tmp_path):
     path = FIXTURES / "grid_4x4.json"
-    with monkeypatch.context() as here:
-        _here_only(here)
-        expected = _repair(path, tmp_path)
+    expected = _bytes_with_every_cell_here(path, monkeypatch, tmp_path)
     parent = os.getpid()
     pack = regions_apart.pack
 
