@@ -29,11 +29,12 @@ import io
 from dataclasses import dataclass
 from functools import partial
 
+import numpy as np
 from OCP.BinTools import BinTools
 from OCP.TopAbs import TopAbs_Orientation
 from OCP.TopExp import TopExp
 from OCP.TopoDS import TopoDS_Shape
-from OCP.TopTools import TopTools_DataMapOfShapeInteger, TopTools_IndexedMapOfShape
+from OCP.TopTools import TopTools_IndexedMapOfShape
 
 from ..errors import GeometryError
 from .fuse import WITH_HISTORY, general_fuse_shapes
@@ -62,29 +63,31 @@ class CellHistory:
     itself."""
 
     def __init__(self, packed: PackedCell, arguments: list[TopoDS_Shape], result: TopoDS_Shape):
-        met = _places(arguments)
+        self._met = _places(arguments)
         self._places = _places([result])
-        self._fates = TopTools_DataMapOfShapeInteger()
-        """Shape -> its place in the result (kept), 0 (removed) or -1 - its row of `_images`."""
+        # per place in `_met`: 0 itself (a kind without history), > 0 kept (its place in the
+        # result), -1 removed, <= -2 modified (row -2 - fate of `_images`): one array, not
+        # a map bound entry by entry (the 30 x 30 grid's cells: 578,000 sub-shapes)
+        fates = np.zeros(self._met.Extent() + 1, dtype=np.int64)
+        kept_met, kept_places = packed.kept
+        fates[np.asarray(kept_met, dtype=np.int64)] = kept_places
+        fates[np.asarray(packed.removed, dtype=np.int64)] = -1
+        find_key = self._places.FindKey
         self._images: list[tuple[TopoDS_Shape, ...]] = []
-        key, bind, find_key = met.FindKey, self._fates.Bind, self._places.FindKey
-        for place, image in zip(*packed.kept):
-            bind(key(place), image)
-        for place in packed.removed:
-            bind(key(place), 0)
         for place, images in packed.modified:
-            bind(key(place), -1 - len(self._images))
+            fates[place] = -2 - len(self._images)
             self._images.append(tuple(find_key(p).Oriented(TopAbs_Orientation(o)) for p, o in images))
+        self._fates = fates
 
     def images(self, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
-        if not self._fates.IsBound(shape):
+        fate = int(self._fates[self._met.FindIndex(shape)])  # place 0: never met by this cell
+        if fate == 0:
             return [shape]
-        fate = self._fates.Find(shape)
         if fate > 0:
             return [self._places.FindKey(fate).Oriented(shape.Orientation())]
-        if fate == 0:
+        if fate == -1:
             return []
-        return list(self._images[-1 - fate])
+        return list(self._images[-2 - fate])
 
 
 def pack(arguments: list[TopoDS_Shape], fuzzy: float) -> PackedCell:
