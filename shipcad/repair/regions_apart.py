@@ -142,40 +142,50 @@ class CellsApart(ForkedWork):
         super().__init__(partial(fuse_taken, queue.take_back, cells, fuzzy))
 
 
-def fuse_taken(take, cells: list[list[TopoDS_Shape]], fuzzy: float) -> dict[int, PackedCell]:
-    """The cells fused and packed as `take()` gives their places, until it gives None."""
-    packed = {}
+def fuse_taken(take, cells: list[list[TopoDS_Shape]], fuzzy: float, then=None) -> dict:
+    """The cells fused and packed as `take()` gives their places, until it gives None:
+    place -> the `PackedCell`, or what `then(place, packed)` makes of it."""
+    done = {}
     while (place := take()) is not None:
-        packed[place] = pack(cells[place], fuzzy)
-    return packed
+        packed = pack(cells[place], fuzzy)
+        done[place] = packed if then is None else then(place, packed)
+    return done
 
 
 def fuse_cells(cells: list[list[TopoDS_Shape]], fuzzy: float) -> list[tuple[TopoDS_Shape, CellHistory, list[str]]]:
     """Each cell's arguments fused (with a child where one can be forked), packed and
-    unpacked: (result, history, warnings) in the cells' order."""
+    unpacked: (result, history, warnings) in the cells' order. This process unpacks the
+    cells it fused as it goes (the child takes more cells meanwhile), the child's once
+    it has ended."""
+    def unpacked(place: int, cell: PackedCell):
+        if cell.failure is not None:
+            return cell
+        return (*unpack(cell, cells[place]), cell.warnings)
+
     try:
         queue = CellQueue(list(range(len(cells))), shared=len(cells) >= 2 and can_fork())
     except OSError:  # no shared semaphore here (a system without /dev/shm): no child either
         queue = CellQueue(list(range(len(cells))), shared=False)
     child = CellsApart(queue, cells, fuzzy) if queue.shared else None
     try:
-        packed = fuse_taken(queue.take_front, cells, fuzzy)
+        done = fuse_taken(queue.take_front, cells, fuzzy, unpacked)
         if child is not None:
             answer = child.results()
             if answer is None:  # the child ended unheard: the cells it took are fused here
                 answer = fuse_taken(partial(next, iter(queue.taken_from_back()), None), cells, fuzzy)
             child = None
-            packed.update(answer)
+            done.update(answer)
     finally:
         if child is not None:
             child.abandon()
     out = []
-    for place, arguments in enumerate(cells):
-        cell = packed[place]
-        if cell.failure is not None:
-            raise GeometryError(cell.failure)
-        result, history = unpack(cell, arguments)
-        out.append((result, history, cell.warnings))
+    for place in range(len(cells)):
+        cell = done[place]
+        if isinstance(cell, PackedCell):
+            if cell.failure is not None:
+                raise GeometryError(cell.failure)
+            cell = unpacked(place, cell)
+        out.append(cell)
     return out
 
 
