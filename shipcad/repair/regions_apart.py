@@ -1,13 +1,15 @@
 """The cells of a fuse by regions shared with a forked child, on the second core.
 
 A fuse by regions (`regions.region_fuse`) fuses its cells one after the other, each on
-its own, before the last fuse joins them: on the 30 x 30 grid 35 cells, 23 s on one
-core while the other waited. Where a child can be forked (`two_processes.can_fork`),
+its own, before the last fuse joins them: on the 30 x 30 grid 35 cells, 15 s on
+OCCT's threads (1.3 cores), the rest of the second core left to the cells' checks. Where a child can be forked (`two_processes.can_fork`),
 it fuses cells from the back of the list while this process fuses them from the front
 (`CellQueue`), and every cell comes back as bytes (`PackedCell`):
 
 - the result as OCCT's binary format writes it (`BinTools`: every coordinate,
-  tolerance and curve, the shapes it shares still shared);
+  tolerance and curve, the shapes it shares still shared; two cells' copies of a web's
+  shared edge are two edges until the last fuse makes them one, and each cell holds its
+  own copy of a surface or curve several cells use, as geometry.brep then does);
 - its history as index tables: every sub-shape of the cell's arguments that the
   repair may ask about (vertices, edges, faces) by its place in the arguments' map of
   sub-shapes, kept (its place in the result's map), modified (its images' places and
