@@ -74,7 +74,7 @@ def test_a_packed_cell_answers_as_its_fuse():
     from OCP.TopAbs import TopAbs_VERTEX
     from OCP.TopoDS import TopoDS
 
-    from shipcad.repair.fuse import WITH_HISTORY, general_fuse_shapes, sub_shapes
+    from shipcad.repair.fuse import WITH_HISTORY, all_sub_shapes, general_fuse_shapes, sub_shapes
     from shipcad.repair.regions import argument
 
     model, _ = api.load(FIXTURES / "double_bottom_dirty.json")
@@ -90,7 +90,7 @@ def test_a_packed_cell_answers_as_its_fuse():
     def answer(images):
         return sorted((points(i), i.Orientation()) for i in images)
 
-    met = regions_apart._places(arguments)
+    met = all_sub_shapes(arguments)
     kinds = {"kept": 0, "modified": 0, "removed": 0}
     for place in range(1, met.Extent() + 1):
         for shape in (met.FindKey(place), met.FindKey(place).Reversed()):
@@ -98,7 +98,7 @@ def test_a_packed_cell_answers_as_its_fuse():
                 continue
             theirs, ours = fused.history.images(shape), history.images(shape)
             assert answer(ours) == answer(theirs)
-            in_result = regions_apart._places([result])
+            in_result = all_sub_shapes([result])
             assert all(in_result.Contains(i) for i in ours)
             kinds["removed" if not theirs else "kept" if theirs == [shape] else "modified"] += 1
     assert kinds["kept"] and kinds["modified"], kinds  # none of the fixtures' fuses removes a shape
@@ -110,14 +110,15 @@ def test_a_shape_removed_by_a_cell_has_no_image():
     """The table's third answer, on a packed cell told that one of its kept shapes was removed."""
     from dataclasses import replace
 
-    from shipcad.repair.fuse import compound, sub_shapes
     from OCP.TopAbs import TopAbs_EDGE
+
+    from shipcad.repair.fuse import all_sub_shapes, compound, sub_shapes
 
     model, _ = api.load(FIXTURES / "deck_panel.json")
     pieces, *_ = pipeline.build_pieces(model)
     arguments = [p.shape for p in pieces]
     packed = regions_apart.pack(arguments, model.tolerance)
-    met = regions_apart._places(arguments)
+    met = all_sub_shapes(arguments)
     (places, images) = packed.kept
     edge = next(k for k, place in enumerate(places) if met.FindKey(place).ShapeType() == TopAbs_EDGE)
     gone = met.FindKey(places[edge])

@@ -31,13 +31,12 @@ from functools import partial
 
 from OCP.BinTools import BinTools
 from OCP.TopAbs import TopAbs_EDGE, TopAbs_Orientation
-from OCP.TopExp import TopExp
 from OCP.TopoDS import TopoDS_Iterator, TopoDS_Shape
 from OCP.TopTools import TopTools_DataMapOfShapeListOfShape, TopTools_IndexedMapOfShape, TopTools_ListOfShape
 
 from ..errors import GeometryError
 from .faces import Piece
-from .fuse import compound, sub_shapes, to_list
+from .fuse import all_sub_shapes, compound, sub_shapes, to_list
 from .two_processes import ForkedWork, TwoEndQueue, can_fork
 
 APART_FROM_SECONDS = 1.0
@@ -82,8 +81,7 @@ _SHAPE_FIELDS = dict(shape=None, original=None, local=None, faces=[], split_edge
 
 def pack(piece: Piece) -> PackedWeb:
     whole = compound([piece.shape, piece.original, compound(piece.split_edges), compound(piece.stiffener_edges)])
-    places = TopTools_IndexedMapOfShape()
-    TopExp.MapShapes_s(whole, places)
+    places = all_sub_shapes([whole])
     asked = TopTools_IndexedMapOfShape()
     for edge in sub_shapes(piece.original, TopAbs_EDGE) + piece.split_edges + piece.stiffener_edges:
         asked.Add(edge)
@@ -103,8 +101,7 @@ def unpack(packed: PackedWeb) -> Piece:
     whole = TopoDS_Shape()
     BinTools.Read_s(whole, io.BytesIO(packed.shapes))
     shape, original, splits, across = _children(whole)
-    places = TopTools_IndexedMapOfShape()
-    TopExp.MapShapes_s(whole, places)
+    places = all_sub_shapes([whole])
     table = TopTools_DataMapOfShapeListOfShape()
     for key, images in packed.images:
         found = TopTools_ListOfShape()

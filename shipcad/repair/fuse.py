@@ -58,11 +58,8 @@ class FuseHistory:
         # fuses), so it asks OCCT as little as it can: a shape neither split nor gone
         # costs one lookup in each map
         images = builder.Images()
-        in_result = TopTools_IndexedMapOfShape()
-        TopExp.MapShapes_s(result, in_result)
-        in_arguments = TopTools_IndexedMapOfShape()
-        for shape in arguments:
-            TopExp.MapShapes_s(shape, in_arguments)
+        in_result = all_sub_shapes([result])
+        in_arguments = all_sub_shapes(arguments)
         context = IntTools_Context()
         self._modified = TopTools_DataMapOfShapeInteger()
         """Shape -> its place in `_images`, the modified shapes' images as Python tuples:
@@ -321,6 +318,15 @@ def to_list(shapes: TopTools_ListOfShape) -> list[TopoDS_Shape]:
         out.append(copy.First())
         copy.RemoveFirst()
     return out
+
+
+def all_sub_shapes(shapes) -> TopTools_IndexedMapOfShape:
+    """Every sub-shape of `shapes` (themselves too), each once, in the order
+    `TopExp.MapShapes` meets them: the same places in any process holding the same shapes."""
+    m = TopTools_IndexedMapOfShape()
+    for shape in shapes:
+        TopExp.MapShapes_s(shape, m)
+    return m
 
 
 def shape_map(shape: TopoDS_Shape, kind) -> TopTools_IndexedMapOfShape:

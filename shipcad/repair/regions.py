@@ -28,12 +28,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from OCP.Bnd import Bnd_Box
 from OCP.BRepBndLib import BRepBndLib
-from OCP.TopExp import TopExp
 from OCP.TopoDS import TopoDS_Shape
 from OCP.TopTools import TopTools_IndexedMapOfShape
 
 from .faces import Piece
-from .fuse import FuseHistory, compound, general_fuse_shapes, history_images
+from .fuse import FuseHistory, all_sub_shapes, compound, general_fuse_shapes, history_images
 from .regions_apart import CellHistory, fuse_cells
 
 SHAPES_PER_REGION = 1500
@@ -168,9 +167,7 @@ def region_fuse(pieces: list[Piece], grid: RegionGrid, fuzzy: float, parallel: b
     def share(i: int, history, shapes) -> None:
         members = None
         if places[i] > 1:
-            members = TopTools_IndexedMapOfShape()
-            for shape in shapes:
-                TopExp.MapShapes_s(shape, members)
+            members = all_sub_shapes(shapes)
         shares.setdefault(id(pieces[i]), []).append(Share(history, members))
 
     last_arguments = []

@@ -34,12 +34,10 @@ from functools import partial
 import numpy as np
 from OCP.BinTools import BinTools
 from OCP.TopAbs import TopAbs_Orientation
-from OCP.TopExp import TopExp
 from OCP.TopoDS import TopoDS_Shape
-from OCP.TopTools import TopTools_IndexedMapOfShape
 
 from ..errors import GeometryError
-from .fuse import WITH_HISTORY, general_fuse_shapes
+from .fuse import WITH_HISTORY, all_sub_shapes, general_fuse_shapes
 from .two_processes import ForkedWork, TwoEndQueue, can_fork
 
 
@@ -65,8 +63,8 @@ class CellHistory:
     itself."""
 
     def __init__(self, packed: PackedCell, arguments: list[TopoDS_Shape], result: TopoDS_Shape):
-        self._met = _places(arguments)
-        self._places = _places([result])
+        self._met = all_sub_shapes(arguments)
+        self._places = all_sub_shapes([result])
         # per place in `_met`: 0 itself (a kind without history), > 0 kept (its place in the
         # result), -1 removed, <= -2 modified (row -2 - fate of `_images`): one array, not
         # a map bound entry by entry (the 30 x 30 grid's cells: 578,000 sub-shapes)
@@ -98,7 +96,7 @@ def pack(arguments: list[TopoDS_Shape], fuzzy: float) -> PackedCell:
         fused = general_fuse_shapes(arguments, fuzzy, parallel=False, store=False)
     except GeometryError as exc:
         return PackedCell(b"", ([], []), [], [], [], failure=str(exc))
-    met, places, history = _places(arguments), _places([fused.result]), fused.history
+    met, places, history = all_sub_shapes(arguments), all_sub_shapes([fused.result]), fused.history
     kept_met, kept_places, modified, removed = [], [], [], []
     for place in range(1, met.Extent() + 1):
         shape = met.FindKey(place)
@@ -121,13 +119,6 @@ def unpack(packed: PackedCell, arguments: list[TopoDS_Shape]) -> tuple[TopoDS_Sh
     result = TopoDS_Shape()
     BinTools.Read_s(result, io.BytesIO(packed.result))
     return result, CellHistory(packed, arguments, result)
-
-
-def _places(shapes: list[TopoDS_Shape]) -> TopTools_IndexedMapOfShape:
-    found = TopTools_IndexedMapOfShape()
-    for shape in shapes:
-        TopExp.MapShapes_s(shape, found)
-    return found
 
 
 class CellQueue(TwoEndQueue):
