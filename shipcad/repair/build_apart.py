@@ -140,7 +140,6 @@ class WebsApart(ForkedWork):
     (`WebQueue.taken_from_back` then says which webs it had taken)."""
 
     def __init__(self, queue: WebQueue, build):
-        self.queue = queue
         super().__init__(partial(split_webs, queue.take_back, build, True))
 
 

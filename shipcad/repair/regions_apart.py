@@ -131,7 +131,6 @@ class CellsApart(ForkedWork):
     unheard (`CellQueue.taken_from_back` then says which cells it had taken)."""
 
     def __init__(self, queue: CellQueue, cells: list[list[TopoDS_Shape]], fuzzy: float):
-        self.queue = queue
         super().__init__(partial(fuse_taken, queue.take_back, cells, fuzzy))
 
 
