@@ -149,7 +149,8 @@ def grid_over(lo: np.ndarray, hi: np.ndarray, cells: int) -> RegionGrid | None:
 
 def region_fuse(pieces: list[Piece], grid: RegionGrid, fuzzy: float, parallel: bool = True,
                 cell_checks=None) -> RegionFuse:
-    """`cell_checks`: a `validity.CellChecks` given each cell's result as it is made."""
+    """`cell_checks`: a `validity.CellChecks` given each cell's result once all the
+    cells are fused (`regions_apart.fuse_cells`), before the last fuse."""
     cells: dict[tuple[int, int], list[tuple[int, list[TopoDS_Shape]]]] = {}
     longer: list[tuple[int, list[TopoDS_Shape]]] = []
     places: dict[int, int] = {}  # piece index -> how many shares

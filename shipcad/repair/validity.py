@@ -52,8 +52,9 @@ at least this many faces (the 30 x 30 grid's cells hold about 1,300 each)."""
 
 class CellChecks:
     """The results of a fuse by regions' cells, checked in children while the fuse goes
-    on (`add` after each cell's fuse, `flush` before the last fuse): one child at a time
-    on a batch of the results met since the last one began, the rest at the end. The
+    on (`add` for each cell's result, once all the cells are fused; `flush` before the
+    last fuse): one child at a time on a batch of the results met since the last one
+    began, the rest at the end. The
     children run at the lowest priority (nice 19): the fuse's own threads keep the
     cores they use, the children take what they leave idle.
 
