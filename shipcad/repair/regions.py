@@ -14,7 +14,9 @@ every face at once (a 15 x 15 grid: 450 MB over the shapes themselves). By regio
 3. one last fuse takes each cell's result as one argument (a cell is never compared
    with itself again) with the longer pieces: it does only the work where cells meet
    and where the long pieces run, and makes the shapes on both sides of a cell's
-   border one.
+   border one. It is given only the part of each cell's result that another argument
+   comes near, and the rest is put back as the fuse would have left it
+   (`last_fuse.py`: the same bytes; the 30 x 30 grid's last fuse 12.7 -> 11.1 s).
 
 What a piece became is its images through its cell's history, then the last fuse's.
 A web whose faces went to several cells has a share in each; a sub-shape's images
@@ -29,10 +31,11 @@ import numpy as np
 from OCP.Bnd import Bnd_Box
 from OCP.BRepBndLib import BRepBndLib
 from OCP.TopoDS import TopoDS_Shape
-from OCP.TopTools import TopTools_IndexedMapOfShape
+from OCP.TopTools import TopTools_IndexedMapOfShape, TopTools_MapOfShape
 
 from .faces import Piece
-from .fuse import FuseHistory, all_sub_shapes, compound, general_fuse_shapes, history_images
+from .fuse import FuseHistory, all_sub_shapes, compound, history_images
+from .last_fuse import NEAR_FUZZY, last_fuse, near_others, near_part
 from .regions_apart import CellHistory, fuse_cells
 
 SHAPES_PER_REGION = 1500
@@ -154,13 +157,19 @@ def region_fuse(pieces: list[Piece], grid: RegionGrid, fuzzy: float, parallel: b
     cells: dict[tuple[int, int], list[tuple[int, list[TopoDS_Shape]]]] = {}
     longer: list[tuple[int, list[TopoDS_Shape]]] = []
     places: dict[int, int] = {}  # piece index -> how many shares
+    boxes: dict[tuple[int, int] | None, list[np.ndarray]] = {}  # the shapes' boxes, in the order of `cells`' shapes
     for i, piece in enumerate(pieces):
         by_cell: dict[tuple[int, int] | None, list[TopoDS_Shape]] = {}
+        box_of: dict[tuple[int, int] | None, list[np.ndarray]] = {}
         for shape in piece_shapes(piece):
-            by_cell.setdefault(grid.cell_of(*box(shape)), []).append(shape)
+            lo, hi = box(shape)
+            cell = grid.cell_of(lo, hi)
+            by_cell.setdefault(cell, []).append(shape)
+            box_of.setdefault(cell, []).append(np.concatenate([lo, hi]))
         places[i] = len(by_cell)
         for cell in sorted(by_cell, key=lambda c: (c is None, c or (0, 0))):
             (longer if cell is None else cells.setdefault(cell, [])).append((i, by_cell[cell]))
+            boxes.setdefault(cell, []).extend(box_of[cell])
 
     shares: dict[int, list[Share]] = {}
     warnings: list[str] = []
@@ -171,23 +180,34 @@ def region_fuse(pieces: list[Piece], grid: RegionGrid, fuzzy: float, parallel: b
             members = all_sub_shapes(shapes)
         shares.setdefault(id(pieces[i]), []).append(Share(history, members))
 
-    last_arguments = []
     order = sorted(cells)
+    near = near_others({cell: np.array(boxes[cell]) for cell in order}, np.array(boxes.get(None, [])),
+                       NEAR_FUZZY * fuzzy)
     fused_cells = fuse_cells([[argument(pieces[i], shapes) for i, shapes in cells[cell]] for cell in order], fuzzy)
+    cell_results, near_parts = [], []
     for cell, (result, history, cell_warnings) in zip(order, fused_cells):
         warnings += cell_warnings
+        near_images = TopTools_MapOfShape()
+        flags = iter(near[cell])
         for i, shapes in cells[cell]:
             share(i, history, shapes)
-        last_arguments.append(result)
+            for shape in shapes:
+                if next(flags):
+                    for image in history_images(history, shape):
+                        near_images.Add(image)
+        cell_results.append(result)
+        near_parts.append(near_part(result, near_images))
         if cell_checks is not None:
             cell_checks.add(result)
     if cell_checks is not None:
         cell_checks.flush()
+    longer_arguments = []
     for i, shapes in longer:
         share(i, None, shapes)
-        last_arguments.append(argument(pieces[i], shapes))
-    fused = general_fuse_shapes(last_arguments, fuzzy, parallel, store=False)
-    info = {"regions": list(grid.counts), "cells_fused": len(cells), "longer_shapes": sum(len(s) for _, s in longer)}
+        longer_arguments.append(argument(pieces[i], shapes))
+    fused = last_fuse(cell_results, near_parts, longer_arguments, fuzzy, parallel)
+    info = {"regions": list(grid.counts), "cells_fused": len(cells), "longer_shapes": sum(len(s) for _, s in longer),
+            **fused.info}
     return RegionFuse(fused.result, fused.history, shares, warnings + fused.warnings, info=info)
 
 
