@@ -17,7 +17,6 @@ import argparse
 import gc
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,19 +28,14 @@ import numpy as np  # noqa: E402
 from fixtures.generators import grid_structure  # noqa: E402
 from shipcad.readers import from_data  # noqa: E402
 from shipcad.repair import alignment, pipeline, triangles, webs  # noqa: E402
+from shipcad.repair.prepare import prepare  # noqa: E402
 
 
 def snapped(n: int):
+    """The grid's model as the repair's preparation leaves it, and its outlines' added vertices."""
     model = from_data(grid_structure(n, n), f"grid_{n}x{n}")
-    model, _ = pipeline.merge_duplicates(model)
-    model, _ = pipeline.snap(model)
-    model, _ = pipeline.merge_duplicates(replace(model, duplicates=()))
-    model, _ = pipeline.trim_overshoots(model, pipeline.overshoot_reach(model))
-    vertices, _ = pipeline.edge_crossings(model)
-    extra, _ = pipeline.sharp_corner_vertices(model, pipeline.overshoot_reach(model))
-    for ident, more in extra.items():
-        vertices[ident] = sorted(vertices.get(ident, []) + more, key=lambda v: (v.edge, v.along))
-    return model, vertices
+    prepared = prepare(model)
+    return prepared.snapped, prepared.edge_vertices
 
 
 def parts(model, vertices) -> dict[str, float]:

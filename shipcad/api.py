@@ -32,7 +32,7 @@ from .validate import advice, check, validate
 REPAIR_OUTPUTS = ("geometry.brep", "geometry.step", "manifest.json", "repair-report.json")
 
 def repair(model: Model, progress=None, timeline: "Timeline | None" = None,
-           defer_shape_checks: bool = False, kernel_loaded=None, on_shape=None) -> "Repaired":
+           defer_shape_checks: bool = False, kernel_loaded=None, on_shape=None, prepared=None) -> "Repaired":
     """Model -> clean BREP + manifest + report (`shipcad.repair.repair`). The geometry
     kernel is imported here, on first use, so that a command refused before any work
     (bad input, an absurd size) answers at once without loading it. `timeline`: where
@@ -42,7 +42,9 @@ def repair(model: Model, progress=None, timeline: "Timeline | None" = None,
     `kernel_loaded`: a `repair_process.KernelLoad`, the kernel's loading done ahead by
     this process (its span and cost are the report's `repair.load`). `on_shape(shape)`:
     called with the repaired shape as soon as it is made, before its manifest
-    (`repair.pipeline.repair`)."""
+    (`repair.pipeline.repair`). `prepared`: the kernel-free steps done already
+    (`repair.prepare.prepare`, by the process `prepared.process` names), whose costs
+    the report lists under that process."""
     from mesher.resources import measured
     from mesher.timeline import StepRecorder, Timeline
 
@@ -59,11 +61,15 @@ def repair(model: Model, progress=None, timeline: "Timeline | None" = None,
     steps = StepRecorder(timeline, "repair", progress)  # the repair's own steps (snap, fuse, ...) as spans
     with measured("repair", costs), timeline.span("repair"):
         try:
-            repaired = repair_model(model, progress=steps, defer_shape_checks=defer_shape_checks, on_shape=on_shape)
+            repaired = repair_model(model, progress=steps, defer_shape_checks=defer_shape_checks, on_shape=on_shape,
+                                    prepared=prepared)
         finally:
             steps.finish()
     resources = {**costs, **repaired.report.get("resources", {})}  # + the repair's own steps
-    repaired.report["resources"] = {name: {**value, "process": timeline.process} for name, value in resources.items()}
+    elsewhere = set(prepared.costs) if prepared is not None and prepared.process else set()
+    repaired.report["resources"] = {
+        name: {**value, "process": prepared.process if name in elsewhere else timeline.process}
+        for name, value in resources.items()}
     return repaired
 
 

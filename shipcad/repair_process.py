@@ -148,13 +148,13 @@ def _waiting_child(jobs: Connection, channel: Connection) -> None:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the parent's handler raises for the parent's own cleanup
         die_with_parent()
         loaded = _load_kernel()
-        model, folder, warnings, with_progress, origin, hand_over, more = pickle.loads(jobs.recv_bytes())
+        model, folder, warnings, with_progress, origin, hand_over, more, prepared = pickle.loads(jobs.recv_bytes())
         if not more:
             jobs.close()
     except BaseException:  # noqa: BLE001 - no job (the command ended without one), or interrupted
         os._exit(0)
     _child(model, folder, warnings, channel, with_progress, origin, hand_over, loaded,
-           more_warnings=jobs if more else None)
+           more_warnings=jobs if more else None, prepared=prepared)
 
 
 def _load_kernel() -> KernelLoad | None:
@@ -196,12 +196,15 @@ def start_repair(model, folder: Path, warnings: list[str], progress=None, timeli
     most; the file may be written again if the fuse is repeated), with what the child
     says of it: {"tolerance": the model's, which the manifest will hold}."""
     origin = timeline.origin if timeline is not None else None
+    # the child forked ahead is still loading the kernel: the model is prepared here meanwhile
+    prepared = prepare_here(model, progress, timeline) if _preforked is not None and can_repair_apart() else None
     waiting = _take_prefork()
     if waiting is not None:
         flight = RepairInFlight(model, waiting.answers, waiting.pid, progress, timeline, on_brep)
         try:
             try:
-                job = (model, folder, warnings, progress is not None, origin, hand_over, more_warnings is not None)
+                job = (model, folder, warnings, progress is not None, origin, hand_over, more_warnings is not None,
+                       prepared)
                 waiting.jobs.send_bytes(pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL))
                 if more_warnings is not None:
                     waiting.jobs.send_bytes(pickle.dumps(more_warnings(), protocol=pickle.HIGHEST_PROTOCOL))
@@ -232,6 +235,24 @@ def start_repair(model, folder: Path, warnings: list[str], progress=None, timeli
         flight.abandon()
         raise
     return flight
+
+
+def prepare_here(model, progress=None, timeline=None):
+    """The model's kernel-free steps (`repair.prepare.prepare`) in this process, their
+    spans in `timeline` ("repair.snap", "repair.layouts") and their costs named as this
+    process's, for a child that is still loading the kernel."""
+    from mesher.timeline import StepRecorder, Timeline
+
+    from .repair.prepare import prepare
+
+    timeline = timeline if timeline is not None else Timeline()
+    steps = StepRecorder(timeline, "repair", progress)
+    try:
+        prepared = prepare(model, steps)
+    finally:
+        steps.finish()
+    prepared.process = timeline.process
+    return prepared
 
 
 class RepairInFlight:
@@ -325,26 +346,26 @@ class RepairInFlight:
 
 
 def _in_this_process(model, folder: Path, warnings: list[str], progress, timeline=None, release: bool = False,
-                     on_manifest=None, loaded: KernelLoad | None = None):
+                     on_manifest=None, loaded: KernelLoad | None = None, prepared=None):
     """`release`: for the child, which keeps only the report and the model: the shape and
     the manifest go as soon as the files have what they need of them, the manifest to
     `on_manifest` first (`api.write_repair_rest`)."""
     from . import api
 
-    repaired = _repaired(model, warnings, progress, timeline, loaded=loaded)
+    repaired = _repaired(model, warnings, progress, timeline, loaded=loaded, prepared=prepared)
     api.write_repair_files(repaired, folder, progress=progress, timeline=timeline, release=release,
                            on_manifest=on_manifest)
     return repaired
 
 
 def _repaired(model, warnings, progress, timeline, defer_shape_checks: bool = False,
-              loaded: KernelLoad | None = None, on_shape=None):
+              loaded: KernelLoad | None = None, on_shape=None, prepared=None):
     """`api.repair`, the reader's warnings first in its report (`warnings`: a list, or
     `_Later`, those still to come from the command)."""
     from . import api
 
     repaired = api.repair(model, progress=progress, timeline=timeline, defer_shape_checks=defer_shape_checks,
-                          kernel_loaded=loaded, on_shape=on_shape)
+                          kernel_loaded=loaded, on_shape=on_shape, prepared=prepared)
     if isinstance(warnings, _Later):
         warnings = warnings.all()
     repaired.report["warnings"] = warnings + repaired.report["warnings"]
@@ -390,9 +411,10 @@ def _complete_shape_checks(repaired, timeline) -> None:
 
 def _child(model, folder: Path, warnings: list[str], channel: Connection, with_progress: bool,
            origin: float | None, hand_over: bool = False, loaded: KernelLoad | None = None,
-           more_warnings: Connection | None = None) -> None:
+           more_warnings: Connection | None = None, prepared=None) -> None:
     """`more_warnings`: where the warnings that follow `warnings` come from once the
-    repair is done (`start_repair(more_warnings=)`)."""
+    repair is done (`start_repair(more_warnings=)`); `prepared`: the model's kernel-free
+    steps, done by the command (`prepare_here`)."""
     if more_warnings is not None:
         warnings = _Later(warnings, more_warnings)
     code = 0
@@ -405,11 +427,11 @@ def _child(model, folder: Path, warnings: list[str], channel: Connection, with_p
         send = (lambda item: channel.send(("progress", item))) if with_progress else None
         timeline = Timeline(origin=origin, process="shipcad.repair") if origin is not None else None
         if hand_over:
-            repaired = _handing_over(model, folder, warnings, send, timeline, channel, loaded)
+            repaired = _handing_over(model, folder, warnings, send, timeline, channel, loaded, prepared)
         else:
             repaired = _in_this_process(model, folder, warnings, send, timeline, release=True,
                                         on_manifest=lambda manifest: channel.send(("manifest", _manifest_payload(manifest))),
-                                        loaded=loaded)
+                                        loaded=loaded, prepared=prepared)
         channel.send(("done", (repaired.report, repaired.model, timeline.spans if timeline is not None else [])))
     except BaseException as exc:  # noqa: BLE001 - every failure goes back to be raised there
         code = 1
@@ -449,7 +471,7 @@ def room_to_overlap() -> bool:
 
 
 def _handing_over(model, folder: Path, warnings: list[str], send, timeline, channel: Connection,
-                  loaded: KernelLoad | None = None):
+                  loaded: KernelLoad | None = None, prepared=None):
     """The repair, geometry.brep, the mesher's manifest sent, then the shape checks
     (warnings and report sections the mesher does not need: `pipeline.complete_shape_checks`)
     and the other three files (`api.write_repair_rest`, the shape and manifest let go
@@ -470,7 +492,8 @@ def _handing_over(model, folder: Path, warnings: list[str], send, timeline, chan
         if len(model.plates) >= READ_AHEAD_FROM_PLATES and room_to_overlap():
             written(shape)
 
-    repaired = _repaired(model, warnings, send, timeline, defer_shape_checks=True, loaded=loaded, on_shape=on_shape)
+    repaired = _repaired(model, warnings, send, timeline, defer_shape_checks=True, loaded=loaded, on_shape=on_shape,
+                         prepared=prepared)
     if not room_to_overlap():
         _complete_shape_checks(repaired, timeline)
         api.write_repair_files(repaired, folder, progress=send, timeline=timeline, release=True,

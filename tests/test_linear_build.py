@@ -282,9 +282,11 @@ def test_a_girder_split_in_sections_is_the_girder_split_at_once(monkeypatch):
     from fixtures.generators import grid_structure
     from shipcad.readers import from_data
     from shipcad.repair import pipeline, webs
+    from shipcad.repair.duplicates import merge_duplicates
+    from shipcad.repair.snap import snap
 
     model = from_data(grid_structure(9, 9), "grid_9x9")
-    model, _ = pipeline.snap(pipeline.merge_duplicates(model)[0])
+    model, _ = snap(merge_duplicates(model)[0])
     n, tol = model.hints.elements_across_web, model.tolerance
     girders = [i for i in sorted(model.plates) if model.plates[i].kind == "web"
                and len(model.plates[i].openings) >= webs.SECTIONED_FROM_OPENINGS]

@@ -37,7 +37,10 @@ def test_run_repairs_in_a_child_and_writes_what_repair_writes(tmp_path):
     assert (tmp_path / "run" / "mesh.msh").stat().st_size > 0
     # the repair's costs name the process that paid them, as the timeline does
     resources = json.loads((tmp_path / "run" / "repair-report.json").read_text())["resources"]
-    assert {r["process"] for r in resources.values()} == {"shipcad.repair"}, resources
+    # (the command prepares the model, kernel-free, while the child forked ahead loads the kernel)
+    prepared_here = {"repair.snap", "repair.layouts"}
+    assert {name for name, r in resources.items() if r["process"] == "shipcad"} == prepared_here, resources
+    assert {r["process"] for name, r in resources.items() if name not in prepared_here} == {"shipcad.repair"}
     assert {"repair.fuse", "write.geometry.brep", "write.geometry.step"} <= set(resources)
     in_itself = json.loads((tmp_path / "repair" / "repair-report.json").read_text())["resources"]
     assert {r["process"] for r in in_itself.values()} == {"shipcad"}

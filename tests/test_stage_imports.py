@@ -183,7 +183,9 @@ def test_the_reports_say_what_each_stage_cost(tmp_path):
     for name, cost in {**repair, **mesh}.items():
         assert cost["seconds"] >= 0 and cost["peak_rss_mb"] > 0
         assert cost["process"] in ("shipcad", "shipcad.repair", "mesher.worker"), (name, cost)
-    assert {cost["process"] for cost in repair.values()} == {"shipcad.repair"}  # the repair's child
+    # the repair's child, but for the kernel-free preparation the command did while the child loaded the kernel
+    assert {name for name, cost in repair.items() if cost["process"] != "shipcad.repair"} == {"repair.snap",
+                                                                                               "repair.layouts"}
     assert mesh["mesh.check"]["validity"] == "writer"
     # the repair holds OCP (hundreds of MB); the mesher worker does not load it
     assert mesh["mesh.mesh"]["peak_rss_mb"] < repair["repair"]["peak_rss_mb"]

@@ -244,15 +244,15 @@ def test_web_parameters_remembered_give_the_same_layouts(monkeypatch):
     import pickle
 
     from shipcad import api
-    from shipcad.repair import pipeline, webs as web_module
+    from shipcad.repair import prepare, webs as web_module
 
     from conftest import FIXTURES
 
     model, _ = api.load(FIXTURES / "double_bottom.json")
-    remembered = pipeline.web_layouts(model)
+    remembered = prepare.web_layouts(model)
     assert web_module._REMEMBERED is None
-    monkeypatch.setattr(pipeline, "parameters_remembered", contextlib.nullcontext)
-    assert pickle.dumps(pipeline.web_layouts(model)) == pickle.dumps(remembered)
+    monkeypatch.setattr(prepare, "parameters_remembered", contextlib.nullcontext)
+    assert pickle.dumps(prepare.web_layouts(model)) == pickle.dumps(remembered)
 
     c = np.array([[0, 0, 0], [1000, 0, 0], [1000, 0, 400], [0, 0, 400]], dtype=float)
     points = np.array([[250, 0, 100], [500, 0, 300]], dtype=float)

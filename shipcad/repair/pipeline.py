@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from OCP.TopoDS import TopoDS_Shape
@@ -36,16 +36,13 @@ from .faces import Piece, edge, plate_pieces, vertex
 from .fuse import general_fuse, is_valid, raise_edge_tolerances
 from .validity import CellChecks, check_meanwhile
 from .describe import describe
-from .duplicates import merge_duplicates, plate_area
 from .short_edges import (SHARP_DEG, FaceEdges, extreme_warnings, extremes, sharp_corner_warnings, sharp_corners,
                           short_edge_warnings, short_edges)
 from .stage_costs import StageCosts
-from .snap import edge_crossings, overshoot_reach, sharp_corner_vertices, snap, trim_overshoots
 from . import build_apart
-from .alignment import align
 from .triangles import triangle_splits
-from .webs import (crossing_segments, flange_cuts, oriented_corners, parameters_remembered, point_boxes, segment_boxes,
-                   web_layout, web_pieces)
+from .prepare import Prepared, prepare, web_layouts
+from .webs import flange_cuts, web_pieces
 
 
 @dataclass
@@ -61,7 +58,7 @@ class Repaired:
 
 
 def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_region: int | None = None,
-           defer_shape_checks: bool = False, on_shape=None) -> Repaired:
+           defer_shape_checks: bool = False, on_shape=None, prepared: Prepared | None = None) -> Repaired:
     """`shapes_per_region`: the size of the fuse's regions (`regions.SHAPES_PER_REGION`;
     a smaller one makes a small model fuse by regions too). `defer_shape_checks`: the
     short edges, sharp corners and extreme sizes of the result (warnings and report
@@ -69,27 +66,19 @@ def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_reg
     which `shipcad run`'s repair child calls once the mesher has its manifest.
     `on_shape(shape)`: called with the repaired shape as soon as the description has made
     it (`describe.describe`), before its manifest; again if the shape is made anew (a fuse
-    repeated because its result was not valid)."""
+    repeated because its result was not valid). `prepared`: `prepare.prepare(model)`,
+    done already (by `shipcad run`'s own process while this one loaded the kernel)."""
+    if prepared is None:
+        prepared = prepare(model, progress)
+    snapped, duplicates, fixes, edge_vertices = (prepared.snapped, list(prepared.duplicates), list(prepared.fixes),
+                                                 prepared.edge_vertices)
     with StageCosts() as costs:
         t0 = time.perf_counter()
-        with costs.stage("snap"):
-            report_progress(progress, Step("snap"))
-            deduplicated, duplicates = merge_duplicates(model)
-            snapped, fixes = snap(deduplicated)
-            # snapping can bring a plate onto another one only now: merge those too
-            snapped, late_duplicates = merge_duplicates(replace(snapped, duplicates=()))
-            duplicates += late_duplicates
-            snapped, trims = trim_overshoots(snapped, overshoot_reach(snapped))
-            edge_vertices, crossing_fixes = edge_crossings(snapped)
-            at_sharp_corners, sharp_fixes = sharp_corner_vertices(snapped, overshoot_reach(snapped))
-            for ident, extra in at_sharp_corners.items():
-                edge_vertices[ident] = sorted(edge_vertices.get(ident, []) + extra, key=lambda v: (v.edge, v.along))
-            fixes += trims + crossing_fixes + sharp_fixes
-        report_progress(progress, f"snapped: {len(fixes)} fix(es)")
 
         with costs.stage("build"):
             try:
-                pieces, layouts, warnings, notes = build_pieces(snapped, edge_vertices, progress)
+                pieces, layouts, warnings, notes = build_pieces(snapped, edge_vertices, progress,
+                                                                aligned=prepared.layouts)
             except GeometryError as exc:
                 raise GeometryError(f"{model.name}: repair stage, building the plates: {exc}") from None
         report_progress(progress, f"built {len(pieces)} shapes; fusing with fuzzy value {snapped.tolerance:g} mm")
@@ -142,11 +131,12 @@ def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_reg
         if not valid:
             raise GeometryError(f"{model.name}: the repaired shape is not valid (BRepCheck_Analyzer)")
         total = time.perf_counter() - t0
-    timings = {name.removeprefix("repair."): cost["seconds"] for name, cost in costs.costs.items()}
+    steps = {**prepared.costs, **costs.costs}
+    timings = {name.removeprefix("repair."): cost["seconds"] for name, cost in steps.items()}
     timings["check"] = 0.0
-    timings["total"] = total
+    timings["total"] = total + sum(cost["seconds"] for cost in prepared.costs.values())
 
-    area_in = input_area(deduplicated) - sum(d.area for d in late_duplicates)
+    area_in = prepared.area_in
     area_out = sum(f.area for f in manifest.faces)
     report = {
         "model": model.name,
@@ -172,7 +162,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_reg
         "webs": {str(k): v for k, v in sorted(extra["webs"].items())},
         **_SHAPE_CHECK_SECTIONS,  # their place in the report, filled now or by complete_shape_checks
         "timings_s": {k: round(v, 4) for k, v in timings.items()},
-        "resources": costs.costs,
+        "resources": steps,
     }
     repaired = Repaired(shape, manifest, report, snapped, face_edges=extra["face_edges"] if checks is None else None)
     if checks is not None:
@@ -315,18 +305,15 @@ def plate_thickness(model: Model, plate) -> float:
     return plate.thickness if plate.thickness is not None else DEFAULT_THICKNESS
 
 
-def input_area(model: Model) -> float:
-    """Plates (warped ones as bilinear patches) minus the part of every opening inside them."""
-    return sum(plate_area(model, p) for p in model.plates.values())
-
-
 def build_pieces(model: Model, edge_vertices: dict | None = None, progress: Report | None = None,
-                 apart: bool = True):
+                 apart: bool = True, aligned: dict | None = None):
     """`edge_vertices`: plate id -> vertices to add to its outline (`snap.edge_crossings`);
     `progress` counts the plates built; `apart`: a large model's webs are split partly in
-    a child, on the second core (`build_apart`; the same pieces)."""
+    a child, on the second core (`build_apart`; the same pieces). `aligned`: the webs'
+    layouts (`prepare.web_layouts`), worked out already."""
     n = model.hints.elements_across_web
-    aligned = web_layouts(model)
+    if aligned is None:
+        aligned = web_layouts(model)
 
     def build_web(ident):
         plate = model.plates[ident]
@@ -400,23 +387,6 @@ def other_pieces(model: Model, aligned: dict) -> list[Piece]:
         xyz = _land_on_structure(model, np.array(model.response_points[ident].xyz), plates_near)
         pieces.append(Piece(vertex(xyz), "response_point", ("response_point", ident)))
     return pieces
-
-
-def web_layouts(model: Model) -> dict:
-    """Every web's layout (`webs.web_layout`), lined up with the webs it meets (`align`)."""
-    n = model.hints.elements_across_web
-    webs = {}
-    all_points = np.array([model.points[i].xyz for i in sorted(model.points)], dtype=float)
-    sides = crossing_segments(model)
-    near_points, near_sides = point_boxes(all_points), segment_boxes(sides)
-    with parameters_remembered():
-        for ident in sorted(model.plates):
-            plate = model.plates[ident]
-            if plate.kind == "web":
-                corners = np.array([model.points[c].xyz for c in plate.corners], dtype=float)
-                webs[ident] = (oriented_corners(corners)[0], web_layout(plate, corners, n, model.tolerance, all_points,
-                                                                        sides, near_points, near_sides))
-        return align(webs, model.tolerance, n)
 
 
 class _PlatesNear:

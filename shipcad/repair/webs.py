@@ -4,6 +4,9 @@ A web's corners c0..c3 run c0->c1 along its length and c0->c3 across its height.
 point of the web is (s, t): s along the length, t the fraction of the local height
 (p = (1-t)(c0 + s(c1-c0)) + t(c3 + s(c2-c3)), exact for tapering webs too). Strip
 boundaries are lines t = f_k; the openings must lie inside the two middle strips.
+
+The layouts are numpy alone (`prepare` works them out where the geometry kernel is not
+loaded); only the pieces (`web_pieces`, `flange_cuts`) take the kernel, imported there.
 """
 from __future__ import annotations
 
@@ -12,13 +15,16 @@ import math
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from itertools import accumulate
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..geom import cross3, opening_outline_2d
 from ..model import Plate
 from .box_index import BoxIndex
-from .faces import Piece, edge, face_with_openings
+
+if TYPE_CHECKING:
+    from .faces import Piece
 
 
 @dataclass(frozen=True)
@@ -551,6 +557,7 @@ def web_pieces(plate: Plate, corners: np.ndarray, thickness: float, n: int, tole
     their edges, so the big fuse never compares a web's strips with each other.
     """
     from ..geom import local_frame
+    from .faces import Piece, edge, face_with_openings
     from .fuse import compound, general_fuse_shapes
 
     frame = local_frame(corners)  # the openings' frame follows the input corner order
@@ -638,6 +645,7 @@ def flange_cuts(model, layouts: dict[int, WebLayout]) -> list[Piece]:
     deck_panel's half-flanges were free-meshed round web sides split 120 / 86 / 100 mm).
     Pieces of kind "web_cut", one per flange crossed, in plate order."""
     from ..geom import corners_array, is_warped
+    from .faces import Piece, edge
 
     plates = []
     for ident in sorted(model.plates):
