@@ -196,8 +196,9 @@ def start_repair(model, folder: Path, warnings: list[str], progress=None, timeli
     most; the file may be written again if the fuse is repeated), with what the child
     says of it: {"tolerance": the model's, which the manifest will hold}."""
     origin = timeline.origin if timeline is not None else None
-    # the child forked ahead is still loading the kernel: the model is prepared here meanwhile
-    prepared = prepare_here(model, progress, timeline) if _preforked is not None and can_repair_apart() else None
+    # the child forked ahead is still loading the kernel: a small model is prepared here meanwhile
+    prepare_now = _preforked is not None and can_repair_apart() and len(model.plates) <= PREPARE_HERE_UP_TO_PLATES
+    prepared = prepare_here(model, progress, timeline) if prepare_now else None
     waiting = _take_prefork()
     if waiting is not None:
         flight = RepairInFlight(model, waiting.answers, waiting.pid, progress, timeline, on_brep)
@@ -235,6 +236,17 @@ def start_repair(model, folder: Path, warnings: list[str], progress=None, timeli
         flight.abandon()
         raise
     return flight
+
+
+PREPARE_HERE_UP_TO_PLATES = 400
+"""`start_repair` prepares a model of at most this many plates itself (`prepare_here`)
+while the child forked ahead loads the kernel (about a second), which the preparation
+then takes no longer than (about 2.5 ms a plate: G1's 43 plates 0.2-0.4 s, sharing the
+cores with the meshing process's start; its child starts on the shapes 0.15-0.2 s
+sooner). A larger model's preparation would keep the child waiting past the kernel's
+loading, and the validation's advice, worked out here after it, would then share the
+cores with the child's build on both of them (30 x 30 grid: the preparation 7.3 s here
+against 7.0 s in the child, the build 1.6 s longer): the child prepares it."""
 
 
 def prepare_here(model, progress=None, timeline=None):

@@ -60,6 +60,7 @@ from shipcad import api, repair_process
 from shipcad.meshing import MeshSettings
 from mesher.timeline import Timeline
 
+repair_process.PREPARE_HERE_UP_TO_PLATES = int(sys.argv[3])
 repair_process.prefork()  # as `shipcad run` does first
 timeline = Timeline()
 repaired, stage = api.run_file(sys.argv[1], sys.argv[2], settings=MeshSettings(jobs=2), timeline=timeline)
@@ -70,7 +71,7 @@ print(json.dumps({"spans": {k: spans[k] for k in ("repair.snap", "repair.layouts
 
 
 def test_run_prepares_the_model_while_the_child_forked_ahead_loads_the_kernel(tmp_path):
-    done = _python(RUN_PREFORKED, str(FIXTURES / "double_bottom_dirty.json"), str(tmp_path / "out"))
+    done = _python(RUN_PREFORKED, str(FIXTURES / "double_bottom_dirty.json"), str(tmp_path / "out"), "400")
     assert done.returncode == 0, done.stderr[-3000:]
     said = json.loads(done.stdout.strip().splitlines()[-1])
     spans, resources = said["spans"], said["resources"]
@@ -82,3 +83,17 @@ def test_run_prepares_the_model_while_the_child_forked_ahead_loads_the_kernel(tm
     written = json.loads((tmp_path / "out" / "repair-report.json").read_text())
     assert written["resources"]["repair.snap"]["process"] == "shipcad"
     assert written["timings_s"]["snap"] > 0 and written["timings_s"]["layouts"] > 0
+
+
+def test_run_leaves_a_large_model_to_the_child_to_prepare(tmp_path):
+    """A model of more plates than `PREPARE_HERE_UP_TO_PLATES` (36 > 10 here) is prepared by
+    the child, and the files are the same."""
+    done = _python(RUN_PREFORKED, str(FIXTURES / "double_bottom_dirty.json"), str(tmp_path / "child"), "10")
+    assert done.returncode == 0, done.stderr[-3000:]
+    said = json.loads(done.stdout.strip().splitlines()[-1])
+    assert {process for process, _, _ in said["spans"].values()} == {"shipcad.repair"}
+    assert set(said["resources"].values()) == {"shipcad.repair"}
+    here = _python(RUN_PREFORKED, str(FIXTURES / "double_bottom_dirty.json"), str(tmp_path / "here"), "400")
+    assert here.returncode == 0, here.stderr[-3000:]
+    for name in ("geometry.brep", "geometry.step", "manifest.json", "mesh.msh", "mesh.bdf"):
+        assert (tmp_path / "child" / name).read_bytes() == (tmp_path / "here" / name).read_bytes(), name
