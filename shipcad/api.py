@@ -368,13 +368,16 @@ def _repair_apart_meshing_meanwhile(model: Model, warnings: list[str], folder: P
     from mesher.progress import counted
 
     from .meshing import mesh_stage
-    from .repair_process import start_repair
+    from .repair_process import prepared_ahead, start_repair
 
+    # a small model is prepared while the child forked ahead loads the kernel, before the meshing
+    # process starts: the two then share the second core one after the other, not all three at once
+    if progress:
+        progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
+    prepared = prepared_ahead(model, progress, timeline)
     worker = start_worker(settings.backend)  # loads gmsh while the child repairs
     flight = None
     try:
-        if progress:
-            progress(f"repairing {model.name}: {len(model.plates)} plates, {len(model.rods)} rods")
         # the child must not hold the worker's stdin: the worker reads its job to the end
         from mesher.stage import load_ahead
 
@@ -382,7 +385,7 @@ def _repair_apart_meshing_meanwhile(model: Model, warnings: list[str], folder: P
             with timeline.span("read.advice"):
                 return advice(model)
 
-        flight = start_repair(model, folder, warnings, progress, timeline, hand_over=True,
+        flight = start_repair(model, folder, warnings, progress, timeline, hand_over=True, prepared=prepared,
                               close_in_child=(worker.process.stdin.fileno(), worker.receiver.fileno()),
                               meanwhile=lambda: load_ahead(settings.backend), more_warnings=advised,
                               on_brep=lambda said: worker.read_ahead(folder / "geometry.brep", settings.memory_limit_mb,

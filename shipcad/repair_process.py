@@ -176,7 +176,7 @@ def _load_kernel() -> KernelLoad | None:
 
 def start_repair(model, folder: Path, warnings: list[str], progress=None, timeline=None,
                  hand_over: bool = False, close_in_child: tuple[int, ...] = (), meanwhile=None,
-                 more_warnings=None, on_brep=None) -> "RepairInFlight":
+                 more_warnings=None, on_brep=None, prepared=None) -> "RepairInFlight":
     """The repair and its files started in a forked child (`can_repair_apart` must hold).
     Returns once the child is done, or with `hand_over` (and the memory for it,
     `room_to_overlap`) once it has sent the mesher's manifest, as soon as geometry.brep is
@@ -194,11 +194,11 @@ def start_repair(model, folder: Path, warnings: list[str], progress=None, timeli
     job; before the fork where there is no such child). `on_brep(said)`: called once the
     child, handing over, has written geometry.brep, before its manifest is made (once at
     most; the file may be written again if the fuse is repeated), with what the child
-    says of it: {"tolerance": the model's, which the manifest will hold}."""
+    says of it: {"tolerance": the model's, which the manifest will hold}. `prepared`:
+    `prepared_ahead`'s, done already by the caller (else done here where it applies)."""
     origin = timeline.origin if timeline is not None else None
-    # the child forked ahead is still loading the kernel: a small model is prepared here meanwhile
-    prepare_now = _preforked is not None and can_repair_apart() and len(model.plates) <= PREPARE_HERE_UP_TO_PLATES
-    prepared = prepare_here(model, progress, timeline) if prepare_now else None
+    if prepared is None:
+        prepared = prepared_ahead(model, progress, timeline)
     waiting = _take_prefork()
     if waiting is not None:
         flight = RepairInFlight(model, waiting.answers, waiting.pid, progress, timeline, on_brep)
@@ -247,6 +247,15 @@ sooner). A larger model's preparation would keep the child waiting past the kern
 loading, and the validation's advice, worked out here after it, would then share the
 cores with the child's build on both of them (30 x 30 grid: the preparation 7.3 s here
 against 7.0 s in the child, the build 1.6 s longer): the child prepares it."""
+
+
+def prepared_ahead(model, progress=None, timeline=None):
+    """The model prepared here (`prepare_here`) where a child forked ahead is still
+    loading the kernel and the model is small enough (`PREPARE_HERE_UP_TO_PLATES`);
+    else None (the child prepares it)."""
+    if _preforked is None or not can_repair_apart() or len(model.plates) > PREPARE_HERE_UP_TO_PLATES:
+        return None
+    return prepare_here(model, progress, timeline)
 
 
 def prepare_here(model, progress=None, timeline=None):
