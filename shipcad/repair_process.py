@@ -239,11 +239,10 @@ def start_repair(model, folder: Path, warnings: list[str], progress=None, timeli
 
 
 PREPARE_HERE_UP_TO_PLATES = 400
-"""`start_repair` prepares a model of at most this many plates itself (`prepare_here`)
-while the child forked ahead loads the kernel (about a second), which the preparation
-then takes no longer than (about 2.5 ms a plate: G1's 43 plates 0.2-0.4 s, sharing the
-cores with the meshing process's start; its child starts on the shapes 0.15-0.2 s
-sooner). A larger model's preparation would keep the child waiting past the kernel's
+"""A model of at most this many plates is prepared by the command (`prepared_ahead`,
+before the meshing process starts) while the child forked ahead loads the kernel (about
+a second), which the preparation then takes no longer than (about 2.5 ms a plate: G1's
+43 plates 0.13 s; its child starts on the shapes 0.15-0.2 s sooner). A larger model's preparation would keep the child waiting past the kernel's
 loading, and the validation's advice, worked out here after it, would then share the
 cores with the child's build on both of them (30 x 30 grid: the preparation 7.3 s here
 against 7.0 s in the child, the build 1.6 s longer): the child prepares it."""

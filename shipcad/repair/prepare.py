@@ -4,11 +4,11 @@ Duplicates merged, points snapped onto plates and merged, overshoots trimmed, th
 vertices the plates' outlines gain where another plate's edge crosses them or a sharp
 corner ends on them (`snap`), and every web's layout lined up with the webs it meets
 (`webs.web_layout`, `alignment.align`): numpy alone, no geometry kernel (this module and
-those it uses never import OCP). `shipcad run` prepares the model in its own process
-while the repair's child, forked at the start, still loads the kernel (a second), and
-sends the child the preparation with its job (`repair_process.start_repair`): the
-child starts on the shapes as soon as the kernel is loaded. The same functions on the
-same model, so the same numbers, wherever it runs.
+those it uses never import OCP). `shipcad run` prepares a model of up to 400 plates in
+its own process while the repair's child, forked at the start, still loads the kernel
+(a second), and sends the child the preparation with its job
+(`repair_process.prepared_ahead`): the child starts on the shapes as soon as the kernel
+is loaded. The same functions on the same model, so the same numbers, wherever it runs.
 """
 from __future__ import annotations
 
