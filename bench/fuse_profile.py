@@ -20,7 +20,6 @@ import sys
 import threading
 import time
 from contextlib import contextmanager
-from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,22 +61,15 @@ def measured(name: str, **extra):
 
 
 def build(path: Path):
+    """The model, as the repair's preparation leaves it, and its pieces."""
     from shipcad.api import load
     from shipcad.repair import pipeline
-    from shipcad.repair.duplicates import merge_duplicates
-    from shipcad.repair.snap import edge_crossings, overshoot_reach, sharp_corner_vertices, snap, trim_overshoots
+    from shipcad.repair.prepare import prepare
 
     model, _ = load(path)
-    deduplicated, _ = merge_duplicates(model)
-    snapped, _ = snap(deduplicated)
-    snapped, _ = merge_duplicates(replace(snapped, duplicates=()))
-    snapped, _ = trim_overshoots(snapped, overshoot_reach(snapped))
-    edge_vertices, _ = edge_crossings(snapped)
-    extra, _ = sharp_corner_vertices(snapped, overshoot_reach(snapped))
-    for ident, more in extra.items():
-        edge_vertices[ident] = sorted(edge_vertices.get(ident, []) + more, key=lambda v: (v.edge, v.along))
-    pieces, layouts, _, _ = pipeline.build_pieces(snapped, edge_vertices)
-    return model, snapped, pieces, layouts
+    prepared = prepare(model)
+    pieces, layouts, _, _ = pipeline.build_pieces(prepared.snapped, prepared.edge_vertices, aligned=prepared.layouts)
+    return model, prepared.snapped, pieces, layouts
 
 
 def main() -> None:
@@ -93,7 +85,7 @@ def main() -> None:
     from OCP.BRepCheck import BRepCheck_Analyzer
 
     from shipcad.repair import fuse as fuse_module
-    from shipcad.repair import regions
+    from shipcad.repair import last_fuse, regions_apart
 
     SAMPLER = Sampler()
     with measured("build"):
@@ -117,7 +109,8 @@ def main() -> None:
         history_init(self, builder, result, arguments)
         counter["history_s"] += time.perf_counter() - start
 
-    regions.general_fuse_shapes = timed_fuse
+    last_fuse.general_fuse_shapes = timed_fuse  # the last fuse of a fuse by regions
+    regions_apart.general_fuse_shapes = timed_fuse  # its cells
     fuse_module.FuseHistory.__init__ = timed_history
     fuse_module.general_fuse_shapes = timed_fuse
     with measured("general_fuse (all)"):

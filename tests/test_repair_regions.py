@@ -104,7 +104,7 @@ def test_a_large_model_fuses_by_regions_and_reports_each_step(tmp_path):
     assert fuse["cells_fused"] >= 2 and fuse["regions"][0] * fuse["regions"][1] >= 2, fuse
     assert repaired.report["valid"]
     steps = repaired.report["resources"]
-    assert list(steps) == [f"repair.{s}" for s in ("snap", "build", "fuse", "describe", "sharp_corners")]
+    assert list(steps) == [f"repair.{s}" for s in ("snap", "layouts", "build", "fuse", "describe", "sharp_corners")]
     for name, cost in steps.items():
         assert cost["seconds"] >= 0 and cost["cpu_seconds"] >= 0, name
         assert 0 < cost["stage_peak_rss_mb"] <= cost["peak_rss_mb"], (name, cost)

@@ -276,11 +276,11 @@ def test_an_invalid_face_is_found_with_the_cells_faces_left_out(monkeypatch, tmp
 
 def test_a_failing_last_fuse_leaves_no_cell_child(monkeypatch):
     from shipcad.errors import GeometryError
-    from shipcad.repair import regions
+    from shipcad.repair import last_fuse
 
     _cells_apart(monkeypatch)
     flushed = []
-    real_flush, real_fuse = validity.CellChecks.flush, regions.general_fuse_shapes
+    real_flush, real_fuse = validity.CellChecks.flush, last_fuse.general_fuse_shapes
     monkeypatch.setattr(validity.CellChecks, "flush", lambda self: (flushed.append(1), real_flush(self)))
 
     def last_fails(shapes, fuzzy, parallel=True, **more):
@@ -288,7 +288,7 @@ def test_a_failing_last_fuse_leaves_no_cell_child(monkeypatch):
             raise GeometryError("the last fuse failed")
         return real_fuse(shapes, fuzzy, parallel, **more)
 
-    monkeypatch.setattr(regions, "general_fuse_shapes", last_fails)
+    monkeypatch.setattr(last_fuse, "general_fuse_shapes", last_fails)
     model, _ = api.load(FIXTURES / "double_bottom.json")
     with pytest.raises(GeometryError, match="the last fuse failed"):
         pipeline.repair(model, shapes_per_region=REGIONS)
