@@ -3,22 +3,24 @@
 The last fuse (`regions.region_fuse`, step 3) joins the cells' results and the longer
 pieces. A cell is never compared with itself again, so of its result the fuse only
 ever touches what another argument comes near: the shapes along its borders and under
-the long pieces (on the 30 x 30 grid 37% of the cells' faces, edges and vertices).
-The rest comes out of the fuse as it went in, yet the fuse paid for every one of them
-(its data structure, its tolerances' pass over the whole result, its history).
+the long pieces. The rest comes out of the fuse as it went in, yet the fuse paid for
+every one of them (its data structure, its tolerances' pass over the whole result,
+its history).
 
 So the last fuse is given, of each cell's result, only the faces, edges and vertices
 made from a piece's shape whose box comes within `near` of another cell's or a longer
 piece's (`near_others`: the boxes the cells were chosen by; a shape's fused images lie
-within its box and the fuse's tolerance), and the result is put together as the fuse
-would have made it from the whole of each cell (`whole_result`): each compound whose
+within its box and the fuse's tolerance; on the 30 x 30 grid 46% of the cells' faces,
+edges and vertices), and the result is put together as the fuse would have made it
+from the whole of each cell (`last_fuse`, `_image`): each compound whose
 contents the fuse changed made anew, in its order, from its contents' images turned as
 their originals were, and kept where nothing in it changed (OCCT's `BOPAlgo_Builder`
 images of compounds); the arguments' images in the order of their kinds (vertices,
 edges, faces, then compounds). What the fuse never met it answers as kept, which is
 what the whole fuse answers for it. The same bytes as the fuse of the whole cells
-(`tests/test_regions.py`); where the fuse's result is not laid out as expected, the
-whole cells are fused after all.
+(`tests/test_last_fuse.py`; the 30 x 30 grid's last fuse 12.8 -> 10.1 s, 15.4 -> 11.9 s
+of CPU, and 1.0 s to find the near parts and put the result together); where the
+fuse's result is not laid out as expected, the whole cells are fused after all.
 """
 from __future__ import annotations
 
