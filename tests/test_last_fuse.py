@@ -14,7 +14,7 @@ from OCP.TopTools import TopTools_MapOfShape
 from shipcad import api
 from shipcad.outputs import write_brep
 from shipcad.repair import last_fuse, pipeline, regions
-from shipcad.repair.fuse import all_sub_shapes, compound, general_fuse_shapes, shape_map
+from shipcad.repair.fuse import all_sub_shapes, children, compound, general_fuse_shapes, shape_map
 
 from conftest import FIXTURES
 
@@ -29,7 +29,7 @@ def _leaves(shape) -> list:
 
     def walk(s):
         if s.ShapeType() == TopAbs_COMPOUND:
-            for child in last_fuse._children(s):
+            for child in children(s):
                 walk(child)
         else:
             out.append(s)
@@ -127,9 +127,9 @@ def test_a_cell_nothing_comes_near_goes_into_the_result_as_it_was(tmp_path):
 
     ours = last_fuse.last_fuse([near_cell, far_cell], parts, [rod], 0.01, parallel=False)
     whole = general_fuse_shapes([near_cell, far_cell, rod], 0.01, parallel=False, store=False)
-    children = last_fuse._children(ours.result)
-    assert children[-1].IsEqual(far_cell)  # the far cell itself, not a copy
-    assert [c.ShapeType() for c in children] == [c.ShapeType() for c in last_fuse._children(whole.result)]
+    held = children(ours.result)
+    assert held[-1].IsEqual(far_cell)  # the far cell itself, not a copy
+    assert [c.ShapeType() for c in held] == [c.ShapeType() for c in children(whole.result)]
     assert shape_map(ours.result, TopAbs_EDGE).Extent() == shape_map(whole.result, TopAbs_EDGE).Extent() > 8
     write_brep(tmp_path / "ours.brep", ours.result)
     write_brep(tmp_path / "whole.brep", whole.result)
@@ -142,4 +142,4 @@ def test_arguments_go_in_the_kinds_order_of_a_general_fuse():
     ordered = last_fuse.in_kinds_order([cell, face, edge])
     assert [a.ShapeType() for a in ordered] == [TopAbs_EDGE, TopAbs_FACE, TopAbs_COMPOUND]
     fused = general_fuse_shapes([cell, face, edge], 0.01, store=False)
-    assert [c.ShapeType() for c in last_fuse._children(fused.result)] == [a.ShapeType() for a in ordered]
+    assert [c.ShapeType() for c in children(fused.result)] == [a.ShapeType() for a in ordered]

@@ -31,12 +31,12 @@ from functools import partial
 
 from OCP.BinTools import BinTools
 from OCP.TopAbs import TopAbs_EDGE, TopAbs_Orientation
-from OCP.TopoDS import TopoDS_Iterator, TopoDS_Shape
+from OCP.TopoDS import TopoDS_Shape
 from OCP.TopTools import TopTools_DataMapOfShapeListOfShape, TopTools_IndexedMapOfShape, TopTools_ListOfShape
 
 from ..errors import GeometryError
 from .faces import Piece
-from .fuse import all_sub_shapes, compound, sub_shapes, to_list
+from .fuse import all_sub_shapes, children, compound, sub_shapes, to_list
 from .two_processes import ForkedWork, TwoEndQueue, can_fork
 
 APART_FROM_SECONDS = 1.0
@@ -100,7 +100,7 @@ def pack(piece: Piece) -> PackedWeb:
 def unpack(packed: PackedWeb) -> Piece:
     whole = TopoDS_Shape()
     BinTools.Read_s(whole, io.BytesIO(packed.shapes))
-    shape, original, splits, across = _children(whole)
+    shape, original, splits, across = children(whole)
     places = all_sub_shapes([whole])
     table = TopTools_DataMapOfShapeListOfShape()
     for key, images in packed.images:
@@ -108,17 +108,8 @@ def unpack(packed: PackedWeb) -> Piece:
         for place, orientation in images:
             found.Append(places.FindKey(place).Oriented(TopAbs_Orientation(orientation)))
         table.Bind(places.FindKey(key), found)
-    return replace(packed.fields, shape=shape, original=original, local=KnownImages(table), faces=_children(shape),
-                   split_edges=_children(splits), stiffener_edges=_children(across))
-
-
-def _children(shape: TopoDS_Shape) -> list[TopoDS_Shape]:
-    out = []
-    it = TopoDS_Iterator(shape)
-    while it.More():
-        out.append(it.Value())
-        it.Next()
-    return out
+    return replace(packed.fields, shape=shape, original=original, local=KnownImages(table), faces=children(shape),
+                   split_edges=children(splits), stiffener_edges=children(across))
 
 
 def sent_apart(costs: list[float]) -> bool:

@@ -19,7 +19,7 @@ from OCP.BOPTools import BOPTools_AlgoTools
 from OCP.IntTools import IntTools_Context
 from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_INTERNAL, TopAbs_SOLID, TopAbs_VERTEX
 from OCP.TopExp import TopExp, TopExp_Explorer
-from OCP.TopoDS import TopoDS, TopoDS_Compound, TopoDS_Shape
+from OCP.TopoDS import TopoDS, TopoDS_Compound, TopoDS_Iterator, TopoDS_Shape
 from OCP.TopTools import (
     TopTools_DataMapOfShapeInteger,
     TopTools_IndexedDataMapOfShapeListOfShape,
@@ -350,6 +350,16 @@ def compound(shapes) -> TopoDS_Compound:
     return comp
 
 
+def children(shape: TopoDS_Shape) -> list[TopoDS_Shape]:
+    """The shapes a compound (or any shape) holds directly, in order (`TopoDS_Iterator`)."""
+    out = []
+    it = TopoDS_Iterator(shape)
+    while it.More():
+        out.append(it.Value())
+        it.Next()
+    return out
+
+
 def sub_shapes(shape: TopoDS_Shape, kind) -> list[TopoDS_Shape]:
     out = []
     explorer = TopExp_Explorer(shape, kind)
@@ -389,6 +399,6 @@ def outer_and_inner_edges(face: TopoDS_Shape) -> tuple[list, list]:
 
 
 __all__ = [
-    "FuseOutput", "FuseHistory", "general_fuse", "general_fuse_shapes", "history_images", "is_valid", "shape_map", "ancestors", "compound", "sub_shapes", "internal_edges",
+    "FuseOutput", "FuseHistory", "children", "general_fuse", "general_fuse_shapes", "history_images", "is_valid", "shape_map", "ancestors", "compound", "sub_shapes", "internal_edges",
     "internal_vertices", "outer_and_inner_edges", "to_list", "TopAbs_EDGE", "TopAbs_FACE", "TopAbs_VERTEX",
 ]

@@ -28,10 +28,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from OCP.TopAbs import TopAbs_COMPOUND
-from OCP.TopoDS import TopoDS_Iterator, TopoDS_Shape
+from OCP.TopoDS import TopoDS_Shape
 from OCP.TopTools import TopTools_MapOfShape
 
-from .fuse import FuseOutput, compound, general_fuse_shapes
+from .fuse import FuseOutput, children, compound, general_fuse_shapes
 
 NEAR_FUZZY = 4.0
 """Two shapes' boxes within this many fuzzy values (each grown by half of it) may meet
@@ -89,15 +89,6 @@ def _any_overlap(boxes: np.ndarray, others: np.ndarray, rows: int = 512) -> np.n
     return out
 
 
-def _children(shape: TopoDS_Shape) -> list[TopoDS_Shape]:
-    out = []
-    it = TopoDS_Iterator(shape)
-    while it.More():
-        out.append(it.Value())
-        it.Next()
-    return out
-
-
 @dataclass
 class NearPart:
     """What of one cell's result goes to the last fuse: its shapes met (in the order a
@@ -113,7 +104,7 @@ def near_part(result: TopoDS_Shape, near: TopTools_MapOfShape) -> NearPart:
 
     def walk(shape: TopoDS_Shape) -> bool:
         held = False
-        for child in _children(shape):
+        for child in children(shape):
             if child.ShapeType() == TopAbs_COMPOUND:
                 held |= walk(child)
             elif near.Contains(child):
@@ -140,7 +131,7 @@ def _image(shape: TopoDS_Shape, part: NearPart, history) -> tuple[list[TopoDS_Sh
     if not part.holders.Contains(shape):
         return [shape], False
     contents, changed = [], False
-    for child in _children(shape):
+    for child in children(shape):
         images, new = _image(child, part, history)
         if new:
             changed = True
@@ -164,7 +155,7 @@ def last_fuse(cell_results: list[TopoDS_Shape], near_parts: list[NearPart], long
     fused = general_fuse_shapes(given + longer, fuzzy, parallel, store=False)
     if fused.history is None:  # one argument, which meets nothing: every argument as it was, in the kinds' order
         return FuseOutput(None, compound(in_kinds_order(whole)), fused.warnings)
-    out = _children(fused.result)
+    out = children(fused.result)
     first = next((k for k, s in enumerate(out) if s.ShapeType() == TopAbs_COMPOUND), len(out))
     laid_out = (len(out) - first == len(given) + longer_compounds
                 and all(s.ShapeType() == TopAbs_COMPOUND for s in out[first:]))
