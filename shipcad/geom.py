@@ -1,6 +1,7 @@
 """Plain numpy geometry of the model (no kernel): frames, planarity, outline quality."""
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -108,15 +109,27 @@ def opening_outline_2d(opening: Opening, samples_per_arc: int = 16) -> np.ndarra
     if r == 0:
         pts = [(-a / 2, -b / 2), (a / 2, -b / 2), (a / 2, b / 2), (-a / 2, b / 2)]
     else:
-        centres = [(a / 2, -b / 2), (a / 2, b / 2), (-a / 2, b / 2), (-a / 2, -b / 2)]
-        for k, (cx, cy) in enumerate(centres):
-            for j in range(samples_per_arc + 1):
-                ang = -math.pi / 2 + k * math.pi / 2 + j * (math.pi / 2) / samples_per_arc
-                pts.append((cx + r * math.cos(ang), cy + r * math.sin(ang)))
+        cos, sin = _arc_samples(samples_per_arc)
+        per_arc = samples_per_arc + 1
+        cx = np.repeat(np.array([a / 2, a / 2, -a / 2, -a / 2]), per_arc)
+        cy = np.repeat(np.array([-b / 2, b / 2, b / 2, -b / 2]), per_arc)
+        pts = np.stack([cx + r * cos, cy + r * sin], axis=1)  # each point's `c + r * cos` as one float would
     pts = np.array(pts)
     c, s = math.cos(math.radians(opening.phi)), math.sin(math.radians(opening.phi))
     rot = np.array([[c, -s], [s, c]])
     return pts @ rot.T + np.array([opening.x, opening.y])
+
+
+@functools.lru_cache(maxsize=8)
+def _arc_samples(samples_per_arc: int) -> tuple[np.ndarray, np.ndarray]:
+    """cos and sin of the outline's angles, the four rounded corners' in turn: the same for
+    every opening (the 30 x 30 grid's preparation draws 3,720 outlines of 260 points)."""
+    angles = [-math.pi / 2 + k * math.pi / 2 + j * (math.pi / 2) / samples_per_arc
+              for k in range(4) for j in range(samples_per_arc + 1)]
+    cos, sin = np.array([math.cos(x) for x in angles]), np.array([math.sin(x) for x in angles])
+    cos.setflags(write=False)
+    sin.setflags(write=False)
+    return cos, sin
 
 
 def opening_area(opening: Opening) -> float:

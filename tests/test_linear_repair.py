@@ -239,3 +239,28 @@ def test_side_crossings_of_all_segments_at_once_are_those_one_by_one():
         assert side_crossings(c, segments, 2.0, segment_boxes(segments)) == expected
         found += len(expected)
     assert found > 1000
+
+
+def test_one_query_in_python_floats_answers_as_the_arrays_do():
+    """`near` works out a single query's cells in Python floats: the same cells, and so
+    the same answer, as the arrays' way (`_near_arrays`), on the cells' borders, on
+    boxes that only touch, past the model's ends, and for a box that is not finite."""
+    rng = np.random.default_rng(11)
+    lows = np.round(rng.uniform(0, 100, size=(400, 3)), 1)
+    highs = lows + np.round(rng.uniform(0, 8, size=(400, 3)), 1)
+    lows[::7, 2] = highs[::7, 2] = 5.0  # flat boxes, and points where a query meets them exactly
+    index = BoxIndex(lows, highs)
+    queries = [(lows[i], highs[i]) for i in range(0, 400, 3)]  # each box: touches itself exactly
+    queries += [(highs[i], highs[i]) for i in range(0, 400, 5)]  # a corner: boxes that only touch
+    edges = index.origin + index.side * np.arange(4)[:, None]  # on the cells' borders
+    queries += [(e, e + index.side) for e in edges]
+    queries += [(np.full(3, -50.0), np.full(3, -1.0)), (np.full(3, 200.0), np.full(3, 300.0)),
+                (np.full(3, -1e300), np.full(3, 1e300)), (np.array([np.nan, 1.0, 1.0]), np.full(3, 50.0)),
+                (np.array([-np.inf, 0.0, 0.0]), np.array([np.inf, 100.0, 100.0]))]
+    queries += [(lo, lo + rng.uniform(0, 20, 3)) for lo in rng.uniform(-10, 110, size=(300, 3))]
+    for lo, hi in queries:
+        by_python = index.near(lo, hi)
+        assert by_python.dtype == np.int64
+        assert list(by_python) == list(index._near_arrays(np.asarray(lo), np.asarray(hi))), (lo, hi)
+        assert list(by_python) == _every_box(lows, highs, lo, hi), (lo, hi)
+    assert list(index.near(list(lows[0]), tuple(highs[0]))) == _every_box(lows, highs, lows[0], highs[0])

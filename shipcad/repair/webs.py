@@ -208,6 +208,10 @@ def _web_parameters(c: np.ndarray, points: np.ndarray) -> np.ndarray:
     e2 = cross3(normal, e1)
     P = np.stack([(points - c[0]) @ e1, (points - c[0]) @ e2], axis=1)
     C = np.stack([(c - c[0]) @ e1, (c - c[0]) @ e2], axis=1)
+    if 0 < len(P) <= FEW_POINTS:
+        found = _newton_few(C.tolist(), P.tolist())
+        if found is not None:
+            return np.array(found, dtype=float).reshape(-1, 2)
     st = np.full((len(points), 2), 0.5)
     for _ in range(30):
         s, t = st[:, 0:1], st[:, 1:2]
@@ -219,6 +223,39 @@ def _web_parameters(c: np.ndarray, points: np.ndarray) -> np.ndarray:
         step_t = (ds[:, 0] * f[:, 1] - ds[:, 1] * f[:, 0]) / det
         st -= np.stack([step_s, step_t], axis=1)
         if np.max(np.abs(f)) < 1e-9:
+            break
+    return st
+
+
+FEW_POINTS = 8
+"""Up to this many points (a web's two or four corners, most calls), Newton's method runs
+on Python floats: numpy's calls on arrays of a few rows cost more than their arithmetic."""
+
+
+def _newton_few(C: list, P: list) -> list | None:
+    """`_web_parameters`'s iteration for a few points, each product and sum as the arrays
+    make it (the same IEEE operations in the same order, so the same numbers); None where
+    a number is not finite or a determinant zero (the arrays' way then decides)."""
+    (c0x, c0y), (c1x, c1y), (c2x, c2y), (c3x, c3y) = C
+    st = [[0.5, 0.5] for _ in P]
+    for _ in range(30):
+        worst = 0.0
+        for row, (px, py) in zip(st, P):
+            s, t = row
+            a, b, ab, d = (1 - s) * (1 - t), s * (1 - t), s * t, (1 - s) * t
+            fx = a * c0x + b * c1x + ab * c2x + d * c3x - px
+            fy = a * c0y + b * c1y + ab * c2y + d * c3y - py
+            dsx = (1 - t) * (c1x - c0x) + t * (c2x - c3x)
+            dsy = (1 - t) * (c1y - c0y) + t * (c2y - c3y)
+            dtx = (1 - s) * (c3x - c0x) + s * (c2x - c1x)
+            dty = (1 - s) * (c3y - c0y) + s * (c2y - c1y)
+            det = dsx * dty - dsy * dtx
+            if det == 0 or not (math.isfinite(fx) and math.isfinite(fy) and math.isfinite(det)):
+                return None
+            row[0] = s - (fx * dty - fy * dtx) / det
+            row[1] = t - (dsx * fy - dsy * fx) / det
+            worst = max(worst, abs(fx), abs(fy))
+        if worst < 1e-9:
             break
     return st
 
