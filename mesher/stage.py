@@ -440,18 +440,19 @@ def write_stage(result: StageResult, folder, extra: dict | None = None, wrap=Non
     page_written = False
     try:
         for stem, mesh in meshes:
-            for ext in MESH_FORMATS:
-                name = f"{stem}.{ext}"
-                if stem == "mesh" and ext in result.written_by_worker:
-                    continue
-                tick(len(written))
-                if (stem, ext) == ("mesh", "vtu"):
-                    aside = Beside(lambda name=name, mesh=mesh: _write_mesh(mesh, folder / name, wrap(name), quality),
-                                   f"export.{name}", result.timeline.spans, result.timeline.process)
-                else:
-                    with result.timeline.span(f"export.{name}"):
-                        _write_mesh(mesh, folder / name, wrap(name), None)  # per-element quality: mesh.vtu's alone
-                written.append(name)
+            with export.numbers_shared(mesh.nodes):  # the node coordinates' texts, for every file that prints them
+                for ext in MESH_FORMATS:
+                    name = f"{stem}.{ext}"
+                    if stem == "mesh" and ext in result.written_by_worker:
+                        continue
+                    tick(len(written))
+                    if (stem, ext) == ("mesh", "vtu"):
+                        aside = Beside(lambda name=name, mesh=mesh: _write_mesh(mesh, folder / name, wrap(name), quality),
+                                       f"export.{name}", result.timeline.spans, result.timeline.process)
+                    else:
+                        with result.timeline.span(f"export.{name}"):
+                            _write_mesh(mesh, folder / name, wrap(name), None)  # per-element quality: mesh.vtu's alone
+                    written.append(name)
         report = dict(result.report)
         report["outputs"] = list(names) + [REPORT_NAME, REPORT_HTML]  # the page does not show it: every file, or an error
         report.update(extra or {})

@@ -167,18 +167,19 @@ def export_files(mesh, folder: Path, formats) -> dict:
 
     costs: dict = {}
     spans: list = []
-    for fmt in formats:
-        name = f"mesh.{fmt}"
-        try:
-            with measured(f"export.{name}", costs), span(f"export.{name}", spans, PROCESS):
-                export.write(mesh, folder / name, fmt=fmt)
-        except export.WriteError as exc:
-            return {"costs": costs, "spans": spans, "error": (name, exc.format, exc.reason)}
-        except MemoryError:
-            raise
-        except Exception as exc:  # noqa: BLE001 - a writer's refusal (ids too large for Nastran), named
-            return {"costs": costs, "spans": spans, "error": (name, fmt, f"{type(exc).__name__}: {exc}")}
-        costs[f"export.{name}"]["process"] = PROCESS
+    with export.numbers_shared(mesh.nodes):  # the node coordinates' texts, for every file that prints them
+        for fmt in formats:
+            name = f"mesh.{fmt}"
+            try:
+                with measured(f"export.{name}", costs), span(f"export.{name}", spans, PROCESS):
+                    export.write(mesh, folder / name, fmt=fmt)
+            except export.WriteError as exc:
+                return {"costs": costs, "spans": spans, "error": (name, exc.format, exc.reason)}
+            except MemoryError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - a writer's refusal (ids too large for Nastran), named
+                return {"costs": costs, "spans": spans, "error": (name, fmt, f"{type(exc).__name__}: {exc}")}
+            costs[f"export.{name}"]["process"] = PROCESS
     return {"costs": costs, "spans": spans, "error": None}
 
 

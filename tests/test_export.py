@@ -684,6 +684,41 @@ def test_tables_written_in_blocks_give_the_same_text(tmp_path, mesh, monkeypatch
     assert blocks.read_bytes() == whole.read_bytes()
 
 
+def test_the_node_texts_worked_out_once_give_each_file_its_own_bytes(tmp_path, mesh, monkeypatch):
+    """Within `numbers_shared`, msh, bdf and inp print the nodes from reprs worked out once
+    (the msh file a block of them per entity): the same bytes as each worked out alone, in
+    blocks too, for the mesh's own array and for an unpickled copy of it (which the
+    writers' `np.asarray(..., dtype=np.float64)` makes a new view of)."""
+    import pickle
+    from dataclasses import replace
+
+    from mesher.export import _common, numbers_shared
+
+    alone = {fmt: tmp_path / f"alone.{fmt}" for fmt in ("msh", "bdf", "inp")}
+    for path in alone.values():
+        write(mesh, path)
+    unpickled = replace(mesh, nodes=pickle.loads(pickle.dumps(mesh.nodes)))
+    worked_out = []
+    original = _common._Reprs.texts
+    monkeypatch.setattr(_common._Reprs, "texts", lambda self: worked_out.append(1) or original(self))
+    for name, which in (("own", mesh), ("unpickled", unpickled)):
+        for rows in (None, 3):
+            if rows is not None:
+                monkeypatch.setattr(_common, "ROWS_PER_WRITE", rows)
+            worked_out.clear()
+            with numbers_shared(which.nodes):
+                for fmt, path in alone.items():
+                    shared = tmp_path / f"{name}-{rows}.{fmt}"
+                    write(which, shared)
+                    assert shared.read_bytes() == path.read_bytes(), (name, rows, fmt)
+            assert len(worked_out) >= 3  # every writer took the shared texts (held once, asked by each)
+    assert _common._shared.get() is None
+    assert _common.shared_reprs(mesh.nodes) is None  # outside: each writer works them out itself
+    with numbers_shared(mesh.nodes):
+        assert _common.shared_reprs(mesh.nodes[1:]) is None  # other numbers than those held
+        assert _common.shared_reprs(mesh.nodes.copy()) is None
+
+
 @pytest.mark.parametrize("width", [None, 8, 16, 20])
 def test_reals_print_every_number_as_real_does(width):
     """The block formatter of the tables gives `_real`'s text for every number: random

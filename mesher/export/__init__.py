@@ -34,7 +34,7 @@ from typing import Callable
 
 from ..mesh import ShellMesh
 from . import bdf, inp, msh, vtu
-from ._common import atomic_path
+from ._common import atomic_path, numbers_shared
 
 Writer = Callable[..., None]
 
@@ -86,4 +86,4 @@ def write(mesh: ShellMesh, path: str | os.PathLike, fmt: str | None = None, **op
     return Path(path)
 
 
-__all__ = ["SUFFIXES", "WRITERS", "WriteError", "atomic_path", "format_for", "write"]
+__all__ = ["SUFFIXES", "WRITERS", "WriteError", "atomic_path", "format_for", "numbers_shared", "write"]

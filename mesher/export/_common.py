@@ -15,6 +15,7 @@ import os
 import re
 import tempfile
 from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator, TextIO
@@ -412,41 +413,110 @@ def write_table(write, columns: list, row_format: str) -> None:
         write((row_format * (hi - lo)) % tuple(values))
 
 
-def reals(values, width: int | None = None) -> list[str]:
+def reals(values, width: int | None = None, reprs: np.ndarray | None = None) -> list[str]:
     """`[real(x, width) for x in values]`, fast: a finite number from 1e-4 to 1e16 in
     size (or +0.0) prints as Python's repr without an exponent, which is `real`'s text
     when it fits `width`. One that does not fit but is at least 1e-3 in size is, where
     `_real`'s first precision gives a fixed-point text with a decimal point that fits,
     that text (an exponent form of as many digits is longer, or as long and second in
-    `_real`'s choice). Only the others go through `real`."""
+    `_real`'s choice). Only the others go through `real`. `reprs`: the numbers' reprs,
+    worked out already (`shared_reprs`), in their shape."""
     flat = np.asarray(values, dtype=np.float64).ravel()
     numbers = flat.tolist()
     size = np.abs(flat)
     plain = ((size >= 1e-4) & (size < 1e16)) | ((flat == 0.0) & ~np.signbit(flat))
-    texts = list(map(repr, numbers))
+    texts = list(map(repr, numbers)) if reprs is None else reprs.ravel().tolist()
     if width is not None:
         plain &= np.fromiter(map(len, texts), dtype=np.int64, count=len(texts)) <= width
-    for i in np.flatnonzero(~plain).tolist():
-        x = numbers[i]
-        if width is not None and 1e-3 <= abs(x) < 1e16:
-            fixed = "%.*g" % (max(1, min(17, width - 1 - (x < 0))), x)
-            if len(fixed) <= width and "." in fixed and "e" not in fixed:
-                texts[i] = fixed
-                continue
-        texts[i] = real(x, width)
+    others = np.flatnonzero(~plain)
+    if width is not None and len(others):
+        others = _fixed_where_they_fit(texts, flat, others, width)
+    for i in others.tolist():
+        texts[i] = real(numbers[i], width)
     return texts
 
 
+def _fixed_where_they_fit(texts: list[str], flat: np.ndarray, others: np.ndarray, width: int) -> np.ndarray:
+    """`reals`' fixed-point texts put into `texts` at the positions `others` where they
+    fit `width`; returns the positions left. The numbers of one sign share `_real`'s first
+    precision, so each sign's are formatted by one %-format of them all (the same C
+    formatting as one at a time; the 30 x 30 grid's Nastran deck has 300,000)."""
+    x = flat[others]
+    size = np.abs(x)
+    fixable = (size >= 1e-3) & (size < 1e16)
+    done = np.zeros(len(others), dtype=bool)
+    for negative in (False, True):
+        picked = np.flatnonzero(fixable & ((x < 0) == negative))
+        if not len(picked):
+            continue
+        precision = max(1, min(17, width - 1 - negative))
+        fixed = ((f"%.{precision}g\0" * len(picked)) % tuple(x[picked].tolist())).split("\0")
+        for k, at, text in zip(picked.tolist(), others[picked].tolist(), fixed):
+            if len(text) <= width and "." in text and "e" not in text:
+                texts[at] = text
+                done[k] = True
+    return others[~done]
+
+
 def write_real_rows(write, rows: np.ndarray, row_format: str, width: int | None = None,
-                    numbers: np.ndarray | None = None) -> None:
+                    numbers: np.ndarray | None = None, reprs: np.ndarray | None = None) -> None:
     """`write_table` of the real numbers of `rows` (a 2D array) as `reals` prints them,
-    each row after its entry of `numbers` (ints) when given."""
+    each row after its entry of `numbers` (ints) when given; `reprs`: the rows' reprs,
+    worked out already (`shared_reprs`)."""
     k = rows.shape[1] if rows.ndim == 2 else 0
     for lo in range(0, len(rows), ROWS_PER_WRITE):
         block = rows[lo : lo + ROWS_PER_WRITE]
-        texts = reals(block, width)
+        texts = reals(block, width, None if reprs is None else reprs[lo : lo + ROWS_PER_WRITE])
         columns = [texts[j::k] for j in range(k)]
         if numbers is not None:
             columns.insert(0, numbers[lo : lo + len(block)])
         write_table(write, columns, row_format)
 
+
+class _Reprs:
+    def __init__(self, values: np.ndarray):
+        self.values = values
+        self._texts: np.ndarray | None = None
+
+    def holds(self, values) -> bool:
+        """Whether `values` are these numbers: this array, or a view of the same memory laid
+        out the same way (`np.asarray(nodes, dtype=np.float64)` of an unpickled array is one)."""
+        mine = self.values
+        if values is mine:
+            return True
+        return (isinstance(values, np.ndarray) and isinstance(mine, np.ndarray) and values.dtype == mine.dtype
+                and values.shape == mine.shape and values.strides == mine.strides
+                and values.__array_interface__["data"][0] == mine.__array_interface__["data"][0])
+
+    def texts(self) -> np.ndarray:
+        if self._texts is None:
+            flat = np.asarray(self.values, dtype=np.float64).ravel().tolist()
+            self._texts = np.array(list(map(repr, flat)), dtype=object).reshape(self.values.shape)
+        return self._texts
+
+
+_shared: ContextVar[_Reprs | None] = ContextVar("shared_reprs", default=None)
+
+
+@contextmanager
+def numbers_shared(values: np.ndarray) -> Iterator[None]:
+    """Within (in this thread): the reprs of `values` (an array of float64: a mesh's node
+    coordinates, which the msh, bdf and inp writers all print) worked out once, for the
+    first writer that asks (`shared_reprs`), and let go on leaving. Two thirds of the
+    reprs the three files print on the 30 x 30 grid (1.9 million coordinates, 0.7 s each)."""
+    token = _shared.set(_Reprs(values))
+    try:
+        yield
+    finally:
+        _shared.reset(token)
+
+
+def shared_reprs(values: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray | None:
+    """The reprs of `values[rows]` (all of `values` without `rows`) as an object array of
+    its shape, where `values` are the numbers `numbers_shared` holds now (`_Reprs.holds`);
+    else None (the writer works them out itself)."""
+    shared = _shared.get()
+    if shared is None or not shared.holds(values):
+        return None
+    texts = shared.texts()
+    return texts if rows is None else texts[rows]

@@ -60,6 +60,7 @@ from ._common import (
     set_name,
     shell_thickness,
     used_materials,
+    shared_reprs,
     write_real_rows,
     write_table,
 )
@@ -198,7 +199,7 @@ def write(
             w("$ nodes\n")
         # `_grid`'s cards, a block at a time
         write_real_rows(w, nodes, "GRID*   %16d" + " " * 16 + "%16s%16s\n*       %16s\n", width=16,
-                        numbers=np.arange(1, len(nodes) + 1))
+                        numbers=np.arange(1, len(nodes) + 1), reprs=shared_reprs(nodes))
         if nq + nt:
             w("$ shells\n")
         pids = np.array([pid_of[key] for key in zip(thick.tolist(), el_material)], dtype=np.int64)

@@ -56,6 +56,7 @@ from ._common import (
     set_name,
     shell_thickness,
     used_materials,
+    shared_reprs,
     write_real_rows,
     write_table,
 )
@@ -201,7 +202,8 @@ def write(
         w(SETS_HELP)
         if len(nodes):
             w("*NODE, NSET=NALL\n")
-            write_real_rows(w, nodes, "%d, %s, %s, %s\n", width=20, numbers=np.arange(1, len(nodes) + 1))
+            write_real_rows(w, nodes, "%d, %s, %s, %s\n", width=20, numbers=np.arange(1, len(nodes) + 1),
+                            reprs=shared_reprs(nodes))
         for etype, conn, first in (("S4", quads, 1), ("S3", trias, nq + 1), ("B31", beams, nq + nt + 1)):
             if len(conn) == 0:
                 continue

@@ -31,7 +31,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..mesh import ShellMesh
-from ._common import KIND_DIM, atomic_open, check, collect, int_array, real, write_real_rows, write_table
+from ._common import (KIND_DIM, atomic_open, check, collect, int_array, real, shared_reprs, write_real_rows,
+                      write_table)
 
 FORMAT = "msh"
 SUFFIXES = (".msh",)
@@ -164,7 +165,7 @@ def write(mesh: ShellMesh, path: str | os.PathLike) -> None:
             e = ents[k]
             w(f"{e.dim} {e.tag} 0 {len(ids)}\n")
             write_table(w, [ids + 1], "%d\n")
-            write_real_rows(w, nodes[ids], "%s %s %s\n")
+            write_real_rows(w, nodes[ids], "%s %s %s\n", reprs=shared_reprs(nodes, ids))
         w("$EndNodes\n")
 
         # Element blocks in tag order: quads, trias, lines (beams, then imprint
