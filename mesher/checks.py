@@ -229,7 +229,7 @@ def web_cross_sections_for(mesh: ShellMesh, manifest: Manifest, bands: list, per
                            by_web: tuple[dict, dict] | None = None) -> list[dict]:
     """`web_cross_sections` once per entry of `bands` (None: no band), the webs' elements
     and axes found once for all; `by_web`: `elements_by_web` of the mesh, when known."""
-    from metrics.webs import cross_section_counts, summarize_counts, web_axes
+    from metrics.webs import cross_section_counts_each, summarize_counts, web_axes
 
     rule = int(manifest.sizes.elements_across_web or 4)
     webs = web_strip_faces(manifest)
@@ -242,9 +242,9 @@ def web_cross_sections_for(mesh: ShellMesh, manifest: Manifest, bands: list, per
         axes = web_axes(mesh.nodes, [b for b in blocks if len(b)])
         if axes is None:
             continue
-        for k, band in enumerate(bands):
-            excluded = None if band is None else [band[0][quads_of[web_id]], band[1][trias_of[web_id]]]
-            counts[k][web_id] = cross_section_counts(mesh.nodes, blocks, *axes, per_web=per_web, excluded=excluded)
+        excluded = [None if band is None else [band[0][quads_of[web_id]], band[1][trias_of[web_id]]] for band in bands]
+        for k, found in enumerate(cross_section_counts_each(mesh.nodes, blocks, *axes, per_web, excluded)):
+            counts[k][web_id] = found
     return [summarize_counts(per_web_counts, rule) for per_web_counts in counts]
 
 

@@ -233,8 +233,12 @@ def opening_band(mesh: ShellMesh, manifest: manifest_io.Manifest,
         cells = [mesh.quads[quad_ids], mesh.trias[tria_ids]]
         pairs = np.concatenate([np.sort(np.stack([c, np.roll(c, -1, axis=1)], 2).reshape(-1, 2), axis=1)
                                 for c in cells if len(c)] or [np.zeros((0, 2), dtype=np.int64)])
-        edges, uses = np.unique(pairs, axis=0, return_counts=True)
-        loops = _loops(edges[uses == 1])
+        # the edges one element has, in (first node, second node) order: as one int64 key
+        # each (np.unique over rows sorts a structured view, 6 times slower)
+        n = max(len(mesh.nodes), 1)
+        keys, uses = np.unique(pairs[:, 0].astype(np.int64) * n + pairs[:, 1], return_counts=True)
+        once = keys[uses == 1]
+        loops = _loops(np.column_stack([once // n, once % n]))
         if len(loops) < 2:
             continue
         extent = [float(np.linalg.norm(np.ptp(mesh.nodes[nodes], axis=0))) for nodes in loops]
@@ -247,24 +251,31 @@ def opening_band(mesh: ShellMesh, manifest: manifest_io.Manifest,
 
 
 def _loops(edges: np.ndarray) -> list[np.ndarray]:
-    """The node sets of the connected pieces of a set of edges (node pairs)."""
-    parent: dict[int, int] = {}
-
-    def find(a: int) -> int:
-        parent.setdefault(a, a)
-        while parent[a] != a:
-            parent[a] = parent[parent[a]]
-            a = parent[a]
-        return a
-
-    for a, b in edges.tolist():
-        ra, rb = find(a), find(b)
-        if ra != rb:
-            parent[max(ra, rb)] = min(ra, rb)
-    pieces: dict[int, list[int]] = {}
-    for a in sorted(parent):
-        pieces.setdefault(find(a), []).append(a)
-    return [np.array(nodes, dtype=np.int64) for _, nodes in sorted(pieces.items())]
+    """The node sets of the connected pieces of a set of edges (node pairs), each ascending,
+    the pieces in the order of their smallest nodes. Each node points at a smaller one
+    (its root, the piece's smallest node, in the end): the larger of an edge's two roots
+    is hooked under the smaller, then the pointers are followed to their roots, until
+    every edge's two ends have one root (in arrays: a Python union-find over the 30 x 30
+    grid's web outlines took 0.3 s of the score)."""
+    if not len(edges):
+        return []
+    nodes, ends = np.unique(np.asarray(edges, dtype=np.int64), return_inverse=True)
+    a, b = ends.reshape(-1, 2).T
+    root = np.arange(len(nodes))
+    while True:
+        ra, rb = root[a], root[b]
+        apart = ra != rb
+        if not apart.any():
+            break
+        np.minimum.at(root, np.maximum(ra, rb)[apart], np.minimum(ra, rb)[apart])
+        while True:
+            further = root[root]
+            if np.array_equal(further, root):
+                break
+            root = further
+    order = np.argsort(root, kind="stable")  # by root, then (stable) by node
+    starts = np.flatnonzero(np.r_[True, root[order][1:] != root[order][:-1]])
+    return np.split(nodes[order], starts[1:])
 
 
 def _worst_elements(mesh: ShellMesh, n: int = 10, em: dict | None = None) -> dict:

@@ -49,12 +49,19 @@ def cross_section_counts(points: np.ndarray, blocks, centre, length_axis, height
     the height (an opening) is left out. `blocks`: connectivity arrays (E, k) of the
     web's elements (quads, trias); `excluded`: per block, a mask of elements (an
     opening's immediate band) whose crossing leaves the position out too."""
-    if excluded is None:
-        excluded = [np.zeros(len(b), dtype=bool) for b in blocks]
-    pairs = [(np.asarray(b, dtype=np.int64), np.asarray(x, dtype=bool)) for b, x in zip(blocks, excluded) if len(b)]
-    blocks = [b for b, _ in pairs]
+    return cross_section_counts_each(points, blocks, centre, length_axis, height_axis, per_web, [excluded])[0]
+
+
+def cross_section_counts_each(points: np.ndarray, blocks, centre, length_axis, height_axis,
+                              per_web: int = CROSS_SECTIONS_PER_WEB, excluded_each=(None,)) -> list[list[int]]:
+    """`cross_section_counts` once for each entry of `excluded_each` (its `excluded`), the
+    lines and what they cross worked out once for all."""
+    excluded_each = [[np.zeros(len(b), dtype=bool) for b in blocks] if x is None else x for x in excluded_each]
+    kept = [k for k, b in enumerate(blocks) if len(b)]
+    blocks = [np.asarray(blocks[k], dtype=np.int64) for k in kept]
+    outs = [[np.asarray(x[k], dtype=bool) for k in kept] for x in excluded_each]
     if not blocks:
-        return []
+        return [[] for _ in outs]
     centre = np.asarray(centre, dtype=float)
     local = []
     for conn in blocks:
@@ -63,13 +70,14 @@ def cross_section_counts(points: np.ndarray, blocks, centre, length_axis, height
     u0 = min(float(u.min()) for u, _ in local)
     u1 = max(float(u.max()) for u, _ in local)
     if u1 - u0 <= 0:
-        return []
+        return [[] for _ in outs]
     at = u0 + (u1 - u0) * np.arange(1, per_web + 1) / (per_web + 1) + POSITION_OFFSET * (u1 - u0)
     positions, lows, highs, steeps = [], [], [], []
-    banded = np.zeros(per_web, dtype=bool)
-    for (u, v), (_, out) in zip(local, pairs):
+    banded = np.zeros((len(outs), per_web), dtype=bool)
+    for b, (u, v) in enumerate(local):
         pos, lo, hi, elem, steep = _crossed_intervals(u, v, at)
-        banded[pos[out[elem]]] = True
+        for k, out in enumerate(outs):
+            banded[k, pos[out[b][elem]]] = True
         positions.append(pos)
         lows.append(lo)
         highs.append(hi)
@@ -79,18 +87,18 @@ def cross_section_counts(points: np.ndarray, blocks, centre, length_axis, height
     gap = max(1e-3, 1e-6 * (u1 - u0))
     order = np.lexsort((hi, lo, pos))
     pos, lo, hi, steep = pos[order], lo[order], hi[order], steep[order]
-    counts = []
+    counted: list[tuple[int, int]] = []  # (position, count) of the positions with a count
     starts = np.searchsorted(pos, np.arange(per_web + 1))
     for k in range(per_web):
         a, b = lo[starts[k]:starts[k + 1]], hi[starts[k]:starts[k + 1]]
-        if not len(a) or banded[k]:
+        if not len(a) or banded[:, k].all():
             continue
         reach = np.maximum.accumulate(b)
         if np.any(a[1:] > reach[:-1] + gap):
             continue  # through an opening
         # each transverse edge crossed inside the web joins the two elements sharing it into one row
-        counts.append(int(len(a) - int(steep[starts[k]:starts[k + 1]].sum()) // 2))
-    return counts
+        counted.append((k, int(len(a) - int(steep[starts[k]:starts[k + 1]].sum()) // 2)))
+    return [[n for k, n in counted if not banded[j, k]] for j in range(len(outs))]
 
 
 def _crossed_intervals(u: np.ndarray, v: np.ndarray, at: np.ndarray):

@@ -179,6 +179,65 @@ def test_the_vectorised_count_equals_the_element_by_element_reference(seed):
     assert cross_section_counts(nodes, [quads], *axes) == _reference_counts(nodes, list(quads), axes)
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_counts_for_several_bands_at_once_are_each_counted_alone(seed):
+    """`cross_section_counts_each` works the lines out once for several sets of excluded
+    elements (the score's: none, and the openings' bands): each set's counts are those
+    `cross_section_counts` gives it alone, quads and triangles, a block left empty too."""
+    from metrics.webs import cross_section_counts_each
+
+    rng = np.random.default_rng(seed)
+    nodes, quads = _sheet(RECTANGLE, 4 + seed % 3, 20 + seed, skip={(1, 5), (2, 5), (2, 6)})
+    split = quads[: 2 * seed + 2]
+    trias = np.concatenate([split[:, [0, 1, 2]], split[:, [0, 2, 3]]])
+    quads = quads[2 * seed + 2:]
+    blocks = [quads, trias] if seed % 3 else [quads, trias[:0]]
+    axes = web_axes(nodes, [b for b in blocks if len(b)])
+    sets = [None] + [[rng.random(len(b)) < share for b in blocks] for share in (0.02, 0.1, 0.5, 1.0)]
+    sets.append([np.zeros(len(b), bool) for b in blocks])
+    together = cross_section_counts_each(nodes, blocks, *axes, 9, sets)
+    alone = [cross_section_counts(nodes, blocks, *axes, per_web=9, excluded=x) for x in sets]
+    assert together == alone
+    assert together[0] and together[-1] == together[0] and together[4] == []
+
+
+def test_the_loops_of_a_webs_free_edges_are_the_union_finds():
+    """`mesher.stage._loops` in arrays: the same node sets in the same order as a union-find
+    of the edges one at a time (random graphs, repeated and looping edges, long cycles)."""
+    from mesher.stage import _loops
+
+    def one_at_a_time(edges):
+        parent = {}
+
+        def find(a):
+            parent.setdefault(a, a)
+            while parent[a] != a:
+                parent[a] = parent[parent[a]]
+                a = parent[a]
+            return a
+
+        for a, b in edges.tolist():
+            ra, rb = find(a), find(b)
+            if ra != rb:
+                parent[max(ra, rb)] = min(ra, rb)
+        pieces = {}
+        for a in sorted(parent):
+            pieces.setdefault(find(a), []).append(a)
+        return [np.array(n, dtype=np.int64) for _, n in sorted(pieces.items())]
+
+    rng = np.random.default_rng(5)
+    cases = [rng.integers(0, int(rng.integers(1, 60)), size=(int(rng.integers(0, 80)), 2)) * int(rng.choice([1, 7, 10**6]))
+             for _ in range(1500)]
+    for length in (3, 50, 5000):
+        cycle = np.column_stack([np.arange(length), (np.arange(length) + 1) % length])
+        cases.append(cycle[rng.permutation(length)] + 10 * length)
+    for edges in cases:
+        got, want = _loops(edges), one_at_a_time(edges)
+        assert len(got) == len(want)
+        for g, w in zip(got, want):
+            assert g.dtype == np.int64 and np.array_equal(g, w)
+
+
 # ------------------------------------------------------------------ the files of real runs
 def _cross_sections_from_files(capsys, folder, fmt):
     capsys.readouterr()
