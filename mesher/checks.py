@@ -63,13 +63,15 @@ def _matching_edges(mids: np.ndarray, lengths: np.ndarray, want_mid: np.ndarray,
     """For each wanted edge (midpoint, length), how many mesh edges have its length (to
     1e-4 of it, at least 1e-3 mm) and its midpoint (to 1e-3 of its length + 1e-6 mm),
     among the mesh edges in the cells around its midpoint."""
+    from metrics.arrays import column_min
+
     counts = np.zeros(len(want_mid), dtype=np.int64)
     if not len(mids):
         return counts
     cell = max(MATCH_CELL, float(np.ptp(np.vstack([mids, want_mid]), axis=0).max()) / 2**20)  # keys fit int64
     mesh_cells = np.floor(mids / cell).astype(np.int64)
     want_cells = np.floor(want_mid / cell).astype(np.int64)
-    origin = np.minimum(mesh_cells.min(axis=0), want_cells.min(axis=0)) - 1
+    origin = np.minimum(column_min(mesh_cells), column_min(want_cells)) - 1
     mesh_cells -= origin
     want_cells -= origin
     m = int(max(mesh_cells.max(), want_cells.max())) + 2

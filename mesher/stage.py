@@ -163,7 +163,7 @@ def score(mesh: ShellMesh, manifest: manifest_io.Manifest, progress: Report | No
     """Quality, class rules, conformity and the manifest's rules (`checks`) of one mesh.
     `em`: `metrics.quality.element_metrics` of its shells (computed here when None), the
     per-element measures that the summary, the per-plate table and the worst elements share."""
-    from metrics import check_conformity, per_group, to_jsonable
+    from metrics import check_conformity, to_jsonable
     from metrics.quality import element_metrics, summarize
 
     tick = counted(progress, stage, SCORE_PARTS)
@@ -174,10 +174,7 @@ def score(mesh: ShellMesh, manifest: manifest_io.Manifest, progress: Report | No
     tick(1)
     conformity = check_conformity(mesh.nodes, mesh.quads, mesh.trias, mesh.beams)
     tick(2)
-    names = [g.name for g in mesh.groups]
-    per_plate = per_group(mesh.nodes, mesh.quads, mesh.trias,
-                          np.array([names[g] for g in mesh.quad_group], dtype=object),
-                          np.array([names[g] for g in mesh.tria_group], dtype=object), em=em)
+    per_plate = _per_group_name(mesh, em)
     tick(3)
     divisions = checks.divisions(mesh, manifest)
     by_web = None
@@ -198,6 +195,20 @@ def score(mesh: ShellMesh, manifest: manifest_io.Manifest, progress: Report | No
         "worst_elements": _worst_elements(mesh, em=em),
         "per_group": {k: to_jsonable(v) for k, v in per_plate.items()},
     }
+
+
+def _per_group_name(mesh: ShellMesh, em: dict) -> dict:
+    """`metrics.per_group` of the shells by their groups' names, the names sorted (groups of
+    one name taken together), each element labelled by its name's rank rather than by the
+    name itself: numpy orders 630,000 ints, not 630,000 Python strings (30 x 30 grid)."""
+    from metrics import per_group
+
+    names = sorted({g.name for g in mesh.groups})
+    rank = {name: k for k, name in enumerate(names)}
+    code = np.array([rank[g.name] for g in mesh.groups] or [0], dtype=np.int64)
+    by_rank = per_group(mesh.nodes, mesh.quads, mesh.trias, code[np.asarray(mesh.quad_group, dtype=np.int64)],
+                        code[np.asarray(mesh.tria_group, dtype=np.int64)], em=em)
+    return {names[k]: summary for k, summary in by_rank.items()}
 
 
 def score_counted(mesh: ShellMesh, manifest: manifest_io.Manifest, progress: Report | None,

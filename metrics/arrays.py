@@ -15,3 +15,20 @@ def distinct(values) -> np.ndarray:
     keep[0] = True
     np.not_equal(v[1:], v[:-1], out=keep[1:])
     return v[keep]
+
+
+def column_min(a: np.ndarray) -> np.ndarray:
+    """`a.min(axis=0)` of a 2-D array, a column at a time: numpy reduces a tall, narrow
+    array (a million points' x, y, z) across its rows ten times slower. The same numbers."""
+    a = np.asarray(a)
+    if a.ndim != 2 or not len(a):
+        return a.min(axis=0)
+    return np.array([a[:, k].min() for k in range(a.shape[1])], dtype=a.dtype)
+
+
+def column_max(a: np.ndarray) -> np.ndarray:
+    """`a.max(axis=0)`, as `column_min`."""
+    a = np.asarray(a)
+    if a.ndim != 2 or not len(a):
+        return a.max(axis=0)
+    return np.array([a[:, k].max() for k in range(a.shape[1])], dtype=a.dtype)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .arrays import distinct
+from .arrays import column_max, column_min, distinct
 from .quality import as_conn, as_nodes
 
 __all__ = ["check_conformity", "shell_edges", "duplicate_node_pairs", "hanging_nodes"]
@@ -30,7 +30,7 @@ def default_tol(nodes) -> float:
     pts = as_nodes(nodes)
     if len(pts) == 0:
         return 0.0
-    return 1e-6 * float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+    return 1e-6 * float(np.linalg.norm(column_max(pts) - column_min(pts)))
 
 
 def _cell_keys(cells: np.ndarray, m: int) -> np.ndarray:
@@ -90,8 +90,8 @@ def duplicate_node_pairs(nodes, tol: float, subset=None) -> np.ndarray:
     if len(ids) < 2:
         return np.zeros((0, 2), dtype=np.int64)
     pts = pts_all[ids]
-    lo = pts.min(axis=0)
-    extent = float((pts.max(axis=0) - lo).max())
+    lo = column_min(pts)
+    extent = float((column_max(pts) - lo).max())
     # cell size: >= tol, and coarse enough that keys fit in int64
     h = max(float(tol), extent / 2**20)
     if h <= 0.0:  # all points identical
@@ -155,8 +155,8 @@ def _choose_cell_size(a, b, length, cp, origin, tol) -> float:
     n_edges = len(length)
     pos = length[length > 0]
     # per array, not of one stacked copy (the 30 x 30 grid's 2.5 million ends: 0.4 s a copy)
-    lo = np.minimum(np.minimum(a.min(axis=0), b.min(axis=0)), cp.min(axis=0))
-    hi = np.maximum(np.maximum(a.max(axis=0), b.max(axis=0)), cp.max(axis=0))
+    lo = np.minimum(np.minimum(column_min(a), column_min(b)), column_min(cp))
+    hi = np.maximum(np.maximum(column_max(a), column_max(b)), column_max(cp))
     extent = float(np.max(hi - lo))
     h = float(np.quantile(pos, 0.1))
     h = max(h, extent / 2**19, 4.0 * tol, 1e-300)
@@ -254,11 +254,11 @@ def hanging_nodes(nodes, edges, candidates, tol: float, max_chunk: int = 2_000_0
         return empty
     tol = float(tol)
     cp = pts[cand]
-    origin = np.minimum(np.minimum(a.min(axis=0), b.min(axis=0)), cp.min(axis=0)) - tol
+    origin = np.minimum(np.minimum(column_min(a), column_min(b)), column_min(cp)) - tol
     h = _choose_cell_size(a, b, length, cp, origin, tol)
 
     n_cells = np.floor((cp - origin) / h).astype(np.int64)
-    top = np.maximum(np.maximum(a.max(axis=0), b.max(axis=0)), cp.max(axis=0)) + tol
+    top = np.maximum(np.maximum(column_max(a), column_max(b)), column_max(cp)) + tol
     m = int(np.floor((top - origin) / h).max()) + 2  # above every cell index an edge or a node can have
     n_keys = _cell_keys(n_cells, m)
     order = np.argsort(n_keys, kind="stable")
