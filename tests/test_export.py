@@ -157,16 +157,74 @@ def test_write_is_atomic_on_error(tmp_path, mesh, monkeypatch, fmt):
     assert sorted(os.listdir(tmp_path)) == [target.name]
 
 
-def test_vtu_write_is_atomic_on_error(tmp_path, mesh, monkeypatch):
-    def boom(filename, *args, **kwargs):
-        with open(filename, "w") as fh:
-            fh.write("<partial")
-        raise RuntimeError("meshio failed")
+@pytest.mark.parametrize("through_meshio", [False, True])
+def test_vtu_write_is_atomic_on_error(tmp_path, mesh, monkeypatch, through_meshio):
+    from mesher.export import vtu
+
+    def boom(out, *args, **kwargs):
+        if through_meshio:
+            with open(out, "w") as fh:
+                fh.write("<partial")
+        else:
+            out.write("<partial")
+        raise RuntimeError("writer failed")
 
     monkeypatch.setattr(meshio, "write", boom)
+    monkeypatch.setattr(vtu, "_write_xml", boom)
     with pytest.raises(RuntimeError):
-        write(mesh, tmp_path / "m.vtu")
+        write(mesh, tmp_path / "m.vtu", **({"binary": False} if through_meshio else {}))
     assert not os.listdir(tmp_path)
+
+
+def test_the_vtu_is_meshios_layout_with_its_blocks_compressed_at_once(tmp_path, mesh, monkeypatch):
+    """The writer lays the file out as meshio's own does (the same elements, attributes and
+    arrays, but for its comment and the compressed bytes), meshio reads back what meshio's
+    writer would have written, VTK's reader reads it (when VTK is installed), and the
+    blocks compressed by several threads are the bytes compressed one at a time."""
+    import re
+
+    from mesher.export import vtu
+
+    ours = write(mesh, tmp_path / "ours.vtu")
+    theirs = tmp_path / "theirs.vtu"
+    meshio.write(theirs, vtu.to_meshio(mesh), file_format="vtu", binary=True, compression="zlib")
+
+    def layout(path):
+        text = re.sub(r">\n[A-Za-z0-9+/=]+\n<", ">\nDATA\n<", path.read_text())
+        return re.sub(r"<!--.*-->", "<!---->", text)
+
+    assert layout(ours) == layout(theirs)
+    a, b = meshio.read(ours), meshio.read(theirs)
+    np.testing.assert_array_equal(a.points, b.points)
+    assert [(c.type, c.data.tolist()) for c in a.cells] == [(c.type, c.data.tolist()) for c in b.cells]
+    assert a.cell_data.keys() == b.cell_data.keys() and a.point_data.keys() == b.point_data.keys()
+    for key in a.cell_data:
+        for x, y in zip(a.cell_data[key], b.cell_data[key]):
+            assert x.dtype == y.dtype and np.array_equal(x, y), key
+    np.testing.assert_array_equal(a.point_data["point_id"], b.point_data["point_id"])
+
+    monkeypatch.setattr(vtu, "PARALLEL_FROM_BYTES", 0)  # every array by the threads
+    monkeypatch.setattr(vtu, "BLOCK_BYTES", 64)  # many blocks even for a small mesh
+    threads = write(mesh, tmp_path / "threads.vtu")
+    monkeypatch.setattr(vtu, "PARALLEL_FROM_BYTES", 1 << 60)
+    serial = write(mesh, tmp_path / "serial.vtu")
+    assert threads.read_bytes() == serial.read_bytes()
+    np.testing.assert_array_equal(meshio.read(threads).points, mesh.nodes)
+
+    vtk = pytest.importorskip("vtkmodules.vtkIOXML")
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+
+    for path in (ours, threads):
+        reader = vtk.vtkXMLUnstructuredGridReader()
+        reader.SetFileName(str(path))
+        reader.Update()
+        grid = reader.GetOutput()
+        assert reader.GetErrorCode() == 0
+        assert grid.GetNumberOfPoints() == len(mesh.nodes)
+        assert grid.GetNumberOfCells() == sum(len(c.data) for c in b.cells)
+        np.testing.assert_array_equal(vtk_to_numpy(grid.GetPoints().GetData()), mesh.nodes)
+        np.testing.assert_array_equal(vtk_to_numpy(grid.GetCellData().GetArray("element_id")),
+                                      np.concatenate(b.cell_data["element_id"]))
 
 
 def test_invalid_mesh_is_rejected(tmp_path, mesh):
