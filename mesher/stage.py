@@ -244,8 +244,8 @@ def opening_band(mesh: ShellMesh, manifest: manifest_io.Manifest,
         cells = [mesh.quads[quad_ids], mesh.trias[tria_ids]]
         pairs = np.concatenate([np.sort(np.stack([c, np.roll(c, -1, axis=1)], 2).reshape(-1, 2), axis=1)
                                 for c in cells if len(c)] or [np.zeros((0, 2), dtype=np.int64)])
-        # the edges one element has, in (first node, second node) order: as one int64 key
-        # each (np.unique over rows sorts a structured view, 6 times slower)
+        # the edges only one of the web's elements has, each (smaller node, larger node) as
+        # one int64 key (np.unique over rows sorts a structured view: 6 times slower)
         n = max(len(mesh.nodes), 1)
         keys, uses = np.unique(pairs[:, 0].astype(np.int64) * n + pairs[:, 1], return_counts=True)
         once = keys[uses == 1]
