@@ -129,9 +129,11 @@ def test_sigterm_while_meshing_exits_143_and_leaves_nothing(tmp_path, repaired_g
         if "mesh 2D" in line:
             break
     assert proc.poll() is None, "".join(seen)
-    time.sleep(0.5)
+    # the meshing process, found as soon as it says it meshes the faces: on the 4 x 4 grid
+    # it has meshed, extracted and written its decks half a second later (its 2D: 0.24 s)
     mesher = child_pids(proc.pid)
     assert mesher, "the meshing runs in no child process"
+    time.sleep(0.1)
     code, _, err = _interrupt(proc, signal.SIGTERM, timeout=60)
     assert code == 143, (code, err)
     assert err.strip().splitlines()[-1] == "terminated", err
