@@ -239,6 +239,7 @@ def opening_band(mesh: ShellMesh, manifest: manifest_io.Manifest,
     # the elements of every web found in one pass (a search of the whole mesh per web
     # grows with webs x elements)
     quads_of, trias_of = by_web if by_web is not None else checks.elements_by_web(mesh, webs)
+    n = max(len(mesh.nodes), 1)  # the edge keys' base
     for web_id in sorted(webs):
         quad_ids, tria_ids = quads_of.get(web_id, _NONE), trias_of.get(web_id, _NONE)
         cells = [mesh.quads[quad_ids], mesh.trias[tria_ids]]
@@ -246,7 +247,6 @@ def opening_band(mesh: ShellMesh, manifest: manifest_io.Manifest,
                                 for c in cells if len(c)] or [np.zeros((0, 2), dtype=np.int64)])
         # the edges only one of the web's elements has, each (smaller node, larger node) as
         # one int64 key (np.unique over rows sorts a structured view: 6 times slower)
-        n = max(len(mesh.nodes), 1)
         keys, uses = np.unique(pairs[:, 0].astype(np.int64) * n + pairs[:, 1], return_counts=True)
         once = keys[uses == 1]
         loops = _loops(np.column_stack([once // n, once % n]))
