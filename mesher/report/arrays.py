@@ -20,7 +20,8 @@ MISSING = 65535
 MEASURE_SCALES = {"eta": 10000.0, "aspect_ratio": 100.0, "min_angle_deg": 100.0, "max_angle_deg": 100.0,
                   "warp_deg": 100.0}
 """Stored value = round(measure x scale), MISSING when not finite or above 65534."""
-COMPRESSION_LEVEL = 6
+COMPRESSION_LEVEL = 3
+"""zlib's level: the 30 x 30 grid's arrays in 0.21 s, where level 6 took 0.55 s for 7% less."""
 
 
 def pack(values: np.ndarray, dtype: str) -> str:
@@ -74,24 +75,49 @@ def packed_mesh(nodes, quads, trias, shell_group, beams, beam_group, quality: di
 
 def outline_edges(quads: np.ndarray, trias: np.ndarray, shell_group: np.ndarray) -> np.ndarray:
     """(E, 2) node pairs of the mesh edges on a plate's outline: used by one element only,
-    or by elements of different plates (what the view draws of a large model)."""
+    or by elements of different plates (what the view draws of a large model), in the
+    order of their (lower, higher) node numbers."""
     quads, trias = np.asarray(quads, dtype=np.int64), np.asarray(trias, dtype=np.int64)
     parts, owners = [], []
     for cells, first in ((quads, 0), (trias, len(quads))):
         if len(cells):
             pairs = np.stack([cells, np.roll(cells, -1, axis=1)], axis=2).reshape(-1, 2)
             parts.append(np.sort(pairs, axis=1))
-            owners.append(np.repeat(shell_group[first:first + len(cells)], cells.shape[1]))
+            owners.append(np.repeat(np.asarray(shell_group[first:first + len(cells)], dtype=np.int64), cells.shape[1]))
     if not parts:
         return np.zeros((0, 2), dtype=np.int64)
-    pairs, owner = np.concatenate(parts), np.concatenate(owners)
-    order = np.lexsort((owner, pairs[:, 1], pairs[:, 0]))
-    pairs, owner = pairs[order], owner[order]
-    new_edge = np.ones(len(pairs), dtype=bool)
-    new_edge[1:] = np.any(pairs[1:] != pairs[:-1], axis=1)
-    starts = np.nonzero(new_edge)[0]
-    uses = np.diff(np.append(starts, len(pairs)))
-    first_owner = owner[starts]
-    last_owner = owner[np.append(starts[1:], len(pairs)) - 1]
+    edges = _SortedEdges(np.concatenate(parts), np.concatenate(owners))
+    starts = np.nonzero(edges.new_edge)[0]
+    uses = np.diff(np.append(starts, len(edges.owner)))
+    first_owner = edges.owner[starts]
+    last_owner = edges.owner[np.append(starts[1:], len(edges.owner)) - 1]
     keep = (uses == 1) | (first_owner != last_owner)
-    return pairs[starts[keep]]
+    return edges.pairs(starts[keep])
+
+
+class _SortedEdges:
+    """Element edges (node pairs, lower first) with the group of the element each came
+    from, sorted by (lower node, higher node, group): `owner` in that order, `new_edge`
+    where a row's pair differs from the previous row's, `pairs(rows)` the pairs of rows.
+    Where the three fit in one int64 they are sorted as one key (0.70 -> 0.30 s for the
+    30 x 30 grid's 2.5 million), else by `np.lexsort`."""
+
+    def __init__(self, pairs: np.ndarray, owner: np.ndarray):
+        self._n_nodes = int(pairs.max()) + 1
+        n_owners = int(owner.max()) + 1
+        if pairs.min() >= 0 and owner.min() >= 0 and self._n_nodes ** 2 * n_owners < 2 ** 63:
+            keys = (pairs[:, 0] * self._n_nodes + pairs[:, 1]) * n_owners + owner
+            keys.sort()
+            self._edge, self.owner = np.divmod(keys, n_owners)
+            self._pairs = None
+            changes = self._edge[1:] != self._edge[:-1]
+        else:
+            order = np.lexsort((owner, pairs[:, 1], pairs[:, 0]))
+            self._pairs, self.owner = pairs[order], owner[order]
+            changes = np.any(self._pairs[1:] != self._pairs[:-1], axis=1)
+        self.new_edge = np.concatenate([np.ones(min(1, len(owner)), dtype=bool), changes])
+
+    def pairs(self, rows: np.ndarray) -> np.ndarray:
+        if self._pairs is not None:
+            return self._pairs[rows]
+        return np.stack(np.divmod(self._edge[rows], self._n_nodes), axis=1)

@@ -65,7 +65,7 @@ def plate_rows(mesh: ShellMesh, manifest: Manifest | None, quality: dict) -> lis
         else:
             members = np.zeros(0, dtype=np.int64)
         quads = members[members < n_quads]
-        groups = sorted({int(g) for g in shell_group[members].tolist()})
+        groups = np.unique(shell_group[members]).tolist()
         worst = _worst_of(members, quality)
         g = mesh.groups[group_of[pid]] if pid in group_of else None
         thick = g.thickness if g is not None and g.thickness is not None else thickness.get(pid)
@@ -202,20 +202,29 @@ def _point(value) -> list[float] | None:
 
 def _locator(manifest: Manifest | None):
     """entities ("Points 117", "WebSurfaces 112, 111", "plate 4") -> the mean position of
-    the manifest entities they came from (vertices, face centroids by area, edge midpoints)."""
+    the manifest entities they came from (vertices, face centroids by area, edge midpoints).
+    The positions are gathered at the first question: a repair without fixes or warnings
+    asks none (the 30 x 30 grid's 260,000 entities took 0.4 s)."""
     places: dict[tuple[str, int], list[tuple[list[float], float]]] = {}
-    for v in (manifest.vertices if manifest else []):
-        for s in v.sources:
-            places.setdefault((s.kind, s.id), []).append((list(v.xyz), 1.0))
-    for f in (manifest.faces if manifest else []):
-        for s in f.sources:
-            places.setdefault((s.kind, s.id), []).append((list(f.centroid), max(f.area, 1e-9)))
-    for e in (manifest.edges if manifest else []):
-        for s in e.sources:
-            if s.kind in ("rod", "line"):
-                places.setdefault((s.kind, s.id), []).append((list(e.midpoint), max(e.length, 1e-9)))
+    gathered = False
+
+    def gather() -> None:
+        for v in (manifest.vertices if manifest else []):
+            for s in v.sources:
+                places.setdefault((s.kind, s.id), []).append((list(v.xyz), 1.0))
+        for f in (manifest.faces if manifest else []):
+            for s in f.sources:
+                places.setdefault((s.kind, s.id), []).append((list(f.centroid), max(f.area, 1e-9)))
+        for e in (manifest.edges if manifest else []):
+            for s in e.sources:
+                if s.kind in ("rod", "line"):
+                    places.setdefault((s.kind, s.id), []).append((list(e.midpoint), max(e.length, 1e-9)))
 
     def locate(entities: list[str]):
+        nonlocal gathered
+        if not gathered:
+            gather()
+            gathered = True
         found = []
         for entity in entities:
             m = _ENTITY.match(entity)
