@@ -99,7 +99,7 @@ class _SortedEdges:
     """Element edges (node pairs, lower first) with the group of the element each came
     from, sorted by (lower node, higher node, group): `owner` in that order, `new_edge`
     where a row's pair differs from the previous row's, `pairs(rows)` the pairs of rows.
-    Where the three fit in one int64 they are sorted as one key (0.70 -> 0.30 s for the
+    Where the three fit in one int64 they are sorted as one key (0.70 -> 0.23 s for the
     30 x 30 grid's 2.5 million), else by `np.lexsort`."""
 
     def __init__(self, pairs: np.ndarray, owner: np.ndarray):

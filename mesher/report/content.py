@@ -10,6 +10,7 @@ import re
 
 import numpy as np
 
+from metrics.arrays import distinct
 from metrics.elements import RULE_BITS, rules_broken
 
 from ..manifest import Manifest
@@ -65,7 +66,7 @@ def plate_rows(mesh: ShellMesh, manifest: Manifest | None, quality: dict) -> lis
         else:
             members = np.zeros(0, dtype=np.int64)
         quads = members[members < n_quads]
-        groups = np.unique(shell_group[members]).tolist()
+        groups = distinct(shell_group[members]).tolist()
         worst = _worst_of(members, quality)
         g = mesh.groups[group_of[pid]] if pid in group_of else None
         thick = g.thickness if g is not None and g.thickness is not None else thickness.get(pid)
