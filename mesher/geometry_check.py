@@ -204,13 +204,16 @@ READING_MODEL = "geometry-check"
 """The gmsh model the check reads the BREP into."""
 
 
-def open_reading(path: Path, logged: bool) -> tuple[bool, str | None]:
+def open_reading(path: Path, logged: bool, curves=None) -> tuple[bool, str | None]:
     """gmsh reads `path` (its OCC importer, healing off) into a model of its own, the
     current one: whether this call initialised gmsh, and gmsh's one-line error where it
     cannot read the file (None: read). `logged`: gmsh's logger started first, at the
-    engine's verbosity, so that the engine's log holds what the reading said."""
+    engine's verbosity, so that the engine's log holds what the reading said. `curves`:
+    the file parsed (`engines.gmsh.curves_model.curves_only_source`): its curves alone
+    are read (`curves_model.import_curves`)."""
     import gmsh
 
+    from .engines.gmsh.curves_model import import_curves
     from .engines.gmsh.session import HEALING_OFF, import_shapes, one_line
 
     started = not gmsh.isInitialized()
@@ -229,8 +232,11 @@ def open_reading(path: Path, logged: bool) -> tuple[bool, str | None]:
             gmsh.finalize()
         raise
     try:
-        import_shapes(path)
-        gmsh.model.occ.synchronize()
+        if curves is not None:
+            import_curves(curves)
+        else:
+            import_shapes(path)
+            gmsh.model.occ.synchronize()
     except Exception as exc:  # gmsh raises plain Exception
         return started, one_line(exc)
     except BaseException:
@@ -394,6 +400,9 @@ class ReadAhead:
         """The text's measures of faces and edges (`measured_by_text`) at `position_tol`,
         worked out from the model's tolerance and the text's vertices as
         `position_tolerance` works it out from the manifest's: used where the two agree."""
+        self.curves = None
+        """The file parsed where gmsh read its curves alone (`curves_model.curves_only_source`:
+        a large model whose faces the text measured), else None."""
 
     def measures_for(self, manifest: Manifest):
         """The text's (faces, edges) measured ahead, where measured at the manifest's
@@ -413,7 +422,7 @@ class ReadAhead:
         vouch for it), and what was read with it: also once the check has taken it, so that
         the text and its measures are not held while the process meshes."""
         held, self.held = self.held, False
-        self.text = self.numbering = self.queries = self.measured = None
+        self.text = self.numbering = self.queries = self.measured = self.curves = None
         if held:
             close_reading(self.started, logged=True)
 
@@ -422,11 +431,14 @@ def read_ahead(path: Path, spans: list, tolerance: float | None = None) -> ReadA
     """The text of `path` read, its records numbered, then the file read by gmsh, as
     `check_beside_reading` does (the same guards first: gmsh reads only a complete text
     whose records are sound); a file that fails them is left to the check, which reads
-    it again and refuses it in its order. Then gmsh is asked what the engine will ask
-    of the model (`ModelQueries`), and, given the model's `tolerance` (the manifest's to
-    be), the text measures its faces and edges (`measured_by_text`). `spans`: the
+    it again and refuses it in its order. Given the model's `tolerance` (the manifest's
+    to be), the text measures its faces and edges first (`measured_by_text`); where it
+    measures them all on a large model, gmsh reads the curves alone
+    (`engines.gmsh.curves_model`). Then gmsh is asked what the engine will ask of the
+    model (`ModelQueries`). `spans`: the
     timeline's, for the numbering and the measures ("mesh.check") and gmsh's reading
     and answers ("mesh.import")."""
+    from .engines.gmsh.curves_model import curves_only_source
     from .engines.gmsh.match import ModelQueries
     from .timeline import span
     from .worker import PROCESS
@@ -440,14 +452,6 @@ def read_ahead(path: Path, spans: list, tolerance: float | None = None) -> ReadA
             numbering = read_numbering(text, ahead.path.name)
     except BrepError:
         return ahead
-    with span("mesh.import", spans, PROCESS, time.thread_time):
-        ahead.started, ahead.error = open_reading(ahead.path, logged=True)
-        ahead.text, ahead.numbering, ahead.held = text, numbering, True
-        if ahead.error is None:
-            try:
-                ahead.queries = ModelQueries()
-            except Exception:  # noqa: BLE001 - gmsh's plain Exception: the engine asks again, and says why
-                ahead.queries = None
     if tolerance is not None:
         with span("mesh.check", spans, PROCESS):
             try:
@@ -456,6 +460,16 @@ def read_ahead(path: Path, spans: list, tolerance: float | None = None) -> ReadA
                 ahead.measured = faces, edges
             except BrepError:  # measured again by the check, which refuses the file in its order
                 ahead.measured = None
+    with span("mesh.import", spans, PROCESS, time.thread_time):
+        if ahead.measured is not None and not any(left_to_gmsh(*ahead.measured)):  # the check will not ask gmsh
+            ahead.curves = curves_only_source(text, ahead.path.name)
+        ahead.started, ahead.error = open_reading(ahead.path, logged=True, curves=ahead.curves)
+        ahead.text, ahead.numbering, ahead.held = text, numbering, True
+        if ahead.error is None:
+            try:
+                ahead.queries = ModelQueries()
+            except Exception:  # noqa: BLE001 - gmsh's plain Exception: the engine asks again, and says why
+                ahead.queries = None
     return ahead
 
 
@@ -485,8 +499,11 @@ def check_beside_reading(text: BrepText, path: Path, manifest: Manifest, spans: 
     comparison's first, then gmsh's where the check needed gmsh; where it did not, a
     file gmsh cannot read is left to the engine's import to refuse, as before.
     `ahead`: this file's numbering and gmsh's reading, done before the manifest came
-    (`read_ahead`; `ReadAhead.usable`), taken instead of done again."""
+    (`read_ahead`; `ReadAhead.usable`), taken instead of done again. On a large model
+    gmsh reads the curves alone (`engines.gmsh.curves_model`), and the whole file after
+    the walk where the text leaves faces or edges for gmsh to measure."""
     from .beside import Beside
+    from .engines.gmsh.curves_model import curves_only_source
     from .engines.gmsh.session import keep_for_engine
     from .timeline import span
     from .worker import PROCESS
@@ -502,11 +519,12 @@ def check_beside_reading(text: BrepText, path: Path, manifest: Manifest, spans: 
     started = False
     try:
         if ahead is not None:
-            started, error = ahead.started, ahead.error
+            started, error, curves, queries = ahead.started, ahead.error, ahead.curves, ahead.queries
             ahead.held = False  # its model is this check's now
         else:
             with span("mesh.import", spans, PROCESS, time.thread_time):
-                started, error = open_reading(path, logged=True)
+                curves, queries = curves_only_source(text, path.name), None
+                started, error = open_reading(path, logged=True, curves=curves)
     finally:
         walk.wait()
     kept = False
@@ -514,14 +532,18 @@ def check_beside_reading(text: BrepText, path: Path, manifest: Manifest, spans: 
         with span("mesh.check", spans, PROCESS, time.thread_time):
             faces, edges, numbering, (faces_left, edges_left) = walk.result()
             gmsh_needed = bool(faces_left or edges_left)
+            if gmsh_needed and curves is not None:  # gmsh measures faces: the whole file it is
+                close_reading(started, logged=True)
+                started, curves, queries = False, None, None
+                with span("mesh.import", spans, PROCESS, time.thread_time):
+                    started, error = open_reading(path, logged=True)
             if gmsh_needed:
                 if error is not None:
                     raise BrepError(f"{path.name}: gmsh cannot read the BREP: {error}")
                 fill_in(faces, edges, numbering, measured_by_gmsh(faces_left, edges_left, path.name), path.name)
                 compare_with_manifest(faces, edges, numbering.vertex_xyz, numbering.face_edges, manifest, path.name)
             if error is None:
-                keep_for_engine(path, READING_MODEL, started, numbering.face_edges,
-                                ahead.queries if ahead is not None else None)
+                keep_for_engine(path, READING_MODEL, started, numbering.face_edges, queries, curves)
                 kept = True
     finally:
         if not kept:

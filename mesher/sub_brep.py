@@ -69,8 +69,12 @@ class BrepSource:
 def read_source(path: Path) -> BrepSource:
     """The BREP at `path`, parsed (`brep_text.BrepError` if it cannot be read without
     OpenCASCADE, e.g. located sub-shapes)."""
-    text = read_text(Path(path))
-    table = read_record_table(text, Path(path).name)
+    return source_of(read_text(Path(path)), Path(path).name)
+
+
+def source_of(text: BrepText, name: str = "geometry.brep") -> BrepSource:
+    """`read_source` of a BREP text read already (`brep_text.read_text`)."""
+    table = read_record_table(text, name)
     header = text.data.rfind(b"\nTShapes ", 0, text.starts[b"TShapes"]) + 1
     total = text.counts[b"TShapes"]
     order, orientation = _walk(table, total - text.root)
@@ -511,4 +515,4 @@ def _ref_lines(refs: list[bytes]) -> bytes:
     return b" \n".join(lines) + (b" *" if lines else b"*")
 
 
-__all__ = ["BrepSource", "read_source", "sub_brep"]
+__all__ = ["BrepSource", "read_source", "source_of", "sub_brep"]

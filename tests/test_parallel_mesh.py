@@ -200,7 +200,9 @@ def test_a_group_in_a_model_of_its_own_is_the_group_cut_from_the_whole(repaired,
     own = mesh_here(folder, jobs=2)
     assert own.stats["group_model"] == "own" and own.stats["face_groups"] > 3
     assert own.stats["group_setup_seconds_max"] > 0 and own.stats["group_uss_mb_max"] > 0
-    monkeypatch.setattr(gmsh_run, "group_models", lambda *args: None)
+    assert own.stats["whole_model"] == "curves"
+    monkeypatch.setattr(gmsh_run, "group_models", lambda *args, **kwargs: None)
+    monkeypatch.setattr("mesher.engines.gmsh.curves_model.CURVES_ONLY", False)  # cut from the whole file's model
     cut = mesh_here(folder, jobs=2)
     assert cut.stats["group_model"] == "cut"
     same_mesh(own.mesh, cut.mesh)

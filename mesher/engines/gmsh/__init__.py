@@ -1,6 +1,8 @@
 """The gmsh engine: applies a `mesher.plan.MeshPlan` with gmsh.
 
 - `session`: gmsh initialised for one run, the BREP imported with healing off;
+- `curves_model`: a large model's whole model read as its curves alone, the faces'
+  boundaries and the planes' normals read from the BREP text;
 - `match`: gmsh tags <-> manifest indices, and the BREP's `Topology` read from gmsh;
 - `settings`: `GmshSettings` (one typed dataclass, presets `PP` and `QQS`);
 - `apply`: the plan set on the gmsh model;

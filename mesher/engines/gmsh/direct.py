@@ -43,14 +43,23 @@ def meshed_here_allowed(settings: GmshSettings, opts: dict) -> bool:
     return all(name in NEUTRAL_OPTIONS or name == "Mesh.Smoothing" for name in settings.overrides)
 
 
-def faces_meshed_here(plan, ents) -> dict[int, np.ndarray]:
+def faces_meshed_here(plan, ents, curves=None) -> dict[int, np.ndarray]:
     """Face -> its plane's normal (gmsh's, as the BREP face is turned) for the plan's
     structured faces on planes whose nodes are not moved after meshing; asked of the
-    whole model, before it is dropped."""
+    whole model, before it is dropped, or, where it holds the curves alone, read in the
+    file parsed (`curves`: `curves_model.plane_normals`, the same bits)."""
     import gmsh
 
     moved = set(plan.relocated)
     out = {}
+    if curves is not None:
+        from .curves_model import plane_normals
+
+        normals = plane_normals(curves)
+        for patch in plan.structured:
+            if patch.face not in moved and patch.face in normals:
+                out[patch.face] = normals[patch.face]
+        return out
     for patch in plan.structured:
         tag = ents.face_tag[patch.face]
         if patch.face in moved or gmsh.model.getType(2, tag) != "Plane":

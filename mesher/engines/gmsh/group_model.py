@@ -71,14 +71,16 @@ grid, 54,723 faces in groups of 856: 6-90 s, median 12.5 s), the own model with 
 group (0.7-6.7 s, median 2.2 s, on a loaded machine)."""
 
 
-def group_models(brep_path, manifest: Manifest, ents, configure, messages: list[str]) -> GroupModels | None:
+def group_models(brep_path, manifest: Manifest, ents, configure, messages: list[str],
+                 source: BrepSource | None = None) -> GroupModels | None:
     """What the face groups' children make their own models from, or None: on models of
     at most `OWN_MODEL_FACES` faces, and where the BREP cannot be cut without
-    OpenCASCADE (said in `messages`); the children cut the whole model down then."""
+    OpenCASCADE (said in `messages`); the children cut the whole model down then.
+    `source`: the BREP parsed already (`sub_brep.source_of`)."""
     if len(manifest.faces) <= OWN_MODEL_FACES:
         return None
     try:
-        source = read_source(brep_path)
+        source = source if source is not None else read_source(brep_path)
     except BrepError as exc:
         messages.append(f"face groups meshed in the whole model cut down: {exc}")
         return None

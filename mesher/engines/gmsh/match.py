@@ -105,6 +105,9 @@ class GmshEntities:
     notes: list[str] = field(default_factory=list)
     face_boundaries: dict[int, list[int]] = field(default_factory=dict)
     """gmsh face tag -> its boundary curves, where `match_entities` read them."""
+    faces_from_text: bool = False
+    """The model holds the curves alone (`curves_model`): the faces, numbered as the
+    manifest's, and their boundaries come from the BREP text."""
 
 
 class ModelQueries:
@@ -135,11 +138,15 @@ def match_tolerance(manifest: Manifest) -> float:
 
 
 def match_entities(manifest: Manifest, read_face_edges: dict[int, list[int]] | None = None,
-                   queries: ModelQueries | None = None) -> GmshEntities:
+                   queries: ModelQueries | None = None, curves=None) -> GmshEntities:
     """Match the gmsh model's entities (the BREP imported) to the manifest's.
     `read_face_edges`: each face's edges as the geometry check read them in the BREP's
     text, which it found to be the manifest's faces (`session.import_brep`); `queries`:
-    gmsh's answers about this model, asked already (`ModelQueries`)."""
+    gmsh's answers about this model, asked already (`ModelQueries`). `curves`: the file
+    parsed, where the model holds its curves alone (`curves_model`): the faces are then
+    the text's, with their boundaries in gmsh's order (`curves_model.face_loops`;
+    `faces_from_text`), or none where the text does not give them (`face_loops` None, or
+    edges other than those the check read): the caller reads the whole file then."""
     import gmsh
 
     pts = np.array([v.xyz for v in manifest.vertices], dtype=float).reshape(-1, 3)
@@ -150,6 +157,21 @@ def match_entities(manifest: Manifest, read_face_edges: dict[int, list[int]] | N
     got = queries.curve_midpoints if queries is not None else curve_midpoints(edges)
     want = np.array([e.midpoint for e in manifest.edges], dtype=float).reshape(-1, 3)
     ents.tag_edge, moved_e = match_points("edge", edges, got, want, tol)
+
+    if curves is not None:
+        verts = queries.points if queries is not None else [t for _, t in gmsh.model.getEntities(0)]
+        got = queries.point_positions if queries is not None else point_positions(verts)
+        ents.tag_vertex, ents.vertices_matched_by_position = match_points("vertex", verts, got, pts, tol)
+        ents.edge_tag = {i: t for t, i in ents.tag_edge.items()}
+        ents.vertex_tag = {i: t for t, i in ents.tag_vertex.items()}
+        if moved_e:
+            ents.notes.append(f"{moved_e} edges of the BREP are not in manifest order in gmsh; matched by position")
+        ends = dict(zip(edges, queries.curve_points if queries is not None else downward(1, edges)))
+        loops = _text_faces(curves, ents, ends, read_face_edges, manifest)
+        if loops is not None:
+            ents.tag_face, ents.face_tag = {t: t for t in loops}, {t: t for t in loops}
+            ents.face_boundaries, ents.faces_from_text = loops, True
+        return ents
 
     faces = queries.surfaces if queries is not None else [t for _, t in gmsh.model.getEntities(2)]
     if read_face_edges is None:
@@ -179,6 +201,25 @@ def match_entities(manifest: Manifest, read_face_edges: dict[int, list[int]] | N
     ents.edge_tag = {i: t for t, i in ents.tag_edge.items()}
     ents.vertex_tag = {i: t for t, i in ents.tag_vertex.items()}
     return ents
+
+
+def _text_faces(curves, ents: GmshEntities, ends: dict[int, list[int]], read_face_edges, manifest: Manifest):
+    """`curves_model.face_loops` of the file, where each face's curves, with its
+    embedded edges, are the edges the check read under it; else None."""
+    from .curves_model import face_loops
+
+    if read_face_edges is None or len(read_face_edges) != len(manifest.faces):
+        return None
+    loops = face_loops(curves, ents.edge_tag, {t: tuple(v) for t, v in ends.items()})
+    if loops is None or len(loops) != len(manifest.faces):
+        return None
+    for face, down in loops.items():
+        read = read_face_edges.get(face)
+        found = {ents.tag_edge[c] for c in down}
+        found.update(manifest.face(face).embedded_edges)
+        if read is None or found != set(read):
+            return None
+    return loops
 
 
 def faces_in_text_order(faces: list[int], boundaries: list[list[int]], read_face_edges: dict[int, list[int]],
@@ -230,7 +271,10 @@ def read_topology(ents: GmshEntities, manifest: Manifest | None = None,
     for t, ends in zip(bent, end_derivatives(bent)):
         edge_tangents[ents.tag_edge[t]] = _unit_ends(ends)
     face_edges = {}
-    surfaces = queries.surfaces if queries is not None else [t for _, t in gmsh.model.getEntities(2)]
+    if ents.faces_from_text:
+        surfaces = list(ents.face_boundaries)
+    else:
+        surfaces = queries.surfaces if queries is not None else [t for _, t in gmsh.model.getEntities(2)]
     known = ents.face_boundaries
     for t, down in zip(surfaces, [known[t] for t in surfaces] if known else downward(2, surfaces)):
         face_edges[ents.tag_face[t]] = [ents.tag_edge[c] for c in down]

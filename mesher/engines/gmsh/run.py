@@ -28,7 +28,7 @@ from ...manifest import Manifest
 from ...plan import make_plan
 from ...resources import BusyBeside
 from ...plan.parity import even_boundaries, odd_faces
-from ..base import MeshOptions, MeshResult, engine_settings
+from ..base import MeshingError, MeshOptions, MeshResult, engine_settings
 from .apply import apply_plan
 from ...build import RawMesh, build_mesh
 from ...timeline import clock, process_cpu
@@ -40,7 +40,7 @@ from .groups import GroupMesh, can_fork, curve_nodes, default_jobs, face_groups,
 from .curve_table import read as read_curve_table
 from .group_model import curve_ends_of, drop_whole_model, group_models, group_settings
 from .match import match_entities, read_topology
-from .session import Session, import_brep, one_line, taken_queries
+from .session import Session, import_brep, one_line, taken_curves, taken_queries, whole_file
 from .settings import GmshSettings
 
 PROCESS = "mesher.worker"
@@ -67,12 +67,21 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
         if progress:
             progress("import", 0.0)
         t0 = time.perf_counter()
+        opts, notes = settings.gmsh_options(len(manifest.faces), in_groups=True)
+        in_groups = bool(settings.grouped) and groups_allowed(opts) and can_fork()
         read_face_edges = import_brep(brep_path)
         queries = taken_queries()  # asked while the BREP was read ahead of the manifest, or None
-        ents = match_entities(manifest, read_face_edges, queries)
+        curves = taken_curves()  # where the check's reading holds the curves alone (curves_model)
+        ents = match_entities(manifest, read_face_edges, queries, curves) if curves is not None and in_groups else None
+        if curves is not None and (ents is None or not ents.faces_from_text):  # gmsh's faces needed: the whole file
+            whole_file(brep_path)
+            queries, curves, ents = None, None, None
+        if ents is None:
+            ents = match_entities(manifest, read_face_edges, queries)
         topology = read_topology(ents, manifest, queries)
         del queries
         messages += ents.notes
+        stats["whole_model"] = "curves" if curves is not None else "faces"
         stats["time_import"] = time.perf_counter() - t0
         mark("mesh.import")
         stats["vertices_matched_by_position"] = ents.vertices_matched_by_position
@@ -87,8 +96,6 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
         stats["time_constraints"] = time.perf_counter() - t0
         keep_out_of_collections()
         mark("mesh.constraints")
-        opts, notes = settings.gmsh_options(len(manifest.faces), in_groups=True)
-        in_groups = bool(settings.grouped) and groups_allowed(opts) and can_fork()
         if not in_groups:
             opts, notes = settings.gmsh_options(len(manifest.faces))
         messages += notes
@@ -97,12 +104,16 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             progress("mesh 1D", 0.2)
         if in_groups:
             structured = {f for f, kind in plan.algorithm.items() if kind == "structured"}
-            here = faces_meshed_here(plan, ents) if meshed_here_allowed(settings, opts) else {}
+            here = faces_meshed_here(plan, ents, curves) if meshed_here_allowed(settings, opts) else {}
             model_notes: list[str] = []
 
             def groups_ahead():  # Python alone, while gmsh meshes the curves: the BREP parsed for the groups' models
                 models = group_models(brep_path, manifest, ents,
-                                      lambda: group_settings(plan, ents, settings, opts, bumped), model_notes)
+                                      lambda: group_settings(plan, ents, settings, opts, bumped), model_notes,
+                                      source=curves)
+                if models is None and curves is not None:  # the groups would cut faces the model does not hold
+                    raise MeshingError("the whole model holds the curves alone, "
+                                       "but the face groups have no models of their own")
                 in_faces = face_groups(manifest, own_models=models is not None, structured=structured - set(here),
                                        apart=set(here))
                 costs = group_costs(manifest, in_faces, plan.algorithm, plan.face_sizes, plan.size)

@@ -27,6 +27,9 @@ whether the check initialised gmsh (then the engine's session finalises it)."""
 _taken_queries = None
 """gmsh's answers about the model the last `import_brep` took over, asked when it was
 read (`match.ModelQueries`), or None."""
+_taken_curves = None
+"""The parsed file where the model the last `import_brep` took over holds its curves
+alone (`curves_model`), or None."""
 
 
 def file_identity(path: str | Path) -> tuple:
@@ -36,15 +39,16 @@ def file_identity(path: str | Path) -> tuple:
 
 
 def keep_for_engine(path: str | Path, model: str, initialized: bool,
-                    face_edges: dict[int, list[int]] | None = None, queries=None) -> None:
+                    face_edges: dict[int, list[int]] | None = None, queries=None, curves=None) -> None:
     """Leave the current gmsh model, which holds `path` read with `HEALING_OFF`, to the
     next `import_brep` of the same file; `face_edges`: the edges of each face as the
     check read them in the file's text (`brep_text.Numbering.face_edges`), checked
     against the manifest, which `import_brep` hands on; `queries`: gmsh's answers about
-    the model, asked when it was read (`match.ModelQueries`; `taken_queries`)."""
+    the model, asked when it was read (`match.ModelQueries`; `taken_queries`); `curves`:
+    the file parsed, where the model holds its curves alone (`curves_model`; `taken_curves`)."""
     global _kept
     _kept = {"model": model, "file": file_identity(path), "initialized": initialized, "face_edges": face_edges,
-             "queries": queries}
+             "queries": queries, "curves": curves}
 
 
 def kept_initialized() -> bool:
@@ -88,9 +92,17 @@ def take_kept(path: str | Path) -> tuple[bool, dict[int, list[int]] | None]:
         return False, None
     gmsh.model.remove()
     gmsh.model.setCurrent(kept["model"])
-    global _taken_queries
-    _taken_queries = kept.get("queries")
+    global _taken_queries, _taken_curves
+    _taken_queries, _taken_curves = kept.get("queries"), kept.get("curves")
     return True, kept.get("face_edges")
+
+
+def taken_curves():
+    """The parsed file where the model the last `import_brep` took over holds its curves
+    alone (`curves_model.curves_only_source`), else None; given once."""
+    global _taken_curves
+    curves, _taken_curves = _taken_curves, None
+    return curves
 
 
 def taken_queries():
@@ -150,8 +162,8 @@ def import_brep(brep_path: str | Path) -> dict[int, list[int]] | None:
     returns the faces' edges the check read in its text, where it did (else None)."""
     import gmsh
 
-    global _taken_queries
-    _taken_queries = None
+    global _taken_queries, _taken_curves
+    _taken_queries = _taken_curves = None
     path = Path(brep_path)
     if not path.is_file():
         raise MeshingError(f"{path}: no such BREP file")
@@ -164,6 +176,21 @@ def import_brep(brep_path: str | Path) -> dict[int, list[int]] | None:
     except Exception as exc:  # gmsh raises plain Exception
         raise MeshingError(f"{path}: gmsh cannot import the BREP: {one_line(exc)}") from None
     return None
+
+
+def whole_file(brep_path: str | Path) -> None:
+    """The current model's entities replaced by the whole BREP's, where the model the
+    check left holds its curves alone (`curves_model`) and the engine needs gmsh's faces."""
+    import gmsh
+
+    name = gmsh.model.getCurrent()
+    gmsh.model.remove()
+    gmsh.model.add(name)
+    try:
+        import_shapes(Path(brep_path))
+        gmsh.model.occ.synchronize()
+    except Exception as exc:  # gmsh raises plain Exception
+        raise MeshingError(f"{Path(brep_path)}: gmsh cannot import the BREP: {one_line(exc)}") from None
 
 
 def import_shapes(path) -> None:
