@@ -158,33 +158,25 @@ def match_entities(manifest: Manifest, read_face_edges: dict[int, list[int]] | N
     want = np.array([e.midpoint for e in manifest.edges], dtype=float).reshape(-1, 3)
     ents.tag_edge, moved_e = match_points("edge", edges, got, want, tol)
 
-    if curves is not None:
-        verts = queries.points if queries is not None else [t for _, t in gmsh.model.getEntities(0)]
-        got = queries.point_positions if queries is not None else point_positions(verts)
-        ents.tag_vertex, ents.vertices_matched_by_position = match_points("vertex", verts, got, pts, tol)
-        ents.edge_tag = {i: t for t, i in ents.tag_edge.items()}
-        ents.vertex_tag = {i: t for t, i in ents.tag_vertex.items()}
-        if moved_e:
-            ents.notes.append(f"{moved_e} edges of the BREP are not in manifest order in gmsh; matched by position")
-        ends = dict(zip(edges, queries.curve_points if queries is not None else downward(1, edges)))
-        loops = _text_faces(curves, ents, ends, read_face_edges, manifest)
+    moved_f = 0
+    if curves is not None:  # no faces in gmsh: the text's, or none (the caller reads the whole file then)
+        loops = _text_faces(curves, ents.tag_edge, edges, queries, read_face_edges, manifest)
         if loops is not None:
-            ents.tag_face, ents.face_tag = {t: t for t in loops}, {t: t for t in loops}
-            ents.face_boundaries, ents.faces_from_text = loops, True
-        return ents
-
-    faces = queries.surfaces if queries is not None else [t for _, t in gmsh.model.getEntities(2)]
-    if read_face_edges is None:
-        boundaries = None
+            ents.tag_face, ents.face_boundaries, ents.faces_from_text = {t: t for t in loops}, loops, True
     else:
-        boundaries = queries.surface_curves if queries is not None else downward(2, faces)
-    if boundaries is not None and faces_in_text_order(faces, boundaries, read_face_edges, ents.tag_edge, manifest):
-        ents.tag_face, moved_f = {t: t for t in faces}, 0
-        ents.face_boundaries = dict(zip(faces, boundaries))
-    else:
-        got = np.array([gmsh.model.occ.getCenterOfMass(2, t) for t in faces], dtype=float).reshape(-1, 3)
-        want = np.array([f.centroid for f in manifest.faces], dtype=float).reshape(-1, 3)
-        ents.tag_face, moved_f = match_points("face", faces, got, want, tol)
+        faces = queries.surfaces if queries is not None else [t for _, t in gmsh.model.getEntities(2)]
+        if read_face_edges is None:
+            boundaries = None
+        else:
+            boundaries = queries.surface_curves if queries is not None else downward(2, faces)
+        if boundaries is not None and faces_in_text_order(faces, boundaries, read_face_edges, ents.tag_edge,
+                                                          manifest):
+            ents.tag_face = {t: t for t in faces}
+            ents.face_boundaries = dict(zip(faces, boundaries))
+        else:
+            got = np.array([gmsh.model.occ.getCenterOfMass(2, t) for t in faces], dtype=float).reshape(-1, 3)
+            want = np.array([f.centroid for f in manifest.faces], dtype=float).reshape(-1, 3)
+            ents.tag_face, moved_f = match_points("face", faces, got, want, tol)
 
     verts = queries.points if queries is not None else [t for _, t in gmsh.model.getEntities(0)]
     got = queries.point_positions if queries is not None else point_positions(verts)
@@ -203,22 +195,18 @@ def match_entities(manifest: Manifest, read_face_edges: dict[int, list[int]] | N
     return ents
 
 
-def _text_faces(curves, ents: GmshEntities, ends: dict[int, list[int]], read_face_edges, manifest: Manifest):
-    """`curves_model.face_loops` of the file, where each face's curves, with its
-    embedded edges, are the edges the check read under it; else None."""
+def _text_faces(curves, tag_edge: dict[int, int], edges: list[int], queries, read_face_edges, manifest: Manifest):
+    """`curves_model.face_loops` of the file (face -> its curves), where its faces are the
+    manifest's as `faces_in_text_order` finds gmsh's faces to be; else None."""
     from .curves_model import face_loops
 
-    if read_face_edges is None or len(read_face_edges) != len(manifest.faces):
+    if read_face_edges is None:
         return None
-    loops = face_loops(curves, ents.edge_tag, {t: tuple(v) for t, v in ends.items()})
-    if loops is None or len(loops) != len(manifest.faces):
+    ends = queries.curve_points if queries is not None else downward(1, edges)
+    loops = face_loops(curves, {i: t for t, i in tag_edge.items()}, {t: tuple(v) for t, v in zip(edges, ends)})
+    if loops is None or not faces_in_text_order(list(loops), list(loops.values()), read_face_edges, tag_edge,
+                                                manifest):
         return None
-    for face, down in loops.items():
-        read = read_face_edges.get(face)
-        found = {ents.tag_edge[c] for c in down}
-        found.update(manifest.face(face).embedded_edges)
-        if read is None or found != set(read):
-            return None
     return loops
 
 
