@@ -264,6 +264,14 @@ _PLAIN = {  # the records nearly every BREP is made of, matched whole: (pattern,
 }
 
 
+def plain_face_surface(source: BrepSource, record: int) -> tuple[int, int] | None:
+    """A face record's surface and location numbers, where the record is plain (one
+    surface, no triangulation: `_PLAIN`); else None."""
+    table = source.table
+    found = _PLAIN[b"F"][0].fullmatch(table.data, table.text_start[record], table.text_end[record])
+    return None if found is None else (int(found.group(1)), int(found.group(2)))
+
+
 def _geometry_cut(source: BrepSource, kept: np.ndarray) -> tuple[bytes, dict[int, bytes]]:
     """The text before the shape records and the kept records' texts where they change:
     with the geometry sections cut to the entries the records use, renumbered in their
@@ -515,4 +523,4 @@ def _ref_lines(refs: list[bytes]) -> bytes:
     return b" \n".join(lines) + (b" *" if lines else b"*")
 
 
-__all__ = ["BrepSource", "read_source", "source_of", "sub_brep"]
+__all__ = ["BrepSource", "plain_face_surface", "read_source", "source_of", "sub_brep"]

@@ -24,9 +24,12 @@ What gmsh's faces told is read from the BREP text instead:
   where the file's root reverses it. The same bits as gmsh's on all 14,088 faces of the
   15 x 15 grid.
 
-Where the file is not laid out so (a face record that is not one surface and one
-location, a wire that does not close), `face_loops` gives None and the engine reads the
-whole file after all.
+Where a wire's edges do not join into a loop that way, `face_loops` gives None and the
+engine reads the whole file after all. A face whose record is not one plane and no
+location gets no normal from `plane_normals`: it is meshed in its group's model, not in
+the meshing process (a correct mesh, not bound to be the whole file's bytes). The repair
+writes no such record on a model this module reads: a file with triangulations or
+locations has no sections to cut, and is read whole.
 """
 from __future__ import annotations
 
@@ -39,7 +42,7 @@ import numpy as np
 
 from ...brep_text import BrepText
 from ...grouping import ranges
-from ...sub_brep import _PLAIN, BrepSource, source_of, sub_brep
+from ...sub_brep import BrepSource, plain_face_surface, source_of, sub_brep
 
 CURVES_ONLY = True
 """Whether a large model's whole model is read as its curves alone (off: the whole file,
@@ -143,15 +146,13 @@ def plane_normals(source: BrepSource) -> dict[int, np.ndarray]:
     planes = source.plane_lines.planes if source.plane_lines is not None else None
     if planes is None:
         return {}
-    table = source.table
-    data, pattern = table.data, _PLAIN[b"F"][0]
     reversed_ = np.frombuffer(source.orientation, dtype=np.uint8) == ord("-")
     out = {}
     for face, record in enumerate(source.faces.tolist(), start=1):
-        found = pattern.match(data, table.text_start[record], table.text_end[record])
-        if found is None or int(found.group(2)) != 0:
+        found = plain_face_surface(source, record)
+        if found is None or found[1] != 0:
             continue
-        row = planes[int(found.group(1))] if int(found.group(1)) < len(planes) else None
+        row = planes[found[0]] if found[0] < len(planes) else None
         if row is None or math.isnan(row[0]):
             continue
         x0, x1, x2, y0, y1, y2 = row[6:12].tolist()

@@ -145,8 +145,10 @@ def match_entities(manifest: Manifest, read_face_edges: dict[int, list[int]] | N
     gmsh's answers about this model, asked already (`ModelQueries`). `curves`: the file
     parsed, where the model holds its curves alone (`curves_model`): the faces are then
     the text's, with their boundaries in gmsh's order (`curves_model.face_loops`;
-    `faces_from_text`), or none where the text does not give them (`face_loops` None, or
-    edges other than those the check read): the caller reads the whole file then."""
+    `faces_from_text`), or none where the text does not give them (`face_loops` None,
+    edges other than those the check read, or two faces with the same edges, which the
+    edges cannot tell apart: `faces_in_text_order`): the caller reads the whole file
+    then."""
     import gmsh
 
     pts = np.array([v.xyz for v in manifest.vertices], dtype=float).reshape(-1, 3)
@@ -157,10 +159,11 @@ def match_entities(manifest: Manifest, read_face_edges: dict[int, list[int]] | N
     got = queries.curve_midpoints if queries is not None else curve_midpoints(edges)
     want = np.array([e.midpoint for e in manifest.edges], dtype=float).reshape(-1, 3)
     ents.tag_edge, moved_e = match_points("edge", edges, got, want, tol)
+    ents.edge_tag = {i: t for t, i in ents.tag_edge.items()}
 
     moved_f = 0
     if curves is not None:  # no faces in gmsh: the text's, or none (the caller reads the whole file then)
-        loops = _text_faces(curves, ents.tag_edge, edges, queries, read_face_edges, manifest)
+        loops = _text_faces(curves, ents, edges, queries, read_face_edges, manifest)
         if loops is not None:
             ents.tag_face, ents.face_boundaries, ents.faces_from_text = {t: t for t in loops}, loops, True
     else:
@@ -190,21 +193,21 @@ def match_entities(manifest: Manifest, read_face_edges: dict[int, list[int]] | N
             ents.notes.append(f"{n} {what} of the BREP are not in manifest order in gmsh; matched by position")
     ents.vertices_matched_by_position = moved_v
     ents.face_tag = {i: t for t, i in ents.tag_face.items()}
-    ents.edge_tag = {i: t for t, i in ents.tag_edge.items()}
     ents.vertex_tag = {i: t for t, i in ents.tag_vertex.items()}
     return ents
 
 
-def _text_faces(curves, tag_edge: dict[int, int], edges: list[int], queries, read_face_edges, manifest: Manifest):
+def _text_faces(curves, ents: GmshEntities, edges: list[int], queries, read_face_edges, manifest: Manifest):
     """`curves_model.face_loops` of the file (face -> its curves), where its faces are the
-    manifest's as `faces_in_text_order` finds gmsh's faces to be; else None."""
+    manifest's as `faces_in_text_order` finds gmsh's faces to be; else None. `ents`: with
+    its edges matched (`tag_edge`, `edge_tag`)."""
     from .curves_model import face_loops
 
     if read_face_edges is None:
         return None
     ends = queries.curve_points if queries is not None else downward(1, edges)
-    loops = face_loops(curves, {i: t for t, i in tag_edge.items()}, {t: tuple(v) for t, v in zip(edges, ends)})
-    if loops is None or not faces_in_text_order(list(loops), list(loops.values()), read_face_edges, tag_edge,
+    loops = face_loops(curves, ents.edge_tag, {t: tuple(v) for t, v in zip(edges, ends)})
+    if loops is None or not faces_in_text_order(list(loops), list(loops.values()), read_face_edges, ents.tag_edge,
                                                 manifest):
         return None
     return loops
