@@ -123,28 +123,35 @@ def _build_mesh(manifest: Manifest, raw: RawMesh, normals: FaceNormals | None) -
 
 
 class _Shells:
-    """Every shell element's nodes, face and unit normal (quads first), and its sides."""
+    """Every shell element's nodes, face and unit normal (quads first), and its sides, as
+    keys (`side_keys`: low node x `key_base` + high node, element by element, side by
+    side; `side_owner` gives each key's element). Keys rather than node pairs, and
+    normals worked out in blocks: on the 30 x 30 grid's 630,000 elements the pairs and
+    the normals' temporaries took 200 MB of the meshing process at its peak."""
 
     def __init__(self, nodes, q, qf, t, tf):
         self.nodes = nodes
         self.quads, self.trias = q, t
         self.face = np.concatenate([qf, tf]).astype(np.int64)
         self.normal = np.concatenate([_element_normals(nodes, q), _element_normals(nodes, t)])
-        sides, owner = [], []
-        for conn, first in ((q, 0), (t, len(q))):
+        self.key_base = max(len(nodes), 1)
+        self.side_keys = np.empty(q.size + t.size, dtype=np.int64)
+        at = 0
+        for conn in (q, t):
             if len(conn):
                 k = conn.shape[1]
-                around = np.stack([np.arange(k), (np.arange(k) + 1) % k], axis=1).ravel()  # 0 1 1 2 .. k-1 0
-                sides.append(conn[:, around].reshape(-1, 2))
-                owner.append(np.repeat(np.arange(first, first + len(conn)), k))
-        if sides:  # each side's nodes ascending (what a sort of the pair gives)
-            pairs = np.concatenate(sides)
-            self.sides = np.empty_like(pairs)  # column by column: a reduction along rows of two is slow
-            np.minimum(pairs[:, 0], pairs[:, 1], out=self.sides[:, 0])
-            np.maximum(pairs[:, 0], pairs[:, 1], out=self.sides[:, 1])
-        else:
-            self.sides = np.zeros((0, 2), np.int64)
-        self.owner = np.concatenate(owner) if owner else np.zeros(0, np.int64)
+                keys = self.side_keys[at:at + conn.size].reshape(-1, k)
+                for i in range(k):  # side i runs from corner i to corner i + 1
+                    a, b = conn[:, i], conn[:, (i + 1) % k]
+                    np.multiply(np.minimum(a, b), self.key_base, out=keys[:, i])
+                    keys[:, i] += np.maximum(a, b)
+            at += conn.size
+
+    def side_owner(self, rows: np.ndarray) -> np.ndarray:
+        """The element of each of these rows of `side_keys`."""
+        rows = np.asarray(rows, dtype=np.int64)
+        in_quads = 4 * len(self.quads)
+        return np.where(rows < in_quads, rows // 4, len(self.quads) + (rows - in_quads) // 3)
 
     def turned(self, q, t, q_turned: np.ndarray, t_turned: np.ndarray) -> "_Shells":
         """These shells with some elements turned (`q`, `t`: the same elements, the rows
@@ -158,35 +165,41 @@ class _Shells:
         for conn, first, rows in ((q, 0, np.flatnonzero(q_turned)), (t, len(q), np.flatnonzero(t_turned))):
             normal[first + rows] = _element_normals(self.nodes, conn[rows])
         other.normal = normal
-        other.sides, other.owner = self.sides, self.owner
+        other.key_base, other.side_keys = self.key_base, self.side_keys
         return other
 
     def elements_at(self, pairs: np.ndarray) -> dict[tuple[int, int], list[int]]:
         """Node pair (sorted) -> the elements having it as a side, for the given pairs only."""
-        if not len(pairs) or not len(self.sides):
+        if not len(pairs) or not len(self.side_keys):
             return {}
-        n = int(max(self.sides.max(), pairs.max())) + 1
-        keys = self.sides[:, 0] * n + self.sides[:, 1]
         wanted = np.sort(pairs, axis=1)
-        hit = np.isin(keys, wanted[:, 0] * n + wanted[:, 1])
+        hit = np.flatnonzero(np.isin(self.side_keys, wanted[:, 0] * self.key_base + wanted[:, 1]))
+        low, high = np.divmod(self.side_keys[hit], self.key_base)
         out: dict[tuple[int, int], list[int]] = defaultdict(list)
-        for (a, b_), e in zip(self.sides[hit].tolist(), self.owner[hit].tolist()):
+        for a, b_, e in zip(low.tolist(), high.tolist(), self.side_owner(hit).tolist()):
             out[(a, b_)].append(e)
         return out
 
 
+NORMALS_BLOCK = 65536
+"""Elements whose normals `_element_normals` works out at once: the same arithmetic row
+by row as all at once, in temporaries of a few MB rather than 15 MB each."""
+
+
 def _element_normals(nodes: np.ndarray, conn: np.ndarray) -> np.ndarray:
-    if not len(conn):
-        return np.zeros((0, 3))
-    # corner by corner, not nodes[conn] whole: the same differences, without a (N, k, 3)
-    # array paid for in fresh pages (620,000 quads in a fresh process: 0.3-1.2 s, now 0.1-0.5 s)
-    if conn.shape[1] == 4:
-        n = np.cross(nodes[conn[:, 2]] - nodes[conn[:, 0]], nodes[conn[:, 3]] - nodes[conn[:, 1]])
-    else:
-        first = nodes[conn[:, 0]]
-        n = np.cross(nodes[conn[:, 1]] - first, nodes[conn[:, 2]] - first)
-    length = np.linalg.norm(n, axis=1)
-    return n / np.where(length > 0, length, 1.0)[:, None]
+    out = np.zeros((len(conn), 3))
+    for start in range(0, len(conn), NORMALS_BLOCK):
+        block = conn[start:start + NORMALS_BLOCK]
+        # corner by corner, not nodes[conn] whole: the same differences, without a (N, k, 3)
+        # array paid for in fresh pages (620,000 quads in a fresh process: 0.3-1.2 s, now 0.1-0.5 s)
+        if conn.shape[1] == 4:
+            n = np.cross(nodes[block[:, 2]] - nodes[block[:, 0]], nodes[block[:, 3]] - nodes[block[:, 1]])
+        else:
+            first = nodes[block[:, 0]]
+            n = np.cross(nodes[block[:, 1]] - first, nodes[block[:, 2]] - first)
+        length = np.linalg.norm(n, axis=1)
+        out[start:start + len(block)] = n / np.where(length > 0, length, 1.0)[:, None]
+    return out
 
 
 def dominant_axis(v: np.ndarray) -> int:
@@ -227,27 +240,42 @@ def consistent_normals(manifest: Manifest, shells: _Shells) -> set[int]:
     return turn
 
 
-def _sheet_neighbours(shells: _Shells) -> dict[int, list[tuple[int, int]]]:
-    """Face -> (neighbour face, +1 / -1: whether their normals agree) for every two faces
-    meeting at a mesh edge at less than `SHEET_ANGLE`."""
-    neighbours: dict[int, list[tuple[int, int]]] = defaultdict(list)
-    if not len(shells.sides):
-        return neighbours
+@dataclass
+class SheetNeighbours:
+    """Every two faces meeting at a mesh edge at less than `SHEET_ANGLE`, both ways round,
+    as arrays sorted by (face, neighbour, agree): `agree` +1 / -1, whether their normals
+    agree. Arrays, not a dict of lists of tuples: the 30 x 30 grid has 280,000 such
+    pairs, 57 MB of the meshing process's peak as Python objects."""
+    face: np.ndarray
+    neighbour: np.ndarray
+    agree: np.ndarray
+
+    def of(self, face: int) -> list[tuple[int, int]]:
+        """(neighbour, agree) of `face`, sorted."""
+        low, high = np.searchsorted(self.face, [face, face + 1]).tolist()
+        return list(zip(self.neighbour[low:high].tolist(), self.agree[low:high].tolist()))
+
+
+def _sheet_neighbours(shells: _Shells) -> SheetNeighbours:
+    """`SheetNeighbours` of the mesh."""
+    none = np.zeros(0, dtype=np.int64)
+    if not len(shells.side_keys):
+        return SheetNeighbours(none, none, none)
     cos_limit = np.cos(np.radians(SHEET_ANGLE))
-    n = int(shells.sides.max()) + 1
-    keys = shells.sides[:, 0] * n + shells.sides[:, 1]
-    order = np.argsort(keys, kind="stable")
-    keys, owners = keys[order], shells.owner[order]
+    order = np.argsort(shells.side_keys, kind="stable")
+    keys = shells.side_keys[order]
     starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
-    ends = np.r_[starts[1:], len(keys)]
-    sizes = ends - starts
-    found: set[tuple[int, int, int]] = set()
+    del keys
+    owners = shells.side_owner(order)
+    del order
+    sizes = np.diff(np.r_[starts, len(owners)])
+    found: list[tuple[int, int, int]] = []
 
     def meet(e1: int, e2: int) -> None:
         f1, f2 = int(shells.face[e1]), int(shells.face[e2])
         c = float(shells.normal[e1] @ shells.normal[e2])
         if f1 != f2 and abs(c) >= cos_limit:
-            found.add((f1, f2, 1 if c > 0 else -1))
+            found.append((f1, f2, 1 if c > 0 else -1))
 
     # every two elements of an edge (nearly all edges have two, a junction three or more)
     # in numpy: the pairs of different faces only, each dot product near the limit taken
@@ -256,26 +284,25 @@ def _sheet_neighbours(shells: _Shells) -> dict[int, list[tuple[int, int]]]:
     for size in np.unique(sizes[sizes >= 2]).tolist():
         at = starts[sizes == size]
         i, j = np.triu_indices(size, 1)  # the loop's pairs, in its order
-        firsts.append(owners[(at[:, None] + i).ravel()])
-        seconds.append(owners[(at[:, None] + j).ravel()])
+        one, other = owners[(at[:, None] + i).ravel()], owners[(at[:, None] + j).ravel()]
+        apart = shells.face[one] != shells.face[other]  # most sides are inside a face: dropped at once
+        firsts.append(one[apart])
+        seconds.append(other[apart])
+    del owners, starts, sizes
     e1 = np.concatenate(firsts) if firsts else np.zeros(0, dtype=np.int64)
     e2 = np.concatenate(seconds) if seconds else np.zeros(0, dtype=np.int64)
-    apart = shells.face[e1] != shells.face[e2]
-    e1, e2 = e1[apart], e2[apart]
     c = np.einsum("ij,ij->i", shells.normal[e1], shells.normal[e2])
     near = np.abs(np.abs(c) - cos_limit) < 1e-9
     for a, b in zip(e1[near].tolist(), e2[near].tolist()):
         meet(a, b)
     sure = ~near & (np.abs(c) >= cos_limit)
     rows = np.column_stack([shells.face[e1[sure]], shells.face[e2[sure]], np.where(c[sure] > 0, 1, -1)])
-    found.update(map(tuple, unique_rows(rows).tolist()))
-    for f1, f2, agree in sorted(found):  # the pairs as a set: `_sheets` reads each face's sorted
-        neighbours[f1].append((f2, agree))
-        neighbours[f2].append((f1, agree))
-    return neighbours
+    rows = unique_rows(np.concatenate([rows, np.array(found, dtype=np.int64).reshape(-1, 3)]))
+    both = unique_rows(np.concatenate([rows, rows[:, [1, 0, 2]]]))  # a pair listed twice (a b, b a) once
+    return SheetNeighbours(both[:, 0].copy(), both[:, 1].copy(), both[:, 2].copy())
 
 
-def _sheets(faces: list[int], neighbours) -> list[tuple[list[int], dict[int, int]]]:
+def _sheets(faces: list[int], neighbours: SheetNeighbours) -> list[tuple[list[int], dict[int, int]]]:
     """The connected sheets (faces by index) and each face's sign relative to its sheet's
     lowest face, walked in index order so that the result depends on the manifest alone."""
     sign: dict[int, int] = {}
@@ -286,7 +313,7 @@ def _sheets(faces: list[int], neighbours) -> list[tuple[list[int], dict[int, int
         sign[seed], sheet, todo = 1, [seed], [seed]
         while todo:
             f = todo.pop()
-            for g, agree in sorted(neighbours[f]):
+            for g, agree in neighbours.of(f):
                 if g not in sign:
                     sign[g] = sign[f] * agree
                     sheet.append(g)
