@@ -75,6 +75,49 @@ def test_a_verdict_of_no_goes_on_as_the_check_at_once_would(monkeypatch, tmp_pat
     assert checked_here == [1]  # once more, here, after the tolerances were looked at
     assert (brep, manifest) == at_once[:2]
     assert report["valid"] is True and report["fuse"] == at_once[2]["fuse"]
+    assert report["resources"]["repair.describe"]["history_freed"] is False  # described twice from them
+
+
+def test_the_histories_are_freed_before_the_entries_once_the_result_is_valid(monkeypatch, tmp_path, at_once):
+    """A valid result known by the time the description has traced the pieces through the
+    fuse: the histories and the pieces' shapes are freed, and the files are those of a
+    description that kept them to its end."""
+    assert at_once[2]["resources"]["repair.describe"]["history_freed"] is True
+    freed = []
+    real = pipeline.let_go_once_valid
+
+    def spy(fused, pieces):
+        freed.append(real(fused, pieces))
+        return freed[-1]
+
+    monkeypatch.setattr(pipeline, "let_go_once_valid", spy)
+    model, _ = api.load(FIXTURES / "double_bottom.json")
+    repaired = pipeline.repair(model)
+    assert freed == [True]
+    brep = tmp_path / "kept.brep"
+    monkeypatch.setattr(pipeline, "let_go_once_valid", lambda fused, pieces: False)
+    _, manifest, report = _repair("double_bottom", tmp_path)
+    assert report["resources"]["repair.describe"]["history_freed"] is False
+    write_brep(brep, repaired.shape)
+    assert (brep.read_bytes(), repaired.manifest.dumps()) == at_once[:2]
+    assert manifest == at_once[1]
+
+
+def test_a_history_freed_is_not_asked_again(monkeypatch):
+    model, _ = api.load(FIXTURES / "deck_panel.json")
+    kept = {}
+    real = pipeline.let_go_once_valid
+
+    def spy(fused, pieces):
+        kept["fused"], kept["pieces"] = fused, pieces
+        return real(fused, pieces)
+
+    monkeypatch.setattr(pipeline, "let_go_once_valid", spy)
+    pipeline.repair(model)
+    fused, pieces = kept["fused"], kept["pieces"]
+    assert fused.let_go and all(p.shape is None and p.local is None for p in pieces)
+    with pytest.raises(RuntimeError, match="let go"):
+        fused.images(None, pieces[0])
 
 
 def test_a_child_that_dies_unheard_leaves_the_check_to_this_process(monkeypatch, tmp_path, at_once):

@@ -110,12 +110,14 @@ class Numbering:
 
 
 def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts, sizes: MeshSizes,
-             input_model: Model | None = None, on_shape=None):
+             input_model: Model | None = None, on_shape=None, history_done=None):
     """`input_model`: the model as read, whose corner and end order the decks' side
     numbering and flange default follow (the repair works on a canonical order).
     `on_shape(shape)`: called with the result's shape as soon as it is made, before the
     manifest is (`shipcad run`'s repair writes geometry.brep there, for the meshing
-    process to read while the rest is described)."""
+    process to read while the rest is described). `history_done()`: called once nothing
+    more is asked of the fuse's history or of the pieces' shapes, before the manifest's
+    entries are made (the caller may free them then: `pipeline.repair`)."""
     warnings: list[str] = []
     fixes: list[dict] = []
     faces = collect_faces(pieces, fused, warnings, fixes, model.label)
@@ -128,11 +130,14 @@ def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts, size
         on_shape(numbering.shape)
 
     provenance = edge_provenance(pieces, fused, numbering)
+    vertices = vertex_entries(model, pieces, fused, numbering)
+    if history_done is not None:
+        history_done()
     mark_strip_boundaries(ordered, numbering, provenance)
     manifest = Manifest(
         units=model.units, tolerance=model.tolerance, sizes=sizes,
         faces=face_entries(model, ordered, numbering, sizes), edges=edge_entries(numbering, provenance),
-        vertices=vertex_entries(model, pieces, fused, numbering), model=model.name,
+        vertices=vertices, model=model.name,
         **deck_entries(model, input_model or model),
     )
     counts = topology_counts(model, numbering, provenance, manifest.faces, warnings)

@@ -57,6 +57,12 @@ class Piece:
     split_edges: list = field(default_factory=list)
     stiffener_edges: list = field(default_factory=list)
 
+    def let_go_of_shapes(self) -> None:
+        """Free the shapes built and split (what the description keeps of a piece is its
+        role, source and sizes): the fuse's result holds what it needs of them."""
+        self.shape = self.original = self.local = None
+        self.short_edges, self.faces, self.split_edges, self.stiffener_edges = [], [], [], []
+
     @property
     def own_faces(self) -> list:
         return self.faces if self.faces else [self.shape]

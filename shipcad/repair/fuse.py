@@ -135,7 +135,16 @@ class FuseOutput:
     def images(self, shape: TopoDS_Shape, piece: Piece | None = None) -> list[TopoDS_Shape]:
         """What `shape` (an argument or any of its sub-shapes) became in the result
         (`piece`, the argument it belongs to, matters only to a fuse by regions)."""
+        if self.let_go:
+            raise RuntimeError("internal: the fuse's history was let go of")
         return history_images(self.history, shape)
+
+    let_go: bool = False
+    """Whether the history was let go of (`let_go_of_history`)."""
+
+    def let_go_of_history(self) -> None:
+        """Free the history (the result stays): nothing is asked of it any more."""
+        self.history, self.let_go = None, True
 
 
 @dataclass

@@ -98,8 +98,10 @@ def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_reg
             report_progress(progress, Step("describe"))  # the manifest of the fuse's result: not counted
             with costs.stage("describe"), collector_paused():
                 return describe(snapped, pieces, fused, layouts, mesh_sizes(snapped, layouts), input_model=model,
-                                on_shape=on_shape)
+                                on_shape=on_shape,
+                                history_done=lambda: freed_early.append(let_go_once_valid(fused, pieces)))
 
+        freed_early: list[bool] = []  # per description, whether the histories were freed in it
         report_progress(progress, Step("fuse", detail=f"{len(pieces)} shapes"))  # one OCCT call: not counted
         fused, fuzzy, fuse_info = fuse(checked_meanwhile=True)  # its check beside the description
         try:
@@ -116,6 +118,7 @@ def repair(model: Model, *, progress=None, parallel: bool = True, shapes_per_reg
             fused, fuzzy, fuse_info = fuse(first=fused)
             description = described(fused)
         shape, manifest, extra = description
+        costs.costs["repair.describe"]["history_freed"] = bool(freed_early and freed_early[-1])
         warnings += fused.warnings
         # the result keeps a subset of the fuse's (checked) faces and edges: valid if it was
         valid = fused.valid
@@ -252,6 +255,22 @@ def area_section(area_in: float, area_out: float, duplicates) -> dict:
         section["duplicates"] = [{"entity": d.dropped, "merged_into": d.kept, "area_mm2": d.area}
                                  for d in duplicates if d.area]
     return section
+
+
+def let_go_once_valid(fused, pieces) -> bool:
+    """Free the fuse's histories and the pieces' shapes (`describe`'s `history_done`)
+    where the fuse's result is known to be valid by now (`Verdict.settled`): nothing will
+    be fused or described again. On the 30 x 30 grid they held 186 MB of the repair's
+    peak, under the manifest's entries made next. Where the check is still going on, or
+    said no, they stay (a fuse repeated starts from them). Returns whether it freed them."""
+    verdict = fused.verdict
+    if verdict is None or not verdict.settled():
+        return False
+    fused.let_go_of_history()
+    for piece in pieces:
+        piece.let_go_of_shapes()
+    return_free_memory()
+    return True
 
 
 def fuse_until_valid(pieces, tolerance: float, parallel: bool, warnings: list[str],

@@ -89,9 +89,18 @@ class RegionFuse:
     verdict: object = None
     """As `fuse.FuseOutput.verdict`."""
 
+    let_go: bool = False
+    """Whether the histories were let go of (`let_go_of_history`)."""
+
+    def let_go_of_history(self) -> None:
+        """Free the cells' and the last fuse's histories (the result stays)."""
+        self.last, self.shares, self.let_go = None, {}, True
+
     def images(self, shape: TopoDS_Shape, piece: Piece | None = None) -> list[TopoDS_Shape]:
         if piece is None:
             raise ValueError("internal: a fuse by regions needs the piece a shape belongs to")
+        if self.let_go:
+            raise RuntimeError("internal: the fuse's history was let go of")
         images = []
         for share in self.shares[id(piece)]:
             if share.members is not None and not share.members.Contains(shape):

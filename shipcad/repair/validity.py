@@ -158,6 +158,16 @@ class Verdict:
             self.known = answer if answer is not None else is_valid(self.shape, self.parallel, skip=self.skip)
         return self.known
 
+    def settled(self) -> bool | None:
+        """The verdict where it is known without waiting (the shape checked here, or the
+        child's answer on its pipe already); else None, the child still checking."""
+        if self.known is None and self.reader >= 0:
+            import select
+
+            if select.select([self.reader], [], [], 0)[0]:
+                return self()
+        return self.known
+
     def _hear(self) -> bool | None:
         reader, pid, self.reader, self.pid = self.reader, self.pid, -1, 0
         return _answer(reader, pid)
