@@ -103,8 +103,9 @@ def test_the_histories_are_freed_before_the_entries_once_the_result_is_valid(mon
     assert manifest == at_once[1]
 
 
-def test_a_history_freed_is_not_asked_again(monkeypatch):
-    model, _ = api.load(FIXTURES / "deck_panel.json")
+@pytest.mark.parametrize("regions", [None, 12], ids=["one_fuse", "by_regions"])
+def test_a_history_freed_is_not_asked_again(monkeypatch, regions):
+    model, _ = api.load(FIXTURES / "double_bottom.json")
     kept = {}
     real = pipeline.let_go_once_valid
 
@@ -113,8 +114,9 @@ def test_a_history_freed_is_not_asked_again(monkeypatch):
         return real(fused, pieces)
 
     monkeypatch.setattr(pipeline, "let_go_once_valid", spy)
-    pipeline.repair(model)
+    pipeline.repair(model, shapes_per_region=regions)
     fused, pieces = kept["fused"], kept["pieces"]
+    assert type(fused).__name__ == ("RegionFuse" if regions else "FuseOutput")
     assert fused.let_go and all(p.shape is None and p.local is None for p in pieces)
     with pytest.raises(RuntimeError, match="let go"):
         fused.images(None, pieces[0])
