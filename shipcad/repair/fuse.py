@@ -22,6 +22,7 @@ from OCP.TopExp import TopExp, TopExp_Explorer
 from OCP.TopoDS import TopoDS, TopoDS_Compound, TopoDS_Iterator, TopoDS_Shape
 from OCP.TopTools import (
     TopTools_DataMapOfShapeInteger,
+    TopTools_DataMapOfShapeListOfShape,
     TopTools_IndexedDataMapOfShapeListOfShape,
     TopTools_IndexedMapOfShape,
     TopTools_ListOfShape,
@@ -51,13 +52,14 @@ class FuseHistory:
     point); a sub-shape a face holds both ways (an edge two faces of a web share) may be
     answered turned the other way, and is only ever looked up by identity (`IsSame`)."""
 
-    def __init__(self, builder: BOPAlgo_Builder, result: TopoDS_Shape, arguments: list[TopoDS_Shape]):
+    def __init__(self, images: TopTools_DataMapOfShapeListOfShape, result: TopoDS_Shape,
+                 arguments: list[TopoDS_Shape]):
+        """`images`: the builder's (`argument_images`)."""
         # found at once for every sub-shape, so that only the answers stay (as in OCCT's
         # history), not maps of every argument's and the result's sub-shapes. The loop
         # runs over every sub-shape of the arguments (30 x 30 grid: 578,000 over its 36
         # fuses), so it asks OCCT as little as it can: a shape neither split nor gone
         # costs one lookup in each map
-        images = builder.Images()
         in_result = all_sub_shapes([result])
         in_arguments = all_sub_shapes(arguments)
         context = IntTools_Context()
@@ -109,6 +111,14 @@ class FuseHistory:
 
 
 WITH_HISTORY = (TopAbs_VERTEX, TopAbs_EDGE, TopAbs_FACE, TopAbs_SOLID)
+
+
+def argument_images(builder: BOPAlgo_Builder) -> TopTools_DataMapOfShapeListOfShape:
+    """A copy of the builder's images (what it split or merged, and into what), so that
+    the builder can be freed before the history is made from them (`FuseHistory`: its
+    maps of every sub-shape made beside the builder's data structure took 32 MB of the
+    30 x 30 grid's last fuse, the repair's peak)."""
+    return TopTools_DataMapOfShapeListOfShape(builder.Images())
 """The kinds of shape OCCT keeps a history of (`BRepTools_History::IsSupportedType`)."""
 
 
@@ -216,7 +226,9 @@ def general_fuse_shapes(shapes: list[TopoDS_Shape], fuzzy: float, parallel: bool
     if builder.HasWarnings():
         warnings.append(f"general fuse: {_report_text(builder, errors=False)}")
     result = builder.Shape()
-    return FuseOutput(FuseHistory(builder, result, shapes), result, warnings)
+    images = argument_images(builder)
+    del builder  # its data structure freed before the history is made (`argument_images`)
+    return FuseOutput(FuseHistory(images, result, shapes), result, warnings)
 
 
 FACES_PER_CHECK = 2000
