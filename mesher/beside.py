@@ -44,6 +44,14 @@ class Beside:
             raise self._error
         return self._value
 
+    def take(self) -> Any:
+        """`result()`, handed over: this object keeps no reference to it (the meshing
+        process's timeline keeps its `Beside` objects to the end)."""
+        try:
+            return self.result()
+        finally:
+            self._value = None
+
     def wait(self) -> None:
         self._thread.join()
 

@@ -153,6 +153,23 @@ class _Shells:
         in_quads = 4 * len(self.quads)
         return np.where(rows < in_quads, rows // 4, len(self.quads) + (rows - in_quads) // 3)
 
+    def _sides_on(self, pairs: np.ndarray) -> np.ndarray:
+        """The rows of `side_keys` (ascending) of the elements with two or more corners
+        among `pairs`' nodes: the only elements that can have one of them as a side (not
+        a test of every side's key: 2.5 million on the 30 x 30 grid, whose sorting took
+        40 MB of the meshing process beside the mesh). By element, not by corner order:
+        an element turned (`turned`) keeps its sides' rows."""
+        among = np.zeros(self.key_base, dtype=bool)
+        among[pairs.ravel()] = True
+        rows, at = [], 0
+        for conn in (self.quads, self.trias):
+            if len(conn):
+                k = conn.shape[1]
+                elements = np.flatnonzero(among[conn].sum(axis=1) >= 2)
+                rows.append((at + k * elements[:, None] + np.arange(k)).ravel())
+            at += conn.size
+        return np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
+
     def turned(self, q, t, q_turned: np.ndarray, t_turned: np.ndarray) -> "_Shells":
         """These shells with some elements turned (`q`, `t`: the same elements, the rows
         `q_turned`, `t_turned` reversed): new normals, computed for the turned rows only
@@ -173,7 +190,8 @@ class _Shells:
         if not len(pairs) or not len(self.side_keys):
             return {}
         wanted = np.sort(pairs, axis=1)
-        hit = np.flatnonzero(np.isin(self.side_keys, wanted[:, 0] * self.key_base + wanted[:, 1]))
+        hit = self._sides_on(wanted)
+        hit = hit[np.isin(self.side_keys[hit], wanted[:, 0] * self.key_base + wanted[:, 1])]
         low, high = np.divmod(self.side_keys[hit], self.key_base)
         out: dict[tuple[int, int], list[int]] = defaultdict(list)
         for a, b_, e in zip(low.tolist(), high.tolist(), self.side_owner(hit).tolist()):

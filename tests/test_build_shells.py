@@ -113,3 +113,22 @@ def test_normals_in_blocks_are_the_normals_at_once(monkeypatch):
     blocks = _element_normals(nodes, q), _element_normals(nodes, t)
     for a, b in zip(whole, blocks):
         assert a.tobytes() == b.tobytes()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_elements_turned_keep_their_sides(seed):
+    """Turned elements (`_Shells.turned`: their rows reversed in place, as the builder
+    turns faces) have the same sides: the elements at a side are found as before."""
+    nodes, q, qf, t, tf = _folded_mesh(seed)
+    shells = _Shells(nodes, q, qf, t, tf)
+    sides, _ = _pairs_and_owners(q, t)
+    asked = np.array(sorted(set(sides)), dtype=np.int64)[::5]  # a few sides, as a model's beams are
+    before = dict(shells.elements_at(asked))
+    rng = np.random.default_rng(seed)
+    q_turned, t_turned = rng.random(len(q)) < 0.5, rng.random(len(t)) < 0.5
+    q[q_turned] = q[q_turned][:, ::-1]
+    t[t_turned] = t[t_turned][:, ::-1]
+    turned = shells.turned(q, t, q_turned, t_turned)
+    assert dict(turned.elements_at(asked)) == before
+    wanted = {tuple(p) for p in asked.tolist()}
+    assert sum(len(v) for v in before.values()) == sum(side in wanted for side in sides)

@@ -17,9 +17,9 @@ class Topology:
     """Face -> its boundary edges, in the order the engine walks them."""
     edge_vertices: dict[int, tuple[int, ...]]
     """Edge -> its end vertices (start, end); one vertex for a closed edge."""
-    edge_tangents: dict[int, tuple[np.ndarray, np.ndarray] | None]
+    edge_tangents: dict[int, tuple[np.ndarray, np.ndarray] | None] | None
     """Edge -> unit tangents at its start and end, pointing along the edge
-    (None where the edge has no tangent at an end)."""
+    (None where the edge has no tangent at an end); None once dropped (`drop_tangents`)."""
     edge_faces: dict[int, list[int]] = field(default_factory=dict)
     """Edge -> the faces it bounds (derived from `face_edges` when not given)."""
 
@@ -37,6 +37,13 @@ class Topology:
     def forget_worked_out(self) -> None:
         """Drop what `once` kept: it serves one plan's steps."""
         self._worked_out.clear()
+
+    def drop_tangents(self) -> None:
+        """The plan is made, and only it asks for tangents: let them go (30 x 30 grid:
+        109,000 pairs of arrays, 19 MB of the meshing process while it meshes). Asked
+        for again, `edge_tangents` is None and fails at once."""
+        self.edge_tangents = None
+        self._worked_out.pop("tangent tuples", None)
 
     def tangent_tuples(self) -> dict[int, tuple[tuple[float, float, float], tuple[float, float, float]] | None]:
         """`edge_tangents` as tuples of floats: the plan takes dot products of them by the

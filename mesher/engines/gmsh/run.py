@@ -89,6 +89,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             progress("constraints", 0.1)
         t0 = time.perf_counter()
         plan = make_plan(manifest, topology, settings.plan, options.size)
+        topology.drop_tangents()
         apply_plan(plan, ents, settings)
         relocated = {ents.face_tag[f] for f in plan.relocated}
         stats.update(plan.stats)
@@ -137,7 +138,7 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             mark("mesh.1d")
             t0 = time.perf_counter()
             jobs = options.jobs or default_jobs()
-            models, in_faces, costs, ends = ahead.result()
+            models, in_faces, costs, ends = ahead.take()
             messages += model_notes
             curve_mesh = read_curve_table(ends)
             nodes = curve_nodes(curve_mesh)
@@ -171,6 +172,10 @@ def run(brep_path, manifest: Manifest, options: MeshOptions | None, preset: Gmsh
             stats.update(grouped.stats)
             stats["time_2d"] = time.perf_counter() - t0
             mark("mesh.2d")
+            # what the groups' children were made from (the BREP parsed, the curve table):
+            # 130 MB of the 30 x 30 grid, not needed to put the mesh together
+            del models, in_faces, costs, ends
+            curves = None
             spans.extend((f"mesh.2d.group {g + 1}", GROUP_PROCESS, m.started, m.ended, m.cpu)
                          for g, m in enumerate(grouped.meshes))
             if progress:
