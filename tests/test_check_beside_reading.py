@@ -162,6 +162,10 @@ class InLine:
     def result(self):
         return self.value
 
+    def take(self):
+        value, self.value = self.value, None
+        return value
+
     def cpu(self):
         return 0.0
 
