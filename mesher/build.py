@@ -315,8 +315,8 @@ def _sheet_neighbours(shells: _Shells) -> SheetNeighbours:
         meet(a, b)
     sure = ~near & (np.abs(c) >= cos_limit)
     rows = np.column_stack([shells.face[e1[sure]], shells.face[e2[sure]], np.where(c[sure] > 0, 1, -1)])
-    rows = unique_rows(np.concatenate([rows, np.array(found, dtype=np.int64).reshape(-1, 3)]))
-    both = unique_rows(np.concatenate([rows, rows[:, [1, 0, 2]]]))  # a pair listed twice (a b, b a) once
+    rows = np.concatenate([rows, np.array(found, dtype=np.int64).reshape(-1, 3)])
+    both = unique_rows(np.concatenate([rows, rows[:, [1, 0, 2]]]))  # each pair once, both ways round
     return SheetNeighbours(both[:, 0].copy(), both[:, 1].copy(), both[:, 2].copy())
 
 

@@ -41,9 +41,9 @@ class Topology:
     def drop_tangents(self) -> None:
         """The plan is made, and only it asks for tangents: let them go (30 x 30 grid:
         109,000 pairs of arrays, 19 MB of the meshing process while it meshes). Asked
-        for again, `edge_tangents` is None and fails at once."""
+        for again, `edge_tangents` is None and fails at once. (Their tuples, kept by `once`,
+        went with `forget_worked_out` at the plan's end.)"""
         self.edge_tangents = None
-        self._worked_out.pop("tangent tuples", None)
 
     def tangent_tuples(self) -> dict[int, tuple[tuple[float, float, float], tuple[float, float, float]] | None]:
         """`edge_tangents` as tuples of floats: the plan takes dot products of them by the

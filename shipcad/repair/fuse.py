@@ -111,6 +111,7 @@ class FuseHistory:
 
 
 WITH_HISTORY = (TopAbs_VERTEX, TopAbs_EDGE, TopAbs_FACE, TopAbs_SOLID)
+"""The kinds of shape OCCT keeps a history of (`BRepTools_History::IsSupportedType`)."""
 
 
 def argument_images(builder: BOPAlgo_Builder) -> TopTools_DataMapOfShapeListOfShape:
@@ -119,11 +120,40 @@ def argument_images(builder: BOPAlgo_Builder) -> TopTools_DataMapOfShapeListOfSh
     maps of every sub-shape made beside the builder's data structure took 32 MB of the
     30 x 30 grid's last fuse, the repair's peak)."""
     return TopTools_DataMapOfShapeListOfShape(builder.Images())
-"""The kinds of shape OCCT keeps a history of (`BRepTools_History::IsSupportedType`)."""
+
+
+class FuseAnswer:
+    """What a fuse's answers (`FuseOutput`, `regions.RegionFuse`) share: images through a
+    local operation first, and the history let go of once nothing more is asked of it."""
+
+    let_go = False
+    """Whether the history was let go of (`let_go_of_history`)."""
+
+    def images(self, shape: TopoDS_Shape, piece: Piece | None = None) -> list[TopoDS_Shape]:
+        raise NotImplementedError
+
+    def images_through(self, local: "FuseOutput | None", shape: TopoDS_Shape, piece: Piece | None = None
+                       ) -> list[TopoDS_Shape]:
+        """Images of `shape` through a local operation first (if any), then this one."""
+        if local is None:
+            return self.images(shape, piece)
+        return [image for mid in local.images(shape) for image in self.images(mid, piece)]
+
+    def let_go_of_history(self) -> None:
+        """Free the history (the result stays): nothing is asked of it any more."""
+        self._drop_history()
+        self.let_go = True
+
+    def _drop_history(self) -> None:
+        raise NotImplementedError
+
+    def _history_held(self) -> None:
+        if self.let_go:
+            raise RuntimeError("internal: the fuse's history was let go of")
 
 
 @dataclass
-class FuseOutput:
+class FuseOutput(FuseAnswer):
     history: FuseHistory | None
     """What became of every argument and sub-shape; None: a single argument, unchanged."""
     result: TopoDS_Shape
@@ -135,26 +165,14 @@ class FuseOutput:
     verdict: object = None
     """The check of `result` begun beside its description (`validity.Verdict`), where asked for."""
 
-    def images_through(self, local: "FuseOutput | None", shape: TopoDS_Shape, piece: Piece | None = None
-                       ) -> list[TopoDS_Shape]:
-        """Images of `shape` through a local operation first (if any), then this one."""
-        if local is None:
-            return self.images(shape, piece)
-        return [image for mid in local.images(shape) for image in self.images(mid, piece)]
-
     def images(self, shape: TopoDS_Shape, piece: Piece | None = None) -> list[TopoDS_Shape]:
         """What `shape` (an argument or any of its sub-shapes) became in the result
         (`piece`, the argument it belongs to, matters only to a fuse by regions)."""
-        if self.let_go:
-            raise RuntimeError("internal: the fuse's history was let go of")
+        self._history_held()
         return history_images(self.history, shape)
 
-    let_go: bool = False
-    """Whether the history was let go of (`let_go_of_history`)."""
-
-    def let_go_of_history(self) -> None:
-        """Free the history (the result stays): nothing is asked of it any more."""
-        self.history, self.let_go = None, True
+    def _drop_history(self) -> None:
+        self.history = None
 
 
 @dataclass

@@ -34,7 +34,7 @@ from OCP.TopoDS import TopoDS_Shape
 from OCP.TopTools import TopTools_IndexedMapOfShape, TopTools_MapOfShape
 
 from .faces import Piece
-from .fuse import FuseHistory, all_sub_shapes, compound, history_images
+from .fuse import FuseAnswer, FuseHistory, all_sub_shapes, compound, history_images
 from .last_fuse import NEAR_FUZZY, last_fuse, near_others, near_part
 from .regions_apart import CellHistory, fuse_cells
 
@@ -76,7 +76,7 @@ class Share:
 
 
 @dataclass
-class RegionFuse:
+class RegionFuse(FuseAnswer):
     """The fuse's answer, as `fuse.FuseOutput` gives it: `result` and `images`."""
 
     result: TopoDS_Shape
@@ -89,18 +89,14 @@ class RegionFuse:
     verdict: object = None
     """As `fuse.FuseOutput.verdict`."""
 
-    let_go: bool = False
-    """Whether the histories were let go of (`let_go_of_history`)."""
-
-    def let_go_of_history(self) -> None:
-        """Free the cells' and the last fuse's histories (the result stays)."""
-        self.last, self.shares, self.let_go = None, {}, True
+    def _drop_history(self) -> None:
+        """The cells' and the last fuse's histories."""
+        self.last, self.shares = None, {}
 
     def images(self, shape: TopoDS_Shape, piece: Piece | None = None) -> list[TopoDS_Shape]:
         if piece is None:
             raise ValueError("internal: a fuse by regions needs the piece a shape belongs to")
-        if self.let_go:
-            raise RuntimeError("internal: the fuse's history was let go of")
+        self._history_held()
         images = []
         for share in self.shares[id(piece)]:
             if share.members is not None and not share.members.Contains(shape):
@@ -113,11 +109,6 @@ class RegionFuse:
         for image in images:
             found.Add(image)
         return [found.FindKey(i) for i in range(1, found.Extent() + 1)]
-
-    def images_through(self, local, shape: TopoDS_Shape, piece: Piece | None = None) -> list[TopoDS_Shape]:
-        if local is None:
-            return self.images(shape, piece)
-        return [image for mid in local.images(shape) for image in self.images(mid, piece)]
 
 
 def box(shape: TopoDS_Shape) -> tuple[np.ndarray, np.ndarray]:
