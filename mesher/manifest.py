@@ -325,15 +325,19 @@ def _other(value):
 
 
 class _Shared:
-    """One object for each distinct source and role string of a manifest: a large model's
-    260,000 entities name a few thousand plates and a dozen roles, and a copy of each per
-    entity was a third of the manifest's memory (slots take most of the rest)."""
+    """One object for each distinct source, role string and list of them of a manifest: a
+    large model's 260,000 entities name a few thousand plates and a dozen roles, and a
+    copy of each per entity was a third of the manifest's memory (slots take most of the
+    rest); a list per entity of the same few thousand sources, of the same dozen sets of
+    roles and of no embedded edges was another 45 MB of the 30 x 30 grid's meshing
+    process (`share_equal_lists`)."""
 
     def __init__(self):
         self.sources: dict[tuple, Source] = {}
         self.strings: dict[str, str] = {}
+        self.lists: dict[tuple, list] = {}
 
-    def source_list(self, items) -> list[Source]:
+    def source_list(self, items) -> list:
         out = []
         for s in items:
             key = (s["kind"], int(s["id"]))
@@ -341,13 +345,35 @@ class _Shared:
             if known is None:
                 known = self.sources[key] = Source(kind=self.string(key[0]), id=key[1])
             out.append(known)
-        return out
+        return self.same(out)
 
-    def string_list(self, items) -> list[str]:
-        return [self.string(x) for x in items]
+    def string_list(self, items) -> list:
+        return self.same([self.string(x) for x in items])
 
     def string(self, text: str) -> str:
         return self.strings.setdefault(text, text)
+
+    def same(self, items: list) -> list:
+        """The one list of this content (sources, strings or indices: they never compare
+        equal across kinds but for the empty list, the same for all)."""
+        return self.lists.setdefault(tuple(items), items)
+
+
+def share_equal_lists(manifest: Manifest) -> Manifest:
+    """`manifest` with every entity's sources, roles and embedded edges and vertices one
+    list object for each distinct content, as `from_dict` reads them: pickled, a shared
+    list goes once, and so unpickles once (the repair child's manifest, on its way to
+    the meshing process). The entities' lists are read, never changed in place, so
+    sharing them is safe; a caller that wants to change one gives the entity a new list."""
+    shared = _Shared()
+    for face in manifest.faces:
+        face.sources = shared.same(face.sources)
+        face.embedded_edges = shared.same(face.embedded_edges)
+        face.embedded_vertices = shared.same(face.embedded_vertices)
+    for entity in itertools.chain(manifest.edges, manifest.vertices):
+        entity.sources = shared.same(entity.sources)
+        entity.roles = shared.same(entity.roles)
+    return manifest
 
 
 def from_dict(data: dict) -> Manifest:
@@ -369,8 +395,8 @@ def from_dict(data: dict) -> Manifest:
                 centroid=f["centroid"],
                 web=WebStrip(**f["web"]) if f.get("web") else None,
                 eta=f.get("eta"),
-                embedded_edges=list(f.get("embedded_edges", [])),
-                embedded_vertices=list(f.get("embedded_vertices", [])),
+                embedded_edges=shared.same(list(f.get("embedded_edges", []))),
+                embedded_vertices=shared.same(list(f.get("embedded_vertices", []))),
             )
             for f in data["faces"]
         ]

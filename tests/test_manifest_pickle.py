@@ -8,6 +8,7 @@ import copy
 import pickle
 from dataclasses import fields
 
+from conftest import FIXTURES
 from mesher import manifest as manifest_io
 
 
@@ -68,3 +69,42 @@ def test_a_manifest_received_pickled_is_read_only_when_asked(repaired):
     assert manifest_io.loaded(received) is back and received._data is None  # read once, its bytes let go
     assert manifest_io.for_job(received) is back  # read, it goes as itself
     assert manifest_io.loaded(manifest) is manifest and manifest_io.for_job(manifest) is manifest
+
+
+def _lists_by_content(manifest):
+    """(content -> the list objects of that content) over every entity's sources, roles
+    and embedded edges and vertices."""
+    found = {}
+    for face in manifest.faces:
+        for lst in (face.sources, face.embedded_edges, face.embedded_vertices):
+            found.setdefault(tuple(lst), {})[id(lst)] = lst
+    for entity in manifest.edges + manifest.vertices:
+        for lst in (entity.sources, entity.roles):
+            found.setdefault(tuple(lst), {})[id(lst)] = lst
+    return found
+
+
+def test_equal_lists_are_one_list_read_made_and_carried(repaired):
+    """Every entity's sources, roles and embedded edges and vertices are one list per
+    distinct content (`share_equal_lists`) as the file is read, as the repair makes them
+    and after a pickle's trip, and the manifest says what it said unshared."""
+    from shipcad import api
+
+    folder = repaired("double_bottom")
+    read = manifest_io.read(folder / "manifest.json")
+    model, _ = api.load(FIXTURES / "double_bottom.json")
+    made = api.repair(model).manifest
+    back = pickle.loads(pickle.dumps(made, protocol=pickle.HIGHEST_PROTOCOL))
+    for manifest in (read, made, back):
+        by_content = _lists_by_content(manifest)
+        assert all(len(objects) == 1 for objects in by_content.values())
+        assert len(by_content) < 0.2 * (3 * len(manifest.faces) + 2 * (len(manifest.edges) + len(manifest.vertices)))
+    # the in-process repair's manifest has no digest nor STEP faces: its files are not written
+    assert (made.faces, made.edges, made.vertices) == (read.faces, read.edges, read.vertices)
+    assert back.dumps() == made.dumps() and read.dumps() == (folder / "manifest.json").read_text()
+    unshared = copy.deepcopy(read)
+    for entity in unshared.faces + unshared.edges + unshared.vertices:
+        entity.sources = list(entity.sources)
+    assert len({id(f.sources) for f in unshared.faces}) == len(unshared.faces)
+    assert manifest_io.share_equal_lists(unshared) is unshared and unshared.dumps() == read.dumps()
+    assert all(len(objects) == 1 for objects in _lists_by_content(unshared).values())

@@ -36,6 +36,7 @@ from mesher.manifest import (
     Source,
     VertexEntry,
     WebStrip,
+    share_equal_lists,
 )
 
 from ..errors import GeometryError
@@ -134,12 +135,12 @@ def describe(model: Model, pieces: list[Piece], fused: FuseOutput, layouts, size
     if history_done is not None:
         history_done()
     mark_strip_boundaries(ordered, numbering, provenance)
-    manifest = Manifest(
+    manifest = share_equal_lists(Manifest(
         units=model.units, tolerance=model.tolerance, sizes=sizes,
         faces=face_entries(model, ordered, numbering, sizes), edges=edge_entries(numbering, provenance),
         vertices=vertices, model=model.name,
         **deck_entries(model, input_model or model),
-    )
+    ))
     counts = topology_counts(model, numbering, provenance, manifest.faces, warnings)
     counts["free_rod_edges"] = len(free_edges)
     counts["embedded_edges"] = sum(len(f.embedded_edges) for f in manifest.faces)
