@@ -98,6 +98,10 @@ def test_a_packed_cell_answers_as_its_fuse():
                 continue
             theirs, ours = fused.history.images(shape), history.images(shape)
             assert answer(ours) == answer(theirs)
+            # made from places each time they are asked for: the same shapes, turned the same way
+            again = history.images(shape)
+            assert len(again) == len(ours)
+            assert all(i.IsSame(j) and i.Orientation() == j.Orientation() for i, j in zip(ours, again))
             in_result = all_sub_shapes([result])
             assert all(in_result.Contains(i) for i in ours)
             kinds["removed" if not theirs else "kept" if theirs == [shape] else "modified"] += 1

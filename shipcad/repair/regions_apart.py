@@ -66,17 +66,23 @@ class CellHistory:
         self._met = all_sub_shapes(arguments)
         self._places = all_sub_shapes([result])
         # per place in `_met`: 0 itself (a kind without history), > 0 kept (its place in the
-        # result), -1 removed, <= -2 modified (row -2 - fate of `_images`): one array, not
-        # a map bound entry by entry (the 30 x 30 grid's cells: 578,000 sub-shapes)
+        # result), -1 removed, <= -2 modified (its images are rows -2 - fate of `_first`
+        # on): one array, not a map bound entry by entry (the 30 x 30 grid's cells: 578,000
+        # sub-shapes). The images are kept as their places in the result and orientations,
+        # made shapes when asked for: as shapes, a Python object each, they were 30 MB of
+        # the repair's peak, the last fuse
         fates = np.zeros(self._met.Extent() + 1, dtype=np.int64)
         kept_met, kept_places = packed.kept
         fates[np.asarray(kept_met, dtype=np.int64)] = kept_places
         fates[np.asarray(packed.removed, dtype=np.int64)] = -1
-        find_key = self._places.FindKey
-        self._images: list[tuple[TopoDS_Shape, ...]] = []
+        first, rows = [0], []
         for place, images in packed.modified:
-            fates[place] = -2 - len(self._images)
-            self._images.append(tuple(find_key(p).Oriented(TopAbs_Orientation(o)) for p, o in images))
+            fates[place] = -1 - len(first)
+            rows += images
+            first.append(len(rows))
+        self._first = np.array(first, dtype=np.int64)
+        self._image_rows = np.array(rows, dtype=np.int64).reshape(-1, 2)
+        """(place in the result, orientation) of every modified shape's images, in turn."""
         self._fates = fates
 
     def images(self, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
@@ -87,7 +93,14 @@ class CellHistory:
             return [self._places.FindKey(fate).Oriented(shape.Orientation())]
         if fate == -1:
             return []
-        return list(self._images[-2 - fate])
+        row = -2 - fate
+        find_key = self._places.FindKey
+        return [find_key(place).Oriented(_ORIENTATIONS[turned])
+                for place, turned in self._image_rows[self._first[row]:self._first[row + 1]].tolist()]
+
+
+_ORIENTATIONS = tuple(TopAbs_Orientation(k) for k in range(4))
+"""`TopAbs_Orientation` by its value (FORWARD, REVERSED, INTERNAL, EXTERNAL)."""
 
 
 def pack(arguments: list[TopoDS_Shape], fuzzy: float) -> PackedCell:
