@@ -69,7 +69,7 @@ class CellHistory:
         # result), -1 removed, <= -2 modified (its images are rows -2 - fate of `_first`
         # on): one array, not a map bound entry by entry (the 30 x 30 grid's cells: 578,000
         # sub-shapes). The images are kept as their places in the result and orientations,
-        # made shapes when asked for: as shapes, a Python object each, they were 30 MB of
+        # made shapes when asked for: as shapes, a Python object each, they were 35 MB of
         # the repair's peak, the last fuse
         fates = np.zeros(self._met.Extent() + 1, dtype=np.int64)
         kept_met, kept_places = packed.kept
