@@ -173,6 +173,94 @@ def die_with_parent() -> None:
         pass
 
 
+def in_fresh_heap(work):
+    """`work()` on a new thread of this process, joined at once: what it returns, or
+    what it raises. For a child just forked from a large process (its only thread): the
+    forking thread's malloc arena is the parent's, scattered with the chunks the parent
+    freed and still shared with it page by page, so that nearly every allocation writes
+    to a shared page, which the kernel then copies; glibc gives a new thread an arena of
+    its own, fresh memory. The arenas of the parent's other threads are free in the
+    child, and a new thread would take one of them: threads that hold them wait
+    meanwhile (`_holding_free_arenas`). 30 x 30 grid, a face group's child (the same
+    work): 15,600 -> 5,200 page faults, 0.69 -> 0.50 s of CPU (bench/fresh_heap.py)."""
+    import threading
+
+    outcome: list = []
+
+    def run() -> None:
+        try:
+            outcome.append((True, work()))
+        except BaseException as exc:  # noqa: BLE001 - raised again in the calling thread
+            outcome.append((False, exc))
+
+    release = _holding_free_arenas(malloc_arenas() - 1)
+    try:
+        thread = threading.Thread(target=run, name="fresh heap", daemon=True)
+        thread.start()
+        thread.join()
+    finally:
+        release.set()
+    ok, value = outcome[0]
+    if not ok:
+        raise value
+    return value
+
+
+def malloc_arenas() -> int:
+    """How many arenas glibc's malloc has in this process (`malloc_info`), 1 elsewhere."""
+    import ctypes
+    import re
+
+    try:
+        libc = ctypes.CDLL(None)
+        libc.open_memstream.restype = ctypes.c_void_p
+        libc.open_memstream.argtypes = [ctypes.POINTER(ctypes.c_void_p), ctypes.POINTER(ctypes.c_size_t)]
+        libc.malloc_info.argtypes = [ctypes.c_int, ctypes.c_void_p]
+        libc.fclose.argtypes = [ctypes.c_void_p]
+        libc.free.argtypes = [ctypes.c_void_p]
+    except (OSError, AttributeError):
+        return 1
+    text, size = ctypes.c_void_p(), ctypes.c_size_t()
+    stream = libc.open_memstream(ctypes.byref(text), ctypes.byref(size))
+    if not stream:
+        return 1
+    try:
+        libc.malloc_info(0, stream)
+    finally:
+        libc.fclose(stream)
+    try:
+        return max(1, len(re.findall(rb"<heap nr=", ctypes.string_at(text.value, size.value))))
+    finally:
+        libc.free(text.value)
+
+
+def _holding_free_arenas(count: int):
+    """`count` threads started one after the other, each taking a malloc arena (a thread
+    takes one at its first allocation: a free one where there is, else a new one) and
+    waiting until the event returned is set."""
+    import ctypes
+    import threading
+
+    release = threading.Event()
+    if count <= 0:
+        return release
+    libc = ctypes.CDLL(None)
+    libc.malloc.restype = ctypes.c_void_p
+    libc.malloc.argtypes = [ctypes.c_size_t]
+    libc.free.argtypes = [ctypes.c_void_p]
+
+    def hold(ready: threading.Event) -> None:
+        libc.free(libc.malloc(64))
+        ready.set()
+        release.wait()
+
+    for _ in range(count):
+        ready = threading.Event()
+        threading.Thread(target=hold, args=(ready,), name="arena held", daemon=True).start()
+        ready.wait()
+    return release
+
+
 def kill_child(pid: int) -> None:
     """SIGKILL to a child of this process that may have ended already (reap it after)."""
     import os

@@ -63,3 +63,71 @@ def test_every_group_child_is_reaped_and_the_mesh_is_the_same(repaired, monkeypa
     reference = mesh_folder(folder, isolated=False, jobs=1, extra=in_groups) if jobs > 1 else result
     for name in ("nodes", "quads", "trias", "beams", "quad_face"):
         assert getattr(result.mesh, name).tobytes() == getattr(reference.mesh, name).tobytes(), name
+
+
+def test_fresh_heap_runs_the_work_on_a_thread_of_its_own_and_gives_back_its_answer():
+    import threading
+
+    from mesher.resources import in_fresh_heap
+
+    here = threading.get_ident()
+    assert in_fresh_heap(lambda: (threading.get_ident() != here, [1, 2])) == (True, [1, 2])
+
+
+@pytest.mark.parametrize("error", [ValueError("plate 17: no corner"), KeyboardInterrupt(), SystemExit(3)])
+def test_fresh_heap_raises_what_the_work_raised_in_the_calling_thread(error):
+    from mesher.resources import in_fresh_heap
+
+    def work():
+        raise error
+
+    with pytest.raises(type(error)) as raised:
+        in_fresh_heap(work)
+    assert raised.value is error
+
+
+def test_a_group_child_failing_in_its_fresh_heap_says_why_to_the_meshing_process():
+    def work():
+        raise RuntimeError("face 12: no boundary")
+
+    reader, pid = groups._start_child(work)
+    with pytest.raises(groups.MeshingError, match="the meshing of group 3 failed: RuntimeError: face 12: no boundary"):
+        groups._receive(reader, pid, "group 3")
+    reader.close()
+
+
+def test_a_forked_childs_fresh_heap_is_an_arena_made_for_it_not_one_its_parent_used():
+    """The parent's threads' arenas are free in a forked child; the work must not take one."""
+    import ctypes
+    import threading
+
+    from mesher.resources import in_fresh_heap, malloc_arenas
+
+    libc = ctypes.CDLL(None)
+    libc.malloc.restype, libc.malloc.argtypes, libc.free.argtypes = ctypes.c_void_p, [ctypes.c_size_t], [ctypes.c_void_p]
+    release, ready = threading.Event(), threading.Barrier(4)
+    busy = [threading.Thread(target=lambda: (libc.free(libc.malloc(64)), ready.wait(), release.wait())) for _ in range(3)]
+    for thread in busy:
+        thread.start()
+    ready.wait()
+    try:
+        if malloc_arenas() < 3:
+            pytest.skip("not glibc's malloc (no arena per thread)")
+    finally:
+        release.set()
+        for thread in busy:
+            thread.join()
+    reader, writer = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        try:
+            before = malloc_arenas()
+            during = in_fresh_heap(malloc_arenas)
+            os.write(writer, b"%d %d" % (before, during))
+        finally:
+            os._exit(0)
+    os.close(writer)
+    with os.fdopen(reader, "rb") as answer:
+        before, during = map(int, answer.read().split())
+    os.waitpid(pid, 0)
+    assert during == before + 1

@@ -58,13 +58,16 @@ class MeshPlan:
     notes: list[str] = field(default_factory=list)
     stats: dict = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        # made with the plan, not on the first question: the face groups' children, forked
+        # before this process asks, would each make it again (30 x 30 grid: 0.09 s a child)
+        self._patches = {p.face: p for p in self.structured}
+
     def patch_of(self, face: int) -> Patch | None:
-        """The structured patch of `face`, or None (one dict, made on the first call)."""
-        if self._patches is None:
-            self._patches = {p.face: p for p in self.structured}
+        """The structured patch of `face`, or None."""
         return self._patches.get(face)
 
-    _patches: dict[int, Patch] | None = field(default=None, repr=False, compare=False)
+    _patches: dict[int, Patch] = field(default_factory=dict, repr=False, compare=False)
 
 
 @dataclass

@@ -36,7 +36,7 @@ import numpy as np
 from ...build import RawMesh, flip_against
 from ...manifest import Manifest
 from ...progress import Step, send
-from ...resources import BusyBeside, die_with_parent, reap_child
+from ...resources import BusyBeside, die_with_parent, in_fresh_heap, reap_child
 from ...timeline import clock, process_cpu
 from ..base import MesherCrashError, MeshingError, MeshMemoryError
 from .curve_table import CurveTable, node_rows
@@ -349,7 +349,7 @@ def _start_child(work):
         try:
             reader.close()
             die_with_parent()
-            writer.send(work())
+            in_fresh_heap(lambda: writer.send(work()))
         except BaseException as exc:  # noqa: BLE001 - everything goes to the parent
             try:
                 writer.send(("error", f"{type(exc).__name__}: {one_line(exc)}"))
