@@ -182,7 +182,8 @@ def in_fresh_heap(work):
     its own, fresh memory. The arenas of the parent's other threads are free in the
     child, and a new thread would take one of them: threads that hold them wait
     meanwhile (`_holding_free_arenas`). 30 x 30 grid, a face group's child (the same
-    work): 15,600 -> 5,200 page faults, 0.69 -> 0.50 s of CPU (bench/fresh_heap.py)."""
+    work): 15,600 -> 5,200 page faults, and a group's CPU, in alternated runs, median
+    0.65-0.69 -> 0.53-0.58 s. bench/fresh_heap.py shows the same on plain allocations."""
     import threading
 
     outcome: list = []
