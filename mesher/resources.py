@@ -12,6 +12,7 @@ what `wait4` reports for the process, which bench/speed.py reads.)
 """
 from __future__ import annotations
 
+import functools
 import os
 import time
 from contextlib import contextmanager
@@ -207,19 +208,33 @@ def in_fresh_heap(work):
     return value
 
 
+@functools.cache
+def _glibc():
+    """The C library's allocator functions, their types declared; None where it is not
+    glibc (no `malloc_info`)."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None)
+        libc.malloc.restype = ctypes.c_void_p
+        libc.malloc.argtypes = [ctypes.c_size_t]
+        libc.free.argtypes = [ctypes.c_void_p]
+        libc.open_memstream.restype = ctypes.c_void_p
+        libc.open_memstream.argtypes = [ctypes.POINTER(ctypes.c_void_p), ctypes.POINTER(ctypes.c_size_t)]
+        libc.malloc_info.argtypes = [ctypes.c_int, ctypes.c_void_p]
+        libc.fclose.argtypes = [ctypes.c_void_p]
+    except (OSError, AttributeError):
+        return None
+    return libc
+
+
 def malloc_arenas() -> int:
     """How many arenas glibc's malloc has in this process (`malloc_info`), 1 elsewhere."""
     import ctypes
     import re
 
-    try:
-        libc = ctypes.CDLL(None)
-        libc.open_memstream.restype = ctypes.c_void_p
-        libc.open_memstream.argtypes = [ctypes.POINTER(ctypes.c_void_p), ctypes.POINTER(ctypes.c_size_t)]
-        libc.malloc_info.argtypes = [ctypes.c_int, ctypes.c_void_p]
-        libc.fclose.argtypes = [ctypes.c_void_p]
-        libc.free.argtypes = [ctypes.c_void_p]
-    except (OSError, AttributeError):
+    libc = _glibc()
+    if libc is None:
         return 1
     text, size = ctypes.c_void_p(), ctypes.c_size_t()
     stream = libc.open_memstream(ctypes.byref(text), ctypes.byref(size))
@@ -239,16 +254,12 @@ def _holding_free_arenas(count: int):
     """`count` threads started one after the other, each taking a malloc arena (a thread
     takes one at its first allocation: a free one where there is, else a new one) and
     waiting until the event returned is set."""
-    import ctypes
     import threading
 
     release = threading.Event()
-    if count <= 0:
+    libc = _glibc()
+    if count <= 0 or libc is None:
         return release
-    libc = ctypes.CDLL(None)
-    libc.malloc.restype = ctypes.c_void_p
-    libc.malloc.argtypes = [ctypes.c_size_t]
-    libc.free.argtypes = [ctypes.c_void_p]
 
     def hold(ready: threading.Event) -> None:
         libc.free(libc.malloc(64))
