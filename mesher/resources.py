@@ -174,7 +174,7 @@ def die_with_parent() -> None:
         pass
 
 
-def in_fresh_heap(work):
+def in_fresh_heap(work, arenas: int | None = None):
     """`work()` on a new thread of this process, joined at once: what it returns, or
     what it raises. For a child just forked from a large process (its only thread): the
     forking thread's malloc arena is the parent's, scattered with the chunks the parent
@@ -184,7 +184,10 @@ def in_fresh_heap(work):
     child, and a new thread would take one of them: threads that hold them wait
     meanwhile (`_holding_free_arenas`). 30 x 30 grid, a face group's child (the same
     work): 15,600 -> 5,200 page faults, and a group's CPU, in alternated runs, median
-    0.65-0.69 -> 0.53-0.58 s. bench/fresh_heap.py shows the same on plain allocations."""
+    0.65-0.69 -> 0.53-0.58 s. bench/fresh_heap.py shows the same on plain allocations.
+    `arenas`: how many arenas the process has (`malloc_arenas`, which walks every free
+    chunk: 25 ms in a child of the 30 x 30 grid's meshing process), counted by the
+    parent once for all its children; counted here where None."""
     import threading
 
     outcome: list = []
@@ -195,7 +198,7 @@ def in_fresh_heap(work):
         except BaseException as exc:  # noqa: BLE001 - raised again in the calling thread
             outcome.append((False, exc))
 
-    release = _holding_free_arenas(malloc_arenas() - 1)
+    release = _holding_free_arenas((malloc_arenas() if arenas is None else arenas) - 1)
     try:
         thread = threading.Thread(target=run, name="fresh heap", daemon=True)
         thread.start()

@@ -36,7 +36,7 @@ import numpy as np
 from ...build import RawMesh, flip_against
 from ...manifest import Manifest
 from ...progress import Step, send
-from ...resources import BusyBeside, die_with_parent, in_fresh_heap, reap_child
+from ...resources import BusyBeside, die_with_parent, in_fresh_heap, malloc_arenas, reap_child
 from ...timeline import clock, process_cpu
 from ..base import MesherCrashError, MeshingError, MeshMemoryError
 from .curve_table import CurveTable, node_rows
@@ -236,18 +236,20 @@ def mesh_in_groups(manifest: Manifest, ents: GmshEntities, groups: list[list[int
     def work(g: int, fallback: bool):
         return _child(ents, groups[g], fallback, mesh_group, nodes, move_limit, models, finish, curve_ends)
 
+    arenas = malloc_arenas()  # once: counting them walks the free chunks (30 x 30 grid: 25 ms a child)
+
     spare: list[Spare] = []  # a child forked ahead, waiting to be told its group
 
     def start_children() -> None:
         nonlocal at_once_max
         while pending and len(running) < beside.cores_left(jobs):
             g, fallback = pending.pop(0)
-            child = spare.pop() if spare else _start_spare(work)
+            child = spare.pop() if spare else _start_spare(work, arenas)
             child.start(g, fallback)
             running[child.reader] = (g, fallback, child.pid)
         at_once_max = max(at_once_max, len(running))
         if pending and not spare:  # the next one's fork while these work, not when a slot is free
-            spare.append(_start_spare(work))
+            spare.append(_start_spare(work, arenas))
 
     tell()
     finished: list = []  # (reader, (group, fallback, pid)) of children that have done their work
@@ -340,8 +342,10 @@ def in_child(work, what: str):
     return _receive(reader, pid, what)[1]
 
 
-def _start_child(work):
-    """Fork a child that sends `work()` (a (status, payload) pair) through a pipe and exits."""
+def _start_child(work, arenas: int | None = None):
+    """Fork a child that sends `work()` (a (status, payload) pair) through a pipe and exits,
+    working in a fresh heap (`in_fresh_heap`; `arenas`: this process's malloc arenas, if
+    known)."""
     reader, writer = Pipe(duplex=False)
     pid = os.fork()
     if pid == 0:  # the child: never returns
@@ -349,7 +353,7 @@ def _start_child(work):
         try:
             reader.close()
             die_with_parent()
-            in_fresh_heap(lambda: writer.send(work()))
+            in_fresh_heap(lambda: writer.send(work()), arenas)
         except BaseException as exc:  # noqa: BLE001 - everything goes to the parent
             try:
                 writer.send(("error", f"{type(exc).__name__}: {one_line(exc)}"))
@@ -392,7 +396,7 @@ _ORDER = "<qq"
 """A spare's group and whether it is a fallback, as written to it."""
 
 
-def _start_spare(work) -> Spare:
+def _start_spare(work, arenas: int | None = None) -> Spare:
     """Fork a child that waits for its group (`Spare.start`), then sends `work(g,
     fallback)` (a (status, payload) pair) through a pipe and exits; it exits at once
     where its orders' pipe is closed without one."""
@@ -406,7 +410,7 @@ def _start_spare(work) -> Spare:
         g, fallback = struct.unpack(_ORDER, told)
         return work(g, bool(fallback))
 
-    reader, pid = _start_child(when_told)
+    reader, pid = _start_child(when_told, arenas)
     os.close(orders_in)
     return Spare(reader, pid, orders)
 
