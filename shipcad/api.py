@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import threading
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -165,28 +166,73 @@ class BrepWritten:
     """geometry.brep written as soon as the repaired shape is known (`repair(on_shape=)`,
     inside the description, before the manifest is made), then `then()` (`shipcad run`'s
     repair child tells the command, whose meshing process starts reading the file while
-    the repair describes it). A shape made anew (a fuse repeated) is written again, and
-    `then` is called once only. `write_brep_file(written=)` leaves the file as it is if
-    it holds the repaired shape."""
+    the repair describes it). The file is written by a forked child
+    (`outputs.start_repaired_brep`) while the description goes on, and `then` is called
+    from a thread once it is in place (the 30 x 30 grid's description waited 3.3 s for
+    it, on the path to the mesh, one core idle). A shape made anew (a fuse repeated) is
+    written again once the first is written, and `then` is called once only.
+    `write_brep_file(written=)` leaves the file as it is if it holds the repaired shape;
+    `wait()` raises here what went wrong in the writing or in `then`; `abandon()` ends a
+    writing still going on (the caller failing)."""
 
     def __init__(self, folder: Path, timeline: "Timeline", then=None):
         self.path, self.timeline, self.then = folder / "geometry.brep", timeline, then
         self.shape = None
         self.cost: dict = {}
+        self._writing = None
+        self._waiter: threading.Thread | None = None
+        self._failed: BaseException | None = None
 
     def __call__(self, shape) -> None:
-        from mesher.resources import measured
+        import time
 
-        costs: dict = {}
-        with writing("geometry.brep"), measured("write.geometry.brep", costs), \
-                self.timeline.span("write.geometry.brep"):
-            write_repaired_brep(self.path, shape)
-        self.shape, self.cost = shape, costs["write.geometry.brep"]
-        then, self.then = self.then, None
-        if then is not None:
-            then()
+        from mesher.resources import snapshot
+        from mesher.timeline import clock
+
+        from .outputs import start_repaired_brep
+
+        self.wait()  # an earlier shape's file, in place first
+        self.shape = None
+        start, started = clock(), time.perf_counter()
+        with writing("geometry.brep"):
+            self._writing = start_repaired_brep(self.path, shape)
+
+        def when_written() -> None:
+            try:
+                with writing("geometry.brep"):
+                    cpu = self._writing.wait()
+                if self.timeline is not None:
+                    self.timeline.add("write.geometry.brep", start, clock(), cpu)  # the writing child's CPU
+                self.shape, self.cost = shape, snapshot(time.perf_counter() - started)
+                then, self.then = self.then, None
+                if then is not None:
+                    then()
+            except BaseException as exc:  # noqa: BLE001 - raised in the caller's thread (`wait`)
+                self._failed = exc
+
+        self._waiter = threading.Thread(target=when_written, name="geometry.brep", daemon=True)
+        self._waiter.start()
+
+    def wait(self) -> None:
+        """The last shape given is in the file (and `then` called); raises what failed."""
+        if self._waiter is not None:
+            self._waiter.join()
+            self._waiter = None
+        if self._failed is not None:
+            failed, self._failed = self._failed, None
+            raise failed
+
+    def abandon(self) -> None:
+        """End a writing still going on and wait for it, raising nothing."""
+        if self._writing is not None:
+            self._writing.kill()
+        if self._waiter is not None:
+            self._waiter.join()
+            self._waiter = None
+        self._failed = None
 
     def holds(self, shape, path: Path) -> bool:
+        self.wait()
         return self.shape is not None and self.shape is shape and Path(path) == self.path
 
 

@@ -322,12 +322,20 @@ def write_repaired_brep(path: Path, shape) -> None:
     on its edges (`shipcad.repair.pcurves`), which the shape keeps for the steps after:
     a forked child takes them off its copy of the shape and writes it (where a process
     cannot fork, they are taken off the shape itself)."""
+    start_repaired_brep(path, shape).wait()
+
+
+def start_repaired_brep(path: Path, shape) -> "BrepWriting":
+    """`write_repaired_brep` without waiting for the file: the forked child writes it
+    while this process goes on (`BrepWriting.wait`; 3.5 s for the 30 x 30 grid, half of
+    it taking the curves on planes off 130,450 edges). Where a process cannot fork, the
+    file is written here before this returns."""
     from .repair.pcurves import drop_on_planes
 
     if not hasattr(os, "fork"):
         drop_on_planes(shape)
         write_brep(path, shape)
-        return
+        return BrepWriting(path, None)
     pid = os.fork()
     if pid == 0:  # the child: never returns
         code = 1
@@ -340,9 +348,36 @@ def write_repaired_brep(path: Path, shape) -> None:
             code = 0
         finally:
             os._exit(code)
-    _, status = os.waitpid(pid, 0)
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise GeometryError(f"cannot write {path}")
+    return BrepWriting(path, pid)
+
+
+class BrepWriting:
+    """geometry.brep being written by a child (`start_repaired_brep`); `pid` None where
+    it was written already. One thread waits for it (`wait`); another may end it (`kill`)."""
+
+    def __init__(self, path: Path, pid: int | None):
+        self.path, self.pid = path, pid
+        self._reaping = threading.Lock()  # a pid is never signalled once reaped: it may be another's by then
+
+    def wait(self) -> float:
+        """Once the file is in place: the CPU seconds the child took (0 where none
+        wrote it). Raises GeometryError where the child failed."""
+        if self.pid is None:
+            return 0.0
+        os.waitid(os.P_PID, self.pid, os.WEXITED | os.WNOWAIT)  # ended, not reaped yet
+        with self._reaping:
+            pid, self.pid = self.pid, None
+            _, status, usage = os.wait4(pid, 0)
+        if os.waitstatus_to_exitcode(status) != 0:
+            raise GeometryError(f"cannot write {self.path}")
+        return usage.ru_utime + usage.ru_stime
+
+    def kill(self) -> None:
+        """End a child still writing (the file is then not put in place; its temporary
+        may remain, in the folder the caller removes)."""
+        with self._reaping:
+            if self.pid is not None:
+                os.kill(self.pid, signal.SIGKILL)
 
 
 def _quiet_kernel_messages() -> None:

@@ -419,6 +419,20 @@ class _Later:
         return list(self.first) + list(self.more)
 
 
+class _OneAtATime:
+    """The child's connection to the command, each message sent whole: the main thread
+    sends the progress and the answers, the thread waiting for geometry.brep's writer
+    (`api.BrepWritten`) says when the file is written."""
+
+    def __init__(self, connection: Connection):
+        self.connection = connection
+        self.lock = threading.Lock()
+
+    def send(self, message) -> None:
+        with self.lock:
+            self.connection.send(message)
+
+
 def _complete_shape_checks(repaired, timeline) -> None:
     """The shape checks `_handing_over` left until the mesher had its manifest."""
     from mesher.timeline import Timeline
@@ -437,6 +451,7 @@ def _child(model, folder: Path, warnings: list[str], channel: Connection, with_p
     steps, done by the command (`prepare_here`)."""
     if more_warnings is not None:
         warnings = _Later(warnings, more_warnings)
+    channel = _OneAtATime(channel)
     code = 0
     try:
         from mesher.resources import small_numpy_pages
@@ -512,8 +527,12 @@ def _handing_over(model, folder: Path, warnings: list[str], send, timeline, chan
         if len(model.plates) >= READ_AHEAD_FROM_PLATES and room_to_overlap():
             written(shape)
 
-    repaired = _repaired(model, warnings, send, timeline, defer_shape_checks=True, loaded=loaded, on_shape=on_shape,
-                         prepared=prepared)
+    try:
+        repaired = _repaired(model, warnings, send, timeline, defer_shape_checks=True, loaded=loaded,
+                             on_shape=on_shape, prepared=prepared)
+    except BaseException:
+        written.abandon()  # no writer left to put a file in the folder the command removes
+        raise
     if not room_to_overlap():
         _complete_shape_checks(repaired, timeline)
         api.write_repair_files(repaired, folder, progress=send, timeline=timeline, release=True,

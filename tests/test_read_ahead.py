@@ -135,11 +135,61 @@ def test_brep_written_holds_the_last_shape_and_says_so_once(tmp_path):
     first, second = BRepPrimAPI_MakeBox(1.0, 2.0, 3.0).Shape(), BRepPrimAPI_MakeBox(4.0, 5.0, 6.0).Shape()
     written(first)
     written(second)
+    written.wait()
     write_repaired_brep(tmp_path / "second.brep", second)  # as geometry.brep is written: no p-curves on planes
     assert (tmp_path / "geometry.brep").read_bytes() == (tmp_path / "second.brep").read_bytes()
     assert told == [1]
     assert written.holds(second, tmp_path / "geometry.brep") and not written.holds(first, tmp_path / "geometry.brep")
     assert written.cost["seconds"] >= 0
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="the file is written by a forked child")
+def test_brep_written_goes_on_while_its_child_writes_and_ends_it_when_abandoned(tmp_path, monkeypatch):
+    """The description is not held while geometry.brep is written: the call returns with
+    the child still writing (here held for a minute), nothing is said of the file yet,
+    and `abandon` ends the child without the file put in place."""
+    import time
+
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeBox
+
+    from mesher.timeline import Timeline
+    from shipcad.api import BrepWritten
+    from shipcad.repair import pcurves
+
+    monkeypatch.setattr(pcurves, "drop_on_planes", lambda shape: time.sleep(60))  # in the child, forked after
+    told = []
+    written = BrepWritten(tmp_path, Timeline(), then=lambda: told.append(1))
+    started = time.perf_counter()
+    written(BRepPrimAPI_MakeBox(1.0, 2.0, 3.0).Shape())
+    assert time.perf_counter() - started < 10 and told == []
+    written.abandon()
+    assert time.perf_counter() - started < 20
+    assert told == [] and not (tmp_path / "geometry.brep").exists()
+    written.wait()  # nothing raised once abandoned
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="the file is written by a forked child")
+def test_brep_written_raises_in_the_caller_what_its_child_could_not_write(tmp_path):
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeBox
+
+    from mesher.timeline import Timeline
+    from shipcad.api import BrepWritten
+    from shipcad.errors import GeometryError
+
+    told = []
+    timeline = Timeline()
+    written = BrepWritten(tmp_path / "no such folder", timeline, then=lambda: told.append(1))
+    shape = BRepPrimAPI_MakeBox(1.0, 2.0, 3.0).Shape()
+    written(shape)
+    with pytest.raises(GeometryError, match="cannot write .*geometry.brep"):
+        written.wait()
+    assert told == [] and not written.holds(shape, tmp_path / "no such folder" / "geometry.brep")
+    assert not [s for s in timeline.spans if s[0] == "write.geometry.brep"]
+    ok = BrepWritten(tmp_path, timeline, then=lambda: told.append(2))
+    ok(shape)
+    assert ok.holds(shape, tmp_path / "geometry.brep") and told == [2]
+    (span,) = [s for s in timeline.spans if s[0] == "write.geometry.brep"]
+    assert span[3] >= span[2] and span[4] >= 0  # the writing child's CPU (wait4), not this process's
 
 
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="the check goes to a forked child")
