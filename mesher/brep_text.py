@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from itertools import chain
 from pathlib import Path
 
 import numpy as np
@@ -70,6 +71,8 @@ class Records:
     bodies: list[bytes]
     children: list[list[int]]
     orientations: list[bytes]
+    lengths: list[int]
+    """Each record's text up to its closing "*" (the "*" left out): its characters."""
 
 
 TIGHT = 1e-6
@@ -379,7 +382,7 @@ def _records(text: BrepText, name: str) -> "Records":
         orientations.append(b"".join(ref[:1] for ref in refs))
         kinds.append(head)
         bodies.append(chunk[:flags.start()])
-    return Records(kinds, bodies, children, orientations)
+    return Records(kinds, bodies, children, orientations, [len(chunk) for chunk in chunks])
 
 
 def _record_parts(chunk: bytes, number: int, total: int, name: str):
@@ -419,8 +422,13 @@ class RecordTable:
     kind: bytes
 
 
-def read_record_table(text: BrepText, name: str = "geometry.brep") -> RecordTable:
-    """The shape records of `text` as a `RecordTable` (`BrepError` as `read_numbering`)."""
+def read_record_table(text: BrepText, name: str = "geometry.brep", records: Records | None = None) -> RecordTable:
+    """The shape records of `text` as a `RecordTable` (`BrepError` as `read_numbering`).
+    `records`: the same text's, parsed already (`Numbering.records`): the table is then
+    made from them, without parsing the records again (30 x 30 grid: 627,530 records,
+    1.3 s, on the meshing process's way to the mesh when it reads the file ahead)."""
+    if records is not None:
+        return _table_of(text, records)
     total = text.counts[b"TShapes"]
     chunks = text.data[text.records_start:].split(b"*", total)[:total]
     text_start = np.zeros(total, dtype=np.int64)
@@ -441,6 +449,22 @@ def read_record_table(text: BrepText, name: str = "geometry.brep") -> RecordTabl
         at_char += len(chunk) + 1  # and its "*"
     return RecordTable(text.data, text_start, text_end, child_start, np.array(child_at, dtype=np.int32),
                        bytes(child_way), bytes(kind))
+
+
+def _table_of(text: BrepText, records: Records) -> RecordTable:
+    """`read_record_table`'s table from the records `_records` parsed: the same arrays."""
+    total = len(records.kinds)
+    record_start = np.zeros(total, dtype=np.int64)  # where each record's chunk begins, after the last one's "*"
+    np.cumsum(np.array(records.lengths[:-1], dtype=np.int64) + 1, out=record_start[1:])
+    record_start += text.records_start
+    body_length = np.fromiter(map(len, records.bodies), dtype=np.int64, count=total)
+    leading = np.fromiter((len(body) - len(body.lstrip(b"\r\n")) for body in records.bodies), dtype=np.int64,
+                          count=total)  # within the body: a record's type line comes before its flags
+    child_start = np.zeros(total + 1, dtype=np.int64)
+    np.cumsum(np.fromiter(map(len, records.children), dtype=np.int64, count=total), out=child_start[1:])
+    child_at = np.fromiter(chain.from_iterable(records.children), dtype=np.int32, count=int(child_start[-1]))
+    return RecordTable(text.data, record_start + leading, record_start + body_length + 7, child_start, child_at,
+                       b"".join(records.orientations), bytes(kind[0] for kind in records.kinds))
 
 
 def _edges_below(face: int, kinds, children, edge_index) -> list[int]:

@@ -462,7 +462,7 @@ def read_ahead(path: Path, spans: list, tolerance: float | None = None) -> ReadA
                 ahead.measured = None
     with span("mesh.import", spans, PROCESS, time.thread_time):
         if ahead.measured is not None and not any(left_to_gmsh(*ahead.measured)):  # the check will not ask gmsh
-            ahead.curves = curves_only_source(text, ahead.path.name)
+            ahead.curves = curves_only_source(text, ahead.path.name, numbering.records)
         ahead.started, ahead.error = open_reading(ahead.path, logged=True, curves=ahead.curves)
         ahead.text, ahead.numbering, ahead.held = text, numbering, True
         if ahead.error is None:
@@ -523,7 +523,7 @@ def check_beside_reading(text: BrepText, path: Path, manifest: Manifest, spans: 
             ahead.held = False  # its model is this check's now
         else:
             with span("mesh.import", spans, PROCESS, time.thread_time):
-                curves, queries = curves_only_source(text, path.name), None
+                curves, queries = curves_only_source(text, path.name, numbering.records), None
                 started, error = open_reading(path, logged=True, curves=curves)
     finally:
         walk.wait()

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .brep_text import SECTIONS, BrepText, RecordTable, read_record_table, read_text
+from .brep_text import SECTIONS, BrepText, Records, RecordTable, read_record_table, read_text
 from .grouping import ranges, unique_values
 
 _COMPOUND = b"Co\n\n1100000\n"
@@ -72,9 +72,10 @@ def read_source(path: Path) -> BrepSource:
     return source_of(read_text(Path(path)), Path(path).name)
 
 
-def source_of(text: BrepText, name: str = "geometry.brep") -> BrepSource:
-    """`read_source` of a BREP text read already (`brep_text.read_text`)."""
-    table = read_record_table(text, name)
+def source_of(text: BrepText, name: str = "geometry.brep", records: Records | None = None) -> BrepSource:
+    """`read_source` of a BREP text read already (`brep_text.read_text`); `records`: its
+    records parsed already (`brep_text.Numbering.records`), not parsed again."""
+    table = read_record_table(text, name, records)
     header = text.data.rfind(b"\nTShapes ", 0, text.starts[b"TShapes"]) + 1
     total = text.counts[b"TShapes"]
     order, orientation = _walk(table, total - text.root)

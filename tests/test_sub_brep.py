@@ -172,6 +172,32 @@ def test_the_source_numbers_records_as_the_manifest(repaired):
     assert source.vertices.tolist() == numbering.vertices
 
 
+@pytest.mark.parametrize("name", ["double_bottom", "warped_patch"])
+@pytest.mark.parametrize("line_end", [b"\n", b"\r\n"])
+def test_the_record_table_made_from_the_numbering_is_the_one_parsed(repaired, tmp_path, name, line_end):
+    """`read_record_table(records=)` (the records `read_numbering` parsed already, as the
+    meshing process reads a file ahead) gives the very arrays a parse of its own gives,
+    with either line end, and the source made from it the same faces, edges and vertices."""
+    from mesher.brep_text import read_record_table
+    from mesher.sub_brep import source_of
+
+    path = tmp_path / "geometry.brep"
+    path.write_bytes((repaired(name) / "geometry.brep").read_bytes().replace(b"\n", line_end))
+    text = read_text(path)
+    records = read_numbering(text).records
+    parsed, made = read_record_table(text), read_record_table(text, records=records)
+    for field in ("text_start", "text_end", "child_start", "child_at"):
+        a, b = getattr(parsed, field), getattr(made, field)
+        assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), field
+    assert (parsed.child_way, parsed.kind) == (made.child_way, made.kind)
+    assert [text.data[a:b] for a, b in zip(made.text_start[:50], made.text_end[:50])] == \
+        [text.data[a:b] for a, b in zip(parsed.text_start[:50], parsed.text_end[:50])]
+    one, other = source_of(text), source_of(text, records=records)
+    for field in ("faces", "edges", "vertices"):
+        assert getattr(one, field).tolist() == getattr(other, field).tolist()
+    assert one.orientation == other.orientation
+
+
 def section_counts(text: bytes) -> dict[str, int]:
     """The geometry sections' announced counts, from a BREP text's header lines."""
     head = text[:text.index(b"\nTShapes ")]

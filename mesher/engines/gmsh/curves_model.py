@@ -49,7 +49,7 @@ CURVES_ONLY = True
 as before; the tests compare the two)."""
 
 
-def curves_only_source(text: BrepText, name: str = "geometry.brep") -> BrepSource | None:
+def curves_only_source(text: BrepText, name: str = "geometry.brep", records=None) -> BrepSource | None:
     """The parsed file (`sub_brep.source_of`) where its whole model is to be read as its
     curves alone: `CURVES_ONLY`, more faces than `group_model.OWN_MODEL_FACES` (the groups
     make their own models), geometry sections that can be cut, and every surface a
@@ -61,7 +61,7 @@ def curves_only_source(text: BrepText, name: str = "geometry.brep") -> BrepSourc
     if not CURVES_ONLY or text.counts[b"Locations"] > 0:
         return None
     try:
-        source = source_of(text, name)
+        source = source_of(text, name, records)
     except BrepError:
         return None
     if len(source.faces) <= OWN_MODEL_FACES or source.plane_lines is None:
