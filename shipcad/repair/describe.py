@@ -547,21 +547,18 @@ def _props(shape, surface: bool):
         BRepGProp.SurfaceProperties_s(shape, props)
     else:
         BRepGProp.LinearProperties_s(shape, props)
-    c = props.CentreOfMass()
-    return props.Mass(), [c.X(), c.Y(), c.Z()]
+    return props.Mass(), list(props.CentreOfMass().Coord())
 
 
 def _point(vertex) -> np.ndarray:
-    p = BRep_Tool.Pnt_s(TopoDS.Vertex_s(vertex))
-    return np.array([p.X(), p.Y(), p.Z()])
+    return np.array(BRep_Tool.Pnt_s(TopoDS.Vertex_s(vertex)).Coord())
 
 
 def _edge_midpoint(e) -> list[float]:
     from OCP.BRepAdaptor import BRepAdaptor_Curve
 
     curve = BRepAdaptor_Curve(TopoDS.Edge_s(e))
-    p = curve.Value((curve.FirstParameter() + curve.LastParameter()) / 2)
-    return [p.X(), p.Y(), p.Z()]
+    return list(curve.Value((curve.FirstParameter() + curve.LastParameter()) / 2).Coord())
 
 
 def _inner_vertices(face) -> list:
@@ -601,13 +598,14 @@ def outline_corners(faces) -> list[np.ndarray | None]:
     from OCP.BRepTools import BRepTools, BRepTools_WireExplorer
 
     loops: list[list[tuple[float, float, float]]] = []
-    for face in faces:
-        explorer = BRepTools_WireExplorer(BRepTools.OuterWire_s(TopoDS.Face_s(face)))
+    point, outer, as_face = BRep_Tool.Pnt_s, BRepTools.OuterWire_s, TopoDS.Face_s
+    for face in faces:  # 257,712 vertices on the 30 x 30 grid: as few calls a vertex as can be
+        explorer = BRepTools_WireExplorer(outer(as_face(face)))
+        more, current, step = explorer.More, explorer.CurrentVertex, explorer.Next
         pts = []
-        while explorer.More():
-            p = BRep_Tool.Pnt_s(TopoDS.Vertex_s(explorer.CurrentVertex()))
-            pts.append((p.X(), p.Y(), p.Z()))
-            explorer.Next()
+        while more():
+            pts.append(point(current()).Coord())
+            step()
         loops.append(pts)
     sizes = np.array([len(pts) for pts in loops], dtype=np.int64)
     p = np.array([xyz for pts in loops for xyz in pts], dtype=float).reshape(-1, 3)
