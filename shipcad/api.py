@@ -154,8 +154,14 @@ def write_brep_file(repaired: Repaired, folder: Path, timeline: "Timeline | None
     if written is not None and written.holds(repaired.shape, path):
         costs["write.geometry.brep"] = dict(written.cost)
     else:
-        with writing("geometry.brep"), measured("write.geometry.brep", costs), timeline.span("write.geometry.brep"):
-            write_repaired_brep(path, repaired.shape)
+        from mesher.timeline import clock, process_cpu
+
+        start, cpu, child_cpu = clock(), process_cpu(), 0.0
+        try:
+            with writing("geometry.brep"), measured("write.geometry.brep", costs):
+                child_cpu = write_repaired_brep(path, repaired.shape)
+        finally:  # the writing child's CPU counted too, as where the file is written during the repair
+            timeline.add("write.geometry.brep", start, clock(), process_cpu() - cpu + child_cpu)
     if repaired.report.get("valid"):  # the repair checked the shape (BRepCheck_Analyzer): the mesher need not
         with writing("geometry.brep"):
             repaired.manifest.valid_brep_sha256 = hashlib.sha256(path.read_bytes()).hexdigest()

@@ -317,12 +317,13 @@ def write_brep(path: Path, shape) -> None:
             raise GeometryError(f"cannot write {path}")
 
 
-def write_repaired_brep(path: Path, shape) -> None:
+def write_repaired_brep(path: Path, shape) -> float:
     """geometry.brep: the repaired shape without the curves on planes the repair stored
     on its edges (`shipcad.repair.pcurves`), which the shape keeps for the steps after:
     a forked child takes them off its copy of the shape and writes it (where a process
-    cannot fork, they are taken off the shape itself)."""
-    start_repaired_brep(path, shape).wait()
+    cannot fork, they are taken off the shape itself). Returns the CPU seconds the
+    child took (0 where there is none)."""
+    return start_repaired_brep(path, shape).wait()
 
 
 def start_repaired_brep(path: Path, shape) -> "BrepWriting":

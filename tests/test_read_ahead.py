@@ -192,6 +192,39 @@ def test_brep_written_raises_in_the_caller_what_its_child_could_not_write(tmp_pa
     assert span[3] >= span[2] and span[4] >= 0  # the writing child's CPU (wait4), not this process's
 
 
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="the file is written by a forked child")
+def test_the_writing_childs_cpu_is_counted_both_ways_the_file_is_written(tmp_path):
+    """The timeline's write.geometry.brep counts the CPU of the child that wrote the file,
+    written during the repair (`BrepWritten`) or after it (`write_brep_file`), so that a
+    model read ahead and one not are compared alike (bench/speed.py's growth by CPU)."""
+    from OCP.BRepPrimAPI import BRepPrimAPI_MakeBox
+    from OCP.gp import gp_Pnt
+
+    from mesher.timeline import Timeline
+    from shipcad.api import BrepWritten, write_brep_file
+    from shipcad.outputs import write_repaired_brep
+    from shipcad.repair.fuse import compound
+
+    shape = compound([BRepPrimAPI_MakeBox(gp_Pnt(3.0 * k, 0.0, 0.0), 1.0, 2.0, 3.0).Shape() for k in range(3000)])
+    assert write_repaired_brep(tmp_path / "alone.brep", shape) > 0.05
+    during, after = Timeline(), Timeline()
+    written = BrepWritten(tmp_path, during)
+    written(shape)
+    written.wait()
+
+    class Repaired:  # what write_brep_file reads of a repair
+        report = {"valid": False}
+        manifest = None
+
+    Repaired.shape = shape
+    (tmp_path / "after").mkdir()
+    write_brep_file(Repaired(), tmp_path / "after", after)
+    for timeline in (during, after):
+        (span,) = [s for s in timeline.spans if s[0] == "write.geometry.brep"]
+        assert span[4] > 0.05, span
+    assert (tmp_path / "geometry.brep").read_bytes() == (tmp_path / "after" / "geometry.brep").read_bytes()
+
+
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="the check goes to a forked child")
 def test_a_shape_described_again_is_given_again(monkeypatch):
     """The fuse's check says no: the repair fuses again and describes the new result,
