@@ -328,18 +328,34 @@ def read_text(path: Path) -> BrepText:
         starts[section] = position
     announced = counts[b"TShapes"]
     start = position
-    complete = 0
-    for end in _RECORD_END.finditer(data, position):  # each shape record ends with a lone "*"
-        complete += 1
-        position = end.end()
-        if complete == announced:
-            break
+    ends = record_ends(data, position)  # each shape record ends with a lone "*"
+    complete = min(len(ends), announced) if announced else len(ends)
+    if complete:
+        position = int(ends[complete - 1])
     if complete < announced:
         raise BrepError(f"{name}: the BREP is truncated: {announced} shapes announced, {complete} complete")
     root = _ROOT.match(b" ".join(data[position:].split()))
     if not root:
         raise BrepError(f"{name}: the BREP is truncated or damaged: no root shape after its {announced} shapes")
     return BrepText(data, counts, starts, start, int(root.group(2)))
+
+
+_SPACE = np.zeros(256, dtype=bool)
+_SPACE[list(b" \t\n\r\f\v")] = True
+"""The bytes a bytes pattern's \\s matches."""
+
+
+def record_ends(data: bytes, position: int) -> np.ndarray:
+    """Where each lone "*" after `position` ends (`_RECORD_END`'s matches' ends, in
+    order): every "*" with no other character than white space either side, found in
+    one pass over the bytes (30 x 30 grid: 313,765 in 0.02-0.03 s, where matching them
+    one by one took 0.4 s, on the meshing process's way to the mesh)."""
+    text = np.frombuffer(data, dtype=np.uint8)
+    stars = np.flatnonzero(text[position:] == ord("*")) + position
+    last = len(text) - 1
+    alone = (stars == 0) | _SPACE[text[np.maximum(stars - 1, 0)]]
+    alone &= (stars == last) | _SPACE[text[np.minimum(stars + 1, last)]]
+    return stars[alone] + 1
 
 
 def read_numbering(text: BrepText, name: str = "geometry.brep") -> Numbering:
@@ -425,8 +441,8 @@ class RecordTable:
 def read_record_table(text: BrepText, name: str = "geometry.brep", records: Records | None = None) -> RecordTable:
     """The shape records of `text` as a `RecordTable` (`BrepError` as `read_numbering`).
     `records`: the same text's, parsed already (`Numbering.records`): the table is then
-    made from them, without parsing the records again (30 x 30 grid: 627,530 records,
-    1.3 s, on the meshing process's way to the mesh when it reads the file ahead)."""
+    made from them, without parsing the records again (30 x 30 grid: 313,765 records,
+    1.19 -> 0.17 s, on the meshing process's way to the mesh when it reads the file ahead)."""
     if records is not None:
         return _table_of(text, records)
     total = text.counts[b"TShapes"]

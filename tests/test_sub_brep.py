@@ -198,6 +198,42 @@ def test_the_record_table_made_from_the_numbering_is_the_one_parsed(repaired, tm
     assert one.orientation == other.orientation
 
 
+@pytest.mark.parametrize("name", ["double_bottom", "warped_patch"])
+def test_the_record_ends_are_the_lone_stars_the_pattern_finds(repaired, tmp_path, name):
+    """`record_ends` (one pass over the bytes) finds where the pattern `_RECORD_END` ends
+    its matches: in a real file, in every cut of it, and in texts with stars next to
+    other characters, at their ends and after the starting position; `read_text`
+    refuses a file cut within its records as truncated, and reads it whole."""
+    import re
+
+    from mesher.backends import BrepError
+    from mesher.brep_text import _RECORD_END, record_ends
+
+    def by_pattern(data: bytes, position: int) -> list[int]:
+        return [m.end() for m in _RECORD_END.finditer(data, position)]
+
+    data = (repaired(name) / "geometry.brep").read_bytes()
+    samples = [(data, 0), (data, len(data) // 3)]
+    samples += [(data[:cut], 0) for cut in range(len(data) // 2, len(data), max(1, len(data) // 97))]
+    samples += [(text, at) for text in (b"*", b" * ", b"a*", b"*a", b"\t*\n*\r\n* *x x* **", b"\f*\v", b"", b"x")
+                for at in (0, 1, 2)]
+    for text, at in samples:
+        assert record_ends(text, at).tolist() == by_pattern(text, at), (text[-40:], at)
+
+    def refusal(text: bytes) -> str:
+        path = tmp_path / "cut.brep"
+        path.write_bytes(text)
+        try:
+            read_text(path)
+        except BrepError as exc:
+            return str(exc)
+        return "read"
+
+    cut = data[:data.rindex(b"*", 0, len(data) - 200)]
+    assert re.search(r"truncated: \d+ shapes announced, \d+ complete", refusal(cut))
+    assert refusal(data) == "read"
+
+
 def section_counts(text: bytes) -> dict[str, int]:
     """The geometry sections' announced counts, from a BREP text's header lines."""
     head = text[:text.index(b"\nTShapes ")]
