@@ -26,7 +26,10 @@ def _repair(name: str, tmp_path):
 
 @pytest.fixture(scope="module")
 def at_once(tmp_path_factory):
-    return _repair("double_bottom", tmp_path_factory.mktemp("at_once"))
+    """The repair with its check made at once, here (the shape taken as under `APART_FROM_FACES`)."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(validity, "APART_FROM_FACES", 10**9)
+        return _repair("double_bottom", tmp_path_factory.mktemp("at_once"))
 
 
 def _checked_apart(monkeypatch) -> list:
@@ -43,11 +46,20 @@ def _checked_apart(monkeypatch) -> list:
     return made
 
 
-def test_small_models_are_checked_at_once(at_once):
-    brep, manifest, report = at_once
-    assert report["valid"] is True and report["fuse"]["runs"] == 1
+def test_small_models_are_checked_at_once(monkeypatch, tmp_path, at_once):
+    assert at_once[2]["valid"] is True and at_once[2]["fuse"]["runs"] == 1
+    made = []
+    original = validity.check_meanwhile
+
+    def spy(shape, parallel=True, **more):
+        made.append(original(shape, parallel, **more))
+        return made[-1]
+
+    monkeypatch.setattr(pipeline, "check_meanwhile", spy)
+    brep, manifest, report = _repair("deck_panel", tmp_path)
     faces = report["counts"]["output"]["faces"]
-    assert 0 < faces < validity.APART_FROM_FACES  # so the files above come from the check at once
+    assert 0 < faces < validity.APART_FROM_FACES and report["valid"] is True
+    assert len(made) == 1 and not made[0].apart and made[0].known is True
 
 
 def test_checked_in_a_child_the_files_are_the_same(monkeypatch, tmp_path, at_once):
@@ -216,6 +228,7 @@ def test_cells_checked_during_the_fuse_give_the_same_files(monkeypatch, tmp_path
 def test_a_small_shape_is_checked_at_once_without_the_faces_its_cells_found_valid(monkeypatch, tmp_path,
                                                                                    by_regions_at_once):
     monkeypatch.setattr(validity, "CELL_BATCH_FACES", 1)
+    monkeypatch.setattr(validity, "APART_FROM_FACES", 10**9)
     left_out = []
     real = validity.is_valid
 
@@ -226,7 +239,7 @@ def test_a_small_shape_is_checked_at_once_without_the_faces_its_cells_found_vali
 
     monkeypatch.setattr(validity, "is_valid", here)
     brep, manifest, report, shape = _repair_by_regions("double_bottom", tmp_path)
-    assert len(left_out) == 1 and 0 < left_out[0]  # at once, here (the shape is under APART_FROM_FACES)
+    assert len(left_out) == 1 and 0 < left_out[0]  # at once, here (the shape taken as under APART_FROM_FACES)
     assert (brep, manifest) == by_regions_at_once[:2] and report["valid"] is True
     _no_child_left()
 

@@ -11,7 +11,7 @@ that fuse on, and describes again.
 
 The child checks on one thread: OCCT's thread pool, started by the parallel fuse, lives
 in this process's threads, which a forked child does not have. Small shapes are checked
-here at once (a fork and a second core are worth it only beyond `APART_FROM_FACES`
+here at once (a fork and a second core are worth it only from `APART_FROM_FACES`
 faces), and so is any shape when the system has less memory available than this
 process holds (the child may come to copy as much of it) or where fork is missing.
 
@@ -40,9 +40,14 @@ from mesher.resources import die_with_parent, kill_child, reap_child, room_to_fo
 
 from .fuse import is_valid, shape_map
 
-APART_FROM_FACES = 5000
-"""Shapes of at least this many faces are checked in a child (15 x 15 grid: 14,088 faces,
-the check 3.5 s of CPU; G1: 948 faces, 0.2 s)."""
+APART_FROM_FACES = 200
+"""Shapes of at least this many faces are checked in a child. The check costs about
+0.14 ms of CPU a face on one thread (G1's 960 faces 0.137 s; 0.103 s on OCCT's threads,
+which the description leaves idle), a fork of the repair's process 5-6 ms: from 200
+faces the child is worth it. On G1 and G2 (993 faces) the repair then takes 0.76-0.77 s
+instead of 0.90 s (six alternated runs each), the check beside the description on the
+second core, which nothing else uses then. (At 5,000 before, G1's and G2's checks
+stayed on the repair's path.)"""
 
 
 CELL_BATCH_FACES = 10000
