@@ -32,8 +32,8 @@ def at_once(tmp_path_factory):
         return _repair("double_bottom", tmp_path_factory.mktemp("at_once"))
 
 
-def _checked_apart(monkeypatch) -> list:
-    """Every shape checked in a child; the verdicts made, for the test to look at."""
+def _verdicts(monkeypatch) -> list:
+    """The verdicts the repair makes (`check_meanwhile`'s), for the test to look at."""
     made = []
     original = validity.check_meanwhile
 
@@ -41,21 +41,19 @@ def _checked_apart(monkeypatch) -> list:
         made.append(original(shape, parallel, **more))
         return made[-1]
 
-    monkeypatch.setattr(validity, "APART_FROM_FACES", 1)
     monkeypatch.setattr(pipeline, "check_meanwhile", spy)
     return made
 
 
+def _checked_apart(monkeypatch) -> list:
+    """Every shape checked in a child; the verdicts made, for the test to look at."""
+    monkeypatch.setattr(validity, "APART_FROM_FACES", 1)
+    return _verdicts(monkeypatch)
+
+
 def test_small_models_are_checked_at_once(monkeypatch, tmp_path, at_once):
     assert at_once[2]["valid"] is True and at_once[2]["fuse"]["runs"] == 1
-    made = []
-    original = validity.check_meanwhile
-
-    def spy(shape, parallel=True, **more):
-        made.append(original(shape, parallel, **more))
-        return made[-1]
-
-    monkeypatch.setattr(pipeline, "check_meanwhile", spy)
+    made = _verdicts(monkeypatch)
     brep, manifest, report = _repair("deck_panel", tmp_path)
     faces = report["counts"]["output"]["faces"]
     assert 0 < faces < validity.APART_FROM_FACES and report["valid"] is True
