@@ -93,6 +93,8 @@ def test_the_histories_are_freed_before_the_entries_once_the_result_is_valid(mon
     fuse: the histories and the pieces' shapes are freed, and the files are those of a
     description that kept them to its end."""
     assert at_once[2]["resources"]["repair.describe"]["history_freed"] is True
+    # the verdict known by then: reached at once (a child's may still be coming, and then they stay)
+    monkeypatch.setattr(validity, "APART_FROM_FACES", 10**9)
     freed = []
     real = pipeline.let_go_once_valid
 
