@@ -338,13 +338,13 @@ def load_ahead(backend: str) -> None:
     """Load what `run_stage` needs in this process before and after the meshing process
     works (the backend's option check, the scores, the report), for a caller that has
     time now: `shipcad run`, while its repair child repairs (G1: 0.2 s of imports that lay
-    between the manifest's arrival and the meshing process's job, or before the scores)."""
+    between the manifest's arrival and the meshing process's job, or before the scores).
+    Not the mesh files' reader (meshio, `metrics.score`): this process scores the mesh it
+    holds, and meshio's import was 0.14 s of CPU beside the kernel's loading."""
     import metrics.breakdown  # noqa: F401
     import metrics.conformity  # noqa: F401
+    import metrics.jsonable  # noqa: F401
     import metrics.quality  # noqa: F401
-    import metrics.score  # noqa: F401
-    import metrics.vtu_guard  # noqa: F401
-    import metrics.web_groups  # noqa: F401
     import metrics.webs  # noqa: F401
 
     from .backends import load_option_check

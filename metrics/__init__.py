@@ -23,7 +23,7 @@ _HOMES = {
     "format_summary": "score",
     "score_file": "score",
     "score_mesh": "score",
-    "to_jsonable": "score",
+    "to_jsonable": "jsonable",
     "WebSelection": "web_groups",
     "web_cross_sections": "webs",
 }
@@ -31,7 +31,7 @@ _HOMES = {
 __all__ = sorted(_HOMES)
 
 
-_MODULES = ("arrays", "breakdown", "conformity", "elements", "measures", "msh_reader", "quality", "score",
+_MODULES = ("arrays", "breakdown", "conformity", "elements", "jsonable", "measures", "msh_reader", "quality", "score",
             "vtu_guard", "web_groups", "webs")
 
 

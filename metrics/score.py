@@ -13,6 +13,7 @@ import numpy as np
 from . import msh_reader
 from .breakdown import per_group
 from .conformity import check_conformity
+from .jsonable import to_jsonable
 from .measures import PAPER, WORST
 from .quality import element_metrics, summarize
 from .vtu_guard import MAX_INFLATED_BYTES, VtuBombError, check_vtu_inflation
@@ -361,19 +362,3 @@ def _web_rows(cs: dict | None) -> list[tuple[str, str]]:
     if len(off) > WEBS_LISTED:
         rows.append(("  ...", f"{len(off) - WEBS_LISTED} more webs off the rule (--json lists all)"))
     return rows
-
-
-def to_jsonable(obj):
-    """Convert a score dict (numpy arrays / scalars, int group keys) into
-    plain JSON-serialisable Python (arrays -> lists, keys -> str, inf -> None)."""
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return to_jsonable(obj.item())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj

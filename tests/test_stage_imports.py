@@ -170,6 +170,21 @@ def test_help_loads_no_stage_and_validate_only_the_reader():
     assert "numpy" in loaded and not loaded & {"OCP", "gmsh", "meshio", "metrics", "mesher.stage"}
 
 
+def test_run_and_mesh_score_the_mesh_they_hold_without_the_mesh_files_reader(deck, tmp_path):
+    """`shipcad run` and `shipcad mesh` score the mesh in hand: the command's process
+    loads neither meshio nor the file scorer (`metrics.score`), which only `shipcad
+    score` needs (meshio's import cost G1's run 0.14 s of CPU beside the kernel's loading)."""
+    ran = _modules_after(["run", str(ROOT / "fixtures" / "deck_panel.json"), "-o", str(tmp_path / "run"), "-q"])
+    meshed = _modules_after(["mesh", str(deck), "-o", str(tmp_path / "mesh"), "-q"])
+    for loaded, out in ((ran, tmp_path / "run"), (meshed, tmp_path / "mesh")):
+        assert {"numpy", "metrics", "mesher.stage"} <= loaded, loaded
+        assert not loaded & {"meshio", "OCP"}, loaded
+        assert (out / "mesh.vtu").stat().st_size > 0 and (out / "report.json").stat().st_size > 0
+    import meshio
+
+    assert len(meshio.read(tmp_path / "run" / "mesh.vtu").points) > 0
+
+
 def test_the_reports_say_what_each_stage_cost(tmp_path):
     out = tmp_path / "deck"
     done = subprocess.run([sys.executable, "-m", "shipcad", "run", str(ROOT / "fixtures" / "deck_panel.json"),
