@@ -222,12 +222,12 @@ def kill_tree(pid: int) -> None:
         pass  # it ended just in time
 
 
-def measure(argv: list[str], log: Path, timeout: float | None = None) -> dict:
-    """Run `argv` (stdout and stderr to `log`); wall, CPU and memory of its process tree."""
+def measure(argv: list[str], log: Path, timeout: float | None = None, cwd: Path = ROOT) -> dict:
+    """Run `argv` in `cwd` (stdout and stderr to `log`); wall, CPU and memory of its process tree."""
     with open(log, "wb") as out:
         t0 = time.perf_counter()
         # its own session, so a timeout can end the whole tree (the mesher worker too)
-        proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, cwd=ROOT, start_new_session=True)
+        proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, cwd=cwd, start_new_session=True)
         sampler = TreeSampler(proc.pid)
         sampler.start()
         timer = threading.Timer(timeout, kill_tree, (proc.pid,)) if timeout else None
