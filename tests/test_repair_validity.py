@@ -117,6 +117,9 @@ def test_the_histories_are_freed_before_the_entries_once_the_result_is_valid(mon
 
 @pytest.mark.parametrize("regions", [None, 12], ids=["one_fuse", "by_regions"])
 def test_a_history_freed_is_not_asked_again(monkeypatch, regions):
+    # freed only once the verdict is known: reached at once here (double_bottom's 200 faces
+    # and more are checked in a child, whose verdict may still be coming; they then stay)
+    monkeypatch.setattr(validity, "APART_FROM_FACES", 10**9)
     model, _ = api.load(FIXTURES / "double_bottom.json")
     kept = {}
     real = pipeline.let_go_once_valid
