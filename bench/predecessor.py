@@ -15,9 +15,9 @@ weighs on both alike. Per run: wall time, CPU of the process tree, the largest s
 process's max RSS (what `/usr/bin/time -v` reports) and the peak sum of RSS over the
 tree (`speed.measure`).
 
-The table gives the medians, the ratio of our median to the predecessor's, and the
-spread of the ratio within each round's pair (its lowest and highest): on a noisy
-machine the pairs say more than two medians taken apart. Then the quality of both
+The table gives the medians, the ratio of our median to the predecessor's over the
+rounds where both finished, and the spread of the ratio within each round's pair (its
+lowest and highest): on a noisy machine the pairs say more than two medians taken apart. Then the quality of both
 meshes, scored alike (`metrics.score_file` on the predecessor's
 RecombinedFinalMesh*.msh; our report.json's scores): elements, eta_bar, xi, tau,
 delta, the smallest angle, the largest quad aspect ratio and hanging nodes. A model the
