@@ -69,6 +69,11 @@ def check_predecessor(folder: Path, python: Path) -> None:
         raise BenchError(f"--python {python}: no such interpreter")
 
 
+def first_in(round_no: int) -> str:
+    """Which tool a round runs first: the predecessor on even rounds, ours on odd ones."""
+    return "predecessor" if round_no % 2 == 0 else "shipcad"
+
+
 def model_path(name: str) -> Path:
     """A reference geometry's name (G1) or a dictionary's path, in the legacy JSON the
     predecessor reads."""
@@ -220,13 +225,12 @@ def main(argv=None) -> int:
         work = Path(tmp)
         for round_no in range(args.rounds):
             for model, path in inputs.items():
-                if round_no % 2 == 0:
+                if first_in(round_no) == "predecessor":
                     theirs = run_predecessor(folder, python, path, work, args.timeout)
                     ours = run_ours(path, work, args.timeout)
                 else:
                     ours = run_ours(path, work, args.timeout)
                     theirs = run_predecessor(folder, python, path, work, args.timeout)
-                theirs["first"] = ours["first"] = "predecessor" if round_no % 2 == 0 else "shipcad"
                 pairs[model].append((theirs, ours))
                 print(f"round {round_no + 1} {model}: predecessor {theirs['wall_s']:.2f} s"
                       f"{' (' + theirs['error'][:60] + ')' if 'error' in theirs else ''}, ours {ours['wall_s']:.2f} s"
@@ -239,10 +243,10 @@ def main(argv=None) -> int:
     rows = {model: summary(runs) for model, runs in pairs.items()}
     document["models"] = rows
     document["quality"] = quality
-    document["runs"] = {model: [{"first": p["first"],
+    document["runs"] = {model: [{"first": first_in(round_no),
                                  "predecessor": {k: p.get(k) for k in (*FIGURES, "exit_code", "error")},
                                  "shipcad": {k: o.get(k) for k in (*FIGURES, "exit_code", "error")}}
-                                for p, o in runs] for model, runs in pairs.items()}
+                                for round_no, (p, o) in enumerate(runs)] for model, runs in pairs.items()}
     print()
     for line in time_lines(rows):
         print(line)

@@ -43,10 +43,11 @@ from .fuse import is_valid, shape_map
 APART_FROM_FACES = 200
 """Shapes of at least this many faces are checked in a child. The check costs about
 0.14 ms of CPU a face on one thread (G1's 960 faces: 0.137 s, or 0.103 s here on OCCT's
-threads), a fork of the repair's process 5-6 ms: from 200 faces the child is worth it. On G1 and G2 (993 faces) the repair then takes 0.76-0.77 s
-instead of 0.90 s (six alternated runs each), the check beside the description on the
-second core, which nothing else uses then. (At 5,000 before, G1's and G2's checks
-stayed on the repair's path.)"""
+threads), a fork of the repair's process 5-6 ms: from 200 faces the child is worth it.
+On G1 and G2 (993 faces) the repair then takes 0.76-0.77 s instead of 0.90 s (six
+alternated runs each), the check beside the description on the second core, which
+nothing else uses then. (At 5,000 before, G1's and G2's checks stayed on the repair's
+path.)"""
 
 
 CELL_BATCH_FACES = 10000
