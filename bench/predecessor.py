@@ -89,11 +89,11 @@ def run_predecessor(folder: Path, python: Path, model: Path, work: Path, timeout
     out = work / f"{model.stem}-predecessor"
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir(parents=True)
-    run = measure([str(python), str(folder / ENTRY), str(model)], work / f"{model.stem}-predecessor.log",
-                  timeout, cwd=out)
+    log = work / f"{model.stem}-predecessor.log"
+    run = measure([str(python), str(folder / ENTRY), str(model)], log, timeout, cwd=out)
     meshes = sorted(out.glob("RecombinedFinalMesh*.msh"))
     if run["exit_code"] != 0 or not meshes:
-        run["error"] = "timed out" if run["timed_out"] else (last_line(work / f"{model.stem}-predecessor.log")
+        run["error"] = "timed out" if run["timed_out"] else (last_line(log)
                                                               or f"exit code {run['exit_code']}, no mesh written")
     else:
         run["mesh"] = str(meshes[-1])
@@ -111,25 +111,26 @@ def run_ours(model: Path, work: Path, timeout: float | None) -> dict:
     return run
 
 
-def quality_of_predecessor(mesh: str) -> dict:
-    from metrics import score_file
-
-    scores = score_file(mesh)
-    figures = {k: scores["quality"].get(k) for k in QUALITY}
-    figures["hanging_nodes"] = scores["conformity"].get("hanging_nodes")
-    return figures
-
-
-def quality_of_ours(report: str) -> dict:
-    scores = read_json(Path(report)).get("scores") or {}
+def quality_figures(scores: dict) -> dict:
+    """The table's figures of a score (`metrics.score_file`'s, or a report.json's "scores")."""
     figures = {k: (scores.get("quality") or {}).get(k) for k in QUALITY}
     figures["hanging_nodes"] = (scores.get("conformity") or {}).get("hanging_nodes")
     return figures
 
 
+def quality_of_predecessor(mesh: str) -> dict:
+    from metrics import score_file
+
+    return quality_figures(score_file(mesh))
+
+
+def quality_of_ours(report: str) -> dict:
+    return quality_figures(read_json(Path(report)).get("scores") or {})
+
+
 def summary(pairs: list[tuple[dict, dict]]) -> dict:
-    """Medians of both sides over the rounds where both ran, ratios of the medians and
-    the lowest and highest ratio of one round's pair."""
+    """Each side's medians over its own finished runs; over the rounds where both
+    finished, the ratio of the medians and the lowest and highest ratio of a round's pair."""
     both = [(p, o) for p, o in pairs if "error" not in p and "error" not in o]
     row: dict = {"rounds": len(pairs), "rounds_both_ran": len(both)}
     ours = [o for _, o in pairs if "error" not in o]
