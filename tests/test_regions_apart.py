@@ -110,6 +110,29 @@ def test_a_packed_cell_answers_as_its_fuse():
     assert history.images(loose) == [loose]
 
 
+def test_a_cell_let_go_of_its_maps_answers_the_same_shapes_again():
+    """The repair frees a cell's maps of sub-shapes through the last fuse
+    (`CellHistory.let_go_of_maps`); the next question maps them again and gets the very
+    shapes it got before (the same places), turned the same way."""
+    from shipcad.repair.fuse import WITH_HISTORY, all_sub_shapes
+    from shipcad.repair.regions import argument
+
+    model, _ = api.load(FIXTURES / "double_bottom_dirty.json")
+    pieces, *_ = pipeline.build_pieces(model)
+    arguments = [argument(p, p.faces or [p.shape]) for p in pieces]
+    _, history = regions_apart.unpack(regions_apart.pack(arguments, model.tolerance), arguments)
+    met = all_sub_shapes(arguments)
+    asked = [s for s in (met.FindKey(k) for k in range(1, met.Extent() + 1)) if s.ShapeType() in WITH_HISTORY]
+    before = [history.images(s) for s in asked]
+    history.let_go_of_maps()
+    assert history._met is None and history._places is None
+    after = [history.images(s) for s in asked]
+    assert sum(len(i) for i in before) > len(asked) // 2
+    for first, again in zip(before, after):
+        assert len(first) == len(again)
+        assert all(i.IsSame(j) and i.Orientation() == j.Orientation() for i, j in zip(first, again))
+
+
 def test_a_shape_removed_by_a_cell_has_no_image():
     """The table's third answer, on a packed cell told that one of its kept shapes was removed."""
     from dataclasses import replace

@@ -54,6 +54,8 @@ class PackedCell:
     warnings: list[str]
     failure: str | None = None
     """The message of a fuse that failed (then nothing else is set)."""
+    sub_shapes: int = 0
+    """How many sub-shapes the arguments' map holds (the last place)."""
 
 
 class CellHistory:
@@ -63,15 +65,15 @@ class CellHistory:
     itself."""
 
     def __init__(self, packed: PackedCell, arguments: list[TopoDS_Shape], result: TopoDS_Shape):
-        self._met = all_sub_shapes(arguments)
-        self._places = all_sub_shapes([result])
-        # per place in `_met`: 0 itself (a kind without history), > 0 kept (its place in the
-        # result), -1 removed, <= -2 modified (its images are rows -2 - fate of `_first`
-        # on): one array, not a map bound entry by entry (the 30 x 30 grid's cells: 578,000
-        # sub-shapes). The images are kept as their places in the result and orientations,
-        # made shapes when asked for: as shapes, a Python object each, they were 35 MB of
-        # the repair's peak, the last fuse
-        fates = np.zeros(self._met.Extent() + 1, dtype=np.int64)
+        self._arguments, self._result = arguments, result
+        self._met = self._places = None
+        # per place in the arguments' map: 0 itself (a kind without history), > 0 kept (its
+        # place in the result), -1 removed, <= -2 modified (its images are rows -2 - fate of
+        # `_first` on): one array, not a map bound entry by entry (the 30 x 30 grid's cells:
+        # 578,000 sub-shapes). The images are kept as their places in the result and
+        # orientations, made shapes when asked for: as shapes, a Python object each, they
+        # were 35 MB of the repair's peak, the last fuse
+        fates = np.zeros(packed.sub_shapes + 1, dtype=np.int64)
         kept_met, kept_places = packed.kept
         fates[np.asarray(kept_met, dtype=np.int64)] = kept_places
         fates[np.asarray(packed.removed, dtype=np.int64)] = -1
@@ -85,7 +87,17 @@ class CellHistory:
         """(place in the result, orientation) of every modified shape's images, in turn."""
         self._fates = fates
 
+    def let_go_of_maps(self) -> None:
+        """Free the maps of the arguments' and the result's sub-shapes until the next
+        question, which maps them again: the same places, as the same shapes are walked
+        in the same order. Held by every cell through the last fuse, they were about 70
+        bytes a sub-shape (the 30 x 30 grid: 80 MB of the repair's peak, for 0.7 s of
+        mapping again)."""
+        self._met = self._places = None
+
     def images(self, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
+        if self._met is None:
+            self._met, self._places = all_sub_shapes(self._arguments), all_sub_shapes([self._result])
         fate = int(self._fates[self._met.FindIndex(shape)])  # place 0: never met by this cell
         if fate == 0:
             return [shape]
@@ -125,7 +137,8 @@ def pack(arguments: list[TopoDS_Shape], fuzzy: float) -> PackedCell:
             kept_places.append(places.FindIndex(shape))
     data = io.BytesIO()
     BinTools.Write_s(fused.result, data)
-    return PackedCell(data.getvalue(), (kept_met, kept_places), modified, removed, list(fused.warnings))
+    return PackedCell(data.getvalue(), (kept_met, kept_places), modified, removed, list(fused.warnings),
+                      sub_shapes=met.Extent())
 
 
 def unpack(packed: PackedCell, arguments: list[TopoDS_Shape]) -> tuple[TopoDS_Shape, CellHistory]:
