@@ -158,7 +158,7 @@ def _number(value, digits: int = 2) -> str:
 
 def time_lines(rows: dict) -> list[str]:
     lines = [f"{'model':<6} {'rounds':>6} | {'wall s: theirs':>14} {'ours':>6} {'ratio':>6} {'pairs':>11} | "
-             f"{'CPU s: theirs':>13} {'ours':>6} {'ratio':>6} | {'proc MB: theirs':>15} {'ours':>5} {'ratio':>6}"]
+             f"{'CPU s: theirs':>13} {'ours':>6} {'ratio':>6} | {'proc MiB: theirs':>16} {'ours':>5} {'ratio':>6}"]
     lines.append("-" * len(lines[0]))
     for model, row in rows.items():
         if row.get("rounds_both_ran", 0) == 0:
@@ -172,7 +172,7 @@ def time_lines(rows: dict) -> list[str]:
             f"{_number(row['ours_wall_s']):>6} {_number(row['ratio_wall_s'], 3):>6} "
             f"{_number(pairs[0], 2) + '-' + _number(pairs[1], 2):>11} | {_number(row['predecessor_cpu_s']):>13} "
             f"{_number(row['ours_cpu_s']):>6} {_number(row['ratio_cpu_s'], 3):>6} | "
-            f"{_number(row['predecessor_max_process_rss_mb'], 0):>15} {_number(row['ours_max_process_rss_mb'], 0):>5} "
+            f"{_number(row['predecessor_max_process_rss_mb'], 0):>16} {_number(row['ours_max_process_rss_mb'], 0):>5} "
             f"{_number(row['ratio_max_process_rss_mb'], 2):>6}")
     return lines
 

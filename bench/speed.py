@@ -13,12 +13,13 @@ G1, G2, W1 from ../shared/reference/ (skipped when absent), fixtures/*.json (the
   worker `python -m mesher.worker` included), from `os.wait4` on the child;
 - peak memory: the largest sum of RSS over the live process tree (sampled every
   50 ms from /proc; shared pages count once per process, as `ps` shows them; the
-  table's "peak MB"), the same sum with PSS (shared pages split; every 200 ms), and
+  table's "peak MiB"), the same sum with PSS (shared pages split; every 200 ms), and
   the largest single process's max RSS (`ru_maxrss` from `os.wait4`: max over the
   child and its reaped descendants, not a sum, as /usr/bin/time -v reports it; the
-  table's "proc MB"; Linux counts in it the RSS of the forking parent at fork time, a
+  table's "proc MiB"; Linux counts in it the RSS of the forking parent at fork time, a
   few tens of MB for this script); the sampled peak RSS of each process kind too
-  (shipcad, mesher.worker);
+  (shipcad, mesher.worker). Memory is in MiB (2**20 bytes, as the kernel counts it):
+  1 GB (10**9 bytes) is 953.7 MiB;
 - stage times from the outputs: repair-report.json `timings_s` (repair, fuse, ...),
   report.json `timings_s` (mesh, score, fullquad, export) and its `backend_stats`
   time_* keys; plates, faces and elements (|T| = quads + trias).
@@ -353,8 +354,8 @@ COLUMNS = (  # header, width, value
     ("|T|", 8, lambda r: r.get("elements")),
     ("wall s", 8, lambda r: r.get("wall_s")),
     ("CPU s", 8, lambda r: r.get("cpu_s")),
-    ("peak MB", 8, lambda r: r.get("peak_tree_mb")),
-    ("proc MB", 8, lambda r: r.get("max_process_rss_mb")),
+    ("peak MiB", 9, lambda r: r.get("peak_tree_mb")),
+    ("proc MiB", 9, lambda r: r.get("max_process_rss_mb")),
     ("repair s", 9, lambda r: r.get("repair_timings_s", {}).get("total")),
     ("fuse s", 7, lambda r: r.get("repair_timings_s", {}).get("fuse")),
     ("mesh s", 7, lambda r: r.get("mesh_timings_s", {}).get("mesh")),
@@ -396,7 +397,7 @@ RESOURCE_STAGES = (  # header, the reports' `resources` keys summed
     ("score", ("score",)),
     ("export", ("export.mesh.msh", "export.mesh.vtu", "export.mesh.bdf", "export.mesh.inp")),
 )
-"""The stages of the cost table: seconds, and the peak RSS (MB) of the process that ran
+"""The stages of the cost table: seconds, and the peak RSS (MiB) of the process that ran
 the stage when it ended (shipcad, or the mesher worker for its load, check and mesh)."""
 
 
@@ -411,9 +412,9 @@ def stage_costs(row: dict) -> dict[str, tuple[float, float] | None]:
 
 
 def resources_lines(rows: list[dict]) -> list[str]:
-    """Per model and stage: seconds / peak RSS MB of the process running it."""
+    """Per model and stage: seconds / peak RSS MiB of the process running it."""
     width = 15
-    lines = ["stage costs: seconds / peak RSS MB of the process running the stage",
+    lines = ["stage costs: seconds / peak RSS MiB of the process running the stage",
              "".join(cell(t, w) for t, w in (("model", 16), ("jobs", 5))) + "".join(
                  title.rjust(width) for title, _ in RESOURCE_STAGES)]
     for row in rows:
@@ -585,9 +586,9 @@ def environment() -> dict:
         "python": platform.python_version(),
         "cpus": os.cpu_count(),
         "load_average_start": [round(x, 2) for x in os.getloadavg()],
-        "memory_method": "peak_tree_mb ('peak MB'): max over 50 ms samples of the summed RSS (/proc/PID/stat) "
+        "memory_method": "peak_tree_mb ('peak MiB', 2**20 bytes, as every *_mb here): max over 50 ms samples of the summed RSS (/proc/PID/stat) "
                          "of the shipcad process and its descendants; peak_tree_pss_mb: the same with PSS "
-                         "(/proc/PID/smaps_rollup, every 200 ms); max_process_rss_mb ('proc MB'): ru_maxrss "
+                         "(/proc/PID/smaps_rollup, every 200 ms); max_process_rss_mb ('proc MiB'): ru_maxrss "
                          "from os.wait4, the largest single process (what /usr/bin/time -v reports)",
         "cpu_method": "user + sys from os.wait4 on the shipcad process (its reaped descendants included)",
     }
@@ -670,7 +671,7 @@ def main(argv=None) -> int:
             document["imports"] = import_cost(args.repeat, work)
             for label, figures in document["imports"].items():
                 print(f"{label:<20} wall {figures['wall_s']:.2f} s, CPU {figures['cpu_s']:.2f} s, "
-                      f"peak {figures['peak_tree_mb']:.0f} MB", flush=True)
+                      f"peak {figures['peak_tree_mb']:.0f} MiB", flush=True)
         print(header())
         print("-" * len(header()), flush=True)
         rows = []

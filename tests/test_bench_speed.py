@@ -24,7 +24,7 @@ def test_one_fixture_gives_times_memory_counts_and_json(tmp_path):
     done = subprocess.run([sys.executable, str(SCRIPT), "--only", "deck_panel", "--grids", "none",
                            "--json", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
-    assert "deck_panel" in done.stdout and "peak MB" in done.stdout
+    assert "deck_panel" in done.stdout and "peak MiB" in done.stdout
     document = json.loads(out.read_text())
     [row] = document["models"]
     assert row["model"] == "deck_panel" and row["exit_code"] == 0
