@@ -183,7 +183,7 @@ def region_fuse(pieces: list[Piece], grid: RegionGrid, fuzzy: float, parallel: b
     order = sorted(cells)
     near = near_others({cell: np.array(boxes[cell]) for cell in order}, np.array(boxes.get(None, [])),
                        NEAR_FUZZY * fuzzy)
-    del boxes  # a small array per shape (the 30 x 30 grid: 8 MB), not to be held through the last fuse
+    del boxes  # a small array per shape (the 30 x 30 grid: 6 MB), not to be held through the last fuse
     fused_cells = fuse_cells([[argument(pieces[i], shapes) for i, shapes in cells[cell]] for cell in order], fuzzy)
     cell_results, near_parts = [], []
     for cell, (result, history, cell_warnings) in zip(order, fused_cells):

@@ -91,8 +91,8 @@ class CellHistory:
         """Free the maps of the arguments' and the result's sub-shapes until the next
         question, which maps them again: the same places, as the same shapes are walked
         in the same order. Held by every cell through the last fuse, they were about 70
-        bytes a sub-shape (the 30 x 30 grid: 80 MB of the repair's peak, for 0.7 s of
-        mapping again)."""
+        bytes an entry of the repair's peak (the 30 x 30 grid's 35 cells: 579,000 entries in
+        the two maps, 40 MB, for 0.35 s of mapping them again)."""
         self._met = self._places = None
 
     def images(self, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
