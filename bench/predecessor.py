@@ -28,6 +28,8 @@ stop it) is listed with its last error line and no ratio. Writes --json
 from __future__ import annotations
 
 import argparse
+import json
+import re
 import shutil
 import statistics
 import sys
@@ -74,15 +76,28 @@ def first_in(round_no: int) -> str:
     return "predecessor" if round_no % 2 == 0 else "shipcad"
 
 
-def model_path(name: str) -> Path:
-    """A reference geometry's name (G1) or a dictionary's path, in the legacy JSON the
-    predecessor reads."""
+GRID = re.compile(r"grid_(\d+)x(\d+)")
+
+
+def model_path(name: str, work: Path) -> Path:
+    """A reference geometry's name (G1), a generated grid's (grid_30x30: written as legacy
+    JSON into `work`, `legacy.to_legacy`) or a dictionary's path, in the legacy JSON the
+    predecessor reads; both tools read the same file."""
     name = name.strip()
     if (REFERENCE / f"{name}.json").is_file():
         return REFERENCE / f"{name}.json"
+    grid = GRID.fullmatch(name)
+    if grid:
+        from fixtures.generators import grid_structure
+        from legacy import to_legacy
+        from shipcad.readers import from_data
+
+        path = work / f"{name}.json"
+        path.write_text(json.dumps(to_legacy(from_data(grid_structure(*map(int, grid.groups())), name))))
+        return path
     if Path(name).is_file():
         return Path(name).resolve()
-    raise BenchError(f"--only: {name} is neither a reference geometry in {REFERENCE} nor a file")
+    raise BenchError(f"--only: {name} is neither a reference geometry in {REFERENCE}, a grid_NxN nor a file")
 
 
 def run_predecessor(folder: Path, python: Path, model: Path, work: Path, timeout: float | None) -> dict:
@@ -198,7 +213,7 @@ def parse_args(argv):
     parser.add_argument("--predecessor", required=True, help=f"a folder holding pyREMAKEmsh.py and {ENTRY}")
     parser.add_argument("--python", default=None, help="the interpreter to run it with (default: DIR/venv/bin/python)")
     parser.add_argument("--only", default=",".join(REFERENCE_MODELS),
-                        help="comma-separated reference models (G1) or legacy JSON files")
+                        help="comma-separated reference models (G1), generated grids (grid_30x30) or legacy JSON files")
     parser.add_argument("--rounds", type=int, default=5, help="alternated runs of each tool per model")
     parser.add_argument("--timeout", type=float, default=600.0, help="seconds per run before it is killed")
     parser.add_argument("--json", default=str(ROOT / "bench" / "predecessor.json"), help="where to write the results")
@@ -212,18 +227,18 @@ def main(argv=None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     folder = Path(args.predecessor).resolve()
     python = predecessor_python(folder, args.python)
-    try:
-        check_predecessor(folder, python)
-        inputs = {Path(name).stem: model_path(name) for name in args.only.split(",") if name.strip()}
-    except BenchError as exc:
-        print(f"bench/predecessor.py: {exc}", file=sys.stderr)
-        return 2
-    document = {"environment": environment(), "predecessor": str(folder), "predecessor_python": str(python)}
-    document["environment"]["bytecode"] = compile_bytecode()
-    pairs: dict[str, list] = {m: [] for m in inputs}
-    quality: dict[str, dict] = {}
     with tempfile.TemporaryDirectory(prefix="shipcad-predecessor-") as tmp:
         work = Path(tmp)
+        try:
+            check_predecessor(folder, python)
+            inputs = {Path(name).stem: model_path(name, work) for name in args.only.split(",") if name.strip()}
+        except BenchError as exc:
+            print(f"bench/predecessor.py: {exc}", file=sys.stderr)
+            return 2
+        document = {"environment": environment(), "predecessor": str(folder), "predecessor_python": str(python)}
+        document["environment"]["bytecode"] = compile_bytecode()
+        pairs: dict[str, list] = {m: [] for m in inputs}
+        quality: dict[str, dict] = {}
         for round_no in range(args.rounds):
             for model, path in inputs.items():
                 if first_in(round_no) == "predecessor":

@@ -2,6 +2,7 @@
 ratios and both meshes scored alike. A stand-in predecessor here (the real one is GPLv3
 and not part of the project) writes a known mesh, or fails as the real one does on W1."""
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -10,12 +11,15 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "bench" / "predecessor.py"
 
 STAND_IN = '''
-import sys, time
+import json, os, sys, time
 from pathlib import Path
 import meshio
 import numpy as np
 
 model = Path(sys.argv[1])
+if os.environ.get("STAND_IN_SEEN"):  # what the stand-in was given: the sections of its JSON
+    with open(os.environ["STAND_IN_SEEN"], "a") as seen:
+        seen.write(model.name + " " + " ".join(sorted(json.loads(model.read_text()))) + "\\n")
 if "dirty" in model.name:
     print("Exception: Could not create surface", file=sys.stderr)
     sys.exit(1)
@@ -72,3 +76,20 @@ def test_bad_options_are_refused_in_one_line(tmp_path):
                               timeout=60)
         assert done.returncode == 2 and said in done.stderr and "Traceback" not in done.stderr, done.stderr
         assert len(done.stderr.strip().splitlines()) == 1
+
+
+def test_a_generated_grid_goes_to_both_tools_as_legacy_json(tmp_path):
+    seen = tmp_path / "seen.txt"
+    out = tmp_path / "side.json"
+    done = subprocess.run([sys.executable, str(SCRIPT), "--predecessor", str(stand_in(tmp_path)),
+                           "--python", sys.executable, "--only", "grid_1x1", "--rounds", "1", "--json", str(out)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "STAND_IN_SEEN": str(seen)})
+    assert done.returncode == 0, done.stderr[-2000:]
+    name, *sections = seen.read_text().split()
+    assert name == "grid_1x1.json"
+    assert {"Points", "Surfaces", "WebSurfaces", "SurfacesWithHoles", "Stiffeners", "DistancesForMeshSize"} <= set(sections)
+    row = json.loads(out.read_text())["models"]["grid_1x1"]
+    assert row["rounds_both_ran"] == 1 and row["ours_wall_s"] > 0
+    ours = json.loads(out.read_text())["quality"]["grid_1x1"]["shipcad"]
+    assert ours["n_elements"] > 0 and ours["hanging_nodes"] == 0
