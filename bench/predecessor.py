@@ -1,8 +1,12 @@
 """Side by side with the predecessor: time, memory and mesh quality of pyREMAKEmsh and of
 `shipcad run` on the same inputs, in alternated runs (issue 10's goals are ratios to it).
 
-    python bench/predecessor.py --predecessor DIR [--python PY] [--only G1,G2,W1|FILE.json,...]
+    python bench/predecessor.py --predecessor DIR [--python PY]
+                                [--only G1,G2,W1|grid_30x30|FILE.json,...]
                                 [--rounds 5] [--timeout S] [--json bench/predecessor.json]
+
+A generated grid (`fixtures.generators.grid_structure`, grid_NxN) is written as legacy
+JSON first (`bench/legacy.py`), and both tools read that file.
 
 DIR is a copy of the public pyREMAKEmsh (its `Execute-pyREMAKEmsh.py` beside
 `pyREMAKEmsh.py`; it is GPLv3 and not part of this project: get it yourself), PY an
