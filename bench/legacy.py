@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from shipcad.errors import ShipcadError  # noqa: E402
 from shipcad.model import Model  # noqa: E402
 
 STRIPS = 4
@@ -110,7 +111,7 @@ def main(argv=None) -> int:
         return 2
     try:
         write_legacy(Path(argv[0]), Path(argv[1]))
-    except (LegacyError, OSError) as exc:
+    except (LegacyError, ShipcadError, OSError) as exc:
         print(f"bench/legacy.py: {exc}", file=sys.stderr)
         return 2
     return 0

@@ -59,3 +59,13 @@ def test_a_web_the_format_cannot_hold_is_refused_by_name():
     model.plates[web.id] = replace(web, corners=web.corners[:3])
     with pytest.raises(LegacyError, match=rf"plate {web.id}: a web of 3 corners"):
         to_legacy(model)
+
+
+def test_a_bad_dictionary_is_refused_in_one_line_without_output(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"Points": {"0": [0, 0, 0]}, "Surfaces": {"1": [0, 5, 6]}}))
+    out = tmp_path / "out.json"
+    done = subprocess.run([sys.executable, str(ROOT / "bench" / "legacy.py"), str(bad), str(out)],
+                          capture_output=True, text=True)
+    assert done.returncode == 2 and not out.exists()
+    assert done.stderr.strip() == "bench/legacy.py: Surfaces 1: corner point 5 does not exist"
