@@ -100,7 +100,9 @@ def write_legacy(source: Path, target: Path) -> Path:
     from shipcad import api
 
     model, _ = api.load(source)
-    target.write_text(json.dumps(to_legacy(model)))
+    partial = target.with_name(target.name + ".partial")
+    partial.write_text(json.dumps(to_legacy(model)))
+    partial.replace(target)  # never a half-written file under the target's name
     return target
 
 
