@@ -5,7 +5,7 @@ forth"), so that the predecessor can be timed on models that exist only in our s
     python bench/legacy.py IN.json OUT.json
 
 - a plate that is not a web: a `Surfaces` entry under its id; with openings, also a
-  `SurfacesWithHoles` entry (`noneWebFlange` null) holding them;
+  `SurfacesWithHoles` entry (`noneWebFlange` "Flange" for a flange, else null) holding them;
 - a web: its 4 uniform strips (corner 0 -> 3 and 1 -> 2 cut in quarters, on new points)
   in `Surfaces` and `WebSurfaces` under new ids; with openings, a `SurfacesWithHoles`
   entry ("Web") under the web's id with its corners, thickness and openings;
@@ -78,7 +78,7 @@ def to_legacy(model: Model) -> dict:
                 raise LegacyError(f"plate {plate.id}: openings need 4 corners in the legacy format")
             with_holes[plate.id] = {
                 "id": plate.id, "thickness": plate.thickness if plate.thickness is not None else 10.0,
-                "noneWebFlange": "Web" if plate.kind == "web" else None, "nodesId": corners,
+                "noneWebFlange": {"web": "Web", "flange": "Flange"}.get(plate.kind), "nodesId": corners,
                 "holes": [{"x": o.x, "y": o.y, "phi": o.phi, "a": o.a, "b": o.b, "r": o.r} for o in plate.openings]}
     hints = model.hints
     return {
